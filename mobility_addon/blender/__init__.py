@@ -1,0 +1,1 @@
+"""Blender glue: the only part of the add-on that imports bpy."""

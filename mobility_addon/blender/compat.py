@@ -1,0 +1,50 @@
+"""All action access, for Blender 4.5 and 5.0 (layered, slotted actions).
+
+5.0 removed ``Action.fcurves``/``groups``/``id_root``; 4.5 has both APIs and may still hold
+legacy actions. Everything else in the add-on goes through these functions.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy_extras import anim_utils
+
+LEGACY_API = bpy.app.version < (5, 0, 0)
+
+
+def assigned_action(id_data):
+    """(action, slot) assigned to an ID, or (None, None)."""
+    ad = id_data.animation_data
+    if ad is None or ad.action is None:
+        return None, None
+    return ad.action, ad.action_slot
+
+
+def fcurves(action, slot) -> list:
+    """The F-curves animating `slot` in `action` (empty when there are none)."""
+    if LEGACY_API and action.is_action_legacy:
+        return list(action.fcurves)
+    if slot is None:
+        return []
+    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    return list(bag.fcurves) if bag is not None else []
+
+
+def ensure_channelbag(action, slot):
+    """The channel bag of `slot` on the action's first layer and strip, created if needed."""
+    if not action.layers:
+        action.layers.new("Layer")
+    layer = action.layers[0]
+    if not layer.strips:
+        layer.strips.new(type="KEYFRAME")
+    return layer.strips[0].channelbag(slot, ensure=True)
+
+
+def new_action_for(id_data, name: str):
+    """A new, empty action with one slot for `id_data`, assigned to it; returns (action, slot)."""
+    action = bpy.data.actions.new(name)
+    slot = action.slots.new(id_type=id_data.id_type, name=id_data.name)
+    ad = id_data.animation_data or id_data.animation_data_create()
+    ad.action = action
+    ad.action_slot = slot
+    return action, slot

@@ -1,0 +1,82 @@
+"""The "Mobility" tab in the 3D View sidebar."""
+
+from __future__ import annotations
+
+import bpy
+
+from ..core.bonemap import ROLES
+
+
+class MOBILITY_PT_main(bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_main"
+    bl_label = "Mobility Controllers"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mobility"
+
+    def draw(self, context):
+        obj = context.active_object
+        if obj is None or obj.type != "ARMATURE":
+            self.layout.label(text="Select an armature with a step clip", icon="INFO")
+            return
+        action = obj.animation_data.action if obj.animation_data else None
+        self.layout.label(
+            text=action.name if action else "No action assigned",
+            icon="ACTION" if action else "ERROR",
+        )
+        self.layout.operator("mobility.analyze_clip", icon="VIEWZOOM")
+
+
+class _ArmatureSubPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mobility"
+    bl_parent_id = "MOBILITY_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        return obj is not None and obj.type == "ARMATURE"
+
+
+class MOBILITY_PT_bone_map(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_bone_map"
+    bl_label = "Bone Map"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        obj = context.active_object
+        layout = self.layout
+        row = layout.row(align=True)
+        row.operator("mobility.guess_bone_map", text="Guess", icon="BONE_DATA")
+        row.operator("mobility.load_bone_map", text="Load", icon="IMPORT")
+        row.operator("mobility.save_bone_map", text="Save", icon="EXPORT")
+        col = layout.column(align=True)
+        for role in ROLES:
+            col.prop_search(obj.mobility.bone_map, role, obj.data, "bones")
+
+
+class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_analysis"
+    bl_label = "Analysis"
+
+    def draw(self, context):
+        a = context.active_object.mobility.analysis
+        layout = self.layout
+        if not a.valid:
+            layout.label(text="Not analysed yet")
+            return
+        col = layout.column(align=True)
+        col.label(text="Clip: " + a.clip_name)
+        col.prop(a, "carrier", text="Carrier")
+        if a.carrier_bone:
+            col.label(text="Carrier bone: " + a.carrier_bone)
+        col.label(text="Frames %d-%d at %.4g fps" % (a.frame_start, a.frame_end, a.fps))
+        for prop in ("path_length", "forward", "right", "yaw_change"):
+            row = col.row()
+            row.enabled = False
+            row.prop(a, prop)
+
+
+classes = (MOBILITY_PT_main, MOBILITY_PT_bone_map, MOBILITY_PT_analysis)
+register, unregister = bpy.utils.register_classes_factory(classes)

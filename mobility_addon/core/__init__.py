@@ -1,0 +1,1 @@
+"""Pure numpy core of Mobility Controllers. Never imports bpy."""

@@ -1,0 +1,254 @@
+"""Bone mapping: find the legs (and spine, head, arms) of a rig from names, confirm by geometry.
+
+Names are split into a side (left, right or none) and a stem; roles are found by stem keywords,
+legs as chains (thigh -> shin -> foot -> toe), and the guess is confirmed by the rest geometry:
+each chain is connected, legs hang down, and left is really on the left of the feet's facing.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from itertools import pairwise
+from collections.abc import Mapping
+
+import numpy as np
+
+from .clip import ClipError, Skeleton
+
+LEG_ROLES = ("thigh", "shin", "foot", "toe")
+ARM_ROLES = ("upper_arm", "forearm", "hand")
+SIDES = ("l", "r")
+REQUIRED_ROLES = ("hips",) + tuple("%s_%s" % (r, s) for s in SIDES for r in LEG_ROLES[:3])
+OPTIONAL_ROLES = ("spine", "neck", "head") + tuple(
+    "%s_%s" % (r, s) for s in SIDES for r in ("toe",) + ARM_ROLES
+)
+ROLES = REQUIRED_ROLES + OPTIONAL_ROLES
+
+KEYWORDS = {
+    "thigh": ("upleg", "thigh", "upperleg"),
+    "shin": ("shin", "calf", "lowerleg", "knee", "leg"),
+    "foot": ("foot", "ankle"),
+    "toe": ("toe", "ball"),
+    "spine": ("spine", "back", "chest", "torso", "abdomen"),
+    "neck": ("neck",),
+    "head": ("head",),
+    "upper_arm": ("upperarm", "arm"),
+    "forearm": ("forearm", "lowerarm", "elbow"),
+    "hand": ("hand", "wrist"),
+}
+# Helper bones of control rigs that share the keywords of the deforming ones.
+HELPER_TOKENS = (
+    "twist",
+    "roll",
+    "ik",
+    "fk",
+    "pole",
+    "target",
+    "tweak",
+    "parent",
+    "socket",
+    "helper",
+    "end",
+    "nub",
+    "ctrl",
+    "offset",
+    "null",
+)
+PREFIX_RANK = {"DEF": 0, "": 1, "ORG": 2}
+
+_SIDE_PATTERNS = (
+    re.compile(r"^(?P<side>left|right)(?=[^a-z]|$)|(?<=[^a-z])(?P<side2>left|right)$", re.I),
+    re.compile(r"^(?P<side>Left|Right)|(?P<side2>Left|Right)(?=[A-Z0-9_.\-]|$)"),
+    re.compile(r"[._\- ](?P<side>[LRlr])(?=$|[._\- \d])"),
+    re.compile(r"^(?P<side>[LRlr])[._\- ]"),
+    re.compile(r"^(?P<side>[LR])(?=[A-Z])"),
+)
+
+
+def split_name(name: str) -> tuple[str, str, str, bool]:
+    """(prefix, side, stem, is_helper), e.g. ``'DEF-thigh.L.001'`` -> ``'DEF', 'l', 'thigh001'``."""
+    bare = name.rsplit(":", 1)[-1]
+    prefix = ""
+    m = re.match(r"^(DEF|ORG|MCH)[-_.]", bare)
+    if m:
+        prefix, bare = m.group(1), bare[m.end() :]
+    side = ""
+    for pattern in _SIDE_PATTERNS:
+        m = pattern.search(bare)
+        if m:
+            side = (m.group("side") or m.groupdict().get("side2") or "")[0].lower()
+            bare = bare[: m.start()] + bare[m.end() :]
+            break
+    words = re.split(r"[^A-Za-z0-9]+|(?<=[a-z])(?=[A-Z])", bare)
+    helper = prefix == "MCH" or any(w.lower() in HELPER_TOKENS for w in words)
+    return prefix, side, re.sub(r"[^a-z0-9]", "", bare.lower()), helper
+
+
+def _matches(stem: str, role: str) -> bool:
+    words = KEYWORDS[role]
+    if role == "upper_arm" and ("forearm" in stem or "lowerarm" in stem):
+        return False
+    if role == "shin" and ("upleg" in stem or "upperleg" in stem):
+        return False
+    return any(w in stem for w in words)
+
+
+def _depth(sk: Skeleton, i: int) -> int:
+    d = 0
+    while sk.parents[i] >= 0:
+        i, d = int(sk.parents[i]), d + 1
+    return d
+
+
+def _pick(sk: Skeleton, candidates: list[int]) -> int | None:
+    """The deforming, shallowest, least-suffixed candidate."""
+    if not candidates:
+        return None
+
+    def key(i):
+        prefix, _, stem, _ = split_name(sk.names[i])
+        return (PREFIX_RANK.get(prefix, 3), _depth(sk, i), bool(re.search(r"\d$", stem)), i)
+
+    return min(candidates, key=key)
+
+
+def guess_bone_map(sk: Skeleton) -> dict[str, str]:
+    """Role -> bone name for every role found by name and hierarchy; may be incomplete."""
+    parsed = [split_name(n) for n in sk.names]
+    usable = [i for i, p in enumerate(parsed) if not p[3]]
+    result: dict[str, str] = {}
+
+    def find(role, side, within=None):
+        cands = [
+            i
+            for i in usable
+            if parsed[i][1] == side
+            and _matches(parsed[i][2], role)
+            and (within is None or sk.is_ancestor(within, i))
+        ]
+        return _pick(sk, cands)
+
+    thighs = {}
+    for side in SIDES:
+        chain_root = None
+        for role in LEG_ROLES:
+            found = find(role, side, chain_root)
+            if found is None:
+                break
+            result["%s_%s" % (role, side)] = sk.names[found]
+            chain_root = found
+        if "thigh_" + side in result:
+            thighs[side] = sk.index(result["thigh_" + side])
+        for role in ARM_ROLES:
+            found = find(
+                role,
+                side,
+                sk.index(result["upper_arm_" + side])
+                if role != "upper_arm" and "upper_arm_" + side in result
+                else None,
+            )
+            if found is not None:
+                result["%s_%s" % (role, side)] = sk.names[found]
+    if len(thighs) == 2:
+        hips = _common_ancestor(sk, thighs["l"], thighs["r"])
+        if hips is not None:
+            result["hips"] = sk.names[hips]
+            for role in ("spine", "neck", "head"):
+                found = find(role, "", hips)
+                if found is not None:
+                    result[role] = sk.names[found]
+    return result
+
+
+def _common_ancestor(sk: Skeleton, a: int, b: int) -> int | None:
+    ancestors = set()
+    while a >= 0:
+        a = int(sk.parents[a])
+        ancestors.add(a)
+    while b >= 0:
+        b = int(sk.parents[b])
+        if b in ancestors and b >= 0:
+            return b
+    return None
+
+
+def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], world: np.ndarray) -> list[str]:
+    """Problems with a bone map, as sentences; empty when it is usable.
+
+    ``world`` is the armature object's world matrix, so 'down' and 'left' are the scene's.
+    """
+    missing = [r for r in REQUIRED_ROLES if not bone_map.get(r)]
+    if missing:
+        return ["missing roles: " + ", ".join(missing)]
+    unknown = sorted({v for v in bone_map.values() if v and v not in sk.names})
+    if unknown:
+        return ["bones not in the armature: " + ", ".join(unknown)]
+    idx = {r: sk.index(b) for r, b in bone_map.items() if b}
+    problems = []
+    for side in SIDES:
+        chain = [idx[r + "_" + side] for r in LEG_ROLES if r + "_" + side in idx]
+        for parent, child in pairwise(chain):
+            if not sk.is_ancestor(parent, child):
+                problems.append("%s is not below %s" % (sk.names[child], sk.names[parent]))
+        if not sk.is_ancestor(idx["hips"], chain[0]) and idx["hips"] != chain[0]:
+            problems.append("%s is not below the hips %s" % (sk.names[chain[0]], bone_map["hips"]))
+    if problems:
+        return problems
+    heads = (world[:3, :3] @ sk.heads_rest().T).T + world[:3, 3]
+    tails = (world[:3, :3] @ (sk.rest[:, :3, :3] @ np.array([0.0, 1.0, 0.0])).T).T
+    for side in SIDES:
+        if heads[idx["thigh_" + side], 2] <= heads[idx["foot_" + side], 2]:
+            problems.append("the %s leg does not hang down from the hips in the rest pose" % side)
+    # Feet point forward: the foot-to-toe direction, or the foot bone's own axis without toes.
+    forward = np.zeros(3)
+    for side in SIDES:
+        foot = idx["foot_" + side]
+        toe = idx.get("toe_" + side)
+        forward += heads[toe] - heads[foot] if toe is not None else tails[foot]
+    forward[2] = 0.0
+    if np.linalg.norm(forward) > 1e-6:
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        if np.dot(heads[idx["thigh_r"]] - heads[idx["thigh_l"]], right) <= 0:
+            problems.append(
+                "left and right look swapped: the left thigh is on the right of "
+                "the direction the feet point to"
+            )
+    return problems
+
+
+def unmapped_message(obj_name: str, problems: list[str]) -> str:
+    return (
+        "Cannot map the legs of '%s': %s. Assign the bones in the Mobility panel "
+        "(Bone Map) or load a bone-map preset, then run again." % (obj_name, "; ".join(problems))
+    )
+
+
+def resolve_bone_map(
+    sk: Skeleton, world: np.ndarray, obj_name: str, user_map: Mapping[str, str] | None = None
+) -> dict[str, str]:
+    """The user's map where set, completed by the guess; raises ClipError if unusable."""
+    guess = guess_bone_map(sk)
+    merged = {r: (user_map or {}).get(r) or guess.get(r, "") for r in ROLES}
+    problems = check_bone_map(sk, merged, world)
+    if problems:
+        raise ClipError(unmapped_message(obj_name, problems))
+    return {r: b for r, b in merged.items() if b}
+
+
+def bone_map_to_json(bone_map: Mapping[str, str]) -> str:
+    return json.dumps(
+        {"mobility_bone_map": 1, "roles": {r: bone_map.get(r, "") for r in ROLES}}, indent=2
+    )
+
+
+def bone_map_from_json(text: str) -> dict[str, str]:
+    try:
+        data = json.loads(text)
+        roles = data["roles"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ClipError("not a Mobility bone-map preset (%s)" % exc) from None
+    unknown = sorted(set(roles) - set(ROLES))
+    if unknown:
+        raise ClipError("bone-map preset has unknown roles: " + ", ".join(unknown))
+    return {r: str(b) for r, b in roles.items() if b}

@@ -1,0 +1,71 @@
+"""Project tasks on a fresh machine with only Python 3.11: creates or reuses the environments.
+
+    python3 scripts/dev.py demo    # build + install the extension, run the main job on a sample
+    python3 scripts/dev.py test    # the whole test suite: bpy 5.0.1, then Blender-side on 4.5 LTS
+    python3 scripts/dev.py build   # build and validate the extension zip
+    python3 scripts/dev.py lint    # ruff
+
+Environments: ``.venv`` (pyproject's ``dev`` pins) and ``.venv45`` (``lts`` pins), remade when
+the pins change. Extra arguments after the task go to the script or to pytest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import tomllib
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+ENVS = {"dev": ROOT / ".venv", "lts": ROOT / ".venv45"}
+
+
+def env_python(group: str) -> Path:
+    """The interpreter of an environment holding exactly the group's pinned packages."""
+    pins = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"][
+        group
+    ]
+    env = ENVS[group]
+    python = env / "bin" / "python"
+    stamp = env / ".pins"
+    digest = hashlib.sha256("\n".join(pins).encode()).hexdigest()
+    if not (python.exists() and stamp.exists() and stamp.read_text() == digest):
+        print("dev: preparing %s with %s" % (env.name, ", ".join(pins)), flush=True)
+        venv.create(env, with_pip=True, clear=True)
+        subprocess.run(
+            [str(python), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", *pins],
+            check=True,
+        )
+        stamp.write_text(digest)
+    return python
+
+
+def run(python: Path, *args: str) -> int:
+    return subprocess.run(
+        [str(python), *args], cwd=ROOT, env={**os.environ, "PYTHONNOUSERSITE": "1"}
+    ).returncode
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in ("demo", "test", "build", "lint"):
+        print(__doc__)
+        return 2
+    task, extra = argv[0], argv[1:]
+    if task == "demo":
+        return run(env_python("dev"), "scripts/demo.py", *extra)
+    if task == "build":
+        return run(env_python("dev"), "scripts/build_extension.py", *extra)
+    if task == "lint":
+        return run(env_python("dev"), "-m", "ruff", "check", ".")
+    code = run(env_python("dev"), "-m", "pytest", *extra)
+    if code != 0:
+        return code
+    print("dev: Blender-side tests again on Blender 4.5 LTS", flush=True)
+    return run(env_python("lts"), "-m", "pytest", "-m", "blender", *extra)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,298 @@
+"""Build the sample .blend files from the mocap clips in /work/shared/mocap.
+
+    .venv/bin/python scripts/make_sample_blends.py [--out DIR] [--mocap DIR]
+    blender -b -P scripts/make_sample_blends.py -- [--out DIR] [--mocap DIR]
+
+Each clip becomes one armature with one action (metres, Z-up, scene fps = clip fps).
+retarget_walk.blend holds the ACCAD walk baked onto a differently built, transformed rig.
+"""
+
+import argparse
+import math
+import re
+import sys
+from pathlib import Path
+
+import bpy
+from bpy_extras.anim_utils import action_get_channelbag_for_slot
+from mathutils import Euler, Matrix
+
+CLIPS = {
+    "accad_f1_b03_walk.bvh": "ACCAD_Walk",
+    "accad_f1_b01_stand_to_walk.bvh": "ACCAD_StandToWalk",
+    "accad_f1_b02_walk_to_stand.bvh": "ACCAD_WalkToStand",
+    "accad_f1_b04_stand_to_walk_back.bvh": "ACCAD_StandToWalkBack",
+    "accad_f1_b06_walk_back_to_stand.bvh": "ACCAD_WalkBackToStand",
+    "accad_f1_b09_walk_turn_left90.bvh": "ACCAD_TurnLeft90",
+    "accad_f1_b12_walk_turn_right90.bvh": "ACCAD_TurnRight90",
+    "accad_f1_b22_sidestep_left.bvh": "ACCAD_SidestepLeft",
+    "accad_f1_b23_sidestep_right.bvh": "ACCAD_SidestepRight",
+    "cmu_02_01_walk.bvh": "CMU_Walk",
+}
+UNIT_SCALE = {"accad": 0.01, "cmu": 0.056444}  # file units (cm, CMU/ASF units) to metres
+
+RETARGET_CLIP = "accad_f1_b03_walk.bvh"
+RETARGET_NAME = "Retarget_Walk"
+REST_FRAME = 20  # mid-stride: the target rig's rest geometry is the source's pose here
+RIG_MATRIX = Matrix.LocRotScale(
+    (2.0, -1.0, 0.0), Euler((0.0, 0.0, math.radians(97.0))), (1.25,) * 3
+)
+ROLL_OFFSET = 0.6  # radians added to the source bone's roll, so no target roll matches it
+CHECK_FRAMES = (1, 60, 120, 200)
+TOLERANCE = 1e-3  # metres
+
+# Target bone: (source joint, target parent, joint at the tail; None = the source bone's tail).
+RIG_BONES = {
+    "hips": ("Hips", None, "Spine"),  # ToSpine is dropped
+    "spine": ("Spine", "hips", "Spine1"),
+    "chest": ("Spine1", "spine", "Neck"),
+    "neck": ("Neck", "chest", "Head"),
+    "head": ("Head", "neck", None),
+}
+for _s, _side in (("L", "Left"), ("R", "Right")):
+    RIG_BONES |= {
+        f"shoulder.{_s}": (f"{_side}Shoulder", "chest", f"{_side}Arm"),
+        f"upper_arm.{_s}": (f"{_side}Arm", f"shoulder.{_s}", f"{_side}ForeArm"),
+        f"forearm.{_s}": (f"{_side}ForeArm", f"upper_arm.{_s}", f"{_side}Hand"),
+        f"hand.{_s}": (f"{_side}Hand", f"forearm.{_s}", None),
+        f"thigh.{_s}": (f"{_side}UpLeg", "hips", f"{_side}Leg"),
+        f"shin.{_s}": (f"{_side}Leg", f"thigh.{_s}", f"{_side}Foot"),
+        f"foot.{_s}": (f"{_side}Foot", f"shin.{_s}", f"{_side}ToeBase"),
+        f"toe.{_s}": (f"{_side}ToeBase", f"foot.{_s}", None),
+    }
+
+# Mixed on purpose, so consumers of the sample must handle every rotation mode.
+ROTATION_MODES = {
+    "hips": "QUATERNION",
+    "thigh": "AXIS_ANGLE",
+    "shin": "XYZ",
+    "foot": "YXZ",
+    "toe": "ZYX",
+    "spine": "XZY",
+    "chest": "YZX",
+    "neck": "ZXY",
+}
+ROTATION_PATHS = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+
+
+def parse_args():
+    # Blender keeps its own options in sys.argv; the script's come after "--".
+    if "--" in sys.argv:
+        argv = sys.argv[sys.argv.index("--") + 1 :]
+    elif bpy.app.binary_path:  # a Blender binary run without "--"
+        argv = []
+    else:
+        argv = sys.argv[1:]
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path(__file__).resolve().parent.parent / "sample_blends",
+        help="output directory (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--mocap",
+        type=Path,
+        default=Path("/work/shared/mocap"),
+        help="directory of the BVH clips (default: %(default)s)",
+    )
+    return parser.parse_args(argv)
+
+
+def snake_case(name):
+    return re.sub(r"(?<=[a-z0-9])(?=[A-Z])|(?<=[a-z])(?=[0-9])", "_", name).lower()
+
+
+def fcurves(obj):
+    adt = obj.animation_data
+    return action_get_channelbag_for_slot(adt.action, adt.action_slot).fcurves
+
+
+def key_range(obj):
+    ranges = [fc.range() for fc in fcurves(obj)]
+    return round(min(r[0] for r in ranges)), round(max(r[1] for r in ranges))
+
+
+def without_scale(matrix):
+    return Matrix.LocRotScale(matrix.to_translation(), matrix.to_quaternion(), None)
+
+
+def set_mode(obj, mode):
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode=mode)
+
+
+def import_clip(bvh_path, name):
+    """Import one BVH into an empty file; return its armature object."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    source = bvh_path.name.split("_")[0]
+    bpy.ops.import_anim.bvh(
+        filepath=str(bvh_path),
+        global_scale=UNIT_SCALE[source],
+        rotate_mode="NATIVE",
+        axis_forward="-Z",
+        axis_up="Y",
+        update_scene_fps=True,
+        update_scene_duration=True,
+        use_fps_scale=False,
+    )
+    obj = bpy.context.object
+    for stray in [o for o in bpy.data.objects if o != obj]:
+        bpy.data.objects.remove(stray)
+    obj.name = obj.data.name = name
+    action = obj.animation_data.action
+    action.name = name
+    action["mobility_source"] = bvh_path.name
+    if source == "cmu":
+        # Hahne's conversion prepends a synthetic T-pose as file frame 0 (Blender frame 1).
+        for fc in fcurves(obj):
+            fc.keyframe_points.remove(fc.keyframe_points[0])
+    scene = bpy.context.scene
+    # The importer keeps the file's rounded frame time (fps_base 0.999999): snap to whole fps.
+    scene.render.fps = round(scene.render.fps / scene.render.fps_base)
+    scene.render.fps_base = 1.0
+    scene.frame_start, scene.frame_end = key_range(obj)
+    return obj
+
+
+def save(path):
+    path.unlink(missing_ok=True)  # else Blender keeps the old file as a .blend1 backup
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+    print(f"wrote {path} ({path.stat().st_size // 1024} KB)")
+
+
+def posed_joints(src):
+    """World pose matrices, heads and tails of the source joints at the current frame."""
+    return {
+        pb.name: (
+            src.matrix_world @ pb.matrix,
+            src.matrix_world @ pb.head,
+            src.matrix_world @ pb.tail,
+        )
+        for pb in src.pose.bones
+    }
+
+
+def build_rig(joints):
+    """Create Retarget_Rig whose world-space rest geometry is the given posed joints."""
+    rig = bpy.data.objects.new("Retarget_Rig", bpy.data.armatures.new("Retarget_Rig"))
+    bpy.context.scene.collection.objects.link(rig)
+    rig.matrix_world = RIG_MATRIX
+    to_local = RIG_MATRIX.inverted()
+    set_mode(rig, "EDIT")
+    bones = rig.data.edit_bones
+    for name, (joint, parent, tail_joint) in RIG_BONES.items():
+        eb = bones.new(name)
+        eb.head = to_local @ joints[joint][1]
+        eb.tail = to_local @ (joints[tail_joint][1] if tail_joint else joints[joint][2])
+        eb.align_roll(to_local.to_3x3() @ joints[joint][0].col[2].xyz)
+        eb.roll += ROLL_OFFSET
+        if parent:
+            eb.parent = bones[parent]
+            eb.use_connect = (eb.head - eb.parent.tail).length < 1e-6
+    set_mode(rig, "OBJECT")
+    for pb in rig.pose.bones:
+        pb.rotation_mode = ROTATION_MODES.get(pb.name.split(".")[0], "QUATERNION")
+    return rig
+
+
+def add_helper_bones(src, rig, joints):
+    """Give each target bone a helper "RT_<bone>" in the source that carries its orientation.
+
+    The helper is parented to the source bone and keeps, relative to it, the offset between the
+    source bone as posed at REST_FRAME and the target bone at rest. So at REST_FRAME the helper
+    sits exactly on the target's rest bone, and at every other frame it moves with the source.
+    """
+    helpers = {}
+    for name, (joint, _parent, _tail) in RIG_BONES.items():
+        target_rest = without_scale(rig.matrix_world @ rig.data.bones[name].matrix_local)
+        offset = joints[joint][0].inverted() @ target_rest
+        helpers[name] = (joint, src.data.bones[joint].matrix_local @ offset)
+    set_mode(src, "EDIT")
+    for name, (joint, matrix) in helpers.items():
+        eb = src.data.edit_bones.new(f"RT_{name}")
+        eb.tail = (0.0, 0.1, 0.0)  # the matrix setter keeps this length
+        eb.matrix = matrix
+        eb.parent = src.data.edit_bones[joint]
+        eb.use_deform = False
+    set_mode(src, "OBJECT")
+
+
+def bake_retarget(src, rig):
+    for pb in rig.pose.bones:
+        # Not Copy Transforms: it would also copy the scale, undoing the rig object's scale.
+        kinds = ("COPY_ROTATION", "COPY_LOCATION") if pb.parent is None else ("COPY_ROTATION",)
+        for kind in kinds:
+            con = pb.constraints.new(kind)
+            con.target, con.subtarget = src, f"RT_{pb.name}"
+            con.owner_space = con.target_space = "WORLD"
+    # With only_selected=False the bake takes every selected object: select the rig alone.
+    for obj in bpy.context.scene.objects:
+        obj.select_set(obj == rig)
+    set_mode(rig, "POSE")
+    scene = bpy.context.scene
+    bpy.ops.nla.bake(
+        frame_start=scene.frame_start,
+        frame_end=scene.frame_end,
+        only_selected=False,
+        visual_keying=True,
+        clear_constraints=True,
+        use_current_action=False,
+        bake_types={"POSE"},
+    )
+    set_mode(rig, "OBJECT")
+    action = rig.animation_data.action
+    action.name = RETARGET_NAME
+    action["mobility_source"] = src.animation_data.action["mobility_source"]
+
+
+def check_retarget(src, rig):
+    """Check the baked rotation channels; return the max bone head distance (m) to the source."""
+    paths = {fc.data_path for fc in fcurves(rig)}
+    for pb in rig.pose.bones:
+        expected = ROTATION_PATHS.get(pb.rotation_mode, "rotation_euler")
+        written = {p for p in paths if p.startswith(f'pose.bones["{pb.name}"].rotation')}
+        if written != {f'pose.bones["{pb.name}"].{expected}'}:
+            sys.exit(f"{pb.name} ({pb.rotation_mode}): bake wrote {sorted(written)}")
+    max_error = 0.0
+    for frame in CHECK_FRAMES:
+        bpy.context.scene.frame_set(frame)
+        for name, (joint, _parent, _tail) in RIG_BONES.items():
+            target = rig.matrix_world @ rig.pose.bones[name].head
+            source = src.matrix_world @ src.pose.bones[joint].head
+            max_error = max(max_error, (target - source).length)
+    return max_error
+
+
+def make_retarget(bvh_path, out_dir):
+    src = import_clip(bvh_path, CLIPS[bvh_path.name])
+    scene = bpy.context.scene
+    scene.frame_set(REST_FRAME)
+    joints = posed_joints(src)
+    rig = build_rig(joints)
+    add_helper_bones(src, rig, joints)
+    bake_retarget(src, rig)
+    max_error = check_retarget(src, rig)
+    print(f"retarget: max bone head error {max_error * 1000:.4f} mm over frames {CHECK_FRAMES}")
+    if max_error > TOLERANCE:
+        sys.exit(f"retarget error {max_error:.6f} m exceeds {TOLERANCE} m")
+    action, armature = src.animation_data.action, src.data
+    bpy.data.objects.remove(src)
+    bpy.data.armatures.remove(armature)
+    bpy.data.actions.remove(action)
+    scene.frame_start, scene.frame_end = key_range(rig)
+    scene.frame_set(scene.frame_start)  # save at the first frame, not the last one checked
+    save(out_dir / f"{snake_case(RETARGET_NAME)}.blend")
+
+
+def main():
+    args = parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    for file_name, name in CLIPS.items():
+        import_clip(args.mocap / file_name, name)
+        save(args.out / f"{snake_case(name)}.blend")
+    make_retarget(args.mocap / RETARGET_CLIP, args.out)
+
+
+if __name__ == "__main__":
+    main()
