@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import json
 import re
-from itertools import pairwise
 from collections.abc import Mapping
+from itertools import pairwise
 
 import numpy as np
 

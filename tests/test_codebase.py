@@ -1,0 +1,129 @@
+"""Codebase rules, checked on the source: naming, tooltips, no bare except, core without bpy."""
+
+import ast
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import ROOT
+
+PACKAGE = ROOT / "mobility_addon"
+SOURCES = sorted(PACKAGE.rglob("*.py")) + sorted((ROOT / "scripts").glob("*.py"))
+PROPERTY_FUNCS = {
+    "BoolProperty",
+    "IntProperty",
+    "FloatProperty",
+    "StringProperty",
+    "EnumProperty",
+    "PointerProperty",
+    "CollectionProperty",
+    "FloatVectorProperty",
+    "IntVectorProperty",
+    "BoolVectorProperty",
+}
+
+
+def parsed(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
+def bpy_classes(tree, base_suffix):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef):
+            bases = [ast.unparse(b) for b in node.bases]
+            if any(b.endswith(base_suffix) for b in bases):
+                yield node
+
+
+def class_attr(node, name):
+    for stmt in node.body:
+        if isinstance(stmt, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == name for t in stmt.targets
+        ):
+            return stmt.value
+    return None
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_bare_except(path):
+    bare = [
+        n.lineno
+        for n in ast.walk(parsed(path))
+        if isinstance(n, ast.ExceptHandler) and n.type is None
+    ]
+    assert not bare, "bare except at lines %s" % bare
+
+
+def test_core_never_imports_bpy():
+    for path in (PACKAGE / "core").rglob("*.py"):
+        for node in ast.walk(parsed(path)):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+                if node.level and (node.module or "").startswith("blender"):
+                    names.append("bpy")
+            bad = [n for n in names if n.split(".")[0] in ("bpy", "mathutils", "bpy_extras")]
+            assert not bad, "%s imports %s" % (path.name, bad)
+
+
+def test_only_blender_layer_imports_bpy():
+    allowed = {PACKAGE / "blender", PACKAGE / "__init__.py"}
+    for path in PACKAGE.rglob("*.py"):
+        if any(path == a or a in path.parents for a in allowed):
+            continue
+        src = path.read_text(encoding="utf-8")
+        assert "import bpy" not in src, path
+
+
+def test_operator_and_panel_naming_and_tooltips():
+    operators = panels = 0
+    for path in PACKAGE.rglob("*.py"):
+        tree = parsed(path)
+        for node in bpy_classes(tree, "Operator"):
+            operators += 1
+            assert node.name.startswith("MOBILITY_OT_"), node.name
+            idname = class_attr(node, "bl_idname")
+            assert idname is not None and idname.value == "mobility." + node.name[12:]
+            assert class_attr(node, "bl_description") is not None, node.name + " tooltip"
+            options = class_attr(node, "bl_options")
+            if options is not None and "UNDO" in ast.unparse(options):
+                assert "REGISTER" in ast.unparse(options)
+            poll = [f for f in node.body if isinstance(f, ast.FunctionDef) and f.name == "poll"]
+            assert poll, node.name + " has no poll()"
+        for node in bpy_classes(tree, "Panel"):
+            panels += 1
+            assert node.name.startswith("MOBILITY_PT_"), node.name
+    assert operators >= 1 and panels >= 1
+
+
+def test_every_property_has_name_and_description():
+    count = 0
+    for path in PACKAGE.rglob("*.py"):
+        for node in ast.walk(parsed(path)):
+            if isinstance(node, ast.Call) and ast.unparse(node.func).split(".")[-1] in (
+                PROPERTY_FUNCS
+            ):
+                count += 1
+                keys = {k.arg for k in node.keywords}
+                assert {"name", "description"} <= keys, "%s:%d" % (path.name, node.lineno)
+    assert count > 10
+
+
+def test_polls_explain_why():
+    for path in (PACKAGE / "blender").glob("*.py"):
+        src = path.read_text(encoding="utf-8")
+        if "def poll" in src and "Operator" in src:
+            assert "poll_message_set" in src, path
+
+
+def test_ruff_is_clean():
+    ruff = shutil.which("ruff") or str(Path(sys.executable).parent / "ruff")
+    if not Path(ruff).exists():
+        pytest.skip("ruff is not installed in this environment (it is in .venv)")
+    for args in (["check", "."], ["format", "--check", "."]):
+        proc = subprocess.run([ruff, *args], cwd=ROOT, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
