@@ -1,0 +1,49 @@
+"""The CLI in bpy-wheel mode: JSON out, one clear error line and a non-zero exit on failure."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import ROOT, SAMPLES
+
+CLI = ROOT / "scripts" / "mobility_cli.py"
+
+
+def run_cli(*args):
+    return subprocess.run(
+        [sys.executable, str(CLI), *args], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+
+
+@pytest.mark.blender
+def test_analyze_writes_json(tmp_path):
+    out = tmp_path / "a.json"
+    proc = run_cli(
+        "analyze", "--blend", str(SAMPLES / "accad_sidestep_left.blend"), "--json", str(out)
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "ACCAD_SidestepLeft: frames 1-266" in proc.stdout
+    data = json.loads(out.read_text())
+    assert data["carrier"] == "HIPS" and data["frames"] == 266
+    assert data["bone_map"]["foot_r"] == "RightFoot"
+    # sidestep left: travels mostly to the character's left
+    assert data["displacement_right_m"] < -4.0
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["analyze", "--blend", "missing.blend"], "no such .blend"),
+        (
+            ["analyze", "--blend", str(SAMPLES / "accad_walk.blend"), "--object", "Nope"],
+            "no object named 'Nope'",
+        ),
+    ],
+)
+def test_errors_are_one_line(args, message):
+    proc = run_cli(*args)
+    assert proc.returncode != 0
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("mobility: error:")]
+    assert len(errors) == 1 and message in errors[0]
