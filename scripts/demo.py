@@ -12,10 +12,9 @@ import json
 import sys
 from pathlib import Path
 
-import install_extension  # before bpy: keeps the user's real preferences untouched
-
 import build_extension
-import bpy
+import install_extension  # sets Blender's user folder aside before bpy loads
+from install_extension import bpy
 
 ROOT = Path(__file__).resolve().parent.parent
 
