@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     report = args.out / (args.blend.stem + "_analysis.json")
     report.write_text(json.dumps(result.to_dict(), indent=2))
     print("wrote " + str(report))
+    install_extension.disable(package)
     return 0
 
 

@@ -36,3 +36,10 @@ def install(zip_path: Path) -> object:
     if name not in prefs.addons:
         raise RuntimeError("the extension installed but is not enabled: " + name)
     return importlib.import_module(name)
+
+
+def disable(package) -> None:
+    """Disable the add-on again (Blender 4.5 as a module hangs at exit while it is enabled)."""
+    import addon_utils
+
+    addon_utils.disable(package.__name__)

@@ -12,6 +12,7 @@ import argparse
 import importlib
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import bpy
@@ -19,16 +20,21 @@ import bpy
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@contextmanager
 def addon_package():
-    """The enabled Mobility package (an installed extension wins), else this repo's, registered."""
+    """The enabled Mobility package (an installed extension wins), else this repo's, registered
+    for the duration (Blender 4.5 as a module hangs at exit on classes left registered)."""
     for name in bpy.context.preferences.addons.keys():  # noqa: SIM118 (bpy collection)
         if name.split(".")[-1] == "mobility_addon":
-            return importlib.import_module(name)
+            yield importlib.import_module(name)
+            return
     sys.path.insert(0, str(ROOT))
     package = importlib.import_module("mobility_addon")
-    if not hasattr(bpy.types.Object, "mobility"):
-        package.register()
-    return package
+    package.register()
+    try:
+        yield package
+    finally:
+        package.unregister()
 
 
 def pick_armature(name: str | None):
@@ -77,8 +83,8 @@ def main(argv: list[str]) -> int:
             if not args.blend.exists():
                 raise FileNotFoundError("no such .blend: %s" % args.blend)
             bpy.ops.wm.open_mainfile(filepath=str(args.blend))
-        package = addon_package()
-        result = COMMANDS[args.command](args, package)
+        with addon_package() as package:
+            result = COMMANDS[args.command](args, package)
     except Exception as exc:  # one clear line for any failure, the CLI's contract
         print("mobility: error: %s" % exc, file=sys.stderr)
         return 1

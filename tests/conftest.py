@@ -37,7 +37,9 @@ def addon(built_zip):
     """The installed, enabled extension package ``bl_ext.<repo>.mobility_addon``."""
     import install_extension
 
-    return install_extension.install(built_zip)
+    package = install_extension.install(built_zip)
+    yield package
+    install_extension.disable(package)
 
 
 @pytest.fixture
