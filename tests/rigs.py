@@ -1,22 +1,22 @@
-"""Small synthetic leg rigs, built through bpy, for naming families and carriers."""
+"""Rigs for the tests, made from the real ACCAD walk: its bones renamed after a naming family,
+or its travel moved onto another carrier (a ground root bone, the armature object)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-# role -> (head, tail, parent role); the character faces -Y, its left is +X.
-LAYOUT = {
-    "root": ((0, 0, 0), (0, 0.3, 0), None),
-    "hips": ((0, 0, 1.0), (0, 0, 1.1), "root"),
-    "spine": ((0, 0, 1.1), (0, 0, 1.4), "hips"),
-    "thigh_l": ((0.1, 0, 0.95), (0.1, -0.02, 0.5), "hips"),
-    "shin_l": ((0.1, -0.02, 0.5), (0.1, 0, 0.08), "thigh_l"),
-    "foot_l": ((0.1, 0, 0.08), (0.1, -0.12, 0.02), "shin_l"),
-    "toe_l": ((0.1, -0.12, 0.02), (0.1, -0.2, 0.02), "foot_l"),
+ACCAD_ROLES = {
+    "hips": "Hips",
+    "spine": "Spine",
+    "thigh_l": "LeftUpLeg",
+    "shin_l": "LeftLeg",
+    "foot_l": "LeftFoot",
+    "toe_l": "LeftToeBase",
+    "thigh_r": "RightUpLeg",
+    "shin_r": "RightLeg",
+    "foot_r": "RightFoot",
+    "toe_r": "RightToeBase",
 }
-for _role in ("thigh", "shin", "foot", "toe"):
-    _h, _t, _p = LAYOUT[_role + "_l"]
-    LAYOUT[_role + "_r"] = ((-_h[0], *_h[1:]), (-_t[0], *_t[1:]), _p.replace("_l", "_r"))
 
 FAMILIES = {
     "mixamo": {
@@ -44,7 +44,6 @@ FAMILIES = {
         "toe": "ORG-toe.{S}",
     },
     "unreal": {
-        "root": "root",
         "hips": "pelvis",
         "spine": "spine_01",
         "thigh": "thigh_{s}",
@@ -79,6 +78,7 @@ FAMILIES = {
 }
 UNRELATED = {
     "hips": "bone_a",
+    "spine": "bone_s",
     "thigh": "bone_b{S}",
     "shin": "bone_c{S}",
     "foot": "bone_d{S}",
@@ -98,55 +98,61 @@ def family_names(family: dict) -> dict[str, str]:
     return out
 
 
-def build_leg_rig(
-    bpy,
-    names: dict[str, str],
-    carrier: str = "HIPS",
-    frames: int = 40,
-    speed: float = 1.2,
-    twist_bones: bool = False,
-):
-    """An armature walking along -Y; `carrier` keys the travel on HIPS, ROOT_BONE or OBJECT."""
-    arm = bpy.data.armatures.new("TestRig")
-    obj = bpy.data.objects.new("TestRig", arm)
-    bpy.context.scene.collection.objects.link(obj)
-    bpy.context.view_layer.objects.active = obj
-    bpy.ops.object.mode_set(mode="EDIT")
-    edit = {}
-    for role, (head, tail, parent) in LAYOUT.items():
-        if role not in names:
-            continue
-        eb = arm.edit_bones.new(names[role])
-        eb.head, eb.tail = head, tail
-        eb.parent = edit.get(parent)
-        edit[role] = eb
-    if twist_bones:  # Rigify-style DEF-thigh.L.001 between thigh and shin
-        for s in ("l", "r"):
-            thigh, shin = edit["thigh_" + s], edit["shin_" + s]
-            twist = arm.edit_bones.new(thigh.name + ".001")
-            mid = (thigh.head + thigh.tail) / 2
-            twist.head, twist.tail = mid, thigh.tail.copy()
-            thigh.tail = mid
-            twist.parent = thigh
-            shin.parent = twist
-    bpy.ops.object.mode_set(mode="OBJECT")
+def rename_bones(obj, names: dict[str, str]) -> None:
+    """Rename the ACCAD walk's role bones to `names` (role -> name), the others to neutral
+    names; Blender renames the animation channels with them."""
+    bones = obj.data.bones
+    originals = [b.name for b in bones]
+    for i, bone in enumerate(bones):
+        bone.name = "tmp_%d" % i  # frees every name first, so that swaps do not collide
+    roles = {orig: role for role, orig in ACCAD_ROLES.items()}
+    for i, orig in enumerate(originals):
+        role = roles.get(orig)
+        bones["tmp_%d" % i].name = names[role] if role in names else "extra_%02d" % i
 
-    action = bpy.data.actions.new("TestWalk")
-    obj.animation_data_create().action = action
-    for f in range(1, frames + 1):
-        travel = -speed * (f - 1) / 24.0
-        swing = 0.4 * np.sin(2 * np.pi * (f - 1) / 24.0)
-        if carrier == "OBJECT":
-            obj.location.y = travel
-            obj.keyframe_insert("location", index=1, frame=f)
-        else:
-            pb = obj.pose.bones[names["root" if carrier == "ROOT_BONE" else "hips"]]
-            # root points +Y (local y = world y); hips point up (local z = world -y).
-            pb.location = (0, travel, 0) if carrier == "ROOT_BONE" else (0, 0, -travel)
-            pb.keyframe_insert("location", frame=f)
-        for s, sign in (("l", 1), ("r", -1)):
-            pb = obj.pose.bones[names["thigh_" + s]]
-            pb.rotation_mode = "XYZ"
-            pb.rotation_euler = (sign * swing, 0, 0)
-            pb.keyframe_insert("rotation_euler", frame=f)
-    return obj
+
+def _fcurve(bag, path, index):
+    return next(fc for fc in bag.fcurves if fc.data_path == path and fc.array_index == index)
+
+
+def move_travel_to(bpy, obj, carrier: str) -> None:
+    """Move the hips' floor travel of the ACCAD walk onto a new ground root bone ('ROOT_BONE')
+    or the armature object ('OBJECT'); the world motion stays the same."""
+    from bpy_extras import anim_utils
+
+    action = obj.animation_data.action
+    bag = anim_utils.action_get_channelbag_for_slot(action, obj.animation_data.action_slot)
+    hips = obj.data.bones["Hips"]
+    rest = np.array(hips.matrix_local)[:3, :3]
+    curves = [_fcurve(bag, 'pose.bones["Hips"].location', k) for k in range(3)]
+    n = len(curves[0].keyframe_points)
+    co = np.empty((3, 2 * n))
+    for k, fc in enumerate(curves):
+        fc.keyframe_points.foreach_get("co", co[k])
+    frames, local = co[0, 0::2], co[:, 1::2].T  # (n,), (n, 3)
+    world = local @ rest.T  # the hips offset in armature (= world) axes
+    travel = np.zeros_like(world)
+    travel[:, :2] = world[:, :2] - world[0, :2]
+    new_local = (world - travel) @ rest  # rest is orthonormal: inverse = transpose
+    for k, fc in enumerate(curves):
+        co[k, 1::2] = new_local[:, k]
+        fc.keyframe_points.foreach_set("co", co[k])
+        fc.update()
+
+    if carrier == "ROOT_BONE":
+        bpy.context.view_layer.objects.active = obj
+        bpy.ops.object.mode_set(mode="EDIT")
+        root = obj.data.edit_bones.new("root")
+        root.head, root.tail = (0, 0, 0), (0, 0.3, 0)  # along +Y: its axes are the world's
+        obj.data.edit_bones["Hips"].parent = root
+        bpy.ops.object.mode_set(mode="OBJECT")
+        path, group = 'pose.bones["root"].location', "root"
+    else:
+        path, group = "location", "Object Transforms"
+    for k in range(3):
+        fc = bag.fcurves.new(path, index=k, group_name=group)
+        fc.keyframe_points.add(n)
+        values = np.empty(2 * n)
+        values[0::2], values[1::2] = frames, travel[:, k]
+        fc.keyframe_points.foreach_set("co", values)
+        fc.update()

@@ -17,8 +17,10 @@ def fcurve_snapshot(addon, obj):
     return action.name, snap, [(m.name, m.frame) for m in action.pose_markers]
 
 
-def assert_same_action(before, after):
-    assert before[0] == after[0] and before[2] == after[2]
+def assert_same_action(before, after, markers=True):
+    assert before[0] == after[0]
+    if markers:
+        assert before[2] == after[2]
     assert before[1].keys() == after[1].keys()
     for key, co in before[1].items():
         np.testing.assert_array_equal(co, after[1][key])
@@ -48,7 +50,8 @@ def test_analyze_maps_legs_of_every_sample(addon, sample, bpy, blend):
     a = obj.mobility.analysis
     assert a.valid and a.carrier == "HIPS" and a.clip_name == obj.animation_data.action.name
     assert a.path_length > 3.0  # every take travels several metres
-    assert_same_action(before, fcurve_snapshot(addon, obj))
+    # analysis adds contact markers and the cycle range, and touches no key
+    assert_same_action(before, fcurve_snapshot(addon, obj), markers=False)
 
 
 def test_forward_walk_numbers(addon, sample, bpy):
@@ -74,69 +77,83 @@ def test_retargeted_rig_analysis_matches_its_source(addon, sample, bpy):
 
 
 @pytest.mark.parametrize("family", sorted(rigs.FAMILIES))
-def test_naming_families_are_mapped(addon, bpy, family):
+def test_naming_families_are_mapped(addon, sample, bpy, family):
+    obj = sample("accad_walk.blend")
     names = rigs.family_names(rigs.FAMILIES[family])
-    obj = rigs.build_leg_rig(bpy, names, twist_bones=family == "rigify_def")
+    rigs.rename_bones(obj, names)
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     bm = obj.mobility.bone_map
-    for role, bone in names.items():
-        if role != "root":
-            assert getattr(bm, role) == bone, role
-    assert obj.mobility.analysis.forward == pytest.approx(1.2 * 39 / 24, abs=1e-3)
+    assert {role: getattr(bm, role) for role in names} == names
+    assert obj.mobility.analysis.forward == pytest.approx(8.056, abs=1e-3)
 
 
-def test_unrelated_names_fail_clearly_and_change_nothing(addon, bpy):
-    obj = rigs.build_leg_rig(bpy, rigs.family_names(rigs.UNRELATED))
+def test_unrelated_names_fail_clearly_and_change_nothing(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    rigs.rename_bones(obj, rigs.family_names(rigs.UNRELATED))
     before = fcurve_snapshot(addon, obj)
-    with pytest.raises(RuntimeError, match="Cannot map the legs of 'TestRig'") as err:
+    with pytest.raises(RuntimeError, match="Cannot map the legs of 'ACCAD_Walk'") as err:
         bpy.ops.mobility.analyze_clip()
     assert "missing roles: hips, thigh_l, shin_l, foot_l, thigh_r" in str(err.value)
     assert "Bone Map" in str(err.value)
     assert not obj.mobility.analysis.valid
     assert obj.mobility.bone_map.as_dict() == {}
     assert_same_action(before, fcurve_snapshot(addon, obj))
+    assert not obj.animation_data.action.use_frame_range
 
 
-def test_user_map_rescues_unrelated_names(addon, bpy):
+def test_user_map_rescues_unrelated_names(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
     names = rigs.family_names(rigs.UNRELATED)
-    obj = rigs.build_leg_rig(bpy, names)
+    rigs.rename_bones(obj, names)
     obj.mobility.bone_map.assign(names)
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     assert obj.mobility.analysis.valid
 
 
-def test_swapped_sides_are_refused(addon, bpy):
+def test_swapped_sides_are_refused(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
     names = rigs.family_names(rigs.FAMILIES["dot_lr"])
     swapped = {
         r: n.replace(".L", ".X").replace(".R", ".L").replace(".X", ".R") for r, n in names.items()
     }
-    rigs.build_leg_rig(bpy, swapped)
+    rigs.rename_bones(obj, swapped)
     with pytest.raises(RuntimeError, match="left and right look swapped"):
         bpy.ops.mobility.analyze_clip()
 
 
 @pytest.mark.parametrize("carrier", ["HIPS", "ROOT_BONE", "OBJECT"])
-def test_carrier_is_detected(addon, bpy, carrier):
-    names = rigs.family_names(rigs.FAMILIES["unreal"])
-    obj = rigs.build_leg_rig(bpy, names, carrier=carrier)
+def test_carrier_is_detected(addon, sample, bpy, carrier):
+    obj = sample("accad_walk.blend")
+    if carrier != "HIPS":
+        rigs.move_travel_to(bpy, obj, carrier)
     bpy.ops.mobility.analyze_clip()
     a = obj.mobility.analysis
     assert a.carrier == carrier
-    assert a.carrier_bone == {"HIPS": "pelvis", "ROOT_BONE": "root", "OBJECT": ""}[carrier]
-    assert a.forward == pytest.approx(1.2 * 39 / 24, abs=1e-3)
-    assert abs(a.right) < 1e-6
+    assert a.carrier_bone == {"HIPS": "Hips", "ROOT_BONE": "root", "OBJECT": ""}[carrier]
+    # the world motion is the same whatever carries it
+    assert a.forward == pytest.approx(8.056, abs=1e-3)
+    assert a.path_length == pytest.approx(8.099, abs=1e-3)
 
 
-def test_bad_input_messages(addon, bpy):
+def test_bad_input_messages(addon, sample, bpy):
     mesh = bpy.data.objects.new("Cube", bpy.data.meshes.new("Cube"))
     bpy.context.scene.collection.objects.link(mesh)
     bpy.context.view_layer.objects.active = mesh
     with pytest.raises(RuntimeError, match="Select an armature"):
         bpy.ops.mobility.analyze_clip()
-    obj = rigs.build_leg_rig(bpy, rigs.family_names(rigs.FAMILIES["dot_lr"]))
+    obj = sample("accad_walk.blend")
     obj.animation_data.action = None
     with pytest.raises(RuntimeError, match="no action assigned"):
         bpy.ops.mobility.analyze_clip()
+
+
+def test_feet_off_the_floor_fail_clearly(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    obj.location.z = 1.5  # the whole walk a metre and a half in the air
+    with pytest.raises(RuntimeError, match=r"no foot contact.*above the floor"):
+        bpy.ops.mobility.analyze_clip()
+    assert not obj.mobility.analysis.valid
+    assert not obj.animation_data.action.pose_markers
 
 
 def test_non_finite_keys_are_refused(addon, sample, bpy):
@@ -151,16 +168,16 @@ def test_non_finite_keys_are_refused(addon, sample, bpy):
     assert not obj.mobility.analysis.valid
 
 
-def test_bone_map_preset_round_trip(addon, bpy, tmp_path):
+def test_bone_map_preset_round_trip(addon, sample, bpy, tmp_path):
+    obj = sample("accad_walk.blend")
     names = rigs.family_names(rigs.UNRELATED)
-    obj = rigs.build_leg_rig(bpy, names)
+    rigs.rename_bones(obj, names)
     obj.mobility.bone_map.assign(names)
     preset = tmp_path / "map.json"
     bpy.ops.mobility.save_bone_map(filepath=str(preset))
     obj.mobility.bone_map.assign({})
     bpy.ops.mobility.load_bone_map(filepath=str(preset))
     assert obj.mobility.bone_map.as_dict() == names
-    other = rigs.build_leg_rig(bpy, rigs.family_names(rigs.FAMILIES["dot_lr"]))
-    bpy.context.view_layer.objects.active = other
+    obj = sample("cmu_walk.blend")
     with pytest.raises(RuntimeError, match="does not have: bone_a"):
         bpy.ops.mobility.load_bone_map(filepath=str(preset))

@@ -29,6 +29,10 @@ def test_analyze_writes_json(tmp_path):
     assert data["bone_map"]["foot_r"] == "RightFoot"
     # sidestep left: travels mostly to the character's left
     assert data["displacement_right_m"] < -4.0
+    assert data["cycle"]["kind"] == "STEP"
+    assert (data["cycle"]["frame_start"], data["cycle"]["frame_end"]) == (1, 109)
+    assert data["contacts"]["left"][1] == [58, 109]  # SOURCES: left plant 57-108, file frames
+    assert set(data["phases"]["strip"]["right"]) <= set("TLSD")
 
 
 @pytest.mark.blender

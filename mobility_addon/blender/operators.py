@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
@@ -31,13 +31,20 @@ class MOBILITY_OT_analyze_clip(bpy.types.Operator):
     )
     bl_options = {"REGISTER", "UNDO"}
 
+    redetect: BoolProperty(
+        name="Re-detect",
+        description="Ignore the contact markers and the manual frame range on the action: detect "
+        "the contacts and search the cycle again, replacing them",
+        default=False,
+    )
+
     @classmethod
     def poll(cls, context):
         return _armature_poll(cls, context, need_action=True)
 
     def execute(self, context):
         try:
-            analysis.analyze_object(context.active_object, self.report)
+            analysis.analyze_object(context.active_object, self.report, redetect=self.redetect)
         except ClipError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

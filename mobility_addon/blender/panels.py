@@ -6,6 +6,8 @@ import bpy
 
 from ..core.bonemap import ROLES
 
+STRIP_WIDTH = 40  # phase letters per panel line
+
 
 class MOBILITY_PT_main(bpy.types.Panel):
     bl_idname = "MOBILITY_PT_main"
@@ -24,7 +26,9 @@ class MOBILITY_PT_main(bpy.types.Panel):
             text=action.name if action else "No action assigned",
             icon="ACTION" if action else "ERROR",
         )
-        self.layout.operator("mobility.analyze_clip", icon="VIEWZOOM")
+        row = self.layout.row(align=True)
+        row.operator("mobility.analyze_clip", icon="VIEWZOOM")
+        row.operator("mobility.analyze_clip", text="Re-detect", icon="FILE_REFRESH").redetect = True
 
 
 class _ArmatureSubPanel:
@@ -76,6 +80,32 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
             row = col.row()
             row.enabled = False
             row.prop(a, prop)
+
+        box = layout.box()
+        box.label(
+            text="%s, frames %d-%d" % (a.kind.capitalize(), a.cycle_start, a.cycle_end),
+            icon="FILE_REFRESH" if a.kind == "CYCLE" else "TRACKING",
+        )
+        box.label(
+            text="End mismatch: feet %.1f cm, joints %.1f cm"
+            % (100 * a.foot_mismatch, 100 * a.joint_mismatch)
+        )
+        box = layout.box()
+        box.label(
+            text="Contacts (%s)" % ("markers" if a.contacts_from_markers else "detected"),
+            icon="MARKER_HLT",
+        )
+        for side, label in (("l", "Left"), ("r", "Right")):
+            box.label(text="%s: %s" % (label, getattr(a, "contacts_" + side)))
+            t, lnd, sup, dep = getattr(a, "phase_frames_" + side)
+            box.label(text="  T %d  L %d  S %d  D %d frames" % (t, lnd, sup, dep))
+        box = layout.box()
+        box.label(text="Phases over the cycle (T L S D)")
+        col = box.column(align=True)
+        for side, label in (("l", "L"), ("r", "R")):
+            strip = getattr(a, "strip_" + side)
+            for i in range(0, len(strip), STRIP_WIDTH):
+                col.label(text="%s %s" % (label if i == 0 else " ", strip[i : i + STRIP_WIDTH]))
 
 
 classes = (MOBILITY_PT_main, MOBILITY_PT_bone_map, MOBILITY_PT_analysis)

@@ -8,6 +8,7 @@ from bpy.props import (
     EnumProperty,
     FloatProperty,
     IntProperty,
+    IntVectorProperty,
     PointerProperty,
     StringProperty,
 )
@@ -84,6 +85,61 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
         description="End facing minus start facing, positive = left turn",
         subtype="ANGLE",
         unit="ROTATION",
+    )
+    kind: EnumProperty(
+        name="Kind",
+        description="What the controller is built from",
+        items=(
+            ("CYCLE", "Cycle", "One full gait cycle of a locomotion take"),
+            ("STEP", "Step", "A single step from rest to rest"),
+        ),
+    )
+    cycle_start: IntProperty(name="Cycle Start", description="First frame of the cycle or step")
+    cycle_end: IntProperty(name="Cycle End", description="Last frame of the cycle or step")
+    foot_mismatch: FloatProperty(
+        name="Feet Mismatch",
+        description="Worst foot joint distance "
+        "between the cycle's first and last pose, trajectory removed",
+        unit="LENGTH",
+        subtype="DISTANCE",
+    )
+    joint_mismatch: FloatProperty(
+        name="Joint Mismatch",
+        description="Mean joint distance "
+        "between the cycle's first and last pose, trajectory removed",
+        unit="LENGTH",
+        subtype="DISTANCE",
+    )
+    cycle_reason: StringProperty(name="Cycle Choice", description="Why this range was chosen")
+    contacts_from_markers: BoolProperty(
+        name="Contacts From Markers",
+        description="Contacts were read from the action's pose markers rather than detected",
+    )
+    contacts_l: StringProperty(
+        name="Left Contacts", description="Left foot contact-release frame ranges"
+    )
+    contacts_r: StringProperty(
+        name="Right Contacts", description="Right foot contact-release frame ranges"
+    )
+    strip_l: StringProperty(
+        name="Left Phases",
+        description="Left foot phase per frame of the "
+        "cycle: T transitioning, L landing, S supporting, D departing",
+    )
+    strip_r: StringProperty(
+        name="Right Phases",
+        description="Right foot phase per frame of the "
+        "cycle: T transitioning, L landing, S supporting, D departing",
+    )
+    phase_frames_l: IntVectorProperty(
+        name="Left Phase Frames",
+        description="Frames of the cycle per left-foot phase (T, L, S, D)",
+        size=4,
+    )
+    phase_frames_r: IntVectorProperty(
+        name="Right Phase Frames",
+        description="Frames of the cycle per right-foot phase (T, L, S, D)",
+        size=4,
     )
     report: StringProperty(name="Report", description="The analysis as a one-line report")
 

@@ -107,7 +107,8 @@ def check_inheritance(obj, bone_names) -> None:
 
 
 def action_frames(action) -> np.ndarray:
-    start, end = action.frame_range
+    """Every frame the action's keys span (its manual frame range marks the cycle, not this)."""
+    start, end = action.curve_frame_range
     start, end = round(start), round(end)
     return np.arange(start, end + 1, dtype=float)
 
@@ -118,7 +119,7 @@ def _sample(fc, frames) -> np.ndarray:
 
 
 def read_clip(obj, frames: np.ndarray | None = None) -> Clip:
-    """The armature's assigned action sampled at `frames` (default: the action's frame range).
+    """The armature's assigned action sampled at `frames` (default: all its keyed frames).
 
     Channels without F-curves keep the pose bone's current value, as Blender evaluates them.
     """

@@ -1,13 +1,17 @@
-"""Clip analysis: world pose, ground trajectory, carrier and the start-frame summary."""
+"""Clip analysis: world pose, ground trajectory and its carrier, foot contacts and phases, and
+the cycle (or single step) a controller is built from."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .clip import Clip, ClipError, forward_kinematics
+from .contacts import SIDE_NAMES, ContactSettings, FootContacts, Interval, foot_contacts
+from .cycles import CycleChoice, CycleSettings, evaluate_range, extract_cycle, local_pose
+from .phases import PHASE_LETTERS, ClipPhases, PhaseSettings, clip_phases
 from .trajectory import (
     GroundTrajectory,
     TrajectorySummary,
@@ -21,24 +25,39 @@ MIN_FRAMES = 4
 
 
 @dataclass(frozen=True)
+class AnalysisSettings:
+    contacts: ContactSettings = field(default_factory=ContactSettings)
+    phases: PhaseSettings = field(default_factory=PhaseSettings)
+    cycles: CycleSettings = field(default_factory=CycleSettings)
+
+
+@dataclass(frozen=True)
 class ClipAnalysis:
-    clip_name: str
-    fps: float
-    frame_start: int
-    frame_end: int
+    clip: Clip
     carrier: str
     carrier_bone: str  # the bone whose keys carry the trajectory ('' for the object)
     bone_map: dict
     trajectory: GroundTrajectory
     summary: TrajectorySummary
+    contacts: FootContacts  # over the whole take
+    contacts_from_markers: bool
+    phases: ClipPhases  # over the whole take
+    cycle: CycleChoice
+
+    @property
+    def frames(self) -> np.ndarray:
+        return self.clip.frames
+
+    def frame(self, index: int) -> int:
+        return int(self.clip.frames[index])
 
     def to_dict(self) -> dict:
-        s = self.summary
+        s, c = self.summary, self.cycle
         return {
-            "clip": self.clip_name,
-            "fps": self.fps,
-            "frame_start": self.frame_start,
-            "frame_end": self.frame_end,
+            "clip": self.clip.name,
+            "fps": self.clip.fps,
+            "frame_start": self.frame(0),
+            "frame_end": self.frame(-1),
             "frames": s.frames,
             "carrier": self.carrier,
             "carrier_bone": self.carrier_bone,
@@ -52,15 +71,48 @@ class ClipAnalysis:
                 "facing_deg": float(np.degrees(s.start_theta)),
             },
             "bone_map": dict(self.bone_map),
-            "summary": asdict(s),
+            "contacts": {
+                SIDE_NAMES[side]: [[self.frame(a), self.frame(b)] for a, b in found]
+                for side, found in self.contacts.intervals.items()
+            },
+            "contacts_from_markers": self.contacts_from_markers,
+            "floor_z_m": self.contacts.floor,
+            "phases": {
+                "landing_s": self.phases.timing.landing,
+                "ease_in_s": self.phases.timing.ease_in,
+                "ease_out_s": self.phases.timing.ease_out,
+                "mean_swing_s": self.phases.timing.mean_swing,
+                "strip": {
+                    SIDE_NAMES[side]: "".join(PHASE_LETTERS[k] for k in codes)
+                    for side, codes in self.phases.codes.items()
+                },
+            },
+            "cycle": {
+                "kind": c.kind,
+                "frame_start": self.frame(c.start),
+                "frame_end": self.frame(c.end),
+                "foot_mismatch_m": c.foot_mismatch,
+                "joint_mismatch_m": c.joint_mismatch,
+                "velocity_mismatch_mps": c.velocity_mismatch,
+                "reason": c.reason,
+            },
         }
 
 
-def analyze_clip(clip: Clip, bone_map: Mapping[str, str]) -> ClipAnalysis:
+def analyze_clip(
+    clip: Clip,
+    bone_map: Mapping[str, str],
+    settings: AnalysisSettings = AnalysisSettings(),
+    contact_intervals: Mapping[str, tuple[Interval, ...]] | None = None,
+    cycle_range: tuple[int, int] | None = None,
+    bone_lengths: Mapping[str, float] | None = None,
+) -> ClipAnalysis:
+    """Analyse a whole take. ``contact_intervals`` (frame indices, e.g. from the user's pose
+    markers) replace detection; ``cycle_range`` (indices) replaces the cycle search."""
     if clip.frame_count < MIN_FRAMES:
         raise ClipError(
             "clip '%s' has %d frames; a step needs at least %d (check the action's "
-            "frame range)" % (clip.name, clip.frame_count, MIN_FRAMES)
+            "keys)" % (clip.name, clip.frame_count, MIN_FRAMES)
         )
     sk = clip.skeleton
     world = forward_kinematics(clip)
@@ -78,37 +130,74 @@ def analyze_clip(clip: Clip, bone_map: Mapping[str, str]) -> ClipAnalysis:
         "ROOT_BONE": sk.names[root] if root >= 0 else "",
         "OBJECT": "",
     }[carrier]
+
+    contacts = foot_contacts(
+        world, sk, bone_map, clip.fps, settings.contacts, bone_lengths=bone_lengths
+    )
+    if contact_intervals is not None:
+        contacts = FootContacts(
+            fps=contacts.fps,
+            frame_count=contacts.frame_count,
+            floor=contacts.floor,
+            cyclic=False,
+            intervals={s: tuple(contact_intervals.get(s, ())) for s in contacts.intervals},
+        )
+        empty = [s for s, found in contacts.intervals.items() if not found]
+        if empty:
+            raise ClipError(
+                "the pose markers give the %s foot no contact; add %s markers or "
+                "re-detect the contacts"
+                % (
+                    " and ".join(SIDE_NAMES[s] for s in empty),
+                    " and ".join("%s_contact/%s_release" % (s.upper(), s.upper()) for s in empty),
+                )
+            )
+    pose = local_pose(world, sk, bone_map, traj, clip.fps, clip.frames, settings.cycles)
+    if cycle_range is None:
+        cycle = extract_cycle(contacts, pose, settings.cycles)
+    else:
+        cycle = evaluate_range(contacts, pose, *cycle_range, settings=settings.cycles)
     return ClipAnalysis(
-        clip_name=clip.name,
-        fps=clip.fps,
-        frame_start=int(clip.frames[0]),
-        frame_end=int(clip.frames[-1]),
+        clip=clip,
         carrier=carrier,
         carrier_bone=carrier_bone,
         bone_map=dict(bone_map),
         trajectory=traj,
         summary=summarize(traj),
+        contacts=contacts,
+        contacts_from_markers=contact_intervals is not None,
+        phases=clip_phases(contacts, settings.phases),
+        cycle=cycle,
     )
 
 
 def format_report(a: ClipAnalysis) -> str:
-    s = a.summary
+    s, c = a.summary, a.cycle
     carrier = a.carrier.replace("_", " ").lower() + (
         " (%s)" % a.carrier_bone if a.carrier_bone else ""
     )
+    contacts = "; ".join(
+        "%s %s"
+        % (SIDE_NAMES[side], ", ".join("%d-%d" % (a.frame(x), a.frame(y)) for x, y in found))
+        for side, found in a.contacts.intervals.items()
+    )
     return (
         "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3f m, "
-        "displacement %.3f m forward, %.3f m right, yaw change %+.1f deg"
+        "displacement %.3f m forward, %.3f m right, yaw change %+.1f deg. Contacts (%s): %s. "
+        "%s"
         % (
-            a.clip_name,
-            a.frame_start,
-            a.frame_end,
+            a.clip.name,
+            a.frame(0),
+            a.frame(-1),
             s.frames,
-            a.fps,
+            a.clip.fps,
             carrier,
             s.path_length,
             s.displacement[1],
             s.displacement[0],
             np.degrees(s.yaw_change),
+            "markers" if a.contacts_from_markers else "detected",
+            contacts,
+            c.reason,
         )
     )

@@ -240,3 +240,26 @@ def _no_contact_message(side, ball, fps, floor, s: ContactSettings) -> str:
         "bone map, or raise the contact height or speed thresholds"
         % (SIDE_NAMES[side], detail, floor)
     )
+
+
+def intervals_from_events(
+    contacts: Sequence[int], releases: Sequence[int], n: int
+) -> list[Interval]:
+    """Contact intervals from contact and release frame indices (pose markers): each contact
+    holds until the next release; a release before any contact closes a plant held from the
+    start, and a contact with no release holds to the end. Indices outside the clip are dropped."""
+    events = sorted(
+        [(f, 0) for f in contacts if 0 <= f < n] + [(f, 1) for f in releases if 0 <= f < n]
+    )
+    intervals, start = [], None
+    for frame, is_release in events:
+        if is_release and start is None and not intervals:
+            intervals.append((0, frame))
+        elif is_release and start is not None:
+            intervals.append((start, frame))
+            start = None
+        elif not is_release and start is None:
+            start = frame
+    if start is not None:
+        intervals.append((start, n - 1))
+    return intervals
