@@ -132,3 +132,65 @@ def rotation_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # atan2 on the quaternion stays precise for tiny angles, where arccos of the trace does not.
     q = matrix_to_quaternion(np.swapaxes(a, -1, -2) @ b)
     return 2 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
+
+
+def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
+    """Blender Euler angles (..., 3) in `order` of rotation matrices (..., 3, 3)."""
+    i, j, k = (_AXIS[a] for a in order)
+    parity = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
+    out = np.empty(m.shape[:-2] + (3,))
+    out[..., j] = np.arcsin(np.clip(-parity * m[..., k, i], -1.0, 1.0))
+    out[..., i] = np.arctan2(parity * m[..., k, j], m[..., k, k])
+    out[..., k] = np.arctan2(parity * m[..., j, i], m[..., i, i])
+    return out
+
+
+def matrix_to_channels(
+    rot: np.ndarray, mode: str, reference: np.ndarray | None = None
+) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) to channel values (N, 4) in `mode`, continuous over frames.
+
+    `reference` (4,) are the channel values the first frame should stay close to (the source's),
+    so quaternion signs and Euler turns match the keys they replace.
+    """
+    if mode in EULER_ORDERS:
+        e = matrix_to_euler(rot, mode)
+        if reference is not None:
+            e[0] += 2 * np.pi * np.round((reference[:3] - e[0]) / (2 * np.pi))
+        e = np.unwrap(e, axis=0)
+        return np.concatenate([e, np.zeros(e.shape[:-1] + (1,))], axis=-1)
+    q = matrix_to_quaternion(rot)
+    first = 1.0
+    if reference is not None:
+        ref = reference if mode == "QUATERNION" else _axis_angle_to_quaternion(reference)
+        first = -1.0 if np.dot(q[0], ref) < 0 else 1.0
+    flips = np.concatenate([[first], np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)])
+    q = q * np.cumprod(flips)[:, None]
+    if mode == "QUATERNION":
+        return q
+    return _quaternion_to_axis_angle(q)
+
+
+def _axis_angle_to_quaternion(aa: np.ndarray) -> np.ndarray:
+    axis = aa[1:] / max(np.linalg.norm(aa[1:]), 1e-12)
+    return np.concatenate([[np.cos(aa[0] / 2)], np.sin(aa[0] / 2) * axis])
+
+
+def _quaternion_to_axis_angle(q: np.ndarray) -> np.ndarray:
+    """Continuous (angle, x, y, z): the sign-continuous quaternion gives angles in (-2pi, 2pi)."""
+    s = np.linalg.norm(q[..., 1:], axis=-1)
+    angle = 2 * np.arctan2(s, q[..., 0])
+    axis = np.where(
+        s[..., None] > 1e-12, q[..., 1:] / np.where(s > 1e-12, s, 1.0)[..., None], [0.0, 1.0, 0.0]
+    )
+    return np.concatenate([angle[..., None], axis], axis=-1)
+
+
+def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(location, rotation (..., 3, 3), scale) of affine matrices without shear."""
+    scale = np.linalg.norm(m[..., :3, :3], axis=-2)
+    rot = m[..., :3, :3] / scale[..., None, :]
+    negative = np.linalg.det(rot) < 0
+    scale = np.where(negative[..., None], scale * [-1.0, 1.0, 1.0], scale)
+    rot = np.where(negative[..., None, None], rot * [-1.0, 1.0, 1.0], rot)
+    return m[..., :3, 3].copy(), rot, scale

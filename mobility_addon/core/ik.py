@@ -1,0 +1,77 @@
+"""Analytic two-bone leg IK, vectorised over any leading axes. No iteration.
+
+The knee stays in the original leg plane: the plane through the hip and the target that
+contains the original knee. A target out of reach is approached with the leg fully extended
+(or fully folded) and the distance left over is the shortfall, the paper's IK error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Bias toward the foot's forward direction, metres: decides the plane only for a perfectly
+# straight original leg, far below the 1 mm the result is checked at otherwise.
+_STRAIGHT_LEG_BIAS = 1e-6
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 1e-12, n, 1.0)
+
+
+def _perpendicular(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    return v - np.sum(v * axis, axis=-1, keepdims=True) * axis
+
+
+@dataclass(frozen=True)
+class LegSolution:
+    knee: np.ndarray  # (..., 3)
+    ankle: np.ndarray  # (..., 3) where the ankle ends up (the target when reachable)
+    shortfall: np.ndarray  # (...,) metres the ankle misses the target by
+    normal: np.ndarray  # (..., 3) unit normal of the leg plane (hip-to-target x knee side)
+
+
+def _knee_side(hip, knee0, direction, forward) -> np.ndarray:
+    """Unit direction, perpendicular to `direction`, toward the original knee."""
+    return _normalize(
+        _perpendicular(knee0 - hip + _STRAIGHT_LEG_BIAS * _normalize(forward), direction)
+    )
+
+
+def leg_plane_normal(hip, knee, ankle, forward) -> np.ndarray:
+    d = _normalize(ankle - hip)
+    return np.cross(d, _knee_side(hip, knee, d, forward))
+
+
+def solve_two_bone(hip, knee0, ankle0, target, forward) -> LegSolution:
+    """Knee and ankle positions for an ankle target, keeping the original knee's side.
+
+    hip, knee0, ankle0: the leg's joints before IK; forward: the foot's forward direction, used
+    only when the original leg is perfectly straight.
+    """
+    upper = np.linalg.norm(knee0 - hip, axis=-1)
+    lower = np.linalg.norm(ankle0 - knee0, axis=-1)
+    to_target = target - hip
+    dist = np.linalg.norm(to_target, axis=-1)
+    d = _normalize(to_target)
+    reach = np.clip(dist, np.abs(upper - lower) + 1e-9, upper + lower)
+    shortfall = np.abs(dist - reach)
+    pole = _knee_side(hip, knee0, d, forward)
+    along = (upper**2 - lower**2 + reach**2) / (2 * reach)
+    height = np.sqrt(np.maximum(upper**2 - along**2, 0.0))
+    knee = hip + along[..., None] * d + height[..., None] * pole
+    ankle = hip + reach[..., None] * d
+    return LegSolution(knee=knee, ankle=ankle, shortfall=shortfall, normal=np.cross(d, pole))
+
+
+def aligning_rotation(from_dir, from_normal, to_dir, to_normal) -> np.ndarray:
+    """Rotation (..., 3, 3) taking the frame (from_dir, from_normal) onto (to_dir, to_normal)."""
+
+    def frame(direction, normal):
+        x = _normalize(direction)
+        z = _normalize(_perpendicular(normal, x))
+        return np.stack([x, np.cross(z, x), z], axis=-1)
+
+    return frame(to_dir, to_normal) @ np.swapaxes(frame(from_dir, from_normal), -1, -2)

@@ -1,0 +1,111 @@
+"""Feet constraint enforcement: plant targets carried by the deformed ground frames, blended by
+each foot's IK weight, solved with the analytic leg IK. Vectorised over samples and frames.
+
+A plant keeps the foot's pose relative to the ground frame at its contact, carried by the
+deformed ground frame there: ``P' = G'_c (G_c^-1 P) = D_c P``, with ``D = G' G^-1``. The whole
+leg otherwise rides on the deformed body (``D_i P``); the IK target blends between the two with
+the phase weight, so weight 0 reproduces the rigidly carried leg exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ik import aligning_rotation, leg_plane_normal, solve_two_bone
+from .rotations import axis_rotation
+
+LEG_BONES = ("thigh", "shin", "foot", "toe")
+
+
+@dataclass(frozen=True)
+class LegChain:
+    side: str
+    thigh: int
+    shin: int
+    foot: int
+    toe: int  # -1 without a toe bone
+
+    @property
+    def bones(self) -> tuple[int, ...]:
+        return tuple(b for b in (self.thigh, self.shin, self.foot, self.toe) if b >= 0)
+
+
+def leg_chains(skeleton, bone_map) -> tuple[LegChain, LegChain]:
+    def idx(role):
+        name = bone_map.get(role)
+        return skeleton.index(name) if name else -1
+
+    return tuple(
+        LegChain(s, idx("thigh_" + s), idx("shin_" + s), idx("foot_" + s), idx("toe_" + s))
+        for s in ("l", "r")
+    )
+
+
+def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
+    """For every frame, the contact frame whose plant the foot answers to: the current plant;
+    in the air, the nearer of the previous release and the next contact."""
+    frames = np.arange(n)
+    if not contacts:
+        return np.zeros(n, dtype=int)
+    starts = np.array([c for c, _ in contacts])
+    ends = np.array([r for _, r in contacts])
+    nxt = np.searchsorted(starts, frames, side="right")  # first contact starting after frame
+    prev = nxt - 1  # the last contact starting at or before the frame
+    inside = (prev >= 0) & (frames <= ends[np.maximum(prev, 0)])
+    since_release = np.where(prev >= 0, frames - ends[np.maximum(prev, 0)], np.inf)
+    until_contact = np.where(
+        nxt < len(starts), starts[np.minimum(nxt, len(starts) - 1)] - frames, np.inf
+    )
+    use_prev = inside | (since_release <= until_contact)
+    return np.where(use_prev, starts[np.maximum(prev, 0)], starts[np.minimum(nxt, len(starts) - 1)])
+
+
+def _yaw(m: np.ndarray) -> np.ndarray:
+    return np.arctan2(m[..., 1, 0], m[..., 0, 0])
+
+
+@dataclass(frozen=True)
+class EnforcedLeg:
+    world: np.ndarray  # (..., N, len(chain.bones), 4, 4) world matrices after IK
+    shortfall: np.ndarray  # (..., N) metres
+    target: np.ndarray  # (..., N, 3) the ankle target
+
+
+def enforce_leg(
+    world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
+) -> EnforcedLeg:
+    """IK for one leg.
+
+    world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
+    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1].
+    """
+    bones = list(chain.bones)
+    carried = delta[..., :, None, :, :] @ world[:, bones]  # (..., N, k, 4, 4)
+    thigh, shin, foot = carried[..., 0, :, :], carried[..., 1, :, :], carried[..., 2, :, :]
+    hip, knee0, ankle0 = thigh[..., :3, 3], shin[..., :3, 3], foot[..., :3, 3]
+
+    plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
+    w = weight[..., None]
+    target = ankle0 + w * (plant[..., :3, 3] - ankle0)
+    twist = _yaw(delta[..., anchors, :, :]) - _yaw(delta)
+    twist = np.angle(np.exp(1j * twist)) * weight
+    foot_rot = axis_rotation(twist, 2) @ foot[..., :3, :3]
+
+    forward = foot[..., :3, 1] if chain.toe < 0 else carried[..., 3, :3, 3] - ankle0
+    solution = solve_two_bone(hip, knee0, ankle0, target, forward)
+
+    n0 = leg_plane_normal(hip, knee0, ankle0, forward)
+    n1 = solution.normal
+    out = carried.copy()
+    q_thigh = aligning_rotation(knee0 - hip, n0, solution.knee - hip, n1)
+    q_shin = aligning_rotation(ankle0 - knee0, n0, solution.ankle - solution.knee, n1)
+    out[..., 0, :3, :3] = q_thigh @ thigh[..., :3, :3]
+    out[..., 1, :3, :3] = q_shin @ shin[..., :3, :3]
+    out[..., 1, :3, 3] = solution.knee
+    out[..., 2, :3, :3] = foot_rot
+    out[..., 2, :3, 3] = solution.ankle
+    if chain.toe >= 0:
+        out[..., 3, :, :] = out[..., 2, :, :] @ np.linalg.inv(foot) @ carried[..., 3, :, :]
+    return EnforcedLeg(world=out, shortfall=solution.shortfall, target=target)
