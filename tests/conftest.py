@@ -69,3 +69,17 @@ def submodule(addon, name: str):
     import importlib
 
     return importlib.import_module(addon.__name__ + "." + name)
+
+
+def evaluated_world(bpy, obj, frames, names=None):
+    """Blender's own evaluated world matrices (F, B, 4, 4) of `names` (default: all bones)."""
+    import numpy as np
+
+    names = names or [b.name for b in obj.data.bones]
+    out = np.empty((len(frames), len(names), 4, 4))
+    for k, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f), subframe=float(f) % 1.0)
+        mw = np.array(obj.matrix_world)
+        for b, n in enumerate(names):
+            out[k, b] = mw @ np.array(obj.pose.bones[n].matrix)
+    return out

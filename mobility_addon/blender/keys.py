@@ -92,9 +92,3 @@ def write_fcurve(
     )
     fc.update()
     return fc
-
-
-def copy_markers(source, action, frame_map=None) -> None:
-    for m in source.pose_markers:
-        frame = m.frame if frame_map is None else round(float(frame_map(np.array([m.frame]))[0]))
-        action.pose_markers.new(m.name).frame = frame

@@ -47,6 +47,14 @@ def user_range(action, frames: np.ndarray) -> tuple[int, int] | None:
     return chosen[0] - first, chosen[1] - first
 
 
+def cycle_range(action, frames: np.ndarray) -> tuple[int, int] | None:
+    """The cycle as indices: the action's manual frame range (set by analysis or the user)."""
+    if not action.use_frame_range:
+        return None
+    first = int(frames[0])
+    return round(action.frame_start) - first, round(action.frame_end) - first
+
+
 def write_range(action, start_frame: int, end_frame: int) -> None:
     action.use_frame_range = True
     for _ in range(2):  # each setter clamps against the other's current value

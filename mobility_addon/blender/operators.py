@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import bpy
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
-from . import analysis
+from . import analysis, deform
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -20,6 +22,11 @@ def _armature_poll(cls, context, need_action=False) -> bool:
         cls.poll_message_set("The armature has no action assigned")
         return False
     return True
+
+
+def _report_failure(op, exc) -> set:
+    op.report({"ERROR"}, str(exc))
+    return {"CANCELLED"}
 
 
 class MOBILITY_OT_analyze_clip(bpy.types.Operator):
@@ -46,8 +53,7 @@ class MOBILITY_OT_analyze_clip(bpy.types.Operator):
         try:
             analysis.analyze_object(context.active_object, self.report, redetect=self.redetect)
         except ClipError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+            return _report_failure(self, exc)
         return {"FINISHED"}
 
 
@@ -123,10 +129,118 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
+class MOBILITY_OT_deform_clip(bpy.types.Operator):
+    bl_idname = "mobility.deform_clip"
+    bl_label = "Deform Clip"
+    bl_description = (
+        "Stretch, turn and re-orient the clip's cycle, keep the feet planted, and "
+        "bake the result into a new action (the source action is not changed)"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    stretch: FloatProperty(
+        name="Stretch",
+        description="Path length added to the cycle (negative compresses)",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        default=0.0,
+        soft_min=-2.0,
+        soft_max=2.0,
+    )
+    turn: FloatProperty(
+        name="Turn",
+        description="Trajectory turn over the cycle, positive = left",
+        subtype="ANGLE",
+        unit="ROTATION",
+        default=0.0,
+        min=-math.pi,
+        max=math.pi,
+    )
+    orientation: FloatProperty(
+        name="Orientation",
+        description="Final body orientation change "
+        "over the cycle, positive = left; the path is unchanged",
+        subtype="ANGLE",
+        unit="ROTATION",
+        default=0.0,
+        min=-math.pi,
+        max=math.pi,
+    )
+    keep_speed: BoolProperty(
+        name="Keep Speed",
+        description="Scale the frame times with the path length so that the original speed is kept",
+        default=False,
+    )
+    fix_feet: BoolProperty(
+        name="Fix Feet", description="Keep the planted feet in place with the leg IK", default=True
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        settings = deform.DeformSettings(
+            self.stretch, self.turn, self.orientation, self.keep_speed, self.fix_feet
+        )
+        try:
+            deform.deform_object(context.active_object, settings, self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_step_to_target(bpy.types.Operator):
+    bl_idname = "mobility.step_to_target"
+    bl_label = "Step to Target"
+    bl_description = (
+        "Deform the clip so that its end placement lands on the target object's "
+        "floor position, facing its +Y axis, and bake it into a new action"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    target: StringProperty(
+        name="Target", description="Object marking the end placement (its local +Y is the facing)"
+    )
+    keep_speed: BoolProperty(
+        name="Keep Speed",
+        description="Scale the frame times with the path length so that the original speed is kept",
+        default=False,
+    )
+    go_nearest: BoolProperty(
+        name="Go Nearest",
+        description="When the target is out of reach, "
+        "bake the nearest reachable placement instead of failing",
+        default=False,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        target = bpy.data.objects.get(self.target)
+        if target is None:
+            self.report(
+                {"ERROR"},
+                "No target object named '%s'; pick one in the Mobility panel" % self.target,
+            )
+            return {"CANCELLED"}
+        try:
+            deform.step_to_target(
+                context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
+            )
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
 classes = (
     MOBILITY_OT_analyze_clip,
     MOBILITY_OT_guess_bone_map,
     MOBILITY_OT_save_bone_map,
     MOBILITY_OT_load_bone_map,
+    MOBILITY_OT_deform_clip,
+    MOBILITY_OT_step_to_target,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -82,6 +82,7 @@ def read_skeleton(obj) -> Skeleton:
         rest=rest,
         rotation_modes=tuple(obj.pose.bones[n].rotation_mode for n in names),
         connected=np.array([b.use_connect for b in bones], dtype=bool),
+        lengths=np.array([b.length for b in bones], dtype=float),
     )
 
 
@@ -118,12 +119,13 @@ def _sample(fc, frames) -> np.ndarray:
     return np.fromiter((evaluate(f) for f in frames), dtype=float, count=len(frames))
 
 
-def read_clip(obj, frames: np.ndarray | None = None) -> Clip:
-    """The armature's assigned action sampled at `frames` (default: all its keyed frames).
+def read_clip(obj, frames: np.ndarray | None = None, action=None, slot=None) -> Clip:
+    """An action (default: the assigned one) sampled at `frames` (default: all its keyed frames).
 
     Channels without F-curves keep the pose bone's current value, as Blender evaluates them.
     """
-    action, slot = require_action(obj)
+    if action is None:
+        action, slot = require_action(obj)
     sk = read_skeleton(obj)
     frames = action_frames(action) if frames is None else np.asarray(frames, dtype=float)
     n, b = len(frames), len(sk.names)

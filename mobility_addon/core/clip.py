@@ -7,7 +7,7 @@ FK reproduces Blender's pose evaluation for bones with full inheritance:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -25,11 +25,14 @@ class Skeleton:
     rest: np.ndarray  # (B, 4, 4) bone.matrix_local, armature space
     rotation_modes: tuple[str, ...]
     connected: np.ndarray = field(default=None)  # (B,) bool; connected bones ignore location
+    lengths: np.ndarray = field(default=None)  # (B,) rest length head to tail, armature units
 
     def __post_init__(self):
         n = len(self.names)
         if self.connected is None:
             object.__setattr__(self, "connected", np.zeros(n, dtype=bool))
+        if self.lengths is None:
+            object.__setattr__(self, "lengths", np.full(n, np.nan))
         if self.parents.shape != (n,) or self.rest.shape != (n, 4, 4):
             raise ClipError("skeleton arrays do not match its %d bones" % n)
         if any(p >= i for i, p in enumerate(self.parents)):
@@ -136,3 +139,16 @@ def pose_from_basis(sk: Skeleton, basis: np.ndarray) -> np.ndarray:
 def forward_kinematics(clip: Clip) -> np.ndarray:
     """World matrices (N, B, 4, 4) of every bone on every frame."""
     return clip.object_matrix[:, None] @ pose_from_basis(clip.skeleton, basis_matrices(clip))
+
+
+def subclip(clip: Clip, start: int, end: int) -> Clip:
+    """Frames start..end (indices, inclusive) of a clip."""
+    part = slice(start, end + 1)
+    return replace(
+        clip,
+        frames=clip.frames[part],
+        location=clip.location[part],
+        rotation=clip.rotation[part],
+        scale=clip.scale[part],
+        object_matrix=clip.object_matrix[part],
+    )

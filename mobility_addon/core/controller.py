@@ -1,0 +1,169 @@
+"""A mobility controller: one analysed cycle (or step) that deforms to reach placements.
+
+It carries the ground-frame deltas ``D_i = G'_i G_i^-1`` of a deformation onto the bones below
+the trajectory's carrier (the root keeps its bob, sway and tilt: ``H' = G' R``), then keeps the
+feet planted with the leg IK. Everything is vectorised over parameter samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .analysis import ClipAnalysis
+from .clip import Clip, forward_kinematics, rest_offsets, subclip
+from .contacts import FootContacts
+from .cycles import contacts_inside
+from .deform import ParameterLimits, PlacementSolution, TrajectoryShape, deform_trajectory
+from .deform import end_placement as _end_placement
+from .deform import solve_placement as _solve_placement
+from .legs import LegChain, enforce_leg, leg_chains, plant_anchors
+from .phases import ClipPhases, PhaseSettings, clip_phases
+from .rotations import decompose, matrix_to_channels
+from .trajectory import GroundTrajectory
+
+
+@dataclass(frozen=True)
+class DeformedPose:
+    world: np.ndarray  # (..., N, B, 4, 4) every bone's world matrix
+    object_matrix: np.ndarray  # (..., N, 4, 4) the armature object's (moves for OBJECT carriers)
+    shortfall: np.ndarray  # (..., N, 2) metres, left and right ankle IK shortfall
+    trajectory: GroundTrajectory  # the deformed ground trajectory
+    time_scale: np.ndarray  # (...,) frame-time factor: (L + s) / L with keep_speed, else 1
+
+
+class Controller:
+    """Built once from an analysis; deforms its cycle for any number of parameter samples."""
+
+    def __init__(
+        self,
+        analysis: ClipAnalysis,
+        weighting: str = "DISPLACEMENT",
+        phase_settings: PhaseSettings = PhaseSettings(),
+    ):
+        c = analysis.cycle
+        self.analysis = analysis
+        self.clip: Clip = subclip(analysis.clip, c.start, c.end)
+        self.world = forward_kinematics(self.clip)
+        n = self.clip.frame_count
+        full = analysis.trajectory
+        self.trajectory = GroundTrajectory(
+            full.xy[c.start : c.end + 1], full.theta[c.start : c.end + 1]
+        )
+        self.shape = TrajectoryShape.of(self.trajectory, weighting)
+        self.ground_inverse = np.linalg.inv(self.trajectory.matrices())
+        self.contacts = FootContacts(
+            fps=self.clip.fps,
+            frame_count=n,
+            floor=analysis.contacts.floor,
+            cyclic=False,
+            intervals={
+                side: tuple((a - c.start, b - c.start) for a, b in found)
+                for side, found in contacts_inside(analysis.contacts, c.start, c.end).items()
+            },
+        )
+        self.phases: ClipPhases = clip_phases(self.contacts, phase_settings)
+        sk = self.clip.skeleton
+        self.chains: tuple[LegChain, LegChain] = leg_chains(sk, analysis.bone_map)
+        self.anchors = {
+            ch.side: plant_anchors(list(self.contacts.intervals[ch.side]), n) for ch in self.chains
+        }
+        self.moved = self._carried_bones()
+
+    def _carried_bones(self) -> np.ndarray:
+        sk = self.clip.skeleton
+        if self.analysis.carrier == "OBJECT":
+            return np.ones(len(sk.names), dtype=bool)
+        top = sk.index(self.analysis.carrier_bone)
+        return np.array([i == top or sk.is_ancestor(top, i) for i in range(len(sk.names))])
+
+    @property
+    def frame_count(self) -> int:
+        return self.clip.frame_count
+
+    @property
+    def path_length(self) -> float:
+        return self.shape.path_length
+
+    def end_placement(self, stretch, turn, orientation) -> np.ndarray:
+        return _end_placement(self.shape, stretch, turn, orientation)
+
+    def solve_placement(
+        self, target, limits: ParameterLimits = ParameterLimits()
+    ) -> PlacementSolution:
+        return _solve_placement(self.shape, target, limits)
+
+    def deltas(self, stretch, turn, orientation) -> tuple[np.ndarray, GroundTrajectory]:
+        deformed = deform_trajectory(self.shape, stretch, turn, orientation)
+        return deformed.matrices() @ self.ground_inverse, deformed
+
+    def pose(
+        self,
+        stretch=0.0,
+        turn=0.0,
+        orientation=0.0,
+        fix_feet: bool = True,
+        keep_speed: bool = False,
+    ) -> DeformedPose:
+        """The deformed pose of every bone for parameter arrays of a common shape (...,)."""
+        stretch, turn, orientation = np.broadcast_arrays(
+            *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
+        )
+        delta, deformed = self.deltas(stretch, turn, orientation)
+        world = np.where(
+            self.moved[:, None, None], delta[..., :, None, :, :] @ self.world, self.world
+        )
+        obj = self.clip.object_matrix
+        if self.analysis.carrier == "OBJECT":
+            obj = delta @ obj
+        shortfall = np.zeros(stretch.shape + (self.frame_count, 2))
+        if fix_feet:
+            for k, chain in enumerate(self.chains):
+                leg = enforce_leg(
+                    self.world,
+                    delta,
+                    chain,
+                    self.anchors[chain.side],
+                    self.phases.weights[chain.side],
+                )
+                world[..., list(chain.bones), :, :] = leg.world
+                shortfall[..., k] = leg.shortfall
+        scale = (
+            (self.path_length + stretch) / self.path_length if keep_speed else np.ones_like(stretch)
+        )
+        return DeformedPose(
+            world=world,
+            object_matrix=np.broadcast_to(obj, world.shape[:-3] + (4, 4)),
+            shortfall=shortfall,
+            trajectory=deformed,
+            time_scale=scale,
+        )
+
+    def written_bones(self) -> list[int]:
+        """Bones whose keys a deformation rewrites: the carrier bone and the legs."""
+        sk = self.clip.skeleton
+        bones = [b for ch in self.chains for b in ch.bones]
+        if self.analysis.carrier_bone:
+            bones.insert(0, sk.index(self.analysis.carrier_bone))
+        return bones
+
+    def bone_channels(self, pose: DeformedPose, bones: list[int]) -> dict[int, dict]:
+        """Local channels (location, rotation in the bone's mode, scale) of one deformed pose
+        (no sample axis): bone index -> {'location': (N, 3), 'rotation': (N, 4), 'scale'}."""
+        sk = self.clip.skeleton
+        offsets = rest_offsets(sk)
+        out = {}
+        for b in bones:
+            p = int(sk.parents[b])
+            parent = pose.world[:, p] if p >= 0 else pose.object_matrix
+            basis = np.linalg.inv(offsets[b]) @ np.linalg.inv(parent) @ pose.world[:, b]
+            location, rotation, scale = decompose(basis)
+            out[b] = {
+                "location": location,
+                "rotation": matrix_to_channels(
+                    rotation, sk.rotation_modes[b], self.clip.rotation[0, b]
+                ),
+                "scale": scale,
+            }
+        return out

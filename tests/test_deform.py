@@ -1,0 +1,296 @@
+"""Deformations baked into a new action, checked on Blender's own evaluated pose."""
+
+import numpy as np
+import pytest
+import rigs
+from conftest import evaluated_world, submodule
+
+FOOT_BONES = {"l": ("LeftFoot", "LeftToeBase"), "r": ("RightFoot", "RightToeBase")}
+CLIPS = {  # forward walk cycle, backward walk cycle, a side step from rest to rest
+    "accad_walk.blend": "ACCAD_Walk",
+    "accad_stand_to_walk_back.blend": "ACCAD_StandToWalkBack",
+    "accad_sidestep_right.blend": "ACCAD_SidestepRight",
+}
+DEG = np.pi / 180
+
+
+def deform(bpy, **params):
+    assert bpy.ops.mobility.deform_clip(**params) == {"FINISHED"}
+    return bpy.context.active_object.animation_data.action
+
+
+def source_snapshot(action):
+    curves = {}
+    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
+        co = np.empty(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        curves[(fc.data_path, fc.array_index)] = co
+    return curves, sorted((m.name, m.frame) for m in action.pose_markers), tuple(action.frame_range)
+
+
+def assert_unchanged(before, action):
+    after = source_snapshot(action)
+    assert before[1:] == after[1:]
+    assert before[0].keys() == after[0].keys()
+    for key, co in before[0].items():
+        np.testing.assert_array_equal(co, after[0][key])
+
+
+def pose_of(bpy, obj, action, frames):
+    obj.animation_data.action = action
+    obj.animation_data.action_slot = action.slots[0]
+    return evaluated_world(bpy, obj, frames)
+
+
+def contact_intervals(action, first):
+    out = {}
+    for side in "lr":
+        starts = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_contact")
+        ends = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_release")
+        out[side] = [(a - first, b - first) for a, b in zip(starts, ends)]
+    return out
+
+
+def yaw(v):
+    return np.arctan2(v[..., 1], v[..., 0])
+
+
+def support_drift(src, out, names, intervals, shortfall):
+    """Worst horizontal slide of a planted ball beyond the source's own: during a contact the
+    deformed ball must move as the source ball did, turned by the foot's yaw change."""
+    worst = 0.0
+    for side, found in intervals.items():
+        foot, toe = (names.index(n) for n in FOOT_BONES[side])
+        for a, b in found:
+            ok = [i for i in range(a, b + 1) if shortfall[side][i] < 1e-3]
+            if len(ok) < 2:
+                continue
+            r = ok[0]
+            turn = yaw(out[r, toe, :2, 3] - out[r, foot, :2, 3]) - yaw(
+                src[r, toe, :2, 3] - src[r, foot, :2, 3]
+            )
+            c, s = np.cos(turn), np.sin(turn)
+            d = src[ok, toe, :2, 3] - src[r, toe, :2, 3]
+            expected = out[r, toe, :2, 3] + np.stack(
+                [c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], -1
+            )
+            worst = max(worst, np.linalg.norm(out[ok, toe, :2, 3] - expected, axis=-1).max())
+    return worst
+
+
+@pytest.mark.parametrize("blend", sorted(CLIPS))
+def test_zero_parameters_reproduce_the_source(addon, sample, bpy, blend):
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    result = deform(bpy)
+    assert result.name == CLIPS[blend] + " [deformed]" and result is not source
+    frames = np.arange(result.frame_range[0], result.frame_range[1] + 1)
+    names = [b.name for b in obj.data.bones]
+    out = pose_of(bpy, obj, result, frames)
+    src = pose_of(bpy, obj, source, frames)
+    assert np.abs(out[..., :3, 3] - src[..., :3, 3]).max() < 1e-3  # every bone, every frame
+    tails = np.array([0.0, 1.0, 0.0])  # a bone's orientation too: its Y axis, 1 m long
+    assert np.abs((out[..., :3, :3] - src[..., :3, :3]) @ tails).max() < 1e-3
+    assert_unchanged(before, source)
+    assert len(names) == out.shape[1]
+
+
+@pytest.mark.parametrize("blend", sorted(CLIPS))
+def test_planted_feet_stay_planted(addon, sample, bpy, blend):
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    path = obj.mobility.analysis.path_length  # of the whole take; use the cycle's below
+    controller = submodule(addon, "blender.deform").build_controller(obj)[0]
+    length = controller.path_length
+    assert 0 < length < path
+    names = [b.name for b in obj.data.bones]
+    cases = [
+        (0.3 * length, 0, 0),
+        (-0.3 * length, 0, 0),
+        (0, 45 * DEG, 0),
+        (0, -45 * DEG, 0),
+        (0, 0, 45 * DEG),
+        (0, 0, -45 * DEG),
+        (0.3 * length, 45 * DEG, -45 * DEG),
+        (-0.3 * length, -45 * DEG, 45 * DEG),
+    ]
+    fixed, loose = [], []
+    for stretch, turn, orientation in cases:
+        reach = None
+        for fix, drifts in ((True, fixed), (False, loose)):
+            result = deform(bpy, stretch=stretch, turn=turn, orientation=orientation, fix_feet=fix)
+            first, last = (round(f) for f in result.frame_range)
+            frames = np.arange(first, last + 1)
+            out = pose_of(bpy, obj, result, frames)
+            src = pose_of(bpy, obj, source, frames)
+            # frames where the fixed IK reaches; the loose feet are measured on the same ones
+            reach = reach or {s: np.array(result["mobility_shortfall_" + s]) for s in "lr"}
+            intervals = contact_intervals(result, first)
+            drifts.append(support_drift(src, out, names, intervals, reach))
+    print(
+        "\n%s support drift, fix_feet on: %s cm; off: %s cm"
+        % (blend, np.round(100 * np.array(fixed), 2), np.round(100 * np.array(loose), 2))
+    )
+    assert max(fixed) < 0.01
+    assert max(loose) > 0.03  # the same deformations without fix_feet slide by centimetres
+    assert_unchanged(before, source)
+    assert len([a for a in bpy.data.actions if a.name.endswith("[deformed]")]) == 1
+
+
+@pytest.mark.parametrize("carrier", ["ROOT_BONE", "OBJECT"])
+def test_every_carrier_deforms_alike(addon, sample, bpy, carrier):
+    params = {"stretch": 0.2, "turn": 30 * DEG, "orientation": -20 * DEG}
+    poses, cycle = [], None
+    for moved in (False, True):
+        obj = sample("accad_walk.blend")
+        action = obj.animation_data.action
+        if moved:
+            rigs.move_travel_to(bpy, obj, carrier)
+            action.use_frame_range = True  # the same cycle as the hips-carried run, by hand
+            action.frame_start, action.frame_end = cycle
+        bpy.ops.mobility.analyze_clip()
+        cycle = (action.frame_start, action.frame_end)
+        assert obj.mobility.analysis.carrier == (carrier if moved else "HIPS")
+        result = deform(bpy, **params)
+        frames = np.arange(result.frame_range[0], result.frame_range[1] + 1)
+        poses.append(evaluated_world(bpy, obj, frames, list(rigs.ACCAD_ROLES.values())))
+    assert np.abs(poses[0][..., :3, 3] - poses[1][..., :3, 3]).max() < 1e-3
+
+
+def test_step_to_target_lands_on_it(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    traj_start = np.array(obj.mobility.analysis.cycle_start)
+    assert traj_start > 0
+    target = bpy.data.objects.new("Goal", None)
+    bpy.context.scene.collection.objects.link(target)
+    deform_mod = submodule(addon, "blender.deform")
+    controller = deform_mod.build_controller(obj)[0]
+    g0 = controller.trajectory.matrices()[0]
+    for forward, right, facing in ((1.6, 0.3, -20), (1.0, -0.4, 35), (1.4, 0.0, 0)):
+        local = np.array([right, forward, 0.0, 1.0])
+        target.location = (g0 @ local)[:3]
+        target.rotation_euler = (0, 0, controller.trajectory.theta[0] + facing * DEG)
+        bpy.context.view_layer.update()
+        assert bpy.ops.mobility.step_to_target(target="Goal") == {"FINISHED"}
+        result = obj.animation_data.action
+        last = result.frame_range[1]
+        world = evaluated_world(bpy, obj, [last], ["Hips", "LeftUpLeg", "RightUpLeg"])[0]
+        across = world[2, :3, 3] - world[1, :3, 3]
+        end_yaw = np.arctan2(across[1], across[0])  # yaw of Z x across, measured from +Y
+        assert np.linalg.norm(world[0, :2, 3] - np.array(target.location)[:2]) < 0.01
+        err = np.angle(np.exp(1j * (end_yaw - target.rotation_euler.z)))
+        assert abs(err) < 1 * DEG
+
+
+def test_out_of_reach_target_names_the_nearest(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    source = obj.animation_data.action
+    target = bpy.data.objects.new("Far", None)
+    bpy.context.scene.collection.objects.link(target)
+    target.location = (-20.0, 30.0, 0.0)
+    bpy.context.view_layer.update()
+    with pytest.raises(RuntimeError, match="out of this clip's reach; the nearest reachable"):
+        bpy.ops.mobility.step_to_target(target="Far")
+    assert obj.animation_data.action is source
+    assert not [a for a in bpy.data.actions if a.name.endswith("[deformed]")]
+    assert bpy.ops.mobility.step_to_target(target="Far", go_nearest=True) == {"FINISHED"}
+    with pytest.raises(RuntimeError, match="No target object named 'Nope'"):
+        bpy.ops.mobility.step_to_target(target="Nope")
+
+
+def test_undo_returns_to_the_source(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    source_name = obj.animation_data.action.name
+    bpy.ops.ed.undo_push(message="before deform")
+    bpy.ops.mobility.deform_clip("EXEC_DEFAULT", True, turn=0.3)
+    assert bpy.data.objects["ACCAD_Walk"].animation_data.action.name.endswith("[deformed]")
+    bpy.ops.ed.undo()
+    obj = bpy.data.objects["ACCAD_Walk"]
+    assert obj.animation_data.action.name == source_name
+    assert not [a for a in bpy.data.actions if a.name.endswith("[deformed]")]
+
+
+def test_rerun_from_the_result_replaces_it(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    deform(bpy, turn=0.3)
+    deform(bpy, turn=-0.3, stretch=0.2)  # run again while the result is assigned
+    results = [a for a in bpy.data.actions if a.name.endswith("[deformed]")]
+    assert len(results) == 1 and results[0]["mobility_source_action"] == source.name
+    assert results[0]["mobility_parameters"]["turn"] == pytest.approx(-0.3)
+    assert_unchanged(before, source)
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({"stretch": float("nan")}, "stretch must be a finite number"),
+        ({"stretch": -50.0}, "would shrink"),
+    ],
+)
+def test_bad_parameters_change_nothing(addon, sample, bpy, params, message):
+    obj = sample("accad_walk.blend")
+    source = obj.animation_data.action
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.mobility.deform_clip(**params)
+    assert obj.animation_data.action is source
+    assert not [a for a in bpy.data.actions if a.name.endswith("[deformed]")]
+
+
+def test_leg_ik_agrees_with_blenders_ik_constraint(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.deform").build_controller(obj)[0]
+    legs = submodule(addon, "core.legs")
+    params = (0.15, 25 * DEG, -15 * DEG)
+    delta, _ = controller.deltas(*params)
+    fixed = controller.pose(*params)
+    deform(bpy, stretch=params[0], turn=params[1], orientation=params[2], fix_feet=False)
+    first = round(obj.animation_data.action.frame_range[0])
+
+    checked = 0
+    for chain in controller.chains:
+        side = chain.side
+        leg = legs.enforce_leg(
+            controller.world,
+            delta,
+            chain,
+            controller.anchors[side],
+            controller.phases.weights[side],
+        )
+        thigh, shin, foot = (controller.clip.skeleton.names[b] for b in chain.bones[:3])
+        goal = bpy.data.objects.new("Goal_" + side, None)
+        bpy.context.scene.collection.objects.link(goal)
+        ik = obj.pose.bones[shin].constraints.new("IK")
+        ik.target, ik.chain_count = goal, 2
+        frames = [
+            i
+            for i in range(controller.frame_count)
+            if controller.phases.weights[side][i] > 0.5 and leg.shortfall[i] < 1e-6
+        ]
+        for i in frames[::3]:
+            goal.location = leg.target[i]
+            bpy.context.scene.frame_set(first + i)
+            mw = np.array(obj.matrix_world)
+            ankle = (mw @ np.append(np.array(obj.pose.bones[foot].head), 1.0))[:3]
+            knee = (mw @ np.append(np.array(obj.pose.bones[shin].head), 1.0))[:3]
+            hip = (mw @ np.append(np.array(obj.pose.bones[thigh].head), 1.0))[:3]
+            ours_knee = fixed.world[i, chain.shin, :3, 3]
+            assert np.linalg.norm(ankle - leg.target[i]) < 1e-3  # Blender reaches our target
+            assert np.linalg.norm(fixed.world[i, chain.foot, :3, 3] - leg.target[i]) < 1e-6
+            axis = (leg.target[i] - hip) / np.linalg.norm(leg.target[i] - hip)
+
+            def side_of(k, axis=axis, hip=hip):
+                v = k - hip
+                return v - np.dot(v, axis) * axis
+
+            assert np.dot(side_of(knee), side_of(ours_knee)) > 0  # the knee bends the same way
+            checked += 1
+        obj.pose.bones[shin].constraints.remove(ik)
+    assert checked >= 8
