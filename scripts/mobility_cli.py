@@ -1,7 +1,10 @@
 """Mobility Controllers from the command line, in Blender or with the bpy wheel.
 
-    blender -b FILE.blend -P scripts/mobility_cli.py -- analyze [--object NAME] [--json OUT]
-    python scripts/mobility_cli.py analyze --blend FILE.blend [--object NAME] [--json OUT]
+    blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
+    python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
+
+Subcommands: analyze, deform, step-to (see --help of each). Common options: --object NAME,
+--json OUT.json (the result), --save OUT.blend (the file with the new data).
 
 Errors exit non-zero with one line on stderr.
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -54,26 +58,109 @@ def pick_armature(name: str | None):
     return armatures[0]
 
 
+def _module(package, name):
+    return importlib.import_module(package.__name__ + "." + name)
+
+
 def cmd_analyze(args, package) -> dict:
-    glue = importlib.import_module(package.__name__ + ".blender.analysis")
-    core = importlib.import_module(package.__name__ + ".core.analysis")
-    result = glue.analyze_object(pick_armature(args.object))
-    print(core.format_report(result))
+    glue = _module(package, "blender.analysis")
+    result = glue.analyze_object(pick_armature(args.object), redetect=args.redetect)
+    print(_module(package, "core.analysis").format_report(result))
     return result.to_dict()
+
+
+def _deform_report(result) -> dict:
+    x, y, theta = (float(v) for v in result.placement)
+    s = result.settings
+    print(result.describe())
+    return {
+        "action": result.action.name,
+        "parameters": {
+            "stretch_m": s.stretch,
+            "turn_deg": math.degrees(s.turn),
+            "orientation_deg": math.degrees(s.orientation),
+            "keep_speed": s.keep_speed,
+            "fix_feet": s.fix_feet,
+        },
+        "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
+    }
+
+
+def cmd_deform(args, package) -> dict:
+    deform = _module(package, "blender.deform")
+    settings = deform.DeformSettings(
+        args.stretch,
+        math.radians(args.turn),
+        math.radians(args.orientation),
+        args.keep_speed,
+        not args.no_fix_feet,
+    )
+    return _deform_report(deform.deform_object(pick_armature(args.object), settings))
+
+
+def cmd_step_to(args, package) -> dict:
+    deform = _module(package, "blender.deform")
+    obj = pick_armature(args.object)
+    if args.target:
+        target = bpy.data.objects.get(args.target)
+        if target is None:
+            raise LookupError("no target object named '%s'" % args.target)
+        result = deform.step_to_target(obj, target, args.keep_speed, args.go_nearest)
+    else:
+        forward, right, facing = args.placement
+        result = deform.step_to_placement(
+            obj,
+            (right, forward, math.radians(facing)),
+            keep_speed=args.keep_speed,
+            go_nearest=args.go_nearest,
+        )
+    return _deform_report(result)
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
     sub = p.add_subparsers(dest="command", required=True)
-    a = sub.add_parser("analyze", help="map the legs and analyse the clip's ground trajectory")
-    a.add_argument("--object", help="armature object (default: the active or only armature)")
+    a = sub.add_parser("analyze", help="map the legs, find contacts, phases and the cycle")
+    a.add_argument(
+        "--redetect",
+        action="store_true",
+        help="ignore the contact markers and frame range on the action",
+    )
+    d = sub.add_parser("deform", help="deform the cycle and bake it into a new action")
+    d.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
+    d.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
+    d.add_argument("--orientation", type=float, default=0.0, help="degrees, positive = left")
+    d.add_argument("--no-fix-feet", action="store_true", help="skip the feet IK")
+    t = sub.add_parser("step-to", help="step so that the end placement lands on a target")
+    where = t.add_mutually_exclusive_group(required=True)
+    where.add_argument("--target", help="object marking the placement (its +Y is the facing)")
+    where.add_argument(
+        "--placement",
+        type=float,
+        nargs=3,
+        metavar=("FORWARD", "RIGHT", "FACING"),
+        help="metres forward, metres right, degrees left of the start facing",
+    )
+    t.add_argument(
+        "--go-nearest",
+        action="store_true",
+        help="bake the nearest reachable placement when the target is out of reach",
+    )
+    for s in (d, t):
+        s.add_argument(
+            "--keep-speed", action="store_true", help="scale the frame times with the path length"
+        )
     for s in sub.choices.values():
+        s.add_argument("--object", help="armature object (default: the active or only armature)")
         s.add_argument("--blend", type=Path, help="open this .blend first (bpy wheel mode)")
         s.add_argument("--json", type=Path, help="write the result as JSON here")
+        s.add_argument("--save", type=Path, help="save the resulting .blend here")
     return p
 
 
-COMMANDS = {"analyze": cmd_analyze}
+COMMANDS = {"analyze": cmd_analyze, "deform": cmd_deform, "step-to": cmd_step_to}
 
 
 def main(argv: list[str]) -> int:
@@ -88,6 +175,10 @@ def main(argv: list[str]) -> int:
     except Exception as exc:  # one clear line for any failure, the CLI's contract
         print("mobility: error: %s" % exc, file=sys.stderr)
         return 1
+    if args.save:
+        args.save.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(args.save.resolve()), copy=True)
+        print("saved " + str(args.save))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2))

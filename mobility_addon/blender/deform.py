@@ -84,8 +84,9 @@ def build_controller(obj) -> tuple[Controller, object, object]:
     return Controller(analysis), source, slot
 
 
-def deform_object(obj, settings: DeformSettings, report=None) -> DeformResult:
-    controller, source, slot = build_controller(obj)
+def deform_object(obj, settings: DeformSettings, report=None, built=None) -> DeformResult:
+    """Deform and bake; `built` is a (controller, source, slot) from build_controller, if any."""
+    controller, source, slot = built or build_controller(obj)
     pose = controller.pose(
         settings.stretch,
         settings.turn,
@@ -138,24 +139,35 @@ def step_to_target(
     limits: ParameterLimits = ParameterLimits(),
     report=None,
 ) -> DeformResult:
-    controller, _, _ = build_controller(obj)
-    wanted = target_placement(controller, target_obj)
-    solution = controller.solve_placement(wanted, limits)
+    """Step so that the end placement lands on an object's floor position and +Y facing."""
+    built = build_controller(obj)
+    wanted = target_placement(built[0], target_obj)
+    return step_to_placement(
+        obj, wanted, "target '%s'" % target_obj.name, keep_speed, go_nearest, limits, report, built
+    )
+
+
+def step_to_placement(
+    obj,
+    wanted,
+    label="the placement",
+    keep_speed=False,
+    go_nearest=False,
+    limits: ParameterLimits = ParameterLimits(),
+    report=None,
+    built=None,
+) -> DeformResult:
+    """Step to a placement (x right, y forward, theta) given in the clip's start frame."""
+    built = built or build_controller(obj)
+    wanted = np.asarray(wanted, dtype=float)
+    solution = built[0].solve_placement(wanted, limits)
     if not solution.reachable and not go_nearest:
         x, y, theta = solution.placement
         raise ClipError(
-            "target '%s' (%.2f m forward, %.2f m right, facing %+.0f deg) is out of this clip's "
-            "reach; the nearest reachable placement is %.2f m forward, %.2f m right, facing "
-            "%+.0f deg (enable Go Nearest to bake it)"
-            % (
-                target_obj.name,
-                wanted[1],
-                wanted[0],
-                np.degrees(wanted[2]),
-                y,
-                x,
-                np.degrees(theta),
-            )
+            "%s (%.2f m forward, %.2f m right, facing %+.0f deg) is out of this clip's reach; "
+            "the nearest reachable placement is %.2f m forward, %.2f m right, facing %+.0f deg "
+            "(enable Go Nearest to bake it)"
+            % (label, wanted[1], wanted[0], np.degrees(wanted[2]), y, x, np.degrees(theta))
         )
     settings = DeformSettings(
         float(solution.stretch),
@@ -163,7 +175,7 @@ def step_to_target(
         float(solution.orientation),
         keep_speed=keep_speed,
     )
-    return deform_object(obj, settings, report)
+    return deform_object(obj, settings, report, built)
 
 
 def bake(obj, controller: Controller, pose: DeformedPose, source, source_slot):

@@ -108,5 +108,30 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
                 col.label(text="%s %s" % (label if i == 0 else " ", strip[i : i + STRIP_WIDTH]))
 
 
-classes = (MOBILITY_PT_main, MOBILITY_PT_bone_map, MOBILITY_PT_analysis)
+class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_deform"
+    bl_label = "Deform"
+
+    def draw(self, context):
+        d = context.active_object.mobility.deform
+        layout = self.layout
+        col = layout.column(align=True)
+        for prop in ("stretch", "turn", "orientation"):
+            col.prop(d, prop, slider=True)
+        row = layout.row(align=True)
+        row.prop(d, "keep_speed", toggle=True)
+        row.prop(d, "fix_feet", toggle=True)
+        op = layout.operator("mobility.deform_clip", icon="MOD_CURVE")
+        for prop in ("stretch", "turn", "orientation", "keep_speed", "fix_feet"):
+            setattr(op, prop, getattr(d, prop))
+        layout.separator()
+        layout.prop(d, "target")
+        row = layout.row()
+        row.enabled = d.target is not None
+        op = row.operator("mobility.step_to_target", icon="PIVOT_CURSOR")
+        op.target = d.target.name if d.target else ""
+        op.keep_speed = d.keep_speed
+
+
+classes = (MOBILITY_PT_main, MOBILITY_PT_bone_map, MOBILITY_PT_analysis, MOBILITY_PT_deform)
 register, unregister = bpy.utils.register_classes_factory(classes)

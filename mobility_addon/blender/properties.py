@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import bpy
 from bpy.props import (
     BoolProperty,
@@ -144,6 +146,48 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
     report: StringProperty(name="Report", description="The analysis as a one-line report")
 
 
+class MOBILITY_PG_deform(bpy.types.PropertyGroup):
+    """The panel's deformation sliders (the operators take the same values as properties)."""
+
+    stretch: FloatProperty(
+        name="Stretch",
+        description="Path length added to the cycle (negative compresses)",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        soft_min=-2.0,
+        soft_max=2.0,
+    )
+    turn: FloatProperty(
+        name="Turn",
+        description="Trajectory turn over the cycle, positive = left",
+        subtype="ANGLE",
+        unit="ROTATION",
+        min=-math.pi,
+        max=math.pi,
+    )
+    orientation: FloatProperty(
+        name="Orientation",
+        description="Final body orientation change, positive = left; the path is unchanged",
+        subtype="ANGLE",
+        unit="ROTATION",
+        min=-math.pi,
+        max=math.pi,
+    )
+    keep_speed: BoolProperty(
+        name="Keep Speed",
+        description="Scale the frame times with the path length so that the original speed is kept",
+    )
+    fix_feet: BoolProperty(
+        name="Fix Feet", description="Keep the planted feet in place with the leg IK", default=True
+    )
+    target: PointerProperty(
+        name="Target",
+        description="Object marking the end placement for "
+        "Step to Target (its local +Y is the facing)",
+        type=bpy.types.Object,
+    )
+
+
 class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     bone_map: PointerProperty(
         name="Bone Map", description="Which bones play which role", type=MOBILITY_PG_bone_map
@@ -151,9 +195,12 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     analysis: PointerProperty(
         name="Analysis", description="Latest clip analysis", type=MOBILITY_PG_analysis
     )
+    deform: PointerProperty(
+        name="Deform", description="Deformation settings of the panel", type=MOBILITY_PG_deform
+    )
 
 
-classes = (MOBILITY_PG_bone_map, MOBILITY_PG_analysis, MOBILITY_PG_settings)
+classes = (MOBILITY_PG_bone_map, MOBILITY_PG_analysis, MOBILITY_PG_deform, MOBILITY_PG_settings)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
 

@@ -1,0 +1,87 @@
+"""The sidebar panels draw without errors and name only properties and operators that exist.
+
+There is no window in background mode, so the panels draw into a recording layout that checks
+every property, operator and operator argument against Blender's RNA."""
+
+import pytest
+
+
+class OperatorArgs:
+    def __init__(self, rna):
+        object.__setattr__(self, "_names", set(rna.properties.keys()))
+
+    def __setattr__(self, name, value):
+        assert name in self._names, "operator has no property " + name
+
+
+class RecordingLayout:
+    def __init__(self, bpy, log):
+        self.bpy, self.log, self.enabled = bpy, log, True
+
+    def _child(self, *args, **kwargs):
+        return RecordingLayout(self.bpy, self.log)
+
+    row = column = box = split = _child
+
+    def separator(self, **kwargs):
+        pass
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, "%s has no property %s" % (data, name)
+        self.log.append(("prop", name))
+
+    def prop_search(self, data, name, search_data, search_name, **kwargs):
+        assert name in data.bl_rna.properties and search_name in search_data.bl_rna.properties
+        self.log.append(("prop_search", name))
+
+    def operator(self, idname, **kwargs):
+        module, name = idname.split(".")
+        op = getattr(getattr(self.bpy.ops, module), name)
+        self.log.append(("operator", idname))
+        return OperatorArgs(op.get_rna_type())
+
+
+def draw_all(bpy):
+    log = []
+    for name in (
+        "MOBILITY_PT_main",
+        "MOBILITY_PT_bone_map",
+        "MOBILITY_PT_analysis",
+        "MOBILITY_PT_deform",
+    ):
+        cls = getattr(bpy.types, name)
+        if hasattr(cls, "poll") and not cls.poll(bpy.context):
+            continue
+        stand_in = type("Panel", (), {"layout": RecordingLayout(bpy, log)})()
+        cls.draw(stand_in, bpy.context)
+    return log
+
+
+@pytest.mark.parametrize("analysed", [False, True])
+def test_panels_draw(addon, sample, bpy, analysed):
+    obj = sample("accad_walk.blend")
+    if analysed:
+        bpy.ops.mobility.analyze_clip()
+    log = draw_all(bpy)
+    ops = {v for k, v in log if k == "operator"}
+    assert {
+        "mobility.analyze_clip",
+        "mobility.deform_clip",
+        "mobility.step_to_target",
+        "mobility.guess_bone_map",
+    } <= ops
+    labels = " | ".join(v for k, v in log if k == "label")
+    if analysed:
+        a = obj.mobility.analysis
+        assert "Cycle, frames %d-%d" % (a.cycle_start, a.cycle_end) in labels
+        assert "Left: " + a.contacts_l in labels and "L " in labels
+    else:
+        assert "Not analysed yet" in labels
+
+
+def test_main_panel_without_armature(addon, bpy):
+    log = draw_all(bpy)
+    assert ("label", "Select an armature with a step clip") in log
