@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ik import aligning_rotation, leg_plane_normal, solve_two_bone
-from .rotations import axis_rotation
+from .rotations import matrix_to_quaternion, quaternion_to_matrix
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 
@@ -62,8 +62,15 @@ def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
     return np.where(use_prev, starts[np.maximum(prev, 0)], starts[np.minimum(nxt, len(starts) - 1)])
 
 
-def _yaw(m: np.ndarray) -> np.ndarray:
-    return np.arctan2(m[..., 1, 0], m[..., 0, 0])
+def partial_rotation(rot: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """The rotation `rot` (..., 3, 3) taken only `weight` (...,) of the way from identity."""
+    q = matrix_to_quaternion(rot)
+    half = np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), q[..., 0])
+    axis = q[..., 1:] / np.maximum(np.sin(half), 1e-12)[..., None]
+    scaled = half * weight
+    return quaternion_to_matrix(
+        np.concatenate([np.cos(scaled)[..., None], np.sin(scaled)[..., None] * axis], axis=-1)
+    )
 
 
 @dataclass(frozen=True)
@@ -73,29 +80,20 @@ class EnforcedLeg:
     target: np.ndarray  # (..., N, 3) the ankle target
 
 
-def enforce_leg(
-    world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
+def solve_leg(
+    chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
 ) -> EnforcedLeg:
-    """IK for one leg.
-
-    world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
-    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1].
-    """
-    bones = list(chain.bones)
-    carried = delta[..., :, None, :, :] @ world[:, bones]  # (..., N, k, 4, 4)
+    """IK for one leg from its rigidly carried bones (..., k, 4, 4), toward the planted foot
+    matrix `plant` (..., 4, 4) by `weight` (...,): weight 0 keeps the carried leg exactly."""
     thigh, shin, foot = carried[..., 0, :, :], carried[..., 1, :, :], carried[..., 2, :, :]
     hip, knee0, ankle0 = thigh[..., :3, 3], shin[..., :3, 3], foot[..., :3, 3]
-
-    plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
     w = weight[..., None]
     target = ankle0 + w * (plant[..., :3, 3] - ankle0)
-    twist = _yaw(delta[..., anchors, :, :]) - _yaw(delta)
-    twist = np.angle(np.exp(1j * twist)) * weight
-    foot_rot = axis_rotation(twist, 2) @ foot[..., :3, :3]
+    turn = plant[..., :3, :3] @ np.linalg.inv(foot[..., :3, :3])
+    foot_rot = partial_rotation(turn, weight) @ foot[..., :3, :3]
 
     forward = foot[..., :3, 1] if chain.toe < 0 else carried[..., 3, :3, 3] - ankle0
     solution = solve_two_bone(hip, knee0, ankle0, target, forward)
-
     n0 = leg_plane_normal(hip, knee0, ankle0, forward)
     n1 = solution.normal
     out = carried.copy()
@@ -109,3 +107,16 @@ def enforce_leg(
     if chain.toe >= 0:
         out[..., 3, :, :] = out[..., 2, :, :] @ np.linalg.inv(foot) @ carried[..., 3, :, :]
     return EnforcedLeg(world=out, shortfall=solution.shortfall, target=target)
+
+
+def enforce_leg(
+    world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
+) -> EnforcedLeg:
+    """IK for one leg over a deformed clip.
+
+    world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
+    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1].
+    """
+    carried = delta[..., :, None, :, :] @ world[:, list(chain.bones)]  # (..., N, k, 4, 4)
+    plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
+    return solve_leg(chain, carried, plant, np.broadcast_to(weight, plant.shape[:-2]))
