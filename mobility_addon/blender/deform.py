@@ -9,7 +9,7 @@ import numpy as np
 
 from ..core.analysis import analyze_clip
 from ..core.clip import ClipError
-from ..core.controller import Controller, DeformedPose
+from ..core.controller import Controller
 from ..core.deform import ParameterLimits
 from ..core.rotations import decompose, matrix_to_channels
 from ..core.trajectory import relative_placement
@@ -94,7 +94,21 @@ def deform_object(obj, settings: DeformSettings, report=None, built=None) -> Def
         fix_feet=settings.fix_feet,
         keep_speed=settings.keep_speed,
     )
-    action = bake(obj, controller, pose, source, slot)
+    start, scale = controller.clip.frames[0], float(pose.time_scale)
+
+    def retime(f):
+        return start + (f - start) * scale
+
+    motion = Motion(
+        pose.world,
+        pose.object_matrix,
+        pose.shortfall,
+        retime(controller.clip.frames),
+        controller.contacts.intervals,
+    )
+    action = bake(
+        obj, controller, motion, source, slot, "deformed", controller.written_bones(), retime
+    )
     action["mobility_parameters"] = {
         "stretch": settings.stretch,
         "turn": settings.turn,
@@ -178,53 +192,65 @@ def step_to_placement(
     return deform_object(obj, settings, report, built)
 
 
-def bake(obj, controller: Controller, pose: DeformedPose, source, source_slot):
-    """A new action: the carrier's and the legs' keys from `pose`, every other channel copied."""
-    clip = controller.clip
-    start = clip.frames[0]
-    scale = float(pose.time_scale)
+@dataclass(frozen=True)
+class Motion:
+    """What a bake writes: world matrices per output frame and where the feet were planted."""
 
-    def retime(f):
-        return start + (f - start) * scale
+    world: np.ndarray  # (T, B, 4, 4)
+    object_matrix: np.ndarray  # (T, 4, 4)
+    shortfall: np.ndarray  # (T, 2)
+    frames: np.ndarray  # (T,) scene frames of the keys
+    contacts: dict  # side -> contact intervals, indices into the T frames
 
-    frames = retime(clip.frames)
-    written = controller.written_bones()
-    channels = controller.bone_channels(pose, written)
+
+def bake(
+    obj,
+    controller: Controller,
+    motion: Motion,
+    source,
+    source_slot,
+    kind: str,
+    bones: list[int],
+    retime=None,
+):
+    """A new action holding `bones` keyed from `motion` (rotation always, location where the
+    source animates it or the motion moves it, scale where the source animates it) and, with
+    `retime` (source frame -> result frame), every other source channel copied."""
+    clip, sk = controller.clip, controller.clip.skeleton
+    channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
     source_curves = compat.fcurves(source, source_slot)
-    animated = {(fc.data_path, fc.array_index) for fc in source_curves}
+    animated = {fc.data_path for fc in source_curves}
 
-    action, slot = keys.prepare_result_action(obj, source, "deformed")
+    action, slot = keys.prepare_result_action(obj, source, kind)
     action[SOURCE_SLOT] = source_slot.identifier if source_slot else ""
     bag = compat.ensure_channelbag(action, slot)
-    replaced = set()
-    sk = clip.skeleton
-    for b in written:
+    written = set()
+    for b in bones:
         name = sk.names[b]
-        pb = obj.pose.bones[name]
         base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
-        rot_prop = rig.rotation_property(pb.rotation_mode)
+        rot_prop = rig.rotation_property(obj.pose.bones[name].rotation_mode)
         values = {rot_prop: channels[b]["rotation"][:, : 3 if rot_prop == "rotation_euler" else 4]}
         location = channels[b]["location"]
-        loc_animated = any((base + "location", k) in animated for k in range(3))
         if not sk.connected[b] and (
-            loc_animated
-            or np.ptp(location, axis=0).max() > 1e-6
-            or np.abs(location - clip.location[0, b]).max() > 1e-6
+            base + "location" in animated or np.abs(location - clip.location[0, b]).max() > 1e-6
         ):
             values["location"] = location
+        if base + "scale" in animated:
+            values["scale"] = channels[b]["scale"]
         for prop, arr in values.items():
             for k in range(arr.shape[1]):
-                keys.write_fcurve(bag, base + prop, k, frames, arr[:, k], group=name)
-                replaced.add((base + prop, k))
+                keys.write_fcurve(bag, base + prop, k, motion.frames, arr[:, k], group=name)
+                written.add((base + prop, k))
     if controller.analysis.carrier == "OBJECT":
-        replaced |= _write_object_channels(obj, bag, pose.object_matrix, frames)
-    for fc in source_curves:
-        if (fc.data_path, fc.array_index) not in replaced:
-            keys.copy_fcurve(fc, bag, retime)
-    markers.write_contacts(action, controller.contacts.intervals, np.round(frames))
-    markers.write_range(action, round(frames[0]), round(frames[-1]))
+        written |= _write_object_channels(obj, bag, motion.object_matrix, motion.frames)
+    if retime is not None:
+        for fc in source_curves:
+            if (fc.data_path, fc.array_index) not in written:
+                keys.copy_fcurve(fc, bag, retime)
+    markers.write_contacts(action, motion.contacts, np.round(motion.frames))
+    markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
     for k, chain in enumerate(controller.chains):  # per frame, for users and quality checks
-        action["mobility_shortfall_" + chain.side] = pose.shortfall[:, k].tolist()
+        action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
     return action
 
 

@@ -148,16 +148,18 @@ class Controller:
             bones.insert(0, sk.index(self.analysis.carrier_bone))
         return bones
 
-    def bone_channels(self, pose: DeformedPose, bones: list[int]) -> dict[int, dict]:
-        """Local channels (location, rotation in the bone's mode, scale) of one deformed pose
-        (no sample axis): bone index -> {'location': (N, 3), 'rotation': (N, 4), 'scale'}."""
+    def bone_channels(
+        self, world: np.ndarray, object_matrix: np.ndarray, bones: list[int]
+    ) -> dict[int, dict]:
+        """Local channels (location, rotation in the bone's mode, scale) of world matrices
+        (T, B, 4, 4): bone index -> {'location': (T, 3), 'rotation': (T, 4), 'scale': (T, 3)}."""
         sk = self.clip.skeleton
         offsets = rest_offsets(sk)
         out = {}
         for b in bones:
             p = int(sk.parents[b])
-            parent = pose.world[:, p] if p >= 0 else pose.object_matrix
-            basis = np.linalg.inv(offsets[b]) @ np.linalg.inv(parent) @ pose.world[:, b]
+            parent = world[:, p] if p >= 0 else object_matrix
+            basis = np.linalg.inv(offsets[b]) @ np.linalg.inv(parent) @ world[:, b]
             location, rotation, scale = decompose(basis)
             out[b] = {
                 "location": location,
