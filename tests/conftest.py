@@ -77,6 +77,7 @@ def evaluated_world(bpy, obj, frames, names=None):
 
     names = names or [b.name for b in obj.data.bones]
     out = np.empty((len(frames), len(names), 4, 4))
+    bpy.context.view_layer.update()  # a just-assigned action is not evaluated before this
     for k, f in enumerate(frames):
         bpy.context.scene.frame_set(int(f), subframe=float(f) % 1.0)
         mw = np.array(obj.matrix_world)

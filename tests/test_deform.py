@@ -171,6 +171,7 @@ def test_step_to_target_lands_on_it(addon, sample, bpy):
     deform_mod = submodule(addon, "blender.deform")
     controller = deform_mod.build_controller(obj)[0]
     g0 = controller.trajectory.matrices()[0]
+    hips_index = controller.clip.skeleton.index("Hips")
     for forward, right, facing in ((1.6, 0.3, -20), (1.0, -0.4, 35), (1.4, 0.0, 0)):
         local = np.array([right, forward, 0.0, 1.0])
         target.location = (g0 @ local)[:3]
@@ -179,10 +180,12 @@ def test_step_to_target_lands_on_it(addon, sample, bpy):
         assert bpy.ops.mobility.step_to_target(target="Goal") == {"FINISHED"}
         result = obj.animation_data.action
         last = result.frame_range[1]
-        world = evaluated_world(bpy, obj, [last], ["Hips", "LeftUpLeg", "RightUpLeg"])[0]
-        across = world[2, :3, 3] - world[1, :3, 3]
-        end_yaw = np.arctan2(across[1], across[0])  # yaw of Z x across, measured from +Y
-        assert np.linalg.norm(world[0, :2, 3] - np.array(target.location)[:2]) < 0.01
+        hips = evaluated_world(bpy, obj, [last], ["Hips"])[0, 0]
+        # the end ground frame: the evaluated hips without their own bob, sway and wobble
+        residual = controller.ground_inverse[-1] @ controller.world[-1, hips_index]
+        ground = hips @ np.linalg.inv(residual)
+        end_yaw = np.arctan2(ground[1, 0], ground[0, 0])
+        assert np.linalg.norm(ground[:2, 3] - np.array(target.location)[:2]) < 0.01
         err = np.angle(np.exp(1j * (end_yaw - target.rotation_euler.z)))
         assert abs(err) < 1 * DEG
 

@@ -37,6 +37,11 @@ class RecordingLayout:
         assert name in data.bl_rna.properties and search_name in search_data.bl_rna.properties
         self.log.append(("prop_search", name))
 
+    def template_list(self, list_type, list_id, data, prop, active_data, active_prop, **kw):
+        assert hasattr(self.bpy.types, list_type), list_type
+        assert prop in data.bl_rna.properties and active_prop in active_data.bl_rna.properties
+        self.log.append(("list", prop))
+
     def operator(self, idname, **kwargs):
         module, name = idname.split(".")
         op = getattr(getattr(self.bpy.ops, module), name)
@@ -65,6 +70,7 @@ def test_panels_draw(addon, sample, bpy, analysed):
     obj = sample("accad_walk.blend")
     if analysed:
         bpy.ops.mobility.analyze_clip()
+    obj.mobility.use_cycle_list = analysed  # both layouts of the Steps panel
     log = draw_all(bpy)
     ops = {v for k, v in log if k == "operator"}
     assert {

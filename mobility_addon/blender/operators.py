@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import bpy
-from bpy.props import BoolProperty, FloatProperty, StringProperty
+from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
-from . import analysis, deform
+from . import analysis, deform, steps
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -235,6 +235,121 @@ class MOBILITY_OT_step_to_target(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class MOBILITY_OT_generate_steps(bpy.types.Operator):
+    bl_idname = "mobility.generate_steps"
+    bl_label = "Generate Steps"
+    bl_description = (
+        "Chain cycles of the clip, each deformed by its own or a constant set of "
+        "parameters, with blended joins and planted feet, into one new action"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    count: IntProperty(
+        name="Cycles",
+        description="How many cycles to chain",
+        default=4,
+        min=1,
+        max=steps.MAX_CYCLES,
+    )
+    stretch: FloatProperty(
+        name="Stretch",
+        description="Path length added to every cycle",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        default=0.0,
+    )
+    turn: FloatProperty(
+        name="Turn",
+        description="Trajectory turn of every cycle, positive = left",
+        subtype="ANGLE",
+        unit="ROTATION",
+        default=0.0,
+        min=-math.pi,
+        max=math.pi,
+    )
+    orientation: FloatProperty(
+        name="Orientation",
+        description="Final orientation change of every cycle, positive = left",
+        subtype="ANGLE",
+        unit="ROTATION",
+        default=0.0,
+        min=-math.pi,
+        max=math.pi,
+    )
+    use_cycle_list: BoolProperty(
+        name="Per-Cycle List",
+        description="Use the armature's "
+        "per-cycle list (Mobility panel) instead of the constant "
+        "parameters",
+        default=False,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        obj = context.active_object
+        if self.use_cycle_list:
+            schedule = [(c.stretch, c.turn, c.orientation) for c in obj.mobility.cycles]
+            if not schedule:
+                self.report(
+                    {"ERROR"},
+                    "The per-cycle list is empty; add cycles in the Mobility "
+                    "panel (Steps) or turn Per-Cycle List off",
+                )
+                return {"CANCELLED"}
+        else:
+            schedule = [(self.stretch, self.turn, self.orientation)] * self.count
+        try:
+            steps.generate_steps(obj, schedule, report=self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_cycle_add(bpy.types.Operator):
+    bl_idname = "mobility.cycle_add"
+    bl_label = "Add Cycle"
+    bl_description = "Add a cycle to the per-cycle list, copying the selected one"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context)
+
+    def execute(self, context):
+        m = context.active_object.mobility
+        new = m.cycles.add()
+        if 0 <= m.cycle_index < len(m.cycles) - 1:
+            old = m.cycles[m.cycle_index]
+            new.stretch, new.turn, new.orientation = old.stretch, old.turn, old.orientation
+        m.cycle_index = len(m.cycles) - 1
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_cycle_remove(bpy.types.Operator):
+    bl_idname = "mobility.cycle_remove"
+    bl_label = "Remove Cycle"
+    bl_description = "Remove the selected cycle from the per-cycle list"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not _armature_poll(cls, context):
+            return False
+        if not context.active_object.mobility.cycles:
+            cls.poll_message_set("The per-cycle list is empty")
+            return False
+        return True
+
+    def execute(self, context):
+        m = context.active_object.mobility
+        m.cycles.remove(m.cycle_index)
+        m.cycle_index = min(m.cycle_index, len(m.cycles) - 1)
+        return {"FINISHED"}
+
+
 classes = (
     MOBILITY_OT_analyze_clip,
     MOBILITY_OT_guess_bone_map,
@@ -242,5 +357,8 @@ classes = (
     MOBILITY_OT_load_bone_map,
     MOBILITY_OT_deform_clip,
     MOBILITY_OT_step_to_target,
+    MOBILITY_OT_generate_steps,
+    MOBILITY_OT_cycle_add,
+    MOBILITY_OT_cycle_remove,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

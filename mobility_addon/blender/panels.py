@@ -133,5 +133,45 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         op.keep_speed = d.keep_speed
 
 
-classes = (MOBILITY_PT_main, MOBILITY_PT_bone_map, MOBILITY_PT_analysis, MOBILITY_PT_deform)
+class MOBILITY_UL_cycles(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0):
+        row = layout.row(align=True)
+        row.label(text="%d" % (index + 1))
+        for prop in ("stretch", "turn", "orientation"):
+            row.prop(item, prop, text="", emboss=False)
+
+
+class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_steps"
+    bl_label = "Steps"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        m = context.active_object.mobility
+        d = m.deform
+        layout = self.layout
+        layout.prop(m, "use_cycle_list")
+        if m.use_cycle_list:
+            row = layout.row()
+            row.template_list("MOBILITY_UL_cycles", "", m, "cycles", m, "cycle_index", rows=4)
+            col = row.column(align=True)
+            col.operator("mobility.cycle_add", text="", icon="ADD")
+            col.operator("mobility.cycle_remove", text="", icon="REMOVE")
+        else:
+            layout.prop(m, "step_count")
+            layout.label(text="Each cycle uses the Deform sliders")
+        op = layout.operator("mobility.generate_steps", icon="MOD_ARRAY")
+        op.use_cycle_list = m.use_cycle_list
+        op.count = m.step_count
+        op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
+
+
+classes = (
+    MOBILITY_PT_main,
+    MOBILITY_PT_bone_map,
+    MOBILITY_PT_analysis,
+    MOBILITY_PT_deform,
+    MOBILITY_UL_cycles,
+    MOBILITY_PT_steps,
+)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -7,6 +7,7 @@ import math
 import bpy
 from bpy.props import (
     BoolProperty,
+    CollectionProperty,
     EnumProperty,
     FloatProperty,
     IntProperty,
@@ -188,6 +189,35 @@ class MOBILITY_PG_deform(bpy.types.PropertyGroup):
     )
 
 
+class MOBILITY_PG_cycle(bpy.types.PropertyGroup):
+    """One cycle of a per-cycle step list."""
+
+    stretch: FloatProperty(
+        name="Stretch",
+        description="Path length added to this cycle",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        soft_min=-2.0,
+        soft_max=2.0,
+    )
+    turn: FloatProperty(
+        name="Turn",
+        description="Trajectory turn over this cycle, positive = left",
+        subtype="ANGLE",
+        unit="ROTATION",
+        min=-math.pi,
+        max=math.pi,
+    )
+    orientation: FloatProperty(
+        name="Orientation",
+        description="Final orientation change over this cycle, positive = left",
+        subtype="ANGLE",
+        unit="ROTATION",
+        min=-math.pi,
+        max=math.pi,
+    )
+
+
 class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     bone_map: PointerProperty(
         name="Bone Map", description="Which bones play which role", type=MOBILITY_PG_bone_map
@@ -198,9 +228,30 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     deform: PointerProperty(
         name="Deform", description="Deformation settings of the panel", type=MOBILITY_PG_deform
     )
+    cycles: CollectionProperty(
+        name="Cycles", description="Per-cycle parameters for Generate Steps", type=MOBILITY_PG_cycle
+    )
+    cycle_index: IntProperty(name="Active Cycle", description="Selected row of the cycle list")
+    step_count: IntProperty(
+        name="Cycles",
+        description="How many cycles Generate Steps chains with the constant parameters",
+        default=4,
+        min=1,
+        max=200,
+    )
+    use_cycle_list: BoolProperty(
+        name="Per-Cycle List",
+        description="Generate Steps from the per-cycle list instead of the constant parameters",
+    )
 
 
-classes = (MOBILITY_PG_bone_map, MOBILITY_PG_analysis, MOBILITY_PG_deform, MOBILITY_PG_settings)
+classes = (
+    MOBILITY_PG_bone_map,
+    MOBILITY_PG_analysis,
+    MOBILITY_PG_deform,
+    MOBILITY_PG_cycle,
+    MOBILITY_PG_settings,
+)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
 

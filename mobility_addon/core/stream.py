@@ -30,6 +30,10 @@ from .trajectory import ground_matrices
 @dataclass(frozen=True)
 class ChainSettings:
     join_blend: float = 0.3  # s over which the body eases from one cycle's end into the next
+    # A captured cycle turns a little on its own (a walker's drift); chained, that would make a
+    # "straight" walk a wide circle, so each chained cycle is turned back by its own heading
+    # change unless this is off. Turns given as parameters come on top.
+    close_heading: bool = True
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,8 @@ class StreamingController:
         self.push = shape.weights[:, None] * shape.units  # stretch direction per metre
         self.theta = shape.theta
         self.start_xy = shape.start_xy
+        theta = c.trajectory.theta
+        self.closure = -(theta[-1] - theta[0]) if settings.close_heading else 0.0
         cyclic = c.analysis.cycle.kind == "CYCLE"
         self.feet = {
             ch.side: _FootSchedule(
@@ -136,6 +142,7 @@ class StreamingController:
         if last < first:
             return xy, turned, oriented
         s, phi, psi = params
+        phi = phi + self.closure
         k = np.arange(1, last - first + 2)
         angles = turned + k * phi / self.m
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
@@ -252,3 +259,17 @@ class StreamingController:
             count = self.n if k == 0 else self.m
             out.extend(self.step() for _ in range(count))
         return out
+
+
+def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
+    """One foot's contact intervals (cycle indices) over `cycles` chained cycles of n frames
+    sharing their join frames; contacts that meet at a join become one."""
+    out: list[tuple[int, int]] = []
+    for k in range(cycles):
+        for a, b in intervals:
+            a, b = a + k * (n - 1), b + k * (n - 1)
+            if out and a <= out[-1][1] + 1:
+                out[-1] = (out[-1][0], max(b, out[-1][1]))
+            else:
+                out.append((a, b))
+    return out

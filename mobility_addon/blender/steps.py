@@ -1,0 +1,80 @@
+"""Generate chained steps (K cycles, constant or per-cycle parameters) into one new action."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.clip import ClipError
+from ..core.deform import check_parameters
+from ..core.stream import ChainSettings, StreamingController, chain_contacts
+from .deform import SHORTFALL_TOLERANCE, Motion, bake, build_controller
+
+MAX_CYCLES = 200
+
+
+@dataclass(frozen=True)
+class StepsResult:
+    action: object
+    cycles: int
+    frames: int
+    max_shortfall: float
+    shortfall_frames: int
+
+    def describe(self) -> str:
+        ik = (
+            "IK shortfall up to %.1f mm on %d frames"
+            % (1000 * self.max_shortfall, self.shortfall_frames)
+            if self.shortfall_frames
+            else "no IK shortfall"
+        )
+        return "Baked '%s': %d cycles, %d frames; %s" % (
+            self.action.name,
+            self.cycles,
+            self.frames,
+            ik,
+        )
+
+
+def generate_steps(
+    obj, schedule, settings: ChainSettings = ChainSettings(), report=None
+) -> StepsResult:
+    """`schedule`: one (stretch m, turn rad, orientation rad) per cycle."""
+    schedule = [tuple(float(v) for v in p) for p in schedule]
+    if not 1 <= len(schedule) <= MAX_CYCLES:
+        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
+    if any(len(p) != 3 for p in schedule):
+        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
+    built = build_controller(obj)
+    controller = built[0]
+    arr = np.array(schedule)
+    check_parameters(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
+    streamer = StreamingController(controller, settings)
+    poses = streamer.run(schedule)
+    n = controller.frame_count
+    contacts = {
+        side: chain_contacts(found, n, len(schedule))
+        for side, found in controller.contacts.intervals.items()
+    }
+    shortfall = np.array([p.shortfall for p in poses])
+    motion = Motion(
+        world=np.array([p.world for p in poses]),
+        object_matrix=np.array([p.object_matrix for p in poses]),
+        shortfall=shortfall,
+        frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),
+        contacts=contacts,
+    )
+    bones = list(range(len(controller.clip.skeleton.names)))
+    action = bake(obj, controller, motion, built[1], built[2], "steps", bones)
+    action["mobility_schedule"] = [list(p) for p in schedule]
+    result = StepsResult(
+        action,
+        len(schedule),
+        len(poses),
+        float(shortfall.max()),
+        int(np.any(shortfall > SHORTFALL_TOLERANCE, axis=-1).sum()),
+    )
+    if report is not None:
+        report({"INFO"}, result.describe())
+    return result
