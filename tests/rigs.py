@@ -146,11 +146,11 @@ def move_travel_to(bpy, obj, carrier: str) -> None:
         root.head, root.tail = (0, 0, 0), (0, 0.3, 0)  # along +Y: its axes are the world's
         obj.data.edit_bones["Hips"].parent = root
         bpy.ops.object.mode_set(mode="OBJECT")
-        path, group = 'pose.bones["root"].location', "root"
+        path = 'pose.bones["root"].location'
     else:
-        path, group = "location", "Object Transforms"
+        path = "location"
     for k in range(3):
-        fc = bag.fcurves.new(path, index=k, group_name=group)
+        fc = bag.fcurves.new(path, index=k)
         fc.keyframe_points.add(n)
         values = np.empty(2 * n)
         values[0::2], values[1::2] = frames, travel[:, k]

@@ -48,3 +48,13 @@ def new_action_for(id_data, name: str):
     ad.action = action
     ad.action_slot = slot
     return action, slot
+
+
+def new_fcurve(bag, data_path: str, index: int, group: str = ""):
+    """A new F-curve in a channel bag, in the named channel group (made if missing)."""
+    if not LEGACY_API:
+        return bag.fcurves.new(data_path, index=index, group_name=group)
+    fc = bag.fcurves.new(data_path, index=index)  # 4.5 has no group_name argument
+    if group:
+        fc.group = bag.groups.get(group) or bag.groups.new(group)
+    return fc

@@ -53,8 +53,8 @@ def prepare_result_action(obj, source, kind: str):
 
 def copy_fcurve(src, bag, frame_map=None):
     """Copy an F-curve into a channel bag in bulk; `frame_map` retimes key frames (and handles)."""
-    dst = bag.fcurves.new(
-        src.data_path, index=src.array_index, group_name=src.group.name if src.group else ""
+    dst = compat.new_fcurve(
+        bag, src.data_path, src.array_index, src.group.name if src.group else ""
     )
     n = len(src.keyframe_points)
     dst.keyframe_points.add(n)
@@ -81,7 +81,7 @@ def write_fcurve(
     bag, data_path: str, index: int, frames: np.ndarray, values: np.ndarray, group: str = ""
 ):
     """A new F-curve with linear keys at `frames` (N,) holding `values` (N,)."""
-    fc = bag.fcurves.new(data_path, index=index, group_name=group)
+    fc = compat.new_fcurve(bag, data_path, index, group)
     n = len(frames)
     fc.keyframe_points.add(n)
     co = np.empty(2 * n, dtype=np.float32)
