@@ -73,6 +73,21 @@ def partial_rotation(rot: np.ndarray, weight: np.ndarray) -> np.ndarray:
     )
 
 
+def _inverse_rotation(m: np.ndarray) -> np.ndarray:
+    """Inverse of uniformly scaled rotations (..., 3, 3): the transpose over the scale squared."""
+    scale2 = np.sum(m[..., :, 0] ** 2, axis=-1)[..., None, None]
+    return np.swapaxes(m, -1, -2) / scale2
+
+
+def similarity_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverse of bone world matrices (..., 4, 4): rotation, uniform scale and translation."""
+    out = np.zeros_like(m)
+    out[..., :3, :3] = _inverse_rotation(m[..., :3, :3])
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
 @dataclass(frozen=True)
 class EnforcedLeg:
     world: np.ndarray  # (..., N, len(chain.bones), 4, 4) world matrices after IK
@@ -89,7 +104,7 @@ def solve_leg(
     hip, knee0, ankle0 = thigh[..., :3, 3], shin[..., :3, 3], foot[..., :3, 3]
     w = weight[..., None]
     target = ankle0 + w * (plant[..., :3, 3] - ankle0)
-    turn = plant[..., :3, :3] @ np.linalg.inv(foot[..., :3, :3])
+    turn = plant[..., :3, :3] @ _inverse_rotation(foot[..., :3, :3])
     foot_rot = partial_rotation(turn, weight) @ foot[..., :3, :3]
 
     forward = foot[..., :3, 1] if chain.toe < 0 else carried[..., 3, :3, 3] - ankle0
@@ -105,7 +120,7 @@ def solve_leg(
     out[..., 2, :3, :3] = foot_rot
     out[..., 2, :3, 3] = solution.ankle
     if chain.toe >= 0:
-        out[..., 3, :, :] = out[..., 2, :, :] @ np.linalg.inv(foot) @ carried[..., 3, :, :]
+        out[..., 3, :, :] = out[..., 2, :, :] @ similarity_inverse(foot) @ carried[..., 3, :, :]
     return EnforcedLeg(world=out, shortfall=solution.shortfall, target=target)
 
 
