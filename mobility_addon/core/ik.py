@@ -16,8 +16,20 @@ import numpy as np
 _STRAIGHT_LEG_BIAS = 1e-6
 
 
+def _length(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("...i,...i->...", v, v))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross without its per-call overhead, which dominates on single frames."""
+    return a[..., _YZX] * b[..., _ZXY] - a[..., _ZXY] * b[..., _YZX]
+
+
+_YZX, _ZXY = [1, 2, 0], [2, 0, 1]
+
+
 def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = _length(v)[..., None]
     return v / np.where(n > 1e-12, n, 1.0)
 
 
@@ -42,7 +54,7 @@ def _knee_side(hip, knee0, direction, forward) -> np.ndarray:
 
 def leg_plane_normal(hip, knee, ankle, forward) -> np.ndarray:
     d = _normalize(ankle - hip)
-    return np.cross(d, _knee_side(hip, knee, d, forward))
+    return _cross(d, _knee_side(hip, knee, d, forward))
 
 
 def solve_two_bone(hip, knee0, ankle0, target, forward) -> LegSolution:
@@ -51,10 +63,10 @@ def solve_two_bone(hip, knee0, ankle0, target, forward) -> LegSolution:
     hip, knee0, ankle0: the leg's joints before IK; forward: the foot's forward direction, used
     only when the original leg is perfectly straight.
     """
-    upper = np.linalg.norm(knee0 - hip, axis=-1)
-    lower = np.linalg.norm(ankle0 - knee0, axis=-1)
+    upper = _length(knee0 - hip)
+    lower = _length(ankle0 - knee0)
     to_target = target - hip
-    dist = np.linalg.norm(to_target, axis=-1)
+    dist = _length(to_target)
     d = _normalize(to_target)
     reach = np.clip(dist, np.abs(upper - lower) + 1e-9, upper + lower)
     shortfall = np.abs(dist - reach)
@@ -63,7 +75,7 @@ def solve_two_bone(hip, knee0, ankle0, target, forward) -> LegSolution:
     height = np.sqrt(np.maximum(upper**2 - along**2, 0.0))
     knee = hip + along[..., None] * d + height[..., None] * pole
     ankle = hip + reach[..., None] * d
-    return LegSolution(knee=knee, ankle=ankle, shortfall=shortfall, normal=np.cross(d, pole))
+    return LegSolution(knee=knee, ankle=ankle, shortfall=shortfall, normal=_cross(d, pole))
 
 
 def aligning_rotation(from_dir, from_normal, to_dir, to_normal) -> np.ndarray:
@@ -72,6 +84,6 @@ def aligning_rotation(from_dir, from_normal, to_dir, to_normal) -> np.ndarray:
     def frame(direction, normal):
         x = _normalize(direction)
         z = _normalize(_perpendicular(normal, x))
-        return np.stack([x, np.cross(z, x), z], axis=-1)
+        return np.stack([x, _cross(z, x), z], axis=-1)
 
     return frame(to_dir, to_normal) @ np.swapaxes(frame(from_dir, from_normal), -1, -2)

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ik import aligning_rotation, leg_plane_normal, solve_two_bone
-from .rotations import matrix_to_quaternion, quaternion_to_matrix
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 
@@ -63,14 +62,25 @@ def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
 
 
 def partial_rotation(rot: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """The rotation `rot` (..., 3, 3) taken only `weight` (...,) of the way from identity."""
-    q = matrix_to_quaternion(rot)
-    half = np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), q[..., 0])
-    axis = q[..., 1:] / np.maximum(np.sin(half), 1e-12)[..., None]
-    scaled = half * weight
-    return quaternion_to_matrix(
-        np.concatenate([np.cos(scaled)[..., None], np.sin(scaled)[..., None] * axis], axis=-1)
-    )
+    """The rotation `rot` (..., 3, 3) taken only `weight` (...,) of the way from identity
+    (Rodrigues on its axis and angle; the turns blended here stay well below 180 degrees)."""
+    skew = 0.5 * np.stack(
+        [
+            rot[..., 2, 1] - rot[..., 1, 2],
+            rot[..., 0, 2] - rot[..., 2, 0],
+            rot[..., 1, 0] - rot[..., 0, 1],
+        ],
+        axis=-1,
+    )  # sin(angle) * axis
+    sin = np.sqrt(np.einsum("...i,...i->...", skew, skew))
+    angle = np.arctan2(sin, 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)) * weight
+    axis = skew / np.maximum(sin, 1e-12)[..., None]
+    c, s = np.cos(angle)[..., None, None], np.sin(angle)[..., None, None]
+    k = np.zeros(axis.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
+    outer = axis[..., :, None] * axis[..., None, :]
+    return c * np.eye(3) + s * k + (1.0 - c) * outer
 
 
 def _inverse_rotation(m: np.ndarray) -> np.ndarray:

@@ -39,6 +39,7 @@ import numpy as np
 
 from .clip import ClipError
 from .deform import deform_trajectory
+from .ik import leg_plane_normal, solve_two_bone
 from .phases import LANDING, SUPPORTING
 
 SEGMENTS = ("thigh", "shin", "foot")
@@ -261,11 +262,6 @@ def _turned(angle: np.ndarray, rot: np.ndarray) -> np.ndarray:
     return out
 
 
-def _knee_side(hip, knee0, direction, forward):
-    bias = 1e-6 * _normalize(forward)  # ik._STRAIGHT_LEG_BIAS
-    return _normalize(_perpendicular(knee0 - hip + bias, direction))
-
-
 def _soa(v: np.ndarray) -> np.ndarray:
     """(N, 3) -> (3, 1, N): component-first, broadcasting over a sample axis."""
     return np.ascontiguousarray(np.moveaxis(v, -1, 0)[:, None, :])
@@ -298,8 +294,7 @@ class _Leg:
     forward: np.ndarray
     normal: np.ndarray  # original leg plane normal
     tip: np.ndarray  # toe tip (or foot tail) minus ankle
-    upper: np.ndarray  # (1, N) thigh length per frame
-    lower: np.ndarray  # (1, N) shin length per frame
+    joints: tuple  # (hip, knee, ankle, forward) (N, 3) each, for ik.solve_two_bone
     anchors: np.ndarray  # (N,) plant contact frame per frame
     weight: np.ndarray  # (N,) IK weight
     contact: np.ndarray  # (N,) bool, Landing or Supporting
@@ -376,10 +371,7 @@ class QualityModel:
         else:
             forward = w[:, chain.foot, :3, 1]
             tip = _bone_tail(w[:, chain.foot], sk.lengths[chain.foot], fallback=0.15)
-        normal = _cross(
-            _normalize(_soa(ankle - hip)),
-            _knee_side(_soa(hip), _soa(knee), _normalize(_soa(ankle - hip)), _soa(forward)),
-        )
+        normal = _soa(leg_plane_normal(hip, knee, ankle, forward))
         anchors = controller.anchors[chain.side]
         codes = controller.phases.codes[chain.side]
         g_xy = self.ground_xy[anchors]
@@ -400,8 +392,7 @@ class QualityModel:
             forward=_soa(forward),
             normal=normal,
             tip=_soa(tip - ankle),
-            upper=upper[None],
-            lower=np.linalg.norm(ankle - knee, axis=-1)[None],
+            joints=(hip, knee, ankle, forward),
             anchors=anchors,
             weight=controller.phases.weights[chain.side],
             contact=(codes == SUPPORTING) | (codes == LANDING),
@@ -454,7 +445,18 @@ class QualityModel:
             )
             twist = yaw[:, a] - yaw
             foot_turn = w * ((twist + np.pi) % (2 * np.pi) - np.pi)
-            knee, ankle, short, normal = _solve_two_bone(leg, target)
+            solution = solve_two_bone(
+                leg.joints[0],
+                leg.joints[1],
+                leg.joints[2],
+                np.moveaxis(target, 0, -1),
+                leg.joints[3],
+            )
+            knee, ankle, normal = (
+                np.ascontiguousarray(np.moveaxis(v, -1, 0))
+                for v in (solution.knee, solution.ankle, solution.normal)
+            )
+            short = solution.shortfall
             c, s = np.cos(foot_turn), np.sin(foot_turn)
             tip = np.stack(
                 [
@@ -624,22 +626,6 @@ def _bone_tail(m: np.ndarray, length: float, fallback: float) -> np.ndarray:
     if not np.isfinite(length) or length <= 0:
         length = fallback
     return m[:, :3, 3] + length * m[:, :3, 1]
-
-
-def _solve_two_bone(leg: _Leg, target):
-    """``ik.solve_two_bone`` component-first: (knee, ankle, shortfall, normal)."""
-    upper, lower = leg.upper, leg.lower
-    to_target = target - leg.hip
-    dist = np.sqrt(_dot(to_target, to_target))
-    d = to_target / np.where(dist > 1e-12, dist, 1.0)
-    reach = np.clip(dist, np.abs(upper - lower) + 1e-9, upper + lower)
-    shortfall = np.abs(dist - reach)
-    pole = _knee_side(leg.hip, leg.knee, d, leg.forward)
-    along = (upper**2 - lower**2 + reach**2) / (2 * reach)
-    height = np.sqrt(np.maximum(upper**2 - along**2, 0.0))
-    knee = leg.hip + along * d + height * pole
-    ankle = leg.hip + reach * d
-    return knee, ankle, shortfall, _cross(d, pole)
 
 
 def evaluate(

@@ -21,7 +21,7 @@ import numpy as np
 
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
-from .legs import partial_rotation, solve_leg
+from .legs import partial_rotation, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -105,6 +105,13 @@ class StreamingController:
         self.below_hips = np.array(
             [b == self.hips or sk.is_ancestor(self.hips, b) for b in self.order]
         )
+        # the body of a new cycle's first frames, eased from the last cycle's end pose
+        self.eased = np.array(
+            [
+                self._body(i, 1.0 - smoothstep(i / self.blend_frames))
+                for i in range(min(self.blend_frames, self.n))
+            ]
+        )
         shape = c.shape
         self.steps = shape.displacements  # (M, 2)
         self.push = shape.weights[:, None] * shape.units  # stretch direction per metre
@@ -175,8 +182,6 @@ class StreamingController:
     # --- pose -------------------------------------------------------------------------------
     def _body(self, i: int, blend: float) -> np.ndarray:
         """Original-placement world matrices of frame i, eased from the last cycle's end."""
-        if blend <= 0:
-            return self.world[i]
         rot = partial_rotation(self.join_rot, np.full(len(self.order), blend)) @ self.basis_rot[i]
         basis = np.zeros((len(self.order), 4, 4))
         basis[:, :3, :3] = rot * self.basis_scale[i][:, None, :]
@@ -199,7 +204,9 @@ class StreamingController:
         for ch in self.controller.chains:
             if self.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
                 foot = self.world[:, ch.foot]
-                self.plants[ch.side] = self.plants[ch.side] @ foot[self.m] @ np.linalg.inv(foot[0])
+                self.plants[ch.side] = (
+                    self.plants[ch.side] @ foot[self.m] @ similarity_inverse(foot[0])
+                )
         self.start, self.cycle, self.frame = end, self.cycle + 1, 0
         self.xy, self.turned, self.oriented = self.start_xy.copy(), 0.0, 0.0
 
@@ -216,14 +223,14 @@ class StreamingController:
         self.frame = i
         ground = self._world_ground(self.start, self.xy, i, self.turned, self.oriented)
         delta = ground @ self.ground_inv[i]
-        blend = 1.0 - smoothstep(i / self.blend_frames) if self.cycle > 0 else 0.0
-        body = self._body(i, float(blend))
+        body = self.eased[i] if self.cycle > 0 and i < len(self.eased) else self.world[i]
         c = self.controller
         world = np.where(c.moved[:, None, None], delta @ body, body)
         obj = c.clip.object_matrix[i]
         if c.analysis.carrier == "OBJECT":
             obj = delta @ obj
         shortfall = np.zeros(2)
+        legs = []  # (index, chain, plant matrix of the foot, weight)
         for k, chain in enumerate(c.chains):
             foot = self.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and self.plants[chain.side] is None):
@@ -232,14 +239,25 @@ class StreamingController:
                 plant = self._predicted_delta(foot.next_contact[i])
             else:
                 plant = self.plants[chain.side]
-            if plant is None:  # in the air before any plant: the carried leg as it is
-                continue
-            bones = list(chain.bones)
-            leg = solve_leg(
-                chain, world[bones], plant @ self.world[i, chain.foot], np.asarray(foot.weight[i])
+            if plant is not None:  # before any plant, the leg stays as carried
+                legs.append((k, chain, plant @ self.world[i, chain.foot], foot.weight[i]))
+        if legs and len({len(chain.bones) for _, chain, _, _ in legs}) == 1:
+            # both legs in one vectorised solve: per-call overhead dominates a single frame
+            bones = np.array([list(chain.bones) for _, chain, _, _ in legs])
+            solved = solve_leg(
+                legs[0][1],
+                world[bones],
+                np.array([p for *_, p, _ in legs]),
+                np.array([w for *_, w in legs]),
             )
-            world[bones] = leg.world
-            shortfall[k] = leg.shortfall
+            world[bones] = solved.world
+            shortfall[[k for k, *_ in legs]] = solved.shortfall
+        else:
+            for k, chain, plant, weight in legs:
+                bones = list(chain.bones)
+                solved = solve_leg(chain, world[bones], plant, np.asarray(weight))
+                world[bones] = solved.world
+                shortfall[k] = solved.shortfall
         return FramePose(
             world=world,
             object_matrix=obj,
