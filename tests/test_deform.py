@@ -275,9 +275,9 @@ def test_leg_ik_agrees_with_blenders_ik_constraint(addon, sample, bpy):
         frames = [
             i
             for i in range(controller.frame_count)
-            if controller.phases.weights[side][i] > 0.5 and leg.shortfall[i] < 1e-6
+            if controller.phases.weights[side][i] == 1.0 and leg.shortfall[i] < 1e-6
         ]
-        for i in frames[::3]:
+        for i in frames:
             goal.location = leg.target[i]
             bpy.context.scene.frame_set(first + i)
             mw = np.array(obj.matrix_world)

@@ -1,8 +1,13 @@
 """Analytic two-bone leg IK, vectorised over any leading axes. No iteration.
 
-The knee stays in the original leg plane: the plane through the hip and the target that
-contains the original knee. A target out of reach is approached with the leg fully extended
-(or fully folded) and the distance left over is the shortfall, the paper's IK error.
+The knee stays in the original leg plane: the plane of the hip, knee and ankle before IK,
+turned about the hip to contain the target (its normal is kept). Taking the knee side from the
+original knee's offset to the new hip-target line instead flips the knee when the original
+leg is nearly straight and the target moves across it.
+
+Targets beyond the original leg's extension are reached softly: the last few per cent to full
+extension ease out exponentially (a hard clamp snaps the knee), and what is left over is the
+shortfall, the paper's IK error; the original pose itself is always reproduced exactly.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+SOFT_ZONE = 0.03  # of the leg length below full extension where the reach eases out
 # Bias toward the foot's forward direction, metres: decides the plane only for a perfectly
 # straight original leg, far below the 1 mm the result is checked at otherwise.
 _STRAIGHT_LEG_BIAS = 1e-6
@@ -57,6 +63,16 @@ def leg_plane_normal(hip, knee, ankle, forward) -> np.ndarray:
     return _cross(d, _knee_side(hip, knee, d, forward))
 
 
+def _soft_reach(dist, original, full, zone=SOFT_ZONE):
+    """How far the ankle goes toward a target `dist` from the hip: all the way up to the
+    original extension (or `zone` short of full), then easing exponentially toward full
+    extension. A hard clamp at full extension snaps the knee straight and back."""
+    start = np.minimum(np.maximum(original, full * (1.0 - zone)), full)
+    soft = np.maximum(full - start, 1e-9)
+    beyond = np.maximum(dist - start, 0.0)
+    return np.where(dist <= start, dist, start + soft * (1.0 - np.exp(-beyond / soft)))
+
+
 def solve_two_bone(hip, knee0, ankle0, target, forward) -> LegSolution:
     """Knee and ankle positions for an ankle target, keeping the original knee's side.
 
@@ -68,9 +84,11 @@ def solve_two_bone(hip, knee0, ankle0, target, forward) -> LegSolution:
     to_target = target - hip
     dist = _length(to_target)
     d = _normalize(to_target)
-    reach = np.clip(dist, np.abs(upper - lower) + 1e-9, upper + lower)
+    reach = _soft_reach(dist, _length(ankle0 - hip), upper + lower)
+    reach = np.maximum(reach, np.abs(upper - lower) + 1e-9)
     shortfall = np.abs(dist - reach)
-    pole = _knee_side(hip, knee0, d, forward)
+    normal = leg_plane_normal(hip, knee0, ankle0, forward)
+    pole = _normalize(_cross(normal, d))
     along = (upper**2 - lower**2 + reach**2) / (2 * reach)
     height = np.sqrt(np.maximum(upper**2 - along**2, 0.0))
     knee = hip + along[..., None] * d + height[..., None] * pole

@@ -102,36 +102,40 @@ def similarity_inverse(m: np.ndarray) -> np.ndarray:
 class EnforcedLeg:
     world: np.ndarray  # (..., N, len(chain.bones), 4, 4) world matrices after IK
     shortfall: np.ndarray  # (..., N) metres
-    target: np.ndarray  # (..., N, 3) the ankle target
+    target: np.ndarray  # (..., N, 3) where the plant wants the ankle (reached at weight 1)
 
 
 def solve_leg(
     chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
 ) -> EnforcedLeg:
-    """IK for one leg from its rigidly carried bones (..., k, 4, 4), toward the planted foot
-    matrix `plant` (..., 4, 4) by `weight` (...,): weight 0 keeps the carried leg exactly."""
+    """IK for one leg from its rigidly carried bones (..., k, 4, 4) toward the planted foot
+    matrix `plant` (..., 4, 4), applied `weight` (...,) of the way in joint space: weight 0
+    keeps the carried leg exactly, 1 is the full solution. Blending the joints, not the target,
+    keeps the knee smooth when a departing plant is out of reach (a target sliding in from
+    beyond full extension would snap the knee). The shortfall counts with the weight."""
     thigh, shin, foot = carried[..., 0, :, :], carried[..., 1, :, :], carried[..., 2, :, :]
     hip, knee0, ankle0 = thigh[..., :3, 3], shin[..., :3, 3], foot[..., :3, 3]
-    w = weight[..., None]
-    target = ankle0 + w * (plant[..., :3, 3] - ankle0)
-    turn = plant[..., :3, :3] @ _inverse_rotation(foot[..., :3, :3])
-    foot_rot = partial_rotation(turn, weight) @ foot[..., :3, :3]
-
+    target = plant[..., :3, 3]
     forward = foot[..., :3, 1] if chain.toe < 0 else carried[..., 3, :3, 3] - ankle0
     solution = solve_two_bone(hip, knee0, ankle0, target, forward)
     n0 = leg_plane_normal(hip, knee0, ankle0, forward)
-    n1 = solution.normal
+    q_thigh = aligning_rotation(knee0 - hip, n0, solution.knee - hip, solution.normal)
+    q_shin = aligning_rotation(ankle0 - knee0, n0, solution.ankle - solution.knee, solution.normal)
+    p_thigh = partial_rotation(q_thigh, weight)
+    p_shin = p_thigh @ partial_rotation(np.swapaxes(q_thigh, -1, -2) @ q_shin, weight)
+    knee = hip + np.einsum("...ij,...j->...i", p_thigh, knee0 - hip)
+    ankle = knee + np.einsum("...ij,...j->...i", p_shin, ankle0 - knee0)
+    turn = plant[..., :3, :3] @ _inverse_rotation(foot[..., :3, :3])
+
     out = carried.copy()
-    q_thigh = aligning_rotation(knee0 - hip, n0, solution.knee - hip, n1)
-    q_shin = aligning_rotation(ankle0 - knee0, n0, solution.ankle - solution.knee, n1)
-    out[..., 0, :3, :3] = q_thigh @ thigh[..., :3, :3]
-    out[..., 1, :3, :3] = q_shin @ shin[..., :3, :3]
-    out[..., 1, :3, 3] = solution.knee
-    out[..., 2, :3, :3] = foot_rot
-    out[..., 2, :3, 3] = solution.ankle
+    out[..., 0, :3, :3] = p_thigh @ thigh[..., :3, :3]
+    out[..., 1, :3, :3] = p_shin @ shin[..., :3, :3]
+    out[..., 1, :3, 3] = knee
+    out[..., 2, :3, :3] = partial_rotation(turn, weight) @ foot[..., :3, :3]
+    out[..., 2, :3, 3] = ankle
     if chain.toe >= 0:
         out[..., 3, :, :] = out[..., 2, :, :] @ similarity_inverse(foot) @ carried[..., 3, :, :]
-    return EnforcedLeg(world=out, shortfall=solution.shortfall, target=target)
+    return EnforcedLeg(world=out, shortfall=solution.shortfall * weight, target=target)
 
 
 def enforce_leg(

@@ -34,6 +34,10 @@ class ChainSettings:
     # "straight" walk a wide circle, so each chained cycle is turned back by its own heading
     # change unless this is off. Turns given as parameters come on top.
     close_heading: bool = True
+    # A new parameter set is reached over this time, starting on the next frame: an instant
+    # jump of the turn would throw the predicted plants of the feet in the air (and so the
+    # legs) by centimetres in one frame. 0 applies it at once.
+    parameter_ease: float = 0.2  # s
 
 
 @dataclass(frozen=True)
@@ -86,6 +90,7 @@ class StreamingController:
 
     def __init__(self, controller: Controller, settings: ChainSettings = ChainSettings()):
         c = self.controller = controller
+        self.settings = settings
         clip, sk = c.clip, c.clip.skeleton
         self.n = c.frame_count
         self.m = self.n - 1
@@ -132,16 +137,30 @@ class StreamingController:
         """Back to the first frame of cycle 0, starting at `start_ground` (default: the clip's)."""
         self.start = self.ground[0].copy() if start_ground is None else np.array(start_ground)
         self.cycle, self.frame = 0, -1
-        self.params = self.pending = (0.0, 0.0, 0.0)
+        self.params = self.pending = np.zeros(3)
+        self._ramp = (self.params, self.params, 0)  # from, to, frames left
         self.xy, self.turned, self.oriented = self.start_xy.copy(), 0.0, 0.0
         self.plants: dict[str, np.ndarray | None] = dict.fromkeys(self.feet)
 
-    def set_parameters(self, stretch: float, turn: float, orientation: float) -> None:
-        """Whole-cycle stretch (m), turn and orientation (rad); used from the next frame on."""
-        values = (float(stretch), float(turn), float(orientation))
-        if not all(np.isfinite(values)):
+    def set_parameters(
+        self, stretch: float, turn: float, orientation: float, at_once: bool = False
+    ) -> None:
+        """Whole-cycle stretch (m), turn and orientation (rad): reached from the next frame on
+        over the parameter ease (`at_once` skips it, as for the very first frame)."""
+        values = np.array([stretch, turn, orientation], dtype=float)
+        if not np.all(np.isfinite(values)):
             raise ValueError("parameters must be finite")
-        self.pending = values
+        frames = 0 if at_once else round(self.settings.parameter_ease * self.controller.clip.fps)
+        self._ramp = (self.pending.copy(), values, frames)
+        if frames == 0:
+            self.pending = values
+
+    def _ease_parameters(self) -> None:
+        start, goal, left = self._ramp
+        if left > 0:
+            total = max(1, round(self.settings.parameter_ease * self.controller.clip.fps))
+            self.pending = goal + (start - goal) * (left - 1) / total
+            self._ramp = (start, goal, left - 1)
 
     # --- trajectory -------------------------------------------------------------------------
     def _advance(self, xy, turned, oriented, first, last, params):
@@ -214,6 +233,7 @@ class StreamingController:
         """The next frame (the first call gives frame 0 of cycle 0)."""
         if self.frame == self.m:
             self._start_next_cycle()
+        self._ease_parameters()
         params = self.params = self.pending
         i = self.frame + 1  # -1 + 1 = 0 on the first call; a new cycle resumes at frame 1
         if i > 0:
@@ -273,7 +293,7 @@ class StreamingController:
         self.reset()
         out = []
         for k, params in enumerate(schedule):
-            self.set_parameters(*params)
+            self.set_parameters(*params, at_once=k == 0)
             count = self.n if k == 0 else self.m
             out.extend(self.step() for _ in range(count))
         return out

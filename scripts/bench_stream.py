@@ -1,0 +1,95 @@
+"""Benchmark the streaming controller: the cost of producing one frame, as steering does.
+
+    .venv/bin/python scripts/bench_stream.py [--blend sample_blends/accad_walk.blend]
+        [--frames 2000] [--json OUT.json]
+
+The parameters change every 10 frames (as keyboard steering would), so the per-frame cost
+includes the predicted plants of the feet in the air; the join easing and both legs' IK are
+in every frame's cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import mobility_addon  # noqa: E402 (this repo's package, registered below)
+from mobility_addon.blender.deform import build_controller  # noqa: E402
+from mobility_addon.core.stream import StreamingController  # noqa: E402
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
+    parser.add_argument("--frames", type=int, default=2000)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+
+    mobility_addon.register()
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(args.blend))
+        obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+        bpy.context.view_layer.objects.active = obj
+        bpy.ops.mobility.analyze_clip()
+        t0 = time.perf_counter()
+        controller = build_controller(obj)[0]
+        streamer = StreamingController(controller)
+        setup = time.perf_counter() - t0
+        rng = np.random.default_rng(0)
+        times = np.empty(args.frames)
+        for f in range(args.frames):
+            if f % 10 == 0:
+                streamer.set_parameters(
+                    rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3)
+                )
+            t = time.perf_counter()
+            streamer.step()
+            times[f] = time.perf_counter() - t
+    finally:
+        mobility_addon.unregister()
+    result = {
+        "bpy": bpy.app.version_string,
+        "cpus": len(os.sched_getaffinity(0)),
+        "clip_frames": controller.frame_count,
+        "setup_ms": 1e3 * setup,
+        "frame_ms_median": 1e3 * float(np.median(times)),
+        "frame_ms_p90": 1e3 * float(np.percentile(times, 90)),
+        "frame_ms_max": 1e3 * float(times.max()),
+        "frames_per_s": float(1.0 / np.median(times)),
+    }
+    print(
+        "bench_stream: %s CPUs, Python %s, bpy %s"
+        % (result["cpus"], platform.python_version(), result["bpy"])
+    )
+    print(
+        "cycle of %d frames; controller + streamer set-up %.1f ms"
+        % (result["clip_frames"], result["setup_ms"])
+    )
+    print(
+        "per frame: median %.3f ms, p90 %.3f ms, max %.3f ms (%.0f frames/s)"
+        % (
+            result["frame_ms_median"],
+            result["frame_ms_p90"],
+            result["frame_ms_max"],
+            result["frames_per_s"],
+        )
+    )
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+        print("wrote " + str(args.json))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""The streaming controller in core: the same as the batch deformation for one cycle, and
+parameters that change at any frame take effect from the next one without a pop."""
+
+import numpy as np
+import pytest
+from conftest import submodule
+
+
+@pytest.fixture
+def controller(addon, sample, bpy):
+    sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    return submodule(addon, "blender.deform").build_controller(bpy.context.active_object)[0]
+
+
+def streamer(addon, controller, **settings):
+    stream = submodule(addon, "core.stream")
+    return stream.StreamingController(controller, stream.ChainSettings(**settings))
+
+
+def test_one_cycle_streamed_equals_the_batch_deformation(addon, controller):
+    s = streamer(addon, controller, close_heading=False)
+    params = (0.25, 0.5, -0.3)
+    frames = s.run([params])
+    batch = controller.pose(*params)
+    world = np.array([f.world for f in frames])
+    assert len(frames) == controller.frame_count
+    np.testing.assert_allclose(world, batch.world, atol=1e-6)
+    np.testing.assert_allclose([f.shortfall for f in frames], batch.shortfall, atol=1e-12)
+
+
+@pytest.mark.parametrize("ease", [0.0, 0.2])
+def test_a_change_takes_effect_from_the_next_frame(addon, controller, ease):
+    steady = streamer(addon, controller, parameter_ease=ease)
+    steered = streamer(addon, controller, parameter_ease=ease)
+    for s in (steady, steered):
+        s.run([(0.0, 0.0, 0.0)])
+        for _ in range(5):
+            s.step()
+    steered.set_parameters(0.0, 1.0, 0.0)  # a left turn of 1 rad per cycle
+
+    def yaw(frame):
+        return np.arctan2(frame.ground[1, 0], frame.ground[0, 0])
+
+    gained = [yaw(b) - yaw(a) for a, b in ((steady.step(), steered.step()) for _ in range(10))]
+    per_frame = 1.0 / (controller.frame_count - 1)
+    ramp = round(ease * controller.clip.fps)  # frames to reach the new turn rate
+    rate = np.minimum(np.arange(1, 11) / max(ramp, 1), 1.0)
+    np.testing.assert_allclose(gained, per_frame * np.cumsum(rate), rtol=1e-9)
+    assert gained[0] > 0  # it starts on the very next frame
+
+
+def test_random_steering_never_pops(addon, controller):
+    s = streamer(addon, controller)
+    rng = np.random.default_rng(3)
+    frames = []
+    for k in range(300):
+        if k % 7 == 0:
+            s.set_parameters(rng.uniform(-0.2, 0.2), rng.uniform(-0.7, 0.7), rng.uniform(-0.4, 0.4))
+        frames.append(s.step())
+    world = np.array([f.world for f in frames])
+    source = controller.world
+
+    def jerkiness(w):  # per joint, the largest change of velocity from one frame to the next
+        return np.linalg.norm(np.diff(w[..., :3, 3], n=2, axis=0), axis=-1).max(axis=0)
+
+    excess = jerkiness(world) - jerkiness(source)
+    print("\nworst velocity jump beyond the capture's own: %.1f mm/frame" % (1000 * excess.max()))
+    assert excess.max() < 0.02  # a hard IK clamp or knee flip here jumped by 6-11 cm
+    with pytest.raises(ValueError, match="finite"):
+        s.set_parameters(float("nan"), 0.0, 0.0)
