@@ -3,7 +3,7 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to (see --help of each). Common options: --object NAME,
+Subcommands: analyze, deform, step-to, steps (see --help of each). Common options: --object NAME,
 --json OUT.json (the result), --save OUT.blend (the file with the new data).
 
 Errors exit non-zero with one line on stderr.
@@ -119,6 +119,31 @@ def cmd_step_to(args, package) -> dict:
     return _deform_report(result)
 
 
+def cmd_steps(args, package) -> dict:
+    steps = _module(package, "blender.steps")
+    if args.cycles:
+        try:
+            schedule = [
+                tuple(float(v) for v in cycle.split(",")) for cycle in args.cycles.split(";")
+            ]
+        except ValueError:
+            raise ValueError("--cycles wants 'stretch,turn,orientation;...' numbers") from None
+        if any(len(c) != 3 for c in schedule):
+            raise ValueError("--cycles wants three numbers per cycle: stretch,turn,orientation")
+    else:
+        schedule = [(args.stretch, args.turn, args.orientation)] * args.count
+    schedule = [(s, math.radians(t), math.radians(o)) for s, t, o in schedule]
+    result = steps.generate_steps(pick_armature(args.object), schedule)
+    print(result.describe())
+    return {
+        "action": result.action.name,
+        "cycles": result.cycles,
+        "frames": result.frames,
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
+    }
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
     sub = p.add_subparsers(dest="command", required=True)
@@ -129,9 +154,6 @@ def parser() -> argparse.ArgumentParser:
         help="ignore the contact markers and frame range on the action",
     )
     d = sub.add_parser("deform", help="deform the cycle and bake it into a new action")
-    d.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
-    d.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
-    d.add_argument("--orientation", type=float, default=0.0, help="degrees, positive = left")
     d.add_argument("--no-fix-feet", action="store_true", help="skip the feet IK")
     t = sub.add_parser("step-to", help="step so that the end placement lands on a target")
     where = t.add_mutually_exclusive_group(required=True)
@@ -148,6 +170,13 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="bake the nearest reachable placement when the target is out of reach",
     )
+    c = sub.add_parser("steps", help="chain cycles into one new action")
+    c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
+    c.add_argument("--cycles", help="per-cycle 'stretch,turn,orientation;...' (m, deg, deg)")
+    for s in (d, c):
+        s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
+        s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
+        s.add_argument("--orientation", type=float, default=0.0, help="degrees, positive = left")
     for s in (d, t):
         s.add_argument(
             "--keep-speed", action="store_true", help="scale the frame times with the path length"
@@ -160,7 +189,12 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-COMMANDS = {"analyze": cmd_analyze, "deform": cmd_deform, "step-to": cmd_step_to}
+COMMANDS = {
+    "analyze": cmd_analyze,
+    "deform": cmd_deform,
+    "step-to": cmd_step_to,
+    "steps": cmd_steps,
+}
 
 
 def main(argv: list[str]) -> int:

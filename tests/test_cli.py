@@ -51,3 +51,29 @@ def test_errors_are_one_line(args, message):
     assert proc.returncode != 0
     errors = [line for line in proc.stderr.splitlines() if line.startswith("mobility: error:")]
     assert len(errors) == 1 and message in errors[0]
+
+
+@pytest.mark.blender
+def test_deform_step_to_and_steps_save_their_results(tmp_path):
+    import bpy
+
+    walk = str(SAMPLES / "accad_walk.blend")
+    runs = {
+        "deform": ["deform", "--blend", walk, "--stretch", "0.2", "--turn", "20"],
+        "step-to": ["step-to", "--blend", walk, "--placement", "1.5", "0.2", "-10"],
+        "steps": ["steps", "--blend", walk, "--cycles", "0,0,0;0,30,0"],
+    }
+    for name, args in runs.items():
+        out, saved = tmp_path / (name + ".json"), tmp_path / (name + ".blend")
+        proc = run_cli(*args, "--json", str(out), "--save", str(saved))
+        assert proc.returncode == 0, proc.stderr
+        data = json.loads(out.read_text())
+        assert data["action"].startswith("ACCAD_Walk [")
+        bpy.ops.wm.open_mainfile(filepath=str(saved))
+        assert data["action"] in bpy.data.actions
+        assert bpy.data.objects["ACCAD_Walk"].animation_data.action.name == data["action"]
+    placement = json.loads((tmp_path / "step-to.json").read_text())["end_placement"]
+    assert placement["forward_m"] == pytest.approx(1.5, abs=1e-3)
+    assert placement["right_m"] == pytest.approx(0.2, abs=1e-3)
+    assert placement["facing_deg"] == pytest.approx(-10, abs=0.1)
+    assert json.loads((tmp_path / "steps.json").read_text())["cycles"] == 2
