@@ -13,9 +13,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ik import aligning_rotation, leg_plane_normal, solve_two_bone
+from .ik import (
+    SOFT_ZONE,
+    _cross,
+    _length,
+    _normalize,
+    aligning_rotation,
+    leg_plane_normal,
+    solve_two_bone,
+)
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
+MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
 
 
 @dataclass(frozen=True)
@@ -115,8 +124,17 @@ def solve_leg(
     beyond full extension would snap the knee). The shortfall counts with the weight."""
     thigh, shin, foot = carried[..., 0, :, :], carried[..., 1, :, :], carried[..., 2, :, :]
     hip, knee0, ankle0 = thigh[..., :3, 3], shin[..., :3, 3], foot[..., :3, 3]
-    target = plant[..., :3, 3]
     forward = foot[..., :3, 1] if chain.toe < 0 else carried[..., 3, :3, 3] - ankle0
+    if chain.toe >= 0:
+        ball = np.einsum(
+            "...ij,...j->...i",
+            similarity_inverse(foot)[..., :3, :],
+            np.append(carried[..., 3, :3, 3], np.ones(hip.shape[:-1] + (1,)), -1),
+        )
+        full = _length(knee0 - hip) + _length(ankle0 - knee0)
+        limit = np.maximum(_length(ankle0 - hip), (1.0 - SOFT_ZONE) * full)
+        plant = roll_over_ball(plant, ball, hip, limit)
+    target = plant[..., :3, 3]
     solution = solve_two_bone(hip, knee0, ankle0, target, forward)
     n0 = leg_plane_normal(hip, knee0, ankle0, forward)
     q_thigh = aligning_rotation(knee0 - hip, n0, solution.knee - hip, solution.normal)
@@ -136,6 +154,50 @@ def solve_leg(
     if chain.toe >= 0:
         out[..., 3, :, :] = out[..., 2, :, :] @ similarity_inverse(foot) @ carried[..., 3, :, :]
     return EnforcedLeg(world=out, shortfall=solution.shortfall * weight, target=target)
+
+
+def roll_over_ball(plant, ball_local, hip, limit, most=MAX_ROLL):
+    """The planted foot `plant` (..., 4, 4) turned about the ball of the foot (`ball_local`, in
+    the foot's space) around the horizontal axis across the foot, heel up, just enough that
+    the ankle comes within `limit` of the hip (at most `most` radians). A stretched step
+    thus lifts the heel earlier, as people do, instead of tearing the ball off its plant."""
+    ball = np.einsum("...ij,...j->...i", plant[..., :3, :3], ball_local) + plant[..., :3, 3]
+    ankle = plant[..., :3, 3]
+    r = ankle - ball
+    axis = _normalize(_cross(r, np.broadcast_to([0.0, 0.0, 1.0], r.shape)))
+    along = np.einsum("...i,...i->...", r, axis)[..., None] * axis
+    perp = r - along
+    b = ball - hip
+    base = (
+        np.einsum("...i,...i->...", b, b)
+        + np.einsum("...i,...i->...", r, r)
+        + 2 * (np.einsum("...i,...i->...", b, along))
+    )
+    cos_part = 2 * np.einsum("...i,...i->...", b, perp)
+    sin_part = 2 * np.einsum("...i,...i->...", b, _cross(axis, perp))
+    amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
+    phase = np.arctan2(sin_part, cos_part)
+    # |ankle(a) - hip|^2 = base + amplitude cos(a - phase); want it at limit^2
+    wanted = np.clip((limit**2 - base) / amplitude, -1.0, 1.0)
+    options = np.stack([phase + np.arccos(wanted), phase - np.arccos(wanted)], axis=-1)
+    options = np.angle(np.exp(1j * options))
+    angle = np.take_along_axis(options, np.argmin(np.abs(options), -1)[..., None], -1)[..., 0]
+    needed = _length(ankle - hip) > limit
+    angle = np.where(needed, np.clip(angle, -most, most), 0.0)
+    c, s = np.cos(angle)[..., None], np.sin(angle)[..., None]
+    turn = _rodrigues(axis, c, s)
+    out = plant.copy()
+    out[..., :3, :3] = turn @ plant[..., :3, :3]
+    out[..., :3, 3] = ball + along + c * perp + s * _cross(axis, perp)
+    return out
+
+
+def _rodrigues(axis, c, s):
+    k = np.zeros(axis.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
+    outer = axis[..., :, None] * axis[..., None, :]
+    return c[..., None] * np.eye(3) + s[..., None] * k + (1.0 - c[..., None]) * outer
 
 
 def enforce_leg(
