@@ -1,18 +1,21 @@
 """Quality of deformations (paper, "Coverage-Quality Maps"): IK reach error, continuity, leg
 self-collision and foot skate per parameter sample, and the map class of each sample.
 
-Everything is vectorised over samples (S) and frames (N), in chunks of samples to bound memory.
+Everything is vectorised over samples (S) and frames (N), in chunks of samples (threads over
+chunks) to bound memory; there is no Python loop over samples or frames.
 
 The legs-only route. Every metric here is invariant under the rigid ground delta
 ``D_i = G'_i G_i^-1`` of its frame (a turn about Z and a floor translation, shared by both
 legs): distances, shortfalls, joint-local rotations. So the legs are solved in the *body frame*
 (``D_i^-1`` applied), where the rigidly carried leg is the original one, constant over samples,
-and only the ankle target moves: the plant ``D_a P`` becomes ``E_i P`` with the planar motion
-``E_i = D_i^-1 D_a`` (``a`` = the plant's contact frame), computed with complex numbers. The IK
-is the one of ``legs.solve_leg``/``ik.solve_two_bone`` (same formulas, checked against it in the
-tests), without building 4x4 world matrices of every bone of every sample.
+and only the plant moves: ``D_a P`` becomes ``E_i P`` with the planar motion ``E_i = D_i^-1 D_a``
+(``a`` = the plant's contact frame), computed with complex numbers. ``QualityModel.solve``
+mirrors ``legs.solve_leg`` step by step, component-first (arrays (3, S, N) and (3, 3, S, N)
+instead of stacks of small matrices), calling ``ik.solve_two_bone`` itself; the tests check it
+against ``legs.enforce_leg``, and ``QualitySettings(exact_legs=True)`` runs ``enforce_leg``
+instead (several times slower, always in step with it).
 
-Metrics (defaults in ``QualitySettings``):
+Metrics (defaults and their calibration in ``QualitySettings``):
 
 - IK: per sample the sum of both ankles' shortfalls over the cycle (m) and the frames where
   either ankle misses its target by more than ``ik_tolerance``.
@@ -26,7 +29,13 @@ Metrics (defaults in ``QualitySettings``):
   a frame collides when any pair's segment distance is below the sum of the radii.
 - Foot skate: on contact frames (Landing and Supporting), the horizontal distance between the
   achieved ankle and its plant target (zero when the IK reaches); ``skate_ratio`` is the share
-  of support time the foot slides relative to its plant faster than ``skate_speed`` (m/s).
+  of support time the foot slides relative to its plant faster than ``skate_speed`` (m/s),
+  which does not depend on the frame rate.
+
+Classes (paper, Figure 3): ``VALID`` (0, dark blue); ``ERRORS_1..3`` = 1, 2, 3 or more frames
+with IK or continuity errors (lighter blues); collisions take precedence: ``COLLISIONS_1..4`` =
+1, 2, 3, 4 or more frames with collisions (green, yellow, orange, red); ``NOT_COVERED`` (-1)
+for map cells no sample reaches. ``CLASS_COLOURS`` holds their RGBA.
 """
 
 from __future__ import annotations
@@ -39,7 +48,8 @@ import numpy as np
 
 from .clip import ClipError
 from .deform import deform_trajectory
-from .ik import leg_plane_normal, solve_two_bone
+from .ik import SOFT_ZONE, leg_plane_normal, solve_two_bone
+from .legs import MAX_ROLL, enforce_leg
 from .phases import LANDING, SUPPORTING
 
 SEGMENTS = ("thigh", "shin", "foot")
@@ -83,22 +93,25 @@ NOT_COVERED_COLOUR = np.array((0.0, 0.0, 0.0, 0.0))
 class QualitySettings:
     """Thresholds of the quality metrics. Lengths in metres, angles in radians.
 
-    Defaults, checked on every sample clip (the undeformed cycle is fully valid on all):
+    Defaults, measured on the 11 sample clips (the undeformed cycle is fully valid on all):
 
-    - ``ik_tolerance`` 1 mm: far above the IK's numerical error (1e-9 m), below what shows;
-      the same tolerance the deform operator reports shortfalls with.
-    - ``continuity_margin`` 180 deg/s (6 deg per frame at 30 fps): the original joints change
-      by up to 5-17 deg per frame at 30 fps (hip 5-7, knee 11-17, ankle 6-12); IK flips or
-      stretched knees jump by tens of degrees in one frame.
-    - Capsule radii (fractions of the thigh length, 0.44 m on the ACCAD rig): thigh 0.12
-      (5 cm), shin 0.08 (3.5 cm), foot 0.08. The original clips come as close as 0.29 thigh
-      to thigh (CMU walk), 0.21 shin to shin and shin to foot (CMU walk), 0.23 foot to foot
-      (ACCAD turn): the sums of radii (0.24, 0.16, 0.16) leave about 2 cm of clearance there.
+    - ``ik_tolerance`` 1 cm: the paper accepts small IK errors; the source clips' own balls
+      drift 1-4 cm during a contact (2.5 cm on the ACCAD walk), so a miss under 1 cm is below
+      the data's own plant quality. (The deform operator reports every miss over 1 mm.)
+    - ``continuity_margin`` 240 deg/s (8 deg per frame at 30 fps, 2 at 120 fps) above each
+      joint's own largest change: the ACCAD joints change by up to 4.5-9.6 (hip), 6.4-13.6
+      (knee), 5.2-12.4 (ankle) deg per frame at 30 fps. Smooth deformations stay mostly within
+      180 deg/s of that; the jumps it is there to catch (an ankle flicking as a rolled foot
+      eases out at release, a knee snapping) reach 360-1200 deg/s.
+    - Capsule radii as fractions of the thigh length (0.44 m on the ACCAD rig): thigh 0.12
+      (5.3 cm), shin 0.08 (3.5 cm), foot 0.08. The originals come as close as 0.29 thigh to
+      thigh and 0.21 shin to shin (CMU walk at 120 fps), 0.23 foot to foot (ACCAD turn, side
+      steps 0.25): the sums of radii (0.24, 0.16, 0.16) leave 2.2 cm of clearance or more.
     - ``skate_speed`` 0.1 m/s: a planted foot drifting 3 mm per frame at 30 fps.
     """
 
-    ik_tolerance: float = 1e-3
-    continuity_margin: float = np.radians(180.0)  # rad/s above the original's largest change
+    ik_tolerance: float = 0.01
+    continuity_margin: float = np.radians(240.0)  # rad/s above the original's largest change
     thigh_radius: float = 0.12  # capsule radii as fractions of the leg's thigh length
     shin_radius: float = 0.08
     foot_radius: float = 0.08
@@ -113,7 +126,8 @@ class QualitySettings:
         ("foot", "shin"),
     )
     skate_speed: float = 0.1  # m/s of the foot relative to its plant
-    chunk: int = 512  # samples evaluated at once (about 60 MB per 512 samples of 40 frames)
+    exact_legs: bool = False  # True: legs.enforce_leg itself (slow; for checks)
+    chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
     def __post_init__(self):
@@ -165,7 +179,7 @@ class SampleQuality:
     continuity_excess: np.ndarray  # rad: largest change beyond the original's (0 if none)
     error_frames: np.ndarray  # int: frames with an IK or a continuity error (either)
     collision_frames: np.ndarray  # int: frames where the legs' capsules intersect
-    collision_depth: np.ndarray  # m: deepest capsule overlap (0 if none)
+    clearance: np.ndarray  # m: smallest capsule distance over frames and pairs (< 0: overlap)
     skate_max: np.ndarray  # m: largest horizontal slide of a foot from its plant on contact
     skate_ratio: np.ndarray  # share of support time sliding faster than skate_speed
     classes: np.ndarray  # int8 class codes
@@ -197,39 +211,14 @@ def class_colours(classes) -> np.ndarray:
     return table[np.where(classes < 0, -1, classes)]
 
 
-# --- geometry -------------------------------------------------------------------------------
-
-
-def segment_distance(p1, q1, p2, q2) -> np.ndarray:
-    """Distance between segments p1-q1 and p2-q2, points (3, ...) component-first (SoA), any
-    broadcastable trailing shape. Closest points by clamped line parameters (Ericson, RTCD 5.1.9),
-    degenerate segments (points) included."""
-    eps = 1e-12
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e = _dot(d1, d1), _dot(d2, d2)
-    b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
-    a_ok, e_ok = a > eps, e > eps
-    a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
-    denom = a * e - b * b
-    s = np.where(denom > eps * a_safe * e_safe, (b * f - c * e) / np.where(denom > 0, denom, 1), 0)
-    s = np.clip(s, 0.0, 1.0)
-    t = (b * s + f) / e_safe
-    s = np.where(t < 0, np.clip(-c / a_safe, 0.0, 1.0), np.where(t > 1, (b - c) / a_safe, s))
-    s = np.where(a_ok, np.clip(s, 0.0, 1.0), 0.0)
-    t = np.where(e_ok, np.clip(t, 0.0, 1.0), 0.0)
-    s = np.where(~e_ok & a_ok, np.clip(-c / a_safe, 0.0, 1.0), s)
-    gap = r + d1 * s - d2 * t
-    return np.sqrt(_dot(gap, gap))
+# --- component-first (SoA) helpers ------------------------------------------------------------
+# Vectors are (3, ...) and rotations (3, 3, ...) with the components leading, so that the
+# per-sample arithmetic runs on contiguous planes of shape (S, N): several times faster than
+# numpy's matmul on stacks of small matrices.
 
 
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a, b):
-    return np.stack(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
 
 
 def _normalize(v):
@@ -237,34 +226,135 @@ def _normalize(v):
     return v / np.where(n > 1e-12, n, 1.0)
 
 
-def _perpendicular(v, axis):
-    return v - _dot(v, axis) * axis
+def _clip01(x):
+    return np.minimum(np.maximum(x, 0.0), 1.0)
 
 
-def _frame(x, z):
-    """Rotation (..., 3, 3) with columns (x, z cross x, z) of unit orthogonal x, z (3, ...):
-    the frames of ``ik.aligning_rotation``, whose normals are already perpendicular here."""
-    return np.moveaxis(np.stack([x, _cross(z, x), z], axis=1), (0, 1), (-2, -1))
+def _mm(a, b):
+    """Rotation products a @ b, (3, 3, ...) each, broadcasting over the trailing axes."""
+    return _product(a, b, False)
 
 
-def _original_frame(direction, normal):
+def _mtm(a, b):
+    """a^T @ b, (3, 3, ...) each."""
+    return _product(a, b, True)
+
+
+def _product(a, b, transpose_a: bool):
+    shape = np.broadcast_shapes(a.shape[2:], b.shape[2:])
+    out = np.empty((3, 3) + shape)
+    tmp = np.empty(shape)
+    for i in range(3):
+        row = [a[j, i] for j in range(3)] if transpose_a else [a[i, j] for j in range(3)]
+        for k in range(3):
+            o = out[i, k]
+            np.multiply(row[0], b[0, k], out=o)
+            np.multiply(row[1], b[1, k], out=tmp)
+            o += tmp
+            np.multiply(row[2], b[2, k], out=tmp)
+            o += tmp
+    return out
+
+
+def _mv(a, v):
+    """Rotations (3, 3, ...) applied to vectors (3, ...)."""
+    return np.stack([a[i, 0] * v[0] + a[i, 1] * v[1] + a[i, 2] * v[2] for i in range(3)])
+
+
+def _partial(rot, weight):
+    """``legs.partial_rotation`` component-first: `rot` (3, 3, ...) taken `weight` of the way
+    from identity (Rodrigues on its axis and angle)."""
+    skew = 0.5 * np.stack([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    sin = np.sqrt(_dot(skew, skew))
+    angle = np.arctan2(sin, 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)) * weight
+    return _rodrigues(skew / np.maximum(sin, 1e-12), np.cos(angle), np.sin(angle))
+
+
+def _rz(c, s):
+    """Rotations about Z (3, 3, ...) of cosines and sines (...)."""
+    out = np.zeros((3, 3) + np.shape(c))
+    out[0, 0] = out[1, 1] = c
+    out[0, 1], out[1, 0] = -s, s
+    out[2, 2] = 1.0
+    return out
+
+
+def _rodrigues(axis, c, s):
+    """Rotations (3, 3, ...) about unit axes (3, ...) by angles of cosine c and sine s."""
+    t = 1.0 - c
+    x, y, z = axis
+    out = np.empty((3, 3) + np.shape(c))
+    tx, ty, tz = t * x, t * y, t * z
+    sx, sy, sz = s * x, s * y, s * z
+    out[0, 0], out[1, 1], out[2, 2] = c + tx * x, c + ty * y, c + tz * z
+    xy, xz, yz = tx * y, tx * z, ty * z
+    out[0, 1], out[1, 0] = xy - sz, xy + sz
+    out[0, 2], out[2, 0] = xz + sy, xz - sy
+    out[1, 2], out[2, 1] = yz - sx, yz + sx
+    return out
+
+
+def _roll_over_ball(ankle, ball_offset, hip, limit, most=MAX_ROLL):
+    """``legs.roll_over_ball`` component-first: the plant's ankle (3, ...) turned heel-up about
+    the ball (at ``ankle + ball_offset``) around the horizontal axis across the foot, just
+    enough to come within `limit` of the hip. Returns (the turn (3, 3, ...), the new ankle)."""
+    ball = ankle + ball_offset
+    r = -ball_offset
+    axis = _normalize(np.stack([r[1], -r[0], np.zeros_like(r[2])]))  # r x Z
+    along = _dot(r, axis) * axis
+    perp = r - along
+    b = ball - hip
+    cross = np.stack(
+        [
+            axis[1] * perp[2] - axis[2] * perp[1],
+            axis[2] * perp[0] - axis[0] * perp[2],
+            axis[0] * perp[1] - axis[1] * perp[0],
+        ]
+    )
+    base = _dot(b, b) + _dot(r, r) + 2 * _dot(b, along)
+    cos_part, sin_part = 2 * _dot(b, perp), 2 * _dot(b, cross)
+    amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
+    phase = np.arctan2(sin_part, cos_part)
+    spread = np.arccos(np.clip((limit**2 - base) / amplitude, -1.0, 1.0))
+    first, second = (_wrap(phase + k * spread) for k in (1, -1))
+    angle = np.where(np.abs(second) < np.abs(first), second, first)
+    d = ankle - hip
+    angle = np.where(np.sqrt(_dot(d, d)) > limit, np.clip(angle, -most, most), 0.0)
+    c, s = np.cos(angle), np.sin(angle)
+    return _rodrigues(axis, c, s), ball + along + c * perp + s * cross
+
+
+def _wrap(angle):
+    """Angles into [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _frame(direction, normal):
+    """``ik.aligning_rotation``'s frame, columns (x, z cross x, z) with x = direction and z the
+    normal made perpendicular to it: (3, 3, ...) from vectors (3, ...)."""
     x = _normalize(direction)
-    return _frame(x, _normalize(_perpendicular(normal, x)))
-
-
-def _turned(angle: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """``Rz(angle) @ rot``: angles (S, N), rotations (N, 3, 3) -> (S, N, 3, 3)."""
-    c, s = np.cos(angle)[..., None], np.sin(angle)[..., None]
-    out = np.empty(angle.shape + (3, 3))
-    out[..., 0, :] = c * rot[:, 0] - s * rot[:, 1]
-    out[..., 1, :] = s * rot[:, 0] + c * rot[:, 1]
-    out[..., 2, :] = rot[:, 2]
+    z = _normalize(normal - _dot(normal, x) * x)
+    out = np.empty((3, 3) + x.shape[1:])
+    out[:, 0], out[:, 2] = x, z
+    out[0, 1] = z[1] * x[2] - z[2] * x[1]
+    out[1, 1] = z[2] * x[0] - z[0] * x[2]
+    out[2, 1] = z[0] * x[1] - z[1] * x[0]
     return out
 
 
 def _soa(v: np.ndarray) -> np.ndarray:
-    """(N, 3) -> (3, 1, N): component-first, broadcasting over a sample axis."""
-    return np.ascontiguousarray(np.moveaxis(v, -1, 0)[:, None, :])
+    """Vectors (..., 3) -> (3, ...) contiguous."""
+    return np.ascontiguousarray(np.moveaxis(v, -1, 0))
+
+
+def _soa_matrix(m: np.ndarray) -> np.ndarray:
+    """Matrices (..., 3, 3) -> (3, 3, ...) contiguous."""
+    return np.ascontiguousarray(np.moveaxis(m, (-2, -1), (0, 1)))
+
+
+def as_matrices(m: np.ndarray) -> np.ndarray:
+    """Component-first rotations (3, 3, ...) -> (..., 3, 3)."""
+    return np.moveaxis(m, (0, 1), (-2, -1))
 
 
 def _rotations(m: np.ndarray) -> np.ndarray:
@@ -274,10 +364,119 @@ def _rotations(m: np.ndarray) -> np.ndarray:
 
 
 def _change_angles(local: np.ndarray) -> np.ndarray:
-    """Rotation angle between consecutive frames (..., N-1) of rotations (..., N, 3, 3):
+    """Rotation angle between consecutive frames (..., N-1) of rotations (3, 3, ..., N):
     ``|A - B|_F = 2 sqrt(2) sin(angle / 2)``, accurate for small angles too."""
-    diff = np.sqrt(((local[..., 1:, :, :] - local[..., :-1, :, :]) ** 2).sum(axis=(-2, -1)))
-    return 2.0 * np.arcsin(np.clip(diff / (2.0 * np.sqrt(2.0)), 0.0, 1.0))
+    d = local[..., 1:] - local[..., :-1]
+    norm = np.sqrt((d * d).sum(axis=(0, 1)))
+    return 2.0 * np.arcsin(np.minimum(norm / (2.0 * np.sqrt(2.0)), 1.0))
+
+
+# --- metrics --------------------------------------------------------------------------------
+
+
+def segment_distance(p1, q1, p2, q2) -> np.ndarray:
+    """Distance between segments p1-q1 and p2-q2, points component-first (3, ...) with any
+    broadcastable trailing shape. Closest points by clamped line parameters (Ericson, Real-Time
+    Collision Detection 5.1.9), degenerate segments (points) included."""
+    return _segment_distance(q1 - p1, q2 - p2, p1 - p2)
+
+
+def _segment_distance(d1, d2, r, a=None, e=None):
+    """Distance of segments p1 + s d1 and p2 + t d2 (s, t in [0, 1]) with r = p1 - p2; the
+    squared lengths a = |d1|^2, e = |d2|^2 may be passed when shared between pairs."""
+    eps = 1e-12
+    a = _dot(d1, d1) if a is None else a
+    e = _dot(d2, d2) if e is None else e
+    b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
+    a_ok, e_ok = a > eps, e > eps
+    a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    general = denom > eps * a_safe * e_safe
+    s = np.where(general, _clip01((b * f - c * e) / np.where(general, denom, 1.0)), 0.0)
+    t = (b * s + f) / e_safe
+    t_clamped = _clip01(t)
+    s = np.where(t != t_clamped, _clip01((b * t_clamped - c) / a_safe), s)  # t clamped: new s
+    s = np.where(a_ok, s, 0.0)  # first segment a point
+    t = np.where(e_ok, t_clamped, 0.0)  # second a point: s from the first's projection
+    s = np.where(e_ok | ~a_ok, s, _clip01(-c / a_safe))
+    g0 = r[0] + d1[0] * s - d2[0] * t
+    g1 = r[1] + d1[1] * s - d2[1] * t
+    g2 = r[2] + d1[2] * s - d2[2] * t
+    return np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+
+
+def ik_errors(shortfall, tolerance: float):
+    """(bad (S, N) frames where an ankle (last axis) misses by more than `tolerance`, sum (S,)
+    of the shortfalls, largest shortfall (S,)) of shortfalls (S, N, legs) in m."""
+    shortfall = np.asarray(shortfall, dtype=float)
+    bad = (shortfall > tolerance).any(axis=-1)
+    return bad, shortfall.sum(axis=(-2, -1)), shortfall.max(axis=(-2, -1), initial=0.0)
+
+
+def continuity_errors(changes, limits):
+    """(jump (S, N), excess (S,)): frames where any joint's change from the previous frame,
+    `changes` (S, N-1) per joint, is over that joint's limit (rad), and the largest excess."""
+    first = np.asarray(changes[0])
+    jump = np.zeros(first.shape[:-1] + (first.shape[-1] + 1,), dtype=bool)
+    excess = np.zeros(first.shape[:-1])
+    for change, limit in zip(changes, limits):
+        over = np.asarray(change) - limit
+        jump[..., 1:] |= over > 0
+        excess = np.maximum(excess, over.max(axis=-1, initial=0.0))
+    return jump, excess
+
+
+def leg_segments(leg) -> dict:
+    """Segment end points (component-first (3, S, N)) of a solved leg, by segment name."""
+    return {
+        "thigh": (leg.hip, leg.knee),
+        "shin": (leg.knee, leg.ankle),
+        "foot": (leg.ankle, leg.tip),
+    }
+
+
+def collisions(left: dict, right: dict, radii, pairs):
+    """(collide (S, N), clearance (S,)) of capsules around the segments of two legs.
+
+    left, right: segment name -> (start, end) points (3, S, N); radii (2, 3) per leg and
+    segment (SEGMENTS order); pairs: (left segment, right segment) names. The clearance is the
+    smallest distance minus the sum of radii over frames and pairs (negative = overlap)."""
+    radii = np.asarray(radii, dtype=float)
+    shape = np.broadcast_shapes(*(np.shape(p)[1:] for side in (left, right) for p in side["shin"]))
+    collide = np.zeros(shape, dtype=bool)
+    clearance = np.full(shape[:-1], np.inf)
+    spans = [{}, {}]  # per leg and segment: (direction, squared length), shared between pairs
+    for k, side in enumerate((left, right)):
+        for name in {pair[k] for pair in pairs}:
+            d = side[name][1] - side[name][0]
+            spans[k][name] = (d, _dot(d, d))
+    for a, b in pairs:
+        (d1, aa), (d2, ee) = spans[0][a], spans[1][b]
+        gap = _segment_distance(d1, d2, left[a][0] - right[b][0], aa, ee)
+        margin = gap - (radii[0, SEGMENTS.index(a)] + radii[1, SEGMENTS.index(b)])
+        collide |= margin < 0
+        clearance = np.minimum(clearance, margin.min(axis=-1))
+    return collide, clearance
+
+
+def foot_skate(ankle_xy, target_xy, yaw, contact, anchors, fps: float, speed: float):
+    """One foot's slide from its plant on contact frames: (largest horizontal distance (S,),
+    count of frame steps (S,) sliding faster than `speed` m/s, frame steps held on one plant).
+
+    ankle_xy, target_xy: (2, S, N) in the body frame; yaw (S, N) turns the body frame into the
+    world (the slide's speed is measured in the world); contact (N,) bool; anchors (N,)."""
+    contact = np.asarray(contact, dtype=bool)
+    anchors = np.asarray(anchors)
+    dx, dy = ankle_xy[0] - target_xy[0], ankle_xy[1] - target_xy[1]
+    count = dx.shape[0]
+    if not contact.any():
+        return np.zeros(count), np.zeros(count), 0
+    worst = np.hypot(dx, dy)[:, contact].max(axis=-1)
+    c, s = np.cos(yaw), np.sin(yaw)
+    wx, wy = c * dx - s * dy, s * dx + c * dy
+    held = contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])
+    step = np.hypot(np.diff(wx, axis=-1), np.diff(wy, axis=-1))[:, held] * fps
+    return worst, (step > speed).sum(axis=-1).astype(float), int(held.sum())
 
 
 # --- the legs-only route --------------------------------------------------------------------
@@ -285,48 +484,51 @@ def _change_angles(local: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Leg:
-    """One leg's constants in the body frame: the original cycle's joints (SoA (3, 1, N))."""
+    """One leg's constants: the original cycle's joints, which are the rigidly carried leg in
+    the body frame. AoS for ``ik.solve_two_bone``: points (N, 3); component-first: vectors
+    (3, 1, N) and rotations (3, 3, N), scale removed."""
 
     side: str
-    hip: np.ndarray
+    hip: np.ndarray  # (N, 3) each, the IK's inputs
     knee: np.ndarray
     ankle: np.ndarray
-    forward: np.ndarray
-    normal: np.ndarray  # original leg plane normal
-    tip: np.ndarray  # toe tip (or foot tail) minus ankle
-    joints: tuple  # (hip, knee, ankle, forward) (N, 3) each, for ik.solve_two_bone
+    forward: np.ndarray  # the foot's forward direction given to the IK
+    hip_c: np.ndarray  # (3, 1, N) each
+    knee_c: np.ndarray
+    ankle_c: np.ndarray
+    tip: np.ndarray  # (3, 1, N) toe tip (or foot tail) minus ankle
+    tip_length: float  # of the toe bone (or the foot without one), armature units
+    ball: np.ndarray  # (3, 1, N) the ball (toe head) minus ankle; None without a toe
+    limit: np.ndarray  # (N,) the ankle's reach from the hip before the foot rolls over the ball
     anchors: np.ndarray  # (N,) plant contact frame per frame
     weight: np.ndarray  # (N,) IK weight
+    zero: np.ndarray  # frames with weight 0 (the carried leg is kept)
+    partial: np.ndarray  # frames with 0 < weight < 1
     contact: np.ndarray  # (N,) bool, Landing or Supporting
     plant_u: np.ndarray  # (N,) complex: the foot's floor position in the anchor's ground frame
     plant_z: np.ndarray  # (N,) the foot's height
-    hip_in: np.ndarray  # (N, 3, 3) parent^T: thigh-local = parent^T q_thigh thigh0
-    thigh_out: np.ndarray  # (N, 3, 3) F0_thigh^T thigh0
-    knee_in: np.ndarray  # (N, 3, 3) thigh0^T F0_thigh
-    shin_out: np.ndarray  # (N, 3, 3) F0_shin^T shin0
-    ankle_in: np.ndarray  # (N, 3, 3) shin0^T F0_shin
-    foot0: np.ndarray  # (N, 3, 3) original foot rotation
-    original: tuple  # the original joint-local rotations (hip, knee, ankle), (N, 3, 3) each
-    knee_trace: np.ndarray  # (N-1, 3, 3): trace(Kp_{i-1}^T Kq_i), Kp = knee_in Ep shin_out
+    thigh_from: np.ndarray  # (3, 3, N) transposed original frames of the aligning rotations
+    shin_from: np.ndarray
+    parent_t: np.ndarray  # (3, 3, N) the thigh's parent transposed; the thigh, shin, foot
+    thigh: np.ndarray
+    shin: np.ndarray
+    foot: np.ndarray
+    original: tuple  # the original joint-local rotations (hip, knee, ankle), (3, 3, N) each
     thigh_length: float
 
 
 @dataclass(frozen=True)
 class SolvedLeg:
-    """One leg after IK in the body frame (``D_i^-1`` world): points component-first (3, S, N),
-    the rest (S, N)."""
+    """One leg after IK in the body frame (``D_i^-1`` world), component-first: points
+    (3, S, N), joint-local rotations (3, 3, S, N); shortfall (S, N)."""
 
     hip: np.ndarray
     knee: np.ndarray
     ankle: np.ndarray
     tip: np.ndarray  # toe tip (or foot tail)
-    target: np.ndarray  # the ankle target
+    target: np.ndarray  # where the plant wants the ankle
     shortfall: np.ndarray
-    thigh_frame: np.ndarray  # (S, N, 3, 3) columns: thigh direction, in-plane normal, plane normal
-    shin_frame: np.ndarray  # (S, N, 3, 3) the same for the shin
-    knee_cos: np.ndarray  # the knee angle between the thigh and shin frames
-    knee_sin: np.ndarray
-    foot_turn: np.ndarray  # rad about Z: the foot's turn toward its plant (weight * twist)
+    local: tuple  # (hip, knee, ankle): thigh in its parent, shin in the thigh, foot in the shin
 
 
 @dataclass(frozen=True)
@@ -367,46 +569,58 @@ class QualityModel:
         hip, knee, ankle = (w[:, b, :3, 3] for b in (chain.thigh, chain.shin, chain.foot))
         if chain.toe >= 0:
             forward = w[:, chain.toe, :3, 3] - ankle
-            tip = _bone_tail(w[:, chain.toe], sk.lengths[chain.toe], fallback=0.0)
+            tip_length = _length_or(sk.lengths[chain.toe], 0.0)
+            tip = w[:, chain.toe, :3, 3] + tip_length * w[:, chain.toe, :3, 1]
         else:
             forward = w[:, chain.foot, :3, 1]
-            tip = _bone_tail(w[:, chain.foot], sk.lengths[chain.foot], fallback=0.15)
-        normal = _soa(leg_plane_normal(hip, knee, ankle, forward))
+            tip_length = _length_or(sk.lengths[chain.foot], 0.15)
+            tip = ankle + tip_length * w[:, chain.foot, :3, 1]
+        full = np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)
+        limit = np.maximum(np.linalg.norm(ankle - hip, axis=-1), (1.0 - SOFT_ZONE) * full)
         anchors = controller.anchors[chain.side]
         codes = controller.phases.codes[chain.side]
-        g_xy = self.ground_xy[anchors]
+        weight = np.asarray(controller.phases.weights[chain.side], dtype=float)
+        normal = _soa(leg_plane_normal(hip, knee, ankle, forward))
         foot_xy = ankle[:, 0] + 1j * ankle[:, 1]
-        plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - g_xy)
-
+        plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
         par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
-        thigh0, shin0, foot0 = (_rotations(w[:, b]) for b in (chain.thigh, chain.shin, chain.foot))
-        f_thigh = _original_frame(_soa(knee - hip), normal)[0]  # (N, 3, 3)
-        f_shin = _original_frame(_soa(ankle - knee), normal)[0]
-        t = np.swapaxes
-        upper = np.linalg.norm(knee - hip, axis=-1)
+        thigh, shin, foot = (
+            _soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin, chain.foot)
+        )
+        parent_t = _soa_matrix(np.swapaxes(par, -1, -2))
+
+        def from_frame(direction):
+            f = _frame(_soa(direction), normal)
+            return np.ascontiguousarray(np.swapaxes(f, 0, 1))
+
         return _Leg(
             side=chain.side,
-            hip=_soa(hip),
-            knee=_soa(knee),
-            ankle=_soa(ankle),
-            forward=_soa(forward),
-            normal=normal,
-            tip=_soa(tip - ankle),
-            joints=(hip, knee, ankle, forward),
+            hip=hip,
+            knee=knee,
+            ankle=ankle,
+            forward=forward,
+            hip_c=_soa(hip)[:, None],
+            knee_c=_soa(knee)[:, None],
+            ankle_c=_soa(ankle)[:, None],
+            tip=_soa(tip - ankle)[:, None],
+            tip_length=tip_length,
+            ball=_soa(w[:, chain.toe, :3, 3] - ankle)[:, None] if chain.toe >= 0 else None,
+            limit=limit,
             anchors=anchors,
-            weight=controller.phases.weights[chain.side],
+            weight=weight,
+            zero=np.flatnonzero(weight <= 0),
+            partial=np.flatnonzero((weight > 0) & (weight < 1)),
             contact=(codes == SUPPORTING) | (codes == LANDING),
             plant_u=plant_u,
             plant_z=ankle[:, 2],
-            hip_in=t(par, -1, -2),
-            thigh_out=t(f_thigh, -1, -2) @ thigh0,
-            knee_in=t(thigh0, -1, -2) @ f_thigh,
-            shin_out=t(f_shin, -1, -2) @ shin0,
-            ankle_in=t(shin0, -1, -2) @ f_shin,
-            foot0=foot0,
-            original=(t(par, -1, -2) @ thigh0, t(thigh0, -1, -2) @ shin0, t(shin0, -1, -2) @ foot0),
-            knee_trace=_knee_trace(t(thigh0, -1, -2) @ f_thigh, t(f_shin, -1, -2) @ shin0),
-            thigh_length=float(upper.mean()),
+            thigh_from=from_frame(knee - hip),
+            shin_from=from_frame(ankle - knee),
+            parent_t=parent_t,
+            thigh=thigh,
+            shin=shin,
+            foot=foot,
+            original=(_mm(parent_t, thigh), _mtm(thigh, shin), _mtm(shin, foot)),
+            thigh_length=float(np.linalg.norm(knee - hip, axis=-1).mean()),
         )
 
     def _radii(self) -> np.ndarray:
@@ -424,185 +638,179 @@ class QualityModel:
     # -- per sample --
 
     def solve(self, stretch, turn, orientation) -> LegSamples:
-        """The legs of flat parameter arrays (S,) after IK, in the body frame."""
+        """The legs of flat parameter arrays (S,) after IK, in the body frame.
+
+        Mirrors ``legs.solve_leg`` step by step: the plant rolled heel-up over the ball when it
+        is out of reach (``legs.roll_over_ball``), ``ik.solve_two_bone`` to it, the thigh and
+        the shin turned by ``ik.aligning_rotation``'s rotations `weight` of the way
+        (``legs.partial_rotation``), the foot turned toward the plant. The constant halves of
+        the aligning rotations are computed once and the rest runs component-first; the tests
+        check it against ``legs.enforce_leg`` (``QualitySettings.exact_legs`` uses that).
+        """
         traj = deform_trajectory(self.shape, stretch, turn, orientation)
         xy = traj.xy[..., 0] + 1j * traj.xy[..., 1]  # (S, N)
         turn_d = np.exp(1j * traj.theta)  # (S, N)
         yaw = traj.theta - self.ground_theta  # alpha_i, (S, N)
         # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
         to_body = np.conj(turn_d) * self.ground_turn
+        if self.settings.exact_legs:
+            return self._solve_exact(stretch, turn, orientation, yaw)
+        eye = np.eye(3)[:, :, None, None]
         solved = []
         for leg in self.legs:
             a = leg.anchors
             plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
-            w = leg.weight
-            target = np.stack(
-                [
-                    leg.ankle[0] + w * (plant.real - leg.ankle[0]),
-                    leg.ankle[1] + w * (plant.imag - leg.ankle[1]),
-                    np.broadcast_to(leg.ankle[2] + w * (leg.plant_z - leg.ankle[2]), plant.shape),
-                ]
+            twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
+            ankle_p = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
+            spin = _rz(np.cos(twist), np.sin(twist))
+            if leg.ball is None:  # no toe, no ball to roll over
+                roll, target = np.broadcast_to(eye, spin.shape), ankle_p
+            else:
+                ball = _mv(spin, leg.ball)
+                roll, target = _roll_over_ball(ankle_p, ball, leg.hip_c, leg.limit)
+            sol = solve_two_bone(
+                leg.hip, leg.knee, leg.ankle, np.moveaxis(target, 0, -1), leg.forward
             )
-            twist = yaw[:, a] - yaw
-            foot_turn = w * ((twist + np.pi) % (2 * np.pi) - np.pi)
-            solution = solve_two_bone(
-                leg.joints[0],
-                leg.joints[1],
-                leg.joints[2],
-                np.moveaxis(target, 0, -1),
-                leg.joints[3],
-            )
-            knee, ankle, normal = (
-                np.ascontiguousarray(np.moveaxis(v, -1, 0))
-                for v in (solution.knee, solution.ankle, solution.normal)
-            )
-            short = solution.shortfall
-            c, s = np.cos(foot_turn), np.sin(foot_turn)
-            tip = np.stack(
-                [
-                    ankle[0] + c * leg.tip[0] - s * leg.tip[1],
-                    ankle[1] + s * leg.tip[0] + c * leg.tip[1],
-                    ankle[2] + leg.tip[2],
-                ]
-            )
-            x_thigh, x_shin = _normalize(knee - leg.hip), _normalize(ankle - knee)
+            knee, ankle, normal = (_soa(v) for v in (sol.knee, sol.ankle, sol.normal))
+            q_thigh = _mm(_frame(knee - leg.hip_c, normal), leg.thigh_from)
+            q_shin = _mm(_frame(ankle - knee, normal), leg.shin_from)
+            q_foot = _mm(roll, spin)  # the plant's turn from the carried foot
+            if len(leg.zero):  # weight 0: the carried leg
+                zero = leg.zero
+                q_thigh[..., zero] = q_shin[..., zero] = q_foot[..., zero] = eye
+                knee[..., zero], ankle[..., zero] = leg.knee_c[..., zero], leg.ankle_c[..., zero]
+            if len(leg.partial):  # the thigh, then the shin in the thigh, turned part of the way
+                part, w = leg.partial, leg.weight[leg.partial]
+                qt, qs = q_thigh[..., part], q_shin[..., part]
+                bend = _partial(_mtm(qt, qs), w)
+                qt = _partial(qt, w)
+                qs = _mm(qt, bend)
+                q_thigh[..., part], q_shin[..., part] = qt, qs
+                q_foot[..., part] = _partial(q_foot[..., part], w)
+                hip0, knee0 = leg.hip_c[..., part], leg.knee_c[..., part]
+                knee[..., part] = hip0 + _mv(qt, knee0 - hip0)
+                ankle[..., part] = knee[..., part] + _mv(qs, leg.ankle_c[..., part] - knee0)
+            thigh, shin = _mm(q_thigh, leg.thigh), _mm(q_shin, leg.shin)  # body-frame rotations
+            foot = _mm(q_foot, leg.foot)
             solved.append(
                 SolvedLeg(
-                    hip=np.broadcast_to(leg.hip, knee.shape),
+                    hip=np.broadcast_to(leg.hip_c, knee.shape),
                     knee=knee,
                     ankle=ankle,
-                    tip=tip,
+                    tip=ankle + _mv(q_foot, leg.tip),
                     target=target,
-                    shortfall=short,
-                    thigh_frame=_frame(x_thigh, normal),
-                    shin_frame=_frame(x_shin, normal),
-                    knee_cos=_dot(x_thigh, x_shin),
-                    knee_sin=_dot(normal, _cross(x_thigh, x_shin)),
-                    foot_turn=foot_turn,
+                    shortfall=sol.shortfall * leg.weight,
+                    local=(_mm(leg.parent_t, thigh), _mtm(thigh, shin), _mtm(shin, foot)),
                 )
             )
         return LegSamples(legs=tuple(solved), yaw=yaw)
 
-    def joint_rotations(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
-        """Joint-local rotations (hip, knee, ankle), (S, N, 3, 3) each, of leg k."""
-        leg, got = self.legs[k], legs.legs[k]
-        knee = np.zeros(got.knee_cos.shape + (3, 3))
-        knee[..., 0, 0] = knee[..., 1, 1] = got.knee_cos
-        knee[..., 0, 1], knee[..., 1, 0] = -got.knee_sin, got.knee_sin
-        knee[..., 2, 2] = 1.0
-        return (
-            leg.hip_in @ got.thigh_frame @ leg.thigh_out,
-            leg.knee_in @ knee @ leg.shin_out,
-            leg.ankle_in @ np.swapaxes(got.shin_frame, -1, -2) @ _turned(got.foot_turn, leg.foot0),
-        )
+    def _solve_exact(self, stretch, turn, orientation, yaw) -> LegSamples:
+        """``legs.enforce_leg`` itself, brought into the body frame (slow, always in step)."""
+        delta, _ = self.controller.deltas(stretch, turn, orientation)
+        to_body = np.linalg.inv(delta)
+        c = self.controller
+        solved = []
+        for leg, chain in zip(self.legs, c.chains):
+            ref = enforce_leg(c.world, delta, chain, leg.anchors, leg.weight)
+            body = to_body[..., None, :, :] @ ref.world
+            rot = [_soa_matrix(_rotations(body[..., j, :, :])) for j in range(3)]
+            target = np.einsum("...ij,...j->...i", to_body[..., :3, :3], ref.target)
+            tip = body[..., -1, :3, 3] + leg.tip_length * body[..., -1, :3, 1]
+            solved.append(
+                SolvedLeg(
+                    hip=_soa(body[..., 0, :3, 3]),
+                    knee=_soa(body[..., 1, :3, 3]),
+                    ankle=_soa(body[..., 2, :3, 3]),
+                    tip=_soa(tip),
+                    target=_soa(target + to_body[..., :3, 3]),
+                    shortfall=ref.shortfall,
+                    local=(_mm(leg.parent_t, rot[0]), _mtm(rot[0], rot[1]), _mtm(rot[1], rot[2])),
+                )
+            )
+        return LegSamples(legs=tuple(solved), yaw=yaw)
 
     def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
         """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
-        leg, got = self.legs[k], legs.legs[k]
-        hip = _change_angles(leg.hip_in @ got.thigh_frame @ leg.thigh_out)
-        ankle = _change_angles(
-            (leg.ankle_in @ np.swapaxes(got.shin_frame, -1, -2)) @ _turned(got.foot_turn, leg.foot0)
-        )
-        # knee = knee_in Rz(kappa) shin_out = K0 + cos K1 + sin K2: trace(L_{i-1}^T L_i) is a
-        # quadratic form of (1, cos, sin) at both frames with constant coefficients.
-        c = (None, got.knee_cos, got.knee_sin)
-        trace = 0.0
-        for p in range(3):
-            for q in range(3):
-                term = leg.knee_trace[:, p, q]
-                if p:
-                    term = term * c[p][:, :-1]
-                if q:
-                    term = term * c[q][:, 1:]
-                trace = trace + term
-        knee = 2.0 * np.arcsin(np.sqrt(np.clip(6.0 - 2.0 * trace, 0.0, 8.0) / 8.0))
-        return hip, knee, ankle
+        return tuple(_change_angles(m) for m in legs.legs[k].local)
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
         st = self.settings
         legs = self.solve(stretch, turn, orientation)
-
-        short = legs.shortfall  # (S, N, 2)
-        ik_bad = (short > st.ik_tolerance).any(axis=-1)  # (S, N)
-
-        jump = np.zeros(ik_bad.shape, dtype=bool)
-        excess = np.full(ik_bad.shape[:1], -np.inf)
-        for k in range(2):
-            for j, change in enumerate(self.joint_changes(legs, k)):
-                over = change - self.change_limit[k, j]  # (S, N-1)
-                jump[:, 1:] |= over > 0
-                excess = np.maximum(excess, over.max(axis=-1, initial=-np.inf))
-
-        collide = np.zeros(ik_bad.shape, dtype=bool)
-        depth = np.zeros(ik_bad.shape[:1])
-        ends = [
-            {"thigh": (g.hip, g.knee), "shin": (g.knee, g.ankle), "foot": (g.ankle, g.tip)}
-            for g in legs.legs
+        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
+        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
+        jump, excess = continuity_errors(changes, self.change_limit.ravel())
+        collide, clearance = collisions(
+            *(leg_segments(g) for g in legs.legs), self.radii, st.collision_pairs
+        )
+        slides = [
+            foot_skate(
+                got.ankle[:2],
+                got.target[:2],
+                legs.yaw,
+                leg.contact,
+                leg.anchors,
+                self.fps,
+                st.skate_speed,
+            )
+            for leg, got in zip(self.legs, legs.legs)
         ]
-        for left, right in st.collision_pairs:
-            i, j = SEGMENTS.index(left), SEGMENTS.index(right)
-            gap = segment_distance(*ends[0][left], *ends[1][right])
-            overlap = self.radii[0, i] + self.radii[1, j] - gap
-            collide |= overlap > 0
-            depth = np.maximum(depth, overlap.max(axis=-1))
-
-        skate_max = np.zeros(ik_bad.shape[:1])
-        fast = np.zeros(ik_bad.shape[:1])
-        pairs = 0
-        c, s = np.cos(legs.yaw), np.sin(legs.yaw)
-        for k, leg in enumerate(self.legs):
-            if not leg.contact.any():
-                continue
-            got = legs.legs[k]
-            dx = got.ankle[0] - got.target[0]
-            dy = got.ankle[1] - got.target[1]
-            skate_max = np.maximum(skate_max, np.hypot(dx, dy)[:, leg.contact].max(axis=-1))
-            wx, wy = c * dx - s * dy, s * dx + c * dy  # the slide in world axes
-            held = leg.contact[1:] & leg.contact[:-1] & (leg.anchors[1:] == leg.anchors[:-1])
-            speed = np.hypot(np.diff(wx, axis=-1), np.diff(wy, axis=-1)) * self.fps
-            fast += (speed[:, held] > st.skate_speed).sum(axis=-1)
-            pairs += int(held.sum())
-        skate_ratio = fast / pairs if pairs else np.zeros_like(fast)
-
+        pairs = sum(sl[2] for sl in slides)
+        fast = sum(sl[1] for sl in slides)
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
         return SampleQuality(
             ik_frames=ik_bad.sum(axis=-1),
-            ik_error_sum=short.sum(axis=(-2, -1)),
-            ik_error_max=short.max(axis=(-2, -1)),
+            ik_error_sum=error_sum,
+            ik_error_max=error_max,
             continuity_frames=jump.sum(axis=-1),
-            continuity_excess=np.maximum(excess, 0.0),
+            continuity_excess=excess,
             error_frames=error_frames,
             collision_frames=collision_frames,
-            collision_depth=np.maximum(depth, 0.0),
-            skate_max=skate_max,
-            skate_ratio=skate_ratio,
+            clearance=clearance,
+            skate_max=np.maximum(slides[0][0], slides[1][0]),
+            skate_ratio=fast / pairs if pairs else np.zeros(len(error_frames)),
             classes=classify(error_frames, collision_frames),
         )
 
-    def evaluate(self, stretch=0.0, turn=0.0, orientation=0.0) -> SampleQuality:
-        """Quality of parameter arrays of any common shape, in chunks of samples (threads)."""
+    def evaluate(self, stretch=0.0, turn=0.0, orientation=0.0, progress=None) -> SampleQuality:
+        """Quality of parameter arrays of any common shape, in chunks of samples over threads.
+
+        `progress(done, total)` is called from the calling thread after each chunk; an
+        exception raised there cancels the rest.
+        """
         stretch, turn, orientation = np.broadcast_arrays(
             *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
         )
         shape = stretch.shape
         flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
         count = flat[0].size
+        if count == 0:
+            return SampleQuality(
+                **{
+                    name: np.zeros(shape, dtype=np.int8 if name == "classes" else float)
+                    for name in FIELDS
+                }
+            )
         chunk = self.settings.chunk
         starts = range(0, count, chunk)
 
         def run(a):
             return self.measure(*(p[a : a + chunk] for p in flat))
 
+        parts = []
         threads = min(self.settings.thread_count(), len(starts))
-        if threads > 1:
-            with ThreadPoolExecutor(threads) as pool:
-                parts = list(pool.map(run, starts))
-        else:
-            parts = [run(a) for a in starts]
-        if not parts:
-            parts = [self.measure(*(p[:0] for p in flat))]
+        pool = ThreadPoolExecutor(threads) if threads > 1 else None
+        try:
+            results = pool.map(run, starts) if pool else map(run, starts)
+            for part in results:
+                parts.append(part)
+                if progress is not None:
+                    progress(min(count, len(parts) * chunk), count)
+        finally:
+            if pool:
+                pool.shutdown(cancel_futures=True)
         joined = {
             name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
             for name in FIELDS
@@ -610,22 +818,8 @@ class QualityModel:
         return SampleQuality(**joined)
 
 
-def _knee_trace(knee_in: np.ndarray, shin_out: np.ndarray) -> np.ndarray:
-    """Coefficients of ``trace(L_{i-1}^T L_i)`` for ``L = knee_in Rz(k) shin_out``, with
-    ``Rz(k) = E0 + cos(k) E1 + sin(k) E2``: (N-1, 3, 3) indexed by (term at i-1, term at i)."""
-    basis = np.zeros((3, 3, 3))
-    basis[0, 2, 2] = 1.0
-    basis[1, 0, 0] = basis[1, 1, 1] = 1.0
-    basis[2, 1, 0], basis[2, 0, 1] = 1.0, -1.0
-    k = knee_in[:, None] @ basis @ shin_out[:, None]  # (N, 3, 3, 3)
-    return np.einsum("npij,nqij->npq", k[:-1], k[1:])
-
-
-def _bone_tail(m: np.ndarray, length: float, fallback: float) -> np.ndarray:
-    """World tail (N, 3) of a bone of world matrices m (N, 4, 4) and rest `length`."""
-    if not np.isfinite(length) or length <= 0:
-        length = fallback
-    return m[:, :3, 3] + length * m[:, :3, 1]
+def _length_or(length: float, fallback: float) -> float:
+    return float(length) if np.isfinite(length) and length > 0 else fallback
 
 
 def evaluate(

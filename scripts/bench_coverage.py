@@ -1,0 +1,390 @@
+"""Benchmark the coverage-quality maps against Blender's own route, on the ACCAD walk cycle.
+
+    .venv/bin/python scripts/bench_coverage.py [--blend sample_blends/accad_walk.blend]
+        [--samples 64] [--cells 32] [--blender-samples 4] [--repeats 3] [--json OUT.json]
+
+Measures, on the analysed cycle: a planar map of 64 x 64 (stretch, turn) samples; an orientation
+map of 32 x 32 cells x 151 orientations (-75..75 degrees); the cost per sample of the metrics
+(IK reach, continuity, capsule collisions, foot skate) by the legs-only route; peak Python
+memory (tracemalloc, a separate pass); and Blender's route on a few of the same samples: the
+root F-curves rewritten, IK constraints on the shins (chain of 2, influence keyed to the IK
+weights) with target empties keyed to our plant targets, every cycle frame evaluated by the
+depsgraph (scene.frame_set), then the IK shortfalls and the same capsule tests on Blender's
+evaluated bone positions.
+
+``--json PATH`` writes {planar_s, orientation_s, per_sample_us, blender_per_sample_us, ratio,
+peak_mb} and the details.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import mobility_addon  # noqa: E402 (this repo's package, registered below)
+from mobility_addon.blender import compat, keys, rig  # noqa: E402
+from mobility_addon.blender.deform import DeformSettings, build_controller, deform_object  # noqa: E402
+from mobility_addon.core import coverage, quality  # noqa: E402
+from mobility_addon.core.legs import enforce_leg  # noqa: E402
+
+GOALS = {"planar_s": 0.5, "orientation_s": 10.0, "peak_mb": 2048.0, "ratio": 1000.0}
+
+
+def timed(fn, repeats: int):
+    """(median seconds, last result)."""
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def peak_mb(fn) -> float:
+    tracemalloc.start()  # a separate pass: tracing slows allocations down
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def key_buffer(frames: np.ndarray, values: np.ndarray) -> np.ndarray:
+    co = np.empty(2 * len(frames), dtype=np.float32)
+    co[0::2], co[1::2] = frames, values
+    return co
+
+
+def influence_path(shin) -> str:
+    return 'pose.bones["%s"].constraints["bench_ik"].influence' % bpy.utils.escape_identifier(
+        shin.name
+    )
+
+
+class BlenderRoute:
+    """IK constraints on the shins (chain of 2) toward keyed target empties, the constraint
+    influence keyed to our IK weights, and the leg bones read back after ``frame_set``."""
+
+    def __init__(self, obj, controller, model, subset):
+        self.obj, self.controller, self.model = obj, controller, model
+        self.scene = bpy.context.scene
+        names = controller.clip.skeleton.names
+        self.frames = controller.clip.frames
+        delta, _ = controller.deltas(*subset)
+        self.targets = [  # world (count, N, 3) per leg: our plant targets
+            enforce_leg(
+                controller.world,
+                delta,
+                ch,
+                controller.anchors[ch.side],
+                controller.phases.weights[ch.side],
+            ).target
+            for ch in controller.chains
+        ]
+        self.weights = [controller.phases.weights[ch.side] for ch in controller.chains]
+        self.empties, self.shins, self.legs = [], [], []
+        for chain, target in zip(controller.chains, self.targets):
+            empty = bpy.data.objects.new("bench_ik_target_" + chain.side, None)
+            self.scene.collection.objects.link(empty)
+            action, slot = compat.new_action_for(empty, empty.name)
+            bag = compat.ensure_channelbag(action, slot)
+            self.empties.append(
+                [
+                    keys.write_fcurve(bag, "location", k, self.frames, target[0, :, k])
+                    for k in range(3)
+                ]
+            )
+            shin = obj.pose.bones[names[chain.shin]]
+            ik = shin.constraints.new("IK")
+            ik.name = "bench_ik"
+            ik.target, ik.chain_count = empty, 2
+            self.shins.append(shin)
+            toe = chain.toe if chain.toe >= 0 else chain.foot
+            self.legs.append(
+                [obj.pose.bones[names[i]] for i in (chain.thigh, chain.shin, chain.foot, toe)]
+            )
+
+    def key_influence(self, bag):
+        for shin, weight in zip(self.shins, self.weights):
+            keys.write_fcurve(bag, influence_path(shin), 0, self.frames, weight)
+
+    def retarget(self, j: int):
+        for curves, target in zip(self.empties, self.targets):
+            for k, fc in enumerate(curves):
+                fc.keyframe_points.foreach_set("co", key_buffer(self.frames, target[j, :, k]))
+                fc.update()
+
+    def evaluate(self, j: int) -> tuple[int, int, float]:
+        """frame_set over the cycle, then IK frames, collision frames and clearance."""
+        points = np.empty((len(self.frames), 2, 5, 3))  # hip, knee, ankle, ball, toe tip
+        for i, f in enumerate(self.frames):
+            self.scene.frame_set(int(f), subframe=float(f) % 1.0)
+            mw = np.array(self.obj.matrix_world)
+            for k, (thigh, shin, foot, toe) in enumerate(self.legs):
+                local = np.array([thigh.head, shin.head, foot.head, toe.head, toe.tail])
+                points[i, k] = local @ mw[:3, :3].T + mw[:3, 3]
+        st = self.model.settings
+        shortfall = np.stack(
+            [
+                w * np.linalg.norm(points[:, k, 2] - self.targets[k][j], axis=-1)
+                for k, w in enumerate(self.weights)
+            ],
+            axis=-1,
+        )
+        soa = np.moveaxis(points, -1, 0)[:, None]  # (3, 1, N, 2, 5)
+        segments = [
+            {
+                "thigh": (soa[..., k, 0], soa[..., k, 1]),
+                "shin": (soa[..., k, 1], soa[..., k, 2]),
+                "foot": (soa[..., k, 2], soa[..., k, 4]),
+            }
+            for k in range(2)
+        ]
+        collide, clearance = quality.collisions(*segments, self.model.radii, st.collision_pairs)
+        ik = int((shortfall > st.ik_tolerance).any(axis=-1).sum())
+        return ik, int(collide.sum()), float(clearance[0])
+
+
+def blender_route(obj, controller, model, params, count: int) -> dict:
+    """Blender's route for `count` samples, two ways, timed per sample:
+
+    - full: ``deform_object`` (fix_feet False) rewrites the root F-curves into a new action,
+      the IK influence is keyed on it, the target empties re-keyed to our plant targets, every
+      cycle frame evaluated with ``frame_set``, the leg bones read, shortfalls and capsules
+      tested;
+    - keys only (a lower bound): the same, with the root F-curves of one result action
+      rewritten in place by ``foreach_set`` (their values computed outside the timing).
+    """
+    subset = tuple(np.asarray(p[:count], dtype=float) for p in params)
+    built = build_controller(obj)
+    route = BlenderRoute(obj, controller, model, subset)
+
+    full, results = [], []
+    for j in range(count):
+        t0 = time.perf_counter()
+        deform_object(
+            obj, DeformSettings(*(float(p[j]) for p in subset), fix_feet=False), built=built
+        )
+        route.key_influence(compat.ensure_channelbag(*compat.assigned_action(obj)))
+        route.retarget(j)
+        results.append(route.evaluate(j))
+        full.append(time.perf_counter() - t0)
+
+    # keys only: one result action, its carrier curves rewritten in place
+    deform_object(obj, DeformSettings(fix_feet=False), built=built)
+    bag = compat.ensure_channelbag(*compat.assigned_action(obj))
+    route.key_influence(bag)
+    names = controller.clip.skeleton.names
+    carrier = controller.analysis.carrier_bone
+    if not carrier:
+        raise SystemExit("bench_coverage: Blender's route needs a bone carrier, not the object")
+    b = names.index(carrier)
+    base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(carrier)
+    rot_prop = rig.rotation_property(obj.pose.bones[carrier].rotation_mode)
+    carrier_curves = [  # (F-curve, channel of Controller.bone_channels, index)
+        (fc, channel, k)
+        for prop, channel in (("location", "location"), (rot_prop, "rotation"))
+        for k in range(4)
+        if (fc := bag.fcurves.find(base + prop, index=k)) is not None
+    ]
+    frames = controller.clip.frames
+    lean = []
+    for j in range(count):
+        pose = controller.pose(*(p[j] for p in subset), fix_feet=False)
+        channels = controller.bone_channels(pose.world, pose.object_matrix, [b])[b]
+        buffers = [(fc, key_buffer(frames, channels[ch][:, k])) for fc, ch, k in carrier_curves]
+        t0 = time.perf_counter()
+        for fc, co in buffers:
+            fc.keyframe_points.foreach_set("co", co)
+            fc.update()
+        route.retarget(j)
+        route.evaluate(j)
+        lean.append(time.perf_counter() - t0)
+
+    ours = model.evaluate(*subset)
+    return {
+        "samples": count,
+        "per_sample_us": 1e6 * statistics.mean(full),
+        "per_frame_us": 1e6 * statistics.mean(full) / len(frames),
+        "keys_only_per_sample_us": 1e6 * statistics.mean(lean),
+        "blender_ik_frames": [r[0] for r in results],
+        "ours_ik_frames": ours.ik_frames.astype(int).tolist(),
+        "blender_collision_frames": [r[1] for r in results],
+        "ours_collision_frames": ours.collision_frames.astype(int).tolist(),
+        "blender_clearance_m": [round(r[2], 4) for r in results],
+        "ours_clearance_m": np.round(ours.clearance, 4).tolist(),
+    }
+
+
+def pick_armature(name: str | None):
+    if name:
+        return bpy.data.objects[name]
+    active = bpy.context.view_layer.objects.active
+    if active is not None and active.type == "ARMATURE":
+        return active
+    return next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+
+
+def run(args) -> dict:
+    bpy.ops.wm.open_mainfile(filepath=str(args.blend))
+    obj = pick_armature(args.object)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.mobility.analyze_clip()
+    controller = build_controller(obj)[0]
+    settings = quality.QualitySettings()
+    samples = (args.samples, args.samples)
+
+    def planar():
+        return coverage.planar_map(controller, samples=samples, settings=settings)
+
+    def orientation():
+        return coverage.orientation_map(controller, cells=args.cells, settings=settings)
+
+    planar_s, pmap = timed(planar, args.repeats)
+    orientation_s, omap = timed(orientation, max(1, args.repeats // 2))
+    planar_count = args.samples**2 + 1
+    orientation_count = int(omap.covered.sum()) * len(omap.orientations)
+    peak = max(peak_mb(planar), peak_mb(orientation))
+
+    model = quality.QualityModel(controller, settings)
+    stretch, turn = coverage.parameter_grid(pmap.stretch_range, pmap.turn_range, samples)
+    pick = np.linspace(0, planar_count - 2, args.blender_samples).astype(int)
+    params = (stretch[pick], turn[pick], np.zeros(len(pick)))
+    blender = blender_route(obj, controller, model, params, len(pick))
+
+    per_sample = 1e6 * planar_s / planar_count
+    return {
+        "planar_s": planar_s,
+        "orientation_s": orientation_s,
+        "per_sample_us": per_sample,
+        "blender_per_sample_us": blender["per_sample_us"],
+        "ratio": blender["per_sample_us"] / per_sample,
+        "peak_mb": peak,
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "threads": settings.thread_count(),
+            "python": platform.python_version(),
+            "bpy": bpy.app.version_string,
+            "numpy": np.__version__,
+        },
+        "clip": {
+            "blend": str(args.blend),
+            "object": obj.name,
+            "frame_count": controller.frame_count,
+            "path_length_m": controller.path_length,
+        },
+        "planar": {
+            "samples": planar_count,
+            "grid": list(pmap.grid.shape),
+            "cell_m": pmap.grid.cell,
+            "class_counts": pmap.class_counts().tolist(),
+        },
+        "orientation": {
+            "cells": list(omap.grid.shape),
+            "covered_cells": int(omap.covered.sum()),
+            "orientations": len(omap.orientations),
+            "samples": orientation_count,
+            "per_sample_us": 1e6 * orientation_s / max(orientation_count, 1),
+            "bin_counts": omap.bin_counts().tolist(),
+        },
+        "blender": blender,
+    }
+
+
+def print_table(r: dict) -> None:
+    m, c, p, o, b = r["machine"], r["clip"], r["planar"], r["orientation"], r["blender"]
+    print(
+        "bench_coverage: %d CPUs (%d threads used), Python %s, bpy %s, numpy %s"
+        % (m["cpu_count"], m["threads"], m["python"], m["bpy"], m["numpy"])
+    )
+    print(
+        "clip %s (%s): %d cycle frames, path %.3f m"
+        % (c["object"], Path(c["blend"]).name, c["frame_count"], c["path_length_m"])
+    )
+    print(
+        "planar map      %6d samples -> %dx%d cells of %.3f m: %7.3f s (goal < %.1f s)"
+        % (p["samples"], *p["grid"], p["cell_m"], r["planar_s"], GOALS["planar_s"])
+    )
+    print("                class counts (dark blue .. red): %s" % p["class_counts"])
+    print(
+        "orientation map %dx%d cells, %d covered x %d orientations = %d samples: %.3f s "
+        "(goal < %.0f s), %.1f us/sample"
+        % (
+            *o["cells"],
+            o["covered_cells"],
+            o["orientations"],
+            o["samples"],
+            r["orientation_s"],
+            GOALS["orientation_s"],
+            o["per_sample_us"],
+        )
+    )
+    print("                bin counts (all valid .. mostly invalid): %s" % o["bin_counts"])
+    print("peak memory     %.1f MB (goal < %.0f MB)" % (r["peak_mb"], GOALS["peak_mb"]))
+    print(
+        "per sample      ours %.1f us; Blender's route %.0f us (%.0f us/frame, %d samples), "
+        "%.0f us with the root keys rewritten in place"
+        % (
+            r["per_sample_us"],
+            b["per_sample_us"],
+            b["per_frame_us"],
+            b["samples"],
+            b["keys_only_per_sample_us"],
+        )
+    )
+    print(
+        "ratio           %.0fx (goal >= %.0fx); %.0fx against the keys-only lower bound"
+        % (r["ratio"], GOALS["ratio"], b["keys_only_per_sample_us"] / r["per_sample_us"])
+    )
+    print(
+        "check           IK frames Blender %s / ours %s; collision frames Blender %s / ours %s"
+        % (
+            b["blender_ik_frames"],
+            b["ours_ik_frames"],
+            b["blender_collision_frames"],
+            b["ours_collision_frames"],
+        )
+    )
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="bench_coverage", description=__doc__.splitlines()[0])
+    p.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
+    p.add_argument("--object", help="armature object (default: the active or first armature)")
+    p.add_argument("--samples", type=int, default=64, help="planar samples per parameter axis")
+    p.add_argument("--cells", type=int, default=32, help="orientation map cells per side")
+    p.add_argument("--blender-samples", type=int, default=4, help="samples through Blender")
+    p.add_argument("--repeats", type=int, default=3, help="runs per timing; the median is kept")
+    p.add_argument("--json", type=Path, help="write the results as JSON here")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str]) -> int:
+    args = parse_args(argv)
+    mobility_addon.register()
+    try:  # Blender 4.5 as a module hangs at exit on classes left registered
+        results = run(args)
+    finally:
+        mobility_addon.unregister()
+    print_table(results)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+        print("wrote " + str(args.json))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

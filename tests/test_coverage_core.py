@@ -1,0 +1,276 @@
+"""Coverage-quality maps: grids, rasterising, bins and files (core only, no bpy), then the
+planar, orientation and volume maps of the sample clips."""
+
+import json
+import struct
+
+import numpy as np
+import pytest
+from conftest import SAMPLE_BLENDS, submodule
+from test_contacts import core
+
+DEG = np.pi / 180
+
+
+def fake_quality(classes, bad=None):
+    quality = core("quality")
+    classes = np.asarray(classes, dtype=np.int8)
+    n = len(classes)
+    zeros = np.zeros(n)
+    fields = dict.fromkeys(quality.FIELDS, zeros)
+    fields["classes"] = classes
+    fields["error_frames"] = np.asarray(bad if bad is not None else zeros)
+    return quality.SampleQuality(**fields)
+
+
+# --- core only ------------------------------------------------------------------------------
+
+
+def test_grid_puts_the_start_on_a_cell_centre_and_locates_points():
+    coverage = core("coverage")
+    grid = coverage.MapGrid.around(np.array([[0.31, 1.2], [-0.4, 0.55]]), 0.05)
+    x_min, x_max, y_min, y_max = grid.extent
+    assert x_min < -0.4 and x_max > 0.31 and y_min < 0 and y_max > 1.2
+    row, col, inside = grid.locate(np.array([0.0, 0.0]))
+    assert inside
+    np.testing.assert_allclose(grid.centres()[row, col], [0.0, 0.0], atol=1e-12)
+    row, col, inside = grid.locate(np.array([[0.31, 1.2], [5.0, 0.0], [0.0, -5.0]]))
+    assert inside.tolist() == [True, False, False]
+    centre = grid.centres()[row[0], col[0]]
+    assert np.all(np.abs(centre - [0.31, 1.2]) <= 0.025 + 1e-12)
+    square = coverage.MapGrid.square(np.array([[-1.0, 0.5], [1.0, 2.0]]), 32)
+    assert square.shape == (32, 32)
+    assert square.locate(np.array([[-1.0, 0.5], [1.0, 2.0], [0.0, 0.0]]))[2].all()
+
+
+def test_rasterise_keeps_the_best_sample_of_each_cell():
+    coverage = core("coverage")
+    grid = coverage.MapGrid(x0=0.0, y0=0.0, cell=1.0, rows=2, cols=3)
+    ends = np.array(
+        [
+            [0.5, 0.5, 0.0],  # cell (0, 0): class 3
+            [0.9, 0.9, 0.0],  # cell (0, 0): class 0, off centre
+            [0.45, 0.55, 0.0],  # cell (0, 0): class 0, nearer the centre: kept
+            [2.5, 1.5, 0.0],  # cell (1, 2): class 5
+            [2.2, 1.2, 0.0],  # cell (1, 2): class 1 beats the collision
+            [9.0, 9.0, 0.0],  # outside
+        ]
+    )
+    quality = fake_quality([3, 0, 0, 5, 1, 0])
+    stretch = np.arange(6) * 0.1
+    turn = np.arange(6) * -0.1
+    cells = coverage.rasterise(grid, ends, quality, (stretch, turn))
+    nc = core("quality").NOT_COVERED
+    assert cells["classes"].tolist() == [[0, nc, nc], [nc, nc, 1]]
+    assert cells["hits"].tolist() == [[3, 0, 0], [0, 0, 2]]
+    assert cells["stretch"][0, 0] == pytest.approx(0.2) and cells["turn"][1, 2] == pytest.approx(
+        -0.4
+    )
+    np.testing.assert_allclose(cells["reached"][1, 2], ends[4])
+    assert np.isnan(cells["stretch"][0, 1]) and np.isnan(cells["reached"][0, 1]).all()
+
+
+def test_orientation_bins():
+    coverage = core("coverage")
+    shares = np.array([1.0, 0.95, 0.9, 0.8, 0.6, 0.3, 0.1, 0.0, np.nan])
+    assert coverage.orientation_bins(shares).tolist() == [0, 1, 1, 2, 3, 4, 5, 5, -1]
+    assert len(coverage.ORIENTATION_COLOURS) == len(coverage.ORIENTATION_BOUNDS) == 6
+    assert len(coverage.ORIENTATION_SWEEP) == 151
+    np.testing.assert_allclose(coverage.ORIENTATION_SWEEP[[0, -1]], [-75 * DEG, 75 * DEG])
+
+
+def test_png_round_trip_and_structure():
+    coverage = core("coverage")
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, size=(7, 11, 4), dtype=np.uint8)
+    data = coverage.png_bytes(image)
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    assert struct.unpack(">II", data[16:24]) == (11, 7)
+    np.testing.assert_array_equal(coverage.read_png(data), image)
+    with pytest.raises(core("clip").ClipError):
+        coverage.png_bytes(image[..., :3])
+
+
+def planar_from_cells(coverage, quality, classes):
+    rows, cols = len(classes), len(classes[0])
+    grid = coverage.MapGrid(x0=-0.5, y0=-0.25, cell=0.25, rows=rows, cols=cols)
+    classes = np.asarray(classes, dtype=np.int8)
+    nan = np.full(classes.shape, np.nan)
+    return coverage.PlanarMap(
+        grid=grid,
+        orientation=0.0,
+        stretch_range=(-0.5, 0.5),
+        turn_range=(-1.0, 1.0),
+        samples=(4, 4),
+        settings=quality.QualitySettings(),
+        classes=classes,
+        stretch=nan,
+        turn=nan,
+        reached=np.full(classes.shape + (3,), np.nan),
+        hits=np.zeros(classes.shape, dtype=int),
+    )
+
+
+def test_picture_shows_cells_forward_up_the_start_and_a_legend():
+    coverage, quality = core("coverage"), core("quality")
+    nc = quality.NOT_COVERED
+    cmap = planar_from_cells(coverage, quality, [[0, 7, nc, nc], [nc, nc, nc, 4]])
+    image = coverage.map_image(cmap, scale=10)
+    assert image.dtype == np.uint8 and image.shape[1] > 40 and image.shape[0] >= 20
+    rgb = image[..., :3].astype(int)
+    dark_blue = np.round(255 * quality.CLASS_COLOURS[0, :3]).astype(int)
+    green = np.round(255 * quality.CLASS_COLOURS[4, :3]).astype(int)
+    assert (rgb[15, 5] == dark_blue).all()  # row 0 (back) is drawn at the bottom
+    assert (rgb[5, 35] == green).all()  # row 1 (forward), column 3 at the top right
+    assert (rgb[5, 5] == 255).all()  # not covered: background
+    # the start (0, 0), the corner of four cells at pixel (10, 20): a black arrow there
+    assert (rgb[9:12, 18:23] == 0).all()
+    # the legend: one swatch per class to the right of the map
+    legend = rgb[:, 40:].reshape(-1, 3)
+    for colour in np.round(255 * quality.CLASS_COLOURS[:, :3]).astype(int):
+        assert (legend == colour).all(axis=-1).any()
+
+
+def test_save_and_load_a_planar_map(tmp_path):
+    coverage, quality = core("coverage"), core("quality")
+    cmap = planar_from_cells(coverage, quality, [[0, 1, -1], [5, 7, 2]])
+    cmap.metrics["ik_frames"] = np.arange(6.0).reshape(2, 3)
+    paths = coverage.save_map(tmp_path / "maps" / "walk.npz", cmap, "ACCAD_Walk", "1.2.3")
+    assert sorted(p.name for p in paths.values()) == ["walk.json", "walk.npz", "walk.png"]
+    meta = json.loads(paths["json"].read_text())
+    assert meta["clip"] == "ACCAD_Walk" and meta["addon_version"] == "1.2.3"
+    assert meta["kind"] == "planar" and meta["classes"]["counts"][:3] == [1, 1, 1]
+    assert meta["settings"]["ik_tolerance"] == quality.QualitySettings().ik_tolerance
+    back, meta2 = coverage.load_map(tmp_path / "maps" / "walk")
+    assert meta2 == meta and back.grid == cmap.grid and back.settings == cmap.settings
+    np.testing.assert_array_equal(back.classes, cmap.classes)
+    np.testing.assert_array_equal(back.metrics["ik_frames"], cmap.metrics["ik_frames"])
+    image = coverage.read_png(paths["png"].read_bytes())
+    np.testing.assert_array_equal(image, coverage.map_image(cmap))
+
+
+# --- on the sample clips --------------------------------------------------------------------
+
+
+def controller_of(addon, sample, bpy, blend):
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    return submodule(addon, "blender.deform").build_controller(obj)[0]
+
+
+def dark_blue_y(cmap, valid):
+    centres = cmap.grid.centres()
+    return centres[..., 1][cmap.classes == valid], centres[..., 0][cmap.classes == valid]
+
+
+@pytest.mark.parametrize("blend", SAMPLE_BLENDS)
+def test_the_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
+    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, blend)
+    cmap = coverage.planar_map(controller)
+    end = controller.end_placement(0.0, 0.0, 0.0)
+    row, col, inside = cmap.grid.locate(end[:2])
+    assert inside and cmap.classes[row, col] == quality.VALID
+    assert cmap.covered.sum() > 300 and cmap.class_counts()[quality.VALID] >= 100
+    # the map is its own inverse table: a cell's parameters reach that cell, in that class
+    rows, cols = np.nonzero(cmap.covered)
+    pick = np.linspace(0, len(rows) - 1, 25).astype(int)
+    s, phi = cmap.stretch[rows[pick], cols[pick]], cmap.turn[rows[pick], cols[pick]]
+    reached = controller.end_placement(s, phi, 0.0)
+    r, c, ok = cmap.grid.locate(reached[:, :2])
+    assert ok.all() and (r == rows[pick]).all() and (c == cols[pick]).all()
+    q = quality.QualityModel(controller).evaluate(s, phi, 0.0)
+    np.testing.assert_array_equal(q.classes, cmap.classes[rows[pick], cols[pick]])
+    found = cmap.lookup(reached[:, 0], reached[:, 1])
+    np.testing.assert_allclose(found["stretch"], s)
+
+
+def test_the_forward_walk_covers_a_large_frontal_region(addon, sample, bpy):
+    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, "accad_walk.blend")
+    cmap = coverage.planar_map(controller)
+    y, x = dark_blue_y(cmap, quality.VALID)
+    area = len(y) * cmap.grid.cell**2
+    assert area > 0.3  # m^2 (0.47 at the time of writing)
+    assert y.min() > 0 and y.max() > -y.min()  # all in front, none behind the start
+    assert y.max() > 0.9 * controller.path_length and x.min() < -0.25 < 0.25 < x.max()
+    end = controller.end_placement(0.0, 0.0, 0.0)
+    assert y.max() > end[1] + 2 * cmap.grid.cell  # longer steps too, not only shorter ones
+    counts = cmap.class_counts()
+    assert counts[quality.COLLISIONS_1 :].sum() > 0 and counts[quality.ERRORS_3] > 0
+
+
+def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
+    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
+    cmap = coverage.planar_map(controller)
+    y, x = dark_blue_y(cmap, quality.VALID)
+    end = controller.end_placement(0.0, 0.0, 0.0)
+    assert end[0] > 0.5 and abs(end[1]) < 0.2  # a step to the right
+    assert x.min() > 0 and (y > end[1]).any() and (y < end[1]).any()  # around the step
+    ahead, behind = y.max() - end[1], end[1] - y.min()  # seen from the end (the black dot)
+    assert abs(ahead - behind) > 2 * cmap.grid.cell
+
+
+def test_orientation_map_and_volume_of_the_walk(addon, sample, bpy):
+    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, "accad_walk.blend")
+    model = quality.QualityModel(controller)
+    psi = np.radians(np.arange(-75, 76, 5.0))
+    omap = coverage.orientation_map(controller, cells=12, orientations=psi, model=model)
+    assert omap.grid.shape == (12, 12) and omap.sweep.shape == (12, 12, len(psi))
+    covered = omap.covered
+    assert 20 < covered.sum() < 144
+    share = (omap.sweep == quality.VALID).mean(axis=-1)
+    np.testing.assert_allclose(omap.valid_share[covered], share[covered])
+    assert (omap.sweep[~covered] == quality.NOT_COVERED).all()
+    assert np.isnan(omap.valid_share[~covered]).all()
+    # the undeformed end's cell: psi = 0 is valid there, and so is a range around it
+    row, col, _ = omap.grid.locate(controller.end_placement(0.0, 0.0, 0.0)[:2])
+    zero = int(np.argmin(np.abs(psi)))
+    assert omap.sweep[row, col, zero] == quality.VALID and omap.valid_share[row, col] >= 0.25
+    assert omap.bins[row, col] < omap.bins[covered].max()  # better than the worst cells
+
+    volume = coverage.volume_map(
+        controller, orientations=np.radians([-30.0, 0.0, 30.0]), samples=(21, 41), model=model
+    )
+    flat = coverage.planar_map(controller, grid=volume.grid, samples=(21, 41), model=model)
+    assert volume.classes.shape == (3,) + volume.grid.shape
+    np.testing.assert_array_equal(volume.layers[1].classes, flat.classes)
+    # end yaw = the undeformed one + turn + orientation
+    top, cov = volume.layers[2], flat.covered
+    yaw = (top.reached[..., 2] - top.turn) - (flat.reached[..., 2] - flat.turn)
+    np.testing.assert_allclose(yaw[cov], 30 * DEG)
+    assert (top.covered == cov).all()
+
+
+def test_maps_save_and_load_with_their_metadata(addon, sample, bpy, tmp_path):
+    coverage = submodule(addon, "core.coverage")
+    controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
+    cmap = coverage.planar_map(controller, samples=(24, 48))
+    paths = coverage.save_map(tmp_path / "side", cmap, "ACCAD_SidestepRight", "0.1.0", controller)
+    meta = json.loads(paths["json"].read_text())
+    assert meta["undeformed_end"][0] > 0.5  # a step to the right
+    assert meta["stretch_range_m"] == pytest.approx(
+        [-0.6 * controller.path_length, 0.6 * controller.path_length]
+    )
+    assert meta["samples"] == [24, 48] and meta["fps"] == controller.clip.fps
+    back, _ = coverage.load_map(paths["npz"])
+    np.testing.assert_array_equal(back.classes, cmap.classes)
+    for name, values in cmap.metrics.items():
+        np.testing.assert_array_equal(back.metrics[name], values)
+    np.testing.assert_array_equal(back.stretch, cmap.stretch)
+    image = coverage.read_png(paths["png"].read_bytes())
+    assert image.shape[0] >= cmap.grid.rows and image.shape[1] > cmap.grid.cols
+    volume = coverage.volume_map(controller, orientations=np.radians([0.0, 20.0]), samples=(12, 24))
+    coverage.save_map(tmp_path / "vol", volume, "ACCAD_SidestepRight", "0.1.0")
+    back, meta = coverage.load_map(tmp_path / "vol.json")
+    assert meta["kind"] == "volume" and back.classes.shape == volume.classes.shape
+    np.testing.assert_array_equal(back.classes, volume.classes)
+    omap = coverage.orientation_map(
+        controller, cells=8, orientations=np.radians([-10.0, 0.0, 10.0])
+    )
+    coverage.save_map(tmp_path / "orient", omap, "ACCAD_SidestepRight", "0.1.0")
+    back, meta = coverage.load_map(tmp_path / "orient")
+    assert meta["kind"] == "orientation" and len(meta["bins"]["labels"]) == 6
+    np.testing.assert_array_equal(back.bins, omap.bins)

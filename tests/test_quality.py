@@ -1,0 +1,278 @@
+"""Quality metrics: synthetic geometry and shortfalls (core only, no bpy), then the legs-only
+route against the controller's own leg IK and the defaults on every sample clip."""
+
+import numpy as np
+import pytest
+from conftest import SAMPLE_BLENDS, submodule
+from test_contacts import core
+
+DEG = np.pi / 180
+
+
+def soa(points):
+    """(..., 3) points -> component-first (3, ...)."""
+    return np.moveaxis(np.asarray(points, dtype=float), -1, 0)
+
+
+def brute_distance(p1, q1, p2, q2, n=4001):
+    """Dense points on the first segment, each projected exactly onto the second."""
+    a = p1 + np.linspace(0.0, 1.0, n)[:, None] * (q1 - p1)
+    d = q2 - p2
+    t = np.clip((a - p2) @ d / max(d @ d, 1e-300), 0.0, 1.0)
+    return np.linalg.norm(a - (p2 + t[:, None] * d), axis=-1).min()
+
+
+# --- geometry, classes, synthetic metrics ---------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "segments, expected",
+    [
+        (((0, 0, 0), (1, 0, 0), (0, 0.3, 0), (1, 0.3, 0)), 0.3),  # parallel, side by side
+        (((0, 0, 0), (1, 0, 0), (0.5, -1, 0.2), (0.5, 1, 0.2)), 0.2),  # crossing above
+        (((0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)), 1.0),  # collinear, end to end
+        (((0, 0, 0), (1, 0, 0), (1.3, 0.4, 0), (1.3, 0.4, 0)), 0.5),  # a point past the end
+        (((0, 0, 0), (0, 0, 0), (0, 0, 0.25), (0, 0, 0.25)), 0.25),  # two points
+        (((0, 0, 0), (1, 0, 0), (0.2, 0.1, 0), (0.8, 0.1, 0)), 0.1),  # overlapping parallel
+    ],
+)
+def test_segment_distance_known_cases(segments, expected):
+    quality = core("quality")
+    got = quality.segment_distance(*(soa(p) for p in segments))
+    assert got == pytest.approx(expected, abs=1e-12)
+
+
+def test_segment_distance_matches_brute_force_on_random_pairs():
+    quality = core("quality")
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(200, 4, 3))
+    pts[:20, 1] = pts[:20, 0]  # some degenerate segments
+    pts[20:40, 3] = pts[20:40, 2] + 1e-3 * (pts[20:40, 1] - pts[20:40, 0])  # near-parallel
+    got = quality.segment_distance(*(soa(pts[:, k]) for k in range(4)))
+    expected = [brute_distance(*p) for p in pts]
+    np.testing.assert_allclose(got, expected, atol=1e-5)  # brute force resolution
+    assert np.all(got <= np.array(expected) + 1e-12)  # never above a sampled pair
+
+
+def test_capsules_at_a_known_distance_collide_or_not():
+    quality = core("quality")
+    radii = np.array([[0.05, 0.04, 0.03], [0.05, 0.04, 0.03]])
+    gaps = np.array([0.2, 0.079, 0.081, 0.071, 0.05])  # shin-shin radii sum 0.08
+    n = len(gaps)
+
+    def leg(x):
+        hip = np.stack([x, np.zeros(n), np.ones(n)])
+        knee = np.stack([x, np.zeros(n), 0.5 * np.ones(n)])
+        ankle = np.stack([x, np.zeros(n), 0.1 * np.ones(n)])
+        tip = ankle + np.array([0.0, 0.15, -0.1])[:, None]
+        return {"thigh": (hip, knee), "shin": (knee, ankle), "foot": (ankle, tip)}
+
+    left = {k: tuple(p[:, None, :] for p in v) for k, v in leg(np.zeros(n)).items()}
+    right = {k: tuple(p[:, None, :] for p in v) for k, v in leg(gaps).items()}
+    collide, clearance = quality.collisions(left, right, radii, (("shin", "shin"),))
+    assert collide[0].tolist() == [False, True, False, True, True]
+    np.testing.assert_allclose(clearance, gaps.min() - 0.08)
+    collide, clearance = quality.collisions(left, right, radii, (("thigh", "thigh"),))
+    assert collide[0].tolist() == [False, True, True, True, True]  # thighs: 0.10
+
+
+def test_a_known_shortfall_gives_the_expected_ik_frames():
+    quality = core("quality")
+    shortfall = np.zeros((2, 10, 2))
+    shortfall[0, 2, 0] = 0.02  # over the 1 cm default
+    shortfall[0, 3, 1] = 0.011
+    shortfall[0, 3, 0] = 0.03  # same frame, both legs: one frame
+    shortfall[0, 5, 1] = 0.009  # under
+    shortfall[1, :, 1] = 0.0101  # every frame, just over
+    bad, total, worst = quality.ik_errors(shortfall, quality.QualitySettings().ik_tolerance)
+    assert bad.sum(axis=-1).tolist() == [2, 10]
+    np.testing.assert_allclose(total, [0.07, 0.101])
+    np.testing.assert_allclose(worst, [0.03, 0.0101])
+
+
+def test_continuity_counts_frames_over_each_joints_limit():
+    quality = core("quality")
+    limits = [0.1, 0.2]
+    hip = np.array([[0.05, 0.12, 0.05, 0.05], [0.0, 0.0, 0.0, 0.0]])  # (S, N-1)
+    knee = np.array([[0.15, 0.15, 0.25, 0.15], [0.0, 0.0, 0.0, 0.5]])
+    jump, excess = quality.continuity_errors([hip, knee], limits)
+    assert jump.tolist() == [[False, False, True, True, False], [False] * 4 + [True]]
+    np.testing.assert_allclose(excess, [0.05, 0.3])
+
+
+def test_skate_is_the_slide_from_the_plant_on_contact_frames():
+    quality = core("quality")
+    n, fps = 20, 30.0
+    contact = np.zeros(n, dtype=bool)
+    contact[2:12] = True
+    anchors = np.where(np.arange(n) < 12, 2, 15)
+    target = np.zeros((2, 2, n))
+    ankle = np.zeros((2, 2, n))
+    ankle[0, 1] = np.where(contact, 0.003 * np.arange(n), 0.5)  # 9 cm/s: under 10 cm/s
+    ankle[0, 0] = np.where(contact, 0.004 * np.arange(n), 0.5)  # 12 cm/s: over
+    yaw = np.full((2, n), 0.7)  # a turn of the body frame does not change speeds
+    worst, fast, held = quality.foot_skate(ankle, target, yaw, contact, anchors, fps, 0.1)
+    assert held == 9
+    np.testing.assert_allclose(worst, [0.044, 0.033])
+    assert fast.tolist() == [9, 0]
+    # at 120 fps the same slide in metres per second gives the same ratio
+    worst, fast, held = quality.foot_skate(ankle / 4, target, yaw, contact, anchors, 120.0, 0.1)
+    assert fast.tolist() == [9, 0]
+
+
+def test_classes_follow_the_paper_and_collisions_win():
+    quality = core("quality")
+    errors = np.array([0, 1, 2, 3, 7, 0, 5, 0, 0, 2])
+    collisions = np.array([0, 0, 0, 0, 0, 1, 1, 2, 3, 9])
+    assert quality.classify(errors, collisions).tolist() == [0, 1, 2, 3, 3, 4, 4, 5, 6, 7]
+    assert quality.classify(errors, collisions).dtype == np.int8
+    colours = quality.class_colours(np.array([[0, 7, quality.NOT_COVERED]]))
+    assert colours.shape == (1, 3, 4)
+    assert colours[0, 2, 3] == 0.0 and colours[0, 0, 3] == 1.0  # not covered: transparent
+    blue, red = colours[0, 0], colours[0, 1]
+    assert blue[2] > blue[0] and red[0] > red[2]  # dark blue and red
+    assert len(quality.CLASS_LABELS) == len(quality.CLASS_COLOURS) == 8
+
+
+def test_settings_validate_and_round_trip():
+    quality = core("quality")
+    s = quality.QualitySettings(radii=(0.06, 0.04, 0.03), collision_pairs=(("foot", "foot"),))
+    assert quality.QualitySettings.from_dict(s.to_dict()) == s
+    assert quality.QualitySettings.from_dict(quality.QualitySettings().to_dict()) == (
+        quality.QualitySettings()
+    )
+    clip = core("clip")
+    for bad in (
+        {"ik_tolerance": -1.0},
+        {"radii": (0.1, 0.1)},
+        {"collision_pairs": (("thigh", "arm"),)},
+        {"chunk": 0},
+    ):
+        with pytest.raises(clip.ClipError):
+            quality.QualitySettings(**bad)
+
+
+# --- on the sample clips --------------------------------------------------------------------
+
+
+def controller_of(addon, sample, bpy, blend):
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    return submodule(addon, "blender.deform").build_controller(obj)[0]
+
+
+def params(controller, count, seed=0):
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(-0.6, 0.6, count) * controller.path_length
+    return s, rng.uniform(-90, 90, count) * DEG, rng.uniform(-75, 75, count) * DEG
+
+
+def rotations(m):
+    r = m[..., :3, :3]
+    return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_sidestep_right.blend"])
+def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blend):
+    """The body-frame route reproduces enforce_leg (positions, shortfalls, joint rotations)."""
+    quality = submodule(addon, "core.quality")
+    legs_mod = submodule(addon, "core.legs")
+    controller = controller_of(addon, sample, bpy, blend)
+    model = quality.QualityModel(controller)
+    p = params(controller, 48)
+    got = model.solve(*p)
+    delta, _ = controller.deltas(*p)
+    to_body = np.linalg.inv(delta)
+    parents = controller.clip.skeleton.parents
+    for k, chain in enumerate(controller.chains):
+        ref = legs_mod.enforce_leg(
+            controller.world,
+            delta,
+            chain,
+            controller.anchors[chain.side],
+            controller.phases.weights[chain.side],
+        )
+        body = to_body[..., None, :, :] @ ref.world
+        leg = got.legs[k]
+        for i, name in ((1, "knee"), (2, "ankle")):
+            np.testing.assert_allclose(soa(body[..., i, :3, 3]), getattr(leg, name), atol=1e-5)
+        np.testing.assert_allclose(ref.shortfall, leg.shortfall, atol=1e-6)
+        parent = delta @ controller.world[:, parents[chain.thigh]]
+        chain_rot = [rotations(parent)] + [rotations(ref.world[..., j, :, :]) for j in range(3)]
+        for j in range(3):
+            local = np.swapaxes(chain_rot[j], -1, -2) @ chain_rot[j + 1]
+            np.testing.assert_allclose(local, quality.as_matrices(leg.local[j]), atol=1e-4)
+    # the metrics agree with the exact route (enforce_leg itself in the body frame)
+    q = model.evaluate(*p)
+    exact = quality.QualityModel(controller, quality.QualitySettings(exact_legs=True))
+    e = exact.evaluate(*p)
+    for name in ("ik_frames", "continuity_frames", "collision_frames", "classes"):
+        np.testing.assert_array_equal(getattr(q, name), getattr(e, name))
+    for name in ("ik_error_sum", "clearance", "skate_max", "continuity_excess"):
+        np.testing.assert_allclose(getattr(q, name), getattr(e, name), atol=1e-5)
+    # and the IK frames are those of the full pose's shortfalls
+    shortfall = controller.pose(*p).shortfall
+    expected = (shortfall > model.settings.ik_tolerance).any(axis=-1).sum(axis=-1)
+    np.testing.assert_array_equal(q.ik_frames, expected)
+    assert q.ik_frames.max() > 0 and q.collision_frames.max() > 0  # the samples do fail
+
+
+@pytest.mark.parametrize("blend", SAMPLE_BLENDS)
+def test_the_undeformed_clip_is_fully_valid_with_the_defaults(addon, sample, bpy, blend):
+    quality = submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, blend)
+    model = quality.QualityModel(controller)
+    q = model.evaluate(0.0, 0.0, 0.0)
+    assert int(q.classes) == quality.VALID
+    assert q.ik_frames == 0 and q.continuity_frames == 0 and q.collision_frames == 0
+    assert q.ik_error_sum < 1e-9 and q.skate_max < 1e-9 and q.continuity_excess == 0
+    # the capsules keep clear of each other on the original by 2 cm at least (a side step
+    # and a 120 fps walk come closest), while each radius is a real fraction of the limb
+    assert q.clearance > 0.02
+    assert model.radii.min() > 0.03 and model.radii.max() < 0.06
+    # the continuity limits are the clip's own largest joint changes plus the margin
+    limit = model.original_max_change + model.settings.continuity_margin / controller.clip.fps
+    np.testing.assert_allclose(model.change_limit, limit)
+    assert np.all(model.original_max_change > 0)
+
+
+def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
+    quality = submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, "accad_walk.blend")
+    length = controller.path_length
+    model = quality.QualityModel(controller)
+    cases = {
+        "shorter": (-0.3 * length, 0.0, 0.0),
+        "left turn": (0.0, 30 * DEG, 0.0),
+        "much longer": (0.4 * length, 0.0, 0.0),
+        "sharp turn": (0.0, 80 * DEG, 0.0),
+        "turned toward the last support foot": (0.0, 0.0, -60 * DEG),
+    }
+    q = model.evaluate(*(np.array(v) for v in zip(*cases.values())))
+    shorter, left, longer, sharp, crossed = q[0], q[1], q[2], q[3], q[4]
+    assert shorter.classes == left.classes == quality.VALID
+    # stretching past the nearly straight stance leg (even with the heel rolled up over the
+    # ball): IK errors, the foot sliding off its plant by up to the shortfall, faster than
+    # 10 cm/s for part of the support time
+    assert longer.classes == quality.ERRORS_3 and longer.ik_frames >= 3
+    assert longer.ik_error_max > 2 * model.settings.ik_tolerance
+    assert 0 < longer.skate_max <= longer.ik_error_max + 1e-9
+    assert 0 < longer.skate_ratio < 1
+    # turning hard or twisting the body over the support foot crosses the legs
+    assert sharp.collision_frames > 0 and sharp.classes >= quality.COLLISIONS_1
+    assert crossed.collision_frames > 0 and crossed.clearance < 0
+
+
+def test_chunks_and_threads_do_not_change_the_results(addon, sample, bpy):
+    quality = submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
+    p = [x.reshape(5, 8) for x in params(controller, 40, seed=3)]
+    one = quality.QualityModel(controller, quality.QualitySettings(chunk=1000, workers=1))
+    many = quality.QualityModel(controller, quality.QualitySettings(chunk=7, workers=2))
+    a, b = one.evaluate(*p), many.evaluate(*p)
+    for name in quality.FIELDS:
+        assert getattr(a, name).shape == (5, 8)
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-12)
+    seen = []
+    many.evaluate(*p, progress=lambda done, total: seen.append((done, total)))
+    assert seen[-1] == (40, 40) and len(seen) == 6
