@@ -56,6 +56,8 @@ def draw_all(bpy):
         "MOBILITY_PT_bone_map",
         "MOBILITY_PT_analysis",
         "MOBILITY_PT_deform",
+        "MOBILITY_PT_steps",
+        "MOBILITY_PT_coverage",
     ):
         cls = getattr(bpy.types, name)
         if hasattr(cls, "poll") and not cls.poll(bpy.context):
@@ -78,6 +80,8 @@ def test_panels_draw(addon, sample, bpy, analysed):
         "mobility.deform_clip",
         "mobility.step_to_target",
         "mobility.guess_bone_map",
+        "mobility.generate_steps",
+        "mobility.coverage_map",
     } <= ops
     labels = " | ".join(v for k, v in log if k == "label")
     if analysed:

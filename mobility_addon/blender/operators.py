@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import math
+import threading
 
 import bpy
-from bpy.props import BoolProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
-from . import analysis, deform, steps
+from . import analysis, coverage, deform, steps
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -350,6 +351,138 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class _CancelRequestedError(Exception):
+    pass
+
+
+class MOBILITY_OT_coverage_map(bpy.types.Operator):
+    bl_idname = "mobility.coverage_map"
+    bl_label = "Coverage Map"
+    bl_description = (
+        "Measure the quality over the whole parameter space and paint a "
+        "coverage-quality map on the floor at the clip's start (Esc cancels)"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    kind: EnumProperty(
+        name="Kind",
+        description="Which map to compute",
+        items=(
+            ("PLANAR", "Planar", "Stretch and turn, final orientation 0 (paper, Figure 3)"),
+            (
+                "ORIENTATION",
+                "Orientation",
+                "Share of valid final orientations per cell, -75 to +75 degrees (paper, Figure 4)",
+            ),
+            ("VOLUME", "Volume", "Planar layers stacked over the final orientation (Figure 6)"),
+        ),
+        default="PLANAR",
+    )
+    cell: FloatProperty(
+        name="Cell Size",
+        description="Map cell size; 0 derives it from the clip's path length",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        default=0.0,
+        min=0.0,
+        soft_max=0.2,
+    )
+    directory: StringProperty(
+        name="Export Folder",
+        description="Also write the map's .npz, .json and .png here (empty: no files)",
+        subtype="DIR_PATH",
+    )
+
+    _timer = None
+    _worker = None
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def _options(self):
+        return coverage.MapOptions(cell=self.cell)
+
+    def execute(self, context):
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            coverage.coverage_map(
+                context.active_object,
+                context.scene,
+                self.kind,
+                self.directory or None,
+                self._options(),
+                progress=lambda done, total: wm.progress_update(100 * done // max(total, 1)),
+                report=self.report,
+            )
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        finally:
+            wm.progress_end()
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        """In the UI the map is computed off the main thread, so Blender stays responsive
+        and Esc cancels; the scene is only touched once it is done."""
+        try:
+            controller = deform.build_controller(context.active_object)[0]
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        self._state = {"done": 0, "total": 1, "cancel": False, "result": None, "error": None}
+        state, kind, options = self._state, self.kind, self._options()
+
+        def progress(done, total):
+            state["done"], state["total"] = done, total
+            if state["cancel"]:
+                raise _CancelRequestedError
+
+        def work():
+            try:
+                state["result"] = coverage.compute_map(controller, kind, options, progress)
+            except _CancelRequestedError:
+                pass
+            except ClipError as exc:
+                state["error"] = exc
+
+        self._controller = controller
+        self._worker = threading.Thread(target=work, daemon=True)
+        self._worker.start()
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        state = self._state
+        if event.type == "ESC":
+            state["cancel"] = True
+        if event.type != "TIMER" and not state["cancel"]:
+            return {"PASS_THROUGH"}
+        wm = context.window_manager
+        wm.progress_update(100 * state["done"] // max(state["total"], 1))
+        context.workspace.status_text_set(
+            "Coverage map: %d of %d samples (Esc to cancel)" % (state["done"], state["total"])
+        )
+        if self._worker.is_alive():
+            return {"RUNNING_MODAL"}
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+        if state["error"] is not None:
+            return _report_failure(self, state["error"])
+        if state["result"] is None:
+            self.report({"WARNING"}, "Coverage map cancelled; nothing was changed")
+            return {"CANCELLED"}
+        cmap = state["result"]
+        obj = coverage.place_map(context.scene, self._controller, cmap, self.kind)
+        if self.directory:
+            coverage.save_map(self._controller, cmap, self.kind, self.directory)
+        self.report({"INFO"}, "%s: %s" % (obj.name, coverage.describe(cmap, self.kind)))
+        return {"FINISHED"}
+
+
 classes = (
     MOBILITY_OT_analyze_clip,
     MOBILITY_OT_guess_bone_map,
@@ -360,5 +493,6 @@ classes = (
     MOBILITY_OT_generate_steps,
     MOBILITY_OT_cycle_add,
     MOBILITY_OT_cycle_remove,
+    MOBILITY_OT_coverage_map,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -166,6 +166,28 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
         op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
 
 
+class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_coverage"
+    bl_label = "Coverage Maps"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        m = context.active_object.mobility
+        layout = self.layout
+        layout.prop(m, "map_cell")
+        layout.prop(m, "map_folder")
+        row = layout.row(align=True)
+        for kind, icon in (
+            ("PLANAR", "MESH_GRID"),
+            ("ORIENTATION", "ORIENTATION_GIMBAL"),
+            ("VOLUME", "MESH_CUBE"),
+        ):
+            op = row.operator("mobility.coverage_map", text=kind.capitalize(), icon=icon)
+            op.kind, op.cell, op.directory = kind, m.map_cell, m.map_folder
+        layout.label(text="Dark blue: fully valid; blues: IK or continuity errors;", icon="INFO")
+        layout.label(text="green to red: 1 to 4+ frames with leg collisions")
+
+
 classes = (
     MOBILITY_PT_main,
     MOBILITY_PT_bone_map,
@@ -173,5 +195,6 @@ classes = (
     MOBILITY_PT_deform,
     MOBILITY_UL_cycles,
     MOBILITY_PT_steps,
+    MOBILITY_PT_coverage,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

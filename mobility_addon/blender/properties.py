@@ -239,6 +239,19 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
         min=1,
         max=200,
     )
+    map_cell: FloatProperty(
+        name="Cell Size",
+        description="Coverage map cell size; 0 derives it from the clip's path length",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        min=0.0,
+        soft_max=0.2,
+    )
+    map_folder: StringProperty(
+        name="Export Folder",
+        description="Where coverage maps also write their .npz, .json and .png (empty: no files)",
+        subtype="DIR_PATH",
+    )
     use_cycle_list: BoolProperty(
         name="Per-Cycle List",
         description="Generate Steps from the per-cycle list instead of the constant parameters",
