@@ -3,8 +3,8 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, steps (see --help of each). Common options: --object NAME,
---json OUT.json (the result), --save OUT.blend (the file with the new data).
+Subcommands: analyze, deform, step-to, steps, coverage (see --help of each). Common options:
+--object NAME, --json OUT.json (the result), --save OUT.blend (the file with the new data).
 
 Errors exit non-zero with one line on stderr.
 """
@@ -144,6 +144,26 @@ def cmd_steps(args, package) -> dict:
     }
 
 
+def cmd_coverage(args, package) -> dict:
+    coverage = _module(package, "blender.coverage")
+    obj = pick_armature(args.object)
+    options = coverage.MapOptions(cell=args.cell)
+    out = {}
+    for kind in args.kind:
+        map_obj, cmap, paths = coverage.coverage_map(
+            obj, bpy.context.scene, kind.upper(), args.out, options
+        )
+        print("%s: %s" % (map_obj.name, coverage.describe(cmap, kind.upper())))
+        for path in paths.values():
+            print("wrote " + str(path))
+        out[kind] = {
+            "object": map_obj.name,
+            "files": [str(p) for p in paths.values()],
+            "summary": coverage.describe(cmap, kind.upper()),
+        }
+    return out
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
     sub = p.add_subparsers(dest="command", required=True)
@@ -173,6 +193,16 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
     c.add_argument("--cycles", help="per-cycle 'stretch,turn,orientation;...' (m, deg, deg)")
+    m = sub.add_parser("coverage", help="coverage-quality maps, in the scene and on disk")
+    m.add_argument(
+        "--kind",
+        nargs="+",
+        default=["planar"],
+        choices=["planar", "orientation", "volume"],
+        help="which maps",
+    )
+    m.add_argument("--cell", type=float, default=0.0, help="cell size in metres (0: from the clip)")
+    m.add_argument("--out", type=Path, help="folder for the .npz, .json and .png of each map")
     for s in (d, c):
         s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
         s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
@@ -194,6 +224,7 @@ COMMANDS = {
     "deform": cmd_deform,
     "step-to": cmd_step_to,
     "steps": cmd_steps,
+    "coverage": cmd_coverage,
 }
 
 

@@ -116,7 +116,7 @@ def _set_face_attributes(mesh, values: dict) -> None:
 
 def _legend(name: str, entries, cell: float, x: float, y_top: float, coll, parent, tag):
     """Colour swatches with their labels, right of the map; one mesh and one text each."""
-    size = max(cell * 3, 0.08)
+    size = max(cell * 2, 0.05)
     swatches = []
     for k in range(len(entries)):
         y = y_top - (k + 1) * size * 1.5
@@ -130,7 +130,7 @@ def _legend(name: str, entries, cell: float, x: float, y_top: float, coll, paren
     objects = [bpy.data.objects.new(name + " Legend", mesh)]
     for k, (label, _) in enumerate(entries):
         curve = bpy.data.curves.new("%s Legend %d" % (name, k), "FONT")
-        curve.body, curve.size = label, size * 0.8
+        curve.body, curve.size = label, size * 0.7
         text = bpy.data.objects.new("%s Legend %d" % (name, k), curve)
         text.location = (x + size * 1.4, y_top - (k + 1) * size * 1.5 + size * 0.15, LIFT)
         objects.append(text)
