@@ -6,6 +6,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mathutils import Matrix
+
 from ..core import coverage
 from ..core.clip import ClipError
 from ..core.quality import QualitySettings
@@ -61,7 +63,7 @@ def place_map(scene, controller, cmap, kind: str):
     start = controller.trajectory.matrices()[0]
     start[2, 3] = 0.0  # on the floor
     return heatmap.build_map_objects(
-        scene, cmap, map_name(clip, kind), "%s|%s" % (clip, kind), [list(row) for row in start]
+        scene, cmap, map_name(clip, kind), "%s|%s" % (clip, kind), Matrix(start.tolist())
     )
 
 
