@@ -77,3 +77,24 @@ def test_deform_step_to_and_steps_save_their_results(tmp_path):
     assert placement["right_m"] == pytest.approx(0.2, abs=1e-3)
     assert placement["facing_deg"] == pytest.approx(-10, abs=0.1)
     assert json.loads((tmp_path / "steps.json").read_text())["cycles"] == 2
+
+
+@pytest.mark.blender
+def test_coverage_writes_the_map_files(tmp_path):
+    out = tmp_path / "maps"
+    proc = run_cli(
+        "coverage",
+        "--blend",
+        str(SAMPLES / "accad_sidestep_left.blend"),
+        "--kind",
+        "planar",
+        "--out",
+        str(out),
+        "--json",
+        str(tmp_path / "c.json"),
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "c.json").read_text())
+    assert data["planar"]["object"] == "ACCAD_SidestepLeft Map Planar"
+    assert sorted(p.suffix for p in out.iterdir()) == [".json", ".npz", ".png"]
+    assert "fully valid" in data["planar"]["summary"]
