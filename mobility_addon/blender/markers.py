@@ -60,10 +60,3 @@ def write_range(action, start_frame: int, end_frame: int) -> None:
     for _ in range(2):  # each setter clamps against the other's current value
         action.frame_start, action.frame_end = start_frame, end_frame
     action[AUTO_RANGE] = (start_frame, end_frame)
-
-
-def clear_range(action) -> None:
-    """Forget a range analysis set, so the cycle is searched again."""
-    if AUTO_RANGE in action or action.use_frame_range:
-        action.use_frame_range = False
-        action.pop(AUTO_RANGE, None)

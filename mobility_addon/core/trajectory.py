@@ -71,11 +71,6 @@ def extract_trajectory(
     )
 
 
-def residuals(traj: GroundTrajectory, root_world: np.ndarray) -> np.ndarray:
-    """R_i = G_i^-1 H_i: the root's bob, sway and tilt relative to its ground frame."""
-    return np.linalg.inv(traj.matrices()) @ root_world
-
-
 def detect_carrier(object_path: float, root_bone_path: float, hips_path: float) -> str:
     """Which part of the chain moves the hips over the floor: the object, a bone above the hips,
     or the hips themselves. Paths are world floor path lengths in metres; the object's and the
