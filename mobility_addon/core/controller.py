@@ -33,36 +33,6 @@ class DeformedPose:
     time_scale: np.ndarray  # (...,) frame-time factor: (L + s) / L with keep_speed, else 1
 
 
-def heading_change(theta: np.ndarray, start: int, end: int, kind: str, fps: float) -> float:
-    """The body's heading change over a cycle or step of a take's yaw (radians).
-
-    The pelvis yaw of a single frame wobbles by degrees, so the ends of a cycle are compared as
-    means over whole periods: this cycle against the one before (or after) it in the take; a
-    step compares its two rests."""
-    m = end - start
-    if kind == "STEP":
-        k = max(1, round(0.25 * fps))
-        return float(theta[end - k + 1 : end + 1].mean() - theta[start : start + k].mean())
-    if start - m >= 0:
-        return float(theta[start:end].mean() - theta[start - m : start].mean())
-    if end + m <= len(theta):
-        return float(theta[end : end + m].mean() - theta[start:end].mean())
-    return float(theta[end] - theta[start])
-
-
-def cycle_trajectory(analysis: ClipAnalysis) -> GroundTrajectory:
-    """The ground trajectory of the analysed cycle, its yaw evened out so that the end frame
-    faces the body's heading change rather than the pelvis's wobble at the last frame; the root
-    keeps its exact pose through the residual, and chained cycles walk on straight."""
-    c, full = analysis.cycle, analysis.trajectory
-    theta = full.theta[c.start : c.end + 1]
-    wanted = heading_change(full.theta, c.start, c.end, c.kind, analysis.clip.fps)
-    k = np.arange(len(theta)) / (len(theta) - 1)
-    return GroundTrajectory(
-        full.xy[c.start : c.end + 1].copy(), theta + k * (wanted - (theta[-1] - theta[0]))
-    )
-
-
 class Controller:
     """Built once from an analysis; deforms its cycle for any number of parameter samples."""
 
