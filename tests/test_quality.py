@@ -174,16 +174,19 @@ def rotations(m):
 
 @pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_sidestep_right.blend"])
 def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blend):
-    """The body-frame route reproduces enforce_leg (positions, shortfalls, joint rotations)."""
+    """The body frame's inputs to the one leg IK (plants by complex numbers, the plant's twist,
+    the original leg as the carried one) and its outputs (points, joint-local rotations) give
+    what enforce_leg gives on the deformed clip."""
     quality = submodule(addon, "core.quality")
     legs_mod = submodule(addon, "core.legs")
+    ik = submodule(addon, "core.ik")
     controller = controller_of(addon, sample, bpy, blend)
     model = quality.QualityModel(controller)
     p = params(controller, 48)
     got = model.solve(*p)
     delta, _ = controller.deltas(*p)
     to_body = np.linalg.inv(delta)
-    parents = controller.clip.skeleton.parents
+    sk = controller.clip.skeleton
     for k, chain in enumerate(controller.chains):
         ref = legs_mod.enforce_leg(
             controller.world,
@@ -194,27 +197,26 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
         )
         body = to_body[..., None, :, :] @ ref.world
         leg = got.legs[k]
-        for i, name in ((1, "knee"), (2, "ankle")):
-            np.testing.assert_allclose(soa(body[..., i, :3, 3]), getattr(leg, name), atol=1e-5)
-        np.testing.assert_allclose(ref.shortfall, leg.shortfall, atol=1e-6)
-        parent = delta @ controller.world[:, parents[chain.thigh]]
+        # the same IK, in another frame: rounding apart, but for the knee of a straight leg
+        # (the square root of rounding errors, some 1e-8)
+        for i, name in ((0, "hip"), (1, "knee"), (2, "ankle")):
+            np.testing.assert_allclose(soa(body[..., i, :3, 3]), getattr(leg, name), atol=1e-6)
+        tip = body[..., 3, :3, 3] + sk.lengths[chain.toe] * body[..., 3, :3, 1]
+        np.testing.assert_allclose(soa(tip), leg.tip, atol=1e-9)
+        target = np.einsum("...ij,...j->...i", to_body[..., :3, :3], ref.target)
+        np.testing.assert_allclose(soa(target + to_body[..., :3, 3]), leg.target, atol=1e-9)
+        np.testing.assert_allclose(ref.shortfall, leg.shortfall, atol=1e-9)
+        parent = delta @ controller.world[:, sk.parents[chain.thigh]]
         chain_rot = [rotations(parent)] + [rotations(ref.world[..., j, :, :]) for j in range(3)]
         for j in range(3):
             local = np.swapaxes(chain_rot[j], -1, -2) @ chain_rot[j + 1]
-            np.testing.assert_allclose(local, quality.as_matrices(leg.local[j]), atol=1e-4)
-    # the metrics agree with the exact route (enforce_leg itself in the body frame)
+            np.testing.assert_allclose(local, ik.as_matrices(leg.local[j]), atol=1e-6)
+    # the IK frames are those of the full pose's shortfalls, and the samples do fail
     q = model.evaluate(*p)
-    exact = quality.QualityModel(controller, quality.QualitySettings(exact_legs=True))
-    e = exact.evaluate(*p)
-    for name in ("ik_frames", "continuity_frames", "collision_frames", "classes"):
-        np.testing.assert_array_equal(getattr(q, name), getattr(e, name))
-    for name in ("ik_error_sum", "clearance", "skate_max", "continuity_excess"):
-        np.testing.assert_allclose(getattr(q, name), getattr(e, name), atol=1e-5)
-    # and the IK frames are those of the full pose's shortfalls
     shortfall = controller.pose(*p).shortfall
     expected = (shortfall > model.settings.ik_tolerance).any(axis=-1).sum(axis=-1)
     np.testing.assert_array_equal(q.ik_frames, expected)
-    assert q.ik_frames.max() > 0 and q.collision_frames.max() > 0  # the samples do fail
+    assert q.ik_frames.max() > 0 and q.collision_frames.max() > 0
 
 
 @pytest.mark.parametrize("blend", SAMPLE_BLENDS)

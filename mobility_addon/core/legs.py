@@ -3,8 +3,11 @@ each foot's IK weight, solved with the analytic leg IK. Vectorised over samples 
 
 A plant keeps the foot's pose relative to the ground frame at its contact, carried by the
 deformed ground frame there: ``P' = G'_c (G_c^-1 P) = D_c P``, with ``D = G' G^-1``. The whole
-leg otherwise rides on the deformed body (``D_i P``); the IK target blends between the two with
-the phase weight, so weight 0 reproduces the rigidly carried leg exactly.
+leg otherwise rides on the deformed body (``D_i P``); the joints turn from the one to the other
+with the phase weight, so weight 0 reproduces the rigidly carried leg exactly.
+
+``solve_joints`` is the one leg IK: the batch controller (``enforce_leg``), the streamer
+(``solve_leg``, both legs at once) and the quality model (in the body frame) all call it.
 """
 
 from __future__ import annotations
@@ -13,18 +16,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import ik
 from .ik import (
     SOFT_ZONE,
-    _cross,
-    _length,
-    _normalize,
     aligning_rotation,
+    aos,
+    as_matrices,
+    cross,
+    dot,
+    inverse,
     leg_plane_normal,
+    length,
+    mm,
+    mtm,
+    mv,
+    normalize,
+    rodrigues,
+    soa,
+    soa_matrix,
     solve_two_bone,
 )
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
+_UP = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -71,25 +86,9 @@ def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
 
 
 def partial_rotation(rot: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """The rotation `rot` (..., 3, 3) taken only `weight` (...,) of the way from identity
-    (Rodrigues on its axis and angle; the turns blended here stay well below 180 degrees)."""
-    skew = 0.5 * np.stack(
-        [
-            rot[..., 2, 1] - rot[..., 1, 2],
-            rot[..., 0, 2] - rot[..., 2, 0],
-            rot[..., 1, 0] - rot[..., 0, 1],
-        ],
-        axis=-1,
-    )  # sin(angle) * axis
-    sin = np.sqrt(np.einsum("...i,...i->...", skew, skew))
-    angle = np.arctan2(sin, 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)) * weight
-    axis = skew / np.maximum(sin, 1e-12)[..., None]
-    c, s = np.cos(angle)[..., None, None], np.sin(angle)[..., None, None]
-    k = np.zeros(axis.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
-    outer = axis[..., :, None] * axis[..., None, :]
-    return c * np.eye(3) + s * k + (1.0 - c) * outer
+    """Rotations (..., 3, 3) taken `weight` (...) of the way from identity
+    (``ik.partial_rotation`` on stacks of matrices)."""
+    return as_matrices(ik.partial_rotation(soa_matrix(rot), weight))
 
 
 def _inverse_rotation(m: np.ndarray) -> np.ndarray:
@@ -107,6 +106,118 @@ def similarity_inverse(m: np.ndarray) -> np.ndarray:
     return out
 
 
+def roll_over_ball(ankle, ball, hip, limit, most=MAX_ROLL):
+    """The planted ankle (3, ...) turned about the ball of the foot (at ``ankle + ball``) around
+    the horizontal axis across the foot, heel up, just enough that the ankle comes within
+    `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
+    as people do, instead of tearing the ball off its plant. Returns (the turn (3, 3, ...),
+    the new ankle)."""
+    r = -ball  # the ankle from the ball
+    axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
+    across = cross(axis, r)
+    b = ankle + ball - hip
+    # |ankle(a) - hip|^2 = |b|^2 + |r|^2 + amplitude cos(a - phase); want it at limit^2
+    cos_part, sin_part = 2 * dot(b, r), 2 * dot(b, across)
+    amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
+    phase = np.arctan2(sin_part, cos_part)
+    limit2 = limit**2
+    wanted = (limit2 - dot(b, b) - dot(r, r)) / amplitude
+    spread = np.arccos(np.minimum(np.maximum(wanted, -1.0), 1.0))
+    first, second = _wrap(phase + spread), _wrap(phase - spread)
+    angle = np.where(np.abs(second) < np.abs(first), second, first)  # the smaller turn
+    away = ankle - hip
+    angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
+    c, s = np.cos(angle), np.sin(angle)
+    return rodrigues(axis, c, s), ankle + ball + c * r + s * across
+
+
+def _wrap(angle):
+    """Angles into [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _identity(ndim: int) -> np.ndarray:
+    """The identity (3, 3, 1, ...) broadcasting over ndim - 2 trailing axes."""
+    return np.eye(3).reshape((3, 3) + (1,) * (ndim - 2))
+
+
+@dataclass(frozen=True)
+class LegTurns:
+    """The solved leg, component-first: world turns (3, 3, ...) taking the carried thigh, shin
+    and foot to their solved pose (applied on the left), the new knee and ankle (3, ...)."""
+
+    thigh: np.ndarray
+    shin: np.ndarray
+    foot: np.ndarray
+    knee: np.ndarray
+    ankle: np.ndarray
+    target: np.ndarray  # (3, ...) where the plant wants the ankle (reached at weight 1)
+    shortfall: np.ndarray  # (...) metres, counted with the weight
+
+
+def solve_joints(hip, knee, ankle, forward, ball, plant, turn, weight) -> LegTurns:
+    """The leg IK, component-first (see ``ik``), broadcasting over the trailing axes.
+
+    hip, knee, ankle: the carried joints (3, ...), of one shape; forward: the carried foot's
+    forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
+    plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
+    one; weight (L,): one per element of the last axis.
+
+    A plant out of reach rolls heel-up over the ball (``roll_over_ball``), the two-bone IK
+    reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
+    in joint space: weight 0 keeps the carried leg exactly, 1 is the full solution. Blending
+    the joints, not the target, keeps the knee smooth when a departing plant is out of reach
+    (a target sliding in from beyond full extension would snap the knee).
+    """
+    weight = np.asarray(weight, dtype=float)
+    if weight.ndim != 1:
+        raise ValueError("solve_joints takes one weight per element of the last axis")
+    upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
+    foot = turn
+    if ball is not None:
+        limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
+        roll, plant = roll_over_ball(plant, mv(turn, ball - ankle), hip, limit)
+        foot = mm(roll, turn)
+    normal = leg_plane_normal(hip, knee, ankle, forward)
+    sol = solve_two_bone(hip, upper, lower, straight, normal, plant)
+    # thigh and shin in one go, stacked after the components: half the numpy calls
+    bones = aligning_rotation(
+        np.stack([knee - hip, ankle - knee], 1),
+        normal[:, None],
+        np.stack([sol.knee - hip, sol.ankle - sol.knee], 1),
+        sol.normal[:, None],
+    )
+    thigh, shin = bones[:, :, 0], bones[:, :, 1]
+    new_knee, new_ankle = sol.knee, sol.ankle
+    if ball is None:  # the caller's turn, maybe broadcast: written below
+        foot = np.array(np.broadcast_to(turn, thigh.shape))
+    zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
+    if zero.size:
+        thigh[..., zero] = shin[..., zero] = foot[..., zero] = _identity(thigh.ndim)
+        new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
+    part = np.flatnonzero((weight > 0) & (weight < 1))
+    if part.size:
+        hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
+        # the thigh, the shin in the thigh and the foot, part of the way
+        turned = ik.partial_rotation(
+            np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2), weight[part]
+        )
+        thigh_p = turned[:, :, 0]
+        shin_p = mm(thigh_p, turned[:, :, 1])
+        thigh[..., part], shin[..., part], foot[..., part] = thigh_p, shin_p, turned[:, :, 2]
+        new_knee[..., part] = hip_p + mv(thigh_p, knee_p - hip_p)
+        new_ankle[..., part] = new_knee[..., part] + mv(shin_p, ankle[..., part] - knee_p)
+    return LegTurns(
+        thigh=thigh,
+        shin=shin,
+        foot=foot,
+        knee=new_knee,
+        ankle=new_ankle,
+        target=plant,
+        shortfall=sol.shortfall * weight,
+    )
+
+
 @dataclass(frozen=True)
 class EnforcedLeg:
     world: np.ndarray  # (..., N, len(chain.bones), 4, 4) world matrices after IK
@@ -117,87 +228,32 @@ class EnforcedLeg:
 def solve_leg(
     chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
 ) -> EnforcedLeg:
-    """IK for one leg from its rigidly carried bones (..., k, 4, 4) toward the planted foot
-    matrix `plant` (..., 4, 4), applied `weight` (...,) of the way in joint space: weight 0
-    keeps the carried leg exactly, 1 is the full solution. Blending the joints, not the target,
-    keeps the knee smooth when a departing plant is out of reach (a target sliding in from
-    beyond full extension would snap the knee). The shortfall counts with the weight."""
-    thigh, shin, foot = carried[..., 0, :, :], carried[..., 1, :, :], carried[..., 2, :, :]
-    hip, knee0, ankle0 = thigh[..., :3, 3], shin[..., :3, 3], foot[..., :3, 3]
-    forward = foot[..., :3, 1] if chain.toe < 0 else carried[..., 3, :3, 3] - ankle0
-    if chain.toe >= 0:
-        ball = np.einsum(
-            "...ij,...j->...i",
-            similarity_inverse(foot)[..., :3, :],
-            np.append(carried[..., 3, :3, 3], np.ones(hip.shape[:-1] + (1,)), -1),
-        )
-        full = _length(knee0 - hip) + _length(ankle0 - knee0)
-        limit = np.maximum(_length(ankle0 - hip), (1.0 - SOFT_ZONE) * full)
-        plant = roll_over_ball(plant, ball, hip, limit)
-    target = plant[..., :3, 3]
-    solution = solve_two_bone(hip, knee0, ankle0, target, forward)
-    n0 = leg_plane_normal(hip, knee0, ankle0, forward)
-    q_thigh = aligning_rotation(knee0 - hip, n0, solution.knee - hip, solution.normal)
-    q_shin = aligning_rotation(ankle0 - knee0, n0, solution.ankle - solution.knee, solution.normal)
-    p_thigh = partial_rotation(q_thigh, weight)
-    p_shin = p_thigh @ partial_rotation(np.swapaxes(q_thigh, -1, -2) @ q_shin, weight)
-    knee = hip + np.einsum("...ij,...j->...i", p_thigh, knee0 - hip)
-    ankle = knee + np.einsum("...ij,...j->...i", p_shin, ankle0 - knee0)
-    turn = plant[..., :3, :3] @ _inverse_rotation(foot[..., :3, :3])
-
+    """``solve_joints`` on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
+    the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
+    axis (a number for a single leg)."""
+    if plant.ndim == 2:  # a single leg: solve_joints weighs along a last axis
+        one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
+        return EnforcedLeg(world=one.world[0], shortfall=one.shortfall[0], target=one.target[0])
+    joints = soa(carried[..., :3, 3])  # (3, ..., k)
+    hip, knee, ankle = joints[..., 0], joints[..., 1], joints[..., 2]
+    rot = carried[..., :3, :3]
+    foot = rot[..., 2, :, :]
+    toe = joints[..., 3] if chain.toe >= 0 else None
+    forward = soa(foot[..., :, 1]) if toe is None else toe - ankle
+    # the plant's turn from the carried foot, P F^-1: the inverse, not the transpose over the
+    # scale, as keyed bones are scaled rotations only to float32 precision; so the foot lands
+    # on its plant exactly
+    turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
+    solved = solve_joints(hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight)
+    turns = [solved.thigh, solved.shin, solved.foot]
+    points = [hip, solved.knee, solved.ankle]
+    if toe is not None:
+        turns.append(solved.foot)
+        points.append(solved.ankle + mv(solved.foot, toe - ankle))
     out = carried.copy()
-    out[..., 0, :3, :3] = p_thigh @ thigh[..., :3, :3]
-    out[..., 1, :3, :3] = p_shin @ shin[..., :3, :3]
-    out[..., 1, :3, 3] = knee
-    out[..., 2, :3, :3] = partial_rotation(turn, weight) @ foot[..., :3, :3]
-    out[..., 2, :3, 3] = ankle
-    if chain.toe >= 0:
-        out[..., 3, :, :] = out[..., 2, :, :] @ similarity_inverse(foot) @ carried[..., 3, :, :]
-    return EnforcedLeg(world=out, shortfall=solution.shortfall * weight, target=target)
-
-
-def roll_over_ball(plant, ball_local, hip, limit, most=MAX_ROLL):
-    """The planted foot `plant` (..., 4, 4) turned about the ball of the foot (`ball_local`, in
-    the foot's space) around the horizontal axis across the foot, heel up, just enough that
-    the ankle comes within `limit` of the hip (at most `most` radians). A stretched step
-    thus lifts the heel earlier, as people do, instead of tearing the ball off its plant."""
-    ball = np.einsum("...ij,...j->...i", plant[..., :3, :3], ball_local) + plant[..., :3, 3]
-    ankle = plant[..., :3, 3]
-    r = ankle - ball
-    axis = _normalize(_cross(r, np.broadcast_to([0.0, 0.0, 1.0], r.shape)))
-    along = np.einsum("...i,...i->...", r, axis)[..., None] * axis
-    perp = r - along
-    b = ball - hip
-    base = (
-        np.einsum("...i,...i->...", b, b)
-        + np.einsum("...i,...i->...", r, r)
-        + 2 * (np.einsum("...i,...i->...", b, along))
-    )
-    cos_part = 2 * np.einsum("...i,...i->...", b, perp)
-    sin_part = 2 * np.einsum("...i,...i->...", b, _cross(axis, perp))
-    amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
-    phase = np.arctan2(sin_part, cos_part)
-    # |ankle(a) - hip|^2 = base + amplitude cos(a - phase); want it at limit^2
-    wanted = np.clip((limit**2 - base) / amplitude, -1.0, 1.0)
-    options = np.stack([phase + np.arccos(wanted), phase - np.arccos(wanted)], axis=-1)
-    options = np.angle(np.exp(1j * options))
-    angle = np.take_along_axis(options, np.argmin(np.abs(options), -1)[..., None], -1)[..., 0]
-    needed = _length(ankle - hip) > limit
-    angle = np.where(needed, np.clip(angle, -most, most), 0.0)
-    c, s = np.cos(angle)[..., None], np.sin(angle)[..., None]
-    turn = _rodrigues(axis, c, s)
-    out = plant.copy()
-    out[..., :3, :3] = turn @ plant[..., :3, :3]
-    out[..., :3, 3] = ball + along + c * perp + s * _cross(axis, perp)
-    return out
-
-
-def _rodrigues(axis, c, s):
-    k = np.zeros(axis.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = axis[..., 2], -axis[..., 1], axis[..., 0]
-    outer = axis[..., :, None] * axis[..., None, :]
-    return c[..., None] * np.eye(3) + s[..., None] * k + (1.0 - c[..., None]) * outer
+    out[..., :3, :3] = np.einsum("ijb...,...bjk->...bik", np.stack(turns, 2), rot)
+    out[..., :3, 3] = aos(np.stack(points, -1))
+    return EnforcedLeg(world=out, shortfall=solved.shortfall, target=aos(solved.target))
 
 
 def enforce_leg(
@@ -210,4 +266,4 @@ def enforce_leg(
     """
     carried = delta[..., :, None, :, :] @ world[:, list(chain.bones)]  # (..., N, k, 4, 4)
     plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
-    return solve_leg(chain, carried, plant, np.broadcast_to(weight, plant.shape[:-2]))
+    return solve_leg(chain, carried, plant, weight)

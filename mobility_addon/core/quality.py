@@ -10,10 +10,8 @@ legs): distances, shortfalls, joint-local rotations. So the legs are solved in t
 (``D_i^-1`` applied), where the rigidly carried leg is the original one, constant over samples,
 and only the plant moves: ``D_a P`` becomes ``E_i P`` with the planar motion ``E_i = D_i^-1 D_a``
 (``a`` = the plant's contact frame), computed with complex numbers. ``QualityModel.solve``
-mirrors ``legs.solve_leg`` step by step, component-first (arrays (3, S, N) and (3, 3, S, N)
-instead of stacks of small matrices), calling ``ik.solve_two_bone`` itself; the tests check it
-against ``legs.enforce_leg``, and ``QualitySettings(exact_legs=True)`` runs ``enforce_leg``
-instead (several times slower, always in step with it).
+hands that to the controller's own leg IK, ``legs.solve_joints``, component-first: the
+original leg as constants (3, 1, N), the plants (3, S, N).
 
 Metrics (defaults and their calibration in ``QualitySettings``):
 
@@ -48,8 +46,8 @@ import numpy as np
 
 from .clip import ClipError
 from .deform import deform_trajectory
-from .ik import SOFT_ZONE, leg_plane_normal, solve_two_bone
-from .legs import MAX_ROLL, enforce_leg
+from .ik import dot, mm, mtm, mv, soa, soa_matrix
+from .legs import solve_joints
 from .phases import LANDING, SUPPORTING
 
 SEGMENTS = ("thigh", "shin", "foot")
@@ -126,7 +124,6 @@ class QualitySettings:
         ("foot", "shin"),
     )
     skate_speed: float = 0.1  # m/s of the foot relative to its plant
-    exact_legs: bool = False  # True: legs.enforce_leg itself (slow; for checks)
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
@@ -211,63 +208,11 @@ def class_colours(classes) -> np.ndarray:
     return table[np.where(classes < 0, -1, classes)]
 
 
-# --- component-first (SoA) helpers ------------------------------------------------------------
-# Vectors are (3, ...) and rotations (3, 3, ...) with the components leading, so that the
-# per-sample arithmetic runs on contiguous planes of shape (S, N): several times faster than
-# numpy's matmul on stacks of small matrices.
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _normalize(v):
-    n = np.sqrt(_dot(v, v))
-    return v / np.where(n > 1e-12, n, 1.0)
+# Points are component-first (3, ...) and rotations (3, 3, ...), as in ``ik``.
 
 
 def _clip01(x):
     return np.minimum(np.maximum(x, 0.0), 1.0)
-
-
-def _mm(a, b):
-    """Rotation products a @ b, (3, 3, ...) each, broadcasting over the trailing axes."""
-    return _product(a, b, False)
-
-
-def _mtm(a, b):
-    """a^T @ b, (3, 3, ...) each."""
-    return _product(a, b, True)
-
-
-def _product(a, b, transpose_a: bool):
-    shape = np.broadcast_shapes(a.shape[2:], b.shape[2:])
-    out = np.empty((3, 3) + shape)
-    tmp = np.empty(shape)
-    for i in range(3):
-        row = [a[j, i] for j in range(3)] if transpose_a else [a[i, j] for j in range(3)]
-        for k in range(3):
-            o = out[i, k]
-            np.multiply(row[0], b[0, k], out=o)
-            np.multiply(row[1], b[1, k], out=tmp)
-            o += tmp
-            np.multiply(row[2], b[2, k], out=tmp)
-            o += tmp
-    return out
-
-
-def _mv(a, v):
-    """Rotations (3, 3, ...) applied to vectors (3, ...)."""
-    return np.stack([a[i, 0] * v[0] + a[i, 1] * v[1] + a[i, 2] * v[2] for i in range(3)])
-
-
-def _partial(rot, weight):
-    """``legs.partial_rotation`` component-first: `rot` (3, 3, ...) taken `weight` of the way
-    from identity (Rodrigues on its axis and angle)."""
-    skew = 0.5 * np.stack([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
-    sin = np.sqrt(_dot(skew, skew))
-    angle = np.arctan2(sin, 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)) * weight
-    return _rodrigues(skew / np.maximum(sin, 1e-12), np.cos(angle), np.sin(angle))
 
 
 def _rz(c, s):
@@ -277,84 +222,6 @@ def _rz(c, s):
     out[0, 1], out[1, 0] = -s, s
     out[2, 2] = 1.0
     return out
-
-
-def _rodrigues(axis, c, s):
-    """Rotations (3, 3, ...) about unit axes (3, ...) by angles of cosine c and sine s."""
-    t = 1.0 - c
-    x, y, z = axis
-    out = np.empty((3, 3) + np.shape(c))
-    tx, ty, tz = t * x, t * y, t * z
-    sx, sy, sz = s * x, s * y, s * z
-    out[0, 0], out[1, 1], out[2, 2] = c + tx * x, c + ty * y, c + tz * z
-    xy, xz, yz = tx * y, tx * z, ty * z
-    out[0, 1], out[1, 0] = xy - sz, xy + sz
-    out[0, 2], out[2, 0] = xz + sy, xz - sy
-    out[1, 2], out[2, 1] = yz - sx, yz + sx
-    return out
-
-
-def _roll_over_ball(ankle, ball_offset, hip, limit, most=MAX_ROLL):
-    """``legs.roll_over_ball`` component-first: the plant's ankle (3, ...) turned heel-up about
-    the ball (at ``ankle + ball_offset``) around the horizontal axis across the foot, just
-    enough to come within `limit` of the hip. Returns (the turn (3, 3, ...), the new ankle)."""
-    ball = ankle + ball_offset
-    r = -ball_offset
-    axis = _normalize(np.stack([r[1], -r[0], np.zeros_like(r[2])]))  # r x Z
-    along = _dot(r, axis) * axis
-    perp = r - along
-    b = ball - hip
-    cross = np.stack(
-        [
-            axis[1] * perp[2] - axis[2] * perp[1],
-            axis[2] * perp[0] - axis[0] * perp[2],
-            axis[0] * perp[1] - axis[1] * perp[0],
-        ]
-    )
-    base = _dot(b, b) + _dot(r, r) + 2 * _dot(b, along)
-    cos_part, sin_part = 2 * _dot(b, perp), 2 * _dot(b, cross)
-    amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
-    phase = np.arctan2(sin_part, cos_part)
-    spread = np.arccos(np.clip((limit**2 - base) / amplitude, -1.0, 1.0))
-    first, second = (_wrap(phase + k * spread) for k in (1, -1))
-    angle = np.where(np.abs(second) < np.abs(first), second, first)
-    d = ankle - hip
-    angle = np.where(np.sqrt(_dot(d, d)) > limit, np.clip(angle, -most, most), 0.0)
-    c, s = np.cos(angle), np.sin(angle)
-    return _rodrigues(axis, c, s), ball + along + c * perp + s * cross
-
-
-def _wrap(angle):
-    """Angles into [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def _frame(direction, normal):
-    """``ik.aligning_rotation``'s frame, columns (x, z cross x, z) with x = direction and z the
-    normal made perpendicular to it: (3, 3, ...) from vectors (3, ...)."""
-    x = _normalize(direction)
-    z = _normalize(normal - _dot(normal, x) * x)
-    out = np.empty((3, 3) + x.shape[1:])
-    out[:, 0], out[:, 2] = x, z
-    out[0, 1] = z[1] * x[2] - z[2] * x[1]
-    out[1, 1] = z[2] * x[0] - z[0] * x[2]
-    out[2, 1] = z[0] * x[1] - z[1] * x[0]
-    return out
-
-
-def _soa(v: np.ndarray) -> np.ndarray:
-    """Vectors (..., 3) -> (3, ...) contiguous."""
-    return np.ascontiguousarray(np.moveaxis(v, -1, 0))
-
-
-def _soa_matrix(m: np.ndarray) -> np.ndarray:
-    """Matrices (..., 3, 3) -> (3, 3, ...) contiguous."""
-    return np.ascontiguousarray(np.moveaxis(m, (-2, -1), (0, 1)))
-
-
-def as_matrices(m: np.ndarray) -> np.ndarray:
-    """Component-first rotations (3, 3, ...) -> (..., 3, 3)."""
-    return np.moveaxis(m, (0, 1), (-2, -1))
 
 
 def _rotations(m: np.ndarray) -> np.ndarray:
@@ -367,7 +234,7 @@ def _change_angles(local: np.ndarray) -> np.ndarray:
     """Rotation angle between consecutive frames (..., N-1) of rotations (3, 3, ..., N):
     ``|A - B|_F = 2 sqrt(2) sin(angle / 2)``, accurate for small angles too."""
     d = local[..., 1:] - local[..., :-1]
-    norm = np.sqrt((d * d).sum(axis=(0, 1)))
+    norm = np.sqrt(np.einsum("ij...,ij...->...", d, d))
     return 2.0 * np.arcsin(np.minimum(norm / (2.0 * np.sqrt(2.0)), 1.0))
 
 
@@ -385,9 +252,9 @@ def _segment_distance(d1, d2, r, a=None, e=None):
     """Distance of segments p1 + s d1 and p2 + t d2 (s, t in [0, 1]) with r = p1 - p2; the
     squared lengths a = |d1|^2, e = |d2|^2 may be passed when shared between pairs."""
     eps = 1e-12
-    a = _dot(d1, d1) if a is None else a
-    e = _dot(d2, d2) if e is None else e
-    b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
+    a = dot(d1, d1) if a is None else a
+    e = dot(d2, d2) if e is None else e
+    b, c, f = dot(d1, d2), dot(d1, r), dot(d2, r)
     a_ok, e_ok = a > eps, e > eps
     a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
     denom = a * e - b * b
@@ -449,7 +316,7 @@ def collisions(left: dict, right: dict, radii, pairs):
     for k, side in enumerate((left, right)):
         for name in {pair[k] for pair in pairs}:
             d = side[name][1] - side[name][0]
-            spans[k][name] = (d, _dot(d, d))
+            spans[k][name] = (d, dot(d, d))
     for a, b in pairs:
         (d1, aa), (d2, ee) = spans[0][a], spans[1][b]
         gap = _segment_distance(d1, d2, left[a][0] - right[b][0], aa, ee)
@@ -485,30 +352,20 @@ def foot_skate(ankle_xy, target_xy, yaw, contact, anchors, fps: float, speed: fl
 @dataclass(frozen=True)
 class _Leg:
     """One leg's constants: the original cycle's joints, which are the rigidly carried leg in
-    the body frame. AoS for ``ik.solve_two_bone``: points (N, 3); component-first: vectors
-    (3, 1, N) and rotations (3, 3, N), scale removed."""
+    the body frame, points (3, 1, N) and rotations (3, 3, N), scale removed."""
 
     side: str
-    hip: np.ndarray  # (N, 3) each, the IK's inputs
+    hip: np.ndarray  # (3, 1, N) each
     knee: np.ndarray
     ankle: np.ndarray
     forward: np.ndarray  # the foot's forward direction given to the IK
-    hip_c: np.ndarray  # (3, 1, N) each
-    knee_c: np.ndarray
-    ankle_c: np.ndarray
-    tip: np.ndarray  # (3, 1, N) toe tip (or foot tail) minus ankle
-    tip_length: float  # of the toe bone (or the foot without one), armature units
-    ball: np.ndarray  # (3, 1, N) the ball (toe head) minus ankle; None without a toe
-    limit: np.ndarray  # (N,) the ankle's reach from the hip before the foot rolls over the ball
+    ball: np.ndarray | None  # the ball of the foot (toe head); None without a toe
+    tip: np.ndarray  # toe tip (or foot tail) minus ankle
     anchors: np.ndarray  # (N,) plant contact frame per frame
     weight: np.ndarray  # (N,) IK weight
-    zero: np.ndarray  # frames with weight 0 (the carried leg is kept)
-    partial: np.ndarray  # frames with 0 < weight < 1
     contact: np.ndarray  # (N,) bool, Landing or Supporting
     plant_u: np.ndarray  # (N,) complex: the foot's floor position in the anchor's ground frame
     plant_z: np.ndarray  # (N,) the foot's height
-    thigh_from: np.ndarray  # (3, 3, N) transposed original frames of the aligning rotations
-    shin_from: np.ndarray
     parent_t: np.ndarray  # (3, 3, N) the thigh's parent transposed; the thigh, shin, foot
     thigh: np.ndarray
     shin: np.ndarray
@@ -568,58 +425,44 @@ class QualityModel:
             raise ClipError("the legs must ride with the trajectory's carrier to be measured")
         hip, knee, ankle = (w[:, b, :3, 3] for b in (chain.thigh, chain.shin, chain.foot))
         if chain.toe >= 0:
-            forward = w[:, chain.toe, :3, 3] - ankle
-            tip_length = _length_or(sk.lengths[chain.toe], 0.0)
-            tip = w[:, chain.toe, :3, 3] + tip_length * w[:, chain.toe, :3, 1]
+            ball = w[:, chain.toe, :3, 3]
+            forward = ball - ankle
+            tip = ball + _length_or(sk.lengths[chain.toe], 0.0) * w[:, chain.toe, :3, 1]
         else:
+            ball = None
             forward = w[:, chain.foot, :3, 1]
-            tip_length = _length_or(sk.lengths[chain.foot], 0.15)
-            tip = ankle + tip_length * w[:, chain.foot, :3, 1]
-        full = np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)
-        limit = np.maximum(np.linalg.norm(ankle - hip, axis=-1), (1.0 - SOFT_ZONE) * full)
+            tip = ankle + _length_or(sk.lengths[chain.foot], 0.15) * w[:, chain.foot, :3, 1]
         anchors = controller.anchors[chain.side]
         codes = controller.phases.codes[chain.side]
-        weight = np.asarray(controller.phases.weights[chain.side], dtype=float)
-        normal = _soa(leg_plane_normal(hip, knee, ankle, forward))
         foot_xy = ankle[:, 0] + 1j * ankle[:, 1]
         plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
         par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
         thigh, shin, foot = (
-            _soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin, chain.foot)
+            soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin, chain.foot)
         )
-        parent_t = _soa_matrix(np.swapaxes(par, -1, -2))
+        parent_t = soa_matrix(np.swapaxes(par, -1, -2))
 
-        def from_frame(direction):
-            f = _frame(_soa(direction), normal)
-            return np.ascontiguousarray(np.swapaxes(f, 0, 1))
+        def points(v):
+            return None if v is None else soa(v)[:, None]
 
         return _Leg(
             side=chain.side,
-            hip=hip,
-            knee=knee,
-            ankle=ankle,
-            forward=forward,
-            hip_c=_soa(hip)[:, None],
-            knee_c=_soa(knee)[:, None],
-            ankle_c=_soa(ankle)[:, None],
-            tip=_soa(tip - ankle)[:, None],
-            tip_length=tip_length,
-            ball=_soa(w[:, chain.toe, :3, 3] - ankle)[:, None] if chain.toe >= 0 else None,
-            limit=limit,
+            hip=points(hip),
+            knee=points(knee),
+            ankle=points(ankle),
+            forward=points(forward),
+            ball=points(ball),
+            tip=points(tip - ankle),
             anchors=anchors,
-            weight=weight,
-            zero=np.flatnonzero(weight <= 0),
-            partial=np.flatnonzero((weight > 0) & (weight < 1)),
+            weight=np.asarray(controller.phases.weights[chain.side], dtype=float),
             contact=(codes == SUPPORTING) | (codes == LANDING),
             plant_u=plant_u,
             plant_z=ankle[:, 2],
-            thigh_from=from_frame(knee - hip),
-            shin_from=from_frame(ankle - knee),
             parent_t=parent_t,
             thigh=thigh,
             shin=shin,
             foot=foot,
-            original=(_mm(parent_t, thigh), _mtm(thigh, shin), _mtm(shin, foot)),
+            original=(mm(parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)),
             thigh_length=float(np.linalg.norm(knee - hip, axis=-1).mean()),
         )
 
@@ -638,94 +481,35 @@ class QualityModel:
     # -- per sample --
 
     def solve(self, stretch, turn, orientation) -> LegSamples:
-        """The legs of flat parameter arrays (S,) after IK, in the body frame.
-
-        Mirrors ``legs.solve_leg`` step by step: the plant rolled heel-up over the ball when it
-        is out of reach (``legs.roll_over_ball``), ``ik.solve_two_bone`` to it, the thigh and
-        the shin turned by ``ik.aligning_rotation``'s rotations `weight` of the way
-        (``legs.partial_rotation``), the foot turned toward the plant. The constant halves of
-        the aligning rotations are computed once and the rest runs component-first; the tests
-        check it against ``legs.enforce_leg`` (``QualitySettings.exact_legs`` uses that).
-        """
+        """The legs of flat parameter arrays (S,) after IK (``legs.solve_joints``), in the body
+        frame: the carried leg is the original (3, 1, N), only the plant moves (3, S, N)."""
         traj = deform_trajectory(self.shape, stretch, turn, orientation)
         xy = traj.xy[..., 0] + 1j * traj.xy[..., 1]  # (S, N)
         turn_d = np.exp(1j * traj.theta)  # (S, N)
         yaw = traj.theta - self.ground_theta  # alpha_i, (S, N)
         # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
         to_body = np.conj(turn_d) * self.ground_turn
-        if self.settings.exact_legs:
-            return self._solve_exact(stretch, turn, orientation, yaw)
-        eye = np.eye(3)[:, :, None, None]
         solved = []
         for leg in self.legs:
             a = leg.anchors
             plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
             twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
-            ankle_p = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
-            spin = _rz(np.cos(twist), np.sin(twist))
-            if leg.ball is None:  # no toe, no ball to roll over
-                roll, target = np.broadcast_to(eye, spin.shape), ankle_p
-            else:
-                ball = _mv(spin, leg.ball)
-                roll, target = _roll_over_ball(ankle_p, ball, leg.hip_c, leg.limit)
-            sol = solve_two_bone(
-                leg.hip, leg.knee, leg.ankle, np.moveaxis(target, 0, -1), leg.forward
+            ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
+            spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
+            got = solve_joints(
+                leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, ankle, spin, leg.weight
             )
-            knee, ankle, normal = (_soa(v) for v in (sol.knee, sol.ankle, sol.normal))
-            q_thigh = _mm(_frame(knee - leg.hip_c, normal), leg.thigh_from)
-            q_shin = _mm(_frame(ankle - knee, normal), leg.shin_from)
-            q_foot = _mm(roll, spin)  # the plant's turn from the carried foot
-            if len(leg.zero):  # weight 0: the carried leg
-                zero = leg.zero
-                q_thigh[..., zero] = q_shin[..., zero] = q_foot[..., zero] = eye
-                knee[..., zero], ankle[..., zero] = leg.knee_c[..., zero], leg.ankle_c[..., zero]
-            if len(leg.partial):  # the thigh, then the shin in the thigh, turned part of the way
-                part, w = leg.partial, leg.weight[leg.partial]
-                qt, qs = q_thigh[..., part], q_shin[..., part]
-                bend = _partial(_mtm(qt, qs), w)
-                qt = _partial(qt, w)
-                qs = _mm(qt, bend)
-                q_thigh[..., part], q_shin[..., part] = qt, qs
-                q_foot[..., part] = _partial(q_foot[..., part], w)
-                hip0, knee0 = leg.hip_c[..., part], leg.knee_c[..., part]
-                knee[..., part] = hip0 + _mv(qt, knee0 - hip0)
-                ankle[..., part] = knee[..., part] + _mv(qs, leg.ankle_c[..., part] - knee0)
-            thigh, shin = _mm(q_thigh, leg.thigh), _mm(q_shin, leg.shin)  # body-frame rotations
-            foot = _mm(q_foot, leg.foot)
+            thigh, shin = mm(got.thigh, leg.thigh), mm(got.shin, leg.shin)  # body-frame rotations
+            foot = mm(got.foot, leg.foot)
             solved.append(
                 SolvedLeg(
-                    hip=np.broadcast_to(leg.hip_c, knee.shape),
-                    knee=knee,
-                    ankle=ankle,
-                    tip=ankle + _mv(q_foot, leg.tip),
-                    target=target,
-                    shortfall=sol.shortfall * leg.weight,
-                    local=(_mm(leg.parent_t, thigh), _mtm(thigh, shin), _mtm(shin, foot)),
-                )
-            )
-        return LegSamples(legs=tuple(solved), yaw=yaw)
-
-    def _solve_exact(self, stretch, turn, orientation, yaw) -> LegSamples:
-        """``legs.enforce_leg`` itself, brought into the body frame (slow, always in step)."""
-        delta, _ = self.controller.deltas(stretch, turn, orientation)
-        to_body = np.linalg.inv(delta)
-        c = self.controller
-        solved = []
-        for leg, chain in zip(self.legs, c.chains):
-            ref = enforce_leg(c.world, delta, chain, leg.anchors, leg.weight)
-            body = to_body[..., None, :, :] @ ref.world
-            rot = [_soa_matrix(_rotations(body[..., j, :, :])) for j in range(3)]
-            target = np.einsum("...ij,...j->...i", to_body[..., :3, :3], ref.target)
-            tip = body[..., -1, :3, 3] + leg.tip_length * body[..., -1, :3, 1]
-            solved.append(
-                SolvedLeg(
-                    hip=_soa(body[..., 0, :3, 3]),
-                    knee=_soa(body[..., 1, :3, 3]),
-                    ankle=_soa(body[..., 2, :3, 3]),
-                    tip=_soa(tip),
-                    target=_soa(target + to_body[..., :3, 3]),
-                    shortfall=ref.shortfall,
-                    local=(_mm(leg.parent_t, rot[0]), _mtm(rot[0], rot[1]), _mtm(rot[1], rot[2])),
+                    hip=np.broadcast_to(leg.hip, got.knee.shape),
+                    knee=got.knee,
+                    ankle=got.ankle,
+                    tip=got.ankle + mv(got.foot, leg.tip),
+                    target=got.target,
+                    shortfall=got.shortfall,
+                    local=(mm(leg.parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)),
                 )
             )
         return LegSamples(legs=tuple(solved), yaw=yaw)
