@@ -149,7 +149,9 @@ def blender_route(obj, controller, params, count: int) -> dict:
     subset = tuple(p[:count] for p in params)
     delta, _ = controller.deltas(*subset)
     targets = [leg.target for leg in enforce_legs(controller, delta)]  # (count, N, 3) per leg
-    reached = controller.pose(*subset).shortfall < REACHED  # (count, N, 2)
+    # frames where our IK fully holds the foot (weight 1) on a target it reaches
+    held = np.stack([controller.phases.weights[ch.side] == 1.0 for ch in controller.chains], -1)
+    reached = (controller.pose(*subset).shortfall < REACHED) & held  # (count, N, 2)
 
     # a result action with the carrier keyed on every cycle frame, the other channels copied
     deform_object(obj, DeformSettings(fix_feet=False))
@@ -318,7 +320,7 @@ def print_table(r: dict) -> None:
         % (r["ratio_full_pose"], r["ratio_legs_only"])
     )
     print(
-        "   check: hips off by %.3f mm; ankles off target by %.3f mm on the %.0f%% reached frames"
+        "   check: hips off by %.3f mm; ankles off target by %.3f mm on the %.0f%% held frames"
         % (b["hips_error_mm"], b["ankle_error_mm"], 100 * b["reached_share"])
     )
 
