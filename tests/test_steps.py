@@ -4,6 +4,7 @@ circles, a mid-stream change; feet planted across joins and no pose pops."""
 import numpy as np
 import pytest
 from conftest import evaluated_world, submodule
+from test_deform import contact_intervals
 
 DEG = np.pi / 180
 LEGS = {"l": ("LeftFoot", "LeftToeBase"), "r": ("RightFoot", "RightToeBase")}
@@ -19,15 +20,6 @@ def generate(bpy, **kw):
 def use_action(obj, action):
     obj.animation_data.action = action
     obj.animation_data.action_slot = action.slots[0]
-
-
-def contacts(action, first):
-    out = {}
-    for side in "lr":
-        a = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_contact")
-        b = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_release")
-        out[side] = [(x - first, y - first) for x, y in zip(a, b)]
-    return out
 
 
 def local_rotations(world, parents):
@@ -73,7 +65,7 @@ def measure(bpy, addon, obj, action, frames):
     use_action(obj, bpy.data.actions[action["mobility_source_action"]])
     source = evaluated_world(bpy, obj, controller.clip.frames, names)
     use_action(obj, action)
-    found = contacts(action, frames[0])
+    found = contact_intervals(action, frames[0])
     slides, twists = [], []
     for side, (foot, toe) in LEGS.items():
         f, t = names.index(foot), names.index(toe)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import threading
 
 import bpy
@@ -11,7 +10,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
-from . import analysis, coverage, deform, steps
+from . import analysis, coverage, deform, properties, steps
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -139,42 +138,11 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
     )
     bl_options = {"REGISTER", "UNDO"}
 
-    stretch: FloatProperty(
-        name="Stretch",
-        description="Path length added to the cycle (negative compresses)",
-        unit="LENGTH",
-        subtype="DISTANCE",
-        default=0.0,
-        soft_min=-2.0,
-        soft_max=2.0,
-    )
-    turn: FloatProperty(
-        name="Turn",
-        description="Trajectory turn over the cycle, positive = left",
-        subtype="ANGLE",
-        unit="ROTATION",
-        default=0.0,
-        min=-math.pi,
-        max=math.pi,
-    )
-    orientation: FloatProperty(
-        name="Orientation",
-        description="Final body orientation change "
-        "over the cycle, positive = left; the path is unchanged",
-        subtype="ANGLE",
-        unit="ROTATION",
-        default=0.0,
-        min=-math.pi,
-        max=math.pi,
-    )
-    keep_speed: BoolProperty(
-        name="Keep Speed",
-        description="Scale the frame times with the path length so that the original speed is kept",
-        default=False,
-    )
-    fix_feet: BoolProperty(
-        name="Fix Feet", description="Keep the planted feet in place with the leg IK", default=True
-    )
+    stretch: properties.stretch_property()
+    turn: properties.turn_property()
+    orientation: properties.orientation_property()
+    keep_speed: properties.keep_speed_property()
+    fix_feet: properties.fix_feet_property()
 
     @classmethod
     def poll(cls, context):
@@ -203,11 +171,7 @@ class MOBILITY_OT_step_to_target(bpy.types.Operator):
     target: StringProperty(
         name="Target", description="Object marking the end placement (its local +Y is the facing)"
     )
-    keep_speed: BoolProperty(
-        name="Keep Speed",
-        description="Scale the frame times with the path length so that the original speed is kept",
-        default=False,
-    )
+    keep_speed: properties.keep_speed_property()
     go_nearest: BoolProperty(
         name="Go Nearest",
         description="When the target is out of reach, "
@@ -252,30 +216,10 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         min=1,
         max=steps.MAX_CYCLES,
     )
-    stretch: FloatProperty(
-        name="Stretch",
-        description="Path length added to every cycle",
-        unit="LENGTH",
-        subtype="DISTANCE",
-        default=0.0,
-    )
-    turn: FloatProperty(
-        name="Turn",
-        description="Trajectory turn of every cycle, positive = left",
-        subtype="ANGLE",
-        unit="ROTATION",
-        default=0.0,
-        min=-math.pi,
-        max=math.pi,
-    )
-    orientation: FloatProperty(
-        name="Orientation",
-        description="Final orientation change of every cycle, positive = left",
-        subtype="ANGLE",
-        unit="ROTATION",
-        default=0.0,
-        min=-math.pi,
-        max=math.pi,
+    stretch: properties.stretch_property("Path length added to every cycle")
+    turn: properties.turn_property("Trajectory turn of every cycle, positive = left")
+    orientation: properties.orientation_property(
+        "Final orientation change of every cycle, positive = left"
     )
     use_cycle_list: BoolProperty(
         name="Per-Cycle List",

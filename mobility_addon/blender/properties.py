@@ -19,6 +19,53 @@ from bpy.props import (
 from ..core.bonemap import REQUIRED_ROLES, ROLES
 
 
+def stretch_property(description: str = "Path length added to the cycle (negative compresses)"):
+    return FloatProperty(
+        name="Stretch",
+        description=description,
+        unit="LENGTH",
+        subtype="DISTANCE",
+        soft_min=-2.0,
+        soft_max=2.0,
+    )
+
+
+def angle_property(name: str, description: str):
+    return FloatProperty(
+        name=name,
+        description=description,
+        subtype="ANGLE",
+        unit="ROTATION",
+        min=-math.pi,
+        max=math.pi,
+    )
+
+
+def turn_property(description: str = "Trajectory turn over the cycle, positive = left"):
+    return angle_property("Turn", description)
+
+
+def orientation_property(
+    description: str = "Final body orientation change over the cycle, "
+    "positive = left; the path is unchanged",
+):
+    return angle_property("Orientation", description)
+
+
+def keep_speed_property():
+    return BoolProperty(
+        name="Keep Speed",
+        description="Scale the frame times with the path length so that the original speed is kept",
+        default=False,
+    )
+
+
+def fix_feet_property():
+    return BoolProperty(
+        name="Fix Feet", description="Keep the planted feet in place with the leg IK", default=True
+    )
+
+
 def role_label(role: str) -> str:
     words = role.split("_")
     if words[-1] in ("l", "r"):
@@ -150,37 +197,11 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
 class MOBILITY_PG_deform(bpy.types.PropertyGroup):
     """The panel's deformation sliders (the operators take the same values as properties)."""
 
-    stretch: FloatProperty(
-        name="Stretch",
-        description="Path length added to the cycle (negative compresses)",
-        unit="LENGTH",
-        subtype="DISTANCE",
-        soft_min=-2.0,
-        soft_max=2.0,
-    )
-    turn: FloatProperty(
-        name="Turn",
-        description="Trajectory turn over the cycle, positive = left",
-        subtype="ANGLE",
-        unit="ROTATION",
-        min=-math.pi,
-        max=math.pi,
-    )
-    orientation: FloatProperty(
-        name="Orientation",
-        description="Final body orientation change, positive = left; the path is unchanged",
-        subtype="ANGLE",
-        unit="ROTATION",
-        min=-math.pi,
-        max=math.pi,
-    )
-    keep_speed: BoolProperty(
-        name="Keep Speed",
-        description="Scale the frame times with the path length so that the original speed is kept",
-    )
-    fix_feet: BoolProperty(
-        name="Fix Feet", description="Keep the planted feet in place with the leg IK", default=True
-    )
+    stretch: stretch_property()
+    turn: turn_property()
+    orientation: orientation_property()
+    keep_speed: keep_speed_property()
+    fix_feet: fix_feet_property()
     target: PointerProperty(
         name="Target",
         description="Object marking the end placement for "
@@ -192,30 +213,9 @@ class MOBILITY_PG_deform(bpy.types.PropertyGroup):
 class MOBILITY_PG_cycle(bpy.types.PropertyGroup):
     """One cycle of a per-cycle step list."""
 
-    stretch: FloatProperty(
-        name="Stretch",
-        description="Path length added to this cycle",
-        unit="LENGTH",
-        subtype="DISTANCE",
-        soft_min=-2.0,
-        soft_max=2.0,
-    )
-    turn: FloatProperty(
-        name="Turn",
-        description="Trajectory turn over this cycle, positive = left",
-        subtype="ANGLE",
-        unit="ROTATION",
-        min=-math.pi,
-        max=math.pi,
-    )
-    orientation: FloatProperty(
-        name="Orientation",
-        description="Final orientation change over this cycle, positive = left",
-        subtype="ANGLE",
-        unit="ROTATION",
-        min=-math.pi,
-        max=math.pi,
-    )
+    stretch: stretch_property("Path length added to this cycle")
+    turn: turn_property("Trajectory turn over this cycle, positive = left")
+    orientation: orientation_property("Final orientation change over this cycle, positive = left")
 
 
 class MOBILITY_PG_settings(bpy.types.PropertyGroup):
