@@ -31,44 +31,28 @@ def render_map(scene, map_obj, path: Path, size: int = 900) -> Path:
     scene.collection.objects.link(cam)
     centre = Matrix.Translation(((lo.x + hi.x) / 2, (lo.y + hi.y) / 2, hi.z + 10.0))
     cam.matrix_world = map_obj.matrix_world @ centre  # looking down, the map's +Y up
-    r, shading, view = scene.render, scene.display.shading, scene.view_settings
+    r, shading = scene.render, scene.display.shading
     hidden = [o for o in scene.objects if o not in shown and o is not cam and not o.hide_render]
-    saved = (
-        scene.camera,
-        r.engine,
-        r.resolution_x,
-        r.resolution_y,
-        r.resolution_percentage,
-        r.filepath,
-        shading.light,
-        shading.color_type,
-        view.view_transform,
-    )
+    temporary = [  # (owner, attribute, value while rendering)
+        (scene, "camera", cam),
+        (r, "engine", "BLENDER_WORKBENCH"),
+        (r, "resolution_x", size),
+        (r, "resolution_y", size),
+        (r, "resolution_percentage", 100),
+        (r, "filepath", str(path)),
+        (shading, "light", "FLAT"),
+        (shading, "color_type", "VERTEX"),  # "Attribute" in the UI
+        (scene.view_settings, "view_transform", "Standard"),  # the map's colours as they are
+        *((o, "hide_render", True) for o in hidden),
+    ]
+    saved = [(owner, name, getattr(owner, name)) for owner, name, _ in temporary]
     try:
-        for o in hidden:
-            o.hide_render = True
-        scene.camera = cam
-        r.engine = "BLENDER_WORKBENCH"
-        r.resolution_x = r.resolution_y = size
-        r.resolution_percentage = 100
-        shading.light, shading.color_type = "FLAT", "VERTEX"  # "Attribute" in the UI
-        view.view_transform = "Standard"  # the map's colours as they are
-        r.filepath = str(path)
+        for owner, name, value in temporary:
+            setattr(owner, name, value)
         bpy.ops.render.render(write_still=True)
     finally:
-        for o in hidden:
-            o.hide_render = False
-        (
-            scene.camera,
-            r.engine,
-            r.resolution_x,
-            r.resolution_y,
-            r.resolution_percentage,
-            r.filepath,
-            shading.light,
-            shading.color_type,
-            view.view_transform,
-        ) = saved
+        for owner, name, value in saved:
+            setattr(owner, name, value)
         bpy.data.objects.remove(cam)
         bpy.data.cameras.remove(cam_data)
     return path

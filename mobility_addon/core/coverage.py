@@ -315,6 +315,18 @@ def rasterise(grid: MapGrid, ends: np.ndarray, quality: SampleQuality, params) -
     }
 
 
+def _sampling(controller, cell, grid, stretch_range, turn_range, samples, orientation=0.0):
+    """The (stretch, turn) samples of a map, their end placements and the grid they land on;
+    end positions do not depend on the orientation, so volumes share one grid."""
+    stretch_range, turn_range = _ranges(controller, stretch_range, turn_range)
+    cell = grid.cell if grid is not None else (cell or default_cell(controller.path_length))
+    samples = tuple(samples or default_samples(controller, cell, stretch_range, turn_range))
+    stretch, turn = parameter_grid(stretch_range, turn_range, samples)
+    ends = controller.end_placement(stretch, turn, orientation)
+    grid = grid or MapGrid.around(ends[:, :2], cell)
+    return stretch_range, turn_range, samples, stretch, turn, ends, grid
+
+
 def planar_map(
     controller,
     cell: float | None = None,
@@ -328,13 +340,10 @@ def planar_map(
     progress: Progress | None = None,
 ) -> PlanarMap:
     """The planar coverage-quality map of a controller (paper, Figures 3 and 5)."""
-    stretch_range, turn_range = _ranges(controller, stretch_range, turn_range)
+    stretch_range, turn_range, samples, stretch, turn, ends, grid = _sampling(
+        controller, cell, grid, stretch_range, turn_range, samples, orientation
+    )
     model = _model(controller, settings, model)
-    cell = grid.cell if grid is not None else (cell or default_cell(controller.path_length))
-    samples = tuple(samples or default_samples(controller, cell, stretch_range, turn_range))
-    stretch, turn = parameter_grid(stretch_range, turn_range, samples)
-    ends = controller.end_placement(stretch, turn, orientation)
-    grid = grid or MapGrid.around(ends[:, :2], cell)
     quality = model.evaluate(stretch, turn, orientation, progress=progress)
     return PlanarMap(
         grid=grid,
@@ -487,14 +496,11 @@ def volume_map(
     progress: Progress | None = None,
 ) -> VolumeMap:
     """Planar maps for each orientation in `orientations`, on one shared grid."""
-    stretch_range, turn_range = _ranges(controller, stretch_range, turn_range)
-    model = _model(controller, settings, model)
-    cell = grid.cell if grid is not None else (cell or default_cell(controller.path_length))
-    samples = tuple(samples or default_samples(controller, cell, stretch_range, turn_range))
-    stretch, turn = parameter_grid(stretch_range, turn_range, samples)
+    stretch_range, turn_range, samples, stretch, turn, ends, grid = _sampling(
+        controller, cell, grid, stretch_range, turn_range, samples
+    )
     orientations = np.asarray(orientations, dtype=float).reshape(-1)
-    ends = controller.end_placement(stretch, turn, 0.0)  # positions do not depend on psi
-    grid = grid or MapGrid.around(ends[:, :2], cell)
+    model = _model(controller, settings, model)
     quality = model.evaluate(stretch, turn, orientations[:, None], progress=progress)
     layers = []
     for k, psi in enumerate(orientations):
