@@ -1,15 +1,23 @@
-"""Mobility Controllers: turn one captured step cycle into a controller with known coverage."""
+"""Mobility Controllers: turn one captured step cycle into a controller with known coverage.
 
-from .blender import operators, panels, properties
+The Blender layer is imported in ``register()`` only, so ``mobility_addon.core`` imports in any
+Python that has numpy, without bpy.
+"""
 
-_modules = (properties, operators, panels)
+_modules = ()
 
 
 def register():
+    global _modules
+    from .blender import operators, panels, properties
+
+    _modules = (properties, operators, panels)
     for module in _modules:
         module.register()
 
 
 def unregister():
+    global _modules
     for module in reversed(_modules):
         module.unregister()
+    _modules = ()

@@ -6,17 +6,10 @@ at a temporary directory before the first import (see scripts/install_extension.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parent.parent
-SAMPLES = ROOT / "sample_blends"
-MOCAP = ROOT.parent / "shared" / "mocap"
-sys.path.insert(0, str(ROOT / "scripts"))
-
-SAMPLE_BLENDS = sorted(p.name for p in SAMPLES.glob("*.blend"))
+from helpers import open_sample
 
 
 def pytest_collection_modifyitems(items):
@@ -51,36 +44,6 @@ def bpy(addon):
     return _bpy
 
 
-def open_sample(bpy, name: str):
-    """Open a sample blend; returns its armature object, made active."""
-    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / name))
-    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    bpy.context.view_layer.objects.active = obj
-    return obj
-
-
 @pytest.fixture
 def sample(bpy):
     return lambda name: open_sample(bpy, name)
-
-
-def submodule(addon, name: str):
-    """A module of the installed extension, e.g. ``submodule(addon, 'core.clip')``."""
-    import importlib
-
-    return importlib.import_module(addon.__name__ + "." + name)
-
-
-def evaluated_world(bpy, obj, frames, names=None):
-    """Blender's own evaluated world matrices (F, B, 4, 4) of `names` (default: all bones)."""
-    import numpy as np
-
-    names = names or [b.name for b in obj.data.bones]
-    out = np.empty((len(frames), len(names), 4, 4))
-    bpy.context.view_layer.update()  # a just-assigned action is not evaluated before this
-    for k, f in enumerate(frames):
-        bpy.context.scene.frame_set(int(f), subframe=float(f) % 1.0)
-        mw = np.array(obj.matrix_world)
-        for b, n in enumerate(names):
-            out[k, b] = mw @ np.array(obj.pose.bones[n].matrix)
-    return out

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import rigs
-from conftest import SAMPLE_BLENDS, submodule
+from helpers import SAMPLE_BLENDS, submodule
 
 
 def fcurve_snapshot(addon, obj):

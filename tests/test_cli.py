@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ROOT, SAMPLES
+from helpers import ROOT, SAMPLES
 
 CLI = ROOT / "scripts" / "mobility_cli.py"
 

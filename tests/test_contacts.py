@@ -1,13 +1,18 @@
 """Foot contacts and phases: synthetic feet (core only, no bpy) and every sample clip."""
 
-import importlib
-import importlib.util
-import sys
 from itertools import pairwise
 
 import numpy as np
 import pytest
-from conftest import ROOT, SAMPLE_BLENDS, submodule
+from helpers import (
+    SAMPLE_BLENDS,
+    bone_map,
+    core,
+    posed_world,
+    read_sample,
+    skeleton,
+    submodule,
+)
 
 # Plants from /work/shared/mocap/SOURCES.md, file frames (Blender frame = file frame + 1).
 SOURCE_PLANTS = {
@@ -53,29 +58,6 @@ SOURCE_PLANTS = {
     },
 }
 SOURCE_PLANTS["retarget_walk.blend"] = SOURCE_PLANTS["accad_walk.blend"]  # same take, other rig
-
-
-def core(name: str):
-    """A core module loaded as its own package, so that core tests never import bpy."""
-    if "mobility_core" not in sys.modules:
-        folder = ROOT / "mobility_addon" / "core"
-        spec = importlib.util.spec_from_file_location(
-            "mobility_core", folder / "__init__.py", submodule_search_locations=[str(folder)]
-        )
-        package = importlib.util.module_from_spec(spec)
-        sys.modules["mobility_core"] = package
-        spec.loader.exec_module(package)
-    return importlib.import_module("mobility_core." + name)
-
-
-def read_sample(addon, sample, blend):
-    """(clip, world matrices, bone map) of a sample blend, through the installed extension."""
-    obj = sample(blend)
-    clip = submodule(addon, "blender.rig").read_clip(obj)
-    bone_map = submodule(addon, "core.bonemap").resolve_bone_map(
-        clip.skeleton, np.array(obj.matrix_world), obj.name
-    )
-    return clip, submodule(addon, "core.clip").forward_kinematics(clip), bone_map
 
 
 def file_frames(clip, intervals):
@@ -189,45 +171,6 @@ def test_settings_are_checked():
         contacts.ContactSettings(enter_height=0.2, exit_height=0.1)
     with pytest.raises(clip.ClipError, match="enter_speed <= exit_speed"):
         contacts.ContactSettings(enter_speed=0.5)
-
-
-# A minimal legged skeleton, posed directly by world matrices (all bones axis-aligned, Y forward).
-BALL_OFFSETS = {
-    "toe": (0, 0, 0),
-    "foot": (0, -0.15, 0),  # the foot bone's tail, 0.15 m along its Y axis, is the ball
-    "shin": (0, -0.15, 0.5),
-    "thigh": (0, -0.15, 0.95),
-}
-
-
-def skeleton(with_toes=True):
-    names, parents = ["hips"], [-1]
-    for side in ("l", "r"):
-        for role in ("thigh", "shin", "foot", "toe")[: 4 if with_toes else 3]:
-            parents.append(0 if role == "thigh" else len(names) - 1)
-            names.append(role + "_" + side)
-    return core("clip").Skeleton(
-        names=tuple(names),
-        parents=np.array(parents),
-        rest=np.tile(np.eye(4), (len(names), 1, 1)),
-        rotation_modes=("QUATERNION",) * len(names),
-    )
-
-
-def posed_world(sk, balls, lift=0.0):
-    """World matrices (N, B, 4, 4) with the balls of the feet at (N, 3) positions per side."""
-    up = np.array([0, 0, lift])
-    world = np.tile(np.eye(4), (len(balls["l"]), len(sk.names), 1, 1))
-    for side in ("l", "r"):
-        for role, offset in BALL_OFFSETS.items():
-            if role + "_" + side in sk.names:
-                world[:, sk.index(role + "_" + side), :3, 3] = balls[side] + offset + up
-    world[:, 0, :3, 3] = (balls["l"] + balls["r"]) / 2 + [0, -0.15, 1.0] + up
-    return world
-
-
-def bone_map(sk):
-    return {b: b for b in sk.names}
 
 
 def test_both_feet_from_world_matrices():

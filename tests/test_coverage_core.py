@@ -6,8 +6,7 @@ import struct
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_BLENDS, submodule
-from test_contacts import core
+from helpers import SAMPLE_BLENDS, core, submodule
 
 DEG = np.pi / 180
 

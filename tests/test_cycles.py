@@ -4,8 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_BLENDS, submodule
-from test_contacts import bone_map, core, read_sample, skeleton
+from helpers import SAMPLE_BLENDS, bone_map, core, read_sample, skeleton, submodule
 
 # --- synthetic takes ------------------------------------------------------------------------
 

@@ -3,9 +3,16 @@
 import numpy as np
 import pytest
 import rigs
-from conftest import evaluated_world, submodule
+from helpers import (
+    assert_unchanged,
+    contact_intervals,
+    evaluated_world,
+    pose_of,
+    source_snapshot,
+    submodule,
+    support_drift,
+)
 
-FOOT_BONES = {"l": ("LeftFoot", "LeftToeBase"), "r": ("RightFoot", "RightToeBase")}
 CLIPS = {  # forward walk cycle, backward walk cycle, a side step from rest to rest
     "accad_walk.blend": "ACCAD_Walk",
     "accad_stand_to_walk_back.blend": "ACCAD_StandToWalkBack",
@@ -17,65 +24,6 @@ DEG = np.pi / 180
 def deform(bpy, **params):
     assert bpy.ops.mobility.deform_clip(**params) == {"FINISHED"}
     return bpy.context.active_object.animation_data.action
-
-
-def source_snapshot(action):
-    curves = {}
-    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
-        co = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        curves[(fc.data_path, fc.array_index)] = co
-    return curves, sorted((m.name, m.frame) for m in action.pose_markers), tuple(action.frame_range)
-
-
-def assert_unchanged(before, action):
-    after = source_snapshot(action)
-    assert before[1:] == after[1:]
-    assert before[0].keys() == after[0].keys()
-    for key, co in before[0].items():
-        np.testing.assert_array_equal(co, after[0][key])
-
-
-def pose_of(bpy, obj, action, frames):
-    obj.animation_data.action = action
-    obj.animation_data.action_slot = action.slots[0]
-    return evaluated_world(bpy, obj, frames)
-
-
-def contact_intervals(action, first):
-    out = {}
-    for side in "lr":
-        starts = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_contact")
-        ends = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_release")
-        out[side] = [(a - first, b - first) for a, b in zip(starts, ends)]
-    return out
-
-
-def yaw(v):
-    return np.arctan2(v[..., 1], v[..., 0])
-
-
-def support_drift(src, out, names, intervals, shortfall):
-    """Worst horizontal slide of a planted ball beyond the source's own: during a contact the
-    deformed ball must move as the source ball did, turned by the foot's yaw change."""
-    worst = 0.0
-    for side, found in intervals.items():
-        foot, toe = (names.index(n) for n in FOOT_BONES[side])
-        for a, b in found:
-            ok = [i for i in range(a, b + 1) if shortfall[side][i] < 1e-3]
-            if len(ok) < 2:
-                continue
-            r = ok[0]
-            turn = yaw(out[r, toe, :2, 3] - out[r, foot, :2, 3]) - yaw(
-                src[r, toe, :2, 3] - src[r, foot, :2, 3]
-            )
-            c, s = np.cos(turn), np.sin(turn)
-            d = src[ok, toe, :2, 3] - src[r, toe, :2, 3]
-            expected = out[r, toe, :2, 3] + np.stack(
-                [c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], -1
-            )
-            worst = max(worst, np.linalg.norm(out[ok, toe, :2, 3] - expected, axis=-1).max())
-    return worst
 
 
 @pytest.mark.parametrize("blend", sorted(CLIPS))

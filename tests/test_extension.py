@@ -3,7 +3,7 @@
 import tomllib
 import zipfile
 
-from conftest import ROOT
+from helpers import ROOT
 
 
 def test_zip_layout_and_manifest(built_zip):

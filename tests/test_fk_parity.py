@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_BLENDS, submodule
+from helpers import SAMPLE_BLENDS, submodule
 
 MOVED = ((1.5, -2.0, 0.3), (0.2, -0.1, 2.4), 1.7)  # location, Euler XYZ, uniform scale
 

@@ -5,8 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_BLENDS, submodule
-from test_deform import contact_intervals, pose_of, support_drift
+from helpers import SAMPLE_BLENDS, contact_intervals, pose_of, submodule, support_drift
 
 DARK_BLUE = (0.02, 0.11, 0.50)
 

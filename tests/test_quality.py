@@ -3,8 +3,7 @@ route against the controller's own leg IK and the defaults on every sample clip.
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_BLENDS, submodule
-from test_contacts import core
+from helpers import SAMPLE_BLENDS, core, submodule
 
 DEG = np.pi / 180
 

@@ -3,8 +3,7 @@ circles, a mid-stream change; feet planted across joins and no pose pops."""
 
 import numpy as np
 import pytest
-from conftest import evaluated_world, submodule
-from test_deform import contact_intervals
+from helpers import contact_intervals, evaluated_world, submodule
 
 DEG = np.pi / 180
 LEGS = {"l": ("LeftFoot", "LeftToeBase"), "r": ("RightFoot", "RightToeBase")}

@@ -3,7 +3,7 @@ parameters that change at any frame take effect from the next one without a pop.
 
 import numpy as np
 import pytest
-from conftest import submodule
+from helpers import submodule
 
 
 @pytest.fixture

@@ -1,0 +1,161 @@
+"""Helpers shared by the tests: paths, the installed extension's modules, Blender's own pose,
+synthetic skeletons and the support-drift measure. Tests import them from here, never from
+each other.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = ROOT / "sample_blends"
+MOCAP = ROOT.parent / "shared" / "mocap"
+for _path in (ROOT, ROOT / "scripts"):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
+
+SAMPLE_BLENDS = sorted(p.name for p in SAMPLES.glob("*.blend"))
+FOOT_BONES = {"l": ("LeftFoot", "LeftToeBase"), "r": ("RightFoot", "RightToeBase")}
+
+
+def submodule(addon, name: str):
+    """A module of the installed extension, e.g. ``submodule(addon, 'core.clip')``."""
+    return importlib.import_module(addon.__name__ + "." + name)
+
+
+def open_sample(bpy, name: str):
+    """Open a sample blend; returns its armature object, made active."""
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / name))
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def evaluated_world(bpy, obj, frames, names=None):
+    """Blender's own evaluated world matrices (F, B, 4, 4) of `names` (default: all bones)."""
+    names = names or [b.name for b in obj.data.bones]
+    out = np.empty((len(frames), len(names), 4, 4))
+    bpy.context.view_layer.update()  # a just-assigned action is not evaluated before this
+    for k, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f), subframe=float(f) % 1.0)
+        mw = np.array(obj.matrix_world)
+        for b, n in enumerate(names):
+            out[k, b] = mw @ np.array(obj.pose.bones[n].matrix)
+    return out
+
+
+def core(name: str):
+    """A module of this repository's core (``mobility_addon.core.<name>``); needs no bpy."""
+    return importlib.import_module("mobility_addon.core." + name)
+
+
+def read_sample(addon, sample, blend):
+    """(clip, world matrices, bone map) of a sample blend, through the installed extension."""
+    obj = sample(blend)
+    clip = submodule(addon, "blender.rig").read_clip(obj)
+    bone_map = submodule(addon, "core.bonemap").resolve_bone_map(
+        clip.skeleton, np.array(obj.matrix_world), obj.name
+    )
+    return clip, submodule(addon, "core.clip").forward_kinematics(clip), bone_map
+
+
+# A minimal legged skeleton, posed directly by world matrices (all bones axis-aligned, Y forward).
+BALL_OFFSETS = {
+    "toe": (0, 0, 0),
+    "foot": (0, -0.15, 0),  # the foot bone's tail, 0.15 m along its Y axis, is the ball
+    "shin": (0, -0.15, 0.5),
+    "thigh": (0, -0.15, 0.95),
+}
+
+
+def skeleton(with_toes=True):
+    names, parents = ["hips"], [-1]
+    for side in ("l", "r"):
+        for role in ("thigh", "shin", "foot", "toe")[: 4 if with_toes else 3]:
+            parents.append(0 if role == "thigh" else len(names) - 1)
+            names.append(role + "_" + side)
+    return core("clip").Skeleton(
+        names=tuple(names),
+        parents=np.array(parents),
+        rest=np.tile(np.eye(4), (len(names), 1, 1)),
+        rotation_modes=("QUATERNION",) * len(names),
+    )
+
+
+def posed_world(sk, balls, lift=0.0):
+    """World matrices (N, B, 4, 4) with the balls of the feet at (N, 3) positions per side."""
+    up = np.array([0, 0, lift])
+    world = np.tile(np.eye(4), (len(balls["l"]), len(sk.names), 1, 1))
+    for side in ("l", "r"):
+        for role, offset in BALL_OFFSETS.items():
+            if role + "_" + side in sk.names:
+                world[:, sk.index(role + "_" + side), :3, 3] = balls[side] + offset + up
+    world[:, 0, :3, 3] = (balls["l"] + balls["r"]) / 2 + [0, -0.15, 1.0] + up
+    return world
+
+
+def bone_map(sk):
+    return {b: b for b in sk.names}
+
+
+def source_snapshot(action):
+    curves = {}
+    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
+        co = np.empty(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        curves[(fc.data_path, fc.array_index)] = co
+    return curves, sorted((m.name, m.frame) for m in action.pose_markers), tuple(action.frame_range)
+
+
+def assert_unchanged(before, action):
+    after = source_snapshot(action)
+    assert before[1:] == after[1:]
+    assert before[0].keys() == after[0].keys()
+    for key, co in before[0].items():
+        np.testing.assert_array_equal(co, after[0][key])
+
+
+def pose_of(bpy, obj, action, frames):
+    obj.animation_data.action = action
+    obj.animation_data.action_slot = action.slots[0]
+    return evaluated_world(bpy, obj, frames)
+
+
+def contact_intervals(action, first):
+    out = {}
+    for side in "lr":
+        starts = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_contact")
+        ends = sorted(m.frame for m in action.pose_markers if m.name == side.upper() + "_release")
+        out[side] = [(a - first, b - first) for a, b in zip(starts, ends)]
+    return out
+
+
+def yaw(v):
+    return np.arctan2(v[..., 1], v[..., 0])
+
+
+def support_drift(src, out, names, intervals, shortfall):
+    """Worst horizontal slide of a planted ball beyond the source's own: during a contact the
+    deformed ball must move as the source ball did, turned by the foot's yaw change."""
+    worst = 0.0
+    for side, found in intervals.items():
+        foot, toe = (names.index(n) for n in FOOT_BONES[side])
+        for a, b in found:
+            ok = [i for i in range(a, b + 1) if shortfall[side][i] < 1e-3]
+            if len(ok) < 2:
+                continue
+            r = ok[0]
+            turn = yaw(out[r, toe, :2, 3] - out[r, foot, :2, 3]) - yaw(
+                src[r, toe, :2, 3] - src[r, foot, :2, 3]
+            )
+            c, s = np.cos(turn), np.sin(turn)
+            d = src[ok, toe, :2, 3] - src[r, toe, :2, 3]
+            expected = out[r, toe, :2, 3] + np.stack(
+                [c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], -1
+            )
+            worst = max(worst, np.linalg.norm(out[ok, toe, :2, 3] - expected, axis=-1).max())
+    return worst
