@@ -36,7 +36,8 @@ sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
-from mobility_addon.blender.deform import DeformSettings, build_controller, deform_object  # noqa: E402
+from mobility_addon.blender.analysis import build_controller  # noqa: E402
+from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
 from mobility_addon.core import coverage, quality  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
@@ -242,7 +243,7 @@ def run(args) -> dict:
     obj = pick_armature(args.object)
     bpy.context.view_layer.objects.active = obj
     bpy.ops.mobility.analyze_clip()
-    controller = build_controller(obj)[0]
+    controller = build_controller(obj).controller
     settings = quality.QualitySettings()
     samples = (args.samples, args.samples)
 

@@ -29,11 +29,8 @@ sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
-from mobility_addon.blender.deform import (  # noqa: E402
-    DeformSettings,
-    build_controller,
-    deform_object,
-)
+from mobility_addon.blender.analysis import build_controller  # noqa: E402
+from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
 DEG = np.pi / 180
@@ -60,7 +57,7 @@ def bake_timings(obj, repeats: int) -> tuple[float, dict]:
         t0 = time.perf_counter()
         built = build_controller(obj)
         t1 = time.perf_counter()
-        built[0].pose(s.stretch, s.turn, s.orientation, fix_feet=s.fix_feet)
+        built.controller.pose(s.stretch, s.turn, s.orientation, fix_feet=s.fix_feet)
         t2 = time.perf_counter()
         deform_object(obj, s, built=built)
         t3 = time.perf_counter()
@@ -237,7 +234,7 @@ def run(args) -> dict:
     obj = pick_armature(args.object)
     bpy.context.view_layer.objects.active = obj
     bpy.ops.mobility.analyze_clip()
-    controller = build_controller(obj)[0]
+    controller = build_controller(obj).controller
     params = sample_parameters(controller, args.samples, args.seed)
 
     bake_s, split = bake_timings(obj, args.repeats)

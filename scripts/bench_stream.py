@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
-from mobility_addon.blender.deform import build_controller  # noqa: E402
+from mobility_addon.blender.analysis import build_controller  # noqa: E402
 from mobility_addon.core.stream import StreamingController  # noqa: E402
 
 
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
         bpy.context.view_layer.objects.active = obj
         bpy.ops.mobility.analyze_clip()
         t0 = time.perf_counter()
-        controller = build_controller(obj)[0]
+        controller = build_controller(obj).controller
         streamer = StreamingController(controller)
         setup = time.perf_counter() - t0
         rng = np.random.default_rng(0)

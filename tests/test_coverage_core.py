@@ -154,7 +154,7 @@ def test_save_and_load_a_planar_map(tmp_path):
 def controller_of(addon, sample, bpy, blend):
     obj = sample(blend)
     bpy.ops.mobility.analyze_clip()
-    return submodule(addon, "blender.deform").build_controller(obj)[0]
+    return submodule(addon, "blender.analysis").build_controller(obj).controller
 
 
 def dark_blue_y(cmap, valid):

@@ -52,7 +52,7 @@ def test_planted_feet_stay_planted(addon, sample, bpy, blend):
     source = obj.animation_data.action
     before = source_snapshot(source)
     path = obj.mobility.analysis.path_length  # of the whole take; use the cycle's below
-    controller = submodule(addon, "blender.deform").build_controller(obj)[0]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     length = controller.path_length
     assert 0 < length < path
     names = [b.name for b in obj.data.bones]
@@ -116,8 +116,7 @@ def test_step_to_target_lands_on_it(addon, sample, bpy):
     assert traj_start > 0
     target = bpy.data.objects.new("Goal", None)
     bpy.context.scene.collection.objects.link(target)
-    deform_mod = submodule(addon, "blender.deform")
-    controller = deform_mod.build_controller(obj)[0]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     g0 = controller.trajectory.matrices()[0]
     hips_index = controller.clip.skeleton.index("Hips")
     for forward, right, facing in ((1.6, 0.3, -20), (1.0, -0.4, 35), (1.4, 0.0, 0)):
@@ -197,7 +196,7 @@ def test_bad_parameters_change_nothing(addon, sample, bpy, params, message):
 def test_leg_ik_agrees_with_blenders_ik_constraint(addon, sample, bpy):
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
-    controller = submodule(addon, "blender.deform").build_controller(obj)[0]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     legs = submodule(addon, "core.legs")
     params = (0.15, 25 * DEG, -15 * DEG)
     delta, _ = controller.deltas(*params)

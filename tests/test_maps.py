@@ -27,7 +27,7 @@ def face_colours(mesh):
 
 def undeformed_face(addon, obj, map_obj):
     """The face of the cell the undeformed cycle ends in, from the map object's own geometry."""
-    controller = submodule(addon, "blender.deform").build_controller(obj)[0]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     end = controller.end_placement(0.0, 0.0, 0.0)[:2]
     centres = np.array([p.center[:2] for p in map_obj.data.polygons])
     return int(np.argmin(np.linalg.norm(centres - end, axis=1))), controller
@@ -79,7 +79,7 @@ def test_map_object_layout_and_replacement(addon, sample, bpy, tmp_path):
     assert mesh.materials[0].name == "Mobility Map"
     assert any(c.type == "FONT" for c in map_obj.children)  # the legend's labels
     # on the floor at the cycle's start: its ground frame, z = 0
-    controller = submodule(addon, "blender.deform").build_controller(obj)[0]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     start = controller.trajectory.matrices()[0]
     np.testing.assert_allclose(np.array(map_obj.matrix_world)[:2], start[:2], atol=1e-5)
     assert abs(map_obj.matrix_world.translation.z) < 1e-9

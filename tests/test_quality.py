@@ -157,7 +157,7 @@ def test_settings_validate_and_round_trip():
 def controller_of(addon, sample, bpy, blend):
     obj = sample(blend)
     bpy.ops.mobility.analyze_clip()
-    return submodule(addon, "blender.deform").build_controller(obj)[0]
+    return submodule(addon, "blender.analysis").build_controller(obj).controller
 
 
 def params(controller, count, seed=0):

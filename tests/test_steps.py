@@ -55,8 +55,7 @@ def foot_slide(ball, src_ball, intervals, n, yaw=None, src_yaw=None):
 
 
 def measure(bpy, addon, obj, action, frames):
-    deform = submodule(addon, "blender.deform")
-    controller = deform.build_controller(obj)[0]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     n = controller.frame_count
     names = [b.name for b in obj.data.bones]
     parents = np.array([names.index(b.parent.name) if b.parent else -1 for b in obj.data.bones])

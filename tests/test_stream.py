@@ -10,7 +10,8 @@ from helpers import submodule
 def controller(addon, sample, bpy):
     sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
-    return submodule(addon, "blender.deform").build_controller(bpy.context.active_object)[0]
+    glue = submodule(addon, "blender.analysis")
+    return glue.build_controller(bpy.context.active_object).controller
 
 
 def streamer(addon, controller, **settings):

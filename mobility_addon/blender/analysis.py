@@ -1,14 +1,51 @@
-"""Analyse the clip of an armature object and store the result on it and its action."""
+"""Read an armature's source clip and analyse it: the one path every operation starts from.
+Analysis is stored on the armature and its action; deform, steps and maps only read it."""
 
 from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..core.analysis import AnalysisSettings, ClipAnalysis, analyze_clip, format_report
 from ..core.bonemap import guess_bone_map, resolve_bone_map
 from ..core.contacts import SIDE_NAMES
+from ..core.controller import Controller
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
-from . import markers, rig
+from . import keys, markers, rig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SourceClip:
+    """An armature's analysed source clip: the analysis, and the action and slot it read."""
+
+    analysis: ClipAnalysis
+    action: object  # bpy.types.Action, the user's clip (never one of our results)
+    slot: object  # its ActionSlot (None on Blender 4.5)
+
+
+@dataclass(frozen=True)
+class BuiltController:
+    """A controller over an armature's source clip, with the action and slot it was read from."""
+
+    controller: Controller
+    action: object
+    slot: object
+
+
+def source_action(obj):
+    """(action, slot) of the user's clip: the assigned one, or the one behind our result."""
+    action, slot = rig.require_action(obj)
+    source = keys.source_of(action)
+    if source is not action:
+        wanted = action.get(keys.SOURCE_SLOT, "")
+        slot = next((s for s in source.slots if s.identifier == wanted), None) or (
+            source.slots[0] if source.slots else None
+        )
+    return source, slot
 
 
 def resolve_object_bone_map(obj) -> dict:
@@ -23,32 +60,55 @@ def guess_object_bone_map(obj) -> dict:
     return guess_bone_map(rig.read_skeleton(obj))
 
 
-def analyze_object(
-    obj, report=None, redetect: bool = False, settings: AnalysisSettings | None = None
-) -> ClipAnalysis:
-    """Analyse the armature's action. Everything is computed before anything is stored.
+def analyze_armature(
+    obj,
+    settings: AnalysisSettings | None = None,
+    redetect: bool = False,
+    stored_cycle: bool = False,
+) -> SourceClip:
+    """Read the armature's source clip and analyse it, changing nothing.
 
     Contacts come from the action's pose markers when there are any (the user's edit wins)
     and a manual frame range the user set is the cycle; ``redetect`` ignores both.
+    ``stored_cycle`` takes the action's frame range as the cycle whoever set it, as every
+    operation after Analyse does.
     """
     rig.require_armature(obj)
-    action, _ = rig.require_action(obj)
+    action, slot = source_action(obj)
     bone_map = resolve_object_bone_map(obj)
     rig.check_inheritance(obj, bone_map.values())
-    clip = rig.read_clip(obj)
-    lengths = {b.name: b.length for b in obj.data.bones}
+    frames = rig.action_frames(action)
+    clip = rig.read_clip(obj, frames, action, slot)
     result = analyze_clip(
         clip,
         bone_map,
         settings or AnalysisSettings(),
-        contact_intervals=None if redetect else markers.read_contacts(action, clip.frames),
-        cycle_range=None if redetect else markers.user_range(action, clip.frames),
-        bone_lengths=lengths,
+        contact_intervals=None if redetect else markers.read_contacts(action, frames),
+        cycle_range=None
+        if redetect
+        else (markers.cycle_range if stored_cycle else markers.user_range)(action, frames),
+        bone_lengths={b.name: b.length for b in obj.data.bones},
     )
-    store_analysis(obj, action, result)
+    log.info("analysed '%s' of '%s': %s", action.name, obj.name, result.cycle.kind)
+    return SourceClip(result, action, slot)
+
+
+def build_controller(obj) -> BuiltController:
+    """The controller of the armature's source clip, read without changing anything."""
+    source = analyze_armature(obj, stored_cycle=True)
+    return BuiltController(Controller(source.analysis), source.action, source.slot)
+
+
+def analyze_object(
+    obj, report=None, redetect: bool = False, settings: AnalysisSettings | None = None
+) -> ClipAnalysis:
+    """Analyse the armature's source clip and store the result on the armature and the action.
+    Everything is computed before anything is stored."""
+    source = analyze_armature(obj, settings, redetect)
+    store_analysis(obj, source.action, source.analysis)
     if report is not None:
-        report({"INFO"}, format_report(result))
-    return result
+        report({"INFO"}, format_report(source.analysis))
+    return source.analysis
 
 
 def store_analysis(obj, action, result: ClipAnalysis) -> None:

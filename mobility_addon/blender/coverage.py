@@ -12,7 +12,7 @@ from ..core import coverage
 from ..core.clip import ClipError
 from ..core.quality import QualitySettings
 from . import heatmap
-from .deform import build_controller
+from .analysis import build_controller
 
 KINDS = ("PLANAR", "ORIENTATION", "VOLUME")
 
@@ -105,7 +105,7 @@ def coverage_map(
 ):
     """Compute, place and (with `folder`) save a map in one go, as batch runs need.
     Returns (map object, map, written paths)."""
-    controller = build_controller(obj)[0]
+    controller = build_controller(obj).controller
     cmap = compute_map(controller, kind, options, progress)
     map_obj = place_map(scene, controller, cmap, kind)
     paths = save_map(controller, cmap, kind, folder) if folder else {}

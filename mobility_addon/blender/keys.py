@@ -4,13 +4,17 @@ copied from the source (with its handles and interpolation). The source action i
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import bpy
 import numpy as np
 
-from . import compat
+from ..core.rotations import decompose, matrix_to_channels
+from . import compat, markers, rig
 
 RESULT_TAG = "mobility_source_action"  # custom property: the action a result was made from
 RESULT_KIND = "mobility_result"
+SOURCE_SLOT = "mobility_source_slot"  # custom property: the identifier of the source's slot
 _KEY_ARRAYS = {"co": 2, "handle_left": 2, "handle_right": 2}
 _KEY_ENUMS = ("interpolation", "handle_left_type", "handle_right_type", "easing")
 _KEY_FLOATS = ("back", "amplitude", "period")
@@ -92,3 +96,81 @@ def write_fcurve(
     )
     fc.update()
     return fc
+
+
+@dataclass(frozen=True)
+class Motion:
+    """What a bake writes: world matrices per output frame and where the feet were planted."""
+
+    world: np.ndarray  # (T, B, 4, 4)
+    object_matrix: np.ndarray  # (T, 4, 4)
+    shortfall: np.ndarray  # (T, 2)
+    frames: np.ndarray  # (T,) scene frames of the keys
+    contacts: dict  # side -> contact intervals, indices into the T frames
+
+
+def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
+    """A new action holding `bones` keyed from `motion` (rotation always, location where the
+    source animates it or the motion moves it, scale where the source animates it) and, with
+    `retime` (source frame -> result frame), every other source channel copied. `built` is the
+    armature's controller with its source action and slot (analysis.BuiltController)."""
+    controller, source, source_slot = built.controller, built.action, built.slot
+    clip, sk = controller.clip, controller.clip.skeleton
+    channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
+    source_curves = compat.fcurves(source, source_slot)
+    animated = {fc.data_path for fc in source_curves}
+
+    action, slot = prepare_result_action(obj, source, kind)
+    action[SOURCE_SLOT] = source_slot.identifier if source_slot else ""
+    bag = compat.ensure_channelbag(action, slot)
+    written = set()
+    for b in bones:
+        name = sk.names[b]
+        base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
+        rot_prop = rig.rotation_property(obj.pose.bones[name].rotation_mode)
+        values = {rot_prop: channels[b]["rotation"][:, : 3 if rot_prop == "rotation_euler" else 4]}
+        location = channels[b]["location"]
+        if not sk.connected[b] and (
+            base + "location" in animated or np.abs(location - clip.location[0, b]).max() > 1e-6
+        ):
+            values["location"] = location
+        if base + "scale" in animated:
+            values["scale"] = channels[b]["scale"]
+        for prop, arr in values.items():
+            for k in range(arr.shape[1]):
+                write_fcurve(bag, base + prop, k, motion.frames, arr[:, k], group=name)
+                written.add((base + prop, k))
+    if controller.analysis.carrier == "OBJECT":
+        written |= _write_object_channels(obj, bag, motion.object_matrix, motion.frames)
+    if retime is not None:
+        for fc in source_curves:
+            if (fc.data_path, fc.array_index) not in written:
+                copy_fcurve(fc, bag, retime)
+    markers.write_contacts(action, motion.contacts, np.round(motion.frames))
+    markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
+    for k, chain in enumerate(controller.chains):  # per frame, for users and quality checks
+        action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
+    return action
+
+
+def _write_object_channels(obj, bag, object_matrix: np.ndarray, frames) -> set:
+    parent = np.eye(4)
+    if obj.parent is not None:
+        parent = np.array(obj.parent.matrix_world) @ np.array(obj.matrix_parent_inverse)
+    location, rotation, scale = decompose(np.linalg.inv(parent) @ object_matrix)
+    rot_prop = rig.rotation_property(obj.rotation_mode)
+    reference = np.zeros(4)
+    current = list(getattr(obj, rot_prop))
+    reference[: len(current)] = current
+    rot = matrix_to_channels(rotation, obj.rotation_mode, reference)
+    values = {
+        "location": location,
+        rot_prop: rot[:, : 3 if rot_prop == "rotation_euler" else 4],
+        "scale": scale,
+    }
+    written = set()
+    for prop, arr in values.items():
+        for k in range(arr.shape[1]):
+            write_fcurve(bag, prop, k, frames, arr[:, k], group="Object Transforms")
+            written.add((prop, k))
+    return written

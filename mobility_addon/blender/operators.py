@@ -370,7 +370,7 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
         try:
-            controller = deform.build_controller(context.active_object)[0]
+            controller = analysis.build_controller(context.active_object).controller
         except ClipError as exc:
             return _report_failure(self, exc)
         self._state = {"done": 0, "total": 1, "cancel": False, "result": None, "error": None}

@@ -9,7 +9,9 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.deform import check_parameters
 from ..core.stream import ChainSettings, StreamingController, chain_contacts
-from .deform import SHORTFALL_TOLERANCE, Motion, bake, build_controller
+from .analysis import build_controller
+from .deform import SHORTFALL_TOLERANCE
+from .keys import Motion, bake
 
 MAX_CYCLES = 200
 
@@ -47,7 +49,7 @@ def generate_steps(
     if any(len(p) != 3 for p in schedule):
         raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
     built = build_controller(obj)
-    controller = built[0]
+    controller = built.controller
     arr = np.array(schedule)
     check_parameters(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
     streamer = StreamingController(controller, settings)
@@ -66,7 +68,7 @@ def generate_steps(
         contacts=contacts,
     )
     bones = list(range(len(controller.clip.skeleton.names)))
-    action = bake(obj, controller, motion, built[1], built[2], "steps", bones)
+    action = bake(obj, built, motion, "steps", bones)
     action["mobility_schedule"] = [list(p) for p in schedule]
     result = StepsResult(
         action,
