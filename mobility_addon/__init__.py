@@ -4,6 +4,11 @@ The Blender layer is imported in ``register()`` only, so ``mobility_addon.core``
 Python that has numpy, without bpy.
 """
 
+import logging
+
+# Quiet by default: a user or a batch run turns it on (logging.basicConfig, the CLI's --verbose).
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
 _modules = ()
 
 

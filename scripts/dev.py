@@ -1,12 +1,14 @@
 """Project tasks on a fresh machine with only Python 3.11: creates or reuses the environments.
 
     python3 scripts/dev.py demo    # build + install the extension, run the main job on a sample
-    python3 scripts/dev.py test    # the whole test suite: bpy 5.0.1, then Blender-side on 4.5 LTS
+    python3 scripts/dev.py test    # the whole suite on bpy 5.0.1, Blender-side again on 4.5 LTS,
+                                   # then the core tests with numpy alone (no bpy)
     python3 scripts/dev.py build   # build and validate the extension zip
     python3 scripts/dev.py lint    # ruff
 
-Environments: ``.venv`` (pyproject's ``dev`` pins) and ``.venv45`` (``lts`` pins), remade when
-the pins change. Extra arguments after the task go to the script or to pytest.
+Environments: ``.venv`` (pyproject's ``dev`` pins), ``.venv45`` (``lts`` pins) and ``.venv-core``
+(``core`` pins: numpy and pytest, no Blender), remade when the pins change. Extra arguments
+after the task go to the script or to pytest.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import venv
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-ENVS = {"dev": ROOT / ".venv", "lts": ROOT / ".venv45"}
+ENVS = {"dev": ROOT / ".venv", "lts": ROOT / ".venv45", "core": ROOT / ".venv-core"}
 
 
 def env_python(group: str) -> Path:
@@ -64,7 +66,11 @@ def main(argv: list[str]) -> int:
     if code != 0:
         return code
     print("dev: Blender-side tests again on Blender 4.5 LTS", flush=True)
-    return run(env_python("lts"), "-m", "pytest", "-m", "blender", *extra)
+    code = run(env_python("lts"), "-m", "pytest", "-m", "blender", *extra)
+    if code != 0:
+        return code
+    print("dev: core tests again with numpy alone (no Blender)", flush=True)
+    return run(env_python("core"), "-m", "pytest", "-m", "not blender", *extra)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from helpers import open_sample
 
 def pytest_collection_modifyitems(items):
     for item in items:
-        if "addon" in getattr(item, "fixturenames", ()):
+        if {"addon", "built_zip"} & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.blender)
 
 

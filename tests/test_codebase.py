@@ -70,6 +70,32 @@ def test_core_never_imports_bpy():
             assert not bad, "%s imports %s" % (path.name, bad)
 
 
+BLOCK_BLENDER = """
+import importlib, pkgutil, sys
+
+class Refuse:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("bpy", "mathutils", "bpy_extras", "gpu"):
+            raise ImportError("no Blender here: " + name)
+
+sys.meta_path.insert(0, Refuse())
+import mobility_addon.core as core
+names = [m.name for m in pkgutil.iter_modules(core.__path__)]
+for name in names:
+    importlib.import_module("mobility_addon.core." + name)
+print(len(names))
+"""
+
+
+def test_every_core_module_imports_without_blender():
+    """In a Python whose Blender modules cannot be imported, the package and its whole core do."""
+    proc = subprocess.run(
+        [sys.executable, "-c", BLOCK_BLENDER], cwd=ROOT, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout) == len(list((PACKAGE / "core").glob("[!_]*.py")))
+
+
 def test_only_blender_layer_imports_bpy():
     allowed = {PACKAGE / "blender", PACKAGE / "__init__.py"}
     for path in PACKAGE.rglob("*.py"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +13,8 @@ from ..core.deform import ParameterLimits
 from ..core.trajectory import relative_placement
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
+
+log = logging.getLogger(__name__)
 
 SHORTFALL_TOLERANCE = 1e-3  # m; frames whose IK misses by more count as IK errors
 
@@ -91,6 +94,7 @@ def deform_object(
         shortfall_frames=int(np.any(pose.shortfall > SHORTFALL_TOLERANCE, axis=-1).sum()),
         settings=settings,
     )
+    log.info("%s (%s)", result.describe(), settings)
     if report is not None:
         report({"INFO"}, result.describe())
     return result

@@ -4,6 +4,7 @@ copied from the source (with its handles and interpolation). The source action i
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import bpy
@@ -15,6 +16,7 @@ from . import compat, markers, rig
 RESULT_TAG = "mobility_source_action"  # custom property: the action a result was made from
 RESULT_KIND = "mobility_result"
 SOURCE_SLOT = "mobility_source_slot"  # custom property: the identifier of the source's slot
+log = logging.getLogger(__name__)
 _KEY_ARRAYS = {"co": 2, "handle_left": 2, "handle_right": 2}
 _KEY_ENUMS = ("interpolation", "handle_left_type", "handle_right_type", "easing")
 _KEY_FLOATS = ("back", "amplitude", "period")
@@ -47,6 +49,7 @@ def prepare_result_action(obj, source, kind: str):
         None,
     )
     if old is not None:
+        log.debug("replacing '%s'", old.name)
         bpy.data.actions.remove(old)
     action, slot = compat.new_action_for(obj, name)
     action[RESULT_TAG] = source.name

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 
 import bpy
@@ -11,6 +12,8 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
 from . import analysis, coverage, deform, properties, steps
+
+log = logging.getLogger(__name__)
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -25,6 +28,7 @@ def _armature_poll(cls, context, need_action=False) -> bool:
 
 
 def _report_failure(op, exc) -> set:
+    log.info("%s refused: %s", op.bl_idname, exc)
     op.report({"ERROR"}, str(exc))
     return {"CANCELLED"}
 

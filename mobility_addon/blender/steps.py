@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,7 @@ from .deform import SHORTFALL_TOLERANCE
 from .keys import Motion, bake
 
 MAX_CYCLES = 200
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,7 @@ def generate_steps(
         float(shortfall.max()),
         int(np.any(shortfall > SHORTFALL_TOLERANCE, axis=-1).sum()),
     )
+    log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:
         report({"INFO"}, result.describe())
     return result

@@ -3,6 +3,7 @@ the cycle (or single step) a controller is built from."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -22,6 +23,7 @@ from .trajectory import (
 )
 
 MIN_FRAMES = 4
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,17 @@ def analyze_clip(
         cycle = extract_cycle(contacts, pose, settings.cycles)
     else:
         cycle = evaluate_range(contacts, pose, *cycle_range, settings=settings.cycles)
+    log.debug(
+        "%s: carrier %s, contacts %s (%s), %s %d-%d: %s",
+        clip.name,
+        carrier,
+        dict(contacts.intervals),
+        "markers" if contact_intervals is not None else "detected",
+        cycle.kind,
+        cycle.start,
+        cycle.end,
+        cycle.reason,
+    )
     return ClipAnalysis(
         clip=clip,
         carrier=carrier,
