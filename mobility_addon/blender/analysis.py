@@ -10,10 +10,11 @@ import numpy as np
 
 from ..core.analysis import AnalysisSettings, ClipAnalysis, analyze_clip, format_report
 from ..core.bonemap import guess_bone_map, resolve_bone_map
+from ..core.clip import ClipError
 from ..core.contacts import SIDE_NAMES
 from ..core.controller import Controller
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
-from . import keys, markers, rig
+from . import compat, keys, markers, rig
 
 log = logging.getLogger(__name__)
 
@@ -24,7 +25,8 @@ class SourceClip:
 
     analysis: ClipAnalysis
     action: object  # bpy.types.Action, the user's clip (never one of our results)
-    slot: object  # its ActionSlot (None on Blender 4.5)
+    slot: object  # its ActionSlot (None for a legacy action on Blender 4.5)
+    note: str = ""  # what the user should know about how the clip was read
 
 
 @dataclass(frozen=True)
@@ -37,15 +39,30 @@ class BuiltController:
 
 
 def source_action(obj):
-    """(action, slot) of the user's clip: the assigned one, or the one behind our result."""
-    action, slot = rig.require_action(obj)
+    """(action, slot, note) of the user's clip: the one picked in the panel, else the assigned
+    one; when that is one of our results, the source it was made from. `note` says when a slot
+    had to be chosen for the user."""
+    action, slot = obj.mobility.action, None
+    if action is None:
+        action, slot = compat.assigned_action(obj)
+    if action is None:
+        raise ClipError(
+            "'%s' has no action assigned; assign the step clip in the Action Editor or pick "
+            "it in the Mobility panel (Analysis > Action)" % obj.name
+        )
     source = keys.source_of(action)
     if source is not action:
-        wanted = action.get(keys.SOURCE_SLOT, "")
-        slot = next((s for s in source.slots if s.identifier == wanted), None) or (
-            source.slots[0] if source.slots else None
+        slot, note = compat.slot_for(source, obj, action.get(keys.SOURCE_SLOT, ""))
+    elif slot is None:
+        slot, note = compat.slot_for(source, obj)
+    else:
+        note = ""
+    if not compat.fcurves(source, slot):
+        raise ClipError(
+            "action '%s' has no keys for '%s' (check its slot in the Action Editor)"
+            % (source.name, obj.name)
         )
-    return source, slot
+    return source, slot, note
 
 
 def resolve_object_bone_map(obj) -> dict:
@@ -74,11 +91,11 @@ def analyze_armature(
     operation after Analyse does.
     """
     rig.require_armature(obj)
-    action, slot = source_action(obj)
+    action, slot, note = source_action(obj)
     bone_map = resolve_object_bone_map(obj)
     rig.check_inheritance(obj, bone_map.values())
     frames = rig.action_frames(action)
-    clip = rig.read_clip(obj, frames, action, slot)
+    clip = rig.read_clip(obj, action, slot, frames, keys.unkeyed_values(obj, action))
     result = analyze_clip(
         clip,
         bone_map,
@@ -90,7 +107,9 @@ def analyze_armature(
         bone_lengths={b.name: b.length for b in obj.data.bones},
     )
     log.info("analysed '%s' of '%s': %s", action.name, obj.name, result.cycle.kind)
-    return SourceClip(result, action, slot)
+    if note:
+        log.warning(note)
+    return SourceClip(result, action, slot, note)
 
 
 def build_controller(obj) -> BuiltController:
@@ -107,6 +126,8 @@ def analyze_object(
     source = analyze_armature(obj, settings, redetect)
     store_analysis(obj, source.action, source.analysis)
     if report is not None:
+        if source.note:
+            report({"WARNING"}, source.note)
         report({"INFO"}, format_report(source.analysis))
     return source.analysis
 

@@ -20,6 +20,28 @@ def assigned_action(id_data):
     return ad.action, ad.action_slot
 
 
+def slot_for(action, id_data, wanted: str = ""):
+    """(slot, note) to read `action` through for `id_data`: the slot identified by `wanted`,
+    else the one the ID used last, else the action's only slot (with a note saying so); None
+    for a legacy action of Blender 4.5 (it has no slots) or when no slot fits."""
+    if LEGACY_API and action.is_action_legacy:
+        return None, ""
+    ad = id_data.animation_data
+    last = ad.last_slot_identifier if ad is not None else ""
+    for identifier in (wanted, last):
+        slot = action.slots.get(identifier) if identifier else None
+        if slot is not None:
+            return slot, ""
+    if len(action.slots) == 1:
+        slot = action.slots[0]
+        return slot, "action '%s' had no slot assigned to '%s'; using its only slot '%s'" % (
+            action.name,
+            id_data.name,
+            slot.name_display,
+        )
+    return None, ""
+
+
 def fcurves(action, slot) -> list:
     """The F-curves animating `slot` in `action` (empty when there are none)."""
     if LEGACY_API and action.is_action_legacy:
@@ -40,10 +62,14 @@ def ensure_channelbag(action, slot):
     return layer.strips[0].channelbag(slot, ensure=True)
 
 
-def new_action_for(id_data, name: str):
-    """A new, empty action with one slot for `id_data`, assigned to it; returns (action, slot)."""
+def new_action_for(id_data, name: str, like_slot=None):
+    """A new, empty action with one slot for `id_data`, assigned to it; returns (action, slot).
+
+    The slot takes the identifier of `like_slot` (the source's), so that switching the ID
+    between source and result in the Action Editor keeps a slot assigned both ways."""
     action = bpy.data.actions.new(name)
-    slot = action.slots.new(id_type=id_data.id_type, name=id_data.name)
+    slot_name = like_slot.name_display if like_slot is not None else id_data.name
+    slot = action.slots.new(id_type=id_data.id_type, name=slot_name)
     ad = id_data.animation_data or id_data.animation_data_create()
     ad.action = action
     ad.action_slot = slot

@@ -16,6 +16,10 @@ from . import compat, markers, rig
 RESULT_TAG = "mobility_source_action"  # custom property: the action a result was made from
 RESULT_KIND = "mobility_result"
 SOURCE_SLOT = "mobility_source_slot"  # custom property: the identifier of the source's slot
+RESULT_OBJECT = "mobility_object"  # custom property: the armature object a result was made for
+# Custom property: "path|index" -> the value a channel the source leaves unkeyed held before
+# any result keyed it (a result played leaves its values behind on those channels).
+UNKEYED = "mobility_unkeyed"
 log = logging.getLogger(__name__)
 _KEY_ARRAYS = {"co": 2, "handle_left": 2, "handle_right": 2}
 _KEY_ENUMS = ("interpolation", "handle_left_type", "handle_right_type", "easing")
@@ -32,28 +36,59 @@ def source_of(action):
     return bpy.data.actions.get(name, action) if name else action
 
 
+def results_of(source, obj=None):
+    """Our result actions made from `source` (for the armature `obj`, when given)."""
+    return [
+        a
+        for a in bpy.data.actions
+        if a.get(RESULT_TAG) == source.name and (obj is None or a.get(RESULT_OBJECT) == obj.name)
+    ]
+
+
+def unkeyed_values(obj, source) -> dict:
+    """{(data path, index): value} the channels `source` leaves unkeyed held before any of our
+    results for `obj` keyed them."""
+    out = {}
+    for result in results_of(source, obj):
+        for key, value in result.get(UNKEYED, {}).items():
+            path, index = key.rsplit("|", 1)
+            out[(path, int(index))] = value
+    return out
+
+
+def _unkeyed_now(obj, bone_names, source_keyed: set) -> dict:
+    """{(path, index): value} now, of the transform channels of the object and of `bone_names`
+    that the source does not key; taken before a result is assigned, with the values an earlier
+    result recorded taking precedence (they were taken before it played)."""
+    owners = [(obj, "")] + [
+        (obj.pose.bones[n], 'pose.bones["%s"].' % bpy.utils.escape_identifier(n))
+        for n in bone_names
+    ]
+    out = {}
+    for owner, base in owners:
+        for prop in ("location", rig.rotation_property(owner.rotation_mode), "scale"):
+            for index, value in enumerate(getattr(owner, prop)):
+                if (base + prop, index) not in source_keyed:
+                    out[(base + prop, index)] = float(value)
+    return out
+
+
 def result_name(source, kind: str) -> str:
     return "%s [%s]" % (source.name, kind)
 
 
-def prepare_result_action(obj, source, kind: str):
+def prepare_result_action(obj, source, kind: str, source_slot=None):
     """The result action of `kind` for `source`: the previous one emptied, else a new one;
-    assigned to `obj` with a slot. Returns (action, slot)."""
+    assigned to `obj` with a slot named as the source's. Returns (action, slot)."""
     name = result_name(source, kind)
-    old = next(
-        (
-            a
-            for a in bpy.data.actions
-            if a.get(RESULT_TAG) == source.name and a.get(RESULT_KIND) == kind
-        ),
-        None,
-    )
+    old = next((a for a in results_of(source, obj) if a.get(RESULT_KIND) == kind), None)
     if old is not None:
         log.debug("replacing '%s'", old.name)
         bpy.data.actions.remove(old)
-    action, slot = compat.new_action_for(obj, name)
+    action, slot = compat.new_action_for(obj, name, source_slot)
     action[RESULT_TAG] = source.name
     action[RESULT_KIND] = kind
+    action[RESULT_OBJECT] = obj.name
     action.use_fake_user = False
     return action, slot
 
@@ -122,8 +157,13 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
     channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
     source_curves = compat.fcurves(source, source_slot)
     animated = {fc.data_path for fc in source_curves}
+    source_keyed = {(fc.data_path, fc.array_index) for fc in source_curves}
+    unkeyed = {
+        **_unkeyed_now(obj, [sk.names[b] for b in bones], source_keyed),
+        **unkeyed_values(obj, source),
+    }
 
-    action, slot = prepare_result_action(obj, source, kind)
+    action, slot = prepare_result_action(obj, source, kind, source_slot)
     action[SOURCE_SLOT] = source_slot.identifier if source_slot else ""
     bag = compat.ensure_channelbag(action, slot)
     written = set()
@@ -145,6 +185,7 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
                 written.add((base + prop, k))
     if controller.analysis.carrier == "OBJECT":
         written |= _write_object_channels(obj, bag, motion.object_matrix, motion.frames)
+    action[UNKEYED] = {"%s|%d" % k: v for k, v in unkeyed.items() if k in written}
     if retime is not None:
         for fc in source_curves:
             if (fc.data_path, fc.array_index) not in written:

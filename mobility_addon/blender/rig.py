@@ -41,20 +41,6 @@ def require_armature(obj):
     return obj
 
 
-def require_action(obj):
-    action, slot = compat.assigned_action(obj)
-    if action is None:
-        raise ClipError(
-            "'%s' has no action assigned; assign the step clip in the Action Editor" % obj.name
-        )
-    if not compat.fcurves(action, slot):
-        raise ClipError(
-            "action '%s' has no keys for '%s' (check its slot in the Action "
-            "Editor)" % (action.name, obj.name)
-        )
-    return action, slot
-
-
 def _bone_order(bones) -> list:
     """Bones ordered parents first (the collection order is not guaranteed to be)."""
     ordered, seen = [], set()
@@ -119,13 +105,13 @@ def _sample(fc, frames) -> np.ndarray:
     return np.fromiter((evaluate(f) for f in frames), dtype=float, count=len(frames))
 
 
-def read_clip(obj, frames: np.ndarray | None = None, action=None, slot=None) -> Clip:
-    """An action (default: the assigned one) sampled at `frames` (default: all its keyed frames).
+def read_clip(obj, action, slot, frames: np.ndarray | None = None, unkeyed=None) -> Clip:
+    """An action sampled at `frames` (default: all its keyed frames).
 
-    Channels without F-curves keep the pose bone's current value, as Blender evaluates them.
+    Channels without F-curves keep their current value, as Blender evaluates them, or the value
+    in `unkeyed` ({(data path, index): value}): what they held before a result keyed them.
     """
-    if action is None:
-        action, slot = require_action(obj)
+    unkeyed = unkeyed or {}
     sk = read_skeleton(obj)
     frames = action_frames(action) if frames is None else np.asarray(frames, dtype=float)
     n, b = len(frames), len(sk.names)
@@ -136,10 +122,11 @@ def read_clip(obj, frames: np.ndarray | None = None, action=None, slot=None) -> 
     scale = np.empty((n, b, 3))
     for i, name in enumerate(sk.names):
         pb = obj.pose.bones[name]
-        location[:, i] = pb.location
-        scale[:, i] = pb.scale
+        base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
+        for prop, out in (("location", location), ("scale", scale)):
+            out[:, i] = _current(pb, prop, base + prop, unkeyed)
         prop = rotation_property(pb.rotation_mode)
-        values = list(getattr(pb, prop))
+        values = _current(pb, prop, base + prop, unkeyed)
         rotation[:, i, : len(values)] = values
     channels = {"location": location, "scale": scale}
     object_channels = {}
@@ -166,13 +153,20 @@ def read_clip(obj, frames: np.ndarray | None = None, action=None, slot=None) -> 
         location=location,
         rotation=rotation,
         scale=scale,
-        object_matrix=object_matrices(obj, object_channels, n),
+        object_matrix=object_matrices(obj, object_channels, n, unkeyed),
     )
 
 
-def object_matrices(obj, channels: dict, n: int) -> np.ndarray:
-    """The object's world matrix per frame: constant, or composed from its animated channels."""
-    if not channels:
+def _current(owner, prop: str, data_path: str, unkeyed: dict) -> list:
+    values = list(getattr(owner, prop))
+    return [unkeyed.get((data_path, k), v) for k, v in enumerate(values)]
+
+
+def object_matrices(obj, channels: dict, n: int, unkeyed=None) -> np.ndarray:
+    """The object's world matrix per frame: constant, or composed from its animated channels
+    (and the `unkeyed` values of the others)."""
+    unkeyed = {k: v for k, v in (unkeyed or {}).items() if k[0] in _OBJECT_PROPS}
+    if not channels and not unkeyed:
         return np.broadcast_to(np.array(obj.matrix_world, dtype=float), (n, 4, 4)).copy()
     if (
         any(obj.delta_location)
@@ -189,7 +183,7 @@ def object_matrices(obj, channels: dict, n: int) -> np.ndarray:
     rot_prop = rotation_property(mode)
 
     def channel(prop, count):
-        current = list(getattr(obj, prop))
+        current = _current(obj, prop, prop, unkeyed)
         return np.stack(
             [channels.get((prop, k), np.full(n, current[k])) for k in range(count)], axis=-1
         )
