@@ -1,0 +1,487 @@
+"""Make variants of sample clips as animators have them: in place, one loop, scaled, laid-out
+rest, and FBX / glTF round trips, all with Blender's own tools.
+
+    .venv/bin/python scripts/make_clip_variants.py [--out DIR] [--only NAME...]
+
+NAME is a variant (in_place, scale_100, fbx, ...), a sample (accad_walk, ...) or both joined
+by "__". Writes <sample>__<variant>.blend (and the exported .fbx/.glb) plus variants.json.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy_extras.anim_utils import action_get_channelbag_for_slot
+from mathutils import Matrix, Vector
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from mobility_addon.core import bonemap, clip, contacts, cycles, trajectory  # noqa: E402
+
+SAMPLES = ("accad_walk", "cmu_walk", "accad_sidestep_right")
+HIPS = "Hips"  # these BVH rigs carry the ground trajectory on the Hips bone's location keys
+MIXAMO_PREFIX = "mixamorig:"
+LOOP_LEAD = 0.3  # of the start contact already under way at the loop's frame 1
+LOOP_REACH = 3  # frames the loop end may move to match its start best
+
+
+def parse_args():
+    argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "build" / "variants")
+    parser.add_argument("--only", nargs="*", default=[], metavar="NAME")
+    parser.add_argument("--samples", type=Path, default=ROOT / "sample_blends")
+    return parser.parse_args(argv)
+
+
+# --- Blender helpers -----------------------------------------------------------------------
+
+
+def armature():
+    return next(o for o in bpy.data.objects if o.type == "ARMATURE")
+
+
+def open_sample(samples, name):
+    bpy.ops.wm.open_mainfile(filepath=str(samples / (name + ".blend")))
+    obj = armature()
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj
+
+
+def fcurves(obj):
+    adt = obj.animation_data
+    return action_get_channelbag_for_slot(adt.action, adt.action_slot).fcurves
+
+
+def scene_frames():
+    scene = bpy.context.scene
+    return np.arange(scene.frame_start, scene.frame_end + 1)
+
+
+def world_matrices(obj, frames, names=None):
+    """Evaluated world matrices (F, B, 4, 4) of the pose bones."""
+    names = names or [b.name for b in obj.data.bones]
+    out = np.empty((len(frames), len(names), 4, 4))
+    for k, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        mw = np.array(obj.matrix_world)
+        for b, n in enumerate(names):
+            out[k, b] = mw @ np.array(obj.pose.bones[n].matrix)
+    return out
+
+
+def set_keys(fc, values):
+    """Replace the values of an F-curve's keys (one per key, in order) and refresh handles."""
+    co = np.empty(2 * len(fc.keyframe_points))
+    fc.keyframe_points.foreach_get("co", co)
+    co[1::2] = values
+    fc.keyframe_points.foreach_set("co", co)
+    fc.update()
+
+
+def key_values(fc):
+    co = np.empty(2 * len(fc.keyframe_points))
+    fc.keyframe_points.foreach_get("co", co)
+    return co[0::2], co[1::2]
+
+
+def hips_location_curves(obj, bone=HIPS):
+    path = 'pose.bones["%s"].location' % bone
+    return [fcurves(obj).find(path, index=i) for i in range(3)]
+
+
+def set_mode(obj, mode):
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode=mode)
+
+
+def save(path):
+    path.unlink(missing_ok=True)
+    bpy.context.scene.frame_set(bpy.context.scene.frame_start)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+
+
+def describe(obj):
+    """Object transform, action, slot and NLA tracks as the file holds them."""
+    adt = obj.animation_data
+    action = adt.action if adt else None
+    return {
+        "armature": obj.name,
+        "object_matrix": [list(map(float, row)) for row in obj.matrix_world],
+        "object_location": list(obj.location),
+        "object_rotation_euler": list(obj.rotation_euler),
+        "object_rotation_mode": obj.rotation_mode,
+        "object_scale": list(obj.scale),
+        "action": action.name if action else None,
+        "slot": adt.action_slot.identifier if action and adt.action_slot else None,
+        "action_frame_range": list(action.frame_range) if action else None,
+        "nla_tracks": [
+            {
+                "track": t.name,
+                "mute": t.mute,
+                "strips": [
+                    {
+                        "strip": s.name,
+                        "action": s.action.name if s.action else None,
+                        "frame_start": s.frame_start,
+                        "frame_end": s.frame_end,
+                    }
+                    for s in t.strips
+                ],
+            }
+            for t in (adt.nla_tracks if adt else ())
+        ],
+        "actions_in_file": sorted(a.name for a in bpy.data.actions),
+        "bones": len(obj.data.bones),
+        "scene_frame_range": [bpy.context.scene.frame_start, bpy.context.scene.frame_end],
+        "scene_fps": bpy.context.scene.render.fps / bpy.context.scene.render.fps_base,
+    }
+
+
+# --- the cycle, from the add-on's core analysis ----------------------------------------------
+
+
+def skeleton(obj):
+    bones = list(obj.data.bones)
+    index = {b.name: i for i, b in enumerate(bones)}
+    return clip.Skeleton(
+        names=tuple(b.name for b in bones),
+        parents=np.array([index[b.parent.name] if b.parent else -1 for b in bones]),
+        rest=np.array([np.array(b.matrix_local) for b in bones]),
+        rotation_modes=tuple(obj.pose.bones[b.name].rotation_mode for b in bones),
+        lengths=np.array([b.length for b in bones]),
+    )
+
+
+def gait_cycle(obj):
+    """(start, end, start contact) frame indices of one steady gait cycle, by the core."""
+    sk = skeleton(obj)
+    frames = scene_frames()
+    world = world_matrices(obj, frames)
+    bmap = bonemap.guess_bone_map(sk)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    first = 0
+    while True:
+        part = world[first:]
+        traj = trajectory.extract_trajectory(
+            part, sk.index(bmap["hips"]), sk.index(bmap["thigh_l"]), sk.index(bmap["thigh_r"])
+        )
+        found = contacts.foot_contacts(part, sk, bmap, fps)
+        pose = cycles.local_pose(part, sk, bmap, traj, fps, frames[first:])
+        choice = cycles.extract_cycle(found, pose)
+        if choice.kind == cycles.CYCLE:
+            break
+        first += choice.end  # a step from rest (sidesteps): look for a cycle after it
+    side = next(k for k, got in choice.contacts.items() if any(a == choice.start for a, _ in got))
+    shifted = [(first + a, first + b) for a, b in found.intervals[side]]
+    return first + choice.start, first + choice.end, shifted
+
+
+# --- variants ------------------------------------------------------------------------------
+
+
+def v_in_place(obj, ctx):
+    """Remove the hips' ground travel (trend of the XY over one cycle) from the Hips keys."""
+    frames = scene_frames()
+    hips = world_matrices(obj, frames, [HIPS])[:, 0, :3, 3]
+    start, end, _ = ctx["cycle"]
+    window = end - start
+    pad = window // 2
+    padded = np.pad(hips[:, :2], ((pad, pad), (0, 0)), mode="reflect", reflect_type="odd")
+    kernel = np.ones(2 * pad + 1) / (2 * pad + 1)
+    trend = np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in (0, 1)], -1)
+    travel = np.zeros((len(frames), 3))
+    travel[:, :2] = trend
+    # World travel into the Hips rest frame (object and rest matrices; no parent).
+    to_local = np.linalg.inv(
+        np.array(obj.matrix_world.to_3x3() @ obj.data.bones[HIPS].matrix_local.to_3x3())
+    )
+    curves = hips_location_curves(obj)
+    key_frames = key_values(curves[0])[0]
+    rows = np.searchsorted(frames, np.round(key_frames).astype(int))
+    delta = travel[rows] @ to_local.T
+    for i, fc in enumerate(curves):
+        set_keys(fc, key_values(fc)[1] - delta[:, i])
+    obj.animation_data.action.name += "_InPlace"
+    path = float(np.linalg.norm(np.diff(trend, axis=0), axis=1).sum())
+    return {
+        "kind": "in_place",
+        "removed_travel_m": path,
+        "trend_window_frames": 2 * pad + 1,
+        "note": "Hips XY minus its %d-frame centred moving average" % (2 * pad + 1),
+    }
+
+
+def v_one_loop(obj, ctx):
+    """Trim to one gait cycle starting inside a contact; renumber the frames from 1."""
+    start, end, intervals = ctx["cycle"]
+    frames = scene_frames()
+    world = world_matrices(obj, frames)
+    period = end - start
+    # The start foot's contact nearest the cycle's start whose loop fits inside the clip.
+    fits = [
+        (a, b)
+        for a, b in intervals
+        if a > 0 and a + round(LOOP_LEAD * (b - a)) + period + LOOP_REACH < len(frames)
+    ]
+    c0, c1 = min(fits, key=lambda c: abs(c[0] - start))
+    first = c0 + round(LOOP_LEAD * (c1 - c0))
+    heads = world[:, :, :3, 3] - world[:, :1, :3, 3]  # relative to the hips
+    ends = list(range(first + period - LOOP_REACH, first + period + LOOP_REACH + 1))
+    errors = [np.linalg.norm(heads[e] - heads[first], axis=-1).mean() for e in ends]
+    last = ends[int(np.argmin(errors))]
+    f0, f1 = int(frames[first]), int(frames[last])
+    shift = f0 - 1
+    for fc in fcurves(obj):
+        points = fc.keyframe_points
+        for kp in reversed(list(points)):
+            if not f0 - 1e-3 <= kp.co[0] <= f1 + 1e-3:
+                points.remove(kp, fast=True)
+        for attr in ("co", "handle_left", "handle_right"):
+            co = np.empty(2 * len(points))
+            points.foreach_get(attr, co)
+            co[0::2] -= shift
+            points.foreach_set(attr, co)
+        fc.update()
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, f1 - shift
+    obj.animation_data.action.name += "_Loop"
+    return {
+        "kind": "one_loop",
+        "source_frames": [f0, f1],
+        "cycle_source_frames": [int(frames[start]), int(frames[end])],
+        "start_contact_source_frames": [int(frames[c0]), int(frames[c1])],
+        "end_mismatch_mean_m": float(min(errors)),
+    }
+
+
+def scale_rig(obj, factor):
+    """The skeleton itself `factor` times the size: rest bones and location keys, object scale 1."""
+    obj.scale = (factor,) * 3
+    bpy.ops.object.transform_apply(location=False, rotation=False, scale=True)
+    # transform_apply scales the bones but not the location keys.
+    for fc in fcurves(obj):
+        if fc.data_path.endswith(".location"):
+            set_keys(fc, key_values(fc)[1] * factor)
+
+
+def v_scale_001(obj, ctx):
+    scale_rig(obj, 0.01)
+    return {"kind": "scaled_data", "world_scale": 0.01}
+
+
+def v_scale_100(obj, ctx):
+    scale_rig(obj, 100.0)
+    return {"kind": "scaled_data", "world_scale": 100.0}
+
+
+def v_obj_scale_001(obj, ctx):
+    obj.scale = (0.01,) * 3
+    return {"kind": "object_scale", "world_scale": 0.01, "note": "data in metres, object 0.01"}
+
+
+def v_cm_obj_scale_001(obj, ctx):
+    scale_rig(obj, 100.0)
+    obj.scale = (0.01,) * 3
+    return {"kind": "object_scale", "world_scale": 1.0, "note": "data in cm, object 0.01 (FBX)"}
+
+
+def v_laid_out(obj, ctx):
+    """Re-rest every bone along +Y with zero roll, heads kept; re-key so the deformation
+    (pose @ rest^-1), hence every head and joint, is unchanged."""
+    frames = scene_frames()
+    names = [b.name for b in obj.data.bones]
+    old_rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
+    mw = np.array(obj.matrix_world)
+    world = world_matrices(obj, frames)
+    pose_old = np.linalg.inv(mw) @ world  # armature space
+    set_mode(obj, "EDIT")
+    for eb in obj.data.edit_bones:
+        eb.use_connect = False
+    for eb in obj.data.edit_bones:
+        length = eb.length
+        eb.tail = eb.head + Vector((0.0, length, 0.0))
+        eb.roll = 0.0
+    set_mode(obj, "OBJECT")
+    new_rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
+    pose_new = pose_old @ (np.linalg.inv(old_rest) @ new_rest)
+    parents = [names.index(b.parent.name) if b.parent else -1 for b in obj.data.bones]
+    basis = np.empty_like(pose_new)
+    for b, p in enumerate(parents):
+        if p < 0:
+            basis[:, b] = np.linalg.inv(new_rest[b]) @ pose_new[:, b]
+        else:
+            offset = np.linalg.inv(new_rest[p]) @ new_rest[b]
+            basis[:, b] = np.linalg.inv(offset) @ np.linalg.inv(pose_new[:, p]) @ pose_new[:, b]
+    by_path = {}
+    for fc in fcurves(obj):
+        by_path.setdefault(fc.data_path, {})[fc.array_index] = fc
+    worst_stray = 0.0
+    for b, name in enumerate(names):
+        pb = obj.pose.bones[name]
+        key = 'pose.bones["%s"].' % name
+        rot = by_path.get(key + "rotation_euler")
+        loc = by_path.get(key + "location")
+        if loc is None:
+            worst_stray = max(worst_stray, float(np.abs(basis[:, b, :3, 3]).max()))
+        else:
+            for i, fc in loc.items():
+                set_keys(fc, basis[:, b, i, 3])
+        if rot is not None:
+            eulers, prev = [], None
+            for m in basis[:, b]:
+                r = Matrix(m.tolist()).to_3x3().normalized()
+                e = r.to_euler(pb.rotation_mode, prev) if prev else r.to_euler(pb.rotation_mode)
+                eulers.append(tuple(e))
+                prev = e
+            eulers = np.array(eulers)
+            for i, fc in rot.items():
+                set_keys(fc, eulers[:, i])
+    if worst_stray > 1e-5:
+        raise RuntimeError("laid_out: an unkeyed bone would need location %.2e" % worst_stray)
+    after = world_matrices(obj, frames)
+    error = float(np.linalg.norm(after[..., :3, 3] - world[..., :3, 3], axis=-1).max())
+    directions = np.array([np.array(b.vector.normalized()) for b in obj.data.bones])
+    obj.animation_data.action.name += "_LaidOut"
+    return {
+        "kind": "laid_out",
+        "rest_axis": [0.0, 1.0, 0.0],
+        "max_head_error_m": error,
+        "max_rest_direction_error": float(np.abs(directions - [0, 1, 0]).max()),
+    }
+
+
+def fbx_round_trip(path):
+    bpy.ops.export_scene.fbx(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.fbx(filepath=str(path))
+    return armature()
+
+
+def v_fbx(obj, ctx):
+    path = ctx["out"] / (ctx["stem"] + ".fbx")
+    new = fbx_round_trip(path)
+    return {"kind": "fbx", "exported": path.name, "world_scale": 1.0, "_obj": new}
+
+
+def v_in_place_mixamo_fbx(obj, ctx):
+    v_in_place(obj, ctx)
+    for b in obj.data.bones:  # renaming a bone renames its F-curve paths too
+        b.name = MIXAMO_PREFIX + b.name
+    path = ctx["out"] / (ctx["stem"] + ".fbx")
+    new = fbx_round_trip(path)
+    return {
+        "kind": "in_place_fbx",
+        "exported": path.name,
+        "world_scale": 1.0,
+        "bone_prefix": MIXAMO_PREFIX,
+        "_obj": new,
+    }
+
+
+def v_gltf(obj, ctx):
+    path = ctx["out"] / (ctx["stem"] + ".glb")
+    bpy.ops.export_scene.gltf(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    return {"kind": "gltf", "exported": path.name, "world_scale": 1.0, "_obj": armature()}
+
+
+VARIANTS = {
+    "in_place": v_in_place,
+    "one_loop": v_one_loop,
+    "scale_0.01": v_scale_001,
+    "scale_100": v_scale_100,
+    "obj_scale_0.01": v_obj_scale_001,
+    "cm_obj_scale_0.01": v_cm_obj_scale_001,
+    "laid_out": v_laid_out,
+    "fbx": v_fbx,
+    "gltf": v_gltf,
+    "in_place_mixamo_fbx": v_in_place_mixamo_fbx,
+}
+
+
+def enable_addons():
+    for module, op in (("io_scene_fbx", "fbx"), ("io_scene_gltf2", "gltf")):
+        if not hasattr(bpy.ops.export_scene, op):
+            bpy.ops.preferences.addon_enable(module=module)
+
+
+def wanted(only, sample, variant):
+    return not only or any(n in (sample, variant, sample + "__" + variant) for n in only)
+
+
+def main():
+    args = parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    enable_addons()
+    manifest_path = args.out / "variants.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    manifest.setdefault("variants", {})
+    manifest["blender"] = bpy.app.version_string
+    total = time.perf_counter()
+    for sample in SAMPLES:
+        todo = [v for v in VARIANTS if wanted(args.only, sample, v)]
+        if not todo:
+            continue
+        obj = open_sample(args.samples, sample)
+        cycle = gait_cycle(obj)
+        for variant in todo:
+            t0 = time.perf_counter()
+            stem = "%s__%s" % (sample, variant)
+            obj = open_sample(args.samples, sample)
+            source_action = obj.animation_data.action.name
+            ctx = {"cycle": cycle, "out": args.out, "stem": stem}
+            source_start = bpy.context.scene.frame_start
+            source_fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+            entry = {"world_scale": 1.0}
+            entry.update(VARIANTS[variant](obj, ctx))
+            obj = entry.pop("_obj", obj)
+            carrier_bone = entry.get("bone_prefix", "") + HIPS
+            if HIPS not in obj.data.bones and carrier_bone not in obj.data.bones:
+                raise RuntimeError("%s: no hips bone after the round trip" % stem)
+            path = args.out / (stem + ".blend")
+            save(path)
+            entry.update(
+                file=path.name,
+                sample=sample + ".blend",
+                variant=variant,
+                source_action=source_action,
+                expected_carrier="HIPS",
+                expected_carrier_bone=carrier_bone,
+                **describe(obj),
+            )
+            # Variant frame = scale * source frame + offset (importers map time by scene fps).
+            rate = entry["scene_fps"] / source_fps
+            entry["frame_map"] = {
+                "scale": rate,
+                "offset": entry["action_frame_range"][0] - rate * source_start,
+            }
+            if entry["kind"] == "one_loop":
+                entry["frame_map"]["offset"] = 1 - entry["source_frames"][0]
+            entry["seconds"] = round(time.perf_counter() - t0, 2)
+            manifest["variants"][stem] = entry
+            print(
+                "%-42s %-16s action=%s slot=%s scale=%g %.1fs"
+                % (
+                    stem,
+                    entry["kind"],
+                    entry["action"],
+                    entry["slot"],
+                    entry["world_scale"],
+                    entry["seconds"],
+                )
+            )
+    manifest_path.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+    print("wrote %s (%.1fs)" % (manifest_path, time.perf_counter() - total))
+
+
+if __name__ == "__main__":
+    main()
