@@ -27,7 +27,7 @@ from mobility_addon.core import bonemap, clip, contacts, cycles, trajectory  # n
 SAMPLES = ("accad_walk", "cmu_walk", "accad_sidestep_right")
 HIPS = "Hips"  # these BVH rigs carry the ground trajectory on the Hips bone's location keys
 MIXAMO_PREFIX = "mixamorig:"
-LOOP_LEAD = 0.3  # of the start contact already under way at the loop's frame 1
+LOOP_LEAD = (0.1, 0.6)  # of the start contact already under way at the loop's frame 1
 LOOP_REACH = 3  # frames the loop end may move to match its start best
 
 
@@ -161,7 +161,7 @@ def skeleton(obj):
 
 
 def gait_cycle(obj):
-    """(start, end, start contact) frame indices of one steady gait cycle, by the core."""
+    """(start, end, contacts of both feet) frame indices of one steady gait cycle (core)."""
     sk = skeleton(obj)
     frames = scene_frames()
     world = world_matrices(obj, frames)
@@ -179,9 +179,20 @@ def gait_cycle(obj):
         if choice.kind == cycles.CYCLE:
             break
         first += choice.end  # a step from rest (sidesteps): look for a cycle after it
-    side = next(k for k, got in choice.contacts.items() if any(a == choice.start for a, _ in got))
-    shifted = [(first + a, first + b) for a, b in found.intervals[side]]
+    shifted = [(first + a, first + b) for got in found.intervals.values() for a, b in got]
     return first + choice.start, first + choice.end, shifted
+
+
+def facing_local(obj, world):
+    """(F, B, 3) heads relative to the hips, in the hips' facing frame (yaw removed)."""
+    bmap = bonemap.guess_bone_map(skeleton(obj))
+    names = [b.name for b in obj.data.bones]
+    hips, left, right = (names.index(bmap[r]) for r in ("hips", "thigh_l", "thigh_r"))
+    yaw = trajectory.facing_yaw(world[:, left, :3, 3], world[:, right, :3, 3])
+    rel = world[:, :, :3, 3] - world[:, hips : hips + 1, :3, 3]
+    c, s = np.cos(-yaw)[:, None], np.sin(-yaw)[:, None]
+    x, y = c * rel[..., 0] - s * rel[..., 1], s * rel[..., 0] + c * rel[..., 1]
+    return np.stack([x, y, rel[..., 2]], axis=-1)
 
 
 # --- variants ------------------------------------------------------------------------------
@@ -225,18 +236,20 @@ def v_one_loop(obj, ctx):
     frames = scene_frames()
     world = world_matrices(obj, frames)
     period = end - start
-    # The start foot's contact nearest the cycle's start whose loop fits inside the clip.
-    fits = [
-        (a, b)
-        for a, b in intervals
-        if a > 0 and a + round(LOOP_LEAD * (b - a)) + period + LOOP_REACH < len(frames)
-    ]
-    c0, c1 = min(fits, key=lambda c: abs(c[0] - start))
-    first = c0 + round(LOOP_LEAD * (c1 - c0))
-    heads = world[:, :, :3, 3] - world[:, :1, :3, 3]  # relative to the hips
-    ends = list(range(first + period - LOOP_REACH, first + period + LOOP_REACH + 1))
-    errors = [np.linalg.norm(heads[e] - heads[first], axis=-1).mean() for e in ends]
-    last = ends[int(np.argmin(errors))]
+    local = facing_local(obj, world)
+    # Starts inside a contact of either foot (LOOP_LEAD of it under way), ends one period
+    # later (+- LOOP_REACH): the pair whose poses match best, worst joint, yaw removed.
+    best = None
+    for c0, c1 in intervals:
+        for first in range(
+            c0 + round(LOOP_LEAD[0] * (c1 - c0)), c0 + round(LOOP_LEAD[1] * (c1 - c0)) + 1
+        ):
+            for last in range(first + period - LOOP_REACH, first + period + LOOP_REACH + 1):
+                if c0 > 0 and last < len(frames):
+                    error = np.linalg.norm(local[last] - local[first], axis=-1).max()
+                    if best is None or error < best[0]:
+                        best = (error, first, last, (c0, c1))
+    error, first, last, (c0, c1) = best
     f0, f1 = int(frames[first]), int(frames[last])
     shift = f0 - 1
     for fc in fcurves(obj):
@@ -258,7 +271,7 @@ def v_one_loop(obj, ctx):
         "source_frames": [f0, f1],
         "cycle_source_frames": [int(frames[start]), int(frames[end])],
         "start_contact_source_frames": [int(frames[c0]), int(frames[c1])],
-        "end_mismatch_mean_m": float(min(errors)),
+        "end_mismatch_max_m": float(error),
     }
 
 
