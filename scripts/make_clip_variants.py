@@ -226,7 +226,8 @@ def v_in_place(obj, ctx):
         "kind": "in_place",
         "removed_travel_m": path,
         "trend_window_frames": 2 * pad + 1,
-        "note": "Hips XY minus its %d-frame centred moving average" % (2 * pad + 1),
+        "note": "Hips XY minus its %d-frame centred moving average (ends point-reflected, so "
+        "the trend meets the hips at both ends)" % (2 * pad + 1),
     }
 
 
