@@ -35,6 +35,12 @@ def open_sample(bpy, name: str):
     return obj
 
 
+def obj_action(obj):
+    """(action, slot) assigned to an object."""
+    ad = obj.animation_data
+    return ad.action, ad.action_slot
+
+
 def evaluated_world(bpy, obj, frames, names=None):
     """Blender's own evaluated world matrices (F, B, 4, 4) of `names` (default: all bones)."""
     names = names or [b.name for b in obj.data.bones]
@@ -56,7 +62,7 @@ def core(name: str):
 def read_sample(addon, sample, blend):
     """(clip, world matrices, bone map) of a sample blend, through the installed extension."""
     obj = sample(blend)
-    clip = submodule(addon, "blender.rig").read_clip(obj)
+    clip = submodule(addon, "blender.rig").read_clip(obj, *obj_action(obj))
     bone_map = submodule(addon, "core.bonemap").resolve_bone_map(
         clip.skeleton, np.array(obj.matrix_world), obj.name
     )

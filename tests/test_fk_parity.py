@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import SAMPLE_BLENDS, submodule
+from helpers import SAMPLE_BLENDS, obj_action, submodule
 
 MOVED = ((1.5, -2.0, 0.3), (0.2, -0.1, 2.4), 1.7)  # location, Euler XYZ, uniform scale
 
@@ -31,7 +31,7 @@ def test_fk_matches_blender(addon, sample, bpy, blend, moved):
     if moved:
         obj.location, obj.rotation_euler, obj.scale = MOVED[0], MOVED[1], (MOVED[2],) * 3
         bpy.context.view_layer.update()
-    clip = rig.read_clip(obj)
+    clip = rig.read_clip(obj, *obj_action(obj))
     world = clip_mod.forward_kinematics(clip)
     expected = blender_world(bpy, obj, clip.frames, clip.skeleton.names)
 

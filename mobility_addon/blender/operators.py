@@ -21,8 +21,9 @@ def _armature_poll(cls, context, need_action=False) -> bool:
     if obj is None or obj.type != "ARMATURE":
         cls.poll_message_set("Select an armature object")
         return False
-    if need_action and (obj.animation_data is None or obj.animation_data.action is None):
-        cls.poll_message_set("The armature has no action assigned")
+    assigned = obj.animation_data is not None and obj.animation_data.action is not None
+    if need_action and not (assigned or obj.mobility.action):
+        cls.poll_message_set("The armature has no action assigned and no clip picked")
         return False
     return True
 

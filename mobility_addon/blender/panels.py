@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..core.bonemap import ROLES
+from .keys import RESULT_TAG
 
 STRIP_WIDTH = 40  # phase letters per panel line
 
@@ -22,10 +23,15 @@ class MOBILITY_PT_main(bpy.types.Panel):
             self.layout.label(text="Select an armature with a step clip", icon="INFO")
             return
         action = obj.animation_data.action if obj.animation_data else None
-        self.layout.label(
-            text=action.name if action else "No action assigned",
-            icon="ACTION" if action else "ERROR",
-        )
+        self.layout.prop(obj.mobility, "action")
+        if obj.mobility.action is None:
+            source = action.get(RESULT_TAG) if action else None
+            self.layout.label(
+                text=("%s (a result of %s)" % (action.name, source) if source else action.name)
+                if action
+                else "No action assigned",
+                icon="ACTION" if action else "ERROR",
+            )
         row = self.layout.row(align=True)
         row.operator("mobility.analyze_clip", icon="VIEWZOOM")
         row.operator("mobility.analyze_clip", text="Re-detect", icon="FILE_REFRESH").redetect = True

@@ -17,6 +17,7 @@ from bpy.props import (
 )
 
 from ..core.bonemap import REQUIRED_ROLES, ROLES
+from .keys import RESULT_TAG
 
 
 def stretch_property(description: str = "Path length added to the cycle (negative compresses)"):
@@ -218,7 +219,22 @@ class MOBILITY_PG_cycle(bpy.types.PropertyGroup):
     orientation: orientation_property("Final orientation change over this cycle, positive = left")
 
 
+def _is_clip(_settings, action) -> bool:
+    """Actions that can be a source clip: object actions that are not our results."""
+    if RESULT_TAG in action:
+        return False
+    slots = getattr(action, "slots", ())
+    return not slots or any(s.target_id_type == "OBJECT" for s in slots)
+
+
 class MOBILITY_PG_settings(bpy.types.PropertyGroup):
+    action: PointerProperty(
+        name="Clip",
+        description="The step clip to analyse and deform (empty: the action assigned to the "
+        "armature, or the source of an assigned result)",
+        type=bpy.types.Action,
+        poll=_is_clip,
+    )
     bone_map: PointerProperty(
         name="Bone Map", description="Which bones play which role", type=MOBILITY_PG_bone_map
     )
