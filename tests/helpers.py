@@ -63,10 +63,9 @@ def read_sample(addon, sample, blend):
     """(clip, world matrices, bone map) of a sample blend, through the installed extension."""
     obj = sample(blend)
     clip = submodule(addon, "blender.rig").read_clip(obj, *obj_action(obj))
-    bone_map = submodule(addon, "core.bonemap").resolve_bone_map(
-        clip.skeleton, np.array(obj.matrix_world), obj.name
-    )
-    return clip, submodule(addon, "core.clip").forward_kinematics(clip), bone_map
+    world = submodule(addon, "core.clip").forward_kinematics(clip)
+    bone_map = submodule(addon, "core.bonemap").resolve_bone_map(clip.skeleton, world, obj.name)
+    return clip, world, bone_map
 
 
 # A minimal legged skeleton, posed directly by world matrices (all bones axis-aligned, Y forward).

@@ -106,10 +106,12 @@ def test_hysteresis_keeps_a_rolling_ball_planted():
     contacts = core("contacts")
     fps = 30
     t = np.arange(60) / fps
-    speed = 0.36 * np.abs(np.sin(2 * np.pi * 2 * t))  # between the enter and exit speeds
+    s = contacts.ContactSettings()
+    peak = 0.5 * (s.enter_speed + s.exit_speed)  # between the enter and exit speeds
+    speed = peak * np.abs(np.sin(2 * np.pi * 2 * t))
     ball = ball_from_speed(speed, fps)
     assert contacts.detect_contacts(ball, fps, FLOOR) == [(0, 59)]
-    without = contacts.ContactSettings(exit_speed=0.3)
+    without = contacts.ContactSettings(exit_speed=s.enter_speed)
     assert len(contacts.detect_contacts(ball, fps, FLOOR, without)) > 1
 
 
@@ -132,7 +134,7 @@ def test_short_stops_in_the_air_are_not_contacts(fps):
 def test_a_one_frame_glitch_does_not_split_a_plant():
     contacts = core("contacts")
     ball = ball_from_speed(np.zeros(40), 30)
-    ball[20, 1] += 0.03  # a marker swap: 3 cm for one frame, 0.45 m/s either side
+    ball[20, 1] += 0.04  # a marker swap: 4 cm for one frame, 0.6 m/s either side
     assert contacts.detect_contacts(ball, 30, FLOOR) == [(0, 39)]
     no_bridging = contacts.ContactSettings(min_gap=0.0)
     assert len(contacts.detect_contacts(ball, 30, FLOOR, no_bridging)) == 2
@@ -220,7 +222,7 @@ def test_jump_without_landing_raises_a_clear_error():
     with pytest.raises(clip.ClipError, match="no foot contact"):
         contacts.foot_contacts(world, sk, bone_map(sk), 30)
     # Given the true floor, the error names the foot and what to change.
-    with pytest.raises(clip.ClipError, match=r"left foot: its ball is never within 0\.12 m"):
+    with pytest.raises(clip.ClipError, match=r"left foot: its ball is never within 0\.13 m"):
         contacts.foot_contacts(world, sk, bone_map(sk), 30, floor=0.0)
 
 
@@ -231,7 +233,8 @@ def test_sliding_foot_raises_naming_the_foot():
     planted = ball_from_speed(np.zeros(40), 30)
     sliding = ball_from_speed(np.full(40, 0.8), 30) + [0.3, 0, 0]
     world = posed_world(sk, {"l": planted, "r": sliding})
-    with pytest.raises(clip.ClipError, match=r"right foot.*never slower than 0\.30 m/s.*raise"):
+    message = r"right foot.*never slower than 0\.34 m/s.*Contact Speed"
+    with pytest.raises(clip.ClipError, match=message):
         contacts.foot_contacts(world, sk, bone_map(sk), 30)
 
 
@@ -301,9 +304,11 @@ def test_default_blend_lengths_follow_the_swing():
 
 @pytest.mark.parametrize("blend", SAMPLE_BLENDS)
 def test_contacts_match_the_documented_plants(addon, sample, blend):
-    contacts = submodule(addon, "core.contacts")
+    contacts, size = submodule(addon, "core.contacts"), submodule(addon, "core.size")
     clip, world, bone_map = read_sample(addon, sample, blend)
-    found = contacts.foot_contacts(world, clip.skeleton, bone_map, clip.fps)
+    leg = size.leg_length(world, clip.skeleton, bone_map)
+    settings = size.scaled(contacts.ContactSettings(), leg / size.REFERENCE_LEG)
+    found = contacts.foot_contacts(world, clip.skeleton, bone_map, clip.fps, settings)
     tolerance = round(3 * clip.fps / 30)  # 3 frames at 30 fps, 12 at 120 fps
     assert -0.25 < found.floor < 0.25
     for side, plants in SOURCE_PLANTS[blend].items():
@@ -325,10 +330,9 @@ def test_contacts_agree_at_30_and_120_fps(addon, sample):
 
 
 def test_phases_of_a_sample(addon, sample):
-    contacts = submodule(addon, "core.contacts")
     phases = submodule(addon, "core.phases")
-    clip, world, bone_map = read_sample(addon, sample, "accad_walk.blend")
-    found = contacts.foot_contacts(world, clip.skeleton, bone_map, clip.fps)
+    clip, _, bone_map = read_sample(addon, sample, "accad_walk.blend")
+    found = submodule(addon, "core.analysis").analyze_clip(clip, bone_map).contacts
     result = phases.clip_phases(found)
     assert 0.5 < result.timing.mean_swing < 0.7  # about 19 frames in the air
     for side, intervals in found.intervals.items():

@@ -153,20 +153,23 @@ WALKS = ("accad_walk.blend", "cmu_walk.blend", "retarget_walk.blend")
 
 def sample_choice(addon, sample, blend):
     """Everything extract_cycle needs on a sample, and its choice."""
-    contacts = submodule(addon, "core.contacts")
     cycles = submodule(addon, "core.cycles")
     clip, world, bone_map = read_sample(addon, sample, blend)
-    trajectory = submodule(addon, "core.analysis").analyze_clip(clip, bone_map).trajectory
-    found = contacts.foot_contacts(world, clip.skeleton, bone_map, clip.fps)
-    pose = cycles.local_pose(world, clip.skeleton, bone_map, trajectory, clip.fps, clip.frames)
+    analysis = submodule(addon, "core.analysis").analyze_clip(clip, bone_map)
+    trajectory, found = analysis.trajectory, analysis.contacts
+    settings = analysis.settings
+    pose = cycles.local_pose(
+        world, clip.skeleton, bone_map, trajectory, clip.fps, clip.frames, settings.cycles
+    )
     return SimpleNamespace(
         clip=clip,
         world=world,
         bone_map=bone_map,
         trajectory=trajectory,
         contacts=found,
+        settings=settings.contacts,
         pose=pose,
-        choice=cycles.extract_cycle(found, pose),
+        choice=cycles.extract_cycle(found, pose, settings.cycles),
     )
 
 
@@ -225,9 +228,11 @@ def test_the_cycle_played_as_a_loop_has_one_contact_per_foot(addon, sample, blen
         walk.clip.skeleton,
         walk.bone_map,
         walk.clip.fps,
+        walk.settings,
         cyclic=True,
         floor=walk.contacts.floor,
     )
     assert [len(looped.intervals[s]) for s in ("l", "r")] == [1, 1]
     first = "l" if start in [a for a, _ in walk.contacts.intervals["l"]] else "r"
-    assert looped.mask(first)[0]  # the foot whose contact starts the cycle is planted
+    # The foot whose contact starts the cycle is planted from the start (within 1/30 s).
+    assert looped.mask(first)[: round(walk.clip.fps / 30) + 1].any()

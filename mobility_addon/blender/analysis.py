@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.analysis import AnalysisSettings, ClipAnalysis, analyze_clip, format_report
 from ..core.bonemap import guess_bone_map, resolve_bone_map
-from ..core.clip import ClipError
+from ..core.clip import ClipError, forward_kinematics
 from ..core.contacts import SIDE_NAMES
 from ..core.controller import Controller
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
@@ -65,12 +65,10 @@ def source_action(obj):
     return source, slot, note
 
 
-def resolve_object_bone_map(obj) -> dict:
-    """The object's stored map completed by the guess; raises ClipError naming missing roles."""
-    sk = rig.read_skeleton(obj)
-    return resolve_bone_map(
-        sk, np.array(obj.matrix_world), obj.name, obj.mobility.bone_map.as_dict()
-    )
+def resolve_object_bone_map(obj, pose: np.ndarray) -> dict:
+    """The object's stored map completed by the guess; raises ClipError naming the problems.
+    ``pose``: world bone matrices (F, B, 4, 4) on the clip's frames."""
+    return resolve_bone_map(rig.read_skeleton(obj), pose, obj.name, obj.mobility.bone_map.as_dict())
 
 
 def guess_object_bone_map(obj) -> dict:
@@ -92,10 +90,10 @@ def analyze_armature(
     """
     rig.require_armature(obj)
     action, slot, note = source_action(obj)
-    bone_map = resolve_object_bone_map(obj)
-    rig.check_inheritance(obj, bone_map.values())
     frames = rig.action_frames(action)
     clip = rig.read_clip(obj, action, slot, frames, keys.unkeyed_values(obj, action))
+    bone_map = resolve_object_bone_map(obj, forward_kinematics(clip))
+    rig.check_inheritance(obj, bone_map.values())
     result = analyze_clip(
         clip,
         bone_map,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -13,6 +13,7 @@ from .clip import Clip, ClipError, forward_kinematics
 from .contacts import SIDE_NAMES, ContactSettings, FootContacts, Interval, foot_contacts
 from .cycles import CycleChoice, CycleSettings, evaluate_range, extract_cycle, local_pose
 from .phases import PHASE_LETTERS, ClipPhases, PhaseSettings, clip_phases
+from .size import REFERENCE_LEG, leg_length, scaled
 from .trajectory import (
     GroundTrajectory,
     TrajectorySummary,
@@ -28,9 +29,30 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class AnalysisSettings:
+    """Thresholds for a 0.9 m leg, scaled to the character's by ``for_leg``; the two contact
+    overrides are in the character's own metres (0: from the leg)."""
+
     contacts: ContactSettings = field(default_factory=ContactSettings)
     phases: PhaseSettings = field(default_factory=PhaseSettings)
     cycles: CycleSettings = field(default_factory=CycleSettings)
+    contact_height: float = 0.0  # m above the floor a ball makes contact; 0 = from the leg
+    contact_speed: float = 0.0  # m/s a ball makes contact below; 0 = from the leg
+
+    def for_leg(self, leg: float) -> AnalysisSettings:
+        """These settings for a character whose leg is `leg` metres, overrides applied."""
+        factor = leg / REFERENCE_LEG
+        c = scaled(self.contacts, factor)
+        if not (np.isfinite(self.contact_height) and np.isfinite(self.contact_speed)):
+            raise ClipError("the contact height and speed must be finite numbers")
+        if self.contact_height > 0:
+            ratio = c.exit_height / c.enter_height
+            c = replace(
+                c, enter_height=self.contact_height, exit_height=ratio * self.contact_height
+            )
+        if self.contact_speed > 0:
+            ratio = c.exit_speed / c.enter_speed
+            c = replace(c, enter_speed=self.contact_speed, exit_speed=ratio * self.contact_speed)
+        return replace(self, contacts=c, cycles=scaled(self.cycles, factor))
 
 
 @dataclass(frozen=True)
@@ -45,6 +67,13 @@ class ClipAnalysis:
     contacts_from_markers: bool
     phases: ClipPhases  # over the whole take
     cycle: CycleChoice
+    leg_length: float  # m, hip to ankle on the clip's frames: what thresholds are scaled by
+    settings: AnalysisSettings  # as applied, scaled to this character
+
+    @property
+    def size_factor(self) -> float:
+        """The character's size relative to the 0.9 m leg the default thresholds are for."""
+        return self.leg_length / REFERENCE_LEG
 
     @property
     def frames(self) -> np.ndarray:
@@ -63,6 +92,9 @@ class ClipAnalysis:
             "frames": s.frames,
             "carrier": self.carrier,
             "carrier_bone": self.carrier_bone,
+            "leg_length_m": self.leg_length,
+            "contact_height_m": self.settings.contacts.enter_height,
+            "contact_speed_mps": self.settings.contacts.enter_speed,
             "path_length_m": s.path_length,
             "displacement_right_m": s.displacement[0],
             "displacement_forward_m": s.displacement[1],
@@ -118,6 +150,8 @@ def analyze_clip(
         )
     sk = clip.skeleton
     world = forward_kinematics(clip)
+    leg = leg_length(world, sk, bone_map)
+    settings = settings.for_leg(leg)
     hips = sk.index(bone_map["hips"])
     traj = extract_trajectory(
         world, hips, sk.index(bone_map["thigh_l"]), sk.index(bone_map["thigh_r"])
@@ -125,7 +159,10 @@ def analyze_clip(
     root = int(sk.parents[hips])
     root_path = floor_path(world[:, root, :3, 3]) if root >= 0 else 0.0
     carrier = detect_carrier(
-        floor_path(clip.object_matrix[:, :3, 3]), root_path, floor_path(world[:, hips, :3, 3])
+        floor_path(clip.object_matrix[:, :3, 3]),
+        root_path,
+        floor_path(world[:, hips, :3, 3]),
+        still=1e-3 * leg / REFERENCE_LEG,
     )
     carrier_bone = {
         "HIPS": bone_map["hips"],
@@ -181,6 +218,8 @@ def analyze_clip(
         contacts_from_markers=contact_intervals is not None,
         phases=clip_phases(contacts, settings.phases),
         cycle=cycle,
+        leg_length=leg,
+        settings=settings,
     )
 
 

@@ -19,6 +19,7 @@ from .clip import ClipError, Skeleton
 LEG_ROLES = ("thigh", "shin", "foot", "toe")
 ARM_ROLES = ("upper_arm", "forearm", "hand")
 SIDES = ("l", "r")
+SIDE_WORDS = {"l": "left", "r": "right"}
 REQUIRED_ROLES = ("hips",) + tuple("%s_%s" % (r, s) for s in SIDES for r in LEG_ROLES[:3])
 OPTIONAL_ROLES = ("spine", "neck", "head") + tuple(
     "%s_%s" % (r, s) for s in SIDES for r in ("toe",) + ARM_ROLES
@@ -173,10 +174,11 @@ def _common_ancestor(sk: Skeleton, a: int, b: int) -> int | None:
     return None
 
 
-def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], world: np.ndarray) -> list[str]:
+def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], pose: np.ndarray) -> list[str]:
     """Problems with a bone map, as sentences; empty when it is usable.
 
-    ``world`` is the armature object's world matrix, so 'down' and 'left' are the scene's.
+    ``pose`` (F, B, 4, 4) holds world bone matrices on the clip's frames, so 'down' and 'left'
+    are the scene's as the clip moves: rest poses can be anything (laid along one axis, A or T).
     """
     missing = [r for r in REQUIRED_ROLES if not bone_map.get(r)]
     if missing:
@@ -187,6 +189,14 @@ def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], world: np.ndarray)
     idx = {r: sk.index(b) for r, b in bone_map.items() if b}
     problems = []
     for side in SIDES:
+        foot, shin = idx["foot_" + side], idx["shin_" + side]
+        if not sk.is_ancestor(shin, foot):
+            return [
+                "the feet are not children of the shins (%s is not below %s), as in an IK "
+                "control rig with feet parented to a root; bake the legs to FK first (Pose > "
+                "Animation > Bake Action, Visual Keying on) and analyse the baked action"
+                % (sk.names[foot], sk.names[shin])
+            ]
         chain = [idx[r + "_" + side] for r in LEG_ROLES if r + "_" + side in idx]
         for parent, child in pairwise(chain):
             if not sk.is_ancestor(parent, child):
@@ -195,25 +205,30 @@ def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], world: np.ndarray)
             problems.append("%s is not below the hips %s" % (sk.names[chain[0]], bone_map["hips"]))
     if problems:
         return problems
-    heads = (world[:3, :3] @ sk.heads_rest().T).T + world[:3, 3]
-    tails = (world[:3, :3] @ (sk.rest[:, :3, :3] @ np.array([0.0, 1.0, 0.0])).T).T
+    if np.median(np.linalg.det(pose[:, idx["hips"], :3, :3])) < 0:
+        return [
+            "the armature is mirrored (a negative scale on the object or a parent); apply the "
+            "scale (Object > Apply > Scale) or clear the mirror first"
+        ]
+    heads, axes = pose[..., :3, 3], pose[..., :3, 1]
     for side in SIDES:
-        if heads[idx["thigh_" + side], 2] <= heads[idx["foot_" + side], 2]:
-            problems.append("the %s leg does not hang down from the hips in the rest pose" % side)
+        drop = heads[:, idx["thigh_" + side], 2] - heads[:, idx["foot_" + side], 2]
+        if np.median(drop) <= 0:
+            problems.append("the %s leg does not hang down from the hips" % SIDE_WORDS[side])
     # Feet point forward: the foot-to-toe direction, or the foot bone's own axis without toes.
-    forward = np.zeros(3)
+    forward = np.zeros(heads.shape[:1] + (3,))
     for side in SIDES:
         foot = idx["foot_" + side]
         toe = idx.get("toe_" + side)
-        forward += heads[toe] - heads[foot] if toe is not None else tails[foot]
-    forward[2] = 0.0
-    if np.linalg.norm(forward) > 1e-6:
-        right = np.cross(forward, [0.0, 0.0, 1.0])
-        if np.dot(heads[idx["thigh_r"]] - heads[idx["thigh_l"]], right) <= 0:
-            problems.append(
-                "left and right look swapped: the left thigh is on the right of "
-                "the direction the feet point to"
-            )
+        forward += heads[:, toe] - heads[:, foot] if toe is not None else axes[:, foot]
+    forward[:, 2] = 0.0
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    across = np.einsum("fi,fi->f", heads[:, idx["thigh_r"]] - heads[:, idx["thigh_l"]], right)
+    if np.median(across) <= 0:
+        problems.append(
+            "left and right look swapped: the left thigh is on the right of the direction "
+            "the feet point to"
+        )
     return problems
 
 
@@ -225,12 +240,13 @@ def unmapped_message(obj_name: str, problems: list[str]) -> str:
 
 
 def resolve_bone_map(
-    sk: Skeleton, world: np.ndarray, obj_name: str, user_map: Mapping[str, str] | None = None
+    sk: Skeleton, pose: np.ndarray, obj_name: str, user_map: Mapping[str, str] | None = None
 ) -> dict[str, str]:
-    """The user's map where set, completed by the guess; raises ClipError if unusable."""
+    """The user's map where set, completed by the guess; raises ClipError if unusable.
+    ``pose``: world bone matrices (F, B, 4, 4) on the clip's frames (see check_bone_map)."""
     guess = guess_bone_map(sk)
     merged = {r: (user_map or {}).get(r) or guess.get(r, "") for r in ROLES}
-    problems = check_bone_map(sk, merged, world)
+    problems = check_bone_map(sk, merged, pose)
     if problems:
         raise ClipError(unmapped_message(obj_name, problems))
     return {r: b for r, b in merged.items() if b}

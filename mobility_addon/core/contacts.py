@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -28,24 +29,33 @@ SIDE_NAMES = {"l": "left", "r": "right"}
 
 @dataclass(frozen=True)
 class ContactSettings:
-    """Contact thresholds; the defaults work on the ACCAD (30 fps) and CMU (120 fps) takes.
+    """Contact thresholds. Lengths and speeds are given for a 0.9 m leg (size.REFERENCE_LEG)
+    and scaled to the character's (``size.scaled``); the ACCAD takes' legs are 0.80 m, CMU's
+    0.84 m, so there they are about 0.89 and 0.93 times these.
 
     Planted balls of ACCAD takes sit up to 8 cm above the clip's floor estimate (their floor
     is slightly tilted), swinging balls skim it, so height only rejects raised feet and speed
-    decides. 0.3 m/s is the speed the shipped clips' reference plants were cut at; a swinging
-    ball moves at 1-4 m/s. Exiting at 0.4 m/s keeps a rolling ball planted, yet still releases
-    a shuffle closing step (about 0.45 m/s, walk_back_to_stand).
+    decides. 0.3 m/s (ACCAD size) is the speed the shipped clips' reference plants were cut at;
+    a swinging ball moves at 1-4 m/s. Exiting at 0.4 m/s keeps a rolling ball planted, yet
+    still releases a shuffle closing step (about 0.45 m/s, walk_back_to_stand).
     """
 
-    enter_height: float = 0.12  # m above the floor estimate to make contact
-    exit_height: float = 0.15  # m above the floor estimate to release
-    enter_speed: float = 0.3  # m/s horizontal ball speed to make contact
-    exit_speed: float = 0.4  # m/s horizontal ball speed to release
+    LENGTHS: ClassVar[tuple[str, ...]] = (
+        "enter_height",
+        "exit_height",
+        "enter_speed",
+        "exit_speed",
+        "max_floor_offset",
+    )
+    enter_height: float = 0.13  # m above the floor estimate to make contact
+    exit_height: float = 0.17  # m above the floor estimate to release
+    enter_speed: float = 0.34  # m/s horizontal ball speed to make contact
+    exit_speed: float = 0.45  # m/s horizontal ball speed to release
     speed_window: float = 1.0 / 15.0  # s, central-difference span of the speed
     min_contact: float = 0.08  # s; shorter contacts are blips and dropped
     min_gap: float = 0.05  # s; shorter releases are blips and bridged
     floor_percentile: float = 5.0  # of both balls' heights, the floor estimate
-    max_floor_offset: float = 0.25  # m; a floor estimate further from z = 0 means no contact
+    max_floor_offset: float = 0.28  # m; a floor estimate further from z = 0 means no contact
 
     def __post_init__(self):
         if not (0 < self.enter_height <= self.exit_height):
@@ -206,8 +216,7 @@ def foot_contacts(
             raise ClipError(
                 "no foot contact: the balls of the feet stay %.2f m %s the floor (z = 0), as in "
                 "a jump or a pose held in the air; move the armature so that its feet touch "
-                "the floor, or give the floor height"
-                % (abs(floor), "above" if floor > 0 else "below")
+                "the floor" % (abs(floor), "above" if floor > 0 else "below")
             )
     intervals = {}
     for side, ball in balls.items():
@@ -237,8 +246,8 @@ def _no_contact_message(side, ball, fps, floor, s: ContactSettings) -> str:
     )
     return (
         "no contact found for the %s foot: %s, floor at z = %.3f m; check the floor and the "
-        "bone map, or raise the contact height or speed thresholds"
-        % (SIDE_NAMES[side], detail, floor)
+        "bone map, or raise the Contact Height or Contact Speed (Mobility panel > Analysis; "
+        "--contact-height, --contact-speed on the command line)" % (SIDE_NAMES[side], detail, floor)
     )
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from itertools import pairwise
+from typing import ClassVar
 
 import numpy as np
 
@@ -44,7 +45,8 @@ class CycleSettings:
     a quarter second is a hesitation, unless the take was cut there.
     """
 
-    rest_speed: float = 0.2  # m/s, mean horizontal hips speed of a rest
+    LENGTHS: ClassVar[tuple[str, ...]] = ("rest_speed",)  # for a 0.9 m leg, see size.py
+    rest_speed: float = 0.22  # m/s, mean horizontal hips speed of a rest
     min_rest: float = 0.25  # s; shorter double supports rest only at the clip start or end
     match_window: float = 0.1  # s a cycle's end may move from the contact to match its start
     velocity_weight: float = 0.1  # s; score = feet + joints (m) + this * velocities (m/s)

@@ -71,14 +71,17 @@ def extract_trajectory(
     )
 
 
-def detect_carrier(object_path: float, root_bone_path: float, hips_path: float) -> str:
+def detect_carrier(
+    object_path: float, root_bone_path: float, hips_path: float, still: float = 1e-3
+) -> str:
     """Which part of the chain moves the hips over the floor: the object, a bone above the hips,
     or the hips themselves. Paths are world floor path lengths in metres; the object's and the
     root bone's include everything above them, so the outermost mover that carries at least
-    half of the hips' travel wins. An in-place clip is carried by the hips."""
-    if object_path >= 0.5 * hips_path > 1e-3:
+    half of the hips' travel wins. Hips travelling less than `still` metres are carried by
+    themselves."""
+    if object_path >= 0.5 * hips_path > still:
         return "OBJECT"
-    if root_bone_path >= 0.5 * hips_path > 1e-3:
+    if root_bone_path >= 0.5 * hips_path > still:
         return "ROOT_BONE"
     return "HIPS"
 
