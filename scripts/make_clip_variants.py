@@ -1,5 +1,7 @@
 """Make variants of sample clips as animators have them: in place, one loop, scaled, laid-out
-rest, and FBX / glTF round trips, all with Blender's own tools.
+rest, a Mixamo / Unreal FBX as Blender imports it (object Rx(90) x 0.01 over Y-up cm bones named
+mixamorig:*, made directly and through Blender's FBX exporter) and FBX / glTF round trips, all
+with Blender's own tools.
 
     .venv/bin/python scripts/make_clip_variants.py [--out DIR] [--only NAME...]
 
@@ -9,6 +11,7 @@ by "__". Writes <sample>__<variant>.blend (and the exported .fbx/.glb) plus vari
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -29,6 +32,19 @@ HIPS = "Hips"  # these BVH rigs carry the ground trajectory on the Hips bone's l
 MIXAMO_PREFIX = "mixamorig:"
 LOOP_LEAD = (0.1, 0.6)  # of the start contact already under way at the loop's frame 1
 LOOP_REACH = 3  # frames the loop end may move to match its start best
+# A Mixamo / Unreal FBX (Y up, centimetres) as Blender's FBX importer gives it: the armature
+# object turned 90 degrees about X and scaled 0.01, the bones in cm in the Y-up armature space.
+YUP_CM_ROTATION = (math.radians(90.0), 0.0, 0.0)
+YUP_CM_SCALE = 0.01
+# Export settings that write the object as it is (no baked space transform, no extra scale):
+# the armature node comes out as FBX files from Mixamo have it, identity in a Y-up cm file.
+YUP_CM_EXPORT = {
+    "apply_unit_scale": False,
+    "apply_scale_options": "FBX_SCALE_NONE",
+    "bake_space_transform": False,
+    "axis_forward": "-Z",
+    "axis_up": "Y",
+}
 
 
 def parse_args():
@@ -307,25 +323,12 @@ def v_cm_obj_scale_001(obj, ctx):
     return {"kind": "object_scale", "world_scale": 1.0, "note": "data in cm, object 0.01 (FBX)"}
 
 
-def v_laid_out(obj, ctx):
-    """Re-rest every bone along +Y with zero roll, heads kept; re-key so the deformation
-    (pose @ rest^-1), hence every head and joint, is unchanged."""
-    frames = scene_frames()
+def rekey_to_pose(obj, pose_new, what, stray=1e-5):
+    """Set the location and rotation keys (one per scene frame) so the pose bones' armature-space
+    matrices are pose_new (F, B, 4, 4) over the rest the armature now has; bones without
+    location keys must need less than `stray` (armature units) of location."""
     names = [b.name for b in obj.data.bones]
-    old_rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
-    mw = np.array(obj.matrix_world)
-    world = world_matrices(obj, frames)
-    pose_old = np.linalg.inv(mw) @ world  # armature space
-    set_mode(obj, "EDIT")
-    for eb in obj.data.edit_bones:
-        eb.use_connect = False
-    for eb in obj.data.edit_bones:
-        length = eb.length
-        eb.tail = eb.head + Vector((0.0, length, 0.0))
-        eb.roll = 0.0
-    set_mode(obj, "OBJECT")
     new_rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
-    pose_new = pose_old @ (np.linalg.inv(old_rest) @ new_rest)
     parents = [names.index(b.parent.name) if b.parent else -1 for b in obj.data.bones]
     basis = np.empty_like(pose_new)
     for b, p in enumerate(parents):
@@ -358,8 +361,28 @@ def v_laid_out(obj, ctx):
             eulers = np.array(eulers)
             for i, fc in rot.items():
                 set_keys(fc, eulers[:, i])
-    if worst_stray > 1e-5:
-        raise RuntimeError("laid_out: an unkeyed bone would need location %.2e" % worst_stray)
+    if worst_stray > stray:
+        raise RuntimeError("%s: an unkeyed bone would need location %.2e" % (what, worst_stray))
+
+
+def v_laid_out(obj, ctx):
+    """Re-rest every bone along +Y with zero roll, heads kept; re-key so the deformation
+    (pose @ rest^-1), hence every head and joint, is unchanged."""
+    frames = scene_frames()
+    old_rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
+    mw = np.array(obj.matrix_world)
+    world = world_matrices(obj, frames)
+    pose_old = np.linalg.inv(mw) @ world  # armature space
+    set_mode(obj, "EDIT")
+    for eb in obj.data.edit_bones:
+        eb.use_connect = False
+    for eb in obj.data.edit_bones:
+        length = eb.length
+        eb.tail = eb.head + Vector((0.0, length, 0.0))
+        eb.roll = 0.0
+    set_mode(obj, "OBJECT")
+    new_rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
+    rekey_to_pose(obj, pose_old @ (np.linalg.inv(old_rest) @ new_rest), "laid_out")
     after = world_matrices(obj, frames)
     error = float(np.linalg.norm(after[..., :3, 3] - world[..., :3, 3], axis=-1).max())
     directions = np.array([np.array(b.vector.normalized()) for b in obj.data.bones])
@@ -400,6 +423,92 @@ def v_in_place_mixamo_fbx(obj, ctx):
     }
 
 
+def yup_cm_mixamo(obj, verify=True):
+    """Turn the rig into an FBX import's: object Rx(90) x 0.01, rest and location keys in cm in
+    the Y-up armature space, bones named mixamorig:*; every bone's world matrix unchanged but
+    for the object's 0.01 scale (heads equal, orientations equal). (manifest entry, the world
+    heads (F, B, 3) before, in bone order); verify: measure the new heads and orientations."""
+    frames = scene_frames()
+    before = world_matrices(obj, frames)
+    old = obj.matrix_world.copy()
+    if abs(old.to_3x3().determinant() - 1.0) > 1e-6:
+        raise RuntimeError("yup_cm: the source object is scaled")
+    obj.rotation_mode = "XYZ"
+    obj.rotation_euler = YUP_CM_ROTATION
+    obj.scale = (YUP_CM_SCALE,) * 3
+    bpy.context.view_layer.update()
+    # Data by D = new^-1 @ old = S(100) @ (rigid), so rest' = D rest S^-1 and the bases become
+    # S basis S^-1: rotation keys as they were (each location is in its bone's rest frame, which
+    # turns with it), location keys x100. Re-keyed from the target pose D pose S^-1 over the rest
+    # Blender really made (its float32 rolls are ~1e-6 off, ~1e-5 m over metres of travel).
+    unscale = np.diag([YUP_CM_SCALE] * 3 + [1.0])
+    obj.data.transform(obj.matrix_world.inverted() @ old)
+    target = np.linalg.inv(obj.matrix_world) @ before @ unscale
+    rekey_to_pose(obj, target, "yup_cm", stray=1e-5 / YUP_CM_SCALE)
+    for b in obj.data.bones:  # renaming a bone renames its F-curve paths too
+        b.name = MIXAMO_PREFIX + b.name
+    obj.animation_data.action.name += "_YupCmMixamo"
+    entry = {
+        "kind": "yup_cm_fbx_import",
+        "world_scale": 1.0,
+        "bone_prefix": MIXAMO_PREFIX,
+        "data_scale": 1.0 / YUP_CM_SCALE,
+        "note": "object rotation (90, 0, 0) deg, scale 0.01; rest and location keys in cm in "
+        "a Y-up armature space, as Blender's FBX importer gives a Mixamo / Unreal FBX",
+    }
+    if verify:
+        after = world_matrices(obj, frames)
+        moved = np.linalg.norm(after[..., :3, 3] - before[..., :3, 3], axis=-1)
+        turned = after[..., :3, :3] / YUP_CM_SCALE - before[..., :3, :3]
+        entry.update(
+            max_head_error_m=float(moved.max()), max_orientation_error=float(np.abs(turned).max())
+        )
+    return entry, before[..., :3, 3]
+
+
+def v_yup_cm_mixamo(obj, ctx):
+    return yup_cm_mixamo(obj)[0]
+
+
+def v_in_place_yup_cm_mixamo(obj, ctx):
+    removed = v_in_place(obj, ctx)
+    entry = yup_cm_mixamo(obj)[0]
+    entry.update(kind="in_place_yup_cm_fbx_import", removed_travel_m=removed["removed_travel_m"])
+    return entry
+
+
+def v_yup_cm_mixamo_fbx(obj, ctx):
+    """Variant yup_cm_mixamo through Blender's FBX exporter (object transform kept) and back
+    with the default import; the object transform is whatever the importer gives."""
+    frames = scene_frames()
+    source_fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    _, source = yup_cm_mixamo(obj, verify=False)
+    names = [b.name for b in obj.data.bones]
+    path = ctx["out"] / (ctx["stem"] + ".fbx")
+    bpy.ops.export_scene.fbx(filepath=str(path), **YUP_CM_EXPORT)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.fbx(filepath=str(path))
+    new = armature()
+    entry = {
+        "kind": "yup_cm_fbx",
+        "exported": path.name,
+        "export_settings": YUP_CM_EXPORT,
+        "world_scale": 1.0,
+        "bone_prefix": MIXAMO_PREFIX,
+        "imported_object_rotation_deg": [math.degrees(a) for a in new.rotation_euler],
+        "imported_object_scale": list(new.scale),
+        "imported_bone_names": [b.name for b in new.data.bones],
+        "_obj": new,
+    }
+    scene = bpy.context.scene
+    if abs(scene.render.fps / scene.render.fps_base - source_fps) < 1e-6:
+        offset = round(new.animation_data.action.frame_range[0] - frames[0])
+        after = world_matrices(new, frames[::3] + offset, names)[..., :3, 3]
+        error = np.linalg.norm(after - source[::3], axis=-1).max()
+        entry["max_head_error_m"] = float(error)  # every third frame
+    return entry
+
+
 def v_gltf(obj, ctx):
     path = ctx["out"] / (ctx["stem"] + ".glb")
     bpy.ops.export_scene.gltf(filepath=str(path))
@@ -419,6 +528,9 @@ VARIANTS = {
     "fbx": v_fbx,
     "gltf": v_gltf,
     "in_place_mixamo_fbx": v_in_place_mixamo_fbx,
+    "yup_cm_mixamo": v_yup_cm_mixamo,
+    "in_place_yup_cm_mixamo": v_in_place_yup_cm_mixamo,
+    "yup_cm_mixamo_fbx": v_yup_cm_mixamo_fbx,
 }
 
 

@@ -162,7 +162,45 @@ def test_laid_out_rest_moves_the_same(bpy, variants, sample):
     np.testing.assert_allclose(var, src, atol=1e-4)
 
 
-ROUND_TRIPS = ("fbx", "gltf", "in_place_mixamo_fbx")
+def assert_fbx_import_object(obj, entry):
+    """The armature object as Blender's FBX importer gives a Y-up cm file: Rx(90 deg), x 0.01."""
+    np.testing.assert_allclose(obj.rotation_euler, (np.pi / 2, 0, 0), atol=1e-6)
+    np.testing.assert_allclose(obj.scale, 0.01, rtol=1e-6)
+    np.testing.assert_allclose(obj.location, 0.0, atol=1e-6)
+    np.testing.assert_allclose(np.array(obj.matrix_world), entry["object_matrix"], atol=1e-6)
+    assert entry["world_scale"] == 1.0
+    assert entry["expected_carrier"] == "HIPS"
+    assert entry["expected_carrier_bone"] == "mixamorig:Hips"
+
+
+@pytest.mark.parametrize("variant", ("yup_cm_mixamo", "in_place_yup_cm_mixamo"))
+@pytest.mark.parametrize("sample", SAMPLE_NAMES)
+def test_yup_cm_mixamo_is_an_fbx_import_moving_the_same(bpy, variants, sample, variant):
+    out, manifest = variants
+    entry = manifest[sample + "__" + variant]
+    source = SAMPLES / (sample + ".blend")
+    if variant.startswith("in_place"):
+        source = out / manifest[sample + "__in_place"]["file"]
+    frames = source_range(bpy, sample)
+    src_obj = armature(bpy, source)
+    names = [b.name for b in src_obj.data.bones]
+    src_rest = np.array([np.array(b.matrix_local) for b in src_obj.data.bones])
+    src = heads(bpy, source, frames)
+    obj = armature(bpy, out / entry["file"])
+    assert [b.name for b in obj.data.bones] == ["mixamorig:" + n for n in names]
+    assert_fbx_import_object(obj, entry)
+    # The rest in cm in a Y-up armature space: armature = 100 Rx(-90) world (source: identity).
+    rest = np.array([np.array(b.matrix_local) for b in obj.data.bones])
+    to_yup = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]])
+    np.testing.assert_allclose(rest[:, :3, 3], 100 * src_rest[:, :3, 3] @ to_yup.T, atol=1e-3)
+    np.testing.assert_allclose(rest[:, :3, :3], to_yup @ src_rest[:, :3, :3], atol=1e-5)
+    var = heads(bpy, out / entry["file"], frames)
+    hips = bpy.data.objects[entry["armature"]].pose.bones["mixamorig:Hips"]
+    assert hips.head.y > 50  # posed (last frame), the hips are up the armature's Y, in cm
+    np.testing.assert_allclose(var, src, atol=1e-4)
+
+
+ROUND_TRIPS = ("fbx", "gltf", "in_place_mixamo_fbx", "yup_cm_mixamo_fbx")
 
 
 @pytest.mark.parametrize("variant", ROUND_TRIPS)
@@ -176,6 +214,8 @@ def test_round_trips_keep_the_world_motion(bpy, variants, sample, variant):
     if variant == "in_place_mixamo_fbx":
         source = out / manifest[sample + "__in_place"]["file"]
         names = ["mixamorig:" + n for n in JOINTS]
+    elif variant == "yup_cm_mixamo_fbx":
+        source, names = SAMPLES / (sample + ".blend"), ["mixamorig:" + n for n in JOINTS]
     else:
         source, names = SAMPLES / (sample + ".blend"), list(JOINTS)
     src = heads(bpy, source, frames, JOINTS)
@@ -184,3 +224,5 @@ def test_round_trips_keep_the_world_motion(bpy, variants, sample, variant):
     obj = bpy.data.objects[entry["armature"]]
     np.testing.assert_allclose(np.array(obj.matrix_world), entry["object_matrix"], atol=1e-6)
     np.testing.assert_allclose(var, src, atol=0.01)
+    if variant == "yup_cm_mixamo_fbx":  # the importer's own object transform, kept as it gave it
+        assert_fbx_import_object(obj, entry)
