@@ -178,7 +178,6 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
     what enforce_leg gives on the deformed clip."""
     quality = submodule(addon, "core.quality")
     legs_mod = submodule(addon, "core.legs")
-    ik = submodule(addon, "core.ik")
     controller = controller_of(addon, sample, bpy, blend)
     model = quality.QualityModel(controller)
     p = params(controller, 48)
@@ -196,20 +195,23 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
         )
         body = to_body[..., None, :, :] @ ref.world
         leg = got.legs[k]
+        segments = model.segments(got, k)
         # the same IK, in another frame: rounding apart, but for the knee of a straight leg
         # (the square root of rounding errors, some 1e-8)
-        for i, name in ((0, "hip"), (1, "knee"), (2, "ankle")):
-            np.testing.assert_allclose(soa(body[..., i, :3, 3]), getattr(leg, name), atol=1e-6)
+        np.testing.assert_allclose(soa(body[..., 0, :3, 3]), segments["thigh"][0], atol=1e-6)
+        for i, name in ((1, "knee"), (2, "ankle")):
+            np.testing.assert_allclose(body[..., i, :3, 3], getattr(leg, name), atol=1e-6)
         tip = body[..., 3, :3, 3] + sk.lengths[chain.toe] * body[..., 3, :3, 1]
-        np.testing.assert_allclose(soa(tip), leg.tip, atol=1e-9)
+        np.testing.assert_allclose(soa(tip), segments["foot"][1], atol=1e-9)
         target = np.einsum("...ij,...j->...i", to_body[..., :3, :3], ref.target)
-        np.testing.assert_allclose(soa(target + to_body[..., :3, 3]), leg.target, atol=1e-9)
+        np.testing.assert_allclose(target + to_body[..., :3, 3], leg.target, atol=1e-9)
         np.testing.assert_allclose(ref.shortfall, leg.shortfall, atol=1e-9)
         parent = delta @ controller.world[:, sk.parents[chain.thigh]]
+        got_local = [np.moveaxis(m, (0, 1), (-2, -1)) for m in model.local_rotations(got, k)]
         chain_rot = [rotations(parent)] + [rotations(ref.world[..., j, :, :]) for j in range(3)]
         for j in range(3):
             local = np.swapaxes(chain_rot[j], -1, -2) @ chain_rot[j + 1]
-            np.testing.assert_allclose(local, ik.as_matrices(leg.local[j]), atol=1e-6)
+            np.testing.assert_allclose(local, got_local[j], atol=1e-6)
     # the IK frames are those of the full pose's shortfalls, and the samples do fail
     q = model.evaluate(*p)
     shortfall = controller.pose(*p).shortfall

@@ -6,36 +6,34 @@ deformed ground frame there: ``P' = G'_c (G_c^-1 P) = D_c P``, with ``D = G' G^-
 leg otherwise rides on the deformed body (``D_i P``); the joints turn from the one to the other
 with the phase weight, so weight 0 reproduces the rigidly carried leg exactly.
 
-``solve_joints`` is the one leg IK: the batch controller (``enforce_leg``), the streamer
-(``solve_leg``, both legs at once) and the quality model (in the body frame) all call it.
+``_solve_joints_cf`` is the one leg IK: the batch controller (``enforce_leg``), the streamer
+(``solve_leg``, both legs at once) and the quality model (in the body frame) all call it; each
+gets a ``SolvedLeg``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from . import ik
-from .ik import (
-    SOFT_ZONE,
-    aligning_rotation,
+from ._cf import (
     aos,
-    as_matrices,
     cross,
     dot,
+    identity,
     inverse,
-    leg_plane_normal,
     length,
     mm,
     mtm,
     mv,
     normalize,
+    partial_rotation_cf,
     rodrigues,
     soa,
     soa_matrix,
-    solve_two_bone,
 )
+from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -85,12 +83,6 @@ def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
     return np.where(use_prev, starts[np.maximum(prev, 0)], starts[np.minimum(nxt, len(starts) - 1)])
 
 
-def partial_rotation(rot: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) taken `weight` (...) of the way from identity
-    (``ik.partial_rotation`` on stacks of matrices)."""
-    return as_matrices(ik.partial_rotation(soa_matrix(rot), weight))
-
-
 def _inverse_rotation(m: np.ndarray) -> np.ndarray:
     """Inverse of uniformly scaled rotations (..., 3, 3): the transpose over the scale squared."""
     scale2 = np.sum(m[..., :, 0] ** 2, axis=-1)[..., None, None]
@@ -106,12 +98,12 @@ def similarity_inverse(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def roll_over_ball(ankle, ball, hip, limit, most=MAX_ROLL):
+def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
     """The planted ankle (3, ...) turned about the ball of the foot (at ``ankle + ball``) around
     the horizontal axis across the foot, heel up, just enough that the ankle comes within
     `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
     as people do, instead of tearing the ball off its plant. Returns (the turn (3, 3, ...),
-    the new ankle)."""
+    the new ankle), component-first."""
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
@@ -136,34 +128,33 @@ def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
-def _identity(ndim: int) -> np.ndarray:
-    """The identity (3, 3, 1, ...) broadcasting over ndim - 2 trailing axes."""
-    return np.eye(3).reshape((3, 3) + (1,) * (ndim - 2))
-
-
 @dataclass(frozen=True)
-class LegTurns:
-    """The solved leg, component-first: world turns (3, 3, ...) taking the carried thigh, shin
-    and foot to their solved pose (applied on the left), the new knee and ankle (3, ...)."""
+class SolvedLeg:
+    """A leg after the IK: vectors (..., 3) and rotations (..., 3, 3) over the solve's leading
+    axes (samples, frames, legs)."""
 
-    thigh: np.ndarray
-    shin: np.ndarray
-    foot: np.ndarray
     knee: np.ndarray
     ankle: np.ndarray
-    target: np.ndarray  # (3, ...) where the plant wants the ankle (reached at weight 1)
+    target: np.ndarray  # where the plant wants the ankle (reached at weight 1)
     shortfall: np.ndarray  # (...) metres, counted with the weight
+    thigh: np.ndarray  # world rotations of the solved bones (with their scale, if any)
+    shin: np.ndarray
+    foot: np.ndarray
+    world: np.ndarray | None = None  # (..., k, 4, 4) the chain's bones, when solved on them
 
 
-def solve_joints(hip, knee, ankle, forward, ball, plant, turn, weight) -> LegTurns:
-    """The leg IK, component-first (see ``ik``), broadcasting over the trailing axes.
+def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
+    """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
+    turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
+    the left), the solved knee and ankle, the ankle's target and the shortfall (...) counted
+    with the weight, as (thigh, shin, foot, knee, ankle, target, shortfall).
 
     hip, knee, ankle: the carried joints (3, ...), of one shape; forward: the carried foot's
     forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
     plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
     one; weight (L,): one per element of the last axis.
 
-    A plant out of reach rolls heel-up over the ball (``roll_over_ball``), the two-bone IK
+    A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
     in joint space: weight 0 keeps the carried leg exactly, 1 is the full solution. Blending
     the joints, not the target, keeps the knee smooth when a departing plant is out of reach
@@ -171,35 +162,36 @@ def solve_joints(hip, knee, ankle, forward, ball, plant, turn, weight) -> LegTur
     """
     weight = np.asarray(weight, dtype=float)
     if weight.ndim != 1:
-        raise ValueError("solve_joints takes one weight per element of the last axis")
+        raise ValueError("the leg IK takes one weight per element of the last axis")
     upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
     foot = turn
     if ball is not None:
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-        roll, plant = roll_over_ball(plant, mv(turn, ball - ankle), hip, limit)
+        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit)
         foot = mm(roll, turn)
-    normal = leg_plane_normal(hip, knee, ankle, forward)
-    sol = solve_two_bone(hip, upper, lower, straight, normal, plant)
+    normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
+    new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
+        hip, upper, lower, straight, normal, plant
+    )
     # thigh and shin in one go, stacked after the components: half the numpy calls
-    bones = aligning_rotation(
+    bones = _aligning_rotation_cf(
         np.stack([knee - hip, ankle - knee], 1),
         normal[:, None],
-        np.stack([sol.knee - hip, sol.ankle - sol.knee], 1),
-        sol.normal[:, None],
+        np.stack([new_knee - hip, new_ankle - new_knee], 1),
+        new_normal[:, None],
     )
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
-    new_knee, new_ankle = sol.knee, sol.ankle
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
     zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
     if zero.size:
-        thigh[..., zero] = shin[..., zero] = foot[..., zero] = _identity(thigh.ndim)
+        thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
     part = np.flatnonzero((weight > 0) & (weight < 1))
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
-        turned = ik.partial_rotation(
+        turned = partial_rotation_cf(
             np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2), weight[part]
         )
         thigh_p = turned[:, :, 0]
@@ -207,33 +199,18 @@ def solve_joints(hip, knee, ankle, forward, ball, plant, turn, weight) -> LegTur
         thigh[..., part], shin[..., part], foot[..., part] = thigh_p, shin_p, turned[:, :, 2]
         new_knee[..., part] = hip_p + mv(thigh_p, knee_p - hip_p)
         new_ankle[..., part] = new_knee[..., part] + mv(shin_p, ankle[..., part] - knee_p)
-    return LegTurns(
-        thigh=thigh,
-        shin=shin,
-        foot=foot,
-        knee=new_knee,
-        ankle=new_ankle,
-        target=plant,
-        shortfall=sol.shortfall * weight,
-    )
-
-
-@dataclass(frozen=True)
-class EnforcedLeg:
-    world: np.ndarray  # (..., N, len(chain.bones), 4, 4) world matrices after IK
-    shortfall: np.ndarray  # (..., N) metres
-    target: np.ndarray  # (..., N, 3) where the plant wants the ankle (reached at weight 1)
+    return thigh, shin, foot, new_knee, new_ankle, plant, shortfall * weight
 
 
 def solve_leg(
     chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
-) -> EnforcedLeg:
-    """``solve_joints`` on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
+) -> SolvedLeg:
+    """The leg IK on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
     the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
     axis (a number for a single leg)."""
-    if plant.ndim == 2:  # a single leg: solve_joints weighs along a last axis
+    if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
-        return EnforcedLeg(world=one.world[0], shortfall=one.shortfall[0], target=one.target[0])
+        return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
     joints = soa(carried[..., :3, 3])  # (3, ..., k)
     hip, knee, ankle = joints[..., 0], joints[..., 1], joints[..., 2]
     rot = carried[..., :3, :3]
@@ -244,21 +221,32 @@ def solve_leg(
     # scale, as keyed bones are scaled rotations only to float32 precision; so the foot lands
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
-    solved = solve_joints(hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight)
-    turns = [solved.thigh, solved.shin, solved.foot]
-    points = [hip, solved.knee, solved.ankle]
+    thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = _solve_joints_cf(
+        hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight
+    )
+    turns = [thigh, shin, foot_turn]
+    points = [hip, new_knee, new_ankle]
     if toe is not None:
-        turns.append(solved.foot)
-        points.append(solved.ankle + mv(solved.foot, toe - ankle))
+        turns.append(foot_turn)
+        points.append(new_ankle + mv(foot_turn, toe - ankle))
     out = carried.copy()
     out[..., :3, :3] = np.einsum("ijb...,...bjk->...bik", np.stack(turns, 2), rot)
     out[..., :3, 3] = aos(np.stack(points, -1))
-    return EnforcedLeg(world=out, shortfall=solved.shortfall, target=aos(solved.target))
+    return SolvedLeg(
+        knee=aos(new_knee),
+        ankle=aos(new_ankle),
+        target=aos(target),
+        shortfall=shortfall,
+        thigh=out[..., 0, :3, :3],
+        shin=out[..., 1, :3, :3],
+        foot=out[..., 2, :3, :3],
+        world=out,
+    )
 
 
 def enforce_leg(
     world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
-) -> EnforcedLeg:
+) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
     world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);

@@ -10,8 +10,9 @@ legs): distances, shortfalls, joint-local rotations. So the legs are solved in t
 (``D_i^-1`` applied), where the rigidly carried leg is the original one, constant over samples,
 and only the plant moves: ``D_a P`` becomes ``E_i P`` with the planar motion ``E_i = D_i^-1 D_a``
 (``a`` = the plant's contact frame), computed with complex numbers. ``QualityModel.solve``
-hands that to the controller's own leg IK, ``legs.solve_joints``, component-first: the
-original leg as constants (3, 1, N), the plants (3, S, N).
+hands that to the controller's own leg IK, ``legs._solve_joints_cf``, component-first: the
+original leg as constants (3, 1, N), the plants (3, S, N); each leg comes back as a
+``legs.SolvedLeg`` (S, N, 3).
 
 Metrics (defaults and their calibration in ``QualitySettings``):
 
@@ -44,10 +45,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .clip import ClipError
 from .deform import deform_trajectory
-from .ik import dot, mm, mtm, mv, soa, soa_matrix
-from .legs import solve_joints
+from .legs import SolvedLeg, _solve_joints_cf
 from .phases import LANDING, SUPPORTING
 
 SEGMENTS = ("thigh", "shin", "foot")
@@ -293,15 +294,6 @@ def continuity_errors(changes, limits):
     return jump, excess
 
 
-def leg_segments(leg) -> dict:
-    """Segment end points (component-first (3, S, N)) of a solved leg, by segment name."""
-    return {
-        "thigh": (leg.hip, leg.knee),
-        "shin": (leg.knee, leg.ankle),
-        "foot": (leg.ankle, leg.tip),
-    }
-
-
 def collisions(left: dict, right: dict, radii, pairs):
     """(collide (S, N), clearance (S,)) of capsules around the segments of two legs.
 
@@ -360,7 +352,7 @@ class _Leg:
     ankle: np.ndarray
     forward: np.ndarray  # the foot's forward direction given to the IK
     ball: np.ndarray | None  # the ball of the foot (toe head); None without a toe
-    tip: np.ndarray  # toe tip (or foot tail) minus ankle
+    tip: np.ndarray  # toe tip (or foot tail) minus ankle, in the foot's frame
     anchors: np.ndarray  # (N,) plant contact frame per frame
     weight: np.ndarray  # (N,) IK weight
     contact: np.ndarray  # (N,) bool, Landing or Supporting
@@ -375,22 +367,8 @@ class _Leg:
 
 
 @dataclass(frozen=True)
-class SolvedLeg:
-    """One leg after IK in the body frame (``D_i^-1`` world), component-first: points
-    (3, S, N), joint-local rotations (3, 3, S, N); shortfall (S, N)."""
-
-    hip: np.ndarray
-    knee: np.ndarray
-    ankle: np.ndarray
-    tip: np.ndarray  # toe tip (or foot tail)
-    target: np.ndarray  # where the plant wants the ankle
-    shortfall: np.ndarray
-    local: tuple  # (hip, knee, ankle): thigh in its parent, shin in the thigh, foot in the shin
-
-
-@dataclass(frozen=True)
 class LegSamples:
-    legs: tuple[SolvedLeg, SolvedLeg]  # left, right
+    legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
     yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
 
     @property
@@ -437,9 +415,9 @@ class QualityModel:
         foot_xy = ankle[:, 0] + 1j * ankle[:, 1]
         plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
         par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
-        thigh, shin, foot = (
-            soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin, chain.foot)
-        )
+        foot_rot = _rotations(w[:, chain.foot])
+        thigh, shin = (soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin))
+        foot = soa_matrix(foot_rot)
         parent_t = soa_matrix(np.swapaxes(par, -1, -2))
 
         def points(v):
@@ -452,7 +430,7 @@ class QualityModel:
             ankle=points(ankle),
             forward=points(forward),
             ball=points(ball),
-            tip=points(tip - ankle),
+            tip=points(np.linalg.solve(foot_rot, (tip - ankle)[..., None])[..., 0]),
             anchors=anchors,
             weight=np.asarray(controller.phases.weights[chain.side], dtype=float),
             contact=(codes == SUPPORTING) | (codes == LANDING),
@@ -481,8 +459,8 @@ class QualityModel:
     # -- per sample --
 
     def solve(self, stretch, turn, orientation) -> LegSamples:
-        """The legs of flat parameter arrays (S,) after IK (``legs.solve_joints``), in the body
-        frame: the carried leg is the original (3, 1, N), only the plant moves (3, S, N)."""
+        """The legs of flat parameter arrays (S,) after IK (``legs._solve_joints_cf``), in the
+        body frame: the carried leg is the original (3, 1, N), only the plant moves (3, S, N)."""
         traj = deform_trajectory(self.shape, stretch, turn, orientation)
         xy = traj.xy[..., 0] + 1j * traj.xy[..., 1]  # (S, N)
         turn_d = np.exp(1j * traj.theta)  # (S, N)
@@ -496,27 +474,41 @@ class QualityModel:
             twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
-            got = solve_joints(
+            thigh, shin, foot, knee, ankle, target, shortfall = _solve_joints_cf(
                 leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, ankle, spin, leg.weight
             )
-            thigh, shin = mm(got.thigh, leg.thigh), mm(got.shin, leg.shin)  # body-frame rotations
-            foot = mm(got.foot, leg.foot)
             solved.append(
                 SolvedLeg(
-                    hip=np.broadcast_to(leg.hip, got.knee.shape),
-                    knee=got.knee,
-                    ankle=got.ankle,
-                    tip=got.ankle + mv(got.foot, leg.tip),
-                    target=got.target,
-                    shortfall=got.shortfall,
-                    local=(mm(leg.parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)),
+                    knee=aos(knee),
+                    ankle=aos(ankle),
+                    target=aos(target),
+                    shortfall=shortfall,
+                    thigh=aos_matrix(mm(thigh, leg.thigh)),  # body-frame rotations
+                    shin=aos_matrix(mm(shin, leg.shin)),
+                    foot=aos_matrix(mm(foot, leg.foot)),
                 )
             )
         return LegSamples(legs=tuple(solved), yaw=yaw)
 
+    def segments(self, legs: LegSamples, k: int) -> dict:
+        """Segment end points of leg k by segment name, component-first (3, S, N), as
+        ``collisions`` takes them."""
+        leg, got = self.legs[k], legs.legs[k]
+        knee, ankle = soa(got.knee), soa(got.ankle)
+        tip = ankle + mv(soa_matrix(got.foot), leg.tip)
+        hip = np.broadcast_to(leg.hip, ankle.shape)
+        return {"thigh": (hip, knee), "shin": (knee, ankle), "foot": (ankle, tip)}
+
+    def local_rotations(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
+        """Joint-local rotations (hip, knee, ankle) of leg k, component-first (3, 3, S, N): the
+        thigh in its parent, the shin in the thigh, the foot in the shin."""
+        got = legs.legs[k]
+        thigh, shin, foot = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
+        return mm(self.legs[k].parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)
+
     def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
         """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
-        return tuple(_change_angles(m) for m in legs.legs[k].local)
+        return tuple(_change_angles(m) for m in self.local_rotations(legs, k))
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
@@ -526,12 +518,12 @@ class QualityModel:
         changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
         jump, excess = continuity_errors(changes, self.change_limit.ravel())
         collide, clearance = collisions(
-            *(leg_segments(g) for g in legs.legs), self.radii, st.collision_pairs
+            self.segments(legs, 0), self.segments(legs, 1), self.radii, st.collision_pairs
         )
         slides = [
             foot_skate(
-                got.ankle[:2],
-                got.target[:2],
+                soa(got.ankle)[:2],
+                soa(got.target)[:2],
                 legs.yaw,
                 leg.contact,
                 leg.anchors,

@@ -21,7 +21,8 @@ import numpy as np
 
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
-from .legs import partial_rotation, similarity_inverse, solve_leg
+from .ik import partial_rotation
+from .legs import similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
