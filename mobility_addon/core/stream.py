@@ -15,7 +15,7 @@ contact's plant, predicted from the current parameters at every frame (paper, Tr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -86,62 +86,146 @@ class _FootSchedule:
         self.aim_next = (self.contact < 0) & (nxt - frames < frames - prev_release)
 
 
+Track = tuple  # (xy (2,), turned, oriented): the trajectory integrated up to a frame
+
+
+@dataclass(frozen=True)
+class CyclePlan:
+    """What every chained cycle of one controller shares, computed once (``CyclePlan.of``)."""
+
+    frame_count: int  # n; chained cycles share their join frame, so each adds n - 1
+    world: np.ndarray  # (N, B, 4, 4) the original cycle
+    object_matrix: np.ndarray  # (N, 4, 4)
+    carry_object: bool  # the trajectory rides on the armature object
+    moved: np.ndarray  # (B,) bones the ground delta carries
+    chains: tuple
+    ground: np.ndarray  # (N, 4, 4) the original ground frames G_i, and their inverses
+    ground_inv: np.ndarray
+    eased: np.ndarray  # (E, B, 4, 4) a new cycle's first frames, eased from the last one's end
+    steps: np.ndarray  # (M, 2) the displacements v_i
+    push: np.ndarray  # (M, 2) stretch per metre, w_i u_i
+    theta: np.ndarray  # (N,) the trajectory shape's yaw
+    start_xy: np.ndarray  # (2,)
+    closure: float  # turn added to every cycle to undo the capture's own heading change
+    feet: dict  # side -> _FootSchedule
+    ease_frames: int  # frames over which a new parameter set is reached
+
+    @classmethod
+    def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
+        c = controller
+        n = c.frame_count
+        ground = c.trajectory.matrices()
+        theta = c.trajectory.theta
+        cyclic = c.analysis.cycle.kind == "CYCLE"
+        return cls(
+            frame_count=n,
+            world=c.world,
+            object_matrix=c.clip.object_matrix,
+            carry_object=c.analysis.carrier == "OBJECT",
+            moved=c.moved,
+            chains=c.chains,
+            ground=ground,
+            ground_inv=c.ground_inverse,
+            eased=_eased_bodies(c, ground, max(1, round(settings.join_blend * c.clip.fps))),
+            steps=c.shape.displacements,
+            push=c.shape.weights[:, None] * c.shape.units,
+            theta=c.shape.theta,
+            start_xy=c.shape.start_xy,
+            closure=-(theta[-1] - theta[0]) if settings.close_heading else 0.0,
+            feet={
+                ch.side: _FootSchedule(
+                    c.contacts.intervals[ch.side], c.phases.weights[ch.side], n, cyclic
+                )
+                for ch in c.chains
+            },
+            ease_frames=round(settings.parameter_ease * c.clip.fps),
+        )
+
+    @property
+    def last(self) -> int:
+        """m = n - 1, the last frame of a cycle and the count of its displacements."""
+        return self.frame_count - 1
+
+    def advance(self, track: Track, first: int, last: int, params) -> Track:
+        """The track after integrating frames first..last (indices of displacements + 1)."""
+        if last < first:
+            return track
+        xy, turned, oriented = track
+        s, phi, psi = params
+        phi = phi + self.closure
+        m = self.last
+        k = np.arange(1, last - first + 2)
+        angles = turned + k * phi / m
+        v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
+        return xy + v.sum(axis=0), angles[-1], oriented + len(k) * psi / m
+
+    def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
+        """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
+        xy, turned, oriented = track
+        local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
+        return start @ self.ground_inv[0] @ local
+
+
+def _eased_bodies(c: Controller, ground: np.ndarray, frames: int) -> np.ndarray:
+    """Original-placement world matrices of a cycle's first `frames` frames, eased from the end
+    pose of the cycle before: each bone's local rotation offset and the root's residual offset
+    fade out."""
+    sk = c.clip.skeleton
+    count = len(sk.names)
+    hips = sk.index(c.analysis.bone_map["hips"])
+    offsets = rest_offsets(sk)
+    basis_loc, basis_rot, basis_scale = decompose(basis_matrices(c.clip))
+    residual = c.ground_inverse @ c.world[:, hips]
+    join_rot = basis_rot[-1] @ np.swapaxes(basis_rot[0], -1, -2)
+    join_residual = residual[-1] @ np.linalg.inv(residual[0])
+    below_hips = [b for b in range(count) if b == hips or sk.is_ancestor(hips, b)]
+    out = []
+    for i in range(min(frames, c.frame_count)):
+        blend = 1.0 - smoothstep(i / frames)
+        basis = np.zeros((count, 4, 4))
+        rot = partial_rotation(join_rot, np.full(count, blend)) @ basis_rot[i]
+        basis[:, :3, :3] = rot * basis_scale[i][:, None, :]
+        basis[:, :3, 3] = basis_loc[i]
+        basis[:, 3, 3] = 1.0
+        local = offsets @ basis
+        world = c.world[i].copy()
+        for b in below_hips:  # parents come before their children
+            if b == hips:
+                world[b] = ground[i] @ (_partial_transform(join_residual, blend) @ residual[i])
+            else:
+                world[b] = world[sk.parents[b]] @ local[b]
+        out.append(world)
+    return np.array(out)
+
+
+@dataclass
+class StreamState:
+    """Where a stream is: the frame last produced, the integrated track, the parameters."""
+
+    start: np.ndarray  # (4, 4) the world ground frame the current cycle starts from
+    track: Track  # integrated up to `frame`
+    cycle: int = 0
+    frame: int = -1  # in the cycle; -1 before the first frame
+    parameters: np.ndarray = field(default_factory=lambda: np.zeros(3))  # in effect, eased
+    ramp: tuple = (np.zeros(3), np.zeros(3), 0)  # the ease: from, to, frames left
+    plants: dict = field(default_factory=dict)  # side -> the D of its current plant
+
+
 class StreamingController:
     """Chained cycles of one controller, produced one frame at a time (see the module doc)."""
 
     def __init__(self, controller: Controller, settings: ChainSettings = ChainSettings()):
-        c = self.controller = controller
-        self.settings = settings
-        clip, sk = c.clip, c.clip.skeleton
-        self.n = c.frame_count
-        self.m = self.n - 1
-        self.world = c.world
-        self.ground = c.trajectory.matrices()
-        self.ground_inv = c.ground_inverse
-        self.hips = sk.index(c.analysis.bone_map["hips"])
-        self.order = list(range(len(sk.names)))
-        self.parents = sk.parents
-        self.offsets = rest_offsets(sk)
-        basis = basis_matrices(clip)
-        self.basis_loc, self.basis_rot, self.basis_scale = decompose(basis)
-        self.residual = self.ground_inv @ self.world[:, self.hips]
-        self.join_rot = self.basis_rot[-1] @ np.swapaxes(self.basis_rot[0], -1, -2)
-        self.join_residual = self.residual[-1] @ np.linalg.inv(self.residual[0])
-        self.blend_frames = max(1, round(settings.join_blend * clip.fps))
-        self.below_hips = np.array(
-            [b == self.hips or sk.is_ancestor(self.hips, b) for b in self.order]
-        )
-        # the body of a new cycle's first frames, eased from the last cycle's end pose
-        self.eased = np.array(
-            [
-                self._body(i, 1.0 - smoothstep(i / self.blend_frames))
-                for i in range(min(self.blend_frames, self.n))
-            ]
-        )
-        shape = c.shape
-        self.steps = shape.displacements  # (M, 2)
-        self.push = shape.weights[:, None] * shape.units  # stretch direction per metre
-        self.theta = shape.theta
-        self.start_xy = shape.start_xy
-        theta = c.trajectory.theta
-        self.closure = -(theta[-1] - theta[0]) if settings.close_heading else 0.0
-        cyclic = c.analysis.cycle.kind == "CYCLE"
-        self.feet = {
-            ch.side: _FootSchedule(
-                c.contacts.intervals[ch.side], c.phases.weights[ch.side], self.n, cyclic
-            )
-            for ch in c.chains
-        }
+        self.plan = CyclePlan.of(controller, settings)
         self.reset()
 
     def reset(self, start_ground: np.ndarray | None = None) -> None:
         """Back to the first frame of cycle 0, starting at `start_ground` (default: the clip's)."""
-        self.start = self.ground[0].copy() if start_ground is None else np.array(start_ground)
-        self.cycle, self.frame = 0, -1
-        self.params = self.pending = np.zeros(3)
-        self._ramp = (self.params, self.params, 0)  # from, to, frames left
-        self.xy, self.turned, self.oriented = self.start_xy.copy(), 0.0, 0.0
-        self.plants: dict[str, np.ndarray | None] = dict.fromkeys(self.feet)
+        p = self.plan
+        self.state = StreamState(
+            start=p.ground[0].copy() if start_ground is None else np.array(start_ground),
+            track=(p.start_xy.copy(), 0.0, 0.0),
+            plants=dict.fromkeys(p.feet),
+        )
 
     def set_parameters(
         self, stretch: float, turn: float, orientation: float, at_once: bool = False
@@ -151,117 +235,73 @@ class StreamingController:
         values = np.array([stretch, turn, orientation], dtype=float)
         if not np.all(np.isfinite(values)):
             raise ValueError("parameters must be finite")
-        frames = 0 if at_once else round(self.settings.parameter_ease * self.controller.clip.fps)
-        self._ramp = (self.pending.copy(), values, frames)
+        st = self.state
+        frames = 0 if at_once else self.plan.ease_frames
+        st.ramp = (st.parameters.copy(), values, frames)
         if frames == 0:
-            self.pending = values
+            st.parameters = values
 
     def _ease_parameters(self) -> None:
-        start, goal, left = self._ramp
+        st = self.state
+        start, goal, left = st.ramp
         if left > 0:
-            total = max(1, round(self.settings.parameter_ease * self.controller.clip.fps))
-            self.pending = goal + (start - goal) * (left - 1) / total
-            self._ramp = (start, goal, left - 1)
-
-    # --- trajectory -------------------------------------------------------------------------
-    def _advance(self, xy, turned, oriented, first, last, params):
-        """State after integrating frames first..last (indices of displacements + 1)."""
-        if last < first:
-            return xy, turned, oriented
-        s, phi, psi = params
-        phi = phi + self.closure
-        k = np.arange(1, last - first + 2)
-        angles = turned + k * phi / self.m
-        v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
-        return xy + v.sum(axis=0), angles[-1], oriented + len(k) * psi / self.m
-
-    def _world_ground(self, start, xy, frame, turned, oriented):
-        local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
-        return start @ self.ground_inv[0] @ local
+            total = max(1, self.plan.ease_frames)
+            st.parameters = goal + (start - goal) * (left - 1) / total
+            st.ramp = (start, goal, left - 1)
 
     def _predicted_delta(self, target: float) -> np.ndarray:
         """D at a future frame of this cycle, or of the next (target >= n - 1), if the current
         parameters hold until then."""
-        params = self.pending
-        if target <= self.m:
+        p, st = self.plan, self.state
+        m, params = p.last, st.parameters
+        if target <= m:
             t = int(target)
-            xy, turned, oriented = self._advance(
-                self.xy, self.turned, self.oriented, self.frame + 1, t, params
-            )
-            return self._world_ground(self.start, xy, t, turned, oriented) @ self.ground_inv[t]
-        xy, turned, oriented = self._advance(
-            self.xy, self.turned, self.oriented, self.frame + 1, self.m, params
-        )
-        start = self._world_ground(self.start, xy, self.m, turned, oriented)
-        t = int(target - self.m)
-        xy, turned, oriented = self._advance(self.start_xy, 0.0, 0.0, 1, t, params)
+            track = p.advance(st.track, st.frame + 1, t, params)
+            return p.ground_at(st.start, track, t) @ p.ground_inv[t]
+        start = p.ground_at(st.start, p.advance(st.track, st.frame + 1, m, params), m)
+        t = int(target - m)
+        track = p.advance((p.start_xy, 0.0, 0.0), 1, t, params)
         # the next cycle's delta acts on its own frames; ours are one cycle ahead of them
-        wrap = self.ground[0] @ self.ground_inv[self.m]
-        return self._world_ground(start, xy, t, turned, oriented) @ self.ground_inv[t] @ wrap
-
-    # --- pose -------------------------------------------------------------------------------
-    def _body(self, i: int, blend: float) -> np.ndarray:
-        """Original-placement world matrices of frame i, eased from the last cycle's end."""
-        rot = partial_rotation(self.join_rot, np.full(len(self.order), blend)) @ self.basis_rot[i]
-        basis = np.zeros((len(self.order), 4, 4))
-        basis[:, :3, :3] = rot * self.basis_scale[i][:, None, :]
-        basis[:, :3, 3] = self.basis_loc[i]
-        basis[:, 3, 3] = 1.0
-        local = self.offsets @ basis
-        world = self.world[i].copy()
-        for b in self.order:
-            if not self.below_hips[b]:
-                continue
-            if b == self.hips:
-                residual = _partial_transform(self.join_residual, blend) @ self.residual[i]
-                world[b] = self.ground[i] @ residual
-            else:
-                world[b] = world[self.parents[b]] @ local[b]
-        return world
+        wrap = p.ground[0] @ p.ground_inv[m]
+        return p.ground_at(start, track, t) @ p.ground_inv[t] @ wrap
 
     def _start_next_cycle(self) -> None:
-        end = self._world_ground(self.start, self.xy, self.m, self.turned, self.oriented)
-        for ch in self.controller.chains:
-            if self.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                foot = self.world[:, ch.foot]
-                self.plants[ch.side] = (
-                    self.plants[ch.side] @ foot[self.m] @ similarity_inverse(foot[0])
-                )
-        self.start, self.cycle, self.frame = end, self.cycle + 1, 0
-        self.xy, self.turned, self.oriented = self.start_xy.copy(), 0.0, 0.0
+        p, st = self.plan, self.state
+        end = p.ground_at(st.start, st.track, p.last)
+        for ch in p.chains:
+            if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
+                foot = p.world[:, ch.foot]
+                st.plants[ch.side] = st.plants[ch.side] @ foot[p.last] @ similarity_inverse(foot[0])
+        st.start, st.cycle, st.frame = end, st.cycle + 1, 0
+        st.track = (p.start_xy.copy(), 0.0, 0.0)
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""
-        if self.frame == self.m:
+        p, st = self.plan, self.state
+        if st.frame == p.last:
             self._start_next_cycle()
         self._ease_parameters()
-        params = self.params = self.pending
-        i = self.frame + 1  # -1 + 1 = 0 on the first call; a new cycle resumes at frame 1
+        i = st.frame + 1  # -1 + 1 = 0 on the first call; a new cycle resumes at frame 1
         if i > 0:
-            self.xy, self.turned, self.oriented = self._advance(
-                self.xy, self.turned, self.oriented, i, i, params
-            )
-        self.frame = i
-        ground = self._world_ground(self.start, self.xy, i, self.turned, self.oriented)
-        delta = ground @ self.ground_inv[i]
-        body = self.eased[i] if self.cycle > 0 and i < len(self.eased) else self.world[i]
-        c = self.controller
-        world = np.where(c.moved[:, None, None], delta @ body, body)
-        obj = c.clip.object_matrix[i]
-        if c.analysis.carrier == "OBJECT":
-            obj = delta @ obj
+            st.track = p.advance(st.track, i, i, st.parameters)
+        st.frame = i
+        ground = p.ground_at(st.start, st.track, i)
+        delta = ground @ p.ground_inv[i]
+        body = p.eased[i] if st.cycle > 0 and i < len(p.eased) else p.world[i]
+        world = np.where(p.moved[:, None, None], delta @ body, body)
+        obj = delta @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
         legs = []  # (index, chain, plant matrix of the foot, weight)
-        for k, chain in enumerate(c.chains):
-            foot = self.feet[chain.side]
-            if foot.contact[i] == i or (foot.contact[i] >= 0 and self.plants[chain.side] is None):
-                self.plants[chain.side] = delta  # touch-down: the plant is this frame's D
+        for k, chain in enumerate(p.chains):
+            foot = p.feet[chain.side]
+            if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
+                st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
             if foot.aim_next[i]:
                 plant = self._predicted_delta(foot.next_contact[i])
             else:
-                plant = self.plants[chain.side]
+                plant = st.plants[chain.side]
             if plant is not None:  # before any plant, the leg stays as carried
-                legs.append((k, chain, plant @ self.world[i, chain.foot], foot.weight[i]))
+                legs.append((k, chain, plant @ p.world[i, chain.foot], foot.weight[i]))
         if legs and len({len(chain.bones) for _, chain, _, _ in legs}) == 1:
             # both legs in one vectorised solve: per-call overhead dominates a single frame
             bones = np.array([list(chain.bones) for _, chain, _, _ in legs])
@@ -284,7 +324,7 @@ class StreamingController:
             object_matrix=obj,
             shortfall=shortfall,
             ground=ground,
-            cycle=self.cycle,
+            cycle=st.cycle,
             frame=i,
         )
 
@@ -295,7 +335,7 @@ class StreamingController:
         out = []
         for k, params in enumerate(schedule):
             self.set_parameters(*params, at_once=k == 0)
-            count = self.n if k == 0 else self.m
+            count = self.plan.frame_count if k == 0 else self.plan.last
             out.extend(self.step() for _ in range(count))
         return out
 
