@@ -47,13 +47,11 @@ def partial_rotation(rot: np.ndarray, weight) -> np.ndarray:
 def solve_two_bone(hip, upper, lower, straight, normal, target):
     """(knee, ankle, shortfall) for an ankle target, vectors (..., 3), knee in the plane of
     `normal` through the hip and the target (``_solve_two_bone_cf``)."""
+    hip, normal, target = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (hip, normal, target))
+    )
     knee, ankle, shortfall, _ = _solve_two_bone_cf(
-        soa(np.asarray(hip, dtype=float)),
-        upper,
-        lower,
-        straight,
-        soa(np.asarray(normal, dtype=float)),
-        soa(np.asarray(target, dtype=float)),
+        soa(hip), upper, lower, straight, soa(normal), soa(target)
     )
     return aos(knee), aos(ankle), shortfall
 
