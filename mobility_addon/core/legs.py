@@ -232,9 +232,9 @@ def solve_leg(
     out = carried.copy()
     out[..., :3, :3] = np.einsum("ijb...,...bjk->...bik", np.stack(turns, 2), rot)
     out[..., :3, 3] = aos(np.stack(points, -1))
-    return SolvedLeg(
-        knee=aos(new_knee),
-        ankle=aos(new_ankle),
+    return SolvedLeg(  # views of the bone matrices, so holding the result costs nothing more
+        knee=out[..., 1, :3, 3],
+        ankle=out[..., 2, :3, 3],
         target=aos(target),
         shortfall=shortfall,
         thigh=out[..., 0, :3, :3],
