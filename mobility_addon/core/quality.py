@@ -209,7 +209,7 @@ def class_colours(classes) -> np.ndarray:
     return table[np.where(classes < 0, -1, classes)]
 
 
-# Points are component-first (3, ...) and rotations (3, 3, ...), as in ``ik``.
+# Points are component-first (3, ...) and rotations (3, 3, ...), as in ``_cf``.
 
 
 def _clip01(x):

@@ -207,7 +207,7 @@ class StreamState:
     cycle: int = 0
     frame: int = -1  # in the cycle; -1 before the first frame
     parameters: np.ndarray = field(default_factory=lambda: np.zeros(3))  # in effect, eased
-    ramp: tuple = (np.zeros(3), np.zeros(3), 0)  # the ease: from, to, frames left
+    ramp: tuple = field(default_factory=lambda: (np.zeros(3), np.zeros(3), 0))  # from, to, left
     plants: dict = field(default_factory=dict)  # side -> the D of its current plant
 
 
