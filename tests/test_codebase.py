@@ -93,7 +93,7 @@ def test_every_core_module_imports_without_blender():
         [sys.executable, "-c", BLOCK_BLENDER], cwd=ROOT, capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
-    assert int(proc.stdout) == len(list((PACKAGE / "core").glob("[!_]*.py")))
+    assert int(proc.stdout) == len(list((PACKAGE / "core").glob("*.py"))) - 1  # __init__
 
 
 def test_only_blender_layer_imports_bpy():
