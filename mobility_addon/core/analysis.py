@@ -10,11 +10,28 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .clip import Clip, ClipError, forward_kinematics
-from .contacts import SIDE_NAMES, ContactSettings, FootContacts, Interval, foot_contacts
-from .cycles import CycleChoice, CycleSettings, evaluate_range, extract_cycle, local_pose
+from .contacts import (
+    SIDE_NAMES,
+    ContactSettings,
+    FootContacts,
+    Interval,
+    ball_positions,
+    foot_contacts,
+    marked_contacts,
+)
+from .cycles import CycleChoice, CycleSettings, evaluate_range, extract_cycle, local_pose, loops
+from .inplace import (
+    InPlaceSettings,
+    foot_travel,
+    pace_travel,
+    slide_speed,
+    travel_matrices,
+    with_root_motion,
+)
 from .phases import PHASE_LETTERS, ClipPhases, PhaseSettings, clip_phases
 from .size import REFERENCE_LEG, leg_length, scaled
 from .trajectory import (
+    CARRIERS,
     GroundTrajectory,
     TrajectorySummary,
     detect_carrier,
@@ -35,8 +52,10 @@ class AnalysisSettings:
     contacts: ContactSettings = field(default_factory=ContactSettings)
     phases: PhaseSettings = field(default_factory=PhaseSettings)
     cycles: CycleSettings = field(default_factory=CycleSettings)
+    in_place: InPlaceSettings = field(default_factory=InPlaceSettings)
     contact_height: float = 0.0  # m above the floor a ball makes contact; 0 = from the leg
     contact_speed: float = 0.0  # m/s a ball makes contact below; 0 = from the leg
+    root_motion: str = "OBJECT"  # what carries an in-place clip's inferred travel in results
 
     def for_leg(self, leg: float) -> AnalysisSettings:
         """These settings for a character whose leg is `leg` metres, overrides applied."""
@@ -52,7 +71,17 @@ class AnalysisSettings:
         if self.contact_speed > 0:
             ratio = c.exit_speed / c.enter_speed
             c = replace(c, enter_speed=self.contact_speed, exit_speed=ratio * self.contact_speed)
-        return replace(self, contacts=c, cycles=scaled(self.cycles, factor))
+        if self.root_motion not in CARRIERS:
+            raise ClipError(
+                "unknown root-motion carrier %r; use one of %s"
+                % (self.root_motion, ", ".join(CARRIERS))
+            )
+        return replace(
+            self,
+            contacts=c,
+            cycles=scaled(self.cycles, factor),
+            in_place=scaled(self.in_place, factor),
+        )
 
 
 @dataclass(frozen=True)
@@ -69,6 +98,7 @@ class ClipAnalysis:
     cycle: CycleChoice
     leg_length: float  # m, hip to ankle on the clip's frames: what thresholds are scaled by
     settings: AnalysisSettings  # as applied, scaled to this character
+    in_place_speed: float = 0.0  # m/s the planted feet of an in-place clip slide back; 0: travels
 
     @property
     def size_factor(self) -> float:
@@ -153,10 +183,45 @@ def analyze_clip(
     leg = leg_length(world, sk, bone_map)
     settings = settings.for_leg(leg)
     hips = sk.index(bone_map["hips"])
+    root = int(sk.parents[hips])
+
+    def find_contacts(world, cyclic):
+        if contact_intervals is not None:
+            return marked_contacts(
+                world, sk, bone_map, clip.fps, contact_intervals, settings.contacts, cyclic,
+                bone_lengths,
+            )  # fmt: skip
+        return foot_contacts(
+            world, sk, bone_map, clip.fps, settings.contacts, cyclic, bone_lengths=bone_lengths
+        )
+
+    balls = ball_positions(world, sk, bone_map, bone_lengths)
+    slide = slide_speed(world[:, hips, :3, 3], balls, clip.fps, settings.in_place)
+    if slide:
+        carrier_bone = {"OBJECT": "", "HIPS": bone_map["hips"]}.get(settings.root_motion)
+        if carrier_bone is None:
+            if root < 0:
+                raise ClipError(
+                    "the hips '%s' have no parent bone to carry the root motion; pick the "
+                    "armature object or the hips" % bone_map["hips"]
+                )
+            carrier_bone = sk.names[root]
+        travel = travel_matrices(pace_travel(balls, clip.fps))
+        masks = None
+        for _ in range(3):  # contacts from the travel, the travel from the contacts, settled
+            planted = find_contacts(travel[:, None] @ world, False)
+            found = {s: planted.mask(s) for s in planted.intervals}
+            if masks is not None and all((found[s] == masks[s]).all() for s in found):
+                break
+            masks = found
+            travel = travel_matrices(foot_travel(balls, masks))
+        clip = with_root_motion(clip, travel, carrier_bone)
+        world = forward_kinematics(clip)
+        log.info("%s walks in place (feet slide at %.2f m/s); travel inferred", clip.name, slide)
+
     traj = extract_trajectory(
         world, hips, sk.index(bone_map["thigh_l"]), sk.index(bone_map["thigh_r"])
     )
-    root = int(sk.parents[hips])
     root_path = floor_path(world[:, root, :3, 3]) if root >= 0 else 0.0
     carrier = detect_carrier(
         floor_path(clip.object_matrix[:, :3, 3]),
@@ -169,29 +234,8 @@ def analyze_clip(
         "ROOT_BONE": sk.names[root] if root >= 0 else "",
         "OBJECT": "",
     }[carrier]
-
-    contacts = foot_contacts(
-        world, sk, bone_map, clip.fps, settings.contacts, bone_lengths=bone_lengths
-    )
-    if contact_intervals is not None:
-        contacts = FootContacts(
-            fps=contacts.fps,
-            frame_count=contacts.frame_count,
-            floor=contacts.floor,
-            cyclic=False,
-            intervals={s: tuple(contact_intervals.get(s, ())) for s in contacts.intervals},
-        )
-        empty = [s for s, found in contacts.intervals.items() if not found]
-        if empty:
-            raise ClipError(
-                "the pose markers give the %s foot no contact; add %s markers or "
-                "re-detect the contacts"
-                % (
-                    " and ".join(SIDE_NAMES[s] for s in empty),
-                    " and ".join("%s_contact/%s_release" % (s.upper(), s.upper()) for s in empty),
-                )
-            )
     pose = local_pose(world, sk, bone_map, traj, clip.fps, clip.frames, settings.cycles)
+    contacts = find_contacts(world, loops(pose, settings.cycles))
     if cycle_range is None:
         cycle = extract_cycle(contacts, pose, settings.cycles)
     else:
@@ -220,6 +264,7 @@ def analyze_clip(
         cycle=cycle,
         leg_length=leg,
         settings=settings,
+        in_place_speed=slide,
     )
 
 

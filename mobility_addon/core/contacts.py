@@ -233,6 +233,49 @@ def foot_contacts(
     )
 
 
+def wrap_intervals(intervals: Sequence[Interval], n: int) -> tuple[Interval, ...]:
+    """A cyclic clip's contact held across its end (one interval ending on the last frame and
+    one starting on the first) as one wrapping interval (start > end)."""
+    found = sorted(intervals)
+    if len(found) > 1 and found[0][0] == 0 and found[-1][1] == n - 1:
+        found = [(found[-1][0], found[0][1])] + found[1:-1]
+    return tuple(found)
+
+
+def marked_contacts(
+    world: np.ndarray,
+    skeleton: Skeleton,
+    bone_map: Mapping[str, str],
+    fps: float,
+    intervals: Mapping[str, Sequence[Interval]],
+    settings: ContactSettings = ContactSettings(),
+    cyclic: bool = False,
+    bone_lengths: Mapping[str, float] | None = None,
+) -> FootContacts:
+    """Contacts the user marked, taken as they are: no detection runs (it may be what failed),
+    only the floor is estimated."""
+    balls = ball_positions(world, skeleton, bone_map, bone_lengths)
+    n = len(world)
+    found = {s: tuple(intervals.get(s, ())) for s in SIDES}
+    empty = [s for s, f in found.items() if not f]
+    if empty:
+        raise ClipError(
+            "the pose markers give the %s foot no contact; add %s markers or re-detect the "
+            "contacts"
+            % (
+                " and ".join(SIDE_NAMES[s] for s in empty),
+                " and ".join("%s_contact/%s_release" % (s.upper(), s.upper()) for s in empty),
+            )
+        )
+    return FootContacts(
+        fps=float(fps),
+        frame_count=n,
+        floor=estimate_floor(list(balls.values()), settings.floor_percentile),
+        cyclic=cyclic,
+        intervals={s: wrap_intervals(f, n) if cyclic else f for s, f in found.items()},
+    )
+
+
 def _no_contact_message(side, ball, fps, floor, s: ContactSettings) -> str:
     height = ball[:, 2] - floor
     speed = horizontal_speed(ball, fps, s.speed_window)

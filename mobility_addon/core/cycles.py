@@ -45,8 +45,10 @@ class CycleSettings:
     a quarter second is a hesitation, unless the take was cut there.
     """
 
-    LENGTHS: ClassVar[tuple[str, ...]] = ("rest_speed",)  # for a 0.9 m leg, see size.py
+    LENGTHS: ClassVar[tuple[str, ...]] = ("rest_speed", "loop_feet", "loop_joints")  # size.py
     rest_speed: float = 0.22  # m/s, mean horizontal hips speed of a rest
+    loop_feet: float = 0.05  # m: a clip whose end feet match its start this well loops...
+    loop_joints: float = 0.03  # m: ...and its joints on average this well
     min_rest: float = 0.25  # s; shorter double supports rest only at the clip start or end
     match_window: float = 0.1  # s a cycle's end may move from the contact to match its start
     velocity_weight: float = 0.1  # s; score = feet + joints (m) + this * velocities (m/s)
@@ -117,6 +119,14 @@ def local_pose(
         frames=np.arange(len(world)) if frames is None else np.asarray(frames),
         fps=float(fps),
     )
+
+
+def loops(pose: LocalPose, settings: CycleSettings = CycleSettings()) -> bool:
+    """The clip's last frame repeats its first while walking: a one-loop export (one gait
+    cycle, contacts wrapping around its ends), not a take from rest to rest."""
+    feet, joints, _ = pose_mismatch(pose, 0, len(pose.positions) - 1)
+    moving = min(pose.root_speed[0], pose.root_speed[-1]) > settings.rest_speed
+    return bool(moving and feet < settings.loop_feet and joints < settings.loop_joints)
 
 
 def pose_mismatch(pose: LocalPose, start, end) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
