@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
 from mobility_addon.blender.deform import DeformSettings, build_controller, deform_object  # noqa: E402
-from mobility_addon.core import coverage, quality  # noqa: E402
+from mobility_addon.core import grid, maps, quality  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
 GOALS = {"planar_s": 0.5, "orientation_s": 10.0, "peak_mb": 2048.0, "ratio": 1000.0}
@@ -247,10 +247,12 @@ def run(args) -> dict:
     samples = (args.samples, args.samples)
 
     def planar():
-        return coverage.planar_map(controller, samples=samples, settings=settings)
+        return maps.planar_map(controller, grid.MapRequest(samples=samples, settings=settings))
 
     def orientation():
-        return coverage.orientation_map(controller, cells=args.cells, settings=settings)
+        return maps.orientation_map(
+            controller, grid.MapRequest(cells=args.cells, settings=settings)
+        )
 
     planar_s, pmap = timed(planar, args.repeats)
     orientation_s, omap = timed(orientation, max(1, args.repeats // 2))
@@ -259,7 +261,7 @@ def run(args) -> dict:
     peak = max(peak_mb(planar), peak_mb(orientation))
 
     model = quality.QualityModel(controller, settings)
-    stretch, turn = coverage.parameter_grid(pmap.stretch_range, pmap.turn_range, samples)
+    stretch, turn = grid.parameter_grid(pmap.stretch_range, pmap.turn_range, samples)
     pick = np.linspace(0, planar_count - 2, args.blender_samples).astype(int)
     params = (stretch[pick], turn[pick], np.zeros(len(pick)))
     blender = blender_route(obj, controller, model, params, len(pick))

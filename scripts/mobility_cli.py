@@ -147,19 +147,19 @@ def cmd_steps(args, package) -> dict:
 def cmd_coverage(args, package) -> dict:
     coverage = _module(package, "blender.coverage")
     obj = pick_armature(args.object)
-    options = coverage.MapOptions(cell=args.cell)
+    request = coverage.MapRequest(cell=args.cell)
     out = {}
     for kind in args.kind:
         map_obj, cmap, paths = coverage.coverage_map(
-            obj, bpy.context.scene, kind.upper(), args.out, options
+            obj, bpy.context.scene, kind.upper(), args.out, request
         )
-        print("%s: %s" % (map_obj.name, coverage.describe(cmap, kind.upper())))
+        print("%s: %s" % (map_obj.name, cmap.summary()))
         for path in paths.values():
             print("wrote " + str(path))
         out[kind] = {
             "object": map_obj.name,
             "files": [str(p) for p in paths.values()],
-            "summary": coverage.describe(cmap, kind.upper()),
+            "summary": cmap.summary(),
         }
     return out
 

@@ -6,7 +6,9 @@ each other.
 from __future__ import annotations
 
 import importlib
+import struct
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -159,3 +161,24 @@ def support_drift(src, out, names, intervals, shortfall):
             )
             worst = max(worst, np.linalg.norm(out[ok, toe, :2, 3] - expected, axis=-1).max())
     return worst
+
+
+def read_png(data: bytes) -> np.ndarray:
+    """Decode the PNGs the add-on writes (8-bit RGBA, filter 0), checking every chunk's CRC."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG file"
+    pos, idat, size = 8, b"", None
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        tag, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
+        (crc,) = struct.unpack(">I", data[pos + 8 + length : pos + 12 + length])
+        assert zlib.crc32(tag + body) == crc, "PNG chunk %r is corrupt" % tag
+        if tag == b"IHDR":
+            size = struct.unpack(">IIBBBBB", body)
+        elif tag == b"IDAT":
+            idat += body
+        pos += 12 + length
+    w, h, depth, colour = size[:4]
+    assert depth == 8 and colour == 6, "only 8-bit RGBA PNGs are written"
+    raw = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + 4 * w)
+    assert not raw[:, 0].any(), "only unfiltered PNGs are written"
+    return raw[:, 1:].reshape(h, w, 4).copy()

@@ -6,7 +6,7 @@ import struct
 
 import numpy as np
 import pytest
-from helpers import SAMPLE_BLENDS, core, submodule
+from helpers import SAMPLE_BLENDS, core, read_png, submodule
 
 DEG = np.pi / 180
 
@@ -26,8 +26,8 @@ def fake_quality(classes, bad=None):
 
 
 def test_grid_puts_the_start_on_a_cell_centre_and_locates_points():
-    coverage = core("coverage")
-    grid = coverage.MapGrid.around(np.array([[0.31, 1.2], [-0.4, 0.55]]), 0.05)
+    grids = core("grid")
+    grid = grids.MapGrid.around(np.array([[0.31, 1.2], [-0.4, 0.55]]), 0.05)
     x_min, x_max, y_min, y_max = grid.extent
     assert x_min < -0.4 and x_max > 0.31 and y_min < 0 and y_max > 1.2
     row, col, inside = grid.locate(np.array([0.0, 0.0]))
@@ -37,14 +37,14 @@ def test_grid_puts_the_start_on_a_cell_centre_and_locates_points():
     assert inside.tolist() == [True, False, False]
     centre = grid.centres()[row[0], col[0]]
     assert np.all(np.abs(centre - [0.31, 1.2]) <= 0.025 + 1e-12)
-    square = coverage.MapGrid.square(np.array([[-1.0, 0.5], [1.0, 2.0]]), 32)
+    square = grids.MapGrid.square(np.array([[-1.0, 0.5], [1.0, 2.0]]), 32)
     assert square.shape == (32, 32)
     assert square.locate(np.array([[-1.0, 0.5], [1.0, 2.0], [0.0, 0.0]]))[2].all()
 
 
 def test_rasterise_keeps_the_best_sample_of_each_cell():
-    coverage = core("coverage")
-    grid = coverage.MapGrid(x0=0.0, y0=0.0, cell=1.0, rows=2, cols=3)
+    maps = core("maps")
+    grid = core("grid").MapGrid(x0=0.0, y0=0.0, cell=1.0, rows=2, cols=3)
     ends = np.array(
         [
             [0.5, 0.5, 0.0],  # cell (0, 0): class 3
@@ -58,7 +58,7 @@ def test_rasterise_keeps_the_best_sample_of_each_cell():
     quality = fake_quality([3, 0, 0, 5, 1, 0])
     stretch = np.arange(6) * 0.1
     turn = np.arange(6) * -0.1
-    cells = coverage.rasterise(grid, ends, quality, (stretch, turn))
+    cells = maps.rasterise(grid, ends, quality, (stretch, turn))
     nc = core("quality").NOT_COVERED
     assert cells["classes"].tolist() == [[0, nc, nc], [nc, nc, 1]]
     assert cells["hits"].tolist() == [[3, 0, 0], [0, 0, 2]]
@@ -70,32 +70,36 @@ def test_rasterise_keeps_the_best_sample_of_each_cell():
 
 
 def test_orientation_bins():
-    coverage = core("coverage")
+    maps, grids = core("maps"), core("grid")
     shares = np.array([1.0, 0.95, 0.9, 0.8, 0.6, 0.3, 0.1, 0.0, np.nan])
-    assert coverage.orientation_bins(shares).tolist() == [0, 1, 1, 2, 3, 4, 5, 5, -1]
-    assert len(coverage.ORIENTATION_COLOURS) == len(coverage.ORIENTATION_BOUNDS) == 6
-    assert len(coverage.ORIENTATION_SWEEP) == 151
-    np.testing.assert_allclose(coverage.ORIENTATION_SWEEP[[0, -1]], [-75 * DEG, 75 * DEG])
+    assert maps.orientation_bins(shares).tolist() == [0, 1, 1, 2, 3, 4, 5, 5, -1]
+    assert len(maps.ORIENTATION_COLOURS) == len(maps.ORIENTATION_BOUNDS) == 6
+    assert len(grids.ORIENTATION_SWEEP) == 151
+    np.testing.assert_allclose(grids.ORIENTATION_SWEEP[[0, -1]], [-75 * DEG, 75 * DEG])
+    np.testing.assert_allclose(np.diff(grids.ORIENTATION_SWEEP), DEG)
+    # one colour table: the orientation bins reuse the class colours
+    classes = core("quality").CLASS_COLOURS
+    assert all((classes == c).all(axis=-1).any() for c in maps.ORIENTATION_COLOURS)
 
 
 def test_png_round_trip_and_structure():
-    coverage = core("coverage")
+    png = core("png")
     rng = np.random.default_rng(0)
     image = rng.integers(0, 256, size=(7, 11, 4), dtype=np.uint8)
-    data = coverage.png_bytes(image)
+    data = png.png_bytes(image)
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
     assert struct.unpack(">II", data[16:24]) == (11, 7)
-    np.testing.assert_array_equal(coverage.read_png(data), image)
+    np.testing.assert_array_equal(read_png(data), image)
     with pytest.raises(core("clip").ClipError):
-        coverage.png_bytes(image[..., :3])
+        png.png_bytes(image[..., :3])
 
 
-def planar_from_cells(coverage, quality, classes):
+def planar_from_cells(quality, classes):
     rows, cols = len(classes), len(classes[0])
-    grid = coverage.MapGrid(x0=-0.5, y0=-0.25, cell=0.25, rows=rows, cols=cols)
+    grid = core("grid").MapGrid(x0=-0.5, y0=-0.25, cell=0.25, rows=rows, cols=cols)
     classes = np.asarray(classes, dtype=np.int8)
     nan = np.full(classes.shape, np.nan)
-    return coverage.PlanarMap(
+    return core("maps").PlanarMap(
         grid=grid,
         orientation=0.0,
         stretch_range=(-0.5, 0.5),
@@ -111,10 +115,10 @@ def planar_from_cells(coverage, quality, classes):
 
 
 def test_picture_shows_cells_forward_up_the_start_and_a_legend():
-    coverage, quality = core("coverage"), core("quality")
+    quality = core("quality")
     nc = quality.NOT_COVERED
-    cmap = planar_from_cells(coverage, quality, [[0, 7, nc, nc], [nc, nc, nc, 4]])
-    image = coverage.map_image(cmap, scale=10)
+    cmap = planar_from_cells(quality, [[0, 7, nc, nc], [nc, nc, nc, 4]])
+    image = core("png").map_image(cmap, scale=10)
     assert image.dtype == np.uint8 and image.shape[1] > 40 and image.shape[0] >= 20
     rgb = image[..., :3].astype(int)
     dark_blue = np.round(255 * quality.CLASS_COLOURS[0, :3]).astype(int)
@@ -131,21 +135,21 @@ def test_picture_shows_cells_forward_up_the_start_and_a_legend():
 
 
 def test_save_and_load_a_planar_map(tmp_path):
-    coverage, quality = core("coverage"), core("quality")
-    cmap = planar_from_cells(coverage, quality, [[0, 1, -1], [5, 7, 2]])
+    mapfiles, quality = core("mapfiles"), core("quality")
+    cmap = planar_from_cells(quality, [[0, 1, -1], [5, 7, 2]])
     cmap.metrics["ik_frames"] = np.arange(6.0).reshape(2, 3)
-    paths = coverage.save_map(tmp_path / "maps" / "walk.npz", cmap, "ACCAD_Walk", "1.2.3")
+    paths = mapfiles.save_map(tmp_path / "maps" / "walk.npz", cmap, "ACCAD_Walk", "1.2.3")
     assert sorted(p.name for p in paths.values()) == ["walk.json", "walk.npz", "walk.png"]
     meta = json.loads(paths["json"].read_text())
     assert meta["clip"] == "ACCAD_Walk" and meta["addon_version"] == "1.2.3"
     assert meta["kind"] == "planar" and meta["classes"]["counts"][:3] == [1, 1, 1]
     assert meta["settings"]["ik_tolerance"] == quality.QualitySettings().ik_tolerance
-    back, meta2 = coverage.load_map(tmp_path / "maps" / "walk")
+    back, meta2 = mapfiles.load_map(tmp_path / "maps" / "walk")
     assert meta2 == meta and back.grid == cmap.grid and back.settings == cmap.settings
     np.testing.assert_array_equal(back.classes, cmap.classes)
     np.testing.assert_array_equal(back.metrics["ik_frames"], cmap.metrics["ik_frames"])
-    image = coverage.read_png(paths["png"].read_bytes())
-    np.testing.assert_array_equal(image, coverage.map_image(cmap))
+    image = read_png(paths["png"].read_bytes())
+    np.testing.assert_array_equal(image, core("png").map_image(cmap))
 
 
 # --- on the sample clips --------------------------------------------------------------------
@@ -164,9 +168,9 @@ def dark_blue_y(cmap, valid):
 
 @pytest.mark.parametrize("blend", SAMPLE_BLENDS)
 def test_the_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
-    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, blend)
-    cmap = coverage.planar_map(controller)
+    cmap = maps.planar_map(controller)
     end = controller.end_placement(0.0, 0.0, 0.0)
     row, col, inside = cmap.grid.locate(end[:2])
     assert inside and cmap.classes[row, col] == quality.VALID
@@ -185,9 +189,9 @@ def test_the_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
 
 
 def test_the_forward_walk_covers_a_large_frontal_region(addon, sample, bpy):
-    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_walk.blend")
-    cmap = coverage.planar_map(controller)
+    cmap = maps.planar_map(controller)
     y, x = dark_blue_y(cmap, quality.VALID)
     area = len(y) * cmap.grid.cell**2
     assert area > 0.3  # m^2 (0.47 at the time of writing)
@@ -200,9 +204,9 @@ def test_the_forward_walk_covers_a_large_frontal_region(addon, sample, bpy):
 
 
 def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
-    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
-    cmap = coverage.planar_map(controller)
+    cmap = maps.planar_map(controller)
     y, x = dark_blue_y(cmap, quality.VALID)
     end = controller.end_placement(0.0, 0.0, 0.0)
     assert end[0] > 0.5 and abs(end[1]) < 0.2  # a step to the right
@@ -212,11 +216,12 @@ def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
 
 
 def test_orientation_map_and_volume_of_the_walk(addon, sample, bpy):
-    coverage, quality = submodule(addon, "core.coverage"), submodule(addon, "core.quality")
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_walk.blend")
     model = quality.QualityModel(controller)
     psi = np.radians(np.arange(-75, 76, 5.0))
-    omap = coverage.orientation_map(controller, cells=12, orientations=psi, model=model)
+    Request = submodule(addon, "core.grid").MapRequest
+    omap = maps.orientation_map(controller, Request(cells=12, orientations=psi), model=model)
     assert omap.grid.shape == (12, 12) and omap.sweep.shape == (12, 12, len(psi))
     covered = omap.covered
     assert 20 < covered.sum() < 144
@@ -230,10 +235,10 @@ def test_orientation_map_and_volume_of_the_walk(addon, sample, bpy):
     assert omap.sweep[row, col, zero] == quality.VALID and omap.valid_share[row, col] >= 0.25
     assert omap.bins[row, col] < omap.bins[covered].max()  # better than the worst cells
 
-    volume = coverage.volume_map(
-        controller, orientations=np.radians([-30.0, 0.0, 30.0]), samples=(21, 41), model=model
+    volume = maps.volume_map(
+        controller, Request(orientations=np.radians([-30.0, 0.0, 30.0]), samples=(21, 41)), model
     )
-    flat = coverage.planar_map(controller, grid=volume.grid, samples=(21, 41), model=model)
+    flat = maps.planar_map(controller, Request(grid=volume.grid, samples=(21, 41)), model)
     assert volume.classes.shape == (3,) + volume.grid.shape
     np.testing.assert_array_equal(volume.layers[1].classes, flat.classes)
     # end yaw = the undeformed one + turn + orientation
@@ -244,32 +249,36 @@ def test_orientation_map_and_volume_of_the_walk(addon, sample, bpy):
 
 
 def test_maps_save_and_load_with_their_metadata(addon, sample, bpy, tmp_path):
-    coverage = submodule(addon, "core.coverage")
+    maps, mapfiles = submodule(addon, "core.maps"), submodule(addon, "core.mapfiles")
+    Request = submodule(addon, "core.grid").MapRequest
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
-    cmap = coverage.planar_map(controller, samples=(24, 48))
-    paths = coverage.save_map(tmp_path / "side", cmap, "ACCAD_SidestepRight", "0.1.0", controller)
+    cmap = maps.planar_map(controller, Request(samples=(24, 48)))
+    paths = mapfiles.save_map(tmp_path / "side", cmap, "ACCAD_SidestepRight", "0.1.0", controller)
     meta = json.loads(paths["json"].read_text())
     assert meta["undeformed_end"][0] > 0.5  # a step to the right
-    assert meta["stretch_range_m"] == pytest.approx(
-        [-0.6 * controller.path_length, 0.6 * controller.path_length]
-    )
+    # the map samples exactly the parameters the controller accepts
+    limits = submodule(addon, "core.deform").ParameterLimits()
+    assert meta["stretch_range_m"] == pytest.approx(limits.stretch_range(controller.path_length))
+    assert meta["turn_range_rad"] == pytest.approx([-limits.turn, limits.turn])
     assert meta["samples"] == [24, 48] and meta["fps"] == controller.clip.fps
-    back, _ = coverage.load_map(paths["npz"])
+    back, _ = mapfiles.load_map(paths["npz"])
     np.testing.assert_array_equal(back.classes, cmap.classes)
     for name, values in cmap.metrics.items():
         np.testing.assert_array_equal(back.metrics[name], values)
     np.testing.assert_array_equal(back.stretch, cmap.stretch)
-    image = coverage.read_png(paths["png"].read_bytes())
+    image = read_png(paths["png"].read_bytes())
     assert image.shape[0] >= cmap.grid.rows and image.shape[1] > cmap.grid.cols
-    volume = coverage.volume_map(controller, orientations=np.radians([0.0, 20.0]), samples=(12, 24))
-    coverage.save_map(tmp_path / "vol", volume, "ACCAD_SidestepRight", "0.1.0")
-    back, meta = coverage.load_map(tmp_path / "vol.json")
+    volume = maps.volume_map(
+        controller, Request(orientations=np.radians([0.0, 20.0]), samples=(12, 24))
+    )
+    mapfiles.save_map(tmp_path / "vol", volume, "ACCAD_SidestepRight", "0.1.0")
+    back, meta = mapfiles.load_map(tmp_path / "vol.json")
     assert meta["kind"] == "volume" and back.classes.shape == volume.classes.shape
     np.testing.assert_array_equal(back.classes, volume.classes)
-    omap = coverage.orientation_map(
-        controller, cells=8, orientations=np.radians([-10.0, 0.0, 10.0])
+    omap = maps.orientation_map(
+        controller, Request(cells=8, orientations=np.radians([-10.0, 0.0, 10.0]))
     )
-    coverage.save_map(tmp_path / "orient", omap, "ACCAD_SidestepRight", "0.1.0")
-    back, meta = coverage.load_map(tmp_path / "orient")
+    mapfiles.save_map(tmp_path / "orient", omap, "ACCAD_SidestepRight", "0.1.0")
+    back, meta = mapfiles.load_map(tmp_path / "orient")
     assert meta["kind"] == "orientation" and len(meta["bins"]["labels"]) == 6
     np.testing.assert_array_equal(back.bins, omap.bins)

@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from mathutils import Matrix
 
-from ..core import coverage
+from ..core import mapfiles, maps
 from ..core.clip import ClipError
-from ..core.quality import QualitySettings
+from ..core.grid import MapRequest
 from . import heatmap
 from .deform import build_controller
+from .progress import CANCELLED, FAILED, PASS, RUNNING, BackgroundJob
 
-KINDS = ("PLANAR", "ORIENTATION", "VOLUME")
+COMPUTE = {
+    "PLANAR": maps.planar_map,
+    "ORIENTATION": maps.orientation_map,
+    "VOLUME": maps.volume_map,
+}
+KINDS = tuple(COMPUTE)
 
 
 def addon_version() -> str:
@@ -26,30 +31,11 @@ def addon_version() -> str:
     return "unknown"
 
 
-@dataclass(frozen=True)
-class MapOptions:
-    cell: float = 0.0  # m; 0 = from the clip's size
-    orientation_cells: int = coverage.ORIENTATION_CELLS
-    settings: QualitySettings = field(default_factory=QualitySettings)
-
-
-def compute_map(controller, kind: str, options: MapOptions = MapOptions(), progress=None):
+def compute_map(controller, kind: str, request: MapRequest = MapRequest(), progress=None):
     """The map of `kind` (pure numpy: safe to run off the main thread)."""
-    if kind not in KINDS:
+    if kind not in COMPUTE:
         raise ClipError("unknown map kind %r; use one of %s" % (kind, ", ".join(KINDS)))
-    cell = options.cell or None
-    if kind == "PLANAR":
-        return coverage.planar_map(
-            controller, cell=cell, settings=options.settings, progress=progress
-        )
-    if kind == "ORIENTATION":
-        return coverage.orientation_map(
-            controller,
-            cells=options.orientation_cells,
-            settings=options.settings,
-            progress=progress,
-        )
-    return coverage.volume_map(controller, cell=cell, settings=options.settings, progress=progress)
+    return COMPUTE[kind](controller, request, progress=progress)
 
 
 def map_name(clip: str, kind: str) -> str:
@@ -67,31 +53,20 @@ def place_map(scene, controller, cmap, kind: str):
     )
 
 
-def save_map(controller, cmap, kind: str, folder) -> dict:
+def save_map(controller, cmap, folder) -> dict:
     clip = controller.analysis.clip.name
-    stem = Path(folder) / (
-        "%s_%s" % ("".join(c if c.isalnum() else "_" for c in clip), kind.lower())
-    )
-    return coverage.save_map(stem, cmap, clip, addon_version(), controller)
+    stem = Path(folder) / ("%s_%s" % ("".join(c if c.isalnum() else "_" for c in clip), cmap.kind))
+    return mapfiles.save_map(stem, cmap, clip, addon_version(), controller)
 
 
-def describe(cmap, kind: str) -> str:
-    if kind == "ORIENTATION":
-        counts = cmap.bin_counts()
-        return "%d cells swept over %d orientations: %d all valid, %d mostly invalid" % (
-            cmap.covered.sum(),
-            len(cmap.orientations),
-            counts[0],
-            counts[-1],
-        )
-    layers = cmap.layers if kind == "VOLUME" else [cmap]
-    valid = sum(int(layer.class_counts()[0]) for layer in layers)
-    covered = sum(int(layer.covered.sum()) for layer in layers)
-    return "%d of %d covered cells fully valid (dark blue)%s" % (
-        valid,
-        covered,
-        " over %d layers" % len(layers) if kind == "VOLUME" else "",
-    )
+def finish_map(scene, controller, cmap, kind: str, folder=None, report=None):
+    """Place a computed map, save its files into `folder` (if any) and report its summary.
+    Returns (map object, written paths)."""
+    map_obj = place_map(scene, controller, cmap, kind)
+    paths = save_map(controller, cmap, folder) if folder else {}
+    if report is not None:
+        report({"INFO"}, "%s: %s" % (map_obj.name, cmap.summary()))
+    return map_obj, paths
 
 
 def coverage_map(
@@ -99,16 +74,58 @@ def coverage_map(
     scene,
     kind: str,
     folder=None,
-    options: MapOptions = MapOptions(),
+    request: MapRequest = MapRequest(),
     progress=None,
     report=None,
 ):
     """Compute, place and (with `folder`) save a map in one go, as batch runs need.
     Returns (map object, map, written paths)."""
     controller = build_controller(obj)[0]
-    cmap = compute_map(controller, kind, options, progress)
-    map_obj = place_map(scene, controller, cmap, kind)
-    paths = save_map(controller, cmap, kind, folder) if folder else {}
-    if report is not None:
-        report({"INFO"}, "%s: %s" % (map_obj.name, describe(cmap, kind)))
+    cmap = compute_map(controller, kind, request, progress)
+    map_obj, paths = finish_map(scene, controller, cmap, kind, folder, report)
     return map_obj, cmap, paths
+
+
+class MapJob:
+    """The modal coverage operator's state machine: the map is computed off the main thread
+    (``BackgroundJob``), then placed and saved on the main thread by ``finish_map``."""
+
+    def __init__(self, obj, kind: str, cell: float = 0.0, folder=None):
+        if kind not in COMPUTE:
+            raise ClipError("unknown map kind %r; use one of %s" % (kind, ", ".join(KINDS)))
+        self.controller = build_controller(obj)[0]
+        self.kind, self.folder = kind, folder or None
+        self.map_obj = None
+        request = MapRequest(cell=cell)
+        self.job = BackgroundJob(
+            lambda shown: compute_map(self.controller, kind, request, shown), "Coverage map"
+        )
+
+    def start(self, context) -> None:
+        self.job.start(context)
+
+    def step(self, context, event, report) -> set:
+        """One modal event; returns the operator's result set."""
+        state = self.job.step(event)
+        if state == PASS:
+            return {"PASS_THROUGH"}
+        if state == RUNNING:
+            return {"RUNNING_MODAL"}
+        if state == FAILED:
+            error = self.job.error
+            if isinstance(error, ClipError):
+                report({"ERROR"}, str(error))
+            else:  # a bug, not bad input: say what kind of failure it was
+                report({"ERROR"}, "Coverage map failed: %s: %s" % (type(error).__name__, error))
+            return {"CANCELLED"}
+        if state == CANCELLED:
+            report({"WARNING"}, "Coverage map cancelled; nothing was changed")
+            return {"CANCELLED"}
+        try:
+            self.map_obj, _ = finish_map(
+                context.scene, self.controller, self.job.result, self.kind, self.folder, report
+            )
+        except (ClipError, OSError) as exc:
+            report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        return {"FINISHED"}

@@ -11,13 +11,14 @@ from ..core.analysis import analyze_clip
 from ..core.clip import ClipError
 from ..core.controller import Controller
 from ..core.deform import ParameterLimits
+from ..core.quality import IK_TOLERANCE
 from ..core.rotations import decompose, matrix_to_channels
 from ..core.trajectory import relative_placement
 from . import compat, keys, markers, rig
 from .analysis import resolve_object_bone_map
 
 SOURCE_SLOT = "mobility_source_slot"
-SHORTFALL_TOLERANCE = 1e-3  # m; frames whose IK misses by more count as IK errors
+SHORTFALL_TOLERANCE = IK_TOLERANCE  # m; the quality maps' own, so bake and map agree
 
 
 @dataclass(frozen=True)

@@ -7,15 +7,6 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core.coverage import (
-    ORIENTATION_COLOURS,
-    ORIENTATION_LABELS,
-    OrientationMap,
-    VolumeMap,
-    cell_colours,
-)
-from ..core.quality import CLASS_COLOURS, CLASS_LABELS
-
 COLLECTION = "Mobility Maps"
 COLOUR = "quality"  # the colour attribute the material and Solid mode show
 MAP_TAG = "mobility_map"  # custom property on map objects: "<clip>|<kind>"
@@ -168,58 +159,17 @@ def build_map_objects(scene, cmap, name: str, tag: str, start_matrix) -> bpy.typ
     """
     remove_maps(tag)
     coll = map_collection(scene)
-    if isinstance(cmap, VolumeMap):
-        layers = list(cmap.layers)
-    else:
-        layers = [cmap]
-    grid = layers[0].grid
-    mesh = _grid_mesh(name, grid, len(layers))
-    colours = np.concatenate([cell_colours(layer).reshape(-1, 4) for layer in layers])
-    colours[colours[:, 3] == 0] = (1.0, 1.0, 1.0, 0.0)  # uncovered: white, see-through
-    _set_face_colours(mesh, colours)
-    _set_face_attributes(mesh, _face_values(cmap, layers))
+    grid = cmap.grid
+    mesh = _grid_mesh(name, grid, len(cmap.layers))
+    _set_face_colours(mesh, cmap.cell_colours().reshape(-1, 4))
+    _set_face_attributes(mesh, cmap.cell_attributes())
     mesh.materials.append(map_material())
     obj = bpy.data.objects.new(name, mesh)
     obj.matrix_world = start_matrix
     obj[MAP_TAG] = tag
     coll.objects.link(obj)
 
-    if isinstance(cmap, OrientationMap):
-        entries = list(zip(ORIENTATION_LABELS, ORIENTATION_COLOURS))
-    else:
-        entries = list(zip(CLASS_LABELS, CLASS_COLOURS))
     x_max, y_max = grid.extent[1], grid.extent[3]
-    _legend(name, entries, grid.cell, x_max + 2 * grid.cell, y_max, coll, obj, tag)
+    _legend(name, cmap.legend(), grid.cell, x_max + 2 * grid.cell, y_max, coll, obj, tag)
     _start_marker(name, grid.cell, coll, obj, tag)
     return obj
-
-
-def _face_values(cmap, layers) -> dict:
-    def stack(fn):
-        return np.concatenate([np.asarray(fn(layer)).ravel() for layer in layers])
-
-    if isinstance(cmap, OrientationMap):
-        covered = cmap.covered
-        return {
-            "covered": covered,
-            "class": np.where(covered, cmap.bins, -1).astype(np.int32),
-            "valid_share": np.nan_to_num(cmap.valid_share, nan=0.0),
-            "stretch": np.nan_to_num(cmap.stretch, nan=0.0),
-            "turn": np.nan_to_num(cmap.turn, nan=0.0),
-            "orientation_min": np.full(covered.shape, cmap.orientations.min()),
-            "orientation_max": np.full(covered.shape, cmap.orientations.max()),
-        }
-
-    def metric(name):
-        return stack(lambda m: np.where(m.covered, m.metrics.get(name, 0), 0)).astype(np.int32)
-
-    return {
-        "covered": stack(lambda m: m.covered),
-        "class": stack(lambda m: m.classes).astype(np.int32),
-        "ik_frames": metric("ik_frames"),
-        "continuity_frames": metric("continuity_frames"),
-        "collision_frames": metric("collision_frames"),
-        "stretch": np.nan_to_num(stack(lambda m: m.stretch), nan=0.0),
-        "turn": np.nan_to_num(stack(lambda m: m.turn), nan=0.0),
-        "orientation": np.nan_to_num(stack(lambda m: m.orientations), nan=0.0),
-    }

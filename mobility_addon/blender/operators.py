@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import threading
-
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
-from . import analysis, coverage, deform, properties, steps
+from . import analysis, coverage, deform, progress, properties, steps
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -295,10 +293,6 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class _CancelRequestedError(Exception):
-    pass
-
-
 class MOBILITY_OT_coverage_map(bpy.types.Operator):
     bl_idname = "mobility.coverage_map"
     bl_label = "Coverage Map"
@@ -337,94 +331,41 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         subtype="DIR_PATH",
     )
 
-    _timer = None
-    _worker = None
+    _job = None
 
     @classmethod
     def poll(cls, context):
         return _armature_poll(cls, context, need_action=True)
 
-    def _options(self):
-        return coverage.MapOptions(cell=self.cell)
-
     def execute(self, context):
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
         try:
-            coverage.coverage_map(
-                context.active_object,
-                context.scene,
-                self.kind,
-                self.directory or None,
-                self._options(),
-                progress=lambda done, total: wm.progress_update(100 * done // max(total, 1)),
-                report=self.report,
-            )
+            with progress.create_progress(context, "Coverage map") as shown:
+                coverage.coverage_map(
+                    context.active_object,
+                    context.scene,
+                    self.kind,
+                    self.directory or None,
+                    coverage.MapRequest(cell=self.cell),
+                    progress=shown,
+                    report=self.report,
+                )
         except ClipError as exc:
             return _report_failure(self, exc)
-        finally:
-            wm.progress_end()
         return {"FINISHED"}
 
     def invoke(self, context, event):
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
         try:
-            controller = deform.build_controller(context.active_object)[0]
+            self._job = coverage.MapJob(context.active_object, self.kind, self.cell, self.directory)
         except ClipError as exc:
             return _report_failure(self, exc)
-        self._state = {"done": 0, "total": 1, "cancel": False, "result": None, "error": None}
-        state, kind, options = self._state, self.kind, self._options()
-
-        def progress(done, total):
-            state["done"], state["total"] = done, total
-            if state["cancel"]:
-                raise _CancelRequestedError
-
-        def work():
-            try:
-                state["result"] = coverage.compute_map(controller, kind, options, progress)
-            except _CancelRequestedError:
-                pass
-            except ClipError as exc:
-                state["error"] = exc
-
-        self._controller = controller
-        self._worker = threading.Thread(target=work, daemon=True)
-        self._worker.start()
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
+        self._job.start(context)
+        context.window_manager.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
-        state = self._state
-        if event.type == "ESC":
-            state["cancel"] = True
-        if event.type != "TIMER" and not state["cancel"]:
-            return {"PASS_THROUGH"}
-        wm = context.window_manager
-        wm.progress_update(100 * state["done"] // max(state["total"], 1))
-        context.workspace.status_text_set(
-            "Coverage map: %d of %d samples (Esc to cancel)" % (state["done"], state["total"])
-        )
-        if self._worker.is_alive():
-            return {"RUNNING_MODAL"}
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        context.workspace.status_text_set(None)
-        if state["error"] is not None:
-            return _report_failure(self, state["error"])
-        if state["result"] is None:
-            self.report({"WARNING"}, "Coverage map cancelled; nothing was changed")
-            return {"CANCELLED"}
-        cmap = state["result"]
-        obj = coverage.place_map(context.scene, self._controller, cmap, self.kind)
-        if self.directory:
-            coverage.save_map(self._controller, cmap, self.kind, self.directory)
-        self.report({"INFO"}, "%s: %s" % (obj.name, coverage.describe(cmap, self.kind)))
-        return {"FINISHED"}
+        return self._job.step(context, event, self.report)
 
 
 classes = (

@@ -84,7 +84,8 @@ CLASS_COLOURS = np.array(
         (0.86, 0.06, 0.06, 1.0),
     ]
 )
-NOT_COVERED_COLOUR = np.array((0.0, 0.0, 0.0, 0.0))
+NOT_COVERED_COLOUR = np.array((1.0, 1.0, 1.0, 0.0))  # white, see-through (PNG and scene alike)
+IK_TOLERANCE = 1e-3  # m: frames whose IK misses by more count as IK errors (maps and bakes)
 
 
 @dataclass(frozen=True)
@@ -93,9 +94,9 @@ class QualitySettings:
 
     Defaults, measured on the 11 sample clips (the undeformed cycle is fully valid on all):
 
-    - ``ik_tolerance`` 1 cm: the paper accepts small IK errors; the source clips' own balls
-      drift 1-4 cm during a contact (2.5 cm on the ACCAD walk), so a miss under 1 cm is below
-      the data's own plant quality. (The deform operator reports every miss over 1 mm.)
+    - ``ik_tolerance`` 1 mm (``IK_TOLERANCE``, also what the deform operator reports): with
+      the heel roll the leg IK either reaches or misses by far more, so 1 mm and 1 cm give the
+      same dark-blue region on the ACCAD walk (239 cells of 1234 covered at +-60 % stretch).
     - ``continuity_margin`` 240 deg/s (8 deg per frame at 30 fps, 2 at 120 fps) above each
       joint's own largest change: the ACCAD joints change by up to 4.5-9.6 (hip), 6.4-13.6
       (knee), 5.2-12.4 (ankle) deg per frame at 30 fps. Smooth deformations stay mostly within
@@ -108,7 +109,7 @@ class QualitySettings:
     - ``skate_speed`` 0.1 m/s: a planted foot drifting 3 mm per frame at 30 fps.
     """
 
-    ik_tolerance: float = 0.01
+    ik_tolerance: float = IK_TOLERANCE
     continuity_margin: float = np.radians(240.0)  # rad/s above the original's largest change
     thigh_radius: float = 0.12  # capsule radii as fractions of the leg's thigh length
     shin_radius: float = 0.08
