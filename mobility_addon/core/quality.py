@@ -96,7 +96,7 @@ class QualitySettings:
 
     - ``ik_tolerance`` 1 mm (``IK_TOLERANCE``, also what the deform operator reports): with
       the heel roll the leg IK either reaches or misses by far more, so 1 mm and 1 cm give the
-      same dark-blue region on the ACCAD walk (239 cells of 1234 covered at +-60 % stretch).
+      same dark-blue region on the ACCAD walk (241 of its 2023 covered planar cells).
     - ``continuity_margin`` 240 deg/s (8 deg per frame at 30 fps, 2 at 120 fps) above each
       joint's own largest change: the ACCAD joints change by up to 4.5-9.6 (hip), 6.4-13.6
       (knee), 5.2-12.4 (ankle) deg per frame at 30 fps. Smooth deformations stay mostly within
