@@ -77,16 +77,18 @@ def test_capsules_at_a_known_distance_collide_or_not():
 
 def test_a_known_shortfall_gives_the_expected_ik_frames():
     quality = core("quality")
+    tol = quality.QualitySettings().ik_tolerance
+    assert tol == quality.IK_TOLERANCE == 1e-3  # one tolerance: maps and the bake report
     shortfall = np.zeros((2, 10, 2))
-    shortfall[0, 2, 0] = 0.02  # over the 1 cm default
-    shortfall[0, 3, 1] = 0.011
-    shortfall[0, 3, 0] = 0.03  # same frame, both legs: one frame
-    shortfall[0, 5, 1] = 0.009  # under
-    shortfall[1, :, 1] = 0.0101  # every frame, just over
-    bad, total, worst = quality.ik_errors(shortfall, quality.QualitySettings().ik_tolerance)
+    shortfall[0, 2, 0] = 2.0 * tol  # over the default
+    shortfall[0, 3, 1] = 1.1 * tol
+    shortfall[0, 3, 0] = 3.0 * tol  # same frame, both legs: one frame
+    shortfall[0, 5, 1] = 0.9 * tol  # under
+    shortfall[1, :, 1] = 1.01 * tol  # every frame, just over
+    bad, total, worst = quality.ik_errors(shortfall, tol)
     assert bad.sum(axis=-1).tolist() == [2, 10]
-    np.testing.assert_allclose(total, [0.07, 0.101])
-    np.testing.assert_allclose(worst, [0.03, 0.0101])
+    np.testing.assert_allclose(total, [7.0 * tol, 10.1 * tol])
+    np.testing.assert_allclose(worst, [3.0 * tol, 1.01 * tol])
 
 
 def test_continuity_counts_frames_over_each_joints_limit():
