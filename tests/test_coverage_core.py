@@ -282,3 +282,28 @@ def test_maps_save_and_load_with_their_metadata(addon, sample, bpy, tmp_path):
     back, meta = mapfiles.load_map(tmp_path / "orient")
     assert meta["kind"] == "orientation" and len(meta["bins"]["labels"]) == 6
     np.testing.assert_array_equal(back.bins, omap.bins)
+
+
+def test_the_planar_map_covers_exactly_what_the_controller_accepts(addon, sample, bpy):
+    """The map is the controller's inverse table: every placement the deformation limits allow
+    lands on a covered cell, and every covered cell is a placement the controller accepts."""
+    maps = submodule(addon, "core.maps")
+    limits = submodule(addon, "core.deform").ParameterLimits()
+    controller = controller_of(addon, sample, bpy, "accad_walk.blend")
+    cmap = maps.planar_map(controller)
+    lo, hi = limits.stretch_range(controller.path_length)
+    assert cmap.stretch_range == pytest.approx((lo, hi))
+    assert cmap.turn_range == pytest.approx((-limits.turn, limits.turn))
+    rng = np.random.default_rng(3)
+    s = rng.uniform(lo, hi, 400)
+    phi = rng.uniform(-limits.turn, limits.turn, 400)
+    ends = controller.end_placement(s, phi, 0.0)
+    assert cmap.lookup(ends[:, 0], ends[:, 1])["covered"].all()
+    rows, cols = np.nonzero(cmap.covered)
+    stretch, turn = cmap.stretch[rows, cols], cmap.turn[rows, cols]
+    # cells reached from exactly on the box's faces are left out: the solver's strict bounds
+    # check there is a matter of rounding
+    inner = (np.abs(turn) < limits.turn - 1e-9) & (stretch > lo + 1e-9) & (stretch < hi - 1e-9)
+    assert inner.mean() > 0.9
+    solved = controller.solve_placement(cmap.reached[rows, cols][inner], limits)
+    assert solved.reachable.all()
