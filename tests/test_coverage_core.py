@@ -77,6 +77,9 @@ def test_orientation_bins():
     assert len(grids.ORIENTATION_SWEEP) == 151
     np.testing.assert_allclose(grids.ORIENTATION_SWEEP[[0, -1]], [-75 * DEG, 75 * DEG])
     np.testing.assert_allclose(np.diff(grids.ORIENTATION_SWEEP), DEG)
+    limit = core("deform").ParameterLimits().orientation  # the sweep is the controller's range
+    np.testing.assert_allclose(grids.ORIENTATION_SWEEP[[0, -1]], [-limit, limit])
+    assert np.abs(grids.VOLUME_ORIENTATIONS).max() <= limit
     # one colour table: the orientation bins reuse the class colours
     classes = core("quality").CLASS_COLOURS
     assert all((classes == c).all(axis=-1).any() for c in maps.ORIENTATION_COLOURS)

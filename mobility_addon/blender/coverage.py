@@ -31,11 +31,15 @@ def addon_version() -> str:
     return "unknown"
 
 
-def compute_map(controller, kind: str, request: MapRequest = MapRequest(), progress=None):
-    """The map of `kind` (pure numpy: safe to run off the main thread)."""
+def check_kind(kind: str) -> str:
     if kind not in COMPUTE:
         raise ClipError("unknown map kind %r; use one of %s" % (kind, ", ".join(KINDS)))
-    return COMPUTE[kind](controller, request, progress=progress)
+    return kind
+
+
+def compute_map(controller, kind: str, request: MapRequest = MapRequest(), progress=None):
+    """The map of `kind` (pure numpy: safe to run off the main thread)."""
+    return COMPUTE[check_kind(kind)](controller, request, progress=progress)
 
 
 def map_name(clip: str, kind: str) -> str:
@@ -91,8 +95,7 @@ class MapJob:
     (``BackgroundJob``), then placed and saved on the main thread by ``finish_map``."""
 
     def __init__(self, obj, kind: str, cell: float = 0.0, folder=None):
-        if kind not in COMPUTE:
-            raise ClipError("unknown map kind %r; use one of %s" % (kind, ", ".join(KINDS)))
+        check_kind(kind)  # before the work starts, so bad input is reported at once
         self.controller = build_controller(obj)[0]
         self.kind, self.folder = kind, folder or None
         self.map_obj = None
