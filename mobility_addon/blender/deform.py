@@ -10,13 +10,12 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.controller import Controller
 from ..core.deform import ParameterLimits
+from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
 log = logging.getLogger(__name__)
-
-SHORTFALL_TOLERANCE = 1e-3  # m; frames whose IK misses by more count as IK errors
 
 
 @dataclass(frozen=True)
@@ -91,7 +90,7 @@ def deform_object(
         action=action,
         placement=end,
         max_shortfall=float(pose.shortfall.max()),
-        shortfall_frames=int(np.any(pose.shortfall > SHORTFALL_TOLERANCE, axis=-1).sum()),
+        shortfall_frames=int(np.any(pose.shortfall > IK_TOLERANCE, axis=-1).sum()),
         settings=settings,
     )
     log.info("%s (%s)", result.describe(), settings)

@@ -9,9 +9,9 @@ import numpy as np
 
 from ..core.clip import ClipError
 from ..core.deform import check_parameters
+from ..core.quality import IK_TOLERANCE
 from ..core.stream import ChainSettings, StreamingController, chain_contacts
 from .analysis import build_controller
-from .deform import SHORTFALL_TOLERANCE
 from .keys import Motion, bake
 
 MAX_CYCLES = 200
@@ -77,7 +77,7 @@ def generate_steps(
         len(schedule),
         len(poses),
         float(shortfall.max()),
-        int(np.any(shortfall > SHORTFALL_TOLERANCE, axis=-1).sum()),
+        int(np.any(shortfall > IK_TOLERANCE, axis=-1).sum()),
     )
     log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:
