@@ -1,7 +1,12 @@
 """Build the sample .blend files from the mocap clips in /work/shared/mocap.
 
-    .venv/bin/python scripts/make_sample_blends.py [--out DIR] [--mocap DIR]
-    blender -b -P scripts/make_sample_blends.py -- [--out DIR] [--mocap DIR]
+    python scripts/make_sample_blends.py [--out DIR] [--mocap DIR]
+    blender-4.5 -b -P scripts/make_sample_blends.py -- [--out DIR] [--mocap DIR]
+
+The files are written by Blender 4.5 LTS, the oldest version the extension supports, so that
+4.5 opens them without "File written by newer Blender binary" and 5.0 reads them as any older
+file. Run with another bpy (the .venv's 5.0), the script runs itself again with .venv45's
+Python; inside another Blender binary it stops and says so.
 
 Each clip becomes one armature with one action (metres, Z-up, scene fps = clip fps).
 retarget_walk.blend holds the ACCAD walk baked onto a differently built, transformed rig.
@@ -9,11 +14,30 @@ retarget_walk.blend holds the ACCAD walk baked onto a differently built, transfo
 
 import argparse
 import math
+import os
 import re
 import sys
 from pathlib import Path
 
 import bpy
+
+WRITER = (4, 5)  # the LTS: every supported version reads its files without a warning
+LTS_PYTHON = Path(__file__).resolve().parent.parent / ".venv45" / "bin" / "python"
+
+
+def ensure_writer():
+    """Continue only on Blender 4.5; from the bpy module of another version, re-run on 4.5."""
+    if tuple(bpy.app.version[:2]) == WRITER:
+        return
+    found = "Blender %d.%d" % tuple(bpy.app.version[:2])
+    if bpy.app.binary_path or not LTS_PYTHON.exists():
+        sys.exit(
+            "make_sample_blends: the samples are written by Blender %d.%d LTS, this is %s; run "
+            "it with Blender 4.5 or with %s (python3 scripts/dev.py test makes that environment)"
+            % (*WRITER, found, LTS_PYTHON)
+        )
+    print("make_sample_blends: %s here; running again with %s" % (found, LTS_PYTHON), flush=True)
+    os.execv(str(LTS_PYTHON), [str(LTS_PYTHON), os.path.abspath(__file__), *sys.argv[1:]])
 from bpy_extras.anim_utils import action_get_channelbag_for_slot
 from mathutils import Euler, Matrix
 
@@ -286,6 +310,7 @@ def make_retarget(bvh_path, out_dir):
 
 
 def main():
+    ensure_writer()
     args = parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     for file_name, name in CLIPS.items():
