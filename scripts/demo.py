@@ -3,6 +3,12 @@ it, open a sample blend headless, then analyse the clip, deform and bake it, cha
 paint the planar and orientation coverage maps; everything goes to one output folder.
 
     python scripts/demo.py [--blend sample_blends/accad_walk.blend] [--out out/]
+    python3 scripts/dev.py demo [--lts] [...]    # the same in .venv (5.0) or .venv45 (4.5 LTS)
+
+Besides the files a user looks at, <clip>_results.json holds the numbers to compare between
+Blender versions: the Blender version, each baked action's end placement as computed and as
+Blender evaluates the baked keys, and each map's class counts. ``--steps N``, ``--maps KIND...``
+and ``--no-render`` make a shorter job (the tests use them).
 """
 
 from __future__ import annotations
@@ -26,21 +32,46 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
     parser.add_argument("--out", type=Path, default=ROOT / "out", help="output folder")
+    parser.add_argument("--dist", type=Path, default=ROOT / "dist", help="where the zip goes")
+    parser.add_argument("--steps", type=int, default=6, help="turning cycles to chain")
+    parser.add_argument(
+        "--maps",
+        nargs="+",
+        default=["planar", "orientation"],
+        choices=["planar", "orientation"],
+        help="coverage maps to paint",
+    )
+    parser.add_argument("--no-render", action="store_true", help="skip the Workbench renders")
     args = parser.parse_args(argv)
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
 
-    zip_path = build_extension.build(ROOT / "dist")
+    zip_path = build_extension.build(args.dist)
     package = install_extension.install(zip_path)
     print("installed and enabled %s from %s" % (package.__name__, zip_path.name))
     try:
-        run(package, args.blend, out)
+        run(package, args.blend, out, args.steps, args.maps, not args.no_render)
     finally:
         install_extension.disable(package)
     return 0
 
 
-def run(package, blend: Path, out: Path) -> None:
+def baked_end(armature, action, bone: str) -> dict:
+    """Where Blender's own evaluation of the baked keys puts `bone` at the action's last frame:
+    world location (m) and world rotation matrix."""
+    scene = bpy.context.scene
+    armature.animation_data.action = action
+    scene.frame_set(round(action.frame_range[1]))
+    world = armature.matrix_world @ armature.pose.bones[bone].matrix
+    return {
+        "action": action.name,
+        "frame": scene.frame_current,
+        "location_m": list(world.translation),
+        "rotation": [list(row) for row in world.to_3x3()],
+    }
+
+
+def run(package, blend: Path, out: Path, steps=6, maps=("planar", "orientation"), render=True):
     def module(name):
         return importlib.import_module(package.__name__ + "." + name)
 
@@ -54,23 +85,47 @@ def run(package, blend: Path, out: Path) -> None:
 
     analysis = module("blender.analysis").analyze_object(armature, report=say)
     (out / (name + "_analysis.json")).write_text(json.dumps(analysis.to_dict(), indent=2))
+    results = {"blender": bpy.app.version_string, "blend": blend.name}
 
     deform = module("blender.deform")
     settings = deform.DeformSettings(
         stretch=0.15, turn=math.radians(30), orientation=math.radians(-10)
     )
-    deform.deform_object(armature, settings, report=say)
-    module("blender.steps").generate_steps(armature, [(0.0, math.radians(20), 0.0)] * 6, report=say)
+    deformed = deform.deform_object(armature, settings, report=say)
+    chained = module("blender.steps").generate_steps(
+        armature, [(0.0, math.radians(20), 0.0)] * steps, report=say
+    )
+    x, y, theta = (float(v) for v in deformed.placement)
+    results["deform"] = {
+        "placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
+        "max_shortfall_m": deformed.max_shortfall,
+        "baked_end": baked_end(armature, deformed.action, analysis.carrier_bone),
+    }
+    results["steps"] = {
+        "cycles": chained.cycles,
+        "frames": chained.frames,
+        "max_shortfall_m": chained.max_shortfall,
+        "baked_end": baked_end(armature, chained.action, analysis.carrier_bone),
+    }
+    bpy.context.scene.frame_set(bpy.context.scene.frame_start)
 
     coverage = module("blender.coverage")
-    for kind in ("PLANAR", "ORIENTATION"):
-        map_obj, _, paths = coverage.coverage_map(
+    results["maps"] = {}
+    for kind in (k.upper() for k in maps):
+        map_obj, cmap, paths = coverage.coverage_map(
             armature, bpy.context.scene, kind, out, report=say
         )
-        render = out / ("%s_%s_scene.png" % (name, kind.lower()))
-        render_map.render_map(bpy.context.scene, map_obj, render)
-        for path in (*paths.values(), render):
+        results["maps"][kind.lower()] = {
+            "summary": coverage.describe(cmap, kind),
+            "files": {ext: path.name for ext, path in paths.items()},
+        }
+        written = list(paths.values())
+        if render:
+            written.append(out / ("%s_%s_scene.png" % (name, kind.lower())))
+            render_map.render_map(bpy.context.scene, map_obj, written[-1])
+        for path in written:
             print("wrote " + str(path))
+    (out / (name + "_results.json")).write_text(json.dumps(results, indent=2))
 
     result = out / (name + "_mobility.blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(result), copy=True)

@@ -1,6 +1,7 @@
 """Project tasks on a fresh machine with only Python 3.11: creates or reuses the environments.
 
     python3 scripts/dev.py demo    # build + install the extension, run the main job on a sample
+    python3 scripts/dev.py demo --lts   # the same on Blender 4.5 LTS (.venv45)
     python3 scripts/dev.py test    # the whole test suite: bpy 5.0.1, then Blender-side on 4.5 LTS
     python3 scripts/dev.py build   # build and validate the extension zip
     python3 scripts/dev.py lint    # ruff
@@ -55,7 +56,8 @@ def main(argv: list[str]) -> int:
         return 2
     task, extra = argv[0], argv[1:]
     if task == "demo":
-        return run(env_python("dev"), "scripts/demo.py", *extra)
+        group = "lts" if "--lts" in extra else "dev"
+        return run(env_python(group), "scripts/demo.py", *[a for a in extra if a != "--lts"])
     if task == "build":
         return run(env_python("dev"), "scripts/build_extension.py", *extra)
     if task == "lint":

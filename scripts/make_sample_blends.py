@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 
 import bpy
+from bpy_extras.anim_utils import action_get_channelbag_for_slot
+from mathutils import Euler, Matrix
 
 WRITER = (4, 5)  # the LTS: every supported version reads its files without a warning
 LTS_PYTHON = Path(__file__).resolve().parent.parent / ".venv45" / "bin" / "python"
@@ -38,8 +40,7 @@ def ensure_writer():
         )
     print("make_sample_blends: %s here; running again with %s" % (found, LTS_PYTHON), flush=True)
     os.execv(str(LTS_PYTHON), [str(LTS_PYTHON), os.path.abspath(__file__), *sys.argv[1:]])
-from bpy_extras.anim_utils import action_get_channelbag_for_slot
-from mathutils import Euler, Matrix
+
 
 CLIPS = {
     "accad_f1_b03_walk.bvh": "ACCAD_Walk",

@@ -1,4 +1,7 @@
-"""The CLI in bpy-wheel mode: JSON out, one clear error line and a non-zero exit on failure."""
+"""The CLI in bpy-wheel mode: JSON out, one clear error line and a non-zero exit on failure.
+
+Every clean run is also checked for Blender's own "Error:" lines (such as "Not freed memory
+blocks" at exit): these tests run on 5.0 and again on 4.5 LTS (``pytest -m blender``)."""
 
 import json
 import subprocess
@@ -11,9 +14,14 @@ CLI = ROOT / "scripts" / "mobility_cli.py"
 
 
 def run_cli(*args):
-    return subprocess.run(
+    proc = subprocess.run(
         [sys.executable, str(CLI), *args], capture_output=True, text=True, cwd=ROOT, timeout=120
     )
+    if proc.returncode == 0:
+        lines = (proc.stdout + proc.stderr).splitlines()
+        assert [line for line in lines if line.startswith("Error:")] == [], args[0]
+        assert [line for line in lines if "newer Blender" in line] == [], args[0]
+    return proc
 
 
 @pytest.mark.blender
