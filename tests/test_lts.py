@@ -8,6 +8,7 @@ these tests run once, from the main suite, and skip a version whose environment 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from concurrent.futures import ThreadPoolExecutor
 
@@ -35,9 +36,19 @@ def python_of(version: str):
     return python
 
 
-def run(python, *args, timeout=120):
+def run(python, *args, timeout=120, user=None):
+    """Run `python` on `args`; `user` is the run's own Blender user folder (the extension
+    repository lives there: two runs sharing one would wait on each other's lock)."""
+    env = dict(os.environ)
+    if user is not None:
+        env["BLENDER_USER_RESOURCES"] = str(user)
     proc = subprocess.run(
-        [str(python), *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout
+        [str(python), *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=timeout,
+        env=env,
     )
     return proc, (proc.stdout + proc.stderr).splitlines()
 
@@ -66,6 +77,7 @@ def test_demo_agrees_on_45_and_50(tmp_path):
 
     def demo(version):
         out = tmp_path / version
+        (out / "user").mkdir(parents=True)
         return run(
             pythons[version],
             DEMO,
@@ -79,6 +91,7 @@ def test_demo_agrees_on_45_and_50(tmp_path):
             "planar",
             "--no-render",
             timeout=300,
+            user=out / "user",
         )
 
     with ThreadPoolExecutor(2) as pool:
