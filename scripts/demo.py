@@ -116,7 +116,7 @@ def run(package, blend: Path, out: Path, steps=6, maps=("planar", "orientation")
             armature, bpy.context.scene, kind, out, report=say
         )
         results["maps"][kind.lower()] = {
-            "summary": coverage.describe(cmap, kind),
+            "summary": cmap.summary(),
             "files": {ext: path.name for ext, path in paths.items()},
         }
         written = list(paths.values())

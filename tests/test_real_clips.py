@@ -47,13 +47,14 @@ def test_switching_between_source_and_result_keeps_the_rig_animated(addon, sampl
 
 def test_an_action_without_a_slot_is_read_through_its_only_slot(addon, sample, bpy):
     obj = sample("accad_walk.blend")
+    (only,) = obj.animation_data.action.slots
     obj.animation_data.action_slot = None
     assert obj.animation_data.action_slot is None
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     a = obj.mobility.analysis
     assert a.valid and a.clip_name == "ACCAD_Walk" and a.kind == "CYCLE"
     assert bpy.ops.mobility.deform_clip(**PARAMS) == {"FINISHED"}
-    assert obj.animation_data.action.slots[0].identifier == "OBSlot"
+    assert obj.animation_data.action.slots[0].identifier == only.identifier
 
 
 def test_the_picked_clip_is_analysed_not_the_assigned_one(addon, sample, bpy):
