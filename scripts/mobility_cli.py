@@ -3,8 +3,10 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, steps, coverage (see --help of each). Common options:
---object NAME, --json OUT.json (the result), --save OUT.blend (the file with the new data).
+Subcommands: analyze, deform, step-to, root-motion, steps, coverage (see --help of each).
+Common options: --object NAME, --action NAME (the clip), --contact-height M, --contact-speed M/S,
+--root-motion object|hips|root-bone (in-place clips), --json OUT.json (the result), --save
+OUT.blend (the file with the new data).
 
 Errors exit non-zero with one line on stderr.
 """
@@ -58,13 +60,37 @@ def pick_armature(name: str | None):
     return armatures[0]
 
 
+def prepared_armature(args):
+    """The armature, with the clip and analysis settings the command line gives."""
+    obj = pick_armature(args.object)
+    if obj.type != "ARMATURE":
+        raise LookupError("'%s' is a %s, not an armature" % (obj.name, obj.type.lower()))
+    if args.action:
+        action = bpy.data.actions.get(args.action)
+        if action is None:
+            raise LookupError(
+                "no action named '%s'; the file has %s"
+                % (args.action, ", ".join(sorted(a.name for a in bpy.data.actions)) or "none")
+            )
+        obj.mobility.action = action
+    for name in ("contact_height", "contact_speed"):
+        value = getattr(args, name)
+        if value is not None:
+            if not math.isfinite(value) or value < 0:
+                raise ValueError("--%s must be a number >= 0" % name.replace("_", "-"))
+            setattr(obj.mobility, name, value)
+    if args.root_motion:
+        obj.mobility.root_motion = args.root_motion.upper().replace("-", "_")
+    return obj
+
+
 def _module(package, name):
     return importlib.import_module(package.__name__ + "." + name)
 
 
-def cmd_analyze(args, package) -> dict:
+def cmd_analyze(args, package, obj) -> dict:
     glue = _module(package, "blender.analysis")
-    result = glue.analyze_object(pick_armature(args.object), redetect=args.redetect)
+    result = glue.analyze_object(obj, redetect=args.redetect)
     print(_module(package, "core.analysis").format_report(result))
     return result.to_dict()
 
@@ -88,7 +114,7 @@ def _deform_report(result) -> dict:
     }
 
 
-def cmd_deform(args, package) -> dict:
+def cmd_deform(args, package, obj) -> dict:
     deform = _module(package, "blender.deform")
     settings = deform.DeformSettings(
         args.stretch,
@@ -97,12 +123,20 @@ def cmd_deform(args, package) -> dict:
         args.keep_speed,
         not args.no_fix_feet,
     )
-    return _deform_report(deform.deform_object(pick_armature(args.object), settings))
+    return _deform_report(deform.deform_object(obj, settings))
 
 
-def cmd_step_to(args, package) -> dict:
+def cmd_root_motion(args, package, obj) -> dict:
+    action = _module(package, "blender.deform").add_root_motion(obj, print_report)
+    return {"action": action.name, "frames": list(action.frame_range)}
+
+
+def print_report(_kind, message):
+    print(message)
+
+
+def cmd_step_to(args, package, obj) -> dict:
     deform = _module(package, "blender.deform")
-    obj = pick_armature(args.object)
     if args.target:
         target = bpy.data.objects.get(args.target)
         if target is None:
@@ -119,7 +153,7 @@ def cmd_step_to(args, package) -> dict:
     return _deform_report(result)
 
 
-def cmd_steps(args, package) -> dict:
+def cmd_steps(args, package, obj) -> dict:
     steps = _module(package, "blender.steps")
     if args.cycles:
         try:
@@ -133,7 +167,7 @@ def cmd_steps(args, package) -> dict:
     else:
         schedule = [(args.stretch, args.turn, args.orientation)] * args.count
     schedule = [(s, math.radians(t), math.radians(o)) for s, t, o in schedule]
-    result = steps.generate_steps(pick_armature(args.object), schedule)
+    result = steps.generate_steps(obj, schedule)
     print(result.describe())
     return {
         "action": result.action.name,
@@ -144,9 +178,8 @@ def cmd_steps(args, package) -> dict:
     }
 
 
-def cmd_coverage(args, package) -> dict:
+def cmd_coverage(args, package, obj) -> dict:
     coverage = _module(package, "blender.coverage")
-    obj = pick_armature(args.object)
     request = coverage.MapRequest(cell=args.cell)
     out = {}
     for kind in args.kind:
@@ -190,6 +223,7 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="bake the nearest reachable placement when the target is out of reach",
     )
+    sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
     c.add_argument("--cycles", help="per-cycle 'stretch,turn,orientation;...' (m, deg, deg)")
@@ -213,6 +247,22 @@ def parser() -> argparse.ArgumentParser:
         )
     for s in sub.choices.values():
         s.add_argument("--object", help="armature object (default: the active or only armature)")
+        s.add_argument("--action", help="the clip to use (default: the armature's assigned action)")
+        s.add_argument(
+            "--contact-height",
+            type=float,
+            help="metres above the floor a ball of the foot makes contact (default: from the leg)",
+        )
+        s.add_argument(
+            "--contact-speed",
+            type=float,
+            help="m/s below which a ball of the foot makes contact (default: from the leg)",
+        )
+        s.add_argument(
+            "--root-motion",
+            choices=["object", "hips", "root-bone"],
+            help="what carries an in-place clip's inferred travel (default: object)",
+        )
         s.add_argument("--blend", type=Path, help="open this .blend first (bpy wheel mode)")
         s.add_argument("--json", type=Path, help="write the result as JSON here")
         s.add_argument("--save", type=Path, help="save the resulting .blend here")
@@ -223,6 +273,7 @@ COMMANDS = {
     "analyze": cmd_analyze,
     "deform": cmd_deform,
     "step-to": cmd_step_to,
+    "root-motion": cmd_root_motion,
     "steps": cmd_steps,
     "coverage": cmd_coverage,
 }
@@ -236,7 +287,8 @@ def main(argv: list[str]) -> int:
                 raise FileNotFoundError("no such .blend: %s" % args.blend)
             bpy.ops.wm.open_mainfile(filepath=str(args.blend))
         with addon_package() as package:
-            result = COMMANDS[args.command](args, package)
+            obj = prepared_armature(args)
+            result = COMMANDS[args.command](args, package, obj)
     except Exception as exc:  # one clear line for any failure, the CLI's contract
         print("mobility: error: %s" % exc, file=sys.stderr)
         return 1

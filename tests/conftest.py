@@ -6,10 +6,13 @@ at a temporary directory before the first import (see scripts/install_extension.
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
-from helpers import open_sample
+from helpers import ROOT, open_sample
 
 
 def pytest_collection_modifyitems(items):
@@ -47,3 +50,12 @@ def bpy(addon):
 @pytest.fixture
 def sample(bpy):
     return lambda name: open_sample(bpy, name)
+
+
+@pytest.fixture(scope="session")
+def variants(addon, tmp_path_factory):
+    """The real-clip variants (scripts/make_clip_variants.py), made once: (folder, manifest)."""
+    out = tmp_path_factory.mktemp("variants")
+    script = ROOT / "scripts" / "make_clip_variants.py"
+    subprocess.run([sys.executable, str(script), "--out", str(out)], check=True, timeout=300)
+    return out, json.loads((out / "variants.json").read_text())["variants"]

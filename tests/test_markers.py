@@ -63,8 +63,25 @@ def test_user_frame_range_is_the_cycle_until_redetect(addon, sample, bpy):
     a = obj.mobility.analysis
     assert (a.cycle_start, a.cycle_end) == (96, 134)
     assert "set by hand" in a.cycle_reason
+    bpy.ops.mobility.analyze_clip()  # analysing again keeps the user's range as theirs
+    assert (a.cycle_start, a.cycle_end) == (96, 134) and "set by hand" in a.cycle_reason
+    assert bpy.ops.mobility.deform_clip(stretch=0.1) == {"FINISHED"}
+    assert tuple(obj.animation_data.action.frame_range) == (96, 134)
+    obj.animation_data.action = action
     bpy.ops.mobility.analyze_clip(redetect=True)
     assert (action.frame_start, action.frame_end) == auto
+
+
+def test_marked_contacts_are_used_where_detection_fails(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    marked = obj.mobility.analysis.contacts_l, obj.mobility.analysis.contacts_r
+    obj.mobility.contact_speed = 0.001  # no ball is ever this still: detection must fail
+    with pytest.raises(RuntimeError, match=r"the left foot.*slower than 0\.001 m/s"):
+        bpy.ops.mobility.analyze_clip(redetect=True)
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}  # the markers, as they are
+    a = obj.mobility.analysis
+    assert a.contacts_from_markers and (a.contacts_l, a.contacts_r) == marked
 
 
 def test_sidestep_left_is_the_single_step(addon, sample, bpy):

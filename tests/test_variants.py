@@ -3,26 +3,13 @@ sample clips they were made from (not against the add-on)."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
-from helpers import ROOT, SAMPLES, evaluated_world
+from helpers import SAMPLES, evaluated_world
 
 SAMPLE_NAMES = ("accad_walk", "cmu_walk", "accad_sidestep_right")
 JOINTS = ("Hips", "LeftUpLeg", "RightUpLeg", "LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")
 FEET = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")
-
-
-@pytest.fixture(scope="session")
-def variants(addon, tmp_path_factory):
-    """Run the generator once; (output folder, manifest entries)."""
-    out = tmp_path_factory.mktemp("variants")
-    script = ROOT / "scripts" / "make_clip_variants.py"
-    subprocess.run([sys.executable, str(script), "--out", str(out)], check=True, timeout=300)
-    return out, json.loads((out / "variants.json").read_text())["variants"]
 
 
 def armature(bpy, path):

@@ -75,6 +75,14 @@ def guess_object_bone_map(obj) -> dict:
     return guess_bone_map(rig.read_skeleton(obj))
 
 
+def settings_of(obj) -> AnalysisSettings:
+    """The analysis settings the user set on the armature (Mobility panel > Analysis)."""
+    m = obj.mobility
+    return AnalysisSettings(
+        contact_height=m.contact_height, contact_speed=m.contact_speed, root_motion=m.root_motion
+    )
+
+
 def analyze_armature(
     obj,
     settings: AnalysisSettings | None = None,
@@ -97,7 +105,7 @@ def analyze_armature(
     result = analyze_clip(
         clip,
         bone_map,
-        settings or AnalysisSettings(),
+        settings or settings_of(obj),
         contact_intervals=None if redetect else markers.read_contacts(action, frames),
         cycle_range=None
         if redetect
@@ -122,7 +130,7 @@ def analyze_object(
     """Analyse the armature's source clip and store the result on the armature and the action.
     Everything is computed before anything is stored."""
     source = analyze_armature(obj, settings, redetect)
-    store_analysis(obj, source.action, source.analysis)
+    store_analysis(obj, source.action, source.analysis, redetect)
     if report is not None:
         if source.note:
             report({"WARNING"}, source.note)
@@ -130,11 +138,13 @@ def analyze_object(
     return source.analysis
 
 
-def store_analysis(obj, action, result: ClipAnalysis) -> None:
+def store_analysis(obj, action, result: ClipAnalysis, redetect: bool = False) -> None:
     obj.mobility.bone_map.assign(result.bone_map)
     if not result.contacts_from_markers:
         markers.write_contacts(action, result.contacts.intervals, result.frames)
-    markers.write_range(action, result.frame(result.cycle.start), result.frame(result.cycle.end))
+    if redetect or markers.user_range(action, result.frames) is None:  # else the user's stays
+        start, end = result.frame(result.cycle.start), result.frame(result.cycle.end)
+        markers.write_range(action, start, end)
 
     a = obj.mobility.analysis
     s, c = result.summary, result.cycle
@@ -166,4 +176,8 @@ def store_analysis(obj, action, result: ClipAnalysis) -> None:
             "phase_frames_" + side,
             [int(np.sum(codes == p)) for p in (TRANSITIONING, LANDING, SUPPORTING, DEPARTING)],
         )
+    a.leg_length = result.leg_length
+    a.contact_height = result.settings.contacts.enter_height
+    a.contact_speed = result.settings.contacts.enter_speed
+    a.in_place_speed = result.in_place_speed
     a.report = format_report(result)

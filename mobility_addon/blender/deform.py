@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -160,3 +160,40 @@ def step_to_placement(
         keep_speed=keep_speed,
     )
     return deform_object(obj, settings, report, built)
+
+
+def add_root_motion(obj, report=None):
+    """Bake an in-place clip's inferred travel into `<action> [root motion]`: the whole clip,
+    unchanged but for the carrier's keys, which now travel. Returns the new action."""
+    built = build_controller(obj)
+    analysis = built.controller.analysis
+    if not analysis.in_place_speed:
+        raise ClipError(
+            "'%s' already travels (%.2f m of ground path); Add Root Motion is for clips that "
+            "walk in place" % (analysis.clip.name, analysis.summary.path_length)
+        )
+    whole = replace(analysis.cycle, start=0, end=analysis.clip.frame_count - 1)
+    controller = Controller(replace(analysis, cycle=whole))
+    motion = Motion(
+        world=controller.world,
+        object_matrix=controller.clip.object_matrix,
+        shortfall=np.zeros((controller.frame_count, 2)),
+        frames=controller.clip.frames,
+        contacts=controller.contacts.intervals,
+    )
+    bones = [controller.clip.skeleton.index(analysis.carrier_bone)] if analysis.carrier_bone else []
+    action = bake(
+        obj, BuiltController(controller, built.action, built.slot), motion, "root motion", bones,
+        retime=lambda frames: frames,
+    )  # fmt: skip
+    travel = analysis.summary.path_length
+    message = "Baked '%s': the inferred travel (%.2f m over %d frames) on the %s" % (
+        action.name,
+        travel,
+        controller.frame_count,
+        analysis.carrier_bone or "armature object",
+    )
+    log.info(message)
+    if report is not None:
+        report({"INFO"}, message)
+    return action

@@ -163,6 +163,27 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class MOBILITY_OT_add_root_motion(bpy.types.Operator):
+    bl_idname = "mobility.add_root_motion"
+    bl_label = "Add Root Motion"
+    bl_description = (
+        "Bake the travel inferred for an in-place clip into a new action, the clip otherwise "
+        "unchanged (the source action is not changed)"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        try:
+            deform.add_root_motion(context.active_object, self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
 class MOBILITY_OT_step_to_target(bpy.types.Operator):
     bl_idname = "mobility.step_to_target"
     bl_label = "Step to Target"
@@ -380,6 +401,7 @@ classes = (
     MOBILITY_OT_save_bone_map,
     MOBILITY_OT_load_bone_map,
     MOBILITY_OT_deform_clip,
+    MOBILITY_OT_add_root_motion,
     MOBILITY_OT_step_to_target,
     MOBILITY_OT_generate_steps,
     MOBILITY_OT_cycle_add,

@@ -71,11 +71,27 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Analysis"
 
     def draw(self, context):
-        a = context.active_object.mobility.analysis
+        m = context.active_object.mobility
+        a = m.analysis
         layout = self.layout
+        col = layout.column(align=True)
+        col.prop(m, "contact_height")
+        col.prop(m, "contact_speed")
+        col.prop(m, "root_motion")
         if not a.valid:
             layout.label(text="Not analysed yet")
             return
+        if a.in_place_speed:
+            layout.label(
+                text="Walks in place: feet slide back at %.2f m/s; travel inferred"
+                % a.in_place_speed,
+                icon="INFO",
+            )
+            layout.operator("mobility.add_root_motion", icon="ANIM")
+        layout.label(
+            text="Leg %.3g m: contacts below %.3g m and %.3g m/s"
+            % (a.leg_length, a.contact_height, a.contact_speed)
+        )
         col = layout.column(align=True)
         col.label(text="Clip: " + a.clip_name)
         col.prop(a, "carrier", text="Carrier")

@@ -192,6 +192,28 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
         description="Frames of the cycle per right-foot phase (T, L, S, D)",
         size=4,
     )
+    leg_length: FloatProperty(
+        name="Leg Length",
+        description="Hip to ankle on the clip's frames; every threshold is scaled by it",
+        unit="LENGTH",
+        subtype="DISTANCE",
+    )
+    contact_height: FloatProperty(
+        name="Contact Height Used",
+        description="Height above the floor below which a ball of the foot made contact",
+        unit="LENGTH",
+        subtype="DISTANCE",
+    )
+    contact_speed: FloatProperty(
+        name="Contact Speed Used",
+        description="Speed below which a ball of the foot made contact",
+        unit="VELOCITY",
+    )
+    in_place_speed: FloatProperty(
+        name="In-Place Slide",
+        description="How fast the planted feet of an in-place clip slide back (0: it travels)",
+        unit="VELOCITY",
+    )
     report: StringProperty(name="Report", description="The analysis as a one-line report")
 
 
@@ -237,6 +259,33 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     )
     bone_map: PointerProperty(
         name="Bone Map", description="Which bones play which role", type=MOBILITY_PG_bone_map
+    )
+    contact_height: FloatProperty(
+        name="Contact Height",
+        description="A ball of the foot makes contact below this height above the floor "
+        "(0: from the character's leg length, 0.13 m for a 0.9 m leg)",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        min=0.0,
+        soft_max=0.5,
+    )
+    contact_speed: FloatProperty(
+        name="Contact Speed",
+        description="A ball of the foot makes contact when slower than this "
+        "(0: from the character's leg length, 0.34 m/s for a 0.9 m leg)",
+        unit="VELOCITY",
+        min=0.0,
+        soft_max=2.0,
+    )
+    root_motion: EnumProperty(
+        name="Root Motion",
+        description="What carries the travel inferred for an in-place clip in the results",
+        items=(
+            ("OBJECT", "Object", "The armature object's keys carry the travel"),
+            ("HIPS", "Hips", "The hips bone's location keys carry the travel"),
+            ("ROOT_BONE", "Root Bone", "The bone above the hips carries the travel"),
+        ),
+        default="OBJECT",
     )
     analysis: PointerProperty(
         name="Analysis", description="Latest clip analysis", type=MOBILITY_PG_analysis

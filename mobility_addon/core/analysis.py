@@ -125,6 +125,7 @@ class ClipAnalysis:
             "leg_length_m": self.leg_length,
             "contact_height_m": self.settings.contacts.enter_height,
             "contact_speed_mps": self.settings.contacts.enter_speed,
+            "in_place_slide_mps": self.in_place_speed,
             "path_length_m": s.path_length,
             "displacement_right_m": s.displacement[0],
             "displacement_forward_m": s.displacement[1],
@@ -278,10 +279,16 @@ def format_report(a: ClipAnalysis) -> str:
         % (SIDE_NAMES[side], ", ".join("%d-%d" % (a.frame(x), a.frame(y)) for x, y in found))
         for side, found in a.contacts.intervals.items()
     )
-    return (
+    in_place = (
+        "Walks in place: the planted feet slide back at %.2f m/s; the travel is inferred from "
+        "the feet and results carry it. " % a.in_place_speed
+        if a.in_place_speed
+        else ""
+    )
+    return in_place + (
         "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3f m, "
-        "displacement %.3f m forward, %.3f m right, yaw change %+.1f deg. Contacts (%s): %s. "
-        "%s"
+        "displacement %.3f m forward, %.3f m right, yaw change %+.1f deg; leg %.3f m, contacts "
+        "below %.3f m and %.2f m/s. Contacts (%s): %s. %s"
         % (
             a.clip.name,
             a.frame(0),
@@ -293,6 +300,9 @@ def format_report(a: ClipAnalysis) -> str:
             s.displacement[1],
             s.displacement[0],
             np.degrees(s.yaw_change),
+            a.leg_length,
+            a.settings.contacts.enter_height,
+            a.settings.contacts.enter_speed,
             "markers" if a.contacts_from_markers else "detected",
             contacts,
             c.reason,

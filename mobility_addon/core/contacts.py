@@ -281,14 +281,14 @@ def _no_contact_message(side, ball, fps, floor, s: ContactSettings) -> str:
     speed = horizontal_speed(ball, fps, s.speed_window)
     low = height < s.enter_height
     detail = (
-        "its ball is never within %.2f m of the floor (lowest %.3f m)"
+        "its ball is never within %.3g m of the floor (lowest %.3g m)"
         % (s.enter_height, height.min())
         if not low.any()
-        else "near the floor its ball is never slower than %.2f m/s for %.2f s (slowest %.2f m/s)"
+        else "near the floor its ball is never slower than %.3g m/s for %.2g s (slowest %.3g m/s)"
         % (s.enter_speed, s.min_contact, speed[low].min())
     )
     return (
-        "no contact found for the %s foot: %s, floor at z = %.3f m; check the floor and the "
+        "no contact found for the %s foot: %s, floor at z = %.3g m; check the floor and the "
         "bone map, or raise the Contact Height or Contact Speed (Mobility panel > Analysis; "
         "--contact-height, --contact-speed on the command line)" % (SIDE_NAMES[side], detail, floor)
     )

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from .clip import Clip, forward_kinematics, rest_offsets
-from .contacts import horizontal_speed, velocity
+from .contacts import horizontal_speed, runs, velocity
 from .rotations import decompose, matrix_to_channels
 
 
@@ -62,21 +62,27 @@ def pace_travel(balls: dict, fps: float, window: float = 0.5) -> np.ndarray:
     return np.concatenate([np.zeros((1, 2)), -np.cumsum(pace[1:], axis=0) / fps])
 
 
-def foot_travel(balls: dict, planted: dict) -> np.ndarray:
-    """(N, 2) travel that holds each planted ball still: per frame, minus the mean step of the
-    balls planted on both ends of the step; steps with no foot planted go at the mean pace."""
+def foot_travel(balls: dict, planted: dict, trim: float = 0.3) -> np.ndarray:
+    """(N, 2) travel that holds each planted ball still. Only the middle of each plant is used
+    (`trim` of it dropped at each end): a landing ball still rolls and a departing one already
+    lifts, so their steps would shorten the travel. Per frame the body moves by minus the mean
+    step of the balls held there; elsewhere its steps are interpolated between those."""
     steps, weights = [], []
     for side, ball in balls.items():
-        mask = np.asarray(planted[side], dtype=bool)
+        core = np.zeros(len(ball), dtype=bool)
+        for start, end in zip(*runs(np.asarray(planted[side], dtype=bool))):
+            cut = int(trim * (end - start + 1))
+            core[start + cut : end - cut + 1] = True
         steps.append(np.diff(ball[:, :2], axis=0))
-        weights.append((mask[1:] & mask[:-1]).astype(float))
+        weights.append((core[1:] & core[:-1]).astype(float))
     steps, weights = np.stack(steps), np.stack(weights)[..., None]
-    total = weights.sum(axis=0)
-    held = total[:, 0] > 0
+    total = weights.sum(axis=0)[:, 0]
+    held = np.flatnonzero(total > 0)
     step = np.zeros(steps.shape[1:])
-    step[held] = -(weights * steps).sum(axis=0)[held] / total[held]
-    if held.any():
-        step[~held] = step[held].mean(axis=0)
+    if len(held):
+        mean = -(weights * steps).sum(axis=0)[held] / total[held, None]
+        index = np.arange(len(step))
+        step = np.stack([np.interp(index, held, mean[:, k]) for k in range(2)], axis=-1)
     return np.concatenate([np.zeros((1, 2)), np.cumsum(step, axis=0)])
 
 
