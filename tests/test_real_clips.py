@@ -108,3 +108,22 @@ def test_object_carrier_leaves_nothing_behind_between_runs(addon, sample, bpy):
         assert again.keys() == first.keys()
         for key, co in first.items():
             np.testing.assert_allclose(again[key], co, atol=1e-5, err_msg=str(key))
+
+
+def test_an_ik_control_rig_is_told_to_bake_to_fk(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.object.mode_set(mode="EDIT")
+    for side in ("Left", "Right"):  # feet parented to the hips, as IK controls are
+        obj.data.edit_bones[side + "Foot"].parent = obj.data.edit_bones["Hips"]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    with pytest.raises(RuntimeError, match=r"feet are not children of the shins.*Bake Action"):
+        bpy.ops.mobility.analyze_clip()
+    assert not obj.mobility.analysis.valid
+
+
+def test_a_mirrored_armature_is_named_as_mirrored(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    obj.scale = (-1.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    with pytest.raises(RuntimeError, match=r"mirrored.*negative scale"):
+        bpy.ops.mobility.analyze_clip()

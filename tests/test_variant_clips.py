@@ -177,3 +177,43 @@ def test_in_place_root_motion_travels_like_the_original(addon, bpy, variants, sa
     pose = evaluated_world(bpy, obj, cycle, [obj.mobility.bone_map.hips])
     travel = np.linalg.norm(np.diff(pose[:, 0, :2, 3], axis=0), axis=-1).sum()
     assert travel == pytest.approx(path, rel=0.05)
+
+
+@pytest.mark.parametrize("root_motion", ["OBJECT", "HIPS"])
+def test_in_place_steps_travel_on_the_chosen_carrier(addon, bpy, variants, root_motion):
+    folder, manifest = variants
+    entry = manifest["accad_walk__in_place"]
+    bpy.ops.wm.open_mainfile(filepath=str(folder / entry["file"]))
+    obj = bpy.data.objects[entry["armature"]]
+    bpy.context.view_layer.objects.active = obj
+    obj.mobility.root_motion = root_motion
+    source = obj.animation_data.action
+    keyed = {fc.data_path for fc in source.layers[0].strips[0].channelbags[0].fcurves}
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert obj.mobility.analysis.carrier == root_motion
+    assert bpy.ops.mobility.generate_steps(count=4) == {"FINISHED"}
+    result = obj.animation_data.action
+    paths = {fc.data_path for fc in result.layers[0].strips[0].channelbags[0].fcurves}
+    assert ("location" in paths) == (root_motion == "OBJECT") and "location" not in keyed
+    first, last = (int(f) for f in result.frame_range)
+    hips = evaluated_world(bpy, obj, np.arange(first, last + 1), [obj.mobility.bone_map.hips])
+    travel = np.linalg.norm(hips[-1, 0, :2, 3] - hips[0, 0, :2, 3])
+    assert travel > 4 * 1.2  # four cycles of a 1.33 m stride, give or take the capture's drift
+
+
+def test_a_scaled_rig_gets_the_same_map(addon, bpy, variants):
+    """Scaling the character by 0.01 or 100 scales the map and changes none of its classes."""
+    folder, manifest = variants
+    maps = submodule(addon, "core.maps")
+    glue = submodule(addon, "blender.analysis")
+    found = {}
+    for name in ("accad_walk__scale_0.01", "accad_walk__scale_100"):
+        entry = manifest[name]
+        obj = analysed(bpy, folder / entry["file"], entry["armature"])
+        found[entry["world_scale"]] = maps.planar_map(glue.build_controller(obj).controller)
+    obj = analysed(bpy, SAMPLES / "accad_walk.blend")
+    found[1.0] = maps.planar_map(glue.build_controller(obj).controller)
+    for k in (0.01, 100.0):
+        assert found[k].grid.cell == pytest.approx(k * found[1.0].grid.cell, rel=1e-6)
+        np.testing.assert_array_equal(found[k].classes, found[1.0].classes)
+    assert (found[1.0].classes == maps.VALID).sum() > 100

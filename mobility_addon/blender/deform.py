@@ -86,11 +86,12 @@ def deform_object(
         "fix_feet": settings.fix_feet,
     }
     end = pose.trajectory.in_start_frame()[-1]
+    tolerance = IK_TOLERANCE * controller.analysis.size_factor
     result = DeformResult(
         action=action,
         placement=end,
         max_shortfall=float(pose.shortfall.max()),
-        shortfall_frames=int(np.any(pose.shortfall > IK_TOLERANCE, axis=-1).sum()),
+        shortfall_frames=int(np.any(pose.shortfall > tolerance, axis=-1).sum()),
         settings=settings,
     )
     log.info("%s (%s)", result.describe(), settings)

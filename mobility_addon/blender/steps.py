@@ -77,7 +77,7 @@ def generate_steps(
         len(schedule),
         len(poses),
         float(shortfall.max()),
-        int(np.any(shortfall > IK_TOLERANCE, axis=-1).sum()),
+        int(np.any(shortfall > IK_TOLERANCE * controller.analysis.size_factor, axis=-1).sum()),
     )
     log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:

@@ -135,6 +135,11 @@ def guess_bone_map(sk: Skeleton) -> dict[str, str]:
         chain_root = None
         for role in LEG_ROLES:
             found = find(role, side, chain_root)
+            if found is None and role == "foot":
+                found = find(role, side)  # outside the leg: an IK control rig, the check says
+                if found is not None:
+                    result["foot_" + side] = sk.names[found]
+                break
             if found is None:
                 break
             result["%s_%s" % (role, side)] = sk.names[found]

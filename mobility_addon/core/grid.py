@@ -163,9 +163,11 @@ class MapGrid:
         }
 
 
-def default_cell(path_length: float) -> float:
-    """1/25 of the path, clamped to [2, 10] cm and rounded to the millimetre."""
-    return float(np.round(np.clip(path_length / 25.0, 0.02, 0.10), 3))
+def default_cell(path_length: float, size: float = 1.0) -> float:
+    """1/25 of the path, clamped to [2, 10] cm for a 0.9 m leg (times `size`, the character's
+    size against that leg) and rounded to 3 significant digits."""
+    cell = float(np.clip(path_length / 25.0, 0.02 * size, 0.10 * size))
+    return float(np.format_float_positional(cell, precision=3, fractional=False))
 
 
 def default_samples(controller, cell: float, stretch_range, turn_range) -> tuple[int, int]:
@@ -214,7 +216,10 @@ class Sampling:
         cell = (
             grid.cell
             if grid is not None
-            else (request.cell or default_cell(controller.path_length))
+            else (
+                request.cell
+                or default_cell(controller.path_length, controller.analysis.size_factor)
+            )
         )
         samples = request.samples or default_samples(controller, cell, stretch_range, turn_range)
         stretch, turn = parameter_grid(stretch_range, turn_range, samples)

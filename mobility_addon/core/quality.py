@@ -42,6 +42,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 
@@ -50,6 +51,7 @@ from .clip import ClipError
 from .deform import deform_trajectory
 from .legs import SolvedLeg, _solve_joints_cf
 from .phases import LANDING, SUPPORTING
+from .size import scaled
 
 SEGMENTS = ("thigh", "shin", "foot")
 JOINTS = ("hip", "knee", "ankle")
@@ -86,12 +88,13 @@ CLASS_COLOURS = np.array(
     ]
 )
 NOT_COVERED_COLOUR = np.array((1.0, 1.0, 1.0, 0.0))  # white, see-through (PNG and scene alike)
-IK_TOLERANCE = 1e-3  # m: frames whose IK misses by more count as IK errors (maps and bakes)
+IK_TOLERANCE = 1e-3  # m for a 0.9 m leg: frames whose IK misses by more count as IK errors
 
 
 @dataclass(frozen=True)
 class QualitySettings:
-    """Thresholds of the quality metrics. Lengths in metres, angles in radians.
+    """Thresholds of the quality metrics. Lengths in metres for a 0.9 m leg, scaled to the
+    character's (size.py); angles in radians; capsule radii relative to the thigh already.
 
     Defaults, measured on the 11 sample clips (the undeformed cycle is fully valid on all):
 
@@ -110,6 +113,7 @@ class QualitySettings:
     - ``skate_speed`` 0.1 m/s: a planted foot drifting 3 mm per frame at 30 fps.
     """
 
+    LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
     ik_tolerance: float = IK_TOLERANCE
     continuity_margin: float = np.radians(240.0)  # rad/s above the original's largest change
     thigh_radius: float = 0.12  # capsule radii as fractions of the leg's thigh length
@@ -382,7 +386,7 @@ class QualityModel:
 
     def __init__(self, controller, settings: QualitySettings = QualitySettings()):
         self.controller = controller
-        self.settings = settings
+        self.settings = settings = scaled(settings, controller.analysis.size_factor)
         self.shape = controller.shape
         traj = controller.trajectory
         self.ground_xy = traj.xy[:, 0] + 1j * traj.xy[:, 1]  # (N,)
