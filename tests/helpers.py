@@ -187,3 +187,68 @@ def read_png(data: bytes) -> np.ndarray:
     raw = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + 4 * w)
     assert not raw[:, 0].any(), "only unfiltered PNGs are written"
     return raw[:, 1:].reshape(h, w, 4).copy()
+
+
+# --- independent oracles ------------------------------------------------------------------
+
+MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])  # the reflection x -> -x
+
+
+def mirrored_clip(clip):
+    """The clip reflected in the plane x = 0 of its world: every matrix of its FK (object,
+    rest, basis) conjugated by the reflection, so that its world matrices are exactly
+    ``MIRROR @ world @ MIRROR`` (proper rotations; positions mirrored). Conjugating a rotation
+    about an axis u by the reflection gives the rotation about the mirrored axis by the opposite
+    angle: Euler (x, y, z) -> (x, -y, -z); quaternion (w, x, y, z) and axis-angle (a, x, y, z)
+    -> (w, x, -y, -z). The bones keep their names: pair it with ``mirrored_bone_map``."""
+    from dataclasses import replace
+
+    sk = clip.skeleton
+    rotation = clip.rotation.copy()
+    for b, mode in enumerate(sk.rotation_modes):
+        flip = [2, 3] if mode in ("QUATERNION", "AXIS_ANGLE") else [1, 2]
+        rotation[:, b, flip] *= -1.0
+    location = clip.location * [-1.0, 1.0, 1.0]
+    return replace(
+        clip,
+        name=clip.name + " mirrored",
+        skeleton=replace(sk, rest=MIRROR @ sk.rest @ MIRROR),
+        location=location,
+        rotation=rotation,
+        object_matrix=MIRROR @ clip.object_matrix @ MIRROR,
+    )
+
+
+def mirrored_bone_map(bone_map):
+    """Left and right roles swapped: the mirrored left leg is the bones of the right one."""
+    swap = {"_l": "_r", "_r": "_l"}
+    return {
+        (role[:-2] + swap[role[-2:]] if role[-2:] in swap else role): name
+        for role, name in bone_map.items()
+    }
+
+
+def ground_frame(world, hips, thigh_l, thigh_r):
+    """(position, forward, right) on the floor of world matrices (B, 4, 4) by the design's
+    definition: the hips projected on the floor, forward = Z x (right hip - left hip).
+    Independent of the add-on's trajectory code."""
+    across = world[thigh_r, :2, 3] - world[thigh_l, :2, 3]
+    forward = np.array([-across[1], across[0]]) / np.linalg.norm(across)
+    return world[hips, :2, 3], forward, np.array([forward[1], -forward[0]])
+
+
+def ground_placement(start, end, hips, thigh_l, thigh_r):
+    """Placement (right, forward, turn) of the ground frame of world matrices `end` (B, 4, 4)
+    in that of `start`, both from ``ground_frame``; turn > 0 is to the left."""
+    origin, forward, right = ground_frame(start, hips, thigh_l, thigh_r)
+    position, end_forward, _ = ground_frame(end, hips, thigh_l, thigh_r)
+    d = position - origin
+    cross = forward[0] * end_forward[1] - forward[1] * end_forward[0]
+    return np.array([d @ right, d @ forward, np.arctan2(cross, forward @ end_forward)])
+
+
+def evaluated_placement(bpy, obj, first, last, bone_map):
+    """The end placement of frames first..last from Blender's own evaluated pose."""
+    names = [bone_map[r] for r in ("hips", "thigh_l", "thigh_r")]
+    start, end = evaluated_world(bpy, obj, [first, last], names)
+    return ground_placement(start, end, 0, 1, 2)

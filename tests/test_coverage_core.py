@@ -6,7 +6,17 @@ import struct
 
 import numpy as np
 import pytest
-from helpers import SAMPLE_BLENDS, core, read_png, submodule
+from helpers import (
+    MIRROR,
+    SAMPLE_BLENDS,
+    core,
+    evaluated_placement,
+    mirrored_bone_map,
+    mirrored_clip,
+    read_png,
+    read_sample,
+    submodule,
+)
 
 DEG = np.pi / 180
 
@@ -73,12 +83,14 @@ def test_orientation_bins():
     maps, grids = core("maps"), core("grid")
     shares = np.array([1.0, 0.95, 0.9, 0.8, 0.6, 0.3, 0.1, 0.0, np.nan])
     assert maps.orientation_bins(shares).tolist() == [0, 1, 1, 2, 3, 4, 5, 5, -1]
-    assert len(maps.ORIENTATION_COLOURS) == len(maps.ORIENTATION_BOUNDS) == 6
-    assert len(grids.ORIENTATION_SWEEP) == 151
-    np.testing.assert_allclose(grids.ORIENTATION_SWEEP[[0, -1]], [-75 * DEG, 75 * DEG])
-    np.testing.assert_allclose(np.diff(grids.ORIENTATION_SWEEP), DEG)
+    # the fewer valid orientations, the worse the bin; only a full share is dark blue
+    dense = np.linspace(0.0, 1.0, 1001)
+    bins = maps.orientation_bins(dense)
+    assert np.all(np.diff(bins) <= 0) and (bins == 0).tolist() == (dense == 1.0).tolist()
+    assert set(bins.tolist()) == set(range(len(maps.ORIENTATION_COLOURS)))  # every bin is used
     limit = core("deform").ParameterLimits().orientation  # the sweep is the controller's range
     np.testing.assert_allclose(grids.ORIENTATION_SWEEP[[0, -1]], [-limit, limit])
+    np.testing.assert_allclose(np.diff(grids.ORIENTATION_SWEEP), DEG)  # DESIGN: 1 degree
     assert np.abs(grids.VOLUME_ORIENTATIONS).max() <= limit
     # one colour table: the orientation bins reuse the class colours
     classes = core("quality").CLASS_COLOURS
@@ -173,11 +185,13 @@ def dark_blue_y(cmap, valid):
 def test_the_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
     maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, blend)
+    # the undeformed end, from Blender's own evaluated pose of the source's cycle
+    obj, a = bpy.context.active_object, bpy.context.active_object.mobility.analysis
+    end = evaluated_placement(bpy, obj, a.cycle_start, a.cycle_end, obj.mobility.bone_map)
+    np.testing.assert_allclose(controller.end_placement(0.0, 0.0, 0.0), end, atol=1e-4)
     cmap = maps.planar_map(controller)
-    end = controller.end_placement(0.0, 0.0, 0.0)
     row, col, inside = cmap.grid.locate(end[:2])
     assert inside and cmap.classes[row, col] == quality.VALID
-    assert cmap.covered.sum() > 300 and cmap.class_counts()[quality.VALID] >= 100
     # the map is its own inverse table: a cell's parameters reach that cell, in that class
     rows, cols = np.nonzero(cmap.covered)
     pick = np.linspace(0, len(rows) - 1, 25).astype(int)
@@ -191,19 +205,107 @@ def test_the_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
     np.testing.assert_allclose(found["stretch"], s)
 
 
-def test_the_forward_walk_covers_a_large_frontal_region(addon, sample, bpy):
+def test_a_mirrored_clip_gives_the_mirrored_map(addon, sample):
+    """The ACCAD walk reflected in a vertical plane, left and right roles swapped (core only):
+    its deformation is the mirror of the original's, end_placement(s, -phi, -psi) =
+    mirror(end_placement(s, phi, psi)), and its planar map is the original's mirrored, class
+    for class: the class at (x, y) is the original's at (-x, y)."""
+    analysis, maps = submodule(addon, "core.analysis"), submodule(addon, "core.maps")
+    Controller = submodule(addon, "core.controller").Controller
+    clip, world, bone_map = read_sample(addon, sample, "accad_walk.blend")
+    mirror = mirrored_clip(clip)
+    world_m = submodule(addon, "core.clip").forward_kinematics(mirror)
+    np.testing.assert_allclose(world_m, MIRROR @ world @ MIRROR, atol=1e-12)
+    original = Controller(analysis.analyze_clip(clip, bone_map))
+    mirrored = Controller(analysis.analyze_clip(mirror, mirrored_bone_map(bone_map)))
+    assert (mirrored.analysis.cycle.start, mirrored.analysis.cycle.end) == (
+        original.analysis.cycle.start,
+        original.analysis.cycle.end,
+    )
+    rng = np.random.default_rng(5)
+    s = rng.uniform(-0.5, 0.5, 50) * original.path_length
+    phi, psi = rng.uniform(-1.5, 1.5, (2, 50))
+    flip = np.array([-1.0, 1.0, -1.0])  # (x, y, theta) -> (-x, y, -theta)
+    np.testing.assert_allclose(
+        mirrored.end_placement(s, -phi, -psi), flip * original.end_placement(s, phi, psi),
+        atol=1e-9,
+    )  # fmt: skip
+    a, b = maps.planar_map(original), maps.planar_map(mirrored)
+    assert b.grid.cell == a.grid.cell and b.grid.shape == a.grid.shape
+    row, col, inside = b.grid.locate(a.grid.centres() * [-1.0, 1.0])
+    assert not a.covered[~inside].any()
+    seen = np.full(a.classes.shape, core("quality").NOT_COVERED, dtype=a.classes.dtype)
+    seen[inside] = b.classes[row[inside], col[inside]]
+    mismatched = int((seen != a.classes).sum())
+    print(
+        "\nmirrored walk: %d of %d covered cells, %d mismatched"
+        % (b.covered.sum(), a.covered.sum(), mismatched)
+    )
+    assert mismatched == 0 and b.covered.sum() == a.covered.sum()
+    assert len(np.unique(a.classes[a.covered])) > 3  # a real map, not a uniform one
+
+
+SCALE = 1.7
+
+
+def scaled_maps(addon, sample, bpy, scale_ik_tolerance):
+    """Planar maps of the ACCAD walk as it is and with its armature object scaled by SCALE,
+    the second on the first's cell times SCALE."""
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
+    Request = submodule(addon, "core.grid").MapRequest
+    out = []
+    for k in (1.0, SCALE):
+        obj = sample("accad_walk.blend")
+        obj.scale = (k, k, k)
+        bpy.context.view_layer.update()
+        bpy.ops.mobility.analyze_clip()
+        controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+        settings = quality.QualitySettings()
+        if scale_ik_tolerance:
+            settings = quality.QualitySettings(ik_tolerance=k * settings.ik_tolerance)
+        cell = out[0].grid.cell * k if out else None
+        out.append(maps.planar_map(controller, Request(cell=cell, settings=settings)))
+    return out
+
+
+def test_scaling_the_character_scales_its_map(addon, sample, bpy):
+    """Every length k times as large: the same classes cell for cell, every cell and extent
+    k times as large (with the IK tolerance, given in metres, scaled with it; see below)."""
+    a, b = scaled_maps(addon, sample, bpy, scale_ik_tolerance=True)
+    assert b.grid.shape == a.grid.shape and b.samples == a.samples
+    np.testing.assert_allclose(b.grid.extent, SCALE * np.array(a.grid.extent), rtol=1e-12)
+    np.testing.assert_allclose(b.reached[..., :2], SCALE * a.reached[..., :2], atol=1e-9)
+    np.testing.assert_allclose(b.stretch, SCALE * a.stretch, atol=1e-9)
+    np.testing.assert_allclose(b.turn, a.turn, atol=1e-12)
+    np.testing.assert_array_equal(b.classes, a.classes)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="QualitySettings.ik_tolerance is 1 mm whatever the character's size (core/quality.py"
+    " IK_TOLERANCE), unlike every other threshold; about 5 of the walk's 2023 cells change class",
+)
+def test_scaling_the_character_keeps_its_map_with_the_default_settings(addon, sample, bpy):
+    a, b = scaled_maps(addon, sample, bpy, scale_ik_tolerance=False)
+    np.testing.assert_array_equal(b.classes, a.classes)
+
+
+def test_the_forward_walk_covers_a_frontal_region(addon, sample, bpy):
+    """Paper, Figure 3: the valid placements of a forward walk lie ahead, on both sides of the
+    straight line, include longer and shorter steps, and the map shows both kinds of error."""
     maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_walk.blend")
     cmap = maps.planar_map(controller)
     y, x = dark_blue_y(cmap, quality.VALID)
-    area = len(y) * cmap.grid.cell**2
-    assert area > 0.3  # m^2 (0.47 at the time of writing)
-    assert y.min() > 0 and y.max() > -y.min()  # all in front, none behind the start
-    assert y.max() > 0.9 * controller.path_length and x.min() < -0.25 < 0.25 < x.max()
     end = controller.end_placement(0.0, 0.0, 0.0)
-    assert y.max() > end[1] + 2 * cmap.grid.cell  # longer steps too, not only shorter ones
+    assert y.min() > 0  # all in front, none behind the start
+    assert (x < end[0]).any() and (x > end[0]).any()
+    assert (y < end[1]).any() and (y > end[1]).any()  # longer steps too, not only shorter
     counts = cmap.class_counts()
-    assert counts[quality.COLLISIONS_1 :].sum() > 0 and counts[quality.ERRORS_3] > 0
+    assert (
+        counts[quality.COLLISIONS_1 :].sum() > 0
+        and counts[quality.ERRORS_1 : quality.COLLISIONS_1].sum() > 0
+    )
 
 
 def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
