@@ -5,7 +5,16 @@ import json
 
 import numpy as np
 import pytest
-from helpers import SAMPLE_BLENDS, contact_intervals, pose_of, submodule, support_drift
+from helpers import (
+    SAMPLE_BLENDS,
+    contact_intervals,
+    evaluated_placement,
+    evaluated_world,
+    ground_frame,
+    pose_of,
+    submodule,
+    support_drift,
+)
 
 DARK_BLUE = (0.02, 0.11, 0.50)
 
@@ -25,12 +34,22 @@ def face_colours(mesh):
     return out.reshape(-1, 4)[::4]  # one corner per quad
 
 
-def undeformed_face(addon, obj, map_obj):
-    """The face of the cell the undeformed cycle ends in, from the map object's own geometry."""
-    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    end = controller.end_placement(0.0, 0.0, 0.0)[:2]
-    centres = np.array([p.center[:2] for p in map_obj.data.polygons])
-    return int(np.argmin(np.linalg.norm(centres - end, axis=1))), controller
+def face_at(map_obj, xy):
+    """The face of the map object whose quad contains the start-frame point `xy`."""
+    mesh = map_obj.data
+    co = np.array([v.co[:2] for v in mesh.vertices])
+    for poly in mesh.polygons:
+        corners = co[list(poly.vertices)]
+        if np.all(corners.min(axis=0) <= xy) and np.all(xy <= corners.max(axis=0)):
+            return poly.index
+    raise AssertionError("no face of %s holds %s" % (map_obj.name, xy))
+
+
+def undeformed_face(bpy, obj, map_obj):
+    """The face of the cell the source's cycle ends in, from Blender's evaluated pose."""
+    a = obj.mobility.analysis
+    end = evaluated_placement(bpy, obj, a.cycle_start, a.cycle_end, obj.mobility.bone_map)
+    return face_at(map_obj, end[:2])
 
 
 @pytest.mark.parametrize("blend", SAMPLE_BLENDS)
@@ -41,7 +60,7 @@ def test_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
     map_obj = bpy.data.collections["Mobility Maps"].objects[
         "%s Map Planar" % obj.mobility.analysis.clip_name
     ]
-    face, _ = undeformed_face(addon, obj, map_obj)
+    face = undeformed_face(bpy, obj, map_obj)
     mesh = map_obj.data
     assert face_values(mesh, "covered")[face] and face_values(mesh, "class")[face] == 0
     np.testing.assert_allclose(face_colours(mesh)[face, :3], DARK_BLUE, atol=1e-3)
@@ -78,23 +97,28 @@ def test_map_object_layout_and_replacement(addon, sample, bpy, tmp_path):
     assert mesh.color_attributes.active_color.name == "quality"
     assert mesh.materials[0].name == "Mobility Map"
     assert any(c.type == "FONT" for c in map_obj.children)  # the legend's labels
-    # on the floor at the cycle's start: its ground frame, z = 0
-    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    start = controller.trajectory.matrices()[0]
-    np.testing.assert_allclose(np.array(map_obj.matrix_world)[:2], start[:2], atol=1e-5)
-    assert abs(map_obj.matrix_world.translation.z) < 1e-9
-    # the stored parameters of a covered cell reach that cell
-    covered = np.flatnonzero(face_values(mesh, "covered"))
-    f = covered[len(covered) // 2]
-    end = controller.end_placement(
-        face_values(mesh, "stretch")[f],
-        face_values(mesh, "turn")[f],
-        face_values(mesh, "orientation")[f],
+    # on the floor at the cycle's start: the ground frame of Blender's evaluated pose, z = 0
+    a, bm = obj.mobility.analysis, obj.mobility.bone_map
+    roles = [bm.hips, bm.thigh_l, bm.thigh_r]
+    position, forward, right = ground_frame(
+        evaluated_world(bpy, obj, [a.cycle_start], roles)[0], 0, 1, 2
     )
-    poly = mesh.polygons[int(f)]
-    corners = np.array([mesh.vertices[v].co[:2] for v in poly.vertices])
-    assert corners[:, 0].min() <= end[0] <= corners[:, 0].max()
-    assert corners[:, 1].min() <= end[1] <= corners[:, 1].max()
+    placed = np.array(map_obj.matrix_world)
+    np.testing.assert_allclose(placed[:2, 3], position, atol=1e-5)
+    np.testing.assert_allclose(placed[:2, 0], right, atol=1e-5)
+    np.testing.assert_allclose(placed[:2, 1], forward, atol=1e-5)
+    assert abs(map_obj.matrix_world.translation.z) < 1e-9
+    # the stored parameters of a covered cell, baked, reach that cell in Blender's pose
+    covered = np.flatnonzero(face_values(mesh, "covered"))
+    f = int(covered[len(covered) // 3])
+    params = {k: float(face_values(mesh, k)[f]) for k in ("stretch", "turn", "orientation")}
+    assert params["stretch"] != 0.0 and params["turn"] != 0.0  # a real deformation
+    bpy.ops.mobility.deform_clip(**params)
+    first, last = obj.animation_data.action.frame_range
+    end = evaluated_placement(bpy, obj, first, last, bm)
+    assert face_at(map_obj, end[:2]) == f
+    obj.animation_data.action = source
+    obj.animation_data.action_slot = source.slots[0]
     # files: arrays, metadata, picture
     meta = json.loads((tmp_path / "ACCAD_Walk_planar.json").read_text())
     assert meta["kind"] == "planar" and meta["clip"] == "ACCAD_Walk"
@@ -116,8 +140,14 @@ def test_orientation_and_volume_maps(addon, sample, bpy):
     share = face_values(orientation, "valid_share")
     assert share.max() == pytest.approx(1.0) and share.min() >= 0.0
     volume = maps["ACCAD_SidestepRight Map Volume"].data
-    heights = np.unique(np.round([p.center.z for p in volume.polygons], 4))
-    assert len(heights) == 9  # psi from -60 to +60 degrees in 15 degree layers
+    # one layer per orientation, stacked in order, symmetric about psi = 0
+    heights = np.round([p.center.z for p in volume.polygons], 4)
+    psi, covered = face_values(volume, "orientation"), face_values(volume, "covered")
+    layers = [np.unique(psi[(heights == h) & covered]) for h in np.unique(heights)]
+    assert all(len(layer) == 1 for layer in layers) and len(layers) > 2
+    layers = np.concatenate(layers)
+    assert np.all(np.diff(layers) > 0)
+    np.testing.assert_allclose(layers, -layers[::-1], atol=1e-6)
 
 
 def test_dark_blue_cells_are_valid_when_baked(addon, sample, bpy):
