@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import rigs
-from helpers import SAMPLE_BLENDS, submodule
+from helpers import SAMPLE_BLENDS, evaluated_placement, evaluated_world, submodule
 
 
 def fcurve_snapshot(addon, obj):
@@ -27,6 +27,18 @@ def assert_same_action(before, after, markers=True):
 
 
 LEGS = ("thigh", "shin", "foot", "toe")
+
+
+def assert_matches_blender(bpy, obj, names):
+    """The analysis's take summary against Blender's own evaluated pose of the rig as it is:
+    end placement of the last frame in the first's ground frame, and the hips' floor path."""
+    a = obj.mobility.analysis
+    placement = evaluated_placement(bpy, obj, a.frame_start, a.frame_end, names)
+    np.testing.assert_allclose((a.right, a.forward, a.yaw_change), placement, atol=1e-4)
+    frames = np.arange(a.frame_start, a.frame_end + 1)
+    hips = evaluated_world(bpy, obj, frames, [names["hips"]])[:, 0, :2, 3]
+    path = np.linalg.norm(np.diff(hips, axis=0), axis=-1).sum()
+    assert a.path_length == pytest.approx(path, abs=1e-4)
 
 
 @pytest.mark.parametrize("blend", SAMPLE_BLENDS)
@@ -84,7 +96,7 @@ def test_naming_families_are_mapped(addon, sample, bpy, family):
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     bm = obj.mobility.bone_map
     assert {role: getattr(bm, role) for role in names} == names
-    assert obj.mobility.analysis.forward == pytest.approx(8.056, abs=1e-3)
+    assert_matches_blender(bpy, obj, names)
 
 
 def test_unrelated_names_fail_clearly_and_change_nothing(addon, sample, bpy):
@@ -121,6 +133,9 @@ def test_swapped_sides_are_refused(addon, sample, bpy):
         bpy.ops.mobility.analyze_clip()
 
 
+ROLE_BONES = ("Hips", "LeftUpLeg", "RightUpLeg")
+
+
 @pytest.mark.parametrize("carrier", ["HIPS", "ROOT_BONE", "OBJECT"])
 def test_carrier_is_detected(addon, sample, bpy, carrier):
     obj = sample("accad_walk.blend")
@@ -130,9 +145,8 @@ def test_carrier_is_detected(addon, sample, bpy, carrier):
     a = obj.mobility.analysis
     assert a.carrier == carrier
     assert a.carrier_bone == {"HIPS": "Hips", "ROOT_BONE": "root", "OBJECT": ""}[carrier]
-    # the world motion is the same whatever carries it
-    assert a.forward == pytest.approx(8.056, abs=1e-3)
-    assert a.path_length == pytest.approx(8.099, abs=1e-3)
+    # the world motion, as Blender evaluates it, whatever carries it
+    assert_matches_blender(bpy, obj, dict(zip(("hips", "thigh_l", "thigh_r"), ROLE_BONES)))
 
 
 def test_bad_input_messages(addon, sample, bpy):

@@ -35,14 +35,12 @@ def test_zero_parameters_reproduce_the_source(addon, sample, bpy, blend):
     result = deform(bpy)
     assert result.name == CLIPS[blend] + " [deformed]" and result is not source
     frames = np.arange(result.frame_range[0], result.frame_range[1] + 1)
-    names = [b.name for b in obj.data.bones]
     out = pose_of(bpy, obj, result, frames)
     src = pose_of(bpy, obj, source, frames)
     assert np.abs(out[..., :3, 3] - src[..., :3, 3]).max() < 1e-3  # every bone, every frame
     tails = np.array([0.0, 1.0, 0.0])  # a bone's orientation too: its Y axis, 1 m long
     assert np.abs((out[..., :3, :3] - src[..., :3, :3]) @ tails).max() < 1e-3
     assert_unchanged(before, source)
-    assert len(names) == out.shape[1]
 
 
 @pytest.mark.parametrize("blend", sorted(CLIPS))

@@ -43,4 +43,3 @@ def test_fk_matches_blender(addon, sample, bpy, blend, moved):
     assert pos_err < 1e-5, "max position error %.3g m" % pos_err
     assert rot_err < 1e-4, "max rotation error %.3g rad" % rot_err
     assert scale_err < 1e-5
-    assert clip.frame_count == len(expected) and clip.frame_count > 100

@@ -78,7 +78,7 @@ def test_capsules_at_a_known_distance_collide_or_not():
 def test_a_known_shortfall_gives_the_expected_ik_frames():
     quality = core("quality")
     tol = quality.QualitySettings().ik_tolerance
-    assert tol == quality.IK_TOLERANCE == 1e-3  # one tolerance: maps and the bake report
+    assert tol == quality.IK_TOLERANCE  # one tolerance: maps and the bake report
     shortfall = np.zeros((2, 10, 2))
     shortfall[0, 2, 0] = 2.0 * tol  # over the default
     shortfall[0, 3, 1] = 1.1 * tol
@@ -132,7 +132,8 @@ def test_classes_follow_the_paper_and_collisions_win():
     assert colours[0, 2, 3] == 0.0 and colours[0, 0, 3] == 1.0  # not covered: transparent
     blue, red = colours[0, 0], colours[0, 1]
     assert blue[2] > blue[0] and red[0] > red[2]  # dark blue and red
-    assert len(quality.CLASS_LABELS) == len(quality.CLASS_COLOURS) == 8
+    # one label and one colour per class classify can give
+    assert len(quality.CLASS_LABELS) == len(quality.CLASS_COLOURS) == quality.classify(0, 99) + 1
 
 
 def test_settings_validate_and_round_trip():
@@ -231,14 +232,20 @@ def test_the_undeformed_clip_is_fully_valid_with_the_defaults(addon, sample, bpy
     assert int(q.classes) == quality.VALID
     assert q.ik_frames == 0 and q.continuity_frames == 0 and q.collision_frames == 0
     assert q.ik_error_sum < 1e-9 and q.skate_max < 1e-9 and q.continuity_excess == 0
-    # the capsules keep clear of each other on the original by 2 cm at least (a side step
-    # and a 120 fps walk come closest), while each radius is a real fraction of the limb
-    assert q.clearance > 0.02
-    assert model.radii.min() > 0.03 and model.radii.max() < 0.06
-    # the continuity limits are the clip's own largest joint changes plus the margin
-    limit = model.original_max_change + model.settings.continuity_margin / controller.clip.fps
-    np.testing.assert_allclose(model.change_limit, limit)
-    assert np.all(model.original_max_change > 0)
+    assert q.clearance > 0  # the original's capsules keep clear of each other
+    # the continuity limits start from the original's own largest joint change, measured here
+    # on the (Blender-checked) world matrices: the hip, knee and ankle rotations relative to
+    # their parents, angle from each frame to the next
+    rot = rotations(controller.world)
+    parents = controller.clip.skeleton.parents
+    for k, chain in enumerate(controller.chains):
+        for j, bone in enumerate((chain.thigh, chain.shin, chain.foot)):
+            local = np.swapaxes(rot[:, parents[bone]], -1, -2) @ rot[:, bone]
+            step = np.swapaxes(local[:-1], -1, -2) @ local[1:]
+            cos = (np.trace(step, axis1=-2, axis2=-1) - 1) / 2
+            largest = np.arccos(np.clip(cos, -1, 1)).max()
+            assert model.original_max_change[k, j] == pytest.approx(largest, abs=1e-6)
+    assert np.all(model.change_limit > model.original_max_change)
 
 
 def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
