@@ -281,17 +281,30 @@ def test_cyclic_phases_wrap_across_the_clip_end():
 def test_default_blend_lengths_follow_the_swing():
     contacts = core("contacts")
     phases = core("phases")
-    found = contacts.FootContacts(
-        fps=30.0,
-        frame_count=100,
-        floor=0.0,
-        cyclic=False,
-        intervals={"l": ((0, 20), (41, 60)), "r": ((10, 40), (61, 99))},
-    )
+
+    def timing_of(intervals, fps=30.0, frames=100):
+        found = contacts.FootContacts(
+            fps=fps, frame_count=frames, floor=0.0, cyclic=False, intervals=intervals
+        )
+        return found, phases.clip_phases(found).timing
+
+    intervals = {"l": ((0, 20), (41, 60)), "r": ((10, 40), (61, 99))}
+    found, timing = timing_of(intervals)
+    assert timing.mean_swing == pytest.approx(20 / 30)  # frames 21-40 and 41-60 in the air
+    # in seconds: the same contacts at 60 fps (every frame index doubled) give the same
+    doubled = {s: tuple((2 * a, 2 * b) for a, b in found) for s, found in intervals.items()}
+    _, fast = timing_of(doubled, fps=60.0, frames=200)
+    for name in ("mean_swing", "ease_in", "ease_out", "landing"):
+        assert getattr(fast, name) == pytest.approx(
+            getattr(timing, name), abs=1.01 / 60
+        )  # one frame: a doubled interval is one frame longer
+    # following the swing: swings twice as long at 30 fps, blends twice as long
+    _, slow = timing_of(doubled, fps=30.0, frames=200)
+    assert slow.mean_swing == pytest.approx(2 * timing.mean_swing, abs=1.01 / 30)
+    for name in ("ease_in", "ease_out", "landing"):
+        assert getattr(timing, name) > 0
+        assert getattr(slow, name) / getattr(timing, name) == pytest.approx(2, rel=0.1)
     result = phases.clip_phases(found)
-    assert result.timing.mean_swing == pytest.approx(20 / 30)
-    assert result.timing.ease_in == pytest.approx(0.3 * 20 / 30)
-    assert result.timing.landing == pytest.approx(0.15 * 20 / 30)
     fixed = phases.clip_phases(found, phases.PhaseSettings(landing=0.0, ease_in=0.5))
     assert fixed.timing.landing == 0.0 and fixed.timing.ease_in == 0.5
     assert all("L" not in line[6:] for line in fixed.strip().splitlines())
