@@ -248,11 +248,10 @@ def test_a_mirrored_clip_gives_the_mirrored_map(addon, sample):
 SCALE = 1.7
 
 
-def scaled_maps(addon, sample, bpy, scale_ik_tolerance):
-    """Planar maps of the ACCAD walk as it is and with its armature object scaled by SCALE,
-    the second on the first's cell times SCALE."""
-    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
-    Request = submodule(addon, "core.grid").MapRequest
+def scaled_maps(addon, sample, bpy):
+    """Planar maps, with the default settings, of the ACCAD walk as it is and with its armature
+    object scaled by SCALE."""
+    maps = submodule(addon, "core.maps")
     out = []
     for k in (1.0, SCALE):
         obj = sample("accad_walk.blend")
@@ -260,33 +259,21 @@ def scaled_maps(addon, sample, bpy, scale_ik_tolerance):
         bpy.context.view_layer.update()
         bpy.ops.mobility.analyze_clip()
         controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-        settings = quality.QualitySettings()
-        if scale_ik_tolerance:
-            settings = quality.QualitySettings(ik_tolerance=k * settings.ik_tolerance)
-        cell = out[0].grid.cell * k if out else None
-        out.append(maps.planar_map(controller, Request(cell=cell, settings=settings)))
+        out.append(maps.planar_map(controller))
     return out
 
 
 def test_scaling_the_character_scales_its_map(addon, sample, bpy):
     """Every length k times as large: the same classes cell for cell, every cell and extent
-    k times as large (with the IK tolerance, given in metres, scaled with it; see below)."""
-    a, b = scaled_maps(addon, sample, bpy, scale_ik_tolerance=True)
+    k times as large (every threshold is relative to the character's leg)."""
+    a, b = scaled_maps(addon, sample, bpy)
     assert b.grid.shape == a.grid.shape and b.samples == a.samples
-    np.testing.assert_allclose(b.grid.extent, SCALE * np.array(a.grid.extent), rtol=1e-12)
-    np.testing.assert_allclose(b.reached[..., :2], SCALE * a.reached[..., :2], atol=1e-9)
-    np.testing.assert_allclose(b.stretch, SCALE * a.stretch, atol=1e-9)
-    np.testing.assert_allclose(b.turn, a.turn, atol=1e-12)
-    np.testing.assert_array_equal(b.classes, a.classes)
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="QualitySettings.ik_tolerance is 1 mm whatever the character's size (core/quality.py"
-    " IK_TOLERANCE), unlike every other threshold; about 5 of the walk's 2023 cells change class",
-)
-def test_scaling_the_character_keeps_its_map_with_the_default_settings(addon, sample, bpy):
-    a, b = scaled_maps(addon, sample, bpy, scale_ik_tolerance=False)
+    # Blender keeps the object's scale in single precision: 1.7 is 1.70000005.
+    assert b.grid.cell == pytest.approx(SCALE * a.grid.cell, rel=1e-6)
+    np.testing.assert_allclose(b.grid.extent, SCALE * np.array(a.grid.extent), rtol=1e-6)
+    np.testing.assert_allclose(b.reached[..., :2], SCALE * a.reached[..., :2], atol=1e-6)
+    np.testing.assert_allclose(b.stretch, SCALE * a.stretch, atol=1e-6)
+    np.testing.assert_allclose(b.turn, a.turn, atol=1e-9)
     np.testing.assert_array_equal(b.classes, a.classes)
 
 

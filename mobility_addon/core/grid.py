@@ -165,9 +165,8 @@ class MapGrid:
 
 def default_cell(path_length: float, size: float = 1.0) -> float:
     """1/25 of the path, clamped to [2, 10] cm for a 0.9 m leg (times `size`, the character's
-    size against that leg) and rounded to 3 significant digits."""
-    cell = float(np.clip(path_length / 25.0, 0.02 * size, 0.10 * size))
-    return float(np.format_float_positional(cell, precision=3, fractional=False))
+    size against that leg); not rounded, so that a scaled character gets the scaled grid."""
+    return float(np.clip(path_length / 25.0, 0.02 * size, 0.10 * size))
 
 
 def default_samples(controller, cell: float, stretch_range, turn_range) -> tuple[int, int]:
