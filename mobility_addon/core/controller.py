@@ -18,7 +18,7 @@ from .cycles import contacts_inside
 from .deform import ParameterLimits, PlacementSolution, TrajectoryShape, deform_trajectory
 from .deform import end_placement as _end_placement
 from .deform import solve_placement as _solve_placement
-from .legs import LegChain, enforce_leg, leg_chains, plant_anchors
+from .legs import LegChain, enforce_leg, leg_chains, plant_anchors, release_holds, roll_rate
 from .phases import ClipPhases, PhaseSettings, clip_phases
 from .rotations import decompose, matrix_to_channels
 from .trajectory import GroundTrajectory
@@ -70,6 +70,8 @@ class Controller:
             ch.side: plant_anchors(list(self.contacts.intervals[ch.side]), n) for ch in self.chains
         }
         self.moved = self._carried_bones()
+        self.roll_rate = roll_rate(self.world, self.chains)
+        self.holds = {side: release_holds(codes) for side, codes in self.phases.codes.items()}
 
     def _carried_bones(self) -> np.ndarray:
         sk = self.clip.skeleton
@@ -126,6 +128,8 @@ class Controller:
                     chain,
                     self.anchors[chain.side],
                     self.phases.weights[chain.side],
+                    self.roll_rate,
+                    self.holds[chain.side],
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall

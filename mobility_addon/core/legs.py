@@ -34,6 +34,7 @@ from ._cf import (
     soa_matrix,
 )
 from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
+from .phases import DEPARTING
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -98,12 +99,13 @@ def similarity_inverse(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
+def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     """The planted ankle (3, ...) turned about the ball of the foot (at ``ankle + ball``) around
     the horizontal axis across the foot, heel up, just enough that the ankle comes within
     `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
-    as people do, instead of tearing the ball off its plant. Returns (the turn (3, 3, ...),
-    the new ankle), component-first."""
+    as people do, instead of tearing the ball off its plant. With `rate` (radians per frame,
+    frames along the last axis) the roll starts early and unwinds late enough never to change
+    faster than that. Returns (the turn (3, 3, ...), the new ankle), component-first."""
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
@@ -119,8 +121,42 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
     angle = np.where(np.abs(second) < np.abs(first), second, first)  # the smaller turn
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
+    if rate is not None:
+        angle = _rate_limited(np.maximum(angle, 0.0), rate) - _rate_limited(
+            np.maximum(-angle, 0.0), rate
+        )
+    # never past the heel straight over the ball: the plant carries the capture's own toe-off
+    upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
+    angle = np.minimum(np.maximum(angle, -upright), upright)
     c, s = np.cos(angle), np.sin(angle)
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
+
+
+def _rate_limited(angle, rate: float):
+    """The smallest envelope of `angle` (..., N) >= 0 that changes by at most `rate` per frame
+    along the last axis: the max over frames j of ``angle_j - rate |i - j|``."""
+    out = angle.copy()
+    n = angle.shape[-1]
+    reach = int(np.ceil(float(out.max(initial=0.0)) / rate)) if rate > 0 else 0
+    for d in range(1, min(reach, n - 1) + 1):
+        np.maximum(out[..., d:], angle[..., :-d] - rate * d, out=out[..., d:])
+        np.maximum(out[..., :-d], angle[..., d:] - rate * d, out=out[..., :-d])
+    return out
+
+
+def roll_rate(world: np.ndarray, chains) -> float:
+    """Radians per frame the heel roll may change: half the capture's largest ankle turn from
+    frame to frame (over both feet), so the roll on top of the capture's own ankle motion keeps
+    every ankle within 1.5 times the capture's fastest."""
+    fastest = 0.0
+    for ch in chains:
+        shin, foot = (world[:, b, :3, :3] for b in (ch.shin, ch.foot))
+        local = np.swapaxes(shin, -1, -2) @ foot
+        local /= np.linalg.norm(local[..., :, :1], axis=-2, keepdims=True) ** 2
+        change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
+        cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
+        fastest = max(fastest, float(np.arccos(np.clip(cos, -1, 1)).max(initial=0.0)))
+    return 0.5 * fastest
 
 
 def _wrap(angle):
@@ -143,7 +179,18 @@ class SolvedLeg:
     world: np.ndarray | None = None  # (..., k, 4, 4) the chain's bones, when solved on them
 
 
-def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
+def release_holds(codes: np.ndarray) -> np.ndarray:
+    """(N,) per frame the frame whose IK correction it eases out: on Departing frames the last
+    contact frame before them (the release), elsewhere the frame itself."""
+    frames = np.arange(len(codes))
+    on = np.where(codes != DEPARTING, frames, -1)
+    last = np.maximum.accumulate(on)
+    return np.where((codes == DEPARTING) & (last >= 0), last, frames)
+
+
+def _solve_joints_cf(
+    hip, knee, ankle, forward, ball, plant, turn, weight, roll_rate=None, hold=None
+):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
     the left), the solved knee and ankle, the ankle's target and the shortfall (...) counted
@@ -152,7 +199,10 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     hip, knee, ankle: the carried joints (3, ...), of one shape; forward: the carried foot's
     forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
     plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
-    one; weight (L,): one per element of the last axis.
+    one; weight (L,): one per element of the last axis; roll_rate: when the last axis is frames,
+    the most the heel roll changes per frame (``roll_rate``); hold (L,): the frame whose
+    correction each frame eases out (``release_holds``), so a departing foot leaves the release
+    pose for the carried one instead of reaching back for the plant it left.
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -167,7 +217,11 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     foot = turn
     if ball is not None:
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit)
+        # the roll's reach eases out with the IK as the foot departs (and in as it lands), so
+        # the ball leaving its plant does not unwind a full roll in a frame or two
+        roll, plant = _roll_over_ball_cf(
+            plant, mv(turn, ball - ankle), hip, limit, MAX_ROLL * weight**2, roll_rate
+        )
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
@@ -183,6 +237,8 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
+    if hold is not None:
+        thigh, shin, foot = thigh[..., hold], shin[..., hold], foot[..., hold]
     zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
@@ -203,11 +259,16 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
 
 
 def solve_leg(
-    chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
+    chain: LegChain,
+    carried: np.ndarray,
+    plant: np.ndarray,
+    weight: np.ndarray,
+    roll_rate: float | None = None,
+    hold: np.ndarray | None = None,
 ) -> SolvedLeg:
     """The leg IK on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
     the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
-    axis (a number for a single leg)."""
+    axis (a number for a single leg); `roll_rate` and `hold` when that axis is frames."""
     if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
         return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
@@ -222,7 +283,7 @@ def solve_leg(
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
     thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = _solve_joints_cf(
-        hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight
+        hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight, roll_rate, hold
     )
     turns = [thigh, shin, foot_turn]
     points = [hip, new_knee, new_ankle]
@@ -245,13 +306,21 @@ def solve_leg(
 
 
 def enforce_leg(
-    world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
+    world: np.ndarray,
+    delta: np.ndarray,
+    chain: LegChain,
+    anchors: np.ndarray,
+    weight: np.ndarray,
+    roll_rate: float | None = None,
+    hold: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
     world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
-    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1].
+    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1];
+    roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
+    whose correction each frame eases out (``release_holds``).
     """
     carried = delta[..., :, None, :, :] @ world[:, list(chain.bones)]  # (..., N, k, 4, 4)
     plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
-    return solve_leg(chain, carried, plant, weight)
+    return solve_leg(chain, carried, plant, weight, roll_rate, hold)

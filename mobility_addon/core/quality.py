@@ -480,7 +480,16 @@ class QualityModel:
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
             thigh, shin, foot, knee, ankle, target, shortfall = _solve_joints_cf(
-                leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, ankle, spin, leg.weight
+                leg.hip,
+                leg.knee,
+                leg.ankle,
+                leg.forward,
+                leg.ball,
+                ankle,
+                spin,
+                leg.weight,
+                self.controller.roll_rate,
+                self.controller.holds[leg.side],
             )
             solved.append(
                 SolvedLeg(
