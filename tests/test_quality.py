@@ -195,6 +195,8 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
             chain,
             controller.anchors[chain.side],
             controller.phases.weights[chain.side],
+            controller.roll_rate,
+            controller.holds[chain.side],
         )
         body = to_body[..., None, :, :] @ ref.world
         leg = got.legs[k]

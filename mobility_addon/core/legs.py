@@ -321,6 +321,22 @@ def enforce_leg(
     roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
     whose correction each frame eases out (``release_holds``).
     """
-    carried = delta[..., :, None, :, :] @ world[:, list(chain.bones)]  # (..., N, k, 4, 4)
-    plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
-    return solve_leg(chain, carried, plant, weight, roll_rate, hold)
+    # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
+    # original one: a departing leg's held correction then turns with the body
+    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ world[:, chain.foot]
+    carried = np.broadcast_to(
+        world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
+    )
+    solved = solve_leg(chain, carried, body_plant, weight, roll_rate, hold)
+    out = delta[..., :, None, :, :] @ solved.world
+    target = np.einsum("...ij,...j->...i", delta[..., :3, :3], solved.target) + delta[..., :3, 3]
+    return SolvedLeg(
+        knee=out[..., 1, :3, 3],
+        ankle=out[..., 2, :3, 3],
+        target=target,
+        shortfall=solved.shortfall,
+        thigh=out[..., 0, :3, :3],
+        shin=out[..., 1, :3, :3],
+        foot=out[..., 2, :3, :3],
+        world=out,
+    )
