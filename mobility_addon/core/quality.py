@@ -122,9 +122,10 @@ class QualitySettings:
     - ``heel_factor`` 1: a contact frame where the heel is lifted (the foot's pitch about its
       ball) above the capture's at that frame by more than the capture's own range of heel lift
       over its contact frames (ACCAD walk: 40 deg; a foot standing flat at rest: a few).
-    - ``yaw_factor`` 1: a frame held on one plant where the pelvis has turned over the foot
+    - ``yaw_factor`` 3: a frame held on one plant where the pelvis has turned over the foot
       since its contact by more than the capture's own largest such turn, beyond the capture's
-      at that frame (ACCAD walk: 19 deg; right side step: 21 deg).
+      at that frame by more than 3 times it (ACCAD walk 19 deg, so 57; right side step 21 deg):
+      the final orientation turns the body over both plants by design, up to 75 deg.
     """
 
     LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
@@ -147,7 +148,7 @@ class QualitySettings:
     speed_factor: float = 1.5  # times each joint's own fastest turn in the capture
     knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
     heel_factor: float = 1.0  # times the capture's own heel-lift range on contact frames
-    yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
+    yaw_factor: float = 3.0  # times the capture's own largest pelvis turn over a plant
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
