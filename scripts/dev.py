@@ -64,15 +64,17 @@ def main(argv: list[str]) -> int:
         return run(env_python("dev"), "scripts/build_extension.py", *extra)
     if task == "lint":
         return run(env_python("dev"), "-m", "ruff", "check", ".")
-    code = run(env_python("dev"), "-m", "pytest", *extra)
+    # Every environment first: the main suite compares the demo on 4.5 with 5.0's.
+    dev, lts, core = (env_python(group) for group in ("dev", "lts", "core"))
+    code = run(dev, "-m", "pytest", *extra)
     if code != 0:
         return code
     print("dev: Blender-side tests again on Blender 4.5 LTS", flush=True)
-    code = run(env_python("lts"), "-m", "pytest", "-m", "blender", *extra)
+    code = run(lts, "-m", "pytest", "-m", "blender", *extra)
     if code != 0:
         return code
     print("dev: core tests again with numpy alone (no Blender)", flush=True)
-    return run(env_python("core"), "-m", "pytest", "-m", "not blender", *extra)
+    return run(core, "-m", "pytest", "-m", "not blender", *extra)
 
 
 if __name__ == "__main__":

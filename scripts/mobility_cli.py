@@ -14,9 +14,12 @@ Errors exit non-zero with one line on stderr.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import io
 import json
 import math
+import re
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -155,7 +158,9 @@ def cmd_step_to(args, package, obj) -> dict:
 
 def cmd_steps(args, package, obj) -> dict:
     steps = _module(package, "blender.steps")
-    if args.cycles:
+    if args.cycles is not None:
+        if not args.cycles.strip():
+            raise ValueError("--cycles is empty; give 'stretch,turn,orientation;...' per cycle")
         try:
             schedule = [
                 tuple(float(v) for v in cycle.split(",")) for cycle in args.cycles.split(";")
@@ -279,27 +284,57 @@ COMMANDS = {
 }
 
 
+NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+
+
+def joined_negatives(argv: list[str]) -> list[str]:
+    """`--stretch -1e9` as `--stretch=-1e9`: argparse takes '-1e9' for an option otherwise."""
+    out = []
+    for arg in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and NUMBER.match(arg):
+            out[-1] += "=" + arg
+        else:
+            out.append(arg)
+    return out
+
+
+def one_line(exc: Exception) -> str:
+    """The failure as one line: operator errors come as 'Error: ...' with a newline."""
+    text = " ".join(str(exc).split())
+    return text[len("Error: ") :] if text.startswith("Error: ") else text or type(exc).__name__
+
+
+def save_results(args, result) -> list[str]:
+    lines = []
+    if args.save:
+        args.save.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(args.save.resolve()), copy=True)
+        lines.append("saved " + str(args.save))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2, allow_nan=False))
+        lines.append("wrote " + str(args.json))
+    return lines
+
+
 def main(argv: list[str]) -> int:
-    args = parser().parse_args(argv)
+    args = parser().parse_args(joined_negatives(argv))
+    shown = io.StringIO()
     try:
         if args.blend:
             if not args.blend.exists():
                 raise FileNotFoundError("no such .blend: %s" % args.blend)
             bpy.ops.wm.open_mainfile(filepath=str(args.blend))
-        with addon_package() as package:
+        with addon_package() as package, contextlib.redirect_stdout(shown):
             obj = prepared_armature(args)
             result = COMMANDS[args.command](args, package, obj)
+            lines = save_results(args, result)
     except Exception as exc:  # one clear line for any failure, the CLI's contract
-        print("mobility: error: %s" % exc, file=sys.stderr)
+        print("mobility: error: %s" % one_line(exc), file=sys.stderr)
         return 1
-    if args.save:
-        args.save.parent.mkdir(parents=True, exist_ok=True)
-        bpy.ops.wm.save_as_mainfile(filepath=str(args.save.resolve()), copy=True)
-        print("saved " + str(args.save))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2))
-        print("wrote " + str(args.json))
+    print(shown.getvalue(), end="")  # the result only once everything has succeeded
+    for line in lines:
+        print(line)
     return 0
 
 

@@ -170,7 +170,7 @@ def test_rerun_from_the_result_replaces_it(addon, sample, bpy):
     deform(bpy, turn=0.3)
     deform(bpy, turn=-0.3, stretch=0.2)  # run again while the result is assigned
     results = [a for a in bpy.data.actions if a.name.endswith("[deformed]")]
-    assert len(results) == 1 and results[0]["mobility_source_action"] == source.name
+    assert len(results) == 1 and results[0]["mobility_source_action"] == source
     assert results[0]["mobility_parameters"]["turn"] == pytest.approx(-0.3)
     assert_unchanged(before, source)
 
@@ -179,7 +179,7 @@ def test_rerun_from_the_result_replaces_it(addon, sample, bpy):
     "params, message",
     [
         ({"stretch": float("nan")}, "stretch must be a finite number"),
-        ({"stretch": -50.0}, "would shrink"),
+        ({"stretch": -50.0}, "stretch -50 m is outside this clip.s range"),
     ],
 )
 def test_bad_parameters_change_nothing(addon, sample, bpy, params, message):

@@ -68,7 +68,10 @@ def test_the_picked_clip_is_analysed_not_the_assigned_one(addon, sample, bpy):
     assert obj.mobility.analysis.clip_name == "Walk Copy"
     assert bpy.ops.mobility.deform_clip(**PARAMS) == {"FINISHED"}
     result = obj.animation_data.action
-    assert result.name == "Walk Copy [deformed]" and result["mobility_source_action"] == "Walk Copy"
+    assert (
+        result.name == "Walk Copy [deformed]"
+        and result["mobility_source_action"].name == "Walk Copy"
+    )
 
 
 def test_analyse_with_a_result_assigned_analyses_its_source(addon, sample, bpy):

@@ -60,7 +60,7 @@ def measure(bpy, addon, obj, action, frames):
     names = [b.name for b in obj.data.bones]
     parents = np.array([names.index(b.parent.name) if b.parent else -1 for b in obj.data.bones])
     chain = evaluated_world(bpy, obj, frames, names)
-    use_action(obj, bpy.data.actions[action["mobility_source_action"]])
+    use_action(obj, action["mobility_source_action"])
     source = evaluated_world(bpy, obj, controller.clip.frames, names)
     use_action(obj, action)
     found = contact_intervals(action, frames[0])
@@ -91,7 +91,7 @@ def test_eight_straight_cycles(addon, sample, bpy):
     bpy.ops.mobility.analyze_clip()
     source = obj.animation_data.action
     action, frames = generate(bpy, count=8)
-    assert action.name == "ACCAD_Walk [steps]" and action["mobility_source_action"] == source.name
+    assert action.name == "ACCAD_Walk [steps]" and action["mobility_source_action"] == source
     slide, twist, pop, chain, controller = measure(bpy, addon, obj, action, frames)
     n = controller.frame_count
     assert len(frames) == 8 * (n - 1) + 1
@@ -170,7 +170,7 @@ def test_bad_schedules_change_nothing(addon, sample, bpy):
     source = obj.animation_data.action
     with pytest.raises(RuntimeError, match="per-cycle list is empty"):
         bpy.ops.mobility.generate_steps(use_cycle_list=True)
-    with pytest.raises(RuntimeError, match="would shrink"):
+    with pytest.raises(RuntimeError, match=r"stretch -40 m is outside this clip.s range"):
         bpy.ops.mobility.generate_steps(count=2, stretch=-40.0)
     assert obj.animation_data.action is source
     assert not [a for a in bpy.data.actions if a.name.endswith("[steps]")]

@@ -130,6 +130,7 @@ def analyze_object(
     """Analyse the armature's source clip and store the result on the armature and the action.
     Everything is computed before anything is stored."""
     source = analyze_armature(obj, settings, redetect)
+    rig.require_editable(source.action, "action")  # it gets the contact markers and range
     store_analysis(obj, source.action, source.analysis, redetect)
     if report is not None:
         if source.note:

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import tomllib
 from pathlib import Path
 
+import bpy
 from mathutils import Matrix
 
 from ..core import mapfiles, maps
@@ -58,16 +60,28 @@ def place_map(scene, controller, cmap, kind: str):
 
 
 def save_map(controller, cmap, folder) -> dict:
+    """Write the map's files into `folder`; all of them or, with a clear error, none."""
     clip = controller.analysis.clip.name
-    stem = Path(folder) / ("%s_%s" % ("".join(c if c.isalnum() else "_" for c in clip), cmap.kind))
-    return mapfiles.save_map(stem, cmap, clip, addon_version(), controller)
+    folder = Path(bpy.path.abspath(str(folder)))
+    stem = folder / ("%s_%s" % ("".join(c if c.isalnum() else "_" for c in clip), cmap.kind))
+    try:
+        return mapfiles.save_map(stem, cmap, clip, addon_version(), controller)
+    except OSError as exc:
+        for ext in mapfiles.SUFFIXES:  # none of a half-written set stays
+            with contextlib.suppress(OSError):
+                stem.with_name(stem.name + ext).unlink(missing_ok=True)
+        raise ClipError(
+            "cannot write the map's files to '%s' (%s); pick a folder you can write to, or "
+            "leave Export Folder empty" % (folder, exc.strerror or exc)
+        ) from None
 
 
 def finish_map(scene, controller, cmap, kind: str, folder=None, report=None):
-    """Place a computed map, save its files into `folder` (if any) and report its summary.
-    Returns (map object, written paths)."""
-    map_obj = place_map(scene, controller, cmap, kind)
+    """Save a computed map's files into `folder` (if any), then place it and report its
+    summary: a folder that cannot be written leaves nothing behind. Returns (map object,
+    written paths)."""
     paths = save_map(controller, cmap, folder) if folder else {}
+    map_obj = place_map(scene, controller, cmap, kind)
     if report is not None:
         report({"INFO"}, "%s: %s" % (map_obj.name, cmap.summary()))
     return map_obj, paths

@@ -12,6 +12,7 @@ from ..core.controller import Controller
 from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
+from ..core.words import count
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
@@ -38,8 +39,8 @@ class DeformResult:
     def describe(self) -> str:
         x, y, theta = self.placement
         ik = (
-            "IK shortfall up to %.1f mm on %d frames"
-            % (1000 * self.max_shortfall, self.shortfall_frames)
+            "IK shortfall up to %.1f mm on %s"
+            % (1000 * self.max_shortfall, count(self.shortfall_frames, "frame"))
             if self.shortfall_frames
             else "no IK shortfall"
         )
@@ -58,6 +59,9 @@ def deform_object(
     """Deform and bake; `built` is the armature's controller when the caller has it already."""
     built = built or build_controller(obj)
     controller = built.controller
+    ParameterLimits().check(
+        settings.stretch, settings.turn, settings.orientation, controller.path_length
+    )
     pose = controller.pose(
         settings.stretch,
         settings.turn,

@@ -32,8 +32,8 @@ def _enum_value(prop: str, identifier: str) -> int:
 
 def source_of(action):
     """The user's source action behind `action` (itself unless it is one of our results)."""
-    name = action.get(RESULT_TAG)
-    return bpy.data.actions.get(name, action) if name else action
+    source = action.get(RESULT_TAG)
+    return source if isinstance(source, bpy.types.Action) else action
 
 
 def results_of(source, obj=None):
@@ -41,7 +41,7 @@ def results_of(source, obj=None):
     return [
         a
         for a in bpy.data.actions
-        if a.get(RESULT_TAG) == source.name and (obj is None or a.get(RESULT_OBJECT) == obj.name)
+        if a.get(RESULT_TAG) == source and (obj is None or a.get(RESULT_OBJECT) == obj.name)
     ]
 
 
@@ -86,7 +86,7 @@ def prepare_result_action(obj, source, kind: str, source_slot=None):
         log.debug("replacing '%s'", old.name)
         bpy.data.actions.remove(old)
     action, slot = compat.new_action_for(obj, name, source_slot)
-    action[RESULT_TAG] = source.name
+    action[RESULT_TAG] = source  # a real reference: saving the file keeps the source
     action[RESULT_KIND] = kind
     action[RESULT_OBJECT] = obj.name
     action.use_fake_user = False

@@ -93,8 +93,17 @@ class MOBILITY_OT_save_bone_map(bpy.types.Operator, ExportHelper):
         return _armature_poll(cls, context)
 
     def execute(self, context):
-        with open(self.filepath, "w", encoding="utf-8") as f:
-            f.write(bone_map_to_json(context.active_object.mobility.bone_map.as_dict()))
+        text = bone_map_to_json(context.active_object.mobility.bone_map.as_dict())
+        try:
+            with open(bpy.path.abspath(self.filepath), "w", encoding="utf-8") as f:
+                f.write(text)
+        except OSError as exc:
+            self.report(
+                {"ERROR"},
+                "Cannot save the bone map to '%s' (%s); pick a folder you can write to"
+                % (self.filepath, exc.strerror or exc),
+            )
+            return {"CANCELLED"}
         self.report({"INFO"}, "Saved bone map to " + self.filepath)
         return {"FINISHED"}
 
@@ -116,9 +125,21 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
     def execute(self, context):
         obj = context.active_object
         try:
-            with open(self.filepath, encoding="utf-8") as f:
+            with open(bpy.path.abspath(self.filepath), encoding="utf-8") as f:
                 mapping = bone_map_from_json(f.read())
-        except (OSError, ClipError) as exc:
+        except UnicodeDecodeError:
+            self.report(
+                {"ERROR"},
+                "Cannot load bone map: '%s' is not a text file (a preset is JSON, saved by Save "
+                "Bone Map Preset)" % self.filepath,
+            )
+            return {"CANCELLED"}
+        except OSError as exc:
+            self.report(
+                {"ERROR"}, "Cannot load bone map: '%s' (%s)" % (self.filepath, exc.strerror or exc)
+            )
+            return {"CANCELLED"}
+        except ClipError as exc:
             self.report({"ERROR"}, "Cannot load bone map: " + str(exc))
             return {"CANCELLED"}
         missing = sorted(b for b in mapping.values() if b not in obj.data.bones)

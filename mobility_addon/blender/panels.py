@@ -27,7 +27,7 @@ class MOBILITY_PT_main(bpy.types.Panel):
         if obj.mobility.action is None:
             source = action.get(RESULT_TAG) if action else None
             self.layout.label(
-                text=("%s (a result of %s)" % (action.name, source) if source else action.name)
+                text=("%s (a result of %s)" % (action.name, source.name) if source else action.name)
                 if action
                 else "No action assigned",
                 icon="ACTION" if action else "ERROR",

@@ -33,12 +33,26 @@ def require_armature(obj):
             "Select an armature object: the active object is %s"
             % ("none" if obj is None else "'%s' (%s)" % (obj.name, obj.type.lower()))
         )
-    if obj.library is not None or obj.data.library is not None:
-        raise ClipError(
-            "'%s' is linked from a library; make it local (Object > Library Override "
-            "or Make Local) before working on it" % obj.name
-        )
+    require_editable(obj, "armature object")
+    require_editable(obj.data, "armature data")
     return obj
+
+
+def require_editable(block, what: str) -> None:
+    """ClipError naming `block` when it cannot be changed here: linked from a library, or a
+    library override that is not editable. An editable override is fine."""
+    if block.library is not None:
+        raise ClipError(
+            "the %s '%s' is linked from '%s'; make it editable first (Outliner: right-click > "
+            "Library Override > Make > Selected & Content, or Make Local)"
+            % (what, block.name, block.library.filepath)
+        )
+    override = block.override_library
+    if override is not None and override.is_system_override:
+        raise ClipError(
+            "the %s '%s' is a library override that is not editable; make it editable "
+            "(Outliner: right-click > Library Override > Make Editable)" % (what, block.name)
+        )
 
 
 def _bone_order(bones) -> list:

@@ -8,9 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.clip import ClipError
-from ..core.deform import check_parameters
+from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
 from ..core.stream import ChainSettings, StreamingController, chain_contacts
+from ..core.words import count
 from .analysis import build_controller
 from .keys import Motion, bake
 
@@ -28,15 +29,15 @@ class StepsResult:
 
     def describe(self) -> str:
         ik = (
-            "IK shortfall up to %.1f mm on %d frames"
-            % (1000 * self.max_shortfall, self.shortfall_frames)
+            "IK shortfall up to %.1f mm on %s"
+            % (1000 * self.max_shortfall, count(self.shortfall_frames, "frame"))
             if self.shortfall_frames
             else "no IK shortfall"
         )
-        return "Baked '%s': %d cycles, %d frames; %s" % (
+        return "Baked '%s': %s, %s; %s" % (
             self.action.name,
-            self.cycles,
-            self.frames,
+            count(self.cycles, "cycle"),
+            count(self.frames, "frame"),
             ik,
         )
 
@@ -53,7 +54,7 @@ def generate_steps(
     built = build_controller(obj)
     controller = built.controller
     arr = np.array(schedule)
-    check_parameters(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
+    ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
     streamer = StreamingController(controller, settings)
     poses = streamer.run(schedule)
     n = controller.frame_count

@@ -39,6 +39,7 @@ from .trajectory import (
     floor_path,
     summarize,
 )
+from .words import count
 
 MIN_FRAMES = 4
 log = logging.getLogger(__name__)
@@ -176,8 +177,8 @@ def analyze_clip(
     markers) replace detection; ``cycle_range`` (indices) replaces the cycle search."""
     if clip.frame_count < MIN_FRAMES:
         raise ClipError(
-            "clip '%s' has %d frames; a step needs at least %d (check the action's "
-            "keys)" % (clip.name, clip.frame_count, MIN_FRAMES)
+            "clip '%s' has %s; a step needs at least %d (check the action's keys)"
+            % (clip.name, count(clip.frame_count, "frame"), MIN_FRAMES)
         )
     sk = clip.skeleton
     world = forward_kinematics(clip)

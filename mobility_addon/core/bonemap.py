@@ -156,8 +156,10 @@ def guess_bone_map(sk: Skeleton) -> dict[str, str]:
             )
             if found is not None:
                 result["%s_%s" % (role, side)] = sk.names[found]
-    if len(thighs) == 2:
-        hips = _common_ancestor(sk, thighs["l"], thighs["r"])
+    if thighs:  # with one leg, the hips are still its thigh's parent: name what is missing
+        a, b = thighs.get("l", thighs.get("r")), thighs.get("r", thighs.get("l"))
+        hips = _common_ancestor(sk, a, b) if a != b else int(sk.parents[a])
+        hips = None if hips is not None and hips < 0 else hips
         if hips is not None:
             result["hips"] = sk.names[hips]
             for role in ("spine", "neck", "head"):
@@ -269,6 +271,8 @@ def bone_map_from_json(text: str) -> dict[str, str]:
         roles = data["roles"]
     except (ValueError, KeyError, TypeError) as exc:
         raise ClipError("not a Mobility bone-map preset (%s)" % exc) from None
+    if not isinstance(roles, dict):
+        raise ClipError("not a Mobility bone-map preset (its roles are not a mapping)")
     unknown = sorted(set(roles) - set(ROLES))
     if unknown:
         raise ClipError("bone-map preset has unknown roles: " + ", ".join(unknown))

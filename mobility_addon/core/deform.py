@@ -34,6 +34,38 @@ class ParameterLimits:
     def stretch_range(self, path_length: float) -> tuple[float, float]:
         return self.stretch_min * path_length, self.stretch_max * path_length
 
+    def check(self, stretch, turn, orientation, path_length: float) -> None:
+        """ClipError naming the parameter and its range when any value lies outside the box
+        (the controller's own: what its maps cover); values may be arrays."""
+        lo, hi = self.stretch_range(path_length)
+        for label, value, low, high, unit in (
+            ("stretch", stretch, lo, hi, 1.0),
+            ("turn", turn, -self.turn, self.turn, np.pi / 180),
+            ("orientation", orientation, -self.orientation, self.orientation, np.pi / 180),
+        ):
+            value = np.asarray(value, dtype=float)
+            if not np.all(np.isfinite(value)):
+                raise ClipError("%s must be a finite number" % label)
+            eps = 1e-9 * max(1.0, abs(high))
+            if np.any(value < low - eps) or np.any(value > high + eps):
+                worst = value.flat[np.argmax(np.abs(value))]
+                units = "m" if unit == 1.0 else "deg"
+                raise ClipError(
+                    "%s %.4g %s is outside this clip's range, %.4g to %.4g %s%s"
+                    % (
+                        label,
+                        worst / unit,
+                        units,
+                        low / unit,
+                        high / unit,
+                        units,
+                        " (%d%% to %d%% of its %.3g m path)"
+                        % (100 * self.stretch_min, 100 * self.stretch_max, path_length)
+                        if label == "stretch"
+                        else "",
+                    )
+                )
+
 
 def _rotate(v: np.ndarray, angle: np.ndarray) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)

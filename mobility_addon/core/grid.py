@@ -60,8 +60,11 @@ class MapRequest:
             object.__setattr__(self, name, _floats(getattr(self, name)))
         if self.samples is not None:
             object.__setattr__(self, "samples", tuple(int(v) for v in self.samples))
-        if self.cells < 1:
-            raise ClipError("an orientation map needs at least one cell per side")
+        if not 1 <= self.cells <= MAX_ORIENTATION_CELLS:
+            raise ClipError(
+                "an orientation map has 1 to %d cells per side (got %d)"
+                % (MAX_ORIENTATION_CELLS, self.cells)
+            )
 
     def ranges(self, path_length: float) -> tuple[tuple[float, float], tuple[float, float]]:
         """(stretch range in m, turn range in rad), checked."""
@@ -195,6 +198,44 @@ def parameter_grid(stretch_range, turn_range, samples) -> tuple[np.ndarray, np.n
     return np.append(ss.ravel(), 0.0), np.append(pp.ravel(), 0.0)
 
 
+MAX_CELLS = 250_000  # cells of one map (all layers): arrays, mesh and attributes within ~1 GB
+MAX_ORIENTATION_CELLS = 100  # per side of an orientation map (each cell sweeps 151 samples)
+
+
+def check_cell(controller, request: MapRequest, stretch_range, turn_range, layers: int = 1):
+    """ClipError when the request's cell is not a usable size for this clip: not finite, larger
+    than a quarter of the path (a map of a handful of cells says nothing), or so small that
+    the map would pass MAX_CELLS (the message names the smallest cell that fits)."""
+    cell = request.cell
+    if cell is None or cell == 0:
+        return
+    path = controller.path_length
+    if not np.isfinite(cell) or cell < 0 or cell > path / 4:
+        raise ClipError(
+            "a map cell of %s m does not fit this clip; use a cell above 0 and at most %.3g m "
+            "(a quarter of its %.3g m path), or 0 for the default" % (cell, path / 4, path)
+        )
+    coarse = parameter_grid(stretch_range, turn_range, (33, 33))
+    ends = controller.end_placement(*coarse, 0.0)[:, :2]
+    w, h = 1.02 * (ends.max(axis=0) - ends.min(axis=0))  # a little more than the coarse reach
+    cells = layers * (w / cell + 3) * (h / cell + 3)  # the grid's margin and centring
+    if cells > MAX_CELLS:
+        # The smallest cell that fits: (w/c + 3)(h/c + 3) = MAX_CELLS / layers, solved for 1/c.
+        room = MAX_CELLS / layers
+        u = (-3 * (w + h) + np.sqrt(9 * (w + h) ** 2 - 4 * w * h * (9 - room))) / (2 * w * h)
+        raise ClipError(
+            "a %.3g m cell makes about %d cells%s, more than the %d a map may have (about 1 GB); "
+            "use a cell of at least %.3g m"
+            % (
+                cell,
+                cells,
+                " over %d layers" % layers if layers > 1 else "",
+                MAX_CELLS,
+                1.0 / u,
+            )
+        )
+
+
 @dataclass(frozen=True)
 class Sampling:
     """The (stretch, turn) samples of a map, their end placements and the grid they land on."""
@@ -208,9 +249,12 @@ class Sampling:
     grid: MapGrid
 
     @classmethod
-    def of(cls, controller, request: MapRequest, orientation: float = 0.0) -> Sampling:
+    def of(
+        cls, controller, request: MapRequest, orientation: float = 0.0, layers: int = 1
+    ) -> Sampling:
         """End positions do not depend on the orientation, so volumes share one grid."""
         stretch_range, turn_range = request.ranges(controller.path_length)
+        check_cell(controller, request, stretch_range, turn_range, layers)
         grid = request.grid
         cell = (
             grid.cell

@@ -507,8 +507,8 @@ def volume_map(
     progress: Progress | None = None,
 ) -> VolumeMap:
     """Planar maps for each orientation of `request.layers()`, on one shared grid."""
-    sampling = Sampling.of(controller, request)
     orientations = request.layers()
+    sampling = Sampling.of(controller, request, layers=len(orientations))
     model = _model(controller, request, model)
     quality = model.evaluate(
         sampling.stretch, sampling.turn, orientations[:, None], progress=progress

@@ -1,0 +1,393 @@
+"""The fault matrix: bad input, odd files and hostile folders, tried through the operators and
+the CLI as a user would. Each case asserts the outcome a user sees (the one-line message, or a
+correct result), no traceback, every pre-existing action's keys unchanged, nothing half-made."""
+
+import contextlib
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from helpers import SAMPLES, submodule
+
+DEG = math.pi / 180
+BLENDER_REPORTS = ("Error: Loading", "Info: ", "Warning: ")  # Blender's own, on stdout
+
+
+def scene_state(bpy):
+    """Everything a failed run must leave as it was: every action's keys and markers, and the
+    names of the actions and objects."""
+    actions = {}
+    for action in bpy.data.actions:
+        curves = {}
+        for layer in action.layers:
+            for strip in layer.strips:
+                for bag in strip.channelbags:
+                    for fc in bag.fcurves:
+                        co = np.empty(2 * len(fc.keyframe_points))
+                        fc.keyframe_points.foreach_get("co", co)
+                        curves[(fc.data_path, fc.array_index)] = co.tolist()
+        markers = sorted((m.name, m.frame) for m in action.pose_markers)
+        actions[action.name] = (curves, markers, tuple(action.frame_range))
+    return actions, sorted(o.name for o in bpy.data.objects)
+
+
+def refused(bpy, operator, match, **props):
+    """Run an operator that must refuse with `match` in its message, changing nothing."""
+    before = scene_state(bpy)
+    with pytest.raises(RuntimeError, match=match) as err:
+        operator(**props)
+    assert "Traceback" not in str(err.value)
+    assert scene_state(bpy) == before
+    return str(err.value)
+
+
+def open_walk(sample, analysed=True):
+    obj = sample("accad_walk.blend")
+    if analysed:
+        import bpy
+
+        bpy.ops.mobility.analyze_clip()
+    return obj
+
+
+def cli(*argv):
+    """The CLI in this process: (exit code, stdout, stderr)."""
+    import mobility_cli
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = mobility_cli.main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def cli_refused(match, *argv):
+    code, out, err = cli(*argv)
+    lines = err.strip().splitlines()
+    ours = [line for line in out.splitlines() if not line.startswith(BLENDER_REPORTS)]
+    assert code != 0 and not ours, out  # no result line before the error
+    assert len(lines) == 1 and lines[0].startswith("mobility: error: "), err
+    assert not lines[0].startswith("mobility: error: Error:")
+    assert match in lines[0], lines[0]
+    return lines[0]
+
+
+# --- data losses -------------------------------------------------------------------------------
+
+
+def test_the_source_survives_save_and_reopen_and_rebuilds_the_same_result(
+    addon, sample, bpy, tmp_path
+):
+    name = open_walk(sample).name
+    assert bpy.ops.mobility.deform_clip(stretch=0.2, turn=20 * DEG) == {"FINISHED"}
+    first = scene_state(bpy)[0]["ACCAD_Walk [deformed]"]
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert "ACCAD_Walk" in bpy.data.actions  # kept by the result's reference to it
+    obj = bpy.data.objects[name]
+    bpy.context.view_layer.objects.active = obj
+    assert obj.animation_data.action.name == "ACCAD_Walk [deformed]"
+    assert bpy.ops.mobility.deform_clip(stretch=0.2, turn=20 * DEG) == {"FINISHED"}
+    assert obj.animation_data.action.name == "ACCAD_Walk [deformed]"  # not "[deformed] [deformed]"
+    again = scene_state(bpy)[0]["ACCAD_Walk [deformed]"]
+    assert again[0].keys() == first[0].keys()
+    for key, co in first[0].items():
+        np.testing.assert_allclose(again[0][key], co, atol=1e-6)
+
+
+def test_one_action_on_two_armatures_keeps_both_results(addon, sample, bpy):
+    a = open_walk(sample)
+    b = a.copy()  # shares the data and the action
+    bpy.context.scene.collection.objects.link(b)
+    bpy.ops.mobility.deform_clip(stretch=0.2)
+    result_a = a.animation_data.action
+    bpy.context.view_layer.objects.active = b
+    bpy.ops.mobility.analyze_clip()
+    bpy.ops.mobility.deform_clip(turn=30 * DEG)
+    result_b = b.animation_data.action
+    assert result_a.name in bpy.data.actions and a.animation_data.action == result_a
+    assert result_b != result_a and result_b["mobility_object"] == b.name
+    assert result_a["mobility_parameters"]["stretch"] == pytest.approx(0.2)
+
+
+def test_a_map_whose_folder_cannot_be_written_leaves_nothing(addon, sample, bpy, tmp_path):
+    open_walk(sample)
+    blocker = tmp_path / "a file"
+    blocker.write_text("not a folder")
+    msg = refused(
+        bpy, bpy.ops.mobility.coverage_map, "cannot write the map's files", directory=str(blocker)
+    )
+    assert "pick a folder you can write to" in msg
+    assert "Mobility Maps" not in bpy.data.collections and not bpy.data.meshes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a file"]
+
+
+# --- parameters out of range ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("props", "match"),
+    [
+        ({"stretch": math.inf}, "stretch .* is outside this clip's range"),
+        ({"stretch": 1e9}, r"stretch 1e\+09 m is outside this clip's range, -1.2.* to 1.3.* m"),
+        ({"stretch": -1.3}, "stretch -1.3 m is outside"),
+        ({"stretch": math.nan}, "stretch must be a finite number"),
+        ({"turn": 100 * DEG}, "turn 100 deg is outside this clip's range, -90 to 90 deg"),
+        ({"orientation": -80 * DEG}, "orientation -80 deg is outside .* -75 to 75 deg"),
+    ],
+)
+def test_deform_parameters_beyond_their_range_are_refused(addon, sample, bpy, props, match):
+    open_walk(sample)
+    refused(bpy, bpy.ops.mobility.deform_clip, match, **props)
+
+
+def test_steps_beyond_the_range_or_count_are_refused(addon, sample, bpy):
+    open_walk(sample)
+    refused(bpy, bpy.ops.mobility.generate_steps, "stretch 50 m is outside", stretch=50.0)
+    obj = bpy.context.active_object
+    refused(
+        bpy,
+        bpy.ops.mobility.generate_steps,
+        "per-cycle list is empty",
+        use_cycle_list=True,
+    )
+    assert not obj.mobility.cycles
+
+
+@pytest.mark.parametrize(
+    ("cell", "match"),
+    [
+        (math.nan, "a map cell of nan m does not fit this clip"),
+        (10.0, "a map cell of 10.0 m does not fit this clip; .* at most 0.33"),
+        (0.001, r"a 0.001 m cell makes about \d+ cells, more than the 250000 .* at least 0.0"),
+    ],
+)
+def test_map_cells_that_do_not_fit_are_refused(addon, sample, bpy, cell, match):
+    open_walk(sample)
+    refused(bpy, bpy.ops.mobility.coverage_map, match, cell=cell)
+
+
+def test_the_smallest_cell_the_message_names_is_accepted(addon, sample, bpy):
+    obj = open_walk(sample)
+    msg = refused(bpy, bpy.ops.mobility.coverage_map, "at least", cell=0.002)
+    smallest = float(msg.rsplit("at least ", 1)[1].split(" m")[0])
+    glue = submodule(addon, "blender.analysis")
+    grid = submodule(addon, "core.grid")
+    controller = glue.build_controller(obj).controller
+    request = grid.MapRequest(cell=smallest * 1.01)
+    sampling = grid.Sampling.of(controller, request)
+    assert sampling.grid.rows * sampling.grid.cols <= grid.MAX_CELLS
+
+
+# --- files: presets and blends ----------------------------------------------------------------
+
+
+def test_bone_map_presets_in_bad_places_and_bad_files(addon, sample, bpy, tmp_path):
+    open_walk(sample, analysed=False)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    refused(
+        bpy,
+        bpy.ops.mobility.save_bone_map,
+        "Cannot save the bone map to .*pick a folder",
+        filepath=str(blocker / "map.json"),
+    )
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(bytes(range(256)))
+    refused(bpy, bpy.ops.mobility.load_bone_map, "is not a text file", filepath=str(binary))
+    listed = tmp_path / "list.json"
+    listed.write_text(json.dumps({"roles": ["hips"]}))
+    refused(
+        bpy, bpy.ops.mobility.load_bone_map, "not a Mobility bone-map preset", filepath=str(listed)
+    )
+    refused(
+        bpy, bpy.ops.mobility.load_bone_map, "No such file", filepath=str(tmp_path / "none.json")
+    )
+
+
+def test_cli_on_a_corrupt_blend(addon, tmp_path):
+    bad = tmp_path / "corrupt.blend"
+    bad.write_bytes(b"BLENDER-v500" + bytes(500))
+    cli_refused("corrupt.blend", "analyze", "--blend", bad)
+
+
+def test_cli_on_a_file_that_is_not_there(addon, tmp_path):
+    cli_refused("no such .blend", "analyze", "--blend", tmp_path / "none.blend")
+
+
+# --- the CLI's one line -------------------------------------------------------------------------
+
+
+def test_cli_save_and_json_into_unwritable_places(addon, tmp_path):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("", "deform", "--blend", walk, "--stretch", "0.1", "--json", blocker / "x.json")
+    cli_refused("", "deform", "--blend", walk, "--stretch", "0.1", "--save", blocker / "x.blend")
+
+
+def test_cli_negative_numbers_after_a_space(addon):
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("stretch -1e+09 m is outside", "deform", "--blend", walk, "--stretch", "-1e9")
+    code, out, _ = cli("deform", "--blend", walk, "--stretch", "-0.2", "--turn", "-10")
+    assert code == 0 and "end placement" in out
+
+
+def test_cli_messages(addon, tmp_path):
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("--cycles is empty", "steps", "--blend", walk, "--cycles", "")
+    cli_refused("three numbers per cycle", "steps", "--blend", walk, "--cycles", "0.1,2")
+    cli_refused("--contact-height must be", "analyze", "--blend", walk, "--contact-height", "-1")
+    cli_refused("no action named 'Run'", "analyze", "--blend", walk, "--action", "Run")
+    cli_refused("a map cell of inf m", "coverage", "--blend", walk, "--cell", "inf")
+    cli_refused("give between 1 and 200 cycles (got 0)", "steps", "--blend", walk, "--count", "0")
+
+
+def test_cli_names_a_non_armature_object(addon, bpy, tmp_path):
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    bpy.ops.mesh.primitive_cube_add()
+    path = tmp_path / "cube.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    cli_refused("'Cube' is a mesh, not an armature", "analyze", "--blend", path, "--object", "Cube")
+
+
+def test_an_operator_error_reaches_the_cli_without_its_error_prefix(addon, bpy, tmp_path):
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    obj.location.z = 2.0  # floating: no foot ever touches the floor
+    path = tmp_path / "floating.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    cli_refused("stay 2.", "analyze", "--blend", path)
+
+
+# --- clips that cannot make a controller ---------------------------------------------------------
+
+
+def test_nothing_to_work_on(addon, bpy):
+    bpy.ops.mesh.primitive_cube_add()
+    refused(bpy, bpy.ops.mobility.analyze_clip, "Select an armature object")
+    armature = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    bpy.context.scene.collection.objects.link(armature)
+    bpy.context.view_layer.objects.active = armature
+    refused(bpy, bpy.ops.mobility.analyze_clip, "no action assigned and no clip picked")
+
+
+def test_an_action_without_keys(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    obj.animation_data.action = bpy.data.actions.new("Empty")
+    refused(bpy, bpy.ops.mobility.analyze_clip, "no keys for")
+
+
+def test_a_clip_too_short(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    action = obj.animation_data.action
+    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
+        while len(fc.keyframe_points) > 3:
+            fc.keyframe_points.remove(fc.keyframe_points[-1], fast=True)
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "has 3 frames; a step needs at least 4")
+    assert "3 frames" in msg
+
+
+def test_a_standing_clip(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    action = obj.animation_data.action
+    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
+        co = np.empty(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        co[1::2] = co[1]  # every frame the first pose
+        fc.keyframe_points.foreach_set("co", co)
+        fc.update()
+    refused(bpy, bpy.ops.mobility.analyze_clip, "no steady gait cycle .*and no step from rest")
+
+
+def test_a_floating_rig(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    obj.location.z = 1.5
+    bpy.context.view_layer.update()
+    refused(bpy, bpy.ops.mobility.analyze_clip, r"stay 1\.5\d* m above the floor")
+
+
+def test_a_one_legged_rig_names_the_missing_leg(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name in ("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"):
+        obj.data.edit_bones.remove(obj.data.edit_bones[name])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "missing roles: thigh_r, shin_r, foot_r")
+    assert "hips" not in msg.split("missing roles:")[1]
+
+
+def test_only_an_nla_strip_holds_the_clip(addon, sample, bpy):
+    """As glTF imports leave it: the animation on an NLA track, no action assigned."""
+    obj = open_walk(sample, analysed=False)
+    action = obj.animation_data.action
+    track = obj.animation_data.nla_tracks.new()
+    track.strips.new(action.name, 1, action)
+    obj.animation_data.action = None
+    refused(bpy, bpy.ops.mobility.analyze_clip, "no action assigned and no clip picked")
+    obj.mobility.action = action  # picked in the panel: works
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+
+
+def test_deforming_a_result_deforms_its_source(addon, sample, bpy):
+    obj = open_walk(sample)
+    bpy.ops.mobility.deform_clip(stretch=0.3)
+    bpy.ops.mobility.deform_clip(stretch=0.3)  # with the result assigned: rebuilt, not stacked
+    names = sorted(a.name for a in bpy.data.actions)
+    assert names == ["ACCAD_Walk", "ACCAD_Walk [deformed]"]
+    assert obj.animation_data.action["mobility_parameters"]["stretch"] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize("fps", [24, 30, 120])
+def test_any_frame_rate(addon, sample, bpy, fps):
+    """The scene's frame rate is the clip's: contacts and phases are in seconds."""
+    obj = open_walk(sample, analysed=False)
+    bpy.context.scene.render.fps = fps
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    a = obj.mobility.analysis
+    assert a.fps == fps and a.kind == "CYCLE"
+
+
+def test_a_missing_target(addon, sample, bpy):
+    open_walk(sample)
+    refused(bpy, bpy.ops.mobility.step_to_target, "No target object named 'Nope'", target="Nope")
+
+
+# --- library data ----------------------------------------------------------------------------
+
+
+def linked_walk(bpy, tmp_path):
+    """The walk's armature linked into an empty file from a saved library file."""
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    library = tmp_path / "library.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(library), copy=True)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with bpy.data.libraries.load(str(library), link=True) as (src, dst):
+        dst.objects = list(src.objects)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def test_linked_data_is_named(addon, bpy, tmp_path):
+    obj = linked_walk(bpy, tmp_path)
+    refused(
+        bpy,
+        bpy.ops.mobility.analyze_clip,
+        "the armature object '%s' is linked from '.*library.blend'" % obj.name,
+    )
+
+
+def test_an_editable_override_is_accepted_and_a_linked_action_named(addon, bpy, tmp_path):
+    obj = linked_walk(bpy, tmp_path)
+    override = obj.override_create(remap_local_usages=True)
+    override.data = obj.data.override_create(remap_local_usages=True)
+    bpy.context.view_layer.objects.active = override
+    # The armature is editable now; the action (which gets the markers) is still linked.
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "the action 'ACCAD_Walk' is linked from")
+    assert "armature" not in msg.split("linked")[0]
+    override.animation_data.action = override.animation_data.action.copy()  # made local
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
