@@ -176,7 +176,7 @@ def test_the_smallest_cell_the_message_names_is_accepted(addon, sample, bpy):
     glue = submodule(addon, "blender.analysis")
     grid = submodule(addon, "core.grid")
     controller = glue.build_controller(obj).controller
-    request = grid.MapRequest(cell=smallest * 1.01)
+    request = grid.MapRequest(cell=smallest)
     sampling = grid.Sampling.of(controller, request)
     assert sampling.grid.rows * sampling.grid.cols <= grid.MAX_CELLS
 

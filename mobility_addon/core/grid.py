@@ -231,9 +231,15 @@ def check_cell(controller, request: MapRequest, stretch_range, turn_range, layer
                 cells,
                 " over %d layers" % layers if layers > 1 else "",
                 MAX_CELLS,
-                1.0 / u,
+                _round_up(1.0 / u),
             )
         )
+
+
+def _round_up(value: float, digits: int = 3) -> float:
+    """`value` rounded up to `digits` significant digits, so that the cell it names fits."""
+    step = 10.0 ** (np.floor(np.log10(value)) - digits + 1)
+    return float(np.ceil(value / step) * step)
 
 
 @dataclass(frozen=True)
