@@ -117,15 +117,29 @@ class QualitySettings:
     - ``speed_factor`` 1.5: a frame where a leg joint (hip, knee, ankle) turns faster than 1.5
       times that joint's own fastest turn in the capture (a foot snapping at release).
     - ``knee_margin`` 30 deg: a frame where the knee points further from its foot than in the
-      capture at that frame by more (a leg wound up by the body turning over a planted foot);
-      the knee's direction is its offset from the hip-ankle line, the foot's its heading.
-    - ``heel_factor`` 1: a contact frame where the heel is lifted (the foot's pitch about its
-      ball) above the capture's at that frame by more than the capture's own range of heel lift
-      over its contact frames (ACCAD walk: 40 deg; a foot standing flat at rest: a few).
-    - ``yaw_factor`` 3: a frame held on one plant where the pelvis has turned over the foot
-      since its contact by more than the capture's own largest such turn, beyond the capture's
-      at that frame by more than 3 times it (ACCAD walk 19 deg, so 57; right side step 21 deg):
-      the final orientation turns the body over both plants by design, up to 75 deg.
+      capture at that frame by more, beyond the turn the deformation means to put between them
+      (a leg wound up by the body turning over a planted foot while it barely moves, a knee
+      swinging sideways); the knee's direction is its offset from the hip-ankle line, the
+      foot's its heading, both on the floor.
+    - ``heel_factor`` 1.5: a contact frame where the heel is lifted (the foot's pitch about its
+      ball) above the capture's at that frame by more than 1.5 times the capture's own range of
+      heel lift over its contact frames (ACCAD walk: 40 deg, so 60; right side step: 13.7 deg,
+      so 21). A body turned over its plant by a large orientation lifts the heel a little to
+      keep the ball planted (the side step at -75 deg: 14-15 deg above the capture over its
+      final rest); issue 12's wound-up stance leg stood 30-44 deg above it.
+    - ``yaw_factor`` 1: a frame held on one plant where the pelvis has turned over the foot
+      since its contact, beyond the turn the deformation means to put there, by more than the
+      capture's own turn at that frame plus the capture's own largest such turn (ACCAD walk:
+      19 deg; right side step: 21 deg).
+
+    The turn a deformation means to put over a plant is measured in the deformed trajectory's
+    frame: turn and orientation turn the body by ``(phi + psi)`` times the share of the path
+    walked since the plant's contact (``intended_turns``), the way the default ``DISPLACEMENT``
+    weighting distributes them. An orientation change is meant to turn the body over its
+    plants (the paper's Figure 4 has cells where all of -75..75 deg are valid); turning a body
+    that stands still over its foot (``UNIFORM`` weights on a step to rest, the defect of issue
+    12) is not: that excess is what the two checks see. Compared with the capture alone, the
+    checks would reject every large orientation.
     """
 
     LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
@@ -147,8 +161,8 @@ class QualitySettings:
     skate_speed: float = 0.1  # m/s of the foot relative to its plant
     speed_factor: float = 1.5  # times each joint's own fastest turn in the capture
     knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
-    heel_factor: float = 1.0  # times the capture's own heel-lift range on contact frames
-    yaw_factor: float = 3.0  # times the capture's own largest pelvis turn over a plant
+    heel_factor: float = 1.5  # times the capture's own heel-lift range on contact frames
+    yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
@@ -406,6 +420,7 @@ class _Leg:
 class LegSamples:
     legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
     yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
+    bend: np.ndarray | None = None  # (S,) turn + orientation, rad (``intended_turns``)
 
     @property
     def shortfall(self) -> np.ndarray:
@@ -425,6 +440,11 @@ class QualityModel:
         self.ground_theta = traj.theta
         self.fps = float(controller.clip.fps)
         self.frame_count = controller.frame_count
+        step = np.abs(np.diff(self.ground_xy))
+        walked = np.concatenate([[0.0], np.cumsum(step)])
+        # k_i of the DISPLACEMENT weighting: the share of the path walked by frame i
+        moved = walked[-1] > 1e-6
+        self.motion_share = walked / walked[-1] if moved else np.linspace(0.0, 1.0, len(walked))
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
@@ -519,6 +539,19 @@ class QualityModel:
         turn = _wrap_angle(over - over[..., leg.anchors])
         return knee_angle, lift, np.where(leg.held, turn, 0.0)
 
+    def intended_turns(self, leg: _Leg, bend) -> tuple[np.ndarray, np.ndarray]:
+        """The turn of the body over leg's plant the deformation means (S, N), rad, for
+        ``bend`` = turn + orientation (S,): ``bend (k_i - k_a)`` with k the share of the path
+        walked (``motion_share``) and a the plant's contact; 0 off the plant. Returns (on held
+        frames, for the knee: on departing frames the release's, eased out with the IK weight,
+        as the foot's correction is)."""
+        k = self.motion_share
+        held = np.where(leg.held, k - k[leg.anchors], 0.0)
+        hold = self.controller.holds[leg.side]
+        knee = np.where(leg.contact, held, held[hold] * leg.weight)
+        bend = np.asarray(bend, dtype=float)[:, None]
+        return bend * held, bend * knee
+
     def _radii(self) -> np.ndarray:
         """(2, 3) capsule radii per leg and segment, m."""
         s = self.settings
@@ -572,7 +605,8 @@ class QualityModel:
                     foot=aos_matrix(mm(foot, leg.foot)),
                 )
             )
-        return LegSamples(legs=tuple(solved), yaw=yaw)
+        bend = np.broadcast_to(np.asarray(turn, float) + orientation, yaw.shape[:1])
+        return LegSamples(legs=tuple(solved), yaw=yaw, bend=bend)
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
@@ -636,9 +670,12 @@ class QualityModel:
                 soa_matrix(got.foot),
             )
             captured = leg.pose
-            knee |= np.abs(_wrap_angle(angles[0] - captured[0])) > st.knee_margin
+            meant, meant_knee = self.intended_turns(leg, legs.bend)
+            off = _wrap_angle(angles[0] - captured[0] - meant_knee)
+            knee |= np.abs(off) > st.knee_margin
             heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
-            twist |= np.abs(angles[2]) - np.abs(captured[2]) > st.yaw_factor * leg.yaw_margin
+            over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
+            twist |= over > st.yaw_factor * leg.yaw_margin
         jump = jump | speed | knee | heel | twist
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
