@@ -34,7 +34,7 @@ from ._cf import (
     soa_matrix,
 )
 from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
-from .phases import DEPARTING
+from .phases import DEPARTING, LANDING, SUPPORTING, smoothstep
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -179,6 +179,40 @@ class SolvedLeg:
     world: np.ndarray | None = None  # (..., k, 4, 4) the chain's bones, when solved on them
 
 
+def lock_offsets(ball: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """Lock Plants: (N, 3) per frame the translation, in the capture's world, that pins the
+    ball of a planted foot (`ball`: (N, 3) its captured positions) during support.
+
+    On each contact (Landing and Supporting frames in a row) the ball is held where the capture
+    has it on the first Supporting frame, which removes the capture's own few millimetres of
+    roll and slide; over the Landing frames the pin eases in (smoothstep), from the captured
+    ball to the held one. Off contact the offset is 0: the departing leg's correction, this
+    offset included, eases out with the IK weight (``release_holds``), so nothing snaps."""
+    n = len(codes)
+    out = np.zeros((n, 3))
+    contact = (codes == LANDING) | (codes == SUPPORTING)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):  # contact runs a..b-1
+        run = np.arange(a, b)
+        support = run[codes[run] == SUPPORTING]
+        ref = support[0] if support.size else b - 1
+        landing = run[run < ref]
+        weight = np.ones(len(run))
+        if landing.size:
+            weight[: landing.size] = smoothstep((landing - a + 1) / (landing.size + 1))
+        out[run] = weight[:, None] * (ball[ref] - ball[run])
+    return out
+
+
+def locked_feet(foot: np.ndarray, lock: np.ndarray | None) -> np.ndarray:
+    """Foot world matrices (N, 4, 4) moved by the Lock Plants offsets (N, 3), or as they are."""
+    if lock is None:
+        return foot
+    out = foot.copy()
+    out[..., :3, 3] += lock
+    return out
+
+
 def release_holds(codes: np.ndarray) -> np.ndarray:
     """(N,) per frame the frame whose IK correction it eases out: on Departing frames the last
     contact frame before them (the release), elsewhere the frame itself."""
@@ -313,17 +347,20 @@ def enforce_leg(
     weight: np.ndarray,
     roll_rate: float | None = None,
     hold: np.ndarray | None = None,
+    lock: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
     world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
     anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1];
     roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
-    whose correction each frame eases out (``release_holds``).
+    whose correction each frame eases out (``release_holds``); lock: (N, 3) the Lock Plants
+    offsets of the foot (``lock_offsets``), or None to keep the capture's own ball motion.
     """
     # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
     # original one: a departing leg's held correction then turns with the body
-    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ world[:, chain.foot]
+    foot = locked_feet(world[:, chain.foot], lock)
+    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ foot
     carried = np.broadcast_to(
         world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
     )

@@ -22,7 +22,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
-from .legs import similarity_inverse, solve_leg
+from .legs import locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -39,6 +39,9 @@ class ChainSettings:
     # jump of the turn would throw the predicted plants of the feet in the air (and so the
     # legs) by centimetres in one frame. 0 applies it at once.
     parameter_ease: float = 0.2  # s
+    # Lock Plants: the ball of each planted foot pinned during support (``legs.lock_offsets``),
+    # the capture's own few millimetres of roll and slide removed; eased in over landing.
+    lock_plants: bool = False
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,7 @@ class CyclePlan:
     closure: float  # turn added to every cycle to undo the capture's own heading change
     feet: dict  # side -> _FootSchedule
     ease_frames: int  # frames over which a new parameter set is reached
+    feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -139,6 +143,12 @@ class CyclePlan:
                 for ch in c.chains
             },
             ease_frames=round(settings.parameter_ease * c.clip.fps),
+            feet_world={
+                ch.side: locked_feet(
+                    c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
+                )
+                for ch in c.chains
+            },
         )
 
     @property
@@ -270,7 +280,7 @@ class StreamingController:
         end = p.ground_at(st.start, st.track, p.last)
         for ch in p.chains:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                foot = p.world[:, ch.foot]
+                foot = p.feet_world[ch.side]
                 st.plants[ch.side] = st.plants[ch.side] @ foot[p.last] @ similarity_inverse(foot[0])
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
         st.track = (p.start_xy.copy(), 0.0, 0.0)
@@ -301,7 +311,7 @@ class StreamingController:
             else:
                 plant = st.plants[chain.side]
             if plant is not None:  # before any plant, the leg stays as carried
-                legs.append((k, chain, plant @ p.world[i, chain.foot], foot.weight[i]))
+                legs.append((k, chain, plant @ p.feet_world[chain.side][i], foot.weight[i]))
         if legs and len({len(chain.bones) for _, chain, _, _ in legs}) == 1:
             # both legs in one vectorised solve: per-call overhead dominates a single frame
             bones = np.array([list(chain.bones) for _, chain, _, _ in legs])
