@@ -25,6 +25,7 @@ from .legs import (
     lock_offsets,
     plant_anchors,
     release_holds,
+    roll_caps,
     roll_rate,
 )
 from .phases import ClipPhases, PhaseSettings, clip_phases
@@ -80,6 +81,10 @@ class Controller:
         self.moved = self._carried_bones()
         self.roll_rate = roll_rate(self.world, self.chains)
         self.holds = {side: release_holds(codes) for side, codes in self.phases.codes.items()}
+        self.roll_caps = {
+            side: roll_caps(codes, self.phases.weights[side], self.roll_rate)
+            for side, codes in self.phases.codes.items()
+        }
         self.locks = {
             ch.side: lock_offsets(self._balls(ch), self.phases.codes[ch.side]) for ch in self.chains
         }
@@ -148,6 +153,7 @@ class Controller:
                     self.roll_rate,
                     self.holds[chain.side],
                     self.locks[chain.side] if lock_plants else None,
+                    self.roll_caps[chain.side],
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall

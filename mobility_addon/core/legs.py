@@ -213,6 +213,31 @@ def locked_feet(foot: np.ndarray, lock: np.ndarray | None) -> np.ndarray:
     return out
 
 
+def roll_caps(codes: np.ndarray, weights: np.ndarray, rate: float) -> np.ndarray:
+    """(N,) the most heel roll each frame may carry (rad) so that it unwinds by the release
+    without turning faster than `rate` per frame: a departing foot eases its release pose out
+    with the IK weight (``release_holds``), so the roll at a release may be at most `rate` over
+    the weight's steepest drop after it, and `rate` more for every frame before it."""
+    n = len(codes)
+    frames = np.arange(n)
+    contact = (codes == LANDING) | (codes == SUPPORTING)
+    if rate <= 0 or not contact.any():
+        return np.full(n, MAX_ROLL)
+    ends = np.flatnonzero(contact & ~np.append(contact[1:], False))  # last frame of each run
+    at = np.minimum(np.searchsorted(ends, frames), len(ends) - 1)  # this run's or the next
+    before = np.maximum(np.searchsorted(ends, frames) - 1, 0)
+    release = np.where((codes == DEPARTING) & (frames > ends[before]), ends[before], ends[at])
+    release = np.where(frames > ends[-1], ends[-1], release)
+    cap = np.full(n, MAX_ROLL)
+    for r in ends:
+        after = weights[r : r + int(np.count_nonzero(codes[r + 1 :] == DEPARTING)) + 2]
+        drop = float(np.max(-np.diff(after), initial=0.0))
+        top = 0.75 * rate / drop if drop > 1e-9 else MAX_ROLL
+        mine = release == r
+        cap[mine] = np.clip(top + rate * (r - frames[mine]), 0.0, MAX_ROLL)
+    return cap
+
+
 def release_holds(codes: np.ndarray) -> np.ndarray:
     """(N,) per frame the frame whose IK correction it eases out: on Departing frames the last
     contact frame before them (the release), elsewhere the frame itself."""
@@ -223,7 +248,7 @@ def release_holds(codes: np.ndarray) -> np.ndarray:
 
 
 def _solve_joints_cf(
-    hip, knee, ankle, forward, ball, plant, turn, weight, roll_rate=None, hold=None
+    hip, knee, ankle, forward, ball, plant, turn, weight, roll_rate=None, hold=None, roll_cap=None
 ):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
@@ -236,7 +261,9 @@ def _solve_joints_cf(
     one; weight (L,): one per element of the last axis; roll_rate: when the last axis is frames,
     the most the heel roll changes per frame (``roll_rate``); hold (L,): the frame whose
     correction each frame eases out (``release_holds``), so a departing foot leaves the release
-    pose for the carried one instead of reaching back for the plant it left.
+    pose for the carried one instead of reaching back for the plant it left; roll_cap (L,):
+    the most heel roll of each frame (``roll_caps``), so that the roll has unwound by the
+    release at no more than the roll rate.
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -253,9 +280,10 @@ def _solve_joints_cf(
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
         # the roll's reach eases out with the IK as the foot departs (and in as it lands), so
         # the ball leaving its plant does not unwind a full roll in a frame or two
-        roll, plant = _roll_over_ball_cf(
-            plant, mv(turn, ball - ankle), hip, limit, MAX_ROLL * weight**2, roll_rate
-        )
+        most = MAX_ROLL * weight**2
+        if roll_cap is not None:
+            most = np.minimum(most, roll_cap)
+        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, roll_rate)
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
@@ -299,10 +327,12 @@ def solve_leg(
     weight: np.ndarray,
     roll_rate: float | None = None,
     hold: np.ndarray | None = None,
+    roll_cap: np.ndarray | None = None,
 ) -> SolvedLeg:
     """The leg IK on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
     the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
-    axis (a number for a single leg); `roll_rate` and `hold` when that axis is frames."""
+    axis (a number for a single leg); `roll_rate`, `hold` and `roll_cap` when that axis is
+    frames."""
     if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
         return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
@@ -317,7 +347,17 @@ def solve_leg(
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
     thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = _solve_joints_cf(
-        hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight, roll_rate, hold
+        hip,
+        knee,
+        ankle,
+        forward,
+        toe,
+        soa(plant[..., :3, 3]),
+        turn,
+        weight,
+        roll_rate,
+        hold,
+        roll_cap,
     )
     turns = [thigh, shin, foot_turn]
     points = [hip, new_knee, new_ankle]
@@ -348,6 +388,7 @@ def enforce_leg(
     roll_rate: float | None = None,
     hold: np.ndarray | None = None,
     lock: np.ndarray | None = None,
+    roll_cap: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
@@ -355,7 +396,8 @@ def enforce_leg(
     anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1];
     roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
     whose correction each frame eases out (``release_holds``); lock: (N, 3) the Lock Plants
-    offsets of the foot (``lock_offsets``), or None to keep the capture's own ball motion.
+    offsets of the foot (``lock_offsets``), or None to keep the capture's own ball motion;
+    roll_cap: (N,) the most heel roll per frame (``roll_caps``).
     """
     # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
     # original one: a departing leg's held correction then turns with the body
@@ -364,7 +406,7 @@ def enforce_leg(
     carried = np.broadcast_to(
         world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
     )
-    solved = solve_leg(chain, carried, body_plant, weight, roll_rate, hold)
+    solved = solve_leg(chain, carried, body_plant, weight, roll_rate, hold, roll_cap)
     out = delta[..., :, None, :, :] @ solved.world
     target = np.einsum("...ij,...j->...i", delta[..., :3, :3], solved.target) + delta[..., :3, 3]
     return SolvedLeg(

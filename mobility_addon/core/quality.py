@@ -593,6 +593,7 @@ class QualityModel:
                 leg.weight,
                 self.controller.roll_rate,
                 self.controller.holds[leg.side],
+                self.controller.roll_caps[leg.side],
             )
             solved.append(
                 SolvedLeg(
