@@ -299,8 +299,11 @@ def _solve_joints_cf(
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
-    if hold is not None:
-        thigh, shin, foot = thigh[..., hold], shin[..., hold], foot[..., hold]
+    if hold is not None:  # only the departing frames take their release's correction
+        moved = np.flatnonzero(hold != np.arange(len(hold)))
+        if moved.size:
+            for m in (thigh, shin, foot):
+                m[..., moved] = m[..., hold[moved]]
     zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
