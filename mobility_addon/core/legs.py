@@ -152,7 +152,7 @@ def roll_rate(world: np.ndarray, chains) -> float:
     for ch in chains:
         shin, foot = (world[:, b, :3, :3] for b in (ch.shin, ch.foot))
         local = np.swapaxes(shin, -1, -2) @ foot
-        local /= np.linalg.norm(local[..., :, :1], axis=-2, keepdims=True) ** 2
+        local /= np.linalg.norm(local[..., :, :1], axis=-2, keepdims=True)  # scale k^2 off
         change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
         cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
         fastest = max(fastest, float(np.arccos(np.clip(cos, -1, 1)).max(initial=0.0)))

@@ -88,6 +88,7 @@ CLASS_COLOURS = np.array(
     ]
 )
 NOT_COVERED_COLOUR = np.array((1.0, 1.0, 1.0, 0.0))  # white, see-through (PNG and scene alike)
+STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
 IK_TOLERANCE = 1e-3  # m for a 0.9 m leg: frames whose IK misses by more count as IK errors
 
 
@@ -525,14 +526,18 @@ class QualityModel:
         """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact), each
         (S, N) rad, of a leg's joints (3, S, N) and foot rotations (3, 3, S, N) in the body
         frame. The knee's direction is its offset from the hip-ankle line, the foot's heading
-        is across it turned a quarter; both on the floor."""
+        is across it turned a quarter; both on the floor. A leg almost straight (that offset
+        under ``STRAIGHT`` of the thigh on the floor) has no knee direction: NaN, never an
+        error (its direction would be rounding noise)."""
         axis = ankle - hip
         axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
         bend = knee - hip
         bend = bend - dot(bend, axis) * axis
         across = mv(foot, leg.across)
         foot_yaw = np.arctan2(across[1], across[0])
+        straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
         knee_angle = _wrap_angle(np.arctan2(bend[1], bend[0]) - foot_yaw)
+        knee_angle = np.where(straight, np.nan, knee_angle)
         ball = mv(foot, leg.ball_local)
         lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
         over = _wrap_angle(self.ground_theta - foot_yaw)
