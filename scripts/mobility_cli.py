@@ -3,7 +3,8 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, root-motion, steps, coverage (see --help of each).
+Subcommands: analyze, deform, step-to, root-motion, steps, coverage, batch (a folder of clips,
+see scripts/batch.py) (see --help of each).
 Common options: --object NAME, --action NAME (the clip), --contact-height M, --contact-speed M/S,
 --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the result), --save
 OUT.blend (the file with the new data).
@@ -27,6 +28,9 @@ from pathlib import Path
 import bpy
 
 ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT / "scripts") not in sys.path:  # `blender -P` leaves the script's folder out
+    sys.path.insert(0, str(ROOT / "scripts"))
+import batch  # noqa: E402
 
 
 @contextmanager
@@ -271,6 +275,9 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument("--blend", type=Path, help="open this .blend first (bpy wheel mode)")
         s.add_argument("--json", type=Path, help="write the result as JSON here")
         s.add_argument("--save", type=Path, help="save the resulting .blend here")
+    b = sub.add_parser("batch", help="analyse every clip under a folder, resumable")
+    batch.add_options(b)
+    b.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
     return p
 
 
@@ -319,6 +326,12 @@ def save_results(args, result) -> list[str]:
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(joined_negatives(argv))
+    if args.command == "batch":  # no single armature: progress is printed as it goes
+        try:
+            return batch.run_batch(args)
+        except Exception as exc:
+            print("mobility: error: %s" % one_line(exc), file=sys.stderr)
+            return 1
     shown = io.StringIO()
     try:
         if args.blend:

@@ -1,0 +1,672 @@
+"""Analyse a folder of clips: every .bvh, .fbx, .glb/.gltf and .blend (each armature action of a
+.blend is a clip), with worker processes, resumable, one clip's failure never stopping the rest.
+
+    python scripts/mobility_cli.py batch DIR --out OUT [--maps planar,...] [--jobs N]
+    python scripts/batch.py manifest DIR --out OUT [...]   list the clips (OUT/manifest.json)
+    python scripts/batch.py clips --out OUT [--indices 1-10] [--jobs N]   run (some of) them
+    python scripts/batch.py merge --out OUT                OUT/library.json and OUT/report.html
+
+The three steps are what ``mobility_cli.py batch`` runs, and the farm template's steps
+(farm/mobility_batch.yaml). Results of a clip: OUT/<clip id>/ with analysis.json, the maps'
+.npz/.json/.png, <kind>_valid.npz (dark-blue parameter sets), clip.blend (--save-blends) and
+done.json, the done record. A clip is written under a temporary name and renamed when complete;
+a rerun skips clips whose record says ok or refused with the same input hash, settings and
+add-on version, and redoes the rest (failed, changed, never finished). OUT/batch.log has a line
+per clip processed.
+
+Only the worker imports bpy (and the manifest step, to list a .blend's actions): the process
+that runs the workers is plain Python. A worker is one Blender-as-module process (or
+``blender -b`` when the batch runs inside Blender) reused for many clips; it reads a clip per
+line on stdin and answers on its own stdout, everything Blender prints going to
+OUT/.batch/worker-N.log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import json
+import os
+import re
+import selectors
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+import traceback
+from collections import deque
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = Path(__file__).resolve()
+SUFFIXES = (".bvh", ".fbx", ".glb", ".gltf", ".blend")
+MAP_KINDS = ("planar", "orientation", "volume")
+MANIFEST, DONE, RESULT, LOG = "manifest.json", "done.json", "analysis.json", "batch.log"
+FINISHED = ("ok", "refused")  # records a rerun keeps; "failed" is tried again
+TAG = "@mobility "  # marks the worker's answers on its channel
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def addon_version() -> str:
+    return tomllib.loads((ROOT / "blender_manifest.toml").read_text(encoding="utf-8"))["version"]
+
+
+def file_hash(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "_"
+
+
+def clip_id(rel: str, action: str | None) -> str:
+    name = "__".join(slug(part) for part in Path(rel).parts)
+    return name + ("--" + slug(action) if action else "")
+
+
+# --- manifest ------------------------------------------------------------------------------
+
+
+def input_files(folder: Path, out: Path) -> list[Path]:
+    """The clip files under `folder`, sorted, leaving out the batch's own results."""
+    out = out.resolve()
+    return sorted(
+        p
+        for p in folder.rglob("*")
+        if p.suffix.lower() in SUFFIXES and p.is_file() and out not in p.resolve().parents
+    )
+
+
+def armature_actions() -> list[str]:
+    """Names of the open file's actions that key an armature's bones (not our results)."""
+    import bpy
+
+    from mobility_addon.blender import compat, keys
+
+    bones = {b.name for o in bpy.data.objects if o.type == "ARMATURE" for b in o.data.bones}
+    found = []
+    for action in bpy.data.actions:
+        if keys.RESULT_TAG in action:
+            continue
+        slots = list(getattr(action, "slots", ())) or [None]
+        paths = {fc.data_path for slot in slots for fc in compat.fcurves(action, slot)}
+        if any(p.startswith('pose.bones["') and p.split('"')[1] in bones for p in paths):
+            found.append(action.name)
+    return sorted(found)
+
+
+def blend_actions(path: Path) -> list[str]:
+    """The armature actions of a .blend; none for a file Blender cannot read (its one clip
+    then fails with Blender's message)."""
+    import bpy
+
+    try:
+        with quiet():
+            bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+    except RuntimeError:
+        return []
+    return armature_actions()
+
+
+@contextlib.contextmanager
+def quiet():
+    """Blender's own lines (on file descriptors 1 and 2) dropped."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.dup2(null, 2)
+    try:
+        yield
+    finally:
+        for fd, old in zip((1, 2), saved):
+            os.dup2(old, fd)
+            os.close(old)
+        os.close(null)
+
+
+def make_manifest(folder: Path, out: Path, settings: dict) -> dict:
+    """Every clip under `folder` with its input hash; written to OUT/manifest.json. Leftovers
+    of killed runs (temporary names) are removed: the manifest step runs before any clip."""
+    clips, seen = [], set()
+    for path in input_files(folder, out):
+        rel = path.relative_to(folder).as_posix()
+        sha = file_hash(path)
+        actions = [None]
+        if path.suffix.lower() == ".blend":
+            actions = blend_actions(path) or [None]
+        for action in actions:
+            cid = clip_id(rel, action)
+            while cid in seen:
+                cid += "_"
+            seen.add(cid)
+            clips.append(
+                {
+                    "id": cid,
+                    "path": str(path.resolve()),
+                    "source": rel,
+                    "action": action,
+                    "sha256": sha,
+                }
+            )
+    manifest = {
+        "folder": str(folder.resolve()),
+        "settings": settings,
+        "addon_version": addon_version(),
+        "clips": clips,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob("*.partial-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    for stale in out.glob("*.old-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    write_json(out / MANIFEST, manifest)
+    return manifest
+
+
+def write_json(path: Path, data) -> None:
+    """Written whole or not at all."""
+    tmp = path.with_name(path.name + ".tmp-%d" % os.getpid())
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=False), encoding="utf-8")
+    tmp.replace(path)
+
+
+def read_manifest(out: Path) -> dict:
+    return json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+
+
+# --- done records --------------------------------------------------------------------------
+
+
+def record_key(clip: dict, manifest: dict) -> dict:
+    return {
+        "input_sha256": clip["sha256"],
+        "settings": manifest["settings"],
+        "addon_version": manifest["addon_version"],
+    }
+
+
+def read_record(out: Path, clip: dict) -> dict | None:
+    try:
+        return json.loads((out / clip["id"] / DONE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def is_done(out: Path, clip: dict, manifest: dict) -> bool:
+    record = read_record(out, clip)
+    return (
+        bool(record)
+        and record["status"] in FINISHED
+        and record["key"] == record_key(clip, manifest)
+    )
+
+
+def publish(staging: Path, final: Path) -> None:
+    """Replace `final` by the complete `staging` folder (renames only)."""
+    old = final.with_name(final.name + ".old-%d" % os.getpid())
+    if final.exists():
+        final.rename(old)
+    staging.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def new_record(clip: dict, manifest: dict) -> dict:
+    return {
+        "clip": clip["id"],
+        "source": clip["source"],
+        "action": clip["action"],
+        "key": record_key(clip, manifest),
+        "status": "failed",
+        "message": "",
+        "timings_s": {},
+    }
+
+
+def write_failure(out: Path, clip: dict, manifest: dict, message: str) -> dict:
+    """The record of a clip whose worker could not write one (it died)."""
+    record = new_record(clip, manifest)
+    record["message"] = message
+    staging = out / ("%s.partial-%d" % (clip["id"], os.getpid()))
+    staging.mkdir(parents=True)
+    write_json(staging / DONE, record)
+    publish(staging, out / clip["id"])
+    return record
+
+
+# --- the worker (a Blender process) ----------------------------------------------------------
+
+
+def load_clip(clip: dict):
+    """Open or import the clip's file; returns its armature object, the clip's action picked."""
+    import bpy
+
+    from mobility_addon.core.clip import ClipError
+
+    path, suffix = clip["path"], Path(clip["path"]).suffix.lower()
+    if suffix == ".blend":
+        bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    else:
+        bpy.ops.wm.read_homefile(use_empty=True)
+        if suffix == ".bvh":
+            bpy.ops.import_anim.bvh(
+                filepath=path, update_scene_fps=True, update_scene_duration=True
+            )
+        elif suffix == ".fbx":
+            bpy.ops.import_scene.fbx(filepath=path)
+        else:
+            bpy.ops.import_scene.gltf(filepath=path)
+    armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    action = bpy.data.actions.get(clip["action"]) if clip["action"] else None
+    if suffix == ".blend" and action is None:
+        raise ClipError("no armature action in this file")
+    if action is not None:
+        armatures = [o for o in armatures if keys_bones(action, o)]
+    else:
+        armatures = [o for o in armatures if o.animation_data and o.animation_data.action]
+    if len(armatures) != 1:
+        raise ClipError(
+            "%d animated armatures in the file; a batch clip needs exactly one" % len(armatures)
+        )
+    obj = armatures[0]
+    if action is not None:
+        obj.mobility.action = action
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def keys_bones(action, obj) -> bool:
+    """Whether the action keys any bone of the armature (the object it animates)."""
+    from mobility_addon.blender import compat
+
+    slots = list(getattr(action, "slots", ())) or [None]
+    bones = obj.data.bones
+    return any(
+        fc.data_path.startswith('pose.bones["') and fc.data_path.split('"')[1] in bones
+        for slot in slots
+        for fc in compat.fcurves(action, slot)
+    )
+
+
+def skeleton_of(obj) -> dict:
+    mw = obj.matrix_world
+    return {
+        "bones": [b.name for b in obj.data.bones],
+        "rest_lengths_m": [(mw @ b.tail_local - mw @ b.head_local).length for b in obj.data.bones],
+    }
+
+
+def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None:
+    """Everything a clip's folder holds; fills `record` as it goes."""
+    import bpy
+
+    from mobility_addon.blender import analysis, coverage
+    from mobility_addon.core import library
+    from mobility_addon.core.grid import MapRequest
+
+    times = record["timings_s"]
+    t = time.perf_counter()
+    obj = load_clip(clip)
+    times["load"] = time.perf_counter() - t
+    t = time.perf_counter()
+    result = analysis.analyze_object(obj)
+    data = result.to_dict()
+    times["analysis"] = time.perf_counter() - t
+    cycle = data["cycle"]
+    record.update(
+        kind=cycle["kind"],
+        frames=[cycle["frame_start"], cycle["frame_end"]],
+        take_frames=data["frames"],
+        fps=data["fps"],
+        leg_length_m=data["leg_length_m"],
+        contacts={side: len(found) for side, found in data["contacts"].items()},
+        skeleton=skeleton_of(obj),
+        maps={},
+    )
+    write_json(folder / RESULT, data)
+    t = time.perf_counter()
+    for kind in settings["maps"]:
+        _, cmap, paths = coverage.coverage_map(
+            obj, bpy.context.scene, kind.upper(), folder, MapRequest(cell=settings["cell"])
+        )
+        params = library.valid_parameters(cmap)
+        library.save_parameters(folder / ("%s_valid.npz" % kind), params)
+        record["maps"][kind] = {
+            "files": {ext: p.name for ext, p in paths.items()},
+            "valid_parameters": "%s_valid.npz" % kind,
+            "summary": cmap.summary(),
+            "dark_blue_share": dark_blue_share(cmap),
+        }
+    times["maps"] = time.perf_counter() - t
+    if settings["save_blends"]:
+        bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
+    record["status"] = "ok"
+
+
+def dark_blue_share(cmap) -> float:
+    """Share of the covered cells that are dark blue (orientation map: all orientations valid)."""
+    from mobility_addon.core.quality import VALID
+
+    if cmap.kind == "orientation":
+        valid, covered = (cmap.bins == 0).sum(), cmap.covered.sum()
+    else:
+        valid = sum((layer.classes == VALID).sum() for layer in cmap.layers)
+        covered = sum(layer.covered.sum() for layer in cmap.layers)
+    return float(valid / covered) if covered else 0.0
+
+
+def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
+    """Analyse one clip into a temporary folder, record the outcome, publish the folder."""
+    from mobility_addon.core.clip import ClipError
+
+    record = new_record(clip, manifest)
+    record["worker_pid"] = os.getpid()
+    staging = out / ("%s.partial-%d" % (clip["id"], os.getpid()))
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    start = time.perf_counter()
+    try:
+        analyse_clip(clip, manifest["settings"], staging, record)
+    except ClipError as exc:
+        record.update(status="refused", message=one_line(exc))
+    except Exception as exc:  # an importer's or the analysis's error: recorded, batch goes on
+        record["message"] = "%s: %s" % (type(exc).__name__, one_line(exc))
+        traceback.print_exc()
+    record["timings_s"]["total"] = time.perf_counter() - start
+    write_json(staging / DONE, record)
+    publish(staging, out / clip["id"])
+    return record
+
+
+def one_line(exc: Exception) -> str:
+    text = " ".join(str(exc).split())
+    return text[len("Error: ") :] if text.startswith("Error: ") else text or type(exc).__name__
+
+
+def worker_main() -> int:
+    """Answer clips from stdin until it closes; Blender's own output goes to stderr."""
+    channel = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+    t = time.perf_counter()
+    import bpy
+
+    import mobility_addon
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)  # no user add-ons beside this repo's
+    for module, op in (("io_scene_fbx", "fbx"), ("io_scene_gltf2", "gltf")):
+        if not hasattr(bpy.ops.import_scene, op):
+            bpy.ops.preferences.addon_enable(module=module)
+    mobility_addon.register()
+    channel.write(TAG + json.dumps({"ready": time.perf_counter() - t}) + "\n")
+    try:
+        for line in sys.stdin:
+            job = json.loads(line)
+            record = run_clip(job["clip"], job["manifest"], Path(job["out"]))
+            channel.write(TAG + json.dumps({"record": record}) + "\n")
+    finally:
+        mobility_addon.unregister()
+    return 0
+
+
+# --- the pool (plain Python) ---------------------------------------------------------------
+
+
+def worker_command() -> list[str]:
+    """Blender's own binary when the batch runs inside Blender, else this Python (bpy wheel)."""
+    bpy = sys.modules.get("bpy")
+    binary = bpy.app.binary_path if bpy is not None else ""
+    if binary and not Path(binary).name.startswith("python"):
+        return [binary, "-b", "--factory-startup", "-P", str(SCRIPT), "--", "worker"]
+    return [sys.executable, str(SCRIPT), "worker"]
+
+
+class Worker:
+    """One worker process and the clip it is working on."""
+
+    def __init__(self, number: int, logs: Path):
+        logs.mkdir(parents=True, exist_ok=True)
+        self.log_path = logs / ("worker-%d.log" % number)
+        with self.log_path.open("ab") as log:
+            self.proc = subprocess.Popen(
+                worker_command(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log
+            )
+        self.buffer = b""
+        self.clip = None
+        self.ready = False
+        self.startup = 0.0
+
+    def send(self, job: dict) -> None:
+        self.clip = job["clip"]
+        self.proc.stdin.write((json.dumps(job) + "\n").encode())
+        self.proc.stdin.flush()
+
+    def messages(self) -> tuple[list[dict], bool]:
+        """(answers read, whether the process has closed its channel)."""
+        chunk = os.read(self.proc.stdout.fileno(), 1 << 16)
+        self.buffer += chunk
+        *lines, self.buffer = self.buffer.split(b"\n")
+        found = [json.loads(x[len(TAG) :]) for x in lines if x.startswith(TAG.encode())]
+        return found, not chunk
+
+    def death(self) -> str:
+        code = self.proc.wait()
+        how = "killed by signal %d" % -code if code < 0 else "exit code %d" % code
+        tail = self.log_path.read_text(errors="replace").strip().splitlines()[-2:]
+        return "the worker died (%s)%s" % (how, ": " + " | ".join(tail) if tail else "")
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        self.proc.wait()
+
+
+def clock(seconds: float) -> str:
+    m, s = divmod(round(seconds), 60)
+    return "%d:%02d:%02d" % (m // 60, m % 60, s) if m >= 60 else "%d:%02d" % (m, s)
+
+
+def progress_line(count: int, total: int, record: dict, elapsed: float, done_now: int) -> str:
+    eta = elapsed / done_now * (total - count)
+    what = record.get("kind", "") if record["status"] == "ok" else record["message"]
+    return "[%*d/%d] %-7s %s  %s  %.1f s | elapsed %s  ETA %s" % (
+        len(str(total)), count, total, record["status"], record["clip"], what,
+        record["timings_s"].get("total", 0.0), clock(elapsed), clock(eta),
+    )  # fmt: skip
+
+
+def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=print) -> dict:
+    """Run the manifest's clips (1-based `indices`, default all) that are not done, with `jobs`
+    workers (0: one per core). Returns {"records": [...], "startup_s": [...]}."""
+    manifest = read_manifest(out)
+    clips = manifest["clips"]
+    chosen = [clips[i - 1] for i in indices if 1 <= i <= len(clips)] if indices else clips
+    todo = deque(c for c in chosen if not is_done(out, c, manifest))
+    total, skipped = len(chosen), len(chosen) - len(todo)
+    if skipped:
+        echo("%d of %d clips already done" % (skipped, total))
+    jobs = min(jobs or os.cpu_count() or 1, len(todo))
+    selector = selectors.DefaultSelector()
+    records, startups, count, start = [], [], skipped, time.perf_counter()
+    launched = 0
+
+    def launch():
+        nonlocal launched
+        launched += 1
+        worker = Worker(launched, out / ".batch")
+        worker.launched = time.perf_counter()
+        selector.register(worker.proc.stdout, selectors.EVENT_READ, worker)
+
+    def finish(record):
+        nonlocal count
+        count += 1
+        records.append(record)
+        with (out / LOG).open("a", encoding="utf-8") as log:
+            log.write(
+                "%s %s %s\n"
+                % (time.strftime("%Y-%m-%dT%H:%M:%S"), record["status"], record["clip"])
+            )
+        echo(progress_line(count, total, record, time.perf_counter() - start, len(records)))
+
+    for _ in range(jobs):
+        launch()
+    try:
+        while selector.get_map():
+            for key, _ in selector.select():
+                worker = key.data
+                answers, closed = worker.messages()
+                for answer in answers:
+                    if "ready" in answer:
+                        worker.ready, worker.startup = True, answer["ready"]
+                        startups.append(worker.startup)
+                    else:
+                        finish(answer["record"])
+                        worker.clip = None
+                if closed:
+                    selector.unregister(worker.proc.stdout)
+                    message = worker.death()
+                    if worker.clip is not None:
+                        finish(write_failure(out, worker.clip, manifest, message))
+                    elif not worker.ready:
+                        raise RuntimeError("a worker could not start: " + message)
+                    if todo:
+                        launch()
+                elif worker.ready and worker.clip is None:
+                    if todo:
+                        worker.send({"clip": todo.popleft(), "manifest": manifest, "out": str(out)})
+                    else:
+                        selector.unregister(worker.proc.stdout)
+                        worker.stop()
+    finally:
+        for key in list(selector.get_map().values()):
+            key.data.proc.kill()
+            key.data.proc.wait()
+    return {"records": records, "startup_s": startups}
+
+
+# --- merge -----------------------------------------------------------------------------------
+
+
+def merge(out: Path) -> tuple[Path, Path]:
+    """OUT/library.json (the controllers found) and OUT/report.html (every clip) from the done
+    records of the manifest's clips."""
+    from batch_report import report_html
+
+    from mobility_addon.core import library
+
+    manifest = read_manifest(out)
+    rows, entries = [], []
+    for clip in manifest["clips"]:
+        record = read_record(out, clip) or {
+            "clip": clip["id"], "source": clip["source"], "action": clip["action"],
+            "status": "not done", "message": "", "timings_s": {},
+        }  # fmt: skip
+        rows.append(record)
+        if record["status"] != "ok":
+            continue
+        entries.append(
+            library.LibraryEntry(
+                clip=record["clip"],
+                source=record["source"],
+                action=record["action"],
+                kind=record["kind"],
+                frames=tuple(record["frames"]),
+                fps=record["fps"],
+                leg_length_m=record["leg_length_m"],
+                skeleton=library.Skeleton(
+                    tuple(record["skeleton"]["bones"]),
+                    tuple(record["skeleton"]["rest_lengths_m"]),
+                ),
+                valid_parameters={
+                    kind: "%s/%s" % (record["clip"], m["valid_parameters"])
+                    for kind, m in record["maps"].items()
+                },
+            )
+        )
+    library_path, report_path = out / "library.json", out / "report.html"
+    library.save_library(library_path, entries, manifest["addon_version"])
+    report_path.write_text(report_html(rows, manifest), encoding="utf-8")
+    return library_path, report_path
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+def settings_of(args) -> dict:
+    maps = [m for m in (args.maps or "").split(",") if m]
+    unknown = sorted(set(maps) - set(MAP_KINDS))
+    if unknown:
+        raise ValueError("unknown map kind %s; use %s" % (", ".join(unknown), ",".join(MAP_KINDS)))
+    if args.cell < 0:
+        raise ValueError("--cell must be >= 0")
+    return {"maps": maps, "cell": args.cell, "save_blends": args.save_blends}
+
+
+def add_options(p: argparse.ArgumentParser) -> None:
+    """The options of ``mobility_cli.py batch`` and of the manifest step."""
+    p.add_argument("folder", type=Path, help="folder of clips (searched recursively)")
+    p.add_argument("--out", type=Path, required=True, help="results folder")
+    p.add_argument("--maps", default="", help="maps per clip, e.g. planar,orientation,volume")
+    p.add_argument("--cell", type=float, default=0.0, help="map cell in metres (0: from the clip)")
+    p.add_argument("--save-blends", action="store_true", help="save each analysed clip's .blend")
+
+
+def parse_indices(text: str) -> list[int]:
+    """'1-3,7' -> [1, 2, 3, 7] (an OpenJD range expression)."""
+    found = []
+    for part in filter(None, text.replace(" ", "").split(",")):
+        a, _, b = part.partition("-")
+        found.extend(range(int(a), int(b or a) + 1))
+    return found
+
+
+def run_batch(args, echo=print) -> int:
+    """manifest, clips, merge: what ``mobility_cli.py batch`` does."""
+    if not args.folder.is_dir():
+        raise FileNotFoundError("no such folder: %s" % args.folder)
+    manifest = make_manifest(args.folder, args.out, settings_of(args))
+    echo("%d clips in %s" % (len(manifest["clips"]), args.folder))
+    result = run_clips(args.out, jobs=args.jobs, echo=echo)
+    library_path, report_path = merge(args.out)
+    failed = sum(r["status"] == "failed" for r in result["records"])
+    echo(
+        "wrote %s and %s%s"
+        % (library_path, report_path, "; %d clips failed" % failed if failed else "")
+    )
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="batch", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="step", required=True)
+    add_options(sub.add_parser("manifest", help="list the clips into OUT/manifest.json"))
+    c = sub.add_parser("clips", help="analyse the manifest's clips that are not done")
+    c.add_argument("--out", type=Path, required=True)
+    c.add_argument("--indices", default="", help="1-based clip numbers, e.g. 1-10,12")
+    c.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
+    sub.add_parser("merge", help="library.json and report.html").add_argument(
+        "--out", type=Path, required=True
+    )
+    sub.add_parser("worker", help="(internal) one worker process")
+    args = p.parse_args(argv)
+    if args.step == "worker":
+        return worker_main()
+    if args.step == "manifest":
+        manifest = make_manifest(args.folder, args.out, settings_of(args))
+        print("%d clips in %s" % (len(manifest["clips"]), args.folder))
+    elif args.step == "clips":
+        run_clips(args.out, parse_indices(args.indices), args.jobs)
+    else:
+        print("wrote %s and %s" % merge(args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]))
