@@ -297,10 +297,15 @@ def keys_bones(action, obj) -> bool:
 
 
 def skeleton_of(obj) -> dict:
+    """Bone names and rest lengths: head to the parent's head in world metres (0 for a root),
+    what every format keeps (an importer makes up the tails)."""
     mw = obj.matrix_world
     return {
         "bones": [b.name for b in obj.data.bones],
-        "rest_lengths_m": [(mw @ b.tail_local - mw @ b.head_local).length for b in obj.data.bones],
+        "rest_lengths_m": [
+            (mw @ b.head_local - mw @ b.parent.head_local).length if b.parent else 0.0
+            for b in obj.data.bones
+        ],
     }
 
 
@@ -477,9 +482,16 @@ def progress_line(count: int, total: int, record: dict, elapsed: float, done_now
     eta = elapsed / done_now * (total - count)
     what = record.get("kind", "") if record["status"] == "ok" else record["message"]
     return "[%*d/%d] %-7s %s  %s  %.1f s | elapsed %s  ETA %s" % (
-        len(str(total)), count, total, record["status"], record["clip"], what,
-        record["timings_s"].get("total", 0.0), clock(elapsed), clock(eta),
-    )  # fmt: skip
+        len(str(total)),
+        count,
+        total,
+        record["status"],
+        record["clip"],
+        what,
+        record["timings_s"].get("total", 0.0),
+        clock(elapsed),
+        clock(eta),
+    )
 
 
 def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=print) -> dict:
@@ -565,9 +577,13 @@ def merge(out: Path) -> tuple[Path, Path]:
     rows, entries = [], []
     for clip in manifest["clips"]:
         record = read_record(out, clip) or {
-            "clip": clip["id"], "source": clip["source"], "action": clip["action"],
-            "status": "not done", "message": "", "timings_s": {},
-        }  # fmt: skip
+            "clip": clip["id"],
+            "source": clip["source"],
+            "action": clip["action"],
+            "status": "not done",
+            "message": "",
+            "timings_s": {},
+        }
         rows.append(record)
         if record["status"] != "ok":
             continue
@@ -609,13 +625,27 @@ def settings_of(args) -> dict:
     return {"maps": maps, "cell": args.cell, "save_blends": args.save_blends}
 
 
+def yes_no(text: str) -> bool:
+    if text not in ("yes", "no"):
+        raise argparse.ArgumentTypeError("use yes or no")
+    return text == "yes"
+
+
 def add_options(p: argparse.ArgumentParser) -> None:
     """The options of ``mobility_cli.py batch`` and of the manifest step."""
     p.add_argument("folder", type=Path, help="folder of clips (searched recursively)")
     p.add_argument("--out", type=Path, required=True, help="results folder")
     p.add_argument("--maps", default="", help="maps per clip, e.g. planar,orientation,volume")
     p.add_argument("--cell", type=float, default=0.0, help="map cell in metres (0: from the clip)")
-    p.add_argument("--save-blends", action="store_true", help="save each analysed clip's .blend")
+    p.add_argument(
+        "--save-blends",
+        nargs="?",
+        type=yes_no,
+        const=True,
+        default=False,
+        metavar="yes|no",
+        help="save each analysed clip's .blend (with its maps)",
+    )
 
 
 def parse_indices(text: str) -> list[int]:
@@ -646,7 +676,9 @@ def run_batch(args, echo=print) -> int:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="batch", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="step", required=True)
-    add_options(sub.add_parser("manifest", help="list the clips into OUT/manifest.json"))
+    m = sub.add_parser("manifest", help="list the clips into OUT/manifest.json")
+    add_options(m)
+    m.add_argument("--max-clips", type=int, default=0, help="fail if there are more (farm)")
     c = sub.add_parser("clips", help="analyse the manifest's clips that are not done")
     c.add_argument("--out", type=Path, required=True)
     c.add_argument("--indices", default="", help="1-based clip numbers, e.g. 1-10,12")
@@ -660,7 +692,14 @@ def main(argv: list[str]) -> int:
         return worker_main()
     if args.step == "manifest":
         manifest = make_manifest(args.folder, args.out, settings_of(args))
-        print("%d clips in %s" % (len(manifest["clips"]), args.folder))
+        count = len(manifest["clips"])
+        print("%d clips in %s" % (count, args.folder))
+        if args.max_clips and count > args.max_clips:
+            print(
+                "error: %d clips, more than --max-clips (MaxClips) %d" % (count, args.max_clips),
+                file=sys.stderr,
+            )
+            return 1
     elif args.step == "clips":
         run_clips(args.out, parse_indices(args.indices), args.jobs)
     else:

@@ -5,9 +5,21 @@ from __future__ import annotations
 from html import escape
 
 COLUMNS = (
-    "Clip", "Status", "Kind", "Frames", "Contacts", "Cycle", "Planar map", "Dark blue",
-    "Load s", "Analysis s", "Maps s", "Total s", "Message",
-)  # fmt: skip
+    "Clip",
+    "Source",
+    "Status",
+    "Kind",
+    "Frames",
+    "Contacts",
+    "Cycle",
+    "Planar map",
+    "Dark blue",
+    "Load s",
+    "Analysis s",
+    "Maps s",
+    "Total s",
+    "Message",
+)
 STYLE = """body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}
 td,th{border:1px solid #ccc;padding:3px 6px;text-align:left;vertical-align:middle}
 tr.refused td{background:#fff4d6}tr.failed td,tr.not-done td{background:#fde2e2}
@@ -29,7 +41,8 @@ def _cells(r: dict) -> list[str]:
         thumb = '<img src="%s" alt="planar map of %s">' % (escape(png), escape(r["clip"]))
     contacts = r.get("contacts", {})
     return [
-        "%s<br><small>%s</small>" % (escape(r["clip"]), escape(r["source"])),
+        escape(r["clip"]),
+        escape(r["source"]),
         escape(r["status"]),
         escape(r.get("kind", "")),
         str(r.get("take_frames", "")),

@@ -10,10 +10,12 @@ Format 1 (JSON, UTF-8)::
         "kind": "CYCLE",                                 #   only clip); CYCLE or STEP
         "frames": [1, 34],                               # the controller's cycle, file frames
         "fps": 120.0, "leg_length_m": 0.93,
-        "skeleton": {"bones": ["Hips", ...], "rest_lengths_m": [0.1, ...]},   # world metres
+        "skeleton": {"bones": ["Hips", ...], "rest_lengths_m": [0.0, ...]},
         "valid_parameters": {"planar": "walks__accad_walk.blend--ACCAD_Walk/planar_valid.npz"}}
      ]}
 
+``rest_lengths_m``: per bone, its rest head to its parent's rest head in world metres (0 for a
+root), what every file format keeps (importers make up bone tails).
 ``valid_parameters`` maps a map kind to an ``.npz`` (path relative to ``library.json``) of the
 map's dark-blue (fully valid) parameter sets: arrays ``stretch_m``, ``turn_rad`` and
 ``orientation_rad`` of equal length, one row per valid cell (planar, volume layers) or per valid
@@ -37,7 +39,7 @@ PARAMETERS = ("stretch_m", "turn_rad", "orientation_rad")
 
 @dataclass(frozen=True)
 class Skeleton:
-    """What makes controllers chainable: bone names and world rest lengths (m)."""
+    """What makes controllers chainable: bone names and rest lengths (head to parent head, m)."""
 
     bones: tuple[str, ...]
     rest_lengths_m: tuple[float, ...]
