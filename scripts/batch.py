@@ -45,6 +45,7 @@ SUFFIXES = (".bvh", ".fbx", ".glb", ".gltf", ".blend")
 MAP_KINDS = ("planar", "orientation", "volume")
 MANIFEST, DONE, RESULT, LOG = "manifest.json", "done.json", "analysis.json", "batch.log"
 FINISHED = ("ok", "refused")  # records a rerun keeps; "failed" is tried again
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 TAG = "@mobility "  # marks the worker's answers on its channel
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
@@ -439,9 +440,12 @@ class Worker:
     def __init__(self, number: int, logs: Path):
         logs.mkdir(parents=True, exist_ok=True)
         self.log_path = logs / ("worker-%d.log" % number)
+        env = dict(os.environ)
+        for name in THREAD_VARIABLES:  # the workers are the parallelism: one thread each
+            env.setdefault(name, "1")
         with self.log_path.open("ab") as log:
             self.proc = subprocess.Popen(
-                worker_command(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log
+                worker_command(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, env=env
             )
         self.buffer = b""
         self.clip = None
