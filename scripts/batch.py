@@ -401,7 +401,6 @@ def worker_main() -> int:
     """Answer clips from stdin until it closes; Blender's own output goes to stderr."""
     channel = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)
-    t = time.perf_counter()
     import bpy
 
     import mobility_addon
@@ -411,7 +410,7 @@ def worker_main() -> int:
         if not hasattr(bpy.ops.import_scene, op):
             bpy.ops.preferences.addon_enable(module=module)
     mobility_addon.register()
-    channel.write(TAG + json.dumps({"ready": time.perf_counter() - t}) + "\n")
+    channel.write(TAG + json.dumps({"ready": True}) + "\n")
     try:
         for line in sys.stdin:
             job = json.loads(line)
@@ -439,7 +438,7 @@ class Worker:
 
     def __init__(self, number: int, logs: Path):
         logs.mkdir(parents=True, exist_ok=True)
-        self.log_path = logs / ("worker-%d.log" % number)
+        self.log_path = logs / ("worker-%d-%d.log" % (os.getpid(), number))
         env = dict(os.environ)
         for name in THREAD_VARIABLES:  # the workers are the parallelism: one thread each
             env.setdefault(name, "1")
@@ -447,15 +446,16 @@ class Worker:
             self.proc = subprocess.Popen(
                 worker_command(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, env=env
             )
+        self.launched = time.perf_counter()
         self.buffer = b""
         self.clip = None
         self.ready = False
-        self.startup = 0.0
 
     def send(self, job: dict) -> None:
         self.clip = job["clip"]
-        self.proc.stdin.write((json.dumps(job) + "\n").encode())
-        self.proc.stdin.flush()
+        with contextlib.suppress(BrokenPipeError):  # it died: its end of file says so next
+            self.proc.stdin.write((json.dumps(job) + "\n").encode())
+            self.proc.stdin.flush()
 
     def messages(self) -> tuple[list[dict], bool]:
         """(answers read, whether the process has closed its channel)."""
@@ -500,7 +500,8 @@ def progress_line(count: int, total: int, record: dict, elapsed: float, done_now
 
 def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=print) -> dict:
     """Run the manifest's clips (1-based `indices`, default all) that are not done, with `jobs`
-    workers (0: one per core). Returns {"records": [...], "startup_s": [...]}."""
+    workers (0: one per core). Returns {"records": [...], "startup_s": [...]}, start-up = from
+    starting a worker process to its first readiness for a clip."""
     manifest = read_manifest(out)
     clips = manifest["clips"]
     chosen = [clips[i - 1] for i in indices if 1 <= i <= len(clips)] if indices else clips
@@ -517,7 +518,6 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
         nonlocal launched
         launched += 1
         worker = Worker(launched, out / ".batch")
-        worker.launched = time.perf_counter()
         selector.register(worker.proc.stdout, selectors.EVENT_READ, worker)
 
     def finish(record):
@@ -540,8 +540,8 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
                 answers, closed = worker.messages()
                 for answer in answers:
                     if "ready" in answer:
-                        worker.ready, worker.startup = True, answer["ready"]
-                        startups.append(worker.startup)
+                        worker.ready = True
+                        startups.append(time.perf_counter() - worker.launched)
                     else:
                         finish(answer["record"])
                         worker.clip = None

@@ -123,7 +123,7 @@ CLIPS_MIXED = {
 @pytest.fixture(scope="module")
 def mixed_done(mixed, tmp_path_factory):
     out = tmp_path_factory.mktemp("mixed_out")
-    proc = batch(mixed, out, "--jobs", "2")
+    proc = batch(mixed, out, "--jobs", "2", "--save-blends")
     return out, proc.stdout
 
 
@@ -198,6 +198,8 @@ def test_failures_are_recorded_and_the_batch_goes_on(mixed_done):
     assert "Failed to read blend file" in found["truncated.blend"]["message"]
     assert found["stick.blend--StickAction"]["message"]
     assert "2 clips failed" in stdout
+    for cid, status in CLIPS_MIXED.items():  # --save-blends: the analysed clip, when there is one
+        assert (out / cid / "clip.blend").exists() == (status == "ok")
     library = core("library").load_library(out / "library.json")
     assert sorted(e.clip for e in library.entries) == sorted(
         c for c, s in CLIPS_MIXED.items() if s == "ok"
@@ -263,7 +265,7 @@ def test_rerun_skips_done_and_redoes_what_changed(mixed, mixed_done, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(mixed_done[0], out)  # records match by clip id, input hash and settings
     shutil.copy(MOCAP / "accad_f1_b22_sidestep_left.bvh", folder / "mocap" / "walk.bvh")
-    proc = batch(folder, out, "--jobs", "1")
+    proc = batch(folder, out, "--jobs", "1", "--save-blends")
     redone = progress(proc.stdout)
     assert redone == {"mocap__walk.bvh": "ok", "broken.fbx": "failed", "truncated.blend": "failed"}
     assert "3 of 6 clips already done" in proc.stdout
