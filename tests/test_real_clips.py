@@ -4,19 +4,14 @@ object carriers that leave no trace between runs."""
 import numpy as np
 import pytest
 import rigs
-from helpers import evaluated_world
+from helpers import evaluated_world, source_snapshot
 
 DEG = np.pi / 180
 PARAMS = {"stretch": 0.2, "turn": 20 * DEG, "orientation": 10 * DEG}
 
 
 def keys_of(action):
-    out = {}
-    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
-        co = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
+    return source_snapshot(action)[0]
 
 
 def hips_path(bpy, obj, frames):
