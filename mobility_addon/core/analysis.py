@@ -287,9 +287,9 @@ def format_report(a: ClipAnalysis) -> str:
         else ""
     )
     return in_place + (
-        "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3f m, "
-        "displacement %.3f m forward, %.3f m right, yaw change %+.1f deg; leg %.3f m, contacts "
-        "below %.3f m and %.2f m/s. Contacts (%s): %s. %s"
+        "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3g m, "
+        "displacement %.3g m forward, %.3g m right, yaw change %+.1f deg; leg %.3g m, contacts "
+        "below %.3g m and %.3g m/s. Contacts (%s): %s. %s"
         % (
             a.clip.name,
             a.frame(0),
