@@ -391,3 +391,33 @@ def test_an_editable_override_is_accepted_and_a_linked_action_named(addon, bpy, 
     assert "armature" not in msg.split("linked")[0]
     override.animation_data.action = override.animation_data.action.copy()  # made local
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+
+
+def test_a_mirrored_armature_is_named_as_mirrored(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    obj.scale = (-1.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    refused(bpy, bpy.ops.mobility.analyze_clip, r"mirrored.*negative scale.*Apply > Scale")
+
+
+def test_unrelated_bone_names_are_refused(addon, sample, bpy):
+    obj = open_walk(sample, analysed=False)
+    for k, bone in enumerate(obj.data.bones):
+        bone.name = "Bone.%03d" % k
+    refused(bpy, bpy.ops.mobility.analyze_clip, "Cannot map the legs .*Bone Map")
+
+
+def test_operators_run_twice_leave_one_result_each(addon, sample, bpy):
+    obj = open_walk(sample)
+    markers = scene_state(bpy)[0]["ACCAD_Walk"][1:]
+    bpy.ops.mobility.analyze_clip()
+    assert scene_state(bpy)[0]["ACCAD_Walk"][1:] == markers  # the same markers and range
+    for _ in range(2):
+        bpy.ops.mobility.generate_steps(count=2)
+        bpy.ops.mobility.coverage_map(kind="PLANAR")
+        obj.animation_data.action = bpy.data.actions["ACCAD_Walk"]
+    assert sorted(a.name for a in bpy.data.actions) == ["ACCAD_Walk", "ACCAD_Walk [steps]"]
+    maps = [o for o in bpy.data.objects if o.get("mobility_map")]
+    assert len({o["mobility_map"] for o in maps}) == 1 and len(bpy.data.meshes) == len(
+        [o for o in maps if o.type == "MESH"]
+    )

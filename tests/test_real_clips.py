@@ -117,11 +117,3 @@ def test_an_ik_control_rig_is_told_to_bake_to_fk(addon, sample, bpy):
     with pytest.raises(RuntimeError, match=r"feet are not children of the shins.*Bake Action"):
         bpy.ops.mobility.analyze_clip()
     assert not obj.mobility.analysis.valid
-
-
-def test_a_mirrored_armature_is_named_as_mirrored(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
-    obj.scale = (-1.0, 1.0, 1.0)
-    bpy.context.view_layer.update()
-    with pytest.raises(RuntimeError, match=r"mirrored.*negative scale"):
-        bpy.ops.mobility.analyze_clip()
