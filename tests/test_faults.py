@@ -235,14 +235,20 @@ def test_cli_negative_numbers_after_a_space(addon):
     assert code == 0 and "end placement" in out
 
 
-def test_cli_messages(addon, tmp_path):
-    walk = SAMPLES / "accad_walk.blend"
-    cli_refused("--cycles is empty", "steps", "--blend", walk, "--cycles", "")
-    cli_refused("three numbers per cycle", "steps", "--blend", walk, "--cycles", "0.1,2")
-    cli_refused("--contact-height must be", "analyze", "--blend", walk, "--contact-height", "-1")
-    cli_refused("no action named 'Run'", "analyze", "--blend", walk, "--action", "Run")
-    cli_refused("a map cell of inf m", "coverage", "--blend", walk, "--cell", "inf")
-    cli_refused("give between 1 and 200 cycles (got 0)", "steps", "--blend", walk, "--count", "0")
+@pytest.mark.parametrize(
+    ("match", "args"),
+    [
+        ("--cycles is empty", ["steps", "--cycles", ""]),
+        ("three numbers per cycle", ["steps", "--cycles", "0.1,2"]),
+        ("--contact-height must be", ["analyze", "--contact-height", "-1"]),
+        ("no action named 'Run'", ["analyze", "--action", "Run"]),
+        ("a map cell of inf m", ["coverage", "--cell", "inf"]),
+        ("a map cell of nan m", ["coverage", "--cell", "nan"]),
+        ("give between 1 and 200 cycles (got 0)", ["steps", "--count", "0"]),
+    ],
+)
+def test_cli_messages(addon, match, args):
+    cli_refused(match, *args, "--blend", SAMPLES / "accad_walk.blend")
 
 
 def test_cli_names_a_non_armature_object(addon, bpy, tmp_path):
