@@ -12,7 +12,7 @@ from ..core.controller import Controller
 from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
-from ..core.words import count
+from ..core.words import shortfall_summary
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
@@ -38,12 +38,7 @@ class DeformResult:
 
     def describe(self) -> str:
         x, y, theta = self.placement
-        ik = (
-            "IK shortfall up to %.1f mm on %s"
-            % (1000 * self.max_shortfall, count(self.shortfall_frames, "frame"))
-            if self.shortfall_frames
-            else "no IK shortfall"
-        )
+        ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
         return "Baked '%s': end placement %.3f m forward, %.3f m right, facing %+.1f deg; %s" % (
             self.action.name,
             y,

@@ -11,7 +11,7 @@ from ..core.clip import ClipError
 from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
 from ..core.stream import ChainSettings, StreamingController, chain_contacts
-from ..core.words import count
+from ..core.words import count, shortfall_summary
 from .analysis import build_controller
 from .keys import Motion, bake
 
@@ -28,12 +28,7 @@ class StepsResult:
     shortfall_frames: int
 
     def describe(self) -> str:
-        ik = (
-            "IK shortfall up to %.1f mm on %s"
-            % (1000 * self.max_shortfall, count(self.shortfall_frames, "frame"))
-            if self.shortfall_frames
-            else "no IK shortfall"
-        )
+        ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
         return "Baked '%s': %s, %s; %s" % (
             self.action.name,
             count(self.cycles, "cycle"),
