@@ -3,7 +3,8 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, root-motion, steps, coverage (see --help of each).
+Subcommands: analyze, deform, step-to, root-motion, steps, coverage, steer (see --help of
+each).
 Common options: --object NAME, --action NAME (the clip), --contact-height M, --contact-speed M/S,
 --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the result), --save
 OUT.blend (the file with the new data).
@@ -197,6 +198,27 @@ def cmd_coverage(args, package, obj) -> dict:
     return out
 
 
+def cmd_steer(args, package, obj) -> dict:
+    steering = _module(package, "core.steering")
+    settings = steering.SteerSettings(
+        turn_step=math.radians(args.turn_step),
+        stretch_step=args.stretch_step,
+        orientation_step=math.radians(args.orientation_step),
+        stay_valid=not args.no_stay_valid,
+    )
+    result = _module(package, "blender.steer").steer_headless(
+        obj, steering.parse_keys(args.keys), args.frames, settings
+    )
+    print(result.describe())
+    return {
+        "action": result.action.name,
+        "frames": result.frames,
+        "keys": result.action["mobility_keys"],
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
+    }
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
     sub = p.add_subparsers(dest="command", required=True)
@@ -237,6 +259,21 @@ def parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--cell", type=float, default=0.0, help="cell size in metres (0: from the clip)")
     m.add_argument("--out", type=Path, help="folder for the .npz, .json and .png of each map")
+    w = sub.add_parser("steer", help="bake what steering with these key presses gives")
+    w.add_argument("--frames", type=int, required=True, help="frames to steer")
+    w.add_argument(
+        "--keys",
+        default="",
+        help="'FRAME:KEY,...' presses after that frame; keys LEFT RIGHT UP DOWN A D",
+    )
+    w.add_argument("--turn-step", type=float, default=10.0, help="degrees per Left/Right press")
+    w.add_argument("--stretch-step", type=float, default=0.1, help="metres per Up/Down press")
+    w.add_argument("--orientation-step", type=float, default=10.0, help="degrees per A/D press")
+    w.add_argument(
+        "--no-stay-valid",
+        action="store_true",
+        help="let keys leave the dark-blue region of the clip's planar map",
+    )
     for s in (d, c):
         s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
         s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
@@ -276,6 +313,7 @@ COMMANDS = {
     "root-motion": cmd_root_motion,
     "steps": cmd_steps,
     "coverage": cmd_coverage,
+    "steer": cmd_steer,
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
@@ -10,7 +11,8 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
-from . import analysis, coverage, deform, progress, properties, steps
+from ..core.steering import SteerSettings
+from . import analysis, coverage, deform, progress, properties, steer, steps
 
 log = logging.getLogger(__name__)
 
@@ -395,6 +397,79 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         return self._job.step(context, event, self.report)
 
 
+class MOBILITY_OT_steer(bpy.types.Operator):
+    bl_idname = "mobility.steer"
+    bl_label = "Steer"
+    bl_description = (
+        "Walk the character live in the viewport: arrows turn and change the stride, A/D the "
+        "final orientation, Space pauses, Enter bakes what was steered into a new action, "
+        "Esc leaves everything as it was"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    turn_step: FloatProperty(
+        name="Turn Step",
+        description="Turn per cycle added by each Left or Right press",
+        subtype="ANGLE",
+        default=math.radians(10.0),
+        min=math.radians(0.5),
+        max=math.radians(45.0),
+    )
+    stretch_step: FloatProperty(
+        name="Stride Step",
+        description="Path length per cycle added by each Up or Down press",
+        unit="LENGTH",
+        subtype="DISTANCE",
+        default=0.1,
+        min=0.005,
+        soft_max=0.5,
+    )
+    orientation_step: FloatProperty(
+        name="Orientation Step",
+        description="Final orientation per cycle added by each A or D press",
+        subtype="ANGLE",
+        default=math.radians(10.0),
+        min=math.radians(0.5),
+        max=math.radians(45.0),
+    )
+    stay_valid: BoolProperty(
+        name="Stay Valid",
+        description="When the clip has a planar coverage map, refuse keys that would take the "
+        "cycle's end out of its dark-blue (fully valid) region",
+        default=True,
+    )
+
+    _job = None
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            self.report(
+                {"ERROR"},
+                "Steering needs Blender's window; in a script use mobility_cli.py steer --keys",
+            )
+            return {"CANCELLED"}
+        settings = SteerSettings(
+            self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
+        )
+        try:
+            self._job = steer.SteerJob(context.active_object, context.scene, settings)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        self._job.start(context)
+        context.window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        return self._job.step(context, event, self.report)
+
+    def cancel(self, context):
+        self._job.cancel(context)
+
+
 classes = (
     MOBILITY_OT_analyze_clip,
     MOBILITY_OT_guess_bone_map,
@@ -407,5 +482,6 @@ classes = (
     MOBILITY_OT_cycle_add,
     MOBILITY_OT_cycle_remove,
     MOBILITY_OT_coverage_map,
+    MOBILITY_OT_steer,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

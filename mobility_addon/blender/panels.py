@@ -186,6 +186,7 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
         op.use_cycle_list = m.use_cycle_list
         op.count = m.step_count
         op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
+        layout.operator("mobility.steer", icon="PLAY")
 
 
 class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):

@@ -1,0 +1,61 @@
+"""The steering overlay in the 3D viewport: a POST_VIEW draw handler with the gpu module.
+Imported only when Blender has a UI (``bpy.app.background`` is false)."""
+
+from __future__ import annotations
+
+import bpy
+import gpu
+import numpy as np
+from gpu_extras.batch import batch_for_shader
+
+FOOTPRINT = (0.95, 0.95, 0.95, 0.9)
+FOOTHOLD = (1.0, 0.6, 0.1, 1.0)
+HIPS = (0.2, 0.9, 0.4, 0.9)
+REACH = (0.1, 0.25, 0.8, 1.0)  # the maps' dark blue
+END = (1.0, 1.0, 0.2, 1.0)
+
+
+def _crosses(points: np.ndarray, size: float) -> np.ndarray:
+    """(2 * 2 * K, 3) line ends of a flat cross at each point."""
+    arms = np.array([[-size, 0, 0], [size, 0, 0], [0, -size, 0], [0, size, 0]])
+    return (points[:, None, :] + arms[None]).reshape(-1, 3)
+
+
+class SteerOverlay:
+    """Draws what `geometry()` (core.steering.OverlayGeometry) gives, in every 3D view."""
+
+    def __init__(self, geometry):
+        self.geometry = geometry
+        self.handle = None
+
+    def add(self) -> None:
+        self.handle = bpy.types.SpaceView3D.draw_handler_add(self._draw, (), "WINDOW", "POST_VIEW")
+
+    def remove(self) -> None:
+        if self.handle is not None:
+            bpy.types.SpaceView3D.draw_handler_remove(self.handle, "WINDOW")
+            self.handle = None
+
+    def _draw(self) -> None:
+        g = self.geometry()
+        shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+        _, _, width, height = gpu.state.viewport_get()
+        shader.uniform_float("viewportSize", (width, height))
+        gpu.state.blend_set("ALPHA")
+        gpu.state.depth_test_set("NONE")
+        lift = np.array([0.0, 0.0, 0.003])  # over a map on the floor
+        parts = (
+            ("LINES", g.reach.reshape(-1, 3) + lift, REACH, 2.0),
+            ("LINE_STRIP", g.hips + lift, HIPS, 2.0),
+            ("LINES", _crosses(g.footprints + lift, 0.04), FOOTPRINT, 2.0),
+            ("LINES", _crosses(g.footholds + lift, 0.06), FOOTHOLD, 3.0),
+            ("LINES", _crosses(g.end[None] + lift, 0.08), END, 3.0),
+        )
+        for kind, points, colour, line in parts:
+            if len(points) < 2:
+                continue
+            batch = batch_for_shader(shader, kind, {"pos": points.astype(np.float32).tolist()})
+            shader.uniform_float("lineWidth", line)
+            shader.uniform_float("color", colour)
+            batch.draw(shader)
+        gpu.state.blend_set("NONE")

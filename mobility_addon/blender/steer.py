@@ -1,0 +1,274 @@
+"""Steer an analysed armature live (the ``mobility.steer`` operator's state machine) and bake
+what was steered into ``<action> [steered]``; ``steer_headless`` runs the same session from a
+key script. Data is looked up by name on every tick: undo replaces the RNA objects."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..core.clip import ClipError
+from ..core.grid import MapGrid
+from ..core.quality import IK_TOLERANCE
+from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
+from . import analysis, heatmap, keys
+
+KIND = "steered"
+# Real time one tick may catch up at most: after a slow redraw the character goes on from
+# where it was instead of jumping ahead (as Blender's walk navigation clamps its time step).
+MAX_TICK = 0.1  # s
+EVENT_KEYS = {
+    "LEFT_ARROW": "LEFT",
+    "RIGHT_ARROW": "RIGHT",
+    "UP_ARROW": "UP",
+    "DOWN_ARROW": "DOWN",
+    "A": "A",
+    "D": "D",
+    "SPACE": PAUSE,
+}
+BAKE_KEYS = ("RET", "NUMPAD_ENTER")
+_TRANSFORMS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
+log = logging.getLogger(__name__)
+
+
+def planar_region(controller) -> ValidRegion | None:
+    """The dark-blue cells of the clip's planar map in "Mobility Maps", if there is one."""
+    tag = "%s|PLANAR" % controller.analysis.clip.name
+    grid_obj = next(
+        (
+            o
+            for o in bpy.data.objects
+            if o.get(heatmap.MAP_TAG) == tag and o.type == "MESH" and "class" in o.data.attributes
+        ),
+        None,
+    )
+    if grid_obj is None:
+        return None
+    mesh = grid_obj.data
+    co = np.empty(3 * len(mesh.vertices), dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    xs, ys = np.unique(co[0::3]), np.unique(co[1::3])
+    classes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.attributes["class"].data.foreach_get("value", classes)
+    rows, cols = len(ys) - 1, len(xs) - 1
+    if rows < 1 or cols < 1 or rows * cols != len(classes):
+        return None  # not a planar grid (a volume's layers, or edited by hand)
+    cell = float(xs[-1] - xs[0]) / cols
+    return ValidRegion.of(MapGrid(float(xs[0]), float(ys[0]), cell, rows, cols), classes)
+
+
+def _transforms(owner) -> dict:
+    return {p: tuple(getattr(owner, p)) for p in _TRANSFORMS}
+
+
+def _set_transforms(owner, values: dict) -> None:
+    for prop, value in values.items():
+        setattr(owner, prop, value)
+
+
+@dataclass(frozen=True)
+class SteerResult:
+    action: object
+    frames: int
+    presses: int
+    max_shortfall: float
+    shortfall_frames: int
+
+    def describe(self) -> str:
+        ik = (
+            "IK shortfall up to %.1f mm on %d frames"
+            % (1000 * self.max_shortfall, self.shortfall_frames)
+            if self.shortfall_frames
+            else "no IK shortfall"
+        )
+        return "Baked '%s': %d frames steered with %d key presses; %s" % (
+            self.action.name,
+            self.frames,
+            self.presses,
+            ik,
+        )
+
+
+def bake_session(obj, session: SteeringSession, source_name: str | None = None) -> SteerResult:
+    """Bake the session's frames into a new action ``<source> [steered]`` on `obj`."""
+    source, slot, _ = analysis.source_action(obj)
+    if source_name is not None and source.name != source_name:
+        raise ClipError(
+            "the clip of '%s' changed while steering (now '%s'); nothing was baked"
+            % (obj.name, source.name)
+        )
+    controller = session.controller
+    parts = session.motion()
+    t = len(parts["world"])
+    motion = keys.Motion(frames=controller.clip.frames[0] + np.arange(t, dtype=float), **parts)
+    built = analysis.BuiltController(controller, source, slot)
+    action = keys.bake(obj, built, motion, KIND, list(range(len(controller.clip.skeleton.names))))
+    action["mobility_keys"] = ",".join("%d:%s" % p for p in session.presses)
+    shortfall = parts["shortfall"]
+    tolerance = IK_TOLERANCE * controller.analysis.size_factor
+    result = SteerResult(
+        action,
+        t,
+        len(session.presses),
+        float(shortfall.max()),
+        int(np.any(shortfall > tolerance, axis=-1).sum()),
+    )
+    log.info("%s; keys %s", result.describe(), action["mobility_keys"])
+    return result
+
+
+def new_session(obj, settings: SteerSettings) -> SteeringSession:
+    controller = analysis.build_controller(obj).controller
+    return SteeringSession(controller, settings, planar_region(controller))
+
+
+def steer_headless(obj, events, frames: int, settings=SteerSettings(), report=None):
+    """What steering with `events` [(frame, key)] for `frames` frames bakes (see the CLI)."""
+    session = new_session(obj, settings).run(events, frames)
+    result = bake_session(obj, session)
+    if report is not None:
+        report({"INFO"}, result.describe())
+    return result
+
+
+class SteerJob:
+    """The modal operator's state machine: a window timer at the scene's frame rate advances
+    the session by the whole frames of real time elapsed (clamped) and writes the pose; keys
+    steer; Enter bakes, Esc restores the pose as it was. Every exit removes the timer, the
+    overlay and the header text."""
+
+    def __init__(self, obj, scene, settings: SteerSettings, clock=time.perf_counter):
+        self.session = new_session(obj, settings)
+        self.object_name = obj.name
+        self.source_name = analysis.source_action(obj)[0].name
+        self.fps = scene.render.fps / scene.render.fps_base
+        self.clock = clock
+        sk = self.session.controller.clip.skeleton
+        self.basis = PoseBasis(sk)
+        self.order = np.array([sk.index(pb.name) for pb in obj.pose.bones])
+        self.carry_object = self.session.controller.analysis.carrier == "OBJECT"
+        self.saved = (
+            _transforms(obj),
+            {pb.name: _transforms(pb) for pb in obj.pose.bones},
+        )
+        self.timer = self.overlay = None
+        self.last = 0.0
+        self.owed = 0.0  # frames of real time not yet produced
+
+    def start(self, context) -> None:
+        self.timer = context.window_manager.event_timer_add(1.0 / self.fps, window=context.window)
+        if not bpy.app.background:  # no gpu in the background
+            from . import overlay
+
+            self.overlay = overlay.SteerOverlay(self.session.overlay)
+            self.overlay.add()
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(KEY_HELP)
+        self.last = self.clock()
+        self._produce(context, bpy.data.objects[self.object_name], 1)
+
+    def step(self, context, event, report) -> set:
+        """One modal event; returns the operator's result set."""
+        try:
+            return self._step(context, event, report)
+        except Exception as exc:  # every failure still removes the handlers
+            self.cancel(context)
+            if isinstance(exc, ClipError):
+                report({"ERROR"}, str(exc))
+            else:
+                log.exception("steering failed")
+                report({"ERROR"}, "Steering failed: %s: %s" % (type(exc).__name__, exc))
+            return {"CANCELLED"}
+
+    def _step(self, context, event, report) -> set:
+        obj = bpy.data.objects.get(self.object_name)
+        if obj is None or obj.type != "ARMATURE":
+            self._close(context)
+            report({"WARNING"}, "'%s' is gone; steering stopped" % self.object_name)
+            return {"CANCELLED"}
+        kind = event.type
+        if kind == "TIMER":
+            now = self.clock()
+            elapsed, self.last = min(now - self.last, MAX_TICK), now
+            if not self.session.paused:
+                self.owed += elapsed * self.fps
+                count = int(self.owed)
+                self.owed -= count
+                if count:
+                    self._produce(context, obj, count)
+            return {"RUNNING_MODAL"}
+        if getattr(event, "ctrl", False) or getattr(event, "alt", False):
+            return {"PASS_THROUGH"}  # Ctrl+A, Alt+D ... stay Blender's
+        if kind == "ESC" and event.value == "PRESS":
+            self.cancel(context)
+            report({"INFO"}, "Steering cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if kind in BAKE_KEYS and event.value == "PRESS":
+            self._restore(obj)  # the bake records unkeyed channels as the user left them
+            result = bake_session(obj, self.session, self.source_name)
+            self._close(context)
+            report({"INFO"}, result.describe())
+            return {"FINISHED"}
+        if kind in EVENT_KEYS:
+            if event.value == "PRESS":  # a held key repeats its press
+                self.session.press(EVENT_KEYS[kind])
+                self._show(context)
+            return {"RUNNING_MODAL"}
+        return {"PASS_THROUGH"}
+
+    def _produce(self, context, obj, count: int) -> None:
+        new = self.session.advance(count)
+        if new:
+            pose = new[-1]
+            basis = self.basis(pose.world, pose.object_matrix)[self.order]
+            flat = np.ascontiguousarray(np.swapaxes(basis, -1, -2), dtype=np.float32).ravel()
+            obj.pose.bones.foreach_set("matrix_basis", flat)
+            if self.carry_object:
+                obj.matrix_world = Matrix(pose.object_matrix.tolist())
+            obj.update_tag()
+        self._show(context)
+
+    def _show(self, context) -> None:
+        area = getattr(context, "area", None)
+        if area is not None:
+            area.header_text_set(self.session.status())
+        screen = getattr(context, "screen", None)
+        for a in screen.areas if screen is not None else ():
+            if a.type == "VIEW_3D":
+                a.tag_redraw()
+
+    def _restore(self, obj) -> None:
+        own, bones = self.saved
+        _set_transforms(obj, own)
+        for name, values in bones.items():
+            pb = obj.pose.bones.get(name)
+            if pb is not None:
+                _set_transforms(pb, values)
+        obj.update_tag()
+
+    def _close(self, context) -> None:
+        if self.timer is not None:
+            context.window_manager.event_timer_remove(self.timer)
+            self.timer = None
+        if self.overlay is not None:
+            self.overlay.remove()
+            self.overlay = None
+        area = getattr(context, "area", None)
+        if area is not None:
+            area.header_text_set(None)
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(None)
+
+    def cancel(self, context) -> None:
+        """Esc, a failure, or Blender ending the operator: the pose as it was, no handlers."""
+        obj = bpy.data.objects.get(self.object_name)
+        if obj is not None:
+            self._restore(obj)
+        self._close(context)
