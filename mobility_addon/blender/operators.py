@@ -445,13 +445,16 @@ class MOBILITY_OT_steer(bpy.types.Operator):
     def poll(cls, context):
         return _armature_poll(cls, context, need_action=True)
 
+    def execute(self, context):
+        """Without a window (``blender -b``, a script) there are no key presses to steer with."""
+        self.report(
+            {"ERROR"},
+            "Steering is interactive: start it in the 3D viewport; in a script use "
+            "mobility_cli.py steer --keys",
+        )
+        return {"CANCELLED"}
+
     def invoke(self, context, event):
-        if bpy.app.background:
-            self.report(
-                {"ERROR"},
-                "Steering needs Blender's window; in a script use mobility_cli.py steer --keys",
-            )
-            return {"CANCELLED"}
         settings = SteerSettings(
             self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
         )

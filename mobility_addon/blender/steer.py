@@ -198,7 +198,7 @@ class SteerJob:
             elapsed, self.last = min(now - self.last, MAX_TICK), now
             if not self.session.paused:
                 self.owed += elapsed * self.fps
-                count = int(self.owed)
+                count = int(self.owed + 1e-6)  # 1/fps ticks, up to rounding
                 self.owed -= count
                 if count:
                     self._produce(context, obj, count)
