@@ -71,6 +71,25 @@ def _set_transforms(owner, values: dict) -> None:
         setattr(owner, prop, value)
 
 
+class PoseWriter:
+    """Writes a streamed frame onto the armature: every bone's matrix_basis in one call, and
+    the object's matrix when it carries the trajectory."""
+
+    def __init__(self, obj, controller):
+        sk = controller.clip.skeleton
+        self.basis = PoseBasis(sk)
+        self.order = np.array([sk.index(pb.name) for pb in obj.pose.bones])
+        self.carry_object = controller.analysis.carrier == "OBJECT"
+
+    def __call__(self, obj, pose) -> None:
+        basis = self.basis(pose.world, pose.object_matrix)[self.order]
+        flat = np.ascontiguousarray(np.swapaxes(basis, -1, -2), dtype=np.float32).ravel()
+        obj.pose.bones.foreach_set("matrix_basis", flat)  # column-major, as Blender stores it
+        if self.carry_object:
+            obj.matrix_world = Matrix(pose.object_matrix.tolist())
+        obj.update_tag()
+
+
 @dataclass(frozen=True)
 class SteerResult:
     action: object
@@ -148,10 +167,7 @@ class SteerJob:
         self.source_name = analysis.source_action(obj)[0].name
         self.fps = scene.render.fps / scene.render.fps_base
         self.clock = clock
-        sk = self.session.controller.clip.skeleton
-        self.basis = PoseBasis(sk)
-        self.order = np.array([sk.index(pb.name) for pb in obj.pose.bones])
-        self.carry_object = self.session.controller.analysis.carrier == "OBJECT"
+        self.write = PoseWriter(obj, self.session.controller)
         self.saved = (
             _transforms(obj),
             {pb.name: _transforms(pb) for pb in obj.pose.bones},
@@ -225,13 +241,7 @@ class SteerJob:
     def _produce(self, context, obj, count: int) -> None:
         new = self.session.advance(count)
         if new:
-            pose = new[-1]
-            basis = self.basis(pose.world, pose.object_matrix)[self.order]
-            flat = np.ascontiguousarray(np.swapaxes(basis, -1, -2), dtype=np.float32).ravel()
-            obj.pose.bones.foreach_set("matrix_basis", flat)
-            if self.carry_object:
-                obj.matrix_world = Matrix(pose.object_matrix.tolist())
-            obj.update_tag()
+            self.write(obj, new[-1])
         self._show(context)
 
     def _show(self, context) -> None:

@@ -1,0 +1,118 @@
+"""Benchmark live steering: the cost of one tick (stream step + pose write) on the sample rigs.
+
+    .venv/bin/python scripts/bench_steer.py [--blend FILE.blend ...] [--frames 1000]
+        [--json OUT.json]
+
+A key is pressed every 10 frames (turns, strides and orientations, as a person steering would),
+so each tick includes the eased parameters and the predicted plants of the feet in the air.
+Blender's own depsgraph evaluation of the written pose (done when the viewport redraws) is
+timed apart. The goal is a tick under 2 ms: 60 fps with room to spare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import mobility_addon  # noqa: E402 (this repo's package, registered below)
+from mobility_addon.blender.steer import PoseWriter, new_session  # noqa: E402
+from mobility_addon.core.steering import SteerSettings  # noqa: E402
+
+RIGS = ("accad_walk.blend", "cmu_walk.blend", "retarget_walk.blend")
+KEYS = ("LEFT", "LEFT", "UP", "RIGHT", "A", "DOWN", "RIGHT", "D")
+GOAL_MS = 2.0
+
+
+def bench(blend: Path, frames: int) -> dict:
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = obj
+    t0 = time.perf_counter()
+    session = new_session(obj, SteerSettings(stay_valid=False))
+    write = PoseWriter(obj, session.controller)
+    setup = time.perf_counter() - t0
+    step, pose, depsgraph = (np.empty(frames) for _ in range(3))
+    for f in range(frames):
+        if f % 10 == 0:
+            session.press(KEYS[(f // 10) % len(KEYS)])
+        t = time.perf_counter()
+        frame = session.advance()[0]
+        t1 = time.perf_counter()
+        write(obj, frame)
+        t2 = time.perf_counter()
+        bpy.context.view_layer.update()
+        depsgraph[f], pose[f], step[f] = time.perf_counter() - t2, t2 - t1, t1 - t
+    tick = step + pose
+    return {
+        "blend": blend.name,
+        "bones": len(obj.pose.bones),
+        "setup_ms": 1e3 * setup,
+        "step_ms_median": 1e3 * float(np.median(step)),
+        "pose_write_ms_median": 1e3 * float(np.median(pose)),
+        "tick_ms_median": 1e3 * float(np.median(tick)),
+        "tick_ms_p90": 1e3 * float(np.percentile(tick, 90)),
+        "tick_ms_max": 1e3 * float(tick.max()),
+        "depsgraph_ms_median": 1e3 * float(np.median(depsgraph)),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--blend", type=Path, nargs="+", default=[ROOT / "sample_blends" / r for r in RIGS]
+    )
+    parser.add_argument("--frames", type=int, default=1000)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+
+    mobility_addon.register()
+    try:
+        results = [bench(blend, args.frames) for blend in args.blend]
+    finally:
+        mobility_addon.unregister()
+    print(
+        "bench_steer: %d CPUs, Python %s, bpy %s; %d ticks per rig, a key every 10"
+        % (
+            len(os.sched_getaffinity(0)),
+            platform.python_version(),
+            bpy.app.version_string,
+            args.frames,
+        )
+    )
+    for r in results:
+        print(
+            "%-22s %3d bones: tick median %.3f ms (step %.3f + pose write %.3f), p90 %.3f, "
+            "max %.3f ms; %s; depsgraph %.3f ms"
+            % (
+                r["blend"],
+                r["bones"],
+                r["tick_ms_median"],
+                r["step_ms_median"],
+                r["pose_write_ms_median"],
+                r["tick_ms_p90"],
+                r["tick_ms_max"],
+                "under the %.0f ms goal" % GOAL_MS
+                if r["tick_ms_median"] < GOAL_MS
+                else "OVER the %.0f ms goal" % GOAL_MS,
+                r["depsgraph_ms_median"],
+            )
+        )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+        print("wrote " + str(args.json))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
