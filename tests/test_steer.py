@@ -301,6 +301,8 @@ def test_modal_steering_writes_the_pose_and_bakes_the_headless_frames(addon, bpy
     assert timer.interval == pytest.approx(1 / 30) and not timer.removed
     assert "Enter bake" in context.workspace.texts[-1]
     assert len(job.session.frames) == 1  # frame 0 at once
+    assert job.overlay is None  # no drawing (nor gpu) without a window
+    assert addon.__name__ + ".blender.overlay" not in sys.modules
     for _ in range(10):
         assert drive.tick() == {"RUNNING_MODAL"}
     assert len(job.session.frames) == 11
@@ -320,7 +322,8 @@ def test_modal_steering_writes_the_pose_and_bakes_the_headless_frames(addon, bpy
     assert job.session.parameters[1] == pytest.approx(40 * DEG)
     for other in (event("MOUSEMOVE"), press("MIDDLEMOUSE"), press("WHEELUPMOUSE")):
         assert drive.send(other) == {"PASS_THROUGH"}  # the view can be orbited
-    assert drive.send(event("A", "PRESS", ctrl=True)) == {"PASS_THROUGH"}  # Ctrl+A: Blender's
+    for mod in ("ctrl", "shift"):  # Ctrl+A, Shift+A stay Blender's
+        assert drive.send(event("A", "PRESS", **{mod: True})) == {"PASS_THROUGH"}
     drive.send(press("SPACE"))
     paused = len(job.session.frames)
     for _ in range(5):

@@ -219,8 +219,8 @@ class SteerJob:
                 if count:
                     self._produce(context, obj, count)
             return {"RUNNING_MODAL"}
-        if getattr(event, "ctrl", False) or getattr(event, "alt", False):
-            return {"PASS_THROUGH"}  # Ctrl+A, Alt+D ... stay Blender's
+        if any(getattr(event, m, False) for m in ("ctrl", "alt", "shift", "oskey")):
+            return {"PASS_THROUGH"}  # Ctrl+Z, Shift+A ... stay Blender's
         if kind == "ESC" and event.value == "PRESS":
             self.cancel(context)
             report({"INFO"}, "Steering cancelled; nothing was changed")
