@@ -177,17 +177,23 @@ class SteerJob:
         self.owed = 0.0  # frames of real time not yet produced
 
     def start(self, context) -> None:
-        self.timer = context.window_manager.event_timer_add(1.0 / self.fps, window=context.window)
-        if not bpy.app.background:  # no gpu in the background
-            from . import overlay
+        """Timer, overlay, status text and frame 0; a failure half way removes them again."""
+        try:
+            wm = context.window_manager
+            self.timer = wm.event_timer_add(1.0 / self.fps, window=context.window)
+            if not bpy.app.background:  # no gpu in the background
+                from . import overlay
 
-            self.overlay = overlay.SteerOverlay(self.session.overlay)
-            self.overlay.add()
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(KEY_HELP)
-        self.last = self.clock()
-        self._produce(context, bpy.data.objects[self.object_name], 1)
+                self.overlay = overlay.SteerOverlay(self.session.overlay)
+                self.overlay.add()
+            workspace = getattr(context, "workspace", None)
+            if workspace is not None:
+                workspace.status_text_set(KEY_HELP)
+            self.last = self.clock()
+            self._produce(context, bpy.data.objects[self.object_name], 1)
+        except Exception:
+            self.cancel(context)
+            raise
 
     def step(self, context, event, report) -> set:
         """One modal event; returns the operator's result set."""
