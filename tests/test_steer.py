@@ -2,9 +2,11 @@
 stand-in events, a stand-in timer and clock (bpy builds no operator instance outside a call, see
 test_coverage_operator.py), the bake, and the CLI's key script."""
 
+import importlib.util
 import json
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -163,6 +165,64 @@ def test_overlay_predicts_where_the_foot_in_the_air_lands(addon, walk):
     assert miss < 0.005
     assert len(geometry.hips) == len(session.frames)
     assert geometry.reach.shape[1:] == (2, 3) and len(geometry.reach) > 10
+
+
+def stand_in_gpu(drawn):
+    """Stand-ins for the gpu module (no GPU in the background) recording what is drawn."""
+
+    class Shader:
+        def __init__(self):
+            self.uniforms = {}
+
+        def uniform_float(self, name, value):
+            self.uniforms[name] = value
+
+    class Batch:
+        def __init__(self, kind, points):
+            self.kind, self.points = kind, points
+
+        def draw(self, shader):
+            drawn.append((self.kind, len(self.points), dict(shader.uniforms)))
+
+    shader = Shader()
+    gpu = SimpleNamespace(
+        shader=SimpleNamespace(from_builtin=lambda name: shader),
+        state=SimpleNamespace(
+            viewport_get=lambda: (0, 0, 800, 600),
+            blend_set=lambda mode: None,
+            depth_test_set=lambda mode: None,
+        ),
+    )
+    batch = SimpleNamespace(batch_for_shader=lambda sh, kind, data: Batch(kind, data["pos"]))
+    return gpu, SimpleNamespace(batch=batch), batch
+
+
+def test_overlay_draws_footprints_footholds_hips_and_reach(addon, bpy, walk, monkeypatch):
+    drawn = []
+    gpu, extras, batch = stand_in_gpu(drawn)
+    for name, module in (("gpu", gpu), ("gpu_extras", extras), ("gpu_extras.batch", batch)):
+        monkeypatch.setitem(sys.modules, name, module)
+    path = Path(submodule(addon, "blender.steer").__file__).with_name("overlay.py")
+    spec = importlib.util.spec_from_file_location("overlay_under_test", path)
+    overlay = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(overlay)
+    session = session_of(addon, walk).run([(0, "LEFT")], 50)
+    geometry = session.overlay()
+    assert len(geometry.footholds) == 1  # one foot in the air at frame 49
+    drawing = overlay.SteerOverlay(session.overlay)
+    drawing.add()
+    assert drawing.handle is not None
+    drawing._draw()
+    drawing.remove()
+    drawing.remove()  # twice is harmless: every exit path removes it
+    assert drawing.handle is None
+    by_colour = {tuple(u["color"]): (kind, count) for kind, count, u in drawn}
+    assert by_colour[overlay.REACH] == ("LINES", 2 * len(geometry.reach))
+    assert by_colour[overlay.HIPS] == ("LINE_STRIP", 50)
+    assert by_colour[overlay.FOOTPRINT] == ("LINES", 4 * len(geometry.footprints))
+    assert by_colour[overlay.FOOTHOLD] == ("LINES", 4)
+    assert by_colour[overlay.END] == ("LINES", 4)
+    assert all(u["viewportSize"] == (800, 600) and u["lineWidth"] > 0 for _, _, u in drawn)
 
 
 # --- the modal operator's state machine ---------------------------------------------------
