@@ -1,0 +1,216 @@
+"""Plan steps to a placement: the fewest chained steps, each inside its controller's dark-blue
+region, that end on the target, the last one by the controller's exact inverse.
+
+A best-first search over placements (x right, y forward, facing; the start frame's) whose moves
+are each controller's dark-blue deformations (what its maps found fully valid). The heuristic
+counts the steps still needed at the longest dark-blue stride and the largest dark-blue turn, so
+plans with fewer steps come first; among equal counts, the least deformation wins.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .clip import ClipError
+
+# Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
+# a step or two more than the fewest), which keeps planning within tens of milliseconds.
+GREED = 2.5
+
+
+@dataclass(frozen=True)
+class StepSet:
+    """What the planner needs of one controller.
+
+    ``params`` (S, 3): dark-blue (stretch m, turn rad, orientation rad); ``moves`` (S, 3): the
+    placement each reaches from the step's start, in that start's frame. ``solve(target)`` gives
+    the exact parameters reaching a placement (or None when out of reach); ``valid(params)``
+    says whether parameters lie in the dark-blue region."""
+
+    name: str
+    params: np.ndarray
+    moves: np.ndarray
+    solve: Callable[[np.ndarray], np.ndarray | None]
+    valid: Callable[[np.ndarray], bool]
+    scale: np.ndarray  # (3,) typical size of each parameter, to weigh the deformation
+
+    def cost(self, params: np.ndarray) -> float:
+        """How much a step is deformed: the parameters relative to their typical size."""
+        return float(np.abs(np.asarray(params) / self.scale).sum())
+
+
+@dataclass(frozen=True)
+class PlannedStep:
+    controller: str
+    params: tuple[float, float, float]
+    placement: tuple[float, float, float]  # where the step ends, in the start frame
+
+
+@dataclass(frozen=True)
+class Plan:
+    steps: tuple[PlannedStep, ...]
+    seconds: float
+    expanded: int
+
+    @property
+    def end(self) -> np.ndarray:
+        return np.array(self.steps[-1].placement) if self.steps else np.zeros(3)
+
+
+def compose(state: np.ndarray, move: np.ndarray) -> np.ndarray:
+    """Placement after `move` (in the frame of `state`), both (..., 3): (x right, y forward, yaw);
+    yaw 0 faces +y, positive turns left."""
+    state, move = np.asarray(state, dtype=float), np.asarray(move, dtype=float)
+    c, s = np.cos(state[..., 2]), np.sin(state[..., 2])
+    x = state[..., 0] + c * move[..., 0] - s * move[..., 1]
+    y = state[..., 1] + s * move[..., 0] + c * move[..., 1]
+    return np.stack([x, y, state[..., 2] + move[..., 2]], axis=-1)
+
+
+def undo(end: np.ndarray, moves: np.ndarray) -> np.ndarray:
+    """(S, 3) placements from which each of `moves` (S, 3) ends on `end` (3,)."""
+    yaw = end[2] - moves[:, 2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    x = end[0] - (c * moves[:, 0] - s * moves[:, 1])
+    y = end[1] - (s * moves[:, 0] + c * moves[:, 1])
+    return np.stack([x, y, yaw], axis=-1)
+
+
+def relative(state: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """`target` in the frame of `state` (the inverse of ``compose``)."""
+    d = np.asarray(target[:2], dtype=float) - state[:2]
+    c, s = np.cos(state[2]), np.sin(state[2])
+    yaw = np.angle(np.exp(1j * (target[2] - state[2])))
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], yaw])
+
+
+def spread(step_set: StepSet, count: int) -> np.ndarray:
+    """Indices of `count` moves spread over the set (farthest-point sampling, from the least
+    deformed one), so a handful of moves stands for the whole dark-blue region."""
+    moves = step_set.moves
+    first = int(np.argmin(np.abs(step_set.params / step_set.scale).sum(axis=1)))
+    if len(moves) <= count:
+        return np.arange(len(moves))
+    scaled = moves / np.maximum(moves.std(axis=0), 1e-9)
+    chosen = [first]
+    gap = np.linalg.norm(scaled - scaled[first], axis=1)
+    for _ in range(count - 1):
+        k = int(np.argmax(gap))
+        chosen.append(k)
+        gap = np.minimum(gap, np.linalg.norm(scaled - scaled[k], axis=1))
+    return np.array(chosen)
+
+
+def plan_to(
+    target,
+    sets: Sequence[StepSet],
+    max_steps: int = 40,
+    moves_per_set: int = 48,
+    resolution: tuple[float, float] = (0.3, np.radians(30)),
+    budget: float = 1.0,
+) -> Plan:
+    """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); ClipError when no plan
+    is found within `max_steps` steps or `budget` seconds."""
+    started = time.perf_counter()
+    target = np.asarray(target, dtype=float)
+    if target.shape != (3,) or not np.all(np.isfinite(target)):
+        raise ClipError("the target placement must be three finite numbers")
+    sets = [s for s in sets if len(s.params)]
+    if not sets:
+        raise ClipError("no dark-blue steps to plan with: compute the controllers' maps first")
+    picked = [(s, spread(s, moves_per_set)) for s in sets]
+    stride = max(float(np.hypot(*s.moves[:, :2].T).max()) for s in sets)
+    turn = max(float(np.abs(s.moves[:, 2]).max()) for s in sets)
+    near = [_Near(s) for s in sets]
+
+    # The placements one dark-blue step before the target: the search heads for these, and the
+    # steps still needed are counted to the nearest of them at the longest stride and turn.
+    before = np.concatenate([undo(target, s.moves[k]) for s, k in picked])
+
+    def heuristic(states):
+        """Steps still needed, for (K, 3) states: 0 on the target."""
+        d = states[:, None, :2] - before[None, :, :2]
+        yaw = np.abs((states[:, None, 2] - before[None, :, 2] + np.pi) % (2 * np.pi) - np.pi)
+        steps = np.maximum(np.hypot(d[..., 0], d[..., 1]) / stride, yaw / turn).min(axis=1)
+        at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
+        return np.where(at, 0.0, 1.0 + steps)
+
+    def cells(states):
+        yaw = np.angle(np.exp(1j * states[:, 2]))
+        keys = np.stack(
+            [states[:, 0] / resolution[0], states[:, 1] / resolution[0], yaw / resolution[1]], 1
+        )
+        return [tuple(k) for k in np.round(keys).astype(int)]
+
+    start = np.zeros(3)
+    # (priority, tie, steps, deformation, state, path, last): `last` is a step set that may
+    # reach the target from `state` in one more step, tried (exactly) when it comes up
+    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, (), None)]
+    seen = set(cells(start[None]))
+    tie, expanded = 1, 0
+    while frontier and time.perf_counter() - started < budget:
+        _, _, count, deformation, state, path, last = heapq.heappop(frontier)
+        if last is not None:
+            params = last.solve(relative(state, target))
+            if params is not None and last.valid(params):
+                step = (last.name, tuple(float(v) for v in params), tuple(float(v) for v in target))
+                return Plan(
+                    tuple(PlannedStep(n, p, e) for n, p, e in path + (step,)),
+                    time.perf_counter() - started,
+                    expanded,
+                )
+            continue
+        expanded += 1
+        wanted = relative(state, target)
+        for step_set, close in zip(sets, near):
+            estimate = close(wanted)
+            if estimate is not None:  # the exact inverse waits until this comes up
+                item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
+                heapq.heappush(frontier, (*item, state, path, step_set))
+                tie += 1
+        if count + 1 >= max_steps:
+            continue
+        for step_set, chosen in picked:
+            ends = compose(state, step_set.moves[chosen])
+            h = heuristic(ends)
+            costs = deformation + np.abs(step_set.params[chosen] / step_set.scale).sum(axis=1)
+            for k, end, key, hk, cost in zip(chosen, ends, cells(ends), h, costs):
+                if key in seen:
+                    continue
+                seen.add(key)
+                params = tuple(float(v) for v in step_set.params[k])
+                step = (step_set.name, params, tuple(float(v) for v in end))
+                # fewest steps first, then the least deformation (always below one step)
+                priority = count + 1 + GREED * float(hk) + 1e-3 * float(cost)
+                item = (priority, tie, count + 1, float(cost), end, path + (step,), None)
+                heapq.heappush(frontier, item)
+                tie += 1
+    raise ClipError(
+        "no plan of at most %d dark-blue steps reaches %.2f m forward, %.2f m right, facing %+.0f "
+        "deg (%d placements tried in %.2f s)"
+        % (max_steps, target[1], target[0], np.degrees(target[2]), expanded,
+           time.perf_counter() - started)
+    )  # fmt: skip
+
+
+class _Near:
+    """Whether a placement lies among a step set's dark-blue moves, and the deformation of the
+    nearest: a cheap test before the exact inverse (which costs milliseconds)."""
+
+    def __init__(self, step_set: StepSet):
+        self.step_set = step_set
+        # within about half the spacing of the samples: a sixteenth of their spread per axis
+        self.reach = np.ptp(step_set.moves, axis=0) / 16 + 1e-6
+
+    def __call__(self, wanted: np.ndarray) -> float | None:
+        moves = self.step_set.moves
+        gap = np.abs(moves - wanted) / self.reach
+        gap[:, 2] = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2])))) / self.reach[2]
+        worst = gap.max(axis=1)
+        k = int(np.argmin(worst))
+        return self.step_set.cost(self.step_set.params[k]) if worst[k] <= 1.0 else None

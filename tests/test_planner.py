@@ -1,0 +1,96 @@
+"""The step planner (core only): the fewest dark-blue steps onto a placement, ending exactly."""
+
+import numpy as np
+import pytest
+from helpers import core
+
+DEG = np.pi / 180
+STRETCH, TURN, ORIENTATION = (-0.5, 0.3), 35 * DEG, 20 * DEG  # the synthetic dark-blue box
+
+
+def walk_steps(name="walk", length=1.3, frames=38):
+    """A StepSet of a straight walk cycle whose dark-blue region is a box of parameters."""
+    deform, planner = core("deform"), core("planner")
+    t = np.linspace(0, length, frames + 1)
+    traj = core("trajectory").GroundTrajectory(
+        xy=np.stack([np.zeros_like(t), t], -1), theta=np.zeros(frames + 1)
+    )
+    shape = deform.TrajectoryShape.of(traj)
+    grid = np.meshgrid(
+        np.linspace(*STRETCH, 9),
+        np.linspace(-TURN, TURN, 15),
+        np.linspace(-ORIENTATION, ORIENTATION, 5),
+    )
+    params = np.stack([g.ravel() for g in grid], -1)
+
+    def valid(p):
+        s, phi, psi = p
+        return (
+            STRETCH[0] - 1e-9 <= s <= STRETCH[1] + 1e-9
+            and abs(phi) <= TURN + 1e-9
+            and abs(psi) <= ORIENTATION + 1e-9
+        )
+
+    def solve(target):
+        sol = deform.solve_placement(shape, target, resolution=241)
+        return np.array([sol.stretch, sol.turn, sol.orientation]) if sol.reachable else None
+
+    return planner.StepSet(
+        name=name,
+        params=params,
+        moves=deform.end_placement(shape, *params.T),
+        solve=solve,
+        valid=valid,
+        scale=np.array([length, TURN, ORIENTATION]),
+    ), shape
+
+
+def replay(plan, shape):
+    """Where the planned steps end, composed from each step's own end placement."""
+    deform, planner = core("deform"), core("planner")
+    state = np.zeros(3)
+    for step in plan.steps:
+        state = planner.compose(state, deform.end_placement(shape, *step.params))
+    return state
+
+
+@pytest.mark.parametrize(
+    ("target", "ahead"),
+    [
+        ((-2.0, 4.0, np.pi), True),  # 4 m ahead and 2 m left, facing back
+        ((0.0, 3.9, 0.0), True),
+        ((4.0, 6.0, -2.0), True),
+        ((0.1, 1.2, 0.1), True),  # one step
+        ((1.5, -1.0, -np.pi / 2), False),  # behind and to the right: a loop
+        ((0.0, -3.0, np.pi), False),
+    ],
+)
+def test_a_plan_ends_exactly_on_the_target_in_dark_blue_steps(target, ahead):
+    steps, shape = walk_steps()
+    plan = core("planner").plan_to(np.array(target), [steps])
+    end = replay(plan, shape)
+    np.testing.assert_allclose(end[:2], target[:2], atol=1e-6)
+    assert np.angle(np.exp(1j * (end[2] - target[2]))) == pytest.approx(0, abs=1e-6)
+    assert all(steps.valid(np.array(s.params)) for s in plan.steps)
+    # No plan can be shorter than the distance over the longest stride (or turn per step).
+    stride = np.hypot(*steps.moves[:, :2].T).max()
+    turn = np.abs(steps.moves[:, 2]).max()
+    fewest = max(np.hypot(*target[:2]) / stride, abs(np.angle(np.exp(1j * target[2]))) / turn)
+    assert len(plan.steps) >= np.ceil(fewest - 1e-9)
+    if ahead:  # a target behind needs a loop, which this bound does not see
+        assert len(plan.steps) <= np.ceil(fewest) + 2
+    assert plan.seconds < 1.0
+
+
+def test_out_of_reach_within_the_step_budget_is_refused():
+    steps, _ = walk_steps()
+    with pytest.raises(core("clip").ClipError, match="no plan of at most 3 dark-blue steps"):
+        core("planner").plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
+
+
+def test_the_least_deformed_of_equal_plans_wins():
+    """Straight ahead by exactly two undeformed strides: the plan is two undeformed steps."""
+    steps, _ = walk_steps()
+    plan = core("planner").plan_to(np.array([0.0, 2.6, 0.0]), [steps])
+    assert len(plan.steps) == 2
+    assert np.abs(np.array([s.params for s in plan.steps])).max() < 1e-6
