@@ -4,9 +4,9 @@
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
 Subcommands: analyze, deform, step-to, root-motion, steps, coverage (see --help of each).
-Common options: --object NAME, --action NAME (the clip), --contact-height M, --contact-speed M/S,
---root-motion object|hips|root-bone (in-place clips), --json OUT.json (the result), --save
-OUT.blend (the file with the new data).
+Common options: --object NAME, --action NAME (the clip), --controller cycle|start|stop|step,
+--contact-height M, --contact-speed M/S, --root-motion object|hips|root-bone (in-place clips),
+--json OUT.json (the result), --save OUT.blend (the file with the new data).
 
 Errors exit non-zero with one line on stderr.
 """
@@ -81,6 +81,8 @@ def prepared_armature(args):
             setattr(obj.mobility, name, value)
     if args.root_motion:
         obj.mobility.root_motion = args.root_motion.upper().replace("-", "_")
+    if args.controller:
+        obj.mobility.controller = args.controller.upper()
     return obj
 
 
@@ -248,6 +250,12 @@ def parser() -> argparse.ArgumentParser:
     for s in sub.choices.values():
         s.add_argument("--object", help="armature object (default: the active or only armature)")
         s.add_argument("--action", help="the clip to use (default: the armature's assigned action)")
+        s.add_argument(
+            "--controller",
+            choices=["cycle", "start", "stop", "step"],
+            help="which controller of the clip to build (default: the armature's choice, else a "
+            "step from rest to rest if the clip holds one, else its best gait cycle)",
+        )
         s.add_argument(
             "--contact-height",
             type=float,

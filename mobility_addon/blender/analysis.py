@@ -79,7 +79,10 @@ def settings_of(obj) -> AnalysisSettings:
     """The analysis settings the user set on the armature (Mobility panel > Analysis)."""
     m = obj.mobility
     return AnalysisSettings(
-        contact_height=m.contact_height, contact_speed=m.contact_speed, root_motion=m.root_motion
+        contact_height=m.contact_height,
+        contact_speed=m.contact_speed,
+        root_motion=m.root_motion,
+        controller="" if m.controller == "AUTO" else m.controller,
     )
 
 
@@ -142,9 +145,9 @@ def store_analysis(obj, action, result: ClipAnalysis, redetect: bool = False) ->
     obj.mobility.bone_map.assign(result.bone_map)
     if not result.contacts_from_markers:
         markers.write_contacts(action, result.contacts.intervals, result.frames)
-    if redetect or markers.user_range(action, result.frames) is None:  # else the user's stays
-        start, end = result.frame(result.cycle.start), result.frame(result.cycle.end)
-        markers.write_range(action, start, end)
+    chosen = result.cycle.start, result.cycle.end
+    if redetect or markers.user_range(action, result.frames) != chosen:  # else the user's stays
+        markers.write_range(action, result.frame(chosen[0]), result.frame(chosen[1]))
 
     a = obj.mobility.analysis
     s, c = result.summary, result.cycle
@@ -158,6 +161,11 @@ def store_analysis(obj, action, result: ClipAnalysis, redetect: bool = False) ->
     a.right, a.forward = s.displacement
     a.yaw_change = s.yaw_change
     a.kind = c.kind
+    a.controllers.clear()
+    for found in result.controllers:
+        item = a.controllers.add()
+        item.kind = found.kind
+        item.frame_start, item.frame_end = result.frame(found.start), result.frame(found.end)
     a.cycle_start, a.cycle_end = result.frame(c.start), result.frame(c.end)
     a.foot_mismatch, a.joint_mismatch = c.foot_mismatch, c.joint_mismatch
     a.cycle_reason = c.reason

@@ -6,6 +6,7 @@ import bpy
 
 from ..core.bonemap import ROLES
 from .keys import RESULT_TAG
+from .properties import KIND_ITEMS
 
 STRIP_WIDTH = 40  # phase letters per panel line
 
@@ -78,6 +79,7 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
         col.prop(m, "contact_height")
         col.prop(m, "contact_speed")
         col.prop(m, "root_motion")
+        col.prop(m, "controller")
         if not a.valid:
             layout.label(text="Not analysed yet")
             return
@@ -112,6 +114,13 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
             text="End mismatch: feet %.1f cm, joints %.1f cm"
             % (100 * a.foot_mismatch, 100 * a.joint_mismatch)
         )
+        names = {k: n for k, n, _ in KIND_ITEMS}
+        for found in a.controllers:
+            box.label(
+                text="Holds: %s, frames %d-%d"
+                % (names[found.kind], found.frame_start, found.frame_end),
+                icon="CHECKMARK" if found.kind == a.kind else "BLANK1",
+            )
         box = layout.box()
         box.label(
             text="Contacts (%s)" % ("markers" if a.contacts_from_markers else "detected"),

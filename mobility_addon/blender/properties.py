@@ -101,6 +101,22 @@ CARRIER_ITEMS = (
 )
 
 
+KIND_ITEMS = (
+    ("CYCLE", "Cycle", "One full gait cycle of a locomotion take"),
+    ("START", "Start Step", "From rest to the start of the first steady gait cycle"),
+    ("STOP", "Stop Step", "From the end of the last steady gait cycle to rest"),
+    ("STEP", "Step", "A single step from rest to rest"),
+)
+
+
+class MOBILITY_PG_found(bpy.types.PropertyGroup):
+    """One controller the clip holds."""
+
+    kind: EnumProperty(name="Kind", description="What the controller is", items=KIND_ITEMS)
+    frame_start: IntProperty(name="Start", description="Its first frame")
+    frame_end: IntProperty(name="End", description="Its last frame")
+
+
 class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
     valid: BoolProperty(name="Analysed", description="An analysis of the clip is stored")
     clip_name: StringProperty(name="Clip", description="Action the analysis was made from")
@@ -140,10 +156,12 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
     kind: EnumProperty(
         name="Kind",
         description="What the controller is built from",
-        items=(
-            ("CYCLE", "Cycle", "One full gait cycle of a locomotion take"),
-            ("STEP", "Step", "A single step from rest to rest"),
-        ),
+        items=KIND_ITEMS,
+    )
+    controllers: CollectionProperty(
+        name="Controllers",
+        description="One controller of each kind the clip holds",
+        type=MOBILITY_PG_found,
     )
     cycle_start: IntProperty(name="Cycle Start", description="First frame of the cycle or step")
     cycle_end: IntProperty(name="Cycle End", description="Last frame of the cycle or step")
@@ -287,6 +305,19 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
         ),
         default="OBJECT",
     )
+    controller: EnumProperty(
+        name="Controller",
+        description="Which of the controllers the clip holds Analyse builds",
+        items=(
+            (
+                "AUTO",
+                "Automatic",
+                "A step from rest to rest if the clip holds one, else the best-matching gait cycle",
+            ),
+            *KIND_ITEMS,
+        ),
+        default="AUTO",
+    )
     analysis: PointerProperty(
         name="Analysis", description="Latest clip analysis", type=MOBILITY_PG_analysis
     )
@@ -325,6 +356,7 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
 
 classes = (
     MOBILITY_PG_bone_map,
+    MOBILITY_PG_found,
     MOBILITY_PG_analysis,
     MOBILITY_PG_deform,
     MOBILITY_PG_cycle,

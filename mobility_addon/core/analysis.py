@@ -1,5 +1,6 @@
 """Clip analysis: world pose, ground trajectory and its carrier, foot contacts and phases, and
-the cycle (or single step) a controller is built from."""
+the controllers the clip holds and the one (cycle, start, stop or single step) a controller is
+built from."""
 
 from __future__ import annotations
 
@@ -19,7 +20,17 @@ from .contacts import (
     foot_contacts,
     marked_contacts,
 )
-from .cycles import CycleChoice, CycleSettings, evaluate_range, extract_cycle, local_pose, loops
+from .cycles import (
+    KINDS,
+    CycleChoice,
+    CycleSettings,
+    controllers,
+    describe,
+    evaluate_range,
+    local_pose,
+    loops,
+    pick,
+)
 from .inplace import (
     InPlaceSettings,
     foot_travel,
@@ -56,6 +67,7 @@ class AnalysisSettings:
     contact_height: float = 0.0  # m above the floor a ball makes contact; 0 = from the leg
     contact_speed: float = 0.0  # m/s a ball makes contact below; 0 = from the leg
     root_motion: str = "OBJECT"  # what carries an in-place clip's inferred travel in results
+    controller: str = ""  # the kind to build (cycles.KINDS); "": the clip's default
 
     def for_leg(self, leg: float) -> AnalysisSettings:
         """These settings for a character whose leg is `leg` metres, overrides applied."""
@@ -71,6 +83,10 @@ class AnalysisSettings:
         if self.contact_speed > 0:
             ratio = c.exit_speed / c.enter_speed
             c = replace(c, enter_speed=self.contact_speed, exit_speed=ratio * self.contact_speed)
+        if self.controller and self.controller not in KINDS:
+            raise ClipError(
+                "unknown controller kind %r; use one of %s" % (self.controller, ", ".join(KINDS))
+            )
         if self.root_motion not in CARRIERS:
             raise ClipError(
                 "unknown root-motion carrier %r; use one of %s"
@@ -99,6 +115,7 @@ class ClipAnalysis:
     leg_length: float  # m, hip to ankle on the clip's frames: what thresholds are scaled by
     settings: AnalysisSettings  # as applied, scaled to this character
     in_place_speed: float = 0.0  # m/s the planted feet of an in-place clip slide back; 0: travels
+    controllers: tuple[CycleChoice, ...] = ()  # one of each kind the clip holds, KINDS order
 
     @property
     def size_factor(self) -> float:
@@ -161,6 +178,10 @@ class ClipAnalysis:
                 "velocity_mismatch_mps": c.velocity_mismatch,
                 "reason": c.reason,
             },
+            "controllers": [
+                {"kind": k.kind, "frame_start": self.frame(k.start), "frame_end": self.frame(k.end)}
+                for k in self.controllers
+            ],
         }
 
 
@@ -173,7 +194,8 @@ def analyze_clip(
     bone_lengths: Mapping[str, float] | None = None,
 ) -> ClipAnalysis:
     """Analyse a whole take. ``contact_intervals`` (frame indices, e.g. from the user's pose
-    markers) replace detection; ``cycle_range`` (indices) replaces the cycle search."""
+    markers) replace detection; ``cycle_range`` (indices) replaces the cycle search unless
+    ``settings.controller`` wants a kind the range is not."""
     if clip.frame_count < MIN_FRAMES:
         raise ClipError(
             "clip '%s' has %d frames; a step needs at least %d (check the action's "
@@ -237,10 +259,13 @@ def analyze_clip(
     }[carrier]
     pose = local_pose(world, sk, bone_map, traj, clip.fps, clip.frames, settings.cycles)
     contacts = find_contacts(world, loops(pose, settings.cycles))
-    if cycle_range is None:
-        cycle = extract_cycle(contacts, pose, settings.cycles)
-    else:
+    found = controllers(contacts, pose, settings.cycles)
+    wanted = settings.controller or None
+    cycle = None
+    if cycle_range is not None:
         cycle = evaluate_range(contacts, pose, *cycle_range, settings=settings.cycles)
+    if cycle is None or wanted not in (None, cycle.kind):
+        cycle = pick(found, contacts, pose, wanted)
     log.debug(
         "%s: carrier %s, contacts %s (%s), %s %d-%d: %s",
         clip.name,
@@ -266,6 +291,7 @@ def analyze_clip(
         leg_length=leg,
         settings=settings,
         in_place_speed=slide,
+        controllers=tuple(found),
     )
 
 
@@ -288,7 +314,7 @@ def format_report(a: ClipAnalysis) -> str:
     return in_place + (
         "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3f m, "
         "displacement %.3f m forward, %.3f m right, yaw change %+.1f deg; leg %.3f m, contacts "
-        "below %.3f m and %.2f m/s. Contacts (%s): %s. %s"
+        "below %.3f m and %.2f m/s. Contacts (%s): %s. %s Holds: %s."
         % (
             a.clip.name,
             a.frame(0),
@@ -306,5 +332,6 @@ def format_report(a: ClipAnalysis) -> str:
             "markers" if a.contacts_from_markers else "detected",
             contacts,
             c.reason,
+            describe(list(a.controllers), a.clip.frames) or "no controller found",
         )
     )

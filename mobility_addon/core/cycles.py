@@ -3,8 +3,10 @@
 A CYCLE is one full gait cycle, same-foot contact to same-foot contact (left contact, right
 contact, next left contact); its end frame is the pose that repeats its start, as in a Blender
 cyclic action. A STEP goes from rest to rest (both feet planted, root nearly still): its ends are
-the two rest poses. Poses are compared without the ground trajectory, in each frame's ground
-frame (``G_i^-1 W_i``), so a cycle that matches concatenates onto itself.
+the two rest poses. A START step goes from a rest to the start of the first steady cycle after
+it, a STOP step from the end of the last steady cycle before a rest to that rest's end; they
+chain start -> cycle -> stop. Poses are compared without the ground trajectory, in each
+frame's ground frame (``G_i^-1 W_i``), so a cycle that matches concatenates onto itself.
 
 How a take is read:
 
@@ -17,6 +19,9 @@ How a take is read:
   (stand-to-walk, walk-to-stand, turns: their steady part). Its end may move a little from the
   contact (``match_window``) to the frame that best matches its start;
 - a take with neither raises ClipError: set the range by hand (``evaluate_range``).
+
+``controllers`` lists every kind the take holds; ``extract_cycle(..., kind=...)`` takes the one
+the user picked instead of the default above.
 """
 
 from __future__ import annotations
@@ -32,8 +37,9 @@ from .clip import ClipError, Skeleton
 from .contacts import SIDE_NAMES, FootContacts, Interval, runs, velocity
 from .trajectory import GroundTrajectory
 
-CYCLE, STEP = "CYCLE", "STEP"
-KINDS = (CYCLE, STEP)
+CYCLE, START, STOP, STEP = "CYCLE", "START", "STOP", "STEP"
+KINDS = (CYCLE, START, STOP, STEP)
+KIND_NAMES = {CYCLE: "cycle", START: "start step", STOP: "stop step", STEP: "step"}
 
 
 @dataclass(frozen=True)
@@ -77,7 +83,7 @@ class LocalPose:
 class CycleChoice:
     """The range a controller is built from, how well its ends match, and why it was chosen."""
 
-    kind: str  # CYCLE or STEP
+    kind: str  # one of KINDS
     start: int  # frame index, inclusive
     end: int  # frame index, inclusive; a CYCLE's end repeats its start
     foot_mismatch: float  # m, worst foot or toe joint between the start and end poses
@@ -258,6 +264,36 @@ def _rest_steps(
     return found
 
 
+def _start_stop_steps(
+    contacts: FootContacts, pose: LocalPose, rests: list[Interval], cycles: list[_Candidate]
+) -> list[_Candidate]:
+    """From each rest to the start of the first steady cycle after it (START), and from the end
+    of the last steady cycle before a rest to that rest's end (STOP), with no rest in between."""
+    found = []
+    for rest in rests:
+        after = [c for c in cycles if c.start >= rest[1]]
+        if after:
+            start = min(c.start for c in after)
+            if not any(rest[1] < r[0] <= start for r in rests):
+                detail = "rest %d-%d, %s, to the start of the first steady cycle" % (
+                    pose.frames[rest[0]],
+                    pose.frames[rest[1]],
+                    _steps(contacts, pose, rest[0], start),
+                )
+                found.append(_Candidate(START, rest[0], start, 0.0, detail))
+        before = [c for c in cycles if c.end <= rest[0]]
+        if before:
+            end = max(c.end for c in before)
+            if not any(end <= r[1] < rest[0] for r in rests):
+                detail = "from the end of the last steady cycle, %s, rest %d-%d" % (
+                    _steps(contacts, pose, end, rest[1]),
+                    pose.frames[rest[0]],
+                    pose.frames[rest[1]],
+                )
+                found.append(_Candidate(STOP, end, rest[1], 0.0, detail))
+    return found
+
+
 def _choice(
     contacts: FootContacts, pose: LocalPose, start: int, end: int, kind: str, reason: str
 ) -> CycleChoice:
@@ -283,7 +319,8 @@ def evaluate_range(
     settings: CycleSettings = CycleSettings(),
 ) -> CycleChoice:
     """Mismatch and contacts of a range the user set (frame indices, inclusive). Without
-    ``kind``, a range from rest to rest is a STEP, any other a CYCLE."""
+    ``kind``, a range from rest to rest is a STEP, from rest a START, to rest a STOP, any other
+    a CYCLE."""
     n = contacts.frame_count
     if not (0 <= start < end < n):
         raise ClipError(
@@ -293,7 +330,9 @@ def evaluate_range(
     if kind is None:
         rests = rest_segments(contacts, pose, settings)
         at_rest = [any(r[0] <= f <= r[1] for r in rests) for f in (start, end)]
-        kind = STEP if all(at_rest) else CYCLE
+        kind = {(True, True): STEP, (True, False): START, (False, True): STOP}.get(
+            tuple(at_rest), CYCLE
+        )
     if kind not in KINDS:
         raise ClipError("unknown clip kind %r; use one of %s" % (kind, ", ".join(KINDS)))
     choice = _choice(contacts, pose, start, end, kind, "")
@@ -314,39 +353,7 @@ def _numbers(choice: CycleChoice) -> str:
     )
 
 
-def extract_cycle(
-    contacts: FootContacts, pose: LocalPose, settings: CycleSettings = CycleSettings()
-) -> CycleChoice:
-    """The kind of the clip and the range to build the controller from (see the module doc)."""
-    n = contacts.frame_count
-    if contacts.cyclic:
-        choice = _choice(contacts, pose, 0, n - 1, CYCLE, "")
-        return replace(choice, reason="Cycle: the clip is cyclic, all of it; " + _numbers(choice))
-    rests = rest_segments(contacts, pose, settings)
-    cycles = _gait_cycles(contacts, pose, rests, settings)
-    steps = _rest_steps(contacts, pose, rests, cycles, settings)
-    if steps:
-        best = min(steps, key=lambda c: c.score)
-        why = "a step from rest to rest (%s)" % best.detail
-        if len(steps) > 1:
-            why += ", the best-matching of %d" % len(steps)
-    elif cycles:
-        best = min(cycles, key=lambda c: c.score)
-        why = "a full gait cycle, %s, the best-matching of %d steady ones" % (
-            best.detail,
-            len(cycles),
-        )
-        if rests:
-            why += ", away from rest (frames %s)" % ", ".join(
-                "%d-%d" % (pose.frames[a], pose.frames[b]) for a, b in rests
-            )
-    else:
-        raise ClipError(
-            "no steady gait cycle (contact to next contact of one foot, one contact of the "
-            "other in between, away from rest) and no step from rest to rest in this clip "
-            "(%d left and %d right contacts, %d rests); check the contacts, or set the range "
-            "by hand" % (len(contacts.intervals["l"]), len(contacts.intervals["r"]), len(rests))
-        )
+def _chosen(contacts: FootContacts, pose: LocalPose, best: _Candidate, why: str) -> CycleChoice:
     choice = _choice(contacts, pose, best.start, best.end, best.kind, "")
     reason = "%s frames %d-%d: %s; %s" % (
         best.kind.capitalize(),
@@ -356,3 +363,87 @@ def extract_cycle(
         _numbers(choice),
     )
     return replace(choice, reason=reason)
+
+
+def controllers(
+    contacts: FootContacts, pose: LocalPose, settings: CycleSettings = CycleSettings()
+) -> list[CycleChoice]:
+    """One controller of each kind the take holds, in KINDS order: the best-matching steady
+    cycle (a cyclic clip: all of it), the first start step, the last stop step, the
+    best-matching step from rest to rest."""
+    n = contacts.frame_count
+    if contacts.cyclic:
+        choice = _choice(contacts, pose, 0, n - 1, CYCLE, "")
+        return [replace(choice, reason="Cycle: the clip is cyclic, all of it; " + _numbers(choice))]
+    rests = rest_segments(contacts, pose, settings)
+    cycles = _gait_cycles(contacts, pose, rests, settings)
+    steps = _rest_steps(contacts, pose, rests, cycles, settings)
+    ends = _start_stop_steps(contacts, pose, rests, cycles)
+    found = []
+    if cycles:
+        best = min(cycles, key=lambda c: c.score)
+        why = "a full gait cycle, %s, the best-matching of %d steady ones" % (
+            best.detail,
+            len(cycles),
+        )
+        if rests:
+            why += ", away from rest (frames %s)" % ", ".join(
+                "%d-%d" % (pose.frames[a], pose.frames[b]) for a, b in rests
+            )
+        found.append(_chosen(contacts, pose, best, why))
+    starts = [c for c in ends if c.kind == START]
+    if starts:
+        found.append(_chosen(contacts, pose, starts[0], "a start step (%s)" % starts[0].detail))
+    stops = [c for c in ends if c.kind == STOP]
+    if stops:
+        found.append(_chosen(contacts, pose, stops[-1], "a stop step (%s)" % stops[-1].detail))
+    if steps:
+        best = min(steps, key=lambda c: c.score)
+        why = "a step from rest to rest (%s)" % best.detail
+        if len(steps) > 1:
+            why += ", the best-matching of %d" % len(steps)
+        found.append(_chosen(contacts, pose, best, why))
+    return found
+
+
+def describe(found: list[CycleChoice], frames: np.ndarray) -> str:
+    """'cycle frames 98-141, start step frames 1-52' (``frames``: scene frame of each index)."""
+    return ", ".join(
+        "%s frames %d-%d" % (KIND_NAMES[c.kind], frames[c.start], frames[c.end]) for c in found
+    )
+
+
+def pick(
+    found: list[CycleChoice], contacts: FootContacts, pose: LocalPose, kind: str | None = None
+) -> CycleChoice:
+    """The controller of ``kind`` among ``found``; without one, a step from rest to rest, else
+    the cycle (see the module doc)."""
+    if kind is not None and kind not in KINDS:
+        raise ClipError("unknown controller kind %r; use one of %s" % (kind, ", ".join(KINDS)))
+    by_kind = {c.kind: c for c in found}
+    if kind is None:
+        chosen = by_kind.get(STEP) or by_kind.get(CYCLE)
+        if chosen is None:
+            raise ClipError(
+                "no steady gait cycle (contact to next contact of one foot, one contact of the "
+                "other in between, away from rest) and no step from rest to rest in this clip "
+                "(%d left and %d right contacts); check the contacts, or set the range by hand"
+                % (len(contacts.intervals["l"]), len(contacts.intervals["r"]))
+            )
+        return chosen
+    if kind not in by_kind:
+        raise ClipError(
+            "this clip holds no %s (it holds %s); pick another controller, or set the range "
+            "by hand" % (KIND_NAMES[kind], describe(found, pose.frames) or "none")
+        )
+    return by_kind[kind]
+
+
+def extract_cycle(
+    contacts: FootContacts,
+    pose: LocalPose,
+    settings: CycleSettings = CycleSettings(),
+    kind: str | None = None,
+) -> CycleChoice:
+    """The controller of ``kind``, or by default the kind of the clip (see the module doc)."""
+    return pick(controllers(contacts, pose, settings), contacts, pose, kind)
