@@ -120,9 +120,17 @@ def _legend(name: str, entries, cell: float, x: float, y_top: float, coll, paren
     _set_face_colours(mesh, np.array([rgba for _, rgba in entries]))
     mesh.materials.append(map_material())
     objects = [bpy.data.objects.new(name + " Legend", mesh)]
+    ink = bpy.data.materials.get(MATERIAL + " Label")  # dark labels in Solid mode and renders
+    if ink is None:
+        ink = bpy.data.materials.new(MATERIAL + " Label")
+        ink.diffuse_color = (0.02, 0.02, 0.02, 1.0)
+        principled = ink.node_tree and ink.node_tree.nodes.get("Principled BSDF")
+        if principled is not None:
+            principled.inputs["Base Color"].default_value = ink.diffuse_color
     for k, (label, _) in enumerate(entries):
         curve = bpy.data.curves.new("%s Legend %d" % (name, k), "FONT")
         curve.body, curve.size = label, size * 0.7
+        curve.materials.append(ink)
         text = bpy.data.objects.new("%s Legend %d" % (name, k), curve)
         text.location = (x + size * 1.4, y_top - (k + 1) * size * 1.5 + size * 0.15, LIFT)
         objects.append(text)
