@@ -132,6 +132,7 @@ def _legend(name: str, entries, cell: float, x: float, y_top: float, coll, paren
         curve.body, curve.size = label, size * 0.7
         curve.materials.append(ink)
         text = bpy.data.objects.new("%s Legend %d" % (name, k), curve)
+        text.color = ink.diffuse_color  # Blender 4.5 shows a text's object colour instead
         text.location = (x + size * 1.4, y_top - (k + 1) * size * 1.5 + size * 0.15, LIFT)
         objects.append(text)
     for obj in objects:
