@@ -162,6 +162,7 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
         name="Controllers",
         description="One controller of each kind the clip holds",
         type=MOBILITY_PG_found,
+        override={"LIBRARY_OVERRIDABLE", "USE_INSERTION"},  # rebuilt on an override too
     )
     cycle_start: IntProperty(name="Cycle Start", description="First frame of the cycle or step")
     cycle_end: IntProperty(name="Cycle End", description="Last frame of the cycle or step")
@@ -325,7 +326,10 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
         name="Deform", description="Deformation settings of the panel", type=MOBILITY_PG_deform
     )
     cycles: CollectionProperty(
-        name="Cycles", description="Per-cycle parameters for Generate Steps", type=MOBILITY_PG_cycle
+        name="Cycles",
+        description="Per-cycle parameters for Generate Steps",
+        type=MOBILITY_PG_cycle,
+        override={"LIBRARY_OVERRIDABLE", "USE_INSERTION"},
     )
     cycle_index: IntProperty(name="Active Cycle", description="Selected row of the cycle list")
     step_count: IntProperty(
@@ -368,7 +372,10 @@ _register, _unregister = bpy.utils.register_classes_factory(classes)
 def register():
     _register()
     bpy.types.Object.mobility = PointerProperty(
-        name="Mobility", description="Mobility Controllers data", type=MOBILITY_PG_settings
+        name="Mobility",
+        description="Mobility Controllers data",
+        type=MOBILITY_PG_settings,
+        override={"LIBRARY_OVERRIDABLE"},
     )
 
 
