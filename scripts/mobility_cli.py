@@ -132,6 +132,34 @@ def cmd_deform(args, package, obj) -> dict:
     return _deform_report(deform.deform_object(obj, settings))
 
 
+def cmd_plan_to(args, package, obj) -> dict:
+    plan = _module(package, "blender.plan")
+    if args.target:
+        target = bpy.data.objects.get(args.target)
+        if target is None:
+            raise LookupError("no target object named '%s'" % args.target)
+        result = plan.plan_to_target(obj, target)
+    else:
+        forward, right, facing = args.placement
+        result = plan.plan_to_placement(obj, (right, forward, math.radians(facing)))
+    print(result.describe())
+    return {
+        "action": result.action.name,
+        "steps": [
+            {
+                "controller": s.controller,
+                "stretch_m": s.params[0],
+                "turn_deg": math.degrees(s.params[1]),
+                "orientation_deg": math.degrees(s.params[2]),
+            }
+            for s in result.plan.steps
+        ],
+        "planning_s": result.plan.seconds,
+        "miss_m": result.miss[0],
+        "miss_deg": math.degrees(result.miss[1]),
+    }
+
+
 def cmd_root_motion(args, package, obj) -> dict:
     action = _module(package, "blender.deform").add_root_motion(obj, print_report)
     return {"action": action.name, "frames": list(action.frame_range)}
@@ -252,6 +280,16 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="bake the nearest reachable placement when the target is out of reach",
     )
+    pt = sub.add_parser("plan-to", help="the fewest dark-blue steps onto a placement, baked")
+    where = pt.add_mutually_exclusive_group(required=True)
+    where.add_argument("--target", help="object marking the placement (its +Y is the facing)")
+    where.add_argument(
+        "--placement",
+        type=float,
+        nargs=3,
+        metavar=("FORWARD", "RIGHT", "FACING"),
+        help="metres forward, metres right, degrees left of the start facing",
+    )
     sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
@@ -324,6 +362,7 @@ COMMANDS = {
     "deform": cmd_deform,
     "step-to": cmd_step_to,
     "root-motion": cmd_root_motion,
+    "plan-to": cmd_plan_to,
     "steps": cmd_steps,
     "coverage": cmd_coverage,
     "steer": cmd_steer,

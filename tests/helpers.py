@@ -252,3 +252,75 @@ def evaluated_placement(bpy, obj, first, last, bone_map):
     names = [bone_map[r] for r in ("hips", "thigh_l", "thigh_r")]
     start, end = evaluated_world(bpy, obj, [first, last], names)
     return ground_placement(start, end, 0, 1, 2)
+
+
+def use_action(obj, action):
+    obj.animation_data.action = action
+    obj.animation_data.action_slot = action.slots[0]
+
+
+def local_rotations(world, parents):
+    """Each bone's rotation relative to its parent (F, B, 3, 3), scale removed."""
+    rot = world[..., :3, :3] / np.linalg.norm(world[..., :3, :3], axis=-2, keepdims=True)
+    rel = rot.copy()
+    has = parents >= 0
+    rel[:, has] = np.swapaxes(rot[:, parents[has]], -1, -2) @ rot[:, has]
+    return rel
+
+
+def frame_angles(rot):
+    """Rotation angle from each frame to the next, per bone (F - 1, B)."""
+    rel = np.swapaxes(rot[:-1], -1, -2) @ rot[1:]
+    return np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1))
+
+
+def foot_slide(ball, src_ball, intervals, n, yaw=None, src_yaw=None):
+    """Per contact of the chain, how far the ball slides beyond the source ball's own motion at
+    the same cycle frames (sum of the excess of each frame's horizontal step), and the same
+    for the foot's yaw. Chain frame t is cycle frame t mod (n - 1)."""
+    worst_slide = worst_twist = 0.0
+    cycle = np.arange(len(ball)) % (n - 1)
+    src_step = np.linalg.norm(np.diff(src_ball[:, :2], axis=0), axis=-1)
+    src_turn = np.abs(np.angle(np.exp(1j * np.diff(src_yaw))))
+    step = np.linalg.norm(np.diff(ball[:, :2], axis=0), axis=-1)
+    turn = np.abs(np.angle(np.exp(1j * np.diff(yaw))))
+    for a, b in intervals:
+        frames = np.arange(a, b)  # steps a -> a + 1 ... b - 1 -> b
+        i = cycle[frames]
+        worst_slide = max(worst_slide, np.maximum(step[frames] - src_step[i], 0).sum())
+        worst_twist = max(worst_twist, np.maximum(turn[frames] - src_turn[i], 0).sum())
+    return worst_slide, worst_twist
+
+
+def chain_measures(bpy, addon, obj, action, frames):
+    """On Blender's pose of a chained result: the worst slide and twist of a planted ball beyond
+    the capture's own, the worst pop at a join, the chain's pose and its controller."""
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    n = controller.frame_count
+    names = [b.name for b in obj.data.bones]
+    parents = np.array([names.index(b.parent.name) if b.parent else -1 for b in obj.data.bones])
+    chain = evaluated_world(bpy, obj, frames, names)
+    use_action(obj, action["mobility_source_action"])
+    source = evaluated_world(bpy, obj, controller.clip.frames, names)
+    use_action(obj, action)
+    found = contact_intervals(action, frames[0])
+    slides, twists = [], []
+    for side, (foot, toe) in FOOT_BONES.items():
+        f, t = names.index(foot), names.index(toe)
+
+        def yaw(w, f=f, t=t):
+            d = w[:, t, :2, 3] - w[:, f, :2, 3]
+            return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+
+        s, w = foot_slide(
+            chain[:, t, :3, 3], source[:, t, :3, 3], found[side], n, yaw(chain), yaw(source)
+        )
+        slides.append(s)
+        twists.append(w)
+    # pops: at every join, no bone turns faster than anywhere in the source cycle (+ margin)
+    src_max = frame_angles(local_rotations(source, parents)).max(axis=0)
+    steps = frame_angles(local_rotations(chain, parents))
+    joins = np.arange(n - 1, len(frames) - 1, n - 1)
+    around = np.unique(np.clip(np.concatenate([joins - 1, joins]), 0, len(steps) - 1))
+    pop = (steps[around] - src_max).max()
+    return max(slides), max(twists), pop, chain, controller

@@ -3,10 +3,9 @@ circles, a mid-stream change; feet planted across joins and no pose pops."""
 
 import numpy as np
 import pytest
-from helpers import contact_intervals, evaluated_world, submodule
+from helpers import chain_measures
 
 DEG = np.pi / 180
-LEGS = {"l": ("LeftFoot", "LeftToeBase"), "r": ("RightFoot", "RightToeBase")}
 
 
 def generate(bpy, **kw):
@@ -16,83 +15,13 @@ def generate(bpy, **kw):
     return action, np.arange(first, last + 1)
 
 
-def use_action(obj, action):
-    obj.animation_data.action = action
-    obj.animation_data.action_slot = action.slots[0]
-
-
-def local_rotations(world, parents):
-    """Each bone's rotation relative to its parent (F, B, 3, 3), scale removed."""
-    rot = world[..., :3, :3] / np.linalg.norm(world[..., :3, :3], axis=-2, keepdims=True)
-    rel = rot.copy()
-    has = parents >= 0
-    rel[:, has] = np.swapaxes(rot[:, parents[has]], -1, -2) @ rot[:, has]
-    return rel
-
-
-def frame_angles(rot):
-    """Rotation angle from each frame to the next, per bone (F - 1, B)."""
-    rel = np.swapaxes(rot[:-1], -1, -2) @ rot[1:]
-    return np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1))
-
-
-def foot_slide(ball, src_ball, intervals, n, yaw=None, src_yaw=None):
-    """Per contact of the chain, how far the ball slides beyond the source ball's own motion at
-    the same cycle frames (sum of the excess of each frame's horizontal step), and the same
-    for the foot's yaw. Chain frame t is cycle frame t mod (n - 1)."""
-    worst_slide = worst_twist = 0.0
-    cycle = np.arange(len(ball)) % (n - 1)
-    src_step = np.linalg.norm(np.diff(src_ball[:, :2], axis=0), axis=-1)
-    src_turn = np.abs(np.angle(np.exp(1j * np.diff(src_yaw))))
-    step = np.linalg.norm(np.diff(ball[:, :2], axis=0), axis=-1)
-    turn = np.abs(np.angle(np.exp(1j * np.diff(yaw))))
-    for a, b in intervals:
-        frames = np.arange(a, b)  # steps a -> a + 1 ... b - 1 -> b
-        i = cycle[frames]
-        worst_slide = max(worst_slide, np.maximum(step[frames] - src_step[i], 0).sum())
-        worst_twist = max(worst_twist, np.maximum(turn[frames] - src_turn[i], 0).sum())
-    return worst_slide, worst_twist
-
-
-def measure(bpy, addon, obj, action, frames):
-    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    n = controller.frame_count
-    names = [b.name for b in obj.data.bones]
-    parents = np.array([names.index(b.parent.name) if b.parent else -1 for b in obj.data.bones])
-    chain = evaluated_world(bpy, obj, frames, names)
-    use_action(obj, action["mobility_source_action"])
-    source = evaluated_world(bpy, obj, controller.clip.frames, names)
-    use_action(obj, action)
-    found = contact_intervals(action, frames[0])
-    slides, twists = [], []
-    for side, (foot, toe) in LEGS.items():
-        f, t = names.index(foot), names.index(toe)
-
-        def yaw(w, f=f, t=t):
-            d = w[:, t, :2, 3] - w[:, f, :2, 3]
-            return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-
-        s, w = foot_slide(
-            chain[:, t, :3, 3], source[:, t, :3, 3], found[side], n, yaw(chain), yaw(source)
-        )
-        slides.append(s)
-        twists.append(w)
-    # pops: at every join, no bone turns faster than anywhere in the source cycle (+ margin)
-    src_max = frame_angles(local_rotations(source, parents)).max(axis=0)
-    steps = frame_angles(local_rotations(chain, parents))
-    joins = np.arange(n - 1, len(frames) - 1, n - 1)
-    around = np.unique(np.clip(np.concatenate([joins - 1, joins]), 0, len(steps) - 1))
-    pop = (steps[around] - src_max).max()
-    return max(slides), max(twists), pop, chain, controller
-
-
 def test_eight_straight_cycles(addon, sample, bpy):
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
     source = obj.animation_data.action
     action, frames = generate(bpy, count=8)
     assert action.name == "ACCAD_Walk [steps]" and action["mobility_source_action"] == source
-    slide, twist, pop, chain, controller = measure(bpy, addon, obj, action, frames)
+    slide, twist, pop, chain, controller = chain_measures(bpy, addon, obj, action, frames)
     n = controller.frame_count
     assert len(frames) == 8 * (n - 1) + 1
     print(
@@ -112,7 +41,7 @@ def test_constant_turn_traces_a_circle(addon, sample, bpy):
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
     action, frames = generate(bpy, count=8, turn=45 * DEG)
-    slide, twist, pop, chain, controller = measure(bpy, addon, obj, action, frames)
+    slide, twist, pop, chain, controller = chain_measures(bpy, addon, obj, action, frames)
     ground = chain[:, [b.name for b in obj.data.bones].index("Hips"), :2, 3]
     # least-squares circle: x^2 + y^2 + D x + E y + F = 0
     a = np.column_stack([ground, np.ones(len(ground))])
@@ -143,7 +72,7 @@ def test_turn_from_cycle_three_on(addon, sample, bpy):
         cycle.turn = 30 * DEG if k >= 2 else 0.0
     action, frames = generate(bpy, use_cycle_list=True)
     assert action["mobility_schedule"][2][1] == pytest.approx(30 * DEG)
-    slide, twist, pop, _, _ = measure(bpy, addon, obj, action, frames)
+    slide, twist, pop, _, _ = chain_measures(bpy, addon, obj, action, frames)
     print(
         "\nchange at cycle 3: slide %.2f mm, twist %.2f deg, pop margin %.2f deg"
         % (1000 * slide, np.degrees(twist), np.degrees(pop))
@@ -156,7 +85,7 @@ def test_single_step_chains(addon, sample, bpy):
     bpy.ops.mobility.analyze_clip()
     assert obj.mobility.analysis.kind == "STEP"
     action, frames = generate(bpy, count=3)
-    slide, twist, pop, chain, controller = measure(bpy, addon, obj, action, frames)
+    slide, twist, pop, chain, controller = chain_measures(bpy, addon, obj, action, frames)
     assert slide < 0.01 and twist < 2 * DEG and pop < 1 * DEG
     # three side steps to the left: about three times the single step's travel
     hips = [b.name for b in obj.data.bones].index("Hips")

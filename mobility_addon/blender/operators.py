@@ -12,7 +12,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
 from ..core.steering import SteerSettings
-from . import analysis, coverage, deform, progress, properties, steer, steps
+from . import analysis, coverage, deform, plan, progress, properties, steer, steps
 
 log = logging.getLogger(__name__)
 
@@ -202,6 +202,38 @@ class MOBILITY_OT_add_root_motion(bpy.types.Operator):
     def execute(self, context):
         try:
             deform.add_root_motion(context.active_object, self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_plan_to_target(bpy.types.Operator):
+    bl_idname = "mobility.plan_to_target"
+    bl_label = "Plan to Target"
+    bl_description = (
+        "Chain the fewest fully valid (dark-blue) steps that end on the target object's floor "
+        "position facing its +Y axis, and bake them into a new action"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    target: StringProperty(
+        name="Target", description="Object marking the end placement (its local +Y is the facing)"
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        target = bpy.data.objects.get(self.target)
+        if target is None:
+            self.report(
+                {"ERROR"},
+                "No target object named '%s'; pick one in the Mobility panel" % self.target,
+            )
+            return {"CANCELLED"}
+        try:
+            plan.plan_to_target(context.active_object, target, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
@@ -501,6 +533,7 @@ classes = (
     MOBILITY_OT_load_bone_map,
     MOBILITY_OT_deform_clip,
     MOBILITY_OT_add_root_motion,
+    MOBILITY_OT_plan_to_target,
     MOBILITY_OT_step_to_target,
     MOBILITY_OT_generate_steps,
     MOBILITY_OT_cycle_add,

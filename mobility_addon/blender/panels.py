@@ -162,6 +162,8 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         op = row.operator("mobility.step_to_target", icon="PIVOT_CURSOR")
         op.target = d.target.name if d.target else ""
         op.keep_speed = d.keep_speed
+        op = row.operator("mobility.plan_to_target", icon="TRACKING_FORWARDS")
+        op.target = d.target.name if d.target else ""
 
 
 class MOBILITY_UL_cycles(bpy.types.UIList):

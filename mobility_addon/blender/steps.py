@@ -26,6 +26,7 @@ class StepsResult:
     frames: int
     max_shortfall: float
     shortfall_frames: int
+    end_ground: np.ndarray  # (4, 4) the world ground frame of the chain's last frame
 
     def describe(self) -> str:
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
@@ -37,10 +38,31 @@ class StepsResult:
         )
 
 
+def chain(streamer: StreamingController, schedule, at_once: bool = False) -> list:
+    """Frames of whole chained cycles, one (stretch, turn, orientation) per cycle. `at_once`
+    applies each cycle's parameters from its first frame, as the paper does (so the chain ends
+    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run)."""
+    if not at_once:
+        return streamer.run(schedule)
+    streamer.reset()
+    out = []
+    for k, params in enumerate(schedule):
+        streamer.set_parameters(*params, at_once=True)
+        count = streamer.plan.frame_count if k == 0 else streamer.plan.last
+        out.extend(streamer.step() for _ in range(count))
+    return out
+
+
 def generate_steps(
-    obj, schedule, settings: ChainSettings = ChainSettings(), report=None
+    obj,
+    schedule,
+    settings: ChainSettings = ChainSettings(),
+    report=None,
+    kind: str = "steps",
+    at_once: bool = False,
 ) -> StepsResult:
-    """`schedule`: one (stretch m, turn rad, orientation rad) per cycle."""
+    """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
+    `<action> [kind]`."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     if not 1 <= len(schedule) <= MAX_CYCLES:
         raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
@@ -50,8 +72,7 @@ def generate_steps(
     controller = built.controller
     arr = np.array(schedule)
     ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
-    streamer = StreamingController(controller, settings)
-    poses = streamer.run(schedule)
+    poses = chain(StreamingController(controller, settings), schedule, at_once)
     n = controller.frame_count
     contacts = {
         side: chain_contacts(found, n, len(schedule))
@@ -66,7 +87,7 @@ def generate_steps(
         contacts=contacts,
     )
     bones = list(range(len(controller.clip.skeleton.names)))
-    action = bake(obj, built, motion, "steps", bones)
+    action = bake(obj, built, motion, kind, bones)
     action["mobility_schedule"] = [list(p) for p in schedule]
     result = StepsResult(
         action,
@@ -74,6 +95,7 @@ def generate_steps(
         len(poses),
         float(shortfall.max()),
         int(np.any(shortfall > IK_TOLERANCE * controller.analysis.size_factor, axis=-1).sum()),
+        poses[-1].ground,
     )
     log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:

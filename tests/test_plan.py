@@ -1,0 +1,68 @@
+"""Plan to Target on Blender's evaluated pose: the fewest dark-blue steps land on the target,
+with the feet planted across every join."""
+
+import numpy as np
+import pytest
+from helpers import chain_measures, evaluated_world, submodule
+
+DEG = np.pi / 180
+
+
+def ground_placement(bpy, addon, obj, frame, start):
+    """(x right, y forward, facing) of Blender's pose at `frame` in the ground frame `start`:
+    the hips on the floor, facing from the thigh heads, as the add-on defines the trajectory."""
+    m = obj.mobility.bone_map
+    pose = evaluated_world(bpy, obj, [frame], [m.hips, m.thigh_l, m.thigh_r])[0, :, :3, 3]
+    trajectory = submodule(addon, "core.trajectory")
+    yaw = trajectory.facing_yaw(pose[1][None], pose[2][None])[0]
+    g = trajectory.ground_matrices(pose[0][None, :2], np.array([yaw]))[0]
+    rel = np.linalg.inv(start) @ g
+    return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
+
+
+@pytest.mark.parametrize("goal", [(-2.0, 4.0, np.pi), (0.5, 3.5, -40 * DEG)])
+def test_plan_to_a_target_lands_on_it_in_dark_blue_steps(addon, sample, bpy, goal):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start = controller.trajectory.matrices()[0]
+    target = bpy.data.objects.new("Goal", None)
+    bpy.context.scene.collection.objects.link(target)
+    x, y, facing = goal  # in the clip's start frame: x right, y forward
+    world = start @ np.array([x, y, 0.0, 1.0])
+    target.location = (world[0], world[1], 0.0)
+    target.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + facing)
+    bpy.context.view_layer.update()
+    assert bpy.ops.mobility.plan_to_target(target="Goal") == {"FINISHED"}
+    action = obj.animation_data.action
+    assert action.name == "ACCAD_Walk [plan]"
+    steps = action["mobility_plan"]
+    assert 1 <= len(steps) <= 8
+    # Every step is fully valid by the quality model (what the maps paint dark blue).
+    model = submodule(addon, "core.quality").QualityModel(controller)
+    closure = (
+        submodule(addon, "core.stream")
+        .CyclePlan.of(controller, submodule(addon, "core.stream").ChainSettings())
+        .closure
+    )
+    params = np.array([[s["stretch"], s["turn"] + closure, s["orientation"]] for s in steps])
+    classes = model.evaluate(*params.T).classes
+    assert (classes == submodule(addon, "core.quality").VALID).all()
+    # Lands on the target (Blender's pose of the last frame).
+    first, last = (round(f) for f in action.frame_range)
+    end = ground_placement(bpy, addon, obj, last, start)
+    assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
+    assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
+    # Feet planted across every join.
+    slide, *_ = chain_measures(bpy, addon, obj, action, np.arange(first, last + 1))
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+
+
+def test_an_unreachable_plan_is_refused(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    plan = submodule(addon, "blender.plan")
+    clip = submodule(addon, "core.clip")
+    with pytest.raises(clip.ClipError, match="no plan of at most"):
+        plan.plan_to_placement(obj, (0.0, 500.0, 0.0))
+    assert obj.animation_data.action.name == "ACCAD_Walk"
