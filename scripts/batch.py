@@ -8,8 +8,9 @@
 
 The three steps are what ``mobility_cli.py batch`` runs, and the farm template's steps
 (farm/mobility_batch.yaml). Results of a clip: OUT/<clip id>/ with analysis.json, the maps'
-.npz/.json/.png, <kind>_valid.npz (dark-blue parameter sets), clip.blend (--save-blends) and
-done.json, the done record. A clip is written under a temporary name and renamed when complete;
+.npz/.json/.png and <map>_valid.npz (dark-blue parameter sets) in a subfolder per controller
+the clip holds (cycle/, start/, stop/, step/), clip.blend (--save-blends) and done.json, the done
+record. A clip is written under a temporary name and renamed when complete;
 a rerun skips clips whose record says ok or refused with the same input hash, settings and
 add-on version, and redoes the rest (failed, changed, never finished). OUT/batch.log has a line
 per clip processed.
@@ -311,12 +312,12 @@ def skeleton_of(obj) -> dict:
 
 
 def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None:
-    """Everything a clip's folder holds; fills `record` as it goes."""
+    """Everything a clip's folder holds; fills `record` as it goes. Every controller the clip
+    holds gets its maps in a subfolder named by its kind, the clip's own choice first (the one
+    analysis.json describes and clip.blend holds)."""
     import bpy
 
-    from mobility_addon.blender import analysis, coverage
-    from mobility_addon.core import library
-    from mobility_addon.core.grid import MapRequest
+    from mobility_addon.blender import analysis
 
     times = record["timings_s"]
     t = time.perf_counter()
@@ -325,36 +326,57 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
     t = time.perf_counter()
     result = analysis.analyze_object(obj)
     data = result.to_dict()
+    write_json(folder / RESULT, data)
     times["analysis"] = time.perf_counter() - t
-    cycle = data["cycle"]
+    chosen = result.cycle
     record.update(
-        kind=cycle["kind"],
-        frames=[cycle["frame_start"], cycle["frame_end"]],
+        kind=chosen.kind,
+        frames=[result.frame(chosen.start), result.frame(chosen.end)],
         take_frames=data["frames"],
         fps=data["fps"],
         leg_length_m=data["leg_length_m"],
         contacts={side: len(found) for side, found in data["contacts"].items()},
         skeleton=skeleton_of(obj),
-        maps={},
+        controllers=[],
     )
-    write_json(folder / RESULT, data)
     t = time.perf_counter()
+    record["controllers"].append(controller_maps(obj, result, settings, folder))
+    if settings["save_blends"]:
+        bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
+    for other in result.controllers:
+        if other.kind != chosen.kind:
+            obj.mobility.controller = other.kind
+            found = analysis.analyze_object(obj)
+            record["controllers"].append(controller_maps(obj, found, settings, folder))
+    times["maps"] = time.perf_counter() - t
+    record["status"] = "ok"
+
+
+def controller_maps(obj, result, settings: dict, folder: Path) -> dict:
+    """The maps of the controller the armature's analysis `result` built, in a subfolder."""
+    import bpy
+
+    from mobility_addon.blender import coverage
+    from mobility_addon.core import library
+    from mobility_addon.core.grid import MapRequest
+
+    c = result.cycle
+    sub = c.kind.lower()
+    entry = {"kind": c.kind, "frames": [result.frame(c.start), result.frame(c.end)], "maps": {}}
     for kind in settings["maps"]:
         _, cmap, paths = coverage.coverage_map(
-            obj, bpy.context.scene, kind.upper(), folder, MapRequest(cell=settings["cell"])
+            obj, bpy.context.scene, kind.upper(), folder / sub, MapRequest(cell=settings["cell"])
         )
-        params = library.valid_parameters(cmap)
-        library.save_parameters(folder / ("%s_valid.npz" % kind), params)
-        record["maps"][kind] = {
-            "files": {ext: p.name for ext, p in paths.items()},
-            "valid_parameters": "%s_valid.npz" % kind,
+        library.save_parameters(
+            folder / sub / ("%s_valid.npz" % kind), library.valid_parameters(cmap)
+        )
+        entry["maps"][kind] = {
+            "files": {ext: "%s/%s" % (sub, p.name) for ext, p in paths.items()},
+            "valid_parameters": "%s/%s_valid.npz" % (sub, kind),
             "summary": cmap.summary(),
             "dark_blue_share": dark_blue_share(cmap),
         }
-    times["maps"] = time.perf_counter() - t
-    if settings["save_blends"]:
-        bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
-    record["status"] = "ok"
+    return entry
 
 
 def dark_blue_share(cmap) -> float:
@@ -591,25 +613,26 @@ def merge(out: Path) -> tuple[Path, Path]:
         rows.append(record)
         if record["status"] != "ok":
             continue
-        entries.append(
-            library.LibraryEntry(
-                clip=record["clip"],
-                source=record["source"],
-                action=record["action"],
-                kind=record["kind"],
-                frames=tuple(record["frames"]),
-                fps=record["fps"],
-                leg_length_m=record["leg_length_m"],
-                skeleton=library.Skeleton(
-                    tuple(record["skeleton"]["bones"]),
-                    tuple(record["skeleton"]["rest_lengths_m"]),
-                ),
-                valid_parameters={
-                    kind: "%s/%s" % (record["clip"], m["valid_parameters"])
-                    for kind, m in record["maps"].items()
-                },
-            )
+        skeleton = library.Skeleton(
+            tuple(record["skeleton"]["bones"]), tuple(record["skeleton"]["rest_lengths_m"])
         )
+        for c in record["controllers"]:
+            entries.append(
+                library.LibraryEntry(
+                    clip=record["clip"],
+                    source=record["source"],
+                    action=record["action"],
+                    kind=c["kind"],
+                    frames=tuple(c["frames"]),
+                    fps=record["fps"],
+                    leg_length_m=record["leg_length_m"],
+                    skeleton=skeleton,
+                    valid_parameters={
+                        kind: "%s/%s" % (record["clip"], m["valid_parameters"])
+                        for kind, m in c["maps"].items()
+                    },
+                )
+            )
     library_path, report_path = out / "library.json", out / "report.html"
     library.save_library(library_path, entries, manifest["addon_version"])
     report_path.write_text(report_html(rows, manifest), encoding="utf-8")

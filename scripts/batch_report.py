@@ -1,4 +1,6 @@
-"""OUT/report.html of a batch run: one row per clip, a page to open in a browser (no bpy)."""
+"""OUT/report.html of a batch run: one row per clip, a page to open in a browser (no bpy).
+Kind, cycle, planar map and dark-blue share are those of the clip's own choice of controller;
+Controllers lists every controller it holds (each with its maps in the clip's folder)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ COLUMNS = (
     "Source",
     "Status",
     "Kind",
+    "Controllers",
     "Frames",
     "Contacts",
     "Cycle",
@@ -34,7 +37,8 @@ def _seconds(record: dict, name: str) -> str:
 def _cells(r: dict) -> list[str]:
     """The row's cells as HTML."""
     ok = r["status"] == "ok"
-    planar = r.get("maps", {}).get("planar") if ok else None
+    controllers = r.get("controllers", []) if ok else []
+    planar = controllers[0]["maps"].get("planar") if controllers else None  # the clip's choice
     thumb = ""
     if planar:
         png = "%s/%s" % (r["clip"], planar["files"]["png"])
@@ -45,6 +49,7 @@ def _cells(r: dict) -> list[str]:
         escape(r["source"]),
         escape(r["status"]),
         escape(r.get("kind", "")),
+        ", ".join("%s %d-%d" % (c["kind"], *c["frames"]) for c in controllers),
         str(r.get("take_frames", "")),
         ", ".join("%s %d" % (side, n) for side, n in contacts.items()) if ok else "",
         "%d-%d" % tuple(r["frames"]) if ok else "",

@@ -168,13 +168,12 @@ def test_every_importer_gives_a_controller_with_maps(three_done):
         folder = out / cid
         assert record["status"] == "ok" and record["kind"] == "CYCLE"
         assert json.loads((folder / "analysis.json").read_text())["cycle"]["kind"] == "CYCLE"
-        assert {Path(f).suffix for f in record["maps"]["planar"]["files"].values()} == {
-            ".npz",
-            ".json",
-            ".png",
-        }
-        assert all((folder / f).exists() for f in record["maps"]["planar"]["files"].values())
-        assert 0 < record["maps"]["planar"]["dark_blue_share"] < 1
+        (cycle,) = record["controllers"]  # a walk cycle and nothing else
+        planar = cycle["maps"]["planar"]
+        assert cycle["kind"] == "CYCLE" and cycle["frames"] == record["frames"]
+        assert {Path(f).suffix for f in planar["files"].values()} == {".npz", ".json", ".png"}
+        assert all((folder / f).exists() for f in planar["files"].values())
+        assert 0 < planar["dark_blue_share"] < 1
     library = core("library").load_library(out / "library.json")
     assert {e.clip for e in library.entries} == ids
     blend = next(e for e in library.entries if e.source == "accad_walk.blend")
@@ -249,6 +248,7 @@ def test_report_lists_every_clip(mixed_done, three_done):
     )
     assert re.fullmatch(r"left \d+, right \d+", walk["Contacts"])
     assert re.fullmatch(r"\d+-\d+", walk["Cycle"]) and float(walk["Total s"]) > 0
+    assert walk["Controllers"] == "CYCLE " + walk["Cycle"]
     assert "Failed to read blend file" in rows["truncated.blend"]["Message"]
     assert rows["stick.blend--StickAction"]["Message"]
     out = three_done[0]
@@ -270,6 +270,11 @@ def test_rerun_skips_done_and_redoes_what_changed(mixed, mixed_done, tmp_path):
     assert redone == {"mocap__walk.bvh": "ok", "broken.fbx": "failed", "truncated.blend": "failed"}
     assert "3 of 6 clips already done" in proc.stdout
     assert records(out)["mocap__walk.bvh"]["kind"] == "STEP"  # the new file's clip
+    library = core("library").load_library(out / "library.json")
+    held = {e.kind: e.frames for e in library.entries if e.clip == "mocap__walk.bvh"}
+    assert set(held) == {"CYCLE", "START", "STEP"}  # every controller the sidestep holds
+    row = next(r for r in report(out) if r["Clip"] == "mocap__walk.bvh")
+    assert row["Controllers"] == ", ".join("%s %d-%d" % (k, *held[k]) for k in held)
 
 
 @pytest.mark.blender

@@ -1,4 +1,5 @@
-"""A controller library on disk: ``library.json``, the controllers a batch run found.
+"""A controller library on disk: ``library.json``, the controllers a batch run found: one entry
+per controller a clip holds (its cycle, start, stop or step), so a clip id can repeat.
 
 Format 1 (JSON, UTF-8)::
 
@@ -7,11 +8,11 @@ Format 1 (JSON, UTF-8)::
        {"clip": "walks__accad_walk.blend--ACCAD_Walk",   # the clip id, its folder beside the file
         "source": "walks/accad_walk.blend",              # the input file, relative to the batch's
         "action": "ACCAD_Walk",                          #   folder; the action (null: the file's
-        "kind": "CYCLE",                                 #   only clip); CYCLE or STEP
-        "frames": [1, 34],                               # the controller's cycle, file frames
+        "kind": "CYCLE",                                 #   only clip); CYCLE, START, STOP, STEP
+        "frames": [1, 34],                               # the controller's frames in the file
         "fps": 120.0, "leg_length_m": 0.93,
         "skeleton": {"bones": ["Hips", ...], "rest_lengths_m": [0.0, ...]},
-        "valid_parameters": {"planar": "walks__accad_walk.blend--ACCAD_Walk/planar_valid.npz"}}
+        "valid_parameters": {"planar": "walks__accad_walk.blend--ACCAD_Walk/cycle/planar_valid.npz"}}
      ]}
 
 ``rest_lengths_m``: per bone, its rest head to its parent's rest head in world metres (0 for a
