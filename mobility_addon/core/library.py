@@ -12,7 +12,8 @@ Format 1 (JSON, UTF-8)::
         "frames": [1, 34],                               # the controller's frames in the file
         "fps": 120.0, "leg_length_m": 0.93,
         "skeleton": {"bones": ["Hips", ...], "rest_lengths_m": [0.0, ...]},
-        "valid_parameters": {"planar": "walks__accad_walk.blend--ACCAD_Walk/cycle/planar_valid.npz"}}
+        "valid_parameters": {"planar": "walks__accad_walk.blend--ACCAD_Walk/cycle/planar_valid.npz"}
+       }
      ]}
 
 ``rest_lengths_m``: per bone, its rest head to its parent's rest head in world metres (0 for a
