@@ -3,8 +3,9 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, root-motion, steps, coverage (see --help of each).
-Common options: --object NAME, --action NAME (the clip), --contact-height M, --contact-speed M/S,
+Subcommands: analyze, deform, step-to, root-motion, steps, coverage, steer, batch (a folder of
+clips, see scripts/batch.py) (see --help of each). Common options: --object NAME, --action NAME
+(the clip), --controller cycle|start|stop|step, --contact-height M, --contact-speed M/S,
 --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the result), --save
 OUT.blend (the file with the new data).
 
@@ -27,6 +28,9 @@ from pathlib import Path
 import bpy
 
 ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT / "scripts") not in sys.path:  # `blender -P` leaves the script's folder out
+    sys.path.insert(0, str(ROOT / "scripts"))
+import batch  # noqa: E402
 
 
 @contextmanager
@@ -84,6 +88,8 @@ def prepared_armature(args):
             setattr(obj.mobility, name, value)
     if args.root_motion:
         obj.mobility.root_motion = args.root_motion.upper().replace("-", "_")
+    if args.controller:
+        obj.mobility.controller = args.controller.upper()
     return obj
 
 
@@ -129,6 +135,34 @@ def cmd_deform(args, package, obj) -> dict:
         args.lock_plants,
     )
     return _deform_report(deform.deform_object(obj, settings))
+
+
+def cmd_plan_to(args, package, obj) -> dict:
+    plan = _module(package, "blender.plan")
+    if args.target:
+        target = bpy.data.objects.get(args.target)
+        if target is None:
+            raise LookupError("no target object named '%s'" % args.target)
+        result = plan.plan_to_target(obj, target)
+    else:
+        forward, right, facing = args.placement
+        result = plan.plan_to_placement(obj, (right, forward, math.radians(facing)))
+    print(result.describe())
+    return {
+        "action": result.action.name,
+        "steps": [
+            {
+                "controller": s.controller,
+                "stretch_m": s.params[0],
+                "turn_deg": math.degrees(s.params[1]),
+                "orientation_deg": math.degrees(s.params[2]),
+            }
+            for s in result.plan.steps
+        ],
+        "planning_s": result.plan.seconds,
+        "miss_m": result.miss[0],
+        "miss_deg": math.degrees(result.miss[1]),
+    }
 
 
 def cmd_root_motion(args, package, obj) -> dict:
@@ -205,6 +239,27 @@ def cmd_coverage(args, package, obj) -> dict:
     return out
 
 
+def cmd_steer(args, package, obj) -> dict:
+    steering = _module(package, "core.steering")
+    settings = steering.SteerSettings(
+        turn_step=math.radians(args.turn_step),
+        stretch_step=args.stretch_step,
+        orientation_step=math.radians(args.orientation_step),
+        stay_valid=not args.no_stay_valid,
+    )
+    result = _module(package, "blender.steer").steer_headless(
+        obj, steering.parse_keys(args.keys), args.frames, settings
+    )
+    print(result.describe())
+    return {
+        "action": result.action.name,
+        "frames": result.frames,
+        "keys": result.action["mobility_keys"],
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
+    }
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
     sub = p.add_subparsers(dest="command", required=True)
@@ -233,6 +288,16 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="bake the nearest reachable placement when the target is out of reach",
     )
+    pt = sub.add_parser("plan-to", help="the fewest dark-blue steps onto a placement, baked")
+    where = pt.add_mutually_exclusive_group(required=True)
+    where.add_argument("--target", help="object marking the placement (its +Y is the facing)")
+    where.add_argument(
+        "--placement",
+        type=float,
+        nargs=3,
+        metavar=("FORWARD", "RIGHT", "FACING"),
+        help="metres forward, metres right, degrees left of the start facing",
+    )
     sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
@@ -248,6 +313,21 @@ def parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--cell", type=float, default=0.0, help="cell size in metres (0: from the clip)")
     m.add_argument("--out", type=Path, help="folder for the .npz, .json and .png of each map")
+    w = sub.add_parser("steer", help="bake what steering with these key presses gives")
+    w.add_argument("--frames", type=int, required=True, help="frames to steer")
+    w.add_argument(
+        "--keys",
+        default="",
+        help="'FRAME:KEY,...' presses after that frame; keys LEFT RIGHT UP DOWN A D",
+    )
+    w.add_argument("--turn-step", type=float, default=10.0, help="degrees per Left/Right press")
+    w.add_argument("--stretch-step", type=float, default=0.1, help="metres per Up/Down press")
+    w.add_argument("--orientation-step", type=float, default=10.0, help="degrees per A/D press")
+    w.add_argument(
+        "--no-stay-valid",
+        action="store_true",
+        help="let keys leave the dark-blue region of the clip's planar map",
+    )
     for s in (d, c):
         s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
         s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
@@ -259,6 +339,12 @@ def parser() -> argparse.ArgumentParser:
     for s in sub.choices.values():
         s.add_argument("--object", help="armature object (default: the active or only armature)")
         s.add_argument("--action", help="the clip to use (default: the armature's assigned action)")
+        s.add_argument(
+            "--controller",
+            choices=["cycle", "start", "stop", "step"],
+            help="which controller of the clip to build (default: the armature's choice, else a "
+            "step from rest to rest if the clip holds one, else its best gait cycle)",
+        )
         s.add_argument(
             "--contact-height",
             type=float,
@@ -277,6 +363,9 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument("--blend", type=Path, help="open this .blend first (bpy wheel mode)")
         s.add_argument("--json", type=Path, help="write the result as JSON here")
         s.add_argument("--save", type=Path, help="save the resulting .blend here")
+    b = sub.add_parser("batch", help="analyse every clip under a folder, resumable")
+    batch.add_options(b)
+    b.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
     return p
 
 
@@ -285,8 +374,10 @@ COMMANDS = {
     "deform": cmd_deform,
     "step-to": cmd_step_to,
     "root-motion": cmd_root_motion,
+    "plan-to": cmd_plan_to,
     "steps": cmd_steps,
     "coverage": cmd_coverage,
+    "steer": cmd_steer,
 }
 
 
@@ -325,6 +416,12 @@ def save_results(args, result) -> list[str]:
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(joined_negatives(argv))
+    if args.command == "batch":  # no single armature: progress is printed as it goes
+        try:
+            return batch.run_batch(args)
+        except Exception as exc:
+            print("mobility: error: %s" % one_line(exc), file=sys.stderr)
+            return 1
     shown = io.StringIO()
     try:
         if args.blend:

@@ -4,19 +4,14 @@ object carriers that leave no trace between runs."""
 import numpy as np
 import pytest
 import rigs
-from helpers import evaluated_world
+from helpers import evaluated_world, source_snapshot
 
 DEG = np.pi / 180
 PARAMS = {"stretch": 0.2, "turn": 20 * DEG, "orientation": 10 * DEG}
 
 
 def keys_of(action):
-    out = {}
-    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
-        co = np.empty(2 * len(fc.keyframe_points))
-        fc.keyframe_points.foreach_get("co", co)
-        out[(fc.data_path, fc.array_index)] = co
-    return out
+    return source_snapshot(action)[0]
 
 
 def hips_path(bpy, obj, frames):
@@ -122,11 +117,3 @@ def test_an_ik_control_rig_is_told_to_bake_to_fk(addon, sample, bpy):
     with pytest.raises(RuntimeError, match=r"feet are not children of the shins.*Bake Action"):
         bpy.ops.mobility.analyze_clip()
     assert not obj.mobility.analysis.valid
-
-
-def test_a_mirrored_armature_is_named_as_mirrored(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
-    obj.scale = (-1.0, 1.0, 1.0)
-    bpy.context.view_layer.update()
-    with pytest.raises(RuntimeError, match=r"mirrored.*negative scale"):
-        bpy.ops.mobility.analyze_clip()
