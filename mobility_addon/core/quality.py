@@ -164,6 +164,10 @@ class QualitySettings:
     knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
     heel_factor: float = 1.5  # times the capture's own heel-lift range on contact frames
     yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
+    # The four motion checks are always measured (face attributes, JSON); they count as
+    # continuity errors in the classes only when on: calibrated against the paper's Figure 4
+    # they still reject most of a stop step's orientations, so they are off by default.
+    count_motion: bool = False
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
@@ -682,7 +686,8 @@ class QualityModel:
             heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
             over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
             twist |= over > st.yaw_factor * leg.yaw_margin
-        jump = jump | speed | knee | heel | twist
+        if st.count_motion:
+            jump = jump | speed | knee | heel | twist
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
         return SampleQuality(
