@@ -143,6 +143,12 @@ def test_deform_parameters_beyond_their_range_are_refused(addon, sample, bpy, pr
     refused(bpy, bpy.ops.mobility.deform_clip, match, **props)
 
 
+def test_the_ends_of_the_range_are_accepted(addon, sample, bpy):
+    """A float property holds -90 degrees as a hair beyond it: the range's ends still work."""
+    open_walk(sample)
+    assert bpy.ops.mobility.deform_clip(turn=-90 * DEG, orientation=75 * DEG) == {"FINISHED"}
+
+
 def test_steps_beyond_the_range_or_count_are_refused(addon, sample, bpy):
     open_walk(sample)
     refused(bpy, bpy.ops.mobility.generate_steps, "stretch 50 m is outside", stretch=50.0)

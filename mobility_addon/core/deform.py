@@ -46,7 +46,7 @@ class ParameterLimits:
             value = np.asarray(value, dtype=float)
             if not np.all(np.isfinite(value)):
                 raise ClipError("%s must be a finite number" % label)
-            eps = 1e-9 * max(1.0, abs(high))
+            eps = 1e-6 * max(1.0, abs(high))  # a float32 property lands just past the end
             if np.any(value < low - eps) or np.any(value > high + eps):
                 worst = value.flat[np.argmax(np.abs(value))]
                 units = "m" if unit == 1.0 else "deg"
