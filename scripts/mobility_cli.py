@@ -257,6 +257,18 @@ def cmd_steer(args, package, obj) -> dict:
     }
 
 
+def placement_arguments(sub) -> None:
+    where = sub.add_mutually_exclusive_group(required=True)
+    where.add_argument("--target", help="object marking the placement (its +Y is the facing)")
+    where.add_argument(
+        "--placement",
+        type=float,
+        nargs=3,
+        metavar=("FORWARD", "RIGHT", "FACING"),
+        help="metres forward, metres right, degrees left of the start facing",
+    )
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
     sub = p.add_subparsers(dest="command", required=True)
@@ -269,30 +281,14 @@ def parser() -> argparse.ArgumentParser:
     d = sub.add_parser("deform", help="deform the cycle and bake it into a new action")
     d.add_argument("--no-fix-feet", action="store_true", help="skip the feet IK")
     t = sub.add_parser("step-to", help="step so that the end placement lands on a target")
-    where = t.add_mutually_exclusive_group(required=True)
-    where.add_argument("--target", help="object marking the placement (its +Y is the facing)")
-    where.add_argument(
-        "--placement",
-        type=float,
-        nargs=3,
-        metavar=("FORWARD", "RIGHT", "FACING"),
-        help="metres forward, metres right, degrees left of the start facing",
-    )
+    placement_arguments(t)
     t.add_argument(
         "--go-nearest",
         action="store_true",
         help="bake the nearest reachable placement when the target is out of reach",
     )
     pt = sub.add_parser("plan-to", help="the fewest dark-blue steps onto a placement, baked")
-    where = pt.add_mutually_exclusive_group(required=True)
-    where.add_argument("--target", help="object marking the placement (its +Y is the facing)")
-    where.add_argument(
-        "--placement",
-        type=float,
-        nargs=3,
-        metavar=("FORWARD", "RIGHT", "FACING"),
-        help="metres forward, metres right, degrees left of the start facing",
-    )
+    placement_arguments(pt)
     sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")

@@ -29,6 +29,13 @@ def _armature_poll(cls, context, need_action=False) -> bool:
     return True
 
 
+def _target_object(name: str):
+    target = bpy.data.objects.get(name)
+    if target is None:
+        raise ClipError("No target object named '%s'; pick one in the Mobility panel" % name)
+    return target
+
+
 def _report_failure(op, exc) -> set:
     log.info("%s refused: %s", op.bl_idname, exc)
     op.report({"ERROR"}, str(exc))
@@ -225,14 +232,8 @@ class MOBILITY_OT_plan_to_target(bpy.types.Operator):
         return _armature_poll(cls, context, need_action=True)
 
     def execute(self, context):
-        target = bpy.data.objects.get(self.target)
-        if target is None:
-            self.report(
-                {"ERROR"},
-                "No target object named '%s'; pick one in the Mobility panel" % self.target,
-            )
-            return {"CANCELLED"}
         try:
+            target = _target_object(self.target)
             plan.plan_to_target(context.active_object, target, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
@@ -264,14 +265,8 @@ class MOBILITY_OT_step_to_target(bpy.types.Operator):
         return _armature_poll(cls, context, need_action=True)
 
     def execute(self, context):
-        target = bpy.data.objects.get(self.target)
-        if target is None:
-            self.report(
-                {"ERROR"},
-                "No target object named '%s'; pick one in the Mobility panel" % self.target,
-            )
-            return {"CANCELLED"}
         try:
+            target = _target_object(self.target)
             deform.step_to_target(
                 context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
             )
