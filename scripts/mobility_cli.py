@@ -135,12 +135,17 @@ def cmd_deform(args, package, obj) -> dict:
     return _deform_report(deform.deform_object(obj, settings))
 
 
+def target_object(name: str):
+    target = bpy.data.objects.get(name)
+    if target is None:
+        raise LookupError("no target object named '%s'" % name)
+    return target
+
+
 def cmd_plan_to(args, package, obj) -> dict:
     plan = _module(package, "blender.plan")
     if args.target:
-        target = bpy.data.objects.get(args.target)
-        if target is None:
-            raise LookupError("no target object named '%s'" % args.target)
+        target = target_object(args.target)
         result = plan.plan_to_target(obj, target)
     else:
         forward, right, facing = args.placement
@@ -175,9 +180,7 @@ def print_report(_kind, message):
 def cmd_step_to(args, package, obj) -> dict:
     deform = _module(package, "blender.deform")
     if args.target:
-        target = bpy.data.objects.get(args.target)
-        if target is None:
-            raise LookupError("no target object named '%s'" % args.target)
+        target = target_object(args.target)
         result = deform.step_to_target(obj, target, args.keep_speed, args.go_nearest)
     else:
         forward, right, facing = args.placement

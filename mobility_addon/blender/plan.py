@@ -109,10 +109,12 @@ def step_set(controller, settings: ChainSettings = ChainSettings()) -> StepSet:
     )
 
 
-def plan_to_placement(obj, wanted, label: str = "the placement", report=None) -> PlanResult:
+def plan_to_placement(
+    obj, wanted, label: str = "the placement", report=None, built=None
+) -> PlanResult:
     """Plan and bake `<action> [plan]` to a placement (x right, y forward, yaw) in the clip's
     start frame: the fewest dark-blue steps, the last one by the exact inverse."""
-    built = build_controller(obj)
+    built = built or build_controller(obj)
     controller = built.controller
     wanted = np.asarray(wanted, dtype=float)
     steps = step_set(controller)
@@ -126,7 +128,7 @@ def plan_to_placement(obj, wanted, label: str = "the placement", report=None) ->
     except ClipError as exc:
         raise ClipError("%s: %s" % (label, exc)) from None
     schedule = [s.params for s in plan.steps]
-    result = generate_steps(obj, schedule, report=None, kind="plan", at_once=True)
+    result = generate_steps(obj, schedule, kind="plan", at_once=True, built=built)
     end = _local(controller.trajectory.matrices()[0], result.end_ground)
     miss = (
         float(np.hypot(*(end[:2] - wanted[:2]))),
@@ -147,6 +149,6 @@ def plan_to_placement(obj, wanted, label: str = "the placement", report=None) ->
 
 def plan_to_target(obj, target_obj, report=None) -> PlanResult:
     """Plan to an object's floor position facing its local +Y."""
-    controller = build_controller(obj).controller
-    wanted = target_placement(controller, target_obj)
-    return plan_to_placement(obj, wanted, "target '%s'" % target_obj.name, report)
+    built = build_controller(obj)
+    wanted = target_placement(built.controller, target_obj)
+    return plan_to_placement(obj, wanted, "target '%s'" % target_obj.name, report, built)

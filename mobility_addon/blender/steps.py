@@ -60,15 +60,16 @@ def generate_steps(
     report=None,
     kind: str = "steps",
     at_once: bool = False,
+    built=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
-    `<action> [kind]`."""
+    `<action> [kind]`; `built` is the armature's controller when the caller has it already."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     if not 1 <= len(schedule) <= MAX_CYCLES:
         raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
     if any(len(p) != 3 for p in schedule):
         raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
-    built = build_controller(obj)
+    built = built or build_controller(obj)
     controller = built.controller
     arr = np.array(schedule)
     ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)

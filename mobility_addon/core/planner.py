@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clip import ClipError
+from .trajectory import relative_placement
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
 # a step or two more than the fewest), which keeps planning within tens of milliseconds.
@@ -82,11 +83,10 @@ def undo(end: np.ndarray, moves: np.ndarray) -> np.ndarray:
 
 
 def relative(state: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """`target` in the frame of `state` (the inverse of ``compose``)."""
-    d = np.asarray(target[:2], dtype=float) - state[:2]
-    c, s = np.cos(state[2]), np.sin(state[2])
-    yaw = np.angle(np.exp(1j * (target[2] - state[2])))
-    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], yaw])
+    """`target` in the frame of `state` (the inverse of ``compose``), its yaw wrapped."""
+    rel = relative_placement(state[:2], state[2], np.asarray(target[:2]), target[2])
+    rel[2] = np.angle(np.exp(1j * rel[2]))
+    return rel
 
 
 def spread(step_set: StepSet, count: int) -> np.ndarray:
