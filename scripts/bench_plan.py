@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
-from mobility_addon.blender import analysis, plan  # noqa: E402
+from mobility_addon.blender import analysis, stepsets  # noqa: E402
 from mobility_addon.core.clip import ClipError  # noqa: E402
 from mobility_addon.core.planner import plan_to  # noqa: E402
 
@@ -41,7 +41,7 @@ def main(argv=None) -> int:
         obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
         controller = analysis.build_controller(obj).controller
         start = time.perf_counter()
-        steps = plan.step_set(controller)
+        steps = stepsets.step_set(controller)
         print(
             "dark-blue step set: %d steps in %.2f s (once per controller)"
             % (len(steps.params), time.perf_counter() - start)

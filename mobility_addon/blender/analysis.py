@@ -4,7 +4,7 @@ Analysis is stored on the armature and its action; deform, steps and maps only r
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,13 +91,14 @@ def analyze_armature(
     settings: AnalysisSettings | None = None,
     redetect: bool = False,
     stored_cycle: bool = False,
+    cycle_frames: tuple[int, int] | None = None,
 ) -> SourceClip:
     """Read the armature's source clip and analyse it, changing nothing.
 
     Contacts come from the action's pose markers when there are any (the user's edit wins)
     and a manual frame range the user set is the cycle; ``redetect`` ignores both.
     ``stored_cycle`` takes the action's frame range as the cycle whoever set it, as every
-    operation after Analyse does.
+    operation after Analyse does; ``cycle_frames`` (scene frames) takes that range instead.
     """
     rig.require_armature(obj)
     action, slot, note = source_action(obj)
@@ -105,14 +106,18 @@ def analyze_armature(
     clip = rig.read_clip(obj, action, slot, frames, keys.unkeyed_values(obj, action))
     bone_map = resolve_object_bone_map(obj, forward_kinematics(clip))
     rig.check_inheritance(obj, bone_map.values())
+    if cycle_frames is not None:
+        cycle_range = (cycle_frames[0] - int(frames[0]), cycle_frames[1] - int(frames[0]))
+    elif redetect:
+        cycle_range = None
+    else:
+        cycle_range = (markers.cycle_range if stored_cycle else markers.user_range)(action, frames)
     result = analyze_clip(
         clip,
         bone_map,
         settings or settings_of(obj),
         contact_intervals=None if redetect else markers.read_contacts(action, frames),
-        cycle_range=None
-        if redetect
-        else (markers.cycle_range if stored_cycle else markers.user_range)(action, frames),
+        cycle_range=cycle_range,
         bone_lengths={b.name: b.length for b in obj.data.bones},
     )
     log.info("analysed '%s' of '%s': %s", action.name, obj.name, result.cycle.kind)
@@ -121,9 +126,14 @@ def analyze_armature(
     return SourceClip(result, action, slot, note)
 
 
-def build_controller(obj) -> BuiltController:
-    """The controller of the armature's source clip, read without changing anything."""
-    source = analyze_armature(obj, stored_cycle=True)
+def build_controller(obj, kind: str = "", frames: tuple[int, int] | None = None) -> BuiltController:
+    """The controller of the armature's source clip, read without changing anything: the one
+    analysed, or the `kind` over `frames` (scene frames; a library entry's)."""
+    if frames is None:
+        source = analyze_armature(obj, stored_cycle=True)
+    else:
+        settings = replace(settings_of(obj), controller=kind)
+        source = analyze_armature(obj, settings, cycle_frames=frames)
     return BuiltController(Controller(source.analysis), source.action, source.slot)
 
 

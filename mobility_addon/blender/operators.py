@@ -12,7 +12,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
 from ..core.steering import SteerSettings
-from . import analysis, coverage, deform, plan, progress, properties, steer, steps
+from . import analysis, coverage, deform, library, plan, progress, properties, steer, steps
 
 log = logging.getLogger(__name__)
 
@@ -219,7 +219,8 @@ class MOBILITY_OT_plan_to_target(bpy.types.Operator):
     bl_label = "Plan to Target"
     bl_description = (
         "Chain the fewest fully valid (dark-blue) steps that end on the target object's floor "
-        "position facing its +Y axis, and bake them into a new action"
+        "position facing its +Y axis, over the scene library's controllers when it has any "
+        "(else the clip's own), and bake them into a new action"
     )
     bl_options = {"REGISTER", "UNDO"}
 
@@ -367,6 +368,103 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
         m = context.active_object.mobility
         m.cycles.remove(m.cycle_index)
         m.cycle_index = min(m.cycle_index, len(m.cycles) - 1)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_library_add(bpy.types.Operator):
+    bl_idname = "mobility.library_add"
+    bl_label = "Add to Library"
+    bl_description = (
+        "Add the active armature's analysed controller to the scene's library (its dark-blue "
+        "steps computed now), or update it when the library has it already"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not _armature_poll(cls, context, need_action=True):
+            return False
+        if not context.active_object.mobility.analysis.valid:
+            cls.poll_message_set("Analyse the clip first")
+            return False
+        return True
+
+    def execute(self, context):
+        try:
+            library.add_entry(context.scene, context.active_object, self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_library_remove(bpy.types.Operator):
+    bl_idname = "mobility.library_remove"
+    bl_label = "Remove from Library"
+    bl_description = "Remove the selected controller from the scene's library"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: IntProperty(name="Index", description="Library row to remove (-1: the selected one)",
+                       default=-1)  # fmt: skip
+
+    @classmethod
+    def poll(cls, context):
+        if not context.scene.mobility_library.entries:
+            cls.poll_message_set("The library is empty")
+            return False
+        return True
+
+    def execute(self, context):
+        lib = context.scene.mobility_library
+        try:
+            library.remove_entry(
+                context.scene, lib.active_index if self.index < 0 else self.index, self.report
+            )
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
+    bl_idname = "mobility.library_export"
+    bl_label = "Export Library"
+    bl_description = (
+        "Write the scene's library to library.json, with the dark-blue parameter sets of each "
+        "controller in a .npz beside it"
+    )
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        if not context.scene.mobility_library.entries:
+            cls.poll_message_set("The library is empty")
+            return False
+        return True
+
+    def execute(self, context):
+        try:
+            library.export_library(context.scene, self.filepath, self.report)
+        except (ClipError, OSError) as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_library_import(bpy.types.Operator, ImportHelper):
+    bl_idname = "mobility.library_import"
+    bl_label = "Import Library"
+    bl_description = (
+        "Replace the scene's library with a library.json; each controller's armature and clip "
+        "must be in this file"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+
+    def execute(self, context):
+        try:
+            library.import_library(context.scene, self.filepath, self.report)
+        except (ClipError, OSError, ValueError, KeyError) as exc:
+            return _report_failure(self, exc)
         return {"FINISHED"}
 
 
@@ -533,6 +631,10 @@ classes = (
     MOBILITY_OT_generate_steps,
     MOBILITY_OT_cycle_add,
     MOBILITY_OT_cycle_remove,
+    MOBILITY_OT_library_add,
+    MOBILITY_OT_library_remove,
+    MOBILITY_OT_library_export,
+    MOBILITY_OT_library_import,
     MOBILITY_OT_coverage_map,
     MOBILITY_OT_steer,
 )

@@ -222,6 +222,47 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
         layout.label(text="green to red: 1 to 4+ frames with leg collisions")
 
 
+class MOBILITY_UL_library(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0):
+        row = layout.row(align=True)
+        row.label(text=item.name, icon="ARMATURE_DATA")
+        row.label(text="%s > %s, %d" % (item.first_support, item.last_support, item.step_count))
+
+
+class MOBILITY_PT_library(bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_library"
+    bl_label = "Library"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mobility"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        lib = context.scene.mobility_library
+        layout = self.layout
+        row = layout.row()
+        row.template_list("MOBILITY_UL_library", "", lib, "entries", lib, "active_index", rows=4)
+        col = row.column(align=True)
+        col.operator("mobility.library_add", text="", icon="ADD")
+        col.operator("mobility.library_remove", text="", icon="REMOVE")
+        if 0 <= lib.active_index < len(lib.entries):
+            entry = lib.entries[lib.active_index]
+            box = layout.box()
+            box.label(
+                text="%s, frames %d-%d" % (entry.armature.name if entry.armature else "?",
+                                           entry.frame_start, entry.frame_end)
+            )  # fmt: skip
+            box.label(
+                text="Support: %s first, %s last (follows what ends on its first)"
+                % (entry.first_support, entry.last_support)
+            )
+            box.label(text="%d dark-blue steps" % entry.step_count)
+        row = layout.row(align=True)
+        row.operator("mobility.library_import", text="Import", icon="IMPORT")
+        row.operator("mobility.library_export", text="Export", icon="EXPORT")
+        layout.label(text="Plan to Target plans over the library when it has controllers")
+
+
 classes = (
     MOBILITY_PT_main,
     MOBILITY_PT_bone_map,
@@ -230,5 +271,7 @@ classes = (
     MOBILITY_UL_cycles,
     MOBILITY_PT_steps,
     MOBILITY_PT_coverage,
+    MOBILITY_UL_library,
+    MOBILITY_PT_library,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

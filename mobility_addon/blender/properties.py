@@ -1,4 +1,5 @@
-"""Data stored on the armature object: its bone map and the latest clip analysis."""
+"""Data stored on the armature object (its bone map and the latest clip analysis) and on the
+scene (its controller library)."""
 
 from __future__ import annotations
 
@@ -358,6 +359,60 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     )
 
 
+def _is_armature(_entry, obj) -> bool:
+    return obj.type == "ARMATURE"
+
+
+class MOBILITY_PG_library_entry(bpy.types.PropertyGroup):
+    """One controller of the scene's library. Its skeleton (custom properties ``bones`` and
+    ``rest_lengths_m``) and dark-blue parameter sets (``dark_blue``: stretch m, turn rad,
+    orientation rad per row, flattened; a single-cycle deformation's, as the maps hold them)
+    are stored on it, so they save with the .blend."""
+
+    armature: PointerProperty(
+        name="Armature",
+        description="The armature whose clip the controller is built from",
+        type=bpy.types.Object,
+        poll=_is_armature,
+    )
+    action: PointerProperty(
+        name="Clip", description="The source clip of the controller", type=bpy.types.Action
+    )
+    kind: EnumProperty(name="Kind", description="What the controller is", items=KIND_ITEMS)
+    frame_start: IntProperty(name="Start", description="The controller's first frame")
+    frame_end: IntProperty(name="End", description="The controller's last frame")
+    first_support: StringProperty(
+        name="First Support",
+        description="Support at the first frame: REST, or the foot touching down (l, r)",
+    )
+    last_support: StringProperty(
+        name="Last Support",
+        description="Support at the last frame: REST, or the foot touching down (l, r)",
+    )
+    fps: FloatProperty(name="FPS", description="Frames per second of the clip")
+    leg_length: FloatProperty(
+        name="Leg Length",
+        description="Hip to ankle on the clip's frames",
+        unit="LENGTH",
+        subtype="DISTANCE",
+    )
+    step_count: IntProperty(
+        name="Dark-Blue Steps", description="How many fully valid parameter sets it holds"
+    )
+
+
+class MOBILITY_PG_library(bpy.types.PropertyGroup):
+    """The scene's controller library: controllers of one skeleton the planner chains."""
+
+    entries: CollectionProperty(
+        name="Controllers",
+        description="The library's controllers",
+        type=MOBILITY_PG_library_entry,
+        override={"LIBRARY_OVERRIDABLE", "USE_INSERTION"},
+    )
+    active_index: IntProperty(name="Active Controller", description="Selected library row")
+
+
 classes = (
     MOBILITY_PG_bone_map,
     MOBILITY_PG_found,
@@ -365,6 +420,8 @@ classes = (
     MOBILITY_PG_deform,
     MOBILITY_PG_cycle,
     MOBILITY_PG_settings,
+    MOBILITY_PG_library_entry,
+    MOBILITY_PG_library,
 )
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
@@ -377,8 +434,15 @@ def register():
         type=MOBILITY_PG_settings,
         override={"LIBRARY_OVERRIDABLE"},
     )
+    bpy.types.Scene.mobility_library = PointerProperty(
+        name="Mobility Library",
+        description="The scene's library of mobility controllers",
+        type=MOBILITY_PG_library,
+        override={"LIBRARY_OVERRIDABLE"},
+    )
 
 
 def unregister():
+    del bpy.types.Scene.mobility_library
     del bpy.types.Object.mobility
     _unregister()

@@ -10,7 +10,7 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
-from ..core.stream import ChainSettings, StreamingController, chain_contacts
+from ..core.stream import ChainSettings, StreamingController, sequence_contacts
 from ..core.words import count, shortfall_summary
 from .analysis import build_controller
 from .keys import Motion, bake
@@ -38,17 +38,23 @@ class StepsResult:
         )
 
 
-def chain(streamer: StreamingController, schedule, at_once: bool = False) -> list:
+def chain(streamer: StreamingController, schedule, at_once: bool = False, sequence=None) -> list:
     """Frames of whole chained cycles, one (stretch, turn, orientation) per cycle. `at_once`
     applies each cycle's parameters from its first frame, as the paper does (so the chain ends
-    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run)."""
-    if not at_once:
-        return streamer.run(schedule)
-    streamer.reset()
+    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run).
+    `sequence`: per cycle, which of the streamer's controllers it is (default: the first); the
+    chain starts on the first controller's start frame whichever comes first."""
+    if sequence is None:
+        if not at_once:
+            return streamer.run(schedule)
+        sequence = [0] * len(schedule)
+    streamer.reset(streamer.plans[0].ground[0], controller=sequence[0])
     out = []
-    for k, params in enumerate(schedule):
-        streamer.set_parameters(*params, at_once=True)
-        count = streamer.plan.frame_count if k == 0 else streamer.plan.last
+    for k, (params, index) in enumerate(zip(schedule, sequence)):
+        streamer.choose(index)
+        streamer.set_parameters(*params, at_once=at_once or k == 0)
+        plan = streamer.plans[index]
+        count = plan.frame_count if k == 0 else plan.last
         out.extend(streamer.step() for _ in range(count))
     return out
 
@@ -61,9 +67,13 @@ def generate_steps(
     kind: str = "steps",
     at_once: bool = False,
     built=None,
+    followers=(),
+    sequence=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
-    `<action> [kind]`; `built` is the armature's controller when the caller has it already."""
+    `<action> [kind]`; `built` is the armature's controller when the caller has it already.
+    `followers`: other controllers of the armature's skeleton (a library's) and `sequence`, per
+    cycle, which one it is (0: the armature's own, k: followers[k - 1])."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     if not 1 <= len(schedule) <= MAX_CYCLES:
         raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
@@ -71,18 +81,25 @@ def generate_steps(
         raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
     built = built or build_controller(obj)
     controller = built.controller
-    arr = np.array(schedule)
-    ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
-    poses = chain(StreamingController(controller, settings), schedule, at_once)
-    n = controller.frame_count
+    controllers = (controller, *followers)
+    indices = [0] * len(schedule) if sequence is None else list(sequence)
+    for index, params in zip(indices, schedule):
+        ParameterLimits().check(*params, controllers[index].path_length)
+    streamer = StreamingController(controller, settings, followers)
+    poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
+    cycles = [controllers[k] for k in indices]
     contacts = {
-        side: chain_contacts(found, n, len(schedule))
-        for side, found in controller.contacts.intervals.items()
+        side: sequence_contacts([(c.contacts.intervals[side], c.frame_count) for c in cycles])
+        for side in controller.contacts.intervals
     }
     shortfall = np.array([p.shortfall for p in poses])
+    object_matrix = np.array([p.object_matrix for p in poses])
+    if followers and controller.analysis.carrier != "OBJECT":
+        # the bake keys no object: the bones are keyed under the armature's own matrix
+        object_matrix[:] = controller.clip.object_matrix[0]
     motion = Motion(
         world=np.array([p.world for p in poses]),
-        object_matrix=np.array([p.object_matrix for p in poses]),
+        object_matrix=object_matrix,
         shortfall=shortfall,
         frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),
         contacts=contacts,

@@ -1,10 +1,12 @@
 """Plan steps to a placement: the fewest chained steps, each inside its controller's dark-blue
 region, that end on the target, the last one by the controller's exact inverse.
 
-A best-first search over placements (x right, y forward, facing; the start frame's) whose moves
-are each controller's dark-blue deformations (what its maps found fully valid). The heuristic
-counts the steps still needed at the longest dark-blue stride and the largest dark-blue turn, so
-plans with fewer steps come first; among equal counts, the least deformation wins.
+A best-first search over states (placement: x right, y forward, facing, the start frame's; and
+the support the last step ended on) whose moves are each controller's dark-blue deformations
+(what its maps found fully valid), from the controllers that can follow the last one (a library's:
+``library.follows``). The heuristic counts the steps still needed at the longest dark-blue stride
+and the largest dark-blue turn, so plans with fewer steps come first; among equal counts, the
+least deformation wins.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clip import ClipError
+from .library import follows
 from .trajectory import relative_placement
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
@@ -31,7 +34,8 @@ class StepSet:
     ``params`` (S, 3): dark-blue (stretch m, turn rad, orientation rad); ``moves`` (S, 3): the
     placement each reaches from the step's start, in that start's frame. ``solve(target)`` gives
     the exact parameters reaching a placement (or None when out of reach); ``valid(params)``
-    says whether parameters lie in the dark-blue region."""
+    says whether parameters lie in the dark-blue region. ``first`` and ``last``: the support at
+    the step's ends (``library.support_ends``; None: it follows and is followed by anything)."""
 
     name: str
     params: np.ndarray
@@ -39,6 +43,8 @@ class StepSet:
     solve: Callable[[np.ndarray], np.ndarray | None]
     valid: Callable[[np.ndarray], bool]
     scale: np.ndarray  # (3,) typical size of each parameter, to weigh the deformation
+    first: str | None = None
+    last: str | None = None
 
     def cost(self, params: np.ndarray) -> float:
         """How much a step is deformed: the parameters relative to their typical size."""
@@ -145,16 +151,27 @@ def plan_to(
         keys = np.stack(
             [states[:, 0] / resolution[0], states[:, 1] / resolution[0], yaw / resolution[1]], 1
         )
-        return [tuple(k) for k in np.round(keys).astype(int)]
+        return list(map(tuple, np.round(keys).astype(int).tolist()))
 
     start = np.zeros(3)
-    # (priority, tie, steps, deformation, state, path, last): `last` is a step set that may
-    # reach the target from `state` in one more step, tried (exactly) when it comes up
-    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, (), None)]
-    seen = set(cells(start[None]))
+    allowed: dict = {}  # support -> the step sets (with their picked moves) that may follow it
+
+    def following(support):
+        if support not in allowed:
+            allowed[support] = [
+                (s, chosen, close)
+                for (s, chosen), close in zip(picked, near)
+                if follows(support, s.first)
+            ]
+        return allowed[support]
+
+    # (priority, tie, steps, deformation, state, path, support, last): `last` is a step set
+    # that may reach the target from `state` in one more step, tried (exactly) when it comes up
+    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, (), None, None)]
+    seen = {(None, key) for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
-        _, _, count, deformation, state, path, last = heapq.heappop(frontier)
+        _, _, count, deformation, state, path, support, last = heapq.heappop(frontier)
         if last is not None:
             params = last.solve(relative(state, target))
             if params is not None and last.valid(params):
@@ -167,27 +184,31 @@ def plan_to(
             continue
         expanded += 1
         wanted = relative(state, target)
-        for step_set, close in zip(sets, near):
+        options = following(support)
+        for step_set, _, close in options:
             estimate = close(wanted)
             if estimate is not None:  # the exact inverse waits until this comes up
                 item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
-                heapq.heappush(frontier, (*item, state, path, step_set))
+                heapq.heappush(frontier, (*item, state, path, support, step_set))
                 tie += 1
         if count + 1 >= max_steps:
             continue
-        for step_set, chosen in picked:
+        for step_set, chosen, _ in options:
             ends = compose(state, step_set.moves[chosen])
             h = heuristic(ends)
             costs = deformation + np.abs(step_set.params[chosen] / step_set.scale).sum(axis=1)
-            for k, end, key, hk, cost in zip(chosen, ends, cells(ends), h, costs):
+            # fewest steps first, then the least deformation (always below one step)
+            priorities = count + 1 + GREED * h + 1e-3 * costs
+            for k, end, key, priority, cost in zip(
+                chosen, ends, cells(ends), priorities.tolist(), costs.tolist()
+            ):
+                key = (step_set.last, key)
                 if key in seen:
                     continue
                 seen.add(key)
                 params = tuple(float(v) for v in step_set.params[k])
                 step = (step_set.name, params, tuple(float(v) for v in end))
-                # fewest steps first, then the least deformation (always below one step)
-                priority = count + 1 + GREED * float(hk) + 1e-3 * float(cost)
-                item = (priority, tie, count + 1, float(cost), end, path + (step,), None)
+                item = (priority, tie, count + 1, cost, end, path + (step,), step_set.last, None)
                 heapq.heappush(frontier, item)
                 tie += 1
     raise ClipError(

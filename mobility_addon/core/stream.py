@@ -11,10 +11,16 @@ residual offset fade out), and every foot plant carried across the join is corre
 ``F G^-1``: the foot's matrix F at the end of cycle k over the same foot's G at the start of
 k + 1, so the support foot neither slides nor twists. A foot in the air aims at its next
 contact's plant, predicted from the current parameters at every frame (paper, Transitioning).
+
+The cycles may come from different controllers of one skeleton (a library's: a start step, walk
+cycles, a side step, a stop step): the streamer is given them all and told which one the next
+cycle is (``choose``); a join between two controllers eases from the first one's end pose and
+carries the plants by the first one's F over the second one's G, as between two cycles of one.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -115,7 +121,6 @@ class CyclePlan:
         c = controller
         n = c.frame_count
         ground = c.trajectory.matrices()
-        theta = c.trajectory.theta
         cyclic = c.analysis.cycle.kind == "CYCLE"
         return cls(
             frame_count=n,
@@ -126,12 +131,12 @@ class CyclePlan:
             chains=c.chains,
             ground=ground,
             ground_inv=c.ground_inverse,
-            eased=_eased_bodies(c, ground, max(1, round(settings.join_blend * c.clip.fps))),
+            eased=_eased_bodies(c, ground, join_frames(c, settings)),
             steps=c.shape.displacements,
             push=c.shape.weights[:, None] * c.shape.units,
             theta=c.shape.theta,
             start_xy=c.shape.start_xy,
-            closure=-(theta[-1] - theta[0]) if settings.close_heading else 0.0,
+            closure=heading_closure(c, settings),
             feet={
                 ch.side: _FootSchedule(
                     c.contacts.intervals[ch.side], c.phases.weights[ch.side], n, cyclic
@@ -166,18 +171,41 @@ class CyclePlan:
         return start @ self.ground_inv[0] @ local
 
 
-def _eased_bodies(c: Controller, ground: np.ndarray, frames: int) -> np.ndarray:
+def heading_closure(c: Controller, settings: ChainSettings = ChainSettings()) -> float:
+    """The turn added to every chained cycle of `c` to undo the capture's own heading change."""
+    theta = c.trajectory.theta
+    return -(theta[-1] - theta[0]) if settings.close_heading else 0.0
+
+
+def join_frames(c: Controller, settings: ChainSettings) -> int:
+    return max(1, round(settings.join_blend * c.clip.fps))
+
+
+def _end_pose(c: Controller, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """(each bone's local rotation (B, 3, 3), the hips' residual G^-1 H (4, 4)) at `frame`."""
+    hips = c.clip.skeleton.index(c.analysis.bone_map["hips"])
+    _, rotation, _ = decompose(basis_matrices(c.clip)[frame : frame + 1])
+    return rotation[0], c.ground_inverse[frame] @ c.world[frame, hips]
+
+
+def _eased_bodies(
+    c: Controller, ground: np.ndarray, frames: int, before: Controller | None = None
+) -> np.ndarray:
     """Original-placement world matrices of a cycle's first `frames` frames, eased from the end
-    pose of the cycle before: each bone's local rotation offset and the root's residual offset
-    fade out."""
+    pose of the cycle before (of `before`, a controller of the same skeleton; default: `c`):
+    each bone's local rotation offset and the root's residual offset fade out."""
     sk = c.clip.skeleton
     count = len(sk.names)
     hips = sk.index(c.analysis.bone_map["hips"])
     offsets = rest_offsets(sk)
     basis_loc, basis_rot, basis_scale = decompose(basis_matrices(c.clip))
     residual = c.ground_inverse @ c.world[:, hips]
-    join_rot = basis_rot[-1] @ np.swapaxes(basis_rot[0], -1, -2)
-    join_residual = residual[-1] @ np.linalg.inv(residual[0])
+    if before is None:
+        end_rot, end_residual = basis_rot[-1], residual[-1]
+    else:
+        end_rot, end_residual = _end_pose(before, before.frame_count - 1)
+    join_rot = end_rot @ np.swapaxes(basis_rot[0], -1, -2)
+    join_residual = end_residual @ np.linalg.inv(residual[0])
     below_hips = [b for b in range(count) if b == hips or sk.is_ancestor(hips, b)]
     out = []
     for i in range(min(frames, c.frame_count)):
@@ -209,23 +237,58 @@ class StreamState:
     parameters: np.ndarray = field(default_factory=lambda: np.zeros(3))  # in effect, eased
     ramp: tuple = field(default_factory=lambda: (np.zeros(3), np.zeros(3), 0))  # from, to, left
     plants: dict = field(default_factory=dict)  # side -> the D of its current plant
+    controller: int = 0  # which of the streamer's controllers the current cycle is
+    next_controller: int = 0  # and the next one
+    eased: np.ndarray | None = None  # the current cycle's first frames eased from the last's end
 
 
 class StreamingController:
-    """Chained cycles of one controller, produced one frame at a time (see the module doc)."""
+    """Chained cycles produced one frame at a time (see the module doc): of one controller, or
+    of `followers` too (controllers of the same skeleton; ``choose`` picks each cycle's)."""
 
-    def __init__(self, controller: Controller, settings: ChainSettings = ChainSettings()):
-        self.plan = CyclePlan.of(controller, settings)
+    def __init__(
+        self,
+        controller: Controller,
+        settings: ChainSettings = ChainSettings(),
+        followers: Sequence[Controller] = (),
+    ):
+        self.controllers = (controller, *followers)
+        self.settings = settings
+        self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
+        self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
         self.reset()
 
-    def reset(self, start_ground: np.ndarray | None = None) -> None:
-        """Back to the first frame of cycle 0, starting at `start_ground` (default: the clip's)."""
-        p = self.plan
+    def reset(self, start_ground: np.ndarray | None = None, controller: int = 0) -> None:
+        """Back to the first frame of cycle 0 of `controller` (an index into the streamer's
+        controllers), starting at `start_ground` (default: that clip's)."""
+        p = self.plan = self.plans[controller]
         self.state = StreamState(
             start=p.ground[0].copy() if start_ground is None else np.array(start_ground),
             track=(p.start_xy.copy(), 0.0, 0.0),
             plants=dict.fromkeys(p.feet),
+            controller=controller,
+            next_controller=controller,
         )
+
+    def choose(self, controller: int) -> None:
+        """The controller (an index into the streamer's) the next cycle is taken from."""
+        if not 0 <= controller < len(self.plans):
+            raise ValueError("no controller %d among %d" % (controller, len(self.plans)))
+        self.state.next_controller = controller
+
+    def _joined(self, before: int, after: int) -> np.ndarray:
+        """The first frames of a cycle of `after` eased from the end pose of `before`."""
+        if before == after:
+            return self.plans[after].eased
+        if (before, after) not in self._joins:
+            c = self.controllers[after]
+            self._joins[before, after] = _eased_bodies(
+                c,
+                self.plans[after].ground,
+                join_frames(c, self.settings),
+                self.controllers[before],
+            )
+        return self._joins[before, after]
 
     def set_parameters(
         self, stretch: float, turn: float, orientation: float, at_once: bool = False
@@ -267,19 +330,23 @@ class StreamingController:
 
     def _start_next_cycle(self) -> None:
         p, st = self.plan, self.state
+        q = self.plans[st.next_controller]
         end = p.ground_at(st.start, st.track, p.last)
         for ch in p.chains:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                foot = p.world[:, ch.foot]
-                st.plants[ch.side] = st.plants[ch.side] @ foot[p.last] @ similarity_inverse(foot[0])
+                last, first = p.world[p.last, ch.foot], q.world[0, ch.foot]
+                st.plants[ch.side] = st.plants[ch.side] @ last @ similarity_inverse(first)
+        st.eased = self._joined(st.controller, st.next_controller)
+        self.plan, st.controller = q, st.next_controller
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
-        st.track = (p.start_xy.copy(), 0.0, 0.0)
+        st.track = (q.start_xy.copy(), 0.0, 0.0)
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""
-        p, st = self.plan, self.state
-        if st.frame == p.last:
-            self._start_next_cycle()
+        st = self.state
+        if st.frame == self.plan.last:
+            self._start_next_cycle()  # which may switch to another controller's plan
+        p = self.plan
         self._ease_parameters()
         i = st.frame + 1  # -1 + 1 = 0 on the first call; a new cycle resumes at frame 1
         if i > 0:
@@ -287,7 +354,7 @@ class StreamingController:
         st.frame = i
         ground = p.ground_at(st.start, st.track, i)
         delta = ground @ p.ground_inv[i]
-        body = p.eased[i] if st.cycle > 0 and i < len(p.eased) else p.world[i]
+        body = st.eased[i] if st.cycle > 0 and i < len(st.eased) else p.world[i]
         world = np.where(p.moved[:, None, None], delta @ body, body)
         obj = delta @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
@@ -343,12 +410,20 @@ class StreamingController:
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
     """One foot's contact intervals (cycle indices) over `cycles` chained cycles of n frames
     sharing their join frames; contacts that meet at a join become one."""
+    return sequence_contacts([(intervals, n)] * cycles)
+
+
+def sequence_contacts(cycles) -> list[tuple[int, int]]:
+    """One foot's contact intervals over chained cycles, each (its intervals, its n frames),
+    sharing their join frames; contacts that meet at a join become one."""
     out: list[tuple[int, int]] = []
-    for k in range(cycles):
+    offset = 0
+    for intervals, n in cycles:
         for a, b in intervals:
-            a, b = a + k * (n - 1), b + k * (n - 1)
+            a, b = a + offset, b + offset
             if out and a <= out[-1][1] + 1:
                 out[-1] = (out[-1][0], max(b, out[-1][1]))
             else:
                 out.append((a, b))
+        offset += n - 1
     return out

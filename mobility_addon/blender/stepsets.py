@@ -1,0 +1,102 @@
+"""The controllers' dark-blue steps as the planner takes them (``core.planner.StepSet``): the
+fully valid deformations of a controller, each with the move the streamer makes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.deform import ParameterLimits
+from ..core.planner import StepSet
+from ..core.quality import VALID, QualityModel
+from ..core.stream import ChainSettings, CyclePlan, heading_closure
+
+SAMPLES = (13, 19, 7)  # stretch, turn, orientation samples over the controller's limits
+
+
+def local_placement(origin: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """(x right, y forward, yaw) of ground frame `frame` in ground frame `origin`."""
+    rel = np.linalg.inv(origin) @ frame
+    return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
+
+
+def step_set(
+    controller,
+    settings: ChainSettings = ChainSettings(),
+    dark_blue: np.ndarray | None = None,
+    name: str = "",
+    ends: tuple[str | None, str | None] = (None, None),
+) -> StepSet:
+    """The controller's dark-blue steps as chained cycles take them: a grid over its limits,
+    kept where the quality model finds them fully valid (or `dark_blue`, (S, 3) parameters of
+    a single-cycle deformation as the maps and a library hold them), each with the move the
+    streamer makes (its heading closure included). `name` and `ends` (its support at its
+    ends): a library entry's."""
+    cycle = CyclePlan.of(controller, settings)
+    limits = ParameterLimits()
+    lo, hi = limits.stretch_range(controller.path_length)
+    model = QualityModel(controller)
+
+    def quality_class(p: np.ndarray) -> np.ndarray:
+        # the single-cycle deformation a chained cycle makes: its turn carries the closure
+        return model.evaluate(p[..., 0], p[..., 1] + cycle.closure, p[..., 2]).classes
+
+    if dark_blue is None:
+        grid = np.meshgrid(
+            np.linspace(lo, hi, SAMPLES[0]),
+            np.linspace(-limits.turn, limits.turn, SAMPLES[1]),
+            np.linspace(-limits.orientation, limits.orientation, SAMPLES[2]),
+            indexing="ij",
+        )
+        params = np.stack([g.ravel() for g in grid], axis=-1)
+        params = params[quality_class(params) == VALID]
+    else:
+        params = np.asarray(dark_blue, dtype=float).reshape(-1, 3) - [0.0, cycle.closure, 0.0]
+
+    def move(p) -> np.ndarray:
+        track = cycle.advance((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, tuple(p))
+        return local_placement(cycle.ground[0], cycle.ground_at(cycle.ground[0], track, cycle.last))
+
+    def solve(target: np.ndarray) -> np.ndarray | None:
+        """The exact parameters whose chained move lands on `target`: the controller's own
+        inverse, then Newton steps on the streamer's move."""
+        guess = controller.solve_placement(target, limits)
+        if not guess.reachable:
+            return None
+        p = np.array([guess.stretch, guess.turn - cycle.closure, guess.orientation], dtype=float)
+        scale = np.array([1e-4, 1e-5, 1e-5])
+        for _ in range(4):
+            error = move(p) - target
+            error[2] = np.angle(np.exp(1j * error[2]))
+            if np.abs(error).max() < 1e-9:
+                break
+            jac = np.stack(
+                [(move(p + np.eye(3)[k] * scale[k]) - move(p)) / scale[k] for k in range(3)], 1
+            )
+            p = p - np.linalg.solve(jac, error)
+        return p
+
+    lo_hi = (
+        np.array([lo, -limits.turn, -limits.orientation]),
+        np.array([hi, limits.turn, limits.orientation]),
+    )
+
+    def valid(p: np.ndarray) -> bool:
+        inside = np.all(p >= lo_hi[0] - 1e-9) and np.all(p <= lo_hi[1] + 1e-9)
+        return bool(inside and quality_class(np.asarray(p)[None])[0] == VALID)
+
+    return StepSet(
+        name=name or controller.analysis.clip.name,
+        params=params,
+        moves=np.array([move(p) for p in params]).reshape(-1, 3),
+        solve=solve,
+        valid=valid,
+        scale=np.array([controller.path_length, limits.turn, limits.orientation]),
+        first=ends[0],
+        last=ends[1],
+    )
+
+
+def single_cycle_parameters(steps: StepSet, controller) -> np.ndarray:
+    """(S, 3) a step set's parameters as a single-cycle deformation takes them (the maps' and
+    a library's convention): the streamer's turn with the heading closure added."""
+    return steps.params + [0.0, heading_closure(controller), 0.0]
