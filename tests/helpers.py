@@ -37,6 +37,16 @@ def open_sample(bpy, name: str):
     return obj
 
 
+def append_armature(bpy, name: str):
+    """Append the armature of a sample blend (with its clip) into the open file; returns it."""
+    with bpy.data.libraries.load(str(SAMPLES / name), link=False) as (source, loaded):
+        loaded.objects = list(source.objects)
+    armatures = [o for o in loaded.objects if o.type == "ARMATURE"]
+    for o in armatures:
+        bpy.context.scene.collection.objects.link(o)
+    return armatures[0]
+
+
 def obj_action(obj):
     """(action, slot) assigned to an object."""
     ad = obj.animation_data
@@ -278,18 +288,61 @@ def foot_slide(ball, src_ball, intervals, n, yaw=None, src_yaw=None):
     """Per contact of the chain, how far the ball slides beyond the source ball's own motion at
     the same cycle frames (sum of the excess of each frame's horizontal step), and the same
     for the foot's yaw. Chain frame t is cycle frame t mod (n - 1)."""
-    worst_slide = worst_twist = 0.0
     cycle = np.arange(len(ball)) % (n - 1)
     src_step = np.linalg.norm(np.diff(src_ball[:, :2], axis=0), axis=-1)
     src_turn = np.abs(np.angle(np.exp(1j * np.diff(src_yaw))))
+    i = cycle[:-1]
+    return excess_slide(ball, yaw, src_step[i], src_turn[i], intervals)
+
+
+def excess_slide(ball, yaw, src_step, src_turn, intervals):
+    """(worst slide, worst twist) of a chain's ball (T, 3) and foot yaw (T,) over its contact
+    intervals beyond the source's own per-step motion (src_step, src_turn: (T - 1,), the
+    source's step from the frame before each chain frame's to its own)."""
+    worst_slide = worst_twist = 0.0
     step = np.linalg.norm(np.diff(ball[:, :2], axis=0), axis=-1)
     turn = np.abs(np.angle(np.exp(1j * np.diff(yaw))))
     for a, b in intervals:
         frames = np.arange(a, b)  # steps a -> a + 1 ... b - 1 -> b
-        i = cycle[frames]
-        worst_slide = max(worst_slide, np.maximum(step[frames] - src_step[i], 0).sum())
-        worst_twist = max(worst_twist, np.maximum(turn[frames] - src_turn[i], 0).sum())
+        worst_slide = max(worst_slide, np.maximum(step[frames] - src_step[frames], 0).sum())
+        worst_twist = max(worst_twist, np.maximum(turn[frames] - src_turn[frames], 0).sum())
     return worst_slide, worst_twist
+
+
+def foot_yaw(world, foot, toe):
+    d = world[:, toe, :2, 3] - world[:, foot, :2, 3]
+    return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def sequence_measures(bpy, obj, action, frames):
+    """On Blender's pose of a result chaining several controllers (its ``mobility_sequence``:
+    per cycle, the armature, clip and frames it came from): the worst slide and twist of a
+    planted ball beyond its own capture's, the frames of every join, and the chain's pose.
+    Each cycle's source is that armature's own evaluated pose of its clip."""
+    names = [b.name for b in obj.data.bones]
+    chain = evaluated_world(bpy, obj, frames, names)
+    before, after, joins = [], [], []  # per chain step t -> t + 1: its source's step
+    for cycle in action["mobility_sequence"]:
+        first, last = cycle["frames"]
+        source = bpy.data.objects[cycle["armature"]]
+        world = evaluated_world(bpy, source, np.arange(first, last + 1), names)
+        before.append(world[:-1])
+        after.append(world[1:])
+        joins.append(sum(len(b) for b in before))  # the chain frame the cycle ends on
+    before, after, joins = np.concatenate(before), np.concatenate(after), joins[:-1]
+    assert len(before) == len(chain) - 1, "the sequence does not cover the chain's frames"
+    found = contact_intervals(action, frames[0])
+    slides, twists = [], []
+    for side, (foot, toe) in FOOT_BONES.items():
+        f, t = names.index(foot), names.index(toe)
+        src_step = np.linalg.norm(after[:, t, :2, 3] - before[:, t, :2, 3], axis=-1)
+        src_turn = np.abs(np.angle(np.exp(1j * (foot_yaw(after, f, t) - foot_yaw(before, f, t)))))
+        s, w = excess_slide(
+            chain[:, t, :3, 3], foot_yaw(chain, f, t), src_step, src_turn, found[side]
+        )
+        slides.append(s)
+        twists.append(w)
+    return max(slides), max(twists), joins, chain
 
 
 def chain_measures(bpy, addon, obj, action, frames):
@@ -308,12 +361,13 @@ def chain_measures(bpy, addon, obj, action, frames):
     for side, (foot, toe) in FOOT_BONES.items():
         f, t = names.index(foot), names.index(toe)
 
-        def yaw(w, f=f, t=t):
-            d = w[:, t, :2, 3] - w[:, f, :2, 3]
-            return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-
         s, w = foot_slide(
-            chain[:, t, :3, 3], source[:, t, :3, 3], found[side], n, yaw(chain), yaw(source)
+            chain[:, t, :3, 3],
+            source[:, t, :3, 3],
+            found[side],
+            n,
+            foot_yaw(chain, f, t),
+            foot_yaw(source, f, t),
         )
         slides.append(s)
         twists.append(w)

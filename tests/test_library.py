@@ -1,0 +1,181 @@
+"""The scene's controller library on Blender's evaluated pose: a plan over several controllers
+lands on the target in dark-blue steps with the feet planted across every join (including the
+joins between different controllers); the library saves with the .blend, round-trips through
+library.json, and refuses a skeleton it cannot chain."""
+
+import json
+from itertools import pairwise
+
+import numpy as np
+import pytest
+from helpers import append_armature, evaluated_world, sequence_measures, submodule
+
+DEG = np.pi / 180
+# walk, sidesteps, walk back and turns: their gait cycles (the ones Analyse picks)
+LIBRARY = (
+    "accad_sidestep_left.blend",
+    "accad_sidestep_right.blend",
+    "accad_stand_to_walk_back.blend",
+    "accad_turn_left_90.blend",
+    "accad_turn_right_90.blend",
+)
+
+
+def add(bpy, obj, kind="AUTO"):
+    bpy.context.view_layer.objects.active = obj
+    obj.mobility.controller = kind
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert bpy.ops.mobility.library_add() == {"FINISHED"}
+
+
+def entries(bpy):
+    """The scene library as plain data: every property and the stored arrays."""
+    out = []
+    for e in bpy.context.scene.mobility_library.entries:
+        out.append(
+            (
+                e.name, e.armature.name, e.action.name, e.kind, e.frame_start, e.frame_end,
+                e.first_support, e.last_support, round(e.fps, 6), round(e.leg_length, 6),
+                tuple(e["bones"]), tuple(np.round(e["rest_lengths_m"], 9)),
+                tuple(np.round(e["dark_blue"], 9)),
+            )
+        )  # fmt: skip
+    return out
+
+
+@pytest.fixture
+def walk_library(sample, bpy):
+    walk = sample("accad_walk.blend")
+    add(bpy, walk)
+    for name in LIBRARY:
+        add(bpy, append_armature(bpy, name), "CYCLE")
+    bpy.context.view_layer.objects.active = walk
+    return walk
+
+
+def ground_placement(bpy, addon, obj, frame, start):
+    m = obj.mobility.bone_map
+    pose = evaluated_world(bpy, obj, [frame], [m.hips, m.thigh_l, m.thigh_r])[0, :, :3, 3]
+    trajectory = submodule(addon, "core.trajectory")
+    yaw = trajectory.facing_yaw(pose[1][None], pose[2][None])[0]
+    g = trajectory.ground_matrices(pose[0][None, :2], np.array([yaw]))[0]
+    rel = np.linalg.inv(start) @ g
+    return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
+
+
+def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
+    addon, bpy, walk_library
+):
+    walk = walk_library
+    lib = bpy.context.scene.mobility_library
+    assert len(lib.entries) == 1 + len(LIBRARY)
+    # each end's support from the clips: walk and turn right start and end on a right contact
+    ends = {e.name: (e.first_support, e.last_support) for e in lib.entries}
+    assert ends["ACCAD_Walk cycle"] == ("r", "r")
+    assert ends["ACCAD_TurnLeft90 cycle"] == ("l", "l")
+    analysis = submodule(addon, "blender.analysis")
+    controller = analysis.build_controller(walk).controller
+    start = controller.trajectory.matrices()[0]
+    goal = (-2.0, 4.0, np.pi)  # 4 m ahead, 2 m left, facing back
+    target = bpy.data.objects.new("Goal", None)
+    bpy.context.scene.collection.objects.link(target)
+    world = start @ np.array([goal[0], goal[1], 0.0, 1.0])
+    target.location = (world[0], world[1], 0.0)
+    target.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + goal[2])
+    bpy.context.view_layer.update()
+    assert bpy.ops.mobility.plan_to_target(target="Goal") == {"FINISHED"}
+    action = walk.animation_data.action
+    assert action.name == "ACCAD_Walk [plan]"
+    steps, sequence = action["mobility_plan"], action["mobility_sequence"]
+    used = [s["controller"] for s in steps]
+    print("\nplan:", used)
+    assert 1 <= len(steps) <= 8
+    assert any(a != b for a, b in pairwise(used)), "no join between two controllers"
+    # consecutive steps follow each other: the support each ends on starts the next
+    for a, b in pairwise(used):
+        assert ends[a][1] == ends[b][0]
+    # every step fully valid by its own controller's quality model (what its maps paint)
+    quality, stream = submodule(addon, "core.quality"), submodule(addon, "core.stream")
+    for s, cycle in zip(steps, sequence):
+        entry = next(e for e in lib.entries if e.name == s["controller"])
+        c = analysis.build_controller(
+            entry.armature, entry.kind, (entry.frame_start, entry.frame_end)
+        ).controller
+        assert cycle["action"] == entry.action.name
+        turn = s["turn"] + stream.heading_closure(c)
+        classes = quality.QualityModel(c).evaluate(s["stretch"], turn, s["orientation"]).classes
+        assert classes == quality.VALID
+    # lands on the target (Blender's pose of the last frame)
+    first, last = (round(f) for f in action.frame_range)
+    end = ground_placement(bpy, addon, walk, last, start)
+    assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
+    assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
+    # planted balls hold across every join, the ones between two controllers included
+    slide, twist, joins, _ = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
+    print("worst slide %.1f mm, twist %.2f deg; joins at %s" % (1000 * slide, twist / DEG, joins))
+    assert len(joins) == len(steps) - 1
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+
+
+def test_the_library_saves_with_the_blend_and_round_trips_through_library_json(
+    addon, sample, bpy, tmp_path
+):
+    walk = sample("accad_walk.blend")
+    add(bpy, walk)
+    add(bpy, append_armature(bpy, "accad_sidestep_left.blend"), "STEP")
+    add(bpy, walk)  # again: updated, not duplicated
+    before = entries(bpy)
+    assert [e[3] for e in before] == ["CYCLE", "STEP"]
+    assert before[1][6:8] == ("REST", "REST")  # a step from rest starts and ends at rest
+    assert all(len(e[-1]) >= 3 * 100 for e in before)  # dark-blue parameter sets stored
+    saved = tmp_path / "library.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(saved))
+    bpy.ops.wm.open_mainfile(filepath=str(saved))
+    assert entries(bpy) == before
+
+    path = tmp_path / "out" / "library.json"
+    assert bpy.ops.mobility.library_export(filepath=str(path)) == {"FINISHED"}
+    core_library = submodule(addon, "core.library")
+    written = core_library.load_library(path)
+    bpy.context.scene.mobility_library.entries.clear()
+    assert bpy.ops.mobility.library_import(filepath=str(path)) == {"FINISHED"}
+    assert entries(bpy) == before
+    again = tmp_path / "again" / "library.json"
+    bpy.ops.mobility.library_export(filepath=str(again))
+    reread = core_library.load_library(again)
+    assert reread.entries == written.entries
+    for a, b in zip(written.entries, reread.entries):
+        pa, pb = written.parameters(a, "steps"), reread.parameters(b, "steps")
+        for key in core_library.PARAMETERS:
+            np.testing.assert_array_equal(pa[key], pb[key])
+
+    # a format-1 file (a batch run's) still loads; its ends come from the kinds
+    data = json.loads(path.read_text())
+    data["format"] = 1
+    for e in data["controllers"]:
+        del e["object"], e["ends"]
+    old = tmp_path / "out" / "format1.json"
+    old.write_text(json.dumps(data))
+    assert [e.ends for e in core_library.load_library(old).entries] == [None, None]
+    assert bpy.ops.mobility.library_import(filepath=str(old)) == {"FINISHED"}
+    supports = [
+        (e.first_support, e.last_support) for e in bpy.context.scene.mobility_library.entries
+    ]
+    assert supports == [("", ""), ("REST", "REST")]
+
+
+def test_a_skeleton_the_library_cannot_chain_is_refused_with_the_reason(addon, sample, bpy):
+    walk = sample("accad_walk.blend")
+    add(bpy, walk)
+    before = entries(bpy)
+    cmu = append_armature(bpy, "cmu_walk.blend")
+    bpy.context.view_layer.objects.active = cmu
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    with pytest.raises(RuntimeError, match=r"cannot be chained with the library.*skeleton lacks"):
+        bpy.ops.mobility.library_add()
+    assert entries(bpy) == before
+    plan = submodule(addon, "blender.plan")
+    clip = submodule(addon, "core.clip")
+    with pytest.raises(clip.ClipError, match="cannot be chained with the library"):
+        plan.plan_to_placement(cmu, (0.0, 3.0, 0.0))
+    assert cmu.animation_data.action.name == "CMU_Walk"
