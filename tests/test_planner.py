@@ -1,5 +1,8 @@
 """The step planner (core only): the fewest dark-blue steps onto a placement, ending exactly."""
 
+from dataclasses import replace
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from helpers import core
@@ -94,3 +97,32 @@ def test_the_least_deformed_of_equal_plans_wins():
     plan = core("planner").plan_to(np.array([0.0, 2.6, 0.0]), [steps])
     assert len(plan.steps) == 2
     assert np.abs(np.array([s.params for s in plan.steps])).max() < 1e-6
+
+
+def test_steps_follow_each_other_by_the_support_at_their_ends():
+    """A left-foot walk that only turns left and a right-foot walk that only turns right (no
+    step switches the foot): a plan keeps to one of them, though mixing them is what it takes
+    when any step may follow any (the same sets with unknown ends)."""
+    planner, library = core("planner"), core("library")
+    base, _ = walk_steps()
+
+    def turning(name, sign, first, last):
+        keep = sign * base.params[:, 1] >= 0
+        return replace(
+            base, name=name, params=base.params[keep], moves=base.moves[keep], first=first,
+            last=last,
+        )  # fmt: skip
+
+    sets = [turning("left walk", 1, "l", "l"), turning("right walk", -1, "r", "r")]
+    free = [replace(s, first=None, last=None) for s in sets]
+    target = np.array([3.0, 6.0, 0.0])  # a right turn then a left one
+    assert len({s.controller for s in planner.plan_to(target, free).steps}) == 2
+    plan = planner.plan_to(target, sets)
+    ends = {s.name: (s.first, s.last) for s in sets}
+    names = [s.controller for s in plan.steps]
+    assert all(library.follows(ends[a][1], ends[b][0]) for a, b in pairwise(names))
+    assert len(set(names)) == 1
+    assert (
+        library.follows("r", "r") and library.follows(None, "l") and library.follows("REST", None)
+    )
+    assert not library.follows("l", "r") and not library.follows("REST", "l")

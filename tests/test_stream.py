@@ -72,3 +72,20 @@ def test_random_steering_never_pops(addon, controller):
     assert excess.max() < 0.04
     with pytest.raises(ValueError, match="finite"):
         s.set_parameters(float("nan"), 0.0, 0.0)
+
+
+def test_a_join_between_two_controllers_is_a_join_between_two_cycles_of_one(addon, controller):
+    """Cycles taken alternately from two controllers that are the same clip chain exactly as
+    one controller's cycles do: the cross-controller join (eased from the other controller's
+    end pose, its plants carried by the other's F over this one's G) is the same join."""
+    steps = submodule(addon, "blender.steps")
+    schedule = [(0.1, 0.3, 0.0), (0.0, -0.2, 0.1), (-0.1, 0.0, 0.0), (0.0, 0.4, -0.1)]
+    one = steps.chain(streamer(addon, controller), schedule, at_once=True)
+    stream = submodule(addon, "core.stream")
+    two = stream.StreamingController(controller, stream.ChainSettings(), [controller])
+    mixed = steps.chain(two, schedule, at_once=True, sequence=[0, 1, 0, 1])
+    assert len(mixed) == len(one) == 4 * (controller.frame_count - 1) + 1
+    np.testing.assert_allclose([f.world for f in mixed], [f.world for f in one], atol=1e-9)
+    np.testing.assert_allclose([f.shortfall for f in mixed], [f.shortfall for f in one], atol=1e-9)
+    with pytest.raises(ValueError, match="no controller 2"):
+        two.choose(2)
