@@ -1,10 +1,11 @@
 """Benchmark the step planner: planning time to placements 1-8 m away at any facing, on the
-clip's own controller (its dark-blue steps found once, timed apart).
+clip's own controller and on the sample library (every controller the ACCAD clips hold: walk,
+sidesteps, walk back, turns, start and stop steps); the dark-blue step sets are found once,
+timed apart.
 
-    .venv/bin/python scripts/bench_plan.py [--blend sample_blends/accad_walk.blend]
-        [--targets 40] [--seed 1]
+    .venv/bin/python scripts/bench_plan.py [--targets 40] [--seed 1]
 
-Prints the time to find the dark-blue step set, then the planning time (median, 90th
+Prints the time to find the step sets, then per case the planning time (median, 90th
 percentile, worst) and the step counts; the goal is under 0.1 s a plan.
 """
 
@@ -22,60 +23,117 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
-from mobility_addon.blender import analysis, stepsets  # noqa: E402
+from mobility_addon.blender import analysis, library, stepsets  # noqa: E402
 from mobility_addon.core.clip import ClipError  # noqa: E402
 from mobility_addon.core.planner import plan_to  # noqa: E402
 
 GOAL_S = 0.1
+SAMPLES = ROOT / "sample_blends"
+LIBRARY = (
+    "accad_sidestep_left",
+    "accad_sidestep_right",
+    "accad_stand_to_walk",
+    "accad_stand_to_walk_back",
+    "accad_turn_left_90",
+    "accad_turn_right_90",
+    "accad_walk_back_to_stand",
+    "accad_walk_to_stand",
+)
+
+
+def append_armature(name: str):
+    with bpy.data.libraries.load(str(SAMPLES / (name + ".blend")), link=False) as (src, dst):
+        dst.objects = list(src.objects)
+    obj = next(o for o in dst.objects if o.type == "ARMATURE")
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def add_every_controller(obj) -> None:
+    """Every controller the clip holds into the scene's library."""
+    bpy.context.view_layer.objects.active = obj
+    for kind in [c.kind for c in analysis.analyze_object(obj).controllers]:
+        obj.mobility.controller = kind
+        analysis.analyze_object(obj)
+        library.add_entry(bpy.context.scene, obj)
+
+
+def bench(sets, targets) -> None:
+    seconds, counts, mixed, failed = [], [], 0, 0
+    for target in targets:
+        try:
+            result = plan_to(target, sets)
+        except ClipError:
+            failed += 1
+            continue
+        seconds.append(result.seconds)
+        counts.append(len(result.steps))
+        mixed += len({s.controller for s in result.steps}) > 1
+    s = np.array(seconds)
+    print(
+        "  %d placements 1-8 m away, any facing: planned %d (%d not within the budget), "
+        "%d of them mixing controllers" % (len(targets), len(s), failed, mixed)
+    )
+    print(
+        "  planning time: median %.1f ms, p90 %.1f ms, worst %.1f ms (goal %.0f ms: %s)"
+        % (
+            1000 * np.median(s),
+            1000 * np.percentile(s, 90),
+            1000 * s.max(),
+            1000 * GOAL_S,
+            "met by every plan" if s.max() < GOAL_S else
+            "met at the median" if np.median(s) < GOAL_S else "not met",
+        )
+    )  # fmt: skip
+    print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
     parser.add_argument("--targets", type=int, default=40)
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
     mobility_addon.register()
     try:
-        bpy.ops.wm.open_mainfile(filepath=str(args.blend))
-        obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-        controller = analysis.build_controller(obj).controller
-        start = time.perf_counter()
-        steps = stepsets.step_set(controller)
-        print(
-            "dark-blue step set: %d steps in %.2f s (once per controller)"
-            % (len(steps.params), time.perf_counter() - start)
-        )
+        bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+        walk = next(o for o in bpy.data.objects if o.type == "ARMATURE")
         rng = np.random.default_rng(args.seed)
-        seconds, counts, failed = [], [], 0
+        targets = []
         for _ in range(args.targets):
             distance, bearing = rng.uniform(1, 8), rng.uniform(-np.pi, np.pi)
-            target = np.array(
-                [distance * np.sin(bearing), distance * np.cos(bearing), rng.uniform(-np.pi, np.pi)]
+            facing = rng.uniform(-np.pi, np.pi)
+            targets.append(
+                np.array([distance * np.sin(bearing), distance * np.cos(bearing), facing])
             )
-            try:
-                result = plan_to(target, [steps])
-            except ClipError:
-                failed += 1
-                continue
-            seconds.append(result.seconds)
-            counts.append(len(result.steps))
-        s = np.array(seconds)
+
+        start = time.perf_counter()
+        own = stepsets.step_set(analysis.build_controller(walk).controller)
         print(
-            "%d placements 1-8 m away, any facing: planned %d (%d not within the budget)"
-            % (args.targets, len(s), failed)
+            "the walk's own controller: %d dark-blue steps found in %.2f s"
+            % (len(own.params), time.perf_counter() - start)
         )
+        bench([own], targets)
+
+        start = time.perf_counter()
+        add_every_controller(walk)
+        for name in LIBRARY:
+            add_every_controller(append_armature(name))
+        added = time.perf_counter() - start
+        start = time.perf_counter()
+        found = library.library_steps(bpy.context.scene, walk)
         print(
-            "planning time: median %.1f ms, p90 %.1f ms, worst %.1f ms (goal %.0f ms: %s)"
+            "the sample library: %d controllers, %d dark-blue steps (added in %.1f s, "
+            "read back for planning in %.1f s)"
             % (
-                1000 * np.median(s),
-                1000 * np.percentile(s, 90),
-                1000 * s.max(),
-                1000 * GOAL_S,
-                "met at the median" if np.median(s) < GOAL_S else "not met",
+                len(found.sets),
+                sum(len(s.params) for s in found.sets),
+                added,
+                time.perf_counter() - start,
             )
         )
-        print("steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
+        for s in found.sets:
+            print("  %-36s %s -> %-4s %4d steps" % (s.name, s.first, s.last, len(s.params)))
+        bench(found.sets, targets)
     finally:
         mobility_addon.unregister()
     return 0

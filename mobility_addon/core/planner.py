@@ -97,11 +97,24 @@ def relative(state: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 def spread(step_set: StepSet, count: int) -> np.ndarray:
     """Indices of `count` moves spread over the set (farthest-point sampling, from the least
-    deformed one), so a handful of moves stands for the whole dark-blue region."""
+    deformed one), so a handful of moves stands for the whole dark-blue region. The order is
+    found once per set (its first `count` are the spread of any smaller count)."""
+    order = step_set.__dict__.get("_spread")
+    if order is None or (len(order) < count and len(order) < len(step_set.moves)):
+        order = _farthest_points(step_set, max(count, SPREAD_ORDER))
+        step_set.__dict__["_spread"] = order  # a cache on the frozen set, not a field
+    return order[:count]
+
+
+SPREAD_ORDER = 64  # moves ordered once per step set
+
+
+def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
     moves = step_set.moves
     first = int(np.argmin(np.abs(step_set.params / step_set.scale).sum(axis=1)))
     if len(moves) <= count:
-        return np.arange(len(moves))
+        rest = np.delete(np.arange(len(moves)), first)
+        return np.concatenate([[first], rest])
     scaled = moves / np.maximum(moves.std(axis=0), 1e-9)
     chosen = [first]
     gap = np.linalg.norm(scaled - scaled[first], axis=1)
@@ -112,6 +125,38 @@ def spread(step_set: StepSet, count: int) -> np.ndarray:
     return np.array(chosen)
 
 
+@dataclass(frozen=True)
+class _Options:
+    """The moves of the step sets that may follow one support, side by side."""
+
+    sets: tuple  # (StepSet, _Near) that may follow
+    owner: np.ndarray  # (K,) which of `sets` each move is
+    index: np.ndarray  # (K,) the move's index in its set
+    moves: np.ndarray  # (K, 3)
+    costs: np.ndarray  # (K,) each move's deformation
+
+    @classmethod
+    def of(cls, chosen) -> _Options:
+        """`chosen`: (StepSet, _Near, its picked move indices) per set that may follow."""
+        if not chosen:
+            empty = np.zeros(0, dtype=int)
+            return cls((), empty, empty, np.zeros((0, 3)), np.zeros(0))
+        return cls(
+            sets=tuple((s, near) for s, near, _ in chosen),
+            owner=np.concatenate([np.full(len(k), n) for n, (_, _, k) in enumerate(chosen)]),
+            index=np.concatenate([k for *_, k in chosen]),
+            moves=np.concatenate([s.moves[k] for s, _, k in chosen]),
+            costs=np.concatenate([np.abs(s.params[k] / s.scale).sum(axis=1) for s, _, k in chosen]),
+        )
+
+
+def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    """One of `points` (K, 3) per cell of size `cell` (3,): what a nearest-point bound needs."""
+    keys = np.round(points / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
 def plan_to(
     target,
     sets: Sequence[StepSet],
@@ -119,9 +164,11 @@ def plan_to(
     moves_per_set: int = 48,
     resolution: tuple[float, float] = (0.3, np.radians(30)),
     budget: float = 1.0,
+    moves_per_step: int = 192,
 ) -> Plan:
     """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); ClipError when no plan
-    is found within `max_steps` steps or `budget` seconds."""
+    is found within `max_steps` steps or `budget` seconds. Each set offers `moves_per_set`
+    moves, fewer when many sets could follow one step (at most about `moves_per_step` in all)."""
     started = time.perf_counter()
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -129,14 +176,16 @@ def plan_to(
     sets = [s for s in sets if len(s.params)]
     if not sets:
         raise ClipError("no dark-blue steps to plan with: compute the controllers' maps first")
-    picked = [(s, spread(s, moves_per_set)) for s in sets]
     stride = max(float(np.hypot(*s.moves[:, :2].T).max()) for s in sets)
     turn = max(float(np.abs(s.moves[:, 2]).max()) for s in sets)
     near = [_Near(s) for s in sets]
 
     # The placements one dark-blue step before the target: the search heads for these, and the
-    # steps still needed are counted to the nearest of them at the longest stride and turn.
-    before = np.concatenate([undo(target, s.moves[k]) for s, k in picked])
+    # steps still needed are counted to the nearest of them at the longest stride and turn
+    # (one of them per cell of 0.3 of the longest stride and turn is enough: the plans keep their
+    # step counts on the sample library, and it is several times faster).
+    before = np.concatenate([undo(target, s.moves[spread(s, moves_per_set)]) for s in sets])
+    before = _thinned(before, np.array([0.3 * stride, 0.3 * stride, 0.3 * turn]))
 
     def heuristic(states):
         """Steps still needed, for (K, 3) states: 0 on the target."""
@@ -154,15 +203,13 @@ def plan_to(
         return list(map(tuple, np.round(keys).astype(int).tolist()))
 
     start = np.zeros(3)
-    allowed: dict = {}  # support -> the step sets (with their picked moves) that may follow it
+    allowed: dict = {}  # support -> _Options: the moves of the sets that may follow it
 
-    def following(support):
+    def following(support) -> _Options:
         if support not in allowed:
-            allowed[support] = [
-                (s, chosen, close)
-                for (s, chosen), close in zip(picked, near)
-                if follows(support, s.first)
-            ]
+            able = [(s, close) for s, close in zip(sets, near) if follows(support, s.first)]
+            per_set = max(8, min(moves_per_set, moves_per_step // max(1, len(able))))
+            allowed[support] = _Options.of([(s, c, spread(s, per_set)) for s, c in able])
         return allowed[support]
 
     # (priority, tie, steps, deformation, state, path, support, last): `last` is a step set
@@ -185,32 +232,36 @@ def plan_to(
         expanded += 1
         wanted = relative(state, target)
         options = following(support)
-        for step_set, _, close in options:
+        for step_set, close in options.sets:
             estimate = close(wanted)
             if estimate is not None:  # the exact inverse waits until this comes up
                 item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
                 heapq.heappush(frontier, (*item, state, path, support, step_set))
                 tie += 1
-        if count + 1 >= max_steps:
+        if count + 1 >= max_steps or not len(options.moves):
             continue
-        for step_set, chosen, _ in options:
-            ends = compose(state, step_set.moves[chosen])
-            h = heuristic(ends)
-            costs = deformation + np.abs(step_set.params[chosen] / step_set.scale).sum(axis=1)
-            # fewest steps first, then the least deformation (always below one step)
-            priorities = count + 1 + GREED * h + 1e-3 * costs
-            for k, end, key, priority, cost in zip(
-                chosen, ends, cells(ends), priorities.tolist(), costs.tolist()
-            ):
-                key = (step_set.last, key)
-                if key in seen:
-                    continue
-                seen.add(key)
-                params = tuple(float(v) for v in step_set.params[k])
-                step = (step_set.name, params, tuple(float(v) for v in end))
-                item = (priority, tie, count + 1, cost, end, path + (step,), step_set.last, None)
-                heapq.heappush(frontier, item)
-                tie += 1
+        ends = compose(state, options.moves)
+        costs = deformation + options.costs
+        # fewest steps first, then the least deformation (always below one step)
+        priorities = count + 1 + GREED * heuristic(ends) + 1e-3 * costs
+        for owner, k, end, key, priority, cost in zip(
+            options.owner.tolist(),
+            options.index.tolist(),
+            ends,
+            cells(ends),
+            priorities.tolist(),
+            costs.tolist(),
+        ):
+            step_set = options.sets[owner][0]
+            key = (step_set.last, key)
+            if key in seen:
+                continue
+            seen.add(key)
+            params = tuple(step_set.params[k].tolist())
+            step = (step_set.name, params, tuple(end.tolist()))
+            item = (priority, tie, count + 1, cost, end, path + (step,), step_set.last, None)
+            heapq.heappush(frontier, item)
+            tie += 1
     raise ClipError(
         "no plan of at most %d dark-blue steps reaches %.2f m forward, %.2f m right, facing %+.0f "
         "deg (%d placements tried in %.2f s)"
