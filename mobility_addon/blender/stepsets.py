@@ -11,11 +11,16 @@ from ..core.quality import VALID, QualityModel
 from ..core.stream import ChainSettings, CyclePlan, heading_closure
 
 SAMPLES = (13, 19, 7)  # stretch, turn, orientation samples over the controller's limits
+NEWTON_STEPS = 6
 
 
 def local_placement(origin: np.ndarray, frame: np.ndarray) -> np.ndarray:
     """(x right, y forward, yaw) of ground frame `frame` in ground frame `origin`."""
-    rel = np.linalg.inv(origin) @ frame
+    return placement(np.linalg.inv(origin) @ frame)
+
+
+def placement(rel: np.ndarray) -> np.ndarray:
+    """(x right, y forward, yaw) of a ground frame relative to another (4, 4)."""
     return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
 
 
@@ -54,26 +59,37 @@ def step_set(
 
     def move(p) -> np.ndarray:
         track = cycle.advance((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, tuple(p))
-        return local_placement(cycle.ground[0], cycle.ground_at(cycle.ground[0], track, cycle.last))
+        end = cycle.ground_at(cycle.ground[0], track, cycle.last)
+        return placement(cycle.ground_inv[0] @ end)
 
-    def solve(target: np.ndarray) -> np.ndarray | None:
-        """The exact parameters whose chained move lands on `target`: the controller's own
-        inverse, then Newton steps on the streamer's move."""
-        guess = controller.solve_placement(target, limits)
-        if not guess.reachable:
-            return None
-        p = np.array([guess.stretch, guess.turn - cycle.closure, guess.orientation], dtype=float)
+    def newton(p: np.ndarray, target: np.ndarray) -> np.ndarray | None:
+        """Newton steps on the streamer's move from `p`; None when they do not land."""
         scale = np.array([1e-4, 1e-5, 1e-5])
-        for _ in range(4):
-            error = move(p) - target
+        for _ in range(NEWTON_STEPS):
+            here = move(p)
+            error = here - target
             error[2] = np.angle(np.exp(1j * error[2]))
             if np.abs(error).max() < 1e-9:
-                break
+                return p
             jac = np.stack(
-                [(move(p + np.eye(3)[k] * scale[k]) - move(p)) / scale[k] for k in range(3)], 1
+                [(move(p + np.eye(3)[k] * scale[k]) - here) / scale[k] for k in range(3)], 1
             )
             p = p - np.linalg.solve(jac, error)
-        return p
+        return None
+
+    def solve(target: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray | None:
+        """The exact parameters whose chained move lands on `target`: Newton steps on the
+        streamer's move from `guess` (a dark-blue sample's parameters near it), else from the
+        controller's own inverse."""
+        if guess is not None:
+            found = newton(np.array(guess, dtype=float), target)
+            if found is not None:
+                return found
+        inverse = controller.solve_placement(target, limits)
+        if not inverse.reachable:
+            return None
+        p = [inverse.stretch, inverse.turn - cycle.closure, inverse.orientation]
+        return newton(np.array(p, dtype=float), target)
 
     lo_hi = (
         np.array([lo, -limits.turn, -limits.orientation]),

@@ -32,15 +32,16 @@ class StepSet:
     """What the planner needs of one controller.
 
     ``params`` (S, 3): dark-blue (stretch m, turn rad, orientation rad); ``moves`` (S, 3): the
-    placement each reaches from the step's start, in that start's frame. ``solve(target)`` gives
-    the exact parameters reaching a placement (or None when out of reach); ``valid(params)``
+    placement each reaches from the step's start, in that start's frame. ``solve(target, guess)``
+    gives the exact parameters reaching a placement (or None when out of reach), `guess` (or
+    None) the parameters of a sample that lands near it; ``valid(params)``
     says whether parameters lie in the dark-blue region. ``first`` and ``last``: the support at
     the step's ends (``library.support_ends``; None: it follows and is followed by anything)."""
 
     name: str
     params: np.ndarray
     moves: np.ndarray
-    solve: Callable[[np.ndarray], np.ndarray | None]
+    solve: Callable[[np.ndarray, np.ndarray | None], np.ndarray | None]
     valid: Callable[[np.ndarray], bool]
     scale: np.ndarray  # (3,) typical size of each parameter, to weigh the deformation
     first: str | None = None
@@ -127,27 +128,54 @@ def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Options:
-    """The moves of the step sets that may follow one support, side by side."""
+    """The step sets that may follow one support, side by side: the moves the search takes
+    (a spread of each set's) and, to tell which sets may end on the target in one more step,
+    all their moves."""
 
-    sets: tuple  # (StepSet, _Near) that may follow
-    owner: np.ndarray  # (K,) which of `sets` each move is
+    sets: tuple[StepSet, ...]
+    owner: np.ndarray  # (K,) which of `sets` each searched move is
     index: np.ndarray  # (K,) the move's index in its set
     moves: np.ndarray  # (K, 3)
     costs: np.ndarray  # (K,) each move's deformation
+    every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
+    reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
+    offsets: np.ndarray  # (len(sets),) where each set's rows begin
 
     @classmethod
-    def of(cls, chosen) -> _Options:
-        """`chosen`: (StepSet, _Near, its picked move indices) per set that may follow."""
-        if not chosen:
-            empty = np.zeros(0, dtype=int)
-            return cls((), empty, empty, np.zeros((0, 3)), np.zeros(0))
+    def of(cls, sets, per_set: int) -> _Options:
+        picked = [spread(s, per_set) for s in sets]
+        # within about half the spacing of the samples: a sixteenth of their spread per axis
+        reach = [np.broadcast_to(np.ptp(s.moves, axis=0) / 16 + 1e-6, s.moves.shape) for s in sets]
+        empty = np.zeros((0, 3))
         return cls(
-            sets=tuple((s, near) for s, near, _ in chosen),
-            owner=np.concatenate([np.full(len(k), n) for n, (_, _, k) in enumerate(chosen)]),
-            index=np.concatenate([k for *_, k in chosen]),
-            moves=np.concatenate([s.moves[k] for s, _, k in chosen]),
-            costs=np.concatenate([np.abs(s.params[k] / s.scale).sum(axis=1) for s, _, k in chosen]),
+            sets=tuple(sets),
+            owner=np.concatenate([np.full(len(k), n) for n, k in enumerate(picked)] or [[]]),
+            index=np.concatenate(picked or [[]]).astype(int),
+            moves=np.concatenate([s.moves[k] for s, k in zip(sets, picked)] or [empty]),
+            costs=np.concatenate(
+                [np.abs(s.params[k] / s.scale).sum(axis=1) for s, k in zip(sets, picked)]
+                or [np.zeros(0)]
+            ),
+            every_move=np.concatenate([s.moves for s in sets] or [empty]),
+            reach=np.concatenate(reach or [empty]),
+            offsets=np.cumsum([0] + [len(s.moves) for s in sets[:-1]]).astype(int),
         )
+
+    def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
+        """The sets with a move near `wanted`, each with the deformation and parameters of its
+        nearest: a cheap test before the exact inverse (which costs milliseconds)."""
+        if not self.sets:
+            return []
+        gap = np.abs(self.every_move - wanted)
+        gap[:, 2] = np.abs(np.angle(np.exp(1j * (self.every_move[:, 2] - wanted[2]))))
+        worst = (gap / self.reach).max(axis=1)
+        out = []
+        for n in np.nonzero(np.minimum.reduceat(worst, self.offsets) <= 1.0)[0]:
+            step_set = self.sets[n]
+            first = self.offsets[n]
+            k = int(np.argmin(worst[first : first + len(step_set.moves)]))
+            out.append((step_set, step_set.cost(step_set.params[k]), step_set.params[k]))
+        return out
 
 
 def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
@@ -178,7 +206,6 @@ def plan_to(
         raise ClipError("no dark-blue steps to plan with: compute the controllers' maps first")
     stride = max(float(np.hypot(*s.moves[:, :2].T).max()) for s in sets)
     turn = max(float(np.abs(s.moves[:, 2]).max()) for s in sets)
-    near = [_Near(s) for s in sets]
 
     # The placements one dark-blue step before the target: the search heads for these, and the
     # steps still needed are counted to the nearest of them at the longest stride and turn
@@ -207,20 +234,22 @@ def plan_to(
 
     def following(support) -> _Options:
         if support not in allowed:
-            able = [(s, close) for s, close in zip(sets, near) if follows(support, s.first)]
+            able = [s for s in sets if follows(support, s.first)]
             per_set = max(8, min(moves_per_set, moves_per_step // max(1, len(able))))
-            allowed[support] = _Options.of([(s, c, spread(s, per_set)) for s, c in able])
+            allowed[support] = _Options.of(able, per_set)
         return allowed[support]
 
     # (priority, tie, steps, deformation, state, path, support, last): `last` is a step set
-    # that may reach the target from `state` in one more step, tried (exactly) when it comes up
+    # that may reach the target from `state` in one more step, tried (exactly) when it comes up,
+    # with the parameters of its sample nearest to it
     frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, (), None, None)]
     seen = {(None, key) for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
         _, _, count, deformation, state, path, support, last = heapq.heappop(frontier)
         if last is not None:
-            params = last.solve(relative(state, target))
+            last, guess = last
+            params = last.solve(relative(state, target), guess)
             if params is not None and last.valid(params):
                 step = (last.name, tuple(float(v) for v in params), tuple(float(v) for v in target))
                 return Plan(
@@ -232,12 +261,11 @@ def plan_to(
         expanded += 1
         wanted = relative(state, target)
         options = following(support)
-        for step_set, close in options.sets:
-            estimate = close(wanted)
-            if estimate is not None:  # the exact inverse waits until this comes up
-                item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
-                heapq.heappush(frontier, (*item, state, path, support, step_set))
-                tie += 1
+        for step_set, estimate, guess in options.near(wanted):
+            # the exact inverse waits until this comes up
+            item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
+            heapq.heappush(frontier, (*item, state, path, support, (step_set, guess)))
+            tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
         ends = compose(state, options.moves)
@@ -252,7 +280,7 @@ def plan_to(
             priorities.tolist(),
             costs.tolist(),
         ):
-            step_set = options.sets[owner][0]
+            step_set = options.sets[owner]
             key = (step_set.last, key)
             if key in seen:
                 continue
@@ -268,21 +296,3 @@ def plan_to(
         % (max_steps, target[1], target[0], np.degrees(target[2]), expanded,
            time.perf_counter() - started)
     )  # fmt: skip
-
-
-class _Near:
-    """Whether a placement lies among a step set's dark-blue moves, and the deformation of the
-    nearest: a cheap test before the exact inverse (which costs milliseconds)."""
-
-    def __init__(self, step_set: StepSet):
-        self.step_set = step_set
-        # within about half the spacing of the samples: a sixteenth of their spread per axis
-        self.reach = np.ptp(step_set.moves, axis=0) / 16 + 1e-6
-
-    def __call__(self, wanted: np.ndarray) -> float | None:
-        moves = self.step_set.moves
-        gap = np.abs(moves - wanted) / self.reach
-        gap[:, 2] = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2])))) / self.reach[2]
-        worst = gap.max(axis=1)
-        k = int(np.argmin(worst))
-        return self.step_set.cost(self.step_set.params[k]) if worst[k] <= 1.0 else None
