@@ -12,6 +12,7 @@ percentile, worst) and the step counts; the goal is under 0.1 s a plan.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -59,13 +60,15 @@ def add_every_controller(obj) -> None:
 
 
 def bench(sets, targets) -> None:
-    seconds, counts, mixed, failed = [], [], 0, 0
+    seconds, cpu, counts, mixed, failed = [], [], [], 0, 0
     for target in targets:
+        started = time.process_time()
         try:
             result = plan_to(target, sets)
         except ClipError:
             failed += 1
             continue
+        cpu.append(time.process_time() - started)
         seconds.append(result.seconds)
         counts.append(len(result.steps))
         mixed += len({s.controller for s in result.steps}) > 1
@@ -85,6 +88,12 @@ def bench(sets, targets) -> None:
             "met at the median" if np.median(s) < GOAL_S else "not met",
         )
     )  # fmt: skip
+    c = np.array(cpu)
+    print(
+        "  processor time (what the machine's load does not inflate): median %.1f ms, "
+        "p90 %.1f ms, worst %.1f ms"
+        % (1000 * np.median(c), 1000 * np.percentile(c, 90), 1000 * c.max())
+    )
     print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
 
 
@@ -93,6 +102,7 @@ def main(argv=None) -> int:
     parser.add_argument("--targets", type=int, default=40)
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
+    print("load average at the start: %.1f (%d processors)" % (os.getloadavg()[0], os.cpu_count()))
     mobility_addon.register()
     try:
         bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))

@@ -144,6 +144,8 @@ def target_object(name: str):
 
 def cmd_plan_to(args, package, obj) -> dict:
     plan = _module(package, "blender.plan")
+    if args.library:
+        _module(package, "blender.library").import_library(bpy.context.scene, args.library)
     if args.target:
         target = target_object(args.target)
         result = plan.plan_to_target(obj, target)
@@ -163,6 +165,7 @@ def cmd_plan_to(args, package, obj) -> dict:
             for s in result.plan.steps
         ],
         "planning_s": result.plan.seconds,
+        "library_controllers": result.library_size,
         "miss_m": result.miss[0],
         "miss_deg": math.degrees(result.miss[1]),
     }
@@ -292,6 +295,13 @@ def parser() -> argparse.ArgumentParser:
     )
     pt = sub.add_parser("plan-to", help="the fewest dark-blue steps onto a placement, baked")
     placement_arguments(pt)
+    pt.add_argument(
+        "--library",
+        type=Path,
+        help="library.json to plan over (replaces the file's scene library; its clips' "
+        "armatures must be in the file); without it the scene's library, if any, else the "
+        "clip's own controller",
+    )
     sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")

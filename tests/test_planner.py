@@ -34,7 +34,7 @@ def walk_steps(name="walk", length=1.3, frames=38):
             and abs(psi) <= ORIENTATION + 1e-9
         )
 
-    def solve(target):
+    def solve(target, guess=None):
         sol = deform.solve_placement(shape, target, resolution=241)
         return np.array([sol.stretch, sol.turn, sol.orientation]) if sol.reachable else None
 
