@@ -38,6 +38,7 @@ import time
 import tomllib
 import traceback
 from collections import deque
+from dataclasses import asdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -299,16 +300,10 @@ def keys_bones(action, obj) -> bool:
 
 
 def skeleton_of(obj) -> dict:
-    """Bone names and rest lengths: head to the parent's head in world metres (0 for a root),
-    what every format keeps (an importer makes up the tails)."""
-    mw = obj.matrix_world
-    return {
-        "bones": [b.name for b in obj.data.bones],
-        "rest_lengths_m": [
-            (mw @ b.head_local - mw @ b.parent.head_local).length if b.parent else 0.0
-            for b in obj.data.bones
-        ],
-    }
+    """Bone names and rest lengths (the library's, ``blender.library.skeleton_of``) as JSON."""
+    from mobility_addon.blender import library
+
+    return {k: list(v) for k, v in asdict(library.skeleton_of(obj)).items()}
 
 
 def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None:

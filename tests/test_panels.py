@@ -58,6 +58,7 @@ def draw_all(bpy):
         "MOBILITY_PT_deform",
         "MOBILITY_PT_steps",
         "MOBILITY_PT_coverage",
+        "MOBILITY_PT_library",
     ):
         cls = getattr(bpy.types, name)
         if hasattr(cls, "poll") and not cls.poll(bpy.context):
@@ -72,6 +73,7 @@ def test_panels_draw(addon, sample, bpy, analysed):
     obj = sample("accad_walk.blend")
     if analysed:
         bpy.ops.mobility.analyze_clip()
+        bpy.ops.mobility.library_add()  # the Library panel with its selected entry
     obj.mobility.use_cycle_list = analysed  # both layouts of the Steps panel
     log = draw_all(bpy)
     ops = {v for k, v in log if k == "operator"}
@@ -82,12 +84,15 @@ def test_panels_draw(addon, sample, bpy, analysed):
         "mobility.guess_bone_map",
         "mobility.generate_steps",
         "mobility.coverage_map",
+        "mobility.library_add",
+        "mobility.library_import",
     } <= ops
     labels = " | ".join(v for k, v in log if k == "label")
     if analysed:
         a = obj.mobility.analysis
         assert "Cycle, frames %d-%d" % (a.cycle_start, a.cycle_end) in labels
         assert "Left: " + a.contacts_l in labels and "L " in labels
+        assert "Support: r first, r last" in labels and "137 dark-blue steps" in labels
     else:
         assert "Not analysed yet" in labels
 
