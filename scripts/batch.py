@@ -357,7 +357,12 @@ def controller_maps(obj, result, settings: dict, folder: Path) -> dict:
 
     c = result.cycle
     sub = c.kind.lower()
-    entry = {"kind": c.kind, "frames": [result.frame(c.start), result.frame(c.end)], "maps": {}}
+    entry = {
+        "kind": c.kind,
+        "frames": [result.frame(c.start), result.frame(c.end)],
+        "ends": list(library.support_ends(c.kind, result.contacts, c.start, c.end)),
+        "maps": {},
+    }
     for kind in settings["maps"]:
         _, cmap, paths = coverage.coverage_map(
             obj, bpy.context.scene, kind.upper(), folder / sub, MapRequest(cell=settings["cell"])
@@ -626,6 +631,7 @@ def merge(out: Path) -> tuple[Path, Path]:
                         kind: "%s/%s" % (record["clip"], m["valid_parameters"])
                         for kind, m in c["maps"].items()
                     },
+                    ends=tuple(c["ends"]) if "ends" in c else None,
                 )
             )
     library_path, report_path = out / "library.json", out / "report.html"

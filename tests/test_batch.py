@@ -182,6 +182,7 @@ def test_every_importer_gives_a_controller_with_maps(three_done):
         lengths = dict(zip(entry.skeleton.bones, entry.skeleton.rest_lengths_m))
         assert set(rest) <= set(lengths)
         np.testing.assert_allclose([lengths[b] for b in rest], list(rest.values()), rtol=0.01)
+        assert entry.ends[0] == entry.ends[1] in ("l", "r")  # a cycle lands on one foot twice
         params = library.parameters(entry, "planar")
         assert len(params["stretch_m"]) > 50
         assert np.isfinite(np.stack(list(params.values()))).all()
