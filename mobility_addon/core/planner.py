@@ -12,6 +12,7 @@ least deformation wins.
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -20,7 +21,6 @@ import numpy as np
 
 from .clip import ClipError
 from .library import follows
-from .trajectory import relative_placement
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
 # a step or two more than the fewest), which keeps planning within tens of milliseconds.
@@ -90,10 +90,16 @@ def undo(end: np.ndarray, moves: np.ndarray) -> np.ndarray:
 
 
 def relative(state: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """`target` in the frame of `state` (the inverse of ``compose``), its yaw wrapped."""
-    rel = relative_placement(state[:2], state[2], np.asarray(target[:2]), target[2])
-    rel[2] = np.angle(np.exp(1j * rel[2]))
-    return rel
+    """`target` (3,) in the frame of `state` (3,) (the inverse of ``compose``), its yaw wrapped
+    to [-pi, pi)."""
+    c, s = math.cos(state[2]), math.sin(state[2])
+    dx, dy = target[0] - state[0], target[1] - state[1]
+    return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(target[2] - state[2])])
+
+
+def _wrap(angle):
+    """Angles wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 def spread(step_set: StepSet, count: int) -> np.ndarray:
@@ -167,7 +173,7 @@ class _Options:
         if not self.sets:
             return []
         gap = np.abs(self.every_move - wanted)
-        gap[:, 2] = np.abs(np.angle(np.exp(1j * (self.every_move[:, 2] - wanted[2]))))
+        gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
         worst = (gap / self.reach).max(axis=1)
         out = []
         for n in np.nonzero(np.minimum.reduceat(worst, self.offsets) <= 1.0)[0]:
@@ -176,6 +182,22 @@ class _Options:
             k = int(np.argmin(worst[first : first + len(step_set.moves)]))
             out.append((step_set, step_set.cost(step_set.params[k]), step_set.params[k]))
         return out
+
+
+def _unwind(path) -> list[PlannedStep]:
+    """The steps of a linked path (the path before, its step set, the move's index), from the
+    start (0, 0, 0)."""
+    links = []
+    while path is not None:
+        path, step_set, k = path
+        links.append((step_set, k))
+    steps, state = [], np.zeros(3)
+    for step_set, k in reversed(links):
+        state = compose(state, step_set.moves[k])
+        steps.append(
+            PlannedStep(step_set.name, tuple(step_set.params[k].tolist()), tuple(state.tolist()))
+        )
+    return steps
 
 
 def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
@@ -214,19 +236,25 @@ def plan_to(
     before = np.concatenate([undo(target, s.moves[spread(s, moves_per_set)]) for s in sets])
     before = _thinned(before, np.array([0.3 * stride, 0.3 * stride, 0.3 * turn]))
 
+    # in float32, the yaw gap in metres of stride: the search spends most of its time here
+    bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
+    full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
+
     def heuristic(states):
         """Steps still needed, for (K, 3) states: 0 on the target."""
-        d = states[:, None, :2] - before[None, :, :2]
-        yaw = np.abs((states[:, None, 2] - before[None, :, 2] + np.pi) % (2 * np.pi) - np.pi)
-        steps = np.maximum(np.hypot(d[..., 0], d[..., 1]) / stride, yaw / turn).min(axis=1)
+        s = states.astype(np.float32)
+        dx, dy = s[:, 0, None] - bx, s[:, 1, None] - by
+        yaw = (s[:, 2, None] - byaw) % full_turn
+        yaw = np.minimum(yaw, full_turn - yaw) * per_radian
+        steps = np.sqrt(np.maximum(dx * dx + dy * dy, yaw * yaw).min(axis=1)) / stride
         at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
-        return np.where(at, 0.0, 1.0 + steps)
+        return np.where(at, 0.0, 1.0 + steps.astype(float))
+
+    cell = np.array([resolution[0], resolution[0], resolution[1]])
 
     def cells(states):
-        yaw = np.angle(np.exp(1j * states[:, 2]))
-        keys = np.stack(
-            [states[:, 0] / resolution[0], states[:, 1] / resolution[0], yaw / resolution[1]], 1
-        )
+        keys = states / cell
+        keys[:, 2] = _wrap(states[:, 2]) / resolution[1]
         return list(map(tuple, np.round(keys).astype(int).tolist()))
 
     start = np.zeros(3)
@@ -239,10 +267,11 @@ def plan_to(
             allowed[support] = _Options.of(able, per_set)
         return allowed[support]
 
-    # (priority, tie, steps, deformation, state, path, support, last): `last` is a step set
-    # that may reach the target from `state` in one more step, tried (exactly) when it comes up,
+    # (priority, tie, steps, deformation, state, path, support, last): `path` is the steps so
+    # far, linked (the path before, its step set, the move's index); `last` is a step set that
+    # may reach the target from `state` in one more step, tried (exactly) when it comes up,
     # with the parameters of its sample nearest to it
-    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, (), None, None)]
+    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, None, None, None)]
     seen = {(None, key) for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
@@ -251,12 +280,10 @@ def plan_to(
             last, guess = last
             params = last.solve(relative(state, target), guess)
             if params is not None and last.valid(params):
-                step = (last.name, tuple(float(v) for v in params), tuple(float(v) for v in target))
-                return Plan(
-                    tuple(PlannedStep(n, p, e) for n, p, e in path + (step,)),
-                    time.perf_counter() - started,
-                    expanded,
-                )
+                steps = _unwind(path) + [
+                    PlannedStep(last.name, tuple(params.tolist()), tuple(target.tolist()))
+                ]
+                return Plan(tuple(steps), time.perf_counter() - started, expanded)
             continue
         expanded += 1
         wanted = relative(state, target)
@@ -285,9 +312,7 @@ def plan_to(
             if key in seen:
                 continue
             seen.add(key)
-            params = tuple(step_set.params[k].tolist())
-            step = (step_set.name, params, tuple(end.tolist()))
-            item = (priority, tie, count + 1, cost, end, path + (step,), step_set.last, None)
+            item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set.last, None)
             heapq.heappush(frontier, item)
             tie += 1
     raise ClipError(
