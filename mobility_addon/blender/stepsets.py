@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.deform import ParameterLimits
-from ..core.planner import StepSet
+from ..core.planner import SPREAD_ORDER, StepSet, spread
 from ..core.quality import VALID, QualityModel
 from ..core.stream import ChainSettings, CyclePlan, heading_closure
 
@@ -100,7 +100,7 @@ def step_set(
         inside = np.all(p >= lo_hi[0] - 1e-9) and np.all(p <= lo_hi[1] + 1e-9)
         return bool(inside and quality_class(np.asarray(p)[None])[0] == VALID)
 
-    return StepSet(
+    steps = StepSet(
         name=name or controller.analysis.clip.name,
         params=params,
         moves=np.array([move(p) for p in params]).reshape(-1, 3),
@@ -110,6 +110,8 @@ def step_set(
         first=ends[0],
         last=ends[1],
     )
+    spread(steps, SPREAD_ORDER)  # the planner's order of its moves, found once with the set
+    return steps
 
 
 def single_cycle_parameters(steps: StepSet, controller) -> np.ndarray:
