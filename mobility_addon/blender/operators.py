@@ -432,7 +432,9 @@ class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
         "controller in a .npz beside it"
     )
     filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    filter_glob: StringProperty(
+        name="Filter", description="File filter", default="*.json", options={"HIDDEN"}
+    )
 
     @classmethod
     def poll(cls, context):
@@ -443,7 +445,7 @@ class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         try:
-            library.export_library(context.scene, self.filepath, self.report)
+            library.export_library(context.scene, bpy.path.abspath(self.filepath), self.report)
         except (ClipError, OSError) as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
@@ -458,11 +460,20 @@ class MOBILITY_OT_library_import(bpy.types.Operator, ImportHelper):
     )
     bl_options = {"REGISTER", "UNDO"}
     filename_ext = ".json"
-    filter_glob: StringProperty(default="*.json", options={"HIDDEN"})
+    filter_glob: StringProperty(
+        name="Filter", description="File filter", default="*.json", options={"HIDDEN"}
+    )
+
+    @classmethod
+    def poll(cls, context):
+        if not any(o.type == "ARMATURE" for o in bpy.data.objects):
+            cls.poll_message_set("The file has no armature for the library's clips")
+            return False
+        return True
 
     def execute(self, context):
         try:
-            library.import_library(context.scene, self.filepath, self.report)
+            library.import_library(context.scene, bpy.path.abspath(self.filepath), self.report)
         except (ClipError, OSError, ValueError, KeyError) as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
