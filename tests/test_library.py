@@ -179,3 +179,16 @@ def test_a_skeleton_the_library_cannot_chain_is_refused_with_the_reason(addon, s
     with pytest.raises(clip.ClipError, match="cannot be chained with the library"):
         plan.plan_to_placement(cmu, (0.0, 3.0, 0.0))
     assert cmu.animation_data.action.name == "CMU_Walk"
+
+
+def test_the_same_clips_cycle_from_the_other_foot_is_another_controller(addon, sample, bpy):
+    walk = sample("accad_walk.blend")
+    add(bpy, walk)  # the right-contact cycle Analyse picks
+    action = walk.animation_data.action
+    action.frame_start, action.frame_end = 170, 207  # the user's: left contact to left contact
+    add(bpy, walk)
+    add(bpy, walk)  # again: updated, not duplicated
+    found = [
+        (e.name, e.frame_start, e.frame_end) for e in bpy.context.scene.mobility_library.entries
+    ]
+    assert found == [("ACCAD_Walk cycle", 189, 226), ("ACCAD_Walk cycle, l to l", 170, 207)]

@@ -40,9 +40,13 @@ def skeleton_of(obj) -> library.Skeleton:
     )
 
 
-def entry_label(entry) -> str:
-    """'ACCAD_Walk cycle': the clip and the controller kind."""
-    return "%s %s" % (entry.action.name if entry.action else "?", KIND_NAMES[entry.kind])
+def entry_label(lib, entry) -> str:
+    """'ACCAD_Walk cycle': the clip and the controller kind, with the support at its ends when
+    the library has that clip's kind on the other foot too ('ACCAD_Walk cycle, l to l')."""
+    label = "%s %s" % (entry.action.name if entry.action else "?", KIND_NAMES[entry.kind])
+    if any(e.name == label for e in lib.entries if e != entry):
+        label += ", %s to %s" % (entry.first_support, entry.last_support)
+    return label
 
 
 def entry_skeleton(entry) -> library.Skeleton:
@@ -58,8 +62,17 @@ def entry_ends(entry) -> tuple[str | None, str | None]:
     return entry.first_support or None, entry.last_support or None
 
 
-def _find(lib, action, kind: str):
-    return next((e for e in lib.entries if e.action == action and e.kind == kind), None)
+def _find(lib, action, kind: str, ends: tuple[str, str]):
+    """The library's entry for that clip's controller of `kind` with that support at its ends
+    (the same clip's cycle from the other foot is another controller)."""
+    return next(
+        (
+            e
+            for e in lib.entries
+            if e.action == action and e.kind == kind and (e.first_support, e.last_support) == ends
+        ),
+        None,
+    )
 
 
 def _check_skeleton(lib, obj, skeleton: library.Skeleton, skip=None) -> None:
@@ -74,7 +87,7 @@ def _check_skeleton(lib, obj, skeleton: library.Skeleton, skip=None) -> None:
         )
 
 
-def _fill(entry, record: library.LibraryEntry, armature, action, params: np.ndarray) -> None:
+def _fill(lib, entry, record: library.LibraryEntry, armature, action, params: np.ndarray) -> None:
     """Store a controller (as a library.json record has it) on a scene library entry."""
     entry.armature, entry.action, entry.kind = armature, action, record.kind
     entry.frame_start, entry.frame_end = record.frames
@@ -85,7 +98,7 @@ def _fill(entry, record: library.LibraryEntry, armature, action, params: np.ndar
     entry["rest_lengths_m"] = list(record.skeleton.rest_lengths_m)
     entry["dark_blue"] = np.asarray(params, dtype=float).ravel().tolist()
     entry.step_count = len(params)
-    entry.name = entry_label(entry)
+    entry.name = entry_label(lib, entry)
 
 
 def add_entry(scene, obj, report=None):
@@ -95,8 +108,10 @@ def add_entry(scene, obj, report=None):
         raise ClipError("'%s' is not analysed yet: press Analyse Clip first" % obj.name)
     lib = scene.mobility_library
     built = build_controller(obj)
-    kind = built.controller.analysis.cycle.kind
-    existing = _find(lib, built.action, kind)
+    a = built.controller.analysis
+    kind = a.cycle.kind
+    ends = library.support_ends(kind, a.contacts, a.cycle.start, a.cycle.end)
+    existing = _find(lib, built.action, kind, ends)
     skeleton = skeleton_of(obj)
     _check_skeleton(lib, obj, skeleton, skip=existing)
     steps = step_set(built.controller)
@@ -105,7 +120,6 @@ def add_entry(scene, obj, report=None):
             "'%s' %s has no fully valid (dark-blue) deformation to plan with"
             % (built.action.name, KIND_NAMES[kind])
         )
-    a = built.controller.analysis
     record = library.LibraryEntry(
         clip=built.action.name,
         source="",
@@ -115,10 +129,10 @@ def add_entry(scene, obj, report=None):
         fps=a.clip.fps,
         leg_length_m=a.leg_length,
         skeleton=skeleton,
-        ends=library.support_ends(kind, a.contacts, a.cycle.start, a.cycle.end),
+        ends=ends,
     )
     entry = existing or lib.entries.add()
-    _fill(entry, record, obj, built.action, single_cycle_parameters(steps, built.controller))
+    _fill(lib, entry, record, obj, built.action, single_cycle_parameters(steps, built.controller))
     lib.active_index = list(lib.entries).index(entry)
     message = "%s '%s': %s, %s to %s" % (
         "Updated" if existing else "Added",
@@ -275,7 +289,7 @@ def import_library(scene, path, report=None) -> int:
     lib = scene.mobility_library
     lib.entries.clear()
     for record, obj, action, params in resolved:
-        _fill(lib.entries.add(), record, obj, action, params)
+        _fill(lib, lib.entries.add(), record, obj, action, params)
     lib.active_index = 0
     if report is not None:
         report({"INFO"}, "Imported %s from %s" % (count(len(resolved), "controller"), path))
