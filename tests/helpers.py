@@ -320,12 +320,15 @@ def sequence_measures(bpy, obj, action, frames):
     planted ball beyond its own capture's, the frames of every join, and the chain's pose.
     Each cycle's source is that armature's own evaluated pose of its clip."""
     names = [b.name for b in obj.data.bones]
-    chain = evaluated_world(bpy, obj, frames, names)
+    chain = evaluated_world(bpy, obj, frames, names)  # before any source is played
     before, after, joins = [], [], []  # per chain step t -> t + 1: its source's step
     for cycle in action["mobility_sequence"]:
         first, last = cycle["frames"]
         source = bpy.data.objects[cycle["armature"]]
+        playing = source.animation_data.action  # the result itself, on the baked armature
+        use_action(source, bpy.data.actions[cycle["action"]])
         world = evaluated_world(bpy, source, np.arange(first, last + 1), names)
+        use_action(source, playing)
         before.append(world[:-1])
         after.append(world[1:])
         joins.append(sum(len(b) for b in before))  # the chain frame the cycle ends on

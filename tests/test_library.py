@@ -192,3 +192,48 @@ def test_the_same_clips_cycle_from_the_other_foot_is_another_controller(addon, s
         (e.name, e.frame_start, e.frame_end) for e in bpy.context.scene.mobility_library.entries
     ]
     assert found == [("ACCAD_Walk cycle", 189, 226), ("ACCAD_Walk cycle, l to l", 170, 207)]
+
+
+def test_a_start_step_cycles_a_side_step_and_a_stop_step_bake_into_one_action(addon, sample, bpy):
+    """From rest on the left foot's start step, a walk cycle, a side-step cycle, and the walk's
+    stop step to rest: four controllers of three clips, one continuous action, the planted balls
+    holding and the hips moving no faster than in any of the captures."""
+    side = sample("accad_sidestep_right.blend")
+    stand = append_armature(bpy, "accad_stand_to_walk.blend")
+    stop = append_armature(bpy, "accad_walk_to_stand.blend")
+    analysis = submodule(addon, "blender.analysis")
+    built = analysis.build_controller(side, "START", (49, 111))  # rest -> left touch-down
+    sequence = [
+        analysis.build_controller(stand, "CYCLE", (98, 141)),  # left to left
+        analysis.build_controller(side, "CYCLE", (152, 192)),  # left to left, sideways
+        analysis.build_controller(stop, "STOP", (85, 166)),  # left touch-down -> rest
+    ]
+    library = submodule(addon, "core.library")
+    ends = [
+        library.support_ends(b.controller.analysis.cycle.kind, b.controller.analysis.contacts,
+                             b.controller.analysis.cycle.start, b.controller.analysis.cycle.end)
+        for b in (built, *sequence)
+    ]  # fmt: skip
+    assert ends == [("REST", "l"), ("l", "l"), ("l", "l"), ("l", "REST")]
+    steps = submodule(addon, "blender.steps")
+    result = steps.generate_steps(
+        side, [(0.0, 0.0, 0.0)] * 5, kind="steps", at_once=True, built=built,
+        followers=sequence, sequence=[0, 1, 1, 2, 3],
+    )  # fmt: skip
+    action = result.action
+    assert action.name == "ACCAD_SidestepRight [steps]"
+    frames = [b.controller.frame_count for b in (built, *sequence)]
+    assert result.frames == frames[0] + 2 * (frames[1] - 1) + frames[2] - 1 + frames[3] - 1
+    first, last = (round(f) for f in action.frame_range)
+    assert last - first + 1 == result.frames
+    slide, _, joins, chain = sequence_measures(bpy, side, action, np.arange(first, last + 1))
+    print("\nworst slide %.1f mm, joins at %s" % (1000 * slide, joins))
+    assert len(joins) == 4
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+    hips = [b.name for b in side.data.bones].index(built.controller.analysis.bone_map["hips"])
+    speed = np.linalg.norm(np.diff(chain[:, hips, :2, 3], axis=0), axis=-1)
+    own = max(
+        np.linalg.norm(np.diff(b.controller.world[:, hips, :2, 3], axis=0), axis=-1).max()
+        for b in (built, *sequence)
+    )
+    assert speed.max() < 1.5 * own, "the hips jump %.1f cm in a frame" % (100 * speed.max())

@@ -36,6 +36,7 @@ class BuiltController:
     controller: Controller
     action: object
     slot: object
+    armature: object = None  # the armature object it was read from
 
 
 def source_action(obj):
@@ -134,7 +135,7 @@ def build_controller(obj, kind: str = "", frames: tuple[int, int] | None = None)
     else:
         settings = replace(settings_of(obj), controller=kind)
         source = analyze_armature(obj, settings, cycle_frames=frames)
-    return BuiltController(Controller(source.analysis), source.action, source.slot)
+    return BuiltController(Controller(source.analysis), source.action, source.slot, obj)
 
 
 def analyze_object(

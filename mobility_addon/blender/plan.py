@@ -65,7 +65,7 @@ def plan_to_placement(
     scene = bpy.context.scene
     if len(scene.mobility_library.entries):
         found = library.library_steps(scene, obj)
-        sets, followers = found.sets, [b.controller for b in found.built]
+        sets, followers = found.sets, found.built
     else:
         sets, followers = (step_set(controller),), []
         if not len(sets[0].params):
@@ -100,13 +100,6 @@ def plan_to_placement(
          "orientation": s.params[2]}
         for s in plan.steps
     ]  # fmt: skip
-    if followers:  # which clip and frames each cycle is, for users and checks
-        entries = scene.mobility_library.entries
-        action["mobility_sequence"] = [
-            {"armature": entries[k - 1].armature.name, "action": entries[k - 1].action.name,
-             "frames": [int(f) for f in followers[k - 1].clip.frames[[0, -1]]]}
-            for k in sequence
-        ]  # fmt: skip
     done = PlanResult(action, plan, miss, len(followers))
     log.info("%s (%d placements expanded)", done.describe(), plan.expanded)
     if report is not None:

@@ -72,8 +72,10 @@ def generate_steps(
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
     `<action> [kind]`; `built` is the armature's controller when the caller has it already.
-    `followers`: other controllers of the armature's skeleton (a library's) and `sequence`, per
-    cycle, which one it is (0: the armature's own, k: followers[k - 1])."""
+    `followers`: other controllers of the armature's skeleton (a library's; BuiltController)
+    and `sequence`, per cycle, which one it is (0: the armature's own, k: followers[k - 1]); the
+    result then records which armature, clip and frames each cycle came from
+    (``mobility_sequence``)."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     if not 1 <= len(schedule) <= MAX_CYCLES:
         raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
@@ -81,11 +83,11 @@ def generate_steps(
         raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
     built = built or build_controller(obj)
     controller = built.controller
-    controllers = (controller, *followers)
+    controllers = (controller, *(b.controller for b in followers))
     indices = [0] * len(schedule) if sequence is None else list(sequence)
     for index, params in zip(indices, schedule):
         ParameterLimits().check(*params, controllers[index].path_length)
-    streamer = StreamingController(controller, settings, followers)
+    streamer = StreamingController(controller, settings, controllers[1:])
     poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
     cycles = [controllers[k] for k in indices]
     contacts = {
@@ -107,6 +109,13 @@ def generate_steps(
     bones = list(range(len(controller.clip.skeleton.names)))
     action = bake(obj, built, motion, kind, bones)
     action["mobility_schedule"] = [list(p) for p in schedule]
+    if followers:  # which clip and frames each cycle is, for users and checks
+        built_by = (built, *followers)
+        action["mobility_sequence"] = [
+            {"armature": built_by[k].armature.name, "action": built_by[k].action.name,
+             "frames": [int(f) for f in controllers[k].clip.frames[[0, -1]]]}
+            for k in indices
+        ]  # fmt: skip
     result = StepsResult(
         action,
         len(schedule),
