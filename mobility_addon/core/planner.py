@@ -146,6 +146,7 @@ class _Options:
     every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
     offsets: np.ndarray  # (len(sets),) where each set's rows begin
+    farthest: float  # no placement farther than this (m) is near any of them
 
     @classmethod
     def of(cls, sets, per_set: int) -> _Options:
@@ -165,12 +166,17 @@ class _Options:
             every_move=np.concatenate([s.moves for s in sets] or [empty]),
             reach=np.concatenate(reach or [empty]),
             offsets=np.cumsum([0] + [len(s.moves) for s in sets[:-1]]).astype(int),
-        )
+            farthest=max(
+                (float((np.hypot(*s.moves[:, :2].T) + np.hypot(*r[0, :2])).max())
+                 for s, r in zip(sets, reach)),
+                default=0.0,
+            ),
+        )  # fmt: skip
 
     def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
         """The sets with a move near `wanted`, each with the deformation and parameters of its
         nearest: a cheap test before the exact inverse (which costs milliseconds)."""
-        if not self.sets:
+        if not self.sets or math.hypot(wanted[0], wanted[1]) > self.farthest:
             return []
         gap = np.abs(self.every_move - wanted)
         gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
