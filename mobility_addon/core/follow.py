@@ -1,0 +1,266 @@
+"""Follow a curve with one controller's dark-blue steps (pure pursuit).
+
+The paper's door planner walks generated paths with the mobility controller, "the
+coverage-quality map ... used to control the maximum curvature accepted by the generated paths,
+such that the forward walking motion stays in its high-quality dark blue region", and turning
+deformations keep the path "closely followed". Here the walk goes along a polyline cycle by
+cycle: each cycle's parameters land its end on the curve one stride ahead, facing along it (the
+exact inverse), when that step is dark blue; where the curve is sharper than the controller can
+walk in dark blue, the cycle ends as close to that goal as the dark-blue region allows, the walk
+rejoins the curve further on, and the stretch where it strayed is recorded as a departure.
+
+Placements are (x right, y forward, yaw) in the controller's start frame, metres and radians,
+yaw 0 facing +y and positive to the left (as ``planner``). No bpy.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .clip import ClipError
+from .planner import StepSet, compose, relative
+
+SEARCH_STEPS = 6  # halvings towards an out-of-bounds goal: within 1/64 of the way to it
+PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
+
+
+@dataclass(frozen=True)
+class Departure:
+    """Where the walk strays from the curve by more than the tolerance: from arc length
+    `start` to `end` (m along the curve), farthest (`distance`, m) at arc length `at`, whose
+    curve point is `point` (x, y in the start frame)."""
+
+    start: float
+    end: float
+    at: float
+    point: tuple[float, float]
+    distance: float
+
+
+@dataclass(frozen=True)
+class FollowResult:
+    schedule: tuple[tuple[float, float, float], ...]  # (stretch m, turn rad, orientation rad)
+    placements: np.ndarray  # (K + 1, 3) the start and every cycle's end
+    departures: tuple[Departure, ...]
+    seconds: float
+    length: float  # the curve's arc length, m
+    reached: float  # arc length of the walk's end on the curve, m
+
+
+class Polyline:
+    """A floor curve (P, 2) by arc length: points, headings and projections."""
+
+    def __init__(self, points):
+        points = np.asarray(points, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 2 or not np.all(np.isfinite(points)):
+            raise ClipError("a curve is a list of finite (x, y) points")
+        keep = np.concatenate([[True], np.hypot(*np.diff(points, axis=0).T) > 1e-9])
+        points = points[keep]  # repeated points have no direction
+        if len(points) < 2:
+            raise ClipError("a curve needs at least two distinct points")
+        self.points = points
+        self.arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+        self.length = float(self.arc[-1])
+
+    def at(self, s) -> np.ndarray:
+        """(..., 2) points at arc lengths `s` (clamped to the curve)."""
+        s = np.clip(s, 0.0, self.length)
+        return np.stack([np.interp(s, self.arc, self.points[:, k]) for k in (0, 1)], axis=-1)
+
+    def heading(self, s, span: float) -> np.ndarray:
+        """Yaw of the curve's direction at arc lengths `s`, over +-`span` metres (corners of a
+        poly curve are rounded over that span)."""
+        d = self.at(np.asarray(s) + span) - self.at(np.asarray(s) - span)
+        return np.arctan2(-d[..., 0], d[..., 1])
+
+    def project(self, xy: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
+        """(arc length, distance) of the curve point nearest to `xy` between arc lengths lo and
+        hi: a window, so that a curve passing near itself is not mistaken for its other leg."""
+        a, b = self.points[:-1], self.points[1:]
+        seg = b - a
+        t = np.clip(((xy - a) * seg).sum(-1) / (seg * seg).sum(-1), 0.0, 1.0)
+        s = self.arc[:-1] + t * (self.arc[1:] - self.arc[:-1])
+        s = np.clip(s, lo, hi)  # segments outside the window offer their nearest allowed point
+        gap = np.hypot(*(self.at(s) - xy).T)
+        k = int(np.argmin(gap))
+        return float(s[k]), float(gap[k])
+
+
+@dataclass(frozen=True)
+class _Gait:
+    """What the follower reads off a step set: the undeformed stride (m), the longest and
+    shortest dark-blue strides, and how far the walk's travel heads off its facing at the
+    cycle ends (rad; the pelvis turns with the gait)."""
+
+    stride: float
+    longest: float
+    shortest: float
+    travel: float
+
+    @classmethod
+    def of(cls, step_set: StepSet) -> _Gait:
+        chord = np.hypot(*step_set.moves[:, :2].T)
+        least = int(np.argmin(np.abs(step_set.params / step_set.scale).sum(axis=1)))
+        x, y, yaw = step_set.moves[least]
+        # stretch adds its metres to the path: the least deformed step less its stretch
+        return cls(
+            stride=float(chord[least] - step_set.params[least, 0]),
+            longest=float(chord.max()),
+            shortest=float(chord.min()),
+            travel=float(np.arctan2(-x, y) - yaw / 2),  # an arc's chord halves its turn
+        )
+
+
+def sharpest_radius(step_set: StepSet) -> float:
+    """The smallest radius (m) the controller walks in dark blue: over its dark-blue steps that
+    walk forward (no final orientation of their own, so the body turns with its path), the
+    circle that repeating a step walks, chord over twice the sine of half its turn (about
+    stride over turn per step). Infinite when no forward step turns."""
+    params, moves = step_set.params, step_set.moves
+    if not len(params):
+        return float("inf")
+    forward = np.abs(params[:, 2]) <= np.abs(params[:, 2]).min() + 1e-9
+    chord = np.hypot(*moves[forward, :2].T)
+    half = np.abs(np.sin(moves[forward, 2] / 2))
+    turning = half > 1e-9
+    return float((chord[turning] / (2 * half[turning])).min()) if turning.any() else float("inf")
+
+
+def _solved(step_set: StepSet, wanted: np.ndarray) -> np.ndarray | None:
+    """The exact parameters reaching `wanted` (in the step's start frame), if dark blue."""
+    params = step_set.solve(wanted)
+    return params if params is not None and step_set.valid(params) else None
+
+
+def _closest_step(step_set: StepSet, wanted: np.ndarray, stride: float):
+    """(params, move) of the dark-blue step that ends closest to `wanted`, when the exact one
+    is not dark blue: the nearest dark-blue sample (position, and heading weighed as the
+    stride's arc), then halving the way from it towards `wanted` for as long as the exact
+    inverse stays dark blue."""
+    moves = step_set.moves
+    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + stride * heading / np.pi
+    k = int(np.argmin(gap))
+    best = (step_set.params[k], moves[k])
+    low, high = 0.0, 1.0
+    for _ in range(SEARCH_STEPS):
+        mid = (low + high) / 2
+        goal = compose(moves[k], mid * relative(moves[k], wanted))
+        params = _solved(step_set, goal)
+        if params is None:
+            high = mid
+        else:
+            low, best = mid, (params, goal)
+    return best
+
+
+def estimated_path(placements: np.ndarray, travel: float, samples: int = PATH_SAMPLES):
+    """(K * samples + 1, 2) ground path through cycle ends (K + 1, 3): each cycle a circular
+    arc leaving its start along the walk's travel (facing + `travel`) and ending on the next
+    placement, as a turned cycle bends its path."""
+    p0, p1 = placements[:-1, :2], placements[1:, :2]
+    yaw = placements[:-1, 2] + travel
+    d = np.stack([-np.sin(yaw), np.cos(yaw)], -1)  # the travel direction
+    n = np.stack([-d[:, 1], d[:, 0]], -1)  # its left
+    chord = p1 - p0
+    length = np.hypot(*chord.T)
+    alpha = np.arctan2((n * chord).sum(-1), (d * chord).sum(-1))  # chord off the travel
+    arc = length / np.sinc(alpha / np.pi)  # arc length of that circle
+    kappa = 2 * alpha / np.maximum(arc, 1e-12)
+    u = arc[:, None] * (np.arange(1, samples + 1) / samples)[None]  # (K, samples)
+    along = u * np.sinc(kappa[:, None] * u / np.pi)  # sin(k u) / k
+    side = kappa[:, None] * u**2 / 2 * np.sinc(kappa[:, None] * u / (2 * np.pi)) ** 2
+    pts = p0[:, None] + along[..., None] * d[:, None] + side[..., None] * n[:, None]
+    return np.concatenate([placements[:1, :2], pts.reshape(-1, 2)])
+
+
+def departures(
+    curve: Polyline, path: np.ndarray, tolerance: float, window: float
+) -> tuple[np.ndarray, np.ndarray, tuple[Departure, ...]]:
+    """Each point of a walked ground path (Q, 2) against the curve: its arc length and distance
+    (projected in order, at most `window` metres back or ahead of the last point's, so the walk
+    is matched to the part of the curve it is on), and the runs farther than `tolerance`."""
+    arcs, gaps = np.empty(len(path)), np.empty(len(path))
+    last = 0.0
+    for q, xy in enumerate(path):
+        last, gaps[q] = curve.project(xy, last - window, last + window)
+        arcs[q] = last
+    out = []
+    away = gaps > tolerance
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], away.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        k = a + int(np.argmax(gaps[a:b]))
+        point = curve.at(arcs[k])
+        out.append(
+            Departure(
+                start=float(arcs[a]),
+                end=float(arcs[b - 1]),
+                at=float(arcs[k]),
+                point=(float(point[0]), float(point[1])),
+                distance=float(gaps[k]),
+            )
+        )
+    return arcs, gaps, tuple(out)
+
+
+def follow_path(
+    points,
+    step_set: StepSet,
+    start=(0.0, 0.0, 0.0),
+    lookahead: float | None = None,
+    tolerance: float | None = None,
+) -> FollowResult:
+    """Walk along the polyline `points` (P, 2) from its start, cycle by cycle, starting at the
+    placement `start`; each cycle ends `lookahead` metres further along the curve (default: the
+    controller's own stride, evened out so the last cycle ends on the curve's end) facing along
+    it, in dark blue. Departures are where the estimated ground path strays farther than
+    `tolerance` (default: a tenth of the stride) from the curve."""
+    started = time.perf_counter()
+    curve = Polyline(points)
+    if not len(step_set.params):
+        raise ClipError("'%s' has no dark-blue steps to follow a curve with" % step_set.name)
+    gait = _Gait.of(step_set)
+    stride = float(lookahead) if lookahead else gait.stride
+    if not stride > 0:
+        raise ClipError("the lookahead must be a positive distance (got %r)" % lookahead)
+    longest = max(gait.longest, stride)
+    tolerance = 0.1 * gait.stride if tolerance is None else tolerance
+    span = stride / 4
+    state = np.asarray(start, dtype=float)
+    arc, _ = curve.project(state[:2], 0.0, stride)
+    schedule, placements = [], [state]
+    cycles = int(2 * curve.length / gait.shortest) + 8  # departures need a few more
+    for _ in range(cycles):
+        remaining = curve.length - arc
+        if remaining < gait.shortest / 2:
+            break
+        left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
+        goal_arc = arc + remaining / left
+        goal = np.array([*curve.at(goal_arc), curve.heading(goal_arc, span) - gait.travel])
+        wanted = relative(state, goal)
+        params = _solved(step_set, wanted)
+        if params is not None:
+            move = wanted
+        else:
+            params, move = _closest_step(step_set, wanted, stride)
+        state = compose(state, move)
+        schedule.append(tuple(float(v) for v in params))
+        placements.append(state)
+        ahead, _ = curve.project(state[:2], arc, arc + 2 * longest)
+        if ahead - arc < 1e-3 and left == 1:  # the end is out of any dark-blue step's reach
+            break
+        arc = ahead
+    placements = np.array(placements)
+    path = estimated_path(placements, gait.travel)
+    _, _, found = departures(curve, path, tolerance, 2 * longest)
+    return FollowResult(
+        schedule=tuple(schedule),
+        placements=placements,
+        departures=found,
+        seconds=time.perf_counter() - started,
+        length=curve.length,
+        reached=arc,
+    )
