@@ -3,11 +3,11 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, root-motion, steps, coverage, steer, batch (a folder of
-clips, see scripts/batch.py) (see --help of each). Common options: --object NAME, --action NAME
-(the clip), --controller cycle|start|stop|step, --contact-height M, --contact-speed M/S,
---root-motion object|hips|root-bone (in-place clips), --json OUT.json (the result), --save
-OUT.blend (the file with the new data).
+Subcommands: analyze, deform, step-to, plan-to, follow, root-motion, steps, coverage, steer,
+batch (a folder of clips, see scripts/batch.py) (see --help of each). Common options: --object
+NAME, --action NAME (the clip), --controller cycle|start|stop|step, --contact-height M,
+--contact-speed M/S, --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the
+result), --save OUT.blend (the file with the new data).
 
 Errors exit non-zero with one line on stderr.
 """
@@ -168,6 +168,34 @@ def cmd_plan_to(args, package, obj) -> dict:
     }
 
 
+def cmd_follow(args, package, obj) -> dict:
+    follow = _module(package, "blender.follow")
+    curve = bpy.data.objects.get(args.curve)
+    if curve is None:
+        raise LookupError("no curve object named '%s'" % args.curve)
+    result = follow.follow_curve(obj, curve)
+    print(result.describe())
+    print(follow.describe_bound(result.sharpest_radius))
+    return {
+        "action": result.action.name,
+        "curve": result.curve,
+        "curve_length_m": result.follow.length,
+        "cycles": [
+            {
+                "stretch_m": s,
+                "turn_deg": math.degrees(t),
+                "orientation_deg": math.degrees(o),
+            }
+            for s, t, o in result.follow.schedule
+        ],
+        "planning_s": result.follow.seconds,
+        "sharpest_radius_m": result.sharpest_radius,
+        "mean_gap_m": result.mean_gap,
+        "max_gap_m": result.max_gap,
+        "departures": [follow.departure_dict(d) for d in result.departures],
+    }
+
+
 def cmd_root_motion(args, package, obj) -> dict:
     action = _module(package, "blender.deform").add_root_motion(obj, print_report)
     return {"action": action.name, "frames": list(action.frame_range)}
@@ -292,6 +320,8 @@ def parser() -> argparse.ArgumentParser:
     )
     pt = sub.add_parser("plan-to", help="the fewest dark-blue steps onto a placement, baked")
     placement_arguments(pt)
+    fc = sub.add_parser("follow", help="walk along a curve in dark-blue cycles, baked")
+    fc.add_argument("--curve", required=True, help="Bezier or poly curve object, from its start")
     sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
@@ -368,6 +398,7 @@ COMMANDS = {
     "step-to": cmd_step_to,
     "root-motion": cmd_root_motion,
     "plan-to": cmd_plan_to,
+    "follow": cmd_follow,
     "steps": cmd_steps,
     "coverage": cmd_coverage,
     "steer": cmd_steer,

@@ -12,7 +12,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
 from ..core.steering import SteerSettings
-from . import analysis, coverage, deform, plan, progress, properties, steer, steps
+from . import analysis, coverage, deform, follow, plan, progress, properties, steer, steps
 
 log = logging.getLogger(__name__)
 
@@ -235,6 +235,37 @@ class MOBILITY_OT_plan_to_target(bpy.types.Operator):
         try:
             target = _target_object(self.target)
             plan.plan_to_target(context.active_object, target, report=self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_follow_curve(bpy.types.Operator):
+    bl_idname = "mobility.follow_curve"
+    bl_label = "Follow Curve"
+    bl_description = (
+        "Walk along the curve from its first point in fully valid (dark-blue) cycles, each "
+        "landing a stride ahead on it, and bake the walk into a new action; where the curve is "
+        "sharper than the walk can turn, report where and by how much it strays"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    curve: StringProperty(
+        name="Curve", description="Bezier or poly curve object to walk along, from its first point"
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        curve = bpy.data.objects.get(self.curve) if self.curve else None
+        try:
+            if self.curve and curve is None:
+                raise ClipError(
+                    "No curve object named '%s'; pick one in the Mobility panel" % self.curve
+                )
+            follow.follow_curve(context.active_object, curve, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
@@ -529,6 +560,7 @@ classes = (
     MOBILITY_OT_deform_clip,
     MOBILITY_OT_add_root_motion,
     MOBILITY_OT_plan_to_target,
+    MOBILITY_OT_follow_curve,
     MOBILITY_OT_step_to_target,
     MOBILITY_OT_generate_steps,
     MOBILITY_OT_cycle_add,

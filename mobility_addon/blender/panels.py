@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..core.bonemap import ROLES
+from .follow import describe_bound, describe_departure
 from .keys import RESULT_TAG
 from .properties import KIND_ITEMS
 
@@ -166,6 +167,35 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         op.target = d.target.name if d.target else ""
 
 
+class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_follow"
+    bl_label = "Follow Curve"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        f = context.active_object.mobility.follow
+        layout = self.layout
+        layout.prop(f, "curve")
+        row = layout.row()
+        row.enabled = f.curve is not None
+        op = row.operator("mobility.follow_curve", icon="CURVE_PATH")
+        op.curve = f.curve.name if f.curve else ""
+        if not f.sharpest_radius:
+            layout.label(text="Follow a curve to measure how sharply this walk turns", icon="INFO")
+            return
+        layout.label(text=describe_bound(f.sharpest_radius), icon="INFO")
+        box = layout.box()
+        box.label(
+            text="Last walk along '%s': %.1f cm off on average, %.1f cm at worst"
+            % (f.last_curve, 100 * f.mean_gap, 100 * f.max_gap)
+        )
+        if not f.departures:
+            box.label(text="No departures from the curve", icon="CHECKMARK")
+        for d in f.departures:
+            text = describe_departure(d)  # the stored departure has the same fields
+            box.label(text=text[0].upper() + text[1:], icon="ERROR")
+
+
 class MOBILITY_UL_cycles(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0):
         row = layout.row(align=True)
@@ -227,6 +257,7 @@ classes = (
     MOBILITY_PT_bone_map,
     MOBILITY_PT_analysis,
     MOBILITY_PT_deform,
+    MOBILITY_PT_follow,
     MOBILITY_UL_cycles,
     MOBILITY_PT_steps,
     MOBILITY_PT_coverage,

@@ -260,6 +260,56 @@ class MOBILITY_PG_cycle(bpy.types.PropertyGroup):
     orientation: orientation_property("Final orientation change over this cycle, positive = left")
 
 
+class MOBILITY_PG_departure(bpy.types.PropertyGroup):
+    """Where a followed walk strayed from its curve (arc lengths along the curve)."""
+
+    start: FloatProperty(
+        name="From", description="Arc length where the walk leaves the curve", unit="LENGTH"
+    )
+    end: FloatProperty(
+        name="To", description="Arc length where it is back on the curve", unit="LENGTH"
+    )
+    at: FloatProperty(name="At", description="Arc length where it is farthest", unit="LENGTH")
+    distance: FloatProperty(name="Distance", description="How far it strays at most", unit="LENGTH")
+
+
+def _is_curve(_settings, obj) -> bool:
+    return obj.type == "CURVE"
+
+
+class MOBILITY_PG_follow(bpy.types.PropertyGroup):
+    """Follow Curve: the curve, and what the last run measured."""
+
+    curve: PointerProperty(
+        name="Curve",
+        description="Bezier or poly curve the walk follows from its first point (drawn on the "
+        "floor from the character's feet)",
+        type=bpy.types.Object,
+        poll=_is_curve,
+    )
+    last_curve: StringProperty(name="Last Curve", description="The curve of the last run")
+    sharpest_radius: FloatProperty(
+        name="Sharpest Radius",
+        description="Smallest turning radius the controller walks in dark blue (0: not measured)",
+        unit="LENGTH",
+    )
+    mean_gap: FloatProperty(
+        name="Mean Gap",
+        description="The last walk's distance from its curve, on average",
+        unit="LENGTH",
+    )
+    max_gap: FloatProperty(
+        name="Worst Gap",
+        description="The last walk's distance from its curve, at worst",
+        unit="LENGTH",
+    )
+    departures: CollectionProperty(
+        name="Departures",
+        description="Where the last walk strayed from its curve",
+        type=MOBILITY_PG_departure,
+    )
+
+
 def _is_clip(_settings, action) -> bool:
     """Actions that can be a source clip: object actions that are not our results."""
     if RESULT_TAG in action:
@@ -325,6 +375,9 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     deform: PointerProperty(
         name="Deform", description="Deformation settings of the panel", type=MOBILITY_PG_deform
     )
+    follow: PointerProperty(
+        name="Follow", description="Follow Curve settings and results", type=MOBILITY_PG_follow
+    )
     cycles: CollectionProperty(
         name="Cycles",
         description="Per-cycle parameters for Generate Steps",
@@ -364,6 +417,8 @@ classes = (
     MOBILITY_PG_analysis,
     MOBILITY_PG_deform,
     MOBILITY_PG_cycle,
+    MOBILITY_PG_departure,
+    MOBILITY_PG_follow,
     MOBILITY_PG_settings,
 )
 _register, _unregister = bpy.utils.register_classes_factory(classes)

@@ -27,6 +27,7 @@ class StepsResult:
     max_shortfall: float
     shortfall_frames: int
     end_ground: np.ndarray  # (4, 4) the world ground frame of the chain's last frame
+    ground_path: np.ndarray  # (F, 2) the world floor point of every frame's ground frame
 
     def describe(self) -> str:
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
@@ -97,6 +98,7 @@ def generate_steps(
         float(shortfall.max()),
         int(np.any(shortfall > IK_TOLERANCE * controller.analysis.size_factor, axis=-1).sum()),
         poses[-1].ground,
+        np.array([p.ground[:2, 3] for p in poses]),
     )
     log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:

@@ -90,7 +90,7 @@ class Polyline:
 
 
 @dataclass(frozen=True)
-class _Gait:
+class Gait:
     """What the follower reads off a step set: the undeformed stride (m), the longest and
     shortest dark-blue strides, and how far the walk's travel heads off its facing at the
     cycle ends (rad; the pelvis turns with the gait)."""
@@ -101,7 +101,7 @@ class _Gait:
     travel: float
 
     @classmethod
-    def of(cls, step_set: StepSet) -> _Gait:
+    def of(cls, step_set: StepSet) -> Gait:
         chord = np.hypot(*step_set.moves[:, :2].T)
         least = int(np.argmin(np.abs(step_set.params / step_set.scale).sum(axis=1)))
         x, y, yaw = step_set.moves[least]
@@ -222,7 +222,7 @@ def follow_path(
     curve = Polyline(points)
     if not len(step_set.params):
         raise ClipError("'%s' has no dark-blue steps to follow a curve with" % step_set.name)
-    gait = _Gait.of(step_set)
+    gait = Gait.of(step_set)
     stride = float(lookahead) if lookahead else gait.stride
     if not stride > 0:
         raise ClipError("the lookahead must be a positive distance (got %r)" % lookahead)

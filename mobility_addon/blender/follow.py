@@ -1,0 +1,200 @@
+"""Follow a curve object with the armature's controller and bake the walk (the paper's door
+planner: paths walked in the dark-blue region, "closely followed" by turning deformations)."""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+from mathutils import Vector
+from mathutils.geometry import interpolate_bezier
+
+from ..core.clip import ClipError
+from ..core.follow import Departure, FollowResult, Gait, Polyline, departures, follow_path
+from ..core.follow import sharpest_radius as _sharpest_radius
+from ..core.trajectory import relative_placement
+from ..core.words import count
+from .analysis import build_controller
+from .plan import step_set
+from .steps import generate_steps
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FollowCurveResult:
+    action: object
+    curve: str
+    follow: FollowResult
+    sharpest_radius: float  # m, the tightest circle the controller walks in dark blue
+    mean_gap: float  # m, the baked walk's ground path from the curve, on average
+    max_gap: float  # and at worst
+    departures: tuple[Departure, ...]  # of the baked walk's ground path
+
+    def describe(self) -> str:
+        parts = [
+            "Baked '%s': %s along '%s' (%.2f m) planned in %.0f ms"
+            % (
+                self.action.name,
+                count(len(self.follow.schedule), "cycle"),
+                self.curve,
+                self.follow.length,
+                1000 * self.follow.seconds,
+            ),
+            "its path keeps %.1f cm from the curve on average, %.1f cm at worst"
+            % (100 * self.mean_gap, 100 * self.max_gap),
+        ]
+        return "; ".join(parts + [describe_departure(d) for d in self.departures])
+
+
+def describe_departure(d: Departure) -> str:
+    return "departs %.2f m at %.2f m along the curve (%.2f to %.2f m)" % (
+        d.distance,
+        d.at,
+        d.start,
+        d.end,
+    )
+
+
+def describe_bound(radius: float) -> str:
+    return "This walk turns down to a %.2g m radius in dark blue" % radius
+
+
+def _spline_points(spline) -> list[Vector]:
+    """Blender's own tessellation of a spline (its Resolution per Bezier segment), object space."""
+    if spline.type == "POLY":
+        pts = [p.co.xyz for p in spline.points]
+        return pts + pts[:1] if spline.use_cyclic_u and len(pts) > 1 else pts
+    knots = list(spline.bezier_points)
+    pairs = list(itertools.pairwise(knots))
+    if spline.use_cyclic_u and len(knots) > 1:
+        pairs.append((knots[-1], knots[0]))
+    out = [knots[0].co.copy()] if knots else []
+    for a, b in pairs:
+        out += interpolate_bezier(
+            a.co, a.handle_right, b.handle_left, b.co, spline.resolution_u + 1
+        )[1:]
+    return out
+
+
+def curve_points(curve_obj, controller) -> np.ndarray:
+    """(P, 2) the curve object's evaluated points in world space, projected on the floor, in
+    the clip's start frame (x right, y forward)."""
+    if curve_obj is None:
+        raise ClipError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
+    if curve_obj.type != "CURVE":
+        raise ClipError(
+            "'%s' is a %s object, not a curve: pick a Bezier or poly curve (Add > Curve)"
+            % (curve_obj.name, curve_obj.type.lower())
+        )
+    evaluated = curve_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    splines = list(evaluated.data.splines)
+    if len(splines) != 1:
+        raise ClipError(
+            "'%s' has %d splines; a walk follows one: keep one (Edit Mode, select one "
+            "spline's points, P > Selection to separate the others)"
+            % (curve_obj.name, len(splines))
+        )
+    if splines[0].type not in ("BEZIER", "POLY"):
+        raise ClipError(
+            "'%s' is a %s spline: set it to Bezier or Poly (Edit Mode > Curve > Set Spline Type)"
+            % (curve_obj.name, splines[0].type.capitalize())
+        )
+    local = np.array([tuple(v) + (1.0,) for v in _spline_points(splines[0])]).reshape(-1, 4)
+    world = (np.array(curve_obj.matrix_world) @ local.T).T
+    traj = controller.trajectory
+    points = relative_placement(traj.xy[0], traj.theta[0], world[:, :2], 0.0)[:, :2]
+    try:
+        return Polyline(points).points
+    except ClipError:
+        raise ClipError(
+            "'%s' has fewer than two distinct points on the floor: draw the path along the "
+            "floor, from the character's feet" % curve_obj.name
+        ) from None
+
+
+def _check_start(curve_name: str, points: np.ndarray, gait: Gait) -> None:
+    """The walk starts at the character: the curve must start within half a stride of it."""
+    near = gait.stride / 2
+    first, last = np.hypot(*points[0]), np.hypot(*points[-1])
+    if first <= near:
+        return
+    if last <= near:
+        raise ClipError(
+            "'%s' ends at the character but starts %.2f m away: switch its direction (Edit "
+            "Mode > Segment > Switch Direction)" % (curve_name, first)
+        )
+    raise ClipError(
+        "'%s' starts %.2f m from the character (at most %.2f m, half a stride): move its "
+        "first point to the character's feet at the clip's first frame" % (curve_name, first, near)
+    )
+
+
+def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
+    """Walk the armature's controller along a curve object in dark-blue cycles and bake
+    `<action> [follow]`; the walk's departures from the curve are measured on the bake."""
+    built = build_controller(obj)
+    controller = built.controller
+    points = curve_points(curve_obj, controller)
+    steps = step_set(controller)
+    if not len(steps.params):
+        raise ClipError(
+            "'%s' has no fully valid (dark-blue) deformation to walk a curve with"
+            % controller.analysis.clip.name
+        )
+    gait = Gait.of(steps)
+    _check_start(curve_obj.name, points, gait)
+    followed = follow_path(points, steps)
+    if not followed.schedule:
+        raise ClipError(
+            "'%s' is %.2f m long, shorter than half the shortest dark-blue stride (%.2f m): "
+            "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
+        )
+    baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
+    traj = controller.trajectory
+    path = relative_placement(traj.xy[0], traj.theta[0], baked.ground_path, 0.0)[:, :2]
+    curve = Polyline(points)
+    _, gaps, found = departures(curve, path, 0.1 * gait.stride, gait.stride)
+    done = FollowCurveResult(
+        action=baked.action,
+        curve=curve_obj.name,
+        follow=followed,
+        sharpest_radius=_sharpest_radius(steps),
+        mean_gap=float(gaps.mean()),
+        max_gap=float(gaps.max()),
+        departures=found,
+    )
+    done.action["mobility_follow"] = {
+        "curve": curve_obj.name,
+        "sharpest_radius_m": done.sharpest_radius,
+        "departures": [departure_dict(d) for d in found],
+    }
+    store_follow(obj.mobility.follow, done)
+    log.info("%s", done.describe())
+    if report is not None:
+        report({"INFO"}, done.describe())
+    return done
+
+
+def departure_dict(d: Departure) -> dict:
+    return {
+        "start_m": d.start,
+        "end_m": d.end,
+        "at_m": d.at,
+        "point": list(d.point),
+        "distance_m": d.distance,
+    }
+
+
+def store_follow(settings, done: FollowCurveResult) -> None:
+    """The last run's bound and departures, for the panel."""
+    settings.sharpest_radius = done.sharpest_radius
+    settings.last_curve = done.curve
+    settings.mean_gap, settings.max_gap = done.mean_gap, done.max_gap
+    settings.departures.clear()
+    for d in done.departures:
+        item = settings.departures.add()
+        item.start, item.end, item.at, item.distance = d.start, d.end, d.at, d.distance
