@@ -189,6 +189,70 @@ def read_png(data: bytes) -> np.ndarray:
     return raw[:, 1:].reshape(h, w, 4).copy()
 
 
+# --- a synthetic controller for the planners ------------------------------------------------
+
+# the dark-blue box of walk_steps: stretch (m), turn and orientation (rad, within +-)
+STRETCH, TURN, ORIENTATION = (-0.5, 0.3), np.radians(35), np.radians(20)
+
+
+def walk_steps(name="walk", length=1.3, frames=38):
+    """A StepSet of a straight walk cycle whose dark-blue region is a box of parameters, and
+    its trajectory shape (the exact forward map: ``deform.end_placement(shape, *params)``)."""
+    deform, planner = core("deform"), core("planner")
+    t = np.linspace(0, length, frames + 1)
+    traj = core("trajectory").GroundTrajectory(
+        xy=np.stack([np.zeros_like(t), t], -1), theta=np.zeros(frames + 1)
+    )
+    shape = deform.TrajectoryShape.of(traj)
+    grid = np.meshgrid(
+        np.linspace(*STRETCH, 9),
+        np.linspace(-TURN, TURN, 15),
+        np.linspace(-ORIENTATION, ORIENTATION, 5),
+    )
+    params = np.stack([g.ravel() for g in grid], -1)
+
+    def valid(p):
+        s, phi, psi = p
+        return (
+            STRETCH[0] - 1e-9 <= s <= STRETCH[1] + 1e-9
+            and abs(phi) <= TURN + 1e-9
+            and abs(psi) <= ORIENTATION + 1e-9
+        )
+
+    def solve(target):
+        sol = deform.solve_placement(shape, target, resolution=241)
+        return np.array([sol.stretch, sol.turn, sol.orientation]) if sol.reachable else None
+
+    return planner.StepSet(
+        name=name,
+        params=params,
+        moves=deform.end_placement(shape, *params.T),
+        solve=solve,
+        valid=valid,
+        scale=np.array([length, TURN, ORIENTATION]),
+    ), shape
+
+
+# a curve with a 0.5 m-radius hairpin (start frame): x = 0 up to y = 3, a half circle about
+# (-0.5, 3) turning left, x = -1 back down to y = 0; the hairpin's middle is this far along it
+HAIRPIN_MIDDLE = 3.0 + 0.25 * np.pi
+
+
+def hairpin():
+    lead = np.stack([np.zeros(30), np.linspace(0.0, 3.0, 30)], -1)
+    a = np.linspace(0.0, np.pi, 40)[1:]
+    bend = np.stack([0.5 * np.cos(a) - 0.5, 3.0 + 0.5 * np.sin(a)], -1)
+    back = np.stack([np.full(30, -1.0), np.linspace(3.0, 0.0, 30)], -1)[1:]
+    return np.concatenate([lead, bend, back])
+
+
+def hairpin_gap(xy):
+    """Distance of a floor point from ``hairpin()``'s curve, from its geometry."""
+    arc = abs(np.hypot(xy[0] + 0.5, xy[1] - 3.0) - 0.5) if xy[1] >= 3.0 else np.inf
+    legs = [np.hypot(x - xy[0], max(xy[1] - 3.0, 0.0, -xy[1])) for x in (0.0, -1.0)]
+    return min(arc, *legs)
+
+
 # --- independent oracles ------------------------------------------------------------------
 
 MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])  # the reflection x -> -x

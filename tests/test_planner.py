@@ -2,47 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import core
-
-DEG = np.pi / 180
-STRETCH, TURN, ORIENTATION = (-0.5, 0.3), 35 * DEG, 20 * DEG  # the synthetic dark-blue box
-
-
-def walk_steps(name="walk", length=1.3, frames=38):
-    """A StepSet of a straight walk cycle whose dark-blue region is a box of parameters."""
-    deform, planner = core("deform"), core("planner")
-    t = np.linspace(0, length, frames + 1)
-    traj = core("trajectory").GroundTrajectory(
-        xy=np.stack([np.zeros_like(t), t], -1), theta=np.zeros(frames + 1)
-    )
-    shape = deform.TrajectoryShape.of(traj)
-    grid = np.meshgrid(
-        np.linspace(*STRETCH, 9),
-        np.linspace(-TURN, TURN, 15),
-        np.linspace(-ORIENTATION, ORIENTATION, 5),
-    )
-    params = np.stack([g.ravel() for g in grid], -1)
-
-    def valid(p):
-        s, phi, psi = p
-        return (
-            STRETCH[0] - 1e-9 <= s <= STRETCH[1] + 1e-9
-            and abs(phi) <= TURN + 1e-9
-            and abs(psi) <= ORIENTATION + 1e-9
-        )
-
-    def solve(target):
-        sol = deform.solve_placement(shape, target, resolution=241)
-        return np.array([sol.stretch, sol.turn, sol.orientation]) if sol.reachable else None
-
-    return planner.StepSet(
-        name=name,
-        params=params,
-        moves=deform.end_placement(shape, *params.T),
-        solve=solve,
-        valid=valid,
-        scale=np.array([length, TURN, ORIENTATION]),
-    ), shape
+from helpers import core, walk_steps
 
 
 def replay(plan, shape):

@@ -87,7 +87,7 @@ def curve_points(curve_obj, controller) -> np.ndarray:
         raise ClipError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
     if curve_obj.type != "CURVE":
         raise ClipError(
-            "'%s' is a %s object, not a curve: pick a Bezier or poly curve (Add > Curve)"
+            "'%s' is not a curve (it is a %s object): pick a Bezier or poly curve (Add > Curve)"
             % (curve_obj.name, curve_obj.type.lower())
         )
     evaluated = curve_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())

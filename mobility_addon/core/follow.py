@@ -23,7 +23,8 @@ import numpy as np
 from .clip import ClipError
 from .planner import StepSet, compose, relative
 
-SEARCH_STEPS = 6  # halvings towards an out-of-bounds goal: within 1/64 of the way to it
+SEARCH_STEPS = 5  # halvings towards an out-of-bounds goal: within 1/32 of the way to it
+SHORTER = 4  # strides tried, from the full one down to the shortest, before leaving the curve
 PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
 
 
@@ -62,19 +63,22 @@ class Polyline:
         if len(points) < 2:
             raise ClipError("a curve needs at least two distinct points")
         self.points = points
-        self.arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+        step = np.diff(points, axis=0)
+        self.arc = np.concatenate([[0.0], np.cumsum(np.hypot(*step.T))])
         self.length = float(self.arc[-1])
+        self._middle = (self.arc[:-1] + self.arc[1:]) / 2
+        self._yaw = np.unwrap(np.arctan2(-step[:, 0], step[:, 1]))
 
     def at(self, s) -> np.ndarray:
         """(..., 2) points at arc lengths `s` (clamped to the curve)."""
         s = np.clip(s, 0.0, self.length)
         return np.stack([np.interp(s, self.arc, self.points[:, k]) for k in (0, 1)], axis=-1)
 
-    def heading(self, s, span: float) -> np.ndarray:
-        """Yaw of the curve's direction at arc lengths `s`, over +-`span` metres (corners of a
-        poly curve are rounded over that span)."""
-        d = self.at(np.asarray(s) + span) - self.at(np.asarray(s) - span)
-        return np.arctan2(-d[..., 0], d[..., 1])
+    def heading(self, s) -> np.ndarray:
+        """Yaw of the curve's direction at arc lengths `s`: each segment's direction holds at
+        its middle (a tessellated arc's tangent there), interpolated in between, so the
+        corners of a poly curve turn over the segments that meet there."""
+        return np.interp(s, self._middle, self._yaw)
 
     def project(self, xy: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
         """(arc length, distance) of the curve point nearest to `xy` between arc lengths lo and
@@ -92,13 +96,14 @@ class Polyline:
 @dataclass(frozen=True)
 class Gait:
     """What the follower reads off a step set: the undeformed stride (m), the longest and
-    shortest dark-blue strides, and how far the walk's travel heads off its facing at the
-    cycle ends (rad; the pelvis turns with the gait)."""
+    shortest dark-blue strides, how far the walk's travel heads off its facing at the cycle
+    ends (rad; the pelvis turns with the gait) and the range of dark-blue turns (rad)."""
 
     stride: float
     longest: float
     shortest: float
     travel: float
+    turns: tuple[float, float]
 
     @classmethod
     def of(cls, step_set: StepSet) -> Gait:
@@ -111,6 +116,7 @@ class Gait:
             longest=float(chord.max()),
             shortest=float(chord.min()),
             travel=float(np.arctan2(-x, y) - yaw / 2),  # an arc's chord halves its turn
+            turns=(float(step_set.params[:, 1].min()), float(step_set.params[:, 1].max())),
         )
 
 
@@ -135,26 +141,38 @@ def _solved(step_set: StepSet, wanted: np.ndarray) -> np.ndarray | None:
     return params if params is not None and step_set.valid(params) else None
 
 
-def _closest_step(step_set: StepSet, wanted: np.ndarray, stride: float):
-    """(params, move) of the dark-blue step that ends closest to `wanted`, when the exact one
-    is not dark blue: the nearest dark-blue sample (position, and heading weighed as the
-    stride's arc), then halving the way from it towards `wanted` for as long as the exact
-    inverse stays dark blue."""
-    moves = step_set.moves
-    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
-    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + stride * heading / np.pi
-    k = int(np.argmin(gap))
-    best = (step_set.params[k], moves[k])
-    low, high = 0.0, 1.0
+def _toward(step_set: StepSet, near: np.ndarray, params: np.ndarray, far: np.ndarray):
+    """(params, move): from a dark-blue move `near` (reached by `params`), halving the way
+    towards the move `far` for as long as the exact inverse stays dark blue."""
+    best, low, high = (params, near), 0.0, 1.0
     for _ in range(SEARCH_STEPS):
         mid = (low + high) / 2
-        goal = compose(moves[k], mid * relative(moves[k], wanted))
-        params = _solved(step_set, goal)
-        if params is None:
+        goal = compose(near, mid * relative(near, far))
+        solved = _solved(step_set, goal)
+        if solved is None:
             high = mid
         else:
-            low, best = mid, (params, goal)
+            low, best = mid, (solved, goal)
     return best
+
+
+def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
+    """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
+    when the exact one is not dark blue. First the pure-pursuit arc: onto the same point with
+    no orientation of its own (arriving turned as much as its path), turned towards the wanted
+    facing as far as dark blue allows; when even that arc is not dark blue, the dark-blue
+    sample ending nearest (position, and heading weighed as the stride's arc), moved towards
+    `wanted` as far as dark blue allows."""
+    x, y = wanted[:2]
+    arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
+    params = _solved(step_set, arc)
+    if params is not None:
+        return _toward(step_set, arc, params, wanted)
+    moves = step_set.moves
+    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
+    k = int(np.argmin(gap))
+    return _toward(step_set, moves[k], step_set.params[k], wanted)
 
 
 def estimated_path(placements: np.ndarray, travel: float, samples: int = PATH_SAMPLES):
@@ -228,7 +246,11 @@ def follow_path(
         raise ClipError("the lookahead must be a positive distance (got %r)" % lookahead)
     longest = max(gait.longest, stride)
     tolerance = 0.1 * gait.stride if tolerance is None else tolerance
-    span = stride / 4
+
+    def curve_goal(at: float) -> np.ndarray:
+        """The placement on the curve at arc length `at`, travelling along it."""
+        return np.array([*curve.at(at), curve.heading(at) - gait.travel])
+
     state = np.asarray(start, dtype=float)
     arc, _ = curve.project(state[:2], 0.0, stride)
     schedule, placements = [], [state]
@@ -238,14 +260,20 @@ def follow_path(
         if remaining < gait.shortest / 2:
             break
         left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
-        goal_arc = arc + remaining / left
-        goal = np.array([*curve.at(goal_arc), curve.heading(goal_arc, span) - gait.travel])
-        wanted = relative(state, goal)
-        params = _solved(step_set, wanted)
-        if params is not None:
-            move = wanted
-        else:
-            params, move = _closest_step(step_set, wanted, stride)
+        step = remaining / left
+        params = None
+        # a bend sharper than the turns of dark blue may be walked in shorter steps that still
+        # land on the curve (a shorter step turns less)
+        for length in np.linspace(step, min(step, gait.shortest), SHORTER):
+            wanted = relative(state, curve_goal(arc + length))
+            solved = step_set.solve(wanted)
+            if solved is not None and step_set.valid(solved):
+                params, move = solved, wanted
+                break
+            if solved is not None and gait.turns[0] <= solved[1] <= gait.turns[1]:
+                break  # the turn is not what leaves dark blue
+        if params is None:  # sharper than the bound: as close to the full step as it allows
+            params, move = _closest_step(step_set, relative(state, curve_goal(arc + step)), gait)
         state = compose(state, move)
         schedule.append(tuple(float(v) for v in params))
         placements.append(state)
@@ -255,7 +283,7 @@ def follow_path(
         arc = ahead
     placements = np.array(placements)
     path = estimated_path(placements, gait.travel)
-    _, _, found = departures(curve, path, tolerance, 2 * longest)
+    _, _, found = departures(curve, path, tolerance, stride)
     return FollowResult(
         schedule=tuple(schedule),
         placements=placements,
