@@ -80,6 +80,12 @@ def _spline_points(spline) -> list[Vector]:
     return out
 
 
+def in_start_frame(controller, xy: np.ndarray) -> np.ndarray:
+    """World floor points (Q, 2) in the clip's start frame (x right, y forward)."""
+    traj = controller.trajectory
+    return relative_placement(traj.xy[0], traj.theta[0], xy, np.zeros(len(xy)))[:, :2]
+
+
 def curve_points(curve_obj, controller) -> np.ndarray:
     """(P, 2) the curve object's evaluated points in world space, projected on the floor, in
     the clip's start frame (x right, y forward)."""
@@ -105,10 +111,8 @@ def curve_points(curve_obj, controller) -> np.ndarray:
         )
     local = np.array([tuple(v) + (1.0,) for v in _spline_points(splines[0])]).reshape(-1, 4)
     world = (np.array(curve_obj.matrix_world) @ local.T).T
-    traj = controller.trajectory
-    points = relative_placement(traj.xy[0], traj.theta[0], world[:, :2], 0.0)[:, :2]
     try:
-        return Polyline(points).points
+        return Polyline(in_start_frame(controller, world[:, :2])).points
     except ClipError:
         raise ClipError(
             "'%s' has fewer than two distinct points on the floor: draw the path along the "
@@ -154,8 +158,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
             "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
         )
     baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
-    traj = controller.trajectory
-    path = relative_placement(traj.xy[0], traj.theta[0], baked.ground_path, 0.0)[:, :2]
+    path = in_start_frame(controller, baked.ground_path)
     curve = Polyline(points)
     _, gaps, found = departures(curve, path, 0.1 * gait.stride, gait.stride)
     done = FollowCurveResult(

@@ -1,0 +1,218 @@
+"""Follow Curve on Blender's evaluated pose: a curve within the walk's dark-blue bound is walked
+on it; a sharper hairpin is reported where the walk departs; bad input changes nothing."""
+
+import json
+
+import numpy as np
+import pytest
+from helpers import (
+    HAIRPIN_MIDDLE,
+    assert_unchanged,
+    chain_measures,
+    evaluated_world,
+    hairpin,
+    hairpin_gap,
+    source_snapshot,
+    submodule,
+)
+from test_cli import run_cli
+
+K = 0.5523  # Bezier handle length of a quarter circle, per unit radius
+RADIUS = 3.0
+
+
+def start_frame(addon, obj):
+    return submodule(addon, "blender.analysis").build_controller(obj).controller
+
+
+def curve_object(bpy, name, start, points, handles=None):
+    """A curve object with one spline through start-frame points (x right, y forward): a poly
+    spline, or a Bezier one with (left, right) handles per point."""
+    data = bpy.data.curves.new(name, "CURVE")
+    data.dimensions = "3D"
+
+    def world(xy):
+        return tuple((start @ np.array([xy[0], xy[1], 0.0, 1.0]))[:3])
+
+    if handles is None:
+        spline = data.splines.new("POLY")
+        spline.points.add(len(points) - 1)
+        for p, xy in zip(spline.points, points):
+            p.co = (*world(xy), 1.0)
+    else:
+        spline = data.splines.new("BEZIER")
+        spline.bezier_points.add(len(points) - 1)
+        spline.resolution_u = 24
+        for p, xy, (left, right) in zip(spline.bezier_points, points, handles):
+            p.handle_left_type = p.handle_right_type = "FREE"
+            p.co, p.handle_left, p.handle_right = world(xy), world(left), world(right)
+    obj = bpy.data.objects.new(name, data)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def s_curve(bpy, start, name="S"):
+    """Two quarter circles of 3 m radius as a Bezier: left about (-3, 0), then right about
+    (-3, 6), from the character heading +y to (-6, 6)."""
+    k = K * RADIUS
+    points = [(0.0, 0.0), (-3.0, 3.0), (-6.0, 6.0)]
+    handles = [
+        ((0.0, -k), (0.0, k)),
+        ((-3.0 + k, 3.0), (-3.0 - k, 3.0)),
+        ((-6.0, 6.0 - k), (-6.0, 6.0 + k)),
+    ]
+    return curve_object(bpy, name, start, points, handles)
+
+
+def s_curve_gap(xy):
+    """Distance of floor points (F, 2) from the S-curve's two circles, from their geometry."""
+    out = np.full(len(xy), np.inf)
+    for centre, lo, hi in (((-3.0, 0.0), 0.0, 90.0), ((-3.0, 6.0), -180.0, -90.0)):
+        d = xy - centre
+        angle = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+        inside = (angle >= lo) & (angle <= hi)
+        ends = [
+            np.array(centre) + RADIUS * np.array([np.cos(a), np.sin(a)])
+            for a in np.radians((lo, hi))
+        ]
+        gap = np.where(
+            inside,
+            np.abs(np.hypot(d[:, 0], d[:, 1]) - RADIUS),
+            np.minimum(*(np.hypot(*(xy - e).T) for e in ends)),
+        )
+        out = np.minimum(out, gap)
+    return out
+
+
+def hips_path(bpy, obj, start, frames):
+    """The hips' world position on Blender's pose, on the floor, in the clip's start frame."""
+    hips = evaluated_world(bpy, obj, frames, [obj.mobility.bone_map.hips])[:, 0, :, 3]
+    return (np.linalg.inv(start) @ hips.T).T[:, :2]
+
+
+def dark_blue(addon, controller, schedule):
+    """Whether every cycle's parameters are fully valid by the quality model (the chained
+    cycle's turn carries the capture's heading closure)."""
+    stream = submodule(addon, "core.stream")
+    closure = stream.CyclePlan.of(controller, stream.ChainSettings()).closure
+    params = np.array(schedule)
+    classes = (
+        submodule(addon, "core.quality")
+        .QualityModel(controller)
+        .evaluate(params[:, 0], params[:, 1] + closure, params[:, 2])
+        .classes
+    )
+    return classes == submodule(addon, "core.quality").VALID
+
+
+def test_a_3m_s_curve_is_walked_within_5cm_on_average(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    controller = start_frame(addon, obj)
+    start = controller.trajectory.matrices()[0]
+    s_curve(bpy, start)
+    for _ in range(2):  # running it again replaces the result
+        assert bpy.ops.mobility.follow_curve(curve="S") == {"FINISHED"}
+    assert [a.name for a in bpy.data.actions if "[follow]" in a.name] == ["ACCAD_Walk [follow]"]
+    action = obj.animation_data.action
+    assert action.name == "ACCAD_Walk [follow]"
+    assert_unchanged(before, source)
+    schedule = [list(p) for p in action["mobility_schedule"]]
+    assert 6 <= len(schedule) <= 9  # 9.4 m of curve at about 1.3 m a cycle
+    assert dark_blue(addon, controller, schedule).all()
+    first, last = (round(f) for f in action.frame_range)
+    frames = np.arange(first, last + 1)
+    path = hips_path(bpy, obj, start, frames)
+    gap = s_curve_gap(path[controller.frame_count - 1 :])  # after the first cycle's approach
+    assert gap.mean() < 0.05, "%.1f cm off the curve on average" % (100 * gap.mean())
+    assert gap.max() < 0.15, "%.1f cm off the curve at worst" % (100 * gap.max())
+    assert np.hypot(*(path[-1] - (-6.0, 6.0))) < 0.15  # it walks to the curve's end
+    slide, *_ = chain_measures(bpy, addon, obj, action, frames)
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+    follow = obj.mobility.follow
+    assert len(follow.departures) == 0 and follow.last_curve == "S"
+    assert 1.0 < follow.sharpest_radius < RADIUS  # the bound allows this curve
+
+
+def test_a_hairpin_departure_is_reported_where_it_happens(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    controller = start_frame(addon, obj)
+    start = controller.trajectory.matrices()[0]
+    curve_object(bpy, "Hairpin", start, hairpin())
+    assert bpy.ops.mobility.follow_curve(curve="Hairpin") == {"FINISHED"}
+    action = obj.animation_data.action
+    assert dark_blue(addon, controller, [list(p) for p in action["mobility_schedule"]]).all()
+    follow = obj.mobility.follow
+    assert follow.sharpest_radius > 0.5  # the hairpin is sharper than the bound
+    assert len(follow.departures) >= 1
+    worst = max(follow.departures, key=lambda d: d.distance)
+    assert abs(worst.at - HAIRPIN_MIDDLE) < controller.path_length  # within a stride
+    # its size is the hips' own on Blender's pose, away from the curve's geometry
+    first, last = (round(f) for f in action.frame_range)
+    path = hips_path(bpy, obj, start, np.arange(first, last + 1))
+    measured = max(hairpin_gap(xy) for xy in path)
+    assert worst.distance == pytest.approx(measured, abs=0.02)
+    stored = action["mobility_follow"]["departures"]
+    assert max(d["distance_m"] for d in stored) == pytest.approx(worst.distance)
+    slide, *_ = chain_measures(bpy, addon, obj, action, np.arange(first, last + 1))
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (None, "No curve to follow"),
+        ("missing", "No curve object named 'Missing'"),
+        ("empty", "'Marker' is not a curve \\(it is a empty object\\)"),
+        ("one point", "fewer than two distinct points"),
+        ("far", "starts 3.00 m from the character"),
+        ("reversed", "ends at the character but starts .* switch its direction"),
+    ],
+)
+def test_bad_curves_are_refused_and_change_nothing(addon, sample, bpy, make, message):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    start = start_frame(addon, obj).trajectory.matrices()[0]
+    name = {None: "", "missing": "Missing", "empty": "Marker"}.get(make, "Bad")
+    if make == "empty":
+        bpy.context.scene.collection.objects.link(bpy.data.objects.new("Marker", None))
+    elif make == "one point":
+        curve_object(bpy, name, start, [(0.0, 0.0)])
+    elif make == "far":
+        curve_object(bpy, name, start, [(0.0, 3.0), (0.0, 6.0)])
+    elif make == "reversed":
+        curve_object(bpy, name, start, hairpin()[::-1] + (0.0, 0.5))
+    actions = len(bpy.data.actions)
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.mobility.follow_curve(curve=name)
+    assert len(bpy.data.actions) == actions and obj.animation_data.action == source
+    assert_unchanged(before, source)
+    assert obj.mobility.follow.sharpest_radius == 0.0
+
+
+def test_cli_follow_writes_json_and_saves(addon, sample, bpy, tmp_path):
+    obj = sample("accad_walk.blend")
+    start = start_frame(addon, obj).trajectory.matrices()[0]
+    s_curve(bpy, start, "Path")
+    blend = tmp_path / "with_curve.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    out, saved = tmp_path / "follow.json", tmp_path / "followed.blend"
+    proc = run_cli(
+        "follow", "--blend", str(blend), "--curve", "Path", "--json", str(out), "--save", str(saved)
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "radius in dark blue" in proc.stdout
+    data = json.loads(out.read_text())
+    assert data["action"] == "ACCAD_Walk [follow]" and data["curve"] == "Path"
+    assert 6 <= len(data["cycles"]) <= 9 and data["departures"] == []
+    assert data["max_gap_m"] < 0.15 and data["planning_s"] > 0
+    bpy.ops.wm.open_mainfile(filepath=str(saved))
+    assert "ACCAD_Walk [follow]" in bpy.data.actions
+    proc = run_cli("follow", "--blend", str(blend), "--curve", "Nope")
+    assert proc.returncode != 0
+    assert "mobility: error: no curve object named 'Nope'" in proc.stderr
