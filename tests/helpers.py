@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import struct
+import subprocess
 import sys
 import zlib
 from pathlib import Path
@@ -187,6 +188,21 @@ def read_png(data: bytes) -> np.ndarray:
     raw = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, 1 + 4 * w)
     assert not raw[:, 0].any(), "only unfiltered PNGs are written"
     return raw[:, 1:].reshape(h, w, 4).copy()
+
+
+CLI = ROOT / "scripts" / "mobility_cli.py"
+
+
+def run_cli(*args):
+    """Run the CLI in bpy-wheel mode; a clean run must print none of Blender's own errors."""
+    proc = subprocess.run(
+        [sys.executable, str(CLI), *args], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+    if proc.returncode == 0:
+        lines = (proc.stdout + proc.stderr).splitlines()
+        assert [line for line in lines if line.startswith("Error:")] == [], args[0]
+        assert [line for line in lines if "newer Blender" in line] == [], args[0]
+    return proc
 
 
 # --- a synthetic controller for the planners ------------------------------------------------

@@ -4,24 +4,9 @@ Every clean run is also checked for Blender's own "Error:" lines (such as "Not f
 blocks" at exit): these tests run on 5.0 and again on 4.5 LTS (``pytest -m blender``)."""
 
 import json
-import subprocess
-import sys
 
 import pytest
-from helpers import ROOT, SAMPLES
-
-CLI = ROOT / "scripts" / "mobility_cli.py"
-
-
-def run_cli(*args):
-    proc = subprocess.run(
-        [sys.executable, str(CLI), *args], capture_output=True, text=True, cwd=ROOT, timeout=120
-    )
-    if proc.returncode == 0:
-        lines = (proc.stdout + proc.stderr).splitlines()
-        assert [line for line in lines if line.startswith("Error:")] == [], args[0]
-        assert [line for line in lines if "newer Blender" in line] == [], args[0]
-    return proc
+from helpers import SAMPLES, run_cli
 
 
 @pytest.mark.blender

@@ -12,10 +12,10 @@ from helpers import (
     evaluated_world,
     hairpin,
     hairpin_gap,
+    run_cli,
     source_snapshot,
     submodule,
 )
-from test_cli import run_cli
 
 K = 0.5523  # Bezier handle length of a quarter circle, per unit radius
 RADIUS = 3.0

@@ -56,6 +56,7 @@ def draw_all(bpy):
         "MOBILITY_PT_bone_map",
         "MOBILITY_PT_analysis",
         "MOBILITY_PT_deform",
+        "MOBILITY_PT_follow",
         "MOBILITY_PT_steps",
         "MOBILITY_PT_coverage",
     ):
@@ -95,3 +96,20 @@ def test_panels_draw(addon, sample, bpy, analysed):
 def test_main_panel_without_armature(addon, bpy):
     log = draw_all(bpy)
     assert ("label", "Select an armature with a step clip") in log
+
+
+def test_follow_panel_shows_the_bound_and_the_last_departures(addon, sample, bpy):
+    """After a run, the panel states the walk's sharpest dark-blue radius and each departure."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    labels = " | ".join(v for k, v in draw_all(bpy) if k == "label")
+    assert "Follow a curve to measure how sharply this walk turns" in labels
+    follow = obj.mobility.follow
+    follow.sharpest_radius, follow.last_curve = 1.58, "Path"
+    gone = follow.departures.add()
+    gone.start, gone.end, gone.at, gone.distance = 4.3, 5.6, 4.5, 0.38
+    log = draw_all(bpy)
+    labels = " | ".join(v for k, v in log if k == "label")
+    assert "This walk turns down to a 1.6 m radius in dark blue" in labels
+    assert "Departs 0.38 m at 4.50 m along the curve (4.30 to 5.60 m)" in labels
+    assert ("operator", "mobility.follow_curve") in log
