@@ -23,7 +23,7 @@ import numpy as np
 from .clip import ClipError
 from .planner import StepSet, compose, relative
 
-SEARCH_STEPS = 5  # halvings towards an out-of-bounds goal: within 1/32 of the way to it
+SEARCH_STEPS = 4  # halvings towards an out-of-bounds goal: within 1/16 of the way to it
 SHORTER = 4  # strides tried, from the full one down to the shortest, before leaving the curve
 PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
 
