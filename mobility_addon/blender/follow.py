@@ -13,8 +13,16 @@ from mathutils import Vector
 from mathutils.geometry import interpolate_bezier
 
 from ..core.clip import ClipError
-from ..core.follow import Departure, FollowResult, Gait, Polyline, departures, follow_path
-from ..core.follow import sharpest_radius as _sharpest_radius
+from ..core.follow import (
+    DEPARTURE,
+    Departure,
+    FollowResult,
+    Gait,
+    Polyline,
+    departures,
+    follow_path,
+    sharpest_radius,
+)
 from ..core.trajectory import relative_placement
 from ..core.words import count
 from .analysis import build_controller
@@ -160,12 +168,12 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
     path = in_start_frame(controller, baked.ground_path)
     curve = Polyline(points)
-    _, gaps, found = departures(curve, path, 0.1 * gait.stride, gait.stride)
+    _, gaps, found = departures(curve, path, DEPARTURE * gait.stride, gait.stride)
     done = FollowCurveResult(
         action=baked.action,
         curve=curve_obj.name,
         follow=followed,
-        sharpest_radius=_sharpest_radius(steps),
+        sharpest_radius=sharpest_radius(steps),
         mean_gap=float(gaps.mean()),
         max_gap=float(gaps.max()),
         departures=found,

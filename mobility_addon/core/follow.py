@@ -26,6 +26,7 @@ from .planner import StepSet, compose, relative
 SEARCH_STEPS = 4  # halvings towards an out-of-bounds goal: within 1/16 of the way to it
 SHORTER = 4  # strides tried, from the full one down to the shortest, before leaving the curve
 PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
+DEPARTURE = 0.1  # of the stride: a walk farther than this from its curve departs from it
 
 
 @dataclass(frozen=True)
@@ -235,7 +236,7 @@ def follow_path(
     placement `start`; each cycle ends `lookahead` metres further along the curve (default: the
     controller's own stride, evened out so the last cycle ends on the curve's end) facing along
     it, in dark blue. Departures are where the estimated ground path strays farther than
-    `tolerance` (default: a tenth of the stride) from the curve."""
+    `tolerance` (default: DEPARTURE of the stride) from the curve."""
     started = time.perf_counter()
     curve = Polyline(points)
     if not len(step_set.params):
@@ -245,7 +246,7 @@ def follow_path(
     if not stride > 0:
         raise ClipError("the lookahead must be a positive distance (got %r)" % lookahead)
     longest = max(gait.longest, stride)
-    tolerance = 0.1 * gait.stride if tolerance is None else tolerance
+    tolerance = DEPARTURE * gait.stride if tolerance is None else tolerance
 
     def curve_goal(at: float) -> np.ndarray:
         """The placement on the curve at arc length `at`, travelling along it."""
@@ -264,7 +265,7 @@ def follow_path(
         params = None
         # a bend sharper than the turns of dark blue may be walked in shorter steps that still
         # land on the curve (a shorter step turns less)
-        for length in np.linspace(step, min(step, gait.shortest), SHORTER):
+        for length in np.linspace(step, gait.shortest, SHORTER) if step > gait.shortest else [step]:
             wanted = relative(state, curve_goal(arc + length))
             solved = step_set.solve(wanted)
             if solved is not None and step_set.valid(solved):
