@@ -106,7 +106,9 @@ def curve_points(curve_obj, controller) -> np.ndarray:
         )
     evaluated = curve_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     splines = list(evaluated.data.splines)
-    if len(splines) != 1:
+    if not splines:
+        raise ClipError("'%s' has no spline: draw the path in its Edit Mode" % curve_obj.name)
+    if len(splines) > 1:
         raise ClipError(
             "'%s' has %d splines; a walk follows one: keep one (Edit Mode, select one "
             "spline's points, P > Selection to separate the others)"
