@@ -46,8 +46,8 @@ class Departure:
 class FollowResult:
     """The walk: one (stretch, turn, orientation) per cycle, ready for ``generate_steps(...,
     at_once=True)`` (each cycle's parameters from its first frame, so the chain ends exactly on
-    `placements`; the streamer's eased ``run`` drifts from them by centimetres), the cycle ends,
-    the departures of the estimated ground path and the planning time."""
+    `placements`; the streamer's eased ``run`` strays from them, 0.3 m over a 9 m S), the
+    cycle ends, the departures of the estimated ground path and the planning time."""
 
     schedule: tuple[tuple[float, float, float], ...]  # (stretch m, turn rad, orientation rad)
     placements: np.ndarray  # (K + 1, 3) the start and every cycle's end
