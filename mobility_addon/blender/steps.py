@@ -10,7 +10,7 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
-from ..core.stream import ChainSettings, StreamingController, chain_contacts
+from ..core.stream import ChainSettings, StreamingController, sequence_contacts
 from ..core.words import count, shortfall_summary
 from .analysis import build_controller
 from .keys import Motion, bake
@@ -39,17 +39,23 @@ class StepsResult:
         )
 
 
-def chain(streamer: StreamingController, schedule, at_once: bool = False) -> list:
+def chain(streamer: StreamingController, schedule, at_once: bool = False, sequence=None) -> list:
     """Frames of whole chained cycles, one (stretch, turn, orientation) per cycle. `at_once`
     applies each cycle's parameters from its first frame, as the paper does (so the chain ends
-    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run)."""
-    if not at_once:
-        return streamer.run(schedule)
-    streamer.reset()
+    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run).
+    `sequence`: per cycle, which of the streamer's controllers it is (default: the first); the
+    chain starts on the first controller's start frame whichever comes first."""
+    if sequence is None:
+        if not at_once:
+            return streamer.run(schedule)
+        sequence = [0] * len(schedule)
+    streamer.reset(streamer.plans[0].ground[0], controller=sequence[0])
     out = []
-    for k, params in enumerate(schedule):
-        streamer.set_parameters(*params, at_once=True)
-        count = streamer.plan.frame_count if k == 0 else streamer.plan.last
+    for k, (params, index) in enumerate(zip(schedule, sequence)):
+        streamer.choose(index)
+        streamer.set_parameters(*params, at_once=at_once or k == 0)
+        plan = streamer.plans[index]
+        count = plan.frame_count if k == 0 else plan.last
         out.extend(streamer.step() for _ in range(count))
     return out
 
@@ -62,9 +68,15 @@ def generate_steps(
     kind: str = "steps",
     at_once: bool = False,
     built=None,
+    followers=(),
+    sequence=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
-    `<action> [kind]`; `built` is the armature's controller when the caller has it already."""
+    `<action> [kind]`; `built` is the armature's controller when the caller has it already.
+    `followers`: other controllers of the armature's skeleton (a library's; BuiltController)
+    and `sequence`, per cycle, which one it is (0: the armature's own, k: followers[k - 1]); the
+    result then records which armature, clip and frames each cycle came from
+    (``mobility_sequence``)."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     if not 1 <= len(schedule) <= MAX_CYCLES:
         raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
@@ -72,18 +84,25 @@ def generate_steps(
         raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
     built = built or build_controller(obj)
     controller = built.controller
-    arr = np.array(schedule)
-    ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
-    poses = chain(StreamingController(controller, settings), schedule, at_once)
-    n = controller.frame_count
+    controllers = (controller, *(b.controller for b in followers))
+    indices = [0] * len(schedule) if sequence is None else list(sequence)
+    for index, params in zip(indices, schedule):
+        ParameterLimits().check(*params, controllers[index].path_length)
+    streamer = StreamingController(controller, settings, controllers[1:])
+    poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
+    cycles = [controllers[k] for k in indices]
     contacts = {
-        side: chain_contacts(found, n, len(schedule))
-        for side, found in controller.contacts.intervals.items()
+        side: sequence_contacts([(c.contacts.intervals[side], c.frame_count) for c in cycles])
+        for side in controller.contacts.intervals
     }
     shortfall = np.array([p.shortfall for p in poses])
+    object_matrix = np.array([p.object_matrix for p in poses])
+    if followers and controller.analysis.carrier != "OBJECT":
+        # the bake keys no object: the bones are keyed under the armature's own matrix
+        object_matrix[:] = controller.clip.object_matrix[0]
     motion = Motion(
         world=np.array([p.world for p in poses]),
-        object_matrix=np.array([p.object_matrix for p in poses]),
+        object_matrix=object_matrix,
         shortfall=shortfall,
         frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),
         contacts=contacts,
@@ -91,6 +110,13 @@ def generate_steps(
     bones = list(range(len(controller.clip.skeleton.names)))
     action = bake(obj, built, motion, kind, bones)
     action["mobility_schedule"] = [list(p) for p in schedule]
+    if followers:  # which clip and frames each cycle is, for users and checks
+        built_by = (built, *followers)
+        action["mobility_sequence"] = [
+            {"armature": built_by[k].armature.name, "action": built_by[k].action.name,
+             "frames": [int(f) for f in controllers[k].clip.frames[[0, -1]]]}
+            for k in indices
+        ]  # fmt: skip
     result = StepsResult(
         action,
         len(schedule),
