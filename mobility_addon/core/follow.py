@@ -141,9 +141,10 @@ def sharpest_radius(step_set: StepSet) -> float:
     return float((chord[turning] / (2 * half[turning])).min()) if turning.any() else float("inf")
 
 
-def _solved(step_set: StepSet, wanted: np.ndarray) -> np.ndarray | None:
-    """The exact parameters reaching `wanted` (in the step's start frame), if dark blue."""
-    params = step_set.solve(wanted)
+def _solved(step_set: StepSet, wanted: np.ndarray, guess=None) -> np.ndarray | None:
+    """The exact parameters reaching `wanted` (in the step's start frame), if dark blue;
+    `guess`, parameters landing near it, starts the solve."""
+    params = step_set.solve(wanted, guess)
     return params if params is not None and step_set.valid(params) else None
 
 
@@ -154,7 +155,7 @@ def _toward(step_set: StepSet, near: np.ndarray, params: np.ndarray, far: np.nda
     for _ in range(SEARCH_STEPS):
         mid = (low + high) / 2
         goal = compose(near, mid * relative(near, far))
-        solved = _solved(step_set, goal)
+        solved = _solved(step_set, goal, best[0])
         if solved is None:
             high = mid
         else:
@@ -272,7 +273,8 @@ def follow_path(
         # land on the curve (a shorter step turns less)
         for length in np.linspace(step, gait.shortest, SHORTER) if step > gait.shortest else [step]:
             wanted = relative(state, curve_goal(arc + length))
-            solved = step_set.solve(wanted)
+            # along a curve one cycle's parameters are close to the last one's
+            solved = step_set.solve(wanted, np.array(schedule[-1]) if schedule else None)
             if solved is not None and step_set.valid(solved):
                 params, move = solved, wanted
                 break
