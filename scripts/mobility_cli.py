@@ -116,6 +116,7 @@ def _deform_report(result) -> dict:
             "orientation_deg": math.degrees(s.orientation),
             "keep_speed": s.keep_speed,
             "fix_feet": s.fix_feet,
+            "lock_plants": s.lock_plants,
         },
         "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
         "max_shortfall_m": result.max_shortfall,
@@ -131,6 +132,7 @@ def cmd_deform(args, package, obj) -> dict:
         math.radians(args.orientation),
         args.keep_speed,
         not args.no_fix_feet,
+        args.lock_plants,
     )
     return _deform_report(deform.deform_object(obj, settings))
 
@@ -209,7 +211,8 @@ def cmd_steps(args, package, obj) -> dict:
     else:
         schedule = [(args.stretch, args.turn, args.orientation)] * args.count
     schedule = [(s, math.radians(t), math.radians(o)) for s, t, o in schedule]
-    result = steps.generate_steps(obj, schedule)
+    chain = _module(package, "core.stream").ChainSettings(lock_plants=args.lock_plants)
+    result = steps.generate_steps(obj, schedule, chain)
     print(result.describe())
     return {
         "action": result.action.name,
@@ -283,6 +286,8 @@ def parser() -> argparse.ArgumentParser:
     )
     d = sub.add_parser("deform", help="deform the cycle and bake it into a new action")
     d.add_argument("--no-fix-feet", action="store_true", help="skip the feet IK")
+    c_lock = "pin the ball of each planted foot during support (Lock Plants)"
+    d.add_argument("--lock-plants", action="store_true", help=c_lock)
     t = sub.add_parser("step-to", help="step so that the end placement lands on a target")
     placement_arguments(t)
     t.add_argument(
@@ -296,6 +301,7 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
     c.add_argument("--cycles", help="per-cycle 'stretch,turn,orientation;...' (m, deg, deg)")
+    c.add_argument("--lock-plants", action="store_true", help=c_lock)
     m = sub.add_parser("coverage", help="coverage-quality maps, in the scene and on disk")
     m.add_argument(
         "--kind",

@@ -44,10 +44,12 @@ def test_a_change_takes_effect_from_the_next_frame(addon, controller, ease):
         return np.arctan2(frame.ground[1, 0], frame.ground[0, 0])
 
     gained = [yaw(b) - yaw(a) for a, b in ((steady.step(), steered.step()) for _ in range(10))]
-    per_frame = 1.0 / (controller.frame_count - 1)
+    # each frame turns by its share of the motion, k_i - k_{i-1} (1 / M for uniform weights):
+    # the steered frames are 6..15 of the second cycle
+    per_frame = np.diff(controller.shape.fractions, prepend=0.0)[5:15]
     ramp = round(ease * controller.clip.fps)  # frames to reach the new turn rate
     rate = np.minimum(np.arange(1, 11) / max(ramp, 1), 1.0)
-    np.testing.assert_allclose(gained, per_frame * np.cumsum(rate), rtol=1e-9)
+    np.testing.assert_allclose(gained, np.cumsum(per_frame * rate), rtol=1e-9)
     assert gained[0] > 0  # it starts on the very next frame
 
 

@@ -26,6 +26,7 @@ class DeformSettings:
     orientation: float = 0.0  # radians
     keep_speed: bool = False
     fix_feet: bool = True
+    lock_plants: bool = False  # pin the ball of each planted foot during support
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ def deform_object(
         settings.orientation,
         fix_feet=settings.fix_feet,
         keep_speed=settings.keep_speed,
+        lock_plants=settings.lock_plants,
     )
     start, scale = controller.clip.frames[0], float(pose.time_scale)
 
@@ -83,6 +85,7 @@ def deform_object(
         "orientation": settings.orientation,
         "keep_speed": settings.keep_speed,
         "fix_feet": settings.fix_feet,
+        "lock_plants": settings.lock_plants,
     }
     end = pose.trajectory.in_start_frame()[-1]
     tolerance = IK_TOLERANCE * controller.analysis.size_factor

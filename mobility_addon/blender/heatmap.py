@@ -162,8 +162,9 @@ def _start_marker(name: str, cell: float, coll, parent, tag):
 def build_map_objects(scene, cmap, name: str, tag: str, start_matrix) -> bpy.types.Object:
     """The scene objects of a map (replacing those of the same tag); returns the grid object.
 
-    Face attributes: ``covered``, ``class``, ``ik_frames``, ``continuity_frames``,
-    ``collision_frames`` and the reaching parameters ``stretch`` (m), ``turn`` and
+    Face attributes: ``covered``, ``class``, ``ik_frames``, ``continuity_frames`` (and the
+    frames of each motion check it counts: ``speed_frames``, ``knee_frames``, ``heel_frames``,
+    ``yaw_frames``), ``collision_frames`` and the reaching parameters ``stretch`` (m), ``turn`` and
     ``orientation`` (rad); orientation maps add ``valid_share``; volumes stack their layers.
     """
     remove_maps(tag)

@@ -12,6 +12,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
 from ..core.steering import SteerSettings
+from ..core.stream import ChainSettings
 from . import analysis, coverage, deform, plan, progress, properties, steer, steps
 
 log = logging.getLogger(__name__)
@@ -177,6 +178,7 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
     orientation: properties.orientation_property()
     keep_speed: properties.keep_speed_property()
     fix_feet: properties.fix_feet_property()
+    lock_plants: properties.lock_plants_property()
 
     @classmethod
     def poll(cls, context):
@@ -184,7 +186,12 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
 
     def execute(self, context):
         settings = deform.DeformSettings(
-            self.stretch, self.turn, self.orientation, self.keep_speed, self.fix_feet
+            self.stretch,
+            self.turn,
+            self.orientation,
+            self.keep_speed,
+            self.fix_feet,
+            self.lock_plants,
         )
         try:
             deform.deform_object(context.active_object, settings, self.report)
@@ -303,6 +310,7 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         "parameters",
         default=False,
     )
+    lock_plants: properties.lock_plants_property()
 
     @classmethod
     def poll(cls, context):
@@ -322,7 +330,8 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         else:
             schedule = [(self.stretch, self.turn, self.orientation)] * self.count
         try:
-            steps.generate_steps(obj, schedule, report=self.report)
+            settings = ChainSettings(lock_plants=self.lock_plants)
+            steps.generate_steps(obj, schedule, settings, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}

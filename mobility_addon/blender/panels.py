@@ -152,8 +152,9 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(d, "keep_speed", toggle=True)
         row.prop(d, "fix_feet", toggle=True)
+        row.prop(d, "lock_plants", toggle=True)
         op = layout.operator("mobility.deform_clip", icon="MOD_CURVE")
-        for prop in ("stretch", "turn", "orientation", "keep_speed", "fix_feet"):
+        for prop in ("stretch", "turn", "orientation", "keep_speed", "fix_feet", "lock_plants"):
             setattr(op, prop, getattr(d, prop))
         layout.separator()
         layout.prop(d, "target")
@@ -197,6 +198,7 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
         op.use_cycle_list = m.use_cycle_list
         op.count = m.step_count
         op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
+        op.lock_plants = d.lock_plants
         layout.operator("mobility.steer", icon="PLAY")
 
 

@@ -67,6 +67,15 @@ def fix_feet_property():
     )
 
 
+def lock_plants_property():
+    return BoolProperty(
+        name="Lock Plants",
+        description="Pin the ball of each planted foot during support (the capture's own few "
+        "millimetres of roll and slide removed), eased in over landing and out over departing",
+        default=False,
+    )
+
+
 def role_label(role: str) -> str:
     words = role.split("_")
     if words[-1] in ("l", "r"):
@@ -244,6 +253,7 @@ class MOBILITY_PG_deform(bpy.types.PropertyGroup):
     orientation: orientation_property()
     keep_speed: keep_speed_property()
     fix_feet: fix_feet_property()
+    lock_plants: lock_plants_property()
     target: PointerProperty(
         name="Target",
         description="Object marking the end placement for "

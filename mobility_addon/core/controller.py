@@ -18,7 +18,16 @@ from .cycles import contacts_inside
 from .deform import ParameterLimits, PlacementSolution, TrajectoryShape, deform_trajectory
 from .deform import end_placement as _end_placement
 from .deform import solve_placement as _solve_placement
-from .legs import LegChain, enforce_leg, leg_chains, plant_anchors
+from .legs import (
+    LegChain,
+    enforce_leg,
+    leg_chains,
+    lock_offsets,
+    plant_anchors,
+    release_holds,
+    roll_caps,
+    roll_rate,
+)
 from .phases import ClipPhases, PhaseSettings, clip_phases
 from .rotations import decompose, matrix_to_channels
 from .trajectory import GroundTrajectory
@@ -70,6 +79,19 @@ class Controller:
             ch.side: plant_anchors(list(self.contacts.intervals[ch.side]), n) for ch in self.chains
         }
         self.moved = self._carried_bones()
+        self.roll_rate = roll_rate(self.world, self.chains)
+        self.holds = {side: release_holds(codes) for side, codes in self.phases.codes.items()}
+        self.roll_caps = {
+            side: roll_caps(codes, self.phases.weights[side], self.roll_rate)
+            for side, codes in self.phases.codes.items()
+        }
+        self.locks = {
+            ch.side: lock_offsets(self._balls(ch), self.phases.codes[ch.side]) for ch in self.chains
+        }
+
+    def _balls(self, chain: LegChain) -> np.ndarray:
+        """(N, 3) the captured ball of the foot (the toe's head; the ankle without a toe)."""
+        return self.world[:, chain.toe if chain.toe >= 0 else chain.foot, :3, 3]
 
     def _carried_bones(self) -> np.ndarray:
         sk = self.clip.skeleton
@@ -105,8 +127,10 @@ class Controller:
         orientation=0.0,
         fix_feet: bool = True,
         keep_speed: bool = False,
+        lock_plants: bool = False,
     ) -> DeformedPose:
-        """The deformed pose of every bone for parameter arrays of a common shape (...,)."""
+        """The deformed pose of every bone for parameter arrays of a common shape (...,).
+        `lock_plants` pins the ball of each planted foot during support (``legs.lock_offsets``)."""
         stretch, turn, orientation = np.broadcast_arrays(
             *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
         )
@@ -126,6 +150,10 @@ class Controller:
                     chain,
                     self.anchors[chain.side],
                     self.phases.weights[chain.side],
+                    self.roll_rate,
+                    self.holds[chain.side],
+                    self.locks[chain.side] if lock_plants else None,
+                    self.roll_caps[chain.side],
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall

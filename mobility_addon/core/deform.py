@@ -1,13 +1,16 @@
 """The three trajectory deformations (stretch s, turn phi, final orientation psi), the forward
 map to the end placement and its inverse. Vectorised over any number of parameter samples.
 
-Per DESIGN section 2, with M = N - 1 displacements ``v_i = p_i - p_{i-1}`` and ``k_i = i / M``:
-turn rotates ``v_i`` by ``k_i phi`` and adds ``k_i phi`` to ``theta_i``; stretch adds
-``s w_i v_i / |v_i|`` with ``sum(w_i) = 1``; orientation adds ``k_i psi`` to ``theta_i``.
+Per DESIGN section 2, with M = N - 1 displacements ``v_i = p_i - p_{i-1}`` and the share of
+the motion done by frame i, ``k_i = w_1 + ... + w_i``: turn rotates ``v_i`` by ``k_i phi`` and
+adds ``k_i phi`` to ``theta_i``; stretch adds ``s w_i v_i / |v_i|`` with ``sum(w_i) = 1``;
+orientation adds ``k_i psi`` to ``theta_i``.
 
-Stretch weights: ``DISPLACEMENT`` (default) weights each frame by its share of the path,
-``w_i = |v_i| / L``, so the path scales by ``(L + s) / L`` and frames that barely move (a step
-from rest) are not pushed; ``UNIFORM`` is the paper's ``w_i = 1/M``, right for steady walking.
+Weights: ``DISPLACEMENT`` (default) weights each frame by its share of the path,
+``w_i = |v_i| / L``, so the path scales by ``(L + s) / L``, and frames that barely move (a step
+from rest, the rest at its end) are neither pushed nor turned: a body standing on a planted foot
+does not rotate over it. ``UNIFORM`` is the paper's ``w_i = 1/M`` (``k_i = i / M``), right for
+steady walking, where both agree.
 """
 
 from __future__ import annotations
@@ -81,7 +84,7 @@ class TrajectoryShape:
     displacements: np.ndarray  # (M, 2)
     weights: np.ndarray  # (M,) stretch weights, summing to 1
     units: np.ndarray  # (M, 2) unit displacement directions (0 where the root stands still)
-    fractions: np.ndarray  # (M,) k_i = i / M
+    fractions: np.ndarray  # (M,) k_i, the share of the motion done by frame i (ends at 1)
     path_length: float
 
     @classmethod
@@ -99,9 +102,9 @@ class TrajectoryShape:
         else:
             weights = np.full(m, 1.0 / m)
         units = np.divide(v, lengths[:, None], out=np.zeros_like(v), where=lengths[:, None] > 1e-9)
-        return cls(
-            traj.xy[0].copy(), traj.theta.copy(), v, weights, units, np.arange(1, m + 1) / m, total
-        )
+        fractions = np.cumsum(weights)
+        fractions /= fractions[-1]  # exactly 1 at the end: the end yaw is theta_N + phi + psi
+        return cls(traj.xy[0].copy(), traj.theta.copy(), v, weights, units, fractions, total)
 
     def displacement_terms(self, turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame (A_i, B_i), (..., M, 2), with deformed ``v'_i = A_i + s B_i``."""

@@ -34,6 +34,7 @@ from ._cf import (
     soa_matrix,
 )
 from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
+from .phases import DEPARTING, LANDING, SUPPORTING, smoothstep
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -98,12 +99,13 @@ def similarity_inverse(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
+def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     """The planted ankle (3, ...) turned about the ball of the foot (at ``ankle + ball``) around
     the horizontal axis across the foot, heel up, just enough that the ankle comes within
     `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
-    as people do, instead of tearing the ball off its plant. Returns (the turn (3, 3, ...),
-    the new ankle), component-first."""
+    as people do, instead of tearing the ball off its plant. With `rate` (radians per frame,
+    frames along the last axis) the roll starts early and unwinds late enough never to change
+    faster than that. Returns (the turn (3, 3, ...), the new ankle), component-first."""
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
@@ -119,8 +121,42 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
     angle = np.where(np.abs(second) < np.abs(first), second, first)  # the smaller turn
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
+    if rate is not None:
+        angle = _rate_limited(np.maximum(angle, 0.0), rate) - _rate_limited(
+            np.maximum(-angle, 0.0), rate
+        )
+    # never past the heel straight over the ball: the plant carries the capture's own toe-off
+    upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
+    angle = np.minimum(np.maximum(angle, -upright), upright)
     c, s = np.cos(angle), np.sin(angle)
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
+
+
+def _rate_limited(angle, rate: float):
+    """The smallest envelope of `angle` (..., N) >= 0 that changes by at most `rate` per frame
+    along the last axis: the max over frames j of ``angle_j - rate |i - j|``."""
+    out = angle.copy()
+    n = angle.shape[-1]
+    reach = int(np.ceil(float(out.max(initial=0.0)) / rate)) if rate > 0 else 0
+    for d in range(1, min(reach, n - 1) + 1):
+        np.maximum(out[..., d:], angle[..., :-d] - rate * d, out=out[..., d:])
+        np.maximum(out[..., :-d], angle[..., d:] - rate * d, out=out[..., :-d])
+    return out
+
+
+def roll_rate(world: np.ndarray, chains) -> float:
+    """Radians per frame the heel roll may change: half the capture's largest ankle turn from
+    frame to frame (over both feet), so the roll on top of the capture's own ankle motion keeps
+    every ankle within 1.5 times the capture's fastest."""
+    fastest = 0.0
+    for ch in chains:
+        shin, foot = (world[:, b, :3, :3] for b in (ch.shin, ch.foot))
+        local = np.swapaxes(shin, -1, -2) @ foot
+        local /= np.linalg.norm(local[..., :, :1], axis=-2, keepdims=True)  # scale k^2 off
+        change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
+        cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
+        fastest = max(fastest, float(np.arccos(np.clip(cos, -1, 1)).max(initial=0.0)))
+    return 0.5 * fastest
 
 
 def _wrap(angle):
@@ -143,7 +179,77 @@ class SolvedLeg:
     world: np.ndarray | None = None  # (..., k, 4, 4) the chain's bones, when solved on them
 
 
-def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
+def lock_offsets(ball: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """Lock Plants: (N, 3) per frame the translation, in the capture's world, that pins the
+    ball of a planted foot (`ball`: (N, 3) its captured positions) during support.
+
+    On each contact (Landing and Supporting frames in a row) the ball is held where the capture
+    has it on the first Supporting frame, which removes the capture's own few millimetres of
+    roll and slide; over the Landing frames the pin eases in (smoothstep), from the captured
+    ball to the held one. Off contact the offset is 0: the departing leg's correction, this
+    offset included, eases out with the IK weight (``release_holds``), so nothing snaps."""
+    n = len(codes)
+    out = np.zeros((n, 3))
+    contact = (codes == LANDING) | (codes == SUPPORTING)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):  # contact runs a..b-1
+        run = np.arange(a, b)
+        support = run[codes[run] == SUPPORTING]
+        ref = support[0] if support.size else b - 1
+        landing = run[run < ref]
+        weight = np.ones(len(run))
+        if landing.size:
+            weight[: landing.size] = smoothstep((landing - a + 1) / (landing.size + 1))
+        out[run] = weight[:, None] * (ball[ref] - ball[run])
+    return out
+
+
+def locked_feet(foot: np.ndarray, lock: np.ndarray | None) -> np.ndarray:
+    """Foot world matrices (N, 4, 4) moved by the Lock Plants offsets (N, 3), or as they are."""
+    if lock is None:
+        return foot
+    out = foot.copy()
+    out[..., :3, 3] += lock
+    return out
+
+
+def roll_caps(codes: np.ndarray, weights: np.ndarray, rate: float) -> np.ndarray:
+    """(N,) the most heel roll each frame may carry (rad) so that it unwinds by the release
+    without turning faster than `rate` per frame: a departing foot eases its release pose out
+    with the IK weight (``release_holds``), so the roll at a release may be at most `rate` over
+    the weight's steepest drop after it, and `rate` more for every frame before it."""
+    n = len(codes)
+    frames = np.arange(n)
+    contact = (codes == LANDING) | (codes == SUPPORTING)
+    if rate <= 0 or not contact.any():
+        return np.full(n, MAX_ROLL)
+    ends = np.flatnonzero(contact & ~np.append(contact[1:], False))  # last frame of each run
+    at = np.minimum(np.searchsorted(ends, frames), len(ends) - 1)  # this run's or the next
+    before = np.maximum(np.searchsorted(ends, frames) - 1, 0)
+    release = np.where((codes == DEPARTING) & (frames > ends[before]), ends[before], ends[at])
+    release = np.where(frames > ends[-1], ends[-1], release)
+    cap = np.full(n, MAX_ROLL)
+    for r in ends:
+        after = weights[r : r + int(np.count_nonzero(codes[r + 1 :] == DEPARTING)) + 2]
+        drop = float(np.max(-np.diff(after), initial=0.0))
+        top = 0.75 * rate / drop if drop > 1e-9 else MAX_ROLL
+        mine = release == r
+        cap[mine] = np.clip(top + rate * (r - frames[mine]), 0.0, MAX_ROLL)
+    return cap
+
+
+def release_holds(codes: np.ndarray) -> np.ndarray:
+    """(N,) per frame the frame whose IK correction it eases out: on Departing frames the last
+    contact frame before them (the release), elsewhere the frame itself."""
+    frames = np.arange(len(codes))
+    on = np.where(codes != DEPARTING, frames, -1)
+    last = np.maximum.accumulate(on)
+    return np.where((codes == DEPARTING) & (last >= 0), last, frames)
+
+
+def _solve_joints_cf(
+    hip, knee, ankle, forward, ball, plant, turn, weight, roll_rate=None, hold=None, roll_cap=None
+):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
     the left), the solved knee and ankle, the ankle's target and the shortfall (...) counted
@@ -152,7 +258,12 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     hip, knee, ankle: the carried joints (3, ...), of one shape; forward: the carried foot's
     forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
     plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
-    one; weight (L,): one per element of the last axis.
+    one; weight (L,): one per element of the last axis; roll_rate: when the last axis is frames,
+    the most the heel roll changes per frame (``roll_rate``); hold (L,): the frame whose
+    correction each frame eases out (``release_holds``), so a departing foot leaves the release
+    pose for the carried one instead of reaching back for the plant it left; roll_cap (L,):
+    the most heel roll of each frame (``roll_caps``), so that the roll has unwound by the
+    release at no more than the roll rate.
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -167,7 +278,12 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     foot = turn
     if ball is not None:
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit)
+        # the roll's reach eases out with the IK as the foot departs (and in as it lands), so
+        # the ball leaving its plant does not unwind a full roll in a frame or two
+        most = MAX_ROLL * weight**2
+        if roll_cap is not None:
+            most = np.minimum(most, roll_cap)
+        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, roll_rate)
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
@@ -183,6 +299,11 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
+    if hold is not None:  # only the departing frames take their release's correction
+        moved = np.flatnonzero(hold != np.arange(len(hold)))
+        if moved.size:
+            for m in (thigh, shin, foot):
+                m[..., moved] = m[..., hold[moved]]
     zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
@@ -203,11 +324,18 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
 
 
 def solve_leg(
-    chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
+    chain: LegChain,
+    carried: np.ndarray,
+    plant: np.ndarray,
+    weight: np.ndarray,
+    roll_rate: float | None = None,
+    hold: np.ndarray | None = None,
+    roll_cap: np.ndarray | None = None,
 ) -> SolvedLeg:
     """The leg IK on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
     the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
-    axis (a number for a single leg)."""
+    axis (a number for a single leg); `roll_rate`, `hold` and `roll_cap` when that axis is
+    frames."""
     if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
         return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
@@ -222,7 +350,17 @@ def solve_leg(
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
     thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = _solve_joints_cf(
-        hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight
+        hip,
+        knee,
+        ankle,
+        forward,
+        toe,
+        soa(plant[..., :3, 3]),
+        turn,
+        weight,
+        roll_rate,
+        hold,
+        roll_cap,
     )
     turns = [thigh, shin, foot_turn]
     points = [hip, new_knee, new_ankle]
@@ -245,13 +383,42 @@ def solve_leg(
 
 
 def enforce_leg(
-    world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
+    world: np.ndarray,
+    delta: np.ndarray,
+    chain: LegChain,
+    anchors: np.ndarray,
+    weight: np.ndarray,
+    roll_rate: float | None = None,
+    hold: np.ndarray | None = None,
+    lock: np.ndarray | None = None,
+    roll_cap: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
     world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
-    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1].
+    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1];
+    roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
+    whose correction each frame eases out (``release_holds``); lock: (N, 3) the Lock Plants
+    offsets of the foot (``lock_offsets``), or None to keep the capture's own ball motion;
+    roll_cap: (N,) the most heel roll per frame (``roll_caps``).
     """
-    carried = delta[..., :, None, :, :] @ world[:, list(chain.bones)]  # (..., N, k, 4, 4)
-    plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
-    return solve_leg(chain, carried, plant, weight)
+    # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
+    # original one: a departing leg's held correction then turns with the body
+    foot = locked_feet(world[:, chain.foot], lock)
+    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ foot
+    carried = np.broadcast_to(
+        world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
+    )
+    solved = solve_leg(chain, carried, body_plant, weight, roll_rate, hold, roll_cap)
+    out = delta[..., :, None, :, :] @ solved.world
+    target = np.einsum("...ij,...j->...i", delta[..., :3, :3], solved.target) + delta[..., :3, 3]
+    return SolvedLeg(
+        knee=out[..., 1, :3, 3],
+        ankle=out[..., 2, :3, 3],
+        target=target,
+        shortfall=solved.shortfall,
+        thigh=out[..., 0, :3, :3],
+        shin=out[..., 1, :3, :3],
+        foot=out[..., 2, :3, :3],
+        world=out,
+    )

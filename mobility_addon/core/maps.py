@@ -153,6 +153,11 @@ class PlanarMap:
         return {
             "orientation_rad": self.orientation,
             "classes": _class_table(self.class_counts().tolist()),
+            "cells_with": {  # covered cells where each continuity check breaks on a frame
+                name: int((np.nan_to_num(self.metrics[name])[self.covered] > 0).sum())
+                for name in ("continuity_frames", *MOTION_COUNTS)
+                if name in self.metrics
+            },
         }
 
     @classmethod
@@ -167,6 +172,10 @@ class PlanarMap:
             metrics={k[7:]: v for k, v in arrays.items() if k.startswith("metric_")},
             **common,
         )
+
+
+# the motion checks a continuity error counts (quality.QualitySettings), one face attribute each
+MOTION_COUNTS = ("speed_frames", "knee_frames", "heel_frames", "yaw_frames")
 
 
 def _class_table(counts) -> dict:
@@ -191,6 +200,7 @@ def _layer_attributes(layers) -> dict[str, np.ndarray]:
         "class": stack(lambda m: m.classes).astype(np.int32),
         "ik_frames": metric("ik_frames"),
         "continuity_frames": metric("continuity_frames"),
+        **{name: metric(name) for name in MOTION_COUNTS},
         "collision_frames": metric("collision_frames"),
         "stretch": np.nan_to_num(stack(lambda m: m.stretch), nan=0.0),
         "turn": np.nan_to_num(stack(lambda m: m.turn), nan=0.0),

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import ClassVar
 
 import numpy as np
@@ -88,6 +88,7 @@ CLASS_COLOURS = np.array(
     ]
 )
 NOT_COVERED_COLOUR = np.array((1.0, 1.0, 1.0, 0.0))  # white, see-through (PNG and scene alike)
+STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
 IK_TOLERANCE = 1e-3  # m for a 0.9 m leg: frames whose IK misses by more count as IK errors
 
 
@@ -111,6 +112,35 @@ class QualitySettings:
       thigh and 0.21 shin to shin (CMU walk at 120 fps), 0.23 foot to foot (ACCAD turn, side
       steps 0.25): the sums of radii (0.24, 0.16, 0.16) leave 2.2 cm of clearance or more.
     - ``skate_speed`` 0.1 m/s: a planted foot drifting 3 mm per frame at 30 fps.
+
+    Motion an animator rejects although the IK reaches (each counts as a continuity error):
+
+    - ``speed_factor`` 1.5: a frame where a leg joint (hip, knee, ankle) turns faster than 1.5
+      times that joint's own fastest turn in the capture (a foot snapping at release).
+    - ``knee_margin`` 30 deg: a frame where the knee points further from its foot than in the
+      capture at that frame by more, beyond the turn the deformation means to put between them
+      (a leg wound up by the body turning over a planted foot while it barely moves, a knee
+      swinging sideways); the knee's direction is its offset from the hip-ankle line, the
+      foot's its heading, both on the floor.
+    - ``heel_factor`` 1.5: a contact frame where the heel is lifted (the foot's pitch about its
+      ball) above the capture's at that frame by more than 1.5 times the capture's own range of
+      heel lift over its contact frames (ACCAD walk: 40 deg, so 60; right side step: 13.7 deg,
+      so 21). A body turned over its plant by a large orientation lifts the heel a little to
+      keep the ball planted (the side step at -75 deg: 14-15 deg above the capture over its
+      final rest); issue 12's wound-up stance leg stood 30-44 deg above it.
+    - ``yaw_factor`` 1: a frame held on one plant where the pelvis has turned over the foot
+      since its contact, beyond the turn the deformation means to put there, by more than the
+      capture's own turn at that frame plus the capture's own largest such turn (ACCAD walk:
+      19 deg; right side step: 21 deg).
+
+    The turn a deformation means to put over a plant is measured in the deformed trajectory's
+    frame: turn and orientation turn the body by ``(phi + psi)`` times the share of the path
+    walked since the plant's contact (``intended_turns``), the way the default ``DISPLACEMENT``
+    weighting distributes them. An orientation change is meant to turn the body over its
+    plants (the paper's Figure 4 has cells where all of -75..75 deg are valid); turning a body
+    that stands still over its foot (``UNIFORM`` weights on a step to rest, the defect of issue
+    12) is not: that excess is what the two checks see. Compared with the capture alone, the
+    checks would reject every large orientation.
     """
 
     LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
@@ -130,11 +160,20 @@ class QualitySettings:
         ("foot", "shin"),
     )
     skate_speed: float = 0.1  # m/s of the foot relative to its plant
+    speed_factor: float = 1.5  # times each joint's own fastest turn in the capture
+    knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
+    heel_factor: float = 1.5  # times the capture's own heel-lift range on contact frames
+    yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
+    # The four motion checks are always measured (face attributes, JSON); they count as
+    # continuity errors in the classes only when on: calibrated against the paper's Figure 4
+    # they still reject most of a stop step's orientations, so they are off by default.
+    count_motion: bool = False
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
     def __post_init__(self):
-        values = [self.ik_tolerance, self.continuity_margin, self.skate_speed]
+        values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
+        values += [self.speed_factor, self.heel_factor, self.yaw_factor]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
             raise ClipError("quality thresholds and radii must be finite and not negative")
@@ -178,8 +217,13 @@ class SampleQuality:
     ik_frames: np.ndarray  # int: frames where an ankle misses its target by > ik_tolerance
     ik_error_sum: np.ndarray  # m: sum of both ankles' shortfalls over the frames
     ik_error_max: np.ndarray  # m: the largest shortfall
-    continuity_frames: np.ndarray  # int: frames where a leg joint jumps
+    continuity_frames: np.ndarray  # int: frames with any continuity error (the four below too)
     continuity_excess: np.ndarray  # rad: largest change beyond the original's (0 if none)
+    speed_frames: np.ndarray  # int: frames where a leg joint turns > speed_factor x capture's
+    knee_frames: np.ndarray  # int: frames where a knee points away from its foot (knee_margin)
+    heel_frames: np.ndarray  # int: contact frames with the heel lifted beyond the capture's
+    yaw_frames: np.ndarray  # int: frames where the pelvis turns over a planted foot too far
+    speed_ratio: np.ndarray  # largest joint speed over that joint's fastest in the capture
     error_frames: np.ndarray  # int: frames with an IK or a continuity error (either)
     collision_frames: np.ndarray  # int: frames where the legs' capsules intersect
     clearance: np.ndarray  # m: smallest capsule distance over frames and pairs (< 0: overlap)
@@ -369,12 +413,19 @@ class _Leg:
     foot: np.ndarray
     original: tuple  # the original joint-local rotations (hip, knee, ankle), (3, 3, N) each
     thigh_length: float
+    held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
+    across: np.ndarray  # (3, 1, 1) the foot's horizontal axis across it, in the foot's frame
+    ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
+    pose: tuple = ()  # the capture's (knee-from-foot angle, heel lift, pelvis over foot) (N,)
+    heel_margin: float = 0.0  # rad: the capture's own range of heel lift on contact frames
+    yaw_margin: float = 0.0  # rad: the capture's own largest pelvis turn over a plant
 
 
 @dataclass(frozen=True)
 class LegSamples:
     legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
     yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
+    bend: np.ndarray | None = None  # (S,) turn + orientation, rad (``intended_turns``)
 
     @property
     def shortfall(self) -> np.ndarray:
@@ -394,6 +445,11 @@ class QualityModel:
         self.ground_theta = traj.theta
         self.fps = float(controller.clip.fps)
         self.frame_count = controller.frame_count
+        step = np.abs(np.diff(self.ground_xy))
+        walked = np.concatenate([[0.0], np.cumsum(step)])
+        # k_i of the DISPLACEMENT weighting: the share of the path walked by frame i
+        moved = walked[-1] > 1e-6
+        self.motion_share = walked / walked[-1] if moved else np.linspace(0.0, 1.0, len(walked))
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
@@ -428,7 +484,15 @@ class QualityModel:
         def points(v):
             return None if v is None else soa(v)[:, None]
 
-        return _Leg(
+        contact = (codes == SUPPORTING) | (codes == LANDING)
+        flat = contact if contact.any() else np.ones_like(contact)
+        tip_world = ball if ball is not None else tip
+        ahead = (tip_world - ankle) * [1.0, 1.0, 0.0]
+        across = np.cross(ahead, [0.0, 0.0, 1.0])
+        across /= np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-12)
+        across = np.einsum("nji,nj->ni", foot_rot, across)[flat].mean(axis=0)
+        ball_local = np.linalg.solve(foot_rot, (tip_world - ankle)[..., None])[..., 0]
+        leg = _Leg(
             side=chain.side,
             hip=points(hip),
             knee=points(knee),
@@ -447,7 +511,55 @@ class QualityModel:
             foot=foot,
             original=(mm(parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)),
             thigh_length=float(np.linalg.norm(knee - hip, axis=-1).mean()),
+            held=np.concatenate(
+                [[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])]
+            ),
+            across=(across / np.linalg.norm(across))[:, None, None],
+            ball_local=soa(ball_local.mean(axis=0))[:, None, None],
         )
+        pose = self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
+        lift = pose[1][0][contact]
+        return replace(
+            leg,
+            pose=tuple(p[0] for p in pose),
+            heel_margin=float(np.ptp(lift)) if lift.size else 0.0,
+            yaw_margin=float(np.abs(pose[2][0][leg.held]).max(initial=0.0)),
+        )
+
+    def _pose_angles(self, leg: _Leg, hip, knee, ankle, foot):
+        """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact), each
+        (S, N) rad, of a leg's joints (3, S, N) and foot rotations (3, 3, S, N) in the body
+        frame. The knee's direction is its offset from the hip-ankle line, the foot's heading
+        is across it turned a quarter; both on the floor. A leg almost straight (that offset
+        under ``STRAIGHT`` of the thigh on the floor) has no knee direction: NaN, never an
+        error (its direction would be rounding noise)."""
+        axis = ankle - hip
+        axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
+        bend = knee - hip
+        bend = bend - dot(bend, axis) * axis
+        across = mv(foot, leg.across)
+        foot_yaw = np.arctan2(across[1], across[0])
+        straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
+        knee_angle = _wrap_angle(np.arctan2(bend[1], bend[0]) - foot_yaw)
+        knee_angle = np.where(straight, np.nan, knee_angle)
+        ball = mv(foot, leg.ball_local)
+        lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
+        over = _wrap_angle(self.ground_theta - foot_yaw)
+        turn = _wrap_angle(over - over[..., leg.anchors])
+        return knee_angle, lift, np.where(leg.held, turn, 0.0)
+
+    def intended_turns(self, leg: _Leg, bend) -> tuple[np.ndarray, np.ndarray]:
+        """The turn of the body over leg's plant the deformation means (S, N), rad, for
+        ``bend`` = turn + orientation (S,): ``bend (k_i - k_a)`` with k the share of the path
+        walked (``motion_share``) and a the plant's contact; 0 off the plant. Returns (on held
+        frames, for the knee: on departing frames the release's, eased out with the IK weight,
+        as the foot's correction is)."""
+        k = self.motion_share
+        held = np.where(leg.held, k - k[leg.anchors], 0.0)
+        hold = self.controller.holds[leg.side]
+        knee = np.where(leg.contact, held, held[hold] * leg.weight)
+        bend = np.asarray(bend, dtype=float)[:, None]
+        return bend * held, bend * knee
 
     def _radii(self) -> np.ndarray:
         """(2, 3) capsule radii per leg and segment, m."""
@@ -480,7 +592,17 @@ class QualityModel:
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
             thigh, shin, foot, knee, ankle, target, shortfall = _solve_joints_cf(
-                leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, ankle, spin, leg.weight
+                leg.hip,
+                leg.knee,
+                leg.ankle,
+                leg.forward,
+                leg.ball,
+                ankle,
+                spin,
+                leg.weight,
+                self.controller.roll_rate,
+                self.controller.holds[leg.side],
+                self.controller.roll_caps[leg.side],
             )
             solved.append(
                 SolvedLeg(
@@ -493,7 +615,8 @@ class QualityModel:
                     foot=aos_matrix(mm(foot, leg.foot)),
                 )
             )
-        return LegSamples(legs=tuple(solved), yaw=yaw)
+        bend = np.broadcast_to(np.asarray(turn, float) + orientation, yaw.shape[:1])
+        return LegSamples(legs=tuple(solved), yaw=yaw, bend=bend)
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
@@ -539,6 +662,32 @@ class QualityModel:
         ]
         pairs = sum(sl[2] for sl in slides)
         fast = sum(sl[1] for sl in slides)
+        fastest = self.original_max_change.ravel()
+        speed, _ = continuity_errors(changes, st.speed_factor * fastest)
+        ratio = np.max(
+            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(changes, fastest)],
+            axis=0,
+        )
+        knee = np.zeros_like(jump)
+        heel = np.zeros_like(jump)
+        twist = np.zeros_like(jump)
+        for leg, got in zip(self.legs, legs.legs):
+            angles = self._pose_angles(
+                leg,
+                leg.hip,
+                soa(got.knee),
+                soa(got.ankle),
+                soa_matrix(got.foot),
+            )
+            captured = leg.pose
+            meant, meant_knee = self.intended_turns(leg, legs.bend)
+            off = _wrap_angle(angles[0] - captured[0] - meant_knee)
+            knee |= np.abs(off) > st.knee_margin
+            heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
+            over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
+            twist |= over > st.yaw_factor * leg.yaw_margin
+        if st.count_motion:
+            jump = jump | speed | knee | heel | twist
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
         return SampleQuality(
@@ -547,6 +696,11 @@ class QualityModel:
             ik_error_max=error_max,
             continuity_frames=jump.sum(axis=-1),
             continuity_excess=excess,
+            speed_frames=speed.sum(axis=-1),
+            knee_frames=knee.sum(axis=-1),
+            heel_frames=heel.sum(axis=-1),
+            yaw_frames=twist.sum(axis=-1),
+            speed_ratio=ratio,
             error_frames=error_frames,
             collision_frames=collision_frames,
             clearance=clearance,
@@ -597,6 +751,10 @@ class QualityModel:
             for name in FIELDS
         }
         return SampleQuality(**joined)
+
+
+def _wrap_angle(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def _length_or(length: float, fallback: float) -> float:

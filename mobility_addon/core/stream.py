@@ -2,8 +2,9 @@
 
 Cycle k + 1 starts at cycle k's deformed end ground frame, so the root trajectory is continuous.
 The deformation is integrated frame by frame (``v'_i = R(A_i) (v_i + s w_i u_i)`` with the turn
-accumulated as ``A_i = A_{i-1} + phi / M``), which equals the batch deformation for constant
-parameters and lets parameters change at any frame, taking effect from the next one.
+accumulated as ``A_i = A_{i-1} + phi (k_i - k_{i-1})``, k_i the trajectory shape's share of
+the motion done by frame i, ``i / M`` for uniform weights), which equals the batch deformation
+for constant parameters and lets parameters change at any frame, taking effect from the next one.
 
 At every join the captured cycle does not concatenate perfectly: the body eases from the end
 pose of cycle k into cycle k + 1 over a window (each bone's local rotation offset and the root's
@@ -22,7 +23,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
-from .legs import similarity_inverse, solve_leg
+from .legs import locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -39,6 +40,9 @@ class ChainSettings:
     # jump of the turn would throw the predicted plants of the feet in the air (and so the
     # legs) by centimetres in one frame. 0 applies it at once.
     parameter_ease: float = 0.2  # s
+    # Lock Plants: the ball of each planted foot pinned during support (``legs.lock_offsets``),
+    # the capture's own few millimetres of roll and slide removed; eased in over landing.
+    lock_plants: bool = False
 
 
 @dataclass(frozen=True)
@@ -107,8 +111,13 @@ class CyclePlan:
     theta: np.ndarray  # (N,) the trajectory shape's yaw
     start_xy: np.ndarray  # (2,)
     closure: float  # turn added to every cycle to undo the capture's own heading change
+    shares: np.ndarray  # (M,) k_i - k_{i-1}: each displacement's share of turn and orientation
     feet: dict  # side -> _FootSchedule
     ease_frames: int  # frames over which a new parameter set is reached
+    feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
+    roll_rate: float  # the controller's heel roll rate, holds and roll caps (``legs``)
+    holds: dict
+    roll_caps: dict
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -132,6 +141,7 @@ class CyclePlan:
             theta=c.shape.theta,
             start_xy=c.shape.start_xy,
             closure=-(theta[-1] - theta[0]) if settings.close_heading else 0.0,
+            shares=np.diff(c.shape.fractions, prepend=0.0),
             feet={
                 ch.side: _FootSchedule(
                     c.contacts.intervals[ch.side], c.phases.weights[ch.side], n, cyclic
@@ -139,6 +149,15 @@ class CyclePlan:
                 for ch in c.chains
             },
             ease_frames=round(settings.parameter_ease * c.clip.fps),
+            roll_rate=c.roll_rate,
+            holds=c.holds,
+            roll_caps=c.roll_caps,
+            feet_world={
+                ch.side: locked_feet(
+                    c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
+                )
+                for ch in c.chains
+            },
         )
 
     @property
@@ -153,11 +172,11 @@ class CyclePlan:
         xy, turned, oriented = track
         s, phi, psi = params
         phi = phi + self.closure
-        m = self.last
-        k = np.arange(1, last - first + 2)
-        angles = turned + k * phi / m
+        shares = self.shares[first - 1 : last]
+        done = np.cumsum(shares)
+        angles = turned + phi * done
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
-        return xy + v.sum(axis=0), angles[-1], oriented + len(k) * psi / m
+        return xy + v.sum(axis=0), angles[-1], oriented + psi * done[-1]
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
@@ -209,6 +228,9 @@ class StreamState:
     parameters: np.ndarray = field(default_factory=lambda: np.zeros(3))  # in effect, eased
     ramp: tuple = field(default_factory=lambda: (np.zeros(3), np.zeros(3), 0))  # from, to, left
     plants: dict = field(default_factory=dict)  # side -> the D of its current plant
+    deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
+    carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
+    legs: tuple | None = None  # (cycle, parameters, {side: (world, shortfall)}) solved ahead
 
 
 class StreamingController:
@@ -270,10 +292,12 @@ class StreamingController:
         end = p.ground_at(st.start, st.track, p.last)
         for ch in p.chains:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                foot = p.world[:, ch.foot]
+                foot = p.feet_world[ch.side]
                 st.plants[ch.side] = st.plants[ch.side] @ foot[p.last] @ similarity_inverse(foot[0])
+        st.carried = dict(st.plants)
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
         st.track = (p.start_xy.copy(), 0.0, 0.0)
+        st.deltas = [p.ground_at(st.start, st.track, 0) @ p.ground_inv[0]]  # the shared join
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""
@@ -291,34 +315,20 @@ class StreamingController:
         world = np.where(p.moved[:, None, None], delta @ body, body)
         obj = delta @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
-        legs = []  # (index, chain, plant matrix of the foot, weight)
-        for k, chain in enumerate(p.chains):
+        if i == 0:
+            st.carried = dict(st.plants)
+            st.deltas = []
+        st.deltas.append(delta)
+        for chain in p.chains:
             foot = p.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
-            if foot.aim_next[i]:
-                plant = self._predicted_delta(foot.next_contact[i])
-            else:
-                plant = st.plants[chain.side]
-            if plant is not None:  # before any plant, the leg stays as carried
-                legs.append((k, chain, plant @ p.world[i, chain.foot], foot.weight[i]))
-        if legs and len({len(chain.bones) for _, chain, _, _ in legs}) == 1:
-            # both legs in one vectorised solve: per-call overhead dominates a single frame
-            bones = np.array([list(chain.bones) for _, chain, _, _ in legs])
-            solved = solve_leg(
-                legs[0][1],
-                world[bones],
-                np.array([p for *_, p, _ in legs]),
-                np.array([w for *_, w in legs]),
-            )
-            world[bones] = solved.world
-            shortfall[[k for k, *_ in legs]] = solved.shortfall
-        else:
-            for k, chain, plant, weight in legs:
-                bones = list(chain.bones)
-                solved = solve_leg(chain, world[bones], plant, np.asarray(weight))
-                world[bones] = solved.world
-                shortfall[k] = solved.shortfall
+        solved = self._solved_legs()
+        for k, chain in enumerate(p.chains):
+            if chain.side in solved:
+                legs_world, short = solved[chain.side]
+                world[list(chain.bones)] = legs_world[i]
+                shortfall[k] = short[i]
         return FramePose(
             world=world,
             object_matrix=obj,
@@ -327,6 +337,76 @@ class StreamingController:
             cycle=st.cycle,
             frame=i,
         )
+
+    def _cycle_deltas(self) -> np.ndarray:
+        """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
+        from the current parameters."""
+        p, st = self.plan, self.state
+        out = list(st.deltas)
+        track = st.track
+        for t in range(st.frame + 1, p.frame_count):
+            track = p.advance(track, t, t, st.parameters)
+            out.append(p.ground_at(st.start, track, t) @ p.ground_inv[t])
+        return np.array(out)
+
+    def _solved_legs(self) -> dict:
+        """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
+        whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
+        frame, the heel roll rate-limited and capped, a departing leg easing its release pose
+        out), with the plants the stream keeps; solved again when the parameters change."""
+        p, st = self.plan, self.state
+        key = (st.cycle, tuple(st.parameters))
+        if st.legs is not None and st.legs[0] == key:
+            return st.legs[1]
+        deltas = self._cycle_deltas()
+        n = p.frame_count
+        frames = np.arange(n)
+        bodies = p.world.copy()
+        if st.cycle > 0:
+            bodies[: len(p.eased)] = p.eased[:n]
+        out = {}
+        for chain in p.chains:
+            foot = p.feet[chain.side]
+            plants = np.empty((n, 4, 4))
+            known = np.zeros(n, dtype=bool)
+            last = st.carried.get(chain.side)  # the plant in force before this cycle's contacts
+            for t in frames:
+                c = foot.contact[t]
+                produced = t > 0 or st.cycle == 0  # a later cycle's frame 0 is the join
+                if c >= 0 and ((c == t and produced) or last is None):
+                    last = deltas[t]  # touch-down: the plant is this frame's D (``step``)
+                if c >= 0:
+                    plant = last
+                elif foot.aim_next[t]:
+                    nxt = foot.next_contact[t]
+                    plant = deltas[int(nxt)] if nxt <= p.last else self._next_cycle_delta(nxt)
+                else:
+                    plant = last
+                if plant is not None:
+                    plants[t], known[t] = plant, True
+            if not known.all():  # before any plant the leg stays as carried
+                plants[~known] = deltas[~known]
+            weight = np.where(known, foot.weight, 0.0)
+            body_plant = (
+                similarity_inverse(deltas) @ plants @ p.feet_world[chain.side]
+            )  # in each frame's body frame
+            bones = list(chain.bones)
+            solved = solve_leg(
+                chain,
+                bodies[:, bones],
+                body_plant,
+                weight,
+                p.roll_rate,
+                p.holds[chain.side],
+                p.roll_caps[chain.side],
+            )
+            out[chain.side] = (deltas[:, None] @ solved.world, solved.shortfall)
+        st.legs = (key, out)
+        return out
+
+    def _next_cycle_delta(self, target: float) -> np.ndarray:
+        """D of a contact in the next cycle, predicted from the current parameters."""
+        return self._predicted_delta(target)
 
     def run(self, schedule) -> list[FramePose]:
         """Frames for whole cycles: `schedule` is a list of (stretch, turn, orientation), one per

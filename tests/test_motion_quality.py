@@ -1,0 +1,229 @@
+"""Motion an animator signs off (issue 12), read back from Blender's evaluated pose: no body
+turning over a planted foot at rest, no foot snapping at release, the motion checks in the maps,
+and Lock Plants pinning the planted balls."""
+
+import json
+
+import numpy as np
+import pytest
+from helpers import FOOT_BONES, contact_intervals, ground_frame, pose_of, submodule, yaw
+
+LEG_BONES = {
+    "l": ("LeftUpLeg", "LeftLeg", "LeftFoot"),
+    "r": ("RightUpLeg", "RightLeg", "RightFoot"),
+}
+
+
+def _rotations(world):
+    r = world[..., :3, :3]
+    return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+
+def joint_speeds(world, names, fps):
+    """(F-1, 6) per frame the angular speed (rad/s) of hip, knee and ankle of both legs: the
+    change of each bone's rotation in its parent (the hips for the thigh)."""
+    hips = names.index("Hips")
+    out = []
+    for side in "lr":
+        parent = hips
+        for bone in LEG_BONES[side]:
+            b = names.index(bone)
+            local = np.swapaxes(_rotations(world[:, parent]), -1, -2) @ _rotations(world[:, b])
+            change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
+            cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
+            out.append(np.arccos(np.clip(cos, -1, 1)) * fps)
+            parent = b
+    return np.stack(out, -1)
+
+
+def pelvis_over_foot(world, names, side):
+    """(F,) the pelvis facing's yaw minus the foot's heading (ankle to ball), rad."""
+    _, toe = (names.index(n) for n in FOOT_BONES[side])
+    foot = names.index(FOOT_BONES[side][0])
+    thighs = names.index("LeftUpLeg"), names.index("RightUpLeg")
+    facing = np.array([ground_frame(w, names.index("Hips"), *thighs)[1] for w in world])
+    heading = world[:, toe, :2, 3] - world[:, foot, :2, 3]
+    return np.unwrap(yaw(facing) - yaw(heading))
+
+
+def knee_from_foot(world, names, side):
+    """(F,) the knee's direction (its offset from the hip-ankle line) minus the foot's heading,
+    on the floor, rad."""
+    hip, knee, ankle = (names.index(n) for n in LEG_BONES[side])
+    toe = names.index(FOOT_BONES[side][1])
+    h, k, a = (world[:, b, :3, 3] for b in (hip, knee, ankle))
+    axis = (a - h) / np.linalg.norm(a - h, axis=-1, keepdims=True)
+    bend = (k - h) - np.sum((k - h) * axis, -1, keepdims=True) * axis
+    return np.unwrap(yaw(bend) - yaw(world[:, toe, :2, 3] - world[:, ankle, :2, 3]))
+
+
+def bake(bpy, obj, **params):
+    source = obj.animation_data.action
+    assert bpy.ops.mobility.deform_clip(**params) == {"FINISHED"}
+    result = obj.animation_data.action
+    first, last = (round(v) for v in result.frame_range)
+    frames = np.arange(first, last + 1)
+    out = pose_of(bpy, obj, result, frames)
+    src = pose_of(bpy, obj, source, frames)
+    obj.animation_data.action = source
+    obj.animation_data.action_slot = source.slots[0]
+    return result, frames, out, src
+
+
+def test_sidestep_does_not_turn_over_the_planted_foot_at_rest(addon, sample, bpy):
+    """Defect 1 at the issue's cell (stretch -0.53 m, turn -90 deg): over the final rest the
+    pelvis turns over the planted right foot about as the capture does (the capture: 6 deg; the
+    paper's uniform share: 63 deg), the knee stays with its foot and the last frame does not
+    pop."""
+    obj = sample("accad_sidestep_right.blend")
+    bpy.ops.mobility.analyze_clip()
+    names = [b.name for b in obj.data.bones]
+    # -89.99: the operator's float property rounds -90 deg just past the range's end
+    result, frames, out, src = bake(bpy, obj, stretch=-0.53, turn=np.radians(-89.99))
+    right = contact_intervals(result, frames[0])["r"]
+    a, b = right[-1]  # the right foot's last plant lasts to the end
+    assert b == len(frames) - 1
+    left = contact_intervals(result, frames[0])["l"]
+    rest = np.arange(max(a, left[-1][0]), b + 1)  # both feet down: the final rest
+    assert len(rest) > 10
+    turn_out = np.ptp(pelvis_over_foot(out[rest], names, "r"))
+    turn_src = np.ptp(pelvis_over_foot(src[rest], names, "r"))
+    assert np.degrees(turn_src) < 10
+    assert np.degrees(turn_out) < np.degrees(turn_src) + 5, (turn_out, turn_src)
+    # the knee against its foot in the deformed trajectory's frame: beyond the turn the
+    # deformation put over the plant before the rest (the body turned over the right foot
+    # during the left step, by the share of the path walked; 45-53 deg at this cell), the knee
+    # stays with its foot as in the capture, and it does not wind up during the rest
+    knee = knee_from_foot(out[rest], names, "r") - knee_from_foot(src[rest], names, "r")
+    over = pelvis_over_foot(out[rest], names, "r") - pelvis_over_foot(src[rest], names, "r")
+    wound = knee - over
+    wound -= np.round(wound / (2 * np.pi)) * 2 * np.pi
+    assert np.degrees(np.abs(wound)).max() < 30, np.degrees(wound)
+    assert np.degrees(np.ptp(knee)) < 10, np.degrees(knee)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
+    assert np.all(speeds[-3:] <= 1.5 * captured.max(axis=0)), np.degrees(speeds[-3:])
+
+
+def test_walk_stretched_releases_without_a_snap(addon, sample, bpy):
+    """Defect 2: the walk at stretch +0.25 m (frames 208-211 snapped at 807 deg/s): no leg joint
+    turns faster than 1.5 times the capture's own fastest turn of that joint."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    names = [b.name for b in obj.data.bones]
+    _, _, out, src = bake(bpy, obj, stretch=0.25)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
+    ratio = speeds.max(axis=0) / captured.max(axis=0)
+    assert ratio.max() <= 1.5, ratio
+    assert np.degrees(speeds[:, [2, 5]].max()) < 1.5 * 410  # the ankles: was 807 deg/s
+
+
+def test_motion_checks_in_face_attributes_and_json(addon, sample, bpy, tmp_path):
+    sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    assert bpy.ops.mobility.coverage_map(kind="PLANAR", directory=str(tmp_path)) == {"FINISHED"}
+    mesh = bpy.data.objects["ACCAD_Walk Map Planar"].data
+    meta = json.loads((tmp_path / "ACCAD_Walk_planar.json").read_text())
+    counts = meta["cells_with"]
+    covered = np.zeros(len(mesh.polygons), dtype=bool)
+    mesh.attributes["covered"].data.foreach_get("value", covered)
+    for name in ("speed_frames", "knee_frames", "heel_frames", "yaw_frames"):
+        attr = mesh.attributes[name]
+        assert attr.domain == "FACE" and attr.data_type == "INT"
+        values = np.zeros(len(attr.data), dtype=np.int32)
+        attr.data.foreach_get("value", values)
+        assert counts[name] == int((values[covered] > 0).sum())
+    # continuity counts every motion check too
+    cont = np.zeros(len(mesh.polygons), dtype=np.int32)
+    mesh.attributes["continuity_frames"].data.foreach_get("value", cont)
+    assert counts["continuity_frames"] == int((cont[covered] > 0).sum())
+    assert counts["speed_frames"] > 0  # the extreme stretches snap
+
+
+def test_turning_a_body_at_rest_is_caught(addon, sample, bpy):
+    """The pelvis-over-plant check sees defect 1 where it happens: the paper's uniform share
+    turns the side step over its planted foot during the final rest; the default (by the share
+    of the path walked) does not, and a large orientation change alone is not counted."""
+    quality = submodule(addon, "core.quality")
+    Controller = submodule(addon, "core.controller").Controller
+    built = submodule(addon, "blender.analysis").build_controller
+    obj = sample("accad_sidestep_right.blend")
+    bpy.ops.mobility.analyze_clip()
+    analysis = built(obj).controller.analysis
+    params = (-0.53, np.radians(-89.99), 0.0)
+    uniform = quality.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
+    default = quality.evaluate(Controller(analysis), *params)
+    assert uniform.yaw_frames > 10 and default.yaw_frames == 0
+    swept = quality.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
+    assert np.all(swept.yaw_frames == 0) and np.all(swept.knee_frames == 0)
+
+
+def support_frames(controller, intervals, chained=1):
+    """Per side the contact intervals (markers) less their Landing frames: where Lock Plants
+    pins the ball."""
+    timing = controller.phases.timing
+    landing = int(np.floor(timing.landing * controller.clip.fps + 0.5))
+    return {
+        side: [(a + (landing if a > 0 else 0), b) for a, b in found]
+        for side, found in intervals.items()
+    }
+
+
+def ball_drift(out, names, spans, shortfall):
+    """Worst horizontal distance of a planted ball from where it stood on the first frame of
+    its support, over the support frames the IK reaches."""
+    worst = 0.0
+    for side, found in spans.items():
+        toe = names.index(FOOT_BONES[side][1])
+        for a, b in found:
+            ok = [i for i in range(a, b + 1) if shortfall[side][i] < 1e-3]
+            if len(ok) < 2:
+                continue
+            ball = out[ok, toe, :2, 3]
+            worst = max(worst, float(np.linalg.norm(ball - ball[0], axis=-1).max()))
+    return worst
+
+
+@pytest.mark.parametrize(
+    "blend, params",
+    [
+        ("accad_walk.blend", {"stretch": 0.1, "turn": np.radians(10)}),
+        ("accad_sidestep_right.blend", {"stretch": -0.2, "turn": np.radians(-20)}),
+    ],
+)
+def test_lock_plants_pins_the_planted_ball(addon, sample, bpy, blend, params):
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    names = [b.name for b in obj.data.bones]
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    drift = {}
+    for lock in (False, True):
+        result, frames, out, src = bake(bpy, obj, lock_plants=lock, **params)
+        shortfall = {s: np.array(result["mobility_shortfall_" + s]) for s in "lr"}
+        spans = support_frames(controller, contact_intervals(result, frames[0]))
+        drift[lock] = ball_drift(out, names, spans, shortfall)
+        speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
+        assert np.all(speeds.max(axis=0) <= 1.5 * captured.max(axis=0)), (lock, speeds.max(0))
+    assert drift[True] < 1e-3, drift
+    assert drift[False] > 2e-3  # the capture's own roll and slide, kept without the lock
+
+
+def test_lock_plants_on_chained_steps(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    names = [b.name for b in obj.data.bones]
+    source = obj.animation_data.action
+    assert bpy.ops.mobility.generate_steps(count=3, turn=np.radians(15), lock_plants=True) == {
+        "FINISHED"
+    }
+    result = obj.animation_data.action
+    first, last = (round(v) for v in result.frame_range)
+    frames = np.arange(first, last + 1)
+    out = pose_of(bpy, obj, result, frames)
+    shortfall = {s: np.array(result["mobility_shortfall_" + s]) for s in "lr"}
+    spans = support_frames(controller, contact_intervals(result, first))
+    assert ball_drift(out, names, spans, shortfall) < 1e-3
+    obj.animation_data.action = source
