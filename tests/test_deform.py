@@ -211,9 +211,7 @@ def test_leg_ik_agrees_with_blenders_ik_constraint(addon, sample, bpy):
             chain,
             controller.anchors[side],
             controller.phases.weights[side],
-            controller.roll_rate,
-            controller.holds[side],
-            roll_cap=controller.roll_caps[side],
+            controller.timing[side],
         )
         thigh, shin, foot = (controller.clip.skeleton.names[b] for b in chain.bones[:3])
         goal = bpy.data.objects.new("Goal_" + side, None)

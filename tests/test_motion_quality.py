@@ -154,7 +154,7 @@ def test_turning_a_body_at_rest_is_caught(addon, sample, bpy):
     params = (-0.53, np.radians(-89.99), 0.0)
     uniform = quality.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
     default = quality.evaluate(Controller(analysis), *params)
-    assert uniform.yaw_frames > 10 and default.yaw_frames == 0
+    assert uniform.yaw_frames >= 10 and default.yaw_frames == 0  # of the final rest's frames
     swept = quality.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
     assert np.all(swept.yaw_frames == 0) and np.all(swept.knee_frames == 0)
 

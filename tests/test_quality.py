@@ -195,9 +195,7 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
             chain,
             controller.anchors[chain.side],
             controller.phases.weights[chain.side],
-            controller.roll_rate,
-            controller.holds[chain.side],
-            roll_cap=controller.roll_caps[chain.side],
+            controller.timing[chain.side],
         )
         body = to_body[..., None, :, :] @ ref.world
         leg = got.legs[k]

@@ -19,14 +19,13 @@ from .deform import ParameterLimits, PlacementSolution, TrajectoryShape, deform_
 from .deform import end_placement as _end_placement
 from .deform import solve_placement as _solve_placement
 from .legs import (
+    FootTiming,
     LegChain,
     enforce_leg,
+    joint_rates,
     leg_chains,
     lock_offsets,
     plant_anchors,
-    release_holds,
-    roll_caps,
-    roll_rate,
 )
 from .phases import ClipPhases, PhaseSettings, clip_phases
 from .rotations import decompose, matrix_to_channels
@@ -79,11 +78,18 @@ class Controller:
             ch.side: plant_anchors(list(self.contacts.intervals[ch.side]), n) for ch in self.chains
         }
         self.moved = self._carried_bones()
-        self.roll_rate = roll_rate(self.world, self.chains)
-        self.holds = {side: release_holds(codes) for side, codes in self.phases.codes.items()}
-        self.roll_caps = {
-            side: roll_caps(codes, self.phases.weights[side], self.roll_rate)
-            for side, codes in self.phases.codes.items()
+        # how fast the IK's corrections may change, from the capture's own joint speeds
+        rates = joint_rates(self.world, self.chains, sk.parents)
+        self.timing = {
+            ch.side: FootTiming.of(
+                self.world,
+                ch,
+                sk.parents,
+                self.phases.codes[ch.side],
+                self.phases.weights[ch.side],
+                rates,
+            )
+            for ch in self.chains
         }
         self.locks = {
             ch.side: lock_offsets(self._balls(ch), self.phases.codes[ch.side]) for ch in self.chains
@@ -150,10 +156,8 @@ class Controller:
                     chain,
                     self.anchors[chain.side],
                     self.phases.weights[chain.side],
-                    self.roll_rate,
-                    self.holds[chain.side],
+                    self.timing[chain.side],
                     self.locks[chain.side] if lock_plants else None,
-                    self.roll_caps[chain.side],
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall

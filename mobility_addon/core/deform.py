@@ -4,13 +4,18 @@ map to the end placement and its inverse. Vectorised over any number of paramete
 Per DESIGN section 2, with M = N - 1 displacements ``v_i = p_i - p_{i-1}`` and the share of
 the motion done by frame i, ``k_i = w_1 + ... + w_i``: turn rotates ``v_i`` by ``k_i phi`` and
 adds ``k_i phi`` to ``theta_i``; stretch adds ``s w_i v_i / |v_i|`` with ``sum(w_i) = 1``;
-orientation adds ``k_i psi`` to ``theta_i``.
+orientation adds ``(i / M) psi`` to ``theta_i``, the paper's even share, whatever the weights.
 
 Weights: ``DISPLACEMENT`` (default) weights each frame by its share of the path,
 ``w_i = |v_i| / L``, so the path scales by ``(L + s) / L``, and frames that barely move (a step
 from rest, the rest at its end) are neither pushed nor turned: a body standing on a planted foot
-does not rotate over it. ``UNIFORM`` is the paper's ``w_i = 1/M`` (``k_i = i / M``), right for
-steady walking, where both agree.
+does not rotate over it while the path turns. ``UNIFORM`` is the paper's ``w_i = 1/M``
+(``k_i = i / M``), right for steady walking, where both agree.
+
+The final orientation stays even because it is meant to turn the body over its plants (the
+paper's Figure 4 has stop steps valid at every orientation from -75 to +75 degrees): packed into
+the frames that move, it doubles the body's yaw rate there and the joints' frame-to-frame change
+exceeds the capture's own (the stop step's orientation map loses all its dark blue).
 """
 
 from __future__ import annotations
@@ -86,6 +91,7 @@ class TrajectoryShape:
     units: np.ndarray  # (M, 2) unit displacement directions (0 where the root stands still)
     fractions: np.ndarray  # (M,) k_i, the share of the motion done by frame i (ends at 1)
     path_length: float
+    even_fractions: np.ndarray  # (M,) i / M: the share of the final orientation by frame i
 
     @classmethod
     def of(cls, traj: GroundTrajectory, weighting: str = "DISPLACEMENT") -> TrajectoryShape:
@@ -104,7 +110,8 @@ class TrajectoryShape:
         units = np.divide(v, lengths[:, None], out=np.zeros_like(v), where=lengths[:, None] > 1e-9)
         fractions = np.cumsum(weights)
         fractions /= fractions[-1]  # exactly 1 at the end: the end yaw is theta_N + phi + psi
-        return cls(traj.xy[0].copy(), traj.theta.copy(), v, weights, units, fractions, total)
+        even = np.arange(1, m + 1) / m
+        return cls(traj.xy[0].copy(), traj.theta.copy(), v, weights, units, fractions, total, even)
 
     def displacement_terms(self, turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame (A_i, B_i), (..., M, 2), with deformed ``v'_i = A_i + s B_i``."""
@@ -143,9 +150,8 @@ def deform_trajectory(shape: TrajectoryShape, stretch, turn, orientation) -> Gro
         ],
         axis=-2,
     )
-    extra = np.concatenate(
-        [np.zeros(stretch.shape + (1,)), (turn + orientation)[..., None] * shape.fractions], axis=-1
-    )
+    turned = turn[..., None] * shape.fractions + orientation[..., None] * shape.even_fractions
+    extra = np.concatenate([np.zeros(stretch.shape + (1,)), turned], axis=-1)
     return GroundTrajectory(xy=xy, theta=shape.theta + extra)
 
 

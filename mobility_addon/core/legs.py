@@ -34,7 +34,7 @@ from ._cf import (
     soa_matrix,
 )
 from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
-from .phases import DEPARTING, LANDING, SUPPORTING, smoothstep
+from .phases import LANDING, SUPPORTING, smoothstep
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -132,31 +132,52 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
 
 
-def _rate_limited(angle, rate: float):
+def _rate_limited(angle, rate):
     """The smallest envelope of `angle` (..., N) >= 0 that changes by at most `rate` per frame
-    along the last axis: the max over frames j of ``angle_j - rate |i - j|``."""
+    along the last axis (a number, or (N - 1,) one per step from frame i to i + 1): the max
+    over frames j of ``angle_j`` less the rates summed between i and j."""
     out = angle.copy()
     n = angle.shape[-1]
-    reach = int(np.ceil(float(out.max(initial=0.0)) / rate)) if rate > 0 else 0
+    steps = np.broadcast_to(np.asarray(rate, dtype=float), (n - 1,))
+    travelled = np.concatenate([[0.0], np.cumsum(steps)])  # rate summed from frame 0
+    least = float(steps.min(initial=np.inf))
+    reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
     for d in range(1, min(reach, n - 1) + 1):
-        np.maximum(out[..., d:], angle[..., :-d] - rate * d, out=out[..., d:])
-        np.maximum(out[..., :-d], angle[..., d:] - rate * d, out=out[..., :-d])
+        cost = travelled[d:] - travelled[:-d]  # from frame i - d to i
+        np.maximum(out[..., d:], angle[..., :-d] - cost, out=out[..., d:])
+        np.maximum(out[..., :-d], angle[..., d:] - cost, out=out[..., :-d])
     return out
 
 
-def roll_rate(world: np.ndarray, chains) -> float:
-    """Radians per frame the heel roll may change: half the capture's largest ankle turn from
-    frame to frame (over both feet), so the roll on top of the capture's own ankle motion keeps
-    every ankle within 1.5 times the capture's fastest."""
-    fastest = 0.0
-    for ch in chains:
-        shin, foot = (world[:, b, :3, :3] for b in (ch.shin, ch.foot))
-        local = np.swapaxes(shin, -1, -2) @ foot
-        local /= np.linalg.norm(local[..., :, :1], axis=-2, keepdims=True)  # scale k^2 off
-        change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
-        cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
-        fastest = max(fastest, float(np.arccos(np.clip(cos, -1, 1)).max(initial=0.0)))
-    return 0.5 * fastest
+def _capture_changes(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
+    """(N - 1, 3) the captured leg's hip, knee and ankle turns from frame to frame, rad."""
+    bones = (int(parents[chain.thigh]), chain.thigh, chain.shin, chain.foot)
+    rot = world[:, bones, :3, :3]
+    rot = rot / np.linalg.norm(rot[..., :, :1], axis=-2, keepdims=True)  # scale off
+    local = np.swapaxes(rot[:, :-1], -1, -2) @ rot[:, 1:]  # (N, 3, 3, 3) in the parent
+    change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
+    cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
+    return np.arccos(np.clip(cos, -1, 1))
+
+
+def joint_rates(world: np.ndarray, chains, parents) -> np.ndarray:
+    """(3,) radians per frame the IK's corrections of hip, knee and ankle may change as they
+    ease out: half the capture's largest turn of that joint from frame to frame (over both
+    legs), so a correction on top of the capture's own motion keeps every joint within 1.5
+    times the capture's fastest."""
+    fastest = [_capture_changes(world, ch, parents).max(axis=0, initial=0.0) for ch in chains]
+    return 0.5 * np.max(fastest, axis=0)
+
+
+def roll_rates(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
+    """(N - 1,) radians per step the heel roll of the leg may change: a quarter of the room the
+    capture's own ankle turn leaves under 1.5 times its fastest (the rest for the shin, which
+    the IK turns the other way as the heel rises: half measured the walk stretched by 0.25 m at
+    1.6 times), at least a tenth of that fastest. At toe-off the captured foot already turns
+    near its fastest, so the roll rises before it."""
+    ankle = _capture_changes(world, chain, parents)[:, 2]
+    fastest = float(ankle.max(initial=0.0))
+    return np.maximum(0.25 * (1.5 * fastest - ankle), 0.1 * fastest)
 
 
 def _wrap(angle):
@@ -213,42 +234,76 @@ def locked_feet(foot: np.ndarray, lock: np.ndarray | None) -> np.ndarray:
     return out
 
 
-def roll_caps(codes: np.ndarray, weights: np.ndarray, rate: float) -> np.ndarray:
-    """(N,) the most heel roll each frame may carry (rad) so that it unwinds by the release
-    without turning faster than `rate` per frame: a departing foot eases its release pose out
-    with the IK weight (``release_holds``), so the roll at a release may be at most `rate` over
-    the weight's steepest drop after it, and `rate` more for every frame before it."""
+def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(N,) per frame the frame whose IK correction it eases out: from a release (the last
+    contact frame) until the IK starts easing in for the next contact (the last frame of the
+    swing's least weight), the release; elsewhere the frame itself. A departing foot thus leaves
+    its release pose for the carried one instead of reaching back for the plant it left, and a
+    large correction can take the middle of the swing to unwind (``_release_weights``)."""
     n = len(codes)
-    frames = np.arange(n)
+    hold = np.arange(n)
     contact = (codes == LANDING) | (codes == SUPPORTING)
-    if rate <= 0 or not contact.any():
-        return np.full(n, MAX_ROLL)
-    ends = np.flatnonzero(contact & ~np.append(contact[1:], False))  # last frame of each run
-    at = np.minimum(np.searchsorted(ends, frames), len(ends) - 1)  # this run's or the next
-    before = np.maximum(np.searchsorted(ends, frames) - 1, 0)
-    release = np.where((codes == DEPARTING) & (frames > ends[before]), ends[before], ends[at])
-    release = np.where(frames > ends[-1], ends[-1], release)
-    cap = np.full(n, MAX_ROLL)
-    for r in ends:
-        after = weights[r : r + int(np.count_nonzero(codes[r + 1 :] == DEPARTING)) + 2]
-        drop = float(np.max(-np.diff(after), initial=0.0))
-        top = 0.75 * rate / drop if drop > 1e-9 else MAX_ROLL
-        mine = release == r
-        cap[mine] = np.clip(top + rate * (r - frames[mine]), 0.0, MAX_ROLL)
-    return cap
+    for r in np.flatnonzero(contact[:-1] & ~contact[1:]):
+        after = np.flatnonzero(contact[r + 1 :])
+        swing = weights[r + 1 : r + 1 + (after[0] if after.size else n)]
+        until = r + len(swing) - int(np.argmin(swing[::-1]))  # ease-in from here on
+        hold[r + 1 : until] = r
+    return hold
 
 
-def release_holds(codes: np.ndarray) -> np.ndarray:
-    """(N,) per frame the frame whose IK correction it eases out: on Departing frames the last
-    contact frame before them (the release), elsewhere the frame itself."""
-    frames = np.arange(len(codes))
-    on = np.where(codes != DEPARTING, frames, -1)
-    last = np.maximum.accumulate(on)
-    return np.where((codes == DEPARTING) & (last >= 0), last, frames)
+def _release_weights(thigh, shin, foot, weight, hold, held, rates):
+    """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
+    shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
+    (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
+    frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
+    IK eases in for the next contact; the phase's weight where that is higher."""
+    out = np.array(np.broadcast_to(weight, thigh.shape[2:]))
+    release = hold[held]
+    joints = (thigh[..., release], mtm(thigh[..., release], shin[..., release]))
+    joints += (mtm(shin[..., release], foot[..., release]),)
+    need = np.max([_angle_cf(m) / r for m, r in zip(joints, rates)], axis=0)
+    room = np.zeros(len(hold))
+    np.maximum.at(room, release, held - release + 1.0)  # to the first frame not held
+    span = np.minimum(np.maximum(1.5 * need, 1.0), room[release])  # smoothstep's slope: 1.5
+    ease = 1.0 - smoothstep((held - release) / span)
+    out[..., held] = np.maximum(weight[held], ease)
+    return out
+
+
+def _angle_cf(rot):
+    """Rotation angles (...) of rotations (3, 3, ...)."""
+    cos = 0.5 * (np.einsum("ii...->...", rot) - 1.0)
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+@dataclass(frozen=True)
+class FootTiming:
+    """What the leg IK needs along one foot's frames so its corrections move no faster than
+    the capture allows (issue 12: no foot snapping at release)."""
+
+    hold: np.ndarray  # (N,) the frame whose correction each frame eases out (release_holds)
+    roll_rates: np.ndarray  # (N - 1,) the most the heel roll changes per step (roll_rates)
+    joint_rates: np.ndarray  # (3,) the most the hip, knee, ankle corrections change easing out
+
+    @classmethod
+    def of(cls, world, chain: LegChain, parents, codes, weights, rates) -> FootTiming:
+        """From the capture's world matrices (N, B, 4, 4), the foot's phase codes and IK
+        weights (N,), and ``joint_rates`` of the controller."""
+        return cls(
+            release_holds(codes, weights), roll_rates(world, chain, parents), np.asarray(rates)
+        )
 
 
 def _solve_joints_cf(
-    hip, knee, ankle, forward, ball, plant, turn, weight, roll_rate=None, hold=None, roll_cap=None
+    hip,
+    knee,
+    ankle,
+    forward,
+    ball,
+    plant,
+    turn,
+    weight,
+    timing: FootTiming | None = None,
 ):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
@@ -258,12 +313,11 @@ def _solve_joints_cf(
     hip, knee, ankle: the carried joints (3, ...), of one shape; forward: the carried foot's
     forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
     plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
-    one; weight (L,): one per element of the last axis; roll_rate: when the last axis is frames,
-    the most the heel roll changes per frame (``roll_rate``); hold (L,): the frame whose
-    correction each frame eases out (``release_holds``), so a departing foot leaves the release
-    pose for the carried one instead of reaching back for the plant it left; roll_cap (L,):
-    the most heel roll of each frame (``roll_caps``), so that the roll has unwound by the
-    release at no more than the roll rate.
+    one; weight (L,): one per element of the last axis; timing: when the last axis is frames,
+    the foot's ``FootTiming``: the heel roll changes at most at its rates, and the swing after a
+    release holds the release's correction (a departing foot leaves its release pose for the
+    carried one instead of reaching back for the plant it left), eased out no faster than the
+    joint rates allow (``_release_weights``).
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -278,12 +332,11 @@ def _solve_joints_cf(
     foot = turn
     if ball is not None:
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-        # the roll's reach eases out with the IK as the foot departs (and in as it lands), so
-        # the ball leaving its plant does not unwind a full roll in a frame or two
+        # the roll's reach eases in with the IK as the foot lands; after the release the swing
+        # unwinds it (``_release_weights``)
         most = MAX_ROLL * weight**2
-        if roll_cap is not None:
-            most = np.minimum(most, roll_cap)
-        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, roll_rate)
+        rate = timing.roll_rates if timing is not None else None
+        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
@@ -299,21 +352,25 @@ def _solve_joints_cf(
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
-    if hold is not None:  # only the departing frames take their release's correction
-        moved = np.flatnonzero(hold != np.arange(len(hold)))
-        if moved.size:
-            for m in (thigh, shin, foot):
-                m[..., moved] = m[..., hold[moved]]
-    zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
+    blend = weight
+    hold = timing.hold if timing is not None else np.arange(len(weight))
+    held = np.flatnonzero(hold != np.arange(len(hold)))
+    if held.size:  # the swing after a release takes the release's correction, eased out
+        for m in (thigh, shin, foot):
+            m[..., held] = m[..., hold[held]]
+        blend = _release_weights(thigh, shin, foot, weight, hold, held, timing.joint_rates)
+    frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
+    zero = np.flatnonzero(np.all(blend <= 0, axis=frames))  # the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
-    part = np.flatnonzero((weight > 0) & (weight < 1))
+    part = np.flatnonzero(np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames))
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
         turned = partial_rotation_cf(
-            np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2), weight[part]
+            np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2),
+            blend[..., part],
         )
         thigh_p = turned[:, :, 0]
         shin_p = mm(thigh_p, turned[:, :, 1])
@@ -328,14 +385,11 @@ def solve_leg(
     carried: np.ndarray,
     plant: np.ndarray,
     weight: np.ndarray,
-    roll_rate: float | None = None,
-    hold: np.ndarray | None = None,
-    roll_cap: np.ndarray | None = None,
+    timing: FootTiming | None = None,
 ) -> SolvedLeg:
     """The leg IK on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
     the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
-    axis (a number for a single leg); `roll_rate`, `hold` and `roll_cap` when that axis is
-    frames."""
+    axis (a number for a single leg); the foot's `timing` when that axis is frames."""
     if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
         return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
@@ -358,9 +412,7 @@ def solve_leg(
         soa(plant[..., :3, 3]),
         turn,
         weight,
-        roll_rate,
-        hold,
-        roll_cap,
+        timing,
     )
     turns = [thigh, shin, foot_turn]
     points = [hip, new_knee, new_ankle]
@@ -388,19 +440,16 @@ def enforce_leg(
     chain: LegChain,
     anchors: np.ndarray,
     weight: np.ndarray,
-    roll_rate: float | None = None,
-    hold: np.ndarray | None = None,
+    timing: FootTiming | None = None,
     lock: np.ndarray | None = None,
-    roll_cap: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
     world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
     anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1];
-    roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
-    whose correction each frame eases out (``release_holds``); lock: (N, 3) the Lock Plants
-    offsets of the foot (``lock_offsets``), or None to keep the capture's own ball motion;
-    roll_cap: (N,) the most heel roll per frame (``roll_caps``).
+    timing: the foot's ``FootTiming`` (heel roll rates, release holds and their ease-out);
+    lock: (N, 3) the Lock Plants offsets of the foot (``lock_offsets``), or None to keep the
+    capture's own ball motion.
     """
     # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
     # original one: a departing leg's held correction then turns with the body
@@ -409,7 +458,7 @@ def enforce_leg(
     carried = np.broadcast_to(
         world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
     )
-    solved = solve_leg(chain, carried, body_plant, weight, roll_rate, hold, roll_cap)
+    solved = solve_leg(chain, carried, body_plant, weight, timing)
     out = delta[..., :, None, :, :] @ solved.world
     target = np.einsum("...ij,...j->...i", delta[..., :3, :3], solved.target) + delta[..., :3, 3]
     return SolvedLeg(

@@ -89,6 +89,7 @@ CLASS_COLOURS = np.array(
 )
 NOT_COVERED_COLOUR = np.array((1.0, 1.0, 1.0, 0.0))  # white, see-through (PNG and scene alike)
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
+STEEP = np.radians(60.0)  # a foot's ankle-to-ball line steeper than this has no heading
 IK_TOLERANCE = 1e-3  # m for a 0.9 m leg: frames whose IK misses by more count as IK errors
 
 
@@ -117,11 +118,12 @@ class QualitySettings:
 
     - ``speed_factor`` 1.5: a frame where a leg joint (hip, knee, ankle) turns faster than 1.5
       times that joint's own fastest turn in the capture (a foot snapping at release).
-    - ``knee_margin`` 30 deg: a frame where the knee points further from its foot than in the
-      capture at that frame by more, beyond the turn the deformation means to put between them
-      (a leg wound up by the body turning over a planted foot while it barely moves, a knee
-      swinging sideways); the knee's direction is its offset from the hip-ankle line, the
-      foot's its heading, both on the floor.
+    - ``knee_margin`` 30 deg: a contact frame where the knee points further from its foot than
+      in the capture at that frame by more, beyond the turn the deformation means to put
+      between them (a stance leg wound up by the body turning over a planted foot while it
+      barely moves; a knee swinging sideways off the plant is a joint too fast, above); the
+      knee's direction is its offset from the hip-ankle line, the foot's heading its
+      ankle-to-ball line, both on the floor.
     - ``heel_factor`` 1.5: a contact frame where the heel is lifted (the foot's pitch about its
       ball) above the capture's at that frame by more than 1.5 times the capture's own range of
       heel lift over its contact frames (ACCAD walk: 40 deg, so 60; right side step: 13.7 deg,
@@ -134,13 +136,14 @@ class QualitySettings:
       19 deg; right side step: 21 deg).
 
     The turn a deformation means to put over a plant is measured in the deformed trajectory's
-    frame: turn and orientation turn the body by ``(phi + psi)`` times the share of the path
-    walked since the plant's contact (``intended_turns``), the way the default ``DISPLACEMENT``
-    weighting distributes them. An orientation change is meant to turn the body over its
-    plants (the paper's Figure 4 has cells where all of -75..75 deg are valid); turning a body
-    that stands still over its foot (``UNIFORM`` weights on a step to rest, the defect of issue
-    12) is not: that excess is what the two checks see. Compared with the capture alone, the
-    checks would reject every large orientation.
+    frame: the turn turns the body by ``phi`` times the share of the path walked since the
+    plant's contact, the way the default ``DISPLACEMENT`` weighting distributes it, and the
+    orientation by ``psi`` times the share of the frames since then (``intended_turns``, as
+    ``deform.TrajectoryShape`` spreads it). An orientation change is meant to turn the body over
+    its plants (the paper's Figure 4 has cells where all of -75..75 deg are valid); turning a
+    body that stands still over its foot while the path turns (``UNIFORM`` weights on a step to
+    rest, the defect of issue 12) is not: that excess is what the two checks see. Compared with
+    the capture alone, the checks would reject every large orientation.
     """
 
     LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
@@ -414,7 +417,6 @@ class _Leg:
     original: tuple  # the original joint-local rotations (hip, knee, ankle), (3, 3, N) each
     thigh_length: float
     held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
-    across: np.ndarray  # (3, 1, 1) the foot's horizontal axis across it, in the foot's frame
     ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
     pose: tuple = ()  # the capture's (knee-from-foot angle, heel lift, pelvis over foot) (N,)
     heel_margin: float = 0.0  # rad: the capture's own range of heel lift on contact frames
@@ -425,7 +427,8 @@ class _Leg:
 class LegSamples:
     legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
     yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
-    bend: np.ndarray | None = None  # (S,) turn + orientation, rad (``intended_turns``)
+    turn: np.ndarray | None = None  # (S,) the samples' turn and orientation, rad
+    orientation: np.ndarray | None = None
 
     @property
     def shortfall(self) -> np.ndarray:
@@ -449,7 +452,8 @@ class QualityModel:
         walked = np.concatenate([[0.0], np.cumsum(step)])
         # k_i of the DISPLACEMENT weighting: the share of the path walked by frame i
         moved = walked[-1] > 1e-6
-        self.motion_share = walked / walked[-1] if moved else np.linspace(0.0, 1.0, len(walked))
+        self.even_share = np.linspace(0.0, 1.0, len(walked))  # the orientation's i / M
+        self.motion_share = walked / walked[-1] if moved else self.even_share
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
@@ -485,12 +489,7 @@ class QualityModel:
             return None if v is None else soa(v)[:, None]
 
         contact = (codes == SUPPORTING) | (codes == LANDING)
-        flat = contact if contact.any() else np.ones_like(contact)
         tip_world = ball if ball is not None else tip
-        ahead = (tip_world - ankle) * [1.0, 1.0, 0.0]
-        across = np.cross(ahead, [0.0, 0.0, 1.0])
-        across /= np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-12)
-        across = np.einsum("nji,nj->ni", foot_rot, across)[flat].mean(axis=0)
         ball_local = np.linalg.solve(foot_rot, (tip_world - ankle)[..., None])[..., 0]
         leg = _Leg(
             side=chain.side,
@@ -514,7 +513,6 @@ class QualityModel:
             held=np.concatenate(
                 [[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])]
             ),
-            across=(across / np.linalg.norm(across))[:, None, None],
             ball_local=soa(ball_local.mean(axis=0))[:, None, None],
         )
         pose = self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
@@ -523,43 +521,47 @@ class QualityModel:
             leg,
             pose=tuple(p[0] for p in pose),
             heel_margin=float(np.ptp(lift)) if lift.size else 0.0,
-            yaw_margin=float(np.abs(pose[2][0][leg.held]).max(initial=0.0)),
+            yaw_margin=float(np.nan_to_num(np.abs(pose[2][0][leg.held])).max(initial=0.0)),
         )
 
     def _pose_angles(self, leg: _Leg, hip, knee, ankle, foot):
         """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact), each
         (S, N) rad, of a leg's joints (3, S, N) and foot rotations (3, 3, S, N) in the body
         frame. The knee's direction is its offset from the hip-ankle line, the foot's heading
-        is across it turned a quarter; both on the floor. A leg almost straight (that offset
-        under ``STRAIGHT`` of the thigh on the floor) has no knee direction: NaN, never an
-        error (its direction would be rounding noise)."""
+        the ankle-to-ball line; both on the floor (a heel roll turns the foot about an axis
+        across that line, so it never changes the heading). A leg almost straight (that offset
+        under ``STRAIGHT`` of the thigh on the floor) has no knee direction, and a foot standing
+        on its toes (that line steeper than ``STEEP``) no heading: NaN, never an error (their
+        directions would be rounding noise)."""
         axis = ankle - hip
         axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
         bend = knee - hip
         bend = bend - dot(bend, axis) * axis
-        across = mv(foot, leg.across)
-        foot_yaw = np.arctan2(across[1], across[0])
+        ball = mv(foot, leg.ball_local)
+        steep = np.abs(ball[2]) > np.sin(STEEP) * np.sqrt(dot(ball, ball))
+        foot_yaw = np.where(steep, np.nan, np.arctan2(ball[1], ball[0]))
         straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
         knee_angle = _wrap_angle(np.arctan2(bend[1], bend[0]) - foot_yaw)
         knee_angle = np.where(straight, np.nan, knee_angle)
-        ball = mv(foot, leg.ball_local)
         lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
         over = _wrap_angle(self.ground_theta - foot_yaw)
         turn = _wrap_angle(over - over[..., leg.anchors])
         return knee_angle, lift, np.where(leg.held, turn, 0.0)
 
-    def intended_turns(self, leg: _Leg, bend) -> tuple[np.ndarray, np.ndarray]:
+    def intended_turns(self, leg: _Leg, turn, orientation) -> np.ndarray:
         """The turn of the body over leg's plant the deformation means (S, N), rad, for
-        ``bend`` = turn + orientation (S,): ``bend (k_i - k_a)`` with k the share of the path
-        walked (``motion_share``) and a the plant's contact; 0 off the plant. Returns (on held
-        frames, for the knee: on departing frames the release's, eased out with the IK weight,
-        as the foot's correction is)."""
-        k = self.motion_share
-        held = np.where(leg.held, k - k[leg.anchors], 0.0)
-        hold = self.controller.holds[leg.side]
-        knee = np.where(leg.contact, held, held[hold] * leg.weight)
-        bend = np.asarray(bend, dtype=float)[:, None]
-        return bend * held, bend * knee
+        samples' turn and orientation (S,): ``turn (k_i - k_a) + orientation (i - a) / M`` with
+        k the share of the path walked (``motion_share``) and a the plant's contact; 0 off the
+        plant."""
+
+        def since_contact(k):
+            return np.where(leg.held, k - k[leg.anchors], 0.0)
+
+        turn = np.asarray(turn, dtype=float)[:, None]
+        orientation = np.asarray(orientation, dtype=float)[:, None]
+        return turn * since_contact(self.motion_share) + orientation * since_contact(
+            self.even_share
+        )
 
     def _radii(self) -> np.ndarray:
         """(2, 3) capsule radii per leg and segment, m."""
@@ -600,9 +602,7 @@ class QualityModel:
                 ankle,
                 spin,
                 leg.weight,
-                self.controller.roll_rate,
-                self.controller.holds[leg.side],
-                self.controller.roll_caps[leg.side],
+                self.controller.timing[leg.side],
             )
             solved.append(
                 SolvedLeg(
@@ -615,8 +615,8 @@ class QualityModel:
                     foot=aos_matrix(mm(foot, leg.foot)),
                 )
             )
-        bend = np.broadcast_to(np.asarray(turn, float) + orientation, yaw.shape[:1])
-        return LegSamples(legs=tuple(solved), yaw=yaw, bend=bend)
+        turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
+        return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation)
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
@@ -680,9 +680,9 @@ class QualityModel:
                 soa_matrix(got.foot),
             )
             captured = leg.pose
-            meant, meant_knee = self.intended_turns(leg, legs.bend)
-            off = _wrap_angle(angles[0] - captured[0] - meant_knee)
-            knee |= np.abs(off) > st.knee_margin
+            meant = self.intended_turns(leg, legs.turn, legs.orientation)
+            off = _wrap_angle(angles[0] - captured[0] - meant)
+            knee |= leg.contact & (np.abs(off) > st.knee_margin)
             heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
             over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
             twist |= over > st.yaw_factor * leg.yaw_margin

@@ -3,8 +3,9 @@
 Cycle k + 1 starts at cycle k's deformed end ground frame, so the root trajectory is continuous.
 The deformation is integrated frame by frame (``v'_i = R(A_i) (v_i + s w_i u_i)`` with the turn
 accumulated as ``A_i = A_{i-1} + phi (k_i - k_{i-1})``, k_i the trajectory shape's share of
-the motion done by frame i, ``i / M`` for uniform weights), which equals the batch deformation
-for constant parameters and lets parameters change at any frame, taking effect from the next one.
+the motion done by frame i, ``i / M`` for uniform weights, and the orientation by ``psi / M``),
+which equals the batch deformation for constant parameters and lets parameters change at any
+frame, taking effect from the next one.
 
 At every join the captured cycle does not concatenate perfectly: the body eases from the end
 pose of cycle k into cycle k + 1 over a window (each bone's local rotation offset and the root's
@@ -111,13 +112,11 @@ class CyclePlan:
     theta: np.ndarray  # (N,) the trajectory shape's yaw
     start_xy: np.ndarray  # (2,)
     closure: float  # turn added to every cycle to undo the capture's own heading change
-    shares: np.ndarray  # (M,) k_i - k_{i-1}: each displacement's share of turn and orientation
+    shares: np.ndarray  # (M,) k_i - k_{i-1}: each displacement's share of the turn
     feet: dict  # side -> _FootSchedule
     ease_frames: int  # frames over which a new parameter set is reached
     feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
-    roll_rate: float  # the controller's heel roll rate, holds and roll caps (``legs``)
-    holds: dict
-    roll_caps: dict
+    timing: dict  # side -> the controller's ``legs.FootTiming``
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -149,9 +148,7 @@ class CyclePlan:
                 for ch in c.chains
             },
             ease_frames=round(settings.parameter_ease * c.clip.fps),
-            roll_rate=c.roll_rate,
-            holds=c.holds,
-            roll_caps=c.roll_caps,
+            timing=c.timing,
             feet_world={
                 ch.side: locked_feet(
                     c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
@@ -176,7 +173,7 @@ class CyclePlan:
         done = np.cumsum(shares)
         angles = turned + phi * done
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
-        return xy + v.sum(axis=0), angles[-1], oriented + psi * done[-1]
+        return xy + v.sum(axis=0), angles[-1], oriented + (last - first + 1) * psi / self.last
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
@@ -396,9 +393,7 @@ class StreamingController:
                 bodies[:, bones],
                 body_plant,
                 weight,
-                p.roll_rate,
-                p.holds[chain.side],
-                p.roll_caps[chain.side],
+                p.timing[chain.side],
             )
             out[chain.side] = (deltas[:, None] @ solved.world, solved.shortfall)
         st.legs = (key, out)
