@@ -3,9 +3,10 @@
     .venv/bin/python scripts/bench_stream.py [--blend sample_blends/accad_walk.blend]
         [--frames 2000] [--json OUT.json]
 
-The parameters change every 10 frames (as keyboard steering would), so the per-frame cost
-includes the predicted plants of the feet in the air; the join easing and both legs' IK are
-in every frame's cost.
+The parameters change every 10 frames (as keyboard steering would). Both legs are solved over
+the whole cycle (as the batch does) when the parameters are set and when a cycle starts, with
+the frames ahead predicted from the parameter ramp: those frames cost the most (the p90 and
+max), the others only carry the body; the mean is what a second of steering costs.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ def main(argv=None) -> int:
         "clip_frames": controller.frame_count,
         "setup_ms": 1e3 * setup,
         "frame_ms_median": 1e3 * float(np.median(times)),
+        "frame_ms_mean": 1e3 * float(times.mean()),
         "frame_ms_p90": 1e3 * float(np.percentile(times, 90)),
         "frame_ms_max": 1e3 * float(times.max()),
         "frames_per_s": float(1.0 / np.median(times)),
@@ -77,9 +79,10 @@ def main(argv=None) -> int:
         % (result["clip_frames"], result["setup_ms"])
     )
     print(
-        "per frame: median %.3f ms, p90 %.3f ms, max %.3f ms (%.0f frames/s)"
+        "per frame: median %.3f ms, mean %.3f ms, p90 %.3f ms, max %.3f ms (%.0f frames/s)"
         % (
             result["frame_ms_median"],
+            result["frame_ms_mean"],
             result["frame_ms_p90"],
             result["frame_ms_max"],
             result["frames_per_s"],

@@ -74,3 +74,24 @@ def test_random_steering_never_pops(addon, controller):
     assert excess.max() < 0.04
     with pytest.raises(ValueError, match="finite"):
         s.set_parameters(float("nan"), 0.0, 0.0)
+
+
+def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
+    """The legs are solved over the cycle only when the parameters are set (or a cycle starts),
+    the frames ahead predicted along the parameter ramp: every frame equals a stream that solves
+    them afresh on every frame."""
+    cached, fresh = streamer(addon, controller), streamer(addon, controller)
+    rng = np.random.default_rng(5)
+    solves = 0
+    for k in range(90):
+        if k % 13 == 4:
+            params = rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3)
+            cached.set_parameters(*params)
+            fresh.set_parameters(*params)
+        before = cached.state.legs
+        fresh.state.legs = None
+        a, b = cached.step(), fresh.step()
+        solves += cached.state.legs is not before
+        np.testing.assert_allclose(a.world, b.world, atol=1e-9)
+        np.testing.assert_allclose(a.shortfall, b.shortfall, atol=1e-9)
+    assert solves <= 7 + 3  # once per set and per cycle, not once per ramp frame

@@ -293,6 +293,21 @@ class FootTiming:
             release_holds(codes, weights), roll_rates(world, chain, parents), np.asarray(rates)
         )
 
+    @staticmethod
+    def side_by_side(timings) -> FootTiming:
+        """One timing for the feet's frames laid one after the other along the frame axis (a
+        single IK call for both legs: per-call overhead dominates one cycle); no roll envelope
+        reaches across from one foot's frames to the next."""
+        holds, rolls, offset = [], [], 0
+        for t in timings:
+            holds.append(t.hold + offset)
+            rolls += [t.roll_rates, [_APART]]
+            offset += len(t.hold)
+        return FootTiming(np.concatenate(holds), np.concatenate(rolls[:-1]), timings[0].joint_rates)
+
+
+_APART = 1e9  # rad per step: a roll rate no envelope crosses
+
 
 def _solve_joints_cf(
     hip,

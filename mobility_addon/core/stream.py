@@ -24,7 +24,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
-from .legs import locked_feet, similarity_inverse, solve_leg
+from .legs import FootTiming, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -175,6 +175,22 @@ class CyclePlan:
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
         return xy + v.sum(axis=0), angles[-1], oriented + (last - first + 1) * psi / self.last
 
+    def deltas_ahead(self, start: np.ndarray, track: Track, first: int, params) -> np.ndarray:
+        """(T, 4, 4) the D of frames first .. first + T - 1 of a cycle starting at `start`, on
+        `track` integrated to frame first - 1, frame by frame with `params` (T, 3): ``advance``
+        and ``ground_at`` over many frames in one go."""
+        xy, turned, oriented = track
+        params = np.asarray(params, dtype=float)
+        frames = np.arange(first, first + len(params))
+        s, phi, psi = params.T
+        angles = turned + np.cumsum((phi + self.closure) * self.shares[frames - 1])
+        v = _rotate(self.steps[frames - 1] + s[:, None] * self.push[frames - 1], angles)
+        local = ground_matrices(
+            xy + np.cumsum(v, axis=0),
+            self.theta[frames] + angles + oriented + np.cumsum(psi) / self.last,
+        )
+        return start @ self.ground_inv[0] @ local @ self.ground_inv[frames]
+
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
         xy, turned, oriented = track
@@ -227,7 +243,8 @@ class StreamState:
     plants: dict = field(default_factory=dict)  # side -> the D of its current plant
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
-    legs: tuple | None = None  # (cycle, parameters, {side: (world, shortfall)}) solved ahead
+    legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}) solved ahead
+    version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
 
 
 class StreamingController:
@@ -257,6 +274,7 @@ class StreamingController:
         st = self.state
         frames = 0 if at_once else self.plan.ease_frames
         st.ramp = (st.parameters.copy(), values, frames)
+        st.version += 1
         if frames == 0:
             st.parameters = values
 
@@ -268,21 +286,34 @@ class StreamingController:
             st.parameters = goal + (start - goal) * (left - 1) / total
             st.ramp = (start, goal, left - 1)
 
+    def _schedule(self, count: int) -> np.ndarray:
+        """(count, 3) the parameters in effect over the next `count` frames: the ramp under way
+        (``_ease_parameters``), then its goal."""
+        st = self.state
+        start, goal, left = st.ramp
+        if left <= 0:
+            return np.tile(st.parameters, (count, 1))
+        ahead = np.maximum(left - np.arange(1, count + 1), 0)[:, None]
+        return goal + (start - goal) * ahead / max(1, self.plan.ease_frames)
+
     def _predicted_delta(self, target: float) -> np.ndarray:
-        """D at a future frame of this cycle, or of the next (target >= n - 1), if the current
-        parameters hold until then."""
+        """D at a future frame of this cycle, or of the next (target >= n - 1), with the
+        parameters scheduled until then (``_schedule``)."""
         p, st = self.plan, self.state
-        m, params = p.last, st.parameters
+        m, ahead = p.last, int(target) - st.frame
         if target <= m:
-            t = int(target)
-            track = p.advance(st.track, st.frame + 1, t, params)
-            return p.ground_at(st.start, track, t) @ p.ground_inv[t]
-        start = p.ground_at(st.start, p.advance(st.track, st.frame + 1, m, params), m)
+            return p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))[-1]
+        schedule = self._schedule(ahead)
+        here = m - st.frame  # frames left in this cycle
+        if here > 0:
+            end = p.deltas_ahead(st.start, st.track, st.frame + 1, schedule[:here])[-1]
+            start = end @ p.ground[m]
+        else:
+            start = p.ground_at(st.start, st.track, m)
         t = int(target - m)
-        track = p.advance((p.start_xy, 0.0, 0.0), 1, t, params)
+        delta = p.deltas_ahead(start, (p.start_xy, 0.0, 0.0), 1, schedule[here : here + t])[-1]
         # the next cycle's delta acts on its own frames; ours are one cycle ahead of them
-        wrap = p.ground[0] @ p.ground_inv[m]
-        return p.ground_at(start, track, t) @ p.ground_inv[t] @ wrap
+        return delta @ p.ground[0] @ p.ground_inv[m]
 
     def _start_next_cycle(self) -> None:
         p, st = self.plan, self.state
@@ -337,22 +368,23 @@ class StreamingController:
 
     def _cycle_deltas(self) -> np.ndarray:
         """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
-        from the current parameters."""
+        with the parameters scheduled (``_schedule``)."""
         p, st = self.plan, self.state
-        out = list(st.deltas)
-        track = st.track
-        for t in range(st.frame + 1, p.frame_count):
-            track = p.advance(track, t, t, st.parameters)
-            out.append(p.ground_at(st.start, track, t) @ p.ground_inv[t])
-        return np.array(out)
+        ahead = p.last - st.frame
+        if ahead <= 0:
+            return np.array(st.deltas)
+        predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))
+        return np.concatenate([np.array(st.deltas), predicted])
 
     def _solved_legs(self) -> dict:
         """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
         whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
         frame, the heel roll rate-limited and capped, a departing leg easing its release pose
-        out), with the plants the stream keeps; solved again when the parameters change."""
+        out), with the plants the stream keeps. The frames ahead are predicted with the
+        parameters scheduled (the ramp under way included), so the solve holds until the
+        parameters are set again or the cycle ends."""
         p, st = self.plan, self.state
-        key = (st.cycle, tuple(st.parameters))
+        key = (st.cycle, st.version)
         if st.legs is not None and st.legs[0] == key:
             return st.legs[1]
         deltas = self._cycle_deltas()
@@ -361,7 +393,7 @@ class StreamingController:
         bodies = p.world.copy()
         if st.cycle > 0:
             bodies[: len(p.eased)] = p.eased[:n]
-        out = {}
+        legs = []  # (chain, carried bones, plant in the body frame, weight)
         for chain in p.chains:
             foot = p.feet[chain.side]
             plants = np.empty((n, 4, 4))
@@ -376,32 +408,41 @@ class StreamingController:
                     plant = last
                 elif foot.aim_next[t]:
                     nxt = foot.next_contact[t]
-                    plant = deltas[int(nxt)] if nxt <= p.last else self._next_cycle_delta(nxt)
+                    plant = deltas[int(nxt)] if nxt <= p.last else self._predicted_delta(nxt)
                 else:
                     plant = last
                 if plant is not None:
                     plants[t], known[t] = plant, True
             if not known.all():  # before any plant the leg stays as carried
                 plants[~known] = deltas[~known]
+            # in each frame's body frame
+            body_plant = similarity_inverse(deltas) @ plants @ p.feet_world[chain.side]
             weight = np.where(known, foot.weight, 0.0)
-            body_plant = (
-                similarity_inverse(deltas) @ plants @ p.feet_world[chain.side]
-            )  # in each frame's body frame
-            bones = list(chain.bones)
+            legs.append((chain, bodies[:, list(chain.bones)], body_plant, weight))
+        if len({len(chain.bones) for chain, *_ in legs}) == 1:
+            # both legs in one call, their frames one after the other
             solved = solve_leg(
-                chain,
-                bodies[:, bones],
-                body_plant,
-                weight,
-                p.timing[chain.side],
+                legs[0][0],
+                np.concatenate([carried for _, carried, _, _ in legs]),
+                np.concatenate([plant for _, _, plant, _ in legs]),
+                np.concatenate([weight for *_, weight in legs]),
+                FootTiming.side_by_side([p.timing[chain.side] for chain, *_ in legs]),
             )
-            out[chain.side] = (deltas[:, None] @ solved.world, solved.shortfall)
+            parts = [
+                (solved.world[k * n : (k + 1) * n], solved.shortfall[k * n : (k + 1) * n])
+                for k in range(len(legs))
+            ]
+        else:
+            parts = []
+            for chain, carried, plant, weight in legs:
+                one = solve_leg(chain, carried, plant, weight, p.timing[chain.side])
+                parts.append((one.world, one.shortfall))
+        out = {
+            chain.side: (deltas[:, None] @ world, shortfall)
+            for (chain, *_), (world, shortfall) in zip(legs, parts)
+        }
         st.legs = (key, out)
         return out
-
-    def _next_cycle_delta(self, target: float) -> np.ndarray:
-        """D of a contact in the next cycle, predicted from the current parameters."""
-        return self._predicted_delta(target)
 
     def run(self, schedule) -> list[FramePose]:
         """Frames for whole cycles: `schedule` is a list of (stretch, turn, orientation), one per
