@@ -296,9 +296,14 @@ def test_the_forward_walk_covers_a_frontal_region(addon, sample, bpy):
 
 
 def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
+    """The paper's criteria (IK, continuity, collisions): the reach of a side step is lopsided.
+    Our motion checks (issue 12) also take out compressed cells that end on tiptoe, on both
+    sides, and leave it under a cell (0.9); they are measured apart."""
     maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
+    Request = submodule(addon, "core.grid").MapRequest
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
-    cmap = maps.planar_map(controller)
+    off = {"speed_factor": 1e9, "knee_margin": 1e9, "heel_factor": 1e9, "yaw_factor": 1e9}
+    cmap = maps.planar_map(controller, Request(settings=quality.QualitySettings(**off)))
     y, x = dark_blue_y(cmap, quality.VALID)
     end = controller.end_placement(0.0, 0.0, 0.0)
     assert end[0] > 0.5 and abs(end[1]) < 0.2  # a step to the right

@@ -104,8 +104,9 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     the horizontal axis across the foot, heel up, just enough that the ankle comes within
     `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
     as people do, instead of tearing the ball off its plant. With `rate` (radians per frame,
-    frames along the last axis) the roll starts early and unwinds late enough never to change
-    faster than that. Returns (the turn (3, 3, ...), the new ankle), component-first."""
+    frames along the last axis: rising, falling; ``_rate_limited``) the roll starts early and
+    unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
+    ankle), component-first."""
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
@@ -122,8 +123,8 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
     if rate is not None:
-        angle = _rate_limited(np.maximum(angle, 0.0), rate) - _rate_limited(
-            np.maximum(-angle, 0.0), rate
+        angle = _rate_limited(np.maximum(angle, 0.0), *rate) - _rate_limited(
+            np.maximum(-angle, 0.0), *rate
         )
     # never past the heel straight over the ball: the plant carries the capture's own toe-off
     upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
@@ -132,20 +133,20 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
 
 
-def _rate_limited(angle, rate):
-    """The smallest envelope of `angle` (..., N) >= 0 that changes by at most `rate` per frame
-    along the last axis (a number, or (N - 1,) one per step from frame i to i + 1): the max
-    over frames j of ``angle_j`` less the rates summed between i and j."""
+def _rate_limited(angle, rise, fall):
+    """The smallest envelope of `angle` (..., N) >= 0 that rises by at most `rise` and falls by
+    at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
+    frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
     out = angle.copy()
     n = angle.shape[-1]
-    steps = np.broadcast_to(np.asarray(rate, dtype=float), (n - 1,))
-    travelled = np.concatenate([[0.0], np.cumsum(steps)])  # rate summed from frame 0
-    least = float(steps.min(initial=np.inf))
+    steps = [np.broadcast_to(np.asarray(r, dtype=float), (n - 1,)) for r in (rise, fall)]
+    up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)  # summed from frame 0
+    least = min(float(r.min(initial=np.inf)) for r in steps)
     reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
     for d in range(1, min(reach, n - 1) + 1):
-        cost = travelled[d:] - travelled[:-d]  # from frame i - d to i
-        np.maximum(out[..., d:], angle[..., :-d] - cost, out=out[..., d:])
-        np.maximum(out[..., :-d], angle[..., d:] - cost, out=out[..., :-d])
+        # falling from frame i - d to i, rising from i to i + d
+        np.maximum(out[..., d:], angle[..., :-d] - (down[d:] - down[:-d]), out=out[..., d:])
+        np.maximum(out[..., :-d], angle[..., d:] - (up[d:] - up[:-d]), out=out[..., :-d])
     return out
 
 
@@ -169,15 +170,17 @@ def joint_rates(world: np.ndarray, chains, parents) -> np.ndarray:
     return 0.5 * np.max(fastest, axis=0)
 
 
-def roll_rates(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
-    """(N - 1,) radians per step the heel roll of the leg may change: a quarter of the room the
-    capture's own ankle turn leaves under 1.5 times its fastest (the rest for the shin, which
-    the IK turns the other way as the heel rises: half measured the walk stretched by 0.25 m at
-    1.6 times), at least a tenth of that fastest. At toe-off the captured foot already turns
-    near its fastest, so the roll rises before it."""
+def roll_rises(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
+    """(N - 1,) radians per step the heel roll of the leg may rise: half of what the capture's
+    own ankle turn leaves under its fastest (the shin takes as much again, turned the other way
+    by the IK as the heel rises), at least a tenth of that fastest. At toe-off the captured foot
+    already turns near its fastest, so the roll rises before it (the walk stretched by 0.25 m:
+    1.6 times the capture's fastest ankle with half the fastest everywhere). It falls at half
+    the fastest (``joint_rates``): held back as the heel comes down, it made the knee bend
+    twice as fast as the capture's."""
     ankle = _capture_changes(world, chain, parents)[:, 2]
     fastest = float(ankle.max(initial=0.0))
-    return np.maximum(0.25 * (1.5 * fastest - ankle), 0.1 * fastest)
+    return np.maximum(0.5 * (fastest - ankle), 0.1 * fastest)
 
 
 def _wrap(angle):
@@ -282,7 +285,7 @@ class FootTiming:
     the capture allows (issue 12: no foot snapping at release)."""
 
     hold: np.ndarray  # (N,) the frame whose correction each frame eases out (release_holds)
-    roll_rates: np.ndarray  # (N - 1,) the most the heel roll changes per step (roll_rates)
+    roll_rises: np.ndarray  # (N - 1,) the most the heel roll rises per step (roll_rises)
     joint_rates: np.ndarray  # (3,) the most the hip, knee, ankle corrections change easing out
 
     @classmethod
@@ -290,7 +293,7 @@ class FootTiming:
         """From the capture's world matrices (N, B, 4, 4), the foot's phase codes and IK
         weights (N,), and ``joint_rates`` of the controller."""
         return cls(
-            release_holds(codes, weights), roll_rates(world, chain, parents), np.asarray(rates)
+            release_holds(codes, weights), roll_rises(world, chain, parents), np.asarray(rates)
         )
 
     @staticmethod
@@ -301,7 +304,7 @@ class FootTiming:
         holds, rolls, offset = [], [], 0
         for t in timings:
             holds.append(t.hold + offset)
-            rolls += [t.roll_rates, [_APART]]
+            rolls += [t.roll_rises, [_APART]]
             offset += len(t.hold)
         return FootTiming(np.concatenate(holds), np.concatenate(rolls[:-1]), timings[0].joint_rates)
 
@@ -329,7 +332,7 @@ def _solve_joints_cf(
     forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
     plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
     one; weight (L,): one per element of the last axis; timing: when the last axis is frames,
-    the foot's ``FootTiming``: the heel roll changes at most at its rates, and the swing after a
+    the foot's ``FootTiming``: the heel roll rises and falls at its rates, and the swing after a
     release holds the release's correction (a departing foot leaves its release pose for the
     carried one instead of reaching back for the plant it left), eased out no faster than the
     joint rates allow (``_release_weights``).
@@ -350,7 +353,7 @@ def _solve_joints_cf(
         # the roll's reach eases in with the IK as the foot lands; after the release the swing
         # unwinds it (``_release_weights``)
         most = MAX_ROLL * weight**2
-        rate = timing.roll_rates if timing is not None else None
+        rate = (timing.roll_rises, timing.joint_rates[2]) if timing is not None else None
         roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)

@@ -114,7 +114,9 @@ class QualitySettings:
       steps 0.25): the sums of radii (0.24, 0.16, 0.16) leave 2.2 cm of clearance or more.
     - ``skate_speed`` 0.1 m/s: a planted foot drifting 3 mm per frame at 30 fps.
 
-    Motion an animator rejects although the IK reaches (each counts as a continuity error):
+    Motion an animator rejects although the IK reaches (issue 12). Each counts as a continuity
+    error in the paper's classes (lighter blues) and has its own count (``speed_frames``, ...,
+    face attributes and JSON). All are relative to the capture's own motion:
 
     - ``speed_factor`` 1.5: a frame where a leg joint (hip, knee, ankle) turns faster than 1.5
       times that joint's own fastest turn in the capture (a foot snapping at release).
@@ -126,14 +128,15 @@ class QualitySettings:
       ankle-to-ball line, both on the floor.
     - ``heel_factor`` 1.5: a contact frame where the heel is lifted (the foot's pitch about its
       ball) above the capture's at that frame by more than 1.5 times the capture's own range of
-      heel lift over its contact frames (ACCAD walk: 40 deg, so 60; right side step: 13.7 deg,
-      so 21). A body turned over its plant by a large orientation lifts the heel a little to
-      keep the ball planted (the side step at -75 deg: 14-15 deg above the capture over its
-      final rest); issue 12's wound-up stance leg stood 30-44 deg above it.
+      heel lift over that foot's contact frames (ACCAD walk: 24 and 35 deg, so 36 and 53; right
+      side step: 16 and 14 deg, so 23 and 21). A body turned over its plant by a large
+      orientation lifts the heel a little to keep the ball planted (the side step at -75 deg:
+      14-15 deg above the capture over its final rest); issue 12's wound-up stance leg stood
+      30-44 deg above it.
     - ``yaw_factor`` 1: a frame held on one plant where the pelvis has turned over the foot
       since its contact, beyond the turn the deformation means to put there, by more than the
-      capture's own turn at that frame plus the capture's own largest such turn (ACCAD walk:
-      19 deg; right side step: 21 deg).
+      capture's own turn at that frame plus the capture's own largest such turn of that foot
+      (ACCAD walk: 18 and 4 deg; right side step: 13 and 21 deg).
 
     The turn a deformation means to put over a plant is measured in the deformed trajectory's
     frame: the turn turns the body by ``phi`` times the share of the path walked since the
@@ -167,10 +170,6 @@ class QualitySettings:
     knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
     heel_factor: float = 1.5  # times the capture's own heel-lift range on contact frames
     yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
-    # The four motion checks are always measured (face attributes, JSON); they count as
-    # continuity errors in the classes only when on: calibrated against the paper's Figure 4
-    # they still reject most of a stop step's orientations, so they are off by default.
-    count_motion: bool = False
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
@@ -686,8 +685,7 @@ class QualityModel:
             heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
             over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
             twist |= over > st.yaw_factor * leg.yaw_margin
-        if st.count_motion:
-            jump = jump | speed | knee | heel | twist
+        jump = jump | speed | knee | heel | twist
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
         return SampleQuality(
