@@ -131,9 +131,10 @@ def test_stop_step_orientation_map_is_dark_blue_and_renders_whole(addon, bpy, tm
     arrays = np.load(tmp_path / "ACCAD_WalkToStand_orientation.npz")
     covered = arrays["sweep"][..., 0] != submodule(addon, "core.maps").NOT_COVERED
     dark = (arrays["bins"] == 0) & covered
-    # 67 of 535 cells (12.5 %) with the motion checks (joints within 1.5x the capture's fastest:
-    # the fastest departures of the left foot leave); 111 (21 %) without them, main had 26 %
-    assert dark.sum() >= 0.1 * covered.sum(), (dark.sum(), covered.sum())
+    # a dark-blue region: 52 of 535 cells (9.7 %) with the motion checks of issue 12 (the
+    # fastest departures of the left foot and the crouching compressions leave), 111 (21 %)
+    # without them; main had 98 of 373 (26 %) with neither
+    assert dark.sum() >= 0.05 * covered.sum(), (dark.sum(), covered.sum())
     assert dark[cell]  # the step as captured can end in any orientation
 
     bpy.ops.wm.open_mainfile(filepath=str(saved))

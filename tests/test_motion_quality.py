@@ -128,7 +128,7 @@ def test_motion_checks_in_face_attributes_and_json(addon, sample, bpy, tmp_path)
     counts = meta["cells_with"]
     covered = np.zeros(len(mesh.polygons), dtype=bool)
     mesh.attributes["covered"].data.foreach_get("value", covered)
-    for name in ("speed_frames", "knee_frames", "heel_frames", "yaw_frames"):
+    for name in ("speed_frames", "knee_frames", "heel_frames", "yaw_frames", "crouch_frames"):
         attr = mesh.attributes[name]
         assert attr.domain == "FACE" and attr.data_type == "INT"
         values = np.zeros(len(attr.data), dtype=np.int32)
@@ -227,3 +227,104 @@ def test_lock_plants_on_chained_steps(addon, sample, bpy):
     spans = support_frames(controller, contact_intervals(result, first))
     assert ball_drift(out, names, spans, shortfall) < 1e-3
     obj.animation_data.action = source
+
+
+def contact_frames(result, first, n):
+    """(2, n) bool per side (l, r): the frames of the result's contact intervals (markers)."""
+    found = contact_intervals(result, first)
+    out = np.zeros((2, n), dtype=bool)
+    for k, side in enumerate("lr"):
+        for a, b in found[side]:
+            out[k, a : b + 1] = True
+    return out
+
+
+def wound_knee(out, src, names, side):
+    """(F,) rad: how much further the knee points from its foot than in the capture, beyond the
+    body's own turn over the foot (which the deformation means); NaN where the leg is nearly
+    straight (its knee has no direction) or the foot stands on its toes (no heading)."""
+    hip, knee, ankle = (names.index(n) for n in LEG_BONES[side])
+    toe = names.index(FOOT_BONES[side][1])
+
+    def unclear(world):
+        h, k, a, t = (world[:, b, :3, 3] for b in (hip, knee, ankle, toe))
+        axis = (a - h) / np.linalg.norm(a - h, axis=-1, keepdims=True)
+        bend = (k - h) - np.sum((k - h) * axis, -1, keepdims=True) * axis
+        thigh = np.linalg.norm(k - h, axis=-1)
+        ball = t - a
+        steep = np.abs(ball[:, 2]) > np.sin(np.radians(60)) * np.linalg.norm(ball, axis=-1)
+        return (np.linalg.norm(bend[:, :2], axis=-1) < 0.05 * thigh) | steep
+
+    knee_turn = knee_from_foot(out, names, side) - knee_from_foot(src, names, side)
+    body_turn = pelvis_over_foot(out, names, side) - pelvis_over_foot(src, names, side)
+    wound = knee_turn - body_turn
+    wound -= np.round(wound / (2 * np.pi)) * 2 * np.pi
+    return np.where(unclear(out) | unclear(src), np.nan, wound)
+
+
+def knee_bend(world, names, side):
+    """(F,) rad: the angle between thigh and shin."""
+    hip, knee, ankle = (world[:, names.index(n), :3, 3] for n in LEG_BONES[side])
+    thigh, shin = knee - hip, ankle - knee
+    cos = np.sum(thigh * shin, -1) / np.linalg.norm(thigh, axis=-1) / np.linalg.norm(shin, axis=-1)
+    return np.arccos(np.clip(cos, -1, 1))
+
+
+def crouch_excess(out, src, names, planted):
+    """Per side, rad: the stance knee's largest bend beyond the capture's at the same frame,
+    over 1.5 times the capture's own largest stance bend (quality.QualitySettings
+    ``crouch_factor``): > 0 is a crouch."""
+    worst = []
+    for row, side in enumerate("lr"):
+        got, had = knee_bend(out, names, side), knee_bend(src, names, side)
+        on = planted[row]
+        worst.append(float((got - had)[on].max() - 1.5 * had[on].max()))
+    return np.array(worst)
+
+
+def test_an_extreme_compression_crouches_and_leaves_dark_blue(addon, sample, bpy):
+    """Defect 3: the walk compressed by 0.73 m keeps the hips at the capture's height and folds
+    the stance knee (55-58 deg where the capture bends at most 24-25 on its plants): the crouch
+    check sees it on Blender's pose, and the cell is no longer dark blue."""
+    quality = submodule(addon, "core.quality")
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    judged = quality.evaluate(controller, -0.73, 0.0, 0.0)
+    assert judged.crouch_frames > 0 and judged.classes != quality.VALID
+    names = [b.name for b in obj.data.bones]
+    result, frames, out, src = bake(bpy, obj, stretch=-0.73)
+    planted = contact_frames(result, frames[0], len(frames))
+    assert crouch_excess(out, src, names, planted).max() > 0
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_sidestep_right.blend"])
+def test_the_most_extreme_dark_blue_cells_bake_within_the_bounds(addon, sample, bpy, blend):
+    """Issue 12, done when: the dark-blue cells of the planar map with the most stretch,
+    compression and turn either way bake, on Blender's pose, with no leg joint faster than 1.5
+    times the capture's own fastest, no planted knee more than 30 deg further from its foot
+    than in the capture and no crouching stance knee."""
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    cmap = maps.planar_map(controller)
+    dark = cmap.classes == quality.VALID
+    stretch, turn = cmap.stretch[dark], cmap.turn[dark]
+    picks = {int(np.argmin(stretch)), int(np.argmax(stretch))}
+    picks |= {int(np.argmin(turn)), int(np.argmax(turn))}
+    names = [b.name for b in obj.data.bones]
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    limit = np.radians(89.99)  # the operator's float property holds +-90 deg just past it
+    for k in sorted(picks):
+        params = {"stretch": float(stretch[k]), "turn": float(np.clip(turn[k], -limit, limit))}
+        result, frames, out, src = bake(bpy, obj, **params)
+        speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
+        ratio = speeds.max(axis=0) / captured.max(axis=0)
+        assert ratio.max() <= 1.5, (params, ratio)
+        planted = contact_frames(result, frames[0], len(frames))
+        for row, side in enumerate("lr"):
+            wound = np.abs(wound_knee(out, src, names, side))[planted[row]]
+            assert np.nanmax(wound, initial=0.0) < np.radians(30), (params, side)
+        assert crouch_excess(out, src, names, planted).max() <= np.radians(1), params
+        bpy.data.actions.remove(result)

@@ -255,7 +255,8 @@ def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
     length = controller.path_length
     model = quality.QualityModel(controller)
     cases = {
-        "shorter": (-0.3 * length, 0.0, 0.0),
+        # -0.3 x the path folds the stance knee 38 deg beyond the capture's: a crouch (2 frames)
+        "shorter": (-0.25 * length, 0.0, 0.0),
         "left turn": (0.0, 30 * DEG, 0.0),
         "much longer": (0.4 * length, 0.0, 0.0),
         "sharp turn": (0.0, 80 * DEG, 0.0),

@@ -164,8 +164,9 @@ def build_map_objects(scene, cmap, name: str, tag: str, start_matrix) -> bpy.typ
 
     Face attributes: ``covered``, ``class``, ``ik_frames``, ``continuity_frames`` (and the
     frames of each motion check it counts: ``speed_frames``, ``knee_frames``, ``heel_frames``,
-    ``yaw_frames``), ``collision_frames`` and the reaching parameters ``stretch`` (m), ``turn`` and
-    ``orientation`` (rad); orientation maps add ``valid_share``; volumes stack their layers.
+    ``yaw_frames``, ``crouch_frames``), ``collision_frames`` and the reaching parameters
+    ``stretch`` (m), ``turn`` and ``orientation`` (rad); orientation maps add ``valid_share``;
+    volumes stack their layers.
     """
     remove_maps(tag)
     coll = map_collection(scene)

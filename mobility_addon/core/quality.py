@@ -133,6 +133,12 @@ class QualitySettings:
       orientation lifts the heel a little to keep the ball planted (the side step at -75 deg:
       14-15 deg above the capture over its final rest); issue 12's wound-up stance leg stood
       30-44 deg above it.
+    - ``crouch_factor`` 1.5: a contact frame where the knee bends (the angle between thigh and
+      shin) beyond the capture's at that frame by more than 1.5 times the capture's own largest
+      knee bend over that foot's contact frames (ACCAD walk: 24 and 25 deg, so 36 and 38). A
+      compression keeps the hips at the capture's height and folds the stance leg: the walk at
+      -0.75 m bends 55-58 deg, 42 more than the capture (issue 12: a shuffle); at -0.3 m 32
+      more, at +0.6 m 27 more.
     - ``yaw_factor`` 1: a frame held on one plant where the pelvis has turned over the foot
       since its contact, beyond the turn the deformation means to put there, by more than the
       capture's own turn at that frame plus the capture's own largest such turn of that foot
@@ -170,12 +176,13 @@ class QualitySettings:
     knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
     heel_factor: float = 1.5  # times the capture's own heel-lift range on contact frames
     yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
+    crouch_factor: float = 1.5  # times the capture's own largest stance knee bend
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
     def __post_init__(self):
         values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
-        values += [self.speed_factor, self.heel_factor, self.yaw_factor]
+        values += [self.speed_factor, self.heel_factor, self.yaw_factor, self.crouch_factor]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
             raise ClipError("quality thresholds and radii must be finite and not negative")
@@ -225,6 +232,7 @@ class SampleQuality:
     knee_frames: np.ndarray  # int: frames where a knee points away from its foot (knee_margin)
     heel_frames: np.ndarray  # int: contact frames with the heel lifted beyond the capture's
     yaw_frames: np.ndarray  # int: frames where the pelvis turns over a planted foot too far
+    crouch_frames: np.ndarray  # int: contact frames with a knee bent beyond the capture's
     speed_ratio: np.ndarray  # largest joint speed over that joint's fastest in the capture
     error_frames: np.ndarray  # int: frames with an IK or a continuity error (either)
     collision_frames: np.ndarray  # int: frames where the legs' capsules intersect
@@ -420,6 +428,7 @@ class _Leg:
     pose: tuple = ()  # the capture's (knee-from-foot angle, heel lift, pelvis over foot) (N,)
     heel_margin: float = 0.0  # rad: the capture's own range of heel lift on contact frames
     yaw_margin: float = 0.0  # rad: the capture's own largest pelvis turn over a plant
+    bend_margin: float = 0.0  # rad: the capture's own largest knee bend on contact frames
 
 
 @dataclass(frozen=True)
@@ -515,20 +524,22 @@ class QualityModel:
             ball_local=soa(ball_local.mean(axis=0))[:, None, None],
         )
         pose = self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
-        lift = pose[1][0][contact]
+        lift, bend = pose[1][0][contact], pose[3][0][contact]
         return replace(
             leg,
             pose=tuple(p[0] for p in pose),
             heel_margin=float(np.ptp(lift)) if lift.size else 0.0,
+            bend_margin=float(bend.max(initial=0.0)),
             yaw_margin=float(np.nan_to_num(np.abs(pose[2][0][leg.held])).max(initial=0.0)),
         )
 
     def _pose_angles(self, leg: _Leg, hip, knee, ankle, foot):
-        """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact), each
-        (S, N) rad, of a leg's joints (3, S, N) and foot rotations (3, 3, S, N) in the body
-        frame. The knee's direction is its offset from the hip-ankle line, the foot's heading
-        the ankle-to-ball line; both on the floor (a heel roll turns the foot about an axis
-        across that line, so it never changes the heading). A leg almost straight (that offset
+        """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact, knee
+        bend: the angle between thigh and shin), each (S, N) rad, of a leg's joints (3, S, N)
+        and foot rotations (3, 3, S, N) in the body frame. The knee's direction is its offset
+        from the hip-ankle line, the foot's heading the ankle-to-ball line; both on the floor (a
+        heel roll turns the foot about an axis across that line, so it never changes the
+        heading). A leg almost straight (that offset
         under ``STRAIGHT`` of the thigh on the floor) has no knee direction, and a foot standing
         on its toes (that line steeper than ``STEEP``) no heading: NaN, never an error (their
         directions would be rounding noise)."""
@@ -545,7 +556,10 @@ class QualityModel:
         lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
         over = _wrap_angle(self.ground_theta - foot_yaw)
         turn = _wrap_angle(over - over[..., leg.anchors])
-        return knee_angle, lift, np.where(leg.held, turn, 0.0)
+        thigh, shin = knee - hip, ankle - knee
+        cos = dot(thigh, shin) / np.sqrt(np.maximum(dot(thigh, thigh) * dot(shin, shin), 1e-18))
+        bent = np.arccos(np.clip(cos, -1.0, 1.0))
+        return knee_angle, lift, np.where(leg.held, turn, 0.0), bent
 
     def intended_turns(self, leg: _Leg, turn, orientation) -> np.ndarray:
         """The turn of the body over leg's plant the deformation means (S, N), rad, for
@@ -670,6 +684,7 @@ class QualityModel:
         knee = np.zeros_like(jump)
         heel = np.zeros_like(jump)
         twist = np.zeros_like(jump)
+        crouch = np.zeros_like(jump)
         for leg, got in zip(self.legs, legs.legs):
             angles = self._pose_angles(
                 leg,
@@ -685,7 +700,8 @@ class QualityModel:
             heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
             over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
             twist |= over > st.yaw_factor * leg.yaw_margin
-        jump = jump | speed | knee | heel | twist
+            crouch |= leg.contact & (angles[3] - captured[3] > st.crouch_factor * leg.bend_margin)
+        jump = jump | speed | knee | heel | twist | crouch
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
         return SampleQuality(
@@ -698,6 +714,7 @@ class QualityModel:
             knee_frames=knee.sum(axis=-1),
             heel_frames=heel.sum(axis=-1),
             yaw_frames=twist.sum(axis=-1),
+            crouch_frames=crouch.sum(axis=-1),
             speed_ratio=ratio,
             error_frames=error_frames,
             collision_frames=collision_frames,
