@@ -189,6 +189,7 @@ def ball_drift(out, names, spans, shortfall):
     "blend, params",
     [
         ("accad_walk.blend", {"stretch": 0.1, "turn": np.radians(10)}),
+        ("cmu_walk.blend", {"stretch": -0.1, "turn": np.radians(-15)}),
         ("accad_sidestep_right.blend", {"stretch": -0.2, "turn": np.radians(-20)}),
     ],
 )
