@@ -27,7 +27,8 @@ def test_one_cycle_streamed_equals_the_batch_deformation(addon, controller):
     world = np.array([f.world for f in frames])
     assert len(frames) == controller.frame_count
     np.testing.assert_allclose(world, batch.world, atol=1e-6)
-    np.testing.assert_allclose([f.shortfall for f in frames], batch.shortfall, atol=1e-12)
+    # both legs in one IK call: the same arithmetic in another order, a nanometre at most
+    np.testing.assert_allclose([f.shortfall for f in frames], batch.shortfall, atol=1e-9)
 
 
 @pytest.mark.parametrize("ease", [0.0, 0.2])

@@ -286,27 +286,34 @@ class FootTiming:
 
     hold: np.ndarray  # (N,) the frame whose correction each frame eases out (release_holds)
     roll_rises: np.ndarray  # (N - 1,) the most the heel roll rises per step (roll_rises)
+    roll_falls: np.ndarray  # (N - 1,) and falls: half the capture's fastest ankle turn
     joint_rates: np.ndarray  # (3,) the most the hip, knee, ankle corrections change easing out
 
     @classmethod
     def of(cls, world, chain: LegChain, parents, codes, weights, rates) -> FootTiming:
         """From the capture's world matrices (N, B, 4, 4), the foot's phase codes and IK
         weights (N,), and ``joint_rates`` of the controller."""
-        return cls(
-            release_holds(codes, weights), roll_rises(world, chain, parents), np.asarray(rates)
-        )
+        rises = roll_rises(world, chain, parents)
+        falls = np.full(len(rises), float(rates[2]))
+        return cls(release_holds(codes, weights), rises, falls, np.asarray(rates))
 
     @staticmethod
     def side_by_side(timings) -> FootTiming:
         """One timing for the feet's frames laid one after the other along the frame axis (a
         single IK call for both legs: per-call overhead dominates one cycle); no roll envelope
         reaches across from one foot's frames to the next."""
-        holds, rolls, offset = [], [], 0
+        holds, rises, falls, offset = [], [], [], 0
         for t in timings:
             holds.append(t.hold + offset)
-            rolls += [t.roll_rises, [_APART]]
+            rises += [t.roll_rises, [_APART]]
+            falls += [t.roll_falls, [_APART]]
             offset += len(t.hold)
-        return FootTiming(np.concatenate(holds), np.concatenate(rolls[:-1]), timings[0].joint_rates)
+        return FootTiming(
+            np.concatenate(holds),
+            np.concatenate(rises[:-1]),
+            np.concatenate(falls[:-1]),
+            timings[0].joint_rates,
+        )
 
 
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
@@ -353,7 +360,7 @@ def _solve_joints_cf(
         # the roll's reach eases in with the IK as the foot lands; after the release the swing
         # unwinds it (``_release_weights``)
         most = MAX_ROLL * weight**2
-        rate = (timing.roll_rises, timing.joint_rates[2]) if timing is not None else None
+        rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
         roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
