@@ -39,6 +39,28 @@ def test_turn_bends_a_straight_walk_into_the_closed_form_polygon():
     assert theta == pytest.approx(phi)
 
 
+def test_a_step_to_rest_turns_while_it_moves_and_orients_evenly():
+    """Issue 12: the turn goes with the share of the path (a body standing still on its plant
+    does not turn over it), the final orientation evenly over the frames (packed into the
+    moving frames it doubled the yaw rate there)."""
+    deform = core("deform")
+    walk = straight_walk(20, 1.0)
+    rest = core("trajectory").GroundTrajectory(
+        xy=np.concatenate([walk.xy, np.repeat(walk.xy[-1:], 20, axis=0)]),
+        theta=np.zeros(len(walk.xy) + 20),
+    )
+    shape = deform.TrajectoryShape.of(rest)
+    phi, psi = np.radians(40), np.radians(-60)
+    turned = deform.deform_trajectory(shape, 0.0, phi, 0.0).theta
+    oriented = deform.deform_trajectory(shape, 0.0, 0.0, psi).theta
+    frames = np.arange(len(turned))
+    np.testing.assert_allclose(turned[:21], phi * frames[:21] / 20, atol=1e-12)
+    np.testing.assert_allclose(turned[20:], phi, atol=1e-12)  # standing: no more turn
+    np.testing.assert_allclose(oriented, psi * frames / frames[-1], atol=1e-12)
+    end = deform.end_placement(shape, 0.0, phi, psi)
+    assert end[2] == pytest.approx(phi + psi)
+
+
 def test_stretch_and_orientation_on_a_straight_walk():
     deform = core("deform")
     for weighting in deform.STRETCH_WEIGHTINGS:

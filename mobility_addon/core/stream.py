@@ -379,7 +379,7 @@ class StreamingController:
     def _solved_legs(self) -> dict:
         """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
         whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
-        frame, the heel roll rate-limited and capped, a departing leg easing its release pose
+        frame, the heel roll rate-limited, a departing leg easing its release correction
         out), with the plants the stream keeps. The frames ahead are predicted with the
         parameters scheduled (the ramp under way included), so the solve holds until the
         parameters are set again or the cycle ends."""
