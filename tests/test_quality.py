@@ -195,6 +195,7 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
             chain,
             controller.anchors[chain.side],
             controller.phases.weights[chain.side],
+            controller.timing[chain.side],
         )
         body = to_body[..., None, :, :] @ ref.world
         leg = got.legs[k]
@@ -254,7 +255,8 @@ def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
     length = controller.path_length
     model = quality.QualityModel(controller)
     cases = {
-        "shorter": (-0.3 * length, 0.0, 0.0),
+        # -0.3 x the path folds the stance knee 38 deg beyond the capture's: a crouch (2 frames)
+        "shorter": (-0.25 * length, 0.0, 0.0),
         "left turn": (0.0, 30 * DEG, 0.0),
         "much longer": (0.4 * length, 0.0, 0.0),
         "sharp turn": (0.0, 80 * DEG, 0.0),

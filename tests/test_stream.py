@@ -27,7 +27,8 @@ def test_one_cycle_streamed_equals_the_batch_deformation(addon, controller):
     world = np.array([f.world for f in frames])
     assert len(frames) == controller.frame_count
     np.testing.assert_allclose(world, batch.world, atol=1e-6)
-    np.testing.assert_allclose([f.shortfall for f in frames], batch.shortfall, atol=1e-12)
+    # both legs in one IK call: the same arithmetic in another order, a nanometre at most
+    np.testing.assert_allclose([f.shortfall for f in frames], batch.shortfall, atol=1e-9)
 
 
 @pytest.mark.parametrize("ease", [0.0, 0.2])
@@ -44,10 +45,12 @@ def test_a_change_takes_effect_from_the_next_frame(addon, controller, ease):
         return np.arctan2(frame.ground[1, 0], frame.ground[0, 0])
 
     gained = [yaw(b) - yaw(a) for a, b in ((steady.step(), steered.step()) for _ in range(10))]
-    per_frame = 1.0 / (controller.frame_count - 1)
+    # each frame turns by its share of the motion, k_i - k_{i-1} (1 / M for uniform weights):
+    # the steered frames are 6..15 of the second cycle
+    per_frame = np.diff(controller.shape.fractions, prepend=0.0)[5:15]
     ramp = round(ease * controller.clip.fps)  # frames to reach the new turn rate
     rate = np.minimum(np.arange(1, 11) / max(ramp, 1), 1.0)
-    np.testing.assert_allclose(gained, per_frame * np.cumsum(rate), rtol=1e-9)
+    np.testing.assert_allclose(gained, np.cumsum(per_frame * rate), rtol=1e-9)
     assert gained[0] > 0  # it starts on the very next frame
 
 
@@ -89,3 +92,24 @@ def test_a_join_between_two_controllers_is_a_join_between_two_cycles_of_one(addo
     np.testing.assert_allclose([f.shortfall for f in mixed], [f.shortfall for f in one], atol=1e-9)
     with pytest.raises(ValueError, match="no controller 2"):
         two.choose(2)
+
+
+def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
+    """The legs are solved over the cycle only when the parameters are set (or a cycle starts),
+    the frames ahead predicted along the parameter ramp: every frame equals a stream that solves
+    them afresh on every frame."""
+    cached, fresh = streamer(addon, controller), streamer(addon, controller)
+    rng = np.random.default_rng(5)
+    solves = 0
+    for k in range(90):
+        if k % 13 == 4:
+            params = rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3)
+            cached.set_parameters(*params)
+            fresh.set_parameters(*params)
+        before = cached.state.legs
+        fresh.state.legs = None
+        a, b = cached.step(), fresh.step()
+        solves += cached.state.legs is not before
+        np.testing.assert_allclose(a.world, b.world, atol=1e-9)
+        np.testing.assert_allclose(a.shortfall, b.shortfall, atol=1e-9)
+    assert solves <= 7 + 3  # once per set and per cycle, not once per ramp frame

@@ -34,6 +34,7 @@ from ._cf import (
     soa_matrix,
 )
 from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
+from .phases import LANDING, SUPPORTING, smoothstep
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -98,12 +99,14 @@ def similarity_inverse(m: np.ndarray) -> np.ndarray:
     return out
 
 
-def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
+def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     """The planted ankle (3, ...) turned about the ball of the foot (at ``ankle + ball``) around
     the horizontal axis across the foot, heel up, just enough that the ankle comes within
     `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
-    as people do, instead of tearing the ball off its plant. Returns (the turn (3, 3, ...),
-    the new ankle), component-first."""
+    as people do, instead of tearing the ball off its plant. With `rate` (radians per frame,
+    frames along the last axis: rising, falling; ``_rate_limited``) the roll starts early and
+    unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
+    ankle), component-first."""
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
@@ -119,8 +122,65 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL):
     angle = np.where(np.abs(second) < np.abs(first), second, first)  # the smaller turn
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
+    if rate is not None:
+        angle = _rate_limited(np.maximum(angle, 0.0), *rate) - _rate_limited(
+            np.maximum(-angle, 0.0), *rate
+        )
+    # never past the heel straight over the ball: the plant carries the capture's own toe-off
+    upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
+    angle = np.minimum(np.maximum(angle, -upright), upright)
     c, s = np.cos(angle), np.sin(angle)
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
+
+
+def _rate_limited(angle, rise, fall):
+    """The smallest envelope of `angle` (..., N) >= 0 that rises by at most `rise` and falls by
+    at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
+    frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
+    out = angle.copy()
+    n = angle.shape[-1]
+    steps = [np.broadcast_to(np.asarray(r, dtype=float), (n - 1,)) for r in (rise, fall)]
+    up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)  # summed from frame 0
+    least = min(float(r.min(initial=np.inf)) for r in steps)
+    reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
+    for d in range(1, min(reach, n - 1) + 1):
+        # falling from frame i - d to i, rising from i to i + d
+        np.maximum(out[..., d:], angle[..., :-d] - (down[d:] - down[:-d]), out=out[..., d:])
+        np.maximum(out[..., :-d], angle[..., d:] - (up[d:] - up[:-d]), out=out[..., :-d])
+    return out
+
+
+def _capture_changes(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
+    """(N - 1, 3) the captured leg's hip, knee and ankle turns from frame to frame, rad."""
+    bones = (int(parents[chain.thigh]), chain.thigh, chain.shin, chain.foot)
+    rot = world[:, bones, :3, :3]
+    rot = rot / np.linalg.norm(rot[..., :, :1], axis=-2, keepdims=True)  # scale off
+    local = np.swapaxes(rot[:, :-1], -1, -2) @ rot[:, 1:]  # (N, 3, 3, 3) in the parent
+    change = np.swapaxes(local[:-1], -1, -2) @ local[1:]
+    cos = (np.trace(change, axis1=-2, axis2=-1) - 1) / 2
+    return np.arccos(np.clip(cos, -1, 1))
+
+
+def joint_rates(world: np.ndarray, chains, parents) -> np.ndarray:
+    """(3,) radians per frame the IK's corrections of hip, knee and ankle may change as they
+    ease out: half the capture's largest turn of that joint from frame to frame (over both
+    legs), so a correction on top of the capture's own motion keeps every joint within 1.5
+    times the capture's fastest."""
+    fastest = [_capture_changes(world, ch, parents).max(axis=0, initial=0.0) for ch in chains]
+    return 0.5 * np.max(fastest, axis=0)
+
+
+def roll_rises(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
+    """(N - 1,) radians per step the heel roll of the leg may rise: half of what the capture's
+    own ankle turn leaves under its fastest (the shin takes as much again, turned the other way
+    by the IK as the heel rises), at least a tenth of that fastest. At toe-off the captured foot
+    already turns near its fastest, so the roll rises before it (the walk stretched by 0.25 m:
+    1.6 times the capture's fastest ankle with half the fastest everywhere). It falls at half
+    the fastest (``joint_rates``): held back as the heel comes down, it made the knee bend
+    twice as fast as the capture's."""
+    ankle = _capture_changes(world, chain, parents)[:, 2]
+    fastest = float(ankle.max(initial=0.0))
+    return np.maximum(0.5 * (fastest - ankle), 0.1 * fastest)
 
 
 def _wrap(angle):
@@ -143,7 +203,133 @@ class SolvedLeg:
     world: np.ndarray | None = None  # (..., k, 4, 4) the chain's bones, when solved on them
 
 
-def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
+def lock_offsets(ball: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """Lock Plants: (N, 3) per frame the translation, in the capture's world, that pins the
+    ball of a planted foot (`ball`: (N, 3) its captured positions) during support.
+
+    On each contact (Landing and Supporting frames in a row) the ball is held where the capture
+    has it on the first Supporting frame, which removes the capture's own few millimetres of
+    roll and slide; over the Landing frames the pin eases in (smoothstep), from the captured
+    ball to the held one. Off contact the offset is 0: the departing leg's correction, this
+    offset included, eases out with the IK weight (``release_holds``), so nothing snaps."""
+    n = len(codes)
+    out = np.zeros((n, 3))
+    contact = (codes == LANDING) | (codes == SUPPORTING)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):  # contact runs a..b-1
+        run = np.arange(a, b)
+        support = run[codes[run] == SUPPORTING]
+        ref = support[0] if support.size else b - 1
+        landing = run[run < ref]
+        weight = np.ones(len(run))
+        if landing.size:
+            weight[: landing.size] = smoothstep((landing - a + 1) / (landing.size + 1))
+        out[run] = weight[:, None] * (ball[ref] - ball[run])
+    return out
+
+
+def locked_feet(foot: np.ndarray, lock: np.ndarray | None) -> np.ndarray:
+    """Foot world matrices (N, 4, 4) moved by the Lock Plants offsets (N, 3), or as they are."""
+    if lock is None:
+        return foot
+    out = foot.copy()
+    out[..., :3, 3] += lock
+    return out
+
+
+def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(N,) per frame the frame whose IK correction it eases out: from a release (the last
+    contact frame) until the IK starts easing in for the next contact (the last frame of the
+    swing's least weight), the release; elsewhere the frame itself. A departing foot thus leaves
+    its release pose for the carried one instead of reaching back for the plant it left, and a
+    large correction can take the middle of the swing to unwind (``_release_weights``)."""
+    n = len(codes)
+    hold = np.arange(n)
+    contact = (codes == LANDING) | (codes == SUPPORTING)
+    for r in np.flatnonzero(contact[:-1] & ~contact[1:]):
+        after = np.flatnonzero(contact[r + 1 :])
+        swing = weights[r + 1 : r + 1 + (after[0] if after.size else n)]
+        until = r + len(swing) - int(np.argmin(swing[::-1]))  # ease-in from here on
+        hold[r + 1 : until] = r
+    return hold
+
+
+def _release_weights(thigh, shin, foot, weight, hold, held, rates):
+    """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
+    shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
+    (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
+    frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
+    IK eases in for the next contact; the phase's weight where that is higher."""
+    out = np.array(np.broadcast_to(weight, thigh.shape[2:]))
+    release = hold[held]
+    joints = (thigh[..., release], mtm(thigh[..., release], shin[..., release]))
+    joints += (mtm(shin[..., release], foot[..., release]),)
+    need = np.max([_angle_cf(m) / r for m, r in zip(joints, rates)], axis=0)
+    room = np.zeros(len(hold))
+    np.maximum.at(room, release, held - release + 1.0)  # to the first frame not held
+    span = np.minimum(np.maximum(1.5 * need, 1.0), room[release])  # smoothstep's slope: 1.5
+    ease = 1.0 - smoothstep((held - release) / span)
+    out[..., held] = np.maximum(weight[held], ease)
+    return out
+
+
+def _angle_cf(rot):
+    """Rotation angles (...) of rotations (3, 3, ...)."""
+    cos = 0.5 * (np.einsum("ii...->...", rot) - 1.0)
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+@dataclass(frozen=True)
+class FootTiming:
+    """What the leg IK needs along one foot's frames so its corrections move no faster than
+    the capture allows (issue 12: no foot snapping at release)."""
+
+    hold: np.ndarray  # (N,) the frame whose correction each frame eases out (release_holds)
+    roll_rises: np.ndarray  # (N - 1,) the most the heel roll rises per step (roll_rises)
+    roll_falls: np.ndarray  # (N - 1,) and falls: half the capture's fastest ankle turn
+    joint_rates: np.ndarray  # (3,) the most the hip, knee, ankle corrections change easing out
+
+    @classmethod
+    def of(cls, world, chain: LegChain, parents, codes, weights, rates) -> FootTiming:
+        """From the capture's world matrices (N, B, 4, 4), the foot's phase codes and IK
+        weights (N,), and ``joint_rates`` of the controller."""
+        rises = roll_rises(world, chain, parents)
+        falls = np.full(len(rises), float(rates[2]))
+        return cls(release_holds(codes, weights), rises, falls, np.asarray(rates))
+
+    @staticmethod
+    def side_by_side(timings) -> FootTiming:
+        """One timing for the feet's frames laid one after the other along the frame axis (a
+        single IK call for both legs: per-call overhead dominates one cycle); no roll envelope
+        reaches across from one foot's frames to the next."""
+        holds, rises, falls, offset = [], [], [], 0
+        for t in timings:
+            holds.append(t.hold + offset)
+            rises += [t.roll_rises, [_APART]]
+            falls += [t.roll_falls, [_APART]]
+            offset += len(t.hold)
+        return FootTiming(
+            np.concatenate(holds),
+            np.concatenate(rises[:-1]),
+            np.concatenate(falls[:-1]),
+            timings[0].joint_rates,
+        )
+
+
+_APART = 1e9  # rad per step: a roll rate no envelope crosses
+
+
+def _solve_joints_cf(
+    hip,
+    knee,
+    ankle,
+    forward,
+    ball,
+    plant,
+    turn,
+    weight,
+    timing: FootTiming | None = None,
+):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
     the left), the solved knee and ankle, the ankle's target and the shortfall (...) counted
@@ -152,7 +338,11 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     hip, knee, ankle: the carried joints (3, ...), of one shape; forward: the carried foot's
     forward direction; ball: the carried ball of the foot (toe head), or None without a toe;
     plant: the planted ankle; turn (3, 3, ...): the planted foot's rotation from the carried
-    one; weight (L,): one per element of the last axis.
+    one; weight (L,): one per element of the last axis; timing: when the last axis is frames,
+    the foot's ``FootTiming``: the heel roll rises and falls at its rates, and the swing after a
+    release holds the release's correction (a departing foot leaves its release pose for the
+    carried one instead of reaching back for the plant it left), eased out no faster than the
+    joint rates allow (``_release_weights``).
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -167,7 +357,11 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     foot = turn
     if ball is not None:
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit)
+        # the roll's reach eases in with the IK as the foot lands; after the release the swing
+        # unwinds it (``_release_weights``)
+        most = MAX_ROLL * weight**2
+        rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
+        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
     normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
@@ -183,16 +377,25 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
-    zero = np.flatnonzero(weight <= 0)  # along the last axis: the carried leg
+    blend = weight
+    hold = timing.hold if timing is not None else np.arange(len(weight))
+    held = np.flatnonzero(hold != np.arange(len(hold)))
+    if held.size:  # the swing after a release takes the release's correction, eased out
+        for m in (thigh, shin, foot):
+            m[..., held] = m[..., hold[held]]
+        blend = _release_weights(thigh, shin, foot, weight, hold, held, timing.joint_rates)
+    frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
+    zero = np.flatnonzero(np.all(blend <= 0, axis=frames))  # the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
-    part = np.flatnonzero((weight > 0) & (weight < 1))
+    part = np.flatnonzero(np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames))
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
         turned = partial_rotation_cf(
-            np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2), weight[part]
+            np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2),
+            blend[..., part],
         )
         thigh_p = turned[:, :, 0]
         shin_p = mm(thigh_p, turned[:, :, 1])
@@ -203,11 +406,15 @@ def _solve_joints_cf(hip, knee, ankle, forward, ball, plant, turn, weight):
 
 
 def solve_leg(
-    chain: LegChain, carried: np.ndarray, plant: np.ndarray, weight: np.ndarray
+    chain: LegChain,
+    carried: np.ndarray,
+    plant: np.ndarray,
+    weight: np.ndarray,
+    timing: FootTiming | None = None,
 ) -> SolvedLeg:
     """The leg IK on bone matrices: the leg's rigidly carried bones (..., k, 4, 4) toward
     the planted foot matrix `plant` (..., 4, 4), one weight per element of the last leading
-    axis (a number for a single leg)."""
+    axis (a number for a single leg); the foot's `timing` when that axis is frames."""
     if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
         return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
@@ -222,7 +429,15 @@ def solve_leg(
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
     thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = _solve_joints_cf(
-        hip, knee, ankle, forward, toe, soa(plant[..., :3, 3]), turn, weight
+        hip,
+        knee,
+        ankle,
+        forward,
+        toe,
+        soa(plant[..., :3, 3]),
+        turn,
+        weight,
+        timing,
     )
     turns = [thigh, shin, foot_turn]
     points = [hip, new_knee, new_ankle]
@@ -245,13 +460,39 @@ def solve_leg(
 
 
 def enforce_leg(
-    world: np.ndarray, delta: np.ndarray, chain: LegChain, anchors: np.ndarray, weight: np.ndarray
+    world: np.ndarray,
+    delta: np.ndarray,
+    chain: LegChain,
+    anchors: np.ndarray,
+    weight: np.ndarray,
+    timing: FootTiming | None = None,
+    lock: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
     world: original world matrices (N, B, 4, 4); delta: ground deltas D (..., N, 4, 4);
-    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1].
+    anchors: (N,) plant contact frame per frame; weight: (N,) IK weight in [0, 1];
+    timing: the foot's ``FootTiming`` (heel roll rates, release holds and their ease-out);
+    lock: (N, 3) the Lock Plants offsets of the foot (``lock_offsets``), or None to keep the
+    capture's own ball motion.
     """
-    carried = delta[..., :, None, :, :] @ world[:, list(chain.bones)]  # (..., N, k, 4, 4)
-    plant = delta[..., anchors, :, :] @ world[:, chain.foot]  # (..., N, 4, 4)
-    return solve_leg(chain, carried, plant, weight)
+    # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
+    # original one: a departing leg's held correction then turns with the body
+    foot = locked_feet(world[:, chain.foot], lock)
+    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ foot
+    carried = np.broadcast_to(
+        world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
+    )
+    solved = solve_leg(chain, carried, body_plant, weight, timing)
+    out = delta[..., :, None, :, :] @ solved.world
+    target = np.einsum("...ij,...j->...i", delta[..., :3, :3], solved.target) + delta[..., :3, 3]
+    return SolvedLeg(
+        knee=out[..., 1, :3, 3],
+        ankle=out[..., 2, :3, 3],
+        target=target,
+        shortfall=solved.shortfall,
+        thigh=out[..., 0, :3, :3],
+        shin=out[..., 1, :3, :3],
+        foot=out[..., 2, :3, :3],
+        world=out,
+    )

@@ -2,8 +2,10 @@
 
 Cycle k + 1 starts at cycle k's deformed end ground frame, so the root trajectory is continuous.
 The deformation is integrated frame by frame (``v'_i = R(A_i) (v_i + s w_i u_i)`` with the turn
-accumulated as ``A_i = A_{i-1} + phi / M``), which equals the batch deformation for constant
-parameters and lets parameters change at any frame, taking effect from the next one.
+accumulated as ``A_i = A_{i-1} + phi (k_i - k_{i-1})``, k_i the trajectory shape's share of
+the motion done by frame i, ``i / M`` for uniform weights, and the orientation by ``psi / M``),
+which equals the batch deformation for constant parameters and lets parameters change at any
+frame, taking effect from the next one.
 
 At every join the captured cycle does not concatenate perfectly: the body eases from the end
 pose of cycle k into cycle k + 1 over a window (each bone's local rotation offset and the root's
@@ -28,7 +30,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
-from .legs import similarity_inverse, solve_leg
+from .legs import FootTiming, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -45,6 +47,9 @@ class ChainSettings:
     # jump of the turn would throw the predicted plants of the feet in the air (and so the
     # legs) by centimetres in one frame. 0 applies it at once.
     parameter_ease: float = 0.2  # s
+    # Lock Plants: the ball of each planted foot pinned during support (``legs.lock_offsets``),
+    # the capture's own few millimetres of roll and slide removed; eased in over landing.
+    lock_plants: bool = False
 
 
 @dataclass(frozen=True)
@@ -113,8 +118,11 @@ class CyclePlan:
     theta: np.ndarray  # (N,) the trajectory shape's yaw
     start_xy: np.ndarray  # (2,)
     closure: float  # turn added to every cycle to undo the capture's own heading change
+    shares: np.ndarray  # (M,) k_i - k_{i-1}: each displacement's share of the turn
     feet: dict  # side -> _FootSchedule
     ease_frames: int  # frames over which a new parameter set is reached
+    feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
+    timing: dict  # side -> the controller's ``legs.FootTiming``
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -137,6 +145,7 @@ class CyclePlan:
             theta=c.shape.theta,
             start_xy=c.shape.start_xy,
             closure=heading_closure(c, settings),
+            shares=np.diff(c.shape.fractions, prepend=0.0),
             feet={
                 ch.side: _FootSchedule(
                     c.contacts.intervals[ch.side], c.phases.weights[ch.side], n, cyclic
@@ -144,6 +153,13 @@ class CyclePlan:
                 for ch in c.chains
             },
             ease_frames=round(settings.parameter_ease * c.clip.fps),
+            timing=c.timing,
+            feet_world={
+                ch.side: locked_feet(
+                    c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
+                )
+                for ch in c.chains
+            },
         )
 
     @property
@@ -158,11 +174,27 @@ class CyclePlan:
         xy, turned, oriented = track
         s, phi, psi = params
         phi = phi + self.closure
-        m = self.last
-        k = np.arange(1, last - first + 2)
-        angles = turned + k * phi / m
+        shares = self.shares[first - 1 : last]
+        done = np.cumsum(shares)
+        angles = turned + phi * done
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
-        return xy + v.sum(axis=0), angles[-1], oriented + len(k) * psi / m
+        return xy + v.sum(axis=0), angles[-1], oriented + (last - first + 1) * psi / self.last
+
+    def deltas_ahead(self, start: np.ndarray, track: Track, first: int, params) -> np.ndarray:
+        """(T, 4, 4) the D of frames first .. first + T - 1 of a cycle starting at `start`, on
+        `track` integrated to frame first - 1, frame by frame with `params` (T, 3): ``advance``
+        and ``ground_at`` over many frames in one go."""
+        xy, turned, oriented = track
+        params = np.asarray(params, dtype=float)
+        frames = np.arange(first, first + len(params))
+        s, phi, psi = params.T
+        angles = turned + np.cumsum((phi + self.closure) * self.shares[frames - 1])
+        v = _rotate(self.steps[frames - 1] + s[:, None] * self.push[frames - 1], angles)
+        local = ground_matrices(
+            xy + np.cumsum(v, axis=0),
+            self.theta[frames] + angles + oriented + np.cumsum(psi) / self.last,
+        )
+        return start @ self.ground_inv[0] @ local @ self.ground_inv[frames]
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
@@ -240,6 +272,10 @@ class StreamState:
     controller: int = 0  # which of the streamer's controllers the current cycle is
     next_controller: int = 0  # and the next one
     eased: np.ndarray | None = None  # the current cycle's first frames eased from the last's end
+    deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
+    carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
+    legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}) solved ahead
+    version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
 
 
 class StreamingController:
@@ -301,6 +337,7 @@ class StreamingController:
         st = self.state
         frames = 0 if at_once else self.plan.ease_frames
         st.ramp = (st.parameters.copy(), values, frames)
+        st.version += 1
         if frames == 0:
             st.parameters = values
 
@@ -312,21 +349,34 @@ class StreamingController:
             st.parameters = goal + (start - goal) * (left - 1) / total
             st.ramp = (start, goal, left - 1)
 
+    def _schedule(self, count: int) -> np.ndarray:
+        """(count, 3) the parameters in effect over the next `count` frames: the ramp under way
+        (``_ease_parameters``), then its goal."""
+        st = self.state
+        start, goal, left = st.ramp
+        if left <= 0:
+            return np.tile(st.parameters, (count, 1))
+        ahead = np.maximum(left - np.arange(1, count + 1), 0)[:, None]
+        return goal + (start - goal) * ahead / max(1, self.plan.ease_frames)
+
     def _predicted_delta(self, target: float) -> np.ndarray:
-        """D at a future frame of this cycle, or of the next (target >= n - 1), if the current
-        parameters hold until then."""
+        """D at a future frame of this cycle, or of the next (target >= n - 1), with the
+        parameters scheduled until then (``_schedule``)."""
         p, st = self.plan, self.state
-        m, params = p.last, st.parameters
+        m, ahead = p.last, int(target) - st.frame
         if target <= m:
-            t = int(target)
-            track = p.advance(st.track, st.frame + 1, t, params)
-            return p.ground_at(st.start, track, t) @ p.ground_inv[t]
-        start = p.ground_at(st.start, p.advance(st.track, st.frame + 1, m, params), m)
+            return p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))[-1]
+        schedule = self._schedule(ahead)
+        here = m - st.frame  # frames left in this cycle
+        if here > 0:
+            end = p.deltas_ahead(st.start, st.track, st.frame + 1, schedule[:here])[-1]
+            start = end @ p.ground[m]
+        else:
+            start = p.ground_at(st.start, st.track, m)
         t = int(target - m)
-        track = p.advance((p.start_xy, 0.0, 0.0), 1, t, params)
+        delta = p.deltas_ahead(start, (p.start_xy, 0.0, 0.0), 1, schedule[here : here + t])[-1]
         # the next cycle's delta acts on its own frames; ours are one cycle ahead of them
-        wrap = p.ground[0] @ p.ground_inv[m]
-        return p.ground_at(start, track, t) @ p.ground_inv[t] @ wrap
+        return delta @ p.ground[0] @ p.ground_inv[m]
 
     def _start_next_cycle(self) -> None:
         p, st = self.plan, self.state
@@ -334,12 +384,14 @@ class StreamingController:
         end = p.ground_at(st.start, st.track, p.last)
         for ch in p.chains:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                last, first = p.world[p.last, ch.foot], q.world[0, ch.foot]
+                last, first = p.feet_world[ch.side][p.last], q.feet_world[ch.side][0]
                 st.plants[ch.side] = st.plants[ch.side] @ last @ similarity_inverse(first)
+        st.carried = dict(st.plants)
         st.eased = self._joined(st.controller, st.next_controller)
         self.plan, st.controller = q, st.next_controller
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
         st.track = (q.start_xy.copy(), 0.0, 0.0)
+        st.deltas = [q.ground_at(st.start, st.track, 0) @ q.ground_inv[0]]  # the shared join
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""
@@ -358,34 +410,20 @@ class StreamingController:
         world = np.where(p.moved[:, None, None], delta @ body, body)
         obj = delta @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
-        legs = []  # (index, chain, plant matrix of the foot, weight)
-        for k, chain in enumerate(p.chains):
+        if i == 0:
+            st.carried = dict(st.plants)
+            st.deltas = []
+        st.deltas.append(delta)
+        for chain in p.chains:
             foot = p.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
-            if foot.aim_next[i]:
-                plant = self._predicted_delta(foot.next_contact[i])
-            else:
-                plant = st.plants[chain.side]
-            if plant is not None:  # before any plant, the leg stays as carried
-                legs.append((k, chain, plant @ p.world[i, chain.foot], foot.weight[i]))
-        if legs and len({len(chain.bones) for _, chain, _, _ in legs}) == 1:
-            # both legs in one vectorised solve: per-call overhead dominates a single frame
-            bones = np.array([list(chain.bones) for _, chain, _, _ in legs])
-            solved = solve_leg(
-                legs[0][1],
-                world[bones],
-                np.array([p for *_, p, _ in legs]),
-                np.array([w for *_, w in legs]),
-            )
-            world[bones] = solved.world
-            shortfall[[k for k, *_ in legs]] = solved.shortfall
-        else:
-            for k, chain, plant, weight in legs:
-                bones = list(chain.bones)
-                solved = solve_leg(chain, world[bones], plant, np.asarray(weight))
-                world[bones] = solved.world
-                shortfall[k] = solved.shortfall
+        solved = self._solved_legs()
+        for k, chain in enumerate(p.chains):
+            if chain.side in solved:
+                legs_world, short = solved[chain.side]
+                world[list(chain.bones)] = legs_world[i]
+                shortfall[k] = short[i]
         return FramePose(
             world=world,
             object_matrix=obj,
@@ -394,6 +432,84 @@ class StreamingController:
             cycle=st.cycle,
             frame=i,
         )
+
+    def _cycle_deltas(self) -> np.ndarray:
+        """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
+        with the parameters scheduled (``_schedule``)."""
+        p, st = self.plan, self.state
+        ahead = p.last - st.frame
+        if ahead <= 0:
+            return np.array(st.deltas)
+        predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))
+        return np.concatenate([np.array(st.deltas), predicted])
+
+    def _solved_legs(self) -> dict:
+        """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
+        whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
+        frame, the heel roll rate-limited, a departing leg easing its release correction
+        out), with the plants the stream keeps. The frames ahead are predicted with the
+        parameters scheduled (the ramp under way included), so the solve holds until the
+        parameters are set again or the cycle ends."""
+        p, st = self.plan, self.state
+        key = (st.cycle, st.version)
+        if st.legs is not None and st.legs[0] == key:
+            return st.legs[1]
+        deltas = self._cycle_deltas()
+        n = p.frame_count
+        frames = np.arange(n)
+        bodies = p.world.copy()
+        if st.cycle > 0:
+            bodies[: len(st.eased)] = st.eased[:n]
+        legs = []  # (chain, carried bones, plant in the body frame, weight)
+        for chain in p.chains:
+            foot = p.feet[chain.side]
+            plants = np.empty((n, 4, 4))
+            known = np.zeros(n, dtype=bool)
+            last = st.carried.get(chain.side)  # the plant in force before this cycle's contacts
+            for t in frames:
+                c = foot.contact[t]
+                produced = t > 0 or st.cycle == 0  # a later cycle's frame 0 is the join
+                if c >= 0 and ((c == t and produced) or last is None):
+                    last = deltas[t]  # touch-down: the plant is this frame's D (``step``)
+                if c >= 0:
+                    plant = last
+                elif foot.aim_next[t]:
+                    nxt = foot.next_contact[t]
+                    plant = deltas[int(nxt)] if nxt <= p.last else self._predicted_delta(nxt)
+                else:
+                    plant = last
+                if plant is not None:
+                    plants[t], known[t] = plant, True
+            if not known.all():  # before any plant the leg stays as carried
+                plants[~known] = deltas[~known]
+            # in each frame's body frame
+            body_plant = similarity_inverse(deltas) @ plants @ p.feet_world[chain.side]
+            weight = np.where(known, foot.weight, 0.0)
+            legs.append((chain, bodies[:, list(chain.bones)], body_plant, weight))
+        if len({len(chain.bones) for chain, *_ in legs}) == 1:
+            # both legs in one call, their frames one after the other
+            solved = solve_leg(
+                legs[0][0],
+                np.concatenate([carried for _, carried, _, _ in legs]),
+                np.concatenate([plant for _, _, plant, _ in legs]),
+                np.concatenate([weight for *_, weight in legs]),
+                FootTiming.side_by_side([p.timing[chain.side] for chain, *_ in legs]),
+            )
+            parts = [
+                (solved.world[k * n : (k + 1) * n], solved.shortfall[k * n : (k + 1) * n])
+                for k in range(len(legs))
+            ]
+        else:
+            parts = []
+            for chain, carried, plant, weight in legs:
+                one = solve_leg(chain, carried, plant, weight, p.timing[chain.side])
+                parts.append((one.world, one.shortfall))
+        out = {
+            chain.side: (deltas[:, None] @ world, shortfall)
+            for (chain, *_), (world, shortfall) in zip(legs, parts)
+        }
+        st.legs = (key, out)
+        return out
 
     def run(self, schedule) -> list[FramePose]:
         """Frames for whole cycles: `schedule` is a list of (stretch, turn, orientation), one per
