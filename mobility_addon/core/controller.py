@@ -14,10 +14,11 @@ import numpy as np
 from .analysis import ClipAnalysis
 from .clip import Clip, forward_kinematics, rest_offsets, subclip
 from .contacts import FootContacts
-from .cycles import contacts_inside
+from .cycles import CYCLE, contacts_inside
 from .deform import ParameterLimits, PlacementSolution, TrajectoryShape, deform_trajectory
 from .deform import end_placement as _end_placement
 from .deform import solve_placement as _solve_placement
+from .lean import banked_deltas, cycle_neighbours
 from .legs import (
     LegChain,
     enforce_leg,
@@ -128,25 +129,31 @@ class Controller:
         fix_feet: bool = True,
         keep_speed: bool = False,
         lock_plants: bool = False,
+        lean: float = 0.0,
     ) -> DeformedPose:
         """The deformed pose of every bone for parameter arrays of a common shape (...,).
-        `lock_plants` pins the ball of each planted foot during support (``legs.lock_offsets``)."""
+        `lock_plants` pins the ball of each planted foot during support (``legs.lock_offsets``);
+        `lean` banks the body into the turns (``lean``: 0 keeps the capture, 1 is physical)."""
         stretch, turn, orientation = np.broadcast_arrays(
             *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
         )
         delta, deformed = self.deltas(stretch, turn, orientation)
+        scale = (
+            (self.path_length + stretch) / self.path_length if keep_speed else np.ones_like(stretch)
+        )
+        body = self.banked(delta, deformed, lean, scale, lock_plants) if lean else delta
         world = np.where(
-            self.moved[:, None, None], delta[..., :, None, :, :] @ self.world, self.world
+            self.moved[:, None, None], body[..., :, None, :, :] @ self.world, self.world
         )
         obj = self.clip.object_matrix
         if self.analysis.carrier == "OBJECT":
-            obj = delta @ obj
+            obj = body @ obj
         shortfall = np.zeros(stretch.shape + (self.frame_count, 2))
         if fix_feet:
             for k, chain in enumerate(self.chains):
                 leg = enforce_leg(
                     self.world,
-                    delta,
+                    body,
                     chain,
                     self.anchors[chain.side],
                     self.phases.weights[chain.side],
@@ -154,18 +161,36 @@ class Controller:
                     self.holds[chain.side],
                     self.locks[chain.side] if lock_plants else None,
                     self.roll_caps[chain.side],
+                    plant_delta=delta,  # the plants stay on the unbanked ground
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall
-        scale = (
-            (self.path_length + stretch) / self.path_length if keep_speed else np.ones_like(stretch)
-        )
         return DeformedPose(
             world=world,
             object_matrix=np.broadcast_to(obj, world.shape[:-3] + (4, 4)),
             shortfall=shortfall,
             trajectory=deformed,
             time_scale=scale,
+        )
+
+    def banked(self, delta, deformed: GroundTrajectory, lean: float, time_scale, lock_plants):
+        """The deltas (..., N, 4, 4) with the lean into turns on their left (``lean``): a gait
+        cycle continued by itself, a step between rests; `time_scale` (...,) the frame-time
+        factor."""
+        before, after = cycle_neighbours(
+            deformed.xy, deformed.theta, self.analysis.cycle.kind == CYCLE
+        )
+        feet = [
+            (
+                delta[..., self.anchors[ch.side], :, :],
+                self._balls(ch) + (self.locks[ch.side] if lock_plants else 0.0),
+                self.phases.weights[ch.side],
+            )
+            for ch in self.chains
+        ]
+        span = (self.frame_count - 1) * np.asarray(time_scale) / self.clip.fps
+        return banked_deltas(
+            lean, delta, deformed.xy, before, after, span, self.contacts.floor, feet
         )
 
     def written_bones(self) -> list[int]:

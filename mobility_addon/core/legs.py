@@ -392,6 +392,7 @@ def enforce_leg(
     hold: np.ndarray | None = None,
     lock: np.ndarray | None = None,
     roll_cap: np.ndarray | None = None,
+    plant_delta: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
@@ -400,12 +401,14 @@ def enforce_leg(
     roll_rate: the most the heel roll changes per frame (``roll_rate``); hold: (N,) the frame
     whose correction each frame eases out (``release_holds``); lock: (N, 3) the Lock Plants
     offsets of the foot (``lock_offsets``), or None to keep the capture's own ball motion;
-    roll_cap: (N,) the most heel roll per frame (``roll_caps``).
+    roll_cap: (N,) the most heel roll per frame (``roll_caps``); plant_delta: the deltas that
+    carry the plants when the body's differ (a lean into turns banks the body, not the plants).
     """
     # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
     # original one: a departing leg's held correction then turns with the body
     foot = locked_feet(world[:, chain.foot], lock)
-    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ foot
+    carrier = delta if plant_delta is None else plant_delta
+    body_plant = similarity_inverse(delta) @ carrier[..., anchors, :, :] @ foot
     carried = np.broadcast_to(
         world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
     )

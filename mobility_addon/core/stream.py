@@ -23,6 +23,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
+from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
@@ -43,6 +44,8 @@ class ChainSettings:
     # Lock Plants: the ball of each planted foot pinned during support (``legs.lock_offsets``),
     # the capture's own few millimetres of roll and slide removed; eased in over landing.
     lock_plants: bool = False
+    # Lean into turns (``lean``): 0 keeps the capture, 1 banks the body by the physical angle.
+    lean: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,11 @@ class CyclePlan:
     roll_rate: float  # the controller's heel roll rate, holds and roll caps (``legs``)
     holds: dict
     roll_caps: dict
+    lean: float  # the lean into turns (``lean``), its balls of the feet and floor height
+    balls: dict  # side -> (N, 3) the captured balls the plants carry (locked)
+    floor: float
+    continues: bool  # a gait cycle (the cycle before the first is the same); else a step
+    fps: float
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -158,6 +166,14 @@ class CyclePlan:
                 )
                 for ch in c.chains
             },
+            lean=check_lean(settings.lean),
+            balls={
+                ch.side: c._balls(ch) + (c.locks[ch.side] if settings.lock_plants else 0.0)
+                for ch in c.chains
+            },
+            floor=c.contacts.floor,
+            continues=cyclic,
+            fps=c.clip.fps,
         )
 
     @property
@@ -230,7 +246,8 @@ class StreamState:
     plants: dict = field(default_factory=dict)  # side -> the D of its current plant
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
-    legs: tuple | None = None  # (cycle, parameters, {side: (world, shortfall)}) solved ahead
+    legs: tuple | None = None  # ((cycle, parameters), {side: (world, shortfall)}, body D)
+    previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
 
 
 class StreamingController:
@@ -295,6 +312,7 @@ class StreamingController:
                 foot = p.feet_world[ch.side]
                 st.plants[ch.side] = st.plants[ch.side] @ foot[p.last] @ similarity_inverse(foot[0])
         st.carried = dict(st.plants)
+        st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
         st.track = (p.start_xy.copy(), 0.0, 0.0)
         st.deltas = [p.ground_at(st.start, st.track, 0) @ p.ground_inv[0]]  # the shared join
@@ -311,10 +329,6 @@ class StreamingController:
         st.frame = i
         ground = p.ground_at(st.start, st.track, i)
         delta = ground @ p.ground_inv[i]
-        body = p.eased[i] if st.cycle > 0 and i < len(p.eased) else p.world[i]
-        world = np.where(p.moved[:, None, None], delta @ body, body)
-        obj = delta @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
-        shortfall = np.zeros(2)
         if i == 0:
             st.carried = dict(st.plants)
             st.deltas = []
@@ -323,7 +337,12 @@ class StreamingController:
             foot = p.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
-        solved = self._solved_legs()
+        solved, banked = self._solved_legs()
+        carrier = banked[i] if p.lean else delta  # the body's delta: banked into the turn
+        body = p.eased[i] if st.cycle > 0 and i < len(p.eased) else p.world[i]
+        world = np.where(p.moved[:, None, None], carrier @ body, body)
+        obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
+        shortfall = np.zeros(2)
         for k, chain in enumerate(p.chains):
             if chain.side in solved:
                 legs_world, short = solved[chain.side]
@@ -349,22 +368,23 @@ class StreamingController:
             out.append(p.ground_at(st.start, track, t) @ p.ground_inv[t])
         return np.array(out)
 
-    def _solved_legs(self) -> dict:
+    def _solved_legs(self) -> tuple[dict, np.ndarray]:
         """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
         whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
         frame, the heel roll rate-limited and capped, a departing leg easing its release pose
-        out), with the plants the stream keeps; solved again when the parameters change."""
+        out), with the plants the stream keeps; and the body's deltas (N, 4, 4), banked into
+        the turn with a lean. Solved again when the parameters change."""
         p, st = self.plan, self.state
         key = (st.cycle, tuple(st.parameters))
         if st.legs is not None and st.legs[0] == key:
-            return st.legs[1]
+            return st.legs[1:]
         deltas = self._cycle_deltas()
         n = p.frame_count
         frames = np.arange(n)
         bodies = p.world.copy()
         if st.cycle > 0:
             bodies[: len(p.eased)] = p.eased[:n]
-        out = {}
+        feet = []
         for chain in p.chains:
             foot = p.feet[chain.side]
             plants = np.empty((n, 4, 4))
@@ -386,9 +406,12 @@ class StreamingController:
                     plants[t], known[t] = plant, True
             if not known.all():  # before any plant the leg stays as carried
                 plants[~known] = deltas[~known]
-            weight = np.where(known, foot.weight, 0.0)
+            feet.append((plants, p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+        carrier = self._banked(deltas, feet) if p.lean else deltas
+        out = {}
+        for chain, (plants, _, weight) in zip(p.chains, feet):
             body_plant = (
-                similarity_inverse(deltas) @ plants @ p.feet_world[chain.side]
+                similarity_inverse(carrier) @ plants @ p.feet_world[chain.side]
             )  # in each frame's body frame
             bones = list(chain.bones)
             solved = solve_leg(
@@ -400,9 +423,36 @@ class StreamingController:
                 p.holds[chain.side],
                 p.roll_caps[chain.side],
             )
-            out[chain.side] = (deltas[:, None] @ solved.world, solved.shortfall)
-        st.legs = (key, out)
-        return out
+            out[chain.side] = (carrier[:, None] @ solved.world, solved.shortfall)
+        st.legs = (key, out, carrier)
+        return out, carrier
+
+    def _banked(self, deltas: np.ndarray, feet: list) -> np.ndarray:
+        """This cycle's deltas banked into the turn (``lean``), the cycle before as it was
+        produced (before the first: the same cycle for a gait cycle, rest for a step) and the
+        next one predicted from the current parameters."""
+        p, st = self.plan, self.state
+        grounds = deltas @ p.ground
+        here = grounds[:, :2, 3]
+        before = st.previous
+        if before is None:
+            theta = np.arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
+            before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
+        after = self._next_cycle_xy()
+        span = p.last / p.fps
+        return banked_deltas(p.lean, deltas, here, before, after, span, p.floor, feet)
+
+    def _next_cycle_xy(self) -> np.ndarray:
+        """(N, 2) the next cycle's ground positions, predicted from the current parameters."""
+        p, st = self.plan, self.state
+        params = st.parameters
+        start = p.ground_at(st.start, p.advance(st.track, st.frame + 1, p.last, params), p.last)
+        track = (p.start_xy, 0.0, 0.0)
+        out = [p.ground_at(start, track, 0)]
+        for t in range(1, p.frame_count):
+            track = p.advance(track, t, t, params)
+            out.append(p.ground_at(start, track, t))
+        return np.array(out)[:, :2, 3]
 
     def _next_cycle_delta(self, target: float) -> np.ndarray:
         """D of a contact in the next cycle, predicted from the current parameters."""
