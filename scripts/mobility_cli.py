@@ -117,6 +117,7 @@ def _deform_report(result) -> dict:
             "keep_speed": s.keep_speed,
             "fix_feet": s.fix_feet,
             "lock_plants": s.lock_plants,
+            "lean": s.lean,
         },
         "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
         "max_shortfall_m": result.max_shortfall,
@@ -133,6 +134,7 @@ def cmd_deform(args, package, obj) -> dict:
         args.keep_speed,
         not args.no_fix_feet,
         args.lock_plants,
+        args.lean,
     )
     return _deform_report(deform.deform_object(obj, settings))
 
@@ -211,7 +213,9 @@ def cmd_steps(args, package, obj) -> dict:
     else:
         schedule = [(args.stretch, args.turn, args.orientation)] * args.count
     schedule = [(s, math.radians(t), math.radians(o)) for s, t, o in schedule]
-    chain = _module(package, "core.stream").ChainSettings(lock_plants=args.lock_plants)
+    chain = _module(package, "core.stream").ChainSettings(
+        lock_plants=args.lock_plants, lean=args.lean
+    )
     result = steps.generate_steps(obj, schedule, chain)
     print(result.describe())
     return {
@@ -331,6 +335,12 @@ def parser() -> argparse.ArgumentParser:
         s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
         s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
         s.add_argument("--orientation", type=float, default=0.0, help="degrees, positive = left")
+        s.add_argument(
+            "--lean",
+            type=float,
+            default=0.0,
+            help="bank into turns, 0..2 (0 keeps the capture, 1 is the physical lean)",
+        )
     for s in (d, t):
         s.add_argument(
             "--keep-speed", action="store_true", help="scale the frame times with the path length"

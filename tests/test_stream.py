@@ -19,11 +19,12 @@ def streamer(addon, controller, **settings):
     return stream.StreamingController(controller, stream.ChainSettings(**settings))
 
 
-def test_one_cycle_streamed_equals_the_batch_deformation(addon, controller):
-    s = streamer(addon, controller, close_heading=False)
+@pytest.mark.parametrize("lean", [0.0, 1.0])
+def test_one_cycle_streamed_equals_the_batch_deformation(addon, controller, lean):
+    s = streamer(addon, controller, close_heading=False, lean=lean)
     params = (0.25, 0.5, -0.3)
     frames = s.run([params])
-    batch = controller.pose(*params)
+    batch = controller.pose(*params, lean=lean)
     world = np.array([f.world for f in frames])
     assert len(frames) == controller.frame_count
     np.testing.assert_allclose(world, batch.world, atol=1e-6)

@@ -10,6 +10,7 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.controller import Controller
 from ..core.deform import ParameterLimits
+from ..core.lean import check_lean
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
 from ..core.words import shortfall_summary
@@ -27,6 +28,7 @@ class DeformSettings:
     keep_speed: bool = False
     fix_feet: bool = True
     lock_plants: bool = False  # pin the ball of each planted foot during support
+    lean: float = 0.0  # bank into turns (``core.lean``): 0 keeps the capture, 1 is physical
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,7 @@ def deform_object(
     ParameterLimits().check(
         settings.stretch, settings.turn, settings.orientation, controller.path_length
     )
+    check_lean(settings.lean)
     pose = controller.pose(
         settings.stretch,
         settings.turn,
@@ -65,6 +68,7 @@ def deform_object(
         fix_feet=settings.fix_feet,
         keep_speed=settings.keep_speed,
         lock_plants=settings.lock_plants,
+        lean=settings.lean,
     )
     start, scale = controller.clip.frames[0], float(pose.time_scale)
 
@@ -86,6 +90,7 @@ def deform_object(
         "keep_speed": settings.keep_speed,
         "fix_feet": settings.fix_feet,
         "lock_plants": settings.lock_plants,
+        "lean": settings.lean,
     }
     end = pose.trajectory.in_start_frame()[-1]
     tolerance = IK_TOLERANCE * controller.analysis.size_factor

@@ -179,6 +179,7 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
     keep_speed: properties.keep_speed_property()
     fix_feet: properties.fix_feet_property()
     lock_plants: properties.lock_plants_property()
+    lean: properties.lean_property()
 
     @classmethod
     def poll(cls, context):
@@ -192,6 +193,7 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
             self.keep_speed,
             self.fix_feet,
             self.lock_plants,
+            self.lean,
         )
         try:
             deform.deform_object(context.active_object, settings, self.report)
@@ -311,6 +313,7 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         default=False,
     )
     lock_plants: properties.lock_plants_property()
+    lean: properties.lean_property()
 
     @classmethod
     def poll(cls, context):
@@ -330,7 +333,7 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         else:
             schedule = [(self.stretch, self.turn, self.orientation)] * self.count
         try:
-            settings = ChainSettings(lock_plants=self.lock_plants)
+            settings = ChainSettings(lock_plants=self.lock_plants, lean=self.lean)
             steps.generate_steps(obj, schedule, settings, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)

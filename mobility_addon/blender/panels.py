@@ -147,14 +147,15 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         d = context.active_object.mobility.deform
         layout = self.layout
         col = layout.column(align=True)
-        for prop in ("stretch", "turn", "orientation"):
+        for prop in ("stretch", "turn", "orientation", "lean"):
             col.prop(d, prop, slider=True)
         row = layout.row(align=True)
         row.prop(d, "keep_speed", toggle=True)
         row.prop(d, "fix_feet", toggle=True)
         row.prop(d, "lock_plants", toggle=True)
         op = layout.operator("mobility.deform_clip", icon="MOD_CURVE")
-        for prop in ("stretch", "turn", "orientation", "keep_speed", "fix_feet", "lock_plants"):
+        deform_props = ("stretch", "turn", "orientation", "keep_speed", "fix_feet", "lock_plants")
+        for prop in (*deform_props, "lean"):
             setattr(op, prop, getattr(d, prop))
         layout.separator()
         layout.prop(d, "target")
@@ -198,7 +199,7 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
         op.use_cycle_list = m.use_cycle_list
         op.count = m.step_count
         op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
-        op.lock_plants = d.lock_plants
+        op.lock_plants, op.lean = d.lock_plants, d.lean
         layout.operator("mobility.steer", icon="PLAY")
 
 

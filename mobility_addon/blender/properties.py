@@ -76,6 +76,19 @@ def lock_plants_property():
     )
 
 
+def lean_property():
+    return FloatProperty(
+        name="Lean",
+        description="Bank the body into curved paths by the angle a walker needs at that speed "
+        "and radius, atan(v^2 / (g r)), about the support foot: 0 keeps the capture, 1 is the "
+        "physical lean, 2 twice it",
+        default=0.0,
+        min=0.0,
+        max=2.0,
+        subtype="FACTOR",
+    )
+
+
 def role_label(role: str) -> str:
     words = role.split("_")
     if words[-1] in ("l", "r"):
@@ -254,6 +267,7 @@ class MOBILITY_PG_deform(bpy.types.PropertyGroup):
     keep_speed: keep_speed_property()
     fix_feet: fix_feet_property()
     lock_plants: lock_plants_property()
+    lean: lean_property()
     target: PointerProperty(
         name="Target",
         description="Object marking the end placement for "
