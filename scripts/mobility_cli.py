@@ -229,7 +229,7 @@ def cmd_steps(args, package, obj) -> dict:
 
 def cmd_coverage(args, package, obj) -> dict:
     coverage = _module(package, "blender.coverage")
-    request = coverage.MapRequest(cell=args.cell)
+    request = coverage.map_request(args.cell, args.lean)
     out = {}
     for kind in args.kind:
         map_obj, cmap, paths = coverage.coverage_map(
@@ -316,6 +316,12 @@ def parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--cell", type=float, default=0.0, help="cell size in metres (0: from the clip)")
     m.add_argument("--out", type=Path, help="folder for the .npz, .json and .png of each map")
+    m.add_argument(
+        "--lean",
+        type=float,
+        default=0.0,
+        help="measure the deformations banked into their turns, 0..2 (as Deform --lean)",
+    )
     w = sub.add_parser("steer", help="bake what steering with these key presses gives")
     w.add_argument("--frames", type=int, required=True, help="frames to steer")
     w.add_argument(

@@ -168,6 +168,15 @@ def support_drift(src, out, names, intervals, shortfall):
     return worst
 
 
+def face_values(mesh, name):
+    """A map mesh's face attribute as a numpy array of its type."""
+    attr = mesh.attributes[name]
+    kind = {"BOOLEAN": bool, "INT": np.int32, "FLOAT": np.float32}[attr.data_type]
+    out = np.empty(len(attr.data), dtype=kind)
+    attr.data.foreach_get("value", out)
+    return out
+
+
 def read_png(data: bytes) -> np.ndarray:
     """Decode the PNGs the add-on writes (8-bit RGBA, filter 0), checking every chunk's CRC."""
     assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG file"

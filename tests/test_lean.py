@@ -16,6 +16,7 @@ from helpers import (
     chain_measures,
     contact_intervals,
     core,
+    face_values,
     pose_of,
     source_snapshot,
     submodule,
@@ -169,6 +170,49 @@ def test_a_deformed_cycle_leans_with_the_feet_planted_and_lean_0_is_the_capture(
     assert drift < 1e-3
     assert len([a for a in bpy.data.actions if a.name.endswith("[deformed]")]) == 1
     assert_unchanged(before, source)
+
+
+def test_the_maps_measure_the_leaned_deformations(addon, sample, bpy, tmp_path):
+    """The planar map with a lean: the quality model's legs are the banked bake's (the same IK
+    shortfalls as Controller.pose), its settings record the lean, and a dark-blue cell of it
+    baked with that lean has no IK shortfall and planted feet on Blender's pose."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    quality = submodule(addon, "core.quality")
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    length = controller.path_length
+    grid = np.meshgrid(np.linspace(-0.5, 0.8, 6) * length, np.radians(np.linspace(-80, 80, 9)))
+    stretch, turn = (g.ravel() for g in grid)
+    legs = quality.QualityModel(controller, quality.QualitySettings(lean=1.5)).solve(
+        stretch, turn, 0.0 * turn
+    )
+    baked = controller.pose(stretch, turn, 0.0, lean=1.5)
+    np.testing.assert_allclose(legs.shortfall, baked.shortfall, atol=1e-9)
+    unleaned = controller.pose(stretch, turn, 0.0)
+    assert np.abs(baked.shortfall - unleaned.shortfall).max() > 1e-3  # the lean does matter
+
+    assert bpy.ops.mobility.coverage_map(kind="PLANAR", lean=1.0, directory=str(tmp_path)) == {
+        "FINISHED"
+    }
+    meta = json.loads(next(tmp_path.glob("*.json")).read_text())
+    assert meta["settings"]["lean"] == 1.0
+    mesh = bpy.data.objects["%s Map Planar" % obj.mobility.analysis.clip_name].data
+    dark = np.flatnonzero(face_values(mesh, "class") == 0)
+    assert dark.size > 0
+    names = [b.name for b in obj.data.bones]
+    source = obj.animation_data.action
+    for f in dark[:: max(1, dark.size // 2)][:2]:
+        params = {k: float(face_values(mesh, k)[f]) for k in ("stretch", "turn", "orientation")}
+        assert bpy.ops.mobility.deform_clip(lean=1.0, **params) == {"FINISHED"}
+        result = obj.animation_data.action
+        first, last = (round(v) for v in result.frame_range)
+        frames = np.arange(first, last + 1)
+        shortfall = {s: np.array(result["mobility_shortfall_" + s]) for s in "lr"}
+        assert max(v.max() for v in shortfall.values()) < 1e-3, params
+        out = pose_of(bpy, obj, result, frames)
+        src = pose_of(bpy, obj, source, frames)
+        drift = support_drift(src, out, names, contact_intervals(result, first), shortfall)
+        assert drift < 1e-3, (params, drift)
 
 
 def test_a_bad_lean_changes_nothing(addon, sample, bpy):

@@ -10,6 +10,7 @@ from helpers import (
     contact_intervals,
     evaluated_placement,
     evaluated_world,
+    face_values,
     ground_frame,
     pose_of,
     submodule,
@@ -17,14 +18,6 @@ from helpers import (
 )
 
 DARK_BLUE = (0.02, 0.11, 0.50)
-
-
-def face_values(mesh, name):
-    attr = mesh.attributes[name]
-    kind = {"BOOLEAN": bool, "INT": np.int32, "FLOAT": np.float32}[attr.data_type]
-    out = np.empty(len(attr.data), dtype=kind)
-    attr.data.foreach_get("value", out)
-    return out
 
 
 def face_colours(mesh):

@@ -12,6 +12,7 @@ from mathutils import Matrix
 from ..core import mapfiles, maps
 from ..core.clip import ClipError
 from ..core.grid import MapRequest
+from ..core.quality import QualitySettings
 from . import heatmap
 from .analysis import build_controller
 from .progress import CANCELLED, FAILED, PASS, RUNNING, BackgroundJob
@@ -87,6 +88,12 @@ def finish_map(scene, controller, cmap, kind: str, folder=None, report=None):
     return map_obj, paths
 
 
+def map_request(cell: float = 0.0, lean: float = 0.0) -> MapRequest:
+    """What the panel and the CLI ask of a map: the cell size (0: from the clip) and the lean
+    into turns the deformations are measured with (``core.lean``)."""
+    return MapRequest(cell=cell, settings=QualitySettings(lean=lean))
+
+
 def coverage_map(
     obj,
     scene,
@@ -108,12 +115,12 @@ class MapJob:
     """The modal coverage operator's state machine: the map is computed off the main thread
     (``BackgroundJob``), then placed and saved on the main thread by ``finish_map``."""
 
-    def __init__(self, obj, kind: str, cell: float = 0.0, folder=None):
+    def __init__(self, obj, kind: str, cell: float = 0.0, folder=None, lean: float = 0.0):
         check_kind(kind)  # before the work starts, so bad input is reported at once
+        request = map_request(cell, lean)
         self.controller = build_controller(obj).controller
         self.kind, self.folder = kind, folder or None
         self.map_obj = None
-        request = MapRequest(cell=cell)
         self.job = BackgroundJob(
             lambda shown: compute_map(self.controller, kind, request, shown), "Coverage map"
         )

@@ -419,6 +419,7 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         description="Also write the map's .npz, .json and .png here (empty: no files)",
         subtype="DIR_PATH",
     )
+    lean: properties.lean_property()
 
     _job = None
 
@@ -434,7 +435,7 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
                     context.scene,
                     self.kind,
                     self.directory or None,
-                    coverage.MapRequest(cell=self.cell),
+                    coverage.map_request(self.cell, self.lean),
                     progress=shown,
                     report=self.report,
                 )
@@ -446,7 +447,9 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
         try:
-            self._job = coverage.MapJob(context.active_object, self.kind, self.cell, self.directory)
+            self._job = coverage.MapJob(
+                context.active_object, self.kind, self.cell, self.directory, self.lean
+            )
         except ClipError as exc:
             return _report_failure(self, exc)
         self._job.start(context)

@@ -212,6 +212,7 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
         m = context.active_object.mobility
         layout = self.layout
         layout.prop(m, "map_cell")
+        layout.prop(m, "map_lean", slider=True)
         layout.prop(m, "map_folder")
         row = layout.row(align=True)
         for kind, icon in (
@@ -221,6 +222,7 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
         ):
             op = row.operator("mobility.coverage_map", text=kind.capitalize(), icon=icon)
             op.kind, op.cell, op.directory = kind, m.map_cell, m.map_folder
+            op.lean = m.map_lean
         layout.label(text="Dark blue: fully valid; blues: IK or continuity errors;", icon="INFO")
         layout.label(text="green to red: 1 to 4+ frames with leg collisions")
 

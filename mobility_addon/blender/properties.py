@@ -76,16 +76,13 @@ def lock_plants_property():
     )
 
 
-def lean_property():
+def lean_property(
+    description: str = "Bank the body into curved paths by the angle a walker needs at that "
+    "speed and radius, atan(v^2 / (g r)), about the support foot: 0 keeps the capture, 1 is "
+    "the physical lean, 2 twice it",
+):
     return FloatProperty(
-        name="Lean",
-        description="Bank the body into curved paths by the angle a walker needs at that speed "
-        "and radius, atan(v^2 / (g r)), about the support foot: 0 keeps the capture, 1 is the "
-        "physical lean, 2 twice it",
-        default=0.0,
-        min=0.0,
-        max=2.0,
-        subtype="FACTOR",
+        name="Lean", description=description, default=0.0, min=0.0, max=2.0, subtype="FACTOR"
     )
 
 
@@ -370,6 +367,10 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
         subtype="DISTANCE",
         min=0.0,
         soft_max=0.2,
+    )
+    map_lean: lean_property(
+        "Measure the deformations banked into their turns, as Deform and Steps bake them "
+        "with this Lean (0: as captured)"
     )
     map_folder: StringProperty(
         name="Export Folder",

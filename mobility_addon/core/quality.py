@@ -49,7 +49,8 @@ import numpy as np
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .clip import ClipError
 from .deform import deform_trajectory
-from .legs import SolvedLeg, _solve_joints_cf
+from .lean import check_lean
+from .legs import SolvedLeg, _solve_joints_cf, similarity_inverse
 from .phases import LANDING, SUPPORTING
 from .size import scaled
 
@@ -141,6 +142,9 @@ class QualitySettings:
     that stands still over its foot (``UNIFORM`` weights on a step to rest, the defect of issue
     12) is not: that excess is what the two checks see. Compared with the capture alone, the
     checks would reject every large orientation.
+
+    ``lean`` measures the deformations banked into their turns (``lean``, 0 = as captured),
+    as Deform and Steps bake them with the same lean: the plants seen from the banked body.
     """
 
     LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
@@ -168,6 +172,7 @@ class QualitySettings:
     # continuity errors in the classes only when on: calibrated against the paper's Figure 4
     # they still reject most of a stop step's orientations, so they are off by default.
     count_motion: bool = False
+    lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
@@ -182,6 +187,7 @@ class QualitySettings:
         bad = [s for pair in self.collision_pairs for s in pair if s not in SEGMENTS]
         if bad:
             raise ClipError("unknown leg segments in collision pairs: " + ", ".join(bad))
+        check_lean(self.lean)
         if self.chunk < 1 or self.workers < 0:
             raise ClipError("chunk must be at least 1 and workers not negative")
 
@@ -584,6 +590,7 @@ class QualityModel:
         yaw = traj.theta - self.ground_theta  # alpha_i, (S, N)
         # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
         to_body = np.conj(turn_d) * self.ground_turn
+        unbank = self._unbank(traj) if self.settings.lean else None
         solved = []
         for leg in self.legs:
             a = leg.anchors
@@ -591,6 +598,8 @@ class QualityModel:
             twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
+            if unbank is not None:
+                ankle, spin = mv(unbank[0], ankle) + unbank[1], mm(unbank[0], spin)
             thigh, shin, foot, knee, ankle, target, shortfall = _solve_joints_cf(
                 leg.hip,
                 leg.knee,
@@ -617,6 +626,16 @@ class QualityModel:
             )
         bend = np.broadcast_to(np.asarray(turn, float) + orientation, yaw.shape[:1])
         return LegSamples(legs=tuple(solved), yaw=yaw, bend=bend)
+
+    def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
+        """The lean's banks undone in the body frame, ``(L D)^-1 D``: rotations (3, 3, S, N)
+        and translations (3, S, N) that take a plant from the unbanked body frame to the
+        banked one (``Controller.banked``)."""
+        c = self.controller
+        delta = traj.matrices() @ c.ground_inverse
+        banked = c.banked(delta, traj, self.settings.lean, 1.0, False)
+        undo = similarity_inverse(banked) @ delta
+        return soa_matrix(undo[..., :3, :3]), soa(undo[..., :3, 3])
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
