@@ -254,8 +254,9 @@ def cmd_steer(args, package, obj) -> dict:
         orientation_step=math.radians(args.orientation_step),
         stay_valid=not args.no_stay_valid,
     )
+    chain = _module(package, "core.stream").ChainSettings(lean=args.lean)
     result = _module(package, "blender.steer").steer_headless(
-        obj, steering.parse_keys(args.keys), args.frames, settings
+        obj, steering.parse_keys(args.keys), args.frames, settings, chain=chain
     )
     print(result.describe())
     return {
@@ -337,16 +338,17 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="let keys leave the dark-blue region of the clip's planar map",
     )
-    for s in (d, c):
-        s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
-        s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
-        s.add_argument("--orientation", type=float, default=0.0, help="degrees, positive = left")
+    for s in (d, c, w):
         s.add_argument(
             "--lean",
             type=float,
             default=0.0,
             help="bank into turns, 0..2 (0 keeps the capture, 1 is the physical lean)",
         )
+    for s in (d, c):
+        s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
+        s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")
+        s.add_argument("--orientation", type=float, default=0.0, help="degrees, positive = left")
     for s in (d, t):
         s.add_argument(
             "--keep-speed", action="store_true", help="scale the frame times with the path length"

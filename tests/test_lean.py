@@ -88,18 +88,11 @@ def test_eight_turning_cycles_lean_into_the_turn_with_the_feet_planted(addon, sa
         action, frames = _steps(bpy, count=8, turn=45 * DEG, lean=lean)
         runs[lean] = chain_measures(bpy, addon, obj, action, frames)
     slide, twist, pop, chain, controller = runs[1.0]
-    n, fps = controller.frame_count, controller.clip.fps
-    # the expected angle from the baked path alone: its hips at the joins (the same phase of
-    # every cycle) lie on a circle; the speed along it and the turn rate give v omega
+    # the expected angle from the baked path alone: its hips at the joins lie on a circle;
+    # the speed along it and the turn rate give v omega
     hips = chain[:, names.index("Hips"), :2, 3]
-    joins = hips[:: n - 1]
-    chords = np.diff(joins, axis=0)
-    heading = np.unwrap(np.arctan2(chords[:, 1], chords[:, 0]))
-    per_cycle = np.diff(heading).mean()  # the turn of one cycle, rad
-    cycle_time = (n - 1) / fps
-    radius = np.linalg.norm(chords, axis=1).mean() / (2 * np.sin(per_cycle / 2))
-    speed, rate = radius * per_cycle / cycle_time, per_cycle / cycle_time
-    expected = np.degrees(np.arctan(speed * rate / G))
+    n = controller.frame_count
+    expected, per_cycle, speed, radius = _expected_lean(hips, n, controller.clip.fps)
     centre, _ = _circle(hips)
     lean = _trunk_roll(chain, names, centre) - _trunk_roll(runs[0.0][3], names, centre)
     print(
@@ -127,6 +120,54 @@ def test_eight_turning_cycles_lean_into_the_turn_with_the_feet_planted(addon, sa
     assert slide < 1e-3 and twist < 2 * DEG and pop < 1 * DEG
     hips_shift = np.linalg.norm(hips - runs[0.0][3][:, names.index("Hips"), :2, 3], axis=-1)
     assert hips_shift.max() > 0.03  # the body did move: about 0.9 m sin(4 deg)
+
+
+def _expected_lean(hips, n, fps):
+    """lean * atan(v omega / g) of a baked circle, from its hips at the cycle joins (the same
+    phase of every cycle): (expected degrees, turn per cycle rad, speed m/s, radius m)."""
+    chords = np.diff(hips[:: n - 1], axis=0)
+    heading = np.unwrap(np.arctan2(chords[:, 1], chords[:, 0]))
+    per_cycle = np.diff(heading).mean()
+    cycle_time = (n - 1) / fps
+    radius = np.linalg.norm(chords, axis=1).mean() / (2 * np.sin(per_cycle / 2))
+    speed, rate = radius * per_cycle / cycle_time, per_cycle / cycle_time
+    return np.degrees(np.arctan(speed * rate / G)), per_cycle, speed, radius
+
+
+def test_steering_leans_into_the_turn_it_is_steered_into(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    steer, steering = submodule(addon, "blender.steer"), submodule(addon, "core.steering")
+    stream = submodule(addon, "core.stream")
+    names = [b.name for b in obj.data.bones]
+    n = steer.analysis.build_controller(obj).controller.frame_count
+    keys = steering.parse_keys("40:LEFT,40:LEFT,40:LEFT")  # 30 deg per cycle from frame 41
+    runs = {}
+    for lean in (0.0, 1.0):
+        result = steer.steer_headless(
+            obj, keys, 10 * (n - 1) + 1, chain=stream.ChainSettings(lean=lean)
+        )
+        frames = np.arange(*(round(f) for f in result.action.frame_range))
+        runs[lean] = chain_measures(
+            bpy, addon, obj, result.action, np.append(frames, frames[-1] + 1)
+        )
+    slide, twist, _, chain, controller = runs[1.0]
+    # before the press both walk straight alike: the lean only sees the turn once it is steered
+    np.testing.assert_allclose(chain[:41], runs[0.0][3][:41], atol=1e-6)
+    steady = slice(4 * (n - 1), None)  # past the parameter ease and one whole turning cycle
+    hips = chain[steady, names.index("Hips"), :2, 3]
+    expected, per_cycle, speed, radius = _expected_lean(hips, n, controller.clip.fps)
+    centre, _ = _circle(hips)
+    lean = _trunk_roll(chain[steady], names, centre) - _trunk_roll(
+        runs[0.0][3][steady], names, centre
+    )
+    print(
+        "\nsteered: %.2f m/s on %.2f m, expected %.2f deg, trunk %.2f..%.2f deg; slide %.2f mm"
+        % (speed, radius, expected, lean.min(), lean.max(), 1000 * slide)
+    )
+    assert per_cycle == pytest.approx(30 * DEG, abs=0.5 * DEG)
+    assert np.abs(lean - expected).max() < 1.0
+    assert slide < 1e-3 and twist < 2 * DEG
 
 
 def test_a_straight_walk_does_not_lean(addon, sample, bpy):

@@ -501,6 +501,7 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         "cycle's end out of its dark-blue (fully valid) region",
         default=True,
     )
+    lean: properties.lean_property()
 
     _job = None
 
@@ -522,7 +523,9 @@ class MOBILITY_OT_steer(bpy.types.Operator):
             self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
         )
         try:
-            self._job = steer.SteerJob(context.active_object, context.scene, settings)
+            self._job = steer.SteerJob(
+                context.active_object, context.scene, settings, chain=ChainSettings(lean=self.lean)
+            )
         except ClipError as exc:
             return _report_failure(self, exc)
         self._job.start(context)

@@ -200,7 +200,8 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
         op.count = m.step_count
         op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
         op.lock_plants, op.lean = d.lock_plants, d.lean
-        layout.operator("mobility.steer", icon="PLAY")
+        op = layout.operator("mobility.steer", icon="PLAY")
+        op.lean = d.lean
 
 
 class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):

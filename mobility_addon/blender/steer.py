@@ -16,6 +16,7 @@ from ..core.clip import ClipError
 from ..core.grid import MapGrid
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
+from ..core.stream import ChainSettings
 from . import analysis, heatmap, keys
 
 KIND = "steered"
@@ -141,14 +142,18 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
     return result
 
 
-def new_session(obj, settings: SteerSettings) -> SteeringSession:
+def new_session(obj, settings: SteerSettings, chain: ChainSettings = ChainSettings()):
+    """A steering session of the armature's controller; `chain` holds the streamer's settings
+    (the lean into turns, say)."""
     controller = analysis.build_controller(obj).controller
-    return SteeringSession(controller, settings, planar_region(controller))
+    return SteeringSession(controller, settings, planar_region(controller), chain)
 
 
-def steer_headless(obj, events, frames: int, settings=SteerSettings(), report=None):
+def steer_headless(
+    obj, events, frames: int, settings=SteerSettings(), report=None, chain=ChainSettings()
+):
     """What steering with `events` [(frame, key)] for `frames` frames bakes (see the CLI)."""
-    session = new_session(obj, settings).run(events, frames)
+    session = new_session(obj, settings, chain).run(events, frames)
     result = bake_session(obj, session)
     if report is not None:
         report({"INFO"}, result.describe())
@@ -161,8 +166,10 @@ class SteerJob:
     steer; Enter bakes, Esc restores the pose as it was. Every exit removes the timer, the
     overlay and the header text."""
 
-    def __init__(self, obj, scene, settings: SteerSettings, clock=time.perf_counter):
-        self.session = new_session(obj, settings)
+    def __init__(
+        self, obj, scene, settings: SteerSettings, clock=time.perf_counter, chain=ChainSettings()
+    ):
+        self.session = new_session(obj, settings, chain)
         self.object_name = obj.name
         self.source_name = analysis.source_action(obj)[0].name
         self.fps = scene.render.fps / scene.render.fps_base
