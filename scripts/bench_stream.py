@@ -1,11 +1,11 @@
 """Benchmark the streaming controller: the cost of producing one frame, as steering does.
 
     .venv/bin/python scripts/bench_stream.py [--blend sample_blends/accad_walk.blend]
-        [--frames 2000] [--json OUT.json]
+        [--frames 2000] [--lean 1.0] [--json OUT.json]
 
 The parameters change every 10 frames (as keyboard steering would), so the per-frame cost
 includes the predicted plants of the feet in the air; the join easing and both legs' IK are
-in every frame's cost.
+in every frame's cost; with --lean the lean into turns too.
 """
 
 from __future__ import annotations
@@ -26,13 +26,14 @@ sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender.analysis import build_controller  # noqa: E402
-from mobility_addon.core.stream import StreamingController  # noqa: E402
+from mobility_addon.core.stream import ChainSettings, StreamingController  # noqa: E402
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
     parser.add_argument("--frames", type=int, default=2000)
+    parser.add_argument("--lean", type=float, default=0.0, help="lean into turns, 0..2")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
 
@@ -44,7 +45,7 @@ def main(argv=None) -> int:
         bpy.ops.mobility.analyze_clip()
         t0 = time.perf_counter()
         controller = build_controller(obj).controller
-        streamer = StreamingController(controller)
+        streamer = StreamingController(controller, ChainSettings(lean=args.lean))
         setup = time.perf_counter() - t0
         rng = np.random.default_rng(0)
         times = np.empty(args.frames)
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
         "bpy": bpy.app.version_string,
         "cpus": len(os.sched_getaffinity(0)),
         "clip_frames": controller.frame_count,
+        "lean": args.lean,
         "setup_ms": 1e3 * setup,
         "frame_ms_median": 1e3 * float(np.median(times)),
         "frame_ms_p90": 1e3 * float(np.percentile(times, 90)),
@@ -73,8 +75,8 @@ def main(argv=None) -> int:
         % (result["cpus"], platform.python_version(), result["bpy"])
     )
     print(
-        "cycle of %d frames; controller + streamer set-up %.1f ms"
-        % (result["clip_frames"], result["setup_ms"])
+        "cycle of %d frames, lean %g; controller + streamer set-up %.1f ms"
+        % (result["clip_frames"], args.lean, result["setup_ms"])
     )
     print(
         "per frame: median %.3f ms, p90 %.3f ms, max %.3f ms (%.0f frames/s)"
