@@ -10,7 +10,6 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.controller import Controller
 from ..core.deform import ParameterLimits
-from ..core.lean import check_lean
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
 from ..core.words import shortfall_summary
@@ -60,7 +59,6 @@ def deform_object(
     ParameterLimits().check(
         settings.stretch, settings.turn, settings.orientation, controller.path_length
     )
-    check_lean(settings.lean)
     pose = controller.pose(
         settings.stretch,
         settings.turn,

@@ -18,7 +18,7 @@ from .cycles import CYCLE, contacts_inside
 from .deform import ParameterLimits, PlacementSolution, TrajectoryShape, deform_trajectory
 from .deform import end_placement as _end_placement
 from .deform import solve_placement as _solve_placement
-from .lean import banked_deltas, cycle_neighbours
+from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import (
     LegChain,
     enforce_leg,
@@ -137,6 +137,7 @@ class Controller:
         stretch, turn, orientation = np.broadcast_arrays(
             *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
         )
+        lean = check_lean(lean)
         delta, deformed = self.deltas(stretch, turn, orientation)
         scale = (
             (self.path_length + stretch) / self.path_length if keep_speed else np.ones_like(stretch)
