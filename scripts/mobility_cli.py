@@ -117,6 +117,7 @@ def _deform_report(result) -> dict:
             "keep_speed": s.keep_speed,
             "fix_feet": s.fix_feet,
             "lock_plants": s.lock_plants,
+            "lean": s.lean,
         },
         "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
         "max_shortfall_m": result.max_shortfall,
@@ -133,6 +134,7 @@ def cmd_deform(args, package, obj) -> dict:
         args.keep_speed,
         not args.no_fix_feet,
         args.lock_plants,
+        args.lean,
     )
     return _deform_report(deform.deform_object(obj, settings))
 
@@ -242,7 +244,9 @@ def cmd_steps(args, package, obj) -> dict:
     else:
         schedule = [(args.stretch, args.turn, args.orientation)] * args.count
     schedule = [(s, math.radians(t), math.radians(o)) for s, t, o in schedule]
-    chain = _module(package, "core.stream").ChainSettings(lock_plants=args.lock_plants)
+    chain = _module(package, "core.stream").ChainSettings(
+        lock_plants=args.lock_plants, lean=args.lean
+    )
     result = steps.generate_steps(obj, schedule, chain)
     print(result.describe())
     return {
@@ -256,7 +260,7 @@ def cmd_steps(args, package, obj) -> dict:
 
 def cmd_coverage(args, package, obj) -> dict:
     coverage = _module(package, "blender.coverage")
-    request = coverage.MapRequest(cell=args.cell)
+    request = coverage.map_request(args.cell, args.lean)
     out = {}
     for kind in args.kind:
         map_obj, cmap, paths = coverage.coverage_map(
@@ -281,8 +285,9 @@ def cmd_steer(args, package, obj) -> dict:
         orientation_step=math.radians(args.orientation_step),
         stay_valid=not args.no_stay_valid,
     )
+    chain = _module(package, "core.stream").ChainSettings(lean=args.lean)
     result = _module(package, "blender.steer").steer_headless(
-        obj, steering.parse_keys(args.keys), args.frames, settings
+        obj, steering.parse_keys(args.keys), args.frames, settings, chain=chain
     )
     print(result.describe())
     return {
@@ -352,6 +357,12 @@ def parser() -> argparse.ArgumentParser:
     )
     m.add_argument("--cell", type=float, default=0.0, help="cell size in metres (0: from the clip)")
     m.add_argument("--out", type=Path, help="folder for the .npz, .json and .png of each map")
+    m.add_argument(
+        "--lean",
+        type=float,
+        default=0.0,
+        help="measure the deformations banked into their turns, 0..2 (as Deform --lean)",
+    )
     w = sub.add_parser("steer", help="bake what steering with these key presses gives")
     w.add_argument("--frames", type=int, required=True, help="frames to steer")
     w.add_argument(
@@ -367,6 +378,13 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="let keys leave the dark-blue region of the clip's planar map",
     )
+    for s in (d, c, w):
+        s.add_argument(
+            "--lean",
+            type=float,
+            default=0.0,
+            help="bank into turns, 0..2 (0 keeps the capture, 1 is the physical lean)",
+        )
     for s in (d, c):
         s.add_argument("--stretch", type=float, default=0.0, help="metres of path length added")
         s.add_argument("--turn", type=float, default=0.0, help="degrees, positive = left")

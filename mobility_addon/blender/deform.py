@@ -27,6 +27,7 @@ class DeformSettings:
     keep_speed: bool = False
     fix_feet: bool = True
     lock_plants: bool = False  # pin the ball of each planted foot during support
+    lean: float = 0.0  # bank into turns (``core.lean``): 0 keeps the capture, 1 is physical
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ def deform_object(
         fix_feet=settings.fix_feet,
         keep_speed=settings.keep_speed,
         lock_plants=settings.lock_plants,
+        lean=settings.lean,
     )
     start, scale = controller.clip.frames[0], float(pose.time_scale)
 
@@ -86,6 +88,7 @@ def deform_object(
         "keep_speed": settings.keep_speed,
         "fix_feet": settings.fix_feet,
         "lock_plants": settings.lock_plants,
+        "lean": settings.lean,
     }
     end = pose.trajectory.in_start_frame()[-1]
     tolerance = IK_TOLERANCE * controller.analysis.size_factor

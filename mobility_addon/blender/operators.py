@@ -190,6 +190,7 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
     keep_speed: properties.keep_speed_property()
     fix_feet: properties.fix_feet_property()
     lock_plants: properties.lock_plants_property()
+    lean: properties.lean_property()
 
     @classmethod
     def poll(cls, context):
@@ -203,6 +204,7 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
             self.keep_speed,
             self.fix_feet,
             self.lock_plants,
+            self.lean,
         )
         try:
             deform.deform_object(context.active_object, settings, self.report)
@@ -354,6 +356,7 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         default=False,
     )
     lock_plants: properties.lock_plants_property()
+    lean: properties.lean_property()
 
     @classmethod
     def poll(cls, context):
@@ -373,7 +376,7 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
         else:
             schedule = [(self.stretch, self.turn, self.orientation)] * self.count
         try:
-            settings = ChainSettings(lock_plants=self.lock_plants)
+            settings = ChainSettings(lock_plants=self.lock_plants, lean=self.lean)
             steps.generate_steps(obj, schedule, settings, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
@@ -567,6 +570,7 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         description="Also write the map's .npz, .json and .png here (empty: no files)",
         subtype="DIR_PATH",
     )
+    lean: properties.lean_property()
 
     _job = None
 
@@ -582,7 +586,7 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
                     context.scene,
                     self.kind,
                     self.directory or None,
-                    coverage.MapRequest(cell=self.cell),
+                    coverage.map_request(self.cell, self.lean),
                     progress=shown,
                     report=self.report,
                 )
@@ -594,7 +598,9 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
         try:
-            self._job = coverage.MapJob(context.active_object, self.kind, self.cell, self.directory)
+            self._job = coverage.MapJob(
+                context.active_object, self.kind, self.cell, self.directory, self.lean
+            )
         except ClipError as exc:
             return _report_failure(self, exc)
         self._job.start(context)
@@ -646,6 +652,7 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         "cycle's end out of its dark-blue (fully valid) region",
         default=True,
     )
+    lean: properties.lean_property()
 
     _job = None
 
@@ -667,7 +674,9 @@ class MOBILITY_OT_steer(bpy.types.Operator):
             self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
         )
         try:
-            self._job = steer.SteerJob(context.active_object, context.scene, settings)
+            self._job = steer.SteerJob(
+                context.active_object, context.scene, settings, chain=ChainSettings(lean=self.lean)
+            )
         except ClipError as exc:
             return _report_failure(self, exc)
         self._job.start(context)

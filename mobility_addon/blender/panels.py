@@ -148,14 +148,15 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         d = context.active_object.mobility.deform
         layout = self.layout
         col = layout.column(align=True)
-        for prop in ("stretch", "turn", "orientation"):
+        for prop in ("stretch", "turn", "orientation", "lean"):
             col.prop(d, prop, slider=True)
         row = layout.row(align=True)
         row.prop(d, "keep_speed", toggle=True)
         row.prop(d, "fix_feet", toggle=True)
         row.prop(d, "lock_plants", toggle=True)
         op = layout.operator("mobility.deform_clip", icon="MOD_CURVE")
-        for prop in ("stretch", "turn", "orientation", "keep_speed", "fix_feet", "lock_plants"):
+        deform_props = ("stretch", "turn", "orientation", "keep_speed", "fix_feet", "lock_plants")
+        for prop in (*deform_props, "lean"):
             setattr(op, prop, getattr(d, prop))
         layout.separator()
         layout.prop(d, "target")
@@ -228,8 +229,9 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
         op.use_cycle_list = m.use_cycle_list
         op.count = m.step_count
         op.stretch, op.turn, op.orientation = d.stretch, d.turn, d.orientation
-        op.lock_plants = d.lock_plants
-        layout.operator("mobility.steer", icon="PLAY")
+        op.lock_plants, op.lean = d.lock_plants, d.lean
+        op = layout.operator("mobility.steer", icon="PLAY")
+        op.lean = d.lean
 
 
 class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
@@ -241,6 +243,7 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
         m = context.active_object.mobility
         layout = self.layout
         layout.prop(m, "map_cell")
+        layout.prop(m, "map_lean", slider=True)
         layout.prop(m, "map_folder")
         row = layout.row(align=True)
         for kind, icon in (
@@ -250,6 +253,7 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
         ):
             op = row.operator("mobility.coverage_map", text=kind.capitalize(), icon=icon)
             op.kind, op.cell, op.directory = kind, m.map_cell, m.map_folder
+            op.lean = m.map_lean
         layout.label(text="Dark blue: fully valid; blues: IK or continuity errors;", icon="INFO")
         layout.label(text="green to red: 1 to 4+ frames with leg collisions")
 

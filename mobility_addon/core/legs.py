@@ -467,6 +467,7 @@ def enforce_leg(
     weight: np.ndarray,
     timing: FootTiming | None = None,
     lock: np.ndarray | None = None,
+    plant_delta: np.ndarray | None = None,
 ) -> SolvedLeg:
     """IK for one leg over a deformed clip.
 
@@ -475,11 +476,14 @@ def enforce_leg(
     timing: the foot's ``FootTiming`` (heel roll rates, release holds and their ease-out);
     lock: (N, 3) the Lock Plants offsets of the foot (``lock_offsets``), or None to keep the
     capture's own ball motion.
+    plant_delta: the deltas that carry the plants when the body's differ (a lean into turns
+    banks the body, not the plants).
     """
     # solved in each frame's body frame (D_i^-1 applied), where the carried leg is the
     # original one: a departing leg's held correction then turns with the body
     foot = locked_feet(world[:, chain.foot], lock)
-    body_plant = similarity_inverse(delta) @ delta[..., anchors, :, :] @ foot
+    carrier = delta if plant_delta is None else plant_delta
+    body_plant = similarity_inverse(delta) @ carrier[..., anchors, :, :] @ foot
     carried = np.broadcast_to(
         world[:, list(chain.bones)], delta.shape[:-2] + world[:, list(chain.bones)].shape[1:]
     )

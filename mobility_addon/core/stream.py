@@ -30,6 +30,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
+from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import FootTiming, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
@@ -50,6 +51,8 @@ class ChainSettings:
     # Lock Plants: the ball of each planted foot pinned during support (``legs.lock_offsets``),
     # the capture's own few millimetres of roll and slide removed; eased in over landing.
     lock_plants: bool = False
+    # Lean into turns (``lean``): 0 keeps the capture, 1 banks the body by the physical angle.
+    lean: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,11 @@ class CyclePlan:
     ease_frames: int  # frames over which a new parameter set is reached
     feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
     timing: dict  # side -> the controller's ``legs.FootTiming``
+    lean: float  # the lean into turns (``lean``), its balls of the feet and floor height
+    balls: dict  # side -> (N, 3) the captured balls the plants carry (locked)
+    floor: float
+    continues: bool  # a gait cycle (the cycle before the first is the same); else a step
+    fps: float
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -160,6 +168,14 @@ class CyclePlan:
                 )
                 for ch in c.chains
             },
+            lean=check_lean(settings.lean),
+            balls={
+                ch.side: c._balls(ch) + (c.locks[ch.side] if settings.lock_plants else 0.0)
+                for ch in c.chains
+            },
+            floor=c.contacts.floor,
+            continues=cyclic,
+            fps=c.clip.fps,
         )
 
     @property
@@ -274,8 +290,9 @@ class StreamState:
     eased: np.ndarray | None = None  # the current cycle's first frames eased from the last's end
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
-    legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}) solved ahead
+    legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}, body D)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
+    previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
 
 
 class StreamingController:
@@ -387,6 +404,7 @@ class StreamingController:
                 last, first = p.feet_world[ch.side][p.last], q.feet_world[ch.side][0]
                 st.plants[ch.side] = st.plants[ch.side] @ last @ similarity_inverse(first)
         st.carried = dict(st.plants)
+        st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
         st.eased = self._joined(st.controller, st.next_controller)
         self.plan, st.controller = q, st.next_controller
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
@@ -406,10 +424,6 @@ class StreamingController:
         st.frame = i
         ground = p.ground_at(st.start, st.track, i)
         delta = ground @ p.ground_inv[i]
-        body = st.eased[i] if st.cycle > 0 and i < len(st.eased) else p.world[i]
-        world = np.where(p.moved[:, None, None], delta @ body, body)
-        obj = delta @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
-        shortfall = np.zeros(2)
         if i == 0:
             st.carried = dict(st.plants)
             st.deltas = []
@@ -418,7 +432,12 @@ class StreamingController:
             foot = p.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
-        solved = self._solved_legs()
+        solved, banked = self._solved_legs()
+        carrier = banked[i] if p.lean else delta  # the body's delta: banked into the turn
+        body = st.eased[i] if st.cycle > 0 and i < len(st.eased) else p.world[i]
+        world = np.where(p.moved[:, None, None], carrier @ body, body)
+        obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
+        shortfall = np.zeros(2)
         for k, chain in enumerate(p.chains):
             if chain.side in solved:
                 legs_world, short = solved[chain.side]
@@ -443,24 +462,25 @@ class StreamingController:
         predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))
         return np.concatenate([np.array(st.deltas), predicted])
 
-    def _solved_legs(self) -> dict:
+    def _solved_legs(self) -> tuple[dict, np.ndarray]:
         """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
         whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
         frame, the heel roll rate-limited, a departing leg easing its release correction
-        out), with the plants the stream keeps. The frames ahead are predicted with the
-        parameters scheduled (the ramp under way included), so the solve holds until the
-        parameters are set again or the cycle ends."""
+        out), with the plants the stream keeps; and the body's deltas (N, 4, 4), banked into
+        the turn with a lean. The frames ahead are predicted with the parameters scheduled
+        (the ramp under way included), so the solve holds until the parameters are set again
+        or the cycle ends."""
         p, st = self.plan, self.state
         key = (st.cycle, st.version)
         if st.legs is not None and st.legs[0] == key:
-            return st.legs[1]
+            return st.legs[1:]
         deltas = self._cycle_deltas()
         n = p.frame_count
         frames = np.arange(n)
         bodies = p.world.copy()
         if st.cycle > 0:
             bodies[: len(st.eased)] = st.eased[:n]
-        legs = []  # (chain, carried bones, plant in the body frame, weight)
+        feet = []  # (plants, balls, weight) per chain
         for chain in p.chains:
             foot = p.feet[chain.side]
             plants = np.empty((n, 4, 4))
@@ -482,10 +502,17 @@ class StreamingController:
                     plants[t], known[t] = plant, True
             if not known.all():  # before any plant the leg stays as carried
                 plants[~known] = deltas[~known]
-            # in each frame's body frame
-            body_plant = similarity_inverse(deltas) @ plants @ p.feet_world[chain.side]
-            weight = np.where(known, foot.weight, 0.0)
-            legs.append((chain, bodies[:, list(chain.bones)], body_plant, weight))
+            feet.append((plants, p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+        carrier = self._banked(deltas, feet) if p.lean else deltas
+        legs = [  # (chain, carried bones, plant in each frame's body frame, weight)
+            (
+                chain,
+                bodies[:, list(chain.bones)],
+                similarity_inverse(carrier) @ plants @ p.feet_world[chain.side],
+                weight,
+            )
+            for chain, (plants, _, weight) in zip(p.chains, feet)
+        ]
         if len({len(chain.bones) for chain, *_ in legs}) == 1:
             # both legs in one call, their frames one after the other
             solved = solve_leg(
@@ -505,11 +532,39 @@ class StreamingController:
                 one = solve_leg(chain, carried, plant, weight, p.timing[chain.side])
                 parts.append((one.world, one.shortfall))
         out = {
-            chain.side: (deltas[:, None] @ world, shortfall)
+            chain.side: (carrier[:, None] @ world, shortfall)
             for (chain, *_), (world, shortfall) in zip(legs, parts)
         }
-        st.legs = (key, out)
-        return out
+        st.legs = (key, out, carrier)
+        return out, carrier
+
+    def _banked(self, deltas: np.ndarray, feet: list) -> np.ndarray:
+        """This cycle's deltas banked into the turn (``lean``), the cycle before as it was
+        produced (before the first: the same cycle for a gait cycle, rest for a step) and the
+        next one predicted with the parameters scheduled."""
+        p, st = self.plan, self.state
+        grounds = deltas @ p.ground
+        here = grounds[:, :2, 3]
+        before = st.previous
+        if before is None:
+            theta = np.arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
+            before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
+        after = self._next_cycle_xy()
+        span = p.last / p.fps
+        return banked_deltas(p.lean, deltas, here, before, after, span, p.floor, feet)
+
+    def _next_cycle_xy(self) -> np.ndarray:
+        """(N, 2) the next cycle's ground positions, predicted with the parameters scheduled."""
+        p, st = self.plan, self.state
+        here = p.last - st.frame  # frames left in this cycle
+        schedule = self._schedule(here + p.last)
+        if here > 0:
+            ahead = p.deltas_ahead(st.start, st.track, st.frame + 1, schedule[:here])
+            end = ahead[-1] @ p.ground[p.last]
+        else:
+            end = p.ground_at(st.start, st.track, p.last)
+        nxt = p.deltas_ahead(end, (p.start_xy, 0.0, 0.0), 1, schedule[here:]) @ p.ground[1:]
+        return np.concatenate([end[None, :2, 3], nxt[:, :2, 3]])
 
     def run(self, schedule) -> list[FramePose]:
         """Frames for whole cycles: `schedule` is a list of (stretch, turn, orientation), one per
