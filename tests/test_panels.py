@@ -93,7 +93,9 @@ def test_panels_draw(addon, sample, bpy, analysed):
         a = obj.mobility.analysis
         assert "Cycle, frames %d-%d" % (a.cycle_start, a.cycle_end) in labels
         assert "Left: " + a.contacts_l in labels and "L " in labels
-        assert "Support: r first, r last" in labels and "137 dark-blue steps" in labels
+        entry = bpy.context.scene.mobility_library.entries[0]
+        steps = len(entry["dark_blue"]) // 3  # (S, 3) parameters, stored flat
+        assert "Support: r first, r last" in labels and "%d dark-blue steps" % steps in labels
     else:
         assert "Not analysed yet" in labels
 
