@@ -1,7 +1,7 @@
 """Build the sample .blend files from the mocap clips in /work/shared/mocap.
 
-    python scripts/make_sample_blends.py [--out DIR] [--mocap DIR]
-    blender-4.5 -b -P scripts/make_sample_blends.py -- [--out DIR] [--mocap DIR]
+    python scripts/make_sample_blends.py [--out DIR] [--mocap DIR] [--only NAME ...]
+    blender-4.5 -b -P scripts/make_sample_blends.py -- [--out DIR] [--mocap DIR] [--only NAME]
 
 The files are written by Blender 4.5 LTS, the oldest version the extension supports, so that
 4.5 opens them without "File written by newer Blender binary" and 5.0 reads them as any older
@@ -10,6 +10,7 @@ Python; inside another Blender binary it stops and says so.
 
 Each clip becomes one armature with one action (metres, Z-up, scene fps = clip fps).
 retarget_walk.blend holds the ACCAD walk baked onto a differently built, transformed rig.
+door.blend holds the ACCAD walk in front of a wall with a hinged door (paper, Figure 8).
 """
 
 import argparse
@@ -120,6 +121,9 @@ def parse_args():
         type=Path,
         default=Path("/work/shared/mocap"),
         help="directory of the BVH clips (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--only", nargs="+", metavar="NAME", help="make only these files (e.g. door accad_walk)"
     )
     return parser.parse_args(argv)
 
@@ -310,14 +314,107 @@ def make_retarget(bvh_path, out_dir):
     save(out_dir / f"{snake_case(RETARGET_NAME)}.blend")
 
 
+# The door scene, laid out in the walker's start frame (x right, y forward, metres): the ground
+# frame where the walk's cycle starts (Analyse picks clip frame DOOR_START_FRAME), so the
+# planner's first step starts there too.
+DOOR_CLIP = "accad_f1_b03_walk.bvh"
+DOOR_START_FRAME = 189
+DOORWAY = (0.6, 3.2, math.radians(-25.0))  # opening centre and the wall's turn: not square
+OPENING = (1.0, 2.1)  # width, height
+WALL = (7.0, 2.5, 0.12)  # length, height, thickness
+DOOR_PANEL = (0.98, 2.08, 0.04)  # width, height, thickness
+HANDLE = (0.07, 0.06, 1.0)  # from the free edge, off the approach face, height
+GOAL = (0.3, 2.5)  # beyond the doorway, in its frame
+
+
+def box(verts, faces, lo, hi):
+    """Append the 8 corners and 6 outward quads of an axis-aligned box."""
+    base = len(verts)
+    verts += [(x, y, z) for z in (lo[2], hi[2]) for y in (lo[1], hi[1]) for x in (lo[0], hi[0])]
+    quads = ((0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5))
+    faces += [tuple(base + i for i in q) for q in quads]
+
+
+def mesh_object(name, boxes):
+    verts, faces = [], []
+    for lo, hi in boxes:
+        box(verts, faces, lo, hi)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def walker_start_frame(obj, frame):
+    """World matrix of the walker's ground frame at `frame`: the hips on the floor, facing
+    Z x (right hip - left hip)."""
+    bpy.context.scene.frame_set(frame)
+    head = {
+        n: obj.matrix_world @ obj.pose.bones[n].head for n in ("Hips", "LeftUpLeg", "RightUpLeg")
+    }
+    across = head["RightUpLeg"] - head["LeftUpLeg"]
+    yaw = math.atan2(across.x, -across.y)  # angle of forward = (-across.y, across.x) from +x
+    return Matrix.LocRotScale(
+        (head["Hips"].x, head["Hips"].y, 0.0), Euler((0, 0, yaw - math.pi / 2)), None
+    )
+
+
+def make_door(bvh_path, out_dir):
+    """The walk in front of a wall with a doorway and a push door hinged at its left jamb (the
+    door's origin on the hinge, its swing its Z rotation), a handle empty on the door and a goal
+    empty beyond it."""
+    walker = import_clip(bvh_path, CLIPS[bvh_path.name])
+    start = walker_start_frame(walker, DOOR_START_FRAME)
+    x, y, turn = DOORWAY
+    doorway = start @ Matrix.LocRotScale((x, y, 0.0), Euler((0.0, 0.0, turn)), None)
+    (length, height, thick), (width, top) = WALL, OPENING
+    wall = mesh_object(
+        "Wall",
+        [
+            ((-length / 2, -thick / 2, 0.0), (-width / 2, thick / 2, height)),
+            ((width / 2, -thick / 2, 0.0), (length / 2, thick / 2, height)),
+            ((-width / 2, -thick / 2, top), (width / 2, thick / 2, height)),
+        ],
+    )
+    wall.matrix_world = doorway
+    panel_width, panel_height, panel_thick = DOOR_PANEL
+    # the hinge on the far face of the wall at the left jamb, so the door swings away (+Z)
+    door = mesh_object("Door", [((0.0, -panel_thick, 0.01), (panel_width, 0.0, panel_height))])
+    door.matrix_world = doorway @ Matrix.Translation((-width / 2, thick / 2, 0.0))
+    handle = bpy.data.objects.new("Handle", None)
+    handle.empty_display_type, handle.empty_display_size = "SPHERE", 0.04
+    bpy.context.scene.collection.objects.link(handle)
+    handle.parent = door
+    edge, off, handle_height = HANDLE
+    handle.location = (panel_width - edge, -panel_thick - off, handle_height)
+    goal = bpy.data.objects.new("Goal", None)
+    goal.empty_display_type, goal.empty_display_size = "SINGLE_ARROW", 0.5
+    bpy.context.scene.collection.objects.link(goal)
+    goal.matrix_world = doorway @ Matrix.Translation((*GOAL, 0.0))
+    scene = bpy.context.scene
+    scene.frame_set(DOOR_START_FRAME)  # the file opens with the walker where it starts
+    save(out_dir / "door.blend")
+
+
 def main():
     ensure_writer()
     args = parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    wanted = set(args.only or ())
+
+    def make(stem):
+        return not wanted or stem in wanted
+
     for file_name, name in CLIPS.items():
-        import_clip(args.mocap / file_name, name)
-        save(args.out / f"{snake_case(name)}.blend")
-    make_retarget(args.mocap / RETARGET_CLIP, args.out)
+        if make(snake_case(name)):
+            import_clip(args.mocap / file_name, name)
+            save(args.out / f"{snake_case(name)}.blend")
+    if make(snake_case(RETARGET_NAME)):
+        make_retarget(args.mocap / RETARGET_CLIP, args.out)
+    if make("door"):
+        make_door(args.mocap / DOOR_CLIP, args.out)
 
 
 if __name__ == "__main__":
