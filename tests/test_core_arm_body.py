@@ -52,6 +52,7 @@ def test_the_arm_reaches_a_target_keeping_its_lengths_plane_and_hand():
     solved = arm.solve_arm(chain, world, target, np.ones(5))
     out = solved.world
     np.testing.assert_allclose(out[:, 3, :3, 3], target, atol=1e-9)
+    np.testing.assert_allclose(solved.grip, target, atol=1e-9)
     np.testing.assert_allclose(solved.shortfall, 0.0, atol=1e-9)
     for a, b in ((1, 2), (2, 3), (3, 4)):  # bone lengths
         np.testing.assert_allclose(
@@ -92,7 +93,7 @@ def test_weight_zero_is_the_clip_and_an_out_of_reach_target_is_a_shortfall():
     np.testing.assert_allclose(solved.world[[0, 4]], world[[0, 4]], atol=1e-12)
     reach = 0.28 + 0.25
     assert solved.shortfall[2] > np.linalg.norm(far[2] - world[2, 1, :3, 3]) - reach - 1e-6
-    assert np.linalg.norm(solved.wrist[2] - world[2, 1, :3, 3]) <= reach + 1e-9
+    assert np.linalg.norm(solved.grip[2] - world[2, 1, :3, 3]) <= reach + 1e-9
     assert abs(arm.arm_length(chain, world) - reach) < 1e-9
 
 
@@ -129,3 +130,21 @@ def test_capsules_follow_the_joints_and_scale_with_the_character():
     )
     depth = body.penetration(np.array([0.05, 0.2, 0.01]), np.array([False, False, True]), 0.1)
     np.testing.assert_allclose(depth, [0.05, 0.0, 0.11])
+
+
+def test_a_grip_point_on_the_hand_reaches_the_target_with_the_hand_kept_in_the_forearm():
+    sk = arm_skeleton()
+    chain = arm.arm_chains(sk, {"upper_arm_l": "upper", "forearm_l": "fore", "hand_l": "hand"})["l"]
+    world = bent_arm()
+    target = np.array([[0.3, 0.45, 1.25]] * 5)
+    solved = arm.solve_arm(chain, world, target, np.ones(5), grip=0.05)
+    palm = arm.grip_points(chain, solved.world, 0.05)
+    np.testing.assert_allclose(palm, target, atol=1e-9)
+    np.testing.assert_allclose(solved.grip, target, atol=1e-9)
+    np.testing.assert_allclose(
+        np.linalg.inv(solved.world[:, 2]) @ solved.world[:, 3],
+        np.linalg.inv(world[:, 2]) @ world[:, 3],
+        atol=1e-9,
+    )
+    longer = arm.arm_length(chain, world, 0.05)
+    assert arm.arm_length(chain, world) < longer < arm.arm_length(chain, world) + 0.05 + 1e-9

@@ -54,6 +54,19 @@ def chain(streamer: StreamingController, schedule, at_once: bool = False) -> lis
     return out
 
 
+def chained_poses(
+    controller, schedule, settings: ChainSettings = ChainSettings(), at_once: bool = False
+) -> list:
+    """The frames of a schedule's chained cycles, the schedule checked first."""
+    if not 1 <= len(schedule) <= MAX_CYCLES:
+        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
+    if any(len(p) != 3 for p in schedule):
+        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
+    arr = np.array(schedule, dtype=float)
+    ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
+    return chain(StreamingController(controller, settings), schedule, at_once)
+
+
 def generate_steps(
     obj,
     schedule,
@@ -62,19 +75,18 @@ def generate_steps(
     kind: str = "steps",
     at_once: bool = False,
     built=None,
+    poses=None,
+    world=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
-    `<action> [kind]`; `built` is the armature's controller when the caller has it already."""
+    `<action> [kind]`; `built` is the armature's controller when the caller has it already.
+    `poses` are the schedule's chained frames when the caller made them already
+    (``chained_poses``), `world` (T, B, 4, 4) their bones as the caller changed them."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
-    if not 1 <= len(schedule) <= MAX_CYCLES:
-        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
-    if any(len(p) != 3 for p in schedule):
-        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
     built = built or build_controller(obj)
     controller = built.controller
-    arr = np.array(schedule)
-    ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
-    poses = chain(StreamingController(controller, settings), schedule, at_once)
+    if poses is None:
+        poses = chained_poses(controller, schedule, settings, at_once)
     n = controller.frame_count
     contacts = {
         side: chain_contacts(found, n, len(schedule))
@@ -82,7 +94,7 @@ def generate_steps(
     }
     shortfall = np.array([p.shortfall for p in poses])
     motion = Motion(
-        world=np.array([p.world for p in poses]),
+        world=np.array([p.world for p in poses]) if world is None else world,
         object_matrix=np.array([p.object_matrix for p in poses]),
         shortfall=shortfall,
         frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),

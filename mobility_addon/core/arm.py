@@ -44,10 +44,12 @@ def arm_chains(sk: Skeleton, bone_map: Mapping[str, str]) -> dict[str, ArmChain]
     return out
 
 
-def arm_length(chain: ArmChain, world: np.ndarray) -> float:
-    """Shoulder to elbow plus elbow to wrist (m), the median over frames (N, B, 4, 4)."""
-    p = world[:, list(chain.bones)][..., :3, 3]
-    return float(np.median(np.linalg.norm(np.diff(p, axis=1), axis=-1).sum(axis=-1)))
+def arm_length(chain: ArmChain, world: np.ndarray, grip: float = 0.0) -> float:
+    """Shoulder to elbow plus elbow to the grip point (m), the median over frames (N, B, 4, 4)."""
+    shoulder, elbow = (world[:, b, :3, 3] for b in (chain.upper, chain.fore))
+    end = grip_points(chain, world, grip)
+    upper = np.linalg.norm(elbow - shoulder, axis=-1)
+    return float(np.median(upper + np.linalg.norm(end - elbow, axis=-1)))
 
 
 def reach_weights(frames: int, hold: tuple[int, int], ease: int) -> np.ndarray:
@@ -63,32 +65,42 @@ def reach_weights(frames: int, hold: tuple[int, int], ease: int) -> np.ndarray:
 @dataclass(frozen=True)
 class SolvedArm:
     world: np.ndarray  # (N, B, 4, 4) every bone, the arm's solved
-    wrist: np.ndarray  # (N, 3) where the wrist ends
-    shortfall: np.ndarray  # (N,) m the wrist misses its target by at full weight
+    grip: np.ndarray  # (N, 3) where the gripping point ends
+    shortfall: np.ndarray  # (N,) m the grip misses its target by at full weight
+
+
+def grip_points(chain: ArmChain, world: np.ndarray, grip: float) -> np.ndarray:
+    """(N, 3) the point `grip` metres along the hand bone from the wrist: the palm, which holds
+    a handle (the wrist is a hand's length short of it)."""
+    axis = world[:, chain.hand, :3, 1]
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    return world[:, chain.hand, :3, 3] + grip * axis
 
 
 def solve_arm(
-    chain: ArmChain, world: np.ndarray, target: np.ndarray, weight: np.ndarray
+    chain: ArmChain, world: np.ndarray, target: np.ndarray, weight: np.ndarray, grip: float = 0.0
 ) -> SolvedArm:
-    """The arm of world bone matrices (N, B, 4, 4) bent toward wrist targets (N, 3), `weight`
-    (N,) of the way in joint space. A target beyond the arm's reach is reached for (fully
-    extended) and the miss is the shortfall."""
+    """The arm of world bone matrices (N, B, 4, 4) bent so that its grip point (``grip_points``,
+    rigid in the forearm as the hand keeps its pose there) goes to targets (N, 3), `weight` (N,)
+    of the way in joint space. A target beyond the arm's reach is reached for (fully extended)
+    and the miss is the shortfall."""
     weight = np.asarray(weight, dtype=float)
     joints = soa(world[:, list(chain.bones)][..., :3, 3])  # (3, N, 3 joints)
     shoulder, elbow, wrist = joints[..., 0], joints[..., 1], joints[..., 2]
+    end = soa(grip_points(chain, world, grip))
     upper = np.linalg.norm(aos(elbow - shoulder), axis=-1)
-    lower = np.linalg.norm(aos(wrist - elbow), axis=-1)
-    straight = np.linalg.norm(aos(wrist - shoulder), axis=-1)
+    lower = np.linalg.norm(aos(end - elbow), axis=-1)
+    straight = np.linalg.norm(aos(end - shoulder), axis=-1)
     # an arm straight in the clip bends its elbow back, away from the hand's facing
     hand_axis = soa(world[:, chain.hand, :3, 2])
-    normal = _leg_plane_normal_cf(shoulder, elbow, wrist, -hand_axis)
-    new_elbow, new_wrist, shortfall, new_normal = _solve_two_bone_cf(
+    normal = _leg_plane_normal_cf(shoulder, elbow, end, -hand_axis)
+    new_elbow, new_end, shortfall, new_normal = _solve_two_bone_cf(
         shoulder, upper, lower, straight, normal, soa(np.asarray(target, dtype=float))
     )
     turns = _aligning_rotation_cf(
-        np.stack([elbow - shoulder, wrist - elbow], 1),
+        np.stack([elbow - shoulder, end - elbow], 1),
         normal[:, None],
-        np.stack([new_elbow - shoulder, new_wrist - new_elbow], 1),
+        np.stack([new_elbow - shoulder, new_end - new_elbow], 1),
         new_normal[:, None],
     )
     upper_turn, fore_turn = turns[:, :, 0], turns[:, :, 1]
@@ -112,4 +124,5 @@ def solve_arm(
     carry[:, 3, 3] = 1.0
     for b in (chain.hand, *chain.below):
         out[:, b] = carry @ world[:, b]
-    return SolvedArm(world=out, wrist=aos(wrist_new).copy(), shortfall=shortfall)
+    grip_new = elbow_new + mv(fore_turn, end - elbow)
+    return SolvedArm(world=out, grip=aos(grip_new).copy(), shortfall=shortfall)

@@ -1,0 +1,290 @@
+"""Open a door and walk through it (paper, Figure 8): random paths through the handle's reach
+and the doorway to a goal are walked by the armature's controller (core/follow.py) and tested
+against the scene's meshes (body capsules, the door at its swing of each frame) and for the
+hand's reach of the handle; the first feasible one is baked with the arm holding the handle
+while the door swings open, and the door's swing keyed in its own new action."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..core.arm import arm_chains, arm_length, solve_arm
+from ..core.body import body_capsules
+from ..core.clip import ClipError
+from ..core.door import (
+    SPACING,
+    DoorHold,
+    Doorway,
+    candidate_waypoints,
+    cycle_bodies,
+    hold_door,
+    rounded_path,
+)
+from ..core.follow import Gait, follow_path, sharpest_radius
+from ..core.stream import ChainSettings, CyclePlan
+from ..core.words import count
+from . import compat
+from .analysis import build_controller
+from .keys import write_fcurve
+from .obstacles import SceneObstacles
+from .plan import step_set
+from .steps import chained_poses, generate_steps
+
+log = logging.getLogger(__name__)
+TRIES = 60  # candidate paths before giving up
+PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
+GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
+SEED = 1
+GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
+DOOR_KIND = "door"
+
+
+@dataclass(frozen=True)
+class DoorPlan:
+    """A feasible walk: its cycles, its chained frames' bones (T, B, 4, 4) with the arm on the
+    handle, the door's hold, and the deepest penetration found on the baked frames."""
+
+    schedule: tuple
+    world: np.ndarray
+    hold: DoorHold
+    side: str
+    depth: float
+
+
+@dataclass(frozen=True)
+class DoorResult:
+    action: object  # the armature's '<action> [door]'
+    door_action: object  # the door's '<door> [door]'
+    plan: DoorPlan
+    tries: int
+    rejections: dict  # cause -> count
+    seconds: float  # planning: paths, walks and tests until the first feasible one
+    verify_seconds: float  # the feasible walk's frames made and tested exactly
+
+    def describe(self) -> str:
+        rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
+        grab, release = self.plan.hold.held
+        return (
+            "Baked '%s' and '%s': %s, the %s hand on the handle from frame %d to %d; found on "
+            "try %d in %.0f ms (rejected: %s), checked in %.0f ms"
+            % (
+                self.action.name,
+                self.door_action.name,
+                count(len(self.plan.schedule), "cycle"),
+                "left" if self.plan.side == "l" else "right",
+                grab,
+                release,
+                self.tries,
+                1000 * self.seconds,
+                rejected or "none",
+                1000 * self.verify_seconds,
+            )
+        )
+
+
+def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) -> Doorway:
+    """The door's hinge, handle and opening in the start frame (x right, y forward)."""
+    m = np.array(door_obj.matrix_world)
+    if abs(m[2, 2]) < 0.999 * np.linalg.norm(m[:3, 2]):
+        raise ClipError(
+            "door '%s' does not stand upright: its swing is its Z rotation, so clear its X and "
+            "Y rotations" % door_obj.name
+        )
+    corners = np.array([tuple(c) for c in door_obj.bound_box])  # local
+    xs = corners[:, 0]
+    edge = xs.max() if abs(xs.max()) >= abs(xs.min()) else xs.min()
+    mid_y = 0.5 * (corners[:, 1].min() + corners[:, 1].max())
+
+    def local_to_start(p):
+        return (to_start @ m @ np.array([*p, 1.0]))[:3]
+
+    hinge = local_to_start((0.0, 0.0, 0.0))[:2]
+    centre = local_to_start((edge / 2, mid_y, 0.0))[:2]
+    free = local_to_start((edge, mid_y, 0.0))[:2]
+    along = (free - hinge) / np.linalg.norm(free - hinge)
+    through = np.array([-along[1], along[0]])
+    if (goal_xy - centre) @ through < 0:
+        through = -through
+    handle = (to_start @ np.array([*handle_obj.matrix_world.translation, 1.0]))[:3]
+    # open away from the walker: the handle moves toward the goal's side
+    moving = np.array([-(handle[1] - hinge[1]), handle[0] - hinge[0]])
+    sign = 1.0 if moving @ through > 0 else -1.0
+    width = float(np.linalg.norm(free - hinge) * np.linalg.norm(m[:3, 0]))
+    return Doorway(hinge, handle, sign, centre, through, along, width)
+
+
+def _holding_side(door: Doorway) -> str:
+    """The hand on the handle's side of the way through (right of the walk: the right hand)."""
+    right = np.array([door.through[1], -door.through[0]])
+    return "r" if (door.handle[:2] - door.centre) @ right > 0 else "l"
+
+
+def _world_spheres(capsules, world_s: np.ndarray, start: np.ndarray):
+    """Capsule spheres of start-frame bone matrices, in world space."""
+    centres, radii, owner = capsules.spheres(world_s)
+    return centres @ start[:3, :3].T + start[:3, 3], radii, owner
+
+
+class _Tester:
+    """Everything one candidate walk is tested with, built once per plan."""
+
+    def __init__(self, obj, controller, door_obj, handle_obj, goal_obj):
+        self.controller = controller
+        analysis = controller.analysis
+        size = analysis.size_factor
+        self.size = size
+        self.start = controller.trajectory.matrices()[0]
+        self.to_start = np.linalg.inv(self.start)
+        goal = (self.to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
+        self.goal = goal
+        self.door = _door_in_start_frame(door_obj, handle_obj, goal, self.to_start)
+        sk = controller.clip.skeleton
+        arms = arm_chains(sk, analysis.bone_map)
+        self.side = _holding_side(self.door)
+        if self.side not in arms:
+            raise ClipError(
+                "the handle is on the %s of the way through but the %s arm is not mapped; map "
+                "its upper arm, forearm and hand (Bone Map)"
+                % ((("right",) * 2) if self.side == "r" else (("left",) * 2))
+            )
+        self.arm = arms[self.side]
+        self.grip = GRIP * size
+        self.arm_length = arm_length(self.arm, controller.world, self.grip)
+        self.capsules = body_capsules(sk, analysis.bone_map, size)
+        held = {"%s_%s" % (part, self.side) for part in ("forearm", "hand")}
+        self.held_capsules = np.array([name in held for name in self.capsules.names])
+        self.obstacles = SceneObstacles(bpy.context, obj, door_obj, analysis.contacts.floor, size)
+        self.steps = step_set(controller)
+        if not len(self.steps.params):
+            raise ClipError(
+                "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
+            )
+        self.radius = sharpest_radius(self.steps)
+        self.stride = Gait.of(self.steps).stride
+        self.closure = CyclePlan.of(controller, ChainSettings()).closure
+        self.fps = controller.clip.fps
+
+    def walk(self, rng) -> tuple[tuple | None, str]:
+        """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
+        corners = candidate_waypoints(rng, self.door, self.goal, self.size)
+        path = rounded_path(corners, self.radius, SPACING * self.size)
+        if path is None:
+            return None, "turning more sharply than the walk can in dark blue"
+        # shorter strides than the walk's own give the hand time to open the door
+        stride = rng.uniform(0.5, 1.0) * self.stride
+        followed = follow_path(path, self.steps, lookahead=stride)
+        miss = np.hypot(*(followed.placements[-1, :2] - self.goal))
+        if not followed.schedule or miss > GOAL_TOLERANCE * self.size:
+            return None, "ending away from the goal"
+        return followed.schedule, ""
+
+    def test(self, world: np.ndarray) -> tuple[DoorPlan | None, str, float]:
+        """(plan, '', depth) when the chained frames' bones (T, B, 4, 4, world) reach the
+        handle and stay clear of every mesh, else (None, cause, depth)."""
+        world_s = self.to_start @ world
+        shoulder = world_s[:, self.arm.upper, :3, 3]
+        hold = hold_door(self.door, shoulder, self.arm_length, self.fps)
+        if hold.problem:
+            return None, "out of the handle's reach", 0.0
+        solved = solve_arm(self.arm, world_s, hold.target, hold.weight, self.grip)
+        centres, radii, owner = _world_spheres(self.capsules, solved.world, self.start)
+        skip = (hold.weight[:, None] > 0) & self.held_capsules[owner][None]
+        depths = self.obstacles.depths(centres, radii, hold.swing, skip)
+        worst = depths.max(axis=(1, 2))
+        k = int(np.argmax(worst))
+        if worst[k] > PENETRATION * self.size:
+            return None, "hitting '%s'" % self.obstacles.names[k], float(worst[k])
+        return DoorPlan((), self.start @ solved.world, hold, self.side, float(worst[k])), "", 0.0
+
+
+def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED, tries=TRIES):
+    """Plan and bake the walk through the door: `<action> [door]` on the armature and
+    `<door> [door]` on the door (its swing). Nothing is baked when no try is feasible."""
+    for label, thing in (("door", door_obj), ("handle", handle_obj), ("goal", goal_obj)):
+        if thing is None:
+            raise ClipError("No %s: pick the %s object (Open Door)" % (label, label))
+    if door_obj.type != "MESH":
+        raise ClipError("door '%s' is a %s, not a mesh" % (door_obj.name, door_obj.type.lower()))
+    if door_obj.rotation_mode not in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"):
+        raise ClipError(
+            "door '%s' turns by %s; its swing is keyed as its Z rotation: set its Rotation "
+            "Mode to XYZ Euler" % (door_obj.name, door_obj.rotation_mode.replace("_", " ").lower())
+        )
+    if handle_obj.parent != door_obj:
+        raise ClipError(
+            "handle '%s' is not a child of the door '%s': parent it to the door (Ctrl P) so it "
+            "swings with it" % (handle_obj.name, door_obj.name)
+        )
+    built = build_controller(obj)
+    tester = _Tester(obj, built.controller, door_obj, handle_obj, goal_obj)
+    rng = np.random.default_rng(seed)
+    rejections: Counter = Counter()
+    started = time.perf_counter()
+    found = None
+    for attempt in range(1, tries + 1):
+        schedule, cause = tester.walk(rng)
+        if schedule is None:
+            rejections[cause] += 1
+            continue
+        world = cycle_bodies(built.controller, tester.closure, schedule)
+        candidate, cause, _ = tester.test(world)
+        if candidate is None:
+            rejections[cause] += 1
+            continue
+        searched = time.perf_counter() - started
+        # the walk as it will be baked (legs solved): tested again
+        checking = time.perf_counter()
+        poses = chained_poses(built.controller, schedule, at_once=True)
+        exact, cause, _ = tester.test(np.array([p.world for p in poses]))
+        if exact is None:
+            rejections[cause + " once the legs are solved"] += 1
+            continue
+        found = (schedule, poses, exact, attempt, searched, time.perf_counter() - checking)
+        break
+    if found is None:
+        summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
+        raise ClipError(
+            "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
+            "doorway, move obstacles away or move the goal further beyond the door"
+            % (door_obj.name, tries, summary)
+        )
+    schedule, poses, exact, attempt, searched, verify = found
+    plan = DoorPlan(tuple(schedule), exact.world, exact.hold, exact.side, exact.depth)
+    baked = generate_steps(
+        obj, schedule, kind=DOOR_KIND, at_once=True, built=built, poses=poses, world=plan.world
+    )
+    frames = built.controller.clip.frames[0] + np.arange(len(poses), dtype=float)
+    door_action = _key_door(door_obj, plan.hold.swing, frames)
+    baked.action["mobility_door"] = {
+        "door": door_obj.name,
+        "handle": handle_obj.name,
+        "goal": goal_obj.name,
+        "hand": plan.side,
+        "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
+    }
+    done = DoorResult(baked.action, door_action, plan, attempt, dict(rejections), searched, verify)
+    log.info("%s", done.describe())
+    if report is not None:
+        report({"INFO"}, done.describe())
+    return done
+
+
+def _key_door(door_obj, swing: np.ndarray, frames: np.ndarray):
+    """`<door> [door]`: the door's Z rotation, closed as it stands plus the swing, keyed per
+    frame in a new action (the previous one replaced); its other channels are not keyed."""
+    name = "%s [%s]" % (door_obj.name, DOOR_KIND)
+    old = bpy.data.actions.get(name)
+    if old is not None:
+        bpy.data.actions.remove(old)
+    closed = door_obj.rotation_euler.z
+    action, slot = compat.new_action_for(door_obj, name)
+    action["mobility_door_closed"] = closed
+    bag = compat.ensure_channelbag(action, slot)
+    write_fcurve(bag, "rotation_euler", 2, frames, closed + swing, group="Object Transforms")
+    return action

@@ -1,0 +1,142 @@
+"""The scene's meshes as obstacles for the body capsules (core/body.py): one BVH tree per mesh
+object in world space (mathutils.bvhtree), the door's at its closed pose, queried for the
+nearest surface point of every capsule sphere near it; the door at another swing is the same
+tree with the spheres turned back about its hinge."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
+
+from ..core.body import penetration
+
+# A mesh whose top stays this close above the floor (m for a 0.9 m leg) is ground, not an
+# obstacle: the feet stand on it.
+FLOOR_CLEARANCE = 0.02
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    name: str
+    tree: BVHTree  # world space (the door's: closed)
+    to_local: np.ndarray  # (4, 4) world to the object's own axes (scale removed)
+    lo: np.ndarray  # (3,) bounding box in those axes: a thin wall's is a thin slab
+    hi: np.ndarray
+
+
+def _obstacle(name, objects, depsgraph, axes: np.ndarray) -> Obstacle:
+    """One obstacle of the evaluated meshes of `objects`, its box in the frame `axes` (4, 4)."""
+    tree, points = _world_tree(objects, depsgraph)
+    rot = axes[:3, :3] / np.linalg.norm(axes[:3, :3], axis=0)
+    to_local = np.eye(4)
+    to_local[:3, :3] = rot.T
+    to_local[:3, 3] = -rot.T @ axes[:3, 3]
+    local = points @ to_local[:3, :3].T + to_local[:3, 3]
+    return Obstacle(name, tree, to_local, local.min(axis=0), local.max(axis=0))
+
+
+def _world_tree(objects, depsgraph) -> tuple[BVHTree, np.ndarray]:
+    """One tree of the evaluated meshes of `objects` in world space, and its vertices."""
+    verts, polys = [], []
+    for obj in objects:
+        evaluated = obj.evaluated_get(depsgraph)
+        mesh = evaluated.to_mesh()
+        try:
+            co = np.empty(3 * len(mesh.vertices))
+            mesh.vertices.foreach_get("co", co)
+            m = np.array(obj.matrix_world)
+            world = co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
+            base = sum(len(v) for v in verts)
+            polys += [[base + i for i in p.vertices] for p in mesh.polygons]
+            verts.append(world)
+        finally:
+            evaluated.to_mesh_clear()
+    points = np.concatenate(verts) if verts else np.zeros((0, 3))
+    tree = BVHTree.FromPolygons([tuple(p) for p in points], polys)
+    return tree, points
+
+
+def _hierarchy(obj) -> list:
+    """`obj` and its mesh descendants (a handle or a knob modelled on the door)."""
+    return [obj] + [c for c in obj.children_recursive if c.type == "MESH"]
+
+
+class SceneObstacles:
+    """The walls and obstacles (every visible mesh but the character's and the floor's) and the
+    door (a mesh object whose origin is its hinge, swinging about its vertical axis)."""
+
+    def __init__(self, context, rig, door=None, floor: float = 0.0, size: float = 1.0):
+        depsgraph = context.evaluated_depsgraph_get()
+        own = set(rig.children_recursive)  # the character's own meshes
+        door_parts = set(_hierarchy(door)) if door is not None else set()
+        self.static: list[Obstacle] = []
+        for obj in context.scene.objects:
+            if obj.type != "MESH" or obj in own or obj in door_parts or not obj.visible_get():
+                continue
+            if any(m.type == "ARMATURE" and m.object == rig for m in obj.modifiers):
+                continue
+            obstacle = _obstacle(obj.name, [obj], depsgraph, np.array(obj.matrix_world))
+            if obstacle.hi[2] + obstacle.to_local[2, 3] <= floor + FLOOR_CLEARANCE * size:
+                continue
+            self.static.append(obstacle)
+        self.door = None
+        if door is not None and door.type == "MESH":
+            self.door = _obstacle(
+                door.name, _hierarchy(door), depsgraph, np.array(door.matrix_world)
+            )
+        self.hinge = np.array(door.matrix_world.translation)[:2] if door is not None else None
+
+    @property
+    def names(self) -> list[str]:
+        return [o.name for o in self.static] + ([self.door.name] if self.door else [])
+
+    def depths(self, centres: np.ndarray, radii: np.ndarray, swing=None, skip=None) -> np.ndarray:
+        """(O, N, P) how deep each sphere (centres (N, P, 3), radii (P,)) enters each obstacle
+        (`names` order) on each of N frames, the door turned by `swing` (N,) radians about its
+        hinge (counter-clockwise seen from above). `skip` (N, P) bool: spheres not to test
+        against the door (a hand holding its handle)."""
+        out = np.zeros((len(self.names),) + centres.shape[:2])
+        for k, obstacle in enumerate(self.static):
+            out[k] = self._depths(obstacle, centres, radii)
+        if self.door is not None:
+            turned = centres.copy()
+            if swing is not None:
+                a = -np.asarray(swing, dtype=float)[:, None]
+                c, s = np.cos(a), np.sin(a)
+                rel = centres[..., :2] - self.hinge
+                turned[..., 0] = self.hinge[0] + c * rel[..., 0] - s * rel[..., 1]
+                turned[..., 1] = self.hinge[1] + s * rel[..., 0] + c * rel[..., 1]
+            out[-1] = self._depths(self.door, turned, radii, skip)
+        return out
+
+    @staticmethod
+    def _depths(obstacle: Obstacle, centres, radii, skip=None) -> np.ndarray:
+        depth = np.zeros(centres.shape[:2])
+        # only spheres reaching into the bounding box (in the object's axes) can touch the mesh
+        local = centres @ obstacle.to_local[:3, :3].T + obstacle.to_local[:3, 3]
+        near = np.all(
+            (local > obstacle.lo - radii[:, None]) & (local < obstacle.hi + radii[:, None]),
+            axis=-1,
+        )
+        if skip is not None:
+            near &= ~skip
+        frames, spheres = np.nonzero(near)
+        if not len(frames):
+            return depth
+        points = centres[frames, spheres]
+        found = np.zeros(len(points))
+        inside = np.zeros(len(points), dtype=bool)
+        for i, p in enumerate(points):
+            location, normal, _, distance = obstacle.tree.find_nearest(Vector(p))
+            if location is None:
+                found[i] = np.inf
+                continue
+            found[i] = distance
+            # inside, the nearest surface point lies straight along a face's inward normal;
+            # outside, beside an edge, the offset is square to the face (a dot product of 0)
+            inside[i] = (Vector(p) - location).dot(normal) < -0.5 * distance
+        depth[frames, spheres] = penetration(found, inside, radii[spheres])
+        return depth

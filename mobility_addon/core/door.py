@@ -1,0 +1,182 @@
+"""Open a door and walk through it (paper, Figure 8): random candidate paths from the walker's
+start through the handle's reach and the doorway to a goal, rounded to the controller's
+sharpest dark-blue radius, and the door's swing while the hand holds its handle.
+
+Everything is in the controller's start frame (x right, y forward, metres; angles counter-
+clockwise seen from above), as the curve follower's. No bpy: the scene's meshes are tested by
+the Blender side (blender/obstacles.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arm import reach_weights
+from .controller import Controller
+
+REACH = 0.95  # of the arm's length: the most the wrist is asked to reach from the shoulder
+OPEN = np.radians(85.0)  # where the door swings to
+SPEED = np.radians(180.0)  # per second: how fast the hand's shove swings the door at first
+HOLD = 0.1  # s: the hand holds the handle at least this long
+EASE = 0.4  # s the arm eases in before the grab and out after the release
+SPACING = 0.05  # m between the points of a rounded path (for a 0.9 m leg)
+
+
+@dataclass(frozen=True)
+class Doorway:
+    """A hinged door in the start frame: its hinge (2,), its handle when closed (3,), which
+    way it swings open away from the walker (`sign` of the Z rotation), the opening's centre
+    (2,), the direction through it toward the goal (2,), the one along the wall from the hinge
+    to the free edge (2,), and the opening's width (m)."""
+
+    hinge: np.ndarray
+    handle: np.ndarray
+    sign: float
+    centre: np.ndarray
+    through: np.ndarray
+    along: np.ndarray
+    width: float
+
+    def handle_at(self, swing) -> np.ndarray:
+        """(..., 3) the handle with the door turned by `swing` (...) radians (signed)."""
+        swing = np.asarray(swing, dtype=float)
+        rel = self.handle[:2] - self.hinge
+        c, s = np.cos(swing), np.sin(swing)
+        x = self.hinge[0] + c * rel[0] - s * rel[1]
+        y = self.hinge[1] + s * rel[0] + c * rel[1]
+        return np.stack([x, y, np.full_like(x, self.handle[2])], axis=-1)
+
+    def reachable_openings(self, shoulder: np.ndarray, reach: float):
+        """(lo, hi) (N,) the openings (radians away from the walker) that put the handle within
+        `reach` of shoulders (N, 3); lo > hi where none does."""
+        rel = self.handle[:2] - self.hinge
+        radius = np.hypot(*rel)
+        across = reach**2 - (self.handle[2] - shoulder[:, 2]) ** 2  # horizontal reach squared
+        to = shoulder[:, :2] - self.hinge
+        d = np.hypot(to[:, 0], to[:, 1])
+        cos = (radius**2 + d**2 - np.maximum(across, 0.0)) / np.maximum(2 * radius * d, 1e-12)
+        half = np.where((across > 0) & (cos <= 1.0), np.arccos(np.clip(cos, -1.0, 1.0)), -1.0)
+        middle = np.arctan2(to[:, 1], to[:, 0]) - np.arctan2(rel[1], rel[0])
+        middle = np.angle(np.exp(1j * middle)) * self.sign
+        return middle - half, middle + half
+
+
+def rounded_path(points: np.ndarray, radius: float, spacing: float) -> np.ndarray | None:
+    """The polyline `points` (P, 2) with every corner replaced by an arc of `radius`, sampled
+    every `spacing` metres; None when a corner's arc does not fit between its neighbours (the
+    path turns more sharply than the walk can in dark blue)."""
+    points = np.asarray(points, dtype=float)
+    d = np.diff(points, axis=0)
+    lengths = np.hypot(*d.T)
+    if np.any(lengths < 1e-6):
+        return None
+    u = d / lengths[:, None]
+    turn = np.angle(
+        np.exp(1j * (np.arctan2(u[1:, 1], u[1:, 0]) - np.arctan2(u[:-1, 1], u[:-1, 0])))
+    )
+    cut = radius * np.tan(np.abs(turn) / 2)  # the arc's tangent length on each side
+    room = lengths.copy()
+    room[:-1] -= cut
+    room[1:] -= cut
+    if np.any(room < -1e-9):
+        return None
+    out = [points[:1]]
+    for k in range(len(turn)):
+        corner = points[k + 1]
+        enter = corner - cut[k] * u[k]
+        out.append(_segment(out[-1][-1], enter, spacing))
+        if abs(turn[k]) > 1e-9:
+            left = np.array([-u[k, 1], u[k, 0]]) * np.sign(turn[k])
+            centre = enter + radius * left
+            a0 = np.arctan2(*(enter - centre)[::-1])
+            steps = max(int(np.ceil(radius * abs(turn[k]) / spacing)), 1)
+            a = a0 + turn[k] * np.arange(1, steps + 1) / steps
+            out.append(centre + radius * np.stack([np.cos(a), np.sin(a)], -1))
+    out.append(_segment(out[-1][-1], points[-1], spacing))
+    return np.concatenate(out)
+
+
+def _segment(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
+    """Points after `a` up to `b`, at most `spacing` apart."""
+    steps = max(int(np.ceil(np.hypot(*(b - a)) / spacing)), 1)
+    return a + (b - a) * (np.arange(1, steps + 1) / steps)[:, None]
+
+
+def candidate_waypoints(rng: np.random.Generator, door: Doorway, goal: np.ndarray, size: float):
+    """One random path's corners (5, 2): the start, a lead point ahead of it, one before the
+    door toward the handle's side, one beyond it (the line between them crosses the opening),
+    and the goal."""
+    lead = np.array([0.0, rng.uniform(0.2, 1.5) * size])
+    before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
+    before += door.along * rng.uniform(-0.1, 0.4) * door.width
+    beyond = door.centre + door.through * rng.uniform(0.5, 1.5) * size
+    beyond += door.along * rng.uniform(-0.3, 0.3) * door.width
+    return np.stack([np.zeros(2), lead, before, beyond, np.asarray(goal[:2], dtype=float)])
+
+
+@dataclass(frozen=True)
+class DoorHold:
+    """The hand on the handle: the door's swing per frame (signed radians), the arm's IK
+    weight and wrist target per frame, the held frames (grab, release), and why it failed."""
+
+    swing: np.ndarray  # (N,)
+    weight: np.ndarray  # (N,)
+    target: np.ndarray  # (N, 3)
+    held: tuple[int, int]
+    problem: str = ""
+
+
+def hold_door(door: Doorway, shoulder: np.ndarray, arm: float, fps: float) -> DoorHold:
+    """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) per
+    frame. The hand takes the handle on the first frame the closed handle is within reach and
+    shoves the door open: it swings away at SPEED, slowing evenly to a stop at OPEN, and the
+    hand follows the handle for as long as it stays within reach (at least HOLD)."""
+    n = len(shoulder)
+    lo, hi = door.reachable_openings(shoulder, REACH * arm)
+    speed = SPEED / fps
+    tau = np.arange(n, dtype=float)
+    swing_from_grab = speed * tau - speed**2 * tau**2 / (4 * OPEN)
+    swing_from_grab[tau > 2 * OPEN / speed] = OPEN
+    hold = max(round(HOLD * fps), 1)
+    # the first frame from which the handle stays within reach through the hold's first frames
+    ahead = np.arange(n - hold)[:, None] + np.arange(hold + 1)[None]
+    held = swing_from_grab[: hold + 1][None]
+    ok = np.all((lo[ahead] <= held + 1e-9) & (held <= hi[ahead] + 1e-9), axis=1)
+    if not ok.any():
+        gap = np.linalg.norm(door.handle - shoulder, axis=-1).min() - REACH * arm
+        if gap > 0:
+            return _failed(n, "the handle stays %.0f cm out of the hand's reach" % (100 * gap))
+        return _failed(n, "the handle leaves the hand's reach as soon as the door swings")
+    grab = int(np.argmax(ok))
+    opened = np.concatenate([np.zeros(grab), swing_from_grab[: n - grab]])
+    reachable = (lo <= opened + 1e-9) & (opened <= hi + 1e-9)
+    lost = np.flatnonzero(~reachable[grab:])
+    release = grab + (int(lost[0]) - 1 if len(lost) else n - 1 - grab)
+    swing = door.sign * opened
+    weight = reach_weights(n, (grab, release), round(EASE * fps))
+    return DoorHold(swing, weight, door.handle_at(swing), (grab, release))
+
+
+def _failed(n: int, problem: str) -> DoorHold:
+    return DoorHold(np.zeros(n), np.zeros(n), np.zeros((n, 3)), (0, -1), problem)
+
+
+def cycle_bodies(controller: Controller, closure: float, schedule) -> np.ndarray:
+    """World bone matrices (T, B, 4, 4) of chained cycles, each deformed on its own by the batch
+    controller (legs solved; the turn with the chain's heading closure, as a chained cycle
+    turns) and set down where the cycle before ends: the streamer's chain but for the eased
+    joins and the plants carried across them (millimetres at the feet), for testing many paths
+    fast. Frames as the streamer's: a cycle's first frame is the previous one's last."""
+    p = np.asarray(schedule, dtype=float)
+    pose = controller.pose(p[:, 0], p[:, 1] + closure, p[:, 2])
+    ends = pose.trajectory.matrices()[:, -1]  # (K, 4, 4) each cycle's end from the clip's start
+    to_origin = controller.ground_inverse[0]
+    place = np.eye(4)
+    out = []
+    for k in range(len(p)):
+        world = pose.world[k] if k == 0 else pose.world[k, 1:]
+        out.append(np.where(controller.moved[:, None, None], place @ world, world))
+        place = place @ ends[k] @ to_origin
+    return np.concatenate(out)
