@@ -323,7 +323,7 @@ DOORWAY = (0.6, 3.2, math.radians(-25.0))  # opening centre and the wall's turn:
 OPENING = (1.0, 2.1)  # width, height
 WALL = (7.0, 2.5, 0.12)  # length, height, thickness
 DOOR_PANEL = (0.98, 2.08, 0.04)  # width, height, thickness
-HANDLE = (0.07, 0.06, 1.1)  # from the free edge, off the approach face, height
+HANDLE = (0.07, 0.06, 1.2)  # from the free edge, off the approach face, height
 GOAL = (0.3, 2.5)  # beyond the doorway, in its frame
 
 

@@ -18,13 +18,13 @@ from ..core.arm import arm_chains, arm_length, solve_arm
 from ..core.body import body_capsules
 from ..core.clip import ClipError
 from ..core.door import (
-    SPACING,
+    SPEEDS,
     DoorHold,
     Doorway,
-    candidate_waypoints,
+    candidate_path,
     cycle_bodies,
     hold_door,
-    rounded_path,
+    sharpest_turn,
 )
 from ..core.follow import Gait, follow_path, sharpest_radius
 from ..core.stream import ChainSettings, CyclePlan
@@ -37,7 +37,7 @@ from .plan import step_set
 from .steps import chained_poses, generate_steps
 
 log = logging.getLogger(__name__)
-TRIES = 60  # candidate paths before giving up
+TRIES = 200  # candidate paths before giving up
 PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SEED = 1
@@ -66,10 +66,11 @@ class DoorResult:
     rejections: dict  # cause -> count
     seconds: float  # planning: paths, walks and tests until the first feasible one
     verify_seconds: float  # the feasible walk's frames made and tested exactly
+    first_frame: int  # the scene frame of the walk's first frame
 
     def describe(self) -> str:
         rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
-        grab, release = self.plan.hold.held
+        grab, release = (self.first_frame + k for k in self.plan.hold.held)
         return (
             "Baked '%s' and '%s': %s, the %s hand on the handle from frame %d to %d; found on "
             "try %d in %.0f ms (rejected: %s), checked in %.0f ms"
@@ -119,12 +120,6 @@ def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) ->
     return Doorway(hinge, handle, sign, centre, through, along, width)
 
 
-def _holding_side(door: Doorway) -> str:
-    """The hand on the handle's side of the way through (right of the walk: the right hand)."""
-    right = np.array([door.through[1], -door.through[0]])
-    return "r" if (door.handle[:2] - door.centre) @ right > 0 else "l"
-
-
 def _world_spheres(capsules, world_s: np.ndarray, start: np.ndarray):
     """Capsule spheres of start-frame bone matrices, in world space."""
     centres, radii, owner = capsules.spheres(world_s)
@@ -145,20 +140,23 @@ class _Tester:
         self.goal = goal
         self.door = _door_in_start_frame(door_obj, handle_obj, goal, self.to_start)
         sk = controller.clip.skeleton
-        arms = arm_chains(sk, analysis.bone_map)
-        self.side = _holding_side(self.door)
-        if self.side not in arms:
+        self.arms = arm_chains(sk, analysis.bone_map)
+        if not self.arms:
             raise ClipError(
-                "the handle is on the %s of the way through but the %s arm is not mapped; map "
-                "its upper arm, forearm and hand (Bone Map)"
-                % ((("right",) * 2) if self.side == "r" else (("left",) * 2))
+                "'%s' has no arm mapped to reach the handle with: map an upper arm, forearm and "
+                "hand (Bone Map)" % obj.name
             )
-        self.arm = arms[self.side]
         self.grip = GRIP * size
-        self.arm_length = arm_length(self.arm, controller.world, self.grip)
+        self.arm_lengths = {
+            side: arm_length(arm, controller.world, self.grip) for side, arm in self.arms.items()
+        }
         self.capsules = body_capsules(sk, analysis.bone_map, size)
-        held = {"%s_%s" % (part, self.side) for part in ("forearm", "hand")}
-        self.held_capsules = np.array([name in held for name in self.capsules.names])
+        self.held_capsules = {
+            side: np.array(
+                [name in ("forearm_" + side, "hand_" + side) for name in self.capsules.names]
+            )
+            for side in self.arms
+        }
         self.obstacles = SceneObstacles(bpy.context, obj, door_obj, analysis.contacts.floor, size)
         self.steps = step_set(controller)
         if not len(self.steps.params):
@@ -172,9 +170,9 @@ class _Tester:
 
     def walk(self, rng) -> tuple[tuple | None, str]:
         """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
-        corners = candidate_waypoints(rng, self.door, self.goal, self.size)
-        path = rounded_path(corners, self.radius, SPACING * self.size)
-        if path is None:
+        self.speed = rng.uniform(*SPEEDS)
+        path = candidate_path(rng, self.door, self.goal, self.size)
+        if sharpest_turn(path) > 1.0 / self.radius:
             return None, "turning more sharply than the walk can in dark blue"
         # shorter strides than the walk's own give the hand time to open the door
         stride = rng.uniform(0.5, 1.0) * self.stride
@@ -186,21 +184,28 @@ class _Tester:
 
     def test(self, world: np.ndarray) -> tuple[DoorPlan | None, str, float]:
         """(plan, '', depth) when the chained frames' bones (T, B, 4, 4, world) reach the
-        handle and stay clear of every mesh, else (None, cause, depth)."""
+        handle with either hand and stay clear of every mesh, else (None, cause, depth) of the
+        hand that came closest."""
         world_s = self.to_start @ world
-        shoulder = world_s[:, self.arm.upper, :3, 3]
-        hold = hold_door(self.door, shoulder, self.arm_length, self.fps)
-        if hold.problem:
-            return None, "out of the handle's reach", 0.0
-        solved = solve_arm(self.arm, world_s, hold.target, hold.weight, self.grip)
-        centres, radii, owner = _world_spheres(self.capsules, solved.world, self.start)
-        skip = (hold.weight[:, None] > 0) & self.held_capsules[owner][None]
-        depths = self.obstacles.depths(centres, radii, hold.swing, skip)
-        worst = depths.max(axis=(1, 2))
-        k = int(np.argmax(worst))
-        if worst[k] > PENETRATION * self.size:
-            return None, "hitting '%s'" % self.obstacles.names[k], float(worst[k])
-        return DoorPlan((), self.start @ solved.world, hold, self.side, float(worst[k])), "", 0.0
+        causes = []
+        for side, arm in self.arms.items():
+            shoulder = world_s[:, arm.upper, :3, 3]
+            hold = hold_door(self.door, shoulder, self.arm_lengths[side], self.fps, self.speed)
+            if hold.problem:
+                causes.append((np.inf, "out of the handle's reach", 0.0))
+                continue
+            solved = solve_arm(arm, world_s, hold.target, hold.weight, self.grip)
+            centres, radii, owner = _world_spheres(self.capsules, solved.world, self.start)
+            skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
+            depths = self.obstacles.depths(centres, radii, hold.swing, skip)
+            worst = depths.max(axis=(1, 2))
+            k = int(np.argmax(worst))
+            if worst[k] <= PENETRATION * self.size:
+                plan = DoorPlan((), self.start @ solved.world, hold, side, float(worst[k]))
+                return plan, "", float(worst[k])
+            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k], float(worst[k])))
+        _, cause, depth = min(causes)
+        return None, cause, depth
 
 
 def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED, tries=TRIES):
@@ -267,8 +272,19 @@ def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED
         "goal": goal_obj.name,
         "hand": plan.side,
         "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
+        "reaching": [int(frames[k]) for k in np.flatnonzero(plan.hold.weight > 0)[[0, -1]]],
+        "grip_m": tester.grip,
     }
-    done = DoorResult(baked.action, door_action, plan, attempt, dict(rejections), searched, verify)
+    done = DoorResult(
+        baked.action,
+        door_action,
+        plan,
+        attempt,
+        dict(rejections),
+        searched,
+        verify,
+        int(frames[0]),
+    )
     log.info("%s", done.describe())
     if report is not None:
         report({"INFO"}, done.describe())

@@ -12,7 +12,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
 from ..core.clip import ClipError
 from ..core.steering import SteerSettings
-from . import analysis, coverage, deform, follow, plan, progress, properties, steer, steps
+from . import analysis, coverage, deform, door, follow, plan, progress, properties, steer, steps
 
 log = logging.getLogger(__name__)
 
@@ -266,6 +266,41 @@ class MOBILITY_OT_follow_curve(bpy.types.Operator):
                     "No curve object named '%s'; pick one in the Mobility panel" % self.curve
                 )
             follow.follow_curve(context.active_object, curve, report=self.report)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_plan_door(bpy.types.Operator):
+    bl_idname = "mobility.plan_door"
+    bl_label = "Open Door"
+    bl_description = (
+        "Plan a walk through the door to the goal: random paths through the handle's reach, "
+        "walked in dark-blue cycles, kept when the body clears every mesh and a hand takes the "
+        "handle; bake the walk with the arm on the handle, and the door's swing in its own action"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    door: StringProperty(name="Door", description="Hinged door mesh (origin on the hinge)")
+    handle: StringProperty(name="Handle", description="Object on the door the hand takes")
+    goal: StringProperty(name="Goal", description="Object beyond the door where the walk ends")
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        try:
+            found = []
+            for label, name in (("door", self.door), ("handle", self.handle), ("goal", self.goal)):
+                obj = bpy.data.objects.get(name) if name else None
+                if name and obj is None:
+                    raise ClipError(
+                        "No %s object named '%s'; pick one in the Mobility panel (Open Door)"
+                        % (label, name)
+                    )
+                found.append(obj)
+            door.plan_door(context.active_object, *found, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
@@ -561,6 +596,7 @@ classes = (
     MOBILITY_OT_add_root_motion,
     MOBILITY_OT_plan_to_target,
     MOBILITY_OT_follow_curve,
+    MOBILITY_OT_plan_door,
     MOBILITY_OT_step_to_target,
     MOBILITY_OT_generate_steps,
     MOBILITY_OT_cycle_add,

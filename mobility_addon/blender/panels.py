@@ -196,6 +196,22 @@ class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
             box.label(text=text[0].upper() + text[1:], icon="ERROR")
 
 
+class MOBILITY_PT_door(_ArmatureSubPanel, bpy.types.Panel):
+    bl_idname = "MOBILITY_PT_door"
+    bl_label = "Open Door"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        d = context.active_object.mobility.door
+        layout = self.layout
+        for name in ("door", "handle", "goal"):
+            layout.prop(d, name)
+        row = layout.row()
+        row.enabled = all((d.door, d.handle, d.goal))
+        op = row.operator("mobility.plan_door", icon="MOD_BUILD")
+        op.door, op.handle, op.goal = (o.name if o else "" for o in (d.door, d.handle, d.goal))
+
+
 class MOBILITY_UL_cycles(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0):
         row = layout.row(align=True)
@@ -258,6 +274,7 @@ classes = (
     MOBILITY_PT_analysis,
     MOBILITY_PT_deform,
     MOBILITY_PT_follow,
+    MOBILITY_PT_door,
     MOBILITY_UL_cycles,
     MOBILITY_PT_steps,
     MOBILITY_PT_coverage,

@@ -277,6 +277,32 @@ def _is_curve(_settings, obj) -> bool:
     return obj.type == "CURVE"
 
 
+def _is_mesh(_settings, obj) -> bool:
+    return obj.type == "MESH"
+
+
+class MOBILITY_PG_door(bpy.types.PropertyGroup):
+    """Open Door: the door, its handle and the goal beyond it."""
+
+    door: PointerProperty(
+        name="Door",
+        description="Hinged door mesh: its origin on the hinge, its swing its Z rotation",
+        type=bpy.types.Object,
+        poll=_is_mesh,
+    )
+    handle: PointerProperty(
+        name="Handle",
+        description="Object (an Empty) on the door's approach side that the hand takes, a child "
+        "of the door",
+        type=bpy.types.Object,
+    )
+    goal: PointerProperty(
+        name="Goal",
+        description="Object (an Empty) beyond the door where the walk ends",
+        type=bpy.types.Object,
+    )
+
+
 class MOBILITY_PG_follow(bpy.types.PropertyGroup):
     """Follow Curve: the curve, and what the last run measured."""
 
@@ -378,6 +404,7 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
     follow: PointerProperty(
         name="Follow", description="Follow Curve settings and results", type=MOBILITY_PG_follow
     )
+    door: PointerProperty(name="Door", description="Open Door settings", type=MOBILITY_PG_door)
     cycles: CollectionProperty(
         name="Cycles",
         description="Per-cycle parameters for Generate Steps",
@@ -419,6 +446,7 @@ classes = (
     MOBILITY_PG_cycle,
     MOBILITY_PG_departure,
     MOBILITY_PG_follow,
+    MOBILITY_PG_door,
     MOBILITY_PG_settings,
 )
 _register, _unregister = bpy.utils.register_classes_factory(classes)

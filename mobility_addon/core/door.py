@@ -19,6 +19,7 @@ from .controller import Controller
 REACH = 0.95  # of the arm's length: the most the wrist is asked to reach from the shoulder
 OPEN = np.radians(85.0)  # where the door swings to
 SPEED = np.radians(180.0)  # per second: how fast the hand's shove swings the door at first
+SPEEDS = (np.radians(60.0), np.radians(240.0))  # the range candidate shoves are drawn from
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.4  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a rounded path (for a 0.9 m leg)
@@ -63,57 +64,53 @@ class Doorway:
         return middle - half, middle + half
 
 
-def rounded_path(points: np.ndarray, radius: float, spacing: float) -> np.ndarray | None:
-    """The polyline `points` (P, 2) with every corner replaced by an arc of `radius`, sampled
-    every `spacing` metres; None when a corner's arc does not fit between its neighbours (the
-    path turns more sharply than the walk can in dark blue)."""
-    points = np.asarray(points, dtype=float)
-    d = np.diff(points, axis=0)
-    lengths = np.hypot(*d.T)
-    if np.any(lengths < 1e-6):
-        return None
-    u = d / lengths[:, None]
-    turn = np.angle(
-        np.exp(1j * (np.arctan2(u[1:, 1], u[1:, 0]) - np.arctan2(u[:-1, 1], u[:-1, 0])))
-    )
-    cut = radius * np.tan(np.abs(turn) / 2)  # the arc's tangent length on each side
-    room = lengths.copy()
-    room[:-1] -= cut
-    room[1:] -= cut
-    if np.any(room < -1e-9):
-        return None
+def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
+    """(Q, 2) a C1 curve through `points` (P, 2) leaving each along its tangent (P, 2, with
+    the tangent's length as the cubic Hermite weight), sampled about `spacing` apart."""
     out = [points[:1]]
-    for k in range(len(turn)):
-        corner = points[k + 1]
-        enter = corner - cut[k] * u[k]
-        out.append(_segment(out[-1][-1], enter, spacing))
-        if abs(turn[k]) > 1e-9:
-            left = np.array([-u[k, 1], u[k, 0]]) * np.sign(turn[k])
-            centre = enter + radius * left
-            a0 = np.arctan2(*(enter - centre)[::-1])
-            steps = max(int(np.ceil(radius * abs(turn[k]) / spacing)), 1)
-            a = a0 + turn[k] * np.arange(1, steps + 1) / steps
-            out.append(centre + radius * np.stack([np.cos(a), np.sin(a)], -1))
-    out.append(_segment(out[-1][-1], points[-1], spacing))
+    for k in range(len(points) - 1):
+        p0, p1, m0, m1 = points[k], points[k + 1], tangents[k], tangents[k + 1]
+        steps = max(int(np.ceil(np.hypot(*(p1 - p0)) * 1.3 / spacing)), 2)
+        t = (np.arange(1, steps + 1) / steps)[:, None]
+        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        out.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
     return np.concatenate(out)
 
 
-def _segment(a: np.ndarray, b: np.ndarray, spacing: float) -> np.ndarray:
-    """Points after `a` up to `b`, at most `spacing` apart."""
-    steps = max(int(np.ceil(np.hypot(*(b - a)) / spacing)), 1)
-    return a + (b - a) * (np.arange(1, steps + 1) / steps)[:, None]
+def sharpest_turn(path: np.ndarray) -> float:
+    """The largest curvature (1/m) along a sampled path (Q, 2): the turn between successive
+    steps over their mean length."""
+    d = np.diff(path, axis=0)
+    lengths = np.hypot(*d.T)
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    return float((turn / np.maximum(0.5 * (lengths[1:] + lengths[:-1]), 1e-9)).max())
 
 
-def candidate_waypoints(rng: np.random.Generator, door: Doorway, goal: np.ndarray, size: float):
-    """One random path's corners (5, 2): the start, a lead point ahead of it, one before the
-    door toward the handle's side, one beyond it (the line between them crosses the opening),
-    and the goal."""
-    lead = np.array([0.0, rng.uniform(0.2, 1.5) * size])
+def candidate_path(
+    rng: np.random.Generator, door: Doorway, goal: np.ndarray, size: float
+) -> np.ndarray:
+    """A random smooth path (Q, 2) from the start (facing +y) through a point before the door
+    toward the handle's side (up to in front of the wall beside it, to reach the handle from
+    there), leaving it about square to the doorway, on to the goal."""
     before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
-    before += door.along * rng.uniform(-0.1, 0.4) * door.width
-    beyond = door.centre + door.through * rng.uniform(0.5, 1.5) * size
-    beyond += door.along * rng.uniform(-0.3, 0.3) * door.width
-    return np.stack([np.zeros(2), lead, before, beyond, np.asarray(goal[:2], dtype=float)])
+    before += door.along * rng.uniform(-0.1, 0.8) * door.width
+    goal = np.asarray(goal[:2], dtype=float)
+    points = np.stack([np.zeros(2), before, goal])
+    chords = np.hypot(*np.diff(points, axis=0).T)
+    directions = [
+        np.array([0.0, 1.0]),
+        _turned(door.through, rng.uniform(-0.35, 0.35)),  # radians off square
+        (goal - before) / max(chords[-1], 1e-9),
+    ]
+    weights = np.array([chords[0], chords.min(), chords[1]]) * rng.uniform(0.7, 1.5, 3)
+    return hermite_path(points, np.array(directions) * weights[:, None], SPACING * size)
+
+
+def _turned(v: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
 @dataclass(frozen=True)
@@ -128,14 +125,16 @@ class DoorHold:
     problem: str = ""
 
 
-def hold_door(door: Doorway, shoulder: np.ndarray, arm: float, fps: float) -> DoorHold:
+def hold_door(
+    door: Doorway, shoulder: np.ndarray, arm: float, fps: float, speed: float = SPEED
+) -> DoorHold:
     """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) per
     frame. The hand takes the handle on the first frame the closed handle is within reach and
     shoves the door open: it swings away at SPEED, slowing evenly to a stop at OPEN, and the
     hand follows the handle for as long as it stays within reach (at least HOLD)."""
     n = len(shoulder)
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
-    speed = SPEED / fps
+    speed = speed / fps
     tau = np.arange(n, dtype=float)
     swing_from_grab = speed * tau - speed**2 * tau**2 / (4 * OPEN)
     swing_from_grab[tau > 2 * OPEN / speed] = OPEN

@@ -1,0 +1,196 @@
+"""Open Door (paper, Figure 8) on Blender's evaluated pose: the sample scene and variants made
+here (the doorway moved and turned, a door hinged on the other jamb, a box on the way). The
+body's capsules (the add-on's layout on Blender's bones) are tested against Blender's own
+evaluated meshes frame by frame, the hand against the handle's evaluated position."""
+
+import numpy as np
+import pytest
+from helpers import (
+    assert_unchanged,
+    chain_measures,
+    evaluated_world,
+    source_snapshot,
+    submodule,
+)
+
+DEG = np.pi / 180
+TOLERANCE = 0.01  # m a capsule may enter a mesh (the issue's 1 cm)
+
+
+def open_door_scene(sample, bpy):
+    obj = sample("door.blend")
+    bpy.ops.mobility.analyze_clip()
+    return obj
+
+
+def move_doorway(bpy, matrix):
+    """The wall, the door (its handle follows) and the goal moved rigidly by `matrix`."""
+    from mathutils import Matrix
+
+    m = Matrix(matrix.tolist())
+    for name in ("Wall", "Door", "Goal"):
+        o = bpy.data.objects[name]
+        o.matrix_world = m @ o.matrix_world
+    bpy.context.view_layer.update()
+
+
+def doorway_centre(bpy):
+    wall = np.array(bpy.data.objects["Wall"].matrix_world)
+    return wall[:3, 3]
+
+
+BOX_QUADS = ((0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5))
+
+
+def add_box(bpy, name, size, matrix):
+    """A closed box mesh object (outward faces), its base centred on its origin."""
+    from mathutils import Matrix
+
+    x, y, z = (v / 2 for v in size[:2]) + (size[2],)
+    corners = [(a, b, c) for c in (0.0, z) for b in (-y, y) for a in (-x, x)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(corners, [], BOX_QUADS)
+    box = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(box)
+    box.matrix_world = Matrix(np.asarray(matrix).tolist())
+    return box
+
+
+def variant(addon, bpy, obj, name):
+    from mathutils import Matrix, Vector
+
+    wall = np.array(bpy.data.objects["Wall"].matrix_world)
+    centre = wall[:3, 3]
+    if name == "moved":  # 1 m along the wall and turned 30 degrees about the doorway
+        turn = (
+            Matrix.Translation(Vector(centre) + Vector(wall[:3, 0]))
+            @ Matrix.Rotation(30 * DEG, 4, "Z")
+            @ Matrix.Translation(-Vector(centre))
+        )
+        move_doorway(bpy, np.array(turn))
+    elif name == "other_way":  # hinged on the right jamb, the handle on its approach face
+        door = bpy.data.objects["Door"]
+        width = door.dimensions.x
+        hinge = Matrix(wall.tolist()) @ Matrix.Translation((0.5, 0.06, 0.0))
+        door.matrix_world = hinge @ Matrix.Rotation(np.pi, 4, "Z")
+        handle = bpy.data.objects["Handle"]
+        handle.location = (width - 0.07, 0.06, handle.location.z)
+    elif name == "obstacle":  # a box half way between the walker's start and the doorway
+        controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+        start = controller.trajectory.matrices()[0][:3, 3]
+        middle = np.eye(4)
+        middle[:2, 3] = 0.5 * (start + centre)[:2]
+        add_box(bpy, "Box", (0.5, 0.5, 0.9), middle)
+    bpy.context.view_layer.update()
+
+
+def mesh_trees(bpy, names):
+    """BVH trees of the meshes as they are now, in world space (the test meshes have no
+    modifiers, so their data is what Blender evaluates)."""
+    from mathutils.bvhtree import BVHTree
+
+    trees = {}
+    for name in names:
+        obj = bpy.data.objects[name]
+        m = np.array(obj.matrix_world)
+        verts = [tuple(m[:3, :3] @ np.array(v.co) + m[:3, 3]) for v in obj.data.vertices]
+        trees[name] = BVHTree.FromPolygons(verts, [list(p.vertices) for p in obj.data.polygons])
+    return trees
+
+
+def depth(tree, centres, radii):
+    """How deep spheres enter a closed mesh: radius minus the signed distance to the surface
+    (negative inside: the nearest point lies along the face's inward normal)."""
+    from mathutils import Vector
+
+    worst = np.zeros(len(centres))
+    for k, (p, r) in enumerate(zip(centres, radii)):
+        location, normal, _, distance = tree.find_nearest(Vector(p))
+        inside = (Vector(p) - location).dot(normal) < -0.5 * distance
+        worst[k] = r - (-distance if inside else distance)
+    return np.maximum(worst, 0.0)
+
+
+def plan_and_measure(addon, bpy, obj, obstacles):
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    result = bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
+    assert result == {"FINISHED"}
+    action = obj.animation_data.action
+    assert action.name == "ACCAD_Walk [door]"
+    door = bpy.data.objects["Door"]
+    assert door.animation_data.action.name == "Door [door]"
+    assert_unchanged(before, source)
+    info = action["mobility_door"]
+    first, last = (round(f) for f in action.frame_range)
+    frames = np.arange(first, last + 1)
+    names = [b.name for b in obj.data.bones]
+    world = evaluated_world(bpy, obj, frames, names)
+    built = submodule(addon, "blender.analysis").build_controller(obj)
+    controller = built.controller
+    capsules = submodule(addon, "core.body").body_capsules(
+        controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
+    )
+    centres, radii, owner = capsules.spheres(world)
+    side = info["hand"]
+    holding = np.isin(owner, [capsules.index(n + "_" + side) for n in ("forearm", "hand")])
+    reaching = set(range(info["reaching"][0], info["reaching"][1] + 1))
+    handle = bpy.data.objects["Handle"]
+    hand = names.index(controller.analysis.bone_map["hand_" + side])
+    worst = dict.fromkeys(obstacles + ["Door"], 0.0)
+    hand_gap = 0.0
+    swings = []
+    for k, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        trees = mesh_trees(bpy, obstacles + ["Door"])
+        swings.append(door.rotation_euler.z)
+        for name, tree in trees.items():
+            keep = ~holding if name == "Door" and f in reaching else np.ones(len(radii), bool)
+            worst[name] = max(worst[name], depth(tree, centres[k][keep], radii[keep]).max())
+        if info["held"][0] <= f <= info["held"][1]:
+            axis = world[k, hand, :3, 1] / np.linalg.norm(world[k, hand, :3, 1])
+            palm = world[k, hand, :3, 3] + info["grip_m"] * axis
+            hand_gap = max(
+                hand_gap, np.linalg.norm(palm - np.array(handle.matrix_world.translation))
+            )
+    goal = np.array(bpy.data.objects["Goal"].matrix_world.translation)[:2]
+    hips = world[-1, names.index(controller.analysis.bone_map["hips"]), :2, 3]
+    slide, *_ = chain_measures(bpy, addon, obj, action, frames)
+    return worst, hand_gap, np.hypot(*(hips - goal)), slide, np.array(swings)
+
+
+@pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])
+def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
+    obj = open_door_scene(sample, bpy)
+    variant(addon, bpy, obj, name)
+    obstacles = ["Wall"] + (["Box"] if name == "obstacle" else [])
+    worst, hand_gap, goal_miss, slide, swings = plan_and_measure(addon, bpy, obj, obstacles)
+    for mesh, d in worst.items():
+        assert d <= TOLERANCE + 1e-4, "a capsule enters '%s' by %.1f cm" % (mesh, 100 * d)
+    assert hand_gap < 0.02, "the hand is %.1f cm from the handle while holding it" % (
+        100 * hand_gap
+    )
+    assert goal_miss < 0.05, "the walk ends %.1f cm from the goal" % (100 * goal_miss)
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+    opened = np.abs(swings - swings[0]).max()
+    assert opened > 60 * DEG, "the door opens only %.0f deg" % np.degrees(opened)
+
+
+def test_a_doorway_narrower_than_the_body_is_refused_and_nothing_baked(addon, sample, bpy):
+    obj = open_door_scene(sample, bpy)
+    # two posts narrow the opening to 30 cm around its middle
+    wall = np.array(bpy.data.objects["Wall"].matrix_world)
+    for x in (-0.33, 0.33):
+        post = wall.copy()
+        post[:3, 3] += x * wall[:3, 0]
+        add_box(bpy, "Post", (0.36, 0.12, 2.1), post)
+    bpy.context.view_layer.update()
+    actions = {a.name for a in bpy.data.actions}
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    with pytest.raises(RuntimeError, match=r"no feasible walk through 'Door'.*nothing was baked"):
+        bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
+    assert {a.name for a in bpy.data.actions} == actions
+    assert obj.animation_data.action == source
+    assert bpy.data.objects["Door"].animation_data is None
+    assert_unchanged(before, source)
