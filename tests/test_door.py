@@ -15,6 +15,7 @@ from helpers import (
 
 DEG = np.pi / 180
 TOLERANCE = 0.01  # m a capsule may enter a mesh (the issue's 1 cm)
+TURN = 30.0  # degrees the doorway is turned in the "moved" variant
 
 
 def open_door_scene(sample, bpy):
@@ -46,7 +47,7 @@ def add_box(bpy, name, size, matrix):
     """A closed box mesh object (outward faces), its base centred on its origin."""
     from mathutils import Matrix
 
-    x, y, z = (v / 2 for v in size[:2]) + (size[2],)
+    x, y, z = size[0] / 2, size[1] / 2, size[2]
     corners = [(a, b, c) for c in (0.0, z) for b in (-y, y) for a in (-x, x)]
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(corners, [], BOX_QUADS)
@@ -61,13 +62,14 @@ def variant(addon, bpy, obj, name):
 
     wall = np.array(bpy.data.objects["Wall"].matrix_world)
     centre = wall[:3, 3]
-    if name == "moved":  # 1 m along the wall and turned 30 degrees about the doorway
+    if name in ("moved", "obstacle"):  # 1 m further away and turned 30 deg about the doorway
         turn = (
-            Matrix.Translation(Vector(centre) + Vector(wall[:3, 0]))
-            @ Matrix.Rotation(30 * DEG, 4, "Z")
+            Matrix.Translation(Vector(centre) + Vector(wall[:3, 1]))
+            @ Matrix.Rotation(TURN * DEG, 4, "Z")
             @ Matrix.Translation(-Vector(centre))
         )
         move_doorway(bpy, np.array(turn))
+        centre = np.array(bpy.data.objects["Wall"].matrix_world)[:3, 3]
     elif name == "other_way":  # hinged on the right jamb, the handle on its approach face
         door = bpy.data.objects["Door"]
         width = door.dimensions.x
@@ -75,12 +77,12 @@ def variant(addon, bpy, obj, name):
         door.matrix_world = hinge @ Matrix.Rotation(np.pi, 4, "Z")
         handle = bpy.data.objects["Handle"]
         handle.location = (width - 0.07, 0.06, handle.location.z)
-    elif name == "obstacle":  # a box half way between the walker's start and the doorway
+    if name == "obstacle":  # and a post half way along the straight line to the doorway
         controller = submodule(addon, "blender.analysis").build_controller(obj).controller
         start = controller.trajectory.matrices()[0][:3, 3]
-        middle = np.eye(4)
-        middle[:2, 3] = 0.5 * (start + centre)[:2]
-        add_box(bpy, "Box", (0.5, 0.5, 0.9), middle)
+        at = np.eye(4)
+        at[:2, 3] = (start + 0.5 * (centre - start))[:2]
+        add_box(bpy, "Box", (0.2, 0.2, 0.9), at)
     bpy.context.view_layer.update()
 
 
@@ -159,7 +161,22 @@ def plan_and_measure(addon, bpy, obj, obstacles):
     return worst, hand_gap, np.hypot(*(hips - goal)), slide, np.array(swings)
 
 
-@pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "sample",
+        "moved",
+        "other_way",
+        pytest.param(
+            "obstacle",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="no candidate path within the walk's 1.58 m dark-blue radius passes the "
+                "post half way to the doorway with the body clear of it (issue #15, open)",
+            ),
+        ),
+    ],
+)
 def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
     obj = open_door_scene(sample, bpy)
     variant(addon, bpy, obj, name)

@@ -37,7 +37,7 @@ from .plan import step_set
 from .steps import chained_poses, generate_steps
 
 log = logging.getLogger(__name__)
-TRIES = 200  # candidate paths before giving up
+TRIES = 400  # candidate paths before giving up
 PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SEED = 1
@@ -164,6 +164,7 @@ class _Tester:
                 "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
             )
         self.radius = sharpest_radius(self.steps)
+        self.avoid: list[np.ndarray] = []  # start-frame points where earlier paths hit a mesh
         self.stride = Gait.of(self.steps).stride
         self.closure = CyclePlan.of(controller, ChainSettings()).closure
         self.fps = controller.clip.fps
@@ -171,7 +172,7 @@ class _Tester:
     def walk(self, rng) -> tuple[tuple | None, str]:
         """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
         self.speed = rng.uniform(*SPEEDS)
-        path = candidate_path(rng, self.door, self.goal, self.size)
+        path = candidate_path(rng, self.door, self.goal, self.size, self.avoid)
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, "turning more sharply than the walk can in dark blue"
         # shorter strides than the walk's own give the hand time to open the door
@@ -203,6 +204,9 @@ class _Tester:
             if worst[k] <= PENETRATION * self.size:
                 plan = DoorPlan((), self.start @ solved.world, hold, side, float(worst[k]))
                 return plan, "", float(worst[k])
+            if k < len(self.obstacles.static):  # steer later paths around what this one hit
+                frame, sphere = np.unravel_index(np.argmax(depths[k]), depths[k].shape)
+                self.avoid.append((self.to_start @ np.append(centres[frame, sphere], 1.0))[:2])
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k], float(worst[k])))
         _, cause, depth = min(causes)
         return None, cause, depth
