@@ -3,7 +3,7 @@
     blender -b FILE.blend -P scripts/mobility_cli.py -- SUBCOMMAND [options]
     python scripts/mobility_cli.py SUBCOMMAND --blend FILE.blend [options]
 
-Subcommands: analyze, deform, step-to, plan-to, follow, root-motion, steps, coverage, steer,
+Subcommands: analyze, deform, step-to, plan-to, follow, door, root-motion, steps, coverage, steer,
 batch (a folder of clips, see scripts/batch.py) (see --help of each). Common options: --object
 NAME, --action NAME (the clip), --controller cycle|start|stop|step, --contact-height M,
 --contact-speed M/S, --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the
@@ -196,6 +196,34 @@ def cmd_follow(args, package, obj) -> dict:
     }
 
 
+def cmd_door(args, package, obj) -> dict:
+    objects = []
+    for label in ("door", "handle", "goal"):
+        name = getattr(args, label)
+        found = bpy.data.objects.get(name)
+        if found is None:
+            raise LookupError("no %s object named '%s'" % (label, name))
+        objects.append(found)
+    result = _module(package, "blender.door").plan_door(obj, *objects, seed=args.seed)
+    print(result.describe())
+    grab, release = (result.first_frame + k for k in result.plan.hold.held)
+    return {
+        "action": result.action.name,
+        "door_action": result.door_action.name,
+        "hand": "left" if result.plan.side == "l" else "right",
+        "held_frames": [grab, release],
+        "cycles": [
+            {"stretch_m": s, "turn_deg": math.degrees(t), "orientation_deg": math.degrees(o)}
+            for s, t, o in result.plan.schedule
+        ],
+        "tries": result.tries,
+        "rejections": result.rejections,
+        "planning_s": result.seconds,
+        "check_s": result.verify_seconds,
+        "deepest_penetration_m": result.plan.depth,
+    }
+
+
 def cmd_root_motion(args, package, obj) -> dict:
     action = _module(package, "blender.deform").add_root_motion(obj, print_report)
     return {"action": action.name, "frames": list(action.frame_range)}
@@ -322,6 +350,11 @@ def parser() -> argparse.ArgumentParser:
     placement_arguments(pt)
     fc = sub.add_parser("follow", help="walk along a curve in dark-blue cycles, baked")
     fc.add_argument("--curve", required=True, help="Bezier or poly curve object, from its start")
+    dr = sub.add_parser("door", help="open a door and walk through it to a goal, baked")
+    dr.add_argument("--door", required=True, help="hinged door mesh (origin on the hinge)")
+    dr.add_argument("--handle", required=True, help="object on the door the hand takes")
+    dr.add_argument("--goal", required=True, help="object beyond the door where the walk ends")
+    dr.add_argument("--seed", type=int, default=1, help="seed of the random candidate paths")
     sub.add_parser("root-motion", help="bake an in-place clip's inferred travel into a new action")
     c = sub.add_parser("steps", help="chain cycles into one new action")
     c.add_argument("--count", type=int, default=4, help="cycles with the constant parameters")
@@ -399,6 +432,7 @@ COMMANDS = {
     "root-motion": cmd_root_motion,
     "plan-to": cmd_plan_to,
     "follow": cmd_follow,
+    "door": cmd_door,
     "steps": cmd_steps,
     "coverage": cmd_coverage,
     "steer": cmd_steer,

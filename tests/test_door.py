@@ -211,3 +211,41 @@ def test_a_doorway_narrower_than_the_body_is_refused_and_nothing_baked(addon, sa
     assert obj.animation_data.action == source
     assert bpy.data.objects["Door"].animation_data is None
     assert_unchanged(before, source)
+
+
+def test_the_cli_plans_the_door_and_saves_both_actions(addon, bpy, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from helpers import ROOT, SAMPLES
+
+    out, report = tmp_path / "door_out.blend", tmp_path / "door.json"
+    command = [sys.executable, str(ROOT / "scripts" / "mobility_cli.py"), "door"]
+    common = ["--blend", str(SAMPLES / "door.blend"), "--handle", "Handle", "--goal", "Goal"]
+    proc = subprocess.run(
+        command + common + ["--door", "Door", "--save", str(out), "--json", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(report.read_text())
+    assert data["action"] == "ACCAD_Walk [door]" and data["door_action"] == "Door [door]"
+    assert data["hand"] in ("left", "right") and data["tries"] >= 1
+    assert sum(data["rejections"].values()) == data["tries"] - 1
+    assert data["deepest_penetration_m"] <= TOLERANCE
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    door = bpy.data.objects["Door"]
+    assert door.animation_data.action.name == "Door [door]"
+    first, last = (round(f) for f in door.animation_data.action.frame_range)
+    swing = []
+    for f in (first, last):
+        bpy.context.scene.frame_set(f)
+        swing.append(door.rotation_euler.z)
+    assert abs(swing[1] - swing[0]) > 60 * DEG
+    missing = subprocess.run(
+        command + common + ["--door", "Nope"], capture_output=True, text=True, timeout=300
+    )
+    assert missing.returncode != 0
+    assert missing.stderr.strip().splitlines() == ["mobility: error: no door object named 'Nope'"]
