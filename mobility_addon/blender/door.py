@@ -41,6 +41,7 @@ TRIES = 400  # candidate paths before giving up
 PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SEED = 1
+SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
 DOOR_KIND = "door"
 
@@ -166,6 +167,15 @@ class _Tester:
         self.radius = sharpest_radius(self.steps)
         self.avoid: list[np.ndarray] = []  # start-frame points where earlier paths hit a mesh
         self.stride = Gait.of(self.steps).stride
+        # the body's measures on the clip, for screening paths before walking them
+        hips = sk.index(analysis.bone_map["hips"])
+        shoulders = [controller.world[:, a.upper, :3, 3] for a in self.arms.values()]
+        self.hip_height = float(np.median(controller.world[:, hips, 2, 3]))
+        self.shoulder_height = float(np.median(shoulders[0][:, 2]))
+        self.shoulder_width = 0.5 * float(
+            np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
+        )
+        self.trunk = self.capsules.radii[self.capsules.index("trunk")]
         self.closure = CyclePlan.of(controller, ChainSettings()).closure
         self.fps = controller.clip.fps
 
@@ -175,6 +185,9 @@ class _Tester:
         path = candidate_path(rng, self.door, self.goal, self.size, self.avoid)
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, "turning more sharply than the walk can in dark blue"
+        cause = self._screen(path)
+        if cause:
+            return None, cause
         # shorter strides than the walk's own give the hand time to open the door
         stride = rng.uniform(0.5, 1.0) * self.stride
         followed = follow_path(path, self.steps, lookahead=stride)
@@ -182,6 +195,26 @@ class _Tester:
         if not followed.schedule or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"
         return followed.schedule, ""
+
+    def _screen(self, path: np.ndarray) -> str:
+        """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
+        on the path would enter a mesh, or the path never passes within an arm and a shoulder
+        of the handle. A heuristic: the walk keeps near its path, not on it."""
+        along = path[::SCREEN_STEP]
+        heights = (self.hip_height, self.shoulder_height)
+        points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
+        world = points @ self.start[:3, :3].T + self.start[:3, 3]
+        depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))
+        hit = depth.reshape(len(depth), -1).max(axis=1) > 0 if len(depth) else []
+        for k, near in enumerate(hit):
+            if near:
+                return "passing '%s' too near to walk by" % self.obstacles.static[k].name
+        rise = self.door.handle[2] - self.shoulder_height
+        reach = np.sqrt(max(max(self.arm_lengths.values()) ** 2 - rise**2, 0.0))
+        gap = np.hypot(*(path - self.door.handle[:2]).T).min()
+        if gap > reach + self.shoulder_width + self.stride / 4:
+            return "out of the handle's reach"
+        return ""
 
     def test(self, world: np.ndarray) -> tuple[DoorPlan | None, str, float]:
         """(plan, '', depth) when the chained frames' bones (T, B, 4, 4, world) reach the

@@ -99,8 +99,7 @@ class SceneObstacles:
         hinge (counter-clockwise seen from above). `skip` (N, P) bool: spheres not to test
         against the door (a hand holding its handle)."""
         out = np.zeros((len(self.names),) + centres.shape[:2])
-        for k, obstacle in enumerate(self.static):
-            out[k] = self._depths(obstacle, centres, radii)
+        out[: len(self.static)] = self.static_depths(centres, radii)
         if self.door is not None:
             turned = centres.copy()
             if swing is not None:
@@ -110,6 +109,13 @@ class SceneObstacles:
                 turned[..., 0] = self.hinge[0] + c * rel[..., 0] - s * rel[..., 1]
                 turned[..., 1] = self.hinge[1] + s * rel[..., 0] + c * rel[..., 1]
             out[-1] = self._depths(self.door, turned, radii, skip)
+        return out
+
+    def static_depths(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """(S, N, P) ``depths`` for the static obstacles alone (not the door)."""
+        out = np.zeros((len(self.static),) + centres.shape[:2])
+        for k, obstacle in enumerate(self.static):
+            out[k] = self._depths(obstacle, centres, radii)
         return out
 
     @staticmethod
