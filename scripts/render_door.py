@@ -1,0 +1,147 @@
+"""Plan Open Door on a scene and render the result with Workbench: the body's capsules on a few
+frames of Blender's evaluated pose overlaid, each with the door at its swing of that frame,
+coloured from blue (first) to orange (last), seen from above and behind the walker.
+
+    python scripts/render_door.py [--blend sample_blends/door.blend] [--out door.png]
+        [--frames 7] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Vector
+from mobility_cli import addon_package
+
+ROOT = Path(__file__).resolve().parent.parent
+SIDES = 12  # faces around a capsule
+RINGS = 4  # rings on each of its round ends
+FIRST, LAST = np.array([0.15, 0.35, 0.85]), np.array([0.95, 0.55, 0.15])  # colours of the frames
+
+
+def capsule_mesh(name: str, segments: np.ndarray, radii: np.ndarray):
+    """One mesh of closed capsules around segments (C, 2, 3) of radii (C,)."""
+    verts, faces = [], []
+    around = 2 * np.pi * np.arange(SIDES) / SIDES
+    # the profile from one pole to the other: (offset along the axis in radii, ring radius)
+    polar = np.linspace(0.0, np.pi / 2, RINGS + 1)
+    profile = [(-np.cos(a), np.sin(a), 0) for a in polar] + [
+        (np.sin(a), np.cos(a), 1) for a in polar
+    ]
+    for (a, b), r in zip(segments, radii):
+        axis = b - a
+        length = np.linalg.norm(axis)
+        axis = axis / length if length > 1e-9 else np.array([0.0, 0.0, 1.0])
+        u = np.cross(axis, [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(axis, u)
+        first = len(verts)
+        for along, ring, end in profile:
+            centre = (b if end else a) + along * r * axis
+            verts += list(
+                centre + r * ring * (np.cos(around)[:, None] * u + np.sin(around)[:, None] * v)
+            )
+        for k in range(len(profile) - 1):
+            for j in range(SIDES):
+                i0 = first + k * SIDES
+                faces.append(
+                    (i0 + j, i0 + (j + 1) % SIDES, i0 + SIDES + (j + 1) % SIDES, i0 + SIDES + j)
+                )
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(p) for p in verts], [], faces)
+    mesh.update()
+    return bpy.data.objects.new(name, mesh)
+
+
+def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
+    """Render `frames` frames of the armature's [door] result overlaid, with the door."""
+    body = importlib.import_module(package.__name__ + ".core.body")
+    analysis = importlib.import_module(package.__name__ + ".blender.analysis")
+    controller = analysis.build_controller(obj).controller
+    capsules = body.body_capsules(
+        controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
+    )
+    names = list(controller.clip.skeleton.names)
+    first, last = (round(f) for f in obj.animation_data.action.frame_range)
+    held = obj.animation_data.action["mobility_door"]["held"]
+    picked = sorted({*np.linspace(first, last, frames).round().astype(int), *held})
+    made = []
+    for k, f in enumerate(picked):
+        scene.frame_set(int(f))
+        mw = np.array(obj.matrix_world)
+        world = np.array([mw @ np.array(obj.pose.bones[n].matrix) for n in names])
+        colour = FIRST + (LAST - FIRST) * k / max(len(picked) - 1, 1)
+        figure = capsule_mesh("Door Render Body %d" % f, capsules.segments(world), capsules.radii)
+        swung = bpy.data.objects.new("Door Render Door %d" % f, door.data)
+        swung.matrix_world = door.matrix_world.copy()
+        for o in (figure, swung):
+            o.color = (*colour, 1.0)
+            scene.collection.objects.link(o)
+            made.append(o)
+    floor = bpy.data.objects.new("Door Render Floor", bpy.data.meshes.new("Door Render Floor"))
+    c = np.array(door.matrix_world.translation)
+    floor.data.from_pydata(
+        [tuple(c + [x, y, -0.001]) for x, y in ((-6, -6), (6, -6), (6, 6), (-6, 6))],
+        [],
+        [(0, 1, 2, 3)],
+    )
+    floor.color = (0.85, 0.85, 0.82, 1.0)
+    scene.collection.objects.link(floor)
+    made.append(floor)
+    door.hide_render = True  # its copies show it at each frame
+    # from high above the approach, to the free edge's side: the walk up to the door, the hand
+    # on the handle, the door swinging open and the walk beyond
+    start = controller.trajectory.matrices()[0][:3, 3]
+    goal = np.array(bpy.data.objects["Goal"].matrix_world.translation)
+    target = Vector((start + goal) / 2 + [0.0, 0.0, 0.5])
+    along = door.matrix_world.col[0].xyz.normalized()
+    cam = bpy.data.objects.new("Door Render Camera", bpy.data.cameras.new("Door Render Camera"))
+    scene.collection.objects.link(cam)
+    back = Vector(start - goal).normalized()
+    cam.location = target + 3.0 * along + 2.5 * back + Vector((0.0, 0.0, 8.0))
+    cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
+    cam.data.lens = 28
+    made.append(cam)
+    paper = bpy.data.worlds.new("Door Render Paper")
+    paper.color = (1.0, 1.0, 1.0)
+    r, shading = scene.render, scene.display.shading
+    scene.camera, scene.world = cam, paper
+    r.engine = "BLENDER_WORKBENCH"
+    r.resolution_x, r.resolution_y, r.resolution_percentage = 960, 640, 100
+    r.image_settings.file_format, r.image_settings.color_mode = "PNG", "RGB"
+    r.image_settings.compression = 90
+    r.film_transparent = False
+    r.filepath = str(path)
+    shading.light, shading.color_type = "STUDIO", "OBJECT"
+    shading.show_shadows = True
+    scene.view_settings.view_transform = "Standard"
+    bpy.ops.render.render(write_still=True)
+    return path
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "door.blend")
+    parser.add_argument("--out", type=Path, default=Path("door.png"))
+    parser.add_argument("--frames", type=int, default=7)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args(argv)
+    bpy.ops.wm.open_mainfile(filepath=str(args.blend))
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    door_obj, handle, goal = (bpy.data.objects[n] for n in ("Door", "Handle", "Goal"))
+    with addon_package() as package:
+        planner = importlib.import_module(package.__name__ + ".blender.door")
+        print(planner.plan_door(obj, door_obj, handle, goal, seed=args.seed).describe())
+        print(
+            render_door(bpy.context.scene, obj, door_obj, package, args.frames, args.out.resolve())
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
