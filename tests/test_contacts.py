@@ -58,6 +58,7 @@ SOURCE_PLANTS = {
     },
 }
 SOURCE_PLANTS["retarget_walk.blend"] = SOURCE_PLANTS["accad_walk.blend"]  # same take, other rig
+SOURCE_PLANTS["door.blend"] = SOURCE_PLANTS["accad_walk.blend"]  # the same walk before a door
 
 
 def file_frames(clip, intervals):

@@ -62,14 +62,13 @@ def variant(addon, bpy, obj, name):
 
     wall = np.array(bpy.data.objects["Wall"].matrix_world)
     centre = wall[:3, 3]
-    if name in ("moved", "obstacle"):  # 1 m further away and turned 30 deg about the doorway
+    if name == "moved":  # 1 m further away and turned 30 degrees about the doorway
         turn = (
             Matrix.Translation(Vector(centre) + Vector(wall[:3, 1]))
             @ Matrix.Rotation(TURN * DEG, 4, "Z")
             @ Matrix.Translation(-Vector(centre))
         )
         move_doorway(bpy, np.array(turn))
-        centre = np.array(bpy.data.objects["Wall"].matrix_world)[:3, 3]
     elif name == "other_way":  # hinged on the right jamb, the handle on its approach face
         door = bpy.data.objects["Door"]
         width = door.dimensions.x
@@ -77,12 +76,12 @@ def variant(addon, bpy, obj, name):
         door.matrix_world = hinge @ Matrix.Rotation(np.pi, 4, "Z")
         handle = bpy.data.objects["Handle"]
         handle.location = (width - 0.07, 0.06, handle.location.z)
-    if name == "obstacle":  # and a post half way along the straight line to the doorway
-        controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-        start = controller.trajectory.matrices()[0][:3, 3]
+    elif name == "obstacle":  # the goal 2 m further and a post on the straight way to it
+        goal = bpy.data.objects["Goal"]
+        goal.matrix_world = Matrix.Translation(2.0 * Vector(wall[:3, 1])) @ goal.matrix_world
         at = np.eye(4)
-        at[:2, 3] = (start + 0.5 * (centre - start))[:2]
-        add_box(bpy, "Box", (0.2, 0.2, 0.9), at)
+        at[:2, 3] = 0.5 * (centre + np.array(goal.matrix_world.translation))[:2]
+        add_box(bpy, "Box", (0.3, 0.3, 0.9), at)
     bpy.context.view_layer.update()
 
 
@@ -172,7 +171,7 @@ def plan_and_measure(addon, bpy, obj, obstacles):
             marks=pytest.mark.xfail(
                 strict=True,
                 reason="no candidate path within the walk's 1.58 m dark-blue radius passes the "
-                "post half way to the doorway with the body clear of it (issue #15, open)",
+                "post on the way with the body clear of it (issue #15, open)",
             ),
         ),
     ],

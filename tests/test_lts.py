@@ -62,7 +62,7 @@ def test_samples_open_without_a_newer_blender_warning(version):
     paths = [SAMPLES / name for name in SAMPLE_BLENDS]
     proc, lines = run(python_of(version), "-c", OPEN_ALL, *paths)
     assert proc.returncode == 0, proc.stderr
-    assert len(SAMPLE_BLENDS) == 11
+    assert len(SAMPLE_BLENDS) == 12
     assert sum(line.startswith("opened ") for line in lines) == len(paths)
     assert [line for line in lines if "newer Blender" in line] == []
     assert error_lines(lines) == []  # also: no "Not freed memory blocks" at exit

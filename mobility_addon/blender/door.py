@@ -196,6 +196,12 @@ class _Tester:
             return None, "ending away from the goal"
         return followed.schedule, ""
 
+    def _avoid(self, point: np.ndarray) -> None:
+        """Steer later paths beside a start-frame point where one hit a mesh, unless it is at
+        the doorway, which every path must pass."""
+        if np.hypot(*(point - self.door.centre)) > self.door.width:
+            self.avoid.append(point)
+
     def _screen(self, path: np.ndarray) -> str:
         """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
         on the path would enter a mesh, or the path never passes within an arm and a shoulder
@@ -205,10 +211,11 @@ class _Tester:
         points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
         world = points @ self.start[:3, :3].T + self.start[:3, 3]
         depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))
-        hit = depth.reshape(len(depth), -1).max(axis=1) > 0 if len(depth) else []
-        for k, near in enumerate(hit):
-            if near:
-                return "passing '%s' too near to walk by" % self.obstacles.static[k].name
+        for k, obstacle in enumerate(self.obstacles.static):
+            deepest = int(np.argmax(depth[k, 0]))
+            if depth[k, 0, deepest] > 0:
+                self._avoid(points[deepest, :2])
+                return "passing '%s' too near to walk by" % obstacle.name
         rise = self.door.handle[2] - self.shoulder_height
         reach = np.sqrt(max(max(self.arm_lengths.values()) ** 2 - rise**2, 0.0))
         gap = np.hypot(*(path - self.door.handle[:2]).T).min()
@@ -237,9 +244,9 @@ class _Tester:
             if worst[k] <= PENETRATION * self.size:
                 plan = DoorPlan((), self.start @ solved.world, hold, side, float(worst[k]))
                 return plan, "", float(worst[k])
-            if k < len(self.obstacles.static):  # steer later paths around what this one hit
+            if k < len(self.obstacles.static):
                 frame, sphere = np.unravel_index(np.argmax(depths[k]), depths[k].shape)
-                self.avoid.append((self.to_start @ np.append(centres[frame, sphere], 1.0))[:2])
+                self._avoid((self.to_start @ np.append(centres[frame, sphere], 1.0))[:2])
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k], float(worst[k])))
         _, cause, depth = min(causes)
         return None, cause, depth
