@@ -131,7 +131,6 @@ class _Tester:
     """Everything one candidate walk is tested with, built once per plan."""
 
     def __init__(self, obj, controller, door_obj, handle_obj, goal_obj):
-        self.controller = controller
         analysis = controller.analysis
         size = analysis.size_factor
         self.size = size
@@ -179,22 +178,23 @@ class _Tester:
         self.closure = CyclePlan.of(controller, ChainSettings()).closure
         self.fps = controller.clip.fps
 
-    def walk(self, rng) -> tuple[tuple | None, str]:
-        """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
-        self.speed = rng.uniform(*SPEEDS)
+    def walk(self, rng) -> tuple[tuple | None, float, str]:
+        """(schedule, shove speed, '') of a random path the walk follows to the goal and a
+        random speed of the hand's shove, or (None, 0, cause)."""
+        speed = rng.uniform(*SPEEDS)
         path = candidate_path(rng, self.door, self.goal, self.size, self.avoid)
         if sharpest_turn(path) > 1.0 / self.radius:
-            return None, "turning more sharply than the walk can in dark blue"
+            return None, 0.0, "turning more sharply than the walk can in dark blue"
         cause = self._screen(path)
         if cause:
-            return None, cause
+            return None, 0.0, cause
         # shorter strides than the walk's own give the hand time to open the door
         stride = rng.uniform(0.5, 1.0) * self.stride
         followed = follow_path(path, self.steps, lookahead=stride)
         miss = np.hypot(*(followed.placements[-1, :2] - self.goal))
         if not followed.schedule or miss > GOAL_TOLERANCE * self.size:
-            return None, "ending away from the goal"
-        return followed.schedule, ""
+            return None, 0.0, "ending away from the goal"
+        return followed.schedule, speed, ""
 
     def _avoid(self, point: np.ndarray) -> None:
         """Steer later paths beside a start-frame point where one hit a mesh, unless it is at
@@ -223,17 +223,17 @@ class _Tester:
             return "out of the handle's reach"
         return ""
 
-    def test(self, world: np.ndarray) -> tuple[DoorPlan | None, str, float]:
-        """(plan, '', depth) when the chained frames' bones (T, B, 4, 4, world) reach the
-        handle with either hand and stay clear of every mesh, else (None, cause, depth) of the
-        hand that came closest."""
+    def test(self, schedule, speed: float, world: np.ndarray) -> tuple[DoorPlan | None, str]:
+        """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
+        the handle with either hand, shoving the door at `speed`, and stay clear of every mesh,
+        else (None, cause) of the hand that came closest."""
         world_s = self.to_start @ world
         causes = []
         for side, arm in self.arms.items():
             shoulder = world_s[:, arm.upper, :3, 3]
-            hold = hold_door(self.door, shoulder, self.arm_lengths[side], self.fps, self.speed)
+            hold = hold_door(self.door, shoulder, self.arm_lengths[side], self.fps, speed)
             if hold.problem:
-                causes.append((np.inf, "out of the handle's reach", 0.0))
+                causes.append((np.inf, "out of the handle's reach"))
                 continue
             solved = solve_arm(arm, world_s, hold.target, hold.weight, self.grip)
             centres, radii, owner = _world_spheres(self.capsules, solved.world, self.start)
@@ -242,14 +242,13 @@ class _Tester:
             worst = depths.max(axis=(1, 2))
             k = int(np.argmax(worst))
             if worst[k] <= PENETRATION * self.size:
-                plan = DoorPlan((), self.start @ solved.world, hold, side, float(worst[k]))
-                return plan, "", float(worst[k])
+                world = self.start @ solved.world
+                return DoorPlan(tuple(schedule), world, hold, side, float(worst[k])), ""
             if k < len(self.obstacles.static):
                 frame, sphere = np.unravel_index(np.argmax(depths[k]), depths[k].shape)
                 self._avoid((self.to_start @ np.append(centres[frame, sphere], 1.0))[:2])
-            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k], float(worst[k])))
-        _, cause, depth = min(causes)
-        return None, cause, depth
+            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
+        return None, min(causes)[1]
 
 
 def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED, tries=TRIES):
@@ -277,12 +276,12 @@ def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED
     started = time.perf_counter()
     found = None
     for attempt in range(1, tries + 1):
-        schedule, cause = tester.walk(rng)
+        schedule, speed, cause = tester.walk(rng)
         if schedule is None:
             rejections[cause] += 1
             continue
         world = cycle_bodies(built.controller, tester.closure, schedule)
-        candidate, cause, _ = tester.test(world)
+        candidate, cause = tester.test(schedule, speed, world)
         if candidate is None:
             rejections[cause] += 1
             continue
@@ -290,11 +289,11 @@ def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED
         # the walk as it will be baked (legs solved): tested again
         checking = time.perf_counter()
         poses = chained_poses(built.controller, schedule, at_once=True)
-        exact, cause, _ = tester.test(np.array([p.world for p in poses]))
-        if exact is None:
+        plan, cause = tester.test(schedule, speed, np.array([p.world for p in poses]))
+        if plan is None:
             rejections[cause + " once the legs are solved"] += 1
             continue
-        found = (schedule, poses, exact, attempt, searched, time.perf_counter() - checking)
+        found = (plan, poses, attempt, searched, time.perf_counter() - checking)
         break
     if found is None:
         summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
@@ -303,10 +302,9 @@ def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED
             "doorway, move obstacles away or move the goal further beyond the door"
             % (door_obj.name, tries, summary)
         )
-    schedule, poses, exact, attempt, searched, verify = found
-    plan = DoorPlan(tuple(schedule), exact.world, exact.hold, exact.side, exact.depth)
+    plan, poses, attempt, searched, verify = found
     baked = generate_steps(
-        obj, schedule, kind=DOOR_KIND, at_once=True, built=built, poses=poses, world=plan.world
+        obj, plan.schedule, kind=DOOR_KIND, at_once=True, built=built, poses=poses, world=plan.world
     )
     frames = built.controller.clip.frames[0] + np.arange(len(poses), dtype=float)
     door_action = _key_door(door_obj, plan.hold.swing, frames)
