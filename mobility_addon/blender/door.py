@@ -37,7 +37,7 @@ from .plan import step_set
 from .steps import chained_poses, generate_steps
 
 log = logging.getLogger(__name__)
-TRIES = 400  # candidate paths before giving up
+TRIES = 1500  # candidate paths before giving up (most are turned down before the walk)
 PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SEED = 1

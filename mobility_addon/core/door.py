@@ -111,7 +111,7 @@ def candidate_path(
         beyond = (middle - door.centre) @ door.through > 0  # after the doorway
         leg = 1 if beyond else 0
         way = _unit(points[leg + 1] - points[leg])
-        offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.9) * size
+        offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.2) * size
         points.insert(leg + 1, middle + np.array([-way[1], way[0]]) * offset)
         directions.insert(leg + 1, way)
     points = np.array(points)
