@@ -164,7 +164,6 @@ class _Tester:
                 "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
             )
         self.radius = sharpest_radius(self.steps)
-        self.avoid: list[np.ndarray] = []  # start-frame points where earlier paths hit a mesh
         self.stride = Gait.of(self.steps).stride
         # the body's measures on the clip, for screening paths before walking them
         hips = sk.index(analysis.bone_map["hips"])
@@ -182,7 +181,7 @@ class _Tester:
         """(schedule, shove speed, '') of a random path the walk follows to the goal and a
         random speed of the hand's shove, or (None, 0, cause)."""
         speed = rng.uniform(*SPEEDS)
-        path = candidate_path(rng, self.door, self.goal, self.size, self.avoid)
+        path = candidate_path(rng, self.door, self.goal, self.size)
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, 0.0, "turning more sharply than the walk can in dark blue"
         cause = self._screen(path)
@@ -196,12 +195,6 @@ class _Tester:
             return None, 0.0, "ending away from the goal"
         return followed.schedule, speed, ""
 
-    def _avoid(self, point: np.ndarray) -> None:
-        """Steer later paths beside a start-frame point where one hit a mesh, unless it is at
-        the doorway, which every path must pass."""
-        if np.hypot(*(point - self.door.centre)) > self.door.width:
-            self.avoid.append(point)
-
     def _screen(self, path: np.ndarray) -> str:
         """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
         on the path would enter a mesh, or the path never passes within an arm and a shoulder
@@ -212,9 +205,7 @@ class _Tester:
         world = points @ self.start[:3, :3].T + self.start[:3, 3]
         depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))
         for k, obstacle in enumerate(self.obstacles.static):
-            deepest = int(np.argmax(depth[k, 0]))
-            if depth[k, 0, deepest] > 0:
-                self._avoid(points[deepest, :2])
+            if depth[k].max() > 0:
                 return "passing '%s' too near to walk by" % obstacle.name
         rise = self.door.handle[2] - self.shoulder_height
         reach = np.sqrt(max(max(self.arm_lengths.values()) ** 2 - rise**2, 0.0))
@@ -244,9 +235,6 @@ class _Tester:
             if worst[k] <= PENETRATION * self.size:
                 world = self.start @ solved.world
                 return DoorPlan(tuple(schedule), world, hold, side, float(worst[k])), ""
-            if k < len(self.obstacles.static):
-                frame, sphere = np.unravel_index(np.argmax(depths[k]), depths[k].shape)
-                self._avoid((self.to_start @ np.append(centres[frame, sphere], 1.0))[:2])
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
         return None, min(causes)[1]
 
