@@ -1,5 +1,5 @@
 """Open a door and walk through it (paper, Figure 8): random candidate paths from the walker's
-start through the handle's reach and the doorway to a goal, rounded to the controller's
+start through the handle's reach and the doorway to a goal, kept within the controller's
 sharpest dark-blue radius, and the door's swing while the hand holds its handle.
 
 Everything is in the controller's start frame (x right, y forward, metres; angles counter-
@@ -16,13 +16,13 @@ import numpy as np
 from .arm import reach_weights
 from .controller import Controller
 
-REACH = 0.95  # of the arm's length: the most the wrist is asked to reach from the shoulder
+REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 OPEN = np.radians(85.0)  # where the door swings to
 SPEED = np.radians(180.0)  # per second: how fast the hand's shove swings the door at first
 SPEEDS = (np.radians(60.0), np.radians(240.0))  # the range candidate shoves are drawn from
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.4  # s the arm eases in before the grab and out after the release
-SPACING = 0.05  # m between the points of a rounded path (for a 0.9 m leg)
+SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
 
 
 @dataclass(frozen=True)
