@@ -160,22 +160,7 @@ def plan_and_measure(addon, bpy, obj, obstacles):
     return worst, hand_gap, np.hypot(*(hips - goal)), slide, np.array(swings)
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "sample",
-        "moved",
-        "other_way",
-        pytest.param(
-            "obstacle",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="no candidate path within the walk's 1.58 m dark-blue radius passes the "
-                "post on the way with the body clear of it (issue #15, open)",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])
 def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
     obj = open_door_scene(sample, bpy)
     variant(addon, bpy, obj, name)

@@ -91,22 +91,23 @@ def sharpest_turn(path: np.ndarray) -> float:
 def candidate_path(
     rng: np.random.Generator, door: Doorway, goal: np.ndarray, size: float
 ) -> np.ndarray:
-    """A random smooth path (Q, 2) from the start (facing +y), half the time by a detour to one
-    side, to a point before the door toward the handle's side (up to in front of the wall
-    beside it, to reach the handle from there), leaving it about square to the doorway, on to
-    the goal."""
+    """A random smooth path (Q, 2) from the start (facing +y) to a point before the door toward
+    the handle's side (up to in front of the wall beside it, to reach the handle from there),
+    leaving it about square to the doorway, on to the goal; half the time with a detour to one
+    side on the way to the door or after it."""
     before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
     before += door.along * rng.uniform(-0.1, 0.8) * door.width
     goal = np.asarray(goal[:2], dtype=float)
     leave = _turned(door.through, rng.uniform(-0.35, 0.35))  # radians off square
-    points, directions = [np.zeros(2)], [np.array([0.0, 1.0])]
-    if rng.random() < 0.5:
-        way = _unit(before)
+    points = [np.zeros(2), before, goal]
+    directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
+    if rng.random() < 0.5:  # a detour on the way to the door or after it
+        leg = int(rng.integers(2))
+        way = _unit(points[leg + 1] - points[leg])
         offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.9) * size
-        points.append(rng.uniform(0.35, 0.65) * before + np.array([-way[1], way[0]]) * offset)
-        directions.append(way)
-    points += [before, goal]
-    directions += [leave, _unit(goal - before)]
+        middle = points[leg] + rng.uniform(0.35, 0.65) * (points[leg + 1] - points[leg])
+        points.insert(leg + 1, middle + np.array([-way[1], way[0]]) * offset)
+        directions.insert(leg + 1, way)
     points = np.array(points)
     chords = np.hypot(*np.diff(points, axis=0).T)
     weights = np.concatenate([chords[:1], np.minimum(chords[:-1], chords[1:]), chords[-1:]])
