@@ -23,6 +23,7 @@ SPEEDS = (np.radians(60.0), np.radians(240.0))  # the range candidate shoves are
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.4  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
+DETOURS = 0.5  # of the candidate paths swerve to one side, around what may be in the way
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,7 @@ def candidate_path(
     leave = _turned(door.through, rng.uniform(-0.35, 0.35))  # radians off square
     points = [np.zeros(2), before, goal]
     directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
-    if rng.random() < 0.5:  # a detour on the way to the door or after it
+    if rng.random() < DETOURS:  # a detour on the way to the door or after it
         leg = int(rng.integers(2))
         way = _unit(points[leg + 1] - points[leg])
         offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.9) * size
