@@ -239,9 +239,19 @@ class _Tester:
         return None, min(causes)[1]
 
 
-def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED, tries=TRIES):
+def plan_door(
+    obj,
+    door_obj,
+    handle_obj,
+    goal_obj,
+    report=None,
+    seed: int = SEED,
+    tries: int = TRIES,
+    progress=None,
+):
     """Plan and bake the walk through the door: `<action> [door]` on the armature and
-    `<door> [door]` on the door (its swing). Nothing is baked when no try is feasible."""
+    `<door> [door]` on the door (its swing). Nothing is baked when no try is feasible.
+    `progress(done, total)` is called after every try."""
     for label, thing in (("door", door_obj), ("handle", handle_obj), ("goal", goal_obj)):
         if thing is None:
             raise ClipError("No %s: pick the %s object (Open Door)" % (label, label))
@@ -264,6 +274,8 @@ def plan_door(obj, door_obj, handle_obj, goal_obj, report=None, seed: int = SEED
     started = time.perf_counter()
     found = None
     for attempt in range(1, tries + 1):
+        if progress is not None:
+            progress(attempt - 1, tries)
         schedule, speed, cause = tester.walk(rng)
         if schedule is None:
             rejections[cause] += 1

@@ -300,7 +300,8 @@ class MOBILITY_OT_plan_door(bpy.types.Operator):
                         % (label, name)
                     )
                 found.append(obj)
-            door.plan_door(context.active_object, *found, report=self.report)
+            with progress.create_progress(context, "Open Door, paths tried") as shown:
+                door.plan_door(context.active_object, *found, report=self.report, progress=shown)
         except ClipError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
