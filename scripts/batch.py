@@ -38,6 +38,7 @@ import time
 import tomllib
 import traceback
 from collections import deque
+from dataclasses import asdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -299,16 +300,10 @@ def keys_bones(action, obj) -> bool:
 
 
 def skeleton_of(obj) -> dict:
-    """Bone names and rest lengths: head to the parent's head in world metres (0 for a root),
-    what every format keeps (an importer makes up the tails)."""
-    mw = obj.matrix_world
-    return {
-        "bones": [b.name for b in obj.data.bones],
-        "rest_lengths_m": [
-            (mw @ b.head_local - mw @ b.parent.head_local).length if b.parent else 0.0
-            for b in obj.data.bones
-        ],
-    }
+    """Bone names and rest lengths (the library's, ``blender.library.skeleton_of``) as JSON."""
+    from mobility_addon.blender import library
+
+    return {k: list(v) for k, v in asdict(library.skeleton_of(obj)).items()}
 
 
 def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None:
@@ -362,7 +357,12 @@ def controller_maps(obj, result, settings: dict, folder: Path) -> dict:
 
     c = result.cycle
     sub = c.kind.lower()
-    entry = {"kind": c.kind, "frames": [result.frame(c.start), result.frame(c.end)], "maps": {}}
+    entry = {
+        "kind": c.kind,
+        "frames": [result.frame(c.start), result.frame(c.end)],
+        "ends": list(library.support_ends(c.kind, result.contacts, c.start, c.end)),
+        "maps": {},
+    }
     for kind in settings["maps"]:
         _, cmap, paths = coverage.coverage_map(
             obj, bpy.context.scene, kind.upper(), folder / sub, MapRequest(cell=settings["cell"])
@@ -631,6 +631,7 @@ def merge(out: Path) -> tuple[Path, Path]:
                         kind: "%s/%s" % (record["clip"], m["valid_parameters"])
                         for kind, m in c["maps"].items()
                     },
+                    ends=tuple(c["ends"]) if "ends" in c else None,
                 )
             )
     library_path, report_path = out / "library.json", out / "report.html"

@@ -1,12 +1,14 @@
 """Benchmark the step planner: planning time to placements 1-8 m away at any facing, on the
-clip's own controller (its dark-blue steps found once, timed apart).
+clip's own controller and on the sample library (every controller the ACCAD clips hold: walk,
+sidesteps, walk back, turns, start and stop steps); the dark-blue step sets are found once,
+timed apart.
 
-    .venv/bin/python scripts/bench_plan.py [--blend sample_blends/accad_walk.blend]
-        [--targets 40] [--seed 1]
+    .venv/bin/python scripts/bench_plan.py [--targets 40] [--seed 1]
     .venv/bin/python scripts/bench_plan.py --door [--seeds 5]
 
-Prints the time to find the dark-blue step set, then the planning time (median, 90th
-percentile, worst) and the step counts; the goal is under 0.1 s a plan. With --door: the Open
+Prints the time to find the step sets, then per case the planning time (median, 90th
+percentile, worst) and the step counts, then the time to plan the walk along a 10 m
+S-curve (core.follow, 3 m radius); the goal is under 0.1 s a plan. With --door: the Open
 Door planner on sample_blends/door.blend and with its doorway moved 1 m and turned 30 deg, over
 several seeds: tries, walks, planning time (the search) and the check of the found walk.
 """
@@ -14,6 +16,7 @@ several seeds: tries, walks, planning time (the search) and the check of the fou
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -25,11 +28,78 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
-from mobility_addon.blender import analysis, door, plan  # noqa: E402
+from mobility_addon.blender import analysis, door, library, stepsets  # noqa: E402
 from mobility_addon.core.clip import ClipError  # noqa: E402
+from mobility_addon.core.follow import follow_path  # noqa: E402
 from mobility_addon.core.planner import plan_to  # noqa: E402
 
 GOAL_S = 0.1
+SAMPLES = ROOT / "sample_blends"
+LIBRARY = (
+    "accad_sidestep_left",
+    "accad_sidestep_right",
+    "accad_stand_to_walk",
+    "accad_stand_to_walk_back",
+    "accad_turn_left_90",
+    "accad_turn_right_90",
+    "accad_walk_back_to_stand",
+    "accad_walk_to_stand",
+)
+
+
+def append_armature(name: str):
+    with bpy.data.libraries.load(str(SAMPLES / (name + ".blend")), link=False) as (src, dst):
+        dst.objects = list(src.objects)
+    obj = next(o for o in dst.objects if o.type == "ARMATURE")
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def add_every_controller(obj) -> None:
+    """Every controller the clip holds into the scene's library."""
+    bpy.context.view_layer.objects.active = obj
+    for kind in [c.kind for c in analysis.analyze_object(obj).controllers]:
+        obj.mobility.controller = kind
+        analysis.analyze_object(obj)
+        library.add_entry(bpy.context.scene, obj)
+
+
+def bench(sets, targets) -> None:
+    seconds, cpu, counts, mixed, failed = [], [], [], 0, 0
+    for target in targets:
+        started = time.process_time()
+        try:
+            result = plan_to(target, sets)
+        except ClipError:
+            failed += 1
+            continue
+        cpu.append(time.process_time() - started)
+        seconds.append(result.seconds)
+        counts.append(len(result.steps))
+        mixed += len({s.controller for s in result.steps}) > 1
+    s = np.array(seconds)
+    print(
+        "  %d placements 1-8 m away, any facing: planned %d (%d not within the budget), "
+        "%d of them mixing controllers" % (len(targets), len(s), failed, mixed)
+    )
+    print(
+        "  planning time: median %.1f ms, p90 %.1f ms, worst %.1f ms (goal %.0f ms: %s)"
+        % (
+            1000 * np.median(s),
+            1000 * np.percentile(s, 90),
+            1000 * s.max(),
+            1000 * GOAL_S,
+            "met by every plan" if s.max() < GOAL_S else
+            "met at the median" if np.median(s) < GOAL_S else "not met",
+        )
+    )  # fmt: skip
+    c = np.array(cpu)
+    print(
+        "  processor time (what the machine's load does not inflate): median %.1f ms, "
+        "p90 %.1f ms, worst %.1f ms"
+        % (1000 * np.median(c), 1000 * np.percentile(c, 90), 1000 * c.max())
+    )
+    print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
 
 
 def bench_door(seeds: int) -> None:
@@ -39,7 +109,7 @@ def bench_door(seeds: int) -> None:
     for scene in ("sample", "moved 1 m, turned 30 deg"):
         found, searched, checked = [], [], []
         for seed in range(1, seeds + 1):
-            bpy.ops.wm.open_mainfile(filepath=str(ROOT / "sample_blends" / "door.blend"))
+            bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "door.blend"))
             obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
             if scene != "sample":
                 wall = bpy.data.objects["Wall"].matrix_world.copy()
@@ -89,12 +159,12 @@ def bench_door(seeds: int) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
     parser.add_argument("--targets", type=int, default=40)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--door", action="store_true", help="benchmark Open Door instead")
     parser.add_argument("--seeds", type=int, default=5, help="Open Door seeds per scene")
     args = parser.parse_args(argv)
+    print("load average at the start: %.1f (%d processors)" % (os.getloadavg()[0], os.cpu_count()))
     mobility_addon.register()
     if args.door:
         try:
@@ -103,48 +173,83 @@ def main(argv=None) -> int:
             mobility_addon.unregister()
         return 0
     try:
-        bpy.ops.wm.open_mainfile(filepath=str(args.blend))
-        obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-        controller = analysis.build_controller(obj).controller
-        start = time.perf_counter()
-        steps = plan.step_set(controller)
-        print(
-            "dark-blue step set: %d steps in %.2f s (once per controller)"
-            % (len(steps.params), time.perf_counter() - start)
-        )
+        bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+        walk = next(o for o in bpy.data.objects if o.type == "ARMATURE")
         rng = np.random.default_rng(args.seed)
-        seconds, counts, failed = [], [], 0
+        targets = []
         for _ in range(args.targets):
             distance, bearing = rng.uniform(1, 8), rng.uniform(-np.pi, np.pi)
-            target = np.array(
-                [distance * np.sin(bearing), distance * np.cos(bearing), rng.uniform(-np.pi, np.pi)]
+            facing = rng.uniform(-np.pi, np.pi)
+            targets.append(
+                np.array([distance * np.sin(bearing), distance * np.cos(bearing), facing])
             )
-            try:
-                result = plan_to(target, [steps])
-            except ClipError:
-                failed += 1
-                continue
-            seconds.append(result.seconds)
-            counts.append(len(result.steps))
-        s = np.array(seconds)
+
+        start = time.perf_counter()
+        own = stepsets.step_set(analysis.build_controller(walk).controller)
         print(
-            "%d placements 1-8 m away, any facing: planned %d (%d not within the budget)"
-            % (args.targets, len(s), failed)
+            "the walk's own controller: %d dark-blue steps found in %.2f s"
+            % (len(own.params), time.perf_counter() - start)
         )
+        bench([own], targets)
+
+        start = time.perf_counter()
+        add_every_controller(walk)
+        for name in LIBRARY:
+            add_every_controller(append_armature(name))
+        added = time.perf_counter() - start
+        start = time.perf_counter()
+        found = library.library_steps(bpy.context.scene, walk)
         print(
-            "planning time: median %.1f ms, p90 %.1f ms, worst %.1f ms (goal %.0f ms: %s)"
+            "the sample library: %d controllers, %d dark-blue steps (added in %.1f s, "
+            "read back for planning in %.1f s)"
             % (
-                1000 * np.median(s),
-                1000 * np.percentile(s, 90),
-                1000 * s.max(),
-                1000 * GOAL_S,
-                "met at the median" if np.median(s) < GOAL_S else "not met",
+                len(found.sets),
+                sum(len(s.params) for s in found.sets),
+                added,
+                time.perf_counter() - start,
             )
         )
-        print("steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
+        for s in found.sets:
+            print("  %-36s %s -> %-4s %4d steps" % (s.name, s.first, s.last, len(s.params)))
+        bench(found.sets, targets)
+        bench_follow(own)
     finally:
         mobility_addon.unregister()
     return 0
+
+
+def s_curve(length: float = 10.0, radius: float = 3.0, points: int = 200) -> np.ndarray:
+    """(P, 2) an S of two arcs of `radius` (left, then right), `length` metres in all, from
+    the character heading forward."""
+    turn = length / 2 / radius
+    a = np.linspace(0.0, turn, points // 2)
+    left = np.stack([radius * np.cos(a) - radius, radius * np.sin(a)], -1)
+    # the right arc's centre lies on the other side of the left arc's end
+    end, heading = left[-1], turn
+    centre = end + radius * np.array([np.cos(heading), np.sin(heading)])
+    b = np.pi + heading - a[1:]
+    right = np.stack([centre[0] + radius * np.cos(b), centre[1] + radius * np.sin(b)], -1)
+    return np.concatenate([left, right])
+
+
+def bench_follow(steps, repeats: int = 5) -> None:
+    """Planning time of the walk along a 10 m S-curve of 3 m radius (the step set is built)."""
+    curve = s_curve()
+    runs = [follow_path(curve, steps) for _ in range(repeats)]
+    seconds = np.array([r.seconds for r in runs])
+    print(
+        "follow a 10 m S-curve (3 m radius): %d cycles, %d departures; planning time median "
+        "%.1f ms, worst %.1f ms over %d runs (goal %.0f ms: %s)"
+        % (
+            len(runs[0].schedule),
+            len(runs[0].departures),
+            1000 * np.median(seconds),
+            1000 * seconds.max(),
+            repeats,
+            1000 * GOAL_S,
+            "met at the median" if np.median(seconds) < GOAL_S else "not met",
+        )
+    )
 
 
 if __name__ == "__main__":

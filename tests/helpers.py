@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import struct
+import subprocess
 import sys
 import zlib
 from pathlib import Path
@@ -35,6 +36,16 @@ def open_sample(bpy, name: str):
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     bpy.context.view_layer.objects.active = obj
     return obj
+
+
+def append_armature(bpy, name: str):
+    """Append the armature of a sample blend (with its clip) into the open file; returns it."""
+    with bpy.data.libraries.load(str(SAMPLES / name), link=False) as (source, loaded):
+        loaded.objects = list(source.objects)
+    armatures = [o for o in loaded.objects if o.type == "ARMATURE"]
+    for o in armatures:
+        bpy.context.scene.collection.objects.link(o)
+    return armatures[0]
 
 
 def obj_action(obj):
@@ -189,6 +200,85 @@ def read_png(data: bytes) -> np.ndarray:
     return raw[:, 1:].reshape(h, w, 4).copy()
 
 
+CLI = ROOT / "scripts" / "mobility_cli.py"
+
+
+def run_cli(*args):
+    """Run the CLI in bpy-wheel mode; a clean run must print none of Blender's own errors."""
+    proc = subprocess.run(
+        [sys.executable, str(CLI), *args], capture_output=True, text=True, cwd=ROOT, timeout=120
+    )
+    if proc.returncode == 0:
+        lines = (proc.stdout + proc.stderr).splitlines()
+        assert [line for line in lines if line.startswith("Error:")] == [], args[0]
+        assert [line for line in lines if "newer Blender" in line] == [], args[0]
+    return proc
+
+
+# --- a synthetic controller for the planners ------------------------------------------------
+
+# the dark-blue box of walk_steps: stretch (m), turn and orientation (rad, within +-)
+STRETCH, TURN, ORIENTATION = (-0.5, 0.3), np.radians(35), np.radians(20)
+
+
+def walk_steps(name="walk", length=1.3, frames=38):
+    """A StepSet of a straight walk cycle whose dark-blue region is a box of parameters, and
+    its trajectory shape (the exact forward map: ``deform.end_placement(shape, *params)``)."""
+    deform, planner = core("deform"), core("planner")
+    t = np.linspace(0, length, frames + 1)
+    traj = core("trajectory").GroundTrajectory(
+        xy=np.stack([np.zeros_like(t), t], -1), theta=np.zeros(frames + 1)
+    )
+    shape = deform.TrajectoryShape.of(traj)
+    grid = np.meshgrid(
+        np.linspace(*STRETCH, 9),
+        np.linspace(-TURN, TURN, 15),
+        np.linspace(-ORIENTATION, ORIENTATION, 5),
+    )
+    params = np.stack([g.ravel() for g in grid], -1)
+
+    def valid(p):
+        s, phi, psi = p
+        return (
+            STRETCH[0] - 1e-9 <= s <= STRETCH[1] + 1e-9
+            and abs(phi) <= TURN + 1e-9
+            and abs(psi) <= ORIENTATION + 1e-9
+        )
+
+    def solve(target, guess=None):
+        sol = deform.solve_placement(shape, target, resolution=241)
+        return np.array([sol.stretch, sol.turn, sol.orientation]) if sol.reachable else None
+
+    return planner.StepSet(
+        name=name,
+        params=params,
+        moves=deform.end_placement(shape, *params.T),
+        solve=solve,
+        valid=valid,
+        scale=np.array([length, TURN, ORIENTATION]),
+    ), shape
+
+
+# a curve with a 0.5 m-radius hairpin (start frame): x = 0 up to y = 3, a half circle about
+# (-0.5, 3) turning left, x = -1 back down to y = 0; the hairpin's middle is this far along it
+HAIRPIN_MIDDLE = 3.0 + 0.25 * np.pi
+
+
+def hairpin():
+    lead = np.stack([np.zeros(30), np.linspace(0.0, 3.0, 30)], -1)
+    a = np.linspace(0.0, np.pi, 40)[1:]
+    bend = np.stack([0.5 * np.cos(a) - 0.5, 3.0 + 0.5 * np.sin(a)], -1)
+    back = np.stack([np.full(30, -1.0), np.linspace(3.0, 0.0, 30)], -1)[1:]
+    return np.concatenate([lead, bend, back])
+
+
+def hairpin_gap(xy):
+    """Distance of a floor point from ``hairpin()``'s curve, from its geometry."""
+    arc = abs(np.hypot(xy[0] + 0.5, xy[1] - 3.0) - 0.5) if xy[1] >= 3.0 else np.inf
+    legs = [np.hypot(x - xy[0], max(xy[1] - 3.0, 0.0, -xy[1])) for x in (0.0, -1.0)]
+    return min(arc, *legs)
+
+
 # --- independent oracles ------------------------------------------------------------------
 
 MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])  # the reflection x -> -x
@@ -278,18 +368,64 @@ def foot_slide(ball, src_ball, intervals, n, yaw=None, src_yaw=None):
     """Per contact of the chain, how far the ball slides beyond the source ball's own motion at
     the same cycle frames (sum of the excess of each frame's horizontal step), and the same
     for the foot's yaw. Chain frame t is cycle frame t mod (n - 1)."""
-    worst_slide = worst_twist = 0.0
     cycle = np.arange(len(ball)) % (n - 1)
     src_step = np.linalg.norm(np.diff(src_ball[:, :2], axis=0), axis=-1)
     src_turn = np.abs(np.angle(np.exp(1j * np.diff(src_yaw))))
+    i = cycle[:-1]
+    return excess_slide(ball, yaw, src_step[i], src_turn[i], intervals)
+
+
+def excess_slide(ball, yaw, src_step, src_turn, intervals):
+    """(worst slide, worst twist) of a chain's ball (T, 3) and foot yaw (T,) over its contact
+    intervals beyond the source's own per-step motion (src_step, src_turn: (T - 1,), the
+    source's step from the frame before each chain frame's to its own)."""
+    worst_slide = worst_twist = 0.0
     step = np.linalg.norm(np.diff(ball[:, :2], axis=0), axis=-1)
     turn = np.abs(np.angle(np.exp(1j * np.diff(yaw))))
     for a, b in intervals:
         frames = np.arange(a, b)  # steps a -> a + 1 ... b - 1 -> b
-        i = cycle[frames]
-        worst_slide = max(worst_slide, np.maximum(step[frames] - src_step[i], 0).sum())
-        worst_twist = max(worst_twist, np.maximum(turn[frames] - src_turn[i], 0).sum())
+        worst_slide = max(worst_slide, np.maximum(step[frames] - src_step[frames], 0).sum())
+        worst_twist = max(worst_twist, np.maximum(turn[frames] - src_turn[frames], 0).sum())
     return worst_slide, worst_twist
+
+
+def foot_yaw(world, foot, toe):
+    d = world[:, toe, :2, 3] - world[:, foot, :2, 3]
+    return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+
+
+def sequence_measures(bpy, obj, action, frames):
+    """On Blender's pose of a result chaining several controllers (its ``mobility_sequence``:
+    per cycle, the armature, clip and frames it came from): the worst slide and twist of a
+    planted ball beyond its own capture's, the frames of every join, and the chain's pose.
+    Each cycle's source is that armature's own evaluated pose of its clip."""
+    names = [b.name for b in obj.data.bones]
+    chain = evaluated_world(bpy, obj, frames, names)  # before any source is played
+    before, after, joins = [], [], []  # per chain step t -> t + 1: its source's step
+    for cycle in action["mobility_sequence"]:
+        first, last = cycle["frames"]
+        source = bpy.data.objects[cycle["armature"]]
+        playing = source.animation_data.action  # the result itself, on the baked armature
+        use_action(source, bpy.data.actions[cycle["action"]])
+        world = evaluated_world(bpy, source, np.arange(first, last + 1), names)
+        use_action(source, playing)
+        before.append(world[:-1])
+        after.append(world[1:])
+        joins.append(sum(len(b) for b in before))  # the chain frame the cycle ends on
+    before, after, joins = np.concatenate(before), np.concatenate(after), joins[:-1]
+    assert len(before) == len(chain) - 1, "the sequence does not cover the chain's frames"
+    found = contact_intervals(action, frames[0])
+    slides, twists = [], []
+    for side, (foot, toe) in FOOT_BONES.items():
+        f, t = names.index(foot), names.index(toe)
+        src_step = np.linalg.norm(after[:, t, :2, 3] - before[:, t, :2, 3], axis=-1)
+        src_turn = np.abs(np.angle(np.exp(1j * (foot_yaw(after, f, t) - foot_yaw(before, f, t)))))
+        s, w = excess_slide(
+            chain[:, t, :3, 3], foot_yaw(chain, f, t), src_step, src_turn, found[side]
+        )
+        slides.append(s)
+        twists.append(w)
+    return max(slides), max(twists), joins, chain
 
 
 def chain_measures(bpy, addon, obj, action, frames):
@@ -308,12 +444,13 @@ def chain_measures(bpy, addon, obj, action, frames):
     for side, (foot, toe) in FOOT_BONES.items():
         f, t = names.index(foot), names.index(toe)
 
-        def yaw(w, f=f, t=t):
-            d = w[:, t, :2, 3] - w[:, f, :2, 3]
-            return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-
         s, w = foot_slide(
-            chain[:, t, :3, 3], source[:, t, :3, 3], found[side], n, yaw(chain), yaw(source)
+            chain[:, t, :3, 3],
+            source[:, t, :3, 3],
+            found[side],
+            n,
+            foot_yaw(chain, f, t),
+            foot_yaw(source, f, t),
         )
         slides.append(s)
         twists.append(w)

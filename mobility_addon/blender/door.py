@@ -27,14 +27,14 @@ from ..core.door import (
     sharpest_turn,
 )
 from ..core.follow import Gait, follow_path, sharpest_radius
-from ..core.stream import ChainSettings, CyclePlan
+from ..core.stream import heading_closure
 from ..core.words import count
 from . import compat
 from .analysis import build_controller
 from .keys import write_fcurve
 from .obstacles import SceneObstacles
-from .plan import step_set
 from .steps import chained_poses, generate_steps
+from .stepsets import step_set
 
 log = logging.getLogger(__name__)
 TRIES = 1500  # candidate paths before giving up (most are turned down before the walk)
@@ -174,7 +174,7 @@ class _Tester:
             np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
         )
         self.trunk = self.capsules.radii[self.capsules.index("trunk")]
-        self.closure = CyclePlan.of(controller, ChainSettings()).closure
+        self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
 
     def walk(self, rng) -> tuple[tuple | None, float, str]:

@@ -13,8 +13,16 @@ from mathutils import Vector
 from mathutils.geometry import interpolate_bezier
 
 from ..core.clip import ClipError
-from ..core.follow import Departure, FollowResult, Gait, Polyline, departures, follow_path
-from ..core.follow import sharpest_radius as _sharpest_radius
+from ..core.follow import (
+    DEPARTURE,
+    Departure,
+    FollowResult,
+    Gait,
+    Polyline,
+    departures,
+    follow_path,
+    sharpest_radius,
+)
 from ..core.trajectory import relative_placement
 from ..core.words import count
 from .analysis import build_controller
@@ -80,6 +88,12 @@ def _spline_points(spline) -> list[Vector]:
     return out
 
 
+def in_start_frame(controller, xy: np.ndarray) -> np.ndarray:
+    """World floor points (Q, 2) in the clip's start frame (x right, y forward)."""
+    traj = controller.trajectory
+    return relative_placement(traj.xy[0], traj.theta[0], xy, np.zeros(len(xy)))[:, :2]
+
+
 def curve_points(curve_obj, controller) -> np.ndarray:
     """(P, 2) the curve object's evaluated points in world space, projected on the floor, in
     the clip's start frame (x right, y forward)."""
@@ -87,12 +101,14 @@ def curve_points(curve_obj, controller) -> np.ndarray:
         raise ClipError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
     if curve_obj.type != "CURVE":
         raise ClipError(
-            "'%s' is a %s object, not a curve: pick a Bezier or poly curve (Add > Curve)"
+            "'%s' is not a curve (it is a %s object): pick a Bezier or poly curve (Add > Curve)"
             % (curve_obj.name, curve_obj.type.lower())
         )
     evaluated = curve_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     splines = list(evaluated.data.splines)
-    if len(splines) != 1:
+    if not splines:
+        raise ClipError("'%s' has no spline: draw the path in its Edit Mode" % curve_obj.name)
+    if len(splines) > 1:
         raise ClipError(
             "'%s' has %d splines; a walk follows one: keep one (Edit Mode, select one "
             "spline's points, P > Selection to separate the others)"
@@ -105,10 +121,8 @@ def curve_points(curve_obj, controller) -> np.ndarray:
         )
     local = np.array([tuple(v) + (1.0,) for v in _spline_points(splines[0])]).reshape(-1, 4)
     world = (np.array(curve_obj.matrix_world) @ local.T).T
-    traj = controller.trajectory
-    points = relative_placement(traj.xy[0], traj.theta[0], world[:, :2], 0.0)[:, :2]
     try:
-        return Polyline(points).points
+        return Polyline(in_start_frame(controller, world[:, :2])).points
     except ClipError:
         raise ClipError(
             "'%s' has fewer than two distinct points on the floor: draw the path along the "
@@ -154,15 +168,14 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
             "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
         )
     baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
-    traj = controller.trajectory
-    path = relative_placement(traj.xy[0], traj.theta[0], baked.ground_path, 0.0)[:, :2]
+    path = in_start_frame(controller, baked.ground_path)
     curve = Polyline(points)
-    _, gaps, found = departures(curve, path, 0.1 * gait.stride, gait.stride)
+    _, gaps, found = departures(curve, path, DEPARTURE * gait.stride, gait.stride)
     done = FollowCurveResult(
         action=baked.action,
         curve=curve_obj.name,
         follow=followed,
-        sharpest_radius=_sharpest_radius(steps),
+        sharpest_radius=sharpest_radius(steps),
         mean_gap=float(gaps.mean()),
         max_gap=float(gaps.max()),
         departures=found,

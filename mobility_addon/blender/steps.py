@@ -10,7 +10,7 @@ import numpy as np
 from ..core.clip import ClipError
 from ..core.deform import ParameterLimits
 from ..core.quality import IK_TOLERANCE
-from ..core.stream import ChainSettings, StreamingController, chain_contacts
+from ..core.stream import ChainSettings, StreamingController, sequence_contacts
 from ..core.words import count, shortfall_summary
 from .analysis import build_controller
 from .keys import Motion, bake
@@ -39,31 +39,43 @@ class StepsResult:
         )
 
 
-def chain(streamer: StreamingController, schedule, at_once: bool = False) -> list:
+def chain(streamer: StreamingController, schedule, at_once: bool = False, sequence=None) -> list:
     """Frames of whole chained cycles, one (stretch, turn, orientation) per cycle. `at_once`
     applies each cycle's parameters from its first frame, as the paper does (so the chain ends
-    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run)."""
-    if not at_once:
-        return streamer.run(schedule)
-    streamer.reset()
+    exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run).
+    `sequence`: per cycle, which of the streamer's controllers it is (default: the first); the
+    chain starts on the first controller's start frame whichever comes first."""
+    if sequence is None:
+        if not at_once:
+            return streamer.run(schedule)
+        sequence = [0] * len(schedule)
+    streamer.reset(streamer.plans[0].ground[0], controller=sequence[0])
     out = []
-    for k, params in enumerate(schedule):
-        streamer.set_parameters(*params, at_once=True)
-        count = streamer.plan.frame_count if k == 0 else streamer.plan.last
+    for k, (params, index) in enumerate(zip(schedule, sequence)):
+        streamer.choose(index)
+        streamer.set_parameters(*params, at_once=at_once or k == 0)
+        plan = streamer.plans[index]
+        count = plan.frame_count if k == 0 else plan.last
         out.extend(streamer.step() for _ in range(count))
     return out
+
+
+def _check_schedule(schedule, controllers, indices) -> None:
+    """ClipError unless every cycle has three parameters within its controller's range."""
+    if not 1 <= len(schedule) <= MAX_CYCLES:
+        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
+    if any(len(p) != 3 for p in schedule):
+        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
+    for index, params in zip(indices, schedule):
+        ParameterLimits().check(*params, controllers[index].path_length)
 
 
 def chained_poses(
     controller, schedule, settings: ChainSettings = ChainSettings(), at_once: bool = False
 ) -> list:
-    """The frames of a schedule's chained cycles, the schedule checked first."""
-    if not 1 <= len(schedule) <= MAX_CYCLES:
-        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
-    if any(len(p) != 3 for p in schedule):
-        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
-    arr = np.array(schedule, dtype=float)
-    ParameterLimits().check(arr[:, 0], arr[:, 1], arr[:, 2], controller.path_length)
+    """The frames of a schedule's chained cycles of one controller, the schedule checked."""
+    schedule = [tuple(float(v) for v in p) for p in schedule]
+    _check_schedule(schedule, (controller,), [0] * len(schedule))
     return chain(StreamingController(controller, settings), schedule, at_once)
 
 
@@ -75,27 +87,41 @@ def generate_steps(
     kind: str = "steps",
     at_once: bool = False,
     built=None,
+    followers=(),
+    sequence=None,
     poses=None,
     world=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
     `<action> [kind]`; `built` is the armature's controller when the caller has it already.
-    `poses` are the schedule's chained frames when the caller made them already
-    (``chained_poses``), `world` (T, B, 4, 4) their bones as the caller changed them."""
+    `followers`: other controllers of the armature's skeleton (a library's; BuiltController)
+    and `sequence`, per cycle, which one it is (0: the armature's own, k: followers[k - 1]); the
+    result then records which armature, clip and frames each cycle came from
+    (``mobility_sequence``). `poses` are the schedule's chained frames of the armature's own
+    controller when the caller made them already (``chained_poses``), `world` (T, B, 4, 4)
+    their bones as the caller changed them."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     built = built or build_controller(obj)
     controller = built.controller
+    controllers = (controller, *(b.controller for b in followers))
+    indices = [0] * len(schedule) if sequence is None else list(sequence)
     if poses is None:
-        poses = chained_poses(controller, schedule, settings, at_once)
-    n = controller.frame_count
+        _check_schedule(schedule, controllers, indices)
+        streamer = StreamingController(controller, settings, controllers[1:])
+        poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
+    cycles = [controllers[k] for k in indices]
     contacts = {
-        side: chain_contacts(found, n, len(schedule))
-        for side, found in controller.contacts.intervals.items()
+        side: sequence_contacts([(c.contacts.intervals[side], c.frame_count) for c in cycles])
+        for side in controller.contacts.intervals
     }
     shortfall = np.array([p.shortfall for p in poses])
+    object_matrix = np.array([p.object_matrix for p in poses])
+    if followers and controller.analysis.carrier != "OBJECT":
+        # the bake keys no object: the bones are keyed under the armature's own matrix
+        object_matrix[:] = controller.clip.object_matrix[0]
     motion = Motion(
         world=np.array([p.world for p in poses]) if world is None else world,
-        object_matrix=np.array([p.object_matrix for p in poses]),
+        object_matrix=object_matrix,
         shortfall=shortfall,
         frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),
         contacts=contacts,
@@ -103,6 +129,13 @@ def generate_steps(
     bones = list(range(len(controller.clip.skeleton.names)))
     action = bake(obj, built, motion, kind, bones)
     action["mobility_schedule"] = [list(p) for p in schedule]
+    if followers:  # which clip and frames each cycle is, for users and checks
+        built_by = (built, *followers)
+        action["mobility_sequence"] = [
+            {"armature": built_by[k].armature.name, "action": built_by[k].action.name,
+             "frames": [int(f) for f in controllers[k].clip.frames[[0, -1]]]}
+            for k in indices
+        ]  # fmt: skip
     result = StepsResult(
         action,
         len(schedule),

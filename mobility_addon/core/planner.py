@@ -1,15 +1,18 @@
 """Plan steps to a placement: the fewest chained steps, each inside its controller's dark-blue
 region, that end on the target, the last one by the controller's exact inverse.
 
-A best-first search over placements (x right, y forward, facing; the start frame's) whose moves
-are each controller's dark-blue deformations (what its maps found fully valid). The heuristic
-counts the steps still needed at the longest dark-blue stride and the largest dark-blue turn, so
-plans with fewer steps come first; among equal counts, the least deformation wins.
+A best-first search over states (placement: x right, y forward, facing, the start frame's; and
+the support the last step ended on) whose moves are each controller's dark-blue deformations
+(what its maps found fully valid), from the controllers that can follow the last one (a library's:
+``library.follows``). The heuristic counts the steps still needed at the longest dark-blue stride
+and the largest dark-blue turn, so plans with fewer steps come first; among equal counts, the
+least deformation wins.
 """
 
 from __future__ import annotations
 
 import heapq
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -17,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .clip import ClipError
-from .trajectory import relative_placement
+from .library import follows
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
 # a step or two more than the fewest), which keeps planning within tens of milliseconds.
@@ -29,16 +32,20 @@ class StepSet:
     """What the planner needs of one controller.
 
     ``params`` (S, 3): dark-blue (stretch m, turn rad, orientation rad); ``moves`` (S, 3): the
-    placement each reaches from the step's start, in that start's frame. ``solve(target)`` gives
-    the exact parameters reaching a placement (or None when out of reach); ``valid(params)``
-    says whether parameters lie in the dark-blue region."""
+    placement each reaches from the step's start, in that start's frame. ``solve(target, guess)``
+    gives the exact parameters reaching a placement (or None when out of reach), `guess` (or
+    None) the parameters of a sample that lands near it; ``valid(params)``
+    says whether parameters lie in the dark-blue region. ``first`` and ``last``: the support at
+    the step's ends (``library.support_ends``; None: it follows and is followed by anything)."""
 
     name: str
     params: np.ndarray
     moves: np.ndarray
-    solve: Callable[[np.ndarray], np.ndarray | None]
+    solve: Callable[[np.ndarray, np.ndarray | None], np.ndarray | None]
     valid: Callable[[np.ndarray], bool]
     scale: np.ndarray  # (3,) typical size of each parameter, to weigh the deformation
+    first: str | None = None
+    last: str | None = None
 
     def cost(self, params: np.ndarray) -> float:
         """How much a step is deformed: the parameters relative to their typical size."""
@@ -83,19 +90,38 @@ def undo(end: np.ndarray, moves: np.ndarray) -> np.ndarray:
 
 
 def relative(state: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """`target` in the frame of `state` (the inverse of ``compose``), its yaw wrapped."""
-    rel = relative_placement(state[:2], state[2], np.asarray(target[:2]), target[2])
-    rel[2] = np.angle(np.exp(1j * rel[2]))
-    return rel
+    """`target` (3,) in the frame of `state` (3,) (the inverse of ``compose``), its yaw wrapped
+    to [-pi, pi)."""
+    c, s = math.cos(state[2]), math.sin(state[2])
+    dx, dy = target[0] - state[0], target[1] - state[1]
+    return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(target[2] - state[2])])
+
+
+def _wrap(angle):
+    """Angles wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 def spread(step_set: StepSet, count: int) -> np.ndarray:
     """Indices of `count` moves spread over the set (farthest-point sampling, from the least
-    deformed one), so a handful of moves stands for the whole dark-blue region."""
+    deformed one), so a handful of moves stands for the whole dark-blue region. The order is
+    found once per set (its first `count` are the spread of any smaller count)."""
+    order = step_set.__dict__.get("_spread")
+    if order is None or (len(order) < count and len(order) < len(step_set.moves)):
+        order = _farthest_points(step_set, max(count, SPREAD_ORDER))
+        step_set.__dict__["_spread"] = order  # a cache on the frozen set, not a field
+    return order[:count]
+
+
+SPREAD_ORDER = 64  # moves ordered once per step set
+
+
+def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
     moves = step_set.moves
     first = int(np.argmin(np.abs(step_set.params / step_set.scale).sum(axis=1)))
     if len(moves) <= count:
-        return np.arange(len(moves))
+        rest = np.delete(np.arange(len(moves)), first)
+        return np.concatenate([[first], rest])
     scaled = moves / np.maximum(moves.std(axis=0), 1e-9)
     chosen = [first]
     gap = np.linalg.norm(scaled - scaled[first], axis=1)
@@ -106,6 +132,87 @@ def spread(step_set: StepSet, count: int) -> np.ndarray:
     return np.array(chosen)
 
 
+@dataclass(frozen=True)
+class _Options:
+    """The step sets that may follow one support, side by side: the moves the search takes
+    (a spread of each set's) and, to tell which sets may end on the target in one more step,
+    all their moves."""
+
+    sets: tuple[StepSet, ...]
+    owner: np.ndarray  # (K,) which of `sets` each searched move is
+    index: np.ndarray  # (K,) the move's index in its set
+    moves: np.ndarray  # (K, 3)
+    costs: np.ndarray  # (K,) each move's deformation
+    every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
+    reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
+    offsets: np.ndarray  # (len(sets),) where each set's rows begin
+    farthest: float  # no placement farther than this (m) is near any of them
+
+    @classmethod
+    def of(cls, sets, per_set: int) -> _Options:
+        picked = [spread(s, per_set) for s in sets]
+        # within about half the spacing of the samples: a sixteenth of their spread per axis
+        reach = [np.broadcast_to(np.ptp(s.moves, axis=0) / 16 + 1e-6, s.moves.shape) for s in sets]
+        empty = np.zeros((0, 3))
+        return cls(
+            sets=tuple(sets),
+            owner=np.concatenate([np.full(len(k), n) for n, k in enumerate(picked)] or [[]]),
+            index=np.concatenate(picked or [[]]).astype(int),
+            moves=np.concatenate([s.moves[k] for s, k in zip(sets, picked)] or [empty]),
+            costs=np.concatenate(
+                [np.abs(s.params[k] / s.scale).sum(axis=1) for s, k in zip(sets, picked)]
+                or [np.zeros(0)]
+            ),
+            every_move=np.concatenate([s.moves for s in sets] or [empty]),
+            reach=np.concatenate(reach or [empty]),
+            offsets=np.cumsum([0] + [len(s.moves) for s in sets[:-1]]).astype(int),
+            farthest=max(
+                (float((np.hypot(*s.moves[:, :2].T) + np.hypot(*r[0, :2])).max())
+                 for s, r in zip(sets, reach)),
+                default=0.0,
+            ),
+        )  # fmt: skip
+
+    def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
+        """The sets with a move near `wanted`, each with the deformation and parameters of its
+        nearest: a cheap test before the exact inverse (which costs milliseconds)."""
+        if not self.sets or math.hypot(wanted[0], wanted[1]) > self.farthest:
+            return []
+        gap = np.abs(self.every_move - wanted)
+        gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
+        worst = (gap / self.reach).max(axis=1)
+        out = []
+        for n in np.nonzero(np.minimum.reduceat(worst, self.offsets) <= 1.0)[0]:
+            step_set = self.sets[n]
+            first = self.offsets[n]
+            k = int(np.argmin(worst[first : first + len(step_set.moves)]))
+            out.append((step_set, step_set.cost(step_set.params[k]), step_set.params[k]))
+        return out
+
+
+def _unwind(path) -> list[PlannedStep]:
+    """The steps of a linked path (the path before, its step set, the move's index), from the
+    start (0, 0, 0)."""
+    links = []
+    while path is not None:
+        path, step_set, k = path
+        links.append((step_set, k))
+    steps, state = [], np.zeros(3)
+    for step_set, k in reversed(links):
+        state = compose(state, step_set.moves[k])
+        steps.append(
+            PlannedStep(step_set.name, tuple(step_set.params[k].tolist()), tuple(state.tolist()))
+        )
+    return steps
+
+
+def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    """One of `points` (K, 3) per cell of size `cell` (3,): what a nearest-point bound needs."""
+    keys = np.round(points / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
 def plan_to(
     target,
     sets: Sequence[StepSet],
@@ -113,9 +220,11 @@ def plan_to(
     moves_per_set: int = 48,
     resolution: tuple[float, float] = (0.3, np.radians(30)),
     budget: float = 1.0,
+    moves_per_step: int = 192,
 ) -> Plan:
     """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); ClipError when no plan
-    is found within `max_steps` steps or `budget` seconds."""
+    is found within `max_steps` steps or `budget` seconds. Each set offers `moves_per_set`
+    moves, fewer when many sets could follow one step (at most about `moves_per_step` in all)."""
     started = time.perf_counter()
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -123,94 +232,98 @@ def plan_to(
     sets = [s for s in sets if len(s.params)]
     if not sets:
         raise ClipError("no dark-blue steps to plan with: compute the controllers' maps first")
-    picked = [(s, spread(s, moves_per_set)) for s in sets]
     stride = max(float(np.hypot(*s.moves[:, :2].T).max()) for s in sets)
     turn = max(float(np.abs(s.moves[:, 2]).max()) for s in sets)
-    near = [_Near(s) for s in sets]
 
     # The placements one dark-blue step before the target: the search heads for these, and the
-    # steps still needed are counted to the nearest of them at the longest stride and turn.
-    before = np.concatenate([undo(target, s.moves[k]) for s, k in picked])
+    # steps still needed are counted to the nearest of them at the longest stride and turn
+    # (one of them per cell of 0.3 of the longest stride and turn is enough: the plans keep their
+    # step counts on the sample library, and it is several times faster).
+    before = np.concatenate([undo(target, s.moves[spread(s, moves_per_set)]) for s in sets])
+    before = _thinned(before, np.array([0.3 * stride, 0.3 * stride, 0.3 * turn]))
+
+    # in float32, the yaw gap in metres of stride: the search spends most of its time here
+    bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
+    full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
 
     def heuristic(states):
         """Steps still needed, for (K, 3) states: 0 on the target."""
-        d = states[:, None, :2] - before[None, :, :2]
-        yaw = np.abs((states[:, None, 2] - before[None, :, 2] + np.pi) % (2 * np.pi) - np.pi)
-        steps = np.maximum(np.hypot(d[..., 0], d[..., 1]) / stride, yaw / turn).min(axis=1)
+        s = states.astype(np.float32)
+        dx, dy = s[:, 0, None] - bx, s[:, 1, None] - by
+        yaw = (s[:, 2, None] - byaw) % full_turn
+        yaw = np.minimum(yaw, full_turn - yaw) * per_radian
+        steps = np.sqrt(np.maximum(dx * dx + dy * dy, yaw * yaw).min(axis=1)) / stride
         at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
-        return np.where(at, 0.0, 1.0 + steps)
+        return np.where(at, 0.0, 1.0 + steps.astype(float))
+
+    cell = np.array([resolution[0], resolution[0], resolution[1]])
 
     def cells(states):
-        yaw = np.angle(np.exp(1j * states[:, 2]))
-        keys = np.stack(
-            [states[:, 0] / resolution[0], states[:, 1] / resolution[0], yaw / resolution[1]], 1
-        )
-        return [tuple(k) for k in np.round(keys).astype(int)]
+        keys = states / cell
+        keys[:, 2] = _wrap(states[:, 2]) / resolution[1]
+        return list(map(tuple, np.round(keys).astype(int).tolist()))
 
     start = np.zeros(3)
-    # (priority, tie, steps, deformation, state, path, last): `last` is a step set that may
-    # reach the target from `state` in one more step, tried (exactly) when it comes up
-    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, (), None)]
-    seen = set(cells(start[None]))
+    allowed: dict = {}  # support -> _Options: the moves of the sets that may follow it
+
+    def following(support) -> _Options:
+        if support not in allowed:
+            able = [s for s in sets if follows(support, s.first)]
+            per_set = max(8, min(moves_per_set, moves_per_step // max(1, len(able))))
+            allowed[support] = _Options.of(able, per_set)
+        return allowed[support]
+
+    # (priority, tie, steps, deformation, state, path, support, last): `path` is the steps so
+    # far, linked (the path before, its step set, the move's index); `last` is a step set that
+    # may reach the target from `state` in one more step, tried (exactly) when it comes up,
+    # with the parameters of its sample nearest to it
+    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, None, None, None)]
+    seen = {(None, key) for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
-        _, _, count, deformation, state, path, last = heapq.heappop(frontier)
+        _, _, count, deformation, state, path, support, last = heapq.heappop(frontier)
         if last is not None:
-            params = last.solve(relative(state, target))
+            last, guess = last
+            params = last.solve(relative(state, target), guess)
             if params is not None and last.valid(params):
-                step = (last.name, tuple(float(v) for v in params), tuple(float(v) for v in target))
-                return Plan(
-                    tuple(PlannedStep(n, p, e) for n, p, e in path + (step,)),
-                    time.perf_counter() - started,
-                    expanded,
-                )
+                steps = _unwind(path) + [
+                    PlannedStep(last.name, tuple(params.tolist()), tuple(target.tolist()))
+                ]
+                return Plan(tuple(steps), time.perf_counter() - started, expanded)
             continue
         expanded += 1
         wanted = relative(state, target)
-        for step_set, close in zip(sets, near):
-            estimate = close(wanted)
-            if estimate is not None:  # the exact inverse waits until this comes up
-                item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
-                heapq.heappush(frontier, (*item, state, path, step_set))
-                tie += 1
-        if count + 1 >= max_steps:
+        options = following(support)
+        for step_set, estimate, guess in options.near(wanted):
+            # the exact inverse waits until this comes up
+            item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
+            heapq.heappush(frontier, (*item, state, path, support, (step_set, guess)))
+            tie += 1
+        if count + 1 >= max_steps or not len(options.moves):
             continue
-        for step_set, chosen in picked:
-            ends = compose(state, step_set.moves[chosen])
-            h = heuristic(ends)
-            costs = deformation + np.abs(step_set.params[chosen] / step_set.scale).sum(axis=1)
-            for k, end, key, hk, cost in zip(chosen, ends, cells(ends), h, costs):
-                if key in seen:
-                    continue
-                seen.add(key)
-                params = tuple(float(v) for v in step_set.params[k])
-                step = (step_set.name, params, tuple(float(v) for v in end))
-                # fewest steps first, then the least deformation (always below one step)
-                priority = count + 1 + GREED * float(hk) + 1e-3 * float(cost)
-                item = (priority, tie, count + 1, float(cost), end, path + (step,), None)
-                heapq.heappush(frontier, item)
-                tie += 1
+        ends = compose(state, options.moves)
+        costs = deformation + options.costs
+        # fewest steps first, then the least deformation (always below one step)
+        priorities = count + 1 + GREED * heuristic(ends) + 1e-3 * costs
+        for owner, k, end, key, priority, cost in zip(
+            options.owner.tolist(),
+            options.index.tolist(),
+            ends,
+            cells(ends),
+            priorities.tolist(),
+            costs.tolist(),
+        ):
+            step_set = options.sets[owner]
+            key = (step_set.last, key)
+            if key in seen:
+                continue
+            seen.add(key)
+            item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set.last, None)
+            heapq.heappush(frontier, item)
+            tie += 1
     raise ClipError(
         "no plan of at most %d dark-blue steps reaches %.2f m forward, %.2f m right, facing %+.0f "
         "deg (%d placements tried in %.2f s)"
         % (max_steps, target[1], target[0], np.degrees(target[2]), expanded,
            time.perf_counter() - started)
     )  # fmt: skip
-
-
-class _Near:
-    """Whether a placement lies among a step set's dark-blue moves, and the deformation of the
-    nearest: a cheap test before the exact inverse (which costs milliseconds)."""
-
-    def __init__(self, step_set: StepSet):
-        self.step_set = step_set
-        # within about half the spacing of the samples: a sixteenth of their spread per axis
-        self.reach = np.ptp(step_set.moves, axis=0) / 16 + 1e-6
-
-    def __call__(self, wanted: np.ndarray) -> float | None:
-        moves = self.step_set.moves
-        gap = np.abs(moves - wanted) / self.reach
-        gap[:, 2] = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2])))) / self.reach[2]
-        worst = gap.max(axis=1)
-        k = int(np.argmin(worst))
-        return self.step_set.cost(self.step_set.params[k]) if worst[k] <= 1.0 else None
