@@ -60,6 +60,25 @@ def chain(streamer: StreamingController, schedule, at_once: bool = False, sequen
     return out
 
 
+def _check_schedule(schedule, controllers, indices) -> None:
+    """ClipError unless every cycle has three parameters within its controller's range."""
+    if not 1 <= len(schedule) <= MAX_CYCLES:
+        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
+    if any(len(p) != 3 for p in schedule):
+        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
+    for index, params in zip(indices, schedule):
+        ParameterLimits().check(*params, controllers[index].path_length)
+
+
+def chained_poses(
+    controller, schedule, settings: ChainSettings = ChainSettings(), at_once: bool = False
+) -> list:
+    """The frames of a schedule's chained cycles of one controller, the schedule checked."""
+    schedule = [tuple(float(v) for v in p) for p in schedule]
+    _check_schedule(schedule, (controller,), [0] * len(schedule))
+    return chain(StreamingController(controller, settings), schedule, at_once)
+
+
 def generate_steps(
     obj,
     schedule,
@@ -70,26 +89,26 @@ def generate_steps(
     built=None,
     followers=(),
     sequence=None,
+    poses=None,
+    world=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
     `<action> [kind]`; `built` is the armature's controller when the caller has it already.
     `followers`: other controllers of the armature's skeleton (a library's; BuiltController)
     and `sequence`, per cycle, which one it is (0: the armature's own, k: followers[k - 1]); the
     result then records which armature, clip and frames each cycle came from
-    (``mobility_sequence``)."""
+    (``mobility_sequence``). `poses` are the schedule's chained frames of the armature's own
+    controller when the caller made them already (``chained_poses``), `world` (T, B, 4, 4)
+    their bones as the caller changed them."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
-    if not 1 <= len(schedule) <= MAX_CYCLES:
-        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
-    if any(len(p) != 3 for p in schedule):
-        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
     built = built or build_controller(obj)
     controller = built.controller
     controllers = (controller, *(b.controller for b in followers))
     indices = [0] * len(schedule) if sequence is None else list(sequence)
-    for index, params in zip(indices, schedule):
-        ParameterLimits().check(*params, controllers[index].path_length)
-    streamer = StreamingController(controller, settings, controllers[1:])
-    poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
+    if poses is None:
+        _check_schedule(schedule, controllers, indices)
+        streamer = StreamingController(controller, settings, controllers[1:])
+        poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
     cycles = [controllers[k] for k in indices]
     contacts = {
         side: sequence_contacts([(c.contacts.intervals[side], c.frame_count) for c in cycles])
@@ -101,7 +120,7 @@ def generate_steps(
         # the bake keys no object: the bones are keyed under the armature's own matrix
         object_matrix[:] = controller.clip.object_matrix[0]
     motion = Motion(
-        world=np.array([p.world for p in poses]),
+        world=np.array([p.world for p in poses]) if world is None else world,
         object_matrix=object_matrix,
         shortfall=shortfall,
         frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),

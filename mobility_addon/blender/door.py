@@ -1,0 +1,348 @@
+"""Open a door and walk through it (paper, Figure 8): random paths through the handle's reach
+and the doorway to a goal are walked by the armature's controller (core/follow.py) and tested
+against the scene's meshes (body capsules, the door at its swing of each frame) and for the
+hand's reach of the handle; the first feasible one is baked with the arm holding the handle
+while the door swings open, and the door's swing keyed in its own new action."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..core.arm import arm_chains, arm_length, solve_arm
+from ..core.body import body_capsules
+from ..core.clip import ClipError
+from ..core.door import (
+    SPEEDS,
+    DoorHold,
+    Doorway,
+    candidate_path,
+    cycle_bodies,
+    hold_door,
+    sharpest_turn,
+)
+from ..core.follow import Gait, follow_path, sharpest_radius
+from ..core.stream import heading_closure
+from ..core.words import count
+from . import compat
+from .analysis import build_controller
+from .keys import write_fcurve
+from .obstacles import SceneObstacles
+from .steps import chained_poses, generate_steps
+from .stepsets import step_set
+
+log = logging.getLogger(__name__)
+TRIES = 1500  # candidate paths before giving up (most are turned down before the walk)
+PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
+GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
+SEED = 1
+SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
+GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
+DOOR_KIND = "door"
+
+
+@dataclass(frozen=True)
+class DoorPlan:
+    """A feasible walk: its cycles, its chained frames' bones (T, B, 4, 4) with the arm on the
+    handle, the door's hold, and the deepest penetration found on the baked frames."""
+
+    schedule: tuple
+    world: np.ndarray
+    hold: DoorHold
+    side: str
+    depth: float
+
+
+@dataclass(frozen=True)
+class DoorResult:
+    action: object  # the armature's '<action> [door]'
+    door_action: object  # the door's '<door> [door]'
+    plan: DoorPlan
+    tries: int
+    rejections: dict  # cause -> count
+    seconds: float  # planning: paths, walks and tests until the first feasible one
+    verify_seconds: float  # the feasible walk's frames made and tested exactly
+    first_frame: int  # the scene frame of the walk's first frame
+
+    def describe(self) -> str:
+        rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
+        grab, release = (self.first_frame + k for k in self.plan.hold.held)
+        return (
+            "Baked '%s' and '%s': %s, the %s hand on the handle from frame %d to %d; found on "
+            "try %d in %.0f ms (rejected: %s), checked in %.0f ms"
+            % (
+                self.action.name,
+                self.door_action.name,
+                count(len(self.plan.schedule), "cycle"),
+                "left" if self.plan.side == "l" else "right",
+                grab,
+                release,
+                self.tries,
+                1000 * self.seconds,
+                rejected or "none",
+                1000 * self.verify_seconds,
+            )
+        )
+
+
+def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) -> Doorway:
+    """The door's hinge, handle and opening in the start frame (x right, y forward)."""
+    m = np.array(door_obj.matrix_world)
+    if abs(m[2, 2]) < 0.999 * np.linalg.norm(m[:3, 2]):
+        raise ClipError(
+            "door '%s' does not stand upright: its swing is its Z rotation, so clear its X and "
+            "Y rotations" % door_obj.name
+        )
+    corners = np.array([tuple(c) for c in door_obj.bound_box])  # local
+    xs = corners[:, 0]
+    edge = xs.max() if abs(xs.max()) >= abs(xs.min()) else xs.min()
+    mid_y = 0.5 * (corners[:, 1].min() + corners[:, 1].max())
+
+    def local_to_start(p):
+        return (to_start @ m @ np.array([*p, 1.0]))[:3]
+
+    hinge = local_to_start((0.0, 0.0, 0.0))[:2]
+    centre = local_to_start((edge / 2, mid_y, 0.0))[:2]
+    free = local_to_start((edge, mid_y, 0.0))[:2]
+    along = (free - hinge) / np.linalg.norm(free - hinge)
+    through = np.array([-along[1], along[0]])
+    if (goal_xy - centre) @ through < 0:
+        through = -through
+    handle = (to_start @ np.array([*handle_obj.matrix_world.translation, 1.0]))[:3]
+    # open away from the walker: the handle moves toward the goal's side
+    moving = np.array([-(handle[1] - hinge[1]), handle[0] - hinge[0]])
+    sign = 1.0 if moving @ through > 0 else -1.0
+    width = float(np.linalg.norm(free - hinge) * np.linalg.norm(m[:3, 0]))
+    return Doorway(hinge, handle, sign, centre, through, along, width)
+
+
+def _world_spheres(capsules, world_s: np.ndarray, start: np.ndarray):
+    """Capsule spheres of start-frame bone matrices, in world space."""
+    centres, radii, owner = capsules.spheres(world_s)
+    return centres @ start[:3, :3].T + start[:3, 3], radii, owner
+
+
+class _Tester:
+    """Everything one candidate walk is tested with, built once per plan."""
+
+    def __init__(self, obj, controller, door_obj, handle_obj, goal_obj):
+        analysis = controller.analysis
+        size = analysis.size_factor
+        self.size = size
+        self.start = controller.trajectory.matrices()[0]
+        self.to_start = np.linalg.inv(self.start)
+        goal = (self.to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
+        self.goal = goal
+        self.door = _door_in_start_frame(door_obj, handle_obj, goal, self.to_start)
+        sk = controller.clip.skeleton
+        self.arms = arm_chains(sk, analysis.bone_map)
+        if not self.arms:
+            raise ClipError(
+                "'%s' has no arm mapped to reach the handle with: map an upper arm, forearm and "
+                "hand (Bone Map)" % obj.name
+            )
+        self.grip = GRIP * size
+        self.arm_lengths = {
+            side: arm_length(arm, controller.world, self.grip) for side, arm in self.arms.items()
+        }
+        self.capsules = body_capsules(sk, analysis.bone_map, size)
+        self.held_capsules = {
+            side: np.array(
+                [name in ("forearm_" + side, "hand_" + side) for name in self.capsules.names]
+            )
+            for side in self.arms
+        }
+        self.obstacles = SceneObstacles(bpy.context, obj, door_obj, analysis.contacts.floor, size)
+        self.steps = step_set(controller)
+        if not len(self.steps.params):
+            raise ClipError(
+                "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
+            )
+        self.radius = sharpest_radius(self.steps)
+        self.stride = Gait.of(self.steps).stride
+        # the body's measures on the clip, for screening paths before walking them
+        hips = sk.index(analysis.bone_map["hips"])
+        shoulders = [controller.world[:, a.upper, :3, 3] for a in self.arms.values()]
+        self.hip_height = float(np.median(controller.world[:, hips, 2, 3]))
+        self.shoulder_height = float(np.median(shoulders[0][:, 2]))
+        self.shoulder_width = 0.5 * float(
+            np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
+        )
+        self.trunk = self.capsules.radii[self.capsules.index("trunk")]
+        self.closure = heading_closure(controller)
+        self.fps = controller.clip.fps
+
+    def walk(self, rng) -> tuple[tuple | None, float, str]:
+        """(schedule, shove speed, '') of a random path the walk follows to the goal and a
+        random speed of the hand's shove, or (None, 0, cause)."""
+        speed = rng.uniform(*SPEEDS)
+        path = candidate_path(rng, self.door, self.goal, self.size)
+        if sharpest_turn(path) > 1.0 / self.radius:
+            return None, 0.0, "turning more sharply than the walk can in dark blue"
+        cause = self._screen(path)
+        if cause:
+            return None, 0.0, cause
+        # shorter strides than the walk's own give the hand time to open the door
+        stride = rng.uniform(0.5, 1.0) * self.stride
+        followed = follow_path(path, self.steps, lookahead=stride)
+        miss = np.hypot(*(followed.placements[-1, :2] - self.goal))
+        if not followed.schedule or miss > GOAL_TOLERANCE * self.size:
+            return None, 0.0, "ending away from the goal"
+        return followed.schedule, speed, ""
+
+    def _screen(self, path: np.ndarray) -> str:
+        """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
+        on the path would enter a mesh, or the path never passes within an arm and a shoulder
+        of the handle. A heuristic: the walk keeps near its path, not on it."""
+        along = path[::SCREEN_STEP]
+        heights = (self.hip_height, self.shoulder_height)
+        points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
+        world = points @ self.start[:3, :3].T + self.start[:3, 3]
+        depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))
+        for k, obstacle in enumerate(self.obstacles.static):
+            if depth[k].max() > 0:
+                return "passing '%s' too near to walk by" % obstacle.name
+        rise = self.door.handle[2] - self.shoulder_height
+        reach = np.sqrt(max(max(self.arm_lengths.values()) ** 2 - rise**2, 0.0))
+        gap = np.hypot(*(path - self.door.handle[:2]).T).min()
+        if gap > reach + self.shoulder_width + self.stride / 4:
+            return "out of the handle's reach"
+        return ""
+
+    def test(self, schedule, speed: float, world: np.ndarray) -> tuple[DoorPlan | None, str]:
+        """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
+        the handle with either hand, shoving the door at `speed`, and stay clear of every mesh,
+        else (None, cause) of the hand that came closest."""
+        world_s = self.to_start @ world
+        causes = []
+        for side, arm in self.arms.items():
+            shoulder = world_s[:, arm.upper, :3, 3]
+            hold = hold_door(self.door, shoulder, self.arm_lengths[side], self.fps, speed)
+            if hold.problem:
+                causes.append((np.inf, "out of the handle's reach"))
+                continue
+            solved = solve_arm(arm, world_s, hold.target, hold.weight, self.grip)
+            centres, radii, owner = _world_spheres(self.capsules, solved.world, self.start)
+            skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
+            depths = self.obstacles.depths(centres, radii, hold.swing, skip)
+            worst = depths.max(axis=(1, 2))
+            k = int(np.argmax(worst))
+            if worst[k] <= PENETRATION * self.size:
+                world = self.start @ solved.world
+                return DoorPlan(tuple(schedule), world, hold, side, float(worst[k])), ""
+            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
+        return None, min(causes)[1]
+
+
+def plan_door(
+    obj,
+    door_obj,
+    handle_obj,
+    goal_obj,
+    report=None,
+    seed: int = SEED,
+    tries: int = TRIES,
+    progress=None,
+):
+    """Plan and bake the walk through the door: `<action> [door]` on the armature and
+    `<door> [door]` on the door (its swing). Nothing is baked when no try is feasible.
+    `progress(done, total)` is called after every try."""
+    for label, thing in (("door", door_obj), ("handle", handle_obj), ("goal", goal_obj)):
+        if thing is None:
+            raise ClipError("No %s: pick the %s object (Open Door)" % (label, label))
+    if door_obj.type != "MESH":
+        raise ClipError("door '%s' is a %s, not a mesh" % (door_obj.name, door_obj.type.lower()))
+    if door_obj.rotation_mode not in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"):
+        raise ClipError(
+            "door '%s' turns by %s; its swing is keyed as its Z rotation: set its Rotation "
+            "Mode to XYZ Euler" % (door_obj.name, door_obj.rotation_mode.replace("_", " ").lower())
+        )
+    if handle_obj.parent != door_obj:
+        raise ClipError(
+            "handle '%s' is not a child of the door '%s': parent it to the door (Ctrl P) so it "
+            "swings with it" % (handle_obj.name, door_obj.name)
+        )
+    built = build_controller(obj)
+    tester = _Tester(obj, built.controller, door_obj, handle_obj, goal_obj)
+    rng = np.random.default_rng(seed)
+    rejections: Counter = Counter()
+    started = time.perf_counter()
+    found = None
+    for attempt in range(1, tries + 1):
+        if progress is not None:
+            progress(attempt - 1, tries)
+        schedule, speed, cause = tester.walk(rng)
+        if schedule is None:
+            rejections[cause] += 1
+            continue
+        world = cycle_bodies(built.controller, tester.closure, schedule)
+        candidate, cause = tester.test(schedule, speed, world)
+        if candidate is None:
+            rejections[cause] += 1
+            continue
+        searched = time.perf_counter() - started
+        # the walk as it will be baked (legs solved): tested again
+        checking = time.perf_counter()
+        poses = chained_poses(built.controller, schedule, at_once=True)
+        plan, cause = tester.test(schedule, speed, np.array([p.world for p in poses]))
+        if plan is None:
+            rejections[cause + " once the legs are solved"] += 1
+            continue
+        found = (plan, poses, attempt, searched, time.perf_counter() - checking)
+        break
+    if found is None:
+        summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
+        raise ClipError(
+            "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
+            "doorway, move obstacles away or move the goal further beyond the door"
+            % (door_obj.name, tries, summary)
+        )
+    plan, poses, attempt, searched, verify = found
+    baked = generate_steps(
+        obj, plan.schedule, kind=DOOR_KIND, at_once=True, built=built, poses=poses, world=plan.world
+    )
+    frames = built.controller.clip.frames[0] + np.arange(len(poses), dtype=float)
+    door_action = _key_door(door_obj, plan.hold.swing, frames)
+    baked.action["mobility_door"] = {
+        "door": door_obj.name,
+        "handle": handle_obj.name,
+        "goal": goal_obj.name,
+        "hand": plan.side,
+        "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
+        "reaching": [int(frames[k]) for k in np.flatnonzero(plan.hold.weight > 0)[[0, -1]]],
+        "grip_m": tester.grip,
+    }
+    done = DoorResult(
+        baked.action,
+        door_action,
+        plan,
+        attempt,
+        dict(rejections),
+        searched,
+        verify,
+        int(frames[0]),
+    )
+    log.info("%s", done.describe())
+    if report is not None:
+        report({"INFO"}, done.describe())
+    return done
+
+
+def _key_door(door_obj, swing: np.ndarray, frames: np.ndarray):
+    """`<door> [door]`: the door's Z rotation, closed as it stands plus the swing, keyed per
+    frame in a new action (the previous one replaced); its other channels are not keyed."""
+    name = "%s [%s]" % (door_obj.name, DOOR_KIND)
+    old = bpy.data.actions.get(name)
+    if old is not None:
+        bpy.data.actions.remove(old)
+    closed = door_obj.rotation_euler.z
+    action, slot = compat.new_action_for(door_obj, name)
+    action["mobility_door_closed"] = closed
+    bag = compat.ensure_channelbag(action, slot)
+    write_fcurve(bag, "rotation_euler", 2, frames, closed + swing, group="Object Transforms")
+    return action
