@@ -1,6 +1,7 @@
 """The scene's controller library: controllers (an armature's clip and controller kind, with its
-dark-blue parameter sets) of one skeleton, which the planner chains and bakes onto one armature.
-Entries are added from an analysed armature, removed, exported to ``library.json`` (+ ``.npz``)
+dark-blue parameter sets) of one skeleton, which the planner chains and bakes onto one armature,
+each after the controllers whose join holds its planted foot (``core.library.join_refused``, the
+joins measured once per pair and kept on the library). Entries are added from an analysed armature, removed, exported to ``library.json`` (+ ``.npz``)
 in core/library.py's format and imported from it."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from ..core import library
 from ..core.clip import ClipError
 from ..core.cycles import KIND_NAMES
 from ..core.planner import StepSet
+from ..core.stream import StreamingController, join_slide
 from ..core.words import count
 from .analysis import BuiltController, build_controller, source_action
 from .coverage import addon_version
@@ -25,6 +27,7 @@ from .stepsets import single_cycle_parameters, step_set
 log = logging.getLogger(__name__)
 STEPS_MAP = "steps"  # the step planner's grid over the controller's limits (plan.step_set)
 MAP_PREFERENCE = (STEPS_MAP, "volume", "orientation", "planar")  # what an import takes
+JOINS = "join_slides"  # on the scene library: "before\tafter" entry names -> slide (m)
 
 
 def skeleton_of(obj) -> library.Skeleton:
@@ -133,6 +136,7 @@ def add_entry(scene, obj, report=None):
     )
     entry = existing or lib.entries.add()
     _fill(lib, entry, record, obj, built.action, single_cycle_parameters(steps, built.controller))
+    _forget_joins(lib, entry.name)
     lib.active_index = list(lib.entries).index(entry)
     message = "%s '%s': %s, %s to %s" % (
         "Updated" if existing else "Added",
@@ -147,11 +151,53 @@ def add_entry(scene, obj, report=None):
     return entry
 
 
+def _forget_joins(lib, name: str) -> None:
+    """Drop the measured joins of entry `name` (its clip or frames may have changed)."""
+    known = lib.get(JOINS)
+    if known is not None:
+        for key in [k for k in known.keys() if name in k.split("\t")]:
+            del known[key]
+
+
+def join_slides(lib, built) -> dict[tuple[int, int], float]:
+    """(before, after) entry indices -> how far a planted ball slides across their join (m,
+    ``stream.join_slide``), for every ordered pair the support at their ends allows; `built`:
+    the entries' controllers. Measured once per pair and kept on the library (saved with the
+    .blend); adding an entry again measures its joins anew."""
+    if JOINS not in lib:
+        lib[JOINS] = {}
+    known = lib[JOINS]
+    streamer = None
+    out = {}
+    for i, a in enumerate(lib.entries):
+        for j, b in enumerate(lib.entries):
+            if not library.follows(entry_ends(a)[1], entry_ends(b)[0]):
+                continue
+            key = "%s\t%s" % (a.name, b.name)
+            if key not in known:
+                if streamer is None:
+                    controllers = [x.controller for x in built]
+                    streamer = StreamingController(controllers[0], followers=controllers[1:])
+                known[key] = join_slide(streamer, i, j)
+            out[i, j] = float(known[key])
+    return out
+
+
+def refused_joins(lib, slides: dict[tuple[int, int], float], size_factor: float) -> dict:
+    """Entry index -> {the names of the entries that may not follow it: their slide (m)}."""
+    out: dict[int, dict[str, float]] = {}
+    for (i, j), slide in slides.items():
+        if library.join_refused(slide, size_factor):
+            out.setdefault(i, {})[lib.entries[j].name] = slide
+    return out
+
+
 def remove_entry(scene, index: int, report=None) -> None:
     lib = scene.mobility_library
     if not 0 <= index < len(lib.entries):
         raise ClipError("the library has no controller %d to remove" % index)
     name = lib.entries[index].name
+    _forget_joins(lib, name)
     lib.entries.remove(index)
     lib.active_index = min(index, len(lib.entries) - 1)
     if report is not None:
@@ -171,7 +217,7 @@ def library_steps(scene, obj) -> LibrarySteps:
     the armature's skeleton does not match theirs or an entry's clip is gone."""
     lib = scene.mobility_library
     _check_skeleton(lib, obj, skeleton_of(obj))
-    built, sets = [], []
+    built = []
     for entry in lib.entries:
         if entry.armature is None or entry.action is None:
             raise ClipError(
@@ -184,12 +230,16 @@ def library_steps(scene, obj) -> LibrarySteps:
                 "clip again or add the controller anew"
                 % (entry.name, entry.action.name, entry.armature.name, action.name)
             )
-        b = build_controller(entry.armature, entry.kind, (entry.frame_start, entry.frame_end))
-        built.append(b)
-        sets.append(
-            step_set(b.controller, dark_blue=entry_parameters(entry), name=entry.name,
-                     ends=entry_ends(entry))
-        )  # fmt: skip
+        built.append(
+            build_controller(entry.armature, entry.kind, (entry.frame_start, entry.frame_end))
+        )
+    size = built[0].controller.analysis.size_factor if built else 1.0
+    refused = refused_joins(lib, join_slides(lib, built), size)
+    sets = [
+        step_set(b.controller, dark_blue=entry_parameters(entry), name=entry.name,
+                 ends=entry_ends(entry), refused=frozenset(refused.get(k, ())))
+        for k, (entry, b) in enumerate(zip(lib.entries, built))
+    ]  # fmt: skip
     return LibrarySteps(tuple(built), tuple(sets))
 
 
@@ -288,6 +338,8 @@ def import_library(scene, path, report=None) -> int:
             raise ClipError("library controller %s cannot be chained: %s" % (record.clip, why))
     lib = scene.mobility_library
     lib.entries.clear()
+    if JOINS in lib:
+        del lib[JOINS]
     for record, obj, action, params in resolved:
         _fill(lib, lib.entries.add(), record, obj, action, params)
     lib.active_index = 0

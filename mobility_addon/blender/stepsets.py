@@ -30,12 +30,13 @@ def step_set(
     dark_blue: np.ndarray | None = None,
     name: str = "",
     ends: tuple[str | None, str | None] = (None, None),
+    refused: frozenset[str] = frozenset(),
 ) -> StepSet:
     """The controller's dark-blue steps as chained cycles take them: a grid over its limits,
     kept where the quality model finds them fully valid (or `dark_blue`, (S, 3) parameters of
     a single-cycle deformation as the maps and a library hold them), each with the move the
-    streamer makes (its heading closure included). `name` and `ends` (its support at its
-    ends): a library entry's."""
+    streamer makes (its heading closure included). `name`, `ends` (its support at its ends) and
+    `refused` (the controllers that may not follow it): a library entry's."""
     cycle = CyclePlan.of(controller, settings)
     limits = ParameterLimits()
     lo, hi = limits.stretch_range(controller.path_length)
@@ -109,6 +110,7 @@ def step_set(
         scale=np.array([controller.path_length, limits.turn, limits.orientation]),
         first=ends[0],
         last=ends[1],
+        refused=frozenset(refused),
     )
     spread(steps, SPREAD_ORDER)  # the planner's order of its moves, found once with the set
     return steps

@@ -34,6 +34,15 @@ rest) or the foot that touches down there (``l``, ``r``: a gait cycle's ends, a 
 last frame, a stop step's first). A controller follows another when its first support is the
 other's last, so start -> cycle -> stop, a stop step ends a walk and a start step begins one,
 and the feet alternate across every join.
+
+Parity is not enough: a forward walk and a walk back both touch down on the left foot, but the
+forward walk's foot lands ahead of the hips and the walk back's behind them, so the plant carried
+across their join is out of the leg's reach and the ball slides by decimetres. So every ordered
+pair of a library's controllers is also baked once, undeformed (``stream.join_slide``: the
+streamer's ``F G^-1`` carry, eased join and leg solve), and a controller may not follow another
+when a planted ball slides more than ``JOIN_SLIDE`` (scaled by the leg length) across their join.
+The pairs are measured from the clips when a planner needs them (a scene library keeps them with
+the .blend), so ``library.json`` does not store them.
 """
 
 from __future__ import annotations
@@ -52,6 +61,9 @@ READABLE_FORMATS = (1, 2)
 PARAMETERS = ("stretch_m", "turn_rad", "orientation_rad")
 REST = "REST"
 REST_LENGTH_TOLERANCE = 0.01  # chainable skeletons: rest lengths within 1 %
+# m for a 0.9 m leg: the most a planted ball may slide across an undeformed join, half the 1 cm
+# the feet hold within across a plan's joins (the steps' deformations take the other half)
+JOIN_SLIDE = 0.005
 
 
 @dataclass(frozen=True)
@@ -144,6 +156,12 @@ def follows(last: str | None, first: str | None) -> bool:
     """Whether a controller whose first support is `first` can follow one ending on `last`
     (None: unknown, as for a format-1 entry, follows and is followed by anything)."""
     return last is None or first is None or last == first
+
+
+def join_refused(slide: float, size_factor: float) -> bool:
+    """Whether a join whose planted ball slides `slide` m (``stream.join_slide``) is refused, for
+    a character `size_factor` times a 0.9 m leg."""
+    return slide > JOIN_SLIDE * size_factor
 
 
 def valid_parameters(cmap) -> dict[str, np.ndarray]:

@@ -2,9 +2,10 @@
 region, that end on the target, the last one by the controller's exact inverse.
 
 A best-first search over states (placement: x right, y forward, facing, the start frame's; and
-the support the last step ended on) whose moves are each controller's dark-blue deformations
+the controller of the last step) whose moves are each controller's dark-blue deformations
 (what its maps found fully valid), from the controllers that can follow the last one (a library's:
-``library.follows``). The heuristic counts the steps still needed at the longest dark-blue stride
+``library.follows`` on the support at their ends, and not among the last one's ``refused``, the
+joins whose planted foot would slide, ``library.join_refused``). The heuristic counts the steps still needed at the longest dark-blue stride
 and the largest dark-blue turn, so plans with fewer steps come first; among equal counts, the
 least deformation wins.
 """
@@ -36,7 +37,9 @@ class StepSet:
     gives the exact parameters reaching a placement (or None when out of reach), `guess` (or
     None) the parameters of a sample that lands near it; ``valid(params)``
     says whether parameters lie in the dark-blue region. ``first`` and ``last``: the support at
-    the step's ends (``library.support_ends``; None: it follows and is followed by anything)."""
+    the step's ends (``library.support_ends``; None: it follows and is followed by anything);
+    ``refused``: the names of the sets that may not follow this one although the support
+    allows it (their join would slide a planted foot: ``library.join_refused``)."""
 
     name: str
     params: np.ndarray
@@ -46,6 +49,7 @@ class StepSet:
     scale: np.ndarray  # (3,) typical size of each parameter, to weigh the deformation
     first: str | None = None
     last: str | None = None
+    refused: frozenset[str] = frozenset()
 
     def cost(self, params: np.ndarray) -> float:
         """How much a step is deformed: the parameters relative to their typical size."""
@@ -134,7 +138,7 @@ def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Options:
-    """The step sets that may follow one support, side by side: the moves the search takes
+    """The step sets that may follow one step, side by side: the moves the search takes
     (a spread of each set's) and, to tell which sets may end on the target in one more step,
     all their moves."""
 
@@ -213,6 +217,11 @@ def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
     return points[np.sort(first)]
 
 
+def _followers_key(previous: StepSet | None):
+    """What decides which sets may follow `previous`: states alike in it are the same state."""
+    return None if previous is None else (previous.last, previous.refused)
+
+
 def plan_to(
     target,
     sets: Sequence[StepSet],
@@ -264,24 +273,30 @@ def plan_to(
         return list(map(tuple, np.round(keys).astype(int).tolist()))
 
     start = np.zeros(3)
-    allowed: dict = {}  # support -> _Options: the moves of the sets that may follow it
+    allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
 
-    def following(support) -> _Options:
-        if support not in allowed:
-            able = [s for s in sets if follows(support, s.first)]
+    def following(previous: StepSet | None) -> _Options:
+        key = _followers_key(previous)
+        if key not in allowed:
+            able = [
+                s for s in sets
+                if previous is None
+                or (follows(previous.last, s.first) and s.name not in previous.refused)
+            ]  # fmt: skip
             per_set = max(8, min(moves_per_set, moves_per_step // max(1, len(able))))
-            allowed[support] = _Options.of(able, per_set)
-        return allowed[support]
+            allowed[key] = _Options.of(able, per_set)
+        return allowed[key]
 
-    # (priority, tie, steps, deformation, state, path, support, last): `path` is the steps so
-    # far, linked (the path before, its step set, the move's index); `last` is a step set that
-    # may reach the target from `state` in one more step, tried (exactly) when it comes up,
-    # with the parameters of its sample nearest to it
+    # (priority, tie, steps, deformation, state, path, previous, last): `path` is the steps so
+    # far, linked (the path before, its step set, the move's index); `previous` the step set of
+    # the last step (None at the start); `last` is a step set that may reach the target from
+    # `state` in one more step, tried (exactly) when it comes up, with the parameters of its
+    # sample nearest to it
     frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, None, None, None)]
-    seen = {(None, key) for key in cells(start[None])}
+    seen = {(_followers_key(None), key) for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
-        _, _, count, deformation, state, path, support, last = heapq.heappop(frontier)
+        _, _, count, deformation, state, path, previous, last = heapq.heappop(frontier)
         if last is not None:
             last, guess = last
             params = last.solve(relative(state, target), guess)
@@ -293,11 +308,11 @@ def plan_to(
             continue
         expanded += 1
         wanted = relative(state, target)
-        options = following(support)
+        options = following(previous)
         for step_set, estimate, guess in options.near(wanted):
             # the exact inverse waits until this comes up
             item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
-            heapq.heappush(frontier, (*item, state, path, support, (step_set, guess)))
+            heapq.heappush(frontier, (*item, state, path, previous, (step_set, guess)))
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
@@ -314,11 +329,11 @@ def plan_to(
             costs.tolist(),
         ):
             step_set = options.sets[owner]
-            key = (step_set.last, key)
+            key = (_followers_key(step_set), key)
             if key in seen:
                 continue
             seen.add(key)
-            item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set.last, None)
+            item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set, None)
             heapq.heappush(frontier, item)
             tie += 1
     raise ClipError(

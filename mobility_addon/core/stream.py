@@ -543,3 +543,36 @@ def sequence_contacts(cycles) -> list[tuple[int, int]]:
                 out.append((a, b))
         offset += n - 1
     return out
+
+
+def join_slide(streamer: StreamingController, before: int, after: int) -> float:
+    """How far (m) a planted ball slides beyond its own capture's when a cycle of the streamer's
+    controller `after` follows one of `before`, both undeformed, as a chain bakes them (the
+    ``F G^-1`` carry, the eased join, the legs solved per cycle): the worst over the contacts
+    that last across the join or come after it. Where the two poses at the join differ too much
+    for the planted foot (a forward walk touches down with the foot ahead of the hips, a walk
+    back with it behind them), the carried plant is out of the leg's reach and the ball slides.
+    Leaves the streamer to be reset."""
+    a, b = streamer.controllers[before], streamer.controllers[after]
+    streamer.reset(controller=before)
+    streamer.set_parameters(0.0, 0.0, 0.0, at_once=True)
+    poses = [streamer.step() for _ in range(a.frame_count)]
+    streamer.choose(after)
+    poses += [streamer.step() for _ in range(b.frame_count - 1)]
+    world = np.array([p.world for p in poses])
+    join = a.frame_count - 1
+    worst = 0.0
+    for chain in a.chains:
+        ball = chain.toe if chain.toe >= 0 else chain.foot
+        step = np.linalg.norm(np.diff(world[:, ball, :2, 3], axis=0), axis=-1)
+        own = np.concatenate(
+            [np.linalg.norm(np.diff(c.world[:, ball, :2, 3], axis=0), axis=-1) for c in (a, b)]
+        )
+        contacts = sequence_contacts(
+            [(c.contacts.intervals[chain.side], c.frame_count) for c in (a, b)]
+        )
+        for first, last in contacts:
+            if last >= join:  # steps first -> first + 1 ... last - 1 -> last
+                excess = np.maximum(step[first:last] - own[first:last], 0.0).sum()
+                worst = max(worst, float(excess))
+    return worst
