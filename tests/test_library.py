@@ -91,9 +91,12 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     print("\nplan:", used)
     assert 1 <= len(steps) <= 8
     assert any(a != b for a, b in pairwise(used)), "no join between two controllers"
-    # consecutive steps follow each other: the support each ends on starts the next
+    # consecutive steps follow each other: the support each ends on starts the next, and the
+    # library did not refuse their join
+    library = submodule(addon, "blender.library")
     for a, b in pairwise(used):
         assert ends[a][1] == ends[b][0]
+        assert b not in library.refused_after(lib, lib.entries[a])
     # every step fully valid by its own controller's quality model (what its maps paint)
     quality, stream = submodule(addon, "core.quality"), submodule(addon, "core.stream")
     for s, cycle in zip(steps, sequence):
@@ -115,6 +118,51 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     print("worst slide %.1f mm, twist %.2f deg; joins at %s" % (1000 * slide, twist / DEG, joins))
     assert len(joins) == len(steps) - 1
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+
+
+def test_the_library_refuses_a_join_that_slides_a_planted_foot_as_the_bake_shows(
+    addon, bpy, walk_library
+):
+    """Turn left and walk back both start and end on a left touch-down, but the turn's foot
+    lands ahead of the hips and the walk back's behind them: the library refuses the walk back
+    after the turn (by the clips: their join baked once), not the side step after it, and a bake
+    of each join onto the walk shows why on Blender's pose."""
+    walk = walk_library
+    scene = bpy.context.scene
+    lib = scene.mobility_library
+    library, steps = submodule(addon, "blender.library"), submodule(addon, "blender.steps")
+    turn, back, side = (
+        "ACCAD_TurnLeft90 cycle", "ACCAD_StandToWalkBack cycle", "ACCAD_SidestepRight cycle"
+    )  # fmt: skip
+    found = library.library_steps(scene, walk)
+    sets = {s.name: s for s in found.sets}
+    assert (sets[turn].last, sets[back].first, sets[side].first) == ("l", "l", "l")
+    assert back in sets[turn].refused and side not in sets[turn].refused
+    assert turn not in sets[turn].refused  # a cycle always follows itself
+    refused = library.refused_after(lib, lib.entries[turn])
+    assert set(refused) == sets[turn].refused
+    print("\nrefused after the turn:", {k: round(1000 * v, 1) for k, v in refused.items()})
+    assert refused[back] > 0.05  # decimetres, not millimetres
+    names = [s.name for s in found.sets]
+    for after, slides in ((back, True), (side, False)):
+        result = steps.generate_steps(
+            walk, [(0.0, 0.0, 0.0)] * 2, kind="steps", at_once=True, built=found.built[0],
+            followers=found.built, sequence=[1 + names.index(turn), 1 + names.index(after)],
+        )  # fmt: skip
+        first, last = (round(f) for f in result.action.frame_range)
+        slide, *_ = sequence_measures(bpy, walk, result.action, np.arange(first, last + 1))
+        print("%s after the turn: a planted ball slides %.1f mm" % (after, 1000 * slide))
+        assert (slide > 0.01) == slides
+        # the join's measure is what the bake does
+        measured = lib[library.JOINS]["%s\t%s" % (turn, after)]
+        assert slide == pytest.approx(measured, abs=1e-3)
+    # measured once: planning again finds the joins on the library, saved with the .blend
+    before = dict(lib[library.JOINS])
+    library.library_steps(scene, walk)
+    assert dict(lib[library.JOINS]) == before
+    assert len(before) == sum(
+        a.last_support == b.first_support for a in lib.entries for b in lib.entries
+    )
 
 
 def test_the_library_saves_with_the_blend_and_round_trips_through_library_json(

@@ -86,3 +86,30 @@ def test_steps_follow_each_other_by_the_support_at_their_ends():
         library.follows("r", "r") and library.follows(None, "l") and library.follows("REST", None)
     )
     assert not library.follows("l", "r") and not library.follows("REST", "l")
+
+
+def test_a_step_never_follows_one_that_refuses_it():
+    """The same two walks with unknown ends (any may follow any by the support), but each one's
+    join onto the other refused (as a library refuses a join that slides a planted foot): the
+    plan keeps to one walk; refused one way only, the plan mixes them the other way."""
+    planner = core("planner")
+    base, _ = walk_steps()
+
+    def turning(name, sign, refused):
+        keep = sign * base.params[:, 1] >= 0
+        return replace(
+            base, name=name, params=base.params[keep], moves=base.moves[keep],
+            refused=frozenset(refused),
+        )  # fmt: skip
+
+    target = np.array([3.0, 6.0, 0.0])  # a right turn then a left one
+    both = [turning("left walk", 1, ["right walk"]), turning("right walk", -1, ["left walk"])]
+    names = [s.controller for s in planner.plan_to(target, both).steps]
+    assert len(set(names)) == 1
+    one_way = [turning("left walk", 1, ["right walk"]), turning("right walk", -1, [])]
+    plan = planner.plan_to(target, one_way)
+    names = [s.controller for s in plan.steps]
+    assert len(set(names)) == 2
+    refused = {s.name: s.refused for s in one_way}
+    assert not any(b in refused[a] for a, b in pairwise(names))
+    np.testing.assert_allclose(plan.end[:2], target[:2], atol=1e-6)

@@ -1,8 +1,9 @@
 """The scene's controller library: controllers (an armature's clip and controller kind, with its
 dark-blue parameter sets) of one skeleton, which the planner chains and bakes onto one armature,
 each after the controllers whose join holds its planted foot (``core.library.join_refused``, the
-joins measured once per pair and kept on the library). Entries are added from an analysed armature, removed, exported to ``library.json`` (+ ``.npz``)
-in core/library.py's format and imported from it."""
+joins measured once per pair and kept on the library). Entries are added from an analysed
+armature, removed, exported to ``library.json`` (+ ``.npz``) in core/library.py's format and
+imported from it."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from ..core import library
 from ..core.clip import ClipError
 from ..core.cycles import KIND_NAMES
 from ..core.planner import StepSet
+from ..core.size import REFERENCE_LEG
 from ..core.stream import StreamingController, join_slide
 from ..core.words import count
 from .analysis import BuiltController, build_controller, source_action
@@ -155,40 +157,40 @@ def _forget_joins(lib, name: str) -> None:
     """Drop the measured joins of entry `name` (its clip or frames may have changed)."""
     known = lib.get(JOINS)
     if known is not None:
-        for key in [k for k in known.keys() if name in k.split("\t")]:
+        for key in [k for k in known if name in k.split("\t")]:
             del known[key]
 
 
-def join_slides(lib, built) -> dict[tuple[int, int], float]:
-    """(before, after) entry indices -> how far a planted ball slides across their join (m,
-    ``stream.join_slide``), for every ordered pair the support at their ends allows; `built`:
-    the entries' controllers. Measured once per pair and kept on the library (saved with the
-    .blend); adding an entry again measures its joins anew."""
+def measure_joins(lib, built) -> None:
+    """How far a planted ball slides across the join (m, ``stream.join_slide``) of every
+    ordered pair of entries the support at their ends allows, kept on the library (saved with
+    the .blend) and measured once per pair (adding an entry again measures its joins anew);
+    `built`: the entries' controllers."""
     if JOINS not in lib:
         lib[JOINS] = {}
     known = lib[JOINS]
     streamer = None
-    out = {}
     for i, a in enumerate(lib.entries):
         for j, b in enumerate(lib.entries):
-            if not library.follows(entry_ends(a)[1], entry_ends(b)[0]):
-                continue
             key = "%s\t%s" % (a.name, b.name)
-            if key not in known:
-                if streamer is None:
-                    controllers = [x.controller for x in built]
-                    streamer = StreamingController(controllers[0], followers=controllers[1:])
-                known[key] = join_slide(streamer, i, j)
-            out[i, j] = float(known[key])
-    return out
+            if key in known or not library.follows(entry_ends(a)[1], entry_ends(b)[0]):
+                continue
+            if streamer is None:
+                controllers = [x.controller for x in built]
+                streamer = StreamingController(controllers[0], followers=controllers[1:])
+            known[key] = join_slide(streamer, i, j)
 
 
-def refused_joins(lib, slides: dict[tuple[int, int], float], size_factor: float) -> dict:
-    """Entry index -> {the names of the entries that may not follow it: their slide (m)}."""
-    out: dict[int, dict[str, float]] = {}
-    for (i, j), slide in slides.items():
-        if library.join_refused(slide, size_factor):
-            out.setdefault(i, {})[lib.entries[j].name] = slide
+def refused_after(lib, entry) -> dict[str, float]:
+    """The entries that may not follow `entry`, each with the slide of its planted ball across
+    their join (m), as far as the library has measured its joins (``measure_joins``)."""
+    known = lib.get(JOINS, {})
+    size_factor = entry.leg_length / REFERENCE_LEG
+    out = {}
+    for other in lib.entries:
+        slide = known.get("%s\t%s" % (entry.name, other.name))
+        if slide is not None and library.join_refused(slide, size_factor):
+            out[other.name] = float(slide)
     return out
 
 
@@ -233,12 +235,11 @@ def library_steps(scene, obj) -> LibrarySteps:
         built.append(
             build_controller(entry.armature, entry.kind, (entry.frame_start, entry.frame_end))
         )
-    size = built[0].controller.analysis.size_factor if built else 1.0
-    refused = refused_joins(lib, join_slides(lib, built), size)
+    measure_joins(lib, built)
     sets = [
         step_set(b.controller, dark_blue=entry_parameters(entry), name=entry.name,
-                 ends=entry_ends(entry), refused=frozenset(refused.get(k, ())))
-        for k, (entry, b) in enumerate(zip(lib.entries, built))
+                 ends=entry_ends(entry), refused=frozenset(refused_after(lib, entry)))
+        for entry, b in zip(lib.entries, built)
     ]  # fmt: skip
     return LibrarySteps(tuple(built), tuple(sets))
 

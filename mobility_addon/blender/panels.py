@@ -7,6 +7,7 @@ import bpy
 from ..core.bonemap import ROLES
 from .follow import describe_bound, describe_departure
 from .keys import RESULT_TAG
+from .library import refused_after
 from .properties import KIND_ITEMS
 
 STRIP_WIDTH = 40  # phase letters per panel line
@@ -289,6 +290,11 @@ class MOBILITY_PT_library(bpy.types.Panel):
                 % (entry.first_support, entry.last_support)
             )
             box.label(text="%d dark-blue steps" % entry.step_count)
+            refused = refused_after(lib, entry)
+            if refused:
+                box.label(text="Not followed by (a planted foot would slide):", icon="ERROR")
+                for name, slide in refused.items():
+                    box.label(text="  %s: %.0f mm" % (name, 1000 * slide))
         row = layout.row(align=True)
         row.operator("mobility.library_import", text="Import", icon="IMPORT")
         row.operator("mobility.library_export", text="Export", icon="EXPORT")

@@ -2,12 +2,12 @@
 region, that end on the target, the last one by the controller's exact inverse.
 
 A best-first search over states (placement: x right, y forward, facing, the start frame's; and
-the controller of the last step) whose moves are each controller's dark-blue deformations
-(what its maps found fully valid), from the controllers that can follow the last one (a library's:
+the controller of the last step) whose moves are each controller's dark-blue deformations (what
+its maps found fully valid), from the controllers that can follow the last one (a library's:
 ``library.follows`` on the support at their ends, and not among the last one's ``refused``, the
-joins whose planted foot would slide, ``library.join_refused``). The heuristic counts the steps still needed at the longest dark-blue stride
-and the largest dark-blue turn, so plans with fewer steps come first; among equal counts, the
-least deformation wins.
+joins that would slide a planted foot, ``library.join_refused``). The heuristic counts the steps
+still needed at the longest dark-blue stride and the largest dark-blue turn, so plans with fewer
+steps come first; among equal counts, the least deformation wins.
 """
 
 from __future__ import annotations
