@@ -154,13 +154,13 @@ def test_the_library_refuses_a_join_that_slides_a_planted_foot_as_the_bake_shows
         print("%s after the turn: a planted ball slides %.1f mm" % (after, 1000 * slide))
         assert (slide > 0.01) == slides
         # the join's measure is what the bake does
-        measured = lib[library.JOINS]["%s\t%s" % (turn, after)]
+        measured = library.measured_joins(lib.entries[turn])[after]
         assert slide == pytest.approx(measured, abs=1e-3)
-    # measured once: planning again finds the joins on the library, saved with the .blend
-    before = dict(lib[library.JOINS])
+    # measured once: planning again finds the joins on the entries, saved with the .blend
+    before = [library.measured_joins(e) for e in lib.entries]
     library.library_steps(scene, walk)
-    assert dict(lib[library.JOINS]) == before
-    assert len(before) == sum(
+    assert [library.measured_joins(e) for e in lib.entries] == before
+    assert sum(map(len, before)) == sum(
         a.last_support == b.first_support for a in lib.entries for b in lib.entries
     )
 

@@ -7,6 +7,7 @@ imported from it."""
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from .stepsets import single_cycle_parameters, step_set
 log = logging.getLogger(__name__)
 STEPS_MAP = "steps"  # the step planner's grid over the controller's limits (plan.step_set)
 MAP_PREFERENCE = (STEPS_MAP, "volume", "orientation", "planar")  # what an import takes
-JOINS = "join_slides"  # on the scene library: "before\tafter" entry names -> slide (m)
+JOINS = "join_slides"  # on an entry: JSON, the entries after it -> the slide of their join (m)
 
 
 def skeleton_of(obj) -> library.Skeleton:
@@ -153,45 +154,53 @@ def add_entry(scene, obj, report=None):
     return entry
 
 
+def measured_joins(entry) -> dict[str, float]:
+    """The entries measured after `entry` (by name), each with how far a planted ball slides
+    across their join (m, ``measure_joins``)."""
+    return json.loads(entry.get(JOINS, "{}"))
+
+
 def _forget_joins(lib, name: str) -> None:
-    """Drop the measured joins of entry `name` (its clip or frames may have changed)."""
-    known = lib.get(JOINS)
-    if known is not None:
-        for key in [k for k in known if name in k.split("\t")]:
-            del known[key]
+    """Drop the measured joins to and from entry `name` (its clip or frames may have changed)."""
+    for entry in lib.entries:
+        if entry.name == name:
+            entry.pop(JOINS, None)
+        elif name in measured_joins(entry):
+            entry[JOINS] = json.dumps({k: v for k, v in measured_joins(entry).items() if k != name})
 
 
 def measure_joins(lib, built) -> None:
     """How far a planted ball slides across the join (m, ``stream.join_slide``) of every
-    ordered pair of entries the support at their ends allows, kept on the library (saved with
+    ordered pair of entries the support at their ends allows, kept on the entries (saved with
     the .blend) and measured once per pair (adding an entry again measures its joins anew);
     `built`: the entries' controllers."""
-    if JOINS not in lib:
-        lib[JOINS] = {}
-    known = lib[JOINS]
     streamer = None
     for i, a in enumerate(lib.entries):
-        for j, b in enumerate(lib.entries):
-            key = "%s\t%s" % (a.name, b.name)
-            if key in known or not library.follows(entry_ends(a)[1], entry_ends(b)[0]):
-                continue
-            if streamer is None:
-                controllers = [x.controller for x in built]
-                streamer = StreamingController(controllers[0], followers=controllers[1:])
-            known[key] = join_slide(streamer, i, j)
+        known = measured_joins(a)
+        missing = [
+            (j, b.name) for j, b in enumerate(lib.entries)
+            if b.name not in known and library.follows(entry_ends(a)[1], entry_ends(b)[0])
+        ]  # fmt: skip
+        if not missing:
+            continue
+        if streamer is None:
+            controllers = [x.controller for x in built]
+            streamer = StreamingController(controllers[0], followers=controllers[1:])
+        for j, name in missing:
+            known[name] = join_slide(streamer, i, j)
+        a[JOINS] = json.dumps(known)
 
 
 def refused_after(lib, entry) -> dict[str, float]:
     """The entries that may not follow `entry`, each with the slide of its planted ball across
     their join (m), as far as the library has measured its joins (``measure_joins``)."""
-    known = lib.get(JOINS, {})
     size_factor = entry.leg_length / REFERENCE_LEG
-    out = {}
-    for other in lib.entries:
-        slide = known.get("%s\t%s" % (entry.name, other.name))
-        if slide is not None and library.join_refused(slide, size_factor):
-            out[other.name] = float(slide)
-    return out
+    names = {e.name for e in lib.entries}
+    return {
+        name: slide
+        for name, slide in measured_joins(entry).items()
+        if name in names and library.join_refused(slide, size_factor)
+    }
 
 
 def remove_entry(scene, index: int, report=None) -> None:
@@ -339,8 +348,6 @@ def import_library(scene, path, report=None) -> int:
             raise ClipError("library controller %s cannot be chained: %s" % (record.clip, why))
     lib = scene.mobility_library
     lib.entries.clear()
-    if JOINS in lib:
-        del lib[JOINS]
     for record, obj, action, params in resolved:
         _fill(lib, lib.entries.add(), record, obj, action, params)
     lib.active_index = 0
