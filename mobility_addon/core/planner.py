@@ -151,6 +151,7 @@ class _Options:
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
     offsets: np.ndarray  # (len(sets),) where each set's rows begin
     farthest: float  # no placement farther than this (m) is near any of them
+    members: frozenset  # the sets' ids: which options include which
 
     @classmethod
     def of(cls, sets, per_set: int) -> _Options:
@@ -175,6 +176,7 @@ class _Options:
                  for s, r in zip(sets, reach)),
                 default=0.0,
             ),
+            members=frozenset(map(id, sets)),
         )  # fmt: skip
 
     def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
@@ -293,7 +295,9 @@ def plan_to(
     # `state` in one more step, tried (exactly) when it comes up, with the parameters of its
     # sample nearest to it
     frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, None, None, None)]
-    seen = {(_followers_key(None), key) for key in cells(start[None])}
+    # per cell, the follower sets of the states reached there: a state is dropped when one
+    # reached before in its cell could take every step it could (the same steps or more)
+    seen = {key: [following(None).members] for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
         _, _, count, deformation, state, path, previous, last = heapq.heappop(frontier)
@@ -329,10 +333,11 @@ def plan_to(
             costs.tolist(),
         ):
             step_set = options.sets[owner]
-            key = (_followers_key(step_set), key)
-            if key in seen:
+            able = following(step_set).members
+            reached = seen.setdefault(key, [])
+            if any(able <= other for other in reached):
                 continue
-            seen.add(key)
+            reached.append(able)
             item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set, None)
             heapq.heappush(frontier, item)
             tie += 1
