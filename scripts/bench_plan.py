@@ -135,7 +135,7 @@ def main(argv=None) -> int:
         found = library.library_steps(bpy.context.scene, walk)
         print(
             "the sample library: %d controllers, %d dark-blue steps (added in %.1f s, "
-            "read back for planning in %.1f s)"
+            "read back for planning, joins measured, in %.1f s)"
             % (
                 len(found.sets),
                 sum(len(s.params) for s in found.sets),
@@ -144,7 +144,10 @@ def main(argv=None) -> int:
             )
         )
         for s in found.sets:
-            print("  %-36s %s -> %-4s %4d steps" % (s.name, s.first, s.last, len(s.params)))
+            print(
+                "  %-36s %s -> %-4s %4d steps, %2d refused after it (their join slides)"
+                % (s.name, s.first, s.last, len(s.params), len(s.refused))
+            )
         bench(found.sets, targets)
         bench_follow(own)
     finally:
