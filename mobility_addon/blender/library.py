@@ -1,10 +1,13 @@
 """The scene's controller library: controllers (an armature's clip and controller kind, with its
-dark-blue parameter sets) of one skeleton, which the planner chains and bakes onto one armature.
-Entries are added from an analysed armature, removed, exported to ``library.json`` (+ ``.npz``)
-in core/library.py's format and imported from it."""
+dark-blue parameter sets) of one skeleton, which the planner chains and bakes onto one armature,
+each after the controllers whose join holds its planted foot (``core.library.join_refused``, the
+joins measured once per pair and kept on the library). Entries are added from an analysed
+armature, removed, exported to ``library.json`` (+ ``.npz``) in core/library.py's format and
+imported from it."""
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from dataclasses import dataclass
@@ -17,6 +20,8 @@ from ..core import library
 from ..core.clip import ClipError
 from ..core.cycles import KIND_NAMES
 from ..core.planner import StepSet
+from ..core.size import REFERENCE_LEG
+from ..core.stream import StreamingController, join_slide
 from ..core.words import count
 from .analysis import BuiltController, build_controller, source_action
 from .coverage import addon_version
@@ -25,6 +30,7 @@ from .stepsets import single_cycle_parameters, step_set
 log = logging.getLogger(__name__)
 STEPS_MAP = "steps"  # the step planner's grid over the controller's limits (plan.step_set)
 MAP_PREFERENCE = (STEPS_MAP, "volume", "orientation", "planar")  # what an import takes
+JOINS = "join_slides"  # on an entry: JSON, the entries after it -> the slide of their join (m)
 
 
 def skeleton_of(obj) -> library.Skeleton:
@@ -133,6 +139,7 @@ def add_entry(scene, obj, report=None):
     )
     entry = existing or lib.entries.add()
     _fill(lib, entry, record, obj, built.action, single_cycle_parameters(steps, built.controller))
+    _forget_joins(lib, entry.name)
     lib.active_index = list(lib.entries).index(entry)
     message = "%s '%s': %s, %s to %s" % (
         "Updated" if existing else "Added",
@@ -147,11 +154,61 @@ def add_entry(scene, obj, report=None):
     return entry
 
 
+def measured_joins(entry) -> dict[str, float]:
+    """The entries measured after `entry` (by name), each with how far a planted ball slides
+    across their join (m, ``measure_joins``)."""
+    return json.loads(entry.get(JOINS, "{}"))
+
+
+def _forget_joins(lib, name: str) -> None:
+    """Drop the measured joins to and from entry `name` (its clip or frames may have changed)."""
+    for entry in lib.entries:
+        if entry.name == name:
+            entry.pop(JOINS, None)
+        elif name in measured_joins(entry):
+            entry[JOINS] = json.dumps({k: v for k, v in measured_joins(entry).items() if k != name})
+
+
+def measure_joins(lib, built) -> None:
+    """How far a planted ball slides across the join (m, ``stream.join_slide``) of every
+    ordered pair of entries the support at their ends allows, kept on the entries (saved with
+    the .blend) and measured once per pair (adding an entry again measures its joins anew);
+    `built`: the entries' controllers."""
+    streamer = None
+    for i, a in enumerate(lib.entries):
+        known = measured_joins(a)
+        missing = [
+            (j, b.name) for j, b in enumerate(lib.entries)
+            if b.name not in known and library.follows(entry_ends(a)[1], entry_ends(b)[0])
+        ]  # fmt: skip
+        if not missing:
+            continue
+        if streamer is None:
+            controllers = [x.controller for x in built]
+            streamer = StreamingController(controllers[0], followers=controllers[1:])
+        for j, name in missing:
+            known[name] = join_slide(streamer, i, j)
+        a[JOINS] = json.dumps(known)
+
+
+def refused_after(lib, entry) -> dict[str, float]:
+    """The entries that may not follow `entry`, each with the slide of its planted ball across
+    their join (m), as far as the library has measured its joins (``measure_joins``)."""
+    size_factor = entry.leg_length / REFERENCE_LEG
+    names = {e.name for e in lib.entries}
+    return {
+        name: slide
+        for name, slide in measured_joins(entry).items()
+        if name in names and library.join_refused(slide, size_factor)
+    }
+
+
 def remove_entry(scene, index: int, report=None) -> None:
     lib = scene.mobility_library
     if not 0 <= index < len(lib.entries):
         raise ClipError("the library has no controller %d to remove" % index)
     name = lib.entries[index].name
+    _forget_joins(lib, name)
     lib.entries.remove(index)
     lib.active_index = min(index, len(lib.entries) - 1)
     if report is not None:
@@ -171,7 +228,7 @@ def library_steps(scene, obj) -> LibrarySteps:
     the armature's skeleton does not match theirs or an entry's clip is gone."""
     lib = scene.mobility_library
     _check_skeleton(lib, obj, skeleton_of(obj))
-    built, sets = [], []
+    built = []
     for entry in lib.entries:
         if entry.armature is None or entry.action is None:
             raise ClipError(
@@ -184,12 +241,15 @@ def library_steps(scene, obj) -> LibrarySteps:
                 "clip again or add the controller anew"
                 % (entry.name, entry.action.name, entry.armature.name, action.name)
             )
-        b = build_controller(entry.armature, entry.kind, (entry.frame_start, entry.frame_end))
-        built.append(b)
-        sets.append(
-            step_set(b.controller, dark_blue=entry_parameters(entry), name=entry.name,
-                     ends=entry_ends(entry))
-        )  # fmt: skip
+        built.append(
+            build_controller(entry.armature, entry.kind, (entry.frame_start, entry.frame_end))
+        )
+    measure_joins(lib, built)
+    sets = [
+        step_set(b.controller, dark_blue=entry_parameters(entry), name=entry.name,
+                 ends=entry_ends(entry), refused=frozenset(refused_after(lib, entry)))
+        for entry, b in zip(lib.entries, built)
+    ]  # fmt: skip
     return LibrarySteps(tuple(built), tuple(sets))
 
 
