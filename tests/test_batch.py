@@ -292,12 +292,13 @@ def test_killed_batch_finishes_without_redoing(tmp_path):
     os.killpg(first.pid, signal.SIGKILL)  # the batch and its worker
     first.wait()
     before = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/done.json")}
-    assert 2 <= len(before) < len(list(SAMPLES.glob("*.blend")))
+    clips = len(list(SAMPLES.glob("*.blend")))
+    assert 2 <= len(before) < clips
     proc = batch(SAMPLES, out, "--jobs", "1")
     after = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("*/done.json")}
-    assert len(after) == 11 and all(after[c] == t for c, t in before.items())
+    assert len(after) == clips and all(after[c] == t for c, t in before.items())
     assert set(progress(proc.stdout)) == set(after) - set(before)
-    assert "%d of 11 clips already done" % len(before) in proc.stdout
+    assert "%d of %d clips already done" % (len(before), clips) in proc.stdout
     assert not list(out.glob("*.partial-*"))
     logged = [line.split()[2] for line in (out / "batch.log").read_text().splitlines()]
     assert sorted(logged) == sorted(after)  # every clip processed exactly once
