@@ -470,3 +470,15 @@ def chain_measures(bpy, addon, obj, action, frames):
     around = np.unique(np.clip(np.concatenate([joins - 1, joins]), 0, len(steps) - 1))
     pop = (steps[around] - src_max).max()
     return max(slides), max(twists), pop, chain, controller
+
+
+def pose_placement(bpy, addon, obj, frame, start):
+    """(x right, y forward, facing) of Blender's pose at `frame` in the ground frame `start`:
+    the hips on the floor, facing from the thigh heads, as the add-on defines the trajectory."""
+    m = obj.mobility.bone_map
+    pose = evaluated_world(bpy, obj, [frame], [m.hips, m.thigh_l, m.thigh_r])[0, :, :3, 3]
+    trajectory = submodule(addon, "core.trajectory")
+    yaw = trajectory.facing_yaw(pose[1][None], pose[2][None])[0]
+    g = trajectory.ground_matrices(pose[0][None, :2], np.array([yaw]))[0]
+    rel = np.linalg.inv(start) @ g
+    return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])

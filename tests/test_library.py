@@ -8,7 +8,12 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
-from helpers import append_armature, evaluated_world, sequence_measures, submodule
+from helpers import (
+    append_armature,
+    pose_placement,
+    sequence_measures,
+    submodule,
+)
 
 DEG = np.pi / 180
 # walk, sidesteps, walk back and turns: their gait cycles (the ones Analyse picks)
@@ -51,16 +56,6 @@ def walk_library(sample, bpy):
         add(bpy, append_armature(bpy, name), "CYCLE")
     bpy.context.view_layer.objects.active = walk
     return walk
-
-
-def ground_placement(bpy, addon, obj, frame, start):
-    m = obj.mobility.bone_map
-    pose = evaluated_world(bpy, obj, [frame], [m.hips, m.thigh_l, m.thigh_r])[0, :, :3, 3]
-    trajectory = submodule(addon, "core.trajectory")
-    yaw = trajectory.facing_yaw(pose[1][None], pose[2][None])[0]
-    g = trajectory.ground_matrices(pose[0][None, :2], np.array([yaw]))[0]
-    rel = np.linalg.inv(start) @ g
-    return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
 
 
 def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
@@ -110,7 +105,7 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
         assert classes == quality.VALID
     # lands on the target (Blender's pose of the last frame)
     first, last = (round(f) for f in action.frame_range)
-    end = ground_placement(bpy, addon, walk, last, start)
+    end = pose_placement(bpy, addon, walk, last, start)
     assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
     assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
     # planted balls hold across every join, the ones between two controllers included

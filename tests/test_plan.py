@@ -3,21 +3,9 @@ with the feet planted across every join."""
 
 import numpy as np
 import pytest
-from helpers import chain_measures, evaluated_world, submodule
+from helpers import chain_measures, pose_placement, submodule
 
 DEG = np.pi / 180
-
-
-def ground_placement(bpy, addon, obj, frame, start):
-    """(x right, y forward, facing) of Blender's pose at `frame` in the ground frame `start`:
-    the hips on the floor, facing from the thigh heads, as the add-on defines the trajectory."""
-    m = obj.mobility.bone_map
-    pose = evaluated_world(bpy, obj, [frame], [m.hips, m.thigh_l, m.thigh_r])[0, :, :3, 3]
-    trajectory = submodule(addon, "core.trajectory")
-    yaw = trajectory.facing_yaw(pose[1][None], pose[2][None])[0]
-    g = trajectory.ground_matrices(pose[0][None, :2], np.array([yaw]))[0]
-    rel = np.linalg.inv(start) @ g
-    return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
 
 
 @pytest.mark.parametrize("goal", [(-2.0, 4.0, np.pi), (0.5, 3.5, -40 * DEG)])
@@ -50,7 +38,7 @@ def test_plan_to_a_target_lands_on_it_in_dark_blue_steps(addon, sample, bpy, goa
     assert (classes == submodule(addon, "core.quality").VALID).all()
     # Lands on the target (Blender's pose of the last frame).
     first, last = (round(f) for f in action.frame_range)
-    end = ground_placement(bpy, addon, obj, last, start)
+    end = pose_placement(bpy, addon, obj, last, start)
     assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
     assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
     # Feet planted across every join.
