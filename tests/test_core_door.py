@@ -81,3 +81,37 @@ def test_the_curvature_of_a_sampled_circle_is_one_over_its_radius():
     line = door.hermite_path(np.array([[0.0, 0.0], [0.0, 2.0]]), np.array([[0.0, 2.0]] * 2), 0.05)
     assert door.sharpest_turn(line) < 1e-9
     np.testing.assert_allclose(line[[0, -1]], [[0.0, 0.0], [0.0, 2.0]])
+
+
+def test_candidate_paths_keep_the_radius_and_detour_around_a_blocked_point():
+    """A doorway 3 m ahead, a goal 4.5 m beyond it and a 0.3 m post half way: every path is no
+    sharper than the radius, ends on the goal, and where the straight way passes the post
+    (the `blocked` callback, as the Blender side's trunk screen) the path goes around it."""
+    d = door.Doorway(
+        hinge=np.array([-0.45, 3.0]),
+        handle=np.array([0.4, 2.95, 1.1]),
+        sign=1.0,
+        centre=np.array([0.0, 3.0]),
+        through=np.array([0.0, 1.0]),
+        along=np.array([1.0, 0.0]),
+        width=0.9,
+    )
+    goal, post, radius = np.array([0.0, 7.5]), np.array([0.0, 5.25]), 1.6
+
+    def blocked(path):
+        gap = np.hypot(*(path - post).T)
+        return path[np.argmin(gap)] if gap.min() < 0.45 else None
+
+    rng = np.random.default_rng(7)
+    straight = [door.candidate_path(rng, d, goal, 0.9, radius) for _ in range(40)]
+    around = [door.candidate_path(rng, d, goal, 0.9, radius, blocked) for _ in range(40)]
+    for path in straight + around:
+        assert door.sharpest_turn(path) <= 1 / radius + 1e-9
+        np.testing.assert_allclose(path[0], [0.0, 0.0])
+        np.testing.assert_allclose(path[-1], goal, atol=1e-9)
+    def gaps(paths):
+        return np.array([np.hypot(*(p - post).T).min() for p in paths])
+
+    assert (gaps(straight) < 0.45).sum() > 30  # the straight way mostly passes the post
+    assert np.median(gaps(around)) > np.median(gaps(straight)) + 0.2
+    assert (gaps(around) >= 0.45).sum() >= 15, "few paths go around the post"

@@ -25,6 +25,7 @@ from ..core.door import (
     cycle_bodies,
     hold_door,
     sharpest_turn,
+    shortest_stride,
 )
 from ..core.follow import Gait, follow_path, sharpest_radius
 from ..core.stream import heading_closure
@@ -165,6 +166,7 @@ class _Tester:
             )
         self.radius = sharpest_radius(self.steps)
         self.stride = Gait.of(self.steps).stride
+        self.shortest = min(shortest_stride(self.steps), self.stride)
         # the body's measures on the clip, for screening paths before walking them
         hips = sk.index(analysis.bone_map["hips"])
         shoulders = [controller.world[:, a.upper, :3, 3] for a in self.arms.values()]
@@ -181,29 +183,43 @@ class _Tester:
         """(schedule, shove speed, '') of a random path the walk follows to the goal and a
         random speed of the hand's shove, or (None, 0, cause)."""
         speed = rng.uniform(*SPEEDS)
-        path = candidate_path(rng, self.door, self.goal, self.size)
+        path = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, 0.0, "turning more sharply than the walk can in dark blue"
         cause = self._screen(path)
         if cause:
             return None, 0.0, cause
-        # shorter strides than the walk's own give the hand time to open the door
-        stride = rng.uniform(0.5, 1.0) * self.stride
+        # shorter strides than the walk's own give the hand time to open the door; none
+        # shorter than the dark-blue forward steps, which the walk could not keep to
+        stride = rng.uniform(self.shortest, self.stride)
         followed = follow_path(path, self.steps, lookahead=stride)
         miss = np.hypot(*(followed.placements[-1, :2] - self.goal))
         if not followed.schedule or miss > GOAL_TOLERANCE * self.size:
             return None, 0.0, "ending away from the goal"
         return followed.schedule, speed, ""
 
-    def _screen(self, path: np.ndarray) -> str:
-        """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
-        on the path would enter a mesh, or the path never passes within an arm and a shoulder
-        of the handle. A heuristic: the walk keeps near its path, not on it."""
+    def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(S, P) how deep the trunk on every other point (P, 2) of `path`, at the hips and
+        at the shoulders, enters each static mesh, and those points."""
         along = path[::SCREEN_STEP]
         heights = (self.hip_height, self.shoulder_height)
         points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
         world = points @ self.start[:3, :3].T + self.start[:3, 3]
-        depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))
+        depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))[:, 0]
+        return depth.reshape(len(depth), 2, len(along)).max(axis=1), along
+
+    def _blocked(self, path: np.ndarray) -> np.ndarray | None:
+        """The point (2,) of `path` where the trunk enters a static mesh deepest, if any."""
+        depth, along = self._trunk_depths(path)
+        if not depth.size or depth.max() <= 0:
+            return None
+        return along[int(np.argmax(depth.max(axis=0)))]
+
+    def _screen(self, path: np.ndarray) -> str:
+        """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
+        on the path would enter a mesh, or the path never passes within an arm and a shoulder
+        of the handle. A heuristic: the walk keeps near its path, not on it."""
+        depth, _ = self._trunk_depths(path)
         for k, obstacle in enumerate(self.obstacles.static):
             if depth[k].max() > 0:
                 return "passing '%s' too near to walk by" % obstacle.name

@@ -15,6 +15,7 @@ import numpy as np
 
 from .arm import reach_weights
 from .controller import Controller
+from .planner import StepSet
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 OPEN = np.radians(85.0)  # where the door swings to
@@ -23,7 +24,8 @@ SPEEDS = (np.radians(60.0), np.radians(240.0))  # the range candidate shoves are
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.4  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
-DETOURS = 0.5  # of the candidate paths swerve to one side, around what may be in the way
+DRAWS = 20  # path shapes drawn per try for one no sharper than the walk's dark-blue turns
+CLEAR = 0.5  # m (for a 0.9 m leg) from the doorway: a mesh passed too near there is no detour's
 
 
 @dataclass(frozen=True)
@@ -89,31 +91,67 @@ def sharpest_turn(path: np.ndarray) -> float:
     return float((turn / np.maximum(0.5 * (lengths[1:] + lengths[:-1]), 1e-9)).max())
 
 
+def shortest_stride(step_set: StepSet) -> float:
+    """The shortest chord (m) of the controller's dark-blue steps that walk forward (no final
+    orientation of their own, as `follow.sharpest_radius` takes them): the slowest the walk
+    keeps to its path in dark blue."""
+    params, moves = step_set.params, step_set.moves
+    forward = np.abs(params[:, 2]) <= np.abs(params[:, 2]).min() + 1e-9
+    return float(np.hypot(*moves[forward, :2].T).min())
+
+
 def candidate_path(
-    rng: np.random.Generator, door: Doorway, goal: np.ndarray, size: float
+    rng: np.random.Generator,
+    door: Doorway,
+    goal: np.ndarray,
+    size: float,
+    radius: float = np.inf,
+    blocked=None,
 ) -> np.ndarray:
     """A random smooth path (Q, 2) from the start (facing +y) to a point before the door toward
     the handle's side (up to in front of the wall beside it, to reach the handle from there),
-    leaving it about square to the doorway, on to the goal; half the time with a detour to one
-    side on the way to the door or after it."""
-    before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
-    before += door.along * rng.uniform(-0.1, 0.8) * door.width
+    leaving it about square to the doorway, on to the goal. Where `blocked(path)` names a point
+    (2,) the path passes a mesh too near, away from the doorway, the path detours to a random
+    side of it on its way to the door or after it. A shape sharper than `radius` (the walk's
+    sharpest dark-blue turn) is drawn again, DRAWS times at most (the last one is returned)."""
     goal = np.asarray(goal[:2], dtype=float)
-    leave = _turned(door.through, rng.uniform(-0.35, 0.35))  # radians off square
-    points = [np.zeros(2), before, goal]
-    directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
-    if rng.random() < DETOURS:  # a detour on the way to the door or after it
-        leg = int(rng.integers(2))
-        way = _unit(points[leg + 1] - points[leg])
+    for _ in range(DRAWS):
+        before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
+        before += door.along * rng.uniform(-0.1, 0.8) * door.width
+        leave = _turned(door.through, rng.uniform(-0.35, 0.35))  # radians off square
+        weights = rng.uniform(1.1, 1.6, 4)
+        points = [np.zeros(2), before, goal]
+        directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
+        path = _smooth(points, directions, weights, size)
+        if sharpest_turn(path) > 1.0 / radius:
+            continue
+        at = None if blocked is None else blocked(path)
+        if at is None:
+            return path
+        beyond = (at - door.centre) @ door.through
+        if abs(beyond) < CLEAR * size:  # too near the doorway: no detour helps there
+            return path
+        leg = int(beyond > 0)
+        way = goal - before if leg else before
+        start = points[leg]
+        share = np.clip((at - start) @ way / (way @ way), 0.35, 0.65)
         offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.9) * size
-        middle = points[leg] + rng.uniform(0.35, 0.65) * (points[leg + 1] - points[leg])
-        points.insert(leg + 1, middle + np.array([-way[1], way[0]]) * offset)
-        directions.insert(leg + 1, way)
+        points.insert(leg + 1, start + share * way + _turned(_unit(way), np.pi / 2) * offset)
+        directions.insert(leg + 1, _unit(way))
+        path = _smooth(points, directions, weights, size)
+        if sharpest_turn(path) <= 1.0 / radius:
+            return path
+    return path
+
+
+def _smooth(points, directions, weights, size: float) -> np.ndarray:
+    """The Hermite path through `points` leaving each along its direction, its tangents the
+    shorter chord beside each point times `weights`."""
     points = np.array(points)
     chords = np.hypot(*np.diff(points, axis=0).T)
-    weights = np.concatenate([chords[:1], np.minimum(chords[:-1], chords[1:]), chords[-1:]])
-    weights = weights * rng.uniform(1.1, 1.6, len(points))
-    return hermite_path(points, np.array(directions) * weights[:, None], SPACING * size)
+    lengths = np.concatenate([chords[:1], np.minimum(chords[:-1], chords[1:]), chords[-1:]])
+    tangents = np.array(directions) * (lengths * weights[: len(points)])[:, None]
+    return hermite_path(points, tangents, SPACING * size)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
