@@ -109,6 +109,7 @@ def test_candidate_paths_keep_the_radius_and_detour_around_a_blocked_point():
         assert door.sharpest_turn(path) <= 1 / radius + 1e-9
         np.testing.assert_allclose(path[0], [0.0, 0.0])
         np.testing.assert_allclose(path[-1], goal, atol=1e-9)
+
     def gaps(paths):
         return np.array([np.hypot(*(p - post).T).min() for p in paths])
 

@@ -135,7 +135,7 @@ def candidate_path(
         way = goal - before if leg else before
         start = points[leg]
         share = np.clip((at - start) @ way / (way @ way), 0.35, 0.65)
-        offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.9) * size
+        offset = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 0.9) * size
         points.insert(leg + 1, start + share * way + _turned(_unit(way), np.pi / 2) * offset)
         directions.insert(leg + 1, _unit(way))
         path = _smooth(points, directions, weights, size)
