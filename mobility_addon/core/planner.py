@@ -250,20 +250,33 @@ def plan_to(
     # steps still needed are counted to the nearest of them at the longest stride and turn
     # (one of them per cell of 0.3 of the longest stride and turn is enough: the plans keep their
     # step counts on the sample library, and it is several times faster).
-    before = np.concatenate([undo(target, s.moves[spread(s, moves_per_set)]) for s in sets])
-    before = _thinned(before, np.array([0.3 * stride, 0.3 * stride, 0.3 * turn]))
+    # Each kept with the set that finishes from it: a state whose last step no finishing set may
+    # follow needs one more step (a join refused or the wrong support), which the count knows.
+    thin = np.array([0.3 * stride, 0.3 * stride, 0.3 * turn])
+    befores = [_thinned(undo(target, s.moves[spread(s, moves_per_set)]), thin) for s in sets]
+    before = np.concatenate(befores)
+    offsets = np.cumsum([0] + [len(b) for b in befores[:-1]])  # each finishing set's points
+    # may_finish[p, j]: set j may follow set p (the last row: the start, which any set may)
+    may_finish = np.array(
+        [[follows(p.last, s.first) and s.name not in p.refused for s in sets] for p in sets]
+        + [[True] * len(sets)]
+    )
+    index_of = {id(s): j for j, s in enumerate(sets)}
 
     # in float32, the yaw gap in metres of stride: the search spends most of its time here
     bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
     full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
 
-    def heuristic(states):
-        """Steps still needed, for (K, 3) states: 0 on the target."""
+    def heuristic(states, previous):
+        """Steps still needed, for (K, 3) states whose last steps were of the sets `previous`
+        (K,) (indices into `sets`, -1 at the start): 0 on the target."""
         s = states.astype(np.float32)
         dx, dy = s[:, 0, None] - bx, s[:, 1, None] - by
         yaw = (s[:, 2, None] - byaw) % full_turn
         yaw = np.minimum(yaw, full_turn - yaw) * per_radian
-        steps = np.sqrt(np.maximum(dx * dx + dy * dy, yaw * yaw).min(axis=1)) / stride
+        gap = np.minimum.reduceat(np.maximum(dx * dx + dy * dy, yaw * yaw), offsets, axis=1)
+        direct = np.where(may_finish[previous], gap, np.inf).min(axis=1)
+        steps = np.minimum(np.sqrt(direct), np.sqrt(gap.min(axis=1)) + stride) / stride
         at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
         return np.where(at, 0.0, 1.0 + steps.astype(float))
 
@@ -294,7 +307,7 @@ def plan_to(
     # the last step (None at the start); `last` is a step set that may reach the target from
     # `state` in one more step, tried (exactly) when it comes up, with the parameters of its
     # sample nearest to it
-    frontier = [(float(heuristic(start[None])[0]), 0, 0, 0.0, start, None, None, None)]
+    frontier = [(float(heuristic(start[None], [-1])[0]), 0, 0, 0.0, start, None, None, None)]
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
     seen = {key: [following(None).members] for key in cells(start[None])}
@@ -323,7 +336,8 @@ def plan_to(
         ends = compose(state, options.moves)
         costs = deformation + options.costs
         # fewest steps first, then the least deformation (always below one step)
-        priorities = count + 1 + GREED * heuristic(ends) + 1e-3 * costs
+        owners = np.array([index_of[id(x)] for x in options.sets])[options.owner.astype(int)]
+        priorities = count + 1 + GREED * heuristic(ends, owners) + 1e-3 * costs
         for owner, k, end, key, priority, cost in zip(
             options.owner.tolist(),
             options.index.tolist(),
