@@ -275,6 +275,7 @@ def test_a_bad_lean_changes_nothing(addon, sample, bpy):
     assert_unchanged(before, source)
 
 
+@pytest.mark.blender
 @pytest.mark.parametrize("value, message", [("nan", "finite"), ("2.5", "outside 0 to 2")])
 def test_cli_refuses_a_bad_lean(tmp_path, value, message):
     saved = tmp_path / "out.blend"
@@ -292,6 +293,7 @@ def test_cli_refuses_a_bad_lean(tmp_path, value, message):
     assert not saved.exists()
 
 
+@pytest.mark.blender
 def test_cli_deform_with_lean(tmp_path):
     report = tmp_path / "deform.json"
     run = subprocess.run(
