@@ -42,11 +42,15 @@ def _armature_poll(cls, context, need_action=False) -> bool:
     return True
 
 
-def _target_object(name: str):
-    target = bpy.data.objects.get(name)
-    if target is None:
-        raise ClipError("No target object named '%s'; pick one in the Mobility panel" % name)
-    return target
+def _named_object(name: str, what: str = "target", required: bool = True):
+    """The object called `name`; None for no name when it is not `required` (the function it
+    goes to then says what it needs); ClipError naming `what` when there is no such object."""
+    if not name and not required:
+        return None
+    found = bpy.data.objects.get(name) if name else None
+    if found is None:
+        raise ClipError("No %s object named '%s'; pick one in the Mobility panel" % (what, name))
+    return found
 
 
 def _report_failure(op, exc) -> set:
@@ -255,7 +259,7 @@ class MOBILITY_OT_plan_to_target(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            target = _target_object(self.target)
+            target = _named_object(self.target)
             plan.plan_to_target(context.active_object, target, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
@@ -281,12 +285,8 @@ class MOBILITY_OT_follow_curve(bpy.types.Operator):
         return _armature_poll(cls, context, need_action=True)
 
     def execute(self, context):
-        curve = bpy.data.objects.get(self.curve) if self.curve else None
         try:
-            if self.curve and curve is None:
-                raise ClipError(
-                    "No curve object named '%s'; pick one in the Mobility panel" % self.curve
-                )
+            curve = _named_object(self.curve, "curve", required=False)
             follow.follow_curve(context.active_object, curve, report=self.report)
         except ClipError as exc:
             return _report_failure(self, exc)
@@ -313,15 +313,14 @@ class MOBILITY_OT_plan_door(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            found = []
-            for label, name in (("door", self.door), ("handle", self.handle), ("goal", self.goal)):
-                obj = bpy.data.objects.get(name) if name else None
-                if name and obj is None:
-                    raise ClipError(
-                        "No %s object named '%s'; pick one in the Mobility panel (Open Door)"
-                        % (label, name)
-                    )
-                found.append(obj)
+            found = [
+                _named_object(name, what, required=False)
+                for what, name in (
+                    ("door", self.door),
+                    ("handle", self.handle),
+                    ("goal", self.goal),
+                )
+            ]
             with progress.create_progress(context, "Open Door, paths tried") as shown:
                 door.plan_door(context.active_object, *found, report=self.report, progress=shown)
         except ClipError as exc:
@@ -355,7 +354,7 @@ class MOBILITY_OT_step_to_target(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            target = _target_object(self.target)
+            target = _named_object(self.target)
             deform.step_to_target(
                 context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
             )
