@@ -481,6 +481,7 @@ class StreamingController:
         if st.cycle > 0:
             bodies[: len(st.eased)] = st.eased[:n]
         feet = []  # (plants, balls, weight) per chain
+        predicted: dict = {}  # next-cycle contact -> its predicted D
         for chain in p.chains:
             foot = p.feet[chain.side]
             plants = np.empty((n, 4, 4))
@@ -495,7 +496,12 @@ class StreamingController:
                     plant = last
                 elif foot.aim_next[t]:
                     nxt = foot.next_contact[t]
-                    plant = deltas[int(nxt)] if nxt <= p.last else self._predicted_delta(nxt)
+                    if nxt <= p.last:
+                        plant = deltas[int(nxt)]
+                    else:  # every frame aiming at a contact of the next cycle shares it
+                        if nxt not in predicted:
+                            predicted[nxt] = self._predicted_delta(nxt)
+                        plant = predicted[nxt]
                 else:
                     plant = last
                 if plant is not None:
