@@ -100,6 +100,10 @@ class Controller:
         """(N, 3) the captured ball of the foot (the toe's head; the ankle without a toe)."""
         return self.world[:, chain.toe if chain.toe >= 0 else chain.foot, :3, 3]
 
+    def plant_balls(self, chain: LegChain, lock_plants: bool) -> np.ndarray:
+        """(N, 3) the ball the plants carry: the captured one, pinned with Lock Plants."""
+        return self._balls(chain) + (self.locks[chain.side] if lock_plants else 0.0)
+
     def _carried_bones(self) -> np.ndarray:
         sk = self.clip.skeleton
         if self.analysis.carrier == "OBJECT":
@@ -188,7 +192,7 @@ class Controller:
         feet = [
             (
                 delta[..., self.anchors[ch.side], :, :],
-                self._balls(ch) + (self.locks[ch.side] if lock_plants else 0.0),
+                self.plant_balls(ch, lock_plants),
                 self.phases.weights[ch.side],
             )
             for ch in self.chains

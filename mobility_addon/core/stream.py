@@ -169,10 +169,7 @@ class CyclePlan:
                 for ch in c.chains
             },
             lean=check_lean(settings.lean),
-            balls={
-                ch.side: c._balls(ch) + (c.locks[ch.side] if settings.lock_plants else 0.0)
-                for ch in c.chains
-            },
+            balls={ch.side: c.plant_balls(ch, settings.lock_plants) for ch in c.chains},
             floor=c.contacts.floor,
             continues=cyclic,
             fps=c.clip.fps,
