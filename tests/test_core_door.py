@@ -1,5 +1,8 @@
 """The door planner's geometry in core, imported directly (no bpy): the handle's reach found
-by a formula against sampled openings, the hand's hold of the door, path curvature."""
+by a formula against sampled openings, the opening the body needs against a sampled leaf, the
+hand's hold of the door, path curvature."""
+
+from dataclasses import replace
 
 import numpy as np
 from helpers import core
@@ -7,6 +10,7 @@ from helpers import core
 door = core("door")
 
 DEG = np.pi / 180
+ARM = 0.65  # m from shoulder to palm
 
 
 def doorway(sign=1.0):
@@ -44,34 +48,117 @@ def test_reachable_openings_match_sampled_swings():
             assert abs(found.min() - lo[k]) < 0.2 * DEG and abs(found.max() - hi[k]) < 0.2 * DEG
 
 
-def test_the_hand_holds_the_handle_within_reach_while_the_door_swings_open():
-    d = doorway()
+def leaf_gap(d, swing, centres, radii):
+    """(N, P) how far spheres (N, P, 3) of `radii` stay from the leaf of `d` turned by
+    `swing` (N,), by brute force: the leaf's centre line sampled every millimetre (the leaf
+    reaches `thickness` either side of it)."""
+    along = np.linspace(0.0, d.width, int(d.width * 1000) + 1)
+    angle = np.arctan2(d.along[1], d.along[0]) + np.asarray(swing)[:, None]  # (N, 1)
+    line = d.hinge + along[None, :, None] * np.stack([np.cos(angle), np.sin(angle)], -1)
+    gaps = np.linalg.norm(centres[:, :, None, :2] - line[:, None], axis=-1).min(axis=-1)
+    return gaps - radii - d.thickness
+
+
+def walker(d, speed=1.1, frames=150, fps=30.0, across=0.45):
+    """A shoulder walking at `speed` m/s square through the doorway `across` m from the
+    hinge, and a 'body': a column of spheres under it and a foot swinging 35 cm ahead of the
+    hips every other 0.5 s."""
+    t = np.arange(frames) / fps
+    y = -1.6 + speed * t
+    shoulder = np.c_[np.full(frames, across + 0.2) * d.sign, y, np.full(frames, 1.35)]
+    lead = 0.35 * np.clip(np.sin(2 * np.pi * t), 0.0, None)  # the swinging foot's lead
+    body = np.stack(
+        [
+            np.c_[np.full(frames, across * d.sign), y, np.full(frames, 1.0)],  # trunk
+            np.c_[np.full(frames, across * d.sign), y, np.full(frames, 0.5)],  # hips
+            np.c_[np.full(frames, (across - 0.1) * d.sign), y + lead, np.full(frames, 0.1)],
+        ],
+        axis=1,
+    )
+    return shoulder, body, np.array([0.15, 0.12, 0.05])
+
+
+def test_the_opening_needed_is_the_least_that_clears_the_spheres():
+    """Against the leaf sampled: at the opening found every sphere is clear by the margin,
+    and a degree less some sphere is not (where one is needed at all)."""
+    rng = np.random.default_rng(5)
+    for sign in (1.0, -1.0):
+        d = replace(doorway(sign), thickness=0.02, bottom=0.0, top=2.0)
+        count = 400
+        centres = np.c_[
+            rng.uniform(-0.3, 1.2, count) * sign, rng.uniform(-0.5, 0.8, count), np.ones(count)
+        ][:, None]
+        radii = np.array([0.1])
+        need = d.opening_needed(centres, radii, margin=0.01)
+        assert np.all(need >= 0)
+        within = need < door.WIDEST
+        opening = np.where(within, need, 0.0)
+        gap = leaf_gap(d, sign * opening, centres, radii)[:, 0]
+        assert np.all(gap[within] >= 0.01 - 1e-3), gap[within].min()
+        needed = within & (need > 1 * DEG)
+        tighter = leaf_gap(d, sign * (opening - 1 * DEG), centres, radii)[:, 0]
+        assert np.all(tighter[needed] < 0.01), "the opening is more than the sphere needs"
+        # spheres the closed door clears need nothing
+        closed = leaf_gap(d, np.zeros(count), centres, radii)[:, 0]
+        assert np.all(need[(closed > 0.01) & (centres[:, 0, 1] * 1 < 0)] == 0.0)
+
+
+def test_the_hand_walks_the_door_open_ahead_of_the_body():
     fps = 30.0
-    # a shoulder walking at 1.1 m/s toward the door, 25 cm left of the handle
-    t = np.arange(150) / fps
-    shoulder = np.c_[np.full(150, 0.6), -1.6 + 1.1 * t, np.full(150, 1.35)]
-    hold = door.hold_door(d, shoulder, 0.5, fps, speed=90 * DEG)
-    assert hold.problem == ""
-    grab, release = hold.held
-    assert release - grab >= round(door.HOLD * fps)
-    opening = hold.swing * d.sign
-    assert np.all(np.diff(opening) >= -1e-12)  # the door never closes again
-    assert np.all(opening[:grab] == 0.0) and abs(opening[-1] - door.OPEN) < 1e-9
-    gap = np.linalg.norm(hold.target - shoulder, axis=-1)
-    assert np.all(gap[grab : release + 1] <= door.REACH * 0.5 + 1e-9)
-    np.testing.assert_allclose(hold.target, d.handle_at(hold.swing))
-    assert np.all(hold.weight[grab : release + 1] == 1.0)
-    # the grab follows the walk: the same walk started a frame later grabs a frame earlier
-    early = door.hold_door(d, shoulder[1:], 0.5, fps, speed=90 * DEG)
-    assert early.held[0] == grab - 1
+    for sign in (1.0, -1.0):
+        d = replace(doorway(sign), thickness=0.02, bottom=0.0, top=2.0)
+        shoulder, body, radii = walker(d)
+        hold = door.hold_door(d, shoulder, ARM, fps, body, radii, margin=0.02)
+        assert hold.problem == ""
+        grab, release = hold.held
+        assert release - grab >= round(door.HOLD * fps)
+        opening = hold.swing * d.sign
+        assert np.all(np.diff(opening) >= -1e-12)  # the door never closes again
+        assert np.all(opening[: grab + 1] == 0.0) and abs(opening[-1] - door.OPEN) < 1e-9
+        per_frame = np.diff(opening) * fps
+        assert per_frame.max() <= door.SHOVE + 1e-9
+        # the leaf keeps its margin from the body on every frame (the brute-force leaf)
+        assert leaf_gap(d, hold.swing, body, radii).min() >= 0.02 - 1e-3
+        # the hand holds the handle, within reach, while the door swings
+        gap = np.linalg.norm(hold.target - shoulder, axis=-1)
+        assert np.all(gap[grab : release + 1] <= door.REACH * ARM + 1e-9)
+        np.testing.assert_allclose(hold.target, d.handle_at(hold.swing))
+        assert np.all(hold.weight[grab : release + 1] == 1.0)
+        assert opening[release] > 10 * DEG, "released before the door is pushed open"
+
+
+def test_a_walker_at_the_door_before_its_hand_reaches_the_handle_is_a_reason():
+    d = replace(doorway(), thickness=0.02, bottom=0.0, top=2.0)
+    shoulder, body, radii = walker(d)
+    # the same walk with an arm too short to take the handle before the foot gets there
+    hold = door.hold_door(d, shoulder, 0.4, 30.0, body, radii, margin=0.02)
+    assert hold.problem == "reaching the closed door before the hand reaches its handle"
+    assert hold.held == (0, -1) and not hold.swing.any()
 
 
 def test_a_handle_never_in_reach_is_a_reason():
     d = doorway()
     shoulder = np.c_[np.full(60, 3.0), np.linspace(-2, 2, 60), np.full(60, 1.35)]
-    hold = door.hold_door(d, shoulder, 0.5, 30.0)
+    body, radii = shoulder[:, None], np.array([0.1])
+    hold = door.hold_door(d, shoulder, 0.5, 30.0, body, radii)
     assert "out of the hand's reach" in hold.problem and hold.held == (0, -1)
     assert not hold.weight.any() and not hold.swing.any()
+
+
+def test_a_doorway_seen_from_a_placement_keeps_its_shape():
+    d = replace(doorway(), thickness=0.02)
+    placement = np.array([0.3, -1.2, 0.4])
+    seen = d.seen_from(placement)
+    c, s = np.cos(placement[2]), np.sin(placement[2])
+    back = np.array([[c, s], [-s, c]])
+    np.testing.assert_allclose(seen.hinge, back @ (d.hinge - placement[:2]))
+    np.testing.assert_allclose(seen.handle[:2], back @ (d.handle[:2] - placement[:2]))
+    assert seen.handle[2] == d.handle[2] and seen.width == d.width and seen.sign == d.sign
+    # the handle at any swing is the same point, seen from there
+    for swing in (0.0, 0.7):
+        np.testing.assert_allclose(
+            seen.handle_at(swing)[:2], back @ (d.handle_at(swing)[:2] - placement[:2])
+        )
 
 
 def test_the_curvature_of_a_sampled_circle_is_one_over_its_radius():
@@ -105,6 +192,10 @@ def test_candidate_paths_keep_the_radius_and_detour_around_a_blocked_point():
     rng = np.random.default_rng(7)
     straight = [door.candidate_path(rng, d, goal, 0.9, radius) for _ in range(40)]
     around = [door.candidate_path(rng, d, goal, 0.9, radius, blocked) for _ in range(40)]
+    for candidate in straight + around:  # the arrival lies before the door
+        assert 0 < candidate.arrival < len(candidate.path) - 1
+        assert (candidate.path[candidate.arrival] - d.centre) @ d.through < -0.3
+    straight, around = [c.path for c in straight], [c.path for c in around]
     for path in straight + around:
         assert door.sharpest_turn(path) <= 1 / radius + 1e-9
         np.testing.assert_allclose(path[0], [0.0, 0.0])

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core.arm import arm_chains, arm_length, solve_arm
+from ..core.arm import ARM_ROLES, arm_chains, arm_length, solve_arm
 from ..core.body import body_capsules
 from ..core.clip import ClipError
 from ..core.door import (
-    SPEEDS,
+    MARGIN,
     DoorHold,
     Doorway,
     candidate_path,
@@ -45,6 +45,7 @@ SEED = 1
 SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
 DOOR_KIND = "door"
+STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
 
 
 @dataclass(frozen=True)
@@ -118,8 +119,22 @@ def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) ->
     # open away from the walker: the handle moves toward the goal's side
     moving = np.array([-(handle[1] - hinge[1]), handle[0] - hinge[0]])
     sign = 1.0 if moving @ through > 0 else -1.0
-    width = float(np.linalg.norm(free - hinge) * np.linalg.norm(m[:3, 0]))
-    return Doorway(hinge, handle, sign, centre, through, along, width)
+    width = float(np.linalg.norm(free - hinge))
+    # the leaf's reach either side of the line from the hinge along it, and its heights
+    leaf = np.array([local_to_start(c) for c in corners])
+    side = (leaf[:, :2] - hinge) @ np.array([-along[1], along[0]])
+    return Doorway(
+        hinge,
+        handle,
+        sign,
+        centre,
+        through,
+        along,
+        width,
+        thickness=float(np.abs(side).max()),
+        bottom=float(leaf[:, 2].min()),
+        top=float(leaf[:, 2].max()),
+    )
 
 
 def _world_spheres(capsules, world_s: np.ndarray, start: np.ndarray):
@@ -158,6 +173,10 @@ class _Tester:
             )
             for side in self.arms
         }
+        self.arm_capsules = {
+            side: np.isin(self.capsules.names, [r + "_" + side for r in ARM_ROLES])
+            for side in self.arms
+        }
         self.obstacles = SceneObstacles(bpy.context, obj, door_obj, analysis.contacts.floor, size)
         self.steps = step_set(controller)
         if not len(self.steps.params):
@@ -165,7 +184,8 @@ class _Tester:
                 "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
             )
         self.radius = sharpest_radius(self.steps)
-        self.stride = Gait.of(self.steps).stride
+        gait = Gait.of(self.steps)
+        self.stride, self.travel = gait.stride, gait.travel
         self.shortest = min(shortest_stride(self.steps), self.stride)
         # the body's measures on the clip, for screening paths before walking them
         hips = sk.index(analysis.bone_map["hips"])
@@ -178,25 +198,54 @@ class _Tester:
         self.trunk = self.capsules.radii[self.capsules.index("trunk")]
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
+        # the strides a walk is drawn with, and two cycles of each walked straight from the
+        # start, for `_arrival`
+        self.strides = np.linspace(self.shortest, self.stride, STRIDES)
+        self.straight = []
+        for stride in self.strides:
+            cycle = (stride - self.stride, 0.0, 0.0)
+            bones = self.to_start @ cycle_bodies(controller, self.closure, [cycle] * 2)
+            self.straight.append((bones, *self.capsules.spheres(bones)))
 
-    def walk(self, rng) -> tuple[tuple | None, float, str]:
-        """(schedule, shove speed, '') of a random path the walk follows to the goal and a
-        random speed of the hand's shove, or (None, 0, cause)."""
-        speed = rng.uniform(*SPEEDS)
-        path = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
+    def walk(self, rng) -> tuple[tuple | None, str]:
+        """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
+        candidate = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
+        path = candidate.path
         if sharpest_turn(path) > 1.0 / self.radius:
-            return None, 0.0, "turning more sharply than the walk can in dark blue"
-        cause = self._screen(path)
-        if cause:
-            return None, 0.0, cause
+            return None, "turning more sharply than the walk can in dark blue"
         # shorter strides than the walk's own give the hand time to open the door; none
         # shorter than the dark-blue forward steps, which the walk could not keep to
-        stride = rng.uniform(self.shortest, self.stride)
-        followed = follow_path(path, self.steps, lookahead=stride)
-        miss = np.hypot(*(followed.placements[-1, :2] - self.goal))
-        if not followed.schedule or miss > GOAL_TOLERANCE * self.size:
-            return None, 0.0, "ending away from the goal"
-        return followed.schedule, speed, ""
+        k = rng.integers(len(self.strides))
+        cause = self._screen(path) or self._arrival(candidate, k)
+        if cause:
+            return None, cause
+        stride = self.strides[k]
+        # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
+        approach = follow_path(path[: candidate.arrival + 1], self.steps, lookahead=stride)
+        onward = follow_path(
+            path[candidate.arrival :], self.steps, approach.placements[-1], lookahead=stride
+        )
+        miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
+        if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
+            return None, "ending away from the goal"
+        return approach.schedule + onward.schedule, ""
+
+    def _arrival(self, candidate, k: int) -> str:
+        """Why walking on from the candidate's arrival would not let either hand open the door
+        ('' when it would): straight cycles of the `k`th stride walked on from there, a screen
+        for the walk that follows the path from there."""
+        door = self.door.seen_from(candidate.placement(self.travel))
+        causes = [self._hold(door, side, *self.straight[k]).problem for side in self.arms]
+        return "" if "" in causes else "arriving " + min(causes)
+
+    def _hold(self, door, side, world_s, body, radii, owner) -> DoorHold:
+        """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
+        of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
+        that arm, which takes the handle, left out."""
+        others = ~self.arm_capsules[side][owner]
+        shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        arm, margin = self.arm_lengths[side], MARGIN * self.size
+        return hold_door(door, shoulder, arm, self.fps, body[:, others], radii[others], margin)
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(S, P) how deep the trunk on every other point (P, 2) of `path`, at the hips and
@@ -230,17 +279,17 @@ class _Tester:
             return "out of the handle's reach"
         return ""
 
-    def test(self, schedule, speed: float, world: np.ndarray) -> tuple[DoorPlan | None, str]:
+    def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
         """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
-        the handle with either hand, shoving the door at `speed`, and stay clear of every mesh,
-        else (None, cause) of the hand that came closest."""
+        the handle with either hand, which walks the door open ahead of the body, and stay
+        clear of every mesh, else (None, cause) of the hand that came closest."""
         world_s = self.to_start @ world
+        spheres = self.capsules.spheres(world_s)
         causes = []
         for side, arm in self.arms.items():
-            shoulder = world_s[:, arm.upper, :3, 3]
-            hold = hold_door(self.door, shoulder, self.arm_lengths[side], self.fps, speed)
+            hold = self._hold(self.door, side, world_s, *spheres)
             if hold.problem:
-                causes.append((np.inf, "out of the handle's reach"))
+                causes.append((np.inf, hold.problem))
                 continue
             solved = solve_arm(arm, world_s, hold.target, hold.weight, self.grip)
             centres, radii, owner = _world_spheres(self.capsules, solved.world, self.start)
@@ -292,12 +341,12 @@ def plan_door(
     for attempt in range(1, tries + 1):
         if progress is not None:
             progress(attempt - 1, tries)
-        schedule, speed, cause = tester.walk(rng)
+        schedule, cause = tester.walk(rng)
         if schedule is None:
             rejections[cause] += 1
             continue
         world = cycle_bodies(built.controller, tester.closure, schedule)
-        candidate, cause = tester.test(schedule, speed, world)
+        candidate, cause = tester.test(schedule, world)
         if candidate is None:
             rejections[cause] += 1
             continue
@@ -305,7 +354,7 @@ def plan_door(
         # the walk as it will be baked (legs solved): tested again
         checking = time.perf_counter()
         poses = chained_poses(built.controller, schedule, at_once=True)
-        plan, cause = tester.test(schedule, speed, np.array([p.world for p in poses]))
+        plan, cause = tester.test(schedule, np.array([p.world for p in poses]))
         if plan is None:
             rejections[cause + " once the legs are solved"] += 1
             continue

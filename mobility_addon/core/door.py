@@ -9,7 +9,7 @@ the Blender side (blender/obstacles.py).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -19,8 +19,11 @@ from .planner import StepSet
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 OPEN = np.radians(85.0)  # where the door swings to
-SPEED = np.radians(180.0)  # per second: how fast the hand's shove swings the door at first
-SPEEDS = (np.radians(60.0), np.radians(240.0))  # the range candidate shoves are drawn from
+WIDEST = np.radians(100.0)  # the most it swings to make way for the body
+PUSH = np.radians(45.0)  # per second: the hand's steady push once it holds the handle
+SHOVE = np.radians(200.0)  # per second: the fastest the hand swings the door ahead of the body
+COAST = np.radians(60.0)  # per second: the least speed a released door swings on at
+MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.4  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -33,7 +36,9 @@ class Doorway:
     """A hinged door in the start frame: its hinge (2,), its handle when closed (3,), which
     way it swings open away from the walker (`sign` of the Z rotation), the opening's centre
     (2,), the direction through it toward the goal (2,), the one along the wall from the hinge
-    to the free edge (2,), and the opening's width (m)."""
+    to the free edge (2,), and the opening's width (m). Its leaf, for making way for the body:
+    how far it reaches either side of the line from the hinge along it (`thickness`, m, its
+    half thickness and any offset), and the heights of its bottom and top (m)."""
 
     hinge: np.ndarray
     handle: np.ndarray
@@ -42,6 +47,9 @@ class Doorway:
     through: np.ndarray
     along: np.ndarray
     width: float
+    thickness: float = 0.0
+    bottom: float = -np.inf
+    top: float = np.inf
 
     def handle_at(self, swing) -> np.ndarray:
         """(..., 3) the handle with the door turned by `swing` (...) radians (signed)."""
@@ -51,6 +59,26 @@ class Doorway:
         x = self.hinge[0] + c * rel[0] - s * rel[1]
         y = self.hinge[1] + s * rel[0] + c * rel[1]
         return np.stack([x, y, np.full_like(x, self.handle[2])], axis=-1)
+
+    def seen_from(self, placement) -> Doorway:
+        """The doorway in the frame of a placement (x, y, yaw) of this frame: its origin there,
+        facing its +y."""
+        x, y, yaw = placement
+        c, s = np.cos(yaw), np.sin(yaw)
+        back = np.array([[c, s], [-s, c]])  # the placement's turn undone
+
+        def point(p):
+            return back @ (np.asarray(p[:2]) - (x, y))
+
+        handle = np.array([*point(self.handle), self.handle[2]])
+        return replace(
+            self,
+            hinge=point(self.hinge),
+            handle=handle,
+            centre=point(self.centre),
+            through=back @ self.through,
+            along=back @ self.along,
+        )
 
     def reachable_openings(self, shoulder: np.ndarray, reach: float):
         """(lo, hi) (N,) the openings (radians away from the walker) that put the handle within
@@ -65,6 +93,27 @@ class Doorway:
         middle = np.arctan2(to[:, 1], to[:, 0]) - np.arctan2(rel[1], rel[0])
         middle = np.angle(np.exp(1j * middle)) * self.sign
         return middle - half, middle + half
+
+    def opening_needed(self, centres: np.ndarray, radii: np.ndarray, margin: float = 0.0):
+        """(N,) the least opening (radians away from the walker) whose leaf clears spheres
+        (N, P, 3) of `radii` (P,) by `margin` on each of N frames, 0 where the closed door does:
+        a sphere the leaf would sweep through (within `width` of the hinge, on the swing's side
+        or touching the closed leaf) must lie behind the leaf, on its hinge side."""
+        rel = centres[..., :2] - self.hinge
+        d = np.hypot(rel[..., 0], rel[..., 1])
+        angle = np.arctan2(rel[..., 1], rel[..., 0]) - np.arctan2(self.along[1], self.along[0])
+        angle = np.angle(np.exp(1j * angle)) * self.sign  # from the closed leaf, toward open
+        near = radii + self.thickness + margin
+        # the angles either side of the sphere where the leaf (0..width from the hinge) touches
+        # it: tangent to the leaf's side, or, past its free edge, at that edge
+        tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
+        along_leaf = np.sqrt(np.maximum(d**2 - near**2, 0.0)) <= self.width
+        cos_edge = (d**2 + self.width**2 - near**2) / np.maximum(2 * d * self.width, 1e-12)
+        edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
+        half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
+        level = (centres[..., 2] + radii > self.bottom) & (centres[..., 2] - radii < self.top)
+        swept = level & (d - near < self.width) & (angle + half > 0) & (angle - half < WIDEST)
+        return np.where(swept, angle + half, 0.0).max(axis=-1, initial=0.0)
 
 
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
@@ -100,6 +149,22 @@ def shortest_stride(step_set: StepSet) -> float:
     return float(np.hypot(*moves[forward, :2].T).min())
 
 
+@dataclass(frozen=True)
+class Candidate:
+    """A path (Q, 2) and the index of its point before the door, where a cycle of the walk
+    ends (the walk's arrival at the door)."""
+
+    path: np.ndarray
+    arrival: int
+
+    def placement(self, travel: float = 0.0) -> np.ndarray:
+        """(x, y, yaw) of the walker at the arrival, facing along the path less the walk's
+        `travel` (how far its travel heads off its facing)."""
+        k = self.arrival
+        d = self.path[k + 1] - self.path[k - 1]
+        return np.array([*self.path[k], np.arctan2(-d[0], d[1]) - travel])
+
+
 def candidate_path(
     rng: np.random.Generator,
     door: Doorway,
@@ -107,13 +172,14 @@ def candidate_path(
     size: float,
     radius: float = np.inf,
     blocked=None,
-) -> np.ndarray:
+) -> Candidate:
     """A random smooth path (Q, 2) from the start (facing +y) to a point before the door toward
     the handle's side (up to in front of the wall beside it, to reach the handle from there),
-    leaving it about square to the doorway, on to the goal. Where `blocked(path)` names a point
-    (2,) the path passes a mesh too near, away from the doorway, the path detours to a random
-    side of it on its way to the door or after it. A shape sharper than `radius` (the walk's
-    sharpest dark-blue turn) is drawn again, DRAWS times at most (the last one is returned)."""
+    leaving it about square to the doorway, on to the goal, and that point's index. Where
+    `blocked(path)` names a point (2,) the path passes a mesh too near, away from the doorway,
+    the path detours to a random side of it on its way to the door or after it. A shape
+    sharper than `radius` (the walk's sharpest dark-blue turn) is drawn again, DRAWS times at
+    most (the last one is returned)."""
     goal = np.asarray(goal[:2], dtype=float)
     for _ in range(DRAWS):
         before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
@@ -126,11 +192,10 @@ def candidate_path(
         if sharpest_turn(path) > 1.0 / radius:
             continue
         at = None if blocked is None else blocked(path)
-        if at is None:
-            return path
+        if at is None or abs((at - door.centre) @ door.through) < CLEAR * size:
+            # (too near the doorway, no detour helps)
+            return _candidate(path, before)
         beyond = (at - door.centre) @ door.through
-        if abs(beyond) < CLEAR * size:  # too near the doorway: no detour helps there
-            return path
         leg = int(beyond > 0)
         way = goal - before if leg else before
         start = points[leg]
@@ -140,8 +205,12 @@ def candidate_path(
         directions.insert(leg + 1, _unit(way))
         path = _smooth(points, directions, weights, size)
         if sharpest_turn(path) <= 1.0 / radius:
-            return path
-    return path
+            return _candidate(path, before)
+    return _candidate(path, before)
+
+
+def _candidate(path: np.ndarray, before: np.ndarray) -> Candidate:
+    return Candidate(path, int(np.argmin(np.hypot(*(path - before).T))))
 
 
 def _smooth(points, directions, weights, size: float) -> np.ndarray:
@@ -176,33 +245,53 @@ class DoorHold:
 
 
 def hold_door(
-    door: Doorway, shoulder: np.ndarray, arm: float, fps: float, speed: float = SPEED
+    door: Doorway,
+    shoulder: np.ndarray,
+    arm: float,
+    fps: float,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    margin: float = 0.0,
 ) -> DoorHold:
-    """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) per
-    frame. The hand takes the handle on the first frame the closed handle is within reach and
-    shoves the door open: it swings away at SPEED, slowing evenly to a stop at OPEN, and the
-    hand follows the handle for as long as it stays within reach (at least HOLD)."""
+    """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) and
+    whose body spheres (the holding arm left out) are at (N, P, 3) of `radii` per frame: the
+    door is walked open. The hand takes the closed handle on the first frame it is within reach
+    and pushes it steadily (PUSH); where the body comes nearer the leaf would need to be further
+    open, the hand swings it ahead of the body in time (at most SHOVE), and it holds the handle
+    for as long as it stays within reach (at least HOLD). Released, the door swings on (at
+    least COAST), slowing evenly to a stop at OPEN (or wider, where the body needs it)."""
     n = len(shoulder)
-    lo, hi = door.reachable_openings(shoulder, REACH * arm)
-    speed = speed / fps
     tau = np.arange(n, dtype=float)
-    swing_from_grab = speed * tau - speed**2 * tau**2 / (4 * OPEN)
-    swing_from_grab[tau > 2 * OPEN / speed] = OPEN
-    hold = max(round(HOLD * fps), 1)
-    # the first frame from which the handle stays within reach through the hold's first frames
-    ahead = np.arange(n - hold)[:, None] + np.arange(hold + 1)[None]
-    held = swing_from_grab[: hold + 1][None]
-    ok = np.all((lo[ahead] <= held + 1e-9) & (held <= hi[ahead] + 1e-9), axis=1)
-    if not ok.any():
+    need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
+    # the least swing at most SHOVE fast that is as open as the body needs on every frame
+    shove = SHOVE / fps
+    ahead = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
+    lo, hi = door.reachable_openings(shoulder, REACH * arm)
+    reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
+    if not reachable.any():
         gap = np.linalg.norm(door.handle - shoulder, axis=-1).min() - REACH * arm
-        if gap > 0:
-            return _failed(n, "the handle stays %.0f cm out of the hand's reach" % (100 * gap))
-        return _failed(n, "the handle leaves the hand's reach as soon as the door swings")
-    grab = int(np.argmax(ok))
-    opened = np.concatenate([np.zeros(grab), swing_from_grab[: n - grab]])
+        return _failed(n, "the handle stays %.0f cm out of the hand's reach" % (100 * gap))
+    grab = int(np.argmax(reachable))
+    if ahead[max(grab - 1, 0)] > 1e-9:
+        return _failed(n, "reaching the closed door before the hand reaches its handle")
+    push = PUSH / fps
+    since = np.maximum(tau - grab, 0.0)
+    widest = max(OPEN, float(need.max()))
+    opened = np.maximum(ahead, np.minimum(push * since, widest))
     reachable = (lo <= opened + 1e-9) & (opened <= hi + 1e-9)
     lost = np.flatnonzero(~reachable[grab:])
     release = grab + (int(lost[0]) - 1 if len(lost) else n - 1 - grab)
+    if release - grab < max(round(HOLD * fps), 1) and release < n - 1:
+        return _failed(n, "the handle leaves the hand's reach as soon as the door swings")
+    # released, the door swings on at its speed (at least COAST), slowing evenly to a stop
+    at = opened[release]
+    speed = max(at - opened[max(release - 1, 0)], COAST / fps)
+    left = max(widest - at, 0.0)
+    after = tau[release:] - release
+    stop = 2 * left / speed
+    slowing = speed * after - speed**2 * after**2 / (4 * left + 1e-12)
+    coast = at + np.where(after < stop, slowing, left)
+    opened[release:] = np.maximum(coast, ahead[release:])
     swing = door.sign * opened
     weight = reach_weights(n, (grab, release), round(EASE * fps))
     return DoorHold(swing, weight, door.handle_at(swing), (grab, release))
