@@ -107,7 +107,7 @@ def bench_door(seeds: int) -> None:
     from mathutils import Matrix
 
     for scene in ("sample", "moved 1 m, turned 30 deg"):
-        found, searched, checked = [], [], []
+        results = []
         for seed in range(1, seeds + 1):
             bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "door.blend"))
             obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
@@ -125,34 +125,33 @@ def bench_door(seeds: int) -> None:
                 bpy.context.view_layer.update()
             objects = [bpy.data.objects[n] for n in ("Door", "Handle", "Goal")]
             try:
-                result = door.plan_door(obj, *objects, seed=seed)
+                results.append(door.plan_door(obj, *objects, seed=seed))
             except ClipError as exc:
                 print("  seed %d: %s" % (seed, exc))
-                continue
-            walked = result.tries - sum(
-                n for cause, n in result.rejections.items() if "sharply" in cause or "near" in cause
-            )
-            found.append((result.tries, walked))
-            searched.append(result.seconds)
-            checked.append(result.verify_seconds)
-        if not searched:
+        if not results:
             print("door (%s): no seed found a walk" % scene)
             continue
-        s = np.array(searched)
+        searched = np.array([r.seconds for r in results])
+        total = searched + [r.verify_seconds for r in results]
         print(
             "door (%s): %d of %d seeds planned; tries median %d (walked %d); planning median "
-            "%.2f s, worst %.2f s (goal %.0f ms: %s); the found walk checked in %.0f ms"
+            "%.0f ms, p90 %.0f ms, worst %.0f ms (goal %.0f ms: %s); with the found walk "
+            "checked, median %.0f ms, worst %.0f ms; preparing (the dark-blue steps, the "
+            "scene's trees) median %.0f ms"
             % (
                 scene,
-                len(s),
+                len(results),
                 seeds,
-                np.median([t for t, _ in found]),
-                np.median([w for _, w in found]),
-                np.median(s),
-                s.max(),
+                np.median([r.tries for r in results]),
+                np.median([r.walked for r in results]),
+                1000 * np.median(searched),
+                1000 * np.percentile(searched, 90),
+                1000 * searched.max(),
                 1000 * GOAL_S,
-                "met" if np.median(s) < GOAL_S else "not met",
-                1000 * np.median(checked),
+                "met" if np.median(searched) < GOAL_S else "not met",
+                1000 * np.median(total),
+                1000 * total.max(),
+                1000 * np.median([r.prepare_seconds for r in results]),
             )
         )
 
@@ -162,7 +161,7 @@ def main(argv=None) -> int:
     parser.add_argument("--targets", type=int, default=40)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--door", action="store_true", help="benchmark Open Door instead")
-    parser.add_argument("--seeds", type=int, default=5, help="Open Door seeds per scene")
+    parser.add_argument("--seeds", type=int, default=10, help="Open Door seeds per scene")
     args = parser.parse_args(argv)
     print("load average at the start: %.1f (%d processors)" % (os.getloadavg()[0], os.cpu_count()))
     mobility_addon.register()

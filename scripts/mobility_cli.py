@@ -224,7 +224,9 @@ def cmd_door(args, package, obj) -> dict:
             for s, t, o in result.plan.schedule
         ],
         "tries": result.tries,
+        "walked": result.walked,
         "rejections": result.rejections,
+        "preparing_s": result.prepare_seconds,
         "planning_s": result.seconds,
         "check_s": result.verify_seconds,
         "deepest_penetration_m": result.plan.depth,

@@ -218,6 +218,7 @@ def test_the_cli_plans_the_door_and_saves_both_actions(addon, bpy, tmp_path):
     assert data["action"] == "ACCAD_Walk [door]" and data["door_action"] == "Door [door]"
     assert data["hand"] in ("left", "right") and data["tries"] >= 1
     assert sum(data["rejections"].values()) == data["tries"] - 1
+    assert 1 <= data["walked"] <= data["tries"]
     assert data["deepest_penetration_m"] <= TOLERANCE
     bpy.ops.wm.open_mainfile(filepath=str(out))
     door = bpy.data.objects["Door"]

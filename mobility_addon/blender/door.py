@@ -66,7 +66,9 @@ class DoorResult:
     door_action: object  # the door's '<door> [door]'
     plan: DoorPlan
     tries: int
+    walked: int  # of the tries, the paths walked (the rest were turned down before)
     rejections: dict  # cause -> count
+    prepare_seconds: float  # the controller's dark-blue steps and the scene's trees
     seconds: float  # planning: paths, walks and tests until the first feasible one
     verify_seconds: float  # the feasible walk's frames made and tested exactly
     first_frame: int  # the scene frame of the walk's first frame
@@ -76,7 +78,8 @@ class DoorResult:
         grab, release = (self.first_frame + k for k in self.plan.hold.held)
         return (
             "Baked '%s' and '%s': %s, the %s hand on the handle from frame %d to %d; found on "
-            "try %d in %.0f ms (rejected: %s), checked in %.0f ms"
+            "try %d (%d walked) in %.0f ms (rejected: %s), checked in %.0f ms, after %.0f ms "
+            "preparing"
             % (
                 self.action.name,
                 self.door_action.name,
@@ -85,9 +88,11 @@ class DoorResult:
                 grab,
                 release,
                 self.tries,
+                self.walked,
                 1000 * self.seconds,
                 rejected or "none",
                 1000 * self.verify_seconds,
+                1000 * self.prepare_seconds,
             )
         )
 
@@ -198,6 +203,7 @@ class _Tester:
         self.trunk = self.capsules.radii[self.capsules.index("trunk")]
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
+        self.walked = 0  # paths followed so far
         # the strides a walk is drawn with, and two cycles of each walked straight from the
         # start, for `_arrival`
         self.strides = np.linspace(self.shortest, self.stride, STRIDES)
@@ -221,6 +227,7 @@ class _Tester:
             return None, cause
         stride = self.strides[k]
         # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
+        self.walked += 1
         approach = follow_path(path[: candidate.arrival + 1], self.steps, lookahead=stride)
         onward = follow_path(
             path[candidate.arrival :], self.steps, approach.placements[-1], lookahead=stride
@@ -333,7 +340,9 @@ def plan_door(
             "swings with it" % (handle_obj.name, door_obj.name)
         )
     built = build_controller(obj)
+    preparing = time.perf_counter()
     tester = _Tester(obj, built.controller, door_obj, handle_obj, goal_obj)
+    prepared = time.perf_counter() - preparing
     rng = np.random.default_rng(seed)
     rejections: Counter = Counter()
     started = time.perf_counter()
@@ -387,7 +396,9 @@ def plan_door(
         door_action,
         plan,
         attempt,
+        tester.walked,
         dict(rejections),
+        prepared,
         searched,
         verify,
         int(frames[0]),

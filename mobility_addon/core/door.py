@@ -99,11 +99,14 @@ class Doorway:
         (N, P, 3) of `radii` (P,) by `margin` on each of N frames, 0 where the closed door does:
         a sphere the leaf would sweep through (within `width` of the hinge, on the swing's side
         or touching the closed leaf) must lie behind the leaf, on its hinge side."""
+        near = np.broadcast_to(radii + self.thickness + margin, centres.shape[:-1])
         rel = centres[..., :2] - self.hinge
         d = np.hypot(rel[..., 0], rel[..., 1])
-        angle = np.arctan2(rel[..., 1], rel[..., 0]) - np.arctan2(self.along[1], self.along[0])
+        level = (centres[..., 2] + radii > self.bottom) & (centres[..., 2] - radii < self.top)
+        frames, spheres = np.nonzero(level & (d - near < self.width))  # the leaf can reach
+        rel, d, near = rel[frames, spheres], d[frames, spheres], near[frames, spheres]
+        angle = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(self.along[1], self.along[0])
         angle = np.angle(np.exp(1j * angle)) * self.sign  # from the closed leaf, toward open
-        near = radii + self.thickness + margin
         # the angles either side of the sphere where the leaf (0..width from the hinge) touches
         # it: tangent to the leaf's side, or, past its free edge, at that edge
         tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
@@ -111,9 +114,10 @@ class Doorway:
         cos_edge = (d**2 + self.width**2 - near**2) / np.maximum(2 * d * self.width, 1e-12)
         edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
         half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
-        level = (centres[..., 2] + radii > self.bottom) & (centres[..., 2] - radii < self.top)
-        swept = level & (d - near < self.width) & (angle + half > 0) & (angle - half < WIDEST)
-        return np.where(swept, angle + half, 0.0).max(axis=-1, initial=0.0)
+        swept = (angle + half > 0) & (angle - half < WIDEST)
+        out = np.zeros(centres.shape[0])
+        np.maximum.at(out, frames[swept], (angle + half)[swept])
+        return out
 
 
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
