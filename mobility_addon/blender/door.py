@@ -201,6 +201,9 @@ class _Tester:
             np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
         )
         self.trunk = self.capsules.radii[self.capsules.index("trunk")]
+        # the body's half width at the shoulders: to the outside of the upper arms
+        arm = max(self.capsules.radii[self.capsules.index("upper_arm_" + s)] for s in self.arms)
+        self.shoulders = max(self.shoulder_width + arm, self.trunk)
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
@@ -255,13 +258,14 @@ class _Tester:
         return hold_door(door, shoulder, arm, self.fps, body[:, others], radii[others], margin)
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(S, P) how deep the trunk on every other point (P, 2) of `path`, at the hips and
-        at the shoulders, enters each static mesh, and those points."""
+        """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
+        mesh, the trunk at the hips and the shoulders' width at theirs, and those points."""
         along = path[::SCREEN_STEP]
         heights = (self.hip_height, self.shoulder_height)
         points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
         world = points @ self.start[:3, :3].T + self.start[:3, 3]
-        depth = self.obstacles.static_depths(world[None], np.full(len(world), self.trunk))[:, 0]
+        radii = np.repeat([self.trunk, self.shoulders], len(along))
+        depth = self.obstacles.static_depths(world[None], radii)[:, 0]
         return depth.reshape(len(depth), 2, len(along)).max(axis=1), along
 
     def _blocked(self, path: np.ndarray) -> np.ndarray | None:
