@@ -285,7 +285,7 @@ def test_killed_batch_finishes_without_redoing(tmp_path):
     first = subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # a safety net: a loaded machine is slow
     while len(list(out.glob("*/done.json"))) < 2:
         assert first.poll() is None and time.monotonic() < deadline
         time.sleep(0.01)
@@ -325,12 +325,12 @@ def test_a_dying_worker_fails_its_clip_only(tmp_path):
     ]
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = out / "accad_walk.blend--ACCAD_Walk" / "done.json"
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # a safety net: a loaded machine is slow
     while not first.exists():
         assert run.poll() is None and time.monotonic() < deadline
         time.sleep(0.01)
     os.kill(json.loads(first.read_text())["worker_pid"], signal.SIGKILL)  # busy with cmu_walk
-    stdout, stderr = run.communicate(timeout=120)
+    stdout, stderr = run.communicate(timeout=600)
     assert run.returncode == 0, stderr
     found = records(out)
     dead = found["cmu_walk.blend--CMU_Walk"]
