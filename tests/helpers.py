@@ -246,12 +246,13 @@ def walk_steps(name="walk", length=1.3, frames=38):
     )
     params = np.stack([g.ravel() for g in grid], -1)
 
-    def valid(p):
-        s, phi, psi = p
+    def valid_many(p):
+        s, phi, psi = np.asarray(p, dtype=float).reshape(-1, 3).T
         return (
-            STRETCH[0] - 1e-9 <= s <= STRETCH[1] + 1e-9
-            and abs(phi) <= TURN + 1e-9
-            and abs(psi) <= ORIENTATION + 1e-9
+            (STRETCH[0] - 1e-9 <= s)
+            & (s <= STRETCH[1] + 1e-9)
+            & (np.abs(phi) <= TURN + 1e-9)
+            & (np.abs(psi) <= ORIENTATION + 1e-9)
         )
 
     def solve(target, guess=None):
@@ -263,7 +264,7 @@ def walk_steps(name="walk", length=1.3, frames=38):
         params=params,
         moves=deform.end_placement(shape, *params.T),
         solve=solve,
-        valid=valid,
+        valid_many=valid_many,
         scale=np.array([length, TURN, ORIENTATION]),
     ), shape
 

@@ -78,13 +78,33 @@ def step_set(
             p = p - np.linalg.solve(jac, error)
         return None
 
+    moves = np.array([move(p) for p in params]).reshape(-1, 3)
+    lo_hi = (
+        np.array([lo, -limits.turn, -limits.orientation]),
+        np.array([hi, limits.turn, limits.orientation]),
+    )
+
+    def within_limits(p: np.ndarray) -> np.ndarray:
+        return np.all((p >= lo_hi[0] - 1e-9) & (p <= lo_hi[1] + 1e-9), axis=-1)
+
+    def nearest_sample(target: np.ndarray) -> np.ndarray:
+        """The dark-blue parameters whose move lands nearest `target` (yaw weighed by the
+        stride: a radian of facing counts as a path length)."""
+        yaw = np.angle(np.exp(1j * (moves[:, 2] - target[2])))
+        gap = np.hypot(*(moves[:, :2] - target[:2]).T) + controller.path_length * np.abs(yaw)
+        return params[int(np.argmin(gap))]
+
     def solve(target: np.ndarray, guess: np.ndarray | None = None) -> np.ndarray | None:
         """The exact parameters whose chained move lands on `target`: Newton steps on the
-        streamer's move from `guess` (a dark-blue sample's parameters near it), else from the
-        controller's own inverse."""
-        if guess is not None:
-            found = newton(np.array(guess, dtype=float), target)
-            if found is not None:
+        streamer's move from `guess` (a dark-blue sample's parameters near it) or, without one,
+        from the dark-blue sample landing nearest (kept within the limits, where the inverse
+        finds the same root); else from the controller's own inverse (several Newton solves'
+        cost, so the fallback)."""
+        target = np.asarray(target, dtype=float)
+        start = nearest_sample(target) if guess is None and len(params) else guess
+        if start is not None:
+            found = newton(np.array(start, dtype=float), target)
+            if found is not None and (guess is not None or within_limits(found)):
                 return found
         inverse = controller.solve_placement(target, limits)
         if not inverse.reachable:
@@ -92,21 +112,21 @@ def step_set(
         p = [inverse.stretch, inverse.turn - cycle.closure, inverse.orientation]
         return newton(np.array(p, dtype=float), target)
 
-    lo_hi = (
-        np.array([lo, -limits.turn, -limits.orientation]),
-        np.array([hi, limits.turn, limits.orientation]),
-    )
-
-    def valid(p: np.ndarray) -> bool:
-        inside = np.all(p >= lo_hi[0] - 1e-9) and np.all(p <= lo_hi[1] + 1e-9)
-        return bool(inside and quality_class(np.asarray(p)[None])[0] == VALID)
+    def valid_many(p: np.ndarray) -> np.ndarray:
+        """(K,) whether each of the parameters (K, 3) is dark blue: one quality evaluation of
+        those within the limits (a single evaluation costs most of what a batch does)."""
+        p = np.asarray(p, dtype=float).reshape(-1, 3)
+        out = within_limits(p)
+        if out.any():
+            out[out] = quality_class(p[out]) == VALID
+        return out
 
     steps = StepSet(
         name=name or controller.analysis.clip.name,
         params=params,
-        moves=np.array([move(p) for p in params]).reshape(-1, 3),
+        moves=moves,
         solve=solve,
-        valid=valid,
+        valid_many=valid_many,
         scale=np.array([controller.path_length, limits.turn, limits.orientation]),
         first=ends[0],
         last=ends[1],

@@ -163,6 +163,24 @@ def _toward(step_set: StepSet, near: np.ndarray, params: np.ndarray, far: np.nda
     return best
 
 
+def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
+    """(params, move) of a cycle from `state` (at arc length `arc`) whose full step onto the
+    curve (to `goal(arc + step)`; solved as `full`, or None when it does not solve) is not dark
+    blue: a shorter step that still lands on the curve, else the closest dark-blue step."""
+    if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
+        # a bend sharper than the turns of dark blue may be walked in shorter steps that
+        # still land on the curve (a shorter step turns less)
+        for length in np.linspace(step, gait.shortest, SHORTER)[1:] if step > gait.shortest else []:
+            wanted = relative(state, goal(arc + length))
+            solved = step_set.solve(wanted, guess)
+            if solved is not None and step_set.valid(solved):
+                return solved, wanted
+            if solved is not None and gait.turns[0] <= solved[1] <= gait.turns[1]:
+                break  # the turn is not what leaves dark blue
+    # sharper than the bound: as close to the full step as it allows
+    return _closest_step(step_set, relative(state, goal(arc + step)), gait)
+
+
 def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
     """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
     when the exact one is not dark blue. First the pure-pursuit arc: onto the same point with
@@ -260,33 +278,58 @@ def follow_path(
 
     state = np.asarray(start, dtype=float)
     arc, _ = curve.project(state[:2], 0.0, stride)
-    schedule, placements = [], [state]
+    schedule, placements, arcs = [], [state], [arc]  # arcs[k]: where cycle k starts on the curve
     cycles = int(2 * curve.length / gait.shortest) + 8  # departures need a few more
-    for _ in range(cycles):
+    # Optimistic: a cycle whose full step solves takes it unchecked; the unchecked cycles are
+    # checked together (one quality evaluation of many costs little more than of one) before
+    # any other work and at the end. From the first that is not dark blue the walk goes on
+    # again, knowing that cycle's full step is not: the same walk as checking every cycle.
+    unchecked, refused = 0, None
+
+    def rolled_back() -> bool:
+        nonlocal unchecked, refused, state, arc
+        if not unchecked:
+            return False
+        first, unchecked = len(schedule) - unchecked, 0
+        valid = step_set.valid_many(np.array(schedule[first:]).reshape(-1, 3))
+        if valid.all():
+            return False
+        k = first + int(np.argmin(valid))
+        refused = np.array(schedule[k])
+        del schedule[k:], placements[k + 1 :], arcs[k + 1 :]
+        state, arc = placements[k], arcs[k]
+        return True
+
+    while True:
         remaining = curve.length - arc
-        if remaining < gait.shortest / 2:
+        if len(schedule) >= cycles or remaining < gait.shortest / 2:
+            if rolled_back():
+                continue
             break
         left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
         step = remaining / left
-        params = None
-        # a bend sharper than the turns of dark blue may be walked in shorter steps that still
-        # land on the curve (a shorter step turns less)
-        for length in np.linspace(step, gait.shortest, SHORTER) if step > gait.shortest else [step]:
-            wanted = relative(state, curve_goal(arc + length))
-            # along a curve one cycle's parameters are close to the last one's
-            solved = step_set.solve(wanted, np.array(schedule[-1]) if schedule else None)
-            if solved is not None and step_set.valid(solved):
-                params, move = solved, wanted
-                break
-            if solved is not None and gait.turns[0] <= solved[1] <= gait.turns[1]:
-                break  # the turn is not what leaves dark blue
-        if params is None:  # sharper than the bound: as close to the full step as it allows
-            params, move = _closest_step(step_set, relative(state, curve_goal(arc + step)), gait)
+        wanted = relative(state, curve_goal(arc + step))
+        # along a curve one cycle's parameters are close to the last one's
+        guess = np.array(schedule[-1]) if schedule else None
+        known = refused is not None  # this cycle's full step, found not dark blue
+        full, refused = refused if known else step_set.solve(wanted, guess), None
+        if full is not None and not known:
+            params, move = full, wanted
+            unchecked += 1
+        elif not known and rolled_back():
+            continue
+        else:
+            params, move = _off_the_full_step(
+                step_set, gait, state, curve_goal, arc, step, guess, full
+            )
         state = compose(state, move)
         schedule.append(tuple(float(v) for v in params))
         placements.append(state)
         ahead, _ = curve.project(state[:2], arc, arc + 2 * longest)
+        arcs.append(ahead)
         if ahead - arc < 1e-3 and left == 1:  # the end is out of any dark-blue step's reach
+            if rolled_back():
+                continue
             break
         arc = ahead
     placements = np.array(placements)

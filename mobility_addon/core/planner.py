@@ -35,21 +35,26 @@ class StepSet:
     ``params`` (S, 3): dark-blue (stretch m, turn rad, orientation rad); ``moves`` (S, 3): the
     placement each reaches from the step's start, in that start's frame. ``solve(target, guess)``
     gives the exact parameters reaching a placement (or None when out of reach), `guess` (or
-    None) the parameters of a sample that lands near it; ``valid(params)``
-    says whether parameters lie in the dark-blue region. ``first`` and ``last``: the support at
-    the step's ends (``library.support_ends``; None: it follows and is followed by anything);
-    ``refused``: the names of the sets that may not follow this one although the support
-    allows it (their join would slide a planted foot: ``library.join_refused``)."""
+    None) the parameters of a sample that lands near it; ``valid_many(params)`` says for each of
+    (K, 3) parameters whether it lies in the dark-blue region, in one go (``valid``: one
+    step's). ``first`` and ``last``: the support at the step's ends (``library.support_ends``;
+    None: it follows and is followed by anything); ``refused``: the names of the sets that may
+    not follow this one although the support allows it (their join would slide a planted
+    foot: ``library.join_refused``)."""
 
     name: str
     params: np.ndarray
     moves: np.ndarray
     solve: Callable[[np.ndarray, np.ndarray | None], np.ndarray | None]
-    valid: Callable[[np.ndarray], bool]
+    valid_many: Callable[[np.ndarray], np.ndarray]  # (K, 3) -> (K,) bool
     scale: np.ndarray  # (3,) typical size of each parameter, to weigh the deformation
     first: str | None = None
     last: str | None = None
     refused: frozenset[str] = frozenset()
+
+    def valid(self, params: np.ndarray) -> bool:
+        """Whether one step's parameters (3,) lie in the dark-blue region."""
+        return bool(self.valid_many(np.asarray(params, dtype=float)[None])[0])
 
     def cost(self, params: np.ndarray) -> float:
         """How much a step is deformed: the parameters relative to their typical size."""
