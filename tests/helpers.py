@@ -483,3 +483,47 @@ def pose_placement(bpy, addon, obj, frame, start):
     g = trajectory.ground_matrices(pose[0][None, :2], np.array([yaw]))[0]
     rel = np.linalg.inv(start) @ g
     return np.array([rel[0, 3], rel[1, 3], np.arctan2(rel[1, 0], rel[0, 0])])
+
+
+def sequential_follow(follow, points, steps, lookahead=None):
+    """(schedule, placements, reached) of ``follow.follow_path`` as it was first written, each
+    cycle's validity checked on its own before the next: the reference its optimistic walk
+    (full steps solved ahead, checked together) must reproduce exactly. `follow` is the module
+    (``core.follow`` of this repository or of the installed extension)."""
+    curve, gait = follow.Polyline(points), follow.Gait.of(steps)
+    stride = float(lookahead) if lookahead else gait.stride
+    longest = max(gait.longest, stride)
+
+    def curve_goal(at):
+        return np.array([*curve.at(at), curve.heading(at) - gait.travel])
+
+    state = np.zeros(3)
+    arc, _ = curve.project(state[:2], 0.0, stride)
+    schedule, placements = [], [state]
+    for _ in range(int(2 * curve.length / gait.shortest) + 8):
+        remaining = curve.length - arc
+        if remaining < gait.shortest / 2:
+            break
+        left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
+        step = remaining / left
+        params = None
+        lengths = np.linspace(step, gait.shortest, follow.SHORTER)
+        for length in lengths if step > gait.shortest else [step]:
+            wanted = follow.relative(state, curve_goal(arc + length))
+            solved = steps.solve(wanted, np.array(schedule[-1]) if schedule else None)
+            if solved is not None and steps.valid(solved):
+                params, move = solved, wanted
+                break
+            if solved is not None and gait.turns[0] <= solved[1] <= gait.turns[1]:
+                break
+        if params is None:
+            wanted = follow.relative(state, curve_goal(arc + step))
+            params, move = follow._closest_step(steps, wanted, gait)
+        state = follow.compose(state, move)
+        schedule.append(tuple(float(v) for v in params))
+        placements.append(state)
+        ahead, _ = curve.project(state[:2], arc, arc + 2 * longest)
+        if ahead - arc < 1e-3 and left == 1:
+            break
+        arc = ahead
+    return np.array(schedule), np.array(placements), arc

@@ -13,6 +13,7 @@ from helpers import (
     hairpin,
     hairpin_gap,
     run_cli,
+    sequential_follow,
     source_snapshot,
     submodule,
 )
@@ -216,3 +217,55 @@ def test_cli_follow_writes_json_and_saves(addon, sample, bpy, tmp_path):
     proc = run_cli("follow", "--blend", str(blend), "--curve", "Nope")
     assert proc.returncode != 0
     assert "mobility: error: no curve object named 'Nope'" in proc.stderr
+
+
+def s_points(points=200):
+    """The S of ``s_curve`` as start-frame points (P, 2), its two circles sampled."""
+    a = np.linspace(0.0, np.pi / 2, points // 2)
+    left = np.stack([RADIUS * np.cos(a) - RADIUS, RADIUS * np.sin(a)], -1)
+    right = np.stack([-RADIUS - RADIUS * np.sin(a[1:]), 6.0 - RADIUS * np.cos(a[1:])], -1)
+    return np.concatenate([left, right])
+
+
+def test_the_optimistic_walk_is_the_walk_checked_cycle_by_cycle(addon, sample):
+    """On the real walk's dark-blue steps: the S (its first cycle not dark blue), a sharp
+    corner that departs, and the S at a shorter lookahead give the same walk as checking
+    every cycle before the next."""
+    controller = start_frame(addon, sample("accad_walk.blend"))
+    steps = submodule(addon, "blender.stepsets").step_set(controller)
+    follow = submodule(addon, "core.follow")
+    corner = np.array([[0.0, 0.0], [0.0, 4.0], [-4.0, 4.0]])
+    departed = 0
+    for points, lookahead in ((s_points(), None), (corner, None), (s_points(), 1.0)):
+        result = follow.follow_path(points, steps, lookahead=lookahead)
+        schedule, placements, reached = sequential_follow(follow, points, steps, lookahead)
+        np.testing.assert_allclose(np.array(result.schedule), schedule, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(result.placements, placements, rtol=0, atol=1e-9)
+        assert result.reached == pytest.approx(reached, abs=1e-9)
+        assert dark_blue(addon, controller, result.schedule).all()
+        departed += len(result.departures)
+    assert departed >= 1  # the corner is sharper than dark blue walks
+
+
+def test_solving_without_a_guess_finds_the_inverse_solution(addon, sample):
+    """Newton from the nearest dark-blue sample lands on the parameters Newton from the
+    controller's own inverse finds, around the dark-blue moves and beyond their reach."""
+    controller = start_frame(addon, sample("accad_walk.blend"))
+    steps = submodule(addon, "blender.stepsets").step_set(controller)
+    closure = submodule(addon, "core.stream").heading_closure(controller)
+    limits = submodule(addon, "core.deform").ParameterLimits()
+    rng = np.random.default_rng(3)
+    near = steps.moves + rng.normal(0.0, [0.1, 0.1, 0.1], steps.moves.shape)
+    far = steps.moves * [1.0, 3.0, 1.0]  # three strides ahead: out of reach
+    solved = 0
+    for target in np.concatenate([near, far[::10]]):
+        inverse = controller.solve_placement(target, limits)
+        got = steps.solve(target)
+        if not inverse.reachable:
+            assert got is None
+            continue
+        guess = [float(inverse.stretch), float(inverse.turn) - closure, inverse.orientation]
+        expected = steps.solve(target, np.array(guess, dtype=float))
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-8)
+        solved += 1
+    assert solved >= len(near) // 2

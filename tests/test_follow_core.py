@@ -1,9 +1,20 @@
 """The curve follower (core only), on a synthetic walk whose dark-blue region is a box of
 parameters and whose forward map is exact (helpers.walk_steps)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
-from helpers import HAIRPIN_MIDDLE, STRETCH, TURN, core, hairpin, hairpin_gap, walk_steps
+from helpers import (
+    HAIRPIN_MIDDLE,
+    STRETCH,
+    TURN,
+    core,
+    hairpin,
+    hairpin_gap,
+    sequential_follow,
+    walk_steps,
+)
 
 DEG = np.pi / 180
 
@@ -71,3 +82,25 @@ def test_a_curve_without_two_distinct_points_is_refused(points):
     steps, _ = walk_steps()
     with pytest.raises(core("clip").ClipError, match="curve"):
         core("follow").follow_path(np.array(points), steps)
+
+
+def test_the_optimistic_walk_is_the_walk_checked_cycle_by_cycle():
+    steps, _ = walk_steps()
+    batches = []
+
+    def recorded(params, check=steps.valid_many):
+        batches.append(check(params))
+        return batches[-1]
+
+    steps = dataclasses.replace(steps, valid_many=recorded)
+    follow = core("follow")
+    corner = np.array([[0.0, 0.0], [0.0, 3.0], [-3.0, 3.0], [-3.0, 6.0]])
+    for points in (hairpin(), corner, circle(1.6, 1.5 * np.pi)):
+        result = follow.follow_path(points, steps)
+        schedule, placements, reached = sequential_follow(follow, points, steps)
+        np.testing.assert_allclose(np.array(result.schedule), schedule, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(result.placements, placements, rtol=0, atol=1e-9)
+        assert result.reached == pytest.approx(reached, abs=1e-9)
+    # the walks did take full steps ahead that a later check refused (and walked them again)
+    assert any(len(b) > 1 and b.all() for b in batches)
+    assert any(b[0] and not b.all() for b in batches)
