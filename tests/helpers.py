@@ -488,7 +488,8 @@ def pose_placement(bpy, addon, obj, frame, start):
 def sequential_follow(follow, points, steps, lookahead=None):
     """(schedule, placements, reached) of ``follow.follow_path`` as it was first written, each
     cycle's validity checked on its own before the next: the reference its optimistic walk
-    (full steps solved ahead, checked together) must reproduce exactly. `follow` is the module
+    (full steps solved ahead, checked together; halvings solved ahead every way they may go,
+    checked together) must reproduce exactly. `follow` is the module
     (``core.follow`` of this repository or of the installed extension)."""
     curve, gait = follow.Polyline(points), follow.Gait.of(steps)
     stride = float(lookahead) if lookahead else gait.stride
@@ -518,7 +519,7 @@ def sequential_follow(follow, points, steps, lookahead=None):
                 break
         if params is None:
             wanted = follow.relative(state, curve_goal(arc + step))
-            params, move = follow._closest_step(steps, wanted, gait)
+            params, move = _sequential_closest_step(follow, steps, wanted, gait)
         state = follow.compose(state, move)
         schedule.append(tuple(float(v) for v in params))
         placements.append(state)
@@ -527,3 +528,33 @@ def sequential_follow(follow, points, steps, lookahead=None):
             break
         arc = ahead
     return np.array(schedule), np.array(placements), arc
+
+
+def _sequential_closest_step(follow, steps, wanted, gait):
+    """``follow._closest_step`` halving one step at a time, each checked on its own."""
+
+    def dark_blue(goal, guess=None):
+        params = steps.solve(goal, guess)
+        return params if params is not None and steps.valid(params) else None
+
+    def toward(near, params, far):
+        best, low, high = (params, near), 0.0, 1.0
+        for _ in range(follow.SEARCH_STEPS):
+            mid = (low + high) / 2
+            goal = follow.compose(near, mid * follow.relative(near, far))
+            solved = dark_blue(goal, best[0])
+            if solved is None:
+                high = mid
+            else:
+                low, best = mid, (solved, goal)
+        return best
+
+    x, y = wanted[:2]
+    arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])
+    params = dark_blue(arc)
+    if params is not None:
+        return toward(arc, params, wanted)
+    moves = steps.moves
+    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    k = int(np.argmin(np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi))
+    return toward(moves[k], steps.params[k], wanted)

@@ -24,6 +24,7 @@ from .clip import ClipError
 from .planner import StepSet, compose, relative
 
 SEARCH_STEPS = 4  # halvings towards an out-of-bounds goal: within 1/16 of the way to it
+SEARCH_BATCH = 2  # halvings solved ahead (every way they may go) and checked at once
 SHORTER = 4  # strides tried, from the full one down to the shortest, before leaving the curve
 PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
 DEPARTURE = 0.1  # of the stride: a walk farther than this from its curve departs from it
@@ -141,26 +142,71 @@ def sharpest_radius(step_set: StepSet) -> float:
     return float((chord[turning] / (2 * half[turning])).min()) if turning.any() else float("inf")
 
 
-def _solved(step_set: StepSet, wanted: np.ndarray, guess=None) -> np.ndarray | None:
-    """The exact parameters reaching `wanted` (in the step's start frame), if dark blue;
-    `guess`, parameters landing near it, starts the solve."""
-    params = step_set.solve(wanted, guess)
-    return params if params is not None and step_set.valid(params) else None
-
-
-def _toward(step_set: StepSet, near: np.ndarray, params: np.ndarray, far: np.ndarray):
-    """(params, move): from a dark-blue move `near` (reached by `params`), halving the way
-    towards the move `far` for as long as the exact inverse stays dark blue."""
-    best, low, high = (params, near), 0.0, 1.0
-    for _ in range(SEARCH_STEPS):
+def _halvings(step_set: StepSet, near, way, low: float, high: float, guess, depth: int):
+    """{outcomes: (fraction, move, params or None)} of the next `depth` halvings of the way
+    (fractions low..high of the move `way` from `near`), every way they may go: `outcomes`
+    is the halvings before (True: dark blue), each solved from the last dark-blue parameters
+    on its way, as halving one at a time solves it."""
+    nodes, todo = {}, [((), low, high, guess)]
+    while todo:
+        outcomes, low, high, guess = todo.pop()
         mid = (low + high) / 2
-        goal = compose(near, mid * relative(near, far))
-        solved = _solved(step_set, goal, best[0])
-        if solved is None:
-            high = mid
-        else:
-            low, best = mid, (solved, goal)
+        goal = compose(near, mid * way)
+        params = step_set.solve(goal, guess)
+        nodes[outcomes] = (mid, goal, params)
+        if len(outcomes) + 1 < depth:
+            todo.append((outcomes + (False,), low, mid, guess))
+            if params is not None:
+                todo.append((outcomes + (True,), mid, high, params))
+    return nodes
+
+
+def _toward(step_set: StepSet, near, params, far, checked: bool = True):
+    """(params, move): from a dark-blue move `near` (reached by `params`), halving the way
+    towards the move `far` for as long as the exact inverse stays dark blue; None when `near`
+    is not dark blue after all (`checked` False: it is checked with the first halvings).
+    The halvings are solved SEARCH_BATCH at a time every way they may go, and checked in one
+    quality evaluation, so that they take fewer evaluations than one each."""
+    best, low, high = (params, near), 0.0, 1.0
+    way = relative(near, far)
+    for _ in range(SEARCH_STEPS // SEARCH_BATCH):
+        nodes = _halvings(step_set, near, way, low, high, best[0], SEARCH_BATCH)
+        solved = [key for key, node in nodes.items() if node[2] is not None]
+        candidates = [nodes[key][2] for key in solved] + ([] if checked else [params])
+        valid = step_set.valid_many(np.array(candidates).reshape(-1, 3))
+        if not checked and not valid[-1]:
+            return None
+        checked, valid = True, dict(zip(solved, valid))
+        outcomes = ()
+        for _ in range(SEARCH_BATCH):
+            mid, goal, found = nodes[outcomes]
+            ok = valid.get(outcomes, False)
+            if ok:
+                low, best = mid, (found, goal)
+            else:
+                high = mid
+            outcomes += (ok,)
     return best
+
+
+def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
+    """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
+    when the exact one is not dark blue. First the pure-pursuit arc: onto the same point with
+    no orientation of its own (arriving turned as much as its path), turned towards the wanted
+    facing as far as dark blue allows; when even that arc is not dark blue, the dark-blue
+    sample ending nearest (position, and heading weighed as the stride's arc), moved towards
+    `wanted` as far as dark blue allows."""
+    x, y = wanted[:2]
+    arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
+    params = step_set.solve(arc, None)
+    found = None if params is None else _toward(step_set, arc, params, wanted, checked=False)
+    if found is not None:
+        return found
+    moves = step_set.moves
+    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
+    k = int(np.argmin(gap))
+    return _toward(step_set, moves[k], step_set.params[k], wanted)
 
 
 def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
@@ -179,25 +225,6 @@ def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, gu
                 break  # the turn is not what leaves dark blue
     # sharper than the bound: as close to the full step as it allows
     return _closest_step(step_set, relative(state, goal(arc + step)), gait)
-
-
-def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
-    """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
-    when the exact one is not dark blue. First the pure-pursuit arc: onto the same point with
-    no orientation of its own (arriving turned as much as its path), turned towards the wanted
-    facing as far as dark blue allows; when even that arc is not dark blue, the dark-blue
-    sample ending nearest (position, and heading weighed as the stride's arc), moved towards
-    `wanted` as far as dark blue allows."""
-    x, y = wanted[:2]
-    arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
-    params = _solved(step_set, arc)
-    if params is not None:
-        return _toward(step_set, arc, params, wanted)
-    moves = step_set.moves
-    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
-    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
-    k = int(np.argmin(gap))
-    return _toward(step_set, moves[k], step_set.params[k], wanted)
 
 
 def estimated_path(placements: np.ndarray, travel: float, samples: int = PATH_SAMPLES):
