@@ -15,6 +15,8 @@ yaw 0 facing +y and positive to the left (as ``planner``). No bpy.
 
 from __future__ import annotations
 
+import bisect
+import math
 import time
 from dataclasses import dataclass
 
@@ -90,14 +92,51 @@ class Polyline:
     def project(self, xy: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
         """(arc length, distance) of the curve point nearest to `xy` between arc lengths lo and
         hi: a window, so that a curve passing near itself is not mistaken for its other leg."""
-        a, b = self.points[:-1], self.points[1:]
-        seg = b - a
-        t = np.clip(((xy - a) * seg).sum(-1) / (seg * seg).sum(-1), 0.0, 1.0)
-        s = self.arc[:-1] + t * (self.arc[1:] - self.arc[:-1])
-        s = np.clip(s, lo, hi)  # segments outside the window offer their nearest allowed point
+        s = np.clip(self._nearest(xy), lo, hi)  # segments outside offer their nearest allowed point
         gap = np.hypot(*(self.at(s) - xy).T)
         k = int(np.argmin(gap))
         return float(s[k]), float(gap[k])
+
+    def project_path(self, path: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Q,) arc lengths and distances of the points of `path` (Q, 2) projected in order,
+        each as ``project`` within `window` metres back or ahead of the last one's (the
+        first's, of arc length 0). Every segment's nearest point is found for all points at
+        once; in order, each point takes its nearest segment point inside its window, or a
+        window end where segments lie outside it and that end is nearer."""
+        nearest = self._nearest(path)  # (Q, S)
+        gaps = np.hypot(*np.moveaxis(self.at(nearest) - path[:, None], -1, 0))
+        order = np.argsort(gaps, axis=1, kind="stable").tolist()
+        below, above = nearest.min(axis=1).tolist(), nearest.max(axis=1).tolist()
+        nearest_rows, gap_rows = nearest.tolist(), gaps.tolist()
+        arc, points = self.arc.tolist(), self.points.tolist()
+
+        def point_at(s: float) -> tuple[float, float]:  # ``at`` for one arc length, unvectorised
+            s = min(max(s, 0.0), self.length)
+            j = min(max(bisect.bisect_right(arc, s) - 1, 0), len(arc) - 2)
+            u = (s - arc[j]) / (arc[j + 1] - arc[j])
+            (ax, ay), (bx, by) = points[j], points[j + 1]
+            return ax + u * (bx - ax), ay + u * (by - ay)
+
+        arcs, out = np.empty(len(path)), np.empty(len(path))
+        last = 0.0
+        for q, (x, y) in enumerate(path.tolist()):
+            lo, hi = last - window, last + window
+            s_row = nearest_rows[q]
+            k = next((k for k in order[q] if lo <= s_row[k] <= hi), None)
+            # in the order of the segments, as ``project`` takes the first of equal distances
+            options = [(math.dist(point_at(lo), (x, y)), lo)] if below[q] < lo else []
+            options += [(gap_rows[q][k], s_row[k])] if k is not None else []
+            options += [(math.dist(point_at(hi), (x, y)), hi)] if above[q] > hi else []
+            out[q], last = min(options, key=lambda option: option[0])
+            arcs[q] = last
+        return arcs, out
+
+    def _nearest(self, xy: np.ndarray) -> np.ndarray:
+        """(..., S) the arc length of each segment's point nearest to points `xy` (..., 2)."""
+        a, b = self.points[:-1], self.points[1:]
+        seg = b - a
+        t = np.clip(((xy[..., None, :] - a) * seg).sum(-1) / (seg * seg).sum(-1), 0.0, 1.0)
+        return self.arc[:-1] + t * (self.arc[1:] - self.arc[:-1])
 
 
 @dataclass(frozen=True)
@@ -215,14 +254,19 @@ def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, gu
     blue: a shorter step that still lands on the curve, else the closest dark-blue step."""
     if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
         # a bend sharper than the turns of dark blue may be walked in shorter steps that
-        # still land on the curve (a shorter step turns less)
+        # still land on the curve (a shorter step turns less); solved up to the first whose
+        # turn is within dark blue's (the last tried), then checked in one evaluation
+        tried = []
         for length in np.linspace(step, gait.shortest, SHORTER)[1:] if step > gait.shortest else []:
             wanted = relative(state, goal(arc + length))
-            solved = step_set.solve(wanted, guess)
-            if solved is not None and step_set.valid(solved):
-                return solved, wanted
-            if solved is not None and gait.turns[0] <= solved[1] <= gait.turns[1]:
-                break  # the turn is not what leaves dark blue
+            tried.append((step_set.solve(wanted, guess), wanted))
+            if tried[-1][0] is not None and gait.turns[0] <= tried[-1][0][1] <= gait.turns[1]:
+                break  # dark blue or not, the turn is not what leaves it
+        solved = [pair for pair in tried if pair[0] is not None]
+        valid = step_set.valid_many(np.array([p for p, _ in solved]).reshape(-1, 3))
+        for (params, wanted), ok in zip(solved, valid):
+            if ok:
+                return params, wanted
     # sharper than the bound: as close to the full step as it allows
     return _closest_step(step_set, relative(state, goal(arc + step)), gait)
 
@@ -253,11 +297,7 @@ def departures(
     """Each point of a walked ground path (Q, 2) against the curve: its arc length and distance
     (projected in order, at most `window` metres back or ahead of the last point's, so the walk
     is matched to the part of the curve it is on), and the runs farther than `tolerance`."""
-    arcs, gaps = np.empty(len(path)), np.empty(len(path))
-    last = 0.0
-    for q, xy in enumerate(path):
-        last, gaps[q] = curve.project(xy, last - window, last + window)
-        arcs[q] = last
+    arcs, gaps = curve.project_path(path, window)
     out = []
     away = gaps > tolerance
     edges = np.flatnonzero(np.diff(np.concatenate([[0], away.astype(int), [0]])))
