@@ -104,3 +104,22 @@ def test_the_optimistic_walk_is_the_walk_checked_cycle_by_cycle():
     # the walks did take full steps ahead that a later check refused (and walked them again)
     assert any(len(b) > 1 and b.all() for b in batches)
     assert any(b[0] and not b.all() for b in batches)
+
+
+def test_a_path_is_projected_as_point_by_point_within_its_window():
+    """The whole ground path at once (departures) against ``project`` of each point in turn
+    within a window of the last point's arc length, on a hairpin whose legs pass 1 m apart:
+    a path down the middle, wandering off and back, must stay on the leg it walks."""
+    follow = core("follow")
+    curve = follow.Polyline(hairpin())
+    rng = np.random.default_rng(5)
+    walked = curve.at(np.linspace(0.0, curve.length, 90)) + rng.normal(0.0, 0.3, (90, 2))
+    arcs, gaps = curve.project_path(walked, 0.8)
+    last, expected = 0.0, []
+    for xy in walked:
+        last, gap = curve.project(xy, last - 0.8, last + 0.8)
+        expected.append((last, gap))
+    np.testing.assert_allclose(np.c_[arcs, gaps], expected, rtol=0, atol=1e-12)
+    # the window decided: some points took its end, nearer than any segment inside it
+    assert np.isclose(np.abs(np.diff(arcs)), 0.8).sum() >= 3
+    assert arcs[-1] > curve.length - 1.0
