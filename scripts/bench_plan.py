@@ -8,9 +8,10 @@ timed apart.
 
 Prints the time to find the step sets, then per case the planning time (median, 90th
 percentile, worst) and the step counts, then the time to plan the walk along a 10 m
-S-curve (core.follow, 3 m radius); the goal is under 0.1 s a plan. With --door: the Open
-Door planner on sample_blends/door.blend and with its doorway moved 1 m and turned 30 deg, over
-several seeds: tries, walks, planning time (the search) and the check of the found walk.
+S-curve (core.follow, 3 m radius) and along a right-angle corner it departs from; the goal
+is under 0.1 s a plan. With --door: the Open Door planner on sample_blends/door.blend and
+with its doorway moved 1 m and turned 30 deg, over several seeds: tries, walks, planning
+time (the search) and the check of the found walk.
 """
 
 from __future__ import annotations
@@ -235,23 +236,26 @@ def s_curve(length: float = 10.0, radius: float = 3.0, points: int = 200) -> np.
 
 
 def bench_follow(steps, repeats: int = 5) -> None:
-    """Planning time of the walk along a 10 m S-curve of 3 m radius (the step set is built)."""
-    curve = s_curve()
-    runs = [follow_path(curve, steps) for _ in range(repeats)]
-    seconds = np.array([r.seconds for r in runs])
-    print(
-        "follow a 10 m S-curve (3 m radius): %d cycles, %d departures; planning time median "
-        "%.1f ms, worst %.1f ms over %d runs (goal %.0f ms: %s)"
-        % (
-            len(runs[0].schedule),
-            len(runs[0].departures),
-            1000 * np.median(seconds),
-            1000 * seconds.max(),
-            repeats,
-            1000 * GOAL_S,
-            "met at the median" if np.median(seconds) < GOAL_S else "not met",
+    """Planning time of the walk along a 10 m S-curve of 3 m radius, which it walks on in dark
+    blue, and along a 3 m + 3 m right-angle corner, where it departs (the step set is built)."""
+    corner = np.array([[0.0, 0.0], [0.0, 3.0], [-3.0, 3.0]])
+    for label, curve in (("a 10 m S-curve (3 m radius)", s_curve()), ("a 6 m corner", corner)):
+        runs = [follow_path(curve, steps) for _ in range(repeats)]
+        seconds = np.array([r.seconds for r in runs])
+        print(
+            "follow %s: %d cycles, %d departures; planning time median %.1f ms, worst %.1f ms "
+            "over %d runs (goal %.0f ms: %s)"
+            % (
+                label,
+                len(runs[0].schedule),
+                len(runs[0].departures),
+                1000 * np.median(seconds),
+                1000 * seconds.max(),
+                repeats,
+                1000 * GOAL_S,
+                "met at the median" if np.median(seconds) < GOAL_S else "not met",
+            )
         )
-    )
 
 
 if __name__ == "__main__":
