@@ -354,6 +354,7 @@ def follow_path(
     unchecked, refused = 0, None
 
     def rolled_back() -> bool:
+        """Check the unchecked cycles; from the first not dark blue, undo the walk."""
         nonlocal unchecked, refused, state, arc
         if not unchecked:
             return False
