@@ -246,7 +246,7 @@ class _Tester:
         for the walk that follows the path from there."""
         door = self.door.seen_from(candidate.placement(self.travel))
         causes = [self._hold(door, side, *self.straight[k]).problem for side in self.arms]
-        return "" if "" in causes else "arriving " + min(causes)
+        return "" if "" in causes else "on arrival, " + causes[0]
 
     def _hold(self, door, side, world_s, body, radii, owner) -> DoorHold:
         """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)

@@ -260,9 +260,9 @@ def hold_door(
     """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) and
     whose body spheres (the holding arm left out) are at (N, P, 3) of `radii` per frame: the
     door is walked open. The hand takes the closed handle on the first frame it is within reach
-    and pushes it steadily (PUSH); where the body comes nearer the leaf would need to be further
-    open, the hand swings it ahead of the body in time (at most SHOVE), and it holds the handle
-    for as long as it stays within reach (at least HOLD). Released, the door swings on (at
+    and pushes it steadily (PUSH); where the body coming on needs the leaf further open, the
+    hand swings it there ahead of the body, in time (at most SHOVE fast), and it holds the
+    handle for as long as it stays within reach (at least HOLD). Released, the door swings on (at
     least COAST), slowing evenly to a stop at OPEN (or wider, where the body needs it)."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
