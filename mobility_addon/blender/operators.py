@@ -59,14 +59,31 @@ def _report_failure(op, exc) -> set:
     return {"CANCELLED"}
 
 
-class MOBILITY_OT_analyze_clip(bpy.types.Operator):
+class _ClipOperator:
+    """An operator on the active armature's clip: it polls for an armature with a clip, runs
+    `run(context)`, and reports a ClipError from it as its error (nothing is changed)."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        try:
+            self.run(context)
+        except ClipError as exc:
+            return _report_failure(self, exc)
+        return {"FINISHED"}
+
+
+class MOBILITY_OT_analyze_clip(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.analyze_clip"
     bl_label = "Analyse Clip"
     bl_description = (
         "Map the legs, find the ground trajectory and its carrier, and store the "
         "analysis on the armature (the action is not changed)"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     redetect: BoolProperty(
         name="Re-detect",
@@ -75,16 +92,8 @@ class MOBILITY_OT_analyze_clip(bpy.types.Operator):
         default=False,
     )
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            analysis.analyze_object(context.active_object, self.report, redetect=self.redetect)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        analysis.analyze_object(context.active_object, self.report, redetect=self.redetect)
 
 
 class MOBILITY_OT_guess_bone_map(bpy.types.Operator):
@@ -180,14 +189,13 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
-class MOBILITY_OT_deform_clip(bpy.types.Operator):
+class MOBILITY_OT_deform_clip(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.deform_clip"
     bl_label = "Deform Clip"
     bl_description = (
         "Stretch, turn and re-orient the clip's cycle, keep the feet planted, and "
         "bake the result into a new action (the source action is not changed)"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     stretch: properties.stretch_property()
     turn: properties.turn_property()
@@ -197,11 +205,7 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
     lock_plants: properties.lock_plants_property()
     lean: properties.lean_property()
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
+    def run(self, context):
         settings = deform.DeformSettings(
             self.stretch,
             self.turn,
@@ -211,35 +215,22 @@ class MOBILITY_OT_deform_clip(bpy.types.Operator):
             self.lock_plants,
             self.lean,
         )
-        try:
-            deform.deform_object(context.active_object, settings, self.report)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+        deform.deform_object(context.active_object, settings, self.report)
 
 
-class MOBILITY_OT_add_root_motion(bpy.types.Operator):
+class MOBILITY_OT_add_root_motion(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.add_root_motion"
     bl_label = "Add Root Motion"
     bl_description = (
         "Bake the travel inferred for an in-place clip into a new action, the clip otherwise "
         "unchanged (the source action is not changed)"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            deform.add_root_motion(context.active_object, self.report)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        deform.add_root_motion(context.active_object, self.report)
 
 
-class MOBILITY_OT_plan_to_target(bpy.types.Operator):
+class MOBILITY_OT_plan_to_target(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.plan_to_target"
     bl_label = "Plan to Target"
     bl_description = (
@@ -247,26 +238,17 @@ class MOBILITY_OT_plan_to_target(bpy.types.Operator):
         "position facing its +Y axis, over the scene library's controllers when it has any "
         "(else the clip's own), and bake them into a new action"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     target: StringProperty(
         name="Target", description="Object marking the end placement (its local +Y is the facing)"
     )
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            target = _named_object(self.target)
-            plan.plan_to_target(context.active_object, target, report=self.report)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        target = _named_object(self.target)
+        plan.plan_to_target(context.active_object, target, report=self.report)
 
 
-class MOBILITY_OT_follow_curve(bpy.types.Operator):
+class MOBILITY_OT_follow_curve(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.follow_curve"
     bl_label = "Follow Curve"
     bl_description = (
@@ -274,26 +256,17 @@ class MOBILITY_OT_follow_curve(bpy.types.Operator):
         "landing a stride ahead on it, and bake the walk into a new action; where the curve is "
         "sharper than the walk can turn, report where and by how much it strays"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     curve: StringProperty(
         name="Curve", description="Bezier or poly curve object to walk along, from its first point"
     )
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            curve = _named_object(self.curve, "curve", required=False)
-            follow.follow_curve(context.active_object, curve, report=self.report)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        curve = _named_object(self.curve, "curve", required=False)
+        follow.follow_curve(context.active_object, curve, report=self.report)
 
 
-class MOBILITY_OT_plan_door(bpy.types.Operator):
+class MOBILITY_OT_plan_door(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.plan_door"
     bl_label = "Open Door"
     bl_description = (
@@ -301,41 +274,31 @@ class MOBILITY_OT_plan_door(bpy.types.Operator):
         "walked in dark-blue cycles, kept when the body clears every mesh and a hand takes the "
         "handle; bake the walk with the arm on the handle, and the door's swing in its own action"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     door: StringProperty(name="Door", description="Hinged door mesh (origin on the hinge)")
     handle: StringProperty(name="Handle", description="Object on the door the hand takes")
     goal: StringProperty(name="Goal", description="Object beyond the door where the walk ends")
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            found = [
-                _named_object(name, what, required=False)
-                for what, name in (
-                    ("door", self.door),
-                    ("handle", self.handle),
-                    ("goal", self.goal),
-                )
-            ]
-            with progress.create_progress(context, "Open Door, paths tried") as shown:
-                door.plan_door(context.active_object, *found, report=self.report, progress=shown)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        found = [
+            _named_object(name, what, required=False)
+            for what, name in (
+                ("door", self.door),
+                ("handle", self.handle),
+                ("goal", self.goal),
+            )
+        ]
+        with progress.create_progress(context, "Open Door, paths tried") as shown:
+            door.plan_door(context.active_object, *found, report=self.report, progress=shown)
 
 
-class MOBILITY_OT_step_to_target(bpy.types.Operator):
+class MOBILITY_OT_step_to_target(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.step_to_target"
     bl_label = "Step to Target"
     bl_description = (
         "Deform the clip so that its end placement lands on the target object's "
         "floor position, facing its +Y axis, and bake it into a new action"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     target: StringProperty(
         name="Target", description="Object marking the end placement (its local +Y is the facing)"
@@ -348,29 +311,20 @@ class MOBILITY_OT_step_to_target(bpy.types.Operator):
         default=False,
     )
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            target = _named_object(self.target)
-            deform.step_to_target(
-                context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
-            )
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        target = _named_object(self.target)
+        deform.step_to_target(
+            context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
+        )
 
 
-class MOBILITY_OT_generate_steps(bpy.types.Operator):
+class MOBILITY_OT_generate_steps(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.generate_steps"
     bl_label = "Generate Steps"
     bl_description = (
         "Chain cycles of the clip, each deformed by its own or a constant set of "
         "parameters, with blended joins and planted feet, into one new action"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     count: IntProperty(
         name="Cycles",
@@ -394,29 +348,19 @@ class MOBILITY_OT_generate_steps(bpy.types.Operator):
     lock_plants: properties.lock_plants_property()
     lean: properties.lean_property()
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
+    def run(self, context):
         obj = context.active_object
         if self.use_cycle_list:
             schedule = [(c.stretch, c.turn, c.orientation) for c in obj.mobility.cycles]
             if not schedule:
-                self.report(
-                    {"ERROR"},
-                    "The per-cycle list is empty; add cycles in the Mobility "
-                    "panel (Steps) or turn Per-Cycle List off",
+                raise ClipError(
+                    "The per-cycle list is empty; add cycles in the Mobility panel (Steps) or "
+                    "turn Per-Cycle List off"
                 )
-                return {"CANCELLED"}
         else:
             schedule = [(self.stretch, self.turn, self.orientation)] * self.count
-        try:
-            settings = ChainSettings(lock_plants=self.lock_plants, lean=self.lean)
-            steps.generate_steps(obj, schedule, settings, report=self.report)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+        settings = ChainSettings(lock_plants=self.lock_plants, lean=self.lean)
+        steps.generate_steps(obj, schedule, settings, report=self.report)
 
 
 class MOBILITY_OT_cycle_add(bpy.types.Operator):
@@ -461,30 +405,25 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class MOBILITY_OT_library_add(bpy.types.Operator):
+class MOBILITY_OT_library_add(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.library_add"
     bl_label = "Add to Library"
     bl_description = (
         "Add the active armature's analysed controller to the scene's library (its dark-blue "
         "steps computed now), or update it when the library has it already"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
-        if not _armature_poll(cls, context, need_action=True):
+        if not super().poll(context):
             return False
         if not context.active_object.mobility.analysis.valid:
             cls.poll_message_set("Analyse the clip first")
             return False
         return True
 
-    def execute(self, context):
-        try:
-            library.add_entry(context.scene, context.active_object, self.report)
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        library.add_entry(context.scene, context.active_object, self.report)
 
 
 class MOBILITY_OT_library_remove(bpy.types.Operator):
