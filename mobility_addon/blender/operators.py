@@ -59,6 +59,18 @@ def _report_failure(op, exc) -> set:
     return {"CANCELLED"}
 
 
+def _start_job(op, context, make) -> set:
+    """Run the background job `make()` builds as the operator's modal (its `modal` steps it);
+    a ClipError building it is the operator's error."""
+    try:
+        op._job = make()
+    except ClipError as exc:
+        return _report_failure(op, exc)
+    op._job.start(context)
+    context.window_manager.modal_handler_add(op)
+    return {"RUNNING_MODAL"}
+
+
 class _ClipOperator:
     """An operator on the active armature's clip: it polls for an armature with a clip, runs
     `run(context)`, and reports a ClipError from it as its error (nothing is changed)."""
@@ -508,14 +520,13 @@ class MOBILITY_OT_library_import(bpy.types.Operator, ImportHelper):
         return {"FINISHED"}
 
 
-class MOBILITY_OT_coverage_map(bpy.types.Operator):
+class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
     bl_idname = "mobility.coverage_map"
     bl_label = "Coverage Map"
     bl_description = (
         "Measure the quality over the whole parameter space and paint a "
         "coverage-quality map on the floor at the clip's start (Esc cancels)"
     )
-    bl_options = {"REGISTER", "UNDO"}
 
     kind: EnumProperty(
         name="Kind",
@@ -549,38 +560,27 @@ class MOBILITY_OT_coverage_map(bpy.types.Operator):
 
     _job = None
 
-    @classmethod
-    def poll(cls, context):
-        return _armature_poll(cls, context, need_action=True)
-
-    def execute(self, context):
-        try:
-            with progress.create_progress(context, "Coverage map") as shown:
-                coverage.coverage_map(
-                    context.active_object,
-                    context.scene,
-                    self.kind,
-                    self.directory or None,
-                    coverage.map_request(self.cell, self.lean),
-                    progress=shown,
-                    report=self.report,
-                )
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        return {"FINISHED"}
+    def run(self, context):
+        with progress.create_progress(context, "Coverage map") as shown:
+            coverage.coverage_map(
+                context.active_object,
+                context.scene,
+                self.kind,
+                self.directory or None,
+                coverage.map_request(self.cell, self.lean),
+                progress=shown,
+                report=self.report,
+            )
 
     def invoke(self, context, event):
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
-        try:
-            self._job = coverage.MapJob(
-                context.active_object, self.kind, self.cell, self.directory, self.lean
-            )
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        self._job.start(context)
-        context.window_manager.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        obj = context.active_object
+        return _start_job(
+            self,
+            context,
+            lambda: coverage.MapJob(obj, self.kind, self.cell, self.directory, self.lean),
+        )
 
     def modal(self, context, event):
         return self._job.step(context, event, self.report)
@@ -648,15 +648,9 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         settings = SteerSettings(
             self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
         )
-        try:
-            self._job = steer.SteerJob(
-                context.active_object, context.scene, settings, chain=ChainSettings(lean=self.lean)
-            )
-        except ClipError as exc:
-            return _report_failure(self, exc)
-        self._job.start(context)
-        context.window_manager.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        chain = ChainSettings(lean=self.lean)
+        obj, scene = context.active_object, context.scene
+        return _start_job(self, context, lambda: steer.SteerJob(obj, scene, settings, chain=chain))
 
     def modal(self, context, event):
         return self._job.step(context, event, self.report)
