@@ -177,6 +177,35 @@ def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
     assert opened > 60 * DEG, "the door opens only %.0f deg" % np.degrees(opened)
 
 
+def test_the_scene_scaled_100_times_plans_the_same_walk_scaled(addon, sample, bpy):
+    """A centimetre scene (everything 100 times larger, as an FBX import may give): the same
+    tries, cycles (stretch in scene units) and hold, and the baked walk is the sample's scaled."""
+    from mathutils import Matrix
+
+    plans = []
+    for scale in (1.0, 100.0):
+        obj = open_door_scene(sample, bpy)
+        for o in bpy.data.objects:
+            if o.parent is None:
+                o.matrix_world = Matrix.Scale(scale, 4) @ o.matrix_world
+        bpy.context.view_layer.update()
+        bpy.ops.mobility.analyze_clip()
+        objects = [bpy.data.objects[n] for n in ("Door", "Handle", "Goal")]
+        result = submodule(addon, "blender.door").plan_door(obj, *objects)
+        names = [b.name for b in obj.data.bones]
+        first, last = (round(f) for f in result.action.frame_range)
+        hips = names.index("Hips")
+        world = evaluated_world(bpy, obj, np.arange(first, last + 1), names)[:, hips, :3, 3]
+        plans.append((result, world / scale))
+    (one, hips_one), (big, hips_big) = plans
+    assert big.tries == one.tries and big.plan.hold.held == one.plan.hold.held
+    got, want = np.array(big.plan.schedule), np.array(one.plan.schedule)
+    np.testing.assert_allclose(got[:, 0] / 100, want[:, 0], atol=1e-6)
+    np.testing.assert_allclose(got[:, 1:], want[:, 1:], atol=1e-5)  # radians
+    np.testing.assert_allclose(hips_big, hips_one, atol=1e-4)
+    np.testing.assert_allclose(big.plan.hold.swing, one.plan.hold.swing, atol=1e-4)
+
+
 def test_a_doorway_narrower_than_the_body_is_refused_and_nothing_baked(addon, sample, bpy):
     obj = open_door_scene(sample, bpy)
     # two posts narrow the opening to 30 cm around its middle

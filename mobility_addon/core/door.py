@@ -272,9 +272,8 @@ def hold_door(
     ahead = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
-    if not reachable.any():
-        gap = np.linalg.norm(door.handle - shoulder, axis=-1).min() - REACH * arm
-        return _failed(n, "the handle stays %.0f cm out of the hand's reach" % (100 * gap))
+    if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
+        return _failed(n, "the handle stays out of the hand's reach")
     grab = int(np.argmax(reachable))
     if ahead[max(grab - 1, 0)] > 1e-9:
         return _failed(n, "reaching the closed door before the hand reaches its handle")
