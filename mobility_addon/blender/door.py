@@ -200,10 +200,7 @@ class _Tester:
         self.shoulder_width = 0.5 * float(
             np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
         )
-        self.trunk = self.capsules.radii[self.capsules.index("trunk")]
-        # the body's half width at the shoulders: to the outside of the upper arms
-        arm = max(self.capsules.radii[self.capsules.index("upper_arm_" + s)] for s in self.arms)
-        self.shoulders = max(self.shoulder_width + arm, self.trunk)
+        self.widths = self._half_widths(controller)
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
@@ -215,6 +212,17 @@ class _Tester:
             cycle = (stride - self.stride, 0.0, 0.0)
             bones = self.to_start @ cycle_bodies(controller, self.closure, [cycle] * 2)
             self.straight.append((bones, *self.capsules.spheres(bones)))
+
+    def _half_widths(self, controller) -> np.ndarray:
+        """(2,) how far the body reaches either side of its ground path on the clip's cycle,
+        its capsules below and above half way from the hips to the shoulders (swinging hands
+        and feet below, the shoulders and elbows above): the screen's widths."""
+        centres, radii, _ = self.capsules.spheres(controller.world)
+        local = np.einsum("nij,npj->npi", controller.ground_inverse[:, :3, :3], centres)
+        local += controller.ground_inverse[:, None, :3, 3]
+        side = np.abs(local[..., 0]) + radii
+        high = local[..., 2] > (self.hip_height + self.shoulder_height) / 2
+        return np.array([side[~high].max(initial=0.0), side[high].max(initial=0.0)])
 
     def walk(self, rng) -> tuple[tuple | None, str]:
         """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
@@ -259,12 +267,13 @@ class _Tester:
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
-        mesh, the trunk at the hips and the shoulders' width at theirs, and those points."""
+        mesh, a sphere as wide as the body's half width (`widths`) at the hips and at the
+        shoulders, and those points."""
         along = path[::SCREEN_STEP]
         heights = (self.hip_height, self.shoulder_height)
         points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
         world = points @ self.start[:3, :3].T + self.start[:3, 3]
-        radii = np.repeat([self.trunk, self.shoulders], len(along))
+        radii = np.repeat(self.widths, len(along))
         depth = self.obstacles.static_depths(world[None], radii)[:, 0]
         return depth.reshape(len(depth), 2, len(along)).max(axis=1), along
 

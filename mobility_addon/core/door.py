@@ -259,10 +259,11 @@ def hold_door(
 ) -> DoorHold:
     """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) and
     whose body spheres (the holding arm left out) are at (N, P, 3) of `radii` per frame: the
-    door is walked open. The hand takes the closed handle on the first frame it is within reach
-    and pushes it steadily (PUSH); where the body coming on needs the leaf further open, the
-    hand swings it there ahead of the body, in time (at most SHOVE fast), and it holds the
-    handle for as long as it stays within reach (at least HOLD). Released, the door swings on (at
+    door is walked open. The hand takes the closed handle HOLD before the body needs the door to
+    move (or as soon as it can reach it, if later) and pushes it steadily (PUSH); where the body
+    coming on needs the leaf further open, the hand swings it there ahead of the body, in time
+    (at most SHOVE fast), and it holds the handle for as long as it stays within reach (at
+    least HOLD). Released, the door swings on (at
     least COAST), slowing evenly to a stop at OPEN (or wider, where the body needs it)."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
@@ -274,8 +275,12 @@ def hold_door(
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
-    grab = int(np.argmax(reachable))
-    if ahead[max(grab - 1, 0)] > 1e-9:
+    moves = int(np.argmax(ahead > 1e-9)) if ahead.max() > 1e-9 else n  # the door must move
+    hold = max(round(HOLD * fps), 1)
+    # the hand takes the handle HOLD before the door must move, or as soon as it can after
+    within = np.flatnonzero(reachable[: max(moves - hold, 0) + 1])
+    grab = int(within[-1]) if len(within) else int(np.argmax(reachable))
+    if grab > moves or not reachable[grab : moves + 1].all():
         return _failed(n, "reaching the closed door before the hand reaches its handle")
     push = PUSH / fps
     since = np.maximum(tau - grab, 0.0)
@@ -284,7 +289,7 @@ def hold_door(
     reachable = (lo <= opened + 1e-9) & (opened <= hi + 1e-9)
     lost = np.flatnonzero(~reachable[grab:])
     release = grab + (int(lost[0]) - 1 if len(lost) else n - 1 - grab)
-    if release - grab < max(round(HOLD * fps), 1) and release < n - 1:
+    if release - grab < hold and release < n - 1:
         return _failed(n, "the handle leaves the hand's reach as soon as the door swings")
     # released, the door swings on at its speed (at least COAST), slowing evenly to a stop
     at = opened[release]
