@@ -451,9 +451,9 @@ def chain_measures(bpy, addon, obj, action, frames):
     use_action(obj, action)
     found = contact_intervals(action, frames[0])
     slides, twists = [], []
-    for side, (foot, toe) in FOOT_BONES.items():
-        f, t = names.index(foot), names.index(toe)
-
+    bone_map = controller.analysis.bone_map  # (any rig's names)
+    for side in ("l", "r"):
+        f, t = names.index(bone_map["foot_" + side]), names.index(bone_map["toe_" + side])
         s, w = foot_slide(
             chain[:, t, :3, 3],
             source[:, t, :3, 3],

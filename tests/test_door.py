@@ -118,7 +118,7 @@ def plan_and_measure(addon, bpy, obj, obstacles):
     result = bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
     assert result == {"FINISHED"}
     action = obj.animation_data.action
-    assert action.name == "ACCAD_Walk [door]"
+    assert action.name == source.name + " [door]"
     door = bpy.data.objects["Door"]
     assert door.animation_data.action.name == "Door [door]"
     assert_unchanged(before, source)
@@ -175,6 +175,48 @@ def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
     opened = np.abs(swings - swings[0]).max()
     assert opened > 60 * DEG, "the door opens only %.0f deg" % np.degrees(opened)
+
+
+def swap_walker(addon, bpy, name):
+    """The sample scene with the armature of sample `name` (its meshes with it) in place of
+    the ACCAD walker, set down where the ACCAD walk's cycle starts, facing as it does."""
+    from helpers import SAMPLES
+    from mathutils import Matrix
+
+    analysis = submodule(addon, "blender.analysis")
+
+    def cycle_start(obj):  # the world ground frame where the analysed cycle starts
+        return analysis.build_controller(obj).controller.trajectory.matrices()[0]
+
+    accad = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    start = cycle_start(accad)
+    with bpy.data.libraries.load(str(SAMPLES / name), link=False) as (source, loaded):
+        loaded.objects = list(source.objects)
+    for o in loaded.objects:
+        bpy.context.scene.collection.objects.link(o)
+    for o in [accad, *accad.children_recursive]:
+        bpy.data.objects.remove(o)
+    obj = next(o for o in loaded.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.mobility.analyze_clip()
+    move = start @ np.linalg.inv(cycle_start(obj))
+    obj.matrix_world = Matrix(move.tolist()) @ obj.matrix_world
+    bpy.context.view_layer.update()
+    bpy.ops.mobility.analyze_clip()
+    return obj
+
+
+@pytest.mark.parametrize("name", ["cmu_walk.blend", "retarget_walk.blend"])
+def test_other_characters_open_the_door_too(addon, sample, bpy, name):
+    """Walkers of other proportions and gaits (the CMU capture; the ACCAD walk retargeted to
+    a rig of other bone lengths and names) through the same door, on Blender's pose."""
+    open_door_scene(sample, bpy)
+    obj = swap_walker(addon, bpy, name)
+    worst, hand_gap, goal_miss, slide, swings = plan_and_measure(addon, bpy, obj, ["Wall"])
+    for mesh, d in worst.items():
+        assert d <= TOLERANCE + 1e-4, "a capsule enters '%s' by %.1f cm" % (mesh, 100 * d)
+    assert hand_gap < 0.02 and goal_miss < 0.05 and slide < 0.01
+    assert np.abs(swings - swings[0]).max() > 60 * DEG
 
 
 def test_the_scene_scaled_100_times_plans_the_same_walk_scaled(addon, sample, bpy):
