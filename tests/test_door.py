@@ -248,6 +248,26 @@ def test_the_scene_scaled_100_times_plans_the_same_walk_scaled(addon, sample, bp
     np.testing.assert_allclose(big.plan.hold.swing, one.plan.hold.swing, atol=1e-4)
 
 
+@pytest.mark.parametrize(
+    "scale, reason",
+    [(100.0, r"'Door' is 0.98 m wide, narrower than 'ACCAD_Walk' \(6\d\.\d\d m across\)"),
+     (0.01, r"the handle is 1.20 m above the floor, out of the reach of 'ACCAD_Walk'")],
+)  # fmt: skip
+def test_a_character_at_another_scale_than_the_scene_is_refused(addon, sample, bpy, scale, reason):
+    """The character alone scaled (a centimetre rig in a metre scene, or the other way): the
+    planner says what does not fit instead of trying 1500 paths."""
+    from mathutils import Matrix
+
+    obj = open_door_scene(sample, bpy)
+    obj.matrix_world = Matrix.Scale(scale, 4) @ obj.matrix_world
+    bpy.context.view_layer.update()
+    bpy.ops.mobility.analyze_clip()
+    actions = {a.name for a in bpy.data.actions}
+    with pytest.raises(RuntimeError, match=reason):
+        bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
+    assert {a.name for a in bpy.data.actions} == actions
+
+
 def test_a_doorway_narrower_than_the_body_is_refused_and_nothing_baked(addon, sample, bpy):
     obj = open_door_scene(sample, bpy)
     # two posts narrow the opening to 30 cm around its middle

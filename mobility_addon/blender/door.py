@@ -201,6 +201,7 @@ class _Tester:
             np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
         )
         self.widths = self._half_widths(controller)
+        self._check_scale(obj, door_obj, analysis.contacts.floor)
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
@@ -212,6 +213,26 @@ class _Tester:
             cycle = (stride - self.stride, 0.0, 0.0)
             bones = self.to_start @ cycle_bodies(controller, self.closure, [cycle] * 2)
             self.straight.append((bones, *self.capsules.spheres(bones)))
+
+    def _check_scale(self, obj, door_obj, floor: float) -> None:
+        """ClipError when the character cannot use the door at all: the handle above its
+        reach, or the doorway narrower than its body (a character and a scene at other scales:
+        centimetres against metres)."""
+        up = self.door.handle[2] - floor
+        reach = self.shoulder_height - floor + max(self.arm_lengths.values())
+        if up > reach:
+            raise ClipError(
+                "the handle is %.2f m above the floor, out of the reach of '%s' (%.2f m at "
+                "most): are the character and the scene at the same scale?"
+                % (up, obj.name, reach)
+            )
+        across = 2 * float(self.widths.max())
+        if across > self.door.width:
+            raise ClipError(
+                "'%s' is %.2f m wide, narrower than '%s' (%.2f m across): widen the door, or "
+                "check that the character and the scene are at the same scale"
+                % (door_obj.name, self.door.width, obj.name, across)
+            )
 
     def _half_widths(self, controller) -> np.ndarray:
         """(2,) how far the body reaches either side of its ground path on the clip's cycle,
