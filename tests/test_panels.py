@@ -4,6 +4,7 @@ There is no window in background mode, so the panels draw into a recording layou
 every property, operator and operator argument against Blender's RNA."""
 
 import pytest
+from helpers import submodule
 
 
 class OperatorArgs:
@@ -57,6 +58,7 @@ def draw_all(bpy):
         "MOBILITY_PT_analysis",
         "MOBILITY_PT_deform",
         "MOBILITY_PT_follow",
+        "MOBILITY_PT_door",
         "MOBILITY_PT_steps",
         "MOBILITY_PT_coverage",
         "MOBILITY_PT_library",
@@ -120,3 +122,30 @@ def test_follow_panel_shows_the_bound_and_the_last_departures(addon, sample, bpy
     assert "This walk turns down to a 1.6 m radius in dark blue" in labels
     assert "Departs 0.38 m at 4.50 m along the curve (4.30 to 5.60 m)" in labels
     assert ("operator", "mobility.follow_curve") in log
+
+
+def test_door_panel_shows_the_plan_on_show(addon, sample, bpy):
+    """After Open Door, the panel says how the walk was found, which hand holds the handle
+    when, and why the other tries were turned down; on the source clip, none of it."""
+    obj = sample("door.blend")
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    door = obj.mobility.door
+    door.door, door.handle, door.goal = (bpy.data.objects[n] for n in ("Door", "Handle", "Goal"))
+    log = draw_all(bpy)
+    assert ("operator", "mobility.plan_door") in log
+    assert not any(v.startswith("Found on try") for k, v in log if k == "label")
+    bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
+    info = obj.animation_data.action["mobility_door"]
+    labels = [v for k, v in draw_all(bpy) if k == "label"]
+    found = "Found on try %d (%d walked) in" % (info["tries"], info["walked"])
+    assert any(text.startswith(found) for text in labels)
+    hand = "left" if info["hand"] == "l" else "right"
+    held = "The %s hand holds 'Handle' from frame %d to %d" % (hand, *info["held"])
+    assert held in labels
+    commonest = sorted(info["rejections"].items(), key=lambda kv: -kv[1])
+    assert commonest, "the sample's seed turns down a few paths"
+    for cause, n in commonest[: submodule(addon, "blender.panels").REJECTIONS_SHOWN]:
+        assert "%d %s" % (n, cause) in labels
+    obj.animation_data.action = source
+    assert not any(v.startswith("Found on try") for k, v in draw_all(bpy) if k == "label")

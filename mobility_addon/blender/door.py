@@ -223,8 +223,7 @@ class _Tester:
         if up > reach:
             raise ClipError(
                 "the handle is %.2f m above the floor, out of the reach of '%s' (%.2f m at "
-                "most): are the character and the scene at the same scale?"
-                % (up, obj.name, reach)
+                "most): are the character and the scene at the same scale?" % (up, obj.name, reach)
             )
         across = 2 * float(self.widths.max())
         if across > self.door.width:
@@ -424,6 +423,11 @@ def plan_door(
         "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
         "reaching": [int(frames[k]) for k in np.flatnonzero(plan.hold.weight > 0)[[0, -1]]],
         "grip_m": tester.grip,
+        "tries": attempt,
+        "walked": tester.walked,
+        "planning_ms": 1000 * searched,
+        "check_ms": 1000 * verify,
+        "rejections": dict(rejections),  # cause -> count, for the panel
     }
     done = DoorResult(
         baked.action,

@@ -199,6 +199,9 @@ class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
             box.label(text=text[0].upper() + text[1:], icon="ERROR")
 
 
+REJECTIONS_SHOWN = 4  # the commonest causes of a door plan's rejected tries
+
+
 class MOBILITY_PT_door(_ArmatureSubPanel, bpy.types.Panel):
     bl_idname = "MOBILITY_PT_door"
     bl_label = "Open Door"
@@ -213,6 +216,22 @@ class MOBILITY_PT_door(_ArmatureSubPanel, bpy.types.Panel):
         row.enabled = all((d.door, d.handle, d.goal))
         op = row.operator("mobility.plan_door", icon="MOD_BUILD")
         op.door, op.handle, op.goal = (o.name if o else "" for o in (d.door, d.handle, d.goal))
+        shown = context.active_object.animation_data
+        info = shown.action.get("mobility_door") if shown and shown.action else None
+        if info is None or "tries" not in info:  # (a result baked before plans were kept)
+            return
+        box = layout.box()  # the door plan on show
+        box.label(
+            text="Found on try %d (%d walked) in %.0f ms, checked in %.0f ms"
+            % (info["tries"], info["walked"], info["planning_ms"], info["check_ms"])
+        )
+        box.label(
+            text="The %s hand holds '%s' from frame %d to %d"
+            % ("left" if info["hand"] == "l" else "right", info["handle"], *info["held"])
+        )
+        rejected = sorted(info["rejections"].items(), key=lambda kv: -kv[1])
+        for cause, n in rejected[:REJECTIONS_SHOWN]:
+            box.label(text="%d %s" % (n, cause), icon="X")
 
 
 class MOBILITY_UL_cycles(bpy.types.UIList):
