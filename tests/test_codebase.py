@@ -109,6 +109,13 @@ def test_operator_and_panel_naming_and_tooltips():
     operators = panels = 0
     for path in PACKAGE.rglob("*.py"):
         tree = parsed(path)
+        # module classes with a poll() of their own, which operators may inherit it from
+        polled = {
+            n.name
+            for n in tree.body
+            if isinstance(n, ast.ClassDef)
+            and any(isinstance(f, ast.FunctionDef) and f.name == "poll" for f in n.body)
+        }
         for node in bpy_classes(tree, "Operator"):
             operators += 1
             assert node.name.startswith("MOBILITY_OT_"), node.name
@@ -118,8 +125,8 @@ def test_operator_and_panel_naming_and_tooltips():
             options = class_attr(node, "bl_options")
             if options is not None and "UNDO" in ast.unparse(options):
                 assert "REGISTER" in ast.unparse(options)
-            poll = [f for f in node.body if isinstance(f, ast.FunctionDef) and f.name == "poll"]
-            assert poll, node.name + " has no poll()"
+            bases = {b.id for b in node.bases if isinstance(b, ast.Name)}
+            assert node.name in polled or bases & polled, node.name + " has no poll()"
         for node in bpy_classes(tree, "Panel"):
             panels += 1
             assert node.name.startswith("MOBILITY_PT_"), node.name
