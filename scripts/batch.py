@@ -13,7 +13,7 @@ the clip holds (cycle/, start/, stop/, step/), clip.blend (--save-blends) and do
 record. A clip is written under a temporary name and renamed when complete;
 a rerun skips clips whose record says ok or refused with the same input hash, settings and
 add-on version, and redoes the rest (failed, changed, never finished). OUT/batch.log has a line
-per clip processed.
+per clip processed (a rerun adds the lines a killed batch could not write, marked 'recovered').
 
 Only the worker imports bpy (and the manifest step, to list a .blend's actions): the process
 that runs the workers is plain Python. A worker is one Blender-as-module process (or
@@ -520,6 +520,24 @@ def progress_line(count: int, total: int, record: dict, elapsed: float, done_now
     )
 
 
+def log_line(record: dict, note: str = "") -> str:
+    stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
+    return " ".join(filter(None, (stamp, record["status"], record["clip"], note))) + "\n"
+
+
+def log_finished_elsewhere(out: Path, done: list[dict]) -> None:
+    """Log the done clips batch.log lacks: a batch killed after a worker published a clip but
+    before the log had its line (the line says 'recovered')."""
+    path = out / LOG
+    text = path.read_text(encoding="utf-8") if path.exists() else ""
+    logged = {line.split()[2] for line in text.splitlines() if len(line.split()) > 2}
+    missing = [c for c in done if c["id"] not in logged]
+    if missing:
+        with path.open("a", encoding="utf-8") as log:
+            for clip in missing:
+                log.write(log_line(read_record(out, clip), "recovered"))
+
+
 def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=print) -> dict:
     """Run the manifest's clips (1-based `indices`, default all) that are not done, with `jobs`
     workers (0: one per core). Returns {"records": [...], "startup_s": [...]}, start-up = from
@@ -527,10 +545,13 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
     manifest = read_manifest(out)
     clips = manifest["clips"]
     chosen = [clips[i - 1] for i in indices if 1 <= i <= len(clips)] if indices else clips
-    todo = deque(c for c in chosen if not is_done(out, c, manifest))
-    total, skipped = len(chosen), len(chosen) - len(todo)
+    done = [c for c in chosen if is_done(out, c, manifest)]
+    finished = {c["id"] for c in done}
+    todo = deque(c for c in chosen if c["id"] not in finished)
+    total, skipped = len(chosen), len(done)
     if skipped:
         echo("%d of %d clips already done" % (skipped, total))
+        log_finished_elsewhere(out, done)
     jobs = min(jobs or os.cpu_count() or 1, len(todo))
     selector = selectors.DefaultSelector()
     records, startups, count, start = [], [], skipped, time.perf_counter()
@@ -547,10 +568,7 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
         count += 1
         records.append(record)
         with (out / LOG).open("a", encoding="utf-8") as log:
-            log.write(
-                "%s %s %s\n"
-                % (time.strftime("%Y-%m-%dT%H:%M:%S"), record["status"], record["clip"])
-            )
+            log.write(log_line(record))
         echo(progress_line(count, total, record, time.perf_counter() - start, len(records)))
 
     for _ in range(jobs):

@@ -266,10 +266,19 @@ def test_rerun_skips_done_and_redoes_what_changed(mixed, mixed_done, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(mixed_done[0], out)  # records match by clip id, input hash and settings
     shutil.copy(MOCAP / "accad_f1_b22_sidestep_left.bvh", folder / "mocap" / "walk.bvh")
+    # a batch killed after a worker published a clip but before the log had its line
+    log = out / "batch.log"
+    lines = log.read_text().splitlines()
+    lost = next(line for line in lines if line.split()[2] == "stick.blend--StickAction")
+    log.write_text("".join(line + "\n" for line in lines if line != lost))
     proc = batch(folder, out, "--jobs", "1", "--save-blends")
     redone = progress(proc.stdout)
     assert redone == {"mocap__walk.bvh": "ok", "broken.fbx": "failed", "truncated.blend": "failed"}
     assert "3 of 6 clips already done" in proc.stdout
+    again = [line.split()[1:] for line in log.read_text().splitlines()]
+    assert [r for r in again if r[1] == "stick.blend--StickAction"] == [
+        [lost.split()[1], "stick.blend--StickAction", "recovered"]
+    ]
     assert records(out)["mocap__walk.bvh"]["kind"] == "STEP"  # the new file's clip
     library = core("library").load_library(out / "library.json")
     held = {e.kind: e.frames for e in library.entries if e.clip == "mocap__walk.bvh"}
