@@ -3,6 +3,8 @@
 There is no window in background mode, so the panels draw into a recording layout that checks
 every property, operator and operator argument against Blender's RNA."""
 
+import json
+
 import pytest
 from helpers import submodule
 
@@ -143,7 +145,7 @@ def test_door_panel_shows_the_plan_on_show(addon, sample, bpy):
     hand = "left" if info["hand"] == "l" else "right"
     held = "The %s hand holds 'Handle' from frame %d to %d" % (hand, *info["held"])
     assert held in labels
-    commonest = sorted(info["rejections"].items(), key=lambda kv: -kv[1])
+    commonest = json.loads(info["rejections"])
     assert commonest, "the sample's seed turns down a few paths"
     for cause, n in commonest[: submodule(addon, "blender.panels").REJECTIONS_SHOWN]:
         assert "%d %s" % (n, cause) in labels

@@ -6,6 +6,7 @@ while the door swings open, and the door's swing keyed in its own new action."""
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections import Counter
@@ -427,7 +428,8 @@ def plan_door(
         "walked": tester.walked,
         "planning_ms": 1000 * searched,
         "check_ms": 1000 * verify,
-        "rejections": dict(rejections),  # cause -> count, for the panel
+        # [cause, count] commonest first, for the panel (JSON: causes outgrow IDProperty keys)
+        "rejections": json.dumps(rejections.most_common()),
     }
     done = DoorResult(
         baked.action,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import bpy
 
 from ..core.bonemap import ROLES
@@ -229,8 +231,7 @@ class MOBILITY_PT_door(_ArmatureSubPanel, bpy.types.Panel):
             text="The %s hand holds '%s' from frame %d to %d"
             % ("left" if info["hand"] == "l" else "right", info["handle"], *info["held"])
         )
-        rejected = sorted(info["rejections"].items(), key=lambda kv: -kv[1])
-        for cause, n in rejected[:REJECTIONS_SHOWN]:
+        for cause, n in json.loads(info["rejections"])[:REJECTIONS_SHOWN]:
             box.label(text="%d %s" % (n, cause), icon="X")
 
 
