@@ -269,3 +269,31 @@ def test_solving_without_a_guess_finds_the_inverse_solution(addon, sample):
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-8)
         solved += 1
     assert solved >= len(near) // 2
+
+
+def test_a_clip_s_dark_blue_steps_are_found_once_until_the_clip_changes(addon, sample, bpy):
+    """A second step set of the same clip reuses the dark-blue samples found for the first
+    (the same ones as a fresh search), and an edited key makes a new search."""
+    stepsets = submodule(addon, "blender.stepsets")
+    obj = sample("accad_walk.blend")
+    first = stepsets.step_set(start_frame(addon, obj))
+    stepsets._FOUND.clear()
+    fresh = stepsets.step_set(start_frame(addon, obj))
+    found = len(stepsets._FOUND)
+    again = stepsets.step_set(start_frame(addon, obj))
+    assert len(stepsets._FOUND) == found  # nothing searched again
+    np.testing.assert_array_equal(again.params, fresh.params)
+    np.testing.assert_array_equal(first.params, fresh.params)
+    np.testing.assert_array_equal(again.moves, fresh.moves)
+    # the hips keyed 5 cm off on every frame: another clip, searched anew
+    data = obj.animation_data
+    hips = next(
+        fc
+        for fc in submodule(addon, "blender.compat").fcurves(data.action, data.action_slot)
+        if fc.data_path == 'pose.bones["Hips"].location'
+    )
+    for key in hips.keyframe_points:
+        key.co.y -= 0.05
+    hips.update()
+    stepsets.step_set(start_frame(addon, obj))
+    assert len(stepsets._FOUND) == found + 1

@@ -3,6 +3,9 @@ fully valid deformations of a controller, each with the move the streamer makes.
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 
 from ..core.deform import ParameterLimits
@@ -12,6 +15,34 @@ from ..core.stream import ChainSettings, CyclePlan, heading_closure
 
 SAMPLES = (13, 19, 7)  # stretch, turn, orientation samples over the controller's limits
 NEWTON_STEPS = 6
+# The dark-blue samples of the last few controllers, by what they are made from: finding them
+# is most of a step set's cost (a quarter second), and a plan, a curve and a door in a row on
+# one clip need the same ones.
+_FOUND: OrderedDict[bytes, np.ndarray] = OrderedDict()
+FOUND_KEPT = 8
+
+
+def _made_from(controller, settings: ChainSettings) -> bytes:
+    """A digest of everything a controller's quality classes and chained moves come from: its
+    cycle's bones and ground trajectory, contacts, frame rate, size, legs and carrier, and the
+    analysis and chain settings (a changed key, marker or setting is another digest)."""
+    a = controller.analysis
+    h = hashlib.sha256()
+    for array in (controller.world, controller.trajectory.xy, controller.trajectory.theta):
+        h.update(np.ascontiguousarray(array, dtype=float).tobytes())
+    described = (
+        controller.contacts.intervals,
+        controller.clip.fps,
+        a.leg_length,
+        sorted(a.bone_map.items()),
+        controller.clip.skeleton.names,
+        a.carrier,
+        a.carrier_bone,
+        a.settings,
+        settings,
+    )
+    h.update(repr(described).encode())
+    return h.digest()
 
 
 def local_placement(origin: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -47,14 +78,20 @@ def step_set(
         return model.evaluate(p[..., 0], p[..., 1] + cycle.closure, p[..., 2]).classes
 
     if dark_blue is None:
-        grid = np.meshgrid(
-            np.linspace(lo, hi, SAMPLES[0]),
-            np.linspace(-limits.turn, limits.turn, SAMPLES[1]),
-            np.linspace(-limits.orientation, limits.orientation, SAMPLES[2]),
-            indexing="ij",
-        )
-        params = np.stack([g.ravel() for g in grid], axis=-1)
-        params = params[quality_class(params) == VALID]
+        key = _made_from(controller, settings)
+        if key not in _FOUND:
+            grid = np.meshgrid(
+                np.linspace(lo, hi, SAMPLES[0]),
+                np.linspace(-limits.turn, limits.turn, SAMPLES[1]),
+                np.linspace(-limits.orientation, limits.orientation, SAMPLES[2]),
+                indexing="ij",
+            )
+            params = np.stack([g.ravel() for g in grid], axis=-1)
+            _FOUND[key] = params[quality_class(params) == VALID]
+            while len(_FOUND) > FOUND_KEPT:
+                _FOUND.popitem(last=False)
+        _FOUND.move_to_end(key)
+        params = _FOUND[key].copy()
     else:
         params = np.asarray(dark_blue, dtype=float).reshape(-1, 3) - [0.0, cycle.closure, 0.0]
 
