@@ -268,6 +268,22 @@ def test_a_character_at_another_scale_than_the_scene_is_refused(addon, sample, b
     assert {a.name for a in bpy.data.actions} == actions
 
 
+def test_a_goal_on_the_walker_s_side_of_the_door_is_refused(addon, sample, bpy):
+    from mathutils import Matrix
+
+    obj = open_door_scene(sample, bpy)
+    goal = bpy.data.objects["Goal"]
+    wall = np.array(bpy.data.objects["Wall"].matrix_world)
+    back = Matrix.Translation((-5.0 * wall[:3, 1]).tolist())
+    goal.matrix_world = back @ goal.matrix_world  # 5 m back through the wall: before it
+    bpy.context.view_layer.update()
+    actions = {a.name for a in bpy.data.actions}
+    with pytest.raises(RuntimeError, match="'Goal' is on the same side of 'Door' as 'ACCAD_Walk'"):
+        bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
+    assert {a.name for a in bpy.data.actions} == actions
+    assert obj.animation_data.action.name == "ACCAD_Walk"
+
+
 def test_a_doorway_narrower_than_the_body_is_refused_and_nothing_baked(addon, sample, bpy):
     obj = open_door_scene(sample, bpy)
     # two posts narrow the opening to 30 cm around its middle

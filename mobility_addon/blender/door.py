@@ -161,6 +161,11 @@ class _Tester:
         goal = (self.to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
         self.goal = goal
         self.door = _door_in_start_frame(door_obj, handle_obj, goal, self.to_start)
+        if -self.door.centre @ self.door.through >= 0:  # the walker starts at the origin
+            raise ClipError(
+                "'%s' is on the same side of '%s' as '%s' starts: put the goal beyond the door"
+                % (goal_obj.name, door_obj.name, obj.name)
+            )
         sk = controller.clip.skeleton
         self.arms = arm_chains(sk, analysis.bone_map)
         if not self.arms:
