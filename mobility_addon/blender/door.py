@@ -161,11 +161,6 @@ class _Tester:
         goal = (self.to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
         self.goal = goal
         self.door = _door_in_start_frame(door_obj, handle_obj, goal, self.to_start)
-        if -self.door.centre @ self.door.through >= 0:  # the walker starts at the origin
-            raise ClipError(
-                "'%s' is on the same side of '%s' as '%s' starts: put the goal beyond the door"
-                % (goal_obj.name, door_obj.name, obj.name)
-            )
         sk = controller.clip.skeleton
         self.arms = arm_chains(sk, analysis.bone_map)
         if not self.arms:
@@ -208,6 +203,11 @@ class _Tester:
         )
         self.widths = self._half_widths(controller)
         self._check_scale(obj, door_obj, analysis.contacts.floor)
+        if -self.door.centre @ self.door.through >= 0:  # the walker starts at the origin
+            raise ClipError(
+                "'%s' is on the same side of '%s' as '%s' starts: put the goal beyond the door"
+                % (goal_obj.name, door_obj.name, obj.name)
+            )
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
