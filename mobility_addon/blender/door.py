@@ -211,6 +211,7 @@ class _Tester:
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
+        self._depths_of = (None, None)  # the last path `_trunk_depths` measured, and its depths
         # the strides a walk is drawn with, and two cycles of each walked straight from the
         # start, for `_arrival`
         self.strides = np.linspace(self.shortest, self.stride, STRIDES)
@@ -279,8 +280,13 @@ class _Tester:
         ('' when it would): straight cycles of the `k`th stride walked on from there, a screen
         for the walk that follows the path from there."""
         door = self.door.seen_from(candidate.placement(self.travel))
-        causes = [self._hold(door, side, *self.straight[k]).problem for side in self.arms]
-        return "" if "" in causes else "on arrival, " + causes[0]
+        first = ""
+        for side in self.arms:
+            problem = self._hold(door, side, *self.straight[k]).problem
+            if not problem:
+                return ""
+            first = first or problem
+        return "on arrival, " + first
 
     def _hold(self, door, side, world_s, body, radii, owner) -> DoorHold:
         """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
@@ -295,13 +301,17 @@ class _Tester:
         """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
         mesh, a sphere as wide as the body's half width (`widths`) at the hips and at the
         shoulders, and those points."""
+        if self._depths_of[0] is path:  # the path `_blocked` saw goes on to `_screen`
+            return self._depths_of[1]
         along = path[::SCREEN_STEP]
         heights = (self.hip_height, self.shoulder_height)
         points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
         world = points @ self.start[:3, :3].T + self.start[:3, 3]
         radii = np.repeat(self.widths, len(along))
         depth = self.obstacles.static_depths(world[None], radii)[:, 0]
-        return depth.reshape(len(depth), 2, len(along)).max(axis=1), along
+        found = depth.reshape(len(depth), 2, len(along)).max(axis=1), along
+        self._depths_of = (path, found)
+        return found
 
     def _blocked(self, path: np.ndarray) -> np.ndarray | None:
         """The point (2,) of `path` where the trunk enters a static mesh deepest, if any."""

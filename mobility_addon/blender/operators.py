@@ -42,6 +42,13 @@ def _armature_poll(cls, context, need_action=False) -> bool:
     return True
 
 
+def _library_poll(cls, context) -> bool:
+    if not context.scene.mobility_library.entries:
+        cls.poll_message_set("The library is empty")
+        return False
+    return True
+
+
 def _named_object(name: str, what: str = "target", required: bool = True):
     """The object called `name`; None for no name when it is not `required` (the function it
     goes to then says what it needs); ClipError naming `what` when there is no such object."""
@@ -449,10 +456,7 @@ class MOBILITY_OT_library_remove(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not context.scene.mobility_library.entries:
-            cls.poll_message_set("The library is empty")
-            return False
-        return True
+        return _library_poll(cls, context)
 
     def execute(self, context):
         lib = context.scene.mobility_library
@@ -479,10 +483,7 @@ class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        if not context.scene.mobility_library.entries:
-            cls.poll_message_set("The library is empty")
-            return False
-        return True
+        return _library_poll(cls, context)
 
     def execute(self, context):
         try:
