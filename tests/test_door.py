@@ -327,7 +327,10 @@ def test_the_cli_plans_the_door_and_saves_both_actions(addon, bpy, tmp_path):
     assert sum(data["rejections"].values()) == data["tries"] - 1
     assert 1 <= data["walked"] <= data["tries"]
     assert data["deepest_penetration_m"] <= TOLERANCE
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "door.blend"))
+    before = source_snapshot(bpy.data.actions["ACCAD_Walk"])
     bpy.ops.wm.open_mainfile(filepath=str(out))
+    assert_unchanged(before, bpy.data.actions["ACCAD_Walk"])  # the source, saved with the result
     door = bpy.data.objects["Door"]
     assert door.animation_data.action.name == "Door [door]"
     first, last = (round(f) for f in door.animation_data.action.frame_range)
