@@ -252,7 +252,7 @@ def load_clip(clip: dict):
     """Open or import the clip's file; returns its armature object, the clip's action picked."""
     import bpy
 
-    from mobility_addon.core.clip import ClipError
+    from mobility_addon.core.errors import MobilityError
 
     path, suffix = clip["path"], Path(clip["path"]).suffix.lower()
     if suffix == ".blend":
@@ -270,13 +270,13 @@ def load_clip(clip: dict):
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     action = bpy.data.actions.get(clip["action"]) if clip["action"] else None
     if suffix == ".blend" and action is None:
-        raise ClipError("no armature action in this file")
+        raise MobilityError("no armature action in this file")
     if action is not None:
         armatures = [o for o in armatures if keys_bones(action, o)]
     else:
         armatures = [o for o in armatures if o.animation_data and o.animation_data.action]
     if len(armatures) != 1:
-        raise ClipError(
+        raise MobilityError(
             "%d animated armatures in the file; a batch clip needs exactly one" % len(armatures)
         )
     obj = armatures[0]
@@ -393,7 +393,7 @@ def dark_blue_share(cmap) -> float:
 
 def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
     """Analyse one clip into a temporary folder, record the outcome, publish the folder."""
-    from mobility_addon.core.clip import ClipError
+    from mobility_addon.core.errors import MobilityError
 
     record = new_record(clip, manifest)
     record["worker_pid"] = os.getpid()
@@ -403,7 +403,7 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
     start = time.perf_counter()
     try:
         analyse_clip(clip, manifest["settings"], staging, record)
-    except ClipError as exc:
+    except MobilityError as exc:
         record.update(status="refused", message=one_line(exc))
     except Exception as exc:  # an importer's or the analysis's error: recorded, batch goes on
         record["message"] = "%s: %s" % (type(exc).__name__, one_line(exc))

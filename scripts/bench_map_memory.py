@@ -33,7 +33,7 @@ def one(blend: Path, kind: str) -> dict:
     sys.path.insert(0, str(ROOT))
     import mobility_addon
     from mobility_addon.blender import analysis, coverage
-    from mobility_addon.core.clip import ClipError
+    from mobility_addon.core.errors import MobilityError
     from mobility_addon.core.grid import MapRequest
 
     mobility_addon.register()
@@ -45,7 +45,7 @@ def one(blend: Path, kind: str) -> dict:
         try:
             coverage.compute_map(controller, kind, MapRequest(cell=1e-4))
             raise SystemExit("a 0.1 mm cell was accepted")
-        except ClipError as exc:
+        except MobilityError as exc:
             cell = float(str(exc).rsplit("at least ", 1)[1].split(" m")[0])
         start = time.perf_counter()
         cmap = coverage.compute_map(controller, kind, MapRequest(cell=cell))

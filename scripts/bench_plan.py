@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import analysis, door, library, stepsets  # noqa: E402
-from mobility_addon.core.clip import ClipError  # noqa: E402
+from mobility_addon.core.errors import MobilityError  # noqa: E402
 from mobility_addon.core.follow import follow_path  # noqa: E402
 from mobility_addon.core.planner import plan_to  # noqa: E402
 
@@ -71,7 +71,7 @@ def bench(sets, targets) -> None:
         started = time.process_time()
         try:
             result = plan_to(target, sets)
-        except ClipError:
+        except MobilityError:
             failed += 1
             continue
         cpu.append(time.process_time() - started)
@@ -127,7 +127,7 @@ def bench_door(seeds: int) -> None:
             objects = [bpy.data.objects[n] for n in ("Door", "Handle", "Goal")]
             try:
                 results.append(door.plan_door(obj, *objects, seed=seed))
-            except ClipError as exc:
+            except MobilityError as exc:
                 print("  seed %d: %s" % (seed, exc))
         if not results:
             print("door (%s): no seed found a walk" % scene)

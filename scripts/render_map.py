@@ -40,7 +40,7 @@ def armature_of(scene, map_obj):
             try:
                 if glue.source_action(obj)[0].name == clip:
                     return obj
-            except ValueError:  # ClipError: no usable clip
+            except ValueError:  # MobilityError: no usable clip
                 continue
     return None
 

@@ -177,7 +177,7 @@ def test_non_finite_keys_are_refused(addon, sample, bpy):
     compat = submodule(addon, "blender.compat")
     fc = compat.fcurves(*compat.assigned_action(obj))[0]
     fc.keyframe_points[3].co.y = float("nan")
-    with pytest.raises(clip_mod.ClipError, match="non-finite"):
+    with pytest.raises(clip_mod.MobilityError, match="non-finite"):
         analysis.analyze_object(obj)
     assert not obj.mobility.analysis.valid
 

@@ -170,9 +170,9 @@ def test_cyclic_walk_joins_the_first_and_last_contacts():
 def test_settings_are_checked():
     contacts = core("contacts")
     clip = core("clip")
-    with pytest.raises(clip.ClipError, match="enter_height <= exit_height"):
+    with pytest.raises(clip.MobilityError, match="enter_height <= exit_height"):
         contacts.ContactSettings(enter_height=0.2, exit_height=0.1)
-    with pytest.raises(clip.ClipError, match="enter_speed <= exit_speed"):
+    with pytest.raises(clip.MobilityError, match="enter_speed <= exit_speed"):
         contacts.ContactSettings(enter_speed=0.5)
 
 
@@ -195,7 +195,7 @@ def test_foot_without_toes_uses_the_foot_tail():
     balls = {"l": walking_ball(30), "r": walking_ball(30) + [0.3, 0, 0]}
     world = posed_world(sk, balls)
     world[..., :3, :3] *= 1.25  # an armature scaled up: lengths scale with the world matrix
-    with pytest.raises(clip.ClipError, match=r"no toe bone.*map a toe bone or pass the bone"):
+    with pytest.raises(clip.MobilityError, match=r"no toe bone.*map a toe bone or pass the bone"):
         contacts.ball_positions(world, sk, bone_map(sk))
     found = contacts.ball_positions(world, sk, bone_map(sk), {"foot_l": 0.12, "foot_r": 0.12})
     np.testing.assert_allclose(found["l"], balls["l"], atol=1e-12)
@@ -208,7 +208,7 @@ def test_pose_held_in_the_air_raises_a_clear_error():
     sk = skeleton()
     still = ball_from_speed(np.zeros(30), 30)
     world = posed_world(sk, {"l": still, "r": still + [0.3, 0, 0]}, lift=1.0)
-    with pytest.raises(clip.ClipError, match=r"stay 1\.\d+ m above the floor.*touch the floor"):
+    with pytest.raises(clip.MobilityError, match=r"stay 1\.\d+ m above the floor.*touch the floor"):
         contacts.foot_contacts(world, sk, bone_map(sk), 30)
 
 
@@ -220,10 +220,10 @@ def test_jump_without_landing_raises_a_clear_error():
     ball = ball_from_speed(np.full(60, 1.5), 30)
     ball[:, 2] += 0.4 + 0.3 * np.sin(np.pi * t / t[-1])  # always 0.4 m or more up
     world = posed_world(sk, {"l": ball, "r": ball + [0.3, 0, 0]})
-    with pytest.raises(clip.ClipError, match="no foot contact"):
+    with pytest.raises(clip.MobilityError, match="no foot contact"):
         contacts.foot_contacts(world, sk, bone_map(sk), 30)
     # Given the true floor, the error names the foot and what to change.
-    with pytest.raises(clip.ClipError, match=r"left foot: its ball is never within 0\.13 m"):
+    with pytest.raises(clip.MobilityError, match=r"left foot: its ball is never within 0\.13 m"):
         contacts.foot_contacts(world, sk, bone_map(sk), 30, floor=0.0)
 
 
@@ -235,7 +235,7 @@ def test_sliding_foot_raises_naming_the_foot():
     sliding = ball_from_speed(np.full(40, 0.8), 30) + [0.3, 0, 0]
     world = posed_world(sk, {"l": planted, "r": sliding})
     message = r"right foot.*never slower than 0\.34 m/s.*Contact Speed"
-    with pytest.raises(clip.ClipError, match=message):
+    with pytest.raises(clip.MobilityError, match=message):
         contacts.foot_contacts(world, sk, bone_map(sk), 30)
 
 

@@ -149,7 +149,7 @@ def test_placement_inverse_out_of_reach_gives_the_nearest_reachable():
 def test_parameters_must_be_finite(bad):
     deform = core("deform")
     shape = deform.TrajectoryShape.of(straight_walk())
-    with pytest.raises(core("clip").ClipError, match="finite"):
+    with pytest.raises(core("clip").MobilityError, match="finite"):
         deform.deform_trajectory(shape, bad, 0.0, 0.0)
 
 

@@ -105,7 +105,7 @@ def test_png_round_trip_and_structure():
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
     assert struct.unpack(">II", data[16:24]) == (11, 7)
     np.testing.assert_array_equal(read_png(data), image)
-    with pytest.raises(core("clip").ClipError):
+    with pytest.raises(core("clip").MobilityError):
         png.png_bytes(image[..., :3])
 
 

@@ -153,7 +153,7 @@ def test_a_failure_in_the_worker_is_reported_with_its_message(addon, bpy, walk, 
 
 def test_bad_input_in_the_worker_is_reported_as_it_is(addon, bpy, walk, monkeypatch):
     coverage = submodule(addon, "blender.coverage")
-    clip_error = submodule(addon, "core.clip").ClipError
+    clip_error = submodule(addon, "core.clip").MobilityError
 
     def refuse(controller, request, progress=None):
         raise clip_error("a stretch of -2 m would shrink the path to nothing")

@@ -103,7 +103,7 @@ def test_no_cycle_and_no_rest_raises_a_clear_error():
     clip = core("clip")
     contacts = foot_contacts({"l": ((5, 20),), "r": ((25, 40),)})
     pose = local_pose(gait(np.full(N, 0.5)), np.ones(N))
-    with pytest.raises(clip.ClipError, match=r"no steady gait cycle.*set the range by hand"):
+    with pytest.raises(clip.MobilityError, match=r"no steady gait cycle.*set the range by hand"):
         cycles.extract_cycle(contacts, pose)
 
 
@@ -117,9 +117,9 @@ def test_a_range_set_by_hand_is_evaluated():
     feet = cycles.pose_mismatch(pose, 50, 70)[0]
     assert choice.foot_mismatch == pytest.approx(feet) and choice.foot_mismatch > 0.1
     assert choice.contacts == {"l": ((50, 60),), "r": ((65, 70),)}
-    with pytest.raises(clip.ClipError, match="not inside the clip"):
+    with pytest.raises(clip.MobilityError, match="not inside the clip"):
         cycles.evaluate_range(contacts, pose, 70, 50)
-    with pytest.raises(clip.ClipError, match="unknown clip kind"):
+    with pytest.raises(clip.MobilityError, match="unknown clip kind"):
         cycles.evaluate_range(contacts, pose, 50, 70, kind="JUMP")
 
 

@@ -80,7 +80,7 @@ def test_a_bend_sharper_than_the_bound_is_reported_where_it_departs():
 @pytest.mark.parametrize("points", [[[0.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]], [[0.0, np.nan]] * 3])
 def test_a_curve_without_two_distinct_points_is_refused(points):
     steps, _ = walk_steps()
-    with pytest.raises(core("clip").ClipError, match="curve"):
+    with pytest.raises(core("clip").MobilityError, match="curve"):
         core("follow").follow_path(np.array(points), steps)
 
 

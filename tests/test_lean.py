@@ -50,7 +50,7 @@ def test_lateral_acceleration_is_v_squared_over_r_on_a_swaying_circle():
 
 @pytest.mark.parametrize("value", [float("nan"), -0.1, 2.5])
 def test_bad_lean_is_refused_by_the_core(value):
-    with pytest.raises(core("clip").ClipError, match="lean"):
+    with pytest.raises(core("clip").MobilityError, match="lean"):
         core("lean").check_lean(value)
 
 
@@ -264,7 +264,7 @@ def test_a_bad_lean_changes_nothing(addon, sample, bpy):
     deform = submodule(addon, "blender.deform")
     steps = submodule(addon, "blender.steps")
     stream = submodule(addon, "core.stream")
-    clip_error = submodule(addon, "core.clip").ClipError
+    clip_error = submodule(addon, "core.clip").MobilityError
     actions = set(bpy.data.actions)
     with pytest.raises(clip_error, match="lean must be a finite number"):
         deform.deform_object(obj, deform.DeformSettings(turn=0.5, lean=float("nan")))

@@ -219,7 +219,7 @@ def test_a_skeleton_the_library_cannot_chain_is_refused_with_the_reason(addon, s
     assert entries(bpy) == before
     plan = submodule(addon, "blender.plan")
     clip = submodule(addon, "core.clip")
-    with pytest.raises(clip.ClipError, match="cannot be chained with the library"):
+    with pytest.raises(clip.MobilityError, match="cannot be chained with the library"):
         plan.plan_to_placement(cmu, (0.0, 3.0, 0.0))
     assert cmu.animation_data.action.name == "CMU_Walk"
 

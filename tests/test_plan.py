@@ -51,6 +51,6 @@ def test_an_unreachable_plan_is_refused(addon, sample, bpy):
     bpy.ops.mobility.analyze_clip()
     plan = submodule(addon, "blender.plan")
     clip = submodule(addon, "core.clip")
-    with pytest.raises(clip.ClipError, match="no plan of at most"):
+    with pytest.raises(clip.MobilityError, match="no plan of at most"):
         plan.plan_to_placement(obj, (0.0, 500.0, 0.0))
     assert obj.animation_data.action.name == "ACCAD_Walk"

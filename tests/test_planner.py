@@ -47,7 +47,7 @@ def test_a_plan_ends_exactly_on_the_target_in_dark_blue_steps(target, ahead):
 
 def test_out_of_reach_within_the_step_budget_is_refused():
     steps, _ = walk_steps()
-    with pytest.raises(core("clip").ClipError, match="no plan of at most 3 dark-blue steps"):
+    with pytest.raises(core("clip").MobilityError, match="no plan of at most 3 dark-blue steps"):
         core("planner").plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
 
 

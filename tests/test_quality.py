@@ -150,7 +150,7 @@ def test_settings_validate_and_round_trip():
         {"collision_pairs": (("thigh", "arm"),)},
         {"chunk": 0},
     ):
-        with pytest.raises(clip.ClipError):
+        with pytest.raises(clip.MobilityError):
             quality.QualitySettings(**bad)
 
 

@@ -10,9 +10,10 @@ import numpy as np
 
 from ..core.analysis import AnalysisSettings, ClipAnalysis, analyze_clip, format_report
 from ..core.bonemap import guess_bone_map, resolve_bone_map
-from ..core.clip import ClipError, forward_kinematics
+from ..core.clip import forward_kinematics
 from ..core.contacts import SIDE_NAMES
 from ..core.controller import Controller
+from ..core.errors import MobilityError
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
 from . import compat, keys, markers, rig
 
@@ -47,7 +48,7 @@ def source_action(obj):
     if action is None:
         action, slot = compat.assigned_action(obj)
     if action is None:
-        raise ClipError(
+        raise MobilityError(
             "'%s' has no action assigned; assign the step clip in the Action Editor or pick "
             "it in the Mobility panel (Analysis > Action)" % obj.name
         )
@@ -59,7 +60,7 @@ def source_action(obj):
     else:
         note = ""
     if not compat.fcurves(source, slot):
-        raise ClipError(
+        raise MobilityError(
             "action '%s' has no keys for '%s' (check its slot in the Action Editor)"
             % (source.name, obj.name)
         )
@@ -67,7 +68,7 @@ def source_action(obj):
 
 
 def resolve_object_bone_map(obj, pose: np.ndarray) -> dict:
-    """The object's stored map completed by the guess; raises ClipError naming the problems.
+    """The object's stored map completed by the guess; raises MobilityError naming the problems.
     ``pose``: world bone matrices (F, B, 4, 4) on the clip's frames."""
     return resolve_bone_map(rig.read_skeleton(obj), pose, obj.name, obj.mobility.bone_map.as_dict())
 

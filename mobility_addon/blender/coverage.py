@@ -10,7 +10,7 @@ import bpy
 from mathutils import Matrix
 
 from ..core import mapfiles, maps
-from ..core.clip import ClipError
+from ..core.errors import MobilityError
 from ..core.grid import MapRequest
 from ..core.quality import QualitySettings
 from . import heatmap
@@ -36,7 +36,7 @@ def addon_version() -> str:
 
 def check_kind(kind: str) -> str:
     if kind not in COMPUTE:
-        raise ClipError("unknown map kind %r; use one of %s" % (kind, ", ".join(KINDS)))
+        raise MobilityError("unknown map kind %r; use one of %s" % (kind, ", ".join(KINDS)))
     return kind
 
 
@@ -71,7 +71,7 @@ def save_map(controller, cmap, folder) -> dict:
         for ext in mapfiles.SUFFIXES:  # none of a half-written set stays
             with contextlib.suppress(OSError):
                 stem.with_name(stem.name + ext).unlink(missing_ok=True)
-        raise ClipError(
+        raise MobilityError(
             "cannot write the map's files to '%s' (%s); pick a folder you can write to, or "
             "leave Export Folder empty" % (folder, exc.strerror or exc)
         ) from None
@@ -137,7 +137,7 @@ class MapJob:
             return {"RUNNING_MODAL"}
         if state == FAILED:
             error = self.job.error
-            if isinstance(error, ClipError):
+            if isinstance(error, MobilityError):
                 report({"ERROR"}, str(error))
             else:  # a bug, not bad input: say what kind of failure it was
                 report({"ERROR"}, "Coverage map failed: %s: %s" % (type(error).__name__, error))
@@ -149,7 +149,7 @@ class MapJob:
             self.map_obj, _ = finish_map(
                 context.scene, self.controller, self.job.result, self.kind, self.folder, report
             )
-        except (ClipError, OSError) as exc:
+        except (MobilityError, OSError) as exc:
             report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         return {"FINISHED"}

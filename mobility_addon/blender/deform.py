@@ -7,9 +7,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..core.clip import ClipError
 from ..core.controller import Controller
 from ..core.deform import ParameterLimits
+from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
 from ..core.words import shortfall_summary
@@ -110,7 +110,7 @@ def target_placement(controller: Controller, target_obj) -> np.ndarray:
     m = np.array(target_obj.matrix_world)
     facing = m[:3, 1]
     if np.hypot(facing[0], facing[1]) < 1e-6:
-        raise ClipError(
+        raise MobilityError(
             "target '%s' has its +Y axis pointing straight up or down; rotate it so "
             "that +Y points the way the character should face" % target_obj.name
         )
@@ -153,7 +153,7 @@ def step_to_placement(
     solution = built.controller.solve_placement(wanted, limits)
     if not solution.reachable and not go_nearest:
         x, y, theta = solution.placement
-        raise ClipError(
+        raise MobilityError(
             "%s (%.2f m forward, %.2f m right, facing %+.0f deg) is out of this clip's reach; "
             "the nearest reachable placement is %.2f m forward, %.2f m right, facing %+.0f deg "
             "(enable Go Nearest to bake it)"
@@ -174,7 +174,7 @@ def add_root_motion(obj, report=None):
     built = build_controller(obj)
     analysis = built.controller.analysis
     if not analysis.in_place_speed:
-        raise ClipError(
+        raise MobilityError(
             "'%s' already travels (%.2f m of ground path); Add Root Motion is for clips that "
             "walk in place" % (analysis.clip.name, analysis.summary.path_length)
         )

@@ -17,7 +17,6 @@ import numpy as np
 
 from ..core.arm import ARM_ROLES, arm_chains, arm_length, solve_arm
 from ..core.body import body_capsules
-from ..core.clip import ClipError
 from ..core.door import (
     MARGIN,
     DoorHold,
@@ -28,6 +27,7 @@ from ..core.door import (
     sharpest_turn,
     shortest_stride,
 )
+from ..core.errors import MobilityError
 from ..core.follow import Gait, follow_path, sharpest_radius
 from ..core.stream import heading_closure
 from ..core.words import count
@@ -102,7 +102,7 @@ def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) ->
     """The door's hinge, handle and opening in the start frame (x right, y forward)."""
     m = np.array(door_obj.matrix_world)
     if abs(m[2, 2]) < 0.999 * np.linalg.norm(m[:3, 2]):
-        raise ClipError(
+        raise MobilityError(
             "door '%s' does not stand upright: its swing is its Z rotation, so clear its X and "
             "Y rotations" % door_obj.name
         )
@@ -164,7 +164,7 @@ class _Tester:
         sk = controller.clip.skeleton
         self.arms = arm_chains(sk, analysis.bone_map)
         if not self.arms:
-            raise ClipError(
+            raise MobilityError(
                 "'%s' has no arm mapped to reach the handle with: map an upper arm, forearm and "
                 "hand (Bone Map)" % obj.name
             )
@@ -186,7 +186,7 @@ class _Tester:
         self.obstacles = SceneObstacles(bpy.context, obj, door_obj, analysis.contacts.floor, size)
         self.steps = step_set(controller)
         if not len(self.steps.params):
-            raise ClipError(
+            raise MobilityError(
                 "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
             )
         self.radius = sharpest_radius(self.steps)
@@ -204,7 +204,7 @@ class _Tester:
         self.widths = self._half_widths(controller)
         self._check_scale(obj, door_obj, analysis.contacts.floor)
         if -self.door.centre @ self.door.through >= 0:  # the walker starts at the origin
-            raise ClipError(
+            raise MobilityError(
                 "'%s' is on the same side of '%s' as '%s' starts: put the goal beyond the door"
                 % (goal_obj.name, door_obj.name, obj.name)
             )
@@ -222,19 +222,19 @@ class _Tester:
             self.straight.append((bones, *self.capsules.spheres(bones)))
 
     def _check_scale(self, obj, door_obj, floor: float) -> None:
-        """ClipError when the character cannot use the door at all: the handle above its
+        """MobilityError when the character cannot use the door at all: the handle above its
         reach, or the doorway narrower than its body (a character and a scene at other scales:
         centimetres against metres)."""
         up = self.door.handle[2] - floor
         reach = self.shoulder_height - floor + max(self.arm_lengths.values())
         if up > reach:
-            raise ClipError(
+            raise MobilityError(
                 "the handle is %.2f m above the floor, out of the reach of '%s' (%.2f m at "
                 "most): are the character and the scene at the same scale?" % (up, obj.name, reach)
             )
         across = 2 * float(self.widths.max())
         if across > self.door.width:
-            raise ClipError(
+            raise MobilityError(
                 "'%s' is %.2f m wide, narrower than '%s' (%.2f m across): widen the door, or "
                 "check that the character and the scene are at the same scale"
                 % (door_obj.name, self.door.width, obj.name, across)
@@ -375,16 +375,18 @@ def plan_door(
     `progress(done, total)` is called after every try."""
     for label, thing in (("door", door_obj), ("handle", handle_obj), ("goal", goal_obj)):
         if thing is None:
-            raise ClipError("No %s: pick the %s object (Open Door)" % (label, label))
+            raise MobilityError("No %s: pick the %s object (Open Door)" % (label, label))
     if door_obj.type != "MESH":
-        raise ClipError("door '%s' is a %s, not a mesh" % (door_obj.name, door_obj.type.lower()))
+        raise MobilityError(
+            "door '%s' is a %s, not a mesh" % (door_obj.name, door_obj.type.lower())
+        )
     if door_obj.rotation_mode not in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"):
-        raise ClipError(
+        raise MobilityError(
             "door '%s' turns by %s; its swing is keyed as its Z rotation: set its Rotation "
             "Mode to XYZ Euler" % (door_obj.name, door_obj.rotation_mode.replace("_", " ").lower())
         )
     if handle_obj.parent != door_obj:
-        raise ClipError(
+        raise MobilityError(
             "handle '%s' is not a child of the door '%s': parent it to the door (Ctrl P) so it "
             "swings with it" % (handle_obj.name, door_obj.name)
         )
@@ -420,7 +422,7 @@ def plan_door(
         break
     if found is None:
         summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
-        raise ClipError(
+        raise MobilityError(
             "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
             "doorway, move obstacles away or move the goal further beyond the door"
             % (door_obj.name, tries, summary)

@@ -12,7 +12,7 @@ import numpy as np
 from mathutils import Vector
 from mathutils.geometry import interpolate_bezier
 
-from ..core.clip import ClipError
+from ..core.errors import MobilityError
 from ..core.follow import (
     DEPARTURE,
     Departure,
@@ -98,24 +98,24 @@ def curve_points(curve_obj, controller) -> np.ndarray:
     """(P, 2) the curve object's evaluated points in world space, projected on the floor, in
     the clip's start frame (x right, y forward)."""
     if curve_obj is None:
-        raise ClipError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
+        raise MobilityError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
     if curve_obj.type != "CURVE":
-        raise ClipError(
+        raise MobilityError(
             "'%s' is not a curve (it is a %s object): pick a Bezier or poly curve (Add > Curve)"
             % (curve_obj.name, curve_obj.type.lower())
         )
     evaluated = curve_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     splines = list(evaluated.data.splines)
     if not splines:
-        raise ClipError("'%s' has no spline: draw the path in its Edit Mode" % curve_obj.name)
+        raise MobilityError("'%s' has no spline: draw the path in its Edit Mode" % curve_obj.name)
     if len(splines) > 1:
-        raise ClipError(
+        raise MobilityError(
             "'%s' has %d splines; a walk follows one: keep one (Edit Mode, select one "
             "spline's points, P > Selection to separate the others)"
             % (curve_obj.name, len(splines))
         )
     if splines[0].type not in ("BEZIER", "POLY"):
-        raise ClipError(
+        raise MobilityError(
             "'%s' is a %s spline: set it to Bezier or Poly (Edit Mode > Curve > Set Spline Type)"
             % (curve_obj.name, splines[0].type.capitalize())
         )
@@ -123,8 +123,8 @@ def curve_points(curve_obj, controller) -> np.ndarray:
     world = (np.array(curve_obj.matrix_world) @ local.T).T
     try:
         return Polyline(in_start_frame(controller, world[:, :2])).points
-    except ClipError:
-        raise ClipError(
+    except MobilityError:
+        raise MobilityError(
             "'%s' has fewer than two distinct points on the floor: draw the path along the "
             "floor, from the character's feet" % curve_obj.name
         ) from None
@@ -137,11 +137,11 @@ def _check_start(curve_name: str, points: np.ndarray, gait: Gait) -> None:
     if first <= near:
         return
     if last <= near:
-        raise ClipError(
+        raise MobilityError(
             "'%s' ends at the character but starts %.2f m away: switch its direction (Edit "
             "Mode > Segment > Switch Direction)" % (curve_name, first)
         )
-    raise ClipError(
+    raise MobilityError(
         "'%s' starts %.2f m from the character (at most %.2f m, half a stride): move its "
         "first point to the character's feet at the clip's first frame" % (curve_name, first, near)
     )
@@ -155,7 +155,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     points = curve_points(curve_obj, controller)
     steps = step_set(controller)
     if not len(steps.params):
-        raise ClipError(
+        raise MobilityError(
             "'%s' has no fully valid (dark-blue) deformation to walk a curve with"
             % controller.analysis.clip.name
         )
@@ -163,7 +163,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     _check_start(curve_obj.name, points, gait)
     followed = follow_path(points, steps)
     if not followed.schedule:
-        raise ClipError(
+        raise MobilityError(
             "'%s' is %.2f m long, shorter than half the shortest dark-blue stride (%.2f m): "
             "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
         )

@@ -17,8 +17,8 @@ import bpy
 import numpy as np
 
 from ..core import library
-from ..core.clip import ClipError
 from ..core.cycles import KIND_NAMES
+from ..core.errors import MobilityError
 from ..core.planner import StepSet
 from ..core.size import REFERENCE_LEG
 from ..core.stream import StreamingController, join_slide
@@ -82,11 +82,11 @@ def _find(lib, action, kind: str, ends: tuple[str, str]):
 
 
 def _check_skeleton(lib, obj, skeleton: library.Skeleton, skip=None) -> None:
-    """ClipError when `skeleton` cannot join the library's controllers (they share one)."""
+    """MobilityError when `skeleton` cannot join the library's controllers (they share one)."""
     other = next((e for e in lib.entries if e != skip), None)
     why = other is not None and library.skeleton_mismatch(entry_skeleton(other), skeleton)
     if why:
-        raise ClipError(
+        raise MobilityError(
             "'%s' cannot be chained with the library's controllers (of '%s'): %s; a library "
             "holds controllers of one skeleton"
             % (obj.name, other.armature.name if other.armature else other.name, why)
@@ -111,7 +111,7 @@ def add_entry(scene, obj, report=None):
     """Add the armature's analysed controller (its dark-blue steps computed now), or update its
     entry when the library has it already. Nothing changes when it is refused."""
     if not obj.mobility.analysis.valid:
-        raise ClipError("'%s' is not analysed yet: press Analyse Clip first" % obj.name)
+        raise MobilityError("'%s' is not analysed yet: press Analyse Clip first" % obj.name)
     lib = scene.mobility_library
     built = build_controller(obj)
     a = built.controller.analysis
@@ -122,7 +122,7 @@ def add_entry(scene, obj, report=None):
     _check_skeleton(lib, obj, skeleton, skip=existing)
     steps = step_set(built.controller)
     if not len(steps.params):
-        raise ClipError(
+        raise MobilityError(
             "'%s' %s has no fully valid (dark-blue) deformation to plan with"
             % (built.action.name, KIND_NAMES[kind])
         )
@@ -206,7 +206,7 @@ def refused_after(lib, entry) -> dict[str, float]:
 def remove_entry(scene, index: int, report=None) -> None:
     lib = scene.mobility_library
     if not 0 <= index < len(lib.entries):
-        raise ClipError("the library has no controller %d to remove" % index)
+        raise MobilityError("the library has no controller %d to remove" % index)
     name = lib.entries[index].name
     _forget_joins(lib, name)
     lib.entries.remove(index)
@@ -231,12 +231,12 @@ def library_steps(scene, obj) -> LibrarySteps:
     built = []
     for entry in lib.entries:
         if entry.armature is None or entry.action is None:
-            raise ClipError(
+            raise MobilityError(
                 "library controller '%s' has lost its armature or clip; remove it" % entry.name
             )
         action, _, _ = source_action(entry.armature)
         if action != entry.action:
-            raise ClipError(
+            raise MobilityError(
                 "library controller '%s' is of clip '%s', but '%s' now plays '%s'; assign the "
                 "clip again or add the controller anew"
                 % (entry.name, entry.action.name, entry.armature.name, action.name)
@@ -289,7 +289,7 @@ def export_library(scene, path, report=None) -> Path:
     path = Path(path)
     lib = scene.mobility_library
     if not len(lib.entries):
-        raise ClipError("the library is empty: add controllers first (Library > Add)")
+        raise MobilityError("the library is empty: add controllers first (Library > Add)")
     entries = library_entries(scene)
     for entry, record in zip(lib.entries, entries):
         npz = path.parent / record.valid_parameters[STEPS_MAP]
@@ -313,7 +313,7 @@ def _armature_for(record: library.LibraryEntry):
             continue
         try:
             action, _, _ = source_action(obj)
-        except ClipError:
+        except MobilityError:
             continue
         if action.name == (record.action or record.clip):
             return obj
@@ -329,14 +329,14 @@ def import_library(scene, path, report=None) -> int:
         obj = _armature_for(record)
         action = bpy.data.actions.get(record.action or record.clip)
         if obj is None or action is None:
-            raise ClipError(
+            raise MobilityError(
                 "library controller %s %s: no armature with its clip '%s' in this file; "
                 "append or import the clip first"
                 % (record.clip, KIND_NAMES.get(record.kind, record.kind), record.action)
             )
         kind = next((k for k in MAP_PREFERENCE if k in record.valid_parameters), None)
         if kind is None:
-            raise ClipError(
+            raise MobilityError(
                 "library controller %s %s has no dark-blue parameter sets"
                 % (record.clip, record.kind)
             )
@@ -345,7 +345,7 @@ def import_library(scene, path, report=None) -> int:
     for record, *_ in resolved:
         why = library.skeleton_mismatch(resolved[0][0].skeleton, record.skeleton)
         if why:
-            raise ClipError("library controller %s cannot be chained: %s" % (record.clip, why))
+            raise MobilityError("library controller %s cannot be chained: %s" % (record.clip, why))
     lib = scene.mobility_library
     lib.entries.clear()
     for record, obj, action, params in resolved:

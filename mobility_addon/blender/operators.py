@@ -10,7 +10,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..core.bonemap import bone_map_from_json, bone_map_to_json
-from ..core.clip import ClipError
+from ..core.errors import MobilityError
 from ..core.steering import SteerSettings
 from ..core.stream import ChainSettings
 from . import (
@@ -51,12 +51,14 @@ def _library_poll(cls, context) -> bool:
 
 def _named_object(name: str, what: str = "target", required: bool = True):
     """The object called `name`; None for no name when it is not `required` (the function it
-    goes to then says what it needs); ClipError naming `what` when there is no such object."""
+    goes to then says what it needs); MobilityError naming `what` when there is no such object."""
     if not name and not required:
         return None
     found = bpy.data.objects.get(name) if name else None
     if found is None:
-        raise ClipError("No %s object named '%s'; pick one in the Mobility panel" % (what, name))
+        raise MobilityError(
+            "No %s object named '%s'; pick one in the Mobility panel" % (what, name)
+        )
     return found
 
 
@@ -68,10 +70,10 @@ def _report_failure(op, exc) -> set:
 
 def _start_job(op, context, make) -> set:
     """Run the background job `make()` builds as the operator's modal (its `modal` steps it);
-    a ClipError building it is the operator's error."""
+    a MobilityError building it is the operator's error."""
     try:
         op._job = make()
-    except ClipError as exc:
+    except MobilityError as exc:
         return _report_failure(op, exc)
     op._job.start(context)
     context.window_manager.modal_handler_add(op)
@@ -80,7 +82,7 @@ def _start_job(op, context, make) -> set:
 
 class _ClipOperator:
     """An operator on the active armature's clip: it polls for an armature with a clip, runs
-    `run(context)`, and reports a ClipError from it as its error (nothing is changed)."""
+    `run(context)`, and reports a MobilityError from it as its error (nothing is changed)."""
 
     bl_options = {"REGISTER", "UNDO"}
 
@@ -91,7 +93,7 @@ class _ClipOperator:
     def execute(self, context):
         try:
             self.run(context)
-        except ClipError as exc:
+        except MobilityError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
 
@@ -193,7 +195,7 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
                 {"ERROR"}, "Cannot load bone map: '%s' (%s)" % (self.filepath, exc.strerror or exc)
             )
             return {"CANCELLED"}
-        except ClipError as exc:
+        except MobilityError as exc:
             self.report({"ERROR"}, "Cannot load bone map: " + str(exc))
             return {"CANCELLED"}
         missing = sorted(b for b in mapping.values() if b not in obj.data.bones)
@@ -372,7 +374,7 @@ class MOBILITY_OT_generate_steps(_ClipOperator, bpy.types.Operator):
         if self.use_cycle_list:
             schedule = [(c.stretch, c.turn, c.orientation) for c in obj.mobility.cycles]
             if not schedule:
-                raise ClipError(
+                raise MobilityError(
                     "The per-cycle list is empty; add cycles in the Mobility panel (Steps) or "
                     "turn Per-Cycle List off"
                 )
@@ -464,7 +466,7 @@ class MOBILITY_OT_library_remove(bpy.types.Operator):
             library.remove_entry(
                 context.scene, lib.active_index if self.index < 0 else self.index, self.report
             )
-        except ClipError as exc:
+        except MobilityError as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
 
@@ -488,7 +490,7 @@ class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
     def execute(self, context):
         try:
             library.export_library(context.scene, bpy.path.abspath(self.filepath), self.report)
-        except (ClipError, OSError) as exc:
+        except (MobilityError, OSError) as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
 
@@ -516,7 +518,7 @@ class MOBILITY_OT_library_import(bpy.types.Operator, ImportHelper):
     def execute(self, context):
         try:
             library.import_library(context.scene, bpy.path.abspath(self.filepath), self.report)
-        except (ClipError, OSError, ValueError, KeyError) as exc:
+        except (MobilityError, OSError, ValueError, KeyError) as exc:
             return _report_failure(self, exc)
         return {"FINISHED"}
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core.clip import ClipError
+from ..core.errors import MobilityError
 from ..core.planner import Plan, plan_to
 from ..core.words import count
 from . import library
@@ -69,14 +69,14 @@ def plan_to_placement(
     else:
         sets, followers = (step_set(controller),), []
         if not len(sets[0].params):
-            raise ClipError(
+            raise MobilityError(
                 "'%s' has no fully valid (dark-blue) deformation to plan with"
                 % controller.analysis.clip.name
             )
     try:
         plan = plan_to(wanted, sets)
-    except ClipError as exc:
-        raise ClipError("%s: %s" % (label, exc)) from None
+    except MobilityError as exc:
+        raise MobilityError("%s: %s" % (label, exc)) from None
     schedule = [s.params for s in plan.steps]
     names = [s.name for s in sets]
     sequence = [1 + names.index(s.controller) for s in plan.steps] if followers else None

@@ -7,7 +7,8 @@ import re
 import bpy
 import numpy as np
 
-from ..core.clip import Clip, ClipError, Skeleton
+from ..core.clip import Clip, Skeleton
+from ..core.errors import MobilityError
 from ..core.rotations import channels_to_matrix
 from . import compat
 
@@ -27,9 +28,9 @@ def rotation_property(mode: str) -> str:
 
 
 def require_armature(obj):
-    """The armature object to work on, or ClipError naming what is wrong and the fix."""
+    """The armature object to work on, or MobilityError naming what is wrong and the fix."""
     if obj is None or obj.type != "ARMATURE":
-        raise ClipError(
+        raise MobilityError(
             "Select an armature object: the active object is %s"
             % ("none" if obj is None else "'%s' (%s)" % (obj.name, obj.type.lower()))
         )
@@ -39,17 +40,17 @@ def require_armature(obj):
 
 
 def require_editable(block, what: str) -> None:
-    """ClipError naming `block` when it cannot be changed here: linked from a library, or a
+    """MobilityError naming `block` when it cannot be changed here: linked from a library, or a
     library override that is not editable. An editable override is fine."""
     if block.library is not None:
-        raise ClipError(
+        raise MobilityError(
             "the %s '%s' is linked from '%s'; make it editable first (Outliner: right-click > "
             "Library Override > Make > Selected & Content, or Make Local)"
             % (what, block.name, block.library.filepath)
         )
     override = block.override_library
     if override is not None and override.is_system_override:
-        raise ClipError(
+        raise MobilityError(
             "the %s '%s' is a library override that is not editable; make it editable "
             "(Outliner: right-click > Library Override > Make Editable)" % (what, block.name)
         )
@@ -100,7 +101,7 @@ def check_inheritance(obj, bone_names) -> None:
                 bad.add(bone.name)
             bone = bone.parent
     if bad:
-        raise ClipError(
+        raise MobilityError(
             "bones %s do not inherit their parent's full transform (Bone properties > "
             "Relations: Inherit Rotation on, Inherit Scale Full, Local Location on)"
             % ", ".join(sorted(bad))
@@ -188,11 +189,13 @@ def object_matrices(obj, channels: dict, n: int, unkeyed=None) -> np.ndarray:
         or tuple(obj.delta_scale) != (1.0, 1.0, 1.0)
         or tuple(obj.delta_rotation_quaternion) != (1.0, 0.0, 0.0, 0.0)
     ):
-        raise ClipError(
+        raise MobilityError(
             "'%s' is animated and has delta transforms; apply or clear the deltas" % obj.name
         )
     if obj.constraints:
-        raise ClipError("'%s' is animated and has object constraints; bake them first" % obj.name)
+        raise MobilityError(
+            "'%s' is animated and has object constraints; bake them first" % obj.name
+        )
     mode = obj.rotation_mode
     rot_prop = rotation_property(mode)
 

@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ..core.clip import ClipError
+from ..core.errors import MobilityError
 from ..core.grid import MapGrid
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
@@ -118,7 +118,7 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
     """Bake the session's frames into a new action ``<source> [steered]`` on `obj`."""
     source, slot, _ = analysis.source_action(obj)
     if source_name is not None and source.name != source_name:
-        raise ClipError(
+        raise MobilityError(
             "the clip of '%s' changed while steering (now '%s'); nothing was baked"
             % (obj.name, source.name)
         )
@@ -208,7 +208,7 @@ class SteerJob:
             return self._step(context, event, report)
         except Exception as exc:  # every failure still removes the handlers
             self.cancel(context)
-            if isinstance(exc, ClipError):
+            if isinstance(exc, MobilityError):
                 report({"ERROR"}, str(exc))
             else:
                 log.exception("steering failed")

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.clip import ClipError
 from ..core.deform import ParameterLimits
+from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.stream import ChainSettings, StreamingController, sequence_contacts
 from ..core.words import count, shortfall_summary
@@ -61,11 +61,11 @@ def chain(streamer: StreamingController, schedule, at_once: bool = False, sequen
 
 
 def _check_schedule(schedule, controllers, indices) -> None:
-    """ClipError unless every cycle has three parameters within its controller's range."""
+    """MobilityError unless every cycle has three parameters within its controller's range."""
     if not 1 <= len(schedule) <= MAX_CYCLES:
-        raise ClipError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
+        raise MobilityError("give between 1 and %d cycles (got %d)" % (MAX_CYCLES, len(schedule)))
     if any(len(p) != 3 for p in schedule):
-        raise ClipError("each cycle needs three parameters: stretch, turn, orientation")
+        raise MobilityError("each cycle needs three parameters: stretch, turn, orientation")
     for index, params in zip(indices, schedule):
         ParameterLimits().check(*params, controllers[index].path_length)
 

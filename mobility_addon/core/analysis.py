@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .clip import Clip, ClipError, forward_kinematics
+from .clip import Clip, forward_kinematics
 from .contacts import (
     SIDE_NAMES,
     ContactSettings,
@@ -31,6 +31,7 @@ from .cycles import (
     loops,
     pick,
 )
+from .errors import MobilityError
 from .inplace import (
     InPlaceSettings,
     foot_travel,
@@ -75,7 +76,7 @@ class AnalysisSettings:
         factor = leg / REFERENCE_LEG
         c = scaled(self.contacts, factor)
         if not (np.isfinite(self.contact_height) and np.isfinite(self.contact_speed)):
-            raise ClipError("the contact height and speed must be finite numbers")
+            raise MobilityError("the contact height and speed must be finite numbers")
         if self.contact_height > 0:
             ratio = c.exit_height / c.enter_height
             c = replace(
@@ -85,11 +86,11 @@ class AnalysisSettings:
             ratio = c.exit_speed / c.enter_speed
             c = replace(c, enter_speed=self.contact_speed, exit_speed=ratio * self.contact_speed)
         if self.controller and self.controller not in KINDS:
-            raise ClipError(
+            raise MobilityError(
                 "unknown controller kind %r; use one of %s" % (self.controller, ", ".join(KINDS))
             )
         if self.root_motion not in CARRIERS:
-            raise ClipError(
+            raise MobilityError(
                 "unknown root-motion carrier %r; use one of %s"
                 % (self.root_motion, ", ".join(CARRIERS))
             )
@@ -198,7 +199,7 @@ def analyze_clip(
     markers) replace detection; ``cycle_range`` (indices) replaces the cycle search unless
     ``settings.controller`` wants a kind the range is not."""
     if clip.frame_count < MIN_FRAMES:
-        raise ClipError(
+        raise MobilityError(
             "clip '%s' has %s; a step needs at least %d (check the action's keys)"
             % (clip.name, count(clip.frame_count, "frame"), MIN_FRAMES)
         )
@@ -225,7 +226,7 @@ def analyze_clip(
         carrier_bone = {"OBJECT": "", "HIPS": bone_map["hips"]}.get(settings.root_motion)
         if carrier_bone is None:
             if root < 0:
-                raise ClipError(
+                raise MobilityError(
                     "the hips '%s' have no parent bone to carry the root motion; pick the "
                     "armature object or the hips" % bone_map["hips"]
                 )

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .clip import ClipError, Skeleton
+from .clip import Skeleton
+from .errors import MobilityError
 
 # Radii in metres for a 0.9 m leg (REFERENCE_LEG), about a slim adult's: thigh 8 cm at the hip,
 # trunk 13 cm (shoulders are the clavicle and arm capsules), head 10 cm.
@@ -103,7 +104,7 @@ def body_capsules(sk: Skeleton, bone_map: Mapping[str, str], size_factor: float)
     for s in SIDES:
         thigh, shin, foot, toe = (bone(r + "_" + s) for r in ("thigh", "shin", "foot", "toe"))
         if min(thigh, shin, foot) < 0:
-            raise ClipError("the body capsules need both legs mapped (thigh, shin, foot)")
+            raise MobilityError("the body capsules need both legs mapped (thigh, shin, foot)")
         add("thigh_" + s, thigh, shin, "thigh")
         add("shin_" + s, shin, foot, "shin")
         add("foot_" + s, foot, toe, "foot", 0.0 if toe >= 0 else 0.15)

@@ -14,7 +14,8 @@ from itertools import pairwise
 
 import numpy as np
 
-from .clip import ClipError, Skeleton
+from .clip import Skeleton
+from .errors import MobilityError
 
 LEG_ROLES = ("thigh", "shin", "foot", "toe")
 ARM_ROLES = ("upper_arm", "forearm", "hand")
@@ -249,13 +250,13 @@ def unmapped_message(obj_name: str, problems: list[str]) -> str:
 def resolve_bone_map(
     sk: Skeleton, pose: np.ndarray, obj_name: str, user_map: Mapping[str, str] | None = None
 ) -> dict[str, str]:
-    """The user's map where set, completed by the guess; raises ClipError if unusable.
+    """The user's map where set, completed by the guess; raises MobilityError if unusable.
     ``pose``: world bone matrices (F, B, 4, 4) on the clip's frames (see check_bone_map)."""
     guess = guess_bone_map(sk)
     merged = {r: (user_map or {}).get(r) or guess.get(r, "") for r in ROLES}
     problems = check_bone_map(sk, merged, pose)
     if problems:
-        raise ClipError(unmapped_message(obj_name, problems))
+        raise MobilityError(unmapped_message(obj_name, problems))
     return {r: b for r, b in merged.items() if b}
 
 
@@ -270,10 +271,10 @@ def bone_map_from_json(text: str) -> dict[str, str]:
         data = json.loads(text)
         roles = data["roles"]
     except (ValueError, KeyError, TypeError) as exc:
-        raise ClipError("not a Mobility bone-map preset (%s)" % exc) from None
+        raise MobilityError("not a Mobility bone-map preset (%s)" % exc) from None
     if not isinstance(roles, dict):
-        raise ClipError("not a Mobility bone-map preset (its roles are not a mapping)")
+        raise MobilityError("not a Mobility bone-map preset (its roles are not a mapping)")
     unknown = sorted(set(roles) - set(ROLES))
     if unknown:
-        raise ClipError("bone-map preset has unknown roles: " + ", ".join(unknown))
+        raise MobilityError("bone-map preset has unknown roles: " + ", ".join(unknown))
     return {r: str(b) for r, b in roles.items() if b}

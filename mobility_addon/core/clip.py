@@ -11,11 +11,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .errors import MobilityError
 from .rotations import ROTATION_MODES, channels_to_matrix
-
-
-class ClipError(ValueError):
-    """Input that cannot become a clip; the message names the problem and the fix."""
 
 
 @dataclass(frozen=True)
@@ -34,12 +31,12 @@ class Skeleton:
         if self.lengths is None:
             object.__setattr__(self, "lengths", np.full(n, np.nan))
         if self.parents.shape != (n,) or self.rest.shape != (n, 4, 4):
-            raise ClipError("skeleton arrays do not match its %d bones" % n)
+            raise MobilityError("skeleton arrays do not match its %d bones" % n)
         if any(p >= i for i, p in enumerate(self.parents)):
-            raise ClipError("skeleton bones must be ordered parents first")
+            raise MobilityError("skeleton bones must be ordered parents first")
         bad = [m for m in self.rotation_modes if m not in ROTATION_MODES]
         if bad:
-            raise ClipError("unknown rotation modes: " + ", ".join(sorted(set(bad))))
+            raise MobilityError("unknown rotation modes: " + ", ".join(sorted(set(bad))))
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -76,7 +73,7 @@ class Clip:
             ("object_matrix", self.object_matrix, (n, 4, 4)),
         ):
             if arr.shape != shape:
-                raise ClipError("clip %s has shape %s, expected %s" % (label, arr.shape, shape))
+                raise MobilityError("clip %s has shape %s, expected %s" % (label, arr.shape, shape))
         for label, arr in (
             ("location", self.location),
             ("rotation", self.rotation),
@@ -84,11 +81,11 @@ class Clip:
             ("object matrix", self.object_matrix),
         ):
             if not np.all(np.isfinite(arr)):
-                raise ClipError(
+                raise MobilityError(
                     "clip %r has non-finite %s values; fix the keys" % (self.name, label)
                 )
         if not (np.isfinite(self.fps) and self.fps > 0):
-            raise ClipError("clip %r has no valid frame rate (%r)" % (self.name, self.fps))
+            raise MobilityError("clip %r has no valid frame rate (%r)" % (self.name, self.fps))
 
     @property
     def frame_count(self) -> int:

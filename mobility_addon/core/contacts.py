@@ -21,7 +21,8 @@ from typing import ClassVar
 import numpy as np
 
 from .bonemap import SIDES
-from .clip import ClipError, Skeleton
+from .clip import Skeleton
+from .errors import MobilityError
 
 Interval = tuple[int, int]
 SIDE_NAMES = {"l": "left", "r": "right"}
@@ -59,13 +60,13 @@ class ContactSettings:
 
     def __post_init__(self):
         if not (0 < self.enter_height <= self.exit_height):
-            raise ClipError("contact heights need 0 < enter_height <= exit_height")
+            raise MobilityError("contact heights need 0 < enter_height <= exit_height")
         if not (0 < self.enter_speed <= self.exit_speed):
-            raise ClipError("contact speeds need 0 < enter_speed <= exit_speed")
+            raise MobilityError("contact speeds need 0 < enter_speed <= exit_speed")
         if min(self.speed_window, self.min_contact, self.min_gap, self.max_floor_offset) < 0:
-            raise ClipError("contact durations and the floor offset cannot be negative")
+            raise MobilityError("contact durations and the floor offset cannot be negative")
         if not (0 <= self.floor_percentile <= 100):
-            raise ClipError("the floor percentile must be within 0-100")
+            raise MobilityError("the floor percentile must be within 0-100")
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,7 @@ def ball_positions(
             continue
         foot = bone_map["foot_" + side]
         if bone_lengths is None or foot not in bone_lengths:
-            raise ClipError(
+            raise MobilityError(
                 "the %s foot '%s' has no toe bone, so its tail marks the ball of the foot, but "
                 "its length is unknown; map a toe bone or pass the bone lengths"
                 % (SIDE_NAMES[side], foot)
@@ -207,13 +208,13 @@ def foot_contacts(
     floor: float | None = None,
     bone_lengths: Mapping[str, float] | None = None,
 ) -> FootContacts:
-    """Contacts of both feet from world matrices (N, B, 4, 4); raises ClipError when a foot
+    """Contacts of both feet from world matrices (N, B, 4, 4); raises MobilityError when a foot
     never touches the floor. ``floor`` (world height) overrides the clip's own estimate."""
     balls = ball_positions(world, skeleton, bone_map, bone_lengths)
     if floor is None:
         floor = estimate_floor(list(balls.values()), settings.floor_percentile)
         if abs(floor) > settings.max_floor_offset:
-            raise ClipError(
+            raise MobilityError(
                 "no foot contact: the balls of the feet stay %.2f m %s the floor (z = 0), as in "
                 "a jump or a pose held in the air; move the armature so that its feet touch "
                 "the floor" % (abs(floor), "above" if floor > 0 else "below")
@@ -222,7 +223,7 @@ def foot_contacts(
     for side, ball in balls.items():
         found = detect_contacts(ball, fps, floor, settings, cyclic)
         if not found:
-            raise ClipError(_no_contact_message(side, ball, fps, floor, settings))
+            raise MobilityError(_no_contact_message(side, ball, fps, floor, settings))
         intervals[side] = tuple(found)
     return FootContacts(
         fps=float(fps),
@@ -259,7 +260,7 @@ def marked_contacts(
     found = {s: tuple(intervals.get(s, ())) for s in SIDES}
     empty = [s for s, f in found.items() if not f]
     if empty:
-        raise ClipError(
+        raise MobilityError(
             "the pose markers give the %s foot no contact; add %s markers or re-detect the "
             "contacts"
             % (

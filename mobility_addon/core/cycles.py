@@ -18,7 +18,7 @@ How a take is read:
   contacts is part of a rest, so the steps from rest and the steps to rest are skipped
   (stand-to-walk, walk-to-stand, turns: their steady part). Its end may move a little from the
   contact (``match_window``) to the frame that best matches its start;
-- a take with neither raises ClipError: set the range by hand (``evaluate_range``).
+- a take with neither raises MobilityError: set the range by hand (``evaluate_range``).
 
 ``controllers`` lists every kind the take holds; ``extract_cycle(..., kind=...)`` takes the one
 the user picked instead of the default above.
@@ -33,8 +33,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from .clip import ClipError, Skeleton
+from .clip import Skeleton
 from .contacts import SIDE_NAMES, FootContacts, Interval, runs, velocity
+from .errors import MobilityError
 from .trajectory import GroundTrajectory
 
 CYCLE, START, STOP, STEP = "CYCLE", "START", "STOP", "STEP"
@@ -63,7 +64,7 @@ class CycleSettings:
     def __post_init__(self):
         values = (self.rest_speed, self.min_rest, self.match_window, self.velocity_weight)
         if min(values) < 0 or self.velocity_window <= 0:
-            raise ClipError("cycle settings cannot be negative")
+            raise MobilityError("cycle settings cannot be negative")
 
 
 @dataclass(frozen=True)
@@ -323,7 +324,7 @@ def evaluate_range(
     a CYCLE."""
     n = contacts.frame_count
     if not (0 <= start < end < n):
-        raise ClipError(
+        raise MobilityError(
             "the range %d-%d is not inside the clip (frame indices 0-%d, start before end)"
             % (start, end, n - 1)
         )
@@ -334,7 +335,7 @@ def evaluate_range(
             tuple(at_rest), CYCLE
         )
     if kind not in KINDS:
-        raise ClipError("unknown clip kind %r; use one of %s" % (kind, ", ".join(KINDS)))
+        raise MobilityError("unknown clip kind %r; use one of %s" % (kind, ", ".join(KINDS)))
     choice = _choice(contacts, pose, start, end, kind, "")
     reason = "%s frames %d-%d, set by hand; %s" % (
         kind.capitalize(),
@@ -419,12 +420,12 @@ def pick(
     """The controller of ``kind`` among ``found``; without one, a step from rest to rest, else
     the cycle (see the module doc)."""
     if kind is not None and kind not in KINDS:
-        raise ClipError("unknown controller kind %r; use one of %s" % (kind, ", ".join(KINDS)))
+        raise MobilityError("unknown controller kind %r; use one of %s" % (kind, ", ".join(KINDS)))
     by_kind = {c.kind: c for c in found}
     if kind is None:
         chosen = by_kind.get(STEP) or by_kind.get(CYCLE)
         if chosen is None:
-            raise ClipError(
+            raise MobilityError(
                 "no steady gait cycle (contact to next contact of one foot, one contact of the "
                 "other in between, away from rest) and no step from rest to rest in this clip "
                 "(%d left and %d right contacts); check the contacts, or set the range by hand"
@@ -432,7 +433,7 @@ def pick(
             )
         return chosen
     if kind not in by_kind:
-        raise ClipError(
+        raise MobilityError(
             "this clip holds no %s (it holds %s); pick another controller, or set the range "
             "by hand" % (KIND_NAMES[kind], describe(found, pose.frames) or "none")
         )

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 from .trajectory import GroundTrajectory, relative_placement
 
 STRETCH_WEIGHTINGS = ("DISPLACEMENT", "UNIFORM")
@@ -43,7 +43,7 @@ class ParameterLimits:
         return self.stretch_min * path_length, self.stretch_max * path_length
 
     def check(self, stretch, turn, orientation, path_length: float) -> None:
-        """ClipError naming the parameter and its range when any value lies outside the box
+        """MobilityError naming the parameter and its range when any value lies outside the box
         (the controller's own: what its maps cover); values may be arrays."""
         lo, hi = self.stretch_range(path_length)
         for label, value, low, high, unit in (
@@ -53,12 +53,12 @@ class ParameterLimits:
         ):
             value = np.asarray(value, dtype=float)
             if not np.all(np.isfinite(value)):
-                raise ClipError("%s must be a finite number" % label)
+                raise MobilityError("%s must be a finite number" % label)
             eps = 1e-6 * max(1.0, abs(high))  # a float32 property lands just past the end
             if np.any(value < low - eps) or np.any(value > high + eps):
                 worst = value.flat[np.argmax(np.abs(value))]
                 units = "m" if unit == 1.0 else "deg"
-                raise ClipError(
+                raise MobilityError(
                     "%s %.4g %s is outside this clip's range, %.4g to %.4g %s%s"
                     % (
                         label,
@@ -96,13 +96,13 @@ class TrajectoryShape:
     @classmethod
     def of(cls, traj: GroundTrajectory, weighting: str = "DISPLACEMENT") -> TrajectoryShape:
         if weighting not in STRETCH_WEIGHTINGS:
-            raise ClipError("unknown stretch weighting %r" % weighting)
+            raise MobilityError("unknown stretch weighting %r" % weighting)
         v = np.diff(traj.xy, axis=0)
         lengths = np.linalg.norm(v, axis=-1)
         total = float(lengths.sum())
         m = len(v)
         if m < 1:
-            raise ClipError("a trajectory needs at least two frames")
+            raise MobilityError("a trajectory needs at least two frames")
         if weighting == "DISPLACEMENT" and total > 1e-6:
             weights = lengths / total
         else:
@@ -124,15 +124,15 @@ class TrajectoryShape:
 def check_parameters(stretch, turn, orientation, path_length: float) -> None:
     for label, value in (("stretch", stretch), ("turn", turn), ("orientation", orientation)):
         if not np.all(np.isfinite(value)):
-            raise ClipError("%s must be a finite number" % label)
+            raise MobilityError("%s must be a finite number" % label)
     if np.any(np.asarray(stretch) <= -path_length):
-        raise ClipError(
+        raise MobilityError(
             "stretch %.3f m would shrink the %.3f m path to nothing or reverse it; "
             "use more than %.3f m" % (np.min(stretch), path_length, -path_length)
         )
     for label, value in (("turn", turn), ("orientation", orientation)):
         if np.any(np.abs(value) > 2 * np.pi):
-            raise ClipError("%s beyond 360 degrees is not meaningful for one cycle" % label)
+            raise MobilityError("%s beyond 360 degrees is not meaningful for one cycle" % label)
 
 
 def deform_trajectory(shape: TrajectoryShape, stretch, turn, orientation) -> GroundTrajectory:
@@ -190,7 +190,7 @@ def solve_placement(
     """
     target = np.asarray(target, dtype=float)
     if not np.all(np.isfinite(target)):
-        raise ClipError("target placement must be finite")
+        raise MobilityError("target placement must be finite")
     c0, s0 = np.cos(shape.theta[0]), np.sin(shape.theta[0])
     world = np.stack(
         [c0 * target[..., 0] - s0 * target[..., 1], s0 * target[..., 0] + c0 * target[..., 1]],

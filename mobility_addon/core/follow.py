@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 from .planner import StepSet, compose, relative
 
 SEARCH_STEPS = 4  # halvings towards an out-of-bounds goal: within 1/16 of the way to it
@@ -66,11 +66,11 @@ class Polyline:
     def __init__(self, points):
         points = np.asarray(points, dtype=float)
         if points.ndim != 2 or points.shape[1] != 2 or not np.all(np.isfinite(points)):
-            raise ClipError("a curve is a list of finite (x, y) points")
+            raise MobilityError("a curve is a list of finite (x, y) points")
         keep = np.concatenate([[True], np.hypot(*np.diff(points, axis=0).T) > 1e-9])
         points = points[keep]  # repeated points have no direction
         if len(points) < 2:
-            raise ClipError("a curve needs at least two distinct points")
+            raise MobilityError("a curve needs at least two distinct points")
         self.points = points
         step = np.diff(points, axis=0)
         self.arc = np.concatenate([[0.0], np.cumsum(np.hypot(*step.T))])
@@ -331,11 +331,11 @@ def follow_path(
     started = time.perf_counter()
     curve = Polyline(points)
     if not len(step_set.params):
-        raise ClipError("'%s' has no dark-blue steps to follow a curve with" % step_set.name)
+        raise MobilityError("'%s' has no dark-blue steps to follow a curve with" % step_set.name)
     gait = Gait.of(step_set)
     stride = float(lookahead) if lookahead else gait.stride
     if not stride > 0:
-        raise ClipError("the lookahead must be a positive distance (got %r)" % lookahead)
+        raise MobilityError("the lookahead must be a positive distance (got %r)" % lookahead)
     longest = max(gait.longest, stride)
     tolerance = DEPARTURE * gait.stride if tolerance is None else tolerance
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .clip import ClipError
 from .deform import ParameterLimits
+from .errors import MobilityError
 from .quality import QualitySettings
 
 ORIENTATION_CELLS = 32  # orientation maps: cells per side
@@ -61,7 +61,7 @@ class MapRequest:
         if self.samples is not None:
             object.__setattr__(self, "samples", tuple(int(v) for v in self.samples))
         if not 1 <= self.cells <= MAX_ORIENTATION_CELLS:
-            raise ClipError(
+            raise MobilityError(
                 "an orientation map has 1 to %d cells per side (got %d)"
                 % (MAX_ORIENTATION_CELLS, self.cells)
             )
@@ -72,12 +72,12 @@ class MapRequest:
         stretch = self.stretch_range or tuple(float(v) for v in limits.stretch_range(path_length))
         turn = self.turn_range or (-float(limits.turn), float(limits.turn))
         if stretch[0] <= -path_length:
-            raise ClipError(
+            raise MobilityError(
                 "a stretch of %.3f m would shrink the %.3f m path to nothing; keep it above -%.3f m"
                 % (stretch[0], path_length, path_length)
             )
         if stretch[0] > stretch[1] or turn[0] > turn[1]:
-            raise ClipError("parameter ranges must go from low to high")
+            raise MobilityError("parameter ranges must go from low to high")
         return stretch, turn
 
     def swept(self) -> np.ndarray:
@@ -105,7 +105,7 @@ class MapGrid:
 
     def __post_init__(self):
         if not (self.cell > 0 and self.rows > 0 and self.cols > 0):
-            raise ClipError("a map grid needs a positive cell size and at least one cell")
+            raise MobilityError("a map grid needs a positive cell size and at least one cell")
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -203,7 +203,7 @@ MAX_ORIENTATION_CELLS = 100  # per side of an orientation map (each cell sweeps 
 
 
 def check_cell(controller, request: MapRequest, stretch_range, turn_range, layers: int = 1):
-    """ClipError when the request's cell is not a usable size for this clip: not finite, larger
+    """MobilityError when the request's cell is not a usable size for this clip: not finite, larger
     than a quarter of the path (a map of a handful of cells says nothing), or so small that
     the map would pass MAX_CELLS (the message names the smallest cell that fits)."""
     cell = request.cell
@@ -211,7 +211,7 @@ def check_cell(controller, request: MapRequest, stretch_range, turn_range, layer
         return
     path = controller.path_length
     if not np.isfinite(cell) or cell < 0 or cell > path / 4:
-        raise ClipError(
+        raise MobilityError(
             "a map cell of %s m does not fit this clip; use a cell above 0 and at most %.3g m "
             "(a quarter of its %.3g m path), or 0 for the default" % (cell, path / 4, path)
         )
@@ -223,7 +223,7 @@ def check_cell(controller, request: MapRequest, stretch_range, turn_range, layer
         # The smallest cell that fits: (w/c + 3)(h/c + 3) = MAX_CELLS / layers, solved for 1/c.
         room = MAX_CELLS / layers
         u = (-3 * (w + h) + np.sqrt(9 * (w + h) ** 2 - 4 * w * h * (9 - room))) / (2 * w * h)
-        raise ClipError(
+        raise MobilityError(
             "a %.3g m cell makes about %d cells%s, more than the %d a map may have (about 1 GB); "
             "use a cell of at least %.3g m"
             % (

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 
 GRAVITY = 9.81  # m/s^2
 LEAN_RANGE = (0.0, 2.0)
@@ -28,14 +28,14 @@ _STILL = 1e-6  # m: a chord shorter than this has no travel direction
 
 
 def check_lean(lean) -> float:
-    """The lean factor as a float; ClipError naming the range when it is not a finite number
+    """The lean factor as a float; MobilityError naming the range when it is not a finite number
     in 0..2."""
     value = float(lean)
     lo, hi = LEAN_RANGE
     if not np.isfinite(value):
-        raise ClipError("lean must be a finite number (0 keeps the capture, 1 is physical)")
+        raise MobilityError("lean must be a finite number (0 keeps the capture, 1 is physical)")
     if not lo - 1e-6 <= value <= hi + 1e-6:
-        raise ClipError(
+        raise MobilityError(
             "lean %.4g is outside %g to %g (0 keeps the capture, 1 is the physical lean)"
             % (value, lo, hi)
         )

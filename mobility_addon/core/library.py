@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 from .quality import VALID
 
 LIBRARY_FORMAT = 2
@@ -202,7 +202,7 @@ def load_library(path) -> Library:
     path = Path(path)
     data = json.loads(path.read_text(encoding="utf-8"))
     if data.get("format") not in READABLE_FORMATS:
-        raise ClipError("%s is not a library file this version can read" % path)
+        raise MobilityError("%s is not a library file this version can read" % path)
     entries = []
     for e in data["controllers"]:
         sk = e.pop("skeleton")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 from .grid import MapGrid
 from .maps import MAP_TYPES
 from .png import map_image, write_png
@@ -67,10 +67,10 @@ def load_map(path):
     stem = _stem(path)
     meta = json.loads(stem.with_name(stem.name + ".json").read_text(encoding="utf-8"))
     if meta.get("format") != MAP_FORMAT:
-        raise ClipError("%s is not a map file this version can read" % stem)
+        raise MobilityError("%s is not a map file this version can read" % stem)
     kind = MAP_TYPES.get(meta.get("kind"))
     if kind is None:
-        raise ClipError("unknown map kind %r in %s" % (meta.get("kind"), stem))
+        raise MobilityError("unknown map kind %r in %s" % (meta.get("kind"), stem))
     with np.load(stem.with_name(stem.name + ".npz")) as data:
         arrays = {k: data[k] for k in data.files}
     common = {

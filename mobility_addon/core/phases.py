@@ -15,8 +15,8 @@ from itertools import pairwise
 
 import numpy as np
 
-from .clip import ClipError
 from .contacts import SIDE_NAMES, FootContacts, Interval, contact_mask
+from .errors import MobilityError
 
 TRANSITIONING, LANDING, SUPPORTING, DEPARTING = 0, 1, 2, 3
 PHASE_LETTERS = "TLSD"  # indexed by phase code
@@ -40,7 +40,7 @@ class PhaseSettings:
     def __post_init__(self):
         given = [v for v in (self.landing, self.ease_in, self.ease_out) if v is not None]
         if min([*given, self.landing_fraction, self.ease_fraction]) < 0:
-            raise ClipError("phase blend lengths and fractions cannot be negative")
+            raise MobilityError("phase blend lengths and fractions cannot be negative")
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 from .library import follows
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
@@ -238,16 +238,16 @@ def plan_to(
     budget: float = 1.0,
     moves_per_step: int = 192,
 ) -> Plan:
-    """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); ClipError when no plan
+    """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); MobilityError when no plan
     is found within `max_steps` steps or `budget` seconds. Each set offers `moves_per_set`
     moves, fewer when many sets could follow one step (at most about `moves_per_step` in all)."""
     started = time.perf_counter()
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
-        raise ClipError("the target placement must be three finite numbers")
+        raise MobilityError("the target placement must be three finite numbers")
     sets = [s for s in sets if len(s.params)]
     if not sets:
-        raise ClipError("no dark-blue steps to plan with: compute the controllers' maps first")
+        raise MobilityError("no dark-blue steps to plan with: compute the controllers' maps first")
     stride = max(float(np.hypot(*s.moves[:, :2].T).max()) for s in sets)
     turn = max(float(np.abs(s.moves[:, 2]).max()) for s in sets)
 
@@ -360,7 +360,7 @@ def plan_to(
             item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set, None)
             heapq.heappush(frontier, item)
             tie += 1
-    raise ClipError(
+    raise MobilityError(
         "no plan of at most %d dark-blue steps reaches %.2f m forward, %.2f m right, facing %+.0f "
         "deg (%d placements tried in %.2f s)"
         % (max_steps, target[1], target[0], np.degrees(target[2]), expanded,

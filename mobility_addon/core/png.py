@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .clip import ClipError
+from .errors import MobilityError
 
 BACKGROUND = (255, 255, 255, 255)
 MARK = (0, 0, 0, 255)
@@ -63,7 +63,7 @@ def png_bytes(image: np.ndarray) -> bytes:
     """A PNG (8-bit RGBA, no filtering) of an (H, W, 4) uint8 image."""
     image = np.ascontiguousarray(image, dtype=np.uint8)
     if image.ndim != 3 or image.shape[2] != 4:
-        raise ClipError("a PNG image must be (height, width, 4) RGBA")
+        raise MobilityError("a PNG image must be (height, width, 4) RGBA")
     h, w = image.shape[:2]
     raw = np.concatenate([np.zeros((h, 1), dtype=np.uint8), image.reshape(h, w * 4)], axis=1)
 

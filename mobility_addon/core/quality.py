@@ -47,8 +47,8 @@ from typing import ClassVar
 import numpy as np
 
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
-from .clip import ClipError
 from .deform import deform_trajectory
+from .errors import MobilityError
 from .lean import check_lean
 from .legs import SolvedLeg, _solve_joints_cf, similarity_inverse
 from .phases import LANDING, SUPPORTING
@@ -190,15 +190,15 @@ class QualitySettings:
         values += [self.speed_factor, self.heel_factor, self.yaw_factor, self.crouch_factor]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
-            raise ClipError("quality thresholds and radii must be finite and not negative")
+            raise MobilityError("quality thresholds and radii must be finite and not negative")
         if self.radii is not None and len(self.radii) != 3:
-            raise ClipError("radii are (thigh, shin, foot) in metres")
+            raise MobilityError("radii are (thigh, shin, foot) in metres")
         bad = [s for pair in self.collision_pairs for s in pair if s not in SEGMENTS]
         if bad:
-            raise ClipError("unknown leg segments in collision pairs: " + ", ".join(bad))
+            raise MobilityError("unknown leg segments in collision pairs: " + ", ".join(bad))
         check_lean(self.lean)
         if self.chunk < 1 or self.workers < 0:
-            raise ClipError("chunk must be at least 1 and workers not negative")
+            raise MobilityError("chunk must be at least 1 and workers not negative")
 
     def thread_count(self) -> int:
         return self.workers or min(2, os.cpu_count() or 1)
@@ -479,7 +479,7 @@ class QualityModel:
         sk = controller.clip.skeleton
         parent = int(sk.parents[chain.thigh])
         if not controller.moved[chain.thigh] or (parent >= 0 and not controller.moved[parent]):
-            raise ClipError("the legs must ride with the trajectory's carrier to be measured")
+            raise MobilityError("the legs must ride with the trajectory's carrier to be measured")
         hip, knee, ankle = (w[:, b, :3, 3] for b in (chain.thigh, chain.shin, chain.foot))
         if chain.toe >= 0:
             ball = w[:, chain.toe, :3, 3]

@@ -9,7 +9,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .clip import ClipError, Skeleton
+from .clip import Skeleton
+from .errors import MobilityError
 
 REFERENCE_LEG = 0.9  # m, hip to ankle: the leg every default threshold is given for
 
@@ -26,7 +27,7 @@ def leg_length(world: np.ndarray, sk: Skeleton, bone_map: Mapping[str, str]) -> 
         legs.append(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1))
     length = float(np.median(np.mean(legs, axis=0)))
     if not np.isfinite(length) or length <= 0:
-        raise ClipError(
+        raise MobilityError(
             "the legs have no length on the clip's frames (%s, %s); check the bone map"
             % (bone_map["thigh_l"], bone_map["foot_l"])
         )

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .clip import ClipError, rest_offsets
+from .clip import rest_offsets
 from .deform import ParameterLimits
+from .errors import MobilityError
 from .grid import MapGrid
 from .quality import VALID
 from .stream import ChainSettings, FramePose, StreamingController, chain_contacts
@@ -86,16 +87,16 @@ def parse_keys(text: str) -> list[tuple[int, str]]:
         frame, _, key = item.partition(":")
         key = key.strip().upper()
         if key not in NUDGES:
-            raise ClipError(
+            raise MobilityError(
                 "unknown key %r in %r; use %s (a script has no pause: its frames are the "
                 "frames produced)" % (key, item, ", ".join(NUDGES))
             )
         try:
             at = int(frame)
         except ValueError:
-            raise ClipError("%r: the frame before ':' must be a whole number" % item) from None
+            raise MobilityError("%r: the frame before ':' must be a whole number" % item) from None
         if at < 0:
-            raise ClipError("%r: frames start at 0" % item)
+            raise MobilityError("%r: frames start at 0" % item)
         events.append((at, key))
     return sorted(events, key=lambda e: e[0])
 
@@ -194,7 +195,7 @@ class SteeringSession:
             self.paused = not self.paused
             return True
         if key not in NUDGES:
-            raise ClipError("not a steering key: %r" % key)
+            raise MobilityError("not a steering key: %r" % key)
         self.presses.append((self.frame, key))
         index, sign = NUDGES[key]
         wanted = self.parameters.copy()
@@ -228,10 +229,10 @@ class SteeringSession:
         """Headless: produce `frames` frames, pressing each (frame, key) after its frame."""
         events = sorted(events, key=lambda e: e[0])
         if frames < 2:
-            raise ClipError("steer at least 2 frames (got %d)" % frames)
+            raise MobilityError("steer at least 2 frames (got %d)" % frames)
         late = [e for e in events if e[0] >= frames]
         if late:
-            raise ClipError(
+            raise MobilityError(
                 "a key at frame %d is past the last frame %d" % (late[0][0], frames - 1)
             )
         pending = list(events)
@@ -246,7 +247,7 @@ class SteeringSession:
         (side -> intervals, indices into the T frames)."""
         t = len(self.frames)
         if t < 2:
-            raise ClipError("nothing steered yet: let at least two frames play before baking")
+            raise MobilityError("nothing steered yet: let at least two frames play before baking")
         n = self.controller.frame_count
         cycles = -(-(t - 1) // (n - 1)) + 1
         contacts = {
