@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
-from mobility_addon.blender import analysis, door, library, stepsets  # noqa: E402
+from mobility_addon.blender import analysis, door, library  # noqa: E402
+from mobility_addon.core import stepsets  # noqa: E402
 from mobility_addon.core.errors import MobilityError  # noqa: E402
 from mobility_addon.core.follow import follow_path  # noqa: E402
 from mobility_addon.core.planner import plan_to  # noqa: E402

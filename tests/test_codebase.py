@@ -105,6 +105,27 @@ def test_only_blender_layer_imports_bpy():
         assert "import bpy" not in src, path
 
 
+BLENDER_MODULES = {"bpy", "bpy_extras", "mathutils", "gpu", "gpu_extras", "blf"}
+
+
+def test_every_blender_module_is_glue():
+    """A module of blender/ touches Blender (imports its API) or composes modules that do; one
+    that does neither is numpy logic and belongs in core."""
+    for path in sorted((PACKAGE / "blender").glob("*.py")):
+        if path.name == "__init__.py":
+            continue
+        uses_blender = False
+        for node in ast.walk(parsed(path)):
+            if isinstance(node, ast.Import):
+                uses_blender |= any(a.name.split(".")[0] in BLENDER_MODULES for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                top = (node.module or "").split(".")[0]
+                uses_blender |= (node.level == 0 and top in BLENDER_MODULES) or (
+                    node.level == 1  # a sibling in blender/
+                )
+        assert uses_blender, "%s never uses Blender: move it to core" % path.name
+
+
 def test_operator_and_panel_naming_and_tooltips():
     operators = panels = 0
     for path in PACKAGE.rglob("*.py"):

@@ -232,7 +232,7 @@ def test_the_optimistic_walk_is_the_walk_checked_cycle_by_cycle(addon, sample):
     corner that departs, and the S at a shorter lookahead give the same walk as checking
     every cycle before the next."""
     controller = start_frame(addon, sample("accad_walk.blend"))
-    steps = submodule(addon, "blender.stepsets").step_set(controller)
+    steps = submodule(addon, "core.stepsets").step_set(controller)
     follow = submodule(addon, "core.follow")
     corner = np.array([[0.0, 0.0], [0.0, 4.0], [-4.0, 4.0]])
     departed = 0
@@ -251,7 +251,7 @@ def test_solving_without_a_guess_finds_the_inverse_solution(addon, sample):
     """Newton from the nearest dark-blue sample lands on the parameters Newton from the
     controller's own inverse finds, around the dark-blue moves and beyond their reach."""
     controller = start_frame(addon, sample("accad_walk.blend"))
-    steps = submodule(addon, "blender.stepsets").step_set(controller)
+    steps = submodule(addon, "core.stepsets").step_set(controller)
     closure = submodule(addon, "core.stream").heading_closure(controller)
     limits = submodule(addon, "core.deform").ParameterLimits()
     rng = np.random.default_rng(3)
@@ -274,7 +274,7 @@ def test_solving_without_a_guess_finds_the_inverse_solution(addon, sample):
 def test_a_clip_s_dark_blue_steps_are_found_once_until_the_clip_changes(addon, sample, bpy):
     """A second step set of the same clip reuses the dark-blue samples found for the first
     (the same ones as a fresh search), and an edited key makes a new search."""
-    stepsets = submodule(addon, "blender.stepsets")
+    stepsets = submodule(addon, "core.stepsets")
     obj = sample("accad_walk.blend")
     first = stepsets.step_set(start_frame(addon, obj))
     stepsets._FOUND.clear()

@@ -29,6 +29,7 @@ from ..core.door import (
 )
 from ..core.errors import MobilityError
 from ..core.follow import Gait, follow_path, sharpest_radius
+from ..core.stepsets import step_set
 from ..core.stream import heading_closure
 from ..core.words import count
 from . import compat
@@ -36,7 +37,6 @@ from .analysis import build_controller
 from .keys import write_fcurve
 from .obstacles import SceneObstacles
 from .steps import chained_poses, generate_steps
-from .stepsets import step_set
 
 log = logging.getLogger(__name__)
 TRIES = 1500  # candidate paths before giving up (most are turned down before the walk)

@@ -23,10 +23,10 @@ from ..core.follow import (
     follow_path,
     sharpest_radius,
 )
+from ..core.stepsets import step_set
 from ..core.trajectory import relative_placement
 from ..core.words import count
 from .analysis import build_controller
-from .plan import step_set
 from .steps import generate_steps
 
 log = logging.getLogger(__name__)

@@ -3,6 +3,7 @@ see and move them in the Action Editor; the cycle range as the action's manual f
 
 from __future__ import annotations
 
+import bpy
 import numpy as np
 
 from ..core.contacts import Interval, intervals_from_events
@@ -12,7 +13,7 @@ ALL_MARKERS = {name for pair in MARKER_NAMES.values() for name in pair}
 AUTO_RANGE = "mobility_auto_range"  # the range analysis set, to tell a user's edit from ours
 
 
-def read_contacts(action, frames: np.ndarray) -> dict[str, list[Interval]] | None:
+def read_contacts(action: bpy.types.Action, frames: np.ndarray) -> dict[str, list[Interval]] | None:
     """Contact intervals (frame indices) from the action's markers; None without any."""
     if not any(m.name in ALL_MARKERS for m in action.pose_markers):
         return None
@@ -25,7 +26,7 @@ def read_contacts(action, frames: np.ndarray) -> dict[str, list[Interval]] | Non
     return out
 
 
-def write_contacts(action, intervals, frames: np.ndarray) -> None:
+def write_contacts(action: bpy.types.Action, intervals, frames: np.ndarray) -> None:
     """Replace the contact markers with the given intervals (frame indices)."""
     for marker in [m for m in action.pose_markers if m.name in ALL_MARKERS]:
         action.pose_markers.remove(marker)
@@ -36,7 +37,7 @@ def write_contacts(action, intervals, frames: np.ndarray) -> None:
             action.pose_markers.new(release).frame = int(frames[end])
 
 
-def user_range(action, frames: np.ndarray) -> tuple[int, int] | None:
+def user_range(action: bpy.types.Action, frames: np.ndarray) -> tuple[int, int] | None:
     """The action's manual frame range as indices, when the user set it (not analysis)."""
     if not action.use_frame_range:
         return None
@@ -47,7 +48,7 @@ def user_range(action, frames: np.ndarray) -> tuple[int, int] | None:
     return chosen[0] - first, chosen[1] - first
 
 
-def cycle_range(action, frames: np.ndarray) -> tuple[int, int] | None:
+def cycle_range(action: bpy.types.Action, frames: np.ndarray) -> tuple[int, int] | None:
     """The cycle as indices: the action's manual frame range (set by analysis or the user)."""
     if not action.use_frame_range:
         return None
@@ -55,7 +56,7 @@ def cycle_range(action, frames: np.ndarray) -> tuple[int, int] | None:
     return round(action.frame_start) - first, round(action.frame_end) - first
 
 
-def write_range(action, start_frame: int, end_frame: int) -> None:
+def write_range(action: bpy.types.Action, start_frame: int, end_frame: int) -> None:
     action.use_frame_range = True
     for _ in range(2):  # each setter clamps against the other's current value
         action.frame_start, action.frame_end = start_frame, end_frame

@@ -12,12 +12,12 @@ import numpy as np
 
 from ..core.errors import MobilityError
 from ..core.planner import Plan, plan_to
+from ..core.stepsets import local_placement, step_set
 from ..core.words import count
 from . import library
 from .analysis import build_controller
 from .deform import target_placement
 from .steps import generate_steps
-from .stepsets import local_placement, step_set
 
 log = logging.getLogger(__name__)
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import threading
 from contextlib import contextmanager
 
+import bpy
+
 RUNNING = "RUNNING"  # keep the modal handler (RUNNING_MODAL)
 PASS = "PASS"  # not our event (PASS_THROUGH)
 DONE = "DONE"
@@ -28,7 +30,7 @@ class CancelledError(Exception):
 class Progress:
     """The window manager's progress indicator and the status text of one long operation."""
 
-    def __init__(self, context, label: str, cancellable: bool = False):
+    def __init__(self, context: bpy.types.Context, label: str, cancellable: bool = False):
         self.label = label
         self.cancellable = cancellable
         self.done, self.total = 0, 1
@@ -64,7 +66,7 @@ class Progress:
 
 
 @contextmanager
-def create_progress(context, label: str):
+def create_progress(context: bpy.types.Context, label: str):
     """Progress shown around a block; ended however the block ends."""
     progress = Progress(context, label)
     progress.begin()
@@ -93,7 +95,7 @@ class BackgroundJob:
         self._timer = None
         self._wm = None
 
-    def start(self, context) -> None:
+    def start(self, context: bpy.types.Context) -> None:
         self._wm = context.window_manager
         self.progress = Progress(context, self.label, cancellable=True)
         self.progress.begin()

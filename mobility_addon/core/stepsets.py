@@ -8,10 +8,10 @@ from collections import OrderedDict
 
 import numpy as np
 
-from ..core.deform import ParameterLimits
-from ..core.planner import SPREAD_ORDER, StepSet, spread
-from ..core.quality import VALID, QualityModel
-from ..core.stream import ChainSettings, CyclePlan, heading_closure
+from .deform import ParameterLimits
+from .planner import SPREAD_ORDER, StepSet, spread
+from .quality import VALID, QualityModel
+from .stream import ChainSettings, CyclePlan, heading_closure
 
 SAMPLES = (13, 19, 7)  # stretch, turn, orientation samples over the controller's limits
 NEWTON_STEPS = 6
