@@ -36,7 +36,7 @@ def arm_chains(sk: Skeleton, bone_map: Mapping[str, str]) -> dict[str, ArmChain]
     """side -> the arm of every side whose upper arm, forearm and hand are mapped."""
     out = {}
     for side in ("l", "r"):
-        names = [bone_map.get("%s_%s" % (role, side)) for role in ARM_ROLES]
+        names = [bone_map.get("%s_%s" % (role, side), "") for role in ARM_ROLES]
         if all(names):
             upper, fore, hand = (sk.index(n) for n in names)
             below = tuple(b for b in range(len(sk.names)) if sk.is_ancestor(hand, b))

@@ -74,7 +74,9 @@ class BodyCapsules:
         )
         return np.stack([head, tail], axis=-2)
 
-    def spheres(self, world: np.ndarray, spacing: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    def spheres(
+        self, world: np.ndarray, spacing: float = 0.5
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(centres (..., P, 3), radii (P,), capsule of each sphere (P,)) of spheres along every
         capsule, at most `spacing` radii apart."""
         seg = self.segments(world)

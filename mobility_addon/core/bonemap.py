@@ -158,7 +158,8 @@ def guess_bone_map(sk: Skeleton) -> dict[str, str]:
             if found is not None:
                 result["%s_%s" % (role, side)] = sk.names[found]
     if thighs:  # with one leg, the hips are still its thigh's parent: name what is missing
-        a, b = thighs.get("l", thighs.get("r")), thighs.get("r", thighs.get("l"))
+        legs = list(thighs.values())
+        a, b = legs[0], legs[-1]
         hips = _common_ancestor(sk, a, b) if a != b else int(sk.parents[a])
         hips = None if hips is not None and hips < 0 else hips
         if hips is not None:

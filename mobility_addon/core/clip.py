@@ -21,14 +21,16 @@ class Skeleton:
     parents: np.ndarray  # (B,) parent index, -1 for a root; parents come before children
     rest: np.ndarray  # (B, 4, 4) bone.matrix_local, armature space
     rotation_modes: tuple[str, ...]
-    connected: np.ndarray = field(default=None)  # (B,) bool; connected bones ignore location
-    lengths: np.ndarray = field(default=None)  # (B,) rest length head to tail, armature units
+    # (B,) bool, connected bones ignore location; default: none connected
+    connected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    # (B,) rest length head to tail, armature units; default: unknown (NaN)
+    lengths: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self):
         n = len(self.names)
-        if self.connected is None:
+        if not len(self.connected):
             object.__setattr__(self, "connected", np.zeros(n, dtype=bool))
-        if self.lengths is None:
+        if not len(self.lengths):
             object.__setattr__(self, "lengths", np.full(n, np.nan))
         if self.parents.shape != (n,) or self.rest.shape != (n, 4, 4):
             raise MobilityError("skeleton arrays do not match its %d bones" % n)

@@ -330,9 +330,9 @@ def evaluate_range(
         )
     if kind is None:
         rests = rest_segments(contacts, pose, settings)
-        at_rest = [any(r[0] <= f <= r[1] for r in rests) for f in (start, end)]
+        starts, ends = (any(r[0] <= f <= r[1] for r in rests) for f in (start, end))
         kind = {(True, True): STEP, (True, False): START, (False, True): STOP}.get(
-            tuple(at_rest), CYCLE
+            (starts, ends), CYCLE
         )
     if kind not in KINDS:
         raise MobilityError("unknown clip kind %r; use one of %s" % (kind, ", ".join(KINDS)))

@@ -69,7 +69,8 @@ class MapRequest:
     def ranges(self, path_length: float) -> tuple[tuple[float, float], tuple[float, float]]:
         """(stretch range in m, turn range in rad), checked."""
         limits = self.limits
-        stretch = self.stretch_range or tuple(float(v) for v in limits.stretch_range(path_length))
+        low, high = limits.stretch_range(path_length)
+        stretch = self.stretch_range or (float(low), float(high))
         turn = self.turn_range or (-float(limits.turn), float(limits.turn))
         if stretch[0] <= -path_length:
             raise MobilityError(
@@ -175,8 +176,8 @@ def default_cell(path_length: float, size: float = 1.0) -> float:
 def default_samples(controller, cell: float, stretch_range, turn_range) -> tuple[int, int]:
     """(stretch, turn) sample counts so that neighbouring samples land < 0.7 cell apart: the
     largest end-position rate along each parameter, measured on a 17 x 17 grid."""
-    s = np.linspace(*stretch_range, 17)
-    phi = np.linspace(*turn_range, 17)
+    s = np.linspace(stretch_range[0], stretch_range[1], 17)
+    phi = np.linspace(turn_range[0], turn_range[1], 17)
     ends = controller.end_placement(*np.meshgrid(s, phi, indexing="ij"), 0.0)[..., :2]
     counts = []
     for axis, values in ((0, s), (1, phi)):
@@ -187,13 +188,13 @@ def default_samples(controller, cell: float, stretch_range, turn_range) -> tuple
         rate = np.linalg.norm(np.diff(ends, axis=axis), axis=-1).max() / step
         span = values[-1] - values[0]
         counts.append(int(np.clip(np.ceil(span * rate / (HOLE_SPACING * cell)) + 1, 2, 1e9)))
-    return tuple(min(c, MAX_SAMPLES_PER_AXIS) for c in counts)
+    return min(counts[0], MAX_SAMPLES_PER_AXIS), min(counts[1], MAX_SAMPLES_PER_AXIS)
 
 
 def parameter_grid(stretch_range, turn_range, samples) -> tuple[np.ndarray, np.ndarray]:
     """Flat (stretch, turn) of the sample grid, the undeformed sample (0, 0) appended."""
-    s = np.linspace(*stretch_range, samples[0])
-    phi = np.linspace(*turn_range, samples[1])
+    s = np.linspace(stretch_range[0], stretch_range[1], samples[0])
+    phi = np.linspace(turn_range[0], turn_range[1], samples[1])
     ss, pp = np.meshgrid(s, phi, indexing="ij")
     return np.append(ss.ravel(), 0.0), np.append(pp.ravel(), 0.0)
 
@@ -274,4 +275,4 @@ class Sampling:
         stretch, turn = parameter_grid(stretch_range, turn_range, samples)
         ends = controller.end_placement(stretch, turn, orientation)
         grid = grid or MapGrid.around(ends[:, :2], cell)
-        return cls(stretch_range, turn_range, tuple(samples), stretch, turn, ends, grid)
+        return cls(stretch_range, turn_range, samples, stretch, turn, ends, grid)

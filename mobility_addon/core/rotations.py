@@ -25,11 +25,8 @@ def axis_rotation(angle: np.ndarray, axis: int) -> np.ndarray:
 def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:
     """Blender Euler (x, y, z) in `order`: the first letter's axis is applied first."""
     angles = np.asarray(angles, dtype=float)
-    m = None
-    for letter in order:
-        r = axis_rotation(angles[..., _AXIS[letter]], _AXIS[letter])
-        m = r if m is None else r @ m
-    return m
+    first, second, third = (axis_rotation(angles[..., _AXIS[c]], _AXIS[c]) for c in order)
+    return third @ second @ first
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:

@@ -172,11 +172,12 @@ class SteeringSession:
                 np.degrees(psi),
                 np.degrees(lim.orientation),
             )
+        region = self.region
         if (
-            self.region is not None
+            region is not None
             and self.settings.stay_valid
-            and self._valid(self.parameters)
-            and not self._valid(wanted)
+            and self._valid(region, self.parameters)
+            and not self._valid(region, wanted)
         ):
             return "stride %+.2f m, turn %+.0f deg would leave the map's dark blue" % (
                 s,
@@ -184,10 +185,10 @@ class SteeringSession:
             )
         return ""
 
-    def _valid(self, params) -> bool:
+    def _valid(self, region: ValidRegion, params) -> bool:
         # a chained cycle is also turned back by its own heading change (ChainSettings)
         end = self.controller.end_placement(params[0], params[1] + self.stream.plan.closure, 0.0)
-        return self.region.contains(end[:2])
+        return region.contains(end[:2])
 
     def press(self, key: str) -> bool:
         """A key at the current frame; False (and `message` says why) when refused."""
