@@ -175,9 +175,11 @@ def blender_route(obj, controller, model, params, count: int) -> dict:
     full, results = [], []
     for j in range(count):
         t0 = time.perf_counter()
-        deform_object(
-            obj, DeformSettings(*(float(p[j]) for p in subset), fix_feet=False), built=built
+        stretch, turn, orientation = (float(p[j]) for p in subset)
+        settings = DeformSettings(
+            stretch=stretch, turn=turn, orientation=orientation, fix_feet=False
         )
+        deform_object(obj, settings, built=built)
         route.key_influence(compat.ensure_channelbag(*compat.assigned_action(obj)))
         route.retarget(j)
         results.append(route.evaluate(j))

@@ -128,13 +128,13 @@ def _deform_report(result) -> dict:
 def cmd_deform(args, package, obj) -> dict:
     deform = _module(package, "blender.deform")
     settings = deform.DeformSettings(
-        args.stretch,
-        math.radians(args.turn),
-        math.radians(args.orientation),
-        args.keep_speed,
-        not args.no_fix_feet,
-        args.lock_plants,
-        args.lean,
+        stretch=args.stretch,
+        turn=math.radians(args.turn),
+        orientation=math.radians(args.orientation),
+        keep_speed=args.keep_speed,
+        fix_feet=not args.no_fix_feet,
+        lock_plants=args.lock_plants,
+        lean=args.lean,
     )
     return _deform_report(deform.deform_object(obj, settings))
 

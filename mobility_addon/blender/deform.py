@@ -19,7 +19,7 @@ from .keys import Motion, bake
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)  # by keyword: a new setting cannot shift the others
 class DeformSettings:
     stretch: float = 0.0  # metres of path length
     turn: float = 0.0  # radians
@@ -160,9 +160,9 @@ def step_to_placement(
             % (label, wanted[1], wanted[0], np.degrees(wanted[2]), y, x, np.degrees(theta))
         )
     settings = DeformSettings(
-        float(solution.stretch),
-        float(solution.turn),
-        float(solution.orientation),
+        stretch=float(solution.stretch),
+        turn=float(solution.turn),
+        orientation=float(solution.orientation),
         keep_speed=keep_speed,
     )
     return deform_object(obj, settings, report, built)

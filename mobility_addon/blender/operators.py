@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -28,6 +29,13 @@ from . import (
 )
 
 log = logging.getLogger(__name__)
+
+
+def settings_from(props, settings_type, leave: tuple[str, ...] = ()):
+    """A settings dataclass from the same-named properties of an operator: every field but the
+    ones in `leave` (which keep their defaults) must be a property, so none is forgotten."""
+    names = [f.name for f in dataclasses.fields(settings_type) if f.name not in leave]
+    return settings_type(**{name: getattr(props, name) for name in names})
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -227,15 +235,7 @@ class MOBILITY_OT_deform_clip(_ClipOperator, bpy.types.Operator):
     lean: properties.lean_property()
 
     def run(self, context):
-        settings = deform.DeformSettings(
-            self.stretch,
-            self.turn,
-            self.orientation,
-            self.keep_speed,
-            self.fix_feet,
-            self.lock_plants,
-            self.lean,
-        )
+        settings = settings_from(self, deform.DeformSettings)
         deform.deform_object(context.active_object, settings, self.report)
 
 
@@ -648,9 +648,7 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         return {"CANCELLED"}
 
     def invoke(self, context, event):
-        settings = SteerSettings(
-            self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
-        )
+        settings = settings_from(self, SteerSettings, leave=("limits",))
         chain = ChainSettings(lean=self.lean)
         obj, scene = context.active_object, context.scene
         return _start_job(self, context, lambda: steer.SteerJob(obj, scene, settings, chain=chain))

@@ -34,7 +34,7 @@ PAUSE = "SPACE"
 KEY_HELP = "Left/Right turn, Up/Down stride, A/D orientation, Space pause, Enter bake, Esc cancel"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)  # by keyword: a new setting cannot shift the others
 class SteerSettings:
     turn_step: float = np.radians(10.0)  # rad per cycle, per press
     stretch_step: float = 0.1  # m per cycle, per press
