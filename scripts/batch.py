@@ -35,7 +35,6 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 import traceback
 from collections import deque
 from dataclasses import asdict
@@ -51,10 +50,7 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"
 TAG = "@mobility "  # marks the worker's answers on its channel
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
-
-
-def addon_version() -> str:
-    return tomllib.loads((ROOT / "blender_manifest.toml").read_text(encoding="utf-8"))["version"]
+from mobility_addon.core.version import addon_version  # noqa: E402
 
 
 def file_hash(path: Path) -> str:

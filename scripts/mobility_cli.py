@@ -19,6 +19,7 @@ import contextlib
 import importlib
 import io
 import json
+import logging
 import math
 import re
 import sys
@@ -343,6 +344,11 @@ def placement_arguments(sub) -> None:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
+    p.add_argument(
+        "--verbose",
+        action="store_true",
+        help="log what the add-on does to stderr (before the command)",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     a = sub.add_parser("analyze", help="map the legs, find contacts, phases and the cycle")
     a.add_argument(
@@ -510,6 +516,8 @@ def save_results(args, result) -> list[str]:
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(joined_negatives(argv))
+    if args.verbose:  # the add-on's loggers are quiet until a handler is configured
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="mobility: %(message)s")
     if args.command == "batch":  # no single armature: progress is printed as it goes
         try:
             return batch.run_batch(args)

@@ -91,3 +91,16 @@ def test_coverage_writes_the_map_files(tmp_path):
     assert data["planar"]["object"] == "ACCAD_SidestepLeft Map Planar"
     assert sorted(p.suffix for p in out.iterdir()) == [".json", ".npz", ".png"]
     assert "fully valid" in data["planar"]["summary"]
+
+
+@pytest.mark.blender
+def test_verbose_logs_what_the_addon_did_to_stderr():
+    walk = str(SAMPLES / "accad_walk.blend")
+    quiet = run_cli("steps", "--blend", walk, "--count", "2")
+    loud = run_cli("--verbose", "steps", "--blend", walk, "--count", "2")
+    assert quiet.returncode == loud.returncode == 0, loud.stderr
+    assert "mobility: " not in quiet.stderr
+    logged = [line for line in loud.stderr.splitlines() if line.startswith("mobility: ")]
+    assert any("schedule" in line for line in logged), loud.stderr  # steps' own log line
+    # the result is the same, only stderr says more (Blender's timed file-read line aside)
+    assert loud.stdout.splitlines()[1:] == quiet.stdout.splitlines()[1:]

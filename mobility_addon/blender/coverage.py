@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import tomllib
 from pathlib import Path
 
 import bpy
@@ -13,6 +12,7 @@ from ..core import mapfiles, maps
 from ..core.errors import MobilityError
 from ..core.grid import MapRequest
 from ..core.quality import QualitySettings
+from ..core.version import addon_version
 from . import heatmap
 from .analysis import build_controller
 from .progress import CANCELLED, FAILED, PASS, RUNNING, BackgroundJob
@@ -23,15 +23,6 @@ COMPUTE = {
     "VOLUME": maps.volume_map,
 }
 KINDS = tuple(COMPUTE)
-
-
-def addon_version() -> str:
-    """The extension's version, from its manifest (beside the package, or in the repository)."""
-    here = Path(__file__).resolve().parent.parent
-    for manifest in (here / "blender_manifest.toml", here.parent / "blender_manifest.toml"):
-        if manifest.exists():
-            return tomllib.loads(manifest.read_text(encoding="utf-8"))["version"]
-    return "unknown"
 
 
 def check_kind(kind: str) -> str:

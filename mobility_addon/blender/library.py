@@ -23,9 +23,9 @@ from ..core.planner import StepSet
 from ..core.size import REFERENCE_LEG
 from ..core.stepsets import single_cycle_parameters, step_set
 from ..core.stream import StreamingController, join_slide
+from ..core.version import addon_version
 from ..core.words import count
 from .analysis import BuiltController, build_controller, source_action
-from .coverage import addon_version
 
 log = logging.getLogger(__name__)
 STEPS_MAP = "steps"  # the step planner's grid over the controller's limits (plan.step_set)
