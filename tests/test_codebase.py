@@ -167,11 +167,80 @@ def test_every_property_has_name_and_description():
     assert count > 10
 
 
-def test_polls_explain_why():
-    for path in (PACKAGE / "blender").glob("*.py"):
-        src = path.read_text(encoding="utf-8")
-        if "def poll" in src and "Operator" in src:
-            assert "poll_message_set" in src, path
+def _is_poll_call(node) -> bool:
+    """A call of another poll (``_armature_poll(...)``, ``super().poll(...)``)."""
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+        node = node.operand
+    if not isinstance(node, ast.Call):
+        return False
+    name = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+    return name == "poll" or (name.startswith("_") and name.endswith("_poll"))
+
+
+def _unexplained_refusals(func) -> list[int]:
+    """Lines where a poll can return something other than True without having said why
+    (poll_message_set earlier in the same branch) or passing on another poll's answer."""
+    found = []
+
+    def says_why(stmt) -> bool:
+        return any(
+            isinstance(n, ast.Call) and getattr(n.func, "attr", "") == "poll_message_set"
+            for n in ast.walk(stmt)
+        )
+
+    def walk(block, test):
+        said = False
+        for stmt in block:
+            if isinstance(stmt, ast.If):
+                walk(stmt.body, stmt.test)
+                walk(stmt.orelse, None)
+            elif isinstance(stmt, ast.Return):
+                value = stmt.value
+                accepts = isinstance(value, ast.Constant) and value.value is True
+                passed_on = _is_poll_call(value) or (
+                    isinstance(value, ast.Constant) and test is not None and _is_poll_call(test)
+                )
+                if not (accepts or said or passed_on):
+                    found.append(stmt.lineno)
+            else:
+                said |= says_why(stmt)
+
+    walk(func.body, None)
+    return found
+
+
+def test_every_refusing_poll_says_why():
+    """Each way an operator's poll (or a poll helper) can refuse sets the message the user
+    sees in the greyed-out button's tooltip."""
+    polls = 0
+    for path in sorted((PACKAGE / "blender").glob("*.py")):
+        tree = parsed(path)
+        funcs = [
+            f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name.endswith("_poll")
+        ]
+        for node in ast.walk(tree):  # operators and their mixins (panels cannot say why)
+            panel = isinstance(node, ast.ClassDef) and (
+                "Panel" in ast.unparse(node.bases) or class_attr(node, "bl_space_type")
+            )
+            if isinstance(node, ast.ClassDef) and not panel:
+                funcs += [
+                    f for f in node.body if isinstance(f, ast.FunctionDef) and f.name == "poll"
+                ]
+        for func in funcs:
+            polls += 1
+            lines = _unexplained_refusals(func)
+            assert not lines, "%s:%s refuses without poll_message_set" % (path.name, lines)
+    assert polls > 10
+
+
+def test_the_poll_check_sees_a_silent_refusal():
+    silent = ast.parse("def poll(cls, context):\n    return context.active_object is not None\n")
+    explained = ast.parse(
+        "def poll(cls, context):\n    if not context.active_object:\n"
+        "        cls.poll_message_set('Select an object')\n        return False\n    return True\n"
+    )
+    assert _unexplained_refusals(silent.body[0]) == [2]
+    assert _unexplained_refusals(explained.body[0]) == []
 
 
 def test_ruff_is_clean():

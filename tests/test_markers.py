@@ -1,6 +1,9 @@
 """Contacts as pose markers and the cycle as the action's frame range: written by analysis,
 kept across save and reload, and the user's edits win until a re-detect."""
 
+from itertools import pairwise
+
+import numpy as np
 import pytest
 
 
@@ -16,11 +19,18 @@ def test_analysis_writes_markers_and_cycle_range(addon, sample, bpy):
     # SOURCES.md: left plants 19-37, 57-74, ... in file frames = Blender frames 20-38, 58-75
     left = sorted(f for n, f in found if n == "L_contact")
     assert [abs(f - ref) <= 3 for f, ref in zip(left, (20, 58, 96, 134, 170, 207))] == [True] * 6
-    assert len([n for n, _ in found if n == "R_release"]) == 7
+    # ... right plants end 19, 57, 95, 132, 169, 206 (Blender frames 20, 58, ...): each released
+    released = [f for n, f in found if n == "R_release"]
+    assert all(min(abs(f - ref) for f in released) <= 3 for ref in (20, 58, 96, 133, 170, 207))
+    for side in "LR":  # a foot's markers alternate: contact, release, contact, ...
+        events = sorted((f, n) for n, f in found if n[0] == side)
+        kinds = [n.split("_")[1] for _, n in events]
+        assert all(a != b for a, b in pairwise(kinds)), events
     a = obj.mobility.analysis
     assert a.kind == "CYCLE" and action.use_frame_range
     assert (action.frame_start, action.frame_end) == (a.cycle_start, a.cycle_end)
-    assert 35 <= a.cycle_end - a.cycle_start <= 40  # one gait cycle, about 37-38 frames
+    # one gait cycle: a foot's plant to its next plant, as the found contacts space them
+    assert min(abs((a.cycle_end - a.cycle_start) - d) for d in np.diff(left)) <= 1
     assert a.foot_mismatch < 0.05
     assert set(a.strip_l) <= set("TLSD") and "S" in a.strip_l and "T" in a.strip_r
     assert len(a.strip_l) == a.cycle_end - a.cycle_start + 1

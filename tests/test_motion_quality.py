@@ -115,8 +115,7 @@ def test_walk_stretched_releases_without_a_snap(addon, sample, bpy):
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
     speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
     ratio = speeds.max(axis=0) / captured.max(axis=0)
-    assert ratio.max() <= 1.5, ratio
-    assert np.degrees(speeds[:, [2, 5]].max()) < 1.5 * 410  # the ankles: was 807 deg/s
+    assert ratio.max() <= 1.5, ratio  # the ankles were 2 times the capture's (807 deg/s)
 
 
 def test_motion_checks_in_face_attributes_and_json(addon, sample, bpy, tmp_path):

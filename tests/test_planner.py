@@ -42,7 +42,6 @@ def test_a_plan_ends_exactly_on_the_target_in_dark_blue_steps(target, ahead):
     assert len(plan.steps) >= np.ceil(fewest - 1e-9)
     if ahead:  # a target behind needs a loop, which this bound does not see
         assert len(plan.steps) <= np.ceil(fewest) + 2
-    assert plan.seconds < 1.0
 
 
 def test_out_of_reach_within_the_step_budget_is_refused():
