@@ -95,10 +95,10 @@ class _ClipOperator:
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context, need_action=True)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             self.run(context)
         except MobilityError as exc:
@@ -121,7 +121,7 @@ class MOBILITY_OT_analyze_clip(_ClipOperator, bpy.types.Operator):
         default=False,
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         analysis.analyze_object(context.active_object, self.report, redetect=self.redetect)
 
 
@@ -132,10 +132,10 @@ class MOBILITY_OT_guess_bone_map(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         obj = context.active_object
         guess = analysis.guess_object_bone_map(obj)
         obj.mobility.bone_map.assign(guess)
@@ -153,10 +153,10 @@ class MOBILITY_OT_save_bone_map(bpy.types.Operator, ExportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         text = bone_map_to_json(context.active_object.mobility.bone_map.as_dict())
         try:
             with open(bpy.path.abspath(self.filepath), "w", encoding="utf-8") as f:
@@ -183,10 +183,10 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         obj = context.active_object
         try:
             with open(bpy.path.abspath(self.filepath), encoding="utf-8") as f:
@@ -234,7 +234,7 @@ class MOBILITY_OT_deform_clip(_ClipOperator, bpy.types.Operator):
     lock_plants: properties.lock_plants_property()
     lean: properties.lean_property()
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         settings = settings_from(self, deform.DeformSettings)
         deform.deform_object(context.active_object, settings, self.report)
 
@@ -247,7 +247,7 @@ class MOBILITY_OT_add_root_motion(_ClipOperator, bpy.types.Operator):
         "unchanged (the source action is not changed)"
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         deform.add_root_motion(context.active_object, self.report)
 
 
@@ -264,7 +264,7 @@ class MOBILITY_OT_plan_to_target(_ClipOperator, bpy.types.Operator):
         name="Target", description="Object marking the end placement (its local +Y is the facing)"
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         target = _named_object(self.target)
         plan.plan_to_target(context.active_object, target, report=self.report)
 
@@ -282,7 +282,7 @@ class MOBILITY_OT_follow_curve(_ClipOperator, bpy.types.Operator):
         name="Curve", description="Bezier or poly curve object to walk along, from its first point"
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         curve = _named_object(self.curve, "curve", required=False)
         follow.follow_curve(context.active_object, curve, report=self.report)
 
@@ -300,7 +300,7 @@ class MOBILITY_OT_plan_door(_ClipOperator, bpy.types.Operator):
     handle: StringProperty(name="Handle", description="Object on the door the hand takes")
     goal: StringProperty(name="Goal", description="Object beyond the door where the walk ends")
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         found = [
             _named_object(name, what, required=False)
             for what, name in (
@@ -332,7 +332,7 @@ class MOBILITY_OT_step_to_target(_ClipOperator, bpy.types.Operator):
         default=False,
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         target = _named_object(self.target)
         deform.step_to_target(
             context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
@@ -369,7 +369,7 @@ class MOBILITY_OT_generate_steps(_ClipOperator, bpy.types.Operator):
     lock_plants: properties.lock_plants_property()
     lean: properties.lean_property()
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         obj = context.active_object
         if self.use_cycle_list:
             schedule = [(c.stretch, c.turn, c.orientation) for c in obj.mobility.cycles]
@@ -391,10 +391,10 @@ class MOBILITY_OT_cycle_add(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         m = context.active_object.mobility
         new = m.cycles.add()
         if 0 <= m.cycle_index < len(m.cycles) - 1:
@@ -411,7 +411,7 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         if not _armature_poll(cls, context):
             return False
         if not context.active_object.mobility.cycles:
@@ -419,7 +419,7 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
             return False
         return True
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         m = context.active_object.mobility
         m.cycles.remove(m.cycle_index)
         m.cycle_index = min(m.cycle_index, len(m.cycles) - 1)
@@ -435,7 +435,7 @@ class MOBILITY_OT_library_add(_ClipOperator, bpy.types.Operator):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         if not super().poll(context):
             return False
         if not context.active_object.mobility.analysis.valid:
@@ -443,7 +443,7 @@ class MOBILITY_OT_library_add(_ClipOperator, bpy.types.Operator):
             return False
         return True
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         library.add_entry(context.scene, context.active_object, self.report)
 
 
@@ -457,10 +457,10 @@ class MOBILITY_OT_library_remove(bpy.types.Operator):
                        default=-1)  # fmt: skip
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _library_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         lib = context.scene.mobility_library
         try:
             library.remove_entry(
@@ -484,10 +484,10 @@ class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _library_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             library.export_library(context.scene, bpy.path.abspath(self.filepath), self.report)
         except (MobilityError, OSError) as exc:
@@ -509,13 +509,13 @@ class MOBILITY_OT_library_import(bpy.types.Operator, ImportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         if not any(o.type == "ARMATURE" for o in bpy.data.objects):
             cls.poll_message_set("The file has no armature for the library's clips")
             return False
         return True
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             library.import_library(context.scene, bpy.path.abspath(self.filepath), self.report)
         except (MobilityError, OSError, ValueError, KeyError) as exc:
@@ -563,7 +563,7 @@ class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
 
     _job = None
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         with progress.create_progress(context, "Coverage map") as shown:
             coverage.coverage_map(
                 context.active_object,
@@ -575,7 +575,7 @@ class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
                 report=self.report,
             )
 
-    def invoke(self, context, event):
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
         obj = context.active_object
@@ -585,7 +585,7 @@ class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
             lambda: coverage.MapJob(obj, self.kind, self.cell, self.directory, self.lean),
         )
 
-    def modal(self, context, event):
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         return self._job.step(context, event, self.report)
 
 
@@ -635,10 +635,10 @@ class MOBILITY_OT_steer(bpy.types.Operator):
     _job = None
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context, need_action=True)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         """Without a window (``blender -b``, a script) there are no key presses to steer with."""
         self.report(
             {"ERROR"},
@@ -647,16 +647,16 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         )
         return {"CANCELLED"}
 
-    def invoke(self, context, event):
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         settings = settings_from(self, SteerSettings, leave=("limits",))
         chain = ChainSettings(lean=self.lean)
         obj, scene = context.active_object, context.scene
         return _start_job(self, context, lambda: steer.SteerJob(obj, scene, settings, chain=chain))
 
-    def modal(self, context, event):
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         return self._job.step(context, event, self.report)
 
-    def cancel(self, context):
+    def cancel(self, context: bpy.types.Context) -> None:
         self._job.cancel(context)
 
 

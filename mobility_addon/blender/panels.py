@@ -22,7 +22,7 @@ class MOBILITY_PT_main(bpy.types.Panel):
     bl_region_type = "UI"
     bl_category = "Mobility"
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         obj = context.active_object
         if obj is None or obj.type != "ARMATURE":
             self.layout.label(text="Select an armature with a step clip", icon="INFO")
@@ -49,7 +49,7 @@ class _ArmatureSubPanel:
     bl_parent_id = "MOBILITY_PT_main"
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         obj = context.active_object
         return obj is not None and obj.type == "ARMATURE"
 
@@ -59,7 +59,7 @@ class MOBILITY_PT_bone_map(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Bone Map"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         obj = context.active_object
         layout = self.layout
         row = layout.row(align=True)
@@ -75,7 +75,7 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
     bl_idname = "MOBILITY_PT_analysis"
     bl_label = "Analysis"
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         m = context.active_object.mobility
         a = m.analysis
         layout = self.layout
@@ -147,7 +147,7 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
     bl_idname = "MOBILITY_PT_deform"
     bl_label = "Deform"
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         d = context.active_object.mobility.deform
         layout = self.layout
         col = layout.column(align=True)
@@ -177,7 +177,7 @@ class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Follow Curve"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         f = context.active_object.mobility.follow
         layout = self.layout
         layout.prop(f, "curve")
@@ -209,7 +209,7 @@ class MOBILITY_PT_door(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Open Door"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         d = context.active_object.mobility.door
         layout = self.layout
         for name in ("door", "handle", "goal"):
@@ -248,7 +248,7 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Steps"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         m = context.active_object.mobility
         d = m.deform
         layout = self.layout
@@ -276,7 +276,7 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Coverage Maps"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         m = context.active_object.mobility
         layout = self.layout
         layout.prop(m, "map_cell")
@@ -310,7 +310,7 @@ class MOBILITY_PT_library(bpy.types.Panel):
     bl_category = "Mobility"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         lib = context.scene.mobility_library
         layout = self.layout
         row = layout.row()
