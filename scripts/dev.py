@@ -2,10 +2,10 @@
 
     python3 scripts/dev.py demo    # build + install the extension, run the main job on a sample
     python3 scripts/dev.py demo --lts   # the same on Blender 4.5 LTS (.venv45)
-    python3 scripts/dev.py test    # the whole suite on bpy 5.0.1, Blender-side again on 4.5 LTS,
-                                   # then the core tests with numpy alone (no bpy)
+    python3 scripts/dev.py test    # the whole suite on bpy 5.0.1 (every core at once), what can
+                                   # differ on 4.5 LTS again there, then core with numpy alone
     python3 scripts/dev.py build   # build and validate the extension zip
-    python3 scripts/dev.py lint    # ruff
+    python3 scripts/dev.py lint    # ruff, and pyright on core
 
 Environments: ``.venv`` (pyproject's ``dev`` pins), ``.venv45`` (``lts`` pins) and ``.venv-core``
 (``core`` pins: numpy and pytest, no Blender), remade when the pins change. Extra arguments
@@ -63,18 +63,20 @@ def main(argv: list[str]) -> int:
     if task == "build":
         return run(env_python("dev"), "scripts/build_extension.py", *extra)
     if task == "lint":
-        return run(env_python("dev"), "-m", "ruff", "check", ".")
+        python = env_python("dev")
+        return run(python, "-m", "ruff", "check", ".") or run(python, "-m", "pyright")
     # Every environment first: the main suite compares the demo on 4.5 with 5.0's.
     dev, lts, core = (env_python(group) for group in ("dev", "lts", "core"))
-    code = run(dev, "-m", "pytest", *extra)
+    parallel = ("-n", "auto")  # pytest-xdist: a worker per core, each with its own Blender
+    code = run(dev, "-m", "pytest", *parallel, *extra)
     if code != 0:
         return code
-    print("dev: Blender-side tests again on Blender 4.5 LTS", flush=True)
-    code = run(lts, "-m", "pytest", "-m", "blender", *extra)
+    print("dev: what can differ on Blender 4.5 LTS, again there (-m lts)", flush=True)
+    code = run(lts, "-m", "pytest", *parallel, "-m", "lts", *extra)
     if code != 0:
         return code
     print("dev: core tests again with numpy alone (no Blender)", flush=True)
-    return run(core, "-m", "pytest", "-m", "not blender", *extra)
+    return run(core, "-m", "pytest", *parallel, "-m", "not blender", *extra)
 
 
 if __name__ == "__main__":

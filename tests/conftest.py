@@ -6,7 +6,9 @@ at a temporary directory before the first import (see scripts/install_extension.
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,11 +16,33 @@ from pathlib import Path
 import pytest
 from helpers import ROOT, open_sample
 
+# What can differ on Blender 4.5 LTS runs again there (dev.py test: -m lts): actions and slots,
+# importers and exporters, keys as written and read back, operators, panels, the extension's
+# install, files saved and reopened. The numpy-heavy measures on the pose (maps, door, follow,
+# steering, lean, motion quality) go through the same glue and run on 5.0 only.
+LTS_MODULES = {
+    "test_analyze",
+    "test_cli",
+    "test_coverage_operator",
+    "test_deform",
+    "test_extension",
+    "test_faults",
+    "test_fk_parity",
+    "test_library",
+    "test_markers",
+    "test_panels",
+    "test_real_clips",
+    "test_steps",
+    "test_variants",
+}
+
 
 def pytest_collection_modifyitems(items):
     for item in items:
         if {"addon", "built_zip"} & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.blender)
+        if item.get_closest_marker("blender") and item.module.__name__ in LTS_MODULES:
+            item.add_marker(pytest.mark.lts)
 
 
 @pytest.fixture(scope="session")
@@ -54,8 +78,16 @@ def sample(bpy):
 
 @pytest.fixture(scope="session")
 def variants(addon, tmp_path_factory):
-    """The real-clip variants (scripts/make_clip_variants.py), made once: (folder, manifest)."""
-    out = tmp_path_factory.mktemp("variants")
-    script = ROOT / "scripts" / "make_clip_variants.py"
-    subprocess.run([sys.executable, str(script), "--out", str(out)], check=True, timeout=300)
+    """The real-clip variants (scripts/make_clip_variants.py), made once for the whole run (the
+    first pytest-xdist worker to need them makes them, the others wait): (folder, manifest)."""
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # the run's folder, above each worker's own
+    out = shared / "variants"
+    with open(shared / "variants.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (out / "variants.json").exists():
+            script = ROOT / "scripts" / "make_clip_variants.py"
+            command = [sys.executable, str(script), "--out", str(out)]
+            subprocess.run(command, check=True, timeout=600)
     return out, json.loads((out / "variants.json").read_text())["variants"]
