@@ -32,6 +32,11 @@ def stretch_property(description: str = "Path length added to the cycle (negativ
     )
 
 
+def distance_property(name: str, description: str):
+    """A length in the scene's units (shown as metres, feet, ... as the scene says)."""
+    return FloatProperty(name=name, description=description, unit="LENGTH", subtype="DISTANCE")
+
+
 def angle_property(name: str, description: str):
     return FloatProperty(
         name=name,
@@ -149,24 +154,9 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
     frame_start: IntProperty(name="First Frame", description="First frame of the clip")
     frame_end: IntProperty(name="Last Frame", description="Last frame of the clip")
     fps: FloatProperty(name="FPS", description="Frames per second of the clip")
-    path_length: FloatProperty(
-        name="Path Length",
-        description="Ground path length of the root",
-        unit="LENGTH",
-        subtype="DISTANCE",
-    )
-    forward: FloatProperty(
-        name="Forward",
-        description="End displacement along the start facing",
-        unit="LENGTH",
-        subtype="DISTANCE",
-    )
-    right: FloatProperty(
-        name="Right",
-        description="End displacement to the start frame's right",
-        unit="LENGTH",
-        subtype="DISTANCE",
-    )
+    path_length: distance_property("Path Length", "Ground path length of the root")
+    forward: distance_property("Forward", "End displacement along the start facing")
+    right: distance_property("Right", "End displacement to the start frame's right")
     yaw_change: FloatProperty(
         name="Yaw Change",
         description="End facing minus start facing, positive = left turn",
@@ -186,19 +176,13 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
     )
     cycle_start: IntProperty(name="Cycle Start", description="First frame of the cycle or step")
     cycle_end: IntProperty(name="Cycle End", description="Last frame of the cycle or step")
-    foot_mismatch: FloatProperty(
-        name="Feet Mismatch",
-        description="Worst foot joint distance "
-        "between the cycle's first and last pose, trajectory removed",
-        unit="LENGTH",
-        subtype="DISTANCE",
+    foot_mismatch: distance_property(
+        "Feet Mismatch",
+        "Worst foot joint distance between the cycle's first and last pose, trajectory removed",
     )
-    joint_mismatch: FloatProperty(
-        name="Joint Mismatch",
-        description="Mean joint distance "
-        "between the cycle's first and last pose, trajectory removed",
-        unit="LENGTH",
-        subtype="DISTANCE",
+    joint_mismatch: distance_property(
+        "Joint Mismatch",
+        "Mean joint distance between the cycle's first and last pose, trajectory removed",
     )
     cycle_reason: StringProperty(name="Cycle Choice", description="Why this range was chosen")
     contacts_from_markers: BoolProperty(
@@ -231,17 +215,11 @@ class MOBILITY_PG_analysis(bpy.types.PropertyGroup):
         description="Frames of the cycle per right-foot phase (T, L, S, D)",
         size=4,
     )
-    leg_length: FloatProperty(
-        name="Leg Length",
-        description="Hip to ankle on the clip's frames; every threshold is scaled by it",
-        unit="LENGTH",
-        subtype="DISTANCE",
+    leg_length: distance_property(
+        "Leg Length", "Hip to ankle on the clip's frames; every threshold is scaled by it"
     )
-    contact_height: FloatProperty(
-        name="Contact Height Used",
-        description="Height above the floor below which a ball of the foot made contact",
-        unit="LENGTH",
-        subtype="DISTANCE",
+    contact_height: distance_property(
+        "Contact Height Used", "Height above the floor below which a ball of the foot made contact"
     )
     contact_speed: FloatProperty(
         name="Contact Speed Used",
@@ -495,12 +473,7 @@ class MOBILITY_PG_library_entry(bpy.types.PropertyGroup):
         description="Support at the last frame: REST, or the foot touching down (l, r)",
     )
     fps: FloatProperty(name="FPS", description="Frames per second of the clip")
-    leg_length: FloatProperty(
-        name="Leg Length",
-        description="Hip to ankle on the clip's frames",
-        unit="LENGTH",
-        subtype="DISTANCE",
-    )
+    leg_length: distance_property("Leg Length", "Hip to ankle on the clip's frames")
     step_count: IntProperty(
         name="Dark-Blue Steps", description="How many fully valid parameter sets it holds"
     )
