@@ -315,10 +315,9 @@ def make_retarget(bvh_path, out_dir):
 
 
 # The door scene, laid out in the walker's start frame (x right, y forward, metres): the ground
-# frame where the walk's cycle starts (Analyse picks clip frame DOOR_START_FRAME), so the
-# planner's first step starts there too.
+# frame where the character stands on the clip's first frame, where Open Door's walk starts
+# (its cycle, clip frames 189-226, carried there).
 DOOR_CLIP = "accad_f1_b03_walk.bvh"
-DOOR_START_FRAME = 189
 DOORWAY = (0.6, 3.2, math.radians(-25.0))  # opening centre and the wall's turn: not square
 OPENING = (1.0, 2.1)  # width, height
 WALL = (7.0, 2.5, 0.12)  # length, height, thickness
@@ -366,7 +365,8 @@ def make_door(bvh_path, out_dir):
     door's origin on the hinge, its swing its Z rotation), a handle empty on the door and a goal
     empty beyond it."""
     walker = import_clip(bvh_path, CLIPS[bvh_path.name])
-    start = walker_start_frame(walker, DOOR_START_FRAME)
+    first = key_range(walker)[0]
+    start = walker_start_frame(walker, first)
     x, y, turn = DOORWAY
     doorway = start @ Matrix.LocRotScale((x, y, 0.0), Euler((0.0, 0.0, turn)), None)
     (length, height, thick), (width, top) = WALL, OPENING
@@ -394,7 +394,7 @@ def make_door(bvh_path, out_dir):
     bpy.context.scene.collection.objects.link(goal)
     goal.matrix_world = doorway @ Matrix.Translation((*GOAL, 0.0))
     scene = bpy.context.scene
-    scene.frame_set(DOOR_START_FRAME)  # the file opens with the walker where it starts
+    scene.frame_set(first)  # the file opens with the walker where it starts
     save(out_dir / "door.blend")
 
 

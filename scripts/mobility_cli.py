@@ -337,7 +337,8 @@ def placement_arguments(sub) -> None:
         type=float,
         nargs=3,
         metavar=("FORWARD", "RIGHT", "FACING"),
-        help="metres forward, metres right, degrees left of the start facing",
+        help="metres forward, metres right, degrees left, from where the result starts: the "
+        "cycle's first frame for step-to, the character on the clip's first frame for plan-to",
     )
 
 

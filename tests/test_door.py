@@ -179,14 +179,15 @@ def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
 
 def swap_walker(addon, bpy, name):
     """The sample scene with the armature of sample `name` (its meshes with it) in place of
-    the ACCAD walker, set down where the ACCAD walk's cycle starts, facing as it does."""
+    the ACCAD walker, set down where the ACCAD walker stands on its clip's first frame (where
+    the walk starts), facing as it does."""
     from helpers import SAMPLES
     from mathutils import Matrix
 
     analysis = submodule(addon, "blender.analysis")
 
-    def cycle_start(obj):  # the world ground frame where the analysed cycle starts
-        return analysis.build_controller(obj).controller.trajectory.matrices()[0]
+    def cycle_start(obj):  # the world ground frame where the walk starts
+        return analysis.build_controller(obj).controller.first_ground
 
     accad = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     start = cycle_start(accad)

@@ -112,7 +112,7 @@ def test_a_3m_s_curve_is_walked_within_5cm_on_average(addon, sample, bpy):
     source = obj.animation_data.action
     before = source_snapshot(source)
     controller = start_frame(addon, obj)
-    start = controller.trajectory.matrices()[0]
+    start = controller.first_ground  # drawn from the character's feet on frame 1
     s_curve(bpy, start)
     for _ in range(2):  # running it again replaces the result
         assert bpy.ops.mobility.follow_curve(curve="S") == {"FINISHED"}
@@ -125,7 +125,12 @@ def test_a_3m_s_curve_is_walked_within_5cm_on_average(addon, sample, bpy):
     assert dark_blue(addon, controller, schedule).all()
     first, last = (round(f) for f in action.frame_range)
     frames = np.arange(first, last + 1)
+    assert first == 1
     path = hips_path(bpy, obj, start, frames)
+    whole = s_curve_gap(path)
+    print("\nS from the feet: %.1f cm on average, %.1f cm at worst" % (
+        100 * whole.mean(), 100 * whole.max()))  # fmt: skip
+    assert whole.mean() < 0.06, "%.1f cm off the curve on average" % (100 * whole.mean())
     gap = s_curve_gap(path[controller.frame_count - 1 :])  # after the first cycle's approach
     assert gap.mean() < 0.05, "%.1f cm off the curve on average" % (100 * gap.mean())
     assert gap.max() < 0.15, "%.1f cm off the curve at worst" % (100 * gap.max())
@@ -169,8 +174,6 @@ def test_a_hairpin_departure_is_reported_where_it_happens(addon, sample, bpy):
         ("missing", "No curve object named 'Missing'"),
         ("empty", "'Marker' is not a curve \\(it is a empty object\\)"),
         ("one point", "fewer than two distinct points"),
-        ("far", "starts 3.00 m from the character"),
-        ("reversed", "ends at the character but starts .* switch its direction"),
     ],
 )
 def test_bad_curves_are_refused_and_change_nothing(addon, sample, bpy, make, message):
@@ -184,10 +187,6 @@ def test_bad_curves_are_refused_and_change_nothing(addon, sample, bpy, make, mes
         bpy.context.scene.collection.objects.link(bpy.data.objects.new("Marker", None))
     elif make == "one point":
         curve_object(bpy, name, start, [(0.0, 0.0)])
-    elif make == "far":
-        curve_object(bpy, name, start, [(0.0, 3.0), (0.0, 6.0)])
-    elif make == "reversed":
-        curve_object(bpy, name, start, hairpin()[::-1] + (0.0, 0.5))
     actions = len(bpy.data.actions)
     with pytest.raises(RuntimeError, match=message):
         bpy.ops.mobility.follow_curve(curve=name)

@@ -70,13 +70,13 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     assert ends["ACCAD_TurnLeft90 cycle"] == ("l", "l")
     analysis = submodule(addon, "blender.analysis")
     controller = analysis.build_controller(walk).controller
-    start = controller.trajectory.matrices()[0]
+    start = controller.first_ground  # the plan starts where the character stands on frame 1
     goal = (-2.0, 4.0, np.pi)  # 4 m ahead, 2 m left, facing back
     target = bpy.data.objects.new("Goal", None)
     bpy.context.scene.collection.objects.link(target)
     world = start @ np.array([goal[0], goal[1], 0.0, 1.0])
     target.location = (world[0], world[1], 0.0)
-    target.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + goal[2])
+    target.rotation_euler = (0.0, 0.0, controller.analysis.trajectory.theta[0] + goal[2])
     bpy.context.view_layer.update()
     assert bpy.ops.mobility.plan_to_target(target="Goal") == {"FINISHED"}
     action = walk.animation_data.action

@@ -8,18 +8,26 @@ from helpers import chain_measures, pose_placement, submodule
 DEG = np.pi / 180
 
 
+def pose_ground(bpy, addon, obj, frame):
+    """(4, 4) the ground frame of Blender's pose at `frame` (world)."""
+    x, y, facing = pose_placement(bpy, addon, obj, frame, np.eye(4))
+    trajectory = submodule(addon, "core.trajectory")
+    return trajectory.ground_matrices(np.array([x, y]), np.array(facing))
+
+
 @pytest.mark.parametrize("goal", [(-2.0, 4.0, np.pi), (0.5, 3.5, -40 * DEG)])
 def test_plan_to_a_target_lands_on_it_in_dark_blue_steps(addon, sample, bpy, goal):
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    start = controller.trajectory.matrices()[0]
+    # the plan starts where the character stands on the clip's first frame (Blender's pose)
+    start = pose_ground(bpy, addon, obj, 1)
     target = bpy.data.objects.new("Goal", None)
     bpy.context.scene.collection.objects.link(target)
-    x, y, facing = goal  # in the clip's start frame: x right, y forward
+    x, y, facing = goal  # from there: x right, y forward
     world = start @ np.array([x, y, 0.0, 1.0])
     target.location = (world[0], world[1], 0.0)
-    target.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + facing)
+    target.rotation_euler = (0.0, 0.0, np.arctan2(start[1, 0], start[0, 0]) + facing)
     bpy.context.view_layer.update()
     assert bpy.ops.mobility.plan_to_target(target="Goal") == {"FINISHED"}
     action = obj.animation_data.action
@@ -38,6 +46,8 @@ def test_plan_to_a_target_lands_on_it_in_dark_blue_steps(addon, sample, bpy, goa
     assert (classes == submodule(addon, "core.quality").VALID).all()
     # Lands on the target (Blender's pose of the last frame).
     first, last = (round(f) for f in action.frame_range)
+    assert first == 1 and bpy.context.scene.frame_end >= last
+    assert np.abs(pose_placement(bpy, addon, obj, 1, start)).max() < 1e-3
     end = pose_placement(bpy, addon, obj, last, start)
     assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
     assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG

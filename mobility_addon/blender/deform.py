@@ -37,16 +37,15 @@ class DeformResult:
     max_shortfall: float
     shortfall_frames: int
     settings: DeformSettings
+    frames: tuple[int, int] = (0, 0)  # the result's first and last scene frames
 
     def describe(self) -> str:
         x, y, theta = self.placement
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
-        return "Baked '%s': end placement %.3f m forward, %.3f m right, facing %+.1f deg; %s" % (
-            self.action.name,
-            y,
-            x,
-            np.degrees(theta),
-            ik,
+        return (
+            "Baked '%s' on frames %d-%d, where the clip has its cycle: end placement %.3f m "
+            "forward, %.3f m right, facing %+.1f deg from the cycle's start; %s"
+            % (self.action.name, *self.frames, y, x, np.degrees(theta), ik)
         )
 
 
@@ -98,6 +97,7 @@ def deform_object(
         max_shortfall=float(pose.shortfall.max()),
         shortfall_frames=int(np.any(pose.shortfall > tolerance, axis=-1).sum()),
         settings=settings,
+        frames=(round(motion.frames[0]), round(motion.frames[-1])),
     )
     log.info("%s (%s)", result.describe(), settings)
     if report is not None:
@@ -105,8 +105,9 @@ def deform_object(
     return result
 
 
-def target_placement(controller: Controller, target_obj) -> np.ndarray:
-    """A target object's floor position and facing (its local +Y) in the clip's start frame."""
+def target_placement(controller: Controller, target_obj, origin=None) -> np.ndarray:
+    """A target object's floor position and facing (its local +Y) in the ground frame `origin`
+    (4, 4): by default the cycle's start frame, where a Deform result lands."""
     m = np.array(target_obj.matrix_world)
     facing = m[:3, 1]
     if np.hypot(facing[0], facing[1]) < 1e-6:
@@ -115,8 +116,10 @@ def target_placement(controller: Controller, target_obj) -> np.ndarray:
             "that +Y points the way the character should face" % target_obj.name
         )
     theta = np.arctan2(-facing[0], facing[1])
-    traj = controller.trajectory
-    rel = relative_placement(traj.xy[0], traj.theta[0], m[:2, 3], theta)
+    if origin is None:
+        origin = controller.trajectory.matrices()[0]
+    origin_theta = np.arctan2(origin[1, 0], origin[0, 0])
+    rel = relative_placement(origin[:2, 3], origin_theta, m[:2, 3], theta)
     rel[2] = np.angle(np.exp(1j * rel[2]))
     return rel
 

@@ -156,7 +156,7 @@ class _Tester:
         analysis = controller.analysis
         size = analysis.size_factor
         self.size = size
-        self.start = controller.trajectory.matrices()[0]
+        self.start = controller.first_ground  # the walk starts where the character stands
         self.to_start = np.linalg.inv(self.start)
         goal = (self.to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
         self.goal = goal
@@ -218,7 +218,9 @@ class _Tester:
         self.straight = []
         for stride in self.strides:
             cycle = (stride - self.stride, 0.0, 0.0)
-            bones = self.to_start @ cycle_bodies(controller, self.closure, [cycle] * 2)
+            bones = controller.ground_inverse[0] @ cycle_bodies(
+                controller, self.closure, [cycle] * 2
+            )
             self.straight.append((bones, *self.capsules.spheres(bones)))
 
     def _check_scale(self, obj, door_obj, floor: float) -> None:
@@ -393,6 +395,7 @@ def plan_door(
     built = build_controller(obj)
     preparing = time.perf_counter()
     tester = _Tester(obj, built.controller, door_obj, handle_obj, goal_obj)
+    carry = tester.start @ built.controller.ground_inverse[0]  # the cycle to the walk's start
     prepared = time.perf_counter() - preparing
     rng = np.random.default_rng(seed)
     rejections: Counter = Counter()
@@ -405,7 +408,7 @@ def plan_door(
         if schedule is None:
             rejections[cause] += 1
             continue
-        world = cycle_bodies(built.controller, tester.closure, schedule)
+        world = carry @ cycle_bodies(built.controller, tester.closure, schedule)
         candidate, cause = tester.test(schedule, world)
         if candidate is None:
             rejections[cause] += 1
@@ -431,7 +434,7 @@ def plan_door(
     baked = generate_steps(
         obj, plan.schedule, kind=DOOR_KIND, at_once=True, built=built, poses=poses, world=plan.world
     )
-    frames = built.controller.clip.frames[0] + np.arange(len(poses), dtype=float)
+    frames = built.controller.first_frame + np.arange(len(poses), dtype=float)
     door_action = _key_door(door_obj, plan.hold.swing, frames)
     baked.action["mobility_door"] = {
         "door": door_obj.name,

@@ -24,7 +24,7 @@ from ..core.follow import (
     sharpest_radius,
 )
 from ..core.stepsets import step_set
-from ..core.trajectory import relative_placement
+from ..core.trajectory import ground_matrices, relative_placement
 from ..core.words import count
 from .analysis import build_controller
 from .steps import generate_steps
@@ -88,15 +88,14 @@ def _spline_points(spline) -> list[Vector]:
     return out
 
 
-def in_start_frame(controller, xy: np.ndarray) -> np.ndarray:
-    """World floor points (Q, 2) in the clip's start frame (x right, y forward)."""
-    traj = controller.trajectory
-    return relative_placement(traj.xy[0], traj.theta[0], xy, np.zeros(len(xy)))[:, :2]
+def in_frame(origin: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """World floor points (Q, 2) in the ground frame `origin` (4, 4): x right, y forward."""
+    theta = np.arctan2(origin[1, 0], origin[0, 0])
+    return relative_placement(origin[:2, 3], theta, xy, np.zeros(len(xy)))[:, :2]
 
 
-def curve_points(curve_obj, controller) -> np.ndarray:
-    """(P, 2) the curve object's evaluated points in world space, projected on the floor, in
-    the clip's start frame (x right, y forward)."""
+def curve_points(curve_obj) -> np.ndarray:
+    """(P, 2) the curve object's evaluated points in world space, projected on the floor."""
     if curve_obj is None:
         raise MobilityError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
     if curve_obj.type != "CURVE":
@@ -122,37 +121,29 @@ def curve_points(curve_obj, controller) -> np.ndarray:
     local = np.array([tuple(v) + (1.0,) for v in _spline_points(splines[0])]).reshape(-1, 4)
     world = (np.array(curve_obj.matrix_world) @ local.T).T
     try:
-        return Polyline(in_start_frame(controller, world[:, :2])).points
+        return Polyline(world[:, :2]).points
     except MobilityError:
         raise MobilityError(
             "'%s' has fewer than two distinct points on the floor: draw the path along the "
-            "floor, from the character's feet" % curve_obj.name
+            "floor" % curve_obj.name
         ) from None
 
 
-def _check_start(curve_name: str, points: np.ndarray, gait: Gait) -> None:
-    """The walk starts at the character: the curve must start within half a stride of it."""
-    near = gait.stride / 2
-    first, last = np.hypot(*points[0]), np.hypot(*points[-1])
-    if first <= near:
-        return
-    if last <= near:
-        raise MobilityError(
-            "'%s' ends at the character but starts %.2f m away: switch its direction (Edit "
-            "Mode > Segment > Switch Direction)" % (curve_name, first)
-        )
-    raise MobilityError(
-        "'%s' starts %.2f m from the character (at most %.2f m, half a stride): move its "
-        "first point to the character's feet at the clip's first frame" % (curve_name, first, near)
-    )
+def curve_start(points: np.ndarray, gait: Gait) -> np.ndarray:
+    """(4, 4) the ground frame a walk along world floor points (P, 2) starts in: on the first
+    point, travelling along the curve (facing along it for a forward walk), as Follow Path
+    starts an object on its curve."""
+    heading = Polyline(points).heading(0.0) - gait.travel
+    return ground_matrices(points[0], np.asarray(heading))
 
 
 def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     """Walk the armature's controller along a curve object in dark-blue cycles and bake
-    `<action> [follow]`; the walk's departures from the curve are measured on the bake."""
+    `<action> [follow]`, from the clip's first frame at the curve's first point travelling
+    along it; the walk's departures from the curve are measured on the bake."""
     built = build_controller(obj)
     controller = built.controller
-    points = curve_points(curve_obj, controller)
+    world = curve_points(curve_obj)
     steps = step_set(controller)
     if not len(steps.params):
         raise MobilityError(
@@ -160,15 +151,18 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
             % controller.analysis.clip.name
         )
     gait = Gait.of(steps)
-    _check_start(curve_obj.name, points, gait)
+    start = curve_start(world, gait)
+    points = in_frame(start, world)
     followed = follow_path(points, steps)
     if not followed.schedule:
         raise MobilityError(
             "'%s' is %.2f m long, shorter than half the shortest dark-blue stride (%.2f m): "
             "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
         )
-    baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
-    path = in_start_frame(controller, baked.ground_path)
+    baked = generate_steps(
+        obj, followed.schedule, kind="follow", at_once=True, built=built, start=start
+    )
+    path = in_frame(start, baked.ground_path)
     curve = Polyline(points)
     _, gaps, found = departures(curve, path, DEPARTURE * gait.stride, gait.stride)
     done = FollowCurveResult(

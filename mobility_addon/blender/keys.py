@@ -192,6 +192,7 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
                 copy_fcurve(fc, bag, retime)
     markers.write_contacts(action, motion.contacts, np.round(motion.frames))
     markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
+    show_frames(bpy.context.scene, motion.frames[0], motion.frames[-1])
     for k, chain in enumerate(controller.chains):  # per frame, for users and quality checks
         action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
     return action
@@ -218,3 +219,11 @@ def _write_object_channels(obj, bag, object_matrix: np.ndarray, frames) -> set:
             write_fcurve(bag, prop, k, frames, arr[:, k], group="Object Transforms")
             written.add((prop, k))
     return written
+
+
+def show_frames(scene, first: float, last: float) -> None:
+    """Extend the scene's frame range to show frames first..last of a result (never shrunk:
+    the user's range may hold more than this result). Done inside the operator that bakes, so
+    it is part of that operator's undo step."""
+    scene.frame_start = min(scene.frame_start, int(np.floor(first)))
+    scene.frame_end = max(scene.frame_end, int(np.ceil(last)))

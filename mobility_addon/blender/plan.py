@@ -55,8 +55,9 @@ class PlanResult:
 def plan_to_placement(
     obj, wanted, label: str = "the placement", report=None, built=None
 ) -> PlanResult:
-    """Plan and bake `<action> [plan]` to a placement (x right, y forward, yaw) in the clip's
-    start frame: the fewest dark-blue steps, the last one by the exact inverse. With a scene
+    """Plan and bake `<action> [plan]` to a placement (x right, y forward, yaw) in the ground
+    frame where the character stands on the clip's first frame, where the plan starts: the
+    fewest dark-blue steps, the last one by the exact inverse. With a scene
     library the steps are its controllers' (chained as their ends allow, baked onto `obj`);
     without one, the armature's own controller's."""
     built = built or build_controller(obj)
@@ -89,7 +90,7 @@ def plan_to_placement(
         followers=followers,
         sequence=sequence,
     )
-    end = local_placement(controller.trajectory.matrices()[0], result.end_ground)
+    end = local_placement(controller.first_ground, result.end_ground)
     miss = (
         float(np.hypot(*(end[:2] - wanted[:2]))),
         float(abs(np.angle(np.exp(1j * (end[2] - wanted[2]))))),
@@ -108,7 +109,8 @@ def plan_to_placement(
 
 
 def plan_to_target(obj, target_obj, report=None) -> PlanResult:
-    """Plan to an object's floor position facing its local +Y."""
+    """Plan to an object's floor position facing its local +Y, from where the character stands
+    on the clip's first frame."""
     built = build_controller(obj)
-    wanted = target_placement(built.controller, target_obj)
+    wanted = target_placement(built.controller, target_obj, built.controller.first_ground)
     return plan_to_placement(obj, wanted, "target '%s'" % target_obj.name, report, built)

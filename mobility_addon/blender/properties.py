@@ -330,8 +330,8 @@ class MOBILITY_PG_follow(bpy.types.PropertyGroup):
 
     curve: PointerProperty(
         name="Curve",
-        description="Bezier or poly curve the walk follows from its first point (drawn on the "
-        "floor from the character's feet)",
+        description="Bezier or poly curve drawn on the floor: the walk starts on its first "
+        "point, facing along it, on the clip's first frame",
         type=bpy.types.Object,
         poll=_is_curve,
     )

@@ -125,7 +125,7 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
     controller = session.controller
     parts = session.motion()
     t = len(parts["world"])
-    motion = keys.Motion(frames=controller.clip.frames[0] + np.arange(t, dtype=float), **parts)
+    motion = keys.Motion(frames=controller.first_frame + np.arange(t, dtype=float), **parts)
     built = analysis.BuiltController(controller, source, slot)
     action = keys.bake(obj, built, motion, KIND, list(range(len(controller.clip.skeleton.names))))
     action["mobility_keys"] = ",".join("%d:%s" % p for p in session.presses)
@@ -143,10 +143,11 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
 
 
 def new_session(obj, settings: SteerSettings, chain: ChainSettings = ChainSettings()):
-    """A steering session of the armature's controller; `chain` holds the streamer's settings
-    (the lean into turns, say)."""
+    """A steering session of the armature's controller, from where the character stands on
+    the clip's first frame; `chain` holds the streamer's settings (the lean into turns, say)."""
     controller = analysis.build_controller(obj).controller
-    return SteeringSession(controller, settings, planar_region(controller), chain)
+    region = planar_region(controller)
+    return SteeringSession(controller, settings, region, chain, controller.first_ground)
 
 
 def steer_headless(

@@ -39,17 +39,22 @@ class StepsResult:
         )
 
 
-def chain(streamer: StreamingController, schedule, at_once: bool = False, sequence=None) -> list:
+def chain(
+    streamer: StreamingController, schedule, at_once: bool = False, sequence=None, start=None
+) -> list:
     """Frames of whole chained cycles, one (stretch, turn, orientation) per cycle. `at_once`
     applies each cycle's parameters from its first frame, as the paper does (so the chain ends
     exactly where its cycles' moves compose); otherwise they are eased in (the streamer's run).
     `sequence`: per cycle, which of the streamer's controllers it is (default: the first); the
-    chain starts on the first controller's start frame whichever comes first."""
+    chain's first frame is the world ground frame `start` (default: the first controller's
+    where its cycle starts) whichever controller comes first."""
+    if start is None:
+        start = streamer.plans[0].ground[0]
     if sequence is None:
         if not at_once:
-            return streamer.run(schedule)
+            return streamer.run(schedule, start)
         sequence = [0] * len(schedule)
-    streamer.reset(streamer.plans[0].ground[0], controller=sequence[0])
+    streamer.reset(start, controller=sequence[0])
     out = []
     for k, (params, index) in enumerate(zip(schedule, sequence)):
         streamer.choose(index)
@@ -71,12 +76,19 @@ def _check_schedule(schedule, controllers, indices) -> None:
 
 
 def chained_poses(
-    controller, schedule, settings: ChainSettings = ChainSettings(), at_once: bool = False
+    controller,
+    schedule,
+    settings: ChainSettings = ChainSettings(),
+    at_once: bool = False,
+    start=None,
 ) -> list:
-    """The frames of a schedule's chained cycles of one controller, the schedule checked."""
+    """The frames of a schedule's chained cycles of one controller, the schedule checked,
+    starting at the world ground frame `start` (default: where the character stands on the
+    clip's first frame)."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     _check_schedule(schedule, (controller,), [0] * len(schedule))
-    return chain(StreamingController(controller, settings), schedule, at_once)
+    start = controller.first_ground if start is None else start
+    return chain(StreamingController(controller, settings), schedule, at_once, start=start)
 
 
 def generate_steps(
@@ -91,6 +103,7 @@ def generate_steps(
     sequence=None,
     poses=None,
     world=None,
+    start=None,
 ) -> StepsResult:
     """`schedule`: one (stretch m, turn rad, orientation rad) per cycle, baked into
     `<action> [kind]`; `built` is the armature's controller when the caller has it already.
@@ -99,16 +112,18 @@ def generate_steps(
     result then records which armature, clip and frames each cycle came from
     (``mobility_sequence``). `poses` are the schedule's chained frames of the armature's own
     controller when the caller made them already (``chained_poses``), `world` (T, B, 4, 4)
-    their bones as the caller changed them."""
+    their bones as the caller changed them. The walk starts on the source clip's first frame
+    at the world ground frame `start` (default: where the character stands on that frame)."""
     schedule = [tuple(float(v) for v in p) for p in schedule]
     built = built or build_controller(obj)
     controller = built.controller
     controllers = (controller, *(b.controller for b in followers))
     indices = [0] * len(schedule) if sequence is None else list(sequence)
+    start = controller.first_ground if start is None else start
     if poses is None:
         _check_schedule(schedule, controllers, indices)
         streamer = StreamingController(controller, settings, controllers[1:])
-        poses = chain(streamer, schedule, at_once, None if sequence is None else indices)
+        poses = chain(streamer, schedule, at_once, None if sequence is None else indices, start)
     cycles = [controllers[k] for k in indices]
     contacts = {
         side: sequence_contacts([(c.contacts.intervals[side], c.frame_count) for c in cycles])
@@ -123,7 +138,7 @@ def generate_steps(
         world=np.array([p.world for p in poses]) if world is None else world,
         object_matrix=object_matrix,
         shortfall=shortfall,
-        frames=controller.clip.frames[0] + np.arange(len(poses), dtype=float),
+        frames=controller.first_frame + np.arange(len(poses), dtype=float),
         contacts=contacts,
     )
     bones = list(range(len(controller.clip.skeleton.names)))

@@ -116,6 +116,17 @@ class Controller:
         return self.clip.frame_count
 
     @property
+    def first_frame(self) -> float:
+        """The source clip's first frame (the cycle may start later): where walks start."""
+        return float(self.analysis.clip.frames[0])
+
+    @property
+    def first_ground(self) -> np.ndarray:
+        """(4, 4) the ground frame where the character stands on the source clip's first
+        frame: a result that walks somewhere starts there, its cycle carried by ``F G^-1``."""
+        return self.analysis.trajectory.matrices()[0]
+
+    @property
     def path_length(self) -> float:
         return self.shape.path_length
 

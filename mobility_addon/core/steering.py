@@ -135,11 +135,13 @@ class SteeringSession:
         settings: SteerSettings = SteerSettings(),
         region: ValidRegion | None = None,
         chain: ChainSettings = ChainSettings(),
+        start: np.ndarray | None = None,
     ):
         self.controller = controller
         self.settings = settings
         self.region = region
         self.stream = StreamingController(controller, chain)
+        self.stream.reset(start)  # the walk's first ground frame (default: where its cycle is)
         self.stream.set_parameters(0.0, 0.0, 0.0, at_once=True)
         self.parameters = np.zeros(3)  # stretch m, turn rad, orientation rad, per cycle
         self.frames: list[FramePose] = []

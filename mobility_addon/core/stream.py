@@ -569,10 +569,11 @@ class StreamingController:
         nxt = p.deltas_ahead(end, (p.start_xy, 0.0, 0.0), 1, schedule[here:]) @ p.ground[1:]
         return np.concatenate([end[None, :2, 3], nxt[:, :2, 3]])
 
-    def run(self, schedule) -> list[FramePose]:
+    def run(self, schedule, start_ground: np.ndarray | None = None) -> list[FramePose]:
         """Frames for whole cycles: `schedule` is a list of (stretch, turn, orientation), one per
-        cycle, each set on the cycle's first frame (frame 0 of cycle 0 is included)."""
-        self.reset()
+        cycle, each set on the cycle's first frame (frame 0 of cycle 0 is included), the first
+        cycle starting at `start_ground` (default: the clip's, as ``reset``)."""
+        self.reset(start_ground)
         out = []
         for k, params in enumerate(schedule):
             self.set_parameters(*params, at_once=k == 0)
