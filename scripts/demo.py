@@ -78,7 +78,8 @@ def run(package, blend: Path, out: Path, steps=6, maps=("planar", "orientation")
     def say(_kind, text):
         print(text)
 
-    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    with render_map.quiet_blender():
+        bpy.ops.wm.open_mainfile(filepath=str(blend))
     armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
     bpy.context.view_layer.objects.active = armature
     name = blend.stem
@@ -128,7 +129,8 @@ def run(package, blend: Path, out: Path, steps=6, maps=("planar", "orientation")
     (out / (name + "_results.json")).write_text(json.dumps(results, indent=2))
 
     result = out / (name + "_mobility.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=str(result), copy=True)
+    with render_map.quiet_blender():
+        bpy.ops.wm.save_as_mainfile(filepath=str(result), copy=True)
     print("wrote %s\nall results are in %s" % (result, out))
 
 

@@ -8,8 +8,12 @@ maps headless).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
+import re
 import sys
+import tempfile
 from pathlib import Path
 
 import bpy
@@ -21,6 +25,38 @@ MARGIN = 0.05  # share of the picture left around the map, its legend and the ch
 SIDES = 10  # faces around each bone's cylinder
 BODY = np.array([0.55, 0.57, 0.62])  # the figure's colour, lit from LIGHT
 LIGHT = np.array([0.3, -0.5, 0.81])
+INK = (0.02, 0.02, 0.02, 1.0)  # the scale's colour, as the map legend's labels
+# What Blender prints that a user need not read: its GPU set-up's complaints on a headless
+# machine while the render succeeds, and its log of files read and saved (we say what we wrote)
+NOISE = re.compile(
+    r"^(EGL Error \(0x[0-9a-fA-F]+\)|[\d:.]+ +(render|blend) +\| |Info: Saved copy as )"
+)
+
+
+@contextlib.contextmanager
+def quiet_blender(noise=NOISE):
+    """Blender's C code writes to the process's own stdout and stderr: capture both meanwhile
+    and pass on every line but known harmless noise (`noise`)."""
+    streams = ((1, sys.stdout), (2, sys.stderr))
+    for _, stream in streams:
+        stream.flush()
+    with contextlib.ExitStack() as stack:
+        files = {fd: stack.enter_context(tempfile.TemporaryFile()) for fd, _ in streams}
+        saved = {fd: os.dup(fd) for fd, _ in streams}
+        try:
+            for fd, _ in streams:
+                os.dup2(files[fd].fileno(), fd)
+            yield
+        finally:
+            for fd, stream in streams:
+                stream.flush()
+                os.dup2(saved[fd], fd)
+                os.close(saved[fd])
+                files[fd].seek(0)
+                text = files[fd].read().decode(errors="replace")
+                kept = [line for line in text.splitlines(keepends=True) if not noise.match(line)]
+                stream.write("".join(kept))
+                stream.flush()
 
 
 def _addon():
@@ -101,6 +137,53 @@ def _bounds(objects, to_map: Matrix):
     return lo, hi
 
 
+def _inked(obj):
+    """`obj` drawn in the ink colour by Workbench's Attribute colours (a colour attribute) and by
+    Blender 4.5 (its object colour)."""
+    mesh = obj.data
+    colours = mesh.color_attributes.new("quality", "FLOAT_COLOR", "CORNER")
+    colours.data.foreach_set("color_srgb", np.tile(INK, len(mesh.loops)).astype(np.float32))
+    obj.color = INK
+    return obj
+
+
+def scale_bar(scene, map_obj, objects) -> list:
+    """A metre scale on the floor under `objects` in the map's frame: a bar of a round length
+    (1, 2 or 5 times a power of ten metres, at most a third of their width) with its length
+    written beside it, as two new mesh objects linked to the scene."""
+    png = importlib.import_module(_addon().__name__ + ".core.png")
+    bpy.context.view_layer.update()
+    lo, hi = _bounds(objects, map_obj.matrix_world.inverted())
+    length = png.nice_length((hi.x - lo.x) / 3)
+    thick = length / 25
+    y = lo.y - 4 * thick
+    tick = 2.5 * thick
+    boxes = [(0.0, length, -thick / 2, thick / 2), (0.0, thick, -tick, tick)]
+    boxes.append((length - thick, length, -tick, tick))
+    verts = [
+        (lo.x + x, y + yy, 0.002) for x0, x1, y0, y1 in boxes for x, yy in
+        ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
+    ]  # fmt: skip
+    mesh = bpy.data.meshes.new("Mobility Map Scale")
+    mesh.from_pydata(verts, [], [tuple(range(4 * k, 4 * k + 4)) for k in range(len(boxes))])
+    bar = _inked(bpy.data.objects.new("Mobility Map Scale", mesh))
+    curve = bpy.data.curves.new("Mobility Map Scale Label", "FONT")
+    curve.body, curve.size = png.metre_label(length), 4 * thick
+    curve.align_y = "CENTER"
+    text = bpy.data.objects.new("Mobility Map Scale Label", curve)
+    label_mesh = bpy.data.meshes.new_from_object(text)
+    bpy.data.objects.remove(text)
+    bpy.data.curves.remove(curve)
+    label = _inked(bpy.data.objects.new("Mobility Map Scale Label", label_mesh))
+    bar.matrix_world = map_obj.matrix_world
+    label.matrix_world = map_obj.matrix_world @ Matrix.Translation(
+        (lo.x + length + 2 * tick, y, 0.002)
+    )
+    for obj in (bar, label):
+        scene.collection.objects.link(obj)
+    return [bar, label]
+
+
 def frame_camera(scene, map_obj, objects, size: int = 900):
     """An orthographic camera looking down on `objects`, the map's +Y up, and the (width,
     height) in pixels that frames them whole with a margin; the camera is linked to the scene."""
@@ -119,19 +202,22 @@ def frame_camera(scene, map_obj, objects, size: int = 900):
 
 
 def render_map(scene, map_obj, path: Path, size: int = 900) -> Path:
-    """Top view of `map_obj`, its legend and the character's start pose, forward up, other
-    objects hidden; the picture frames them whole. The scene's render settings and visibility
-    are restored and the figure and camera removed afterwards."""
+    """Top view of `map_obj`, its legend, the character's start pose and a metre scale,
+    forward up, other objects hidden; the picture frames them whole (Blender's harmless EGL
+    complaints on a headless machine are kept out of the output). The scene's render settings
+    and visibility are restored and the figure, scale and camera removed afterwards."""
     armature = armature_of(scene, map_obj)
     figure = figure_mesh(armature) if armature is not None else None
     shown = {map_obj, *map_obj.children}
     if figure is not None:
         scene.collection.objects.link(figure)
         shown.add(figure)
-    cam = None
+    cam, scale = None, []
     paper = bpy.data.worlds.new("Mobility Map Paper")  # an opaque white background
     paper.color = (1.0, 1.0, 1.0)
     try:
+        scale = scale_bar(scene, map_obj, shown)
+        shown.update(scale)
         cam, (width, height) = frame_camera(scene, map_obj, shown, size)
         r, shading = scene.render, scene.display.shading
         hidden = [o for o in scene.objects if o not in shown and o is not cam and not o.hide_render]
@@ -153,13 +239,14 @@ def render_map(scene, map_obj, path: Path, size: int = 900) -> Path:
         try:
             for owner, name, value in temporary:
                 setattr(owner, name, value)
-            bpy.ops.render.render(write_still=True)
+            with quiet_blender():
+                bpy.ops.render.render(write_still=True)
         finally:
             for owner, name, value in saved:
                 setattr(owner, name, value)
     finally:
         bpy.data.worlds.remove(paper)
-        for obj in (cam, figure):
+        for obj in (cam, figure, *scale):
             if obj is not None:
                 data = obj.data
                 bpy.data.objects.remove(obj)

@@ -148,6 +148,8 @@ def test_stop_step_orientation_map_is_dark_blue_and_renders_whole(addon, bpy, tm
     figure = render_map.figure_mesh(render_map.armature_of(scene, map_obj))
     scene.collection.objects.link(figure)
     shown = {map_obj, *map_obj.children, figure}
+    scale = render_map.scale_bar(scene, map_obj, shown)
+    shown.update(scale)
     cam, (scene.render.resolution_x, scene.render.resolution_y) = render_map.frame_camera(
         scene, map_obj, shown
     )
@@ -178,6 +180,13 @@ def test_stop_step_orientation_map_is_dark_blue_and_renders_whole(addon, bpy, tm
     patch = rgb[int(y0 * h) : int(y1 * h), int(x0 * w) : int(x1 * w)]
     figure_grey = (np.ptp(patch, axis=-1) < 0.08) & (patch.mean(axis=-1) < 0.7)
     assert figure_grey.sum() > 200
+    # The metre scale under the map: dark ink where its bar and its label are
+    bar, label = scale
+    assert label.data.vertices and bar.dimensions.x > 0.09  # a round length: 0.1 m or more
+    for obj in scale:
+        (x0, y0), (x1, y1) = box(obj)
+        patch = rgb[int(y0 * h) : int(y1 * h) + 1, int(x0 * w) : int(x1 * w) + 1]
+        assert patch.mean(axis=-1).min() < 0.2, obj.name
 
 
 def test_start_step_planar_map(addon, sample, bpy, tmp_path):

@@ -149,6 +149,46 @@ def test_picture_shows_cells_forward_up_the_start_and_a_legend():
         assert (legend == colour).all(axis=-1).any()
 
 
+def test_picture_reads_alone_labels_marks_and_a_metre_scale():
+    """Every legend swatch has its label written beside it, the start pose and the undeformed
+    end are named, and a bar under the cells is as long as the length written beside it."""
+    quality, png = core("quality"), core("png")
+    nc = quality.NOT_COVERED
+    cmap = planar_from_cells(quality, [[0, 7, nc, nc], [nc, nc, nc, 4]])  # 0.25 m cells
+    image = png.map_image(cmap, scale=10, end=(0.25, 0.0))
+    ink = (image[..., :3] == 0).all(axis=-1)
+    rows, cols = 20, 40  # the cells' pixels (2 x 4 cells of 10 px)
+    labels = [label for label, _ in cmap.legend()] + [png.EMPTY_LABEL]
+    labels += [png.START_LABEL, png.END_LABEL]
+    found = []
+    for label in labels:  # each label drawn once, right of the cells
+        mask = png.text_mask(label)
+        hits = [
+            (top, left)
+            for top in range(image.shape[0] - mask.shape[0] + 1)
+            for left in range(cols, image.shape[1] - mask.shape[1] + 1, 1)
+            if ink[top, left : left + mask.shape[1]][mask[0]].all()
+            and (ink[top : top + mask.shape[0], left : left + mask.shape[1]] == mask).all()
+        ]
+        assert len(hits) == 1, label
+        found.append(hits[0])
+    assert [t for t, _ in found] == sorted(t for t, _ in found)  # in legend order, top down
+    # the scale: 40 px a metre (10 px per 0.25 m cell); the longest 1-2-5 length within half
+    # the cells' width is 50 cm, 20 px
+    bar_rows = [r for r in range(rows, image.shape[0]) if ink[r, :cols].sum() >= 20]
+    assert bar_rows, "no scale bar under the cells"
+    run = np.flatnonzero(ink[bar_rows[0], :cols])
+    assert run[-1] - run[0] + 1 == 20
+    mask = png.text_mask("50 cm")
+    assert any(
+        (ink[t : t + mask.shape[0], c : c + mask.shape[1]] == mask).all()
+        for t in range(rows, image.shape[0] - mask.shape[0] + 1)
+        for c in range(run[-1], image.shape[1] - mask.shape[1] + 1)
+    )
+    assert png.nice_length(0.7) == 0.5 and png.nice_length(3.0) == 2.0
+    assert png.metre_label(2.0) == "2 m" and png.metre_label(0.05) == "5 cm"
+
+
 def test_save_and_load_a_planar_map(tmp_path):
     mapfiles, quality = core("mapfiles"), core("quality")
     cmap = planar_from_cells(quality, [[0, 1, -1], [5, 7, 2]])

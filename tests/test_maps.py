@@ -187,3 +187,19 @@ def test_dark_blue_cells_are_valid_when_baked(addon, sample, bpy):
                 assert gap.min() > radii[a] + radii[b], (params, a, b)
             obj.animation_data.action = source  # the next cell starts from the source again
             obj.animation_data.action_slot = source.slots[0]
+
+
+def test_blender_s_headless_egl_noise_is_kept_out_of_the_output(addon, capfd):
+    """Lines Blender's C code writes to the process's stderr: its EGL complaints are dropped,
+    anything else passes through."""
+    import os
+
+    import render_map
+
+    with render_map.quiet_blender():
+        os.write(2, b"EGL Error (0x3009): EGL_BAD_MATCH: Arguments are inconsistent\n")
+        os.write(2, b"a real problem\n")
+        os.write(1, b"00:09.198  render           | Saved: 'x.png'\nwrote x.png\n")
+    out, err = capfd.readouterr()
+    assert "EGL" not in err and "a real problem" in err
+    assert "Saved:" not in out and "wrote x.png" in out

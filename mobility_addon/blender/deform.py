@@ -12,7 +12,7 @@ from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
-from ..core.words import shortfall_summary
+from ..core.words import placement_words, shortfall_summary
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
@@ -42,10 +42,10 @@ class DeformResult:
     def describe(self) -> str:
         x, y, theta = self.placement
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
+        where = placement_words(x, y, theta)
         return (
-            "Baked '%s' on frames %d-%d, where the clip has its cycle: end placement %.3f m "
-            "forward, %.3f m right, facing %+.1f deg from the cycle's start; %s"
-            % (self.action.name, *self.frames, y, x, np.degrees(theta), ik)
+            "Baked '%s' on frames %d-%d, where the clip has its cycle: end placement %s of the "
+            "cycle's start; %s" % (self.action.name, *self.frames, where, ik)
         )
 
 

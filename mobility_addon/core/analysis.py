@@ -316,7 +316,7 @@ def format_report(a: ClipAnalysis) -> str:
     return in_place + (
         "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3g m, "
         "displacement %.3g m forward, %.3g m right, yaw change %+.1f deg; leg %.3g m, contacts "
-        "below %.3g m and %.3g m/s. Contacts (%s): %s. %s Holds: %s."
+        "below %.3g m and %.3g m/s. Contacts (%s): %s. %s. Holds: %s."
         % (
             a.clip.name,
             a.frame(0),
@@ -333,7 +333,7 @@ def format_report(a: ClipAnalysis) -> str:
             a.settings.contacts.enter_speed,
             "markers" if a.contacts_from_markers else "detected",
             contacts,
-            c.reason,
+            c.reason.rstrip(". ") or "Cycle frames %d-%d" % (a.frame(c.start), a.frame(c.end)),
             describe(list(a.controllers), a.clip.frames) or "no controller found",
         )
     )
