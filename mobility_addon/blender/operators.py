@@ -21,6 +21,7 @@ from . import (
     follow,
     library,
     plan,
+    preview,
     progress,
     properties,
     steer,
@@ -662,6 +663,59 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         self._job.cancel(context)
 
 
+class MOBILITY_OT_preview_target(bpy.types.Operator):
+    bl_idname = "mobility.preview_target"
+    bl_label = "Preview Target"
+    bl_description = (
+        "Show live, as you move the target object, where the feet of Step to Target or Plan "
+        "to Target would land, the map cell's colour under the target and the report line; "
+        "Enter bakes it, Esc leaves everything as it was"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    target: StringProperty(
+        name="Target", description="Object marking the end placement (its local +Y is the facing)"
+    )
+    mode: EnumProperty(
+        name="Preview",
+        description="Which result to preview",
+        items=(
+            ("STEP", "Step", "Step to Target: one deformed cycle, where the clip has it"),
+            ("PLAN", "Plan", "Plan to Target: dark-blue steps from where the character stands"),
+        ),
+        default="STEP",
+    )
+
+    _job = None
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        """Without a window (``blender -b``, a script) there is no target to move live."""
+        self.report(
+            {"ERROR"},
+            "Preview Target is interactive: start it in the 3D viewport; in a script use "
+            "Step to Target or Plan to Target (mobility_cli.py step-to / plan-to)",
+        )
+        return {"CANCELLED"}
+
+    def invoke(self, context, event):
+        obj = context.active_object
+
+        def make():
+            return preview.PreviewJob(obj, _named_object(self.target), self.mode)
+
+        return _start_job(self, context, make)
+
+    def modal(self, context, event):
+        return self._job.step(context, event, self.report)
+
+    def cancel(self, context):
+        self._job.cancel(context)
+
+
 classes = (
     MOBILITY_OT_analyze_clip,
     MOBILITY_OT_guess_bone_map,
@@ -682,5 +736,6 @@ classes = (
     MOBILITY_OT_library_import,
     MOBILITY_OT_coverage_map,
     MOBILITY_OT_steer,
+    MOBILITY_OT_preview_target,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,5 +1,5 @@
-"""The steering overlay in the 3D viewport: a POST_VIEW draw handler with the gpu module.
-Imported only when Blender has a UI (``bpy.app.background`` is false)."""
+"""The steering and target-preview overlays in the 3D viewport: POST_VIEW draw handlers with
+the gpu module. Imported only when Blender has a UI (``bpy.app.background`` is false)."""
 
 from __future__ import annotations
 
@@ -58,4 +58,43 @@ class SteerOverlay:
             shader.uniform_float("lineWidth", line)
             shader.uniform_float("color", colour)
             batch.draw(shader)
+        gpu.state.blend_set("NONE")
+
+
+class PreviewOverlay(SteerOverlay):
+    """Preview Target: crosses where the feet would touch down, and a square of the map's
+    class colour under the target (its outline alone when there is no map cell there);
+    `geometry()` gives (footprints (K, 3), target (3,) or None, RGBA or None), world."""
+
+    def _draw(self) -> None:
+        footprints, target, colour = self.geometry()
+        shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+        _, _, width, height = gpu.state.viewport_get()
+        shader.uniform_float("viewportSize", (width, height))
+        gpu.state.blend_set("ALPHA")
+        gpu.state.depth_test_set("NONE")
+        lift = np.array([0.0, 0.0, 0.003])  # over a map on the floor
+        parts = [("LINES", _crosses(footprints + lift, 0.05), FOOTHOLD, 3.0)]
+        if target is not None:
+            corners = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0], [-1, -1, 0]])
+            square = target + lift + 0.15 * corners
+            parts.append(("LINE_STRIP", square, END if colour is None else tuple(colour), 6.0))
+        for kind, points, rgba, line in parts:
+            if len(points) < 2:
+                continue
+            batch = batch_for_shader(shader, kind, {"pos": points.astype(np.float32).tolist()})
+            shader.uniform_float("lineWidth", line)
+            shader.uniform_float("color", rgba)
+            batch.draw(shader)
+        if target is not None and colour is not None:  # the cell's colour, filled
+            fill = gpu.shader.from_builtin("UNIFORM_COLOR")
+            tris = (
+                target
+                + lift
+                + 0.15
+                * np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, -1, 0], [1, 1, 0], [-1, 1, 0]])
+            )
+            batch = batch_for_shader(fill, "TRIS", {"pos": tris.astype(np.float32).tolist()})
+            fill.uniform_float("color", tuple(colour))
+            batch.draw(fill)
         gpu.state.blend_set("NONE")

@@ -170,6 +170,11 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         op.keep_speed = d.keep_speed
         op = row.operator("mobility.plan_to_target", icon="TRACKING_FORWARDS")
         op.target = d.target.name if d.target else ""
+        row = layout.row(align=True)
+        row.enabled = d.target is not None
+        for mode, text in (("STEP", "Preview Step"), ("PLAN", "Preview Plan")):
+            op = row.operator("mobility.preview_target", text=text, icon="HIDE_OFF")
+            op.target, op.mode = (d.target.name if d.target else ""), mode
 
 
 class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
