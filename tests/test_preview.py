@@ -215,3 +215,34 @@ def test_preview_without_a_window_points_to_step_and_plan(addon, bpy, walk):
     for mode in ("INVOKE_DEFAULT", "EXEC_DEFAULT"):
         with pytest.raises(RuntimeError, match=r"interactive.*step-to / plan-to"):
             bpy.ops.mobility.preview_target(mode, target="Goal")
+
+
+def test_the_preview_shows_the_planar_map_s_class_under_the_target(addon, bpy, walk):
+    """With the clip's planar map in the scene: the class of the cell the target stands on (the
+    map object's own attribute), in the report line and as the colour drawn under it."""
+    coverage, grid = submodule(addon, "blender.coverage"), submodule(addon, "core.grid")
+    quality = submodule(addon, "core.quality")
+    map_obj, cmap, _ = coverage.coverage_map(
+        walk, bpy.context.scene, "PLANAR", request=grid.MapRequest(samples=(16, 32))
+    )
+    controller = submodule(addon, "blender.analysis").build_controller(walk).controller
+    cycle_start = controller.trajectory.matrices()[0]
+    end = controller.end_placement(0.0, 0.0, 0.0)  # the undeformed end: dark blue (DESIGN 9)
+    rows, cols = np.nonzero(cmap.covered & (cmap.classes != quality.VALID))
+    g = cmap.grid  # and the centre of a covered cell of another class
+    other = (g.x0 + (cols[0] + 0.5) * g.cell, g.y0 + (rows[0] + 0.5) * g.cell, 0.0)
+    for placement, wanted in ((end, quality.VALID), (other, None)):
+        target = place_target(bpy, cycle_start, placement)
+        row, col, inside = cmap.grid.locate(np.array(placement[:2]))
+        assert inside
+        expected = int(cmap.classes[row, col])
+        assert expected == wanted if wanted is not None else expected != quality.VALID
+        drive = Driver(addon, bpy, walk, target, "STEP")
+        shown = drive.job.preview
+        assert shown.cell == expected
+        described = submodule(addon, "core.preview").describe_cell(expected)
+        assert described in drive.context.area.headers[-1]
+        _, _, colour = drive.job.geometry()
+        np.testing.assert_array_equal(colour, quality.CLASS_COLOURS[expected])
+        drive.send(press("ESC"))
+    assert map_obj.name in bpy.data.objects
