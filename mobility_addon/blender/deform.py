@@ -155,12 +155,10 @@ def step_to_placement(
     wanted = np.asarray(wanted, dtype=float)
     solution = built.controller.solve_placement(wanted, limits)
     if not solution.reachable and not go_nearest:
-        x, y, theta = solution.placement
         raise MobilityError(
-            "%s (%.2f m forward, %.2f m right, facing %+.0f deg) is out of this clip's reach; "
-            "the nearest reachable placement is %.2f m forward, %.2f m right, facing %+.0f deg "
-            "(enable Go Nearest to bake it)"
-            % (label, wanted[1], wanted[0], np.degrees(wanted[2]), y, x, np.degrees(theta))
+            "%s (from the cycle's start: %s) is out of this clip's reach; the nearest reachable "
+            "placement is %s (enable Go Nearest to bake it)"
+            % (label, placement_words(*wanted), placement_words(*solution.placement))
         )
     settings = DeformSettings(
         float(solution.stretch),

@@ -27,7 +27,7 @@ from ..core.stepsets import step_set
 from ..core.trajectory import ground_matrices, relative_placement
 from ..core.words import count
 from .analysis import build_controller
-from .steps import generate_steps
+from .steps import generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -44,10 +44,11 @@ class FollowCurveResult:
 
     def describe(self) -> str:
         parts = [
-            "Baked '%s': %s along '%s' (%.2f m) planned in %.0f ms"
+            "Baked '%s': %s %s, along '%s' (%.2f m), planned in %.0f ms"
             % (
                 self.action.name,
                 count(len(self.follow.schedule), "cycle"),
+                starts(self.action, "on the curve's first point"),
                 self.curve,
                 self.follow.length,
                 1000 * self.follow.seconds,

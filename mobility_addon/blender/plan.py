@@ -17,7 +17,7 @@ from ..core.words import count
 from . import library
 from .analysis import build_controller
 from .deform import target_placement
-from .steps import generate_steps
+from .steps import generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -40,15 +40,19 @@ class PlanResult:
             % (k + 1, s.controller, s.params[0], np.degrees(s.params[1]), np.degrees(s.params[2]))
             for k, s in enumerate(self.plan.steps)
         )
-        return "Baked '%s': %s planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s" % (
-            self.action.name,
-            count(len(self.plan.steps), "step"),
-            over,
-            1000 * self.plan.seconds,
-            1000 * self.miss[0],
-            np.degrees(self.miss[1]),
-            "the target",
-            steps,
+        return (
+            "Baked '%s': %s %s, planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s"
+            % (
+                self.action.name,
+                count(len(self.plan.steps), "step"),
+                starts(self.action),
+                over,
+                1000 * self.plan.seconds,
+                1000 * self.miss[0],
+                np.degrees(self.miss[1]),
+                "the target",
+                steps,
+            )
         )
 
 

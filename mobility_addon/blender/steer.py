@@ -18,6 +18,7 @@ from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
 from . import analysis, heatmap, keys
+from .steps import starts
 
 KIND = "steered"
 # Real time one tick may catch up at most: after a slow redraw the character goes on from
@@ -106,10 +107,11 @@ class SteerResult:
             if self.shortfall_frames
             else "no IK shortfall"
         )
-        return "Baked '%s': %d frames steered with %d key presses; %s" % (
+        return "Baked '%s': %d frames steered with %s %s; %s" % (
             self.action.name,
             self.frames,
-            self.presses,
+            "%d key press%s" % (self.presses, "" if self.presses == 1 else "es"),
+            starts(self.action),
             ik,
         )
 

@@ -31,12 +31,19 @@ class StepsResult:
 
     def describe(self) -> str:
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
-        return "Baked '%s': %s, %s; %s" % (
+        return "Baked '%s': %s %s; %s" % (
             self.action.name,
             count(self.cycles, "cycle"),
-            count(self.frames, "frame"),
+            starts(self.action),
             ik,
         )
+
+
+def starts(action, where: str = "where the character stands") -> str:
+    """'on frames 1-112, starting where the character stands on frame 1' (or `where`): where
+    a result that walks is."""
+    first, last = (round(f) for f in action.frame_range)
+    return "on frames %d-%d, starting %s on frame %d" % (first, last, where, first)
 
 
 def chain(
