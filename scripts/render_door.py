@@ -17,6 +17,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 from mobility_cli import addon_package
+from render_map import quiet_blender
 
 ROOT = Path(__file__).resolve().parent.parent
 SIDES = 12  # faces around a capsule
@@ -96,7 +97,7 @@ def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
     door.hide_render = True  # its copies show it at each frame
     # from high above the approach, to the free edge's side: the walk up to the door, the hand
     # on the handle, the door swinging open and the walk beyond
-    start = controller.trajectory.matrices()[0][:3, 3]
+    start = controller.first_ground[:3, 3]  # where the walk starts
     goal = np.array(bpy.data.objects["Goal"].matrix_world.translation)
     target = Vector((start + goal) / 2 + [0.0, 0.0, 0.5])
     along = door.matrix_world.col[0].xyz.normalized()
@@ -120,7 +121,8 @@ def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
     shading.light, shading.color_type = "STUDIO", "OBJECT"
     shading.show_shadows = True
     scene.view_settings.view_transform = "Standard"
-    bpy.ops.render.render(write_still=True)
+    with quiet_blender():
+        bpy.ops.render.render(write_still=True)
     return path
 
 
