@@ -26,7 +26,7 @@ COLUMNS = (
 STYLE = """body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}
 td,th{border:1px solid #ccc;padding:3px 6px;text-align:left;vertical-align:middle}
 tr.refused td{background:#fff4d6}tr.failed td,tr.not-done td{background:#fde2e2}
-img{width:96px;image-rendering:pixelated}"""
+img{width:240px}"""
 
 
 def _seconds(record: dict, name: str) -> str:
