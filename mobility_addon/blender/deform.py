@@ -37,7 +37,7 @@ class DeformResult:
     max_shortfall: float
     shortfall_frames: int
     settings: DeformSettings
-    frames: tuple[int, int] = (0, 0)  # the result's first and last scene frames
+    frames: tuple[int, int]  # the result's first and last scene frames
 
     def describe(self) -> str:
         x, y, theta = self.placement

@@ -7,6 +7,8 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from ..core.grid import MapGrid
+
 COLLECTION = "Mobility Maps"
 COLOUR = "quality"  # the colour attribute the material and Solid mode show
 MAP_TAG = "mobility_map"  # custom property on map objects: "<clip>|<kind>"
@@ -184,3 +186,31 @@ def build_map_objects(scene, cmap, name: str, tag: str, start_matrix) -> bpy.typ
     _legend(name, cmap.legend(), grid.cell, x_max + 2 * grid.cell, y_max, coll, obj, tag)
     _start_marker(name, grid.cell, coll, obj, tag)
     return obj
+
+
+def planar_cells(clip_name: str):
+    """(grid, classes (rows, cols), the map object's world matrix) of a clip's planar map in
+    the scene, read from the map object itself, or None without one."""
+    tag = "%s|PLANAR" % clip_name
+    obj = next(
+        (
+            o
+            for o in bpy.data.objects
+            if o.get(MAP_TAG) == tag and o.type == "MESH" and "class" in o.data.attributes
+        ),
+        None,
+    )
+    if obj is None:
+        return None
+    mesh = obj.data
+    co = np.empty(3 * len(mesh.vertices), dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    xs, ys = np.unique(co[0::3]), np.unique(co[1::3])
+    classes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.attributes["class"].data.foreach_get("value", classes)
+    rows, cols = len(ys) - 1, len(xs) - 1
+    if rows < 1 or cols < 1 or rows * cols != len(classes):
+        return None  # not a planar grid (a volume's layers, or edited by hand)
+    cell = float(xs[-1] - xs[0]) / cols
+    grid = MapGrid(float(xs[0]), float(ys[0]), cell, rows, cols)
+    return grid, classes.reshape(rows, cols), np.array(obj.matrix_world)

@@ -12,7 +12,6 @@ import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
-from ..core.grid import MapGrid
 from ..core.preview import PLAN, STEP, cell_under, plan_preview, step_preview
 from ..core.quality import CLASS_COLOURS
 from ..core.stepsets import step_set
@@ -24,34 +23,6 @@ POLL = 0.1  # s between looks at the target
 BAKE_KEYS = ("RET", "NUMPAD_ENTER")
 KEY_HELP = "Preview Target: move the target (G, R); Enter bakes, Esc leaves everything as it was"
 log = logging.getLogger(__name__)
-
-
-def planar_cells(controller):
-    """(grid, classes (rows, cols), map object's world matrix) of the clip's planar map in
-    "Mobility Maps", or None without one."""
-    tag = "%s|PLANAR" % controller.analysis.clip.name
-    obj = next(
-        (
-            o
-            for o in bpy.data.objects
-            if o.get(heatmap.MAP_TAG) == tag and o.type == "MESH" and "class" in o.data.attributes
-        ),
-        None,
-    )
-    if obj is None:
-        return None
-    mesh = obj.data
-    co = np.empty(3 * len(mesh.vertices), dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    xs, ys = np.unique(co[0::3]), np.unique(co[1::3])
-    classes = np.empty(len(mesh.polygons), dtype=np.int32)
-    mesh.attributes["class"].data.foreach_get("value", classes)
-    rows, cols = len(ys) - 1, len(xs) - 1
-    if rows < 1 or cols < 1 or rows * cols != len(classes):
-        return None  # not a planar grid (edited by hand)
-    cell = float(xs[-1] - xs[0]) / cols
-    grid = MapGrid(float(xs[0]), float(ys[0]), cell, rows, cols)
-    return grid, classes.reshape(rows, cols), np.array(obj.matrix_world)
 
 
 class TargetPreviewer:
@@ -68,7 +39,7 @@ class TargetPreviewer:
         c = self.controller
         # Step to Target lands where the clip has its cycle; a plan starts where it stands
         self.origin = c.trajectory.matrices()[0] if mode == STEP else c.first_ground
-        self.cells = planar_cells(c)
+        self.cells = heatmap.planar_cells(c.analysis.clip.name)
         self.sets, self.controllers = (), {}
         if mode == PLAN:
             scene = bpy.context.scene

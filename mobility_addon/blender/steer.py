@@ -13,7 +13,6 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.errors import MobilityError
-from ..core.grid import MapGrid
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
@@ -40,28 +39,8 @@ log = logging.getLogger(__name__)
 
 def planar_region(controller) -> ValidRegion | None:
     """The dark-blue cells of the clip's planar map in "Mobility Maps", if there is one."""
-    tag = "%s|PLANAR" % controller.analysis.clip.name
-    grid_obj = next(
-        (
-            o
-            for o in bpy.data.objects
-            if o.get(heatmap.MAP_TAG) == tag and o.type == "MESH" and "class" in o.data.attributes
-        ),
-        None,
-    )
-    if grid_obj is None:
-        return None
-    mesh = grid_obj.data
-    co = np.empty(3 * len(mesh.vertices), dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    xs, ys = np.unique(co[0::3]), np.unique(co[1::3])
-    classes = np.empty(len(mesh.polygons), dtype=np.int32)
-    mesh.attributes["class"].data.foreach_get("value", classes)
-    rows, cols = len(ys) - 1, len(xs) - 1
-    if rows < 1 or cols < 1 or rows * cols != len(classes):
-        return None  # not a planar grid (a volume's layers, or edited by hand)
-    cell = float(xs[-1] - xs[0]) / cols
-    return ValidRegion.of(MapGrid(float(xs[0]), float(ys[0]), cell, rows, cols), classes)
+    found = heatmap.planar_cells(controller.analysis.clip.name)
+    return None if found is None else ValidRegion.of(*found[:2])
 
 
 def _transforms(owner) -> dict:
