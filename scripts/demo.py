@@ -47,7 +47,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     zip_path = build_extension.build(args.dist)
-    package = install_extension.install(zip_path)
+    with render_map.quiet_blender():
+        package = install_extension.install(zip_path)
     print("installed and enabled %s from %s" % (package.__name__, zip_path.name))
     try:
         run(package, args.blend, out, args.steps, args.maps, not args.no_render)

@@ -27,9 +27,11 @@ BODY = np.array([0.55, 0.57, 0.62])  # the figure's colour, lit from LIGHT
 LIGHT = np.array([0.3, -0.5, 0.81])
 INK = (0.02, 0.02, 0.02, 1.0)  # the scale's colour, as the map legend's labels
 # What Blender prints that a user need not read: its GPU set-up's complaints on a headless
-# machine while the render succeeds, and its log of files read and saved (we say what we wrote)
+# machine while the render succeeds, and its log of files read, saved and installed (we say
+# what we wrote and installed)
 NOISE = re.compile(
-    r"^(EGL Error \(0x[0-9a-fA-F]+\)|[\d:.]+ +(render|blend) +\| |Info: Saved copy as )"
+    r"^(EGL Error \(0x[0-9a-fA-F]+\)|[\d:.]+ +(render|blend) +\| |Info: Saved copy as "
+    r"|STATUS Installed )"
 )
 
 
