@@ -12,7 +12,7 @@ from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
-from ..core.words import shortfall_summary
+from ..core.words import placement_words, shortfall_summary
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
@@ -37,16 +37,15 @@ class DeformResult:
     max_shortfall: float
     shortfall_frames: int
     settings: DeformSettings
+    frames: tuple[int, int]  # the result's first and last scene frames
 
     def describe(self) -> str:
         x, y, theta = self.placement
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
-        return "Baked '%s': end placement %.3f m forward, %.3f m right, facing %+.1f deg; %s" % (
-            self.action.name,
-            y,
-            x,
-            np.degrees(theta),
-            ik,
+        where = placement_words(x, y, theta)
+        return (
+            "Baked '%s' on frames %d-%d, where the clip has its cycle: end placement %s of the "
+            "cycle's start; %s" % (self.action.name, *self.frames, where, ik)
         )
 
 
@@ -98,6 +97,7 @@ def deform_object(
         max_shortfall=float(pose.shortfall.max()),
         shortfall_frames=int(np.any(pose.shortfall > tolerance, axis=-1).sum()),
         settings=settings,
+        frames=(round(motion.frames[0]), round(motion.frames[-1])),
     )
     log.info("%s (%s)", result.describe(), settings)
     if report is not None:
@@ -105,8 +105,9 @@ def deform_object(
     return result
 
 
-def target_placement(controller: Controller, target_obj) -> np.ndarray:
-    """A target object's floor position and facing (its local +Y) in the clip's start frame."""
+def target_placement(controller: Controller, target_obj, origin=None) -> np.ndarray:
+    """A target object's floor position and facing (its local +Y) in the ground frame `origin`
+    (4, 4): by default the cycle's start frame, where a Deform result lands."""
     m = np.array(target_obj.matrix_world)
     facing = m[:3, 1]
     if np.hypot(facing[0], facing[1]) < 1e-6:
@@ -115,8 +116,10 @@ def target_placement(controller: Controller, target_obj) -> np.ndarray:
             "that +Y points the way the character should face" % target_obj.name
         )
     theta = np.arctan2(-facing[0], facing[1])
-    traj = controller.trajectory
-    rel = relative_placement(traj.xy[0], traj.theta[0], m[:2, 3], theta)
+    if origin is None:
+        origin = controller.trajectory.matrices()[0]
+    origin_theta = np.arctan2(origin[1, 0], origin[0, 0])
+    rel = relative_placement(origin[:2, 3], origin_theta, m[:2, 3], theta)
     rel[2] = np.angle(np.exp(1j * rel[2]))
     return rel
 
@@ -152,12 +155,10 @@ def step_to_placement(
     wanted = np.asarray(wanted, dtype=float)
     solution = built.controller.solve_placement(wanted, limits)
     if not solution.reachable and not go_nearest:
-        x, y, theta = solution.placement
         raise MobilityError(
-            "%s (%.2f m forward, %.2f m right, facing %+.0f deg) is out of this clip's reach; "
-            "the nearest reachable placement is %.2f m forward, %.2f m right, facing %+.0f deg "
-            "(enable Go Nearest to bake it)"
-            % (label, wanted[1], wanted[0], np.degrees(wanted[2]), y, x, np.degrees(theta))
+            "%s (from the cycle's start: %s) is out of this clip's reach; the nearest reachable "
+            "placement is %s (enable Go Nearest to bake it)"
+            % (label, placement_words(*wanted), placement_words(*solution.placement))
         )
     settings = DeformSettings(
         stretch=float(solution.stretch),

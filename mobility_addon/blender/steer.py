@@ -13,11 +13,11 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.errors import MobilityError
-from ..core.grid import MapGrid
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
 from . import analysis, heatmap, keys
+from .steps import starts
 
 KIND = "steered"
 # Real time one tick may catch up at most: after a slow redraw the character goes on from
@@ -39,28 +39,8 @@ log = logging.getLogger(__name__)
 
 def planar_region(controller) -> ValidRegion | None:
     """The dark-blue cells of the clip's planar map in "Mobility Maps", if there is one."""
-    tag = "%s|PLANAR" % controller.analysis.clip.name
-    grid_obj = next(
-        (
-            o
-            for o in bpy.data.objects
-            if o.get(heatmap.MAP_TAG) == tag and o.type == "MESH" and "class" in o.data.attributes
-        ),
-        None,
-    )
-    if grid_obj is None:
-        return None
-    mesh = grid_obj.data
-    co = np.empty(3 * len(mesh.vertices), dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    xs, ys = np.unique(co[0::3]), np.unique(co[1::3])
-    classes = np.empty(len(mesh.polygons), dtype=np.int32)
-    mesh.attributes["class"].data.foreach_get("value", classes)
-    rows, cols = len(ys) - 1, len(xs) - 1
-    if rows < 1 or cols < 1 or rows * cols != len(classes):
-        return None  # not a planar grid (a volume's layers, or edited by hand)
-    cell = float(xs[-1] - xs[0]) / cols
-    return ValidRegion.of(MapGrid(float(xs[0]), float(ys[0]), cell, rows, cols), classes)
+    found = heatmap.planar_cells(controller.analysis.clip.name)
+    return None if found is None else ValidRegion.of(*found[:2])
 
 
 def _transforms(owner) -> dict:
@@ -106,10 +86,11 @@ class SteerResult:
             if self.shortfall_frames
             else "no IK shortfall"
         )
-        return "Baked '%s': %d frames steered with %d key presses; %s" % (
+        return "Baked '%s': %d frames steered with %s %s; %s" % (
             self.action.name,
             self.frames,
-            self.presses,
+            "%d key press%s" % (self.presses, "" if self.presses == 1 else "es"),
+            starts(self.action),
             ik,
         )
 
@@ -125,7 +106,7 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
     controller = session.controller
     parts = session.motion()
     t = len(parts["world"])
-    motion = keys.Motion(frames=controller.clip.frames[0] + np.arange(t, dtype=float), **parts)
+    motion = keys.Motion(frames=controller.first_frame + np.arange(t, dtype=float), **parts)
     built = analysis.BuiltController(controller, source, slot)
     action = keys.bake(obj, built, motion, KIND, list(range(len(controller.clip.skeleton.names))))
     action["mobility_keys"] = ",".join("%d:%s" % p for p in session.presses)
@@ -143,10 +124,11 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
 
 
 def new_session(obj, settings: SteerSettings, chain: ChainSettings = ChainSettings()):
-    """A steering session of the armature's controller; `chain` holds the streamer's settings
-    (the lean into turns, say)."""
+    """A steering session of the armature's controller, from where the character stands on
+    the clip's first frame; `chain` holds the streamer's settings (the lean into turns, say)."""
     controller = analysis.build_controller(obj).controller
-    return SteeringSession(controller, settings, planar_region(controller), chain)
+    region = planar_region(controller)
+    return SteeringSession(controller, settings, region, chain, controller.first_ground)
 
 
 def steer_headless(
