@@ -112,6 +112,71 @@ def test_one_action_on_two_armatures_keeps_both_results(addon, sample, bpy):
     assert result_a["mobility_parameters"]["stretch"] == pytest.approx(0.2)
 
 
+def goal_at(bpy, addon, obj, forward, right, facing_deg=0.0, name="Goal"):
+    """An Empty at a placement in the clip's start frame (facing its +Y)."""
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    world = controller.trajectory.matrices()[0] @ np.array([right, forward, 0.0, 1.0])
+    goal = bpy.data.objects.new(name, None)
+    bpy.context.scene.collection.objects.link(goal)
+    goal.location = (world[0], world[1], 0.0)
+    goal.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + facing_deg * DEG)
+    bpy.context.view_layer.update()
+    return goal
+
+
+def test_every_result_survives_a_save_whatever_is_assigned(addon, sample, bpy, tmp_path):
+    """Deform, Step to Target, Steps, Plan to Target, save, reopen: the source and every result
+    are there with their keys (only the last is assigned), each under its own name."""
+    obj = open_walk(sample)
+    armature = obj.name
+    goal_at(bpy, addon, obj, 1.5, 0.2)
+    assert bpy.ops.mobility.deform_clip(stretch=0.2) == {"FINISHED"}
+    assert bpy.ops.mobility.step_to_target(target="Goal") == {"FINISHED"}
+    assert bpy.ops.mobility.generate_steps(count=2) == {"FINISHED"}
+    assert bpy.ops.mobility.plan_to_target(target="Goal") == {"FINISHED"}
+    names = ["ACCAD_Walk", "ACCAD_Walk [deformed]", "ACCAD_Walk [plan]"]
+    names += ["ACCAD_Walk [step to target]", "ACCAD_Walk [steps]"]
+    before = scene_state(bpy)[0]
+    assert sorted(before) == names  # Step to Target did not replace Deform's result
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert scene_state(bpy)[0] == before
+    assert bpy.data.objects[armature].animation_data.action.name == "ACCAD_Walk [plan]"
+    deformed = bpy.data.actions["ACCAD_Walk [deformed]"]
+    assert deformed["mobility_parameters"]["stretch"] == pytest.approx(0.2)
+    assert all(bpy.data.actions[n].use_fake_user for n in names[1:])
+    assert not bpy.data.actions["ACCAD_Walk"].use_fake_user  # the user's own is left as it was
+
+
+def test_a_renamed_armature_keeps_one_result(addon, sample, bpy):
+    obj = open_walk(sample)
+    assert bpy.ops.mobility.deform_clip(stretch=0.2) == {"FINISHED"}
+    obj.name = "Walker"
+    assert bpy.ops.mobility.deform_clip(turn=10 * DEG) == {"FINISHED"}
+    assert sorted(a.name for a in bpy.data.actions) == ["ACCAD_Walk", "ACCAD_Walk [deformed]"]
+    result = obj.animation_data.action
+    assert result["mobility_object"] == "Walker"
+    assert result["mobility_parameters"]["turn"] == pytest.approx(10 * DEG)
+    # renamed with its source assigned again: the result is still the armature's
+    obj.animation_data.action = bpy.data.actions["ACCAD_Walk"]
+    obj.name = "Strider"
+    assert bpy.ops.mobility.deform_clip(turn=-10 * DEG) == {"FINISHED"}
+    assert sorted(a.name for a in bpy.data.actions) == ["ACCAD_Walk", "ACCAD_Walk [deformed]"]
+    assert all(a.users for a in bpy.data.actions)
+
+
+def test_a_deleted_armature_is_not_kept_by_its_results(addon, sample, bpy, tmp_path):
+    obj = open_walk(sample)
+    bpy.ops.mobility.deform_clip(stretch=0.2)
+    bpy.data.objects.remove(obj)
+    path = tmp_path / "deleted.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert not [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert "ACCAD_Walk [deformed]" in bpy.data.actions  # the result is kept, for reuse
+
+
 def test_a_map_whose_folder_cannot_be_written_leaves_nothing(addon, sample, bpy, tmp_path):
     open_walk(sample)
     blocker = tmp_path / "a file"

@@ -17,6 +17,8 @@ from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
 log = logging.getLogger(__name__)
+DEFORM_KIND = "deformed"  # `<action> [deformed]`
+STEP_KIND = "step to target"  # Step to Target's own result: it never replaces Deform's
 
 
 @dataclass(frozen=True)
@@ -51,9 +53,14 @@ class DeformResult:
 
 
 def deform_object(
-    obj, settings: DeformSettings, report=None, built: BuiltController | None = None
+    obj,
+    settings: DeformSettings,
+    report=None,
+    built: BuiltController | None = None,
+    kind: str = DEFORM_KIND,
 ) -> DeformResult:
-    """Deform and bake; `built` is the armature's controller when the caller has it already."""
+    """Deform and bake into `<action> [kind]`; `built` is the armature's controller when the
+    caller has it already."""
     built = built or build_controller(obj)
     controller = built.controller
     ParameterLimits().check(
@@ -80,7 +87,7 @@ def deform_object(
         retime(controller.clip.frames),
         controller.contacts.intervals,
     )
-    action = bake(obj, built, motion, "deformed", controller.written_bones(), retime)
+    action = bake(obj, built, motion, kind, controller.written_bones(), retime)
     action["mobility_parameters"] = {
         "stretch": settings.stretch,
         "turn": settings.turn,
@@ -165,7 +172,7 @@ def step_to_placement(
         float(solution.orientation),
         keep_speed=keep_speed,
     )
-    return deform_object(obj, settings, report, built)
+    return deform_object(obj, settings, report, built, STEP_KIND)
 
 
 def add_root_motion(obj, report=None):

@@ -475,6 +475,7 @@ def _key_door(door_obj, swing: np.ndarray, frames: np.ndarray):
         bpy.data.actions.remove(old)
     closed = door_obj.rotation_euler.z
     action, slot = compat.new_action_for(door_obj, name)
+    action.use_fake_user = True  # kept with the file whatever the door plays (README)
     action["mobility_door_closed"] = closed
     bag = compat.ensure_channelbag(action, slot)
     write_fcurve(bag, "rotation_euler", 2, frames, closed + swing, group="Object Transforms")

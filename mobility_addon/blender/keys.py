@@ -38,11 +38,31 @@ def source_of(action):
 
 def results_of(source, obj=None):
     """Our result actions made from `source` (for the armature `obj`, when given)."""
-    return [
-        a
-        for a in bpy.data.actions
-        if a.get(RESULT_TAG) == source and (obj is None or a.get(RESULT_OBJECT) == obj.name)
-    ]
+    made = [a for a in bpy.data.actions if a.get(RESULT_TAG) == source]
+    return made if obj is None else [a for a in made if _made_for(a, obj, source)]
+
+
+def _made_for(result, obj, source) -> bool:
+    """Whether `result` is the armature `obj`'s: made for an object of its name, or for one
+    renamed since (no object has the name it was made for) when `obj` is the one armature
+    playing `source` (through it or a result of it) or picking it as its clip. The name, not
+    an ID pointer: a pointer would keep a deleted armature in the file."""
+    name = result.get(RESULT_OBJECT) or ""
+    if name == obj.name:
+        return True
+    if bpy.data.objects.get(name) is not None:
+        return False
+    players = [
+        o
+        for o in bpy.data.objects
+        if o.type == "ARMATURE"
+        and (
+            o.mobility.action == source
+            or (o.animation_data and o.animation_data.action
+                and source_of(o.animation_data.action) == source)
+        )
+    ]  # fmt: skip
+    return players == [obj]
 
 
 def unkeyed_values(obj, source) -> dict:
@@ -89,7 +109,9 @@ def prepare_result_action(obj, source, kind: str, source_slot=None):
     action[RESULT_TAG] = source  # a real reference: saving the file keeps the source
     action[RESULT_KIND] = kind
     action[RESULT_OBJECT] = obj.name
-    action.use_fake_user = False
+    # kept with the file whatever is assigned: the user can assign another action, or another
+    # result, and save (README, "Nothing lost")
+    action.use_fake_user = True
     return action, slot
 
 
