@@ -498,3 +498,196 @@ def test_operators_run_twice_leave_one_result_each(addon, sample, bpy):
     assert len({o["mobility_map"] for o in maps}) == 1 and len(bpy.data.meshes) == len(
         [o for o in maps if o.type == "MESH"]
     )
+
+
+# --- library files ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def good_library(addon, tmp_path_factory):
+    """A library.json of the walk's cycle exported by the add-on, and its parsed JSON."""
+    import bpy
+
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    bpy.context.view_layer.objects.active = bpy.data.objects["ACCAD_Walk"]
+    bpy.ops.mobility.analyze_clip()
+    bpy.ops.mobility.library_add()
+    path = tmp_path_factory.mktemp("library") / "lib" / "library.json"
+    assert bpy.ops.mobility.library_export(filepath=str(path)) == {"FINISHED"}
+    return path, json.loads(path.read_text())
+
+
+def library_rows(bpy):
+    return [(e.name, e.step_count, e.frame_start, e.frame_end, len(e["dark_blue"]))
+            for e in bpy.context.scene.mobility_library.entries]  # fmt: skip
+
+
+def with_library(bpy, good_library):
+    """The walk open with the good library imported."""
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    bpy.context.view_layer.objects.active = bpy.data.objects["ACCAD_Walk"]
+    assert bpy.ops.mobility.library_import(filepath=str(good_library[0])) == {"FINISHED"}
+    return library_rows(bpy)
+
+
+DROP = "<drop>"  # a field left out
+
+
+def second_entry(good_library, **changes):
+    """The good library with a second entry, the first's with `changes` (DROP: left out)."""
+    data = json.loads(json.dumps(good_library[1]))
+    entry = dict(data["controllers"][0])
+    for key, value in changes.items():
+        if value == DROP:
+            del entry[key]
+        else:
+            entry[key] = value
+    data["controllers"].append(entry)
+    return data
+
+
+def write_npz(path, rows=5, **columns):
+    arrays = {"stretch_m": np.zeros(rows), "turn_rad": np.zeros(rows)}
+    arrays["orientation_rad"] = np.zeros(rows)
+    arrays.update(columns)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **arrays)
+    return path
+
+
+def npz_entry(good_library, name, **columns):
+    """A second entry whose steps are a new .npz beside library.json."""
+    write_npz(good_library[0].parent / "bad" / name, **columns)
+    return second_entry(good_library, valid_parameters={"steps": "bad/" + name})
+
+
+def refused_import(bpy, good_library, data, match, name="bad.json", raw=None):
+    """Importing `data` (or the bytes `raw`) is refused with one line naming the file and
+    `match`, the library left as it was."""
+    before = with_library(bpy, good_library)
+    path = good_library[0].parent / name
+    if raw is not None:
+        path.write_bytes(raw)
+    else:
+        path.write_text(json.dumps(data))
+    msg = refused(bpy, bpy.ops.mobility.library_import, match, filepath=str(path))
+    assert "\n" not in msg.strip() and name in msg
+    assert library_rows(bpy) == before
+    return msg
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"frames": ["a", 1, 34]}, r"\('ACCAD_Walk'\), 'frames': wants \[first"),
+        ({"frames": [1e12, -5]}, "'frames': wants"),
+        ({"frames": [34, 1]}, "the first before the last"),
+        ({"kind": "FLY"}, "'kind': wants one of CYCLE, START, STOP, STEP"),
+        ({"ends": ["r", "r", "r"]}, "'ends': wants null or the support"),
+        ({"fps": "fast"}, "'fps': wants frames per second"),
+        ({"fps": 0}, "'fps': wants"),
+        ({"leg_length_m": 0}, "'leg_length_m': wants"),
+        ({"skeleton": None}, "'skeleton': wants"),
+        ({"skeleton": {"bones": ["Hips"], "rest_lengths_m": [math.nan]}}, "'rest_lengths_m'"),
+        ({"frames": DROP, "framez": [1, 34]}, "'framez' is not a field of a library entry"),
+        ({"clip": DROP}, "lacks 'clip'"),
+        ({"clip": None}, "'clip': wants text"),
+        ({"action": 5}, "'action': wants a name or null"),
+        ({"valid_parameters": "x.npz"}, "'valid_parameters': wants"),
+        ({"valid_parameters": {"steps": "../../../etc/passwd"}}, "not a path inside"),
+        ({"valid_parameters": {"steps": "/etc/passwd"}}, "not a path inside"),
+    ],
+)
+def test_a_bad_library_entry_changes_nothing(addon, bpy, good_library, changes, match):
+    data = second_entry(good_library, **changes)
+    refused_import(bpy, good_library, data, "bad.json: controller 2.*" + match)
+
+
+def test_a_library_file_with_nan_numbers_is_named(addon, bpy, good_library):
+    data = second_entry(good_library, fps=math.nan)  # json writes NaN, Python reads it
+    refused_import(bpy, good_library, data, r"controller 2 .*'fps': wants .*\(got nan\)")
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ([], "it holds a JSON list, not an object"),
+        (None, "it holds a JSON null"),
+        ({"format": 2, "controllers": 5}, "'controllers' must be a non-empty list"),
+        ({"format": 2, "addon_version": "0.1.0"}, "'controllers' must be a non-empty list"),
+        ({"format": True, "controllers": []}, "not a library file this version can read"),
+        ({"format": 2, "controllers": [5]}, "controller 1 is a JSON number, not an object"),
+    ],
+)
+def test_a_library_file_of_the_wrong_shape(addon, bpy, good_library, data, match):
+    refused_import(bpy, good_library, data, match)
+
+
+def test_a_library_file_that_is_not_json(addon, bpy, good_library):
+    refused_import(bpy, good_library, None, "not valid JSON", raw=b'{"format": 2, "contr')
+    blend = (SAMPLES / "accad_walk.blend").read_bytes()[:4096]
+    refused_import(bpy, good_library, None, "not UTF-8 text", "x.blend", raw=blend)
+
+
+def test_library_parameters_are_read_only_inside_its_folder(addon, bpy, good_library, tmp_path):
+    folder = good_library[0].parent
+    outside = write_npz(tmp_path / "outside.npz")  # a good file, but outside
+    link = folder / "linked.npz"
+    link.unlink(missing_ok=True)
+    link.symlink_to(outside)
+    data = second_entry(good_library, valid_parameters={"steps": "linked.npz"})
+    refused_import(bpy, good_library, data, "'linked.npz' goes through a symbolic link")
+    zero = folder / "zero"
+    zero.unlink(missing_ok=True)
+    zero.symlink_to("/dev/zero")
+    data = second_entry(good_library, valid_parameters={"steps": "zero"})
+    refused_import(bpy, good_library, data, "symbolic link")
+    data = second_entry(good_library, valid_parameters={"steps": str(outside)})
+    refused_import(bpy, good_library, data, "not a path inside the library's folder")
+    data = second_entry(good_library, valid_parameters={"steps": "none.npz"})
+    refused_import(bpy, good_library, data, "none.npz is missing")
+    (folder / "text.npz").write_text("not a zip")
+    data = second_entry(good_library, valid_parameters={"steps": "text.npz"})
+    refused_import(bpy, good_library, data, "text.npz is not a parameter file")
+
+
+@pytest.mark.parametrize(
+    ("columns", "match"),
+    [
+        ({"stretch_m": np.array([0.1, math.nan, 0, 0, 0])}, "stretch_m holds 1 values that are"),
+        ({"turn_rad": np.full(5, 1e9)}, r"turn_rad 1e\+09 rad \(row 0\) is beyond"),
+        ({"orientation_rad": np.zeros(3)}, "must be 1-D number arrays of one length"),
+        ({"stretch_m": np.zeros(0), "turn_rad": np.zeros(0), "orientation_rad": np.zeros(0)},
+         r"no dark-blue parameter sets \(0 rows\)"),
+    ],
+)  # fmt: skip
+def test_library_parameters_with_bad_numbers(addon, bpy, good_library, columns, match):
+    data = npz_entry(good_library, "bad_numbers.npz", **columns)
+    refused_import(bpy, good_library, data, match)
+
+
+def test_a_library_entry_with_too_many_rows_is_thinned_and_says_so(addon, bpy, good_library):
+    library = submodule(addon, "core.library")
+    rows = 3 * library.MAX_ROWS
+    turn = np.linspace(-0.5, 0.5, rows)
+    data = npz_entry(good_library, "many.npz", rows=rows, turn_rad=turn)
+    with_library(bpy, good_library)
+    path = good_library[0].parent / "many.json"
+    path.write_text(json.dumps(data))
+    log = io.StringIO()
+    with contextlib.redirect_stdout(log):
+        assert bpy.ops.mobility.library_import(filepath=str(path)) == {"FINISHED"}
+    entry = bpy.context.scene.mobility_library.entries[1]
+    assert entry.step_count == library.MAX_ROWS
+    kept = np.array(entry["dark_blue"]).reshape(-1, 3)[:, 1]
+    assert kept[0] == pytest.approx(-0.5) and kept[-1] == pytest.approx(0.5)  # evenly, ends too
+
+
+def test_export_after_a_controllers_clip_was_deleted(addon, sample, bpy, tmp_path):
+    open_walk(sample)
+    bpy.ops.mobility.library_add()
+    bpy.data.actions.remove(bpy.data.actions["ACCAD_Walk"])
+    bpy.data.objects.remove(bpy.data.objects["ACCAD_Walk"])
+    path = tmp_path / "library.json"
+    msg = refused(bpy, bpy.ops.mobility.library_export, "has lost its clip", filepath=str(path))
+    assert "remove it" in msg and not path.exists()

@@ -290,6 +290,13 @@ def export_library(scene, path, report=None) -> Path:
     lib = scene.mobility_library
     if not len(lib.entries):
         raise MobilityError("the library is empty: add controllers first (Library > Add)")
+    for entry in lib.entries:
+        if entry.armature is None or entry.action is None:
+            raise MobilityError(
+                "library controller '%s' has lost its %s (deleted); remove it (Library > -) or "
+                "add its clip again, then export"
+                % (entry.name, "clip" if entry.action is None else "armature")
+            )
     entries = library_entries(scene)
     for entry, record in zip(lib.entries, entries):
         npz = path.parent / record.valid_parameters[STEPS_MAP]
@@ -324,7 +331,7 @@ def import_library(scene, path, report=None) -> int:
     """Replace the scene's library with the one in `path`: each entry's armature and clip are
     found in the open file (by name). Nothing changes when an entry cannot be resolved."""
     lib_file = library.load_library(path)
-    resolved = []
+    resolved, thinned = [], []
     for record in lib_file.entries:
         obj = _armature_for(record)
         action = bpy.data.actions.get(record.action or record.clip)
@@ -341,6 +348,10 @@ def import_library(scene, path, report=None) -> int:
                 % (record.clip, record.kind)
             )
         params = lib_file.parameters(record, kind)
+        rows = len(params[library.PARAMETERS[0]])
+        if rows > library.MAX_ROWS:
+            thinned.append("%s %s: %d" % (record.clip, KIND_NAMES[record.kind], rows))
+            params = library.thinned(params)
         resolved.append((record, obj, action, np.stack([params[k] for k in library.PARAMETERS], 1)))
     for record, *_ in resolved:
         why = library.skeleton_mismatch(resolved[0][0].skeleton, record.skeleton)
@@ -351,6 +362,13 @@ def import_library(scene, path, report=None) -> int:
     for record, obj, action, params in resolved:
         _fill(lib, lib.entries.add(), record, obj, action, params)
     lib.active_index = 0
+    message = "Imported %s from %s" % (count(len(resolved), "controller"), path)
+    if thinned:  # the planner's time grows with the rows
+        message += "; dark-blue rows thinned evenly to %d a controller (%s rows)" % (
+            library.MAX_ROWS,
+            ", ".join(thinned),
+        )
+    log.info(message)
     if report is not None:
-        report({"INFO"}, "Imported %s from %s" % (count(len(resolved), "controller"), path))
+        report({"WARNING" if thinned else "INFO"}, message)
     return len(resolved)

@@ -48,11 +48,14 @@ the .blend), so ``library.json`` does not store them.
 from __future__ import annotations
 
 import json
+import math
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .deform import ParameterLimits
 from .errors import MobilityError
 from .quality import VALID
 
@@ -64,6 +67,20 @@ REST_LENGTH_TOLERANCE = 0.01  # chainable skeletons: rest lengths within 1 %
 # m for a 0.9 m leg: the most a planted ball may slide across an undeformed join, half the 1 cm
 # the feet hold within across a plan's joins (the steps' deformations take the other half)
 JOIN_SLIDE = 0.005
+KINDS = ("CYCLE", "START", "STOP", "STEP")
+SUPPORTS = (REST, "l", "r")
+MAP_KINDS = ("steps", "volume", "orientation", "planar")
+# Bounds on what a library file may hold, so that a bad or hostile file is refused before it
+# costs anything: the planner's time grows with a controller's rows (100,000: 5 s a plan), and
+# a controller's own step grid has 13 x 19 x 7 = 1,729 samples at most.
+MAX_ROWS = 10_000  # dark-blue rows kept per controller (more are thinned evenly)
+MAX_FILE_BYTES = 64 << 20  # library.json
+MAX_PARAMETER_BYTES = 256 << 20  # one .npz, unpacked
+MAX_FRAME = 1_048_574  # Blender's last frame
+MAX_BONES = 10_000
+MAX_LEG = 10_000.0  # m
+MAX_FPS = 10_000.0
+STRETCH_LEGS = 10.0  # |stretch| at most this many leg lengths (a cycle's path is 1-4)
 
 
 @dataclass(frozen=True)
@@ -94,10 +111,32 @@ class Library:
     entries: tuple[LibraryEntry, ...]
     addon_version: str
     folder: Path = Path()  # where library.json is: parameter paths are relative to it
+    path: Path = Path("library.json")  # the file, for messages
 
     def parameters(self, entry: LibraryEntry, kind: str) -> dict[str, np.ndarray]:
-        """The dark-blue parameter sets of one of the entry's maps."""
-        return load_parameters(self.folder / entry.valid_parameters[kind])
+        """The dark-blue parameter sets of one of the entry's maps, checked: a regular file
+        inside the library's folder (no symlink), bounded, holding finite parameters within
+        a controller's limits (MobilityError naming the file, the entry and the map)."""
+        where = "%s: controller '%s', 'valid_parameters' %s" % (self.path, entry.clip, kind)
+        path = _inside(self.folder, entry.valid_parameters[kind], where)
+        if not path.is_file():
+            raise MobilityError("%s: %s is missing or not a regular file" % (where, path))
+        try:
+            with zipfile.ZipFile(path) as z:
+                size = sum(i.file_size for i in z.infolist())
+            if size > MAX_PARAMETER_BYTES:
+                raise MobilityError(
+                    "%s: %s unpacks to %d MB, more than the %d MB a controller's parameter "
+                    "sets may take" % (where, path.name, size >> 20, MAX_PARAMETER_BYTES >> 20)
+                )
+            params = load_parameters(path)
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            raise MobilityError(
+                "%s: %s is not a parameter file (.npz with %s): %s"
+                % (where, path.name, ", ".join(PARAMETERS), " ".join(str(exc).split()))
+            ) from None
+        _check_parameters(params, entry.leg_length_m, where)
+        return params
 
 
 def skeleton_mismatch(skeleton: Skeleton, other: Skeleton) -> str:
@@ -199,19 +238,243 @@ def save_library(path, entries, addon_version: str) -> None:
 
 
 def load_library(path) -> Library:
+    """The library in `path`, the whole file checked before anything is made of it: every
+    entry's fields, types and numbers, and every parameter path inside the file's folder. A
+    bad file is one MobilityError naming the file, the entry and the field."""
     path = Path(path)
-    data = json.loads(path.read_text(encoding="utf-8"))
-    if data.get("format") not in READABLE_FORMATS:
-        raise MobilityError("%s is not a library file this version can read" % path)
-    entries = []
-    for e in data["controllers"]:
-        sk = e.pop("skeleton")
-        ends = e.pop("ends", None)
-        entries.append(
-            LibraryEntry(
-                **{**e, "frames": tuple(e["frames"])},
-                skeleton=Skeleton(tuple(sk["bones"]), tuple(sk["rest_lengths_m"])),
-                ends=tuple(ends) if ends is not None else None,
-            )
+    data = _read_json(path)
+    if not isinstance(data, dict):
+        raise MobilityError(
+            "%s is not a library file: it holds a JSON %s, not an object with 'format' and "
+            "'controllers'" % (path, _json_type(data))
         )
-    return Library(tuple(entries), data["addon_version"], path.parent)
+    fmt = data.get("format")
+    if not _is_int(fmt) or fmt not in READABLE_FORMATS:
+        raise MobilityError(
+            "%s is not a library file this version can read ('format' is %s; it reads %s)"
+            % (path, _shown(fmt), " and ".join(map(str, READABLE_FORMATS)))
+        )
+    version = data.get("addon_version", "")
+    if not isinstance(version, str):
+        raise MobilityError("%s: 'addon_version' must be text (got %s)" % (path, _shown(version)))
+    controllers = data.get("controllers")
+    if not isinstance(controllers, list) or not controllers:
+        raise MobilityError(
+            "%s: 'controllers' must be a non-empty list of entries (got %s)"
+            % (path, _shown(controllers))
+        )
+    folder = path.parent
+    entries = tuple(_entry(e, k + 1, path, folder) for k, e in enumerate(controllers))
+    return Library(entries, version, folder, path)
+
+
+_REQUIRED = ("clip", "source", "action", "kind", "frames", "fps", "leg_length_m", "skeleton")
+_OPTIONAL = ("valid_parameters", "object", "ends")
+
+
+def _entry(e, number: int, path: Path, folder: Path) -> LibraryEntry:
+    """One checked entry of a library file (see load_library)."""
+    named = isinstance(e, dict) and isinstance(e.get("clip"), str)
+    where = "%s: controller %d%s" % (path, number, " ('%s')" % e["clip"] if named else "")
+    if not isinstance(e, dict):
+        raise MobilityError("%s is a JSON %s, not an object" % (where, _json_type(e)))
+
+    def bad(name: str, wants: str):
+        raise MobilityError(
+            "%s, '%s': %s (got %s)" % (where, name, wants, _shown(e.get(name, "nothing")))
+        )
+
+    unknown = sorted(set(e) - set(_REQUIRED) - set(_OPTIONAL))
+    if unknown:
+        raise MobilityError(
+            "%s: '%s' is not a field of a library entry (they are %s)"
+            % (where, unknown[0], ", ".join(_REQUIRED + _OPTIONAL))
+        )
+    for name in _REQUIRED:
+        if name not in e:
+            raise MobilityError("%s lacks '%s'" % (where, name))
+    for name in ("clip", "source"):
+        if not isinstance(e[name], str) or (name == "clip" and not e[name]):
+            bad(name, "wants text")
+    for name in ("action", "object"):
+        if e.get(name) is not None and not (isinstance(e[name], str) and e[name]):
+            bad(name, "wants a name or null")
+    if e["kind"] not in KINDS:
+        bad("kind", "wants one of %s" % ", ".join(KINDS))
+    frames = e["frames"]
+    if not (
+        isinstance(frames, list)
+        and len(frames) == 2
+        and all(_is_int(f) and abs(f) <= MAX_FRAME for f in frames)
+        and frames[0] < frames[1]
+    ):
+        bad("frames", "wants [first, last]: two whole frame numbers, the first before the last")
+    if not _number_in(e["fps"], 0.0, MAX_FPS):
+        bad("fps", "wants frames per second, a number above 0 and at most %g" % MAX_FPS)
+    if not _number_in(e["leg_length_m"], 0.0, MAX_LEG):
+        bad("leg_length_m", "wants the leg's length in metres, above 0 and at most %g" % MAX_LEG)
+    skeleton = _skeleton(e["skeleton"], where)
+    maps = e.get("valid_parameters", {})
+    if not isinstance(maps, dict) or not all(
+        k in MAP_KINDS and isinstance(v, str) for k, v in maps.items()
+    ):
+        bad("valid_parameters", "wants {map kind: .npz path}, kinds %s" % ", ".join(MAP_KINDS))
+    for kind, rel in maps.items():
+        _inside(folder, rel, "%s, 'valid_parameters' %s" % (where, kind))
+    ends = e.get("ends")
+    if ends is not None and not (
+        isinstance(ends, list) and len(ends) == 2 and all(x in SUPPORTS for x in ends)
+    ):
+        bad("ends", "wants null or the support at the first and last frame, each of %s"
+            % ", ".join(SUPPORTS))  # fmt: skip
+    return LibraryEntry(
+        clip=e["clip"],
+        source=e["source"],
+        action=e["action"],
+        kind=e["kind"],
+        frames=(int(frames[0]), int(frames[1])),
+        fps=float(e["fps"]),
+        leg_length_m=float(e["leg_length_m"]),
+        skeleton=skeleton,
+        valid_parameters=dict(maps),
+        object=e.get("object"),
+        ends=tuple(ends) if ends is not None else None,
+    )
+
+
+def _skeleton(sk, where: str) -> Skeleton:
+    if not isinstance(sk, dict) or sorted(sk) != ["bones", "rest_lengths_m"]:
+        raise MobilityError(
+            "%s, 'skeleton': wants {'bones': [names], 'rest_lengths_m': [metres]} (got %s)"
+            % (where, _shown(sk))
+        )
+    bones, lengths = sk["bones"], sk["rest_lengths_m"]
+    if not (
+        isinstance(bones, list)
+        and 0 < len(bones) <= MAX_BONES
+        and all(isinstance(b, str) and b for b in bones)
+        and len(set(bones)) == len(bones)
+    ):
+        raise MobilityError(
+            "%s, 'skeleton' 'bones': wants 1 to %d different bone names (got %s)"
+            % (where, MAX_BONES, _shown(bones))
+        )
+    if not (
+        isinstance(lengths, list)
+        and len(lengths) == len(bones)
+        and all(_number_in(x, 0.0, MAX_LEG, low_ok=True) for x in lengths)
+    ):
+        raise MobilityError(
+            "%s, 'skeleton' 'rest_lengths_m': wants one length per bone (%d), each a number "
+            "from 0 to %g m (got %s)" % (where, len(bones), MAX_LEG, _shown(lengths))
+        )
+    return Skeleton(tuple(bones), tuple(float(x) for x in lengths))
+
+
+def _check_parameters(params: dict[str, np.ndarray], leg: float, where: str) -> None:
+    """MobilityError unless the arrays are equal-length 1-D numbers, finite and within a
+    controller's limits (stretch within STRETCH_LEGS leg lengths), with at least one row."""
+    arrays = [params[k] for k in PARAMETERS]
+    if (
+        not all(a.ndim == 1 and a.dtype.kind in "fiu" for a in arrays)
+        or len({len(a) for a in arrays}) != 1
+    ):
+        raise MobilityError(
+            "%s: %s must be 1-D number arrays of one length (got shapes %s)"
+            % (where, ", ".join(PARAMETERS), ", ".join(str(a.shape) for a in arrays))
+        )
+    if not len(arrays[0]):
+        raise MobilityError("%s: no dark-blue parameter sets (0 rows)" % where)
+    limits = ParameterLimits()
+    for name, values, most, unit in (
+        ("stretch_m", arrays[0], STRETCH_LEGS * leg, "m"),
+        ("turn_rad", arrays[1], limits.turn, "rad"),
+        ("orientation_rad", arrays[2], limits.orientation, "rad"),
+    ):
+        finite = np.isfinite(values)
+        if not finite.all():
+            raise MobilityError(
+                "%s: %s holds %d values that are not finite numbers (row %d)"
+                % (where, name, int((~finite).sum()), int(np.argmin(finite)))
+            )
+        worst = int(np.argmax(np.abs(values)))
+        if abs(values[worst]) > most * (1 + 1e-6):
+            raise MobilityError(
+                "%s: %s %.4g %s (row %d) is beyond a controller's %.4g %s"
+                % (where, name, values[worst], unit, worst, most, unit)
+            )
+
+
+def thinned(params: dict[str, np.ndarray], most: int = MAX_ROWS) -> dict[str, np.ndarray]:
+    """At most `most` rows of parameter sets, evenly spaced over the file's order (the planner's
+    time grows with the rows)."""
+    rows = len(params[PARAMETERS[0]])
+    if rows <= most:
+        return params
+    keep = np.linspace(0, rows - 1, most).round().astype(int)
+    return {k: v[keep] for k, v in params.items()}
+
+
+def _inside(folder: Path, rel: str, where: str) -> Path:
+    """`folder / rel` when it stays inside `folder` through no symlink, else MobilityError."""
+    path = folder / rel
+    if not rel or Path(rel).is_absolute() or ".." in Path(rel).parts:
+        raise MobilityError(
+            "%s: '%s' is not a path inside the library's folder %s" % (where, rel, folder)
+        )
+    for part in (path, *path.parents):
+        if part == folder:
+            break
+        if part.is_symlink():
+            raise MobilityError(
+                "%s: '%s' goes through a symbolic link; a library reads only files inside its "
+                "own folder" % (where, rel)
+            )
+    return path
+
+
+def _read_json(path: Path):
+    if not path.is_file():
+        raise MobilityError(
+            "%s: %s" % (path, "a folder, not a library.json" if path.is_dir() else
+                        "no such file" if not path.exists() else "not a regular file")
+        )  # fmt: skip
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise MobilityError(
+            "%s is %d MB, more than a library.json may be (%d MB)"
+            % (path, path.stat().st_size >> 20, MAX_FILE_BYTES >> 20)
+        )
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise MobilityError(
+            "%s is not a library.json: it is not UTF-8 text (a .blend or another binary file?)"
+            % path
+        ) from None
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise MobilityError("%s is not valid JSON: %s" % (path, exc)) from None
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _number_in(x, low: float, high: float, low_ok: bool = False) -> bool:
+    """A finite JSON number in (low, high] (or [low, high] with `low_ok`)."""
+    if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
+        return False
+    return (low <= x if low_ok else low < x) and x <= high
+
+
+def _json_type(x) -> str:
+    return {list: "list", dict: "object", str: "string", bool: "true/false"}.get(
+        type(x), "null" if x is None else "number"
+    )
+
+
+def _shown(x) -> str:
+    """A value for a message, at most 60 characters."""
+    text = json.dumps(x) if not isinstance(x, float) or math.isfinite(x) else repr(x)
+    return text if len(text) <= 60 else text[:57] + "..."
