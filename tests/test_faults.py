@@ -691,3 +691,56 @@ def test_export_after_a_controllers_clip_was_deleted(addon, sample, bpy, tmp_pat
     path = tmp_path / "library.json"
     msg = refused(bpy, bpy.ops.mobility.library_export, "has lost its clip", filepath=str(path))
     assert "remove it" in msg and not path.exists()
+
+
+# --- Open Door --------------------------------------------------------------------------------
+
+
+def open_door(sample, bpy):
+    obj = sample("door.blend")
+    bpy.ops.mobility.analyze_clip()
+    return obj
+
+
+def door_refused(bpy, match):
+    door = bpy.data.objects["Door"]
+    closed = door.rotation_euler.z
+    msg = refused(bpy, bpy.ops.mobility.plan_door, match, door="Door", handle="Handle", goal="Goal")
+    assert door.rotation_euler.z == closed  # the probe turn undone
+    assert door.animation_data is None or door.animation_data.action is None
+    return msg
+
+
+def test_open_door_with_the_goal_at_nan(addon, sample, bpy):
+    open_door(sample, bpy)
+    bpy.data.objects["Goal"].location.x = math.nan
+    bpy.context.view_layer.update()
+    door_refused(bpy, "goal 'Goal' is at no finite place")
+
+
+def test_open_door_with_a_door_mesh_without_faces(addon, sample, bpy):
+    open_door(sample, bpy)
+    door = bpy.data.objects["Door"]
+    points = bpy.data.meshes.new("Points")
+    points.from_pydata([tuple(v.co) for v in door.data.vertices], [], [])
+    door.data = points
+    bpy.context.view_layer.update()
+    door_refused(bpy, "door 'Door' has no faces")
+
+
+def test_open_door_refuses_a_door_held_by_a_driver(addon, sample, bpy):
+    open_door(sample, bpy)
+    door = bpy.data.objects["Door"]
+    door.driver_add("rotation_euler", 2).driver.expression = "0.0"
+    bpy.context.view_layer.update()
+    door_refused(bpy, "does not swing by its Z rotation: a driver on its rotation_euler holds")
+
+
+def test_open_door_refuses_a_door_held_by_a_limit_rotation(addon, sample, bpy):
+    open_door(sample, bpy)
+    door = bpy.data.objects["Door"]
+    limit = door.constraints.new("LIMIT_ROTATION")
+    limit.use_limit_z, limit.min_z, limit.max_z = True, door.rotation_euler.z, door.rotation_euler.z
+    bpy.context.view_layer.update()
+    msg = door_refused(bpy, "its constraint 'Limit Rotation' holds it")
+    assert "turns the door 0 deg" in msg

@@ -390,6 +390,7 @@ def plan_door(
             "handle '%s' is not a child of the door '%s': parent it to the door (Ctrl P) so it "
             "swings with it" % (handle_obj.name, door_obj.name)
         )
+    _check_door_input(door_obj, handle_obj, goal_obj)
     built = build_controller(obj)
     preparing = time.perf_counter()
     tester = _Tester(obj, built.controller, door_obj, handle_obj, goal_obj)
@@ -464,6 +465,57 @@ def plan_door(
     if report is not None:
         report({"INFO"}, done.describe())
     return done
+
+
+PROBE = np.radians(30.0)  # the door's Z rotation is turned this much: the evaluated door follows
+
+
+def _check_door_input(door_obj, handle_obj, goal_obj) -> None:
+    """MobilityError unless the objects stand at finite places, the door has faces to test
+    the walk against, and turning the door's own Z rotation turns the evaluated door (no
+    driver or constraint holds it, or its swing would not show and the walk would pass
+    through a closed door). Changes nothing: the probe turn is undone."""
+    for label, thing in (("door", door_obj), ("handle", handle_obj), ("goal", goal_obj)):
+        if not np.isfinite(np.array(thing.matrix_world)).all():
+            raise MobilityError(
+                "%s '%s' is at no finite place (its transform holds NaN or infinity): set its "
+                "Location, Rotation and Scale to numbers" % (label, thing.name)
+            )
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    if not len(door_obj.evaluated_get(depsgraph).data.polygons):
+        raise MobilityError(
+            "door '%s' has no faces: the walk is tested against the door's faces, so give it a "
+            "leaf (a box of faces, say)" % door_obj.name
+        )
+
+    def yaw() -> float:
+        m = door_obj.evaluated_get(depsgraph).matrix_world
+        return float(np.arctan2(m[1][0], m[0][0]))
+
+    closed, before = door_obj.rotation_euler.z, yaw()
+    try:
+        door_obj.rotation_euler.z = closed + PROBE
+        bpy.context.view_layer.update()
+        turned = float(np.angle(np.exp(1j * (yaw() - before))))
+    finally:
+        door_obj.rotation_euler.z = closed
+        bpy.context.view_layer.update()
+    if abs(turned - PROBE) > 1e-3:
+        ad = door_obj.animation_data
+        drivers = [d.data_path for d in ad.drivers if "rotation" in d.data_path] if ad else []
+        holders = ["a driver on its %s" % drivers[0]] if drivers else []
+        holders += ["its constraint '%s'" % c.name for c in door_obj.constraints if c.enabled]
+        raise MobilityError(
+            "door '%s' does not swing by its Z rotation: %s holds it (turning it %d deg turns "
+            "the door %d deg), so the walk would pass through a closed door; remove or "
+            "disable it"
+            % (
+                door_obj.name,
+                " and ".join(holders) or "something other than its own rotation",
+                round(np.degrees(PROBE)),
+                round(np.degrees(turned)),
+            )
+        )
 
 
 def _key_door(door_obj, swing: np.ndarray, frames: np.ndarray):
