@@ -28,6 +28,7 @@ import argparse
 import contextlib
 import hashlib
 import json
+import math
 import os
 import re
 import selectors
@@ -46,6 +47,7 @@ SCRIPT = Path(__file__).resolve()
 SUFFIXES = (".bvh", ".fbx", ".glb", ".gltf", ".blend")
 MAP_KINDS = ("planar", "orientation", "volume")
 MANIFEST, DONE, RESULT, LOG = "manifest.json", "done.json", "analysis.json", "batch.log"
+LOCK = ".batch.lock"  # held by the batch writing to OUT (out_lock)
 FINISHED = ("ok", "refused")  # records a rerun keeps; "failed" is tried again
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 TAG = "@mobility "  # marks the worker's answers on its channel
@@ -260,13 +262,17 @@ def load_clip(clip: dict):
     else:
         bpy.ops.wm.read_homefile(use_empty=True)
         if suffix == ".bvh":
-            bpy.ops.import_anim.bvh(
-                filepath=path, update_scene_fps=True, update_scene_duration=True
+            imported(
+                bpy.ops.import_anim.bvh,
+                path,
+                "BVH",
+                update_scene_fps=True,
+                update_scene_duration=True,
             )
         elif suffix == ".fbx":
-            bpy.ops.import_scene.fbx(filepath=path)
+            imported(bpy.ops.import_scene.fbx, path, "FBX")
         else:
-            bpy.ops.import_scene.gltf(filepath=path)
+            imported(bpy.ops.import_scene.gltf, path, "glTF")
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     action = bpy.data.actions.get(clip["action"]) if clip["action"] else None
     if suffix == ".blend" and action is None:
@@ -284,6 +290,26 @@ def load_clip(clip: dict):
         obj.mobility.action = action
     bpy.context.view_layer.objects.active = obj
     return obj
+
+
+class ClipImportError(Exception):
+    """An importer could not read a clip's file (one line, without the importer's traceback)."""
+
+
+def imported(operator, path: str, what: str, **options) -> None:
+    """Run a Blender importer on `path`; its failure as one line: the exception that ended its
+    traceback (a truncated .bvh), else its own report."""
+    try:
+        operator(filepath=path, **options)
+    except RuntimeError as exc:
+        lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+        lines = [x for x in lines if not x.startswith("Location:")]
+        said = lines[-1] if "Traceback" in str(exc) and lines else one_line(exc)
+        empty = " (the file is empty)" if Path(path).stat().st_size == 0 else ""
+        raise ClipImportError(
+            "the %s importer cannot read %s%s: %s"
+            % (what, Path(path).name, empty, said.removeprefix("Error: "))
+        ) from None
 
 
 def keys_bones(action, obj) -> bool:
@@ -405,6 +431,8 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
         analyse_clip(clip, manifest["settings"], staging, record)
     except MobilityError as exc:
         record.update(status="refused", message=one_line(exc))
+    except ClipImportError as exc:
+        record["message"] = str(exc)
     except Exception as exc:  # an importer's or the analysis's error: recorded, batch goes on
         record["message"] = "%s: %s" % (type(exc).__name__, one_line(exc))
         traceback.print_exc()
@@ -542,6 +570,8 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
     """Run the manifest's clips (1-based `indices`, default all) that are not done, with `jobs`
     workers (0: one per core). Returns {"records": [...], "startup_s": [...]}, start-up = from
     starting a worker process to its first readiness for a clip."""
+    if jobs < 0:
+        raise ValueError("--jobs must be 0 (one per core) or more worker processes (got %d)" % jobs)
     manifest = read_manifest(out)
     clips = manifest["clips"]
     chosen = [clips[i - 1] for i in indices if 1 <= i <= len(clips)] if indices else clips
@@ -666,8 +696,9 @@ def settings_of(args) -> dict:
     unknown = sorted(set(maps) - set(MAP_KINDS))
     if unknown:
         raise ValueError("unknown map kind %s; use %s" % (", ".join(unknown), ",".join(MAP_KINDS)))
-    if args.cell < 0:
-        raise ValueError("--cell must be >= 0")
+    if not math.isfinite(args.cell) or args.cell < 0:
+        raise ValueError("--cell must be a number of metres >= 0, 0 for the clip's own (got %s)"
+                         % args.cell)  # fmt: skip
     return {"maps": maps, "cell": args.cell, "save_blends": args.save_blends}
 
 
@@ -703,11 +734,53 @@ def parse_indices(text: str) -> list[int]:
     return found
 
 
+@contextlib.contextmanager
+def out_lock(out: Path):
+    """OUT held by this batch for the duration: a second batch on the same folder is refused
+    with the first's pid (the lock goes with the process, however it ends)."""
+    out.mkdir(parents=True, exist_ok=True)
+    f = (out / LOCK).open("a+", encoding="utf-8")
+    try:
+        if os.name == "nt":
+            import msvcrt
+
+            msvcrt.locking(f.fileno(), msvcrt.LK_NBLCK, 1)
+        else:
+            import fcntl
+
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        pid = f.read().strip() or "?"
+        f.close()
+        raise RuntimeError(
+            "another batch (pid %s) is writing to %s; wait for it to end or give another --out"
+            % (pid, out)
+        ) from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    try:
+        yield
+    finally:
+        f.close()
+
+
 def run_batch(args, echo=print) -> int:
-    """manifest, clips, merge: what ``mobility_cli.py batch`` does."""
+    """manifest, clips, merge: what ``mobility_cli.py batch`` does, holding OUT."""
     if not args.folder.is_dir():
         raise FileNotFoundError("no such folder: %s" % args.folder)
-    manifest = make_manifest(args.folder, args.out, settings_of(args))
+    settings = settings_of(args)
+    if args.jobs < 0:
+        raise ValueError("--jobs must be 0 (one per core) or more worker processes (got %d)"
+                         % args.jobs)  # fmt: skip
+    with out_lock(args.out):
+        return _run_batch(args, settings, echo)
+
+
+def _run_batch(args, settings: dict, echo) -> int:
+    manifest = make_manifest(args.folder, args.out, settings)
     echo("%d clips in %s" % (len(manifest["clips"]), args.folder))
     result = run_clips(args.out, jobs=args.jobs, echo=echo)
     library_path, report_path = merge(args.out)
@@ -737,7 +810,8 @@ def main(argv: list[str]) -> int:
     if args.step == "worker":
         return worker_main()
     if args.step == "manifest":
-        manifest = make_manifest(args.folder, args.out, settings_of(args))
+        with out_lock(args.out):
+            manifest = make_manifest(args.folder, args.out, settings_of(args))
         count = len(manifest["clips"])
         print("%d clips in %s" % (count, args.folder))
         if args.max_clips and count > args.max_clips:
@@ -746,10 +820,13 @@ def main(argv: list[str]) -> int:
                 file=sys.stderr,
             )
             return 1
-    elif args.step == "clips":
+    elif args.step == "clips":  # a farm runs chunks of clips at once: they only check OUT
+        with out_lock(args.out):
+            pass
         run_clips(args.out, parse_indices(args.indices), args.jobs)
     else:
-        print("wrote %s and %s" % merge(args.out))
+        with out_lock(args.out):
+            print("wrote %s and %s" % merge(args.out))
     return 0
 
 

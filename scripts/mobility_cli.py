@@ -20,7 +20,6 @@ import importlib
 import io
 import json
 import math
-import re
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -204,6 +203,8 @@ def cmd_follow(args, package, obj) -> dict:
 
 
 def cmd_door(args, package, obj) -> dict:
+    if args.seed < 0:
+        raise ValueError("--seed must be a whole number >= 0 (got %d)" % args.seed)
     objects = []
     for label in ("door", "handle", "goal"):
         name = getattr(args, label)
@@ -458,6 +459,7 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("batch", help="analyse every clip under a folder, resumable")
     batch.add_options(b)
     b.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
+    p.subcommands = sub.choices  # for joined_negatives
     return p
 
 
@@ -475,17 +477,31 @@ COMMANDS = {
 }
 
 
-NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
-
-
-def joined_negatives(argv: list[str]) -> list[str]:
-    """`--stretch -1e9` as `--stretch=-1e9`: argparse takes '-1e9' for an option otherwise."""
-    out = []
-    for arg in argv:
-        if out and out[-1].startswith("--") and "=" not in out[-1] and NUMBER.match(arg):
-            out[-1] += "=" + arg
-        else:
-            out.append(arg)
+def joined_negatives(argv: list[str], p: argparse.ArgumentParser) -> list[str]:
+    """Values that start with a minus sign kept as values (argparse takes '-1e9', '-1:UP' or
+    '-Rig' for an option): `--stretch -1e9` as `--stretch=-1e9`, and each of the values of an
+    option that takes several (`--placement -3 0 180`) with a space before it, which argparse
+    leaves to the option and float() ignores."""
+    counts = {}  # option -> how many values it takes (0: a flag, or a list of choices)
+    command = p.subcommands.get(argv[0]) if argv else None
+    for action in command._actions if command else ():
+        n = action.nargs
+        n = 1 if n is None else n if isinstance(n, int) else 0
+        counts.update(dict.fromkeys(action.option_strings, n))
+    out, i = [], 0
+    while i < len(argv):
+        out.append(argv[i])
+        n = counts.get(argv[i], 0)
+        i += 1
+        if n == 1 and i < len(argv) and argv[i].startswith("-") and argv[i] not in counts:
+            out[-1] += "=" + argv[i]
+            i += 1
+            continue
+        for _ in range(n if n > 1 else 0):
+            if i >= len(argv) or argv[i] in counts:
+                break
+            out.append(" " + argv[i] if argv[i].startswith("-") else argv[i])
+            i += 1
     return out
 
 
@@ -509,7 +525,8 @@ def save_results(args, result) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    args = parser().parse_args(joined_negatives(argv))
+    p = parser()
+    args = p.parse_args(joined_negatives(argv, p))
     if args.command == "batch":  # no single armature: progress is printed as it goes
         try:
             return batch.run_batch(args)

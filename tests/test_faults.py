@@ -6,6 +6,9 @@ import contextlib
 import io
 import json
 import math
+import os
+import re
+import time
 
 import numpy as np
 import pytest
@@ -744,3 +747,124 @@ def test_open_door_refuses_a_door_held_by_a_limit_rotation(addon, sample, bpy):
     bpy.context.view_layer.update()
     msg = door_refused(bpy, "its constraint 'Limit Rotation' holds it")
     assert "turns the door 0 deg" in msg
+
+
+# --- the CLI's values, steering and walks: bounded up front ------------------------------------
+
+
+def test_cli_values_that_start_with_a_minus_sign(addon):
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("'-1:UP': frames start at 0", "steer", "--blend", walk, "--frames", "10", "--keys",
+                "-1:UP")  # fmt: skip
+    code, out, err = cli("plan-to", "--blend", walk, "--placement", "-3", "0", "180")
+    assert code == 0 and "Baked 'ACCAD_Walk [plan]'" in out, err
+    cli_refused(
+        "the placement (-0.50 m forward, -0.10 m right, facing -5 deg) is out of this clip's reach",
+        *("step-to", "--blend", walk, "--placement", "-0.5", "-0.1", "-5"),
+    )
+    cli_refused("no object named '-Rig'", "analyze", "--blend", walk, "--object", "-Rig")
+
+
+def test_cli_library_that_is_a_blend(addon):
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("accad_walk.blend is not a library.json: it is not UTF-8 text", "plan-to",
+                "--blend", walk, "--placement", "2", "0", "0", "--library", walk)  # fmt: skip
+
+
+def test_cli_door_seed_below_zero_names_the_flag(addon):
+    cli_refused("--seed must be a whole number >= 0 (got -1)", "door", "--blend",
+                SAMPLES / "door.blend", "--door", "Door", "--handle", "Handle", "--goal", "Goal",
+                "--seed", "-1")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        (["--turn-step", "-1000"], "a turn step of -1000 deg per press is outside this clip's"),
+        (
+            ["--stretch-step", "1e9"],
+            r"a stride step of 1e\+09 m per press is outside .* at most 1.33\d m",
+        ),
+        (["--orientation-step", "nan"], "an? orientation step of nan deg"),
+        (["--frames", "1000000000"], "steer at most 63636 frames with this 22-bone rig"),
+    ],
+)
+def test_cli_steering_out_of_bounds_is_refused_up_front(addon, options, match):
+    args = ["steer", "--blend", SAMPLES / "accad_walk.blend", "--frames", "40", *options]
+    line = cli_refused("", *args)
+    assert re.search(match, line), line
+
+
+def test_steering_says_which_presses_it_refused(addon):
+    code, out, err = cli("steer", "--blend", SAMPLES / "accad_walk.blend", "--frames", "40",
+                         "--turn-step", "80", "--keys", "0:LEFT,1:LEFT")  # fmt: skip
+    assert code == 0, err
+    assert (
+        "1 refused (first: LEFT after frame 1, turn +160 deg is beyond the controller's 90)" in out
+    )
+
+
+def test_follow_curve_too_long_for_one_walk_is_refused_before_the_work(addon, sample, bpy):
+    obj = open_walk(sample)
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start = controller.trajectory.matrices()[0]
+    data = bpy.data.curves.new("Km", "CURVE")
+    spline = data.splines.new("POLY")
+    spline.points.add(1)
+    for p, forward in zip(spline.points, (0.0, 1000.0)):
+        p.co = (*(start @ np.array([0.0, forward, 0.0, 1.0]))[:3], 1.0)
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new("Km", data))
+    started = time.perf_counter()
+    msg = refused(bpy, bpy.ops.mobility.follow_curve, "'Km' is 1000 m long, too long for one walk",
+                  curve="Km")  # fmt: skip
+    assert "a walk has at most 200" in msg and time.perf_counter() - started < 3.0
+
+
+# --- batch -------------------------------------------------------------------------------------
+
+
+def test_batch_settings_out_of_bounds(addon, tmp_path):
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    out = tmp_path / "out"
+    cli_refused("--cell must be a number of metres >= 0", "batch", folder, "--out", out, "--cell",
+                "nan")  # fmt: skip
+    cli_refused("--jobs must be 0 (one per core) or more worker processes (got -3)", "batch",
+                folder, "--out", out, "--jobs", "-3")  # fmt: skip
+    assert not out.exists()
+
+
+def test_a_second_batch_on_the_same_out_is_refused_with_the_first_s_pid(addon, tmp_path):
+    import batch
+
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    out = tmp_path / "out"
+    with batch.out_lock(out):
+        cli_refused("another batch (pid %d) is writing to" % os.getpid(), "batch", folder, "--out",
+                    out)  # fmt: skip
+        assert not (out / "manifest.json").exists()
+    code, out_text, err = cli("batch", folder, "--out", out)  # the lock is gone with the first
+    assert code == 0 and "0 clips in" in out_text, err
+
+
+def test_a_batch_of_empty_and_truncated_bvh_files_gives_one_line_each(addon, sample, bpy, tmp_path):
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    (folder / "empty.bvh").write_bytes(b"")
+    open_walk(sample, analysed=False)
+    bpy.ops.export_anim.bvh(filepath=str(tmp_path / "walk.bvh"), frame_start=1, frame_end=60)
+    walk = (tmp_path / "walk.bvh").read_bytes()
+    (folder / "truncated.bvh").write_bytes(walk[: len(walk) // 3])
+    out = tmp_path / "out"
+    code, text, err = cli("batch", folder, "--out", out, "--jobs", "1")
+    assert code == 0, err
+    lines = [line for line in text.splitlines() if line.startswith("[")]
+    assert len(lines) == 2 and all("Traceback" not in line for line in lines), text
+    records = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/done.json")}
+    assert records["empty.bvh"]["message"].startswith(
+        "the BVH importer cannot read empty.bvh (the file is empty): "
+    )
+    message = records["truncated.bvh"]["message"]
+    assert message.startswith("the BVH importer cannot read truncated.bvh: ")
+    assert "\n" not in message and "File " not in message and len(message) < 200, message

@@ -27,7 +27,7 @@ from ..core.stepsets import step_set
 from ..core.trajectory import relative_placement
 from ..core.words import count
 from .analysis import build_controller
-from .steps import generate_steps
+from .steps import MAX_CYCLES, generate_steps
 
 log = logging.getLogger(__name__)
 
@@ -147,6 +147,21 @@ def _check_start(curve_name: str, points: np.ndarray, gait: Gait) -> None:
     )
 
 
+def _check_length(curve_name: str, points: np.ndarray, gait: Gait) -> None:
+    """Before any work: a curve longer than one walk's MAX_CYCLES cycles is refused (the
+    fewest cycles the walk takes along it, as if it were straight)."""
+    length = Polyline(points).length
+    fewest = max(int(np.ceil(length / gait.longest)), round(length / gait.stride), 1)
+    if fewest > MAX_CYCLES:
+        raise MobilityError(
+            "'%s' is %.0f m long, too long for one walk: it takes at least %d cycles and a walk "
+            "has at most %d (about %.0f m at this walk's %.2f m stride); shorten the curve or "
+            "split it into parts" % (
+                curve_name, length, fewest, MAX_CYCLES, MAX_CYCLES * gait.stride, gait.stride
+            )
+        )  # fmt: skip
+
+
 def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     """Walk the armature's controller along a curve object in dark-blue cycles and bake
     `<action> [follow]`; the walk's departures from the curve are measured on the bake."""
@@ -161,6 +176,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
         )
     gait = Gait.of(steps)
     _check_start(curve_obj.name, points, gait)
+    _check_length(curve_obj.name, points, gait)
     followed = follow_path(points, steps)
     if not followed.schedule:
         raise MobilityError(

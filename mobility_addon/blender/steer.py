@@ -98,6 +98,7 @@ class SteerResult:
     presses: int
     max_shortfall: float
     shortfall_frames: int
+    refused: tuple = ()  # (frame, key, why) of the presses refused
 
     def describe(self) -> str:
         ik = (
@@ -106,12 +107,21 @@ class SteerResult:
             if self.shortfall_frames
             else "no IK shortfall"
         )
-        return "Baked '%s': %d frames steered with %d key presses; %s" % (
+        text = "Baked '%s': %d frames steered with %d key presses; %s" % (
             self.action.name,
             self.frames,
             self.presses,
             ik,
         )
+        if self.refused:
+            frame, key, why = self.refused[0]
+            text += "; %d refused (first: %s after frame %d, %s)" % (
+                len(self.refused),
+                key,
+                frame,
+                why,
+            )
+        return text
 
 
 def bake_session(obj, session: SteeringSession, source_name: str | None = None) -> SteerResult:
@@ -137,6 +147,7 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
         len(session.presses),
         float(shortfall.max()),
         int(np.any(shortfall > tolerance, axis=-1).sum()),
+        tuple(session.refused),
     )
     log.info("%s; keys %s", result.describe(), action["mobility_keys"])
     return result

@@ -31,6 +31,10 @@ NUDGES = {
     "D": (2, -1.0),
 }
 PAUSE = "SPACE"
+# Frames a headless session may steer, per bone: a steered take is held in memory until it is
+# baked, about 710 bytes per bone and frame (100,000 frames of a 22-bone walk: 1.56 GB), so
+# this bounds it near 1 GB, as the maps' cell budget does.
+MAX_BONE_FRAMES = 1_400_000
 KEY_HELP = "Left/Right turn, Up/Down stride, A/D orientation, Space pause, Enter bake, Esc cancel"
 
 
@@ -101,6 +105,23 @@ def parse_keys(text: str) -> list[tuple[int, str]]:
     return sorted(events, key=lambda e: e[0])
 
 
+def _check_steps(settings: SteerSettings, path_length: float) -> None:
+    """MobilityError unless every press step is above 0 and within the controller's limits (a
+    step beyond them is refused at every press)."""
+    lim = settings.limits
+    lo, hi = lim.stretch_range(path_length)
+    for label, step, most, unit, name in (
+        ("stride", settings.stretch_step, max(hi, -lo), 1.0, "m"),
+        ("turn", settings.turn_step, lim.turn, np.pi / 180, "deg"),
+        ("orientation", settings.orientation_step, lim.orientation, np.pi / 180, "deg"),
+    ):
+        if not (np.isfinite(step) and 0 < step <= most * (1 + 1e-6)):
+            raise MobilityError(
+                "a %s step of %.4g %s per press is outside this clip's range: give a step above "
+                "0 and at most %.4g %s" % (label, step / unit, name, most / unit, name)
+            )
+
+
 class PoseBasis:
     """Every bone's ``matrix_basis`` (B, 4, 4) from world matrices (B, 4, 4), as one frame's
     pose write needs it (the rest offsets inverted once)."""
@@ -136,6 +157,7 @@ class SteeringSession:
         region: ValidRegion | None = None,
         chain: ChainSettings = ChainSettings(),
     ):
+        _check_steps(settings, controller.path_length)
         self.controller = controller
         self.settings = settings
         self.region = region
@@ -144,6 +166,7 @@ class SteeringSession:
         self.parameters = np.zeros(3)  # stretch m, turn rad, orientation rad, per cycle
         self.frames: list[FramePose] = []
         self.presses: list[tuple[int, str]] = []  # every steering key, at its frame
+        self.refused: list[tuple[int, str, str]] = []  # (frame, key, why) of refused presses
         self.footprints: list[np.ndarray] = []
         self.hips: list[np.ndarray] = []  # ground point of every frame
         self.paused = False
@@ -202,6 +225,7 @@ class SteeringSession:
         wanted[index] += sign * self.settings.step(index)
         self.message = self._refusal(wanted)
         if self.message:
+            self.refused.append((self.frame, key, self.message))
             return False
         self.parameters = wanted
         self.stream.set_parameters(*wanted)
@@ -230,6 +254,14 @@ class SteeringSession:
         events = sorted(events, key=lambda e: e[0])
         if frames < 2:
             raise MobilityError("steer at least 2 frames (got %d)" % frames)
+        bones = len(self.controller.clip.skeleton.names)
+        most = MAX_BONE_FRAMES // bones
+        if frames > most:
+            raise MobilityError(
+                "steer at most %d frames with this %d-bone rig (got %d): a steered take is "
+                "held in memory until it is baked, about 1 GB at that length; steer in parts"
+                % (most, bones, frames)
+            )
         late = [e for e in events if e[0] >= frames]
         if late:
             raise MobilityError(
