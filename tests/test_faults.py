@@ -868,3 +868,30 @@ def test_a_batch_of_empty_and_truncated_bvh_files_gives_one_line_each(addon, sam
     message = records["truncated.bvh"]["message"]
     assert message.startswith("the BVH importer cannot read truncated.bvh: ")
     assert "\n" not in message and "File " not in message and len(message) < 200, message
+
+
+def make_local_label(bpy, message):
+    """The Make Local menu entry a message names, checked against Blender's own menu, and
+    the operator type it is."""
+    items = bpy.ops.object.make_local.get_rna_type().properties["type"].enum_items
+    named = message.split("Make Local... > ")[1].split(")")[0]
+    return next(i.identifier for i in items if i.name == named)
+
+
+def test_the_linked_armature_s_advice_leads_to_a_clip_that_works(addon, bpy, tmp_path):
+    obj = linked_walk(bpy, tmp_path)
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "armature object .* is linked from")
+    obj.select_set(True)
+    bpy.ops.object.make_local(type=make_local_label(bpy, msg))  # as the message says
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+
+
+def test_the_overridden_armature_s_advice_leads_to_a_clip_that_works(addon, bpy, tmp_path):
+    obj = linked_walk(bpy, tmp_path)
+    override = obj.override_create(remap_local_usages=True)
+    override.data = obj.data.override_create(remap_local_usages=True)
+    bpy.context.view_layer.objects.active = override
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "the action 'ACCAD_Walk' is linked from")
+    override.select_set(True)
+    bpy.ops.object.make_local(type=make_local_label(bpy, msg))
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}

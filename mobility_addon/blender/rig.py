@@ -43,10 +43,18 @@ def require_editable(block, what: str) -> None:
     """MobilityError naming `block` when it cannot be changed here: linked from a library, or a
     library override that is not editable. An editable override is fine."""
     if block.library is not None:
+        # advice that ends in a clip that works: the action, which gets the contact markers,
+        # must be local too, and an override of the armature leaves it linked
+        how = (
+            "give the armature a local copy of it (Action Editor: the Duplicate button beside its "
+            "name), or make the armature and its action local"
+            if what == "action"
+            else "make it local with its data and its action"
+        )
         raise MobilityError(
-            "the %s '%s' is linked from '%s'; make it editable first (Outliner: right-click > "
-            "Library Override > Make > Selected & Content, or Make Local)"
-            % (what, block.name, block.library.filepath)
+            "the %s '%s' is linked from '%s'; %s (3D Viewport: select it, Object > Relations > "
+            "Make Local... > Selected Objects and Data)"
+            % (what, block.name, block.library.filepath, how)
         )
     override = block.override_library
     if override is not None and override.is_system_override:
