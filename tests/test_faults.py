@@ -771,6 +771,19 @@ def test_cli_library_that_is_a_blend(addon):
                 "--blend", walk, "--placement", "2", "0", "0", "--library", walk)  # fmt: skip
 
 
+@pytest.mark.parametrize(
+    ("library", "match"),
+    [
+        ("/dev/zero", "/dev/zero: not a regular file"),
+        (SAMPLES, "sample_blends: a folder, not a library.json"),
+        (SAMPLES / "none.json", "none.json: no such file"),
+    ],
+)
+def test_cli_library_that_is_no_file(addon, library, match):
+    cli_refused(match, "plan-to", "--blend", SAMPLES / "accad_walk.blend", "--placement", "2",
+                "0", "0", "--library", library)  # fmt: skip
+
+
 def test_cli_door_seed_below_zero_names_the_flag(addon):
     cli_refused("--seed must be a whole number >= 0 (got -1)", "door", "--blend",
                 SAMPLES / "door.blend", "--door", "Door", "--handle", "Handle", "--goal", "Goal",
