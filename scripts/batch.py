@@ -740,6 +740,7 @@ def out_lock(out: Path):
     with the first's pid (the lock goes with the process, however it ends)."""
     out.mkdir(parents=True, exist_ok=True)
     f = (out / LOCK).open("a+", encoding="utf-8")
+    f.seek(0)  # Windows locks bytes from the position: every batch locks the first one
     try:
         if os.name == "nt":
             import msvcrt
@@ -750,8 +751,10 @@ def out_lock(out: Path):
 
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
-        f.seek(0)
-        pid = f.read().strip() or "?"
+        pid = "?"
+        with contextlib.suppress(OSError):  # Windows refuses to read a locked byte
+            f.seek(0)
+            pid = f.read().strip() or "?"
         f.close()
         raise RuntimeError(
             "another batch (pid %s) is writing to %s; wait for it to end or give another --out"
