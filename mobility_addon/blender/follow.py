@@ -27,7 +27,7 @@ from ..core.stepsets import step_set
 from ..core.trajectory import ground_matrices, relative_placement
 from ..core.words import count
 from .analysis import build_controller
-from .steps import generate_steps, starts
+from .steps import MAX_CYCLES, generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -138,6 +138,21 @@ def curve_start(points: np.ndarray, gait: Gait) -> np.ndarray:
     return ground_matrices(points[0], np.asarray(heading))
 
 
+def _check_length(curve_name: str, points: np.ndarray, gait: Gait) -> None:
+    """Before any work: a curve longer than one walk's MAX_CYCLES cycles is refused (the
+    fewest cycles the walk takes along it, as if it were straight)."""
+    length = Polyline(points).length
+    fewest = max(int(np.ceil(length / gait.longest)), round(length / gait.stride), 1)
+    if fewest > MAX_CYCLES:
+        raise MobilityError(
+            "'%s' is %.0f m long, too long for one walk: it takes at least %d cycles and a walk "
+            "has at most %d (about %.0f m at this walk's %.2f m stride); shorten the curve or "
+            "split it into parts" % (
+                curve_name, length, fewest, MAX_CYCLES, MAX_CYCLES * gait.stride, gait.stride
+            )
+        )  # fmt: skip
+
+
 def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     """Walk the armature's controller along a curve object in dark-blue cycles and bake
     `<action> [follow]`, from the clip's first frame at the curve's first point travelling
@@ -154,6 +169,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     gait = Gait.of(steps)
     start = curve_start(world, gait)
     points = in_frame(start, world)
+    _check_length(curve_obj.name, points, gait)
     followed = follow_path(points, steps)
     if not followed.schedule:
         raise MobilityError(

@@ -78,6 +78,7 @@ class SteerResult:
     presses: int
     max_shortfall: float
     shortfall_frames: int
+    refused: tuple = ()  # (frame, key, why) of the presses refused
 
     def describe(self) -> str:
         ik = (
@@ -86,13 +87,22 @@ class SteerResult:
             if self.shortfall_frames
             else "no IK shortfall"
         )
-        return "Baked '%s': %d frames steered with %s %s; %s" % (
+        text = "Baked '%s': %d frames steered with %s %s; %s" % (
             self.action.name,
             self.frames,
             "%d key press%s" % (self.presses, "" if self.presses == 1 else "es"),
             starts(self.action),
             ik,
         )
+        if self.refused:
+            frame, key, why = self.refused[0]
+            text += "; %d refused (first: %s after frame %d, %s)" % (
+                len(self.refused),
+                key,
+                frame,
+                why,
+            )
+        return text
 
 
 def bake_session(obj, session: SteeringSession, source_name: str | None = None) -> SteerResult:
@@ -118,6 +128,7 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
         len(session.presses),
         float(shortfall.max()),
         int(np.any(shortfall > tolerance, axis=-1).sum()),
+        tuple(session.refused),
     )
     log.info("%s; keys %s", result.describe(), action["mobility_keys"])
     return result
