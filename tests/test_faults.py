@@ -759,7 +759,8 @@ def test_cli_values_that_start_with_a_minus_sign(addon):
     code, out, err = cli("plan-to", "--blend", walk, "--placement", "-3", "0", "180")
     assert code == 0 and "Baked 'ACCAD_Walk [plan]'" in out, err
     cli_refused(
-        "the placement (-0.50 m forward, -0.10 m right, facing -5 deg) is out of this clip's reach",
+        "the placement (from the cycle's start: 0.50 m back, 0.10 m left, facing 5.0 deg right) "
+        "is out of this clip's reach",
         *("step-to", "--blend", walk, "--placement", "-0.5", "-0.1", "-5"),
     )
     cli_refused("no object named '-Rig'", "analyze", "--blend", walk, "--object", "-Rig")
