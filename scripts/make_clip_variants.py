@@ -22,6 +22,12 @@ from bpy_extras.anim_utils import action_get_channelbag_for_slot
 from mathutils import Matrix, Vector
 
 ROOT = Path(__file__).resolve().parent.parent
+# the shared takes sit beside the checkout (or beside the worktrees' folder)
+MOCAP = next(
+    (p for p in (ROOT.parent / "shared" / "mocap", ROOT.parent.parent / "shared" / "mocap")
+     if p.is_dir()),
+    ROOT.parent / "shared" / "mocap",
+)  # fmt: skip
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -32,6 +38,10 @@ HIPS = "Hips"  # these BVH rigs carry the ground trajectory on the Hips bone's l
 MIXAMO_PREFIX = "mixamorig:"
 LOOP_LEAD = (0.1, 0.6)  # of the start contact already under way at the loop's frame 1
 LOOP_REACH = 3  # frames the loop end may move to match its start best
+# The turn of the ACCAD turn-left take (file frames, end excluded): its gait cycle around the
+# turn (10-90 % of it between file frames 101 and 139) turns about 70 degrees.
+TURN_BVH = "accad_f1_b09_walk_turn_left90.bvh"
+TURN_FRAMES = (80, 150)
 # A Mixamo / Unreal FBX (Y up, centimetres) as Blender's FBX importer gives it: the armature
 # object turned 90 degrees about X and scaled 0.01, the bones in cm in the Y-up armature space.
 YUP_CM_ROTATION = (math.radians(90.0), 0.0, 0.0)
@@ -53,6 +63,7 @@ def parse_args():
     parser.add_argument("--out", type=Path, default=ROOT / "build" / "variants")
     parser.add_argument("--only", nargs="*", default=[], metavar="NAME")
     parser.add_argument("--samples", type=Path, default=ROOT / "sample_blends")
+    parser.add_argument("--mocap", type=Path, default=MOCAP, help="the shared BVH takes")
     return parser.parse_args(argv)
 
 
@@ -509,6 +520,36 @@ def v_yup_cm_mixamo_fbx(obj, ctx):
     return entry
 
 
+def cut_bvh(source: Path, first: int, end: int, path: Path) -> None:
+    """The file frames first .. end - 1 of a BVH, as they are (header and channel values
+    untouched), written to `path`: a shorter take of the same capture."""
+    lines = source.read_text().splitlines()
+    motion = lines.index("MOTION")
+    frames = lines[motion + 3 :][first:end]
+    header = lines[: motion + 1] + ["Frames: %d" % len(frames), lines[motion + 2]]
+    path.write_text("\n".join(header + frames) + "\n")
+
+
+def v_turning_bvh(obj, ctx):
+    """The ACCAD turn-left take cut to its turn, a walk that curves about 70 degrees in one gait
+    cycle, imported as a user does: Blender's BVH importer with its default options (cm as
+    metres, the 30 fps keys on their file frames in a 24 fps scene)."""
+    first, end = TURN_FRAMES
+    path = ctx["out"] / (ctx["stem"] + ".bvh")
+    cut_bvh(ctx["mocap"] / TURN_BVH, first, end, path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_anim.bvh(filepath=str(path))
+    return {
+        "kind": "turning_bvh",
+        "exported": path.name,
+        "source_bvh": TURN_BVH,
+        "source_file_frames": [first, end - 1],
+        "world_scale": 100.0,  # the take's centimetres read as metres
+        "frame_map": {"scale": 1.0, "offset": 1.0 - first},  # of the take's file frames
+        "_obj": armature(),
+    }
+
+
 def v_gltf(obj, ctx):
     path = ctx["out"] / (ctx["stem"] + ".glb")
     bpy.ops.export_scene.gltf(filepath=str(path))
@@ -532,6 +573,10 @@ VARIANTS = {
     "in_place_yup_cm_mixamo": v_in_place_yup_cm_mixamo,
     "yup_cm_mixamo_fbx": v_yup_cm_mixamo_fbx,
 }
+# Variants of one sample each, made only when named with --only (they are the tests' own).
+EXTRA_VARIANTS = {
+    "turning_bvh": ("accad_turn_left_90", v_turning_bvh),
+}
 
 
 def enable_addons():
@@ -553,8 +598,13 @@ def main():
     manifest.setdefault("variants", {})
     manifest["blender"] = bpy.app.version_string
     total = time.perf_counter()
-    for sample in SAMPLES:
-        todo = [v for v in VARIANTS if wanted(args.only, sample, v)]
+    extra = {}
+    for variant, (sample, _) in EXTRA_VARIANTS.items():
+        if args.only and wanted(args.only, sample, variant):
+            extra.setdefault(sample, []).append(variant)
+    for sample in (*SAMPLES, *(s for s in extra if s not in SAMPLES)):
+        todo = [v for v in VARIANTS if sample in SAMPLES and wanted(args.only, sample, v)]
+        todo += extra.get(sample, [])
         if not todo:
             continue
         obj = open_sample(args.samples, sample)
@@ -564,11 +614,12 @@ def main():
             stem = "%s__%s" % (sample, variant)
             obj = open_sample(args.samples, sample)
             source_action = obj.animation_data.action.name
-            ctx = {"cycle": cycle, "out": args.out, "stem": stem}
+            ctx = {"cycle": cycle, "out": args.out, "stem": stem, "mocap": args.mocap}
             source_start = bpy.context.scene.frame_start
             source_fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
             entry = {"world_scale": 1.0}
-            entry.update(VARIANTS[variant](obj, ctx))
+            make = VARIANTS.get(variant) or EXTRA_VARIANTS[variant][1]
+            entry.update(make(obj, ctx))
             obj = entry.pop("_obj", obj)
             carrier_bone = entry.get("bone_prefix", "") + HIPS
             if HIPS not in obj.data.bones and carrier_bone not in obj.data.bones:
@@ -586,10 +637,10 @@ def main():
             )
             # Variant frame = scale * source frame + offset (importers map time by scene fps).
             rate = entry["scene_fps"] / source_fps
-            entry["frame_map"] = {
-                "scale": rate,
-                "offset": entry["action_frame_range"][0] - rate * source_start,
-            }
+            entry.setdefault(
+                "frame_map",
+                {"scale": rate, "offset": entry["action_frame_range"][0] - rate * source_start},
+            )
             if entry["kind"] == "one_loop":
                 entry["frame_map"]["offset"] = 1 - entry["source_frames"][0]
             entry["seconds"] = round(time.perf_counter() - t0, 2)

@@ -9,7 +9,8 @@ NAME, --action NAME (the clip), --controller cycle|start|stop|step, --contact-he
 --contact-speed M/S, --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the
 result), --save OUT.blend (the file with the new data).
 
-Errors exit non-zero with one line on stderr.
+Errors exit 1 with one line on stderr. A bake whose leg IK falls short of the feet's targets
+(beyond the IK tolerance) is kept and saved, and exits 3 with a 'mobility: warning:' line.
 """
 
 from __future__ import annotations
@@ -172,6 +173,8 @@ def cmd_plan_to(args, package, obj) -> dict:
         "library_controllers": result.library_size,
         "miss_m": result.miss[0],
         "miss_deg": math.degrees(result.miss[1]),
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
     }
 
 
@@ -200,6 +203,8 @@ def cmd_follow(args, package, obj) -> dict:
         "mean_gap_m": result.mean_gap,
         "max_gap_m": result.max_gap,
         "departures": [follow.departure_dict(d) for d in result.departures],
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
     }
 
 
@@ -475,6 +480,10 @@ COMMANDS = {
 }
 
 
+# Exit status of a bake that succeeded (its result printed and saved) whose legs fell short of
+# their targets by more than the IK tolerance: 1 is an error, 0 a clean result.
+WARNING_STATUS = 3
+
 NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
 
 
@@ -532,6 +541,14 @@ def main(argv: list[str]) -> int:
     print(shown.getvalue(), end="")  # the result only once everything has succeeded
     for line in lines:
         print(line)
+    if result.get("shortfall_frames"):  # baked and saved, but the feet miss their targets
+        print(
+            "mobility: warning: the leg IK falls short of the feet's targets by up to %.1f mm "
+            "on %d frames; the feet float or slide there"
+            % (1000 * result["max_shortfall_m"], result["shortfall_frames"]),
+            file=sys.stderr,
+        )
+        return WARNING_STATUS
     return 0
 
 

@@ -12,7 +12,7 @@ from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.trajectory import relative_placement
-from ..core.words import shortfall_summary
+from ..core.words import bake_report_type, shortfall_summary
 from .analysis import BuiltController, build_controller
 from .keys import Motion, bake
 
@@ -101,7 +101,7 @@ def deform_object(
     )
     log.info("%s (%s)", result.describe(), settings)
     if report is not None:
-        report({"INFO"}, result.describe())
+        report(bake_report_type(result.shortfall_frames), result.describe())
     return result
 
 

@@ -25,7 +25,7 @@ from ..core.follow import (
 )
 from ..core.stepsets import step_set
 from ..core.trajectory import relative_placement
-from ..core.words import count
+from ..core.words import bake_report_type, count, shortfall_summary
 from .analysis import build_controller
 from .steps import generate_steps
 
@@ -41,6 +41,8 @@ class FollowCurveResult:
     mean_gap: float  # m, the baked walk's ground path from the curve, on average
     max_gap: float  # and at worst
     departures: tuple[Departure, ...]  # of the baked walk's ground path
+    max_shortfall: float = 0.0  # m, the bake's worst leg IK shortfall
+    shortfall_frames: int = 0  # frames with a shortfall over the IK tolerance
 
     def describe(self) -> str:
         parts = [
@@ -55,7 +57,10 @@ class FollowCurveResult:
             "its path keeps %.1f cm from the curve on average, %.1f cm at worst"
             % (100 * self.mean_gap, 100 * self.max_gap),
         ]
-        return "; ".join(parts + [describe_departure(d) for d in self.departures])
+        parts += [describe_departure(d) for d in self.departures]
+        if self.shortfall_frames:
+            parts.append(shortfall_summary(self.max_shortfall, self.shortfall_frames))
+        return "; ".join(parts)
 
 
 def describe_departure(d: Departure) -> str:
@@ -179,6 +184,8 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
         mean_gap=float(gaps.mean()),
         max_gap=float(gaps.max()),
         departures=found,
+        max_shortfall=baked.max_shortfall,
+        shortfall_frames=baked.shortfall_frames,
     )
     done.action["mobility_follow"] = {
         "curve": curve_obj.name,
@@ -188,7 +195,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     store_follow(obj.mobility.follow, done)
     log.info("%s", done.describe())
     if report is not None:
-        report({"INFO"}, done.describe())
+        report(bake_report_type(done.shortfall_frames), done.describe())
     return done
 
 

@@ -13,7 +13,7 @@ import numpy as np
 from ..core.errors import MobilityError
 from ..core.planner import Plan, plan_to
 from ..core.stepsets import local_placement, step_set
-from ..core.words import count
+from ..core.words import bake_report_type, count, shortfall_summary
 from . import library
 from .analysis import build_controller
 from .deform import target_placement
@@ -28,6 +28,8 @@ class PlanResult:
     plan: Plan
     miss: tuple[float, float]  # (m, rad) between the baked chain's end and the target
     library_size: int = 0  # controllers planned over (0: the clip's own, no library)
+    max_shortfall: float = 0.0  # m, the bake's worst leg IK shortfall
+    shortfall_frames: int = 0  # frames with a shortfall over the IK tolerance
 
     def describe(self) -> str:
         over = (
@@ -40,7 +42,7 @@ class PlanResult:
             % (k + 1, s.controller, s.params[0], np.degrees(s.params[1]), np.degrees(s.params[2]))
             for k, s in enumerate(self.plan.steps)
         )
-        return "Baked '%s': %s planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s" % (
+        text = "Baked '%s': %s planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s" % (
             self.action.name,
             count(len(self.plan.steps), "step"),
             over,
@@ -50,6 +52,9 @@ class PlanResult:
             "the target",
             steps,
         )
+        if self.shortfall_frames:
+            text += "; " + shortfall_summary(self.max_shortfall, self.shortfall_frames)
+        return text
 
 
 def plan_to_placement(
@@ -100,10 +105,12 @@ def plan_to_placement(
          "orientation": s.params[2]}
         for s in plan.steps
     ]  # fmt: skip
-    done = PlanResult(action, plan, miss, len(followers))
+    done = PlanResult(
+        action, plan, miss, len(followers), result.max_shortfall, result.shortfall_frames
+    )
     log.info("%s (%d placements expanded)", done.describe(), plan.expanded)
     if report is not None:
-        report({"INFO"}, done.describe())
+        report(bake_report_type(done.shortfall_frames), done.describe())
     return done
 
 

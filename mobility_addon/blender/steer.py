@@ -17,6 +17,7 @@ from ..core.grid import MapGrid
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
+from ..core.words import bake_report_type, shortfall_summary
 from . import analysis, heatmap, keys
 
 KIND = "steered"
@@ -100,12 +101,7 @@ class SteerResult:
     shortfall_frames: int
 
     def describe(self) -> str:
-        ik = (
-            "IK shortfall up to %.1f mm on %d frames"
-            % (1000 * self.max_shortfall, self.shortfall_frames)
-            if self.shortfall_frames
-            else "no IK shortfall"
-        )
+        ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
         return "Baked '%s': %d frames steered with %d key presses; %s" % (
             self.action.name,
             self.frames,
@@ -156,7 +152,7 @@ def steer_headless(
     session = new_session(obj, settings, chain).run(events, frames)
     result = bake_session(obj, session)
     if report is not None:
-        report({"INFO"}, result.describe())
+        report(bake_report_type(result.shortfall_frames), result.describe())
     return result
 
 
@@ -242,7 +238,7 @@ class SteerJob:
             self._restore(obj)  # the bake records unkeyed channels as the user left them
             result = bake_session(obj, self.session, self.source_name)
             self._close(context)
-            report({"INFO"}, result.describe())
+            report(bake_report_type(result.shortfall_frames), result.describe())
             return {"FINISHED"}
         if kind in EVENT_KEYS:
             if event.value == "PRESS":  # a held key repeats its press

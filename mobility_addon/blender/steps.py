@@ -11,7 +11,7 @@ from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.stream import ChainSettings, StreamingController, sequence_contacts
-from ..core.words import count, shortfall_summary
+from ..core.words import bake_report_type, count, shortfall_summary
 from .analysis import build_controller
 from .keys import Motion, bake
 
@@ -147,5 +147,5 @@ def generate_steps(
     )
     log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:
-        report({"INFO"}, result.describe())
+        report(bake_report_type(result.shortfall_frames), result.describe())
     return result

@@ -36,13 +36,18 @@ from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
 
+# The most a captured cycle may turn on its own and still be a drift that chaining turns out:
+# the straight sample cycles drift by 1 to 9 degrees per cycle; a turning walk turns by tens.
+DRIFT_LIMIT = np.radians(15.0)
+
 
 @dataclass(frozen=True)
 class ChainSettings:
     join_blend: float = 0.3  # s over which the body eases from one cycle's end into the next
     # A captured cycle turns a little on its own (a walker's drift); chained, that would make a
     # "straight" walk a wide circle, so each chained cycle is turned back by its own heading
-    # change unless this is off. Turns given as parameters come on top.
+    # change unless this is off. Turns given as parameters come on top. A cycle that turns by
+    # more than DRIFT_LIMIT is a turning clip: its turn is what it does, and is kept.
     close_heading: bool = True
     # A new parameter set is reached over this time, starting on the next frame: an instant
     # jump of the turn would throw the predicted plants of the feet in the air (and so the
@@ -217,9 +222,24 @@ class CyclePlan:
 
 
 def heading_closure(c: Controller, settings: ChainSettings = ChainSettings()) -> float:
-    """The turn added to every chained cycle of `c` to undo the capture's own heading change."""
+    """The turn added to every chained cycle of `c` to undo the capture's own heading change:
+    its drift, none for a turning clip (``is_turning``)."""
+    if not settings.close_heading or is_turning(c):
+        return 0.0
+    return -own_heading_change(c)
+
+
+def own_heading_change(c: Controller) -> float:
+    """The cycle's own heading change (rad, + = left), first frame to last."""
     theta = c.trajectory.theta
-    return -(theta[-1] - theta[0]) if settings.close_heading else 0.0
+    return float(theta[-1] - theta[0])
+
+
+def is_turning(c: Controller) -> bool:
+    """A turning controller: its cycle turns by more than a walker's drift (``DRIFT_LIMIT``),
+    so chaining it walks the curve it was captured on instead of turning it out, which would
+    deform every cycle by its whole turn (the legs out of reach, the feet in the air)."""
+    return abs(own_heading_change(c)) > DRIFT_LIMIT
 
 
 def join_frames(c: Controller, settings: ChainSettings) -> int:
@@ -400,13 +420,19 @@ class StreamingController:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
                 last, first = p.feet_world[ch.side][p.last], q.feet_world[ch.side][0]
                 st.plants[ch.side] = st.plants[ch.side] @ last @ similarity_inverse(first)
-        st.carried = dict(st.plants)
         st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
         st.eased = self._joined(st.controller, st.next_controller)
         self.plan, st.controller = q, st.next_controller
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
         st.track = (q.start_xy.copy(), 0.0, 0.0)
         st.deltas = [q.ground_at(st.start, st.track, 0) @ q.ground_inv[0]]  # the shared join
+        for ch in q.chains:
+            if q.feet[ch.side].contact[0] == 0 and p.feet[ch.side].contact[p.last] < 0:
+                # a touch-down on the join itself: the plant is the join's D, not the last
+                # one carried again (whose error against the cycle's own move would add up
+                # at every join: a turning cycle's feet float within a few cycles)
+                st.plants[ch.side] = st.deltas[0]
+        st.carried = dict(st.plants)
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""

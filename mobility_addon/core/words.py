@@ -11,3 +11,9 @@ def shortfall_summary(worst: float, frames: int) -> str:
     if not frames:
         return "no IK shortfall"
     return "IK shortfall up to %.1f mm on %s" % (1000 * worst, count(frames, "frame"))
+
+
+def bake_report_type(shortfall_frames: int) -> set:
+    """A bake's report type: a WARNING the user sees when the legs missed their targets by more
+    than the IK tolerance on some frame (the feet do not stand where they should), else INFO."""
+    return {"WARNING"} if shortfall_frames else {"INFO"}
