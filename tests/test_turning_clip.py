@@ -44,7 +44,7 @@ def open_clip(bpy, path):
 
 
 def frames_of(action):
-    first, last = (int(round(f)) for f in action.frame_range)
+    first, last = (round(f) for f in action.frame_range)
     return np.arange(first, last + 1)
 
 
