@@ -325,10 +325,13 @@ def cmd_steer(args, package, obj) -> dict:
         obj, steering.parse_keys(args.keys), args.frames, settings, chain=chain
     )
     print(result.describe())
+    for line in result.refusal_lines():
+        print(line)
     return {
         "action": result.action.name,
         "frames": result.frames,
         "keys": result.action["mobility_keys"],
+        "refused": [{"frame": f, "key": k, "reason": why} for f, k, why in result.refusals],
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
     }
@@ -544,8 +547,12 @@ def main(argv: list[str]) -> int:
     if result.get("shortfall_frames"):  # baked and saved, but the feet miss their targets
         print(
             "mobility: warning: the leg IK falls short of the feet's targets by up to %.1f mm "
-            "on %d frames; the feet float or slide there"
-            % (1000 * result["max_shortfall_m"], result["shortfall_frames"]),
+            "on %d frame%s; the feet float or slide there"
+            % (
+                1000 * result["max_shortfall_m"],
+                result["shortfall_frames"],
+                "" if result["shortfall_frames"] == 1 else "s",
+            ),
             file=sys.stderr,
         )
         return WARNING_STATUS

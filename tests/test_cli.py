@@ -59,8 +59,13 @@ def test_deform_step_to_and_steps_save_their_results(tmp_path):
     for name, args in runs.items():
         out, saved = tmp_path / (name + ".json"), tmp_path / (name + ".blend")
         proc = run_cli(*args, "--json", str(out), "--save", str(saved))
-        assert proc.returncode == 0, proc.stderr
         data = json.loads(out.read_text())
+        # saved either way; a leg falling short of its target (this deform: 5 mm on 2 frames)
+        # exits 3 with one warning line
+        short = data["shortfall_frames"] > 0
+        assert proc.returncode == (3 if short else 0), proc.stderr
+        warned = [line for line in proc.stderr.splitlines() if line.startswith("mobility: warn")]
+        assert len(warned) == short
         assert data["action"].startswith("ACCAD_Walk [")
         bpy.ops.wm.open_mainfile(filepath=str(saved))
         assert data["action"] in bpy.data.actions

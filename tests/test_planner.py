@@ -51,6 +51,29 @@ def test_out_of_reach_within_the_step_budget_is_refused():
         core("planner").plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
 
 
+def test_the_budget_is_work_not_time_and_running_out_is_told_apart_from_no_plan():
+    """(issue 25, item 4) Bounded by placements expanded, a search plans the same on any
+    machine: the same plan and the same count twice; a budget too small for the plan says the
+    budget ran out (a plan may exist), a target beyond the steps says no plan exists."""
+    steps, _ = walk_steps()
+    planner = core("planner")
+    target = np.array([4.0, 6.0, -2.0])
+    first, again = (planner.plan_to(target, [steps]) for _ in range(2))
+    assert first.steps == again.steps and first.expanded == again.expanded > 1
+    assert first.expanded <= planner.MAX_EXPANSIONS
+    with pytest.raises(core("clip").MobilityError) as short:
+        planner.plan_to(target, [steps], max_expansions=first.expanded - 1)
+    assert "the search budget ran out" in str(short.value) and "a plan may exist" in str(
+        short.value
+    )
+    assert "%d placements expanded" % (first.expanded - 1) in str(short.value)
+    enough = planner.plan_to(target, [steps], max_expansions=first.expanded)
+    assert enough.steps == first.steps
+    with pytest.raises(core("clip").MobilityError) as none:
+        planner.plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
+    assert "tried every placement" in str(none.value) and "budget" not in str(none.value)
+
+
 def test_the_least_deformed_of_equal_plans_wins():
     """Straight ahead by exactly two undeformed strides: the plan is two undeformed steps."""
     steps, _ = walk_steps()

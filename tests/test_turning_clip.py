@@ -112,21 +112,45 @@ def test_planned_followed_and_steered_turning_walks_keep_the_feet_on_the_floor(a
     assert floating(ball_heights(bpy, obj, steered.action), floor) <= own
 
     # a curve that bends left as the take does, a little wider, from the character's feet
-    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    start = controller.trajectory.matrices()[0]
     radius, arc = 150.0, np.linspace(0.0, 200 * DEG, 60)
     local = np.stack([radius * (np.cos(arc) - 1.0), radius * np.sin(arc)], -1)
-    curve = bpy.data.curves.new("Bend", "CURVE")
+    bend = floor_curve(addon, bpy, obj, "Bend", local)
+    followed = submodule(addon, "blender.follow").follow_curve(obj, bend)
+    assert followed.max_shortfall < 1.0 and followed.max_gap < 30.0  # 30 cm of the take
+    assert floating(ball_heights(bpy, obj, followed.action), floor) <= own
+
+
+def floor_curve(addon, bpy, obj, name, local):
+    """A poly curve object through points (P, 2) of the clip's start frame (x right, y ahead)."""
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start = controller.trajectory.matrices()[0]
+    curve = bpy.data.curves.new(name, "CURVE")
     spline = curve.splines.new("POLY")
     spline.points.add(len(local) - 1)
     for p, (x, y) in zip(spline.points, local):
         w = start @ np.array([x, y, 0.0, 1.0])
         p.co = (w[0], w[1], 0.0, 1.0)
-    bend = bpy.data.objects.new("Bend", curve)
-    bpy.context.scene.collection.objects.link(bend)
-    followed = submodule(addon, "blender.follow").follow_curve(obj, bend)
-    assert followed.max_shortfall < 1.0 and followed.max_gap < 30.0  # 30 cm of the take
-    assert floating(ball_heights(bpy, obj, followed.action), floor) <= own
+    found = bpy.data.objects.new(name, curve)
+    bpy.context.scene.collection.objects.link(found)
+    return found
+
+
+def test_follow_curve_refuses_a_curve_it_cannot_walk_saying_what_it_can(addon, bpy, turning):
+    """(item 3) A walk that turns 70 degrees a cycle cannot walk a straight line in dark blue:
+    Follow Curve says where it loses the line, the turn it would need and the turns it has,
+    and bakes nothing, instead of wandering off."""
+    obj = open_clip(bpy, turning[0])
+    source = obj.animation_data.action
+    line = floor_curve(addon, bpy, obj, "Line", np.stack([np.zeros(9), np.linspace(0, 800, 9)], -1))
+    with pytest.raises(RuntimeError) as refused:
+        bpy.ops.mobility.follow_curve(curve=line.name)
+    text = str(refused.value)
+    print(text)
+    assert (
+        "'Line' cannot be walked in dark blue" in text and "It can follow the curve up to" in text
+    )
+    assert "the next cycle should end" in text and "no dark-blue step does: the nearest" in text
+    assert obj.animation_data.action == source and source.name + " [follow]" not in bpy.data.actions
 
 
 def test_a_bake_whose_legs_fall_short_is_a_warning(addon, bpy, turning, tmp_path):

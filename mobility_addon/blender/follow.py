@@ -22,6 +22,7 @@ from ..core.follow import (
     departures,
     follow_path,
     sharpest_radius,
+    unfollowed,
 )
 from ..core.stepsets import step_set
 from ..core.trajectory import relative_placement
@@ -172,6 +173,9 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
             "'%s' is %.2f m long, shorter than half the shortest dark-blue stride (%.2f m): "
             "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
         )
+    wanders = unfollowed(followed, points, steps)
+    if wanders:  # nothing is baked: a walk that wanders off is not what was asked for
+        raise MobilityError("'%s' cannot be walked in dark blue: %s" % (curve_obj.name, wanders))
     baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
     path = in_start_frame(controller, baked.ground_path)
     curve = Polyline(points)

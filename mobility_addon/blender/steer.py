@@ -17,7 +17,7 @@ from ..core.grid import MapGrid
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
-from ..core.words import bake_report_type, shortfall_summary
+from ..core.words import bake_report_type, count, shortfall_summary
 from . import analysis, heatmap, keys
 
 KIND = "steered"
@@ -99,15 +99,23 @@ class SteerResult:
     presses: int
     max_shortfall: float
     shortfall_frames: int
+    refusals: tuple = ()  # (frame, key, why) of every key refused
 
     def describe(self) -> str:
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
-        return "Baked '%s': %d frames steered with %d key presses; %s" % (
+        text = "Baked '%s': %d frames steered with %d key presses; %s" % (
             self.action.name,
             self.frames,
             self.presses,
             ik,
         )
+        if self.refusals:
+            text += "; %s refused" % count(len(self.refusals), "key")
+        return text
+
+    def refusal_lines(self) -> list[str]:
+        """One line per key refused: which, at which frame, why."""
+        return ["refused %s at frame %d: %s" % (key, f, why) for f, key, why in self.refusals]
 
 
 def bake_session(obj, session: SteeringSession, source_name: str | None = None) -> SteerResult:
@@ -133,6 +141,7 @@ def bake_session(obj, session: SteeringSession, source_name: str | None = None) 
         len(session.presses),
         float(shortfall.max()),
         int(np.any(shortfall > tolerance, axis=-1).sum()),
+        tuple(session.refusals),
     )
     log.info("%s; keys %s", result.describe(), action["mobility_keys"])
     return result

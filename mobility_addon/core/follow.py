@@ -411,3 +411,51 @@ def follow_path(
         length=curve.length,
         reached=arc,
     )
+
+
+def unfollowed(result: FollowResult, points, step_set: StepSet) -> str | None:
+    """Why the walk `result` (``follow_path`` of `points` with `step_set`) does not follow its
+    curve, or None when it does: it follows when its last cycle ends within half a stride of
+    the curve's end (departures on the way, where it rejoins, are reported, not refused).
+    Otherwise it would wander: the reason names where it loses the curve, the step it needs
+    there (one stride on along the curve, facing along it), the nearest dark-blue step to
+    that, and how far along the curve it can walk."""
+    curve = Polyline(points)
+    gait = Gait.of(step_set)
+    miss = float(np.hypot(*(result.placements[-1, :2] - curve.points[-1])))
+    if miss <= gait.stride / 2:
+        return None
+    # where it loses the curve: where it strays for good, else where it stops getting on
+    lost = result.departures[-1].start if result.departures else result.reached
+    near = result.placements[:-1, :2] - curve.at(lost)
+    state = result.placements[int(np.argmin(np.hypot(*near.T)))]
+    on = min(lost + gait.stride, curve.length)
+    wanted = relative(state, np.array([*curve.at(on), curve.heading(on) - gait.travel]))
+    moves = step_set.moves
+    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T)
+    k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_closest_step`` weighs them
+    turns = np.degrees(moves[:, 2])
+    return (
+        "%.2f m along it (of %.2f m) the next cycle should end %.2f m ahead and %+.2f m to the "
+        "right, turned %+.0f deg, and no dark-blue step does: the nearest ends %.2f m and %.0f "
+        "deg from that (this walk's dark-blue steps turn %+.0f to %+.0f deg a cycle, strides "
+        "%.2f to %.2f m). Walked anyway it would end %.2f m from the curve's end after %d "
+        "cycles. It can follow the curve up to %.2f m"
+        % (
+            lost,
+            curve.length,
+            wanted[1],
+            wanted[0],
+            math.degrees(wanted[2]),
+            gap[k],
+            math.degrees(heading[k]),
+            turns.min(),
+            turns.max(),
+            gait.shortest,
+            gait.longest,
+            miss,
+            len(result.schedule),
+            lost,
+        )
+    )

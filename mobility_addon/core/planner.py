@@ -123,6 +123,10 @@ def spread(step_set: StepSet, count: int) -> np.ndarray:
 
 
 SPREAD_ORDER = 64  # moves ordered once per step set
+# The search's budget, in placements expanded: about 5 times the most the sample walk needs
+# (40 placements 1-8 m away at any facing: median 44, worst 720), 1 to 3 s on a loaded 2-core
+# machine. Counted, not timed, so a plan found on one machine is found on every machine.
+MAX_EXPANSIONS = 4000
 
 
 def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
@@ -235,12 +239,15 @@ def plan_to(
     max_steps: int = 40,
     moves_per_set: int = 48,
     resolution: tuple[float, float] = (0.3, np.radians(30)),
-    budget: float = 1.0,
+    max_expansions: int = MAX_EXPANSIONS,
     moves_per_step: int = 192,
 ) -> Plan:
     """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); MobilityError when no plan
-    is found within `max_steps` steps or `budget` seconds. Each set offers `moves_per_set`
-    moves, fewer when many sets could follow one step (at most about `moves_per_step` in all)."""
+    is found within `max_steps` steps, saying whether the search tried every placement its
+    steps reach (no plan exists at its resolution) or ran out of its budget of
+    `max_expansions` placements expanded (work, not time: the same scene plans the same on any
+    machine, however busy). Each set offers `moves_per_set` moves, fewer when many sets could
+    follow one step (at most about `moves_per_step` in all)."""
     started = time.perf_counter()
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -317,7 +324,8 @@ def plan_to(
     # reached before in its cell could take every step it could (the same steps or more)
     seen = {key: [following(None).members] for key in cells(start[None])}
     tie, expanded = 1, 0
-    while frontier and time.perf_counter() - started < budget:
+    ran_out = False  # the budget spent with placements left to expand
+    while frontier:
         _, _, count, deformation, state, path, previous, last = heapq.heappop(frontier)
         if last is not None:
             last, guess = last
@@ -328,6 +336,9 @@ def plan_to(
                 ]
                 return Plan(tuple(steps), time.perf_counter() - started, expanded)
             continue
+        if expanded >= max_expansions:
+            ran_out = True
+            break
         expanded += 1
         wanted = relative(state, target)
         options = following(previous)
@@ -360,9 +371,17 @@ def plan_to(
             item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set, None)
             heapq.heappush(frontier, item)
             tie += 1
-    raise MobilityError(
-        "no plan of at most %d dark-blue steps reaches %.2f m forward, %.2f m right, facing %+.0f "
-        "deg (%d placements tried in %.2f s)"
-        % (max_steps, target[1], target[0], np.degrees(target[2]), expanded,
-           time.perf_counter() - started)
+    where = "%.2f m forward, %.2f m right, facing %+.0f deg" % (
+        target[1], target[0], np.degrees(target[2])
     )  # fmt: skip
+    if ran_out:  # stopped with placements left to try: a plan may well exist
+        raise MobilityError(
+            "the search budget ran out before reaching %s: %d placements expanded (the most a "
+            "plan may take) without a plan of at most %d dark-blue steps; a plan may exist: "
+            "put the target nearer or set it in stages" % (where, expanded, max_steps)
+        )
+    raise MobilityError(
+        "no plan of at most %d dark-blue steps reaches %s: the search tried every placement "
+        "its steps reach (%d expanded in %.2f s): none exists at its resolution"
+        % (max_steps, where, expanded, time.perf_counter() - started)
+    )

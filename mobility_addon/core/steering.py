@@ -144,6 +144,7 @@ class SteeringSession:
         self.parameters = np.zeros(3)  # stretch m, turn rad, orientation rad, per cycle
         self.frames: list[FramePose] = []
         self.presses: list[tuple[int, str]] = []  # every steering key, at its frame
+        self.refusals: list[tuple[int, str, str]] = []  # (frame, key, why) of keys refused
         self.footprints: list[np.ndarray] = []
         self.hips: list[np.ndarray] = []  # ground point of every frame
         self.paused = False
@@ -202,6 +203,7 @@ class SteeringSession:
         wanted[index] += sign * self.settings.step(index)
         self.message = self._refusal(wanted)
         if self.message:
+            self.refusals.append((self.frame, key, self.message))
             return False
         self.parameters = wanted
         self.stream.set_parameters(*wanted)
