@@ -486,3 +486,32 @@ def test_cli_steer_bakes_the_key_script(tmp_path):
         timeout=120,
     )
     assert bad.returncode == 1 and "unknown key 'SPACE'" in bad.stderr
+
+
+@pytest.mark.blender
+def test_cli_steer_lists_every_refused_key_with_its_frame_and_reason(tmp_path):
+    """(issue 25, item 3) Turn Step 10 degrees within the controller's 90: of eleven Lefts at
+    frame 0 the last two are refused, and so is the 13th Down at frame 60, which would shorten the
+    stride past -90 % of the path; each is printed on its own line and kept in the JSON."""
+    report = tmp_path / "steer.json"
+    keys = ",".join(["0:LEFT"] * 11 + ["60:RIGHT"] + ["60:DOWN"] * 13)
+    args = ["--blend", str(SAMPLES / "accad_walk.blend"), "--frames", "100", "--keys", keys]
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "mobility_cli.py"), "steer", *args]
+        + ["--json", str(report)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode in (0, 3), proc.stderr  # 3: baked, with legs short of their targets
+    refused = [line for line in proc.stdout.splitlines() if line.startswith("refused ")]
+    turn = "refused LEFT at frame 0: turn +100 deg is beyond the controller's 90"
+    assert refused[:2] == [turn, turn]
+    assert len(refused) == 3 and refused[2].startswith("refused DOWN at frame 60: stride -1.")
+    assert "3 keys refused" in proc.stdout
+    data = json.loads(report.read_text())
+    assert [(r["frame"], r["key"]) for r in data["refused"]] == [
+        (0, "LEFT"),
+        (0, "LEFT"),
+        (60, "DOWN"),
+    ]
