@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
 import hashlib
 import json
 import os
@@ -118,6 +119,53 @@ def blend_actions(path: Path) -> list[str]:
     return armature_actions()
 
 
+def imported_actions(path: Path) -> list[str]:
+    """The armature actions an FBX or glTF file holds (a game asset's Idle, Walk, Run ...), as
+    Blender's importer makes them; none for a file it cannot read (its one clip then fails with
+    the importer's message)."""
+    import bpy
+
+    enable_importers()
+    try:
+        with quiet():
+            bpy.ops.wm.read_homefile(use_empty=True)
+            import_file(path)
+    except RuntimeError:
+        return []
+    return armature_actions()
+
+
+def enable_importers() -> None:
+    import bpy
+
+    for module, op in (("io_scene_fbx", "fbx"), ("io_scene_gltf2", "gltf")):
+        if not hasattr(bpy.ops.import_scene, op):
+            bpy.ops.preferences.addon_enable(module=module)
+
+
+def import_file(path: Path) -> None:
+    """A .bvh, .fbx or .glb/.gltf into the open (empty) file with Blender's own importer."""
+    import bpy
+
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        bpy.ops.import_anim.bvh(
+            filepath=str(path), update_scene_fps=True, update_scene_duration=True
+        )
+    elif suffix == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=str(path))
+    else:
+        bpy.ops.import_scene.gltf(filepath=str(path))
+
+
+def matching(name: str | None, path: Path, pattern: str | None) -> bool:
+    """Whether a clip is one `pattern` (--action: a name or glob) asks for; a BVH's one action
+    is named after its file, as Blender's importer names it."""
+    if not pattern:
+        return True
+    return fnmatch.fnmatchcase(name if name is not None else path.stem, pattern)
+
+
 @contextlib.contextmanager
 def quiet():
     """Blender's own lines (on file descriptors 1 and 2) dropped."""
@@ -136,18 +184,27 @@ def quiet():
         os.close(null)
 
 
-def make_manifest(folder: Path, out: Path, settings: dict) -> dict:
-    """Every clip under `folder` with its input hash; written to OUT/manifest.json. Leftovers
-    of killed runs (temporary names) are removed: the manifest step runs before any clip."""
+def make_manifest(folder: Path, out: Path, settings: dict, action: str | None = None) -> dict:
+    """Every clip under `folder` with its input hash; written to OUT/manifest.json. Each armature
+    action of a .blend, FBX or glTF is a clip (those that do not walk are refused when
+    analysed, saying why); `action` (a name or glob) keeps those it matches. Leftovers of killed
+    runs (temporary names) are removed: the manifest step runs before any clip."""
     clips, seen = [], set()
     for path in input_files(folder, out):
         rel = path.relative_to(folder).as_posix()
         sha = file_hash(path)
+        suffix = path.suffix.lower()
         actions = [None]
-        if path.suffix.lower() == ".blend":
+        if suffix == ".blend":
             actions = blend_actions(path) or [None]
-        for action in actions:
-            cid = clip_id(rel, action)
+        elif suffix in (".fbx", ".glb", ".gltf"):
+            actions = imported_actions(path) or [None]
+        # a .blend's clips are named by their action; an import's when it holds several
+        named = suffix == ".blend" or len(actions) > 1
+        for name in actions:
+            if not matching(name, path, action):
+                continue
+            cid = clip_id(rel, name if named else None)
             while cid in seen:
                 cid += "_"
             seen.add(cid)
@@ -156,13 +213,14 @@ def make_manifest(folder: Path, out: Path, settings: dict) -> dict:
                     "id": cid,
                     "path": str(path.resolve()),
                     "source": rel,
-                    "action": action,
+                    "action": name,
                     "sha256": sha,
                 }
             )
     manifest = {
         "folder": str(folder.resolve()),
         "settings": settings,
+        "action": action,
         "addon_version": addon_version(),
         "clips": clips,
     }
@@ -259,18 +317,13 @@ def load_clip(clip: dict):
         bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
     else:
         bpy.ops.wm.read_homefile(use_empty=True)
-        if suffix == ".bvh":
-            bpy.ops.import_anim.bvh(
-                filepath=path, update_scene_fps=True, update_scene_duration=True
-            )
-        elif suffix == ".fbx":
-            bpy.ops.import_scene.fbx(filepath=path)
-        else:
-            bpy.ops.import_scene.gltf(filepath=path)
+        import_file(Path(path))
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     action = bpy.data.actions.get(clip["action"]) if clip["action"] else None
     if suffix == ".blend" and action is None:
         raise MobilityError("no armature action in this file")
+    if clip["action"] and action is None:
+        raise MobilityError("the file has no action '%s' any more" % clip["action"])
     if action is not None:
         armatures = [o for o in armatures if keys_bones(action, o)]
     else:
@@ -317,6 +370,7 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
     times = record["timings_s"]
     t = time.perf_counter()
     obj = load_clip(clip)
+    record["action"] = analysis.source_action(obj)[0].name  # the action analysed, by name
     times["load"] = time.perf_counter() - t
     t = time.perf_counter()
     result = analysis.analyze_object(obj)
@@ -428,9 +482,7 @@ def worker_main() -> int:
     import mobility_addon
 
     bpy.ops.wm.read_factory_settings(use_empty=True)  # no user add-ons beside this repo's
-    for module, op in (("io_scene_fbx", "fbx"), ("io_scene_gltf2", "gltf")):
-        if not hasattr(bpy.ops.import_scene, op):
-            bpy.ops.preferences.addon_enable(module=module)
+    enable_importers()
     mobility_addon.register()
     channel.write(TAG + json.dumps({"ready": True}) + "\n")
     try:
@@ -692,6 +744,12 @@ def add_options(p: argparse.ArgumentParser) -> None:
         metavar="yes|no",
         help="save each analysed clip's .blend (with its maps)",
     )
+    p.add_argument(
+        "--action",
+        metavar="NAME_OR_GLOB",
+        help="only the actions this name or pattern matches (case-sensitive; a BVH's action is "
+        "its file name without .bvh); default: every armature action of every file",
+    )
 
 
 def parse_indices(text: str) -> list[int]:
@@ -707,7 +765,7 @@ def run_batch(args, echo=print) -> int:
     """manifest, clips, merge: what ``mobility_cli.py batch`` does."""
     if not args.folder.is_dir():
         raise FileNotFoundError("no such folder: %s" % args.folder)
-    manifest = make_manifest(args.folder, args.out, settings_of(args))
+    manifest = make_manifest(args.folder, args.out, settings_of(args), args.action)
     echo("%d clips in %s" % (len(manifest["clips"]), args.folder))
     result = run_clips(args.out, jobs=args.jobs, echo=echo)
     library_path, report_path = merge(args.out)
@@ -737,7 +795,7 @@ def main(argv: list[str]) -> int:
     if args.step == "worker":
         return worker_main()
     if args.step == "manifest":
-        manifest = make_manifest(args.folder, args.out, settings_of(args))
+        manifest = make_manifest(args.folder, args.out, settings_of(args), args.action)
         count = len(manifest["clips"])
         print("%d clips in %s" % (count, args.folder))
         if args.max_clips and count > args.max_clips:

@@ -9,6 +9,7 @@ from html import escape
 COLUMNS = (
     "Clip",
     "Source",
+    "Action",
     "Status",
     "Kind",
     "Controllers",
@@ -47,6 +48,7 @@ def _cells(r: dict) -> list[str]:
     return [
         escape(r["clip"]),
         escape(r["source"]),
+        escape(r.get("action") or ""),
         escape(r["status"]),
         escape(r.get("kind", "")),
         ", ".join("%s %d-%d" % (c["kind"], *c["frames"]) for c in controllers),

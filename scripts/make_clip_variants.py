@@ -42,6 +42,7 @@ LOOP_REACH = 3  # frames the loop end may move to match its start best
 # turn (10-90 % of it between file frames 101 and 139) turns about 70 degrees.
 TURN_BVH = "accad_f1_b09_walk_turn_left90.bvh"
 TURN_FRAMES = (80, 150)
+GAME_HEIGHT = 0.2  # m, a game character of the open glTF loop
 # A Mixamo / Unreal FBX (Y up, centimetres) as Blender's FBX importer gives it: the armature
 # object turned 90 degrees about X and scaled 0.01, the bones in cm in the Y-up armature space.
 YUP_CM_ROTATION = (math.radians(90.0), 0.0, 0.0)
@@ -550,6 +551,40 @@ def v_turning_bvh(obj, ctx):
     }
 
 
+def v_gltf_open_loop(obj, ctx):
+    """A game asset's walk loop: in place, one gait cycle whose last frame does not repeat the
+    first (the loop closes between the last frame and the first, as game engines play it), a
+    character GAME_HEIGHT tall, through Blender's glTF exporter and importer (default options)."""
+    removed = v_in_place(obj, ctx)
+    loop = v_one_loop(obj, ctx)
+    scene = bpy.context.scene
+    last = scene.frame_end  # repeats frame 1: dropped
+    for fc in fcurves(obj):
+        points = fc.keyframe_points
+        for kp in reversed(list(points)):
+            if kp.co[0] > last - 0.5:
+                points.remove(kp, fast=True)
+        fc.update()
+    scene.frame_end = last - 1
+    heads = world_matrices(obj, [scene.frame_start])[0, :, :3, 3]
+    factor = GAME_HEIGHT / float(np.ptp(heads[:, 2]) + 0.1)  # the head joint is 0.1 m below the top
+    scale_rig(obj, factor)
+    path = ctx["out"] / (ctx["stem"] + ".glb")
+    bpy.ops.export_scene.gltf(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    return {
+        "kind": "gltf_open_loop",
+        "exported": path.name,
+        "world_scale": factor,
+        "removed_travel_m": removed["removed_travel_m"],
+        "source_frames": [loop["source_frames"][0], loop["source_frames"][1] - 1],
+        "loop_frames": last - 1,
+        "frame_map": {"scale": 1.0, "offset": 1.0 - loop["source_frames"][0]},
+        "_obj": armature(),
+    }
+
+
 def v_gltf(obj, ctx):
     path = ctx["out"] / (ctx["stem"] + ".glb")
     bpy.ops.export_scene.gltf(filepath=str(path))
@@ -576,6 +611,7 @@ VARIANTS = {
 # Variants of one sample each, made only when named with --only (they are the tests' own).
 EXTRA_VARIANTS = {
     "turning_bvh": ("accad_turn_left_90", v_turning_bvh),
+    "gltf_open_loop": ("accad_walk", v_gltf_open_loop),
 }
 
 

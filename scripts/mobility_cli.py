@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
+import glob
 import importlib
 import io
 import json
@@ -68,19 +70,13 @@ def pick_armature(name: str | None):
     return armatures[0]
 
 
-def prepared_armature(args):
+def prepared_armature(args, package):
     """The armature, with the clip and analysis settings the command line gives."""
     obj = pick_armature(args.object)
     if obj.type != "ARMATURE":
         raise LookupError("'%s' is a %s, not an armature" % (obj.name, obj.type.lower()))
     if args.action:
-        action = bpy.data.actions.get(args.action)
-        if action is None:
-            raise LookupError(
-                "no action named '%s'; the file has %s"
-                % (args.action, ", ".join(sorted(a.name for a in bpy.data.actions)) or "none")
-            )
-        obj.mobility.action = action
+        obj.mobility.action = named_action(package, args.action)
     for name in ("contact_height", "contact_speed"):
         value = getattr(args, name)
         if value is not None:
@@ -92,6 +88,46 @@ def prepared_armature(args):
     if args.controller:
         obj.mobility.controller = args.controller.upper()
     return obj
+
+
+def named_action(package, pattern: str):
+    """The action called `pattern`, else the one action whose name matches it as a glob
+    (``*``, ``?``, ``[...]``, case-sensitive), leaving out our results."""
+    found = bpy.data.actions.get(pattern)
+    if found is not None:
+        return found
+    result = _module(package, "blender.keys").RESULT_TAG  # our results are not clips
+    clips = sorted(a.name for a in bpy.data.actions if result not in a)
+    matches = fnmatch.filter(clips, pattern) if glob.has_magic(pattern) else []
+    if len(matches) == 1:
+        return bpy.data.actions[matches[0]]
+    if matches:
+        raise LookupError(
+            "%d actions match '%s' (%s); give one name or a narrower pattern"
+            % (len(matches), pattern, ", ".join(matches))
+        )
+    raise LookupError(
+        "no action named '%s'; the file has %s" % (pattern, ", ".join(clips) or "none")
+    )
+
+
+def set_range(package, obj, first: float, last: float) -> None:
+    """The cycle's frames, as the user sets them in the panel: the clip's manual frame range."""
+    if not all(math.isfinite(f) and f == int(f) for f in (first, last)):
+        raise ValueError("--range takes two whole frame numbers")
+    action = _module(package, "blender.analysis").source_action(obj)[0]
+    keyed = action.curve_frame_range
+    if not keyed[0] <= first < last <= keyed[1]:
+        raise ValueError(
+            "--range %g %g is not within '%s''s keyed frames %d-%d (START < END)"
+            % (first, last, action.name, round(keyed[0]), round(keyed[1]))
+        )
+    action.use_frame_range = True
+    for _ in range(2):  # each setter clamps against the other's current value
+        action.frame_start, action.frame_end = first, last
+    markers = _module(package, "blender.markers")
+    if markers.AUTO_RANGE in action:  # the user's range now, not the one analysis set
+        del action[markers.AUTO_RANGE]
 
 
 def _module(package, name):
@@ -438,7 +474,20 @@ def parser() -> argparse.ArgumentParser:
         )
     for s in sub.choices.values():
         s.add_argument("--object", help="armature object (default: the active or only armature)")
-        s.add_argument("--action", help="the clip to use (default: the armature's assigned action)")
+        s.add_argument(
+            "--action",
+            metavar="NAME_OR_GLOB",
+            help="the clip to use, by name or a pattern one action matches (default: the "
+            "armature's assigned action)",
+        )
+        s.add_argument(
+            "--range",
+            type=float,
+            nargs=2,
+            metavar=("START", "END"),
+            help="the cycle's first and last frame (the clip's manual frame range, as the panel "
+            "sets it; default: the one Analyse chooses)",
+        )
         s.add_argument(
             "--controller",
             choices=["cycle", "start", "stop", "step"],
@@ -535,7 +584,9 @@ def main(argv: list[str]) -> int:
                 raise FileNotFoundError("no such .blend: %s" % args.blend)
             bpy.ops.wm.open_mainfile(filepath=str(args.blend))
         with addon_package() as package, contextlib.redirect_stdout(shown):
-            obj = prepared_armature(args)
+            obj = prepared_armature(args, package)
+            if args.range:
+                set_range(package, obj, *args.range)
             result = COMMANDS[args.command](args, package, obj)
             lines = save_results(args, result)
     except Exception as exc:  # one clear line for any failure, the CLI's contract

@@ -24,11 +24,13 @@ from .cycles import (
     KINDS,
     CycleChoice,
     CycleSettings,
+    closed_loop,
     controllers,
     describe,
     evaluate_range,
     local_pose,
     loops,
+    open_loop,
     pick,
 )
 from .errors import MobilityError
@@ -118,6 +120,7 @@ class ClipAnalysis:
     settings: AnalysisSettings  # as applied, scaled to this character
     in_place_speed: float = 0.0  # m/s the planted feet of an in-place clip slide back; 0: travels
     controllers: tuple[CycleChoice, ...] = ()  # one of each kind the clip holds, KINDS order
+    closed_loop: bool = False  # an open loop, closed by repeating its first frame after its last
 
     @property
     def size_factor(self) -> float:
@@ -205,6 +208,11 @@ def analyze_clip(
         )
     sk = clip.skeleton
     world = forward_kinematics(clip)
+    legs = (sk.index(bone_map[r]) for r in ("hips", "thigh_l", "thigh_r"))
+    closed = open_loop(local_pose(world, sk, bone_map, extract_trajectory(world, *legs), clip.fps))
+    if closed:  # a game engine's loop: closed here, so it is one loop as Blender keys them
+        clip = closed_loop(clip)
+        world = forward_kinematics(clip)
     leg = leg_length(world, sk, bone_map)
     settings = settings.for_leg(leg)
     hips = sk.index(bone_map["hips"])
@@ -294,6 +302,7 @@ def analyze_clip(
         settings=settings,
         in_place_speed=slide,
         controllers=tuple(found),
+        closed_loop=closed,
     )
 
 
@@ -313,6 +322,11 @@ def format_report(a: ClipAnalysis) -> str:
         if a.in_place_speed
         else ""
     )
+    if a.closed_loop:
+        in_place += (
+            "Loops without repeating its first frame: closed across its ends (frame %d is "
+            "frame %d again). " % (a.frame(-1), a.frame(0))
+        )
     return in_place + (
         "%s: frames %d-%d (%d) at %.4g fps, trajectory on the %s; path %.3g m, "
         "displacement %.3g m forward, %.3g m right, yaw change %+.1f deg; leg %.3g m, contacts "

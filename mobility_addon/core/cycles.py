@@ -33,7 +33,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .clip import Skeleton
+from .clip import Clip, Skeleton
 from .contacts import SIDE_NAMES, FootContacts, Interval, runs, velocity
 from .errors import MobilityError
 from .trajectory import GroundTrajectory
@@ -134,6 +134,60 @@ def loops(pose: LocalPose, settings: CycleSettings = CycleSettings()) -> bool:
     feet, joints, _ = pose_mismatch(pose, 0, len(pose.positions) - 1)
     moving = min(pose.root_speed[0], pose.root_speed[-1]) > settings.rest_speed
     return bool(moving and feet < settings.loop_feet and joints < settings.loop_joints)
+
+
+# An open loop's wrap (last frame -> first) is a step like the clip's others: between these
+# shares of the steps beside it (a loop resampled at another frame rate wraps in part of a
+# frame), and heading the same way (the cosine of the whole pose's motion, joints stacked:
+# 0.75 on the glTF game loop of the tests; at most 0.37 on the takes' ends, and below 0 on
+# closed loops, whose last frame steps back onto the first).
+OPEN_LOOP_STEP = (0.2, 2.0)
+OPEN_LOOP_HEADING = 0.5
+
+
+def open_loop(pose: LocalPose) -> bool:
+    """The clip loops without repeating its first frame at its end, as game engines play a
+    loop (it closes between the last frame and the first): the pose runs on across the wrap as
+    it runs between the frames beside it. A take's ends jump; a closed loop (``loops``) stalls
+    there, its last frame being its first."""
+    p = pose.positions
+    if len(p) < 4:
+        return False
+    wrap, before, after = p[0] - p[-1], p[-1] - p[-2], p[1] - p[0]
+    size = np.linalg.norm(wrap, axis=-1).mean()
+    beside = (np.linalg.norm(before, axis=-1).mean() + np.linalg.norm(after, axis=-1).mean()) / 2
+    if not beside > 0:
+        return False  # a still pose repeats whatever its ends
+    heading = min(
+        float((wrap * other).sum() / (np.linalg.norm(wrap) * np.linalg.norm(other) + 1e-12))
+        for other in (before, after)
+    )
+    low, high = OPEN_LOOP_STEP
+    return bool(low * beside <= size <= high * beside and heading >= OPEN_LOOP_HEADING)
+
+
+def closed_loop(clip: Clip) -> Clip:
+    """An open loop's clip with its first frame repeated after its last (a one-loop clip, as
+    ``loops`` reads it): every bone as on the first frame, the root bones' locations and the
+    object's run on by one more step, so a loop that travels keeps travelling."""
+    roots = clip.skeleton.parents < 0
+
+    def ahead(values):
+        return values[-1] + (values[-1] - values[-2] + values[1] - values[0]) / 2
+
+    location = clip.location[0].copy()
+    location[roots] = ahead(clip.location)[roots]
+    obj = clip.object_matrix[0].copy()
+    obj[:3, 3] = ahead(clip.object_matrix[:, :3, 3])
+    step = clip.frames[-1] - clip.frames[-2]
+    return replace(
+        clip,
+        frames=np.append(clip.frames, clip.frames[-1] + step),
+        location=np.concatenate([clip.location, location[None]]),
+        rotation=np.concatenate([clip.rotation, clip.rotation[:1]]),
+        scale=np.concatenate([clip.scale, clip.scale[:1]]),
+        object_matrix=np.concatenate([clip.object_matrix, obj[None]]),
+    )
 
 
 def pose_mismatch(pose: LocalPose, start, end) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
