@@ -585,6 +585,38 @@ def v_gltf_open_loop(obj, ctx):
     }
 
 
+def v_gltf_actions(obj, ctx):
+    """A game asset with several animations: the walk as 'Walk' beside an 'Idle' that stands
+    in the walk's first pose, both on NLA tracks, through Blender's glTF exporter and
+    importer (default options: every action exported, one active after the import)."""
+    walk = obj.animation_data.action
+    walk.name = "Walk"
+    idle = bpy.data.actions.new("Idle")
+    bpy.context.scene.frame_set(bpy.context.scene.frame_start)
+    obj.animation_data.action = idle  # keyed with the pose left by the walk's first frame
+    for frame in (1, 40):
+        for pb in obj.pose.bones:
+            rotation = (
+                "rotation_quaternion" if pb.rotation_mode == "QUATERNION" else "rotation_euler"
+            )
+            pb.keyframe_insert(rotation, frame=frame)
+        obj.pose.bones[HIPS].keyframe_insert("location", frame=frame)
+    obj.animation_data.action = walk
+    for action in (walk, idle):
+        obj.animation_data.nla_tracks.new().strips.new(action.name, 1, action)
+    path = ctx["out"] / (ctx["stem"] + ".glb")
+    bpy.ops.export_scene.gltf(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    return {
+        "kind": "gltf_actions",
+        "exported": path.name,
+        "actions": sorted(a.name for a in bpy.data.actions),
+        "walks": ["Walk"],
+        "_obj": armature(),
+    }
+
+
 def v_gltf(obj, ctx):
     path = ctx["out"] / (ctx["stem"] + ".glb")
     bpy.ops.export_scene.gltf(filepath=str(path))
@@ -612,6 +644,7 @@ VARIANTS = {
 EXTRA_VARIANTS = {
     "turning_bvh": ("accad_turn_left_90", v_turning_bvh),
     "gltf_open_loop": ("accad_walk", v_gltf_open_loop),
+    "gltf_actions": ("accad_walk", v_gltf_actions),
 }
 
 
