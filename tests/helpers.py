@@ -16,7 +16,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "sample_blends"
-MOCAP = ROOT.parent / "shared" / "mocap"
+# the shared takes beside the checkout, or beside the folder of worktrees
+MOCAP = next(
+    (p for p in (ROOT.parent / "shared" / "mocap", ROOT.parent.parent / "shared" / "mocap")
+     if p.is_dir()),
+    ROOT.parent / "shared" / "mocap",
+)  # fmt: skip
 for _path in (ROOT, ROOT / "scripts"):
     if str(_path) not in sys.path:
         sys.path.insert(0, str(_path))
