@@ -1,7 +1,8 @@
 """Analyse a folder of clips: every .bvh, .fbx, .glb/.gltf and .blend (each armature action of a
-.blend is a clip), with worker processes, resumable, one clip's failure never stopping the rest.
+.blend, FBX or glTF is a clip; --action NAME_OR_GLOB keeps those it matches), with worker
+processes, resumable, one clip's failure never stopping the rest.
 
-    python scripts/mobility_cli.py batch DIR --out OUT [--maps planar,...] [--jobs N]
+    python scripts/mobility_cli.py batch DIR --out OUT [--maps planar,...] [--jobs N] [--action G]
     python scripts/batch.py manifest DIR --out OUT [...]   list the clips (OUT/manifest.json)
     python scripts/batch.py clips --out OUT [--indices 1-10] [--jobs N]   run (some of) them
     python scripts/batch.py merge --out OUT                OUT/library.json and OUT/report.html

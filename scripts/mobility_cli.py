@@ -5,7 +5,8 @@
 
 Subcommands: analyze, deform, step-to, plan-to, follow, door, root-motion, steps, coverage, steer,
 batch (a folder of clips, see scripts/batch.py) (see --help of each). Common options: --object
-NAME, --action NAME (the clip), --controller cycle|start|stop|step, --contact-height M,
+NAME, --action NAME_OR_GLOB (the clip), --range START END (its cycle's frames), --controller
+cycle|start|stop|step, --contact-height M,
 --contact-speed M/S, --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the
 result), --save OUT.blend (the file with the new data).
 
