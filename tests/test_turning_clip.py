@@ -89,6 +89,14 @@ def test_steps_of_a_turning_clip_keep_the_feet_on_the_floor(addon, bpy, turning)
     heights = ball_heights(bpy, obj, result)
     assert len(heights) > 200
     assert floating(heights, floor) <= own == 0
+    # it walks the clip's own curve and 20 degrees more a cycle, not turned out by its 70
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    theta = controller.trajectory.theta
+    thighs = evaluated_world(bpy, obj, frames_of(result)[[0, -1]], ["LeftUpLeg", "RightUpLeg"])
+    across = thighs[:, 1, :2, 3] - thighs[:, 0, :2, 3]
+    turned = np.diff(np.arctan2(across[:, 1], across[:, 0]))[0]
+    expected = 6 * (theta[-1] - theta[0] + 20 * DEG)
+    assert abs(np.angle(np.exp(1j * (turned - expected)))) < 2 * DEG
     shortfall = np.array([result["mobility_shortfall_l"], result["mobility_shortfall_r"]])
     assert shortfall.max() < 1e-3 * 100  # within a millimetre of the take (cm as metres)
 
