@@ -63,6 +63,16 @@ def test_an_open_gltf_loop_is_analysed_as_one_cycle(addon, bpy, assets):
     assert a.summary.path_length == pytest.approx(travel, rel=0.05)
     assert all(len(found) >= 1 for found in a.contacts.intervals.values())
 
+    # deformed, the closing frame is the first again for every bone, the copied ones too (the
+    # hand relative to the hips: far nearer its first frame's place than its last frame's)
+    assert bpy.ops.mobility.deform_clip(turn=np.radians(10)) == {"FINISHED"}
+    deformed = obj.animation_data.action
+    span = [round(f) for f in deformed.frame_range]
+    hand = evaluated_world(bpy, obj, [span[0], span[1] - 1, span[1]], ["Hips", "LeftHand"])
+    rel = [np.linalg.solve(w[0], w[1])[:3, 3] for w in hand]
+    assert np.linalg.norm(rel[2] - rel[0]) < 0.2 * np.linalg.norm(rel[2] - rel[1])
+    obj.animation_data.action = source
+
     # chained, it walks on with its feet on the floor (Blender's pose): never both balls
     # higher than 5 cm of the source's size above its lowest, as in the loop itself
     assert bpy.ops.mobility.generate_steps(count=4, turn=np.radians(15)) == {"FINISHED"}

@@ -187,9 +187,19 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
         written |= _write_object_channels(obj, bag, motion.object_matrix, motion.frames)
     action[UNKEYED] = {"%s|%d" % k: v for k, v in unkeyed.items() if k in written}
     if retime is not None:
+        # an open loop closed by analysis ends on its first frame again, past the source's keys
+        closing = (
+            controller.analysis.closed_loop and clip.frames[-1] == controller.analysis.frames[-1]
+        )
         for fc in source_curves:
             if (fc.data_path, fc.array_index) not in written:
-                copy_fcurve(fc, bag, retime)
+                copied = copy_fcurve(fc, bag, retime)
+                if closing:
+                    end = float(retime(clip.frames[-1]))
+                    copied.keyframe_points.insert(
+                        end, fc.evaluate(clip.frames[0]), options={"FAST"}
+                    )
+                    copied.update()
     markers.write_contacts(action, motion.contacts, np.round(motion.frames))
     markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
     for k, chain in enumerate(controller.chains):  # per frame, for users and quality checks
