@@ -5,17 +5,21 @@
 
 Subcommands: analyze, deform, step-to, plan-to, follow, door, root-motion, steps, coverage, steer,
 batch (a folder of clips, see scripts/batch.py) (see --help of each). Common options: --object
-NAME, --action NAME (the clip), --controller cycle|start|stop|step, --contact-height M,
+NAME, --action NAME_OR_GLOB (the clip), --range START END (its cycle's frames), --controller
+cycle|start|stop|step, --contact-height M,
 --contact-speed M/S, --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the
 result), --save OUT.blend (the file with the new data).
 
-Errors exit non-zero with one line on stderr.
+Errors exit 1 with one line on stderr. A bake whose leg IK falls short of the feet's targets
+(beyond the IK tolerance) is kept and saved, and exits 3 with a 'mobility: warning:' line.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
+import glob
 import importlib
 import io
 import json
@@ -67,19 +71,13 @@ def pick_armature(name: str | None):
     return armatures[0]
 
 
-def prepared_armature(args):
+def prepared_armature(args, package):
     """The armature, with the clip and analysis settings the command line gives."""
     obj = pick_armature(args.object)
     if obj.type != "ARMATURE":
         raise LookupError("'%s' is a %s, not an armature" % (obj.name, obj.type.lower()))
     if args.action:
-        action = bpy.data.actions.get(args.action)
-        if action is None:
-            raise LookupError(
-                "no action named '%s'; the file has %s"
-                % (args.action, ", ".join(sorted(a.name for a in bpy.data.actions)) or "none")
-            )
-        obj.mobility.action = action
+        obj.mobility.action = named_action(package, args.action)
     for name in ("contact_height", "contact_speed"):
         value = getattr(args, name)
         if value is not None:
@@ -91,6 +89,46 @@ def prepared_armature(args):
     if args.controller:
         obj.mobility.controller = args.controller.upper()
     return obj
+
+
+def named_action(package, pattern: str):
+    """The action called `pattern`, else the one action whose name matches it as a glob
+    (``*``, ``?``, ``[...]``, case-sensitive), leaving out our results."""
+    found = bpy.data.actions.get(pattern)
+    if found is not None:
+        return found
+    result = _module(package, "blender.keys").RESULT_TAG  # our results are not clips
+    clips = sorted(a.name for a in bpy.data.actions if result not in a)
+    matches = fnmatch.filter(clips, pattern) if glob.has_magic(pattern) else []
+    if len(matches) == 1:
+        return bpy.data.actions[matches[0]]
+    if matches:
+        raise LookupError(
+            "%d actions match '%s' (%s); give one name or a narrower pattern"
+            % (len(matches), pattern, ", ".join(matches))
+        )
+    raise LookupError(
+        "no action named '%s'; the file has %s" % (pattern, ", ".join(clips) or "none")
+    )
+
+
+def set_range(package, obj, first: float, last: float) -> None:
+    """The cycle's frames, as the user sets them in the panel: the clip's manual frame range."""
+    if not all(math.isfinite(f) and f == int(f) for f in (first, last)):
+        raise ValueError("--range takes two whole frame numbers")
+    action = _module(package, "blender.analysis").source_action(obj)[0]
+    keyed = action.curve_frame_range
+    if not keyed[0] <= first < last <= keyed[1]:
+        raise ValueError(
+            "--range %g %g is not within '%s''s keyed frames %d-%d (START < END)"
+            % (first, last, action.name, round(keyed[0]), round(keyed[1]))
+        )
+    action.use_frame_range = True
+    for _ in range(2):  # each setter clamps against the other's current value
+        action.frame_start, action.frame_end = first, last
+    markers = _module(package, "blender.markers")
+    if markers.AUTO_RANGE in action:  # the user's range now, not the one analysis set
+        del action[markers.AUTO_RANGE]
 
 
 def _module(package, name):
@@ -172,6 +210,8 @@ def cmd_plan_to(args, package, obj) -> dict:
         "library_controllers": result.library_size,
         "miss_m": result.miss[0],
         "miss_deg": math.degrees(result.miss[1]),
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
     }
 
 
@@ -200,6 +240,8 @@ def cmd_follow(args, package, obj) -> dict:
         "mean_gap_m": result.mean_gap,
         "max_gap_m": result.max_gap,
         "departures": [follow.departure_dict(d) for d in result.departures],
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
     }
 
 
@@ -322,10 +364,13 @@ def cmd_steer(args, package, obj) -> dict:
         obj, steering.parse_keys(args.keys), args.frames, settings, chain=chain
     )
     print(result.describe())
+    for line in result.refusal_lines():
+        print(line)
     return {
         "action": result.action.name,
         "frames": result.frames,
         "keys": result.action["mobility_keys"],
+        "refused": [{"frame": f, "key": k, "reason": why} for f, k, why in result.refused],
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
     }
@@ -438,7 +483,20 @@ def parser() -> argparse.ArgumentParser:
         )
     for s in sub.choices.values():
         s.add_argument("--object", help="armature object (default: the active or only armature)")
-        s.add_argument("--action", help="the clip to use (default: the armature's assigned action)")
+        s.add_argument(
+            "--action",
+            metavar="NAME_OR_GLOB",
+            help="the clip to use, by name or a pattern one action matches (default: the "
+            "armature's assigned action)",
+        )
+        s.add_argument(
+            "--range",
+            type=float,
+            nargs=2,
+            metavar=("START", "END"),
+            help="the cycle's first and last frame (the clip's manual frame range, as the panel "
+            "sets it; default: the one Analyse chooses)",
+        )
         s.add_argument(
             "--controller",
             choices=["cycle", "start", "stop", "step"],
@@ -484,13 +542,19 @@ COMMANDS = {
 }
 
 
+# Exit status of a bake that succeeded (its result printed and saved) whose legs fell short of
+# their targets by more than the IK tolerance: 1 is an error, 0 a clean result.
+WARNING_STATUS = 3
+
+
 def joined_negatives(argv: list[str], p: argparse.ArgumentParser) -> list[str]:
     """Values that start with a minus sign kept as values (argparse takes '-1e9', '-1:UP' or
     '-Rig' for an option): `--stretch -1e9` as `--stretch=-1e9`, and each of the values of an
     option that takes several (`--placement -3 0 180`) with a space before it, which argparse
     leaves to the option and float() ignores."""
     counts = {}  # option -> how many values it takes (0: a flag, or a list of choices)
-    command = p.subcommands.get(argv[0]) if argv else None
+    # the subcommand: the first argument that is one (the CLI's own options, --verbose, before it)
+    command = next((p.subcommands[a] for a in argv if a in p.subcommands), None)
     for action in command._actions if command else ():
         n = action.nargs
         n = 1 if n is None else n if isinstance(n, int) else 0
@@ -549,7 +613,9 @@ def main(argv: list[str]) -> int:
                 raise FileNotFoundError("no such .blend: %s" % args.blend)
             bpy.ops.wm.open_mainfile(filepath=str(args.blend))
         with addon_package() as package, contextlib.redirect_stdout(shown):
-            obj = prepared_armature(args)
+            obj = prepared_armature(args, package)
+            if args.range:
+                set_range(package, obj, *args.range)
             result = COMMANDS[args.command](args, package, obj)
             lines = save_results(args, result)
     except Exception as exc:  # one clear line for any failure, the CLI's contract
@@ -558,6 +624,18 @@ def main(argv: list[str]) -> int:
     print(shown.getvalue(), end="")  # the result only once everything has succeeded
     for line in lines:
         print(line)
+    if result.get("shortfall_frames"):  # baked and saved, but the feet miss their targets
+        print(
+            "mobility: warning: the leg IK falls short of the feet's targets by up to %.1f mm "
+            "on %d frame%s; the feet float or slide there"
+            % (
+                1000 * result["max_shortfall_m"],
+                result["shortfall_frames"],
+                "" if result["shortfall_frames"] == 1 else "s",
+            ),
+            file=sys.stderr,
+        )
+        return WARNING_STATUS
     return 0
 
 

@@ -16,6 +16,7 @@ from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
+from ..core.words import bake_report_type, shortfall_summary
 from . import analysis, heatmap, keys
 from .steps import starts
 
@@ -81,12 +82,7 @@ class SteerResult:
     refused: tuple = ()  # (frame, key, why) of the presses refused
 
     def describe(self) -> str:
-        ik = (
-            "IK shortfall up to %.1f mm on %d frames"
-            % (1000 * self.max_shortfall, self.shortfall_frames)
-            if self.shortfall_frames
-            else "no IK shortfall"
-        )
+        ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
         text = "Baked '%s': %d frames steered with %s %s; %s" % (
             self.action.name,
             self.frames,
@@ -103,6 +99,10 @@ class SteerResult:
                 why,
             )
         return text
+
+    def refusal_lines(self) -> list[str]:
+        """One line per key refused: which, at which frame, why."""
+        return ["refused %s at frame %d: %s" % (key, f, why) for f, key, why in self.refused]
 
 
 def bake_session(obj, session: SteeringSession, source_name: str | None = None) -> SteerResult:
@@ -149,7 +149,7 @@ def steer_headless(
     session = new_session(obj, settings, chain).run(events, frames)
     result = bake_session(obj, session)
     if report is not None:
-        report({"INFO"}, result.describe())
+        report(bake_report_type(result.shortfall_frames), result.describe())
     return result
 
 
@@ -235,7 +235,7 @@ class SteerJob:
             self._restore(obj)  # the bake records unkeyed channels as the user left them
             result = bake_session(obj, self.session, self.source_name)
             self._close(context)
-            report({"INFO"}, result.describe())
+            report(bake_report_type(result.shortfall_frames), result.describe())
             return {"FINISHED"}
         if kind in EVENT_KEYS:
             if event.value == "PRESS":  # a held key repeats its press

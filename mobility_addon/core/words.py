@@ -27,3 +27,9 @@ def placement_words(right: float, forward: float, turn: float) -> str:
         if abs(deg) < 0.05
         else "%.1f deg %s" % (abs(deg), "left" if deg > 0 else "right"),
     )
+
+
+def bake_report_type(shortfall_frames: int) -> set:
+    """A bake's report type: a WARNING the user sees when the legs missed their targets by more
+    than the IK tolerance on some frame (the feet do not stand where they should), else INFO."""
+    return {"WARNING"} if shortfall_frames else {"INFO"}
