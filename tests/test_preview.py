@@ -163,8 +163,8 @@ def test_the_modal_preview_follows_the_target_esc_changes_nothing_enter_bakes(ad
     shown = drive.job.preview
     assert drive.send(press("RET")) == {"FINISHED"}
     action = walk.animation_data.action
-    assert action.name == "ACCAD_Walk [deformed]"
-    assert drive.reports[-1][1].startswith("Baked 'ACCAD_Walk [deformed]'")
+    assert action.name == "ACCAD_Walk [step to target]"
+    assert drive.reports[-1][1].startswith("Baked 'ACCAD_Walk [step to target]'")
     end = pose_placement(bpy, addon, walk, round(action.frame_range[1]), cycle_start)
     assert np.hypot(*(end[:2] - shown.placement[:2])) < 0.01
     assert drive.context.window_manager.timers[0].removed
