@@ -129,7 +129,7 @@ def imported_actions(path: Path) -> list[str]:
         with quiet():
             bpy.ops.wm.read_homefile(use_empty=True)
             import_file(path)
-    except RuntimeError:
+    except ClipImportError:
         return []
     return armature_actions()
 
@@ -148,13 +148,12 @@ def import_file(path: Path) -> None:
 
     suffix = path.suffix.lower()
     if suffix == ".bvh":
-        bpy.ops.import_anim.bvh(
-            filepath=str(path), update_scene_fps=True, update_scene_duration=True
-        )
+        options = {"update_scene_fps": True, "update_scene_duration": True}
+        imported(bpy.ops.import_anim.bvh, str(path), "BVH", **options)
     elif suffix == ".fbx":
-        bpy.ops.import_scene.fbx(filepath=str(path))
+        imported(bpy.ops.import_scene.fbx, str(path), "FBX")
     else:
-        bpy.ops.import_scene.gltf(filepath=str(path))
+        imported(bpy.ops.import_scene.gltf, str(path), "glTF")
 
 
 def matching(name: str | None, path: Path, pattern: str | None) -> bool:

@@ -814,7 +814,8 @@ def test_steering_says_which_presses_it_refused(addon):
                          "--turn-step", "80", "--keys", "0:LEFT,1:LEFT")  # fmt: skip
     assert code == 0, err
     assert (
-        "1 refused (first: LEFT after frame 1, turn +160 deg is beyond the controller's 90)" in out
+        "1 key refused (first: LEFT after frame 1, turn +160 deg is beyond the controller's 90)"
+        in out
     )
 
 

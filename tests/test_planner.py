@@ -68,9 +68,13 @@ def test_the_budget_is_work_not_time_and_running_out_is_told_apart_from_no_plan(
     assert "%d placements expanded" % (first.expanded - 1) in str(short.value)
     enough = planner.plan_to(target, [steps], max_expansions=first.expanded)
     assert enough.steps == first.steps
-    with pytest.raises(core("clip").MobilityError) as none:
-        planner.plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
+    with pytest.raises(core("clip").MobilityError) as none:  # a step behind: none walks back
+        planner.plan_to(np.array([0.0, -1.0, 0.0]), [steps], max_steps=2)
     assert "tried every placement" in str(none.value) and "budget" not in str(none.value)
+    with pytest.raises(core("clip").MobilityError) as far:  # beyond 3 of the longest strides
+        planner.plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
+    assert "no plan of at most 3" in str(far.value) and "budget" not in str(far.value)
+    assert "at least 13 at the longest stride" in str(far.value)  # 20 m / 1.6 m, rounded up
 
 
 def test_the_least_deformed_of_equal_plans_wins():

@@ -16,7 +16,7 @@ from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
 from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSettings, ValidRegion
 from ..core.stream import ChainSettings
-from ..core.words import bake_report_type, shortfall_summary
+from ..core.words import bake_report_type, count, shortfall_summary
 from . import analysis, heatmap, keys
 from .steps import starts
 
@@ -92,8 +92,8 @@ class SteerResult:
         )
         if self.refused:
             frame, key, why = self.refused[0]
-            text += "; %d refused (first: %s after frame %d, %s)" % (
-                len(self.refused),
+            text += "; %s refused (first: %s after frame %d, %s)" % (
+                count(len(self.refused), "key"),
                 key,
                 frame,
                 why,

@@ -257,6 +257,17 @@ def plan_to(
         raise MobilityError("no dark-blue steps to plan with: compute the controllers' maps first")
     stride = max(float(np.hypot(*s.moves[:, :2].T).max()) for s in sets)
     turn = max(float(np.abs(s.moves[:, 2]).max()) for s in sets)
+    where = "%.2f m forward, %.2f m right, facing %+.0f deg" % (
+        target[1], target[0], np.degrees(target[2])
+    )  # fmt: skip
+    # no step goes further than the longest stride or turns more than the sharpest turn
+    fewest = max(np.hypot(*target[:2]) / stride, abs(_wrap(target[2])) / max(turn, 1e-9))
+    if fewest > max_steps + 1e-9:
+        raise MobilityError(
+            "no plan of at most %d dark-blue steps reaches %s: it takes at least %d at the "
+            "longest stride (%.2f m) and sharpest turn (%.0f deg) of its steps"
+            % (max_steps, where, int(np.ceil(fewest - 1e-9)), stride, np.degrees(turn))
+        )
 
     # The placements one dark-blue step before the target: the search heads for these, and the
     # steps still needed are counted to the nearest of them at the longest stride and turn
@@ -371,9 +382,6 @@ def plan_to(
             item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set, None)
             heapq.heappush(frontier, item)
             tie += 1
-    where = "%.2f m forward, %.2f m right, facing %+.0f deg" % (
-        target[1], target[0], np.degrees(target[2])
-    )  # fmt: skip
     if ran_out:  # stopped with placements left to try: a plan may well exist
         raise MobilityError(
             "the search budget ran out before reaching %s: %d placements expanded (the most a "
