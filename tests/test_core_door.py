@@ -1,10 +1,11 @@
 """The door planner's geometry in core, imported directly (no bpy): the handle's reach found
 by a formula against sampled openings, the opening the body needs against a sampled leaf, the
-hand's hold of the door, path curvature."""
+hand's hold of the door, path curvature; the whole search on numpy boxes for walls and door."""
 
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from helpers import core
 
 door = core("door")
@@ -207,3 +208,143 @@ def test_candidate_paths_keep_the_radius_and_detour_around_a_blocked_point():
     assert (gaps(straight) < 0.45).sum() > 30  # the straight way mostly passes the post
     assert np.median(gaps(around)) > np.median(gaps(straight)) + 0.2
     assert (gaps(around) >= 0.45).sum() >= 15, "few paths go around the post"
+
+
+# --- the whole search on plain-numpy obstacles (no bpy in the search) -------------------------
+
+AHEAD = 4.0  # m from the walker's start to the wall's face (start frame)
+WALL = (0.12, 2.5)  # thickness, height
+LEAF = (0.98, 0.04, 2.07)  # width, thickness, height
+HALF_GAP = 0.5  # m either side of the doorway's centre
+
+
+def box_depths(local, radii, lo, hi):
+    """(N, P) how deep spheres (N, P, 3, in the box's axes) of `radii` (P,) enter the box
+    `lo`..`hi`: the radius minus the signed distance to its surface, 0 when clear."""
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    q = np.abs(local - centre) - half
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    signed = outside + np.minimum(q.max(axis=-1), 0.0)
+    return np.maximum(radii - signed, 0.0)
+
+
+class BoxObstacles:
+    """A wall across the start frame's +y at AHEAD with a doorway about x = 0, and its door
+    (a box leaf hinged on the doorway's left jamb, swinging about z): the `door.Obstacles`
+    protocol in numpy, world space through the walker's start frame `start` (4, 4)."""
+
+    def __init__(self, start, gap=True):
+        self.start, self.to_start = start, np.linalg.inv(start)
+        t, h = WALL
+        y = (AHEAD, AHEAD + t)
+        ends = [(-4.0, -HALF_GAP), (HALF_GAP, 4.0)] if gap else [(-4.0, 4.0)]
+        self.walls = [(np.array([a, y[0], 0.0]), np.array([b, y[1], h])) for a, b in ends]
+        self.hinge = np.array([-HALF_GAP + 0.01, AHEAD + t / 2])
+        w, d, top = LEAF
+        self.leaf = (np.array([0.0, -d / 2, 0.0]), np.array([w, d / 2, top]))  # from the hinge
+
+    @property
+    def names(self):
+        return ["Wall %d" % k for k in range(len(self.walls))] + ["Door"]
+
+    def _local(self, centres):
+        return centres @ self.to_start[:3, :3].T + self.to_start[:3, 3]
+
+    def static_depths(self, centres, radii):
+        local = self._local(centres)
+        return np.stack([box_depths(local, radii, lo, hi) for lo, hi in self.walls])
+
+    def depths(self, centres, radii, swing=None, skip=None):
+        local = self._local(centres)
+        a = -np.zeros(len(local)) if swing is None else -np.asarray(swing)  # the leaf's turn undone
+        c, s = np.cos(a)[:, None], np.sin(a)[:, None]
+        rel = local[..., :2] - self.hinge
+        leaf = np.stack([c * rel[..., 0] - s * rel[..., 1], s * rel[..., 0] + c * rel[..., 1]], -1)
+        leaf = np.concatenate([leaf, local[..., 2:]], axis=-1)
+        door_depth = box_depths(leaf, radii, *self.leaf)
+        if skip is not None:
+            door_depth = np.where(skip, 0.0, door_depth)
+        return np.concatenate([self.static_depths(centres, radii), door_depth[None]])
+
+    def doorway(self):
+        """The door as the search takes it (start frame), the handle 6 cm off its face on the
+        walker's side at 1.2 m, 0.9 m from the hinge."""
+        w, d, top = LEAF
+        return door.Doorway(
+            hinge=self.hinge,
+            handle=np.array([self.hinge[0] + 0.9, self.hinge[1] - d / 2 - 0.06, 1.2]),
+            sign=1.0,
+            centre=np.array([0.0, self.hinge[1]]),
+            through=np.array([0.0, 1.0]),
+            along=np.array([1.0, 0.0]),
+            width=w,
+            thickness=d / 2,
+            bottom=0.0,
+            top=top,
+        )
+
+
+@pytest.fixture(scope="module")
+def accad(addon):
+    """The door sample's ACCAD walker, analysed (read through Blender; the search is core)."""
+    import bpy
+    from helpers import open_sample, submodule
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    open_sample(bpy, "door.blend")
+    bpy.ops.mobility.analyze_clip()
+    obj = bpy.context.active_object
+    built = submodule(addon, "blender.analysis").build_controller(obj)
+    chained = submodule(addon, "blender.steps").chained_poses
+    return built.controller, lambda schedule: chained(built.controller, schedule, at_once=True)
+
+
+def test_the_search_walks_through_a_numpy_doorway(accad):
+    """The whole search (paths, walks, the hold, the tests) against numpy boxes: the walk it
+    finds opens the door with the hand on the handle, ends at the goal, and no capsule enters
+    a box by more than 1 cm on its frames (measured again here, the leaf at its swing)."""
+    controller, chain = accad
+    start = controller.trajectory.matrices()[0]
+    boxes = BoxObstacles(start)
+    goal = np.array([0.3, AHEAD + 2.5])
+    search = door.DoorSearch(controller, boxes.doorway(), goal, boxes)
+    found = door.search_door(search, chain, seed=1, tries=400)
+    plan = found.plan
+    assert 1 <= found.walked <= found.tries and sum(found.rejections.values()) == found.tries - 1
+    world_s = np.linalg.inv(start) @ plan.world
+    capsules = core("body").body_capsules(
+        controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
+    )
+    centres, radii, owner = capsules.spheres(world_s)
+    held = np.isin(owner, [capsules.index(n + "_" + plan.side) for n in ("forearm", "hand")])
+    reaching = plan.hold.weight > 0
+    for lo, hi in boxes.walls:
+        assert box_depths(centres, radii, lo, hi).max() <= 0.01 + 1e-9
+    a = -plan.hold.swing[:, None]
+    rel = centres[..., :2] - boxes.hinge
+    leaf = np.stack(
+        [np.cos(a) * rel[..., 0] - np.sin(a) * rel[..., 1],
+         np.sin(a) * rel[..., 0] + np.cos(a) * rel[..., 1], centres[..., 2]], -1
+    )  # fmt: skip
+    in_leaf = box_depths(leaf, radii, *boxes.leaf)
+    in_leaf[reaching[:, None] & held[None]] = 0.0  # the holding hand and forearm touch it
+    assert in_leaf.max() <= 0.01 + 1e-9, "a capsule enters the door by %.1f cm" % (
+        100 * in_leaf.max()
+    )
+    assert plan.hold.swing.max() > 60 * DEG
+    hips = controller.clip.skeleton.index(controller.analysis.bone_map["hips"])
+    assert np.hypot(*(world_s[-1, hips, :2, 3] - goal)) < 0.1
+    grab, release = plan.hold.held
+    hand = controller.clip.skeleton.index(controller.analysis.bone_map["hand_" + plan.side])
+    wrist = world_s[grab : release + 1, hand, :3, 3]
+    palm = wrist + search.grip * world_s[grab : release + 1, hand, :3, 1]
+    handle = boxes.doorway().handle_at(plan.hold.swing[grab : release + 1])
+    assert np.linalg.norm(palm - handle, axis=-1).max() < 0.02
+
+
+def test_a_wall_without_a_doorway_finds_no_walk_and_says_why(accad):
+    controller, chain = accad
+    boxes = BoxObstacles(controller.trajectory.matrices()[0], gap=False)
+    search = door.DoorSearch(controller, boxes.doorway(), np.array([0.0, AHEAD + 2.5]), boxes)
+    with pytest.raises(core("errors").MobilityError, match=r"no feasible walk through .* 30 tries"):
+        door.search_door(search, chain, seed=1, tries=30)

@@ -2,20 +2,32 @@
 start through the handle's reach and the doorway to a goal, kept within the controller's
 sharpest dark-blue radius, and the door's swing while the hand holds its handle.
 
+The search (`DoorSearch`, `search_door`) draws the paths, walks them with the controller
+(core/follow.py) and tests the walks against the scene's meshes through an `Obstacles` (the
+Blender side's is blender/obstacles.py) and for the hand's reach of the handle.
+
 Everything is in the controller's start frame (x right, y forward, metres; angles counter-
-clockwise seen from above), as the curve follower's. No bpy: the scene's meshes are tested by
-the Blender side (blender/obstacles.py).
+clockwise seen from above), as the curve follower's. No bpy.
 """
 
 from __future__ import annotations
 
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
-from .arm import reach_weights
+from .arm import ARM_ROLES, arm_chains, arm_length, reach_weights, solve_arm
+from .body import body_capsules
 from .controller import Controller
+from .errors import MobilityError
+from .follow import Gait, follow_path, sharpest_radius
 from .planner import StepSet
+from .stepsets import step_set
+from .stream import heading_closure
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 OPEN = np.radians(85.0)  # where the door swings to
@@ -326,3 +338,323 @@ def cycle_bodies(controller: Controller, closure: float, schedule) -> np.ndarray
         out.append(np.where(controller.moved[:, None, None], place @ world, world))
         place = place @ ends[k] @ to_origin
     return np.concatenate(out)
+
+
+# --- the search -------------------------------------------------------------------------------
+
+TRIES = 1500  # candidate paths before giving up (most are turned down before the walk)
+PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
+GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
+SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
+GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
+STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+
+
+class Obstacles(Protocol):
+    """The scene's meshes as the search tests them (world space): the static ones first in
+    `names`, then the door's last."""
+
+    @property
+    def names(self) -> list[str]: ...
+
+    def depths(self, centres: np.ndarray, radii: np.ndarray, swing=None, skip=None) -> np.ndarray:
+        """(O, N, P) how deep spheres (N, P, 3) of `radii` (P,) enter each obstacle, the door
+        turned by `swing` (N,) radians about its hinge; `skip` (N, P): not tested against it."""
+        ...
+
+    def static_depths(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """(S, N, P) `depths` for the static obstacles alone."""
+        ...
+
+
+@dataclass(frozen=True)
+class DoorPlan:
+    """A feasible walk: its cycles, its chained frames' bones (T, B, 4, 4) with the arm on the
+    handle, the door's hold, and the deepest penetration found on the baked frames."""
+
+    schedule: tuple
+    world: np.ndarray
+    hold: DoorHold
+    side: str
+    depth: float
+
+
+class DoorSearch:
+    """Everything one candidate walk is tested with, built once per plan: the controller's
+    dark-blue steps, arms and body capsules, the doorway and goal (start frame), and the
+    scene's `obstacles`. `names` (walker, door, goal) are for the messages."""
+
+    def __init__(
+        self,
+        controller: Controller,
+        door: Doorway,
+        goal: np.ndarray,
+        obstacles: Obstacles,
+        names: tuple[str, str, str] = ("the walker", "the door", "the goal"),
+    ):
+        analysis = controller.analysis
+        walker, door_name, goal_name = names
+        self.door_name = door_name
+        size = analysis.size_factor
+        self.size = size
+        self.start = controller.trajectory.matrices()[0]
+        self.to_start = np.linalg.inv(self.start)
+        self.goal = np.asarray(goal, dtype=float)[:2]
+        self.door = door
+        sk = controller.clip.skeleton
+        self.arms = arm_chains(sk, analysis.bone_map)
+        if not self.arms:
+            raise MobilityError(
+                "'%s' has no arm mapped to reach the handle with: map an upper arm, forearm and "
+                "hand (Bone Map)" % walker
+            )
+        self.grip = GRIP * size
+        self.arm_lengths = {
+            side: arm_length(arm, controller.world, self.grip) for side, arm in self.arms.items()
+        }
+        self.capsules = body_capsules(sk, analysis.bone_map, size)
+        self.held_capsules = {
+            side: np.array(
+                [name in ("forearm_" + side, "hand_" + side) for name in self.capsules.names]
+            )
+            for side in self.arms
+        }
+        self.arm_capsules = {
+            side: np.isin(self.capsules.names, [r + "_" + side for r in ARM_ROLES])
+            for side in self.arms
+        }
+        self.obstacles = obstacles
+        self.steps = step_set(controller)
+        if not len(self.steps.params):
+            raise MobilityError(
+                "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
+            )
+        self.radius = sharpest_radius(self.steps)
+        gait = Gait.of(self.steps)
+        self.stride, self.travel = gait.stride, gait.travel
+        self.shortest = min(shortest_stride(self.steps), self.stride)
+        # the body's measures on the clip, for screening paths before walking them
+        hips = sk.index(analysis.bone_map["hips"])
+        shoulders = [controller.world[:, a.upper, :3, 3] for a in self.arms.values()]
+        self.hip_height = float(np.median(controller.world[:, hips, 2, 3]))
+        self.shoulder_height = float(np.median(shoulders[0][:, 2]))
+        self.shoulder_width = 0.5 * float(
+            np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
+        )
+        self.widths = self._half_widths(controller)
+        self._check_scale(walker, door_name, analysis.contacts.floor)
+        if -self.door.centre @ self.door.through >= 0:  # the walker starts at the origin
+            raise MobilityError(
+                "'%s' is on the same side of '%s' as '%s' starts: put the goal beyond the door"
+                % (goal_name, door_name, walker)
+            )
+        self.controller = controller
+        self.closure = heading_closure(controller)
+        self.fps = controller.clip.fps
+        self.walked = 0  # paths followed so far
+        self._depths_of = (None, None)  # the last path `_trunk_depths` measured, and its depths
+        # the strides a walk is drawn with, and two cycles of each walked straight from the
+        # start, for `_arrival`
+        self.strides = np.linspace(self.shortest, self.stride, STRIDES)
+        self.straight = []
+        for stride in self.strides:
+            cycle = (stride - self.stride, 0.0, 0.0)
+            bones = self.to_start @ cycle_bodies(controller, self.closure, [cycle] * 2)
+            self.straight.append((bones, *self.capsules.spheres(bones)))
+
+    def _check_scale(self, walker: str, door_name: str, floor: float) -> None:
+        """MobilityError when the character cannot use the door at all: the handle above its
+        reach, or the doorway narrower than its body (a character and a scene at other scales:
+        centimetres against metres)."""
+        up = self.door.handle[2] - floor
+        reach = self.shoulder_height - floor + max(self.arm_lengths.values())
+        if up > reach:
+            raise MobilityError(
+                "the handle is %.2f m above the floor, out of the reach of '%s' (%.2f m at "
+                "most): are the character and the scene at the same scale?" % (up, walker, reach)
+            )
+        across = 2 * float(self.widths.max())
+        if across > self.door.width:
+            raise MobilityError(
+                "'%s' is %.2f m wide, narrower than '%s' (%.2f m across): widen the door, or "
+                "check that the character and the scene are at the same scale"
+                % (door_name, self.door.width, walker, across)
+            )
+
+    def _half_widths(self, controller: Controller) -> np.ndarray:
+        """(2,) how far the body reaches either side of its ground path on the clip's cycle,
+        its capsules below and above half way from the hips to the shoulders (swinging hands
+        and feet below, the shoulders and elbows above): the screen's widths."""
+        centres, radii, _ = self.capsules.spheres(controller.world)
+        local = np.einsum("nij,npj->npi", controller.ground_inverse[:, :3, :3], centres)
+        local += controller.ground_inverse[:, None, :3, 3]
+        side = np.abs(local[..., 0]) + radii
+        high = local[..., 2] > (self.hip_height + self.shoulder_height) / 2
+        return np.array([side[~high].max(initial=0.0), side[high].max(initial=0.0)])
+
+    def walk(self, rng: np.random.Generator) -> tuple[tuple | None, str]:
+        """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
+        candidate = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
+        path = candidate.path
+        if sharpest_turn(path) > 1.0 / self.radius:
+            return None, "turning more sharply than the walk can in dark blue"
+        # shorter strides than the walk's own give the hand time to open the door; none
+        # shorter than the dark-blue forward steps, which the walk could not keep to
+        k = rng.integers(len(self.strides))
+        cause = self._screen(path) or self._arrival(candidate, k)
+        if cause:
+            return None, cause
+        stride = self.strides[k]
+        # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
+        self.walked += 1
+        approach = follow_path(path[: candidate.arrival + 1], self.steps, lookahead=stride)
+        onward = follow_path(
+            path[candidate.arrival :], self.steps, approach.placements[-1], lookahead=stride
+        )
+        miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
+        if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
+            return None, "ending away from the goal"
+        return approach.schedule + onward.schedule, ""
+
+    def _arrival(self, candidate: Candidate, k: int) -> str:
+        """Why walking on from the candidate's arrival would not let either hand open the door
+        ('' when it would): straight cycles of the `k`th stride walked on from there, a screen
+        for the walk that follows the path from there."""
+        door = self.door.seen_from(candidate.placement(self.travel))
+        first = ""
+        for side in self.arms:
+            problem = self._hold(door, side, *self.straight[k]).problem
+            if not problem:
+                return ""
+            first = first or problem
+        return "on arrival, " + first
+
+    def _hold(self, door: Doorway, side: str, world_s, body, radii, owner) -> DoorHold:
+        """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
+        of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
+        that arm, which takes the handle, left out."""
+        others = ~self.arm_capsules[side][owner]
+        shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        arm, margin = self.arm_lengths[side], MARGIN * self.size
+        return hold_door(door, shoulder, arm, self.fps, body[:, others], radii[others], margin)
+
+    def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
+        mesh, a sphere as wide as the body's half width (`widths`) at the hips and at the
+        shoulders, and those points."""
+        if self._depths_of[0] is path:  # the path `_blocked` saw goes on to `_screen`
+            return self._depths_of[1]
+        along = path[::SCREEN_STEP]
+        heights = (self.hip_height, self.shoulder_height)
+        points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
+        world = points @ self.start[:3, :3].T + self.start[:3, 3]
+        radii = np.repeat(self.widths, len(along))
+        depth = self.obstacles.static_depths(world[None], radii)[:, 0]
+        found = depth.reshape(len(depth), 2, len(along)).max(axis=1), along
+        self._depths_of = (path, found)
+        return found
+
+    def _blocked(self, path: np.ndarray) -> np.ndarray | None:
+        """The point (2,) of `path` where the trunk enters a static mesh deepest, if any."""
+        depth, along = self._trunk_depths(path)
+        if not depth.size or depth.max() <= 0:
+            return None
+        return along[int(np.argmax(depth.max(axis=0)))]
+
+    def _screen(self, path: np.ndarray) -> str:
+        """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
+        on the path would enter a mesh, or the path never passes within an arm and a shoulder
+        of the handle. A heuristic: the walk keeps near its path, not on it."""
+        depth, _ = self._trunk_depths(path)
+        for k in range(len(depth)):  # the static obstacles come first in `names`
+            if depth[k].max() > 0:
+                return "passing '%s' too near to walk by" % self.obstacles.names[k]
+        rise = self.door.handle[2] - self.shoulder_height
+        reach = np.sqrt(max(max(self.arm_lengths.values()) ** 2 - rise**2, 0.0))
+        gap = np.hypot(*(path - self.door.handle[:2]).T).min()
+        if gap > reach + self.shoulder_width + self.stride / 4:
+            return "out of the handle's reach"
+        return ""
+
+    def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
+        """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
+        the handle with either hand, which walks the door open ahead of the body, and stay
+        clear of every mesh, else (None, cause) of the hand that came closest."""
+        world_s = self.to_start @ world
+        spheres = self.capsules.spheres(world_s)
+        causes = []
+        for side, arm in self.arms.items():
+            hold = self._hold(self.door, side, world_s, *spheres)
+            if hold.problem:
+                causes.append((np.inf, hold.problem))
+                continue
+            solved = solve_arm(arm, world_s, hold.target, hold.weight, self.grip)
+            centres, radii, owner = self.capsules.spheres(solved.world)
+            centres = centres @ self.start[:3, :3].T + self.start[:3, 3]
+            skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
+            depths = self.obstacles.depths(centres, radii, hold.swing, skip)
+            worst = depths.max(axis=(1, 2))
+            k = int(np.argmax(worst))
+            if worst[k] <= PENETRATION * self.size:
+                world = self.start @ solved.world
+                return DoorPlan(tuple(schedule), world, hold, side, float(worst[k])), ""
+            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
+        return None, min(causes)[1]
+
+
+@dataclass(frozen=True)
+class DoorFound:
+    """The first feasible walk of `search_door`: its plan, its frames as `chain` made them, on
+    which try (and how many were walked), the rejections by cause, and the times (s)."""
+
+    plan: DoorPlan
+    poses: list
+    tries: int
+    walked: int
+    rejections: Counter
+    seconds: float  # paths, walks and tests until the first feasible one
+    verify_seconds: float  # that walk's frames made by `chain` and tested again
+
+
+def search_door(
+    search: DoorSearch,
+    chain: Callable[[Sequence], list],
+    seed: int = 1,
+    tries: int = TRIES,
+    progress: Callable[[int, int], None] | None = None,
+) -> DoorFound:
+    """The first of `tries` random walks (`seed`) that opens the door and stays clear of the
+    meshes, on the fast chain (`cycle_bodies`) and again on the frames `chain(schedule)` makes
+    (poses with `.world`: the legs solved, as they are baked). MobilityError when none is.
+    `progress(done, total)` is called before every try."""
+    rng = np.random.default_rng(seed)
+    rejections: Counter = Counter()
+    started = time.perf_counter()
+    for attempt in range(1, tries + 1):
+        if progress is not None:
+            progress(attempt - 1, tries)
+        schedule, cause = search.walk(rng)
+        if schedule is None:
+            rejections[cause] += 1
+            continue
+        world = cycle_bodies(search.controller, search.closure, schedule)
+        candidate, cause = search.test(schedule, world)
+        if candidate is None:
+            rejections[cause] += 1
+            continue
+        searched = time.perf_counter() - started
+        # the walk as it will be baked (legs solved): tested again
+        checking = time.perf_counter()
+        poses = chain(schedule)
+        plan, cause = search.test(schedule, np.array([p.world for p in poses]))
+        if plan is None:
+            rejections[cause + " once the legs are solved"] += 1
+            continue
+        verify = time.perf_counter() - checking
+        return DoorFound(plan, poses, attempt, search.walked, rejections, searched, verify)
+    summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
+    raise MobilityError(
+        "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
+        "doorway, move obstacles away or move the goal further beyond the door"
+        % (search.door_name, tries, summary)
+    )
