@@ -280,3 +280,72 @@ def test_a_start_step_cycles_a_side_step_and_a_stop_step_bake_into_one_action(ad
         for b in (built, *sequence)
     )
     assert speed.max() < 1.5 * own, "the hips jump %.1f cm in a frame" % (100 * speed.max())
+
+
+# the start and stop steps of the other ACCAD samples
+STEPS = ("accad_stand_to_walk.blend", "accad_walk_back_to_stand.blend", "accad_walk_to_stand.blend")
+
+
+@pytest.mark.parametrize(
+    "goal", [(1.0, 4.0, 90 * DEG), (1.0, 4.0, -90 * DEG), (0.0, 3.0, 0.0)]
+)  # fmt: skip
+def test_plans_over_every_sample_controller_keep_the_hips_travel_smooth(addon, sample, bpy, goal):
+    """Over the walk and every controller of the other ACCAD samples (cycles, side steps, walk
+    back, turns, start and stop steps): on Blender's pose the hips' travel turns at most 20 deg
+    from one frame to the next while faster than 0.3 m/s (a walk forward followed by a side step
+    turned it 77 deg in one frame), the planted balls hold within 1 cm, the plan lands within
+    1 cm and 1 deg, and a plan ending at rest ends on a stop step, standing."""
+    walk = sample("accad_walk.blend")
+    others = [append_armature(bpy, n) for n in LIBRARY + STEPS]
+    for obj in (walk, *others):
+        add(bpy, obj)  # Analyse lists the controllers the clip holds (added again: updated)
+        for kind in [c.kind for c in obj.mobility.analysis.controllers]:
+            add(bpy, obj, kind)
+    bpy.context.view_layer.objects.active = walk
+    walk.mobility.controller = "AUTO"
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    lib = bpy.context.scene.mobility_library
+    kinds = {e.kind for e in lib.entries}
+    assert {"CYCLE", "START", "STOP"} <= kinds, kinds
+    controller = submodule(addon, "blender.analysis").build_controller(walk).controller
+    start = controller.trajectory.matrices()[0]
+    result = submodule(addon, "blender.plan").plan_to_placement(walk, goal)
+    action = result.action
+    used = [s["controller"] for s in action["mobility_plan"]]
+    first, last = (round(f) for f in action.frame_range)
+    slide, _, joins, chain = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
+    hips = [b.name for b in walk.data.bones].index(controller.analysis.bone_map["hips"])
+    velocity = np.diff(chain[:, hips, :2, 3], axis=0) * controller.clip.fps
+    speed = np.hypot(*velocity.T)
+    heading = np.arctan2(velocity[:, 1], velocity[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    moving = (speed[1:] > 0.3) & (speed[:-1] > 0.3)
+    print("\nplan %s: %s; hips turn at most %.1f deg a frame, slide %.1f mm"
+          % (goal, used, turn[moving].max() / DEG, 1000 * slide))  # fmt: skip
+    assert turn[moving].max() <= 20 * DEG, "the hips' travel turns %.0f deg in a frame" % (
+        turn[moving].max() / DEG
+    )
+    assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+    end = pose_placement(bpy, addon, walk, last, start)
+    assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
+    assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
+    # no stop and restart mid-route; at rest on a stop step, or said to end mid-stride
+    kind = {e.name: e.kind for e in lib.entries}
+    assert all(kind[c] != "STOP" for c in used[:-1]), used
+    assert action["mobility_plan_at_rest"] == (kind[used[-1]] == "STOP")
+    if action["mobility_plan_at_rest"]:
+        assert speed[-3:].max() < 0.1, "the plan ends at rest at %.2f m/s" % speed[-3:].max()
+        assert "ending at rest" in result.describe()
+    else:
+        assert "ending mid-stride" in result.describe()
+    # the report's join measures: within what is allowed, and the pose's around the joins
+    reported = np.array([j["turn_deg"] for j in action["mobility_plan_joins"]])
+    assert len(reported) == len(joins) == len(used) - 1
+    for j in action["mobility_plan_joins"]:
+        assert j["turn_deg"] <= j["allowed_turn_deg"] + 1e-6
+        assert j["speed_change_mps"] <= j["allowed_speed_change_mps"] + 1e-6
+    near = np.zeros_like(moving)
+    for j in joins:  # the turns between frames j - 5 .. j + 5
+        near[max(j - 6, 0) : j + 4] = True
+    assert turn[moving & near].max() / DEG <= reported.max() + 0.5
+    assert reported.max() <= turn[moving].max() / DEG + 0.5

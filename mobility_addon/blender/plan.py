@@ -5,7 +5,7 @@ any, else over the armature's own controller."""
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -13,6 +13,7 @@ import numpy as np
 from ..core.errors import MobilityError
 from ..core.planner import Plan, plan_to
 from ..core.stepsets import local_placement, step_set
+from ..core.stream import JOIN_RATE, SLOW, join_rates, travel_rates
 from ..core.words import count
 from . import library
 from .analysis import build_controller
@@ -28,6 +29,10 @@ class PlanResult:
     plan: Plan
     miss: tuple[float, float]  # (m, rad) between the baked chain's end and the target
     library_size: int = 0  # controllers planned over (0: the clip's own, no library)
+    # per join, the hips' worst travel turn (rad) and speed change (m/s) from frame to frame
+    # around it, and the most either may be there (JOIN_RATE times the two captures' worst)
+    joins: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    join_limits: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def describe(self) -> str:
         over = (
@@ -40,14 +45,27 @@ class PlanResult:
             % (k + 1, s.controller, s.params[0], np.degrees(s.params[1]), np.degrees(s.params[2]))
             for k, s in enumerate(self.plan.steps)
         )
-        return "Baked '%s': %s planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s" % (
+        joins = ""
+        if len(self.joins):
+            worst, most = self.joins.max(axis=0), self.join_limits.max(axis=0)
+            joins = (
+                "; at its %s the hips turn at most %.1f deg and change speed at most %.2f m/s "
+                "from one frame to the next (at most %.1f deg and %.2f m/s allowed)"
+                % (count(len(self.joins), "join"), np.degrees(worst[0]), worst[1],
+                   np.degrees(most[0]), most[1])
+            )  # fmt: skip
+        end = "at rest" if self.plan.at_rest else "mid-stride (no stop step ends it)"
+        text = "Baked '%s': %s planned%s in %.0f ms, ending %s %.1f mm and %.2f deg from %s%s: %s"
+        return text % (
             self.action.name,
             count(len(self.plan.steps), "step"),
             over,
             1000 * self.plan.seconds,
+            end,
             1000 * self.miss[0],
             np.degrees(self.miss[1]),
             "the target",
+            joins,
             steps,
         )
 
@@ -100,7 +118,26 @@ def plan_to_placement(
          "orientation": s.params[2]}
         for s in plan.steps
     ]  # fmt: skip
-    done = PlanResult(action, plan, miss, len(followers))
+    cycles = [controller] * len(schedule)
+    if followers:
+        cycles = [followers[k - 1].controller for k in sequence]
+    ends = np.cumsum([c.frame_count - 1 for c in cycles])
+    fps = controller.clip.fps
+    slow = SLOW * controller.analysis.size_factor / fps
+    joins = join_rates(result.hips_path, ends, slow) * [1.0, fps]
+    own = []
+    for c in cycles:
+        hips = c.clip.skeleton.index(c.analysis.bone_map["hips"])
+        own.append(travel_rates(c.world[:, hips, :2, 3], slow))
+    own = np.array(own) * [1.0, fps]
+    limits = JOIN_RATE * np.maximum(own[:-1], own[1:])
+    action["mobility_plan_joins"] = [
+        {"turn_deg": float(np.degrees(j[0])), "speed_change_mps": float(j[1]),
+         "allowed_turn_deg": float(np.degrees(m[0])), "allowed_speed_change_mps": float(m[1])}
+        for j, m in zip(joins, limits)
+    ]  # fmt: skip
+    action["mobility_plan_at_rest"] = plan.at_rest
+    done = PlanResult(action, plan, miss, len(followers), joins, limits)
     log.info("%s (%d placements expanded)", done.describe(), plan.expanded)
     if report is not None:
         report({"INFO"}, done.describe())

@@ -28,6 +28,7 @@ class StepsResult:
     shortfall_frames: int
     end_ground: np.ndarray  # (4, 4) the world ground frame of the chain's last frame
     ground_path: np.ndarray  # (F, 2) the world floor point of every frame's ground frame
+    hips_path: np.ndarray  # (F, 2) the world floor point of the hips on every frame
 
     def describe(self) -> str:
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
@@ -56,7 +57,10 @@ def chain(streamer: StreamingController, schedule, at_once: bool = False, sequen
         streamer.set_parameters(*params, at_once=at_once or k == 0)
         plan = streamer.plans[index]
         count = plan.frame_count if k == 0 else plan.last
-        out.extend(streamer.step() for _ in range(count))
+        out.append(streamer.step())
+        if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
+            streamer.choose(sequence[k + 1], schedule[k + 1])
+        out.extend(streamer.step() for _ in range(count - 1))
     return out
 
 
@@ -136,6 +140,7 @@ def generate_steps(
              "frames": [int(f) for f in controllers[k].clip.frames[[0, -1]]]}
             for k in indices
         ]  # fmt: skip
+    hips = controller.clip.skeleton.index(controller.analysis.bone_map["hips"])
     result = StepsResult(
         action,
         len(schedule),
@@ -144,6 +149,7 @@ def generate_steps(
         int(np.any(shortfall > IK_TOLERANCE * controller.analysis.size_factor, axis=-1).sum()),
         poses[-1].ground,
         np.array([p.ground[:2, 3] for p in poses]),
+        motion.world[:, hips, :2, 3],
     )
     log.info("%s; schedule %s", result.describe(), schedule)
     if report is not None:

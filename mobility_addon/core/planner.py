@@ -8,6 +8,12 @@ its maps found fully valid), from the controllers that can follow the last one (
 joins that would slide a planted foot, ``library.join_refused``). The heuristic counts the steps
 still needed at the longest dark-blue stride and the largest dark-blue turn, so plans with fewer
 steps come first; among equal counts, the least deformation wins.
+
+The fewest steps is not always the walk a person takes: a plan's cost counts, besides its
+steps, what a person avoids, in steps: a change of controller (``GAIT_CHANGE``), a stop step
+followed by more steps (a stop and restart mid-route, ``RESTART``), and ending mid-stride when a
+stop step could end it at rest (``MID_STRIDE``). A plan ends at rest only on a stop step
+(``Plan.at_rest``).
 """
 
 from __future__ import annotations
@@ -21,11 +27,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import MobilityError
-from .library import follows
+from .library import REST, follows
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
 # a step or two more than the fewest), which keeps planning within tens of milliseconds.
 GREED = 2.5
+# What a person avoids, in steps: changing gait (another controller), stopping mid-route and
+# starting again, and arriving mid-stride where a stop step could arrive at rest
+GAIT_CHANGE = 0.5
+RESTART = 2.0
+MID_STRIDE = 3.0
 
 
 @dataclass(frozen=True)
@@ -73,6 +84,7 @@ class Plan:
     steps: tuple[PlannedStep, ...]
     seconds: float
     expanded: int
+    at_rest: bool = False  # the last step is a stop step: both feet planted (else mid-stride)
 
     @property
     def end(self) -> np.ndarray:
@@ -224,6 +236,15 @@ def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
     return points[np.sort(first)]
 
 
+def _avoided(previous: StepSet | None, step_set: StepSet) -> float:
+    """What taking `step_set` after `previous` (None: the first step) adds to a plan's cost
+    besides its step."""
+    if previous is None:
+        return 0.0
+    restart = RESTART if previous.last == REST else 0.0
+    return restart + (GAIT_CHANGE if step_set.name != previous.name else 0.0)
+
+
 def _followers_key(previous: StepSet | None):
     """What decides which sets may follow `previous`: states alike in it are the same state."""
     return None if previous is None else (previous.last, previous.refused)
@@ -238,7 +259,8 @@ def plan_to(
     budget: float = 1.0,
     moves_per_step: int = 192,
 ) -> Plan:
-    """The fewest steps from the start (0, 0, 0) to `target` (x, y, yaw); MobilityError when no plan
+    """The fewest steps (counting what a person avoids: ``GAIT_CHANGE``, ``RESTART``,
+    ``MID_STRIDE``) from the start (0, 0, 0) to `target` (x, y, yaw); MobilityError when no plan
     is found within `max_steps` steps or `budget` seconds. Each set offers `moves_per_set`
     moves, fewer when many sets could follow one step (at most about `moves_per_step` in all)."""
     started = time.perf_counter()
@@ -267,6 +289,9 @@ def plan_to(
         + [[True] * len(sets)]
     )
     index_of = {id(s): j for j, s in enumerate(sets)}
+    stops = any(s.last == REST for s in sets)  # a plan could end at rest
+    # per set, what ending on it costs besides its step
+    ending = np.array([MID_STRIDE if stops and s.last != REST else 0.0 for s in sets], np.float32)
 
     # in float32, the yaw gap in metres of stride: the search spends most of its time here
     bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
@@ -280,8 +305,9 @@ def plan_to(
         yaw = (s[:, 2, None] - byaw) % full_turn
         yaw = np.minimum(yaw, full_turn - yaw) * per_radian
         gap = np.minimum.reduceat(np.maximum(dx * dx + dy * dy, yaw * yaw), offsets, axis=1)
-        direct = np.where(may_finish[previous], gap, np.inf).min(axis=1)
-        steps = np.minimum(np.sqrt(direct), np.sqrt(gap.min(axis=1)) + stride) / stride
+        finish = np.sqrt(gap) / np.float32(stride) + ending  # on each set, what it avoids too
+        direct = np.where(may_finish[previous], finish, np.inf).min(axis=1)
+        steps = np.minimum(direct, finish.min(axis=1) + 1)
         at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
         return np.where(at, 0.0, 1.0 + steps.astype(float))
 
@@ -307,18 +333,19 @@ def plan_to(
             allowed[key] = _Options.of(able, per_set)
         return allowed[key]
 
-    # (priority, tie, steps, deformation, state, path, previous, last): `path` is the steps so
-    # far, linked (the path before, its step set, the move's index); `previous` the step set of
-    # the last step (None at the start); `last` is a step set that may reach the target from
-    # `state` in one more step, tried (exactly) when it comes up, with the parameters of its
-    # sample nearest to it
-    frontier = [(float(heuristic(start[None], [-1])[0]), 0, 0, 0.0, start, None, None, None)]
+    # (priority, tie, steps, deformation, state, path, previous, last, avoided): `path` is the
+    # steps so far, linked (the path before, its step set, the move's index); `previous` the
+    # step set of the last step (None at the start); `last` is a step set that may reach the
+    # target from `state` in one more step, tried (exactly) when it comes up, with the
+    # parameters of its sample nearest to it; `avoided` what a person avoids, in steps
+    first = float(heuristic(start[None], [-1])[0])
+    frontier = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
     seen = {key: [following(None).members] for key in cells(start[None])}
     tie, expanded = 1, 0
     while frontier and time.perf_counter() - started < budget:
-        _, _, count, deformation, state, path, previous, last = heapq.heappop(frontier)
+        _, _, count, deformation, state, path, previous, last, avoided = heapq.heappop(frontier)
         if last is not None:
             last, guess = last
             params = last.solve(relative(state, target), guess)
@@ -326,15 +353,18 @@ def plan_to(
                 steps = _unwind(path) + [
                     PlannedStep(last.name, tuple(params.tolist()), tuple(target.tolist()))
                 ]
-                return Plan(tuple(steps), time.perf_counter() - started, expanded)
+                seconds = time.perf_counter() - started
+                return Plan(tuple(steps), seconds, expanded, last.last == REST)
             continue
         expanded += 1
         wanted = relative(state, target)
         options = following(previous)
         for step_set, estimate, guess in options.near(wanted):
             # the exact inverse waits until this comes up
-            item = (count + 1 + 1e-3 * (deformation + estimate), tie, count, deformation)
-            heapq.heappush(frontier, (*item, state, path, previous, (step_set, guess)))
+            ends = avoided + _avoided(previous, step_set)
+            ends += MID_STRIDE if stops and step_set.last != REST else 0.0
+            item = (count + 1 + ends + 1e-3 * (deformation + estimate), tie, count, deformation)
+            heapq.heappush(frontier, (*item, state, path, previous, (step_set, guess), ends))
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
@@ -342,7 +372,7 @@ def plan_to(
         costs = deformation + options.costs
         # fewest steps first, then the least deformation (always below one step)
         owners = np.array([index_of[id(x)] for x in options.sets])[options.owner.astype(int)]
-        priorities = count + 1 + GREED * heuristic(ends, owners) + 1e-3 * costs
+        priorities = count + 1 + avoided + GREED * heuristic(ends, owners) + 1e-3 * costs
         for owner, k, end, key, priority, cost in zip(
             options.owner.tolist(),
             options.index.tolist(),
@@ -357,8 +387,9 @@ def plan_to(
             if any(able <= other for other in reached):
                 continue
             reached.append(able)
-            item = (priority, tie, count + 1, cost, end, (path, step_set, k), step_set, None)
-            heapq.heappush(frontier, item)
+            more = _avoided(previous, step_set)
+            item = (priority + more, tie, count + 1, cost, end, (path, step_set, k), step_set)
+            heapq.heappush(frontier, (*item, None, avoided + more))
             tie += 1
     raise MobilityError(
         "no plan of at most %d dark-blue steps reaches %.2f m forward, %.2f m right, facing %+.0f "

@@ -18,12 +18,24 @@ The cycles may come from different controllers of one skeleton (a library's: a s
 cycles, a side step, a stop step): the streamer is given them all and told which one the next
 cycle is (``choose``); a join between two controllers eases from the first one's end pose and
 carries the plants by the first one's F over the second one's G, as between two cycles of one.
+
+Two cycles need not travel alike at their join (a walk forward, then a side step: the hips'
+travel turns 77 degrees in one frame; a cycle after one with a final orientation of its own:
+the travel turns by that orientation): where the hips would turn or change speed faster
+across it than inside either captured cycle (times ``JOIN_RATE``), their path is eased over a
+window around the join (``eased_track``: a cubic from the travel before to the travel after,
+the shortest window that keeps within those rates), a horizontal offset on the body that is
+zero outside the window, so every cycle still ends where its parameters put it. The window
+starts before the join when the next controller is chosen early enough (``chain`` chooses it on
+a cycle's second frame, with the next cycle's parameters); what follows the join is eased
+again from the frames produced once the next cycle's parameters are set.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -35,6 +47,11 @@ from .legs import FootTiming, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
+
+# Across a join between two controllers the hips' travel turns and changes speed at most this
+# many times as fast as inside either captured cycle (their worst frame to frame)
+JOIN_RATE = 2.0
+SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction worth measuring
 
 
 @dataclass(frozen=True)
@@ -131,6 +148,10 @@ class CyclePlan:
     floor: float
     continues: bool  # a gait cycle (the cycle before the first is the same); else a step
     fps: float
+    hips: int  # the hips' bone index
+    slow: float  # m per frame: SLOW for this character
+    rates: tuple[float, float]  # the captured hips' worst travel turn (rad) and speed change
+    # (m per frame, per frame) from one frame to the next (``travel_rates``)
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -138,6 +159,8 @@ class CyclePlan:
         n = c.frame_count
         ground = c.trajectory.matrices()
         cyclic = c.analysis.cycle.kind == "CYCLE"
+        hips = c.clip.skeleton.index(c.analysis.bone_map["hips"])
+        slow = SLOW * c.analysis.size_factor / c.clip.fps
         return cls(
             frame_count=n,
             world=c.world,
@@ -173,6 +196,9 @@ class CyclePlan:
             floor=c.contacts.floor,
             continues=cyclic,
             fps=c.clip.fps,
+            hips=hips,
+            slow=slow,
+            rates=travel_rates(c.world[:, hips, :2, 3], slow),
         )
 
     @property
@@ -214,6 +240,71 @@ class CyclePlan:
         xy, turned, oriented = track
         local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
         return start @ self.ground_inv[0] @ local
+
+
+def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
+    """(turn rad, speed change m/frame) the worst from one frame to the next of a path (T, 2)
+    of positions a frame apart: its direction of travel's turn where it moves faster than
+    `slow` (m per frame) on both frames, its speed's change anywhere."""
+    v = np.diff(xy, axis=0)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    heading = np.arctan2(v[:, 1], v[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    moving = (speed[1:] > slow) & (speed[:-1] > slow)
+    return float(turn[moving].max(initial=0.0)), float(np.abs(np.diff(speed)).max(initial=0.0))
+
+
+def join_rates(xy: np.ndarray, ends, slow: float) -> np.ndarray:
+    """(J, 2) the travel's worst turn (rad) and speed change (m per frame) from one frame to the
+    next around each join of a chain whose floor positions are `xy` (T, 2) and whose cycles
+    end on the frames `ends` (K,), from the middle of the cycle before to the middle of the one
+    after (``travel_rates``)."""
+    ends = np.asarray(ends, dtype=int)
+    middles = (np.concatenate([[0], ends[:-1]]) + ends) // 2
+    return np.array([travel_rates(xy[a : b + 1], slow) for a, b in pairwise(middles)]).reshape(
+        -1, 2
+    )
+
+
+def eased_track(
+    track: np.ndarray,
+    join: int,
+    first: int,
+    windows,
+    limits: tuple[float, float],
+    slow: float,
+    force: bool = False,
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """A path (T, 2) through the join of two cycles' positions `track` (T, 2, a frame apart,
+    the join at index `join`) eased over the first of `windows` ((before, after) frame counts
+    either side of the join) that keeps its travel within `limits` (``travel_rates``) on the
+    frames from one before the window to one after it, and that window; where none does, the
+    one that comes nearest. From one frame before the window to the window's end, the path is
+    the cubic leaving the track's position and velocity there for those at the window's end;
+    no frame before `first` moves. ``(track, (0, 0))`` when the track keeps within the limits
+    around the join already (unless `force`)."""
+    around = track[max(join - 2, 0) : join + 3]
+    if not force and all(r <= lim + 1e-12 for r, lim in zip(travel_rates(around, slow), limits)):
+        return track, (0, 0)
+    best = (np.inf, track, (0, 0))
+    for before, after in windows:
+        s, e = join - before, join + after
+        if s < max(first, 1) or e + 1 >= len(track) or e - s < 2:
+            continue
+        span = e - s
+        t = (np.arange(span + 1) / span)[:, None]
+        m0, m1 = (track[s] - track[s - 1]) * span, (track[e + 1] - track[e]) * span
+        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        path = track.copy()
+        path[s : e + 1] = h00 * track[s] + h10 * m0 + h01 * track[e] + h11 * m1
+        rates = travel_rates(path[s - 1 : e + 2], slow)
+        excess = max(r / max(lim, 1e-12) for r, lim in zip(rates, limits))
+        if excess <= 1.0:
+            return path, (before, after)
+        if excess < best[0]:
+            best = (excess, path, (before, after))
+    return best[1], best[2]
 
 
 def heading_closure(c: Controller, settings: ChainSettings = ChainSettings()) -> float:
@@ -290,6 +381,11 @@ class StreamState:
     legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}, body D)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
+    nudge: np.ndarray | None = None  # (N, 2) this cycle's body offsets easing its joins' travel
+    joined: np.ndarray | None = None  # (N, 2) of those, the ones easing its start's join
+    hips: list = field(default_factory=list)  # the hips' floor positions of the last 2 frames
+    windows: list = field(default_factory=list)  # per eased join: (its frame, before, after)
+    produced: int = 0  # frames produced so far
 
 
 class StreamingController:
@@ -318,13 +414,86 @@ class StreamingController:
             plants=dict.fromkeys(p.feet),
             controller=controller,
             next_controller=controller,
+            nudge=np.zeros((p.frame_count, 2)),
+            joined=np.zeros((p.frame_count, 2)),
         )
 
-    def choose(self, controller: int) -> None:
-        """The controller (an index into the streamer's) the next cycle is taken from."""
+    def choose(self, controller: int, parameters=None) -> None:
+        """The controller (an index into the streamer's) the next cycle is taken from, and its
+        parameters (stretch, turn, orientation) when known. Chosen before the current cycle's
+        last frames, a join whose travel turns or changes speed too fast eases from before the
+        join (``eased_track``), the next cycle predicted with `parameters` (default: those in
+        effect)."""
         if not 0 <= controller < len(self.plans):
             raise ValueError("no controller %d among %d" % (controller, len(self.plans)))
-        self.state.next_controller = controller
+        st = self.state
+        if controller == st.next_controller and parameters is None:
+            return
+        st.next_controller = controller
+        if st.frame < 0:
+            return
+        # the offsets planned for the join ahead (if any) give way to this choice's
+        st.nudge[st.frame + 1 :] = st.joined[st.frame + 1 :]
+        if st.windows and st.windows[-1][0] >= st.produced:
+            st.windows.pop()
+        self._ease_before_join(parameters)
+        st.version += 1  # the legs solved ahead are solved again with the new offsets
+
+    def _limits(self, before: int, after: int) -> tuple[float, float]:
+        a, b = self.plans[before].rates, self.plans[after].rates
+        return JOIN_RATE * max(a[0], b[0]), JOIN_RATE * max(a[1], b[1])
+
+    def _hips_ahead(self) -> np.ndarray:
+        """(N, 2) the hips' floor positions of this cycle's frames without offsets: the frames
+        produced as they were, the rest predicted with the parameters scheduled."""
+        p, st = self.plan, self.state
+        bodies = p.world[:, p.hips].copy()
+        if st.cycle > 0:
+            bodies[: len(st.eased)] = st.eased[: p.frame_count, p.hips]
+        return (self._cycle_deltas() @ bodies)[:, :2, 3]
+
+    def _ease_before_join(self, parameters=None) -> None:
+        """The offsets of this cycle's last frames easing the travel into the next cycle, that
+        cycle predicted with `parameters` (default: those scheduled)."""
+        p, st = self.plan, self.state
+        q = self.plans[st.next_controller]
+        raw = self._hips_ahead()
+        left = p.last - st.frame  # frames ahead in this cycle
+        ahead = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(left))
+        end = ahead[-1] @ p.ground[p.last]
+        schedule = self._schedule(left + q.last)[left:]
+        if parameters is not None:
+            schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
+        after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
+        body = q.world[1:, q.hips].copy()
+        eased = self._joined(st.controller, st.next_controller)[1:, q.hips]
+        body[: len(eased)] = eased[: q.last]
+        track = np.concatenate([raw + st.nudge, (after @ body)[:, :2, 3]])
+        most = (left - 1, q.last - 2)  # frames either side the window may take
+        windows = [(min(w // 2, most[0]), w - min(w // 2, most[0])) for w in range(4, sum(most))]
+        windows = [(a, b) for a, b in windows if b <= most[1]]
+        limits = self._limits(st.controller, st.next_controller)
+        path, (before, later) = eased_track(track, p.last, st.frame + 1, windows, limits, p.slow)
+        if before:
+            st.nudge += (path - track)[: p.frame_count]
+            st.windows.append((st.produced - 1 + left, before, later))
+
+    def _ease_after_join(self, before: int) -> None:
+        """This cycle's offsets easing the travel from the frames produced up to its join (the
+        last of a cycle of controller `before`) into its own, with its parameters: the window
+        planned before the join, or the shortest that keeps within the rates."""
+        p, st = self.plan, self.state
+        raw = self._hips_ahead()
+        track = np.concatenate([np.array(st.hips[-2:]), raw[1:]])  # the join at index 1
+        planned = [w for w in st.windows[-1:] if w[0] == st.produced - 1]
+        windows = [(0, b) for b in [w[2] for w in planned] + list(range(2, p.last - 1))]
+        limits = self._limits(before, st.controller)
+        path, (_, later) = eased_track(track, 1, 1, windows, limits, p.slow, force=bool(planned))
+        st.nudge = path[1:] - raw
+        st.nudge[later + 1 :] = 0.0  # (the cubic ends on the cycle's own path)
+        if later and not planned:
+            st.windows.append((st.produced - 1, 0, later))
+        st.joined = st.nudge.copy()
 
     def _joined(self, before: int, after: int) -> np.ndarray:
         """The first frames of a cycle of `after` eased from the end pose of `before`."""
@@ -403,10 +572,12 @@ class StreamingController:
         st.carried = dict(st.plants)
         st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
         st.eased = self._joined(st.controller, st.next_controller)
+        before = st.controller
         self.plan, st.controller = q, st.next_controller
         st.start, st.cycle, st.frame = end, st.cycle + 1, 0
         st.track = (q.start_xy.copy(), 0.0, 0.0)
         st.deltas = [q.ground_at(st.start, st.track, 0) @ q.ground_inv[0]]  # the shared join
+        self._ease_after_join(before)
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""
@@ -425,6 +596,8 @@ class StreamingController:
             st.carried = dict(st.plants)
             st.deltas = []
         st.deltas.append(delta)
+        delta = delta.copy()
+        delta[:2, 3] += st.nudge[i]  # a join's travel eased (``eased_track``)
         for chain in p.chains:
             foot = p.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
@@ -440,6 +613,10 @@ class StreamingController:
                 legs_world, short = solved[chain.side]
                 world[list(chain.bones)] = legs_world[i]
                 shortfall[k] = short[i]
+        hips = delta @ body[p.hips] if i > 0 or st.cycle == 0 else None
+        if hips is not None:  # (unbanked: the travel ``eased_track`` eases)
+            st.hips = [*st.hips[-1:], hips[:2, 3].copy()]
+        st.produced += 1
         return FramePose(
             world=world,
             object_matrix=obj,
@@ -472,6 +649,7 @@ class StreamingController:
         if st.legs is not None and st.legs[0] == key:
             return st.legs[1:]
         deltas = self._cycle_deltas()
+        deltas[:, :2, 3] += st.nudge  # a join's travel eased (``eased_track``)
         n = p.frame_count
         frames = np.arange(n)
         bodies = p.world.copy()
@@ -614,8 +792,9 @@ def join_slide(streamer: StreamingController, before: int, after: int) -> float:
     a, b = streamer.controllers[before], streamer.controllers[after]
     streamer.reset(controller=before)
     streamer.set_parameters(0.0, 0.0, 0.0, at_once=True)
-    poses = [streamer.step() for _ in range(a.frame_count)]
-    streamer.choose(after)
+    poses = [streamer.step()]
+    streamer.choose(after)  # as a chain chooses: on the cycle's second frame
+    poses += [streamer.step() for _ in range(a.frame_count - 1)]
     poses += [streamer.step() for _ in range(b.frame_count - 1)]
     world = np.array([p.world for p in poses])
     join = a.frame_count - 1
