@@ -116,10 +116,14 @@ def test_capsules_follow_the_joints_and_scale_with_the_character():
         "%s_%s" % (r, s): r for r in ("thigh", "shin", "foot", "toe") for s in "lr"
     }
     capsules = body.body_capsules(sk, bone_map, 2.0)
-    assert capsules.names == ("thigh_l", "shin_l", "foot_l", "thigh_r", "shin_r", "foot_r")
+    assert capsules.names == (
+        "thigh_l", "shin_l", "foot_l", "toe_l", "thigh_r", "shin_r", "foot_r", "toe_r"
+    )  # fmt: skip
     assert capsules.radii[1] == 2 * body.RADII["shin"]
     seg = capsules.segments(world)
     np.testing.assert_allclose(seg[0, 0], [[0.1, 0, 0.95], [0.1, 0, 0.5]])  # hip to knee
+    # the toes: from the ball along the toe bone (its Y axis, here +y), the length scaled
+    np.testing.assert_allclose(seg[0, 3], [[0.1, 0.15, 0], [0.1, 0.15 + 2 * body.TOE_LENGTH, 0]])
     centres, radii, owner = capsules.spheres(world)
     shin = centres[1, owner == 1]
     # spheres from knee to ankle, at most half a radius apart

@@ -104,7 +104,7 @@ def test_the_opening_needed_is_the_least_that_clears_the_spheres():
         assert np.all(need[(closed > 0.01) & (centres[:, 0, 1] * 1 < 0)] == 0.0)
 
 
-def test_the_hand_walks_the_door_open_ahead_of_the_body():
+def test_the_hand_pushes_the_door_open_ahead_of_the_body_and_the_door_swings_on_damped():
     fps = 30.0
     for sign in (1.0, -1.0):
         d = replace(doorway(sign), thickness=0.02, bottom=0.0, top=2.0)
@@ -115,17 +115,32 @@ def test_the_hand_walks_the_door_open_ahead_of_the_body():
         assert release - grab >= round(door.HOLD * fps)
         opening = hold.swing * d.sign
         assert np.all(np.diff(opening) >= -1e-12)  # the door never closes again
-        assert np.all(opening[: grab + 1] == 0.0) and abs(opening[-1] - door.OPEN) < 1e-9
-        per_frame = np.diff(opening) * fps
-        assert per_frame.max() <= door.SHOVE + 1e-9
-        # the leaf keeps its margin from the body on every frame (the brute-force leaf)
-        assert leaf_gap(d, hold.swing, body, radii).min() >= 0.02 - 1e-3
-        # the hand holds the handle, within reach, while the door swings
+        assert np.all(opening[: grab + 1] == 0.0) and opening.max() <= door.WIDEST + 1e-9
+        # the leaf stays clear of the body on every frame (the brute-force leaf; released, it
+        # may fall behind its 2 cm margin at the free edge, never into the body)
+        assert leaf_gap(d, hold.swing, body, radii).min() >= -1e-3
+        # the hand on the door while it pushes: the handle, then the leaf's face, in reach
+        held = slice(grab, release + 1)
         gap = np.linalg.norm(hold.target - shoulder, axis=-1)
-        assert np.all(gap[grab : release + 1] <= door.REACH * ARM + 1e-9)
-        np.testing.assert_allclose(hold.target, d.handle_at(hold.swing))
-        assert np.all(hold.weight[grab : release + 1] == 1.0)
-        assert opening[release] > 10 * DEG, "released before the door is pushed open"
+        assert np.all(gap[held] <= door.REACH * ARM + 1e-9)
+        assert np.all(hold.weight[held] == 1.0)
+        on = slice(grab, hold.on_handle + 1)
+        np.testing.assert_allclose(hold.target[on], d.handle_at(hold.swing[on]))
+        leaf = d.handle_at(hold.swing)  # the leaf's direction at each frame, from the hinge
+        across = np.cross(
+            np.c_[leaf[:, :2] - d.hinge, np.zeros(len(leaf))],
+            np.c_[hold.target[:, :2] - d.hinge, np.zeros(len(leaf))],
+        )[:, 2] / np.linalg.norm(leaf[:, :2] - d.hinge, axis=1)
+        face = slice(hold.on_handle + 1 + round(door.ONTO_FACE * fps), release + 1)
+        np.testing.assert_allclose(np.abs(across[face]), d.thickness + door.PALM, atol=1e-9)
+        # let go, the door only slows, and at rest it stays at rest
+        speed = np.diff(opening[release:]) * fps
+        assert np.all(np.diff(speed) <= 1e-9), "the released door speeds up"
+        assert not np.any((speed[:-1] < 1e-9) & (speed[1:] > 1e-9)), "the door starts again"
+        # and the palm moves on with the body as the arm eases back into its swing
+        carried = hold.target[release:] - shoulder[release:]
+        np.testing.assert_allclose(carried, np.broadcast_to(carried[0], carried.shape))
+        assert opening[-1] > 60 * DEG
 
 
 def test_a_walker_at_the_door_before_its_hand_reaches_the_handle_is_a_reason():

@@ -148,16 +148,35 @@ def plan_and_measure(addon, bpy, obj, obstacles):
         for name, tree in trees.items():
             keep = ~holding if name == "Door" and f in reaching else np.ones(len(radii), bool)
             worst[name] = max(worst[name], depth(tree, centres[k][keep], radii[keep]).max())
-        if info["held"][0] <= f <= info["held"][1]:
-            axis = world[k, hand, :3, 1] / np.linalg.norm(world[k, hand, :3, 1])
-            palm = world[k, hand, :3, 3] + info["grip_m"] * axis
+        axis = world[k, hand, :3, 1] / np.linalg.norm(world[k, hand, :3, 1])
+        palm = world[k, hand, :3, 3] + info["grip_m"] * axis
+        if info["held"][0] <= f <= info["on_handle"]:
             hand_gap = max(
                 hand_gap, np.linalg.norm(palm - np.array(handle.matrix_world.translation))
             )
+        elif info["on_handle"] + 5 <= f <= info["held"][1]:  # on the leaf's face (moved onto
+            # it over 0.15 s): the palm's centre a centimetre off it
+            from mathutils import Vector
+
+            _, _, _, off = trees["Door"].find_nearest(Vector(palm))
+            hand_gap = max(hand_gap, abs(off - 0.01 * controller.analysis.size_factor))
     goal = np.array(bpy.data.objects["Goal"].matrix_world.translation)[:2]
     hips = world[-1, names.index(controller.analysis.bone_map["hips"]), :2, 3]
     slide, *_ = chain_measures(bpy, addon, obj, action, frames)
-    return worst, hand_gap, np.hypot(*(hips - goal)), slide, np.array(swings)
+    swings = np.array(swings)
+    # released, the door only slows (never faster by 10 deg/s from one frame to the next) and,
+    # once at rest, stays at rest
+    speed = np.abs(np.diff(swings[info["held"][1] - frames[0] :])) * controller.clip.fps
+    assert np.diff(speed).max(initial=0.0) <= 10 * DEG, "the released door speeds up"
+    assert not np.any((speed[:-1] < 1e-6) & (speed[1:] > 1e-6)), "the door starts again"
+    # the report's elbow is the pose's (the pushing arm's, frame to frame)
+    a, b, c = (world[:, names.index(controller.analysis.bone_map[r + "_" + side]), :3, 3]
+               for r in ("upper_arm", "forearm", "hand"))  # fmt: skip
+    u, v = b - a, c - b
+    cos = np.sum(u * v, -1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
+    elbow = np.abs(np.diff(np.arccos(np.clip(cos, -1, 1)))).max() * controller.clip.fps
+    assert abs(np.degrees(elbow) - info["elbow_deg_s"]) < 0.05 * info["elbow_deg_s"] + 5
+    return worst, hand_gap, np.hypot(*(hips - goal)), slide, swings
 
 
 @pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])

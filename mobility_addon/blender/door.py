@@ -40,14 +40,20 @@ class DoorResult:
     seconds: float  # planning: paths, walks and tests until the first feasible one
     verify_seconds: float  # the feasible walk's frames made and tested exactly
     first_frame: int  # the scene frame of the walk's first frame
+    fps: float = 30.0
+    capture_elbow: float = 0.0  # rad/s: the clip's fastest elbow
 
     def describe(self) -> str:
         rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
         grab, release = (self.first_frame + k for k in self.plan.hold.held)
+        swing = np.abs(self.plan.hold.swing)
+        k = self.plan.hold.held[1]
+        speed = (swing[k + 1] - swing[k]) * self.fps if k + 1 < len(swing) else 0.0
         return (
-            "Baked '%s' and '%s': %s, the %s hand on the handle from frame %d to %d; found on "
-            "try %d (%d walked) in %.0f ms (rejected: %s), checked in %.0f ms, after %.0f ms "
-            "preparing"
+            "Baked '%s' and '%s': %s, the %s hand on the door from frame %d to %d (its handle "
+            "until %d, then the leaf), let go turning %.0f deg/s, the door slowing to %.0f deg; "
+            "the elbow at most %.0f deg/s (the capture's fastest: %.0f); found on try %d (%d "
+            "walked) in %.0f ms (rejected: %s), checked in %.0f ms, after %.0f ms preparing"
             % (
                 self.action.name,
                 self.door_action.name,
@@ -55,6 +61,11 @@ class DoorResult:
                 "left" if self.plan.side == "l" else "right",
                 grab,
                 release,
+                self.first_frame + self.plan.hold.on_handle,
+                np.degrees(speed),
+                np.degrees(swing[-1]),
+                np.degrees(self.plan.elbow),
+                np.degrees(self.capture_elbow),
                 self.tries,
                 self.walked,
                 1000 * self.seconds,
@@ -171,6 +182,9 @@ def plan_door(
         "hand": plan.side,
         "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
         "reaching": [int(frames[k]) for k in np.flatnonzero(plan.hold.weight > 0)[[0, -1]]],
+        "on_handle": int(frames[plan.hold.on_handle]),
+        "elbow_deg_s": float(np.degrees(plan.elbow)),
+        "capture_elbow_deg_s": float(np.degrees(search.elbow)),
         "grip_m": search.grip,
         "tries": attempt,
         "walked": search.walked,
@@ -190,6 +204,8 @@ def plan_door(
         searched,
         verify,
         int(frames[0]),
+        controller.clip.fps,
+        search.elbow,
     )
     log.info("%s", done.describe())
     if report is not None:

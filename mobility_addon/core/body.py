@@ -1,6 +1,7 @@
-"""Body capsules for collision tests with the scene: one capsule per segment of the legs, the
-trunk, the head, the shoulders and the arms, from joint to joint (bone head to the next head) on
-any baked frame, radii given for a 0.9 m leg and scaled to the character.
+"""Body capsules for collision tests with the scene: one capsule per segment of the legs (the
+toes beyond the ball too), the trunk, the head, the shoulders and the arms, from joint to joint
+(bone head to the next head) on any baked frame, radii given for a 0.9 m leg and scaled to the
+character.
 
 Capsules are sampled as spheres along their axis (``sphere_centres``) so that a scene query
 (nearest surface point) tells the penetration depth of every sphere at once; with spheres
@@ -23,6 +24,7 @@ RADII = {
     "thigh": 0.075,
     "shin": 0.05,
     "foot": 0.04,
+    "toe": 0.025,
     "trunk": 0.13,
     "head": 0.1,
     "shoulder": 0.05,
@@ -32,6 +34,7 @@ RADII = {
 }
 HEAD_LENGTH = 0.12  # m for a 0.9 m leg, up the head bone from its head (tails are made up)
 HAND_LENGTH = 0.15  # m for a 0.9 m leg, along the hand bone from the wrist
+TOE_LENGTH = 0.06  # m for a 0.9 m leg, along the toe bone from the ball of the foot
 SIDES = ("l", "r")
 
 
@@ -108,6 +111,7 @@ def body_capsules(sk: Skeleton, bone_map: Mapping[str, str], size_factor: float)
         add("thigh_" + s, thigh, shin, "thigh")
         add("shin_" + s, shin, foot, "shin")
         add("foot_" + s, foot, toe, "foot", 0.0 if toe >= 0 else 0.15)
+        add("toe_" + s, toe, -1, "toe", TOE_LENGTH)  # beyond the ball: the toes
     hips, neck, head = bone("hips"), bone("neck"), bone("head")
     add("trunk", hips, neck if neck >= 0 else head, "trunk")
     add("head", head, -1, "head", HEAD_LENGTH)

@@ -25,16 +25,21 @@ from .body import body_capsules
 from .controller import Controller
 from .errors import MobilityError
 from .follow import Gait, follow_path, sharpest_radius
+from .phases import smoothstep
 from .planner import StepSet
 from .stepsets import step_set
 from .stream import heading_closure
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
-OPEN = np.radians(85.0)  # where the door swings to
-WIDEST = np.radians(100.0)  # the most it swings to make way for the body
-PUSH = np.radians(45.0)  # per second: the hand's steady push once it holds the handle
-SHOVE = np.radians(200.0)  # per second: the fastest the hand swings the door ahead of the body
-COAST = np.radians(60.0)  # per second: the least speed a released door swings on at
+WIDEST = np.radians(100.0)  # the most it swings to make way for the body (the door stop)
+GRAB = 0.8  # of the arm's length: the hand takes the handle this far from the shoulder and
+# pushes the door open at the walk's pace, keeping it about there (the elbow barely turns)
+SHOVE = np.radians(200.0)  # per second: the fastest the hand pushes the door ahead of the body
+DAMPING = 3.0  # s: a released door's speed falls by a factor e every DAMPING (hinge friction)
+SLIDE = 3.0  # m/s: the fastest the palm slides along the leaf toward the hinge
+NEAREST = 0.25  # of the door's width: the palm pushes the leaf no nearer the hinge than this
+ONTO_FACE = 0.15  # s: the palm moves from the handle onto the leaf's face over this
+PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushes
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.4  # s the arm eases in before the grab and out after the release
@@ -250,14 +255,24 @@ def _turned(v: np.ndarray, angle: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DoorHold:
-    """The hand on the handle: the door's swing per frame (signed radians), the arm's IK
-    weight and wrist target per frame, the held frames (grab, release), and why it failed."""
+    """The hand on the door: the door's swing per frame (signed radians), the arm's IK weight
+    and palm target per frame, the held frames (grab, release), the last frame on the handle
+    (then on the leaf's face), and why it failed."""
 
     swing: np.ndarray  # (N,)
     weight: np.ndarray  # (N,)
     target: np.ndarray  # (N, 3)
     held: tuple[int, int]
     problem: str = ""
+    on_handle: int = -1
+
+
+def free_swing(opening: float, speed: float, frames: np.ndarray, fps: float) -> np.ndarray:
+    """(F,) the opening of a door let go at `opening` (rad) turning at `speed` (rad/s), after
+    `frames` (F,) frames: its speed decays by e every DAMPING, and the door stop at WIDEST
+    stops it, so it only slows and stays at rest once there."""
+    swung = opening + speed * DAMPING * (1.0 - np.exp(-np.asarray(frames) / fps / DAMPING))
+    return np.minimum(swung, max(WIDEST, opening))
 
 
 def hold_door(
@@ -268,53 +283,170 @@ def hold_door(
     centres: np.ndarray,
     radii: np.ndarray,
     margin: float = 0.0,
+    size: float = 1.0,
 ) -> DoorHold:
-    """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) and
-    whose body spheres (the holding arm left out) are at (N, P, 3) of `radii` per frame: the
-    door is walked open. The hand takes the closed handle HOLD before the body needs the door to
-    move (or as soon as it can reach it, if later) and pushes it steadily (PUSH); where the body
-    coming on needs the leaf further open, the hand swings it there ahead of the body, in time
-    (at most SHOVE fast), and it holds the handle for as long as it stays within reach (at
-    least HOLD). Released, the door swings on (at
-    least COAST), slowing evenly to a stop at OPEN (or wider, where the body needs it)."""
+    """The door's swing and the hand pushing it open, for a walk whose shoulder is at (N, 3)
+    and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per frame.
+    The hand takes the closed handle HOLD before the body needs the door to move (or as soon as
+    it can reach it, if later) and pushes it open at the slowest of PUSHES that keeps the leaf
+    ahead of the body (`margin`); it keeps the handle while it is within reach, then the palm
+    slides onto the leaf's face and along it toward the hinge as the door swings away, and it
+    lets go when the door's free swing (``free_swing``: damped, it only slows) is open enough
+    for the body on every frame after, or before the reach ends there. `size`: the character's
+    leg over 0.9 m."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
     need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
-    # the least swing at most SHOVE fast that is as open as the body needs on every frame
-    shove = SHOVE / fps
-    ahead = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
-    moves = int(np.argmax(ahead > 1e-9)) if ahead.max() > 1e-9 else n  # the door must move
     hold = max(round(HOLD * fps), 1)
-    # the hand takes the handle HOLD before the door must move, or as soon as it can after
+    # the least swing at most SHOVE fast that is as open as the body needs on every frame
+    shove = SHOVE / fps
+    need = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
+    moves = int(np.argmax(need > 1e-9)) if need.max() > 1e-9 else n  # the door must move
+    contact = _Contact(door, shoulder, arm, size)
+    # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
+    # move (HOLD before, or as soon as it can reach it)
+    near_lo, near_hi = door.reachable_openings(shoulder, GRAB * arm)
+    near = (near_lo <= 1e-9) & (near_hi >= -1e-9)
+    comes = np.flatnonzero(near[: max(moves - hold, 0) + 1])
     within = np.flatnonzero(reachable[: max(moves - hold, 0) + 1])
-    grab = int(within[-1]) if len(within) else int(np.argmax(reachable))
+    if len(comes):
+        grab = int(comes[0])
+    elif len(within):
+        grab = int(within[-1])
+    else:
+        grab = int(np.argmax(reachable))
     if grab > moves or not reachable[grab : moves + 1].all():
         return _failed(n, "reaching the closed door before the hand reaches its handle")
-    push = PUSH / fps
-    since = np.maximum(tau - grab, 0.0)
-    widest = max(OPEN, float(need.max()))
-    opened = np.maximum(ahead, np.minimum(push * since, widest))
-    reachable = (lo <= opened + 1e-9) & (opened <= hi + 1e-9)
-    lost = np.flatnonzero(~reachable[grab:])
-    release = grab + (int(lost[0]) - 1 if len(lost) else n - 1 - grab)
-    if release - grab < hold and release < n - 1:
-        return _failed(n, "the handle leaves the hand's reach as soon as the door swings")
-    # released, the door swings on at its speed (at least COAST), slowing evenly to a stop
-    at = opened[release]
-    speed = max(at - opened[max(release - 1, 0)], COAST / fps)
-    left = max(widest - at, 0.0)
-    after = tau[release:] - release
-    stop = 2 * left / speed
-    slowing = speed * after - speed**2 * after**2 / (4 * left + 1e-12)
-    coast = at + np.where(after < stop, slowing, left)
-    opened[release:] = np.maximum(coast, ahead[release:])
+    # pushed at the walk's pace: the handle kept as far from the shoulder as at the grab, the
+    # door as open as the body needs where that is more, then on at its speed
+    keep = np.linalg.norm(door.handle - shoulder[grab])
+    lo, hi = door.reachable_openings(shoulder, keep)
+    kept = (tau >= grab) & (lo <= hi)
+    ends = np.flatnonzero((tau >= grab) & ~kept)
+    until = int(ends[0]) if len(ends) else n
+    pace = np.zeros(n)
+    pace[grab:until] = np.clip(hi[grab:until], 0.0, WIDEST)
+    pace = np.maximum.accumulate(np.maximum(pace, need * (tau >= grab)))
+    if until < n and until > grab + 1:  # on at the speed it had
+        speed = pace[until - 1] - pace[until - 2]
+        pace[until:] = np.maximum(pace[until:], pace[until - 1] + speed * (tau[until:] - until + 1))
+    opened = np.minimum(pace, WIDEST)
+    opened[: grab + 1] = 0.0  # closed until the hand has it
+    behind = np.flatnonzero((tau > grab) & (opened < need - 1e-9))
+    # the hand on the handle, then the face, until it can reach neither
+    leave, lost, along, across = contact.along(opened, grab, fps)
+    last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
+    if last < grab + hold:
+        return _failed(
+            n,
+            "the handle leaves the hand's reach as soon as the door swings"
+            if lost - 1 < grab + hold
+            else "the body comes faster than the hand can push the door open",
+        )
+    # the first frame the hand may let go: the free swing from there open enough after
+    # (the leaf may fall behind by up to its margin from the body, at its free edge)
+    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width)
+    if let_go is None:
+        return _failed(n, "the hand loses the door before it is open enough for the body")
+    release, rate = let_go  # (a last shove where the free swing needs it)
+    opened[release:] = free_swing(opened[release], rate, tau[release:] - release, fps)
     swing = door.sign * opened
+    target = contact.points(swing, along, across)
+    target[:grab] = door.handle  # reached for before the grab
+    # let go, the palm moves on with the body as the arm eases back into its swing
+    target[release:] = target[release] + shoulder[release:] - shoulder[release]
     weight = reach_weights(n, (grab, release), round(EASE * fps))
-    return DoorHold(swing, weight, door.handle_at(swing), (grab, release))
+    return DoorHold(swing, weight, target, (grab, release), "", min(leave - 1, release))
+
+
+def _release(
+    opened, need, first: int, last: int, fps: float, slack: float = 0.0
+) -> tuple[int, float] | None:
+    """(frame, speed rad/s): the first frame from `first` to `last` at which the door let go
+    at its speed then, or at the least faster one the hand can shove it to (SHOVE at most), is
+    as open as `need` (N,) on every frame after (``free_swing``), but for `slack` (rad), and
+    that speed; None when there is none."""
+    n = len(opened)
+    frames = np.arange(first, last + 1)
+    if not len(frames):
+        return None
+    rates = (opened[frames] - opened[frames - 1]) * fps
+    ahead = np.arange(n)[None, :] - frames[:, None]  # (R, N) frames since each release
+    decay = DAMPING * (1.0 - np.exp(-np.maximum(ahead, 0) / fps / DAMPING))
+    short = need[None] - slack - opened[frames, None]  # what the free swing must add
+    wanted = np.where(ahead > 0, short / np.maximum(decay, 1e-12), -np.inf).max(axis=1)
+    speeds = np.maximum(rates, wanted)
+    found = np.flatnonzero(speeds <= SHOVE + 1e-9)
+    if not len(found):
+        return None
+    k = int(found[0])
+    return int(frames[k]), float(speeds[k])
+
+
+class _Contact:
+    """Where the palm pushes a door: on its handle, then on the leaf's face on the walker's
+    side, at the handle's height, within the arm's reach of the shoulder (N, 3)."""
+
+    def __init__(self, door: Doorway, shoulder: np.ndarray, arm: float, size: float):
+        self.door, self.shoulder = door, shoulder
+        self.reach = REACH * arm
+        self.walker_side = -door.through  # the closed leaf's normal toward the walker
+        rel = door.handle[:2] - door.hinge
+        self.handle = (float(rel @ door.along), float(rel @ self.walker_side))
+        self.face = door.thickness + PALM * size
+        self.nearest = NEAREST * door.width
+        self.size = size
+
+    def _frame(self, swing):
+        """(N, 2) each, the leaf's direction and its normal toward the walker at `swing`."""
+        c, s = np.cos(swing)[:, None], np.sin(swing)[:, None]
+        a, w = self.door.along, self.walker_side
+        along = np.c_[c[:, 0] * a[0] - s[:, 0] * a[1], s[:, 0] * a[0] + c[:, 0] * a[1]]
+        normal = np.c_[c[:, 0] * w[0] - s[:, 0] * w[1], s[:, 0] * w[0] + c[:, 0] * w[1]]
+        return along, normal
+
+    def points(self, swing, along, across) -> np.ndarray:
+        """(N, 3) the palm's point `along` (N,) the leaf from the hinge, `across` (N,) off it
+        toward the walker, with the door turned by `swing` (N,)."""
+        a, w = self._frame(swing)
+        xy = self.door.hinge + along[:, None] * a + across[:, None] * w
+        return np.c_[xy, np.full(len(xy), self.door.handle[2])]
+
+    def along(self, opened, grab: int, fps: float):
+        """(leave, lost, along (N,), across (N,)): the first frame the handle is out of reach
+        (the palm then slides onto the face), the first frame after the grab the palm can keep
+        to the door no longer (n: it can to the end), and the palm's place on the leaf."""
+        n = len(opened)
+        swing = self.door.sign * opened
+        handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]))
+        near = np.linalg.norm(handle - self.shoulder, axis=-1) <= self.reach + 1e-9
+        after = np.arange(n) >= grab
+        off = np.flatnonzero(after & ~near)
+        leave = int(off[0]) if len(off) else n
+        # the farthest point of the face from the hinge within reach, on each frame
+        a, w = self._frame(swing)
+        rel = self.shoulder[:, :2] - self.door.hinge - self.face * w
+        rise = self.door.handle[2] - self.shoulder[:, 2]
+        flat = self.reach**2 - rise**2  # horizontal reach squared
+        off_line = np.sum(rel * w, axis=1)
+        room = flat - off_line**2
+        farthest = np.where(
+            room >= 0, np.sum(rel * a, axis=1) + np.sqrt(np.maximum(room, 0.0)), -1e9
+        )
+        along = np.full(n, self.handle[0])
+        slid = np.minimum.accumulate(np.minimum(farthest[leave:], self.handle[0]))
+        along[leave:] = slid
+        step = SLIDE * self.size / fps
+        drops = np.diff(slid, prepend=slid[:1]) < -step - 1e-12  # (onto the face: eased)
+        gone = np.flatnonzero(drops | (slid < self.nearest))
+        lost = leave + int(gone[0]) if len(gone) else n
+        ease = np.clip((np.arange(n) - leave + 1) / max(ONTO_FACE * fps, 1.0), 0.0, 1.0)
+        across = self.handle[1] + (self.face - self.handle[1]) * smoothstep(ease)
+        return leave, lost, along, across
 
 
 def _failed(n: int, problem: str) -> DoorHold:
@@ -350,6 +482,15 @@ GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds
 STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
 
 
+def elbow_rates(arm, world: np.ndarray, fps: float) -> np.ndarray:
+    """(T - 1,) how fast (rad/s) the elbow of `arm` bends or straightens between the frames of
+    bones (T, B, 4, 4): the angle between the upper arm and the forearm."""
+    shoulder, elbow, wrist = (world[:, b, :3, 3] for b in arm.bones)
+    a, b = elbow - shoulder, wrist - elbow
+    cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    return np.abs(np.diff(np.arccos(np.clip(cos, -1.0, 1.0)))) * fps
+
+
 class Obstacles(Protocol):
     """The scene's meshes as the search tests them (world space): the static ones first in
     `names`, then the door's last."""
@@ -377,6 +518,7 @@ class DoorPlan:
     hold: DoorHold
     side: str
     depth: float
+    elbow: float = 0.0  # rad/s: the pushing arm's fastest elbow
 
 
 class DoorSearch:
@@ -412,6 +554,9 @@ class DoorSearch:
         self.arm_lengths = {
             side: arm_length(arm, controller.world, self.grip) for side, arm in self.arms.items()
         }
+        fps = controller.clip.fps
+        # rad/s: the capture's fastest elbow, to report the pushing arm's against
+        self.elbow = max(elbow_rates(a, controller.world, fps).max() for a in self.arms.values())
         self.capsules = body_capsules(sk, analysis.bone_map, size)
         self.held_capsules = {
             side: np.array(
@@ -498,10 +643,16 @@ class DoorSearch:
         path = candidate.path
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, "turning more sharply than the walk can in dark blue"
-        # shorter strides than the walk's own give the hand time to open the door; none
-        # shorter than the dark-blue forward steps, which the walk could not keep to
-        k = rng.integers(len(self.strides))
-        cause = self._screen(path) or self._arrival(candidate, k)
+        cause = self._screen(path)
+        if cause:
+            return None, cause
+        # the walk slows for the door as much as the push needs: the longest stride whose
+        # arrival lets a hand push the door open ahead of the body, down to the shortest
+        # dark-blue forward step (the walk could not keep to a shorter one)
+        for k in range(len(self.strides) - 1, -1, -1):
+            cause = self._arrival(candidate, k)
+            if not cause:
+                break
         if cause:
             return None, cause
         stride = self.strides[k]
@@ -536,7 +687,9 @@ class DoorSearch:
         others = ~self.arm_capsules[side][owner]
         shoulder = world_s[:, self.arms[side].upper, :3, 3]
         arm, margin = self.arm_lengths[side], MARGIN * self.size
-        return hold_door(door, shoulder, arm, self.fps, body[:, others], radii[others], margin)
+        return hold_door(
+            door, shoulder, arm, self.fps, body[:, others], radii[others], margin, self.size
+        )
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
@@ -597,7 +750,8 @@ class DoorSearch:
             k = int(np.argmax(worst))
             if worst[k] <= PENETRATION * self.size:
                 world = self.start @ solved.world
-                return DoorPlan(tuple(schedule), world, hold, side, float(worst[k])), ""
+                elbow = float(elbow_rates(arm, solved.world, self.fps).max())
+                return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
         return None, min(causes)[1]
 
