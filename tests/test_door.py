@@ -11,6 +11,7 @@ from helpers import (
     evaluated_world,
     source_snapshot,
     submodule,
+    use_action,
 )
 
 DEG = np.pi / 180
@@ -174,8 +175,26 @@ def plan_and_measure(addon, bpy, obj, obstacles):
                for r in ("upper_arm", "forearm", "hand"))  # fmt: skip
     u, v = b - a, c - b
     cos = np.sum(u * v, -1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
-    elbow = np.abs(np.diff(np.arccos(np.clip(cos, -1, 1)))).max() * controller.clip.fps
+    rates = np.abs(np.diff(np.arccos(np.clip(cos, -1, 1)))) * controller.clip.fps
+    reach = np.isin(frames[1:], list(reaching)) | np.isin(frames[:-1], list(reaching))
+    elbow = rates[reach].max()  # while the arm reaches for the door, pushes it and lets go
     assert abs(np.degrees(elbow) - info["elbow_deg_s"]) < 0.05 * info["elbow_deg_s"] + 5
+    # no faster than 1.5 times the capture's fastest elbow (either arm, the source clip's frames)
+    use_action(obj, source)
+    src = evaluated_world(bpy, obj, controller.clip.frames, names)
+    use_action(obj, action)
+    captured = 0.0
+    for s in ("l", "r"):
+        a, b, c = (src[:, names.index(controller.analysis.bone_map[r + "_" + s]), :3, 3]
+                   for r in ("upper_arm", "forearm", "hand"))  # fmt: skip
+        u, v = b - a, c - b
+        cos = np.sum(u * v, -1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
+        fastest = np.abs(np.diff(np.arccos(np.clip(cos, -1, 1)))).max() * controller.clip.fps
+        captured = max(captured, fastest)
+    assert elbow <= 1.5 * captured + 1e-6, "the elbow turns %.0f deg/s (the capture: %.0f)" % (
+        np.degrees(elbow),
+        np.degrees(captured),
+    )
     return worst, hand_gap, np.hypot(*(hips - goal)), slide, swings
 
 

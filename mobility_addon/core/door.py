@@ -42,7 +42,7 @@ ONTO_FACE = 0.15  # s: the palm moves from the handle onto the leaf's face over 
 PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushes
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 HOLD = 0.1  # s: the hand holds the handle at least this long
-EASE = 0.4  # s the arm eases in before the grab and out after the release
+EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
 DRAWS = 20  # path shapes drawn per try for one no sharper than the walk's dark-blue turns
 CLEAR = 0.5  # m (for a 0.9 m leg) from the doorway: a mesh passed too near there is no detour's
@@ -356,7 +356,9 @@ def hold_door(
     opened[release:] = free_swing(opened[release], rate, tau[release:] - release, fps)
     swing = door.sign * opened
     target = contact.points(swing, along, across)
-    target[:grab] = door.handle  # reached for before the grab
+    # reached for before the grab where the handle will be to the body (the elbow settles into
+    # its reach as the arm eases in, not while the body closes on a handle standing still)
+    target[:grab] = door.handle + shoulder[:grab] - shoulder[grab]
     # let go, the palm moves on with the body as the arm eases back into its swing
     target[release:] = target[release] + shoulder[release:] - shoulder[release]
     weight = reach_weights(n, (grab, release), round(EASE * fps))
@@ -480,6 +482,7 @@ GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must en
 SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
 STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
 
 
 def elbow_rates(arm, world: np.ndarray, fps: float) -> np.ndarray:
@@ -555,7 +558,7 @@ class DoorSearch:
             side: arm_length(arm, controller.world, self.grip) for side, arm in self.arms.items()
         }
         fps = controller.clip.fps
-        # rad/s: the capture's fastest elbow, to report the pushing arm's against
+        # rad/s: the capture's fastest elbow (the pushing arm's may turn ELBOW times as fast)
         self.elbow = max(elbow_rates(a, controller.world, fps).max() for a in self.arms.values())
         self.capsules = body_capsules(sk, analysis.bone_map, size)
         self.held_capsules = {
@@ -741,7 +744,19 @@ class DoorSearch:
             if hold.problem:
                 causes.append((np.inf, hold.problem))
                 continue
-            solved = solve_arm(arm, world_s, hold.target, hold.weight, self.grip)
+            # the arm eased in and out over EASE, or twice as long where the elbow would turn
+            # faster than ELBOW times the capture's
+            for ease in (EASE, 2 * EASE):
+                weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
+                solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
+                pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
+                elbow = float(elbow_rates(arm, solved.world, self.fps)[pushing].max())
+                if elbow <= ELBOW * self.elbow:
+                    break
+            if elbow > ELBOW * self.elbow:
+                causes.append((np.inf, "the elbow turning faster than in the capture"))
+                continue
+            hold = replace(hold, weight=weight)
             centres, radii, owner = self.capsules.spheres(solved.world)
             centres = centres @ self.start[:3, :3].T + self.start[:3, 3]
             skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
@@ -750,7 +765,6 @@ class DoorSearch:
             k = int(np.argmax(worst))
             if worst[k] <= PENETRATION * self.size:
                 world = self.start @ solved.world
-                elbow = float(elbow_rates(arm, solved.world, self.fps).max())
                 return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
         return None, min(causes)[1]
