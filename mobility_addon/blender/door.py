@@ -49,9 +49,13 @@ class DoorResult:
         swing = np.abs(self.plan.hold.swing)
         k = self.plan.hold.held[1]
         speed = (swing[k + 1] - swing[k]) * self.fps if k + 1 < len(swing) else 0.0
+        handle = self.first_frame + self.plan.hold.on_handle
+        where = (
+            "on its handle" if handle >= release else "its handle until %d, then the leaf" % handle
+        )
         return (
-            "Baked '%s' and '%s': %s, the %s hand on the door from frame %d to %d (its handle "
-            "until %d, then the leaf), let go turning %.0f deg/s, the door slowing to %.0f deg; "
+            "Baked '%s' and '%s': %s, the %s hand on the door from frame %d to %d (%s), let go "
+            "turning %.0f deg/s, the door slowing to %.0f deg; "
             "the elbow at most %.0f deg/s (the capture's fastest: %.0f); found on try %d (%d "
             "walked) in %.0f ms (rejected: %s), checked in %.0f ms, after %.0f ms preparing"
             % (
@@ -61,7 +65,7 @@ class DoorResult:
                 "left" if self.plan.side == "l" else "right",
                 grab,
                 release,
-                self.first_frame + self.plan.hold.on_handle,
+                where,
                 np.degrees(speed),
                 np.degrees(swing[-1]),
                 np.degrees(self.plan.elbow),
