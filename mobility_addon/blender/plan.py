@@ -5,7 +5,7 @@ any, else over the armature's own controller."""
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -13,6 +13,7 @@ import numpy as np
 from ..core.errors import MobilityError
 from ..core.planner import Plan, plan_to
 from ..core.stepsets import local_placement, step_set
+from ..core.stream import JOIN_RATE, SLOW, join_rates, travel_rates
 from ..core.words import bake_report_type, count, shortfall_summary
 from . import library
 from .analysis import build_controller
@@ -30,6 +31,10 @@ class PlanResult:
     library_size: int = 0  # controllers planned over (0: the clip's own, no library)
     max_shortfall: float = 0.0  # m, the bake's worst leg IK shortfall
     shortfall_frames: int = 0  # frames with a shortfall over the IK tolerance
+    # per join, the hips' worst travel turn (rad) and speed change (m/s) from frame to frame
+    # around it, and the most either may be there (JOIN_RATE times the two captures' worst)
+    joins: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    join_limits: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def describe(self) -> str:
         over = (
@@ -42,17 +47,29 @@ class PlanResult:
             % (k + 1, s.controller, s.params[0], np.degrees(s.params[1]), np.degrees(s.params[2]))
             for k, s in enumerate(self.plan.steps)
         )
+        joins = ""
+        if len(self.joins):
+            worst, most = self.joins.max(axis=0), self.join_limits.max(axis=0)
+            joins = (
+                "; at its %s the hips turn at most %.1f deg and change speed at most %.2f m/s "
+                "from one frame to the next (at most %.1f deg and %.2f m/s allowed)"
+                % (count(len(self.joins), "join"), np.degrees(worst[0]), worst[1],
+                   np.degrees(most[0]), most[1])
+            )  # fmt: skip
+        end = "at rest" if self.plan.at_rest else "mid-stride (no stop step ends it)"
         text = (
-            "Baked '%s': %s %s, planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s"
+            "Baked '%s': %s %s, planned%s in %.0f ms, ending %s %.1f mm and %.2f deg from %s%s: %s"
             % (
                 self.action.name,
                 count(len(self.plan.steps), "step"),
                 starts(self.action),
                 over,
                 1000 * self.plan.seconds,
+                end,
                 1000 * self.miss[0],
                 np.degrees(self.miss[1]),
                 "the target",
+                joins,
                 steps,
             )
         )
@@ -110,8 +127,34 @@ def plan_to_placement(
          "orientation": s.params[2]}
         for s in plan.steps
     ]  # fmt: skip
+    cycles = [controller] * len(schedule)
+    if followers:
+        cycles = [followers[k - 1].controller for k in sequence]
+    ends = np.cumsum([c.frame_count - 1 for c in cycles])
+    fps = controller.clip.fps
+    slow = SLOW * controller.analysis.size_factor / fps
+    joins = join_rates(result.hips_path, ends, slow) * [1.0, fps]
+    own = []
+    for c in cycles:
+        hips = c.clip.skeleton.index(c.analysis.bone_map["hips"])
+        own.append(travel_rates(c.world[:, hips, :2, 3], slow))
+    own = np.array(own) * [1.0, fps]
+    limits = JOIN_RATE * np.maximum(own[:-1], own[1:])
+    action["mobility_plan_joins"] = [
+        {"turn_deg": float(np.degrees(j[0])), "speed_change_mps": float(j[1]),
+         "allowed_turn_deg": float(np.degrees(m[0])), "allowed_speed_change_mps": float(m[1])}
+        for j, m in zip(joins, limits)
+    ]  # fmt: skip
+    action["mobility_plan_at_rest"] = plan.at_rest
     done = PlanResult(
-        action, plan, miss, len(followers), result.max_shortfall, result.shortfall_frames
+        action,
+        plan,
+        miss,
+        len(followers),
+        result.max_shortfall,
+        result.shortfall_frames,
+        joins,
+        limits,
     )
     log.info("%s (%d placements expanded)", done.describe(), plan.expanded)
     if report is not None:

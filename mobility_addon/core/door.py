@@ -2,30 +2,47 @@
 start through the handle's reach and the doorway to a goal, kept within the controller's
 sharpest dark-blue radius, and the door's swing while the hand holds its handle.
 
+The search (`DoorSearch`, `search_door`) draws the paths, walks them with the controller
+(core/follow.py) and tests the walks against the scene's meshes through an `Obstacles` (the
+Blender side's is blender/obstacles.py) and for the hand's reach of the handle.
+
 Everything is in the controller's start frame (x right, y forward, metres; angles counter-
-clockwise seen from above), as the curve follower's. No bpy: the scene's meshes are tested by
-the Blender side (blender/obstacles.py).
+clockwise seen from above), as the curve follower's. No bpy.
 """
 
 from __future__ import annotations
 
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 
-from .arm import reach_weights
+from .arm import ARM_ROLES, arm_chains, arm_length, reach_weights, solve_arm
+from .body import body_capsules
 from .controller import Controller
+from .errors import MobilityError
+from .follow import Gait, follow_path, sharpest_radius
+from .phases import smoothstep
 from .planner import StepSet
+from .stepsets import step_set
+from .stream import heading_closure
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
-OPEN = np.radians(85.0)  # where the door swings to
-WIDEST = np.radians(100.0)  # the most it swings to make way for the body
-PUSH = np.radians(45.0)  # per second: the hand's steady push once it holds the handle
-SHOVE = np.radians(200.0)  # per second: the fastest the hand swings the door ahead of the body
-COAST = np.radians(60.0)  # per second: the least speed a released door swings on at
+WIDEST = np.radians(100.0)  # the most it swings to make way for the body (the door stop)
+GRAB = 0.8  # of the arm's length: the hand takes the handle this far from the shoulder and
+# pushes the door open at the walk's pace, keeping it about there (the elbow barely turns)
+SHOVE = np.radians(200.0)  # per second: the fastest the hand pushes the door ahead of the body
+DAMPING = 3.0  # s: a released door's speed falls by a factor e every DAMPING (hinge friction)
+SLIDE = 3.0  # m/s: the fastest the palm slides along the leaf toward the hinge
+NEAREST = 0.25  # of the door's width: the palm pushes the leaf no nearer the hinge than this
+ONTO_FACE = 0.15  # s: the palm moves from the handle onto the leaf's face over this
+PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushes
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 HOLD = 0.1  # s: the hand holds the handle at least this long
-EASE = 0.4  # s the arm eases in before the grab and out after the release
+EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
 DRAWS = 20  # path shapes drawn per try for one no sharper than the walk's dark-blue turns
 CLEAR = 0.5  # m (for a 0.9 m leg) from the doorway: a mesh passed too near there is no detour's
@@ -238,14 +255,24 @@ def _turned(v: np.ndarray, angle: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DoorHold:
-    """The hand on the handle: the door's swing per frame (signed radians), the arm's IK
-    weight and wrist target per frame, the held frames (grab, release), and why it failed."""
+    """The hand on the door: the door's swing per frame (signed radians), the arm's IK weight
+    and palm target per frame, the held frames (grab, release), the last frame on the handle
+    (then on the leaf's face), and why it failed."""
 
     swing: np.ndarray  # (N,)
     weight: np.ndarray  # (N,)
     target: np.ndarray  # (N, 3)
     held: tuple[int, int]
     problem: str = ""
+    on_handle: int = -1
+
+
+def free_swing(opening: float, speed: float, frames: np.ndarray, fps: float) -> np.ndarray:
+    """(F,) the opening of a door let go at `opening` (rad) turning at `speed` (rad/s), after
+    `frames` (F,) frames: its speed decays by e every DAMPING, and the door stop at WIDEST
+    stops it, so it only slows and stays at rest once there."""
+    swung = opening + speed * DAMPING * (1.0 - np.exp(-np.asarray(frames) / fps / DAMPING))
+    return np.minimum(swung, max(WIDEST, opening))
 
 
 def hold_door(
@@ -256,53 +283,172 @@ def hold_door(
     centres: np.ndarray,
     radii: np.ndarray,
     margin: float = 0.0,
+    size: float = 1.0,
 ) -> DoorHold:
-    """The door's swing and the hand on its handle, for a walk whose shoulder is at (N, 3) and
-    whose body spheres (the holding arm left out) are at (N, P, 3) of `radii` per frame: the
-    door is walked open. The hand takes the closed handle HOLD before the body needs the door to
-    move (or as soon as it can reach it, if later) and pushes it steadily (PUSH); where the body
-    coming on needs the leaf further open, the hand swings it there ahead of the body, in time
-    (at most SHOVE fast), and it holds the handle for as long as it stays within reach (at
-    least HOLD). Released, the door swings on (at
-    least COAST), slowing evenly to a stop at OPEN (or wider, where the body needs it)."""
+    """The door's swing and the hand pushing it open, for a walk whose shoulder is at (N, 3)
+    and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per frame.
+    The hand takes the closed handle HOLD before the body needs the door to move (or as soon as
+    it can reach it, if later) and pushes it open at the slowest of PUSHES that keeps the leaf
+    ahead of the body (`margin`); it keeps the handle while it is within reach, then the palm
+    slides onto the leaf's face and along it toward the hinge as the door swings away, and it
+    lets go when the door's free swing (``free_swing``: damped, it only slows) is open enough
+    for the body on every frame after, or before the reach ends there. `size`: the character's
+    leg over 0.9 m."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
     need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
-    # the least swing at most SHOVE fast that is as open as the body needs on every frame
-    shove = SHOVE / fps
-    ahead = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
-    moves = int(np.argmax(ahead > 1e-9)) if ahead.max() > 1e-9 else n  # the door must move
     hold = max(round(HOLD * fps), 1)
-    # the hand takes the handle HOLD before the door must move, or as soon as it can after
+    # the least swing at most SHOVE fast that is as open as the body needs on every frame
+    shove = SHOVE / fps
+    need = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
+    moves = int(np.argmax(need > 1e-9)) if need.max() > 1e-9 else n  # the door must move
+    contact = _Contact(door, shoulder, arm, size)
+    # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
+    # move (HOLD before, or as soon as it can reach it)
+    near_lo, near_hi = door.reachable_openings(shoulder, GRAB * arm)
+    near = (near_lo <= 1e-9) & (near_hi >= -1e-9)
+    comes = np.flatnonzero(near[: max(moves - hold, 0) + 1])
     within = np.flatnonzero(reachable[: max(moves - hold, 0) + 1])
-    grab = int(within[-1]) if len(within) else int(np.argmax(reachable))
+    if len(comes):
+        grab = int(comes[0])
+    elif len(within):
+        grab = int(within[-1])
+    else:
+        grab = int(np.argmax(reachable))
     if grab > moves or not reachable[grab : moves + 1].all():
         return _failed(n, "reaching the closed door before the hand reaches its handle")
-    push = PUSH / fps
-    since = np.maximum(tau - grab, 0.0)
-    widest = max(OPEN, float(need.max()))
-    opened = np.maximum(ahead, np.minimum(push * since, widest))
-    reachable = (lo <= opened + 1e-9) & (opened <= hi + 1e-9)
-    lost = np.flatnonzero(~reachable[grab:])
-    release = grab + (int(lost[0]) - 1 if len(lost) else n - 1 - grab)
-    if release - grab < hold and release < n - 1:
-        return _failed(n, "the handle leaves the hand's reach as soon as the door swings")
-    # released, the door swings on at its speed (at least COAST), slowing evenly to a stop
-    at = opened[release]
-    speed = max(at - opened[max(release - 1, 0)], COAST / fps)
-    left = max(widest - at, 0.0)
-    after = tau[release:] - release
-    stop = 2 * left / speed
-    slowing = speed * after - speed**2 * after**2 / (4 * left + 1e-12)
-    coast = at + np.where(after < stop, slowing, left)
-    opened[release:] = np.maximum(coast, ahead[release:])
+    # pushed at the walk's pace: the handle kept as far from the shoulder as at the grab, the
+    # door as open as the body needs where that is more, then on at its speed
+    keep = np.linalg.norm(door.handle - shoulder[grab])
+    lo, hi = door.reachable_openings(shoulder, keep)
+    kept = (tau >= grab) & (lo <= hi)
+    ends = np.flatnonzero((tau >= grab) & ~kept)
+    until = int(ends[0]) if len(ends) else n
+    pace = np.zeros(n)
+    pace[grab:until] = np.clip(hi[grab:until], 0.0, WIDEST)
+    pace = np.maximum.accumulate(np.maximum(pace, need * (tau >= grab)))
+    if until < n and until > grab + 1:  # on at the speed it had
+        speed = pace[until - 1] - pace[until - 2]
+        pace[until:] = np.maximum(pace[until:], pace[until - 1] + speed * (tau[until:] - until + 1))
+    opened = np.minimum(pace, WIDEST)
+    opened[: grab + 1] = 0.0  # closed until the hand has it
+    behind = np.flatnonzero((tau > grab) & (opened < need - 1e-9))
+    # the hand on the handle, then the face, until it can reach neither
+    leave, lost, along, across = contact.along(opened, grab, fps)
+    last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
+    if last < grab + hold:
+        return _failed(
+            n,
+            "the handle leaves the hand's reach as soon as the door swings"
+            if lost - 1 < grab + hold
+            else "the body comes faster than the hand can push the door open",
+        )
+    # the first frame the hand may let go: the free swing from there open enough after
+    # (the leaf may fall behind by up to its margin from the body, at its free edge)
+    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width)
+    if let_go is None:
+        return _failed(n, "the hand loses the door before it is open enough for the body")
+    release, rate = let_go  # (a last shove where the free swing needs it)
+    opened[release:] = free_swing(opened[release], rate, tau[release:] - release, fps)
     swing = door.sign * opened
+    target = contact.points(swing, along, across)
+    # reached for before the grab where the handle will be to the body (the elbow settles into
+    # its reach as the arm eases in, not while the body closes on a handle standing still)
+    target[:grab] = door.handle + shoulder[:grab] - shoulder[grab]
+    # let go, the palm moves on with the body as the arm eases back into its swing
+    target[release:] = target[release] + shoulder[release:] - shoulder[release]
     weight = reach_weights(n, (grab, release), round(EASE * fps))
-    return DoorHold(swing, weight, door.handle_at(swing), (grab, release))
+    return DoorHold(swing, weight, target, (grab, release), "", min(leave - 1, release))
+
+
+def _release(
+    opened, need, first: int, last: int, fps: float, slack: float = 0.0
+) -> tuple[int, float] | None:
+    """(frame, speed rad/s): the first frame from `first` to `last` at which the door let go
+    at its speed then, or at the least faster one the hand can shove it to (SHOVE at most), is
+    as open as `need` (N,) on every frame after (``free_swing``), but for `slack` (rad), and
+    that speed; None when there is none."""
+    n = len(opened)
+    frames = np.arange(first, last + 1)
+    if not len(frames):
+        return None
+    rates = (opened[frames] - opened[frames - 1]) * fps
+    ahead = np.arange(n)[None, :] - frames[:, None]  # (R, N) frames since each release
+    decay = DAMPING * (1.0 - np.exp(-np.maximum(ahead, 0) / fps / DAMPING))
+    short = need[None] - slack - opened[frames, None]  # what the free swing must add
+    wanted = np.where(ahead > 0, short / np.maximum(decay, 1e-12), -np.inf).max(axis=1)
+    speeds = np.maximum(rates, wanted)
+    found = np.flatnonzero(speeds <= SHOVE + 1e-9)
+    if not len(found):
+        return None
+    k = int(found[0])
+    return int(frames[k]), float(speeds[k])
+
+
+class _Contact:
+    """Where the palm pushes a door: on its handle, then on the leaf's face on the walker's
+    side, at the handle's height, within the arm's reach of the shoulder (N, 3)."""
+
+    def __init__(self, door: Doorway, shoulder: np.ndarray, arm: float, size: float):
+        self.door, self.shoulder = door, shoulder
+        self.reach = REACH * arm
+        self.walker_side = -door.through  # the closed leaf's normal toward the walker
+        rel = door.handle[:2] - door.hinge
+        self.handle = (float(rel @ door.along), float(rel @ self.walker_side))
+        self.face = door.thickness + PALM * size
+        self.nearest = NEAREST * door.width
+        self.size = size
+
+    def _frame(self, swing):
+        """(N, 2) each, the leaf's direction and its normal toward the walker at `swing`."""
+        c, s = np.cos(swing)[:, None], np.sin(swing)[:, None]
+        a, w = self.door.along, self.walker_side
+        along = np.c_[c[:, 0] * a[0] - s[:, 0] * a[1], s[:, 0] * a[0] + c[:, 0] * a[1]]
+        normal = np.c_[c[:, 0] * w[0] - s[:, 0] * w[1], s[:, 0] * w[0] + c[:, 0] * w[1]]
+        return along, normal
+
+    def points(self, swing, along, across) -> np.ndarray:
+        """(N, 3) the palm's point `along` (N,) the leaf from the hinge, `across` (N,) off it
+        toward the walker, with the door turned by `swing` (N,)."""
+        a, w = self._frame(swing)
+        xy = self.door.hinge + along[:, None] * a + across[:, None] * w
+        return np.c_[xy, np.full(len(xy), self.door.handle[2])]
+
+    def along(self, opened, grab: int, fps: float):
+        """(leave, lost, along (N,), across (N,)): the first frame the handle is out of reach
+        (the palm then slides onto the face), the first frame after the grab the palm can keep
+        to the door no longer (n: it can to the end), and the palm's place on the leaf."""
+        n = len(opened)
+        swing = self.door.sign * opened
+        handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]))
+        near = np.linalg.norm(handle - self.shoulder, axis=-1) <= self.reach + 1e-9
+        after = np.arange(n) >= grab
+        off = np.flatnonzero(after & ~near)
+        leave = int(off[0]) if len(off) else n
+        # the farthest point of the face from the hinge within reach, on each frame
+        a, w = self._frame(swing)
+        rel = self.shoulder[:, :2] - self.door.hinge - self.face * w
+        rise = self.door.handle[2] - self.shoulder[:, 2]
+        flat = self.reach**2 - rise**2  # horizontal reach squared
+        off_line = np.sum(rel * w, axis=1)
+        room = flat - off_line**2
+        farthest = np.where(
+            room >= 0, np.sum(rel * a, axis=1) + np.sqrt(np.maximum(room, 0.0)), -1e9
+        )
+        along = np.full(n, self.handle[0])
+        slid = np.minimum.accumulate(np.minimum(farthest[leave:], self.handle[0]))
+        along[leave:] = slid
+        step = SLIDE * self.size / fps
+        drops = np.diff(slid, prepend=slid[:1]) < -step - 1e-12  # (onto the face: eased)
+        gone = np.flatnonzero(drops | (slid < self.nearest))
+        lost = leave + int(gone[0]) if len(gone) else n
+        ease = np.clip((np.arange(n) - leave + 1) / max(ONTO_FACE * fps, 1.0), 0.0, 1.0)
+        across = self.handle[1] + (self.face - self.handle[1]) * smoothstep(ease)
+        return leave, lost, along, across
 
 
 def _failed(n: int, problem: str) -> DoorHold:
@@ -326,3 +472,360 @@ def cycle_bodies(controller: Controller, closure: float, schedule) -> np.ndarray
         out.append(np.where(controller.moved[:, None, None], place @ world, world))
         place = place @ ends[k] @ to_origin
     return np.concatenate(out)
+
+
+# --- the search -------------------------------------------------------------------------------
+
+TRIES = 1500  # candidate paths before giving up (most are turned down before the walk)
+PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter a mesh
+GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
+SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
+GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
+STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
+
+
+def elbow_rates(arm, world: np.ndarray, fps: float) -> np.ndarray:
+    """(T - 1,) how fast (rad/s) the elbow of `arm` bends or straightens between the frames of
+    bones (T, B, 4, 4): the angle between the upper arm and the forearm."""
+    shoulder, elbow, wrist = (world[:, b, :3, 3] for b in arm.bones)
+    a, b = elbow - shoulder, wrist - elbow
+    cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    return np.abs(np.diff(np.arccos(np.clip(cos, -1.0, 1.0)))) * fps
+
+
+class Obstacles(Protocol):
+    """The scene's meshes as the search tests them (world space): the static ones first in
+    `names`, then the door's last."""
+
+    @property
+    def names(self) -> list[str]: ...
+
+    def depths(self, centres: np.ndarray, radii: np.ndarray, swing=None, skip=None) -> np.ndarray:
+        """(O, N, P) how deep spheres (N, P, 3) of `radii` (P,) enter each obstacle, the door
+        turned by `swing` (N,) radians about its hinge; `skip` (N, P): not tested against it."""
+        ...
+
+    def static_depths(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """(S, N, P) `depths` for the static obstacles alone."""
+        ...
+
+
+@dataclass(frozen=True)
+class DoorPlan:
+    """A feasible walk: its cycles, its chained frames' bones (T, B, 4, 4) with the arm on the
+    handle, the door's hold, and the deepest penetration found on the baked frames."""
+
+    schedule: tuple
+    world: np.ndarray
+    hold: DoorHold
+    side: str
+    depth: float
+    elbow: float = 0.0  # rad/s: the pushing arm's fastest elbow
+
+
+class DoorSearch:
+    """Everything one candidate walk is tested with, built once per plan: the controller's
+    dark-blue steps, arms and body capsules, the doorway and goal (start frame), and the
+    scene's `obstacles`. `names` (walker, door, goal) are for the messages."""
+
+    def __init__(
+        self,
+        controller: Controller,
+        door: Doorway,
+        goal: np.ndarray,
+        obstacles: Obstacles,
+        names: tuple[str, str, str] = ("the walker", "the door", "the goal"),
+    ):
+        analysis = controller.analysis
+        walker, door_name, goal_name = names
+        self.door_name = door_name
+        size = analysis.size_factor
+        self.size = size
+        self.start = controller.first_ground  # the walk starts where the character stands
+        self.to_start = np.linalg.inv(self.start)
+        self.carry = self.start @ controller.ground_inverse[0]  # the cycle to the walk's start
+        self.goal = np.asarray(goal, dtype=float)[:2]
+        self.door = door
+        sk = controller.clip.skeleton
+        self.arms = arm_chains(sk, analysis.bone_map)
+        if not self.arms:
+            raise MobilityError(
+                "'%s' has no arm mapped to reach the handle with: map an upper arm, forearm and "
+                "hand (Bone Map)" % walker
+            )
+        self.grip = GRIP * size
+        self.arm_lengths = {
+            side: arm_length(arm, controller.world, self.grip) for side, arm in self.arms.items()
+        }
+        fps = controller.clip.fps
+        # rad/s: the capture's fastest elbow (the pushing arm's may turn ELBOW times as fast)
+        self.elbow = max(elbow_rates(a, controller.world, fps).max() for a in self.arms.values())
+        self.capsules = body_capsules(sk, analysis.bone_map, size)
+        self.held_capsules = {
+            side: np.array(
+                [name in ("forearm_" + side, "hand_" + side) for name in self.capsules.names]
+            )
+            for side in self.arms
+        }
+        self.arm_capsules = {
+            side: np.isin(self.capsules.names, [r + "_" + side for r in ARM_ROLES])
+            for side in self.arms
+        }
+        self.obstacles = obstacles
+        self.steps = step_set(controller)
+        if not len(self.steps.params):
+            raise MobilityError(
+                "'%s' has no fully valid (dark-blue) deformation to walk with" % analysis.clip.name
+            )
+        self.radius = sharpest_radius(self.steps)
+        gait = Gait.of(self.steps)
+        self.stride, self.travel = gait.stride, gait.travel
+        self.shortest = min(shortest_stride(self.steps), self.stride)
+        # the body's measures on the clip, for screening paths before walking them
+        hips = sk.index(analysis.bone_map["hips"])
+        shoulders = [controller.world[:, a.upper, :3, 3] for a in self.arms.values()]
+        self.hip_height = float(np.median(controller.world[:, hips, 2, 3]))
+        self.shoulder_height = float(np.median(shoulders[0][:, 2]))
+        self.shoulder_width = 0.5 * float(
+            np.median(np.linalg.norm(shoulders[0] - shoulders[-1], axis=-1))
+        )
+        self.widths = self._half_widths(controller)
+        self._check_scale(walker, door_name, analysis.contacts.floor)
+        if -self.door.centre @ self.door.through >= 0:  # the walker starts at the origin
+            raise MobilityError(
+                "'%s' is on the same side of '%s' as '%s' starts: put the goal beyond the door"
+                % (goal_name, door_name, walker)
+            )
+        self.controller = controller
+        self.closure = heading_closure(controller)
+        self.fps = controller.clip.fps
+        self.walked = 0  # paths followed so far
+        self._depths_of = (None, None)  # the last path `_trunk_depths` measured, and its depths
+        # the strides a walk is drawn with, and two cycles of each walked straight from the
+        # start, for `_arrival`
+        self.strides = np.linspace(self.shortest, self.stride, STRIDES)
+        self.straight = []
+        for stride in self.strides:
+            cycle = (stride - self.stride, 0.0, 0.0)
+            bones = controller.ground_inverse[0] @ cycle_bodies(
+                controller, self.closure, [cycle] * 2
+            )
+            self.straight.append((bones, *self.capsules.spheres(bones)))
+
+    def _check_scale(self, walker: str, door_name: str, floor: float) -> None:
+        """MobilityError when the character cannot use the door at all: the handle above its
+        reach, or the doorway narrower than its body (a character and a scene at other scales:
+        centimetres against metres)."""
+        up = self.door.handle[2] - floor
+        reach = self.shoulder_height - floor + max(self.arm_lengths.values())
+        if up > reach:
+            raise MobilityError(
+                "the handle is %.2f m above the floor, out of the reach of '%s' (%.2f m at "
+                "most): are the character and the scene at the same scale?" % (up, walker, reach)
+            )
+        across = 2 * float(self.widths.max())
+        if across > self.door.width:
+            raise MobilityError(
+                "'%s' is %.2f m wide, narrower than '%s' (%.2f m across): widen the door, or "
+                "check that the character and the scene are at the same scale"
+                % (door_name, self.door.width, walker, across)
+            )
+
+    def _half_widths(self, controller: Controller) -> np.ndarray:
+        """(2,) how far the body reaches either side of its ground path on the clip's cycle,
+        its capsules below and above half way from the hips to the shoulders (swinging hands
+        and feet below, the shoulders and elbows above): the screen's widths."""
+        centres, radii, _ = self.capsules.spheres(controller.world)
+        local = np.einsum("nij,npj->npi", controller.ground_inverse[:, :3, :3], centres)
+        local += controller.ground_inverse[:, None, :3, 3]
+        side = np.abs(local[..., 0]) + radii
+        high = local[..., 2] > (self.hip_height + self.shoulder_height) / 2
+        return np.array([side[~high].max(initial=0.0), side[high].max(initial=0.0)])
+
+    def walk(self, rng: np.random.Generator) -> tuple[tuple | None, str]:
+        """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
+        candidate = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
+        path = candidate.path
+        if sharpest_turn(path) > 1.0 / self.radius:
+            return None, "turning more sharply than the walk can in dark blue"
+        cause = self._screen(path)
+        if cause:
+            return None, cause
+        # the walk slows for the door as much as the push needs: the longest stride whose
+        # arrival lets a hand push the door open ahead of the body, down to the shortest
+        # dark-blue forward step (the walk could not keep to a shorter one)
+        for k in range(len(self.strides) - 1, -1, -1):
+            cause = self._arrival(candidate, k)
+            if not cause:
+                break
+        if cause:
+            return None, cause
+        stride = self.strides[k]
+        # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
+        self.walked += 1
+        approach = follow_path(path[: candidate.arrival + 1], self.steps, lookahead=stride)
+        onward = follow_path(
+            path[candidate.arrival :], self.steps, approach.placements[-1], lookahead=stride
+        )
+        miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
+        if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
+            return None, "ending away from the goal"
+        return approach.schedule + onward.schedule, ""
+
+    def _arrival(self, candidate: Candidate, k: int) -> str:
+        """Why walking on from the candidate's arrival would not let either hand open the door
+        ('' when it would): straight cycles of the `k`th stride walked on from there, a screen
+        for the walk that follows the path from there."""
+        door = self.door.seen_from(candidate.placement(self.travel))
+        first = ""
+        for side in self.arms:
+            problem = self._hold(door, side, *self.straight[k]).problem
+            if not problem:
+                return ""
+            first = first or problem
+        return "on arrival, " + first
+
+    def _hold(self, door: Doorway, side: str, world_s, body, radii, owner) -> DoorHold:
+        """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
+        of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
+        that arm, which takes the handle, left out."""
+        others = ~self.arm_capsules[side][owner]
+        shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        arm, margin = self.arm_lengths[side], MARGIN * self.size
+        return hold_door(
+            door, shoulder, arm, self.fps, body[:, others], radii[others], margin, self.size
+        )
+
+    def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
+        mesh, a sphere as wide as the body's half width (`widths`) at the hips and at the
+        shoulders, and those points."""
+        if self._depths_of[0] is path:  # the path `_blocked` saw goes on to `_screen`
+            return self._depths_of[1]
+        along = path[::SCREEN_STEP]
+        heights = (self.hip_height, self.shoulder_height)
+        points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])
+        world = points @ self.start[:3, :3].T + self.start[:3, 3]
+        radii = np.repeat(self.widths, len(along))
+        depth = self.obstacles.static_depths(world[None], radii)[:, 0]
+        found = depth.reshape(len(depth), 2, len(along)).max(axis=1), along
+        self._depths_of = (path, found)
+        return found
+
+    def _blocked(self, path: np.ndarray) -> np.ndarray | None:
+        """The point (2,) of `path` where the trunk enters a static mesh deepest, if any."""
+        depth, along = self._trunk_depths(path)
+        if not depth.size or depth.max() <= 0:
+            return None
+        return along[int(np.argmax(depth.max(axis=0)))]
+
+    def _screen(self, path: np.ndarray) -> str:
+        """Why a path is not worth walking, from the path alone ('' when it may be): the trunk
+        on the path would enter a mesh, or the path never passes within an arm and a shoulder
+        of the handle. A heuristic: the walk keeps near its path, not on it."""
+        depth, _ = self._trunk_depths(path)
+        for k in range(len(depth)):  # the static obstacles come first in `names`
+            if depth[k].max() > 0:
+                return "passing '%s' too near to walk by" % self.obstacles.names[k]
+        rise = self.door.handle[2] - self.shoulder_height
+        reach = np.sqrt(max(max(self.arm_lengths.values()) ** 2 - rise**2, 0.0))
+        gap = np.hypot(*(path - self.door.handle[:2]).T).min()
+        if gap > reach + self.shoulder_width + self.stride / 4:
+            return "out of the handle's reach"
+        return ""
+
+    def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
+        """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
+        the handle with either hand, which walks the door open ahead of the body, and stay
+        clear of every mesh, else (None, cause) of the hand that came closest."""
+        world_s = self.to_start @ world
+        spheres = self.capsules.spheres(world_s)
+        causes = []
+        for side, arm in self.arms.items():
+            hold = self._hold(self.door, side, world_s, *spheres)
+            if hold.problem:
+                causes.append((np.inf, hold.problem))
+                continue
+            # the arm eased in and out over EASE, or twice as long where the elbow would turn
+            # faster than ELBOW times the capture's
+            for ease in (EASE, 2 * EASE):
+                weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
+                solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
+                pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
+                elbow = float(elbow_rates(arm, solved.world, self.fps)[pushing].max())
+                if elbow <= ELBOW * self.elbow:
+                    break
+            if elbow > ELBOW * self.elbow:
+                causes.append((np.inf, "the elbow turning faster than in the capture"))
+                continue
+            hold = replace(hold, weight=weight)
+            centres, radii, owner = self.capsules.spheres(solved.world)
+            centres = centres @ self.start[:3, :3].T + self.start[:3, 3]
+            skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
+            depths = self.obstacles.depths(centres, radii, hold.swing, skip)
+            worst = depths.max(axis=(1, 2))
+            k = int(np.argmax(worst))
+            if worst[k] <= PENETRATION * self.size:
+                world = self.start @ solved.world
+                return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
+            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
+        return None, min(causes)[1]
+
+
+@dataclass(frozen=True)
+class DoorFound:
+    """The first feasible walk of `search_door`: its plan, its frames as `chain` made them, on
+    which try (and how many were walked), the rejections by cause, and the times (s)."""
+
+    plan: DoorPlan
+    poses: list
+    tries: int
+    walked: int
+    rejections: Counter
+    seconds: float  # paths, walks and tests until the first feasible one
+    verify_seconds: float  # that walk's frames made by `chain` and tested again
+
+
+def search_door(
+    search: DoorSearch,
+    chain: Callable[[Sequence], list],
+    seed: int = 1,
+    tries: int = TRIES,
+    progress: Callable[[int, int], None] | None = None,
+) -> DoorFound:
+    """The first of `tries` random walks (`seed`) that opens the door and stays clear of the
+    meshes, on the fast chain (`cycle_bodies`) and again on the frames `chain(schedule)` makes
+    (poses with `.world`: the legs solved, as they are baked). MobilityError when none is.
+    `progress(done, total)` is called before every try."""
+    rng = np.random.default_rng(seed)
+    rejections: Counter = Counter()
+    started = time.perf_counter()
+    for attempt in range(1, tries + 1):
+        if progress is not None:
+            progress(attempt - 1, tries)
+        schedule, cause = search.walk(rng)
+        if schedule is None:
+            rejections[cause] += 1
+            continue
+        world = search.carry @ cycle_bodies(search.controller, search.closure, schedule)
+        candidate, cause = search.test(schedule, world)
+        if candidate is None:
+            rejections[cause] += 1
+            continue
+        searched = time.perf_counter() - started
+        # the walk as it will be baked (legs solved): tested again
+        checking = time.perf_counter()
+        poses = chain(schedule)
+        plan, cause = search.test(schedule, np.array([p.world for p in poses]))
+        if plan is None:
+            rejections[cause + " once the legs are solved"] += 1
+            continue
+        verify = time.perf_counter() - checking
+        return DoorFound(plan, poses, attempt, search.walked, rejections, searched, verify)
+    summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
+    raise MobilityError(
+        "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
+        "doorway, move obstacles away or move the goal further beyond the door"
+        % (search.door_name, tries, summary)
+    )
