@@ -335,7 +335,8 @@ def test_a_dying_worker_fails_its_clip_only(tmp_path):
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = out / "accad_walk.blend--ACCAD_Walk" / "done.json"
     deadline = time.monotonic() + 300  # a safety net: a loaded machine is slow
-    while not first.exists():
+    # killed once it works on cmu_walk (its staging folder made), not between two clips
+    while not (first.exists() and list(out.glob("cmu_walk.blend--CMU_Walk.partial-*"))):
         assert run.poll() is None and time.monotonic() < deadline
         time.sleep(0.01)
     os.kill(json.loads(first.read_text())["worker_pid"], signal.SIGKILL)  # busy with cmu_walk
