@@ -319,7 +319,7 @@ def test_the_search_walks_through_a_numpy_doorway(accad):
     finds opens the door with the hand on the handle, ends at the goal, and no capsule enters
     a box by more than 1 cm on its frames (measured again here, the leaf at its swing)."""
     controller, chain = accad
-    start = controller.trajectory.matrices()[0]
+    start = controller.first_ground  # the walk starts where the character stands
     boxes = BoxObstacles(start)
     goal = np.array([0.3, AHEAD + 2.5])
     search = door.DoorSearch(controller, boxes.doorway(), goal, boxes)
@@ -359,7 +359,7 @@ def test_the_search_walks_through_a_numpy_doorway(accad):
 
 def test_a_wall_without_a_doorway_finds_no_walk_and_says_why(accad):
     controller, chain = accad
-    boxes = BoxObstacles(controller.trajectory.matrices()[0], gap=False)
+    boxes = BoxObstacles(controller.first_ground, gap=False)
     search = door.DoorSearch(controller, boxes.doorway(), np.array([0.0, AHEAD + 2.5]), boxes)
     with pytest.raises(core("errors").MobilityError, match=r"no feasible walk through .* 30 tries"):
         door.search_door(search, chain, seed=1, tries=30)

@@ -308,7 +308,7 @@ def test_plans_over_every_sample_controller_keep_the_hips_travel_smooth(addon, s
     kinds = {e.kind for e in lib.entries}
     assert {"CYCLE", "START", "STOP"} <= kinds, kinds
     controller = submodule(addon, "blender.analysis").build_controller(walk).controller
-    start = controller.trajectory.matrices()[0]
+    start = controller.first_ground  # the plan starts where the character stands on frame 1
     result = submodule(addon, "blender.plan").plan_to_placement(walk, goal)
     action = result.action
     used = [s["controller"] for s in action["mobility_plan"]]
