@@ -15,7 +15,7 @@ from ..core.contacts import SIDE_NAMES
 from ..core.controller import Controller
 from ..core.errors import MobilityError
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
-from . import compat, keys, markers, rig
+from . import compat, controls, keys, markers, rig
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +28,7 @@ class SourceClip:
     action: object  # bpy.types.Action, the user's clip (never one of our results)
     slot: object  # its ActionSlot (None for a legacy action on Blender 4.5)
     note: str = ""  # what the user should know about how the clip was read
+    controls: object = None  # controls.ControlRig when the armature is a control rig
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class BuiltController:
     action: object
     slot: object
     armature: object = None  # the armature object it was read from
+    controls: object = None  # controls.ControlRig: results are keyed on the rig's controls
 
 
 def source_action(obj):
@@ -105,9 +107,20 @@ def analyze_armature(
     rig.require_armature(obj)
     action, slot, note = source_action(obj)
     frames = rig.action_frames(action)
-    clip = rig.read_clip(obj, action, slot, frames, keys.unkeyed_values(obj, action))
-    bone_map = resolve_object_bone_map(obj, forward_kinematics(clip))
-    rig.check_inheritance(obj, bone_map.values())
+    control_rig = None
+    if controls.is_control_rig(obj):  # read what the rig does: its deform skeleton
+        user_map = obj.mobility.bone_map.as_dict()
+        clip, bone_map, control_rig = controls.read_clip(obj, action, slot, frames, user_map)
+        log.info("'%s' read as a %s", obj.name, control_rig.describe())
+        if controls.stretchy_chains(obj, control_rig):
+            note = "; ".join(
+                n for n in (note, "results keyed on the controls: " + controls.stretchy_note(
+                    obj, control_rig)) if n
+            )  # fmt: skip
+    else:
+        clip = rig.read_clip(obj, action, slot, frames, keys.unkeyed_values(obj, action))
+        bone_map = resolve_object_bone_map(obj, forward_kinematics(clip))
+        rig.check_inheritance(obj, bone_map.values())
     if cycle_frames is not None:
         cycle_range = (cycle_frames[0] - int(frames[0]), cycle_frames[1] - int(frames[0]))
     elif redetect:
@@ -125,7 +138,7 @@ def analyze_armature(
     log.info("analysed '%s' of '%s': %s", action.name, obj.name, result.cycle.kind)
     if note:
         log.warning(note)
-    return SourceClip(result, action, slot, note)
+    return SourceClip(result, action, slot, note, control_rig)
 
 
 def build_controller(obj, kind: str = "", frames: tuple[int, int] | None = None) -> BuiltController:
@@ -136,7 +149,9 @@ def build_controller(obj, kind: str = "", frames: tuple[int, int] | None = None)
     else:
         settings = replace(settings_of(obj), controller=kind)
         source = analyze_armature(obj, settings, cycle_frames=frames)
-    return BuiltController(Controller(source.analysis), source.action, source.slot, obj)
+    return BuiltController(
+        Controller(source.analysis), source.action, source.slot, obj, source.controls
+    )
 
 
 def analyze_object(

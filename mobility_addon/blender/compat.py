@@ -20,6 +20,14 @@ def assigned_action(id_data):
     return ad.action, ad.action_slot
 
 
+def assign(id_data, action, slot) -> None:
+    """Assign `action` (may be None) through `slot` to an ID, as the Action Editor does."""
+    ad = id_data.animation_data or id_data.animation_data_create()
+    ad.action = action
+    if action is not None and slot is not None and not (LEGACY_API and action.is_action_legacy):
+        ad.action_slot = slot
+
+
 def slot_for(action, id_data, wanted: str = ""):
     """(slot, note) to read `action` through for `id_data`: the slot identified by `wanted`,
     else the one the ID used last, else the action's only slot (with a note saying so); None

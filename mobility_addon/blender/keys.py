@@ -151,7 +151,12 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
     """A new action holding `bones` keyed from `motion` (rotation always, location where the
     source animates it or the motion moves it, scale where the source animates it) and, with
     `retime` (source frame -> result frame), every other source channel copied. `built` is the
-    armature's controller with its source action and slot (analysis.BuiltController)."""
+    armature's controller with its source action and slot (analysis.BuiltController); on a
+    control rig the rig's controls are keyed instead (``controls.bake_controls``)."""
+    if getattr(built, "controls", None) is not None:
+        from . import controls  # it builds on this module
+
+        return controls.bake_controls(obj, built, motion, kind, retime)
     controller, source, source_slot = built.controller, built.action, built.slot
     clip, sk = controller.clip, controller.clip.skeleton
     channels = controller.bone_channels(motion.world, motion.object_matrix, bones)

@@ -1,0 +1,506 @@
+"""Control rigs: read what the rig does, write what the animator edits.
+
+A rig whose leg bones are driven by constraints (Rigify, or IK constraints on the shins with
+free foot controls) is read through the depsgraph: its deform skeleton's evaluated world
+matrices become a plain FK clip (each bone's basis taken relative to its nearest deform
+ancestor), so contacts, phases, cycles and maps see what the character does. A result is keyed
+on the controls the source action keys: each control that moves rigidly with one bone of that
+skeleton on every source frame (the IK foot control with the foot, the torso with the hips, a
+pole or IK chain root with the shin or thigh, an FK control in FK) is carried with the bone's
+new pose, and Blender turns those world poses into the control's own channels (visual keying,
+as Bake Action does); every other channel (pivots, IK/FK switches, controls that follow no
+bone) is copied from the source as the clip has it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from dataclasses import dataclass
+from itertools import pairwise
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from ..core.bonemap import LEG_ROLES, SIDES, guess_bone_map, resolve_bone_map, split_name
+from ..core.clip import Clip, Skeleton, rest_offsets
+from ..core.errors import MobilityError
+from ..core.rotations import decompose, matrix_to_channels
+from ..core.size import REFERENCE_LEG, leg_length
+from . import compat, keys, markers, rig
+
+log = logging.getLogger(__name__)
+# A control follows a bone when their relative pose never changes by more than this over the
+# source frames (metres for a 0.9 m leg, and radians): numerical noise of the evaluation only.
+RIGID_DISTANCE = 1e-3
+RIGID_ANGLE = np.radians(0.25)
+_TRANSFORMS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
+
+
+@dataclass(frozen=True)
+class ControlRig:
+    """How a control rig was read: its deform skeleton and which control follows which bone."""
+
+    bones: tuple[str, ...]  # the deform skeleton (the clip's bones), real bone names
+    legs: tuple  # per side (thigh, shin, foot) indices into `bones`
+    # control name -> (anchor, offset (4, 4): anchor^-1 @ control); an anchor indexes `bones`,
+    # then the legs' planes (``anchors``)
+    followers: dict
+    copied: tuple[str, ...]  # keyed controls that follow no bone: their keys are copied
+
+    def anchors(self, world: np.ndarray) -> np.ndarray:
+        """(..., B + 4, 4, 4): the bones' world matrices (..., B, 4, 4), then per leg two
+        frames in its plane, at the hip along the thigh and at the knee along the shin (X
+        across the plane): an IK chain's root or a pole keeps its place in the leg's plane,
+        whatever the deform bones' twist."""
+        frames = []
+        for thigh, shin, foot in self.legs:
+            hip, knee, ankle = (world[..., b, :3, 3] for b in (thigh, shin, foot))
+            normal = np.cross(knee - hip, ankle - knee)
+            for origin, tip in ((hip, knee), (knee, ankle)):
+                y = _unit(tip - origin)
+                x = _unit(np.cross(y, normal))
+                m = np.zeros(world.shape[:-3] + (4, 4))
+                m[..., :3, 0], m[..., :3, 1], m[..., :3, 2] = x, y, np.cross(x, y)
+                m[..., :3, 3], m[..., 3, 3] = origin, 1.0
+                frames.append(m)
+        return np.concatenate([world, np.stack(frames, axis=-3)], axis=-3)
+
+    def describe(self) -> str:
+        return "control rig: %d controls follow the deform bones (%s)%s" % (
+            len(self.followers),
+            ", ".join(sorted(self.followers)),
+            "; keys copied for " + ", ".join(self.copied) if self.copied else "",
+        )
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def _driven(obj, names) -> bool:
+    """Whether any of `names` (or their parents) is moved by a constraint or a driver."""
+    driven_paths = set()
+    if obj.animation_data is not None:
+        driven_paths = {d.data_path for d in obj.animation_data.drivers}
+    for name in names:
+        bone = obj.data.bones.get(name)
+        while bone is not None:
+            pb = obj.pose.bones[bone.name]
+            if any(c.enabled and c.influence > 0 for c in pb.constraints):
+                return True
+            base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(bone.name)
+            if any(p.startswith(base) and p[len(base) :] in _TRANSFORMS for p in driven_paths):
+                return True
+            bone = bone.parent
+    return False
+
+
+def is_control_rig(obj) -> bool:
+    """True when the bones the legs would be read from are driven by constraints or drivers."""
+    guess = guess_bone_map(rig.read_skeleton(obj))
+    user = obj.mobility.bone_map.as_dict()
+    names = [user.get(r) or guess.get(r) for r in ("hips", *legs_roles())]
+    return _driven(obj, [n for n in names if n and n in obj.data.bones])
+
+
+def legs_roles() -> tuple[str, ...]:
+    return tuple("%s_%s" % (r, s) for s in SIDES for r in LEG_ROLES)
+
+
+def _deform_set(obj, user_map: dict) -> set:
+    """The deform bones, the bones the user mapped, and the top bone above them (a root)."""
+    keep = {b.name for b in obj.data.bones if b.use_deform}
+    keep |= {n for n in user_map.values() if n in obj.data.bones}
+    if not keep:
+        raise MobilityError(
+            "'%s' has no deform bones; map the leg bones in the Bone Map or turn on Deform for "
+            "the bones the mesh follows (Bone properties > Deform)" % obj.name
+        )
+    for name in list(keep):
+        top = obj.data.bones[name]
+        while top.parent is not None:
+            top = top.parent
+        keep.add(top.name)
+    return keep
+
+
+def _virtual_parent(obj, name: str, keep: set) -> str | None:
+    """The nearest kept ancestor; an ORG-/MCH- ancestor stands for its DEF- twin (Rigify)."""
+    bone = obj.data.bones[name].parent
+    while bone is not None:
+        if bone.name in keep:
+            return bone.name
+        prefix, _, _, _ = split_name(bone.name)
+        if prefix in ("ORG", "MCH"):
+            twin = "DEF" + bone.name[3:]
+            if twin in keep and twin != name and not _is_below(obj, twin, name):
+                return twin
+        bone = bone.parent
+    return None
+
+
+def _is_below(obj, name: str, ancestor: str) -> bool:
+    bone = obj.data.bones[name].parent
+    while bone is not None:
+        if bone.name == ancestor:
+            return True
+        bone = bone.parent
+    return False
+
+
+def _skeleton(obj, parents: dict) -> Skeleton:
+    order, placed = [], set()
+    pending = sorted(parents, key=lambda n: list(obj.data.bones.keys()).index(n))
+    while pending:
+        rest = [n for n in pending if parents[n] is not None and parents[n] not in placed]
+        for n in pending:
+            if n not in rest:
+                order.append(n)
+                placed.add(n)
+        if len(rest) == len(pending):
+            raise MobilityError("the deform bones of '%s' loop through their parents" % obj.name)
+        pending = rest
+    index = {n: i for i, n in enumerate(order)}
+    bones = [obj.data.bones[n] for n in order]
+    return Skeleton(
+        names=tuple(order),
+        parents=np.array([index[parents[n]] if parents[n] else -1 for n in order], dtype=int),
+        rest=np.array([np.array(b.matrix_local) for b in bones], dtype=float).reshape(-1, 4, 4),
+        rotation_modes=("QUATERNION",) * len(order),
+        lengths=np.array([b.length for b in bones], dtype=float),
+    )
+
+
+def deform_skeleton(obj, user_map: dict) -> Skeleton:
+    """The deform bones as an FK skeleton, without the twist segments inside the legs' bones
+    (a thigh's ``.001`` between the thigh and the shin): the leg IK moves thigh, shin and foot."""
+    keep = _deform_set(obj, user_map)
+    parents = {n: _virtual_parent(obj, n, keep) for n in keep}
+    sk = _skeleton(obj, parents)
+    mapped = {**guess_bone_map(sk), **{r: b for r, b in user_map.items() if b in keep}}
+    inside = set()
+    for side in SIDES:
+        chain = [mapped.get("%s_%s" % (r, side)) for r in LEG_ROLES[:3]]
+        if not all(chain):
+            continue
+        for upper, lower in pairwise(chain):
+            bone = obj.data.bones[lower].parent
+            while bone is not None and bone.name != upper:
+                inside.add(bone.name)
+                bone = bone.parent
+    inside -= set(mapped.values())
+    if not inside:
+        return sk
+    keep -= inside
+    parents = {n: _virtual_parent(obj, n, keep) for n in keep}
+    return _skeleton(obj, parents)
+
+
+_READS: dict = {}  # digest -> (world, object matrix): the last reads of control rigs
+_READS_KEPT = 4
+
+
+def _digest(obj, action, slot, frames, names) -> str:
+    """What the evaluated pose depends on: the keys, the rig's rest, constraints, IK settings
+    and custom properties, the object's placement, the frames and bones asked for."""
+    h = hashlib.sha1()
+    h.update(repr((obj.name, action.name, slot.identifier if slot else "", tuple(names))).encode())
+    h.update(np.asarray(frames, dtype=float).tobytes())
+    h.update(np.array(obj.matrix_world, dtype=float).tobytes())
+    for fc in compat.fcurves(action, slot):
+        n = len(fc.keyframe_points)
+        buf = np.empty(6 * n, dtype=np.float32)
+        for k, prop in enumerate(("co", "handle_left", "handle_right")):
+            part = np.empty(2 * n, dtype=np.float32)
+            fc.keyframe_points.foreach_get(prop, part)
+            buf[2 * n * k : 2 * n * (k + 1)] = part
+        h.update(repr((fc.data_path, fc.array_index, fc.extrapolation)).encode())
+        h.update(buf.tobytes())
+    rest = np.empty(16 * len(obj.data.bones), dtype=np.float32)
+    obj.data.bones.foreach_get("matrix_local", rest)
+    h.update(rest.tobytes())
+    for pb in obj.pose.bones:
+        h.update(repr((pb.ik_stretch, pb.lock_ik_x, pb.lock_ik_y, pb.lock_ik_z)).encode())
+        for c in pb.constraints:
+            h.update(repr((c.type, c.enabled, c.influence, getattr(c, "subtarget", ""))).encode())
+        for key, value in pb.items():
+            if isinstance(value, (int, float, str)):
+                h.update(repr((key, value)).encode())
+    return h.hexdigest()
+
+
+def _cached_world(obj, action, slot, frames, names) -> tuple[np.ndarray, np.ndarray]:
+    key = _digest(obj, action, slot, frames, names)
+    if key not in _READS:
+        while len(_READS) >= _READS_KEPT:
+            _READS.pop(next(iter(_READS)))
+        _READS[key] = evaluated_world(obj, action, slot, frames, names)
+    return _READS[key]
+
+
+def evaluated_world(obj, action, slot, frames, names) -> tuple[np.ndarray, np.ndarray]:
+    """(bones' world matrices (F, B, 4, 4), the object's (F, 4, 4)) with `action` playing, as
+    the depsgraph evaluates them; the object's assignment and the scene frame are restored."""
+    scene = bpy.context.scene
+    ad = obj.animation_data or obj.animation_data_create()
+    before = ad.action, ad.action_slot, scene.frame_current
+    pose = np.empty((len(frames), len(names), 4, 4))
+    object_matrix = np.empty((len(frames), 4, 4))
+    bones = [obj.pose.bones[n] for n in names]
+    try:
+        compat.assign(obj, action, slot)
+        for k, f in enumerate(frames):
+            scene.frame_set(int(f), subframe=float(f) % 1.0)
+            object_matrix[k] = np.array(obj.matrix_world)
+            for b, pb in enumerate(bones):
+                pose[k, b] = np.array(pb.matrix)
+    finally:
+        compat.assign(obj, before[0], before[1])
+        scene.frame_set(before[2])
+    return object_matrix[:, None] @ pose, object_matrix
+
+
+def _keyed_controls(obj, action, slot, skeleton_names) -> list[str]:
+    """Bones whose transforms the source keys, apart from the deform bones."""
+    deform = {n for n in skeleton_names if obj.data.bones[n].use_deform}
+    out = []
+    for fc in compat.fcurves(action, slot):
+        m = rig._BONE_PATH.match(fc.data_path)
+        if m and m.group(2) in _TRANSFORMS:
+            name = bpy.utils.unescape_identifier(m.group(1))
+            if name in obj.data.bones and name not in deform and name not in out:
+                out.append(name)
+    return out
+
+
+def _rotation_angle(r: np.ndarray) -> np.ndarray:
+    cos = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: float):
+    """(anchor index, mean offset) of the anchor (of `world`, (F, A, 4, 4), whose inverses are
+    `inverse`) that `control` (F, 4, 4) moves rigidly with, or None."""
+    offset = inverse @ control[:, None]  # (F, A, 4, 4)
+    mean = offset.mean(axis=0)
+    u, _, vt = np.linalg.svd(mean[:, :3, :3])
+    mean[:, :3, :3] = u @ vt * np.linalg.norm(mean[:, :3, :3], axis=-2)[:, None, :]
+    carried = world @ mean  # (F, B, 4, 4) the control as its offset from each bone
+    distance = np.linalg.norm(carried[..., :3, 3] - control[:, None, :3, 3], axis=-1).max(axis=0)
+    _, r_carried, _ = decompose(carried)
+    _, r_control, _ = decompose(control)
+    angle = _rotation_angle(np.swapaxes(r_carried, -1, -2) @ r_control[:, None]).max(axis=0)
+    fits = (distance < RIGID_DISTANCE * size) & (angle < RIGID_ANGLE)
+    if not fits.any():
+        return None
+    best = int(np.argmin(np.where(fits, distance / size + angle, np.inf)))
+    return best, mean[best]
+
+
+def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, ControlRig]:
+    """The deform skeleton's evaluated motion as an FK clip, its bone map (`user_map`
+    completed by the guess) and which controls follow it."""
+    sk = deform_skeleton(obj, user_map)
+    controls = _keyed_controls(obj, action, slot, sk.names)
+    world, object_matrix = _cached_world(
+        obj, action, slot, frames, list(sk.names) + [c for c in controls if c not in sk.names]
+    )
+    index = {n: i for i, n in enumerate(sk.names)}
+    bone_world = world[:, : len(sk.names)]
+    control_world = {
+        c: world[:, index[c] if c in index else len(sk.names) + k]
+        for k, c in enumerate(c for c in controls if c not in index)
+    } | {c: bone_world[:, index[c]] for c in controls if c in index}
+    parent = np.where(sk.parents[None, :, None, None] >= 0, bone_world[:, sk.parents], 0.0)
+    parent[:, sk.parents < 0] = object_matrix[:, None]
+    basis = np.linalg.inv(rest_offsets(sk)) @ np.linalg.inv(parent) @ bone_world
+    location, rotation, scale = decompose(basis)
+    quaternion = np.stack(
+        [matrix_to_channels(rotation[:, b], "QUATERNION") for b in range(len(sk.names))], axis=1
+    )
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    clip = Clip(
+        name=action.name,
+        skeleton=sk,
+        frames=np.asarray(frames, dtype=float),
+        fps=float(fps),
+        location=location,
+        rotation=quaternion,
+        scale=scale,
+        object_matrix=object_matrix,
+    )
+    bone_map = resolve_bone_map(sk, bone_world, obj.name, user_map)
+    legs = tuple(tuple(sk.index(bone_map["%s_%s" % (r, s)]) for r in LEG_ROLES[:3]) for s in SIDES)
+    shell = ControlRig(sk.names, legs, {}, ())
+    anchors = shell.anchors(bone_world)
+    size = leg_length(bone_world, sk, bone_map) / REFERENCE_LEG
+    inverse = np.linalg.inv(anchors)
+    followers, copied = {}, []
+    for c in controls:
+        found = _follow(anchors, inverse, control_world[c], size)
+        if found is None:
+            copied.append(c)
+        else:
+            followers[c] = found
+    return clip, bone_map, ControlRig(sk.names, legs, followers, tuple(copied))
+
+
+def bake_controls(obj, built, motion, kind: str, retime=None):
+    """A new action with the controls that follow the deform skeleton keyed to carry `motion`
+    (T, B, 4, 4 of the deform skeleton), every other source channel copied (retimed)."""
+    controls: ControlRig = built.controls
+    source, source_slot = built.action, built.slot
+    controller = built.controller
+    action, slot = keys.prepare_result_action(obj, source, kind, source_slot)
+    action[keys.SOURCE_SLOT] = source_slot.identifier if source_slot else ""
+    bag = compat.ensure_channelbag(action, slot)
+    names = list(controls.followers)
+    written = set()
+    for name in names:
+        base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
+        pb = obj.pose.bones[name]
+        for prop in ("location", rig.rotation_property(pb.rotation_mode), "scale"):
+            written |= {(base + prop, k) for k in range(len(getattr(pb, prop)))}
+    for fc in compat.fcurves(source, source_slot):
+        if (fc.data_path, fc.array_index) not in written:
+            keys.copy_fcurve(fc, bag, retime)
+    want = controls.anchors(motion.world)
+    target = {n: want[:, a] @ offset for n, (a, offset) in controls.followers.items()}
+    frames = np.asarray(motion.frames, dtype=float)
+    _write_locals(obj, bag, frames, _visual_locals(obj, action, slot, frames, target))
+    # How far Blender's pose of the result lands from the motion's: a stretchy IK solver
+    # (IK Stretch on the chain's bones) squashes the leg its own way; users are told.
+    legs = sorted({b for leg in controls.legs for b in leg})
+    world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in legs])
+    distance, angle = _miss(world, motion.world[:, legs])
+    action["mobility_control_miss"] = [distance, angle]
+    if distance > RIGID_DISTANCE * controller.analysis.size_factor or angle > 1.0:
+        log.warning(
+            "'%s' on the controls of '%s' lands up to %.1f mm and %.1f deg from the planned "
+            "pose (%s)",
+            action.name,
+            obj.name,
+            1000 * distance,
+            angle,
+            stretchy_note(obj, controls),
+        )
+    markers.write_contacts(action, motion.contacts, np.round(motion.frames))
+    markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
+    for k, chain in enumerate(controller.chains):
+        action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
+    return action
+
+
+def _miss(world: np.ndarray, wanted: np.ndarray) -> tuple[float, float]:
+    """(metres, degrees): the farthest any bone of `world` lies from `wanted` (T, B, 4, 4)."""
+    distance = np.linalg.norm(world[..., :3, 3] - wanted[..., :3, 3], axis=-1).max()
+    _, r_world, _ = decompose(world)
+    _, r_wanted, _ = decompose(wanted)
+    angle = _rotation_angle(np.swapaxes(r_world, -1, -2) @ r_wanted).max()
+    return float(distance), float(np.degrees(angle))
+
+
+def stretchy_chains(obj, controls: ControlRig) -> list[str]:
+    """The bones of IK chains that move the legs with IK Stretch on."""
+    out = []
+    for pb in obj.pose.bones:
+        for c in pb.constraints:
+            if c.type != "IK" or not c.enabled or c.influence == 0 or not c.use_stretch:
+                continue
+            bone, count = pb, c.chain_count or 1000
+            while bone is not None and count > 0:
+                if bone.ik_stretch > 0 and bone.name not in out:
+                    out.append(bone.name)
+                bone, count = bone.parent, count - 1
+    legs = {controls.bones[b] for leg in controls.legs for b in leg}
+    return [n for n in out if _drives(obj, n, legs)]
+
+
+def _drives(obj, name: str, legs: set) -> bool:
+    """Whether bone `name` is one of `legs` or their ancestors, or a constraint of theirs
+    (or of their ancestors) targets it or its children."""
+    for leg in legs:
+        bone = obj.data.bones[leg]
+        while bone is not None:
+            if bone.name == name:
+                return True
+            for c in obj.pose.bones[bone.name].constraints:
+                sub = getattr(c, "subtarget", "")
+                if sub and (sub == name or _is_below(obj, sub, name)):
+                    return True
+            bone = bone.parent
+    return False
+
+
+def stretchy_note(obj, controls: ControlRig) -> str:
+    names = stretchy_chains(obj, controls)
+    if not names:
+        return "the rig's constraints place the legs their own way"
+    return (
+        "IK Stretch is on for %s: Blender's IK solver squashes the leg its own way; set it to 0 "
+        "(Bone properties > Inverse Kinematics > IK Stretch) for knees as planned"
+        % ", ".join(names)
+    )
+
+
+def _write_locals(obj, bag, frames, local: dict) -> None:
+    """Key each control's channels (location, rotation in its mode, scale) from its local
+    matrices (T, 4, 4), replacing the keys it had."""
+    for name, matrices in local.items():
+        pb = obj.pose.bones[name]
+        base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
+        location, rotation, scale = decompose(matrices)
+        rot_prop = rig.rotation_property(pb.rotation_mode)
+        current = list(getattr(pb, rot_prop))
+        reference = np.zeros(4)
+        reference[: len(current)] = current
+        rot = matrix_to_channels(rotation, pb.rotation_mode, reference)[:, : len(current)]
+        for prop, arr in (("location", location), (rot_prop, rot), ("scale", scale)):
+            for k in range(arr.shape[1]):
+                old = bag.fcurves.find(base + prop, index=k)
+                if old is not None:
+                    bag.fcurves.remove(old)
+                keys.write_fcurve(bag, base + prop, k, frames, arr[:, k], group=name)
+
+
+def _visual_locals(obj, action, slot, frames, target: dict) -> dict:
+    """Each control's local matrix (T, 4, 4) that puts it at its `target` world matrix on each
+    frame with `action` playing: Blender solves it (a Copy Transforms constraint from an empty
+    at the target, read back as Bake Action's visual keying does); nothing is left behind."""
+    scene = bpy.context.scene
+    ad = obj.animation_data
+    before = ad.action, ad.action_slot, scene.frame_current
+    inverse_object = {}
+    empties, constraints = {}, []
+    out = {n: np.empty((len(frames), 4, 4)) for n in target}
+    try:
+        for name in target:
+            empty = bpy.data.objects.new("mobility target " + name, None)
+            scene.collection.objects.link(empty)
+            empties[name] = empty
+            c = obj.pose.bones[name].constraints.new("COPY_TRANSFORMS")
+            c.name = "mobility bake"
+            c.target = empty
+            constraints.append((name, c))
+        compat.assign(obj, action, slot)
+        for k, f in enumerate(frames):
+            for name, empty in empties.items():
+                empty.matrix_world = Matrix(target[name][k].tolist())
+            scene.frame_set(int(f), subframe=float(f) % 1.0)
+            inverse_object = np.linalg.inv(np.array(obj.matrix_world))
+            for name in target:
+                pb = obj.pose.bones[name]
+                matrix = Matrix((inverse_object @ target[name][k]).tolist())
+                out[name][k] = np.array(obj.convert_space(
+                    pose_bone=pb, matrix=matrix, from_space="POSE", to_space="LOCAL"
+                ))  # fmt: skip
+    finally:
+        for name, c in constraints:
+            obj.pose.bones[name].constraints.remove(c)
+        for empty in empties.values():
+            bpy.data.objects.remove(empty)
+        compat.assign(obj, before[0], before[1])
+        scene.frame_set(before[2])
+    return out
