@@ -156,3 +156,142 @@ def move_travel_to(bpy, obj, carrier: str) -> None:
         values[0::2], values[1::2] = frames, travel[:, k]
         fc.keyframe_points.foreach_set("co", values)
         fc.update()
+
+
+# Rigify controls retargeted from the ACCAD walk, as a user does it: each follows an empty
+# parented to a mocap bone (placed on the control with both in rest pose), then Bake Action
+# with Visual Keying onto the controls, constraints cleared.
+RIGIFY_TARGETS = {
+    "torso": ("Hips", "COPY_TRANSFORMS"),
+    "foot_ik.L": ("LeftFoot", "COPY_TRANSFORMS"),
+    "foot_ik.R": ("RightFoot", "COPY_TRANSFORMS"),
+    "thigh_ik.L": ("LeftUpLeg", "COPY_ROTATION"),
+    "thigh_ik.R": ("RightUpLeg", "COPY_ROTATION"),
+}
+
+
+def _rest_world(obj, name):
+    return np.array(obj.matrix_world) @ np.array(obj.data.bones[name].matrix_local)
+
+
+def _facing(obj, left, right):
+    across = _rest_world(obj, right)[:3, 3] - _rest_world(obj, left)[:3, 3]
+    forward = np.cross([0.0, 0.0, 1.0], across)
+    return np.arctan2(forward[1], forward[0])
+
+
+def make_rigify(bpy):
+    """A Rigify human generated from the human metarig (the metarig removed); returns the rig."""
+    import addon_utils
+
+    addon_utils.enable("rigify", default_set=True)
+    bpy.ops.object.armature_human_metarig_add()
+    metarig = bpy.context.active_object
+    bpy.ops.pose.rigify_generate()
+    rig = bpy.data.objects["rig"]
+    bpy.data.objects.remove(metarig)
+    for side in "LR":  # the arms swing with the body (their IK hands would stay behind)
+        rig.pose.bones["upper_arm_parent." + side]["IK_FK"] = 1.0
+    return rig
+
+
+def retarget_walk(bpy, rig, mocap_blend, targets, rig_legs, mocap_legs=("LeftUpLeg", "RightUpLeg")):
+    """Bake the mocap clip of `mocap_blend` onto `rig`'s controls through constraints (Bake
+    Action, Visual Keying, Clear Constraints); the mocap armature and empties are removed.
+    `targets`: control -> (mocap bone, constraint type). The mocap is first turned and moved
+    so that its rest pose (thighs `mocap_legs`) stands where the rig's (`rig_legs`) does."""
+    from mathutils import Matrix
+
+    with bpy.data.libraries.load(str(mocap_blend), link=False) as (source, loaded):
+        loaded.objects = list(source.objects)
+    mocap = next(o for o in loaded.objects if o.type == "ARMATURE")
+    scene = bpy.context.scene
+    scene.collection.objects.link(mocap)
+    scene.render.fps = 30  # the capture's rate
+    bones = dict(targets)
+    turn = _facing(rig, *rig_legs) - _facing(mocap, *mocap_legs)
+    mocap.matrix_world = Matrix.Rotation(turn, 4, "Z") @ mocap.matrix_world
+    bpy.context.view_layer.update()
+    middle = [(_rest_world(o, a)[:3, 3] + _rest_world(o, b)[:3, 3]) / 2 for o, (a, b) in (
+        (rig, rig_legs), (mocap, mocap_legs))]  # fmt: skip
+    shift = middle[0] - middle[1]
+    mocap.matrix_world = Matrix.Translation((shift[0], shift[1], 0.0)) @ mocap.matrix_world
+    mocap.data.pose_position = "REST"
+    bpy.context.view_layer.update()
+    empties = []
+    for control, (bone, kind) in bones.items():
+        empty = bpy.data.objects.new("target " + control, None)
+        scene.collection.objects.link(empty)
+        empty.parent, empty.parent_type, empty.parent_bone = mocap, "BONE", bone
+        bpy.context.view_layer.update()
+        empty.matrix_world = Matrix(_rest_world(rig, control).tolist())
+        rig.pose.bones[control].constraints.new(kind).target = empty
+        empties.append(empty)
+    mocap.data.pose_position = "POSE"
+    start, end = (int(v) for v in mocap.animation_data.action.frame_range)
+    for o in scene.objects:
+        o.select_set(o == rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="POSE")
+    for pb in rig.pose.bones:
+        selected = pb.name in bones
+        if hasattr(pb, "select"):
+            pb.select = selected
+        else:
+            rig.data.bones[pb.name].select = selected
+    bpy.ops.nla.bake(
+        frame_start=start,
+        frame_end=end,
+        only_selected=True,
+        visual_keying=True,
+        clear_constraints=True,
+        bake_types={"POSE"},
+    )
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rig.animation_data.action.name = "walk"
+    for o in empties + [mocap]:
+        bpy.data.objects.remove(o)
+    scene.frame_set(start)
+    return rig.animation_data.action
+
+
+IK_RIG_TARGETS = {
+    "Hips": ("Hips", "COPY_TRANSFORMS"),
+    "foot_ik.L": ("LeftFoot", "COPY_TRANSFORMS"),
+    "foot_ik.R": ("RightFoot", "COPY_TRANSFORMS"),
+    "LeftUpLeg": ("LeftUpLeg", "COPY_ROTATION"),
+    "RightUpLeg": ("RightUpLeg", "COPY_ROTATION"),
+}
+
+
+def make_ik_rig(bpy, blend):
+    """The ACCAD skeleton of `blend` made into a hand-made IK rig: a root above the hips, IK
+    constraints on the shins toward unparented foot controls (at the ankles, along the feet),
+    the feet turned by their controls (Copy Rotation); no animation."""
+    with bpy.data.libraries.load(str(blend), link=False) as (source, loaded):
+        loaded.objects = list(source.objects)
+    rig = next(o for o in loaded.objects if o.type == "ARMATURE")
+    bpy.context.scene.collection.objects.link(rig)
+    rig.name = rig.data.name = "ik_rig"
+    rig.animation_data_clear()
+    for pb in rig.pose.bones:
+        pb.matrix_basis.identity()
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    edit = rig.data.edit_bones
+    root = edit.new("root")
+    root.head, root.tail = (0.0, 0.0, 0.0), (0.0, 0.3, 0.0)
+    root.use_deform = False
+    edit["Hips"].parent = root
+    for side in ("Left", "Right"):
+        foot = edit[side + "Foot"]
+        control = edit.new("foot_ik." + side[0])
+        control.head, control.tail, control.roll = foot.head, foot.tail, foot.roll
+        control.use_deform = False
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for side in ("Left", "Right"):
+        ik = rig.pose.bones[side + "Leg"].constraints.new("IK")
+        ik.target, ik.subtarget, ik.chain_count = rig, "foot_ik." + side[0], 2
+        turn = rig.pose.bones[side + "Foot"].constraints.new("COPY_ROTATION")
+        turn.target, turn.subtarget = rig, "foot_ik." + side[0]
+    return rig

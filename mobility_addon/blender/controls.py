@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import pairwise
 
 import bpy
@@ -262,15 +262,14 @@ def evaluated_world(obj, action, slot, frames, names) -> tuple[np.ndarray, np.nd
     return object_matrix[:, None] @ pose, object_matrix
 
 
-def _keyed_controls(obj, action, slot, skeleton_names) -> list[str]:
-    """Bones whose transforms the source keys, apart from the deform bones."""
-    deform = {n for n in skeleton_names if obj.data.bones[n].use_deform}
+def _keyed_controls(obj, action, slot) -> list[str]:
+    """Bones whose transforms the source keys: the controls (deform bones too, when keyed)."""
     out = []
     for fc in compat.fcurves(action, slot):
         m = rig._BONE_PATH.match(fc.data_path)
         if m and m.group(2) in _TRANSFORMS:
             name = bpy.utils.unescape_identifier(m.group(1))
-            if name in obj.data.bones and name not in deform and name not in out:
+            if name in obj.data.bones and name not in out:
                 out.append(name)
     return out
 
@@ -303,7 +302,7 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     """The deform skeleton's evaluated motion as an FK clip, its bone map (`user_map`
     completed by the guess) and which controls follow it."""
     sk = deform_skeleton(obj, user_map)
-    controls = _keyed_controls(obj, action, slot, sk.names)
+    controls = _keyed_controls(obj, action, slot)
     world, object_matrix = _cached_world(
         obj, action, slot, frames, list(sk.names) + [c for c in controls if c not in sk.names]
     )
@@ -350,6 +349,8 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
 def bake_controls(obj, built, motion, kind: str, retime=None):
     """A new action with the controls that follow the deform skeleton keyed to carry `motion`
     (T, B, 4, 4 of the deform skeleton), every other source channel copied (retimed)."""
+    if obj.mobility.write_deform:
+        return bake_deform(obj, built, motion, kind)
     controls: ControlRig = built.controls
     source, source_slot = built.action, built.slot
     controller = built.controller
@@ -504,3 +505,61 @@ def _visual_locals(obj, action, slot, frames, target: dict) -> dict:
         compat.assign(obj, before[0], before[1])
         scene.frame_set(before[2])
     return out
+
+
+def bake_deform(obj, built, motion, kind: str):
+    """The motion as plain FK keys on the deform skeleton, on its own armature ('<rig>
+    deform', made or updated from the rig's rest): what exporters and game engines take."""
+    twin = deform_twin(obj, built.controller.clip.skeleton)
+    fk = replace(built, controls=None, armature=twin)
+    bones = list(range(len(built.controller.clip.skeleton.names)))
+    action = keys.bake(twin, fk, motion, kind, bones)
+    action.name = keys.result_name(built.action, kind + ", deform bones")
+    return action
+
+
+def deform_twin(obj, sk: Skeleton):
+    """The armature '<rig> deform' holding `sk`'s bones at their rest (no constraints), beside
+    the rig and placed as it is; remade when its bones differ."""
+    name = obj.name + " deform"
+    twin = bpy.data.objects.get(name)
+    same = (
+        twin is not None
+        and twin.type == "ARMATURE"
+        and tuple(b.name for b in rig._bone_order(twin.data.bones)) == sk.names
+    )
+    if not same:
+        if twin is not None:
+            bpy.data.objects.remove(twin)
+        twin = bpy.data.objects.new(name, bpy.data.armatures.new(name))
+        for collection in obj.users_collection:
+            collection.objects.link(twin)
+        _build_bones(twin, obj, sk)
+    twin.matrix_world = obj.matrix_world
+    return twin
+
+
+def _build_bones(twin, obj, sk: Skeleton) -> None:
+    view_layer = bpy.context.view_layer
+    active, mode = view_layer.objects.active, bpy.context.mode
+    if mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    view_layer.objects.active = twin
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        edit = twin.data.edit_bones
+        for name, p in zip(sk.names, sk.parents, strict=True):
+            bone = obj.data.bones[name]
+            eb = edit.new(name)
+            eb.head, eb.tail = bone.head_local, bone.tail_local
+            eb.matrix = bone.matrix_local
+            eb.use_deform = True
+            if p >= 0:
+                eb.parent = edit[sk.names[p]]
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = active
+        if mode == "POSE" and active is not None:
+            bpy.ops.object.mode_set(mode="POSE")
+    for pb in twin.pose.bones:
+        pb.rotation_mode = "QUATERNION"

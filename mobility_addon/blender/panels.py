@@ -84,6 +84,7 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
         col.prop(m, "contact_speed")
         col.prop(m, "root_motion")
         col.prop(m, "controller")
+        col.prop(m, "write_deform")
         if not a.valid:
             layout.label(text="Not analysed yet")
             return

@@ -404,6 +404,13 @@ class MOBILITY_PG_settings(bpy.types.PropertyGroup):
         ),
         default="OBJECT",
     )
+    write_deform: BoolProperty(
+        name="Deform Bones Only",
+        description="On a control rig (Rigify, IK legs), write results as plain FK keys on a "
+        "copy of its deform skeleton (the armature '<rig> deform', for export) instead of "
+        "keying the rig's controls",
+        default=False,
+    )
     controller: EnumProperty(
         name="Controller",
         description="Which of the controllers the clip holds Analyse builds",

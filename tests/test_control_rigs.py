@@ -1,0 +1,251 @@
+"""Control rigs: a generated Rigify human and a hand-made IK rig, the ACCAD walk retargeted
+onto their controls as users do it (constraints, Bake Action with Visual Keying). Analysis
+reads what their deform bones do; every result is keyed on their controls, and Blender's pose
+of it matches the FK route's (the same motion as plain FK keys on the deform skeleton)."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+import rigs
+from helpers import SAMPLES, assert_unchanged, evaluated_world, source_snapshot, submodule
+
+DEG = np.pi / 180
+WALK = SAMPLES / "accad_walk.blend"
+
+
+def _keyed_bones(action) -> set:
+    return {
+        fc.data_path.split('"')[1]
+        for fc in action.layers[0].strips[0].channelbags[0].fcurves
+        if fc.data_path.startswith("pose.bones")
+    }
+
+
+def _curves(action) -> dict:
+    out = {}
+    for fc in action.layers[0].strips[0].channelbags[0].fcurves:
+        co = np.empty(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        out[(fc.data_path, fc.array_index)] = co
+    return out
+
+
+@pytest.fixture(scope="module")
+def rigify_blend(addon, tmp_path_factory):
+    """A Rigify human with the walk on its controls, generated once and saved."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    rig = rigs.make_rigify(bpy)
+    rigs.retarget_walk(bpy, rig, WALK, rigs.RIGIFY_TARGETS, ("DEF-thigh.L", "DEF-thigh.R"))
+    path = tmp_path_factory.mktemp("rigify") / "rigify_walk.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def ik_blend(addon, tmp_path_factory):
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    rig = rigs.make_ik_rig(bpy, WALK)
+    rigs.retarget_walk(bpy, rig, WALK, rigs.IK_RIG_TARGETS, ("LeftUpLeg", "RightUpLeg"))
+    path = tmp_path_factory.mktemp("ik_rig") / "ik_walk.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return path
+
+
+def _open(bpy, path, name):
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects[name]
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def _legs(obj):
+    m = obj.mobility.bone_map
+    return [getattr(m, "%s_%s" % (r, s)) for s in "lr" for r in ("thigh", "shin", "foot", "toe")]
+
+
+def _against_fk(bpy, obj, action, twin_action, names):
+    """(metres, degrees): the farthest Blender's pose of the control result lies from the FK
+    route's (the deform twin's), over the leg bones `names` and the result's frames."""
+    first, last = (round(f) for f in action.frame_range)
+    frames = np.arange(first, last + 1)
+    got = evaluated_world(bpy, obj, frames, names)
+    twin = bpy.data.objects[obj.name + " deform"]
+    twin.animation_data.action = twin_action
+    fk = evaluated_world(bpy, twin, frames, names)
+    distance = np.linalg.norm(got[..., :3, 3] - fk[..., :3, 3], axis=-1).max()
+    r = [m[..., :3, :3] / np.linalg.norm(m[..., :3, :3], axis=-2)[..., None, :] for m in (got, fk)]
+    cos = (np.trace(np.swapaxes(r[0], -1, -2) @ r[1], axis1=-2, axis2=-1) - 1) / 2
+    return distance, np.degrees(np.arccos(np.clip(cos, -1, 1)).max())
+
+
+def _run_both(bpy, obj, operator, **kwargs):
+    """The operator's result on the controls, then on the deform skeleton (the FK route)."""
+    assert operator(**kwargs) == {"FINISHED"}
+    on_controls = obj.animation_data.action
+    obj.mobility.write_deform = True
+    assert operator(**kwargs) == {"FINISHED"}
+    obj.mobility.write_deform = False
+    twin = bpy.data.objects[obj.name + " deform"]
+    return on_controls, twin.animation_data.action
+
+
+def _stretch_free(bpy, addon, obj):
+    """Follow the analysis' advice: IK Stretch 0 on the bones it names. Returns them."""
+    source = submodule(addon, "blender.analysis").analyze_armature(obj)
+    named = [n for n in re.findall(r"[\w.\-]+", source.note) if n in obj.pose.bones]
+    assert named, source.note
+    for n in named:
+        obj.pose.bones[n].ik_stretch = 0.0
+    return named
+
+
+def test_a_rigify_walk_is_read_on_its_deform_bones(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    m, a = obj.mobility.bone_map, obj.mobility.analysis
+    assert (m.hips, m.thigh_l, m.shin_l, m.foot_l, m.toe_l) == (
+        "DEF-spine", "DEF-thigh.L", "DEF-shin.L", "DEF-foot.L", "DEF-toe.L",
+    )  # fmt: skip
+    assert a.kind == "CYCLE"
+    path, contacts = a.path_length, {s: getattr(a, "contacts_" + s) for s in "lr"}
+    walk = _open(bpy, WALK, "ACCAD_Walk")  # the capture itself, as plain FK
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    own = walk.mobility.analysis
+    assert path == pytest.approx(own.path_length, rel=0.02)
+    for side in ("l", "r"):  # the same steps, within two frames
+        ours = [int(x.split("-")[0]) for x in contacts[side].split(", ")]
+        theirs = [int(x.split("-")[0]) for x in getattr(own, "contacts_" + side).split(", ")]
+        assert len(ours) == len(theirs)
+        assert np.abs(np.array(ours) - theirs).max() <= 2
+
+
+def test_rigify_deform_is_keyed_on_the_controls(addon, bpy, rigify_blend, tmp_path):
+    obj = _open(bpy, rigify_blend, "rig")
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    controls = _keyed_bones(source)
+    assert controls == set(rigs.RIGIFY_TARGETS)
+    params = {"stretch": 0.3, "turn": 25 * DEG}
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, **params)
+    assert result.name == "walk [deformed]" and obj.animation_data.action == result
+    assert _keyed_bones(result) == controls  # no deform or mechanism bone keyed
+    assert obj.pose.bones["thigh_parent.L"]["IK_FK"] == 0.0  # the legs stay in IK
+    moved = _curves(result)['pose.bones["foot_ik.L"].location', 0]
+    assert np.abs(moved[1::2] - _curves(source)['pose.bones["foot_ik.L"].location', 0][1::2][
+        : len(moved) // 2]).max() > 0.05  # fmt: skip
+    # Rigify's IK chain stretches (IK Stretch 0.1): the feet are where the FK route puts them.
+    feet = [obj.mobility.bone_map.foot_l, obj.mobility.bone_map.foot_r]
+    distance, _ = _against_fk(bpy, obj, result, fk, feet)
+    assert distance < 1e-3, "feet %.2f mm from the FK route" % (1000 * distance)
+    assert_unchanged(before, source)
+    # Saved and reopened: the source and both results are there, keys as they were.
+    keys_before = _curves(result)
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    obj = _open(bpy, path, "rig")
+    assert_unchanged(before, bpy.data.actions["walk"])
+    reopened = _curves(bpy.data.actions["walk [deformed]"])
+    assert reopened.keys() == keys_before.keys()
+    for key, co in keys_before.items():
+        np.testing.assert_array_equal(reopened[key], co)
+    # The advice followed (IK Stretch 0 on the bones named): the joints as planned too.
+    named = _stretch_free(bpy, addon, obj)
+    assert {"MCH-shin_ik.L", "MCH-shin_ik.R"} <= set(named)
+    bpy.ops.mobility.analyze_clip()
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, **params)
+    distance, angle = _against_fk(bpy, obj, result, fk, _legs(obj))
+    assert distance < 1e-3 and angle < 1.0, "%.2f mm, %.2f deg" % (1000 * distance, angle)
+
+
+def test_editing_an_ik_foot_key_moves_the_foot(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    bpy.ops.mobility.analyze_clip()
+    assert bpy.ops.mobility.deform_clip(turn=15 * DEG) == {"FINISHED"}
+    result = obj.animation_data.action
+    frame = round(result.frame_range[0]) + 5
+    foot = obj.mobility.bone_map.foot_l
+    before = evaluated_world(bpy, obj, [frame], [foot])[0, 0, :3, 3]
+    fc = (
+        result.layers[0]
+        .strips[0]
+        .channelbags[0]
+        .fcurves.find('pose.bones["foot_ik.L"].location', index=2)
+    )
+    key = next(k for k in fc.keyframe_points if round(k.co[0]) == frame)
+    key.co[1] += 0.1  # 10 cm along the control's own Z
+    fc.update()
+    after = evaluated_world(bpy, obj, [frame], [foot])[0, 0, :3, 3]
+    control = obj.pose.bones["foot_ik.L"]
+    axis = np.array(obj.matrix_world.to_3x3() @ control.matrix.to_3x3().col[2].normalized())
+    np.testing.assert_allclose(after - before, 0.1 * axis, atol=2e-3)
+
+
+def test_rigify_steps_plan_and_map_on_the_controls(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    _stretch_free(bpy, addon, obj)
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    controls = _keyed_bones(source)
+    result, fk = _run_both(
+        bpy, obj, bpy.ops.mobility.generate_steps, count=3, stretch=0.1, turn=10 * DEG
+    )
+    assert _keyed_bones(result) == controls
+    distance, angle = _against_fk(bpy, obj, result, fk, _legs(obj))
+    assert distance < 1e-3 and angle < 1.0, "steps: %.2f mm, %.2f deg" % (1000 * distance, angle)
+    # Plan to Target: a goal 3 m ahead, 1 m to the left, facing 30 degrees left.
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start = controller.trajectory.matrices()[0]
+    goal = bpy.data.objects.new("Goal", None)
+    bpy.context.scene.collection.objects.link(goal)
+    at = start @ np.array([-1.0, 3.0, 0.0, 1.0])
+    goal.location = (at[0], at[1], 0.0)
+    goal.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + 30 * DEG)
+    bpy.context.view_layer.update()
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.plan_to_target, target="Goal")
+    assert result.name == "walk [plan]" and _keyed_bones(result) == controls
+    distance, angle = _against_fk(bpy, obj, result, fk, _legs(obj))
+    assert distance < 1e-3 and angle < 1.0, "plan: %.2f mm, %.2f deg" % (1000 * distance, angle)
+    # A planar map of the control rig, mostly dark blue as the capture's own.
+    assert bpy.ops.mobility.coverage_map(kind="PLANAR") == {"FINISHED"}
+    classes = np.array([a.value for a in bpy.data.objects["walk Map Planar"].data.attributes[
+        "class"].data])  # fmt: skip
+    valid = submodule(addon, "core.quality").VALID
+    assert len(classes) > 100 and np.mean(classes == valid) > 0.2
+    assert_unchanged(before, source)
+
+
+def test_a_hand_made_ik_rig_works_the_same_way(addon, bpy, ik_blend):
+    obj = _open(bpy, ik_blend, "ik_rig")
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert obj.mobility.bone_map.foot_l == "LeftFoot"
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    controls = _keyed_bones(source)
+    assert controls == set(rigs.IK_RIG_TARGETS)
+    for operator, kwargs in (
+        (bpy.ops.mobility.deform_clip, {"stretch": 0.2, "turn": -20 * DEG}),
+        (bpy.ops.mobility.generate_steps, {"count": 2, "turn": 15 * DEG}),
+    ):
+        result, fk = _run_both(bpy, obj, operator, **kwargs)
+        assert _keyed_bones(result) == controls
+        distance, angle = _against_fk(bpy, obj, result, fk, _legs(obj))
+        assert distance < 1e-3 and angle < 1.0, "%.2f mm, %.2f deg" % (1000 * distance, angle)
+    assert_unchanged(before, source)
+    # Undo takes the new result back to the one before.
+    bpy.ops.ed.undo_push(message="before deform")
+    bpy.ops.mobility.deform_clip("EXEC_DEFAULT", True, turn=0.3)
+    assert bpy.data.actions["walk [deformed]"]["mobility_parameters"]["turn"] == pytest.approx(0.3)
+    bpy.ops.ed.undo()
+    assert bpy.data.objects["ik_rig"].animation_data.action.name == "walk [steps]"
+    deformed = bpy.data.actions["walk [deformed]"]["mobility_parameters"]["turn"]
+    assert deformed == pytest.approx(-20 * DEG)
+    assert_unchanged(before, bpy.data.actions["walk"])
