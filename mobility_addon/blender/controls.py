@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from itertools import pairwise
 
 import bpy
@@ -52,17 +52,20 @@ class ControlRig:
     def anchors(self, world: np.ndarray) -> np.ndarray:
         """(..., B + 4, 4, 4): the bones' world matrices (..., B, 4, 4), then per leg two
         frames in its plane, at the hip along the thigh and at the knee along the shin (X
-        across the plane): an IK chain's root or a pole keeps its place in the leg's plane,
-        whatever the deform bones' twist."""
+        across the plane, scaled as the bone's length): an IK chain's root or a pole keeps its
+        place in the leg's plane, whatever the deform bones' twist."""
         frames = []
         for thigh, shin, foot in self.legs:
             hip, knee, ankle = (world[..., b, :3, 3] for b in (thigh, shin, foot))
             normal = np.cross(knee - hip, ankle - knee)
-            for origin, tip in ((hip, knee), (knee, ankle)):
+            for bone, origin, tip in ((thigh, hip, knee), (shin, knee, ankle)):
                 y = _unit(tip - origin)
                 x = _unit(np.cross(y, normal))
+                # scaled as the bone is along its length: a squashed chain's root is too
+                length = np.linalg.norm(world[..., bone, :3, 1], axis=-1)[..., None]
                 m = np.zeros(world.shape[:-3] + (4, 4))
-                m[..., :3, 0], m[..., :3, 1], m[..., :3, 2] = x, y, np.cross(x, y)
+                m[..., :3, 0], m[..., :3, 1] = x * length, y * length
+                m[..., :3, 2] = np.cross(x, y) * length
                 m[..., :3, 3], m[..., 3, 3] = origin, 1.0
                 frames.append(m)
         return np.concatenate([world, np.stack(frames, axis=-3)], axis=-3)
@@ -404,35 +407,42 @@ def _miss(world: np.ndarray, wanted: np.ndarray) -> tuple[float, float]:
 
 
 def stretchy_chains(obj, controls: ControlRig) -> list[str]:
-    """The bones of IK chains that move the legs with IK Stretch on."""
-    out = []
+    """The bones of IK chains with IK Stretch on that move the legs."""
+    stretchy = set()
     for pb in obj.pose.bones:
         for c in pb.constraints:
             if c.type != "IK" or not c.enabled or c.influence == 0 or not c.use_stretch:
                 continue
-            bone, count = pb, c.chain_count or 1000
+            bone, count = pb, c.chain_count or len(obj.pose.bones)
             while bone is not None and count > 0:
-                if bone.ik_stretch > 0 and bone.name not in out:
-                    out.append(bone.name)
+                if bone.ik_stretch > 0:
+                    stretchy.add(bone.name)
                 bone, count = bone.parent, count - 1
+    if not stretchy:
+        return []
     legs = {controls.bones[b] for leg in controls.legs for b in leg}
-    return [n for n in out if _drives(obj, n, legs)]
+    return sorted(stretchy & _drivers_of(obj, legs))
 
 
-def _drives(obj, name: str, legs: set) -> bool:
-    """Whether bone `name` is one of `legs` or their ancestors, or a constraint of theirs
-    (or of their ancestors) targets it or its children."""
-    for leg in legs:
-        bone = obj.data.bones[leg]
-        while bone is not None:
-            if bone.name == name:
-                return True
-            for c in obj.pose.bones[bone.name].constraints:
-                sub = getattr(c, "subtarget", "")
-                if sub and (sub == name or _is_below(obj, sub, name)):
-                    return True
-            bone = bone.parent
-    return False
+def _drivers_of(obj, names: set) -> set:
+    """`names` and every bone their pose depends on: parents and constraint targets, through."""
+    seen, pending = set(), list(names)
+    while pending:
+        name = pending.pop()
+        if name in seen or name not in obj.pose.bones:
+            continue
+        seen.add(name)
+        pb = obj.pose.bones[name]
+        if pb.parent is not None:
+            pending.append(pb.parent.name)
+        for c in pb.constraints:
+            for attr in ("subtarget", "pole_subtarget"):
+                if getattr(c, attr, ""):
+                    pending.append(getattr(c, attr))
+            for t in getattr(c, "targets", ()):
+                if t.subtarget:
+                    pending.append(t.subtarget)
+    return seen
 
 
 def stretchy_note(obj, controls: ControlRig) -> str:
@@ -508,13 +518,27 @@ def _visual_locals(obj, action, slot, frames, target: dict) -> dict:
 
 
 def bake_deform(obj, built, motion, kind: str):
-    """The motion as plain FK keys on the deform skeleton, on its own armature ('<rig>
-    deform', made or updated from the rig's rest): what exporters and game engines take."""
-    twin = deform_twin(obj, built.controller.clip.skeleton)
-    fk = replace(built, controls=None, armature=twin)
-    bones = list(range(len(built.controller.clip.skeleton.names)))
-    action = keys.bake(twin, fk, motion, kind, bones)
-    action.name = keys.result_name(built.action, kind + ", deform bones")
+    """The motion as plain FK keys (location, rotation, scale of every bone) on the deform
+    skeleton, on its own armature ('<rig> deform', made or updated from the rig's rest): what
+    exporters and game engines take."""
+    controller = built.controller
+    sk = controller.clip.skeleton
+    twin = deform_twin(obj, sk)
+    bones = list(range(len(sk.names)))
+    channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
+    action, slot = keys.prepare_result_action(twin, built.action, kind + ", deform bones")
+    bag = compat.ensure_channelbag(action, slot)
+    for b in bones:
+        base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(sk.names[b])
+        for prop, arr in (
+            ("location", channels[b]["location"]),
+            ("rotation_quaternion", channels[b]["rotation"]),
+            ("scale", channels[b]["scale"]),
+        ):
+            for k in range(arr.shape[1]):
+                keys.write_fcurve(bag, base + prop, k, motion.frames, arr[:, k], group=sk.names[b])
+    markers.write_contacts(action, motion.contacts, np.round(motion.frames))
+    markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
     return action
 
 
