@@ -137,11 +137,16 @@ def _stretch_free(bpy, addon, obj):
 
 
 def _assert_rigify_legs(bpy, obj, result, fk):
-    """Leg joints where the FK route puts them, bones pointing the same way within 1 degree;
-    Rigify spreads the twist of its deform bones its own way (up to 1.5 degrees)."""
+    """Hips, knees and ankles where the FK route puts them; the deform feet follow Rigify's
+    foot mechanism (its tweak and toe bones), the balls within 3 mm, every leg bone pointing
+    the same way and turned the same within 2 degrees (Rigify spreads the twist itself)."""
+    m = obj.mobility.bone_map
+    joints = [getattr(m, "%s_%s" % (r, s)) for s in "lr" for r in ("thigh", "shin", "foot")]
+    distance, _, _ = _against_fk(bpy, obj, result, fk, joints)
+    assert distance < 1e-3, "joints %.2f mm from the FK route" % (1000 * distance)
     distance, direction, whole = _against_fk(bpy, obj, result, fk, _legs(obj))
     message = "%.2f mm, %.2f deg, twist %.2f deg" % (1000 * distance, direction, whole)
-    assert distance < 1e-3 and direction < 1.0 and whole < 1.5, message
+    assert distance < 3e-3 and direction < 2.0 and whole < 2.0, message
 
 
 def test_a_rigify_walk_is_read_on_its_deform_bones(addon, bpy, rigify_blend):
@@ -210,6 +215,9 @@ def test_editing_an_ik_foot_key_moves_the_foot(addon, bpy, rigify_blend):
     frame = round(result.frame_range[0]) + 5
     foot = obj.mobility.bone_map.foot_l
     before = evaluated_world(bpy, obj, [frame], [foot])[0, 0, :3, 3]
+    control = obj.pose.bones["foot_ik.L"]  # its location keys move it in this frame:
+    space = obj.matrix_world @ control.matrix @ control.matrix_basis.inverted()
+    axis = np.array(space.to_3x3().col[2].normalized())
     fc = (
         result.layers[0]
         .strips[0]
@@ -217,11 +225,9 @@ def test_editing_an_ik_foot_key_moves_the_foot(addon, bpy, rigify_blend):
         .fcurves.find('pose.bones["foot_ik.L"].location', index=2)
     )
     key = next(k for k in fc.keyframe_points if round(k.co[0]) == frame)
-    key.co[1] += 0.1  # 10 cm along the control's own Z
+    key.co[1] += 0.1  # 10 cm along Z, as the animator drags the key in the Graph Editor
     fc.update()
     after = evaluated_world(bpy, obj, [frame], [foot])[0, 0, :3, 3]
-    control = obj.pose.bones["foot_ik.L"]
-    axis = np.array(obj.matrix_world.to_3x3() @ control.matrix.to_3x3().col[2].normalized())
     np.testing.assert_allclose(after - before, 0.1 * axis, atol=2e-3)
 
 

@@ -108,12 +108,77 @@ def test_object_carrier_leaves_nothing_behind_between_runs(addon, sample, bpy):
             np.testing.assert_allclose(again[key], co, atol=1e-5, err_msg=str(key))
 
 
-def test_an_ik_control_rig_is_told_to_bake_to_fk(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
+def _hang_feet(bpy, obj, helper: bool):
+    """The feet re-hung, as a glTF robot's: from the hips, or (`helper`) from an ankle mount
+    bone under each shin; their keys rewritten so that they move exactly as before."""
+    action = obj.animation_data.action
+    frames = np.arange(round(action.frame_range[0]), round(action.frame_range[1]) + 1)
+    feet = ["LeftFoot", "RightFoot"]
+    world = evaluated_world(bpy, obj, frames, feet)
     bpy.ops.object.mode_set(mode="EDIT")
-    for side in ("Left", "Right"):  # feet parented to the hips, as IK controls are
-        obj.data.edit_bones[side + "Foot"].parent = obj.data.edit_bones["Hips"]
+    edit = obj.data.edit_bones
+    for side, foot in zip(("Left", "Right"), feet, strict=True):
+        parent = edit["Hips"]
+        if helper:
+            parent = edit.new(side + "AnkleMount")
+            parent.head, parent.tail = edit[foot].head, edit[foot].head + edit[foot].z_axis * 0.05
+            parent.parent, parent.use_deform = edit[side + "Leg"], False
+        edit[foot].use_connect = False
+        edit[foot].parent = parent
     bpy.ops.object.mode_set(mode="OBJECT")
-    with pytest.raises(RuntimeError, match=r"feet are not children of the shins.*Bake Action"):
+    from mathutils import Matrix
+
+    inverse = np.linalg.inv(np.array(obj.matrix_world))
+    for k, f in enumerate(frames):
+        bpy.context.scene.frame_set(int(f))
+        for b, foot in enumerate(feet):
+            pb = obj.pose.bones[foot]
+            pb.matrix = Matrix((inverse @ world[k, b]).tolist())
+            bpy.context.view_layer.update()
+            pb.keyframe_insert("location", frame=f, group=foot)
+            pb.keyframe_insert(_rotation_path(pb), frame=f, group=foot)
+    return frames
+
+
+def _rotation_path(pb):
+    return {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}.get(
+        pb.rotation_mode, "rotation_euler"
+    )
+
+
+@pytest.mark.parametrize("helper", [False, True], ids=["from_the_hips", "from_a_mount"])
+def test_feet_hanging_from_another_bone_work_as_they_are(addon, sample, bpy, helper):
+    obj = sample("accad_walk.blend")
+    feet = ["LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"]
+    bpy.ops.mobility.analyze_clip()
+    assert bpy.ops.mobility.deform_clip(**PARAMS) == {"FINISHED"}
+    result = obj.animation_data.action
+    span = np.arange(round(result.frame_range[0]), round(result.frame_range[1]) + 1)
+    expected = evaluated_world(bpy, obj, span, feet)  # the rig with its feet on its shins
+    obj = sample("accad_walk.blend")
+    _hang_feet(bpy, obj, helper)
+    assert obj.data.bones["LeftFoot"].parent.name != "LeftLeg"
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert obj.mobility.bone_map.foot_l == "LeftFoot"
+    assert obj.mobility.bone_map.toe_l == "LeftToeBase"
+    assert bpy.ops.mobility.deform_clip(**PARAMS) == {"FINISHED"}
+    got = evaluated_world(bpy, obj, span, feet)
+    np.testing.assert_allclose(got[..., :3, 3], expected[..., :3, 3], atol=1e-3)
+    np.testing.assert_allclose(got[..., :3, :3], expected[..., :3, :3], atol=2e-3)
+    # Steps write every bone: the foot through its real parent.
+    assert bpy.ops.mobility.generate_steps(count=2, turn=10 * DEG) == {"FINISHED"}
+    steps = obj.animation_data.action
+    span = np.arange(round(steps.frame_range[0]), round(steps.frame_range[1]) + 1)
+    world = evaluated_world(bpy, obj, span, ["LeftLeg", "LeftFoot"])
+    shin_tail = world[:, 0, :3, 3] + world[:, 0, :3, 1] * obj.data.bones["LeftLeg"].length
+    np.testing.assert_allclose(world[:, 1, :3, 3], shin_tail, atol=2e-3)  # still attached
+
+
+def test_a_broken_leg_chain_is_refused_with_advice_that_works(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    obj.mobility.bone_map.toe_l = "RightToeBase"
+    with pytest.raises(RuntimeError, match=r"RightToeBase is not below LeftFoot.*Bone Map"):
         bpy.ops.mobility.analyze_clip()
     assert not obj.mobility.analysis.valid
+    obj.mobility.bone_map.toe_l = "LeftToeBase"  # as the message says
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}

@@ -297,7 +297,9 @@ def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: f
     fits = (distance < RIGID_DISTANCE * size) & (angle < RIGID_ANGLE)
     if not fits.any():
         return None
-    best = int(np.argmin(np.where(fits, distance / size + angle, np.inf)))
+    # the nearest of those it follows: the foot control the foot, not the toe it also carries
+    near = np.linalg.norm(world[..., :3, 3] - control[:, None, :3, 3], axis=-1).mean(axis=0)
+    best = int(np.argmin(np.where(fits, near, np.inf)))
     return best, mean[best]
 
 

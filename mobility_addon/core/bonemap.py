@@ -137,10 +137,7 @@ def guess_bone_map(sk: Skeleton) -> dict[str, str]:
         for role in LEG_ROLES:
             found = find(role, side, chain_root)
             if found is None and role == "foot":
-                found = find(role, side)  # outside the leg: an IK control rig, the check says
-                if found is not None:
-                    result["foot_" + side] = sk.names[found]
-                break
+                found = find(role, side)  # hanging from another bone: the leg is solved in world
             if found is None:
                 break
             result["%s_%s" % (role, side)] = sk.names[found]
@@ -197,16 +194,10 @@ def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], pose: np.ndarray) 
     idx = {r: sk.index(b) for r, b in bone_map.items() if b}
     problems = []
     for side in SIDES:
-        foot, shin = idx["foot_" + side], idx["shin_" + side]
-        if not sk.is_ancestor(shin, foot):
-            return [
-                "the feet are not children of the shins (%s is not below %s), as in an IK "
-                "control rig with feet parented to a root; bake the legs to FK first (Pose > "
-                "Animation > Bake Action, Visual Keying on) and analyse the baked action"
-                % (sk.names[foot], sk.names[shin])
-            ]
         chain = [idx[r + "_" + side] for r in LEG_ROLES if r + "_" + side in idx]
         for parent, child in pairwise(chain):
+            if child == idx["foot_" + side]:
+                continue  # a foot may hang from another bone: the leg is solved in world space
             if not sk.is_ancestor(parent, child):
                 problems.append("%s is not below %s" % (sk.names[child], sk.names[parent]))
         if not sk.is_ancestor(idx["hips"], chain[0]) and idx["hips"] != chain[0]:

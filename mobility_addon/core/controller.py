@@ -22,9 +22,11 @@ from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import (
     FootTiming,
     LegChain,
+    carry_riders,
     enforce_leg,
     joint_rates,
     leg_chains,
+    leg_riders,
     lock_offsets,
     plant_anchors,
 )
@@ -75,6 +77,7 @@ class Controller:
         self.phases: ClipPhases = clip_phases(self.contacts, phase_settings)
         sk = self.clip.skeleton
         self.chains: tuple[LegChain, LegChain] = leg_chains(sk, analysis.bone_map)
+        self.riders = leg_riders(sk, self.chains)
         self.anchors = {
             ch.side: plant_anchors(list(self.contacts.intervals[ch.side]), n) for ch in self.chains
         }
@@ -174,6 +177,7 @@ class Controller:
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall
+            carry_riders(world, self.world, self.riders)
         return DeformedPose(
             world=world,
             object_matrix=np.broadcast_to(obj, world.shape[:-3] + (4, 4)),

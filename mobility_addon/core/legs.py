@@ -65,6 +65,31 @@ def leg_chains(skeleton, bone_map) -> tuple[LegChain, LegChain]:
     )
 
 
+def leg_riders(skeleton, chains) -> tuple[np.ndarray, np.ndarray]:
+    """(bones, anchors): every bone below a leg's bones that is not one of them (a twist bone,
+    a helper a foot hangs from) and the leg bone it rides on, its nearest ancestor among them.
+    The leg IK carries them rigidly, as Blender's hierarchy does."""
+    leg = {b for ch in chains for b in ch.bones}
+    bones, anchors = [], []
+    for b in range(len(skeleton.names)):
+        p = int(skeleton.parents[b])
+        while p >= 0 and p not in leg:
+            p = int(skeleton.parents[p])
+        if b not in leg and p >= 0:
+            bones.append(b)
+            anchors.append(p)
+    return np.array(bones, dtype=int), np.array(anchors, dtype=int)
+
+
+def carry_riders(world: np.ndarray, before: np.ndarray, riders) -> None:
+    """Move the `riders` (``leg_riders``) of `world` (..., B, 4, 4) with their leg bones, from
+    where they were relative to them in `before` (..., B, 4, 4); in place."""
+    bones, anchors = riders
+    if len(bones):
+        offsets = np.linalg.inv(before[..., anchors, :, :]) @ before[..., bones, :, :]
+        world[..., bones, :, :] = world[..., anchors, :, :] @ offsets
+
+
 def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
     """For every frame, the contact frame whose plant the foot answers to: the current plant;
     in the air, the nearer of the previous release and the next contact."""

@@ -31,7 +31,7 @@ from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
 from .lean import banked_deltas, check_lean, cycle_neighbours
-from .legs import FootTiming, locked_feet, similarity_inverse, solve_leg
+from .legs import FootTiming, carry_riders, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -131,6 +131,7 @@ class CyclePlan:
     floor: float
     continues: bool  # a gait cycle (the cycle before the first is the same); else a step
     fps: float
+    riders: tuple = (np.zeros(0, dtype=int),) * 2  # ``legs.leg_riders``: carried by the legs
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -173,6 +174,7 @@ class CyclePlan:
             floor=c.contacts.floor,
             continues=cyclic,
             fps=c.clip.fps,
+            riders=c.riders,
         )
 
     @property
@@ -440,6 +442,8 @@ class StreamingController:
                 legs_world, short = solved[chain.side]
                 world[list(chain.bones)] = legs_world[i]
                 shortfall[k] = short[i]
+        if solved:
+            carry_riders(world, body, p.riders)
         return FramePose(
             world=world,
             object_matrix=obj,
