@@ -25,13 +25,15 @@ import rigs  # noqa: E402  (the tests' Rigify retarget)
 
 
 def render(scene, obj, package, frames: int, path: Path) -> Path:
-    body = importlib.import_module(package.__name__ + ".core.body")
     analysis = importlib.import_module(package.__name__ + ".blender.analysis")
     controller = analysis.build_controller(obj).controller
-    capsules = body.body_capsules(
-        controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
-    )
-    names = list(controller.clip.skeleton.names)
+    names = [b.name for b in obj.data.bones]  # the twist segments of the legs too
+    # the deform bones of the trunk, head and legs, each a capsule head to tail
+    widths = {"DEF-spine": 0.07, "DEF-thigh": 0.06, "DEF-shin": 0.045, "DEF-foot": 0.035}
+    widths["DEF-toe"] = 0.03
+    drawn = [i for i, n in enumerate(names) if n.split(".")[0] in widths]
+    radii = np.array([widths[names[i].split(".")[0]] for i in drawn])
+    lengths = np.array([obj.data.bones[n].length for n in names])
     first, last = (round(f) for f in obj.animation_data.action.frame_range)
     picked = np.linspace(first, last, frames).round().astype(int)
     box = bpy.data.meshes.new("Rig Render Box")
@@ -47,7 +49,10 @@ def render(scene, obj, package, frames: int, path: Path) -> Path:
         mw = np.array(obj.matrix_world)
         world = np.array([mw @ np.array(obj.pose.bones[n].matrix) for n in names])
         colour = FIRST + (LAST - FIRST) * k / max(len(picked) - 1, 1)
-        figure = capsule_mesh("Rig Render Body %d" % f, capsules.segments(world), capsules.radii)
+        segments = np.stack(
+            [world[:, :3, 3], world[:, :3, 3] + world[:, :3, 1] * lengths[:, None]], axis=1
+        )
+        figure = capsule_mesh("Rig Render Body %d" % f, segments[drawn], radii)
         figure.color = (*colour, 1.0)
         scene.collection.objects.link(figure)
         for side in "LR":
@@ -63,14 +68,14 @@ def render(scene, obj, package, frames: int, path: Path) -> Path:
         [],
         [(0, 1, 2, 3)],
     )
-    floor.color = (0.85, 0.85, 0.82, 1.0)
+    floor.color = (0.95, 0.95, 0.93, 1.0)
     scene.collection.objects.link(floor)
     cam = bpy.data.objects.new("Rig Render Camera", bpy.data.cameras.new("Rig Render Camera"))
     scene.collection.objects.link(cam)
     target = Vector(c)
     start, end = Vector(centre[0]), Vector(centre[-1])
     side = (end - start).cross(Vector((0.0, 0.0, 1.0))).normalized()
-    cam.location = target + 5.5 * side + Vector((0.0, 0.0, 4.0))
+    cam.location = target + 4.5 * side - 1.5 * (end - start).normalized() + Vector((0, 0, 3.5))
     cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
     cam.data.lens = 30
     paper = bpy.data.worlds.new("Rig Render Paper")

@@ -112,11 +112,12 @@ def analyze_armature(
         user_map = obj.mobility.bone_map.as_dict()
         clip, bone_map, control_rig = controls.read_clip(obj, action, slot, frames, user_map)
         log.info("'%s' read as a %s", obj.name, control_rig.describe())
+        told = list(control_rig.notes)
         if controls.stretchy_chains(obj, control_rig):
-            note = "; ".join(
-                n for n in (note, "results keyed on the controls: " + controls.stretchy_note(
-                    obj, control_rig)) if n
-            )  # fmt: skip
+            told.append(
+                "results keyed on the controls: " + controls.stretchy_note(obj, control_rig)
+            )
+        note = "; ".join(n for n in (note, *told) if n)
     else:
         clip = rig.read_clip(obj, action, slot, frames, keys.unkeyed_values(obj, action))
         bone_map = resolve_object_bone_map(obj, forward_kinematics(clip))

@@ -23,7 +23,17 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ..core.bonemap import LEG_ROLES, SIDES, guess_bone_map, resolve_bone_map, split_name
+from ..core.bonemap import (
+    CONTROL_FOLLOWS,
+    LEG_ROLES,
+    SIDE_WORDS,
+    SIDES,
+    guess_bone_map,
+    resolve_bone_map,
+    resolve_controls,
+    split_name,
+    switch_path,
+)
 from ..core.clip import Clip, Skeleton, rest_offsets
 from ..core.errors import MobilityError
 from ..core.rotations import decompose, matrix_to_channels
@@ -48,6 +58,7 @@ class ControlRig:
     # then the legs' planes (``anchors``)
     followers: dict
     copied: tuple[str, ...]  # keyed controls that follow no bone: their keys are copied
+    notes: tuple[str, ...] = ()  # what the user should know (a foot control left unplanted)
 
     def anchors(self, world: np.ndarray) -> np.ndarray:
         """(..., B + 4, 4, 4): the bones' world matrices (..., B, 4, 4), then per leg two
@@ -277,14 +288,30 @@ def _keyed_controls(obj, action, slot) -> list[str]:
     return out
 
 
+def _switch_value(obj, action, slot, path: str | None, frames) -> float:
+    """The IK/FK switch (`bone["property"]`) over the clip: its keys' mean, else its value;
+    0 (IK) when there is none."""
+    found = switch_path(path or "")
+    if found is None or found[0] not in obj.pose.bones:
+        return 0.0
+    bone, prop = found
+    data_path = 'pose.bones["%s"]["%s"]' % (bpy.utils.escape_identifier(bone), prop)
+    for fc in compat.fcurves(action, slot):
+        if fc.data_path == data_path:
+            return float(np.mean([fc.evaluate(f) for f in frames]))
+    value = obj.pose.bones[bone].get(prop, 0.0)
+    return float(value) if isinstance(value, (int, float)) else 0.0
+
+
 def _rotation_angle(r: np.ndarray) -> np.ndarray:
     cos = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: float):
+def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: float, prefer=None):
     """(anchor index, mean offset) of the anchor (of `world`, (F, A, 4, 4), whose inverses are
-    `inverse`) that `control` (F, 4, 4) moves rigidly with, or None."""
+    `inverse`) that `control` (F, 4, 4) moves rigidly with, or None; `prefer` (an anchor
+    index) when it is one of them."""
     offset = inverse @ control[:, None]  # (F, A, 4, 4)
     mean = offset.mean(axis=0)
     u, _, vt = np.linalg.svd(mean[:, :3, :3])
@@ -300,6 +327,8 @@ def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: f
     # the nearest of those it follows: the foot control the foot, not the toe it also carries
     near = np.linalg.norm(world[..., :3, 3] - control[:, None, :3, 3], axis=-1).mean(axis=0)
     best = int(np.argmin(np.where(fits, near, np.inf)))
+    if prefer is not None and fits[prefer]:
+        best = prefer
     return best, mean[best]
 
 
@@ -340,15 +369,34 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     shell = ControlRig(sk.names, legs, {}, ())
     anchors = shell.anchors(bone_world)
     size = leg_length(bone_world, sk, bone_map) / REFERENCE_LEG
+    mapped = resolve_controls(obj.data.bones.keys(), obj.mobility.bone_map.controls_dict())
+    prefer = {}
+    for role, follows in CONTROL_FOLLOWS.items():
+        if role in mapped:
+            side = SIDES.index(role[-1]) if role[-1] in SIDES else 0
+            knee = len(sk.names) + 2 * side + 1  # the leg's plane at the knee (``anchors``)
+            prefer[mapped[role]] = knee if role.startswith("pole") else sk.index(bone_map[follows])
     inverse = np.linalg.inv(anchors)
     followers, copied = {}, []
     for c in controls:
-        found = _follow(anchors, inverse, control_world[c], size)
+        found = _follow(anchors, inverse, control_world[c], size, prefer.get(c))
         if found is None:
             copied.append(c)
         else:
             followers[c] = found
-    return clip, bone_map, ControlRig(sk.names, legs, followers, tuple(copied))
+    notes = []
+    for side in SIDES:
+        fk = _switch_value(obj, action, slot, mapped.get("ik_switch_" + side), frames) >= 0.5
+        foot = mapped.get("foot_ik_" + side)
+        planted = any(a == sk.index(bone_map["foot_" + side]) for a, _ in followers.values())
+        if not fk and foot in copied and not planted:
+            notes.append(
+                "the IK foot control %s does not move with %s on every frame (a pivot or "
+                "parent of it is keyed): its keys are copied and the %s foot is not planted; "
+                "bake the pivots into the foot control or map the control that carries the "
+                "foot (Bone Map > Control rig)" % (foot, bone_map["foot_" + side], SIDE_WORDS[side])
+            )
+    return clip, bone_map, ControlRig(sk.names, legs, followers, tuple(copied), tuple(notes))
 
 
 def bake_controls(obj, built, motion, kind: str, retime=None):

@@ -9,7 +9,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from ..core.bonemap import bone_map_from_json, bone_map_to_json
+from ..core.bonemap import bone_map_from_json, bone_map_to_json, switch_path
 from ..core.errors import MobilityError
 from ..core.steering import SteerSettings
 from ..core.stream import ChainSettings
@@ -149,7 +149,8 @@ class MOBILITY_OT_save_bone_map(bpy.types.Operator, ExportHelper):
         return _armature_poll(cls, context)
 
     def execute(self, context):
-        text = bone_map_to_json(context.active_object.mobility.bone_map.as_dict())
+        bone_map = context.active_object.mobility.bone_map
+        text = bone_map_to_json({**bone_map.as_dict(), **bone_map.controls_dict()})
         try:
             with open(bpy.path.abspath(self.filepath), "w", encoding="utf-8") as f:
                 f.write(text)
@@ -198,7 +199,11 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
         except MobilityError as exc:
             self.report({"ERROR"}, "Cannot load bone map: " + str(exc))
             return {"CANCELLED"}
-        missing = sorted(b for b in mapping.values() if b not in obj.data.bones)
+        missing = sorted(
+            b
+            for b in ((switch_path(v) or (v,))[0] for v in mapping.values())
+            if b not in obj.data.bones
+        )
         if missing:
             self.report(
                 {"ERROR"},
@@ -206,6 +211,7 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
             )
             return {"CANCELLED"}
         obj.mobility.bone_map.assign(mapping)
+        obj.mobility.bone_map.assign_controls(mapping)
         self.report({"INFO"}, "Loaded %d roles from %s" % (len(mapping), self.filepath))
         return {"FINISHED"}
 

@@ -6,7 +6,7 @@ import json
 
 import bpy
 
-from ..core.bonemap import ROLES
+from ..core.bonemap import CONTROL_ROLES, ROLES
 from .follow import describe_bound, describe_departure
 from .keys import RESULT_TAG
 from .library import refused_after
@@ -69,6 +69,13 @@ class MOBILITY_PT_bone_map(_ArmatureSubPanel, bpy.types.Panel):
         col = layout.column(align=True)
         for role in ROLES:
             col.prop_search(obj.mobility.bone_map, role, obj.data, "bones")
+        layout.label(text="Control rig (empty: Rigify's names)")
+        col = layout.column(align=True)
+        for role in CONTROL_ROLES:
+            if role.startswith("ik_switch"):
+                col.prop(obj.mobility.bone_map, role)
+            else:
+                col.prop_search(obj.mobility.bone_map, role, obj.data, "bones")
 
 
 class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):

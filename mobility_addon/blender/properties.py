@@ -17,7 +17,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.bonemap import REQUIRED_ROLES, ROLES
+from ..core.bonemap import CONTROL_ROLES, REQUIRED_ROLES, ROLES
 from .keys import RESULT_TAG
 
 
@@ -103,14 +103,36 @@ def _role_property(role: str) -> StringProperty:
     )
 
 
+def _control_property(role: str) -> StringProperty:
+    if role.startswith("ik_switch"):
+        what = 'the custom property switching that leg between IK and FK, as bone["property"] '
+        what += "(1 = FK)"
+    else:
+        what = "the control results key for the %s" % role_label(role).lower()
+    return StringProperty(
+        name=role_label(role),
+        description="On a control rig, %s; empty = Rigify's name when the rig has it" % what,
+    )
+
+
 class MOBILITY_PG_bone_map(bpy.types.PropertyGroup):
-    __annotations__ = {role: _role_property(role) for role in ROLES}
+    __annotations__ = {
+        **{role: _role_property(role) for role in ROLES},
+        **{role: _control_property(role) for role in CONTROL_ROLES},
+    }
 
     def as_dict(self) -> dict:
         return {r: getattr(self, r) for r in ROLES if getattr(self, r)}
 
+    def controls_dict(self) -> dict:
+        return {r: getattr(self, r) for r in CONTROL_ROLES if getattr(self, r)}
+
     def assign(self, mapping: dict) -> None:
         for r in ROLES:
+            setattr(self, r, mapping.get(r, ""))
+
+    def assign_controls(self, mapping: dict) -> None:
+        for r in CONTROL_ROLES:
             setattr(self, r, mapping.get(r, ""))
 
 

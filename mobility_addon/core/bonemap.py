@@ -26,6 +26,47 @@ OPTIONAL_ROLES = ("spine", "neck", "head") + tuple(
     "%s_%s" % (r, s) for s in SIDES for r in ("toe",) + ARM_ROLES
 )
 ROLES = REQUIRED_ROLES + OPTIONAL_ROLES
+# A control rig's controls, the bones results are keyed on (``blender.controls``), Rigify's by
+# default; an IK/FK switch is a custom property, as `bone["property"]` (1 = FK, as Rigify's).
+CONTROL_ROLES = (
+    "root",
+    "torso",
+    *("%s_%s" % (r, s) for s in SIDES for r in ("foot_ik", "pole", "ik_switch")),
+)
+RIGIFY_CONTROLS = {
+    "root": "root",
+    "torso": "torso",
+    **{"foot_ik_" + s: "foot_ik." + s.upper() for s in SIDES},
+    **{"pole_" + s: "thigh_ik_target." + s.upper() for s in SIDES},
+    **{"ik_switch_" + s: 'thigh_parent.%s["IK_FK"]' % s.upper() for s in SIDES},
+}
+# The deform role each control follows.
+CONTROL_FOLLOWS = {
+    "torso": "hips",
+    **{"foot_ik_" + s: "foot_" + s for s in SIDES},
+    **{"pole_" + s: "shin_" + s for s in SIDES},
+}
+_SWITCH = re.compile(r'^(?P<bone>[^\[]+)\["(?P<prop>[^"]+)"\]$')
+
+
+def switch_path(text: str) -> tuple[str, str] | None:
+    """(bone, property) of an IK/FK switch written `bone["property"]`, or None."""
+    m = _SWITCH.match(text.strip())
+    return (m.group("bone"), m.group("prop")) if m else None
+
+
+def resolve_controls(bone_names, user: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Control role -> bone (or switch path): the user's where set, else Rigify's name when
+    the rig has that bone."""
+    names = set(bone_names)
+    out = {}
+    for role in CONTROL_ROLES:
+        value = (user or {}).get(role) or RIGIFY_CONTROLS.get(role, "")
+        bone = (switch_path(value) or (value,))[0]
+        if value and bone in names:
+            out[role] = value
+    return out
+
 
 KEYWORDS = {
     "thigh": ("upleg", "thigh", "upperleg"),
@@ -252,8 +293,9 @@ def resolve_bone_map(
 
 
 def bone_map_to_json(bone_map: Mapping[str, str]) -> str:
+    roles = ROLES + tuple(r for r in CONTROL_ROLES if bone_map.get(r))
     return json.dumps(
-        {"mobility_bone_map": 1, "roles": {r: bone_map.get(r, "") for r in ROLES}}, indent=2
+        {"mobility_bone_map": 1, "roles": {r: bone_map.get(r, "") for r in roles}}, indent=2
     )
 
 
@@ -265,7 +307,7 @@ def bone_map_from_json(text: str) -> dict[str, str]:
         raise MobilityError("not a Mobility bone-map preset (%s)" % exc) from None
     if not isinstance(roles, dict):
         raise MobilityError("not a Mobility bone-map preset (its roles are not a mapping)")
-    unknown = sorted(set(roles) - set(ROLES))
+    unknown = sorted(set(roles) - set(ROLES) - set(CONTROL_ROLES))
     if unknown:
         raise MobilityError("bone-map preset has unknown roles: " + ", ".join(unknown))
     return {r: str(b) for r, b in roles.items() if b}
