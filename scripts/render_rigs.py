@@ -24,9 +24,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import rigs  # noqa: E402  (the tests' Rigify retarget)
 
 
-def render(scene, obj, package, frames: int, path: Path) -> Path:
-    analysis = importlib.import_module(package.__name__ + ".blender.analysis")
-    controller = analysis.build_controller(obj).controller
+def render(scene, obj, frames: int, path: Path) -> Path:
     names = [b.name for b in obj.data.bones]  # the twist segments of the legs too
     # the deform bones of the trunk, head and legs, each a capsule head to tail
     widths = {"DEF-spine": 0.07, "DEF-thigh": 0.06, "DEF-shin": 0.045, "DEF-foot": 0.035}
@@ -107,7 +105,7 @@ def main(argv=None) -> int:
         bpy.context.view_layer.objects.active = rig
         steps = importlib.import_module(package.__name__ + ".blender.steps")
         print(steps.generate_steps(rig, [(0.1, np.radians(25), 0.0)] * 3).describe())
-        print(render(bpy.context.scene, rig, package, args.frames, args.out.resolve()))
+        print(render(bpy.context.scene, rig, args.frames, args.out.resolve()))
     return 0
 
 

@@ -109,7 +109,7 @@ def test_object_carrier_leaves_nothing_behind_between_runs(addon, sample, bpy):
 
 
 def _hang_feet(bpy, obj, helper: bool):
-    """The feet re-hung, as a glTF robot's: from the hips, or (`helper`) from an ankle mount
+    """The feet re-hung, as a glTF robot's: from the hips, or (`helper`) from a socket
     bone under each shin; their keys rewritten so that they move exactly as before."""
     action = obj.animation_data.action
     frames = np.arange(round(action.frame_range[0]), round(action.frame_range[1]) + 1)
@@ -120,7 +120,7 @@ def _hang_feet(bpy, obj, helper: bool):
     for side, foot in zip(("Left", "Right"), feet, strict=True):
         parent = edit["Hips"]
         if helper:
-            parent = edit.new(side + "AnkleMount")
+            parent = edit.new(side + "LegSocket")
             parent.head, parent.tail = edit[foot].head, edit[foot].head + edit[foot].z_axis * 0.05
             parent.parent, parent.use_deform = edit[side + "Leg"], False
         edit[foot].use_connect = False
@@ -146,7 +146,7 @@ def _rotation_path(pb):
     )
 
 
-@pytest.mark.parametrize("helper", [False, True], ids=["from_the_hips", "from_a_mount"])
+@pytest.mark.parametrize("helper", [False, True], ids=["from_the_hips", "from_a_socket"])
 def test_feet_hanging_from_another_bone_work_as_they_are(addon, sample, bpy, helper):
     obj = sample("accad_walk.blend")
     feet = ["LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"]

@@ -254,6 +254,9 @@ def _eased_bodies(
     join_rot = end_rot @ np.swapaxes(basis_rot[0], -1, -2)
     join_residual = end_residual @ np.linalg.inv(residual[0])
     below_hips = [b for b in range(count) if b == hips or sk.is_ancestor(hips, b)]
+    # a foot hanging from another bone than its shin rides on the eased shin as captured
+    hung = [(ch.shin, ch.foot) for ch in c.chains if not sk.is_ancestor(ch.shin, ch.foot)]
+    below_feet = [b for b in range(count) if any(sk.is_ancestor(f, b) for _, f in hung)]
     out = []
     for i in range(min(frames, c.frame_count)):
         blend = 1.0 - smoothstep(i / frames)
@@ -269,6 +272,10 @@ def _eased_bodies(
                 world[b] = ground[i] @ (_partial_transform(join_residual, blend) @ residual[i])
             else:
                 world[b] = world[sk.parents[b]] @ local[b]
+        for shin, foot in hung:
+            world[foot] = world[shin] @ np.linalg.inv(c.world[i, shin]) @ c.world[i, foot]
+        for b in below_feet:
+            world[b] = world[sk.parents[b]] @ local[b]
         out.append(world)
     return np.array(out)
 
