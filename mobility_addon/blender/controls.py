@@ -6,7 +6,7 @@ matrices become a plain FK clip (each bone's basis taken relative to its nearest
 ancestor), so contacts, phases, cycles and maps see what the character does. A result is keyed
 on the controls the source action keys: each control that moves rigidly with one bone of that
 skeleton on every source frame (the IK foot control with the foot, the torso with the hips, a
-pole or IK chain root with the shin or thigh, an FK control in FK) is carried with the bone's
+pole or IK chain root with the leg's plane, an FK control in FK) is carried with the bone's
 new pose, and Blender turns those world poses into the control's own channels (visual keying,
 as Bake Action does); every other channel (pivots, IK/FK switches, controls that follow no
 bone) is copied from the source as the clip has it.
@@ -42,7 +42,9 @@ from . import compat, keys, markers, rig
 
 log = logging.getLogger(__name__)
 # A control follows a bone when their relative pose never changes by more than this over the
-# source frames (metres for a 0.9 m leg, and radians): numerical noise of the evaluation only.
+# source frames (metres for a 0.9 m leg, and radians): the noise of the rig's own mechanism
+# (Rigify's foot follows its control within 0.07 degrees); a bone the control only drives
+# partly (a twist segment) differs by degrees.
 RIGID_DISTANCE = 1e-3
 RIGID_ANGLE = np.radians(0.25)
 _TRANSFORMS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
@@ -533,7 +535,6 @@ def _visual_locals(obj, action, slot, frames, target: dict) -> dict:
     scene = bpy.context.scene
     ad = obj.animation_data
     before = ad.action, ad.action_slot, scene.frame_current
-    inverse_object = {}
     empties, constraints = {}, []
     out = {n: np.empty((len(frames), 4, 4)) for n in target}
     try:
