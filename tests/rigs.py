@@ -169,6 +169,13 @@ RIGIFY_TARGETS = {
     "thigh_ik.R": ("RightUpLeg", "COPY_ROTATION"),
 }
 
+# With Rigify's Pole Vector on, the knees follow pole controls, placed off the mocap knees.
+RIGIFY_POLE_TARGETS = {
+    **{k: v for k, v in RIGIFY_TARGETS.items() if not k.startswith("thigh_ik")},
+    "thigh_ik_target.L": ("LeftLeg", "COPY_LOCATION"),
+    "thigh_ik_target.R": ("RightLeg", "COPY_LOCATION"),
+}
+
 
 def _rest_world(obj, name):
     return np.array(obj.matrix_world) @ np.array(obj.data.bones[name].matrix_local)

@@ -268,6 +268,30 @@ def test_rigify_steps_plan_and_map_on_the_controls(addon, bpy, rigify_blend):
     assert_unchanged(before, source)
 
 
+def test_rigify_poles_carry_the_knees(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    first = obj.animation_data.action
+    obj.animation_data.action = None
+    for pb in obj.pose.bones:
+        pb.matrix_basis.identity()
+    for side in "LR":  # Pole Vector on: the knees follow the poles
+        obj.pose.bones["thigh_parent." + side]["pole_vector"] = True
+    rigs.retarget_walk(bpy, obj, WALK, rigs.RIGIFY_POLE_TARGETS, ("DEF-thigh.L", "DEF-thigh.R"))
+    bpy.data.actions.remove(first)
+    source = obj.animation_data.action
+    _stretch_free(bpy, addon, obj)
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    controls = _keyed_bones(source)
+    assert {"thigh_ik_target.L", "thigh_ik_target.R"} <= controls
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, stretch=0.2, turn=-25 * DEG)
+    assert _keyed_bones(result) == controls
+    path = 'pose.bones["thigh_ik_target.L"].location'
+    keyed = _curves(result)[path, 0].reshape(-1, 2)
+    was = source.layers[0].strips[0].channelbags[0].fcurves.find(path, index=0)
+    assert np.abs(keyed[:, 1] - [was.evaluate(f) for f in keyed[:, 0]]).max() > 0.05  # anew
+    _assert_rigify_legs(bpy, obj, result, fk)
+
+
 def test_a_hand_made_ik_rig_works_the_same_way(addon, bpy, ik_blend):
     obj = _open(bpy, ik_blend, "ik_rig")
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}

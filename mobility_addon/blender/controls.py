@@ -63,14 +63,16 @@ class ControlRig:
     notes: tuple[str, ...] = ()  # what the user should know (a foot control left unplanted)
 
     def anchors(self, world: np.ndarray) -> np.ndarray:
-        """(..., B + 4, 4, 4): the bones' world matrices (..., B, 4, 4), then per leg two
+        """(..., B + 6, 4, 4): the bones' world matrices (..., B, 4, 4), then per leg three
         frames in its plane, at the hip along the thigh and at the knee along the shin (X
-        across the plane, scaled as the bone's length): an IK chain's root or a pole keeps its
-        place in the leg's plane, whatever the deform bones' twist."""
+        across the plane, scaled as the bone's length: an IK chain's root keeps its place in
+        the leg's plane, whatever the deform bones' twist) and the knee's direction frame."""
         frames = []
         for thigh, shin, foot in self.legs:
             hip, knee, ankle = (world[..., b, :3, 3] for b in (thigh, shin, foot))
             normal = np.cross(knee - hip, ankle - knee)
+            straight = np.linalg.norm(normal, axis=-1, keepdims=True) < 1e-9
+            normal = np.where(straight, world[..., shin, :3, 0], normal)  # the shin's own X
             for bone, origin, tip in ((thigh, hip, knee), (shin, knee, ankle)):
                 y = _unit(tip - origin)
                 x = _unit(np.cross(y, normal))
@@ -81,7 +83,21 @@ class ControlRig:
                 m[..., :3, 2] = np.cross(x, y) * length
                 m[..., :3, 3], m[..., 3, 3] = origin, 1.0
                 frames.append(m)
+            # at the knee, Y the way it points off the hip-ankle line (Z across the plane):
+            # a pole kept at its average place here keeps the knee's plane
+            along = _unit(ankle - hip)
+            off = knee - hip - np.sum((knee - hip) * along, axis=-1)[..., None] * along
+            out = _unit(np.where(straight, np.cross(_unit(normal), along), off))
+            m = np.zeros(world.shape[:-3] + (4, 4))
+            m[..., :3, 0], m[..., :3, 1] = np.cross(out, _unit(normal)), out
+            m[..., :3, 2] = _unit(normal)
+            m[..., :3, 3], m[..., 3, 3] = knee, 1.0
+            frames.append(m)
         return np.concatenate([world, np.stack(frames, axis=-3)], axis=-3)
+
+    def pole_anchor(self, side: int) -> int:
+        """The anchor index of a leg's knee direction frame (``anchors``)."""
+        return len(self.bones) + 3 * side + 2
 
     def describe(self) -> str:
         return "control rig: %d controls follow the deform bones (%s)%s" % (
@@ -290,6 +306,19 @@ def _keyed_controls(obj, action, slot) -> list[str]:
     return out
 
 
+def _ik_poles(obj, shell: ControlRig, sk: Skeleton) -> dict:
+    """{pole bone: anchor} of the IK constraints that move each leg's bones (their pole
+    targets), on the leg's knee direction frame."""
+    out = {}
+    for k, (thigh, shin, foot) in enumerate(shell.legs):
+        for name in _drivers_of(obj, {sk.names[b] for b in (thigh, shin, foot)}):
+            for c in obj.pose.bones[name].constraints:
+                pole = getattr(c, "pole_subtarget", "") if c.type == "IK" else ""
+                if pole and c.pole_target == obj and pole in obj.pose.bones:
+                    out[pole] = shell.pole_anchor(k)
+    return out
+
+
 def _switch_value(obj, action, slot, path: str | None, frames) -> float:
     """The IK/FK switch (`bone["property"]`) over the clip: its keys' mean, else its value;
     0 (IK) when there is none."""
@@ -372,15 +401,22 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     anchors = shell.anchors(bone_world)
     size = leg_length(bone_world, sk, bone_map) / REFERENCE_LEG
     mapped = resolve_controls(obj.data.bones.keys(), obj.mobility.bone_map.controls_dict())
-    prefer = {}
-    for role, follows in CONTROL_FOLLOWS.items():
-        if role in mapped:
-            side = SIDES.index(role[-1]) if role[-1] in SIDES else 0
-            knee = len(sk.names) + 2 * side + 1  # the leg's plane at the knee (``anchors``)
-            prefer[mapped[role]] = knee if role.startswith("pole") else sk.index(bone_map[follows])
+    prefer = {
+        mapped[role]: sk.index(bone_map[follows])
+        for role, follows in CONTROL_FOLLOWS.items()
+        if role in mapped and not role.startswith("pole")
+    }
+    # A pole only sets the knee's plane: kept at its average place off the knee, in the plane.
+    poles = {mapped["pole_" + s]: shell.pole_anchor(k) for k, s in enumerate(SIDES) if
+             "pole_" + s in mapped} | _ik_poles(obj, shell, sk)  # fmt: skip
     inverse = np.linalg.inv(anchors)
     followers, copied = {}, []
     for c in controls:
+        if c in poles:
+            offset = (inverse[:, poles[c]] @ control_world[c]).mean(axis=0)
+            offset[:3, :3] = decompose(offset)[1]
+            followers[c] = (poles[c], offset)
+            continue
         found = _follow(anchors, inverse, control_world[c], size, prefer.get(c))
         if found is None:
             copied.append(c)
