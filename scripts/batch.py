@@ -1,7 +1,8 @@
 """Analyse a folder of clips: every .bvh, .fbx, .glb/.gltf and .blend (each armature action of a
-.blend is a clip), with worker processes, resumable, one clip's failure never stopping the rest.
+.blend, FBX or glTF is a clip; --action NAME_OR_GLOB keeps those it matches), with worker
+processes, resumable, one clip's failure never stopping the rest.
 
-    python scripts/mobility_cli.py batch DIR --out OUT [--maps planar,...] [--jobs N]
+    python scripts/mobility_cli.py batch DIR --out OUT [--maps planar,...] [--jobs N] [--action G]
     python scripts/batch.py manifest DIR --out OUT [...]   list the clips (OUT/manifest.json)
     python scripts/batch.py clips --out OUT [--indices 1-10] [--jobs N]   run (some of) them
     python scripts/batch.py merge --out OUT                OUT/library.json and OUT/report.html
@@ -26,8 +27,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
 import hashlib
 import json
+import math
 import os
 import re
 import selectors
@@ -35,7 +38,6 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 import traceback
 from collections import deque
 from dataclasses import asdict
@@ -46,15 +48,13 @@ SCRIPT = Path(__file__).resolve()
 SUFFIXES = (".bvh", ".fbx", ".glb", ".gltf", ".blend")
 MAP_KINDS = ("planar", "orientation", "volume")
 MANIFEST, DONE, RESULT, LOG = "manifest.json", "done.json", "analysis.json", "batch.log"
+LOCK = ".batch.lock"  # held by the batch writing to OUT (out_lock)
 FINISHED = ("ok", "refused")  # records a rerun keeps; "failed" is tried again
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 TAG = "@mobility "  # marks the worker's answers on its channel
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
-
-
-def addon_version() -> str:
-    return tomllib.loads((ROOT / "blender_manifest.toml").read_text(encoding="utf-8"))["version"]
+from mobility_addon.core.version import addon_version  # noqa: E402
 
 
 def file_hash(path: Path) -> str:
@@ -118,6 +118,52 @@ def blend_actions(path: Path) -> list[str]:
     return armature_actions()
 
 
+def imported_actions(path: Path) -> list[str]:
+    """The armature actions an FBX or glTF file holds (a game asset's Idle, Walk, Run ...), as
+    Blender's importer makes them; none for a file it cannot read (its one clip then fails with
+    the importer's message)."""
+    import bpy
+
+    enable_importers()
+    try:
+        with quiet():
+            bpy.ops.wm.read_homefile(use_empty=True)
+            import_file(path)
+    except ClipImportError:
+        return []
+    return armature_actions()
+
+
+def enable_importers() -> None:
+    import bpy
+
+    for module, op in (("io_scene_fbx", "fbx"), ("io_scene_gltf2", "gltf")):
+        if not hasattr(bpy.ops.import_scene, op):
+            bpy.ops.preferences.addon_enable(module=module)
+
+
+def import_file(path: Path) -> None:
+    """A .bvh, .fbx or .glb/.gltf into the open (empty) file with Blender's own importer."""
+    import bpy
+
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        options = {"update_scene_fps": True, "update_scene_duration": True}
+        imported(bpy.ops.import_anim.bvh, str(path), "BVH", **options)
+    elif suffix == ".fbx":
+        imported(bpy.ops.import_scene.fbx, str(path), "FBX")
+    else:
+        imported(bpy.ops.import_scene.gltf, str(path), "glTF")
+
+
+def matching(name: str | None, path: Path, pattern: str | None) -> bool:
+    """Whether a clip is one `pattern` (--action: a name or glob) asks for; a BVH's one action
+    is named after its file, as Blender's importer names it."""
+    if not pattern:
+        return True
+    return fnmatch.fnmatchcase(name if name is not None else path.stem, pattern)
+
+
 @contextlib.contextmanager
 def quiet():
     """Blender's own lines (on file descriptors 1 and 2) dropped."""
@@ -136,18 +182,27 @@ def quiet():
         os.close(null)
 
 
-def make_manifest(folder: Path, out: Path, settings: dict) -> dict:
-    """Every clip under `folder` with its input hash; written to OUT/manifest.json. Leftovers
-    of killed runs (temporary names) are removed: the manifest step runs before any clip."""
+def make_manifest(folder: Path, out: Path, settings: dict, action: str | None = None) -> dict:
+    """Every clip under `folder` with its input hash; written to OUT/manifest.json. Each armature
+    action of a .blend, FBX or glTF is a clip (those that do not walk are refused when
+    analysed, saying why); `action` (a name or glob) keeps those it matches. Leftovers of killed
+    runs (temporary names) are removed: the manifest step runs before any clip."""
     clips, seen = [], set()
     for path in input_files(folder, out):
         rel = path.relative_to(folder).as_posix()
         sha = file_hash(path)
+        suffix = path.suffix.lower()
         actions = [None]
-        if path.suffix.lower() == ".blend":
+        if suffix == ".blend":
             actions = blend_actions(path) or [None]
-        for action in actions:
-            cid = clip_id(rel, action)
+        elif suffix in (".fbx", ".glb", ".gltf"):
+            actions = imported_actions(path) or [None]
+        # a .blend's clips are named by their action; an import's when it holds several
+        named = suffix == ".blend" or len(actions) > 1
+        for name in actions:
+            if not matching(name, path, action):
+                continue
+            cid = clip_id(rel, name if named else None)
             while cid in seen:
                 cid += "_"
             seen.add(cid)
@@ -156,13 +211,14 @@ def make_manifest(folder: Path, out: Path, settings: dict) -> dict:
                     "id": cid,
                     "path": str(path.resolve()),
                     "source": rel,
-                    "action": action,
+                    "action": name,
                     "sha256": sha,
                 }
             )
     manifest = {
         "folder": str(folder.resolve()),
         "settings": settings,
+        "action": action,
         "addon_version": addon_version(),
         "clips": clips,
     }
@@ -259,18 +315,13 @@ def load_clip(clip: dict):
         bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
     else:
         bpy.ops.wm.read_homefile(use_empty=True)
-        if suffix == ".bvh":
-            bpy.ops.import_anim.bvh(
-                filepath=path, update_scene_fps=True, update_scene_duration=True
-            )
-        elif suffix == ".fbx":
-            bpy.ops.import_scene.fbx(filepath=path)
-        else:
-            bpy.ops.import_scene.gltf(filepath=path)
+        import_file(Path(path))
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     action = bpy.data.actions.get(clip["action"]) if clip["action"] else None
     if suffix == ".blend" and action is None:
         raise MobilityError("no armature action in this file")
+    if clip["action"] and action is None:
+        raise MobilityError("the file has no action '%s' any more" % clip["action"])
     if action is not None:
         armatures = [o for o in armatures if keys_bones(action, o)]
     else:
@@ -284,6 +335,26 @@ def load_clip(clip: dict):
         obj.mobility.action = action
     bpy.context.view_layer.objects.active = obj
     return obj
+
+
+class ClipImportError(Exception):
+    """An importer could not read a clip's file (one line, without the importer's traceback)."""
+
+
+def imported(operator, path: str, what: str, **options) -> None:
+    """Run a Blender importer on `path`; its failure as one line: the exception that ended its
+    traceback (a truncated .bvh), else its own report."""
+    try:
+        operator(filepath=path, **options)
+    except RuntimeError as exc:
+        lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+        lines = [x for x in lines if not x.startswith("Location:")]
+        said = lines[-1] if "Traceback" in str(exc) and lines else one_line(exc)
+        empty = " (the file is empty)" if Path(path).stat().st_size == 0 else ""
+        raise ClipImportError(
+            "the %s importer cannot read %s%s: %s"
+            % (what, Path(path).name, empty, said.removeprefix("Error: "))
+        ) from None
 
 
 def keys_bones(action, obj) -> bool:
@@ -317,6 +388,7 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
     times = record["timings_s"]
     t = time.perf_counter()
     obj = load_clip(clip)
+    record["action"] = analysis.source_action(obj)[0].name  # the action analysed, by name
     times["load"] = time.perf_counter() - t
     t = time.perf_counter()
     result = analysis.analyze_object(obj)
@@ -405,6 +477,8 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
         analyse_clip(clip, manifest["settings"], staging, record)
     except MobilityError as exc:
         record.update(status="refused", message=one_line(exc))
+    except ClipImportError as exc:
+        record["message"] = str(exc)
     except Exception as exc:  # an importer's or the analysis's error: recorded, batch goes on
         record["message"] = "%s: %s" % (type(exc).__name__, one_line(exc))
         traceback.print_exc()
@@ -428,9 +502,7 @@ def worker_main() -> int:
     import mobility_addon
 
     bpy.ops.wm.read_factory_settings(use_empty=True)  # no user add-ons beside this repo's
-    for module, op in (("io_scene_fbx", "fbx"), ("io_scene_gltf2", "gltf")):
-        if not hasattr(bpy.ops.import_scene, op):
-            bpy.ops.preferences.addon_enable(module=module)
+    enable_importers()
     mobility_addon.register()
     channel.write(TAG + json.dumps({"ready": True}) + "\n")
     try:
@@ -542,6 +614,8 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
     """Run the manifest's clips (1-based `indices`, default all) that are not done, with `jobs`
     workers (0: one per core). Returns {"records": [...], "startup_s": [...]}, start-up = from
     starting a worker process to its first readiness for a clip."""
+    if jobs < 0:
+        raise ValueError("--jobs must be 0 (one per core) or more worker processes (got %d)" % jobs)
     manifest = read_manifest(out)
     clips = manifest["clips"]
     chosen = [clips[i - 1] for i in indices if 1 <= i <= len(clips)] if indices else clips
@@ -666,8 +740,9 @@ def settings_of(args) -> dict:
     unknown = sorted(set(maps) - set(MAP_KINDS))
     if unknown:
         raise ValueError("unknown map kind %s; use %s" % (", ".join(unknown), ",".join(MAP_KINDS)))
-    if args.cell < 0:
-        raise ValueError("--cell must be >= 0")
+    if not math.isfinite(args.cell) or args.cell < 0:
+        raise ValueError("--cell must be a number of metres >= 0, 0 for the clip's own (got %s)"
+                         % args.cell)  # fmt: skip
     return {"maps": maps, "cell": args.cell, "save_blends": args.save_blends}
 
 
@@ -692,6 +767,12 @@ def add_options(p: argparse.ArgumentParser) -> None:
         metavar="yes|no",
         help="save each analysed clip's .blend (with its maps)",
     )
+    p.add_argument(
+        "--action",
+        metavar="NAME_OR_GLOB",
+        help="only the actions this name or pattern matches (case-sensitive; a BVH's action is "
+        "its file name without .bvh); default: every armature action of every file",
+    )
 
 
 def parse_indices(text: str) -> list[int]:
@@ -703,11 +784,56 @@ def parse_indices(text: str) -> list[int]:
     return found
 
 
+@contextlib.contextmanager
+def out_lock(out: Path):
+    """OUT held by this batch for the duration: a second batch on the same folder is refused
+    with the first's pid (the lock goes with the process, however it ends)."""
+    out.mkdir(parents=True, exist_ok=True)
+    f = (out / LOCK).open("a+", encoding="utf-8")
+    f.seek(0)  # Windows locks bytes from the position: every batch locks the first one
+    try:
+        if os.name == "nt":
+            import msvcrt
+
+            msvcrt.locking(f.fileno(), msvcrt.LK_NBLCK, 1)
+        else:
+            import fcntl
+
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        pid = "?"
+        with contextlib.suppress(OSError):  # Windows refuses to read a locked byte
+            f.seek(0)
+            pid = f.read().strip() or "?"
+        f.close()
+        raise RuntimeError(
+            "another batch (pid %s) is writing to %s; wait for it to end or give another --out"
+            % (pid, out)
+        ) from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    try:
+        yield
+    finally:
+        f.close()
+
+
 def run_batch(args, echo=print) -> int:
-    """manifest, clips, merge: what ``mobility_cli.py batch`` does."""
+    """manifest, clips, merge: what ``mobility_cli.py batch`` does, holding OUT."""
     if not args.folder.is_dir():
         raise FileNotFoundError("no such folder: %s" % args.folder)
-    manifest = make_manifest(args.folder, args.out, settings_of(args))
+    settings = settings_of(args)
+    if args.jobs < 0:
+        raise ValueError("--jobs must be 0 (one per core) or more worker processes (got %d)"
+                         % args.jobs)  # fmt: skip
+    with out_lock(args.out):
+        return _run_batch(args, settings, echo)
+
+
+def _run_batch(args, settings: dict, echo) -> int:
+    manifest = make_manifest(args.folder, args.out, settings, args.action)
     echo("%d clips in %s" % (len(manifest["clips"]), args.folder))
     result = run_clips(args.out, jobs=args.jobs, echo=echo)
     library_path, report_path = merge(args.out)
@@ -737,7 +863,8 @@ def main(argv: list[str]) -> int:
     if args.step == "worker":
         return worker_main()
     if args.step == "manifest":
-        manifest = make_manifest(args.folder, args.out, settings_of(args))
+        with out_lock(args.out):
+            manifest = make_manifest(args.folder, args.out, settings_of(args), args.action)
         count = len(manifest["clips"])
         print("%d clips in %s" % (count, args.folder))
         if args.max_clips and count > args.max_clips:
@@ -746,10 +873,13 @@ def main(argv: list[str]) -> int:
                 file=sys.stderr,
             )
             return 1
-    elif args.step == "clips":
+    elif args.step == "clips":  # a farm runs chunks of clips at once: they only check OUT
+        with out_lock(args.out):
+            pass
         run_clips(args.out, parse_indices(args.indices), args.jobs)
     else:
-        print("wrote %s and %s" % merge(args.out))
+        with out_lock(args.out):
+            print("wrote %s and %s" % merge(args.out))
     return 0
 
 

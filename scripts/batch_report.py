@@ -9,6 +9,7 @@ from html import escape
 COLUMNS = (
     "Clip",
     "Source",
+    "Action",
     "Status",
     "Kind",
     "Controllers",
@@ -26,7 +27,7 @@ COLUMNS = (
 STYLE = """body{font:14px sans-serif;margin:1.5em}table{border-collapse:collapse}
 td,th{border:1px solid #ccc;padding:3px 6px;text-align:left;vertical-align:middle}
 tr.refused td{background:#fff4d6}tr.failed td,tr.not-done td{background:#fde2e2}
-img{width:96px;image-rendering:pixelated}"""
+img{width:240px}"""
 
 
 def _seconds(record: dict, name: str) -> str:
@@ -47,6 +48,7 @@ def _cells(r: dict) -> list[str]:
     return [
         escape(r["clip"]),
         escape(r["source"]),
+        escape(r.get("action") or ""),
         escape(r["status"]),
         escape(r.get("kind", "")),
         ", ".join("%s %d-%d" % (c["kind"], *c["frames"]) for c in controllers),

@@ -5,22 +5,26 @@
 
 Subcommands: analyze, deform, step-to, plan-to, follow, door, root-motion, steps, coverage, steer,
 batch (a folder of clips, see scripts/batch.py) (see --help of each). Common options: --object
-NAME, --action NAME (the clip), --controller cycle|start|stop|step, --contact-height M,
+NAME, --action NAME_OR_GLOB (the clip), --range START END (its cycle's frames), --controller
+cycle|start|stop|step, --contact-height M,
 --contact-speed M/S, --root-motion object|hips|root-bone (in-place clips), --json OUT.json (the
 result), --save OUT.blend (the file with the new data).
 
-Errors exit non-zero with one line on stderr.
+Errors exit 1 with one line on stderr. A bake whose leg IK falls short of the feet's targets
+(beyond the IK tolerance) is kept and saved, and exits 3 with a 'mobility: warning:' line.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
+import glob
 import importlib
 import io
 import json
+import logging
 import math
-import re
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -67,19 +71,13 @@ def pick_armature(name: str | None):
     return armatures[0]
 
 
-def prepared_armature(args):
+def prepared_armature(args, package):
     """The armature, with the clip and analysis settings the command line gives."""
     obj = pick_armature(args.object)
     if obj.type != "ARMATURE":
         raise LookupError("'%s' is a %s, not an armature" % (obj.name, obj.type.lower()))
     if args.action:
-        action = bpy.data.actions.get(args.action)
-        if action is None:
-            raise LookupError(
-                "no action named '%s'; the file has %s"
-                % (args.action, ", ".join(sorted(a.name for a in bpy.data.actions)) or "none")
-            )
-        obj.mobility.action = action
+        obj.mobility.action = named_action(package, args.action)
     for name in ("contact_height", "contact_speed"):
         value = getattr(args, name)
         if value is not None:
@@ -91,6 +89,46 @@ def prepared_armature(args):
     if args.controller:
         obj.mobility.controller = args.controller.upper()
     return obj
+
+
+def named_action(package, pattern: str):
+    """The action called `pattern`, else the one action whose name matches it as a glob
+    (``*``, ``?``, ``[...]``, case-sensitive), leaving out our results."""
+    found = bpy.data.actions.get(pattern)
+    if found is not None:
+        return found
+    result = _module(package, "blender.keys").RESULT_TAG  # our results are not clips
+    clips = sorted(a.name for a in bpy.data.actions if result not in a)
+    matches = fnmatch.filter(clips, pattern) if glob.has_magic(pattern) else []
+    if len(matches) == 1:
+        return bpy.data.actions[matches[0]]
+    if matches:
+        raise LookupError(
+            "%d actions match '%s' (%s); give one name or a narrower pattern"
+            % (len(matches), pattern, ", ".join(matches))
+        )
+    raise LookupError(
+        "no action named '%s'; the file has %s" % (pattern, ", ".join(clips) or "none")
+    )
+
+
+def set_range(package, obj, first: float, last: float) -> None:
+    """The cycle's frames, as the user sets them in the panel: the clip's manual frame range."""
+    if not all(math.isfinite(f) and f == int(f) for f in (first, last)):
+        raise ValueError("--range takes two whole frame numbers")
+    action = _module(package, "blender.analysis").source_action(obj)[0]
+    keyed = action.curve_frame_range
+    if not keyed[0] <= first < last <= keyed[1]:
+        raise ValueError(
+            "--range %g %g is not within '%s''s keyed frames %d-%d (START < END)"
+            % (first, last, action.name, round(keyed[0]), round(keyed[1]))
+        )
+    action.use_frame_range = True
+    for _ in range(2):  # each setter clamps against the other's current value
+        action.frame_start, action.frame_end = first, last
+    markers = _module(package, "blender.markers")
+    if markers.AUTO_RANGE in action:  # the user's range now, not the one analysis set
+        del action[markers.AUTO_RANGE]
 
 
 def _module(package, name):
@@ -128,13 +166,13 @@ def _deform_report(result) -> dict:
 def cmd_deform(args, package, obj) -> dict:
     deform = _module(package, "blender.deform")
     settings = deform.DeformSettings(
-        args.stretch,
-        math.radians(args.turn),
-        math.radians(args.orientation),
-        args.keep_speed,
-        not args.no_fix_feet,
-        args.lock_plants,
-        args.lean,
+        stretch=args.stretch,
+        turn=math.radians(args.turn),
+        orientation=math.radians(args.orientation),
+        keep_speed=args.keep_speed,
+        fix_feet=not args.no_fix_feet,
+        lock_plants=args.lock_plants,
+        lean=args.lean,
     )
     return _deform_report(deform.deform_object(obj, settings))
 
@@ -172,6 +210,8 @@ def cmd_plan_to(args, package, obj) -> dict:
         "library_controllers": result.library_size,
         "miss_m": result.miss[0],
         "miss_deg": math.degrees(result.miss[1]),
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
     }
 
 
@@ -200,10 +240,14 @@ def cmd_follow(args, package, obj) -> dict:
         "mean_gap_m": result.mean_gap,
         "max_gap_m": result.max_gap,
         "departures": [follow.departure_dict(d) for d in result.departures],
+        "max_shortfall_m": result.max_shortfall,
+        "shortfall_frames": result.shortfall_frames,
     }
 
 
 def cmd_door(args, package, obj) -> dict:
+    if args.seed < 0:
+        raise ValueError("--seed must be a whole number >= 0 (got %d)" % args.seed)
     objects = []
     for label in ("door", "handle", "goal"):
         name = getattr(args, label)
@@ -320,10 +364,13 @@ def cmd_steer(args, package, obj) -> dict:
         obj, steering.parse_keys(args.keys), args.frames, settings, chain=chain
     )
     print(result.describe())
+    for line in result.refusal_lines():
+        print(line)
     return {
         "action": result.action.name,
         "frames": result.frames,
         "keys": result.action["mobility_keys"],
+        "refused": [{"frame": f, "key": k, "reason": why} for f, k, why in result.refused],
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
     }
@@ -337,12 +384,18 @@ def placement_arguments(sub) -> None:
         type=float,
         nargs=3,
         metavar=("FORWARD", "RIGHT", "FACING"),
-        help="metres forward, metres right, degrees left of the start facing",
+        help="metres forward, metres right, degrees left, from where the result starts: the "
+        "cycle's first frame for step-to, the character on the clip's first frame for plan-to",
     )
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mobility_cli", description="Mobility Controllers CLI")
+    p.add_argument(
+        "--verbose",
+        action="store_true",
+        help="log what the add-on does to stderr (before the command)",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     a = sub.add_parser("analyze", help="map the legs, find contacts, phases and the cycle")
     a.add_argument(
@@ -430,7 +483,20 @@ def parser() -> argparse.ArgumentParser:
         )
     for s in sub.choices.values():
         s.add_argument("--object", help="armature object (default: the active or only armature)")
-        s.add_argument("--action", help="the clip to use (default: the armature's assigned action)")
+        s.add_argument(
+            "--action",
+            metavar="NAME_OR_GLOB",
+            help="the clip to use, by name or a pattern one action matches (default: the "
+            "armature's assigned action)",
+        )
+        s.add_argument(
+            "--range",
+            type=float,
+            nargs=2,
+            metavar=("START", "END"),
+            help="the cycle's first and last frame (the clip's manual frame range, as the panel "
+            "sets it; default: the one Analyse chooses)",
+        )
         s.add_argument(
             "--controller",
             choices=["cycle", "start", "stop", "step"],
@@ -458,6 +524,7 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("batch", help="analyse every clip under a folder, resumable")
     batch.add_options(b)
     b.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
+    p.subcommands = sub.choices  # for joined_negatives
     return p
 
 
@@ -475,17 +542,37 @@ COMMANDS = {
 }
 
 
-NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+# Exit status of a bake that succeeded (its result printed and saved) whose legs fell short of
+# their targets by more than the IK tolerance: 1 is an error, 0 a clean result.
+WARNING_STATUS = 3
 
 
-def joined_negatives(argv: list[str]) -> list[str]:
-    """`--stretch -1e9` as `--stretch=-1e9`: argparse takes '-1e9' for an option otherwise."""
-    out = []
-    for arg in argv:
-        if out and out[-1].startswith("--") and "=" not in out[-1] and NUMBER.match(arg):
-            out[-1] += "=" + arg
-        else:
-            out.append(arg)
+def joined_negatives(argv: list[str], p: argparse.ArgumentParser) -> list[str]:
+    """Values that start with a minus sign kept as values (argparse takes '-1e9', '-1:UP' or
+    '-Rig' for an option): `--stretch -1e9` as `--stretch=-1e9`, and each of the values of an
+    option that takes several (`--placement -3 0 180`) with a space before it, which argparse
+    leaves to the option and float() ignores."""
+    counts = {}  # option -> how many values it takes (0: a flag, or a list of choices)
+    # the subcommand: the first argument that is one (the CLI's own options, --verbose, before it)
+    command = next((p.subcommands[a] for a in argv if a in p.subcommands), None)
+    for action in command._actions if command else ():
+        n = action.nargs
+        n = 1 if n is None else n if isinstance(n, int) else 0
+        counts.update(dict.fromkeys(action.option_strings, n))
+    out, i = [], 0
+    while i < len(argv):
+        out.append(argv[i])
+        n = counts.get(argv[i], 0)
+        i += 1
+        if n == 1 and i < len(argv) and argv[i].startswith("-") and argv[i] not in counts:
+            out[-1] += "=" + argv[i]
+            i += 1
+            continue
+        for _ in range(n if n > 1 else 0):
+            if i >= len(argv) or argv[i] in counts:
+                break
+            out.append(" " + argv[i] if argv[i].startswith("-") else argv[i])
+            i += 1
     return out
 
 
@@ -509,7 +596,10 @@ def save_results(args, result) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    args = parser().parse_args(joined_negatives(argv))
+    p = parser()
+    args = p.parse_args(joined_negatives(argv, p))
+    if args.verbose:  # the add-on's loggers are quiet until a handler is configured
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="mobility: %(message)s")
     if args.command == "batch":  # no single armature: progress is printed as it goes
         try:
             return batch.run_batch(args)
@@ -523,7 +613,9 @@ def main(argv: list[str]) -> int:
                 raise FileNotFoundError("no such .blend: %s" % args.blend)
             bpy.ops.wm.open_mainfile(filepath=str(args.blend))
         with addon_package() as package, contextlib.redirect_stdout(shown):
-            obj = prepared_armature(args)
+            obj = prepared_armature(args, package)
+            if args.range:
+                set_range(package, obj, *args.range)
             result = COMMANDS[args.command](args, package, obj)
             lines = save_results(args, result)
     except Exception as exc:  # one clear line for any failure, the CLI's contract
@@ -532,6 +624,18 @@ def main(argv: list[str]) -> int:
     print(shown.getvalue(), end="")  # the result only once everything has succeeded
     for line in lines:
         print(line)
+    if result.get("shortfall_frames"):  # baked and saved, but the feet miss their targets
+        print(
+            "mobility: warning: the leg IK falls short of the feet's targets by up to %.1f mm "
+            "on %d frame%s; the feet float or slide there"
+            % (
+                1000 * result["max_shortfall_m"],
+                result["shortfall_frames"],
+                "" if result["shortfall_frames"] == 1 else "s",
+            ),
+            file=sys.stderr,
+        )
+        return WARNING_STATUS
     return 0
 
 

@@ -59,8 +59,13 @@ def test_deform_step_to_and_steps_save_their_results(tmp_path):
     for name, args in runs.items():
         out, saved = tmp_path / (name + ".json"), tmp_path / (name + ".blend")
         proc = run_cli(*args, "--json", str(out), "--save", str(saved))
-        assert proc.returncode == 0, proc.stderr
         data = json.loads(out.read_text())
+        # saved either way; a leg falling short of its target (this deform: 5 mm on 2 frames)
+        # exits 3 with one warning line
+        short = data["shortfall_frames"] > 0
+        assert proc.returncode == (3 if short else 0), proc.stderr
+        warned = [line for line in proc.stderr.splitlines() if line.startswith("mobility: warn")]
+        assert len(warned) == short
         assert data["action"].startswith("ACCAD_Walk [")
         bpy.ops.wm.open_mainfile(filepath=str(saved))
         assert data["action"] in bpy.data.actions
@@ -91,3 +96,16 @@ def test_coverage_writes_the_map_files(tmp_path):
     assert data["planar"]["object"] == "ACCAD_SidestepLeft Map Planar"
     assert sorted(p.suffix for p in out.iterdir()) == [".json", ".npz", ".png"]
     assert "fully valid" in data["planar"]["summary"]
+
+
+@pytest.mark.blender
+def test_verbose_logs_what_the_addon_did_to_stderr():
+    walk = str(SAMPLES / "accad_walk.blend")
+    quiet = run_cli("steps", "--blend", walk, "--count", "2")
+    loud = run_cli("--verbose", "steps", "--blend", walk, "--count", "2")
+    assert quiet.returncode == loud.returncode == 0, loud.stderr
+    assert "mobility: " not in quiet.stderr
+    logged = [line for line in loud.stderr.splitlines() if line.startswith("mobility: ")]
+    assert any("schedule" in line for line in logged), loud.stderr  # steps' own log line
+    # the result is the same, only stderr says more (Blender's timed file-read line aside)
+    assert loud.stdout.splitlines()[1:] == quiet.stdout.splitlines()[1:]

@@ -6,6 +6,9 @@ import contextlib
 import io
 import json
 import math
+import os
+import re
+import time
 
 import numpy as np
 import pytest
@@ -110,6 +113,71 @@ def test_one_action_on_two_armatures_keeps_both_results(addon, sample, bpy):
     assert result_a.name in bpy.data.actions and a.animation_data.action == result_a
     assert result_b != result_a and result_b["mobility_object"] == b.name
     assert result_a["mobility_parameters"]["stretch"] == pytest.approx(0.2)
+
+
+def goal_at(bpy, addon, obj, forward, right, facing_deg=0.0, name="Goal"):
+    """An Empty at a placement in the clip's start frame (facing its +Y)."""
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    world = controller.trajectory.matrices()[0] @ np.array([right, forward, 0.0, 1.0])
+    goal = bpy.data.objects.new(name, None)
+    bpy.context.scene.collection.objects.link(goal)
+    goal.location = (world[0], world[1], 0.0)
+    goal.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + facing_deg * DEG)
+    bpy.context.view_layer.update()
+    return goal
+
+
+def test_every_result_survives_a_save_whatever_is_assigned(addon, sample, bpy, tmp_path):
+    """Deform, Step to Target, Steps, Plan to Target, save, reopen: the source and every result
+    are there with their keys (only the last is assigned), each under its own name."""
+    obj = open_walk(sample)
+    armature = obj.name
+    goal_at(bpy, addon, obj, 1.5, 0.2)
+    assert bpy.ops.mobility.deform_clip(stretch=0.2) == {"FINISHED"}
+    assert bpy.ops.mobility.step_to_target(target="Goal") == {"FINISHED"}
+    assert bpy.ops.mobility.generate_steps(count=2) == {"FINISHED"}
+    assert bpy.ops.mobility.plan_to_target(target="Goal") == {"FINISHED"}
+    names = ["ACCAD_Walk", "ACCAD_Walk [deformed]", "ACCAD_Walk [plan]"]
+    names += ["ACCAD_Walk [step to target]", "ACCAD_Walk [steps]"]
+    before = scene_state(bpy)[0]
+    assert sorted(before) == names  # Step to Target did not replace Deform's result
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert scene_state(bpy)[0] == before
+    assert bpy.data.objects[armature].animation_data.action.name == "ACCAD_Walk [plan]"
+    deformed = bpy.data.actions["ACCAD_Walk [deformed]"]
+    assert deformed["mobility_parameters"]["stretch"] == pytest.approx(0.2)
+    assert all(bpy.data.actions[n].use_fake_user for n in names[1:])
+    assert not bpy.data.actions["ACCAD_Walk"].use_fake_user  # the user's own is left as it was
+
+
+def test_a_renamed_armature_keeps_one_result(addon, sample, bpy):
+    obj = open_walk(sample)
+    assert bpy.ops.mobility.deform_clip(stretch=0.2) == {"FINISHED"}
+    obj.name = "Walker"
+    assert bpy.ops.mobility.deform_clip(turn=10 * DEG) == {"FINISHED"}
+    assert sorted(a.name for a in bpy.data.actions) == ["ACCAD_Walk", "ACCAD_Walk [deformed]"]
+    result = obj.animation_data.action
+    assert result["mobility_object"] == "Walker"
+    assert result["mobility_parameters"]["turn"] == pytest.approx(10 * DEG)
+    # renamed with its source assigned again: the result is still the armature's
+    obj.animation_data.action = bpy.data.actions["ACCAD_Walk"]
+    obj.name = "Strider"
+    assert bpy.ops.mobility.deform_clip(turn=-10 * DEG) == {"FINISHED"}
+    assert sorted(a.name for a in bpy.data.actions) == ["ACCAD_Walk", "ACCAD_Walk [deformed]"]
+    assert all(a.users for a in bpy.data.actions)
+
+
+def test_a_deleted_armature_is_not_kept_by_its_results(addon, sample, bpy, tmp_path):
+    obj = open_walk(sample)
+    bpy.ops.mobility.deform_clip(stretch=0.2)
+    bpy.data.objects.remove(obj)
+    path = tmp_path / "deleted.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert not [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert "ACCAD_Walk [deformed]" in bpy.data.actions  # the result is kept, for reuse
 
 
 def test_a_map_whose_folder_cannot_be_written_leaves_nothing(addon, sample, bpy, tmp_path):
@@ -433,3 +501,412 @@ def test_operators_run_twice_leave_one_result_each(addon, sample, bpy):
     assert len({o["mobility_map"] for o in maps}) == 1 and len(bpy.data.meshes) == len(
         [o for o in maps if o.type == "MESH"]
     )
+
+
+# --- library files ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def good_library(addon, tmp_path_factory):
+    """A library.json of the walk's cycle exported by the add-on, and its parsed JSON."""
+    import bpy
+
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    bpy.context.view_layer.objects.active = bpy.data.objects["ACCAD_Walk"]
+    bpy.ops.mobility.analyze_clip()
+    bpy.ops.mobility.library_add()
+    path = tmp_path_factory.mktemp("library") / "lib" / "library.json"
+    assert bpy.ops.mobility.library_export(filepath=str(path)) == {"FINISHED"}
+    return path, json.loads(path.read_text())
+
+
+def library_rows(bpy):
+    return [(e.name, e.step_count, e.frame_start, e.frame_end, len(e["dark_blue"]))
+            for e in bpy.context.scene.mobility_library.entries]  # fmt: skip
+
+
+def with_library(bpy, good_library):
+    """The walk open with the good library imported."""
+    bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "accad_walk.blend"))
+    bpy.context.view_layer.objects.active = bpy.data.objects["ACCAD_Walk"]
+    assert bpy.ops.mobility.library_import(filepath=str(good_library[0])) == {"FINISHED"}
+    return library_rows(bpy)
+
+
+DROP = "<drop>"  # a field left out
+
+
+def second_entry(good_library, **changes):
+    """The good library with a second entry, the first's with `changes` (DROP: left out)."""
+    data = json.loads(json.dumps(good_library[1]))
+    entry = dict(data["controllers"][0])
+    for key, value in changes.items():
+        if value == DROP:
+            del entry[key]
+        else:
+            entry[key] = value
+    data["controllers"].append(entry)
+    return data
+
+
+def write_npz(path, rows=5, **columns):
+    arrays = {"stretch_m": np.zeros(rows), "turn_rad": np.zeros(rows)}
+    arrays["orientation_rad"] = np.zeros(rows)
+    arrays.update(columns)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **arrays)
+    return path
+
+
+def npz_entry(good_library, name, **columns):
+    """A second entry whose steps are a new .npz beside library.json."""
+    write_npz(good_library[0].parent / "bad" / name, **columns)
+    return second_entry(good_library, valid_parameters={"steps": "bad/" + name})
+
+
+def refused_import(bpy, good_library, data, match, name="bad.json", raw=None):
+    """Importing `data` (or the bytes `raw`) is refused with one line naming the file and
+    `match`, the library left as it was."""
+    before = with_library(bpy, good_library)
+    path = good_library[0].parent / name
+    if raw is not None:
+        path.write_bytes(raw)
+    else:
+        path.write_text(json.dumps(data))
+    msg = refused(bpy, bpy.ops.mobility.library_import, match, filepath=str(path))
+    assert "\n" not in msg.strip() and name in msg
+    assert library_rows(bpy) == before
+    return msg
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"frames": ["a", 1, 34]}, r"\('ACCAD_Walk'\), 'frames': wants \[first"),
+        ({"frames": [1e12, -5]}, "'frames': wants"),
+        ({"frames": [34, 1]}, "the first before the last"),
+        ({"kind": "FLY"}, "'kind': wants one of CYCLE, START, STOP, STEP"),
+        ({"ends": ["r", "r", "r"]}, "'ends': wants null or the support"),
+        ({"fps": "fast"}, "'fps': wants frames per second"),
+        ({"fps": 0}, "'fps': wants"),
+        ({"leg_length_m": 0}, "'leg_length_m': wants"),
+        ({"skeleton": None}, "'skeleton': wants"),
+        ({"skeleton": {"bones": ["Hips"], "rest_lengths_m": [math.nan]}}, "'rest_lengths_m'"),
+        ({"frames": DROP, "framez": [1, 34]}, "'framez' is not a field of a library entry"),
+        ({"clip": DROP}, "lacks 'clip'"),
+        ({"clip": None}, "'clip': wants text"),
+        ({"action": 5}, "'action': wants a name or null"),
+        ({"valid_parameters": "x.npz"}, "'valid_parameters': wants"),
+        ({"valid_parameters": {"steps": "../../../etc/passwd"}}, "not a path inside"),
+        ({"valid_parameters": {"steps": "/etc/passwd"}}, "not a path inside"),
+    ],
+)
+def test_a_bad_library_entry_changes_nothing(addon, bpy, good_library, changes, match):
+    data = second_entry(good_library, **changes)
+    refused_import(bpy, good_library, data, "bad.json: controller 2.*" + match)
+
+
+def test_a_library_file_with_nan_numbers_is_named(addon, bpy, good_library):
+    data = second_entry(good_library, fps=math.nan)  # json writes NaN, Python reads it
+    refused_import(bpy, good_library, data, r"controller 2 .*'fps': wants .*\(got nan\)")
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ([], "it holds a JSON list, not an object"),
+        (None, "it holds a JSON null"),
+        ({"format": 2, "controllers": 5}, "'controllers' must be a non-empty list"),
+        ({"format": 2, "addon_version": "0.1.0"}, "'controllers' must be a non-empty list"),
+        ({"format": True, "controllers": []}, "not a library file this version can read"),
+        ({"format": 2, "controllers": [5]}, "controller 1 is a JSON number, not an object"),
+    ],
+)
+def test_a_library_file_of_the_wrong_shape(addon, bpy, good_library, data, match):
+    refused_import(bpy, good_library, data, match)
+
+
+def test_a_library_file_that_is_not_json(addon, bpy, good_library):
+    refused_import(bpy, good_library, None, "not valid JSON", raw=b'{"format": 2, "contr')
+    blend = (SAMPLES / "accad_walk.blend").read_bytes()[:4096]
+    refused_import(bpy, good_library, None, "not UTF-8 text", "x.blend", raw=blend)
+
+
+def test_library_parameters_are_read_only_inside_its_folder(addon, bpy, good_library, tmp_path):
+    folder = good_library[0].parent
+    outside = write_npz(tmp_path / "outside.npz")  # a good file, but outside
+    link = folder / "linked.npz"
+    link.unlink(missing_ok=True)
+    link.symlink_to(outside)
+    data = second_entry(good_library, valid_parameters={"steps": "linked.npz"})
+    refused_import(bpy, good_library, data, "'linked.npz' goes through a symbolic link")
+    zero = folder / "zero"
+    zero.unlink(missing_ok=True)
+    zero.symlink_to("/dev/zero")
+    data = second_entry(good_library, valid_parameters={"steps": "zero"})
+    refused_import(bpy, good_library, data, "symbolic link")
+    data = second_entry(good_library, valid_parameters={"steps": str(outside)})
+    refused_import(bpy, good_library, data, "not a path inside the library's folder")
+    data = second_entry(good_library, valid_parameters={"steps": "none.npz"})
+    refused_import(bpy, good_library, data, "none.npz is missing")
+    (folder / "text.npz").write_text("not a zip")
+    data = second_entry(good_library, valid_parameters={"steps": "text.npz"})
+    refused_import(bpy, good_library, data, "text.npz is not a parameter file")
+
+
+@pytest.mark.parametrize(
+    ("columns", "match"),
+    [
+        ({"stretch_m": np.array([0.1, math.nan, 0, 0, 0])}, "stretch_m holds 1 values that are"),
+        ({"turn_rad": np.full(5, 1e9)}, r"turn_rad 1e\+09 rad \(row 0\) is beyond"),
+        ({"orientation_rad": np.zeros(3)}, "must be 1-D number arrays of one length"),
+        ({"stretch_m": np.zeros(0), "turn_rad": np.zeros(0), "orientation_rad": np.zeros(0)},
+         r"no dark-blue parameter sets \(0 rows\)"),
+    ],
+)  # fmt: skip
+def test_library_parameters_with_bad_numbers(addon, bpy, good_library, columns, match):
+    data = npz_entry(good_library, "bad_numbers.npz", **columns)
+    refused_import(bpy, good_library, data, match)
+
+
+def test_a_library_entry_with_too_many_rows_is_thinned_and_says_so(addon, bpy, good_library):
+    library = submodule(addon, "core.library")
+    rows = 3 * library.MAX_ROWS
+    turn = np.linspace(-0.5, 0.5, rows)
+    data = npz_entry(good_library, "many.npz", rows=rows, turn_rad=turn)
+    with_library(bpy, good_library)
+    path = good_library[0].parent / "many.json"
+    path.write_text(json.dumps(data))
+    log = io.StringIO()
+    with contextlib.redirect_stdout(log):
+        assert bpy.ops.mobility.library_import(filepath=str(path)) == {"FINISHED"}
+    entry = bpy.context.scene.mobility_library.entries[1]
+    assert entry.step_count == library.MAX_ROWS
+    kept = np.array(entry["dark_blue"]).reshape(-1, 3)[:, 1]
+    assert kept[0] == pytest.approx(-0.5) and kept[-1] == pytest.approx(0.5)  # evenly, ends too
+
+
+def test_export_after_a_controllers_clip_was_deleted(addon, sample, bpy, tmp_path):
+    open_walk(sample)
+    bpy.ops.mobility.library_add()
+    bpy.data.actions.remove(bpy.data.actions["ACCAD_Walk"])
+    bpy.data.objects.remove(bpy.data.objects["ACCAD_Walk"])
+    path = tmp_path / "library.json"
+    msg = refused(bpy, bpy.ops.mobility.library_export, "has lost its clip", filepath=str(path))
+    assert "remove it" in msg and not path.exists()
+
+
+# --- Open Door --------------------------------------------------------------------------------
+
+
+def open_door(sample, bpy):
+    obj = sample("door.blend")
+    bpy.ops.mobility.analyze_clip()
+    return obj
+
+
+def door_refused(bpy, match):
+    door = bpy.data.objects["Door"]
+    closed = door.rotation_euler.z
+    msg = refused(bpy, bpy.ops.mobility.plan_door, match, door="Door", handle="Handle", goal="Goal")
+    assert door.rotation_euler.z == closed  # the probe turn undone
+    assert door.animation_data is None or door.animation_data.action is None
+    return msg
+
+
+def test_open_door_with_the_goal_at_nan(addon, sample, bpy):
+    open_door(sample, bpy)
+    bpy.data.objects["Goal"].location.x = math.nan
+    bpy.context.view_layer.update()
+    door_refused(bpy, "goal 'Goal' is at no finite place")
+
+
+def test_open_door_with_a_door_mesh_without_faces(addon, sample, bpy):
+    open_door(sample, bpy)
+    door = bpy.data.objects["Door"]
+    points = bpy.data.meshes.new("Points")
+    points.from_pydata([tuple(v.co) for v in door.data.vertices], [], [])
+    door.data = points
+    bpy.context.view_layer.update()
+    door_refused(bpy, "door 'Door' has no faces")
+
+
+def test_open_door_refuses_a_door_held_by_a_driver(addon, sample, bpy):
+    open_door(sample, bpy)
+    door = bpy.data.objects["Door"]
+    door.driver_add("rotation_euler", 2).driver.expression = "0.0"
+    bpy.context.view_layer.update()
+    door_refused(bpy, "does not swing by its Z rotation: a driver on its rotation_euler holds")
+
+
+def test_open_door_refuses_a_door_held_by_a_limit_rotation(addon, sample, bpy):
+    open_door(sample, bpy)
+    door = bpy.data.objects["Door"]
+    limit = door.constraints.new("LIMIT_ROTATION")
+    limit.use_limit_z, limit.min_z, limit.max_z = True, door.rotation_euler.z, door.rotation_euler.z
+    bpy.context.view_layer.update()
+    msg = door_refused(bpy, "its constraint 'Limit Rotation' holds it")
+    assert "turns the door 0 deg" in msg
+
+
+# --- the CLI's values, steering and walks: bounded up front ------------------------------------
+
+
+def test_cli_values_that_start_with_a_minus_sign(addon):
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("'-1:UP': frames start at 0", "steer", "--blend", walk, "--frames", "10", "--keys",
+                "-1:UP")  # fmt: skip
+    code, out, err = cli("plan-to", "--blend", walk, "--placement", "-3", "0", "180")
+    assert code == 0 and "Baked 'ACCAD_Walk [plan]'" in out, err
+    cli_refused(
+        "the placement (from the cycle's start: 0.50 m back, 0.10 m left, facing 5.0 deg right) "
+        "is out of this clip's reach",
+        *("step-to", "--blend", walk, "--placement", "-0.5", "-0.1", "-5"),
+    )
+    cli_refused("no object named '-Rig'", "analyze", "--blend", walk, "--object", "-Rig")
+
+
+def test_cli_library_that_is_a_blend(addon):
+    walk = SAMPLES / "accad_walk.blend"
+    cli_refused("accad_walk.blend is not a library.json: it is not UTF-8 text", "plan-to",
+                "--blend", walk, "--placement", "2", "0", "0", "--library", walk)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("library", "match"),
+    [
+        ("/dev/zero", "/dev/zero: not a regular file"),
+        (SAMPLES, "sample_blends: a folder, not a library.json"),
+        (SAMPLES / "none.json", "none.json: no such file"),
+    ],
+)
+def test_cli_library_that_is_no_file(addon, library, match):
+    cli_refused(match, "plan-to", "--blend", SAMPLES / "accad_walk.blend", "--placement", "2",
+                "0", "0", "--library", library)  # fmt: skip
+
+
+def test_cli_door_seed_below_zero_names_the_flag(addon):
+    cli_refused("--seed must be a whole number >= 0 (got -1)", "door", "--blend",
+                SAMPLES / "door.blend", "--door", "Door", "--handle", "Handle", "--goal", "Goal",
+                "--seed", "-1")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        (["--turn-step", "-1000"], "a turn step of -1000 deg per press is outside this clip's"),
+        (
+            ["--stretch-step", "1e9"],
+            r"a stride step of 1e\+09 m per press is outside .* at most 1.33\d m",
+        ),
+        (["--orientation-step", "nan"], "an? orientation step of nan deg"),
+        (["--frames", "1000000000"], "steer at most 63636 frames with this 22-bone rig"),
+    ],
+)
+def test_cli_steering_out_of_bounds_is_refused_up_front(addon, options, match):
+    args = ["steer", "--blend", SAMPLES / "accad_walk.blend", "--frames", "40", *options]
+    line = cli_refused("", *args)
+    assert re.search(match, line), line
+
+
+def test_steering_says_which_presses_it_refused(addon):
+    code, out, err = cli("steer", "--blend", SAMPLES / "accad_walk.blend", "--frames", "40",
+                         "--turn-step", "80", "--keys", "0:LEFT,1:LEFT")  # fmt: skip
+    assert code == 0, err
+    assert (
+        "1 key refused (first: LEFT after frame 1, turn +160 deg is beyond the controller's 90)"
+        in out
+    )
+
+
+def test_follow_curve_too_long_for_one_walk_is_refused_before_the_work(addon, sample, bpy):
+    obj = open_walk(sample)
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start = controller.trajectory.matrices()[0]
+    data = bpy.data.curves.new("Km", "CURVE")
+    spline = data.splines.new("POLY")
+    spline.points.add(1)
+    for p, forward in zip(spline.points, (0.0, 1000.0)):
+        p.co = (*(start @ np.array([0.0, forward, 0.0, 1.0]))[:3], 1.0)
+    bpy.context.scene.collection.objects.link(bpy.data.objects.new("Km", data))
+    started = time.perf_counter()
+    msg = refused(bpy, bpy.ops.mobility.follow_curve, "'Km' is 1000 m long, too long for one walk",
+                  curve="Km")  # fmt: skip
+    assert "a walk has at most 200" in msg and time.perf_counter() - started < 3.0
+
+
+# --- batch -------------------------------------------------------------------------------------
+
+
+def test_batch_settings_out_of_bounds(addon, tmp_path):
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    out = tmp_path / "out"
+    cli_refused("--cell must be a number of metres >= 0", "batch", folder, "--out", out, "--cell",
+                "nan")  # fmt: skip
+    cli_refused("--jobs must be 0 (one per core) or more worker processes (got -3)", "batch",
+                folder, "--out", out, "--jobs", "-3")  # fmt: skip
+    assert not out.exists()
+
+
+def test_a_second_batch_on_the_same_out_is_refused_with_the_first_s_pid(addon, tmp_path):
+    import batch
+
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    out = tmp_path / "out"
+    with batch.out_lock(out):
+        cli_refused("another batch (pid %d) is writing to" % os.getpid(), "batch", folder, "--out",
+                    out)  # fmt: skip
+        assert not (out / "manifest.json").exists()
+    code, out_text, err = cli("batch", folder, "--out", out)  # the lock is gone with the first
+    assert code == 0 and "0 clips in" in out_text, err
+
+
+def test_a_batch_of_empty_and_truncated_bvh_files_gives_one_line_each(addon, sample, bpy, tmp_path):
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    (folder / "empty.bvh").write_bytes(b"")
+    open_walk(sample, analysed=False)
+    bpy.ops.export_anim.bvh(filepath=str(tmp_path / "walk.bvh"), frame_start=1, frame_end=60)
+    walk = (tmp_path / "walk.bvh").read_bytes()
+    (folder / "truncated.bvh").write_bytes(walk[: len(walk) // 3])
+    out = tmp_path / "out"
+    code, text, err = cli("batch", folder, "--out", out, "--jobs", "1")
+    assert code == 0, err
+    lines = [line for line in text.splitlines() if line.startswith("[")]
+    assert len(lines) == 2 and all("Traceback" not in line for line in lines), text
+    records = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/done.json")}
+    assert records["empty.bvh"]["message"].startswith(
+        "the BVH importer cannot read empty.bvh (the file is empty): "
+    )
+    message = records["truncated.bvh"]["message"]
+    assert message.startswith("the BVH importer cannot read truncated.bvh: ")
+    assert "\n" not in message and "File " not in message and len(message) < 200, message
+
+
+def make_local_label(bpy, message):
+    """The Make Local menu entry a message names, checked against Blender's own menu, and
+    the operator type it is."""
+    items = bpy.ops.object.make_local.get_rna_type().properties["type"].enum_items
+    named = message.split("Make Local... > ")[1].split(")")[0]
+    return next(i.identifier for i in items if i.name == named)
+
+
+def test_the_linked_armature_s_advice_leads_to_a_clip_that_works(addon, bpy, tmp_path):
+    obj = linked_walk(bpy, tmp_path)
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "armature object .* is linked from")
+    obj.select_set(True)
+    bpy.ops.object.make_local(type=make_local_label(bpy, msg))  # as the message says
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+
+
+def test_the_overridden_armature_s_advice_leads_to_a_clip_that_works(addon, bpy, tmp_path):
+    obj = linked_walk(bpy, tmp_path)
+    override = obj.override_create(remap_local_usages=True)
+    override.data = obj.data.override_create(remap_local_usages=True)
+    bpy.context.view_layer.objects.active = override
+    msg = refused(bpy, bpy.ops.mobility.analyze_clip, "the action 'ACCAD_Walk' is linked from")
+    override.select_set(True)
+    bpy.ops.object.make_local(type=make_local_label(bpy, msg))
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}

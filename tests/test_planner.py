@@ -42,13 +42,39 @@ def test_a_plan_ends_exactly_on_the_target_in_dark_blue_steps(target, ahead):
     assert len(plan.steps) >= np.ceil(fewest - 1e-9)
     if ahead:  # a target behind needs a loop, which this bound does not see
         assert len(plan.steps) <= np.ceil(fewest) + 2
-    assert plan.seconds < 1.0
 
 
 def test_out_of_reach_within_the_step_budget_is_refused():
     steps, _ = walk_steps()
     with pytest.raises(core("clip").MobilityError, match="no plan of at most 3 dark-blue steps"):
         core("planner").plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
+
+
+def test_the_budget_is_work_not_time_and_running_out_is_told_apart_from_no_plan():
+    """(issue 25, item 4) Bounded by placements expanded, a search plans the same on any
+    machine: the same plan and the same count twice; a budget too small for the plan says the
+    budget ran out (a plan may exist), a target beyond the steps says no plan exists."""
+    steps, _ = walk_steps()
+    planner = core("planner")
+    target = np.array([4.0, 6.0, -2.0])
+    first, again = (planner.plan_to(target, [steps]) for _ in range(2))
+    assert first.steps == again.steps and first.expanded == again.expanded > 1
+    assert first.expanded <= planner.MAX_EXPANSIONS
+    with pytest.raises(core("clip").MobilityError) as short:
+        planner.plan_to(target, [steps], max_expansions=first.expanded - 1)
+    assert "the search budget ran out" in str(short.value) and "a plan may exist" in str(
+        short.value
+    )
+    assert "%d placements expanded" % (first.expanded - 1) in str(short.value)
+    enough = planner.plan_to(target, [steps], max_expansions=first.expanded)
+    assert enough.steps == first.steps
+    with pytest.raises(core("clip").MobilityError) as none:  # a step behind: none walks back
+        planner.plan_to(np.array([0.0, -1.0, 0.0]), [steps], max_steps=2)
+    assert "tried every placement" in str(none.value) and "budget" not in str(none.value)
+    with pytest.raises(core("clip").MobilityError) as far:  # beyond 3 of the longest strides
+        planner.plan_to(np.array([0.0, 20.0, 0.0]), [steps], max_steps=3)
+    assert "no plan of at most 3" in str(far.value) and "budget" not in str(far.value)
+    assert "at least 13 at the longest stride" in str(far.value)  # 20 m / 1.6 m, rounded up
 
 
 def test_the_least_deformed_of_equal_plans_wins():

@@ -480,6 +480,7 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
         )
     markers.write_contacts(action, motion.contacts, np.round(motion.frames))
     markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
+    keys.show_frames(bpy.context.scene, motion.frames[0], motion.frames[-1])
     for k, chain in enumerate(controller.chains):
         action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
     return action
@@ -626,6 +627,7 @@ def bake_deform(obj, built, motion, kind: str):
                 keys.write_fcurve(bag, base + prop, k, motion.frames, arr[:, k], group=sk.names[b])
     markers.write_contacts(action, motion.contacts, np.round(motion.frames))
     markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
+    keys.show_frames(bpy.context.scene, motion.frames[0], motion.frames[-1])
     return action
 
 

@@ -156,7 +156,7 @@ class _Tester:
         analysis = controller.analysis
         size = analysis.size_factor
         self.size = size
-        self.start = controller.trajectory.matrices()[0]
+        self.start = controller.first_ground  # the walk starts where the character stands
         self.to_start = np.linalg.inv(self.start)
         goal = (self.to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
         self.goal = goal
@@ -218,7 +218,9 @@ class _Tester:
         self.straight = []
         for stride in self.strides:
             cycle = (stride - self.stride, 0.0, 0.0)
-            bones = self.to_start @ cycle_bodies(controller, self.closure, [cycle] * 2)
+            bones = controller.ground_inverse[0] @ cycle_bodies(
+                controller, self.closure, [cycle] * 2
+            )
             self.straight.append((bones, *self.capsules.spheres(bones)))
 
     def _check_scale(self, obj, door_obj, floor: float) -> None:
@@ -390,9 +392,11 @@ def plan_door(
             "handle '%s' is not a child of the door '%s': parent it to the door (Ctrl P) so it "
             "swings with it" % (handle_obj.name, door_obj.name)
         )
+    _check_door_input(door_obj, handle_obj, goal_obj)
     built = build_controller(obj)
     preparing = time.perf_counter()
     tester = _Tester(obj, built.controller, door_obj, handle_obj, goal_obj)
+    carry = tester.start @ built.controller.ground_inverse[0]  # the cycle to the walk's start
     prepared = time.perf_counter() - preparing
     rng = np.random.default_rng(seed)
     rejections: Counter = Counter()
@@ -405,7 +409,7 @@ def plan_door(
         if schedule is None:
             rejections[cause] += 1
             continue
-        world = cycle_bodies(built.controller, tester.closure, schedule)
+        world = carry @ cycle_bodies(built.controller, tester.closure, schedule)
         candidate, cause = tester.test(schedule, world)
         if candidate is None:
             rejections[cause] += 1
@@ -431,7 +435,7 @@ def plan_door(
     baked = generate_steps(
         obj, plan.schedule, kind=DOOR_KIND, at_once=True, built=built, poses=poses, world=plan.world
     )
-    frames = built.controller.clip.frames[0] + np.arange(len(poses), dtype=float)
+    frames = built.controller.first_frame + np.arange(len(poses), dtype=float)
     door_action = _key_door(door_obj, plan.hold.swing, frames)
     baked.action["mobility_door"] = {
         "door": door_obj.name,
@@ -466,6 +470,57 @@ def plan_door(
     return done
 
 
+PROBE = np.radians(30.0)  # the door's Z rotation is turned this much: the evaluated door follows
+
+
+def _check_door_input(door_obj, handle_obj, goal_obj) -> None:
+    """MobilityError unless the objects stand at finite places, the door has faces to test
+    the walk against, and turning the door's own Z rotation turns the evaluated door (no
+    driver or constraint holds it, or its swing would not show and the walk would pass
+    through a closed door). Changes nothing: the probe turn is undone."""
+    for label, thing in (("door", door_obj), ("handle", handle_obj), ("goal", goal_obj)):
+        if not np.isfinite(np.array(thing.matrix_world)).all():
+            raise MobilityError(
+                "%s '%s' is at no finite place (its transform holds NaN or infinity): set its "
+                "Location, Rotation and Scale to numbers" % (label, thing.name)
+            )
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    if not len(door_obj.evaluated_get(depsgraph).data.polygons):
+        raise MobilityError(
+            "door '%s' has no faces: the walk is tested against the door's faces, so give it a "
+            "leaf (a box of faces, say)" % door_obj.name
+        )
+
+    def yaw() -> float:
+        m = door_obj.evaluated_get(depsgraph).matrix_world
+        return float(np.arctan2(m[1][0], m[0][0]))
+
+    closed, before = door_obj.rotation_euler.z, yaw()
+    try:
+        door_obj.rotation_euler.z = closed + PROBE
+        bpy.context.view_layer.update()
+        turned = float(np.angle(np.exp(1j * (yaw() - before))))
+    finally:
+        door_obj.rotation_euler.z = closed
+        bpy.context.view_layer.update()
+    if abs(turned - PROBE) > 1e-3:
+        ad = door_obj.animation_data
+        drivers = [d.data_path for d in ad.drivers if "rotation" in d.data_path] if ad else []
+        holders = ["a driver on its %s" % drivers[0]] if drivers else []
+        holders += ["its constraint '%s'" % c.name for c in door_obj.constraints if c.enabled]
+        raise MobilityError(
+            "door '%s' does not swing by its Z rotation: %s holds it (turning it %d deg turns "
+            "the door %d deg), so the walk would pass through a closed door; remove or "
+            "disable it"
+            % (
+                door_obj.name,
+                " and ".join(holders) or "something other than its own rotation",
+                round(np.degrees(PROBE)),
+                round(np.degrees(turned)),
+            )
+        )
+
+
 def _key_door(door_obj, swing: np.ndarray, frames: np.ndarray):
     """`<door> [door]`: the door's Z rotation, closed as it stands plus the swing, keyed per
     frame in a new action (the previous one replaced); its other channels are not keyed."""
@@ -475,6 +530,7 @@ def _key_door(door_obj, swing: np.ndarray, frames: np.ndarray):
         bpy.data.actions.remove(old)
     closed = door_obj.rotation_euler.z
     action, slot = compat.new_action_for(door_obj, name)
+    action.use_fake_user = True  # kept with the file whatever the door plays (README)
     action["mobility_door_closed"] = closed
     bag = compat.ensure_channelbag(action, slot)
     write_fcurve(bag, "rotation_euler", 2, frames, closed + swing, group="Object Transforms")

@@ -22,12 +22,13 @@ from ..core.follow import (
     departures,
     follow_path,
     sharpest_radius,
+    unfollowed,
 )
 from ..core.stepsets import step_set
-from ..core.trajectory import relative_placement
-from ..core.words import count
+from ..core.trajectory import ground_matrices, relative_placement
+from ..core.words import bake_report_type, count, shortfall_summary
 from .analysis import build_controller
-from .steps import generate_steps
+from .steps import MAX_CYCLES, generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -41,13 +42,16 @@ class FollowCurveResult:
     mean_gap: float  # m, the baked walk's ground path from the curve, on average
     max_gap: float  # and at worst
     departures: tuple[Departure, ...]  # of the baked walk's ground path
+    max_shortfall: float = 0.0  # m, the bake's worst leg IK shortfall
+    shortfall_frames: int = 0  # frames with a shortfall over the IK tolerance
 
     def describe(self) -> str:
         parts = [
-            "Baked '%s': %s along '%s' (%.2f m) planned in %.0f ms"
+            "Baked '%s': %s %s, along '%s' (%.2f m), planned in %.0f ms"
             % (
                 self.action.name,
                 count(len(self.follow.schedule), "cycle"),
+                starts(self.action, "on the curve's first point"),
                 self.curve,
                 self.follow.length,
                 1000 * self.follow.seconds,
@@ -55,7 +59,10 @@ class FollowCurveResult:
             "its path keeps %.1f cm from the curve on average, %.1f cm at worst"
             % (100 * self.mean_gap, 100 * self.max_gap),
         ]
-        return "; ".join(parts + [describe_departure(d) for d in self.departures])
+        parts += [describe_departure(d) for d in self.departures]
+        if self.shortfall_frames:
+            parts.append(shortfall_summary(self.max_shortfall, self.shortfall_frames))
+        return "; ".join(parts)
 
 
 def describe_departure(d: Departure) -> str:
@@ -88,15 +95,14 @@ def _spline_points(spline) -> list[Vector]:
     return out
 
 
-def in_start_frame(controller, xy: np.ndarray) -> np.ndarray:
-    """World floor points (Q, 2) in the clip's start frame (x right, y forward)."""
-    traj = controller.trajectory
-    return relative_placement(traj.xy[0], traj.theta[0], xy, np.zeros(len(xy)))[:, :2]
+def in_frame(origin: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """World floor points (Q, 2) in the ground frame `origin` (4, 4): x right, y forward."""
+    theta = np.arctan2(origin[1, 0], origin[0, 0])
+    return relative_placement(origin[:2, 3], theta, xy, np.zeros(len(xy)))[:, :2]
 
 
-def curve_points(curve_obj, controller) -> np.ndarray:
-    """(P, 2) the curve object's evaluated points in world space, projected on the floor, in
-    the clip's start frame (x right, y forward)."""
+def curve_points(curve_obj) -> np.ndarray:
+    """(P, 2) the curve object's evaluated points in world space, projected on the floor."""
     if curve_obj is None:
         raise MobilityError("No curve to follow: pick a Bezier or poly curve object (Follow Curve)")
     if curve_obj.type != "CURVE":
@@ -122,37 +128,44 @@ def curve_points(curve_obj, controller) -> np.ndarray:
     local = np.array([tuple(v) + (1.0,) for v in _spline_points(splines[0])]).reshape(-1, 4)
     world = (np.array(curve_obj.matrix_world) @ local.T).T
     try:
-        return Polyline(in_start_frame(controller, world[:, :2])).points
+        return Polyline(world[:, :2]).points
     except MobilityError:
         raise MobilityError(
             "'%s' has fewer than two distinct points on the floor: draw the path along the "
-            "floor, from the character's feet" % curve_obj.name
+            "floor" % curve_obj.name
         ) from None
 
 
-def _check_start(curve_name: str, points: np.ndarray, gait: Gait) -> None:
-    """The walk starts at the character: the curve must start within half a stride of it."""
-    near = gait.stride / 2
-    first, last = np.hypot(*points[0]), np.hypot(*points[-1])
-    if first <= near:
-        return
-    if last <= near:
+def curve_start(points: np.ndarray, gait: Gait) -> np.ndarray:
+    """(4, 4) the ground frame a walk along world floor points (P, 2) starts in: on the first
+    point, travelling along the curve (facing along it for a forward walk), as Follow Path
+    starts an object on its curve."""
+    heading = Polyline(points).heading(0.0) - gait.travel
+    return ground_matrices(points[0], np.asarray(heading))
+
+
+def _check_length(curve_name: str, points: np.ndarray, gait: Gait) -> None:
+    """Before any work: a curve longer than one walk's MAX_CYCLES cycles is refused (the
+    fewest cycles the walk takes along it, as if it were straight)."""
+    length = Polyline(points).length
+    fewest = max(int(np.ceil(length / gait.longest)), round(length / gait.stride), 1)
+    if fewest > MAX_CYCLES:
         raise MobilityError(
-            "'%s' ends at the character but starts %.2f m away: switch its direction (Edit "
-            "Mode > Segment > Switch Direction)" % (curve_name, first)
-        )
-    raise MobilityError(
-        "'%s' starts %.2f m from the character (at most %.2f m, half a stride): move its "
-        "first point to the character's feet at the clip's first frame" % (curve_name, first, near)
-    )
+            "'%s' is %.0f m long, too long for one walk: it takes at least %d cycles and a walk "
+            "has at most %d (about %.0f m at this walk's %.2f m stride); shorten the curve or "
+            "split it into parts" % (
+                curve_name, length, fewest, MAX_CYCLES, MAX_CYCLES * gait.stride, gait.stride
+            )
+        )  # fmt: skip
 
 
 def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     """Walk the armature's controller along a curve object in dark-blue cycles and bake
-    `<action> [follow]`; the walk's departures from the curve are measured on the bake."""
+    `<action> [follow]`, from the clip's first frame at the curve's first point travelling
+    along it; the walk's departures from the curve are measured on the bake."""
     built = build_controller(obj)
     controller = built.controller
-    points = curve_points(curve_obj, controller)
+    world = curve_points(curve_obj)
     steps = step_set(controller)
     if not len(steps.params):
         raise MobilityError(
@@ -160,15 +173,22 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
             % controller.analysis.clip.name
         )
     gait = Gait.of(steps)
-    _check_start(curve_obj.name, points, gait)
+    start = curve_start(world, gait)
+    points = in_frame(start, world)
+    _check_length(curve_obj.name, points, gait)
     followed = follow_path(points, steps)
     if not followed.schedule:
         raise MobilityError(
             "'%s' is %.2f m long, shorter than half the shortest dark-blue stride (%.2f m): "
             "draw a longer curve" % (curve_obj.name, followed.length, gait.shortest)
         )
-    baked = generate_steps(obj, followed.schedule, kind="follow", at_once=True, built=built)
-    path = in_start_frame(controller, baked.ground_path)
+    wanders = unfollowed(followed, points, steps)
+    if wanders:  # nothing is baked: a walk that wanders off is not what was asked for
+        raise MobilityError("'%s' cannot be walked in dark blue: %s" % (curve_obj.name, wanders))
+    baked = generate_steps(
+        obj, followed.schedule, kind="follow", at_once=True, built=built, start=start
+    )
+    path = in_frame(start, baked.ground_path)
     curve = Polyline(points)
     _, gaps, found = departures(curve, path, DEPARTURE * gait.stride, gait.stride)
     done = FollowCurveResult(
@@ -179,6 +199,8 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
         mean_gap=float(gaps.mean()),
         max_gap=float(gaps.max()),
         departures=found,
+        max_shortfall=baked.max_shortfall,
+        shortfall_frames=baked.shortfall_frames,
     )
     done.action["mobility_follow"] = {
         "curve": curve_obj.name,
@@ -188,7 +210,7 @@ def follow_curve(obj, curve_obj, report=None) -> FollowCurveResult:
     store_follow(obj.mobility.follow, done)
     log.info("%s", done.describe())
     if report is not None:
-        report({"INFO"}, done.describe())
+        report(bake_report_type(done.shortfall_frames), done.describe())
     return done
 
 

@@ -38,11 +38,31 @@ def source_of(action):
 
 def results_of(source, obj=None):
     """Our result actions made from `source` (for the armature `obj`, when given)."""
-    return [
-        a
-        for a in bpy.data.actions
-        if a.get(RESULT_TAG) == source and (obj is None or a.get(RESULT_OBJECT) == obj.name)
-    ]
+    made = [a for a in bpy.data.actions if a.get(RESULT_TAG) == source]
+    return made if obj is None else [a for a in made if _made_for(a, obj, source)]
+
+
+def _made_for(result, obj, source) -> bool:
+    """Whether `result` is the armature `obj`'s: made for an object of its name, or for one
+    renamed since (no object has the name it was made for) when `obj` is the one armature
+    playing `source` (through it or a result of it) or picking it as its clip. The name, not
+    an ID pointer: a pointer would keep a deleted armature in the file."""
+    name = result.get(RESULT_OBJECT) or ""
+    if name == obj.name:
+        return True
+    if bpy.data.objects.get(name) is not None:
+        return False
+    players = [
+        o
+        for o in bpy.data.objects
+        if o.type == "ARMATURE"
+        and (
+            o.mobility.action == source
+            or (o.animation_data and o.animation_data.action
+                and source_of(o.animation_data.action) == source)
+        )
+    ]  # fmt: skip
+    return players == [obj]
 
 
 def unkeyed_values(obj, source) -> dict:
@@ -89,7 +109,9 @@ def prepare_result_action(obj, source, kind: str, source_slot=None):
     action[RESULT_TAG] = source  # a real reference: saving the file keeps the source
     action[RESULT_KIND] = kind
     action[RESULT_OBJECT] = obj.name
-    action.use_fake_user = False
+    # kept with the file whatever is assigned: the user can assign another action, or another
+    # result, and save (README, "Nothing lost")
+    action.use_fake_user = True
     return action, slot
 
 
@@ -192,11 +214,22 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
         written |= _write_object_channels(obj, bag, motion.object_matrix, motion.frames)
     action[UNKEYED] = {"%s|%d" % k: v for k, v in unkeyed.items() if k in written}
     if retime is not None:
+        # an open loop closed by analysis ends on its first frame again, past the source's keys
+        closing = (
+            controller.analysis.closed_loop and clip.frames[-1] == controller.analysis.frames[-1]
+        )
         for fc in source_curves:
             if (fc.data_path, fc.array_index) not in written:
-                copy_fcurve(fc, bag, retime)
+                copied = copy_fcurve(fc, bag, retime)
+                if closing:
+                    end = float(retime(clip.frames[-1]))
+                    copied.keyframe_points.insert(
+                        end, fc.evaluate(clip.frames[0]), options={"FAST"}
+                    )
+                    copied.update()
     markers.write_contacts(action, motion.contacts, np.round(motion.frames))
     markers.write_range(action, round(motion.frames[0]), round(motion.frames[-1]))
+    show_frames(bpy.context.scene, motion.frames[0], motion.frames[-1])
     for k, chain in enumerate(controller.chains):  # per frame, for users and quality checks
         action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
     return action
@@ -223,3 +256,11 @@ def _write_object_channels(obj, bag, object_matrix: np.ndarray, frames) -> set:
             write_fcurve(bag, prop, k, frames, arr[:, k], group="Object Transforms")
             written.add((prop, k))
     return written
+
+
+def show_frames(scene, first: float, last: float) -> None:
+    """Extend the scene's frame range to show frames first..last of a result (never shrunk:
+    the user's range may hold more than this result). Done inside the operator that bakes, so
+    it is part of that operator's undo step."""
+    scene.frame_start = min(scene.frame_start, int(np.floor(first)))
+    scene.frame_end = max(scene.frame_end, int(np.ceil(last)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -21,6 +22,7 @@ from . import (
     follow,
     library,
     plan,
+    preview,
     progress,
     properties,
     steer,
@@ -28,6 +30,13 @@ from . import (
 )
 
 log = logging.getLogger(__name__)
+
+
+def settings_from(props, settings_type, leave: tuple[str, ...] = ()):
+    """A settings dataclass from the same-named properties of an operator: every field but the
+    ones in `leave` (which keep their defaults) must be a property, so none is forgotten."""
+    names = [f.name for f in dataclasses.fields(settings_type) if f.name not in leave]
+    return settings_type(**{name: getattr(props, name) for name in names})
 
 
 def _armature_poll(cls, context, need_action=False) -> bool:
@@ -87,10 +96,10 @@ class _ClipOperator:
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context, need_action=True)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             self.run(context)
         except MobilityError as exc:
@@ -113,7 +122,7 @@ class MOBILITY_OT_analyze_clip(_ClipOperator, bpy.types.Operator):
         default=False,
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         analysis.analyze_object(context.active_object, self.report, redetect=self.redetect)
 
 
@@ -124,10 +133,10 @@ class MOBILITY_OT_guess_bone_map(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         obj = context.active_object
         guess = analysis.guess_object_bone_map(obj)
         obj.mobility.bone_map.assign(guess)
@@ -145,10 +154,10 @@ class MOBILITY_OT_save_bone_map(bpy.types.Operator, ExportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         bone_map = context.active_object.mobility.bone_map
         text = bone_map_to_json({**bone_map.as_dict(), **bone_map.controls_dict()})
         try:
@@ -176,10 +185,10 @@ class MOBILITY_OT_load_bone_map(bpy.types.Operator, ImportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         obj = context.active_object
         try:
             with open(bpy.path.abspath(self.filepath), encoding="utf-8") as f:
@@ -232,16 +241,8 @@ class MOBILITY_OT_deform_clip(_ClipOperator, bpy.types.Operator):
     lock_plants: properties.lock_plants_property()
     lean: properties.lean_property()
 
-    def run(self, context):
-        settings = deform.DeformSettings(
-            self.stretch,
-            self.turn,
-            self.orientation,
-            self.keep_speed,
-            self.fix_feet,
-            self.lock_plants,
-            self.lean,
-        )
+    def run(self, context: bpy.types.Context) -> None:
+        settings = settings_from(self, deform.DeformSettings)
         deform.deform_object(context.active_object, settings, self.report)
 
 
@@ -253,7 +254,7 @@ class MOBILITY_OT_add_root_motion(_ClipOperator, bpy.types.Operator):
         "unchanged (the source action is not changed)"
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         deform.add_root_motion(context.active_object, self.report)
 
 
@@ -270,7 +271,7 @@ class MOBILITY_OT_plan_to_target(_ClipOperator, bpy.types.Operator):
         name="Target", description="Object marking the end placement (its local +Y is the facing)"
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         target = _named_object(self.target)
         plan.plan_to_target(context.active_object, target, report=self.report)
 
@@ -288,7 +289,7 @@ class MOBILITY_OT_follow_curve(_ClipOperator, bpy.types.Operator):
         name="Curve", description="Bezier or poly curve object to walk along, from its first point"
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         curve = _named_object(self.curve, "curve", required=False)
         follow.follow_curve(context.active_object, curve, report=self.report)
 
@@ -306,7 +307,7 @@ class MOBILITY_OT_plan_door(_ClipOperator, bpy.types.Operator):
     handle: StringProperty(name="Handle", description="Object on the door the hand takes")
     goal: StringProperty(name="Goal", description="Object beyond the door where the walk ends")
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         found = [
             _named_object(name, what, required=False)
             for what, name in (
@@ -338,7 +339,7 @@ class MOBILITY_OT_step_to_target(_ClipOperator, bpy.types.Operator):
         default=False,
     )
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         target = _named_object(self.target)
         deform.step_to_target(
             context.active_object, target, self.keep_speed, self.go_nearest, report=self.report
@@ -375,7 +376,7 @@ class MOBILITY_OT_generate_steps(_ClipOperator, bpy.types.Operator):
     lock_plants: properties.lock_plants_property()
     lean: properties.lean_property()
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         obj = context.active_object
         if self.use_cycle_list:
             schedule = [(c.stretch, c.turn, c.orientation) for c in obj.mobility.cycles]
@@ -397,10 +398,10 @@ class MOBILITY_OT_cycle_add(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         m = context.active_object.mobility
         new = m.cycles.add()
         if 0 <= m.cycle_index < len(m.cycles) - 1:
@@ -417,7 +418,7 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         if not _armature_poll(cls, context):
             return False
         if not context.active_object.mobility.cycles:
@@ -425,7 +426,7 @@ class MOBILITY_OT_cycle_remove(bpy.types.Operator):
             return False
         return True
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         m = context.active_object.mobility
         m.cycles.remove(m.cycle_index)
         m.cycle_index = min(m.cycle_index, len(m.cycles) - 1)
@@ -441,7 +442,7 @@ class MOBILITY_OT_library_add(_ClipOperator, bpy.types.Operator):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         if not super().poll(context):
             return False
         if not context.active_object.mobility.analysis.valid:
@@ -449,7 +450,7 @@ class MOBILITY_OT_library_add(_ClipOperator, bpy.types.Operator):
             return False
         return True
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         library.add_entry(context.scene, context.active_object, self.report)
 
 
@@ -463,10 +464,10 @@ class MOBILITY_OT_library_remove(bpy.types.Operator):
                        default=-1)  # fmt: skip
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _library_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         lib = context.scene.mobility_library
         try:
             library.remove_entry(
@@ -490,10 +491,10 @@ class MOBILITY_OT_library_export(bpy.types.Operator, ExportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _library_poll(cls, context)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             library.export_library(context.scene, bpy.path.abspath(self.filepath), self.report)
         except (MobilityError, OSError) as exc:
@@ -515,13 +516,13 @@ class MOBILITY_OT_library_import(bpy.types.Operator, ImportHelper):
     )
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         if not any(o.type == "ARMATURE" for o in bpy.data.objects):
             cls.poll_message_set("The file has no armature for the library's clips")
             return False
         return True
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         try:
             library.import_library(context.scene, bpy.path.abspath(self.filepath), self.report)
         except (MobilityError, OSError, ValueError, KeyError) as exc:
@@ -569,7 +570,7 @@ class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
 
     _job = None
 
-    def run(self, context):
+    def run(self, context: bpy.types.Context) -> None:
         with progress.create_progress(context, "Coverage map") as shown:
             coverage.coverage_map(
                 context.active_object,
@@ -581,7 +582,7 @@ class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
                 report=self.report,
             )
 
-    def invoke(self, context, event):
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         """In the UI the map is computed off the main thread, so Blender stays responsive
         and Esc cancels; the scene is only touched once it is done."""
         obj = context.active_object
@@ -591,7 +592,7 @@ class MOBILITY_OT_coverage_map(_ClipOperator, bpy.types.Operator):
             lambda: coverage.MapJob(obj, self.kind, self.cell, self.directory, self.lean),
         )
 
-    def modal(self, context, event):
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         return self._job.step(context, event, self.report)
 
 
@@ -641,10 +642,10 @@ class MOBILITY_OT_steer(bpy.types.Operator):
     _job = None
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         return _armature_poll(cls, context, need_action=True)
 
-    def execute(self, context):
+    def execute(self, context: bpy.types.Context) -> set[str]:
         """Without a window (``blender -b``, a script) there are no key presses to steer with."""
         self.report(
             {"ERROR"},
@@ -653,13 +654,64 @@ class MOBILITY_OT_steer(bpy.types.Operator):
         )
         return {"CANCELLED"}
 
-    def invoke(self, context, event):
-        settings = SteerSettings(
-            self.turn_step, self.stretch_step, self.orientation_step, self.stay_valid
-        )
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        settings = settings_from(self, SteerSettings, leave=("limits",))
         chain = ChainSettings(lean=self.lean)
         obj, scene = context.active_object, context.scene
         return _start_job(self, context, lambda: steer.SteerJob(obj, scene, settings, chain=chain))
+
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        return self._job.step(context, event, self.report)
+
+    def cancel(self, context: bpy.types.Context) -> None:
+        self._job.cancel(context)
+
+
+class MOBILITY_OT_preview_target(bpy.types.Operator):
+    bl_idname = "mobility.preview_target"
+    bl_label = "Preview Target"
+    bl_description = (
+        "Show live, as you move the target object, where the feet of Step to Target or Plan "
+        "to Target would land, the map cell's colour under the target and the report line; "
+        "Enter bakes it, Esc leaves everything as it was"
+    )
+    bl_options = {"REGISTER", "UNDO"}
+
+    target: StringProperty(
+        name="Target", description="Object marking the end placement (its local +Y is the facing)"
+    )
+    mode: EnumProperty(
+        name="Preview",
+        description="Which result to preview",
+        items=(
+            ("STEP", "Step", "Step to Target: one deformed cycle, where the clip has it"),
+            ("PLAN", "Plan", "Plan to Target: dark-blue steps from where the character stands"),
+        ),
+        default="STEP",
+    )
+
+    _job = None
+
+    @classmethod
+    def poll(cls, context):
+        return _armature_poll(cls, context, need_action=True)
+
+    def execute(self, context):
+        """Without a window (``blender -b``, a script) there is no target to move live."""
+        self.report(
+            {"ERROR"},
+            "Preview Target is interactive: start it in the 3D viewport; in a script use "
+            "Step to Target or Plan to Target (mobility_cli.py step-to / plan-to)",
+        )
+        return {"CANCELLED"}
+
+    def invoke(self, context, event):
+        obj = context.active_object
+
+        def make():
+            return preview.PreviewJob(obj, _named_object(self.target), self.mode)
+
+        return _start_job(self, context, make)
 
     def modal(self, context, event):
         return self._job.step(context, event, self.report)
@@ -688,5 +740,6 @@ classes = (
     MOBILITY_OT_library_import,
     MOBILITY_OT_coverage_map,
     MOBILITY_OT_steer,
+    MOBILITY_OT_preview_target,
 )
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -22,7 +22,7 @@ class MOBILITY_PT_main(bpy.types.Panel):
     bl_region_type = "UI"
     bl_category = "Mobility"
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         obj = context.active_object
         if obj is None or obj.type != "ARMATURE":
             self.layout.label(text="Select an armature with a step clip", icon="INFO")
@@ -49,7 +49,7 @@ class _ArmatureSubPanel:
     bl_parent_id = "MOBILITY_PT_main"
 
     @classmethod
-    def poll(cls, context):
+    def poll(cls, context: bpy.types.Context) -> bool:
         obj = context.active_object
         return obj is not None and obj.type == "ARMATURE"
 
@@ -59,7 +59,7 @@ class MOBILITY_PT_bone_map(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Bone Map"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         obj = context.active_object
         layout = self.layout
         row = layout.row(align=True)
@@ -82,7 +82,7 @@ class MOBILITY_PT_analysis(_ArmatureSubPanel, bpy.types.Panel):
     bl_idname = "MOBILITY_PT_analysis"
     bl_label = "Analysis"
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         m = context.active_object.mobility
         a = m.analysis
         layout = self.layout
@@ -155,7 +155,7 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
     bl_idname = "MOBILITY_PT_deform"
     bl_label = "Deform"
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         d = context.active_object.mobility.deform
         layout = self.layout
         col = layout.column(align=True)
@@ -178,6 +178,11 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         op.keep_speed = d.keep_speed
         op = row.operator("mobility.plan_to_target", icon="TRACKING_FORWARDS")
         op.target = d.target.name if d.target else ""
+        row = layout.row(align=True)
+        row.enabled = d.target is not None
+        for mode, text in (("STEP", "Preview Step"), ("PLAN", "Preview Plan")):
+            op = row.operator("mobility.preview_target", text=text, icon="HIDE_OFF")
+            op.target, op.mode = (d.target.name if d.target else ""), mode
 
 
 class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
@@ -185,7 +190,7 @@ class MOBILITY_PT_follow(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Follow Curve"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         f = context.active_object.mobility.follow
         layout = self.layout
         layout.prop(f, "curve")
@@ -217,7 +222,7 @@ class MOBILITY_PT_door(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Open Door"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         d = context.active_object.mobility.door
         layout = self.layout
         for name in ("door", "handle", "goal"):
@@ -256,7 +261,7 @@ class MOBILITY_PT_steps(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Steps"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         m = context.active_object.mobility
         d = m.deform
         layout = self.layout
@@ -284,7 +289,7 @@ class MOBILITY_PT_coverage(_ArmatureSubPanel, bpy.types.Panel):
     bl_label = "Coverage Maps"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         m = context.active_object.mobility
         layout = self.layout
         layout.prop(m, "map_cell")
@@ -318,7 +323,7 @@ class MOBILITY_PT_library(bpy.types.Panel):
     bl_category = "Mobility"
     bl_options = {"DEFAULT_CLOSED"}
 
-    def draw(self, context):
+    def draw(self, context: bpy.types.Context) -> None:
         lib = context.scene.mobility_library
         layout = self.layout
         row = layout.row()

@@ -13,11 +13,11 @@ import numpy as np
 from ..core.errors import MobilityError
 from ..core.planner import Plan, plan_to
 from ..core.stepsets import local_placement, step_set
-from ..core.words import count
+from ..core.words import bake_report_type, count, shortfall_summary
 from . import library
 from .analysis import build_controller
 from .deform import target_placement
-from .steps import generate_steps
+from .steps import generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +28,8 @@ class PlanResult:
     plan: Plan
     miss: tuple[float, float]  # (m, rad) between the baked chain's end and the target
     library_size: int = 0  # controllers planned over (0: the clip's own, no library)
+    max_shortfall: float = 0.0  # m, the bake's worst leg IK shortfall
+    shortfall_frames: int = 0  # frames with a shortfall over the IK tolerance
 
     def describe(self) -> str:
         over = (
@@ -40,23 +42,31 @@ class PlanResult:
             % (k + 1, s.controller, s.params[0], np.degrees(s.params[1]), np.degrees(s.params[2]))
             for k, s in enumerate(self.plan.steps)
         )
-        return "Baked '%s': %s planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s" % (
-            self.action.name,
-            count(len(self.plan.steps), "step"),
-            over,
-            1000 * self.plan.seconds,
-            1000 * self.miss[0],
-            np.degrees(self.miss[1]),
-            "the target",
-            steps,
+        text = (
+            "Baked '%s': %s %s, planned%s in %.0f ms, ending %.1f mm and %.2f deg from %s: %s"
+            % (
+                self.action.name,
+                count(len(self.plan.steps), "step"),
+                starts(self.action),
+                over,
+                1000 * self.plan.seconds,
+                1000 * self.miss[0],
+                np.degrees(self.miss[1]),
+                "the target",
+                steps,
+            )
         )
+        if self.shortfall_frames:
+            text += "; " + shortfall_summary(self.max_shortfall, self.shortfall_frames)
+        return text
 
 
 def plan_to_placement(
     obj, wanted, label: str = "the placement", report=None, built=None
 ) -> PlanResult:
-    """Plan and bake `<action> [plan]` to a placement (x right, y forward, yaw) in the clip's
-    start frame: the fewest dark-blue steps, the last one by the exact inverse. With a scene
+    """Plan and bake `<action> [plan]` to a placement (x right, y forward, yaw) in the ground
+    frame where the character stands on the clip's first frame, where the plan starts: the
+    fewest dark-blue steps, the last one by the exact inverse. With a scene
     library the steps are its controllers' (chained as their ends allow, baked onto `obj`);
     without one, the armature's own controller's."""
     built = built or build_controller(obj)
@@ -89,7 +99,7 @@ def plan_to_placement(
         followers=followers,
         sequence=sequence,
     )
-    end = local_placement(controller.trajectory.matrices()[0], result.end_ground)
+    end = local_placement(controller.first_ground, result.end_ground)
     miss = (
         float(np.hypot(*(end[:2] - wanted[:2]))),
         float(abs(np.angle(np.exp(1j * (end[2] - wanted[2]))))),
@@ -100,15 +110,18 @@ def plan_to_placement(
          "orientation": s.params[2]}
         for s in plan.steps
     ]  # fmt: skip
-    done = PlanResult(action, plan, miss, len(followers))
+    done = PlanResult(
+        action, plan, miss, len(followers), result.max_shortfall, result.shortfall_frames
+    )
     log.info("%s (%d placements expanded)", done.describe(), plan.expanded)
     if report is not None:
-        report({"INFO"}, done.describe())
+        report(bake_report_type(done.shortfall_frames), done.describe())
     return done
 
 
 def plan_to_target(obj, target_obj, report=None) -> PlanResult:
-    """Plan to an object's floor position facing its local +Y."""
+    """Plan to an object's floor position facing its local +Y, from where the character stands
+    on the clip's first frame."""
     built = build_controller(obj)
-    wanted = target_placement(built.controller, target_obj)
+    wanted = target_placement(built.controller, target_obj, built.controller.first_ground)
     return plan_to_placement(obj, wanted, "target '%s'" % target_obj.name, report, built)
