@@ -43,7 +43,7 @@ from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
 from .lean import banked_deltas, check_lean, cycle_neighbours
-from .legs import FootTiming, locked_feet, similarity_inverse, solve_leg
+from .legs import FootTiming, carry_riders, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
 from .rotations import decompose
 from .trajectory import ground_matrices
@@ -157,6 +157,7 @@ class CyclePlan:
     slow: float  # m per frame: SLOW for this character
     rates: tuple[float, float]  # the captured hips' worst travel turn (rad) and speed change
     # (m per frame, per frame) from one frame to the next (``travel_rates``)
+    riders: tuple = (np.zeros(0, dtype=int),) * 2  # ``legs.leg_riders``: carried by the legs
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -204,6 +205,7 @@ class CyclePlan:
             hips=hips,
             slow=slow,
             rates=travel_rates(c.world[:, hips, :2, 3], slow),
+            riders=c.riders,
         )
 
     @property
@@ -363,6 +365,9 @@ def _eased_bodies(
     join_rot = end_rot @ np.swapaxes(basis_rot[0], -1, -2)
     join_residual = end_residual @ np.linalg.inv(residual[0])
     below_hips = [b for b in range(count) if b == hips or sk.is_ancestor(hips, b)]
+    # a foot hanging from another bone than its shin rides on the eased shin as captured
+    hung = [(ch.shin, ch.foot) for ch in c.chains if not sk.is_ancestor(ch.shin, ch.foot)]
+    below_feet = [b for b in range(count) if any(sk.is_ancestor(f, b) for _, f in hung)]
     out = []
     for i in range(min(frames, c.frame_count)):
         blend = 1.0 - smoothstep(i / frames)
@@ -378,6 +383,10 @@ def _eased_bodies(
                 world[b] = ground[i] @ (_partial_transform(join_residual, blend) @ residual[i])
             else:
                 world[b] = world[sk.parents[b]] @ local[b]
+        for shin, foot in hung:
+            world[foot] = world[shin] @ np.linalg.inv(c.world[i, shin]) @ c.world[i, foot]
+        for b in below_feet:
+            world[b] = world[sk.parents[b]] @ local[b]
         out.append(world)
     return np.array(out)
 
@@ -639,6 +648,8 @@ class StreamingController:
                 legs_world, short = solved[chain.side]
                 world[list(chain.bones)] = legs_world[i]
                 shortfall[k] = short[i]
+        if solved:
+            carry_riders(world, body, p.riders)
         hips = delta @ body[p.hips] if i > 0 or st.cycle == 0 else None
         if hips is not None:  # (unbanked: the travel ``eased_track`` eases)
             st.hips = [*st.hips[-1:], hips[:2, 3].copy()]
