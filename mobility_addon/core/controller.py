@@ -147,9 +147,9 @@ class Controller:
 
     def pose(
         self,
-        stretch=0.0,
-        turn=0.0,
-        orientation=0.0,
+        stretch: float | np.ndarray = 0.0,
+        turn: float | np.ndarray = 0.0,
+        orientation: float | np.ndarray = 0.0,
         fix_feet: bool = True,
         keep_speed: bool = False,
         lock_plants: bool = False,

@@ -227,7 +227,8 @@ def candidate_path(
         path = _smooth(points, directions, weights, size)
         if sharpest_turn(path) <= 1.0 / radius:
             return _candidate(path, before)
-    return _candidate(path, before)
+    # the last one drawn (DRAWS >= 1, so the loop has run)
+    return _candidate(path, before)  # pyright: ignore[reportPossiblyUnboundVariable]
 
 
 def _candidate(path: np.ndarray, before: np.ndarray) -> Candidate:
@@ -323,7 +324,7 @@ def hold_door(
         return _failed(n, "reaching the closed door before the hand reaches its handle")
     # pushed at the walk's pace: the handle kept as far from the shoulder as at the grab, the
     # door as open as the body needs where that is more, then on at its speed
-    keep = np.linalg.norm(door.handle - shoulder[grab])
+    keep = float(np.linalg.norm(door.handle - shoulder[grab]))
     lo, hi = door.reachable_openings(shoulder, keep)
     kept = (tau >= grab) & (lo <= hi)
     ends = np.flatnonzero((tau >= grab) & ~kept)
@@ -601,7 +602,11 @@ class DoorSearch:
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
-        self._depths_of = (None, None)  # the last path `_trunk_depths` measured, and its depths
+        # the last path `_trunk_depths` measured, and its depths
+        self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
+            None,
+            None,
+        )
         # the strides a walk is drawn with, and two cycles of each walked straight from the
         # start, for `_arrival`
         self.strides = np.linspace(self.shortest, self.stride, STRIDES)
@@ -655,11 +660,12 @@ class DoorSearch:
         # the walk slows for the door as much as the push needs: the longest stride whose
         # arrival lets a hand push the door open ahead of the body, down to the shortest
         # dark-blue forward step (the walk could not keep to a shorter one)
-        for k in range(len(self.strides) - 1, -1, -1):
+        cause = "no stride to arrive with"
+        for k in reversed(range(len(self.strides))):
             cause = self._arrival(candidate, k)
             if not cause:
                 break
-        if cause:
+        else:
             return None, cause
         stride = self.strides[k]
         # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
@@ -701,8 +707,9 @@ class DoorSearch:
         """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
         mesh, a sphere as wide as the body's half width (`widths`) at the hips and at the
         shoulders, and those points."""
-        if self._depths_of[0] is path:  # the path `_blocked` saw goes on to `_screen`
-            return self._depths_of[1]
+        seen, depths = self._depths_of
+        if seen is path and depths is not None:  # the path `_blocked` saw goes on to `_screen`
+            return depths
         along = path[::SCREEN_STEP]
         heights = (self.hip_height, self.shoulder_height)
         points = np.concatenate([np.c_[along, np.full(len(along), z)] for z in heights])

@@ -52,7 +52,7 @@ class FollowResult:
     `placements`; the streamer's eased ``run`` strays from them, 0.3 m over a 9 m S), the
     cycle ends, the departures of the estimated ground path and the planning time."""
 
-    schedule: tuple[tuple[float, float, float], ...]  # (stretch m, turn rad, orientation rad)
+    schedule: tuple[tuple[float, ...], ...]  # (stretch m, turn rad, orientation rad) per cycle
     placements: np.ndarray  # (K + 1, 3) the start and every cycle's end
     departures: tuple[Departure, ...]
     seconds: float
@@ -186,7 +186,8 @@ def _halvings(step_set: StepSet, near, way, low: float, high: float, guess, dept
     (fractions low..high of the move `way` from `near`), every way they may go: `outcomes`
     is the halvings before (True: dark blue), each solved from the last dark-blue parameters
     on its way, as halving one at a time solves it."""
-    nodes, todo = {}, [((), low, high, guess)]
+    nodes = {}
+    todo: list[tuple[tuple[bool, ...], float, float, np.ndarray | None]] = [((), low, high, guess)]
     while todo:
         outcomes, low, high, guess = todo.pop()
         mid = (low + high) / 2
@@ -245,7 +246,9 @@ def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
     heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
     gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
     k = int(np.argmin(gap))
-    return _toward(step_set, moves[k], step_set.params[k], wanted)
+    found = _toward(step_set, moves[k], step_set.params[k], wanted)
+    assert found is not None  # a dark-blue sample is not checked again: it is found
+    return found
 
 
 def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
@@ -345,13 +348,16 @@ def follow_path(
 
     state = np.asarray(start, dtype=float)
     arc, _ = curve.project(state[:2], 0.0, stride)
-    schedule, placements, arcs = [], [state], [arc]  # arcs[k]: where cycle k starts on the curve
+    schedule: list[tuple[float, ...]] = []
+    placements: list[np.ndarray] = [state]
+    arcs: list[float] = [arc]  # arcs[k]: where cycle k starts on the curve
     cycles = int(2 * curve.length / gait.shortest) + 8  # departures need a few more
     # Optimistic: a cycle whose full step solves takes it unchecked; the unchecked cycles are
     # checked together (one quality evaluation of many costs little more than of one) before
     # any other work and at the end. From the first that is not dark blue the walk goes on
     # again, knowing that cycle's full step is not: the same walk as checking every cycle.
-    unchecked, refused = 0, None
+    unchecked = 0
+    refused: np.ndarray | None = None
 
     def rolled_back() -> bool:
         """Check the unchecked cycles; from the first not dark blue, undo the walk."""
@@ -400,12 +406,12 @@ def follow_path(
                 continue
             break
         arc = ahead
-    placements = np.array(placements)
-    path = estimated_path(placements, gait.travel)
+    placed = np.array(placements)
+    path = estimated_path(placed, gait.travel)
     _, _, found = departures(curve, path, tolerance, stride)
     return FollowResult(
         schedule=tuple(schedule),
-        placements=placements,
+        placements=placed,
         departures=found,
         seconds=time.perf_counter() - started,
         length=curve.length,

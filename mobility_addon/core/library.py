@@ -220,7 +220,8 @@ def valid_parameters(cmap) -> dict[str, np.ndarray]:
 
 
 def save_parameters(path, params: dict[str, np.ndarray]) -> None:
-    np.savez_compressed(path, **{k: params[k] for k in PARAMETERS})
+    stretch, turn, orientation = (params[k] for k in PARAMETERS)
+    np.savez_compressed(path, stretch_m=stretch, turn_rad=turn, orientation_rad=orientation)
 
 
 def load_parameters(path) -> dict[str, np.ndarray]:

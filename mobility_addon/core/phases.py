@@ -102,8 +102,8 @@ def phase_timing(contacts: FootContacts, settings: PhaseSettings = PhaseSettings
     )
 
 
-def smoothstep(t: np.ndarray) -> np.ndarray:
-    t = np.clip(t, 0.0, 1.0)
+def smoothstep(t: float | np.ndarray) -> np.ndarray:
+    t = np.clip(np.asarray(t, dtype=float), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
 

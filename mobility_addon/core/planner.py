@@ -357,7 +357,7 @@ def plan_to(
     # target from `state` in one more step, tried (exactly) when it comes up, with the
     # parameters of its sample nearest to it; `avoided` what a person avoids, in steps
     first = float(heuristic(start[None], [-1])[0])
-    frontier = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
+    frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
     seen = {key: [following(None).members] for key in cells(start[None])}

@@ -231,7 +231,8 @@ class SteeringSession:
             self.refused.append((self.frame, key, self.message))
             return False
         self.parameters = wanted
-        self.stream.set_parameters(*wanted)
+        stretch, turn, orientation = (float(v) for v in wanted)
+        self.stream.set_parameters(stretch, turn, orientation)
         return True
 
     def advance(self, count: int = 1) -> list[FramePose]:

@@ -87,7 +87,7 @@ class FramePose:
     frame: int  # index inside the cycle
 
 
-def _partial_transform(m: np.ndarray, weight: float) -> np.ndarray:
+def _partial_transform(m: np.ndarray, weight: float | np.ndarray) -> np.ndarray:
     out = np.eye(4)
     out[:3, :3] = partial_rotation(m[:3, :3], np.asarray(weight))
     out[:3, 3] = weight * m[:3, 3]
@@ -404,14 +404,17 @@ class StreamState:
     plants: dict = field(default_factory=dict)  # side -> the D of its current plant
     controller: int = 0  # which of the streamer's controllers the current cycle is
     next_controller: int = 0  # and the next one
-    eased: np.ndarray | None = None  # the current cycle's first frames eased from the last's end
+    # the current cycle's first frames eased from the last's end (none in the first cycle)
+    eased: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 4)))
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
     legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}, body D)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
-    nudge: np.ndarray | None = None  # (N, 2) this cycle's body offsets easing its joins' travel
-    joined: np.ndarray | None = None  # (N, 2) of those, the ones easing its start's join
+    nudge: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) this cycle's
+    # body offsets easing its joins' travel (``reset`` sizes them to the cycle)
+    joined: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) of those,
+    # the ones easing its start's join
     hips: list = field(default_factory=list)  # the hips' floor positions of the last 2 frames
     windows: list = field(default_factory=list)  # per eased join: (its frame, before, after)
     produced: int = 0  # frames produced so far
