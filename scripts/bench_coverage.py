@@ -38,7 +38,7 @@ import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
 from mobility_addon.blender.analysis import build_controller  # noqa: E402
 from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
-from mobility_addon.core import grid, maps, quality  # noqa: E402
+from mobility_addon.core import grid, maps, quality, sampling  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
 GOALS = {"planar_s": 0.5, "orientation_s": 10.0, "peak_mb": 2048.0, "ratio": 1000.0}
@@ -261,7 +261,7 @@ def run(args) -> dict:
     orientation_count = int(omap.covered.sum()) * len(omap.orientations)
     peak = max(peak_mb(planar), peak_mb(orientation))
 
-    model = quality.QualityModel(controller, settings)
+    model = sampling.QualityModel(controller, settings)
     stretch, turn = grid.parameter_grid(pmap.stretch_range, pmap.turn_range, samples)
     pick = np.linspace(0, planar_count - 2, args.blender_samples).astype(int)
     params = (stretch[pick], turn[pick], np.zeros(len(pick)))

@@ -93,7 +93,7 @@ def test_orientation_bins():
     np.testing.assert_allclose(np.diff(grids.ORIENTATION_SWEEP), DEG)  # DESIGN: 1 degree
     assert np.abs(grids.VOLUME_ORIENTATIONS).max() <= limit
     # one colour table: the orientation bins reuse the class colours
-    classes = core("quality").CLASS_COLOURS
+    classes = core("png").CLASS_COLOURS
     assert all((classes == c).all(axis=-1).any() for c in maps.ORIENTATION_COLOURS)
 
 
@@ -136,8 +136,8 @@ def test_picture_shows_cells_forward_up_the_start_and_a_legend():
     image = core("png").map_image(cmap, scale=10)
     assert image.dtype == np.uint8 and image.shape[1] > 40 and image.shape[0] >= 20
     rgb = image[..., :3].astype(int)
-    dark_blue = np.round(255 * quality.CLASS_COLOURS[0, :3]).astype(int)
-    green = np.round(255 * quality.CLASS_COLOURS[4, :3]).astype(int)
+    dark_blue = np.round(255 * core("png").CLASS_COLOURS[0, :3]).astype(int)
+    green = np.round(255 * core("png").CLASS_COLOURS[4, :3]).astype(int)
     assert (rgb[15, 5] == dark_blue).all()  # row 0 (back) is drawn at the bottom
     assert (rgb[5, 35] == green).all()  # row 1 (forward), column 3 at the top right
     assert (rgb[5, 5] == 255).all()  # not covered: background
@@ -145,7 +145,7 @@ def test_picture_shows_cells_forward_up_the_start_and_a_legend():
     assert (rgb[9:12, 18:23] == 0).all()
     # the legend: one swatch per class to the right of the map
     legend = rgb[:, 40:].reshape(-1, 3)
-    for colour in np.round(255 * quality.CLASS_COLOURS[:, :3]).astype(int):
+    for colour in np.round(255 * core("png").CLASS_COLOURS[:, :3]).astype(int):
         assert (legend == colour).all(axis=-1).any()
 
 
@@ -199,7 +199,7 @@ def test_the_undeformed_cell_is_dark_blue(addon, sample, bpy, blend):
     reached = controller.end_placement(s, phi, 0.0)
     r, c, ok = cmap.grid.locate(reached[:, :2])
     assert ok.all() and (r == rows[pick]).all() and (c == cols[pick]).all()
-    q = quality.QualityModel(controller).evaluate(s, phi, 0.0)
+    q = core("sampling").QualityModel(controller).evaluate(s, phi, 0.0)
     np.testing.assert_array_equal(q.classes, cmap.classes[rows[pick], cols[pick]])
     found = cmap.lookup(reached[:, 0], reached[:, 1])
     np.testing.assert_allclose(found["stretch"], s)
@@ -315,7 +315,7 @@ def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
 def test_orientation_map_and_volume_of_the_walk(addon, sample, bpy):
     maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_walk.blend")
-    model = quality.QualityModel(controller)
+    model = core("sampling").QualityModel(controller)
     psi = np.radians(np.arange(-75, 76, 5.0))
     Request = submodule(addon, "core.grid").MapRequest
     omap = maps.orientation_map(controller, Request(cells=12, orientations=psi), model=model)

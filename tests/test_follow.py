@@ -98,7 +98,7 @@ def dark_blue(addon, controller, schedule):
     closure = stream.CyclePlan.of(controller, stream.ChainSettings()).closure
     params = np.array(schedule)
     classes = (
-        submodule(addon, "core.quality")
+        submodule(addon, "core.sampling")
         .QualityModel(controller)
         .evaluate(params[:, 0], params[:, 1] + closure, params[:, 2])
         .classes

@@ -224,8 +224,10 @@ def test_the_maps_measure_the_leaned_deformations(addon, sample, bpy, tmp_path):
     length = controller.path_length
     grid = np.meshgrid(np.linspace(-0.5, 0.8, 6) * length, np.radians(np.linspace(-80, 80, 9)))
     stretch, turn = (g.ravel() for g in grid)
-    legs = quality.QualityModel(controller, quality.QualitySettings(lean=1.5)).solve(
-        stretch, turn, 0.0 * turn
+    legs = (
+        submodule(addon, "core.sampling")
+        .QualityModel(controller, quality.QualitySettings(lean=1.5))
+        .solve(stretch, turn, 0.0 * turn)
     )
     baked = controller.pose(stretch, turn, 0.0, lean=1.5)
     np.testing.assert_allclose(legs.shortfall, baked.shortfall, atol=1e-9)

@@ -101,7 +101,12 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
         ).controller
         assert cycle["action"] == entry.action.name
         turn = s["turn"] + stream.heading_closure(c)
-        classes = quality.QualityModel(c).evaluate(s["stretch"], turn, s["orientation"]).classes
+        classes = (
+            submodule(addon, "core.sampling")
+            .QualityModel(c)
+            .evaluate(s["stretch"], turn, s["orientation"])
+            .classes
+        )
         assert classes == quality.VALID
     # lands on the target (Blender's pose of the last frame)
     first, last = (round(f) for f in action.frame_range)

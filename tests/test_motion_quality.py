@@ -145,17 +145,17 @@ def test_turning_a_body_at_rest_is_caught(addon, sample, bpy):
     """The pelvis-over-plant check sees defect 1 where it happens: the paper's uniform share
     turns the side step over its planted foot during the final rest; the default (by the share
     of the path walked) does not, and a large orientation change alone is not counted."""
-    quality = submodule(addon, "core.quality")
+    sampling = submodule(addon, "core.sampling")
     Controller = submodule(addon, "core.controller").Controller
     built = submodule(addon, "blender.analysis").build_controller
     obj = sample("accad_sidestep_right.blend")
     bpy.ops.mobility.analyze_clip()
     analysis = built(obj).controller.analysis
     params = (-0.53, np.radians(-89.99), 0.0)
-    uniform = quality.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
-    default = quality.evaluate(Controller(analysis), *params)
+    uniform = sampling.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
+    default = sampling.evaluate(Controller(analysis), *params)
     assert uniform.yaw_frames >= 10 and default.yaw_frames == 0  # of the final rest's frames
-    swept = quality.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
+    swept = sampling.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
     assert np.all(swept.yaw_frames == 0) and np.all(swept.knee_frames == 0)
 
 
@@ -291,7 +291,7 @@ def test_an_extreme_compression_crouches_and_leaves_dark_blue(addon, sample, bpy
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    judged = quality.evaluate(controller, -0.73, 0.0, 0.0)
+    judged = submodule(addon, "core.sampling").evaluate(controller, -0.73, 0.0, 0.0)
     assert judged.crouch_frames > 0 and judged.classes != quality.VALID
     names = [b.name for b in obj.data.bones]
     result, frames, out, src = bake(bpy, obj, stretch=-0.73)

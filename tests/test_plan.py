@@ -27,7 +27,7 @@ def test_plan_to_a_target_lands_on_it_in_dark_blue_steps(addon, sample, bpy, goa
     steps = action["mobility_plan"]
     assert 1 <= len(steps) <= 8
     # Every step is fully valid by the quality model (what the maps paint dark blue).
-    model = submodule(addon, "core.quality").QualityModel(controller)
+    model = submodule(addon, "core.sampling").QualityModel(controller)
     closure = (
         submodule(addon, "core.stream")
         .CyclePlan.of(controller, submodule(addon, "core.stream").ChainSettings())

@@ -127,13 +127,15 @@ def test_classes_follow_the_paper_and_collisions_win():
     collisions = np.array([0, 0, 0, 0, 0, 1, 1, 2, 3, 9])
     assert quality.classify(errors, collisions).tolist() == [0, 1, 2, 3, 3, 4, 4, 5, 6, 7]
     assert quality.classify(errors, collisions).dtype == np.int8
-    colours = quality.class_colours(np.array([[0, 7, quality.NOT_COVERED]]))
+    colours = core("png").class_colours(np.array([[0, 7, quality.NOT_COVERED]]))
     assert colours.shape == (1, 3, 4)
     assert colours[0, 2, 3] == 0.0 and colours[0, 0, 3] == 1.0  # not covered: transparent
     blue, red = colours[0, 0], colours[0, 1]
     assert blue[2] > blue[0] and red[0] > red[2]  # dark blue and red
     # one label and one colour per class classify can give
-    assert len(quality.CLASS_LABELS) == len(quality.CLASS_COLOURS) == quality.classify(0, 99) + 1
+    assert (
+        len(quality.CLASS_LABELS) == len(core("png").CLASS_COLOURS) == quality.classify(0, 99) + 1
+    )
 
 
 def test_settings_validate_and_round_trip():
@@ -179,10 +181,9 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
     """The body frame's inputs to the one leg IK (plants by complex numbers, the plant's twist,
     the original leg as the carried one) and its outputs (points, joint-local rotations) give
     what enforce_leg gives on the deformed clip."""
-    quality = submodule(addon, "core.quality")
     legs_mod = submodule(addon, "core.legs")
     controller = controller_of(addon, sample, bpy, blend)
-    model = quality.QualityModel(controller)
+    model = submodule(addon, "core.sampling").QualityModel(controller)
     p = params(controller, 48)
     got = model.solve(*p)
     delta, _ = controller.deltas(*p)
@@ -228,7 +229,7 @@ def test_legs_only_route_matches_the_controllers_leg_ik(addon, sample, bpy, blen
 def test_the_undeformed_clip_is_fully_valid_with_the_defaults(addon, sample, bpy, blend):
     quality = submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, blend)
-    model = quality.QualityModel(controller)
+    model = submodule(addon, "core.sampling").QualityModel(controller)
     q = model.evaluate(0.0, 0.0, 0.0)
     assert int(q.classes) == quality.VALID
     assert q.ik_frames == 0 and q.continuity_frames == 0 and q.collision_frames == 0
@@ -253,7 +254,7 @@ def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
     quality = submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_walk.blend")
     length = controller.path_length
-    model = quality.QualityModel(controller)
+    model = submodule(addon, "core.sampling").QualityModel(controller)
     cases = {
         # -0.3 x the path folds the stance knee 38 deg beyond the capture's: a crouch (2 frames)
         "shorter": (-0.25 * length, 0.0, 0.0),
@@ -281,8 +282,12 @@ def test_chunks_and_threads_do_not_change_the_results(addon, sample, bpy):
     quality = submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
     p = [x.reshape(5, 8) for x in params(controller, 40, seed=3)]
-    one = quality.QualityModel(controller, quality.QualitySettings(chunk=1000, workers=1))
-    many = quality.QualityModel(controller, quality.QualitySettings(chunk=7, workers=2))
+    one = submodule(addon, "core.sampling").QualityModel(
+        controller, quality.QualitySettings(chunk=1000, workers=1)
+    )
+    many = submodule(addon, "core.sampling").QualityModel(
+        controller, quality.QualitySettings(chunk=7, workers=2)
+    )
     a, b = one.evaluate(*p), many.evaluate(*p)
     for name in quality.FIELDS:
         assert getattr(a, name).shape == (5, 8)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ._cf import aos, mm, mtm, mv, partial_rotation_cf, soa, soa_matrix
 from .clip import Skeleton
-from .ik import _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
+from .ik import aligning_rotation_cf, leg_plane_normal_cf, solve_two_bone_cf
 from .phases import smoothstep
 
 ARM_ROLES = ("upper_arm", "forearm", "hand")
@@ -93,11 +93,11 @@ def solve_arm(
     straight = np.linalg.norm(aos(end - shoulder), axis=-1)
     # an arm straight in the clip bends its elbow back, away from the hand's facing
     hand_axis = soa(world[:, chain.hand, :3, 2])
-    normal = _leg_plane_normal_cf(shoulder, elbow, end, -hand_axis)
-    new_elbow, new_end, shortfall, new_normal = _solve_two_bone_cf(
+    normal = leg_plane_normal_cf(shoulder, elbow, end, -hand_axis)
+    new_elbow, new_end, shortfall, new_normal = solve_two_bone_cf(
         shoulder, upper, lower, straight, normal, soa(np.asarray(target, dtype=float))
     )
-    turns = _aligning_rotation_cf(
+    turns = aligning_rotation_cf(
         np.stack([elbow - shoulder, end - elbow], 1),
         normal[:, None],
         np.stack([new_elbow - shoulder, new_end - new_elbow], 1),

@@ -1,8 +1,8 @@
 """Analytic two-bone leg IK. No iteration.
 
 Public functions take vectors (..., 3) and rotations (..., 3, 3), as the rest of core; the
-kernels the leg solve runs on (``legs._solve_joints_cf``) are the private ``_*_cf`` ones, on
-the component-first layout of ``_cf``.
+kernels the leg and arm solves run on (``legs.solve_joints_cf``, ``arm``) are the ``*_cf`` ones,
+on the component-first layout of ``_cf``.
 
 The knee stays in the original leg plane: the plane of the hip, knee and ankle before IK,
 turned about the hip to contain the target (its normal is kept). Taking the knee side from the
@@ -46,11 +46,11 @@ def partial_rotation(rot: np.ndarray, weight) -> np.ndarray:
 
 def solve_two_bone(hip, upper, lower, straight, normal, target):
     """(knee, ankle, shortfall) for an ankle target, vectors (..., 3), knee in the plane of
-    `normal` through the hip and the target (``_solve_two_bone_cf``)."""
+    `normal` through the hip and the target (``solve_two_bone_cf``)."""
     hip, normal, target = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (hip, normal, target))
     )
-    knee, ankle, shortfall, _ = _solve_two_bone_cf(
+    knee, ankle, shortfall, _ = solve_two_bone_cf(
         soa(hip), upper, lower, straight, soa(normal), soa(target)
     )
     return aos(knee), aos(ankle), shortfall
@@ -60,7 +60,7 @@ def _perpendicular(v, axis):
     return v - dot(v, axis) * axis
 
 
-def _leg_plane_normal_cf(hip, knee, ankle, forward):
+def leg_plane_normal_cf(hip, knee, ankle, forward):
     """Unit normal of the leg plane: hip-to-ankle x the knee's side of that line (toward the
     foot's forward direction for a perfectly straight leg)."""
     d = normalize(ankle - hip)
@@ -78,14 +78,14 @@ def _soft_reach(dist, original, full, zone=SOFT_ZONE):
     return np.where(dist <= start, dist, start + soft * (1.0 - np.exp(-beyond / soft)))
 
 
-def _solve_two_bone_cf(hip, upper, lower, straight, normal, target):
+def solve_two_bone_cf(hip, upper, lower, straight, normal, target):
     """(knee, ankle, shortfall, normal) for an ankle target, in the plane of `normal` through
     the hip: the ankle ends at the target when reachable, misses it by the shortfall (metres)
     otherwise; the returned normal is the solved leg plane's (hip-to-target x knee side).
 
     upper, lower: the thigh's and the shin's lengths; straight: the original hip-ankle
     distance (reached exactly, the soft zone starts no earlier); normal: the original leg
-    plane's (``_leg_plane_normal_cf``), which keeps the original knee's side.
+    plane's (``leg_plane_normal_cf``), which keeps the original knee's side.
     """
     to_target = target - hip
     dist = length(to_target)
@@ -98,11 +98,11 @@ def _solve_two_bone_cf(hip, upper, lower, straight, normal, target):
     return hip + along * d + height * pole, hip + reach * d, np.abs(dist - reach), cross(d, pole)
 
 
-def _aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal):
+def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal):
     """Rotation taking the frame (from_dir, from_normal) onto (to_dir, to_normal): frames of
     columns (x, z x x, z), x along the direction and z the normal made perpendicular to it.
     `to_normal` must already be a unit vector perpendicular to `to_dir`, as the solved leg
-    plane's normal is to both bones (``_solve_two_bone_cf``)."""
+    plane's normal is to both bones (``solve_two_bone_cf``)."""
     x = normalize(from_dir)
     z = normalize(_perpendicular(from_normal, x))
     before = np.stack([x, cross(z, x), z], axis=1)

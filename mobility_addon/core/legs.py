@@ -6,7 +6,7 @@ deformed ground frame there: ``P' = G'_c (G_c^-1 P) = D_c P``, with ``D = G' G^-
 leg otherwise rides on the deformed body (``D_i P``); the joints turn from the one to the other
 with the phase weight, so weight 0 reproduces the rigidly carried leg exactly.
 
-``_solve_joints_cf`` is the one leg IK: the batch controller (``enforce_leg``), the streamer
+``solve_joints_cf`` is the one leg IK: the batch controller (``enforce_leg``), the streamer
 (``solve_leg``, both legs at once) and the quality model (in the body frame) all call it; each
 gets a ``SolvedLeg``.
 """
@@ -33,7 +33,7 @@ from ._cf import (
     soa,
     soa_matrix,
 )
-from .ik import SOFT_ZONE, _aligning_rotation_cf, _leg_plane_normal_cf, _solve_two_bone_cf
+from .ik import SOFT_ZONE, aligning_rotation_cf, leg_plane_normal_cf, solve_two_bone_cf
 from .phases import LANDING, SUPPORTING, smoothstep
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
@@ -319,7 +319,7 @@ class FootTiming:
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
 
 
-def _solve_joints_cf(
+def solve_joints_cf(
     hip,
     knee,
     ankle,
@@ -363,12 +363,12 @@ def _solve_joints_cf(
         rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
         roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
-    normal = _leg_plane_normal_cf(hip, knee, ankle, forward)
-    new_knee, new_ankle, shortfall, new_normal = _solve_two_bone_cf(
+    normal = leg_plane_normal_cf(hip, knee, ankle, forward)
+    new_knee, new_ankle, shortfall, new_normal = solve_two_bone_cf(
         hip, upper, lower, straight, normal, plant
     )
     # thigh and shin in one go, stacked after the components: half the numpy calls
-    bones = _aligning_rotation_cf(
+    bones = aligning_rotation_cf(
         np.stack([knee - hip, ankle - knee], 1),
         normal[:, None],
         np.stack([new_knee - hip, new_ankle - new_knee], 1),
@@ -428,7 +428,7 @@ def solve_leg(
     # scale, as keyed bones are scaled rotations only to float32 precision; so the foot lands
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
-    thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = _solve_joints_cf(
+    thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = solve_joints_cf(
         hip,
         knee,
         ankle,

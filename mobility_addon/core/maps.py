@@ -13,7 +13,7 @@
   layers share one grid); psi from -60 to +60 degrees every 15 by default.
 
 Every map type carries its ``kind``, its legend (``labels`` and ``colours``, rows of the one
-colour table ``quality.CLASS_COLOURS``) and the per-kind parts of its files and summary.
+colour table ``png.CLASS_COLOURS``) and the per-kind parts of its files and summary.
 Where and how the maps sample: ``grid``; files: ``mapfiles``; pictures: ``png``.
 """
 
@@ -26,17 +26,9 @@ from typing import ClassVar
 import numpy as np
 
 from .grid import MapGrid, MapRequest, Sampling, parameter_grid
-from .quality import (
-    CLASS_COLOURS,
-    CLASS_LABELS,
-    FIELDS,
-    NOT_COVERED,
-    NOT_COVERED_COLOUR,
-    VALID,
-    QualityModel,
-    QualitySettings,
-    SampleQuality,
-)
+from .png import CLASS_COLOURS, NOT_COVERED_COLOUR
+from .quality import CLASS_LABELS, FIELDS, NOT_COVERED, VALID, QualitySettings, SampleQuality
+from .sampling import QualityModel
 
 Progress = Callable[[int, int], None]
 

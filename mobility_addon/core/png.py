@@ -1,5 +1,6 @@
-"""Pictures of maps: ``map_image`` draws a map as RGBA pixels, ``write_png`` stores them as an
-8-bit RGBA PNG with the standard library only (zlib, struct)."""
+"""Pictures of maps: the class colours (``CLASS_COLOURS``, indexed by ``quality``'s class
+codes), ``map_image`` draws a map as RGBA pixels, ``write_png`` stores them as an 8-bit RGBA
+PNG with the standard library only (zlib, struct)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,28 @@ from .errors import MobilityError
 
 BACKGROUND = (255, 255, 255, 255)
 MARK = (0, 0, 0, 255)
+# RGBA in [0, 1], indexed by class code: the paper's dark blue, lighter blues, green, yellow,
+# orange, red.
+CLASS_COLOURS = np.array(
+    [
+        (0.02, 0.11, 0.50, 1.0),
+        (0.13, 0.38, 0.82, 1.0),
+        (0.38, 0.62, 0.95, 1.0),
+        (0.66, 0.82, 1.00, 1.0),
+        (0.16, 0.70, 0.22, 1.0),
+        (1.00, 0.88, 0.10, 1.0),
+        (1.00, 0.55, 0.05, 1.0),
+        (0.86, 0.06, 0.06, 1.0),
+    ]
+)
+NOT_COVERED_COLOUR = np.array((1.0, 1.0, 1.0, 0.0))  # white, see-through (PNG and scene alike)
+
+
+def class_colours(classes) -> np.ndarray:
+    """RGBA (..., 4) of class codes; NOT_COVERED (-1) is transparent."""
+    classes = np.asarray(classes)
+    table = np.vstack([CLASS_COLOURS, NOT_COVERED_COLOUR])  # index -1 = not covered
+    return table[np.where(classes < 0, -1, classes)]
 
 
 def map_image(cmap, scale: int | None = None, end=None) -> np.ndarray:

@@ -313,7 +313,7 @@ class SteeringSession:
                 if not foot.aim_next[st.frame]:
                     continue
                 target = foot.next_contact[st.frame]
-                delta = self.stream._predicted_delta(target)
+                delta = self.stream.predicted_delta(target)
                 if target <= m:
                     ball = plan.world[int(target), _ball(ch)]
                 else:  # the delta acts on this cycle's frames: carry the next one's back

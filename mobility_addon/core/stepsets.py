@@ -10,7 +10,8 @@ import numpy as np
 
 from .deform import ParameterLimits
 from .planner import SPREAD_ORDER, StepSet, spread
-from .quality import VALID, QualityModel
+from .quality import VALID
+from .sampling import QualityModel
 from .stream import ChainSettings, CyclePlan, heading_closure
 
 SAMPLES = (13, 19, 7)  # stretch, turn, orientation samples over the controller's limits

@@ -373,7 +373,7 @@ class StreamingController:
         ahead = np.maximum(left - np.arange(1, count + 1), 0)[:, None]
         return goal + (start - goal) * ahead / max(1, self.plan.ease_frames)
 
-    def _predicted_delta(self, target: float) -> np.ndarray:
+    def predicted_delta(self, target: float) -> np.ndarray:
         """D at a future frame of this cycle, or of the next (target >= n - 1), with the
         parameters scheduled until then (``_schedule``)."""
         p, st = self.plan, self.state
@@ -497,7 +497,7 @@ class StreamingController:
                         plant = deltas[int(nxt)]
                     else:  # every frame aiming at a contact of the next cycle shares it
                         if nxt not in predicted:
-                            predicted[nxt] = self._predicted_delta(nxt)
+                            predicted[nxt] = self.predicted_delta(nxt)
                         plant = predicted[nxt]
                 else:
                     plant = last

@@ -1,0 +1,474 @@
+"""The legs-only sampling route of the quality metrics (``quality``): ``QualityModel`` solves
+the legs of many parameter samples at once and measures them; ``LegSamples`` holds the solved
+legs.
+
+Everything is vectorised over samples (S) and frames (N), in chunks of samples (threads over
+chunks) to bound memory; there is no Python loop over samples or frames.
+
+The legs-only route. Every metric here is invariant under the rigid ground delta
+``D_i = G'_i G_i^-1`` of its frame (a turn about Z and a floor translation, shared by both
+legs): distances, shortfalls, joint-local rotations. So the legs are solved in the *body frame*
+(``D_i^-1`` applied), where the rigidly carried leg is the original one, constant over samples,
+and only the plant moves: ``D_a P`` becomes ``E_i P`` with the planar motion ``E_i = D_i^-1 D_a``
+(``a`` = the plant's contact frame), computed with complex numbers. ``QualityModel.solve``
+hands that to the controller's own leg IK, ``legs.solve_joints_cf``, component-first: the
+original leg as constants (3, 1, N), the plants (3, S, N); each leg comes back as a
+``legs.SolvedLeg`` (S, N, 3).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
+from .deform import deform_trajectory
+from .errors import MobilityError
+from .legs import SolvedLeg, similarity_inverse, solve_joints_cf
+from .phases import LANDING, SUPPORTING
+from .quality import (
+    FIELDS,
+    QualitySettings,
+    SampleQuality,
+    classify,
+    collisions,
+    continuity_errors,
+    foot_skate,
+    ik_errors,
+)
+from .size import scaled
+
+STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
+STEEP = np.radians(60.0)  # a foot's ankle-to-ball line steeper than this has no heading
+
+
+# Points are component-first (3, ...) and rotations (3, 3, ...), as in ``_cf``.
+
+
+def _clip01(x):
+    return np.minimum(np.maximum(x, 0.0), 1.0)
+
+
+def _rz(c, s):
+    """Rotations about Z (3, 3, ...) of cosines and sines (...)."""
+    out = np.zeros((3, 3) + np.shape(c))
+    out[0, 0] = out[1, 1] = c
+    out[0, 1], out[1, 0] = -s, s
+    out[2, 2] = 1.0
+    return out
+
+
+def _rotations(m: np.ndarray) -> np.ndarray:
+    """Rotation part (N, 3, 3) of world matrices, columns normalised (object scale removed)."""
+    r = m[..., :3, :3]
+    return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+
+def _change_angles(local: np.ndarray) -> np.ndarray:
+    """Rotation angle between consecutive frames (..., N-1) of rotations (3, 3, ..., N):
+    ``|A - B|_F = 2 sqrt(2) sin(angle / 2)``, accurate for small angles too."""
+    d = local[..., 1:] - local[..., :-1]
+    norm = np.sqrt(np.einsum("ij...,ij...->...", d, d))
+    return 2.0 * np.arcsin(np.minimum(norm / (2.0 * np.sqrt(2.0)), 1.0))
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """One leg's constants: the original cycle's joints, which are the rigidly carried leg in
+    the body frame, points (3, 1, N) and rotations (3, 3, N), scale removed."""
+
+    side: str
+    hip: np.ndarray  # (3, 1, N) each
+    knee: np.ndarray
+    ankle: np.ndarray
+    forward: np.ndarray  # the foot's forward direction given to the IK
+    ball: np.ndarray | None  # the ball of the foot (toe head); None without a toe
+    tip: np.ndarray  # toe tip (or foot tail) minus ankle, in the foot's frame
+    anchors: np.ndarray  # (N,) plant contact frame per frame
+    weight: np.ndarray  # (N,) IK weight
+    contact: np.ndarray  # (N,) bool, Landing or Supporting
+    plant_u: np.ndarray  # (N,) complex: the foot's floor position in the anchor's ground frame
+    plant_z: np.ndarray  # (N,) the foot's height
+    parent_t: np.ndarray  # (3, 3, N) the thigh's parent transposed; the thigh, shin, foot
+    thigh: np.ndarray
+    shin: np.ndarray
+    foot: np.ndarray
+    original: tuple  # the original joint-local rotations (hip, knee, ankle), (3, 3, N) each
+    thigh_length: float
+    held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
+    ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
+    pose: tuple = ()  # the capture's (knee-from-foot angle, heel lift, pelvis over foot) (N,)
+    heel_margin: float = 0.0  # rad: the capture's own range of heel lift on contact frames
+    yaw_margin: float = 0.0  # rad: the capture's own largest pelvis turn over a plant
+    bend_margin: float = 0.0  # rad: the capture's own largest knee bend on contact frames
+
+
+@dataclass(frozen=True)
+class LegSamples:
+    legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
+    yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
+    turn: np.ndarray | None = None  # (S,) the samples' turn and orientation, rad
+    orientation: np.ndarray | None = None
+
+    @property
+    def shortfall(self) -> np.ndarray:
+        return np.stack([leg.shortfall for leg in self.legs], axis=-1)  # (S, N, 2)
+
+
+class QualityModel:
+    """Everything the metrics need of a controller, computed once."""
+
+    def __init__(self, controller, settings: QualitySettings = QualitySettings()):
+        self.controller = controller
+        self.settings = settings = scaled(settings, controller.analysis.size_factor)
+        self.shape = controller.shape
+        traj = controller.trajectory
+        self.ground_xy = traj.xy[:, 0] + 1j * traj.xy[:, 1]  # (N,)
+        self.ground_turn = np.exp(1j * traj.theta)  # (N,)
+        self.ground_theta = traj.theta
+        self.fps = float(controller.clip.fps)
+        self.frame_count = controller.frame_count
+        step = np.abs(np.diff(self.ground_xy))
+        walked = np.concatenate([[0.0], np.cumsum(step)])
+        # k_i of the DISPLACEMENT weighting: the share of the path walked by frame i
+        moved = walked[-1] > 1e-6
+        self.even_share = np.linspace(0.0, 1.0, len(walked))  # the orientation's i / M
+        self.motion_share = walked / walked[-1] if moved else self.even_share
+        self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
+        self.radii = self._radii()
+        original = self.original_changes()  # (2, 3, N-1)
+        self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
+        self.change_limit = self.original_max_change + settings.continuity_margin / self.fps
+
+    def _leg(self, controller, chain) -> _Leg:
+        w = controller.world
+        sk = controller.clip.skeleton
+        parent = int(sk.parents[chain.thigh])
+        if not controller.moved[chain.thigh] or (parent >= 0 and not controller.moved[parent]):
+            raise MobilityError("the legs must ride with the trajectory's carrier to be measured")
+        hip, knee, ankle = (w[:, b, :3, 3] for b in (chain.thigh, chain.shin, chain.foot))
+        if chain.toe >= 0:
+            ball = w[:, chain.toe, :3, 3]
+            forward = ball - ankle
+            tip = ball + _length_or(sk.lengths[chain.toe], 0.0) * w[:, chain.toe, :3, 1]
+        else:
+            ball = None
+            forward = w[:, chain.foot, :3, 1]
+            tip = ankle + _length_or(sk.lengths[chain.foot], 0.15) * w[:, chain.foot, :3, 1]
+        anchors = controller.anchors[chain.side]
+        codes = controller.phases.codes[chain.side]
+        foot_xy = ankle[:, 0] + 1j * ankle[:, 1]
+        plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
+        par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
+        foot_rot = _rotations(w[:, chain.foot])
+        thigh, shin = (soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin))
+        foot = soa_matrix(foot_rot)
+        parent_t = soa_matrix(np.swapaxes(par, -1, -2))
+
+        def points(v):
+            return None if v is None else soa(v)[:, None]
+
+        contact = (codes == SUPPORTING) | (codes == LANDING)
+        tip_world = ball if ball is not None else tip
+        ball_local = np.linalg.solve(foot_rot, (tip_world - ankle)[..., None])[..., 0]
+        leg = _Leg(
+            side=chain.side,
+            hip=points(hip),
+            knee=points(knee),
+            ankle=points(ankle),
+            forward=points(forward),
+            ball=points(ball),
+            tip=points(np.linalg.solve(foot_rot, (tip - ankle)[..., None])[..., 0]),
+            anchors=anchors,
+            weight=np.asarray(controller.phases.weights[chain.side], dtype=float),
+            contact=(codes == SUPPORTING) | (codes == LANDING),
+            plant_u=plant_u,
+            plant_z=ankle[:, 2],
+            parent_t=parent_t,
+            thigh=thigh,
+            shin=shin,
+            foot=foot,
+            original=(mm(parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)),
+            thigh_length=float(np.linalg.norm(knee - hip, axis=-1).mean()),
+            held=np.concatenate(
+                [[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])]
+            ),
+            ball_local=soa(ball_local.mean(axis=0))[:, None, None],
+        )
+        pose = self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
+        lift, bend = pose[1][0][contact], pose[3][0][contact]
+        return replace(
+            leg,
+            pose=tuple(p[0] for p in pose),
+            heel_margin=float(np.ptp(lift)) if lift.size else 0.0,
+            bend_margin=float(bend.max(initial=0.0)),
+            yaw_margin=float(np.nan_to_num(np.abs(pose[2][0][leg.held])).max(initial=0.0)),
+        )
+
+    def _pose_angles(self, leg: _Leg, hip, knee, ankle, foot):
+        """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact, knee
+        bend: the angle between thigh and shin), each (S, N) rad, of a leg's joints (3, S, N)
+        and foot rotations (3, 3, S, N) in the body frame. The knee's direction is its offset
+        from the hip-ankle line, the foot's heading the ankle-to-ball line; both on the floor (a
+        heel roll turns the foot about an axis across that line, so it never changes the
+        heading). A leg almost straight (that offset
+        under ``STRAIGHT`` of the thigh on the floor) has no knee direction, and a foot standing
+        on its toes (that line steeper than ``STEEP``) no heading: NaN, never an error (their
+        directions would be rounding noise)."""
+        axis = ankle - hip
+        axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
+        bend = knee - hip
+        bend = bend - dot(bend, axis) * axis
+        ball = mv(foot, leg.ball_local)
+        steep = np.abs(ball[2]) > np.sin(STEEP) * np.sqrt(dot(ball, ball))
+        foot_yaw = np.where(steep, np.nan, np.arctan2(ball[1], ball[0]))
+        straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
+        knee_angle = _wrap_angle(np.arctan2(bend[1], bend[0]) - foot_yaw)
+        knee_angle = np.where(straight, np.nan, knee_angle)
+        lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
+        over = _wrap_angle(self.ground_theta - foot_yaw)
+        turn = _wrap_angle(over - over[..., leg.anchors])
+        thigh, shin = knee - hip, ankle - knee
+        cos = dot(thigh, shin) / np.sqrt(np.maximum(dot(thigh, thigh) * dot(shin, shin), 1e-18))
+        bent = np.arccos(np.clip(cos, -1.0, 1.0))
+        return knee_angle, lift, np.where(leg.held, turn, 0.0), bent
+
+    def intended_turns(self, leg: _Leg, turn, orientation) -> np.ndarray:
+        """The turn of the body over leg's plant the deformation means (S, N), rad, for
+        samples' turn and orientation (S,): ``turn (k_i - k_a) + orientation (i - a) / M`` with
+        k the share of the path walked (``motion_share``) and a the plant's contact; 0 off the
+        plant."""
+
+        def since_contact(k):
+            return np.where(leg.held, k - k[leg.anchors], 0.0)
+
+        turn = np.asarray(turn, dtype=float)[:, None]
+        orientation = np.asarray(orientation, dtype=float)[:, None]
+        return turn * since_contact(self.motion_share) + orientation * since_contact(
+            self.even_share
+        )
+
+    def _radii(self) -> np.ndarray:
+        """(2, 3) capsule radii per leg and segment, m."""
+        s = self.settings
+        if s.radii is not None:
+            return np.tile(np.asarray(s.radii, dtype=float), (2, 1))
+        fractions = np.array([s.thigh_radius, s.shin_radius, s.foot_radius])
+        return np.array([leg.thigh_length * fractions for leg in self.legs])
+
+    def original_changes(self) -> np.ndarray:
+        """(2, 3, N-1) joint rotation changes of the original cycle, per leg and joint."""
+        return np.stack([[_change_angles(m) for m in leg.original] for leg in self.legs])
+
+    # -- per sample --
+
+    def solve(self, stretch, turn, orientation) -> LegSamples:
+        """The legs of flat parameter arrays (S,) after IK (``legs.solve_joints_cf``), in the
+        body frame: the carried leg is the original (3, 1, N), only the plant moves (3, S, N)."""
+        traj = deform_trajectory(self.shape, stretch, turn, orientation)
+        xy = traj.xy[..., 0] + 1j * traj.xy[..., 1]  # (S, N)
+        turn_d = np.exp(1j * traj.theta)  # (S, N)
+        yaw = traj.theta - self.ground_theta  # alpha_i, (S, N)
+        # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
+        to_body = np.conj(turn_d) * self.ground_turn
+        unbank = self._unbank(traj) if self.settings.lean else None
+        solved = []
+        for leg in self.legs:
+            a = leg.anchors
+            plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
+            twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
+            ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
+            spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
+            if unbank is not None:
+                ankle, spin = mv(unbank[0], ankle) + unbank[1], mm(unbank[0], spin)
+            thigh, shin, foot, knee, ankle, target, shortfall = solve_joints_cf(
+                leg.hip,
+                leg.knee,
+                leg.ankle,
+                leg.forward,
+                leg.ball,
+                ankle,
+                spin,
+                leg.weight,
+                self.controller.timing[leg.side],
+            )
+            solved.append(
+                SolvedLeg(
+                    knee=aos(knee),
+                    ankle=aos(ankle),
+                    target=aos(target),
+                    shortfall=shortfall,
+                    thigh=aos_matrix(mm(thigh, leg.thigh)),  # body-frame rotations
+                    shin=aos_matrix(mm(shin, leg.shin)),
+                    foot=aos_matrix(mm(foot, leg.foot)),
+                )
+            )
+        turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
+        return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation)
+
+    def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
+        """The lean's banks undone in the body frame, ``(L D)^-1 D``: rotations (3, 3, S, N)
+        and translations (3, S, N) that take a plant from the unbanked body frame to the
+        banked one (``Controller.banked``)."""
+        c = self.controller
+        delta = traj.matrices() @ c.ground_inverse
+        banked = c.banked(delta, traj, self.settings.lean, 1.0, False)
+        undo = similarity_inverse(banked) @ delta
+        return soa_matrix(undo[..., :3, :3]), soa(undo[..., :3, 3])
+
+    def segments(self, legs: LegSamples, k: int) -> dict:
+        """Segment end points of leg k by segment name, component-first (3, S, N), as
+        ``collisions`` takes them."""
+        leg, got = self.legs[k], legs.legs[k]
+        knee, ankle = soa(got.knee), soa(got.ankle)
+        tip = ankle + mv(soa_matrix(got.foot), leg.tip)
+        hip = np.broadcast_to(leg.hip, ankle.shape)
+        return {"thigh": (hip, knee), "shin": (knee, ankle), "foot": (ankle, tip)}
+
+    def local_rotations(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
+        """Joint-local rotations (hip, knee, ankle) of leg k, component-first (3, 3, S, N): the
+        thigh in its parent, the shin in the thigh, the foot in the shin."""
+        got = legs.legs[k]
+        thigh, shin, foot = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
+        return mm(self.legs[k].parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)
+
+    def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
+        """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
+        return tuple(_change_angles(m) for m in self.local_rotations(legs, k))
+
+    def measure(self, stretch, turn, orientation) -> SampleQuality:
+        """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
+        st = self.settings
+        legs = self.solve(stretch, turn, orientation)
+        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
+        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
+        jump, excess = continuity_errors(changes, self.change_limit.ravel())
+        collide, clearance = collisions(
+            self.segments(legs, 0), self.segments(legs, 1), self.radii, st.collision_pairs
+        )
+        slides = [
+            foot_skate(
+                soa(got.ankle)[:2],
+                soa(got.target)[:2],
+                legs.yaw,
+                leg.contact,
+                leg.anchors,
+                self.fps,
+                st.skate_speed,
+            )
+            for leg, got in zip(self.legs, legs.legs)
+        ]
+        pairs = sum(sl[2] for sl in slides)
+        fast = sum(sl[1] for sl in slides)
+        fastest = self.original_max_change.ravel()
+        speed, _ = continuity_errors(changes, st.speed_factor * fastest)
+        ratio = np.max(
+            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(changes, fastest)],
+            axis=0,
+        )
+        knee = np.zeros_like(jump)
+        heel = np.zeros_like(jump)
+        twist = np.zeros_like(jump)
+        crouch = np.zeros_like(jump)
+        for leg, got in zip(self.legs, legs.legs):
+            angles = self._pose_angles(
+                leg,
+                leg.hip,
+                soa(got.knee),
+                soa(got.ankle),
+                soa_matrix(got.foot),
+            )
+            captured = leg.pose
+            meant = self.intended_turns(leg, legs.turn, legs.orientation)
+            off = _wrap_angle(angles[0] - captured[0] - meant)
+            knee |= leg.contact & (np.abs(off) > st.knee_margin)
+            heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
+            over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
+            twist |= over > st.yaw_factor * leg.yaw_margin
+            crouch |= leg.contact & (angles[3] - captured[3] > st.crouch_factor * leg.bend_margin)
+        jump = jump | speed | knee | heel | twist | crouch
+        error_frames = (ik_bad | jump).sum(axis=-1)
+        collision_frames = collide.sum(axis=-1)
+        return SampleQuality(
+            ik_frames=ik_bad.sum(axis=-1),
+            ik_error_sum=error_sum,
+            ik_error_max=error_max,
+            continuity_frames=jump.sum(axis=-1),
+            continuity_excess=excess,
+            speed_frames=speed.sum(axis=-1),
+            knee_frames=knee.sum(axis=-1),
+            heel_frames=heel.sum(axis=-1),
+            yaw_frames=twist.sum(axis=-1),
+            crouch_frames=crouch.sum(axis=-1),
+            speed_ratio=ratio,
+            error_frames=error_frames,
+            collision_frames=collision_frames,
+            clearance=clearance,
+            skate_max=np.maximum(slides[0][0], slides[1][0]),
+            skate_ratio=fast / pairs if pairs else np.zeros(len(error_frames)),
+            classes=classify(error_frames, collision_frames),
+        )
+
+    def evaluate(self, stretch=0.0, turn=0.0, orientation=0.0, progress=None) -> SampleQuality:
+        """Quality of parameter arrays of any common shape, in chunks of samples over threads.
+
+        `progress(done, total)` is called from the calling thread after each chunk; an
+        exception raised there cancels the rest.
+        """
+        stretch, turn, orientation = np.broadcast_arrays(
+            *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
+        )
+        shape = stretch.shape
+        flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
+        count = flat[0].size
+        if count == 0:
+            return SampleQuality(
+                **{
+                    name: np.zeros(shape, dtype=np.int8 if name == "classes" else float)
+                    for name in FIELDS
+                }
+            )
+        chunk = self.settings.chunk
+        starts = range(0, count, chunk)
+
+        def run(a):
+            return self.measure(*(p[a : a + chunk] for p in flat))
+
+        parts = []
+        threads = min(self.settings.thread_count(), len(starts))
+        pool = ThreadPoolExecutor(threads) if threads > 1 else None
+        try:
+            results = pool.map(run, starts) if pool else map(run, starts)
+            for part in results:
+                parts.append(part)
+                if progress is not None:
+                    progress(min(count, len(parts) * chunk), count)
+        finally:
+            if pool:
+                pool.shutdown(cancel_futures=True)
+        joined = {
+            name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
+            for name in FIELDS
+        }
+        return SampleQuality(**joined)
+
+
+def _wrap_angle(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _length_or(length: float, fallback: float) -> float:
+    return float(length) if np.isfinite(length) and length > 0 else fallback
+
+
+def evaluate(
+    controller,
+    stretch=0.0,
+    turn=0.0,
+    orientation=0.0,
+    settings: QualitySettings = QualitySettings(),
+) -> SampleQuality:
+    """Quality of a controller's deformations for parameter arrays of a common shape."""
+    return QualityModel(controller, settings).evaluate(stretch, turn, orientation)
