@@ -117,11 +117,13 @@ def _deform_report(result) -> dict:
             "keep_speed": s.keep_speed,
             "fix_feet": s.fix_feet,
             "lock_plants": s.lock_plants,
+            "pivot_feet": s.pivot_feet,
             "lean": s.lean,
         },
         "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
+        "quality": result.quality,
     }
 
 
@@ -135,6 +137,7 @@ def cmd_deform(args, package, obj) -> dict:
         not args.no_fix_feet,
         args.lock_plants,
         args.lean,
+        pivot_feet=not args.no_pivot_feet,
     )
     return _deform_report(deform.deform_object(obj, settings))
 
@@ -285,6 +288,7 @@ def cmd_steps(args, package, obj) -> dict:
         "frames": result.frames,
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
+        "quality": result.quality,
     }
 
 
@@ -326,6 +330,7 @@ def cmd_steer(args, package, obj) -> dict:
         "keys": result.action["mobility_keys"],
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
+        "quality": result.quality,
     }
 
 
@@ -354,6 +359,11 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("--no-fix-feet", action="store_true", help="skip the feet IK")
     c_lock = "pin the ball of each planted foot during support (Lock Plants)"
     d.add_argument("--lock-plants", action="store_true", help=c_lock)
+    d.add_argument(
+        "--no-pivot-feet",
+        action="store_true",
+        help="keep planted feet as the plant has them where the body turns over them",
+    )
     t = sub.add_parser("step-to", help="step so that the end placement lands on a target")
     placement_arguments(t)
     t.add_argument(

@@ -10,7 +10,8 @@ import numpy as np
 from ..core.controller import Controller
 from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
-from ..core.quality import IK_TOLERANCE
+from ..core.quality import IK_TOLERANCE, QualitySettings
+from ..core.sampling import QualityModel
 from ..core.trajectory import relative_placement
 from ..core.words import shortfall_summary
 from .analysis import BuiltController, build_controller
@@ -28,6 +29,7 @@ class DeformSettings:
     fix_feet: bool = True
     lock_plants: bool = False  # pin the ball of each planted foot during support
     lean: float = 0.0  # bank into turns (``core.lean``): 0 keeps the capture, 1 is physical
+    pivot_feet: bool = True  # planted feet swivel on the ball where the body turns over them
 
 
 @dataclass(frozen=True)
@@ -37,17 +39,26 @@ class DeformResult:
     max_shortfall: float
     shortfall_frames: int
     settings: DeformSettings
+    quality: dict | None = None  # the deformation's counts (``SampleQuality``), with Fix Feet
 
     def describe(self) -> str:
         x, y, theta = self.placement
         ik = shortfall_summary(self.max_shortfall, self.shortfall_frames)
-        return "Baked '%s': end placement %.3f m forward, %.3f m right, facing %+.1f deg; %s" % (
+        text = "Baked '%s': end placement %.3f m forward, %.3f m right, facing %+.1f deg; %s" % (
             self.action.name,
             y,
             x,
             np.degrees(theta),
             ik,
         )
+        if self.quality is not None:
+            q = self.quality
+            text += "; %d frames off balance, %d with motion errors, %d with leg collisions" % (
+                q["balance_frames"],
+                q["continuity_frames"],
+                q["collision_frames"],
+            )
+        return text
 
 
 def deform_object(
@@ -67,6 +78,7 @@ def deform_object(
         keep_speed=settings.keep_speed,
         lock_plants=settings.lock_plants,
         lean=settings.lean,
+        pivot_feet=settings.pivot_feet,
     )
     start, scale = controller.clip.frames[0], float(pose.time_scale)
 
@@ -88,6 +100,7 @@ def deform_object(
         "keep_speed": settings.keep_speed,
         "fix_feet": settings.fix_feet,
         "lock_plants": settings.lock_plants,
+        "pivot_feet": settings.pivot_feet,
         "lean": settings.lean,
     }
     end = pose.trajectory.in_start_frame()[-1]
@@ -98,11 +111,21 @@ def deform_object(
         max_shortfall=float(pose.shortfall.max()),
         shortfall_frames=int(np.any(pose.shortfall > tolerance, axis=-1).sum()),
         settings=settings,
+        quality=_judged(controller, settings) if settings.fix_feet else None,
     )
     log.info("%s (%s)", result.describe(), settings)
     if report is not None:
         report({"INFO"}, result.describe())
     return result
+
+
+def _judged(controller: Controller, settings: DeformSettings) -> dict:
+    """The coverage maps' counts of this deformation (``sampling.QualityModel``)."""
+    model = QualityModel(
+        controller, QualitySettings(lean=settings.lean, pivot_feet=settings.pivot_feet)
+    )
+    got = model.evaluate(settings.stretch, settings.turn, settings.orientation)
+    return {name: value.item() for name, value in got.as_arrays().items()}
 
 
 def target_placement(controller: Controller, target_obj) -> np.ndarray:

@@ -165,7 +165,7 @@ def build_map_objects(scene, cmap, name: str, tag: str, start_matrix) -> bpy.typ
     Face attributes: ``covered``, ``class``, ``ik_frames``, ``continuity_frames`` (and the
     frames of each motion check it counts: ``speed_frames``, ``knee_frames``, ``heel_frames``,
     ``yaw_frames``, ``crouch_frames``), ``collision_frames`` and the reaching parameters
-    ``stretch`` (m), ``turn`` and ``orientation`` (rad); orientation maps add ``valid_share``;
+    ``stretch`` (m), ``turn`` and ``orientation`` (rad); orientation maps add ``valid_share`` and the lowest and highest fully valid orientation ``valid_min``, ``valid_max``;
     volumes stack their layers.
     """
     remove_maps(tag)

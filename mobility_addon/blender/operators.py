@@ -224,6 +224,7 @@ class MOBILITY_OT_deform_clip(_ClipOperator, bpy.types.Operator):
     keep_speed: properties.keep_speed_property()
     fix_feet: properties.fix_feet_property()
     lock_plants: properties.lock_plants_property()
+    pivot_feet: properties.pivot_feet_property()
     lean: properties.lean_property()
 
     def run(self, context):
@@ -235,6 +236,7 @@ class MOBILITY_OT_deform_clip(_ClipOperator, bpy.types.Operator):
             self.fix_feet,
             self.lock_plants,
             self.lean,
+            pivot_feet=self.pivot_feet,
         )
         deform.deform_object(context.active_object, settings, self.report)
 

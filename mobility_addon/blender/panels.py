@@ -157,8 +157,10 @@ class MOBILITY_PT_deform(_ArmatureSubPanel, bpy.types.Panel):
         row.prop(d, "keep_speed", toggle=True)
         row.prop(d, "fix_feet", toggle=True)
         row.prop(d, "lock_plants", toggle=True)
+        row.prop(d, "pivot_feet", toggle=True)
         op = layout.operator("mobility.deform_clip", icon="MOD_CURVE")
         deform_props = ("stretch", "turn", "orientation", "keep_speed", "fix_feet", "lock_plants")
+        deform_props += ("pivot_feet",)
         for prop in (*deform_props, "lean"):
             setattr(op, prop, getattr(d, prop))
         layout.separator()

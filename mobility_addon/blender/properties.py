@@ -77,6 +77,16 @@ def lock_plants_property():
     )
 
 
+def pivot_feet_property():
+    return BoolProperty(
+        name="Pivot Feet",
+        description="Swivel a planted foot on its ball (heel swung, ball held) where the "
+        "deformation turns the body over it beyond what the capture does, no faster than the "
+        "capture's own foot turns",
+        default=True,
+    )
+
+
 def lean_property(
     description: str = "Bank the body into curved paths by the angle a walker needs at that "
     "speed and radius, atan(v^2 / (g r)), about the support foot: 0 keeps the capture, 1 is "
@@ -265,6 +275,7 @@ class MOBILITY_PG_deform(bpy.types.PropertyGroup):
     keep_speed: keep_speed_property()
     fix_feet: fix_feet_property()
     lock_plants: lock_plants_property()
+    pivot_feet: pivot_feet_property()
     lean: lean_property()
     target: PointerProperty(
         name="Target",

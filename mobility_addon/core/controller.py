@@ -89,12 +89,18 @@ class Controller:
                 self.phases.codes[ch.side],
                 self.phases.weights[ch.side],
                 rates,
+                facing=self.trajectory.theta,
+                anchors=self.anchors[ch.side],
             )
             for ch in self.chains
         }
         self.locks = {
             ch.side: lock_offsets(self._balls(ch), self.phases.codes[ch.side]) for ch in self.chains
         }
+
+    def foot_timing(self, side: str, pivot_feet: bool = True) -> FootTiming:
+        timing = self.timing[side]
+        return timing if pivot_feet else timing.without_pivot()
 
     def _balls(self, chain: LegChain) -> np.ndarray:
         """(N, 3) the captured ball of the foot (the toe's head; the ankle without a toe)."""
@@ -140,9 +146,12 @@ class Controller:
         keep_speed: bool = False,
         lock_plants: bool = False,
         lean: float = 0.0,
+        pivot_feet: bool = True,
     ) -> DeformedPose:
         """The deformed pose of every bone for parameter arrays of a common shape (...,).
         `lock_plants` pins the ball of each planted foot during support (``legs.lock_offsets``);
+        `pivot_feet` swivels a planted foot on its ball where the body turns over it beyond the
+        capture (``legs.FootTiming``);
         `lean` banks the body into the turns (``lean``: 0 keeps the capture, 1 is physical)."""
         stretch, turn, orientation = np.broadcast_arrays(
             *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
@@ -168,7 +177,7 @@ class Controller:
                     chain,
                     self.anchors[chain.side],
                     self.phases.weights[chain.side],
-                    self.timing[chain.side],
+                    self.foot_timing(chain.side, pivot_feet),
                     self.locks[chain.side] if lock_plants else None,
                     plant_delta=delta,  # the plants stay on the unbanked ground
                 )

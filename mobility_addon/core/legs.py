@@ -13,7 +13,7 @@ gets a ``SolvedLeg``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from .phases import LANDING, SUPPORTING, smoothstep
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
+STEEP = np.radians(60.0)  # a foot's ankle-to-ball line steeper than this has no heading
 _UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -282,38 +283,135 @@ def _angle_cf(rot):
 @dataclass(frozen=True)
 class FootTiming:
     """What the leg IK needs along one foot's frames so its corrections move no faster than
-    the capture allows (issue 12: no foot snapping at release)."""
+    the capture allows (issue 12: no foot snapping at release), and how far a planted foot may
+    point away from the pelvis before it pivots on its ball (issue 24, ``_pivot_on_ball_cf``)."""
 
     hold: np.ndarray  # (N,) the frame whose correction each frame eases out (release_holds)
     roll_rises: np.ndarray  # (N - 1,) the most the heel roll rises per step (roll_rises)
     roll_falls: np.ndarray  # (N - 1,) and falls: half the capture's fastest ankle turn
     joint_rates: np.ndarray  # (3,) the most the hip, knee, ankle corrections change easing out
+    facing: np.ndarray | None = None  # (N,) the pelvis heading (the ground yaw), rad
+    heading_lo: np.ndarray | None = None  # (N,) the capture's planted-foot heading range
+    heading_hi: np.ndarray | None = None  # against the pelvis over its contact frames, rad
+    plant_start: np.ndarray | None = None  # (N,) the first frame of each frame's contact
+    held: np.ndarray | None = None  # (N,) bool: a contact frame on the plant of the frame before
+    pivot_rates: np.ndarray | None = None  # (N - 1,) the most the pivot changes per step, rad
+    pivot: bool = False  # feet pivot on the ball (``_pivot_on_ball_cf``)
 
     @classmethod
-    def of(cls, world, chain: LegChain, parents, codes, weights, rates) -> FootTiming:
+    def of(
+        cls, world, chain: LegChain, parents, codes, weights, rates, facing=None, anchors=None
+    ) -> FootTiming:
         """From the capture's world matrices (N, B, 4, 4), the foot's phase codes and IK
-        weights (N,), and ``joint_rates`` of the controller."""
+        weights (N,), and ``joint_rates`` of the controller; with the ground yaw `facing` and
+        the plant ``anchors`` (N,) the foot also pivots on its ball (``foot_headings``)."""
         rises = roll_rises(world, chain, parents)
         falls = np.full(len(rises), float(rates[2]))
-        return cls(release_holds(codes, weights), rises, falls, np.asarray(rates))
+        base = cls(release_holds(codes, weights), rises, falls, np.asarray(rates))
+        if facing is None or anchors is None:
+            return base
+        contact = (codes == LANDING) | (codes == SUPPORTING)
+        held = np.concatenate([[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])])
+        heading = foot_headings(world, chain, facing)
+        on = heading[contact & np.isfinite(heading)]
+        lo, hi = (float(on.min()), float(on.max())) if on.size else (0.0, 0.0)
+        change = np.abs(_wrap(np.diff(heading)))[held[1:]]
+        rate = float(np.nan_to_num(change).max(initial=0.0))  # the capture's own, rad per frame
+        n = len(codes)
+        return replace(
+            base,
+            facing=np.asarray(facing, dtype=float),
+            heading_lo=np.full(n, lo),
+            heading_hi=np.full(n, hi),
+            plant_start=np.where(contact, anchors, np.arange(n)),
+            held=held,
+            pivot_rates=np.where(held[1:], rate, _APART),
+            pivot=bool(on.size) and rate > 0,
+        )
+
+    def without_pivot(self) -> FootTiming:
+        return replace(self, pivot=False)
 
     @staticmethod
     def side_by_side(timings) -> FootTiming:
         """One timing for the feet's frames laid one after the other along the frame axis (a
         single IK call for both legs: per-call overhead dominates one cycle); no roll envelope
-        reaches across from one foot's frames to the next."""
+        or pivot reaches across from one foot's frames to the next."""
         holds, rises, falls, offset = [], [], [], 0
         for t in timings:
             holds.append(t.hold + offset)
             rises += [t.roll_rises, [_APART]]
             falls += [t.roll_falls, [_APART]]
             offset += len(t.hold)
-        return FootTiming(
+        out = FootTiming(
             np.concatenate(holds),
             np.concatenate(rises[:-1]),
             np.concatenate(falls[:-1]),
             timings[0].joint_rates,
         )
+        if not all(t.pivot for t in timings):
+            return out
+        starts, offset = [], 0
+        for t in timings:
+            starts.append(t.plant_start + offset)
+            offset += len(t.hold)
+        rates = [r for t in timings for r in (t.pivot_rates, [_APART])][:-1]
+        return replace(
+            out,
+            facing=np.concatenate([t.facing for t in timings]),
+            heading_lo=np.concatenate([t.heading_lo for t in timings]),
+            heading_hi=np.concatenate([t.heading_hi for t in timings]),
+            plant_start=np.concatenate(starts),
+            held=np.concatenate([t.held for t in timings]),
+            pivot_rates=np.concatenate(rates),
+            pivot=True,
+        )
+
+
+def foot_headings(world: np.ndarray, chain: LegChain, facing) -> np.ndarray:
+    """(N,) the foot's heading against the pelvis, rad: the ankle-to-ball line (the foot's
+    forward axis without a toe) on the floor, less the ground yaw `facing`; NaN where that line
+    is steeper than ``STEEP`` (a foot on its toes has no heading)."""
+    ankle = world[:, chain.foot, :3, 3]
+    forward = world[:, chain.toe, :3, 3] - ankle if chain.toe >= 0 else world[:, chain.foot, :3, 1]
+    flat = np.hypot(forward[:, 0], forward[:, 1])
+    heading = _wrap(np.arctan2(forward[:, 1], forward[:, 0]) - facing)
+    return np.where(np.abs(forward[:, 2]) > np.tan(STEEP) * flat, np.nan, heading)
+
+
+def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
+    """The planted ankle (3, ..., N) and the plant's turn (3, 3, ..., N) swivelled about the
+    vertical through the ball of the foot (the ankle without a toe) where the body has turned
+    over the plant beyond the capture: the planted foot's heading against the pelvis is
+    brought back within the capture's range over its contact frames (``FootTiming``), the
+    swivel spread over the plant so it changes by no more than the capture's own fastest change
+    of that heading on a plant per frame (rising early where the body turns faster than that),
+    and 0 at each contact's first frame (the foot lands as the plant has it). The ball stays
+    where the plant has it: Lock Plants' pin holds."""
+    fwd = mv(turn, forward)
+    flat = np.hypot(fwd[0], fwd[1])
+    heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
+    centre = 0.5 * (timing.heading_lo + timing.heading_hi)
+    off = _wrap(heading - centre)
+    need = np.clip(off, timing.heading_lo - centre, timing.heading_hi - centre) - off
+    need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
+    if not need.any():
+        return plant, turn
+    rates = timing.pivot_rates
+    summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
+    ramp = summed - summed[timing.plant_start]  # the most since the contact's first frame
+    turned = [
+        np.minimum(_rate_limited(np.maximum(sign * need, 0.0), rates, rates), ramp)
+        for sign in (1.0, -1.0)
+    ]
+    angle = np.where(timing.held, turned[0] - turned[1], 0.0)
+    c, s = np.cos(angle), np.sin(angle)
+    spin = np.zeros((3, 3) + angle.shape)
+    spin[0, 0] = spin[1, 1] = c
+    spin[0, 1], spin[1, 0] = -s, s
+    spin[2, 2] = 1.0
+    pivot = plant + mv(turn, ball - ankle) if ball is not None else plant
+    return pivot + mv(spin, plant - pivot), mm(spin, turn)
 
 
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
@@ -354,6 +452,8 @@ def solve_joints_cf(
     if weight.ndim != 1:
         raise ValueError("the leg IK takes one weight per element of the last axis")
     upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
+    if timing is not None and timing.pivot:
+        plant, turn = _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
     foot = turn
     if ball is not None:
         limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))

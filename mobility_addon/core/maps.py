@@ -313,13 +313,24 @@ class OrientationMap:
     def bin_counts(self) -> np.ndarray:
         return np.bincount(self.bins[self.covered], minlength=len(ORIENTATION_BOUNDS))
 
+    def valid_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) final orientation (rad, (rows, cols)) of each cell that is fully
+        valid (dark blue); NaN where none is (or the cell is not covered): what the cell can
+        do, however small its share."""
+        valid = self.sweep == VALID
+        psi = np.broadcast_to(self.orientations, valid.shape)
+        lowest = np.where(valid, psi, np.inf).min(axis=-1)
+        highest = np.where(valid, psi, -np.inf).max(axis=-1)
+        some = valid.any(axis=-1)
+        return np.where(some, lowest, np.nan), np.where(some, highest, np.nan)
+
     def summary(self) -> str:
         counts = self.bin_counts()
-        return "%d cells swept over %d orientations: %d all valid, %d mostly invalid" % (
-            self.covered.sum(),
-            len(self.orientations),
-            counts[0],
-            counts[-1],
+        some = int(np.isfinite(self.valid_range()[0]).sum())
+        return (
+            "%d cells swept over %d orientations: %d all valid, %d mostly invalid, "
+            "%d with some valid orientation"
+            % (self.covered.sum(), len(self.orientations), counts[0], counts[-1], some)
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -342,6 +353,9 @@ class OrientationMap:
             "turn": np.nan_to_num(self.turn, nan=0.0),
             "orientation_min": np.full(covered.shape, self.orientations.min()),
             "orientation_max": np.full(covered.shape, self.orientations.max()),
+            # the lowest and highest fully valid orientation; both 0 with valid_share 0 if none
+            "valid_min": np.nan_to_num(self.valid_range()[0], nan=0.0),
+            "valid_max": np.nan_to_num(self.valid_range()[1], nan=0.0),
         }
         return {k: np.asarray(v).ravel() for k, v in values.items()}
 
@@ -354,6 +368,13 @@ class OrientationMap:
                 "rgba": ORIENTATION_COLOURS.tolist(),
                 "counts": self.bin_counts().tolist(),
             },
+            # per covered cell with a valid orientation: [row, col, lowest, highest] in degrees
+            "valid_orientations_deg": [
+                [int(r), int(c), round(float(np.degrees(lo[r, c])), 1)]
+                + [round(float(np.degrees(hi[r, c])), 1)]
+                for lo, hi in [self.valid_range()]
+                for r, c in zip(*np.nonzero(np.isfinite(lo)))
+            ],
         }
 
     @classmethod

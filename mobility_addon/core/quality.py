@@ -84,51 +84,44 @@ class QualitySettings:
       steps 0.25): the sums of radii (0.24, 0.16, 0.16) leave 2.2 cm of clearance or more.
     - ``skate_speed`` 0.1 m/s: a planted foot drifting 3 mm per frame at 30 fps.
 
-    Motion an animator rejects although the IK reaches (issue 12). Each counts as a continuity
-    error in the paper's classes (lighter blues) and has its own count (``speed_frames``, ...,
-    face attributes and JSON). All are relative to the capture's own motion:
+    Motion an animator rejects although the IK reaches (issues 12 and 24). Each counts as a
+    continuity error in the paper's classes (lighter blues) and has its own count
+    (``speed_frames``, ..., face attributes and JSON). Each measures the pose as baked (the
+    sampled legs, feet pivoted on the ball as Deform bakes them) against the capture's own range
+    over its cycle, plus a margin; nothing is subtracted for what the deformation means to do,
+    so a foot left behind while the body turns away from it is seen:
 
     - ``speed_factor`` 1.5: a frame where a leg joint (hip, knee, ankle) turns faster than 1.5
       times that joint's own fastest turn in the capture (a foot snapping at release).
-    - ``knee_margin`` 30 deg: a contact frame where the knee points further from its foot than
-      in the capture at that frame by more, beyond the turn the deformation means to put
-      between them (a stance leg wound up by the body turning over a planted foot while it
-      barely moves; a knee swinging sideways off the plant is a joint too fast, above); the
-      knee's direction is its offset from the hip-ankle line, the foot's heading its
-      ankle-to-ball line, both on the floor.
-    - ``heel_factor`` 1.5: a contact frame where the heel is lifted (the foot's pitch about its
-      ball) above the capture's at that frame by more than 1.5 times the capture's own range of
-      heel lift over that foot's contact frames (ACCAD walk: 24 and 35 deg, so 36 and 53; right
-      side step: 16 and 14 deg, so 23 and 21). A body turned over its plant by a large
-      orientation lifts the heel a little to keep the ball planted (the side step at -75 deg:
-      14-15 deg above the capture over its final rest); issue 12's wound-up stance leg stood
-      30-44 deg above it.
-    - ``crouch_factor`` 1.5: a contact frame where the knee bends (the angle between thigh and
-      shin) beyond the capture's at that frame by more than 1.5 times the capture's own largest
-      knee bend over that foot's contact frames (ACCAD walk: 24 and 25 deg, so 36 and 38). A
-      compression keeps the hips at the capture's height and folds the stance leg: the walk at
-      -0.75 m bends 55-58 deg, 42 more than the capture (issue 12: a shuffle); at -0.3 m 32
-      more, at +0.6 m 27 more.
-    - ``yaw_factor`` 1: a frame held on one plant where the pelvis has turned over the foot
-      since its contact, beyond the turn the deformation means to put there, by more than the
-      capture's own turn at that frame plus the capture's own largest such turn of that foot
-      (ACCAD walk: 18 and 4 deg; right side step: 13 and 21 deg).
+    - ``heading_margin`` 20 deg: a contact frame where the pelvis heading against the planted
+      foot's (its ankle-to-ball line on the floor) is outside the capture's own range over that
+      foot's contact frames by more (ACCAD walk: 18 and 9 deg wide; right side step 22 and 27;
+      issue 24's side step at -75 deg without the pivot: 101 deg from the pelvis).
+    - ``knee_margin`` 30 deg: a contact frame where the knee points away from its foot (its
+      offset from the hip-ankle line on the floor against the foot's heading) outside the
+      capture's own range over contact frames by more (a stance leg wound up).
+    - ``yaw_margin`` 20 deg: a frame held on one plant where the pelvis has turned over the foot
+      since the contact outside the capture's own range of such turns by more.
+    - ``heel_margin`` 20 deg: a contact frame where the heel is lifted (the foot's pitch about
+      its ball) above the capture's own highest heel lift on contact frames by more.
+    - ``crouch_margin`` 25 deg: a contact frame where the knee bends (the angle between thigh
+      and shin) beyond the capture's own largest bend on contact frames by more (the walk at
+      -0.75 m: 55-58 deg against the capture's 24-25, a shuffle).
+    - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of double support or rest where the
+      centre of mass (``balance``: Winter's segment masses over the mapped bones) is further
+      outside the support polygon of both planted feet than the capture's own worst by more
+      (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside; the capture
+      keeps it 3-4 cm inside). Counted as ``balance_frames``.
 
-    The turn a deformation means to put over a plant is measured in the deformed trajectory's
-    frame: the turn turns the body by ``phi`` times the share of the path walked since the
-    plant's contact, the way the default ``DISPLACEMENT`` weighting distributes it, and the
-    orientation by ``psi`` times the share of the frames since then (``intended_turns``, as
-    ``deform.TrajectoryShape`` spreads it). An orientation change is meant to turn the body over
-    its plants (the paper's Figure 4 has cells where all of -75..75 deg are valid); turning a
-    body that stands still over its foot while the path turns (``UNIFORM`` weights on a step to
-    rest, the defect of issue 12) is not: that excess is what the two checks see. Compared with
-    the capture alone, the checks would reject every large orientation.
+    Collisions are judged against the capture's own clearance too: a capsule pair the capture
+    itself overlaps (legs that pass close) collides only where a deformation brings it closer
+    than the capture's own closest (issue 25).
 
     ``lean`` measures the deformations banked into their turns (``lean``, 0 = as captured),
     as Deform and Steps bake them with the same lean: the plants seen from the banked body.
     """
 
-    LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed")
+    LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed", "balance_tolerance")
     ik_tolerance: float = IK_TOLERANCE
     continuity_margin: float = np.radians(240.0)  # rad/s above the original's largest change
     thigh_radius: float = 0.12  # capsule radii as fractions of the leg's thigh length
@@ -146,17 +139,21 @@ class QualitySettings:
     )
     skate_speed: float = 0.1  # m/s of the foot relative to its plant
     speed_factor: float = 1.5  # times each joint's own fastest turn in the capture
-    knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's
-    heel_factor: float = 1.5  # times the capture's own heel-lift range on contact frames
-    yaw_factor: float = 1.0  # times the capture's own largest pelvis turn over a plant
-    crouch_factor: float = 1.5  # times the capture's own largest stance knee bend
+    heading_margin: float = np.radians(20.0)  # planted foot against the pelvis, rad
+    knee_margin: float = np.radians(30.0)  # knee-from-foot angle beyond the capture's range
+    yaw_margin: float = np.radians(20.0)  # pelvis turn over a plant beyond the capture's range
+    heel_margin: float = np.radians(20.0)  # heel lift above the capture's highest
+    crouch_margin: float = np.radians(25.0)  # stance knee bend beyond the capture's largest
+    balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst balance
     lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)
+    pivot_feet: bool = True  # the measured deformations pivot planted feet on the ball
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
     workers: int = 0  # threads over chunks; 0 = min(2, CPU count)
 
     def __post_init__(self):
         values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
-        values += [self.speed_factor, self.heel_factor, self.yaw_factor, self.crouch_factor]
+        values += [self.speed_factor, self.heel_margin, self.yaw_margin, self.crouch_margin]
+        values += [self.heading_margin, self.balance_tolerance]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
             raise MobilityError("quality thresholds and radii must be finite and not negative")
@@ -201,13 +198,15 @@ class SampleQuality:
     ik_frames: np.ndarray  # int: frames where an ankle misses its target by > ik_tolerance
     ik_error_sum: np.ndarray  # m: sum of both ankles' shortfalls over the frames
     ik_error_max: np.ndarray  # m: the largest shortfall
-    continuity_frames: np.ndarray  # int: frames with any continuity error (the four below too)
+    continuity_frames: np.ndarray  # int: frames with any continuity error (the seven below too)
     continuity_excess: np.ndarray  # rad: largest change beyond the original's (0 if none)
     speed_frames: np.ndarray  # int: frames where a leg joint turns > speed_factor x capture's
     knee_frames: np.ndarray  # int: frames where a knee points away from its foot (knee_margin)
     heel_frames: np.ndarray  # int: contact frames with the heel lifted beyond the capture's
     yaw_frames: np.ndarray  # int: frames where the pelvis turns over a planted foot too far
     crouch_frames: np.ndarray  # int: contact frames with a knee bent beyond the capture's
+    heading_frames: np.ndarray  # int: contact frames with the foot turned from the pelvis
+    balance_frames: np.ndarray  # int: double-support frames with the centre of mass outside
     speed_ratio: np.ndarray  # largest joint speed over that joint's fastest in the capture
     error_frames: np.ndarray  # int: frames with an IK or a continuity error (either)
     collision_frames: np.ndarray  # int: frames where the legs' capsules intersect
@@ -295,28 +294,46 @@ def continuity_errors(changes, limits):
     return jump, excess
 
 
-def collisions(left: dict, right: dict, radii, pairs):
+def collisions(left: dict, right: dict, radii, pairs, allowance=None):
     """(collide (S, N), clearance (S,)) of capsules around the segments of two legs.
 
     left, right: segment name -> (start, end) points (3, S, N); radii (2, 3) per leg and
-    segment (SEGMENTS order); pairs: (left segment, right segment) names. The clearance is the
-    smallest distance minus the sum of radii over frames and pairs (negative = overlap)."""
+    segment (SEGMENTS order); pairs: (left segment, right segment) names; allowance (pairs,)
+    m: how far each pair's capsules may overlap before a frame collides (the capture's own
+    overlap, ``QualityModel``; 0 by default). The clearance is the smallest distance minus the
+    sum of radii over frames and pairs (negative = overlap)."""
+    allowance = np.zeros(len(pairs)) if allowance is None else np.asarray(allowance, dtype=float)
+    collide, clearance = None, None
+    for margin, room in zip(_pair_margins(left, right, radii, pairs), allowance):
+        bad = margin < -room
+        collide = bad if collide is None else collide | bad
+        low = margin.min(axis=-1)
+        clearance = low if clearance is None else np.minimum(clearance, low)
+    if collide is None:  # no pairs: nothing collides
+        shape = np.broadcast_shapes(*(np.shape(p)[1:] for s in (left, right) for p in s["shin"]))
+        return np.zeros(shape, dtype=bool), np.full(shape[:-1], np.inf)
+    return collide, clearance
+
+
+def pair_clearances(left: dict, right: dict, radii, pairs) -> np.ndarray:
+    """(pairs, S) each pair's smallest distance minus the sum of radii over the frames."""
+    return np.stack([m.min(axis=-1) for m in _pair_margins(left, right, radii, pairs)])
+
+
+def _pair_margins(left: dict, right: dict, radii, pairs):
+    """Per pair, the distance of the two segments minus the sum of their radii (S, N)."""
     radii = np.asarray(radii, dtype=float)
-    shape = np.broadcast_shapes(*(np.shape(p)[1:] for side in (left, right) for p in side["shin"]))
-    collide = np.zeros(shape, dtype=bool)
-    clearance = np.full(shape[:-1], np.inf)
     spans = [{}, {}]  # per leg and segment: (direction, squared length), shared between pairs
     for k, side in enumerate((left, right)):
         for name in {pair[k] for pair in pairs}:
             d = side[name][1] - side[name][0]
             spans[k][name] = (d, dot(d, d))
+    shape = np.broadcast_shapes(*(np.shape(p)[1:] for side in (left, right) for p in side["shin"]))
     for a, b in pairs:
         (d1, aa), (d2, ee) = spans[0][a], spans[1][b]
         gap = _segment_distance(d1, d2, left[a][0] - right[b][0], aa, ee)
         margin = gap - (radii[0, SEGMENTS.index(a)] + radii[1, SEGMENTS.index(b)])
-        collide |= margin < 0
-        clearance = np.minimum(clearance, margin.min(axis=-1))
-    return collide, clearance
+        yield np.broadcast_to(margin, shape)
 
 
 def foot_skate(ankle_xy, target_xy, yaw, contact, anchors, fps: float, speed: float):

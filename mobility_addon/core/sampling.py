@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
+from .balance import leg_centre, support_distance, upper_body_centre
 from .deform import deform_trajectory
 from .errors import MobilityError
 from .legs import SolvedLeg, similarity_inverse, solve_joints_cf
@@ -37,6 +38,7 @@ from .quality import (
     continuity_errors,
     foot_skate,
     ik_errors,
+    pair_clearances,
 )
 from .size import scaled
 
@@ -99,10 +101,14 @@ class _Leg:
     thigh_length: float
     held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
     ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
-    pose: tuple = ()  # the capture's (knee-from-foot angle, heel lift, pelvis over foot) (N,)
-    heel_margin: float = 0.0  # rad: the capture's own range of heel lift on contact frames
-    yaw_margin: float = 0.0  # rad: the capture's own largest pelvis turn over a plant
-    bend_margin: float = 0.0  # rad: the capture's own largest knee bend on contact frames
+    # the capture's own range over its cycle (``_pose_angles``), rad: (lowest, highest) of the
+    # knee-from-foot angle, the pelvis turn over a plant since its contact and the pelvis
+    # against the foot on contact frames; the largest heel lift and knee bend on them
+    knee_range: tuple = (0.0, 0.0)
+    yaw_range: tuple = (0.0, 0.0)
+    heading_range: tuple = (0.0, 0.0)
+    heel_max: float = 0.0
+    bend_max: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -141,6 +147,22 @@ class QualityModel:
         original = self.original_changes()  # (2, 3, N-1)
         self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
         self.change_limit = self.original_max_change + settings.continuity_margin / self.fps
+        # what the capture itself does is never an error: its own overlap of each capsule pair
+        # (issue 25), and its own worst balance
+        captured = [self._captured_segments(k) for k in range(2)]
+        own = pair_clearances(*captured, self.radii, settings.collision_pairs)[:, 0]
+        self.collision_allowance = np.maximum(-own, 0.0)
+        self.upper_body = soa(
+            upper_body_centre(
+                controller.world, controller.clip.skeleton, controller.analysis.bone_map
+            )
+        )[:, None]  # (3, 1, N), Winter's fractions summed
+        self.judged = self.legs[0].contact & self.legs[1].contact  # double support and rests
+        own_balance = self._balance(
+            [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs]
+        )[0]
+        worst = float(own_balance[self.judged].max(initial=-np.inf))
+        self.balance_limit = worst + settings.balance_tolerance if self.judged.any() else np.inf
 
     def _leg(self, controller, chain) -> _Leg:
         w = controller.world
@@ -197,19 +219,22 @@ class QualityModel:
             ),
             ball_local=soa(ball_local.mean(axis=0))[:, None, None],
         )
-        pose = self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
-        lift, bend = pose[1][0][contact], pose[3][0][contact]
+        knee_a, lift, turn, bend, over = (
+            p[0] for p in self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
+        )
         return replace(
             leg,
-            pose=tuple(p[0] for p in pose),
-            heel_margin=float(np.ptp(lift)) if lift.size else 0.0,
-            bend_margin=float(bend.max(initial=0.0)),
-            yaw_margin=float(np.nan_to_num(np.abs(pose[2][0][leg.held])).max(initial=0.0)),
+            knee_range=_angle_range(knee_a[contact]),
+            yaw_range=_angle_range(turn[leg.held]),
+            heading_range=_angle_range(over[contact]),
+            heel_max=float(np.nan_to_num(lift[contact], nan=-np.inf).max(initial=0.0)),
+            bend_max=float(bend[contact].max(initial=0.0)),
         )
 
     def _pose_angles(self, leg: _Leg, hip, knee, ankle, foot):
         """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact, knee
-        bend: the angle between thigh and shin), each (S, N) rad, of a leg's joints (3, S, N)
+        bend: the angle between thigh and shin, the pelvis heading against the foot's), each
+        (S, N) rad, of a leg's joints (3, S, N)
         and foot rotations (3, 3, S, N) in the body frame. The knee's direction is its offset
         from the hip-ankle line, the foot's heading the ankle-to-ball line; both on the floor (a
         heel roll turns the foot about an axis across that line, so it never changes the
@@ -233,22 +258,7 @@ class QualityModel:
         thigh, shin = knee - hip, ankle - knee
         cos = dot(thigh, shin) / np.sqrt(np.maximum(dot(thigh, thigh) * dot(shin, shin), 1e-18))
         bent = np.arccos(np.clip(cos, -1.0, 1.0))
-        return knee_angle, lift, np.where(leg.held, turn, 0.0), bent
-
-    def intended_turns(self, leg: _Leg, turn, orientation) -> np.ndarray:
-        """The turn of the body over leg's plant the deformation means (S, N), rad, for
-        samples' turn and orientation (S,): ``turn (k_i - k_a) + orientation (i - a) / M`` with
-        k the share of the path walked (``motion_share``) and a the plant's contact; 0 off the
-        plant."""
-
-        def since_contact(k):
-            return np.where(leg.held, k - k[leg.anchors], 0.0)
-
-        turn = np.asarray(turn, dtype=float)[:, None]
-        orientation = np.asarray(orientation, dtype=float)[:, None]
-        return turn * since_contact(self.motion_share) + orientation * since_contact(
-            self.even_share
-        )
+        return knee_angle, lift, np.where(leg.held, turn, 0.0), bent, over
 
     def _radii(self) -> np.ndarray:
         """(2, 3) capsule radii per leg and segment, m."""
@@ -292,7 +302,7 @@ class QualityModel:
                 ankle,
                 spin,
                 leg.weight,
-                self.controller.timing[leg.side],
+                self.controller.foot_timing(leg.side, self.settings.pivot_feet),
             )
             solved.append(
                 SolvedLeg(
@@ -317,6 +327,36 @@ class QualityModel:
         banked = c.banked(delta, traj, self.settings.lean, 1.0, False)
         undo = similarity_inverse(banked) @ delta
         return soa_matrix(undo[..., :3, :3]), soa(undo[..., :3, 3])
+
+    def _captured_segments(self, k: int) -> dict:
+        """The capture's own segments of leg k, as ``segments`` gives a sample's (3, 1, N)."""
+        leg = self.legs[k]
+        tip = leg.ankle + mv(leg.foot[:, :, None], leg.tip)
+        return {
+            "thigh": (leg.hip, leg.knee),
+            "shin": (leg.knee, leg.ankle),
+            "foot": (leg.ankle, tip),
+        }
+
+    def balance(self, legs: LegSamples) -> np.ndarray:
+        """(S, N) m: how far the centre of mass (``balance``, Winter's segment masses) is
+        outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
+        on the floor of the body frame, negative inside; -inf off double support."""
+        return self._balance(
+            [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs]
+        )
+
+    def _balance(self, joints) -> np.ndarray:
+        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N))."""
+        centre, corners = self.upper_body, []
+        for leg, (knee, ankle, foot) in zip(self.legs, joints):
+            ball = ankle + mv(foot, leg.ball_local)
+            centre = centre + leg_centre(leg.hip, knee, ankle, ball)
+            corners += [ankle, ball, ankle + mv(foot, leg.tip)]
+        shape = np.broadcast_shapes(*(c.shape[1:] for c in corners))
+        floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
+        away = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
+        return np.where(self.judged, away, -np.inf)
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
@@ -346,7 +386,11 @@ class QualityModel:
         changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
         jump, excess = continuity_errors(changes, self.change_limit.ravel())
         collide, clearance = collisions(
-            self.segments(legs, 0), self.segments(legs, 1), self.radii, st.collision_pairs
+            self.segments(legs, 0),
+            self.segments(legs, 1),
+            self.radii,
+            st.collision_pairs,
+            self.collision_allowance,
         )
         slides = [
             foot_skate(
@@ -372,23 +416,22 @@ class QualityModel:
         heel = np.zeros_like(jump)
         twist = np.zeros_like(jump)
         crouch = np.zeros_like(jump)
+        heading = np.zeros_like(jump)
         for leg, got in zip(self.legs, legs.legs):
-            angles = self._pose_angles(
+            knee_a, lift, turned, bend, over = self._pose_angles(
                 leg,
                 leg.hip,
                 soa(got.knee),
                 soa(got.ankle),
                 soa_matrix(got.foot),
             )
-            captured = leg.pose
-            meant = self.intended_turns(leg, legs.turn, legs.orientation)
-            off = _wrap_angle(angles[0] - captured[0] - meant)
-            knee |= leg.contact & (np.abs(off) > st.knee_margin)
-            heel |= leg.contact & (angles[1] - captured[1] > st.heel_factor * leg.heel_margin)
-            over = np.abs(_wrap_angle(angles[2] - meant)) - np.abs(captured[2])
-            twist |= over > st.yaw_factor * leg.yaw_margin
-            crouch |= leg.contact & (angles[3] - captured[3] > st.crouch_factor * leg.bend_margin)
-        jump = jump | speed | knee | heel | twist | crouch
+            knee |= leg.contact & _beyond(knee_a, leg.knee_range, st.knee_margin)
+            heel |= leg.contact & (lift > leg.heel_max + st.heel_margin)
+            twist |= leg.held & _beyond(turned, leg.yaw_range, st.yaw_margin)
+            crouch |= leg.contact & (bend > leg.bend_max + st.crouch_margin)
+            heading |= leg.contact & _beyond(over, leg.heading_range, st.heading_margin)
+        balance = self.balance(legs) > self.balance_limit
+        jump = jump | speed | knee | heel | twist | crouch | heading | balance
         error_frames = (ik_bad | jump).sum(axis=-1)
         collision_frames = collide.sum(axis=-1)
         return SampleQuality(
@@ -402,6 +445,8 @@ class QualityModel:
             heel_frames=heel.sum(axis=-1),
             yaw_frames=twist.sum(axis=-1),
             crouch_frames=crouch.sum(axis=-1),
+            heading_frames=heading.sum(axis=-1),
+            balance_frames=balance.sum(axis=-1),
             speed_ratio=ratio,
             error_frames=error_frames,
             collision_frames=collision_frames,
@@ -453,6 +498,25 @@ class QualityModel:
             for name in FIELDS
         }
         return SampleQuality(**joined)
+
+
+def _angle_range(values) -> tuple[float, float]:
+    """(lowest, highest) of angles (rad) about their circular mean, NaN left out; (0, 0) for
+    none."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return (0.0, 0.0)
+    centre = float(np.angle(np.exp(1j * values).mean()))
+    off = _wrap_angle(values - centre)
+    return (centre + float(off.min()), centre + float(off.max()))
+
+
+def _beyond(angles, captured: tuple[float, float], margin: float) -> np.ndarray:
+    """Angles (rad, NaN never) outside the capture's range `captured` widened by `margin`."""
+    lo, hi = captured
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo) + margin
+    return np.abs(_wrap_angle(np.nan_to_num(angles - centre))) > half
 
 
 def _wrap_angle(a):
