@@ -395,6 +395,47 @@ def v_laid_out(obj, ctx):
     }
 
 
+NARROWING = 0.035  # m each foot moves toward the other: legs that pass close in the capture
+
+
+def v_narrow_stance(obj, ctx):
+    """The walk of a performer with a narrower stance: each leg turned about its hip, about the
+    body's forward axis, so the foot comes NARROWING closer to the midline, and the foot turned
+    back about the ankle so it stays flat; the legs' capsules then overlap in the capture itself
+    (issue 25: a clean capture whose legs pass close)."""
+    frames = scene_frames()
+    mw = np.array(obj.matrix_world)
+    pose = np.linalg.inv(mw) @ world_matrices(obj, frames)  # armature space
+    names = [b.name for b in obj.data.bones]
+    bmap = bonemap.guess_bone_map(skeleton(obj))
+    hips = {s: names.index(bmap["thigh_" + s]) for s in ("l", "r")}
+    yaw = trajectory.facing_yaw(pose[:, hips["l"], :3, 3], pose[:, hips["r"], :3, 3])
+    forward = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], -1)
+    new = pose.copy()
+    for side, sign in (("l", -1.0), ("r", 1.0)):
+        thigh, foot = names.index(bmap["thigh_" + side]), names.index(bmap["foot_" + side])
+        leg = float(np.linalg.norm(pose[:, foot, :3, 3] - pose[:, thigh, :3, 3], axis=-1).mean())
+        angle = sign * math.atan2(NARROWING, leg)
+        below = [thigh] + [names.index(b.name) for b in obj.data.bones[thigh].children_recursive]
+        feet = [foot] + [names.index(b.name) for b in obj.data.bones[foot].children_recursive]
+        for k in range(len(frames)):
+            turn = np.array(Matrix.Rotation(angle, 4, Vector(forward[k])).to_3x3())
+            for b, pivot, rot in ((below, thigh, turn), (feet, foot, turn.T)):
+                centre = new[k, pivot, :3, 3].copy()
+                for i in b:
+                    new[k, i, :3, :3] = rot @ new[k, i, :3, :3]
+                    new[k, i, :3, 3] = centre + rot @ (new[k, i, :3, 3] - centre)
+    rekey_to_pose(obj, new, "narrow_stance")
+    after = np.linalg.inv(mw) @ world_matrices(obj, frames)
+    ankles = [names.index(bmap["foot_" + s]) for s in ("l", "r")]
+    gap = [
+        float(np.linalg.norm(p[:, ankles[0], :3, 3] - p[:, ankles[1], :3, 3], axis=-1).min())
+        for p in (pose, after)
+    ]
+    obj.animation_data.action.name += "_Narrow"
+    return {"kind": "narrow_stance", "narrowing_m": NARROWING, "closest_ankles_m": gap}
+
+
 def fbx_round_trip(path):
     bpy.ops.export_scene.fbx(filepath=str(path))
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -525,6 +566,7 @@ VARIANTS = {
     "obj_scale_0.01": v_obj_scale_001,
     "cm_obj_scale_0.01": v_cm_obj_scale_001,
     "laid_out": v_laid_out,
+    "narrow_stance": v_narrow_stance,
     "fbx": v_fbx,
     "gltf": v_gltf,
     "in_place_mixamo_fbx": v_in_place_mixamo_fbx,

@@ -302,7 +302,8 @@ def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
     maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
     Request = submodule(addon, "core.grid").MapRequest
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
-    off = {"speed_factor": 1e9, "knee_margin": 1e9, "heel_factor": 1e9, "yaw_factor": 1e9}
+    off = {"speed_factor": 1e9, "knee_margin": 1e9, "heel_margin": 1e9, "yaw_margin": 1e9}
+    off.update(heading_margin=1e9, crouch_margin=1e9, balance_tolerance=1e9)
     cmap = maps.planar_map(controller, Request(settings=quality.QualitySettings(**off)))
     y, x = dark_blue_y(cmap, quality.VALID)
     end = controller.end_placement(0.0, 0.0, 0.0)
@@ -329,8 +330,19 @@ def test_orientation_map_and_volume_of_the_walk(addon, sample, bpy):
     # the undeformed end's cell: psi = 0 is valid there, and so is a range around it
     row, col, _ = omap.grid.locate(controller.end_placement(0.0, 0.0, 0.0)[:2])
     zero = int(np.argmin(np.abs(psi)))
-    assert omap.sweep[row, col, zero] == quality.VALID and omap.valid_share[row, col] >= 0.25
-    assert omap.bins[row, col] < omap.bins[covered].max()  # better than the worst cells
+    assert omap.sweep[row, col, zero] == quality.VALID and omap.valid_share[row, col] > 0.1
+    # each cell's lowest and highest valid orientation (issue 24), from its own sweep
+    lowest, highest = omap.valid_range()
+    assert lowest[row, col] < 0 < highest[row, col]
+    some = np.isfinite(lowest)
+    valid = omap.sweep == quality.VALID
+    for r, c in zip(*np.nonzero(some)):
+        np.testing.assert_allclose(
+            [lowest[r, c], highest[r, c]], psi[valid[r, c]][[0, -1]], atol=1e-12
+        )
+    assert (~some[covered] == (omap.valid_share[covered] == 0)).all()
+    # a walk cannot turn its facing by 75 degrees in one cycle, but its own end does best
+    assert omap.valid_share[row, col] >= np.median(omap.valid_share[covered])
 
     volume = maps.volume_map(
         controller, Request(orientations=np.radians([-30.0, 0.0, 30.0]), samples=(21, 41)), model

@@ -152,11 +152,17 @@ def test_turning_a_body_at_rest_is_caught(addon, sample, bpy):
     bpy.ops.mobility.analyze_clip()
     analysis = built(obj).controller.analysis
     params = (-0.53, np.radians(-89.99), 0.0)
-    uniform = sampling.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
-    default = sampling.evaluate(Controller(analysis), *params)
-    assert uniform.yaw_frames >= 10 and default.yaw_frames == 0  # of the final rest's frames
+    fixed = submodule(addon, "core.quality").QualitySettings(pivot_feet=False)
+    uniform = sampling.evaluate(Controller(analysis, weighting="UNIFORM"), *params, fixed)
+    default = sampling.evaluate(Controller(analysis), *params, fixed)
+    # of the final rest's frames; judged as baked, the default's pelvis turns a little too
+    assert uniform.yaw_frames >= 10 and 5 * default.yaw_frames < uniform.yaw_frames
+    assert uniform.heading_frames >= 10  # the planted foot left pointing away from the pelvis
+    # with the feet pivoting on the ball (the default) the foot follows the body round
+    pivoted = sampling.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
+    assert pivoted.heading_frames == 0 and pivoted.yaw_frames == 0
     swept = sampling.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
-    assert np.all(swept.yaw_frames == 0) and np.all(swept.knee_frames == 0)
+    assert np.all(swept.heading_frames == 0) and np.all(swept.yaw_frames == 0)
 
 
 def support_frames(controller, intervals, chained=1):

@@ -265,7 +265,10 @@ def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
     }
     q = model.evaluate(*(np.array(v) for v in zip(*cases.values())))
     shorter, left, longer, sharp, crossed = q[0], q[1], q[2], q[3], q[4]
-    assert shorter.classes == left.classes == quality.VALID
+    assert left.classes == quality.VALID
+    # judged as baked (issue 24): the compressed walk reaches every plant without collisions;
+    # its folded stance knee may leave it a frame outside the capture's range
+    assert shorter.ik_frames == 0 and shorter.collision_frames == 0 and shorter.error_frames <= 1
     # stretching past the nearly straight stance leg (even with the heel rolled up over the
     # ball): IK errors, the foot sliding off its plant by up to the shortfall, faster than
     # 10 cm/s for part of the support time

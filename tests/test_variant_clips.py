@@ -217,3 +217,29 @@ def test_a_scaled_rig_gets_the_same_map(addon, bpy, variants):
         assert found[k].grid.cell == pytest.approx(k * found[1.0].grid.cell, rel=1e-6)
         np.testing.assert_array_equal(found[k].classes, found[1.0].classes)
     assert (found[1.0].classes == maps.VALID).sum() > 100
+
+
+def test_legs_that_pass_close_in_the_capture_are_not_a_fault(addon, bpy, variants):
+    """Issue 25: a walk whose legs pass close in the capture itself (the ACCAD walk with each
+    foot 3.5 cm nearer the midline, as a narrower-stanced performer walks) has its undeformed
+    cell dark blue, while a deformation that brings the legs closer still collides."""
+    folder, manifest = variants
+    entry = manifest["accad_walk__narrow_stance"]
+    narrowed, original = entry["closest_ankles_m"][1], entry["closest_ankles_m"][0]
+    assert narrowed < original - 0.05  # the ankles pass 7 cm closer than in the source
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
+    glue = submodule(addon, "blender.analysis")
+    obj = analysed(bpy, folder / entry["file"], entry["armature"])
+    controller = glue.build_controller(obj).controller
+    model = submodule(addon, "core.sampling").QualityModel(controller)
+    own = model.evaluate(0.0, 0.0, 0.0)
+    assert float(own.clearance) < -0.01  # the capture's own capsules overlap by over 1 cm
+    assert int(own.collision_frames) == 0 and int(own.classes) == quality.VALID
+    cmap = maps.planar_map(controller, model=model)
+    row, col, _ = cmap.grid.locate(controller.end_placement(0.0, 0.0, 0.0)[:2])
+    assert cmap.classes[row, col] == quality.VALID
+    colliding = cmap.covered & (cmap.metrics["collision_frames"] > 0)
+    assert colliding.any()
+    assert (cmap.metrics["clearance"][colliding] < 0).all()
+    # judged against zero clearance, as before, every cell of this clip would collide
+    assert (cmap.metrics["clearance"][cmap.covered] < 0).all()

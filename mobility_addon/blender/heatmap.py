@@ -164,8 +164,10 @@ def build_map_objects(scene, cmap, name: str, tag: str, start_matrix) -> bpy.typ
 
     Face attributes: ``covered``, ``class``, ``ik_frames``, ``continuity_frames`` (and the
     frames of each motion check it counts: ``speed_frames``, ``knee_frames``, ``heel_frames``,
-    ``yaw_frames``, ``crouch_frames``), ``collision_frames`` and the reaching parameters
-    ``stretch`` (m), ``turn`` and ``orientation`` (rad); orientation maps add ``valid_share`` and the lowest and highest fully valid orientation ``valid_min``, ``valid_max``;
+    ``yaw_frames``, ``crouch_frames``, ``heading_frames``, ``balance_frames``),
+    ``collision_frames`` and the reaching parameters ``stretch`` (m), ``turn`` and
+    ``orientation`` (rad); orientation maps add ``valid_share`` and each cell's lowest and
+    highest fully valid orientation, ``valid_min`` and ``valid_max`` (rad);
     volumes stack their layers.
     """
     remove_maps(tag)

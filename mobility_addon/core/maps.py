@@ -168,6 +168,7 @@ class PlanarMap:
 
 # the motion checks a continuity error counts (quality.QualitySettings), one face attribute each
 MOTION_COUNTS = ("speed_frames", "knee_frames", "heel_frames", "yaw_frames", "crouch_frames")
+MOTION_COUNTS += ("heading_frames", "balance_frames")
 
 
 def _class_table(counts) -> dict:

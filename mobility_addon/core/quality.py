@@ -115,13 +115,19 @@ class QualitySettings:
 
     Collisions are judged against the capture's own clearance too: a capsule pair the capture
     itself overlaps (legs that pass close) collides only where a deformation brings it closer
-    than the capture's own closest (issue 25).
+    than the capture's own closest by more than ``collision_slack`` (5 mm for a 0.9 m leg;
+    issue 25). Pairs the capture keeps apart collide as before, at any overlap.
 
     ``lean`` measures the deformations banked into their turns (``lean``, 0 = as captured),
     as Deform and Steps bake them with the same lean: the plants seen from the banked body.
     """
 
-    LENGTHS: ClassVar[tuple[str, ...]] = ("ik_tolerance", "skate_speed", "balance_tolerance")
+    LENGTHS: ClassVar[tuple[str, ...]] = (
+        "ik_tolerance",
+        "skate_speed",
+        "balance_tolerance",
+        "collision_slack",
+    )
     ik_tolerance: float = IK_TOLERANCE
     continuity_margin: float = np.radians(240.0)  # rad/s above the original's largest change
     thigh_radius: float = 0.12  # capsule radii as fractions of the leg's thigh length
@@ -145,6 +151,7 @@ class QualitySettings:
     heel_margin: float = np.radians(20.0)  # heel lift above the capture's highest
     crouch_margin: float = np.radians(25.0)  # stance knee bend beyond the capture's largest
     balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst balance
+    collision_slack: float = 0.005  # m for a 0.9 m leg closer than a capture's own overlap
     lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)
     pivot_feet: bool = True  # the measured deformations pivot planted feet on the ball
     chunk: int = 1024  # samples per chunk (about 100 MB for 1024 samples of 40 frames)
@@ -153,7 +160,7 @@ class QualitySettings:
     def __post_init__(self):
         values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
         values += [self.speed_factor, self.heel_margin, self.yaw_margin, self.crouch_margin]
-        values += [self.heading_margin, self.balance_tolerance]
+        values += [self.heading_margin, self.balance_tolerance, self.collision_slack]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
             raise MobilityError("quality thresholds and radii must be finite and not negative")

@@ -149,9 +149,11 @@ class QualityModel:
         self.change_limit = self.original_max_change + settings.continuity_margin / self.fps
         # what the capture itself does is never an error: its own overlap of each capsule pair
         # (issue 25), and its own worst balance
-        captured = [self._captured_segments(k) for k in range(2)]
+        # (the capture as this route reproduces it, so the undeformed sample is never flagged)
+        undeformed = self.solve(np.zeros(1), np.zeros(1), np.zeros(1))
+        captured = [self.segments(undeformed, k) for k in range(2)]
         own = pair_clearances(*captured, self.radii, settings.collision_pairs)[:, 0]
-        self.collision_allowance = np.maximum(-own, 0.0)
+        self.collision_allowance = np.where(own < 0, settings.collision_slack - own, 0.0)
         self.upper_body = soa(
             upper_body_centre(
                 controller.world, controller.clip.skeleton, controller.analysis.bone_map
@@ -327,16 +329,6 @@ class QualityModel:
         banked = c.banked(delta, traj, self.settings.lean, 1.0, False)
         undo = similarity_inverse(banked) @ delta
         return soa_matrix(undo[..., :3, :3]), soa(undo[..., :3, 3])
-
-    def _captured_segments(self, k: int) -> dict:
-        """The capture's own segments of leg k, as ``segments`` gives a sample's (3, 1, N)."""
-        leg = self.legs[k]
-        tip = leg.ankle + mv(leg.foot[:, :, None], leg.tip)
-        return {
-            "thigh": (leg.hip, leg.knee),
-            "shin": (leg.knee, leg.ankle),
-            "foot": (leg.ankle, tip),
-        }
 
     def balance(self, legs: LegSamples) -> np.ndarray:
         """(S, N) m: how far the centre of mass (``balance``, Winter's segment masses) is
