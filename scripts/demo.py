@@ -26,6 +26,7 @@ import render_map
 from install_extension import bpy
 
 ROOT = Path(__file__).resolve().parent.parent
+STOP_STEP = ROOT / "sample_blends" / "accad_walk_to_stand.blend"
 
 
 def main(argv=None) -> int:
@@ -125,11 +126,35 @@ def run(package, blend: Path, out: Path, steps=6, maps=("planar", "orientation")
             render_map.render_map(bpy.context.scene, map_obj, written[-1])
         for path in written:
             print("wrote " + str(path))
-    (out / (name + "_results.json")).write_text(json.dumps(results, indent=2))
 
     result = out / (name + "_mobility.blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(result), copy=True)
-    print("wrote %s\nall results are in %s" % (result, out))
+    print("wrote " + str(result))
+    if "orientation" in maps and STOP_STEP.exists():
+        # beside the walk's: a stop step, whose final orientation is what it is for (issue 24)
+        results["stop_step_orientation"] = stop_step_orientation(module, out, render, say)
+    (out / (name + "_results.json")).write_text(json.dumps(results, indent=2))
+    print("all results are in %s" % out)
+
+
+def stop_step_orientation(module, out: Path, render: bool, say) -> dict:
+    """The orientation map of the sample walk's stop step (a walk to a stand), files and a
+    render as the walk's."""
+    bpy.ops.wm.open_mainfile(filepath=str(STOP_STEP))
+    armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = armature
+    armature.mobility.controller = "STOP"
+    module("blender.analysis").analyze_object(armature, report=say)
+    map_obj, cmap, paths = module("blender.coverage").coverage_map(
+        armature, bpy.context.scene, "ORIENTATION", out, report=say
+    )
+    written = list(paths.values())
+    if render:
+        written.append(out / (STOP_STEP.stem + "_stop_orientation_scene.png"))
+        render_map.render_map(bpy.context.scene, map_obj, written[-1])
+    for path in written:
+        print("wrote " + str(path))
+    return {"summary": cmap.summary(), "files": {ext: p.name for ext, p in paths.items()}}
 
 
 if __name__ == "__main__":

@@ -335,3 +335,93 @@ def test_the_most_extreme_dark_blue_cells_bake_within_the_bounds(addon, sample, 
             assert np.nanmax(wound, initial=0.0) < np.radians(30), (params, side)
         assert crouch_excess(out, src, names, planted).max() <= np.radians(1), params
         bpy.data.actions.remove(result)
+
+
+def heading_beyond(out, src, names, side, planted, captured):
+    """(F,) rad on `planted` frames: how far the planted foot's heading against the pelvis
+    (``pelvis_over_foot`` of Blender's pose) is outside the capture's own range over its
+    `captured` contact frames; 0 inside."""
+    had = pelvis_over_foot(src, names, side)[captured]
+    centre = np.angle(np.exp(1j * had).mean())
+    spread = np.angle(np.exp(1j * (had - centre)))
+    got = np.angle(np.exp(1j * (pelvis_over_foot(out, names, side) - centre)))[planted]
+    return np.maximum(np.maximum(got - spread.max(), spread.min() - got), 0.0)
+
+
+def rest_balance(addon, controller, world, names, rest):
+    """(frames,) m: how far the centre of mass (Winter's table over the bone map) of Blender's
+    pose `world` is outside the support polygon of both feet (ankle, ball, toe tip), on the
+    `rest` frames."""
+    balance = submodule(addon, "core.balance")
+    sk, bone_map = controller.clip.skeleton, controller.analysis.bone_map
+    order = [names.index(n) for n in sk.names]
+    w = world[:, order]
+    centre = balance.upper_body_centre(w, sk, bone_map)
+    corners = []
+    for side in "lr":
+        hip, knee, ankle, toe = (
+            w[:, sk.index(bone_map[r + "_" + side]), :3, 3]
+            for r in ("thigh", "shin", "foot", "toe")
+        )
+        toe_bone = sk.index(bone_map["toe_" + side])
+        tip = toe + float(sk.lengths[toe_bone]) * (
+            w[:, toe_bone, :3, 1] / np.linalg.norm(w[:, toe_bone, :3, 1], axis=-1, keepdims=True)
+        )
+        centre = centre + balance.leg_centre(hip, knee, ankle, toe)
+        corners += [ankle, toe, tip]
+    floor = np.stack([c[rest, :2].T for c in corners], axis=1)  # (2, 6, frames)
+    return balance.support_distance(centre[rest, :2].T, floor)
+
+
+@pytest.mark.parametrize(
+    "blend, kind",
+    [
+        ("accad_walk.blend", "AUTO"),
+        ("accad_sidestep_right.blend", "STEP"),
+        ("accad_walk_to_stand.blend", "STOP"),
+    ],
+)
+def test_extreme_dark_blue_volume_cells_stand_as_the_capture(addon, sample, bpy, blend, kind):
+    """Issue 24, done when: at the dark-blue cells of the volume map with the most stretch,
+    turn and orientation (each way, and the three together), on Blender's pose, every planted
+    foot's heading against the pelvis stays within the capture's own range plus 25 deg, for
+    the steps the centre of mass in the final rest is outside the support by at most the
+    capture's own worst plus 2 cm, and no leg joint turns faster than 1.5 times the capture's
+    fastest."""
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
+    obj = sample(blend)
+    obj.mobility.controller = kind
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    volume = maps.volume_map(controller)
+    dark = volume.classes == quality.VALID
+    stretch = np.stack([layer.stretch for layer in volume.layers])[dark]
+    turn = np.stack([layer.turn for layer in volume.layers])[dark]
+    psi = np.broadcast_to(volume.orientations[:, None, None], dark.shape)[dark]
+    scaled = [v / np.abs(v).max() for v in (stretch, turn, psi)]
+    picks = {int(f(v)) for v in scaled for f in (np.argmin, np.argmax)}
+    picks.add(int(np.argmax(sum(np.abs(v) for v in scaled))))
+    names = [b.name for b in obj.data.bones]
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    limit = np.radians(89.99)
+    for k in sorted(picks):
+        params = {
+            "stretch": float(stretch[k]),
+            "turn": float(np.clip(turn[k], -limit, limit)),
+            "orientation": float(psi[k]),
+        }
+        result, frames, out, src = bake(bpy, obj, **params)
+        planted = contact_frames(result, frames[0], len(frames))
+        for row, side in enumerate("lr"):
+            beyond = heading_beyond(out, src, names, side, planted[row], planted[row])
+            assert beyond.max(initial=0.0) <= np.radians(25), (params, side)
+        speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
+        assert (speeds.max(axis=0) / captured.max(axis=0)).max() <= 1.5, params
+        if kind != "AUTO":  # a step ends at rest: both feet down from the last contact on
+            both = planted.all(axis=0)
+            rest = np.arange(len(frames)) >= len(frames) - np.argmin(both[::-1])
+            rest &= both
+            own = rest_balance(addon, controller, src, names, rest)
+            got = rest_balance(addon, controller, out, names, rest)
+            assert got.max() <= own.max() + 0.02, (params, got.max(), own.max())
+        bpy.data.actions.remove(result)
