@@ -91,3 +91,23 @@ def test_coverage_writes_the_map_files(tmp_path):
     assert data["planar"]["object"] == "ACCAD_SidestepLeft Map Planar"
     assert sorted(p.suffix for p in out.iterdir()) == [".json", ".npz", ".png"]
     assert "fully valid" in data["planar"]["summary"]
+
+
+def test_deform_reports_balance_and_the_pivot(tmp_path):
+    """Issue 24: the stop step compressed by 81 % ends with the feet ahead of the hips; the
+    deform report (and its JSON) counts the frames off balance, and says whether the feet
+    pivoted."""
+    out = tmp_path / "d.json"
+    stop = str(SAMPLES / "accad_walk_to_stand.blend")
+    args = ["deform", "--blend", stop, "--controller", "stop", "--stretch", "-0.885"]
+    proc = run_cli(*args, "--turn", "6.9", "--no-pivot-feet", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data["parameters"]["pivot_feet"] is False
+    assert data["quality"]["balance_frames"] > 0
+    assert "%d frames off balance" % data["quality"]["balance_frames"] in proc.stdout
+    proc = run_cli(*args[:-2], "--stretch", "0", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data["parameters"]["pivot_feet"] is True
+    assert data["quality"]["balance_frames"] == 0 and data["quality"]["classes"] == 0

@@ -298,3 +298,21 @@ def test_chunks_and_threads_do_not_change_the_results(addon, sample, bpy):
     seen = []
     many.evaluate(*p, progress=lambda done, total: seen.append((done, total)))
     assert seen[-1] == (40, 40) and len(seen) == 6
+
+
+def test_support_distance_of_known_polygons():
+    """Signed distance from the convex hull of a foot's corners: negative inside (to the nearest
+    edge), positive outside (to the hull), any order of the corners, the inner ones ignored;
+    points in a line have no inside."""
+    balance = core("balance")
+    square = np.array([[1, 0, 0, 1, 0.5, 0.5], [0, 0, 1, 1, 0.5, 0.2]], dtype=float)
+    points = np.array([[0.5, 0.25, 2.0, -1.0, 0.5], [0.5, 0.5, 0.5, -1.0, 1.0]])
+    got = balance.support_distance(points, square[:, :, None])
+    np.testing.assert_allclose(got, [-0.5, -0.25, 1.0, np.sqrt(2), 0.0], atol=1e-12)
+    line = np.array([[0, 1, 2], [0, 0, 0]], dtype=float)
+    got = balance.support_distance(np.array([[0.5, 3.0], [0.5, 0.0]]), line[:, :, None])
+    np.testing.assert_allclose(got, [0.5, 1.0], atol=1e-12)
+    # Winter's fractions weigh a whole body
+    total = balance.TRUNK[0] + balance.HEAD_NECK + 2 * balance.LEG_MASS
+    total += 2 * (balance.HAND[0] + balance.FOREARM[0] + balance.UPPER_ARM[0])
+    assert total == pytest.approx(1.0, abs=1e-9)
