@@ -1,6 +1,8 @@
 """The leg IK and rotation algebra of core, imported directly (no bpy), against independent
 constructions: law-of-cosines knees, Rodrigues' formula and quaternion products."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from helpers import core
@@ -214,3 +216,59 @@ def test_rotation_angle_between(random):
     )
     tiny = rodrigues(np.array([0.0, 0.0, 1.0]), 1e-9)
     np.testing.assert_allclose(rotations.rotation_angle_between(np.eye(3), tiny), 1e-9, rtol=1e-6)
+
+
+def test_a_planted_foot_pivots_on_its_ball_within_the_capture_and_its_rate():
+    """Issue 24: the body turns 1 rad over a planted foot; the foot swivels about its ball (the
+    ball stays) so its heading against the pelvis stays within the capture's range, never
+    changing faster than the pivot rate, from 0 at the contact's first frame."""
+    legs = core("legs")
+    n, rate = 30, 0.2
+    frames = np.ones(n)
+
+    def column(*v):
+        return np.array(v, dtype=float)[:, None] * frames
+
+    hip, knee, ankle = column(0, 0, 0.85), column(0, 0.1, 0.45), column(0, 0, 0.08)
+    ball = column(0, 0.15, 0.0)
+    twist = np.linspace(0.0, 1.0, n)
+    c, s = np.cos(twist), np.sin(twist)
+    turn = np.zeros((3, 3, n))
+    turn[0, 0] = turn[1, 1] = c
+    turn[0, 1], turn[1, 0], turn[2, 2] = -s, s, 1.0
+    rel = ankle - ball
+    plant = ball + np.stack([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]])
+    held = np.arange(n) > 0
+    timing = legs.FootTiming(
+        hold=np.arange(n),
+        roll_rises=np.full(n - 1, 1.0),
+        roll_falls=np.full(n - 1, 1.0),
+        joint_rates=np.ones(3),
+        facing=np.full(n, np.pi / 2),
+        heading_lo=np.full(n, -0.1),
+        heading_hi=np.full(n, 0.1),
+        plant_start=np.zeros(n, dtype=int),
+        held=held,
+        pivot_rates=np.full(n - 1, rate),
+        pivot=True,
+    )
+    out = legs.solve_joints_cf(hip, knee, ankle, ball - ankle, ball, plant, turn, frames, timing)
+    foot, target = out[2], out[5]
+    forward = np.einsum("ij...,j...->i...", foot, ball - ankle)
+    heading = np.arctan2(forward[1], forward[0]) - np.pi / 2
+    np.testing.assert_allclose(heading, np.clip(twist, -0.1, 0.1), atol=1e-9)
+    new_ball = target + np.einsum("ij...,j...->i...", foot, ball - ankle)
+    np.testing.assert_allclose(new_ball, ball, atol=1e-9)  # the ball held
+    # without the pivot the foot turns with the plant
+    off = legs.solve_joints_cf(
+        hip, knee, ankle, ball - ankle, ball, plant, turn, frames, timing.without_pivot()
+    )
+    forward = np.einsum("ij...,j...->i...", off[2], ball - ankle)
+    np.testing.assert_allclose(np.arctan2(forward[1], forward[0]) - np.pi / 2, twist, atol=1e-9)
+    # a body turning faster than the rate: the pivot rises early but never faster
+    fast = dataclasses.replace(timing, pivot_rates=np.full(n - 1, 0.02))
+    out = legs.solve_joints_cf(hip, knee, ankle, ball - ankle, ball, plant, turn, frames, fast)
+    forward = np.einsum("ij...,j...->i...", out[2], ball - ankle)
+    pivot = (np.arctan2(forward[1], forward[0]) - np.pi / 2) - twist
+    assert pivot[0] == 0.0 and np.abs(np.diff(pivot)).max() <= 0.02 + 1e-9
+    assert pivot.min() < -0.5  # as far as the rate lets it from the contact on

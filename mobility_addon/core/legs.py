@@ -314,7 +314,10 @@ class FootTiming:
         held = np.concatenate([[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])])
         heading = foot_headings(world, chain, facing)
         on = heading[contact & np.isfinite(heading)]
-        lo, hi = (float(on.min()), float(on.max())) if on.size else (0.0, 0.0)
+        lo = hi = 0.0
+        if on.size:  # about the circular mean: a range across +-180 deg stays narrow
+            centre = float(np.angle(np.exp(1j * on).mean()))
+            lo, hi = (centre + float(f(_wrap(on - centre))) for f in (np.min, np.max))
         change = np.abs(_wrap(np.diff(heading)))[held[1:]]
         rate = float(np.nan_to_num(change).max(initial=0.0))  # the capture's own, rad per frame
         n = len(codes)
