@@ -114,10 +114,10 @@ def test_eight_turning_cycles_lean_into_the_turn_with_the_feet_planted(addon, sa
     assert per_cycle == pytest.approx(45 * DEG, abs=0.5 * DEG)
     assert 3.5 < expected < 5.0  # about 1.1 m/s on a 1.7 m circle
     assert np.abs(lean - expected).max() < 1.0  # every frame, degrees
-    # the feet hold as well as without the lean (helpers.foot_slide), within a millimetre; the
-    # twist (the yaw of the foot-to-toe line) grows a little at toe-off, where the heel is high
-    # and the banked hips change the trailing leg's extension
-    assert slide < 1e-3 and twist < 2 * DEG and pop < 1 * DEG
+    # the feet hold as well as without the lean (helpers.foot_slide), within a millimetre;
+    # the twist (the yaw of the foot-to-toe line) is the planted feet pivoting on the ball as
+    # the body turns 45 deg a cycle over them (issue 24): the lean adds none of it
+    assert slide < 1e-3 and twist < runs[0.0][1] + 2 * DEG and pop < 1 * DEG
     hips_shift = np.linalg.norm(hips - runs[0.0][3][:, names.index("Hips"), :2, 3], axis=-1)
     assert hips_shift.max() > 0.03  # the body did move: about 0.9 m sin(4 deg)
 
@@ -167,7 +167,8 @@ def test_steering_leans_into_the_turn_it_is_steered_into(addon, sample, bpy):
     )
     assert per_cycle == pytest.approx(30 * DEG, abs=0.5 * DEG)
     assert np.abs(lean - expected).max() < 1.0
-    assert slide < 1e-3 and twist < 2 * DEG
+    # the planted feet pivot on the ball (issue 24) as much with the lean as without it
+    assert slide < 1e-3 and twist < runs[0.0][1] + 2 * DEG
 
 
 def test_a_straight_walk_does_not_lean(addon, sample, bpy):

@@ -131,7 +131,13 @@ def test_orientation_and_volume_maps(addon, sample, bpy):
     maps = bpy.data.collections["Mobility Maps"].objects
     orientation = maps["ACCAD_SidestepRight Map Orientation"].data
     share = face_values(orientation, "valid_share")
-    assert share.max() == pytest.approx(1.0) and share.min() >= 0.0
+    # judged as baked (issue 24) no cell of the side step keeps all of -75..75 deg valid, but
+    # each says which it keeps: the lowest and highest valid orientation
+    assert 0.5 < share.max() <= 1.0 and share.min() >= 0.0
+    low, high = face_values(orientation, "valid_min"), face_values(orientation, "valid_max")
+    some = share > 0
+    assert some.any() and (low[some] <= high[some]).all()
+    assert (np.abs(low[some]) <= np.radians(75) + 1e-6).all() and (high[~some] == 0).all()
     volume = maps["ACCAD_SidestepRight Map Volume"].data
     # one layer per orientation, stacked in order, symmetric about psi = 0
     heights = np.round([p.center.z for p in volume.polygons], 4)

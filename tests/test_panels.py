@@ -146,8 +146,11 @@ def test_door_panel_shows_the_plan_on_show(addon, sample, bpy):
     held = "The %s hand holds 'Handle' from frame %d to %d" % (hand, *info["held"])
     assert held in labels
     commonest = json.loads(info["rejections"])
-    assert commonest, "the sample's seed turns down a few paths"
     for cause, n in commonest[: submodule(addon, "blender.panels").REJECTIONS_SHOWN]:
         assert "%d %s" % (n, cause) in labels
+    if not commonest:  # found on the first try (issue 24's step sets): the kept causes shown
+        info["rejections"] = json.dumps([["a hand out of reach", 7], ["the body in the door", 2]])
+        labels = [v for k, v in draw_all(bpy) if k == "label"]
+        assert "7 a hand out of reach" in labels and "2 the body in the door" in labels
     obj.animation_data.action = source
     assert not any(v.startswith("Found on try") for k, v in draw_all(bpy) if k == "label")

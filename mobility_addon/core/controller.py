@@ -91,6 +91,7 @@ class Controller:
                 rates,
                 facing=self.trajectory.theta,
                 anchors=self.anchors[ch.side],
+                cyclic=analysis.cycle.kind == CYCLE,
             )
             for ch in self.chains
         }

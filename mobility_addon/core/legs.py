@@ -296,22 +296,35 @@ class FootTiming:
     plant_start: np.ndarray | None = None  # (N,) the first frame of each frame's contact
     held: np.ndarray | None = None  # (N,) bool: a contact frame on the plant of the frame before
     pivot_rates: np.ndarray | None = None  # (N - 1,) the most the pivot changes per step, rad
+    continued: np.ndarray | None = None  # (N,) bool: on a plant begun before the first frame
     pivot: bool = False  # feet pivot on the ball (``_pivot_on_ball_cf``)
 
     @classmethod
     def of(
-        cls, world, chain: LegChain, parents, codes, weights, rates, facing=None, anchors=None
+        cls,
+        world,
+        chain: LegChain,
+        parents,
+        codes,
+        weights,
+        rates,
+        facing=None,
+        anchors=None,
+        cyclic=False,
     ) -> FootTiming:
         """From the capture's world matrices (N, B, 4, 4), the foot's phase codes and IK
         weights (N,), and ``joint_rates`` of the controller; with the ground yaw `facing` and
-        the plant ``anchors`` (N,) the foot also pivots on its ball (``foot_headings``)."""
+        the plant ``anchors`` (N,) the foot also pivots on its ball (``foot_headings``).
+        `cyclic`: a gait cycle, whose first plant began in the cycle before (chained, it goes
+        on from there: its pivot is not started again from 0 at the join)."""
         rises = roll_rises(world, chain, parents)
         falls = np.full(len(rises), float(rates[2]))
         base = cls(release_holds(codes, weights), rises, falls, np.asarray(rates))
         if facing is None or anchors is None:
             return base
         contact = (codes == LANDING) | (codes == SUPPORTING)
-        held = np.concatenate([[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])])
+        same = contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])
+        held = np.concatenate([[bool(cyclic) and bool(contact[0])], same])
         heading = foot_headings(world, chain, facing)
         on = heading[contact & np.isfinite(heading)]
         lo = hi = 0.0
@@ -329,6 +342,7 @@ class FootTiming:
             plant_start=np.where(contact, anchors, np.arange(n)),
             held=held,
             pivot_rates=np.where(held[1:], rate, _APART),
+            continued=contact & (anchors == 0) & bool(cyclic),
             pivot=bool(on.size) and rate > 0,
         )
 
@@ -367,6 +381,7 @@ class FootTiming:
             plant_start=np.concatenate(starts),
             held=np.concatenate([t.held for t in timings]),
             pivot_rates=np.concatenate(rates),
+            continued=np.concatenate([t.continued for t in timings]),
             pivot=True,
         )
 
@@ -389,7 +404,8 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     brought back within the capture's range over its contact frames (``FootTiming``), the
     swivel spread over the plant so it changes by no more than the capture's own fastest change
     of that heading on a plant per frame (rising early where the body turns faster than that),
-    and 0 at each contact's first frame (the foot lands as the plant has it). The ball stays
+    and 0 at each contact's first frame (the foot lands as the plant has it; a gait cycle's
+    first plant, begun in the cycle before, goes on as it is). The ball stays
     where the plant has it: Lock Plants' pin holds."""
     fwd = mv(turn, forward)
     flat = np.hypot(fwd[0], fwd[1])
@@ -403,6 +419,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     rates = timing.pivot_rates
     summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
     ramp = summed - summed[timing.plant_start]  # the most since the contact's first frame
+    ramp = np.where(timing.continued, np.inf, ramp)  # a plant from the cycle before goes on
     turned = [
         np.minimum(_rate_limited(np.maximum(sign * need, 0.0), rates, rates), ramp)
         for sign in (1.0, -1.0)

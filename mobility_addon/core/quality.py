@@ -109,7 +109,8 @@ class QualitySettings:
       -0.75 m: 55-58 deg against the capture's 24-25, a shuffle).
     - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of double support or rest where the
       centre of mass (``balance``: Winter's segment masses over the mapped bones) is further
-      outside the support polygon of both planted feet than the capture's own worst by more
+      outside the support polygon of both planted feet than the capture's own worst over that
+      run of double support or rest by more
       (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside; the capture
       keeps it 3-4 cm inside). Counted as ``balance_frames``.
 

@@ -163,8 +163,14 @@ class QualityModel:
         own_balance = self._balance(
             [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs]
         )[0]
-        worst = float(own_balance[self.judged].max(initial=-np.inf))
-        self.balance_limit = worst + settings.balance_tolerance if self.judged.any() else np.inf
+        # per run of double support or rest, the capture's own worst there: a rest is held to
+        # how the capture stands at rest, not to its walking double support
+        runs = np.cumsum(np.diff(np.concatenate([[0], self.judged.astype(np.int8)])) > 0)
+        worst = np.full(runs.max(initial=0) + 1, -np.inf)
+        np.maximum.at(worst, runs[self.judged], own_balance[self.judged])
+        self.balance_limit = np.where(
+            self.judged, worst[runs] + settings.balance_tolerance, np.inf
+        )  # (N,) m
 
     def _leg(self, controller, chain) -> _Leg:
         w = controller.world
