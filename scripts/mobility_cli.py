@@ -123,7 +123,7 @@ def _deform_report(result) -> dict:
         "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
-        "quality": result.quality,
+        "quality": result.quality,  # the deformation's counts (issue 24)
     }
 
 
@@ -288,7 +288,6 @@ def cmd_steps(args, package, obj) -> dict:
         "frames": result.frames,
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
-        "quality": result.quality,
     }
 
 
@@ -330,7 +329,6 @@ def cmd_steer(args, package, obj) -> dict:
         "keys": result.action["mobility_keys"],
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
-        "quality": result.quality,
     }
 
 

@@ -110,7 +110,10 @@ class QualitySettings:
     - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of double support or rest where the
       centre of mass (``balance``: Winter's segment masses over the mapped bones) is further
       outside the support polygon of both planted feet than the capture's own worst over that
-      run of double support or rest by more
+      run of double support or rest by more; ``balance_motion_tolerance`` 5 cm where the body
+      moves faster than ``rest_speed`` (0.2 m/s for a 0.9 m leg) over the floor: a walk's
+      double support is dynamic, the centre of mass passing across it at walking speed (the
+      walk turned 20 deg at frame 37 has it 5.8 cm further out than the capture, at 10 deg 4.7)
       (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside; the capture
       keeps it 3-4 cm inside). Counted as ``balance_frames``.
 
@@ -127,6 +130,8 @@ class QualitySettings:
         "ik_tolerance",
         "skate_speed",
         "balance_tolerance",
+        "balance_motion_tolerance",
+        "rest_speed",
         "collision_slack",
     )
     ik_tolerance: float = IK_TOLERANCE
@@ -151,7 +156,9 @@ class QualitySettings:
     yaw_margin: float = np.radians(20.0)  # pelvis turn over a plant beyond the capture's range
     heel_margin: float = np.radians(20.0)  # heel lift above the capture's highest
     crouch_margin: float = np.radians(25.0)  # stance knee bend beyond the capture's largest
-    balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst balance
+    balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst at rest
+    balance_motion_tolerance: float = 0.05  # m, the same in a moving double support
+    rest_speed: float = 0.2  # m/s for a 0.9 m leg: slower double support is a rest
     collision_slack: float = 0.005  # m for a 0.9 m leg closer than a capture's own overlap
     lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)
     pivot_feet: bool = True  # the measured deformations pivot planted feet on the ball
@@ -162,6 +169,7 @@ class QualitySettings:
         values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
         values += [self.speed_factor, self.heel_margin, self.yaw_margin, self.crouch_margin]
         values += [self.heading_margin, self.balance_tolerance, self.collision_slack]
+        values += [self.balance_motion_tolerance, self.rest_speed]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
             raise MobilityError("quality thresholds and radii must be finite and not negative")

@@ -168,9 +168,13 @@ class QualityModel:
         runs = np.cumsum(np.diff(np.concatenate([[0], self.judged.astype(np.int8)])) > 0)
         worst = np.full(runs.max(initial=0) + 1, -np.inf)
         np.maximum.at(worst, runs[self.judged], own_balance[self.judged])
-        self.balance_limit = np.where(
-            self.judged, worst[runs] + settings.balance_tolerance, np.inf
-        )  # (N,) m
+        speed = np.abs(np.gradient(self.ground_xy)) * self.fps  # the capture's, m/s
+        tolerance = np.where(
+            speed < settings.rest_speed,
+            settings.balance_tolerance,
+            settings.balance_motion_tolerance,
+        )
+        self.balance_limit = np.where(self.judged, worst[runs] + tolerance, np.inf)  # (N,) m
 
     def _leg(self, controller, chain) -> _Leg:
         w = controller.world
