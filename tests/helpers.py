@@ -399,6 +399,41 @@ def excess_slide(ball, yaw, src_step, src_turn, intervals):
     return worst_slide, worst_twist
 
 
+def planted_heading_beyond(bpy, addon, obj, action, frames):
+    """On Blender's pose of a chained result: how far (rad) a planted foot's heading against the
+    pelvis (the ankle-to-ball line against the facing of the thigh heads, on the floor) goes
+    outside the capture's own range over its contact frames, worst over both feet (issue 24:
+    feet pivot on the ball, so the heading stays in range however the body turns)."""
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    names = [b.name for b in obj.data.bones]
+    bone_map = controller.analysis.bone_map
+    chain = evaluated_world(bpy, obj, frames, names)
+    use_action(obj, action["mobility_source_action"])
+    source = evaluated_world(bpy, obj, controller.clip.frames, names)
+    use_action(obj, action)
+    thighs = [names.index(bone_map["thigh_" + s]) for s in "lr"]
+    hips = names.index(bone_map["hips"])
+
+    def heading(world, side):
+        f, t = names.index(bone_map["foot_" + side]), names.index(bone_map["toe_" + side])
+        facing = np.array([ground_frame(w, hips, *thighs)[1] for w in world])
+        return yaw(world[:, t, :2, 3] - world[:, f, :2, 3]) - yaw(facing)
+
+    worst = 0.0
+    found = contact_intervals(action, frames[0])
+    for side in "lr":
+        own = heading(source, side)[
+            np.concatenate([np.arange(a, b + 1) for a, b in controller.contacts.intervals[side]])
+        ]
+        centre = np.angle(np.exp(1j * own).mean())
+        spread = np.angle(np.exp(1j * (own - centre)))
+        got = heading(chain, side)
+        for a, b in found[side]:
+            off = np.angle(np.exp(1j * (got[a : b + 1] - centre)))
+            worst = max(worst, float(np.max(np.maximum(off - spread.max(), spread.min() - off))))
+    return worst
+
+
 def foot_yaw(world, foot, toe):
     d = world[:, toe, :2, 3] - world[:, foot, :2, 3]
     return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))

@@ -3,7 +3,7 @@ circles, a mid-stream change; feet planted across joins and no pose pops."""
 
 import numpy as np
 import pytest
-from helpers import chain_measures
+from helpers import chain_measures, planted_heading_beyond
 
 DEG = np.pi / 180
 
@@ -61,7 +61,10 @@ def test_constant_turn_traces_a_circle(addon, sample, bpy):
     )
     assert error < 0.03
     assert radius == pytest.approx(controller.path_length / (45 * DEG), rel=0.05)
-    assert slide < 0.01 and twist < 2 * DEG and pop < 1 * DEG
+    # the planted feet pivot on the ball as the body turns over them (issue 24): the ball holds,
+    # nothing snaps at a join, and the foot keeps pointing as the capture's does
+    assert slide < 0.01 and pop < 1 * DEG
+    assert planted_heading_beyond(bpy, addon, obj, action, frames) < 5 * DEG
 
 
 def test_turn_from_cycle_three_on(addon, sample, bpy):
@@ -77,7 +80,8 @@ def test_turn_from_cycle_three_on(addon, sample, bpy):
         "\nchange at cycle 3: slide %.2f mm, twist %.2f deg, pop margin %.2f deg"
         % (1000 * slide, np.degrees(twist), np.degrees(pop))
     )
-    assert slide < 0.01 and twist < 2 * DEG and pop < 1 * DEG
+    assert slide < 0.01 and pop < 1 * DEG  # the feet pivot as the body turns (issue 24)
+    assert planted_heading_beyond(bpy, addon, obj, action, frames) < 5 * DEG
 
 
 def test_single_step_chains(addon, sample, bpy):
@@ -85,8 +89,10 @@ def test_single_step_chains(addon, sample, bpy):
     bpy.ops.mobility.analyze_clip()
     assert obj.mobility.analysis.kind == "STEP"
     action, frames = generate(bpy, count=3)
-    slide, twist, pop, chain, controller = chain_measures(bpy, addon, obj, action, frames)
-    assert slide < 0.01 and twist < 2 * DEG and pop < 1 * DEG
+    slide, _, pop, chain, controller = chain_measures(bpy, addon, obj, action, frames)
+    # the heading drift turned out turns the body over the final rest's plants: they pivot
+    assert slide < 0.01 and pop < 1 * DEG
+    assert planted_heading_beyond(bpy, addon, obj, action, frames) < 5 * DEG
     # three side steps to the left: about three times the single step's travel
     hips = [b.name for b in obj.data.bones].index("Hips")
     travel = np.linalg.norm(chain[-1, hips, :2, 3] - chain[0, hips, :2, 3])
