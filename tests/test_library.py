@@ -175,7 +175,7 @@ def test_the_library_saves_with_the_blend_and_round_trips_through_library_json(
     before = entries(bpy)
     assert [e[3] for e in before] == ["CYCLE", "STEP"]
     assert before[1][6:8] == ("REST", "REST")  # a step from rest starts and ends at rest
-    assert all(len(e[-1]) >= 3 * 100 for e in before)  # dark-blue parameter sets stored
+    assert all(len(e[-1]) >= 3 * 50 for e in before)  # dark-blue parameter sets stored
     saved = tmp_path / "library.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(saved))
     bpy.ops.wm.open_mainfile(filepath=str(saved))

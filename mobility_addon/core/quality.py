@@ -107,15 +107,17 @@ class QualitySettings:
     - ``crouch_margin`` 25 deg: a contact frame where the knee bends (the angle between thigh
       and shin) beyond the capture's own largest bend on contact frames by more (the walk at
       -0.75 m: 55-58 deg against the capture's 24-25, a shuffle).
-    - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of double support or rest where the
+    - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of a rest (both feet down and the
+      capture slower than ``rest_speed``, 0.2 m/s for a 0.9 m leg, over the floor) where the
       centre of mass (``balance``: Winter's segment masses over the mapped bones) is further
       outside the support polygon of both planted feet than the capture's own worst over that
-      run of double support or rest by more; ``balance_motion_tolerance`` 5 cm where the body
-      moves faster than ``rest_speed`` (0.2 m/s for a 0.9 m leg) over the floor: a walk's
-      double support is dynamic, the centre of mass passing across it at walking speed (the
-      walk turned 20 deg at frame 37 has it 5.8 cm further out than the capture, at 10 deg 4.7)
-      (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside; the capture
-      keeps it 3-4 cm inside). Counted as ``balance_frames``.
+      rest by more (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside;
+      the capture keeps it 3-4 cm inside). Counted as ``balance_frames``. A walk's double
+      support is not judged: it is dynamic, the centre of mass passing across it at walking
+      speed, and a turn of the facing carries the plants about the hips so far that a static
+      test rejects every orientation of a walk (the walk turned 20 deg: 5.8 cm further out
+      than the capture at its last frame, 10 deg 2.7; Plan to Target lost 92 of its 110
+      dark-blue walk steps to it).
 
     Collisions are judged against the capture's own clearance too: a capsule pair the capture
     itself overlaps (legs that pass close) collides only where a deformation brings it closer
@@ -130,7 +132,6 @@ class QualitySettings:
         "ik_tolerance",
         "skate_speed",
         "balance_tolerance",
-        "balance_motion_tolerance",
         "rest_speed",
         "collision_slack",
     )
@@ -157,7 +158,6 @@ class QualitySettings:
     heel_margin: float = np.radians(20.0)  # heel lift above the capture's highest
     crouch_margin: float = np.radians(25.0)  # stance knee bend beyond the capture's largest
     balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst at rest
-    balance_motion_tolerance: float = 0.05  # m, the same in a moving double support
     rest_speed: float = 0.2  # m/s for a 0.9 m leg: slower double support is a rest
     collision_slack: float = 0.005  # m for a 0.9 m leg closer than a capture's own overlap
     lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)
@@ -169,7 +169,7 @@ class QualitySettings:
         values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
         values += [self.speed_factor, self.heel_margin, self.yaw_margin, self.crouch_margin]
         values += [self.heading_margin, self.balance_tolerance, self.collision_slack]
-        values += [self.balance_motion_tolerance, self.rest_speed]
+        values += [self.rest_speed]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
             raise MobilityError("quality thresholds and radii must be finite and not negative")

@@ -159,21 +159,18 @@ class QualityModel:
                 controller.world, controller.clip.skeleton, controller.analysis.bone_map
             )
         )[:, None]  # (3, 1, N), Winter's fractions summed
-        self.judged = self.legs[0].contact & self.legs[1].contact  # double support and rests
+        # rests: both feet down and the capture slower than ``rest_speed`` over the floor
+        speed = np.abs(np.gradient(self.ground_xy)) * self.fps
+        both = self.legs[0].contact & self.legs[1].contact
+        self.judged = both & (speed < settings.rest_speed)
         own_balance = self._balance(
             [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs]
         )[0]
-        # per run of double support or rest, the capture's own worst there: a rest is held to
-        # how the capture stands at rest, not to its walking double support
+        # per rest, the capture's own worst there
         runs = np.cumsum(np.diff(np.concatenate([[0], self.judged.astype(np.int8)])) > 0)
         worst = np.full(runs.max(initial=0) + 1, -np.inf)
         np.maximum.at(worst, runs[self.judged], own_balance[self.judged])
-        speed = np.abs(np.gradient(self.ground_xy)) * self.fps  # the capture's, m/s
-        tolerance = np.where(
-            speed < settings.rest_speed,
-            settings.balance_tolerance,
-            settings.balance_motion_tolerance,
-        )
+        tolerance = settings.balance_tolerance
         self.balance_limit = np.where(self.judged, worst[runs] + tolerance, np.inf)  # (N,) m
 
     def _leg(self, controller, chain) -> _Leg:
@@ -343,7 +340,7 @@ class QualityModel:
     def balance(self, legs: LegSamples) -> np.ndarray:
         """(S, N) m: how far the centre of mass (``balance``, Winter's segment masses) is
         outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
-        on the floor of the body frame, negative inside; -inf off double support."""
+        on the floor of the body frame, negative inside; -inf off the rests judged."""
         return self._balance(
             [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs]
         )
