@@ -108,7 +108,8 @@ class QualitySettings:
       and shin) beyond the capture's own largest bend on contact frames by more (the walk at
       -0.75 m: 55-58 deg against the capture's 24-25, a shuffle).
     - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of a rest (both feet down and the
-      capture slower than ``rest_speed``, 0.2 m/s for a 0.9 m leg, over the floor) where the
+      capture slower than ``rest_speed``, 0.2 m/s for a 0.9 m leg, over the floor, or the
+      double support a step starts from or ends in) where the
       centre of mass (``balance``: Winter's segment masses over the mapped bones) is further
       outside the support polygon of both planted feet than the capture's own worst over that
       rest by more (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside;

@@ -25,6 +25,7 @@ import numpy as np
 
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .balance import leg_centre, support_distance, upper_body_centre
+from .cycles import START, STEP, STOP
 from .deform import deform_trajectory
 from .errors import MobilityError
 from .legs import SolvedLeg, similarity_inverse, solve_joints_cf
@@ -159,10 +160,15 @@ class QualityModel:
                 controller.world, controller.clip.skeleton, controller.analysis.bone_map
             )
         )[:, None]  # (3, 1, N), Winter's fractions summed
-        # rests: both feet down and the capture slower than ``rest_speed`` over the floor
+        # rests: both feet down and the capture slower than ``rest_speed`` over the floor, or
+        # the double support a step starts from or ends in
         speed = np.abs(np.gradient(self.ground_xy)) * self.fps
         both = self.legs[0].contact & self.legs[1].contact
-        self.judged = both & (speed < settings.rest_speed)
+        run = np.cumsum(np.diff(np.concatenate([[0], both.astype(np.int8)])) > 0)
+        kind = controller.analysis.cycle.kind
+        at_rest = [(0, kind in (START, STEP)), (-1, kind in (STOP, STEP))]  # its ends at rest
+        ends = [run[i] for i, rest in at_rest if rest and both[i]]
+        self.judged = both & ((speed < settings.rest_speed) | np.isin(run, ends))
         own_balance = self._balance(
             [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs]
         )[0]
