@@ -28,7 +28,7 @@ from .balance import leg_centre, support_distance, upper_body_centre
 from .cycles import START, STEP, STOP
 from .deform import deform_trajectory
 from .errors import MobilityError
-from .legs import SolvedLeg, similarity_inverse, solve_joints_cf
+from .legs import STEEP, SolvedLeg, similarity_inverse, solve_joints_cf
 from .phases import LANDING, SUPPORTING
 from .quality import (
     FIELDS,
@@ -44,7 +44,6 @@ from .quality import (
 from .size import scaled
 
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
-STEEP = np.radians(60.0)  # a foot's ankle-to-ball line steeper than this has no heading
 
 
 # Points are component-first (3, ...) and rotations (3, 3, ...), as in ``_cf``.
@@ -137,12 +136,6 @@ class QualityModel:
         self.ground_theta = traj.theta
         self.fps = float(controller.clip.fps)
         self.frame_count = controller.frame_count
-        step = np.abs(np.diff(self.ground_xy))
-        walked = np.concatenate([[0.0], np.cumsum(step)])
-        # k_i of the DISPLACEMENT weighting: the share of the path walked by frame i
-        moved = walked[-1] > 1e-6
-        self.even_share = np.linspace(0.0, 1.0, len(walked))  # the orientation's i / M
-        self.motion_share = walked / walked[-1] if moved else self.even_share
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
