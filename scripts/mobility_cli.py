@@ -155,11 +155,13 @@ def _deform_report(result) -> dict:
             "keep_speed": s.keep_speed,
             "fix_feet": s.fix_feet,
             "lock_plants": s.lock_plants,
+            "pivot_feet": s.pivot_feet,
             "lean": s.lean,
         },
         "end_placement": {"right_m": x, "forward_m": y, "facing_deg": math.degrees(theta)},
         "max_shortfall_m": result.max_shortfall,
         "shortfall_frames": result.shortfall_frames,
+        "quality": result.quality,  # the deformation's counts (issue 24)
     }
 
 
@@ -173,6 +175,7 @@ def cmd_deform(args, package, obj) -> dict:
         fix_feet=not args.no_fix_feet,
         lock_plants=args.lock_plants,
         lean=args.lean,
+        pivot_feet=not args.no_pivot_feet,
     )
     return _deform_report(deform.deform_object(obj, settings))
 
@@ -407,6 +410,11 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("--no-fix-feet", action="store_true", help="skip the feet IK")
     c_lock = "pin the ball of each planted foot during support (Lock Plants)"
     d.add_argument("--lock-plants", action="store_true", help=c_lock)
+    d.add_argument(
+        "--no-pivot-feet",
+        action="store_true",
+        help="keep planted feet as the plant has them where the body turns over them",
+    )
     t = sub.add_parser("step-to", help="step so that the end placement lands on a target")
     placement_arguments(t)
     t.add_argument(

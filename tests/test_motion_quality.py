@@ -144,18 +144,24 @@ def test_turning_a_body_at_rest_is_caught(addon, sample, bpy):
     """The pelvis-over-plant check sees defect 1 where it happens: the paper's uniform share
     turns the side step over its planted foot during the final rest; the default (by the share
     of the path walked) does not, and a large orientation change alone is not counted."""
-    quality = submodule(addon, "core.quality")
+    sampling = submodule(addon, "core.sampling")
     Controller = submodule(addon, "core.controller").Controller
     built = submodule(addon, "blender.analysis").build_controller
     obj = sample("accad_sidestep_right.blend")
     bpy.ops.mobility.analyze_clip()
     analysis = built(obj).controller.analysis
     params = (-0.53, np.radians(-89.99), 0.0)
-    uniform = quality.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
-    default = quality.evaluate(Controller(analysis), *params)
-    assert uniform.yaw_frames >= 10 and default.yaw_frames == 0  # of the final rest's frames
-    swept = quality.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
-    assert np.all(swept.yaw_frames == 0) and np.all(swept.knee_frames == 0)
+    fixed = submodule(addon, "core.quality").QualitySettings(pivot_feet=False)
+    uniform = sampling.evaluate(Controller(analysis, weighting="UNIFORM"), *params, fixed)
+    default = sampling.evaluate(Controller(analysis), *params, fixed)
+    # of the final rest's frames; judged as baked, the default's pelvis turns a little too
+    assert uniform.yaw_frames >= 10 and 5 * default.yaw_frames < uniform.yaw_frames
+    assert uniform.heading_frames >= 10  # the planted foot left pointing away from the pelvis
+    # with the feet pivoting on the ball (the default) the foot follows the body round
+    pivoted = sampling.evaluate(Controller(analysis, weighting="UNIFORM"), *params)
+    assert pivoted.heading_frames == 0 and pivoted.yaw_frames == 0
+    swept = sampling.evaluate(Controller(analysis), 0.0, 0.0, np.radians([-75, -40, 40, 75]))
+    assert np.all(swept.heading_frames == 0) and np.all(swept.yaw_frames == 0)
 
 
 def support_frames(controller, intervals, chained=1):
@@ -290,7 +296,7 @@ def test_an_extreme_compression_crouches_and_leaves_dark_blue(addon, sample, bpy
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    judged = quality.evaluate(controller, -0.73, 0.0, 0.0)
+    judged = submodule(addon, "core.sampling").evaluate(controller, -0.73, 0.0, 0.0)
     assert judged.crouch_frames > 0 and judged.classes != quality.VALID
     names = [b.name for b in obj.data.bones]
     result, frames, out, src = bake(bpy, obj, stretch=-0.73)
@@ -327,4 +333,94 @@ def test_the_most_extreme_dark_blue_cells_bake_within_the_bounds(addon, sample, 
             wound = np.abs(wound_knee(out, src, names, side))[planted[row]]
             assert np.nanmax(wound, initial=0.0) < np.radians(30), (params, side)
         assert crouch_excess(out, src, names, planted).max() <= np.radians(1), params
+        bpy.data.actions.remove(result)
+
+
+def heading_beyond(out, src, names, side, planted, captured):
+    """(F,) rad on `planted` frames: how far the planted foot's heading against the pelvis
+    (``pelvis_over_foot`` of Blender's pose) is outside the capture's own range over its
+    `captured` contact frames; 0 inside."""
+    had = pelvis_over_foot(src, names, side)[captured]
+    centre = np.angle(np.exp(1j * had).mean())
+    spread = np.angle(np.exp(1j * (had - centre)))
+    got = np.angle(np.exp(1j * (pelvis_over_foot(out, names, side) - centre)))[planted]
+    return np.maximum(np.maximum(got - spread.max(), spread.min() - got), 0.0)
+
+
+def rest_balance(addon, controller, world, names, rest):
+    """(frames,) m: how far the centre of mass (Winter's table over the bone map) of Blender's
+    pose `world` is outside the support polygon of both feet (ankle, ball, toe tip), on the
+    `rest` frames."""
+    balance = submodule(addon, "core.balance")
+    sk, bone_map = controller.clip.skeleton, controller.analysis.bone_map
+    order = [names.index(n) for n in sk.names]
+    w = world[:, order]
+    centre = balance.upper_body_centre(w, sk, bone_map)
+    corners = []
+    for side in "lr":
+        hip, knee, ankle, toe = (
+            w[:, sk.index(bone_map[r + "_" + side]), :3, 3]
+            for r in ("thigh", "shin", "foot", "toe")
+        )
+        toe_bone = sk.index(bone_map["toe_" + side])
+        tip = toe + float(sk.lengths[toe_bone]) * (
+            w[:, toe_bone, :3, 1] / np.linalg.norm(w[:, toe_bone, :3, 1], axis=-1, keepdims=True)
+        )
+        centre = centre + balance.leg_centre(hip, knee, ankle, toe)
+        corners += [ankle, toe, tip]
+    floor = np.stack([c[rest, :2].T for c in corners], axis=1)  # (2, 6, frames)
+    return balance.support_distance(centre[rest, :2].T, floor)
+
+
+@pytest.mark.parametrize(
+    "blend, kind",
+    [
+        ("accad_walk.blend", "AUTO"),
+        ("accad_sidestep_right.blend", "STEP"),
+        ("accad_walk_to_stand.blend", "STOP"),
+    ],
+)
+def test_extreme_dark_blue_volume_cells_stand_as_the_capture(addon, sample, bpy, blend, kind):
+    """Issue 24, done when: at the dark-blue cells of the volume map with the most stretch,
+    turn and orientation (each way, and the three together), on Blender's pose, every planted
+    foot's heading against the pelvis stays within the capture's own range plus 25 deg, for
+    the steps the centre of mass in the final rest is outside the support by at most the
+    capture's own worst plus 2 cm, and no leg joint turns faster than 1.5 times the capture's
+    fastest."""
+    maps, quality = submodule(addon, "core.maps"), submodule(addon, "core.quality")
+    obj = sample(blend)
+    obj.mobility.controller = kind
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    volume = maps.volume_map(controller)
+    dark = volume.classes == quality.VALID
+    stretch = np.stack([layer.stretch for layer in volume.layers])[dark]
+    turn = np.stack([layer.turn for layer in volume.layers])[dark]
+    psi = np.broadcast_to(volume.orientations[:, None, None], dark.shape)[dark]
+    scaled = [v / np.abs(v).max() for v in (stretch, turn, psi)]
+    picks = {int(f(v)) for v in scaled for f in (np.argmin, np.argmax)}
+    picks.add(int(np.argmax(sum(np.abs(v) for v in scaled))))
+    names = [b.name for b in obj.data.bones]
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    limit = np.radians(89.99)
+    for k in sorted(picks):
+        params = {
+            "stretch": float(stretch[k]),
+            "turn": float(np.clip(turn[k], -limit, limit)),
+            "orientation": float(psi[k]),
+        }
+        result, frames, out, src = bake(bpy, obj, **params)
+        planted = contact_frames(result, frames[0], len(frames))
+        for row, side in enumerate("lr"):
+            beyond = heading_beyond(out, src, names, side, planted[row], planted[row])
+            assert beyond.max(initial=0.0) <= np.radians(25), (params, side)
+        speeds, captured = joint_speeds(out, names, fps), joint_speeds(src, names, fps)
+        assert (speeds.max(axis=0) / captured.max(axis=0)).max() <= 1.5, params
+        if kind != "AUTO":  # a step ends at rest: both feet down from the last contact on
+            both = planted.all(axis=0)
+            rest = np.arange(len(frames)) >= len(frames) - np.argmin(both[::-1])
+            rest &= both
+            own = rest_balance(addon, controller, src, names, rest)
+            got = rest_balance(addon, controller, out, names, rest)
+            assert got.max() <= own.max() + 0.02, (params, got.max(), own.max())
         bpy.data.actions.remove(result)

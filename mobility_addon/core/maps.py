@@ -13,7 +13,7 @@
   layers share one grid); psi from -60 to +60 degrees every 15 by default.
 
 Every map type carries its ``kind``, its legend (``labels`` and ``colours``, rows of the one
-colour table ``quality.CLASS_COLOURS``) and the per-kind parts of its files and summary.
+colour table ``png.CLASS_COLOURS``) and the per-kind parts of its files and summary.
 Where and how the maps sample: ``grid``; files: ``mapfiles``; pictures: ``png``.
 """
 
@@ -26,17 +26,9 @@ from typing import ClassVar
 import numpy as np
 
 from .grid import MapGrid, MapRequest, Sampling, parameter_grid
-from .quality import (
-    CLASS_COLOURS,
-    CLASS_LABELS,
-    FIELDS,
-    NOT_COVERED,
-    NOT_COVERED_COLOUR,
-    VALID,
-    QualityModel,
-    QualitySettings,
-    SampleQuality,
-)
+from .png import CLASS_COLOURS, NOT_COVERED_COLOUR
+from .quality import CLASS_LABELS, FIELDS, NOT_COVERED, VALID, QualitySettings, SampleQuality
+from .sampling import QualityModel
 
 Progress = Callable[[int, int], None]
 
@@ -176,6 +168,7 @@ class PlanarMap:
 
 # the motion checks a continuity error counts (quality.QualitySettings), one face attribute each
 MOTION_COUNTS = ("speed_frames", "knee_frames", "heel_frames", "yaw_frames", "crouch_frames")
+MOTION_COUNTS += ("heading_frames", "balance_frames")
 
 
 def _class_table(counts) -> dict:
@@ -321,13 +314,24 @@ class OrientationMap:
     def bin_counts(self) -> np.ndarray:
         return np.bincount(self.bins[self.covered], minlength=len(ORIENTATION_BOUNDS))
 
+    def valid_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) final orientation (rad, (rows, cols)) of each cell that is fully
+        valid (dark blue); NaN where none is (or the cell is not covered): what the cell can
+        do, however small its share."""
+        valid = self.sweep == VALID
+        psi = np.broadcast_to(self.orientations, valid.shape)
+        lowest = np.where(valid, psi, np.inf).min(axis=-1)
+        highest = np.where(valid, psi, -np.inf).max(axis=-1)
+        some = valid.any(axis=-1)
+        return np.where(some, lowest, np.nan), np.where(some, highest, np.nan)
+
     def summary(self) -> str:
         counts = self.bin_counts()
-        return "%d cells swept over %d orientations: %d all valid, %d mostly invalid" % (
-            self.covered.sum(),
-            len(self.orientations),
-            counts[0],
-            counts[-1],
+        some = int(np.isfinite(self.valid_range()[0]).sum())
+        return (
+            "%d cells swept over %d orientations: %d all valid, %d mostly invalid, "
+            "%d with some valid orientation"
+            % (self.covered.sum(), len(self.orientations), counts[0], counts[-1], some)
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -350,6 +354,9 @@ class OrientationMap:
             "turn": np.nan_to_num(self.turn, nan=0.0),
             "orientation_min": np.full(covered.shape, self.orientations.min()),
             "orientation_max": np.full(covered.shape, self.orientations.max()),
+            # the lowest and highest fully valid orientation; both 0 with valid_share 0 if none
+            "valid_min": np.nan_to_num(self.valid_range()[0], nan=0.0),
+            "valid_max": np.nan_to_num(self.valid_range()[1], nan=0.0),
         }
         return {k: np.asarray(v).ravel() for k, v in values.items()}
 
@@ -362,6 +369,13 @@ class OrientationMap:
                 "rgba": ORIENTATION_COLOURS.tolist(),
                 "counts": self.bin_counts().tolist(),
             },
+            # per covered cell with a valid orientation: [row, col, lowest, highest] in degrees
+            "valid_orientations_deg": [
+                [int(r), int(c), round(float(np.degrees(lo[r, c])), 1)]
+                + [round(float(np.degrees(hi[r, c])), 1)]
+                for lo, hi in [self.valid_range()]
+                for r, c in zip(*np.nonzero(np.isfinite(lo)))
+            ],
         }
 
     @classmethod

@@ -1,0 +1,536 @@
+"""The legs-only sampling route of the quality metrics (``quality``): ``QualityModel`` solves
+the legs of many parameter samples at once and measures them; ``LegSamples`` holds the solved
+legs.
+
+Everything is vectorised over samples (S) and frames (N), in chunks of samples (threads over
+chunks) to bound memory; there is no Python loop over samples or frames.
+
+The legs-only route. Every metric here is invariant under the rigid ground delta
+``D_i = G'_i G_i^-1`` of its frame (a turn about Z and a floor translation, shared by both
+legs): distances, shortfalls, joint-local rotations. So the legs are solved in the *body frame*
+(``D_i^-1`` applied), where the rigidly carried leg is the original one, constant over samples,
+and only the plant moves: ``D_a P`` becomes ``E_i P`` with the planar motion ``E_i = D_i^-1 D_a``
+(``a`` = the plant's contact frame), computed with complex numbers. ``QualityModel.solve``
+hands that to the controller's own leg IK, ``legs.solve_joints_cf``, component-first: the
+original leg as constants (3, 1, N), the plants (3, S, N); each leg comes back as a
+``legs.SolvedLeg`` (S, N, 3).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
+from .balance import leg_centre, support_distance, upper_body_centre
+from .cycles import START, STEP, STOP
+from .deform import deform_trajectory
+from .errors import MobilityError
+from .legs import STEEP, SolvedLeg, similarity_inverse, solve_joints_cf
+from .phases import LANDING, SUPPORTING
+from .quality import (
+    FIELDS,
+    QualitySettings,
+    SampleQuality,
+    classify,
+    collisions,
+    continuity_errors,
+    foot_skate,
+    ik_errors,
+    pair_clearances,
+)
+from .size import scaled
+
+STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
+
+
+# Points are component-first (3, ...) and rotations (3, 3, ...), as in ``_cf``.
+
+
+def _clip01(x):
+    return np.minimum(np.maximum(x, 0.0), 1.0)
+
+
+def _rz(c, s):
+    """Rotations about Z (3, 3, ...) of cosines and sines (...)."""
+    out = np.zeros((3, 3) + np.shape(c))
+    out[0, 0] = out[1, 1] = c
+    out[0, 1], out[1, 0] = -s, s
+    out[2, 2] = 1.0
+    return out
+
+
+def _rotations(m: np.ndarray) -> np.ndarray:
+    """Rotation part (N, 3, 3) of world matrices, columns normalised (object scale removed)."""
+    r = m[..., :3, :3]
+    return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+
+def _change_angles(local: np.ndarray) -> np.ndarray:
+    """Rotation angle between consecutive frames (..., N-1) of rotations (3, 3, ..., N):
+    ``|A - B|_F = 2 sqrt(2) sin(angle / 2)``, accurate for small angles too."""
+    d = local[..., 1:] - local[..., :-1]
+    norm = np.sqrt(np.einsum("ij...,ij...->...", d, d))
+    return 2.0 * np.arcsin(np.minimum(norm / (2.0 * np.sqrt(2.0)), 1.0))
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """One leg's constants: the original cycle's joints, which are the rigidly carried leg in
+    the body frame, points (3, 1, N) and rotations (3, 3, N), scale removed."""
+
+    side: str
+    hip: np.ndarray  # (3, 1, N) each
+    knee: np.ndarray
+    ankle: np.ndarray
+    forward: np.ndarray  # the foot's forward direction given to the IK
+    ball: np.ndarray | None  # the ball of the foot (toe head); None without a toe
+    tip: np.ndarray  # toe tip (or foot tail) minus ankle, in the foot's frame
+    anchors: np.ndarray  # (N,) plant contact frame per frame
+    weight: np.ndarray  # (N,) IK weight
+    contact: np.ndarray  # (N,) bool, Landing or Supporting
+    plant_u: np.ndarray  # (N,) complex: the foot's floor position in the anchor's ground frame
+    plant_z: np.ndarray  # (N,) the foot's height
+    parent_t: np.ndarray  # (3, 3, N) the thigh's parent transposed; the thigh, shin, foot
+    thigh: np.ndarray
+    shin: np.ndarray
+    foot: np.ndarray
+    original: tuple  # the original joint-local rotations (hip, knee, ankle), (3, 3, N) each
+    thigh_length: float
+    held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
+    ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
+    # the capture's own range over its cycle (``_pose_angles``), rad: (lowest, highest) of the
+    # knee-from-foot angle, the pelvis turn over a plant since its contact and the pelvis
+    # against the foot on contact frames; the largest heel lift and knee bend on them
+    knee_range: tuple = (0.0, 0.0)
+    yaw_range: tuple = (0.0, 0.0)
+    heading_range: tuple = (0.0, 0.0)
+    heel_max: float = 0.0
+    bend_max: float = 0.0
+
+
+@dataclass(frozen=True)
+class LegSamples:
+    legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
+    yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
+    turn: np.ndarray | None = None  # (S,) the samples' turn and orientation, rad
+    orientation: np.ndarray | None = None
+
+    @property
+    def shortfall(self) -> np.ndarray:
+        return np.stack([leg.shortfall for leg in self.legs], axis=-1)  # (S, N, 2)
+
+
+class QualityModel:
+    """Everything the metrics need of a controller, computed once."""
+
+    def __init__(self, controller, settings: QualitySettings = QualitySettings()):
+        self.controller = controller
+        self.settings = settings = scaled(settings, controller.analysis.size_factor)
+        self.shape = controller.shape
+        traj = controller.trajectory
+        self.ground_xy = traj.xy[:, 0] + 1j * traj.xy[:, 1]  # (N,)
+        self.ground_turn = np.exp(1j * traj.theta)  # (N,)
+        self.ground_theta = traj.theta
+        self.fps = float(controller.clip.fps)
+        self.frame_count = controller.frame_count
+        self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
+        self.radii = self._radii()
+        original = self.original_changes()  # (2, 3, N-1)
+        self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
+        self.change_limit = self.original_max_change + settings.continuity_margin / self.fps
+        # what the capture itself does is never an error: its own overlap of each capsule pair
+        # (issue 25), and its own worst balance
+        # (the capture as this route reproduces it, so the undeformed sample is never flagged)
+        undeformed = self.solve(np.zeros(1), np.zeros(1), np.zeros(1))
+        captured = [self.segments(undeformed, k) for k in range(2)]
+        own = pair_clearances(*captured, self.radii, settings.collision_pairs)[:, 0]
+        self.collision_allowance = np.where(own < 0, settings.collision_slack - own, 0.0)
+        self.upper_body = soa(
+            upper_body_centre(
+                controller.world, controller.clip.skeleton, controller.analysis.bone_map
+            )
+        )[:, None]  # (3, 1, N), Winter's fractions summed
+        # rests: both feet down and the capture slower than ``rest_speed`` over the floor, or
+        # the double support a step starts from or ends in
+        speed = np.abs(np.gradient(self.ground_xy)) * self.fps
+        both = self.legs[0].contact & self.legs[1].contact
+        run = np.cumsum(np.diff(np.concatenate([[0], both.astype(np.int8)])) > 0)
+        kind = controller.analysis.cycle.kind
+        at_rest = [(0, kind in (START, STEP)), (-1, kind in (STOP, STEP))]  # its ends at rest
+        ends = [run[i] for i, rest in at_rest if rest and both[i]]
+        self.judged = both & ((speed < settings.rest_speed) | np.isin(run, ends))
+        own_balance = self._balance(
+            [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs]
+        )[0]
+        # per rest, the capture's own worst there
+        runs = np.cumsum(np.diff(np.concatenate([[0], self.judged.astype(np.int8)])) > 0)
+        worst = np.full(runs.max(initial=0) + 1, -np.inf)
+        np.maximum.at(worst, runs[self.judged], own_balance[self.judged])
+        tolerance = settings.balance_tolerance
+        self.balance_limit = np.where(self.judged, worst[runs] + tolerance, np.inf)  # (N,) m
+
+    def _leg(self, controller, chain) -> _Leg:
+        w = controller.world
+        sk = controller.clip.skeleton
+        parent = int(sk.parents[chain.thigh])
+        if not controller.moved[chain.thigh] or (parent >= 0 and not controller.moved[parent]):
+            raise MobilityError("the legs must ride with the trajectory's carrier to be measured")
+        hip, knee, ankle = (w[:, b, :3, 3] for b in (chain.thigh, chain.shin, chain.foot))
+        if chain.toe >= 0:
+            ball = w[:, chain.toe, :3, 3]
+            forward = ball - ankle
+            tip = ball + _length_or(sk.lengths[chain.toe], 0.0) * w[:, chain.toe, :3, 1]
+        else:
+            ball = None
+            forward = w[:, chain.foot, :3, 1]
+            tip = ankle + _length_or(sk.lengths[chain.foot], 0.15) * w[:, chain.foot, :3, 1]
+        anchors = controller.anchors[chain.side]
+        codes = controller.phases.codes[chain.side]
+        foot_xy = ankle[:, 0] + 1j * ankle[:, 1]
+        plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
+        par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
+        foot_rot = _rotations(w[:, chain.foot])
+        thigh, shin = (soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin))
+        foot = soa_matrix(foot_rot)
+        parent_t = soa_matrix(np.swapaxes(par, -1, -2))
+
+        def points(v):
+            return None if v is None else soa(v)[:, None]
+
+        contact = (codes == SUPPORTING) | (codes == LANDING)
+        tip_world = ball if ball is not None else tip
+        ball_local = np.linalg.solve(foot_rot, (tip_world - ankle)[..., None])[..., 0]
+        leg = _Leg(
+            side=chain.side,
+            hip=points(hip),
+            knee=points(knee),
+            ankle=points(ankle),
+            forward=points(forward),
+            ball=points(ball),
+            tip=points(np.linalg.solve(foot_rot, (tip - ankle)[..., None])[..., 0]),
+            anchors=anchors,
+            weight=np.asarray(controller.phases.weights[chain.side], dtype=float),
+            contact=(codes == SUPPORTING) | (codes == LANDING),
+            plant_u=plant_u,
+            plant_z=ankle[:, 2],
+            parent_t=parent_t,
+            thigh=thigh,
+            shin=shin,
+            foot=foot,
+            original=(mm(parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)),
+            thigh_length=float(np.linalg.norm(knee - hip, axis=-1).mean()),
+            held=np.concatenate(
+                [[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])]
+            ),
+            ball_local=soa(ball_local.mean(axis=0))[:, None, None],
+        )
+        knee_a, lift, turn, bend, over = (
+            p[0] for p in self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
+        )
+        return replace(
+            leg,
+            knee_range=_angle_range(knee_a[contact]),
+            yaw_range=_angle_range(turn[leg.held]),
+            heading_range=_angle_range(over[contact]),
+            heel_max=float(np.nan_to_num(lift[contact], nan=-np.inf).max(initial=0.0)),
+            bend_max=float(bend[contact].max(initial=0.0)),
+        )
+
+    def _pose_angles(self, leg: _Leg, hip, knee, ankle, foot):
+        """(knee-from-foot angle, heel lift, pelvis turn over the plant since its contact, knee
+        bend: the angle between thigh and shin, the pelvis heading against the foot's), each
+        (S, N) rad, of a leg's joints (3, S, N)
+        and foot rotations (3, 3, S, N) in the body frame. The knee's direction is its offset
+        from the hip-ankle line, the foot's heading the ankle-to-ball line; both on the floor (a
+        heel roll turns the foot about an axis across that line, so it never changes the
+        heading). A leg almost straight (that offset
+        under ``STRAIGHT`` of the thigh on the floor) has no knee direction, and a foot standing
+        on its toes (that line steeper than ``STEEP``) no heading: NaN, never an error (their
+        directions would be rounding noise)."""
+        axis = ankle - hip
+        axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
+        bend = knee - hip
+        bend = bend - dot(bend, axis) * axis
+        ball = mv(foot, leg.ball_local)
+        steep = np.abs(ball[2]) > np.sin(STEEP) * np.sqrt(dot(ball, ball))
+        foot_yaw = np.where(steep, np.nan, np.arctan2(ball[1], ball[0]))
+        straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
+        knee_angle = _wrap_angle(np.arctan2(bend[1], bend[0]) - foot_yaw)
+        knee_angle = np.where(straight, np.nan, knee_angle)
+        lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
+        over = _wrap_angle(self.ground_theta - foot_yaw)
+        turn = _wrap_angle(over - over[..., leg.anchors])
+        thigh, shin = knee - hip, ankle - knee
+        cos = dot(thigh, shin) / np.sqrt(np.maximum(dot(thigh, thigh) * dot(shin, shin), 1e-18))
+        bent = np.arccos(np.clip(cos, -1.0, 1.0))
+        return knee_angle, lift, np.where(leg.held, turn, 0.0), bent, over
+
+    def _radii(self) -> np.ndarray:
+        """(2, 3) capsule radii per leg and segment, m."""
+        s = self.settings
+        if s.radii is not None:
+            return np.tile(np.asarray(s.radii, dtype=float), (2, 1))
+        fractions = np.array([s.thigh_radius, s.shin_radius, s.foot_radius])
+        return np.array([leg.thigh_length * fractions for leg in self.legs])
+
+    def original_changes(self) -> np.ndarray:
+        """(2, 3, N-1) joint rotation changes of the original cycle, per leg and joint."""
+        return np.stack([[_change_angles(m) for m in leg.original] for leg in self.legs])
+
+    # -- per sample --
+
+    def solve(self, stretch, turn, orientation) -> LegSamples:
+        """The legs of flat parameter arrays (S,) after IK (``legs.solve_joints_cf``), in the
+        body frame: the carried leg is the original (3, 1, N), only the plant moves (3, S, N)."""
+        traj = deform_trajectory(self.shape, stretch, turn, orientation)
+        xy = traj.xy[..., 0] + 1j * traj.xy[..., 1]  # (S, N)
+        turn_d = np.exp(1j * traj.theta)  # (S, N)
+        yaw = traj.theta - self.ground_theta  # alpha_i, (S, N)
+        # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
+        to_body = np.conj(turn_d) * self.ground_turn
+        unbank = self._unbank(traj) if self.settings.lean else None
+        solved = []
+        for leg in self.legs:
+            a = leg.anchors
+            plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
+            twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
+            ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
+            spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
+            if unbank is not None:
+                ankle, spin = mv(unbank[0], ankle) + unbank[1], mm(unbank[0], spin)
+            thigh, shin, foot, knee, ankle, target, shortfall = solve_joints_cf(
+                leg.hip,
+                leg.knee,
+                leg.ankle,
+                leg.forward,
+                leg.ball,
+                ankle,
+                spin,
+                leg.weight,
+                self.controller.foot_timing(leg.side, self.settings.pivot_feet),
+            )
+            solved.append(
+                SolvedLeg(
+                    knee=aos(knee),
+                    ankle=aos(ankle),
+                    target=aos(target),
+                    shortfall=shortfall,
+                    thigh=aos_matrix(mm(thigh, leg.thigh)),  # body-frame rotations
+                    shin=aos_matrix(mm(shin, leg.shin)),
+                    foot=aos_matrix(mm(foot, leg.foot)),
+                )
+            )
+        turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
+        return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation)
+
+    def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
+        """The lean's banks undone in the body frame, ``(L D)^-1 D``: rotations (3, 3, S, N)
+        and translations (3, S, N) that take a plant from the unbanked body frame to the
+        banked one (``Controller.banked``)."""
+        c = self.controller
+        delta = traj.matrices() @ c.ground_inverse
+        banked = c.banked(delta, traj, self.settings.lean, 1.0, False)
+        undo = similarity_inverse(banked) @ delta
+        return soa_matrix(undo[..., :3, :3]), soa(undo[..., :3, 3])
+
+    def balance(self, legs: LegSamples) -> np.ndarray:
+        """(S, N) m: how far the centre of mass (``balance``, Winter's segment masses) is
+        outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
+        on the floor of the body frame, negative inside; -inf off the rests judged."""
+        return self._balance(
+            [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs]
+        )
+
+    def _balance(self, joints) -> np.ndarray:
+        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N))."""
+        centre, corners = self.upper_body, []
+        for leg, (knee, ankle, foot) in zip(self.legs, joints):
+            ball = ankle + mv(foot, leg.ball_local)
+            centre = centre + leg_centre(leg.hip, knee, ankle, ball)
+            corners += [ankle, ball, ankle + mv(foot, leg.tip)]
+        shape = np.broadcast_shapes(*(c.shape[1:] for c in corners))
+        floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
+        away = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
+        return np.where(self.judged, away, -np.inf)
+
+    def segments(self, legs: LegSamples, k: int) -> dict:
+        """Segment end points of leg k by segment name, component-first (3, S, N), as
+        ``collisions`` takes them."""
+        leg, got = self.legs[k], legs.legs[k]
+        knee, ankle = soa(got.knee), soa(got.ankle)
+        tip = ankle + mv(soa_matrix(got.foot), leg.tip)
+        hip = np.broadcast_to(leg.hip, ankle.shape)
+        return {"thigh": (hip, knee), "shin": (knee, ankle), "foot": (ankle, tip)}
+
+    def local_rotations(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
+        """Joint-local rotations (hip, knee, ankle) of leg k, component-first (3, 3, S, N): the
+        thigh in its parent, the shin in the thigh, the foot in the shin."""
+        got = legs.legs[k]
+        thigh, shin, foot = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
+        return mm(self.legs[k].parent_t, thigh), mtm(thigh, shin), mtm(shin, foot)
+
+    def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
+        """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
+        return tuple(_change_angles(m) for m in self.local_rotations(legs, k))
+
+    def measure(self, stretch, turn, orientation) -> SampleQuality:
+        """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
+        st = self.settings
+        legs = self.solve(stretch, turn, orientation)
+        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
+        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
+        jump, excess = continuity_errors(changes, self.change_limit.ravel())
+        collide, clearance = collisions(
+            self.segments(legs, 0),
+            self.segments(legs, 1),
+            self.radii,
+            st.collision_pairs,
+            self.collision_allowance,
+        )
+        slides = [
+            foot_skate(
+                soa(got.ankle)[:2],
+                soa(got.target)[:2],
+                legs.yaw,
+                leg.contact,
+                leg.anchors,
+                self.fps,
+                st.skate_speed,
+            )
+            for leg, got in zip(self.legs, legs.legs)
+        ]
+        pairs = sum(sl[2] for sl in slides)
+        fast = sum(sl[1] for sl in slides)
+        fastest = self.original_max_change.ravel()
+        speed, _ = continuity_errors(changes, st.speed_factor * fastest)
+        ratio = np.max(
+            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(changes, fastest)],
+            axis=0,
+        )
+        knee = np.zeros_like(jump)
+        heel = np.zeros_like(jump)
+        twist = np.zeros_like(jump)
+        crouch = np.zeros_like(jump)
+        heading = np.zeros_like(jump)
+        for leg, got in zip(self.legs, legs.legs):
+            knee_a, lift, turned, bend, over = self._pose_angles(
+                leg,
+                leg.hip,
+                soa(got.knee),
+                soa(got.ankle),
+                soa_matrix(got.foot),
+            )
+            knee |= leg.contact & _beyond(knee_a, leg.knee_range, st.knee_margin)
+            heel |= leg.contact & (lift > leg.heel_max + st.heel_margin)
+            twist |= leg.held & _beyond(turned, leg.yaw_range, st.yaw_margin)
+            crouch |= leg.contact & (bend > leg.bend_max + st.crouch_margin)
+            heading |= leg.contact & _beyond(over, leg.heading_range, st.heading_margin)
+        balance = self.balance(legs) > self.balance_limit
+        jump = jump | speed | knee | heel | twist | crouch | heading | balance
+        error_frames = (ik_bad | jump).sum(axis=-1)
+        collision_frames = collide.sum(axis=-1)
+        return SampleQuality(
+            ik_frames=ik_bad.sum(axis=-1),
+            ik_error_sum=error_sum,
+            ik_error_max=error_max,
+            continuity_frames=jump.sum(axis=-1),
+            continuity_excess=excess,
+            speed_frames=speed.sum(axis=-1),
+            knee_frames=knee.sum(axis=-1),
+            heel_frames=heel.sum(axis=-1),
+            yaw_frames=twist.sum(axis=-1),
+            crouch_frames=crouch.sum(axis=-1),
+            heading_frames=heading.sum(axis=-1),
+            balance_frames=balance.sum(axis=-1),
+            speed_ratio=ratio,
+            error_frames=error_frames,
+            collision_frames=collision_frames,
+            clearance=clearance,
+            skate_max=np.maximum(slides[0][0], slides[1][0]),
+            skate_ratio=fast / pairs if pairs else np.zeros(len(error_frames)),
+            classes=classify(error_frames, collision_frames),
+        )
+
+    def evaluate(self, stretch=0.0, turn=0.0, orientation=0.0, progress=None) -> SampleQuality:
+        """Quality of parameter arrays of any common shape, in chunks of samples over threads.
+
+        `progress(done, total)` is called from the calling thread after each chunk; an
+        exception raised there cancels the rest.
+        """
+        stretch, turn, orientation = np.broadcast_arrays(
+            *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
+        )
+        shape = stretch.shape
+        flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
+        count = flat[0].size
+        if count == 0:
+            return SampleQuality(
+                **{
+                    name: np.zeros(shape, dtype=np.int8 if name == "classes" else float)
+                    for name in FIELDS
+                }
+            )
+        chunk = self.settings.chunk
+        starts = range(0, count, chunk)
+
+        def run(a):
+            return self.measure(*(p[a : a + chunk] for p in flat))
+
+        parts = []
+        threads = min(self.settings.thread_count(), len(starts))
+        pool = ThreadPoolExecutor(threads) if threads > 1 else None
+        try:
+            results = pool.map(run, starts) if pool else map(run, starts)
+            for part in results:
+                parts.append(part)
+                if progress is not None:
+                    progress(min(count, len(parts) * chunk), count)
+        finally:
+            if pool:
+                pool.shutdown(cancel_futures=True)
+        joined = {
+            name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
+            for name in FIELDS
+        }
+        return SampleQuality(**joined)
+
+
+def _angle_range(values) -> tuple[float, float]:
+    """(lowest, highest) of angles (rad) about their circular mean, NaN left out; (0, 0) for
+    none."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return (0.0, 0.0)
+    centre = float(np.angle(np.exp(1j * values).mean()))
+    off = _wrap_angle(values - centre)
+    return (centre + float(off.min()), centre + float(off.max()))
+
+
+def _beyond(angles, captured: tuple[float, float], margin: float) -> np.ndarray:
+    """Angles (rad, NaN never) outside the capture's range `captured` widened by `margin`."""
+    lo, hi = captured
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo) + margin
+    return np.abs(_wrap_angle(np.nan_to_num(angles - centre))) > half
+
+
+def _wrap_angle(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _length_or(length: float, fallback: float) -> float:
+    return float(length) if np.isfinite(length) and length > 0 else fallback
+
+
+def evaluate(
+    controller,
+    stretch=0.0,
+    turn=0.0,
+    orientation=0.0,
+    settings: QualitySettings = QualitySettings(),
+) -> SampleQuality:
+    """Quality of a controller's deformations for parameter arrays of a common shape."""
+    return QualityModel(controller, settings).evaluate(stretch, turn, orientation)
