@@ -263,7 +263,8 @@ def test_rigify_steps_plan_and_map_on_the_controls(addon, bpy, rigify_blend):
         "class"].data])  # fmt: skip
     quality = submodule(addon, "core.quality")
     assert (classes == quality.VALID).sum() > 50
-    undeformed = quality.QualityModel(controller).evaluate(*np.zeros((3, 1))).classes
+    model = submodule(addon, "core.sampling").QualityModel(controller)
+    undeformed = model.evaluate(*np.zeros((3, 1))).classes
     assert undeformed[0] == quality.VALID
     assert_unchanged(before, source)
 

@@ -196,7 +196,7 @@ def test_the_preview_overlay_draws_the_feet_and_the_cell_colour(addon, bpy, walk
     assert drive.job.overlay is None
     footprints, where, colour = drive.job.geometry()
     assert colour is None and len(footprints) == len(drive.job.preview.footprints)
-    dark_blue = tuple(submodule(addon, "core.quality").CLASS_COLOURS[0])
+    dark_blue = tuple(submodule(addon, "core.png").CLASS_COLOURS[0])
     drawing = overlay.PreviewOverlay(lambda: (footprints, where, dark_blue))
     drawing.add()
     drawing._draw()

@@ -12,8 +12,8 @@ import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
+from ..core.png import CLASS_COLOURS
 from ..core.preview import PLAN, STEP, cell_under, plan_preview, step_preview
-from ..core.quality import CLASS_COLOURS
 from ..core.stepsets import step_set
 from . import analysis, heatmap, library
 from .deform import step_to_target, target_placement
