@@ -1,6 +1,7 @@
 """Codebase rules, checked on the source: naming, tooltips, no bare except, core without bpy."""
 
 import ast
+import json
 import shutil
 import subprocess
 import sys
@@ -250,3 +251,21 @@ def test_ruff_is_clean():
     for args in (["check", "."], ["format", "--check", "."]):
         proc = subprocess.run([ruff, *args], cwd=ROOT, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_pyright_finds_no_error_in_core():
+    """core is typed: pyright in standard mode (pyproject's [tool.pyright]) reports 0 errors."""
+    pyright = Path(sys.executable).parent / "pyright"
+    if not pyright.exists():
+        pytest.skip("pyright is not installed in this environment (it is in .venv)")
+    proc = subprocess.run(
+        [str(pyright), "--outputjson"], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    found = json.loads(proc.stdout)
+    errors = [
+        "%s:%d %s" % (d["file"], d["range"]["start"]["line"] + 1, d["message"].splitlines()[0])
+        for d in found["generalDiagnostics"]
+        if d["severity"] == "error"
+    ]
+    assert not errors, "\n".join(errors)
+    assert found["summary"]["filesAnalyzed"] >= 30  # the whole of core was checked

@@ -34,37 +34,37 @@ def upper_body_centre(world: np.ndarray, skeleton, bone_map: dict) -> np.ndarray
     """(N, 3) the mass-weighted sum (Winter's fractions) of everything above the legs, in the
     capture's world: divide by ``1 - 2 LEG_MASS`` for its centre of mass."""
 
-    def head(role):
-        name = bone_map.get(role)
-        return world[:, skeleton.index(name), :3, 3] if name else None
+    def mapped(role) -> bool:
+        return bool(bone_map.get(role))
 
-    def tail(role):
-        name = bone_map.get(role)
-        if not name:
-            return None
-        b = skeleton.index(name)
+    def head(role) -> np.ndarray:
+        """The mapped bone's head (N, 3)."""
+        return world[:, skeleton.index(bone_map[role]), :3, 3]
+
+    def tail(role) -> np.ndarray:
+        """The mapped bone's tail (N, 3): its head plus its rest length along its Y axis."""
+        b = skeleton.index(bone_map[role])
         return world[:, b, :3, 3] + float(skeleton.lengths[b]) * _unit(world[:, b, :3, 1])
 
     hips = 0.5 * (head("thigh_l") + head("thigh_r"))
-    arms = [head("upper_arm_" + s) for s in ("l", "r")]
-    neck, top = head("neck"), head("head")
-    if all(a is not None for a in arms):
-        shoulders = 0.5 * (arms[0] + arms[1])
+    if mapped("upper_arm_l") and mapped("upper_arm_r"):
+        shoulders = 0.5 * (head("upper_arm_l") + head("upper_arm_r"))
+    elif mapped("neck") or mapped("head"):
+        shoulders = head("neck") if mapped("neck") else head("head")
     else:
-        shoulders = next((p for p in (neck, top) if p is not None), None)
-        if shoulders is None:
-            shoulders = tail("spine") if bone_map.get("spine") else tail("hips")
+        shoulders = tail("spine") if mapped("spine") else tail("hips")
     trunk = hips + TRUNK[1] * (shoulders - hips)
-    if top is None:
-        top = tail("neck") if neck is not None else shoulders + 0.2 * (shoulders - hips)
+    if mapped("head"):
+        top = head("head")
+    else:
+        top = tail("neck") if mapped("neck") else shoulders + 0.2 * (shoulders - hips)
     total = TRUNK[0] * trunk + HEAD_NECK * top
     for side in ("l", "r"):
-        joints = [head(r + "_" + side) for r in ("upper_arm", "forearm", "hand")]
-        hand_end = tail("hand_" + side)
-        if any(j is None for j in joints) or hand_end is None:
+        roles = [r + "_" + side for r in ("upper_arm", "forearm", "hand")]
+        if not all(mapped(r) for r in roles):
             total = total + (HAND[0] + FOREARM[0] + UPPER_ARM[0]) * trunk
             continue
-        ends = joints + [hand_end]
+        ends = [head(r) for r in roles] + [tail(roles[-1])]
         for (mass, at), a, b in zip((UPPER_ARM, FOREARM, HAND), ends[:-1], ends[1:]):
             total = total + mass * (a + at * (b - a))
     return total

@@ -13,7 +13,7 @@ gets a ``SolvedLeg``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -60,10 +60,10 @@ def leg_chains(skeleton, bone_map) -> tuple[LegChain, LegChain]:
         name = bone_map.get(role)
         return skeleton.index(name) if name else -1
 
-    return tuple(
-        LegChain(s, idx("thigh_" + s), idx("shin_" + s), idx("foot_" + s), idx("toe_" + s))
-        for s in ("l", "r")
-    )
+    def chain(s):
+        return LegChain(s, idx("thigh_" + s), idx("shin_" + s), idx("foot_" + s), idx("toe_" + s))
+
+    return chain("l"), chain("r")
 
 
 def leg_riders(skeleton, chains) -> tuple[np.ndarray, np.ndarray]:
@@ -305,6 +305,10 @@ def _angle_cf(rot):
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
+def _empty() -> np.ndarray:
+    return np.zeros(0)
+
+
 @dataclass(frozen=True)
 class FootTiming:
     """What the leg IK needs along one foot's frames so its corrections move no faster than
@@ -315,13 +319,14 @@ class FootTiming:
     roll_rises: np.ndarray  # (N - 1,) the most the heel roll rises per step (roll_rises)
     roll_falls: np.ndarray  # (N - 1,) and falls: half the capture's fastest ankle turn
     joint_rates: np.ndarray  # (3,) the most the hip, knee, ankle corrections change easing out
-    facing: np.ndarray | None = None  # (N,) the pelvis heading (the ground yaw), rad
-    heading_lo: np.ndarray | None = None  # (N,) the capture's planted-foot heading range
-    heading_hi: np.ndarray | None = None  # against the pelvis over its contact frames, rad
-    plant_start: np.ndarray | None = None  # (N,) the first frame of each frame's contact
-    held: np.ndarray | None = None  # (N,) bool: a contact frame on the plant of the frame before
-    pivot_rates: np.ndarray | None = None  # (N - 1,) the most the pivot changes per step, rad
-    continued: np.ndarray | None = None  # (N,) bool: on a plant begun before the first frame
+    # what the pivot needs, per frame (empty unless `pivot`)
+    facing: np.ndarray = field(default_factory=_empty)  # (N,) the pelvis heading (ground yaw)
+    heading_lo: np.ndarray = field(default_factory=_empty)  # (N,) the capture's planted-foot
+    heading_hi: np.ndarray = field(default_factory=_empty)  # heading range against the pelvis
+    plant_start: np.ndarray = field(default_factory=_empty)  # (N,) its contact's first frame
+    held: np.ndarray = field(default_factory=_empty)  # (N,) bool: on the last frame's plant
+    pivot_rates: np.ndarray = field(default_factory=_empty)  # (N - 1,) the most per step, rad
+    continued: np.ndarray = field(default_factory=_empty)  # (N,) bool: on a plant begun before
     pivot: bool = False  # feet pivot on the ball (``_pivot_on_ball_cf``)
 
     @classmethod
@@ -525,7 +530,7 @@ def solve_joints_cf(
     blend = weight
     hold = timing.hold if timing is not None else np.arange(len(weight))
     held = np.flatnonzero(hold != np.arange(len(hold)))
-    if held.size:  # the swing after a release takes the release's correction, eased out
+    if held.size and timing is not None:  # the swing after a release takes its correction
         for m in (thigh, shin, foot):
             m[..., held] = m[..., hold[held]]
         blend = _release_weights(thigh, shin, foot, weight, hold, held, timing.joint_rates)

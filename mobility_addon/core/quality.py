@@ -326,7 +326,7 @@ def collisions(left: dict, right: dict, radii, pairs, allowance=None):
         collide = bad if collide is None else collide | bad
         low = margin.min(axis=-1)
         clearance = low if clearance is None else np.minimum(clearance, low)
-    if collide is None:  # no pairs: nothing collides
+    if collide is None or clearance is None:  # no pairs: nothing collides
         shape = np.broadcast_shapes(*(np.shape(p)[1:] for s in (left, right) for p in s["shin"]))
         return np.zeros(shape, dtype=bool), np.full(shape[:-1], np.inf)
     return collide, clearance

@@ -146,7 +146,7 @@ class QualityModel:
         # (the capture as this route reproduces it, so the undeformed sample is never flagged)
         undeformed = self.solve(np.zeros(1), np.zeros(1), np.zeros(1))
         captured = [self.segments(undeformed, k) for k in range(2)]
-        own = pair_clearances(*captured, self.radii, settings.collision_pairs)[:, 0]
+        own = pair_clearances(captured[0], captured[1], self.radii, settings.collision_pairs)[:, 0]
         self.collision_allowance = np.where(own < 0, settings.collision_slack - own, 0.0)
         self.upper_body = soa(
             upper_body_centre(
@@ -197,8 +197,8 @@ class QualityModel:
         foot = soa_matrix(foot_rot)
         parent_t = soa_matrix(np.swapaxes(par, -1, -2))
 
-        def points(v):
-            return None if v is None else soa(v)[:, None]
+        def points(v: np.ndarray) -> np.ndarray:
+            return soa(v)[:, None]
 
         contact = (codes == SUPPORTING) | (codes == LANDING)
         tip_world = ball if ball is not None else tip
@@ -209,7 +209,7 @@ class QualityModel:
             knee=points(knee),
             ankle=points(ankle),
             forward=points(forward),
-            ball=points(ball),
+            ball=None if ball is None else points(ball),
             tip=points(np.linalg.solve(foot_rot, (tip - ankle)[..., None])[..., 0]),
             anchors=anchors,
             weight=np.asarray(controller.phases.weights[chain.side], dtype=float),
@@ -450,11 +450,17 @@ class QualityModel:
             collision_frames=collision_frames,
             clearance=clearance,
             skate_max=np.maximum(slides[0][0], slides[1][0]),
-            skate_ratio=fast / pairs if pairs else np.zeros(len(error_frames)),
+            skate_ratio=np.asarray(fast / pairs) if pairs else np.zeros(len(error_frames)),
             classes=classify(error_frames, collision_frames),
         )
 
-    def evaluate(self, stretch=0.0, turn=0.0, orientation=0.0, progress=None) -> SampleQuality:
+    def evaluate(
+        self,
+        stretch: float | np.ndarray = 0.0,
+        turn: float | np.ndarray = 0.0,
+        orientation: float | np.ndarray = 0.0,
+        progress=None,
+    ) -> SampleQuality:
         """Quality of parameter arrays of any common shape, in chunks of samples over threads.
 
         `progress(done, total)` is called from the calling thread after each chunk; an
@@ -527,9 +533,9 @@ def _length_or(length: float, fallback: float) -> float:
 
 def evaluate(
     controller,
-    stretch=0.0,
-    turn=0.0,
-    orientation=0.0,
+    stretch: float | np.ndarray = 0.0,
+    turn: float | np.ndarray = 0.0,
+    orientation: float | np.ndarray = 0.0,
     settings: QualitySettings = QualitySettings(),
 ) -> SampleQuality:
     """Quality of a controller's deformations for parameter arrays of a common shape."""

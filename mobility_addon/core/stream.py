@@ -743,8 +743,10 @@ class StreamingController:
                 np.concatenate([weight for *_, weight in legs]),
                 FootTiming.side_by_side([p.timing[chain.side] for chain, *_ in legs]),
             )
+            world = solved.world
+            assert world is not None  # solved on the chain's bones, it has them
             parts = [
-                (solved.world[k * n : (k + 1) * n], solved.shortfall[k * n : (k + 1) * n])
+                (world[k * n : (k + 1) * n], solved.shortfall[k * n : (k + 1) * n])
                 for k in range(len(legs))
             ]
         else:
