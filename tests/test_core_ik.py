@@ -250,6 +250,7 @@ def test_a_planted_foot_pivots_on_its_ball_within_the_capture_and_its_rate():
         plant_start=np.zeros(n, dtype=int),
         held=held,
         pivot_rates=np.full(n - 1, rate),
+        continued=np.zeros(n, dtype=bool),  # no plant begun before the first frame
         pivot=True,
     )
     out = legs.solve_joints_cf(hip, knee, ankle, ball - ankle, ball, plant, turn, frames, timing)
