@@ -91,12 +91,12 @@ def armature_actions() -> list[str]:
     """Names of the open file's actions that key an armature's bones (not our results)."""
     import bpy
 
-    from mobility_addon.blender import compat, keys
+    from mobility_addon.blender import compat, results
 
     bones = {b.name for o in bpy.data.objects if o.type == "ARMATURE" for b in o.data.bones}
     found = []
     for action in bpy.data.actions:
-        if keys.RESULT_TAG in action:
+        if results.RESULT_TAG in action:
             continue
         slots = list(getattr(action, "slots", ())) or [None]
         paths = {fc.data_path for slot in slots for fc in compat.fcurves(action, slot)}

@@ -97,7 +97,7 @@ def named_action(package, pattern: str):
     found = bpy.data.actions.get(pattern)
     if found is not None:
         return found
-    result = _module(package, "blender.keys").RESULT_TAG  # our results are not clips
+    result = _module(package, "blender.results").RESULT_TAG  # our results are not clips
     clips = sorted(a.name for a in bpy.data.actions if result not in a)
     matches = fnmatch.filter(clips, pattern) if glob.has_magic(pattern) else []
     if len(matches) == 1:

@@ -15,7 +15,7 @@ from ..core.contacts import SIDE_NAMES
 from ..core.controller import Controller
 from ..core.errors import MobilityError
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
-from . import compat, controls, keys, markers, rig
+from . import compat, controls, keys, markers, results, rig
 
 log = logging.getLogger(__name__)
 
@@ -54,9 +54,9 @@ def source_action(obj):
             "'%s' has no action assigned; assign the step clip in the Action Editor or pick "
             "it in the Mobility panel (Analysis > Action)" % obj.name
         )
-    source = keys.source_of(action)
+    source = results.source_of(action)
     if source is not action:
-        slot, note = compat.slot_for(source, obj, action.get(keys.SOURCE_SLOT, ""))
+        slot, note = compat.slot_for(source, obj, action.get(results.SOURCE_SLOT, ""))
     elif slot is None:
         slot, note = compat.slot_for(source, obj)
     else:

@@ -38,7 +38,7 @@ from ..core.clip import Clip, Skeleton, rest_offsets
 from ..core.errors import MobilityError
 from ..core.rotations import decompose, matrix_to_channels
 from ..core.size import REFERENCE_LEG, leg_length
-from . import compat, keys, markers, rig
+from . import compat, keys, markers, results, rig
 
 log = logging.getLogger(__name__)
 # A control follows a bone when their relative pose never changes by more than this over the
@@ -445,8 +445,8 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
     controls: ControlRig = built.controls
     source, source_slot = built.action, built.slot
     controller = built.controller
-    action, slot = keys.prepare_result_action(obj, source, kind, source_slot)
-    action[keys.SOURCE_SLOT] = source_slot.identifier if source_slot else ""
+    action, slot = results.prepare_result_action(obj, source, kind, source_slot)
+    action[results.SOURCE_SLOT] = source_slot.identifier if source_slot else ""
     bag = compat.ensure_channelbag(action, slot)
     names = list(controls.followers)
     written = set()
@@ -614,7 +614,7 @@ def bake_deform(obj, built, motion, kind: str):
     twin = deform_twin(obj, sk)
     bones = list(range(len(sk.names)))
     channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
-    action, slot = keys.prepare_result_action(twin, built.action, kind + ", deform bones")
+    action, slot = results.prepare_result_action(twin, built.action, kind + ", deform bones")
     bag = compat.ensure_channelbag(action, slot)
     for b in bones:
         base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(sk.names[b])

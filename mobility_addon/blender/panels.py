@@ -8,9 +8,9 @@ import bpy
 
 from ..core.bonemap import CONTROL_ROLES, ROLES
 from .follow import describe_bound, describe_departure
-from .keys import RESULT_TAG
 from .library import refused_after
 from .properties import KIND_ITEMS
+from .results import RESULT_TAG
 
 STRIP_WIDTH = 40  # phase letters per panel line
 

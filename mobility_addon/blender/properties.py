@@ -18,7 +18,7 @@ from bpy.props import (
 )
 
 from ..core.bonemap import CONTROL_ROLES, REQUIRED_ROLES, ROLES
-from .keys import RESULT_TAG
+from .results import RESULT_TAG
 
 
 def stretch_property(description: str = "Path length added to the cycle (negative compresses)"):
