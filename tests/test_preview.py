@@ -243,6 +243,6 @@ def test_the_preview_shows_the_planar_map_s_class_under_the_target(addon, bpy, w
         described = submodule(addon, "core.preview").describe_cell(expected)
         assert described in drive.context.area.headers[-1]
         _, _, colour = drive.job.geometry()
-        np.testing.assert_array_equal(colour, quality.CLASS_COLOURS[expected])
+        np.testing.assert_array_equal(colour, submodule(addon, "core.png").CLASS_COLOURS[expected])
         drive.send(press("ESC"))
     assert map_obj.name in bpy.data.objects
