@@ -143,7 +143,8 @@ def run(package, blend: Path, out: Path, steps=6, maps=("planar", "orientation")
 def stop_step_orientation(module, out: Path, render: bool, say) -> dict:
     """The orientation map of the sample walk's stop step (a walk to a stand), files and a
     render as the walk's."""
-    bpy.ops.wm.open_mainfile(filepath=str(STOP_STEP))
+    with render_map.quiet_blender():
+        bpy.ops.wm.open_mainfile(filepath=str(STOP_STEP))
     armature = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
     bpy.context.view_layer.objects.active = armature
     armature.mobility.controller = "STOP"

@@ -101,6 +101,8 @@ def test_demo_agrees_on_45_and_50(tmp_path):
         assert lines[-1] == "all results are in %s" % (tmp_path / version)
         assert error_lines(lines) == [], version
         assert [line for line in lines if "newer Blender" in line] == [], version
+        # Blender's own log lines and headless EGL complaints are kept out of what it prints
+        assert [line for line in lines if "| Read blend" in line or "EGL" in line] == [], version
 
     def load(version, name):
         return json.loads((tmp_path / version / name).read_text())

@@ -21,6 +21,17 @@ def _crosses(points: np.ndarray, size: float) -> np.ndarray:
     return (points[:, None, :] + arms[None]).reshape(-1, 3)
 
 
+def _draw_lines(shader, parts) -> None:
+    """(primitive, points (K, 3), RGBA, width) polylines, each with at least two points."""
+    for kind, points, rgba, line in parts:
+        if len(points) < 2:
+            continue
+        batch = batch_for_shader(shader, kind, {"pos": points.astype(np.float32).tolist()})
+        shader.uniform_float("lineWidth", line)
+        shader.uniform_float("color", rgba)
+        batch.draw(shader)
+
+
 class SteerOverlay:
     """Draws what `geometry()` (core.steering.OverlayGeometry) gives, in every 3D view."""
 
@@ -51,13 +62,7 @@ class SteerOverlay:
             ("LINES", _crosses(g.footholds + lift, 0.06), FOOTHOLD, 3.0),
             ("LINES", _crosses(g.end[None] + lift, 0.08), END, 3.0),
         )
-        for kind, points, colour, line in parts:
-            if len(points) < 2:
-                continue
-            batch = batch_for_shader(shader, kind, {"pos": points.astype(np.float32).tolist()})
-            shader.uniform_float("lineWidth", line)
-            shader.uniform_float("color", colour)
-            batch.draw(shader)
+        _draw_lines(shader, parts)
         gpu.state.blend_set("NONE")
 
 
@@ -79,13 +84,7 @@ class PreviewOverlay(SteerOverlay):
             corners = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0], [-1, -1, 0]])
             square = target + lift + 0.15 * corners
             parts.append(("LINE_STRIP", square, END if colour is None else tuple(colour), 6.0))
-        for kind, points, rgba, line in parts:
-            if len(points) < 2:
-                continue
-            batch = batch_for_shader(shader, kind, {"pos": points.astype(np.float32).tolist()})
-            shader.uniform_float("lineWidth", line)
-            shader.uniform_float("color", rgba)
-            batch.draw(shader)
+        _draw_lines(shader, parts)
         if target is not None and colour is not None:  # the cell's colour, filled
             fill = gpu.shader.from_builtin("UNIFORM_COLOR")
             tris = (

@@ -18,6 +18,7 @@ from ..core.stepsets import step_set
 from . import analysis, heatmap, library
 from .deform import step_to_target, target_placement
 from .plan import plan_to_target
+from .progress import clear_modal_ui
 
 POLL = 0.1  # s between looks at the target
 BAKE_KEYS = ("RET", "NUMPAD_ENTER")
@@ -168,15 +169,5 @@ class PreviewJob:
 
     def cancel(self, context) -> None:
         """Esc, a bake, a failure, or Blender ending the operator: no handlers left."""
-        if self.timer is not None:
-            context.window_manager.event_timer_remove(self.timer)
-            self.timer = None
-        if self.overlay is not None:
-            self.overlay.remove()
-            self.overlay = None
-        area = getattr(context, "area", None)
-        if area is not None:
-            area.header_text_set(None)
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(None)
+        clear_modal_ui(context, self.timer, self.overlay)
+        self.timer = self.overlay = None

@@ -132,3 +132,18 @@ class BackgroundJob:
         if progress.cancel_requested or self.result is None:
             return CANCELLED
         return DONE
+
+
+def clear_modal_ui(context: bpy.types.Context, timer, overlay) -> None:
+    """What a modal operator added to the UI taken away again: its window timer, its viewport
+    overlay (either may be None), the header text and the status text."""
+    if timer is not None:
+        context.window_manager.event_timer_remove(timer)
+    if overlay is not None:
+        overlay.remove()
+    area = getattr(context, "area", None)
+    if area is not None:
+        area.header_text_set(None)
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        workspace.status_text_set(None)

@@ -18,6 +18,7 @@ from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSe
 from ..core.stream import ChainSettings
 from ..core.words import bake_report_type, count, shortfall_summary
 from . import analysis, heatmap, keys
+from .progress import clear_modal_ui
 from .steps import starts
 
 KIND = "steered"
@@ -269,18 +270,8 @@ class SteerJob:
         obj.update_tag()
 
     def _close(self, context) -> None:
-        if self.timer is not None:
-            context.window_manager.event_timer_remove(self.timer)
-            self.timer = None
-        if self.overlay is not None:
-            self.overlay.remove()
-            self.overlay = None
-        area = getattr(context, "area", None)
-        if area is not None:
-            area.header_text_set(None)
-        workspace = getattr(context, "workspace", None)
-        if workspace is not None:
-            workspace.status_text_set(None)
+        clear_modal_ui(context, self.timer, self.overlay)
+        self.timer = self.overlay = None
 
     def cancel(self, context) -> None:
         """Esc, a failure, or Blender ending the operator: the pose as it was, no handlers."""
