@@ -216,8 +216,11 @@ def test_lock_plants_pins_the_planted_ball(addon, sample, bpy, blend, params):
     assert drift[False] > 2e-3  # the capture's own roll and slide, kept without the lock
 
 
-def test_lock_plants_on_chained_steps(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "cmu_walk.blend"])
+def test_lock_plants_on_chained_steps(addon, sample, bpy, blend):
+    """Lock Plants holds the planted balls under 1 mm across chained cycles too (issue 24: the
+    CMU walk's chained Steps drifted 1.10 mm)."""
+    obj = sample(blend)
     bpy.ops.mobility.analyze_clip()
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     names = [b.name for b in obj.data.bones]
@@ -231,7 +234,8 @@ def test_lock_plants_on_chained_steps(addon, sample, bpy):
     out = pose_of(bpy, obj, result, frames)
     shortfall = {s: np.array(result["mobility_shortfall_" + s]) for s in "lr"}
     spans = support_frames(controller, contact_intervals(result, first))
-    assert ball_drift(out, names, spans, shortfall) < 1e-3
+    drift = ball_drift(out, names, spans, shortfall)
+    assert drift < 1e-3, "%.2f mm" % (1000 * drift)
     obj.animation_data.action = source
 
 
