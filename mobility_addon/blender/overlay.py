@@ -21,6 +21,16 @@ def _crosses(points: np.ndarray, size: float) -> np.ndarray:
     return (points[:, None, :] + arms[None]).reshape(-1, 3)
 
 
+def _line_shader():
+    """The polyline shader for this viewport, blending on, over everything (no depth test)."""
+    shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+    _, _, width, height = gpu.state.viewport_get()
+    shader.uniform_float("viewportSize", (width, height))
+    gpu.state.blend_set("ALPHA")
+    gpu.state.depth_test_set("NONE")
+    return shader
+
+
 def _draw_lines(shader, parts) -> None:
     """(primitive, points (K, 3), RGBA, width) polylines, each with at least two points."""
     for kind, points, rgba, line in parts:
@@ -49,11 +59,7 @@ class SteerOverlay:
 
     def _draw(self) -> None:
         g = self.geometry()
-        shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
-        _, _, width, height = gpu.state.viewport_get()
-        shader.uniform_float("viewportSize", (width, height))
-        gpu.state.blend_set("ALPHA")
-        gpu.state.depth_test_set("NONE")
+        shader = _line_shader()
         lift = np.array([0.0, 0.0, 0.003])  # over a map on the floor
         parts = (
             ("LINES", g.reach.reshape(-1, 3) + lift, REACH, 2.0),
@@ -73,11 +79,7 @@ class PreviewOverlay(SteerOverlay):
 
     def _draw(self) -> None:
         footprints, target, colour = self.geometry()
-        shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
-        _, _, width, height = gpu.state.viewport_get()
-        shader.uniform_float("viewportSize", (width, height))
-        gpu.state.blend_set("ALPHA")
-        gpu.state.depth_test_set("NONE")
+        shader = _line_shader()
         lift = np.array([0.0, 0.0, 0.003])  # over a map on the floor
         parts = [("LINES", _crosses(footprints + lift, 0.05), FOOTHOLD, 3.0)]
         if target is not None:

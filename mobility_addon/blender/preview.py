@@ -18,7 +18,7 @@ from ..core.stepsets import step_set
 from . import analysis, heatmap, library
 from .deform import step_to_target, target_placement
 from .plan import plan_to_target
-from .progress import clear_modal_ui
+from .progress import ModalJob, clear_modal_ui
 
 POLL = 0.1  # s between looks at the target
 BAKE_KEYS = ("RET", "NUMPAD_ENTER")
@@ -76,10 +76,12 @@ class TargetPreviewer:
         return points @ self.origin[:3, :3].T + self.origin[:3, 3]
 
 
-class PreviewJob:
+class PreviewJob(ModalJob):
     """The modal operator's state machine: a window timer looks at the target every POLL
     seconds and recomputes the preview when it moved; Enter bakes Step or Plan to Target, Esc
     ends with nothing changed. Every exit removes the timer, the overlay and the header text."""
+
+    label = "Preview"
 
     def __init__(self, obj, target_obj, mode: str):
         self.previewer = TargetPreviewer(obj, target_obj, mode)
@@ -114,19 +116,6 @@ class PreviewJob:
         target = self.previewer.world(np.array([[*p.wanted[:2], 0.0]]))[0]
         colour = CLASS_COLOURS[p.cell] if p.colour_known else None
         return self.previewer.world(p.footprints), target, colour
-
-    def step(self, context, event, report) -> set:
-        """One modal event; returns the operator's result set."""
-        try:
-            return self._step(context, event, report)
-        except Exception as exc:  # every failure still removes the handlers
-            self.cancel(context)
-            if isinstance(exc, MobilityError):
-                report({"ERROR"}, str(exc))
-            else:
-                log.exception("preview failed")
-                report({"ERROR"}, "Preview failed: %s: %s" % (type(exc).__name__, exc))
-            return {"CANCELLED"}
 
     def _step(self, context, event, report) -> set:
         obj = bpy.data.objects.get(self.object_name)

@@ -11,10 +11,15 @@ running, then ``result`` or ``error``.
 
 from __future__ import annotations
 
+import logging
 import threading
 from contextlib import contextmanager
 
 import bpy
+
+from ..core.errors import MobilityError
+
+log = logging.getLogger(__name__)
 
 RUNNING = "RUNNING"  # keep the modal handler (RUNNING_MODAL)
 PASS = "PASS"  # not our event (PASS_THROUGH)
@@ -147,3 +152,30 @@ def clear_modal_ui(context: bpy.types.Context, timer, overlay) -> None:
     workspace = getattr(context, "workspace", None)
     if workspace is not None:
         workspace.status_text_set(None)
+
+
+class ModalJob:
+    """A modal operator's state machine (steering, Preview Target): `step` takes one event
+    through the subclass's `_step`; a failure removes the handlers (`cancel`) and is reported
+    as one line, so the viewport is never left with a dead overlay."""
+
+    label = "The job"  # as the failure's report names it
+
+    def step(self, context: bpy.types.Context, event, report) -> set:
+        """One modal event; returns the operator's result set."""
+        try:
+            return self._step(context, event, report)
+        except Exception as exc:  # every failure still removes the handlers
+            self.cancel(context)
+            if isinstance(exc, MobilityError):
+                report({"ERROR"}, str(exc))
+            else:
+                log.exception("%s failed", self.label)
+                report({"ERROR"}, "%s failed: %s: %s" % (self.label, type(exc).__name__, exc))
+            return {"CANCELLED"}
+
+    def _step(self, context: bpy.types.Context, event, report) -> set:
+        raise NotImplementedError
+
+    def cancel(self, context: bpy.types.Context) -> None:
+        raise NotImplementedError

@@ -18,7 +18,7 @@ from ..core.steering import KEY_HELP, PAUSE, PoseBasis, SteeringSession, SteerSe
 from ..core.stream import ChainSettings
 from ..core.words import bake_report_type, count, shortfall_summary
 from . import analysis, heatmap, keys
-from .progress import clear_modal_ui
+from .progress import ModalJob, clear_modal_ui
 from .steps import starts
 
 KIND = "steered"
@@ -154,11 +154,13 @@ def steer_headless(
     return result
 
 
-class SteerJob:
+class SteerJob(ModalJob):
     """The modal operator's state machine: a window timer at the scene's frame rate advances
     the session by the whole frames of real time elapsed (clamped) and writes the pose; keys
     steer; Enter bakes, Esc restores the pose as it was. Every exit removes the timer, the
     overlay and the header text."""
+
+    label = "Steering"
 
     def __init__(
         self, obj, scene, settings: SteerSettings, clock=time.perf_counter, chain=ChainSettings()
@@ -195,19 +197,6 @@ class SteerJob:
         except Exception:
             self.cancel(context)
             raise
-
-    def step(self, context, event, report) -> set:
-        """One modal event; returns the operator's result set."""
-        try:
-            return self._step(context, event, report)
-        except Exception as exc:  # every failure still removes the handlers
-            self.cancel(context)
-            if isinstance(exc, MobilityError):
-                report({"ERROR"}, str(exc))
-            else:
-                log.exception("steering failed")
-                report({"ERROR"}, "Steering failed: %s: %s" % (type(exc).__name__, exc))
-            return {"CANCELLED"}
 
     def _step(self, context, event, report) -> set:
         obj = bpy.data.objects.get(self.object_name)
