@@ -76,6 +76,14 @@ def sample(bpy):
     return lambda name: open_sample(bpy, name)
 
 
+@pytest.fixture
+def walk(addon, sample, bpy):
+    """The ACCAD walk sample, analysed, its armature active."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    return obj
+
+
 @pytest.fixture(scope="session")
 def variants(addon, tmp_path_factory):
     """The real-clip variants (scripts/make_clip_variants.py), made once for the whole run (the

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import zlib
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -598,3 +599,87 @@ def _sequential_closest_step(follow, steps, wanted, gait):
     heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
     k = int(np.argmin(np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi))
     return toward(moves[k], steps.params[k], wanted)
+
+
+# --- stand-ins for Blender's UI, for driving modal operators and overlays headless ---------
+
+
+def stand_in_gpu(drawn):
+    """Stand-ins for the gpu module (no GPU in the background) recording what is drawn."""
+
+    class Shader:
+        def __init__(self):
+            self.uniforms = {}
+
+        def uniform_float(self, name, value):
+            self.uniforms[name] = value
+
+    class Batch:
+        def __init__(self, kind, points):
+            self.kind, self.points = kind, points
+
+        def draw(self, shader):
+            drawn.append((self.kind, len(self.points), dict(shader.uniforms)))
+
+    shader = Shader()
+    gpu = SimpleNamespace(
+        shader=SimpleNamespace(from_builtin=lambda name: shader),
+        state=SimpleNamespace(
+            viewport_get=lambda: (0, 0, 800, 600),
+            blend_set=lambda mode: None,
+            depth_test_set=lambda mode: None,
+        ),
+    )
+    batch = SimpleNamespace(batch_for_shader=lambda sh, kind, data: Batch(kind, data["pos"]))
+    return gpu, SimpleNamespace(batch=batch), batch
+
+
+class WindowManager:
+    def __init__(self):
+        self.timers = []
+
+    def event_timer_add(self, interval, window=None):
+        timer = SimpleNamespace(interval=interval, window=window, removed=False)
+        self.timers.append(timer)
+        return timer
+
+    def event_timer_remove(self, timer):
+        timer.removed = True
+
+
+class Area:
+    type = "VIEW_3D"
+
+    def __init__(self):
+        self.headers = []
+
+    def header_text_set(self, text):
+        self.headers.append(text)
+
+
+class Workspace:
+    def __init__(self):
+        self.texts = []
+
+    def status_text_set(self, text):
+        self.texts.append(text)
+
+
+def stand_in_context(bpy):
+    return SimpleNamespace(
+        window_manager=WindowManager(),
+        workspace=Workspace(),
+        area=Area(),
+        screen=None,
+        window=None,
+        scene=bpy.context.scene,
+        active_object=bpy.context.active_object,
+    )
+
+
+def event(kind, value="NOTHING", **mods):
+    return SimpleNamespace(type=kind, value=value, **({"ctrl": False, "alt": False} | mods))
+
+
+def press(kind, repeat=False):
+    return event(kind, "PRESS", is_repeat=repeat)

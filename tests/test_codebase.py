@@ -269,3 +269,18 @@ def test_pyright_finds_no_error_in_core():
     ]
     assert not errors, "\n".join(errors)
     assert found["summary"]["filesAnalyzed"] >= 30  # the whole of core was checked
+
+
+def test_tests_share_through_helpers_not_each_other():
+    """What tests share lives in helpers.py (and conftest.py's fixtures): no test module
+    imports another, so each can run alone and none depends on another's internals."""
+    for path in sorted((ROOT / "tests").glob("test_*.py")):
+        for node in ast.walk(parsed(path)):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            assert not [n for n in names if n.startswith("test_")], path.name

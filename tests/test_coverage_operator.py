@@ -77,13 +77,6 @@ def scene_state(bpy):
     return sorted(o.name for o in bpy.data.objects), "Mobility Maps" in bpy.data.collections
 
 
-@pytest.fixture
-def walk(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
-    bpy.ops.mobility.analyze_clip()
-    return obj
-
-
 def test_modal_map_shows_progress_then_places_the_same_map_as_execute(addon, bpy, walk, tmp_path):
     coverage = submodule(addon, "blender.coverage")
     context, reports = stand_in_context(bpy), []

@@ -9,17 +9,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import evaluated_world, pose_placement, submodule
-from test_steer import event, press, stand_in_context, stand_in_gpu
+from helpers import (
+    evaluated_world,
+    event,
+    pose_placement,
+    press,
+    stand_in_context,
+    stand_in_gpu,
+    submodule,
+)
 
 DEG = np.pi / 180
-
-
-@pytest.fixture
-def walk(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
-    bpy.ops.mobility.analyze_clip()
-    return obj
 
 
 def place_target(bpy, origin, placement, name="Goal"):

@@ -4,17 +4,9 @@ Deform keeps the cycle where the clip has it and says so. Plan to Target and the
 from the feet are checked in test_plan.py and test_follow.py."""
 
 import numpy as np
-import pytest
 from helpers import pose_placement, submodule
 
 DEG = np.pi / 180
-
-
-@pytest.fixture
-def walk(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
-    bpy.ops.mobility.analyze_clip()
-    return obj
 
 
 def stands(bpy, addon, obj, frame):

@@ -7,21 +7,23 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from helpers import ROOT, SAMPLES, contact_intervals, evaluated_world, submodule
+from helpers import (
+    ROOT,
+    SAMPLES,
+    contact_intervals,
+    evaluated_world,
+    event,
+    press,
+    stand_in_context,
+    stand_in_gpu,
+    submodule,
+)
 
 DEG = np.pi / 180
 BALLS = {"l": "LeftToeBase", "r": "RightToeBase"}
-
-
-@pytest.fixture
-def walk(addon, sample, bpy):
-    obj = sample("accad_walk.blend")
-    bpy.ops.mobility.analyze_clip()
-    return obj
 
 
 def session_of(addon, obj, **settings):
@@ -167,36 +169,6 @@ def test_overlay_predicts_where_the_foot_in_the_air_lands(addon, walk):
     assert geometry.reach.shape[1:] == (2, 3) and len(geometry.reach) > 10
 
 
-def stand_in_gpu(drawn):
-    """Stand-ins for the gpu module (no GPU in the background) recording what is drawn."""
-
-    class Shader:
-        def __init__(self):
-            self.uniforms = {}
-
-        def uniform_float(self, name, value):
-            self.uniforms[name] = value
-
-    class Batch:
-        def __init__(self, kind, points):
-            self.kind, self.points = kind, points
-
-        def draw(self, shader):
-            drawn.append((self.kind, len(self.points), dict(shader.uniforms)))
-
-    shader = Shader()
-    gpu = SimpleNamespace(
-        shader=SimpleNamespace(from_builtin=lambda name: shader),
-        state=SimpleNamespace(
-            viewport_get=lambda: (0, 0, 800, 600),
-            blend_set=lambda mode: None,
-            depth_test_set=lambda mode: None,
-        ),
-    )
-    batch = SimpleNamespace(batch_for_shader=lambda sh, kind, data: Batch(kind, data["pos"]))
-    return gpu, SimpleNamespace(batch=batch), batch
-
-
 def test_overlay_draws_footprints_footholds_hips_and_reach(addon, bpy, walk, monkeypatch):
     drawn = []
     gpu, extras, batch = stand_in_gpu(drawn)
@@ -228,63 +200,12 @@ def test_overlay_draws_footprints_footholds_hips_and_reach(addon, bpy, walk, mon
 # --- the modal operator's state machine ---------------------------------------------------
 
 
-class WindowManager:
-    def __init__(self):
-        self.timers = []
-
-    def event_timer_add(self, interval, window=None):
-        timer = SimpleNamespace(interval=interval, window=window, removed=False)
-        self.timers.append(timer)
-        return timer
-
-    def event_timer_remove(self, timer):
-        timer.removed = True
-
-
-class Area:
-    type = "VIEW_3D"
-
-    def __init__(self):
-        self.headers = []
-
-    def header_text_set(self, text):
-        self.headers.append(text)
-
-
-class Workspace:
-    def __init__(self):
-        self.texts = []
-
-    def status_text_set(self, text):
-        self.texts.append(text)
-
-
 class Clock:
     def __init__(self):
         self.now = 100.0
 
     def __call__(self):
         return self.now
-
-
-def stand_in_context(bpy):
-    return SimpleNamespace(
-        window_manager=WindowManager(),
-        workspace=Workspace(),
-        area=Area(),
-        screen=None,
-        window=None,
-        scene=bpy.context.scene,
-        active_object=bpy.context.active_object,
-    )
-
-
-def event(kind, value="NOTHING", **mods):
-    return SimpleNamespace(type=kind, value=value, **({"ctrl": False, "alt": False} | mods))
-
-
-def press(kind, repeat=False):
-    return event(kind, "PRESS", is_repeat=repeat)
 
 
 class Driver:
