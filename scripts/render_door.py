@@ -101,19 +101,27 @@ def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
     goal = np.array(bpy.data.objects["Goal"].matrix_world.translation)
     target = Vector((start + goal) / 2 + [0.0, 0.0, 0.5])
     along = door.matrix_world.col[0].xyz.normalized()
-    cam = bpy.data.objects.new("Door Render Camera", bpy.data.cameras.new("Door Render Camera"))
-    scene.collection.objects.link(cam)
     back = Vector(start - goal).normalized()
-    cam.location = target + 3.0 * along + 2.5 * back + Vector((0.0, 0.0, 8.0))
-    cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
-    cam.data.lens = 28
-    made.append(cam)
-    paper = bpy.data.worlds.new("Door Render Paper")
+    eye = target + 3.0 * along + 2.5 * back + Vector((0.0, 0.0, 8.0))
+    made.append(studio_still(scene, "Door Render", eye, target, 28, (960, 640), path))
+    return path
+
+
+def studio_still(scene, name: str, eye, target, lens: float, size, path: Path):
+    """A Workbench still (studio light, object colours, shadows, on white) from a new camera at
+    `eye` looking at `target`, `size` (width, height) pixels, written to `path`; returns the
+    camera (Blender's log lines kept out of the output)."""
+    cam = bpy.data.objects.new(name + " Camera", bpy.data.cameras.new(name + " Camera"))
+    scene.collection.objects.link(cam)
+    cam.location = eye
+    cam.rotation_euler = (target - eye).to_track_quat("-Z", "Y").to_euler()
+    cam.data.lens = lens
+    paper = bpy.data.worlds.new(name + " Paper")
     paper.color = (1.0, 1.0, 1.0)
     r, shading = scene.render, scene.display.shading
     scene.camera, scene.world = cam, paper
     r.engine = "BLENDER_WORKBENCH"
-    r.resolution_x, r.resolution_y, r.resolution_percentage = 960, 640, 100
+    (r.resolution_x, r.resolution_y), r.resolution_percentage = size, 100
     r.image_settings.file_format, r.image_settings.color_mode = "PNG", "RGB"
     r.image_settings.compression = 90
     r.film_transparent = False
@@ -123,7 +131,7 @@ def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
     scene.view_settings.view_transform = "Standard"
     with quiet_blender():
         bpy.ops.render.render(write_still=True)
-    return path
+    return cam
 
 
 def main(argv=None) -> int:

@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 from mobility_cli import addon_package
-from render_door import FIRST, LAST, capsule_mesh
+from render_door import FIRST, LAST, capsule_mesh, studio_still
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
@@ -68,27 +68,11 @@ def render(scene, obj, frames: int, path: Path) -> Path:
     )
     floor.color = (0.95, 0.95, 0.93, 1.0)
     scene.collection.objects.link(floor)
-    cam = bpy.data.objects.new("Rig Render Camera", bpy.data.cameras.new("Rig Render Camera"))
-    scene.collection.objects.link(cam)
     target = Vector(c)
     start, end = Vector(centre[0]), Vector(centre[-1])
     side = (end - start).cross(Vector((0.0, 0.0, 1.0))).normalized()
-    cam.location = target + 4.5 * side - 1.5 * (end - start).normalized() + Vector((0, 0, 3.5))
-    cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
-    cam.data.lens = 30
-    paper = bpy.data.worlds.new("Rig Render Paper")
-    paper.color = (1.0, 1.0, 1.0)
-    r, shading = scene.render, scene.display.shading
-    scene.camera, scene.world = cam, paper
-    r.engine = "BLENDER_WORKBENCH"
-    r.resolution_x, r.resolution_y, r.resolution_percentage = 960, 540, 100
-    r.image_settings.file_format, r.image_settings.color_mode = "PNG", "RGB"
-    r.image_settings.compression = 90
-    r.filepath = str(path)
-    shading.light, shading.color_type = "STUDIO", "OBJECT"
-    shading.show_shadows = True
-    scene.view_settings.view_transform = "Standard"
-    bpy.ops.render.render(write_still=True)
+    eye = target + 4.5 * side - 1.5 * (end - start).normalized() + Vector((0, 0, 3.5))
+    studio_still(scene, "Rig Render", eye, target, 30, (960, 540), path)
     return path
 
 
