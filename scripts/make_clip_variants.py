@@ -448,6 +448,14 @@ def v_narrow_stance(obj, ctx):
     return {"kind": "narrow_stance", "narrowing_m": NARROWING, "closest_ankles_m": gap}
 
 
+def gltf_round_trip(path):
+    """Through Blender's glTF exporter and importer, default options, into an empty file."""
+    bpy.ops.export_scene.gltf(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    return armature()
+
+
 def fbx_round_trip(path):
     bpy.ops.export_scene.fbx(filepath=str(path))
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -611,9 +619,7 @@ def v_gltf_open_loop(obj, ctx):
     factor = GAME_HEIGHT / float(np.ptp(heads[:, 2]) + 0.1)  # the head joint is 0.1 m below the top
     scale_rig(obj, factor)
     path = ctx["out"] / (ctx["stem"] + ".glb")
-    bpy.ops.export_scene.gltf(filepath=str(path))
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(path))
+    gltf_round_trip(path)
     return {
         "kind": "gltf_open_loop",
         "exported": path.name,
@@ -646,9 +652,7 @@ def v_gltf_actions(obj, ctx):
     for action in (walk, idle):
         obj.animation_data.nla_tracks.new().strips.new(action.name, 1, action)
     path = ctx["out"] / (ctx["stem"] + ".glb")
-    bpy.ops.export_scene.gltf(filepath=str(path))
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(path))
+    gltf_round_trip(path)
     return {
         "kind": "gltf_actions",
         "exported": path.name,
@@ -660,9 +664,7 @@ def v_gltf_actions(obj, ctx):
 
 def v_gltf(obj, ctx):
     path = ctx["out"] / (ctx["stem"] + ".glb")
-    bpy.ops.export_scene.gltf(filepath=str(path))
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(path))
+    gltf_round_trip(path)
     return {"kind": "gltf", "exported": path.name, "world_scale": 1.0, "_obj": armature()}
 
 
