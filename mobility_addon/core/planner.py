@@ -21,6 +21,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -139,6 +140,10 @@ SPREAD_ORDER = 64  # moves ordered once per step set
 # (40 placements 1-8 m away at any facing: median 44, worst 720), 1 to 3 s on a loaded 2-core
 # machine. Counted, not timed, so a plan found on one machine is found on every machine.
 MAX_EXPANSIONS = 4000
+# the options of the last few groups of sets that may follow a step (a library has a dozen)
+_OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
+OPTIONS_KEPT = 64
+_CELL_OFFSET = 1 << 20  # a cell's indices made positive to be packed in 21 bits each
 
 
 def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
@@ -172,7 +177,6 @@ class _Options:
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
     offsets: np.ndarray  # (len(sets),) where each set's rows begin
     farthest: float  # no placement farther than this (m) is near any of them
-    members: frozenset  # the sets' ids: which options include which
 
     @classmethod
     def of(cls, sets, per_set: int) -> _Options:
@@ -197,8 +201,20 @@ class _Options:
                  for s, r in zip(sets, reach)),
                 default=0.0,
             ),
-            members=frozenset(map(id, sets)),
         )  # fmt: skip
+
+    @classmethod
+    def cached(cls, sets, per_set: int) -> _Options:
+        """``of``, kept for the next plans: the same sets plan again and again (a library's,
+        Plan, Follow and Door in a row), and their options do not change (step sets are
+        frozen). The sets are kept with their options, so their ids stay theirs."""
+        key = (tuple(map(id, sets)), per_set)
+        if key not in _OPTIONS:
+            _OPTIONS[key] = (cls.of(sets, per_set), tuple(sets))
+            while len(_OPTIONS) > OPTIONS_KEPT:
+                _OPTIONS.popitem(last=False)
+        _OPTIONS.move_to_end(key)
+        return _OPTIONS[key][0]
 
     def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
         """The sets with a move near `wanted`, each with the deformation and parameters of its
@@ -331,10 +347,12 @@ def plan_to(
 
     cell = np.array([resolution[0], resolution[0], resolution[1]])
 
-    def cells(states):
+    def cells(states) -> list[int]:
+        """Each state's cell, its three indices packed in one integer (a cheap dict key)."""
         keys = states / cell
         keys[:, 2] = _wrap(states[:, 2]) / resolution[1]
-        return list(map(tuple, np.round(keys).astype(int).tolist()))
+        k = np.round(keys).astype(np.int64) + _CELL_OFFSET
+        return ((k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]).tolist()
 
     start = np.zeros(3)
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
@@ -348,8 +366,25 @@ def plan_to(
                 or (follows(previous.last, s.first) and s.name not in previous.refused)
             ]  # fmt: skip
             per_set = max(8, min(moves_per_set, moves_per_step // max(1, len(able))))
-            allowed[key] = _Options.of(able, per_set)
+            allowed[key] = _Options.cached(able, per_set)
         return allowed[key]
+
+    def mask(options: _Options) -> int:
+        """The sets of `options` as bits (of `sets`): a state whose followers' bits are all
+        among another's can take no step the other cannot."""
+        return sum(1 << index_of[id(s)] for s in options.sets)
+
+    children: dict[int, tuple] = {}  # id(options) -> per searched move: its set's index, mask
+
+    def children_of(options: _Options) -> tuple[np.ndarray, list[int]]:
+        """Per searched move of `options`: the index of its set in `sets`, and the bits of the
+        sets that may follow it (found once per options in a plan)."""
+        if id(options) not in children:
+            owners = np.array([index_of[id(x)] for x in options.sets], dtype=int)
+            masks = [mask(following(x)) for x in options.sets]
+            owner = options.owner.astype(int)
+            children[id(options)] = (owners[owner], [masks[n] for n in owner.tolist()])
+        return children[id(options)]
 
     # (priority, tie, steps, deformation, state, path, previous, last, avoided): `path` is the
     # steps so far, linked (the path before, its step set, the move's index); `previous` the
@@ -360,7 +395,7 @@ def plan_to(
     frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
-    seen = {key: [following(None).members] for key in cells(start[None])}
+    seen = {key: [mask(following(None))] for key in cells(start[None])}
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
     while frontier:
@@ -391,24 +426,34 @@ def plan_to(
         if count + 1 >= max_steps or not len(options.moves):
             continue
         ends = compose(state, options.moves)
-        costs = deformation + options.costs
+        owners, masks = children_of(options)
+        # drop the ends that a state reached before in their cell makes redundant (in order:
+        # an end kept here may make a later one redundant), then weigh only those kept
+        kept = []
+        for n, (key, able) in enumerate(zip(cells(ends), masks)):
+            reached = seen.get(key)
+            if reached is None:
+                seen[key] = [able]
+            elif any(able | other == other for other in reached):
+                continue
+            else:
+                reached.append(able)
+            kept.append(n)
+        if not kept:
+            continue
+        kept = np.array(kept)
+        ends = ends[kept]
+        costs = deformation + options.costs[kept]
         # fewest steps first, then the least deformation (always below one step)
-        owners = np.array([index_of[id(x)] for x in options.sets])[options.owner.astype(int)]
-        priorities = count + 1 + avoided + GREED * heuristic(ends, owners) + 1e-3 * costs
-        for owner, k, end, key, priority, cost in zip(
-            options.owner.tolist(),
-            options.index.tolist(),
+        priorities = count + 1 + avoided + GREED * heuristic(ends, owners[kept]) + 1e-3 * costs
+        for owner, k, end, priority, cost in zip(
+            options.owner[kept].tolist(),
+            options.index[kept].tolist(),
             ends,
-            cells(ends),
             priorities.tolist(),
             costs.tolist(),
         ):
             step_set = options.sets[owner]
-            able = following(step_set).members
-            reached = seen.setdefault(key, [])
-            if any(able <= other for other in reached):
-                continue
-            reached.append(able)
             more = _avoided(previous, step_set)
             item = (priority + more, tie, count + 1, cost, end, (path, step_set, k), step_set)
             heapq.heappush(frontier, (*item, None, avoided + more))
