@@ -434,7 +434,7 @@ def plan_to(
             reached = seen.get(key)
             if reached is None:
                 seen[key] = [able]
-            elif any(able | other == other for other in reached):
+            elif able in reached or any(able | other == other for other in reached):
                 continue
             else:
                 reached.append(able)
