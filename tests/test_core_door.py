@@ -126,11 +126,10 @@ def test_the_hand_pushes_the_door_open_ahead_of_the_body_and_the_door_swings_on_
         assert np.all(hold.weight[held] == 1.0)
         on = slice(grab, hold.on_handle + 1)
         np.testing.assert_allclose(hold.target[on], d.handle_at(hold.swing[on]))
-        leaf = d.handle_at(hold.swing)  # the leaf's direction at each frame, from the hinge
-        across = np.cross(
-            np.c_[leaf[:, :2] - d.hinge, np.zeros(len(leaf))],
-            np.c_[hold.target[:, :2] - d.hinge, np.zeros(len(leaf))],
-        )[:, 2] / np.linalg.norm(leaf[:, :2] - d.hinge, axis=1)
+        # the leaf's direction at each frame (the closed leaf's, turned by the swing)
+        angle = np.arctan2(d.along[1], d.along[0]) + hold.swing
+        leaf = np.c_[np.cos(angle), np.sin(angle), np.zeros(len(angle))]
+        across = np.cross(leaf, np.c_[hold.target[:, :2] - d.hinge, np.zeros(len(leaf))])[:, 2]
         face = slice(hold.on_handle + 1 + round(door.ONTO_FACE * fps), release + 1)
         np.testing.assert_allclose(np.abs(across[face]), d.thickness + door.PALM, atol=1e-9)
         # let go, the door only slows, and at rest it stays at rest

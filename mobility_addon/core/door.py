@@ -285,6 +285,7 @@ def hold_door(
     radii: np.ndarray,
     margin: float = 0.0,
     size: float = 1.0,
+    follow_through: bool = True,
 ) -> DoorHold:
     """The door's swing and the hand pushing it open, for a walk whose shoulder is at (N, 3)
     and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per frame.
@@ -293,8 +294,8 @@ def hold_door(
     ahead of the body (`margin`); it keeps the handle while it is within reach, then the palm
     slides onto the leaf's face and along it toward the hinge as the door swings away, and it
     lets go when the door's free swing (``free_swing``: damped, it only slows) is open enough
-    for the body on every frame after, or before the reach ends there. `size`: the character's
-    leg over 0.9 m."""
+    for the body on every frame after, or as late as the reach allows (`follow_through` False:
+    as early as the door's free swing allows). `size`: the character's leg over 0.9 m."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
     need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
@@ -348,9 +349,10 @@ def hold_door(
             if lost - 1 < grab + hold
             else "the body comes faster than the hand can push the door open",
         )
-    # the first frame the hand may let go: the free swing from there open enough after
-    # (the leaf may fall behind by up to its margin from the body, at its free edge)
-    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width)
+    # the hand pushes on until the door is open enough for the body, or its reach ends (then
+    # the door's free swing must be open enough after; the leaf may fall behind by up to its
+    # margin from the body, at its free edge)
+    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width, follow_through)
     if let_go is None:
         return _failed(n, "the hand loses the door before it is open enough for the body")
     release, rate = let_go  # (a last shove where the free swing needs it)
@@ -367,26 +369,33 @@ def hold_door(
 
 
 def _release(
-    opened, need, first: int, last: int, fps: float, slack: float = 0.0
+    opened, need, first: int, last: int, fps: float, slack: float = 0.0, latest: bool = True
 ) -> tuple[int, float] | None:
-    """(frame, speed rad/s): the first frame from `first` to `last` at which the door let go
-    at its speed then, or at the least faster one the hand can shove it to (SHOVE at most), is
-    as open as `need` (N,) on every frame after (``free_swing``), but for `slack` (rad), and
-    that speed; None when there is none."""
+    """(frame, speed rad/s): when the hand pushing the door from `first` to `last` lets go: the
+    first frame at which the door is as open as `need` (N,) on every frame after (but for
+    `slack`, rad), let go at its speed then; else the last frame at which its free swing
+    (``free_swing``) at that speed, or at the least faster one the hand can shove it to (SHOVE
+    at most), is as open as `need` after (the push follows through as long as the reach
+    allows; `latest` False: the first such frame). None when there is no such frame."""
     n = len(opened)
     frames = np.arange(first, last + 1)
     if not len(frames):
         return None
     rates = (opened[frames] - opened[frames - 1]) * fps
     ahead = np.arange(n)[None, :] - frames[:, None]  # (R, N) frames since each release
-    decay = DAMPING * (1.0 - np.exp(-np.maximum(ahead, 0) / fps / DAMPING))
     short = need[None] - slack - opened[frames, None]  # what the free swing must add
-    wanted = np.where(ahead > 0, short / np.maximum(decay, 1e-12), -np.inf).max(axis=1)
+    short = np.where(ahead > 0, short, -np.inf)
+    open_enough = np.flatnonzero(short.max(axis=1) <= 1e-9)
+    if len(open_enough):
+        k = int(open_enough[0])
+        return int(frames[k]), float(rates[k])
+    decay = DAMPING * (1.0 - np.exp(-np.maximum(ahead, 0) / fps / DAMPING))
+    wanted = (short / np.maximum(decay, 1e-12)).max(axis=1)
     speeds = np.maximum(rates, wanted)
     found = np.flatnonzero(speeds <= SHOVE + 1e-9)
     if not len(found):
         return None
-    k = int(found[0])
+    k = int(found[-1] if latest else found[0])
     return int(frames[k]), float(speeds[k])
 
 
@@ -692,7 +701,9 @@ class DoorSearch:
             first = first or problem
         return "on arrival, " + first
 
-    def _hold(self, door: Doorway, side: str, world_s, body, radii, owner) -> DoorHold:
+    def _hold(
+        self, door: Doorway, side: str, world_s, body, radii, owner, follow_through: bool = True
+    ) -> DoorHold:
         """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
         of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
         that arm, which takes the handle, left out."""
@@ -700,7 +711,15 @@ class DoorSearch:
         shoulder = world_s[:, self.arms[side].upper, :3, 3]
         arm, margin = self.arm_lengths[side], MARGIN * self.size
         return hold_door(
-            door, shoulder, arm, self.fps, body[:, others], radii[others], margin, self.size
+            door,
+            shoulder,
+            arm,
+            self.fps,
+            body[:, others],
+            radii[others],
+            margin,
+            self.size,
+            follow_through,
         )
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -755,8 +774,11 @@ class DoorSearch:
                 causes.append((np.inf, hold.problem))
                 continue
             # the arm eased in and out over EASE, or twice as long where the elbow would turn
-            # faster than ELBOW times the capture's
-            for ease in (EASE, 2 * EASE):
+            # faster than ELBOW times the capture's; a push followed through to the end of the
+            # reach that turns it too fast lets go as soon as the door's free swing allows
+            early = self._hold(self.door, side, world_s, *spheres, follow_through=False)
+            tried = (hold,) if early.held == hold.held else (hold, early)
+            for hold, ease in ((h, e) for h in tried for e in (EASE, 2 * EASE)):
                 weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
                 solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
                 pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
