@@ -33,7 +33,8 @@ from mobility_addon.blender import analysis, door, library  # noqa: E402
 from mobility_addon.core import stepsets  # noqa: E402
 from mobility_addon.core.errors import MobilityError  # noqa: E402
 from mobility_addon.core.follow import follow_path  # noqa: E402
-from mobility_addon.core.planner import plan_to  # noqa: E402
+from mobility_addon.core.library import REST  # noqa: E402
+from mobility_addon.core.planner import GAIT_CHANGE, MID_STRIDE, RESTART, plan_to  # noqa: E402
 
 GOAL_S = 0.1
 SAMPLES = ROOT / "sample_blends"
@@ -66,8 +67,25 @@ def add_every_controller(obj) -> None:
         library.add_entry(bpy.context.scene, obj)
 
 
+def plan_cost(plan, sets) -> float:
+    """What the planner minimises, from the plan's steps alone: one a step, what a person avoids
+    (``GAIT_CHANGE``, ``RESTART``, ``MID_STRIDE``) and a thousandth of the deformation."""
+    by_name = {s.name: s for s in sets}
+    stops = any(s.last == REST for s in sets)
+    cost, previous = 0.0, None
+    for step in plan.steps:
+        step_set = by_name[step.controller]
+        cost += 1.0 + 1e-3 * step_set.cost(np.array(step.params))
+        if previous is not None:
+            cost += RESTART if previous.last == REST else 0.0
+            cost += GAIT_CHANGE if previous.name != step_set.name else 0.0
+        previous = step_set
+    return cost + (MID_STRIDE if stops and previous is not None and previous.last != REST else 0)
+
+
 def bench(sets, targets) -> None:
     seconds, cpu, counts, mixed, failed = [], [], [], 0, 0
+    costs, expanded, missed = [], [], 0.0
     for target in targets:
         started = time.process_time()
         try:
@@ -79,6 +97,9 @@ def bench(sets, targets) -> None:
         seconds.append(result.seconds)
         counts.append(len(result.steps))
         mixed += len({s.controller for s in result.steps}) > 1
+        costs.append(plan_cost(result, sets))
+        expanded.append(result.expanded)
+        missed = max(missed, float(np.abs(result.end - target).max()))
     s = np.array(seconds)
     print(
         "  %d placements 1-8 m away, any facing: planned %d (%d not within the budget), "
@@ -102,6 +123,12 @@ def bench(sets, targets) -> None:
         % (1000 * np.median(c), 1000 * np.percentile(c, 90), 1000 * c.max())
     )
     print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
+    print(
+        "  the planner's cost (steps, what a person avoids, deformation) over the plans: %.4f; "
+        "placements expanded: %d in all, median %d (work, as the machine's load does not "
+        "change it); the last steps land within %.1g of their targets"
+        % (sum(costs), sum(expanded), np.median(expanded), missed)
+    )
 
 
 def bench_door(seeds: int) -> None:

@@ -445,10 +445,19 @@ def foot_yaw(world, foot, toe):
     return np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
 
 
+def heel_lift(world, foot, toe):
+    """(T,) how far the heel is lifted (rad): the ankle-to-ball line's pitch below the floor."""
+    d = world[:, toe, :3, 3] - world[:, foot, :3, 3]
+    return np.arctan2(-d[:, 2], np.hypot(d[:, 0], d[:, 1]))
+
+
 def sequence_measures(bpy, obj, action, frames):
     """On Blender's pose of a result chaining several controllers (its ``mobility_sequence``:
     per cycle, the armature, clip and frames it came from): the worst slide and twist of a
-    planted ball beyond its own capture's, the frames of every join, and the chain's pose.
+    planted ball beyond its own capture's, the frames of every join, the chain's pose, and the
+    heel on the contact where it is lifted most beyond its capture's on the same frames:
+    (the chain's highest lift on that contact, the capture's highest there, both rad; the most
+    the chain's lift exceeds the capture's on one frame, rad, and that chain frame's index).
     Each cycle's source is that armature's own evaluated pose of its clip."""
     names = [b.name for b in obj.data.bones]
     chain = evaluated_world(bpy, obj, frames, names)  # before any source is played
@@ -466,7 +475,7 @@ def sequence_measures(bpy, obj, action, frames):
     before, after, joins = np.concatenate(before), np.concatenate(after), joins[:-1]
     assert len(before) == len(chain) - 1, "the sequence does not cover the chain's frames"
     found = contact_intervals(action, frames[0])
-    slides, twists = [], []
+    slides, twists, heels = [], [], [(0.0, 0.0, -np.inf, 0)]
     for side, (foot, toe) in FOOT_BONES.items():
         f, t = names.index(foot), names.index(toe)
         src_step = np.linalg.norm(after[:, t, :2, 3] - before[:, t, :2, 3], axis=-1)
@@ -476,7 +485,14 @@ def sequence_measures(bpy, obj, action, frames):
         )
         slides.append(s)
         twists.append(w)
-    return max(slides), max(twists), joins, chain
+        lift, captured = heel_lift(chain, f, t)[1:], heel_lift(after, f, t)  # frames 1..T-1
+        for a, b in found[side]:
+            on = slice(max(int(a), 1) - 1, int(b))  # chain frames max(a, 1) .. b
+            if on.start < on.stop:
+                worst, own = lift[on].max(), captured[on].max()
+                k = int(np.argmax(lift[on] - captured[on]))
+                heels.append((worst, own, (lift[on] - captured[on])[k], on.start + 1 + k))
+    return max(slides), max(twists), joins, chain, max(heels, key=lambda h: h[2])
 
 
 def chain_measures(bpy, addon, obj, action, frames):

@@ -16,6 +16,7 @@ from helpers import (
 )
 
 DEG = np.pi / 180
+HEEL_MARGIN = 20 * DEG  # the quality's documented heel margin over the capture's own lift
 # walk, sidesteps, walk back and turns: their gait cycles (the ones Analyse picks)
 LIBRARY = (
     "accad_sidestep_left.blend",
@@ -114,7 +115,7 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
     assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
     # planted balls hold across every join, the ones between two controllers included
-    slide, twist, joins, _ = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
+    slide, twist, joins, *_ = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
     print("worst slide %.1f mm, twist %.2f deg; joins at %s" % (1000 * slide, twist / DEG, joins))
     assert len(joins) == len(steps) - 1
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
@@ -274,10 +275,15 @@ def test_a_start_step_cycles_a_side_step_and_a_stop_step_bake_into_one_action(ad
     assert result.frames == frames[0] + 2 * (frames[1] - 1) + frames[2] - 1 + frames[3] - 1
     first, last = (round(f) for f in action.frame_range)
     assert last - first + 1 == result.frames
-    slide, _, joins, chain = sequence_measures(bpy, side, action, np.arange(first, last + 1))
+    slide, _, joins, chain, heel = sequence_measures(bpy, side, action, np.arange(first, last + 1))
     print("\nworst slide %.1f mm, joins at %s" % (1000 * slide, joins))
     assert len(joins) == 4
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
+    # (not yet bounded: the stop step's first contact after the side step lifts the heel 80 deg
+    # where the capture lifts it 35, 45 above it on frame 168: the join's pose blend)
+    lifts = (heel[0] / DEG, heel[1] / DEG, heel[2] / DEG, heel[3] + first)
+    print("heel %.0f deg on a contact where the capture lifts it %.0f; most above it %.0f "
+          "(frame %d)" % lifts)  # fmt: skip
     hips = [b.name for b in side.data.bones].index(built.controller.analysis.bone_map["hips"])
     speed = np.linalg.norm(np.diff(chain[:, hips, :2, 3], axis=0), axis=-1)
     own = max(
@@ -318,15 +324,24 @@ def test_plans_over_every_sample_controller_keep_the_hips_travel_smooth(addon, s
     action = result.action
     used = [s["controller"] for s in action["mobility_plan"]]
     first, last = (round(f) for f in action.frame_range)
-    slide, _, joins, chain = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
+    slide, _, joins, chain, heel = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
     hips = [b.name for b in walk.data.bones].index(controller.analysis.bone_map["hips"])
     velocity = np.diff(chain[:, hips, :2, 3], axis=0) * controller.clip.fps
     speed = np.hypot(*velocity.T)
     heading = np.arctan2(velocity[:, 1], velocity[:, 0])
     turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
     moving = (speed[1:] > 0.3) & (speed[:-1] > 0.3)
-    print("\nplan %s: %s; hips turn at most %.1f deg a frame, slide %.1f mm"
-          % (goal, used, turn[moving].max() / DEG, 1000 * slide))  # fmt: skip
+    worst = (turn[moving].max() / DEG, 1000 * slide, heel[0] / DEG, heel[1] / DEG, heel[2] / DEG)
+    print("\nplan %s: %s; hips turn at most %.1f deg a frame, slide %.1f mm, heel lifted "
+          "%.0f deg on a contact where its capture lifts it %.0f (%.0f more on one frame)"
+          % (goal, used, *worst))  # fmt: skip
+    # the heel of a planted foot, after a join too, lifted no more than the capture's own on the
+    # same frames, but for the quality's documented margin (frame 305 of the side step's join
+    # into the stop step rose to 49 deg, the capture 21)
+    assert heel[2] <= HEEL_MARGIN, "the heel lifts %.0f deg above the capture's on frame %d" % (
+        heel[2] / DEG,
+        heel[3] + first,
+    )
     assert turn[moving].max() <= 20 * DEG, "the hips' travel turns %.0f deg in a frame" % (
         turn[moving].max() / DEG
     )
