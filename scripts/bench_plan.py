@@ -161,10 +161,12 @@ def bench_door(seeds: int) -> None:
             print("door (%s): no seed found a walk" % scene)
             continue
         searched = np.array([r.seconds for r in results])
+        processor = np.array([r.processor_seconds for r in results])
         total = searched + [r.verify_seconds for r in results]
         print(
             "door (%s): %d of %d seeds planned; tries median %d (walked %d); planning median "
-            "%.0f ms, p90 %.0f ms, worst %.0f ms (goal %.0f ms: %s); with the found walk "
+            "%.0f ms, p90 %.0f ms, worst %.0f ms (goal %.0f ms: %s; processor time median "
+            "%.0f ms, worst %.0f ms); with the found walk "
             "checked, median %.0f ms, worst %.0f ms; preparing (the dark-blue steps, the "
             "scene's trees) median %.0f ms"
             % (
@@ -178,6 +180,8 @@ def bench_door(seeds: int) -> None:
                 1000 * searched.max(),
                 1000 * GOAL_S,
                 "met" if np.median(searched) < GOAL_S else "not met",
+                1000 * np.median(processor),
+                1000 * processor.max(),
                 1000 * np.median(total),
                 1000 * total.max(),
                 1000 * np.median([r.prepare_seconds for r in results]),

@@ -42,6 +42,7 @@ class DoorResult:
     first_frame: int  # the scene frame of the walk's first frame
     fps: float = 30.0
     capture_elbow: float = 0.0  # rad/s: the clip's fastest elbow
+    processor_seconds: float = 0.0  # `seconds` in processor time (what load does not inflate)
 
     def describe(self) -> str:
         rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
@@ -211,6 +212,7 @@ def plan_door(
         int(frames[0]),
         controller.clip.fps,
         search.elbow,
+        found.processor_seconds,
     )
     log.info("%s", done.describe())
     if report is not None:

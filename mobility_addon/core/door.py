@@ -123,7 +123,7 @@ class Doorway:
         frames, spheres = np.nonzero(level & (d - near < self.width))  # the leaf can reach
         rel, d, near = rel[frames, spheres], d[frames, spheres], near[frames, spheres]
         angle = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(self.along[1], self.along[0])
-        angle = np.angle(np.exp(1j * angle)) * self.sign  # from the closed leaf, toward open
+        angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
         # the angles either side of the sphere where the leaf (0..width from the hinge) touches
         # it: tangent to the leaf's side, or, past its free edge, at that edge
         tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
@@ -298,11 +298,11 @@ def hold_door(
     as early as the door's free swing allows). `size`: the character's leg over 0.9 m."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
-    need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
+    need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
     hold = max(round(HOLD * fps), 1)
     # the least swing at most SHOVE fast that is as open as the body needs on every frame
     shove = SHOVE / fps
@@ -761,6 +761,19 @@ class DoorSearch:
             return "out of the handle's reach"
         return ""
 
+    def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
+        """(weight, solved arm, fastest elbow rad/s) of the arm on `hold`'s targets, eased in
+        and out over EASE, or twice as long where the elbow would turn faster than ELBOW times
+        the capture's; None when it turns faster either way."""
+        for ease in (EASE, 2 * EASE):
+            weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
+            solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
+            pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
+            elbow = float(elbow_rates(arm, solved.world, self.fps)[pushing].max())
+            if elbow <= ELBOW * self.elbow:
+                return weight, solved, elbow
+        return None
+
     def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
         """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
         the handle with either hand, which walks the door open ahead of the body, and stay
@@ -773,21 +786,17 @@ class DoorSearch:
             if hold.problem:
                 causes.append((np.inf, hold.problem))
                 continue
-            # the arm eased in and out over EASE, or twice as long where the elbow would turn
-            # faster than ELBOW times the capture's; a push followed through to the end of the
-            # reach that turns it too fast lets go as soon as the door's free swing allows
-            early = self._hold(self.door, side, world_s, *spheres, follow_through=False)
-            tried = (hold,) if early.held == hold.held else (hold, early)
-            for hold, ease in ((h, e) for h in tried for e in (EASE, 2 * EASE)):
-                weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
-                solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
-                pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
-                elbow = float(elbow_rates(arm, solved.world, self.fps)[pushing].max())
-                if elbow <= ELBOW * self.elbow:
-                    break
-            if elbow > ELBOW * self.elbow:
+            # a push followed through to the end of the reach that turns the elbow too fast
+            # lets go as soon as the door's free swing allows
+            pushed = self._pushed(arm, world_s, hold)
+            if pushed is None:
+                early = self._hold(self.door, side, world_s, *spheres, follow_through=False)
+                if early.held != hold.held:
+                    hold, pushed = early, self._pushed(arm, world_s, early)
+            if pushed is None:
                 causes.append((np.inf, "the elbow turning faster than in the capture"))
                 continue
+            weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
             centres, radii, owner = self.capsules.spheres(solved.world)
             centres = centres @ self.start[:3, :3].T + self.start[:3, 3]
@@ -814,6 +823,7 @@ class DoorFound:
     rejections: Counter
     seconds: float  # paths, walks and tests until the first feasible one
     verify_seconds: float  # that walk's frames made by `chain` and tested again
+    processor_seconds: float = 0.0  # `seconds` in processor time (what load does not inflate)
 
 
 def search_door(
@@ -829,7 +839,7 @@ def search_door(
     `progress(done, total)` is called before every try."""
     rng = np.random.default_rng(seed)
     rejections: Counter = Counter()
-    started = time.perf_counter()
+    started, processor = time.perf_counter(), time.process_time()
     for attempt in range(1, tries + 1):
         if progress is not None:
             progress(attempt - 1, tries)
@@ -843,6 +853,7 @@ def search_door(
             rejections[cause] += 1
             continue
         searched = time.perf_counter() - started
+        processed = time.process_time() - processor
         # the walk as it will be baked (legs solved): tested again
         checking = time.perf_counter()
         poses = chain(schedule)
@@ -851,7 +862,9 @@ def search_door(
             rejections[cause + " once the legs are solved"] += 1
             continue
         verify = time.perf_counter() - checking
-        return DoorFound(plan, poses, attempt, search.walked, rejections, searched, verify)
+        return DoorFound(
+            plan, poses, attempt, search.walked, rejections, searched, verify, processed
+        )
     summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
     raise MobilityError(
         "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
