@@ -142,6 +142,43 @@ def test_the_hand_pushes_the_door_open_ahead_of_the_body_and_the_door_swings_on_
         assert opening[-1] > 60 * DEG
 
 
+@pytest.mark.parametrize(
+    "arm, across, speed",
+    [(ARM, 0.45, 1.1), (ARM, 0.45, 0.6), (0.55, 0.6, 0.8), (0.55, 0.45, 1.4)],
+)
+def test_the_push_follows_through_until_the_door_is_open_enough_or_the_reach_ends(
+    arm, across, speed
+):
+    """The hand stays on the door (the handle, then the leaf) until the door, left where it is,
+    clears the body on every frame after (the leaf 2 cm behind at its free edge at most), or
+    until the end of its reach (a shorter arm), then lets the free swing go on: the door swings
+    tens of degrees under the hand, never less than when it lets go as soon as the free swing
+    allows (5 to 10 degrees for the shorter arm: a token touch)."""
+    fps = 30.0
+    for sign in (1.0, -1.0):
+        d = replace(doorway(sign), thickness=0.02, bottom=0.0, top=2.0)
+        shoulder, body, radii = walker(d, speed=speed, across=across)
+        hold = door.hold_door(d, shoulder, arm, fps, body, radii, margin=0.02)
+        early = door.hold_door(d, shoulder, arm, fps, body, radii, 0.02, follow_through=False)
+        assert hold.problem == "" and early.problem == ""
+        grab, release = hold.held
+        opening = hold.swing * sign
+        need = d.opening_needed(body, radii, margin=0.02)
+        if opening[release] >= need[release + 1 :].max() - 0.02 / d.width - 1e-9:
+            # the door as it stands at the release clears the body on every later frame
+            still = np.full(len(body) - release - 1, hold.swing[release])
+            assert leaf_gap(d, still, body[release + 1 :], radii).min() >= -1e-3
+        else:  # not open enough yet: the hand lets go at the end of its reach
+            reach = np.linalg.norm(hold.target[release] - shoulder[release])
+            assert reach >= 0.95 * door.REACH * arm, "let go %.0f%% into its reach" % (
+                100 * reach / (door.REACH * arm)
+            )
+            assert release > early.held[1]
+        assert release >= early.held[1]
+        swung = opening[release] - opening[grab]
+        assert swung > 30 * DEG, "the door swings %.0f deg under the hand" % (swung / DEG)
+
+
 def test_a_walker_at_the_door_before_its_hand_reaches_the_handle_is_a_reason():
     d = replace(doorway(), thickness=0.02, bottom=0.0, top=2.0)
     shoulder, body, radii = walker(d)
