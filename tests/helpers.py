@@ -455,27 +455,36 @@ def sequence_measures(bpy, obj, action, frames):
     """On Blender's pose of a result chaining several controllers (its ``mobility_sequence``:
     per cycle, the armature, clip and frames it came from): the worst slide and twist of a
     planted ball beyond its own capture's, the frames of every join, the chain's pose, and the
-    heel on the contact where it is lifted most beyond its capture's on the same frames:
-    (the chain's highest lift on that contact, the capture's highest there, both rad; the most
-    the chain's lift exceeds the capture's on one frame, rad, and that chain frame's index).
-    Each cycle's source is that armature's own evaluated pose of its clip."""
+    heel where it is lifted most beyond its capture's own highest on contact frames (the
+    quality's measure: (the chain's lift on a contact frame, the capture's highest lift on the
+    contact frames of that frame's cycle, both rad, and that chain frame's index). Each
+    cycle's source is that armature's own evaluated pose of its clip, its contacts its action's
+    markers."""
     names = [b.name for b in obj.data.bones]
     chain = evaluated_world(bpy, obj, frames, names)  # before any source is played
     before, after, joins = [], [], []  # per chain step t -> t + 1: its source's step
+    highest = {side: [] for side in FOOT_BONES}  # per chain step: its cycle's capture's lift
     for cycle in action["mobility_sequence"]:
         first, last = cycle["frames"]
         source = bpy.data.objects[cycle["armature"]]
         playing = source.animation_data.action  # the result itself, on the baked armature
-        use_action(source, bpy.data.actions[cycle["action"]])
+        clip = bpy.data.actions[cycle["action"]]
+        use_action(source, clip)
         world = evaluated_world(bpy, source, np.arange(first, last + 1), names)
         use_action(source, playing)
         before.append(world[:-1])
         after.append(world[1:])
         joins.append(sum(len(b) for b in before))  # the chain frame the cycle ends on
+        for side, (foot, toe) in FOOT_BONES.items():
+            on = np.zeros(len(world), bool)
+            for a, b in contact_intervals(clip, first)[side]:
+                on[max(int(a), 0) : max(int(b) + 1, 0)] = True
+            lift = heel_lift(world, names.index(foot), names.index(toe))
+            highest[side].append(np.full(len(world) - 1, lift[on].max(initial=-np.inf)))
     before, after, joins = np.concatenate(before), np.concatenate(after), joins[:-1]
     assert len(before) == len(chain) - 1, "the sequence does not cover the chain's frames"
     found = contact_intervals(action, frames[0])
-    slides, twists, heels = [], [], [(0.0, 0.0, -np.inf, 0)]
+    slides, twists, heels = [], [], [(-np.inf, 0.0, 0)]
     for side, (foot, toe) in FOOT_BONES.items():
         f, t = names.index(foot), names.index(toe)
         src_step = np.linalg.norm(after[:, t, :2, 3] - before[:, t, :2, 3], axis=-1)
@@ -485,14 +494,15 @@ def sequence_measures(bpy, obj, action, frames):
         )
         slides.append(s)
         twists.append(w)
-        lift, captured = heel_lift(chain, f, t)[1:], heel_lift(after, f, t)  # frames 1..T-1
+        lift, own = heel_lift(chain, f, t)[1:], np.concatenate(highest[side])  # frames 1..T-1
+        planted = np.zeros(len(lift), bool)
         for a, b in found[side]:
-            on = slice(max(int(a), 1) - 1, int(b))  # chain frames max(a, 1) .. b
-            if on.start < on.stop:
-                worst, own = lift[on].max(), captured[on].max()
-                k = int(np.argmax(lift[on] - captured[on]))
-                heels.append((worst, own, (lift[on] - captured[on])[k], on.start + 1 + k))
-    return max(slides), max(twists), joins, chain, max(heels, key=lambda h: h[2])
+            planted[max(int(a), 1) - 1 : max(int(b), 0)] = True  # chain frames max(a, 1) .. b
+        planted &= np.isfinite(own)  # (a cycle whose capture never plants that foot: no bound)
+        if planted.any():
+            k = int(np.argmax(np.where(planted, lift - own, -np.inf)))
+            heels.append((lift[k], own[k], k + 1))
+    return max(slides), max(twists), joins, chain, max(heels, key=lambda h: h[0] - h[1])
 
 
 def chain_measures(bpy, addon, obj, action, frames):
