@@ -136,9 +136,10 @@ def spread(step_set: StepSet, count: int) -> np.ndarray:
 
 
 SPREAD_ORDER = 64  # moves ordered once per step set
-# The search's budget, in placements expanded: about 5 times the most the sample walk needs
-# (40 placements 1-8 m away at any facing: median 44, worst 720), 1 to 3 s on a loaded 2-core
-# machine. Counted, not timed, so a plan found on one machine is found on every machine.
+# The search's budget, in placements expanded: over twice the most the sample walk needs (40
+# placements 1-8 m away at any facing: median 140, worst 1739; the sample library 57 and 706),
+# about a second on a loaded 2-core machine. Counted, not timed, so a plan found on one machine
+# is found on every machine.
 MAX_EXPANSIONS = 4000
 # the options of the last few groups of sets that may follow a step (a library has a dozen)
 _OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
