@@ -47,6 +47,12 @@ log = logging.getLogger(__name__)
 # partly (a twist segment) differs by degrees.
 RIGID_DISTANCE = 1e-3
 RIGID_ANGLE = np.radians(0.25)
+# A tweak control is keyed when it would turn its bone by more than this (degrees).
+TWEAK_ANGLE = 0.05
+# Legs as long as planned within this (metres for a 0.9 m leg) after at most CHAIN_PASSES
+# refinements of a stretchy IK chain root's scale.
+CHAIN_TOLERANCE = 1e-4
+CHAIN_PASSES = 4
 _TRANSFORMS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
 
 
@@ -60,24 +66,29 @@ class ControlRig:
     # then the legs' planes (``anchors``)
     followers: dict
     copied: tuple[str, ...]  # keyed controls that follow no bone: their keys are copied
+    spans: tuple  # per side the rest distances hip-knee and knee-ankle (metres)
+    # unkeyed tweak controls of the leg bones: name -> (bone index, offset), keyed (rotation
+    # only) where the plan turns their bone in a way the other controls cannot
+    tweaks: dict
+    roots: tuple  # the followers that are the legs' IK chain roots (their scale sets the length)
     notes: tuple[str, ...] = ()  # what the user should know (a foot control left unplanted)
 
     def anchors(self, world: np.ndarray) -> np.ndarray:
         """(..., B + 6, 4, 4): the bones' world matrices (..., B, 4, 4), then per leg three
         frames in its plane, at the hip along the thigh and at the knee along the shin (X
-        across the plane, scaled as the bone's length: an IK chain's root keeps its place in
-        the leg's plane, whatever the deform bones' twist) and the knee's direction frame."""
+        across the plane, scaled as the segment is from its rest length: an IK chain's root
+        keeps its place in the leg's plane whatever the deform bones' twist, and is squashed
+        or stretched as the chain is) and the knee's direction frame."""
         frames = []
-        for thigh, shin, foot in self.legs:
+        for (thigh, shin, foot), spans in zip(self.legs, self.spans, strict=True):
             hip, knee, ankle = (world[..., b, :3, 3] for b in (thigh, shin, foot))
             normal = np.cross(knee - hip, ankle - knee)
             straight = np.linalg.norm(normal, axis=-1, keepdims=True) < 1e-9
             normal = np.where(straight, world[..., shin, :3, 0], normal)  # the shin's own X
-            for bone, origin, tip in ((thigh, hip, knee), (shin, knee, ankle)):
+            for origin, tip, span in ((hip, knee, spans[0]), (knee, ankle, spans[1])):
                 y = _unit(tip - origin)
                 x = _unit(np.cross(y, normal))
-                # scaled as the bone is along its length: a squashed chain's root is too
-                length = np.linalg.norm(world[..., bone, :3, 1], axis=-1)[..., None]
+                length = np.linalg.norm(tip - origin, axis=-1)[..., None] / span
                 m = np.zeros(world.shape[:-3] + (4, 4))
                 m[..., :3, 0], m[..., :3, 1] = x * length, y * length
                 m[..., :3, 2] = np.cross(x, y) * length
@@ -319,6 +330,33 @@ def _ik_poles(obj, shell: ControlRig, sk: Skeleton) -> dict:
     return out
 
 
+def _chain_roots(obj, shell: ControlRig, sk: Skeleton) -> dict:
+    """{top bone of an IK chain that moves a leg: the leg's index}."""
+    out = {}
+    for k, leg in enumerate(shell.legs):
+        for name in _drivers_of(obj, {sk.names[b] for b in leg}):
+            for c in obj.pose.bones[name].constraints:
+                if c.type != "IK" or not c.enabled or c.influence == 0:
+                    continue
+                bone, count = obj.pose.bones[name], c.chain_count or len(obj.pose.bones)
+                while bone.parent is not None and count > 1:
+                    bone, count = bone.parent, count - 1
+                out[bone.name] = k
+    return out
+
+
+def _tweak(obj, name: str, keyed) -> str | None:
+    """The control a deform bone copies its transform from (Rigify's tweaks: DEF-thigh.L copies
+    thigh_tweak.L), when the source does not key it and it is no mechanism bone."""
+    for c in obj.pose.bones[name].constraints:
+        if c.type == "COPY_TRANSFORMS" and c.enabled and c.influence > 0 and c.target == obj:
+            bone = c.subtarget
+            if bone in obj.pose.bones and not split_name(bone)[0] and bone not in keyed:
+                return bone
+            return None
+    return None
+
+
 def _switch_value(obj, action, slot, path: str | None, frames) -> float:
     """The IK/FK switch (`bone["property"]`) over the clip: its keys' mean, else its value;
     0 (IK) when there is none."""
@@ -363,20 +401,32 @@ def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: f
     return best, mean[best]
 
 
+def _uniform_scale(world: np.ndarray) -> np.ndarray:
+    """World matrices (..., 4, 4) with each scale made uniform (its geometric mean): an FK
+    skeleton passes a parent's non-uniform scale on to its children as shear, which no bone
+    of the rig has (Rigify's Stretch To keeps the volume, X and Z up 1.7 % as Y shrinks; its
+    children are placed in world space, unsheared)."""
+    location, rotation, scale = decompose(world)
+    out = world.copy()
+    size = np.cbrt(np.prod(np.abs(scale), axis=-1))[..., None, None]
+    out[..., :3, :3] = rotation * size
+    out[..., :3, 3] = location
+    return out
+
+
 def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, ControlRig]:
     """The deform skeleton's evaluated motion as an FK clip, its bone map (`user_map`
     completed by the guess) and which controls follow it."""
     sk = deform_skeleton(obj, user_map)
     controls = _keyed_controls(obj, action, slot)
-    world, object_matrix = _cached_world(
-        obj, action, slot, frames, list(sk.names) + [c for c in controls if c not in sk.names]
-    )
+    tweak_of = {n: t for n in sk.names if (t := _tweak(obj, n, controls))}
+    extra = [c for c in controls if c not in sk.names] + list(tweak_of.values())
+    world, object_matrix = _cached_world(obj, action, slot, frames, list(sk.names) + extra)
     index = {n: i for i, n in enumerate(sk.names)}
-    bone_world = world[:, : len(sk.names)]
-    control_world = {
-        c: world[:, index[c] if c in index else len(sk.names) + k]
-        for k, c in enumerate(c for c in controls if c not in index)
-    } | {c: bone_world[:, index[c]] for c in controls if c in index}
+    bone_world = _uniform_scale(world[:, : len(sk.names)])
+    control_world = {c: world[:, len(sk.names) + k] for k, c in enumerate(extra)} | {
+        c: bone_world[:, index[c]] for c in controls if c in index
+    }
     parent = np.where(sk.parents[None, :, None, None] >= 0, bone_world[:, sk.parents], 0.0)
     parent[:, sk.parents < 0] = object_matrix[:, None]
     basis = np.linalg.inv(rest_offsets(sk)) @ np.linalg.inv(parent) @ bone_world
@@ -397,7 +447,11 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     )
     bone_map = resolve_bone_map(sk, bone_world, obj.name, user_map)
     legs = tuple(tuple(sk.index(bone_map["%s_%s" % (r, s)]) for r in LEG_ROLES[:3]) for s in SIDES)
-    shell = ControlRig(sk.names, legs, {}, ())
+    heads = sk.rest[:, :3, 3]
+    spans = tuple(
+        tuple(float(np.linalg.norm(heads[b] - heads[a])) for a, b in pairwise(leg)) for leg in legs
+    )
+    shell = ControlRig(sk.names, legs, {}, (), spans, {}, ())
     anchors = shell.anchors(bone_world)
     size = leg_length(bone_world, sk, bone_map) / REFERENCE_LEG
     mapped = resolve_controls(obj.data.bones.keys(), obj.mobility.bone_map.controls_dict())
@@ -422,6 +476,17 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
             copied.append(c)
         else:
             followers[c] = found
+    tweaks = {}
+    for side in SIDES:
+        for role in LEG_ROLES:
+            name = bone_map.get("%s_%s" % (role, side))
+            if name in tweak_of:
+                b = sk.index(name)
+                found = _follow(
+                    bone_world[:, [b]], inverse[:, [b]], control_world[tweak_of[name]], size
+                )
+                if found is not None:
+                    tweaks[tweak_of[name]] = (b, found[1])
     notes = []
     for side in SIDES:
         fk = _switch_value(obj, action, slot, mapped.get("ik_switch_" + side), frames) >= 0.5
@@ -434,7 +499,12 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
                 "bake the pivots into the foot control or map the control that carries the "
                 "foot (Bone Map > Control rig)" % (foot, bone_map["foot_" + side], SIDE_WORDS[side])
             )
-    return clip, bone_map, ControlRig(sk.names, legs, followers, tuple(copied), tuple(notes))
+    roots = tuple((n, k) for n, k in sorted(_chain_roots(obj, shell, sk).items()) if n in followers)
+    return (
+        clip,
+        bone_map,
+        ControlRig(sk.names, legs, followers, tuple(copied), spans, tweaks, roots, tuple(notes)),
+    )
 
 
 def bake_controls(obj, built, motion, kind: str, retime=None):
@@ -460,15 +530,24 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
             keys.copy_fcurve(fc, bag, retime)
     want = controls.anchors(motion.world)
     target = {n: want[:, a] @ offset for n, (a, offset) in controls.followers.items()}
+    target |= {n: motion.world[:, b] @ offset for n, (b, offset) in controls.tweaks.items()}
     frames = np.asarray(motion.frames, dtype=float)
-    _write_locals(obj, bag, frames, _visual_locals(obj, action, slot, frames, target))
+    local = _visual_locals(obj, action, slot, frames, target)
+    _write_locals(obj, bag, frames, {n: local[n] for n in controls.followers})
+    tolerance = controller.analysis.size_factor
+    if controls.roots and stretchy_chains(obj, controls):
+        local |= _fit_chains(
+            obj, action, slot, bag, controls, motion, target, CHAIN_TOLERANCE * tolerance
+        )
+    tweaks = {n: local[n] for n in controls.tweaks if _turns(obj.pose.bones[n], local[n])}
+    _write_locals(obj, bag, frames, tweaks, rotation_only=True)
     # How far Blender's pose of the result lands from the motion's: a stretchy IK solver
     # (IK Stretch on the chain's bones) squashes the leg its own way; users are told.
     legs = sorted({b for leg in controls.legs for b in leg})
     world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in legs])
     distance, angle = _miss(world, motion.world[:, legs])
     action["mobility_control_miss"] = [distance, angle]
-    if distance > RIGID_DISTANCE * controller.analysis.size_factor or angle > 1.0:
+    if distance > RIGID_DISTANCE * tolerance or angle > 1.0:
         log.warning(
             "'%s' on the controls of '%s' lands up to %.1f mm and %.1f deg from the planned "
             "pose (%s)",
@@ -484,6 +563,54 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
     for k, chain in enumerate(controller.chains):
         action["mobility_shortfall_" + chain.side] = motion.shortfall[:, k].tolist()
     return action
+
+
+def _turns(pb, local: np.ndarray) -> bool:
+    """Whether the local matrices (T, 4, 4) turn the bone from its current pose by more than
+    TWEAK_ANGLE on some frame."""
+    _, now, _ = decompose(np.array(pb.matrix_basis))
+    _, rotation, _ = decompose(local)
+    angle = _rotation_angle(np.swapaxes(rotation, -1, -2) @ now)
+    return bool(np.degrees(angle).max() > TWEAK_ANGLE)
+
+
+def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, tolerance) -> dict:
+    """Blender's IK solver with IK Stretch on squashes a chain its own way, more or less as the
+    leg bends (about 3 % on Rigify's legs, IK Stretch 0.1): each chain root's scale is refined
+    (a secant step per frame on the hip-knee-ankle length, every frame in one pass) until the
+    legs are as long as planned. Returns the last visual locals of the roots and the tweaks."""
+    frames = np.asarray(motion.frames, dtype=float)
+    chains = [b for leg in controls.legs for b in leg]
+
+    def lengths(world):  # (T, legs): hip to knee plus knee to ankle
+        joints = world.reshape(len(world), len(controls.legs), 3, 4, 4)[..., :3, 3]
+        return np.linalg.norm(np.diff(joints, axis=2), axis=-1).sum(axis=-1)
+
+    wanted = lengths(motion.world[:, chains])
+    tried = {name: ([np.ones(len(frames))], []) for name, _ in controls.roots}
+    local = {}
+    for _ in range(CHAIN_PASSES):
+        world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in chains])
+        have = lengths(world)
+        if np.abs(have - wanted).max() <= tolerance:
+            break
+        scaled = {}
+        for name, leg in controls.roots:
+            scales, got = tried[name]
+            got.append(have[:, leg])
+            step = scales[-1] * wanted[:, leg] / got[-1]
+            if len(got) > 1:  # the secant through the last two tries, where they differ
+                ds, dg = scales[-1] - scales[-2], got[-1] - got[-2]
+                fine = np.abs(dg) > 1e-9 * tolerance
+                secant = scales[-1] + (wanted[:, leg] - got[-1]) * ds / np.where(fine, dg, 1.0)
+                step = np.where(fine, secant, step)
+            scales.append(np.clip(step, 0.5, 2.0))
+            scaled[name] = target[name].copy()
+            scaled[name][:, :3, :3] *= scales[-1][:, None, None]
+        tweaks = {n: target[n] for n in controls.tweaks}
+        local = _visual_locals(obj, action, slot, frames, scaled | tweaks)
+        _write_locals(obj, bag, frames, {n: local[n] for n in scaled})
+    return local
 
 
 def _miss(world: np.ndarray, wanted: np.ndarray) -> tuple[float, float]:
@@ -545,9 +672,9 @@ def stretchy_note(obj, controls: ControlRig) -> str:
     )
 
 
-def _write_locals(obj, bag, frames, local: dict) -> None:
-    """Key each control's channels (location, rotation in its mode, scale) from its local
-    matrices (T, 4, 4), replacing the keys it had."""
+def _write_locals(obj, bag, frames, local: dict, rotation_only=False) -> None:
+    """Key each control's channels (location, rotation in its mode, scale; or only its
+    rotation) from its local matrices (T, 4, 4), replacing the keys it had."""
     for name, matrices in local.items():
         pb = obj.pose.bones[name]
         base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
@@ -557,7 +684,9 @@ def _write_locals(obj, bag, frames, local: dict) -> None:
         reference = np.zeros(4)
         reference[: len(current)] = current
         rot = matrix_to_channels(rotation, pb.rotation_mode, reference)[:, : len(current)]
-        for prop, arr in (("location", location), (rot_prop, rot), ("scale", scale)):
+        channels = ((rot_prop, rot),) if rotation_only else (
+            ("location", location), (rot_prop, rot), ("scale", scale))  # fmt: skip
+        for prop, arr in channels:
             for k in range(arr.shape[1]):
                 old = bag.fcurves.find(base + prop, index=k)
                 if old is not None:
