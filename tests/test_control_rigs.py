@@ -5,7 +5,6 @@ of it matches the FK route's (the same motion as plain FK keys on the deform ske
 
 from __future__ import annotations
 
-import re
 
 import numpy as np
 import pytest
@@ -127,28 +126,21 @@ def _run_both(bpy, obj, operator, **kwargs):
     return on_controls, twin.animation_data.action
 
 
-def _stretch_free(bpy, addon, obj):
-    """Follow the analysis' advice: IK Stretch 0 on the bones it names. Returns them."""
-    source = submodule(addon, "blender.analysis").analyze_armature(obj)
-    named = [n for n in re.findall(r"[\w.\-]+", source.note) if n in obj.pose.bones]
-    assert named, source.note
-    for n in named:
-        obj.pose.bones[n].ik_stretch = 0.0
-    return named
+TWEAKS = {"%s_tweak.%s" % (b, s) for b in ("thigh", "shin", "foot") for s in "LR"}
 
 
-def _assert_rigify_legs(bpy, obj, result, fk):
-    """Hips, knees and ankles where the FK route puts them; the deform feet follow Rigify's
-    foot mechanism (its tweak and toe bones), the balls within 3 mm, every leg bone pointing
-    the same way within 2 degrees. (Rigify spreads the twist along its deform segments itself:
-    up to 5 degrees from the FK route's about the bones' own axes in the plan's turns.)"""
-    m = obj.mobility.bone_map
-    joints = [getattr(m, "%s_%s" % (r, s)) for s in "lr" for r in ("thigh", "shin", "foot")]
-    distance, _, _ = _against_fk(bpy, obj, result, fk, joints)
-    assert distance < 1e-3, "joints %.2f mm from the FK route" % (1000 * distance)
-    distance, direction, _ = _against_fk(bpy, obj, result, fk, _legs(obj))
-    message = "%.2f mm, %.2f deg" % (1000 * distance, direction)
-    assert distance < 3e-3 and direction < 2.0, message
+def _assert_rigify_legs(bpy, obj, result, fk, source_controls):
+    """Every deform leg bone (thigh, shin, foot, toe) where the FK route puts it within 1 mm
+    and turned as it within 1 degree (twist included), on the rig as generated (IK Stretch
+    0.1 on its chains); keyed on the source's controls plus, where Rigify's own twist of a
+    bone differs from the plan's, that bone's tweak control (rotation only)."""
+    distance, _, angle = _against_fk(bpy, obj, result, fk, _legs(obj))
+    assert distance < 1e-3 and angle < 1.0, "%.2f mm, %.2f deg" % (1000 * distance, angle)
+    keyed = _keyed_bones(result)
+    assert source_controls <= keyed <= source_controls | TWEAKS
+    for name in keyed - source_controls:
+        paths = {p for p, _ in _curves(result) if p.startswith('pose.bones["%s"]' % name)}
+        assert all(p.split(".")[-1].startswith("rotation_") for p in paths), paths
 
 
 def test_a_rigify_walk_is_read_on_its_deform_bones(addon, bpy, rigify_blend):
@@ -173,7 +165,10 @@ def test_a_rigify_walk_is_read_on_its_deform_bones(addon, bpy, rigify_blend):
 
 def test_rigify_deform_is_keyed_on_the_controls(addon, bpy, rigify_blend, tmp_path):
     obj = _open(bpy, rigify_blend, "rig")
-    bpy.ops.mobility.analyze_clip()
+    assert obj.pose.bones["MCH-shin_ik.L"].ik_stretch == pytest.approx(0.1)  # as generated
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    note = submodule(addon, "blender.analysis").analyze_armature(obj).note
+    assert "IK Stretch" not in note  # nothing for the user to change
     source = obj.animation_data.action
     before = source_snapshot(source)
     controls = _keyed_bones(source)
@@ -181,13 +176,12 @@ def test_rigify_deform_is_keyed_on_the_controls(addon, bpy, rigify_blend, tmp_pa
     params = {"stretch": 0.3, "turn": 25 * DEG}
     result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, **params)
     assert result.name == "walk [deformed]" and obj.animation_data.action == result
-    assert _keyed_bones(result) == controls  # no deform or mechanism bone keyed
+    _assert_rigify_legs(bpy, obj, result, fk, controls)  # no mechanism bone keyed
+    assert {"thigh_tweak.L", "thigh_tweak.R"} <= _keyed_bones(result)  # Rigify's hip twist
     assert obj.pose.bones["thigh_parent.L"]["IK_FK"] == 0.0  # the legs stay in IK
     moved = _curves(result)['pose.bones["foot_ik.L"].location', 0]
     assert np.abs(moved[1::2] - _curves(source)['pose.bones["foot_ik.L"].location', 0][1::2][
         : len(moved) // 2]).max() > 0.05  # fmt: skip
-    # Rigify's IK chain stretches (IK Stretch 0.1), its own way: the planted feet are still
-    # where the FK route plants them.
     excess = _excess_drift(bpy, obj, result, fk)
     assert excess < 1e-3, "planted balls drift %.2f mm more than the FK route's" % (1000 * excess)
     assert_unchanged(before, source)
@@ -201,12 +195,6 @@ def test_rigify_deform_is_keyed_on_the_controls(addon, bpy, rigify_blend, tmp_pa
     assert reopened.keys() == keys_before.keys()
     for key, co in keys_before.items():
         np.testing.assert_array_equal(reopened[key], co)
-    # The advice followed (IK Stretch 0 on the bones named): the joints as planned too.
-    named = _stretch_free(bpy, addon, obj)
-    assert {"MCH-shin_ik.L", "MCH-shin_ik.R"} <= set(named)
-    bpy.ops.mobility.analyze_clip()
-    result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, **params)
-    _assert_rigify_legs(bpy, obj, result, fk)
 
 
 def test_editing_an_ik_foot_key_moves_the_foot(addon, bpy, rigify_blend):
@@ -235,7 +223,6 @@ def test_editing_an_ik_foot_key_moves_the_foot(addon, bpy, rigify_blend):
 
 def test_rigify_steps_plan_and_map_on_the_controls(addon, bpy, rigify_blend):
     obj = _open(bpy, rigify_blend, "rig")
-    _stretch_free(bpy, addon, obj)
     bpy.ops.mobility.analyze_clip()
     source = obj.animation_data.action
     before = source_snapshot(source)
@@ -243,8 +230,7 @@ def test_rigify_steps_plan_and_map_on_the_controls(addon, bpy, rigify_blend):
     result, fk = _run_both(
         bpy, obj, bpy.ops.mobility.generate_steps, count=3, stretch=0.1, turn=10 * DEG
     )
-    assert _keyed_bones(result) == controls
-    _assert_rigify_legs(bpy, obj, result, fk)
+    _assert_rigify_legs(bpy, obj, result, fk, controls)
     # Plan to Target: a goal 3 m ahead, 1 m to the left, facing 30 degrees left.
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     start = controller.trajectory.matrices()[0]
@@ -255,8 +241,8 @@ def test_rigify_steps_plan_and_map_on_the_controls(addon, bpy, rigify_blend):
     goal.rotation_euler = (0.0, 0.0, controller.trajectory.theta[0] + 30 * DEG)
     bpy.context.view_layer.update()
     result, fk = _run_both(bpy, obj, bpy.ops.mobility.plan_to_target, target="Goal")
-    assert result.name == "walk [plan]" and _keyed_bones(result) == controls
-    _assert_rigify_legs(bpy, obj, result, fk)
+    assert result.name == "walk [plan]"
+    _assert_rigify_legs(bpy, obj, result, fk, controls)
     # A planar map of the control rig, with dark-blue cells; the undeformed cycle is valid.
     assert bpy.ops.mobility.coverage_map(kind="PLANAR") == {"FINISHED"}
     classes = np.array([a.value for a in bpy.data.objects["walk Map Planar"].data.attributes[
@@ -280,17 +266,15 @@ def test_rigify_poles_carry_the_knees(addon, bpy, rigify_blend):
     rigs.retarget_walk(bpy, obj, WALK, rigs.RIGIFY_POLE_TARGETS, ("DEF-thigh.L", "DEF-thigh.R"))
     bpy.data.actions.remove(first)
     source = obj.animation_data.action
-    _stretch_free(bpy, addon, obj)
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     controls = _keyed_bones(source)
     assert {"thigh_ik_target.L", "thigh_ik_target.R"} <= controls
     result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, stretch=0.2, turn=-25 * DEG)
-    assert _keyed_bones(result) == controls
     path = 'pose.bones["thigh_ik_target.L"].location'
     keyed = _curves(result)[path, 0].reshape(-1, 2)
     was = source.layers[0].strips[0].channelbags[0].fcurves.find(path, index=0)
     assert np.abs(keyed[:, 1] - [was.evaluate(f) for f in keyed[:, 0]]).max() > 0.05  # anew
-    _assert_rigify_legs(bpy, obj, result, fk)
+    _assert_rigify_legs(bpy, obj, result, fk, controls | {"thigh_ik.L", "thigh_ik.R"})
 
 
 def test_a_hand_made_ik_rig_works_the_same_way(addon, bpy, ik_blend):

@@ -70,7 +70,9 @@ class ControlRig:
     # unkeyed tweak controls of the leg bones: name -> (bone index, offset), keyed (rotation
     # only) where the plan turns their bone in a way the other controls cannot
     tweaks: dict
-    roots: tuple  # the followers that are the legs' IK chain roots (their scale sets the length)
+    # (control, leg index) of the legs' IK chain roots that are controls: their scale sets the
+    # chain's length (a follower's target is scaled, another control gets scale keys)
+    roots: tuple
     notes: tuple[str, ...] = ()  # what the user should know (a foot control left unplanted)
 
     def anchors(self, world: np.ndarray) -> np.ndarray:
@@ -499,7 +501,11 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
                 "bake the pivots into the foot control or map the control that carries the "
                 "foot (Bone Map > Control rig)" % (foot, bone_map["foot_" + side], SIDE_WORDS[side])
             )
-    roots = tuple((n, k) for n, k in sorted(_chain_roots(obj, shell, sk).items()) if n in followers)
+    roots = tuple(
+        (n, k)
+        for n, k in sorted(_chain_roots(obj, shell, sk).items())
+        if n in followers or (not split_name(n)[0] and n not in copied)
+    )
     return (
         clip,
         bone_map,
@@ -535,12 +541,12 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
     local = _visual_locals(obj, action, slot, frames, target)
     _write_locals(obj, bag, frames, {n: local[n] for n in controls.followers})
     tolerance = controller.analysis.size_factor
-    if controls.roots and stretchy_chains(obj, controls):
+    if controls.roots and _stretchy(obj, controls, range(len(controls.legs))):
         local |= _fit_chains(
             obj, action, slot, bag, controls, motion, target, CHAIN_TOLERANCE * tolerance
         )
     tweaks = {n: local[n] for n in controls.tweaks if _turns(obj.pose.bones[n], local[n])}
-    _write_locals(obj, bag, frames, tweaks, rotation_only=True)
+    _write_locals(obj, bag, frames, tweaks, only="rotation")
     # How far Blender's pose of the result lands from the motion's: a stretchy IK solver
     # (IK Stretch on the chain's bones) squashes the leg its own way; users are told.
     legs = sorted({b for leg in controls.legs for b in leg})
@@ -605,12 +611,18 @@ def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, toleranc
                 secant = scales[-1] + (wanted[:, leg] - got[-1]) * ds / np.where(fine, dg, 1.0)
                 step = np.where(fine, secant, step)
             scales.append(np.clip(step, 0.5, 2.0))
-            scaled[name] = target[name].copy()
-            scaled[name][:, :3, :3] *= scales[-1][:, None, None]
+            if name in target:
+                scaled[name] = target[name].copy()
+                scaled[name][:, :3, :3] *= scales[-1][:, None, None]
+            else:  # a chain root the solver turns (a pole leg's): keyed in scale only
+                pb = obj.pose.bones[name]
+                local = np.array(pb.matrix_basis) * np.ones((len(frames), 1, 1))
+                local[:, :3, :3] *= scales[-1][:, None, None]
+                _write_locals(obj, bag, frames, {name: local}, only="scale")
         tweaks = {n: target[n] for n in controls.tweaks}
         local = _visual_locals(obj, action, slot, frames, scaled | tweaks)
         _write_locals(obj, bag, frames, {n: local[n] for n in scaled})
-    return local
+    return {n: m for n, m in local.items() if n in controls.tweaks or n in target}
 
 
 def _miss(world: np.ndarray, wanted: np.ndarray) -> tuple[float, float]:
@@ -623,7 +635,14 @@ def _miss(world: np.ndarray, wanted: np.ndarray) -> tuple[float, float]:
 
 
 def stretchy_chains(obj, controls: ControlRig) -> list[str]:
-    """The bones of IK chains with IK Stretch on that move the legs."""
+    """The bones of IK chains with IK Stretch on that move the legs whose chain root is no
+    control (``_fit_chains`` cannot make up for the solver's squash there)."""
+    fitted = {leg for _, leg in controls.roots}
+    return _stretchy(obj, controls, [k for k in range(len(controls.legs)) if k not in fitted])
+
+
+def _stretchy(obj, controls: ControlRig, legs) -> list[str]:
+    """The bones of IK chains with IK Stretch on that move the legs `legs` (indices)."""
     stretchy = set()
     for pb in obj.pose.bones:
         for c in pb.constraints:
@@ -636,8 +655,8 @@ def stretchy_chains(obj, controls: ControlRig) -> list[str]:
                 bone, count = bone.parent, count - 1
     if not stretchy:
         return []
-    legs = {controls.bones[b] for leg in controls.legs for b in leg}
-    return sorted(stretchy & _drivers_of(obj, legs))
+    names = {controls.bones[b] for k in legs for b in controls.legs[k]}
+    return sorted(stretchy & _drivers_of(obj, names))
 
 
 def _drivers_of(obj, names: set) -> set:
@@ -672,9 +691,9 @@ def stretchy_note(obj, controls: ControlRig) -> str:
     )
 
 
-def _write_locals(obj, bag, frames, local: dict, rotation_only=False) -> None:
-    """Key each control's channels (location, rotation in its mode, scale; or only its
-    rotation) from its local matrices (T, 4, 4), replacing the keys it had."""
+def _write_locals(obj, bag, frames, local: dict, only: str = "") -> None:
+    """Key each control's channels (location, rotation in its mode, scale; or `only` 'rotation'
+    or 'scale') from its local matrices (T, 4, 4), replacing the keys it had."""
     for name, matrices in local.items():
         pb = obj.pose.bones[name]
         base = 'pose.bones["%s"].' % bpy.utils.escape_identifier(name)
@@ -684,8 +703,9 @@ def _write_locals(obj, bag, frames, local: dict, rotation_only=False) -> None:
         reference = np.zeros(4)
         reference[: len(current)] = current
         rot = matrix_to_channels(rotation, pb.rotation_mode, reference)[:, : len(current)]
-        channels = ((rot_prop, rot),) if rotation_only else (
-            ("location", location), (rot_prop, rot), ("scale", scale))  # fmt: skip
+        channels = {"location": location, "rotation": rot, "scale": scale}
+        channels = [(rot_prop if k == "rotation" else k, v) for k, v in channels.items()
+                    if not only or k == only]  # fmt: skip
         for prop, arr in channels:
             for k in range(arr.shape[1]):
                 old = bag.fcurves.find(base + prop, index=k)
