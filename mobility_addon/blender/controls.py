@@ -382,7 +382,10 @@ def _rotation_angle(r: np.ndarray) -> np.ndarray:
 def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: float, prefer=None):
     """(anchor index, mean offset) of the anchor (of `world`, (F, A, 4, 4), whose inverses are
     `inverse`) that `control` (F, 4, 4) moves rigidly with, or None; `prefer` (an anchor
-    index) when it is one of them."""
+    index) when it is one of them. Failing that, an anchor it keeps its place and direction
+    (Y axis) on, turning about it (an FK thigh control, its twist free under Rigify's own
+    twist of the deform thigh): carried at its average twist, its children keyed as they
+    are planned."""
     offset = inverse @ control[:, None]  # (F, A, 4, 4)
     mean = offset.mean(axis=0)
     u, _, vt = np.linalg.svd(mean[:, :3, :3])
@@ -393,6 +396,9 @@ def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: f
     _, r_control, _ = decompose(control)
     angle = _rotation_angle(np.swapaxes(r_carried, -1, -2) @ r_control[:, None]).max(axis=0)
     fits = (distance < RIGID_DISTANCE * size) & (angle < RIGID_ANGLE)
+    if not fits.any():
+        along = np.einsum("fai,fi->fa", r_carried[..., :, 1], r_control[:, :, 1])
+        fits = (distance < RIGID_DISTANCE * size) & (along.min(axis=0) > np.cos(RIGID_ANGLE))
     if not fits.any():
         return None
     # the nearest of those it follows: the foot control the foot, not the toe it also carries
@@ -489,9 +495,10 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
                 )
                 if found is not None:
                     tweaks[tweak_of[name]] = (b, found[1])
-    notes = []
-    for side in SIDES:
+    notes, in_fk = [], []
+    for k, side in enumerate(SIDES):
         fk = _switch_value(obj, action, slot, mapped.get("ik_switch_" + side), frames) >= 0.5
+        in_fk += [k] if fk else []
         foot = mapped.get("foot_ik_" + side)
         planted = any(a == sk.index(bone_map["foot_" + side]) for a, _ in followers.values())
         if not fk and foot in copied and not planted:
@@ -504,7 +511,7 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     roots = tuple(
         (n, k)
         for n, k in sorted(_chain_roots(obj, shell, sk).items())
-        if n in followers or (not split_name(n)[0] and n not in copied)
+        if k not in in_fk and (n in followers or (not split_name(n)[0] and n not in copied))
     )
     return (
         clip,
