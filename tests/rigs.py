@@ -115,9 +115,10 @@ def _fcurve(bag, path, index):
     return next(fc for fc in bag.fcurves if fc.data_path == path and fc.array_index == index)
 
 
-def move_travel_to(bpy, obj, carrier: str) -> None:
+def move_travel_to(bpy, obj, carrier: str | None) -> None:
     """Move the hips' floor travel of the ACCAD walk onto a new ground root bone ('ROOT_BONE')
-    or the armature object ('OBJECT'); the world motion stays the same."""
+    or the armature object ('OBJECT'); the world motion stays the same. None drops it: the
+    walk in place."""
     from bpy_extras import anim_utils
 
     action = obj.animation_data.action
@@ -138,7 +139,8 @@ def move_travel_to(bpy, obj, carrier: str) -> None:
         co[k, 1::2] = new_local[:, k]
         fc.keyframe_points.foreach_set("co", co[k])
         fc.update()
-
+    if carrier is None:
+        return
     if carrier == "ROOT_BONE":
         bpy.context.view_layer.objects.active = obj
         bpy.ops.object.mode_set(mode="EDIT")
@@ -167,6 +169,14 @@ RIGIFY_TARGETS = {
     "foot_ik.R": ("RightFoot", "COPY_TRANSFORMS"),
     "thigh_ik.L": ("LeftUpLeg", "COPY_ROTATION"),
     "thigh_ik.R": ("RightUpLeg", "COPY_ROTATION"),
+}
+
+# The left leg in FK (IK/FK switch at 1): its FK controls follow the mocap's leg.
+RIGIFY_FK_LEFT_TARGETS = {
+    **{k: v for k, v in RIGIFY_TARGETS.items() if not k.endswith(".L")},
+    "thigh_fk.L": ("LeftUpLeg", "COPY_ROTATION"),
+    "shin_fk.L": ("LeftLeg", "COPY_ROTATION"),
+    "foot_fk.L": ("LeftFoot", "COPY_ROTATION"),
 }
 
 # With Rigify's Pole Vector on, the knees follow pole controls, placed off the mocap knees.
@@ -202,11 +212,14 @@ def make_rigify(bpy):
     return rig
 
 
-def retarget_walk(bpy, rig, mocap_blend, targets, rig_legs, mocap_legs=("LeftUpLeg", "RightUpLeg")):
+def retarget_walk(
+    bpy, rig, mocap_blend, targets, rig_legs, mocap_legs=("LeftUpLeg", "RightUpLeg"), in_place=False
+):
     """Bake the mocap clip of `mocap_blend` onto `rig`'s controls through constraints (Bake
     Action, Visual Keying, Clear Constraints); the mocap armature and empties are removed.
     `targets`: control -> (mocap bone, constraint type). The mocap is first turned and moved
-    so that its rest pose (thighs `mocap_legs`) stands where the rig's (`rig_legs`) does."""
+    so that its rest pose (thighs `mocap_legs`) stands where the rig's (`rig_legs`) does;
+    `in_place` takes its travel away first (the ACCAD walk's hips)."""
     from mathutils import Matrix
 
     with bpy.data.libraries.load(str(mocap_blend), link=False) as (source, loaded):
@@ -214,6 +227,8 @@ def retarget_walk(bpy, rig, mocap_blend, targets, rig_legs, mocap_legs=("LeftUpL
     mocap = next(o for o in loaded.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
     scene.collection.objects.link(mocap)
+    if in_place:
+        move_travel_to(bpy, mocap, None)
     scene.render.fps = 30  # the capture's rate
     bones = dict(targets)
     turn = _facing(rig, *rig_legs) - _facing(mocap, *mocap_legs)

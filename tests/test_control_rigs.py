@@ -15,6 +15,7 @@ from helpers import (
     contact_intervals,
     core,
     evaluated_world,
+    pose_placement,
     source_snapshot,
     submodule,
 )
@@ -275,6 +276,91 @@ def test_rigify_poles_carry_the_knees(addon, bpy, rigify_blend):
     was = source.layers[0].strips[0].channelbags[0].fcurves.find(path, index=0)
     assert np.abs(keyed[:, 1] - [was.evaluate(f) for f in keyed[:, 0]]).max() > 0.05  # anew
     _assert_rigify_legs(bpy, obj, result, fk, controls | {"thigh_ik.L", "thigh_ik.R"})
+
+
+def _retarget_anew(bpy, obj, targets, **kwargs):
+    """The walk retargeted onto `obj`'s controls again, from its rest pose; the first take
+    removed."""
+    first = obj.animation_data.action
+    obj.animation_data.action = None
+    for pb in obj.pose.bones:
+        pb.matrix_basis.identity()
+    rigs.retarget_walk(bpy, obj, WALK, targets, ("DEF-thigh.L", "DEF-thigh.R"), **kwargs)
+    bpy.data.actions.remove(first)
+    return obj.animation_data.action
+
+
+def test_a_rigify_leg_in_fk_is_written_in_fk(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    obj.pose.bones["thigh_parent.L"]["IK_FK"] = 1.0  # the left leg in FK, the right in IK
+    source = _retarget_anew(bpy, obj, rigs.RIGIFY_FK_LEFT_TARGETS)
+    before = source_snapshot(source)
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    controls = _keyed_bones(source)
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, stretch=0.2, turn=20 * DEG)
+    _assert_rigify_legs(bpy, obj, result, fk, controls)
+    keyed = _keyed_bones(result)
+    assert {"thigh_fk.L", "shin_fk.L", "foot_fk.L"} <= keyed  # written in FK
+    assert not {"foot_ik.L", "thigh_ik.L"} & keyed
+    assert obj.pose.bones["thigh_parent.L"]["IK_FK"] == 1.0
+    path = 'pose.bones["thigh_fk.L"].rotation_quaternion'
+    keys_of = {k: co.reshape(-1, 2) for k, co in _curves(result).items() if k[0] == path}
+    was = source.layers[0].strips[0].channelbags[0].fcurves
+    changed = max(
+        np.abs(co[:, 1] - [was.find(path, index=k).evaluate(f) for f in co[:, 0]]).max()
+        for (_, k), co in keys_of.items()
+    )
+    assert changed > 0.02  # the FK thigh carries the new motion, not the clip's keys
+    assert_unchanged(before, source)
+
+
+def test_a_library_of_rigify_cycles_plans_on_the_controls(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert bpy.ops.mobility.library_add() == {"FINISHED"}  # right contact to right contact
+    source = obj.animation_data.action
+    before = source_snapshot(source)
+    source.frame_start, source.frame_end = 170, 207  # left contact to left contact
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert bpy.ops.mobility.library_add() == {"FINISHED"}
+    lib = bpy.context.scene.mobility_library
+    assert [e.armature.name for e in lib.entries] == ["rig", "rig"]
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start = controller.first_ground
+    goal = (1.0, 4.0, -40 * DEG)  # 4 m ahead, 1 m right, facing 40 degrees right
+    target = bpy.data.objects.new("Goal", None)
+    bpy.context.scene.collection.objects.link(target)
+    at = start @ np.array([goal[0], goal[1], 0.0, 1.0])
+    target.location = (at[0], at[1], 0.0)
+    target.rotation_euler = (0.0, 0.0, controller.analysis.trajectory.theta[0] + goal[2])
+    bpy.context.view_layer.update()
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.plan_to_target, target="Goal")
+    assert result.name.endswith("[plan]")
+    used = {s["controller"] for s in result["mobility_plan"]}
+    assert used <= {e.name for e in lib.entries}
+    _assert_rigify_legs(bpy, obj, result, fk, _keyed_bones(source))
+    end = pose_placement(bpy, addon, obj, round(result.frame_range[1]), start)
+    assert np.hypot(*(end[:2] - np.array(goal[:2]))) < 0.01
+    assert abs(np.angle(np.exp(1j * (end[2] - goal[2])))) < 1 * DEG
+    excess = _excess_drift(bpy, obj, result, fk)
+    assert excess < 1e-3, "planted balls drift %.2f mm more than the FK route's" % (1000 * excess)
+    assert_unchanged(before, source)
+
+
+def test_an_in_place_walk_on_rigify_controls_travels(addon, bpy, rigify_blend):
+    obj = _open(bpy, rigify_blend, "rig")
+    source = _retarget_anew(bpy, obj, rigs.RIGIFY_TARGETS, in_place=True)
+    torso = 'pose.bones["torso"].location'
+    assert max(np.ptp(_curves(source)[torso, k][1::2]) for k in (0, 1)) < 0.3  # in place
+    assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    assert obj.mobility.analysis.in_place_speed > 0.5  # the travel inferred from the feet
+    result, fk = _run_both(bpy, obj, bpy.ops.mobility.generate_steps, count=2, turn=10 * DEG)
+    _assert_rigify_legs(bpy, obj, result, fk, _keyed_bones(source))
+    first, last = (round(f) for f in result.frame_range)
+    hips = evaluated_world(bpy, obj, [first, last], [obj.mobility.bone_map.hips])[:, 0, :2, 3]
+    assert np.linalg.norm(hips[1] - hips[0]) > 2.0  # two cycles of about 1.4 m each
+    excess = _excess_drift(bpy, obj, result, fk)
+    assert excess < 1e-3, "planted balls drift %.2f mm more than the FK route's" % (1000 * excess)
 
 
 def test_a_hand_made_ik_rig_works_the_same_way(addon, bpy, ik_blend):

@@ -49,9 +49,9 @@ RIGID_DISTANCE = 1e-3
 RIGID_ANGLE = np.radians(0.25)
 # A tweak control is keyed when it would turn its bone by more than this (degrees).
 TWEAK_ANGLE = 0.05
-# Legs as long as planned within this (metres for a 0.9 m leg) after at most CHAIN_PASSES
-# refinements of a stretchy IK chain root's scale.
-CHAIN_TOLERANCE = 1e-4
+# Legs as long as planned within this (metres for a 0.9 m leg, half the 1 mm promised)
+# after at most CHAIN_PASSES refinements of a stretchy IK chain root's scale.
+CHAIN_TOLERANCE = 5e-4
 CHAIN_PASSES = 4
 _TRANSFORMS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
 
@@ -293,14 +293,16 @@ def evaluated_world(obj, action, slot, frames, names) -> tuple[np.ndarray, np.nd
     before = ad.action, ad.action_slot, scene.frame_current
     pose = np.empty((len(frames), len(names), 4, 4))
     object_matrix = np.empty((len(frames), 4, 4))
-    bones = [obj.pose.bones[n] for n in names]
+    # every bone at once (Blender's float32 matrices, column by column), then those asked for
+    index = [obj.pose.bones.find(n) for n in names]
+    every = np.empty(16 * len(obj.pose.bones), dtype=np.float32)
     try:
         compat.assign(obj, action, slot)
         for k, f in enumerate(frames):
             scene.frame_set(int(f), subframe=float(f) % 1.0)
             object_matrix[k] = np.array(obj.matrix_world)
-            for b, pb in enumerate(bones):
-                pose[k, b] = np.array(pb.matrix)
+            obj.pose.bones.foreach_get("matrix", every)
+            pose[k] = every.reshape(-1, 4, 4)[index].transpose(0, 2, 1)
     finally:
         compat.assign(obj, before[0], before[1])
         scene.frame_set(before[2])
@@ -769,7 +771,10 @@ def bake_deform(obj, built, motion, kind: str):
     sk = controller.clip.skeleton
     twin = deform_twin(obj, sk)
     bones = list(range(len(sk.names)))
-    channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
+    # the twin stands still where the rig stands: the travel rides on its root bones (an
+    # in-place clip's travel, which the rig's object would carry, included)
+    placed = np.broadcast_to(np.array(twin.matrix_world), motion.object_matrix.shape)
+    channels = controller.bone_channels(motion.world, placed, bones)
     action, slot = results.prepare_result_action(twin, built.action, kind + ", deform bones")
     bag = compat.ensure_channelbag(action, slot)
     for b in bones:
