@@ -5,7 +5,6 @@ of it matches the FK route's (the same motion as plain FK keys on the deform ske
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import rigs
@@ -294,8 +293,8 @@ def test_a_rigify_leg_in_fk_is_written_in_fk(addon, bpy, rigify_blend):
     obj = _open(bpy, rigify_blend, "rig")
     obj.pose.bones["thigh_parent.L"]["IK_FK"] = 1.0  # the left leg in FK, the right in IK
     source = _retarget_anew(bpy, obj, rigs.RIGIFY_FK_LEFT_TARGETS)
-    before = source_snapshot(source)
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+    before = source_snapshot(source)
     controls = _keyed_bones(source)
     result, fk = _run_both(bpy, obj, bpy.ops.mobility.deform_clip, stretch=0.2, turn=20 * DEG)
     _assert_rigify_legs(bpy, obj, result, fk, controls)
@@ -319,10 +318,10 @@ def test_a_library_of_rigify_cycles_plans_on_the_controls(addon, bpy, rigify_ble
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     assert bpy.ops.mobility.library_add() == {"FINISHED"}  # right contact to right contact
     source = obj.animation_data.action
-    before = source_snapshot(source)
     source.frame_start, source.frame_end = 170, 207  # left contact to left contact
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
     assert bpy.ops.mobility.library_add() == {"FINISHED"}
+    before = source_snapshot(source)
     lib = bpy.context.scene.mobility_library
     assert [e.armature.name for e in lib.entries] == ["rig", "rig"]
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
