@@ -571,8 +571,8 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
         )
     tweaks = {n: local[n] for n in controls.tweaks if _turns(obj.pose.bones[n], local[n])}
     _write_locals(obj, bag, frames, tweaks, only="rotation")
-    # How far Blender's pose of the result lands from the motion's: a stretchy IK solver
-    # (IK Stretch on the chain's bones) squashes the leg its own way; users are told.
+    # How far Blender's pose of the result lands from the motion's: a stretchy IK chain whose
+    # root is no control squashes the leg its own way; users are told.
     legs = sorted({b for leg in controls.legs for b in leg})
     world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in legs])
     distance, angle = _miss(world, motion.world[:, legs])
@@ -639,10 +639,9 @@ def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, toleranc
                 scaled[name] = target[name].copy()
                 scaled[name][:, :3, :3] *= scales[-1][:, None, None]
             else:  # a chain root the solver turns (a pole leg's): keyed in scale only
-                pb = obj.pose.bones[name]
-                local = np.array(pb.matrix_basis) * np.ones((len(frames), 1, 1))
-                local[:, :3, :3] *= scales[-1][:, None, None]
-                _write_locals(obj, bag, frames, {name: local}, only="scale")
+                basis = np.array(obj.pose.bones[name].matrix_basis) * np.ones((len(frames), 1, 1))
+                basis[:, :3, :3] *= scales[-1][:, None, None]
+                _write_locals(obj, bag, frames, {name: basis}, only="scale")
         tweaks = {n: target[n] for n in controls.tweaks}
         local = _visual_locals(obj, action, slot, frames, scaled | tweaks)
         _write_locals(obj, bag, frames, {n: local[n] for n in scaled})
