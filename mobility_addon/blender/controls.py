@@ -564,17 +564,19 @@ def bake_controls(obj, built, motion, kind: str, retime=None):
     frames = np.asarray(motion.frames, dtype=float)
     local = _visual_locals(obj, action, slot, frames, target)
     _write_locals(obj, bag, frames, {n: local[n] for n in controls.followers})
+    tweaks = [n for n in controls.tweaks if _turns(obj.pose.bones[n], local[n])]
+    _write_locals(obj, bag, frames, {n: local[n] for n in tweaks}, only="rotation")
     tolerance = controller.analysis.size_factor
+    legs = [b for leg in controls.legs for b in leg]
+    world = None
     if controls.roots and _stretchy(obj, controls, range(len(controls.legs))):
-        local |= _fit_chains(
-            obj, action, slot, bag, controls, motion, target, CHAIN_TOLERANCE * tolerance
+        world = _fit_chains(
+            obj, action, slot, bag, controls, motion, target, tweaks, CHAIN_TOLERANCE * tolerance
         )
-    tweaks = {n: local[n] for n in controls.tweaks if _turns(obj.pose.bones[n], local[n])}
-    _write_locals(obj, bag, frames, tweaks, only="rotation")
     # How far Blender's pose of the result lands from the motion's: a stretchy IK chain whose
     # root is no control squashes the leg its own way; users are told.
-    legs = sorted({b for leg in controls.legs for b in leg})
-    world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in legs])
+    if world is None:
+        world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in legs])
     distance, angle = _miss(world, motion.world[:, legs])
     action["mobility_control_miss"] = [distance, angle]
     if distance > RIGID_DISTANCE * tolerance or angle > 1.0:
@@ -604,11 +606,13 @@ def _turns(pb, local: np.ndarray) -> bool:
     return bool(np.degrees(angle).max() > TWEAK_ANGLE)
 
 
-def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, tolerance) -> dict:
+def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, tweaks, tolerance):
     """Blender's IK solver with IK Stretch on squashes a chain its own way, more or less as the
     leg bends (about 3 % on Rigify's legs, IK Stretch 0.1): each chain root's scale is refined
     (a secant step per frame on the hip-knee-ankle length, every frame in one pass) until the
-    legs are as long as planned. Returns the last visual locals of the roots and the tweaks."""
+    legs are as long as planned, the `tweaks` keyed anew each pass (they ride on the chain).
+    Returns the legs' world matrices (T, 3 per leg, 4, 4) as keyed, or None when the last
+    pass changed them."""
     frames = np.asarray(motion.frames, dtype=float)
     chains = [b for leg in controls.legs for b in leg]
 
@@ -618,12 +622,11 @@ def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, toleranc
 
     wanted = lengths(motion.world[:, chains])
     tried = {name: ([np.ones(len(frames))], []) for name, _ in controls.roots}
-    local = {}
     for _ in range(CHAIN_PASSES):
         world, _ = evaluated_world(obj, action, slot, frames, [controls.bones[b] for b in chains])
         have = lengths(world)
         if np.abs(have - wanted).max() <= tolerance:
-            break
+            return world
         scaled = {}
         for name, leg in controls.roots:
             scales, got = tried[name]
@@ -642,10 +645,10 @@ def _fit_chains(obj, action, slot, bag, controls, motion, target: dict, toleranc
                 basis = np.array(obj.pose.bones[name].matrix_basis) * np.ones((len(frames), 1, 1))
                 basis[:, :3, :3] *= scales[-1][:, None, None]
                 _write_locals(obj, bag, frames, {name: basis}, only="scale")
-        tweaks = {n: target[n] for n in controls.tweaks}
-        local = _visual_locals(obj, action, slot, frames, scaled | tweaks)
+        local = _visual_locals(obj, action, slot, frames, scaled | {n: target[n] for n in tweaks})
         _write_locals(obj, bag, frames, {n: local[n] for n in scaled})
-    return {n: m for n, m in local.items() if n in controls.tweaks or n in target}
+        _write_locals(obj, bag, frames, {n: local[n] for n in tweaks}, only="rotation")
+    return None
 
 
 def _miss(world: np.ndarray, wanted: np.ndarray) -> tuple[float, float]:
