@@ -345,16 +345,27 @@ class QualityModel:
         )
 
     def _balance(self, joints) -> np.ndarray:
-        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N))."""
-        centre, corners = self.upper_body, []
+        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N)),
+        measured on the judged frames only (a walk has none)."""
+        frames = np.flatnonzero(self.judged)
+        count = np.broadcast_shapes(*(j[0].shape[1:-1] for j in joints))
+        out = np.full(count + (self.frame_count,), -np.inf)
+        if not frames.size:
+            return out
+
+        def judged(v):
+            return v[..., frames] if v.shape[-1] == self.frame_count else v
+
+        centre, corners = judged(self.upper_body), []
         for leg, (knee, ankle, foot) in zip(self.legs, joints):
+            knee, ankle, foot = judged(knee), judged(ankle), judged(foot)
             ball = ankle + mv(foot, leg.ball_local)
-            centre = centre + leg_centre(leg.hip, knee, ankle, ball)
-            corners += [ankle, ball, ankle + mv(foot, leg.tip)]
+            centre = centre + leg_centre(judged(leg.hip), knee, ankle, ball)
+            corners += [ankle, ball, ankle + mv(foot, judged(leg.tip))]
         shape = np.broadcast_shapes(*(c.shape[1:] for c in corners))
         floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
-        away = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
-        return np.where(self.judged, away, -np.inf)
+        out[..., frames] = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
+        return out
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
