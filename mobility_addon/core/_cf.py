@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
+
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[[0, 1, 2], [1, 2, 0], [2, 0, 1]] = 1.0
 _LEVI_CIVITA[[0, 1, 2], [2, 0, 1], [1, 2, 0]] = -1.0
@@ -62,6 +64,8 @@ def _few(a, b) -> bool:
 def cross(a, b):
     if _few(a, b):
         return np.einsum("ijk,j...,k...->i...", _LEVI_CIVITA, a, b)
+    if (kernel := kernels.get("cross")) is not None:
+        return kernels.cross(kernel, a, b)
     x = a[1] * b[2] - a[2] * b[1]
     return np.stack([x, a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -70,6 +74,8 @@ def mv(m, v):
     """Rotations applied to vectors."""
     if _few(m, v):
         return np.einsum("ij...,j...->i...", m, v)
+    if (kernel := kernels.get("matvec")) is not None:
+        return kernels.matvec(kernel, m, v)
     return np.stack([m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2] for i in range(3)])
 
 
@@ -89,6 +95,8 @@ def mtm(a, b):
 
 def _product(a, b, transpose_a: bool):
     """a b (or a^T b) plane by plane, reusing one temporary."""
+    if (kernel := kernels.get("product")) is not None:
+        return kernels.product(kernel, a, b, transpose_a)
     shape = np.broadcast_shapes(a.shape[2:], b.shape[2:])
     out = np.empty((3, 3) + shape)
     tmp = np.empty(shape)
@@ -114,6 +122,8 @@ def inverse(m):
 
 def rodrigues(axis, c, s):
     """Rotations about unit axes by angles of cosine c and sine s (...)."""
+    if (kernel := kernels.get("rodrigues")) is not None:
+        return kernels.rodrigues(kernel, axis, c, s)
     t = 1.0 - c
     x, y, z = axis
     out = np.empty((3, 3) + np.shape(c))

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from . import kernels
 from ._cf import (
     aos,
     cross,
@@ -169,6 +170,8 @@ def _rate_limited(angle, rise, fall):
     up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)  # summed from frame 0
     least = min(float(r.min(initial=np.inf)) for r in steps)
     reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
+    if (kernel := kernels.get("rate_limited")) is not None:
+        return kernels.rate_limited(kernel, angle, up, down, reach)
     for d in range(1, min(reach, n - 1) + 1):
         # falling from frame i - d to i, rising from i to i + d
         np.maximum(out[..., d:], angle[..., :-d] - (down[d:] - down[:-d]), out=out[..., d:])

@@ -36,6 +36,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from . import kernels
 from ._cf import dot
 from .errors import MobilityError
 from .lean import check_lean
@@ -272,6 +273,8 @@ def _segment_distance(d1, d2, r, a=None, e=None):
     eps = 1e-12
     a = dot(d1, d1) if a is None else a
     e = dot(d2, d2) if e is None else e
+    if (kernel := kernels.get("segment_distance")) is not None:
+        return kernels.segment_distance(kernel, d1, d2, r, a, e)
     b, c, f = dot(d1, d2), dot(d1, r), dot(d2, r)
     a_ok, e_ok = a > eps, e > eps
     a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)

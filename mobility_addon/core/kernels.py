@@ -1,0 +1,316 @@
+"""Optional compiled kernels: the hot inner loops of the quality model (``_cf``'s rotation
+products, rotations applied to vectors, cross products and Rodrigues' rotations, the legs' rate
+limits, the capsules' segment distances), compiled by numba when it is importable.
+
+The numpy route stays the reference and the default. ``start(cache_dir)`` compiles the kernels
+in a background thread (into `cache_dir`, so the next session loads them in a fraction of a
+second); until they are ready every call takes the numpy route, so a map never waits for the
+compiler. Each kernel does the numpy route's arithmetic in the same order (no fast-math, no
+fused multiply-add), so the results agree to rounding and the classes are the same
+(tests/test_kernels.py compares maps cell by cell). Kernels are serial (no ``parallel=True``:
+numba's threading layers can abort Blender's process on macOS) and release the GIL, so the
+quality model's threads over chunks run them side by side.
+
+The functions below are plain Python, written for numba's compiler; without numba they are
+never called.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import math
+import os
+import threading
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+_ready: dict = {}  # kernel name -> compiled function, once all are compiled
+_state = {"enabled": True, "thread": None, "error": None}
+
+
+def available() -> bool:
+    """Whether numba can be imported here."""
+    return importlib.util.find_spec("numba") is not None
+
+
+def ready() -> bool:
+    """Whether the compiled kernels are in use (compiled, and not switched off)."""
+    return bool(_ready) and _state["enabled"]
+
+
+def enable(on: bool) -> None:
+    """Switch the compiled kernels on or off (the numpy route); they stay compiled."""
+    _state["enabled"] = bool(on)
+
+
+def get(name: str):
+    """The compiled kernel `name`, or None: the numpy route."""
+    return _ready.get(name) if _state["enabled"] else None
+
+
+def status() -> str:
+    if _ready:
+        return "compiled kernels in use" if _state["enabled"] else "compiled kernels off"
+    if _state["error"]:
+        return "numpy route (the kernels failed to compile: %s)" % _state["error"]
+    if _state["thread"] is not None:
+        return "numpy route while the kernels compile"
+    return "numpy route" + ("" if available() else " (numba is not installed)")
+
+
+def start(cache_dir: str | None = None, background: bool = True) -> threading.Thread | None:
+    """Compile the kernels (once per process) when numba is importable, into `cache_dir` (the
+    extension's user directory in Blender). In the background by default: returns the thread,
+    or None when there is nothing to do. Failures are logged and leave the numpy route."""
+    if _ready or _state["thread"] is not None or not available():
+        return None
+    if background:
+        thread = threading.Thread(target=_compile, args=(cache_dir,), daemon=True)
+        _state["thread"] = thread
+        thread.start()
+        return thread
+    _compile(cache_dir)
+    return None
+
+
+def wait(timeout: float | None = None) -> bool:
+    """Wait for a background compile; whether the kernels are ready."""
+    thread = _state["thread"]
+    if thread is not None:
+        thread.join(timeout)
+    return bool(_ready)
+
+
+def _compile(cache_dir: str | None) -> None:
+    try:
+        import numba
+        from numba import types
+
+        if cache_dir:
+            os.makedirs(cache_dir, exist_ok=True)
+            numba.config.CACHE_DIR = str(cache_dir)  # read when a cached kernel is made
+        f8 = types.float64
+        b1 = types.boolean
+        i8 = types.int64
+
+        def array(ndim, readonly=True):
+            return types.Array(f8, ndim, "A", readonly=readonly)
+
+        signatures = {
+            "product": (_product, (array(4), array(4), b1, array(4, False))),
+            "matvec": (_matvec, (array(4), array(3), array(3, False))),
+            "cross": (_cross, (array(3), array(3), array(3, False))),
+            "rodrigues": (_rodrigues, (array(3), array(2), array(2), array(4, False))),
+            "rate_limited": (
+                _rate_limited,
+                (array(2), array(1), array(1), i8, array(2, False)),
+            ),
+            "segment_distance": (
+                _segment_distance,
+                (array(3), array(3), array(3), array(2), array(2), array(2, False)),
+            ),
+        }
+        compiled = {
+            name: numba.njit(
+                types.void(*sig), cache=bool(cache_dir), nogil=True, error_model="numpy"
+            )(fn)
+            for name, (fn, sig) in signatures.items()
+        }
+        _ready.update(compiled)
+        log.info("compiled kernels ready (%s)", numba.__version__)
+    except Exception as exc:  # the numpy route goes on
+        _state["error"] = str(exc) or type(exc).__name__
+        log.warning("compiled kernels unavailable: %s", exc)
+
+
+# --- the kernels: arrays already broadcast to one shape, the output passed in ---------------
+
+
+def _product(a, b, transpose_a, out):
+    """out = a b (or a^T b), rotations (3, 3, P, Q)."""
+    for i in range(3):
+        for k in range(3):
+            for p in range(out.shape[2]):
+                for q in range(out.shape[3]):
+                    if transpose_a:
+                        r0, r1, r2 = a[0, i, p, q], a[1, i, p, q], a[2, i, p, q]
+                    else:
+                        r0, r1, r2 = a[i, 0, p, q], a[i, 1, p, q], a[i, 2, p, q]
+                    out[i, k, p, q] = r0 * b[0, k, p, q] + r1 * b[1, k, p, q] + r2 * b[2, k, p, q]
+
+
+def _matvec(m, v, out):
+    """out = m v, rotations (3, 3, P, Q) and vectors (3, P, Q)."""
+    for i in range(3):
+        for p in range(out.shape[1]):
+            for q in range(out.shape[2]):
+                out[i, p, q] = (
+                    m[i, 0, p, q] * v[0, p, q]
+                    + m[i, 1, p, q] * v[1, p, q]
+                    + (m[i, 2, p, q] * v[2, p, q])
+                )
+
+
+def _cross(a, b, out):
+    for p in range(out.shape[1]):
+        for q in range(out.shape[2]):
+            out[0, p, q] = a[1, p, q] * b[2, p, q] - a[2, p, q] * b[1, p, q]
+            out[1, p, q] = a[2, p, q] * b[0, p, q] - a[0, p, q] * b[2, p, q]
+            out[2, p, q] = a[0, p, q] * b[1, p, q] - a[1, p, q] * b[0, p, q]
+
+
+def _rodrigues(axis, c, s, out):
+    """Rotations (3, 3, P, Q) about unit axes (3, P, Q) by cosines and sines (P, Q)."""
+    for p in range(c.shape[0]):
+        for q in range(c.shape[1]):
+            cc, ss = c[p, q], s[p, q]
+            x, y, z = axis[0, p, q], axis[1, p, q], axis[2, p, q]
+            t = 1.0 - cc
+            tx, ty, tz = t * x, t * y, t * z
+            sx, sy, sz = ss * x, ss * y, ss * z
+            xy, xz, yz = tx * y, tx * z, ty * z
+            out[0, 0, p, q] = cc + tx * x
+            out[1, 1, p, q] = cc + ty * y
+            out[2, 2, p, q] = cc + tz * z
+            out[0, 1, p, q] = xy - sz
+            out[1, 0, p, q] = xy + sz
+            out[0, 2, p, q] = xz + sy
+            out[2, 0, p, q] = xz - sy
+            out[1, 2, p, q] = yz - sx
+            out[2, 1, p, q] = yz + sx
+
+
+def _rate_limited(angle, up, down, reach, out):
+    """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0:
+    the envelope falling from the frames before and rising to the frames after, two passes
+    (the numpy route takes the max over every frame within `reach`: the same envelope, as
+    beyond `reach` nothing is left above 0; sums regrouped, so equal to rounding)."""
+    n = angle.shape[1]
+    for r in range(angle.shape[0]):
+        best = angle[r, 0]
+        out[r, 0] = best
+        for i in range(1, n):
+            best = max(angle[r, i], best - (down[i] - down[i - 1]))
+            out[r, i] = best
+        best = angle[r, n - 1]
+        for i in range(n - 2, -1, -1):
+            best = max(angle[r, i], best - (up[i + 1] - up[i]))
+            if best > out[r, i]:
+                out[r, i] = best
+
+
+def _clip01(x):
+    return min(max(x, 0.0), 1.0)
+
+
+def _segment_distance(d1, d2, r, a, e, out):
+    """``quality._segment_distance`` of (3, P, Q) directions and offsets, squared lengths
+    (P, Q) given."""
+    eps = 1e-12
+    for p in range(out.shape[0]):
+        for q in range(out.shape[1]):
+            x0, x1, x2 = d1[0, p, q], d1[1, p, q], d1[2, p, q]
+            y0, y1, y2 = d2[0, p, q], d2[1, p, q], d2[2, p, q]
+            r0, r1, r2 = r[0, p, q], r[1, p, q], r[2, p, q]
+            aa, ee = a[p, q], e[p, q]
+            b = x0 * y0 + x1 * y1 + x2 * y2
+            c = x0 * r0 + x1 * r1 + x2 * r2
+            f = y0 * r0 + y1 * r1 + y2 * r2
+            a_ok, e_ok = aa > eps, ee > eps
+            a_safe = aa if a_ok else 1.0
+            e_safe = ee if e_ok else 1.0
+            denom = aa * ee - b * b
+            s = 0.0
+            if denom > eps * a_safe * e_safe:
+                s = min(max((b * f - c * ee) / denom, 0.0), 1.0)
+            t = (b * s + f) / e_safe
+            t_clamped = min(max(t, 0.0), 1.0)
+            if t != t_clamped:
+                s = min(max((b * t_clamped - c) / a_safe, 0.0), 1.0)
+            if not a_ok:
+                s = 0.0
+            t = t_clamped if e_ok else 0.0
+            if not (e_ok or not a_ok):
+                s = min(max(-c / a_safe, 0.0), 1.0)
+            g0 = r0 + x0 * s - y0 * t
+            g1 = r1 + x1 * s - y1 * t
+            g2 = r2 + x2 * s - y2 * t
+            out[p, q] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+
+
+# --- calling them on component-first arrays of any broadcasting shape ------------------------
+
+
+def planes(x, lead: tuple, shape: tuple) -> np.ndarray:
+    """`x` broadcast to `lead` + `shape` with the trailing axes as two (P, Q), float64: a
+    view where it can be (always for an array of that shape already: the outputs)."""
+    x = np.asarray(x, dtype=float)
+    if x.shape != lead + shape:
+        missing = len(lead) + len(shape) - x.ndim  # trailing axes broadcast from the right
+        if missing > 0:
+            x = x.reshape(x.shape[: len(lead)] + (1,) * missing + x.shape[len(lead) :])
+        x = np.broadcast_to(x, lead + shape)
+    if len(shape) == 0:
+        return x.reshape(lead + (1, 1))
+    if len(shape) == 1:
+        return x.reshape(lead + (1,) + shape)
+    return x.reshape(lead + (-1, shape[-1]))
+
+
+def product(kernel, a, b, transpose_a: bool) -> np.ndarray:
+    shape = np.broadcast_shapes(a.shape[2:], b.shape[2:])
+    out = np.empty((3, 3) + shape)
+    lead = (3, 3)
+    kernel(planes(a, lead, shape), planes(b, lead, shape), transpose_a, planes(out, lead, shape))
+    return out
+
+
+def matvec(kernel, m, v) -> np.ndarray:
+    shape = np.broadcast_shapes(m.shape[2:], v.shape[1:])
+    out = np.empty((3,) + shape)
+    kernel(planes(m, (3, 3), shape), planes(v, (3,), shape), planes(out, (3,), shape))
+    return out
+
+
+def cross(kernel, a, b) -> np.ndarray:
+    shape = np.broadcast_shapes(a.shape[1:], b.shape[1:])
+    out = np.empty((3,) + shape)
+    kernel(planes(a, (3,), shape), planes(b, (3,), shape), planes(out, (3,), shape))
+    return out
+
+
+def rodrigues(kernel, axis, c, s) -> np.ndarray:
+    shape = np.broadcast_shapes(np.shape(axis)[1:], np.shape(c), np.shape(s))
+    out = np.empty((3, 3) + shape)
+    kernel(
+        planes(axis, (3,), shape),
+        planes(c, (), shape),
+        planes(s, (), shape),
+        planes(out, (3, 3), shape),
+    )
+    return out
+
+
+def rate_limited(kernel, angle, up, down, reach: int) -> np.ndarray:
+    n = angle.shape[-1]
+    rows = np.ascontiguousarray(angle, dtype=float).reshape(-1, n)
+    out = np.empty_like(rows)
+    kernel(rows, up, down, int(reach), out)
+    return out.reshape(angle.shape)
+
+
+def segment_distance(kernel, d1, d2, r, a, e) -> np.ndarray:
+    shape = np.broadcast_shapes(d1.shape[1:], d2.shape[1:], r.shape[1:], np.shape(a), np.shape(e))
+    out = np.empty(shape)
+    kernel(
+        planes(d1, (3,), shape),
+        planes(d2, (3,), shape),
+        planes(r, (3,), shape),
+        planes(a, (), shape),
+        planes(e, (), shape),
+        planes(out, (), shape),
+    )
+    return out
