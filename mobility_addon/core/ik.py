@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from ._cf import (
     aos,
     aos_matrix,
@@ -103,6 +104,8 @@ def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal):
     columns (x, z x x, z), x along the direction and z the normal made perpendicular to it.
     `to_normal` must already be a unit vector perpendicular to `to_dir`, as the solved leg
     plane's normal is to both bones (``solve_two_bone_cf``)."""
+    if (kernel := kernels.get("aligning")) is not None:
+        return kernels.aligning(kernel, from_dir, from_normal, to_dir, to_normal)
     x = normalize(from_dir)
     z = normalize(_perpendicular(from_normal, x))
     before = np.stack([x, cross(z, x), z], axis=1)

@@ -27,6 +27,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
+_HELPERS = ("_unit3", "_change")  # plain functions the kernels call
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
 
@@ -112,7 +113,14 @@ def _compile(cache_dir: str | None) -> None:
                 _segment_distance,
                 (array(3), array(3), array(3), array(2), array(2), array(2, False)),
             ),
+            "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
+            "joint_changes": (
+                _joint_changes,
+                (array(4), array(4), array(4), array(4), array(3, False)),
+            ),
         }
+        for name in _HELPERS:  # compiled first: the kernels call them through the globals
+            globals()[name] = numba.njit(cache=bool(cache_dir), inline="always")(globals()[name])
         compiled = {
             name: numba.njit(
                 types.void(*sig), cache=bool(cache_dir), nogil=True, error_model="numpy"
@@ -202,10 +210,6 @@ def _rate_limited(angle, up, down, reach, out):
                 out[r, i] = best
 
 
-def _clip01(x):
-    return min(max(x, 0.0), 1.0)
-
-
 def _segment_distance(d1, d2, r, a, e, out):
     """``quality._segment_distance`` of (3, P, Q) directions and offsets, squared lengths
     (P, Q) given."""
@@ -239,6 +243,74 @@ def _segment_distance(d1, d2, r, a, e, out):
             g1 = r1 + x1 * s - y1 * t
             g2 = r2 + x2 * s - y2 * t
             out[p, q] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+
+
+def _unit3(x0, x1, x2):
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    n = n if n > 1e-12 else 1.0
+    return x0 / n, x1 / n, x2 / n
+
+
+def _aligning(from_dir, from_normal, to_dir, to_normal, out):
+    """``ik.aligning_rotation_cf`` of (3, P, Q) directions and normals into (3, 3, P, Q)."""
+    for p in range(out.shape[2]):
+        for q in range(out.shape[3]):
+            x0, x1, x2 = _unit3(from_dir[0, p, q], from_dir[1, p, q], from_dir[2, p, q])
+            n0, n1, n2 = from_normal[0, p, q], from_normal[1, p, q], from_normal[2, p, q]
+            d = x0 * n0 + x1 * n1 + x2 * n2
+            z0, z1, z2 = _unit3(n0 - d * x0, n1 - d * x1, n2 - d * x2)
+            y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+            u0, u1, u2 = _unit3(to_dir[0, p, q], to_dir[1, p, q], to_dir[2, p, q])
+            w0, w1, w2 = to_normal[0, p, q], to_normal[1, p, q], to_normal[2, p, q]
+            v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
+            after = ((u0, v0, w0), (u1, v1, w1), (u2, v2, w2))  # rows of (x, y, z) columns
+            before = ((x0, y0, z0), (x1, y1, z1), (x2, y2, z2))
+            for i in range(3):
+                a = after[i]
+                for k in range(3):
+                    b = before[k]
+                    out[i, k, p, q] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _change(m, prev):
+    """The angle between rotations (3, 3) `m` and `prev`, as ``sampling._change_angles``."""
+    total = 0.0
+    for i in range(3):
+        for j in range(3):
+            d = m[i, j] - prev[i, j]
+            total += d * d
+    return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
+
+
+def _joint_changes(parent_t, thigh, shin, foot, out):
+    """Per frame step the turn (3, P, Q - 1) of the hip (the thigh in its parent, `parent_t`
+    transposed), knee (the shin in the thigh) and ankle (the foot in the shin), of world
+    rotations (3, 3, P, Q)."""
+    local = np.empty((2, 3, 3, 3))  # (previous, current) x joint
+    for p in range(thigh.shape[2]):
+        for q in range(thigh.shape[3]):
+            cur = local[q % 2]
+            for i in range(3):
+                for k in range(3):
+                    cur[0, i, k] = (
+                        parent_t[i, 0, p, q] * thigh[0, k, p, q]
+                        + parent_t[i, 1, p, q] * thigh[1, k, p, q]
+                        + parent_t[i, 2, p, q] * thigh[2, k, p, q]
+                    )
+                    cur[1, i, k] = (
+                        thigh[0, i, p, q] * shin[0, k, p, q]
+                        + thigh[1, i, p, q] * shin[1, k, p, q]
+                        + thigh[2, i, p, q] * shin[2, k, p, q]
+                    )
+                    cur[2, i, k] = (
+                        shin[0, i, p, q] * foot[0, k, p, q]
+                        + shin[1, i, p, q] * foot[1, k, p, q]
+                        + shin[2, i, p, q] * foot[2, k, p, q]
+                    )
+            if q > 0:
+                prev = local[(q - 1) % 2]
+                for j in range(3):
+                    out[j, p, q - 1] = _change(cur[j], prev[j])
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
@@ -314,3 +386,19 @@ def segment_distance(kernel, d1, d2, r, a, e) -> np.ndarray:
         planes(out, (), shape),
     )
     return out
+
+
+def aligning(kernel, from_dir, from_normal, to_dir, to_normal) -> np.ndarray:
+    shape = np.broadcast_shapes(*(v.shape[1:] for v in (from_dir, from_normal, to_dir, to_normal)))
+    out = np.empty((3, 3) + shape)
+    args = [planes(v, (3,), shape) for v in (from_dir, from_normal, to_dir, to_normal)]
+    kernel(*args, planes(out, (3, 3), shape))
+    return out
+
+
+def joint_changes(kernel, parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
+    shape = np.broadcast_shapes(*(m.shape[2:] for m in (parent_t, thigh, shin, foot)))
+    out = np.empty((3,) + shape[:-1] + (shape[-1] - 1,))
+    args = [planes(m, (3, 3), shape) for m in (parent_t, thigh, shin, foot)]
+    kernel(*args, out.reshape((3, -1, shape[-1] - 1)))
+    return tuple(out)

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import kernels
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .balance import leg_centre, support_distance, upper_body_centre
 from .cycles import START, STEP, STOP
@@ -385,6 +386,10 @@ class QualityModel:
 
     def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
         """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
+        if (kernel := kernels.get("joint_changes")) is not None:
+            got = legs.legs[k]
+            solved = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
+            return kernels.joint_changes(kernel, self.legs[k].parent_t, *solved)
         return tuple(_change_angles(m) for m in self.local_rotations(legs, k))
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
