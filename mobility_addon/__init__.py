@@ -14,9 +14,9 @@ _modules = ()
 
 def register():
     global _modules
-    from .blender import operators, panels, properties
+    from .blender import compiled, operators, panels, properties
 
-    _modules = (properties, operators, panels)
+    _modules = (properties, operators, panels, compiled)
     for module in _modules:
         module.register()
 

@@ -386,11 +386,9 @@ class QualityModel:
 
     def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
         """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
-        if (kernel := kernels.get("joint_changes")) is not None:
-            got = legs.legs[k]
-            solved = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
-            return kernels.joint_changes(kernel, self.legs[k].parent_t, *solved)
-        return tuple(_change_angles(m) for m in self.local_rotations(legs, k))
+        got = legs.legs[k]
+        solved = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
+        return joint_changes(self.legs[k].parent_t, *solved)
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
@@ -518,6 +516,16 @@ class QualityModel:
             for name in FIELDS
         }
         return SampleQuality(**joined)
+
+
+def joint_changes(parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
+    """Rotation change from frame to frame (S, N-1) of the hip (the thigh in its parent, whose
+    rotation is `parent_t` transposed), knee (the shin in the thigh) and ankle (the foot in the
+    shin), of world rotations (3, 3, S, N)."""
+    if (kernel := kernels.get("joint_changes")) is not None:
+        return kernels.joint_changes(kernel, parent_t, thigh, shin, foot)
+    local = (mm(parent_t, thigh), mtm(thigh, shin), mtm(shin, foot))
+    return tuple(_change_angles(m) for m in local)
 
 
 def _angle_range(values) -> tuple[float, float]:

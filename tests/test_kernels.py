@@ -1,0 +1,100 @@
+"""The optional compiled kernels (core.kernels, numba) give the numpy route's results: each
+kernel against its numpy function on random arrays, and the maps of sample clips class by class
+and count by count. Skipped where numba is not installed (the default zip and environments);
+run with ``python3 scripts/dev.py test-kernels`` (the ``kernels`` environment, .venv-numba)."""
+
+import numpy as np
+import pytest
+from helpers import core, submodule
+
+pytest.importorskip("numba")
+
+DEG = np.pi / 180
+# the sample clips the maps are compared on: a walk, a side step, a start and a stop (rests,
+# where balance is judged), and the turn
+CLIPS = [
+    "accad_walk.blend",
+    "accad_sidestep_right.blend",
+    "accad_stand_to_walk.blend",
+    "accad_walk_to_stand.blend",
+    "accad_turn_left_90.blend",
+]
+
+
+def both_routes(kernels, fn):
+    """(numpy route's result, compiled kernels' result) of fn()."""
+    assert kernels.wait(120), kernels.status()
+    kernels.enable(False)
+    try:
+        plain = fn()
+    finally:
+        kernels.enable(True)
+    assert kernels.ready()
+    return plain, fn()
+
+
+def test_each_kernel_gives_its_numpy_function(tmp_path):
+    kernels, cf = core("kernels"), core("_cf")
+    legs, quality, ik = core("legs"), core("quality"), core("ik")
+    kernels.start(str(tmp_path), background=True)
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(3, 3, 5, 7)), rng.normal(size=(3, 3, 1, 7))  # a constant over samples
+    u, v = rng.normal(size=(3, 5, 7)), rng.normal(size=(3,))
+    c, s = np.cos(rng.normal(size=(5, 7))), np.sin(rng.normal(size=(5, 7)))
+    angle = np.maximum(rng.normal(size=(5, 7)), 0.0)
+    rise, fall = rng.uniform(0.05, 0.3, 6), rng.uniform(0.05, 0.3, 6)
+    d1, d2, r = rng.normal(size=(3, 5, 7)), rng.normal(size=(3, 1, 7)), rng.normal(size=(3, 5, 7))
+    d2[:, 0, 3] = 0.0  # a point against a segment
+    parent = rng.normal(size=(3, 3, 1, 7))
+
+    def run():
+        return [
+            cf.mm(a, b),
+            cf.mtm(b, a),
+            cf.mv(a, u),
+            cf.cross(u, v),
+            cf.rodrigues(cf.normalize(u), c, s),
+            legs._rate_limited(angle, rise, fall),
+            quality.segment_distance(r, r + d1, np.zeros(3)[:, None, None], d2),
+            ik.aligning_rotation_cf(u, v[:, None, None], d1, cf.normalize(cf.cross(d1, u))),
+            np.stack(core("sampling").joint_changes(parent, a, b, a)),
+        ]
+
+    plain, compiled = both_routes(kernels, run)
+    for x, y in zip(plain, compiled):
+        assert x.shape == y.shape
+        np.testing.assert_allclose(y, x, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("blend", CLIPS)
+def test_maps_are_the_same_with_the_kernels(addon, sample, bpy, blend):
+    maps, kernels = submodule(addon, "core.maps"), submodule(addon, "core.kernels")
+    Request = submodule(addon, "core.grid").MapRequest
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    sampling = submodule(addon, "core.sampling")
+    psi = np.radians(np.arange(-75, 76, 5.0))
+
+    def run():
+        model = sampling.QualityModel(controller)
+        return (
+            maps.planar_map(controller, Request(samples=(48, 48)), model),
+            maps.orientation_map(controller, Request(cells=12, orientations=psi), model),
+            maps.volume_map(controller, Request(orientations=[-45 * DEG, 30 * DEG]), model),
+        )
+
+    plain, compiled = both_routes(kernels, run)
+    planar, orientation, volume = plain
+    for a, b in zip((planar, *volume.layers), (compiled[0], *compiled[2].layers)):
+        np.testing.assert_array_equal(b.classes, a.classes)
+        for name, values in a.metrics.items():
+            if name.endswith("_frames"):  # every count, cell by cell
+                np.testing.assert_array_equal(b.metrics[name], values, err_msg=name)
+            else:
+                np.testing.assert_allclose(b.metrics[name], values, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(compiled[1].sweep, orientation.sweep)
+    np.testing.assert_array_equal(compiled[1].bins, orientation.bins)
+    # the maps say something: several classes, and the kernels did run
+    assert len(np.unique(planar.classes[planar.covered])) >= 3
+    assert kernels.ready()
