@@ -3,12 +3,15 @@
     python3 scripts/dev.py demo    # build + install the extension, run the main job on a sample
     python3 scripts/dev.py demo --lts   # the same on Blender 4.5 LTS (.venv45)
     python3 scripts/dev.py test    # the whole suite on bpy 5.0.1 (every core at once), what can
-                                   # differ on 4.5 LTS again there, then core with numpy alone
-    python3 scripts/dev.py build   # build and validate the extension zip
+                                   # differ on 4.5 LTS again there, then core with numpy alone,
+                                   # then the compiled kernels against the numpy route
+    python3 scripts/dev.py build   # build and validate the extension zip (numpy only)
+    python3 scripts/dev.py build --platforms   # one zip per platform bundling numba (kernels)
     python3 scripts/dev.py lint    # ruff, and pyright on core
 
-Environments: ``.venv`` (pyproject's ``dev`` pins), ``.venv45`` (``lts`` pins) and ``.venv-core``
-(``core`` pins: numpy and pytest, no Blender), remade when the pins change. Extra arguments
+Environments: ``.venv`` (pyproject's ``dev`` pins), ``.venv45`` (``lts`` pins), ``.venv-core``
+(``core`` pins: numpy and pytest, no Blender) and ``.venv-numba`` (``kernels`` pins: Blender
+with numba, for tests/test_kernels.py), remade when the pins change. Extra arguments
 after the task go to the script or to pytest.
 """
 
@@ -23,7 +26,12 @@ import venv
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-ENVS = {"dev": ROOT / ".venv", "lts": ROOT / ".venv45", "core": ROOT / ".venv-core"}
+ENVS = {
+    "dev": ROOT / ".venv",
+    "lts": ROOT / ".venv45",
+    "core": ROOT / ".venv-core",
+    "kernels": ROOT / ".venv-numba",
+}
 
 
 def env_python(group: str) -> Path:
@@ -66,7 +74,7 @@ def main(argv: list[str]) -> int:
         python = env_python("dev")
         return run(python, "-m", "ruff", "check", ".") or run(python, "-m", "pyright")
     # Every environment first: the main suite compares the demo on 4.5 with 5.0's.
-    dev, lts, core = (env_python(group) for group in ("dev", "lts", "core"))
+    dev, lts, core, kernels = (env_python(g) for g in ("dev", "lts", "core", "kernels"))
     parallel = ("-n", "auto")  # pytest-xdist: a worker per core, each with its own Blender
     code = run(dev, "-m", "pytest", *parallel, *extra)
     if code != 0:
@@ -76,7 +84,11 @@ def main(argv: list[str]) -> int:
     if code != 0:
         return code
     print("dev: core tests again with numpy alone (no Blender)", flush=True)
-    return run(core, "-m", "pytest", *parallel, "-m", "not blender", *extra)
+    code = run(core, "-m", "pytest", *parallel, "-m", "not blender", *extra)
+    if code != 0:
+        return code
+    print("dev: the compiled kernels (numba) against the numpy route", flush=True)
+    return run(kernels, "-m", "pytest", *parallel, "tests/test_kernels.py", *extra)
 
 
 if __name__ == "__main__":
