@@ -27,7 +27,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-_HELPERS = ("_unit3", "_change")  # plain functions the kernels call
+_HELPERS = ("_unit3", "_change", "_wrap")  # plain functions the kernels call
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
 
@@ -112,6 +112,14 @@ def _compile(cache_dir: str | None) -> None:
             "segment_distance": (
                 _segment_distance,
                 (array(3), array(3), array(3), array(2), array(2), array(2, False)),
+            ),
+            "roll_angle": (
+                _roll_angle,
+                (array(3), array(3), array(3), array(2), array(2), array(2, False)),
+            ),
+            "roll_apply": (
+                _roll_apply,
+                (array(3), array(3), array(2), array(4, False), array(3, False)),
             ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
             "joint_changes": (
@@ -313,6 +321,68 @@ def _joint_changes(parent_t, thigh, shin, foot, out):
                     out[j, p, q - 1] = _change(cur[j], prev[j])
 
 
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _roll_angle(ankle, ball, hip, limit, most, out):
+    """``legs._roll_over_ball_cf``'s turn (P, Q) before its rate limit, of the planted ankle,
+    the ball from it and the hip (3, P, Q), the hip's reach `limit` and the most (P, Q)."""
+    for p in range(out.shape[0]):
+        for q in range(out.shape[1]):
+            r0, r1, r2 = -ball[0, p, q], -ball[1, p, q], -ball[2, p, q]
+            x0, x1, x2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+            c0, c1, c2 = x1 * r2 - x2 * r1, x2 * r0 - x0 * r2, x0 * r1 - x1 * r0
+            b0 = ankle[0, p, q] + ball[0, p, q] - hip[0, p, q]
+            b1 = ankle[1, p, q] + ball[1, p, q] - hip[1, p, q]
+            b2 = ankle[2, p, q] + ball[2, p, q] - hip[2, p, q]
+            cos_part = 2 * (b0 * r0 + b1 * r1 + b2 * r2)
+            sin_part = 2 * (b0 * c0 + b1 * c1 + b2 * c2)
+            amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
+            phase = math.atan2(sin_part, cos_part)
+            limit2 = limit[p, q] ** 2
+            wanted = (limit2 - (b0 * b0 + b1 * b1 + b2 * b2) - (r0 * r0 + r1 * r1 + r2 * r2)) / (
+                amplitude
+            )
+            spread = math.acos(min(max(wanted, -1.0), 1.0))
+            first, second = _wrap(phase + spread), _wrap(phase - spread)
+            angle = second if abs(second) < abs(first) else first
+            a0 = ankle[0, p, q] - hip[0, p, q]
+            a1 = ankle[1, p, q] - hip[1, p, q]
+            a2 = ankle[2, p, q] - hip[2, p, q]
+            m = most[p, q]
+            out[p, q] = min(max(angle, -m), m) if a0 * a0 + a1 * a1 + a2 * a2 > limit2 else 0.0
+
+
+def _roll_apply(ankle, ball, angle, turn, moved):
+    """The roll (3, 3, P, Q) by `angle` (P, Q) within the heel straight over the ball, and the
+    ankle it moves to (3, P, Q): the rest of ``legs._roll_over_ball_cf``."""
+    for p in range(angle.shape[0]):
+        for q in range(angle.shape[1]):
+            r0, r1, r2 = -ball[0, p, q], -ball[1, p, q], -ball[2, p, q]
+            x0, x1, x2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+            c0, c1, c2 = x1 * r2 - x2 * r1, x2 * r0 - x0 * r2, x0 * r1 - x1 * r0
+            upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
+            a = min(max(angle[p, q], -upright), upright)
+            cc, ss = math.cos(a), math.sin(a)
+            t = 1.0 - cc
+            tx, ty, tz = t * x0, t * x1, t * x2
+            sx, sy, sz = ss * x0, ss * x1, ss * x2
+            xy, xz, yz = tx * x1, tx * x2, ty * x2
+            turn[0, 0, p, q] = cc + tx * x0
+            turn[1, 1, p, q] = cc + ty * x1
+            turn[2, 2, p, q] = cc + tz * x2
+            turn[0, 1, p, q] = xy - sz
+            turn[1, 0, p, q] = xy + sz
+            turn[0, 2, p, q] = xz + sy
+            turn[2, 0, p, q] = xz - sy
+            turn[1, 2, p, q] = yz - sx
+            turn[2, 1, p, q] = yz + sx
+            moved[0, p, q] = ankle[0, p, q] + ball[0, p, q] + cc * r0 + ss * c0
+            moved[1, p, q] = ankle[1, p, q] + ball[1, p, q] + cc * r1 + ss * c1
+            moved[2, p, q] = ankle[2, p, q] + ball[2, p, q] + cc * r2 + ss * c2
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -402,3 +472,26 @@ def joint_changes(kernel, parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]
     args = [planes(m, (3, 3), shape) for m in (parent_t, thigh, shin, foot)]
     kernel(*args, out.reshape((3, -1, shape[-1] - 1)))
     return tuple(out)
+
+
+def roll(angle_kernel, apply_kernel, ankle, ball, hip, limit, most, rate_limit):
+    """``legs._roll_over_ball_cf`` in two kernels, `rate_limit` (a function of the angles, or
+    None) between them: (the turn (3, 3, ...), the new ankle (3, ...))."""
+    shape = np.broadcast_shapes(ankle.shape[1:], ball.shape[1:], hip.shape[1:])
+    shape = np.broadcast_shapes(shape, np.shape(limit), np.shape(most))
+    ankle, ball = planes(ankle, (3,), shape), planes(ball, (3,), shape)
+    angle = np.empty(shape)
+    flat = planes(angle, (), shape)
+    angle_kernel(
+        ankle,
+        ball,
+        planes(hip, (3,), shape),
+        planes(limit, (), shape),
+        planes(most, (), shape),
+        flat,
+    )
+    if rate_limit is not None:
+        flat = planes(rate_limit(angle), (), shape)
+    turn, moved = np.empty((3, 3) + shape), np.empty((3,) + shape)
+    apply_kernel(ankle, ball, flat, planes(turn, (3, 3), shape), planes(moved, (3,), shape))
+    return turn, moved

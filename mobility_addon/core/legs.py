@@ -134,6 +134,16 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     frames along the last axis: rising, falling; ``_rate_limited``) the roll starts early and
     unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
     ankle), component-first."""
+    if (kernel := kernels.get("roll_angle")) is not None:
+
+        def limited(angle):
+            return _rate_limited(np.maximum(angle, 0.0), *rate) - _rate_limited(
+                np.maximum(-angle, 0.0), *rate
+            )
+
+        apply = kernels.get("roll_apply")
+        limit_of = limited if rate is not None else None
+        return kernels.roll(kernel, apply, ankle, ball, hip, limit, most, limit_of)
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
