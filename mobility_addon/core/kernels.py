@@ -121,6 +121,12 @@ def _compile(cache_dir: str | None) -> None:
                 _roll_apply,
                 (array(3), array(3), array(2), array(4, False), array(3, False)),
             ),
+            "pose_angles": (
+                _pose_angles,
+                (array(3), array(3), array(3), array(4), array(1), array(1))
+                + (types.Array(i8, 1, "A", readonly=True), types.Array(b1, 1, "A", readonly=True))
+                + (f8, f8, array(3, False)),
+            ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
             "joint_changes": (
                 _joint_changes,
@@ -383,6 +389,49 @@ def _roll_apply(ankle, ball, angle, turn, moved):
             moved[2, p, q] = ankle[2, p, q] + ball[2, p, q] + cc * r2 + ss * c2
 
 
+def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep, out):
+    """``sampling.QualityModel._pose_angles`` of the joints (3, P, Q) and foot rotations
+    (3, 3, P, Q): out (5, P, Q) the knee-from-foot angle, heel lift, pelvis turn over the plant,
+    knee bend, pelvis heading against the foot; `ball` (3,) the ball in the foot's frame,
+    `theta` (Q,) the ground yaw, `anchors` (Q,) the plants, `held` (Q,) frames held on one."""
+    for p in range(out.shape[1]):
+        for q in range(out.shape[2]):
+            h0, h1, h2 = hip[0, p, q], hip[1, p, q], hip[2, p, q]
+            k0, k1, k2 = knee[0, p, q], knee[1, p, q], knee[2, p, q]
+            a0, a1, a2 = ankle[0, p, q] - h0, ankle[1, p, q] - h1, ankle[2, p, q] - h2
+            n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+            a0, a1, a2 = a0 / n, a1 / n, a2 / n
+            t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+            d = t0 * a0 + t1 * a1 + t2 * a2
+            b0, b1 = t0 - d * a0, t1 - d * a1
+            f0 = (
+                foot[0, 0, p, q] * ball[0] + foot[0, 1, p, q] * ball[1] + foot[0, 2, p, q] * ball[2]
+            )
+            f1 = (
+                foot[1, 0, p, q] * ball[0] + foot[1, 1, p, q] * ball[1] + foot[1, 2, p, q] * ball[2]
+            )
+            f2 = (
+                foot[2, 0, p, q] * ball[0] + foot[2, 1, p, q] * ball[1] + foot[2, 2, p, q] * ball[2]
+            )
+            if abs(f2) > steep * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2):
+                foot_yaw = math.nan
+            else:
+                foot_yaw = math.atan2(f1, f0)
+            if math.hypot(b0, b1) < straight:
+                out[0, p, q] = math.nan
+            else:
+                out[0, p, q] = _wrap(math.atan2(b1, b0) - foot_yaw)
+            out[1, p, q] = math.atan2(-f2, math.hypot(f0, f1))
+            out[4, p, q] = _wrap(theta[q] - foot_yaw)
+            s0, s1, s2 = ankle[0, p, q] - k0, ankle[1, p, q] - k1, ankle[2, p, q] - k2
+            cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+                max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+            )
+            out[3, p, q] = math.acos(min(max(cos, -1.0), 1.0))
+        for q in range(out.shape[2]):
+            out[2, p, q] = _wrap(out[4, p, q] - out[4, p, anchors[q]]) if held[q] else 0.0
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -495,3 +544,22 @@ def roll(angle_kernel, apply_kernel, ankle, ball, hip, limit, most, rate_limit):
     turn, moved = np.empty((3, 3) + shape), np.empty((3,) + shape)
     apply_kernel(ankle, ball, flat, planes(turn, (3, 3), shape), planes(moved, (3,), shape))
     return turn, moved
+
+
+def pose_angles(kernel, hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep):
+    shape = np.broadcast_shapes(hip.shape[1:], knee.shape[1:], ankle.shape[1:], foot.shape[2:])
+    out = np.empty((5,) + shape)
+    kernel(
+        planes(hip, (3,), shape),
+        planes(knee, (3,), shape),
+        planes(ankle, (3,), shape),
+        planes(foot, (3, 3), shape),
+        np.asarray(ball, dtype=float).reshape(3),
+        np.asarray(theta, dtype=float),
+        np.asarray(anchors, dtype=np.int64),
+        np.asarray(held, dtype=bool),
+        float(straight),
+        float(steep),
+        out.reshape((5, -1, shape[-1])),
+    )
+    return tuple(out)

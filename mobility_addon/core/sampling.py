@@ -251,6 +251,20 @@ class QualityModel:
         under ``STRAIGHT`` of the thigh on the floor) has no knee direction, and a foot standing
         on its toes (that line steeper than ``STEEP``) no heading: NaN, never an error (their
         directions would be rounding noise)."""
+        if (kernel := kernels.get("pose_angles")) is not None:
+            limits = (STRAIGHT * leg.thigh_length, np.sin(STEEP))
+            return kernels.pose_angles(
+                kernel,
+                hip,
+                knee,
+                ankle,
+                foot,
+                leg.ball_local,
+                self.ground_theta,
+                leg.anchors,
+                leg.held,
+                *limits,
+            )
         axis = ankle - hip
         axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
         bend = knee - hip
