@@ -4,16 +4,21 @@
         [--samples 64] [--cells 32] [--blender-samples 4] [--repeats 3] [--json OUT.json]
 
 Measures, on the analysed cycle: a planar map of 64 x 64 (stretch, turn) samples; an orientation
-map of 32 x 32 cells x 151 orientations (-75..75 degrees); the cost per sample of the metrics
-(IK reach, continuity, capsule collisions, foot skate) by the legs-only route; peak Python
-memory (tracemalloc, a separate pass); and Blender's route on a few of the same samples: the
+map of 32 x 32 cells x 151 orientations (-75..75 degrees); a volume of 9 planar layers (-60..60
+degrees); the cost per sample of the metrics by the legs-only route; peak Python memory
+(tracemalloc, a separate pass); and Blender's route on a few of the same samples: the
 root F-curves rewritten, IK constraints on the shins (chain of 2, influence keyed to the IK
 weights) with target empties keyed to our plant targets, every cycle frame evaluated by the
 depsgraph (scene.frame_set), then the IK shortfalls and the same capsule tests on Blender's
 evaluated bone positions.
 
-``--json PATH`` writes {planar_s, orientation_s, per_sample_us, blender_per_sample_us, ratio,
-peak_mb} and the details.
+Each map is timed twice when numba is importable (run it with .venv-numba/bin/python): on the
+numpy route (the default, and the reference) and with the compiled kernels (core.kernels,
+compiled before the timings into build/numba_cache); their classes are compared too.
+
+``--json PATH`` writes {planar_s, orientation_s, volume_s, per_sample_us,
+blender_per_sample_us, ratio, peak_mb} of the numpy route, the same per route under "routes",
+and the details.
 """
 
 from __future__ import annotations
@@ -38,10 +43,11 @@ import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
 from mobility_addon.blender.analysis import build_controller  # noqa: E402
 from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
-from mobility_addon.core import grid, maps, quality, sampling  # noqa: E402
+from mobility_addon.core import grid, kernels, maps, quality, sampling  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
-GOALS = {"planar_s": 0.5, "orientation_s": 10.0, "peak_mb": 2048.0, "ratio": 1000.0}
+GOALS = {"planar_s": 0.1, "orientation_s": 2.0, "volume_s": 2.0, "peak_mb": 2048.0, "ratio": 1000.0}
+ROUTES = ("numpy", "kernels")
 
 
 def timed(fn, repeats: int):
@@ -257,26 +263,73 @@ def run(args) -> dict:
             controller, grid.MapRequest(cells=args.cells, settings=settings)
         )
 
-    planar_s, pmap = timed(planar, args.repeats)
-    orientation_s, omap = timed(orientation, max(1, args.repeats // 2))
-    planar_count = args.samples**2 + 1
-    orientation_count = int(omap.covered.sum()) * len(omap.orientations)
-    peak = max(peak_mb(planar), peak_mb(orientation))
+    def volume():
+        return maps.volume_map(controller, grid.MapRequest(settings=settings))
+
+    routes = {}
+    for route in ROUTES if kernels.ready() else ROUTES[:1]:
+        kernels.enable(route == "kernels")
+        planar_s, pmap = timed(planar, args.repeats)
+        orientation_s, omap = timed(orientation, max(1, args.repeats // 2))
+        volume_s, vmap = timed(volume, max(1, args.repeats // 2))
+        orientation_count = int(omap.covered.sum()) * len(omap.orientations)
+        volume_count = len(vmap.layers) * (int(np.prod(pmap.samples)) + 1)
+        routes[route] = {
+            "planar_s": planar_s,
+            "orientation_s": orientation_s,
+            "volume_s": volume_s,
+            "per_sample_us": 1e6 * planar_s / (args.samples**2 + 1),
+            "peak_mb": max(peak_mb(planar), peak_mb(orientation)),
+            "planar": {
+                "samples": args.samples**2 + 1,
+                "grid": list(pmap.grid.shape),
+                "cell_m": pmap.grid.cell,
+                "class_counts": pmap.class_counts().tolist(),
+            },
+            "orientation": {
+                "cells": list(omap.grid.shape),
+                "covered_cells": int(omap.covered.sum()),
+                "orientations": len(omap.orientations),
+                "samples": orientation_count,
+                "per_sample_us": 1e6 * orientation_s / max(orientation_count, 1),
+                "bin_counts": omap.bin_counts().tolist(),
+            },
+            "volume": {
+                "layers": len(vmap.layers),
+                "samples": volume_count,
+                "per_sample_us": 1e6 * volume_s / max(volume_count, 1),
+                "class_counts": [layer.class_counts().tolist() for layer in vmap.layers],
+            },
+            "maps": (pmap, omap, vmap),
+        }
+    kernels.enable(True)
+    if len(routes) == 2:  # the same maps both ways
+        (p0, o0, v0), (p1, o1, v1) = (r.pop("maps") for r in routes.values())
+        same = np.array_equal(p0.classes, p1.classes) and np.array_equal(o0.sweep, o1.sweep)
+        same = same and np.array_equal(v0.classes, v1.classes)
+    else:
+        routes["numpy"].pop("maps")
+        same = None
 
     model = sampling.QualityModel(controller, settings)
-    stretch, turn = grid.parameter_grid(pmap.stretch_range, pmap.turn_range, samples)
+    stretch, turn = grid.parameter_grid(*_ranges(controller), samples)
+    planar_count = args.samples**2 + 1
     pick = np.linspace(0, planar_count - 2, args.blender_samples).astype(int)
     params = (stretch[pick], turn[pick], np.zeros(len(pick)))
     blender = blender_route(obj, controller, model, params, len(pick))
 
-    per_sample = 1e6 * planar_s / planar_count
+    for r in routes.values():
+        r["ratio"] = blender["per_sample_us"] / r["per_sample_us"]
+    base = routes["numpy"]
     return {
-        "planar_s": planar_s,
-        "orientation_s": orientation_s,
-        "per_sample_us": per_sample,
+        **{k: base[k] for k in ("planar_s", "orientation_s", "volume_s", "per_sample_us")},
         "blender_per_sample_us": blender["per_sample_us"],
-        "ratio": blender["per_sample_us"] / per_sample,
-        "peak_mb": peak,
+        "ratio": base["ratio"],
+        "peak_mb": base["peak_mb"],
+        "routes": routes,
+        "same_classes": same,
+        "kernels": kernels.status(),
+        "load": os.getloadavg(),
         "machine": {
             "cpu_count": os.cpu_count(),
             "threads": settings.thread_count(),
@@ -290,69 +343,126 @@ def run(args) -> dict:
             "frame_count": controller.frame_count,
             "path_length_m": controller.path_length,
         },
-        "planar": {
-            "samples": planar_count,
-            "grid": list(pmap.grid.shape),
-            "cell_m": pmap.grid.cell,
-            "class_counts": pmap.class_counts().tolist(),
-        },
-        "orientation": {
-            "cells": list(omap.grid.shape),
-            "covered_cells": int(omap.covered.sum()),
-            "orientations": len(omap.orientations),
-            "samples": orientation_count,
-            "per_sample_us": 1e6 * orientation_s / max(orientation_count, 1),
-            "bin_counts": omap.bin_counts().tolist(),
-        },
+        "planar": base["planar"],
+        "orientation": base["orientation"],
         "blender": blender,
     }
 
 
+def _ranges(controller):
+    """(stretch range, turn range) a default map request samples."""
+    return grid.MapRequest().ranges(controller.path_length)
+
+
+def goal_row(name: str, routes: dict, key: str, unit: str, goal: str, met) -> str:
+    values = "  ".join(
+        "%s %s" % (route, unit % r[key]) + (" (met)" if met(r[key]) else "")
+        for route, r in routes.items()
+    )
+    return "%-32s %s   goal %s" % (name, values, goal)
+
+
 def print_table(r: dict) -> None:
-    m, c, p, o, b = r["machine"], r["clip"], r["planar"], r["orientation"], r["blender"]
+    m, c, b, routes = r["machine"], r["clip"], r["blender"], r["routes"]
+    p, o = r["planar"], r["orientation"]
     print(
-        "bench_coverage: %d CPUs (%d threads used), Python %s, bpy %s, numpy %s"
-        % (m["cpu_count"], m["threads"], m["python"], m["bpy"], m["numpy"])
-    )
-    print(
-        "clip %s (%s): %d cycle frames, path %.3f m"
-        % (c["object"], Path(c["blend"]).name, c["frame_count"], c["path_length_m"])
-    )
-    print(
-        "planar map      %6d samples -> %dx%d cells of %.3f m: %7.3f s (goal < %.1f s)"
-        % (p["samples"], *p["grid"], p["cell_m"], r["planar_s"], GOALS["planar_s"])
-    )
-    print("                class counts (dark blue .. red): %s" % p["class_counts"])
-    print(
-        "orientation map %dx%d cells, %d covered x %d orientations = %d samples: %.3f s "
-        "(goal < %.0f s), %.1f us/sample"
+        "bench_coverage: %d CPUs (%d threads used), Python %s, bpy %s, numpy %s, load %s"
         % (
+            m["cpu_count"],
+            m["threads"],
+            m["python"],
+            m["bpy"],
+            m["numpy"],
+            " ".join("%.1f" % v for v in r["load"]),
+        )
+    )
+    print(
+        "clip %s (%s): %d cycle frames, path %.3f m; %s"
+        % (c["object"], Path(c["blend"]).name, c["frame_count"], c["path_length_m"], r["kernels"])
+    )
+    print(
+        "planar map %d samples -> %dx%d cells of %.3f m; orientation map %dx%d cells, %d covered"
+        " x %d orientations = %d samples; volume %d layers of %d samples"
+        % (
+            p["samples"],
+            *p["grid"],
+            p["cell_m"],
             *o["cells"],
             o["covered_cells"],
             o["orientations"],
             o["samples"],
-            r["orientation_s"],
-            GOALS["orientation_s"],
-            o["per_sample_us"],
-        )
-    )
-    print("                bin counts (all valid .. mostly invalid): %s" % o["bin_counts"])
-    print("peak memory     %.1f MB (goal < %.0f MB)" % (r["peak_mb"], GOALS["peak_mb"]))
-    print(
-        "per sample      ours %.1f us; Blender's route %.0f us (%.0f us/frame, %d samples), "
-        "%.0f us with the root keys rewritten in place"
-        % (
-            r["per_sample_us"],
-            b["per_sample_us"],
-            b["per_frame_us"],
-            b["samples"],
-            b["keys_only_per_sample_us"],
+            routes["numpy"]["volume"]["layers"],
+            p["samples"],
         )
     )
     print(
-        "ratio           %.0fx (goal >= %.0fx); %.0fx against the keys-only lower bound"
-        % (r["ratio"], GOALS["ratio"], b["keys_only_per_sample_us"] / r["per_sample_us"])
+        "Blender's route %.0f us a sample (%.0f us/frame, %d samples), %.0f us with the root "
+        "keys rewritten in place"
+        % (b["per_sample_us"], b["per_frame_us"], b["samples"], b["keys_only_per_sample_us"])
     )
+    print(
+        goal_row(
+            "per sample vs Blender's route",
+            routes,
+            "ratio",
+            "%.0fx",
+            ">= 1000x",
+            lambda v: v >= GOALS["ratio"],
+        )
+    )
+    print(
+        goal_row(
+            "planar map 64x64",
+            routes,
+            "planar_s",
+            "%.3f s",
+            "< 0.1 s",
+            lambda v: v < GOALS["planar_s"],
+        )
+    )
+    print(
+        goal_row(
+            "orientation map 32x32 x 151",
+            routes,
+            "orientation_s",
+            "%.2f s",
+            "< 2 s",
+            lambda v: v < GOALS["orientation_s"],
+        )
+    )
+    print(
+        goal_row(
+            "volume map (9 layers)",
+            routes,
+            "volume_s",
+            "%.2f s",
+            "< 2 s",
+            lambda v: v < GOALS["volume_s"],
+        )
+    )
+    print(
+        goal_row(
+            "peak memory", routes, "peak_mb", "%.0f MB", "< 2048 MB", lambda v: v < GOALS["peak_mb"]
+        )
+    )
+    for route, x in routes.items():
+        print(
+            "%-8s us a sample: planar %.1f, orientation %.1f, volume %.1f; planar classes %s,"
+            " orientation bins %s"
+            % (
+                route,
+                x["per_sample_us"],
+                x["orientation"]["per_sample_us"],
+                x["volume"]["per_sample_us"],
+                x["planar"]["class_counts"],
+                x["orientation"]["bin_counts"],
+            )
+        )
+    if r["same_classes"] is not None:
+        print(
+            "kernels vs numpy: %s"
+            % ("the same classes in every map" if r["same_classes"] else "CLASSES DIFFER")
+        )
     print(
         "check           IK frames Blender %s / ours %s; collision frames Blender %s / ours %s"
         % (
@@ -378,6 +488,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
+    # before register(), which would start them without a cache
+    kernels.start(str(ROOT / "build" / "numba_cache"), background=False)
     mobility_addon.register()
     try:  # Blender 4.5 as a module hangs at exit on classes left registered
         results = run(args)

@@ -127,6 +127,15 @@ def _compile(cache_dir: str | None) -> None:
                 + (types.Array(i8, 1, "A", readonly=True), types.Array(b1, 1, "A", readonly=True))
                 + (f8, f8, array(3, False)),
             ),
+            "pivot_need": (
+                _pivot_need,
+                (array(4), array(3), array(1), array(1), array(1), array(1))
+                + (types.Array(b1, 1, "A", readonly=True), f8, array(2, False)),
+            ),
+            "pivot_apply": (
+                _pivot_apply,
+                (array(3), array(4), array(3), array(2), array(3, False), array(4, False)),
+            ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
             "joint_changes": (
                 _joint_changes,
@@ -432,6 +441,45 @@ def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, s
             out[2, p, q] = _wrap(out[4, p, q] - out[4, p, anchors[q]]) if held[q] else 0.0
 
 
+def _pivot_need(turn, forward, facing, centre, low, high, held, tan_steep, out):
+    """``legs._pivot_on_ball_cf``'s swivel needed (P, Q) to bring the planted foot's heading
+    (its carried `forward` (3, P, Q) turned by the plant's `turn` (3, 3, P, Q)) back within
+    `centre` + [`low`, `high`] (Q,) against the pelvis `facing` (Q,), on `held` frames."""
+    for p in range(out.shape[0]):
+        for q in range(out.shape[1]):
+            v0, v1, v2 = forward[0, p, q], forward[1, p, q], forward[2, p, q]
+            f0 = turn[0, 0, p, q] * v0 + turn[0, 1, p, q] * v1 + turn[0, 2, p, q] * v2
+            f1 = turn[1, 0, p, q] * v0 + turn[1, 1, p, q] * v1 + turn[1, 2, p, q] * v2
+            f2 = turn[2, 0, p, q] * v0 + turn[2, 1, p, q] * v1 + turn[2, 2, p, q] * v2
+            off = _wrap(math.atan2(f1, f0) - facing[q] - centre[q])
+            if held[q] and abs(f2) <= tan_steep * math.hypot(f0, f1):
+                out[p, q] = min(max(off, low[q]), high[q]) - off
+            else:
+                out[p, q] = 0.0
+
+
+def _pivot_apply(plant, turn, offset, angle, moved, turned):
+    """The plant (3, P, Q) and its turn (3, 3, P, Q) swivelled by `angle` (P, Q) about the
+    vertical through the ball, `offset` (3, P, Q) from the ankle in the carried foot."""
+    for p in range(angle.shape[0]):
+        for q in range(angle.shape[1]):
+            c, s = math.cos(angle[p, q]), math.sin(angle[p, q])
+            o0, o1, o2 = offset[0, p, q], offset[1, p, q], offset[2, p, q]
+            x0, x1, x2 = plant[0, p, q], plant[1, p, q], plant[2, p, q]
+            e0 = x0 + (turn[0, 0, p, q] * o0 + turn[0, 1, p, q] * o1 + turn[0, 2, p, q] * o2)
+            e1 = x1 + (turn[1, 0, p, q] * o0 + turn[1, 1, p, q] * o1 + turn[1, 2, p, q] * o2)
+            e2 = x2 + (turn[2, 0, p, q] * o0 + turn[2, 1, p, q] * o1 + turn[2, 2, p, q] * o2)
+            d0, d1, d2 = x0 - e0, x1 - e1, x2 - e2
+            moved[0, p, q] = e0 + (c * d0 + -s * d1 + 0.0 * d2)
+            moved[1, p, q] = e1 + (s * d0 + c * d1 + 0.0 * d2)
+            moved[2, p, q] = e2 + (0.0 * d0 + 0.0 * d1 + 1.0 * d2)
+            for k in range(3):
+                t0, t1, t2 = turn[0, k, p, q], turn[1, k, p, q], turn[2, k, p, q]
+                turned[0, k, p, q] = c * t0 + -s * t1 + 0.0 * t2
+                turned[1, k, p, q] = s * t0 + c * t1 + 0.0 * t2
+                turned[2, k, p, q] = 0.0 * t0 + 0.0 * t1 + 1.0 * t2
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -563,3 +611,32 @@ def pose_angles(kernel, hip, knee, ankle, foot, ball, theta, anchors, held, stra
         out.reshape((5, -1, shape[-1])),
     )
     return tuple(out)
+
+
+def pivot_need(kernel, turn, forward, facing, centre, low, high, held, tan_steep):
+    shape = np.broadcast_shapes(turn.shape[2:], forward.shape[1:])
+    out = np.empty(shape)
+    frames = [np.asarray(v, dtype=float) for v in (facing, centre, low, high)]
+    kernel(
+        planes(turn, (3, 3), shape),
+        planes(forward, (3,), shape),
+        *frames,
+        np.asarray(held, dtype=bool),
+        float(tan_steep),
+        planes(out, (), shape),
+    )
+    return out
+
+
+def pivot_apply(kernel, plant, turn, offset, angle):
+    shape = np.broadcast_shapes(plant.shape[1:], turn.shape[2:], offset.shape[1:], angle.shape)
+    moved, turned = np.empty((3,) + shape), np.empty((3, 3) + shape)
+    kernel(
+        planes(plant, (3,), shape),
+        planes(turn, (3, 3), shape),
+        planes(offset, (3,), shape),
+        planes(angle, (), shape),
+        planes(moved, (3,), shape),
+        planes(turned, (3, 3), shape),
+    )
+    return moved, turned

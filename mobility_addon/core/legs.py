@@ -450,13 +450,20 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     and 0 at each contact's first frame (the foot lands as the plant has it; a gait cycle's
     first plant, begun in the cycle before, goes on as it is). The ball stays
     where the plant has it: Lock Plants' pin holds."""
-    fwd = mv(turn, forward)
-    flat = np.hypot(fwd[0], fwd[1])
-    heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
     centre = 0.5 * (timing.heading_lo + timing.heading_hi)
-    off = _wrap(heading - centre)
-    need = np.clip(off, timing.heading_lo - centre, timing.heading_hi - centre) - off
-    need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
+    low, high = timing.heading_lo - centre, timing.heading_hi - centre
+    if (kernel := kernels.get("pivot_need")) is not None:
+        steep = np.tan(STEEP)
+        need = kernels.pivot_need(
+            kernel, turn, forward, timing.facing, centre, low, high, timing.held, steep
+        )
+    else:
+        fwd = mv(turn, forward)
+        flat = np.hypot(fwd[0], fwd[1])
+        heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
+        off = _wrap(heading - centre)
+        need = np.clip(off, low, high) - off
+        need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
     if not need.any():
         return plant, turn
     rates = timing.pivot_rates
@@ -468,6 +475,9 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
         for sign in (1.0, -1.0)
     ]
     angle = np.where(timing.held, turned[0] - turned[1], 0.0)
+    if (kernel := kernels.get("pivot_apply")) is not None:
+        offset = ball - ankle if ball is not None else np.zeros((3,) + (1,) * (angle.ndim))
+        return kernels.pivot_apply(kernel, plant, turn, offset, angle)
     c, s = np.cos(angle), np.sin(angle)
     spin = np.zeros((3, 3) + angle.shape)
     spin[0, 0] = spin[1, 1] = c
