@@ -58,6 +58,7 @@ def test_each_kernel_gives_its_numpy_function(tmp_path):
             quality.segment_distance(r, r + d1, np.zeros(3)[:, None, None], d2),
             ik.aligning_rotation_cf(u, v[:, None, None], d1, cf.normalize(cf.cross(d1, u))),
             np.stack(core("sampling").joint_changes(parent, a, b, a)),
+            cf.partial_rotation_cf(cf.rodrigues(cf.normalize(u), c, s), angle),
         ]
 
     plain, compiled = both_routes(kernels, run)

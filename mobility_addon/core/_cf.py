@@ -145,6 +145,8 @@ def identity(ndim: int) -> np.ndarray:
 def partial_rotation_cf(rot, weight):
     """``ik.partial_rotation`` on this layout: `rot` taken `weight` (...) of the way from
     identity on its axis and angle."""
+    if (kernel := kernels.get("partial_rotation")) is not None:
+        return kernels.partial_rotation(kernel, rot, weight)
     skew = 0.5 * (rot[[2, 0, 1], [1, 2, 0]] - rot[[1, 2, 0], [2, 0, 1]])  # sin(angle) * axis
     sin = length(skew)
     angle = np.arctan2(sin, 0.5 * (np.einsum("ii...->...", rot) - 1.0)) * weight

@@ -136,6 +136,7 @@ def _compile(cache_dir: str | None) -> None:
                 _pivot_apply,
                 (array(3), array(4), array(3), array(2), array(3, False), array(4, False)),
             ),
+            "partial_rotation": (_partial_rotation, (array(4), array(2), array(4, False))),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
             "joint_changes": (
                 _joint_changes,
@@ -480,6 +481,34 @@ def _pivot_apply(plant, turn, offset, angle, moved, turned):
                 turned[2, k, p, q] = 0.0 * t0 + 0.0 * t1 + 1.0 * t2
 
 
+def _partial_rotation(rot, weight, out):
+    """``_cf.partial_rotation_cf``: rotations (3, 3, P, Q) taken `weight` (P, Q) of the way."""
+    for p in range(out.shape[2]):
+        for q in range(out.shape[3]):
+            k0 = 0.5 * (rot[2, 1, p, q] - rot[1, 2, p, q])
+            k1 = 0.5 * (rot[0, 2, p, q] - rot[2, 0, p, q])
+            k2 = 0.5 * (rot[1, 0, p, q] - rot[0, 1, p, q])
+            sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+            trace = rot[0, 0, p, q] + rot[1, 1, p, q] + rot[2, 2, p, q]
+            angle = math.atan2(sin, 0.5 * (trace - 1.0)) * weight[p, q]
+            n = max(sin, 1e-12)
+            x, y, z = k0 / n, k1 / n, k2 / n
+            cc, ss = math.cos(angle), math.sin(angle)
+            t = 1.0 - cc
+            tx, ty, tz = t * x, t * y, t * z
+            sx, sy, sz = ss * x, ss * y, ss * z
+            xy, xz, yz = tx * y, tx * z, ty * z
+            out[0, 0, p, q] = cc + tx * x
+            out[1, 1, p, q] = cc + ty * y
+            out[2, 2, p, q] = cc + tz * z
+            out[0, 1, p, q] = xy - sz
+            out[1, 0, p, q] = xy + sz
+            out[0, 2, p, q] = xz + sy
+            out[2, 0, p, q] = xz - sy
+            out[1, 2, p, q] = yz - sx
+            out[2, 1, p, q] = yz + sx
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -640,3 +669,10 @@ def pivot_apply(kernel, plant, turn, offset, angle):
         planes(turned, (3, 3), shape),
     )
     return moved, turned
+
+
+def partial_rotation(kernel, rot, weight) -> np.ndarray:
+    shape = np.broadcast_shapes(rot.shape[2:], np.shape(weight))
+    out = np.empty((3, 3) + shape)
+    kernel(planes(rot, (3, 3), shape), planes(weight, (), shape), planes(out, (3, 3), shape))
+    return out
