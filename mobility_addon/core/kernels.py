@@ -87,8 +87,8 @@ def wait(timeout: float | None = None) -> bool:
 
 def _compile(cache_dir: str | None) -> None:
     try:
-        import numba
-        from numba import types
+        import numba  # pyright: ignore[reportMissingImports]
+        from numba import types  # pyright: ignore[reportMissingImports]
 
         if cache_dir:
             os.makedirs(cache_dir, exist_ok=True)
@@ -597,7 +597,7 @@ def joint_changes(kernel, parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]
     out = np.empty((3,) + shape[:-1] + (shape[-1] - 1,))
     args = [planes(m, (3, 3), shape) for m in (parent_t, thigh, shin, foot)]
     kernel(*args, out.reshape((3, -1, shape[-1] - 1)))
-    return tuple(out)
+    return tuple(out[j] for j in range(3))
 
 
 def roll(angle_kernel, apply_kernel, ankle, ball, hip, limit, most, rate_limit):
@@ -623,7 +623,9 @@ def roll(angle_kernel, apply_kernel, ankle, ball, hip, limit, most, rate_limit):
     return turn, moved
 
 
-def pose_angles(kernel, hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep):
+def pose_angles(
+    kernel, hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep
+) -> tuple[np.ndarray, ...]:
     shape = np.broadcast_shapes(hip.shape[1:], knee.shape[1:], ankle.shape[1:], foot.shape[2:])
     out = np.empty((5,) + shape)
     kernel(
@@ -639,7 +641,7 @@ def pose_angles(kernel, hip, knee, ankle, foot, ball, theta, anchors, held, stra
         float(steep),
         out.reshape((5, -1, shape[-1])),
     )
-    return tuple(out)
+    return tuple(out[j] for j in range(5))
 
 
 def pivot_need(kernel, turn, forward, facing, centre, low, high, held, tan_steep):

@@ -14,6 +14,7 @@ gets a ``SolvedLeg``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
 
 import numpy as np
 
@@ -135,14 +136,8 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
     ankle), component-first."""
     if (kernel := kernels.get("roll_angle")) is not None:
-
-        def limited(angle):
-            return _rate_limited(np.maximum(angle, 0.0), *rate) - _rate_limited(
-                np.maximum(-angle, 0.0), *rate
-            )
-
+        limit_of = None if rate is None else partial(_signed_rate_limited, rates=rate)
         apply = kernels.get("roll_apply")
-        limit_of = limited if rate is not None else None
         return kernels.roll(kernel, apply, ankle, ball, hip, limit, most, limit_of)
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
@@ -160,14 +155,20 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
     if rate is not None:
-        angle = _rate_limited(np.maximum(angle, 0.0), *rate) - _rate_limited(
-            np.maximum(-angle, 0.0), *rate
-        )
+        angle = _signed_rate_limited(angle, rate)
     # never past the heel straight over the ball: the plant carries the capture's own toe-off
     upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
     angle = np.minimum(np.maximum(angle, -upright), upright)
     c, s = np.cos(angle), np.sin(angle)
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
+
+
+def _signed_rate_limited(angle, rates):
+    """``_rate_limited`` of the positive and the negative part of `angle` apart, `rates` =
+    (rise, fall)."""
+    return _rate_limited(np.maximum(angle, 0.0), *rates) - _rate_limited(
+        np.maximum(-angle, 0.0), *rates
+    )
 
 
 def _rate_limited(angle, rise, fall):
