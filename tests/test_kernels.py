@@ -1,7 +1,8 @@
 """The optional compiled kernels (core.kernels, numba) give the numpy route's results: each
 kernel against its numpy function on random arrays, and the maps of sample clips class by class
 and count by count. Skipped where numba is not installed (the default zip and environments);
-run with ``python3 scripts/dev.py test-kernels`` (the ``kernels`` environment, .venv-numba)."""
+``python3 scripts/dev.py test`` runs it in the ``kernels`` environment (.venv-numba), or alone:
+``.venv-numba/bin/python -m pytest tests/test_kernels.py``."""
 
 import numpy as np
 import pytest

@@ -11,8 +11,10 @@ fused multiply-add), so the results agree to rounding and the classes are the sa
 numba's threading layers can abort Blender's process on macOS) and release the GIL, so the
 quality model's threads over chunks run them side by side.
 
-The functions below are plain Python, written for numba's compiler; without numba they are
-never called.
+A map started while the kernels compile may take them for its last chunks; the routes agree
+to rounding. The functions below are plain Python, written for numba's compiler; without numba
+they are never called. Core never imports bpy: Blender's side (``blender/compiled.py``) passes
+the cache directory in.
 """
 
 from __future__ import annotations
