@@ -60,6 +60,15 @@ def test_each_kernel_gives_its_numpy_function(tmp_path):
             ik.aligning_rotation_cf(u, v[:, None, None], d1, cf.normalize(cf.cross(d1, u))),
             np.stack(core("sampling").joint_changes(parent, a, b, a)),
             cf.partial_rotation_cf(cf.rodrigues(cf.normalize(u), c, s), angle),
+            # a reach past full extension too (the soft zone), with lengths per frame
+            *ik.solve_two_bone_cf(
+                v[:, None, None],
+                np.full((1, 7), 0.45),
+                np.full((1, 7), 0.4),
+                angle[:1] + 0.5,
+                cf.normalize(d2),
+                0.8 * d1,
+            ),
         ]
 
     plain, compiled = both_routes(kernels, run)

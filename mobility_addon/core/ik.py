@@ -88,6 +88,8 @@ def solve_two_bone_cf(hip, upper, lower, straight, normal, target):
     distance (reached exactly, the soft zone starts no earlier); normal: the original leg
     plane's (``leg_plane_normal_cf``), which keeps the original knee's side.
     """
+    if (kernel := kernels.get("two_bone")) is not None:
+        return kernels.two_bone(kernel, hip, upper, lower, straight, normal, target, SOFT_ZONE)
     to_target = target - hip
     dist = length(to_target)
     d = to_target / np.where(dist > 1e-12, dist, 1.0)

@@ -139,6 +139,11 @@ def _compile(cache_dir: str | None) -> None:
                 (array(3), array(4), array(3), array(2), array(3, False), array(4, False)),
             ),
             "partial_rotation": (_partial_rotation, (array(4), array(2), array(4, False))),
+            "two_bone": (
+                _two_bone,
+                (array(3), array(2), array(2), array(2), array(3), array(3), f8)
+                + (array(3, False), array(3, False), array(2, False), array(3, False)),
+            ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
             "joint_changes": (
                 _joint_changes,
@@ -511,6 +516,39 @@ def _partial_rotation(rot, weight, out):
             out[2, 1, p, q] = yz + sx
 
 
+def _two_bone(hip, upper, lower, straight, normal, target, zone, knee, ankle, short, plane):
+    """``ik.solve_two_bone_cf`` (with ``ik._soft_reach``) of (3, P, Q) points and normals and
+    (P, Q) lengths, into the knee, the ankle, the shortfall and the solved plane's normal."""
+    for p in range(short.shape[0]):
+        for q in range(short.shape[1]):
+            h0, h1, h2 = hip[0, p, q], hip[1, p, q], hip[2, p, q]
+            t0, t1, t2 = target[0, p, q] - h0, target[1, p, q] - h1, target[2, p, q] - h2
+            dist = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            n = dist if dist > 1e-12 else 1.0
+            d0, d1, d2 = t0 / n, t1 / n, t2 / n
+            up, lo = upper[p, q], lower[p, q]
+            full = up + lo
+            start = min(max(straight[p, q], full * (1.0 - zone)), full)
+            soft = max(full - start, 1e-9)
+            beyond = max(dist - start, 0.0)
+            reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
+            reach = max(reach, abs(up - lo) + 1e-9)
+            m0, m1, m2 = normal[0, p, q], normal[1, p, q], normal[2, p, q]
+            p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
+            along = (up**2 - lo**2 + reach**2) / (2 * reach)
+            height = math.sqrt(max(up**2 - along**2, 0.0))
+            knee[0, p, q] = h0 + along * d0 + height * p0
+            knee[1, p, q] = h1 + along * d1 + height * p1
+            knee[2, p, q] = h2 + along * d2 + height * p2
+            ankle[0, p, q] = h0 + reach * d0
+            ankle[1, p, q] = h1 + reach * d1
+            ankle[2, p, q] = h2 + reach * d2
+            short[p, q] = abs(dist - reach)
+            plane[0, p, q] = d1 * p2 - d2 * p1
+            plane[1, p, q] = d2 * p0 - d0 * p2
+            plane[2, p, q] = d0 * p1 - d1 * p0
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -680,3 +718,24 @@ def partial_rotation(kernel, rot, weight) -> np.ndarray:
     out = np.empty((3, 3) + shape)
     kernel(planes(rot, (3, 3), shape), planes(weight, (), shape), planes(out, (3, 3), shape))
     return out
+
+
+def two_bone(kernel, hip, upper, lower, straight, normal, target, zone: float):
+    lengths = (np.shape(upper), np.shape(lower), np.shape(straight))
+    shape = np.broadcast_shapes(hip.shape[1:], normal.shape[1:], target.shape[1:], *lengths)
+    knee, ankle, plane = (np.empty((3,) + shape) for _ in range(3))
+    short = np.empty(shape)
+    kernel(
+        planes(hip, (3,), shape),
+        planes(upper, (), shape),
+        planes(lower, (), shape),
+        planes(straight, (), shape),
+        planes(normal, (3,), shape),
+        planes(target, (3,), shape),
+        float(zone),
+        planes(knee, (3,), shape),
+        planes(ankle, (3,), shape),
+        planes(short, (), shape),
+        planes(plane, (3,), shape),
+    )
+    return knee, ankle, short, plane
