@@ -273,7 +273,7 @@ def run(args) -> dict:
         orientation_s, omap = timed(orientation, max(1, args.repeats // 2))
         volume_s, vmap = timed(volume, max(1, args.repeats // 2))
         orientation_count = int(omap.covered.sum()) * len(omap.orientations)
-        volume_count = len(vmap.layers) * (int(np.prod(pmap.samples)) + 1)
+        volume_count = len(vmap.layers) * (int(np.prod(vmap.layers[0].samples)) + 1)
         routes[route] = {
             "planar_s": planar_s,
             "orientation_s": orientation_s,
@@ -296,6 +296,7 @@ def run(args) -> dict:
             },
             "volume": {
                 "layers": len(vmap.layers),
+                "layer_samples": int(np.prod(vmap.layers[0].samples)) + 1,
                 "samples": volume_count,
                 "per_sample_us": 1e6 * volume_s / max(volume_count, 1),
                 "class_counts": [layer.class_counts().tolist() for layer in vmap.layers],
@@ -392,7 +393,7 @@ def print_table(r: dict) -> None:
             o["orientations"],
             o["samples"],
             routes["numpy"]["volume"]["layers"],
-            p["samples"],
+            routes["numpy"]["volume"]["layer_samples"],
         )
     )
     print(
