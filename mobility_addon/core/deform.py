@@ -160,8 +160,13 @@ def end_placement(shape: TrajectoryShape, stretch, turn, orientation) -> np.ndar
     stretch, turn, orientation = np.broadcast_arrays(
         *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
     )
-    a, b = shape.displacement_terms(turn)
-    end_xy = shape.start_xy + a.sum(-2) + stretch[..., None] * b.sum(-2)
+    # the summed displacement terms (``displacement_terms``) as complex numbers: one turn per
+    # frame and sample for both sums, and a product for each instead of (..., M, 2) arrays
+    spin = np.exp(1j * (turn[..., None] * shape.fractions))
+    moves = shape.displacements[:, 0] + 1j * shape.displacements[:, 1]
+    pushes = shape.weights * (shape.units[:, 0] + 1j * shape.units[:, 1])
+    end = spin @ moves + stretch * (spin @ pushes)
+    end_xy = shape.start_xy + np.stack([end.real, end.imag], axis=-1)
     end_theta = shape.theta[-1] + turn + orientation
     return relative_placement(shape.start_xy, shape.theta[0], end_xy, end_theta)
 
