@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from ._cf import (
     aos,
     aos_matrix,
@@ -87,6 +88,8 @@ def solve_two_bone_cf(hip, upper, lower, straight, normal, target):
     distance (reached exactly, the soft zone starts no earlier); normal: the original leg
     plane's (``leg_plane_normal_cf``), which keeps the original knee's side.
     """
+    if (kernel := kernels.get("two_bone")) is not None:
+        return kernels.two_bone(kernel, hip, upper, lower, straight, normal, target, SOFT_ZONE)
     to_target = target - hip
     dist = length(to_target)
     d = to_target / np.where(dist > 1e-12, dist, 1.0)
@@ -103,6 +106,8 @@ def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal):
     columns (x, z x x, z), x along the direction and z the normal made perpendicular to it.
     `to_normal` must already be a unit vector perpendicular to `to_dir`, as the solved leg
     plane's normal is to both bones (``solve_two_bone_cf``)."""
+    if (kernel := kernels.get("aligning")) is not None:
+        return kernels.aligning(kernel, from_dir, from_normal, to_dir, to_normal)
     x = normalize(from_dir)
     z = normalize(_perpendicular(from_normal, x))
     before = np.stack([x, cross(z, x), z], axis=1)
