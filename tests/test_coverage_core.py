@@ -344,6 +344,7 @@ def test_the_right_side_step_is_not_symmetric_front_to_back(addon, sample, bpy):
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
     off = {"speed_factor": 1e9, "knee_margin": 1e9, "heel_margin": 1e9, "yaw_margin": 1e9}
     off.update(heading_margin=1e9, crouch_margin=1e9, balance_tolerance=1e9)
+    off.update(gait_balance_tolerance=1e9)
     cmap = maps.planar_map(controller, Request(settings=quality.QualitySettings(**off)))
     y, x = dark_blue_y(cmap, quality.VALID)
     end = controller.end_placement(0.0, 0.0, 0.0)

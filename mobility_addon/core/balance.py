@@ -10,6 +10,12 @@ ankle and the ball of the foot for the malleolus and the second metatarsal's hea
 (greater trochanter to glenohumeral joint) has its centre half way; a rig without arms keeps
 their mass there, one without a head bone puts the head at its neck's end or, failing that, above
 the shoulders by a fifth of the trunk. Everything else (fingers, props) weighs nothing.
+
+At rest balance is static: the centre of mass over the support. Walking is not: the centre of
+mass passes across a double support at walking speed, and what says whether the feet can still
+catch the body is the extrapolated centre of mass of A. L. Hof, M. G. J. Gazendam and W. E.
+Sinke, "The condition for dynamic stability", *J. Biomechanics* 38 (2005) 1-8: ``XCoM = CoM +
+v / omega0`` with ``omega0 = sqrt(g / l)``, the inverted pendulum of leg length ``l``.
 """
 
 from __future__ import annotations
@@ -28,6 +34,13 @@ THIGH = (0.100, 0.433)
 HEAD_NECK = 0.081  # centre at the ear canal (1.000 of C7 to the ear canal)
 TRUNK = (0.497, 0.50)  # greater trochanter to glenohumeral joint
 LEG_MASS = FOOT[0] + SHANK[0] + THIGH[0]
+GRAVITY = 9.81  # m/s^2
+
+
+def extrapolated_centre(centre, velocity, leg_length: float):
+    """Hof et al. (2005)'s extrapolated centre of mass ``centre + velocity / sqrt(g / l)`` of
+    floor points and velocities (m, m/s, any matching shapes) for a leg of `leg_length` m."""
+    return centre + velocity * np.sqrt(leg_length / GRAVITY)
 
 
 def upper_body_centre(world: np.ndarray, skeleton, bone_map: dict) -> np.ndarray:

@@ -109,16 +109,23 @@ class QualitySettings:
       -0.75 m: 55-58 deg against the capture's 24-25, a shuffle).
     - ``balance_tolerance`` 2 cm (for a 0.9 m leg): a frame of a rest (both feet down and the
       capture slower than ``rest_speed``, 0.2 m/s for a 0.9 m leg, over the floor, or the
-      double support a step starts from or ends in) where the
-      centre of mass (``balance``: Winter's segment masses over the mapped bones) is further
-      outside the support polygon of both planted feet than the capture's own worst over that
-      rest by more (issue 24: the stop step compressed by 81 % stood with it 14.9 cm outside;
-      the capture keeps it 3-4 cm inside). Counted as ``balance_frames``. A walk's double
-      support is not judged: it is dynamic, the centre of mass passing across it at walking
-      speed, and a turn of the facing carries the plants about the hips so far that a static
-      test rejects every orientation of a walk (the walk turned 20 deg: 5.8 cm further out
-      than the capture at its last frame, 10 deg 2.7; Plan to Target lost 92 of its 110
-      dark-blue walk steps to it).
+      double support a step starts from or ends in) where the centre of mass (``balance``:
+      Winter's segment masses over the mapped bones) is further outside the support polygon of
+      both planted feet than the capture's own worst over that rest by more (issue 24: the stop
+      step compressed by 81 % stood with it 14.9 cm outside; the capture keeps it 3-4 cm
+      inside). Counted as ``balance_frames``.
+    - ``gait_balance_tolerance`` 5 cm (for a 0.9 m leg): the same in every other double support
+      (walking), for the extrapolated centre of mass (``balance.extrapolated_centre``, Hof et
+      al. 2005: the centre of mass plus its velocity over ``sqrt(g / leg)``), which is what
+      says whether the feet can still catch a moving body; the centre of mass itself passes
+      over a walk's double support (the ACCAD walk's is 1.4 cm outside it). The tolerance is
+      half a foot's breadth (Winter 2009, Figure 4.1: the foot 0.055 of the body height broad,
+      the leg from hip to ankle 0.491), the sole the support polygon through the feet's centre
+      lines leaves out. A walk turned along its path keeps its extrapolated centre within 1 cm
+      of the capture's (turn 45 deg); one turning its facing off its path (orientation) does
+      not: its feet step where it faces while its body goes on along the path, 7-10 cm further
+      out at 25 deg, 23-27 at 75 deg, so walks keep few orientations in dark blue. Counted in
+      ``balance_frames`` too.
 
     Collisions are judged against the capture's own clearance too: a capsule pair the capture
     itself overlaps (legs that pass close) collides only where a deformation brings it closer
@@ -133,6 +140,7 @@ class QualitySettings:
         "ik_tolerance",
         "skate_speed",
         "balance_tolerance",
+        "gait_balance_tolerance",
         "rest_speed",
         "collision_slack",
     )
@@ -159,6 +167,7 @@ class QualitySettings:
     heel_margin: float = np.radians(20.0)  # heel lift above the capture's highest
     crouch_margin: float = np.radians(25.0)  # stance knee bend beyond the capture's largest
     balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst at rest
+    gait_balance_tolerance: float = 0.05  # m for a 0.9 m leg, the extrapolated centre in gait
     rest_speed: float = 0.2  # m/s for a 0.9 m leg: slower double support is a rest
     collision_slack: float = 0.005  # m for a 0.9 m leg closer than a capture's own overlap
     lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)
@@ -170,6 +179,7 @@ class QualitySettings:
         values = [self.ik_tolerance, self.continuity_margin, self.skate_speed, self.knee_margin]
         values += [self.speed_factor, self.heel_margin, self.yaw_margin, self.crouch_margin]
         values += [self.heading_margin, self.balance_tolerance, self.collision_slack]
+        values += [self.gait_balance_tolerance]
         values += [self.rest_speed]
         values += [self.thigh_radius, self.shin_radius, self.foot_radius, *(self.radii or ())]
         if min(values) < 0 or not np.all(np.isfinite(values)):
@@ -223,7 +233,7 @@ class SampleQuality:
     yaw_frames: np.ndarray  # int: frames where the pelvis turns over a planted foot too far
     crouch_frames: np.ndarray  # int: contact frames with a knee bent beyond the capture's
     heading_frames: np.ndarray  # int: contact frames with the foot turned from the pelvis
-    balance_frames: np.ndarray  # int: double-support frames with the centre of mass outside
+    balance_frames: np.ndarray  # int: double-support frames off balance (rest or gait)
     speed_ratio: np.ndarray  # largest joint speed over that joint's fastest in the capture
     error_frames: np.ndarray  # int: frames with an IK or a continuity error (either)
     collision_frames: np.ndarray  # int: frames where the legs' capsules intersect

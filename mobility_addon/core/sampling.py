@@ -24,8 +24,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
-from .balance import leg_centre, support_distance, upper_body_centre
-from .cycles import START, STEP, STOP
+from .balance import extrapolated_centre, leg_centre, support_distance, upper_body_centre
+from .cycles import CYCLE, START, STEP, STOP
 from .deform import deform_trajectory
 from .errors import MobilityError
 from .legs import STEEP, SolvedLeg, similarity_inverse, solve_joints_cf
@@ -117,6 +117,7 @@ class LegSamples:
     yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
     turn: np.ndarray | None = None  # (S,) the samples' turn and orientation, rad
     orientation: np.ndarray | None = None
+    path: np.ndarray | None = None  # (S, N) complex: the deformed ground point p'_i, world
 
     @property
     def shortfall(self) -> np.ndarray:
@@ -153,24 +154,31 @@ class QualityModel:
                 controller.world, controller.clip.skeleton, controller.analysis.bone_map
             )
         )[:, None]  # (3, 1, N), Winter's fractions summed
-        # rests: both feet down and the capture slower than ``rest_speed`` over the floor, or
-        # the double support a step starts from or ends in
+        # balance is judged on every double support: statically at rest (both feet down and
+        # the capture slower than ``rest_speed`` over the floor, or the double support a step
+        # starts from or ends in), by the extrapolated centre of mass in gait
         speed = np.abs(np.gradient(self.ground_xy)) * self.fps
         both = self.legs[0].contact & self.legs[1].contact
         run = np.cumsum(np.diff(np.concatenate([[0], both.astype(np.int8)])) > 0)
         kind = controller.analysis.cycle.kind
         at_rest = [(0, kind in (START, STEP)), (-1, kind in (STOP, STEP))]  # its ends at rest
         ends = [run[i] for i, rest in at_rest if rest and both[i]]
-        self.judged = both & ((speed < settings.rest_speed) | np.isin(run, ends))
+        self.judged = both
+        self.at_rest = both & ((speed < settings.rest_speed) | np.isin(run, ends))
+        self.leg_length = float(controller.analysis.leg_length)
         own_balance = self._balance(
-            [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs]
+            [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs],
+            np.zeros((1, self.frame_count)),
+            self.ground_xy[None],
         )[0]
-        # per rest, the capture's own worst there
-        runs = np.cumsum(np.diff(np.concatenate([[0], self.judged.astype(np.int8)])) > 0)
-        worst = np.full(runs.max(initial=0) + 1, -np.inf)
-        np.maximum.at(worst, runs[self.judged], own_balance[self.judged])
-        tolerance = settings.balance_tolerance
-        self.balance_limit = np.where(self.judged, worst[runs] + tolerance, np.inf)  # (N,) m
+        self.balance_limit = balance_limits(
+            own_balance,
+            self.judged,
+            self.at_rest,
+            kind == CYCLE,
+            settings.balance_tolerance,
+            settings.gait_balance_tolerance,
+        )
 
     def _leg(self, controller, chain) -> _Leg:
         w = controller.world
@@ -324,7 +332,7 @@ class QualityModel:
                 )
             )
         turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
-        return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation)
+        return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation, path=xy)
 
     def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
         """The lean's banks undone in the body frame, ``(L D)^-1 D``: rotations (3, 3, S, N)
@@ -339,13 +347,17 @@ class QualityModel:
     def balance(self, legs: LegSamples) -> np.ndarray:
         """(S, N) m: how far the centre of mass (``balance``, Winter's segment masses) is
         outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
-        on the floor of the body frame, negative inside; -inf off the rests judged."""
+        on the floor of the body frame, negative inside: at rest the centre of mass itself, in
+        a gait's double support the extrapolated one (Hof 2005); -inf off double support."""
         return self._balance(
-            [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs]
+            [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs],
+            legs.yaw,
+            legs.path,
         )
 
-    def _balance(self, joints) -> np.ndarray:
-        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N))."""
+    def _balance(self, joints, yaw, path) -> np.ndarray:
+        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N)), the
+        body frame's yaw (S, N) and the deformed ground point (S, N) complex, world."""
         centre, corners = self.upper_body, []
         for leg, (knee, ankle, foot) in zip(self.legs, joints):
             ball = ankle + mv(foot, leg.ball_local)
@@ -353,7 +365,11 @@ class QualityModel:
             corners += [ankle, ball, ankle + mv(foot, leg.tip)]
         shape = np.broadcast_shapes(*(c.shape[1:] for c in corners))
         floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
-        away = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
+        centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
+        velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps)
+        gait = extrapolated_centre(centre, velocity, self.leg_length)
+        point = np.where(self.at_rest, centre, gait)
+        away = support_distance(np.stack([point.real, point.imag]), floor)
         return np.where(self.judged, away, -np.inf)
 
     def segments(self, legs: LegSamples, k: int) -> dict:
@@ -502,6 +518,31 @@ class QualityModel:
             for name in FIELDS
         }
         return SampleQuality(**joined)
+
+
+def body_velocity(centre, ground_xy, yaw, path, fps: float) -> np.ndarray:
+    """(S, N) complex m/s: the world velocity of body-frame floor points `centre` (S, N)
+    complex, turned into the body frame. The body frame of frame i goes to the world by ``z ->
+    e^(i yaw_i) (z - p_i) + p'_i`` (``p`` the capture's ground point `ground_xy` (N,), ``p'``
+    the deformed `path` (S, N)); differences by ``np.gradient`` (one-sided at the ends)."""
+    turn = np.exp(1j * yaw)
+    world = turn * (centre - ground_xy) + path
+    return np.conj(turn) * np.gradient(world, axis=-1) * fps
+
+
+def balance_limits(own, judged, at_rest, cyclic: bool, rest_tolerance, gait_tolerance):
+    """(N,) m: per frame how far outside its support the body may be, the capture's own worst
+    `own` (N,) over that phase (each run of rest frames, each run of gait double support;
+    a cycle's last phase and its first are one, its end repeating its start) plus the
+    tolerance of its kind; inf off the `judged` frames."""
+    label = np.where(at_rest, 2, np.where(judged, 1, 0))
+    phase = np.cumsum(np.concatenate([[0], label[1:] != label[:-1]]))
+    if cyclic and label[0] and label[0] == label[-1]:
+        phase = np.where(phase == phase[-1], phase[0], phase)
+    worst = np.full(int(phase.max(initial=0)) + 1, -np.inf)
+    np.maximum.at(worst, phase[judged], own[judged])
+    tolerance = np.where(at_rest, rest_tolerance, gait_tolerance)
+    return np.where(judged, worst[phase] + tolerance, np.inf)
 
 
 def _angle_range(values) -> tuple[float, float]:
