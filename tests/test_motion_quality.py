@@ -351,10 +351,9 @@ def heading_beyond(out, src, names, side, planted, captured):
     return np.maximum(np.maximum(got - spread.max(), spread.min() - got), 0.0)
 
 
-def rest_balance(addon, controller, world, names, rest):
-    """(frames,) m: how far the centre of mass (Winter's table over the bone map) of Blender's
-    pose `world` is outside the support polygon of both feet (ankle, ball, toe tip), on the
-    `rest` frames."""
+def pose_support(addon, controller, world, names):
+    """(centre of mass (F, 3), support corners (2, 6, F): ankle, ball and toe tip of each foot
+    on the floor) of Blender's pose `world`, by Winter's table over the bone map."""
     balance = submodule(addon, "core.balance")
     sk, bone_map = controller.clip.skeleton, controller.analysis.bone_map
     order = [names.index(n) for n in sk.names]
@@ -372,8 +371,54 @@ def rest_balance(addon, controller, world, names, rest):
         )
         centre = centre + balance.leg_centre(hip, knee, ankle, toe)
         corners += [ankle, toe, tip]
-    floor = np.stack([c[rest, :2].T for c in corners], axis=1)  # (2, 6, frames)
-    return balance.support_distance(centre[rest, :2].T, floor)
+    return centre, np.stack([c[:, :2].T for c in corners], axis=1)
+
+
+def rest_balance(addon, controller, world, names, rest):
+    """(frames,) m: how far the centre of mass of Blender's pose `world` is outside the support
+    polygon of both feet (``pose_support``) on the `rest` frames."""
+    centre, floor = pose_support(addon, controller, world, names)
+    return submodule(addon, "core.balance").support_distance(centre[rest, :2].T, floor[..., rest])
+
+
+def gait_balance(addon, controller, world, names, fps, frames):
+    """(frames,) m: the same for the extrapolated centre of mass (Hof 2005: the centre plus its
+    world velocity, by differences of Blender's pose, over sqrt(g / leg length))."""
+    balance = submodule(addon, "core.balance")
+    centre, floor = pose_support(addon, controller, world, names)
+    velocity = np.gradient(centre[:, :2], axis=0) * fps
+    ahead = centre[:, :2] + velocity / np.sqrt(9.81 / controller.analysis.leg_length)
+    return balance.support_distance(ahead[frames].T, floor[..., frames])
+
+
+def test_a_walk_turning_its_facing_off_its_path_leaves_its_feet_behind(addon, sample, bpy):
+    """Balance in gait (issue 24), on Blender's pose: the walk turned 40 deg along its path
+    keeps its extrapolated centre of mass within 2 cm of the capture's own over each double
+    support; turned 25 deg in its facing alone (the path kept) its feet land where it faces
+    while the body goes on along the path, further out than the gait tolerance, and the
+    quality model counts those frames off balance."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    model = submodule(addon, "core.sampling").QualityModel(controller)
+    names = [b.name for b in obj.data.bones]
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    excess = {}
+    for case, turn, psi in (("along", 40.0, 0.0), ("facing", 0.0, 25.0)):
+        result, frames, out, src = bake(
+            bpy, obj, turn=np.radians(turn), orientation=np.radians(psi)
+        )
+        both = contact_frames(result, frames[0], len(frames)).all(axis=0)
+        got = gait_balance(addon, controller, out, names, fps, both)
+        own = gait_balance(addon, controller, src, names, fps, both)
+        runs = np.cumsum(np.diff(np.concatenate([[0], both.astype(int)])) > 0)[both]
+        excess[case] = max(got[runs == r].max() - own[runs == r].max() for r in set(runs))
+        q = model.evaluate(0.0, np.radians(turn), np.radians(psi))
+        excess[case + " frames"] = int(q.balance_frames)
+        bpy.data.actions.remove(result)
+    tolerance = model.settings.gait_balance_tolerance  # 5 cm for a 0.9 m leg, scaled
+    assert excess["along"] < 0.02 and excess["along frames"] == 0, excess
+    assert excess["facing"] > tolerance and excess["facing frames"] > 0, excess
 
 
 @pytest.mark.parametrize(

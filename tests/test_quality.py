@@ -316,3 +316,38 @@ def test_support_distance_of_known_polygons():
     total = balance.TRUNK[0] + balance.HEAD_NECK + 2 * balance.LEG_MASS
     total += 2 * (balance.HAND[0] + balance.FOREARM[0] + balance.UPPER_ARM[0])
     assert total == pytest.approx(1.0, abs=1e-9)
+
+
+def test_gait_balance_extrapolates_the_centre_and_limits_each_phase():
+    """Hof's extrapolated centre of mass: a body moving 1 m/s on a 9.81 m leg (omega0 = 1/s)
+    is judged 1 m ahead. Each double support (a run of rest frames, a run of gait frames) is
+    held to the capture's own worst there plus its kind's tolerance; a cycle's last double
+    support and its first are one (its end repeats its start)."""
+    balance, sampling = core("balance"), core("sampling")
+    got = balance.extrapolated_centre(np.array([0.0, 2.0]), np.array([1.0, -0.5]), 9.81)
+    np.testing.assert_allclose(got, [1.0, 1.5])
+    assert balance.extrapolated_centre(0.3, 2.0, 0.8) == pytest.approx(
+        0.3 + 2.0 / np.sqrt(9.81 / 0.8)
+    )
+    own = np.array([0.01, -0.02, -0.05, 0.0, 0.03, 0.02, 0.5, 0.04])
+    judged = np.array([1, 1, 1, 0, 1, 1, 0, 1], dtype=bool)
+    at_rest = np.array([1, 1, 0, 0, 0, 0, 0, 0], dtype=bool)
+    limits = sampling.balance_limits(own, judged, at_rest, False, 0.1, 1.0)
+    np.testing.assert_allclose(limits, [0.11, 0.11, 0.95, np.inf, 1.03, 1.03, np.inf, 1.04])
+    gait = np.array([1, 0, 0, 1, 1, 0, 0, 1], dtype=bool)
+    cyclic = sampling.balance_limits(own, gait, np.zeros(8, bool), True, 0.1, 1.0)
+    np.testing.assert_allclose(cyclic, [1.04, np.inf, np.inf, 1.03, 1.03, np.inf, np.inf, 1.04])
+
+
+def test_body_velocity_is_the_world_velocity_seen_from_the_body():
+    """A point fixed in a body frame that turns at 1 rad/s about a ground point moving 2 m/s
+    along x: its world velocity, turned into the body frame (finite differences, 1000 fps)."""
+    sampling = core("sampling")
+    fps, t = 1000.0, np.arange(5) / 1000.0
+    yaw = t[None] * 1.0
+    path = (2.0 * t)[None] + 0j
+    point = np.full((1, 5), 1j * 0.5)  # 0.5 m to the left of the ground point
+    v = sampling.body_velocity(point, np.zeros(5, complex), yaw, path, fps)
+    # world: 2 m/s along x plus the turn's 0.5 m/s backwards; seen from the turned body
+    expected = np.exp(-1j * yaw) * (2.0 + 1j * 1.0 * np.exp(1j * yaw) * 0.5j)
+    np.testing.assert_allclose(v, expected, atol=1e-3)  # one-sided differences at the ends
