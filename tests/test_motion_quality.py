@@ -383,18 +383,19 @@ def rest_balance(addon, controller, world, names, rest):
 
 def gait_balance(addon, controller, world, names, fps, frames):
     """(frames,) m: the same for the extrapolated centre of mass (Hof 2005: the centre plus its
-    world velocity, by differences of Blender's pose, over sqrt(g / leg length))."""
+    world velocity, by differences of Blender's pose, over sqrt(g / 0.9 m))."""
     balance = submodule(addon, "core.balance")
     centre, floor = pose_support(addon, controller, world, names)
     velocity = np.gradient(centre[:, :2], axis=0) * fps
-    ahead = centre[:, :2] + velocity / np.sqrt(9.81 / controller.analysis.leg_length)
+    leg = submodule(addon, "core.size").REFERENCE_LEG  # as the quality model takes it
+    ahead = centre[:, :2] + velocity / np.sqrt(9.81 / leg)
     return balance.support_distance(ahead[frames].T, floor[..., frames])
 
 
 def test_a_walk_turning_its_facing_off_its_path_leaves_its_feet_behind(addon, sample, bpy):
     """Balance in gait (issue 24), on Blender's pose: the walk turned 40 deg along its path
     keeps its extrapolated centre of mass within 2 cm of the capture's own over each double
-    support; turned 25 deg in its facing alone (the path kept) its feet land where it faces
+    support; turned 50 deg in its facing alone (the path kept) its feet land where it faces
     while the body goes on along the path, further out than the gait tolerance, and the
     quality model counts those frames off balance."""
     obj = sample("accad_walk.blend")
@@ -404,7 +405,7 @@ def test_a_walk_turning_its_facing_off_its_path_leaves_its_feet_behind(addon, sa
     names = [b.name for b in obj.data.bones]
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
     excess = {}
-    for case, turn, psi in (("along", 40.0, 0.0), ("facing", 0.0, 25.0)):
+    for case, turn, psi in (("along", 40.0, 0.0), ("facing", 0.0, 50.0)):
         result, frames, out, src = bake(
             bpy, obj, turn=np.radians(turn), orientation=np.radians(psi)
         )
@@ -416,7 +417,7 @@ def test_a_walk_turning_its_facing_off_its_path_leaves_its_feet_behind(addon, sa
         q = model.evaluate(0.0, np.radians(turn), np.radians(psi))
         excess[case + " frames"] = int(q.balance_frames)
         bpy.data.actions.remove(result)
-    tolerance = model.settings.gait_balance_tolerance  # 5 cm for a 0.9 m leg, scaled
+    tolerance = model.settings.gait_balance_tolerance  # 0.15 of a 0.9 m leg, scaled
     assert excess["along"] < 0.02 and excess["along frames"] == 0, excess
     assert excess["facing"] > tolerance and excess["facing frames"] > 0, excess
 

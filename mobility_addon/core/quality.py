@@ -114,18 +114,19 @@ class QualitySettings:
       both planted feet than the capture's own worst over that rest by more (issue 24: the stop
       step compressed by 81 % stood with it 14.9 cm outside; the capture keeps it 3-4 cm
       inside). Counted as ``balance_frames``.
-    - ``gait_balance_tolerance`` 5 cm (for a 0.9 m leg): the same in every other double support
-      (walking), for the extrapolated centre of mass (``balance.extrapolated_centre``, Hof et
-      al. 2005: the centre of mass plus its velocity over ``sqrt(g / leg)``), which is what
-      says whether the feet can still catch a moving body; the centre of mass itself passes
-      over a walk's double support (the ACCAD walk's is 1.4 cm outside it). The tolerance is
-      half a foot's breadth (Winter 2009, Figure 4.1: the foot 0.055 of the body height broad,
-      the leg from hip to ankle 0.491), the sole the support polygon through the feet's centre
-      lines leaves out. A walk turned along its path keeps its extrapolated centre within 1 cm
-      of the capture's (turn 45 deg); one turning its facing off its path (orientation) does
-      not: its feet step where it faces while its body goes on along the path, 7-10 cm further
-      out at 25 deg, 23-27 at 75 deg, so walks keep few orientations in dark blue. Counted in
-      ``balance_frames`` too.
+    - ``gait_balance_tolerance`` 13.5 cm (0.15 of a 0.9 m leg): the same in every other double
+      support (walking), for the extrapolated centre of mass (``balance.extrapolated_centre``,
+      Hof et al. 2005: the centre of mass plus its velocity over ``sqrt(g / 0.9 m)``), which is
+      what says whether the feet can still catch a moving body; the centre of mass itself
+      passes over a walk's double support (the ACCAD walk's is 1.4 cm outside it). Walking is
+      a controlled fall: the capture's own extrapolated centre runs 18-25 cm (0.22-0.30 of its
+      leg; ACCAD walk, CMU walk, ACCAD turns) outside its support in single stance, and its
+      next step catches it; a double support may be further out than the capture's own by
+      less than that. A walk turned along its path keeps within 1 cm of the capture's (turn 45
+      deg); one turning its facing off its path (orientation) does not: its feet step where it
+      faces while its body goes on along the path, 8-11 cm further out at 25 deg (kept), 16-23
+      at 50, 24-29 at 75 (beyond; the ACCAD walk's dark-blue steps).
+      Counted in ``balance_frames`` too.
 
     Collisions are judged against the capture's own clearance too: a capsule pair the capture
     itself overlaps (legs that pass close) collides only where a deformation brings it closer
@@ -167,7 +168,7 @@ class QualitySettings:
     heel_margin: float = np.radians(20.0)  # heel lift above the capture's highest
     crouch_margin: float = np.radians(25.0)  # stance knee bend beyond the capture's largest
     balance_tolerance: float = 0.02  # m for a 0.9 m leg beyond the capture's worst at rest
-    gait_balance_tolerance: float = 0.05  # m for a 0.9 m leg, the extrapolated centre in gait
+    gait_balance_tolerance: float = 0.135  # m for a 0.9 m leg (0.15 of it), the XCoM in gait
     rest_speed: float = 0.2  # m/s for a 0.9 m leg: slower double support is a rest
     collision_slack: float = 0.005  # m for a 0.9 m leg closer than a capture's own overlap
     lean: float = 0.0  # the lean into turns the measured deformations have (``lean``)

@@ -41,7 +41,7 @@ from .quality import (
     ik_errors,
     pair_clearances,
 )
-from .size import scaled
+from .size import REFERENCE_LEG, scaled
 
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
 
@@ -165,7 +165,6 @@ class QualityModel:
         ends = [run[i] for i, rest in at_rest if rest and both[i]]
         self.judged = both
         self.at_rest = both & ((speed < settings.rest_speed) | np.isin(run, ends))
-        self.leg_length = float(controller.analysis.leg_length)
         own_balance = self._balance(
             [(leg.knee, leg.ankle, leg.foot[:, :, None]) for leg in self.legs],
             np.zeros((1, self.frame_count)),
@@ -367,7 +366,9 @@ class QualityModel:
         floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
         centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
         velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps)
-        gait = extrapolated_centre(centre, velocity, self.leg_length)
+        # Hof's pendulum is the 0.9 m leg every threshold is given for: gravity scales with the
+        # rig as lengths do (size.py), so a rig at any scale is judged the same
+        gait = extrapolated_centre(centre, velocity, REFERENCE_LEG)
         point = np.where(self.at_rest, centre, gait)
         away = support_distance(np.stack([point.real, point.imag]), floor)
         return np.where(self.judged, away, -np.inf)
