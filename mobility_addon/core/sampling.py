@@ -369,9 +369,12 @@ class QualityModel:
         # Hof's pendulum is the 0.9 m leg every threshold is given for: gravity scales with the
         # rig as lengths do (size.py), so a rig at any scale is judged the same
         gait = extrapolated_centre(centre, velocity, REFERENCE_LEG)
-        point = np.where(self.at_rest, centre, gait)
-        away = support_distance(np.stack([point.real, point.imag]), floor)
-        return np.where(self.judged, away, -np.inf)
+        point = np.where(self.at_rest, centre, gait)[..., self.judged]  # the judged frames only
+        away = np.full(shape, -np.inf)
+        away[..., self.judged] = support_distance(
+            np.stack([point.real, point.imag]), floor[..., self.judged]
+        )
+        return away
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
