@@ -372,7 +372,7 @@ class QualityModel:
         point = np.where(self.at_rest, centre, gait)[..., self.judged]  # the judged frames only
         away = np.full(shape, -np.inf)
         away[..., self.judged] = support_distance(
-            np.stack([point.real, point.imag]), floor[..., self.judged]
+            np.stack([np.real(point), np.imag(point)]), floor[..., self.judged]
         )
         return away
 
