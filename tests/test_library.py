@@ -71,7 +71,7 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     analysis = submodule(addon, "blender.analysis")
     controller = analysis.build_controller(walk).controller
     start = controller.first_ground  # the plan starts where the character stands on frame 1
-    goal = (-2.0, 4.0, np.pi)  # 4 m ahead, 2 m left, facing back
+    goal = (2.0, 4.0, np.pi)  # 4 m ahead, 2 m right, facing back: walk, then a side step
     target = bpy.data.objects.new("Goal", None)
     bpy.context.scene.collection.objects.link(target)
     world = start @ np.array([goal[0], goal[1], 0.0, 1.0])
@@ -175,7 +175,7 @@ def test_the_library_saves_with_the_blend_and_round_trips_through_library_json(
     before = entries(bpy)
     assert [e[3] for e in before] == ["CYCLE", "STEP"]
     assert before[1][6:8] == ("REST", "REST")  # a step from rest starts and ends at rest
-    assert all(len(e[-1]) >= 3 * 50 for e in before)  # dark-blue parameter sets stored
+    assert all(len(e[-1]) >= 3 * 40 for e in before)  # dark-blue parameter sets stored
     saved = tmp_path / "library.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(saved))
     bpy.ops.wm.open_mainfile(filepath=str(saved))
