@@ -1,12 +1,13 @@
 """Benchmark the deformation + feet IK against Blender's own IK constraints, on one clip.
 
     .venv/bin/python scripts/bench_deform.py [--blend sample_blends/accad_walk.blend]
-        [--samples 4096] [--chunk 256] [--blender-samples 8] [--json OUT.json]
+        [--samples 4096] [--chunk 256] [--blender-samples 8] [--bake-only] [--json OUT.json]
 
-Measures, on the analysed cycle: one full deform + IK + bake (split into controller build, pose,
-bake); the batched cost per parameter sample of the full pose and of the legs-only route that
-coverage maps use; and Blender's route (root F-curves rewritten, IK constraints evaluated frame
-by frame) on a subset of the same samples.
+Measures, on the analysed cycle: one full deform + IK + bake, the first on the clip (the
+controller built) and a second one (the controller kept), each split into controller build,
+pose, bake (goal: a second one under 15 ms); the batched cost per parameter sample of the full
+pose and of the legs-only route that coverage maps use; and Blender's route (root F-curves
+rewritten, IK constraints evaluated frame by frame) on a subset of the same samples.
 """
 
 from __future__ import annotations
@@ -29,12 +30,13 @@ sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
-from mobility_addon.blender.analysis import build_controller  # noqa: E402
+from mobility_addon.blender.analysis import build_controller, forget_controllers  # noqa: E402
 from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
 DEG = np.pi / 180
 BAKE_SETTINGS = DeformSettings(stretch=0.2, turn=30 * DEG, orientation=-15 * DEG, fix_feet=True)
+GOAL_MS = 15.0  # a second Deform on the same clip (issue 29)
 REACHED = 1e-6  # m; below this shortfall our target is reachable, so Blender's IK must hit it
 
 
@@ -47,23 +49,40 @@ def median_seconds(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def bake_timings(obj, repeats: int) -> tuple[float, dict]:
-    """The median deform + IK + bake, and its split; the bake is timed as a deform from an
-    already built controller minus the pose alone, so the split follows deform_object as is."""
+def bake_timings(obj, repeats: int) -> dict:
+    """The median deform + IK + bake of a first Deform on the clip (the controller built, as
+    after an edit of the clip) and of a second one (the controller kept,
+    ``analysis.build_controller``), each split into controller build, pose and bake (the bake:
+    a deform from an already built controller minus the pose alone, so the split follows
+    deform_object as is)."""
     s = BAKE_SETTINGS
-    total = median_seconds(lambda: deform_object(obj, s), repeats)
-    split = {"build": [], "pose": [], "bake": []}
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        built = build_controller(obj)
-        t1 = time.perf_counter()
-        built.controller.pose(s.stretch, s.turn, s.orientation, fix_feet=s.fix_feet)
-        t2 = time.perf_counter()
-        deform_object(obj, s, built=built)
-        t3 = time.perf_counter()
-        for key, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2 - (t2 - t1))):
-            split[key].append(dt)
-    return total, {key: statistics.median(v) for key, v in split.items()}
+    out = {}
+    for label, cold in (("first", True), ("second", False)):
+        total, split = [], {"build": [], "pose": [], "bake": []}
+        for _ in range(repeats):
+            if cold:
+                forget_controllers()
+            else:
+                deform_object(obj, s)  # the controller kept for the one timed
+            t0 = time.perf_counter()
+            deform_object(obj, s)
+            total.append(time.perf_counter() - t0)
+            if cold:
+                forget_controllers()
+            t0 = time.perf_counter()
+            built = build_controller(obj)
+            t1 = time.perf_counter()
+            built.controller.pose(s.stretch, s.turn, s.orientation, fix_feet=s.fix_feet)
+            t2 = time.perf_counter()
+            deform_object(obj, s, built=built)
+            t3 = time.perf_counter()
+            for key, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2 - (t2 - t1))):
+                split[key].append(dt)
+        out[label] = {
+            "total_s": statistics.median(total),
+            **{key + "_s": statistics.median(v) for key, v in split.items()},
+        }
+    return out
 
 
 def sample_parameters(controller, count: int, seed: int) -> tuple[np.ndarray, ...]:
@@ -237,10 +256,13 @@ def run(args) -> dict:
     controller = build_controller(obj).controller
     params = sample_parameters(controller, args.samples, args.seed)
 
-    bake_s, split = bake_timings(obj, args.repeats)
-    full = batch_timings(full_pose_route, controller, params, args.chunk, args.repeats)
-    legs = batch_timings(legs_only_route, controller, params, args.chunk, args.repeats)
-    blender = blender_route(obj, controller, params, min(args.blender_samples, args.samples))
+    bakes = bake_timings(obj, args.repeats)
+    if args.bake_only:
+        full = legs = blender = None
+    else:
+        full = batch_timings(full_pose_route, controller, params, args.chunk, args.repeats)
+        legs = batch_timings(legs_only_route, controller, params, args.chunk, args.repeats)
+        blender = blender_route(obj, controller, params, min(args.blender_samples, args.samples))
     return {
         "machine": {
             "cpu_count": os.cpu_count(),
@@ -256,16 +278,21 @@ def run(args) -> dict:
             "bones": len(controller.clip.skeleton.names),
             "path_length_m": controller.path_length,
         },
-        "bake_s": bake_s,
-        "bake_split_s": split,
+        "bake": bakes,
         "samples": args.samples,
         "seed": args.seed,
         "full_pose": full,
         "legs_only": legs,
         "blender": blender,
-        "blender_per_sample_us": blender["per_sample_us"],
-        "ratio_full_pose": blender["per_sample_us"] / full["per_sample_us"],
-        "ratio_legs_only": blender["per_sample_us"] / legs["per_sample_us"],
+        **(
+            {
+                "blender_per_sample_us": blender["per_sample_us"],
+                "ratio_full_pose": blender["per_sample_us"] / full["per_sample_us"],
+                "ratio_legs_only": blender["per_sample_us"] / legs["per_sample_us"],
+            }
+            if blender
+            else {}
+        ),
     }
 
 
@@ -286,11 +313,21 @@ def print_table(r: dict) -> None:
             c["path_length_m"],
         )
     )
-    s = r["bake_split_s"]
-    print(
-        "\n1. deform + IK + bake, median: %.1f ms (build %.1f, pose %.1f, bake %.1f)"
-        % tuple(1000 * v for v in (r["bake_s"], s["build"], s["pose"], s["bake"]))
-    )
+    print("\n1. deform + IK + bake, median:")
+    for label, x in r["bake"].items():
+        ms = [1000 * x[k] for k in ("total_s", "build_s", "pose_s", "bake_s")]
+        print(
+            "   %-6s Deform on the clip: %5.1f ms (build %.1f, pose %.1f, bake %.1f)%s"
+            % (
+                label,
+                *ms,
+                ("; %s the %.0f ms goal" % ("under" if ms[0] < GOAL_MS else "OVER", GOAL_MS))
+                if label == "second"
+                else "",
+            )
+        )
+    if b is None:
+        return
     print(
         "\n2. %d samples, seed %d        total s   us/sample   us/frame   peak MB  chunk"
         % (r["samples"], r["seed"])
@@ -331,6 +368,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--blender-samples", type=int, default=8, help="samples through Blender's IK")
     p.add_argument("--repeats", type=int, default=5, help="runs per timing; the median is kept")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bake-only", action="store_true", help="time part 1 only")
     p.add_argument("--json", type=Path, help="write the results as JSON here")
     return p.parse_args(argv)
 

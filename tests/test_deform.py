@@ -243,3 +243,56 @@ def test_leg_ik_agrees_with_blenders_ik_constraint(addon, sample, bpy):
             checked += 1
         obj.pose.bones[shin].constraints.remove(ik)
     assert checked >= 8
+
+
+def test_a_second_deform_reuses_the_controller_until_the_clip_changes(addon, sample, bpy):
+    """The controller is kept by a digest of what the clip is read from: a second Deform on
+    the same clip only deforms and bakes; an edited key, marker or setting is read again."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    build = submodule(addon, "blender.analysis").build_controller
+    source = obj.animation_data.action
+    first = build(obj).controller
+    deform(bpy, turn=0.3)  # the result assigned and played: the clip read is the same
+    bpy.context.scene.frame_set(200)
+    assert build(obj).controller is first
+
+    start, end = source.frame_range  # the cycle's frames, after analysis
+    marker = next(m for m in source.pose_markers if start < m.frame < end - 1)
+    marker.frame += 1
+    moved = build(obj).controller
+    assert moved is not first and moved.contacts.intervals != first.contacts.intervals
+    marker.frame -= 1
+    assert build(obj).controller is first  # kept beside the other one
+
+    obj.mobility.contact_height = 0.2
+    assert build(obj).controller is not first
+    obj.mobility.contact_height = 0.0
+    assert build(obj).controller is first
+    assert_unchanged(source_snapshot(source), source)
+
+
+def test_an_edited_source_key_is_seen_by_the_next_deform(addon, sample, bpy):
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    first, last = (round(f) for f in source.frame_range)
+    frame = (first + last) // 2
+    hips = [b.name for b in obj.data.bones].index("Hips")
+    deform(bpy)  # zero parameters: the source's pose, through the controller
+    hips_before = evaluated_world(bpy, obj, [frame])[0, hips, :3, 3]
+
+    curve = (
+        source.layers[0]
+        .strips[0]
+        .channelbag(source.slots[0])
+        .fcurves.find('pose.bones["Hips"].location', index=1)
+    )
+    key = next(k for k in curve.keyframe_points if round(k.co.x) == frame)
+    key.co.y += 0.05  # the user drags one key of the source in the Graph Editor
+    curve.update()
+    result = deform(bpy)
+    baked = pose_of(bpy, obj, result, [frame])[0, hips, :3, 3]
+    edited = pose_of(bpy, obj, source, [frame])[0, hips, :3, 3]
+    assert np.linalg.norm(edited - hips_before) > 0.03  # the edit moves the hips
+    assert np.linalg.norm(baked - edited) < 1e-3  # and the new result has it

@@ -4,6 +4,7 @@ Analysis is stored on the armature and its action; deform, steps and maps only r
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -16,6 +17,7 @@ from ..core.controller import Controller
 from ..core.errors import MobilityError
 from ..core.phases import DEPARTING, LANDING, PHASE_LETTERS, SUPPORTING, TRANSITIONING
 from . import compat, controls, keys, markers, results, rig
+from .clipdigest import clip_digest
 
 log = logging.getLogger(__name__)
 
@@ -142,17 +144,40 @@ def analyze_armature(
     return SourceClip(result, action, slot, note, control_rig)
 
 
+# The controllers of the last few clips, by a digest of what each is read from
+# (``clipdigest``): a second Deform, Step to Target or map on the same clip, settings and bone
+# map only deforms. Only numpy data is kept, never Blender data (an undo frees that).
+_BUILT: OrderedDict[bytes, Controller] = OrderedDict()
+BUILT_KEPT = 8
+
+
 def build_controller(obj, kind: str = "", frames: tuple[int, int] | None = None) -> BuiltController:
     """The controller of the armature's source clip, read without changing anything: the one
-    analysed, or the `kind` over `frames` (scene frames; a library entry's)."""
+    analysed, or the `kind` over `frames` (scene frames; a library entry's). Kept by a digest
+    of the clip's keys, markers, rig and settings, and read again when any of them changes."""
+    rig.require_armature(obj)
+    action, slot, _ = source_action(obj)
+    settings = settings_of(obj) if frames is None else replace(settings_of(obj), controller=kind)
+    described = (settings, sorted(obj.mobility.bone_map.as_dict().items()), kind, frames)
+    key = clip_digest(obj, action, slot, keys.unkeyed_values(obj, action), described)
+    if key in _BUILT:
+        _BUILT.move_to_end(key)
+        return BuiltController(_BUILT[key], action, slot, obj)
     if frames is None:
         source = analyze_armature(obj, stored_cycle=True)
     else:
-        settings = replace(settings_of(obj), controller=kind)
         source = analyze_armature(obj, settings, cycle_frames=frames)
-    return BuiltController(
-        Controller(source.analysis), source.action, source.slot, obj, source.controls
-    )
+    controller = Controller(source.analysis)
+    if source.controls is None:  # a control rig's read is kept by ``controls`` itself
+        _BUILT[key] = controller
+        while len(_BUILT) > BUILT_KEPT:
+            _BUILT.popitem(last=False)
+    return BuiltController(controller, source.action, source.slot, obj, source.controls)
+
+
+def forget_controllers() -> None:
+    """Drop the kept controllers (a benchmark's cold start)."""
+    _BUILT.clear()
 
 
 def analyze_object(

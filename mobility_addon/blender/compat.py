@@ -92,3 +92,16 @@ def new_fcurve(bag, data_path: str, index: int, group: str = ""):
     if group:
         fc.group = bag.groups.get(group) or bag.groups.new(group)
     return fc
+
+
+def copied_fcurve(bag, src):
+    """A copy of `src` in the channel bag, made by Blender (keys, handles, modifiers and
+    settings), in a group of the source's group name; None where Blender has no such copy
+    (4.5)."""
+    curves = bag.fcurves
+    if not hasattr(curves, "new_from_fcurve"):
+        return None
+    fc = curves.new_from_fcurve(src)
+    if src.group is not None:
+        fc.group = bag.groups.get(src.group.name) or bag.groups.new(src.group.name)
+    return fc

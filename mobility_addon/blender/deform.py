@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -126,11 +127,18 @@ def deform_object(
     return result
 
 
+# The quality models of the controllers kept (``analysis.build_controller``), by settings:
+# building one costs as much as judging a deformation with it
+_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def _judged(controller: Controller, settings: DeformSettings) -> dict:
     """The coverage maps' counts of this deformation (``sampling.QualityModel``)."""
-    model = QualityModel(
-        controller, QualitySettings(lean=settings.lean, pivot_feet=settings.pivot_feet)
-    )
+    quality = QualitySettings(lean=settings.lean, pivot_feet=settings.pivot_feet)
+    models = _MODELS.setdefault(controller, {})
+    if quality not in models:
+        models[quality] = QualityModel(controller, quality)
+    model = models[quality]
     got = model.evaluate(settings.stretch, settings.turn, settings.orientation)
     return {name: value.item() for name, value in got.as_arrays().items()}
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..core.rotations import decompose, matrix_to_channels
 from . import compat, markers, rig
+from .clipdigest import auto_handle_mask
 from .results import SOURCE_SLOT, prepare_result_action, results_of
 
 # Custom property: "path|index" -> the value a channel the source leaves unkeyed held before
@@ -56,20 +57,54 @@ def _unkeyed_now(obj, bone_names, source_keyed: set) -> dict:
 
 
 def copy_fcurve(src, bag, frame_map=None):
-    """Copy an F-curve into a channel bag in bulk; `frame_map` retimes key frames (and handles)."""
+    """Copy an F-curve into a channel bag; `frame_map` retimes key frames (and handles)."""
+    dst = compat.copied_fcurve(bag, src) or _copied_in_bulk(src, bag)
+    if frame_map is not None:
+        _retime_keys(dst, frame_map)
+    return dst
+
+
+def _retime_keys(fc, frame_map) -> None:
+    """Key frames (and the handles a user placed) moved by `frame_map`; nothing written when
+    it leaves them where they are."""
+    points = fc.keyframe_points
+    n = len(points)
+    co = np.empty(2 * n, dtype=np.float32)
+    points.foreach_get("co", co)
+    frames = np.asarray(frame_map(co[0::2]), dtype=np.float32)
+    if np.array_equal(frames, co[0::2]):
+        return
+    types = np.empty(2 * n, dtype=np.int32)
+    points.foreach_get("handle_left_type", types[:n])
+    points.foreach_get("handle_right_type", types[n:])
+    props = ("co",) if auto_handle_mask()[types].all() else tuple(_KEY_ARRAYS)
+    for prop in props:
+        buf = co if prop == "co" else np.empty(2 * n, dtype=np.float32)
+        if prop != "co":
+            points.foreach_get(prop, buf)
+        buf[0::2] = frames if prop == "co" else frame_map(buf[0::2])
+        points.foreach_set(prop, buf)
+    fc.update()  # sorts the keys and computes the automatic handles
+
+
+def _copied_in_bulk(src, bag):
+    """Copy an F-curve key arrays by key arrays (Blender 4.5 has no copy of its own)."""
     dst = compat.new_fcurve(
         bag, src.data_path, src.array_index, src.group.name if src.group else ""
     )
     n = len(src.keyframe_points)
     dst.keyframe_points.add(n)
-    for prop, width in _KEY_ARRAYS.items():
-        buf = np.empty(n * width, dtype=np.float32)
-        src.keyframe_points.foreach_get(prop, buf)
-        if frame_map is not None:
-            buf[0::2] = frame_map(buf[0::2])
-        dst.keyframe_points.foreach_set(prop, buf)
+    automatic = True  # every handle one that update() computes from the keys
     for prop in _KEY_ENUMS:
         buf = np.empty(n, dtype=np.int32)
+        src.keyframe_points.foreach_get(prop, buf)
+        dst.keyframe_points.foreach_set(prop, buf)
+        if prop.startswith("handle"):
+            automatic &= bool(auto_handle_mask()[buf].all())
+    for prop, width in _KEY_ARRAYS.items():
+        if automatic and prop != "co":
+            continue  # reading and writing handles is the slow path
+        buf = np.empty(n * width, dtype=np.float32)
         src.keyframe_points.foreach_get(prop, buf)
         dst.keyframe_points.foreach_set(prop, buf)
     for prop in _KEY_FLOATS:
@@ -77,7 +112,8 @@ def copy_fcurve(src, bag, frame_map=None):
         src.keyframe_points.foreach_get(prop, buf)
         dst.keyframe_points.foreach_set(prop, buf)
     dst.extrapolation = src.extrapolation
-    dst.update()
+    dst.auto_smoothing = src.auto_smoothing
+    dst.update()  # sorts the keys and computes the automatic handles
     return dst
 
 

@@ -14,7 +14,7 @@ from . import compat
 
 _BONE_PATH = re.compile(r'^pose\.bones\["(.+)"\]\.(\w+)$')
 _ROTATION_PROP = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
-_OBJECT_PROPS = (
+OBJECT_PROPS = (
     "location",
     "rotation_euler",
     "rotation_quaternion",
@@ -165,7 +165,7 @@ def read_clip(obj, action, slot, frames: np.ndarray | None = None, unkeyed=None)
                 channels[prop][:, bone, fc.array_index] = _sample(fc, frames)
             elif prop == rotation_property(sk.rotation_modes[bone]):
                 rotation[:, bone, fc.array_index] = _sample(fc, frames)
-        elif fc.data_path in _OBJECT_PROPS:
+        elif fc.data_path in OBJECT_PROPS:
             object_channels[(fc.data_path, fc.array_index)] = _sample(fc, frames)
 
     return Clip(
@@ -188,7 +188,7 @@ def _current(owner, prop: str, data_path: str, unkeyed: dict) -> list:
 def object_matrices(obj, channels: dict, n: int, unkeyed=None) -> np.ndarray:
     """The object's world matrix per frame: constant, or composed from its animated channels
     (and the `unkeyed` values of the others)."""
-    unkeyed = {k: v for k, v in (unkeyed or {}).items() if k[0] in _OBJECT_PROPS}
+    unkeyed = {k: v for k, v in (unkeyed or {}).items() if k[0] in OBJECT_PROPS}
     if not channels and not unkeyed:
         return np.broadcast_to(np.array(obj.matrix_world, dtype=float), (n, 4, 4)).copy()
     if (

@@ -241,18 +241,41 @@ class Controller:
         """Local channels (location, rotation in the bone's mode, scale) of world matrices
         (T, B, 4, 4): bone index -> {'location': (T, 3), 'rotation': (T, 4), 'scale': (T, 3)}."""
         sk = self.clip.skeleton
-        offsets = rest_offsets(sk)
-        out = {}
-        for b in bones:
-            p = int(sk.parents[b])
-            parent = world[:, p] if p >= 0 else object_matrix
-            basis = np.linalg.inv(offsets[b]) @ np.linalg.inv(parent) @ world[:, b]
-            location, rotation, scale = decompose(basis)
-            out[b] = {
-                "location": location,
+        if not bones:
+            return {}
+        parents = sk.parents[bones]
+        parent = np.where(
+            (parents >= 0)[:, None, None],
+            world[:, np.maximum(parents, 0)],
+            object_matrix[:, None],
+        )
+        offsets = rest_offsets(sk)[bones]
+        # all the bones at once: (T, k, 4, 4)
+        basis = affine_inverse(parent @ offsets) @ world[:, bones]
+        location, rotation, scale = decompose(basis)
+        return {
+            b: {
+                "location": location[:, k],
                 "rotation": matrix_to_channels(
-                    rotation, sk.rotation_modes[b], self.clip.rotation[0, b]
+                    rotation[:, k], sk.rotation_modes[b], self.clip.rotation[0, b]
                 ),
-                "scale": scale,
+                "scale": scale[:, k],
             }
-        return out
+            for k, b in enumerate(bones)
+        }
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear): the
+    3 x 3 part by its adjugate. A stack of a cycle's frames in a few numpy calls, where
+    ``np.linalg.inv`` calls LAPACK per matrix (and waits on BLAS threads on a busy machine)."""
+    a = m[..., :3, :3]
+    cols = [a[..., :, k] for k in range(3)]
+    rows = np.stack([np.cross(cols[1], cols[2]), np.cross(cols[2], cols[0])], axis=-2)
+    rows = np.concatenate([rows, np.cross(cols[0], cols[1])[..., None, :]], axis=-2)
+    det = np.einsum("...i,...i->...", cols[0], rows[..., 0, :])
+    out = np.zeros(m.shape)
+    out[..., :3, :3] = rows / det[..., None, None]
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out

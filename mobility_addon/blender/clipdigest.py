@@ -1,0 +1,179 @@
+"""Digests of what an armature's clip is read from: its source action's keys, markers and frame
+range, the rig's rest, current pose and object placement, the scene's frame rate. Equal digests
+read the same clip, so what is built from it (a controller) can be kept and used again."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+
+import bpy
+import numpy as np
+
+from . import compat, rig
+
+# key handles that follow from the keys' own positions (recalculated by Blender): reading the
+# handles themselves is five times slower than the keys, so they are read only when another
+# type holds them where the user put them
+_AUTO_HANDLES = frozenset(("AUTO", "AUTO_CLAMPED", "VECTOR"))
+# interpolations whose shape needs no easing or elastic settings
+_PLAIN = frozenset(("CONSTANT", "LINEAR", "BEZIER"))
+
+
+def _enum_mask(prop: str, chosen) -> np.ndarray:
+    """A lookup by a key enum's value: True for the identifiers in `chosen`."""
+    items = bpy.types.Keyframe.bl_rna.properties[prop].enum_items
+    mask = np.zeros(max(item.value for item in items) + 1, dtype=bool)
+    mask[[item.value for item in items if item.identifier in chosen]] = True
+    return mask
+
+
+@functools.cache
+def auto_handle_mask() -> np.ndarray:
+    """By handle type value: True where ``FCurve.update`` computes the handles from the keys."""
+    return _enum_mask("handle_left_type", _AUTO_HANDLES)
+
+
+def _keys(points, prop: str, width: int, dtype) -> np.ndarray:
+    buf = np.empty(width * len(points), dtype=dtype)
+    points.foreach_get(prop, buf)
+    return buf
+
+
+def _update_fcurve(h, fc, masks: dict) -> None:
+    """The F-curve's channel, settings, modifiers and keys (see ``_AUTO_HANDLES``)."""
+    h.update(repr((fc.data_path, fc.array_index, fc.extrapolation, fc.auto_smoothing)).encode())
+    for m in fc.modifiers:
+        h.update(repr(_rna_values(m)).encode())
+    points = fc.keyframe_points
+    h.update(_keys(points, "co", 2, np.float32).tobytes())
+    interpolation = _keys(points, "interpolation", 1, np.int32)
+    h.update(interpolation.tobytes())
+    if masks["bezier"][interpolation].any():
+        types = _keys(points, "handle_left_type", 1, np.int32)
+        types = np.concatenate([types, _keys(points, "handle_right_type", 1, np.int32)])
+        h.update(types.tobytes())
+        if not masks["auto"][types].all():
+            for prop in ("handle_left", "handle_right"):
+                h.update(_keys(points, prop, 2, np.float32).tobytes())
+    if not masks["plain"][interpolation].all():
+        h.update(_keys(points, "easing", 1, np.int32).tobytes())
+        for prop in ("back", "amplitude", "period"):
+            h.update(_keys(points, prop, 1, np.float32).tobytes())
+
+
+def _rna_values(struct) -> tuple:
+    """The plain (number, text, enum, vector) properties of an RNA struct: an F-curve
+    modifier's settings."""
+    out = []
+    for prop in struct.bl_rna.properties:
+        if prop.identifier == "rna_type" or prop.type in {"POINTER", "COLLECTION"}:
+            continue
+        value = getattr(struct, prop.identifier)
+        out.append((prop.identifier, tuple(value) if hasattr(value, "__len__") else value))
+    return tuple(out)
+
+
+def _unkeyed_channels(owner, base: str, keyed: set, unkeyed: dict) -> list:
+    """The values of `owner`'s transform channels the source leaves unkeyed, as the clip reads
+    them (``rig.read_clip``): what an earlier result recorded, else the current value."""
+    out = []
+    for prop in ("location", rig.rotation_property(owner.rotation_mode), "scale"):
+        for k, value in enumerate(getattr(owner, prop)):
+            if (base + prop, k) not in keyed:
+                out.append(unkeyed.get((base + prop, k), value))
+    return out
+
+
+def _update_rig(h, obj, keyed: set, unkeyed: dict) -> None:
+    """The rest skeleton, the channels the source leaves unkeyed, the constraints and drivers
+    (what makes a control rig), and the object's placement, as the clip reads them."""
+    bones = obj.data.bones
+    rest = np.empty(16 * len(bones), dtype=np.float32)
+    bones.foreach_get("matrix_local", rest)
+    h.update(rest.tobytes())
+    h.update(
+        repr(
+            [
+                (b.name, b.parent.name if b.parent else "", b.use_connect, b.length)
+                + (b.inherit_scale, b.use_inherit_rotation, b.use_local_location)
+                for b in bones
+            ]
+        ).encode()
+    )
+    pose = [
+        (
+            pb.rotation_mode,
+            [(c.type, c.enabled, c.influence) for c in pb.constraints],
+            _unkeyed_channels(
+                pb, 'pose.bones["%s"].' % bpy.utils.escape_identifier(pb.name), keyed, unkeyed
+            ),
+        )
+        for pb in obj.pose.bones
+    ]
+    ad = obj.animation_data
+    drivers = [(d.data_path, d.array_index) for d in ad.drivers] if ad else []
+    h.update(repr((pose, drivers)).encode())
+    animated = any(path in rig.OBJECT_PROPS for path, _ in keyed) or any(
+        path in rig.OBJECT_PROPS for path, _ in unkeyed
+    )
+    if not animated:  # the object stays where it is (``rig.object_matrices``)
+        h.update(np.array(obj.matrix_world, dtype=float).tobytes())
+        return
+    placement = [obj.rotation_mode, len(obj.constraints)]
+    placement.append(_unkeyed_channels(obj, "", keyed, unkeyed))
+    for prop in ("delta_location", "delta_rotation_euler", "delta_rotation_quaternion"):
+        placement.append(tuple(getattr(obj, prop)))
+    placement.append(tuple(obj.delta_scale))
+    if obj.parent is not None:
+        placement.append(tuple(map(tuple, obj.parent.matrix_world)))
+        placement.append(tuple(map(tuple, obj.matrix_parent_inverse)))
+    h.update(repr(placement).encode())
+
+
+def clip_digest(obj, action, slot, unkeyed: dict, described=()) -> bytes:
+    """A digest of everything the armature's clip is read from when `action` (its `slot`)
+    plays: a changed key, marker, frame range, rest bone, unkeyed channel, placement or frame
+    rate is another digest. `unkeyed`: what earlier results recorded of the channels the
+    source leaves unkeyed (``keys.unkeyed_values``). `described`: what else the caller's
+    result depends on (settings, the bone map), by its repr."""
+    h = hashlib.sha256()
+    masks = {
+        "bezier": _enum_mask("interpolation", {"BEZIER"}),
+        "plain": _enum_mask("interpolation", _PLAIN),
+        "auto": auto_handle_mask(),
+    }
+    scene = bpy.context.scene
+    h.update(
+        repr(
+            (
+                obj.name,
+                action.name,
+                action.library.filepath if action.library else "",
+                slot.identifier if slot is not None else "",
+                scene.render.fps,
+                scene.render.fps_base,
+                [(m.name, m.frame) for m in action.pose_markers],
+                action.use_frame_range,
+                tuple(action.frame_range),
+                {k: _plain(v) for k, v in action.items()},
+                described,
+            )
+        ).encode()
+    )
+    curves = compat.fcurves(action, slot)
+    for fc in curves:
+        _update_fcurve(h, fc, masks)
+    _update_rig(h, obj, {(fc.data_path, fc.array_index) for fc in curves}, unkeyed)
+    return h.digest()
+
+
+def _plain(value):
+    """A custom property's value as plain Python (ID properties print as their address)."""
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    if hasattr(value, "to_list"):
+        return value.to_list()
+    if isinstance(value, bpy.types.ID):
+        return value.name
+    return value
