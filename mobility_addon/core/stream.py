@@ -158,6 +158,9 @@ class CyclePlan:
     rates: tuple[float, float]  # the captured hips' worst travel turn (rad) and speed change
     # (m per frame, per frame) from one frame to the next (``travel_rates``)
     riders: tuple = (np.zeros(0, dtype=int),) * 2  # ``legs.leg_riders``: carried by the legs
+    # both feet's timing laid side by side, for one IK call over both legs (None when the legs
+    # have different bone counts: one call each)
+    paired_timing: FootTiming | None = None
 
     @classmethod
     def of(cls, controller: Controller, settings: ChainSettings) -> CyclePlan:
@@ -206,6 +209,9 @@ class CyclePlan:
             slow=slow,
             rates=travel_rates(c.world[:, hips, :2, 3], slow),
             riders=c.riders,
+            paired_timing=FootTiming.side_by_side([c.timing[ch.side] for ch in c.chains])
+            if len({len(ch.bones) for ch in c.chains}) == 1
+            else None,
         )
 
     @property
@@ -409,6 +415,8 @@ class StreamState:
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
     legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}, body D)
+    carried_legs: tuple | None = None  # (cycle, [the legs' carried bones (N, k, 4, 4)], those
+    # side by side (2N, k, 4, 4) or None): what every solve of a cycle starts from
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
     nudge: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) this cycle's
@@ -692,9 +700,7 @@ class StreamingController:
         deltas[:, :2, 3] += st.nudge  # a join's travel eased (``eased_track``)
         n = p.frame_count
         frames = np.arange(n)
-        bodies = p.world.copy()
-        if st.cycle > 0:
-            bodies[: len(st.eased)] = st.eased[:n]
+        carried, paired = self._carried_legs()
         feet = []  # (plants, balls, weight) per chain
         predicted: dict = {}  # next-cycle contact -> its predicted D
         for chain in p.chains:
@@ -725,23 +731,19 @@ class StreamingController:
                 plants[~known] = deltas[~known]
             feet.append((plants, p.balls[chain.side], np.where(known, foot.weight, 0.0)))
         carrier = self._banked(deltas, feet) if p.lean else deltas
+        to_body = similarity_inverse(carrier)
         legs = [  # (chain, carried bones, plant in each frame's body frame, weight)
-            (
-                chain,
-                bodies[:, list(chain.bones)],
-                similarity_inverse(carrier) @ plants @ p.feet_world[chain.side],
-                weight,
-            )
-            for chain, (plants, _, weight) in zip(p.chains, feet)
+            (chain, bones, to_body @ plants @ p.feet_world[chain.side], weight)
+            for chain, bones, (plants, _, weight) in zip(p.chains, carried, feet)
         ]
-        if len({len(chain.bones) for chain, *_ in legs}) == 1:
+        if paired is not None:
             # both legs in one call, their frames one after the other
             solved = solve_leg(
                 legs[0][0],
-                np.concatenate([carried for _, carried, _, _ in legs]),
+                paired,
                 np.concatenate([plant for _, _, plant, _ in legs]),
                 np.concatenate([weight for *_, weight in legs]),
-                FootTiming.side_by_side([p.timing[chain.side] for chain, *_ in legs]),
+                p.paired_timing,
             )
             world = solved.world
             assert world is not None  # solved on the chain's bones, it has them
@@ -760,6 +762,21 @@ class StreamingController:
         }
         st.legs = (key, out, carrier)
         return out, carrier
+
+    def _carried_legs(self) -> tuple[list, np.ndarray | None]:
+        """The legs' bones as this cycle carries them (its first frames eased from the last
+        cycle's end), and both side by side for one IK call: the same for every solve of the
+        cycle, so made once."""
+        p, st = self.plan, self.state
+        if st.carried_legs is None or st.carried_legs[0] != st.cycle:
+            bodies = p.world
+            if st.cycle > 0:
+                bodies = p.world.copy()
+                bodies[: len(st.eased)] = st.eased[: p.frame_count]
+            legs = [bodies[:, list(chain.bones)] for chain in p.chains]
+            paired = np.concatenate(legs) if p.paired_timing is not None else None
+            st.carried_legs = (st.cycle, legs, paired)
+        return st.carried_legs[1], st.carried_legs[2]
 
     def _banked(self, deltas: np.ndarray, feet: list) -> np.ndarray:
         """This cycle's deltas banked into the turn (``lean``), the cycle before as it was
