@@ -377,6 +377,26 @@ def skeleton_of(obj) -> dict:
     return {k: list(v) for k, v in asdict(library.skeleton_of(obj)).items()}
 
 
+class Stages:
+    """Wall and CPU seconds (every thread of the worker) of a clip's stages, summed by name
+    into the record's ``timings_s`` and ``cpu_s``; `part_of` also counts a stage in a sum
+    (load, analysis, maps: the stages the report shows)."""
+
+    def __init__(self, record: dict):
+        self.wall, self.cpu = record["timings_s"], record.setdefault("cpu_s", {})
+
+    @contextlib.contextmanager
+    def __call__(self, name: str, part_of: str = ""):
+        wall, cpu = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            spent = time.perf_counter() - wall, time.process_time() - cpu
+            for key in {name, part_of or name}:
+                for times, dt in zip((self.wall, self.cpu), spent):
+                    times[key] = times.get(key, 0.0) + dt
+
+
 def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None:
     """Everything a clip's folder holds; fills `record` as it goes. Every controller the clip
     holds gets its maps in a subfolder named by its kind, the clip's own choice first (the one
@@ -385,16 +405,15 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
 
     from mobility_addon.blender import analysis
 
-    times = record["timings_s"]
-    t = time.perf_counter()
-    obj = load_clip(clip)
-    record["action"] = analysis.source_action(obj)[0].name  # the action analysed, by name
-    times["load"] = time.perf_counter() - t
-    t = time.perf_counter()
-    result = analysis.analyze_object(obj)
-    data = result.to_dict()
-    write_json(folder / RESULT, data)
-    times["analysis"] = time.perf_counter() - t
+    stage = Stages(record)
+    with stage("load"):
+        obj = load_clip(clip)
+        record["action"] = analysis.source_action(obj)[0].name  # the action analysed, by name
+    with stage("analysis"):
+        result = analysis.analyze_object(obj)
+        data = result.to_dict()
+    with stage("writing", "analysis"):
+        write_json(folder / RESULT, data)
     chosen = result.cycle
     record.update(
         kind=chosen.kind,
@@ -406,24 +425,25 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
         skeleton=skeleton_of(obj),
         controllers=[],
     )
-    t = time.perf_counter()
-    record["controllers"].append(controller_maps(obj, result, settings, folder))
+    record["controllers"].append(controller_maps(obj, result, settings, folder, stage))
     if settings["save_blends"]:
-        bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
+        with stage("writing", "maps"):
+            bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
     for other in result.controllers:
         if other.kind != chosen.kind:
             obj.mobility.controller = other.kind
-            found = analysis.analyze_object(obj)
-            record["controllers"].append(controller_maps(obj, found, settings, folder))
-    times["maps"] = time.perf_counter() - t
+            with stage("analysis", "maps"):
+                found = analysis.analyze_object(obj)
+            record["controllers"].append(controller_maps(obj, found, settings, folder, stage))
     record["status"] = "ok"
 
 
-def controller_maps(obj, result, settings: dict, folder: Path) -> dict:
-    """The maps of the controller the armature's analysis `result` built, in a subfolder."""
+def controller_maps(obj, result, settings: dict, folder: Path, stage: Stages) -> dict:
+    """The maps of the controller the armature's analysis `result` built, in a subfolder;
+    placed in the scene only when the clip's .blend is saved."""
     import bpy
 
-    from mobility_addon.blender import coverage
+    from mobility_addon.blender import analysis, coverage
     from mobility_addon.core import library
     from mobility_addon.core.grid import MapRequest
 
@@ -435,13 +455,18 @@ def controller_maps(obj, result, settings: dict, folder: Path) -> dict:
         "ends": list(library.support_ends(c.kind, result.contacts, c.start, c.end)),
         "maps": {},
     }
+    with stage("controller", "maps"):
+        controller = analysis.build_controller(obj).controller
     for kind in settings["maps"]:
-        _, cmap, paths = coverage.coverage_map(
-            obj, bpy.context.scene, kind.upper(), folder / sub, MapRequest(cell=settings["cell"])
-        )
-        library.save_parameters(
-            folder / sub / ("%s_valid.npz" % kind), library.valid_parameters(cmap)
-        )
+        with stage("map_" + kind, "maps"):
+            cmap = coverage.compute_map(controller, kind.upper(), MapRequest(cell=settings["cell"]))
+            valid = library.valid_parameters(cmap)
+        with stage("writing", "maps"):
+            paths = coverage.save_map(controller, cmap, folder / sub)
+            library.save_parameters(folder / sub / ("%s_valid.npz" % kind), valid)
+        if settings["save_blends"]:
+            with stage("scene", "maps"):
+                coverage.place_map(bpy.context.scene, controller, cmap, kind.upper())
         entry["maps"][kind] = {
             "files": {ext: "%s/%s" % (sub, p.name) for ext, p in paths.items()},
             "valid_parameters": "%s/%s_valid.npz" % (sub, kind),
@@ -472,7 +497,7 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
     staging = out / ("%s.partial-%d" % (clip["id"], os.getpid()))
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         analyse_clip(clip, manifest["settings"], staging, record)
     except MobilityError as exc:
@@ -483,6 +508,7 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
         record["message"] = "%s: %s" % (type(exc).__name__, one_line(exc))
         traceback.print_exc()
     record["timings_s"]["total"] = time.perf_counter() - start
+    record.setdefault("cpu_s", {})["total"] = time.process_time() - cpu
     write_json(staging / DONE, record)
     publish(staging, out / clip["id"])
     return record

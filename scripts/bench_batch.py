@@ -5,7 +5,10 @@
 Each run starts from an empty results folder. Reports per run the total time (workers' start-up
 included), the mean time per clip (a worker's own timing: load, analysis, map), and each
 worker's start-up (Blender as a module imported, factory settings, the add-on registered), then
-the speed-up of every run over the first.
+the speed-up of every run over the first; then what a clip costs: the workers' CPU seconds
+(user + sys, start-up included) over the clips, and per stage the mean CPU and wall seconds a
+clip (every thread of the worker counted: ``batch.Stages``). The goal: under 1.5 CPU-s a clip
+with --jobs 2.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -22,28 +26,49 @@ from pathlib import Path
 import batch
 
 ROOT = Path(__file__).resolve().parent.parent
+GOAL_CPU_S = 1.5  # a clip's CPU with --jobs 2 (issue 29)
 
 
 def run(folder: Path, jobs: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         out = Path(tmp)
-        start = time.perf_counter()
+        start, before = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         manifest = batch.make_manifest(
             folder, out, {"maps": ["planar"], "cell": 0.0, "save_blends": False}
         )
         result = batch.run_clips(out, jobs=jobs, echo=lambda line: None)
         total = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, ended and waited for
     records = result["records"]
     failed = [r["clip"] for r in records if r["status"] != "ok"]
     if failed:
         raise SystemExit("clips did not pass: %s" % ", ".join(failed))
+    stages = sorted({name for r in records for name in r["cpu_s"]}, key=_stage_order)
     return {
         "jobs": jobs,
         "clips": len(manifest["clips"]),
         "total_s": total,
         "per_clip_s": statistics.mean(r["timings_s"]["total"] for r in records),
         "startup_s": result["startup_s"],
+        "workers_cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+        "stages": {
+            name: {
+                "cpu_s": sum(r["cpu_s"].get(name, 0.0) for r in records) / len(records),
+                "wall_s": sum(r["timings_s"].get(name, 0.0) for r in records) / len(records),
+            }
+            for name in stages
+        },
     }
+
+
+STAGES = ("load", "analysis", "maps", "controller", "writing", "scene", "total")
+
+
+def _stage_order(name: str) -> tuple:
+    """The sums first (load, analysis, maps), then their parts, the total last."""
+    if name.startswith("map_"):
+        return (STAGES.index("controller") + 0.5, name)
+    return (STAGES.index(name) if name in STAGES else len(STAGES) - 1, name)
 
 
 def main() -> None:
@@ -67,6 +92,21 @@ def main() -> None:
                 runs[0]["total_s"] / r["total_s"],
             )
         )
+    for r in runs:
+        per_clip = r["workers_cpu_s"] / r["clips"]
+        print(
+            "--jobs %d: %.2f CPU-s a clip (workers' user + sys %.1f s, start-up included); %s"
+            % (
+                r["jobs"],
+                per_clip,
+                r["workers_cpu_s"],
+                "under the %.1f CPU-s goal" % GOAL_CPU_S
+                if per_clip < GOAL_CPU_S
+                else "OVER the %.1f CPU-s goal" % GOAL_CPU_S,
+            )
+        )
+        for name, x in r["stages"].items():
+            print("   %-14s %6.3f CPU-s, %6.3f s wall a clip" % (name, x["cpu_s"], x["wall_s"]))
     if args.json:
         args.json.write_text(json.dumps(runs, indent=1))
 
