@@ -287,6 +287,7 @@ def new_record(clip: dict, manifest: dict) -> dict:
         "status": "failed",
         "message": "",
         "timings_s": {},
+        "cpu_s": {},
     }
 
 
@@ -383,7 +384,7 @@ class Stages:
     (load, analysis, maps: the stages the report shows)."""
 
     def __init__(self, record: dict):
-        self.wall, self.cpu = record["timings_s"], record.setdefault("cpu_s", {})
+        self.wall, self.cpu = record["timings_s"], record["cpu_s"]
 
     @contextlib.contextmanager
     def __call__(self, name: str, part_of: str = ""):
@@ -508,7 +509,7 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
         record["message"] = "%s: %s" % (type(exc).__name__, one_line(exc))
         traceback.print_exc()
     record["timings_s"]["total"] = time.perf_counter() - start
-    record.setdefault("cpu_s", {})["total"] = time.process_time() - cpu
+    record["cpu_s"]["total"] = time.process_time() - cpu
     write_json(staging / DONE, record)
     publish(staging, out / clip["id"])
     return record

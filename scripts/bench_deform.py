@@ -58,15 +58,16 @@ def bake_timings(obj, repeats: int) -> dict:
     s = BAKE_SETTINGS
     out = {}
     for label, cold in (("first", True), ("second", False)):
-        total, split = [], {"build": [], "pose": [], "bake": []}
+        total, cpu, split = [], [], {"build": [], "pose": [], "bake": []}
         for _ in range(repeats):
             if cold:
                 forget_controllers()
             else:
                 deform_object(obj, s)  # the controller kept for the one timed
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             deform_object(obj, s)
             total.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
             if cold:
                 forget_controllers()
             t0 = time.perf_counter()
@@ -80,6 +81,7 @@ def bake_timings(obj, repeats: int) -> dict:
                 split[key].append(dt)
         out[label] = {
             "total_s": statistics.median(total),
+            "cpu_s": statistics.median(cpu),  # this thread's: what a busy machine leaves out
             **{key + "_s": statistics.median(v) for key, v in split.items()},
         }
     return out
@@ -315,9 +317,9 @@ def print_table(r: dict) -> None:
     )
     print("\n1. deform + IK + bake, median:")
     for label, x in r["bake"].items():
-        ms = [1000 * x[k] for k in ("total_s", "build_s", "pose_s", "bake_s")]
+        ms = [1000 * x[k] for k in ("total_s", "cpu_s", "build_s", "pose_s", "bake_s")]
         print(
-            "   %-6s Deform on the clip: %5.1f ms (build %.1f, pose %.1f, bake %.1f)%s"
+            "   %-6s Deform on the clip: %5.1f ms (%.1f ms CPU; build %.1f, pose %.1f, bake %.1f)%s"
             % (
                 label,
                 *ms,

@@ -361,7 +361,7 @@ def test_template_passes_openjd_check():
 def summary(out: Path, cid: str) -> dict:
     """What a clip's results say, without timings and process ids."""
     record = json.loads((out / cid / "done.json").read_text())
-    for name in ("timings_s", "worker_pid"):
+    for name in ("timings_s", "cpu_s", "worker_pid"):
         record.pop(name)
     arrays = {}
     for name in sorted(p.name for p in (out / cid).glob("*.npz")):

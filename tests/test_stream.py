@@ -97,9 +97,14 @@ def test_a_join_between_two_controllers_is_a_join_between_two_cycles_of_one(addo
 
 def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
     """The legs are solved over the cycle only when the parameters are set (or a cycle starts),
-    the frames ahead predicted along the parameter ramp: every frame equals a stream that solves
-    them afresh on every frame."""
-    cached, fresh = streamer(addon, controller), streamer(addon, controller)
+    the frames ahead predicted along the parameter ramp, from the legs as the cycle carries them
+    (made once a cycle, across joins between controllers too): every frame equals a stream that
+    makes all of it afresh on every frame."""
+    stream = submodule(addon, "core.stream")
+    cached, fresh = (
+        stream.StreamingController(controller, stream.ChainSettings(), [controller])
+        for _ in range(2)
+    )
     rng = np.random.default_rng(5)
     solves = 0
     for k in range(90):
@@ -107,10 +112,13 @@ def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
             params = rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3)
             cached.set_parameters(*params)
             fresh.set_parameters(*params)
+        if k % 37 == 3:  # the next cycle from the other controller
+            cached.choose(1 - cached.state.controller)
+            fresh.choose(1 - fresh.state.controller)
         before = cached.state.legs
-        fresh.state.legs = None
+        fresh.state.legs = fresh.state.carried_legs = None
         a, b = cached.step(), fresh.step()
         solves += cached.state.legs is not before
         np.testing.assert_allclose(a.world, b.world, atol=1e-9)
         np.testing.assert_allclose(a.shortfall, b.shortfall, atol=1e-9)
-    assert solves <= 7 + 3  # once per set and per cycle, not once per ramp frame
+    assert solves <= 7 + 3 + 3  # once per set, per choice and per cycle, not per ramp frame
