@@ -4,6 +4,7 @@ copied from the source (with its handles and interpolation). The source action i
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ _KEY_ENUMS = ("interpolation", "handle_left_type", "handle_right_type", "easing"
 _KEY_FLOATS = ("back", "amplitude", "period")
 
 
+@functools.cache  # an RNA enum lookup costs as much as writing a curve's keys
 def _enum_value(prop: str, identifier: str) -> int:
     return bpy.types.Keyframe.bl_rna.properties[prop].enum_items[identifier].value
 
