@@ -6,7 +6,8 @@
 A key is pressed every 10 frames (turns, strides and orientations, as a person steering would),
 so each tick includes the eased parameters and the predicted plants of the feet in the air.
 Blender's own depsgraph evaluation of the written pose (done when the viewport redraws) is
-timed apart. The goal is a tick under 2 ms: 60 fps with room to spare.
+timed apart. The goals: a median tick under 2 ms (60 fps with room to spare) and a p90 under
+1 ms (no slow ticks); the CPU p90 (this thread's) says what a busy machine's waits leave out.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from mobility_addon.core.steering import SteerSettings  # noqa: E402
 
 RIGS = ("accad_walk.blend", "cmu_walk.blend", "retarget_walk.blend")
 KEYS = ("LEFT", "LEFT", "UP", "RIGHT", "A", "DOWN", "RIGHT", "D")
-GOAL_MS = 2.0
+GOAL_MS = 2.0  # the median tick
+P90_GOAL_MS = 1.0  # no tick slow: the p90 (issue 29)
 
 
 def bench(blend: Path, frames: int) -> dict:
@@ -42,15 +44,16 @@ def bench(blend: Path, frames: int) -> dict:
     session = new_session(obj, SteerSettings(stay_valid=False))
     write = PoseWriter(obj, session.controller)
     setup = time.perf_counter() - t0
-    step, pose, depsgraph = (np.empty(frames) for _ in range(3))
+    step, pose, depsgraph, cpu = (np.empty(frames) for _ in range(4))
     for f in range(frames):
         if f % 10 == 0:
             session.press(KEYS[(f // 10) % len(KEYS)])
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         frame = session.advance()[0]
         t1 = time.perf_counter()
         write(obj, frame)
         t2 = time.perf_counter()
+        cpu[f] = time.thread_time() - c
         bpy.context.view_layer.update()
         depsgraph[f], pose[f], step[f] = time.perf_counter() - t2, t2 - t1, t1 - t
     tick = step + pose
@@ -63,6 +66,9 @@ def bench(blend: Path, frames: int) -> dict:
         "tick_ms_median": 1e3 * float(np.median(tick)),
         "tick_ms_p90": 1e3 * float(np.percentile(tick, 90)),
         "tick_ms_max": 1e3 * float(tick.max()),
+        # this thread's CPU: what a busy machine's waits leave out
+        "tick_cpu_ms_p90": 1e3 * float(np.percentile(cpu, 90)),
+        "slow_ticks": int(np.sum(tick > 1e-3 * P90_GOAL_MS)),
         "depsgraph_ms_median": 1e3 * float(np.median(depsgraph)),
     }
 
@@ -92,8 +98,8 @@ def main(argv=None) -> int:
     )
     for r in results:
         print(
-            "%-22s %3d bones: tick median %.3f ms (step %.3f + pose write %.3f), p90 %.3f, "
-            "max %.3f ms; %s; depsgraph %.3f ms"
+            "%-22s %3d bones: tick median %.3f ms (step %.3f + pose write %.3f), p90 %.3f "
+            "(CPU %.3f), max %.3f ms, %d ticks over %.0f ms; median %s, p90 %s; depsgraph %.3f ms"
             % (
                 r["blend"],
                 r["bones"],
@@ -101,10 +107,13 @@ def main(argv=None) -> int:
                 r["step_ms_median"],
                 r["pose_write_ms_median"],
                 r["tick_ms_p90"],
+                r["tick_cpu_ms_p90"],
                 r["tick_ms_max"],
-                "under the %.0f ms goal" % GOAL_MS
-                if r["tick_ms_median"] < GOAL_MS
-                else "OVER the %.0f ms goal" % GOAL_MS,
+                r["slow_ticks"],
+                P90_GOAL_MS,
+                ("under %.0f ms" if r["tick_ms_median"] < GOAL_MS else "OVER %.0f ms") % GOAL_MS,
+                ("under %.0f ms" if r["tick_ms_p90"] < P90_GOAL_MS else "OVER %.0f ms")
+                % P90_GOAL_MS,
                 r["depsgraph_ms_median"],
             )
         )

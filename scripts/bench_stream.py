@@ -7,7 +7,7 @@ The parameters change every 10 frames (as keyboard steering would). Both legs ar
 the whole cycle (as the batch does) when the parameters are set and when a cycle starts, with
 the frames ahead predicted from the parameter ramp: those frames cost the most (the p90 and
 max), the others only carry the body; the mean is what a second of steering costs; with --lean
-the lean into turns too.
+the lean into turns too. The CPU p90 (this thread's) says what a busy machine's waits leave out.
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender.analysis import build_controller  # noqa: E402
 from mobility_addon.core.stream import ChainSettings, StreamingController  # noqa: E402
 
+P90_GOAL_MS = 1.0  # no slow frames (issue 29)
+
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -50,15 +52,15 @@ def main(argv=None) -> int:
         streamer = StreamingController(controller, ChainSettings(lean=args.lean))
         setup = time.perf_counter() - t0
         rng = np.random.default_rng(0)
-        times = np.empty(args.frames)
+        times, cpu = np.empty(args.frames), np.empty(args.frames)
         for f in range(args.frames):
             if f % 10 == 0:
                 streamer.set_parameters(
                     rng.uniform(-0.2, 0.2), rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3)
                 )
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             streamer.step()
-            times[f] = time.perf_counter() - t
+            times[f], cpu[f] = time.perf_counter() - t, time.thread_time() - c
     finally:
         mobility_addon.unregister()
     result = {
@@ -71,6 +73,7 @@ def main(argv=None) -> int:
         "frame_ms_mean": 1e3 * float(times.mean()),
         "frame_ms_p90": 1e3 * float(np.percentile(times, 90)),
         "frame_ms_max": 1e3 * float(times.max()),
+        "frame_cpu_ms_p90": 1e3 * float(np.percentile(cpu, 90)),  # this thread's
         "frames_per_s": float(1.0 / np.median(times)),
     }
     print(
@@ -82,13 +85,17 @@ def main(argv=None) -> int:
         % (result["clip_frames"], args.lean, result["setup_ms"])
     )
     print(
-        "per frame: median %.3f ms, mean %.3f ms, p90 %.3f ms, max %.3f ms (%.0f frames/s)"
+        "per frame: median %.3f ms, mean %.3f ms, p90 %.3f ms (CPU %.3f), max %.3f ms "
+        "(%.0f frames/s); p90 %s the %.0f ms goal"
         % (
             result["frame_ms_median"],
             result["frame_ms_mean"],
             result["frame_ms_p90"],
+            result["frame_cpu_ms_p90"],
             result["frame_ms_max"],
             result["frames_per_s"],
+            "under" if result["frame_ms_p90"] < P90_GOAL_MS else "OVER",
+            P90_GOAL_MS,
         )
     )
     if args.json:
