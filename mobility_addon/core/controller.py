@@ -31,7 +31,7 @@ from .legs import (
     plant_anchors,
 )
 from .phases import ClipPhases, PhaseSettings, clip_phases
-from .rotations import decompose, matrix_to_channels
+from .rotations import affine_inverse, decompose, matrix_to_channels
 from .trajectory import GroundTrajectory
 
 
@@ -263,19 +263,3 @@ class Controller:
             }
             for k, b in enumerate(bones)
         }
-
-
-def affine_inverse(m: np.ndarray) -> np.ndarray:
-    """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear): the
-    3 x 3 part by its adjugate. A stack of a cycle's frames in a few numpy calls, where
-    ``np.linalg.inv`` calls LAPACK per matrix (and waits on BLAS threads on a busy machine)."""
-    a = m[..., :3, :3]
-    cols = [a[..., :, k] for k in range(3)]
-    rows = np.stack([np.cross(cols[1], cols[2]), np.cross(cols[2], cols[0])], axis=-2)
-    rows = np.concatenate([rows, np.cross(cols[0], cols[1])[..., None, :]], axis=-2)
-    det = np.einsum("...i,...i->...", cols[0], rows[..., 0, :])
-    out = np.zeros(m.shape)
-    out[..., :3, :3] = rows / det[..., None, None]
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out

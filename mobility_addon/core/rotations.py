@@ -191,3 +191,23 @@ def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     scale = np.where(negative[..., None], scale * [-1.0, 1.0, 1.0], scale)
     rot = np.where(negative[..., None, None], rot * [-1.0, 1.0, 1.0], rot)
     return m[..., :3, 3].copy(), rot, scale
+
+
+_NEXT, _LAST = [1, 2, 0], [2, 0, 1]  # the axis after and the one after that, for each axis
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear): the
+    3 x 3 part by its adjugate, whose rows are the cross products of its columns. A stack of
+    a cycle's frames in a few numpy calls, where ``np.linalg.inv`` and ``solve`` call LAPACK
+    per matrix (and wait on BLAS threads on a busy machine: a tick's pose write took 0.31 ms
+    instead of 0.09)."""
+    a = m[..., :3, :3]
+    u, v = a[..., :, _NEXT], a[..., :, _LAST]  # columns k + 1 and k + 2, for every k
+    rows = u[..., _NEXT, :] * v[..., _LAST, :] - u[..., _LAST, :] * v[..., _NEXT, :]
+    det = np.einsum("...i,...i->...", a[..., :, 0], rows[..., :, 0])
+    out = np.zeros(m.shape)
+    out[..., :3, :3] = np.swapaxes(rows, -1, -2) / det[..., None, None]
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out

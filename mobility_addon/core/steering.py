@@ -19,6 +19,7 @@ from .deform import ParameterLimits
 from .errors import MobilityError
 from .grid import MapGrid
 from .quality import VALID
+from .rotations import affine_inverse
 from .stream import ChainSettings, FramePose, StreamingController, chain_contacts
 
 # key -> (parameter index: stretch, turn, orientation; direction)
@@ -133,7 +134,7 @@ class PoseBasis:
 
     def __call__(self, world: np.ndarray, object_matrix: np.ndarray) -> np.ndarray:
         parent = np.where(self.has_parent, world[np.maximum(self.parents, 0)], object_matrix)
-        return self.offsets_inv @ np.linalg.solve(parent, world)
+        return self.offsets_inv @ affine_inverse(parent) @ world
 
 
 @dataclass(frozen=True)
