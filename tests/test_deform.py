@@ -296,3 +296,30 @@ def test_an_edited_source_key_is_seen_by_the_next_deform(addon, sample, bpy):
     edited = pose_of(bpy, obj, source, [frame])[0, hips, :3, 3]
     assert np.linalg.norm(edited - hips_before) > 0.03  # the edit moves the hips
     assert np.linalg.norm(baked - edited) < 1e-3  # and the new result has it
+
+
+def test_keep_speed_retimes_the_copied_channels(addon, sample, bpy):
+    """With Keep Speed every channel the deformation does not rewrite is copied with its key
+    frames scaled by (L + s) / L about the cycle's start, values, interpolation and all."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    source = obj.animation_data.action
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    start, stretch = controller.clip.frames[0], 0.3
+    scale = (controller.path_length + stretch) / controller.path_length
+    result = deform(bpy, stretch=stretch, keep_speed=True)
+    compat = submodule(addon, "blender.compat")
+    copied = {(fc.data_path, fc.array_index): fc for fc in compat.fcurves(result, result.slots[0])}
+    arms = [
+        fc
+        for fc in compat.fcurves(source, source.slots[0])
+        if "Arm" in fc.data_path and (fc.data_path, fc.array_index) in copied
+    ]
+    assert arms
+    for src in arms:
+        dst = copied[(src.data_path, src.array_index)]
+        assert len(dst.keyframe_points) == len(src.keyframe_points)
+        for a, b in zip(src.keyframe_points, dst.keyframe_points):
+            assert b.co.x == pytest.approx(start + (a.co.x - start) * scale, abs=1e-3)
+            assert b.co.y == a.co.y and b.interpolation == a.interpolation
+    assert_unchanged(source_snapshot(source), source)
