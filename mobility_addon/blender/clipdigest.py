@@ -29,6 +29,15 @@ def _enum_mask(prop: str, chosen) -> np.ndarray:
 
 
 @functools.cache
+def _masks() -> dict:
+    return {
+        "bezier": _enum_mask("interpolation", {"BEZIER"}),
+        "plain": _enum_mask("interpolation", _PLAIN),
+        "auto": auto_handle_mask(),
+    }
+
+
+@functools.cache
 def auto_handle_mask() -> np.ndarray:
     """By handle type value: True where ``FCurve.update`` computes the handles from the keys."""
     return _enum_mask("handle_left_type", _AUTO_HANDLES)
@@ -40,11 +49,9 @@ def _keys(points, prop: str, width: int, dtype) -> np.ndarray:
     return buf
 
 
-def _update_fcurve(h, fc, masks: dict) -> None:
-    """The F-curve's channel, settings, modifiers and keys (see ``_AUTO_HANDLES``)."""
-    h.update(repr((fc.data_path, fc.array_index, fc.extrapolation, fc.auto_smoothing)).encode())
-    for m in fc.modifiers:
-        h.update(repr(_rna_values(m)).encode())
+def _update_fcurve(h, fc, masks: dict) -> tuple:
+    """The F-curve's keys into `h` (see ``_AUTO_HANDLES``); returns its channel, settings and
+    modifiers."""
     points = fc.keyframe_points
     h.update(_keys(points, "co", 2, np.float32).tobytes())
     interpolation = _keys(points, "interpolation", 1, np.int32)
@@ -60,6 +67,8 @@ def _update_fcurve(h, fc, masks: dict) -> None:
         h.update(_keys(points, "easing", 1, np.int32).tobytes())
         for prop in ("back", "amplitude", "period"):
             h.update(_keys(points, prop, 1, np.float32).tobytes())
+    modifiers = [_rna_values(m) for m in fc.modifiers] if len(fc.modifiers) else []
+    return (fc.data_path, fc.array_index, fc.extrapolation, fc.auto_smoothing, modifiers)
 
 
 def _rna_values(struct) -> tuple:
@@ -138,11 +147,7 @@ def clip_digest(obj, action, slot, unkeyed: dict, described=()) -> bytes:
     source leaves unkeyed (``keys.unkeyed_values``). `described`: what else the caller's
     result depends on (settings, the bone map), by its repr."""
     h = hashlib.sha256()
-    masks = {
-        "bezier": _enum_mask("interpolation", {"BEZIER"}),
-        "plain": _enum_mask("interpolation", _PLAIN),
-        "auto": auto_handle_mask(),
-    }
+    masks = _masks()
     scene = bpy.context.scene
     h.update(
         repr(
@@ -162,8 +167,7 @@ def clip_digest(obj, action, slot, unkeyed: dict, described=()) -> bytes:
         ).encode()
     )
     curves = compat.fcurves(action, slot)
-    for fc in curves:
-        _update_fcurve(h, fc, masks)
+    h.update(repr([_update_fcurve(h, fc, masks) for fc in curves]).encode())
     _update_rig(h, obj, {(fc.data_path, fc.array_index) for fc in curves}, unkeyed)
     return h.digest()
 
