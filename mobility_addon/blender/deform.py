@@ -16,7 +16,7 @@ from ..core.sampling import QualityModel
 from ..core.trajectory import relative_placement
 from ..core.words import bake_report_type, placement_words, shortfall_summary
 from .analysis import BuiltController, build_controller
-from .keys import Motion, bake
+from .keys import Motion, bake, same_frames
 
 log = logging.getLogger(__name__)
 DEFORM_KIND = "deformed"  # `<action> [deformed]`
@@ -99,7 +99,8 @@ def deform_object(
         retime(controller.clip.frames),
         controller.contacts.intervals,
     )
-    action = bake(obj, built, motion, kind, controller.written_bones(), retime)
+    copied_keys = retime if scale != 1.0 else same_frames  # else they stay where they are
+    action = bake(obj, built, motion, kind, controller.written_bones(), copied_keys)
     action["mobility_parameters"] = {
         "stretch": settings.stretch,
         "turn": settings.turn,
@@ -229,7 +230,7 @@ def add_root_motion(obj, report=None):
     bones = [controller.clip.skeleton.index(analysis.carrier_bone)] if analysis.carrier_bone else []
     action = bake(
         obj, BuiltController(controller, built.action, built.slot), motion, "root motion", bones,
-        retime=lambda frames: frames,
+        retime=same_frames,
     )  # fmt: skip
     travel = analysis.summary.path_length
     message = "Baked '%s': the inferred travel (%.2f m over %d frames) on the %s" % (

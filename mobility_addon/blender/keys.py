@@ -58,10 +58,15 @@ def _unkeyed_now(obj, bone_names, source_keyed: set) -> dict:
     return out
 
 
+def same_frames(frames):
+    """The retiming of a result that keeps the source's timing."""
+    return frames
+
+
 def copy_fcurve(src, bag, frame_map=None):
     """Copy an F-curve into a channel bag; `frame_map` retimes key frames (and handles)."""
     dst = compat.copied_fcurve(bag, src) or _copied_in_bulk(src, bag)
-    if frame_map is not None:
+    if frame_map is not None and frame_map is not same_frames:
         _retime_keys(dst, frame_map)
     return dst
 
