@@ -14,9 +14,11 @@ gets a ``SolvedLeg``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
 
 import numpy as np
 
+from . import kernels
 from ._cf import (
     aos,
     cross,
@@ -133,6 +135,10 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     frames along the last axis: rising, falling; ``_rate_limited``) the roll starts early and
     unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
     ankle), component-first."""
+    if (kernel := kernels.get("roll_angle")) is not None:
+        limit_of = None if rate is None else partial(_signed_rate_limited, rates=rate)
+        apply = kernels.get("roll_apply")
+        return kernels.roll(kernel, apply, ankle, ball, hip, limit, most, limit_of)
     r = -ball  # the ankle from the ball
     axis = normalize(cross(r, _UP))  # horizontal, perpendicular to r
     across = cross(axis, r)
@@ -149,14 +155,20 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
     if rate is not None:
-        angle = _rate_limited(np.maximum(angle, 0.0), *rate) - _rate_limited(
-            np.maximum(-angle, 0.0), *rate
-        )
+        angle = _signed_rate_limited(angle, rate)
     # never past the heel straight over the ball: the plant carries the capture's own toe-off
     upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
     angle = np.minimum(np.maximum(angle, -upright), upright)
     c, s = np.cos(angle), np.sin(angle)
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
+
+
+def _signed_rate_limited(angle, rates):
+    """``_rate_limited`` of the positive and the negative part of `angle` apart, `rates` =
+    (rise, fall)."""
+    return _rate_limited(np.maximum(angle, 0.0), *rates) - _rate_limited(
+        np.maximum(-angle, 0.0), *rates
+    )
 
 
 def _rate_limited(angle, rise, fall):
@@ -169,6 +181,8 @@ def _rate_limited(angle, rise, fall):
     up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)  # summed from frame 0
     least = min(float(r.min(initial=np.inf)) for r in steps)
     reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
+    if (kernel := kernels.get("rate_limited")) is not None:
+        return kernels.rate_limited(kernel, angle, up, down, reach)
     for d in range(1, min(reach, n - 1) + 1):
         # falling from frame i - d to i, rising from i to i + d
         np.maximum(out[..., d:], angle[..., :-d] - (down[d:] - down[:-d]), out=out[..., d:])
@@ -437,13 +451,20 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     and 0 at each contact's first frame (the foot lands as the plant has it; a gait cycle's
     first plant, begun in the cycle before, goes on as it is). The ball stays
     where the plant has it: Lock Plants' pin holds."""
-    fwd = mv(turn, forward)
-    flat = np.hypot(fwd[0], fwd[1])
-    heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
     centre = 0.5 * (timing.heading_lo + timing.heading_hi)
-    off = _wrap(heading - centre)
-    need = np.clip(off, timing.heading_lo - centre, timing.heading_hi - centre) - off
-    need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
+    low, high = timing.heading_lo - centre, timing.heading_hi - centre
+    if (kernel := kernels.get("pivot_need")) is not None:
+        steep = np.tan(STEEP)
+        need = kernels.pivot_need(
+            kernel, turn, forward, timing.facing, centre, low, high, timing.held, steep
+        )
+    else:
+        fwd = mv(turn, forward)
+        flat = np.hypot(fwd[0], fwd[1])
+        heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
+        off = _wrap(heading - centre)
+        need = np.clip(off, low, high) - off
+        need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
     if not need.any():
         return plant, turn
     rates = timing.pivot_rates
@@ -455,6 +476,9 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
         for sign in (1.0, -1.0)
     ]
     angle = np.where(timing.held, turned[0] - turned[1], 0.0)
+    if (kernel := kernels.get("pivot_apply")) is not None:
+        offset = ball - ankle if ball is not None else np.zeros((3,) + (1,) * (angle.ndim))
+        return kernels.pivot_apply(kernel, plant, turn, offset, angle)
     c, s = np.cos(angle), np.sin(angle)
     spin = np.zeros((3, 3) + angle.shape)
     spin[0, 0] = spin[1, 1] = c

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import kernels
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .balance import leg_centre, support_distance, upper_body_centre
 from .cycles import START, STEP, STOP
@@ -250,6 +251,20 @@ class QualityModel:
         under ``STRAIGHT`` of the thigh on the floor) has no knee direction, and a foot standing
         on its toes (that line steeper than ``STEEP``) no heading: NaN, never an error (their
         directions would be rounding noise)."""
+        if (kernel := kernels.get("pose_angles")) is not None:
+            limits = (STRAIGHT * leg.thigh_length, np.sin(STEEP))
+            return kernels.pose_angles(
+                kernel,
+                hip,
+                knee,
+                ankle,
+                foot,
+                leg.ball_local,
+                self.ground_theta,
+                leg.anchors,
+                leg.held,
+                *limits,
+            )
         axis = ankle - hip
         axis = axis / np.sqrt(np.maximum(dot(axis, axis), 1e-18))
         bend = knee - hip
@@ -345,16 +360,27 @@ class QualityModel:
         )
 
     def _balance(self, joints) -> np.ndarray:
-        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N))."""
-        centre, corners = self.upper_body, []
+        """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N)),
+        measured on the judged frames only (a walk has none)."""
+        frames = np.flatnonzero(self.judged)
+        count = np.broadcast_shapes(*(j[0].shape[1:-1] for j in joints))
+        out = np.full(count + (self.frame_count,), -np.inf)
+        if not frames.size:
+            return out
+
+        def judged(v):
+            return v[..., frames] if v.shape[-1] == self.frame_count else v
+
+        centre, corners = judged(self.upper_body), []
         for leg, (knee, ankle, foot) in zip(self.legs, joints):
+            knee, ankle, foot = judged(knee), judged(ankle), judged(foot)
             ball = ankle + mv(foot, leg.ball_local)
-            centre = centre + leg_centre(leg.hip, knee, ankle, ball)
-            corners += [ankle, ball, ankle + mv(foot, leg.tip)]
+            centre = centre + leg_centre(judged(leg.hip), knee, ankle, ball)
+            corners += [ankle, ball, ankle + mv(foot, judged(leg.tip))]
         shape = np.broadcast_shapes(*(c.shape[1:] for c in corners))
         floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
-        away = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
-        return np.where(self.judged, away, -np.inf)
+        out[..., frames] = support_distance(np.broadcast_to(centre[:2], (2,) + shape), floor)
+        return out
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
@@ -374,7 +400,9 @@ class QualityModel:
 
     def joint_changes(self, legs: LegSamples, k: int) -> tuple[np.ndarray, ...]:
         """Rotation change from frame to frame (hip, knee, ankle), (S, N-1) each, of leg k."""
-        return tuple(_change_angles(m) for m in self.local_rotations(legs, k))
+        got = legs.legs[k]
+        solved = (soa_matrix(m) for m in (got.thigh, got.shin, got.foot))
+        return joint_changes(self.legs[k].parent_t, *solved)
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
@@ -502,6 +530,16 @@ class QualityModel:
             for name in FIELDS
         }
         return SampleQuality(**joined)
+
+
+def joint_changes(parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
+    """Rotation change from frame to frame (S, N-1) of the hip (the thigh in its parent, whose
+    rotation is `parent_t` transposed), knee (the shin in the thigh) and ankle (the foot in the
+    shin), of world rotations (3, 3, S, N)."""
+    if (kernel := kernels.get("joint_changes")) is not None:
+        return kernels.joint_changes(kernel, parent_t, thigh, shin, foot)
+    local = (mm(parent_t, thigh), mtm(thigh, shin), mtm(shin, foot))
+    return tuple(_change_angles(m) for m in local)
 
 
 def _angle_range(values) -> tuple[float, float]:
