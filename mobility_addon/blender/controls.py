@@ -36,7 +36,7 @@ from ..core.bonemap import (
 )
 from ..core.clip import Clip, Skeleton, rest_offsets
 from ..core.errors import MobilityError
-from ..core.rotations import decompose, matrix_to_channels
+from ..core.rotations import affine_inverse, decompose, matrix_to_channels
 from ..core.size import REFERENCE_LEG, leg_length
 from . import compat, keys, markers, results, rig
 
@@ -411,21 +411,6 @@ def _follow(world: np.ndarray, inverse: np.ndarray, control: np.ndarray, size: f
     return best, mean[best]
 
 
-def _affine_inverse(m: np.ndarray) -> np.ndarray:
-    """Inverses of affine matrices (..., 4, 4) in closed form (the 3x3 part's rows are cross
-    products of its columns over the determinant): numpy's batched inverse of thousands of
-    4x4 matrices spends seconds in OpenBLAS's threads on a loaded machine (12.9 of the 17.4 s
-    Analyse took on the Rigify walk, load 8 on 2 cores)."""
-    c0, c1, c2 = (m[..., :3, k] for k in range(3))
-    rows = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=-2)
-    rows /= np.sum(c0 * rows[..., 0, :], axis=-1)[..., None, None]
-    out = np.zeros(m.shape)
-    out[..., :3, :3] = rows
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rows, m[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def _uniform_scale(world: np.ndarray) -> np.ndarray:
     """World matrices (..., 4, 4) with each scale made uniform (its geometric mean): an FK
     skeleton passes a parent's non-uniform scale on to its children as shear, which no bone
@@ -454,7 +439,7 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     }
     parent = np.where(sk.parents[None, :, None, None] >= 0, bone_world[:, sk.parents], 0.0)
     parent[:, sk.parents < 0] = object_matrix[:, None]
-    basis = _affine_inverse(rest_offsets(sk)) @ _affine_inverse(parent) @ bone_world
+    basis = affine_inverse(rest_offsets(sk)) @ affine_inverse(parent) @ bone_world
     location, rotation, scale = decompose(basis)
     quaternion = np.stack(
         [matrix_to_channels(rotation[:, b], "QUATERNION") for b in range(len(sk.names))], axis=1
@@ -488,7 +473,7 @@ def read_clip(obj, action, slot, frames, user_map: dict) -> tuple[Clip, dict, Co
     # A pole only sets the knee's plane: kept at its average place off the knee, in the plane.
     poles = {mapped["pole_" + s]: shell.pole_anchor(k) for k, s in enumerate(SIDES) if
              "pole_" + s in mapped} | _ik_poles(obj, shell, sk)  # fmt: skip
-    inverse = _affine_inverse(anchors)
+    inverse = affine_inverse(anchors)
     followers, copied = {}, []
     for c in controls:
         if c in poles:

@@ -200,8 +200,8 @@ def affine_inverse(m: np.ndarray) -> np.ndarray:
     """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear): the
     3 x 3 part by its adjugate, whose rows are the cross products of its columns. A stack of
     a cycle's frames in a few numpy calls, where ``np.linalg.inv`` and ``solve`` call LAPACK
-    per matrix (and wait on BLAS threads on a busy machine: a tick's pose write took 0.31 ms
-    instead of 0.09)."""
+    per matrix and wait on OpenBLAS's threads on a busy machine (a tick's pose write took 0.31
+    ms instead of 0.09; 12.9 of the 17.4 s Analyse took on the Rigify walk, load 8)."""
     a = m[..., :3, :3]
     u, v = a[..., :, _NEXT], a[..., :, _LAST]  # columns k + 1 and k + 2, for every k
     rows = u[..., _NEXT, :] * v[..., _LAST, :] - u[..., _LAST, :] * v[..., _NEXT, :]
