@@ -31,7 +31,7 @@ from .legs import (
     plant_anchors,
 )
 from .phases import ClipPhases, PhaseSettings, clip_phases
-from .rotations import decompose, matrix_to_channels
+from .rotations import affine_inverse, decompose, matrix_to_channels
 from .trajectory import GroundTrajectory
 
 
@@ -241,18 +241,25 @@ class Controller:
         """Local channels (location, rotation in the bone's mode, scale) of world matrices
         (T, B, 4, 4): bone index -> {'location': (T, 3), 'rotation': (T, 4), 'scale': (T, 3)}."""
         sk = self.clip.skeleton
-        offsets = rest_offsets(sk)
-        out = {}
-        for b in bones:
-            p = int(sk.parents[b])
-            parent = world[:, p] if p >= 0 else object_matrix
-            basis = np.linalg.inv(offsets[b]) @ np.linalg.inv(parent) @ world[:, b]
-            location, rotation, scale = decompose(basis)
-            out[b] = {
-                "location": location,
+        if not bones:
+            return {}
+        parents = sk.parents[bones]
+        parent = np.where(
+            (parents >= 0)[:, None, None],
+            world[:, np.maximum(parents, 0)],
+            object_matrix[:, None],
+        )
+        offsets = rest_offsets(sk)[bones]
+        # all the bones at once: (T, k, 4, 4)
+        basis = affine_inverse(parent @ offsets) @ world[:, bones]
+        location, rotation, scale = decompose(basis)
+        return {
+            b: {
+                "location": location[:, k],
                 "rotation": matrix_to_channels(
-                    rotation, sk.rotation_modes[b], self.clip.rotation[0, b]
+                    rotation[:, k], sk.rotation_modes[b], self.clip.rotation[0, b]
                 ),
-                "scale": scale,
+                "scale": scale[:, k],
             }
-        return out
+            for k, b in enumerate(bones)
+        }
