@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 from ..core.body import penetration
@@ -133,16 +132,20 @@ class SceneObstacles:
         if not len(frames):
             return depth
         points = centres[frames, spheres]
-        found = np.zeros(len(points))
+        # the tree's query is the one call per sphere; the rest is numpy
+        nearest = [obstacle.tree.find_nearest(p) for p in points.tolist()]
+        missed = np.array([n[0] is None for n in nearest])
+        hit = [n for n in nearest if n[0] is not None]
+        found = np.full(len(points), np.inf)
         inside = np.zeros(len(points), dtype=bool)
-        for i, p in enumerate(points):
-            location, normal, _, distance = obstacle.tree.find_nearest(Vector(p))
-            if location is None:
-                found[i] = np.inf
-                continue
-            found[i] = distance
+        if hit:
+            location = np.array([n[0] for n in hit])
+            normal = np.array([n[1] for n in hit])
+            distance = np.array([n[3] for n in hit])
+            offset = points[~missed] - location
+            found[~missed] = distance
             # inside, the nearest surface point lies straight along a face's inward normal;
             # outside, beside an edge, the offset is square to the face (a dot product of 0)
-            inside[i] = (Vector(p) - location).dot(normal) < -0.5 * distance
+            inside[~missed] = np.sum(offset * normal, axis=1) < -0.5 * distance
         depth[frames, spheres] = penetration(found, inside, radii[spheres])
         return depth

@@ -132,9 +132,10 @@ class Doorway:
         edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
         half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
         swept = (angle + half > 0) & (angle - half < WIDEST)
-        out = np.zeros(centres.shape[0])
-        np.maximum.at(out, frames[swept], (angle + half)[swept])
-        return out
+        # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
+        opening = np.zeros(centres.shape[:2])
+        opening[frames[swept], spheres[swept]] = (angle + half)[swept]
+        return opening.max(axis=1)
 
 
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
@@ -679,10 +680,22 @@ class DoorSearch:
         stride = self.strides[k]
         # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
         self.walked += 1
-        approach = follow_path(path[: candidate.arrival + 1], self.steps, lookahead=stride)
-        onward = follow_path(
-            path[candidate.arrival :], self.steps, approach.placements[-1], lookahead=stride
-        )
+        # walked unchecked and checked dark blue at once (one quality evaluation), or again
+        # checked where a cycle is not
+        for checked in (False, True):
+            approach = follow_path(
+                path[: candidate.arrival + 1], self.steps, lookahead=stride, checked=checked
+            )
+            onward = follow_path(
+                path[candidate.arrival :],
+                self.steps,
+                approach.placements[-1],
+                lookahead=stride,
+                checked=checked,
+            )
+            cycles = approach.schedule + onward.schedule
+            if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
+                break
         miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
         if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"

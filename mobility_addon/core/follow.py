@@ -325,12 +325,16 @@ def follow_path(
     start=(0.0, 0.0, 0.0),
     lookahead: float | None = None,
     tolerance: float | None = None,
+    checked: bool = True,
 ) -> FollowResult:
     """Walk along the polyline `points` (P, 2) from its start, cycle by cycle, starting at the
     placement `start`; each cycle ends `lookahead` metres further along the curve (default: the
     controller's own stride, evened out so the last cycle ends on the curve's end) facing along
     it, in dark blue. Departures are where the estimated ground path strays farther than
-    `tolerance` (default: DEPARTURE of the stride) from the curve."""
+    `tolerance` (default: DEPARTURE of the stride) from the curve. `checked` False: the cycles
+    taking their full step are taken unchecked (the caller checks them, with others, in one
+    quality evaluation: ``StepSet.valid_many``; where one is not dark blue, it walks again
+    checked)."""
     started = time.perf_counter()
     curve = Polyline(points)
     if not len(step_set.params):
@@ -362,7 +366,7 @@ def follow_path(
     def rolled_back() -> bool:
         """Check the unchecked cycles; from the first not dark blue, undo the walk."""
         nonlocal unchecked, refused, state, arc
-        if not unchecked:
+        if not unchecked or not checked:
             return False
         first, unchecked = len(schedule) - unchecked, 0
         valid = step_set.valid_many(np.array(schedule[first:]).reshape(-1, 3))
