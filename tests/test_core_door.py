@@ -159,7 +159,7 @@ def test_the_push_follows_through_until_the_door_is_open_enough_or_the_reach_end
         d = replace(doorway(sign), thickness=0.02, bottom=0.0, top=2.0)
         shoulder, body, radii = walker(d, speed=speed, across=across)
         hold = door.hold_door(d, shoulder, arm, fps, body, radii, margin=0.02)
-        early = door.hold_door(d, shoulder, arm, fps, body, radii, 0.02, follow_through=False)
+        early = door.hold_door(d, shoulder, arm, fps, body, radii, 0.02, latest=0)
         assert hold.problem == "" and early.problem == ""
         grab, release = hold.held
         opening = hold.swing * sign
@@ -177,6 +177,32 @@ def test_the_push_follows_through_until_the_door_is_open_enough_or_the_reach_end
         assert release >= early.held[1]
         swung = opening[release] - opening[grab]
         assert swung > 30 * DEG, "the door swings %.0f deg under the hand" % (swung / DEG)
+
+
+def test_a_door_gathering_speed_wants_the_hand_earlier_and_opens_ahead_of_the_body():
+    """Pushed from rest no faster than GATHERING (the search's first tries), the door starts
+    moving before a push at once would need it to and is open at least as far on every frame
+    (the body clear by the margin); a walker whose hand reaches the handle only just in time
+    for a push at once is refused with the reason."""
+    fps = 30.0
+    for sign in (1.0, -1.0):
+        d = replace(doorway(sign), thickness=0.02, bottom=0.0, top=2.0)
+        shoulder, body, radii = walker(d, speed=1.1, across=0.45)
+        at_once = door.hold_door(d, shoulder, ARM, fps, body, radii, margin=0.02)
+        smooth = door.hold_door(
+            d, shoulder, ARM, fps, body, radii, margin=0.02, gathering=door.GATHERING
+        )
+        assert at_once.problem == "" and smooth.problem == ""
+        release = min(at_once.held[1], smooth.held[1])
+        opening, before = sign * smooth.swing, sign * at_once.swing
+        assert np.all(opening[: release + 1] >= before[: release + 1] - 1e-9)
+        assert np.argmax(opening > 1e-9) < np.argmax(before > 1e-9)
+        need = d.opening_needed(body, radii, margin=0.02)
+        assert np.all(opening >= need - 0.02 / d.width - 1e-9)
+        shoulder, body, radii = walker(d, speed=1.4, across=0.45)
+        late = door.hold_door(d, shoulder, 0.55, fps, body, radii, 0.02, gathering=door.GATHERING)
+        assert late.problem == "reaching the closed door before the hand reaches its handle"
+        assert door.hold_door(d, shoulder, 0.55, fps, body, radii, 0.02).problem == ""
 
 
 def test_a_walker_at_the_door_before_its_hand_reaches_the_handle_is_a_reason():

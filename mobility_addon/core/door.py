@@ -286,7 +286,8 @@ def hold_door(
     radii: np.ndarray,
     margin: float = 0.0,
     size: float = 1.0,
-    follow_through: bool = True,
+    latest: int | None = None,
+    gathering: float | None = None,
 ) -> DoorHold:
     """The door's swing and the hand pushing it open, for a walk whose shoulder is at (N, 3)
     and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per frame.
@@ -295,8 +296,13 @@ def hold_door(
     ahead of the body (`margin`); it keeps the handle while it is within reach, then the palm
     slides onto the leaf's face and along it toward the hinge as the door swings away, and it
     lets go when the door's free swing (``free_swing``: damped, it only slows) is open enough
-    for the body on every frame after, or as late as the reach allows (`follow_through` False:
-    as early as the door's free swing allows). `size`: the character's leg over 0.9 m."""
+    for the body on every frame after, or as late as the reach allows (and `latest` frame at the
+    latest: the elbow's limit; where no release that late will do, as early as the door's free
+    swing allows). `size`: the character's leg over 0.9 m.
+    `gathering` (rad/s^2): the hand must have the handle in time to start the door from rest
+    and speed it up no faster than this to as open as the body needs (at most SHOVE fast), and
+    the door opens at least that fast (a walk whose hand comes later fails); None: in time to
+    push it at once as fast as the body needs (up to SHOVE)."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
@@ -305,9 +311,13 @@ def hold_door(
         return _failed(n, "the handle stays out of the hand's reach")
     need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
     hold = max(round(HOLD * fps), 1)
-    # the least swing at most SHOVE fast that is as open as the body needs on every frame
+    # the least swing at most SHOVE fast that is as open as the body needs on every frame,
+    # from rest gathering speed at most `gathering`
     shove = SHOVE / fps
-    need = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
+    if gathering is not None:
+        need = _gathered(need, gathering / fps**2, shove)
+    else:
+        need = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
     moves = int(np.argmax(need > 1e-9)) if need.max() > 1e-9 else n  # the door must move
     contact = _Contact(door, shoulder, arm, size)
     # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
@@ -353,7 +363,7 @@ def hold_door(
     # the hand pushes on until the door is open enough for the body, or its reach ends (then
     # the door's free swing must be open enough after; the leaf may fall behind by up to its
     # margin from the body, at its free edge)
-    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width, follow_through)
+    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width, latest)
     if let_go is None:
         return _failed(n, "the hand loses the door before it is open enough for the body")
     release, rate = let_go  # (a last shove where the free swing needs it)
@@ -369,15 +379,37 @@ def hold_door(
     return DoorHold(swing, weight, target, (grab, release), "", min(leave - 1, release))
 
 
+def _gathered(need: np.ndarray, rate: float, fastest: float) -> np.ndarray:
+    """(N,) the latest opening from rest whose speed rises by `rate` (rad per frame, per
+    frame) up to `fastest` (rad per frame) that is at least `need` (N,, rad, non-decreasing)
+    on every frame: one smooth start, as late as it may be."""
+    if need.max() <= 1e-9:
+        return need
+    ramp = fastest**2 / (2 * rate)  # gained while speeding up, over fastest / rate frames
+    frames = np.flatnonzero(need > 1e-9)
+    wanted = need[frames]
+    took = np.where(
+        wanted <= ramp, np.sqrt(2 * wanted / rate), fastest / rate + (wanted - ramp) / fastest
+    )
+    since = np.maximum(np.arange(len(need)) - float((frames - took).min()), 0.0)
+    gained = np.where(
+        since <= fastest / rate,
+        0.5 * rate * since**2,
+        ramp + fastest * (since - fastest / rate),
+    )
+    return np.minimum(np.maximum(gained, need), need.max())
+
+
 def _release(
-    opened, need, first: int, last: int, fps: float, slack: float = 0.0, latest: bool = True
+    opened, need, first: int, last: int, fps: float, slack: float = 0.0, until: int | None = None
 ) -> tuple[int, float] | None:
     """(frame, speed rad/s): when the hand pushing the door from `first` to `last` lets go: the
     first frame at which the door is as open as `need` (N,) on every frame after (but for
     `slack`, rad), let go at its speed then; else the last frame at which its free swing
     (``free_swing``) at that speed, or at the least faster one the hand can shove it to (SHOVE
     at most), is as open as `need` after (the push follows through as long as the reach
-    allows; `latest` False: the first such frame). None when there is no such frame."""
+    allows, `until` at the latest; where no such frame is that early, the first). None when
+    there is no such frame."""
     n = len(opened)
     frames = np.arange(first, last + 1)
     if not len(frames):
@@ -387,7 +419,7 @@ def _release(
     short = need[None] - slack - opened[frames, None]  # what the free swing must add
     short = np.where(ahead > 0, short, -np.inf)
     open_enough = np.flatnonzero(short.max(axis=1) <= 1e-9)
-    if len(open_enough):
+    if len(open_enough) and (until is None or frames[open_enough[0]] <= until):
         k = int(open_enough[0])
         return int(frames[k]), float(rates[k])
     decay = DAMPING * (1.0 - np.exp(-np.maximum(ahead, 0) / fps / DAMPING))
@@ -396,7 +428,9 @@ def _release(
     found = np.flatnonzero(speeds <= SHOVE + 1e-9)
     if not len(found):
         return None
-    k = int(found[-1] if latest else found[0])
+    if until is not None:
+        found = found[frames[found] <= until] if (frames[found] <= until).any() else found[:1]
+    k = int(found[-1])
     return int(frames[k]), float(speeds[k])
 
 
@@ -493,6 +527,10 @@ GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must en
 SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
 STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES tries the
+# search wants the hand on the handle in time to speed the door up from rest no faster (to
+# SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
+SMOOTH_TRIES = 150
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
 
 
@@ -612,6 +650,8 @@ class DoorSearch:
         self.closure = heading_closure(controller)
         self.fps = controller.clip.fps
         self.walked = 0  # paths followed so far
+        # rad/s^2: the pushed door gathers speed at most this fast (None: as the body needs)
+        self.gathering: float | None = GATHERING
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
             None,
@@ -715,7 +755,7 @@ class DoorSearch:
         return "on arrival, " + first
 
     def _hold(
-        self, door: Doorway, side: str, world_s, body, radii, owner, follow_through: bool = True
+        self, door: Doorway, side: str, world_s, body, radii, owner, latest: int | None = None
     ) -> DoorHold:
         """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
         of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
@@ -732,7 +772,8 @@ class DoorSearch:
             radii[others],
             margin,
             self.size,
-            follow_through,
+            latest,
+            self.gathering,
         )
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -775,17 +816,20 @@ class DoorSearch:
         return ""
 
     def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
-        """(weight, solved arm, fastest elbow rad/s) of the arm on `hold`'s targets, eased in
-        and out over EASE, or twice as long where the elbow would turn faster than ELBOW times
-        the capture's; None when it turns faster either way."""
+        """((weight, solved arm, fastest elbow rad/s), -1) of the arm on `hold`'s targets, eased
+        in and out over EASE, or twice as long where the elbow would turn faster than ELBOW
+        times the capture's; (None, the first frame it turns faster from, eased over EASE) when
+        it turns faster either way."""
+        fast = -1
         for ease in (EASE, 2 * EASE):
             weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
             solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
-            elbow = float(elbow_rates(arm, solved.world, self.fps)[pushing].max())
-            if elbow <= ELBOW * self.elbow:
-                return weight, solved, elbow
-        return None
+            rates = np.where(pushing, elbow_rates(arm, solved.world, self.fps), 0.0)
+            if rates.max() <= ELBOW * self.elbow:
+                return (weight, solved, float(rates.max())), -1
+            fast = int(np.argmax(rates > ELBOW * self.elbow)) if fast < 0 else fast
+        return None, fast
 
     def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
         """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
@@ -799,13 +843,16 @@ class DoorSearch:
             if hold.problem:
                 causes.append((np.inf, hold.problem))
                 continue
-            # a push followed through to the end of the reach that turns the elbow too fast
-            # lets go as soon as the door's free swing allows
-            pushed = self._pushed(arm, world_s, hold)
-            if pushed is None:
-                early = self._hold(self.door, side, world_s, *spheres, follow_through=False)
-                if early.held != hold.held:
-                    hold, pushed = early, self._pushed(arm, world_s, early)
+            # a push followed through that turns the elbow too fast lets go before the frame it
+            # does (the door's free swing permitting), as late as the elbow allows
+            pushed, fast = self._pushed(arm, world_s, hold)
+            while pushed is None and fast > hold.held[0]:
+                latest = min(fast, hold.held[1]) - 1
+                shorter = self._hold(self.door, side, world_s, *spheres, latest=latest)
+                if shorter.problem or shorter.held == hold.held:
+                    break
+                hold = shorter
+                pushed, fast = self._pushed(arm, world_s, hold)
             if pushed is None:
                 causes.append((np.inf, "the elbow turning faster than in the capture"))
                 continue
@@ -856,6 +903,9 @@ def search_door(
     for attempt in range(1, tries + 1):
         if progress is not None:
             progress(attempt - 1, tries)
+        # the hand in time to push the door open from rest smoothly, else (after
+        # SMOOTH_TRIES) in time to push it as fast as the body needs
+        search.gathering = GATHERING if attempt <= SMOOTH_TRIES else None
         schedule, cause = search.walk(rng)
         if schedule is None:
             rejections[cause] += 1
