@@ -755,11 +755,20 @@ class DoorSearch:
         return "on arrival, " + first
 
     def _hold(
-        self, door: Doorway, side: str, world_s, body, radii, owner, latest: int | None = None
+        self,
+        door: Doorway,
+        side: str,
+        world_s,
+        body,
+        radii,
+        owner,
+        latest: int | None = None,
+        smooth: bool = True,
     ) -> DoorHold:
         """The hand of `side` on `door` for bones (T, B, 4, 4) and their body spheres (T, P, 3)
         of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
-        that arm, which takes the handle, left out."""
+        that arm, which takes the handle, left out (`smooth` False: pushed at once, whatever
+        `gathering` the search is at)."""
         others = ~self.arm_capsules[side][owner]
         shoulder = world_s[:, self.arms[side].upper, :3, 3]
         arm, margin = self.arm_lengths[side], MARGIN * self.size
@@ -773,7 +782,7 @@ class DoorSearch:
             margin,
             self.size,
             latest,
-            self.gathering,
+            self.gathering if smooth else None,
         )
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -839,7 +848,9 @@ class DoorSearch:
         spheres = self.capsules.spheres(world_s)
         causes = []
         for side, arm in self.arms.items():
-            hold = self._hold(self.door, side, world_s, *spheres)
+            hold, smooth = self._hold(self.door, side, world_s, *spheres), True
+            if hold.problem and self.gathering is not None:  # walked: a push at once will do
+                hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
             if hold.problem:
                 causes.append((np.inf, hold.problem))
                 continue
@@ -848,7 +859,9 @@ class DoorSearch:
             pushed, fast = self._pushed(arm, world_s, hold)
             while pushed is None and fast > hold.held[0]:
                 latest = min(fast, hold.held[1]) - 1
-                shorter = self._hold(self.door, side, world_s, *spheres, latest=latest)
+                shorter = self._hold(
+                    self.door, side, world_s, *spheres, latest=latest, smooth=smooth
+                )
                 if shorter.problem or shorter.held == hold.held:
                     break
                 hold = shorter
