@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import MobilityError
-from .rotations import ROTATION_MODES, channels_to_matrix
+from .rotations import ROTATION_MODES, affine_inverse, channels_to_matrix
 
 
 @dataclass(frozen=True)
@@ -117,7 +117,7 @@ def rest_offsets(sk: Skeleton) -> np.ndarray:
     """Each bone's rest matrix relative to its parent's (B, 4, 4); roots: the rest itself."""
     offsets = sk.rest.copy()
     has_parent = sk.parents >= 0
-    offsets[has_parent] = np.linalg.inv(sk.rest[sk.parents[has_parent]]) @ sk.rest[has_parent]
+    offsets[has_parent] = affine_inverse(sk.rest[sk.parents[has_parent]]) @ sk.rest[has_parent]
     return offsets
 
 

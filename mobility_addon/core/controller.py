@@ -63,7 +63,7 @@ class Controller:
             full.xy[c.start : c.end + 1], full.theta[c.start : c.end + 1]
         )
         self.shape = TrajectoryShape.of(self.trajectory, weighting)
-        self.ground_inverse = np.linalg.inv(self.trajectory.matrices())
+        self.ground_inverse = affine_inverse(self.trajectory.matrices())
         self.contacts = FootContacts(
             fps=self.clip.fps,
             frame_count=n,

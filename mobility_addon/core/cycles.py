@@ -36,6 +36,7 @@ import numpy as np
 from .clip import Clip, Skeleton
 from .contacts import SIDE_NAMES, FootContacts, Interval, runs, velocity
 from .errors import MobilityError
+from .rotations import affine_inverse
 from .trajectory import GroundTrajectory
 
 CYCLE, START, STOP, STEP = "CYCLE", "START", "STOP", "STEP"
@@ -105,7 +106,7 @@ def local_pose(
 ) -> LocalPose:
     """The pose of world matrices (N, B, 4, 4) in the ground frames of ``trajectory``."""
     ground = trajectory.matrices()
-    inverse = np.linalg.inv(ground)
+    inverse = affine_inverse(ground)
     heads = world[..., :3, 3]
     positions = np.einsum("nij,nbj->nbi", inverse[:, :3, :3], heads) + inverse[:, None, :3, 3]
     world_velocity = velocity(heads, fps, settings.velocity_window)

@@ -27,6 +27,7 @@ from .errors import MobilityError
 from .follow import Gait, follow_path, sharpest_radius
 from .phases import smoothstep
 from .planner import StepSet
+from .rotations import affine_inverse
 from .stepsets import step_set
 from .stream import heading_closure
 
@@ -592,7 +593,7 @@ class DoorSearch:
         size = analysis.size_factor
         self.size = size
         self.start = controller.first_ground  # the walk starts where the character stands
-        self.to_start = np.linalg.inv(self.start)
+        self.to_start = affine_inverse(self.start)
         self.carry = self.start @ controller.ground_inverse[0]  # the cycle to the walk's start
         self.goal = np.asarray(goal, dtype=float)[:2]
         self.door = door

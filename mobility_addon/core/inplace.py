@@ -14,7 +14,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from .clip import Clip, forward_kinematics, rest_offsets
 from .contacts import horizontal_speed, runs, velocity
-from .rotations import decompose, matrix_to_channels
+from .rotations import affine_inverse, decompose, matrix_to_channels
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,7 @@ def with_root_motion(clip: Clip, travel: np.ndarray, carrier_bone: str = "") -> 
     parent = world[:, p] if p >= 0 else clip.object_matrix
     offset = rest_offsets(sk)[b]
     # basis' = offset^-1 parent^-1 T world_b, so FK puts the bone (and all below) at T world_b.
-    basis = np.linalg.inv(offset) @ np.linalg.inv(parent) @ travel @ world[:, b]
+    basis = affine_inverse(offset) @ affine_inverse(parent) @ travel @ world[:, b]
     location, rotation, scale = decompose(basis)
     channels = matrix_to_channels(rotation, sk.rotation_modes[b], clip.rotation[0, b])
     new_location, new_rotation, new_scale = (

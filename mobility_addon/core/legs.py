@@ -37,6 +37,7 @@ from ._cf import (
 )
 from .ik import SOFT_ZONE, aligning_rotation_cf, leg_plane_normal_cf, solve_two_bone_cf
 from .phases import LANDING, SUPPORTING, smoothstep
+from .rotations import affine_inverse
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -89,7 +90,7 @@ def carry_riders(world: np.ndarray, before: np.ndarray, riders) -> None:
     where they were relative to them in `before` (..., B, 4, 4); in place."""
     bones, anchors = riders
     if len(bones):
-        offsets = np.linalg.inv(before[..., anchors, :, :]) @ before[..., bones, :, :]
+        offsets = affine_inverse(before[..., anchors, :, :]) @ before[..., bones, :, :]
         world[..., bones, :, :] = world[..., anchors, :, :] @ offsets
 
 

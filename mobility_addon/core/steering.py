@@ -130,7 +130,7 @@ class PoseBasis:
     def __init__(self, skeleton):
         self.parents = skeleton.parents
         self.has_parent = (skeleton.parents >= 0)[:, None, None]
-        self.offsets_inv = np.linalg.inv(rest_offsets(skeleton))
+        self.offsets_inv = affine_inverse(rest_offsets(skeleton))
 
     def __call__(self, world: np.ndarray, object_matrix: np.ndarray) -> np.ndarray:
         parent = np.where(self.has_parent, world[np.maximum(self.parents, 0)], object_matrix)

@@ -11,6 +11,7 @@ import numpy as np
 from .deform import ParameterLimits
 from .planner import SPREAD_ORDER, StepSet, spread
 from .quality import VALID
+from .rotations import affine_inverse
 from .sampling import QualityModel
 from .stream import ChainSettings, CyclePlan, heading_closure
 
@@ -48,7 +49,7 @@ def _made_from(controller, settings: ChainSettings) -> bytes:
 
 def local_placement(origin: np.ndarray, frame: np.ndarray) -> np.ndarray:
     """(x right, y forward, yaw) of ground frame `frame` in ground frame `origin`."""
-    return placement(np.linalg.inv(origin) @ frame)
+    return placement(affine_inverse(origin) @ frame)
 
 
 def placement(rel: np.ndarray) -> np.ndarray:

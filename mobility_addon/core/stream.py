@@ -45,7 +45,7 @@ from .ik import partial_rotation
 from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import FootTiming, carry_riders, locked_feet, similarity_inverse, solve_leg
 from .phases import smoothstep
-from .rotations import decompose
+from .rotations import affine_inverse, decompose
 from .trajectory import ground_matrices
 
 # The most a captured cycle may turn on its own and still be a drift that chaining turns out:
@@ -369,7 +369,7 @@ def _eased_bodies(
     else:
         end_rot, end_residual = _end_pose(before, before.frame_count - 1)
     join_rot = end_rot @ np.swapaxes(basis_rot[0], -1, -2)
-    join_residual = end_residual @ np.linalg.inv(residual[0])
+    join_residual = end_residual @ affine_inverse(residual[0])
     below_hips = [b for b in range(count) if b == hips or sk.is_ancestor(hips, b)]
     # a foot hanging from another bone than its shin rides on the eased shin as captured
     hung = [(ch.shin, ch.foot) for ch in c.chains if not sk.is_ancestor(ch.shin, ch.foot)]
@@ -390,7 +390,7 @@ def _eased_bodies(
             else:
                 world[b] = world[sk.parents[b]] @ local[b]
         for shin, foot in hung:
-            world[foot] = world[shin] @ np.linalg.inv(c.world[i, shin]) @ c.world[i, foot]
+            world[foot] = world[shin] @ affine_inverse(c.world[i, shin]) @ c.world[i, foot]
         for b in below_feet:
             world[b] = world[sk.parents[b]] @ local[b]
         out.append(world)
