@@ -29,7 +29,21 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-_HELPERS = ("_unit3", "_change", "_wrap")  # plain functions the kernels call
+_HELPERS = (  # plain functions the kernels call
+    "_unit3",
+    "_change",
+    "_wrap",
+    "_envelope",
+    "_align_at",
+    "_rodrigues_at",
+    "_roll_angle_at",
+    "_roll_apply_at",
+    "_pivot_need_at",
+    "_pivot_apply_at",
+    "_matrix_at",
+    "_partial_at",
+    "_two_bone_at",
+)
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
 
@@ -222,23 +236,29 @@ def _rodrigues(axis, c, s, out):
             out[2, 1, p, q] = yz + sx
 
 
+def _envelope(angle, up, down, out):
+    """One row (N,) of ``_rate_limited``: the envelope falling from the frames before and
+    rising to the frames after, two passes."""
+    n = angle.shape[0]
+    best = angle[0]
+    out[0] = best
+    for i in range(1, n):
+        best = max(angle[i], best - (down[i] - down[i - 1]))
+        out[i] = best
+    best = angle[n - 1]
+    for i in range(n - 2, -1, -1):
+        best = max(angle[i], best - (up[i + 1] - up[i]))
+        if best > out[i]:
+            out[i] = best
+
+
 def _rate_limited(angle, up, down, reach, out):
-    """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0:
-    the envelope falling from the frames before and rising to the frames after, two passes
-    (the numpy route takes the max over every frame within `reach`: the same envelope, as
-    beyond `reach` nothing is left above 0; sums regrouped, so equal to rounding)."""
-    n = angle.shape[1]
+    """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0
+    (``_envelope``; the numpy route takes the max over every frame within `reach`: the same
+    envelope, as beyond `reach` nothing is left above 0; sums regrouped, so equal to
+    rounding)."""
     for r in range(angle.shape[0]):
-        best = angle[r, 0]
-        out[r, 0] = best
-        for i in range(1, n):
-            best = max(angle[r, i], best - (down[i] - down[i - 1]))
-            out[r, i] = best
-        best = angle[r, n - 1]
-        for i in range(n - 2, -1, -1):
-            best = max(angle[r, i], best - (up[i + 1] - up[i]))
-            if best > out[r, i]:
-                out[r, i] = best
+        _envelope(angle[r], up, down, out[r])
 
 
 def _segment_distance(d1, d2, r, a, e, out):
@@ -282,25 +302,48 @@ def _unit3(x0, x1, x2):
     return x0 / n, x1 / n, x2 / n
 
 
+def _align_at(f0, f1, f2, n0, n1, n2, t0, t1, t2, w0, w1, w2):
+    """``ik.aligning_rotation_cf`` of one direction and normal pair: the rotation row-major."""
+    x0, x1, x2 = _unit3(f0, f1, f2)
+    d = x0 * n0 + x1 * n1 + x2 * n2
+    z0, z1, z2 = _unit3(n0 - d * x0, n1 - d * x1, n2 - d * x2)
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    u0, u1, u2 = _unit3(t0, t1, t2)
+    v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
+    # rows of the after frame (x, y, z columns) against rows of the before frame
+    return (
+        u0 * x0 + v0 * y0 + w0 * z0,
+        u0 * x1 + v0 * y1 + w0 * z1,
+        u0 * x2 + v0 * y2 + w0 * z2,
+        u1 * x0 + v1 * y0 + w1 * z0,
+        u1 * x1 + v1 * y1 + w1 * z1,
+        u1 * x2 + v1 * y2 + w1 * z2,
+        u2 * x0 + v2 * y0 + w2 * z0,
+        u2 * x1 + v2 * y1 + w2 * z1,
+        u2 * x2 + v2 * y2 + w2 * z2,
+    )
+
+
 def _aligning(from_dir, from_normal, to_dir, to_normal, out):
     """``ik.aligning_rotation_cf`` of (3, P, Q) directions and normals into (3, 3, P, Q)."""
     for p in range(out.shape[2]):
         for q in range(out.shape[3]):
-            x0, x1, x2 = _unit3(from_dir[0, p, q], from_dir[1, p, q], from_dir[2, p, q])
-            n0, n1, n2 = from_normal[0, p, q], from_normal[1, p, q], from_normal[2, p, q]
-            d = x0 * n0 + x1 * n1 + x2 * n2
-            z0, z1, z2 = _unit3(n0 - d * x0, n1 - d * x1, n2 - d * x2)
-            y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
-            u0, u1, u2 = _unit3(to_dir[0, p, q], to_dir[1, p, q], to_dir[2, p, q])
-            w0, w1, w2 = to_normal[0, p, q], to_normal[1, p, q], to_normal[2, p, q]
-            v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
-            after = ((u0, v0, w0), (u1, v1, w1), (u2, v2, w2))  # rows of (x, y, z) columns
-            before = ((x0, y0, z0), (x1, y1, z1), (x2, y2, z2))
-            for i in range(3):
-                a = after[i]
-                for k in range(3):
-                    b = before[k]
-                    out[i, k, p, q] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+            m = _align_at(
+                from_dir[0, p, q],
+                from_dir[1, p, q],
+                from_dir[2, p, q],
+                from_normal[0, p, q],
+                from_normal[1, p, q],
+                from_normal[2, p, q],
+                to_dir[0, p, q],
+                to_dir[1, p, q],
+                to_dir[2, p, q],
+                to_normal[0, p, q],
+                to_normal[1, p, q],
+                to_normal[2, p, q],
+            )
+            for j in range(9):
+                out[j // 3, j % 3, p, q] = m[j]
 
 
 def _change(m, prev):
@@ -348,62 +391,85 @@ def _wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
+    """``legs._roll_over_ball_cf``'s turn before its rate limit: the planted ankle `x`, the
+    ball `b` from it, the hip `h`, the hip's reach `limit` and the most."""
+    r0, r1, r2 = -b0, -b1, -b2
+    a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+    c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+    e0, e1, e2 = x0 + b0 - h0, x1 + b1 - h1, x2 + b2 - h2
+    cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
+    sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
+    amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
+    phase = math.atan2(sin_part, cos_part)
+    limit2 = limit**2
+    wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
+    spread = math.acos(min(max(wanted, -1.0), 1.0))
+    first, second = _wrap(phase + spread), _wrap(phase - spread)
+    angle = second if abs(second) < abs(first) else first
+    d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
+    return min(max(angle, -most), most) if d0 * d0 + d1 * d1 + d2 * d2 > limit2 else 0.0
+
+
+def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
+    """The roll (row-major) by `angle` within the heel straight over the ball, and the ankle
+    it moves to: the rest of ``legs._roll_over_ball_cf``."""
+    r0, r1, r2 = -b0, -b1, -b2
+    a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+    c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+    upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
+    a = min(max(angle, -upright), upright)
+    cc, ss = math.cos(a), math.sin(a)
+    turn = _rodrigues_at(a0, a1, a2, cc, ss)
+    moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
+    return turn, moved
+
+
+def _rodrigues_at(x, y, z, cc, ss):
+    """``_cf.rodrigues`` of one unit axis, cosine and sine: the rotation row-major."""
+    t = 1.0 - cc
+    tx, ty, tz = t * x, t * y, t * z
+    sx, sy, sz = ss * x, ss * y, ss * z
+    xy, xz, yz = tx * y, tx * z, ty * z
+    return (cc + tx * x, xy - sz, xz + sy, xy + sz, cc + ty * y, yz - sx, xz - sy, yz + sx, cc + tz * z)
+
+
 def _roll_angle(ankle, ball, hip, limit, most, out):
-    """``legs._roll_over_ball_cf``'s turn (P, Q) before its rate limit, of the planted ankle,
-    the ball from it and the hip (3, P, Q), the hip's reach `limit` and the most (P, Q)."""
+    """``_roll_angle_at`` of (3, P, Q) points and (P, Q) limits."""
     for p in range(out.shape[0]):
         for q in range(out.shape[1]):
-            r0, r1, r2 = -ball[0, p, q], -ball[1, p, q], -ball[2, p, q]
-            x0, x1, x2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
-            c0, c1, c2 = x1 * r2 - x2 * r1, x2 * r0 - x0 * r2, x0 * r1 - x1 * r0
-            b0 = ankle[0, p, q] + ball[0, p, q] - hip[0, p, q]
-            b1 = ankle[1, p, q] + ball[1, p, q] - hip[1, p, q]
-            b2 = ankle[2, p, q] + ball[2, p, q] - hip[2, p, q]
-            cos_part = 2 * (b0 * r0 + b1 * r1 + b2 * r2)
-            sin_part = 2 * (b0 * c0 + b1 * c1 + b2 * c2)
-            amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
-            phase = math.atan2(sin_part, cos_part)
-            limit2 = limit[p, q] ** 2
-            wanted = (limit2 - (b0 * b0 + b1 * b1 + b2 * b2) - (r0 * r0 + r1 * r1 + r2 * r2)) / (
-                amplitude
+            out[p, q] = _roll_angle_at(
+                ankle[0, p, q],
+                ankle[1, p, q],
+                ankle[2, p, q],
+                ball[0, p, q],
+                ball[1, p, q],
+                ball[2, p, q],
+                hip[0, p, q],
+                hip[1, p, q],
+                hip[2, p, q],
+                limit[p, q],
+                most[p, q],
             )
-            spread = math.acos(min(max(wanted, -1.0), 1.0))
-            first, second = _wrap(phase + spread), _wrap(phase - spread)
-            angle = second if abs(second) < abs(first) else first
-            a0 = ankle[0, p, q] - hip[0, p, q]
-            a1 = ankle[1, p, q] - hip[1, p, q]
-            a2 = ankle[2, p, q] - hip[2, p, q]
-            m = most[p, q]
-            out[p, q] = min(max(angle, -m), m) if a0 * a0 + a1 * a1 + a2 * a2 > limit2 else 0.0
 
 
 def _roll_apply(ankle, ball, angle, turn, moved):
-    """The roll (3, 3, P, Q) by `angle` (P, Q) within the heel straight over the ball, and the
-    ankle it moves to (3, P, Q): the rest of ``legs._roll_over_ball_cf``."""
+    """``_roll_apply_at`` into the turns (3, 3, P, Q) and ankles (3, P, Q)."""
     for p in range(angle.shape[0]):
         for q in range(angle.shape[1]):
-            r0, r1, r2 = -ball[0, p, q], -ball[1, p, q], -ball[2, p, q]
-            x0, x1, x2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
-            c0, c1, c2 = x1 * r2 - x2 * r1, x2 * r0 - x0 * r2, x0 * r1 - x1 * r0
-            upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
-            a = min(max(angle[p, q], -upright), upright)
-            cc, ss = math.cos(a), math.sin(a)
-            t = 1.0 - cc
-            tx, ty, tz = t * x0, t * x1, t * x2
-            sx, sy, sz = ss * x0, ss * x1, ss * x2
-            xy, xz, yz = tx * x1, tx * x2, ty * x2
-            turn[0, 0, p, q] = cc + tx * x0
-            turn[1, 1, p, q] = cc + ty * x1
-            turn[2, 2, p, q] = cc + tz * x2
-            turn[0, 1, p, q] = xy - sz
-            turn[1, 0, p, q] = xy + sz
-            turn[0, 2, p, q] = xz + sy
-            turn[2, 0, p, q] = xz - sy
-            turn[1, 2, p, q] = yz - sx
-            turn[2, 1, p, q] = yz + sx
-            moved[0, p, q] = ankle[0, p, q] + ball[0, p, q] + cc * r0 + ss * c0
-            moved[1, p, q] = ankle[1, p, q] + ball[1, p, q] + cc * r1 + ss * c1
-            moved[2, p, q] = ankle[2, p, q] + ball[2, p, q] + cc * r2 + ss * c2
+            m, x = _roll_apply_at(
+                ankle[0, p, q],
+                ankle[1, p, q],
+                ankle[2, p, q],
+                ball[0, p, q],
+                ball[1, p, q],
+                ball[2, p, q],
+                angle[p, q],
+            )
+            for j in range(9):
+                turn[j // 3, j % 3, p, q] = m[j]
+            for j in range(3):
+                moved[j, p, q] = x[j]
 
 
 def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep, out):
@@ -449,104 +515,164 @@ def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, s
             out[2, p, q] = _wrap(out[4, p, q] - out[4, p, anchors[q]]) if held[q] else 0.0
 
 
+def _pivot_need_at(m, v0, v1, v2, facing, centre, low, high, held, tan_steep):
+    """``legs._pivot_on_ball_cf``'s swivel needed: the carried `forward` turned by the plant's
+    turn `m` (row-major) brought back within `centre` + [`low`, `high`] against the pelvis
+    `facing`, on a `held` frame."""
+    f0 = m[0] * v0 + m[1] * v1 + m[2] * v2
+    f1 = m[3] * v0 + m[4] * v1 + m[5] * v2
+    f2 = m[6] * v0 + m[7] * v1 + m[8] * v2
+    off = _wrap(math.atan2(f1, f0) - facing - centre)
+    if held and abs(f2) <= tan_steep * math.hypot(f0, f1):
+        return min(max(off, low), high) - off
+    return 0.0
+
+
+def _pivot_apply_at(x0, x1, x2, m, o0, o1, o2, angle):
+    """The plant `x` and its turn `m` (row-major) swivelled by `angle` about the vertical
+    through the ball, `o` from the ankle in the carried foot: (moved, turned)."""
+    c, s = math.cos(angle), math.sin(angle)
+    e0 = x0 + (m[0] * o0 + m[1] * o1 + m[2] * o2)
+    e1 = x1 + (m[3] * o0 + m[4] * o1 + m[5] * o2)
+    e2 = x2 + (m[6] * o0 + m[7] * o1 + m[8] * o2)
+    d0, d1, d2 = x0 - e0, x1 - e1, x2 - e2
+    moved = (
+        e0 + (c * d0 + -s * d1 + 0.0 * d2),
+        e1 + (s * d0 + c * d1 + 0.0 * d2),
+        e2 + (0.0 * d0 + 0.0 * d1 + 1.0 * d2),
+    )
+    turned = (
+        c * m[0] + -s * m[3] + 0.0 * m[6],
+        c * m[1] + -s * m[4] + 0.0 * m[7],
+        c * m[2] + -s * m[5] + 0.0 * m[8],
+        s * m[0] + c * m[3] + 0.0 * m[6],
+        s * m[1] + c * m[4] + 0.0 * m[7],
+        s * m[2] + c * m[5] + 0.0 * m[8],
+        0.0 * m[0] + 0.0 * m[3] + 1.0 * m[6],
+        0.0 * m[1] + 0.0 * m[4] + 1.0 * m[7],
+        0.0 * m[2] + 0.0 * m[5] + 1.0 * m[8],
+    )
+    return moved, turned
+
+
+def _matrix_at(m, p, q):
+    """The rotation (3, 3, P, Q) at (p, q), row-major."""
+    return (
+        m[0, 0, p, q],
+        m[0, 1, p, q],
+        m[0, 2, p, q],
+        m[1, 0, p, q],
+        m[1, 1, p, q],
+        m[1, 2, p, q],
+        m[2, 0, p, q],
+        m[2, 1, p, q],
+        m[2, 2, p, q],
+    )
+
+
 def _pivot_need(turn, forward, facing, centre, low, high, held, tan_steep, out):
-    """``legs._pivot_on_ball_cf``'s swivel needed (P, Q) to bring the planted foot's heading
-    (its carried `forward` (3, P, Q) turned by the plant's `turn` (3, 3, P, Q)) back within
-    `centre` + [`low`, `high`] (Q,) against the pelvis `facing` (Q,), on `held` frames."""
+    """``_pivot_need_at`` of turns (3, 3, P, Q) and forwards (3, P, Q), the rest (Q,)."""
     for p in range(out.shape[0]):
         for q in range(out.shape[1]):
-            v0, v1, v2 = forward[0, p, q], forward[1, p, q], forward[2, p, q]
-            f0 = turn[0, 0, p, q] * v0 + turn[0, 1, p, q] * v1 + turn[0, 2, p, q] * v2
-            f1 = turn[1, 0, p, q] * v0 + turn[1, 1, p, q] * v1 + turn[1, 2, p, q] * v2
-            f2 = turn[2, 0, p, q] * v0 + turn[2, 1, p, q] * v1 + turn[2, 2, p, q] * v2
-            off = _wrap(math.atan2(f1, f0) - facing[q] - centre[q])
-            if held[q] and abs(f2) <= tan_steep * math.hypot(f0, f1):
-                out[p, q] = min(max(off, low[q]), high[q]) - off
-            else:
-                out[p, q] = 0.0
+            out[p, q] = _pivot_need_at(
+                _matrix_at(turn, p, q),
+                forward[0, p, q],
+                forward[1, p, q],
+                forward[2, p, q],
+                facing[q],
+                centre[q],
+                low[q],
+                high[q],
+                held[q],
+                tan_steep,
+            )
 
 
 def _pivot_apply(plant, turn, offset, angle, moved, turned):
-    """The plant (3, P, Q) and its turn (3, 3, P, Q) swivelled by `angle` (P, Q) about the
-    vertical through the ball, `offset` (3, P, Q) from the ankle in the carried foot."""
+    """``_pivot_apply_at`` of plants (3, P, Q), turns (3, 3, P, Q), offsets and angles."""
     for p in range(angle.shape[0]):
         for q in range(angle.shape[1]):
-            c, s = math.cos(angle[p, q]), math.sin(angle[p, q])
-            o0, o1, o2 = offset[0, p, q], offset[1, p, q], offset[2, p, q]
-            x0, x1, x2 = plant[0, p, q], plant[1, p, q], plant[2, p, q]
-            e0 = x0 + (turn[0, 0, p, q] * o0 + turn[0, 1, p, q] * o1 + turn[0, 2, p, q] * o2)
-            e1 = x1 + (turn[1, 0, p, q] * o0 + turn[1, 1, p, q] * o1 + turn[1, 2, p, q] * o2)
-            e2 = x2 + (turn[2, 0, p, q] * o0 + turn[2, 1, p, q] * o1 + turn[2, 2, p, q] * o2)
-            d0, d1, d2 = x0 - e0, x1 - e1, x2 - e2
-            moved[0, p, q] = e0 + (c * d0 + -s * d1 + 0.0 * d2)
-            moved[1, p, q] = e1 + (s * d0 + c * d1 + 0.0 * d2)
-            moved[2, p, q] = e2 + (0.0 * d0 + 0.0 * d1 + 1.0 * d2)
-            for k in range(3):
-                t0, t1, t2 = turn[0, k, p, q], turn[1, k, p, q], turn[2, k, p, q]
-                turned[0, k, p, q] = c * t0 + -s * t1 + 0.0 * t2
-                turned[1, k, p, q] = s * t0 + c * t1 + 0.0 * t2
-                turned[2, k, p, q] = 0.0 * t0 + 0.0 * t1 + 1.0 * t2
+            x, m = _pivot_apply_at(
+                plant[0, p, q],
+                plant[1, p, q],
+                plant[2, p, q],
+                _matrix_at(turn, p, q),
+                offset[0, p, q],
+                offset[1, p, q],
+                offset[2, p, q],
+                angle[p, q],
+            )
+            for j in range(3):
+                moved[j, p, q] = x[j]
+            for j in range(9):
+                turned[j // 3, j % 3, p, q] = m[j]
+
+
+def _partial_at(m, weight):
+    """``_cf.partial_rotation_cf`` of one rotation (row-major) taken `weight` of the way."""
+    k0 = 0.5 * (m[7] - m[5])
+    k1 = 0.5 * (m[2] - m[6])
+    k2 = 0.5 * (m[3] - m[1])
+    sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+    trace = m[0] + m[4] + m[8]
+    angle = math.atan2(sin, 0.5 * (trace - 1.0)) * weight
+    n = max(sin, 1e-12)
+    return _rodrigues_at(k0 / n, k1 / n, k2 / n, math.cos(angle), math.sin(angle))
 
 
 def _partial_rotation(rot, weight, out):
-    """``_cf.partial_rotation_cf``: rotations (3, 3, P, Q) taken `weight` (P, Q) of the way."""
+    """``_partial_at`` of rotations (3, 3, P, Q) and weights (P, Q)."""
     for p in range(out.shape[2]):
         for q in range(out.shape[3]):
-            k0 = 0.5 * (rot[2, 1, p, q] - rot[1, 2, p, q])
-            k1 = 0.5 * (rot[0, 2, p, q] - rot[2, 0, p, q])
-            k2 = 0.5 * (rot[1, 0, p, q] - rot[0, 1, p, q])
-            sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
-            trace = rot[0, 0, p, q] + rot[1, 1, p, q] + rot[2, 2, p, q]
-            angle = math.atan2(sin, 0.5 * (trace - 1.0)) * weight[p, q]
-            n = max(sin, 1e-12)
-            x, y, z = k0 / n, k1 / n, k2 / n
-            cc, ss = math.cos(angle), math.sin(angle)
-            t = 1.0 - cc
-            tx, ty, tz = t * x, t * y, t * z
-            sx, sy, sz = ss * x, ss * y, ss * z
-            xy, xz, yz = tx * y, tx * z, ty * z
-            out[0, 0, p, q] = cc + tx * x
-            out[1, 1, p, q] = cc + ty * y
-            out[2, 2, p, q] = cc + tz * z
-            out[0, 1, p, q] = xy - sz
-            out[1, 0, p, q] = xy + sz
-            out[0, 2, p, q] = xz + sy
-            out[2, 0, p, q] = xz - sy
-            out[1, 2, p, q] = yz - sx
-            out[2, 1, p, q] = yz + sx
+            m = _partial_at(_matrix_at(rot, p, q), weight[p, q])
+            for j in range(9):
+                out[j // 3, j % 3, p, q] = m[j]
+
+
+def _two_bone_at(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
+    """``ik.solve_two_bone_cf`` (with ``ik._soft_reach``) of the hip `h`, the lengths, the
+    leg plane's normal `m` and the target `g`: (knee, ankle, shortfall, solved plane's normal)."""
+    t0, t1, t2 = g0 - h0, g1 - h1, g2 - h2
+    dist = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    n = dist if dist > 1e-12 else 1.0
+    d0, d1, d2 = t0 / n, t1 / n, t2 / n
+    full = up + lo
+    start = min(max(straight, full * (1.0 - zone)), full)
+    soft = max(full - start, 1e-9)
+    beyond = max(dist - start, 0.0)
+    reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
+    reach = max(reach, abs(up - lo) + 1e-9)
+    p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
+    along = (up**2 - lo**2 + reach**2) / (2 * reach)
+    height = math.sqrt(max(up**2 - along**2, 0.0))
+    knee = (h0 + along * d0 + height * p0, h1 + along * d1 + height * p1, h2 + along * d2 + height * p2)
+    ankle = (h0 + reach * d0, h1 + reach * d1, h2 + reach * d2)
+    plane = (d1 * p2 - d2 * p1, d2 * p0 - d0 * p2, d0 * p1 - d1 * p0)
+    return knee, ankle, abs(dist - reach), plane
 
 
 def _two_bone(hip, upper, lower, straight, normal, target, zone, knee, ankle, short, plane):
-    """``ik.solve_two_bone_cf`` (with ``ik._soft_reach``) of (3, P, Q) points and normals and
-    (P, Q) lengths, into the knee, the ankle, the shortfall and the solved plane's normal."""
+    """``_two_bone_at`` of (3, P, Q) points and normals and (P, Q) lengths."""
     for p in range(short.shape[0]):
         for q in range(short.shape[1]):
-            h0, h1, h2 = hip[0, p, q], hip[1, p, q], hip[2, p, q]
-            t0, t1, t2 = target[0, p, q] - h0, target[1, p, q] - h1, target[2, p, q] - h2
-            dist = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            n = dist if dist > 1e-12 else 1.0
-            d0, d1, d2 = t0 / n, t1 / n, t2 / n
-            up, lo = upper[p, q], lower[p, q]
-            full = up + lo
-            start = min(max(straight[p, q], full * (1.0 - zone)), full)
-            soft = max(full - start, 1e-9)
-            beyond = max(dist - start, 0.0)
-            reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
-            reach = max(reach, abs(up - lo) + 1e-9)
-            m0, m1, m2 = normal[0, p, q], normal[1, p, q], normal[2, p, q]
-            p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
-            along = (up**2 - lo**2 + reach**2) / (2 * reach)
-            height = math.sqrt(max(up**2 - along**2, 0.0))
-            knee[0, p, q] = h0 + along * d0 + height * p0
-            knee[1, p, q] = h1 + along * d1 + height * p1
-            knee[2, p, q] = h2 + along * d2 + height * p2
-            ankle[0, p, q] = h0 + reach * d0
-            ankle[1, p, q] = h1 + reach * d1
-            ankle[2, p, q] = h2 + reach * d2
-            short[p, q] = abs(dist - reach)
-            plane[0, p, q] = d1 * p2 - d2 * p1
-            plane[1, p, q] = d2 * p0 - d0 * p2
-            plane[2, p, q] = d0 * p1 - d1 * p0
+            k, a, sh, n = _two_bone_at(
+                hip[0, p, q],
+                hip[1, p, q],
+                hip[2, p, q],
+                upper[p, q],
+                lower[p, q],
+                straight[p, q],
+                normal[0, p, q],
+                normal[1, p, q],
+                normal[2, p, q],
+                target[0, p, q],
+                target[1, p, q],
+                target[2, p, q],
+                zone,
+            )
+            for j in range(3):
+                knee[j, p, q], ankle[j, p, q], plane[j, p, q] = k[j], a[j], n[j]
+            short[p, q] = sh
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
