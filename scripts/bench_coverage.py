@@ -1,7 +1,8 @@
 """Benchmark the coverage-quality maps against Blender's own route, on the ACCAD walk cycle.
 
     .venv/bin/python scripts/bench_coverage.py [--blend sample_blends/accad_walk.blend]
-        [--samples 64] [--cells 32] [--blender-samples 4] [--repeats 3] [--json OUT.json]
+        [--samples 64] [--cells 32] [--blender-samples 4] [--repeats 3] [--blender-repeats 3]
+        [--json OUT.json]
 
 Measures, on the analysed cycle: a planar map of 64 x 64 (stretch, turn) samples; an orientation
 map of 32 x 32 cells x 151 orientations (-75..75 degrees); a volume of 9 planar layers (-60..60
@@ -12,13 +13,17 @@ weights) with target empties keyed to our plant targets, every cycle frame evalu
 depsgraph (scene.frame_set), then the IK shortfalls and the same capsule tests on Blender's
 evaluated bone positions.
 
+Every time is the least over its repeats, in wall time and in the process's CPU time (all its
+threads: the maps' two and Blender's own), so the ratio to Blender's route (both measured in
+this run) moves little with the machine's load; the goals are printed on both.
+
 Each map is timed twice when numba is importable (run it with .venv-numba/bin/python): on the
 numpy route (the default, and the reference) and with the compiled kernels (core.kernels,
 compiled before the timings into build/numba_cache); their classes are compared too.
 
 ``--json PATH`` writes {planar_s, orientation_s, volume_s, per_sample_us,
-blender_per_sample_us, ratio, peak_mb} of the numpy route, the same per route under "routes",
-and the details.
+blender_per_sample_us, blender_per_sample_cpu_us, ratio, ratio_cpu, peak_mb} of the numpy
+route, the same per route (with the maps' CPU seconds) under "routes", and the details.
 """
 
 from __future__ import annotations
@@ -27,7 +32,6 @@ import argparse
 import json
 import os
 import platform
-import statistics
 import sys
 import time
 import tracemalloc
@@ -51,13 +55,15 @@ ROUTES = ("numpy", "kernels")
 
 
 def timed(fn, repeats: int):
-    """(median seconds, last result)."""
-    times, out = [], None
+    """(least wall seconds, least CPU seconds of the process (all its threads), last result)
+    over `repeats` runs: the least is what the machine's load disturbs least."""
+    walls, cpus, out = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+        cpus.append(time.process_time() - c0)
+        walls.append(time.perf_counter() - w0)
+    return min(walls), min(cpus), out
 
 
 def peak_mb(fn) -> float:
@@ -164,8 +170,10 @@ class BlenderRoute:
         return ik, int(collide.sum()), float(clearance[0])
 
 
-def blender_route(obj, controller, model, params, count: int) -> dict:
-    """Blender's route for `count` samples, two ways, timed per sample:
+def blender_route(obj, controller, model, params, count: int, rounds: int) -> dict:
+    """Blender's route for `count` samples, two ways, timed per sample in wall and CPU time
+    (the process's, Blender's own threads included), the least over `rounds` rounds of the
+    same samples:
 
     - full: ``deform_object`` (fix_feet False) rewrites the root F-curves into a new action,
       the IK influence is keyed on it, the target empties re-keyed to our plant targets, every
@@ -178,9 +186,7 @@ def blender_route(obj, controller, model, params, count: int) -> dict:
     built = build_controller(obj)
     route = BlenderRoute(obj, controller, model, subset)
 
-    full, results = [], []
-    for j in range(count):
-        t0 = time.perf_counter()
+    def one(j):
         stretch, turn, orientation = (float(p[j]) for p in subset)
         settings = DeformSettings(
             stretch=stretch, turn=turn, orientation=orientation, fix_feet=False
@@ -188,8 +194,10 @@ def blender_route(obj, controller, model, params, count: int) -> dict:
         deform_object(obj, settings, built=built)
         route.key_influence(compat.ensure_channelbag(*compat.assigned_action(obj)))
         route.retarget(j)
-        results.append(route.evaluate(j))
-        full.append(time.perf_counter() - t0)
+        return route.evaluate(j)
+
+    full = _rounds(lambda: [one(j) for j in range(count)], rounds, count)
+    results = full.pop("result")
 
     # keys only: one result action, its carrier curves rewritten in place
     deform_object(obj, DeformSettings(fix_feet=False), built=built)
@@ -209,25 +217,32 @@ def blender_route(obj, controller, model, params, count: int) -> dict:
         if (fc := bag.fcurves.find(base + prop, index=k)) is not None
     ]
     frames = controller.clip.frames
-    lean = []
+    buffers = []
     for j in range(count):
         pose = controller.pose(*(p[j] for p in subset), fix_feet=False)
         channels = controller.bone_channels(pose.world, pose.object_matrix, [b])[b]
-        buffers = [(fc, key_buffer(frames, channels[ch][:, k])) for fc, ch, k in carrier_curves]
-        t0 = time.perf_counter()
-        for fc, co in buffers:
+        buffers.append(
+            [(fc, key_buffer(frames, channels[ch][:, k])) for fc, ch, k in carrier_curves]
+        )
+
+    def keys_only(j):
+        for fc, co in buffers[j]:
             fc.keyframe_points.foreach_set("co", co)
             fc.update()
         route.retarget(j)
         route.evaluate(j)
-        lean.append(time.perf_counter() - t0)
+
+    lean = _rounds(lambda: [keys_only(j) for j in range(count)], rounds, count)
 
     ours = model.evaluate(*subset)
     return {
         "samples": count,
-        "per_sample_us": 1e6 * statistics.mean(full),
-        "per_frame_us": 1e6 * statistics.mean(full) / len(frames),
-        "keys_only_per_sample_us": 1e6 * statistics.mean(lean),
+        "rounds": rounds,
+        "per_sample_us": full["wall_us"],
+        "per_sample_cpu_us": full["cpu_us"],
+        "per_frame_us": full["wall_us"] / len(frames),
+        "keys_only_per_sample_us": lean["wall_us"],
+        "keys_only_per_sample_cpu_us": lean["cpu_us"],
         "blender_ik_frames": [r[0] for r in results],
         "ours_ik_frames": ours.ik_frames.astype(int).tolist(),
         "blender_collision_frames": [r[1] for r in results],
@@ -235,6 +250,13 @@ def blender_route(obj, controller, model, params, count: int) -> dict:
         "blender_clearance_m": [round(r[2], 4) for r in results],
         "ours_clearance_m": np.round(ours.clearance, 4).tolist(),
     }
+
+
+def _rounds(fn, rounds: int, count: int) -> dict:
+    """`fn` (a round over `count` samples) timed `rounds` times: the least wall and CPU time
+    per sample, us, and the last round's result."""
+    wall, cpu, out = timed(fn, rounds)
+    return {"wall_us": 1e6 * wall / count, "cpu_us": 1e6 * cpu / count, "result": out}
 
 
 def pick_armature(name: str | None):
@@ -269,16 +291,20 @@ def run(args) -> dict:
     routes = {}
     for route in ROUTES if kernels.ready() else ROUTES[:1]:
         kernels.enable(route == "kernels")
-        planar_s, pmap = timed(planar, args.repeats)
-        orientation_s, omap = timed(orientation, max(1, args.repeats // 2))
-        volume_s, vmap = timed(volume, max(1, args.repeats // 2))
+        planar_s, planar_cpu, pmap = timed(planar, args.repeats)
+        orientation_s, orientation_cpu, omap = timed(orientation, max(1, args.repeats // 2))
+        volume_s, volume_cpu, vmap = timed(volume, max(1, args.repeats // 2))
         orientation_count = int(omap.covered.sum()) * len(omap.orientations)
         volume_count = len(vmap.layers) * (int(np.prod(vmap.layers[0].samples)) + 1)
         routes[route] = {
             "planar_s": planar_s,
             "orientation_s": orientation_s,
             "volume_s": volume_s,
+            "planar_cpu_s": planar_cpu,
+            "orientation_cpu_s": orientation_cpu,
+            "volume_cpu_s": volume_cpu,
             "per_sample_us": 1e6 * planar_s / (args.samples**2 + 1),
+            "per_sample_cpu_us": 1e6 * planar_cpu / (args.samples**2 + 1),
             "peak_mb": max(peak_mb(planar), peak_mb(orientation)),
             "planar": {
                 "samples": args.samples**2 + 1,
@@ -317,15 +343,18 @@ def run(args) -> dict:
     planar_count = args.samples**2 + 1
     pick = np.linspace(0, planar_count - 2, args.blender_samples).astype(int)
     params = (stretch[pick], turn[pick], np.zeros(len(pick)))
-    blender = blender_route(obj, controller, model, params, len(pick))
+    blender = blender_route(obj, controller, model, params, len(pick), args.blender_repeats)
 
     for r in routes.values():
         r["ratio"] = blender["per_sample_us"] / r["per_sample_us"]
+        r["ratio_cpu"] = blender["per_sample_cpu_us"] / r["per_sample_cpu_us"]
     base = routes["numpy"]
     return {
         **{k: base[k] for k in ("planar_s", "orientation_s", "volume_s", "per_sample_us")},
         "blender_per_sample_us": blender["per_sample_us"],
+        "blender_per_sample_cpu_us": blender["per_sample_cpu_us"],
         "ratio": base["ratio"],
+        "ratio_cpu": base["ratio_cpu"],
         "peak_mb": base["peak_mb"],
         "routes": routes,
         "same_classes": same,
@@ -397,20 +426,29 @@ def print_table(r: dict) -> None:
         )
     )
     print(
-        "Blender's route %.0f us a sample (%.0f us/frame, %d samples), %.0f us with the root "
-        "keys rewritten in place"
-        % (b["per_sample_us"], b["per_frame_us"], b["samples"], b["keys_only_per_sample_us"])
-    )
-    print(
-        goal_row(
-            "per sample vs Blender's route",
-            routes,
-            "ratio",
-            "%.0fx",
-            ">= 1000x",
-            lambda v: v >= GOALS["ratio"],
+        "Blender's route %.0f us a sample wall, %.0f us CPU (%.0f us/frame, %d samples, least of"
+        " %d rounds), %.0f us wall / %.0f us CPU with the root keys rewritten in place"
+        % (
+            b["per_sample_us"],
+            b["per_sample_cpu_us"],
+            b["per_frame_us"],
+            b["samples"],
+            b["rounds"],
+            b["keys_only_per_sample_us"],
+            b["keys_only_per_sample_cpu_us"],
         )
     )
+    for key, what in (("ratio_cpu", "CPU"), ("ratio", "wall")):
+        print(
+            goal_row(
+                "per sample vs Blender's, " + what,
+                routes,
+                key,
+                "%.0fx",
+                ">= 1000x",
+                lambda v: v >= GOALS["ratio"],
+            )
+        )
     print(
         goal_row(
             "planar map 64x64",
@@ -448,8 +486,19 @@ def print_table(r: dict) -> None:
     )
     for route, x in routes.items():
         print(
-            "%-8s us a sample: planar %.1f, orientation %.1f, volume %.1f; planar classes %s,"
-            " orientation bins %s"
+            "%-8s CPU s: planar %.3f, orientation %.2f, volume %.2f (%.1f us a planar sample)"
+            % (
+                route,
+                x["planar_cpu_s"],
+                x["orientation_cpu_s"],
+                x["volume_cpu_s"],
+                x["per_sample_cpu_us"],
+            )
+        )
+    for route, x in routes.items():
+        print(
+            "%-8s us a sample (wall): planar %.1f, orientation %.1f, volume %.1f; planar classes"
+            " %s, orientation bins %s"
             % (
                 route,
                 x["per_sample_us"],
@@ -482,7 +531,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--samples", type=int, default=64, help="planar samples per parameter axis")
     p.add_argument("--cells", type=int, default=32, help="orientation map cells per side")
     p.add_argument("--blender-samples", type=int, default=4, help="samples through Blender")
-    p.add_argument("--repeats", type=int, default=3, help="runs per timing; the median is kept")
+    p.add_argument("--repeats", type=int, default=3, help="runs per timing; the least is kept")
+    p.add_argument(
+        "--blender-repeats", type=int, default=3, help="rounds of Blender's route; the least kept"
+    )
     p.add_argument("--json", type=Path, help="write the results as JSON here")
     return p.parse_args(argv)
 

@@ -43,6 +43,11 @@ _HELPERS = (  # plain functions the kernels call
     "_matrix_at",
     "_partial_at",
     "_two_bone_at",
+    "_mm_at",
+    "_mtm_at",
+    "_mv_at",
+    "_column9",
+    "_angle_at",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -159,6 +164,12 @@ def _compile(cache_dir: str | None) -> None:
                 + (array(3, False), array(3, False), array(2, False), array(3, False)),
             ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
+            "leg_solve": (
+                _leg_solve,
+                (array(2), types.Array(i8, 1, "A", readonly=True))
+                + (types.Array(b1, 1, "A", readonly=True), b1, f8, f8, array(1), array(3))
+                + (array(2), array(3, False), array(3, False)),
+            ),
             "joint_changes": (
                 _joint_changes,
                 (array(4), array(4), array(4), array(4), array(3, False)),
@@ -347,12 +358,11 @@ def _aligning(from_dir, from_normal, to_dir, to_normal, out):
 
 
 def _change(m, prev):
-    """The angle between rotations (3, 3) `m` and `prev`, as ``sampling._change_angles``."""
+    """The angle between rotations `m` and `prev` (row-major), as ``sampling._change_angles``."""
     total = 0.0
-    for i in range(3):
-        for j in range(3):
-            d = m[i, j] - prev[i, j]
-            total += d * d
+    for j in range(9):
+        d = m[j] - prev[j]
+        total += d * d
     return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
 
 
@@ -360,35 +370,26 @@ def _joint_changes(parent_t, thigh, shin, foot, out):
     """Per frame step the turn (3, P, Q - 1) of the hip (the thigh in its parent, `parent_t`
     transposed), knee (the shin in the thigh) and ankle (the foot in the shin), of world
     rotations (3, 3, P, Q)."""
-    local = np.empty((2, 3, 3, 3))  # (previous, current) x joint
     for p in range(thigh.shape[2]):
-        for q in range(thigh.shape[3]):
-            cur = local[q % 2]
-            for i in range(3):
-                for k in range(3):
-                    cur[0, i, k] = (
-                        parent_t[i, 0, p, q] * thigh[0, k, p, q]
-                        + parent_t[i, 1, p, q] * thigh[1, k, p, q]
-                        + parent_t[i, 2, p, q] * thigh[2, k, p, q]
-                    )
-                    cur[1, i, k] = (
-                        thigh[0, i, p, q] * shin[0, k, p, q]
-                        + thigh[1, i, p, q] * shin[1, k, p, q]
-                        + thigh[2, i, p, q] * shin[2, k, p, q]
-                    )
-                    cur[2, i, k] = (
-                        shin[0, i, p, q] * foot[0, k, p, q]
-                        + shin[1, i, p, q] * foot[1, k, p, q]
-                        + shin[2, i, p, q] * foot[2, k, p, q]
-                    )
-            if q > 0:
-                prev = local[(q - 1) % 2]
-                for j in range(3):
-                    out[j, p, q - 1] = _change(cur[j], prev[j])
+        th, sh = _matrix_at(thigh, p, 0), _matrix_at(shin, p, 0)
+        hip = _mm_at(_matrix_at(parent_t, p, 0), th)
+        knee, ankle = _mtm_at(th, sh), _mtm_at(sh, _matrix_at(foot, p, 0))
+        for q in range(1, thigh.shape[3]):
+            th, sh = _matrix_at(thigh, p, q), _matrix_at(shin, p, q)
+            now = _mm_at(_matrix_at(parent_t, p, q), th)
+            out[0, p, q - 1], hip = _change(now, hip), now
+            now = _mtm_at(th, sh)
+            out[1, p, q - 1], knee = _change(now, knee), now
+            now = _mtm_at(sh, _matrix_at(foot, p, q))
+            out[2, p, q - 1], ankle = _change(now, ankle), now
 
 
 def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
+    """Into [-pi, pi) as numpy's remainder does it, without it when already there."""
+    w = a + math.pi
+    if 0.0 <= w < 2 * math.pi:  # fmod leaves it as it is
+        return w - math.pi
+    return w % (2 * math.pi) - math.pi
 
 
 def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
@@ -431,7 +432,17 @@ def _rodrigues_at(x, y, z, cc, ss):
     tx, ty, tz = t * x, t * y, t * z
     sx, sy, sz = ss * x, ss * y, ss * z
     xy, xz, yz = tx * y, tx * z, ty * z
-    return (cc + tx * x, xy - sz, xz + sy, xy + sz, cc + ty * y, yz - sx, xz - sy, yz + sx, cc + tz * z)
+    return (
+        cc + tx * x,
+        xy - sz,
+        xz + sy,
+        xy + sz,
+        cc + ty * y,
+        yz - sx,
+        xz - sy,
+        yz + sx,
+        cc + tz * z,
+    )
 
 
 def _roll_angle(ankle, ball, hip, limit, most, out):
@@ -645,7 +656,11 @@ def _two_bone_at(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
     along = (up**2 - lo**2 + reach**2) / (2 * reach)
     height = math.sqrt(max(up**2 - along**2, 0.0))
-    knee = (h0 + along * d0 + height * p0, h1 + along * d1 + height * p1, h2 + along * d2 + height * p2)
+    knee = (
+        h0 + along * d0 + height * p0,
+        h1 + along * d1 + height * p1,
+        h2 + along * d2 + height * p2,
+    )
     ankle = (h0 + reach * d0, h1 + reach * d1, h2 + reach * d2)
     plane = (d1 * p2 - d2 * p1, d2 * p0 - d0 * p2, d0 * p1 - d1 * p0)
     return knee, ankle, abs(dist - reach), plane
@@ -673,6 +688,271 @@ def _two_bone(hip, upper, lower, straight, normal, target, zone, knee, ankle, sh
             for j in range(3):
                 knee[j, p, q], ankle[j, p, q], plane[j, p, q] = k[j], a[j], n[j]
             short[p, q] = sh
+
+
+# --- the leg IK fused: one sample's frames at a time, nothing (samples, frames) between steps
+
+# rows of the per-frame constants (R, N) ``leg_solve`` takes (``legs.fused_rows`` fills them)
+HIP, KNEE, ANKLE, FORWARD, OFFSET, NORMAL = 0, 3, 6, 9, 12, 15  # (3,) each; OFFSET ball-ankle
+UPPER, LOWER, STRAIGHT, LIMIT, MOST, WEIGHT = 18, 19, 20, 21, 22, 23
+FACING, CENTRE, LOW, HIGH, RAMP, ROOM = 24, 25, 26, 27, 28, 29  # the pivot's; the release's room
+ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
+THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
+ROWS = 60
+
+
+def _mm_at(a, b):
+    """a b of rotations row-major, in ``_product``'s order."""
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6],
+        a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+        a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6],
+        a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8],
+    )
+
+
+def _mtm_at(a, b):
+    """a^T b of rotations row-major, in ``_product``'s order."""
+    return (
+        a[0] * b[0] + a[3] * b[3] + a[6] * b[6],
+        a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+        a[1] * b[0] + a[4] * b[3] + a[7] * b[6],
+        a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+        a[2] * b[0] + a[5] * b[3] + a[8] * b[6],
+        a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+        a[2] * b[2] + a[5] * b[5] + a[8] * b[8],
+    )
+
+
+def _mv_at(m, v0, v1, v2):
+    """m v, in ``_matvec``'s order."""
+    return (
+        m[0] * v0 + m[1] * v1 + (m[2] * v2),
+        m[3] * v0 + m[4] * v1 + (m[5] * v2),
+        m[6] * v0 + m[7] * v1 + (m[8] * v2),
+    )
+
+
+def _column9(a, row, i):
+    """Nine rows from `row` of (R, N) at frame i, a rotation row-major."""
+    return (
+        a[row, i],
+        a[row + 1, i],
+        a[row + 2, i],
+        a[row + 3, i],
+        a[row + 4, i],
+        a[row + 5, i],
+        a[row + 6, i],
+        a[row + 7, i],
+        a[row + 8, i],
+    )
+
+
+def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twist, out, turns):
+    """``legs.solve_joints_cf`` of one leg in the quality model's body frame (the carried leg
+    the original, constants per frame in `rows` (``ROWS``, N)), sample by sample: the plants
+    (3, S, N) turned by `twist` (S, N) about Z from the carried foot; `hold` (N,) the release
+    holds, `pivot_held` (N,) the pivot's held frames (``FootTiming``), `rates` (3,) the joint
+    rates. Writes `out` (10, S, N): the knee, ankle, target and the shortfall counted with
+    the weight; `turns` (27, S, N): the solved thigh, shin and foot rotations (the solve's
+    turns applied to the carried bones), row-major.
+
+    Each frame decides for itself which way its joints blend (the numpy route decides a frame
+    for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
+    differs by rounding only)."""
+    n = twist.shape[1]
+    need = np.empty(n)
+    side = np.empty((2, n))
+    limited = np.empty((2, n))
+    angle = np.empty(n)
+    turn = np.empty((9, n))  # the plant's turn
+    point = np.empty((3, n))  # the plant
+    ball = np.empty((3, n))  # the ball from the ankle, turned with the plant
+    bones = np.empty((27, n))  # the solve's turns: thigh, shin, foot
+    joint = np.empty((6, n))  # the solved knee and ankle
+    blend = np.empty(n)
+    for s in range(twist.shape[0]):
+        for i in range(n):
+            c, sn = math.cos(twist[s, i]), math.sin(twist[s, i])
+            m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
+            for j in range(9):
+                turn[j, i] = m[j]
+            if pivot:
+                need[i] = _pivot_need_at(
+                    m,
+                    rows[FORWARD, i],
+                    rows[FORWARD + 1, i],
+                    rows[FORWARD + 2, i],
+                    rows[FACING, i],
+                    rows[CENTRE, i],
+                    rows[LOW, i],
+                    rows[HIGH, i],
+                    pivot_held[i],
+                    tan_steep,
+                )
+        if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
+            for i in range(n):
+                side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
+            for k in range(2):
+                _envelope(side[k], rows[PIVOT_SUM], rows[PIVOT_SUM], limited[k])
+            for i in range(n):
+                ramp = rows[RAMP, i]
+                turned = min(limited[0, i], ramp) - min(limited[1, i], ramp)
+                angle[i] = turned if pivot_held[i] else 0.0
+        for i in range(n):
+            x = (plant[0, s, i], plant[1, s, i], plant[2, s, i])
+            m = _column9(turn, 0, i)
+            o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
+            if pivot:
+                x, m = _pivot_apply_at(x[0], x[1], x[2], m, o0, o1, o2, angle[i])
+                for j in range(9):
+                    turn[j, i] = m[j]
+            b = _mv_at(m, o0, o1, o2)
+            for j in range(3):
+                point[j, i], ball[j, i] = x[j], b[j]
+            need[i] = _roll_angle_at(
+                x[0],
+                x[1],
+                x[2],
+                b[0],
+                b[1],
+                b[2],
+                rows[HIP, i],
+                rows[HIP + 1, i],
+                rows[HIP + 2, i],
+                rows[LIMIT, i],
+                rows[MOST, i],
+            )
+        for i in range(n):  # the heel roll rate-limited, each sign apart
+            side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
+        for k in range(2):
+            _envelope(side[k], rows[ROLL_UP], rows[ROLL_DOWN], limited[k])
+        for i in range(n):
+            roll, x = _roll_apply_at(
+                point[0, i],
+                point[1, i],
+                point[2, i],
+                ball[0, i],
+                ball[1, i],
+                ball[2, i],
+                limited[0, i] - limited[1, i],
+            )
+            foot = _mm_at(roll, _column9(turn, 0, i))
+            h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+            k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+            a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+            m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
+            knee, ankle, short, plane = _two_bone_at(
+                h0,
+                h1,
+                h2,
+                rows[UPPER, i],
+                rows[LOWER, i],
+                rows[STRAIGHT, i],
+                m0,
+                m1,
+                m2,
+                x[0],
+                x[1],
+                x[2],
+                zone,
+            )
+            p0, p1, p2 = plane
+            thigh = _align_at(
+                k0 - h0,
+                k1 - h1,
+                k2 - h2,
+                m0,
+                m1,
+                m2,
+                knee[0] - h0,
+                knee[1] - h1,
+                knee[2] - h2,
+                p0,
+                p1,
+                p2,
+            )
+            shin = _align_at(
+                a0 - k0,
+                a1 - k1,
+                a2 - k2,
+                m0,
+                m1,
+                m2,
+                ankle[0] - knee[0],
+                ankle[1] - knee[1],
+                ankle[2] - knee[2],
+                p0,
+                p1,
+                p2,
+            )
+            for j in range(9):
+                bones[j, i], bones[9 + j, i], bones[18 + j, i] = thigh[j], shin[j], foot[j]
+            for j in range(3):
+                joint[j, i], joint[3 + j, i] = knee[j], ankle[j]
+                out[6 + j, s, i] = x[j]
+            out[9, s, i] = short * rows[WEIGHT, i]
+        # the swing after a release takes the release's correction, eased out
+        for i in range(n):
+            blend[i] = rows[WEIGHT, i]
+            r = hold[i]
+            if r != i:
+                for j in range(27):
+                    bones[j, i] = bones[j, r]
+        for i in range(n):
+            r = hold[i]
+            if r != i:
+                thigh, shin = _column9(bones, 0, r), _column9(bones, 9, r)
+                foot = _column9(bones, 18, r)
+                most = max(
+                    _angle_at(thigh) / rates[0],
+                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
+                    _angle_at(_mtm_at(shin, foot)) / rates[2],
+                )
+                span = min(max(1.5 * most, 1.0), rows[ROOM, i])
+                t = min(max((i - r) / span, 0.0), 1.0)
+                blend[i] = max(rows[WEIGHT, i], 1.0 - t * t * (3.0 - 2.0 * t))
+        for i in range(n):
+            h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+            k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+            a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+            w = blend[i]
+            thigh, shin = _column9(bones, 0, i), _column9(bones, 9, i)
+            foot = _column9(bones, 18, i)
+            knee = (joint[0, i], joint[1, i], joint[2, i])
+            ankle = (joint[3, i], joint[4, i], joint[5, i])
+            if w <= 0:  # the carried leg
+                thigh = shin = foot = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                knee, ankle = (k0, k1, k2), (a0, a1, a2)
+            elif w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
+                part = _partial_at(_mtm_at(thigh, shin), w)
+                thigh = _partial_at(thigh, w)
+                shin = _mm_at(thigh, part)
+                foot = _partial_at(foot, w)
+                d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
+                knee = (h0 + d[0], h1 + d[1], h2 + d[2])
+                d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
+                ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
+            for j in range(3):
+                out[j, s, i], out[3 + j, s, i] = knee[j], ankle[j]
+            thigh = _mm_at(thigh, _column9(rows, THIGH, i))
+            shin = _mm_at(shin, _column9(rows, SHIN, i))
+            foot = _mm_at(foot, _column9(rows, FOOT, i))
+            for j in range(9):
+                turns[j, s, i], turns[9 + j, s, i] = thigh[j], shin[j]
+                turns[18 + j, s, i] = foot[j]
+
+
+def _angle_at(m):
+    """``legs._angle_cf`` of one rotation row-major."""
+    return math.acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
@@ -865,3 +1145,25 @@ def two_bone(kernel, hip, upper, lower, straight, normal, target, zone: float):
         planes(plane, (3,), shape),
     )
     return knee, ankle, short, plane
+
+
+def leg_solve(kernel, rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twist):
+    """``_leg_solve`` of plants (3, S, N) and their twists (S, N): (knee, ankle, target
+    (3, S, N), shortfall (S, N), thigh, shin, foot rotations (3, 3, S, N))."""
+    count, n = twist.shape
+    out, turns = np.empty((10, count, n)), np.empty((27, count, n))
+    kernel(
+        rows,
+        hold,
+        pivot_held,
+        bool(pivot),
+        float(tan_steep),
+        float(zone),
+        np.asarray(rates, dtype=float),
+        np.ascontiguousarray(plant, dtype=float),
+        np.ascontiguousarray(twist, dtype=float),
+        out,
+        turns,
+    )
+    bones = turns.reshape((3, 3, 3, count, n))
+    return out[0:3], out[3:6], out[6:9], out[9], bones[0], bones[1], bones[2]

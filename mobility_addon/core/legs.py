@@ -177,8 +177,7 @@ def _rate_limited(angle, rise, fall):
     frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
     out = angle.copy()
     n = angle.shape[-1]
-    steps = [np.broadcast_to(np.asarray(r, dtype=float), (n - 1,)) for r in (rise, fall)]
-    up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)  # summed from frame 0
+    steps, up, down = _summed_rates(rise, fall, n)
     least = min(float(r.min(initial=np.inf)) for r in steps)
     reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
     if (kernel := kernels.get("rate_limited")) is not None:
@@ -188,6 +187,13 @@ def _rate_limited(angle, rise, fall):
         np.maximum(out[..., d:], angle[..., :-d] - (down[d:] - down[:-d]), out=out[..., d:])
         np.maximum(out[..., :-d], angle[..., d:] - (up[d:] - up[:-d]), out=out[..., :-d])
     return out
+
+
+def _summed_rates(rise, fall, n: int):
+    """(the steps (rise, fall) as (N - 1,) each, and each summed from frame 0 (N,))."""
+    steps = [np.broadcast_to(np.asarray(r, dtype=float), (n - 1,)) for r in (rise, fall)]
+    up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)
+    return steps, up, down
 
 
 def _capture_changes(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
@@ -305,12 +311,18 @@ def _release_weights(thigh, shin, foot, weight, hold, held, rates):
     joints = (thigh[..., release], mtm(thigh[..., release], shin[..., release]))
     joints += (mtm(shin[..., release], foot[..., release]),)
     need = np.max([_angle_cf(m) / r for m, r in zip(joints, rates)], axis=0)
-    room = np.zeros(len(hold))
-    np.maximum.at(room, release, held - release + 1.0)  # to the first frame not held
-    span = np.minimum(np.maximum(1.5 * need, 1.0), room[release])  # smoothstep's slope: 1.5
+    span = np.minimum(np.maximum(1.5 * need, 1.0), _release_room(hold, held))  # slope 1.5
     ease = 1.0 - smoothstep((held - release) / span)
     out[..., held] = np.maximum(weight[held], ease)
     return out
+
+
+def _release_room(hold, held) -> np.ndarray:
+    """(held frames,) per held frame the frames from its release to the first not held."""
+    release = hold[held]
+    room = np.zeros(len(hold))
+    np.maximum.at(room, release, held - release + 1.0)
+    return room[release]
 
 
 def _angle_cf(rot):
@@ -451,8 +463,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     and 0 at each contact's first frame (the foot lands as the plant has it; a gait cycle's
     first plant, begun in the cycle before, goes on as it is). The ball stays
     where the plant has it: Lock Plants' pin holds."""
-    centre = 0.5 * (timing.heading_lo + timing.heading_hi)
-    low, high = timing.heading_lo - centre, timing.heading_hi - centre
+    centre, low, high, ramp = _pivot_frames(timing)
     if (kernel := kernels.get("pivot_need")) is not None:
         steep = np.tan(STEEP)
         need = kernels.pivot_need(
@@ -468,9 +479,6 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     if not need.any():
         return plant, turn
     rates = timing.pivot_rates
-    summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
-    ramp = summed - summed[timing.plant_start]  # the most since the contact's first frame
-    ramp = np.where(timing.continued, np.inf, ramp)  # a plant from the cycle before goes on
     turned = [
         np.minimum(_rate_limited(np.maximum(sign * need, 0.0), rates, rates), ramp)
         for sign in (1.0, -1.0)
@@ -489,6 +497,26 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
 
 
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
+
+
+def _pivot_frames(timing: FootTiming):
+    """(N,) each: the centre of the capture's planted-foot heading range, the range about it
+    (low, high) and the ramp: the most the swivel may have reached since the contact's first
+    frame (a plant from the cycle before goes on)."""
+    centre = 0.5 * (timing.heading_lo + timing.heading_hi)
+    low, high = timing.heading_lo - centre, timing.heading_hi - centre
+    rates = timing.pivot_rates
+    summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
+    ramp = summed - summed[timing.plant_start]
+    return centre, low, high, np.where(timing.continued, np.inf, ramp)
+
+
+def _reach(hip, knee, ankle, weight):
+    """(thigh, shin, hip-to-ankle lengths, the hip's reach the heel roll keeps the ankle
+    within, the most it rolls) of the carried leg."""
+    upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
+    limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
+    return upper, lower, straight, limit, MAX_ROLL * weight**2
 
 
 def solve_joints_cf(
@@ -525,15 +553,13 @@ def solve_joints_cf(
     weight = np.asarray(weight, dtype=float)
     if weight.ndim != 1:
         raise ValueError("the leg IK takes one weight per element of the last axis")
-    upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
+    # the roll's reach eases in with the IK as the foot lands (`most`); after the release the
+    # swing unwinds it (``_release_weights``)
+    upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
     if timing is not None and timing.pivot:
         plant, turn = _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
     foot = turn
     if ball is not None:
-        limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-        # the roll's reach eases in with the IK as the foot lands; after the release the swing
-        # unwinds it (``_release_weights``)
-        most = MAX_ROLL * weight**2
         rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
         roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
@@ -577,6 +603,41 @@ def solve_joints_cf(
         new_knee[..., part] = hip_p + mv(thigh_p, knee_p - hip_p)
         new_ankle[..., part] = new_knee[..., part] + mv(shin_p, ankle[..., part] - knee_p)
     return thigh, shin, foot, new_knee, new_ankle, plant, shortfall * weight
+
+
+def fused_rows(hip, knee, ankle, forward, ball, weight, timing: FootTiming, carried):
+    """What ``kernels.leg_solve`` (``solve_joints_cf`` fused, sample by sample) takes of a
+    carried leg constant over samples, points (3, 1, N), with a toe (`ball`), its weight and
+    timing and its carried bones' rotations (thigh, shin, foot) (3, 3, N): (the per-frame rows
+    (``kernels.ROWS``, N), the holds (N,), the pivot's held frames (N,), whether it pivots)."""
+    n = len(weight)
+    rows = np.zeros((kernels.ROWS, n))
+    weight = np.asarray(weight, dtype=float)
+    points = [(kernels.HIP, hip), (kernels.KNEE, knee), (kernels.ANKLE, ankle)]
+    points += [(kernels.FORWARD, forward), (kernels.OFFSET, ball - ankle)]
+    points += [(kernels.NORMAL, leg_plane_normal_cf(hip, knee, ankle, forward))]
+    for row, v in points:
+        rows[row : row + 3] = np.broadcast_to(v, (3, 1, n))[:, 0]
+    reach = _reach(hip, knee, ankle, weight)
+    for row, v in zip((kernels.UPPER, kernels.LOWER, kernels.STRAIGHT), reach[:3]):
+        rows[row] = np.broadcast_to(v, (1, n))[0]
+    rows[kernels.LIMIT], rows[kernels.MOST], rows[kernels.WEIGHT] = reach[3][0], reach[4], weight
+    pivot_held = np.zeros(n, dtype=bool)
+    if timing.pivot:
+        centre, low, high, ramp = _pivot_frames(timing)
+        rows[kernels.FACING], rows[kernels.CENTRE] = timing.facing, centre
+        rows[kernels.LOW], rows[kernels.HIGH], rows[kernels.RAMP] = low, high, ramp
+        rows[kernels.PIVOT_SUM] = _summed_rates(timing.pivot_rates, timing.pivot_rates, n)[1]
+        pivot_held = np.asarray(timing.held, dtype=bool)
+    held = np.flatnonzero(timing.hold != np.arange(n))
+    rows[kernels.ROOM, held] = _release_room(timing.hold, held)
+    _, rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = _summed_rates(
+        timing.roll_rises, timing.roll_falls, n
+    )
+    for row, m in zip((kernels.THIGH, kernels.SHIN, kernels.FOOT), carried):
+        rows[row : row + 9] = np.asarray(m).reshape(9, n)
+    hold = np.ascontiguousarray(timing.hold, dtype=np.int64)
+    return rows, hold, pivot_held, bool(timing.pivot)
 
 
 def solve_leg(

@@ -29,7 +29,8 @@ from .balance import leg_centre, support_distance, upper_body_centre
 from .cycles import START, STEP, STOP
 from .deform import deform_trajectory
 from .errors import MobilityError
-from .legs import STEEP, SolvedLeg, similarity_inverse, solve_joints_cf
+from .ik import SOFT_ZONE
+from .legs import STEEP, SolvedLeg, fused_rows, similarity_inverse, solve_joints_cf
 from .phases import LANDING, SUPPORTING
 from .quality import (
     FIELDS,
@@ -138,6 +139,7 @@ class QualityModel:
         self.fps = float(controller.clip.fps)
         self.frame_count = controller.frame_count
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
+        self._rows = {}  # leg -> what the fused leg IK takes (``_fused_rows``)
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
         self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
@@ -307,12 +309,31 @@ class QualityModel:
         # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
         to_body = np.conj(turn_d) * self.ground_turn
         unbank = self._unbank(traj) if self.settings.lean else None
+        fused = kernels.get("leg_solve") if unbank is None else None
         solved = []
-        for leg in self.legs:
+        for k, leg in enumerate(self.legs):
             a = leg.anchors
             plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
             twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
+            timing = self.controller.foot_timing(leg.side, self.settings.pivot_feet)
+            if fused is not None and leg.ball is not None:  # the same IK, sample by sample
+                rows = self._fused_rows(k, timing)
+                knee, ankle, target, shortfall, thigh, shin, foot = kernels.leg_solve(
+                    fused, *rows, np.tan(STEEP), SOFT_ZONE, timing.joint_rates, ankle, twist
+                )
+                solved.append(
+                    SolvedLeg(
+                        knee=aos(knee),
+                        ankle=aos(ankle),
+                        target=aos(target),
+                        shortfall=shortfall,
+                        thigh=aos_matrix(thigh),
+                        shin=aos_matrix(shin),
+                        foot=aos_matrix(foot),
+                    )
+                )
+                continue
             spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
             if unbank is not None:
                 ankle, spin = mv(unbank[0], ankle) + unbank[1], mm(unbank[0], spin)
@@ -325,7 +346,7 @@ class QualityModel:
                 ankle,
                 spin,
                 leg.weight,
-                self.controller.foot_timing(leg.side, self.settings.pivot_feet),
+                timing,
             )
             solved.append(
                 SolvedLeg(
@@ -340,6 +361,15 @@ class QualityModel:
             )
         turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
         return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation)
+
+    def _fused_rows(self, k: int, timing):
+        """``legs.fused_rows`` of leg k, made once."""
+        if k not in self._rows:
+            leg = self.legs[k]
+            carried = (leg.thigh, leg.shin, leg.foot)
+            args = (leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, leg.weight)
+            self._rows[k] = fused_rows(*args, timing, carried)
+        return self._rows[k]
 
     def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
         """The lean's banks undone in the body frame, ``(L D)^-1 D``: rotations (3, 3, S, N)
