@@ -109,3 +109,35 @@ def test_maps_are_the_same_with_the_kernels(addon, sample, bpy, blend):
     # the maps say something: several classes, and the kernels did run
     assert len(np.unique(planar.classes[planar.covered])) >= 3
     assert kernels.ready()
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
+def test_fused_leg_solve_and_metrics_give_the_numpy_route(addon, sample, bpy, blend):
+    """The fused kernels (``leg_solve``: the leg IK sample by sample; ``metrics``: every metric
+    in one pass) against the numpy route on random deformations across the whole range,
+    orientations too: the solved legs to rounding, every count equal, sample by sample."""
+    kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
+    quality = submodule(addon, "core.quality")
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    ranges = submodule(addon, "core.grid").MapRequest().ranges(controller.path_length)
+    rng = np.random.default_rng(7)
+    params = [rng.uniform(*r, 300) for r in ranges] + [rng.uniform(-75, 75, 300) * DEG]
+
+    def run():
+        model = sampling.QualityModel(controller)
+        return model.solve(*params), model.measure(*params)
+
+    (plain, plain_q), (fused, fused_q) = both_routes(kernels, run)
+    assert plain.packed is None and fused.packed is not None  # the fused route did run
+    for a, b in zip(plain.legs, fused.legs):
+        for name in ("knee", "ankle", "target", "shortfall", "thigh", "shin", "foot"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-12)
+    for name in quality.FIELDS:
+        x, y = getattr(plain_q, name), getattr(fused_q, name)
+        if name.endswith("_frames") or name == "classes":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:
+            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+    assert len(np.unique(plain_q.classes)) >= 3  # the samples say something

@@ -48,6 +48,10 @@ _HELPERS = (  # plain functions the kernels call
     "_mv_at",
     "_column9",
     "_angle_at",
+    "_segment_at",
+    "_pose_at",
+    "_bone_at",
+    "_beyond_at",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -170,6 +174,12 @@ def _compile(cache_dir: str | None) -> None:
                 + (types.Array(b1, 1, "A", readonly=True), b1, f8, f8, array(1), array(3))
                 + (array(2), array(3, False), array(3, False)),
             ),
+            "metrics": (
+                _metrics,
+                (array(4), array(4), array(3), types.Array(i8, 3, "A", readonly=True))
+                + (array(2), array(1), types.Array(i8, 2, "A", readonly=True), array(2))
+                + (array(2), types.Array(b1, 2, "A", readonly=True), array(2, False)),
+            ),
             "joint_changes": (
                 _joint_changes,
                 (array(4), array(4), array(4), array(4), array(3, False)),
@@ -272,39 +282,52 @@ def _rate_limited(angle, up, down, reach, out):
         _envelope(angle[r], up, down, out[r])
 
 
-def _segment_distance(d1, d2, r, a, e, out):
-    """``quality._segment_distance`` of (3, P, Q) directions and offsets, squared lengths
-    (P, Q) given."""
+def _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, aa, ee):
+    """``quality._segment_distance`` of segments p1 + s d1 and p2 + t d2 (s, t in [0, 1]):
+    directions `x`, `y`, offset r = p1 - p2, squared lengths `aa`, `ee`."""
     eps = 1e-12
+    b = x0 * y0 + x1 * y1 + x2 * y2
+    c = x0 * r0 + x1 * r1 + x2 * r2
+    f = y0 * r0 + y1 * r1 + y2 * r2
+    a_ok, e_ok = aa > eps, ee > eps
+    a_safe = aa if a_ok else 1.0
+    e_safe = ee if e_ok else 1.0
+    denom = aa * ee - b * b
+    s = 0.0
+    if denom > eps * a_safe * e_safe:
+        s = min(max((b * f - c * ee) / denom, 0.0), 1.0)
+    t = (b * s + f) / e_safe
+    t_clamped = min(max(t, 0.0), 1.0)
+    if t != t_clamped:
+        s = min(max((b * t_clamped - c) / a_safe, 0.0), 1.0)
+    if not a_ok:
+        s = 0.0
+    t = t_clamped if e_ok else 0.0
+    if not (e_ok or not a_ok):
+        s = min(max(-c / a_safe, 0.0), 1.0)
+    g0 = r0 + x0 * s - y0 * t
+    g1 = r1 + x1 * s - y1 * t
+    g2 = r2 + x2 * s - y2 * t
+    return math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+
+
+def _segment_distance(d1, d2, r, a, e, out):
+    """``_segment_at`` of (3, P, Q) directions and offsets, squared lengths (P, Q) given."""
     for p in range(out.shape[0]):
         for q in range(out.shape[1]):
-            x0, x1, x2 = d1[0, p, q], d1[1, p, q], d1[2, p, q]
-            y0, y1, y2 = d2[0, p, q], d2[1, p, q], d2[2, p, q]
-            r0, r1, r2 = r[0, p, q], r[1, p, q], r[2, p, q]
-            aa, ee = a[p, q], e[p, q]
-            b = x0 * y0 + x1 * y1 + x2 * y2
-            c = x0 * r0 + x1 * r1 + x2 * r2
-            f = y0 * r0 + y1 * r1 + y2 * r2
-            a_ok, e_ok = aa > eps, ee > eps
-            a_safe = aa if a_ok else 1.0
-            e_safe = ee if e_ok else 1.0
-            denom = aa * ee - b * b
-            s = 0.0
-            if denom > eps * a_safe * e_safe:
-                s = min(max((b * f - c * ee) / denom, 0.0), 1.0)
-            t = (b * s + f) / e_safe
-            t_clamped = min(max(t, 0.0), 1.0)
-            if t != t_clamped:
-                s = min(max((b * t_clamped - c) / a_safe, 0.0), 1.0)
-            if not a_ok:
-                s = 0.0
-            t = t_clamped if e_ok else 0.0
-            if not (e_ok or not a_ok):
-                s = min(max(-c / a_safe, 0.0), 1.0)
-            g0 = r0 + x0 * s - y0 * t
-            g1 = r1 + x1 * s - y1 * t
-            g2 = r2 + x2 * s - y2 * t
-            out[p, q] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            out[p, q] = _segment_at(
+                d1[0, p, q],
+                d1[1, p, q],
+                d1[2, p, q],
+                d2[0, p, q],
+                d2[1, p, q],
+                d2[2, p, q],
+                r[0, p, q],
+                r[1, p, q],
+                r[2, p, q],
+                a[p, q],
+                e[p, q],
+            )
 
 
 def _unit3(x0, x1, x2):
@@ -483,45 +506,59 @@ def _roll_apply(ankle, ball, angle, turn, moved):
                 moved[j, p, q] = x[j]
 
 
+def _pose_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, theta, straight, steep):
+    """``sampling.QualityModel._pose_angles`` of one frame's hip `h`, knee `k`, ankle `x` and
+    foot rotation (row-major), `ball` (3,) the ball in the foot's frame, `theta` the ground
+    yaw: (the knee-from-foot angle, heel lift, knee bend, pelvis heading against the foot)."""
+    a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
+    n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+    a0, a1, a2 = a0 / n, a1 / n, a2 / n
+    t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+    d = t0 * a0 + t1 * a1 + t2 * a2
+    b0, b1 = t0 - d * a0, t1 - d * a1
+    f0 = foot[0] * ball[0] + foot[1] * ball[1] + foot[2] * ball[2]
+    f1 = foot[3] * ball[0] + foot[4] * ball[1] + foot[5] * ball[2]
+    f2 = foot[6] * ball[0] + foot[7] * ball[1] + foot[8] * ball[2]
+    if abs(f2) > steep * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2):
+        foot_yaw = math.nan
+    else:
+        foot_yaw = math.atan2(f1, f0)
+    if math.hypot(b0, b1) < straight:
+        knee = math.nan
+    else:
+        knee = _wrap(math.atan2(b1, b0) - foot_yaw)
+    lift = math.atan2(-f2, math.hypot(f0, f1))
+    s0, s1, s2 = x0 - k0, x1 - k1, x2 - k2
+    cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+        max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+    )
+    return knee, lift, math.acos(min(max(cos, -1.0), 1.0)), _wrap(theta - foot_yaw)
+
+
 def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep, out):
-    """``sampling.QualityModel._pose_angles`` of the joints (3, P, Q) and foot rotations
-    (3, 3, P, Q): out (5, P, Q) the knee-from-foot angle, heel lift, pelvis turn over the plant,
-    knee bend, pelvis heading against the foot; `ball` (3,) the ball in the foot's frame,
-    `theta` (Q,) the ground yaw, `anchors` (Q,) the plants, `held` (Q,) frames held on one."""
+    """``_pose_at`` of the joints (3, P, Q) and foot rotations (3, 3, P, Q): out (5, P, Q) the
+    knee-from-foot angle, heel lift, pelvis turn over the plant, knee bend, pelvis heading
+    against the foot; `theta` (Q,) the ground yaw, `anchors` (Q,) the plants, `held` (Q,)
+    frames held on one."""
     for p in range(out.shape[1]):
         for q in range(out.shape[2]):
-            h0, h1, h2 = hip[0, p, q], hip[1, p, q], hip[2, p, q]
-            k0, k1, k2 = knee[0, p, q], knee[1, p, q], knee[2, p, q]
-            a0, a1, a2 = ankle[0, p, q] - h0, ankle[1, p, q] - h1, ankle[2, p, q] - h2
-            n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
-            a0, a1, a2 = a0 / n, a1 / n, a2 / n
-            t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
-            d = t0 * a0 + t1 * a1 + t2 * a2
-            b0, b1 = t0 - d * a0, t1 - d * a1
-            f0 = (
-                foot[0, 0, p, q] * ball[0] + foot[0, 1, p, q] * ball[1] + foot[0, 2, p, q] * ball[2]
+            angles = _pose_at(
+                hip[0, p, q],
+                hip[1, p, q],
+                hip[2, p, q],
+                knee[0, p, q],
+                knee[1, p, q],
+                knee[2, p, q],
+                ankle[0, p, q],
+                ankle[1, p, q],
+                ankle[2, p, q],
+                _matrix_at(foot, p, q),
+                ball,
+                theta[q],
+                straight,
+                steep,
             )
-            f1 = (
-                foot[1, 0, p, q] * ball[0] + foot[1, 1, p, q] * ball[1] + foot[1, 2, p, q] * ball[2]
-            )
-            f2 = (
-                foot[2, 0, p, q] * ball[0] + foot[2, 1, p, q] * ball[1] + foot[2, 2, p, q] * ball[2]
-            )
-            if abs(f2) > steep * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2):
-                foot_yaw = math.nan
-            else:
-                foot_yaw = math.atan2(f1, f0)
-            if math.hypot(b0, b1) < straight:
-                out[0, p, q] = math.nan
-            else:
-                out[0, p, q] = _wrap(math.atan2(b1, b0) - foot_yaw)
-            out[1, p, q] = math.atan2(-f2, math.hypot(f0, f1))
-            out[4, p, q] = _wrap(theta[q] - foot_yaw)
-            s0, s1, s2 = ankle[0, p, q] - k0, ankle[1, p, q] - k1, ankle[2, p, q] - k2
-            cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
-                max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
-            )
-            out[3, p, q] = math.acos(min(max(cos, -1.0), 1.0))
+            out[0, p, q], out[1, p, q], out[3, p, q], out[4, p, q] = angles
         for q in range(out.shape[2]):
             out[2, p, q] = _wrap(out[4, p, q] - out[4, p, anchors[q]]) if held[q] else 0.0
 
@@ -955,6 +992,260 @@ def _angle_at(m):
     return math.acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
 
 
+# --- the metrics fused: both legs of one sample at a time, only the per-sample results out
+
+# the per-sample results ``_metrics`` writes, rows of (len(METRICS), S)
+METRICS = (
+    "ik_frames",
+    "ik_error_sum",
+    "ik_error_max",
+    "continuity_frames",
+    "continuity_excess",
+    "speed_frames",
+    "knee_frames",
+    "heel_frames",
+    "yaw_frames",
+    "crouch_frames",
+    "heading_frames",
+    "balance_frames",
+    "speed_ratio",
+    "error_frames",
+    "collision_frames",
+    "clearance",
+    "skate_max",
+    "skate_fast",  # frame steps sliding too fast, both feet (over the steps held: the ratio)
+)
+# rows of a leg's per-frame constants (2, M_ROWS, N) and entries of its numbers (2, M_PARAMS)
+M_HIP, M_TIP, M_PARENT, M_THETA, M_ROWS = 0, 3, 6, 15, 16  # tip from the ankle, foot's frame
+M_CHANGE, M_SPEED, M_FASTEST = 0, 3, 6  # (3,) each: per joint (hip, knee, ankle)
+M_KNEE, M_YAW, M_HEADING = 9, 11, 13  # (centre, half width) of each allowed range
+M_HEEL, M_CROUCH, M_STRAIGHT, M_BALL, M_PARAMS = 15, 16, 17, 18, 21
+_IK, _JUMP, _SPEED, _KNEE, _HEEL, _TWIST, _CROUCH, _HEADING, _BALANCE, _COLLIDE = (
+    1 << b for b in range(10)
+)
+_CONTINUITY = _JUMP | _SPEED | _KNEE | _HEEL | _TWIST | _CROUCH | _HEADING | _BALANCE
+M_COUNT = len(METRICS)
+_SUM, _MAX, _EXCESS, _RATIO, _CLEARANCE, _WORST, _FAST = (
+    METRICS.index(name)
+    for name in (
+        "ik_error_sum",
+        "ik_error_max",
+        "continuity_excess",
+        "speed_ratio",
+        "clearance",
+        "skate_max",
+        "skate_fast",
+    )
+)
+_COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
+    [
+        (METRICS.index(name), bit)
+        for name, bit in (
+            ("ik_frames", _IK),
+            ("continuity_frames", _CONTINUITY),
+            ("speed_frames", _SPEED),
+            ("knee_frames", _KNEE),
+            ("heel_frames", _HEEL),
+            ("yaw_frames", _TWIST),
+            ("crouch_frames", _CROUCH),
+            ("heading_frames", _HEADING),
+            ("balance_frames", _BALANCE),
+            ("error_frames", _IK | _CONTINUITY),
+            ("collision_frames", _COLLIDE),
+        )
+    ],
+    dtype=np.int64,
+)
+
+
+def _bone_at(t, k, row, s, i):
+    """Nine rows from `row` of leg k's (2, R, S, N) at (s, i), a rotation row-major."""
+    return (
+        t[k, row, s, i],
+        t[k, row + 1, s, i],
+        t[k, row + 2, s, i],
+        t[k, row + 3, s, i],
+        t[k, row + 4, s, i],
+        t[k, row + 5, s, i],
+        t[k, row + 6, s, i],
+        t[k, row + 7, s, i],
+        t[k, row + 8, s, i],
+    )
+
+
+def _beyond_at(angle, centre, half):
+    """``sampling._beyond`` of one angle against an allowed range's centre and half width."""
+    off = angle - centre
+    if off != off:  # NaN: never
+        off = 0.0
+    return abs(_wrap(off)) > half
+
+
+def _metrics(solved, turns, rows, ints, params, common, pairs, limits, yaw, balance, out):
+    """``sampling.QualityModel.measure`` of both legs solved by ``_leg_solve`` (`solved`
+    (2, 10, S, N), `turns` (2, 27, S, N)), sample by sample, into `out` (``METRICS``, S): per
+    leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and
+    held frames and the frames whose pose angles are judged (contact frames, plants), `params`
+    (2, ``M_PARAMS``) its limits; `common` (the IK tolerance, the steep line's sine, the frame
+    rate, the skate speed); the capsule `pairs` (P, 2) by segment (thigh, shin, foot) with
+    `limits` (P, 2) (the sum of their radii, the overlap allowed); `yaw` (S, N) the body
+    frame's; `balance` (S, N) the frames out of balance."""
+    n = yaw.shape[1]
+    bits = np.empty(n, dtype=np.int64)
+    heading = np.empty(n)
+    points = np.empty((2, 4, 3))  # per leg: hip, knee, ankle, toe tip
+    counts = np.empty(M_COUNT)
+    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
+    for s in range(yaw.shape[0]):
+        for i in range(n):
+            bits[i] = _BALANCE if balance[s, i] else 0
+        error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for k in range(2):
+            par = params[k]
+            ball = (par[M_BALL], par[M_BALL + 1], par[M_BALL + 2])
+            straight = par[M_STRAIGHT]
+            fastest0, fastest1, fastest2 = 0.0, 0.0, 0.0
+            hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            wx0, wy0 = 0.0, 0.0
+            for i in range(n):
+                h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
+                k0, k1, k2 = solved[k, 0, s, i], solved[k, 1, s, i], solved[k, 2, s, i]
+                x0, x1, x2 = solved[k, 3, s, i], solved[k, 4, s, i], solved[k, 5, s, i]
+                th, sh = _bone_at(turns, k, 0, s, i), _bone_at(turns, k, 9, s, i)
+                ft = _bone_at(turns, k, 18, s, i)
+                parent = (
+                    rows[k, M_PARENT, i],
+                    rows[k, M_PARENT + 1, i],
+                    rows[k, M_PARENT + 2, i],
+                    rows[k, M_PARENT + 3, i],
+                    rows[k, M_PARENT + 4, i],
+                    rows[k, M_PARENT + 5, i],
+                    rows[k, M_PARENT + 6, i],
+                    rows[k, M_PARENT + 7, i],
+                    rows[k, M_PARENT + 8, i],
+                )
+                hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
+                if i > 0:  # continuity and speed: each joint's turn since the frame before
+                    for j in range(3):
+                        if j == 0:
+                            change = _change(hip_n, hip_l)
+                        elif j == 1:
+                            change = _change(knee_n, knee_l)
+                        else:
+                            change = _change(ankle_n, ankle_l)
+                        over = change - par[M_CHANGE + j]
+                        if over > 0:
+                            bits[i] |= _JUMP
+                        excess = max(excess, over)
+                        if change - par[M_SPEED + j] > 0:
+                            bits[i] |= _SPEED
+                        if j == 0:
+                            fastest0 = max(fastest0, change)
+                        elif j == 1:
+                            fastest1 = max(fastest1, change)
+                        else:
+                            fastest2 = max(fastest2, change)
+                hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
+                short = solved[k, 9, s, i]
+                if short > tol:
+                    bits[i] |= _IK
+                error_sum += short
+                error_max = max(error_max, short)
+                if not ints[k, 3, i]:  # no pose angle of this frame is judged
+                    continue
+                theta = rows[k, M_THETA, i]
+                pose = _pose_at(
+                    h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball, theta, straight, steep
+                )
+                knee_a, lift, bend, heading[i] = pose
+                if ints[k, 1, i]:  # contact
+                    if _beyond_at(knee_a, par[M_KNEE], par[M_KNEE + 1]):
+                        bits[i] |= _KNEE
+                    if lift > par[M_HEEL]:
+                        bits[i] |= _HEEL
+                    if bend > par[M_CROUCH]:
+                        bits[i] |= _CROUCH
+                    if _beyond_at(heading[i], par[M_HEADING], par[M_HEADING + 1]):
+                        bits[i] |= _HEADING
+                    dx, dy = x0 - solved[k, 6, s, i], x1 - solved[k, 7, s, i]
+                    worst = max(worst, math.hypot(dx, dy))
+                    c, sn = math.cos(yaw[s, i]), math.sin(yaw[s, i])
+                    wx, wy = c * dx - sn * dy, sn * dx + c * dy
+                    if (
+                        ints[k, 2, i]
+                        and i > 0
+                        and math.hypot(wx - wx0, wy - wy0) * fps > skate_speed
+                    ):
+                        fast += 1.0
+                    wx0, wy0 = wx, wy
+            ratio = max(
+                ratio,
+                fastest0 / par[M_FASTEST],
+                fastest1 / par[M_FASTEST + 1],
+                fastest2 / par[M_FASTEST + 2],
+            )
+            for i in range(n):  # the pelvis turned over a plant since its contact
+                if ints[k, 2, i]:
+                    turned = _wrap(heading[i] - heading[ints[k, 0, i]])
+                    if _beyond_at(turned, par[M_YAW], par[M_YAW + 1]):
+                        bits[i] |= _TWIST
+        clearance = math.inf
+        for i in range(n):  # the capsules, left against right
+            for k in range(2):
+                for j in range(3):
+                    points[k, 0, j] = rows[k, M_HIP + j, i]
+                    points[k, 1, j] = solved[k, j, s, i]
+                    points[k, 2, j] = solved[k, 3 + j, s, i]
+                tip = _mv_at(
+                    _bone_at(turns, k, 18, s, i),
+                    rows[k, M_TIP, i],
+                    rows[k, M_TIP + 1, i],
+                    rows[k, M_TIP + 2, i],
+                )
+                for j in range(3):
+                    points[k, 3, j] = points[k, 2, j] + tip[j]
+            for p in range(pairs.shape[0]):
+                a, b = pairs[p, 0], pairs[p, 1]
+                d1 = (
+                    points[0, a + 1, 0] - points[0, a, 0],
+                    points[0, a + 1, 1] - points[0, a, 1],
+                    points[0, a + 1, 2] - points[0, a, 2],
+                )
+                d2 = (
+                    points[1, b + 1, 0] - points[1, b, 0],
+                    points[1, b + 1, 1] - points[1, b, 1],
+                    points[1, b + 1, 2] - points[1, b, 2],
+                )
+                gap = _segment_at(
+                    d1[0],
+                    d1[1],
+                    d1[2],
+                    d2[0],
+                    d2[1],
+                    d2[2],
+                    points[0, a, 0] - points[1, b, 0],
+                    points[0, a, 1] - points[1, b, 1],
+                    points[0, a, 2] - points[1, b, 2],
+                    d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2],
+                    d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2],
+                )
+                margin = gap - limits[p, 0]
+                if margin < -limits[p, 1]:
+                    bits[i] |= _COLLIDE
+                clearance = min(clearance, margin)
+        counts[:] = 0.0
+        for i in range(n):  # frames counted per result row: (row, the bits that count)
+            b = bits[i]
+            for j in range(_COUNTED.shape[0]):
+                if b & _COUNTED[j, 1]:
+                    counts[_COUNTED[j, 0]] += 1.0
+        counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
+        counts[_RATIO], counts[_CLEARANCE] = ratio, clearance
+        counts[_WORST], counts[_FAST] = worst, fast
+        for j in range(M_COUNT):
+            out[j, s] = counts[j]
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -1147,11 +1438,13 @@ def two_bone(kernel, hip, upper, lower, straight, normal, target, zone: float):
     return knee, ankle, short, plane
 
 
-def leg_solve(kernel, rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twist):
-    """``_leg_solve`` of plants (3, S, N) and their twists (S, N): (knee, ankle, target
-    (3, S, N), shortfall (S, N), thigh, shin, foot rotations (3, 3, S, N))."""
+def leg_solve(
+    kernel, rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twist, out, turns
+):
+    """``_leg_solve`` of plants (3, S, N) and their twists (S, N) into `out` (10, S, N) and
+    `turns` (27, S, N): (knee, ankle, target (3, S, N), shortfall (S, N), thigh, shin, foot
+    rotations (3, 3, S, N)), views of them."""
     count, n = twist.shape
-    out, turns = np.empty((10, count, n)), np.empty((27, count, n))
     kernel(
         rows,
         hold,
@@ -1167,3 +1460,22 @@ def leg_solve(kernel, rows, hold, pivot_held, pivot, tan_steep, zone, rates, pla
     )
     bones = turns.reshape((3, 3, 3, count, n))
     return out[0:3], out[3:6], out[6:9], out[9], bones[0], bones[1], bones[2]
+
+
+def metrics(kernel, solved, turns, rows, ints, params, common, pairs, limits, yaw, balance):
+    """``_metrics``: the per-sample results by name (``METRICS``), (S,) each."""
+    out = np.empty((M_COUNT, yaw.shape[0]))
+    kernel(
+        solved,
+        turns,
+        rows,
+        ints,
+        params,
+        common,
+        pairs,
+        limits,
+        np.ascontiguousarray(yaw, dtype=float),
+        np.ascontiguousarray(balance, dtype=bool),
+        out,
+    )
+    return dict(zip(METRICS, out))

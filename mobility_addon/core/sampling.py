@@ -34,6 +34,7 @@ from .legs import STEEP, SolvedLeg, fused_rows, similarity_inverse, solve_joints
 from .phases import LANDING, SUPPORTING
 from .quality import (
     FIELDS,
+    SEGMENTS,
     QualitySettings,
     SampleQuality,
     classify,
@@ -120,6 +121,9 @@ class LegSamples:
     turn: np.ndarray | None = None  # (S,) the samples' turn and orientation, rad
     orientation: np.ndarray | None = None
     path: np.ndarray | None = None  # (S, N) complex: the deformed ground point p'_i, world
+    # the fused leg IK's own arrays (``kernels.leg_solve``), (2, 10, S, N) and (2, 27, S, N),
+    # which the fused metrics read; None from the numpy route
+    packed: tuple | None = None
 
     @property
     def shortfall(self) -> np.ndarray:
@@ -141,6 +145,7 @@ class QualityModel:
         self.frame_count = controller.frame_count
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self._rows = {}  # leg -> what the fused leg IK takes (``_fused_rows``)
+        self._metric_args = None  # what the fused metrics take (``_metric_rows``)
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
         self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
@@ -317,6 +322,11 @@ class QualityModel:
         to_body = np.conj(turn_d) * self.ground_turn
         unbank = self._unbank(traj) if self.settings.lean else None
         fused = kernels.get("leg_solve") if unbank is None else None
+        if any(leg.ball is None for leg in self.legs):
+            fused = None
+        packed = None
+        if fused is not None:  # both legs' results, as the fused metrics read them
+            packed = (np.empty((2, 10) + yaw.shape), np.empty((2, 27) + yaw.shape))
         solved = []
         for k, leg in enumerate(self.legs):
             a = leg.anchors
@@ -324,10 +334,18 @@ class QualityModel:
             twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             timing = self.controller.foot_timing(leg.side, self.settings.pivot_feet)
-            if fused is not None and leg.ball is not None:  # the same IK, sample by sample
+            if fused is not None and packed is not None:  # the same IK, sample by sample
                 rows = self._fused_rows(k, timing)
                 knee, ankle, target, shortfall, thigh, shin, foot = kernels.leg_solve(
-                    fused, *rows, np.tan(STEEP), SOFT_ZONE, timing.joint_rates, ankle, twist
+                    fused,
+                    *rows,
+                    np.tan(STEEP),
+                    SOFT_ZONE,
+                    timing.joint_rates,
+                    ankle,
+                    twist,
+                    packed[0][k],
+                    packed[1][k],
                 )
                 solved.append(
                     SolvedLeg(
@@ -367,7 +385,14 @@ class QualityModel:
                 )
             )
         turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
-        return LegSamples(legs=tuple(solved), yaw=yaw, turn=turn, orientation=orientation, path=xy)
+        return LegSamples(
+            legs=tuple(solved),
+            yaw=yaw,
+            turn=turn,
+            orientation=orientation,
+            path=xy,
+            packed=packed,
+        )
 
     def _fused_rows(self, k: int, timing):
         """``legs.fused_rows`` of leg k, made once."""
@@ -466,6 +491,8 @@ class QualityModel:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
         st = self.settings
         legs = self.solve(stretch, turn, orientation)
+        if legs.packed is not None and (kernel := kernels.get("metrics")) is not None:
+            return self._fused_measure(kernel, legs)
         ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
         changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
         jump, excess = continuity_errors(changes, self.change_limit.ravel())
@@ -539,6 +566,67 @@ class QualityModel:
             skate_ratio=np.asarray(fast / pairs) if pairs else np.zeros(len(error_frames)),
             classes=classify(error_frames, collision_frames),
         )
+
+    def _fused_measure(self, kernel, legs: LegSamples) -> SampleQuality:
+        """``measure``'s results by ``kernels.metrics``, the metrics in one pass over each
+        sample's frames; balance as the numpy route has it."""
+        balance = self.balance(legs) > self.balance_limit
+        packed = legs.packed or ()
+        got = kernels.metrics(kernel, *packed, *self._metric_rows(), legs.yaw, balance)
+        held = sum(int(leg.held.sum()) for leg in self.legs if leg.contact.any())
+        fast = got.pop("skate_fast")
+        out = {n: v.astype(np.int64) if n.endswith("_frames") else v for n, v in got.items()}
+        out["skate_ratio"] = fast / held if held else np.zeros(len(fast))
+        out["classes"] = classify(out["error_frames"], out["collision_frames"])
+        return SampleQuality(**out)
+
+    def _metric_rows(self):
+        """What ``kernels.metrics`` takes of the model, made once: per leg its constants per
+        frame, its plants, contact and held frames and those whose pose angles are judged, its
+        limits; the common numbers; the
+        capsule pairs by segment and their limits."""
+        if self._metric_args is not None:
+            return self._metric_args
+        st = self.settings
+        n = self.frame_count
+        rows = np.zeros((2, kernels.M_ROWS, n))
+        ints = np.zeros((2, 4, n), dtype=np.int64)
+        params = np.zeros((2, kernels.M_PARAMS))
+        fastest = self.original_max_change  # (2, 3)
+        for k, leg in enumerate(self.legs):
+            rows[k, kernels.M_HIP : kernels.M_HIP + 3] = leg.hip[:, 0]
+            rows[k, kernels.M_TIP : kernels.M_TIP + 3] = np.broadcast_to(leg.tip, (3, 1, n))[:, 0]
+            rows[k, kernels.M_PARENT : kernels.M_PARENT + 9] = leg.parent_t.reshape(9, n)
+            rows[k, kernels.M_THETA] = self.ground_theta
+            posed = leg.contact | np.isin(np.arange(n), leg.anchors[leg.held])
+            ints[k] = leg.anchors, leg.contact, leg.held, posed
+            par = params[k]
+            par[kernels.M_CHANGE : kernels.M_CHANGE + 3] = self.change_limit[k]
+            par[kernels.M_SPEED : kernels.M_SPEED + 3] = st.speed_factor * fastest[k]
+            par[kernels.M_FASTEST : kernels.M_FASTEST + 3] = np.maximum(fastest[k], 1e-9)
+            for at, (lo, hi), margin in (
+                (kernels.M_KNEE, leg.knee_range, st.knee_margin),
+                (kernels.M_YAW, leg.yaw_range, st.yaw_margin),
+                (kernels.M_HEADING, leg.heading_range, st.heading_margin),
+            ):
+                par[at], par[at + 1] = _allowed(lo, hi, margin)
+            par[kernels.M_HEEL] = leg.heel_max + st.heel_margin
+            par[kernels.M_CROUCH] = leg.bend_max + st.crouch_margin
+            par[kernels.M_STRAIGHT] = STRAIGHT * leg.thigh_length
+            par[kernels.M_BALL : kernels.M_BALL + 3] = leg.ball_local.reshape(3)
+        common = np.array([st.ik_tolerance, np.sin(STEEP), self.fps, st.skate_speed])
+        pairs = np.array(
+            [[SEGMENTS.index(a), SEGMENTS.index(b)] for a, b in st.collision_pairs],
+            dtype=np.int64,
+        ).reshape(-1, 2)
+        limits = np.array(
+            [
+                [self.radii[0, a] + self.radii[1, b], room]
+                for (a, b), room in zip(pairs, self.collision_allowance)
+            ]
+        ).reshape(-1, 2)
+        self._metric_args = (rows, ints, params, common, pairs, limits)
+        return self._metric_args
 
     def evaluate(
         self,
@@ -637,10 +725,14 @@ def _angle_range(values) -> tuple[float, float]:
     return (centre + float(off.min()), centre + float(off.max()))
 
 
+def _allowed(lo: float, hi: float, margin: float) -> tuple[float, float]:
+    """(centre, half width) of the capture's range (lo, hi) widened by `margin`."""
+    return 0.5 * (lo + hi), 0.5 * (hi - lo) + margin
+
+
 def _beyond(angles, captured: tuple[float, float], margin: float) -> np.ndarray:
     """Angles (rad, NaN never) outside the capture's range `captured` widened by `margin`."""
-    lo, hi = captured
-    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo) + margin
+    centre, half = _allowed(*captured, margin)
     return np.abs(_wrap_angle(np.nan_to_num(angles - centre))) > half
 
 
