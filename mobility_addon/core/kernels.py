@@ -34,6 +34,7 @@ _HELPERS = (  # plain functions the kernels call
     "_change",
     "_wrap",
     "_envelope",
+    "_align_from",
     "_align_at",
     "_rodrigues_at",
     "_roll_angle_at",
@@ -336,12 +337,19 @@ def _unit3(x0, x1, x2):
     return x0 / n, x1 / n, x2 / n
 
 
-def _align_at(f0, f1, f2, n0, n1, n2, t0, t1, t2, w0, w1, w2):
-    """``ik.aligning_rotation_cf`` of one direction and normal pair: the rotation row-major."""
+def _align_from(f0, f1, f2, n0, n1, n2):
+    """The frame ``ik.aligning_rotation_cf`` turns from, of a direction `f` and a normal `n`:
+    its columns (x, z x x, z) as (x0, x1, x2, y0, y1, y2, z0, z1, z2)."""
     x0, x1, x2 = _unit3(f0, f1, f2)
     d = x0 * n0 + x1 * n1 + x2 * n2
     z0, z1, z2 = _unit3(n0 - d * x0, n1 - d * x1, n2 - d * x2)
-    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    return (x0, x1, x2, z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0, z0, z1, z2)
+
+
+def _align_at(before, t0, t1, t2, w0, w1, w2):
+    """``ik.aligning_rotation_cf`` from the frame `before` (``_align_from``) onto the direction
+    `t` and the unit normal `w`: the rotation row-major."""
+    x0, x1, x2, y0, y1, y2, z0, z1, z2 = before
     u0, u1, u2 = _unit3(t0, t1, t2)
     v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
     # rows of the after frame (x, y, z columns) against rows of the before frame
@@ -362,13 +370,16 @@ def _aligning(from_dir, from_normal, to_dir, to_normal, out):
     """``ik.aligning_rotation_cf`` of (3, P, Q) directions and normals into (3, 3, P, Q)."""
     for p in range(out.shape[2]):
         for q in range(out.shape[3]):
-            m = _align_at(
+            before = _align_from(
                 from_dir[0, p, q],
                 from_dir[1, p, q],
                 from_dir[2, p, q],
                 from_normal[0, p, q],
                 from_normal[1, p, q],
                 from_normal[2, p, q],
+            )
+            m = _align_at(
+                before,
                 to_dir[0, p, q],
                 to_dir[1, p, q],
                 to_dir[2, p, q],
@@ -417,7 +428,12 @@ def _wrap(a):
 
 def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
     """``legs._roll_over_ball_cf``'s turn before its rate limit: the planted ankle `x`, the
-    ball `b` from it, the hip `h`, the hip's reach `limit` and the most."""
+    ball `b` from it, the hip `h`, the hip's reach `limit` and the most (0 within reach: the
+    turn's transcendentals only where it is out)."""
+    limit2 = limit**2
+    d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
+    if not d0 * d0 + d1 * d1 + d2 * d2 > limit2:
+        return 0.0
     r0, r1, r2 = -b0, -b1, -b2
     a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
     c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
@@ -426,13 +442,11 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
     sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
     amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
     phase = math.atan2(sin_part, cos_part)
-    limit2 = limit**2
     wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
     spread = math.acos(min(max(wanted, -1.0), 1.0))
     first, second = _wrap(phase + spread), _wrap(phase - spread)
     angle = second if abs(second) < abs(first) else first
-    d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
-    return min(max(angle, -most), most) if d0 * d0 + d1 * d1 + d2 * d2 > limit2 else 0.0
+    return min(max(angle, -most), most)
 
 
 def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
@@ -441,9 +455,11 @@ def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
     r0, r1, r2 = -b0, -b1, -b2
     a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
     c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
-    upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
-    a = min(max(angle, -upright), upright)
-    cc, ss = math.cos(a), math.sin(a)
+    cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
+    if angle != 0.0:
+        upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
+        a = min(max(angle, -upright), upright)
+        cc, ss = math.cos(a), math.sin(a)
     turn = _rodrigues_at(a0, a1, a2, cc, ss)
     moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
     return turn, moved
@@ -567,11 +583,13 @@ def _pivot_need_at(m, v0, v1, v2, facing, centre, low, high, held, tan_steep):
     """``legs._pivot_on_ball_cf``'s swivel needed: the carried `forward` turned by the plant's
     turn `m` (row-major) brought back within `centre` + [`low`, `high`] against the pelvis
     `facing`, on a `held` frame."""
+    if not held:
+        return 0.0
     f0 = m[0] * v0 + m[1] * v1 + m[2] * v2
     f1 = m[3] * v0 + m[4] * v1 + m[5] * v2
     f2 = m[6] * v0 + m[7] * v1 + m[8] * v2
     off = _wrap(math.atan2(f1, f0) - facing - centre)
-    if held and abs(f2) <= tan_steep * math.hypot(f0, f1):
+    if abs(f2) <= tan_steep * math.hypot(f0, f1):
         return min(max(off, low), high) - off
     return 0.0
 
@@ -579,7 +597,7 @@ def _pivot_need_at(m, v0, v1, v2, facing, centre, low, high, held, tan_steep):
 def _pivot_apply_at(x0, x1, x2, m, o0, o1, o2, angle):
     """The plant `x` and its turn `m` (row-major) swivelled by `angle` about the vertical
     through the ball, `o` from the ankle in the carried foot: (moved, turned)."""
-    c, s = math.cos(angle), math.sin(angle)
+    c, s = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
     e0 = x0 + (m[0] * o0 + m[1] * o1 + m[2] * o2)
     e1 = x1 + (m[3] * o0 + m[4] * o1 + m[5] * o2)
     e2 = x2 + (m[6] * o0 + m[7] * o1 + m[8] * o2)
@@ -815,13 +833,23 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
     bones = np.empty((27, n))  # the solve's turns: thigh, shin, foot
     joint = np.empty((6, n))  # the solved knee and ankle
     blend = np.empty(n)
+    frames = np.empty((18, n))  # the carried thigh's and shin's frames the solve turns from
+    for i in range(n):
+        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+        k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+        a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+        m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
+        thigh = _align_from(k0 - h0, k1 - h1, k2 - h2, m0, m1, m2)
+        shin = _align_from(a0 - k0, a1 - k1, a2 - k2, m0, m1, m2)
+        for j in range(9):
+            frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
     for s in range(twist.shape[0]):
         for i in range(n):
             c, sn = math.cos(twist[s, i]), math.sin(twist[s, i])
             m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
             for j in range(9):
                 turn[j, i] = m[j]
-            if pivot:
+            if pivot and pivot_held[i]:
                 need[i] = _pivot_need_at(
                     m,
                     rows[FORWARD, i],
@@ -831,9 +859,11 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
                     rows[CENTRE, i],
                     rows[LOW, i],
                     rows[HIGH, i],
-                    pivot_held[i],
+                    True,
                     tan_steep,
                 )
+            else:
+                need[i] = 0.0
         if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
             for i in range(n):
                 side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
@@ -883,9 +913,6 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
             )
             foot = _mm_at(roll, _column9(turn, 0, i))
             h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-            k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
-            a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
-            m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
             knee, ankle, short, plane = _two_bone_at(
                 h0,
                 h1,
@@ -893,9 +920,9 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
                 rows[UPPER, i],
                 rows[LOWER, i],
                 rows[STRAIGHT, i],
-                m0,
-                m1,
-                m2,
+                rows[NORMAL, i],
+                rows[NORMAL + 1, i],
+                rows[NORMAL + 2, i],
                 x[0],
                 x[1],
                 x[2],
@@ -903,12 +930,7 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
             )
             p0, p1, p2 = plane
             thigh = _align_at(
-                k0 - h0,
-                k1 - h1,
-                k2 - h2,
-                m0,
-                m1,
-                m2,
+                _column9(frames, 0, i),
                 knee[0] - h0,
                 knee[1] - h1,
                 knee[2] - h2,
@@ -917,12 +939,7 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
                 p2,
             )
             shin = _align_at(
-                a0 - k0,
-                a1 - k1,
-                a2 - k2,
-                m0,
-                m1,
-                m2,
+                _column9(frames, 9, i),
                 ankle[0] - knee[0],
                 ankle[1] - knee[1],
                 ankle[2] - knee[2],
