@@ -240,6 +240,7 @@ def blender_route(obj, controller, model, params, count: int, rounds: int) -> di
         "rounds": rounds,
         "per_sample_us": full["wall_us"],
         "per_sample_cpu_us": full["cpu_us"],
+        "per_sample_thread_us": full["thread_us"],
         "per_frame_us": full["wall_us"] / len(frames),
         "keys_only_per_sample_us": lean["wall_us"],
         "keys_only_per_sample_cpu_us": lean["cpu_us"],
@@ -253,10 +254,24 @@ def blender_route(obj, controller, model, params, count: int, rounds: int) -> di
 
 
 def _rounds(fn, rounds: int, count: int) -> dict:
-    """`fn` (a round over `count` samples) timed `rounds` times: the least wall and CPU time
-    per sample, us, and the last round's result."""
-    wall, cpu, out = timed(fn, rounds)
-    return {"wall_us": 1e6 * wall / count, "cpu_us": 1e6 * cpu / count, "result": out}
+    """`fn` (a round over `count` samples) timed `rounds` times: the least wall, CPU (the
+    process's) and main-thread CPU time per sample, us, and the last round's result. Blender's
+    worker threads may spin while they wait, which the process's CPU time counts."""
+    threads = []
+
+    def round_():
+        t0 = time.thread_time()
+        out = fn()
+        threads.append(time.thread_time() - t0)
+        return out
+
+    wall, cpu, out = timed(round_, rounds)
+    return {
+        "wall_us": 1e6 * wall / count,
+        "cpu_us": 1e6 * cpu / count,
+        "thread_us": 1e6 * min(threads) / count,
+        "result": out,
+    }
 
 
 def pick_armature(name: str | None):
@@ -426,11 +441,13 @@ def print_table(r: dict) -> None:
         )
     )
     print(
-        "Blender's route %.0f us a sample wall, %.0f us CPU (%.0f us/frame, %d samples, least of"
-        " %d rounds), %.0f us wall / %.0f us CPU with the root keys rewritten in place"
+        "Blender's route %.0f us a sample wall, %.0f us CPU (%.0f on its main thread; %.0f us"
+        "/frame, %d samples, least of %d rounds), %.0f us wall / %.0f us CPU with the root keys"
+        " rewritten in place"
         % (
             b["per_sample_us"],
             b["per_sample_cpu_us"],
+            b["per_sample_thread_us"],
             b["per_frame_us"],
             b["samples"],
             b["rounds"],
