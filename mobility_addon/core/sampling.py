@@ -335,10 +335,13 @@ class QualityModel:
             ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             timing = self.controller.foot_timing(leg.side, self.settings.pivot_feet)
             if fused is not None and packed is not None:  # the same IK, sample by sample
-                rows = self._fused_rows(k, timing)
+                rows, hold, pivot_held, pivot = self._fused_rows(k, timing)
                 knee, ankle, target, shortfall, thigh, shin, foot = kernels.leg_solve(
                     fused,
-                    *rows,
+                    rows,
+                    hold,
+                    pivot_held,
+                    pivot,
                     np.tan(STEEP),
                     SOFT_ZONE,
                     timing.joint_rates,
@@ -571,8 +574,11 @@ class QualityModel:
         """``measure``'s results by ``kernels.metrics``, the metrics in one pass over each
         sample's frames; balance as the numpy route has it."""
         balance = self.balance(legs) > self.balance_limit
-        packed = legs.packed or ()
-        got = kernels.metrics(kernel, *packed, *self._metric_rows(), legs.yaw, balance)
+        solved, turns = legs.packed or (None, None)
+        rows, ints, params, common, pairs, limits = self._metric_rows()
+        got = kernels.metrics(
+            kernel, solved, turns, rows, ints, params, common, pairs, limits, legs.yaw, balance
+        )
         held = sum(int(leg.held.sum()) for leg in self.legs if leg.contact.any())
         fast = got.pop("skate_fast")
         out = {n: v.astype(np.int64) if n.endswith("_frames") else v for n, v in got.items()}
