@@ -122,6 +122,7 @@ def _compile(cache_dir: str | None) -> None:
         f8 = types.float64
         b1 = types.boolean
         i8 = types.int64
+        c16 = types.complex128
 
         def array(ndim, readonly=True):
             return types.Array(f8, ndim, "A", readonly=readonly)
@@ -172,8 +173,10 @@ def _compile(cache_dir: str | None) -> None:
             "leg_solve": (
                 _leg_solve,
                 (array(2), types.Array(i8, 1, "A", readonly=True))
-                + (types.Array(b1, 1, "A", readonly=True), b1, f8, f8, array(1), array(3))
-                + (array(2), array(3, False), array(3, False)),
+                + (types.Array(i8, 1, "A", readonly=True), types.Array(b1, 1, "A", readonly=True))
+                + (b1, f8, f8, array(1), types.Array(c16, 2, "A", readonly=True))
+                + (types.Array(c16, 3, "A", readonly=True), array(2))
+                + (array(3, False), array(3, False)),
             ),
             "metrics": (
                 _metrics,
@@ -753,7 +756,8 @@ UPPER, LOWER, STRAIGHT, LIMIT, MOST, WEIGHT = 18, 19, 20, 21, 22, 23
 FACING, CENTRE, LOW, HIGH, RAMP, ROOM = 24, 25, 26, 27, 28, 29  # the pivot's; the release's room
 ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
 THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
-ROWS = 60
+PLANT_Z = 60  # the plant's height
+ROWS = 61
 
 
 def _mm_at(a, b):
@@ -810,19 +814,24 @@ def _column9(a, row, i):
     )
 
 
-def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twist, out, turns):
+def _leg_solve(
+    rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, path, yaw, out, turns
+):
     """``legs.solve_joints_cf`` of one leg in the quality model's body frame (the carried leg
-    the original, constants per frame in `rows` (``ROWS``, N)), sample by sample: the plants
-    (3, S, N) turned by `twist` (S, N) about Z from the carried foot; `hold` (N,) the release
-    holds, `pivot_held` (N,) the pivot's held frames (``FootTiming``), `rates` (3,) the joint
-    rates. Writes `out` (10, S, N): the knee, ankle, target and the shortfall counted with
-    the weight; `turns` (27, S, N): the solved thigh, shin and foot rotations (the solve's
-    turns applied to the carried bones), row-major.
+    the original, constants per frame in `rows` (``ROWS``, N)), sample by sample, with the
+    plants of ``sampling.QualityModel.solve``: of the captured ground point, ground turn and
+    the foot's floor position in its plant's ground frame, `ground` (3, N) complex, and the
+    deformed ground point and turn `path` (2, S, N) complex and the body frame's yaw (S, N);
+    `hold` (N,) the release holds, `anchors` (N,) the plants, `pivot_held` (N,) the pivot's
+    held frames (``FootTiming``), `rates` (3,) the joint rates. Writes `out` (10, S, N): the
+    knee, ankle, target and the shortfall counted with the weight; `turns` (27, S, N): the
+    solved thigh, shin and foot rotations (the solve's turns applied to the carried bones),
+    row-major.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
     for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
     differs by rounding only)."""
-    n = twist.shape[1]
+    n = yaw.shape[1]
     need = np.empty(n)
     side = np.empty((2, n))
     limited = np.empty((2, n))
@@ -843,9 +852,10 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
         shin = _align_from(a0 - k0, a1 - k1, a2 - k2, m0, m1, m2)
         for j in range(9):
             frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
-    for s in range(twist.shape[0]):
+    for s in range(yaw.shape[0]):
         for i in range(n):
-            c, sn = math.cos(twist[s, i]), math.sin(twist[s, i])
+            twist = yaw[s, anchors[i]] - yaw[s, i]  # the plant's turn from the carried foot
+            c, sn = math.cos(twist), math.sin(twist)
             m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
             for j in range(9):
                 turn[j, i] = m[j]
@@ -874,7 +884,12 @@ def _leg_solve(rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twi
                 turned = min(limited[0, i], ramp) - min(limited[1, i], ramp)
                 angle[i] = turned if pivot_held[i] else 0.0
         for i in range(n):
-            x = (plant[0, s, i], plant[1, s, i], plant[2, s, i])
+            a = anchors[i]
+            to_body = path[1, s, i].conjugate() * ground[1, i]
+            at = ground[0, i] + to_body * (
+                path[1, s, a] * ground[2, i] + path[0, s, a] - path[0, s, i]
+            )
+            x = (at.real, at.imag, rows[PLANT_Z, i])
             m = _column9(turn, 0, i)
             o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
             if pivot:
@@ -1455,23 +1470,17 @@ def two_bone(kernel, hip, upper, lower, straight, normal, target, zone: float):
     return knee, ankle, short, plane
 
 
-def leg_solve(
-    kernel, rows, hold, pivot_held, pivot, tan_steep, zone, rates, plant, twist, out, turns
-):
-    """``_leg_solve`` of plants (3, S, N) and their twists (S, N) into `out` (10, S, N) and
-    `turns` (27, S, N): (knee, ankle, target (3, S, N), shortfall (S, N), thigh, shin, foot
-    rotations (3, 3, S, N)), views of them."""
-    count, n = twist.shape
+def leg_solve(kernel, fixed: tuple, rates, ground, path, yaw, out, turns):
+    """``_leg_solve`` of a leg's (rows, hold, anchors, pivot_held, pivot, tan_steep, zone)
+    `fixed` into `out` (10, S, N) and `turns` (27, S, N): (knee, ankle, target (3, S, N),
+    shortfall (S, N), thigh, shin, foot rotations (3, 3, S, N)), views of them."""
+    count, n = yaw.shape
     kernel(
-        rows,
-        hold,
-        pivot_held,
-        bool(pivot),
-        float(tan_steep),
-        float(zone),
+        *fixed,
         np.asarray(rates, dtype=float),
-        np.ascontiguousarray(plant, dtype=float),
-        np.ascontiguousarray(twist, dtype=float),
+        ground,
+        path,
+        np.ascontiguousarray(yaw, dtype=float),
         out,
         turns,
     )

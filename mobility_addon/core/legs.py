@@ -605,11 +605,14 @@ def solve_joints_cf(
     return thigh, shin, foot, new_knee, new_ankle, plant, shortfall * weight
 
 
-def fused_rows(hip, knee, ankle, forward, ball, weight, timing: FootTiming, carried):
+def fused_rows(
+    hip, knee, ankle, forward, ball, weight, timing: FootTiming, carried, anchors, plant_z
+):
     """What ``kernels.leg_solve`` (``solve_joints_cf`` fused, sample by sample) takes of a
     carried leg constant over samples, points (3, 1, N), with a toe (`ball`), its weight and
-    timing and its carried bones' rotations (thigh, shin, foot) (3, 3, N): (the per-frame rows
-    (``kernels.ROWS``, N), the holds (N,), the pivot's held frames (N,), whether it pivots)."""
+    timing, its carried bones' rotations (thigh, shin, foot) (3, 3, N), its plants (N,) and
+    their heights (N,): (the per-frame rows (``kernels.ROWS``, N), the holds, the plants, the
+    pivot's held frames (N,) each, whether it pivots)."""
     n = len(weight)
     rows = np.zeros((kernels.ROWS, n))
     weight = np.asarray(weight, dtype=float)
@@ -636,8 +639,10 @@ def fused_rows(hip, knee, ankle, forward, ball, weight, timing: FootTiming, carr
     )
     for row, m in zip((kernels.THIGH, kernels.SHIN, kernels.FOOT), carried):
         rows[row : row + 9] = np.asarray(m).reshape(9, n)
+    rows[kernels.PLANT_Z] = plant_z
     hold = np.ascontiguousarray(timing.hold, dtype=np.int64)
-    return rows, hold, pivot_held, bool(timing.pivot)
+    anchors = np.ascontiguousarray(anchors, dtype=np.int64)
+    return rows, hold, anchors, pivot_held, bool(timing.pivot)
 
 
 def solve_leg(

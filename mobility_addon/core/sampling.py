@@ -318,37 +318,22 @@ class QualityModel:
         xy = traj.xy[..., 0] + 1j * traj.xy[..., 1]  # (S, N)
         turn_d = np.exp(1j * traj.theta)  # (S, N)
         yaw = traj.theta - self.ground_theta  # alpha_i, (S, N)
-        # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i} (z - p'_i) + p_i
-        to_body = np.conj(turn_d) * self.ground_turn
         unbank = self._unbank(traj) if self.settings.lean else None
         fused = kernels.get("leg_solve") if unbank is None else None
         if any(leg.ball is None for leg in self.legs):
             fused = None
-        packed = None
+        packed = path = to_body = None
         if fused is not None:  # both legs' results, as the fused metrics read them
             packed = (np.empty((2, 10) + yaw.shape), np.empty((2, 27) + yaw.shape))
+            path = np.stack([xy, turn_d])
         solved = []
         for k, leg in enumerate(self.legs):
             a = leg.anchors
-            plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
-            twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
-            ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             timing = self.controller.foot_timing(leg.side, self.settings.pivot_feet)
             if fused is not None and packed is not None:  # the same IK, sample by sample
-                rows, hold, pivot_held, pivot = self._fused_rows(k, timing)
+                fixed, ground = self._fused_rows(k, timing)
                 knee, ankle, target, shortfall, thigh, shin, foot = kernels.leg_solve(
-                    fused,
-                    rows,
-                    hold,
-                    pivot_held,
-                    pivot,
-                    np.tan(STEEP),
-                    SOFT_ZONE,
-                    timing.joint_rates,
-                    ankle,
-                    twist,
-                    packed[0][k],
-                    packed[1][k],
+                    fused, fixed, timing.joint_rates, ground, path, yaw, packed[0][k], packed[1][k]
                 )
                 solved.append(
                     SolvedLeg(
@@ -362,6 +347,11 @@ class QualityModel:
                     )
                 )
                 continue
+            if to_body is None:  # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i}
+                to_body = np.conj(turn_d) * self.ground_turn  # (z - p'_i) + p_i
+            plant = self.ground_xy + to_body * (turn_d[:, a] * leg.plant_u + xy[:, a] - xy)
+            twist = yaw[:, a] - yaw  # the plant's yaw in the body frame
+            ankle = np.stack([plant.real, plant.imag, np.broadcast_to(leg.plant_z, plant.shape)])
             spin = _rz(np.cos(twist), np.sin(twist))  # the plant's turn from the carried foot
             if unbank is not None:
                 ankle, spin = mv(unbank[0], ankle) + unbank[1], mm(unbank[0], spin)
@@ -397,13 +387,18 @@ class QualityModel:
             packed=packed,
         )
 
-    def _fused_rows(self, k: int, timing):
-        """``legs.fused_rows`` of leg k, made once."""
+    def _fused_rows(self, k: int, timing) -> tuple[tuple, np.ndarray]:
+        """What ``kernels.leg_solve`` takes of leg k, made once: ``legs.fused_rows`` and the
+        tangent of ``STEEP`` and ``SOFT_ZONE`` (its fixed arguments), and its ground (3, N)
+        complex: the captured ground point and turn, the foot's floor position in its plant's
+        ground frame."""
         if k not in self._rows:
             leg = self.legs[k]
             carried = (leg.thigh, leg.shin, leg.foot)
-            args = (leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, leg.weight)
-            self._rows[k] = fused_rows(*args, timing, carried)
+            args = (leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, leg.weight, timing)
+            rows = fused_rows(*args, carried, leg.anchors, leg.plant_z)
+            ground = np.stack([self.ground_xy, self.ground_turn, leg.plant_u])
+            self._rows[k] = (rows + (np.tan(STEEP), SOFT_ZONE), ground)
         return self._rows[k]
 
     def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
