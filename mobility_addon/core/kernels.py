@@ -29,7 +29,31 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-_HELPERS = ("_unit3", "_change", "_wrap")  # plain functions the kernels call
+_HELPERS = (  # plain functions the kernels call
+    "_unit3",
+    "_change",
+    "_wrap",
+    "_envelope",
+    "_align_from",
+    "_align_at",
+    "_rodrigues_at",
+    "_roll_angle_at",
+    "_roll_apply_at",
+    "_pivot_need_at",
+    "_pivot_apply_at",
+    "_matrix_at",
+    "_partial_at",
+    "_two_bone_at",
+    "_mm_at",
+    "_mtm_at",
+    "_mv_at",
+    "_column9",
+    "_angle_at",
+    "_segment_at",
+    "_pose_at",
+    "_bone_at",
+    "_beyond_at",
+)
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
 
@@ -98,6 +122,7 @@ def _compile(cache_dir: str | None) -> None:
         f8 = types.float64
         b1 = types.boolean
         i8 = types.int64
+        c16 = types.complex128
 
         def array(ndim, readonly=True):
             return types.Array(f8, ndim, "A", readonly=readonly)
@@ -145,6 +170,20 @@ def _compile(cache_dir: str | None) -> None:
                 + (array(3, False), array(3, False), array(2, False), array(3, False)),
             ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
+            "leg_solve": (
+                _leg_solve,
+                (array(2), types.Array(i8, 1, "A", readonly=True))
+                + (types.Array(i8, 1, "A", readonly=True), types.Array(b1, 1, "A", readonly=True))
+                + (b1, f8, f8, array(1), types.Array(c16, 2, "A", readonly=True))
+                + (types.Array(c16, 3, "A", readonly=True), array(2))
+                + (array(3, False), array(3, False)),
+            ),
+            "metrics": (
+                _metrics,
+                (array(4), array(4), array(3), types.Array(i8, 3, "A", readonly=True))
+                + (array(2), array(1), types.Array(i8, 2, "A", readonly=True), array(2))
+                + (array(2), types.Array(b1, 2, "A", readonly=True), array(2, False)),
+            ),
             "joint_changes": (
                 _joint_changes,
                 (array(4), array(4), array(4), array(4), array(3, False)),
@@ -222,58 +261,77 @@ def _rodrigues(axis, c, s, out):
             out[2, 1, p, q] = yz + sx
 
 
+def _envelope(angle, up, down, out):
+    """One row (N,) of ``_rate_limited``: the envelope falling from the frames before and
+    rising to the frames after, two passes."""
+    n = angle.shape[0]
+    best = angle[0]
+    out[0] = best
+    for i in range(1, n):
+        best = max(angle[i], best - (down[i] - down[i - 1]))
+        out[i] = best
+    best = angle[n - 1]
+    for i in range(n - 2, -1, -1):
+        best = max(angle[i], best - (up[i + 1] - up[i]))
+        if best > out[i]:
+            out[i] = best
+
+
 def _rate_limited(angle, up, down, reach, out):
-    """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0:
-    the envelope falling from the frames before and rising to the frames after, two passes
-    (the numpy route takes the max over every frame within `reach`: the same envelope, as
-    beyond `reach` nothing is left above 0; sums regrouped, so equal to rounding)."""
-    n = angle.shape[1]
+    """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0
+    (``_envelope``; the numpy route takes the max over every frame within `reach`: the same
+    envelope, as beyond `reach` nothing is left above 0; sums regrouped, so equal to
+    rounding)."""
     for r in range(angle.shape[0]):
-        best = angle[r, 0]
-        out[r, 0] = best
-        for i in range(1, n):
-            best = max(angle[r, i], best - (down[i] - down[i - 1]))
-            out[r, i] = best
-        best = angle[r, n - 1]
-        for i in range(n - 2, -1, -1):
-            best = max(angle[r, i], best - (up[i + 1] - up[i]))
-            if best > out[r, i]:
-                out[r, i] = best
+        _envelope(angle[r], up, down, out[r])
+
+
+def _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, aa, ee):
+    """``quality._segment_distance`` of segments p1 + s d1 and p2 + t d2 (s, t in [0, 1]):
+    directions `x`, `y`, offset r = p1 - p2, squared lengths `aa`, `ee`."""
+    eps = 1e-12
+    b = x0 * y0 + x1 * y1 + x2 * y2
+    c = x0 * r0 + x1 * r1 + x2 * r2
+    f = y0 * r0 + y1 * r1 + y2 * r2
+    a_ok, e_ok = aa > eps, ee > eps
+    a_safe = aa if a_ok else 1.0
+    e_safe = ee if e_ok else 1.0
+    denom = aa * ee - b * b
+    s = 0.0
+    if denom > eps * a_safe * e_safe:
+        s = min(max((b * f - c * ee) / denom, 0.0), 1.0)
+    t = (b * s + f) / e_safe
+    t_clamped = min(max(t, 0.0), 1.0)
+    if t != t_clamped:
+        s = min(max((b * t_clamped - c) / a_safe, 0.0), 1.0)
+    if not a_ok:
+        s = 0.0
+    t = t_clamped if e_ok else 0.0
+    if not (e_ok or not a_ok):
+        s = min(max(-c / a_safe, 0.0), 1.0)
+    g0 = r0 + x0 * s - y0 * t
+    g1 = r1 + x1 * s - y1 * t
+    g2 = r2 + x2 * s - y2 * t
+    return math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
 
 
 def _segment_distance(d1, d2, r, a, e, out):
-    """``quality._segment_distance`` of (3, P, Q) directions and offsets, squared lengths
-    (P, Q) given."""
-    eps = 1e-12
+    """``_segment_at`` of (3, P, Q) directions and offsets, squared lengths (P, Q) given."""
     for p in range(out.shape[0]):
         for q in range(out.shape[1]):
-            x0, x1, x2 = d1[0, p, q], d1[1, p, q], d1[2, p, q]
-            y0, y1, y2 = d2[0, p, q], d2[1, p, q], d2[2, p, q]
-            r0, r1, r2 = r[0, p, q], r[1, p, q], r[2, p, q]
-            aa, ee = a[p, q], e[p, q]
-            b = x0 * y0 + x1 * y1 + x2 * y2
-            c = x0 * r0 + x1 * r1 + x2 * r2
-            f = y0 * r0 + y1 * r1 + y2 * r2
-            a_ok, e_ok = aa > eps, ee > eps
-            a_safe = aa if a_ok else 1.0
-            e_safe = ee if e_ok else 1.0
-            denom = aa * ee - b * b
-            s = 0.0
-            if denom > eps * a_safe * e_safe:
-                s = min(max((b * f - c * ee) / denom, 0.0), 1.0)
-            t = (b * s + f) / e_safe
-            t_clamped = min(max(t, 0.0), 1.0)
-            if t != t_clamped:
-                s = min(max((b * t_clamped - c) / a_safe, 0.0), 1.0)
-            if not a_ok:
-                s = 0.0
-            t = t_clamped if e_ok else 0.0
-            if not (e_ok or not a_ok):
-                s = min(max(-c / a_safe, 0.0), 1.0)
-            g0 = r0 + x0 * s - y0 * t
-            g1 = r1 + x1 * s - y1 * t
-            g2 = r2 + x2 * s - y2 * t
-            out[p, q] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            out[p, q] = _segment_at(
+                d1[0, p, q],
+                d1[1, p, q],
+                d1[2, p, q],
+                d2[0, p, q],
+                d2[1, p, q],
+                d2[2, p, q],
+                r[0, p, q],
+                r[1, p, q],
+                r[2, p, q],
+                a[p, q],
+                e[p, q],
+            )
 
 
 def _unit3(x0, x1, x2):
@@ -282,34 +340,66 @@ def _unit3(x0, x1, x2):
     return x0 / n, x1 / n, x2 / n
 
 
+def _align_from(f0, f1, f2, n0, n1, n2):
+    """The frame ``ik.aligning_rotation_cf`` turns from, of a direction `f` and a normal `n`:
+    its columns (x, z x x, z) as (x0, x1, x2, y0, y1, y2, z0, z1, z2)."""
+    x0, x1, x2 = _unit3(f0, f1, f2)
+    d = x0 * n0 + x1 * n1 + x2 * n2
+    z0, z1, z2 = _unit3(n0 - d * x0, n1 - d * x1, n2 - d * x2)
+    return (x0, x1, x2, z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0, z0, z1, z2)
+
+
+def _align_at(before, t0, t1, t2, w0, w1, w2):
+    """``ik.aligning_rotation_cf`` from the frame `before` (``_align_from``) onto the direction
+    `t` and the unit normal `w`: the rotation row-major."""
+    x0, x1, x2, y0, y1, y2, z0, z1, z2 = before
+    u0, u1, u2 = _unit3(t0, t1, t2)
+    v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
+    # rows of the after frame (x, y, z columns) against rows of the before frame
+    return (
+        u0 * x0 + v0 * y0 + w0 * z0,
+        u0 * x1 + v0 * y1 + w0 * z1,
+        u0 * x2 + v0 * y2 + w0 * z2,
+        u1 * x0 + v1 * y0 + w1 * z0,
+        u1 * x1 + v1 * y1 + w1 * z1,
+        u1 * x2 + v1 * y2 + w1 * z2,
+        u2 * x0 + v2 * y0 + w2 * z0,
+        u2 * x1 + v2 * y1 + w2 * z1,
+        u2 * x2 + v2 * y2 + w2 * z2,
+    )
+
+
 def _aligning(from_dir, from_normal, to_dir, to_normal, out):
     """``ik.aligning_rotation_cf`` of (3, P, Q) directions and normals into (3, 3, P, Q)."""
     for p in range(out.shape[2]):
         for q in range(out.shape[3]):
-            x0, x1, x2 = _unit3(from_dir[0, p, q], from_dir[1, p, q], from_dir[2, p, q])
-            n0, n1, n2 = from_normal[0, p, q], from_normal[1, p, q], from_normal[2, p, q]
-            d = x0 * n0 + x1 * n1 + x2 * n2
-            z0, z1, z2 = _unit3(n0 - d * x0, n1 - d * x1, n2 - d * x2)
-            y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
-            u0, u1, u2 = _unit3(to_dir[0, p, q], to_dir[1, p, q], to_dir[2, p, q])
-            w0, w1, w2 = to_normal[0, p, q], to_normal[1, p, q], to_normal[2, p, q]
-            v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
-            after = ((u0, v0, w0), (u1, v1, w1), (u2, v2, w2))  # rows of (x, y, z) columns
-            before = ((x0, y0, z0), (x1, y1, z1), (x2, y2, z2))
-            for i in range(3):
-                a = after[i]
-                for k in range(3):
-                    b = before[k]
-                    out[i, k, p, q] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+            before = _align_from(
+                from_dir[0, p, q],
+                from_dir[1, p, q],
+                from_dir[2, p, q],
+                from_normal[0, p, q],
+                from_normal[1, p, q],
+                from_normal[2, p, q],
+            )
+            m = _align_at(
+                before,
+                to_dir[0, p, q],
+                to_dir[1, p, q],
+                to_dir[2, p, q],
+                to_normal[0, p, q],
+                to_normal[1, p, q],
+                to_normal[2, p, q],
+            )
+            for j in range(9):
+                out[j // 3, j % 3, p, q] = m[j]
 
 
 def _change(m, prev):
-    """The angle between rotations (3, 3) `m` and `prev`, as ``sampling._change_angles``."""
+    """The angle between rotations `m` and `prev` (row-major), as ``sampling._change_angles``."""
     total = 0.0
-    for i in range(3):
-        for j in range(3):
-            d = m[i, j] - prev[i, j]
-            total += d * d
+    for j in range(9):
+        d = m[j] - prev[j]
+        total += d * d
     return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
 
 
@@ -317,236 +407,875 @@ def _joint_changes(parent_t, thigh, shin, foot, out):
     """Per frame step the turn (3, P, Q - 1) of the hip (the thigh in its parent, `parent_t`
     transposed), knee (the shin in the thigh) and ankle (the foot in the shin), of world
     rotations (3, 3, P, Q)."""
-    local = np.empty((2, 3, 3, 3))  # (previous, current) x joint
     for p in range(thigh.shape[2]):
-        for q in range(thigh.shape[3]):
-            cur = local[q % 2]
-            for i in range(3):
-                for k in range(3):
-                    cur[0, i, k] = (
-                        parent_t[i, 0, p, q] * thigh[0, k, p, q]
-                        + parent_t[i, 1, p, q] * thigh[1, k, p, q]
-                        + parent_t[i, 2, p, q] * thigh[2, k, p, q]
-                    )
-                    cur[1, i, k] = (
-                        thigh[0, i, p, q] * shin[0, k, p, q]
-                        + thigh[1, i, p, q] * shin[1, k, p, q]
-                        + thigh[2, i, p, q] * shin[2, k, p, q]
-                    )
-                    cur[2, i, k] = (
-                        shin[0, i, p, q] * foot[0, k, p, q]
-                        + shin[1, i, p, q] * foot[1, k, p, q]
-                        + shin[2, i, p, q] * foot[2, k, p, q]
-                    )
-            if q > 0:
-                prev = local[(q - 1) % 2]
-                for j in range(3):
-                    out[j, p, q - 1] = _change(cur[j], prev[j])
+        th, sh = _matrix_at(thigh, p, 0), _matrix_at(shin, p, 0)
+        hip = _mm_at(_matrix_at(parent_t, p, 0), th)
+        knee, ankle = _mtm_at(th, sh), _mtm_at(sh, _matrix_at(foot, p, 0))
+        for q in range(1, thigh.shape[3]):
+            th, sh = _matrix_at(thigh, p, q), _matrix_at(shin, p, q)
+            now = _mm_at(_matrix_at(parent_t, p, q), th)
+            out[0, p, q - 1], hip = _change(now, hip), now
+            now = _mtm_at(th, sh)
+            out[1, p, q - 1], knee = _change(now, knee), now
+            now = _mtm_at(sh, _matrix_at(foot, p, q))
+            out[2, p, q - 1], ankle = _change(now, ankle), now
 
 
 def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
+    """Into [-pi, pi) as numpy's remainder does it, without it when already there."""
+    w = a + math.pi
+    if 0.0 <= w < 2 * math.pi:  # fmod leaves it as it is
+        return w - math.pi
+    return w % (2 * math.pi) - math.pi
+
+
+def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
+    """``legs._roll_over_ball_cf``'s turn before its rate limit: the planted ankle `x`, the
+    ball `b` from it, the hip `h`, the hip's reach `limit` and the most (0 within reach: the
+    turn's transcendentals only where it is out)."""
+    limit2 = limit**2
+    d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
+    if not d0 * d0 + d1 * d1 + d2 * d2 > limit2:
+        return 0.0
+    r0, r1, r2 = -b0, -b1, -b2
+    a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+    c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+    e0, e1, e2 = x0 + b0 - h0, x1 + b1 - h1, x2 + b2 - h2
+    cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
+    sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
+    amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
+    phase = math.atan2(sin_part, cos_part)
+    wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
+    spread = math.acos(min(max(wanted, -1.0), 1.0))
+    first, second = _wrap(phase + spread), _wrap(phase - spread)
+    angle = second if abs(second) < abs(first) else first
+    return min(max(angle, -most), most)
+
+
+def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
+    """The roll (row-major) by `angle` within the heel straight over the ball, and the ankle
+    it moves to: the rest of ``legs._roll_over_ball_cf``."""
+    r0, r1, r2 = -b0, -b1, -b2
+    a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+    c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+    cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
+    if angle != 0.0:
+        upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
+        a = min(max(angle, -upright), upright)
+        cc, ss = math.cos(a), math.sin(a)
+    turn = _rodrigues_at(a0, a1, a2, cc, ss)
+    moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
+    return turn, moved
+
+
+def _rodrigues_at(x, y, z, cc, ss):
+    """``_cf.rodrigues`` of one unit axis, cosine and sine: the rotation row-major."""
+    t = 1.0 - cc
+    tx, ty, tz = t * x, t * y, t * z
+    sx, sy, sz = ss * x, ss * y, ss * z
+    xy, xz, yz = tx * y, tx * z, ty * z
+    return (
+        cc + tx * x,
+        xy - sz,
+        xz + sy,
+        xy + sz,
+        cc + ty * y,
+        yz - sx,
+        xz - sy,
+        yz + sx,
+        cc + tz * z,
+    )
 
 
 def _roll_angle(ankle, ball, hip, limit, most, out):
-    """``legs._roll_over_ball_cf``'s turn (P, Q) before its rate limit, of the planted ankle,
-    the ball from it and the hip (3, P, Q), the hip's reach `limit` and the most (P, Q)."""
+    """``_roll_angle_at`` of (3, P, Q) points and (P, Q) limits."""
     for p in range(out.shape[0]):
         for q in range(out.shape[1]):
-            r0, r1, r2 = -ball[0, p, q], -ball[1, p, q], -ball[2, p, q]
-            x0, x1, x2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
-            c0, c1, c2 = x1 * r2 - x2 * r1, x2 * r0 - x0 * r2, x0 * r1 - x1 * r0
-            b0 = ankle[0, p, q] + ball[0, p, q] - hip[0, p, q]
-            b1 = ankle[1, p, q] + ball[1, p, q] - hip[1, p, q]
-            b2 = ankle[2, p, q] + ball[2, p, q] - hip[2, p, q]
-            cos_part = 2 * (b0 * r0 + b1 * r1 + b2 * r2)
-            sin_part = 2 * (b0 * c0 + b1 * c1 + b2 * c2)
-            amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
-            phase = math.atan2(sin_part, cos_part)
-            limit2 = limit[p, q] ** 2
-            wanted = (limit2 - (b0 * b0 + b1 * b1 + b2 * b2) - (r0 * r0 + r1 * r1 + r2 * r2)) / (
-                amplitude
+            out[p, q] = _roll_angle_at(
+                ankle[0, p, q],
+                ankle[1, p, q],
+                ankle[2, p, q],
+                ball[0, p, q],
+                ball[1, p, q],
+                ball[2, p, q],
+                hip[0, p, q],
+                hip[1, p, q],
+                hip[2, p, q],
+                limit[p, q],
+                most[p, q],
             )
-            spread = math.acos(min(max(wanted, -1.0), 1.0))
-            first, second = _wrap(phase + spread), _wrap(phase - spread)
-            angle = second if abs(second) < abs(first) else first
-            a0 = ankle[0, p, q] - hip[0, p, q]
-            a1 = ankle[1, p, q] - hip[1, p, q]
-            a2 = ankle[2, p, q] - hip[2, p, q]
-            m = most[p, q]
-            out[p, q] = min(max(angle, -m), m) if a0 * a0 + a1 * a1 + a2 * a2 > limit2 else 0.0
 
 
 def _roll_apply(ankle, ball, angle, turn, moved):
-    """The roll (3, 3, P, Q) by `angle` (P, Q) within the heel straight over the ball, and the
-    ankle it moves to (3, P, Q): the rest of ``legs._roll_over_ball_cf``."""
+    """``_roll_apply_at`` into the turns (3, 3, P, Q) and ankles (3, P, Q)."""
     for p in range(angle.shape[0]):
         for q in range(angle.shape[1]):
-            r0, r1, r2 = -ball[0, p, q], -ball[1, p, q], -ball[2, p, q]
-            x0, x1, x2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
-            c0, c1, c2 = x1 * r2 - x2 * r1, x2 * r0 - x0 * r2, x0 * r1 - x1 * r0
-            upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
-            a = min(max(angle[p, q], -upright), upright)
-            cc, ss = math.cos(a), math.sin(a)
-            t = 1.0 - cc
-            tx, ty, tz = t * x0, t * x1, t * x2
-            sx, sy, sz = ss * x0, ss * x1, ss * x2
-            xy, xz, yz = tx * x1, tx * x2, ty * x2
-            turn[0, 0, p, q] = cc + tx * x0
-            turn[1, 1, p, q] = cc + ty * x1
-            turn[2, 2, p, q] = cc + tz * x2
-            turn[0, 1, p, q] = xy - sz
-            turn[1, 0, p, q] = xy + sz
-            turn[0, 2, p, q] = xz + sy
-            turn[2, 0, p, q] = xz - sy
-            turn[1, 2, p, q] = yz - sx
-            turn[2, 1, p, q] = yz + sx
-            moved[0, p, q] = ankle[0, p, q] + ball[0, p, q] + cc * r0 + ss * c0
-            moved[1, p, q] = ankle[1, p, q] + ball[1, p, q] + cc * r1 + ss * c1
-            moved[2, p, q] = ankle[2, p, q] + ball[2, p, q] + cc * r2 + ss * c2
+            m, x = _roll_apply_at(
+                ankle[0, p, q],
+                ankle[1, p, q],
+                ankle[2, p, q],
+                ball[0, p, q],
+                ball[1, p, q],
+                ball[2, p, q],
+                angle[p, q],
+            )
+            for j in range(9):
+                turn[j // 3, j % 3, p, q] = m[j]
+            for j in range(3):
+                moved[j, p, q] = x[j]
+
+
+def _pose_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, theta, straight, steep):
+    """``sampling.QualityModel._pose_angles`` of one frame's hip `h`, knee `k`, ankle `x` and
+    foot rotation (row-major), `ball` (3,) the ball in the foot's frame, `theta` the ground
+    yaw: (the knee-from-foot angle, heel lift, knee bend, pelvis heading against the foot)."""
+    a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
+    n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+    a0, a1, a2 = a0 / n, a1 / n, a2 / n
+    t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+    d = t0 * a0 + t1 * a1 + t2 * a2
+    b0, b1 = t0 - d * a0, t1 - d * a1
+    f0 = foot[0] * ball[0] + foot[1] * ball[1] + foot[2] * ball[2]
+    f1 = foot[3] * ball[0] + foot[4] * ball[1] + foot[5] * ball[2]
+    f2 = foot[6] * ball[0] + foot[7] * ball[1] + foot[8] * ball[2]
+    if abs(f2) > steep * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2):
+        foot_yaw = math.nan
+    else:
+        foot_yaw = math.atan2(f1, f0)
+    if math.hypot(b0, b1) < straight:
+        knee = math.nan
+    else:
+        knee = _wrap(math.atan2(b1, b0) - foot_yaw)
+    lift = math.atan2(-f2, math.hypot(f0, f1))
+    s0, s1, s2 = x0 - k0, x1 - k1, x2 - k2
+    cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+        max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+    )
+    return knee, lift, math.acos(min(max(cos, -1.0), 1.0)), _wrap(theta - foot_yaw)
 
 
 def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep, out):
-    """``sampling.QualityModel._pose_angles`` of the joints (3, P, Q) and foot rotations
-    (3, 3, P, Q): out (5, P, Q) the knee-from-foot angle, heel lift, pelvis turn over the plant,
-    knee bend, pelvis heading against the foot; `ball` (3,) the ball in the foot's frame,
-    `theta` (Q,) the ground yaw, `anchors` (Q,) the plants, `held` (Q,) frames held on one."""
+    """``_pose_at`` of the joints (3, P, Q) and foot rotations (3, 3, P, Q): out (5, P, Q) the
+    knee-from-foot angle, heel lift, pelvis turn over the plant, knee bend, pelvis heading
+    against the foot; `theta` (Q,) the ground yaw, `anchors` (Q,) the plants, `held` (Q,)
+    frames held on one."""
     for p in range(out.shape[1]):
         for q in range(out.shape[2]):
-            h0, h1, h2 = hip[0, p, q], hip[1, p, q], hip[2, p, q]
-            k0, k1, k2 = knee[0, p, q], knee[1, p, q], knee[2, p, q]
-            a0, a1, a2 = ankle[0, p, q] - h0, ankle[1, p, q] - h1, ankle[2, p, q] - h2
-            n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
-            a0, a1, a2 = a0 / n, a1 / n, a2 / n
-            t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
-            d = t0 * a0 + t1 * a1 + t2 * a2
-            b0, b1 = t0 - d * a0, t1 - d * a1
-            f0 = (
-                foot[0, 0, p, q] * ball[0] + foot[0, 1, p, q] * ball[1] + foot[0, 2, p, q] * ball[2]
+            angles = _pose_at(
+                hip[0, p, q],
+                hip[1, p, q],
+                hip[2, p, q],
+                knee[0, p, q],
+                knee[1, p, q],
+                knee[2, p, q],
+                ankle[0, p, q],
+                ankle[1, p, q],
+                ankle[2, p, q],
+                _matrix_at(foot, p, q),
+                ball,
+                theta[q],
+                straight,
+                steep,
             )
-            f1 = (
-                foot[1, 0, p, q] * ball[0] + foot[1, 1, p, q] * ball[1] + foot[1, 2, p, q] * ball[2]
-            )
-            f2 = (
-                foot[2, 0, p, q] * ball[0] + foot[2, 1, p, q] * ball[1] + foot[2, 2, p, q] * ball[2]
-            )
-            if abs(f2) > steep * math.sqrt(f0 * f0 + f1 * f1 + f2 * f2):
-                foot_yaw = math.nan
-            else:
-                foot_yaw = math.atan2(f1, f0)
-            if math.hypot(b0, b1) < straight:
-                out[0, p, q] = math.nan
-            else:
-                out[0, p, q] = _wrap(math.atan2(b1, b0) - foot_yaw)
-            out[1, p, q] = math.atan2(-f2, math.hypot(f0, f1))
-            out[4, p, q] = _wrap(theta[q] - foot_yaw)
-            s0, s1, s2 = ankle[0, p, q] - k0, ankle[1, p, q] - k1, ankle[2, p, q] - k2
-            cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
-                max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
-            )
-            out[3, p, q] = math.acos(min(max(cos, -1.0), 1.0))
+            out[0, p, q], out[1, p, q], out[3, p, q], out[4, p, q] = angles
         for q in range(out.shape[2]):
             out[2, p, q] = _wrap(out[4, p, q] - out[4, p, anchors[q]]) if held[q] else 0.0
 
 
+def _pivot_need_at(m, v0, v1, v2, facing, centre, low, high, held, tan_steep):
+    """``legs._pivot_on_ball_cf``'s swivel needed: the carried `forward` turned by the plant's
+    turn `m` (row-major) brought back within `centre` + [`low`, `high`] against the pelvis
+    `facing`, on a `held` frame."""
+    if not held:
+        return 0.0
+    f0 = m[0] * v0 + m[1] * v1 + m[2] * v2
+    f1 = m[3] * v0 + m[4] * v1 + m[5] * v2
+    f2 = m[6] * v0 + m[7] * v1 + m[8] * v2
+    off = _wrap(math.atan2(f1, f0) - facing - centre)
+    if abs(f2) <= tan_steep * math.hypot(f0, f1):
+        return min(max(off, low), high) - off
+    return 0.0
+
+
+def _pivot_apply_at(x0, x1, x2, m, o0, o1, o2, angle):
+    """The plant `x` and its turn `m` (row-major) swivelled by `angle` about the vertical
+    through the ball, `o` from the ankle in the carried foot: (moved, turned)."""
+    c, s = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
+    e0 = x0 + (m[0] * o0 + m[1] * o1 + m[2] * o2)
+    e1 = x1 + (m[3] * o0 + m[4] * o1 + m[5] * o2)
+    e2 = x2 + (m[6] * o0 + m[7] * o1 + m[8] * o2)
+    d0, d1, d2 = x0 - e0, x1 - e1, x2 - e2
+    moved = (
+        e0 + (c * d0 + -s * d1 + 0.0 * d2),
+        e1 + (s * d0 + c * d1 + 0.0 * d2),
+        e2 + (0.0 * d0 + 0.0 * d1 + 1.0 * d2),
+    )
+    turned = (
+        c * m[0] + -s * m[3] + 0.0 * m[6],
+        c * m[1] + -s * m[4] + 0.0 * m[7],
+        c * m[2] + -s * m[5] + 0.0 * m[8],
+        s * m[0] + c * m[3] + 0.0 * m[6],
+        s * m[1] + c * m[4] + 0.0 * m[7],
+        s * m[2] + c * m[5] + 0.0 * m[8],
+        0.0 * m[0] + 0.0 * m[3] + 1.0 * m[6],
+        0.0 * m[1] + 0.0 * m[4] + 1.0 * m[7],
+        0.0 * m[2] + 0.0 * m[5] + 1.0 * m[8],
+    )
+    return moved, turned
+
+
+def _matrix_at(m, p, q):
+    """The rotation (3, 3, P, Q) at (p, q), row-major."""
+    return (
+        m[0, 0, p, q],
+        m[0, 1, p, q],
+        m[0, 2, p, q],
+        m[1, 0, p, q],
+        m[1, 1, p, q],
+        m[1, 2, p, q],
+        m[2, 0, p, q],
+        m[2, 1, p, q],
+        m[2, 2, p, q],
+    )
+
+
 def _pivot_need(turn, forward, facing, centre, low, high, held, tan_steep, out):
-    """``legs._pivot_on_ball_cf``'s swivel needed (P, Q) to bring the planted foot's heading
-    (its carried `forward` (3, P, Q) turned by the plant's `turn` (3, 3, P, Q)) back within
-    `centre` + [`low`, `high`] (Q,) against the pelvis `facing` (Q,), on `held` frames."""
+    """``_pivot_need_at`` of turns (3, 3, P, Q) and forwards (3, P, Q), the rest (Q,)."""
     for p in range(out.shape[0]):
         for q in range(out.shape[1]):
-            v0, v1, v2 = forward[0, p, q], forward[1, p, q], forward[2, p, q]
-            f0 = turn[0, 0, p, q] * v0 + turn[0, 1, p, q] * v1 + turn[0, 2, p, q] * v2
-            f1 = turn[1, 0, p, q] * v0 + turn[1, 1, p, q] * v1 + turn[1, 2, p, q] * v2
-            f2 = turn[2, 0, p, q] * v0 + turn[2, 1, p, q] * v1 + turn[2, 2, p, q] * v2
-            off = _wrap(math.atan2(f1, f0) - facing[q] - centre[q])
-            if held[q] and abs(f2) <= tan_steep * math.hypot(f0, f1):
-                out[p, q] = min(max(off, low[q]), high[q]) - off
-            else:
-                out[p, q] = 0.0
+            out[p, q] = _pivot_need_at(
+                _matrix_at(turn, p, q),
+                forward[0, p, q],
+                forward[1, p, q],
+                forward[2, p, q],
+                facing[q],
+                centre[q],
+                low[q],
+                high[q],
+                held[q],
+                tan_steep,
+            )
 
 
 def _pivot_apply(plant, turn, offset, angle, moved, turned):
-    """The plant (3, P, Q) and its turn (3, 3, P, Q) swivelled by `angle` (P, Q) about the
-    vertical through the ball, `offset` (3, P, Q) from the ankle in the carried foot."""
+    """``_pivot_apply_at`` of plants (3, P, Q), turns (3, 3, P, Q), offsets and angles."""
     for p in range(angle.shape[0]):
         for q in range(angle.shape[1]):
-            c, s = math.cos(angle[p, q]), math.sin(angle[p, q])
-            o0, o1, o2 = offset[0, p, q], offset[1, p, q], offset[2, p, q]
-            x0, x1, x2 = plant[0, p, q], plant[1, p, q], plant[2, p, q]
-            e0 = x0 + (turn[0, 0, p, q] * o0 + turn[0, 1, p, q] * o1 + turn[0, 2, p, q] * o2)
-            e1 = x1 + (turn[1, 0, p, q] * o0 + turn[1, 1, p, q] * o1 + turn[1, 2, p, q] * o2)
-            e2 = x2 + (turn[2, 0, p, q] * o0 + turn[2, 1, p, q] * o1 + turn[2, 2, p, q] * o2)
-            d0, d1, d2 = x0 - e0, x1 - e1, x2 - e2
-            moved[0, p, q] = e0 + (c * d0 + -s * d1 + 0.0 * d2)
-            moved[1, p, q] = e1 + (s * d0 + c * d1 + 0.0 * d2)
-            moved[2, p, q] = e2 + (0.0 * d0 + 0.0 * d1 + 1.0 * d2)
-            for k in range(3):
-                t0, t1, t2 = turn[0, k, p, q], turn[1, k, p, q], turn[2, k, p, q]
-                turned[0, k, p, q] = c * t0 + -s * t1 + 0.0 * t2
-                turned[1, k, p, q] = s * t0 + c * t1 + 0.0 * t2
-                turned[2, k, p, q] = 0.0 * t0 + 0.0 * t1 + 1.0 * t2
+            x, m = _pivot_apply_at(
+                plant[0, p, q],
+                plant[1, p, q],
+                plant[2, p, q],
+                _matrix_at(turn, p, q),
+                offset[0, p, q],
+                offset[1, p, q],
+                offset[2, p, q],
+                angle[p, q],
+            )
+            for j in range(3):
+                moved[j, p, q] = x[j]
+            for j in range(9):
+                turned[j // 3, j % 3, p, q] = m[j]
+
+
+def _partial_at(m, weight):
+    """``_cf.partial_rotation_cf`` of one rotation (row-major) taken `weight` of the way."""
+    k0 = 0.5 * (m[7] - m[5])
+    k1 = 0.5 * (m[2] - m[6])
+    k2 = 0.5 * (m[3] - m[1])
+    sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
+    trace = m[0] + m[4] + m[8]
+    angle = math.atan2(sin, 0.5 * (trace - 1.0)) * weight
+    n = max(sin, 1e-12)
+    return _rodrigues_at(k0 / n, k1 / n, k2 / n, math.cos(angle), math.sin(angle))
 
 
 def _partial_rotation(rot, weight, out):
-    """``_cf.partial_rotation_cf``: rotations (3, 3, P, Q) taken `weight` (P, Q) of the way."""
+    """``_partial_at`` of rotations (3, 3, P, Q) and weights (P, Q)."""
     for p in range(out.shape[2]):
         for q in range(out.shape[3]):
-            k0 = 0.5 * (rot[2, 1, p, q] - rot[1, 2, p, q])
-            k1 = 0.5 * (rot[0, 2, p, q] - rot[2, 0, p, q])
-            k2 = 0.5 * (rot[1, 0, p, q] - rot[0, 1, p, q])
-            sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
-            trace = rot[0, 0, p, q] + rot[1, 1, p, q] + rot[2, 2, p, q]
-            angle = math.atan2(sin, 0.5 * (trace - 1.0)) * weight[p, q]
-            n = max(sin, 1e-12)
-            x, y, z = k0 / n, k1 / n, k2 / n
-            cc, ss = math.cos(angle), math.sin(angle)
-            t = 1.0 - cc
-            tx, ty, tz = t * x, t * y, t * z
-            sx, sy, sz = ss * x, ss * y, ss * z
-            xy, xz, yz = tx * y, tx * z, ty * z
-            out[0, 0, p, q] = cc + tx * x
-            out[1, 1, p, q] = cc + ty * y
-            out[2, 2, p, q] = cc + tz * z
-            out[0, 1, p, q] = xy - sz
-            out[1, 0, p, q] = xy + sz
-            out[0, 2, p, q] = xz + sy
-            out[2, 0, p, q] = xz - sy
-            out[1, 2, p, q] = yz - sx
-            out[2, 1, p, q] = yz + sx
+            m = _partial_at(_matrix_at(rot, p, q), weight[p, q])
+            for j in range(9):
+                out[j // 3, j % 3, p, q] = m[j]
+
+
+def _two_bone_at(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
+    """``ik.solve_two_bone_cf`` (with ``ik._soft_reach``) of the hip `h`, the lengths, the
+    leg plane's normal `m` and the target `g`: (knee, ankle, shortfall, solved plane's normal)."""
+    t0, t1, t2 = g0 - h0, g1 - h1, g2 - h2
+    dist = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    n = dist if dist > 1e-12 else 1.0
+    d0, d1, d2 = t0 / n, t1 / n, t2 / n
+    full = up + lo
+    start = min(max(straight, full * (1.0 - zone)), full)
+    soft = max(full - start, 1e-9)
+    beyond = max(dist - start, 0.0)
+    reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
+    reach = max(reach, abs(up - lo) + 1e-9)
+    p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
+    along = (up**2 - lo**2 + reach**2) / (2 * reach)
+    height = math.sqrt(max(up**2 - along**2, 0.0))
+    knee = (
+        h0 + along * d0 + height * p0,
+        h1 + along * d1 + height * p1,
+        h2 + along * d2 + height * p2,
+    )
+    ankle = (h0 + reach * d0, h1 + reach * d1, h2 + reach * d2)
+    plane = (d1 * p2 - d2 * p1, d2 * p0 - d0 * p2, d0 * p1 - d1 * p0)
+    return knee, ankle, abs(dist - reach), plane
 
 
 def _two_bone(hip, upper, lower, straight, normal, target, zone, knee, ankle, short, plane):
-    """``ik.solve_two_bone_cf`` (with ``ik._soft_reach``) of (3, P, Q) points and normals and
-    (P, Q) lengths, into the knee, the ankle, the shortfall and the solved plane's normal."""
+    """``_two_bone_at`` of (3, P, Q) points and normals and (P, Q) lengths."""
     for p in range(short.shape[0]):
         for q in range(short.shape[1]):
-            h0, h1, h2 = hip[0, p, q], hip[1, p, q], hip[2, p, q]
-            t0, t1, t2 = target[0, p, q] - h0, target[1, p, q] - h1, target[2, p, q] - h2
-            dist = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            n = dist if dist > 1e-12 else 1.0
-            d0, d1, d2 = t0 / n, t1 / n, t2 / n
-            up, lo = upper[p, q], lower[p, q]
-            full = up + lo
-            start = min(max(straight[p, q], full * (1.0 - zone)), full)
-            soft = max(full - start, 1e-9)
-            beyond = max(dist - start, 0.0)
-            reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
-            reach = max(reach, abs(up - lo) + 1e-9)
-            m0, m1, m2 = normal[0, p, q], normal[1, p, q], normal[2, p, q]
-            p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
-            along = (up**2 - lo**2 + reach**2) / (2 * reach)
-            height = math.sqrt(max(up**2 - along**2, 0.0))
-            knee[0, p, q] = h0 + along * d0 + height * p0
-            knee[1, p, q] = h1 + along * d1 + height * p1
-            knee[2, p, q] = h2 + along * d2 + height * p2
-            ankle[0, p, q] = h0 + reach * d0
-            ankle[1, p, q] = h1 + reach * d1
-            ankle[2, p, q] = h2 + reach * d2
-            short[p, q] = abs(dist - reach)
-            plane[0, p, q] = d1 * p2 - d2 * p1
-            plane[1, p, q] = d2 * p0 - d0 * p2
-            plane[2, p, q] = d0 * p1 - d1 * p0
+            k, a, sh, n = _two_bone_at(
+                hip[0, p, q],
+                hip[1, p, q],
+                hip[2, p, q],
+                upper[p, q],
+                lower[p, q],
+                straight[p, q],
+                normal[0, p, q],
+                normal[1, p, q],
+                normal[2, p, q],
+                target[0, p, q],
+                target[1, p, q],
+                target[2, p, q],
+                zone,
+            )
+            for j in range(3):
+                knee[j, p, q], ankle[j, p, q], plane[j, p, q] = k[j], a[j], n[j]
+            short[p, q] = sh
+
+
+# --- the leg IK fused: one sample's frames at a time, nothing (samples, frames) between steps
+
+# rows of the per-frame constants (R, N) ``leg_solve`` takes (``legs.fused_rows`` fills them)
+HIP, KNEE, ANKLE, FORWARD, OFFSET, NORMAL = 0, 3, 6, 9, 12, 15  # (3,) each; OFFSET ball-ankle
+UPPER, LOWER, STRAIGHT, LIMIT, MOST, WEIGHT = 18, 19, 20, 21, 22, 23
+FACING, CENTRE, LOW, HIGH, RAMP, ROOM = 24, 25, 26, 27, 28, 29  # the pivot's; the release's room
+ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
+THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
+PLANT_Z = 60  # the plant's height
+ROWS = 61
+
+
+def _mm_at(a, b):
+    """a b of rotations row-major, in ``_product``'s order."""
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6],
+        a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+        a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6],
+        a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8],
+    )
+
+
+def _mtm_at(a, b):
+    """a^T b of rotations row-major, in ``_product``'s order."""
+    return (
+        a[0] * b[0] + a[3] * b[3] + a[6] * b[6],
+        a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+        a[1] * b[0] + a[4] * b[3] + a[7] * b[6],
+        a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+        a[2] * b[0] + a[5] * b[3] + a[8] * b[6],
+        a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+        a[2] * b[2] + a[5] * b[5] + a[8] * b[8],
+    )
+
+
+def _mv_at(m, v0, v1, v2):
+    """m v, in ``_matvec``'s order."""
+    return (
+        m[0] * v0 + m[1] * v1 + (m[2] * v2),
+        m[3] * v0 + m[4] * v1 + (m[5] * v2),
+        m[6] * v0 + m[7] * v1 + (m[8] * v2),
+    )
+
+
+def _column9(a, row, i):
+    """Nine rows from `row` of (R, N) at frame i, a rotation row-major."""
+    return (
+        a[row, i],
+        a[row + 1, i],
+        a[row + 2, i],
+        a[row + 3, i],
+        a[row + 4, i],
+        a[row + 5, i],
+        a[row + 6, i],
+        a[row + 7, i],
+        a[row + 8, i],
+    )
+
+
+def _leg_solve(
+    rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, path, yaw, out, turns
+):
+    """``legs.solve_joints_cf`` of one leg in the quality model's body frame (the carried leg
+    the original, constants per frame in `rows` (``ROWS``, N)), sample by sample, with the
+    plants of ``sampling.QualityModel.solve``: of the captured ground point, ground turn and
+    the foot's floor position in its plant's ground frame, `ground` (3, N) complex, and the
+    deformed ground point and turn `path` (2, S, N) complex and the body frame's yaw (S, N);
+    `hold` (N,) the release holds, `anchors` (N,) the plants, `pivot_held` (N,) the pivot's
+    held frames (``FootTiming``), `rates` (3,) the joint rates. Writes `out` (10, S, N): the
+    knee, ankle, target and the shortfall counted with the weight; `turns` (27, S, N): the
+    solved thigh, shin and foot rotations (the solve's turns applied to the carried bones),
+    row-major.
+
+    Each frame decides for itself which way its joints blend (the numpy route decides a frame
+    for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
+    differs by rounding only)."""
+    n = yaw.shape[1]
+    need = np.empty(n)
+    side = np.empty((2, n))
+    limited = np.empty((2, n))
+    angle = np.empty(n)
+    turn = np.empty((9, n))  # the plant's turn
+    point = np.empty((3, n))  # the plant
+    ball = np.empty((3, n))  # the ball from the ankle, turned with the plant
+    bones = np.empty((27, n))  # the solve's turns: thigh, shin, foot
+    joint = np.empty((6, n))  # the solved knee and ankle
+    blend = np.empty(n)
+    frames = np.empty((18, n))  # the carried thigh's and shin's frames the solve turns from
+    for i in range(n):
+        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+        k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+        a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+        m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
+        thigh = _align_from(k0 - h0, k1 - h1, k2 - h2, m0, m1, m2)
+        shin = _align_from(a0 - k0, a1 - k1, a2 - k2, m0, m1, m2)
+        for j in range(9):
+            frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
+    for s in range(yaw.shape[0]):
+        for i in range(n):
+            twist = yaw[s, anchors[i]] - yaw[s, i]  # the plant's turn from the carried foot
+            c, sn = math.cos(twist), math.sin(twist)
+            m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
+            for j in range(9):
+                turn[j, i] = m[j]
+            if pivot and pivot_held[i]:
+                need[i] = _pivot_need_at(
+                    m,
+                    rows[FORWARD, i],
+                    rows[FORWARD + 1, i],
+                    rows[FORWARD + 2, i],
+                    rows[FACING, i],
+                    rows[CENTRE, i],
+                    rows[LOW, i],
+                    rows[HIGH, i],
+                    True,
+                    tan_steep,
+                )
+            else:
+                need[i] = 0.0
+        if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
+            for i in range(n):
+                side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
+            for k in range(2):
+                _envelope(side[k], rows[PIVOT_SUM], rows[PIVOT_SUM], limited[k])
+            for i in range(n):
+                ramp = rows[RAMP, i]
+                turned = min(limited[0, i], ramp) - min(limited[1, i], ramp)
+                angle[i] = turned if pivot_held[i] else 0.0
+        for i in range(n):
+            a = anchors[i]
+            to_body = path[1, s, i].conjugate() * ground[1, i]
+            at = ground[0, i] + to_body * (
+                path[1, s, a] * ground[2, i] + path[0, s, a] - path[0, s, i]
+            )
+            x = (at.real, at.imag, rows[PLANT_Z, i])
+            m = _column9(turn, 0, i)
+            o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
+            if pivot:
+                x, m = _pivot_apply_at(x[0], x[1], x[2], m, o0, o1, o2, angle[i])
+                for j in range(9):
+                    turn[j, i] = m[j]
+            b = _mv_at(m, o0, o1, o2)
+            for j in range(3):
+                point[j, i], ball[j, i] = x[j], b[j]
+            need[i] = _roll_angle_at(
+                x[0],
+                x[1],
+                x[2],
+                b[0],
+                b[1],
+                b[2],
+                rows[HIP, i],
+                rows[HIP + 1, i],
+                rows[HIP + 2, i],
+                rows[LIMIT, i],
+                rows[MOST, i],
+            )
+        for i in range(n):  # the heel roll rate-limited, each sign apart
+            side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
+        for k in range(2):
+            _envelope(side[k], rows[ROLL_UP], rows[ROLL_DOWN], limited[k])
+        for i in range(n):
+            roll, x = _roll_apply_at(
+                point[0, i],
+                point[1, i],
+                point[2, i],
+                ball[0, i],
+                ball[1, i],
+                ball[2, i],
+                limited[0, i] - limited[1, i],
+            )
+            foot = _mm_at(roll, _column9(turn, 0, i))
+            h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+            knee, ankle, short, plane = _two_bone_at(
+                h0,
+                h1,
+                h2,
+                rows[UPPER, i],
+                rows[LOWER, i],
+                rows[STRAIGHT, i],
+                rows[NORMAL, i],
+                rows[NORMAL + 1, i],
+                rows[NORMAL + 2, i],
+                x[0],
+                x[1],
+                x[2],
+                zone,
+            )
+            p0, p1, p2 = plane
+            thigh = _align_at(
+                _column9(frames, 0, i),
+                knee[0] - h0,
+                knee[1] - h1,
+                knee[2] - h2,
+                p0,
+                p1,
+                p2,
+            )
+            shin = _align_at(
+                _column9(frames, 9, i),
+                ankle[0] - knee[0],
+                ankle[1] - knee[1],
+                ankle[2] - knee[2],
+                p0,
+                p1,
+                p2,
+            )
+            for j in range(9):
+                bones[j, i], bones[9 + j, i], bones[18 + j, i] = thigh[j], shin[j], foot[j]
+            for j in range(3):
+                joint[j, i], joint[3 + j, i] = knee[j], ankle[j]
+                out[6 + j, s, i] = x[j]
+            out[9, s, i] = short * rows[WEIGHT, i]
+        # the swing after a release takes the release's correction, eased out
+        for i in range(n):
+            blend[i] = rows[WEIGHT, i]
+            r = hold[i]
+            if r != i:
+                for j in range(27):
+                    bones[j, i] = bones[j, r]
+        for i in range(n):
+            r = hold[i]
+            if r != i:
+                thigh, shin = _column9(bones, 0, r), _column9(bones, 9, r)
+                foot = _column9(bones, 18, r)
+                most = max(
+                    _angle_at(thigh) / rates[0],
+                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
+                    _angle_at(_mtm_at(shin, foot)) / rates[2],
+                )
+                span = min(max(1.5 * most, 1.0), rows[ROOM, i])
+                t = min(max((i - r) / span, 0.0), 1.0)
+                blend[i] = max(rows[WEIGHT, i], 1.0 - t * t * (3.0 - 2.0 * t))
+        for i in range(n):
+            h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+            k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+            a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+            w = blend[i]
+            thigh, shin = _column9(bones, 0, i), _column9(bones, 9, i)
+            foot = _column9(bones, 18, i)
+            knee = (joint[0, i], joint[1, i], joint[2, i])
+            ankle = (joint[3, i], joint[4, i], joint[5, i])
+            if w <= 0:  # the carried leg
+                thigh = shin = foot = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                knee, ankle = (k0, k1, k2), (a0, a1, a2)
+            elif w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
+                part = _partial_at(_mtm_at(thigh, shin), w)
+                thigh = _partial_at(thigh, w)
+                shin = _mm_at(thigh, part)
+                foot = _partial_at(foot, w)
+                d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
+                knee = (h0 + d[0], h1 + d[1], h2 + d[2])
+                d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
+                ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
+            for j in range(3):
+                out[j, s, i], out[3 + j, s, i] = knee[j], ankle[j]
+            thigh = _mm_at(thigh, _column9(rows, THIGH, i))
+            shin = _mm_at(shin, _column9(rows, SHIN, i))
+            foot = _mm_at(foot, _column9(rows, FOOT, i))
+            for j in range(9):
+                turns[j, s, i], turns[9 + j, s, i] = thigh[j], shin[j]
+                turns[18 + j, s, i] = foot[j]
+
+
+def _angle_at(m):
+    """``legs._angle_cf`` of one rotation row-major."""
+    return math.acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
+
+
+# --- the metrics fused: both legs of one sample at a time, only the per-sample results out
+
+# the per-sample results ``_metrics`` writes, rows of (len(METRICS), S)
+METRICS = (
+    "ik_frames",
+    "ik_error_sum",
+    "ik_error_max",
+    "continuity_frames",
+    "continuity_excess",
+    "speed_frames",
+    "knee_frames",
+    "heel_frames",
+    "yaw_frames",
+    "crouch_frames",
+    "heading_frames",
+    "balance_frames",
+    "speed_ratio",
+    "error_frames",
+    "collision_frames",
+    "clearance",
+    "skate_max",
+    "skate_fast",  # frame steps sliding too fast, both feet (over the steps held: the ratio)
+)
+# rows of a leg's per-frame constants (2, M_ROWS, N) and entries of its numbers (2, M_PARAMS)
+M_HIP, M_TIP, M_PARENT, M_THETA, M_ROWS = 0, 3, 6, 15, 16  # tip from the ankle, foot's frame
+M_CHANGE, M_SPEED, M_FASTEST = 0, 3, 6  # (3,) each: per joint (hip, knee, ankle)
+M_KNEE, M_YAW, M_HEADING = 9, 11, 13  # (centre, half width) of each allowed range
+M_HEEL, M_CROUCH, M_STRAIGHT, M_BALL, M_PARAMS = 15, 16, 17, 18, 21
+_IK, _JUMP, _SPEED, _KNEE, _HEEL, _TWIST, _CROUCH, _HEADING, _BALANCE, _COLLIDE = (
+    1 << b for b in range(10)
+)
+_CONTINUITY = _JUMP | _SPEED | _KNEE | _HEEL | _TWIST | _CROUCH | _HEADING | _BALANCE
+M_COUNT = len(METRICS)
+_SUM, _MAX, _EXCESS, _RATIO, _CLEARANCE, _WORST, _FAST = (
+    METRICS.index(name)
+    for name in (
+        "ik_error_sum",
+        "ik_error_max",
+        "continuity_excess",
+        "speed_ratio",
+        "clearance",
+        "skate_max",
+        "skate_fast",
+    )
+)
+_COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
+    [
+        (METRICS.index(name), bit)
+        for name, bit in (
+            ("ik_frames", _IK),
+            ("continuity_frames", _CONTINUITY),
+            ("speed_frames", _SPEED),
+            ("knee_frames", _KNEE),
+            ("heel_frames", _HEEL),
+            ("yaw_frames", _TWIST),
+            ("crouch_frames", _CROUCH),
+            ("heading_frames", _HEADING),
+            ("balance_frames", _BALANCE),
+            ("error_frames", _IK | _CONTINUITY),
+            ("collision_frames", _COLLIDE),
+        )
+    ],
+    dtype=np.int64,
+)
+
+
+def _bone_at(t, k, row, s, i):
+    """Nine rows from `row` of leg k's (2, R, S, N) at (s, i), a rotation row-major."""
+    return (
+        t[k, row, s, i],
+        t[k, row + 1, s, i],
+        t[k, row + 2, s, i],
+        t[k, row + 3, s, i],
+        t[k, row + 4, s, i],
+        t[k, row + 5, s, i],
+        t[k, row + 6, s, i],
+        t[k, row + 7, s, i],
+        t[k, row + 8, s, i],
+    )
+
+
+def _beyond_at(angle, centre, half):
+    """``sampling._beyond`` of one angle against an allowed range's centre and half width."""
+    off = angle - centre
+    if off != off:  # NaN: never
+        off = 0.0
+    return abs(_wrap(off)) > half
+
+
+def _metrics(solved, turns, rows, ints, params, common, pairs, limits, yaw, balance, out):
+    """``sampling.QualityModel.measure`` of both legs solved by ``_leg_solve`` (`solved`
+    (2, 10, S, N), `turns` (2, 27, S, N)), sample by sample, into `out` (``METRICS``, S): per
+    leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and
+    held frames and the frames whose pose angles are judged (contact frames, plants), `params`
+    (2, ``M_PARAMS``) its limits; `common` (the IK tolerance, the steep line's sine, the frame
+    rate, the skate speed); the capsule `pairs` (P, 2) by segment (thigh, shin, foot) with
+    `limits` (P, 2) (the sum of their radii, the overlap allowed); `yaw` (S, N) the body
+    frame's; `balance` (S, N) the frames out of balance."""
+    n = yaw.shape[1]
+    bits = np.empty(n, dtype=np.int64)
+    heading = np.empty(n)
+    points = np.empty((2, 4, 3))  # per leg: hip, knee, ankle, toe tip
+    counts = np.empty(M_COUNT)
+    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
+    for s in range(yaw.shape[0]):
+        for i in range(n):
+            bits[i] = _BALANCE if balance[s, i] else 0
+        error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for k in range(2):
+            par = params[k]
+            ball = (par[M_BALL], par[M_BALL + 1], par[M_BALL + 2])
+            straight = par[M_STRAIGHT]
+            fastest0, fastest1, fastest2 = 0.0, 0.0, 0.0
+            hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            wx0, wy0 = 0.0, 0.0
+            for i in range(n):
+                h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
+                k0, k1, k2 = solved[k, 0, s, i], solved[k, 1, s, i], solved[k, 2, s, i]
+                x0, x1, x2 = solved[k, 3, s, i], solved[k, 4, s, i], solved[k, 5, s, i]
+                th, sh = _bone_at(turns, k, 0, s, i), _bone_at(turns, k, 9, s, i)
+                ft = _bone_at(turns, k, 18, s, i)
+                parent = (
+                    rows[k, M_PARENT, i],
+                    rows[k, M_PARENT + 1, i],
+                    rows[k, M_PARENT + 2, i],
+                    rows[k, M_PARENT + 3, i],
+                    rows[k, M_PARENT + 4, i],
+                    rows[k, M_PARENT + 5, i],
+                    rows[k, M_PARENT + 6, i],
+                    rows[k, M_PARENT + 7, i],
+                    rows[k, M_PARENT + 8, i],
+                )
+                hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
+                if i > 0:  # continuity and speed: each joint's turn since the frame before
+                    for j in range(3):
+                        if j == 0:
+                            change = _change(hip_n, hip_l)
+                        elif j == 1:
+                            change = _change(knee_n, knee_l)
+                        else:
+                            change = _change(ankle_n, ankle_l)
+                        over = change - par[M_CHANGE + j]
+                        if over > 0:
+                            bits[i] |= _JUMP
+                        excess = max(excess, over)
+                        if change - par[M_SPEED + j] > 0:
+                            bits[i] |= _SPEED
+                        if j == 0:
+                            fastest0 = max(fastest0, change)
+                        elif j == 1:
+                            fastest1 = max(fastest1, change)
+                        else:
+                            fastest2 = max(fastest2, change)
+                hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
+                short = solved[k, 9, s, i]
+                if short > tol:
+                    bits[i] |= _IK
+                error_sum += short
+                error_max = max(error_max, short)
+                if not ints[k, 3, i]:  # no pose angle of this frame is judged
+                    continue
+                theta = rows[k, M_THETA, i]
+                pose = _pose_at(
+                    h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball, theta, straight, steep
+                )
+                knee_a, lift, bend, heading[i] = pose
+                if ints[k, 1, i]:  # contact
+                    if _beyond_at(knee_a, par[M_KNEE], par[M_KNEE + 1]):
+                        bits[i] |= _KNEE
+                    if lift > par[M_HEEL]:
+                        bits[i] |= _HEEL
+                    if bend > par[M_CROUCH]:
+                        bits[i] |= _CROUCH
+                    if _beyond_at(heading[i], par[M_HEADING], par[M_HEADING + 1]):
+                        bits[i] |= _HEADING
+                    dx, dy = x0 - solved[k, 6, s, i], x1 - solved[k, 7, s, i]
+                    worst = max(worst, math.hypot(dx, dy))
+                    c, sn = math.cos(yaw[s, i]), math.sin(yaw[s, i])
+                    wx, wy = c * dx - sn * dy, sn * dx + c * dy
+                    if (
+                        ints[k, 2, i]
+                        and i > 0
+                        and math.hypot(wx - wx0, wy - wy0) * fps > skate_speed
+                    ):
+                        fast += 1.0
+                    wx0, wy0 = wx, wy
+            ratio = max(
+                ratio,
+                fastest0 / par[M_FASTEST],
+                fastest1 / par[M_FASTEST + 1],
+                fastest2 / par[M_FASTEST + 2],
+            )
+            for i in range(n):  # the pelvis turned over a plant since its contact
+                if ints[k, 2, i]:
+                    turned = _wrap(heading[i] - heading[ints[k, 0, i]])
+                    if _beyond_at(turned, par[M_YAW], par[M_YAW + 1]):
+                        bits[i] |= _TWIST
+        clearance = math.inf
+        for i in range(n):  # the capsules, left against right
+            for k in range(2):
+                for j in range(3):
+                    points[k, 0, j] = rows[k, M_HIP + j, i]
+                    points[k, 1, j] = solved[k, j, s, i]
+                    points[k, 2, j] = solved[k, 3 + j, s, i]
+                tip = _mv_at(
+                    _bone_at(turns, k, 18, s, i),
+                    rows[k, M_TIP, i],
+                    rows[k, M_TIP + 1, i],
+                    rows[k, M_TIP + 2, i],
+                )
+                for j in range(3):
+                    points[k, 3, j] = points[k, 2, j] + tip[j]
+            for p in range(pairs.shape[0]):
+                a, b = pairs[p, 0], pairs[p, 1]
+                d1 = (
+                    points[0, a + 1, 0] - points[0, a, 0],
+                    points[0, a + 1, 1] - points[0, a, 1],
+                    points[0, a + 1, 2] - points[0, a, 2],
+                )
+                d2 = (
+                    points[1, b + 1, 0] - points[1, b, 0],
+                    points[1, b + 1, 1] - points[1, b, 1],
+                    points[1, b + 1, 2] - points[1, b, 2],
+                )
+                gap = _segment_at(
+                    d1[0],
+                    d1[1],
+                    d1[2],
+                    d2[0],
+                    d2[1],
+                    d2[2],
+                    points[0, a, 0] - points[1, b, 0],
+                    points[0, a, 1] - points[1, b, 1],
+                    points[0, a, 2] - points[1, b, 2],
+                    d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2],
+                    d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2],
+                )
+                margin = gap - limits[p, 0]
+                if margin < -limits[p, 1]:
+                    bits[i] |= _COLLIDE
+                clearance = min(clearance, margin)
+        counts[:] = 0.0
+        for i in range(n):  # frames counted per result row: (row, the bits that count)
+            b = bits[i]
+            for j in range(_COUNTED.shape[0]):
+                if b & _COUNTED[j, 1]:
+                    counts[_COUNTED[j, 0]] += 1.0
+        counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
+        counts[_RATIO], counts[_CLEARANCE] = ratio, clearance
+        counts[_WORST], counts[_FAST] = worst, fast
+        for j in range(M_COUNT):
+            out[j, s] = counts[j]
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
@@ -739,3 +1468,40 @@ def two_bone(kernel, hip, upper, lower, straight, normal, target, zone: float):
         planes(plane, (3,), shape),
     )
     return knee, ankle, short, plane
+
+
+def leg_solve(kernel, fixed: tuple, rates, ground, path, yaw, out, turns):
+    """``_leg_solve`` of a leg's (rows, hold, anchors, pivot_held, pivot, tan_steep, zone)
+    `fixed` into `out` (10, S, N) and `turns` (27, S, N): (knee, ankle, target (3, S, N),
+    shortfall (S, N), thigh, shin, foot rotations (3, 3, S, N)), views of them."""
+    count, n = yaw.shape
+    kernel(
+        *fixed,
+        np.asarray(rates, dtype=float),
+        ground,
+        path,
+        np.ascontiguousarray(yaw, dtype=float),
+        out,
+        turns,
+    )
+    bones = turns.reshape((3, 3, 3, count, n))
+    return out[0:3], out[3:6], out[6:9], out[9], bones[0], bones[1], bones[2]
+
+
+def metrics(kernel, solved, turns, rows, ints, params, common, pairs, limits, yaw, balance):
+    """``_metrics``: the per-sample results by name (``METRICS``), (S,) each."""
+    out = np.empty((M_COUNT, yaw.shape[0]))
+    kernel(
+        solved,
+        turns,
+        rows,
+        ints,
+        params,
+        common,
+        pairs,
+        limits,
+        np.ascontiguousarray(yaw, dtype=float),
+        np.ascontiguousarray(balance, dtype=bool),
+        out,
+    )
+    return dict(zip(METRICS, out))
