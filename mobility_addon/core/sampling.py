@@ -130,6 +130,20 @@ class LegSamples:
         return np.stack([leg.shortfall for leg in self.legs], axis=-1)  # (S, N, 2)
 
 
+def _solved_leg(knee, ankle, target, shortfall, thigh, shin, foot) -> SolvedLeg:
+    """A leg's joints (3, S, N) and body-frame rotations (3, 3, S, N) as ``SolvedLeg`` holds
+    them (samples first)."""
+    return SolvedLeg(
+        knee=aos(knee),
+        ankle=aos(ankle),
+        target=aos(target),
+        shortfall=shortfall,
+        thigh=aos_matrix(thigh),
+        shin=aos_matrix(shin),
+        foot=aos_matrix(foot),
+    )
+
+
 class QualityModel:
     """Everything the metrics need of a controller, computed once."""
 
@@ -332,20 +346,10 @@ class QualityModel:
             timing = self.controller.foot_timing(leg.side, self.settings.pivot_feet)
             if fused is not None and packed is not None:  # the same IK, sample by sample
                 fixed, ground = self._fused_rows(k, timing)
-                knee, ankle, target, shortfall, thigh, shin, foot = kernels.leg_solve(
+                knee, ankle, target, shortfall, *rotations = kernels.leg_solve(
                     fused, fixed, timing.joint_rates, ground, path, yaw, packed[0][k], packed[1][k]
                 )
-                solved.append(
-                    SolvedLeg(
-                        knee=aos(knee),
-                        ankle=aos(ankle),
-                        target=aos(target),
-                        shortfall=shortfall,
-                        thigh=aos_matrix(thigh),
-                        shin=aos_matrix(shin),
-                        foot=aos_matrix(foot),
-                    )
-                )
+                solved.append(_solved_leg(knee, ankle, target, shortfall, *rotations))
                 continue
             if to_body is None:  # body frame of frame i: z -> conj(e^{i theta'_i}) e^{i theta_i}
                 to_body = np.conj(turn_d) * self.ground_turn  # (z - p'_i) + p_i
@@ -366,17 +370,8 @@ class QualityModel:
                 leg.weight,
                 timing,
             )
-            solved.append(
-                SolvedLeg(
-                    knee=aos(knee),
-                    ankle=aos(ankle),
-                    target=aos(target),
-                    shortfall=shortfall,
-                    thigh=aos_matrix(mm(thigh, leg.thigh)),  # body-frame rotations
-                    shin=aos_matrix(mm(shin, leg.shin)),
-                    foot=aos_matrix(mm(foot, leg.foot)),
-                )
-            )
+            body = (mm(thigh, leg.thigh), mm(shin, leg.shin), mm(foot, leg.foot))  # body frame
+            solved.append(_solved_leg(knee, ankle, target, shortfall, *body))
         turn, orientation = (np.broadcast_to(p, yaw.shape[:1]) for p in (turn, orientation))
         return LegSamples(
             legs=tuple(solved),
