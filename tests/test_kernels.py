@@ -112,10 +112,12 @@ def test_maps_are_the_same_with_the_kernels(addon, sample, bpy, blend):
 
 
 @pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
-def test_fused_leg_solve_and_metrics_give_the_numpy_route(addon, sample, bpy, blend):
-    """The fused kernels (``leg_solve``: the leg IK sample by sample; ``metrics``: every metric
-    in one pass) against the numpy route on random deformations across the whole range,
-    orientations too: the solved legs to rounding, every count equal, sample by sample."""
+def test_fused_leg_solve_balance_and_metrics_give_the_numpy_route(addon, sample, bpy, blend):
+    """The fused kernels (``leg_solve``: the leg IK sample by sample; ``balance``: the centre
+    of mass against the support polygon; ``metrics``: every other metric in one pass) against
+    the numpy route on random deformations across the whole range, orientations too: the
+    solved legs and the balance distances (m) to rounding, every count equal, sample by
+    sample."""
     kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
     quality = submodule(addon, "core.quality")
     obj = sample(blend)
@@ -127,13 +129,20 @@ def test_fused_leg_solve_and_metrics_give_the_numpy_route(addon, sample, bpy, bl
 
     def run():
         model = sampling.QualityModel(controller)
-        return model.solve(*params), model.measure(*params)
+        legs = model.solve(*params)
+        return legs, model.balance(legs), model.measure(*params), model
 
-    (plain, plain_q), (fused, fused_q) = both_routes(kernels, run)
+    (plain, plain_b, plain_q, model), (fused, fused_b, fused_q, _) = both_routes(kernels, run)
     assert plain.packed is None and fused.packed is not None  # the fused route did run
     for a, b in zip(plain.legs, fused.legs):
         for name in ("knee", "ankle", "target", "shortfall", "thigh", "shin", "foot"):
             np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-12)
+    # balance: judged on the double supports only (-inf elsewhere), metres to rounding
+    judged = np.isfinite(plain_b)
+    np.testing.assert_array_equal(judged, np.broadcast_to(model.judged, plain_b.shape))
+    np.testing.assert_array_equal(np.isfinite(fused_b), judged)
+    np.testing.assert_allclose(fused_b[judged], plain_b[judged], rtol=0, atol=1e-12)
+    assert judged.any() and (plain_b[judged] > 0).any() and (plain_b[judged] < 0).any()
     for name in quality.FIELDS:
         x, y = getattr(plain_q, name), getattr(fused_q, name)
         if name.endswith("_frames") or name == "classes":

@@ -27,6 +27,8 @@ import threading
 
 import numpy as np
 
+from .balance import extrapolated_centre, leg_centre
+
 log = logging.getLogger(__name__)
 
 _HELPERS = (  # plain functions the kernels call
@@ -53,6 +55,9 @@ _HELPERS = (  # plain functions the kernels call
     "_pose_at",
     "_bone_at",
     "_beyond_at",
+    "leg_centre",
+    "extrapolated_centre",
+    "_support_at",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -183,6 +188,13 @@ def _compile(cache_dir: str | None) -> None:
                 (array(4), array(4), array(3), types.Array(i8, 3, "A", readonly=True))
                 + (array(2), array(1), types.Array(i8, 2, "A", readonly=True), array(2))
                 + (array(2), types.Array(b1, 2, "A", readonly=True), array(2, False)),
+            ),
+            "balance": (
+                _balance,
+                (array(4), array(4), array(3), array(2), array(2))
+                + (types.Array(c16, 1, "A", readonly=True), types.Array(c16, 2, "A", readonly=True))
+                + (array(2), types.Array(i8, 1, "A", readonly=True))
+                + (types.Array(b1, 1, "A", readonly=True), b1, f8, f8, array(2, False)),
             ),
             "joint_changes": (
                 _joint_changes,
@@ -1278,6 +1290,89 @@ def _metrics(solved, turns, rows, ints, params, common, pairs, limits, yaw, bala
             out[j, s] = counts[j]
 
 
+def _support_at(px, py, corners):
+    """``balance.support_distance`` of one floor point from the hull of `corners` (2, K)."""
+    k = corners.shape[1]
+    nearest, deepest, flat = math.inf, -math.inf, False
+    for a in range(k):
+        for b in range(a + 1, k):
+            ax, ay = corners[0, a], corners[1, a]
+            e0, e1 = corners[0, b] - ax, corners[1, b] - ay
+            length2 = e0**2 + e1**2
+            size = math.sqrt(max(length2, 1e-18))
+            nx, ny = e1 / size, -e0 / size
+            right, left = True, True
+            for j in range(k):
+                side = nx * (corners[0, j] - ax) + ny * (corners[1, j] - ay)
+                right = right and side <= 1e-9
+                left = left and side >= -1e-9
+            qx, qy = px - ax, py - ay
+            t = nx * qx + ny * qy
+            if not right:
+                t = -t  # along the outward normal
+            if right or left:
+                deepest = max(deepest, t)
+            flat = flat or (right and left and length2 > 1e-18)
+            u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
+            nearest = min(nearest, math.hypot(qx - u * e0, qy - u * e1))
+    if math.isfinite(deepest) and deepest <= 0 and not flat:
+        return deepest
+    return nearest
+
+
+def _balance(
+    solved, turns, rows, params, upper, ground, path, yaw, frames, at_rest, walking, fps, leg, out
+):
+    """``sampling.QualityModel._balance`` of both legs solved by ``_leg_solve`` (`solved`,
+    `turns` as ``_metrics`` takes them, with its `rows` and `params`), sample by sample, into
+    `out` (S, N): `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured
+    ground point and `path` (S, N) the deformed one, `yaw` (S, N) the body frame's, `frames`
+    the judged frames, `at_rest` (N,) those judged statically; `walking` whether any is not,
+    which needs the centre on every frame; Hof's pendulum of `leg` m."""
+    n = yaw.shape[1]
+    centre = np.empty(n, dtype=np.complex128)
+    world = np.empty(n, dtype=np.complex128)
+    corners = np.empty((2, 6))
+    for s in range(yaw.shape[0]):
+        for i in range(n):
+            out[s, i] = -math.inf
+        span = n if walking else frames.shape[0]
+        for f in range(span):
+            i = f if walking else frames[f]
+            c0, c1 = upper[0, i], upper[1, i]
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, s, i)
+                x0, x1 = solved[k, 3, s, i], solved[k, 4, s, i]
+                b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
+                c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, s, i], x0, x0 + b[0])
+                c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, s, i], x1, x1 + b[1])
+            centre[i] = complex(c0, c1)
+            if walking:
+                turn = complex(math.cos(yaw[s, i]), math.sin(yaw[s, i]))
+                world[i] = turn * (centre[i] - ground[i]) + path[s, i]
+        for f in range(frames.shape[0]):
+            i = frames[f]
+            point = centre[i]
+            if walking and not at_rest[i]:  # the extrapolated centre, by np.gradient's rule
+                if i == 0:
+                    grad = world[1] - world[0]
+                elif i == n - 1:
+                    grad = world[n - 1] - world[n - 2]
+                else:
+                    grad = (world[i + 1] - world[i - 1]) / 2.0
+                turn = complex(math.cos(yaw[s, i]), -math.sin(yaw[s, i]))
+                point = extrapolated_centre(point, turn * grad * fps, leg)
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, s, i)
+                x0, x1 = solved[k, 3, s, i], solved[k, 4, s, i]
+                b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
+                t = _mv_at(foot, rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i])
+                corners[0, 3 * k], corners[1, 3 * k] = x0, x1
+                corners[0, 3 * k + 1], corners[1, 3 * k + 1] = x0 + b[0], x1 + b[1]
+                corners[0, 3 * k + 2], corners[1, 3 * k + 2] = x0 + t[0], x1 + t[1]
+            out[s, i] = _support_at(point.real, point.imag, corners)
+
+
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
 
 
@@ -1505,3 +1600,28 @@ def metrics(kernel, solved, turns, rows, ints, params, common, pairs, limits, ya
         out,
     )
     return dict(zip(METRICS, out))
+
+
+def balance(
+    kernel, solved, turns, rows, params, upper, ground, path, yaw, frames, at_rest, fps, leg
+):
+    """``_balance``: (S, N) m, -inf off the judged `frames`."""
+    out = np.empty(yaw.shape)
+    at_rest = np.ascontiguousarray(at_rest, dtype=bool)
+    kernel(
+        solved,
+        turns,
+        rows,
+        params,
+        np.ascontiguousarray(upper, dtype=float),
+        np.ascontiguousarray(ground, dtype=complex),
+        np.ascontiguousarray(path, dtype=complex),
+        np.ascontiguousarray(yaw, dtype=float),
+        np.asarray(frames, dtype=np.int64),
+        at_rest,
+        not at_rest[frames].all(),
+        float(fps),
+        float(leg),
+        out,
+    )
+    return out

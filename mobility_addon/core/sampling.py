@@ -411,6 +411,23 @@ class QualityModel:
         outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
         on the floor of the body frame, negative inside: at rest the centre of mass itself, in
         a gait's double support the extrapolated one (Hof 2005); -inf off double support."""
+        if legs.packed is not None and (kernel := kernels.get("balance")) is not None:
+            (solved, turns), (rows, _, params, *_) = legs.packed, self._metric_rows()
+            return kernels.balance(
+                kernel,
+                solved,
+                turns,
+                rows,
+                params,
+                self.upper_body[:, 0],
+                self.ground_xy,
+                legs.path,
+                legs.yaw,
+                np.flatnonzero(self.judged),
+                self.at_rest,
+                self.fps,
+                REFERENCE_LEG,
+            )
         return self._balance(
             [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs],
             legs.yaw,
@@ -562,7 +579,7 @@ class QualityModel:
 
     def _fused_measure(self, kernel, legs: LegSamples) -> SampleQuality:
         """``measure``'s results by ``kernels.metrics``, the metrics in one pass over each
-        sample's frames; balance as the numpy route has it."""
+        sample's frames; balance by ``kernels.balance``."""
         balance = self.balance(legs) > self.balance_limit
         solved, turns = legs.packed or (None, None)
         rows, ints, params, common, pairs, limits = self._metric_rows()
