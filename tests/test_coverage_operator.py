@@ -9,18 +9,19 @@ the timer and the status text, with the real scene and armature.
 import time
 from types import SimpleNamespace
 
+import helpers
 import numpy as np
 import pytest
 from helpers import submodule
 
 
-class WindowManager:
-    """Records what the job asks of Blender's window manager."""
+class WindowManager(helpers.WindowManager):
+    """Records what the job asks of Blender's window manager: its timers, and the progress."""
 
     def __init__(self):
+        super().__init__()
         self.calls = []
         self.updates = []
-        self.timers = []
 
     def progress_begin(self, lo, hi):
         self.calls.append(("begin", lo, hi))
@@ -30,14 +31,6 @@ class WindowManager:
 
     def progress_end(self):
         self.calls.append(("end",))
-
-    def event_timer_add(self, interval, window=None):
-        timer = SimpleNamespace(interval=interval, window=window, removed=False)
-        self.timers.append(timer)
-        return timer
-
-    def event_timer_remove(self, timer):
-        timer.removed = True
 
 
 class Workspace:
