@@ -60,6 +60,16 @@ def walk_library(sample, bpy):
     return walk
 
 
+def landing_miss(end, goal) -> tuple[float, float]:
+    """(m, rad) from the placement (x, y, heading) `end` to `goal`, printed."""
+    missed = (
+        float(np.hypot(*(end[:2] - np.array(goal[:2])))),
+        float(abs(np.angle(np.exp(1j * (end[2] - goal[2]))))),
+    )
+    print("lands %.1f mm, %.2f deg from the goal" % (1000 * missed[0], missed[1] / DEG))
+    return missed
+
+
 def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     addon, bpy, walk_library
 ):
@@ -113,11 +123,7 @@ def test_a_plan_over_the_library_lands_in_dark_blue_steps_with_planted_feet(
     # lands on the target (Blender's pose of the last frame)
     first, last = (round(f) for f in action.frame_range)
     end = pose_placement(bpy, addon, walk, last, start)
-    missed = (
-        np.hypot(*(end[:2] - np.array(goal[:2]))),
-        abs(np.angle(np.exp(1j * (end[2] - goal[2])))),
-    )
-    print("lands %.1f mm, %.2f deg from the goal" % (1000 * missed[0], missed[1] / DEG))
+    missed = landing_miss(end, goal)
     assert missed[0] < 0.01 and missed[1] < 1 * DEG
     # planted balls hold across every join, the ones between two controllers included
     slide, twist, joins, *_ = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
@@ -341,11 +347,7 @@ def test_plans_over_every_sample_controller_keep_the_hips_travel_smooth(addon, s
     )
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
     end = pose_placement(bpy, addon, walk, last, start)
-    missed = (
-        np.hypot(*(end[:2] - np.array(goal[:2]))),
-        abs(np.angle(np.exp(1j * (end[2] - goal[2])))),
-    )
-    print("lands %.1f mm, %.2f deg from the goal" % (1000 * missed[0], missed[1] / DEG))
+    missed = landing_miss(end, goal)
     assert missed[0] < 0.01 and missed[1] < 1 * DEG
     # no stop and restart mid-route; at rest on a stop step, or said to end mid-stride
     kind = {e.name: e.kind for e in lib.entries}
