@@ -520,7 +520,21 @@ def _reach(hip, knee, ankle, weight):
     return upper, lower, straight, limit, MAX_ROLL * weight**2
 
 
-def solve_joints_cf(
+def run_stages(stages):
+    """What a generator of stages (``solve_leg_stages``) returns, all its stages run at once."""
+    while True:
+        try:
+            next(stages)
+        except StopIteration as done:
+            return done.value
+
+
+def solve_joints_cf(*args, **kwargs):
+    """``solve_joints_stages`` at once."""
+    return run_stages(solve_joints_stages(*args, **kwargs))
+
+
+def solve_joints_stages(
     hip,
     knee,
     ankle,
@@ -550,6 +564,9 @@ def solve_joints_cf(
     in joint space: weight 0 keeps the carried leg exactly, 1 is the full solution. Blending
     the joints, not the target, keeps the knee smooth when a departing plant is out of reach
     (a target sliding in from beyond full extension would snap the knee).
+
+    A generator: it yields between its stages (a fraction of a millisecond each for a cycle's
+    legs), so a stream can spread one solve over several frames, and returns the result.
     """
     weight = np.asarray(weight, dtype=float)
     if weight.ndim != 1:
@@ -559,15 +576,18 @@ def solve_joints_cf(
     upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
     if timing is not None and timing.pivot:
         plant, turn = _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
+    yield
     foot = turn
     if ball is not None:
         rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
         roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
         foot = mm(roll, turn)
+    yield
     normal = leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = solve_two_bone_cf(
         hip, upper, lower, straight, normal, plant
     )
+    yield
     # thigh and shin in one go, stacked after the components: half the numpy calls
     bones = aligning_rotation_cf(
         np.stack([knee - hip, ankle - knee], 1),
@@ -576,6 +596,7 @@ def solve_joints_cf(
         new_normal[:, None],
     )
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
+    yield
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
     blend = weight
@@ -585,6 +606,7 @@ def solve_joints_cf(
         for m in (thigh, shin, foot):
             m[..., held] = m[..., hold[held]]
         blend = _release_weights(thigh, shin, foot, weight, hold, held, timing.joint_rates)
+        yield
     frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
     zero = np.flatnonzero(np.all(blend <= 0, axis=frames))  # the carried leg
     if zero.size:
@@ -659,6 +681,18 @@ def solve_leg(
     if plant.ndim == 2:  # a single leg: the IK weighs along a last axis
         one = solve_leg(chain, carried[None], plant[None], np.reshape(weight, 1))
         return SolvedLeg(**{f.name: getattr(one, f.name)[0] for f in fields(one)})
+    return run_stages(solve_leg_stages(chain, carried, plant, weight, timing))
+
+
+def solve_leg_stages(
+    chain: LegChain,
+    carried: np.ndarray,
+    plant: np.ndarray,
+    weight: np.ndarray,
+    timing: FootTiming | None = None,
+):
+    """``solve_leg`` of legs (..., k, 4, 4) as a generator of stages (``solve_joints_stages``)
+    that returns its ``SolvedLeg``."""
     joints = soa(carried[..., :3, 3])  # (3, ..., k)
     hip, knee, ankle = joints[..., 0], joints[..., 1], joints[..., 2]
     rot = carried[..., :3, :3]
@@ -669,7 +703,8 @@ def solve_leg(
     # scale, as keyed bones are scaled rotations only to float32 precision; so the foot lands
     # on its plant exactly
     turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
-    thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = solve_joints_cf(
+    yield
+    thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = yield from solve_joints_stages(
         hip,
         knee,
         ankle,

@@ -33,9 +33,11 @@ again from the frames produced once the next cycle's parameters are set.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
+from time import perf_counter
 
 import numpy as np
 
@@ -43,7 +45,13 @@ from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
 from .lean import banked_deltas, check_lean, cycle_neighbours
-from .legs import FootTiming, carry_riders, locked_feet, similarity_inverse, solve_leg
+from .legs import (
+    FootTiming,
+    carry_riders,
+    locked_feet,
+    similarity_inverse,
+    solve_leg_stages,
+)
 from .phases import smoothstep
 from .rotations import affine_inverse, decompose
 from .trajectory import ground_matrices
@@ -56,6 +64,11 @@ DRIFT_LIMIT = np.radians(15.0)
 # many times as fast as inside either captured cycle (their worst frame to frame)
 JOIN_RATE = 2.0
 SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction worth measuring
+
+# A streamer planning frames ahead of the one it gives (``lookahead``) spreads each solve of
+# the legs over the frames before it is needed: a step does at most this much of that work
+# (seconds, the step's own included) unless a solve would otherwise be late
+STAGE_BUDGET = 0.5e-3
 
 
 @dataclass(frozen=True)
@@ -414,7 +427,7 @@ class StreamState:
     eased: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 4)))
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
-    legs: tuple | None = None  # ((cycle, version), {side: (world, shortfall)}, body D)
+    legs: tuple | None = None  # ((cycle, version), its ``LegSolve``): the legs solved ahead
     carried_legs: tuple | None = None  # (cycle, [the legs' carried bones (N, k, 4, 4)], those
     # side by side (2N, k, 4, 4) or None): what every solve of a cycle starts from
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
@@ -425,23 +438,102 @@ class StreamState:
     # the ones easing its start's join
     hips: list = field(default_factory=list)  # the hips' floor positions of the last 2 frames
     windows: list = field(default_factory=list)  # per eased join: (its frame, before, after)
-    produced: int = 0  # frames produced so far
+    produced: int = 0  # frames produced (planned, with a lookahead) so far
+
+
+@dataclass(frozen=True)
+class Moment:
+    """What the stream's predictions read of its state (``StreamState``'s fields of the same
+    names) as it was on one frame: ``StreamingController.shown``, and a solve of the legs
+    staged over later frames."""
+
+    start: np.ndarray
+    track: Track
+    frame: int
+    cycle: int
+    ramp: tuple
+    parameters: np.ndarray
+    controller: int
+    deltas: tuple  # the cycle's D of its frames up to `frame`
+
+    @classmethod
+    def of(cls, st: StreamState) -> Moment:
+        return cls(
+            st.start,
+            st.track,
+            st.frame,
+            st.cycle,
+            st.ramp,
+            st.parameters,
+            st.controller,
+            tuple(st.deltas),
+        )
+
+
+class LegSolve:
+    """One solve of a cycle's legs as stages (``StreamingController._leg_stages``), run a few
+    at a time (``advance``) or all that are left (``result``)."""
+
+    def __init__(self, stages: Generator, deadline: int):
+        self.stages = stages
+        self.deadline = deadline  # the produced frame that first needs it
+        self.done = 0  # stages run
+        self.value: tuple | None = None  # ({side: (world, shortfall)}, body D) once solved
+
+    def advance(self) -> None:
+        try:
+            next(self.stages)
+            self.done += 1
+        except StopIteration as finished:
+            self.value = finished.value
+
+    def result(self) -> tuple:
+        while self.value is None:
+            self.advance()
+        return self.value
+
+
+@dataclass(frozen=True)
+class _Planned:
+    """A frame planned ahead of its output: everything but its legs (and its lean's bank)."""
+
+    plan: CyclePlan
+    frame: int
+    cycle: int
+    ground: np.ndarray
+    delta: np.ndarray  # the frame's D, its join's travel eased
+    body: np.ndarray  # (B, 4, 4) the body it carries
+    legs: LegSolve
+    moment: Moment
 
 
 class StreamingController:
     """Chained cycles produced one frame at a time (see the module doc): of one controller, or
-    of `followers` too (controllers of the same skeleton; ``choose`` picks each cycle's)."""
+    of `followers` too (controllers of the same skeleton; ``choose`` picks each cycle's).
+
+    With a `lookahead` of L frames, the streamer plans L frames ahead of the one it gives:
+    each solve of the legs (whole-cycle, when the parameters are set and when a cycle starts)
+    begins when its frame is planned and runs a few stages a step (``STAGE_BUDGET``), so no
+    step is slow; parameters set and controllers chosen act on the frames not yet planned (L
+    frames later than without one), or after the frame given to ``set_parameters``. Frames
+    with the same inputs at the same frames are the same, with or without a lookahead."""
 
     def __init__(
         self,
         controller: Controller,
         settings: ChainSettings = ChainSettings(),
         followers: Sequence[Controller] = (),
+        lookahead: int = 0,
     ):
+        if lookahead < 0:
+            raise ValueError("a lookahead is a number of frames, 0 or more")
         self.controllers = (controller, *followers)
         self.settings = settings
+        self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
+        self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its last time, s
+        self._stage_count = 12  # the stages of a solve, as the last one took
         self.reset()
 
     def reset(self, start_ground: np.ndarray | None = None, controller: int = 0) -> None:
@@ -457,6 +549,16 @@ class StreamingController:
             nudge=np.zeros((p.frame_count, 2)),
             joined=np.zeros((p.frame_count, 2)),
         )
+        self._ahead: deque[_Planned] = deque()  # frames planned, not yet given
+        self._queued: list = []  # (after, values, at_once) parameters set for later frames
+        self._given = 0  # frames given so far
+        self.shown: Moment | None = None  # the state as it was on the last frame given
+
+    @property
+    def planned(self) -> int:
+        """The index of the last frame planned, counted from the first (-1 before it); the
+        last given without a lookahead."""
+        return self.state.produced - 1
 
     def choose(self, controller: int, parameters=None) -> None:
         """The controller (an index into the streamer's) the next cycle is taken from, and its
@@ -550,13 +652,31 @@ class StreamingController:
         return self._joins[before, after]
 
     def set_parameters(
-        self, stretch: float, turn: float, orientation: float, at_once: bool = False
+        self,
+        stretch: float,
+        turn: float,
+        orientation: float,
+        at_once: bool = False,
+        after: int | None = None,
     ) -> None:
-        """Whole-cycle stretch (m), turn and orientation (rad): reached from the next frame on
-        over the parameter ease (`at_once` skips it, as for the very first frame)."""
+        """Whole-cycle stretch (m), turn and orientation (rad): reached from the next frame
+        planned on over the parameter ease (`at_once` skips it, as for the very first frame),
+        or from the frame after `after` (counted from the first frame, not planned yet)."""
         values = np.array([stretch, turn, orientation], dtype=float)
         if not np.all(np.isfinite(values)):
             raise ValueError("parameters must be finite")
+        if after is not None and after > self.planned:
+            self._queued.append((after, values, at_once))
+            self._queued.sort(key=lambda q: q[0])
+            return
+        if after is not None and after < self.planned:
+            raise ValueError(
+                "frame %d is planned already (up to %d): parameters act after it"
+                % (after, self.planned)
+            )
+        self._apply_parameters(values, at_once)
+
+    def _apply_parameters(self, values: np.ndarray, at_once: bool) -> None:
         st = self.state
         frames = 0 if at_once else self.plan.ease_frames
         st.ramp = (st.parameters.copy(), values, frames)
@@ -572,24 +692,25 @@ class StreamingController:
             st.parameters = goal + (start - goal) * (left - 1) / total
             st.ramp = (start, goal, left - 1)
 
-    def _schedule(self, count: int) -> np.ndarray:
+    def _schedule(self, count: int, st: StreamState | Moment | None = None) -> np.ndarray:
         """(count, 3) the parameters in effect over the next `count` frames: the ramp under way
-        (``_ease_parameters``), then its goal."""
-        st = self.state
+        (``_ease_parameters``), then its goal; of the state now or of a ``Moment``."""
+        st = self.state if st is None else st
         start, goal, left = st.ramp
         if left <= 0:
             return np.tile(st.parameters, (count, 1))
         ahead = np.maximum(left - np.arange(1, count + 1), 0)[:, None]
-        return goal + (start - goal) * ahead / max(1, self.plan.ease_frames)
+        return goal + (start - goal) * ahead / max(1, self.plans[st.controller].ease_frames)
 
-    def predicted_delta(self, target: float) -> np.ndarray:
+    def predicted_delta(self, target: float, st: StreamState | Moment | None = None) -> np.ndarray:
         """D at a future frame of this cycle, or of the next (target >= n - 1), with the
-        parameters scheduled until then (``_schedule``)."""
-        p, st = self.plan, self.state
+        parameters scheduled until then (``_schedule``); from the state now or a ``Moment``."""
+        st = self.state if st is None else st
+        p = self.plans[st.controller]
         m, ahead = p.last, int(target) - st.frame
         if target <= m:
-            return p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))[-1]
-        schedule = self._schedule(ahead)
+            return p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead, st))[-1]
+        schedule = self._schedule(ahead, st)
         here = m - st.frame  # frames left in this cycle
         if here > 0:
             end = p.deltas_ahead(st.start, st.track, st.frame + 1, schedule[:here])[-1]
@@ -627,7 +748,24 @@ class StreamingController:
 
     def step(self) -> FramePose:
         """The next frame (the first call gives frame 0 of cycle 0)."""
+        began = perf_counter()
+        while self.planned < self._given + self.lookahead:
+            self._ahead.append(self._plan_frame())
+        planned = self._ahead.popleft()
+        pose = self._pose(planned)
+        self._given += 1
+        self.shown = planned.moment
+        if self._ahead:
+            self._solve_ahead(began)
+        return pose
+
+    def _plan_frame(self) -> _Planned:
+        """Everything of the next frame but its legs, whose solve it starts when the cycle
+        or its parameters are new."""
         st = self.state
+        while self._queued and self._queued[0][0] < st.produced:
+            _, values, at_once = self._queued.pop(0)
+            self._apply_parameters(values, at_once)
         if st.frame == self.plan.last:
             self._start_next_cycle()  # which may switch to another controller's plan
         p = self.plan
@@ -648,9 +786,25 @@ class StreamingController:
             foot = p.feet[chain.side]
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
-        solved, banked = self._solved_legs()
-        carrier = banked[i] if p.lean else delta  # the body's delta: banked into the turn
+        moment = Moment.of(st)
+        key = (st.cycle, st.version)
+        if st.legs is None or st.legs[0] != key:
+            # solved over the whole cycle, it holds until the parameters are set again or
+            # the cycle ends
+            st.legs = (key, LegSolve(self._leg_stages(moment), st.produced))
         body = st.eased[i] if st.cycle > 0 and i < len(st.eased) else p.world[i]
+        hips = delta @ body[p.hips] if i > 0 or st.cycle == 0 else None
+        if hips is not None:  # (unbanked: the travel ``eased_track`` eases)
+            st.hips = [*st.hips[-1:], hips[:2, 3].copy()]
+        st.produced += 1
+        return _Planned(p, i, st.cycle, ground, delta, body, st.legs[1], moment)
+
+    def _pose(self, planned: _Planned) -> FramePose:
+        """A planned frame with its legs (solved now, if they are not yet)."""
+        p, i = planned.plan, planned.frame
+        solved, banked = planned.legs.result()
+        carrier = banked[i] if p.lean else planned.delta  # the body's: banked into the turn
+        body = planned.body
         world = np.where(p.moved[:, None, None], carrier @ body, body)
         obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
@@ -661,68 +815,89 @@ class StreamingController:
                 shortfall[k] = short[i]
         if solved:
             carry_riders(world, body, p.riders)
-        hips = delta @ body[p.hips] if i > 0 or st.cycle == 0 else None
-        if hips is not None:  # (unbanked: the travel ``eased_track`` eases)
-            st.hips = [*st.hips[-1:], hips[:2, 3].copy()]
-        st.produced += 1
         return FramePose(
             world=world,
             object_matrix=obj,
             shortfall=shortfall,
-            ground=ground,
-            cycle=st.cycle,
+            ground=planned.ground,
+            cycle=planned.cycle,
             frame=i,
         )
 
-    def _cycle_deltas(self) -> np.ndarray:
+    def _solve_ahead(self, began: float) -> None:
+        """Stages of the solves the frames planned ahead need, the soonest needed first, while
+        the step stays within ``STAGE_BUDGET`` (one that would be late runs regardless)."""
+        solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
+        for solve in solves:
+            while solve.value is None:
+                late = self._stage_count - solve.done >= solve.deadline - self._given
+                cost = self._stage_costs.get(solve.done, 0.0)
+                if not late and perf_counter() - began + cost > STAGE_BUDGET:
+                    return
+                stage, t = solve.done, perf_counter()
+                solve.advance()
+                self._stage_costs[stage] = perf_counter() - t
+                if solve.value is not None:
+                    self._stage_count = solve.done + 1
+
+    def _cycle_deltas(self, st: StreamState | Moment | None = None) -> np.ndarray:
         """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
-        with the parameters scheduled (``_schedule``)."""
-        p, st = self.plan, self.state
+        with the parameters scheduled (``_schedule``); of the state now or a ``Moment``."""
+        st = self.state if st is None else st
+        p = self.plans[st.controller]
         ahead = p.last - st.frame
         if ahead <= 0:
             return np.array(st.deltas)
-        predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead))
+        predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead, st))
         return np.concatenate([np.array(st.deltas), predicted])
 
-    def _solved_legs(self) -> tuple[dict, np.ndarray]:
-        """side -> (world (N, k, 4, 4), shortfall (N,)) of this cycle's legs, solved over the
-        whole cycle as the batch controller does (``legs.enforce_leg``: in each frame's body
-        frame, the heel roll rate-limited, a departing leg easing its release correction
-        out), with the plants the stream keeps; and the body's deltas (N, 4, 4), banked into
-        the turn with a lean. The frames ahead are predicted with the parameters scheduled
-        (the ramp under way included), so the solve holds until the parameters are set again
-        or the cycle ends."""
+    def _leg_stages(self, at: Moment) -> Generator:
+        """The solve of this cycle's legs as stages (``LegSolve``), returning side -> (world
+        (N, k, 4, 4), shortfall (N,)), solved over the whole cycle as the batch controller
+        does (``legs.enforce_leg``: in each frame's body frame, the heel roll rate-limited, a
+        departing leg easing its release correction out), with the plants the stream keeps;
+        and the body's deltas (N, 4, 4), banked into the turn with a lean. The frames ahead
+        are predicted with the parameters scheduled at `at` (the ramp under way included).
+        What it reads of the streamer's state it takes now: its stages run on later frames."""
         p, st = self.plan, self.state
-        key = (st.cycle, st.version)
-        if st.legs is not None and st.legs[0] == key:
-            return st.legs[1:]
-        deltas = self._cycle_deltas()
-        deltas[:, :2, 3] += st.nudge  # a join's travel eased (``eased_track``)
+        nudge = st.nudge.copy()
+        carried_plants = dict(st.carried)  # the plants in force before this cycle's contacts
+        carried, paired = self._carried_legs()
+        previous = st.previous
+        return self._solve_stages(p, at, nudge, carried_plants, carried, paired, previous)
+
+    def _solve_stages(
+        self, p: CyclePlan, at: Moment, nudge, carried_plants, carried, paired, previous
+    ) -> Generator:
+        """``_leg_stages`` from what it took of the state."""
+        deltas = self._cycle_deltas(at)
+        deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
         n = p.frame_count
         frames = np.arange(n)
-        carried, paired = self._carried_legs()
+        aimed = {  # the next cycle's contacts the feet in the air aim at
+            int(nxt)
+            for foot in p.feet.values()
+            for nxt in foot.next_contact[foot.aim_next & (foot.next_contact > p.last)]
+        }
+        predicted = {nxt: self.predicted_delta(nxt, at) for nxt in aimed}
+        yield
         feet = []  # (plants, balls, weight) per chain
-        predicted: dict = {}  # next-cycle contact -> its predicted D
         for chain in p.chains:
             foot = p.feet[chain.side]
             plants = np.empty((n, 4, 4))
             known = np.zeros(n, dtype=bool)
-            last = st.carried.get(chain.side)  # the plant in force before this cycle's contacts
+            last = carried_plants.get(chain.side)
             for t in frames:
                 c = foot.contact[t]
-                produced = t > 0 or st.cycle == 0  # a later cycle's frame 0 is the join
+                produced = t > 0 or at.cycle == 0  # a later cycle's frame 0 is the join
                 if c >= 0 and ((c == t and produced) or last is None):
                     last = deltas[t]  # touch-down: the plant is this frame's D (``step``)
                 if c >= 0:
                     plant = last
                 elif foot.aim_next[t]:
                     nxt = foot.next_contact[t]
-                    if nxt <= p.last:
-                        plant = deltas[int(nxt)]
-                    else:  # every frame aiming at a contact of the next cycle shares it
-                        if nxt not in predicted:
-                            predicted[nxt] = self.predicted_delta(nxt)
-                        plant = predicted[nxt]
+                    # every frame aiming at a contact of the next cycle shares it
+                    plant = deltas[int(nxt)] if nxt <= p.last else predicted[int(nxt)]
                 else:
                     plant = last
                 if plant is not None:
@@ -730,15 +905,21 @@ class StreamingController:
             if not known.all():  # before any plant the leg stays as carried
                 plants[~known] = deltas[~known]
             feet.append((plants, p.balls[chain.side], np.where(known, foot.weight, 0.0)))
-        carrier = self._banked(deltas, feet) if p.lean else deltas
+        if p.lean:
+            yield
+            after = self._next_cycle_xy(at)
+            carrier = self._banked(p, deltas, feet, previous, after)
+        else:
+            carrier = deltas
         to_body = similarity_inverse(carrier)
         legs = [  # (chain, carried bones, plant in each frame's body frame, weight)
             (chain, bones, to_body @ plants @ p.feet_world[chain.side], weight)
             for chain, bones, (plants, _, weight) in zip(p.chains, carried, feet)
         ]
+        yield
         if paired is not None:
             # both legs in one call, their frames one after the other
-            solved = solve_leg(
+            solved = yield from solve_leg_stages(
                 legs[0][0],
                 paired,
                 np.concatenate([plant for _, _, plant, _ in legs]),
@@ -753,14 +934,14 @@ class StreamingController:
             ]
         else:
             parts = []
-            for chain, carried, plant, weight in legs:
-                one = solve_leg(chain, carried, plant, weight, p.timing[chain.side])
+            for chain, bones, plant, weight in legs:
+                one = yield from solve_leg_stages(chain, bones, plant, weight, p.timing[chain.side])
                 parts.append((one.world, one.shortfall))
+        yield
         out = {
             chain.side: (carrier[:, None] @ world, shortfall)
             for (chain, *_), (world, shortfall) in zip(legs, parts)
         }
-        st.legs = (key, out, carrier)
         return out, carrier
 
     def _carried_legs(self) -> tuple[list, np.ndarray | None]:
@@ -778,26 +959,25 @@ class StreamingController:
             st.carried_legs = (st.cycle, legs, paired)
         return st.carried_legs[1], st.carried_legs[2]
 
-    def _banked(self, deltas: np.ndarray, feet: list) -> np.ndarray:
-        """This cycle's deltas banked into the turn (``lean``), the cycle before as it was
-        produced (before the first: the same cycle for a gait cycle, rest for a step) and the
-        next one predicted with the parameters scheduled."""
-        p, st = self.plan, self.state
+    def _banked(self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after) -> np.ndarray:
+        """A cycle's deltas banked into the turn (``lean``), the cycle `before` as it was
+        produced (None before the first: the same cycle for a gait cycle, rest for a step) and
+        the next one `after` predicted with the parameters scheduled."""
         grounds = deltas @ p.ground
         here = grounds[:, :2, 3]
-        before = st.previous
         if before is None:
             theta = np.arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
             before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
-        after = self._next_cycle_xy()
         span = p.last / p.fps
         return banked_deltas(p.lean, deltas, here, before, after, span, p.floor, feet)
 
-    def _next_cycle_xy(self) -> np.ndarray:
-        """(N, 2) the next cycle's ground positions, predicted with the parameters scheduled."""
-        p, st = self.plan, self.state
+    def _next_cycle_xy(self, st: StreamState | Moment | None = None) -> np.ndarray:
+        """(N, 2) the next cycle's ground positions, predicted with the parameters scheduled;
+        from the state now or a ``Moment``."""
+        st = self.state if st is None else st
+        p = self.plans[st.controller]
         here = p.last - st.frame  # frames left in this cycle
-        schedule = self._schedule(here + p.last)
+        schedule = self._schedule(here + p.last, st)
         if here > 0:
             ahead = p.deltas_ahead(st.start, st.track, st.frame + 1, schedule[:here])
             end = ahead[-1] @ p.ground[p.last]
