@@ -155,7 +155,7 @@ def test_overlay_predicts_where_the_foot_in_the_air_lands(addon, walk):
     session.run([(0, "LEFT")], 60)
     plan = session.stream.plan
     # run on until a foot in the air aims at its next plant, and note the prediction
-    while not any(plan.feet[ch.side].aim_next[session.stream.state.frame] for ch in plan.chains):
+    while not any(plan.feet[ch.side].aim_next[session.frames[-1].frame] for ch in plan.chains):
         session.advance()
     predicted = session.overlay().footholds
     planted = len(session.footprints)

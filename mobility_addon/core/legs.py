@@ -715,6 +715,7 @@ def solve_leg_stages(
         weight,
         timing,
     )
+    yield
     turns = [thigh, shin, foot_turn]
     points = [hip, new_knee, new_ankle]
     if toe is not None:

@@ -6,6 +6,12 @@ from the keyboard and the clock, the CLI from a key script; both bake the same f
 frames 0..F as they were and acts from F + 1, eased by the stream's parameter ease. The
 parameters stay inside the controller's limits (``ParameterLimits``) and, with a planar map and
 "Stay Valid", inside its dark-blue cells: a key that would leave them is refused.
+
+The stream plans ``SteerSettings.lookahead`` frames ahead of the one shown, so that each whole-
+cycle solve of the legs (on every press and at every cycle start) is spread over the frames
+before it is needed and no tick is slow: a key pressed live after frame F acts after frame
+F + lookahead, and is recorded there (the key script that bakes the same frames). A key script
+is known ahead: its presses act exactly after their frames.
 """
 
 from __future__ import annotations
@@ -45,6 +51,9 @@ class SteerSettings:
     stretch_step: float = 0.1  # m per cycle, per press
     orientation_step: float = np.radians(10.0)  # rad per cycle, per press
     stay_valid: bool = True  # with a planar map: keep the end inside its dark-blue cells
+    # frames planned ahead of the one shown (``StreamingController``): a live key acts this
+    # many frames later (0.4 s at 30 fps) and no tick waits for a whole-cycle solve of the legs
+    lookahead: int = 12
     limits: ParameterLimits = field(default_factory=ParameterLimits)
 
     def step(self, index: int) -> float:
@@ -163,7 +172,7 @@ class SteeringSession:
         self.controller = controller
         self.settings = settings
         self.region = region
-        self.stream = StreamingController(controller, chain)
+        self.stream = StreamingController(controller, chain, lookahead=settings.lookahead)
         self.stream.reset(start)  # the walk's first ground frame (default: where its cycle is)
         self.stream.set_parameters(0.0, 0.0, 0.0, at_once=True)
         self.parameters = np.zeros(3)  # stretch m, turn rad, orientation rad, per cycle
@@ -216,24 +225,26 @@ class SteeringSession:
         end = self.controller.end_placement(params[0], params[1] + self.stream.plan.closure, 0.0)
         return region.contains(end[:2])
 
-    def press(self, key: str) -> bool:
-        """A key at the current frame; False (and `message` says why) when refused."""
+    def press(self, key: str, after: int | None = None) -> bool:
+        """A key acting after frame `after` (default: the last frame planned, the current one
+        without a lookahead); False (and `message` says why) when refused."""
         if key == PAUSE:
             self.paused = not self.paused
             return True
         if key not in NUDGES:
             raise MobilityError("not a steering key: %r" % key)
-        self.presses.append((self.frame, key))
+        at = self.stream.planned if after is None else after
+        self.presses.append((at, key))
         index, sign = NUDGES[key]
         wanted = self.parameters.copy()
         wanted[index] += sign * self.settings.step(index)
         self.message = self._refusal(wanted)
         if self.message:
-            self.refused.append((self.frame, key, self.message))
+            self.refused.append((at, key, self.message))
             return False
         self.parameters = wanted
         stretch, turn, orientation = (float(v) for v in wanted)
-        self.stream.set_parameters(stretch, turn, orientation)
+        self.stream.set_parameters(stretch, turn, orientation, after=at)
         return True
 
     def advance(self, count: int = 1) -> list[FramePose]:
@@ -274,9 +285,13 @@ class SteeringSession:
             )
         pending = list(events)
         for _ in range(frames):
+            # pressed before the stream plans past their frame
+            while pending and pending[0][0] <= self.frame + self.stream.lookahead:
+                at, key = pending.pop(0)
+                self.press(key, after=at)
             self.advance(1)
-            while pending and pending[0][0] == self.frame:
-                self.press(pending.pop(0)[1])
+        for at, key in pending:  # after the last frame: recorded, acting on none
+            self.press(key, after=at)
         return self
 
     def motion(self) -> dict:
@@ -333,7 +348,8 @@ class SteeringSession:
 
     def overlay(self) -> OverlayGeometry:
         """The overlay's geometry now (see OverlayGeometry)."""
-        plan, st = self.stream.plan, self.stream.state
+        plan, shown = self.stream.plan, self.stream.shown
+        st = self.stream.state if shown is None else shown  # as on the frame shown
         start = st.start.copy()  # the map's start frame, carried to the current cycle
         start[2, 3] = 0.0  # on the floor, as the maps are
 
@@ -350,7 +366,7 @@ class SteeringSession:
                 if not foot.aim_next[st.frame]:
                     continue
                 target = foot.next_contact[st.frame]
-                delta = self.stream.predicted_delta(target)
+                delta = self.stream.predicted_delta(target, st)
                 if target <= m:
                     ball = plan.world[int(target), _ball(ch)]
                 else:  # the delta acts on this cycle's frames: carry the next one's back

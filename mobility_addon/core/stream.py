@@ -825,15 +825,17 @@ class StreamingController:
         )
 
     def _solve_ahead(self, began: float) -> None:
-        """Stages of the solves the frames planned ahead need, the soonest needed first, while
-        the step stays within ``STAGE_BUDGET`` (one that would be late runs regardless)."""
+        """Stages of the solves the frames planned ahead need, the soonest needed first: one,
+        and more while the step stays within ``STAGE_BUDGET`` (or a solve would be late)."""
         solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
+        ran = False  # one stage a step at least
         for solve in solves:
             while solve.value is None:
                 late = self._stage_count - solve.done >= solve.deadline - self._given
                 cost = self._stage_costs.get(solve.done, 0.0)
-                if not late and perf_counter() - began + cost > STAGE_BUDGET:
+                if ran and not late and perf_counter() - began + cost > STAGE_BUDGET:
                     return
+                ran = True
                 stage, t = solve.done, perf_counter()
                 solve.advance()
                 self._stage_costs[stage] = perf_counter() - t
