@@ -133,6 +133,34 @@ class _FootSchedule:
         )
         self.next_contact = nxt  # cycle-local; >= n - 1 means in the next cycle
         self.aim_next = (self.contact < 0) & (nxt - frames < frames - prev_release)
+        # the next cycle's contacts the foot in the air aims at
+        self.ahead = sorted({int(c) for c in nxt[self.aim_next & (nxt > n - 1)]})
+        self._sources: dict = {}
+
+    def sources(self, first_cycle: bool, carried: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) per frame whose D its plant is: a frame of the cycle (0..N-1), the plant
+        carried into it (N), the k-th next-cycle contact of ``ahead`` (N + 1 + k); and (N,)
+        whether it has one (before any, the leg stays as carried). A touch-down's plant is its
+        frame's D (a later cycle's frame 0 is the join: produced by the cycle before)."""
+        key = (first_cycle, carried)
+        if key not in self._sources:
+            n = len(self.contact)
+            last = n if carried else -1  # the plant in force before the cycle's contacts
+            source = np.arange(n)
+            known = np.zeros(n, dtype=bool)
+            for t in range(n):
+                c = self.contact[t]
+                if c >= 0 and ((c == t and (t > 0 or first_cycle)) or last < 0):
+                    last = t
+                if c < 0 and self.aim_next[t]:
+                    nxt = int(self.next_contact[t])
+                    plant = nxt if nxt <= n - 1 else n + 1 + self.ahead.index(nxt)
+                else:
+                    plant = last
+                if plant >= 0:
+                    source[t], known[t] = plant, True
+            self._sources[key] = (source, known)
+        return self._sources[key]
 
 
 Track = tuple  # (xy (2,), turned, oriented): the trajectory integrated up to a frame
@@ -825,17 +853,21 @@ class StreamingController:
         )
 
     def _solve_ahead(self, began: float) -> None:
-        """Stages of the solves the frames planned ahead need, the soonest needed first: one,
-        and more while the step stays within ``STAGE_BUDGET`` (or a solve would be late)."""
+        """Stages of the solves the frames planned ahead need, the soonest needed first: as
+        many as keep every solve on time if each later step runs as many (at least one),
+        and more while the step stays within ``STAGE_BUDGET``."""
         solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
-        ran = False  # one stage a step at least
+        due, need = 0, 1
+        for solve in solves:  # stages left up to each solve, over the steps left before it
+            due += max(1, self._stage_count - solve.done)
+            need = max(need, -(-due // max(1, solve.deadline - self._given)))
+        ran = 0
         for solve in solves:
             while solve.value is None:
-                late = self._stage_count - solve.done >= solve.deadline - self._given
                 cost = self._stage_costs.get(solve.done, 0.0)
-                if ran and not late and perf_counter() - began + cost > STAGE_BUDGET:
+                if ran >= need and perf_counter() - began + cost > STAGE_BUDGET:
                     return
-                ran = True
+                ran += 1
                 stage, t = solve.done, perf_counter()
                 solve.advance()
                 self._stage_costs[stage] = perf_counter() - t
@@ -875,38 +907,21 @@ class StreamingController:
         deltas = self._cycle_deltas(at)
         deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
         n = p.frame_count
-        frames = np.arange(n)
-        aimed = {  # the next cycle's contacts the feet in the air aim at
-            int(nxt)
-            for foot in p.feet.values()
-            for nxt in foot.next_contact[foot.aim_next & (foot.next_contact > p.last)]
-        }
-        predicted = {nxt: self.predicted_delta(nxt, at) for nxt in aimed}
+        aimed = {t for foot in p.feet.values() for t in foot.ahead}
+        predicted = {t: self.predicted_delta(t, at) for t in sorted(aimed)}
         yield
         feet = []  # (plants, balls, weight) per chain
         for chain in p.chains:
             foot = p.feet[chain.side]
-            plants = np.empty((n, 4, 4))
-            known = np.zeros(n, dtype=bool)
-            last = carried_plants.get(chain.side)
-            for t in frames:
-                c = foot.contact[t]
-                produced = t > 0 or at.cycle == 0  # a later cycle's frame 0 is the join
-                if c >= 0 and ((c == t and produced) or last is None):
-                    last = deltas[t]  # touch-down: the plant is this frame's D (``step``)
-                if c >= 0:
-                    plant = last
-                elif foot.aim_next[t]:
-                    nxt = foot.next_contact[t]
-                    # every frame aiming at a contact of the next cycle shares it
-                    plant = deltas[int(nxt)] if nxt <= p.last else predicted[int(nxt)]
-                else:
-                    plant = last
-                if plant is not None:
-                    plants[t], known[t] = plant, True
-            if not known.all():  # before any plant the leg stays as carried
-                plants[~known] = deltas[~known]
-            feet.append((plants, p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+            carried_plant = carried_plants.get(chain.side)
+            source, known = foot.sources(at.cycle == 0, carried_plant is not None)
+            bank = np.concatenate(
+                [deltas]
+                + [carried_plant[None] if carried_plant is not None else np.eye(4)[None]]
+                + [predicted[t][None] for t in foot.ahead]
+            )
+            # every frame aiming at the same contact of the next cycle shares its plant
+            feet.append((bank[source], p.balls[chain.side], np.where(known, foot.weight, 0.0)))
         if p.lean:
             yield
             after = self._next_cycle_xy(at)
