@@ -110,6 +110,28 @@ def test_a_press_at_frame_f_changes_nothing_before_frame_f_plus_1(addon, walk):
         assert moved[41] > 1e-5, key  # from the very next frame on
 
 
+def test_a_live_key_acts_after_the_frames_planned_and_is_recorded_there(addon, walk):
+    """A key pressed live with a lookahead of L acts after frame F + L (F the frame shown),
+    and is recorded there: the key script of the recorded presses gives the same frames,
+    with or without a lookahead."""
+
+    def session(lookahead):
+        return session_of(addon, walk, lookahead=lookahead)
+
+    live = session(12)
+    live.advance(40)
+    assert live.press("LEFT") and live.press("UP")
+    live.advance(40)
+    assert live.presses == [(51, "LEFT"), (51, "UP")]
+    steady = session(0).run([], 80)
+    for lookahead in (12, 0):
+        script = session(lookahead).run(live.presses, 80)
+        for a, b in zip(live.frames, script.frames):
+            np.testing.assert_allclose(a.world, b.world, atol=1e-9)
+    moved = [np.abs(a.world - b.world).max() for a, b in zip(steady.frames, live.frames)]
+    assert max(moved[:52]) == 0.0 and moved[52] > 1e-5
+
+
 def test_keys_stay_inside_the_controller_limits(addon, walk):
     session = session_of(addon, walk)
     session.advance()

@@ -122,3 +122,37 @@ def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
         np.testing.assert_allclose(a.world, b.world, atol=1e-9)
         np.testing.assert_allclose(a.shortfall, b.shortfall, atol=1e-9)
     assert solves <= 7 + 3 + 3  # once per set, per choice and per cycle, not per ramp frame
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_turn_left_90.blend"])
+def test_a_stream_planned_ahead_gives_the_same_frames_without_waiting(addon, sample, bpy, blend):
+    """With a lookahead the streamer plans frames ahead and spreads each whole-cycle solve of
+    the legs (on every parameter set, at every cycle start) over the steps before its frame:
+    parameters set after the same frames give the same frames as without one, frame by
+    frame (8 cycles of a walk and of a turning clip, a key every 10 frames, a lean), and no
+    step but the first waits for a solve."""
+    sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(bpy.context.active_object)
+    stream = submodule(addon, "core.stream")
+    settings = stream.ChainSettings(lean=0.5)
+    plain = stream.StreamingController(controller.controller, settings)
+    ahead = stream.StreamingController(controller.controller, settings, lookahead=12)
+    rng = np.random.default_rng(7)
+    keys = {f: rng.uniform([-0.2, -0.6, -0.3], [0.2, 0.6, 0.3]) for f in range(0, 300, 10)}
+    pending = {id(s): sorted(keys) for s in (plain, ahead)}
+    for f in range(300):
+        for s in (plain, ahead):  # each key set before its frame is planned
+            while pending[id(s)] and pending[id(s)][0] <= f - 1 + s.lookahead:
+                at = pending[id(s)].pop(0)
+                s.set_parameters(*keys[at], after=at)
+        a, b = plain.step(), ahead.step()
+        assert ahead.planned == f + 12 and plain.planned == f
+        assert (a.cycle, a.frame) == (b.cycle, b.frame)
+        np.testing.assert_allclose(b.world, a.world, atol=1e-9)
+        np.testing.assert_allclose(b.shortfall, a.shortfall, atol=1e-12)
+    cycles = 300 // (controller.controller.frame_count - 1)
+    assert plain.waited >= len(keys) + cycles - 1  # every solve in the step that needs it
+    assert ahead.waited == 1  # the first frame's
+    with pytest.raises(ValueError, match="planned already"):
+        ahead.set_parameters(0.0, 0.0, 0.0, after=ahead.planned - 1)

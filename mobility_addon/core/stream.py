@@ -580,6 +580,7 @@ class StreamingController:
         self._ahead: deque[_Planned] = deque()  # frames planned, not yet given
         self._queued: list = []  # (after, values, at_once) parameters set for later frames
         self._given = 0  # frames given so far
+        self.waited = 0  # frames given whose legs were not solved yet: their step solved them
         self.shown: Moment | None = None  # the state as it was on the last frame given
 
     @property
@@ -830,6 +831,7 @@ class StreamingController:
     def _pose(self, planned: _Planned) -> FramePose:
         """A planned frame with its legs (solved now, if they are not yet)."""
         p, i = planned.plan, planned.frame
+        self.waited += planned.legs.value is None
         solved, banked = planned.legs.result()
         carrier = banked[i] if p.lean else planned.delta  # the body's: banked into the turn
         body = planned.body
