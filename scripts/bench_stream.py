@@ -70,6 +70,7 @@ def bench(controller, lean: float, lookahead: int, frames: int, pace: float) -> 
         **percentiles("frame_ms", times),
         **percentiles("frame_cpu_ms", cpu),  # this thread's
         "slow_frames": int(np.sum(times > 1e-3 * P90_GOAL_MS)),
+        "waited": streamer.waited,  # frames whose step solved their legs
     }
 
 
@@ -78,9 +79,7 @@ def main(argv=None) -> int:
     parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
     parser.add_argument("--frames", type=int, default=2000)
     parser.add_argument("--lean", type=float, default=0.0, help="lean into turns, 0..2")
-    parser.add_argument(
-        "--lookahead", type=int, nargs="+", default=[0, SteerSettings().lookahead]
-    )
+    parser.add_argument("--lookahead", type=int, nargs="+", default=[0, SteerSettings().lookahead])
     parser.add_argument(
         "--pace", type=float, default=0.0, help="seconds between frames (0: back to back)"
     )
@@ -127,7 +126,8 @@ def main(argv=None) -> int:
     for r in runs:
         print(
             "lookahead %2d: per frame p50 %.3f, p90 %.3f, p99 %.3f, max %.3f ms, mean %.3f "
-            "(CPU p50 %.3f, p90 %.3f, p99 %.3f); %d frames over %.0f ms; p90 %s the goal"
+            "(CPU p50 %.3f, p90 %.3f, p99 %.3f); %d frames over %.0f ms, %d waited for a "
+            "solve; p90 %s the goal"
             % (
                 r["lookahead"],
                 r["frame_ms_p50"],
@@ -140,6 +140,7 @@ def main(argv=None) -> int:
                 r["frame_cpu_ms_p99"],
                 r["slow_frames"],
                 P90_GOAL_MS,
+                r["waited"],
                 "under" if r["frame_ms_p90"] < P90_GOAL_MS else "OVER",
             )
         )

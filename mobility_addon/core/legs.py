@@ -135,7 +135,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     as people do, instead of tearing the ball off its plant. With `rate` (radians per frame,
     frames along the last axis: rising, falling; ``_rate_limited``) the roll starts early and
     unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
-    ankle), component-first."""
+    ankle), component-first: a generator of two stages (``solve_joints_stages``)."""
     if (kernel := kernels.get("roll_angle")) is not None:
         limit_of = None if rate is None else partial(_signed_rate_limited, rates=rate)
         apply = kernels.get("roll_apply")
@@ -155,6 +155,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     angle = np.where(np.abs(second) < np.abs(first), second, first)  # the smaller turn
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
+    yield
     if rate is not None:
         angle = _signed_rate_limited(angle, rate)
     # never past the heel straight over the ball: the plant carries the capture's own toe-off
@@ -463,7 +464,8 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     of that heading on a plant per frame (rising early where the body turns faster than that),
     and 0 at each contact's first frame (the foot lands as the plant has it; a gait cycle's
     first plant, begun in the cycle before, goes on as it is). The ball stays
-    where the plant has it: Lock Plants' pin holds."""
+    where the plant has it: Lock Plants' pin holds. A generator of two stages
+    (``solve_joints_stages``)."""
     centre, low, high, ramp = _pivot_frames(timing)
     if (kernel := kernels.get("pivot_need")) is not None:
         steep = np.tan(STEEP)
@@ -480,10 +482,9 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     if not need.any():
         return plant, turn
     rates = timing.pivot_rates
-    turned = [
-        np.minimum(_rate_limited(np.maximum(sign * need, 0.0), rates, rates), ramp)
-        for sign in (1.0, -1.0)
-    ]
+    turned = [np.minimum(_rate_limited(np.maximum(need, 0.0), rates, rates), ramp)]
+    yield
+    turned.append(np.minimum(_rate_limited(np.maximum(-need, 0.0), rates, rates), ramp))
     angle = np.where(timing.held, turned[0] - turned[1], 0.0)
     if (kernel := kernels.get("pivot_apply")) is not None:
         offset = ball - ankle if ball is not None else np.zeros((3,) + (1,) * (angle.ndim))
@@ -575,12 +576,14 @@ def solve_joints_stages(
     # swing unwinds it (``_release_weights``)
     upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
     if timing is not None and timing.pivot:
-        plant, turn = _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
+        plant, turn = yield from _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
     yield
     foot = turn
     if ball is not None:
         rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
-        roll, plant = _roll_over_ball_cf(plant, mv(turn, ball - ankle), hip, limit, most, rate)
+        roll, plant = yield from _roll_over_ball_cf(
+            plant, mv(turn, ball - ankle), hip, limit, most, rate
+        )
         foot = mm(roll, turn)
     yield
     normal = leg_plane_normal_cf(hip, knee, ankle, forward)

@@ -561,7 +561,7 @@ class StreamingController:
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its last time, s
-        self._stage_count = 12  # the stages of a solve, as the last one took
+        self._stage_count = 16  # the stages of a solve, as the last one took
         self.reset()
 
     def reset(self, start_ground: np.ndarray | None = None, controller: int = 0) -> None:
