@@ -502,7 +502,7 @@ class LegSolve:
     """One solve of a cycle's legs as stages (``StreamingController._leg_stages``), run a few
     at a time (``advance``) or all that are left (``result``)."""
 
-    def __init__(self, stages: Generator, deadline: int):
+    def __init__(self, stages: Generator[None, None, tuple], deadline: int):
         self.stages = stages
         self.deadline = deadline  # the produced frame that first needs it
         self.done = 0  # stages run
@@ -887,7 +887,7 @@ class StreamingController:
         predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead, st))
         return np.concatenate([np.array(st.deltas), predicted])
 
-    def _leg_stages(self, at: Moment) -> Generator:
+    def _leg_stages(self, at: Moment) -> Generator[None, None, tuple]:
         """The solve of this cycle's legs as stages (``LegSolve``), returning side -> (world
         (N, k, 4, 4), shortfall (N,)), solved over the whole cycle as the batch controller
         does (``legs.enforce_leg``: in each frame's body frame, the heel roll rate-limited, a
@@ -904,7 +904,7 @@ class StreamingController:
 
     def _solve_stages(
         self, p: CyclePlan, at: Moment, nudge, carried_plants, carried, paired, previous
-    ) -> Generator:
+    ) -> Generator[None, None, tuple]:
         """``_leg_stages`` from what it took of the state."""
         deltas = self._cycle_deltas(at)
         deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
