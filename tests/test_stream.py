@@ -156,3 +156,7 @@ def test_a_stream_planned_ahead_gives_the_same_frames_without_waiting(addon, sam
     assert ahead.waited == 1  # the first frame's
     with pytest.raises(ValueError, match="planned already"):
         ahead.set_parameters(0.0, 0.0, 0.0, after=ahead.planned - 1)
+    schedule = [keys[0], keys[10], keys[20]]  # whole cycles: each set for its first frame
+    np.testing.assert_allclose(
+        [f.world for f in ahead.run(schedule)], [f.world for f in plain.run(schedule)], atol=1e-9
+    )

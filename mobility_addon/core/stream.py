@@ -1010,12 +1010,10 @@ class StreamingController:
         cycle, each set on the cycle's first frame (frame 0 of cycle 0 is included), the first
         cycle starting at `start_ground` (default: the clip's, as ``reset``)."""
         self.reset(start_ground)
-        out = []
-        for k, params in enumerate(schedule):
-            self.set_parameters(*params, at_once=k == 0)
-            count = self.plan.frame_count if k == 0 else self.plan.last
-            out.extend(self.step() for _ in range(count))
-        return out
+        last = self.plan.last
+        for k, params in enumerate(schedule):  # set for their frames, whatever the lookahead
+            self.set_parameters(*params, at_once=k == 0, after=k * last if k else -1)
+        return [self.step() for _ in range(len(schedule) * last + 1)]
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
