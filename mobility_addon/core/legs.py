@@ -530,20 +530,9 @@ def run_stages(stages):
             return done.value
 
 
-def solve_joints_cf(
-    hip,
-    knee,
-    ankle,
-    forward,
-    ball,
-    plant,
-    turn,
-    weight,
-    timing: FootTiming | None = None,
-):
-    """``solve_joints_stages`` at once."""
-    stages = solve_joints_stages(hip, knee, ankle, forward, ball, plant, turn, weight, timing)
-    return run_stages(stages)
+def solve_joints_cf(*args, **kwargs):
+    """``solve_joints_stages`` (its arguments) with its stages run at once."""
+    return run_stages(solve_joints_stages(*args, **kwargs))
 
 
 def solve_joints_stages(
