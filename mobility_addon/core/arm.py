@@ -6,7 +6,7 @@ reach eases in and out over a window and the arm plays the clip elsewhere. No it
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +60,57 @@ def reach_weights(frames: int, hold: tuple[int, int], ease: int) -> np.ndarray:
     rise = smoothstep((t - (hold[0] - ease)) / ease)
     fall = smoothstep(((hold[1] + ease) - t) / ease)
     return np.minimum(rise, fall)
+
+
+def leaned_points(
+    points: np.ndarray, pivot: np.ndarray, toward: np.ndarray, angle: float, weight=1.0
+) -> np.ndarray:
+    """(N, 3) points (N, 3) turned about `pivot` (N, 3) toward `toward` (N or 1, 3): in the
+    plane of the three, by `angle` (rad; no further than onto the line to `toward`) times
+    `weight` (N,): where the shoulder goes as the trunk leans into a reach."""
+    turn = _lean_rotation(points, pivot, toward, angle, weight)
+    return pivot + np.einsum("nij,nj->ni", turn, points - pivot)
+
+
+def _lean_rotation(points, pivot, toward, angle, weight) -> np.ndarray:
+    """(N, 3, 3) the turns of `leaned_points`."""
+    a = points - pivot
+    b = np.broadcast_to(toward, a.shape) - pivot
+    axis = np.cross(a, b)
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    cos = np.sum(a * b, axis=-1) / np.maximum(
+        np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12
+    )
+    between = np.arccos(np.clip(cos, -1.0, 1.0))
+    theta = np.minimum(between, angle) * np.broadcast_to(weight, between.shape)
+    k = axis / np.where(norm > 1e-12, norm, 1.0)
+    cross = np.zeros(k.shape + (3,))
+    cross[..., 0, 1], cross[..., 0, 2], cross[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    cross -= np.swapaxes(cross, -1, -2)
+    s, c = np.sin(theta)[..., None, None], np.cos(theta)[..., None, None]
+    return np.eye(3) + s * cross + (1 - c) * cross @ cross
+
+
+def lean_trunk(
+    world: np.ndarray,
+    trunk: Sequence[int],
+    pivot: int,
+    shoulder: int,
+    toward: np.ndarray,
+    angle: float,
+    weight: np.ndarray,
+) -> np.ndarray:
+    """World bones (N, B, 4, 4) with the bones `trunk` (the pivot bone and all it carries: the
+    spine, arms and head) turned about the pivot's head so that the `shoulder` bone's head
+    leans toward `toward` (N or 1, 3), as ``leaned_points``: a reach that bends the trunk."""
+    at = world[:, pivot, :3, 3]
+    turn = _lean_rotation(world[:, shoulder, :3, 3], at, toward, angle, weight)
+    move = np.tile(np.eye(4), (len(world), 1, 1))
+    move[:, :3, :3] = turn
+    move[:, :3, 3] = at - np.einsum("nij,nj->ni", turn, at)
+    out = world.copy()
+    out[:, list(trunk)] = move[:, None] @ world[:, list(trunk)]
+    return out
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,15 @@ from typing import Protocol
 
 import numpy as np
 
-from .arm import ARM_ROLES, arm_chains, arm_length, reach_weights, solve_arm
+from .arm import (
+    ARM_ROLES,
+    arm_chains,
+    arm_length,
+    lean_trunk,
+    leaned_points,
+    reach_weights,
+    solve_arm,
+)
 from .body import body_capsules
 from .controller import Controller
 from .errors import MobilityError
@@ -532,6 +540,7 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
 SMOOTH_TRIES = 150
+LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
 
 
@@ -622,6 +631,14 @@ class DoorSearch:
             side: np.isin(self.capsules.names, [r + "_" + side for r in ARM_ROLES])
             for side in self.arms
         }
+        # the trunk that leans into the push: the spine bone and all it carries
+        spine = analysis.bone_map.get("spine", "")
+        self.pivot = sk.index(spine) if spine else -1
+        self.trunk = (
+            (self.pivot, *(b for b in range(len(sk.names)) if sk.is_ancestor(self.pivot, b)))
+            if spine
+            else ()
+        )
         self.obstacles = obstacles
         self.steps = step_set(controller)
         if not len(self.steps.params):
@@ -772,6 +789,8 @@ class DoorSearch:
         `gathering` the search is at)."""
         others = ~self.arm_capsules[side][owner]
         shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        if self.trunk:  # leaning into the push
+            shoulder = leaned_points(shoulder, world_s[:, self.pivot, :3, 3], door.handle, LEAN)
         arm, margin = self.arm_lengths[side], MARGIN * self.size
         return hold_door(
             door,
@@ -833,7 +852,12 @@ class DoorSearch:
         fast = -1
         for ease in (EASE, 2 * EASE):
             weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
-            solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
+            leaned = world_s
+            if self.trunk:
+                leaned = lean_trunk(
+                    world_s, self.trunk, self.pivot, arm.upper, self.door.handle, LEAN, weight
+                )
+            solved = solve_arm(arm, leaned, hold.target, weight, self.grip)
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
             rates = np.where(pushing, elbow_rates(arm, solved.world, self.fps), 0.0)
             if rates.max() <= ELBOW * self.elbow:
