@@ -50,6 +50,7 @@ NEAREST = 0.25  # of the door's width: the palm pushes the leaf no nearer the hi
 ONTO_FACE = 0.15  # s: the palm moves from the handle onto the leaf's face over this
 PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushes
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
+PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REACH, pushing harder
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -346,7 +347,8 @@ def hold_door(
     # pushed at the walk's pace: the handle kept as far from the shoulder as at the grab, the
     # door as open as the body needs where that is more, then on at its speed
     keep = float(np.linalg.norm(door.handle - shoulder[grab]))
-    lo, hi = door.reachable_openings(shoulder, keep)
+    press = smoothstep((tau - grab) / max(PRESS * fps, 1.0))  # the arm stretching into the push
+    lo, hi = door.reachable_openings(shoulder, keep + (REACH * arm - keep) * press)
     kept = (tau >= grab) & (lo <= hi)
     ends = np.flatnonzero((tau >= grab) & ~kept)
     until = int(ends[0]) if len(ends) else n
