@@ -41,7 +41,7 @@ from .stream import heading_closure
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 WIDEST = np.radians(100.0)  # the most it swings to make way for the body (the door stop)
-GRAB = 0.8  # of the arm's length: the hand takes the handle this far from the shoulder and
+GRAB = 0.9  # of the arm's length: the hand takes the handle this far from the shoulder and
 # pushes the door open at the walk's pace, keeping it about there (the elbow barely turns)
 SHOVE = np.radians(200.0)  # per second: the fastest the hand pushes the door ahead of the body
 DAMPING = 3.0  # s: a released door's speed falls by a factor e every DAMPING (hinge friction)
