@@ -152,3 +152,42 @@ def test_a_grip_point_on_the_hand_reaches_the_target_with_the_hand_kept_in_the_f
     )
     longer = arm.arm_length(chain, world, 0.05)
     assert arm.arm_length(chain, world) < longer < arm.arm_length(chain, world) + 0.05 + 1e-9
+
+
+def test_the_trunk_leans_into_a_reach_rigidly_about_its_pivot():
+    """The trunk (the chest bone and all it carries) turns about the chest's head so that the
+    shoulder moves `angle` toward the target, in the plane of pivot, shoulder and target (no
+    further than onto the line to it); at weight 0 nothing moves, and the bones keep their
+    shapes (the turn is rigid): checked against the angle measured between the vectors."""
+    sk = arm_skeleton()
+    chain = arm.arm_chains(sk, {"upper_arm_l": "upper", "forearm_l": "fore", "hand_l": "hand"})["l"]
+    world = bent_arm()
+    pivot = world[:, 0, :3, 3] - [0.0, 0.0, 0.45]  # (the chest's head is the pivot below)
+    world[:, 0, :3, 3] = pivot
+    target = np.array([0.6, 0.5, 1.2])
+    weight = np.array([0.0, 0.25, 0.5, 1.0, 1.0])
+    out = arm.lean_trunk(world, range(5), 0, chain.upper, target, np.radians(15.0), weight)
+    before, after = world[:, 1, :3, 3] - pivot, out[:, 1, :3, 3] - pivot
+
+    def angle(a, b):
+        cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+    np.testing.assert_allclose(angle(before, after), 15.0 * weight, atol=1e-6)
+    # toward the target: the angle to it shrinks by as much
+    to = target - pivot
+    np.testing.assert_allclose(angle(before, to) - angle(after, to), 15.0 * weight, atol=1e-6)
+    np.testing.assert_allclose(out[0], world[0], atol=1e-12)
+    # rigid: every bone keeps its place relative to the chest
+    np.testing.assert_allclose(
+        np.linalg.inv(out[:, :1]) @ out, np.linalg.inv(world[:, :1]) @ world, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        arm.leaned_points(world[:, 1, :3, 3], pivot, target, np.radians(15.0), weight),
+        out[:, 1, :3, 3],
+        atol=1e-12,
+    )
+    # a target nearer than the angle: the shoulder turns onto the line to it, no further
+    near = pivot[0] + 1.0 * (world[0, 1, :3, 3] - pivot[0]) + [0.0, 0.05, 0.0]
+    onto = arm.leaned_points(world[:, 1, :3, 3], pivot, near, np.radians(40.0))
+    np.testing.assert_allclose(angle(onto - pivot, near - pivot), 0.0, atol=1e-5)
