@@ -68,12 +68,12 @@ def leaned_points(
     """(N, 3) points (N, 3) turned about `pivot` (N, 3) toward `toward` (N or 1, 3): in the
     plane of the three, by `angle` (rad; no further than onto the line to `toward`) times
     `weight` (N,): where the shoulder goes as the trunk leans into a reach."""
-    turn = _lean_rotation(points, pivot, toward, angle, weight)
+    turn = lean_rotation(points, pivot, toward, angle, weight)
     return pivot + np.einsum("nij,nj->ni", turn, points - pivot)
 
 
-def _lean_rotation(points, pivot, toward, angle, weight) -> np.ndarray:
-    """(N, 3, 3) the turns of `leaned_points`."""
+def lean_rotation(points, pivot, toward, angle, weight=1.0) -> np.ndarray:
+    """(N, 3, 3) the turns of `leaned_points` (about `pivot`)."""
     a = points - pivot
     b = np.broadcast_to(toward, a.shape) - pivot
     axis = np.cross(a, b)
@@ -104,7 +104,7 @@ def lean_trunk(
     spine, arms and head) turned about the pivot's head so that the `shoulder` bone's head
     leans toward `toward` (N or 1, 3), as ``leaned_points``: a reach that bends the trunk."""
     at = world[:, pivot, :3, 3]
-    turn = _lean_rotation(world[:, shoulder, :3, 3], at, toward, angle, weight)
+    turn = lean_rotation(world[:, shoulder, :3, 3], at, toward, angle, weight)
     move = np.tile(np.eye(4), (len(world), 1, 1))
     move[:, :3, :3] = turn
     move[:, :3, 3] = at - np.einsum("nij,nj->ni", turn, at)

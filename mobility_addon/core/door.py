@@ -24,8 +24,8 @@ from .arm import (
     ARM_ROLES,
     arm_chains,
     arm_length,
+    lean_rotation,
     lean_trunk,
-    leaned_points,
     reach_weights,
     solve_arm,
 )
@@ -543,6 +543,7 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
 SMOOTH_TRIES = 150
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
+PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
 
 
@@ -633,14 +634,21 @@ class DoorSearch:
             side: np.isin(self.capsules.names, [r + "_" + side for r in ARM_ROLES])
             for side in self.arms
         }
-        # the trunk that leans into the push: the spine bone and all it carries
+
+        # what turns the shoulder toward the door: the trunk (the spine bone and all it
+        # carries) and the pushing arm's clavicle (the upper arm's parent, unless that is the
+        # spine's)
+        def carried(bone: int) -> tuple[int, ...]:
+            return (bone, *(b for b in range(len(sk.names)) if sk.is_ancestor(bone, b)))
+
         spine = analysis.bone_map.get("spine", "")
-        self.pivot = sk.index(spine) if spine else -1
-        self.trunk = (
-            (self.pivot, *(b for b in range(len(sk.names)) if sk.is_ancestor(self.pivot, b)))
-            if spine
-            else ()
-        )
+        self.trunk = (sk.index(spine), carried(sk.index(spine)), LEAN) if spine else (-1, (), 0.0)
+        self.clavicles = {}
+        for side, chain in self.arms.items():
+            clavicle = int(sk.parents[chain.upper])
+            owned = clavicle >= 0 and clavicle != self.trunk[0] and spine != ""
+            owned = owned and sk.is_ancestor(self.trunk[0], clavicle)
+            self.clavicles[side] = (clavicle, carried(clavicle) if owned else (), PROTRACT)
         self.obstacles = obstacles
         self.steps = step_set(controller)
         if not len(self.steps.params):
@@ -791,8 +799,7 @@ class DoorSearch:
         `gathering` the search is at)."""
         others = ~self.arm_capsules[side][owner]
         shoulder = world_s[:, self.arms[side].upper, :3, 3]
-        if self.trunk:  # leaning into the push
-            shoulder = leaned_points(shoulder, world_s[:, self.pivot, :3, 3], door.handle, LEAN)
+        shoulder = self._reaching_shoulder(world_s, side, door.handle)
         arm, margin = self.arm_lengths[side], MARGIN * self.size
         return hold_door(
             door,
@@ -846,6 +853,34 @@ class DoorSearch:
             return "out of the handle's reach"
         return ""
 
+    def _reaches(self, side: str) -> list[tuple[int, tuple[int, ...], float]]:
+        """(pivot bone, the bones it turns, the most it turns) of the joints that bring the
+        `side` shoulder toward the door before the arm reaches: the trunk leaning about the
+        spine, then the clavicle turning forward."""
+        return [r for r in (self.trunk, self.clavicles[side]) if r[1]]
+
+    def _reaching_shoulder(self, world_s: np.ndarray, side: str, toward) -> np.ndarray:
+        """(N, 3) the `side` shoulder of bones (N, B, 4, 4) with the trunk and the clavicle
+        turned toward `toward` (3,) as far as they go (``_reaching`` at full weight)."""
+        upper = self.arms[side].upper
+        shoulder = world_s[:, upper, :3, 3]
+        pivots = {p: world_s[:, p, :3, 3] for p, _, _ in self._reaches(side)}
+        for pivot, bones, angle in self._reaches(side):
+            at = pivots[pivot]
+            turn = lean_rotation(shoulder, at, toward, angle)
+            for p in pivots:
+                if p != pivot and p in bones:  # (a pivot carried by this turn)
+                    pivots[p] = at + np.einsum("nij,nj->ni", turn, pivots[p] - at)
+            shoulder = at + np.einsum("nij,nj->ni", turn, shoulder - at)
+        return shoulder
+
+    def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray) -> np.ndarray:
+        """Bones (N, B, 4, 4) with the trunk and the pushing arm's clavicle turned toward the
+        handle, `weight` (N,) of the way: the shoulder that reaches."""
+        for pivot, bones, angle in self._reaches(arm.side):
+            world_s = lean_trunk(world_s, bones, pivot, arm.upper, self.door.handle, angle, weight)
+        return world_s
+
     def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
         """((weight, solved arm, fastest elbow rad/s), -1) of the arm on `hold`'s targets, eased
         in and out over EASE, or twice as long where the elbow would turn faster than ELBOW
@@ -854,12 +889,9 @@ class DoorSearch:
         fast = -1
         for ease in (EASE, 2 * EASE):
             weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
-            leaned = world_s
-            if self.trunk:
-                leaned = lean_trunk(
-                    world_s, self.trunk, self.pivot, arm.upper, self.door.handle, LEAN, weight
-                )
-            solved = solve_arm(arm, leaned, hold.target, weight, self.grip)
+            solved = solve_arm(
+                arm, self._reaching(world_s, arm, weight), hold.target, weight, self.grip
+            )
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
             rates = np.where(pushing, elbow_rates(arm, solved.world, self.fps), 0.0)
             if rates.max() <= ELBOW * self.elbow:
