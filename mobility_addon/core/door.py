@@ -51,6 +51,7 @@ ONTO_FACE = 0.15  # s: the palm moves from the handle onto the leaf's face over 
 PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushes
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REACH, pushing harder
+BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a shoulder
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -126,13 +127,17 @@ class Doorway:
         (N, P, 3) of `radii` (P,) by `margin` on each of N frames, 0 where the closed door does:
         a sphere the leaf would sweep through (within `width` of the hinge, on the swing's side
         or touching the closed leaf) must lie behind the leaf, on its hinge side."""
-        near = np.broadcast_to(radii + self.thickness + margin, centres.shape[:-1])
-        rel = centres[..., :2] - self.hinge
-        d = np.hypot(rel[..., 0], rel[..., 1])
-        level = (centres[..., 2] + radii > self.bottom) & (centres[..., 2] - radii < self.top)
-        frames, spheres = np.nonzero(level & (d - near < self.width))  # the leaf can reach
-        rel, d, near = rel[frames, spheres], d[frames, spheres], near[frames, spheres]
-        angle = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(self.along[1], self.along[0])
+        reach = radii + self.thickness + margin  # (P,)
+        x, y = centres[..., 0] - self.hinge[0], centres[..., 1] - self.hinge[1]
+        # the spheres the leaf can reach (squared distances: most are far, no root for them)
+        frames, spheres = np.nonzero(
+            (x * x + y * y < (self.width + reach) ** 2)
+            & (centres[..., 2] + radii > self.bottom)
+            & (centres[..., 2] - radii < self.top)
+        )
+        x, y, near = x[frames, spheres], y[frames, spheres], reach[spheres]
+        d = np.hypot(x, y)
+        angle = np.arctan2(y, x) - np.arctan2(self.along[1], self.along[0])
         angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
         # the angles either side of the sphere where the leaf (0..width from the hinge) touches
         # it: tangent to the leaf's side, or, past its free edge, at that edge
@@ -319,7 +324,11 @@ def hold_door(
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
-    need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
+    # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
+    need = np.zeros(n)
+    close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
+    need[close] = door.opening_needed(centres[close], radii, margin)
+    need = np.minimum(np.maximum.accumulate(need), WIDEST)
     hold = max(round(HOLD * fps), 1)
     # the least swing at most SHOVE fast that is as open as the body needs on every frame,
     # from rest gathering speed at most `gathering`
