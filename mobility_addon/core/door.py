@@ -551,6 +551,8 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
 SMOOTH_TRIES = 150
+PUSHING = 0.25  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
+PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
@@ -689,6 +691,10 @@ class DoorSearch:
         self.walked = 0  # paths followed so far
         # rad/s^2: the pushed door gathers speed at most this fast (None: as the body needs)
         self.gathering: float | None = GATHERING
+        # s: the least the hand must be on the door walking on from the arrival (the search's
+        # first PUSHING_TRIES want a push that lasts), and the hand that was
+        self.pushing = 0.0
+        self.side = next(iter(self.arms))
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
             None,
@@ -785,8 +791,12 @@ class DoorSearch:
         door = self.door.seen_from(candidate.placement(self.travel))
         first = ""
         for side in self.arms:
-            problem = self._hold(door, side, *self.straight[k]).problem
+            hold = self._hold(door, side, *self.straight[k])
+            problem = hold.problem
+            if not problem and hold.held[1] - hold.held[0] < self.pushing * self.fps:
+                problem = "the hand on the door for less than %.2f s" % self.pushing
             if not problem:
+                self.side = side
                 return ""
             first = first or problem
         return "on arrival, " + first
@@ -915,7 +925,8 @@ class DoorSearch:
         world_s = self.to_start @ world
         spheres = self.capsules.spheres(world_s)
         causes = []
-        for side, arm in self.arms.items():
+        sides = sorted(self.arms.items(), key=lambda item: item[0] != self.side)
+        for side, arm in sides:  # the hand the arrival's screen found first
             hold, smooth = self._hold(self.door, side, world_s, *spheres), True
             if hold.problem and self.gathering is not None:  # walked: a push at once will do
                 hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
@@ -987,6 +998,7 @@ def search_door(
         # the hand in time to push the door open from rest smoothly, else (after
         # SMOOTH_TRIES) in time to push it as fast as the body needs
         search.gathering = GATHERING if attempt <= SMOOTH_TRIES else None
+        search.pushing = PUSHING if attempt <= PUSHING_TRIES else 0.0
         schedule, cause = search.walk(rng)
         if schedule is None:
             rejections[cause] += 1
