@@ -694,6 +694,7 @@ class DoorSearch:
         # s: the least the hand must be on the door walking on from the arrival (the search's
         # first PUSHING_TRIES want a push that lasts), and the hand that was
         self.pushing = 0.0
+        self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
         self.side = next(iter(self.arms))
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
@@ -779,6 +780,8 @@ class DoorSearch:
             cycles = approach.schedule + onward.schedule
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
+            if not self.off_full_steps:  # (walking it again checked costs several walks)
+                return None, "leaving the walk's full dark-blue steps"
         miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
         if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"
@@ -999,6 +1002,7 @@ def search_door(
         # SMOOTH_TRIES) in time to push it as fast as the body needs
         search.gathering = GATHERING if attempt <= SMOOTH_TRIES else None
         search.pushing = PUSHING if attempt <= PUSHING_TRIES else 0.0
+        search.off_full_steps = attempt > PUSHING_TRIES
         schedule, cause = search.walk(rng)
         if schedule is None:
             rejections[cause] += 1
