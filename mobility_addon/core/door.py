@@ -209,10 +209,13 @@ def candidate_path(
     size: float,
     radius: float = np.inf,
     blocked=None,
+    room: float = np.inf,
 ) -> Candidate:
     """A random smooth path (Q, 2) from the start (facing +y) to a point before the door toward
     the handle's side (up to in front of the wall beside it, to reach the handle from there),
-    leaving it about square to the doorway, on to the goal, and that point's index. Where
+    leaving it about square to the doorway, on to the goal, and that point's index; a path
+    that crosses the doorway's line farther than `room` (m) from its centre (where the body
+    would not fit through) is drawn again. Where
     `blocked(path)` names a point (2,) the path passes a mesh too near, away from the doorway,
     the path detours to a random side of it on its way to the door or after it. A shape
     sharper than `radius` (the walk's sharpest dark-blue turn) is drawn again, DRAWS times at
@@ -226,7 +229,7 @@ def candidate_path(
         points = [np.zeros(2), before, goal]
         directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
         path = _smooth(points, directions, weights, size)
-        if sharpest_turn(path) > 1.0 / radius:
+        if sharpest_turn(path) > 1.0 / radius or _crossing(path, door) > room:
             continue
         at = None if blocked is None else blocked(path)
         if at is None or abs((at - door.centre) @ door.through) < CLEAR * size:
@@ -245,6 +248,17 @@ def candidate_path(
             return _candidate(path, before)
     # the last one drawn (DRAWS >= 1, so the loop has run)
     return _candidate(path, before)  # pyright: ignore[reportPossiblyUnboundVariable]
+
+
+def _crossing(path: np.ndarray, door: Doorway) -> float:
+    """How far (m) from the doorway's centre a path (Q, 2) first crosses its line."""
+    rel = path - door.centre
+    through = rel @ door.through
+    k = int(np.argmax(through >= 0))  # (the path starts before the door)
+    if through[k] < 0:
+        return 0.0  # it never crosses
+    t = through[k - 1] / (through[k - 1] - through[k]) if k else 0.0
+    return float(abs((rel[k - 1] + t * (rel[k] - rel[k - 1])) @ door.along))
 
 
 def _candidate(path: np.ndarray, before: np.ndarray) -> Candidate:
@@ -744,7 +758,10 @@ class DoorSearch:
 
     def walk(self, rng: np.random.Generator) -> tuple[tuple | None, str]:
         """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
-        candidate = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
+        room = 0.5 * self.door.width - self.widths.max()  # where the body fits through
+        candidate = candidate_path(
+            rng, self.door, self.goal, self.size, self.radius, self._blocked, room
+        )
         path = candidate.path
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, "turning more sharply than the walk can in dark blue"
