@@ -68,12 +68,19 @@ def leaned_points(
     """(N, 3) points (N, 3) turned about `pivot` (N, 3) toward `toward` (N or 1, 3): in the
     plane of the three, by `angle` (rad; no further than onto the line to `toward`) times
     `weight` (N,): where the shoulder goes as the trunk leans into a reach."""
-    turn = lean_rotation(points, pivot, toward, angle, weight)
-    return pivot + np.einsum("nij,nj->ni", turn, points - pivot)
+    axis, theta = lean_axis_angle(points, pivot, toward, angle, weight)
+    return pivot + turned_vectors(points - pivot, axis, theta)
 
 
-def lean_rotation(points, pivot, toward, angle, weight=1.0) -> np.ndarray:
-    """(N, 3, 3) the turns of `leaned_points` (about `pivot`)."""
+def turned_vectors(v: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """(N, 3) vectors (N, 3) turned by `theta` (N,) about unit axes (N, 3) (Rodrigues)."""
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    along = np.sum(axis * v, axis=-1, keepdims=True) * axis
+    return v * c + np.cross(axis, v) * s + along * (1 - c)
+
+
+def lean_axis_angle(points, pivot, toward, angle, weight=1.0):
+    """(axis (N, 3), angle (N,)) of the turns of `leaned_points`."""
     a = points - pivot
     b = np.broadcast_to(toward, a.shape) - pivot
     axis = np.cross(a, b)
@@ -83,7 +90,12 @@ def lean_rotation(points, pivot, toward, angle, weight=1.0) -> np.ndarray:
     )
     between = np.arccos(np.clip(cos, -1.0, 1.0))
     theta = np.minimum(between, angle) * np.broadcast_to(weight, between.shape)
-    k = axis / np.where(norm > 1e-12, norm, 1.0)
+    return axis / np.where(norm > 1e-12, norm, 1.0), theta
+
+
+def lean_rotation(points, pivot, toward, angle, weight=1.0) -> np.ndarray:
+    """(N, 3, 3) the turns of `leaned_points` (about `pivot`)."""
+    k, theta = lean_axis_angle(points, pivot, toward, angle, weight)
     cross = np.zeros(k.shape + (3,))
     cross[..., 0, 1], cross[..., 0, 2], cross[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
     cross -= np.swapaxes(cross, -1, -2)

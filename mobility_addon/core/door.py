@@ -24,10 +24,11 @@ from .arm import (
     ARM_ROLES,
     arm_chains,
     arm_length,
-    lean_rotation,
+    lean_axis_angle,
     lean_trunk,
     reach_weights,
     solve_arm,
+    turned_vectors,
 )
 from .body import body_capsules
 from .controller import Controller
@@ -906,11 +907,11 @@ class DoorSearch:
         pivots = {p: world_s[:, p, :3, 3] for p, _, _ in self._reaches(side)}
         for pivot, bones, angle in self._reaches(side):
             at = pivots[pivot]
-            turn = lean_rotation(shoulder, at, toward, angle)
+            axis, theta = lean_axis_angle(shoulder, at, toward, angle)
             for p in pivots:
                 if p != pivot and p in bones:  # (a pivot carried by this turn)
-                    pivots[p] = at + np.einsum("nij,nj->ni", turn, pivots[p] - at)
-            shoulder = at + np.einsum("nij,nj->ni", turn, shoulder - at)
+                    pivots[p] = at + turned_vectors(pivots[p] - at, axis, theta)
+            shoulder = at + turned_vectors(shoulder - at, axis, theta)
         return shoulder
 
     def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray) -> np.ndarray:
