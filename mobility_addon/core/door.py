@@ -561,7 +561,7 @@ PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter 
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
-STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+STRIDES = 2  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
 GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES tries the
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
