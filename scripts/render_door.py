@@ -1,9 +1,11 @@
 """Plan Open Door on a scene and render the result with Workbench: the body's capsules on a few
 frames of Blender's evaluated pose overlaid, each with the door at its swing of that frame,
-coloured from blue (first) to orange (last), seen from above and behind the walker.
+coloured from blue (first) to orange (last), seen from above and behind the walker; with
+`--push`, the push close up: frames from the hand's reach to after its release, each alone,
+from the side (top row) and from above (bottom row), tiled into one picture.
 
     python scripts/render_door.py [--blend sample_blends/door.blend] [--out door.png]
-        [--frames 7] [--seed 1]
+        [--frames 7] [--seed 1] [--push push.png]
 """
 
 from __future__ import annotations
@@ -107,6 +109,89 @@ def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
     return path
 
 
+def render_push(scene, obj, door, package, path: Path, tiles: int = 5) -> Path:
+    """`tiles` frames of the push (the grab, on the door, the release, after it), each alone
+    with the door at its swing, seen from the side and from above, tiled: top row the side,
+    bottom row above, left to right in time; each tile titled by its frame in the log."""
+    body = importlib.import_module(package.__name__ + ".core.body")
+    analysis = importlib.import_module(package.__name__ + ".blender.analysis")
+    controller = analysis.build_controller(obj).controller
+    capsules = body.body_capsules(
+        controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
+    )
+    names = list(controller.clip.skeleton.names)
+    info = obj.animation_data.action["mobility_door"]
+    grab, release = info["held"]
+    after = release + round(0.3 * controller.clip.fps)
+    picked = np.linspace(grab - round(0.1 * controller.clip.fps), after, tiles).round()
+    picked[np.argmin(np.abs(picked - release))] = release
+    for o in scene.objects:
+        o.hide_render = o.type != "LIGHT"
+    for name in ("Wall", "Door Render Floor"):  # the wall and the floor stay
+        if name in bpy.data.objects:
+            bpy.data.objects[name].hide_render = False
+    scene.frame_set(round(obj.animation_data.action.frame_range[0]))  # the door closed
+    through = Vector(door.matrix_world.col[1].xyz).normalized()  # across the wall
+    along = Vector(door.matrix_world.col[0].xyz).normalized()
+    hinge = door.matrix_world.translation
+    width = door.dimensions.x
+    centre = hinge + along * (0.5 * width) * (1 if door.bound_box[6][0] > 0 else -1)
+    rows = []
+    for view in ("side", "above"):
+        if "Wall" in bpy.data.objects:  # (seen along it from the side, the wall hides all)
+            bpy.data.objects["Wall"].hide_render = view == "side"
+        row = []
+        for k, f in enumerate(picked):
+            scene.frame_set(int(f))
+            mw = np.array(obj.matrix_world)
+            world = np.array([mw @ np.array(obj.pose.bones[n].matrix) for n in names])
+            colour = FIRST + (LAST - FIRST) * k / max(len(picked) - 1, 1)
+            figure = capsule_mesh("Push Body", capsules.segments(world), capsules.radii)
+            swung = bpy.data.objects.new("Push Door", door.data)
+            swung.matrix_world = door.matrix_world.copy()
+            swung.color = (0.55, 0.55, 0.6, 1.0)
+            figure.color = (*colour, 1.0)
+            for o in (figure, swung):
+                scene.collection.objects.link(o)
+            hips = Vector(world[names.index(controller.analysis.bone_map["hips"]), :3, 3])
+            target = (hips + centre) / 2 + Vector((0.0, 0.0, 0.2))
+            if view == "side":  # across the walk, from the free edge's side, the wall hidden
+                eye = target + along * 4.0 * (1 if door.bound_box[6][0] > 0 else -1)
+                eye += Vector((0.0, 0.0, 0.3))
+            else:
+                eye = target + Vector((0.0, 0.0, 4.0)) - through * 0.01
+            tile = path.with_name("%s_%s_%d.png" % (path.stem, view, k))
+            camera = studio_still(scene, "Push", eye, target, 50, (480, 480), tile)
+            for o in (figure, swung, camera):
+                bpy.data.objects.remove(o)
+            row.append(tile)
+            print("%s tile %d: frame %d" % (view, k, f))
+        rows.append(row)
+    return tile_images(rows, path)
+
+
+def tile_images(rows, path: Path) -> Path:
+    """One PNG of the PNGs in `rows` (lists of paths, top row first), the tiles removed."""
+    pixels = []
+    for row in rows:
+        images = [bpy.data.images.load(str(p)) for p in row]
+        arrays = []
+        for image in images:
+            w, h = image.size
+            arrays.append(np.array(image.pixels[:]).reshape(h, w, 4))
+            bpy.data.images.remove(image)
+        pixels.append(np.concatenate(arrays, axis=1))
+        for p in row:
+            p.unlink()
+    grid = np.concatenate(pixels[::-1], axis=0)  # (Blender's pixels start at the bottom)
+    h, w = grid.shape[:2]
+    out = bpy.data.images.new("Push Tiles", w, h)
+    out.pixels[:] = grid.ravel()
+    out.filepath_raw, out.file_format = str(path), "PNG"
+    out.save()
+    return path
+
+
 def studio_still(scene, name: str, eye, target, lens: float, size, path: Path):
     """A Workbench still (studio light, object colours, shadows, on white) from a new camera at
     `eye` looking at `target`, `size` (width, height) pixels, written to `path`; returns the
@@ -140,6 +225,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("door.png"))
     parser.add_argument("--frames", type=int, default=7)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--push", type=Path, help="also the push close up, to this PNG")
     args = parser.parse_args(argv)
     bpy.ops.wm.open_mainfile(filepath=str(args.blend))
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
@@ -147,9 +233,10 @@ def main(argv=None) -> int:
     with addon_package() as package:
         planner = importlib.import_module(package.__name__ + ".blender.door")
         print(planner.plan_door(obj, door_obj, handle, goal, seed=args.seed).describe())
-        print(
-            render_door(bpy.context.scene, obj, door_obj, package, args.frames, args.out.resolve())
-        )
+        scene = bpy.context.scene
+        print(render_door(scene, obj, door_obj, package, args.frames, args.out.resolve()))
+        if args.push is not None:
+            print(render_push(scene, obj, door_obj, package, args.push.resolve()))
     return 0
 
 
