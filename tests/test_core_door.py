@@ -173,7 +173,6 @@ def test_the_push_follows_through_until_the_door_is_open_enough_or_the_reach_end
             assert reach >= 0.95 * door.REACH * arm, "let go %.0f%% into its reach" % (
                 100 * reach / (door.REACH * arm)
             )
-            assert release > early.held[1]
         assert release >= early.held[1]
         swung = opening[release] - opening[grab]
         assert swung > 30 * DEG, "the door swings %.0f deg under the hand" % (swung / DEG)
@@ -197,8 +196,13 @@ def test_a_door_gathering_speed_wants_the_hand_earlier_and_opens_ahead_of_the_bo
         opening, before = sign * smooth.swing, sign * at_once.swing
         assert np.all(opening[: release + 1] >= before[: release + 1] - 1e-9)
         assert np.argmax(opening > 1e-9) < np.argmax(before > 1e-9)
-        need = d.opening_needed(body, radii, margin=0.02)
-        assert np.all(opening >= need - 0.02 / d.width - 1e-9)
+        # pushed, the leaf keeps PUSHED of the margin from the body; let go, its free swing
+        # the margin (but at its free edge, where it may fall behind by up to that)
+        grab, release = smooth.held
+        held = np.maximum.accumulate(d.opening_needed(body, radii, door.PUSHED * 0.02))
+        assert np.all(opening[grab : release + 1] >= held[grab : release + 1] - 1e-9)
+        need = np.maximum.accumulate(d.opening_needed(body, radii, margin=0.02))
+        assert np.all(opening[release:] >= need[release:] - 0.02 / d.width - 1e-9)
         shoulder, body, radii = walker(d, speed=1.4, across=0.45)
         late = door.hold_door(d, shoulder, 0.55, fps, body, radii, 0.02, gathering=door.GATHERING)
         assert late.problem == "reaching the closed door before the hand reaches its handle"

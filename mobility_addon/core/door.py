@@ -53,6 +53,7 @@ PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushe
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REACH, pushing harder
 BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a shoulder
+PUSHED = 1.0 / 3.0  # of MARGIN: the least the leaf keeps from the body while the hand pushes it
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -340,19 +341,28 @@ def hold_door(
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
     # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
-    need = np.zeros(n)
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
-    need[close] = door.opening_needed(centres[close], radii, margin)
-    need = np.minimum(np.maximum.accumulate(need), WIDEST)
     hold = max(round(HOLD * fps), 1)
-    # the least swing at most SHOVE fast that is as open as the body needs on every frame,
-    # from rest gathering speed at most `gathering`
-    shove = SHOVE / fps
-    if gathering is not None:
-        need = _gathered(need, gathering / fps**2, shove)
-    else:
-        need = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
-    moves = int(np.argmax(need > 1e-9)) if need.max() > 1e-9 else n  # the door must move
+
+    def needed(clear: float, gathering: float | None = None) -> np.ndarray:
+        """The least swing at most SHOVE fast that is as open as the body needs (clear by
+        `clear`) on every frame; with `gathering`, from rest gathering speed at most that."""
+        need = np.zeros(n)
+        need[close] = door.opening_needed(centres[close], radii, clear)
+        need = np.minimum(np.maximum.accumulate(need), WIDEST)
+        shove = SHOVE / fps
+        if gathering is not None:
+            return _gathered(need, gathering / fps**2, shove)
+        return np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
+
+    # the hand must come in time for a door started from rest (gathering speed at most
+    # `gathering`) to be as open as the body needs; pushed by the hand, the door need only
+    # keep ahead of the body (nearer it than the margin while the hand holds it there), and
+    # let go, its free swing clear of the body by the margin
+    need = needed(margin)
+    started = need if gathering is None else needed(margin, gathering)
+    pushed = needed(PUSHED * margin) if PUSHED < 1.0 else need
+    moves = int(np.argmax(started > 1e-9)) if started.max() > 1e-9 else n  # it must move
     contact = _Contact(door, shoulder, arm, size)
     # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
     # move (HOLD before, or as soon as it can reach it)
@@ -378,13 +388,13 @@ def hold_door(
     until = int(ends[0]) if len(ends) else n
     pace = np.zeros(n)
     pace[grab:until] = np.clip(hi[grab:until], 0.0, WIDEST)
-    pace = np.maximum.accumulate(np.maximum(pace, need * (tau >= grab)))
+    pace = np.maximum.accumulate(np.maximum(pace, pushed * (tau >= grab)))
     if until < n and until > grab + 1:  # on at the speed it had
         speed = pace[until - 1] - pace[until - 2]
         pace[until:] = np.maximum(pace[until:], pace[until - 1] + speed * (tau[until:] - until + 1))
     opened = np.minimum(pace, WIDEST)
     opened[: grab + 1] = 0.0  # closed until the hand has it
-    behind = np.flatnonzero((tau > grab) & (opened < need - 1e-9))
+    behind = np.flatnonzero((tau > grab) & (opened < pushed - 1e-9))
     # the hand on the handle, then the face, until it can reach neither
     leave, lost, along, across = contact.along(opened, grab, fps)
     last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
@@ -398,7 +408,7 @@ def hold_door(
     # the hand pushes on until the door is open enough for the body, or its reach ends (then
     # the door's free swing must be open enough after; the leaf may fall behind by up to its
     # margin from the body, at its free edge)
-    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width, latest)
+    let_go = _release(opened, pushed, grab + hold, last, fps, PUSHED * margin / door.width, latest)
     if let_go is None:
         return _failed(n, "the hand loses the door before it is open enough for the body")
     release, rate = let_go  # (a last shove where the free swing needs it)
@@ -566,7 +576,7 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
 SMOOTH_TRIES = 150
-PUSHING = 0.25  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
+PUSHING = 0.4  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
 PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
