@@ -344,24 +344,29 @@ def hold_door(
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
 
-    def needed(clear: float, gathering: float | None = None) -> np.ndarray:
-        """The least swing at most SHOVE fast that is as open as the body needs (clear by
-        `clear`) on every frame; with `gathering`, from rest gathering speed at most that."""
+    shove = SHOVE / fps
+
+    def needed(clear: float) -> np.ndarray:
+        """The most the body needs the door open by each frame (clear of it by `clear`)."""
         need = np.zeros(n)
         need[close] = door.opening_needed(centres[close], radii, clear)
-        need = np.minimum(np.maximum.accumulate(need), WIDEST)
-        shove = SHOVE / fps
-        if gathering is not None:
-            return _gathered(need, gathering / fps**2, shove)
+        return np.minimum(np.maximum.accumulate(need), WIDEST)
+
+    def swift(need: np.ndarray) -> np.ndarray:
+        """The least swing at most SHOVE fast that is as open as `need` on every frame."""
         return np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
 
     # the hand must come in time for a door started from rest (gathering speed at most
     # `gathering`) to be as open as the body needs; pushed by the hand, the door need only
-    # keep ahead of the body (nearer it than the margin while the hand holds it there), and
-    # let go, its free swing clear of the body by the margin
-    need = needed(margin)
-    started = need if gathering is None else needed(margin, gathering)
-    pushed = needed(PUSHED * margin) if PUSHED < 1.0 else need
+    # keep ahead of the body, nearer it (PUSHED of the margin) than the margin, the hand
+    # holding it there, and let go, its free swing as near
+    body_need = needed(margin)
+    started = (
+        swift(body_need)
+        if gathering is None
+        else _gathered(body_need, gathering / fps**2, shove)
+    )
+    pushed = swift(needed(PUSHED * margin))
     moves = int(np.argmax(started > 1e-9)) if started.max() > 1e-9 else n  # it must move
     contact = _Contact(door, shoulder, arm, size)
     # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
