@@ -213,14 +213,14 @@ def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
     opened = np.abs(swings - swings[0]).max()
     assert opened > 60 * DEG, "the door opens only %.0f deg" % np.degrees(opened)
-    if name == "sample":  # the hand pushes the door (once a token touch: 0.1 s, 4 to 6 deg)
+    if name in ("sample", "moved"):  # the hand pushes the door (once a token touch: 0.1 s)
         action = obj.animation_data.action
         grab, release = (f - round(action.frame_range[0]) for f in action["mobility_door"]["held"])
         fps = submodule(addon, "blender.analysis").build_controller(obj).controller.clip.fps
         held, pushed = (release - grab) / fps, abs(swings[release] - swings[grab])
         print("\nthe hand on the door %.2f s, the door swinging %.1f deg under it"
               % (held, np.degrees(pushed)))  # fmt: skip
-        assert held >= 0.35 and pushed >= 20 * DEG, "a token touch: %.2f s, %.1f deg" % (
+        assert held >= 0.4 and pushed >= 20 * DEG, "a token touch: %.2f s, %.1f deg" % (
             held,
             np.degrees(pushed),
         )
