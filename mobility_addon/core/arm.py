@@ -76,14 +76,20 @@ def turned_vectors(v: np.ndarray, axis: np.ndarray, theta: np.ndarray) -> np.nda
     """(N, 3) vectors (N, 3) turned by `theta` (N,) about unit axes (N, 3) (Rodrigues)."""
     c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
     along = np.sum(axis * v, axis=-1, keepdims=True) * axis
-    return v * c + np.cross(axis, v) * s + along * (1 - c)
+    return v * c + _cross(axis, v) * s + along * (1 - c)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 3) a x b of vectors (N, 3) (``np.cross`` costs several times more on few)."""
+    ax, ay, az, bx, by, bz = a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
 
 
 def lean_axis_angle(points, pivot, toward, angle, weight=1.0):
     """(axis (N, 3), angle (N,)) of the turns of `leaned_points`."""
     a = points - pivot
     b = np.broadcast_to(toward, a.shape) - pivot
-    axis = np.cross(a, b)
+    axis = _cross(a, b)
     norm = np.linalg.norm(axis, axis=-1, keepdims=True)
     cos = np.sum(a * b, axis=-1) / np.maximum(
         np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12

@@ -129,30 +129,38 @@ class Doorway:
         (N, P, 3) of `radii` (P,) by `margin` on each of N frames, 0 where the closed door does:
         a sphere the leaf would sweep through (within `width` of the hinge, on the swing's side
         or touching the closed leaf) must lie behind the leaf, on its hinge side."""
-        reach = radii + self.thickness + margin  # (P,)
+        return self.openings_needed(centres, radii, (margin,))[0]
+
+    def openings_needed(self, centres: np.ndarray, radii: np.ndarray, margins) -> np.ndarray:
+        """(M, N) ``opening_needed`` for each of `margins` (M,), the spheres found once."""
+        widest = radii + self.thickness + max(margins)  # (P,)
         x, y = centres[..., 0] - self.hinge[0], centres[..., 1] - self.hinge[1]
         # the spheres the leaf can reach (squared distances: most are far, no root for them)
         frames, spheres = np.nonzero(
-            (x * x + y * y < (self.width + reach) ** 2)
+            (x * x + y * y < (self.width + widest) ** 2)
             & (centres[..., 2] + radii > self.bottom)
             & (centres[..., 2] - radii < self.top)
         )
-        x, y, near = x[frames, spheres], y[frames, spheres], reach[spheres]
+        x, y = x[frames, spheres], y[frames, spheres]
         d = np.hypot(x, y)
         angle = np.arctan2(y, x) - np.arctan2(self.along[1], self.along[0])
         angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
-        # the angles either side of the sphere where the leaf (0..width from the hinge) touches
-        # it: tangent to the leaf's side, or, past its free edge, at that edge
-        tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
-        along_leaf = np.sqrt(np.maximum(d**2 - near**2, 0.0)) <= self.width
-        cos_edge = (d**2 + self.width**2 - near**2) / np.maximum(2 * d * self.width, 1e-12)
-        edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
-        half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
-        swept = (angle + half > 0) & (angle - half < WIDEST)
-        # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
-        opening = np.zeros(centres.shape[:2])
-        opening[frames[swept], spheres[swept]] = (angle + half)[swept]
-        return opening.max(axis=1)
+        out = np.zeros((len(margins), centres.shape[0]))
+        for k, margin in enumerate(margins):
+            near = (radii + self.thickness + margin)[spheres]
+            # the angles either side of the sphere where the leaf (0..width from the hinge)
+            # touches it: tangent to the leaf's side, or, past its free edge, at that edge
+            tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
+            along_leaf = d * d - near * near <= self.width**2
+            cos_edge = (d * d + self.width**2 - near * near) / np.maximum(2 * d * self.width, 1e-12)
+            edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
+            half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
+            swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
+            # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
+            opening = np.zeros(centres.shape[:2])
+            opening[frames[swept], spheres[swept]] = (angle + half)[swept]
+            out[k] = opening.max(axis=1)
+        return out
 
 
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
@@ -346,11 +354,11 @@ def hold_door(
 
     shove = SHOVE / fps
 
-    def needed(clear: float) -> np.ndarray:
-        """The most the body needs the door open by each frame (clear of it by `clear`)."""
-        need = np.zeros(n)
-        need[close] = door.opening_needed(centres[close], radii, clear)
-        return np.minimum(np.maximum.accumulate(need), WIDEST)
+    # the most the body needs the door open by each frame, clear of it by the margin and by
+    # PUSHED of it
+    needs = np.zeros((2, n))
+    needs[:, close] = door.openings_needed(centres[close], radii, (margin, PUSHED * margin))
+    needs = np.minimum(np.maximum.accumulate(needs, axis=1), WIDEST)
 
     def swift(need: np.ndarray) -> np.ndarray:
         """The least swing at most SHOVE fast that is as open as `need` on every frame."""
@@ -360,13 +368,10 @@ def hold_door(
     # `gathering`) to be as open as the body needs; pushed by the hand, the door need only
     # keep ahead of the body, nearer it (PUSHED of the margin) than the margin, the hand
     # holding it there, and let go, its free swing as near
-    body_need = needed(margin)
     started = (
-        swift(body_need)
-        if gathering is None
-        else _gathered(body_need, gathering / fps**2, shove)
+        swift(needs[0]) if gathering is None else _gathered(needs[0], gathering / fps**2, shove)
     )
-    pushed = swift(needed(PUSHED * margin))
+    pushed = swift(needs[1])
     moves = int(np.argmax(started > 1e-9)) if started.max() > 1e-9 else n  # it must move
     contact = _Contact(door, shoulder, arm, size)
     # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
