@@ -42,8 +42,7 @@ from .stream import heading_closure
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 WIDEST = np.radians(100.0)  # the most it swings to make way for the body (the door stop)
-GRAB = 0.9  # of the arm's length: the hand takes the handle this far from the shoulder and
-# pushes the door open at the walk's pace, keeping it about there (the elbow barely turns)
+GRAB = 0.9  # of the arm's length: the hand takes the handle this far from the (leaned) shoulder
 SHOVE = np.radians(200.0)  # per second: the fastest the hand pushes the door ahead of the body
 DAMPING = 3.0  # s: a released door's speed falls by a factor e every DAMPING (hinge friction)
 SLIDE = 3.0  # m/s: the fastest the palm slides along the leaf toward the hinge
@@ -53,7 +52,8 @@ PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushe
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
 PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REACH, pushing harder
 BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a shoulder
-PUSHED = 1.0 / 3.0  # of MARGIN: the least the leaf keeps from the body while the hand pushes it
+PUSHED = 1.0 / 3.0  # of the margin: the least the leaf keeps from the body pushed and let go
+# (the full margin times the grab)
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -328,20 +328,22 @@ def hold_door(
     latest: int | None = None,
     gathering: float | None = None,
 ) -> DoorHold:
-    """The door's swing and the hand pushing it open, for a walk whose shoulder is at (N, 3)
-    and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per frame.
-    The hand takes the closed handle HOLD before the body needs the door to move (or as soon as
-    it can reach it, if later) and pushes it open at the slowest of PUSHES that keeps the leaf
-    ahead of the body (`margin`); it keeps the handle while it is within reach, then the palm
+    """The door's swing and the hand pushing it open, for a walk whose (leaned) shoulder is at
+    (N, 3) and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per
+    frame. The hand takes the closed handle when it comes within GRAB of the shoulder, HOLD
+    before the body needs the door to move at the latest (or as soon as it can reach it, if
+    later), and the arm stretches to REACH over PRESS, pushing the door ahead as far as the
+    hand reaches and faster where the body needs it (at most SHOVE fast, the leaf PUSHED of
+    `margin` from the body); it keeps the handle while it is within reach, then the palm
     slides onto the leaf's face and along it toward the hinge as the door swings away, and it
     lets go when the door's free swing (``free_swing``: damped, it only slows) is open enough
     for the body on every frame after, or as late as the reach allows (and `latest` frame at the
     latest: the elbow's limit; where no release that late will do, as early as the door's free
     swing allows). `size`: the character's leg over 0.9 m.
-    `gathering` (rad/s^2): the hand must have the handle in time to start the door from rest
-    and speed it up no faster than this to as open as the body needs (at most SHOVE fast), and
-    the door opens at least that fast (a walk whose hand comes later fails); None: in time to
-    push it at once as fast as the body needs (up to SHOVE)."""
+    `gathering` (rad/s^2): the hand must have the handle in time for a door started from rest
+    and sped up no faster than this (to at most SHOVE) to be as open as the body needs (clear
+    by `margin`; a walk whose hand comes later fails); None: in time to push it at once as
+    fast as the body needs (up to SHOVE)."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
@@ -388,7 +390,7 @@ def hold_door(
         grab = int(np.argmax(reachable))
     if grab > moves or not reachable[grab : moves + 1].all():
         return _failed(n, "reaching the closed door before the hand reaches its handle")
-    # pushed at the walk's pace: the handle kept as far from the shoulder as at the grab, the
+    # pushed ahead: the handle as far from the shoulder as the arm stretches into the push, the
     # door as open as the body needs where that is more, then on at its speed
     keep = float(np.linalg.norm(door.handle - shoulder[grab]))
     press = smoothstep((tau - grab) / max(PRESS * fps, 1.0))  # the arm stretching into the push
