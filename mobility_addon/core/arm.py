@@ -63,7 +63,11 @@ def reach_weights(frames: int, hold: tuple[int, int], ease: int) -> np.ndarray:
 
 
 def leaned_points(
-    points: np.ndarray, pivot: np.ndarray, toward: np.ndarray, angle: float, weight=1.0
+    points: np.ndarray,
+    pivot: np.ndarray,
+    toward: np.ndarray,
+    angle: float,
+    weight: np.ndarray | float = 1.0,
 ) -> np.ndarray:
     """(N, 3) points (N, 3) turned about `pivot` (N, 3) toward `toward` (N or 1, 3): in the
     plane of the three, by `angle` (rad; no further than onto the line to `toward`) times
@@ -85,7 +89,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
 
 
-def lean_axis_angle(points, pivot, toward, angle, weight=1.0):
+def lean_axis_angle(points, pivot, toward, angle, weight: np.ndarray | float = 1.0):
     """(axis (N, 3), angle (N,)) of the turns of `leaned_points`."""
     a = points - pivot
     b = np.broadcast_to(toward, a.shape) - pivot
@@ -99,7 +103,7 @@ def lean_axis_angle(points, pivot, toward, angle, weight=1.0):
     return axis / np.where(norm > 1e-12, norm, 1.0), theta
 
 
-def lean_rotation(points, pivot, toward, angle, weight=1.0) -> np.ndarray:
+def lean_rotation(points, pivot, toward, angle, weight: np.ndarray | float = 1.0) -> np.ndarray:
     """(N, 3, 3) the turns of `leaned_points` (about `pivot`)."""
     k, theta = lean_axis_angle(points, pivot, toward, angle, weight)
     cross = np.zeros(k.shape + (3,))

@@ -110,9 +110,9 @@ class Doorway:
             along=back @ self.along,
         )
 
-    def reachable_openings(self, shoulder: np.ndarray, reach: float):
+    def reachable_openings(self, shoulder: np.ndarray, reach: np.ndarray | float):
         """(lo, hi) (N,) the openings (radians away from the walker) that put the handle within
-        `reach` of shoulders (N, 3); lo > hi where none does."""
+        `reach` (m, or (N,) per frame) of shoulders (N, 3); lo > hi where none does."""
         rel = self.handle[:2] - self.hinge
         radius = np.hypot(*rel)
         across = reach**2 - (self.handle[2] - shoulder[:, 2]) ** 2  # horizontal reach squared
