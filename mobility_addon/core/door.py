@@ -20,7 +20,16 @@ from typing import Protocol
 
 import numpy as np
 
-from .arm import ARM_ROLES, arm_chains, arm_length, reach_weights, solve_arm
+from .arm import (
+    ARM_ROLES,
+    arm_chains,
+    arm_length,
+    lean_axis_angle,
+    lean_trunk,
+    reach_weights,
+    solve_arm,
+    turned_vectors,
+)
 from .body import body_capsules
 from .controller import Controller
 from .errors import MobilityError
@@ -33,8 +42,7 @@ from .stream import heading_closure
 
 REACH = 0.95  # of the arm's length: the most the grip is asked to reach from the shoulder
 WIDEST = np.radians(100.0)  # the most it swings to make way for the body (the door stop)
-GRAB = 0.8  # of the arm's length: the hand takes the handle this far from the shoulder and
-# pushes the door open at the walk's pace, keeping it about there (the elbow barely turns)
+GRAB = 0.9  # of the arm's length: the hand takes the handle this far from the (leaned) shoulder
 SHOVE = np.radians(200.0)  # per second: the fastest the hand pushes the door ahead of the body
 DAMPING = 3.0  # s: a released door's speed falls by a factor e every DAMPING (hinge friction)
 SLIDE = 3.0  # m/s: the fastest the palm slides along the leaf toward the hinge
@@ -42,6 +50,10 @@ NEAREST = 0.25  # of the door's width: the palm pushes the leaf no nearer the hi
 ONTO_FACE = 0.15  # s: the palm moves from the handle onto the leaf's face over this
 PALM = 0.01  # m (for a 0.9 m leg) the palm's centre keeps off the face it pushes
 MARGIN = 0.03  # m (for a 0.9 m leg) the door's leaf keeps from the body's capsules
+PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REACH, pushing harder
+BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a shoulder
+PUSHED = 1.0 / 3.0  # of the margin: the least the leaf keeps from the body pushed and let go
+# (the full margin times the grab)
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -98,9 +110,9 @@ class Doorway:
             along=back @ self.along,
         )
 
-    def reachable_openings(self, shoulder: np.ndarray, reach: float):
+    def reachable_openings(self, shoulder: np.ndarray, reach: np.ndarray | float):
         """(lo, hi) (N,) the openings (radians away from the walker) that put the handle within
-        `reach` of shoulders (N, 3); lo > hi where none does."""
+        `reach` (m, or (N,) per frame) of shoulders (N, 3); lo > hi where none does."""
         rel = self.handle[:2] - self.hinge
         radius = np.hypot(*rel)
         across = reach**2 - (self.handle[2] - shoulder[:, 2]) ** 2  # horizontal reach squared
@@ -117,26 +129,38 @@ class Doorway:
         (N, P, 3) of `radii` (P,) by `margin` on each of N frames, 0 where the closed door does:
         a sphere the leaf would sweep through (within `width` of the hinge, on the swing's side
         or touching the closed leaf) must lie behind the leaf, on its hinge side."""
-        near = np.broadcast_to(radii + self.thickness + margin, centres.shape[:-1])
-        rel = centres[..., :2] - self.hinge
-        d = np.hypot(rel[..., 0], rel[..., 1])
-        level = (centres[..., 2] + radii > self.bottom) & (centres[..., 2] - radii < self.top)
-        frames, spheres = np.nonzero(level & (d - near < self.width))  # the leaf can reach
-        rel, d, near = rel[frames, spheres], d[frames, spheres], near[frames, spheres]
-        angle = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(self.along[1], self.along[0])
+        return self.openings_needed(centres, radii, (margin,))[0]
+
+    def openings_needed(self, centres: np.ndarray, radii: np.ndarray, margins) -> np.ndarray:
+        """(M, N) ``opening_needed`` for each of `margins` (M,), the spheres found once."""
+        widest = radii + self.thickness + max(margins)  # (P,)
+        x, y = centres[..., 0] - self.hinge[0], centres[..., 1] - self.hinge[1]
+        # the spheres the leaf can reach (squared distances: most are far, no root for them)
+        frames, spheres = np.nonzero(
+            (x * x + y * y < (self.width + widest) ** 2)
+            & (centres[..., 2] + radii > self.bottom)
+            & (centres[..., 2] - radii < self.top)
+        )
+        x, y = x[frames, spheres], y[frames, spheres]
+        d = np.hypot(x, y)
+        angle = np.arctan2(y, x) - np.arctan2(self.along[1], self.along[0])
         angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
-        # the angles either side of the sphere where the leaf (0..width from the hinge) touches
-        # it: tangent to the leaf's side, or, past its free edge, at that edge
-        tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
-        along_leaf = np.sqrt(np.maximum(d**2 - near**2, 0.0)) <= self.width
-        cos_edge = (d**2 + self.width**2 - near**2) / np.maximum(2 * d * self.width, 1e-12)
-        edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
-        half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
-        swept = (angle + half > 0) & (angle - half < WIDEST)
-        # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
-        opening = np.zeros(centres.shape[:2])
-        opening[frames[swept], spheres[swept]] = (angle + half)[swept]
-        return opening.max(axis=1)
+        out = np.zeros((len(margins), centres.shape[0]))
+        for k, margin in enumerate(margins):
+            near = (radii + self.thickness + margin)[spheres]
+            # the angles either side of the sphere where the leaf (0..width from the hinge)
+            # touches it: tangent to the leaf's side, or, past its free edge, at that edge
+            tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
+            along_leaf = d * d - near * near <= self.width**2
+            cos_edge = (d * d + self.width**2 - near * near) / np.maximum(2 * d * self.width, 1e-12)
+            edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
+            half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
+            swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
+            # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
+            opening = np.zeros(centres.shape[:2])
+            opening[frames[swept], spheres[swept]] = (angle + half)[swept]
+            out[k] = opening.max(axis=1)
+        return out
 
 
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
@@ -195,10 +219,13 @@ def candidate_path(
     size: float,
     radius: float = np.inf,
     blocked=None,
+    room: float = np.inf,
 ) -> Candidate:
     """A random smooth path (Q, 2) from the start (facing +y) to a point before the door toward
     the handle's side (up to in front of the wall beside it, to reach the handle from there),
-    leaving it about square to the doorway, on to the goal, and that point's index. Where
+    leaving it about square to the doorway, on to the goal, and that point's index; a path
+    that crosses the doorway's line farther than `room` (m) from its centre (where the body
+    would not fit through) is drawn again. Where
     `blocked(path)` names a point (2,) the path passes a mesh too near, away from the doorway,
     the path detours to a random side of it on its way to the door or after it. A shape
     sharper than `radius` (the walk's sharpest dark-blue turn) is drawn again, DRAWS times at
@@ -212,7 +239,7 @@ def candidate_path(
         points = [np.zeros(2), before, goal]
         directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
         path = _smooth(points, directions, weights, size)
-        if sharpest_turn(path) > 1.0 / radius:
+        if sharpest_turn(path) > 1.0 / radius or _crossing(path, door) > room:
             continue
         at = None if blocked is None else blocked(path)
         if at is None or abs((at - door.centre) @ door.through) < CLEAR * size:
@@ -231,6 +258,17 @@ def candidate_path(
             return _candidate(path, before)
     # the last one drawn (DRAWS >= 1, so the loop has run)
     return _candidate(path, before)  # pyright: ignore[reportPossiblyUnboundVariable]
+
+
+def _crossing(path: np.ndarray, door: Doorway) -> float:
+    """How far (m) from the doorway's centre a path (Q, 2) first crosses its line."""
+    rel = path - door.centre
+    through = rel @ door.through
+    k = int(np.argmax(through >= 0))  # (the path starts before the door)
+    if through[k] < 0:
+        return 0.0  # it never crosses
+    t = through[k - 1] / (through[k - 1] - through[k]) if k else 0.0
+    return float(abs((rel[k - 1] + t * (rel[k] - rel[k - 1])) @ door.along))
 
 
 def _candidate(path: np.ndarray, before: np.ndarray) -> Candidate:
@@ -290,36 +328,53 @@ def hold_door(
     latest: int | None = None,
     gathering: float | None = None,
 ) -> DoorHold:
-    """The door's swing and the hand pushing it open, for a walk whose shoulder is at (N, 3)
-    and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per frame.
-    The hand takes the closed handle HOLD before the body needs the door to move (or as soon as
-    it can reach it, if later) and pushes it open at the slowest of PUSHES that keeps the leaf
-    ahead of the body (`margin`); it keeps the handle while it is within reach, then the palm
+    """The door's swing and the hand pushing it open, for a walk whose (leaned) shoulder is at
+    (N, 3) and whose body spheres (the pushing arm left out) are at (N, P, 3) of `radii` per
+    frame. The hand takes the closed handle when it comes within GRAB of the shoulder, HOLD
+    before the body needs the door to move at the latest (or as soon as it can reach it, if
+    later), and the arm stretches to REACH over PRESS, pushing the door ahead as far as the
+    hand reaches and faster where the body needs it (at most SHOVE fast, the leaf PUSHED of
+    `margin` from the body); it keeps the handle while it is within reach, then the palm
     slides onto the leaf's face and along it toward the hinge as the door swings away, and it
     lets go when the door's free swing (``free_swing``: damped, it only slows) is open enough
     for the body on every frame after, or as late as the reach allows (and `latest` frame at the
     latest: the elbow's limit; where no release that late will do, as early as the door's free
     swing allows). `size`: the character's leg over 0.9 m.
-    `gathering` (rad/s^2): the hand must have the handle in time to start the door from rest
-    and speed it up no faster than this to as open as the body needs (at most SHOVE fast), and
-    the door opens at least that fast (a walk whose hand comes later fails); None: in time to
-    push it at once as fast as the body needs (up to SHOVE)."""
+    `gathering` (rad/s^2): the hand must have the handle in time for a door started from rest
+    and sped up no faster than this (to at most SHOVE) to be as open as the body needs (clear
+    by `margin`; a walk whose hand comes later fails); None: in time to push it at once as
+    fast as the body needs (up to SHOVE)."""
     n = len(shoulder)
     tau = np.arange(n, dtype=float)
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
         return _failed(n, "the handle stays out of the hand's reach")
-    need = np.minimum(np.maximum.accumulate(door.opening_needed(centres, radii, margin)), WIDEST)
+    # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
+    close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
-    # the least swing at most SHOVE fast that is as open as the body needs on every frame,
-    # from rest gathering speed at most `gathering`
+
     shove = SHOVE / fps
-    if gathering is not None:
-        need = _gathered(need, gathering / fps**2, shove)
-    else:
-        need = np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
-    moves = int(np.argmax(need > 1e-9)) if need.max() > 1e-9 else n  # the door must move
+
+    # the most the body needs the door open by each frame, clear of it by the margin and by
+    # PUSHED of it
+    needs = np.zeros((2, n))
+    needs[:, close] = door.openings_needed(centres[close], radii, (margin, PUSHED * margin))
+    needs = np.minimum(np.maximum.accumulate(needs, axis=1), WIDEST)
+
+    def swift(need: np.ndarray) -> np.ndarray:
+        """The least swing at most SHOVE fast that is as open as `need` on every frame."""
+        return np.maximum.accumulate((need - shove * tau)[::-1])[::-1] + shove * tau
+
+    # the hand must come in time for a door started from rest (gathering speed at most
+    # `gathering`) to be as open as the body needs; pushed by the hand, the door need only
+    # keep ahead of the body, nearer it (PUSHED of the margin) than the margin, the hand
+    # holding it there, and let go, its free swing as near
+    started = (
+        swift(needs[0]) if gathering is None else _gathered(needs[0], gathering / fps**2, shove)
+    )
+    pushed = swift(needs[1])
+    moves = int(np.argmax(started > 1e-9)) if started.max() > 1e-9 else n  # it must move
     contact = _Contact(door, shoulder, arm, size)
     # the hand takes the handle when it comes within GRAB of the shoulder, before the door must
     # move (HOLD before, or as soon as it can reach it)
@@ -335,22 +390,23 @@ def hold_door(
         grab = int(np.argmax(reachable))
     if grab > moves or not reachable[grab : moves + 1].all():
         return _failed(n, "reaching the closed door before the hand reaches its handle")
-    # pushed at the walk's pace: the handle kept as far from the shoulder as at the grab, the
+    # pushed ahead: the handle as far from the shoulder as the arm stretches into the push, the
     # door as open as the body needs where that is more, then on at its speed
     keep = float(np.linalg.norm(door.handle - shoulder[grab]))
-    lo, hi = door.reachable_openings(shoulder, keep)
+    press = smoothstep((tau - grab) / max(PRESS * fps, 1.0))  # the arm stretching into the push
+    lo, hi = door.reachable_openings(shoulder, keep + (REACH * arm - keep) * press)
     kept = (tau >= grab) & (lo <= hi)
     ends = np.flatnonzero((tau >= grab) & ~kept)
     until = int(ends[0]) if len(ends) else n
     pace = np.zeros(n)
     pace[grab:until] = np.clip(hi[grab:until], 0.0, WIDEST)
-    pace = np.maximum.accumulate(np.maximum(pace, need * (tau >= grab)))
+    pace = np.maximum.accumulate(np.maximum(pace, pushed * (tau >= grab)))
     if until < n and until > grab + 1:  # on at the speed it had
         speed = pace[until - 1] - pace[until - 2]
         pace[until:] = np.maximum(pace[until:], pace[until - 1] + speed * (tau[until:] - until + 1))
     opened = np.minimum(pace, WIDEST)
     opened[: grab + 1] = 0.0  # closed until the hand has it
-    behind = np.flatnonzero((tau > grab) & (opened < need - 1e-9))
+    behind = np.flatnonzero((tau > grab) & (opened < pushed - 1e-9))
     # the hand on the handle, then the face, until it can reach neither
     leave, lost, along, across = contact.along(opened, grab, fps)
     last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
@@ -364,7 +420,7 @@ def hold_door(
     # the hand pushes on until the door is open enough for the body, or its reach ends (then
     # the door's free swing must be open enough after; the leaf may fall behind by up to its
     # margin from the body, at its free edge)
-    let_go = _release(opened, need, grab + hold, last, fps, margin / door.width, latest)
+    let_go = _release(opened, pushed, grab + hold, last, fps, PUSHED * margin / door.width, latest)
     if let_go is None:
         return _failed(n, "the hand loses the door before it is open enough for the body")
     release, rate = let_go  # (a last shove where the free swing needs it)
@@ -527,11 +583,15 @@ PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter 
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
-STRIDES = 4  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+STRIDES = 2  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
 GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES tries the
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
 SMOOTH_TRIES = 150
+PUSHING = 0.4  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
+PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
+LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
+PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
 
 
@@ -622,6 +682,21 @@ class DoorSearch:
             side: np.isin(self.capsules.names, [r + "_" + side for r in ARM_ROLES])
             for side in self.arms
         }
+
+        # what turns the shoulder toward the door: the trunk (the spine bone and all it
+        # carries) and the pushing arm's clavicle (the upper arm's parent, unless that is the
+        # spine's)
+        def carried(bone: int) -> tuple[int, ...]:
+            return (bone, *(b for b in range(len(sk.names)) if sk.is_ancestor(bone, b)))
+
+        spine = analysis.bone_map.get("spine", "")
+        self.trunk = (sk.index(spine), carried(sk.index(spine)), LEAN) if spine else (-1, (), 0.0)
+        self.clavicles = {}
+        for side, chain in self.arms.items():
+            clavicle = int(sk.parents[chain.upper])
+            owned = clavicle >= 0 and clavicle != self.trunk[0] and spine != ""
+            owned = owned and sk.is_ancestor(self.trunk[0], clavicle)
+            self.clavicles[side] = (clavicle, carried(clavicle) if owned else (), PROTRACT)
         self.obstacles = obstacles
         self.steps = step_set(controller)
         if not len(self.steps.params):
@@ -653,6 +728,11 @@ class DoorSearch:
         self.walked = 0  # paths followed so far
         # rad/s^2: the pushed door gathers speed at most this fast (None: as the body needs)
         self.gathering: float | None = GATHERING
+        # s: the least the hand must be on the door walking on from the arrival (the search's
+        # first PUSHING_TRIES want a push that lasts), and the hand that was
+        self.pushing = 0.0
+        self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
+        self.side = next(iter(self.arms))
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
             None,
@@ -701,7 +781,10 @@ class DoorSearch:
 
     def walk(self, rng: np.random.Generator) -> tuple[tuple | None, str]:
         """(schedule, '') of a random path the walk follows to the goal, or (None, cause)."""
-        candidate = candidate_path(rng, self.door, self.goal, self.size, self.radius, self._blocked)
+        room = 0.5 * self.door.width - self.widths.max()  # where the body fits through
+        candidate = candidate_path(
+            rng, self.door, self.goal, self.size, self.radius, self._blocked, room
+        )
         path = candidate.path
         if sharpest_turn(path) > 1.0 / self.radius:
             return None, "turning more sharply than the walk can in dark blue"
@@ -737,6 +820,8 @@ class DoorSearch:
             cycles = approach.schedule + onward.schedule
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
+            if not self.off_full_steps:  # (walking it again checked costs several walks)
+                return None, "leaving the walk's full dark-blue steps"
         miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
         if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"
@@ -749,8 +834,12 @@ class DoorSearch:
         door = self.door.seen_from(candidate.placement(self.travel))
         first = ""
         for side in self.arms:
-            problem = self._hold(door, side, *self.straight[k]).problem
+            hold = self._hold(door, side, *self.straight[k])
+            problem = hold.problem
+            if not problem and hold.held[1] - hold.held[0] < self.pushing * self.fps:
+                problem = "the hand on the door for less than %.2f s" % self.pushing
             if not problem:
+                self.side = side
                 return ""
             first = first or problem
         return "on arrival, " + first
@@ -772,6 +861,7 @@ class DoorSearch:
         `gathering` the search is at)."""
         others = ~self.arm_capsules[side][owner]
         shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        shoulder = self._reaching_shoulder(world_s, side, door.handle)
         arm, margin = self.arm_lengths[side], MARGIN * self.size
         return hold_door(
             door,
@@ -825,6 +915,34 @@ class DoorSearch:
             return "out of the handle's reach"
         return ""
 
+    def _reaches(self, side: str) -> list[tuple[int, tuple[int, ...], float]]:
+        """(pivot bone, the bones it turns, the most it turns) of the joints that bring the
+        `side` shoulder toward the door before the arm reaches: the trunk leaning about the
+        spine, then the clavicle turning forward."""
+        return [r for r in (self.trunk, self.clavicles[side]) if r[1]]
+
+    def _reaching_shoulder(self, world_s: np.ndarray, side: str, toward) -> np.ndarray:
+        """(N, 3) the `side` shoulder of bones (N, B, 4, 4) with the trunk and the clavicle
+        turned toward `toward` (3,) as far as they go (``_reaching`` at full weight)."""
+        upper = self.arms[side].upper
+        shoulder = world_s[:, upper, :3, 3]
+        pivots = {p: world_s[:, p, :3, 3] for p, _, _ in self._reaches(side)}
+        for pivot, bones, angle in self._reaches(side):
+            at = pivots[pivot]
+            axis, theta = lean_axis_angle(shoulder, at, toward, angle)
+            for p in pivots:
+                if p != pivot and p in bones:  # (a pivot carried by this turn)
+                    pivots[p] = at + turned_vectors(pivots[p] - at, axis, theta)
+            shoulder = at + turned_vectors(shoulder - at, axis, theta)
+        return shoulder
+
+    def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray) -> np.ndarray:
+        """Bones (N, B, 4, 4) with the trunk and the pushing arm's clavicle turned toward the
+        handle, `weight` (N,) of the way: the shoulder that reaches."""
+        for pivot, bones, angle in self._reaches(arm.side):
+            world_s = lean_trunk(world_s, bones, pivot, arm.upper, self.door.handle, angle, weight)
+        return world_s
+
     def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
         """((weight, solved arm, fastest elbow rad/s), -1) of the arm on `hold`'s targets, eased
         in and out over EASE, or twice as long where the elbow would turn faster than ELBOW
@@ -833,7 +951,9 @@ class DoorSearch:
         fast = -1
         for ease in (EASE, 2 * EASE):
             weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
-            solved = solve_arm(arm, world_s, hold.target, weight, self.grip)
+            solved = solve_arm(
+                arm, self._reaching(world_s, arm, weight), hold.target, weight, self.grip
+            )
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
             rates = np.where(pushing, elbow_rates(arm, solved.world, self.fps), 0.0)
             if rates.max() <= ELBOW * self.elbow:
@@ -848,7 +968,8 @@ class DoorSearch:
         world_s = self.to_start @ world
         spheres = self.capsules.spheres(world_s)
         causes = []
-        for side, arm in self.arms.items():
+        sides = sorted(self.arms.items(), key=lambda item: item[0] != self.side)
+        for side, arm in sides:  # the hand the arrival's screen found first
             hold, smooth = self._hold(self.door, side, world_s, *spheres), True
             if hold.problem and self.gathering is not None:  # walked: a push at once will do
                 hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
@@ -920,6 +1041,8 @@ def search_door(
         # the hand in time to push the door open from rest smoothly, else (after
         # SMOOTH_TRIES) in time to push it as fast as the body needs
         search.gathering = GATHERING if attempt <= SMOOTH_TRIES else None
+        search.pushing = PUSHING if attempt <= PUSHING_TRIES else 0.0
+        search.off_full_steps = attempt > PUSHING_TRIES
         schedule, cause = search.walk(rng)
         if schedule is None:
             rejections[cause] += 1
