@@ -52,6 +52,7 @@ LOCK = ".batch.lock"  # held by the batch writing to OUT (out_lock)
 FINISHED = ("ok", "refused")  # records a rerun keeps; "failed" is tried again
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 TAG = "@mobility "  # marks the worker's answers on its channel
+KERNEL_CACHE = "mobility_controllers/numba_cache"  # under Blender's user data files
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 from mobility_addon.core.version import addon_version  # noqa: E402
@@ -398,10 +399,11 @@ class Stages:
                     times[key] = times.get(key, 0.0) + dt
 
 
-def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None:
+def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict, threads: int = 0) -> None:
     """Everything a clip's folder holds; fills `record` as it goes. Every controller the clip
     holds gets its maps in a subfolder named by its kind, the clip's own choice first (the one
-    analysis.json describes and clip.blend holds)."""
+    analysis.json describes and clip.blend holds); `threads` per map (0: the quality model's
+    default)."""
     import bpy
 
     from mobility_addon.blender import analysis
@@ -426,7 +428,7 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
         skeleton=skeleton_of(obj),
         controllers=[],
     )
-    record["controllers"].append(controller_maps(obj, result, settings, folder, stage))
+    record["controllers"].append(controller_maps(obj, result, settings, folder, stage, threads))
     if settings["save_blends"]:
         with stage("writing", "maps"):
             bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
@@ -435,11 +437,15 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict) -> None
             obj.mobility.controller = other.kind
             with stage("analysis", "maps"):
                 found = analysis.analyze_object(obj)
-            record["controllers"].append(controller_maps(obj, found, settings, folder, stage))
+            record["controllers"].append(
+                controller_maps(obj, found, settings, folder, stage, threads)
+            )
     record["status"] = "ok"
 
 
-def controller_maps(obj, result, settings: dict, folder: Path, stage: Stages) -> dict:
+def controller_maps(
+    obj, result, settings: dict, folder: Path, stage: Stages, threads: int = 0
+) -> dict:
     """The maps of the controller the armature's analysis `result` built, in a subfolder;
     placed in the scene only when the clip's .blend is saved."""
     import bpy
@@ -447,6 +453,7 @@ def controller_maps(obj, result, settings: dict, folder: Path, stage: Stages) ->
     from mobility_addon.blender import analysis, coverage
     from mobility_addon.core import library
     from mobility_addon.core.grid import MapRequest
+    from mobility_addon.core.quality import QualitySettings
 
     c = result.cycle
     sub = c.kind.lower()
@@ -458,9 +465,10 @@ def controller_maps(obj, result, settings: dict, folder: Path, stage: Stages) ->
     }
     with stage("controller", "maps"):
         controller = analysis.build_controller(obj).controller
+    request = MapRequest(cell=settings["cell"], settings=QualitySettings(workers=threads))
     for kind in settings["maps"]:
         with stage("map_" + kind, "maps"):
-            cmap = coverage.compute_map(controller, kind.upper(), MapRequest(cell=settings["cell"]))
+            cmap = coverage.compute_map(controller, kind.upper(), request)
             valid = library.valid_parameters(cmap)
         with stage("writing", "maps"):
             paths = coverage.save_map(controller, cmap, folder / sub)
@@ -489,7 +497,7 @@ def dark_blue_share(cmap) -> float:
     return float(valid / covered) if covered else 0.0
 
 
-def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
+def run_clip(clip: dict, manifest: dict, out: Path, threads: int = 0) -> dict:
     """Analyse one clip into a temporary folder, record the outcome, publish the folder."""
     from mobility_addon.core.errors import MobilityError
 
@@ -500,7 +508,7 @@ def run_clip(clip: dict, manifest: dict, out: Path) -> dict:
     staging.mkdir(parents=True)
     start, cpu = time.perf_counter(), time.process_time()
     try:
-        analyse_clip(clip, manifest["settings"], staging, record)
+        analyse_clip(clip, manifest["settings"], staging, record, threads)
     except MobilityError as exc:
         record.update(status="refused", message=one_line(exc))
     except ClipImportError as exc:
@@ -520,6 +528,23 @@ def one_line(exc: Exception) -> str:
     return text[len("Error: ") :] if text.startswith("Error: ") else text or type(exc).__name__
 
 
+def start_kernels() -> None:
+    """The compiled kernels (``core.kernels``) when numba is importable, ready before the first
+    map: compiled once per machine into a per-user cache (about 25 CPU-s), which later workers
+    load in a fraction of a second; the first worker compiles, the others wait for its lock.
+    (The add-on's own background compile would run every worker's first maps on the slower
+    numpy route and, from a source tree, compile again in every worker.)"""
+    import bpy
+
+    from mobility_addon.core import kernels
+
+    if not kernels.available():
+        return
+    cache = Path(bpy.utils.user_resource("DATAFILES", path=KERNEL_CACHE, create=True))
+    with held(cache / ".compile.lock"):
+        kernels.start(str(cache), background=False)
+
+
 def worker_main() -> int:
     """Answer clips from stdin until it closes; Blender's own output goes to stderr."""
     channel = os.fdopen(os.dup(1), "w", buffering=1)
@@ -527,15 +552,17 @@ def worker_main() -> int:
     import bpy
 
     import mobility_addon
+    from mobility_addon.core import kernels
 
     bpy.ops.wm.read_factory_settings(use_empty=True)  # no user add-ons beside this repo's
     enable_importers()
+    start_kernels()  # before register: its background compile is then not needed
     mobility_addon.register()
-    channel.write(TAG + json.dumps({"ready": True}) + "\n")
+    channel.write(TAG + json.dumps({"ready": True, "route": kernels.status()}) + "\n")
     try:
         for line in sys.stdin:
             job = json.loads(line)
-            record = run_clip(job["clip"], job["manifest"], Path(job["out"]))
+            record = run_clip(job["clip"], job["manifest"], Path(job["out"]), job["threads"])
             channel.write(TAG + json.dumps({"record": record}) + "\n")
     finally:
         mobility_addon.unregister()
@@ -639,8 +666,9 @@ def log_finished_elsewhere(out: Path, done: list[dict]) -> None:
 
 def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=print) -> dict:
     """Run the manifest's clips (1-based `indices`, default all) that are not done, with `jobs`
-    workers (0: one per core). Returns {"records": [...], "startup_s": [...]}, start-up = from
-    starting a worker process to its first readiness for a clip."""
+    workers (0: one per core). Returns {"records": [...], "startup_s": [...], "routes": [...]},
+    start-up = from starting a worker process to its first readiness for a clip, route = how
+    its maps are computed (``kernels.status``)."""
     if jobs < 0:
         raise ValueError("--jobs must be 0 (one per core) or more worker processes (got %d)" % jobs)
     manifest = read_manifest(out)
@@ -654,8 +682,11 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
         echo("%d of %d clips already done" % (skipped, total))
         log_finished_elsewhere(out, done)
     jobs = min(jobs or os.cpu_count() or 1, len(todo))
+    # the workers are the parallelism: a map's threads share out the cores left (two workers
+    # of two threads each on two cores cost about 10 % more CPU a map)
+    threads = max(1, (os.cpu_count() or 1) // max(jobs, 1))
     selector = selectors.DefaultSelector()
-    records, startups, count, start = [], [], skipped, time.perf_counter()
+    records, startups, routes, count, start = [], [], [], skipped, time.perf_counter()
     launched = 0
 
     def launch():
@@ -683,6 +714,7 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
                     if "ready" in answer:
                         worker.ready = True
                         startups.append(time.perf_counter() - worker.launched)
+                        routes.append(answer["route"])
                     else:
                         finish(answer["record"])
                         worker.clip = None
@@ -697,7 +729,8 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
                         launch()
                 elif worker.ready and worker.clip is None:
                     if todo:
-                        worker.send({"clip": todo.popleft(), "manifest": manifest, "out": str(out)})
+                        job = {"clip": todo.popleft(), "manifest": manifest, "out": str(out)}
+                        worker.send(dict(job, threads=threads))
                     else:
                         selector.unregister(worker.proc.stdout)
                         worker.stop()
@@ -705,7 +738,7 @@ def run_clips(out: Path, indices: list[int] | None = None, jobs: int = 0, echo=p
         for key in list(selector.get_map().values()):
             key.data.proc.kill()
             key.data.proc.wait()
-    return {"records": records, "startup_s": startups}
+    return {"records": records, "startup_s": startups, "routes": routes}
 
 
 # --- merge -----------------------------------------------------------------------------------
@@ -811,22 +844,43 @@ def parse_indices(text: str) -> list[int]:
     return found
 
 
+def lock_first_byte(f, wait: bool = False) -> None:
+    """Lock the open file `f` for this process (released when it is closed, or the process
+    ends); OSError when another holds it, or with `wait` once the other lets it go."""
+    f.seek(0)  # Windows locks bytes from the position: every holder locks the first one
+    if os.name != "nt":
+        import fcntl
+
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        return
+    import msvcrt
+
+    while True:
+        try:
+            msvcrt.locking(f.fileno(), msvcrt.LK_NBLCK, 1)
+            return
+        except OSError:
+            if not wait:
+                raise
+            time.sleep(0.2)
+
+
+@contextlib.contextmanager
+def held(path: Path):
+    """The lock file `path` held for the duration, waiting for whoever holds it."""
+    with path.open("a+", encoding="utf-8") as f:
+        lock_first_byte(f, wait=True)
+        yield
+
+
 @contextlib.contextmanager
 def out_lock(out: Path):
     """OUT held by this batch for the duration: a second batch on the same folder is refused
     with the first's pid (the lock goes with the process, however it ends)."""
     out.mkdir(parents=True, exist_ok=True)
     f = (out / LOCK).open("a+", encoding="utf-8")
-    f.seek(0)  # Windows locks bytes from the position: every batch locks the first one
     try:
-        if os.name == "nt":
-            import msvcrt
-
-            msvcrt.locking(f.fileno(), msvcrt.LK_NBLCK, 1)
-        else:
-            import fcntl
-
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        lock_first_byte(f)
     except OSError:
         pid = "?"
         with contextlib.suppress(OSError):  # Windows refuses to read a locked byte

@@ -7,8 +7,9 @@ included), the mean time per clip (a worker's own timing: load, analysis, map), 
 worker's start-up (Blender as a module imported, factory settings, the add-on registered), then
 the speed-up of every run over the first; then what a clip costs: the workers' CPU seconds
 (user + sys, start-up included) over the clips, and per stage the mean CPU and wall seconds a
-clip (every thread of the worker counted: ``batch.Stages``). The goal: under 1.5 CPU-s a clip
-with --jobs 2.
+clip (every thread of the worker counted: ``batch.Stages``), the workers' CPU outside the clips
+(start-up, exit) and the maps' route (compiled kernels or numpy: run it with a Python that has
+numba for the kernels). The goal: under 1.5 CPU-s a clip with --jobs 2.
 """
 
 from __future__ import annotations
@@ -50,7 +51,9 @@ def run(folder: Path, jobs: int) -> dict:
         "total_s": total,
         "per_clip_s": statistics.mean(r["timings_s"]["total"] for r in records),
         "startup_s": result["startup_s"],
+        "routes": sorted(set(result["routes"])),
         "workers_cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+        "clips_cpu_s": sum(r["cpu_s"]["total"] for r in records),
         "stages": {
             name: {
                 "cpu_s": sum(r["cpu_s"].get(name, 0.0) for r in records) / len(records),
@@ -94,6 +97,7 @@ def main() -> None:
         )
     for r in runs:
         per_clip = r["workers_cpu_s"] / r["clips"]
+        outside = (r["workers_cpu_s"] - r["clips_cpu_s"]) / len(r["startup_s"])
         print(
             "--jobs %d: %.2f CPU-s a clip (workers' user + sys %.1f s, start-up included); %s"
             % (
@@ -105,8 +109,11 @@ def main() -> None:
                 else "OVER the %.1f CPU-s goal" % GOAL_CPU_S,
             )
         )
+        print("   maps on the %s" % " / ".join(r["routes"]))
         for name, x in r["stages"].items():
             print("   %-14s %6.3f CPU-s, %6.3f s wall a clip" % (name, x["cpu_s"], x["wall_s"]))
+        print("   %-14s %6.3f CPU-s a worker (start-up and exit: outside the clips)"
+              % ("worker", outside))  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(runs, indent=1))
 
