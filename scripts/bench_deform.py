@@ -4,10 +4,13 @@
         [--samples 4096] [--chunk 256] [--blender-samples 8] [--bake-only] [--json OUT.json]
 
 Measures, on the analysed cycle: one full deform + IK + bake, the first on the clip (the
-controller built) and a second one (the controller kept), each split into controller build,
-pose, bake (goal: a second one under 15 ms); the batched cost per parameter sample of the full
+controller built), a second one with other parameters (the controller kept) and one with the
+same parameters again (their quality counts kept), each split into controller build, pose,
+bake (goal: a second one under 15 ms); the batched cost per parameter sample of the full
 pose and of the legs-only route that coverage maps use; and Blender's route (root F-curves
-rewritten, IK constraints evaluated frame by frame) on a subset of the same samples.
+rewritten, IK constraints evaluated frame by frame) on a subset of the same samples. With numba
+importable the compiled kernels judge the result's quality (compiled once into the per-user
+cache the batch uses, before anything is timed); the first line says which route ran.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import statistics
 import sys
 import time
 import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import bpy
@@ -28,10 +32,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import batch  # noqa: E402 (the kernels' start, as the batch workers do)
+
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
 from mobility_addon.blender.analysis import build_controller, forget_controllers  # noqa: E402
 from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
+from mobility_addon.core import kernels  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
 DEG = np.pi / 180
@@ -51,25 +58,34 @@ def median_seconds(fn, repeats: int) -> float:
 
 def bake_timings(obj, repeats: int) -> dict:
     """The median deform + IK + bake of a first Deform on the clip (the controller built, as
-    after an edit of the clip) and of a second one (the controller kept,
-    ``analysis.build_controller``), each split into controller build, pose and bake (the bake:
-    a deform from an already built controller minus the pose alone, so the split follows
-    deform_object as is)."""
-    s = BAKE_SETTINGS
+    after an edit of the clip), of a second one with other parameters (the controller kept,
+    ``analysis.build_controller``: the slider moved) and of one with the same parameters again
+    (their quality counts kept too: an option toggled, the redo panel), each split into
+    controller build, pose and bake (the bake: a deform from an already built controller minus
+    the pose alone, so the split follows deform_object as is). Every timed Deform but "again"
+    has parameters of its own, so nothing judged before is reused."""
+    fresh = iter(range(1, 10**6))
+
+    def moved():  # the bench's settings with a stretch no Deform has had yet
+        return replace(BAKE_SETTINGS, stretch=BAKE_SETTINGS.stretch + 1e-4 * next(fresh))
+
     out = {}
-    for label, cold in (("first", True), ("second", False)):
+    for label in ("first", "second", "again"):
         total, cpu, split = [], [], {"build": [], "pose": [], "bake": []}
         for _ in range(repeats):
-            if cold:
+            if label == "first":
                 forget_controllers()
-            else:
-                deform_object(obj, s)  # the controller kept for the one timed
+            s = moved()
+            if label != "first":
+                deform_object(obj, s if label == "again" else moved())  # the controller kept
             t0, c0 = time.perf_counter(), time.thread_time()
             deform_object(obj, s)
             total.append(time.perf_counter() - t0)
             cpu.append(time.thread_time() - c0)
-            if cold:
+            if label == "first":
                 forget_controllers()
+            elif label == "second":
+                s = moved()
             t0 = time.perf_counter()
             built = build_controller(obj)
             t1 = time.perf_counter()
@@ -271,6 +287,7 @@ def run(args) -> dict:
             "python": platform.python_version(),
             "bpy": bpy.app.version_string,
             "numpy": np.__version__,
+            "route": kernels.status(),
         },
         "clip": {
             "blend": str(args.blend),
@@ -301,8 +318,8 @@ def run(args) -> dict:
 def print_table(r: dict) -> None:
     m, c, b = r["machine"], r["clip"], r["blender"]
     print(
-        "bench_deform: %d CPUs, Python %s, bpy %s, numpy %s"
-        % (m["cpu_count"], m["python"], m["bpy"], m["numpy"])
+        "bench_deform: %d CPUs, Python %s, bpy %s, numpy %s; %s"
+        % (m["cpu_count"], m["python"], m["bpy"], m["numpy"], m["route"])
     )
     print(
         "clip %s (%s): cycle frames %g-%g (%d), %d bones, path %.3f m"
@@ -377,6 +394,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
+    batch.start_kernels()  # compiled (or loaded from the cache) before anything is timed
     mobility_addon.register()
     try:  # Blender 4.5 as a module hangs at exit on classes left registered
         results = run(args)

@@ -272,6 +272,32 @@ def test_a_second_deform_reuses_the_controller_until_the_clip_changes(addon, sam
     assert_unchanged(source_snapshot(source), source)
 
 
+def test_a_deform_reports_the_counts_of_its_parameters_whatever_was_judged_before(
+    addon, sample, bpy
+):
+    """The result's quality counts are kept by their parameters: baked again with another
+    option (Keep Speed) the same counts, with other parameters their own; each as the quality
+    model judges those parameters afresh."""
+    obj = sample("accad_walk.blend")
+    bpy.ops.mobility.analyze_clip()
+    mod = submodule(addon, "blender.deform")
+    sampling, quality = submodule(addon, "core.sampling"), submodule(addon, "core.quality")
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    model = sampling.QualityModel(controller, quality.QualitySettings())
+
+    def afresh(stretch, turn):
+        return {k: v.item() for k, v in model.evaluate(stretch, turn, 0.0).as_arrays().items()}
+
+    far = mod.DeformSettings(stretch=0.4, turn=50 * DEG)
+    first = mod.deform_object(obj, far).quality
+    first["balance_frames"] = -1  # a caller's copy: changing it changes nothing kept
+    again = mod.deform_object(obj, mod.DeformSettings(stretch=0.4, turn=50 * DEG, keep_speed=True))
+    near = mod.deform_object(obj, mod.DeformSettings(stretch=-0.2, turn=-10 * DEG))
+    assert again.quality == afresh(0.4, 50 * DEG)
+    assert near.quality == afresh(-0.2, -10 * DEG) != again.quality
+    assert again.quality["continuity_frames"] > near.quality["continuity_frames"]
+
+
 def test_an_edited_source_key_is_seen_by_the_next_deform(addon, sample, bpy):
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()

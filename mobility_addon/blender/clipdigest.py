@@ -49,26 +49,45 @@ def _keys(points, prop: str, width: int, dtype) -> np.ndarray:
     return buf
 
 
-def _update_fcurve(h, fc, masks: dict) -> tuple:
-    """The F-curve's keys into `h` (see ``_AUTO_HANDLES``); returns its channel, settings and
-    modifiers."""
-    points = fc.keyframe_points
-    h.update(_keys(points, "co", 2, np.float32).tobytes())
-    interpolation = _keys(points, "interpolation", 1, np.int32)
+def _update_fcurves(h, curves, masks: dict) -> list:
+    """Every F-curve's keys into `h` (see ``_AUTO_HANDLES``), their positions and
+    interpolations read into one buffer each and hashed at once; returns each curve's
+    channel, key count, settings and modifiers."""
+    points = [fc.keyframe_points for fc in curves]
+    counts = np.array([len(p) for p in points], dtype=np.int64)
+    ends = np.cumsum(counts)
+    co = np.empty(2 * int(ends[-1]) if len(ends) else 0, dtype=np.float32)
+    interpolation = np.empty(co.size // 2, dtype=np.int32)
+    for keys, a, b in zip(points, ends - counts, ends):
+        keys.foreach_get("co", co[2 * a : 2 * b])
+        keys.foreach_get("interpolation", interpolation[a:b])
+    h.update(co.tobytes())
     h.update(interpolation.tobytes())
-    if masks["bezier"][interpolation].any():
-        types = _keys(points, "handle_left_type", 1, np.int32)
-        types = np.concatenate([types, _keys(points, "handle_right_type", 1, np.int32)])
+    for i in _curves_with(masks["bezier"][interpolation], counts):
+        types = _keys(points[i], "handle_left_type", 1, np.int32)
+        types = np.concatenate([types, _keys(points[i], "handle_right_type", 1, np.int32)])
         h.update(types.tobytes())
         if not masks["auto"][types].all():
             for prop in ("handle_left", "handle_right"):
-                h.update(_keys(points, prop, 2, np.float32).tobytes())
-    if not masks["plain"][interpolation].all():
-        h.update(_keys(points, "easing", 1, np.int32).tobytes())
+                h.update(_keys(points[i], prop, 2, np.float32).tobytes())
+    for i in _curves_with(~masks["plain"][interpolation], counts):
+        h.update(_keys(points[i], "easing", 1, np.int32).tobytes())
         for prop in ("back", "amplitude", "period"):
-            h.update(_keys(points, prop, 1, np.float32).tobytes())
-    modifiers = [_rna_values(m) for m in fc.modifiers] if len(fc.modifiers) else []
-    return (fc.data_path, fc.array_index, fc.extrapolation, fc.auto_smoothing, modifiers)
+            h.update(_keys(points[i], prop, 1, np.float32).tobytes())
+    return [
+        (fc.data_path, fc.array_index, int(n), fc.extrapolation, fc.auto_smoothing)
+        + ((tuple(_rna_values(m) for m in fc.modifiers),) if len(fc.modifiers) else ())
+        for fc, n in zip(curves, counts)
+    ]
+
+
+def _curves_with(flags: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Indices of the curves (of `counts` keys each, in order) holding a flagged key."""
+    keyed = np.flatnonzero(counts)
+    if not flags.any():
+        return keyed[:0]
+    starts = np.cumsum(counts)[keyed] - counts[keyed]
+    return keyed[np.add.reduceat(flags.astype(np.int64), starts) > 0]
 
 
 def _rna_values(struct) -> tuple:
@@ -167,7 +186,7 @@ def clip_digest(obj, action, slot, unkeyed: dict, described=()) -> bytes:
         ).encode()
     )
     curves = compat.fcurves(action, slot)
-    h.update(repr([_update_fcurve(h, fc, masks) for fc in curves]).encode())
+    h.update(repr(_update_fcurves(h, curves, masks)).encode())
     _update_rig(h, obj, {(fc.data_path, fc.array_index) for fc in curves}, unkeyed)
     return h.digest()
 

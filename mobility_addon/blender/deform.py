@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -129,8 +130,12 @@ def deform_object(
 
 
 # The quality models of the controllers kept (``analysis.build_controller``), by settings:
-# building one costs as much as judging a deformation with it
+# building one costs as much as judging a deformation with it. Each keeps the counts of the
+# last few parameters it judged: they depend on nothing else, so a Deform baked again with
+# other options (Keep Speed, Lock Plants, the redo panel) or a Step to Target onto the same
+# placement is not judged twice.
 _MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+JUDGED_KEPT = 8
 
 
 def _judged(controller: Controller, settings: DeformSettings) -> dict:
@@ -138,10 +143,16 @@ def _judged(controller: Controller, settings: DeformSettings) -> dict:
     quality = QualitySettings(lean=settings.lean, pivot_feet=settings.pivot_feet)
     models = _MODELS.setdefault(controller, {})
     if quality not in models:
-        models[quality] = QualityModel(controller, quality)
-    model = models[quality]
-    got = model.evaluate(settings.stretch, settings.turn, settings.orientation)
-    return {name: value.item() for name, value in got.as_arrays().items()}
+        models[quality] = (QualityModel(controller, quality), OrderedDict())
+    model, judged = models[quality]
+    params = (float(settings.stretch), float(settings.turn), float(settings.orientation))
+    if params not in judged:
+        got = model.evaluate(*params)
+        judged[params] = {name: value.item() for name, value in got.as_arrays().items()}
+        while len(judged) > JUDGED_KEPT:
+            judged.popitem(last=False)
+    judged.move_to_end(params)
+    return dict(judged[params])
 
 
 def target_placement(controller: Controller, target_obj, origin=None) -> np.ndarray:

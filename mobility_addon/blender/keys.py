@@ -134,11 +134,16 @@ def write_fcurve(
     co = np.empty(2 * n, dtype=np.float32)
     co[0::2], co[1::2] = frames, values
     fc.keyframe_points.foreach_set("co", co)
-    fc.keyframe_points.foreach_set(
-        "interpolation", np.full(n, _enum_value("interpolation", "LINEAR"), np.int32)
-    )
+    fc.keyframe_points.foreach_set("interpolation", _linear(n))
     fc.update()
     return fc
+
+
+@functools.lru_cache(maxsize=8)  # a bake writes every curve with the same number of keys
+def _linear(n: int) -> np.ndarray:
+    keys = np.full(n, _enum_value("interpolation", "LINEAR"), np.int32)
+    keys.flags.writeable = False
+    return keys
 
 
 @dataclass(frozen=True)
@@ -166,8 +171,9 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
     clip, sk = controller.clip, controller.clip.skeleton
     channels = controller.bone_channels(motion.world, motion.object_matrix, bones)
     source_curves = compat.fcurves(source, source_slot)
-    animated = {fc.data_path for fc in source_curves}
-    source_keyed = {(fc.data_path, fc.array_index) for fc in source_curves}
+    source_channels = [(fc.data_path, fc.array_index) for fc in source_curves]  # read once
+    animated = {path for path, _ in source_channels}
+    source_keyed = set(source_channels)
     unkeyed = {
         **_unkeyed_now(obj, [sk.names[b] for b in bones], source_keyed),
         **unkeyed_values(obj, source),
@@ -201,8 +207,8 @@ def bake(obj, built, motion: Motion, kind: str, bones: list[int], retime=None):
         closing = (
             controller.analysis.closed_loop and clip.frames[-1] == controller.analysis.frames[-1]
         )
-        for fc in source_curves:
-            if (fc.data_path, fc.array_index) not in written:
+        for fc, channel in zip(source_curves, source_channels):
+            if channel not in written:
                 copied = copy_fcurve(fc, bag, retime)
                 if closing:
                     end = float(retime(clip.frames[-1]))
