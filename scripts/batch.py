@@ -428,7 +428,7 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict, threads
         skeleton=skeleton_of(obj),
         controllers=[],
     )
-    record["controllers"].append(controller_maps(obj, result, settings, folder, stage, threads))
+    record["controllers"].append(controller_maps(result, settings, folder, stage, threads))
     if settings["save_blends"]:
         with stage("writing", "maps"):
             bpy.ops.wm.save_as_mainfile(filepath=str(folder / "clip.blend"), copy=True)
@@ -437,21 +437,20 @@ def analyse_clip(clip: dict, settings: dict, folder: Path, record: dict, threads
             obj.mobility.controller = other.kind
             with stage("analysis", "maps"):
                 found = analysis.analyze_object(obj)
-            record["controllers"].append(
-                controller_maps(obj, found, settings, folder, stage, threads)
-            )
+            record["controllers"].append(controller_maps(found, settings, folder, stage, threads))
     record["status"] = "ok"
 
 
-def controller_maps(
-    obj, result, settings: dict, folder: Path, stage: Stages, threads: int = 0
-) -> dict:
-    """The maps of the controller the armature's analysis `result` built, in a subfolder;
-    placed in the scene only when the clip's .blend is saved."""
+def controller_maps(result, settings: dict, folder: Path, stage: Stages, threads: int = 0) -> dict:
+    """The maps of the controller of the armature's analysis `result`, in a subfolder;
+    placed in the scene only when the clip's .blend is saved. The controller is made from
+    `result` itself, not read back from the armature (``analysis.build_controller`` would
+    analyse the clip a second time to find the same)."""
     import bpy
 
-    from mobility_addon.blender import analysis, coverage
+    from mobility_addon.blender import coverage
     from mobility_addon.core import library
+    from mobility_addon.core.controller import Controller
     from mobility_addon.core.grid import MapRequest
     from mobility_addon.core.quality import QualitySettings
 
@@ -464,7 +463,7 @@ def controller_maps(
         "maps": {},
     }
     with stage("controller", "maps"):
-        controller = analysis.build_controller(obj).controller
+        controller = Controller(result)
     request = MapRequest(cell=settings["cell"], settings=QualitySettings(workers=threads))
     for kind in settings["maps"]:
         with stage("map_" + kind, "maps"):
