@@ -529,17 +529,22 @@ def one_line(exc: Exception) -> str:
 
 def start_kernels() -> None:
     """The compiled kernels (``core.kernels``) when numba is importable, ready before the first
-    map: compiled once per machine into a per-user cache (about 25 CPU-s), which later workers
-    load in a fraction of a second; the first worker compiles, the others wait for its lock.
+    map: compiled once per machine (and version of their sources) into a per-user cache (about
+    25 CPU-s), which later workers load in a fraction of a second; the first worker compiles,
+    the others wait for its lock.
     (The add-on's own background compile would run every worker's first maps on the slower
     numpy route and, from a source tree, compile again in every worker.)"""
     import bpy
 
-    from mobility_addon.core import kernels
+    from mobility_addon.core import balance, kernels
 
     if not kernels.available():
         return
-    cache = Path(bpy.utils.user_resource("DATAFILES", path=KERNEL_CACHE, create=True))
+    # numba checks only the kernels' own file: a cache per version of both files they are
+    # compiled from, so an edited balance.py is never served stale kernels
+    sources = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (kernels, balance)))
+    path = "%s/%s" % (KERNEL_CACHE, sources.hexdigest()[:16])
+    cache = Path(bpy.utils.user_resource("DATAFILES", path=path, create=True))
     with held(cache / ".compile.lock"):
         kernels.start(str(cache), background=False)
 
