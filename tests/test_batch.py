@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import MOCAP, ROOT, SAMPLES, core
+from helpers import MOCAP, ROOT, SAMPLES, core, submodule
 
 CLI = ROOT / "scripts" / "mobility_cli.py"
 TEMPLATE = ROOT / "farm" / "mobility_batch.yaml"
@@ -186,6 +186,24 @@ def test_every_importer_gives_a_controller_with_maps(three_done):
         params = library.parameters(entry, "planar")
         assert len(params["stretch_m"]) > 50
         assert np.isfinite(np.stack(list(params.values()))).all()
+
+
+@pytest.mark.blender
+def test_a_batch_map_is_the_map_the_panel_makes(three_done, addon, walk):
+    """The batch's planar map of a clip (its workers' threads, its controller) is the one the
+    Coverage Map operator computes for it: the same grid, and per cell the same class and the
+    parameters reaching it."""
+    out, _ = three_done
+    record = records(out)["accad_walk.blend--ACCAD_Walk"]
+    files = record["controllers"][0]["maps"]["planar"]["files"]
+    made, _ = core("mapfiles").load_map(out / record["clip"] / files["npz"])
+    coverage, analysis = (submodule(addon, "blender." + m) for m in ("coverage", "analysis"))
+    controller = analysis.build_controller(walk).controller
+    panel = coverage.compute_map(controller, "PLANAR", coverage.map_request())
+    assert made.grid.to_dict() == panel.grid.to_dict() and made.samples == panel.samples
+    np.testing.assert_array_equal(made.classes, panel.classes)
+    for name in ("stretch", "turn", "hits"):
+        np.testing.assert_array_equal(getattr(made, name), getattr(panel, name))
 
 
 @pytest.mark.blender
