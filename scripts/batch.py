@@ -544,9 +544,13 @@ def start_kernels() -> None:
     # compiled from, so an edited balance.py is never served stale kernels
     sources = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (kernels, balance)))
     path = "%s/%s" % (KERNEL_CACHE, sources.hexdigest()[:16])
-    cache = Path(bpy.utils.user_resource("DATAFILES", path=path, create=True))
-    with held(cache / ".compile.lock"):
-        kernels.start(str(cache), background=False)
+    try:
+        cache = Path(bpy.utils.user_resource("DATAFILES", path=path, create=True))
+        with held(cache / ".compile.lock"):
+            kernels.start(str(cache), background=False)
+    except OSError as exc:  # a home folder it cannot write to: every worker compiles its own
+        print("no cache for the compiled kernels (%s); compiling them here" % exc, file=sys.stderr)
+        kernels.start(None, background=False)
 
 
 def worker_main() -> int:
