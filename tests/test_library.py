@@ -371,13 +371,9 @@ def test_plans_over_every_sample_controller_keep_the_hips_travel_smooth(addon, s
     assert reported.max() <= turn[moving].max() / DEG + 0.5
     # the heel of a planted foot, after a join too, lifted no more than its capture's highest on
     # contact frames but for the quality's documented margin (the issue's plan once joined a
-    # side step into the stop step and lifted it to 49 deg, the capture 21)
-    if heel[0] > heel[1] + HEEL_MARGIN:
-        message = "the heel lifts %.0f deg on frame %d (the capture: %.0f)" % (
-            heel[0] / DEG,
-            heel[2] + first,
-            heel[1] / DEG,
-        )
-        if goal != ISSUE_PLAN:  # known: the straight plan's first join, 1 deg over the margin
-            pytest.xfail(message)
-        raise AssertionError(message)
+    # side step into the stop step and lifted it to 49 deg, the capture 21; the straight plan a
+    # stretched, turned side step into the stop step: 79 deg, the capture 48)
+    assert heel[0] <= heel[1] + HEEL_MARGIN, (
+        "the heel lifts %.0f deg on frame %d (the capture: %.0f)"
+        % (heel[0] / DEG, heel[2] + first, heel[1] / DEG)
+    )

@@ -11,14 +11,15 @@ import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
+from ..core.joins import heel_refused
 from ..core.planner import Plan, plan_to
 from ..core.stepsets import local_placement, step_set
-from ..core.stream import JOIN_RATE, SLOW, join_rates, travel_rates
+from ..core.stream import JOIN_RATE, SLOW, StreamingController, join_rates, travel_rates
 from ..core.words import bake_report_type, count, shortfall_summary
 from . import library
 from .analysis import build_controller
 from .deform import target_placement
-from .steps import generate_steps, starts
+from .steps import chain, generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -73,9 +74,52 @@ class PlanResult:
                 steps,
             )
         )
+        if self.plan.refused:
+            text += (
+                "; %s found first refused: a planted heel lifted beyond its capture's across a "
+                "join" % count(self.plan.refused, "plan")
+            )
         if self.shortfall_frames:
             text += "; " + shortfall_summary(self.max_shortfall, self.shortfall_frames)
         return text
+
+
+class JoinCheck:
+    """The planner's ``accept`` check of a plan's joins: the plan chained as the bake chains it
+    (its cycles' parameters from their first frames, on the armature's `controller` or the
+    library's `followers`, `names` the step sets' names in their order), the first step whose
+    cycle lifts a planted heel beyond its capture's (``joins.heel_refused``) or None. The
+    chain of the plan it accepts is kept for the bake (``poses``): the check costs the bake
+    nothing."""
+
+    def __init__(self, controller, followers, names):
+        self.controllers = (controller, *followers)
+        self.names = list(names)
+        self.streamer = StreamingController(controller, followers=followers)
+        self.start = controller.first_ground
+        self.accepted: tuple = ((), [])
+
+    def sequence(self, steps) -> list[int]:
+        """Per step, its controller among the streamer's (0: the armature's own)."""
+        if len(self.controllers) == 1:
+            return [0] * len(steps)
+        return [1 + self.names.index(s.controller) for s in steps]
+
+    def __call__(self, steps) -> int | None:
+        sequence = self.sequence(steps)
+        poses = chain(self.streamer, [s.params for s in steps], True, sequence, self.start)
+        world = np.array([p.world for p in poses])
+        bad = heel_refused(world, [self.controllers[k] for k in sequence])
+        if bad is None:
+            self.accepted = (tuple(steps), poses)
+        return bad
+
+    def poses(self, plan: Plan) -> list:
+        """The chained frames of `plan`, the one it accepted."""
+        steps, poses = self.accepted
+        if steps != plan.steps:
+            raise MobilityError("the plan baked is not the plan its joins were checked on")
+        return poses
 
 
 def plan_to_placement(
@@ -100,12 +144,13 @@ def plan_to_placement(
                 "'%s' has no fully valid (dark-blue) deformation to plan with"
                 % controller.analysis.clip.name
             )
+    names = [s.name for s in sets]
+    accept = JoinCheck(controller, [b.controller for b in followers], names)
     try:
-        plan = plan_to(wanted, sets)
+        plan = plan_to(wanted, sets, accept=accept)
     except MobilityError as exc:
         raise MobilityError("%s: %s" % (label, exc)) from None
     schedule = [s.params for s in plan.steps]
-    names = [s.name for s in sets]
     sequence = [1 + names.index(s.controller) for s in plan.steps] if followers else None
     result = generate_steps(
         obj,
@@ -115,6 +160,7 @@ def plan_to_placement(
         built=built,
         followers=followers,
         sequence=sequence,
+        poses=accept.poses(plan),
     )
     end = local_placement(controller.first_ground, result.end_ground)
     miss = (

@@ -86,6 +86,7 @@ class Plan:
     seconds: float
     expanded: int
     at_rest: bool = False  # the last step is a stop step: both feet planted (else mid-stride)
+    refused: int = 0  # plans found before it that the `accept` check refused (``plan_to``)
 
     @property
     def end(self) -> np.ndarray:
@@ -141,6 +142,9 @@ SPREAD_ORDER = 64  # moves ordered once per step set
 # about a second on a loaded 2-core machine. Counted, not timed, so a plan found on one machine
 # is found on every machine.
 MAX_EXPANSIONS = 4000
+# Plans the `accept` check may refuse before the planner gives up: each check bakes a chain
+# (tens of milliseconds); refused plans are rare (1 of the 40 placements of bench_plan.py)
+MAX_REFUSED = 12
 # the options of the last few groups of sets that may follow a step (a library has a dozen)
 _OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
 OPTIONS_KEPT = 64
@@ -234,15 +238,30 @@ class _Options:
         return out
 
 
+def _links(path) -> list[tuple]:
+    """The links of a linked path (the path before, its step set, the move's index), from the
+    first step's."""
+    links = []
+    while path is not None:
+        links.append(path)
+        path = path[0]
+    return links[::-1]
+
+
+def _through(path, refused: dict) -> bool:
+    """Whether a linked path goes through one of the `refused` links (by id)."""
+    while path is not None:
+        if id(path) in refused:
+            return True
+        path = path[0]
+    return False
+
+
 def _unwind(path) -> list[PlannedStep]:
     """The steps of a linked path (the path before, its step set, the move's index), from the
     start (0, 0, 0)."""
-    links = []
-    while path is not None:
-        path, step_set, k = path
-        links.append((step_set, k))
     steps, state = [], np.zeros(3)
-    for step_set, k in reversed(links):
+    for _, step_set, k in _links(path):
         state = compose(state, step_set.moves[k])
         steps.append(
             PlannedStep(step_set.name, tuple(step_set.params[k].tolist()), tuple(state.tolist()))
@@ -279,6 +298,7 @@ def plan_to(
     resolution: tuple[float, float] = (0.3, np.radians(30)),
     max_expansions: int = MAX_EXPANSIONS,
     moves_per_step: int = 192,
+    accept: Callable[[list[PlannedStep]], int | None] | None = None,
 ) -> Plan:
     """The fewest steps (counting what a person avoids: ``GAIT_CHANGE``, ``RESTART``,
     ``MID_STRIDE``) from the start (0, 0, 0) to `target` (x, y, yaw); MobilityError when no plan
@@ -286,7 +306,11 @@ def plan_to(
     steps reach (no plan exists at its resolution) or ran out of its budget of
     `max_expansions` placements expanded (work, not time: the same scene plans the same on any
     machine, however busy). Each set offers `moves_per_set` moves, fewer when many sets could
-    follow one step (at most about `moves_per_step` in all)."""
+    follow one step (at most about `moves_per_step` in all).
+
+    `accept(steps)` judges a plan found as a whole (its chain as baked: ``joins``): None to
+    take it, else the index of its first step refused; the search then goes on without any
+    plan through that step's link (so without the join into it), at most `MAX_REFUSED` times."""
     started = time.perf_counter()
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -399,8 +423,12 @@ def plan_to(
     seen = {key: [mask(following(None))] for key in cells(start[None])}
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
+    refused: dict[int, tuple] = {}  # the links `accept` refused, by id (kept, so ids stay theirs)
+    refusals = 0
     while frontier:
         _, _, count, deformation, state, path, previous, last, avoided = heapq.heappop(frontier)
+        if refused and _through(path, refused):
+            continue
         if last is not None:
             last, guess = last
             params = last.solve(relative(state, target), guess)
@@ -408,8 +436,16 @@ def plan_to(
                 steps = _unwind(path) + [
                     PlannedStep(last.name, tuple(params.tolist()), tuple(target.tolist()))
                 ]
-                seconds = time.perf_counter() - started
-                return Plan(tuple(steps), seconds, expanded, last.last == REST)
+                bad = None if accept is None else accept(steps)
+                if bad is None:
+                    seconds = time.perf_counter() - started
+                    return Plan(tuple(steps), seconds, expanded, last.last == REST, refusals)
+                refusals += 1
+                if refusals >= MAX_REFUSED:
+                    break
+                if bad < len(steps) - 1:  # a step of the path: no plan goes through it
+                    link = _links(path)[bad]
+                    refused[id(link)] = link
             continue
         if expanded >= max_expansions:
             ran_out = True
@@ -459,6 +495,12 @@ def plan_to(
             item = (priority + more, tie, count + 1, cost, end, (path, step_set, k), step_set)
             heapq.heappush(frontier, (*item, None, avoided + more))
             tie += 1
+    if refusals >= MAX_REFUSED:
+        raise MobilityError(
+            "no plan to %s holds its feet across its joins: the %d plans found first each "
+            "lift a planted heel beyond its capture's (a step deformed too far for the next "
+            "one's stance); put the target nearer or set it in stages" % (where, refusals)
+        )
     if ran_out:  # stopped with placements left to try: a plan may well exist
         raise MobilityError(
             "the search budget ran out before reaching %s: %d placements expanded (the most a "

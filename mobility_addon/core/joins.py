@@ -1,0 +1,84 @@
+"""A plan's joins judged on its chain as baked: what the quality model cannot see of one cycle.
+
+The quality model judges each cycle alone, its plants its own. Chained, a foot planted across
+a join keeps the plant the cycle before left it (the streamer's ``F G^-1`` carry), so a
+stretched, turned cycle followed by another can leave the next one's stance foot where its leg
+reaches only by rolling the heel up over the ball (issue 26: a side step turned 60 deg and
+stretched -0.85 m into the stop step lifted the heel 79 deg, where the stop step's capture
+lifts it 48 at most). ``heel_refused`` finds the first cycle of a chain whose planted heel is
+lifted above its capture's own highest on contact frames by more than the quality model's
+``heel_margin``: the same measure, on the chain. The planner takes it as its ``accept`` check
+(``planner.plan_to``) and searches on past a plan it refuses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .quality import QualitySettings
+from .stream import sequence_contacts
+
+
+def heel_lift(world: np.ndarray, foot: int, toe: int) -> np.ndarray:
+    """(T,) how far the heel is lifted (rad) in world bones (T, B, 4, 4): the pitch of the
+    ankle-to-ball line (the foot's head to its toe's) below the floor."""
+    d = world[:, toe, :3, 3] - world[:, foot, :3, 3]
+    return np.arctan2(-d[:, 2], np.hypot(d[:, 0], d[:, 1]))
+
+
+def _highest_lift(controller) -> dict[str, float]:
+    """Per side, the capture's highest heel lift on its contact frames (-inf: never planted),
+    kept on the controller (its capture does not change)."""
+    found = controller.__dict__.get("_highest_heel_lift")
+    if found is None:
+        found = {}
+        for ch in controller.chains:
+            on = _planted([(controller.contacts.intervals[ch.side], controller.frame_count)])
+            if ch.toe >= 0:
+                lift = heel_lift(controller.world, ch.foot, ch.toe)
+                found[ch.side] = float(lift[on].max(initial=-np.inf))
+        controller.__dict__["_highest_heel_lift"] = found
+    return found
+
+
+def _planted(cycles) -> np.ndarray:
+    """(T,) bool: the contact frames of one foot over chained cycles, each (its intervals, its
+    frame count), as the bake marks them (``stream.sequence_contacts``)."""
+    on = np.zeros(1 + sum(n - 1 for _, n in cycles), dtype=bool)
+    for a, b in sequence_contacts(cycles):
+        on[max(int(a), 0) : int(b) + 1] = True
+    return on
+
+
+def heel_excess(world: np.ndarray, cycles: Sequence) -> np.ndarray:
+    """(K,) per chained cycle (its controller, in `cycles`; the chain's frames `world` (T, B, 4,
+    4), the cycles sharing their join frames), how far the heel of a planted foot is lifted
+    above the cycle's capture's own highest on its contact frames (rad; -inf: no planted frame
+    to judge). The chain's contact frames are the bake's; a join frame counts as the earlier
+    cycle's, the chain's first frame as none's (the clip's own pose)."""
+    out = np.full(len(cycles), -np.inf)
+    for ch in cycles[0].chains if cycles else ():
+        if ch.toe < 0:
+            continue
+        lift = heel_lift(world, ch.foot, ch.toe)
+        planted = _planted([(c.contacts.intervals[ch.side], c.frame_count) for c in cycles])
+        start = 0
+        for k, c in enumerate(cycles):
+            frames = np.arange(start + 1, start + c.frame_count)
+            start += c.frame_count - 1
+            highest = _highest_lift(c).get(ch.side, -np.inf)
+            judged = frames[planted[frames]]
+            if np.isfinite(highest) and len(judged):  # (a capture never planting it: no bound)
+                out[k] = max(out[k], float(lift[judged].max()) - highest)
+    return out
+
+
+def heel_refused(
+    world: np.ndarray, cycles: Sequence, settings: QualitySettings = QualitySettings()
+) -> int | None:
+    """The first cycle of a chain (``heel_excess``) whose planted heel is lifted above its
+    capture's highest by more than the quality model's ``heel_margin``, or None."""
+    over = np.flatnonzero(heel_excess(world, cycles) > settings.heel_margin)
+    return int(over[0]) if len(over) else None
