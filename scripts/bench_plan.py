@@ -3,7 +3,7 @@ clip's own controller and on the sample library (every controller the ACCAD clip
 sidesteps, walk back, turns, start and stop steps); the dark-blue step sets are found once,
 timed apart.
 
-    .venv/bin/python scripts/bench_plan.py [--targets 40] [--seed 1]
+    .venv/bin/python scripts/bench_plan.py [--targets 40] [--seed 1] [--save-plans F | --same-as F]
     .venv/bin/python scripts/bench_plan.py --door [--seeds 5]
 
 Prints the time to find the step sets, then per case the planning time (median, 90th
@@ -12,11 +12,19 @@ S-curve (core.follow, 3 m radius) and along a right-angle corner it departs from
 is under 0.1 s a plan. With --door: the Open Door planner on sample_blends/door.blend and
 with its doorway moved 1 m and turned 30 deg, over several seeds: tries, walks, planning
 time (the search) and the check of the found walk.
+
+Then the same plans with their joins checked (``blender.plan.JoinCheck``, as Plan does: each
+plan found chained as the bake chains it, a plan whose heel lifts beyond its capture's after a
+join refused and the search going on; the bake then takes the accepted chain, so the check
+costs the operator nothing over the bake). ``--save-plans F`` writes every plan and walk found
+(cycles, parameters, ends) to F; ``--same-as F`` says whether they are the same as F's (the
+same cycles, parameters within 1e-9, the same landing): a speed-up must not change them.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -30,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import analysis, door, library  # noqa: E402
+from mobility_addon.blender.plan import JoinCheck  # noqa: E402
 from mobility_addon.core import stepsets  # noqa: E402
 from mobility_addon.core.errors import MobilityError  # noqa: E402
 from mobility_addon.core.follow import follow_path  # noqa: E402
@@ -83,16 +92,23 @@ def plan_cost(plan, sets) -> float:
     return cost + (MID_STRIDE if stops and previous is not None and previous.last != REST else 0)
 
 
-def bench(sets, targets) -> None:
+FOUND: dict[str, list] = {}  # per case, what it found (``--save-plans``, ``--same-as``)
+
+
+def bench(sets, targets, case: str, accept=None) -> None:
     seconds, cpu, counts, mixed, failed = [], [], [], 0, 0
-    costs, expanded, missed = [], [], 0.0
+    costs, expanded, missed, refused = [], [], 0.0, 0
+    found = FOUND.setdefault(case, [])
     for target in targets:
         started = time.process_time()
         try:
-            result = plan_to(target, sets)
+            result = plan_to(target, sets, accept=accept)
         except MobilityError:
             failed += 1
+            found.append(None)
             continue
+        found.append([[s.controller, *s.params, *s.placement] for s in result.steps])
+        refused += result.refused
         cpu.append(time.process_time() - started)
         seconds.append(result.seconds)
         counts.append(len(result.steps))
@@ -123,6 +139,8 @@ def bench(sets, targets) -> None:
         % (1000 * np.median(c), 1000 * np.percentile(c, 90), 1000 * c.max())
     )
     print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
+    if accept is not None:
+        print("  plans refused at a join (a heel lifted beyond its capture's): %d" % refused)
     print(
         "  the planner's cost (steps, what a person avoids, deformation) over the plans: %.4f; "
         "placements expanded: %d in all, median %d (work, as the machine's load does not "
@@ -195,6 +213,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--door", action="store_true", help="benchmark Open Door instead")
     parser.add_argument("--seeds", type=int, default=10, help="Open Door seeds per scene")
+    parser.add_argument("--save-plans", help="write the plans and walks found to this file")
+    parser.add_argument("--same-as", help="compare the plans and walks found with this file's")
     args = parser.parse_args(argv)
     print("load average at the start: %.1f (%d processors)" % (os.getloadavg()[0], os.cpu_count()))
     mobility_addon.register()
@@ -217,12 +237,16 @@ def main(argv=None) -> int:
             )
 
         start = time.perf_counter()
-        own = stepsets.step_set(analysis.build_controller(walk).controller)
+        own_built = analysis.build_controller(walk)
+        own = stepsets.step_set(own_built.controller)
         print(
             "the walk's own controller: %d dark-blue steps found in %.2f s"
             % (len(own.params), time.perf_counter() - start)
         )
-        bench([own], targets)
+        bench([own], targets, "own")
+        walk_check = JoinCheck(own_built.controller, [], [own.name])
+        print("the walk's own controller, its joins checked:")
+        bench([own], targets, "own, checked", walk_check)
 
         start = time.perf_counter()
         add_every_controller(walk)
@@ -246,11 +270,47 @@ def main(argv=None) -> int:
                 "  %-36s %s -> %-4s %4d steps, %2d refused after it (their join slides)"
                 % (s.name, s.first, s.last, len(s.params), len(s.refused))
             )
-        bench(found.sets, targets)
+        bench(found.sets, targets, "library")
+        check = JoinCheck(own_built.controller, [b.controller for b in found.built],
+                          [s.name for s in found.sets])  # fmt: skip
+        print("the sample library, its joins checked:")
+        bench(found.sets, targets, "library, checked", check)
         bench_follow(own)
+        if args.save_plans:
+            Path(args.save_plans).write_text(json.dumps(FOUND))
+        if args.same_as:
+            print(same_as(json.loads(Path(args.same_as).read_text())))
     finally:
         mobility_addon.unregister()
     return 0
+
+
+def same_as(before: dict) -> str:
+    """Whether the plans and walks found are `before`'s (``--save-plans``): the same cycles,
+    parameters and ends within 1e-9."""
+    differ = []
+    for case, plans in FOUND.items():
+        old = before.get(case)
+        if old is None or len(old) != len(plans):
+            differ.append("%s (not in the file)" % case)
+            continue
+        for k, (a, b) in enumerate(zip(plans, old)):
+            same = (a is None) == (b is None) and (
+                a is None or (len(a) == len(b) and all(
+                    [x for x in p if isinstance(x, str)] == [x for x in q if isinstance(x, str)]
+                    and np.allclose([x for x in p if not isinstance(x, str)],
+                                    [x for x in q if not isinstance(x, str)], rtol=0, atol=1e-9)
+                    for p, q in zip(a, b)
+                ))
+            )  # fmt: skip
+            if not same:
+                differ.append("%s #%d" % (case, k + 1))
+    if differ:
+        return "plans NOT the same as before: %s" % ", ".join(differ)
+    return (
+        "plans the same as before: %d cases, the same cycles, parameters and ends within 1e-9"
+        % (len(FOUND))
+    )
 
 
 def s_curve(length: float = 10.0, radius: float = 3.0, points: int = 200) -> np.ndarray:
@@ -273,6 +333,9 @@ def bench_follow(steps, repeats: int = 5) -> None:
     corner = np.array([[0.0, 0.0], [0.0, 3.0], [-3.0, 3.0]])
     for label, curve in (("a 10 m S-curve (3 m radius)", s_curve()), ("a 6 m corner", corner)):
         runs = [follow_path(curve, steps) for _ in range(repeats)]
+        FOUND["follow " + label] = [
+            [list(p) for p in r.schedule] + [r.placements[-1].tolist()] for r in runs
+        ]
         seconds = np.array([r.seconds for r in runs])
         print(
             "follow %s: %d cycles, %d departures; planning time median %.1f ms, worst %.1f ms "

@@ -201,60 +201,114 @@ def _halvings(step_set: StepSet, near, way, low: float, high: float, guess, dept
     return nodes
 
 
-def _toward(step_set: StepSet, near, params, far, checked: bool = True):
-    """(params, move): from a dark-blue move `near` (reached by `params`), halving the way
-    towards the move `far` for as long as the exact inverse stays dark blue; None when `near`
-    is not dark blue after all (`checked` False: it is checked with the first halvings).
-    The halvings are solved SEARCH_BATCH at a time every way they may go, and checked in one
-    quality evaluation, so that they take fewer evaluations than one each."""
-    best, low, high = (params, near), 0.0, 1.0
-    way = relative(near, far)
-    for _ in range(SEARCH_STEPS // SEARCH_BATCH):
-        nodes = _halvings(step_set, near, way, low, high, best[0], SEARCH_BATCH)
-        solved = [key for key, node in nodes.items() if node[2] is not None]
-        candidates = [nodes[key][2] for key in solved] + ([] if checked else [params])
-        valid = step_set.valid_many(np.array(candidates).reshape(-1, 3))
-        if not checked and not valid[-1]:
-            return None
-        checked, valid = True, dict(zip(solved, valid))
+class _Toward:
+    """From a dark-blue move `near` (reached by `params`), halving the way towards the move `far`
+    for as long as the exact inverse stays dark blue (``result``: (params, move); None when
+    `near` is not dark blue after all: `checked` False, it is checked with the first
+    halvings). The halvings are solved SEARCH_BATCH at a time every way they may go, and checked
+    in one quality evaluation (``rows``, then ``take`` their validity), so that they take fewer
+    evaluations than one each; the rows of several searches may share one evaluation."""
+
+    ROUNDS = SEARCH_STEPS // SEARCH_BATCH
+
+    def __init__(self, step_set: StepSet, near, params, far, checked: bool = True):
+        self.step_set, self.near, self.params = step_set, near, params
+        self.best, self.low, self.high = (params, near), 0.0, 1.0
+        self.way = relative(near, far)
+        self.checked, self.rounds = checked, 0
+        self.done, self.result = False, None
+        self._solve_round()
+
+    def _solve_round(self) -> None:
+        self.nodes = _halvings(
+            self.step_set, self.near, self.way, self.low, self.high, self.best[0], SEARCH_BATCH
+        )
+        self.solved = [key for key, node in self.nodes.items() if node[2] is not None]
+        self.rows = [self.nodes[key][2] for key in self.solved]
+        if not self.checked:
+            self.rows.append(self.params)
+
+    def take(self, valid) -> None:
+        """This round's rows' validity: the halvings go on (the next round's rows solved), or
+        the search is ``done``."""
+        if not self.checked and not valid[-1]:
+            self.done = True
+            return
+        self.checked, known = True, dict(zip(self.solved, valid))
         outcomes = ()
         for _ in range(SEARCH_BATCH):
-            mid, goal, found = nodes[outcomes]
-            ok = valid.get(outcomes, False)
+            mid, goal, found = self.nodes[outcomes]
+            ok = known.get(outcomes, False)
             if ok:
-                low, best = mid, (found, goal)
+                self.low, self.best = mid, (found, goal)
             else:
-                high = mid
+                self.high = mid
             outcomes += (ok,)
-    return best
+        self.rounds += 1
+        if self.rounds == self.ROUNDS:
+            self.done, self.result = True, self.best
+        else:
+            self._solve_round()
+
+    def run(self):
+        """The rest of the search, a quality evaluation a round: its result."""
+        while not self.done:
+            self.take(self.step_set.valid_many(np.array(self.rows).reshape(-1, 3)))
+        return self.result
+
+
+class _Closest:
+    """A dark-blue step ending as close to `wanted` as the region allows, when the exact one is
+    not dark blue (``result``: (params, move)). First the pure-pursuit arc: onto the same point
+    with no orientation of its own (arriving turned as much as its path), turned towards the
+    wanted facing as far as dark blue allows (``_Toward``); when even that arc is not dark
+    blue, the dark-blue sample ending nearest (position, and heading weighed as the stride's
+    arc), moved towards `wanted` as far as dark blue allows. The sample's first halvings are
+    solved beside the arc's and checked in the same evaluation (``rows``, then ``take``): the
+    arc is often not dark blue, and a quality evaluation costs several solves."""
+
+    def __init__(self, step_set: StepSet, wanted: np.ndarray, gait: Gait):
+        self.step_set = step_set
+        x, y = wanted[:2]
+        arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
+        params = step_set.solve(arc, None)
+        self.arc = None if params is None else _Toward(step_set, arc, params, wanted, False)
+        moves = step_set.moves
+        heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+        gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
+        k = int(np.argmin(gap))
+        # a dark-blue sample is not checked again
+        self.sample = _Toward(step_set, moves[k], step_set.params[k], wanted)
+        self.rows = (self.arc.rows if self.arc else []) + self.sample.rows
+
+    def take(self, valid):
+        """The result, from the validity of ``rows`` (and further evaluations)."""
+        valid = list(valid)
+        if self.arc is not None:
+            first = len(self.arc.rows)
+            self.arc.take(valid[:first])
+            valid = valid[first:]
+            found = self.arc.run()
+            if found is not None:
+                return found
+        self.sample.take(valid)
+        found = self.sample.run()
+        assert found is not None  # a dark-blue sample is found
+        return found
 
 
 def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
     """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
-    when the exact one is not dark blue. First the pure-pursuit arc: onto the same point with
-    no orientation of its own (arriving turned as much as its path), turned towards the wanted
-    facing as far as dark blue allows; when even that arc is not dark blue, the dark-blue
-    sample ending nearest (position, and heading weighed as the stride's arc), moved towards
-    `wanted` as far as dark blue allows."""
-    x, y = wanted[:2]
-    arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
-    params = step_set.solve(arc, None)
-    found = None if params is None else _toward(step_set, arc, params, wanted, checked=False)
-    if found is not None:
-        return found
-    moves = step_set.moves
-    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
-    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
-    k = int(np.argmin(gap))
-    found = _toward(step_set, moves[k], step_set.params[k], wanted)
-    assert found is not None  # a dark-blue sample is not checked again: it is found
-    return found
+    when the exact one is not dark blue (``_Closest``)."""
+    closest = _Closest(step_set, wanted, gait)
+    return closest.take(step_set.valid_many(np.array(closest.rows).reshape(-1, 3)))
 
 
 def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
     """(params, move) of a cycle from `state` (at arc length `arc`) whose full step onto the
     curve (to `goal(arc + step)`; solved as `full`, or None when it does not solve) is not dark
-    blue: a shorter step that still lands on the curve, else the closest dark-blue step."""
+    blue: a shorter step that still lands on the curve, else the closest dark-blue step (its
+    first halvings checked with the shorter steps, in one evaluation)."""
     if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
         # a bend sharper than the turns of dark blue may be walked in shorter steps that
         # still land on the curve (a shorter step turns less); solved up to the first whose
@@ -266,10 +320,14 @@ def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, gu
             if tried[-1][0] is not None and gait.turns[0] <= tried[-1][0][1] <= gait.turns[1]:
                 break  # dark blue or not, the turn is not what leaves it
         solved = [pair for pair in tried if pair[0] is not None]
-        valid = step_set.valid_many(np.array([p for p, _ in solved]).reshape(-1, 3))
-        for (params, wanted), ok in zip(solved, valid):
-            if ok:
-                return params, wanted
+        if solved:
+            ahead = _Closest(step_set, relative(state, goal(arc + step)), gait)
+            rows = [p for p, _ in solved] + ahead.rows
+            valid = step_set.valid_many(np.array(rows).reshape(-1, 3))
+            for (params, wanted), ok in zip(solved, valid):
+                if ok:
+                    return params, wanted
+            return ahead.take(valid[len(solved) :])
     # sharper than the bound: as close to the full step as it allows
     return _closest_step(step_set, relative(state, goal(arc + step)), gait)
 
