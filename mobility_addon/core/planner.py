@@ -177,6 +177,7 @@ class _Options:
     owner: np.ndarray  # (K,) which of `sets` each searched move is
     index: np.ndarray  # (K,) the move's index in its set
     moves: np.ndarray  # (K, 3)
+    columns: np.ndarray  # (3, K) the same, by axis (x, y, yaw rows: what a step composes)
     costs: np.ndarray  # (K,) each move's deformation
     every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
@@ -189,11 +190,13 @@ class _Options:
         # within about half the spacing of the samples: a sixteenth of their spread per axis
         reach = [np.broadcast_to(np.ptp(s.moves, axis=0) / 16 + 1e-6, s.moves.shape) for s in sets]
         empty = np.zeros((0, 3))
+        moves = np.concatenate([s.moves[k] for s, k in zip(sets, picked)] or [empty])
         return cls(
             sets=tuple(sets),
             owner=np.concatenate([np.full(len(k), n) for n, k in enumerate(picked)] or [[]]),
             index=np.concatenate(picked or [[]]).astype(int),
-            moves=np.concatenate([s.moves[k] for s, k in zip(sets, picked)] or [empty]),
+            moves=moves,
+            columns=np.ascontiguousarray(moves.T),
             costs=np.concatenate(
                 [np.abs(s.params[k] / s.scale).sum(axis=1) for s, k in zip(sets, picked)]
                 or [np.zeros(0)]
@@ -228,7 +231,7 @@ class _Options:
             return []
         gap = np.abs(self.every_move - wanted)
         gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
-        worst = (gap / self.reach).max(axis=1)
+        worst = np.maximum.reduce(gap / self.reach, axis=1)
         out = []
         for n in np.nonzero(np.minimum.reduceat(worst, self.offsets) <= 1.0)[0]:
             step_set = self.sets[n]
@@ -347,14 +350,17 @@ def plan_to(
         [[follows(p.last, s.first) and s.name not in p.refused for s in sets] for p in sets]
         + [[True] * len(sets)]
     )
+    every_set_may_finish = bool(may_finish.all())  # (then the nearest finish is the count's)
     index_of = {id(s): j for j, s in enumerate(sets)}
     stops = any(s.last == REST for s in sets)  # a plan could end at rest
     # per set, what ending on it costs besides its step
     ending = np.array([MID_STRIDE if stops and s.last != REST else 0.0 for s in sets], np.float32)
 
-    # in float32, the yaw gap in metres of stride: the search spends most of its time here
+    # in float32, the yaw gap in metres of stride: the search spends most of its time here (on
+    # a few states at a time, so in as few numpy calls as may be)
     bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
     full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
+    stride32 = np.float32(stride)
 
     def heuristic(states, previous):
         """Steps still needed, for (K, 3) states whose last steps were of the sets `previous`
@@ -364,20 +370,29 @@ def plan_to(
         yaw = (s[:, 2, None] - byaw) % full_turn
         yaw = np.minimum(yaw, full_turn - yaw) * per_radian
         gap = np.minimum.reduceat(np.maximum(dx * dx + dy * dy, yaw * yaw), offsets, axis=1)
-        finish = np.sqrt(gap) / np.float32(stride) + ending  # on each set, what it avoids too
-        direct = np.where(may_finish[previous], finish, np.inf).min(axis=1)
-        steps = np.minimum(direct, finish.min(axis=1) + 1)
-        at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
-        return np.where(at, 0.0, 1.0 + steps.astype(float))
+        finish = np.sqrt(gap) / stride32 + ending  # on each set, what it avoids too
+        nearest = np.minimum.reduce(finish, axis=1)
+        if not every_set_may_finish:
+            direct = np.minimum.reduce(np.where(may_finish[previous], finish, np.inf), axis=1)
+            nearest = np.minimum(direct, nearest + 1)
+        steps = 1.0 + nearest.astype(float)
+        if np.minimum.reduce(np.abs(states[:, 0] - target[0])) < 1e-9:  # (else none is on it)
+            at = np.hypot(states[:, 0] - target[0], states[:, 1] - target[1]) < 1e-9
+            return np.where(at, 0.0, steps)
+        return steps
 
     cell = np.array([resolution[0], resolution[0], resolution[1]])
+    cell_by_axis = cell[:, None]
+    packing = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)
 
     def cells(states) -> list[int]:
-        """Each state's cell, its three indices packed in one integer (a cheap dict key)."""
-        keys = states / cell
-        keys[:, 2] = _wrap(states[:, 2]) / resolution[1]
-        k = np.round(keys).astype(np.int64) + _CELL_OFFSET
-        return ((k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]).tolist()
+        """Each state's cell, its three indices packed in one integer (a cheap dict key), of
+        states by axis (3, K)."""
+        keys = states / cell_by_axis
+        keys[2] = _wrap(states[2]) / resolution[1]
+        k = np.round(keys).astype(np.int64)
+        k += _CELL_OFFSET
+        return (packing @ k).tolist()  # (21 bits each)
 
     start = np.zeros(3)
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
@@ -420,7 +435,7 @@ def plan_to(
     frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
-    seen = {key: [mask(following(None))] for key in cells(start[None])}
+    seen = {key: [mask(following(None))] for key in cells(start[:, None])}
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
     refused: dict[int, tuple] = {}  # the links `accept` refused, by id (kept, so ids stay theirs)
@@ -462,7 +477,13 @@ def plan_to(
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
-        ends = compose(state, options.moves)
+        # the ends of its moves (``compose``, by axis)
+        c, s = np.cos(state[2]), np.sin(state[2])
+        mx, my, myaw = options.columns
+        ends = np.empty(options.columns.shape)
+        ends[0] = state[0] + c * mx - s * my
+        ends[1] = state[1] + s * mx + c * my
+        ends[2] = state[2] + myaw
         owners, masks = children_of(options)
         # drop the ends that a state reached before in their cell makes redundant (in order:
         # an end kept here may make a later one redundant), then weigh only those kept
@@ -479,7 +500,7 @@ def plan_to(
         if not kept:
             continue
         kept = np.array(kept)
-        ends = ends[kept]
+        ends = ends.T[kept]
         costs = deformation + options.costs[kept]
         # fewest steps first, then the least deformation (always below one step)
         priorities = count + 1 + avoided + GREED * heuristic(ends, owners[kept]) + 1e-3 * costs
