@@ -332,14 +332,18 @@ def bench_follow(steps, repeats: int = 5) -> None:
     blue, and along a 3 m + 3 m right-angle corner, where it departs (the step set is built)."""
     corner = np.array([[0.0, 0.0], [0.0, 3.0], [-3.0, 3.0]])
     for label, curve in (("a 10 m S-curve (3 m radius)", s_curve()), ("a 6 m corner", corner)):
-        runs = [follow_path(curve, steps) for _ in range(repeats)]
+        runs, processor = [], []
+        for _ in range(repeats):
+            started = time.process_time()
+            runs.append(follow_path(curve, steps))
+            processor.append(time.process_time() - started)
         FOUND["follow " + label] = [
             [list(p) for p in r.schedule] + [r.placements[-1].tolist()] for r in runs
         ]
         seconds = np.array([r.seconds for r in runs])
         print(
             "follow %s: %d cycles, %d departures; planning time median %.1f ms, worst %.1f ms "
-            "over %d runs (goal %.0f ms: %s)"
+            "over %d runs (goal %.0f ms: %s); processor time median %.1f ms, worst %.1f ms"
             % (
                 label,
                 len(runs[0].schedule),
@@ -349,6 +353,8 @@ def bench_follow(steps, repeats: int = 5) -> None:
                 repeats,
                 1000 * GOAL_S,
                 "met at the median" if np.median(seconds) < GOAL_S else "not met",
+                1000 * np.median(processor),
+                1000 * max(processor),
             )
         )
 
