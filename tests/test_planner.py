@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 from itertools import pairwise
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -139,3 +140,81 @@ def test_a_step_never_follows_one_that_refuses_it():
     refused = {s.name: s.refused for s in one_way}
     assert not any(b in refused[a] for a, b in pairwise(names))
     np.testing.assert_allclose(plan.end[:2], target[:2], atol=1e-6)
+
+
+def test_a_plan_its_accept_check_refuses_is_searched_past_without_the_refused_step(
+    monkeypatch,
+):
+    """(issue 26) A plan found is judged as a whole (Plan: its chain's heel after every join):
+    refused at a step, the search goes on and no plan it returns goes through that step's link
+    (the same steps up to it); refused at its last step, another last step or path is found;
+    refused every time, the planner gives up after ``MAX_REFUSED`` with that reason."""
+    planner = core("planner")
+    steps, shape = walk_steps()
+    target = np.array([0.0, 3.9, 0.0])  # three strides
+    found = []
+
+    def accept(plan_steps):
+        found.append(list(plan_steps))
+        return {1: 1, 2: len(plan_steps) - 1}.get(len(found))  # refuse two, then take one
+
+    monkeypatch.setattr(planner, "MAX_REFUSED", 5)  # (this walk finds 11 plans in its budget)
+    plan = planner.plan_to(target, [steps], accept=accept)
+    assert len(found) == 3 and plan.refused == 2 and list(plan.steps) == found[-1]
+    first, second = found[0], found[1]
+    assert len(first) >= 3
+    assert [s.params for s in plan.steps[:2]] != [s.params for s in first[:2]]
+    assert [s.params for s in plan.steps] != [s.params for s in second]
+    end = replay(plan, shape)
+    np.testing.assert_allclose(end[:2], target[:2], atol=1e-6)
+    calls = []
+    with pytest.raises(core("clip").MobilityError, match="holds its feet across its joins"):
+        planner.plan_to(target, [steps], accept=lambda s: calls.append(s) or len(s) - 1)
+    assert len(calls) == planner.MAX_REFUSED == 5
+    firsts = []  # every first step refused: no plan found after comes through one of them
+    with pytest.raises(core("clip").MobilityError, match="holds its feet across its joins"):
+        planner.plan_to(target, [steps], accept=lambda s: firsts.append(s[0].params) or 0)
+    assert len(set(firsts)) == len(firsts) == 5
+
+
+def heel_controller(frames, lifts, contacts):
+    """A stand-in controller of two feet (bones: left foot, toe, right foot, toe), each foot's
+    heel lifted by `lifts[side]` (rad per frame, the capture) about its ball, planted on
+    `contacts[side]` (intervals of frames)."""
+    legs = core("legs")
+    world = np.tile(np.eye(4), (frames, 4, 1, 1))
+    for k, side in enumerate("lr"):
+        lift = np.asarray(lifts[side], dtype=float)
+        world[:, 2 * k + 1, 0, 3] = 0.15 * np.cos(lift)  # the toe 15 cm ahead, the heel up
+        world[:, 2 * k + 1, 2, 3] = -0.15 * np.sin(lift)
+    return SimpleNamespace(
+        world=world, frame_count=frames, contacts=SimpleNamespace(intervals=contacts),
+        chains=(legs.LegChain("l", -1, -1, 0, 1), legs.LegChain("r", -1, -1, 2, 3)),
+    )  # fmt: skip
+
+
+def test_the_heel_after_a_join_is_judged_against_its_cycles_capture():
+    """``joins.heel_excess`` on a chain of two stand-in cycles: the chain's heel on its contact
+    frames against each cycle's capture's highest on its own contact frames (a join frame the
+    earlier cycle's); a heel lifted 30 deg beyond that in the second cycle's stance is refused
+    there (the quality's 20 deg margin), one lifted 15 deg is not; off contact frames, anything."""
+    joins = core("joins")
+    deg = np.pi / 180
+    n = 11
+    lift = (10 + 30 * np.sin(np.linspace(0, np.pi, n))) * deg  # the capture: 40 deg on frame 5
+    contacts = {"l": [(0, 6)], "r": [(4, 10)]}
+    c = heel_controller(n, {"l": lift, "r": lift}, contacts)
+    chained = np.concatenate([c.world, c.world[1:]])  # two cycles, sharing the join frame 10
+    np.testing.assert_allclose(joins.heel_excess(chained, [c, c]), [0, 0], atol=1e-9)
+    for extra, refused in ((30, 1), (15, None)):
+        world = chained.copy()  # the second cycle's frame 3: the left foot planted, the right not
+        highest = lift[5]  # the left's capture on its contact frames 0-6
+        world[n + 2, 1] = heel_controller(n, {"l": np.full(n, highest + extra * deg), "r": lift},
+                                          contacts).world[0, 1]  # fmt: skip
+        np.testing.assert_allclose(joins.heel_excess(world, [c, c]) / deg, [0, extra], atol=1e-6)
+        assert joins.heel_refused(world, [c, c]) == refused
+    world = chained.copy()  # the right foot, in the air on that frame, is not judged there
+    world[n + 2, 3] = heel_controller(n, {"l": lift, "r": np.full(n, 80 * deg)}, contacts).world[
+        0, 3
+    ]
+    assert joins.heel_refused(world, [c, c]) is None

@@ -522,14 +522,17 @@ def plan_to(
             "lift a planted heel beyond its capture's (a step deformed too far for the next "
             "one's stance); put the target nearer or set it in stages" % (where, refusals)
         )
+    found = (
+        " (%d plans found were refused at a join)" % refusals if refusals else ""
+    )  # fmt: skip
     if ran_out:  # stopped with placements left to try: a plan may well exist
         raise MobilityError(
             "the search budget ran out before reaching %s: %d placements expanded (the most a "
-            "plan may take) without a plan of at most %d dark-blue steps; a plan may exist: "
-            "put the target nearer or set it in stages" % (where, expanded, max_steps)
+            "plan may take) without a plan of at most %d dark-blue steps%s; a plan may exist: "
+            "put the target nearer or set it in stages" % (where, expanded, max_steps, found)
         )
     raise MobilityError(
         "no plan of at most %d dark-blue steps reaches %s: the search tried every placement "
-        "its steps reach (%d expanded in %.2f s): none exists at its resolution"
-        % (max_steps, where, expanded, time.perf_counter() - started)
+        "its steps reach (%d expanded in %.2f s)%s: none exists at its resolution"
+        % (max_steps, where, expanded, time.perf_counter() - started, found)
     )
