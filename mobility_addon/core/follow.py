@@ -30,6 +30,11 @@ SEARCH_BATCH = 2  # halvings solved ahead (every way they may go) and checked at
 SHORTER = 4  # strides tried, from the full one down to the shortest, before leaving the curve
 PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
 DEPARTURE = 0.1  # of the stride: a walk farther than this from its curve departs from it
+# An arc whose parameters are within this many grid steps of a dark-blue sample on every axis
+# is taken as likely dark blue (the sample's halvings then wait for it to fail): on the sample
+# walk the dark-blue arcs were 0.5-0.7 grid steps from one, the others 0.9-1.6. Only the
+# quality evaluations' grouping depends on it, never the walk.
+AMONG_SAMPLES = 0.75
 
 
 @dataclass(frozen=True)
@@ -263,12 +268,13 @@ class _Closest:
     with no orientation of its own (arriving turned as much as its path), turned towards the
     wanted facing as far as dark blue allows (``_Toward``); when even that arc is not dark
     blue, the dark-blue sample ending nearest (position, and heading weighed as the stride's
-    arc), moved towards `wanted` as far as dark blue allows. The sample's first halvings are
-    solved beside the arc's and checked in the same evaluation (``rows``, then ``take``): the
-    arc is often not dark blue, and a quality evaluation costs several solves."""
+    arc), moved towards `wanted` as far as dark blue allows. When the arc's parameters lie
+    outside the dark-blue samples' grid cells (``_among_samples``), it is likely not dark
+    blue: the sample's first halvings are solved beside the arc's and checked in the same
+    evaluation (``rows``, then ``take``), as a quality evaluation costs several solves."""
 
     def __init__(self, step_set: StepSet, wanted: np.ndarray, gait: Gait):
-        self.step_set = step_set
+        self.step_set, self.wanted = step_set, wanted
         x, y = wanted[:2]
         arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
         params = step_set.solve(arc, None)
@@ -276,10 +282,15 @@ class _Closest:
         moves = step_set.moves
         heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
         gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
-        k = int(np.argmin(gap))
-        # a dark-blue sample is not checked again
-        self.sample = _Toward(step_set, moves[k], step_set.params[k], wanted)
-        self.rows = (self.arc.rows if self.arc else []) + self.sample.rows
+        self.nearest = int(np.argmin(gap))
+        self.sample = None
+        if params is None or not _among_samples(step_set, params):
+            self.sample = self._sample()
+        self.rows = (self.arc.rows if self.arc else []) + (self.sample.rows if self.sample else [])
+
+    def _sample(self) -> _Toward:
+        k = self.nearest  # a dark-blue sample is not checked again
+        return _Toward(self.step_set, self.step_set.moves[k], self.step_set.params[k], self.wanted)
 
     def take(self, valid):
         """The result, from the validity of ``rows`` (and further evaluations)."""
@@ -291,10 +302,27 @@ class _Closest:
             found = self.arc.run()
             if found is not None:
                 return found
+        if self.sample is None:
+            self.sample = self._sample()
+            valid = self.step_set.valid_many(np.array(self.sample.rows).reshape(-1, 3))
         self.sample.take(valid)
         found = self.sample.run()
         assert found is not None  # a dark-blue sample is found
         return found
+
+
+def _among_samples(step_set: StepSet, params: np.ndarray) -> bool:
+    """Whether a dark-blue sample lies within ``AMONG_SAMPLES`` grid steps of `params` on
+    every axis (the step of each axis: the smallest gap between the samples' values on it),
+    as the parameters of a dark-blue step mostly are."""
+    step = step_set.__dict__.get("_grid_step")
+    if step is None:
+        step = np.array([
+            np.diff(np.unique(axis)).min(initial=np.inf) for axis in step_set.params.T
+        ])  # fmt: skip
+        step_set.__dict__["_grid_step"] = step  # a cache on the frozen set, not a field
+    near = np.abs(step_set.params - params) <= AMONG_SAMPLES * step
+    return bool(near.all(axis=1).any())
 
 
 def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
