@@ -598,7 +598,7 @@ def sequential_follow(follow, points, steps, lookahead=None):
 
 
 def _sequential_closest_step(follow, steps, wanted, gait):
-    """``follow._closest_step`` halving one step at a time, each checked on its own."""
+    """``follow._Closest`` halving one step at a time, each checked on its own."""
 
     def dark_blue(goal, guess=None):
         params = steps.solve(goal, guess)

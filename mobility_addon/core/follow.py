@@ -325,39 +325,41 @@ def _among_samples(step_set: StepSet, params: np.ndarray) -> bool:
     return bool(near.all(axis=1).any())
 
 
-def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
-    """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
-    when the exact one is not dark blue (``_Closest``)."""
-    closest = _Closest(step_set, wanted, gait)
-    return closest.take(step_set.valid_many(np.array(closest.rows).reshape(-1, 3)))
+class _OffStep:
+    """A cycle from `state` (at arc length `arc`) whose full step onto the curve (to
+    `goal(arc + step)`; solved as `full`, or None when it does not solve) is not dark blue: a
+    shorter step that still lands on the curve, else the closest dark-blue step (``_Closest``).
+    The shorter steps and the closest step's first halvings are solved up front and checked in
+    one evaluation (``rows``, then ``take``: (params, move)), which may be another's too."""
 
+    def __init__(self, step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
+        self.step_set = step_set
+        self.solved: list[tuple[np.ndarray, np.ndarray]] = []
+        if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
+            # a bend sharper than the turns of dark blue may be walked in shorter steps that
+            # still land on the curve (a shorter step turns less); solved up to the first whose
+            # turn is within dark blue's (the last tried)
+            tried = []
+            lengths = np.linspace(step, gait.shortest, SHORTER)[1:] if step > gait.shortest else []
+            for length in lengths:
+                wanted = relative(state, goal(arc + length))
+                tried.append((step_set.solve(wanted, guess), wanted))
+                if tried[-1][0] is not None and gait.turns[0] <= tried[-1][0][1] <= gait.turns[1]:
+                    break  # dark blue or not, the turn is not what leaves it
+            self.solved = [pair for pair in tried if pair[0] is not None]
+        # else sharper than the bound: as close to the full step as it allows
+        self.closest = _Closest(step_set, relative(state, goal(arc + step)), gait)
+        self.rows = [p for p, _ in self.solved] + self.closest.rows
 
-def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
-    """(params, move) of a cycle from `state` (at arc length `arc`) whose full step onto the
-    curve (to `goal(arc + step)`; solved as `full`, or None when it does not solve) is not dark
-    blue: a shorter step that still lands on the curve, else the closest dark-blue step (its
-    first halvings checked with the shorter steps, in one evaluation)."""
-    if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
-        # a bend sharper than the turns of dark blue may be walked in shorter steps that
-        # still land on the curve (a shorter step turns less); solved up to the first whose
-        # turn is within dark blue's (the last tried), then checked in one evaluation
-        tried = []
-        for length in np.linspace(step, gait.shortest, SHORTER)[1:] if step > gait.shortest else []:
-            wanted = relative(state, goal(arc + length))
-            tried.append((step_set.solve(wanted, guess), wanted))
-            if tried[-1][0] is not None and gait.turns[0] <= tried[-1][0][1] <= gait.turns[1]:
-                break  # dark blue or not, the turn is not what leaves it
-        solved = [pair for pair in tried if pair[0] is not None]
-        if solved:
-            ahead = _Closest(step_set, relative(state, goal(arc + step)), gait)
-            rows = [p for p, _ in solved] + ahead.rows
-            valid = step_set.valid_many(np.array(rows).reshape(-1, 3))
-            for (params, wanted), ok in zip(solved, valid):
-                if ok:
-                    return params, wanted
-            return ahead.take(valid[len(solved) :])
-    # sharper than the bound: as close to the full step as it allows
-    return _closest_step(step_set, relative(state, goal(arc + step)), gait)
+    def take(self, valid):
+        """(params, move), from the validity of ``rows`` (and further evaluations)."""
+        for (params, wanted), ok in zip(self.solved, valid):
+            if ok:
+                return params, wanted
+        return self.closest.take(valid[len(self.solved) :])
+
+    def run(self):
+        return self.take(self.step_set.valid_many(np.array(self.rows).reshape(-1, 3)))
 
 
 def estimated_path(placements: np.ndarray, travel: float, samples: int = PATH_SAMPLES):
@@ -448,17 +450,40 @@ def follow_path(
     # again, knowing that cycle's full step is not: the same walk as checking every cycle.
     unchecked = 0
     refused: np.ndarray | None = None
+    # the off-step of the cycle the walk goes on from, solved and checked with the check that
+    # refused its full step: (that cycle, its search, the validity of the search's rows)
+    prepared: tuple[int, _OffStep, np.ndarray] | None = None
+
+    def step_from(at: float) -> tuple[float, int]:
+        """(the step along the curve, the cycles left) of a cycle starting at arc length
+        `at`: evened out so the last cycle ends on the curve's end."""
+        remaining = curve.length - at
+        left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
+        return remaining / left, left
 
     def rolled_back() -> bool:
-        """Check the unchecked cycles; from the first not dark blue, undo the walk."""
-        nonlocal unchecked, refused, state, arc
+        """Check the unchecked cycles; from the first not dark blue, undo the walk. The first
+        of them likely not dark blue (its parameters off the dark-blue samples' grid:
+        ``_among_samples``) has its off-step solved now and checked with them."""
+        nonlocal unchecked, refused, state, arc, prepared
         if not unchecked or not checked:
             return False
         first, unchecked = len(schedule) - unchecked, 0
-        valid = step_set.valid_many(np.array(schedule[first:]).reshape(-1, 3))
+        rows = [np.array(p) for p in schedule[first:]]
+        likely = next((j for j, p in enumerate(rows) if not _among_samples(step_set, p)), None)
+        off = None
+        if likely is not None:
+            j = first + likely
+            guess = np.array(schedule[j - 1]) if j else None
+            off = _OffStep(step_set, gait, placements[j], curve_goal, arcs[j],
+                           step_from(arcs[j])[0], guess, rows[likely])  # fmt: skip
+        valid = step_set.valid_many(np.array(rows + (off.rows if off else [])).reshape(-1, 3))
+        valid, known = valid[: len(rows)], valid[len(rows) :]
         if valid.all():
             return False
         k = first + int(np.argmin(valid))
+        if off is not None and likely is not None and k == first + likely:
+            prepared = (k, off, known)
         refused = np.array(schedule[k])
         del schedule[k:], placements[k + 1 :], arcs[k + 1 :]
         state, arc = placements[k], arcs[k]
@@ -470,8 +495,7 @@ def follow_path(
             if rolled_back():
                 continue
             break
-        left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
-        step = remaining / left
+        step, left = step_from(arc)
         wanted = relative(state, curve_goal(arc + step))
         # along a curve one cycle's parameters are close to the last one's
         guess = np.array(schedule[-1]) if schedule else None
@@ -482,10 +506,11 @@ def follow_path(
             unchecked += 1
         elif not known and rolled_back():
             continue
+        elif prepared is not None and prepared[0] == len(schedule):  # solved, checked already
+            params, move = prepared[1].take(prepared[2])
         else:
-            params, move = _off_the_full_step(
-                step_set, gait, state, curve_goal, arc, step, guess, full
-            )
+            params, move = _OffStep(step_set, gait, state, curve_goal, arc, step, guess, full).run()
+        prepared = None
         state = compose(state, move)
         schedule.append(tuple(float(v) for v in params))
         placements.append(state)
@@ -530,7 +555,7 @@ def unfollowed(result: FollowResult, points, step_set: StepSet) -> str | None:
     moves = step_set.moves
     heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
     gap = np.hypot(*(moves[:, :2] - wanted[:2]).T)
-    k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_closest_step`` weighs them
+    k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_Closest`` weighs them
     turns = np.degrees(moves[:, 2])
     return (
         "%.2f m along it (of %.2f m) the next cycle should end %.2f m ahead and %+.2f m to the "
