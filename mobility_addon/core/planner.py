@@ -149,6 +149,7 @@ MAX_REFUSED = 12
 _OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
 OPTIONS_KEPT = 64
 _CELL_OFFSET = 1 << 20  # a cell's indices made positive to be packed in 21 bits each
+_CELL_PACKING = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)  # (x, y, yaw) indices: one int
 
 
 def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
@@ -273,9 +274,13 @@ def _unwind(path) -> list[PlannedStep]:
 
 
 def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
-    """One of `points` (K, 3) per cell of size `cell` (3,): what a nearest-point bound needs."""
+    """One of `points` (K, 3) per cell of size `cell` (3,): what a nearest-point bound needs
+    (each cell's first point, in their order)."""
     keys = np.round(points / cell).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    if np.abs(keys).max(initial=0) < _CELL_OFFSET:  # a cell's indices packed in one integer
+        _, first = np.unique((keys + _CELL_OFFSET) @ _CELL_PACKING, return_index=True)
+    else:
+        _, first = np.unique(keys, axis=0, return_index=True)
     return points[np.sort(first)]
 
 
@@ -383,7 +388,6 @@ def plan_to(
 
     cell = np.array([resolution[0], resolution[0], resolution[1]])
     cell_by_axis = cell[:, None]
-    packing = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)
 
     def cells(states) -> list[int]:
         """Each state's cell, its three indices packed in one integer (a cheap dict key), of
@@ -392,7 +396,7 @@ def plan_to(
         keys[2] = _wrap(states[2]) / resolution[1]
         k = np.round(keys).astype(np.int64)
         k += _CELL_OFFSET
-        return (packing @ k).tolist()  # (21 bits each)
+        return (_CELL_PACKING @ k).tolist()
 
     start = np.zeros(3)
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
