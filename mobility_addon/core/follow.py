@@ -30,6 +30,11 @@ SEARCH_BATCH = 2  # halvings solved ahead (every way they may go) and checked at
 SHORTER = 4  # strides tried, from the full one down to the shortest, before leaving the curve
 PATH_SAMPLES = 8  # points per cycle of the estimated ground path, to measure departures
 DEPARTURE = 0.1  # of the stride: a walk farther than this from its curve departs from it
+# An arc whose parameters are within this many grid steps of a dark-blue sample on every axis
+# is taken as likely dark blue (the sample's halvings then wait for it to fail): on the sample
+# walk the dark-blue arcs were 0.5-0.7 grid steps from one, the others 0.9-1.6. Only the
+# quality evaluations' grouping depends on it, never the walk.
+AMONG_SAMPLES = 0.75
 
 
 @dataclass(frozen=True)
@@ -201,77 +206,160 @@ def _halvings(step_set: StepSet, near, way, low: float, high: float, guess, dept
     return nodes
 
 
-def _toward(step_set: StepSet, near, params, far, checked: bool = True):
-    """(params, move): from a dark-blue move `near` (reached by `params`), halving the way
-    towards the move `far` for as long as the exact inverse stays dark blue; None when `near`
-    is not dark blue after all (`checked` False: it is checked with the first halvings).
-    The halvings are solved SEARCH_BATCH at a time every way they may go, and checked in one
-    quality evaluation, so that they take fewer evaluations than one each."""
-    best, low, high = (params, near), 0.0, 1.0
-    way = relative(near, far)
-    for _ in range(SEARCH_STEPS // SEARCH_BATCH):
-        nodes = _halvings(step_set, near, way, low, high, best[0], SEARCH_BATCH)
-        solved = [key for key, node in nodes.items() if node[2] is not None]
-        candidates = [nodes[key][2] for key in solved] + ([] if checked else [params])
-        valid = step_set.valid_many(np.array(candidates).reshape(-1, 3))
-        if not checked and not valid[-1]:
-            return None
-        checked, valid = True, dict(zip(solved, valid))
+class _Toward:
+    """From a dark-blue move `near` (reached by `params`), halving the way towards the move `far`
+    for as long as the exact inverse stays dark blue (``result``: (params, move); None when
+    `near` is not dark blue after all: `checked` False, it is checked with the first
+    halvings). The halvings are solved SEARCH_BATCH at a time every way they may go, and checked
+    in one quality evaluation (``rows``, then ``take`` their validity), so that they take fewer
+    evaluations than one each; the rows of several searches may share one evaluation."""
+
+    ROUNDS = SEARCH_STEPS // SEARCH_BATCH
+
+    def __init__(self, step_set: StepSet, near, params, far, checked: bool = True):
+        self.step_set, self.near, self.params = step_set, near, params
+        self.best, self.low, self.high = (params, near), 0.0, 1.0
+        self.way = relative(near, far)
+        self.checked, self.rounds = checked, 0
+        self.done, self.result = False, None
+        self._solve_round()
+
+    def _solve_round(self) -> None:
+        self.nodes = _halvings(
+            self.step_set, self.near, self.way, self.low, self.high, self.best[0], SEARCH_BATCH
+        )
+        self.solved = [key for key, node in self.nodes.items() if node[2] is not None]
+        self.rows = [self.nodes[key][2] for key in self.solved]
+        if not self.checked:
+            self.rows.append(self.params)
+
+    def take(self, valid) -> None:
+        """This round's rows' validity: the halvings go on (the next round's rows solved), or
+        the search is ``done``."""
+        if not self.checked and not valid[-1]:
+            self.done = True
+            return
+        self.checked, known = True, dict(zip(self.solved, valid))
         outcomes = ()
         for _ in range(SEARCH_BATCH):
-            mid, goal, found = nodes[outcomes]
-            ok = valid.get(outcomes, False)
+            mid, goal, found = self.nodes[outcomes]
+            ok = known.get(outcomes, False)
             if ok:
-                low, best = mid, (found, goal)
+                self.low, self.best = mid, (found, goal)
             else:
-                high = mid
+                self.high = mid
             outcomes += (ok,)
-    return best
+        self.rounds += 1
+        if self.rounds == self.ROUNDS:
+            self.done, self.result = True, self.best
+        else:
+            self._solve_round()
+
+    def run(self):
+        """The rest of the search, a quality evaluation a round: its result."""
+        while not self.done:
+            self.take(self.step_set.valid_many(np.array(self.rows).reshape(-1, 3)))
+        return self.result
 
 
-def _closest_step(step_set: StepSet, wanted: np.ndarray, gait: Gait):
-    """(params, move) of a dark-blue step ending as close to `wanted` as the region allows,
-    when the exact one is not dark blue. First the pure-pursuit arc: onto the same point with
-    no orientation of its own (arriving turned as much as its path), turned towards the wanted
-    facing as far as dark blue allows; when even that arc is not dark blue, the dark-blue
-    sample ending nearest (position, and heading weighed as the stride's arc), moved towards
-    `wanted` as far as dark blue allows."""
-    x, y = wanted[:2]
-    arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
-    params = step_set.solve(arc, None)
-    found = None if params is None else _toward(step_set, arc, params, wanted, checked=False)
-    if found is not None:
+class _Closest:
+    """A dark-blue step ending as close to `wanted` as the region allows, when the exact one is
+    not dark blue (``result``: (params, move)). First the pure-pursuit arc: onto the same point
+    with no orientation of its own (arriving turned as much as its path), turned towards the
+    wanted facing as far as dark blue allows (``_Toward``); when even that arc is not dark
+    blue, the dark-blue sample ending nearest (position, and heading weighed as the stride's
+    arc), moved towards `wanted` as far as dark blue allows. When the arc's parameters lie
+    outside the dark-blue samples' grid cells (``_among_samples``), it is likely not dark
+    blue: the sample's first halvings are solved beside the arc's and checked in the same
+    evaluation (``rows``, then ``take``), as a quality evaluation costs several solves."""
+
+    def __init__(self, step_set: StepSet, wanted: np.ndarray, gait: Gait):
+        self.step_set, self.wanted = step_set, wanted
+        x, y = wanted[:2]
+        arc = np.array([x, y, 2 * (np.arctan2(-x, y) - gait.travel)])  # its chord halves its turn
+        params = step_set.solve(arc, None)
+        self.arc = None if params is None else _Toward(step_set, arc, params, wanted, False)
+        moves = step_set.moves
+        heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+        gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
+        self.nearest = int(np.argmin(gap))
+        self.sample = None
+        if params is None or not _among_samples(step_set, params):
+            self.sample = self._sample()
+        self.rows = (self.arc.rows if self.arc else []) + (self.sample.rows if self.sample else [])
+
+    def _sample(self) -> _Toward:
+        k = self.nearest  # a dark-blue sample is not checked again
+        return _Toward(self.step_set, self.step_set.moves[k], self.step_set.params[k], self.wanted)
+
+    def take(self, valid):
+        """The result, from the validity of ``rows`` (and further evaluations)."""
+        valid = list(valid)
+        if self.arc is not None:
+            first = len(self.arc.rows)
+            self.arc.take(valid[:first])
+            valid = valid[first:]
+            found = self.arc.run()
+            if found is not None:
+                return found
+        if self.sample is None:
+            self.sample = self._sample()
+            valid = self.step_set.valid_many(np.array(self.sample.rows).reshape(-1, 3))
+        self.sample.take(valid)
+        found = self.sample.run()
+        assert found is not None  # a dark-blue sample is found
         return found
-    moves = step_set.moves
-    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
-    gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
-    k = int(np.argmin(gap))
-    found = _toward(step_set, moves[k], step_set.params[k], wanted)
-    assert found is not None  # a dark-blue sample is not checked again: it is found
-    return found
 
 
-def _off_the_full_step(step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
-    """(params, move) of a cycle from `state` (at arc length `arc`) whose full step onto the
-    curve (to `goal(arc + step)`; solved as `full`, or None when it does not solve) is not dark
-    blue: a shorter step that still lands on the curve, else the closest dark-blue step."""
-    if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
-        # a bend sharper than the turns of dark blue may be walked in shorter steps that
-        # still land on the curve (a shorter step turns less); solved up to the first whose
-        # turn is within dark blue's (the last tried), then checked in one evaluation
-        tried = []
-        for length in np.linspace(step, gait.shortest, SHORTER)[1:] if step > gait.shortest else []:
-            wanted = relative(state, goal(arc + length))
-            tried.append((step_set.solve(wanted, guess), wanted))
-            if tried[-1][0] is not None and gait.turns[0] <= tried[-1][0][1] <= gait.turns[1]:
-                break  # dark blue or not, the turn is not what leaves it
-        solved = [pair for pair in tried if pair[0] is not None]
-        valid = step_set.valid_many(np.array([p for p, _ in solved]).reshape(-1, 3))
-        for (params, wanted), ok in zip(solved, valid):
+def _among_samples(step_set: StepSet, params: np.ndarray) -> bool:
+    """Whether a dark-blue sample lies within ``AMONG_SAMPLES`` grid steps of `params` on
+    every axis (the step of each axis: the smallest gap between the samples' values on it),
+    as the parameters of a dark-blue step mostly are."""
+    step = step_set.__dict__.get("_grid_step")
+    if step is None:
+        step = np.array([
+            np.diff(np.unique(axis)).min(initial=np.inf) for axis in step_set.params.T
+        ])  # fmt: skip
+        step_set.__dict__["_grid_step"] = step  # a cache on the frozen set, not a field
+    near = np.abs(step_set.params - params) <= AMONG_SAMPLES * step
+    return bool(near.all(axis=1).any())
+
+
+class _OffStep:
+    """A cycle from `state` (at arc length `arc`) whose full step onto the curve (to
+    `goal(arc + step)`; solved as `full`, or None when it does not solve) is not dark blue: a
+    shorter step that still lands on the curve, else the closest dark-blue step (``_Closest``).
+    The shorter steps and the closest step's first halvings are solved up front and checked in
+    one evaluation (``rows``, then ``take``: (params, move)), which may be another's too."""
+
+    def __init__(self, step_set: StepSet, gait: Gait, state, goal, arc, step, guess, full):
+        self.step_set = step_set
+        self.solved: list[tuple[np.ndarray, np.ndarray]] = []
+        if full is None or not gait.turns[0] <= full[1] <= gait.turns[1]:
+            # a bend sharper than the turns of dark blue may be walked in shorter steps that
+            # still land on the curve (a shorter step turns less); solved up to the first whose
+            # turn is within dark blue's (the last tried)
+            tried = []
+            lengths = np.linspace(step, gait.shortest, SHORTER)[1:] if step > gait.shortest else []
+            for length in lengths:
+                wanted = relative(state, goal(arc + length))
+                tried.append((step_set.solve(wanted, guess), wanted))
+                if tried[-1][0] is not None and gait.turns[0] <= tried[-1][0][1] <= gait.turns[1]:
+                    break  # dark blue or not, the turn is not what leaves it
+            self.solved = [pair for pair in tried if pair[0] is not None]
+        # else sharper than the bound: as close to the full step as it allows
+        self.closest = _Closest(step_set, relative(state, goal(arc + step)), gait)
+        self.rows = [p for p, _ in self.solved] + self.closest.rows
+
+    def take(self, valid):
+        """(params, move), from the validity of ``rows`` (and further evaluations)."""
+        for (params, wanted), ok in zip(self.solved, valid):
             if ok:
                 return params, wanted
-    # sharper than the bound: as close to the full step as it allows
-    return _closest_step(step_set, relative(state, goal(arc + step)), gait)
+        return self.closest.take(valid[len(self.solved) :])
+
+    def run(self):
+        return self.take(self.step_set.valid_many(np.array(self.rows).reshape(-1, 3)))
 
 
 def estimated_path(placements: np.ndarray, travel: float, samples: int = PATH_SAMPLES):
@@ -362,17 +450,40 @@ def follow_path(
     # again, knowing that cycle's full step is not: the same walk as checking every cycle.
     unchecked = 0
     refused: np.ndarray | None = None
+    # the off-step of the cycle the walk goes on from, solved and checked with the check that
+    # refused its full step: (that cycle, its search, the validity of the search's rows)
+    prepared: tuple[int, _OffStep, np.ndarray] | None = None
+
+    def step_from(at: float) -> tuple[float, int]:
+        """(the step along the curve, the cycles left) of a cycle starting at arc length
+        `at`: evened out so the last cycle ends on the curve's end."""
+        remaining = curve.length - at
+        left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
+        return remaining / left, left
 
     def rolled_back() -> bool:
-        """Check the unchecked cycles; from the first not dark blue, undo the walk."""
-        nonlocal unchecked, refused, state, arc
+        """Check the unchecked cycles; from the first not dark blue, undo the walk. The first
+        of them likely not dark blue (its parameters off the dark-blue samples' grid:
+        ``_among_samples``) has its off-step solved now and checked with them."""
+        nonlocal unchecked, refused, state, arc, prepared
         if not unchecked or not checked:
             return False
         first, unchecked = len(schedule) - unchecked, 0
-        valid = step_set.valid_many(np.array(schedule[first:]).reshape(-1, 3))
+        rows = [np.array(p) for p in schedule[first:]]
+        likely = next((j for j, p in enumerate(rows) if not _among_samples(step_set, p)), None)
+        off = None
+        if likely is not None:
+            j = first + likely
+            guess = np.array(schedule[j - 1]) if j else None
+            off = _OffStep(step_set, gait, placements[j], curve_goal, arcs[j],
+                           step_from(arcs[j])[0], guess, rows[likely])  # fmt: skip
+        valid = step_set.valid_many(np.array(rows + (off.rows if off else [])).reshape(-1, 3))
+        valid, known = valid[: len(rows)], valid[len(rows) :]
         if valid.all():
             return False
         k = first + int(np.argmin(valid))
+        if off is not None and likely is not None and k == first + likely:
+            prepared = (k, off, known)
         refused = np.array(schedule[k])
         del schedule[k:], placements[k + 1 :], arcs[k + 1 :]
         state, arc = placements[k], arcs[k]
@@ -384,8 +495,7 @@ def follow_path(
             if rolled_back():
                 continue
             break
-        left = max(int(np.ceil(remaining / longest)), round(remaining / stride), 1)
-        step = remaining / left
+        step, left = step_from(arc)
         wanted = relative(state, curve_goal(arc + step))
         # along a curve one cycle's parameters are close to the last one's
         guess = np.array(schedule[-1]) if schedule else None
@@ -396,10 +506,11 @@ def follow_path(
             unchecked += 1
         elif not known and rolled_back():
             continue
+        elif prepared is not None and prepared[0] == len(schedule):  # solved, checked already
+            params, move = prepared[1].take(prepared[2])
         else:
-            params, move = _off_the_full_step(
-                step_set, gait, state, curve_goal, arc, step, guess, full
-            )
+            params, move = _OffStep(step_set, gait, state, curve_goal, arc, step, guess, full).run()
+        prepared = None
         state = compose(state, move)
         schedule.append(tuple(float(v) for v in params))
         placements.append(state)
@@ -444,7 +555,7 @@ def unfollowed(result: FollowResult, points, step_set: StepSet) -> str | None:
     moves = step_set.moves
     heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
     gap = np.hypot(*(moves[:, :2] - wanted[:2]).T)
-    k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_closest_step`` weighs them
+    k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_Closest`` weighs them
     turns = np.degrees(moves[:, 2])
     return (
         "%.2f m along it (of %.2f m) the next cycle should end %.2f m ahead and %+.2f m to the "

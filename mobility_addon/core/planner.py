@@ -86,6 +86,7 @@ class Plan:
     seconds: float
     expanded: int
     at_rest: bool = False  # the last step is a stop step: both feet planted (else mid-stride)
+    refused: int = 0  # plans found before it that the `accept` check refused (``plan_to``)
 
     @property
     def end(self) -> np.ndarray:
@@ -141,10 +142,14 @@ SPREAD_ORDER = 64  # moves ordered once per step set
 # about a second on a loaded 2-core machine. Counted, not timed, so a plan found on one machine
 # is found on every machine.
 MAX_EXPANSIONS = 4000
+# Plans the `accept` check may refuse before the planner gives up: each check bakes a chain
+# (tens of milliseconds); refused plans are rare (1 of the 40 placements of bench_plan.py)
+MAX_REFUSED = 12
 # the options of the last few groups of sets that may follow a step (a library has a dozen)
 _OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
 OPTIONS_KEPT = 64
 _CELL_OFFSET = 1 << 20  # a cell's indices made positive to be packed in 21 bits each
+_CELL_PACKING = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)  # (x, y, yaw) indices: one int
 
 
 def _farthest_points(step_set: StepSet, count: int) -> np.ndarray:
@@ -173,6 +178,7 @@ class _Options:
     owner: np.ndarray  # (K,) which of `sets` each searched move is
     index: np.ndarray  # (K,) the move's index in its set
     moves: np.ndarray  # (K, 3)
+    columns: np.ndarray  # (3, K) the same, by axis (x, y, yaw rows: what a step composes)
     costs: np.ndarray  # (K,) each move's deformation
     every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
@@ -185,11 +191,13 @@ class _Options:
         # within about half the spacing of the samples: a sixteenth of their spread per axis
         reach = [np.broadcast_to(np.ptp(s.moves, axis=0) / 16 + 1e-6, s.moves.shape) for s in sets]
         empty = np.zeros((0, 3))
+        moves = np.concatenate([s.moves[k] for s, k in zip(sets, picked)] or [empty])
         return cls(
             sets=tuple(sets),
             owner=np.concatenate([np.full(len(k), n) for n, k in enumerate(picked)] or [[]]),
             index=np.concatenate(picked or [[]]).astype(int),
-            moves=np.concatenate([s.moves[k] for s, k in zip(sets, picked)] or [empty]),
+            moves=moves,
+            columns=np.ascontiguousarray(moves.T),
             costs=np.concatenate(
                 [np.abs(s.params[k] / s.scale).sum(axis=1) for s, k in zip(sets, picked)]
                 or [np.zeros(0)]
@@ -224,7 +232,7 @@ class _Options:
             return []
         gap = np.abs(self.every_move - wanted)
         gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
-        worst = (gap / self.reach).max(axis=1)
+        worst = np.maximum.reduce(gap / self.reach, axis=1)
         out = []
         for n in np.nonzero(np.minimum.reduceat(worst, self.offsets) <= 1.0)[0]:
             step_set = self.sets[n]
@@ -234,15 +242,30 @@ class _Options:
         return out
 
 
+def _links(path) -> list[tuple]:
+    """The links of a linked path (the path before, its step set, the move's index), from the
+    first step's."""
+    links = []
+    while path is not None:
+        links.append(path)
+        path = path[0]
+    return links[::-1]
+
+
+def _through(path, refused: dict) -> bool:
+    """Whether a linked path goes through one of the `refused` links (by id)."""
+    while path is not None:
+        if id(path) in refused:
+            return True
+        path = path[0]
+    return False
+
+
 def _unwind(path) -> list[PlannedStep]:
     """The steps of a linked path (the path before, its step set, the move's index), from the
     start (0, 0, 0)."""
-    links = []
-    while path is not None:
-        path, step_set, k = path
-        links.append((step_set, k))
     steps, state = [], np.zeros(3)
-    for step_set, k in reversed(links):
+    for _, step_set, k in _links(path):
         state = compose(state, step_set.moves[k])
         steps.append(
             PlannedStep(step_set.name, tuple(step_set.params[k].tolist()), tuple(state.tolist()))
@@ -251,9 +274,13 @@ def _unwind(path) -> list[PlannedStep]:
 
 
 def _thinned(points: np.ndarray, cell: np.ndarray) -> np.ndarray:
-    """One of `points` (K, 3) per cell of size `cell` (3,): what a nearest-point bound needs."""
+    """One of `points` (K, 3) per cell of size `cell` (3,): what a nearest-point bound needs
+    (each cell's first point, in their order)."""
     keys = np.round(points / cell).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    if np.abs(keys).max(initial=0) < _CELL_OFFSET:  # a cell's indices packed in one integer
+        _, first = np.unique((keys + _CELL_OFFSET) @ _CELL_PACKING, return_index=True)
+    else:
+        _, first = np.unique(keys, axis=0, return_index=True)
     return points[np.sort(first)]
 
 
@@ -279,6 +306,7 @@ def plan_to(
     resolution: tuple[float, float] = (0.3, np.radians(30)),
     max_expansions: int = MAX_EXPANSIONS,
     moves_per_step: int = 192,
+    accept: Callable[[list[PlannedStep]], int | None] | None = None,
 ) -> Plan:
     """The fewest steps (counting what a person avoids: ``GAIT_CHANGE``, ``RESTART``,
     ``MID_STRIDE``) from the start (0, 0, 0) to `target` (x, y, yaw); MobilityError when no plan
@@ -286,7 +314,11 @@ def plan_to(
     steps reach (no plan exists at its resolution) or ran out of its budget of
     `max_expansions` placements expanded (work, not time: the same scene plans the same on any
     machine, however busy). Each set offers `moves_per_set` moves, fewer when many sets could
-    follow one step (at most about `moves_per_step` in all)."""
+    follow one step (at most about `moves_per_step` in all).
+
+    `accept(steps)` judges a plan found as a whole (its chain as baked: ``joins``): None to
+    take it, else the index of its first step refused; the search then goes on without any
+    plan through that step's link (so without the join into it), at most `MAX_REFUSED` times."""
     started = time.perf_counter()
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -323,14 +355,17 @@ def plan_to(
         [[follows(p.last, s.first) and s.name not in p.refused for s in sets] for p in sets]
         + [[True] * len(sets)]
     )
+    every_set_may_finish = bool(may_finish.all())  # (then the nearest finish is the count's)
     index_of = {id(s): j for j, s in enumerate(sets)}
     stops = any(s.last == REST for s in sets)  # a plan could end at rest
     # per set, what ending on it costs besides its step
     ending = np.array([MID_STRIDE if stops and s.last != REST else 0.0 for s in sets], np.float32)
 
-    # in float32, the yaw gap in metres of stride: the search spends most of its time here
+    # in float32, the yaw gap in metres of stride: the search spends most of its time here (on
+    # a few states at a time, so in as few numpy calls as may be)
     bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
     full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
+    stride32 = np.float32(stride)
 
     def heuristic(states, previous):
         """Steps still needed, for (K, 3) states whose last steps were of the sets `previous`
@@ -340,20 +375,28 @@ def plan_to(
         yaw = (s[:, 2, None] - byaw) % full_turn
         yaw = np.minimum(yaw, full_turn - yaw) * per_radian
         gap = np.minimum.reduceat(np.maximum(dx * dx + dy * dy, yaw * yaw), offsets, axis=1)
-        finish = np.sqrt(gap) / np.float32(stride) + ending  # on each set, what it avoids too
-        direct = np.where(may_finish[previous], finish, np.inf).min(axis=1)
-        steps = np.minimum(direct, finish.min(axis=1) + 1)
-        at = np.hypot(*(states[:, :2] - target[:2]).T) < 1e-9
-        return np.where(at, 0.0, 1.0 + steps.astype(float))
+        finish = np.sqrt(gap) / stride32 + ending  # on each set, what it avoids too
+        nearest = np.minimum.reduce(finish, axis=1)
+        if not every_set_may_finish:
+            direct = np.minimum.reduce(np.where(may_finish[previous], finish, np.inf), axis=1)
+            nearest = np.minimum(direct, nearest + 1)
+        steps = 1.0 + nearest.astype(float)
+        if np.minimum.reduce(np.abs(states[:, 0] - target[0])) < 1e-9:  # (else none is on it)
+            at = np.hypot(states[:, 0] - target[0], states[:, 1] - target[1]) < 1e-9
+            return np.where(at, 0.0, steps)
+        return steps
 
     cell = np.array([resolution[0], resolution[0], resolution[1]])
+    cell_by_axis = cell[:, None]
 
     def cells(states) -> list[int]:
-        """Each state's cell, its three indices packed in one integer (a cheap dict key)."""
-        keys = states / cell
-        keys[:, 2] = _wrap(states[:, 2]) / resolution[1]
-        k = np.round(keys).astype(np.int64) + _CELL_OFFSET
-        return ((k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]).tolist()
+        """Each state's cell, its three indices packed in one integer (a cheap dict key), of
+        states by axis (3, K)."""
+        keys = states / cell_by_axis
+        keys[2] = _wrap(states[2]) / resolution[1]
+        k = np.round(keys).astype(np.int64)
+        k += _CELL_OFFSET
+        return (_CELL_PACKING @ k).tolist()
 
     start = np.zeros(3)
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
@@ -396,11 +439,15 @@ def plan_to(
     frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
-    seen = {key: [mask(following(None))] for key in cells(start[None])}
+    seen = {key: [mask(following(None))] for key in cells(start[:, None])}
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
+    refused: dict[int, tuple] = {}  # the links `accept` refused, by id (kept, so ids stay theirs)
+    refusals = 0
     while frontier:
         _, _, count, deformation, state, path, previous, last, avoided = heapq.heappop(frontier)
+        if refused and _through(path, refused):
+            continue
         if last is not None:
             last, guess = last
             params = last.solve(relative(state, target), guess)
@@ -408,8 +455,16 @@ def plan_to(
                 steps = _unwind(path) + [
                     PlannedStep(last.name, tuple(params.tolist()), tuple(target.tolist()))
                 ]
-                seconds = time.perf_counter() - started
-                return Plan(tuple(steps), seconds, expanded, last.last == REST)
+                bad = None if accept is None else accept(steps)
+                if bad is None:
+                    seconds = time.perf_counter() - started
+                    return Plan(tuple(steps), seconds, expanded, last.last == REST, refusals)
+                refusals += 1
+                if refusals >= MAX_REFUSED:
+                    break
+                if bad < len(steps) - 1:  # a step of the path: no plan goes through it
+                    link = _links(path)[bad]
+                    refused[id(link)] = link
             continue
         if expanded >= max_expansions:
             ran_out = True
@@ -426,7 +481,13 @@ def plan_to(
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
-        ends = compose(state, options.moves)
+        # the ends of its moves (``compose``, by axis)
+        c, s = np.cos(state[2]), np.sin(state[2])
+        mx, my, myaw = options.columns
+        ends = np.empty(options.columns.shape)
+        ends[0] = state[0] + c * mx - s * my
+        ends[1] = state[1] + s * mx + c * my
+        ends[2] = state[2] + myaw
         owners, masks = children_of(options)
         # drop the ends that a state reached before in their cell makes redundant (in order:
         # an end kept here may make a later one redundant), then weigh only those kept
@@ -443,7 +504,7 @@ def plan_to(
         if not kept:
             continue
         kept = np.array(kept)
-        ends = ends[kept]
+        ends = ends.T[kept]
         costs = deformation + options.costs[kept]
         # fewest steps first, then the least deformation (always below one step)
         priorities = count + 1 + avoided + GREED * heuristic(ends, owners[kept]) + 1e-3 * costs
@@ -459,14 +520,23 @@ def plan_to(
             item = (priority + more, tie, count + 1, cost, end, (path, step_set, k), step_set)
             heapq.heappush(frontier, (*item, None, avoided + more))
             tie += 1
+    if refusals >= MAX_REFUSED:
+        raise MobilityError(
+            "no plan to %s holds its feet across its joins: the %d plans found first each "
+            "lift a planted heel beyond its capture's (a step deformed too far for the next "
+            "one's stance); put the target nearer or set it in stages" % (where, refusals)
+        )
+    found = (
+        " (%d plans found were refused at a join)" % refusals if refusals else ""
+    )  # fmt: skip
     if ran_out:  # stopped with placements left to try: a plan may well exist
         raise MobilityError(
             "the search budget ran out before reaching %s: %d placements expanded (the most a "
-            "plan may take) without a plan of at most %d dark-blue steps; a plan may exist: "
-            "put the target nearer or set it in stages" % (where, expanded, max_steps)
+            "plan may take) without a plan of at most %d dark-blue steps%s; a plan may exist: "
+            "put the target nearer or set it in stages" % (where, expanded, max_steps, found)
         )
     raise MobilityError(
         "no plan of at most %d dark-blue steps reaches %s: the search tried every placement "
-        "its steps reach (%d expanded in %.2f s): none exists at its resolution"
-        % (max_steps, where, expanded, time.perf_counter() - started)
+        "its steps reach (%d expanded in %.2f s)%s: none exists at its resolution"
+        % (max_steps, where, expanded, time.perf_counter() - started, found)
     )
