@@ -709,3 +709,17 @@ def event(kind, value="NOTHING", **mods):
 
 def press(kind, repeat=False):
     return event(kind, "PRESS", is_repeat=repeat)
+
+
+def place_target(bpy, origin, placement, name="Goal"):
+    """An Empty at `placement` (x right, y forward, facing) of the ground frame `origin`."""
+    target = bpy.data.objects.get(name)
+    if target is None:
+        target = bpy.data.objects.new(name, None)
+        bpy.context.scene.collection.objects.link(target)
+    x, y, facing = placement
+    world = origin @ np.array([x, y, 0.0, 1.0])
+    target.location = (world[0], world[1], 0.0)
+    target.rotation_euler = (0.0, 0.0, np.arctan2(origin[1, 0], origin[0, 0]) + facing)
+    bpy.context.view_layer.update()
+    return target

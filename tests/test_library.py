@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from helpers import (
     append_armature,
+    place_target,
     pose_placement,
     sequence_measures,
     submodule,
@@ -326,9 +327,15 @@ def test_plans_over_every_sample_controller_keep_the_hips_travel_smooth(addon, s
     assert {"CYCLE", "START", "STOP"} <= kinds, kinds
     controller = submodule(addon, "blender.analysis").build_controller(walk).controller
     start = controller.first_ground  # the plan starts where the character stands on frame 1
+    target = place_target(bpy, start, goal)
+    shown = submodule(addon, "blender.preview").TargetPreviewer(walk, target, "PLAN")(target)
     result = submodule(addon, "blender.plan").plan_to_placement(walk, goal)
     action = result.action
     used = [s["controller"] for s in action["mobility_plan"]]
+    # Preview Target shows the plan baked, joins checked alike (a refused plan is not shown)
+    assert len(shown.schedule) == len(action["mobility_plan"]), (shown.message, used)
+    for params, step in zip(shown.schedule, result.plan.steps):
+        assert np.allclose(params, step.params)
     first, last = (round(f) for f in action.frame_range)
     slide, _, joins, chain, heel = sequence_measures(bpy, walk, action, np.arange(first, last + 1))
     hips = [b.name for b in walk.data.bones].index(controller.analysis.bone_map["hips"])

@@ -12,6 +12,7 @@ import pytest
 from helpers import (
     evaluated_world,
     event,
+    place_target,
     pose_placement,
     press,
     stand_in_context,
@@ -20,20 +21,6 @@ from helpers import (
 )
 
 DEG = np.pi / 180
-
-
-def place_target(bpy, origin, placement, name="Goal"):
-    """An Empty at `placement` (x right, y forward, facing) of the ground frame `origin`."""
-    target = bpy.data.objects.get(name)
-    if target is None:
-        target = bpy.data.objects.new(name, None)
-        bpy.context.scene.collection.objects.link(target)
-    x, y, facing = placement
-    world = origin @ np.array([x, y, 0.0, 1.0])
-    target.location = (world[0], world[1], 0.0)
-    target.rotation_euler = (0.0, 0.0, np.arctan2(origin[1, 0], origin[0, 0]) + facing)
-    bpy.context.view_layer.update()
-    return target
 
 
 def baked_touch_downs(bpy, obj, action):

@@ -17,7 +17,7 @@ from ..core.preview import PLAN, STEP, cell_under, plan_preview, step_preview
 from ..core.stepsets import step_set
 from . import analysis, heatmap, library
 from .deform import step_to_target, target_placement
-from .plan import plan_to_target
+from .plan import JoinCheck, plan_to_target
 from .progress import ModalJob, clear_modal_ui
 
 POLL = 0.1  # s between looks at the target
@@ -42,12 +42,14 @@ class TargetPreviewer:
         self.origin = c.trajectory.matrices()[0] if mode == STEP else c.first_ground
         self.cells = heatmap.planar_cells(c.analysis.clip.name)
         self.sets, self.controllers = (), {}
+        self.accept = None
         if mode == PLAN:
             scene = bpy.context.scene
             if len(scene.mobility_library.entries):
                 found = library.library_steps(scene, obj)
                 self.sets = found.sets
                 self.controllers = {s.name: b.controller for s, b in zip(found.sets, found.built)}
+                followers = [b.controller for b in found.built]
             else:
                 own = step_set(c)
                 if not len(own.params):
@@ -56,6 +58,9 @@ class TargetPreviewer:
                         % c.analysis.clip.name
                     )
                 self.sets, self.controllers = (own,), {own.name: c}
+                followers = []
+            # the bake's join check, so the plan shown is the plan baked
+            self.accept = JoinCheck(c, followers, [s.name for s in self.sets])
 
     def cell(self, target_obj) -> int:
         if self.cells is None:
@@ -69,7 +74,7 @@ class TargetPreviewer:
         wanted = target_placement(self.controller, target_obj, self.origin)
         if self.mode == STEP:
             return step_preview(self.controller, wanted, self.cell(target_obj))
-        return plan_preview(wanted, self.sets, self.controllers, self.cell(target_obj))
+        return plan_preview(wanted, self.sets, self.controllers, self.cell(target_obj), self.accept)
 
     def world(self, points: np.ndarray) -> np.ndarray:
         """Start-frame points (K, 3) in world space, on the floor the clip stands on."""

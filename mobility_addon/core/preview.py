@@ -112,12 +112,15 @@ def plan_preview(
     sets: Sequence[StepSet],
     controllers: Mapping[str, Controller],
     cell: int = NOT_COVERED,
+    accept=None,
 ) -> TargetPreview:
     """Plan to Target's result for `wanted` (the frame the plan starts in): its steps over
-    `sets` (each named as its controller in `controllers`) and where their feet touch down."""
+    `sets` (each named as its controller in `controllers`) and where their feet touch down.
+    `accept` is the bake's check of a plan's joins (``planner.plan_to``), so the plan shown is
+    the plan baked."""
     wanted = np.asarray(wanted, dtype=float)
     try:
-        plan = plan_to(wanted, sets)
+        plan = plan_to(wanted, sets, accept=accept)
     except MobilityError as exc:
         return TargetPreview(
             PLAN, wanted, False, np.zeros(3), (), np.zeros((0, 3)), cell,
