@@ -133,33 +133,41 @@ class Doorway:
 
     def openings_needed(self, centres: np.ndarray, radii: np.ndarray, margins) -> np.ndarray:
         """(M, N) ``opening_needed`` for each of `margins` (M,), the spheres found once."""
-        widest = radii + self.thickness + max(margins)  # (P,)
+        margins = np.asarray(margins, dtype=float)
+        widest = radii + self.thickness + margins.max()  # (P,)
         x, y = centres[..., 0] - self.hinge[0], centres[..., 1] - self.hinge[1]
+        # toward the swing, square to the closed leaf: a sphere more than its reach behind that
+        # line (on the walker's side) is touched by no opening (below, angle + half < 0)
+        across = self.sign * (y * self.along[0] - x * self.along[1])
         # the spheres the leaf can reach (squared distances: most are far, no root for them)
         frames, spheres = np.nonzero(
             (x * x + y * y < (self.width + widest) ** 2)
+            & (across > -widest - 1e-6)
             & (centres[..., 2] + radii > self.bottom)
             & (centres[..., 2] - radii < self.top)
         )
+        out = np.zeros((len(margins), centres.shape[0]))
+        if not len(frames):
+            return out
         x, y = x[frames, spheres], y[frames, spheres]
         d = np.hypot(x, y)
         angle = np.arctan2(y, x) - np.arctan2(self.along[1], self.along[0])
         angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
-        out = np.zeros((len(margins), centres.shape[0]))
-        for k, margin in enumerate(margins):
-            near = (radii + self.thickness + margin)[spheres]
-            # the angles either side of the sphere where the leaf (0..width from the hinge)
-            # touches it: tangent to the leaf's side, or, past its free edge, at that edge
-            tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
-            along_leaf = d * d - near * near <= self.width**2
-            cos_edge = (d * d + self.width**2 - near * near) / np.maximum(2 * d * self.width, 1e-12)
-            edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
-            half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
-            swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
-            # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
-            opening = np.zeros(centres.shape[:2])
-            opening[frames[swept], spheres[swept]] = (angle + half)[swept]
-            out[k] = opening.max(axis=1)
+        # every margin at once, (M, K): the angles either side of the sphere where the leaf
+        # (0..width from the hinge) touches it: tangent to the leaf's side, or, past its free
+        # edge, at that edge
+        near = (radii + self.thickness)[spheres] + margins[:, None]
+        tangent = np.arcsin(np.minimum(np.maximum(near / np.maximum(d, 1e-12), 0.0), 1.0))
+        along_leaf = d * d - near * near <= self.width**2
+        cos_edge = (d * d + self.width**2 - near * near) / np.maximum(2 * d * self.width, 1e-12)
+        edge = np.arccos(np.minimum(np.maximum(cos_edge, -1.0), 1.0))
+        half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
+        swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
+        # each frame's largest (the spheres come frame by frame: one reduction per frame)
+        starts = np.flatnonzero(np.diff(frames, prepend=-1))
+        out[:, frames[starts]] = np.maximum.reduceat(
+            np.where(swept, angle + half, 0.0), starts, axis=1
+        )
         return out
 
 
@@ -170,11 +178,26 @@ def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np
     for k in range(len(points) - 1):
         p0, p1, m0, m1 = points[k], points[k + 1], tangents[k], tangents[k + 1]
         steps = max(int(np.ceil(np.hypot(*(p1 - p0)) * 1.3 / spacing)), 2)
-        t = (np.arange(1, steps + 1) / steps)[:, None]
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        h00, h10, h01, h11 = _hermite_basis(steps)
         out.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
     return np.concatenate(out)
+
+
+_BASES: dict[int, tuple[np.ndarray, ...]] = {}  # steps -> the cubic Hermite basis (a search
+# draws thousands of paths of a few dozen lengths)
+
+
+def _hermite_basis(steps: int) -> tuple[np.ndarray, ...]:
+    """(h00, h10, h01, h11), each (steps, 1), at t = 1/steps .. 1."""
+    if steps not in _BASES:
+        t = (np.arange(1, steps + 1) / steps)[:, None]
+        _BASES[steps] = (
+            2 * t**3 - 3 * t**2 + 1,
+            t**3 - 2 * t**2 + t,
+            -2 * t**3 + 3 * t**2,
+            t**3 - t**2,
+        )
+    return _BASES[steps]
 
 
 def sharpest_turn(path: np.ndarray) -> float:
@@ -239,7 +262,7 @@ def candidate_path(
         points = [np.zeros(2), before, goal]
         directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
         path = _smooth(points, directions, weights, size)
-        if sharpest_turn(path) > 1.0 / radius or _crossing(path, door) > room:
+        if _crossing(path, door) > room or sharpest_turn(path) > 1.0 / radius:
             continue
         at = None if blocked is None else blocked(path)
         if at is None or abs((at - door.centre) @ door.through) < CLEAR * size:
