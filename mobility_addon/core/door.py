@@ -376,7 +376,11 @@ def hold_door(
     # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
-
+    # the body needing the door open before the hand first reaches it: the door must move
+    # before the hand can take it (below, grab > moves), found on those frames alone
+    early = close & (tau < np.argmax(reachable))
+    if early.any() and door.openings_needed(centres[early], radii, (margin,)).max() > 1e-9:
+        return _failed(n, "reaching the closed door before the hand reaches its handle")
     shove = SHOVE / fps
 
     # the most the body needs the door open by each frame, clear of it by the margin and by
