@@ -54,6 +54,7 @@ PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REAC
 BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a shoulder
 PUSHED = 1.0 / 3.0  # of the margin: the least the leaf keeps from the body pushed and let go
 # (the full margin times the grab)
+OUT_OF_REACH = "the handle stays out of the hand's reach"
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -372,7 +373,7 @@ def hold_door(
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
-        return _failed(n, "the handle stays out of the hand's reach")
+        return _failed(n, OUT_OF_REACH)
     # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
@@ -886,10 +887,11 @@ class DoorSearch:
         of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
         that arm, which takes the handle, left out (`smooth` False: pushed at once, whatever
         `gathering` the search is at)."""
-        others = ~self.arm_capsules[side][owner]
-        shoulder = world_s[:, self.arms[side].upper, :3, 3]
-        shoulder = self._reaching_shoulder(world_s, side, door.handle)
         arm, margin = self.arm_lengths[side], MARGIN * self.size
+        if self._beyond_reach(world_s, side, door.handle, REACH * arm):
+            return _failed(len(world_s), OUT_OF_REACH)
+        others = ~self.arm_capsules[side][owner]
+        shoulder = self._reaching_shoulder(world_s, side, door.handle)
         return hold_door(
             door,
             shoulder,
@@ -947,6 +949,19 @@ class DoorSearch:
         `side` shoulder toward the door before the arm reaches: the trunk leaning about the
         spine, then the clavicle turning forward."""
         return [r for r in (self.trunk, self.clavicles[side]) if r[1]]
+
+    def _beyond_reach(self, world_s: np.ndarray, side: str, toward, reach: float) -> bool:
+        """Whether `toward` (3,) is farther than `reach` from the `side` shoulder of bones (N, B,
+        4, 4) on every frame however the trunk and clavicle turn it (``_reaching_shoulder``): a
+        turn by at most `angle` about a pivot `r` away moves it at most 2 r sin(angle / 2), so
+        the handle is out of reach without the turns worked out."""
+        shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        moved = np.zeros(len(world_s))
+        for pivot, _, angle in self._reaches(side):
+            r = np.linalg.norm(shoulder - world_s[:, pivot, :3, 3], axis=-1)
+            moved += (r + moved) * 2 * np.sin(angle / 2)
+        gap = np.linalg.norm(shoulder - toward, axis=-1) - moved
+        return bool(gap.min() > reach + 1e-6)
 
     def _reaching_shoulder(self, world_s: np.ndarray, side: str, toward) -> np.ndarray:
         """(N, 3) the `side` shoulder of bones (N, B, 4, 4) with the trunk and the clavicle
