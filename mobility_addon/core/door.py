@@ -535,18 +535,18 @@ class _Contact:
 
     def _frame(self, swing):
         """(N, 2) each, the leaf's direction and its normal toward the walker at `swing`."""
-        c, s = np.cos(swing)[:, None], np.sin(swing)[:, None]
+        c, s = np.cos(swing), np.sin(swing)
         a, w = self.door.along, self.walker_side
-        along = np.c_[c[:, 0] * a[0] - s[:, 0] * a[1], s[:, 0] * a[0] + c[:, 0] * a[1]]
-        normal = np.c_[c[:, 0] * w[0] - s[:, 0] * w[1], s[:, 0] * w[0] + c[:, 0] * w[1]]
+        along = np.stack([c * a[0] - s * a[1], s * a[0] + c * a[1]], axis=-1)
+        normal = np.stack([c * w[0] - s * w[1], s * w[0] + c * w[1]], axis=-1)
         return along, normal
 
-    def points(self, swing, along, across) -> np.ndarray:
+    def points(self, swing, along, across, frame=None) -> np.ndarray:
         """(N, 3) the palm's point `along` (N,) the leaf from the hinge, `across` (N,) off it
-        toward the walker, with the door turned by `swing` (N,)."""
-        a, w = self._frame(swing)
+        toward the walker, with the door turned by `swing` (N,) (its `_frame`, if found)."""
+        a, w = self._frame(swing) if frame is None else frame
         xy = self.door.hinge + along[:, None] * a + across[:, None] * w
-        return np.c_[xy, np.full(len(xy), self.door.handle[2])]
+        return np.concatenate([xy, np.full((len(xy), 1), self.door.handle[2])], axis=1)
 
     def along(self, opened, grab: int, fps: float):
         """(leave, lost, along (N,), across (N,)): the first frame the handle is out of reach
@@ -554,13 +554,13 @@ class _Contact:
         to the door no longer (n: it can to the end), and the palm's place on the leaf."""
         n = len(opened)
         swing = self.door.sign * opened
-        handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]))
+        a, w = frame = self._frame(swing)
+        handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]), frame)
         near = np.linalg.norm(handle - self.shoulder, axis=-1) <= self.reach + 1e-9
         after = np.arange(n) >= grab
         off = np.flatnonzero(after & ~near)
         leave = int(off[0]) if len(off) else n
         # the farthest point of the face from the hinge within reach, on each frame
-        a, w = self._frame(swing)
         rel = self.shoulder[:, :2] - self.door.hinge - self.face * w
         rise = self.door.handle[2] - self.shoulder[:, 2]
         flat = self.reach**2 - rise**2  # horizontal reach squared
