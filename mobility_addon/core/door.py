@@ -158,11 +158,17 @@ class Doorway:
         # (0..width from the hinge) touches it: tangent to the leaf's side, or, past its free
         # edge, at that edge
         near = (radii + self.thickness)[spheres] + margins[:, None]
-        tangent = np.arcsin(np.minimum(np.maximum(near / np.maximum(d, 1e-12), 0.0), 1.0))
+        d = np.broadcast_to(d, near.shape)
         along_leaf = d * d - near * near <= self.width**2
-        cos_edge = (d * d + self.width**2 - near * near) / np.maximum(2 * d * self.width, 1e-12)
-        edge = np.arccos(np.minimum(np.maximum(cos_edge, -1.0), 1.0))
-        half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
+        half = np.full(near.shape, np.inf)  # at the hinge (d <= near)
+        # each sphere's one angle worked out (the arcsine and arccosine are most of the cost)
+        tangent = (d > near) & along_leaf
+        dt, nt = d[tangent], near[tangent]
+        half[tangent] = np.arcsin(np.minimum(np.maximum(nt / np.maximum(dt, 1e-12), 0.0), 1.0))
+        edge = (d > near) & ~along_leaf
+        de, ne = d[edge], near[edge]
+        cos_edge = (de * de + self.width**2 - ne * ne) / np.maximum(2 * de * self.width, 1e-12)
+        half[edge] = np.arccos(np.minimum(np.maximum(cos_edge, -1.0), 1.0))
         swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
         # each frame's largest (the spheres come frame by frame: one reduction per frame)
         starts = np.flatnonzero(np.diff(frames, prepend=-1))
