@@ -181,28 +181,31 @@ class Doorway:
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
     """(Q, 2) a C1 curve through `points` (P, 2) leaving each along its tangent (P, 2, with
     the tangent's length as the cubic Hermite weight), sampled about `spacing` apart."""
-    out = [points[:1]]
-    for k in range(len(points) - 1):
-        p0, p1, m0, m1 = points[k], points[k + 1], tangents[k], tangents[k + 1]
-        steps = max(int(np.ceil(np.hypot(*(p1 - p0)) * 1.3 / spacing)), 2)
-        h00, h10, h01, h11 = _hermite_basis(steps)
-        out.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
-    return np.concatenate(out)
+    chords = np.hypot(*np.diff(points, axis=0).T)
+    steps = tuple(max(int(k), 2) for k in np.ceil(chords * 1.3 / spacing))
+    h00, h10, h01, h11, segment = _hermite_basis(steps)
+    p0, p1 = points[:-1][segment], points[1:][segment]
+    m0, m1 = tangents[:-1][segment], tangents[1:][segment]
+    return np.concatenate([points[:1], h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1])
 
 
-_BASES: dict[int, tuple[np.ndarray, ...]] = {}  # steps -> the cubic Hermite basis (a search
-# draws thousands of paths of a few dozen lengths)
+_BASES: dict[tuple[int, ...], tuple[np.ndarray, ...]] = {}  # steps per segment -> the basis (a
+# search draws thousands of paths of a few hundred step counts)
 
 
-def _hermite_basis(steps: int) -> tuple[np.ndarray, ...]:
-    """(h00, h10, h01, h11), each (steps, 1), at t = 1/steps .. 1."""
+def _hermite_basis(steps: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """(h00, h10, h01, h11) (Q, 1) at t = 1/steps .. 1 of each segment, one after the other,
+    and the segment of each (Q,)."""
     if steps not in _BASES:
-        t = (np.arange(1, steps + 1) / steps)[:, None]
+        if len(_BASES) > 4096:
+            _BASES.clear()
+        t = np.concatenate([np.arange(1, k + 1) / k for k in steps])[:, None]
         _BASES[steps] = (
             2 * t**3 - 3 * t**2 + 1,
             t**3 - 2 * t**2 + t,
             -2 * t**3 + 3 * t**2,
             t**3 - t**2,
+            np.repeat(np.arange(len(steps)), steps),
         )
     return _BASES[steps]
 
