@@ -429,3 +429,28 @@ def test_a_wall_without_a_doorway_finds_no_walk_and_says_why(accad):
     search = door.DoorSearch(controller, boxes.doorway(), np.array([0.0, AHEAD + 2.5]), boxes)
     with pytest.raises(core("errors").MobilityError, match=r"no feasible walk through .* 30 tries"):
         door.search_door(search, chain, seed=1, tries=30)
+
+
+def test_a_handle_out_of_reach_however_the_trunk_leans_is_found_without_the_lean(accad):
+    """The screen that skips the lean (`_beyond_reach`) against the lean worked out: where it
+    says a point is out of reach, the leaned shoulder is farther than the reach on every frame
+    of the straight cycles (points around a shoulder, some within its leaned reach, some out)."""
+    controller, _ = accad
+    boxes = BoxObstacles(controller.first_ground)
+    search = door.DoorSearch(controller, boxes.doorway(), np.array([0.3, AHEAD + 2.5]), boxes)
+    rng = np.random.default_rng(3)
+    bones = search.straight[-1][0]
+    found = within = 0
+    for side in search.arms:
+        reach = door.REACH * search.arm_lengths[side]
+        shoulder = bones[:, search.arms[side].upper, :3, 3]
+        for _ in range(60):
+            frame = rng.integers(len(bones))
+            toward = shoulder[frame] + rng.normal(size=3) * rng.uniform(0.3, 1.2)
+            leaned = search._reaching_shoulder(bones, side, toward)
+            nearest = np.linalg.norm(leaned - toward, axis=-1).min()
+            within += nearest <= reach
+            if search._beyond_reach(bones, side, toward, reach):
+                found += 1
+                assert nearest > reach
+    assert found >= 20 and within >= 20, (found, within)
