@@ -995,19 +995,33 @@ class DoorSearch:
         return world_s
 
     def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
-        """((weight, solved arm, fastest elbow rad/s), -1) of the arm on `hold`'s targets, eased
-        in and out over EASE, or twice as long where the elbow would turn faster than ELBOW
-        times the capture's; (None, the first frame it turns faster from, eased over EASE) when
-        it turns faster either way."""
+        """((weight, bones (N, B, 4, 4) with the arm solved, fastest elbow rad/s), -1) of the arm
+        on `hold`'s targets, eased in and out over EASE, or twice as long where the elbow would
+        turn faster than ELBOW times the capture's; (None, the first frame it turns faster from,
+        eased over EASE) when it turns faster either way."""
         fast = -1
         for ease in (EASE, 2 * EASE):
             weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
-            solved = solve_arm(
-                arm, self._reaching(world_s, arm, weight), hold.target, weight, self.grip
+            # solved on the frames the arm reaches on and one either side (for their elbow
+            # rates): elsewhere the trunk and the arm keep the walk's pose
+            reaching = np.flatnonzero(weight > 0)
+            span = slice(max(reaching[0] - 1, 0), reaching[-1] + 2)
+            part = solve_arm(
+                arm,
+                self._reaching(world_s[span], arm, weight[span]),
+                hold.target[span],
+                weight[span],
+                self.grip,
             )
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
-            rates = np.where(pushing, elbow_rates(arm, solved.world, self.fps), 0.0)
+            rates = np.zeros(len(world_s) - 1)
+            rates[span.start : span.start + len(part.world) - 1] = elbow_rates(
+                arm, part.world, self.fps
+            )
+            rates = np.where(pushing, rates, 0.0)
             if rates.max() <= ELBOW * self.elbow:
+                solved = world_s.copy()
+                solved[span] = part.world
                 return (weight, solved, float(rates.max())), -1
             fast = int(np.argmax(rates > ELBOW * self.elbow)) if fast < 0 else fast
         return None, fast
@@ -1044,14 +1058,14 @@ class DoorSearch:
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
-            centres, radii, owner = self.capsules.spheres(solved.world)
+            centres, radii, owner = self.capsules.spheres(solved)
             centres = centres @ self.start[:3, :3].T + self.start[:3, 3]
             skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
             depths = self.obstacles.depths(centres, radii, hold.swing, skip)
             worst = depths.max(axis=(1, 2))
             k = int(np.argmax(worst))
             if worst[k] <= PENETRATION * self.size:
-                world = self.start @ solved.world
+                world = self.start @ solved
                 return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
         return None, min(causes)[1]
