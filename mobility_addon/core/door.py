@@ -54,6 +54,7 @@ PRESS = 0.4  # s: after the grab the arm stretches from the grab's reach to REAC
 BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a shoulder
 PUSHED = 1.0 / 3.0  # of the margin: the least the leaf keeps from the body pushed and let go
 # (the full margin times the grab)
+OUT_OF_REACH = "the handle stays out of the hand's reach"
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -133,48 +134,80 @@ class Doorway:
 
     def openings_needed(self, centres: np.ndarray, radii: np.ndarray, margins) -> np.ndarray:
         """(M, N) ``opening_needed`` for each of `margins` (M,), the spheres found once."""
-        widest = radii + self.thickness + max(margins)  # (P,)
+        margins = np.asarray(margins, dtype=float)
+        widest = radii + self.thickness + margins.max()  # (P,)
         x, y = centres[..., 0] - self.hinge[0], centres[..., 1] - self.hinge[1]
+        # toward the swing, square to the closed leaf: a sphere more than its reach behind that
+        # line (on the walker's side) is touched by no opening (below, angle + half < 0)
+        across = self.sign * (y * self.along[0] - x * self.along[1])
         # the spheres the leaf can reach (squared distances: most are far, no root for them)
         frames, spheres = np.nonzero(
             (x * x + y * y < (self.width + widest) ** 2)
+            & (across > -widest - 1e-6)
             & (centres[..., 2] + radii > self.bottom)
             & (centres[..., 2] - radii < self.top)
         )
+        out = np.zeros((len(margins), centres.shape[0]))
+        if not len(frames):
+            return out
         x, y = x[frames, spheres], y[frames, spheres]
         d = np.hypot(x, y)
         angle = np.arctan2(y, x) - np.arctan2(self.along[1], self.along[0])
         angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
-        out = np.zeros((len(margins), centres.shape[0]))
-        for k, margin in enumerate(margins):
-            near = (radii + self.thickness + margin)[spheres]
-            # the angles either side of the sphere where the leaf (0..width from the hinge)
-            # touches it: tangent to the leaf's side, or, past its free edge, at that edge
-            tangent = np.arcsin(np.clip(near / np.maximum(d, 1e-12), 0.0, 1.0))
-            along_leaf = d * d - near * near <= self.width**2
-            cos_edge = (d * d + self.width**2 - near * near) / np.maximum(2 * d * self.width, 1e-12)
-            edge = np.arccos(np.clip(cos_edge, -1.0, 1.0))
-            half = np.where(d <= near, np.inf, np.where(along_leaf, tangent, edge))  # at the hinge
-            swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
-            # each frame's largest (a dense scatter: ``np.maximum.at`` is many times slower)
-            opening = np.zeros(centres.shape[:2])
-            opening[frames[swept], spheres[swept]] = (angle + half)[swept]
-            out[k] = opening.max(axis=1)
+        # every margin at once, (M, K): the angles either side of the sphere where the leaf
+        # (0..width from the hinge) touches it: tangent to the leaf's side, or, past its free
+        # edge, at that edge
+        near = (radii + self.thickness)[spheres] + margins[:, None]
+        d = np.broadcast_to(d, near.shape)
+        along_leaf = d * d - near * near <= self.width**2
+        half = np.full(near.shape, np.inf)  # at the hinge (d <= near)
+        # each sphere's one angle worked out (the arcsine and arccosine are most of the cost)
+        tangent = (d > near) & along_leaf
+        dt, nt = d[tangent], near[tangent]
+        half[tangent] = np.arcsin(np.minimum(np.maximum(nt / np.maximum(dt, 1e-12), 0.0), 1.0))
+        edge = (d > near) & ~along_leaf
+        de, ne = d[edge], near[edge]
+        cos_edge = (de * de + self.width**2 - ne * ne) / np.maximum(2 * de * self.width, 1e-12)
+        half[edge] = np.arccos(np.minimum(np.maximum(cos_edge, -1.0), 1.0))
+        swept = (angle + half > 0) & (angle - half < WIDEST) & (d - near < self.width)
+        # each frame's largest (the spheres come frame by frame: one reduction per frame)
+        starts = np.flatnonzero(np.diff(frames, prepend=-1))
+        out[:, frames[starts]] = np.maximum.reduceat(
+            np.where(swept, angle + half, 0.0), starts, axis=1
+        )
         return out
 
 
 def hermite_path(points: np.ndarray, tangents: np.ndarray, spacing: float) -> np.ndarray:
     """(Q, 2) a C1 curve through `points` (P, 2) leaving each along its tangent (P, 2, with
     the tangent's length as the cubic Hermite weight), sampled about `spacing` apart."""
-    out = [points[:1]]
-    for k in range(len(points) - 1):
-        p0, p1, m0, m1 = points[k], points[k + 1], tangents[k], tangents[k + 1]
-        steps = max(int(np.ceil(np.hypot(*(p1 - p0)) * 1.3 / spacing)), 2)
-        t = (np.arange(1, steps + 1) / steps)[:, None]
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
-        out.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
-    return np.concatenate(out)
+    chords = np.hypot(*np.diff(points, axis=0).T)
+    steps = tuple(max(int(k), 2) for k in np.ceil(chords * 1.3 / spacing))
+    h00, h10, h01, h11, segment = _hermite_basis(steps)
+    p0, p1 = points[:-1][segment], points[1:][segment]
+    m0, m1 = tangents[:-1][segment], tangents[1:][segment]
+    return np.concatenate([points[:1], h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1])
+
+
+_BASES: dict[tuple[int, ...], tuple[np.ndarray, ...]] = {}  # steps per segment -> the basis (a
+# search draws thousands of paths of a few hundred step counts)
+
+
+def _hermite_basis(steps: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """(h00, h10, h01, h11) (Q, 1) at t = 1/steps .. 1 of each segment, one after the other,
+    and the segment of each (Q,)."""
+    if steps not in _BASES:
+        if len(_BASES) > 4096:
+            _BASES.clear()
+        t = np.concatenate([np.arange(1, k + 1) / k for k in steps])[:, None]
+        _BASES[steps] = (
+            2 * t**3 - 3 * t**2 + 1,
+            t**3 - 2 * t**2 + t,
+            -2 * t**3 + 3 * t**2,
+            t**3 - t**2,
+            np.repeat(np.arange(len(steps)), steps),
+        )
+    return _BASES[steps]
 
 
 def sharpest_turn(path: np.ndarray) -> float:
@@ -239,7 +272,7 @@ def candidate_path(
         points = [np.zeros(2), before, goal]
         directions = [np.array([0.0, 1.0]), leave, _unit(goal - before)]
         path = _smooth(points, directions, weights, size)
-        if sharpest_turn(path) > 1.0 / radius or _crossing(path, door) > room:
+        if _crossing(path, door) > room or sharpest_turn(path) > 1.0 / radius:
             continue
         at = None if blocked is None else blocked(path)
         if at is None or abs((at - door.centre) @ door.through) < CLEAR * size:
@@ -349,11 +382,15 @@ def hold_door(
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
-        return _failed(n, "the handle stays out of the hand's reach")
+        return _failed(n, OUT_OF_REACH)
     # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
-
+    # the body needing the door open before the hand first reaches it: the door must move
+    # before the hand can take it (below, grab > moves), found on those frames alone
+    early = close & (tau < np.argmax(reachable))
+    if early.any() and door.openings_needed(centres[early], radii, (margin,)).max() > 1e-9:
+        return _failed(n, "reaching the closed door before the hand reaches its handle")
     shove = SHOVE / fps
 
     # the most the body needs the door open by each frame, clear of it by the margin and by
@@ -507,18 +544,18 @@ class _Contact:
 
     def _frame(self, swing):
         """(N, 2) each, the leaf's direction and its normal toward the walker at `swing`."""
-        c, s = np.cos(swing)[:, None], np.sin(swing)[:, None]
+        c, s = np.cos(swing), np.sin(swing)
         a, w = self.door.along, self.walker_side
-        along = np.c_[c[:, 0] * a[0] - s[:, 0] * a[1], s[:, 0] * a[0] + c[:, 0] * a[1]]
-        normal = np.c_[c[:, 0] * w[0] - s[:, 0] * w[1], s[:, 0] * w[0] + c[:, 0] * w[1]]
+        along = np.stack([c * a[0] - s * a[1], s * a[0] + c * a[1]], axis=-1)
+        normal = np.stack([c * w[0] - s * w[1], s * w[0] + c * w[1]], axis=-1)
         return along, normal
 
-    def points(self, swing, along, across) -> np.ndarray:
+    def points(self, swing, along, across, frame=None) -> np.ndarray:
         """(N, 3) the palm's point `along` (N,) the leaf from the hinge, `across` (N,) off it
-        toward the walker, with the door turned by `swing` (N,)."""
-        a, w = self._frame(swing)
+        toward the walker, with the door turned by `swing` (N,) (its `_frame`, if found)."""
+        a, w = self._frame(swing) if frame is None else frame
         xy = self.door.hinge + along[:, None] * a + across[:, None] * w
-        return np.c_[xy, np.full(len(xy), self.door.handle[2])]
+        return np.concatenate([xy, np.full((len(xy), 1), self.door.handle[2])], axis=1)
 
     def along(self, opened, grab: int, fps: float):
         """(leave, lost, along (N,), across (N,)): the first frame the handle is out of reach
@@ -526,13 +563,13 @@ class _Contact:
         to the door no longer (n: it can to the end), and the palm's place on the leaf."""
         n = len(opened)
         swing = self.door.sign * opened
-        handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]))
+        a, w = frame = self._frame(swing)
+        handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]), frame)
         near = np.linalg.norm(handle - self.shoulder, axis=-1) <= self.reach + 1e-9
         after = np.arange(n) >= grab
         off = np.flatnonzero(after & ~near)
         leave = int(off[0]) if len(off) else n
         # the farthest point of the face from the hinge within reach, on each frame
-        a, w = self._frame(swing)
         rel = self.shoulder[:, :2] - self.door.hinge - self.face * w
         rise = self.door.handle[2] - self.shoulder[:, 2]
         flat = self.reach**2 - rise**2  # horizontal reach squared
@@ -859,10 +896,11 @@ class DoorSearch:
         of `radii` (P,) and capsules `owner` (P,) (all in the door's frame): the spheres of
         that arm, which takes the handle, left out (`smooth` False: pushed at once, whatever
         `gathering` the search is at)."""
-        others = ~self.arm_capsules[side][owner]
-        shoulder = world_s[:, self.arms[side].upper, :3, 3]
-        shoulder = self._reaching_shoulder(world_s, side, door.handle)
         arm, margin = self.arm_lengths[side], MARGIN * self.size
+        if self._beyond_reach(world_s, side, door.handle, REACH * arm):
+            return _failed(len(world_s), OUT_OF_REACH)
+        others = ~self.arm_capsules[side][owner]
+        shoulder = self._reaching_shoulder(world_s, side, door.handle)
         return hold_door(
             door,
             shoulder,
@@ -921,6 +959,19 @@ class DoorSearch:
         spine, then the clavicle turning forward."""
         return [r for r in (self.trunk, self.clavicles[side]) if r[1]]
 
+    def _beyond_reach(self, world_s: np.ndarray, side: str, toward, reach: float) -> bool:
+        """Whether `toward` (3,) is farther than `reach` from the `side` shoulder of bones (N, B,
+        4, 4) on every frame however the trunk and clavicle turn it (``_reaching_shoulder``): a
+        turn by at most `angle` about a pivot `r` away moves it at most 2 r sin(angle / 2), so
+        the handle is out of reach without the turns worked out."""
+        shoulder = world_s[:, self.arms[side].upper, :3, 3]
+        moved = np.zeros(len(world_s))
+        for pivot, _, angle in self._reaches(side):
+            r = np.linalg.norm(shoulder - world_s[:, pivot, :3, 3], axis=-1)
+            moved += (r + moved) * 2 * np.sin(angle / 2)
+        gap = np.linalg.norm(shoulder - toward, axis=-1) - moved
+        return bool(gap.min() > reach + 1e-6)
+
     def _reaching_shoulder(self, world_s: np.ndarray, side: str, toward) -> np.ndarray:
         """(N, 3) the `side` shoulder of bones (N, B, 4, 4) with the trunk and the clavicle
         turned toward `toward` (3,) as far as they go (``_reaching`` at full weight)."""
@@ -944,19 +995,33 @@ class DoorSearch:
         return world_s
 
     def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
-        """((weight, solved arm, fastest elbow rad/s), -1) of the arm on `hold`'s targets, eased
-        in and out over EASE, or twice as long where the elbow would turn faster than ELBOW
-        times the capture's; (None, the first frame it turns faster from, eased over EASE) when
-        it turns faster either way."""
+        """((weight, bones (N, B, 4, 4) with the arm solved, fastest elbow rad/s), -1) of the arm
+        on `hold`'s targets, eased in and out over EASE, or twice as long where the elbow would
+        turn faster than ELBOW times the capture's; (None, the first frame it turns faster from,
+        eased over EASE) when it turns faster either way."""
         fast = -1
         for ease in (EASE, 2 * EASE):
             weight = reach_weights(len(world_s), hold.held, round(ease * self.fps))
-            solved = solve_arm(
-                arm, self._reaching(world_s, arm, weight), hold.target, weight, self.grip
+            # solved on the frames the arm reaches on and one either side (for their elbow
+            # rates): elsewhere the trunk and the arm keep the walk's pose
+            reaching = np.flatnonzero(weight > 0)
+            span = slice(max(reaching[0] - 1, 0), reaching[-1] + 2)
+            part = solve_arm(
+                arm,
+                self._reaching(world_s[span], arm, weight[span]),
+                hold.target[span],
+                weight[span],
+                self.grip,
             )
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
-            rates = np.where(pushing, elbow_rates(arm, solved.world, self.fps), 0.0)
+            rates = np.zeros(len(world_s) - 1)
+            rates[span.start : span.start + len(part.world) - 1] = elbow_rates(
+                arm, part.world, self.fps
+            )
+            rates = np.where(pushing, rates, 0.0)
             if rates.max() <= ELBOW * self.elbow:
+                solved = world_s.copy()
+                solved[span] = part.world
                 return (weight, solved, float(rates.max())), -1
             fast = int(np.argmax(rates > ELBOW * self.elbow)) if fast < 0 else fast
         return None, fast
@@ -993,14 +1058,14 @@ class DoorSearch:
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
-            centres, radii, owner = self.capsules.spheres(solved.world)
+            centres, radii, owner = self.capsules.spheres(solved)
             centres = centres @ self.start[:3, :3].T + self.start[:3, 3]
             skip = (hold.weight[:, None] > 0) & self.held_capsules[side][owner][None]
             depths = self.obstacles.depths(centres, radii, hold.swing, skip)
             worst = depths.max(axis=(1, 2))
             k = int(np.argmax(worst))
             if worst[k] <= PENETRATION * self.size:
-                world = self.start @ solved.world
+                world = self.start @ solved
                 return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
             causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
         return None, min(causes)[1]
