@@ -55,9 +55,21 @@ _HELPERS = (  # plain functions the kernels call
     "_pose_at",
     "_bone_at",
     "_beyond_at",
+    "_pose_checks_at",
     "leg_centre",
     "extrapolated_centre",
     "_support_at",
+    "_leg_frames",
+    "_change2",
+    "_angle_of2",
+    "_over2",
+)
+_SAMPLE_HELPERS = (
+    "_path_sample",
+    "_leg_sample",
+    "_capsules_sample",
+    "_metrics_sample",
+    "_balance_sample",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -132,6 +144,12 @@ def _compile(cache_dir: str | None) -> None:
         def array(ndim, readonly=True):
             return types.Array(f8, ndim, "A", readonly=readonly)
 
+        def ints(ndim):
+            return types.Array(i8, ndim, "A", readonly=True)
+
+        def bools(ndim):
+            return types.Array(b1, ndim, "A", readonly=True)
+
         signatures = {
             "product": (_product, (array(4), array(4), b1, array(4, False))),
             "matvec": (_matvec, (array(4), array(3), array(3, False))),
@@ -196,6 +214,14 @@ def _compile(cache_dir: str | None) -> None:
                 + (array(2), types.Array(i8, 1, "A", readonly=True))
                 + (types.Array(b1, 1, "A", readonly=True), b1, f8, f8, array(2, False)),
             ),
+            "quality": (
+                _quality,
+                (array(2), array(1), array(2), array(2), array(1), array(1))
+                + (array(3), ints(2), ints(2), bools(2), bools(1), f8, f8, array(1))
+                + (types.Array(c16, 3, "A", readonly=True),)
+                + (array(3), ints(3), array(2), array(1), ints(2), array(2), array(2), ints(1))
+                + (bools(1), b1, f8, array(1), b1, array(2, False)),
+            ),
             "joint_changes": (
                 _joint_changes,
                 (array(4), array(4), array(4), array(4), array(3, False)),
@@ -203,6 +229,8 @@ def _compile(cache_dir: str | None) -> None:
         }
         for name in _HELPERS:  # compiled first: the kernels call them through the globals
             globals()[name] = numba.njit(cache=bool(cache_dir), inline="always")(globals()[name])
+        for name in _SAMPLE_HELPERS:  # a sample's whole pass each: called, not inlined
+            globals()[name] = numba.njit(cache=bool(cache_dir), nogil=True)(globals()[name])
         compiled = {
             name: numba.njit(
                 types.void(*sig), cache=bool(cache_dir), nogil=True, error_model="numpy"
@@ -566,6 +594,46 @@ def _pose_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, theta, straight, st
     return knee, lift, math.acos(min(max(cos, -1.0), 1.0)), _wrap(theta - foot_yaw)
 
 
+def _pose_checks_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, ct, st, straight, steep, par):
+    """``_pose_at``'s angles judged against a leg's `par` without them (``M_KNEE_U``,
+    ``M_LIFT_SIN``, ...): as dot products of unit directions against the cosines of the
+    allowed half widths. `ct`, `st` the ground yaw's cosine and sine. Returns (knee away from
+    its foot, heel lifted too high, knee bent too far, the pelvis heading against the foot as a
+    unit (x, y) and whether it has one (not a foot on its toes))."""
+    a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
+    n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+    a0, a1, a2 = a0 / n, a1 / n, a2 / n
+    t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+    d = t0 * a0 + t1 * a1 + t2 * a2
+    b0, b1 = t0 - d * a0, t1 - d * a1
+    f0 = foot[0] * ball[0] + foot[1] * ball[1] + foot[2] * ball[2]
+    f1 = foot[3] * ball[0] + foot[4] * ball[1] + foot[5] * ball[2]
+    f2 = foot[6] * ball[0] + foot[7] * ball[1] + foot[8] * ball[2]
+    s0, s1, s2 = x0 - k0, x1 - k1, x2 - k2
+    cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+        max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+    )
+    crouch = min(max(cos, -1.0), 1.0) < par[M_BEND_COS]
+    size = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if not size > 1e-15:  # no ball: the angles' own rules (atan2(0, 0) = 0)
+        knee, lift, _, over = _pose_at(
+            h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, math.atan2(st, ct), straight, steep
+        )
+        knee_bad = _beyond_at(knee, par[M_KNEE], par[M_KNEE + 1])
+        return knee_bad, lift > par[M_HEEL], crouch, math.cos(over), math.sin(over), True
+    heel = -f2 > par[M_LIFT_SIN] * size
+    if abs(f2) > steep * size:  # on its toes: no heading, no knee direction
+        return False, heel, crouch, 0.0, 0.0, False
+    flat = math.sqrt(f0 * f0 + f1 * f1)
+    u0, u1 = f0 / flat, f1 / flat
+    knee_bad = False
+    if not math.hypot(b0, b1) < straight:  # the knee's direction against the foot's
+        z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
+        along = z0 * par[M_KNEE_U] + z1 * par[M_KNEE_U + 1]
+        knee_bad = along < par[M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1)
+    return knee_bad, heel, crouch, ct * u0 + st * u1, st * u0 - ct * u1, True
+
+
 def _pose_angles(hip, knee, ankle, foot, ball, theta, anchors, held, straight, steep, out):
     """``_pose_at`` of the joints (3, P, Q) and foot rotations (3, 3, P, Q): out (5, P, Q) the
     knee-from-foot angle, heel lift, pelvis turn over the plant, knee bend, pelvis heading
@@ -769,7 +837,8 @@ FACING, CENTRE, LOW, HIGH, RAMP, ROOM = 24, 25, 26, 27, 28, 29  # the pivot's; t
 ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
 THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
 PLANT_Z = 60  # the plant's height
-ROWS = 61
+SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_leg_sample``)
+ROWS = 62
 
 
 def _mm_at(a, b):
@@ -826,6 +895,20 @@ def _column9(a, row, i):
     )
 
 
+def _leg_frames(rows, frames):
+    """The carried thigh's and shin's frames the solve turns from (``_align_from``), (18, N)
+    into `frames`: constant over samples, made once a call."""
+    for i in range(rows.shape[1]):
+        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+        k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+        a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+        m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
+        thigh = _align_from(k0 - h0, k1 - h1, k2 - h2, m0, m1, m2)
+        shin = _align_from(a0 - k0, a1 - k1, a2 - k2, m0, m1, m2)
+        for j in range(9):
+            frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
+
+
 def _leg_solve(
     rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, path, yaw, out, turns
 ):
@@ -838,197 +921,212 @@ def _leg_solve(
     held frames (``FootTiming``), `rates` (3,) the joint rates. Writes `out` (10, S, N): the
     knee, ankle, target and the shortfall counted with the weight; `turns` (27, S, N): the
     solved thigh, shin and foot rotations (the solve's turns applied to the carried bones),
-    row-major.
+    row-major (``_leg_sample``)."""
+    n = yaw.shape[1]
+    frames = np.empty((18, n))
+    _leg_frames(rows, frames)
+    work = np.empty((W_ROWS, n))
+    spin = np.empty(n, dtype=np.complex128)
+    for s in range(yaw.shape[0]):
+        for i in range(n):
+            spin[i] = path[1, s, i] * ground[1, i].conjugate()
+        _leg_sample(
+            rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, path[0, s],
+            spin, frames, work, out, turns, s,
+        )  # fmt: skip
+
+
+# rows of ``_leg_sample``'s scratch (W_ROWS, N)
+W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 15, 18
+W_BONES, W_JOINT, W_BLEND, W_ROWS = 21, 48, 54, 55
+
+
+def _leg_sample(
+    rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, xy, spin, frames,
+    work, out, turns, t,
+):  # fmt: skip
+    """One sample of ``_leg_solve`` into column t of `out` (10, T, N) and `turns`
+    (27, T, N): `xy` (N,) complex its deformed ground point, `spin` (N,) its body frame's
+    turn e^(i yaw) (the deformed ground turn over the captured), `frames`
+    (``_leg_frames``), `work` (``W_ROWS``, N) scratch.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
     for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
-    differs by rounding only)."""
-    n = yaw.shape[1]
-    need = np.empty(n)
-    side = np.empty((2, n))
-    limited = np.empty((2, n))
-    angle = np.empty(n)
-    turn = np.empty((9, n))  # the plant's turn
-    point = np.empty((3, n))  # the plant
-    ball = np.empty((3, n))  # the ball from the ankle, turned with the plant
-    bones = np.empty((27, n))  # the solve's turns: thigh, shin, foot
-    joint = np.empty((6, n))  # the solved knee and ankle
-    blend = np.empty(n)
-    frames = np.empty((18, n))  # the carried thigh's and shin's frames the solve turns from
+    differs by rounding only). The plant's turn from the carried foot is the spins' quotient
+    (no angle and back); a frame whose own solve nothing reads (the carried leg at weight 0,
+    or a release hold's, which takes its release's) skips the two-bone solve."""
+    n = spin.shape[0]
+    for i in range(n):
+        z = spin[anchors[i]] * spin[i].conjugate()  # the plant's turn from the carried foot
+        c, sn = z.real, z.imag
+        m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
+        for j in range(9):
+            work[W_TURN + j, i] = m[j]
+        if pivot and pivot_held[i]:
+            work[W_NEED, i] = _pivot_need_at(
+                m,
+                rows[FORWARD, i],
+                rows[FORWARD + 1, i],
+                rows[FORWARD + 2, i],
+                rows[FACING, i],
+                rows[CENTRE, i],
+                rows[LOW, i],
+                rows[HIGH, i],
+                True,
+                tan_steep,
+            )
+        else:
+            work[W_NEED, i] = 0.0
+    if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
+        for i in range(n):
+            need = work[W_NEED, i]
+            work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
+        for k in range(2):
+            _envelope(work[W_SIDE + k], rows[PIVOT_SUM], rows[PIVOT_SUM], work[W_LIMITED + k])
+        for i in range(n):
+            ramp = rows[RAMP, i]
+            turned = min(work[W_LIMITED, i], ramp) - min(work[W_LIMITED + 1, i], ramp)
+            work[W_ANGLE, i] = turned if pivot_held[i] else 0.0
+    for i in range(n):
+        a = anchors[i]
+        to_body = spin[i].conjugate()
+        plant = spin[a] * ground[1, a]  # the deformed ground turn at the plant
+        at = ground[0, i] + to_body * (plant * ground[2, i] + xy[a] - xy[i])
+        x = (at.real, at.imag, rows[PLANT_Z, i])
+        m = _column9(work, W_TURN, i)
+        o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
+        if pivot:
+            x, m = _pivot_apply_at(x[0], x[1], x[2], m, o0, o1, o2, work[W_ANGLE, i])
+            for j in range(9):
+                work[W_TURN + j, i] = m[j]
+        b = _mv_at(m, o0, o1, o2)
+        for j in range(3):
+            work[W_POINT + j, i], work[W_BALL + j, i] = x[j], b[j]
+        work[W_NEED, i] = _roll_angle_at(
+            x[0],
+            x[1],
+            x[2],
+            b[0],
+            b[1],
+            b[2],
+            rows[HIP, i],
+            rows[HIP + 1, i],
+            rows[HIP + 2, i],
+            rows[LIMIT, i],
+            rows[MOST, i],
+        )
+    for i in range(n):  # the heel roll rate-limited, each sign apart
+        need = work[W_NEED, i]
+        work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
+    for k in range(2):
+        _envelope(work[W_SIDE + k], rows[ROLL_UP], rows[ROLL_DOWN], work[W_LIMITED + k])
+    for i in range(n):
+        roll, x = _roll_apply_at(
+            work[W_POINT, i],
+            work[W_POINT + 1, i],
+            work[W_POINT + 2, i],
+            work[W_BALL, i],
+            work[W_BALL + 1, i],
+            work[W_BALL + 2, i],
+            work[W_LIMITED, i] - work[W_LIMITED + 1, i],
+        )
+        for j in range(3):
+            out[6 + j, t, i] = x[j]
+        if rows[SOLVED, i] == 0.0:  # nothing reads this frame's own solve
+            out[9, t, i] = 0.0
+            continue
+        foot = _mm_at(roll, _column9(work, W_TURN, i))
+        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+        knee, ankle, short, plane = _two_bone_at(
+            h0,
+            h1,
+            h2,
+            rows[UPPER, i],
+            rows[LOWER, i],
+            rows[STRAIGHT, i],
+            rows[NORMAL, i],
+            rows[NORMAL + 1, i],
+            rows[NORMAL + 2, i],
+            x[0],
+            x[1],
+            x[2],
+            zone,
+        )
+        p0, p1, p2 = plane
+        thigh = _align_at(
+            _column9(frames, 0, i),
+            knee[0] - h0,
+            knee[1] - h1,
+            knee[2] - h2,
+            p0,
+            p1,
+            p2,
+        )
+        shin = _align_at(
+            _column9(frames, 9, i),
+            ankle[0] - knee[0],
+            ankle[1] - knee[1],
+            ankle[2] - knee[2],
+            p0,
+            p1,
+            p2,
+        )
+        for j in range(9):
+            work[W_BONES + j, i] = thigh[j]
+            work[W_BONES + 9 + j, i] = shin[j]
+            work[W_BONES + 18 + j, i] = foot[j]
+        for j in range(3):
+            work[W_JOINT + j, i], work[W_JOINT + 3 + j, i] = knee[j], ankle[j]
+        out[9, t, i] = short * rows[WEIGHT, i]
+    # the swing after a release takes the release's correction, eased out
+    for i in range(n):
+        work[W_BLEND, i] = rows[WEIGHT, i]
+        r = hold[i]
+        if r != i:
+            for j in range(27):
+                work[W_BONES + j, i] = work[W_BONES + j, r]
+    for i in range(n):
+        r = hold[i]
+        if r != i:
+            thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
+            foot = _column9(work, W_BONES + 18, r)
+            most = max(
+                _angle_at(thigh) / rates[0],
+                _angle_at(_mtm_at(thigh, shin)) / rates[1],
+                _angle_at(_mtm_at(shin, foot)) / rates[2],
+            )
+            span = min(max(1.5 * most, 1.0), rows[ROOM, i])
+            u = min(max((i - r) / span, 0.0), 1.0)
+            work[W_BLEND, i] = max(rows[WEIGHT, i], 1.0 - u * u * (3.0 - 2.0 * u))
     for i in range(n):
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
-        m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
-        thigh = _align_from(k0 - h0, k1 - h1, k2 - h2, m0, m1, m2)
-        shin = _align_from(a0 - k0, a1 - k1, a2 - k2, m0, m1, m2)
+        w = work[W_BLEND, i]
+        thigh, shin = _column9(work, W_BONES, i), _column9(work, W_BONES + 9, i)
+        foot = _column9(work, W_BONES + 18, i)
+        knee = (work[W_JOINT, i], work[W_JOINT + 1, i], work[W_JOINT + 2, i])
+        ankle = (work[W_JOINT + 3, i], work[W_JOINT + 4, i], work[W_JOINT + 5, i])
+        if w <= 0:  # the carried leg
+            thigh = shin = foot = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+            knee, ankle = (k0, k1, k2), (a0, a1, a2)
+        elif w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
+            part = _partial_at(_mtm_at(thigh, shin), w)
+            thigh = _partial_at(thigh, w)
+            shin = _mm_at(thigh, part)
+            foot = _partial_at(foot, w)
+            d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
+            knee = (h0 + d[0], h1 + d[1], h2 + d[2])
+            d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
+            ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
+        for j in range(3):
+            out[j, t, i], out[3 + j, t, i] = knee[j], ankle[j]
+        thigh = _mm_at(thigh, _column9(rows, THIGH, i))
+        shin = _mm_at(shin, _column9(rows, SHIN, i))
+        foot = _mm_at(foot, _column9(rows, FOOT, i))
         for j in range(9):
-            frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
-    for s in range(yaw.shape[0]):
-        for i in range(n):
-            twist = yaw[s, anchors[i]] - yaw[s, i]  # the plant's turn from the carried foot
-            c, sn = math.cos(twist), math.sin(twist)
-            m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
-            for j in range(9):
-                turn[j, i] = m[j]
-            if pivot and pivot_held[i]:
-                need[i] = _pivot_need_at(
-                    m,
-                    rows[FORWARD, i],
-                    rows[FORWARD + 1, i],
-                    rows[FORWARD + 2, i],
-                    rows[FACING, i],
-                    rows[CENTRE, i],
-                    rows[LOW, i],
-                    rows[HIGH, i],
-                    True,
-                    tan_steep,
-                )
-            else:
-                need[i] = 0.0
-        if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
-            for i in range(n):
-                side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
-            for k in range(2):
-                _envelope(side[k], rows[PIVOT_SUM], rows[PIVOT_SUM], limited[k])
-            for i in range(n):
-                ramp = rows[RAMP, i]
-                turned = min(limited[0, i], ramp) - min(limited[1, i], ramp)
-                angle[i] = turned if pivot_held[i] else 0.0
-        for i in range(n):
-            a = anchors[i]
-            to_body = path[1, s, i].conjugate() * ground[1, i]
-            at = ground[0, i] + to_body * (
-                path[1, s, a] * ground[2, i] + path[0, s, a] - path[0, s, i]
-            )
-            x = (at.real, at.imag, rows[PLANT_Z, i])
-            m = _column9(turn, 0, i)
-            o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
-            if pivot:
-                x, m = _pivot_apply_at(x[0], x[1], x[2], m, o0, o1, o2, angle[i])
-                for j in range(9):
-                    turn[j, i] = m[j]
-            b = _mv_at(m, o0, o1, o2)
-            for j in range(3):
-                point[j, i], ball[j, i] = x[j], b[j]
-            need[i] = _roll_angle_at(
-                x[0],
-                x[1],
-                x[2],
-                b[0],
-                b[1],
-                b[2],
-                rows[HIP, i],
-                rows[HIP + 1, i],
-                rows[HIP + 2, i],
-                rows[LIMIT, i],
-                rows[MOST, i],
-            )
-        for i in range(n):  # the heel roll rate-limited, each sign apart
-            side[0, i], side[1, i] = max(need[i], 0.0), max(-need[i], 0.0)
-        for k in range(2):
-            _envelope(side[k], rows[ROLL_UP], rows[ROLL_DOWN], limited[k])
-        for i in range(n):
-            roll, x = _roll_apply_at(
-                point[0, i],
-                point[1, i],
-                point[2, i],
-                ball[0, i],
-                ball[1, i],
-                ball[2, i],
-                limited[0, i] - limited[1, i],
-            )
-            foot = _mm_at(roll, _column9(turn, 0, i))
-            h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-            knee, ankle, short, plane = _two_bone_at(
-                h0,
-                h1,
-                h2,
-                rows[UPPER, i],
-                rows[LOWER, i],
-                rows[STRAIGHT, i],
-                rows[NORMAL, i],
-                rows[NORMAL + 1, i],
-                rows[NORMAL + 2, i],
-                x[0],
-                x[1],
-                x[2],
-                zone,
-            )
-            p0, p1, p2 = plane
-            thigh = _align_at(
-                _column9(frames, 0, i),
-                knee[0] - h0,
-                knee[1] - h1,
-                knee[2] - h2,
-                p0,
-                p1,
-                p2,
-            )
-            shin = _align_at(
-                _column9(frames, 9, i),
-                ankle[0] - knee[0],
-                ankle[1] - knee[1],
-                ankle[2] - knee[2],
-                p0,
-                p1,
-                p2,
-            )
-            for j in range(9):
-                bones[j, i], bones[9 + j, i], bones[18 + j, i] = thigh[j], shin[j], foot[j]
-            for j in range(3):
-                joint[j, i], joint[3 + j, i] = knee[j], ankle[j]
-                out[6 + j, s, i] = x[j]
-            out[9, s, i] = short * rows[WEIGHT, i]
-        # the swing after a release takes the release's correction, eased out
-        for i in range(n):
-            blend[i] = rows[WEIGHT, i]
-            r = hold[i]
-            if r != i:
-                for j in range(27):
-                    bones[j, i] = bones[j, r]
-        for i in range(n):
-            r = hold[i]
-            if r != i:
-                thigh, shin = _column9(bones, 0, r), _column9(bones, 9, r)
-                foot = _column9(bones, 18, r)
-                most = max(
-                    _angle_at(thigh) / rates[0],
-                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
-                    _angle_at(_mtm_at(shin, foot)) / rates[2],
-                )
-                span = min(max(1.5 * most, 1.0), rows[ROOM, i])
-                t = min(max((i - r) / span, 0.0), 1.0)
-                blend[i] = max(rows[WEIGHT, i], 1.0 - t * t * (3.0 - 2.0 * t))
-        for i in range(n):
-            h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-            k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
-            a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
-            w = blend[i]
-            thigh, shin = _column9(bones, 0, i), _column9(bones, 9, i)
-            foot = _column9(bones, 18, i)
-            knee = (joint[0, i], joint[1, i], joint[2, i])
-            ankle = (joint[3, i], joint[4, i], joint[5, i])
-            if w <= 0:  # the carried leg
-                thigh = shin = foot = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-                knee, ankle = (k0, k1, k2), (a0, a1, a2)
-            elif w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-                part = _partial_at(_mtm_at(thigh, shin), w)
-                thigh = _partial_at(thigh, w)
-                shin = _mm_at(thigh, part)
-                foot = _partial_at(foot, w)
-                d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
-                knee = (h0 + d[0], h1 + d[1], h2 + d[2])
-                d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
-                ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
-            for j in range(3):
-                out[j, s, i], out[3 + j, s, i] = knee[j], ankle[j]
-            thigh = _mm_at(thigh, _column9(rows, THIGH, i))
-            shin = _mm_at(shin, _column9(rows, SHIN, i))
-            foot = _mm_at(foot, _column9(rows, FOOT, i))
-            for j in range(9):
-                turns[j, s, i], turns[9 + j, s, i] = thigh[j], shin[j]
-                turns[18 + j, s, i] = foot[j]
+            turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
+            turns[18 + j, t, i] = foot[j]
 
 
 def _angle_at(m):
@@ -1060,10 +1158,14 @@ METRICS = (
     "skate_fast",  # frame steps sliding too fast, both feet (over the steps held: the ratio)
 )
 # rows of a leg's per-frame constants (2, M_ROWS, N) and entries of its numbers (2, M_PARAMS)
-M_HIP, M_TIP, M_PARENT, M_THETA, M_ROWS = 0, 3, 6, 15, 16  # tip from the ankle, foot's frame
+M_HIP, M_TIP, M_PARENT, M_THETA = 0, 3, 6, 15  # tip from the ankle, foot's frame
+M_COS_THETA, M_SIN_THETA, M_ROWS = 16, 17, 18  # the ground yaw's cosine and sine
 M_CHANGE, M_SPEED, M_FASTEST = 0, 3, 6  # (3,) each: per joint (hip, knee, ankle)
 M_KNEE, M_YAW, M_HEADING = 9, 11, 13  # (centre, half width) of each allowed range
-M_HEEL, M_CROUCH, M_STRAIGHT, M_BALL, M_PARAMS = 15, 16, 17, 18, 21
+M_HEEL, M_CROUCH, M_STRAIGHT, M_BALL = 15, 16, 17, 18
+# the ranges as ``_pose_checks_at`` takes them: (cos, sin) of the centre, cos of the half width
+M_KNEE_U, M_YAW_U, M_HEADING_U = 21, 24, 27
+M_LIFT_SIN, M_BEND_COS, M_PARAMS = 30, 31, 32  # the sine of the heel's limit, the knee's cos
 _IK, _JUMP, _SPEED, _KNEE, _HEEL, _TWIST, _CROUCH, _HEADING, _BALANCE, _COLLIDE = (
     1 << b for b in range(10)
 )
@@ -1081,6 +1183,7 @@ _SUM, _MAX, _EXCESS, _RATIO, _CLEARANCE, _WORST, _FAST = (
         "skate_fast",
     )
 )
+_COLLISIONS = METRICS.index("collision_frames")
 _COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
     [
         (METRICS.index(name), bit)
@@ -1125,169 +1228,213 @@ def _beyond_at(angle, centre, half):
     return abs(_wrap(off)) > half
 
 
+def _change2(m, prev):
+    """The squared Frobenius distance of rotations `m` and `prev` (row-major): ``_change``
+    is a rising function of it, so comparisons and largest values go through it."""
+    total = 0.0
+    for j in range(9):
+        d = m[j] - prev[j]
+        total += d * d
+    return total
+
+
+def _angle_of2(total):
+    """``_change`` of a squared distance ``_change2``."""
+    return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
+
+
+def _over2(limit):
+    """The squared distance (``_change2``) beyond which a change exceeds `limit` rad (>= 0):
+    ``|A - B|_F = 2 sqrt(2) sin(angle / 2)``."""
+    if limit >= math.pi:
+        return math.inf
+    half = math.sin(0.5 * max(limit, 0.0))
+    return 8.0 * half * half
+
+
 def _metrics(solved, turns, rows, ints, params, common, pairs, limits, yaw, balance, out):
     """``sampling.QualityModel.measure`` of both legs solved by ``_leg_solve`` (`solved`
-    (2, 10, S, N), `turns` (2, 27, S, N)), sample by sample, into `out` (``METRICS``, S): per
-    leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and
-    held frames and the frames whose pose angles are judged (contact frames, plants), `params`
-    (2, ``M_PARAMS``) its limits; `common` (the IK tolerance, the steep line's sine, the frame
-    rate, the skate speed); the capsule `pairs` (P, 2) by segment (thigh, shin, foot) with
-    `limits` (P, 2) (the sum of their radii, the overlap allowed); `yaw` (S, N) the body
-    frame's; `balance` (S, N) the frames out of balance."""
+    (2, 10, S, N), `turns` (2, 27, S, N)), sample by sample, into `out` (``METRICS``, S)
+    (``_metrics_sample``); `yaw` (S, N) the body frame's; `balance` (S, N) the frames out of
+    balance."""
     n = yaw.shape[1]
     bits = np.empty(n, dtype=np.int64)
-    heading = np.empty(n)
-    points = np.empty((2, 4, 3))  # per leg: hip, knee, ankle, toe tip
+    heading = np.empty((3, n))
+    spin = np.empty(n, dtype=np.complex128)
     counts = np.empty(M_COUNT)
-    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
     for s in range(yaw.shape[0]):
         for i in range(n):
             bits[i] = _BALANCE if balance[s, i] else 0
-        error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        for k in range(2):
-            par = params[k]
-            ball = (par[M_BALL], par[M_BALL + 1], par[M_BALL + 2])
-            straight = par[M_STRAIGHT]
-            fastest0, fastest1, fastest2 = 0.0, 0.0, 0.0
-            hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            wx0, wy0 = 0.0, 0.0
-            for i in range(n):
-                h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
-                k0, k1, k2 = solved[k, 0, s, i], solved[k, 1, s, i], solved[k, 2, s, i]
-                x0, x1, x2 = solved[k, 3, s, i], solved[k, 4, s, i], solved[k, 5, s, i]
-                th, sh = _bone_at(turns, k, 0, s, i), _bone_at(turns, k, 9, s, i)
-                ft = _bone_at(turns, k, 18, s, i)
-                parent = (
-                    rows[k, M_PARENT, i],
-                    rows[k, M_PARENT + 1, i],
-                    rows[k, M_PARENT + 2, i],
-                    rows[k, M_PARENT + 3, i],
-                    rows[k, M_PARENT + 4, i],
-                    rows[k, M_PARENT + 5, i],
-                    rows[k, M_PARENT + 6, i],
-                    rows[k, M_PARENT + 7, i],
-                    rows[k, M_PARENT + 8, i],
-                )
-                hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
-                if i > 0:  # continuity and speed: each joint's turn since the frame before
-                    for j in range(3):
-                        if j == 0:
-                            change = _change(hip_n, hip_l)
-                        elif j == 1:
-                            change = _change(knee_n, knee_l)
-                        else:
-                            change = _change(ankle_n, ankle_l)
-                        over = change - par[M_CHANGE + j]
-                        if over > 0:
-                            bits[i] |= _JUMP
-                        excess = max(excess, over)
-                        if change - par[M_SPEED + j] > 0:
-                            bits[i] |= _SPEED
-                        if j == 0:
-                            fastest0 = max(fastest0, change)
-                        elif j == 1:
-                            fastest1 = max(fastest1, change)
-                        else:
-                            fastest2 = max(fastest2, change)
-                hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
-                short = solved[k, 9, s, i]
-                if short > tol:
-                    bits[i] |= _IK
-                error_sum += short
-                error_max = max(error_max, short)
-                if not ints[k, 3, i]:  # no pose angle of this frame is judged
-                    continue
-                theta = rows[k, M_THETA, i]
-                pose = _pose_at(
-                    h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball, theta, straight, steep
-                )
-                knee_a, lift, bend, heading[i] = pose
-                if ints[k, 1, i]:  # contact
-                    if _beyond_at(knee_a, par[M_KNEE], par[M_KNEE + 1]):
-                        bits[i] |= _KNEE
-                    if lift > par[M_HEEL]:
-                        bits[i] |= _HEEL
-                    if bend > par[M_CROUCH]:
-                        bits[i] |= _CROUCH
-                    if _beyond_at(heading[i], par[M_HEADING], par[M_HEADING + 1]):
-                        bits[i] |= _HEADING
-                    dx, dy = x0 - solved[k, 6, s, i], x1 - solved[k, 7, s, i]
-                    worst = max(worst, math.hypot(dx, dy))
-                    c, sn = math.cos(yaw[s, i]), math.sin(yaw[s, i])
-                    wx, wy = c * dx - sn * dy, sn * dx + c * dy
-                    if (
-                        ints[k, 2, i]
-                        and i > 0
-                        and math.hypot(wx - wx0, wy - wy0) * fps > skate_speed
-                    ):
-                        fast += 1.0
-                    wx0, wy0 = wx, wy
-            ratio = max(
-                ratio,
-                fastest0 / par[M_FASTEST],
-                fastest1 / par[M_FASTEST + 1],
-                fastest2 / par[M_FASTEST + 2],
-            )
-            for i in range(n):  # the pelvis turned over a plant since its contact
-                if ints[k, 2, i]:
-                    turned = _wrap(heading[i] - heading[ints[k, 0, i]])
-                    if _beyond_at(turned, par[M_YAW], par[M_YAW + 1]):
-                        bits[i] |= _TWIST
-        clearance = math.inf
-        for i in range(n):  # the capsules, left against right
-            for k in range(2):
-                for j in range(3):
-                    points[k, 0, j] = rows[k, M_HIP + j, i]
-                    points[k, 1, j] = solved[k, j, s, i]
-                    points[k, 2, j] = solved[k, 3 + j, s, i]
-                tip = _mv_at(
-                    _bone_at(turns, k, 18, s, i),
-                    rows[k, M_TIP, i],
-                    rows[k, M_TIP + 1, i],
-                    rows[k, M_TIP + 2, i],
-                )
-                for j in range(3):
-                    points[k, 3, j] = points[k, 2, j] + tip[j]
-            for p in range(pairs.shape[0]):
-                a, b = pairs[p, 0], pairs[p, 1]
-                d1 = (
-                    points[0, a + 1, 0] - points[0, a, 0],
-                    points[0, a + 1, 1] - points[0, a, 1],
-                    points[0, a + 1, 2] - points[0, a, 2],
-                )
-                d2 = (
-                    points[1, b + 1, 0] - points[1, b, 0],
-                    points[1, b + 1, 1] - points[1, b, 1],
-                    points[1, b + 1, 2] - points[1, b, 2],
-                )
-                gap = _segment_at(
-                    d1[0],
-                    d1[1],
-                    d1[2],
-                    d2[0],
-                    d2[1],
-                    d2[2],
-                    points[0, a, 0] - points[1, b, 0],
-                    points[0, a, 1] - points[1, b, 1],
-                    points[0, a, 2] - points[1, b, 2],
-                    d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2],
-                    d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2],
-                )
-                margin = gap - limits[p, 0]
-                if margin < -limits[p, 1]:
-                    bits[i] |= _COLLIDE
-                clearance = min(clearance, margin)
-        counts[:] = 0.0
-        for i in range(n):  # frames counted per result row: (row, the bits that count)
-            b = bits[i]
-            for j in range(_COUNTED.shape[0]):
-                if b & _COUNTED[j, 1]:
-                    counts[_COUNTED[j, 0]] += 1.0
-        counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
-        counts[_RATIO], counts[_CLEARANCE] = ratio, clearance
-        counts[_WORST], counts[_FAST] = worst, fast
+            spin[i] = complex(math.cos(yaw[s, i]), math.sin(yaw[s, i]))
+        clearance = _capsules_sample(solved, turns, s, rows, pairs, limits, bits)
+        _metrics_sample(solved, turns, s, rows, ints, params, common, spin, bits, heading, counts)
+        counts[_CLEARANCE] = clearance
         for j in range(M_COUNT):
             out[j, s] = counts[j]
+
+
+def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
+    """The capsules, left against right, of column t of ``_leg_sample``'s results (`solved`
+    (2, 10, T, N), `turns` (2, 27, T, N)), per leg its `rows` (``M_ROWS``, N): the capsule
+    `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
+    radii, the overlap allowed). Marks the colliding frames in `bits` (N,); the clearance.
+
+    A pair whose segments' midpoints are further apart than their half lengths and what
+    would matter (the clearance so far, the overlap allowed) is not measured: it can change
+    neither (the results are those of measuring every pair)."""
+    clearance = math.inf
+    seg = np.empty((2, 3, 8))  # per leg and segment: start, direction, midpoint, half length
+    for i in range(bits.shape[0]):
+        for k in range(2):
+            tip = _mv_at(
+                _bone_at(turns, k, 18, t, i),
+                rows[k, M_TIP, i],
+                rows[k, M_TIP + 1, i],
+                rows[k, M_TIP + 2, i],
+            )
+            for j in range(3):  # hip, knee, ankle, toe tip along the segments
+                hip, knee = rows[k, M_HIP + j, i], solved[k, j, t, i]
+                ankle = solved[k, 3 + j, t, i]
+                seg[k, 0, j], seg[k, 0, 3 + j] = hip, knee - hip
+                seg[k, 1, j], seg[k, 1, 3 + j] = knee, ankle - knee
+                seg[k, 2, j], seg[k, 2, 3 + j] = ankle, tip[j]
+            for g in range(3):
+                d0, d1, d2 = seg[k, g, 3], seg[k, g, 4], seg[k, g, 5]
+                seg[k, g, 6] = d0 * d0 + d1 * d1 + d2 * d2
+                seg[k, g, 7] = 0.5 * math.sqrt(seg[k, g, 6])
+        for p in range(pairs.shape[0]):
+            a, b = pairs[p, 0], pairs[p, 1]
+            x0, x1, x2 = seg[0, a, 3], seg[0, a, 4], seg[0, a, 5]
+            y0, y1, y2 = seg[1, b, 3], seg[1, b, 4], seg[1, b, 5]
+            r0, r1, r2 = (
+                seg[0, a, 0] - seg[1, b, 0],
+                seg[0, a, 1] - seg[1, b, 1],
+                seg[0, a, 2] - seg[1, b, 2],
+            )
+            # the midpoints' distance bounds the segments' from below
+            reach = max(clearance, -limits[p, 1]) + limits[p, 0] + seg[0, a, 7] + seg[1, b, 7]
+            reach += 1e-9
+            m0, m1, m2 = r0 + 0.5 * (x0 - y0), r1 + 0.5 * (x1 - y1), r2 + 0.5 * (x2 - y2)
+            if reach <= 0.0 or m0 * m0 + m1 * m1 + m2 * m2 >= reach * reach:
+                continue
+            gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
+            margin = gap - limits[p, 0]
+            if margin < -limits[p, 1]:
+                bits[i] |= _COLLIDE
+            clearance = min(clearance, margin)
+    return clearance
+
+
+def _metrics_sample(solved, turns, t, rows, ints, params, common, spin, bits, heading, counts):
+    """``sampling.QualityModel.measure`` but the capsules (``_capsules_sample``) of column t
+    of ``_leg_sample``'s results into `counts` (``METRICS``): per leg its constants per frame
+    `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and held frames and the frames
+    whose pose angles are judged (contact frames, plants), `params` (2, ``M_PARAMS``) its
+    limits; `common` (the IK tolerance, the steep line's sine, the frame rate, the skate
+    speed); `spin` (N,) the body frame's turn e^(i yaw); `bits` (N,) the frames' errors so far
+    (balance, collisions), ORed with the rest; `heading` (3, N) scratch (``_pose_checks_at``'s
+    heading per frame).
+
+    Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
+    so only its largest takes the arc sine."""
+    n = bits.shape[0]
+    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
+    slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
+    error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for k in range(2):
+        par = params[k]
+        ball = (par[M_BALL], par[M_BALL + 1], par[M_BALL + 2])
+        straight = par[M_STRAIGHT]
+        jump0, jump1, jump2 = (
+            _over2(par[M_CHANGE]),
+            _over2(par[M_CHANGE + 1]),
+            _over2(par[M_CHANGE + 2]),
+        )
+        fast0, fast1, fast2 = (
+            _over2(par[M_SPEED]),
+            _over2(par[M_SPEED + 1]),
+            _over2(par[M_SPEED + 2]),
+        )
+        most0, most1, most2 = 0.0, 0.0, 0.0
+        hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        wx0, wy0 = 0.0, 0.0
+        for i in range(n):
+            h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
+            k0, k1, k2 = solved[k, 0, t, i], solved[k, 1, t, i], solved[k, 2, t, i]
+            x0, x1, x2 = solved[k, 3, t, i], solved[k, 4, t, i], solved[k, 5, t, i]
+            th, sh = _bone_at(turns, k, 0, t, i), _bone_at(turns, k, 9, t, i)
+            ft = _bone_at(turns, k, 18, t, i)
+            parent = (
+                rows[k, M_PARENT, i],
+                rows[k, M_PARENT + 1, i],
+                rows[k, M_PARENT + 2, i],
+                rows[k, M_PARENT + 3, i],
+                rows[k, M_PARENT + 4, i],
+                rows[k, M_PARENT + 5, i],
+                rows[k, M_PARENT + 6, i],
+                rows[k, M_PARENT + 7, i],
+                rows[k, M_PARENT + 8, i],
+            )
+            hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
+            if i > 0:  # continuity and speed: each joint's turn since the frame before
+                c0 = _change2(hip_n, hip_l)
+                c1 = _change2(knee_n, knee_l)
+                c2 = _change2(ankle_n, ankle_l)
+                if c0 > jump0 or c1 > jump1 or c2 > jump2:
+                    bits[i] |= _JUMP
+                if c0 > fast0 or c1 > fast1 or c2 > fast2:
+                    bits[i] |= _SPEED
+                most0, most1, most2 = max(most0, c0), max(most1, c1), max(most2, c2)
+            hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
+            short = solved[k, 9, t, i]
+            if short > tol:
+                bits[i] |= _IK
+            error_sum += short
+            error_max = max(error_max, short)
+            if not ints[k, 3, i]:  # no pose angle of this frame is judged
+                continue
+            knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
+                h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball,
+                rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i], straight, steep, par,
+            )  # fmt: skip
+            heading[0, i], heading[1, i], heading[2, i] = hx, hy, hv
+            if ints[k, 1, i]:  # contact
+                if knee_bad:
+                    bits[i] |= _KNEE
+                if heel_bad:
+                    bits[i] |= _HEEL
+                if crouch_bad:
+                    bits[i] |= _CROUCH
+                if hv and hx * par[M_HEADING_U] + hy * par[M_HEADING_U + 1] < par[M_HEADING_U + 2]:
+                    bits[i] |= _HEADING
+                dx, dy = x0 - solved[k, 6, t, i], x1 - solved[k, 7, t, i]
+                worst = max(worst, dx * dx + dy * dy)
+                c, sn = spin[i].real, spin[i].imag
+                wx, wy = c * dx - sn * dy, sn * dx + c * dy
+                ex, ey = wx - wx0, wy - wy0
+                if ints[k, 2, i] and i > 0 and ex * ex + ey * ey > slide2:
+                    fast += 1.0
+                wx0, wy0 = wx, wy
+        angles = (_angle_of2(most0), _angle_of2(most1), _angle_of2(most2))
+        for j in range(3):
+            excess = max(excess, angles[j] - par[M_CHANGE + j])
+            ratio = max(ratio, angles[j] / par[M_FASTEST + j])
+        for i in range(n):  # the pelvis turned over a plant since its contact
+            a = ints[k, 0, i]
+            if ints[k, 2, i] and heading[2, i] and heading[2, a]:
+                qx = heading[0, i] * heading[0, a] + heading[1, i] * heading[1, a]
+                qy = heading[1, i] * heading[0, a] - heading[0, i] * heading[1, a]
+                if qx * par[M_YAW_U] + qy * par[M_YAW_U + 1] < par[M_YAW_U + 2]:
+                    bits[i] |= _TWIST
+    counts[:] = 0.0
+    for i in range(n):  # frames counted per result row: (row, the bits that count)
+        b = bits[i]
+        for j in range(_COUNTED.shape[0]):
+            if b & _COUNTED[j, 1]:
+                counts[_COUNTED[j, 0]] += 1.0
+    counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
+    counts[_RATIO] = ratio
+    counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
 
 
 def _support_at(px, py, corners):
@@ -1325,52 +1472,165 @@ def _balance(
 ):
     """``sampling.QualityModel._balance`` of both legs solved by ``_leg_solve`` (`solved`,
     `turns` as ``_metrics`` takes them, with its `rows` and `params`), sample by sample, into
-    `out` (S, N): `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured
-    ground point and `path` (S, N) the deformed one, `yaw` (S, N) the body frame's, `frames`
-    the judged frames, `at_rest` (N,) those judged statically; `walking` whether any is not,
-    which needs the centre on every frame; Hof's pendulum of `leg` m."""
+    `out` (S, N) (``_balance_sample``); `path` (S, N) the deformed ground point, `yaw` (S, N)
+    the body frame's."""
     n = yaw.shape[1]
     centre = np.empty(n, dtype=np.complex128)
     world = np.empty(n, dtype=np.complex128)
+    spin = np.empty(n, dtype=np.complex128)
     corners = np.empty((2, 6))
+    mark = np.empty(n, dtype=np.bool_)
     for s in range(yaw.shape[0]):
         for i in range(n):
-            out[s, i] = -math.inf
-        span = n if walking else frames.shape[0]
-        for f in range(span):
-            i = f if walking else frames[f]
-            c0, c1 = upper[0, i], upper[1, i]
-            for k in range(2):
-                foot = _bone_at(turns, k, 18, s, i)
-                x0, x1 = solved[k, 3, s, i], solved[k, 4, s, i]
-                b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-                c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, s, i], x0, x0 + b[0])
-                c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, s, i], x1, x1 + b[1])
-            centre[i] = complex(c0, c1)
-            if walking:
-                turn = complex(math.cos(yaw[s, i]), math.sin(yaw[s, i]))
-                world[i] = turn * (centre[i] - ground[i]) + path[s, i]
-        for f in range(frames.shape[0]):
-            i = frames[f]
-            point = centre[i]
-            if walking and not at_rest[i]:  # the extrapolated centre, by np.gradient's rule
-                if i == 0:
-                    grad = world[1] - world[0]
-                elif i == n - 1:
-                    grad = world[n - 1] - world[n - 2]
-                else:
-                    grad = (world[i + 1] - world[i - 1]) / 2.0
-                turn = complex(math.cos(yaw[s, i]), -math.sin(yaw[s, i]))
-                point = extrapolated_centre(point, turn * grad * fps, leg)
-            for k in range(2):
-                foot = _bone_at(turns, k, 18, s, i)
-                x0, x1 = solved[k, 3, s, i], solved[k, 4, s, i]
-                b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-                t = _mv_at(foot, rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i])
-                corners[0, 3 * k], corners[1, 3 * k] = x0, x1
-                corners[0, 3 * k + 1], corners[1, 3 * k + 1] = x0 + b[0], x1 + b[1]
-                corners[0, 3 * k + 2], corners[1, 3 * k + 2] = x0 + t[0], x1 + t[1]
-            out[s, i] = _support_at(point.real, point.imag, corners)
+            spin[i] = complex(math.cos(yaw[s, i]), math.sin(yaw[s, i]))
+        _balance_sample(
+            solved, turns, s, rows, params, upper, ground, path[s], spin, frames, at_rest,
+            walking, fps, leg, centre, world, corners, mark, out[s],
+        )  # fmt: skip
+
+
+def _balance_sample(
+    solved, turns, t, rows, params, upper, ground, path, spin, frames, at_rest, walking, fps,
+    leg, centre, world, corners, mark, out,
+):  # fmt: skip
+    """``sampling.QualityModel._balance`` of column t of ``_leg_sample``'s results (`solved`
+    (2, 10, T, N), `turns` (2, 27, T, N), with ``_metrics``' `rows` and `params`) into `out`
+    (N,): `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground
+    point and `path` (N,) the deformed one, `spin` (N,) the body frame's turn e^(i yaw),
+    `frames` the judged frames, `at_rest` (N,) those judged statically; `walking` whether any
+    is not, which needs the centre's velocity; Hof's pendulum of `leg` m; `centre`,
+    `world` (N,) complex, `corners` (2, 6) and `mark` (N,) bool scratch."""
+    n = spin.shape[0]
+    for i in range(n):
+        out[i] = -math.inf
+        mark[i] = False
+    for f in range(frames.shape[0]):  # the judged frames, and their neighbours for a velocity
+        i = frames[f]
+        mark[i] = True
+        if walking and not at_rest[i]:
+            mark[max(i - 1, 0)], mark[min(i + 1, n - 1)] = True, True
+    for i in range(n):
+        if not mark[i]:
+            continue
+        c0, c1 = upper[0, i], upper[1, i]
+        for k in range(2):
+            foot = _bone_at(turns, k, 18, t, i)
+            x0, x1 = solved[k, 3, t, i], solved[k, 4, t, i]
+            b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
+            c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, t, i], x0, x0 + b[0])
+            c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, t, i], x1, x1 + b[1])
+        centre[i] = complex(c0, c1)
+        if walking:
+            world[i] = spin[i] * (centre[i] - ground[i]) + path[i]
+    for f in range(frames.shape[0]):
+        i = frames[f]
+        point = centre[i]
+        if walking and not at_rest[i]:  # the extrapolated centre, by np.gradient's rule
+            if i == 0:
+                grad = world[1] - world[0]
+            elif i == n - 1:
+                grad = world[n - 1] - world[n - 2]
+            else:
+                grad = (world[i + 1] - world[i - 1]) / 2.0
+            point = extrapolated_centre(point, spin[i].conjugate() * grad * fps, leg)
+        for k in range(2):
+            foot = _bone_at(turns, k, 18, t, i)
+            x0, x1 = solved[k, 3, t, i], solved[k, 4, t, i]
+            b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
+            u = _mv_at(foot, rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i])
+            corners[0, 3 * k], corners[1, 3 * k] = x0, x1
+            corners[0, 3 * k + 1], corners[1, 3 * k + 1] = x0 + b[0], x1 + b[1]
+            corners[0, 3 * k + 2], corners[1, 3 * k + 2] = x0 + u[0], x1 + u[1]
+        out[i] = _support_at(point.real, point.imag, corners)
+
+
+def _path_sample(stretch, turn, orientation, start, moves, pushes, fractions, even, xy, spin):
+    """``deform.deform_trajectory`` of one sample into `xy` (N,) complex, the deformed ground
+    point, and `spin` (N,) e^(i yaw), the deformed ground turn over the captured: `start` (2,)
+    the first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2) their stretch
+    weights times their unit directions, `fractions` and `even` (M,) the shares of the turn and
+    the orientation done by each frame."""
+    x0, x1 = start[0], start[1]
+    sum0, sum1 = 0.0, 0.0
+    xy[0] = complex(x0, x1)
+    spin[0] = 1.0
+    for j in range(fractions.shape[0]):
+        angle = turn * fractions[j]
+        c, s = math.cos(angle), math.sin(angle)
+        d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
+        sum0 += (c * d0 - s * d1) + stretch * (c * u0 - s * u1)
+        sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
+        xy[j + 1] = complex(x0 + sum0, x1 + sum1)
+        extra = angle + orientation * even[j]
+        spin[j + 1] = complex(math.cos(extra), math.sin(extra))
+
+
+def _quality(
+    samples, start, moves, pushes, fractions, even, legs, holds, anchors, pivot_held, pivots,
+    tan_steep, zone, rates, ground, m_rows, ints, params, common, pairs, limits, upper, frames,
+    at_rest, walking, leg, balance_limit, classes_only, out,
+):  # fmt: skip
+    """``sampling.QualityModel.measure`` in one pass, sample by sample: the deformed path
+    (``_path_sample``) of `samples` (3, S) (stretch, turn, orientation) and the trajectory's
+    `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved (``_leg_sample``, the
+    legs' arguments of ``_leg_solve`` stacked (2, ...)), their capsules, balance and metrics
+    (``_capsules_sample``, ``_balance_sample``, ``_metrics_sample``) of the solved sample while
+    it is in cache, into `out` (``METRICS``, S); `balance_limit` (N,) how far out of balance
+    each frame may be. With `classes_only`, a sample whose legs collide has its class from the
+    collisions alone (they take precedence): its other results are left 0."""
+    n = ground.shape[2]
+    frames18 = np.empty((2, 18, n))
+    for k in range(2):
+        _leg_frames(legs[k], frames18[k])
+    work = np.empty((W_ROWS, n))
+    xy = np.empty(n, dtype=np.complex128)
+    spin = np.empty(n, dtype=np.complex128)
+    solved = np.empty((2, 10, 1, n))
+    turns = np.empty((2, 27, 1, n))
+    bits = np.empty(n, dtype=np.int64)
+    heading = np.empty((3, n))
+    counts = np.empty(M_COUNT)
+    centre = np.empty(n, dtype=np.complex128)
+    world = np.empty(n, dtype=np.complex128)
+    corners = np.empty((2, 6))
+    mark = np.empty(n, dtype=np.bool_)
+    away = np.empty(n)
+    fps = common[2]
+    for s in range(samples.shape[1]):
+        _path_sample(
+            samples[0, s], samples[1, s], samples[2, s], start, moves, pushes, fractions, even,
+            xy, spin,
+        )  # fmt: skip
+        for i in range(n):
+            bits[i] = 0
+        for k in range(2):
+            _leg_sample(
+                legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], tan_steep, zone, rates,
+                ground[k], xy, spin, frames18[k], work, solved[k], turns[k], 0,
+            )  # fmt: skip
+        clearance = _capsules_sample(solved, turns, 0, m_rows, pairs, limits, bits)
+        collided = 0.0
+        if classes_only:
+            for i in range(n):
+                if bits[i] & _COLLIDE:
+                    collided += 1.0
+        if collided > 0.0:
+            counts[:] = 0.0
+            counts[_COLLISIONS] = collided
+        else:
+            _balance_sample(
+                solved, turns, 0, m_rows, params, upper, ground[0, 0], xy, spin, frames,
+                at_rest, walking, fps, leg, centre, world, corners, mark, away,
+            )  # fmt: skip
+            for i in range(n):
+                if away[i] > balance_limit[i]:
+                    bits[i] |= _BALANCE
+            _metrics_sample(
+                solved, turns, 0, m_rows, ints, params, common, spin, bits, heading, counts
+            )
+        counts[_CLEARANCE] = clearance
+        for j in range(M_COUNT):
+            out[j, s] = counts[j]
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
@@ -1625,3 +1885,24 @@ def balance(
         out,
     )
     return out
+
+
+def quality(
+    kernel,
+    samples,
+    path: tuple,
+    legs: tuple,
+    fixed: tuple,
+    metric: tuple,
+    balance: tuple,
+    classes_only,
+):
+    """``_quality``: the per-sample results by name (``METRICS``), (S,) each, of `samples`
+    (3, S) (stretch, turn, orientation). `path` the trajectory's (start, moves, pushes,
+    fractions, even); `legs` both legs' (rows, holds, anchors, pivot's held frames, pivots)
+    stacked, `fixed` (tan_steep, zone, rates, ground (2, 3, N)), `metric` (``_metrics``' rows,
+    ints, params, common, pairs, limits), `balance` (upper (3, N), judged frames, at rest,
+    walking, Hof's leg, the limit (N,))."""
+    out = np.empty((M_COUNT, samples.shape[1]))
+    kernel(samples, *path, *legs, *fixed, *metric, *balance, bool(classes_only), out)
+    return dict(zip(METRICS, out))

@@ -641,6 +641,8 @@ def fused_rows(
     for row, m in zip((kernels.THIGH, kernels.SHIN, kernels.FOOT), carried):
         rows[row : row + 9] = np.asarray(m).reshape(9, n)
     rows[kernels.PLANT_Z] = plant_z
+    released = np.isin(np.arange(n), timing.hold[held])  # a release a swing holds
+    rows[kernels.SOLVED] = (weight > 0) | released
     hold = np.ascontiguousarray(timing.hold, dtype=np.int64)
     anchors = np.ascontiguousarray(anchors, dtype=np.int64)
     return rows, hold, anchors, pivot_held, bool(timing.pivot)

@@ -427,7 +427,7 @@ def orientation_map(
     s = np.repeat(base.stretch.ravel()[where], len(orientations))
     phi = np.repeat(base.turn.ravel()[where], len(orientations))
     psi = np.tile(orientations, len(where))
-    classes = model.evaluate(s, phi, psi, progress=progress).classes
+    classes = model.classes(s, phi, psi, progress=progress)
     sweep = np.full((grid.rows * grid.cols, len(orientations)), NOT_COVERED, dtype=np.int8)
     sweep[where] = classes.reshape(len(where), len(orientations))
     sweep = sweep.reshape(grid.shape + (len(orientations),))

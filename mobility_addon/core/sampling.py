@@ -27,7 +27,7 @@ from . import kernels
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .balance import extrapolated_centre, leg_centre, support_distance, upper_body_centre
 from .cycles import CYCLE, START, STEP, STOP
-from .deform import deform_trajectory
+from .deform import check_parameters, deform_trajectory
 from .errors import MobilityError
 from .ik import SOFT_ZONE
 from .legs import STEEP, SolvedLeg, fused_rows, similarity_inverse, solve_joints_cf
@@ -160,6 +160,7 @@ class QualityModel:
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self._rows = {}  # leg -> what the fused leg IK takes (``_fused_rows``)
         self._metric_args = None  # what the fused metrics take (``_metric_rows``)
+        self._quality = None  # what the compiled pass takes (``_quality_args``), () if none
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
         self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
@@ -499,6 +500,8 @@ class QualityModel:
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
+        if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
+            return self._compiled_measure(kernel, stretch, turn, orientation, False)
         st = self.settings
         legs = self.solve(stretch, turn, orientation)
         if legs.packed is not None and (kernel := kernels.get("metrics")) is not None:
@@ -577,6 +580,67 @@ class QualityModel:
             classes=classify(error_frames, collision_frames),
         )
 
+    def measure_classes(self, stretch, turn, orientation) -> np.ndarray:
+        """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, with the
+        compiled kernels without measuring the errors of samples whose legs collide (their
+        collisions decide the class)."""
+        if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
+            return self._compiled_measure(kernel, stretch, turn, orientation, True).classes
+        return self.measure(stretch, turn, orientation).classes
+
+    def _compiled_measure(self, kernel, stretch, turn, orientation, classes_only) -> SampleQuality:
+        """``measure`` by ``kernels.quality``: both legs solved, their balance and metrics,
+        sample by sample (with `classes_only`, only the collisions of colliding samples)."""
+        samples = np.stack(np.broadcast_arrays(stretch, turn, orientation)).astype(float)
+        check_parameters(*samples, self.shape.path_length)
+        path, legs, fixed, balance = self._quality_args() or ((), (), (), ())
+        metric = self._metric_rows()
+        got = kernels.quality(kernel, samples, path, legs, fixed, metric, balance, classes_only)
+        return self._results(got)
+
+    def _results(self, got: dict) -> SampleQuality:
+        """SampleQuality of the compiled metrics' results by name (``kernels.METRICS``)."""
+        held = sum(int(leg.held.sum()) for leg in self.legs if leg.contact.any())
+        fast = got.pop("skate_fast")
+        out = {n: v.astype(np.int64) if n.endswith("_frames") else v for n, v in got.items()}
+        out["skate_ratio"] = fast / held if held else np.zeros(len(fast))
+        out["classes"] = classify(out["error_frames"], out["collision_frames"])
+        return SampleQuality(**out)
+
+    def _quality_args(self):
+        """What ``kernels.quality`` takes of the model, made once: both legs' fused rows
+        (``_fused_rows``) stacked, the common IK numbers, the balance's; None where the fused
+        route does not apply (a lean, a leg without a toe, legs with their own joint rates)."""
+        if self._quality is None:
+            timings = [
+                self.controller.foot_timing(leg.side, self.settings.pivot_feet) for leg in self.legs
+            ]
+            rates = [np.asarray(t.joint_rates, dtype=float) for t in timings]
+            fusable = not self.settings.lean and all(leg.ball is not None for leg in self.legs)
+            if not (fusable and np.array_equal(*rates)):
+                self._quality = ()
+                return None
+            fixed = [self._fused_rows(k, t) for k, t in enumerate(timings)]
+            tan_steep, zone = fixed[0][0][5:]
+            legs = tuple(np.ascontiguousarray(np.stack([f[0][j] for f in fixed])) for j in range(5))
+            ground = np.ascontiguousarray(np.stack([f[1] for f in fixed]))
+            frames = np.flatnonzero(self.judged)
+            balance = (
+                np.ascontiguousarray(self.upper_body[:, 0], dtype=float),
+                frames,
+                np.ascontiguousarray(self.at_rest, dtype=bool),
+                not self.at_rest[frames].all(),
+                float(REFERENCE_LEG),
+                np.asarray(self.balance_limit, dtype=float),
+            )
+            shape = self.shape
+            path = (shape.start_xy, shape.displacements, shape.weights[:, None] * shape.units)
+            path = tuple(np.ascontiguousarray(a, dtype=float) for a in path)
+            path += (shape.fractions, shape.even_fractions)
+            fixed = (float(tan_steep), float(zone), rates[0], ground)
+            self._quality = (path, legs, fixed, balance)
+        return self._quality or None
+
     def _fused_measure(self, kernel, legs: LegSamples) -> SampleQuality:
         """``measure``'s results by ``kernels.metrics``, the metrics in one pass over each
         sample's frames; balance by ``kernels.balance``."""
@@ -586,12 +650,7 @@ class QualityModel:
         got = kernels.metrics(
             kernel, solved, turns, rows, ints, params, common, pairs, limits, legs.yaw, balance
         )
-        held = sum(int(leg.held.sum()) for leg in self.legs if leg.contact.any())
-        fast = got.pop("skate_fast")
-        out = {n: v.astype(np.int64) if n.endswith("_frames") else v for n, v in got.items()}
-        out["skate_ratio"] = fast / held if held else np.zeros(len(fast))
-        out["classes"] = classify(out["error_frames"], out["collision_frames"])
-        return SampleQuality(**out)
+        return self._results(got)
 
     def _metric_rows(self):
         """What ``kernels.metrics`` takes of the model, made once: per leg its constants per
@@ -611,6 +670,8 @@ class QualityModel:
             rows[k, kernels.M_TIP : kernels.M_TIP + 3] = np.broadcast_to(leg.tip, (3, 1, n))[:, 0]
             rows[k, kernels.M_PARENT : kernels.M_PARENT + 9] = leg.parent_t.reshape(9, n)
             rows[k, kernels.M_THETA] = self.ground_theta
+            rows[k, kernels.M_COS_THETA] = np.cos(self.ground_theta)
+            rows[k, kernels.M_SIN_THETA] = np.sin(self.ground_theta)
             posed = leg.contact | np.isin(np.arange(n), leg.anchors[leg.held])
             ints[k] = leg.anchors, leg.contact, leg.held, posed
             par = params[k]
@@ -623,8 +684,23 @@ class QualityModel:
                 (kernels.M_HEADING, leg.heading_range, st.heading_margin),
             ):
                 par[at], par[at + 1] = _allowed(lo, hi, margin)
+            for at, unit in (
+                (kernels.M_KNEE, kernels.M_KNEE_U),
+                (kernels.M_YAW, kernels.M_YAW_U),
+                (kernels.M_HEADING, kernels.M_HEADING_U),
+            ):  # |wrap(a - centre)| > half as cos(a - centre) < cos(half), half in [0, pi]
+                centre, half = par[at], min(par[at + 1], np.pi)
+                par[unit : unit + 3] = np.cos(centre), np.sin(centre), np.cos(half)
             par[kernels.M_HEEL] = leg.heel_max + st.heel_margin
             par[kernels.M_CROUCH] = leg.bend_max + st.crouch_margin
+            # a lift (in [-pi/2, pi/2]) above the heel's limit has a larger sine; a bend (in
+            # [0, pi]) beyond the crouch's limit a smaller cosine
+            heel = par[kernels.M_HEEL]
+            par[kernels.M_LIFT_SIN] = (
+                np.inf if heel >= np.pi / 2 else -np.inf if heel < -np.pi / 2 else np.sin(heel)
+            )
+            crouch = par[kernels.M_CROUCH]
+            par[kernels.M_BEND_COS] = np.inf if crouch < 0 else np.cos(min(crouch, np.pi))
             par[kernels.M_STRAIGHT] = STRAIGHT * leg.thigh_length
             par[kernels.M_BALL : kernels.M_BALL + 3] = leg.ball_local.reshape(3)
         common = np.array([st.ik_tolerance, np.sin(STEEP), self.fps, st.skate_speed])
@@ -653,24 +729,50 @@ class QualityModel:
         `progress(done, total)` is called from the calling thread after each chunk; an
         exception raised there cancels the rest.
         """
-        stretch, turn, orientation = np.broadcast_arrays(
-            *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
-        )
-        shape = stretch.shape
-        flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
-        count = flat[0].size
-        if count == 0:
+        shape, parts = self._chunked(self.measure, (stretch, turn, orientation), progress)
+        if not parts:
             return SampleQuality(
                 **{
                     name: np.zeros(shape, dtype=np.int8 if name == "classes" else float)
                     for name in FIELDS
                 }
             )
+        joined = {
+            name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
+            for name in FIELDS
+        }
+        return SampleQuality(**joined)
+
+    def classes(
+        self,
+        stretch: float | np.ndarray = 0.0,
+        turn: float | np.ndarray = 0.0,
+        orientation: float | np.ndarray = 0.0,
+        progress=None,
+    ) -> np.ndarray:
+        """``evaluate(...).classes`` (int8) by ``measure_classes``, for the maps that keep only
+        the classes (orientation maps)."""
+        shape, parts = self._chunked(self.measure_classes, (stretch, turn, orientation), progress)
+        if not parts:
+            return np.zeros(shape, dtype=np.int8)
+        return np.concatenate(parts).reshape(shape)
+
+    def _chunked(self, measure, params, progress) -> tuple[tuple, list]:
+        """(the parameters' common shape, `measure` of each chunk of their flat samples, in
+        order), chunks over threads; `progress` as ``evaluate`` takes it."""
+        stretch, turn, orientation = np.broadcast_arrays(
+            *(np.asarray(p, dtype=float) for p in params)
+        )
+        shape = stretch.shape
+        flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
+        count = flat[0].size
+        if count == 0:
+            return shape, []
         chunk = self.settings.chunk
         starts = range(0, count, chunk)
 
         def run(a):
-            return self.measure(*(p[a : a + chunk] for p in flat))
+            return measure(*(p[a : a + chunk] for p in flat))
 
         parts = []
         threads = min(self.settings.thread_count(), len(starts))
@@ -684,11 +786,7 @@ class QualityModel:
         finally:
             if pool:
                 pool.shutdown(cancel_futures=True)
-        joined = {
-            name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
-            for name in FIELDS
-        }
-        return SampleQuality(**joined)
+        return shape, parts
 
 
 def joint_changes(parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
