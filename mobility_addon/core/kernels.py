@@ -141,14 +141,11 @@ def _compile(cache_dir: str | None) -> None:
         i8 = types.int64
         c16 = types.complex128
 
-        def array(ndim, readonly=True):
-            return types.Array(f8, ndim, "A", readonly=readonly)
+        def array(ndim, readonly=True, layout="A"):
+            return types.Array(f8, ndim, layout, readonly=readonly)
 
-        def ints(ndim):
-            return types.Array(i8, ndim, "A", readonly=True)
-
-        def bools(ndim):
-            return types.Array(b1, ndim, "A", readonly=True)
+        def c(dtype, ndim):  # C-contiguous, read only: ``quality`` passes its arrays so
+            return types.Array(dtype, ndim, "C", readonly=True)
 
         signatures = {
             "product": (_product, (array(4), array(4), b1, array(4, False))),
@@ -216,11 +213,10 @@ def _compile(cache_dir: str | None) -> None:
             ),
             "quality": (
                 _quality,
-                (array(2), array(1), array(2), array(2), array(1), array(1))
-                + (array(3), ints(2), ints(2), bools(2), bools(1), f8, f8, array(1))
-                + (types.Array(c16, 3, "A", readonly=True),)
-                + (array(3), ints(3), array(2), array(1), ints(2), array(2), array(2), ints(1))
-                + (bools(1), b1, f8, array(1), b1, array(2, False)),
+                (c(f8, 2), c(f8, 1), c(f8, 2), c(f8, 2), c(f8, 1), c(f8, 1))
+                + (c(f8, 3), c(i8, 2), c(i8, 2), c(b1, 2), c(b1, 1), f8, c(f8, 1))
+                + (c(c16, 3), c(f8, 3), c(i8, 3), c(f8, 2), c(f8, 1), c(i8, 2), c(f8, 2))
+                + (c(f8, 2), c(i8, 1), c(b1, 1), b1, f8, c(f8, 1), b1, array(2, False, "C")),
             ),
             "joint_changes": (
                 _joint_changes,
@@ -483,7 +479,7 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
     e0, e1, e2 = x0 + b0 - h0, x1 + b1 - h1, x2 + b2 - h2
     cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
     sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
-    amplitude = max(math.hypot(cos_part, sin_part), 1e-12)
+    amplitude = max(math.sqrt(cos_part * cos_part + sin_part * sin_part), 1e-12)
     phase = math.atan2(sin_part, cos_part)
     wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
     spread = math.acos(min(max(wanted, -1.0), 1.0))
@@ -492,15 +488,17 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
     return min(max(angle, -most), most)
 
 
-def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
-    """The roll (row-major) by `angle` within the heel straight over the ball, and the ankle
-    it moves to: the rest of ``legs._roll_over_ball_cf``."""
+def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle, upright=-1.0):
+    """The roll (row-major) by `angle` within the heel straight over the ball (`upright`, the
+    most it may turn; from the ball where negative), and the ankle it moves to: the rest of
+    ``legs._roll_over_ball_cf``."""
     r0, r1, r2 = -b0, -b1, -b2
     a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
     c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
     cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
     if angle != 0.0:
-        upright = max(math.pi / 2 - math.atan2(r2, math.hypot(r0, r1)), 0.0)
+        if upright < 0.0:
+            upright = max(math.pi / 2 - math.atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
         a = min(max(angle, -upright), upright)
         cc, ss = math.cos(a), math.sin(a)
     turn = _rodrigues_at(a0, a1, a2, cc, ss)
@@ -627,7 +625,7 @@ def _pose_checks_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, ct, st, stra
     flat = math.sqrt(f0 * f0 + f1 * f1)
     u0, u1 = f0 / flat, f1 / flat
     knee_bad = False
-    if not math.hypot(b0, b1) < straight:  # the knee's direction against the foot's
+    if not b0 * b0 + b1 * b1 < straight * straight:  # the knee's direction against the foot's
         z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
         along = z0 * par[M_KNEE_U] + z1 * par[M_KNEE_U + 1]
         knee_bad = along < par[M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1)
@@ -672,7 +670,7 @@ def _pivot_need_at(m, v0, v1, v2, facing, centre, low, high, held, tan_steep):
     f1 = m[3] * v0 + m[4] * v1 + m[5] * v2
     f2 = m[6] * v0 + m[7] * v1 + m[8] * v2
     off = _wrap(math.atan2(f1, f0) - facing - centre)
-    if abs(f2) <= tan_steep * math.hypot(f0, f1):
+    if abs(f2) <= tan_steep * math.sqrt(f0 * f0 + f1 * f1):
         return min(max(off, low), high) - off
     return 0.0
 
@@ -838,7 +836,10 @@ ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
 THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
 PLANT_Z = 60  # the plant's height
 SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_leg_sample``)
-ROWS = 62
+# the carried foot's forward heading and whether it has one (not steeper than ``STEEP``), the
+# heel roll's most (the heel straight over the ball): kept by the plants' turns about Z
+FORWARD_YAW, FORWARD_FLAT, UPRIGHT = 62, 63, 64
+ROWS = 65
 
 
 def _mm_at(a, b):
@@ -931,8 +932,8 @@ def _leg_solve(
         for i in range(n):
             spin[i] = path[1, s, i] * ground[1, i].conjugate()
         _leg_sample(
-            rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, path[0, s],
-            spin, frames, work, out, turns, s,
+            rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path[0, s], spin,
+            yaw[s], frames, work, out, turns, s,
         )  # fmt: skip
 
 
@@ -942,12 +943,13 @@ W_BONES, W_JOINT, W_BLEND, W_ROWS = 21, 48, 54, 55
 
 
 def _leg_sample(
-    rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, xy, spin, frames,
-    work, out, turns, t,
+    rows, hold, anchors, pivot_held, pivot, zone, rates, ground, xy, spin, yaw, frames, work,
+    out, turns, t,
 ):  # fmt: skip
     """One sample of ``_leg_solve`` into column t of `out` (10, T, N) and `turns`
     (27, T, N): `xy` (N,) complex its deformed ground point, `spin` (N,) its body frame's
-    turn e^(i yaw) (the deformed ground turn over the captured), `frames`
+    turn e^(i yaw) (the deformed ground turn over the captured) and `yaw` (N,) its angle,
+    `frames`
     (``_leg_frames``), `work` (``W_ROWS``, N) scratch.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
@@ -962,21 +964,11 @@ def _leg_sample(
         m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
         for j in range(9):
             work[W_TURN + j, i] = m[j]
-        if pivot and pivot_held[i]:
-            work[W_NEED, i] = _pivot_need_at(
-                m,
-                rows[FORWARD, i],
-                rows[FORWARD + 1, i],
-                rows[FORWARD + 2, i],
-                rows[FACING, i],
-                rows[CENTRE, i],
-                rows[LOW, i],
-                rows[HIGH, i],
-                True,
-                tan_steep,
-            )
-        else:
-            work[W_NEED, i] = 0.0
+        work[W_NEED, i] = 0.0
+        if pivot and pivot_held[i] and rows[FORWARD_FLAT, i]:  # ``_pivot_need_at``
+            twist = yaw[anchors[i]] - yaw[i]  # turns the carried forward's heading as it is
+            off = _wrap(rows[FORWARD_YAW, i] + twist - rows[FACING, i] - rows[CENTRE, i])
+            work[W_NEED, i] = min(max(off, rows[LOW, i]), rows[HIGH, i]) - off
     if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
         for i in range(n):
             need = work[W_NEED, i]
@@ -1029,6 +1021,7 @@ def _leg_sample(
             work[W_BALL + 1, i],
             work[W_BALL + 2, i],
             work[W_LIMITED, i] - work[W_LIMITED + 1, i],
+            rows[UPRIGHT, i],
         )
         for j in range(3):
             out[6 + j, t, i] = x[j]
@@ -1085,16 +1078,19 @@ def _leg_sample(
         if r != i:
             for j in range(27):
                 work[W_BONES + j, i] = work[W_BONES + j, r]
+    released, most = -1, 0.0
     for i in range(n):
         r = hold[i]
         if r != i:
-            thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
-            foot = _column9(work, W_BONES + 18, r)
-            most = max(
-                _angle_at(thigh) / rates[0],
-                _angle_at(_mtm_at(thigh, shin)) / rates[1],
-                _angle_at(_mtm_at(shin, foot)) / rates[2],
-            )
+            if r != released:  # the frames a swing holds share their release's
+                thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
+                foot = _column9(work, W_BONES + 18, r)
+                most = max(
+                    _angle_at(thigh) / rates[0],
+                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
+                    _angle_at(_mtm_at(shin, foot)) / rates[2],
+                )
+                released = r
             span = min(max(1.5 * most, 1.0), rows[ROOM, i])
             u = min(max((i - r) / span, 0.0), 1.0)
             work[W_BLEND, i] = max(rows[WEIGHT, i], 1.0 - u * u * (3.0 - 2.0 * u))
@@ -1461,10 +1457,11 @@ def _support_at(px, py, corners):
                 deepest = max(deepest, t)
             flat = flat or (right and left and length2 > 1e-18)
             u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
-            nearest = min(nearest, math.hypot(qx - u * e0, qy - u * e1))
+            g0, g1 = qx - u * e0, qy - u * e1
+            nearest = min(nearest, g0 * g0 + g1 * g1)
     if math.isfinite(deepest) and deepest <= 0 and not flat:
         return deepest
-    return nearest
+    return math.sqrt(nearest)  # the nearest edge's squared distance
 
 
 def _balance(
@@ -1544,16 +1541,17 @@ def _balance_sample(
         out[i] = _support_at(point.real, point.imag, corners)
 
 
-def _path_sample(stretch, turn, orientation, start, moves, pushes, fractions, even, xy, spin):
+def _path_sample(stretch, turn, orientation, start, moves, pushes, fractions, even, xy, spin, yaw):
     """``deform.deform_trajectory`` of one sample into `xy` (N,) complex, the deformed ground
-    point, and `spin` (N,) e^(i yaw), the deformed ground turn over the captured: `start` (2,)
+    point, `yaw` (N,) the deformed ground turn over the captured and `spin` (N,) e^(i yaw):
+    `start` (2,)
     the first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2) their stretch
     weights times their unit directions, `fractions` and `even` (M,) the shares of the turn and
     the orientation done by each frame."""
     x0, x1 = start[0], start[1]
     sum0, sum1 = 0.0, 0.0
     xy[0] = complex(x0, x1)
-    spin[0] = 1.0
+    spin[0], yaw[0] = 1.0, 0.0
     for j in range(fractions.shape[0]):
         angle = turn * fractions[j]
         c, s = math.cos(angle), math.sin(angle)
@@ -1562,12 +1560,12 @@ def _path_sample(stretch, turn, orientation, start, moves, pushes, fractions, ev
         sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
         xy[j + 1] = complex(x0 + sum0, x1 + sum1)
         extra = angle + orientation * even[j]
-        spin[j + 1] = complex(math.cos(extra), math.sin(extra))
+        spin[j + 1], yaw[j + 1] = complex(math.cos(extra), math.sin(extra)), extra
 
 
 def _quality(
     samples, start, moves, pushes, fractions, even, legs, holds, anchors, pivot_held, pivots,
-    tan_steep, zone, rates, ground, m_rows, ints, params, common, pairs, limits, upper, frames,
+    zone, rates, ground, m_rows, ints, params, common, pairs, limits, upper, frames,
     at_rest, walking, leg, balance_limit, classes_only, out,
 ):  # fmt: skip
     """``sampling.QualityModel.measure`` in one pass, sample by sample: the deformed path
@@ -1585,6 +1583,7 @@ def _quality(
     work = np.empty((W_ROWS, n))
     xy = np.empty(n, dtype=np.complex128)
     spin = np.empty(n, dtype=np.complex128)
+    yaw = np.empty(n)
     solved = np.empty((2, 10, 1, n))
     turns = np.empty((2, 27, 1, n))
     bits = np.empty(n, dtype=np.int64)
@@ -1599,14 +1598,14 @@ def _quality(
     for s in range(samples.shape[1]):
         _path_sample(
             samples[0, s], samples[1, s], samples[2, s], start, moves, pushes, fractions, even,
-            xy, spin,
+            xy, spin, yaw,
         )  # fmt: skip
         for i in range(n):
             bits[i] = 0
         for k in range(2):
             _leg_sample(
-                legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], tan_steep, zone, rates,
-                ground[k], xy, spin, frames18[k], work, solved[k], turns[k], 0,
+                legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], zone, rates, ground[k],
+                xy, spin, yaw, frames18[k], work, solved[k], turns[k], 0,
             )  # fmt: skip
         clearance = _capsules_sample(solved, turns, 0, m_rows, pairs, limits, bits)
         collided = 0.0
@@ -1900,9 +1899,11 @@ def quality(
     """``_quality``: the per-sample results by name (``METRICS``), (S,) each, of `samples`
     (3, S) (stretch, turn, orientation). `path` the trajectory's (start, moves, pushes,
     fractions, even); `legs` both legs' (rows, holds, anchors, pivot's held frames, pivots)
-    stacked, `fixed` (tan_steep, zone, rates, ground (2, 3, N)), `metric` (``_metrics``' rows,
+    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics``' rows,
     ints, params, common, pairs, limits), `balance` (upper (3, N), judged frames, at rest,
     walking, Hof's leg, the limit (N,))."""
     out = np.empty((M_COUNT, samples.shape[1]))
-    kernel(samples, *path, *legs, *fixed, *metric, *balance, bool(classes_only), out)
+    args = [samples, *path, *legs, *fixed, *metric, *balance]
+    args = [np.ascontiguousarray(a) if isinstance(a, np.ndarray) else a for a in args]
+    kernel(*args, bool(classes_only), out)
     return dict(zip(METRICS, out))

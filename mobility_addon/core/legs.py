@@ -643,6 +643,13 @@ def fused_rows(
     rows[kernels.PLANT_Z] = plant_z
     released = np.isin(np.arange(n), timing.hold[held])  # a release a swing holds
     rows[kernels.SOLVED] = (weight > 0) | released
+    forward = np.broadcast_to(forward, (3, 1, n))[:, 0]
+    flat = np.hypot(forward[0], forward[1])
+    rows[kernels.FORWARD_YAW] = np.arctan2(forward[1], forward[0])
+    rows[kernels.FORWARD_FLAT] = np.abs(forward[2]) <= np.tan(STEEP) * flat
+    offset = np.broadcast_to(ball - ankle, (3, 1, n))[:, 0]  # the ball from the ankle
+    rise = np.arctan2(-offset[2], np.hypot(offset[0], offset[1]))
+    rows[kernels.UPRIGHT] = np.maximum(np.pi / 2 - rise, 0.0)
     hold = np.ascontiguousarray(timing.hold, dtype=np.int64)
     anchors = np.ascontiguousarray(anchors, dtype=np.int64)
     return rows, hold, anchors, pivot_held, bool(timing.pivot)

@@ -621,7 +621,7 @@ class QualityModel:
                 self._quality = ()
                 return None
             fixed = [self._fused_rows(k, t) for k, t in enumerate(timings)]
-            tan_steep, zone = fixed[0][0][5:]
+            zone = fixed[0][0][6]
             legs = tuple(np.ascontiguousarray(np.stack([f[0][j] for f in fixed])) for j in range(5))
             ground = np.ascontiguousarray(np.stack([f[1] for f in fixed]))
             frames = np.flatnonzero(self.judged)
@@ -637,7 +637,7 @@ class QualityModel:
             path = (shape.start_xy, shape.displacements, shape.weights[:, None] * shape.units)
             path = tuple(np.ascontiguousarray(a, dtype=float) for a in path)
             path += (shape.fractions, shape.even_fractions)
-            fixed = (float(tan_steep), float(zone), rates[0], ground)
+            fixed = (float(zone), rates[0], ground)
             self._quality = (path, legs, fixed, balance)
         return self._quality or None
 
