@@ -176,18 +176,20 @@ def _rate_limited(angle, rise, fall):
     """The smallest envelope of `angle` (..., N) >= 0 that rises by at most `rise` and falls by
     at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
     frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
-    out = angle.copy()
     n = angle.shape[-1]
-    steps, up, down = _summed_rates(rise, fall, n)
-    least = min(float(r.min(initial=np.inf)) for r in steps)
-    reach = int(np.ceil(float(out.max(initial=0.0)) / least)) if least > 0 else n - 1
+    _, up, down = _summed_rates(rise, fall, n)
     if (kernel := kernels.get("rate_limited")) is not None:
-        return kernels.rate_limited(kernel, angle, up, down, reach)
-    for d in range(1, min(reach, n - 1) + 1):
-        # falling from frame i - d to i, rising from i to i + d
-        np.maximum(out[..., d:], angle[..., :-d] - (down[d:] - down[:-d]), out=out[..., d:])
-        np.maximum(out[..., :-d], angle[..., d:] - (up[d:] - up[:-d]), out=out[..., :-d])
-    return out
+        return kernels.rate_limited(kernel, angle, up, down, n - 1)
+    # two passes over the frames (``kernels._envelope``'s): falling from the frames before,
+    # rising to the frames after, each frame's rows contiguous
+    before = np.array(np.moveaxis(np.asarray(angle, dtype=float), -1, 0))
+    after = before.copy()
+    falls, rises = np.diff(down), np.diff(up)
+    for i in range(1, n):
+        np.maximum(before[i], before[i - 1] - falls[i - 1], out=before[i])
+    for i in range(n - 2, -1, -1):
+        np.maximum(after[i], after[i + 1] - rises[i], out=after[i])
+    return np.moveaxis(np.maximum(before, after, out=before), 0, -1)
 
 
 def _summed_rates(rise, fall, n: int):
