@@ -24,7 +24,7 @@ CLIPS = [
 
 def both_routes(kernels, fn):
     """(numpy route's result, compiled kernels' result) of fn()."""
-    assert kernels.wait(120), kernels.status()
+    assert kernels.wait(300), kernels.status()  # compiling takes minutes on a busy machine
     kernels.enable(False)
     try:
         plain = fn()
@@ -112,12 +112,12 @@ def test_maps_are_the_same_with_the_kernels(addon, sample, bpy, blend):
 
 
 @pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
-def test_fused_leg_solve_balance_and_metrics_give_the_numpy_route(addon, sample, bpy, blend):
-    """The fused kernels (``leg_solve``: the leg IK sample by sample; ``balance``: the centre
-    of mass against the support polygon; ``metrics``: every other metric in one pass) against
-    the numpy route on random deformations across the whole range, orientations too: the
-    solved legs and the balance distances (m) to rounding, every count equal, sample by
-    sample."""
+def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy, blend):
+    """The compiled kernels (``leg_solve``: the leg IK sample by sample; ``quality``: the path,
+    both legs, their capsules, balance and every other metric in one pass per sample, and its
+    classes alone, which skips the errors of colliding samples) against the numpy route on
+    random deformations across the whole range, orientations too: the solved legs and their
+    balance distances (m) to rounding, every count and class equal, sample by sample."""
     kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
     quality = submodule(addon, "core.quality")
     obj = sample(blend)
@@ -130,10 +130,12 @@ def test_fused_leg_solve_balance_and_metrics_give_the_numpy_route(addon, sample,
     def run():
         model = sampling.QualityModel(controller)
         legs = model.solve(*params)
-        return legs, model.balance(legs), model.measure(*params), model
+        measured = model.measure(*params), model.measure_classes(*params)
+        return legs, model.balance(legs), measured, model
 
-    (plain, plain_b, plain_q, model), (fused, fused_b, fused_q, _) = both_routes(kernels, run)
-    assert plain.packed is None and fused.packed is not None  # the fused route did run
+    (plain, plain_b, (plain_q, plain_c), model), compiled = both_routes(kernels, run)
+    fused, fused_b, (fused_q, fused_c), _ = compiled
+    assert plain.packed is None and fused.packed is not None  # the compiled route did run
     for a, b in zip(plain.legs, fused.legs):
         for name in ("knee", "ankle", "target", "shortfall", "thigh", "shin", "foot"):
             np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-12)
@@ -149,4 +151,7 @@ def test_fused_leg_solve_balance_and_metrics_give_the_numpy_route(addon, sample,
             np.testing.assert_array_equal(y, x, err_msg=name)
         else:
             np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(plain_c, plain_q.classes)
+    np.testing.assert_array_equal(fused_c, plain_q.classes)
     assert len(np.unique(plain_q.classes)) >= 3  # the samples say something
+    assert (plain_q.collision_frames > 0).any()  # classes alone skipped some samples' errors

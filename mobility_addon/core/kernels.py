@@ -198,19 +198,6 @@ def _compile(cache_dir: str | None) -> None:
                 + (types.Array(c16, 3, "A", readonly=True), array(2))
                 + (array(3, False), array(3, False)),
             ),
-            "metrics": (
-                _metrics,
-                (array(4), array(4), array(3), types.Array(i8, 3, "A", readonly=True))
-                + (array(2), array(1), types.Array(i8, 2, "A", readonly=True), array(2))
-                + (array(2), types.Array(b1, 2, "A", readonly=True), array(2, False)),
-            ),
-            "balance": (
-                _balance,
-                (array(4), array(4), array(3), array(2), array(2))
-                + (types.Array(c16, 1, "A", readonly=True), types.Array(c16, 2, "A", readonly=True))
-                + (array(2), types.Array(i8, 1, "A", readonly=True))
-                + (types.Array(b1, 1, "A", readonly=True), b1, f8, f8, array(2, False)),
-            ),
             "quality": (
                 _quality,
                 (c(f8, 2), c(f8, 1), c(f8, 2), c(f8, 2), c(f8, 1), c(f8, 1))
@@ -1132,7 +1119,7 @@ def _angle_at(m):
 
 # --- the metrics fused: both legs of one sample at a time, only the per-sample results out
 
-# the per-sample results ``_metrics`` writes, rows of (len(METRICS), S)
+# the per-sample results ``_quality`` writes, rows of (len(METRICS), S)
 METRICS = (
     "ik_frames",
     "ik_error_sum",
@@ -1246,27 +1233,6 @@ def _over2(limit):
         return math.inf
     half = math.sin(0.5 * max(limit, 0.0))
     return 8.0 * half * half
-
-
-def _metrics(solved, turns, rows, ints, params, common, pairs, limits, yaw, balance, out):
-    """``sampling.QualityModel.measure`` of both legs solved by ``_leg_solve`` (`solved`
-    (2, 10, S, N), `turns` (2, 27, S, N)), sample by sample, into `out` (``METRICS``, S)
-    (``_metrics_sample``); `yaw` (S, N) the body frame's; `balance` (S, N) the frames out of
-    balance."""
-    n = yaw.shape[1]
-    bits = np.empty(n, dtype=np.int64)
-    heading = np.empty((3, n))
-    spin = np.empty(n, dtype=np.complex128)
-    counts = np.empty(M_COUNT)
-    for s in range(yaw.shape[0]):
-        for i in range(n):
-            bits[i] = _BALANCE if balance[s, i] else 0
-            spin[i] = complex(math.cos(yaw[s, i]), math.sin(yaw[s, i]))
-        clearance = _capsules_sample(solved, turns, s, rows, pairs, limits, bits)
-        _metrics_sample(solved, turns, s, rows, ints, params, common, spin, bits, heading, counts)
-        counts[_CLEARANCE] = clearance
-        for j in range(M_COUNT):
-            out[j, s] = counts[j]
 
 
 def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
@@ -1464,34 +1430,12 @@ def _support_at(px, py, corners):
     return math.sqrt(nearest)  # the nearest edge's squared distance
 
 
-def _balance(
-    solved, turns, rows, params, upper, ground, path, yaw, frames, at_rest, walking, fps, leg, out
-):
-    """``sampling.QualityModel._balance`` of both legs solved by ``_leg_solve`` (`solved`,
-    `turns` as ``_metrics`` takes them, with its `rows` and `params`), sample by sample, into
-    `out` (S, N) (``_balance_sample``); `path` (S, N) the deformed ground point, `yaw` (S, N)
-    the body frame's."""
-    n = yaw.shape[1]
-    centre = np.empty(n, dtype=np.complex128)
-    world = np.empty(n, dtype=np.complex128)
-    spin = np.empty(n, dtype=np.complex128)
-    corners = np.empty((2, 6))
-    mark = np.empty(n, dtype=np.bool_)
-    for s in range(yaw.shape[0]):
-        for i in range(n):
-            spin[i] = complex(math.cos(yaw[s, i]), math.sin(yaw[s, i]))
-        _balance_sample(
-            solved, turns, s, rows, params, upper, ground, path[s], spin, frames, at_rest,
-            walking, fps, leg, centre, world, corners, mark, out[s],
-        )  # fmt: skip
-
-
 def _balance_sample(
     solved, turns, t, rows, params, upper, ground, path, spin, frames, at_rest, walking, fps,
     leg, centre, world, corners, mark, out,
 ):  # fmt: skip
     """``sampling.QualityModel._balance`` of column t of ``_leg_sample``'s results (`solved`
-    (2, 10, T, N), `turns` (2, 27, T, N), with ``_metrics``' `rows` and `params`) into `out`
+    (2, 10, T, N), `turns` (2, 27, T, N), with ``_metrics_sample``' `rows` and `params`) into `out`
     (N,): `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground
     point and `path` (N,) the deformed one, `spin` (N,) the body frame's turn e^(i yaw),
     `frames` the judged frames, `at_rest` (N,) those judged statically; `walking` whether any
@@ -1842,50 +1786,6 @@ def leg_solve(kernel, fixed: tuple, rates, ground, path, yaw, out, turns):
     return out[0:3], out[3:6], out[6:9], out[9], bones[0], bones[1], bones[2]
 
 
-def metrics(kernel, solved, turns, rows, ints, params, common, pairs, limits, yaw, balance):
-    """``_metrics``: the per-sample results by name (``METRICS``), (S,) each."""
-    out = np.empty((M_COUNT, yaw.shape[0]))
-    kernel(
-        solved,
-        turns,
-        rows,
-        ints,
-        params,
-        common,
-        pairs,
-        limits,
-        np.ascontiguousarray(yaw, dtype=float),
-        np.ascontiguousarray(balance, dtype=bool),
-        out,
-    )
-    return dict(zip(METRICS, out))
-
-
-def balance(
-    kernel, solved, turns, rows, params, upper, ground, path, yaw, frames, at_rest, fps, leg
-):
-    """``_balance``: (S, N) m, -inf off the judged `frames`."""
-    out = np.empty(yaw.shape)
-    at_rest = np.ascontiguousarray(at_rest, dtype=bool)
-    kernel(
-        solved,
-        turns,
-        rows,
-        params,
-        np.ascontiguousarray(upper, dtype=float),
-        np.ascontiguousarray(ground, dtype=complex),
-        np.ascontiguousarray(path, dtype=complex),
-        np.ascontiguousarray(yaw, dtype=float),
-        np.asarray(frames, dtype=np.int64),
-        at_rest,
-        not at_rest[frames].all(),
-        float(fps),
-        float(leg),
-        out,
-    )
-    return out
-
-
 def quality(
     kernel,
     samples,
@@ -1899,7 +1799,7 @@ def quality(
     """``_quality``: the per-sample results by name (``METRICS``), (S,) each, of `samples`
     (3, S) (stretch, turn, orientation). `path` the trajectory's (start, moves, pushes,
     fractions, even); `legs` both legs' (rows, holds, anchors, pivot's held frames, pivots)
-    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics``' rows,
+    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics_sample``' rows,
     ints, params, common, pairs, limits), `balance` (upper (3, N), judged frames, at rest,
     walking, Hof's leg, the limit (N,))."""
     out = np.empty((M_COUNT, samples.shape[1]))

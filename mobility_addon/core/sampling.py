@@ -122,7 +122,7 @@ class LegSamples:
     orientation: np.ndarray | None = None
     path: np.ndarray | None = None  # (S, N) complex: the deformed ground point p'_i, world
     # the fused leg IK's own arrays (``kernels.leg_solve``), (2, 10, S, N) and (2, 27, S, N),
-    # which the fused metrics read; None from the numpy route
+    # which ``kernels._leg_sample`` writes; None from the numpy route
     packed: tuple | None = None
 
     @property
@@ -159,7 +159,7 @@ class QualityModel:
         self.frame_count = controller.frame_count
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self._rows = {}  # leg -> what the fused leg IK takes (``_fused_rows``)
-        self._metric_args = None  # what the fused metrics take (``_metric_rows``)
+        self._metric_args = None  # what the compiled metrics take (``_metric_rows``)
         self._quality = None  # what the compiled pass takes (``_quality_args``), () if none
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
@@ -338,7 +338,7 @@ class QualityModel:
         if any(leg.ball is None for leg in self.legs):
             fused = None
         packed = path = to_body = None
-        if fused is not None:  # both legs' results, as the fused metrics read them
+        if fused is not None:  # both legs' results, as the compiled metrics read them
             packed = (np.empty((2, 10) + yaw.shape), np.empty((2, 27) + yaw.shape))
             path = np.stack([xy, turn_d])
         solved = []
@@ -412,23 +412,6 @@ class QualityModel:
         outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
         on the floor of the body frame, negative inside: at rest the centre of mass itself, in
         a gait's double support the extrapolated one (Hof 2005); -inf off double support."""
-        if legs.packed is not None and (kernel := kernels.get("balance")) is not None:
-            (solved, turns), (rows, _, params, *_) = legs.packed, self._metric_rows()
-            return kernels.balance(
-                kernel,
-                solved,
-                turns,
-                rows,
-                params,
-                self.upper_body[:, 0],
-                self.ground_xy,
-                legs.path,
-                legs.yaw,
-                np.flatnonzero(self.judged),
-                self.at_rest,
-                self.fps,
-                REFERENCE_LEG,
-            )
         return self._balance(
             [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs],
             legs.yaw,
@@ -504,8 +487,6 @@ class QualityModel:
             return self._compiled_measure(kernel, stretch, turn, orientation, False)
         st = self.settings
         legs = self.solve(stretch, turn, orientation)
-        if legs.packed is not None and (kernel := kernels.get("metrics")) is not None:
-            return self._fused_measure(kernel, legs)
         ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
         changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
         jump, excess = continuity_errors(changes, self.change_limit.ravel())
@@ -641,22 +622,11 @@ class QualityModel:
             self._quality = (path, legs, fixed, balance)
         return self._quality or None
 
-    def _fused_measure(self, kernel, legs: LegSamples) -> SampleQuality:
-        """``measure``'s results by ``kernels.metrics``, the metrics in one pass over each
-        sample's frames; balance by ``kernels.balance``."""
-        balance = self.balance(legs) > self.balance_limit
-        solved, turns = legs.packed or (None, None)
-        rows, ints, params, common, pairs, limits = self._metric_rows()
-        got = kernels.metrics(
-            kernel, solved, turns, rows, ints, params, common, pairs, limits, legs.yaw, balance
-        )
-        return self._results(got)
-
     def _metric_rows(self):
-        """What ``kernels.metrics`` takes of the model, made once: per leg its constants per
-        frame, its plants, contact and held frames and those whose pose angles are judged, its
-        limits; the common numbers; the
-        capsule pairs by segment and their limits."""
+        """What ``kernels.quality``'s metrics take of the model, made once: per leg its
+        constants per frame, its plants, contact and held frames and those whose pose angles
+        are judged, its limits; the common numbers; the capsule pairs by segment and their
+        limits."""
         if self._metric_args is not None:
             return self._metric_args
         st = self.settings
