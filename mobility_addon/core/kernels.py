@@ -1485,24 +1485,28 @@ def _balance_sample(
         out[i] = _support_at(point.real, point.imag, corners)
 
 
-def _path_sample(stretch, turn, orientation, start, moves, pushes, fractions, even, xy, spin, yaw):
+def _path_sample(
+    stretch, turn, orientation, start, moves, pushes, fractions, even, moved, xy, spin, yaw
+):  # fmt: skip
     """``deform.deform_trajectory`` of one sample into `xy` (N,) complex, the deformed ground
     point, `yaw` (N,) the deformed ground turn over the captured and `spin` (N,) e^(i yaw):
-    `start` (2,)
-    the first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2) their stretch
-    weights times their unit directions, `fractions` and `even` (M,) the shares of the turn and
-    the orientation done by each frame."""
+    `start` (2,) the first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2)
+    their stretch weights times their unit directions, `fractions` and `even` (M,) the shares
+    of the turn and the orientation done by each frame. The ground points only where `moved`
+    (the sample before had another stretch or turn: an orientation map sweeps the orientation
+    of one (stretch, turn))."""
     x0, x1 = start[0], start[1]
     sum0, sum1 = 0.0, 0.0
     xy[0] = complex(x0, x1)
     spin[0], yaw[0] = 1.0, 0.0
     for j in range(fractions.shape[0]):
         angle = turn * fractions[j]
-        c, s = math.cos(angle), math.sin(angle)
-        d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
-        sum0 += (c * d0 - s * d1) + stretch * (c * u0 - s * u1)
-        sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
-        xy[j + 1] = complex(x0 + sum0, x1 + sum1)
+        if moved:
+            c, s = math.cos(angle), math.sin(angle)
+            d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
+            sum0 += (c * d0 - s * d1) + stretch * (c * u0 - s * u1)
+            sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
+            xy[j + 1] = complex(x0 + sum0, x1 + sum1)
         extra = angle + orientation * even[j]
         spin[j + 1], yaw[j + 1] = complex(math.cos(extra), math.sin(extra)), extra
 
@@ -1540,9 +1544,10 @@ def _quality(
     away = np.empty(n)
     fps = common[2]
     for s in range(samples.shape[1]):
+        moved = s == 0 or samples[0, s] != samples[0, s - 1] or samples[1, s] != samples[1, s - 1]
         _path_sample(
             samples[0, s], samples[1, s], samples[2, s], start, moves, pushes, fractions, even,
-            xy, spin, yaw,
+            moved, xy, spin, yaw,
         )  # fmt: skip
         for i in range(n):
             bits[i] = 0

@@ -421,8 +421,8 @@ class QualityModel:
     def _balance(self, joints, yaw, path) -> np.ndarray:
         """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N)), the
         body frame's yaw (S, N) and the deformed ground point (S, N) complex, world; measured
-        on the judged frames only (a gait's extrapolated centre needs the centre on every
-        frame, for its velocity)."""
+        on the judged frames only (and a gait's neighbours, for the extrapolated centre's
+        velocity)."""
         frames = np.flatnonzero(self.judged)
         count = np.broadcast_shapes(
             yaw.shape[:-1],
@@ -432,7 +432,9 @@ class QualityModel:
         if not frames.size:
             return away
         walking = not self.at_rest[frames].all()
-        span = np.arange(self.frame_count) if walking else frames
+        n = self.frame_count
+        moving = frames[~self.at_rest[frames]]
+        span = np.union1d(frames, np.clip(np.concatenate([moving - 1, moving + 1]), 0, n - 1))
 
         def at(v):
             return v[..., span] if v.shape[-1] == self.frame_count else v
@@ -447,13 +449,14 @@ class QualityModel:
         inner = np.searchsorted(span, frames)  # the judged frames within span
         floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
         centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
+        point = centre[..., inner]
         if walking:
-            velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps)
+            yaw, path = yaw[..., span], path[..., span]
+            velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps, span, frames)
             # Hof's pendulum is the 0.9 m leg every threshold is given for: gravity scales with
             # the rig as lengths do (size.py), so a rig at any scale is judged the same
-            gait = extrapolated_centre(centre, velocity, REFERENCE_LEG)
-            centre = np.where(self.at_rest, centre, gait)
-        point = centre[..., inner]
+            gait = extrapolated_centre(point, velocity, REFERENCE_LEG)
+            point = np.where(self.at_rest[frames], point, gait)
         away[..., frames] = support_distance(
             np.stack([np.real(point), np.imag(point)]), floor[..., inner]
         )
@@ -769,14 +772,22 @@ def joint_changes(parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
     return tuple(_change_angles(m) for m in local)
 
 
-def body_velocity(centre, ground_xy, yaw, path, fps: float) -> np.ndarray:
-    """(S, N) complex m/s: the world velocity of body-frame floor points `centre` (S, N)
-    complex, turned into the body frame. The body frame of frame i goes to the world by ``z ->
-    e^(i yaw_i) (z - p_i) + p'_i`` (``p`` the capture's ground point `ground_xy` (N,), ``p'``
-    the deformed `path` (S, N)); differences by ``np.gradient`` (one-sided at the ends)."""
+def body_velocity(centre, ground_xy, yaw, path, fps: float, span=None, frames=None):
+    """(S, F) complex m/s: the world velocity of body-frame floor points `centre` (S, K)
+    complex at the cycle's `frames` (F,), turned into the body frame; the last axes hold the
+    frames `span` (K,) of the cycle (default every frame, as `frames`): each of `frames` with
+    its neighbours. The body frame of frame i goes to the world by ``z -> e^(i yaw_i) (z - p_i)
+    + p'_i`` (``p`` the capture's ground point `ground_xy` (N,), ``p'`` the deformed `path`,
+    `yaw` over `span`); differences as ``np.gradient``'s (one-sided at the cycle's ends)."""
+    n = len(ground_xy)
+    span = np.arange(n) if span is None else np.asarray(span)
+    frames = span if frames is None else np.asarray(frames)
     turn = np.exp(1j * yaw)
-    world = turn * (centre - ground_xy) + path
-    return np.conj(turn) * np.gradient(world, axis=-1) * fps
+    world = turn * (centre - ground_xy[span]) + path
+    before, after = np.maximum(frames - 1, 0), np.minimum(frames + 1, n - 1)
+    ends = [np.minimum(np.searchsorted(span, f), span.size - 1) for f in (before, after)]
+    change = (world[..., ends[1]] - world[..., ends[0]]) / (after - before)
+    return np.conj(turn[..., np.searchsorted(span, frames)]) * change * fps
 
 
 def balance_limits(own, judged, at_rest, cyclic: bool, rest_tolerance, gait_tolerance):
