@@ -1241,11 +1241,11 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
     `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
     radii, the overlap allowed). Marks the colliding frames in `bits` (N,); the clearance.
 
-    A pair whose segments' midpoints are further apart than their half lengths and what
-    would matter (the clearance so far, the overlap allowed) is not measured: it can change
-    neither (the results are those of measuring every pair)."""
+    A pair whose segments' bounding boxes are further apart than what would matter (the
+    clearance so far, the overlap allowed) is not measured: it can change neither (the
+    results are those of measuring every pair)."""
     clearance = math.inf
-    seg = np.empty((2, 3, 8))  # per leg and segment: start, direction, midpoint, half length
+    seg = np.empty((2, 3, 13))  # per leg and segment: start, direction, |direction|^2, box
     for i in range(bits.shape[0]):
         for k in range(2):
             tip = _mv_at(
@@ -1263,7 +1263,9 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
             for g in range(3):
                 d0, d1, d2 = seg[k, g, 3], seg[k, g, 4], seg[k, g, 5]
                 seg[k, g, 6] = d0 * d0 + d1 * d1 + d2 * d2
-                seg[k, g, 7] = 0.5 * math.sqrt(seg[k, g, 6])
+                for j in range(3):  # the box: lowest and highest of the ends per axis
+                    start, end = seg[k, g, j], seg[k, g, j] + seg[k, g, 3 + j]
+                    seg[k, g, 7 + j], seg[k, g, 10 + j] = min(start, end), max(start, end)
         for p in range(pairs.shape[0]):
             a, b = pairs[p, 0], pairs[p, 1]
             x0, x1, x2 = seg[0, a, 3], seg[0, a, 4], seg[0, a, 5]
@@ -1273,11 +1275,14 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
                 seg[0, a, 1] - seg[1, b, 1],
                 seg[0, a, 2] - seg[1, b, 2],
             )
-            # the midpoints' distance bounds the segments' from below
-            reach = max(clearance, -limits[p, 1]) + limits[p, 0] + seg[0, a, 7] + seg[1, b, 7]
-            reach += 1e-9
-            m0, m1, m2 = r0 + 0.5 * (x0 - y0), r1 + 0.5 * (x1 - y1), r2 + 0.5 * (x2 - y2)
-            if reach <= 0.0 or m0 * m0 + m1 * m1 + m2 * m2 >= reach * reach:
+            # the boxes' distance bounds the segments' from below
+            reach = max(clearance, -limits[p, 1]) + limits[p, 0] + 1e-9
+            apart = 0.0
+            for j in range(3):
+                g = max(seg[1, b, 7 + j] - seg[0, a, 10 + j], seg[0, a, 7 + j] - seg[1, b, 10 + j])
+                if g > 0.0:
+                    apart += g * g
+            if reach <= 0.0 or apart >= reach * reach:
                 continue
             gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
             margin = gap - limits[p, 0]
