@@ -1167,6 +1167,7 @@ _SUM, _MAX, _EXCESS, _RATIO, _CLEARANCE, _WORST, _FAST = (
     )
 )
 _COLLISIONS = METRICS.index("collision_frames")
+COLLISION_CAP = 4  # ``quality.COLLISION_CAP``: the most collision frames a class tells apart
 _COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
     [
         (METRICS.index(name), bit)
@@ -1235,7 +1236,7 @@ def _over2(limit):
     return 8.0 * half * half
 
 
-def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
+def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only):
     """The capsules, left against right, of column t of ``_leg_sample``'s results (`solved`
     (2, 10, T, N), `turns` (2, 27, T, N)), per leg its `rows` (``M_ROWS``, N): the capsule
     `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
@@ -1243,8 +1244,10 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
 
     A pair whose segments' bounding boxes are further apart than what would matter (the
     clearance so far, the overlap allowed) is not measured: it can change neither (the
-    results are those of measuring every pair)."""
+    results are those of measuring every pair). With `classes_only` only the collisions
+    matter, up to the most a class counts (``COLLISION_CAP``): the clearance is not kept."""
     clearance = math.inf
+    collided = 0
     seg = np.empty((2, 3, 13))  # per leg and segment: start, direction, |direction|^2, box
     for i in range(bits.shape[0]):
         for k in range(2):
@@ -1276,7 +1279,8 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
                 seg[0, a, 2] - seg[1, b, 2],
             )
             # the boxes' distance bounds the segments' from below
-            reach = max(clearance, -limits[p, 1]) + limits[p, 0] + 1e-9
+            floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
+            reach = floor + limits[p, 0] + 1e-9
             apart = 0.0
             for j in range(3):
                 g = max(seg[1, b, 7 + j] - seg[0, a, 10 + j], seg[0, a, 7 + j] - seg[1, b, 10 + j])
@@ -1289,6 +1293,10 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits):
             if margin < -limits[p, 1]:
                 bits[i] |= _COLLIDE
             clearance = min(clearance, margin)
+        if classes_only and bits[i] & _COLLIDE:
+            collided += 1
+            if collided >= COLLISION_CAP:  # the class is the last collision class
+                break
     return clearance
 
 
@@ -1561,7 +1569,7 @@ def _quality(
                 legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], zone, rates, ground[k],
                 xy, spin, yaw, frames18[k], work, solved[k], turns[k], 0,
             )  # fmt: skip
-        clearance = _capsules_sample(solved, turns, 0, m_rows, pairs, limits, bits)
+        clearance = _capsules_sample(solved, turns, 0, m_rows, pairs, limits, bits, classes_only)
         collided = 0.0
         if classes_only:
             for i in range(n):

@@ -182,14 +182,16 @@ def _rate_limited(angle, rise, fall):
         return kernels.rate_limited(kernel, angle, up, down, n - 1)
     # two passes over the frames (``kernels._envelope``'s): falling from the frames before,
     # rising to the frames after, each frame's rows contiguous
-    before = np.array(np.moveaxis(np.asarray(angle, dtype=float), -1, 0))
+    frames_first = np.moveaxis(np.asarray(angle, dtype=float), -1, 0)
+    before = np.array(frames_first).reshape(n, -1)
     after = before.copy()
     falls, rises = np.diff(down), np.diff(up)
     for i in range(1, n):
         np.maximum(before[i], before[i - 1] - falls[i - 1], out=before[i])
     for i in range(n - 2, -1, -1):
         np.maximum(after[i], after[i + 1] - rises[i], out=after[i])
-    return np.moveaxis(np.maximum(before, after, out=before), 0, -1)
+    out = np.maximum(before, after, out=before).reshape(frames_first.shape)
+    return np.moveaxis(out, 0, -1)
 
 
 def _summed_rates(rise, fall, n: int):

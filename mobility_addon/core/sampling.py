@@ -576,7 +576,7 @@ class QualityModel:
         """``measure`` by ``kernels.quality``: both legs solved, their balance and metrics,
         sample by sample (with `classes_only`, only the collisions of colliding samples)."""
         samples = np.stack(np.broadcast_arrays(stretch, turn, orientation)).astype(float)
-        check_parameters(*samples, self.shape.path_length)
+        check_parameters(samples[0], samples[1], samples[2], self.shape.path_length)
         path, legs, fixed, balance = self._quality_args() or ((), (), (), ())
         metric = self._metric_rows()
         got = kernels.quality(kernel, samples, path, legs, fixed, metric, balance, classes_only)
@@ -601,7 +601,7 @@ class QualityModel:
             ]
             rates = [np.asarray(t.joint_rates, dtype=float) for t in timings]
             fusable = not self.settings.lean and all(leg.ball is not None for leg in self.legs)
-            if not (fusable and np.array_equal(*rates)):
+            if not (fusable and np.array_equal(rates[0], rates[1])):
                 self._quality = ()
                 return None
             fixed = [self._fused_rows(k, t) for k, t in enumerate(timings)]
