@@ -1090,10 +1090,14 @@ def _leg_sample(
         foot = _column9(work, W_BONES + 18, i)
         knee = (work[W_JOINT, i], work[W_JOINT + 1, i], work[W_JOINT + 2, i])
         ankle = (work[W_JOINT + 3, i], work[W_JOINT + 4, i], work[W_JOINT + 5, i])
-        if w <= 0:  # the carried leg
-            thigh = shin = foot = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-            knee, ankle = (k0, k1, k2), (a0, a1, a2)
-        elif w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
+        if w <= 0:  # the carried leg, its bones as they are
+            for j in range(3):
+                out[j, t, i], out[3 + j, t, i] = rows[KNEE + j, i], rows[ANKLE + j, i]
+            for j in range(9):
+                turns[j, t, i], turns[9 + j, t, i] = rows[THIGH + j, i], rows[SHIN + j, i]
+                turns[18 + j, t, i] = rows[FOOT + j, i]
+            continue
+        if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
             part = _partial_at(_mtm_at(thigh, shin), w)
             thigh = _partial_at(thigh, w)
             shin = _mm_at(thigh, part)
