@@ -1,15 +1,21 @@
-"""Optional compiled kernels: the hot inner loops of the quality model (``_cf``'s rotation
-products, rotations applied to vectors, cross products and Rodrigues' rotations, the legs' rate
-limits, the capsules' segment distances), compiled by numba when it is importable.
+"""Optional compiled kernels: the quality model's whole measure of a sample in one pass
+(``quality``: the deformed path, both legs' IK, their capsules, balance and metrics, nothing
+(samples, frames) between the steps), the leg IK alone (``leg_solve``), and the hot inner loops
+the numpy route calls (``_cf``'s rotation products, rotations applied to vectors, cross
+products and Rodrigues' rotations, the legs' rate limits, the capsules' segment distances),
+compiled by numba when it is importable.
 
 The numpy route stays the reference and the default. ``start(cache_dir)`` compiles the kernels
 in a background thread (into `cache_dir`, so the next session loads them in a fraction of a
 second); until they are ready every call takes the numpy route, so a map never waits for the
-compiler. Each kernel does the numpy route's arithmetic in the same order (no fast-math, no
-fused multiply-add), so the results agree to rounding and the classes are the same
-(tests/test_kernels.py compares maps cell by cell). Kernels are serial (no ``parallel=True``:
-numba's threading layers can abort Blender's process on macOS) and release the GIL, so the
-quality model's threads over chunks run them side by side.
+compiler. The kernels compute what the numpy route does (no fast-math); where the one pass
+takes a shorter way to the same answer (a threshold compared on a squared distance or a unit
+vector's dot product instead of an angle, a turn composed as a unit complex number instead of
+an angle's cosine and sine, a capsule pair left out when its boxes are too far apart to
+matter) the results agree to rounding and the classes and counts are the same
+(tests/test_kernels.py compares them sample by sample and maps cell by cell). Kernels are
+serial (no ``parallel=True``: numba's threading layers can abort Blender's process on macOS)
+and release the GIL, so the quality model's threads over chunks run them side by side.
 
 A map started while the kernels compile may take them for its last chunks; the routes agree
 to rounding. The functions below are plain Python, written for numba's compiler; without numba
