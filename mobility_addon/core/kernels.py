@@ -1522,16 +1522,20 @@ def _path_sample(
     sum0, sum1 = 0.0, 0.0
     xy[0] = complex(x0, x1)
     spin[0], yaw[0] = 1.0, 0.0
+    level = orientation == 0.0  # the turn alone: its cosine and sine are the spin's
     for j in range(fractions.shape[0]):
         angle = turn * fractions[j]
-        if moved:
+        extra = angle + orientation * even[j]
+        c, s = 1.0, 0.0
+        if moved or level:
             c, s = math.cos(angle), math.sin(angle)
+        if moved:
             d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
             sum0 += (c * d0 - s * d1) + stretch * (c * u0 - s * u1)
             sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
             xy[j + 1] = complex(x0 + sum0, x1 + sum1)
-        extra = angle + orientation * even[j]
-        spin[j + 1], yaw[j + 1] = complex(math.cos(extra), math.sin(extra)), extra
+        yaw[j + 1] = extra
+        spin[j + 1] = complex(c, s) if level else complex(math.cos(extra), math.sin(extra))
 
 
 def _quality(

@@ -534,14 +534,15 @@ def volume_map(
     orientations = request.layers()
     sampling = Sampling.of(controller, request, layers=len(orientations))
     model = _model(controller, request, model)
+    # a sample's orientations one after the other: the compiled pass deforms its path once
     quality = model.evaluate(
-        sampling.stretch, sampling.turn, orientations[:, None], progress=progress
+        sampling.stretch[:, None], sampling.turn[:, None], orientations, progress=progress
     )
     layers = []
     for k, psi in enumerate(orientations):
         ends = sampling.ends.copy()
         ends[:, 2] += psi
-        layers.append(_planar(sampling, psi, ends, quality[k], model.settings))
+        layers.append(_planar(sampling, psi, ends, quality[:, k], model.settings))
     return VolumeMap(orientations=orientations, layers=tuple(layers))
 
 
