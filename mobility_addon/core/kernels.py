@@ -200,7 +200,7 @@ def _compile(cache_dir: str | None) -> None:
                 _leg_solve,
                 (array(2), types.Array(i8, 1, "A", readonly=True))
                 + (types.Array(i8, 1, "A", readonly=True), types.Array(b1, 1, "A", readonly=True))
-                + (b1, f8, f8, array(1), types.Array(c16, 2, "A", readonly=True))
+                + (b1, f8, array(1), types.Array(c16, 2, "A", readonly=True))
                 + (types.Array(c16, 3, "A", readonly=True), array(2))
                 + (array(3, False), array(3, False)),
             ),
@@ -903,9 +903,7 @@ def _leg_frames(rows, frames):
             frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
 
 
-def _leg_solve(
-    rows, hold, anchors, pivot_held, pivot, tan_steep, zone, rates, ground, path, yaw, out, turns
-):
+def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path, yaw, out, turns):
     """``legs.solve_joints_cf`` of one leg in the quality model's body frame (the carried leg
     the original, constants per frame in `rows` (``ROWS``, N)), sample by sample, with the
     plants of ``sampling.QualityModel.solve``: of the captured ground point, ground turn and
@@ -1801,7 +1799,7 @@ def two_bone(kernel, hip, upper, lower, straight, normal, target, zone: float):
 
 
 def leg_solve(kernel, fixed: tuple, rates, ground, path, yaw, out, turns):
-    """``_leg_solve`` of a leg's (rows, hold, anchors, pivot_held, pivot, tan_steep, zone)
+    """``_leg_solve`` of a leg's (rows, hold, anchors, pivot_held, pivot, zone)
     `fixed` into `out` (10, S, N) and `turns` (27, S, N): (knee, ankle, target (3, S, N),
     shortfall (S, N), thigh, shin, foot rotations (3, 3, S, N)), views of them."""
     count, n = yaw.shape

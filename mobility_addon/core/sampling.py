@@ -384,8 +384,8 @@ class QualityModel:
         )
 
     def _fused_rows(self, k: int, timing) -> tuple[tuple, np.ndarray]:
-        """What ``kernels.leg_solve`` takes of leg k, made once: ``legs.fused_rows`` and the
-        tangent of ``STEEP`` and ``SOFT_ZONE`` (its fixed arguments), and its ground (3, N)
+        """What ``kernels.leg_solve`` takes of leg k, made once: ``legs.fused_rows`` and
+        ``SOFT_ZONE`` (its fixed arguments), and its ground (3, N)
         complex: the captured ground point and turn, the foot's floor position in its plant's
         ground frame."""
         if k not in self._rows:
@@ -394,7 +394,7 @@ class QualityModel:
             args = (leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, leg.weight, timing)
             rows = fused_rows(*args, carried, leg.anchors, leg.plant_z)
             ground = np.stack([self.ground_xy, self.ground_turn, leg.plant_u])
-            self._rows[k] = (rows + (np.tan(STEEP), SOFT_ZONE), ground)
+            self._rows[k] = (rows + (SOFT_ZONE,), ground)
         return self._rows[k]
 
     def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
@@ -605,7 +605,7 @@ class QualityModel:
                 self._quality = ()
                 return None
             fixed = [self._fused_rows(k, t) for k, t in enumerate(timings)]
-            zone = fixed[0][0][6]
+            zone = fixed[0][0][5]
             legs = tuple(np.ascontiguousarray(np.stack([f[0][j] for f in fixed])) for j in range(5))
             ground = np.ascontiguousarray(np.stack([f[1] for f in fixed]))
             frames = np.flatnonzero(self.judged)
