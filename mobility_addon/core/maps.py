@@ -427,7 +427,7 @@ def orientation_map(
     s = np.repeat(base.stretch.ravel()[where], len(orientations))
     phi = np.repeat(base.turn.ravel()[where], len(orientations))
     psi = np.tile(orientations, len(where))
-    classes = model.evaluate(s, phi, psi, progress=progress).classes
+    classes = model.classes(s, phi, psi, progress=progress)
     sweep = np.full((grid.rows * grid.cols, len(orientations)), NOT_COVERED, dtype=np.int8)
     sweep[where] = classes.reshape(len(where), len(orientations))
     sweep = sweep.reshape(grid.shape + (len(orientations),))
@@ -534,14 +534,15 @@ def volume_map(
     orientations = request.layers()
     sampling = Sampling.of(controller, request, layers=len(orientations))
     model = _model(controller, request, model)
+    # a sample's orientations one after the other: the compiled pass deforms its path once
     quality = model.evaluate(
-        sampling.stretch, sampling.turn, orientations[:, None], progress=progress
+        sampling.stretch[:, None], sampling.turn[:, None], orientations, progress=progress
     )
     layers = []
     for k, psi in enumerate(orientations):
         ends = sampling.ends.copy()
         ends[:, 2] += psi
-        layers.append(_planar(sampling, psi, ends, quality[k], model.settings))
+        layers.append(_planar(sampling, psi, ends, quality[:, k], model.settings))
     return VolumeMap(orientations=orientations, layers=tuple(layers))
 
 

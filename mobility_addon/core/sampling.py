@@ -27,7 +27,7 @@ from . import kernels
 from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
 from .balance import extrapolated_centre, leg_centre, support_distance, upper_body_centre
 from .cycles import CYCLE, START, STEP, STOP
-from .deform import deform_trajectory
+from .deform import check_parameters, deform_trajectory
 from .errors import MobilityError
 from .ik import SOFT_ZONE
 from .legs import STEEP, SolvedLeg, fused_rows, similarity_inverse, solve_joints_cf
@@ -122,7 +122,7 @@ class LegSamples:
     orientation: np.ndarray | None = None
     path: np.ndarray | None = None  # (S, N) complex: the deformed ground point p'_i, world
     # the fused leg IK's own arrays (``kernels.leg_solve``), (2, 10, S, N) and (2, 27, S, N),
-    # which the fused metrics read; None from the numpy route
+    # which ``kernels._leg_sample`` writes; None from the numpy route
     packed: tuple | None = None
 
     @property
@@ -159,7 +159,8 @@ class QualityModel:
         self.frame_count = controller.frame_count
         self.legs = tuple(self._leg(controller, ch) for ch in controller.chains)
         self._rows = {}  # leg -> what the fused leg IK takes (``_fused_rows``)
-        self._metric_args = None  # what the fused metrics take (``_metric_rows``)
+        self._metric_args = None  # what the compiled metrics take (``_metric_rows``)
+        self._quality = None  # what the compiled pass takes (``_quality_args``), () if none
         self.radii = self._radii()
         original = self.original_changes()  # (2, 3, N-1)
         self.original_max_change = original.max(axis=-1)  # (2, 3) per leg and joint, rad
@@ -337,7 +338,7 @@ class QualityModel:
         if any(leg.ball is None for leg in self.legs):
             fused = None
         packed = path = to_body = None
-        if fused is not None:  # both legs' results, as the fused metrics read them
+        if fused is not None:  # both legs' results, as the compiled metrics read them
             packed = (np.empty((2, 10) + yaw.shape), np.empty((2, 27) + yaw.shape))
             path = np.stack([xy, turn_d])
         solved = []
@@ -383,8 +384,8 @@ class QualityModel:
         )
 
     def _fused_rows(self, k: int, timing) -> tuple[tuple, np.ndarray]:
-        """What ``kernels.leg_solve`` takes of leg k, made once: ``legs.fused_rows`` and the
-        tangent of ``STEEP`` and ``SOFT_ZONE`` (its fixed arguments), and its ground (3, N)
+        """What ``kernels.leg_solve`` takes of leg k, made once: ``legs.fused_rows`` and
+        ``SOFT_ZONE`` (its fixed arguments), and its ground (3, N)
         complex: the captured ground point and turn, the foot's floor position in its plant's
         ground frame."""
         if k not in self._rows:
@@ -393,7 +394,7 @@ class QualityModel:
             args = (leg.hip, leg.knee, leg.ankle, leg.forward, leg.ball, leg.weight, timing)
             rows = fused_rows(*args, carried, leg.anchors, leg.plant_z)
             ground = np.stack([self.ground_xy, self.ground_turn, leg.plant_u])
-            self._rows[k] = (rows + (np.tan(STEEP), SOFT_ZONE), ground)
+            self._rows[k] = (rows + (SOFT_ZONE,), ground)
         return self._rows[k]
 
     def _unbank(self, traj) -> tuple[np.ndarray, np.ndarray]:
@@ -411,23 +412,6 @@ class QualityModel:
         outside the support polygon of both planted feet (heel under the ankle, ball, toe tip)
         on the floor of the body frame, negative inside: at rest the centre of mass itself, in
         a gait's double support the extrapolated one (Hof 2005); -inf off double support."""
-        if legs.packed is not None and (kernel := kernels.get("balance")) is not None:
-            (solved, turns), (rows, _, params, *_) = legs.packed, self._metric_rows()
-            return kernels.balance(
-                kernel,
-                solved,
-                turns,
-                rows,
-                params,
-                self.upper_body[:, 0],
-                self.ground_xy,
-                legs.path,
-                legs.yaw,
-                np.flatnonzero(self.judged),
-                self.at_rest,
-                self.fps,
-                REFERENCE_LEG,
-            )
         return self._balance(
             [(soa(got.knee), soa(got.ankle), soa_matrix(got.foot)) for got in legs.legs],
             legs.yaw,
@@ -437,8 +421,8 @@ class QualityModel:
     def _balance(self, joints, yaw, path) -> np.ndarray:
         """``balance`` of each leg's (knee, ankle (3, S, N), foot rotation (3, 3, S, N)), the
         body frame's yaw (S, N) and the deformed ground point (S, N) complex, world; measured
-        on the judged frames only (a gait's extrapolated centre needs the centre on every
-        frame, for its velocity)."""
+        on the judged frames only (and a gait's neighbours, for the extrapolated centre's
+        velocity)."""
         frames = np.flatnonzero(self.judged)
         count = np.broadcast_shapes(
             yaw.shape[:-1],
@@ -448,7 +432,9 @@ class QualityModel:
         if not frames.size:
             return away
         walking = not self.at_rest[frames].all()
-        span = np.arange(self.frame_count) if walking else frames
+        n = self.frame_count
+        moving = frames[~self.at_rest[frames]]
+        span = np.union1d(frames, np.clip(np.concatenate([moving - 1, moving + 1]), 0, n - 1))
 
         def at(v):
             return v[..., span] if v.shape[-1] == self.frame_count else v
@@ -463,13 +449,14 @@ class QualityModel:
         inner = np.searchsorted(span, frames)  # the judged frames within span
         floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
         centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
+        point = centre[..., inner]
         if walking:
-            velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps)
+            yaw, path = yaw[..., span], path[..., span]
+            velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps, span, frames)
             # Hof's pendulum is the 0.9 m leg every threshold is given for: gravity scales with
             # the rig as lengths do (size.py), so a rig at any scale is judged the same
-            gait = extrapolated_centre(centre, velocity, REFERENCE_LEG)
-            centre = np.where(self.at_rest, centre, gait)
-        point = centre[..., inner]
+            gait = extrapolated_centre(point, velocity, REFERENCE_LEG)
+            point = np.where(self.at_rest[frames], point, gait)
         away[..., frames] = support_distance(
             np.stack([np.real(point), np.imag(point)]), floor[..., inner]
         )
@@ -499,10 +486,10 @@ class QualityModel:
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
+        if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
+            return self._compiled_measure(kernel, stretch, turn, orientation, False)
         st = self.settings
         legs = self.solve(stretch, turn, orientation)
-        if legs.packed is not None and (kernel := kernels.get("metrics")) is not None:
-            return self._fused_measure(kernel, legs)
         ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
         changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
         jump, excess = continuity_errors(changes, self.change_limit.ravel())
@@ -577,15 +564,26 @@ class QualityModel:
             classes=classify(error_frames, collision_frames),
         )
 
-    def _fused_measure(self, kernel, legs: LegSamples) -> SampleQuality:
-        """``measure``'s results by ``kernels.metrics``, the metrics in one pass over each
-        sample's frames; balance by ``kernels.balance``."""
-        balance = self.balance(legs) > self.balance_limit
-        solved, turns = legs.packed or (None, None)
-        rows, ints, params, common, pairs, limits = self._metric_rows()
-        got = kernels.metrics(
-            kernel, solved, turns, rows, ints, params, common, pairs, limits, legs.yaw, balance
-        )
+    def measure_classes(self, stretch, turn, orientation) -> np.ndarray:
+        """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, with the
+        compiled kernels without measuring the errors of samples whose legs collide (their
+        collisions decide the class)."""
+        if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
+            return self._compiled_measure(kernel, stretch, turn, orientation, True).classes
+        return self.measure(stretch, turn, orientation).classes
+
+    def _compiled_measure(self, kernel, stretch, turn, orientation, classes_only) -> SampleQuality:
+        """``measure`` by ``kernels.quality``: both legs solved, their balance and metrics,
+        sample by sample (with `classes_only`, only the collisions of colliding samples)."""
+        samples = np.stack(np.broadcast_arrays(stretch, turn, orientation)).astype(float)
+        check_parameters(samples[0], samples[1], samples[2], self.shape.path_length)
+        path, legs, fixed, balance = self._quality_args() or ((), (), (), ())
+        metric = self._metric_rows()
+        got = kernels.quality(kernel, samples, path, legs, fixed, metric, balance, classes_only)
+        return self._results(got)
+
+    def _results(self, got: dict) -> SampleQuality:
+        """SampleQuality of the compiled metrics' results by name (``kernels.METRICS``)."""
         held = sum(int(leg.held.sum()) for leg in self.legs if leg.contact.any())
         fast = got.pop("skate_fast")
         out = {n: v.astype(np.int64) if n.endswith("_frames") else v for n, v in got.items()}
@@ -593,11 +591,45 @@ class QualityModel:
         out["classes"] = classify(out["error_frames"], out["collision_frames"])
         return SampleQuality(**out)
 
+    def _quality_args(self):
+        """What ``kernels.quality`` takes of the model, made once: both legs' fused rows
+        (``_fused_rows``) stacked, the common IK numbers, the balance's; None where the fused
+        route does not apply (a lean, a leg without a toe, legs with their own joint rates)."""
+        if self._quality is None:
+            timings = [
+                self.controller.foot_timing(leg.side, self.settings.pivot_feet) for leg in self.legs
+            ]
+            rates = [np.asarray(t.joint_rates, dtype=float) for t in timings]
+            fusable = not self.settings.lean and all(leg.ball is not None for leg in self.legs)
+            if not (fusable and np.array_equal(rates[0], rates[1])):
+                self._quality = ()
+                return None
+            fixed = [self._fused_rows(k, t) for k, t in enumerate(timings)]
+            zone = fixed[0][0][5]
+            legs = tuple(np.ascontiguousarray(np.stack([f[0][j] for f in fixed])) for j in range(5))
+            ground = np.ascontiguousarray(np.stack([f[1] for f in fixed]))
+            frames = np.flatnonzero(self.judged)
+            balance = (
+                np.ascontiguousarray(self.upper_body[:, 0], dtype=float),
+                frames,
+                np.ascontiguousarray(self.at_rest, dtype=bool),
+                not self.at_rest[frames].all(),
+                float(REFERENCE_LEG),
+                np.asarray(self.balance_limit, dtype=float),
+            )
+            shape = self.shape
+            path = (shape.start_xy, shape.displacements, shape.weights[:, None] * shape.units)
+            path = tuple(np.ascontiguousarray(a, dtype=float) for a in path)
+            path += (shape.fractions, shape.even_fractions)
+            fixed = (float(zone), rates[0], ground)
+            self._quality = (path, legs, fixed, balance)
+        return self._quality or None
+
     def _metric_rows(self):
-        """What ``kernels.metrics`` takes of the model, made once: per leg its constants per
-        frame, its plants, contact and held frames and those whose pose angles are judged, its
-        limits; the common numbers; the
-        capsule pairs by segment and their limits."""
+        """What ``kernels.quality``'s metrics take of the model, made once: per leg its
+        constants per frame, its plants, contact and held frames and those whose pose angles
+        are judged, its limits; the common numbers; the capsule pairs by segment and their
+        limits."""
         if self._metric_args is not None:
             return self._metric_args
         st = self.settings
@@ -611,6 +643,8 @@ class QualityModel:
             rows[k, kernels.M_TIP : kernels.M_TIP + 3] = np.broadcast_to(leg.tip, (3, 1, n))[:, 0]
             rows[k, kernels.M_PARENT : kernels.M_PARENT + 9] = leg.parent_t.reshape(9, n)
             rows[k, kernels.M_THETA] = self.ground_theta
+            rows[k, kernels.M_COS_THETA] = np.cos(self.ground_theta)
+            rows[k, kernels.M_SIN_THETA] = np.sin(self.ground_theta)
             posed = leg.contact | np.isin(np.arange(n), leg.anchors[leg.held])
             ints[k] = leg.anchors, leg.contact, leg.held, posed
             par = params[k]
@@ -623,8 +657,23 @@ class QualityModel:
                 (kernels.M_HEADING, leg.heading_range, st.heading_margin),
             ):
                 par[at], par[at + 1] = _allowed(lo, hi, margin)
+            for at, unit in (
+                (kernels.M_KNEE, kernels.M_KNEE_U),
+                (kernels.M_YAW, kernels.M_YAW_U),
+                (kernels.M_HEADING, kernels.M_HEADING_U),
+            ):  # |wrap(a - centre)| > half as cos(a - centre) < cos(half), half in [0, pi]
+                centre, half = par[at], min(par[at + 1], np.pi)
+                par[unit : unit + 3] = np.cos(centre), np.sin(centre), np.cos(half)
             par[kernels.M_HEEL] = leg.heel_max + st.heel_margin
             par[kernels.M_CROUCH] = leg.bend_max + st.crouch_margin
+            # a lift (in [-pi/2, pi/2]) above the heel's limit has a larger sine; a bend (in
+            # [0, pi]) beyond the crouch's limit a smaller cosine
+            heel = par[kernels.M_HEEL]
+            par[kernels.M_LIFT_SIN] = (
+                np.inf if heel >= np.pi / 2 else -np.inf if heel < -np.pi / 2 else np.sin(heel)
+            )
+            crouch = par[kernels.M_CROUCH]
+            par[kernels.M_BEND_COS] = np.inf if crouch < 0 else np.cos(min(crouch, np.pi))
             par[kernels.M_STRAIGHT] = STRAIGHT * leg.thigh_length
             par[kernels.M_BALL : kernels.M_BALL + 3] = leg.ball_local.reshape(3)
         common = np.array([st.ik_tolerance, np.sin(STEEP), self.fps, st.skate_speed])
@@ -653,24 +702,50 @@ class QualityModel:
         `progress(done, total)` is called from the calling thread after each chunk; an
         exception raised there cancels the rest.
         """
-        stretch, turn, orientation = np.broadcast_arrays(
-            *(np.asarray(p, dtype=float) for p in (stretch, turn, orientation))
-        )
-        shape = stretch.shape
-        flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
-        count = flat[0].size
-        if count == 0:
+        shape, parts = self._chunked(self.measure, (stretch, turn, orientation), progress)
+        if not parts:
             return SampleQuality(
                 **{
                     name: np.zeros(shape, dtype=np.int8 if name == "classes" else float)
                     for name in FIELDS
                 }
             )
+        joined = {
+            name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
+            for name in FIELDS
+        }
+        return SampleQuality(**joined)
+
+    def classes(
+        self,
+        stretch: float | np.ndarray = 0.0,
+        turn: float | np.ndarray = 0.0,
+        orientation: float | np.ndarray = 0.0,
+        progress=None,
+    ) -> np.ndarray:
+        """``evaluate(...).classes`` (int8) by ``measure_classes``, for the maps that keep only
+        the classes (orientation maps)."""
+        shape, parts = self._chunked(self.measure_classes, (stretch, turn, orientation), progress)
+        if not parts:
+            return np.zeros(shape, dtype=np.int8)
+        return np.concatenate(parts).reshape(shape)
+
+    def _chunked(self, measure, params, progress) -> tuple[tuple, list]:
+        """(the parameters' common shape, `measure` of each chunk of their flat samples, in
+        order), chunks over threads; `progress` as ``evaluate`` takes it."""
+        stretch, turn, orientation = np.broadcast_arrays(
+            *(np.asarray(p, dtype=float) for p in params)
+        )
+        shape = stretch.shape
+        flat = [np.ascontiguousarray(p).reshape(-1) for p in (stretch, turn, orientation)]
+        count = flat[0].size
+        if count == 0:
+            return shape, []
         chunk = self.settings.chunk
         starts = range(0, count, chunk)
 
         def run(a):
-            return self.measure(*(p[a : a + chunk] for p in flat))
+            return measure(*(p[a : a + chunk] for p in flat))
 
         parts = []
         threads = min(self.settings.thread_count(), len(starts))
@@ -684,11 +759,7 @@ class QualityModel:
         finally:
             if pool:
                 pool.shutdown(cancel_futures=True)
-        joined = {
-            name: np.concatenate([getattr(p, name) for p in parts]).reshape(shape)
-            for name in FIELDS
-        }
-        return SampleQuality(**joined)
+        return shape, parts
 
 
 def joint_changes(parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
@@ -701,14 +772,22 @@ def joint_changes(parent_t, thigh, shin, foot) -> tuple[np.ndarray, ...]:
     return tuple(_change_angles(m) for m in local)
 
 
-def body_velocity(centre, ground_xy, yaw, path, fps: float) -> np.ndarray:
-    """(S, N) complex m/s: the world velocity of body-frame floor points `centre` (S, N)
-    complex, turned into the body frame. The body frame of frame i goes to the world by ``z ->
-    e^(i yaw_i) (z - p_i) + p'_i`` (``p`` the capture's ground point `ground_xy` (N,), ``p'``
-    the deformed `path` (S, N)); differences by ``np.gradient`` (one-sided at the ends)."""
+def body_velocity(centre, ground_xy, yaw, path, fps: float, span=None, frames=None):
+    """(S, F) complex m/s: the world velocity of body-frame floor points `centre` (S, K)
+    complex at the cycle's `frames` (F,), turned into the body frame; the last axes hold the
+    frames `span` (K,) of the cycle (default every frame, as `frames`): each of `frames` with
+    its neighbours. The body frame of frame i goes to the world by ``z -> e^(i yaw_i) (z - p_i)
+    + p'_i`` (``p`` the capture's ground point `ground_xy` (N,), ``p'`` the deformed `path`,
+    `yaw` over `span`); differences as ``np.gradient``'s (one-sided at the cycle's ends)."""
+    n = len(ground_xy)
+    span = np.arange(n) if span is None else np.asarray(span)
+    frames = span if frames is None else np.asarray(frames)
     turn = np.exp(1j * yaw)
-    world = turn * (centre - ground_xy) + path
-    return np.conj(turn) * np.gradient(world, axis=-1) * fps
+    world = turn * (centre - ground_xy[span]) + path
+    before, after = np.maximum(frames - 1, 0), np.minimum(frames + 1, n - 1)
+    ends = [np.minimum(np.searchsorted(span, f), span.size - 1) for f in (before, after)]
+    change = (world[..., ends[1]] - world[..., ends[0]]) / (after - before)
+    return np.conj(turn[..., np.searchsorted(span, frames)]) * change * fps
 
 
 def balance_limits(own, judged, at_rest, cyclic: bool, rest_tolerance, gait_tolerance):
