@@ -129,22 +129,19 @@ def deform_object(
     return result
 
 
-# The quality models of the controllers kept (``analysis.build_controller``), by settings:
-# building one costs as much as judging a deformation with it. Each keeps the counts of the
-# last few parameters it judged: they depend on nothing else, so a Deform baked again with
+# The counts of the last few parameters judged on each kept controller (``analysis.
+# build_controller``), by settings: they depend on nothing else, so a Deform baked again with
 # other options (Keep Speed, Lock Plants, the redo panel) or a Step to Target onto the same
-# placement is not judged twice.
-_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+# placement is not judged twice (the model itself is ``QualityModel.of``'s, built once).
+_JUDGED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 JUDGED_KEPT = 8
 
 
 def _judged(controller: Controller, settings: DeformSettings) -> dict:
     """The coverage maps' counts of this deformation (``sampling.QualityModel``)."""
     quality = QualitySettings(lean=settings.lean, pivot_feet=settings.pivot_feet)
-    models = _MODELS.setdefault(controller, {})
-    if quality not in models:
-        models[quality] = (QualityModel(controller, quality), OrderedDict())
-    model, judged = models[quality]
+    model = QualityModel.of(controller, quality)
+    judged = _JUDGED.setdefault(controller, {}).setdefault(quality, OrderedDict())
     params = (float(settings.stretch), float(settings.turn), float(settings.orientation))
     if params not in judged:
         got = model.evaluate(*params)

@@ -240,7 +240,7 @@ def rasterise(grid: MapGrid, ends: np.ndarray, quality: SampleQuality, params) -
 
 
 def _model(controller, request: MapRequest, model) -> QualityModel:
-    return model if model is not None else QualityModel(controller, request.settings)
+    return model if model is not None else QualityModel.of(controller, request.settings)
 
 
 def _planar(sampling: Sampling, psi: float, ends, quality, settings) -> PlanarMap:

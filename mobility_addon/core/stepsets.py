@@ -73,7 +73,7 @@ def step_set(
     cycle = CyclePlan.of(controller, settings)
     limits = ParameterLimits()
     lo, hi = limits.stretch_range(controller.path_length)
-    model = QualityModel(controller)
+    model = QualityModel.of(controller)
 
     def quality_class(p: np.ndarray) -> np.ndarray:
         # the single-cycle deformation a chained cycle makes: its turn carries the closure
