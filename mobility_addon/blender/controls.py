@@ -748,7 +748,7 @@ def _visual_locals(obj, action, slot, frames, target: dict) -> dict:
             for name, empty in empties.items():
                 empty.matrix_world = Matrix(target[name][k].tolist())
             scene.frame_set(int(f), subframe=float(f) % 1.0)
-            inverse_object = np.linalg.inv(np.array(obj.matrix_world))
+            inverse_object = affine_inverse(np.array(obj.matrix_world))
             for name in target:
                 pb = obj.pose.bones[name]
                 matrix = Matrix((inverse_object @ target[name][k]).tolist())

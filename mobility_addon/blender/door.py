@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.door import DoorPlan, DoorSearch, Doorway, search_door
 from ..core.errors import MobilityError
+from ..core.rotations import affine_inverse
 from ..core.words import count
 from . import compat
 from .analysis import build_controller
@@ -160,7 +161,7 @@ def plan_door(
     built = build_controller(obj)
     controller = built.controller
     preparing = time.perf_counter()
-    to_start = np.linalg.inv(controller.first_ground)  # the walk starts where the character stands
+    to_start = affine_inverse(controller.first_ground)  # the walk starts where the character stands
     goal = (to_start @ np.array([*goal_obj.matrix_world.translation, 1.0]))[:2]
     door = _door_in_start_frame(door_obj, handle_obj, goal, to_start)
     size = controller.analysis.size_factor

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core.rotations import decompose, matrix_to_channels
+from ..core.rotations import affine_inverse, decompose, matrix_to_channels
 from . import compat, markers, rig
 from .clipdigest import auto_handle_mask
 from .results import SOURCE_SLOT, prepare_result_action, results_of
@@ -228,7 +228,7 @@ def _write_object_channels(obj, bag, object_matrix: np.ndarray, frames) -> set:
     parent = np.eye(4)
     if obj.parent is not None:
         parent = np.array(obj.parent.matrix_world) @ np.array(obj.matrix_parent_inverse)
-    location, rotation, scale = decompose(np.linalg.inv(parent) @ object_matrix)
+    location, rotation, scale = decompose(affine_inverse(parent) @ object_matrix)
     rot_prop = rig.rotation_property(obj.rotation_mode)
     reference = np.zeros(4)
     current = list(getattr(obj, rot_prop))

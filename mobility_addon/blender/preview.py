@@ -14,6 +14,7 @@ import numpy as np
 from ..core.errors import MobilityError
 from ..core.png import CLASS_COLOURS
 from ..core.preview import PLAN, STEP, cell_under, plan_preview, step_preview
+from ..core.rotations import affine_inverse
 from ..core.stepsets import step_set
 from . import analysis, heatmap, library
 from .deform import step_to_target, target_placement
@@ -66,7 +67,7 @@ class TargetPreviewer:
         if self.cells is None:
             return cell_under(None, None, None)
         grid, classes, matrix = self.cells
-        local = np.linalg.solve(matrix, np.array([*target_obj.matrix_world.translation, 1.0]))
+        local = affine_inverse(matrix) @ np.array([*target_obj.matrix_world.translation, 1.0])
         return cell_under(grid, classes, local[:2])
 
     def __call__(self, target_obj):

@@ -16,6 +16,7 @@ import numpy as np
 
 from .clip import Skeleton
 from .errors import MobilityError
+from .rotations import determinant3
 
 LEG_ROLES = ("thigh", "shin", "foot", "toe")
 ARM_ROLES = ("upper_arm", "forearm", "hand")
@@ -246,7 +247,7 @@ def check_bone_map(sk: Skeleton, bone_map: Mapping[str, str], pose: np.ndarray) 
             problems.append("%s is not below the hips %s" % (sk.names[chain[0]], bone_map["hips"]))
     if problems:
         return problems
-    if np.median(np.linalg.det(pose[:, idx["hips"], :3, :3])) < 0:
+    if np.median(determinant3(pose[:, idx["hips"], :3, :3])) < 0:
         return [
             "the armature is mirrored (a negative scale on the object or a parent); apply the "
             "scale (Object > Apply > Scale) or clear the mirror first"

@@ -187,7 +187,7 @@ def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(location, rotation (..., 3, 3), scale) of affine matrices without shear."""
     scale = np.linalg.norm(m[..., :3, :3], axis=-2)
     rot = m[..., :3, :3] / scale[..., None, :]
-    negative = np.linalg.det(rot) < 0
+    negative = determinant3(rot) < 0
     scale = np.where(negative[..., None], scale * [-1.0, 1.0, 1.0], scale)
     rot = np.where(negative[..., None, None], rot * [-1.0, 1.0, 1.0], rot)
     return m[..., :3, 3].copy(), rot, scale
@@ -196,18 +196,35 @@ def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _NEXT, _LAST = [1, 2, 0], [2, 0, 1]  # the axis after and the one after that, for each axis
 
 
-def affine_inverse(m: np.ndarray) -> np.ndarray:
-    """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear): the
-    3 x 3 part by its adjugate, whose rows are the cross products of its columns. A stack of
-    a cycle's frames in a few numpy calls, where ``np.linalg.inv`` and ``solve`` call LAPACK
-    per matrix and wait on OpenBLAS's threads on a busy machine (a tick's pose write took 0.31
-    ms instead of 0.09; 12.9 of the 17.4 s Analyse took on the Rigify walk, load 8)."""
-    a = m[..., :3, :3]
+def _adjugate(a: np.ndarray) -> np.ndarray:
+    """The adjugates of 3 x 3 matrices (..., 3, 3): row k is the cross product of columns k + 1
+    and k + 2, so ``_adjugate(a) @ a`` is ``det(a)`` times the identity."""
     u, v = a[..., :, _NEXT], a[..., :, _LAST]  # columns k + 1 and k + 2, for every k
-    rows = u[..., _NEXT, :] * v[..., _LAST, :] - u[..., _LAST, :] * v[..., _NEXT, :]
-    det = np.einsum("...i,...i->...", a[..., :, 0], rows[..., :, 0])
+    crosses = u[..., _NEXT, :] * v[..., _LAST, :] - u[..., _LAST, :] * v[..., _NEXT, :]
+    return np.swapaxes(crosses, -1, -2)
+
+
+def determinant3(a: np.ndarray) -> np.ndarray:
+    """Determinants of 3 x 3 matrices (..., 3, 3), without LAPACK (see ``inverse3``)."""
+    return np.einsum("...i,...i->...", a[..., :, 0], _adjugate(a)[..., 0, :])
+
+
+def inverse3(a: np.ndarray) -> np.ndarray:
+    """Inverses of 3 x 3 matrices (..., 3, 3) by their adjugate (inf or nan where singular). Not
+    ``np.linalg.inv`` or ``solve``: they call LAPACK per matrix, and OpenBLAS's LU, however
+    small the matrix, wakes its threads, which then spin on the other cores for about a tenth
+    of a second (a plan's processor time doubled; a tick's pose write took 0.31 ms instead of
+    0.09 and Analyse 17.4 s instead of 4.5 on the Rigify walk, at load 8)."""
+    rows = _adjugate(a)
+    det = np.einsum("...i,...i->...", rows[..., 0, :], a[..., :, 0])
+    return rows / det[..., None, None]
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear), without
+    LAPACK (``inverse3``)."""
     out = np.zeros(m.shape)
-    out[..., :3, :3] = np.swapaxes(rows, -1, -2) / det[..., None, None]
+    out[..., :3, :3] = inverse3(m[..., :3, :3])
     out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out

@@ -45,6 +45,7 @@ from .quality import (
     ik_errors,
     pair_clearances,
 )
+from .rotations import inverse3
 from .size import REFERENCE_LEG, scaled
 
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
@@ -247,7 +248,8 @@ class QualityModel:
 
         contact = (codes == SUPPORTING) | (codes == LANDING)
         tip_world = ball if ball is not None else tip
-        ball_local = np.linalg.solve(foot_rot, (tip_world - ankle)[..., None])[..., 0]
+        to_foot = inverse3(foot_rot)
+        ball_local = np.einsum("...ij,...j->...i", to_foot, tip_world - ankle)
         leg = _Leg(
             side=chain.side,
             hip=points(hip),
@@ -255,7 +257,7 @@ class QualityModel:
             ankle=points(ankle),
             forward=points(forward),
             ball=None if ball is None else points(ball),
-            tip=points(np.linalg.solve(foot_rot, (tip - ankle)[..., None])[..., 0]),
+            tip=points(np.einsum("...ij,...j->...i", to_foot, tip - ankle)),
             anchors=anchors,
             weight=np.asarray(controller.phases.weights[chain.side], dtype=float),
             contact=(codes == SUPPORTING) | (codes == LANDING),

@@ -11,7 +11,7 @@ import numpy as np
 from .deform import ParameterLimits
 from .planner import SPREAD_ORDER, StepSet, spread
 from .quality import VALID
-from .rotations import affine_inverse
+from .rotations import affine_inverse, inverse3
 from .sampling import QualityModel
 from .stream import ChainSettings, CyclePlan, heading_closure
 
@@ -114,7 +114,7 @@ def step_set(
             jac = np.stack(
                 [(move(p + np.eye(3)[k] * scale[k]) - here) / scale[k] for k in range(3)], 1
             )
-            p = p - np.linalg.solve(jac, error)
+            p = p - inverse3(jac) @ error
         return None
 
     moves = np.array([move(p) for p in params]).reshape(-1, 3)
