@@ -181,23 +181,20 @@ def _rate_limited(angle, rise, fall):
     _, up, down = _summed_rates(rise, fall, n)
     if (kernel := kernels.get("rate_limited")) is not None:
         return kernels.rate_limited(kernel, angle, up, down, n - 1)
-    # two passes over the frames (``kernels._envelope``'s): falling from the frames before,
-    # rising to the frames after, each frame's rows contiguous
-    frames_first = np.moveaxis(np.asarray(angle, dtype=float), -1, 0)
-    before = np.array(frames_first).reshape(n, -1)
-    after = before.copy()
-    falls, rises = np.diff(down), np.diff(up)
-    for i in range(1, n):
-        np.maximum(before[i], before[i - 1] - falls[i - 1], out=before[i])
-    for i in range(n - 2, -1, -1):
-        np.maximum(after[i], after[i + 1] - rises[i], out=after[i])
-    out = np.maximum(before, after, out=before).reshape(frames_first.shape)
-    return np.moveaxis(out, 0, -1)
+    # max over j <= i of angle_j - (down_i - down_j), and over j >= i of angle_j - (up_j - up_i):
+    # two running maxima along the frames (``kernels._envelope``'s passes), no loop
+    angle = np.asarray(angle, dtype=float)
+    before = np.maximum.accumulate(angle + down, axis=-1) - down
+    after = np.flip(np.maximum.accumulate(np.flip(angle - up, axis=-1), axis=-1), axis=-1) + up
+    return np.maximum(before, after)
 
 
 def _summed_rates(rise, fall, n: int):
     """(the steps (rise, fall) as (N - 1,) each, and each summed from frame 0 (N,))."""
-    steps = [np.broadcast_to(np.asarray(r, dtype=float), (n - 1,)) for r in (rise, fall)]
+    # an unlimited rate (inf) as one no angle can use up in a frame: the sums stay finite
+    steps = [
+        np.broadcast_to(np.minimum(np.asarray(r, dtype=float), 1e3), (n - 1,)) for r in (rise, fall)
+    ]
     up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)
     return steps, up, down
 
