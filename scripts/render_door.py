@@ -61,15 +61,20 @@ def capsule_mesh(name: str, segments: np.ndarray, radii: np.ndarray):
     return bpy.data.objects.new(name, mesh)
 
 
-def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
-    """Render `frames` frames of the armature's [door] result overlaid, with the door."""
+def body_parts(obj, package):
+    """The armature's controller, its body capsules and its bones' names, for the figures."""
     body = importlib.import_module(package.__name__ + ".core.body")
     analysis = importlib.import_module(package.__name__ + ".blender.analysis")
     controller = analysis.build_controller(obj).controller
     capsules = body.body_capsules(
         controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
     )
-    names = list(controller.clip.skeleton.names)
+    return controller, capsules, list(controller.clip.skeleton.names)
+
+
+def render_door(scene, obj, door, package, frames: int, path: Path) -> Path:
+    """Render `frames` frames of the armature's [door] result overlaid, with the door."""
+    controller, capsules, names = body_parts(obj, package)
     first, last = (round(f) for f in obj.animation_data.action.frame_range)
     held = obj.animation_data.action["mobility_door"]["held"]
     picked = sorted({*np.linspace(first, last, frames).round().astype(int), *held})
@@ -113,13 +118,7 @@ def render_push(scene, obj, door, package, path: Path, tiles: int = 5) -> Path:
     """`tiles` frames of the push (the grab, on the door, the release, after it), each alone
     with the door at its swing, seen from the side and from above, tiled: top row the side,
     bottom row above, left to right in time; each tile titled by its frame in the log."""
-    body = importlib.import_module(package.__name__ + ".core.body")
-    analysis = importlib.import_module(package.__name__ + ".blender.analysis")
-    controller = analysis.build_controller(obj).controller
-    capsules = body.body_capsules(
-        controller.clip.skeleton, controller.analysis.bone_map, controller.analysis.size_factor
-    )
-    names = list(controller.clip.skeleton.names)
+    controller, capsules, names = body_parts(obj, package)
     info = obj.animation_data.action["mobility_door"]
     grab, release = info["held"]
     after = release + round(0.3 * controller.clip.fps)
