@@ -122,6 +122,23 @@ class JoinCheck:
         return poses
 
 
+def plan_steps(obj, controller) -> tuple[tuple, tuple]:
+    """The step sets a plan on `obj` takes and the built controllers they are of: the scene
+    library's (``library.library_steps``), or without one the armature's own `controller`'s
+    set alone (no built controllers: the plan follows none)."""
+    scene = bpy.context.scene
+    if len(scene.mobility_library.entries):
+        found = library.library_steps(scene, obj)
+        return found.sets, found.built
+    own = step_set(controller)
+    if not len(own.params):
+        raise MobilityError(
+            "'%s' has no fully valid (dark-blue) deformation to plan with"
+            % controller.analysis.clip.name
+        )
+    return (own,), ()
+
+
 def plan_to_placement(
     obj, wanted, label: str = "the placement", report=None, built=None
 ) -> PlanResult:
@@ -133,25 +150,14 @@ def plan_to_placement(
     built = built or build_controller(obj)
     controller = built.controller
     wanted = np.asarray(wanted, dtype=float)
-    scene = bpy.context.scene
-    if len(scene.mobility_library.entries):
-        found = library.library_steps(scene, obj)
-        sets, followers = found.sets, found.built
-    else:
-        sets, followers = (step_set(controller),), []
-        if not len(sets[0].params):
-            raise MobilityError(
-                "'%s' has no fully valid (dark-blue) deformation to plan with"
-                % controller.analysis.clip.name
-            )
-    names = [s.name for s in sets]
-    accept = JoinCheck(controller, [b.controller for b in followers], names)
+    sets, followers = plan_steps(obj, controller)
+    accept = JoinCheck(controller, [b.controller for b in followers], [s.name for s in sets])
     try:
         plan = plan_to(wanted, sets, accept=accept)
     except MobilityError as exc:
         raise MobilityError("%s: %s" % (label, exc)) from None
     schedule = [s.params for s in plan.steps]
-    sequence = [1 + names.index(s.controller) for s in plan.steps] if followers else None
+    sequence = accept.sequence(plan.steps) if followers else None
     result = generate_steps(
         obj,
         schedule,

@@ -15,10 +15,9 @@ from ..core.errors import MobilityError
 from ..core.png import CLASS_COLOURS
 from ..core.preview import PLAN, STEP, cell_under, plan_preview, step_preview
 from ..core.rotations import affine_inverse
-from ..core.stepsets import step_set
-from . import analysis, heatmap, library
+from . import analysis, heatmap
 from .deform import step_to_target, target_placement
-from .plan import JoinCheck, plan_to_target
+from .plan import JoinCheck, plan_steps, plan_to_target
 from .progress import ModalJob, clear_modal_ui
 
 POLL = 0.1  # s between looks at the target
@@ -45,23 +44,12 @@ class TargetPreviewer:
         self.sets, self.controllers = (), {}
         self.accept = None
         if mode == PLAN:
-            scene = bpy.context.scene
-            if len(scene.mobility_library.entries):
-                found = library.library_steps(scene, obj)
-                self.sets = found.sets
-                self.controllers = {s.name: b.controller for s, b in zip(found.sets, found.built)}
-                followers = [b.controller for b in found.built]
-            else:
-                own = step_set(c)
-                if not len(own.params):
-                    raise MobilityError(
-                        "'%s' has no fully valid (dark-blue) deformation to plan with"
-                        % c.analysis.clip.name
-                    )
-                self.sets, self.controllers = (own,), {own.name: c}
-                followers = []
+            self.sets, built = plan_steps(obj, c)
+            followers = [b.controller for b in built]
+            names = [s.name for s in self.sets]
+            self.controllers = dict(zip(names, followers)) if built else {names[0]: c}
             # the bake's join check, so the plan shown is the plan baked
-            self.accept = JoinCheck(c, followers, [s.name for s in self.sets])
+            self.accept = JoinCheck(c, followers, names)
 
     def cell(self, target_obj) -> int:
         if self.cells is None:
