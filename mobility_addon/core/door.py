@@ -220,13 +220,75 @@ def sharpest_turn(path: np.ndarray) -> float:
     return float((turn / np.maximum(0.5 * (lengths[1:] + lengths[:-1]), 1e-9)).max())
 
 
-def shortest_stride(step_set: StepSet) -> float:
-    """The shortest chord (m) of the controller's dark-blue steps that walk forward (no final
-    orientation of their own, as `follow.sharpest_radius` takes them): the slowest the walk
-    keeps to its path in dark blue."""
-    params, moves = step_set.params, step_set.moves
+def slowest_stride(step_set: StepSet, stride: float) -> float:
+    """The shortest stride (m) the walk keeps in dark blue straight on and turning up to
+    SLOW_TURN a cycle: the quality model's dark-blue class scanned (``StepSet.valid_many``, in
+    one evaluation) between the step set's shortest forward sample and the grid's stretch
+    below it, one scan step inside. `stride`: the undeformed one (``Gait.stride``)."""
+    params = step_set.params
     forward = np.abs(params[:, 2]) <= np.abs(params[:, 2]).min() + 1e-9
-    return float(np.hypot(*moves[forward, :2].T).min())
+    forward &= np.abs(params[:, 1]) <= SLOW_TURN + 1e-9
+    least = params[forward, 0].min() if forward.any() else params[:, 0].min()
+    grid = np.diff(np.unique(params[:, 0])).min(initial=0.2 * stride)
+    stretches = np.linspace(least - grid, least, SLOW_SCAN)
+    turns = np.linspace(-SLOW_TURN, SLOW_TURN, 7)
+    rows = np.stack(np.meshgrid(stretches, turns, [0.0], indexing="ij"), -1).reshape(-1, 3)
+    dark = step_set.valid_many(rows).reshape(len(stretches), len(turns)).all(axis=1)
+    # the shortest stretch from which every longer one scanned is dark blue at every turn
+    kept = np.flatnonzero(~dark)
+    first = int(kept[-1]) + 2 if len(kept) else 1  # one scan step inside the boundary
+    return stride + float(stretches[min(first, len(stretches) - 1)])
+
+
+def pace(
+    length: float,
+    slowed: tuple[float, float],
+    free: tuple[float, float],
+    own: float,
+    counts: Sequence[int],
+    free_counts: Sequence[int],
+) -> tuple[int, float, int, float] | None:
+    """(n, slow, k, fast): `length` (m) walked as n cycles of a `slowed` stride (lo, hi) and k
+    of a `free` one (lo, hi), n among `counts`, k among `free_counts`: the fewest slowed
+    cycles, each as short as the free ones allow, the free ones as near the walk's `own`
+    stride as that leaves them. None when no counts cover the length."""
+    best, cost = None, np.inf
+    for n in counts:
+        for k in free_counts:
+            if k == 0:
+                slow = length / n
+                if not slowed[0] - 1e-9 <= slow <= slowed[1] + 1e-9:
+                    continue
+                fast = own
+            else:
+                lo = max(slowed[0], (length - k * free[1]) / n)
+                if lo > min(slowed[1], (length - k * free[0]) / n) + 1e-9:
+                    continue
+                slow, fast = lo, (length - n * lo) / k
+            c = (n - counts[0]) + (slow - slowed[0]) / own + abs(fast - own) / own
+            if c < cost:
+                best, cost = (n, slow, k, fast), c
+    return best
+
+
+def coverable(lengths: np.ndarray, slowed, free, counts, free_counts) -> np.ndarray:
+    """(N,) whether ``pace`` covers each of `lengths` (N,) m."""
+    ok = np.zeros(len(lengths), bool)
+    for n in counts:
+        for k in free_counts:
+            lo = n * slowed[0] + k * free[0]
+            ok |= (lengths >= lo - 1e-9) & (lengths <= n * slowed[1] + k * free[1] + 1e-9)
+    return ok
+
+
+def path_piece(path: np.ndarray, arcs: np.ndarray, a: float, b: float) -> np.ndarray:
+    """(Q, 2) the part of `path` (its points' arc lengths `arcs`) from arc length a to b,
+    its ends interpolated."""
+    inside = (arcs > a + 1e-9) & (arcs < b - 1e-9)
+    ends = [
+        np.array([np.interp(t, arcs, path[:, 0]), np.interp(t, arcs, path[:, 1])]) for t in (a, b)
+    ]
+    return np.vstack([ends[0], path[inside], ends[1]])
 
 
 @dataclass(frozen=True)
@@ -620,7 +682,16 @@ PENETRATION = 0.01  # m (for a 0.9 m leg): the deepest a body capsule may enter 
 GOAL_TOLERANCE = 0.05  # m (for a 0.9 m leg): how near the goal the walk must end
 SCREEN_STEP = 2  # every other point of a candidate path is screened before the walk
 GRIP = 0.08  # m (for a 0.9 m leg) from the wrist along the hand: the palm holds the handle
-STRIDES = 2  # strides a walk is drawn with, from the shortest dark-blue one to the walk's own
+# The walk slows for the door: its last cycles before the arrival (SLOWED_BEFORE at most) and
+# those from there until the hips are PAST beyond the doorway's line take a stride from the
+# slowest dark-blue one (``slowest_stride``) to SLOWER of the way to the walk's own; the cycles
+# before and after walk as near their own stride as the lengths allow (no shorter than that).
+SLOW_TURN = 0.3  # rad a cycle: the slowest stride is dark blue turning up to this much
+SLOW_SCAN = 22  # stretches scanned between two samples of the dark-blue grid
+SLOWER = 0.15
+SLOWED_BEFORE = 2
+PAST = 0.3  # m (for a 0.9 m leg)
+FREE_CYCLES = 4  # the most cycles walked at the walk's own pace before or after the slowed
 GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES tries the
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
@@ -743,7 +814,6 @@ class DoorSearch:
         self.radius = sharpest_radius(self.steps)
         gait = Gait.of(self.steps)
         self.stride, self.travel = gait.stride, gait.travel
-        self.shortest = min(shortest_stride(self.steps), self.stride)
         # the body's measures on the clip, for screening paths before walking them
         hips = sk.index(analysis.bone_map["hips"])
         shoulders = [controller.world[:, a.upper, :3, 3] for a in self.arms.values()]
@@ -775,16 +845,14 @@ class DoorSearch:
             None,
             None,
         )
-        # the strides a walk is drawn with, and two cycles of each walked straight from the
-        # start, for `_arrival`
-        self.strides = np.linspace(self.shortest, self.stride, STRIDES)
-        self.straight = []
-        for stride in self.strides:
-            cycle = (stride - self.stride, 0.0, 0.0)
-            bones = controller.ground_inverse[0] @ cycle_bodies(
-                controller, self.closure, [cycle] * 2
-            )
-            self.straight.append((bones, *self.capsules.spheres(bones)))
+        # the strides of the slowed cycles and of the free ones, and two slowed cycles walked
+        # straight from the start, for `_arrival`
+        self.slow = slowest_stride(self.steps, self.stride)
+        hi = self.slow + SLOWER * (self.stride - self.slow)
+        self.slowed, self.free = (self.slow, hi), (hi, max(gait.longest, self.stride))
+        cycle = (self.slow - self.stride, 0.0, 0.0)
+        bones = controller.ground_inverse[0] @ cycle_bodies(controller, self.closure, [cycle] * 2)
+        self.straight = (bones, *self.capsules.spheres(bones))
 
     def _check_scale(self, walker: str, door_name: str, floor: float) -> None:
         """MobilityError when the character cannot use the door at all: the handle above its
@@ -828,58 +896,99 @@ class DoorSearch:
         cause = self._screen(path)
         if cause:
             return None, cause
-        # the walk slows for the door as much as the push needs: the longest stride whose
-        # arrival lets a hand push the door open ahead of the body, down to the shortest
-        # dark-blue forward step (the walk could not keep to a shorter one)
-        cause = "no stride to arrive with"
-        for k in reversed(range(len(self.strides))):
-            cause = self._arrival(candidate, k)
-            if not cause:
-                break
-        else:
+        # the walk slows for the door: the arrival moved along the path to where the cycles
+        # before it (the last ones slowed) cover the way there, the push screened walking on
+        # from there slowed, then the way cut into the paces' pieces
+        paced = self._paced(candidate)
+        if paced is None:
+            return None, "no dark-blue pace through the door"
+        candidate, pieces = paced
+        cause = self._arrival(candidate)
+        if cause:
             return None, cause
-        stride = self.strides[k]
-        # a cycle ends on the arrival, the walk from there timed for the hand (`_arrival`)
         self.walked += 1
         # walked unchecked and checked dark blue at once (one quality evaluation), or again
         # checked where a cycle is not
         for checked in (False, True):
-            approach = follow_path(
-                path[: candidate.arrival + 1], self.steps, lookahead=stride, checked=checked
-            )
-            onward = follow_path(
-                path[candidate.arrival :],
-                self.steps,
-                approach.placements[-1],
-                lookahead=stride,
-                checked=checked,
-            )
-            cycles = approach.schedule + onward.schedule
+            cycles, state = [], np.zeros(3)
+            for points, stride in pieces:
+                walked = follow_path(points, self.steps, state, lookahead=stride, checked=checked)
+                cycles += walked.schedule
+                state = walked.placements[-1]
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
             if not self.off_full_steps:  # (walking it again checked costs several walks)
                 return None, "leaving the walk's full dark-blue steps"
-        miss = np.hypot(*(onward.placements[-1, :2] - self.goal))
-        if not onward.schedule or miss > GOAL_TOLERANCE * self.size:
+        miss = np.hypot(*(state[:2] - self.goal))
+        if not cycles or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"
-        return approach.schedule + onward.schedule, ""
+        return tuple(cycles), ""
 
-    def _arrival(self, candidate: Candidate, k: int) -> str:
+    def _paced(self, candidate: Candidate):
+        """(the candidate with its arrival moved, the pieces of path the walk follows one
+        after another with their strides (points, stride)), or None where no pace fits: the
+        arrival moved to the nearest point of the path before the door (PAST before its line)
+        to which free cycles then 1 to SLOWED_BEFORE slowed ones (``pace``) cover the way, and
+        from which slowed cycles until the hips are PAST beyond the line, then free ones (none
+        where the rest is too short for one), cover the way on to the goal."""
+        path = candidate.path
+        arcs = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        through = (path - self.door.centre) @ self.door.through
+        if through.max() < PAST * self.size:
+            return None
+        past = arcs[int(np.argmax(through >= PAST * self.size))]
+        # the slowed cycles from each point until past the door, and the way on from there
+        needed = np.maximum(np.ceil((past - arcs) / self.slowed[0] - 1e-9), 1).astype(int)
+        ahead = arcs[-1] - arcs
+        before, free = range(1, SLOWED_BEFORE + 1), range(FREE_CYCLES + 1)
+        ok = (through < -PAST * self.size) & coverable(arcs, self.slowed, self.free, before, free)
+        onward = np.zeros(len(arcs), bool)
+        for n in np.unique(needed[ok]):
+            for m in (n, n + 1):
+                at = ok & (needed == n)
+                onward[at] |= coverable(ahead[at], self.slowed, self.free, (m,), free)
+        ok &= onward
+        if not ok.any():
+            return None
+        reachable = np.flatnonzero(ok)
+        k = int(reachable[np.argmin(np.abs(reachable - candidate.arrival))])
+        # to the arrival: free, then slowed
+        n, slow, _, fast = pace(arcs[k], self.slowed, self.free, self.stride, before, free)  # pyright: ignore[reportGeneralTypeIssues]
+        cut = arcs[k] - n * slow
+        pieces = [(path_piece(path, arcs, 0.0, cut), fast)] if cut > 1e-6 else []
+        pieces.append((path_piece(path, arcs, cut, arcs[k]), slow))
+        # on: slowed until past the door, then free (resuming where the rest allows one)
+        counts = (needed[k], needed[k] + 1)
+        found = pace(ahead[k], self.slowed, self.free, self.stride, counts, free[1:])
+        n, slow, _, fast = found or pace(
+            ahead[k], self.slowed, self.free, self.stride, counts, (0,)
+        )  # pyright: ignore[reportGeneralTypeIssues]
+        cut = min(arcs[k] + n * slow, arcs[-1])
+        pieces.append((path_piece(path, arcs, arcs[k], cut), slow))
+        if arcs[-1] - cut > 1e-6:
+            pieces.append((path_piece(path, arcs, cut, arcs[-1]), fast))
+        return replace(candidate, arrival=k), pieces
+
+    def _arrival(self, candidate: Candidate) -> str:
         """Why walking on from the candidate's arrival would not let either hand open the door
-        ('' when it would): straight cycles of the `k`th stride walked on from there, a screen
+        ('' when it would): straight cycles of the slowed stride walked on from there, a screen
         for the walk that follows the path from there."""
         door = self.door.seen_from(candidate.placement(self.travel))
         first = ""
         for side in self.arms:
-            hold = self._hold(door, side, *self.straight[k])
-            problem = hold.problem
-            if not problem and hold.held[1] - hold.held[0] < self.pushing * self.fps:
-                problem = "the hand on the door for less than %.2f s" % self.pushing
+            hold = self._hold(door, side, *self.straight)
+            problem = hold.problem or self._brief(hold)
             if not problem:
                 self.side = side
                 return ""
             first = first or problem
         return "on arrival, " + first
+
+    def _brief(self, hold: DoorHold) -> str:
+        """Why the hand is on the door too briefly for the search's first tries ('' if not)."""
+        if hold.held[1] - hold.held[0] < self.pushing * self.fps - 1e-9:
+            return "the hand on the door for less than %.2f s" % self.pushing
+        return ""
 
     def _hold(
         self,
@@ -1038,8 +1147,8 @@ class DoorSearch:
             hold, smooth = self._hold(self.door, side, world_s, *spheres), True
             if hold.problem and self.gathering is not None:  # walked: a push at once will do
                 hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
-            if hold.problem:
-                causes.append((np.inf, hold.problem))
+            if hold.problem or self._brief(hold):
+                causes.append((np.inf, hold.problem or self._brief(hold)))
                 continue
             # a push followed through that turns the elbow too fast lets go before the frame it
             # does (the door's free swing permitting), as late as the elbow allows
@@ -1053,8 +1162,10 @@ class DoorSearch:
                     break
                 hold = shorter
                 pushed, fast = self._pushed(arm, world_s, hold)
-            if pushed is None:
-                causes.append((np.inf, "the elbow turning faster than in the capture"))
+            if pushed is None or self._brief(hold):
+                causes.append(
+                    (np.inf, self._brief(hold) or "the elbow turning faster than in the capture")
+                )
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
