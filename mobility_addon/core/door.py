@@ -1103,6 +1103,28 @@ class DoorSearch:
             world_s = lean_trunk(world_s, bones, pivot, arm.upper, self.door.handle, angle, weight)
         return world_s
 
+    def _within_reach(self, leaned: np.ndarray, arm, hold: DoorHold, first: int) -> np.ndarray:
+        """(N, 3) `hold`'s palm targets on frames `first`.. of bones `leaned` (N, B, 4, 4; the
+        trunk and clavicle turned as far as the arm's weight turns them), those before the grab
+        and after the release drawn toward the shoulder to within REACH of the arm, smoothly
+        (as they near it the arm stretches out toward them, never snapping straight: a target
+        crossing the arm's full length turns the elbow without limit there)."""
+        target = hold.target[first : first + len(leaned)].copy()
+        shoulder = leaned[:, arm.upper, :3, 3]
+        rel = target - shoulder
+        d = np.linalg.norm(rel, axis=-1)
+        frames = first + np.arange(len(leaned))
+        reach = REACH * self.arm_lengths[arm.side]
+        for held, outside in zip(hold.held, (frames < hold.held[0], frames > hold.held[1])):
+            k = held - first
+            if not 0 <= k < len(d) or not outside.any():
+                continue
+            near = min(d[k], reach - 1e-3 * self.size)  # as far as it is at the grab/release
+            soft = near + (reach - near) * np.tanh((d - near) / (reach - near))
+            scale = np.where(outside & (d > near), soft / np.maximum(d, 1e-12), 1.0)
+            target = np.where(outside[:, None], shoulder + rel * scale[:, None], target)
+        return target
+
     def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
         """((weight, bones (N, B, 4, 4) with the arm solved, fastest elbow rad/s), -1) of the arm
         on `hold`'s targets, eased in and out over EASE, or twice as long where the elbow would
@@ -1115,13 +1137,9 @@ class DoorSearch:
             # rates): elsewhere the trunk and the arm keep the walk's pose
             reaching = np.flatnonzero(weight > 0)
             span = slice(max(reaching[0] - 1, 0), reaching[-1] + 2)
-            part = solve_arm(
-                arm,
-                self._reaching(world_s[span], arm, weight[span]),
-                hold.target[span],
-                weight[span],
-                self.grip,
-            )
+            leaned = self._reaching(world_s[span], arm, weight[span])
+            target = self._within_reach(leaned, arm, hold, span.start)
+            part = solve_arm(arm, leaned, target, weight[span], self.grip)
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
             rates = np.zeros(len(world_s) - 1)
             rates[span.start : span.start + len(part.world) - 1] = elbow_rates(
