@@ -439,7 +439,7 @@ def test_a_handle_out_of_reach_however_the_trunk_leans_is_found_without_the_lean
     boxes = BoxObstacles(controller.first_ground)
     search = door.DoorSearch(controller, boxes.doorway(), np.array([0.3, AHEAD + 2.5]), boxes)
     rng = np.random.default_rng(3)
-    bones = search.straight[-1][0]
+    bones = search.straight[0]
     found = within = 0
     for side in search.arms:
         reach = door.REACH * search.arm_lengths[side]

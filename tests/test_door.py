@@ -198,6 +198,43 @@ def plan_and_measure(addon, bpy, obj, obstacles):
     return worst, hand_gap, np.hypot(*(hips - goal)), slide, swings
 
 
+def hips_speeds(bpy, addon, obj):
+    """On Blender's pose: the hips' horizontal speed (m/s) averaged over each cycle of the
+    door's walk, the cycle the hand takes the handle in, and the capture's own (the source
+    clip's cycle frames)."""
+    action = obj.animation_data.action
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    hips = controller.analysis.bone_map["hips"]
+    first, last = (round(f) for f in action.frame_range)
+    walked = evaluated_world(bpy, obj, np.arange(first, last + 1), [hips])[:, 0, :2, 3]
+    use_action(obj, action["mobility_source_action"])
+    captured = evaluated_world(bpy, obj, controller.clip.frames, [hips])[:, 0, :2, 3]
+    use_action(obj, action)
+    fps, n = controller.clip.fps, controller.frame_count - 1  # frames a cycle
+    speed = np.hypot(*np.diff(walked, axis=0).T) * fps
+    cycles = np.array([speed[k : k + n].mean() for k in range(0, len(speed), n)])
+    own = np.hypot(*np.diff(captured, axis=0).T).mean() * fps
+    return cycles, (action["mobility_door"]["held"][0] - first) // n, own
+
+
+@pytest.mark.parametrize("name", ["sample", "moved"])
+def test_the_walk_slows_for_the_door_and_resumes_beyond_it(addon, sample, bpy, name):
+    """The cycle the hand takes the handle in and the one before it walk the hips at least 15%
+    slower than the capture's own walk (the shortest dark-blue strides), and the walk picks up
+    again past the door (on main: 1.06 m/s the cycle before the grab, the capture's 1.08)."""
+    obj = open_door_scene(sample, bpy)
+    variant(addon, bpy, obj, name)
+    assert bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal") == {"FINISHED"}
+    cycles, grab, own = hips_speeds(bpy, addon, obj)
+    approach = cycles[max(grab - 1, 0) : grab + 1]
+    print("\nthe hips per cycle %s m/s (the grab in cycle %d; the capture's %.2f m/s)"
+          % (np.round(cycles, 2).tolist(), grab, own))  # fmt: skip
+    assert grab >= 1 and approach.max() <= 0.85 * own, (
+        "the walk nears the door at %.2f m/s (the capture: %.2f)" % (approach.max(), own)
+    )
+    assert cycles[-1] >= approach.max() + 0.05, "the walk does not pick up past the door"
+
+
 @pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])
 def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
     obj = open_door_scene(sample, bpy)
