@@ -454,3 +454,43 @@ def test_a_handle_out_of_reach_however_the_trunk_leans_is_found_without_the_lean
                 found += 1
                 assert nearest > reach
     assert found >= 20 and within >= 20, (found, within)
+
+
+def test_the_slowest_stride_is_the_dark_blue_boundary_of_the_quality_model(accad):
+    """The slowed stride is dark blue straight on and turning either way up to SLOW_TURN a
+    cycle (the quality model asked again, at more turns than the scan), 2.5 cm shorter (a
+    scan step and a half past the boundary) is not at some turn, and it is shorter than the step set's shortest forward
+    sample (the coverage grid's 1.16 m on the sample walk)."""
+    controller, _ = accad
+    steps = core("stepsets").step_set(controller)
+    stride = core("follow").Gait.of(steps).stride
+    slow = door.slowest_stride(steps, stride)
+    turns = np.linspace(-door.SLOW_TURN, door.SLOW_TURN, 13)
+
+    def dark(length):
+        rows = np.c_[np.full(len(turns), length - stride), turns, np.zeros(len(turns))]
+        return steps.valid_many(rows)
+
+    assert dark(slow).all() and dark(slow + 0.05).all()
+    assert not dark(slow - 0.025).all()
+    forward = np.abs(steps.params[:, 2]) <= np.abs(steps.params[:, 2]).min() + 1e-9
+    sampled = np.hypot(*steps.moves[forward, :2].T).min()
+    assert slow < sampled - 0.05 and slow < stride - 0.2
+
+
+def test_paces_cover_the_way_slowed_then_free():
+    """``pace`` covers a length with the counts it is given, the slowed strides within their
+    range and as short as the free ones allow, and says None where no counts do."""
+    slowed, free, own = (1.03, 1.08), (1.08, 1.4), 1.33
+    for length in np.linspace(2.0, 6.0, 81):
+        found = door.pace(length, slowed, free, own, (1, 2), range(5))
+        covered = door.coverable(np.array([length]), slowed, free, (1, 2), range(5))[0]
+        assert (found is not None) == covered
+        if found is None:
+            continue
+        n, slow, k, fast = found
+        assert abs(n * slow + k * fast - length) < 1e-9
+        assert slowed[0] - 1e-9 <= slow <= slowed[1] + 1e-9 and n in (1, 2)
+        assert k == 0 or free[0] - 1e-9 <= fast <= free[1] + 1e-9
+    assert door.pace(2.8, slowed, free, own, (1, 2), range(5)) is None  # 2 too few, 3 too many
+    assert door.pace(2.4, slowed, free, own, (1, 2), range(5)) == pytest.approx((1, 1.03, 1, 1.37))

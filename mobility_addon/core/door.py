@@ -12,6 +12,7 @@ clockwise seen from above), as the curve follower's. No bpy.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -224,8 +225,14 @@ def slowest_stride(step_set: StepSet, stride: float) -> float:
     """The shortest stride (m) the walk keeps in dark blue straight on and turning up to
     SLOW_TURN a cycle: the quality model's dark-blue class scanned (``StepSet.valid_many``, in
     one evaluation) between the step set's shortest forward sample and the grid's stretch
-    below it, one scan step inside. `stride`: the undeformed one (``Gait.stride``)."""
+    below it, one scan step inside. `stride`: the undeformed one (``Gait.stride``). Kept for
+    the last few step sets (a quality evaluation: tens of milliseconds a plan)."""
     params = step_set.params
+    key = hashlib.sha256(params.tobytes() + step_set.moves.tobytes()).digest() + bytes(
+        repr(stride), "ascii"
+    )
+    if key in _SLOWEST:
+        return _SLOWEST[key]
     forward = np.abs(params[:, 2]) <= np.abs(params[:, 2]).min() + 1e-9
     forward &= np.abs(params[:, 1]) <= SLOW_TURN + 1e-9
     least = params[forward, 0].min() if forward.any() else params[:, 0].min()
@@ -237,7 +244,13 @@ def slowest_stride(step_set: StepSet, stride: float) -> float:
     # the shortest stretch from which every longer one scanned is dark blue at every turn
     kept = np.flatnonzero(~dark)
     first = int(kept[-1]) + 2 if len(kept) else 1  # one scan step inside the boundary
-    return stride + float(stretches[min(first, len(stretches) - 1)])
+    _SLOWEST[key] = stride + float(stretches[min(first, len(stretches) - 1)])
+    while len(_SLOWEST) > 8:
+        _SLOWEST.pop(next(iter(_SLOWEST)))
+    return _SLOWEST[key]
+
+
+_SLOWEST: dict[bytes, float] = {}  # step set -> ``slowest_stride``
 
 
 def pace(
