@@ -459,8 +459,8 @@ def test_a_handle_out_of_reach_however_the_trunk_leans_is_found_without_the_lean
 def test_the_slowest_stride_is_the_dark_blue_boundary_of_the_quality_model(accad):
     """The slowed stride is dark blue straight on and turning either way up to SLOW_TURN a
     cycle (the quality model asked again, at more turns than the scan), 2.5 cm shorter (a
-    scan step and a half past the boundary) is not at some turn, and it is shorter than the step set's shortest forward
-    sample (the coverage grid's 1.16 m on the sample walk)."""
+    scan step and a half past the boundary) is not at some turn, and it is shorter than the
+    step set's shortest forward sample (the coverage grid's 1.16 m on the sample walk)."""
     controller, _ = accad
     steps = core("stepsets").step_set(controller)
     stride = core("follow").Gait.of(steps).stride
