@@ -478,19 +478,29 @@ def test_the_slowest_stride_is_the_dark_blue_boundary_of_the_quality_model(accad
     assert slow < sampled - 0.05 and slow < stride - 0.2
 
 
-def test_paces_cover_the_way_slowed_then_free():
-    """``pace`` covers a length with the counts it is given, the slowed strides within their
-    range and as short as the free ones allow, and says None where no counts do."""
-    slowed, free, own = (1.03, 1.08), (1.08, 1.4), 1.33
-    for length in np.linspace(2.0, 6.0, 81):
-        found = door.pace(length, slowed, free, own, (1, 2), range(5))
-        covered = door.coverable(np.array([length]), slowed, free, (1, 2), range(5))[0]
-        assert (found is not None) == covered
-        if found is None:
+def test_paces_cover_the_way_slowed_then_ramped_then_free():
+    """``Paces.pace`` covers a length with the counts it is given, slowed strides within
+    their range, no cycle's stride farther than the ramp from the one before (slowed, ramp,
+    free: each no shorter than the last) nor longer than the longest, and says None exactly
+    where ``Paces.covered`` says no counts do."""
+    paces = door.Paces((1.03, 1.08), 1.4, 0.15, 1.33)
+    counts, free = (1, 2), range(5)
+    lengths = np.linspace(1.0, 7.0, 241)
+    covered = paces.covered(lengths, counts, free)
+    assert covered.mean() > 0.5 and not covered.all()
+    for length, ok in zip(lengths, covered):
+        groups = paces.pace(length, counts, free)
+        assert (groups is not None) == ok
+        if groups is None:
             continue
-        n, slow, k, fast = found
-        assert abs(n * slow + k * fast - length) < 1e-9
-        assert slowed[0] - 1e-9 <= slow <= slowed[1] + 1e-9 and n in (1, 2)
-        assert k == 0 or free[0] - 1e-9 <= fast <= free[1] + 1e-9
-    assert door.pace(2.8, slowed, free, own, (1, 2), range(5)) is None  # 2 too few, 3 too many
-    assert door.pace(2.4, slowed, free, own, (1, 2), range(5)) == pytest.approx((1, 1.03, 1, 1.37))
+        assert abs(sum(c * x for c, x in groups) - length) < 1e-9
+        (n, slow), strides = groups[0], [x for _, x in groups]
+        assert n in counts and 1.03 - 1e-9 <= slow <= 1.08 + 1e-9
+        assert np.all(np.diff(strides) >= -1e-9) and np.all(np.diff(strides) <= 0.15 + 1e-9)
+        assert max(strides) <= 1.4 + 1e-9
+    # one slowed cycle, the ramp, one free one near the walk's own
+    assert paces.pace(1.03 + 1.18 + 1.33, counts, free) == [
+        (1, pytest.approx(1.03)),
+        (1, pytest.approx(1.18)),
+        (1, pytest.approx(1.33)),
+    ]

@@ -253,45 +253,64 @@ def slowest_stride(step_set: StepSet, stride: float) -> float:
 _SLOWEST: dict[bytes, float] = {}  # step set -> ``slowest_stride``
 
 
-def pace(
-    length: float,
-    slowed: tuple[float, float],
-    free: tuple[float, float],
-    own: float,
-    counts: Sequence[int],
-    free_counts: Sequence[int],
-) -> tuple[int, float, int, float] | None:
-    """(n, slow, k, fast): `length` (m) walked as n cycles of a `slowed` stride (lo, hi) and k
-    of a `free` one (lo, hi), n among `counts`, k among `free_counts`: the fewest slowed
-    cycles, each as short as the free ones allow, the free ones as near the walk's `own`
-    stride as that leaves them. None when no counts cover the length."""
-    best, cost = None, np.inf
-    for n in counts:
-        for k in free_counts:
-            if k == 0:
-                slow = length / n
-                if not slowed[0] - 1e-9 <= slow <= slowed[1] + 1e-9:
-                    continue
-                fast = own
-            else:
-                lo = max(slowed[0], (length - k * free[1]) / n)
-                if lo > min(slowed[1], (length - k * free[0]) / n) + 1e-9:
-                    continue
-                slow, fast = lo, (length - n * lo) / k
-            c = (n - counts[0]) + (slow - slowed[0]) / own + abs(fast - own) / own
-            if c < cost:
-                best, cost = (n, slow, k, fast), c
-    return best
+@dataclass(frozen=True)
+class Paces:
+    """The strides a walk slows and picks up again with: slowed ones between `slow` (lo, hi),
+    free ones up to `longest`, no cycle's stride more than `ramp` from the one beside it, the
+    walk's `own` stride (m)."""
 
+    slow: tuple[float, float]
+    longest: float
+    ramp: float
+    own: float
 
-def coverable(lengths: np.ndarray, slowed, free, counts, free_counts) -> np.ndarray:
-    """(N,) whether ``pace`` covers each of `lengths` (N,) m."""
-    ok = np.zeros(len(lengths), bool)
-    for n in counts:
-        for k in free_counts:
-            lo = n * slowed[0] + k * free[0]
-            ok |= (lengths >= lo - 1e-9) & (lengths <= n * slowed[1] + k * free[1] + 1e-9)
-    return ok
+    def _path(self, ramped: bool) -> np.ndarray:
+        """(C, 3) (slowed, ramp, free) strides, each row a feasible walk and each one longer
+        than the last: from every group at its least, the free cycles lengthened, then the
+        ramp's and the free ones, then the slowed ones (any blend of two rows is feasible).
+        Without a ramp cycle the free ones follow the slowed ones directly."""
+        lo, hi = self.slow
+        r, top = self.ramp, self.longest
+        if ramped:
+            rows = [(lo, hi, hi), (lo, hi, min(top, hi + r))]
+            rows += [(lo, lo + r, min(top, lo + 2 * r)), (hi, hi + r, min(top, hi + 2 * r))]
+        else:
+            rows = [(lo, lo, hi), (lo, lo, min(top, lo + r)), (hi, hi, min(top, hi + r))]
+        return np.array(rows)
+
+    def _combos(self, counts, free_counts):
+        for n in counts:
+            for ramped in (0, 1):
+                for k in free_counts:
+                    rows = self._path(bool(ramped))
+                    yield (n, ramped, k), rows, rows @ np.array([n, ramped, k])
+
+    def covered(self, lengths: np.ndarray, counts, free_counts) -> np.ndarray:
+        """(N,) whether ``pace`` covers each of `lengths` (N,) m."""
+        ok = np.zeros(len(lengths), bool)
+        for _, _, sums in self._combos(counts, free_counts):
+            ok |= (lengths >= sums[0] - 1e-9) & (lengths <= sums[-1] + 1e-9)
+        return ok
+
+    def pace(self, length: float, counts, free_counts) -> list[tuple[int, float]] | None:
+        """[(cycles, stride)] of the groups that walk `length` (m), slowed first: n slowed
+        cycles (n among `counts`), a ramp cycle or none, k free ones (k among `free_counts`):
+        the fewest slowed cycles, each as short as the rest allow, the last group's stride as
+        near the walk's own as the length leaves it. None when none covers the length."""
+        best, cost = None, np.inf
+        for counted, rows, sums in self._combos(counts, free_counts):
+            if not sums[0] - 1e-9 <= length <= sums[-1] + 1e-9:
+                continue
+            j = int(np.clip(np.searchsorted(sums, length - 1e-12), 1, len(sums) - 1))
+            a, b = sums[j - 1], sums[j]
+            t = float(np.clip((length - a) / (b - a), 0.0, 1.0)) if b > a + 1e-12 else 1.0
+            strides = rows[j - 1] + t * (rows[j] - rows[j - 1])
+            groups = [(c, float(x)) for c, x in zip(counted, strides) if c]
+            c = (counted[0] - counts[0]) + (strides[0] - self.slow[0]) / self.own
+            c += abs(groups[-1][1] - self.own) / self.own
+            if c < cost - 1e-12:
+                best, cost = groups, c
+        return best
 
 
 def path_piece(path: np.ndarray, arcs: np.ndarray, a: float, b: float) -> np.ndarray:
@@ -705,6 +724,9 @@ SLOWER = 0.15
 SLOWED_BEFORE = 2
 PAST = 0.3  # m (for a 0.9 m leg)
 FREE_CYCLES = 4  # the most cycles walked at the walk's own pace before or after the slowed
+RAMP = 0.5  # of the way from the slowest stride to the walk's own: the most a cycle's stride
+# differs from the one before (the hips' speed at a join then changes no more than in the
+# capture's own cycle), so the walk slows and picks up again over a ramp cycle
 GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES tries the
 # search wants the hand on the handle in time to speed the door up from rest no faster (to
 # SHOVE in 0.2 s): earlier than a push at once needs, so the hand pushes the door for longer
@@ -862,7 +884,15 @@ class DoorSearch:
         # straight from the start, for `_arrival`
         self.slow = slowest_stride(self.steps, self.stride)
         hi = self.slow + SLOWER * (self.stride - self.slow)
-        self.slowed, self.free = (self.slow, hi), (hi, max(gait.longest, self.stride))
+        longest = max(gait.longest, self.stride)
+        # (to the door, on from it): slowing and picking up again over a ramp cycle, else at
+        # once where the way leaves no room for one (first on the way to the door: the hips'
+        # speed falls anyway as the heel strikes at a cycle's join)
+        ramped, sudden = (
+            Paces((self.slow, hi), longest, ramp, self.stride)
+            for ramp in (RAMP * (self.stride - self.slow), longest)
+        )
+        self.paces = [(ramped, ramped), (sudden, ramped), (ramped, sudden), (sudden, sudden)]
         cycle = (self.slow - self.stride, 0.0, 0.0)
         bones = controller.ground_inverse[0] @ cycle_bodies(controller, self.closure, [cycle] * 2)
         self.straight = (bones, *self.capsules.spheres(bones))
@@ -941,9 +971,10 @@ class DoorSearch:
         """(the candidate with its arrival moved, the pieces of path the walk follows one
         after another with their strides (points, stride)), or None where no pace fits: the
         arrival moved to the nearest point of the path before the door (PAST before its line)
-        to which free cycles then 1 to SLOWED_BEFORE slowed ones (``pace``) cover the way, and
-        from which slowed cycles until the hips are PAST beyond the line, then free ones (none
-        where the rest is too short for one), cover the way on to the goal."""
+        to which free cycles, a ramp cycle, then 1 to SLOWED_BEFORE slowed ones
+        (``Paces.pace``) cover the way, and from which slowed cycles until the hips are PAST
+        beyond the line, a ramp cycle and free ones cover the way on to the goal (no ramp to
+        the door, or from it, or either, where no such arrival is)."""
         path = candidate.path
         arcs = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
         through = (path - self.door.centre) @ self.door.through
@@ -951,35 +982,30 @@ class DoorSearch:
             return None
         past = arcs[int(np.argmax(through >= PAST * self.size))]
         # the slowed cycles from each point until past the door, and the way on from there
-        needed = np.maximum(np.ceil((past - arcs) / self.slowed[0] - 1e-9), 1).astype(int)
+        needed = np.maximum(np.ceil((past - arcs) / self.slow - 1e-9), 1).astype(int)
         ahead = arcs[-1] - arcs
         before, free = range(1, SLOWED_BEFORE + 1), range(FREE_CYCLES + 1)
-        ok = (through < -PAST * self.size) & coverable(arcs, self.slowed, self.free, before, free)
-        onward = np.zeros(len(arcs), bool)
-        for n in np.unique(needed[ok]):
-            for m in (n, n + 1):
+        for approach, onward in self.paces:  # ramped where the way allows
+            ok = (through < -PAST * self.size) & approach.covered(arcs, before, free)
+            for n in np.unique(needed[ok]):
                 at = ok & (needed == n)
-                onward[at] |= coverable(ahead[at], self.slowed, self.free, (m,), free)
-        ok &= onward
-        if not ok.any():
+                ok[at] = onward.covered(ahead[at], (n, n + 1), free)
+            if ok.any():
+                break
+        else:
             return None
         reachable = np.flatnonzero(ok)
         k = int(reachable[np.argmin(np.abs(reachable - candidate.arrival))])
-        # to the arrival: free, then slowed
-        n, slow, _, fast = pace(arcs[k], self.slowed, self.free, self.stride, before, free)  # pyright: ignore[reportGeneralTypeIssues]
-        cut = arcs[k] - n * slow
-        pieces = [(path_piece(path, arcs, 0.0, cut), fast)] if cut > 1e-6 else []
-        pieces.append((path_piece(path, arcs, cut, arcs[k]), slow))
-        # on: slowed until past the door, then free (resuming where the rest allows one)
-        counts = (needed[k], needed[k] + 1)
-        found = pace(ahead[k], self.slowed, self.free, self.stride, counts, free[1:])
-        n, slow, _, fast = found or pace(
-            ahead[k], self.slowed, self.free, self.stride, counts, (0,)
-        )  # pyright: ignore[reportGeneralTypeIssues]
-        cut = min(arcs[k] + n * slow, arcs[-1])
-        pieces.append((path_piece(path, arcs, arcs[k], cut), slow))
-        if arcs[-1] - cut > 1e-6:
-            pieces.append((path_piece(path, arcs, cut, arcs[-1]), fast))
+        # to the arrival: free, the ramp, then slowed; on: slowed until past the door, the
+        # ramp, then free
+        to = approach.pace(arcs[k], before, free)
+        on = onward.pace(ahead[k], (needed[k], needed[k] + 1), free)
+        assert to is not None and on is not None  # (covered)
+        ends = np.cumsum([0.0] + [c * stride for c, stride in to[::-1] + on])
+        ends = ends + arcs[k] - ends[len(to)]
+        ends[0], ends[-1] = 0.0, arcs[-1]
+        strides = [stride for _, stride in to[::-1] + on]
+        pieces = [(path_piece(path, arcs, a, b), x) for a, b, x in zip(ends, ends[1:], strides)]
         return replace(candidate, arrival=k), pieces
 
     def _arrival(self, candidate: Candidate) -> str:
