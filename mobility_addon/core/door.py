@@ -874,6 +874,7 @@ class DoorSearch:
         # first PUSHING_TRIES want a push that lasts), and the hand that was
         self.pushing = 0.0
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
+        # checked (False: turned down, checked once it passes the test)
         self.side = next(iter(self.arms))
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
@@ -958,10 +959,10 @@ class DoorSearch:
                 walked = follow_path(points, self.steps, state, lookahead=stride, checked=checked)
                 cycles += walked.schedule
                 state = walked.placements[-1]
+            if not self.off_full_steps:  # checked once tested (most walks fail the test)
+                break
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
-            if not self.off_full_steps:  # (walking it again checked costs several walks)
-                return None, "leaving the walk's full dark-blue steps"
         miss = np.hypot(*(state[:2] - self.goal))
         if not cycles or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"
@@ -1282,6 +1283,9 @@ def search_door(
             continue
         world = search.carry @ cycle_bodies(search.controller, search.closure, schedule)
         candidate, cause = search.test(schedule, world)
+        if candidate is not None and not search.off_full_steps:  # (walked unchecked)
+            if not search.steps.valid_many(np.array(schedule)).all():
+                candidate, cause = None, "leaving the walk's full dark-blue steps"
         if candidate is None:
             rejections[cause] += 1
             continue
