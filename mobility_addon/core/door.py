@@ -1283,9 +1283,9 @@ def search_door(
             continue
         world = search.carry @ cycle_bodies(search.controller, search.closure, schedule)
         candidate, cause = search.test(schedule, world)
-        if candidate is not None and not search.off_full_steps:  # (walked unchecked)
-            if not search.steps.valid_many(np.array(schedule)).all():
-                candidate, cause = None, "leaving the walk's full dark-blue steps"
+        unchecked = candidate is not None and not search.off_full_steps
+        if unchecked and not search.steps.valid_many(np.array(schedule)).all():
+            candidate, cause = None, "leaving the walk's full dark-blue steps"
         if candidate is None:
             rejections[cause] += 1
             continue
