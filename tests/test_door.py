@@ -233,6 +233,11 @@ def test_the_walk_slows_for_the_door_and_resumes_beyond_it(addon, sample, bpy, n
         "the walk nears the door at %.2f m/s (the capture: %.2f)" % (approach.max(), own)
     )
     assert cycles[-1] >= approach.max() + 0.05, "the walk does not pick up past the door"
+    # the report's strides: the approach's shorter than the coverage grid's shortest dark-blue
+    # forward sample on this walk (1.16 m), the last one longer
+    strides = np.array(obj.animation_data.action["mobility_door"]["strides_m"])
+    assert len(strides) == len(cycles) and strides[max(grab - 1, 0) : grab + 1].max() < 1.16
+    assert strides[-1] > strides[max(grab - 1, 0) : grab + 1].max() + 0.05
 
 
 @pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])

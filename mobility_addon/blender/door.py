@@ -44,6 +44,11 @@ class DoorResult:
     fps: float = 30.0
     capture_elbow: float = 0.0  # rad/s: the clip's fastest elbow
     processor_seconds: float = 0.0  # `seconds` in processor time (what load does not inflate)
+    stride: float = 0.0  # m: the walk's own (its cycles' strides are this plus their stretch)
+
+    def strides(self) -> list[float]:
+        """The stride (m) of each cycle walked: slowed for the door, then picking up again."""
+        return [self.stride + float(cycle[0]) for cycle in self.plan.schedule]
 
     def describe(self) -> str:
         rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
@@ -56,14 +61,17 @@ class DoorResult:
             "on its handle" if handle >= release else "its handle until %d, then the leaf" % handle
         )
         return (
-            "Baked '%s' and '%s': %s, the %s hand on the door from frame %d to %d (%s), let go "
-            "turning %.0f deg/s, the door slowing to %.0f deg; "
+            "Baked '%s' and '%s': %s (strides %s m, the walk's own %.2f), the %s hand on the "
+            "door from frame %d to %d (%s), let go turning %.0f deg/s, the door slowing to %.0f "
+            "deg; "
             "the elbow at most %.0f deg/s (the capture's fastest: %.0f); found on try %d (%d "
             "walked) in %.0f ms (rejected: %s), checked in %.0f ms, after %.0f ms preparing"
             % (
                 self.action.name,
                 self.door_action.name,
                 count(len(self.plan.schedule), "cycle"),
+                ", ".join("%.2f" % x for x in self.strides()),
+                self.stride,
                 "left" if self.plan.side == "l" else "right",
                 grab,
                 release,
@@ -193,6 +201,7 @@ def plan_door(
         "elbow_deg_s": float(np.degrees(plan.elbow)),
         "capture_elbow_deg_s": float(np.degrees(search.elbow)),
         "grip_m": search.grip,
+        "strides_m": [search.stride + float(cycle[0]) for cycle in plan.schedule],
         "tries": attempt,
         "walked": search.walked,
         "planning_ms": 1000 * searched,
@@ -214,6 +223,7 @@ def plan_door(
         controller.clip.fps,
         search.elbow,
         found.processor_seconds,
+        search.stride,
     )
     log.info("%s", done.describe())
     if report is not None:
