@@ -277,7 +277,8 @@ def test_a_deform_reports_the_counts_of_its_parameters_whatever_was_judged_befor
 ):
     """The result's quality counts are kept by their parameters: baked again with another
     option (Keep Speed) the same counts, with other parameters their own; each as the quality
-    model judges those parameters afresh."""
+    model judges those parameters afresh (a map's cell), the measures (metres, ratios) to
+    rounding: a Deform measures the legs its own IK solved."""
     obj = sample("accad_walk.blend")
     bpy.ops.mobility.analyze_clip()
     mod = submodule(addon, "blender.deform")
@@ -288,14 +289,25 @@ def test_a_deform_reports_the_counts_of_its_parameters_whatever_was_judged_befor
     def afresh(stretch, turn):
         return {k: v.item() for k, v in model.evaluate(stretch, turn, 0.0).as_arrays().items()}
 
+    def same(baked, judged):  # the counts exactly, the measures to rounding
+        counts = [k for k in judged if k.endswith("_frames") or k == "classes"]
+        assert len(counts) > 5 and {k: baked[k] for k in counts} == {k: judged[k] for k in counts}
+        assert baked == pytest.approx(judged, rel=1e-12, abs=1e-12, nan_ok=True)
+        return True
+
     far = mod.DeformSettings(stretch=0.4, turn=50 * DEG)
     first = mod.deform_object(obj, far).quality
     first["balance_frames"] = -1  # a caller's copy: changing it changes nothing kept
     again = mod.deform_object(obj, mod.DeformSettings(stretch=0.4, turn=50 * DEG, keep_speed=True))
     near = mod.deform_object(obj, mod.DeformSettings(stretch=-0.2, turn=-10 * DEG))
-    assert again.quality == afresh(0.4, 50 * DEG)
-    assert near.quality == afresh(-0.2, -10 * DEG) != again.quality
+    assert same(again.quality, afresh(0.4, 50 * DEG))
+    assert same(near.quality, afresh(-0.2, -10 * DEG)) and near.quality != again.quality
     assert again.quality["continuity_frames"] > near.quality["continuity_frames"]
+    # Lock Plants moves the planted feet, which the maps do not: judged as a map's cell
+    locked = mod.deform_object(
+        obj, mod.DeformSettings(stretch=0.1, turn=20 * DEG, lock_plants=True)
+    )
+    assert locked.quality == afresh(0.1, 20 * DEG)
 
 
 def test_an_edited_source_key_is_seen_by_the_next_deform(addon, sample, bpy):

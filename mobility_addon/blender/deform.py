@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..core.controller import Controller
+from ..core.controller import Controller, DeformedPose
 from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE, QualitySettings
@@ -121,7 +121,7 @@ def deform_object(
         shortfall_frames=int(np.any(pose.shortfall > tolerance, axis=-1).sum()),
         settings=settings,
         frames=(round(motion.frames[0]), round(motion.frames[-1])),
-        quality=_judged(controller, settings) if settings.fix_feet else None,
+        quality=_judged(controller, settings, pose) if settings.fix_feet else None,
     )
     log.info("%s (%s)", result.describe(), settings)
     if report is not None:
@@ -137,14 +137,20 @@ _JUDGED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 JUDGED_KEPT = 8
 
 
-def _judged(controller: Controller, settings: DeformSettings) -> dict:
-    """The coverage maps' counts of this deformation (``sampling.QualityModel``)."""
+def _judged(controller: Controller, settings: DeformSettings, pose: DeformedPose) -> dict:
+    """The coverage maps' counts of this deformation (``sampling.QualityModel``), of the legs
+    its `pose` solved where they are the ones the maps judge (no Lock Plants, no Keep Speed
+    with a lean: the maps judge neither)."""
     quality = QualitySettings(lean=settings.lean, pivot_feet=settings.pivot_feet)
     model = QualityModel.of(controller, quality)
     judged = _JUDGED.setdefault(controller, {}).setdefault(quality, OrderedDict())
     params = (float(settings.stretch), float(settings.turn), float(settings.orientation))
     if params not in judged:
-        got = model.evaluate(*params)
+        flat = [np.reshape(p, 1) for p in params]
+        if settings.lock_plants or (settings.lean and settings.keep_speed):
+            got = model.measure(*flat)
+        else:
+            got = model.measure_pose(pose, *flat)
         judged[params] = {name: value.item() for name, value in got.as_arrays().items()}
         while len(judged) > JUDGED_KEPT:
             judged.popitem(last=False)

@@ -22,6 +22,7 @@ from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import (
     FootTiming,
     LegChain,
+    SolvedLeg,
     carry_riders,
     enforce_leg,
     joint_rates,
@@ -42,6 +43,9 @@ class DeformedPose:
     shortfall: np.ndarray  # (..., N, 2) metres, left and right ankle IK shortfall
     trajectory: GroundTrajectory  # the deformed ground trajectory
     time_scale: np.ndarray  # (...,) frame-time factor: (L + s) / L with keep_speed, else 1
+    # with fix_feet, the legs (left, right) in each frame's body frame, as the IK solved them
+    # (``legs.enforce_leg``): what the quality model measures (``sampling.QualityModel``)
+    legs: tuple[SolvedLeg, ...] = ()
 
 
 class Controller:
@@ -184,6 +188,7 @@ class Controller:
         if self.analysis.carrier == "OBJECT":
             obj = body @ obj
         shortfall = np.zeros(stretch.shape + (self.frame_count, 2))
+        legs = []
         if fix_feet:
             for k, chain in enumerate(self.chains):
                 leg = enforce_leg(
@@ -198,6 +203,7 @@ class Controller:
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall
+                legs.append(leg.body)
             carry_riders(world, self.world, self.riders)
         return DeformedPose(
             world=world,
@@ -205,6 +211,7 @@ class Controller:
             shortfall=shortfall,
             trajectory=deformed,
             time_scale=scale,
+            legs=tuple(legs),
         )
 
     def banked(self, delta, deformed: GroundTrajectory, lean: float, time_scale, lock_plants):

@@ -250,6 +250,7 @@ class SolvedLeg:
     shin: np.ndarray
     foot: np.ndarray
     world: np.ndarray | None = None  # (..., k, 4, 4) the chain's bones, when solved on them
+    body: SolvedLeg | None = None  # ``enforce_leg``'s: the leg as solved in each body frame
 
 
 def lock_offsets(ball: np.ndarray, codes: np.ndarray) -> np.ndarray:
@@ -789,4 +790,5 @@ def enforce_leg(
         shin=out[..., 1, :3, :3],
         foot=out[..., 2, :3, :3],
         world=out,
+        body=solved,
     )

@@ -505,8 +505,42 @@ class QualityModel:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
         if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
             return self._compiled_measure(kernel, stretch, turn, orientation, False)
+        return self.measure_legs(self.solve(stretch, turn, orientation))
+
+    def measure_pose(self, pose, stretch, turn, orientation) -> SampleQuality:
+        """``measure`` of the parameters (S,) of a controller's pose of them
+        (``Controller.pose`` with the feet fixed, this model's lean and pivot, no Lock Plants,
+        no Keep Speed with a lean): the legs measured as the pose's IK solved them, not
+        solved again; the compiled kernels solve them in their own pass anyway."""
+        if kernels.get("quality") is not None and self._quality_args() is not None:
+            return self.measure(stretch, turn, orientation)
+        return self.measure_legs(self.pose_legs(pose))
+
+    def pose_legs(self, pose) -> LegSamples:
+        """The legs of a controller's pose (``measure_pose``), samples flattened to (S,), as
+        ``solve`` has them: body frame, rotations without their scale."""
+        n = self.frame_count
+        theta, xy = pose.trajectory.theta.reshape(-1, n), pose.trajectory.xy.reshape(-1, n, 2)
+        solved = tuple(
+            SolvedLeg(
+                knee=leg.knee.reshape(-1, n, 3),
+                ankle=leg.ankle.reshape(-1, n, 3),
+                target=leg.target.reshape(-1, n, 3),
+                shortfall=leg.shortfall.reshape(-1, n),
+                **{
+                    name: _rotations(getattr(leg, name)).reshape(-1, n, 3, 3)
+                    for name in ("thigh", "shin", "foot")
+                },
+            )
+            for leg in pose.legs
+        )
+        return LegSamples(
+            legs=solved, yaw=theta - self.ground_theta, path=xy[..., 0] + 1j * xy[..., 1]
+        )
+
+    def measure_legs(self, legs: LegSamples) -> SampleQuality:
+        """``measure`` of legs already solved (``solve``, ``pose_legs``)."""
         st = self.settings
-        legs = self.solve(stretch, turn, orientation)
         ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
         changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
         jump, excess = continuity_errors(changes, self.change_limit.ravel())
