@@ -208,6 +208,25 @@ def test_channels_are_continuous_and_round_trip_in_every_mode(mode):
         assert np.abs(np.diff(channels, axis=0)).max() < np.pi
 
 
+@pytest.mark.parametrize("mode", rotations.ROTATION_MODES)
+def test_channels_of_several_bones_at_once_are_each_bones_own(mode):
+    """Bones of one mode converted in one go (frames first, then bones) get the channels each
+    bone gets alone, each kept close to its own reference (its hemisphere, its Euler turn)."""
+    rng = np.random.default_rng(RNG_SEED)
+    t = np.linspace(0.0, 1.0, 40)
+    bones = [rodrigues(unit(rng.normal(size=3)) + 0.2 * t[:, None], 3 * t + k) for k in range(3)]
+    m = np.stack(bones, axis=1)  # (frames, bones, 3, 3)
+    alone = [rotations.matrix_to_channels(b, mode) for b in bones]
+    turn = [2 * np.pi, 0.0, 0.0, 0.0] if mode == "AXIS_ANGLE" else [2 * np.pi] * 3 + [0.0]
+    reference = np.stack([-a[0] if mode == "QUATERNION" else a[0] + turn for a in alone])
+    together = rotations.matrix_to_channels(m, mode, reference)
+    for k, b in enumerate(bones):
+        own = rotations.matrix_to_channels(b, mode, reference[k])
+        np.testing.assert_array_equal(together[:, k], own)
+        np.testing.assert_allclose(rotations.channels_to_matrix(own, mode), b, atol=1e-9)
+        assert not np.allclose(own, alone[k])  # the reference decided: a sign or a turn
+
+
 def test_rotation_angle_between(random):
     _, angle, m = random
     _, _, other = random_rotations(np.random.default_rng(2), len(m))

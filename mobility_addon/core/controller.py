@@ -7,6 +7,7 @@ feet planted with the leg IK. Everything is vectorised over parameter samples.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -256,17 +257,22 @@ class Controller:
             world[:, np.maximum(parents, 0)],
             object_matrix[:, None],
         )
-        offsets = rest_offsets(sk)[bones]
-        # all the bones at once: (T, k, 4, 4)
+        offsets = self.rest_offsets[bones]
+        # all the bones at once: (T, k, 4, 4), their rotations by mode
         basis = affine_inverse(parent @ offsets) @ world[:, bones]
         location, rotation, scale = decompose(basis)
+        channels = np.empty(rotation.shape[:-2] + (4,))
+        modes = [sk.rotation_modes[b] for b in bones]
+        for mode in set(modes):
+            of = [k for k, m in enumerate(modes) if m == mode]
+            reference = self.clip.rotation[0, [bones[k] for k in of]]
+            channels[:, of] = matrix_to_channels(rotation[:, of], mode, reference)
         return {
-            b: {
-                "location": location[:, k],
-                "rotation": matrix_to_channels(
-                    rotation[:, k], sk.rotation_modes[b], self.clip.rotation[0, b]
-                ),
-                "scale": scale[:, k],
-            }
+            b: {"location": location[:, k], "rotation": channels[:, k], "scale": scale[:, k]}
             for k, b in enumerate(bones)
         }
+
+    @functools.cached_property
+    def rest_offsets(self) -> np.ndarray:
+        """(B, 4, 4) each bone's rest relative to its parent's (``clip.rest_offsets``)."""
+        return rest_offsets(self.clip.skeleton)

@@ -145,32 +145,36 @@ def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
 def matrix_to_channels(
     rot: np.ndarray, mode: str, reference: np.ndarray | None = None
 ) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) to channel values (N, 4) in `mode`, continuous over frames.
+    """Rotation matrices (N, ..., 3, 3) to channel values (N, ..., 4) in `mode`, continuous
+    over frames (the first axis): the other axes (bones of one mode) in one go.
 
-    `reference` (4,) are the channel values the first frame should stay close to (the source's),
-    so quaternion signs and Euler turns match the keys they replace.
+    `reference` (..., 4) are the channel values the first frame should stay close to (the
+    source's), so quaternion signs and Euler turns match the keys they replace.
     """
     if mode in EULER_ORDERS:
         e = matrix_to_euler(rot, mode)
         if reference is not None:
-            e[0] += 2 * np.pi * np.round((reference[:3] - e[0]) / (2 * np.pi))
+            e[0] += 2 * np.pi * np.round((reference[..., :3] - e[0]) / (2 * np.pi))
         e = np.unwrap(e, axis=0)
         return np.concatenate([e, np.zeros(e.shape[:-1] + (1,))], axis=-1)
     q = matrix_to_quaternion(rot)
-    first = 1.0
+    first = np.ones(q.shape[1:-1])
     if reference is not None:
         ref = reference if mode == "QUATERNION" else _axis_angle_to_quaternion(reference)
-        first = -1.0 if np.dot(q[0], ref) < 0 else 1.0
-    flips = np.concatenate([[first], np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)])
-    q = q * np.cumprod(flips)[:, None]
+        first = np.where(np.sum(q[0] * ref, axis=-1) < 0, -1.0, 1.0)
+    flips = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0, -1.0, 1.0)
+    q = q * np.cumprod(np.concatenate([first[None], flips]), axis=0)[..., None]
     if mode == "QUATERNION":
         return q
     return _quaternion_to_axis_angle(q)
 
 
 def _axis_angle_to_quaternion(aa: np.ndarray) -> np.ndarray:
-    axis = aa[1:] / max(np.linalg.norm(aa[1:]), 1e-12)
-    return np.concatenate([[np.cos(aa[0] / 2)], np.sin(aa[0] / 2) * axis])
+    """(..., 4) quaternions of axis-angle channels (..., 4)."""
+    size = np.sqrt(np.sum(aa[..., 1:] ** 2, axis=-1, keepdims=True))
+    axis = aa[..., 1:] / np.maximum(size, 1e-12)
+    half = aa[..., :1] / 2
+    return np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
 
 
 def _quaternion_to_axis_angle(q: np.ndarray) -> np.ndarray:
