@@ -6,9 +6,10 @@
 Measures, on the analysed cycle: one full deform + IK + bake, the first on the clip (the
 controller built), a second one with other parameters (the controller kept) and one with the
 same parameters again (their quality counts kept), each split into controller build, pose,
-bake (goal: a second one under 15 ms); the batched cost per parameter sample of the full
-pose and of the legs-only route that coverage maps use; and Blender's route (root F-curves
-rewritten, IK constraints evaluated frame by frame) on a subset of the same samples. With numba
+judging its quality, bake (goal: a second one under 15 ms); the batched cost per parameter
+sample of the full pose and of the legs-only route that coverage maps use; and Blender's route
+(root F-curves rewritten, IK constraints evaluated frame by frame) on a subset of the same
+samples. With numba
 importable the compiled kernels judge the result's quality (compiled once into the per-user
 cache the batch uses, before anything is timed); the first line says which route ran.
 """
@@ -37,7 +38,7 @@ import batch  # noqa: E402 (the kernels' start, as the batch workers do)
 import mobility_addon  # noqa: E402 (this repo's package, registered below)
 from mobility_addon.blender import compat, keys, rig  # noqa: E402
 from mobility_addon.blender.analysis import build_controller, forget_controllers  # noqa: E402
-from mobility_addon.blender.deform import DeformSettings, deform_object  # noqa: E402
+from mobility_addon.blender.deform import DeformSettings, deform_object, quality_counts  # noqa: E402
 from mobility_addon.core import kernels  # noqa: E402
 from mobility_addon.core.legs import enforce_leg  # noqa: E402
 
@@ -61,8 +62,9 @@ def bake_timings(obj, repeats: int) -> dict:
     after an edit of the clip), of a second one with other parameters (the controller kept,
     ``analysis.build_controller``: the slider moved) and of one with the same parameters again
     (their quality counts kept too: an option toggled, the redo panel), each split into
-    controller build, pose and bake (the bake: a deform from an already built controller minus
-    the pose alone, so the split follows deform_object as is). Every timed Deform but "again"
+    controller build, pose, judging the pose's quality (``deform.quality_counts``, which keeps
+    the counts) and bake (then a deform from the built controller minus the pose alone, so the
+    split follows deform_object as is). Every timed Deform but "again"
     has parameters of its own, so nothing judged before is reused."""
     fresh = iter(range(1, 10**6))
 
@@ -71,7 +73,7 @@ def bake_timings(obj, repeats: int) -> dict:
 
     out = {}
     for label in ("first", "second", "again"):
-        total, cpu, split = [], [], {"build": [], "pose": [], "bake": []}
+        total, cpu, split = [], [], {"build": [], "pose": [], "judge": [], "bake": []}
         for _ in range(repeats):
             if label == "first":
                 forget_controllers()
@@ -89,11 +91,13 @@ def bake_timings(obj, repeats: int) -> dict:
             t0 = time.perf_counter()
             built = build_controller(obj)
             t1 = time.perf_counter()
-            built.controller.pose(s.stretch, s.turn, s.orientation, fix_feet=s.fix_feet)
+            pose = built.controller.pose(s.stretch, s.turn, s.orientation, fix_feet=s.fix_feet)
             t2 = time.perf_counter()
-            deform_object(obj, s, built=built)
+            quality_counts(built.controller, s, pose)
             t3 = time.perf_counter()
-            for key, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2 - (t2 - t1))):
+            deform_object(obj, s, built=built)  # its counts kept by the line before
+            t4 = time.perf_counter()
+            for key, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2, t4 - t3 - (t2 - t1))):
                 split[key].append(dt)
         out[label] = {
             "total_s": statistics.median(total),
@@ -334,9 +338,10 @@ def print_table(r: dict) -> None:
     )
     print("\n1. deform + IK + bake, median:")
     for label, x in r["bake"].items():
-        ms = [1000 * x[k] for k in ("total_s", "cpu_s", "build_s", "pose_s", "bake_s")]
+        ms = [1000 * x[k] for k in ("total_s", "cpu_s", "build_s", "pose_s", "judge_s", "bake_s")]
         print(
-            "   %-6s Deform on the clip: %5.1f ms (%.1f ms CPU; build %.1f, pose %.1f, bake %.1f)%s"
+            "   %-6s Deform on the clip: %5.1f ms (%.1f ms CPU; build %.1f, pose %.1f, judge %.1f, "
+            "bake %.1f)%s"
             % (
                 label,
                 *ms,

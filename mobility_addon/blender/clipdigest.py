@@ -18,6 +18,7 @@ from . import compat, rig
 _AUTO_HANDLES = frozenset(("AUTO", "AUTO_CLAMPED", "VECTOR"))
 # interpolations whose shape needs no easing or elastic settings
 _PLAIN = frozenset(("CONSTANT", "LINEAR", "BEZIER"))
+_FOUR = frozenset(("rotation_quaternion", "rotation_axis_angle"))  # 4 channels, not 3
 
 
 def _enum_mask(prop: str, chosen) -> np.ndarray:
@@ -62,7 +63,7 @@ def _update_fcurves(h, curves, masks: dict) -> list:
         keys.foreach_get("co", co[2 * a : 2 * b])
         keys.foreach_get("interpolation", interpolation[a:b])
     h.update(co.tobytes())
-    h.update(interpolation.tobytes())
+    h.update(interpolation.astype(np.int8).tobytes())  # a few values: a quarter to hash
     for i in _curves_with(masks["bezier"][interpolation], counts):
         types = _keys(points[i], "handle_left_type", 1, np.int32)
         types = np.concatenate([types, _keys(points[i], "handle_right_type", 1, np.int32)])
@@ -107,6 +108,9 @@ def _unkeyed_channels(owner, base: str, keyed: set, unkeyed: dict) -> list:
     them (``rig.read_clip``): what an earlier result recorded, else the current value."""
     out = []
     for prop in ("location", rig.rotation_property(owner.rotation_mode), "scale"):
+        size = 4 if prop in _FOUR else 3
+        if all((base + prop, k) in keyed for k in range(size)):
+            continue  # a source keys most channels: their values need not be read
         for k, value in enumerate(getattr(owner, prop)):
             if (base + prop, k) not in keyed:
                 out.append(unkeyed.get((base + prop, k), value))
@@ -185,9 +189,9 @@ def clip_digest(obj, action, slot, unkeyed: dict, described=()) -> bytes:
             )
         ).encode()
     )
-    curves = compat.fcurves(action, slot)
-    h.update(repr(_update_fcurves(h, curves, masks)).encode())
-    _update_rig(h, obj, {(fc.data_path, fc.array_index) for fc in curves}, unkeyed)
+    channels = _update_fcurves(h, compat.fcurves(action, slot), masks)
+    h.update(repr(channels).encode())
+    _update_rig(h, obj, {channel[:2] for channel in channels}, unkeyed)
     return h.digest()
 
 

@@ -121,7 +121,7 @@ def deform_object(
         shortfall_frames=int(np.any(pose.shortfall > tolerance, axis=-1).sum()),
         settings=settings,
         frames=(round(motion.frames[0]), round(motion.frames[-1])),
-        quality=_judged(controller, settings, pose) if settings.fix_feet else None,
+        quality=quality_counts(controller, settings, pose) if settings.fix_feet else None,
     )
     log.info("%s (%s)", result.describe(), settings)
     if report is not None:
@@ -137,7 +137,7 @@ _JUDGED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 JUDGED_KEPT = 8
 
 
-def _judged(controller: Controller, settings: DeformSettings, pose: DeformedPose) -> dict:
+def quality_counts(controller: Controller, settings: DeformSettings, pose: DeformedPose) -> dict:
     """The coverage maps' counts of this deformation (``sampling.QualityModel``), of the legs
     its `pose` solved where they are the ones the maps judge (no Lock Plants, no Keep Speed
     with a lean: the maps judge neither)."""

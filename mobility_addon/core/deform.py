@@ -51,11 +51,11 @@ class ParameterLimits:
             ("turn", turn, -self.turn, self.turn, np.pi / 180),
             ("orientation", orientation, -self.orientation, self.orientation, np.pi / 180),
         ):
-            value = np.asarray(value, dtype=float)
-            if not np.all(np.isfinite(value)):
+            value = np.asarray(value, dtype=float)  # the methods: np.all costs twice as much
+            if not np.isfinite(value).all():
                 raise MobilityError("%s must be a finite number" % label)
             eps = 1e-6 * max(1.0, abs(high))  # a float32 property lands just past the end
-            if np.any(value < low - eps) or np.any(value > high + eps):
+            if (value < low - eps).any() or (value > high + eps).any():
                 worst = value.flat[np.argmax(np.abs(value))]
                 units = "m" if unit == 1.0 else "deg"
                 raise MobilityError(
@@ -123,15 +123,15 @@ class TrajectoryShape:
 
 def check_parameters(stretch, turn, orientation, path_length: float) -> None:
     for label, value in (("stretch", stretch), ("turn", turn), ("orientation", orientation)):
-        if not np.all(np.isfinite(value)):
+        if not np.isfinite(value).all():
             raise MobilityError("%s must be a finite number" % label)
-    if np.any(np.asarray(stretch) <= -path_length):
+    if (np.asarray(stretch) <= -path_length).any():
         raise MobilityError(
             "stretch %.3f m would shrink the %.3f m path to nothing or reverse it; "
             "use more than %.3f m" % (np.min(stretch), path_length, -path_length)
         )
     for label, value in (("turn", turn), ("orientation", orientation)):
-        if np.any(np.abs(value) > 2 * np.pi):
+        if (np.abs(value) > 2 * np.pi).any():
             raise MobilityError("%s beyond 360 degrees is not meaningful for one cycle" % label)
 
 
