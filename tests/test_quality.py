@@ -300,6 +300,41 @@ def test_chunks_and_threads_do_not_change_the_results(addon, sample, bpy):
     assert seen[-1] == (40, 40) and len(seen) == 6
 
 
+def test_a_single_sample_measures_every_pair_at_once_as_pair_by_pair(monkeypatch):
+    """A Deform's one sample takes all corner pairs (support) and capsule pairs (collisions)
+    in one numpy call each, a map's chunk one pair at a time: the same distances (support
+    exactly, the capsules to rounding), degenerate edges and segments included."""
+    balance, quality = core("balance"), core("quality")
+    rng = np.random.default_rng(3)
+    corners = rng.normal(size=(2, 6, 1, 30)) * 0.1
+    corners[:, 3:, :, :10] = corners[:, :3, :, :10]  # coincident corners: zero-length edges
+    corners[1, :, :, 10:20] = 0.5 * corners[0, :, :, 10:20]  # all in a line: no inside
+    point = rng.normal(size=(2, 1, 30)) * 0.1
+
+    def legs():
+        hip = rng.normal(size=(3, 1, 30)) * 0.1
+        knee, ankle = rng.normal(size=(2, 3, 1, 30)) * 0.1
+        return {"thigh": (hip, knee), "shin": (knee, ankle), "foot": (ankle, ankle)}  # a point
+
+    left, right = legs(), legs()
+    radii = np.full((2, 3), 0.04)
+    pairs = quality.QualitySettings().collision_pairs
+    together = balance.support_distance(point, corners)
+    capsules = quality.collisions(left, right, radii, pairs)
+    apart = quality.pair_clearances(left, right, radii, pairs)
+    assert np.isfinite(together).all() and (together < 0).any() and (together > 0).any()
+    monkeypatch.setattr(balance, "TOGETHER", 0)
+    monkeypatch.setattr(quality, "PAIRS_TOGETHER", 0)
+    np.testing.assert_array_equal(balance.support_distance(point, corners), together)
+    collide, clearance = quality.collisions(left, right, radii, pairs)
+    np.testing.assert_array_equal(collide, capsules[0])
+    np.testing.assert_allclose(clearance, capsules[1], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        quality.pair_clearances(left, right, radii, pairs), apart, atol=1e-15
+    )
+    assert capsules[0].any() and not capsules[0].all()
+
+
 def test_support_distance_of_known_polygons():
     """Signed distance from the convex hull of a foot's corners: negative inside (to the nearest
     edge), positive outside (to the hull), any order of the corners, the inner ones ignored;

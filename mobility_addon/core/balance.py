@@ -93,6 +93,12 @@ def leg_centre(hip, knee, ankle, ball):
     )
 
 
+# numbers (pairs x corners x points) up to which ``support_distance`` takes every pair in one
+# numpy call: a Deform's one sample, where the calls are what cost; above, pair by pair (a map's
+# chunk: the pairs' temporaries together cost more than the calls)
+TOGETHER = 1 << 13
+
+
 def support_distance(point, corners) -> np.ndarray:
     """Signed distance (...) of floor points `point` (2, ...) from the convex hull of floor
     points `corners` (2, K, ...): positive outside (the distance to the hull), negative inside
@@ -102,23 +108,33 @@ def support_distance(point, corners) -> np.ndarray:
     nearest = np.full(np.broadcast_shapes(point.shape[1:], corners.shape[2:]), np.inf)
     deepest = np.full(nearest.shape, -np.inf)
     flat = np.zeros(nearest.shape, dtype=bool)  # all corners on one line: no inside
-    for a, b in combinations(range(k), 2):
+    pairs = list(combinations(range(k), 2))
+    together = bool(pairs) and len(pairs) * k * nearest.size <= TOGETHER
+    if together:  # the pairs on a new first axis
+        groups = [tuple(np.array(pairs, dtype=np.int64).T)]
+    else:
+        groups = [(slice(a, a + 1), slice(b, b + 1)) for a, b in pairs]  # views
+
+    def over_pairs(x, reduce):
+        return reduce(x, axis=0) if together else x[0]
+
+    for a, b in groups:
         pa, pb = corners[:, a], corners[:, b]
         e = pb - pa
         length2 = e[0] ** 2 + e[1] ** 2
         size = np.sqrt(np.maximum(length2, 1e-18))
         nx, ny = e[1] / size, -e[0] / size
-        rel = corners - pa[:, None]
-        side = nx[None] * rel[0] + ny[None] * rel[1]  # (K, ...)
+        rel = corners[:, None] - pa[:, :, None]
+        side = nx[:, None] * rel[0] + ny[:, None] * rel[1]  # (pairs, K, ...)
         eps = 1e-9
-        right, left = (side <= eps).all(axis=0), (side >= -eps).all(axis=0)
+        right, left = (side <= eps).all(axis=1), (side >= -eps).all(axis=1)
         qx, qy = point[0] - pa[0], point[1] - pa[1]
         t = nx * qx + ny * qy
         t = np.where(right, t, -t)  # along the outward normal
-        deepest = np.where(right | left, np.maximum(deepest, t), deepest)
-        flat |= right & left & (length2 > 1e-18)
+        deepest = np.maximum(deepest, over_pairs(np.where(right | left, t, -np.inf), np.max))
+        flat |= over_pairs(right & left & (length2 > 1e-18), np.any)
         u = np.clip((qx * e[0] + qy * e[1]) / np.maximum(length2, 1e-18), 0.0, 1.0)
-        nearest = np.minimum(nearest, np.hypot(qx - u * e[0], qy - u * e[1]))
+        nearest = np.minimum(nearest, over_pairs(np.hypot(qx - u * e[0], qy - u * e[1]), np.min))
     inside = np.isfinite(deepest) & (deepest <= 0) & ~flat
     return np.where(inside, deepest, nearest)
 

@@ -351,6 +351,11 @@ def pair_clearances(left: dict, right: dict, radii, pairs) -> np.ndarray:
     return np.stack([m.min(axis=-1) for m in _pair_margins(left, right, radii, pairs)])
 
 
+# numbers (pairs x points) up to which ``_pair_margins`` measures every pair in one numpy call:
+# a Deform's one sample, where the calls are what cost; above, pair by pair (a map's chunk)
+PAIRS_TOGETHER = 1 << 12
+
+
 def _pair_margins(left: dict, right: dict, radii, pairs):
     """Per pair, the distance of the two segments minus the sum of their radii (S, N)."""
     radii = np.asarray(radii, dtype=float)
@@ -360,11 +365,25 @@ def _pair_margins(left: dict, right: dict, radii, pairs):
             d = side[name][1] - side[name][0]
             spans[k][name] = (d, dot(d, d))
     shape = np.broadcast_shapes(*(np.shape(p)[1:] for side in (left, right) for p in side["shin"]))
-    for a, b in pairs:
+    radius = [radii[0, SEGMENTS.index(a)] + radii[1, SEGMENTS.index(b)] for a, b in pairs]
+    if len(pairs) > 1 and len(pairs) * int(np.prod(shape)) <= PAIRS_TOGETHER:
+
+        def stacked(arrays, lead):  # the same numbers on a new axis of pairs
+            return np.stack([np.broadcast_to(v, lead + shape) for v in arrays], len(lead))
+
+        gaps = _segment_distance(
+            stacked([spans[0][a][0] for a, _ in pairs], (3,)),
+            stacked([spans[1][b][0] for _, b in pairs], (3,)),
+            stacked([left[a][0] - right[b][0] for a, b in pairs], (3,)),
+            stacked([spans[0][a][1] for a, _ in pairs], ()),
+            stacked([spans[1][b][1] for _, b in pairs], ()),
+        )
+        yield from (gap - r for gap, r in zip(gaps, radius))
+        return
+    for (a, b), r in zip(pairs, radius):
         (d1, aa), (d2, ee) = spans[0][a], spans[1][b]
         gap = _segment_distance(d1, d2, left[a][0] - right[b][0], aa, ee)
-        margin = gap - (radii[0, SEGMENTS.index(a)] + radii[1, SEGMENTS.index(b)])
-        yield np.broadcast_to(margin, shape)
+        yield np.broadcast_to(gap - r, shape)
 
 
 def foot_skate(ankle_xy, target_xy, yaw, contact, anchors, fps: float, speed: float):
