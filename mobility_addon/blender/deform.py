@@ -123,9 +123,11 @@ def deform_object(
         frames=(round(motion.frames[0]), round(motion.frames[-1])),
         quality=quality_counts(controller, settings, pose) if settings.fix_feet else None,
     )
-    log.info("%s (%s)", result.describe(), settings)
-    if report is not None:
-        report(bake_report_type(result.shortfall_frames), result.describe())
+    if report is not None or log.isEnabledFor(logging.INFO):
+        text = result.describe()
+        log.info("%s (%s)", text, settings)
+        if report is not None:
+            report(bake_report_type(result.shortfall_frames), text)
     return result
 
 
