@@ -520,22 +520,27 @@ class QualityModel:
         """The legs of a controller's pose (``measure_pose``), samples flattened to (S,), as
         ``solve`` has them: body frame, rotations without their scale."""
         n = self.frame_count
-        theta, xy = pose.trajectory.theta.reshape(-1, n), pose.trajectory.xy.reshape(-1, n, 2)
-        solved = tuple(
-            SolvedLeg(
+
+        def flat(leg: SolvedLeg) -> SolvedLeg:
+            def rotation(m):
+                return _rotations(m).reshape(-1, n, 3, 3)
+
+            return SolvedLeg(
                 knee=leg.knee.reshape(-1, n, 3),
                 ankle=leg.ankle.reshape(-1, n, 3),
                 target=leg.target.reshape(-1, n, 3),
                 shortfall=leg.shortfall.reshape(-1, n),
-                **{
-                    name: _rotations(getattr(leg, name)).reshape(-1, n, 3, 3)
-                    for name in ("thigh", "shin", "foot")
-                },
+                thigh=rotation(leg.thigh),
+                shin=rotation(leg.shin),
+                foot=rotation(leg.foot),
             )
-            for leg in pose.legs
-        )
+
+        left, right = pose.legs
+        theta, xy = pose.trajectory.theta.reshape(-1, n), pose.trajectory.xy.reshape(-1, n, 2)
         return LegSamples(
-            legs=solved, yaw=theta - self.ground_theta, path=xy[..., 0] + 1j * xy[..., 1]
+            legs=(flat(left), flat(right)),
+            yaw=theta - self.ground_theta,
+            path=xy[..., 0] + 1j * xy[..., 1],
         )
 
     def measure_legs(self, legs: LegSamples) -> SampleQuality:
