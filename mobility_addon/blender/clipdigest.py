@@ -18,7 +18,7 @@ from . import compat, rig
 _AUTO_HANDLES = frozenset(("AUTO", "AUTO_CLAMPED", "VECTOR"))
 # interpolations whose shape needs no easing or elastic settings
 _PLAIN = frozenset(("CONSTANT", "LINEAR", "BEZIER"))
-_FOUR = frozenset(("rotation_quaternion", "rotation_axis_angle"))  # 4 channels, not 3
+_FOUR = ("rotation_quaternion", "rotation_axis_angle")  # 4 channels, not 3
 
 
 def _enum_mask(prop: str, chosen) -> np.ndarray:
@@ -103,14 +103,19 @@ def _rna_values(struct) -> tuple:
     return tuple(out)
 
 
+def fully_keyed(keyed: set, path: str) -> bool:
+    """Whether every channel of a transform property (by its data path) is in `keyed`: a
+    source keys most, and their values then need not be read."""
+    return all((path, k) in keyed for k in range(4 if path.endswith(_FOUR) else 3))
+
+
 def _unkeyed_channels(owner, base: str, keyed: set, unkeyed: dict) -> list:
     """The values of `owner`'s transform channels the source leaves unkeyed, as the clip reads
     them (``rig.read_clip``): what an earlier result recorded, else the current value."""
     out = []
     for prop in ("location", rig.rotation_property(owner.rotation_mode), "scale"):
-        size = 4 if prop in _FOUR else 3
-        if all((base + prop, k) in keyed for k in range(size)):
-            continue  # a source keys most channels: their values need not be read
+        if fully_keyed(keyed, base + prop):
+            continue
         for k, value in enumerate(getattr(owner, prop)):
             if (base + prop, k) not in keyed:
                 out.append(unkeyed.get((base + prop, k), value))

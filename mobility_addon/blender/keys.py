@@ -13,7 +13,7 @@ import numpy as np
 
 from ..core.rotations import affine_inverse, decompose, matrix_to_channels
 from . import compat, markers, rig
-from .clipdigest import auto_handle_mask
+from .clipdigest import auto_handle_mask, fully_keyed
 from .results import SOURCE_SLOT, prepare_result_action, results_of
 
 # Custom property: "path|index" -> the value a channel the source leaves unkeyed held before
@@ -52,6 +52,8 @@ def _unkeyed_now(obj, bone_names, source_keyed: set) -> dict:
     out = {}
     for owner, base in owners:
         for prop in ("location", rig.rotation_property(owner.rotation_mode), "scale"):
+            if fully_keyed(source_keyed, base + prop):
+                continue
             for index, value in enumerate(getattr(owner, prop)):
                 if (base + prop, index) not in source_keyed:
                     out[(base + prop, index)] = float(value)
