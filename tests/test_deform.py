@@ -286,8 +286,8 @@ def test_a_deform_reports_the_counts_of_its_parameters_whatever_was_judged_befor
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     model = sampling.QualityModel(controller, quality.QualitySettings())
 
-    def afresh(stretch, turn):
-        return {k: v.item() for k, v in model.evaluate(stretch, turn, 0.0).as_arrays().items()}
+    def afresh(stretch, turn, judge=model):
+        return {k: v.item() for k, v in judge.evaluate(stretch, turn, 0.0).as_arrays().items()}
 
     def same(baked, judged):  # the counts exactly, the measures to rounding
         counts = [k for k in judged if k.endswith("_frames") or k == "classes"]
@@ -308,6 +308,11 @@ def test_a_deform_reports_the_counts_of_its_parameters_whatever_was_judged_befor
         obj, mod.DeformSettings(stretch=0.1, turn=20 * DEG, lock_plants=True)
     )
     assert locked.quality == afresh(0.1, 20 * DEG)
+    # leaning into the turn, the legs solved in each banked body frame, as a leaning map's
+    leaned = mod.deform_object(obj, mod.DeformSettings(stretch=0.3, turn=40 * DEG, lean=1.0))
+    leaning = sampling.QualityModel(controller, quality.QualitySettings(lean=1.0))
+    assert same(leaned.quality, afresh(0.3, 40 * DEG, leaning))
+    assert leaned.quality != afresh(0.3, 40 * DEG)
 
 
 def test_an_edited_source_key_is_seen_by_the_next_deform(addon, sample, bpy):
