@@ -7,6 +7,7 @@ feet planted with the leg IK. Everything is vectorised over parameter samples.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import (
     FootTiming,
     LegChain,
+    SolvedLeg,
     carry_riders,
     enforce_leg,
     joint_rates,
@@ -42,6 +44,9 @@ class DeformedPose:
     shortfall: np.ndarray  # (..., N, 2) metres, left and right ankle IK shortfall
     trajectory: GroundTrajectory  # the deformed ground trajectory
     time_scale: np.ndarray  # (...,) frame-time factor: (L + s) / L with keep_speed, else 1
+    # with fix_feet, the legs (left, right) in each frame's body frame, as the IK solved them
+    # (``legs.enforce_leg``): what the quality model measures (``sampling.QualityModel``)
+    legs: tuple[SolvedLeg, ...] = ()
 
 
 class Controller:
@@ -184,6 +189,7 @@ class Controller:
         if self.analysis.carrier == "OBJECT":
             obj = body @ obj
         shortfall = np.zeros(stretch.shape + (self.frame_count, 2))
+        legs = []
         if fix_feet:
             for k, chain in enumerate(self.chains):
                 leg = enforce_leg(
@@ -198,6 +204,7 @@ class Controller:
                 )
                 world[..., list(chain.bones), :, :] = leg.world
                 shortfall[..., k] = leg.shortfall
+                legs.append(leg.body)
             carry_riders(world, self.world, self.riders)
         return DeformedPose(
             world=world,
@@ -205,6 +212,7 @@ class Controller:
             shortfall=shortfall,
             trajectory=deformed,
             time_scale=scale,
+            legs=tuple(legs),
         )
 
     def banked(self, delta, deformed: GroundTrajectory, lean: float, time_scale, lock_plants):
@@ -249,17 +257,22 @@ class Controller:
             world[:, np.maximum(parents, 0)],
             object_matrix[:, None],
         )
-        offsets = rest_offsets(sk)[bones]
-        # all the bones at once: (T, k, 4, 4)
+        offsets = self.rest_offsets[bones]
+        # all the bones at once: (T, k, 4, 4), their rotations by mode
         basis = affine_inverse(parent @ offsets) @ world[:, bones]
         location, rotation, scale = decompose(basis)
+        channels = np.empty(rotation.shape[:-2] + (4,))
+        modes = [sk.rotation_modes[b] for b in bones]
+        for mode in set(modes):
+            of = [k for k, m in enumerate(modes) if m == mode]
+            reference = self.clip.rotation[0, [bones[k] for k in of]]
+            channels[:, of] = matrix_to_channels(rotation[:, of], mode, reference)
         return {
-            b: {
-                "location": location[:, k],
-                "rotation": matrix_to_channels(
-                    rotation[:, k], sk.rotation_modes[b], self.clip.rotation[0, b]
-                ),
-                "scale": scale[:, k],
-            }
+            b: {"location": location[:, k], "rotation": channels[:, k], "scale": scale[:, k]}
             for k, b in enumerate(bones)
         }
+
+    @functools.cached_property
+    def rest_offsets(self) -> np.ndarray:
+        """(B, 4, 4) each bone's rest relative to its parent's (``clip.rest_offsets``)."""
+        return rest_offsets(self.clip.skeleton)
