@@ -16,7 +16,7 @@ import hashlib
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -263,6 +263,7 @@ class Paces:
     longest: float
     ramp: float
     own: float
+    _kept: dict = field(default_factory=dict, compare=False, repr=False)  # ``_combos``'s
 
     def _path(self, ramped: bool) -> np.ndarray:
         """(C, 3) (slowed, ramp, free) strides, each row a feasible walk and each one longer
@@ -278,19 +279,27 @@ class Paces:
             rows = [(lo, lo, hi), (lo, lo, min(top, lo + r)), (hi, hi, min(top, hi + r))]
         return np.array(rows)
 
-    def _combos(self, counts, free_counts):
-        for n in counts:
-            for ramped in (0, 1):
-                for k in free_counts:
+    def _combos(self, counts, free_counts) -> tuple:
+        """((cycles per group, rows, their lengths) per blend of group counts, (C,) each
+        blend's shortest and longest lengths), kept per counts (a search asks for the same few
+        thousands of times)."""
+        key = (tuple(int(n) for n in counts), tuple(int(k) for k in free_counts))
+        if key not in self._kept:
+            combos = []
+            for n in key[0]:
+                for ramped in (0, 1):
                     rows = self._path(bool(ramped))
-                    yield (n, ramped, k), rows, rows @ np.array([n, ramped, k])
+                    for k in key[1]:
+                        combos.append(((n, ramped, k), rows, rows @ np.array([n, ramped, k])))
+            ends = np.array([(sums[0], sums[-1]) for _, _, sums in combos]).reshape(-1, 2)
+            self._kept[key] = (combos, ends)
+        return self._kept[key]
 
     def covered(self, lengths: np.ndarray, counts, free_counts) -> np.ndarray:
         """(N,) whether ``pace`` covers each of `lengths` (N,) m."""
-        ok = np.zeros(len(lengths), bool)
-        for _, _, sums in self._combos(counts, free_counts):
-            ok |= (lengths >= sums[0] - 1e-9) & (lengths <= sums[-1] + 1e-9)
-        return ok
+        ends = self._combos(counts, free_counts)[1]
+        lengths = np.asarray(lengths)[:, None]
+        return ((lengths >= ends[:, 0] - 1e-9) & (lengths <= ends[:, 1] + 1e-9)).any(axis=1)
 
     def pace(self, length: float, counts, free_counts) -> list[tuple[int, float]] | None:
         """[(cycles, stride)] of the groups that walk `length` (m), slowed first: n slowed
@@ -298,7 +307,7 @@ class Paces:
         the fewest slowed cycles, each as short as the rest allow, the last group's stride as
         near the walk's own as the length leaves it. None when none covers the length."""
         best, cost = None, np.inf
-        for counted, rows, sums in self._combos(counts, free_counts):
+        for counted, rows, sums in self._combos(counts, free_counts)[0]:
             if not sums[0] - 1e-9 <= length <= sums[-1] + 1e-9:
                 continue
             j = int(np.clip(np.searchsorted(sums, length - 1e-12), 1, len(sums) - 1))
@@ -433,6 +442,7 @@ class DoorHold:
     held: tuple[int, int]
     problem: str = ""
     on_handle: int = -1
+    however_pushed: bool = False  # it failed before the push's pace mattered (`gathering`)
 
 
 def free_swing(opening: float, speed: float, frames: np.ndarray, fps: float) -> np.ndarray:
@@ -476,7 +486,7 @@ def hold_door(
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
-        return _failed(n, OUT_OF_REACH)
+        return _failed(n, OUT_OF_REACH, however_pushed=True)
     # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
@@ -484,7 +494,9 @@ def hold_door(
     # before the hand can take it (below, grab > moves), found on those frames alone
     early = close & (tau < np.argmax(reachable))
     if early.any() and door.openings_needed(centres[early], radii, (margin,)).max() > 1e-9:
-        return _failed(n, "reaching the closed door before the hand reaches its handle")
+        return _failed(
+            n, "reaching the closed door before the hand reaches its handle", however_pushed=True
+        )
     shove = SHOVE / fps
 
     # the most the body needs the door open by each frame, clear of it by the margin and by
@@ -684,8 +696,10 @@ class _Contact:
         return leave, lost, along, across
 
 
-def _failed(n: int, problem: str) -> DoorHold:
-    return DoorHold(np.zeros(n), np.zeros(n), np.zeros((n, 3)), (0, -1), problem)
+def _failed(n: int, problem: str, however_pushed: bool = False) -> DoorHold:
+    return DoorHold(
+        np.zeros(n), np.zeros(n), np.zeros((n, 3)), (0, -1), problem, -1, however_pushed
+    )
 
 
 def cycle_bodies(controller: Controller, closure: float, schedule) -> np.ndarray:
@@ -876,6 +890,8 @@ class DoorSearch:
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
         # checked (False: turned down, checked once it passes the test)
         self.side = next(iter(self.arms))
+        # the bones, doorway and side `_hold` last leaned a shoulder of, and that shoulder
+        self._shoulder_of: tuple = (None, None, "", None)
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
             None,
@@ -1047,9 +1063,14 @@ class DoorSearch:
         `gathering` the search is at)."""
         arm, margin = self.arm_lengths[side], MARGIN * self.size
         if self._beyond_reach(world_s, side, door.handle, REACH * arm):
-            return _failed(len(world_s), OUT_OF_REACH)
+            return _failed(len(world_s), OUT_OF_REACH, however_pushed=True)
         others = ~self.arm_capsules[side][owner]
-        shoulder = self._reaching_shoulder(world_s, side, door.handle)
+        seen = self._shoulder_of
+        if seen[0] is world_s and seen[1] is door and seen[2] == side:  # (tried again in `test`)
+            shoulder = seen[3]
+        else:
+            shoulder = self._reaching_shoulder(world_s, side, door.handle)
+            self._shoulder_of = (world_s, door, side, shoulder)
         return hold_door(
             door,
             shoulder,
@@ -1203,7 +1224,8 @@ class DoorSearch:
         sides = sorted(self.arms.items(), key=lambda item: item[0] != self.side)
         for side, arm in sides:  # the hand the arrival's screen found first
             hold, smooth = self._hold(self.door, side, world_s, *spheres), True
-            if hold.problem and self.gathering is not None:  # walked: a push at once will do
+            retry = hold.problem and not hold.however_pushed and self.gathering is not None
+            if retry:  # walked: a push at once will do
                 hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
             if hold.problem or self._brief(hold):
                 causes.append((np.inf, hold.problem or self._brief(hold)))
