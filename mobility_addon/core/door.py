@@ -1028,17 +1028,28 @@ class DoorSearch:
     def _arrival(self, candidate: Candidate) -> str:
         """Why walking on from the candidate's arrival would not let either hand open the door
         ('' when it would): straight cycles of the slowed stride walked on from there, a screen
-        for the walk that follows the path from there."""
+        for the walk that follows the path from there; the hand that does first is tested
+        first on the walk. Then the arm solved on the push: an elbow turning too fast there
+        (or a hold then too brief) turns most walks down."""
         door = self.door.seen_from(candidate.placement(self.travel))
+        bones, *spheres = self.straight
         first = ""
         for side in self.arms:
-            hold = self._hold(door, side, *self.straight)
+            hold = self._hold(door, side, bones, *spheres)
             problem = hold.problem or self._brief(hold)
             if not problem:
                 self.side = side
-                return ""
+                break
             first = first or problem
-        return "on arrival, " + first
+        else:
+            return "on arrival, " + first
+        causes = []
+        for side in sorted(self.arms, key=lambda side: side != self.side):
+            _, pushed, cause = self._pushing(door, side, bones, spheres)
+            if pushed is not None:
+                return ""
+            causes.append(cause)
+        return "on arrival, " + min(causes)
 
     def _brief(self, hold: DoorHold) -> str:
         """Why the hand is on the door too briefly for the search's first tries ('' if not)."""
@@ -1157,11 +1168,11 @@ class DoorSearch:
             shoulder = at + turned_vectors(shoulder - at, axis, theta)
         return shoulder
 
-    def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray) -> np.ndarray:
+    def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray, handle) -> np.ndarray:
         """Bones (N, B, 4, 4) with the trunk and the pushing arm's clavicle turned toward the
-        handle, `weight` (N,) of the way: the shoulder that reaches."""
+        `handle` (3,), `weight` (N,) of the way: the shoulder that reaches."""
         for pivot, bones, angle in self._reaches(arm.side):
-            world_s = lean_trunk(world_s, bones, pivot, arm.upper, self.door.handle, angle, weight)
+            world_s = lean_trunk(world_s, bones, pivot, arm.upper, handle, angle, weight)
         return world_s
 
     def _within_reach(self, leaned: np.ndarray, arm, hold: DoorHold, first: int) -> np.ndarray:
@@ -1186,7 +1197,7 @@ class DoorSearch:
             target = np.where(outside[:, None], shoulder + rel * scale[:, None], target)
         return target
 
-    def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
+    def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold, handle):
         """((weight, bones (N, B, 4, 4) with the arm solved, fastest elbow rad/s), -1) of the arm
         on `hold`'s targets, eased in and out over EASE, or twice as long where the elbow would
         turn faster than ELBOW times the capture's; (None, the first frame it turns faster from,
@@ -1198,7 +1209,7 @@ class DoorSearch:
             # rates): elsewhere the trunk and the arm keep the walk's pose
             reaching = np.flatnonzero(weight > 0)
             span = slice(max(reaching[0] - 1, 0), reaching[-1] + 2)
-            leaned = self._reaching(world_s[span], arm, weight[span])
+            leaned = self._reaching(world_s[span], arm, weight[span], handle)
             target = self._within_reach(leaned, arm, hold, span.start)
             part = solve_arm(arm, leaned, target, weight[span], self.grip)
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
@@ -1214,6 +1225,30 @@ class DoorSearch:
             fast = int(np.argmax(rates > ELBOW * self.elbow)) if fast < 0 else fast
         return None, fast
 
+    def _pushing(self, door: Doorway, side: str, world_s: np.ndarray, spheres):
+        """(hold, (weight, solved bones, fastest elbow), '') of the `side` hand pushing `door`
+        open for bones `world_s` (N, B, 4, 4) and their spheres, or (hold, None, why not)."""
+        arm = self.arms[side]
+        hold, smooth = self._hold(door, side, world_s, *spheres), True
+        retry = hold.problem and not hold.however_pushed and self.gathering is not None
+        if retry:  # walked: a push at once will do
+            hold, smooth = self._hold(door, side, world_s, *spheres, smooth=False), False
+        if hold.problem or self._brief(hold):
+            return hold, None, hold.problem or self._brief(hold)
+        # a push followed through that turns the elbow too fast lets go before the frame it
+        # does (the door's free swing permitting), as late as the elbow allows
+        pushed, fast = self._pushed(arm, world_s, hold, door.handle)
+        while pushed is None and fast > hold.held[0]:
+            latest = min(fast, hold.held[1]) - 1
+            shorter = self._hold(door, side, world_s, *spheres, latest=latest, smooth=smooth)
+            if shorter.problem or shorter.held == hold.held:
+                break
+            hold = shorter
+            pushed, fast = self._pushed(arm, world_s, hold, door.handle)
+        if pushed is None or self._brief(hold):
+            return hold, None, self._brief(hold) or "the elbow turning faster than in the capture"
+        return hold, pushed, ""
+
     def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
         """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
         the handle with either hand, which walks the door open ahead of the body, and stay
@@ -1221,31 +1256,11 @@ class DoorSearch:
         world_s = self.to_start @ world
         spheres = self.capsules.spheres(world_s)
         causes = []
-        sides = sorted(self.arms.items(), key=lambda item: item[0] != self.side)
-        for side, arm in sides:  # the hand the arrival's screen found first
-            hold, smooth = self._hold(self.door, side, world_s, *spheres), True
-            retry = hold.problem and not hold.however_pushed and self.gathering is not None
-            if retry:  # walked: a push at once will do
-                hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
-            if hold.problem or self._brief(hold):
-                causes.append((np.inf, hold.problem or self._brief(hold)))
-                continue
-            # a push followed through that turns the elbow too fast lets go before the frame it
-            # does (the door's free swing permitting), as late as the elbow allows
-            pushed, fast = self._pushed(arm, world_s, hold)
-            while pushed is None and fast > hold.held[0]:
-                latest = min(fast, hold.held[1]) - 1
-                shorter = self._hold(
-                    self.door, side, world_s, *spheres, latest=latest, smooth=smooth
-                )
-                if shorter.problem or shorter.held == hold.held:
-                    break
-                hold = shorter
-                pushed, fast = self._pushed(arm, world_s, hold)
-            if pushed is None or self._brief(hold):
-                causes.append(
-                    (np.inf, self._brief(hold) or "the elbow turning faster than in the capture")
-                )
+        for side in sorted(self.arms, key=lambda side: side != self.side):
+            # (the hand the arrival's screen found first)
+            hold, pushed, cause = self._pushing(self.door, side, world_s, spheres)
+            if pushed is None:
+                causes.append((np.inf, cause))
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
