@@ -1033,9 +1033,9 @@ class DoorSearch:
         (or a hold then too brief) turns most walks down."""
         door = self.door.seen_from(candidate.placement(self.travel))
         bones, *spheres = self.straight
-        first = ""
+        first, holds = "", {}
         for side in self.arms:
-            hold = self._hold(door, side, bones, *spheres)
+            hold = holds[side] = self._hold(door, side, bones, *spheres)
             problem = hold.problem or self._brief(hold)
             if not problem:
                 self.side = side
@@ -1045,7 +1045,7 @@ class DoorSearch:
             return "on arrival, " + first
         causes = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
-            _, pushed, cause = self._pushing(door, side, bones, spheres)
+            _, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
             if pushed is not None:
                 return ""
             causes.append(cause)
@@ -1225,11 +1225,13 @@ class DoorSearch:
             fast = int(np.argmax(rates > ELBOW * self.elbow)) if fast < 0 else fast
         return None, fast
 
-    def _pushing(self, door: Doorway, side: str, world_s: np.ndarray, spheres):
+    def _pushing(self, door: Doorway, side: str, world_s: np.ndarray, spheres, hold=None):
         """(hold, (weight, solved bones, fastest elbow), '') of the `side` hand pushing `door`
-        open for bones `world_s` (N, B, 4, 4) and their spheres, or (hold, None, why not)."""
+        open for bones `world_s` (N, B, 4, 4) and their spheres, or (hold, None, why not).
+        `hold`: its ``_hold`` at the search's `gathering`, if found already."""
         arm = self.arms[side]
-        hold, smooth = self._hold(door, side, world_s, *spheres), True
+        hold = self._hold(door, side, world_s, *spheres) if hold is None else hold
+        smooth = True
         retry = hold.problem and not hold.however_pushed and self.gathering is not None
         if retry:  # walked: a push at once will do
             hold, smooth = self._hold(door, side, world_s, *spheres, smooth=False), False
