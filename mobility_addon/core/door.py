@@ -1246,6 +1246,8 @@ class DoorSearch:
             if shorter.problem or shorter.held == hold.held:
                 break
             hold = shorter
+            if self._brief(hold):  # (once let go earlier, no later release follows: too brief)
+                break
             pushed, fast = self._pushed(arm, world_s, hold, door.handle)
         if pushed is None or self._brief(hold):
             return hold, None, self._brief(hold) or "the elbow turning faster than in the capture"
