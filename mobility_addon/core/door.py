@@ -747,6 +747,9 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 SMOOTH_TRIES = 150
 PUSHING = 0.4  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
 PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
+SCREENED = 0.5  # of PUSHING: the least the arrival's screen with the arm solved must hold the
+# door (straight on, the push may end sooner than walking: on seeds 1-30 of both bench scenes the
+# walks that opened the door held it 7 frames of 12 or more there, 72 that did not 3 to 20)
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
@@ -1030,7 +1033,8 @@ class DoorSearch:
         ('' when it would): straight cycles of the slowed stride walked on from there, a screen
         for the walk that follows the path from there; the hand that does first is tested
         first on the walk. Then the arm solved on the push: an elbow turning too fast there
-        (or a hold then too brief) turns most walks down."""
+        (or a hold then too brief) turns most walks down: where it keeps the hand on the door
+        for less than SCREENED of the time the tries want, the walk is turned down."""
         door = self.door.seen_from(candidate.placement(self.travel))
         bones, *spheres = self.straight
         first, holds = "", {}
@@ -1045,8 +1049,9 @@ class DoorSearch:
             return "on arrival, " + first
         causes = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
-            _, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
-            if pushed is not None:
+            hold, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
+            kept = hold.held[1] - hold.held[0]
+            if pushed is not None or kept >= SCREENED * self.pushing * self.fps - 1e-9:
                 return ""
             causes.append(cause)
         return "on arrival, " + min(causes)
