@@ -206,6 +206,7 @@ def test_a_door_gathering_speed_wants_the_hand_earlier_and_opens_ahead_of_the_bo
         shoulder, body, radii = walker(d, speed=1.4, across=0.45)
         late = door.hold_door(d, shoulder, 0.55, fps, body, radii, 0.02, gathering=door.GATHERING)
         assert late.problem == "reaching the closed door before the hand reaches its handle"
+        assert not late.however_pushed  # (the pace's: a push at once will do)
         assert door.hold_door(d, shoulder, 0.55, fps, body, radii, 0.02).problem == ""
 
 
@@ -216,6 +217,10 @@ def test_a_walker_at_the_door_before_its_hand_reaches_the_handle_is_a_reason():
     hold = door.hold_door(d, shoulder, 0.4, 30.0, body, radii, margin=0.02)
     assert hold.problem == "reaching the closed door before the hand reaches its handle"
     assert hold.held == (0, -1) and not hold.swing.any()
+    # however the door is pushed (the search's test then tries no other pace)
+    assert hold.however_pushed
+    smooth = door.hold_door(d, shoulder, 0.4, 30.0, body, radii, 0.02, gathering=door.GATHERING)
+    assert smooth.problem == hold.problem and smooth.however_pushed
 
 
 def test_a_handle_never_in_reach_is_a_reason():
@@ -223,7 +228,9 @@ def test_a_handle_never_in_reach_is_a_reason():
     shoulder = np.c_[np.full(60, 3.0), np.linspace(-2, 2, 60), np.full(60, 1.35)]
     body, radii = shoulder[:, None], np.array([0.1])
     hold = door.hold_door(d, shoulder, 0.5, 30.0, body, radii)
-    assert "out of the hand's reach" in hold.problem and hold.held == (0, -1)
+    assert (
+        "out of the hand's reach" in hold.problem and hold.held == (0, -1) and hold.however_pushed
+    )
     assert not hold.weight.any() and not hold.swing.any()
 
 
