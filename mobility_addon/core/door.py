@@ -1036,7 +1036,7 @@ class DoorSearch:
         (or a hold then too brief) turns most walks down: where it keeps the hand on the door
         for less than SCREENED of the time the tries want, the walk is turned down."""
         door = self.door.seen_from(candidate.placement(self.travel))
-        bones, *spheres = self.straight
+        bones, spheres = self.straight[0], self.straight[1:]
         first, holds = "", {}
         for side in self.arms:
             hold = holds[side] = self._hold(door, side, bones, *spheres)
