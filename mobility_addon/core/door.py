@@ -1047,6 +1047,8 @@ class DoorSearch:
             first = first or problem
         else:
             return "on arrival, " + first
+        if not self.pushing:  # (no push too brief to walk: the found hand's will do)
+            return ""
         causes = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
             hold, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
