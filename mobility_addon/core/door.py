@@ -16,7 +16,7 @@ import hashlib
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -263,6 +263,7 @@ class Paces:
     longest: float
     ramp: float
     own: float
+    _kept: dict = field(default_factory=dict, compare=False, repr=False)  # ``_combos``'s
 
     def _path(self, ramped: bool) -> np.ndarray:
         """(C, 3) (slowed, ramp, free) strides, each row a feasible walk and each one longer
@@ -278,19 +279,27 @@ class Paces:
             rows = [(lo, lo, hi), (lo, lo, min(top, lo + r)), (hi, hi, min(top, hi + r))]
         return np.array(rows)
 
-    def _combos(self, counts, free_counts):
-        for n in counts:
-            for ramped in (0, 1):
-                for k in free_counts:
+    def _combos(self, counts, free_counts) -> tuple:
+        """((cycles per group, rows, their lengths) per blend of group counts, (C,) each
+        blend's shortest and longest lengths), kept per counts (a search asks for the same few
+        thousands of times)."""
+        key = (tuple(int(n) for n in counts), tuple(int(k) for k in free_counts))
+        if key not in self._kept:
+            combos = []
+            for n in key[0]:
+                for ramped in (0, 1):
                     rows = self._path(bool(ramped))
-                    yield (n, ramped, k), rows, rows @ np.array([n, ramped, k])
+                    for k in key[1]:
+                        combos.append(((n, ramped, k), rows, rows @ np.array([n, ramped, k])))
+            ends = np.array([(sums[0], sums[-1]) for _, _, sums in combos]).reshape(-1, 2)
+            self._kept[key] = (combos, ends)
+        return self._kept[key]
 
     def covered(self, lengths: np.ndarray, counts, free_counts) -> np.ndarray:
         """(N,) whether ``pace`` covers each of `lengths` (N,) m."""
-        ok = np.zeros(len(lengths), bool)
-        for _, _, sums in self._combos(counts, free_counts):
-            ok |= (lengths >= sums[0] - 1e-9) & (lengths <= sums[-1] + 1e-9)
-        return ok
+        ends = self._combos(counts, free_counts)[1]
+        lengths = np.asarray(lengths)[:, None]
+        return ((lengths >= ends[:, 0] - 1e-9) & (lengths <= ends[:, 1] + 1e-9)).any(axis=1)
 
     def pace(self, length: float, counts, free_counts) -> list[tuple[int, float]] | None:
         """[(cycles, stride)] of the groups that walk `length` (m), slowed first: n slowed
@@ -298,7 +307,7 @@ class Paces:
         the fewest slowed cycles, each as short as the rest allow, the last group's stride as
         near the walk's own as the length leaves it. None when none covers the length."""
         best, cost = None, np.inf
-        for counted, rows, sums in self._combos(counts, free_counts):
+        for counted, rows, sums in self._combos(counts, free_counts)[0]:
             if not sums[0] - 1e-9 <= length <= sums[-1] + 1e-9:
                 continue
             j = int(np.clip(np.searchsorted(sums, length - 1e-12), 1, len(sums) - 1))
@@ -433,6 +442,7 @@ class DoorHold:
     held: tuple[int, int]
     problem: str = ""
     on_handle: int = -1
+    however_pushed: bool = False  # it failed before the push's pace mattered (`gathering`)
 
 
 def free_swing(opening: float, speed: float, frames: np.ndarray, fps: float) -> np.ndarray:
@@ -476,7 +486,7 @@ def hold_door(
     lo, hi = door.reachable_openings(shoulder, REACH * arm)
     reachable = (lo <= 1e-9) & (hi >= -1e-9)  # the closed handle
     if not reachable.any():  # (one cause for all distances: the rejections are counted by it)
-        return _failed(n, OUT_OF_REACH)
+        return _failed(n, OUT_OF_REACH, however_pushed=True)
     # the body's need, on the frames its spheres may reach the leaf (BODY of the shoulder)
     close = np.hypot(*(shoulder[:, :2] - door.hinge).T) < door.width + (BODY + margin) * size
     hold = max(round(HOLD * fps), 1)
@@ -484,7 +494,9 @@ def hold_door(
     # before the hand can take it (below, grab > moves), found on those frames alone
     early = close & (tau < np.argmax(reachable))
     if early.any() and door.openings_needed(centres[early], radii, (margin,)).max() > 1e-9:
-        return _failed(n, "reaching the closed door before the hand reaches its handle")
+        return _failed(
+            n, "reaching the closed door before the hand reaches its handle", however_pushed=True
+        )
     shove = SHOVE / fps
 
     # the most the body needs the door open by each frame, clear of it by the margin and by
@@ -684,8 +696,10 @@ class _Contact:
         return leave, lost, along, across
 
 
-def _failed(n: int, problem: str) -> DoorHold:
-    return DoorHold(np.zeros(n), np.zeros(n), np.zeros((n, 3)), (0, -1), problem)
+def _failed(n: int, problem: str, however_pushed: bool = False) -> DoorHold:
+    return DoorHold(
+        np.zeros(n), np.zeros(n), np.zeros((n, 3)), (0, -1), problem, -1, however_pushed
+    )
 
 
 def cycle_bodies(controller: Controller, closure: float, schedule) -> np.ndarray:
@@ -733,6 +747,9 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 SMOOTH_TRIES = 150
 PUSHING = 0.4  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
 PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
+SCREENED = 0.5  # of PUSHING: the least the arrival's screen with the arm solved must hold the
+# door (straight on, the push may end sooner than walking: on seeds 1-30 of both bench scenes the
+# walks that opened the door held it 7 frames of 12 or more there, 72 that did not 3 to 20)
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
@@ -876,6 +893,8 @@ class DoorSearch:
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
         # checked (False: turned down, checked once it passes the test)
         self.side = next(iter(self.arms))
+        # the bones, doorway and side `_hold` last leaned a shoulder of, and that shoulder
+        self._shoulder_of: tuple = (None, None, "", None)
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
             None,
@@ -1012,17 +1031,32 @@ class DoorSearch:
     def _arrival(self, candidate: Candidate) -> str:
         """Why walking on from the candidate's arrival would not let either hand open the door
         ('' when it would): straight cycles of the slowed stride walked on from there, a screen
-        for the walk that follows the path from there."""
+        for the walk that follows the path from there; the hand that does first is tested
+        first on the walk. Then the arm solved on the push: an elbow turning too fast there
+        (or a hold then too brief) turns most walks down: where it keeps the hand on the door
+        for less than SCREENED of the time the tries want, the walk is turned down."""
         door = self.door.seen_from(candidate.placement(self.travel))
-        first = ""
+        bones, spheres = self.straight[0], self.straight[1:]
+        first, holds = "", {}
         for side in self.arms:
-            hold = self._hold(door, side, *self.straight)
+            hold = holds[side] = self._hold(door, side, bones, *spheres)
             problem = hold.problem or self._brief(hold)
             if not problem:
                 self.side = side
-                return ""
+                break
             first = first or problem
-        return "on arrival, " + first
+        else:
+            return "on arrival, " + first
+        if not self.pushing:  # (no push too brief to walk: the found hand's will do)
+            return ""
+        causes = []
+        for side in sorted(self.arms, key=lambda side: side != self.side):
+            hold, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
+            kept = hold.held[1] - hold.held[0]
+            if pushed is not None or kept >= SCREENED * self.pushing * self.fps - 1e-9:
+                return ""
+            causes.append(cause)
+        return "on arrival, " + min(causes)
 
     def _brief(self, hold: DoorHold) -> str:
         """Why the hand is on the door too briefly for the search's first tries ('' if not)."""
@@ -1047,9 +1081,14 @@ class DoorSearch:
         `gathering` the search is at)."""
         arm, margin = self.arm_lengths[side], MARGIN * self.size
         if self._beyond_reach(world_s, side, door.handle, REACH * arm):
-            return _failed(len(world_s), OUT_OF_REACH)
+            return _failed(len(world_s), OUT_OF_REACH, however_pushed=True)
         others = ~self.arm_capsules[side][owner]
-        shoulder = self._reaching_shoulder(world_s, side, door.handle)
+        seen = self._shoulder_of
+        if seen[0] is world_s and seen[1] is door and seen[2] == side:  # (tried again in `test`)
+            shoulder = seen[3]
+        else:
+            shoulder = self._reaching_shoulder(world_s, side, door.handle)
+            self._shoulder_of = (world_s, door, side, shoulder)
         return hold_door(
             door,
             shoulder,
@@ -1136,11 +1175,11 @@ class DoorSearch:
             shoulder = at + turned_vectors(shoulder - at, axis, theta)
         return shoulder
 
-    def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray) -> np.ndarray:
+    def _reaching(self, world_s: np.ndarray, arm, weight: np.ndarray, handle) -> np.ndarray:
         """Bones (N, B, 4, 4) with the trunk and the pushing arm's clavicle turned toward the
-        handle, `weight` (N,) of the way: the shoulder that reaches."""
+        `handle` (3,), `weight` (N,) of the way: the shoulder that reaches."""
         for pivot, bones, angle in self._reaches(arm.side):
-            world_s = lean_trunk(world_s, bones, pivot, arm.upper, self.door.handle, angle, weight)
+            world_s = lean_trunk(world_s, bones, pivot, arm.upper, handle, angle, weight)
         return world_s
 
     def _within_reach(self, leaned: np.ndarray, arm, hold: DoorHold, first: int) -> np.ndarray:
@@ -1165,7 +1204,7 @@ class DoorSearch:
             target = np.where(outside[:, None], shoulder + rel * scale[:, None], target)
         return target
 
-    def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold):
+    def _pushed(self, arm, world_s: np.ndarray, hold: DoorHold, handle):
         """((weight, bones (N, B, 4, 4) with the arm solved, fastest elbow rad/s), -1) of the arm
         on `hold`'s targets, eased in and out over EASE, or twice as long where the elbow would
         turn faster than ELBOW times the capture's; (None, the first frame it turns faster from,
@@ -1177,7 +1216,7 @@ class DoorSearch:
             # rates): elsewhere the trunk and the arm keep the walk's pose
             reaching = np.flatnonzero(weight > 0)
             span = slice(max(reaching[0] - 1, 0), reaching[-1] + 2)
-            leaned = self._reaching(world_s[span], arm, weight[span])
+            leaned = self._reaching(world_s[span], arm, weight[span], handle)
             target = self._within_reach(leaned, arm, hold, span.start)
             part = solve_arm(arm, leaned, target, weight[span], self.grip)
             pushing = (weight[1:] > 0) | (weight[:-1] > 0)  # (the chain's own joins aside)
@@ -1193,6 +1232,34 @@ class DoorSearch:
             fast = int(np.argmax(rates > ELBOW * self.elbow)) if fast < 0 else fast
         return None, fast
 
+    def _pushing(self, door: Doorway, side: str, world_s: np.ndarray, spheres, hold=None):
+        """(hold, (weight, solved bones, fastest elbow), '') of the `side` hand pushing `door`
+        open for bones `world_s` (N, B, 4, 4) and their spheres, or (hold, None, why not).
+        `hold`: its ``_hold`` at the search's `gathering`, if found already."""
+        arm = self.arms[side]
+        hold = self._hold(door, side, world_s, *spheres) if hold is None else hold
+        smooth = True
+        retry = hold.problem and not hold.however_pushed and self.gathering is not None
+        if retry:  # walked: a push at once will do
+            hold, smooth = self._hold(door, side, world_s, *spheres, smooth=False), False
+        if hold.problem or self._brief(hold):
+            return hold, None, hold.problem or self._brief(hold)
+        # a push followed through that turns the elbow too fast lets go before the frame it
+        # does (the door's free swing permitting), as late as the elbow allows
+        pushed, fast = self._pushed(arm, world_s, hold, door.handle)
+        while pushed is None and fast > hold.held[0]:
+            latest = min(fast, hold.held[1]) - 1
+            shorter = self._hold(door, side, world_s, *spheres, latest=latest, smooth=smooth)
+            if shorter.problem or shorter.held == hold.held:
+                break
+            hold = shorter
+            if self._brief(hold):  # (once let go earlier, no later release follows: too brief)
+                break
+            pushed, fast = self._pushed(arm, world_s, hold, door.handle)
+        if pushed is None or self._brief(hold):
+            return hold, None, self._brief(hold) or "the elbow turning faster than in the capture"
+        return hold, pushed, ""
+
     def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
         """(plan, '') when the chained frames' bones (T, B, 4, 4, world) of `schedule` reach
         the handle with either hand, which walks the door open ahead of the body, and stay
@@ -1200,30 +1267,11 @@ class DoorSearch:
         world_s = self.to_start @ world
         spheres = self.capsules.spheres(world_s)
         causes = []
-        sides = sorted(self.arms.items(), key=lambda item: item[0] != self.side)
-        for side, arm in sides:  # the hand the arrival's screen found first
-            hold, smooth = self._hold(self.door, side, world_s, *spheres), True
-            if hold.problem and self.gathering is not None:  # walked: a push at once will do
-                hold, smooth = self._hold(self.door, side, world_s, *spheres, smooth=False), False
-            if hold.problem or self._brief(hold):
-                causes.append((np.inf, hold.problem or self._brief(hold)))
-                continue
-            # a push followed through that turns the elbow too fast lets go before the frame it
-            # does (the door's free swing permitting), as late as the elbow allows
-            pushed, fast = self._pushed(arm, world_s, hold)
-            while pushed is None and fast > hold.held[0]:
-                latest = min(fast, hold.held[1]) - 1
-                shorter = self._hold(
-                    self.door, side, world_s, *spheres, latest=latest, smooth=smooth
-                )
-                if shorter.problem or shorter.held == hold.held:
-                    break
-                hold = shorter
-                pushed, fast = self._pushed(arm, world_s, hold)
-            if pushed is None or self._brief(hold):
-                causes.append(
-                    (np.inf, self._brief(hold) or "the elbow turning faster than in the capture")
-                )
+        for side in sorted(self.arms, key=lambda side: side != self.side):
+            # (the hand the arrival's screen found first)
+            hold, pushed, cause = self._pushing(self.door, side, world_s, spheres)
+            if pushed is None:
+                causes.append((np.inf, cause))
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
