@@ -33,6 +33,7 @@ again from the frames produced once the next cycle's parameters are set.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
@@ -69,6 +70,7 @@ SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction wort
 # the legs over the frames before it is needed: a step does at most this much of that work
 # (seconds, the step's own included) unless a solve would otherwise be late
 STAGE_BUDGET = 0.5e-3
+_IDENTITY = np.eye(4)
 
 
 @dataclass(frozen=True)
@@ -267,6 +269,13 @@ class CyclePlan:
         xy, turned, oriented = track
         s, phi, psi = params
         phi = phi + self.closure
+        if first == last:  # one frame, as streaming goes: scalars, the same sums
+            k = first - 1
+            angle = turned + phi * self.shares[k]
+            x, y = self.steps[k] + s * self.push[k]
+            c, sn = math.cos(angle), math.sin(angle)
+            moved = np.array([xy[0] + (c * x - sn * y), xy[1] + (sn * x + c * y)])
+            return moved, angle, oriented + psi / self.last
         shares = self.shares[first - 1 : last]
         done = np.cumsum(shares)
         angles = turned + phi * done
@@ -291,8 +300,12 @@ class CyclePlan:
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
-        xy, turned, oriented = track
-        local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
+        (x, y), turned, oriented = track
+        angle = self.theta[frame] + turned + oriented
+        c, s = math.cos(angle), math.sin(angle)  # ``ground_matrices`` of one frame
+        local = _IDENTITY.copy()
+        local[0, 0], local[0, 1], local[0, 3] = c, -s, x
+        local[1, 0], local[1, 1], local[1, 3] = s, c, y
         return start @ self.ground_inv[0] @ local
 
 
