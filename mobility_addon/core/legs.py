@@ -546,6 +546,7 @@ def solve_joints_stages(
     turn,
     weight,
     timing: FootTiming | None = None,
+    normal=None,
 ):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
@@ -559,7 +560,8 @@ def solve_joints_stages(
     the foot's ``FootTiming``: the heel roll rises and falls at its rates, and the swing after a
     release holds the release's correction (a departing foot leaves its release pose for the
     carried one instead of reaching back for the plant it left), eased out no faster than the
-    joint rates allow (``_release_weights``).
+    joint rates allow (``_release_weights``); normal: the carried leg's plane normal
+    (``leg_plane_normal_cf``) when the caller has it already.
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -587,7 +589,8 @@ def solve_joints_stages(
         )
         foot = mm(roll, turn)
     yield
-    normal = leg_plane_normal_cf(hip, knee, ankle, forward)
+    if normal is None:
+        normal = leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = solve_two_bone_cf(
         hip, upper, lower, straight, normal, plant
     )
@@ -697,36 +700,59 @@ def solve_leg(
     return run_stages(solve_leg_stages(chain, carried, plant, weight, timing))
 
 
+@dataclass(frozen=True)
+class CarriedLeg:
+    """What the leg IK takes of the carried bones (..., k, 4, 4) alone, component-first: the
+    same for every solve over those bones (a stream's solves of one cycle), so made once."""
+
+    bones: np.ndarray  # (..., k, 4, 4)
+    hip: np.ndarray  # (3, ...) each
+    knee: np.ndarray
+    ankle: np.ndarray
+    forward: np.ndarray
+    toe: np.ndarray | None
+    foot_inverse: np.ndarray  # (3, 3, ...)
+    normal: np.ndarray  # (3, ...) the leg plane's (``leg_plane_normal_cf``)
+
+    @classmethod
+    def of(cls, chain: LegChain, bones: np.ndarray) -> CarriedLeg:
+        joints = soa(bones[..., :3, 3])  # (3, ..., k)
+        hip, knee, ankle = joints[..., 0], joints[..., 1], joints[..., 2]
+        foot = bones[..., 2, :3, :3]
+        toe = joints[..., 3] if chain.toe >= 0 else None
+        forward = soa(foot[..., :, 1]) if toe is None else toe - ankle
+        # the plant's turn from the carried foot is P F^-1: the inverse, not the transpose
+        # over the scale, as keyed bones are scaled rotations only to float32 precision; so
+        # the foot lands on its plant exactly
+        foot_inverse = inverse(soa_matrix(foot))
+        normal = leg_plane_normal_cf(hip, knee, ankle, forward)
+        return cls(bones, hip, knee, ankle, forward, toe, foot_inverse, normal)
+
+
 def solve_leg_stages(
     chain: LegChain,
-    carried: np.ndarray,
+    carried: np.ndarray | CarriedLeg,
     plant: np.ndarray,
     weight: np.ndarray,
     timing: FootTiming | None = None,
 ):
-    """``solve_leg`` of legs (..., k, 4, 4) as a generator of stages (``solve_joints_stages``)
-    that returns its ``SolvedLeg``."""
-    joints = soa(carried[..., :3, 3])  # (3, ..., k)
-    hip, knee, ankle = joints[..., 0], joints[..., 1], joints[..., 2]
-    rot = carried[..., :3, :3]
-    foot = rot[..., 2, :, :]
-    toe = joints[..., 3] if chain.toe >= 0 else None
-    forward = soa(foot[..., :, 1]) if toe is None else toe - ankle
-    # the plant's turn from the carried foot, P F^-1: the inverse, not the transpose over the
-    # scale, as keyed bones are scaled rotations only to float32 precision; so the foot lands
-    # on its plant exactly
-    turn = mm(soa_matrix(plant[..., :3, :3]), inverse(soa_matrix(foot)))
+    """``solve_leg`` of legs (..., k, 4, 4) (or their ``CarriedLeg``) as a generator of stages
+    (``solve_joints_stages``) that returns its ``SolvedLeg``."""
+    leg = carried if isinstance(carried, CarriedLeg) else CarriedLeg.of(chain, carried)
+    hip, knee, ankle, toe, rot = leg.hip, leg.knee, leg.ankle, leg.toe, leg.bones[..., :3, :3]
+    turn = mm(soa_matrix(plant[..., :3, :3]), leg.foot_inverse)
     yield
     thigh, shin, foot_turn, new_knee, new_ankle, target, shortfall = yield from solve_joints_stages(
         hip,
         knee,
         ankle,
-        forward,
+        leg.forward,
         toe,
         soa(plant[..., :3, 3]),
         turn,
         weight,
         timing,
+        leg.normal,
     )
     yield
     turns = [thigh, shin, foot_turn]
@@ -734,7 +760,7 @@ def solve_leg_stages(
     if toe is not None:
         turns.append(foot_turn)
         points.append(new_ankle + mv(foot_turn, toe - ankle))
-    out = carried.copy()
+    out = leg.bones.copy()
     out[..., :3, :3] = np.einsum("ijb...,...bjk->...bik", np.stack(turns, 2), rot)
     out[..., :3, 3] = aos(np.stack(points, -1))
     return SolvedLeg(  # views of the bone matrices, so holding the result costs nothing more

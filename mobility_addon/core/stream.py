@@ -47,6 +47,7 @@ from .controller import Controller
 from .ik import partial_rotation
 from .lean import banked_deltas, check_lean, cycle_neighbours
 from .legs import (
+    CarriedLeg,
     FootTiming,
     carry_riders,
     locked_feet,
@@ -469,8 +470,8 @@ class StreamState:
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
     legs: tuple | None = None  # ((cycle, version), its ``LegSolve``): the legs solved ahead
-    carried_legs: tuple | None = None  # (cycle, [the legs' carried bones (N, k, 4, 4)], those
-    # side by side (2N, k, 4, 4) or None): what every solve of a cycle starts from
+    carried_legs: tuple | None = None  # (cycle, [each leg's ``CarriedLeg``], both side by
+    # side (2N frames) or None): what every solve of a cycle starts from (``_carried_legs``)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
     nudge: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) this cycle's
@@ -976,10 +977,10 @@ class StreamingController:
         }
         return out, carrier
 
-    def _carried_legs(self) -> tuple[list, np.ndarray | None]:
+    def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
         """The legs' bones as this cycle carries them (its first frames eased from the last
-        cycle's end), and both side by side for one IK call: the same for every solve of the
-        cycle, so made once."""
+        cycle's end), each a ``CarriedLeg``, or both side by side for one IK call (the legs
+        then as bones): the same for every solve of the cycle, so made once."""
         p, st = self.plan, self.state
         if st.carried_legs is None or st.carried_legs[0] != st.cycle:
             bodies = p.world
@@ -987,7 +988,11 @@ class StreamingController:
                 bodies = p.world.copy()
                 bodies[: len(st.eased)] = st.eased[: p.frame_count]
             legs = [bodies[:, list(chain.bones)] for chain in p.chains]
-            paired = np.concatenate(legs) if p.paired_timing is not None else None
+            paired = None
+            if p.paired_timing is not None:
+                paired = CarriedLeg.of(p.chains[0], np.concatenate(legs))
+            else:  # (solved one by one)
+                legs = [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)]
             st.carried_legs = (st.cycle, legs, paired)
         return st.carried_legs[1], st.carried_legs[2]
 
