@@ -51,18 +51,23 @@ def normalize(v):
     return v / np.where(n > 1e-12, n, 1.0)
 
 
-# einsum makes a product one numpy call, which is what counts for a frame's two legs; over many
-# samples it is several times slower than sums on component planes, broadcasting the per-frame
-# constants (the original leg) over the samples
-_EINSUM_SIZE = 9 * 64  # elements of the larger operand: up to 64 rotations
+# einsum makes a product one numpy call, which is what counts for a frame's two legs and a
+# stream's whole-cycle solve (2 x 38 to 2 x 132 frames); over many samples it is slower than sums
+# on component planes (or the compiled kernels), broadcasting the per-frame constants (the
+# original leg) over the samples. The most elements of the larger operand einsum takes, per
+# product, measured (timeit, numpy 1.26, both routes): its cross product (the Levi-Civita
+# tensor, three operands) is slower than planes from about 128 vectors, a rotation product
+# from about 1500 rotations, rotations applied to vectors not below 2048 (the same numbers
+# either way: the sums are taken in the same order)
+_EINSUM_SIZE = {"cross": 3 * 64, "mm": 9 * 1024, "mv": 9 * 2048}
 
 
-def _few(a, b) -> bool:
-    return max(np.size(a), np.size(b)) <= _EINSUM_SIZE
+def _few(a, b, product: str) -> bool:
+    return max(np.size(a), np.size(b)) <= _EINSUM_SIZE[product]
 
 
 def cross(a, b):
-    if _few(a, b):
+    if _few(a, b, "cross"):
         return np.einsum("ijk,j...,k...->i...", _LEVI_CIVITA, a, b)
     if (kernel := kernels.get("cross")) is not None:
         return kernels.cross(kernel, a, b)
@@ -72,7 +77,7 @@ def cross(a, b):
 
 def mv(m, v):
     """Rotations applied to vectors."""
-    if _few(m, v):
+    if _few(m, v, "mv"):
         return np.einsum("ij...,j...->i...", m, v)
     if (kernel := kernels.get("matvec")) is not None:
         return kernels.matvec(kernel, m, v)
@@ -81,14 +86,14 @@ def mv(m, v):
 
 def mm(a, b):
     """Rotation products a b."""
-    if _few(a, b):
+    if _few(a, b, "mm"):
         return np.einsum("ij...,jk...->ik...", a, b)
     return _product(a, b, False)
 
 
 def mtm(a, b):
     """a^T b."""
-    if _few(a, b):
+    if _few(a, b, "mm"):
         return np.einsum("ji...,jk...->ik...", a, b)
     return _product(a, b, True)
 
