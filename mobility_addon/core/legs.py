@@ -21,6 +21,7 @@ import numpy as np
 from . import kernels
 from ._cf import (
     aos,
+    aos_matrix,
     cross,
     dot,
     identity,
@@ -761,7 +762,7 @@ def solve_leg_stages(
         turns.append(foot_turn)
         points.append(new_ankle + mv(foot_turn, toe - ankle))
     out = leg.bones.copy()
-    out[..., :3, :3] = np.einsum("ijb...,...bjk->...bik", np.stack(turns, 2), rot)
+    out[..., :3, :3] = aos_matrix(np.stack(turns, -1)) @ rot  # (matmul: ten times einsum's)
     out[..., :3, 3] = aos(np.stack(points, -1))
     return SolvedLeg(  # views of the bone matrices, so holding the result costs nothing more
         knee=out[..., 1, :3, 3],
