@@ -38,7 +38,7 @@ from collections import deque
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
-from time import perf_counter
+from time import perf_counter, thread_time
 
 import numpy as np
 
@@ -68,9 +68,12 @@ JOIN_RATE = 2.0
 SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction worth measuring
 
 # A streamer planning frames ahead of the one it gives (``lookahead``) spreads each solve of
-# the legs over the frames before it is needed: a step does at most this much of that work
-# (seconds, the step's own included) unless a solve would otherwise be late
-STAGE_BUDGET = 0.5e-3
+# the legs over the steps before its frame (``StreamingController._solve_ahead``): each step
+# runs its even share of the stages left, more while the step stays within this (seconds,
+# the step's own work included), and what later steps could not do in STAGE_LATER each
+STAGE_BUDGET = 0.45e-3
+STAGE_LATER = 1e-3
+STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
 _IDENTITY = np.eye(4)
 
 
@@ -574,7 +577,7 @@ class StreamingController:
         self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
-        self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its last time, s
+        self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count = 16  # the stages of a solve, as the last one took
         self.reset()
 
@@ -869,26 +872,45 @@ class StreamingController:
         )
 
     def _solve_ahead(self, began: float) -> None:
-        """Stages of the solves the frames planned ahead need, the soonest needed first: as
-        many as keep every solve on time if each later step runs as many (at least one),
-        and more while the step stays within ``STAGE_BUDGET``."""
+        """Stages of the solves the frames planned ahead need, the soonest needed first, timed
+        by their last runs: this step's even share of the time they take, to be done by their
+        frames (one stage past ``STAGE_BUDGET`` at most), more while the step stays within
+        the budget, and whatever later steps could not do in ``STAGE_LATER`` each (all of a
+        solve whose frame is the next one given). A step whose own work went past the budget
+        (a cycle's start) runs only that last part."""
         solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
-        due, need = 0, 1
-        for solve in solves:  # stages left up to each solve, over the steps left before it
-            due += max(1, self._stage_count - solve.done)
-            need = max(need, -(-due // max(1, solve.deadline - self._given)))
-        ran = 0
+        share = owed = left = 0.0
+        for solve in solves:  # the time left up to each solve, over the steps before its frame
+            left += sum(
+                self._stage_costs.get(k, STAGE_GUESS)
+                for k in range(solve.done, max(self._stage_count, solve.done + 1))
+            )
+            steps = max(1, self._steps_before(solve))
+            share = max(share, left / steps)
+            owed = max(owed, left - (steps - 1) * STAGE_LATER)
+        spent = 0.0
         for solve in solves:
             while solve.value is None:
-                cost = self._stage_costs.get(solve.done, 0.0)
-                if ran >= need and perf_counter() - began + cost > STAGE_BUDGET:
+                cost = self._stage_costs.get(solve.done, STAGE_GUESS)
+                elapsed = perf_counter() - began
+                if not (
+                    spent < owed
+                    or self._steps_before(solve) <= 1
+                    or elapsed + cost <= STAGE_BUDGET
+                    or (elapsed <= STAGE_BUDGET and spent + cost / 2 <= share)
+                ):
                     return
-                ran += 1
-                stage, t = solve.done, perf_counter()
+                stage, t, cpu = solve.done, perf_counter(), thread_time()
                 solve.advance()
-                self._stage_costs[stage] = perf_counter() - t
+                spent += perf_counter() - t
+                took = thread_time() - cpu  # (a step descheduled mid-stage is not its cost)
+                self._stage_costs[stage] = 0.5 * (self._stage_costs.get(stage, took) + took)
                 if solve.value is not None:
                     self._stage_count = solve.done + 1
+
+    def _steps_before(self, solve: LegSolve) -> int:
+        """The steps left to run a solve's stages in: this one and those before its frame's."""
+        return solve.deadline - self._given + 1
 
     def _cycle_deltas(self, st: StreamState | Moment | None = None) -> np.ndarray:
         """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
