@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import MobilityError
+from .legs import run_stages
 
 GRAVITY = 9.81  # m/s^2
 LEAN_RANGE = (0.0, 2.0)
@@ -127,6 +128,13 @@ def banked_deltas(lean: float, deltas, here, before, after, span, floor, feet) -
     """The deltas (..., N, 4, 4) with the bank on their left (``lean_turns``): ground positions
     here (..., N, 2) and one cycle before and after, `span` the cycle's duration (s), `feet`
     one (plants (..., N, 4, 4), captured balls (N, 3), IK weights (N,)) per foot."""
+    return run_stages(banked_stages(lean, deltas, here, before, after, span, floor, feet))
+
+
+def banked_stages(lean: float, deltas, here, before, after, span, floor, feet):
+    """``banked_deltas`` as a generator of two stages (the pivot, the bank) that returns them:
+    a stream runs them on different steps (``legs.solve_leg_stages``)."""
     balls = [plant_balls(plants, ball) for plants, ball, _ in feet]
     pivot = support_pivot(here, floor, balls, [w for _, _, w in feet])
+    yield
     return lean_turns(lean, before, here, after, span, pivot) @ deltas

@@ -45,7 +45,7 @@ import numpy as np
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
-from .lean import banked_deltas, check_lean, cycle_neighbours
+from .lean import banked_stages, check_lean, cycle_neighbours
 from .legs import (
     CarriedLeg,
     FootTiming,
@@ -963,7 +963,8 @@ class StreamingController:
         if p.lean:
             yield
             after = self._next_cycle_xy(at)
-            carrier = self._banked(p, deltas, feet, previous, after)
+            yield
+            carrier = yield from self._banked(p, deltas, feet, previous, after)
         else:
             carrier = deltas
         to_body = similarity_inverse(carrier)
@@ -1018,17 +1019,20 @@ class StreamingController:
             st.carried_legs = (st.cycle, legs, paired)
         return st.carried_legs[1], st.carried_legs[2]
 
-    def _banked(self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after) -> np.ndarray:
+    def _banked(
+        self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after
+    ) -> Generator[None, None, np.ndarray]:
         """A cycle's deltas banked into the turn (``lean``), the cycle `before` as it was
         produced (None before the first: the same cycle for a gait cycle, rest for a step) and
-        the next one `after` predicted with the parameters scheduled."""
+        the next one `after` predicted with the parameters scheduled: stages
+        (``lean.banked_stages``)."""
         grounds = deltas @ p.ground
         here = grounds[:, :2, 3]
         if before is None:
             theta = np.arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
             before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
         span = p.last / p.fps
-        return banked_deltas(p.lean, deltas, here, before, after, span, p.floor, feet)
+        return (yield from banked_stages(p.lean, deltas, here, before, after, span, p.floor, feet))
 
     def _next_cycle_xy(self, st: StreamState | Moment | None = None) -> np.ndarray:
         """(N, 2) the next cycle's ground positions, predicted with the parameters scheduled;
