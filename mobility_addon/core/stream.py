@@ -194,6 +194,7 @@ class CyclePlan:
     feet: dict  # side -> _FootSchedule
     ease_frames: int  # frames over which a new parameter set is reached
     feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
+    first_feet_inverse: dict  # side -> (4, 4) the inverse of its first frame's (a join's G^-1)
     timing: dict  # side -> the controller's ``legs.FootTiming``
     lean: float  # the lean into turns (``lean``), its balls of the feet and floor height
     balls: dict  # side -> (N, 3) the captured balls the plants carry (locked)
@@ -217,6 +218,12 @@ class CyclePlan:
         cyclic = c.analysis.cycle.kind == "CYCLE"
         hips = c.clip.skeleton.index(c.analysis.bone_map["hips"])
         slow = SLOW * c.analysis.size_factor / c.clip.fps
+        feet_world = {
+            ch.side: locked_feet(
+                c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
+            )
+            for ch in c.chains
+        }
         return cls(
             frame_count=n,
             world=c.world,
@@ -241,12 +248,8 @@ class CyclePlan:
             },
             ease_frames=round(settings.parameter_ease * c.clip.fps),
             timing=c.timing,
-            feet_world={
-                ch.side: locked_feet(
-                    c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
-                )
-                for ch in c.chains
-            },
+            feet_world=feet_world,
+            first_feet_inverse={side: similarity_inverse(f[0]) for side, f in feet_world.items()},
             lean=check_lean(settings.lean),
             balls={ch.side: c.plant_balls(ch, settings.lock_plants) for ch in c.chains},
             floor=c.contacts.floor,
@@ -774,9 +777,10 @@ class StreamingController:
         end = p.ground_at(st.start, st.track, p.last)
         for ch in p.chains:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                last, first = p.feet_world[ch.side][p.last], q.feet_world[ch.side][0]
-                st.plants[ch.side] = st.plants[ch.side] @ last @ similarity_inverse(first)
-        st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
+                last, first = p.feet_world[ch.side][p.last], q.first_feet_inverse[ch.side]
+                st.plants[ch.side] = st.plants[ch.side] @ last @ first
+        if q.lean:  # (what the lean's bank reads of the cycle before)
+            st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
         st.eased = self._joined(st.controller, st.next_controller)
         before = st.controller
         self.plan, st.controller = q, st.next_controller
