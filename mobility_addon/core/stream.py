@@ -581,7 +581,7 @@ class StreamingController:
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
-        self._stage_count = 16  # the stages of a solve, as the last one took
+        self._stage_count: int | None = None  # the stages of a solve: the most one took
         self.reset()
 
     def reset(self, start_ground: np.ndarray | None = None, controller: int = 0) -> None:
@@ -887,7 +887,7 @@ class StreamingController:
         for solve in solves:  # the time left up to each solve, over the steps before its frame
             left += sum(
                 self._stage_costs.get(k, STAGE_GUESS)
-                for k in range(solve.done, max(self._stage_count, solve.done + 1))
+                for k in range(solve.done, max(self._stage_count or 16, solve.done + 1))
             )
             steps = max(1, self._steps_before(solve))
             share = max(share, left / steps)
@@ -901,7 +901,7 @@ class StreamingController:
                     spent < owed
                     or self._steps_before(solve) <= 1
                     or elapsed + cost <= STAGE_BUDGET
-                    or (elapsed <= STAGE_BUDGET and spent + cost / 2 <= share)
+                    or (elapsed <= STAGE_BUDGET and spent < share)
                 ):
                     return
                 stage, t, cpu = solve.done, perf_counter(), thread_time()
@@ -909,8 +909,8 @@ class StreamingController:
                 spent += perf_counter() - t
                 took = thread_time() - cpu  # (a step descheduled mid-stage is not its cost)
                 self._stage_costs[stage] = 0.5 * (self._stage_costs.get(stage, took) + took)
-                if solve.value is not None:
-                    self._stage_count = solve.done + 1
+                if solve.value is not None:  # (the most a solve took: some skip a stage)
+                    self._stage_count = max(self._stage_count or 0, solve.done + 1)
 
     def _steps_before(self, solve: LegSolve) -> int:
         """The steps left to run a solve's stages in: this one and those before its frame's."""
