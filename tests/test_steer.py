@@ -126,8 +126,8 @@ def test_a_live_key_acts_after_the_frames_planned_and_is_recorded_there(addon, w
     steady = session(0).run([], 80)
     for lookahead in (12, 0):
         script = session(lookahead).run(live.presses, 80)
-        for a, b in zip(live.frames, script.frames):
-            np.testing.assert_allclose(a.world, b.world, atol=1e-9)
+        for a, b in zip(live.frames, script.frames):  # bit for bit
+            np.testing.assert_array_equal(a.world, b.world)
     moved = [np.abs(a.world - b.world).max() for a, b in zip(steady.frames, live.frames)]
     assert max(moved[:52]) == 0.0 and moved[52] > 1e-5
 

@@ -124,13 +124,16 @@ def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
     assert solves <= 7 + 3 + 3  # once per set, per choice and per cycle, not per ramp frame
 
 
-@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_turn_left_90.blend"])
+@pytest.mark.parametrize(
+    "blend", ["accad_walk.blend", "accad_turn_left_90.blend", "cmu_walk.blend"]
+)
 def test_a_stream_planned_ahead_gives_the_same_frames_without_waiting(addon, sample, bpy, blend):
     """With a lookahead the streamer plans frames ahead and spreads each whole-cycle solve of
-    the legs (on every parameter set, at every cycle start) over the steps before its frame:
-    parameters set after the same frames give the same frames as without one, frame by
-    frame (8 cycles of a walk and of a turning clip, a key every 10 frames, a lean), and no
-    step but the first waits for a solve."""
+    the legs (on every parameter set, at every cycle start) and the lean's bank over the steps
+    before its frame: parameters set after the same frames give the same frames as without
+    one, bit for bit, frame by frame (8 cycles of a walk and of a turning clip, 2 of CMU's
+    120 fps walk, a key every 10 frames, a lean), and no step but the first waits for a
+    solve."""
     sample(blend)
     bpy.ops.mobility.analyze_clip()
     controller = submodule(addon, "blender.analysis").build_controller(bpy.context.active_object)
@@ -149,14 +152,14 @@ def test_a_stream_planned_ahead_gives_the_same_frames_without_waiting(addon, sam
         a, b = plain.step(), ahead.step()
         assert ahead.planned == f + 12 and plain.planned == f
         assert (a.cycle, a.frame) == (b.cycle, b.frame)
-        np.testing.assert_allclose(b.world, a.world, atol=1e-9)
-        np.testing.assert_allclose(b.shortfall, a.shortfall, atol=1e-12)
+        np.testing.assert_array_equal(b.world, a.world)
+        np.testing.assert_array_equal(b.shortfall, a.shortfall)
     cycles = 300 // (controller.controller.frame_count - 1)
     assert plain.waited >= len(keys) + cycles - 1  # every solve in the step that needs it
     assert ahead.waited == 1  # the first frame's
     with pytest.raises(ValueError, match="planned already"):
         ahead.set_parameters(0.0, 0.0, 0.0, after=ahead.planned - 1)
     schedule = [keys[0], keys[10], keys[20]]  # whole cycles: each set for its first frame
-    np.testing.assert_allclose(
-        [f.world for f in ahead.run(schedule)], [f.world for f in plain.run(schedule)], atol=1e-9
+    np.testing.assert_array_equal(
+        [f.world for f in ahead.run(schedule)], [f.world for f in plain.run(schedule)]
     )
