@@ -561,7 +561,7 @@ class StreamingController:
 
     With a `lookahead` of L frames, the streamer plans L frames ahead of the one it gives:
     each solve of the legs (whole-cycle, when the parameters are set and when a cycle starts)
-    begins when its frame is planned and runs a few stages a step (``STAGE_BUDGET``), so no
+    begins when its frame is planned and runs a few stages a step (``_solve_ahead``), so no
     step is slow; parameters set and controllers chosen act on the frames not yet planned (L
     frames later than without one), or after the frame given to ``set_parameters``. Frames
     with the same inputs at the same frames are the same, with or without a lookahead."""
@@ -876,12 +876,13 @@ class StreamingController:
         )
 
     def _solve_ahead(self, began: float) -> None:
-        """Stages of the solves the frames planned ahead need, the soonest needed first, timed
-        by their last runs: this step's even share of the time they take, to be done by their
-        frames (one stage past ``STAGE_BUDGET`` at most), more while the step stays within
-        the budget, and whatever later steps could not do in ``STAGE_LATER`` each (all of a
-        solve whose frame is the next one given). A step whose own work went past the budget
-        (a cycle's start) runs only that last part."""
+        """Stages of the solves the frames planned ahead need, the soonest needed first, each
+        stage's cost its CPU time averaged over the solves before: at least this step's even
+        share of the time left up to each solve's frame (one stage past ``STAGE_BUDGET`` at
+        most), more while the step stays within the budget, and whatever the later steps
+        could not do in ``STAGE_LATER`` each (all of a solve whose frame is the next one
+        given). A step whose own work went past the budget (a cycle's start) runs only that
+        last part, its share going to the steps after it."""
         solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
         share = owed = left = 0.0
         for solve in solves:  # the time left up to each solve, over the steps before its frame
