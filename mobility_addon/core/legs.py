@@ -628,6 +628,7 @@ def solve_joints_stages(
             np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2),
             blend[..., part],
         )
+        yield
         thigh_p = turned[:, :, 0]
         shin_p = mm(thigh_p, turned[:, :, 1])
         thigh[..., part], shin[..., part], foot[..., part] = thigh_p, shin_p, turned[:, :, 2]

@@ -951,6 +951,8 @@ class StreamingController:
         deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
         n = p.frame_count
         aimed = {t for foot in p.feet.values() for t in foot.ahead}
+        if aimed:
+            yield
         predicted = {t: self.predicted_delta(t, at) for t in sorted(aimed)}
         yield
         feet = []  # (plants, balls, weight) per chain
@@ -965,8 +967,8 @@ class StreamingController:
             )
             # every frame aiming at the same contact of the next cycle shares its plant
             feet.append((bank[source], p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+        yield
         if p.lean:
-            yield
             after = self._next_cycle_xy(at)
             yield
             carrier = yield from self._banked(p, deltas, feet, previous, after)
