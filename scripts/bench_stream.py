@@ -10,8 +10,9 @@ step that needs it) those steps cost the most (the p90 and max), the others only
 body; with one (the steering session's, ``SteerSettings.lookahead``) the streamer plans that
 many frames ahead and spreads each solve over the steps before it is needed. Both are run, one
 after the other; the mean is what a second of streaming costs; with --lean the lean into
-turns too. The CPU p90 (this thread's) says what a busy machine's waits leave out. With numba
-the compiled kernels are waited for (their first compile takes about 30 s) and used.
+turns too. The CPU p90 (this thread's) says what a busy machine's waits leave out, and each
+stage of a spread solve is listed with its CPU time. With numba the compiled kernels are
+waited for (their first compile takes about 30 s) and used.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ def bench(controller, lean: float, lookahead: int, frames: int, pace: float) -> 
         **percentiles("frame_cpu_ms", cpu),  # this thread's
         "slow_frames": int(np.sum(times > 1e-3 * P90_GOAL_MS)),
         "waited": streamer.waited,  # frames whose step solved their legs
+        "stage_cpu_ms": [1e3 * c for c in streamer.stage_costs],  # a spread solve's stages
     }
 
 
@@ -144,6 +146,15 @@ def main(argv=None) -> int:
                 "under" if r["frame_ms_p90"] < P90_GOAL_MS else "OVER",
             )
         )
+        if r["stage_cpu_ms"]:
+            print(
+                "  a solve spread over the steps: %d stages, %.2f ms of CPU (%s)"
+                % (
+                    len(r["stage_cpu_ms"]),
+                    sum(r["stage_cpu_ms"]),
+                    " ".join("%.2f" % c for c in r["stage_cpu_ms"]),
+                )
+            )
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
         print("wrote " + str(args.json))

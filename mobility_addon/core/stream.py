@@ -604,6 +604,11 @@ class StreamingController:
         self.shown: Moment | None = None  # the state as it was on the last frame given
 
     @property
+    def stage_costs(self) -> list[float]:
+        """A solve's stages' CPU times (s), averaged over the solves spread so far."""
+        return [self._stage_costs[k] for k in sorted(self._stage_costs)]
+
+    @property
     def planned(self) -> int:
         """The index of the last frame planned, counted from the first (-1 before it); the
         last given without a lookahead."""
