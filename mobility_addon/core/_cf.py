@@ -57,8 +57,8 @@ def normalize(v):
 # original leg) over the samples. The most elements of the larger operand einsum takes, per
 # product, measured (timeit, numpy 1.26, both routes): its cross product (the Levi-Civita
 # tensor, three operands) is slower than planes from about 128 vectors, a rotation product
-# from about 1500 rotations, rotations applied to vectors not below 2048 (the same numbers
-# either way: the sums are taken in the same order)
+# from about 1500 rotations, rotations applied to vectors not below 2048 (the routes agree to
+# rounding: a stream's frames moved by 1e-13 m at most when these limits were set)
 _EINSUM_SIZE = {"cross": 3 * 64, "mm": 9 * 1024, "mv": 9 * 2048}
 
 
