@@ -33,19 +33,21 @@ again from the frames produced once the next cycle's parameters are set.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
-from time import perf_counter
+from time import perf_counter, thread_time
 
 import numpy as np
 
 from .clip import basis_matrices, rest_offsets
 from .controller import Controller
 from .ik import partial_rotation
-from .lean import banked_deltas, check_lean, cycle_neighbours
+from .lean import banked_stages, check_lean, cycle_neighbours
 from .legs import (
+    CarriedLeg,
     FootTiming,
     carry_riders,
     locked_feet,
@@ -66,9 +68,13 @@ JOIN_RATE = 2.0
 SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction worth measuring
 
 # A streamer planning frames ahead of the one it gives (``lookahead``) spreads each solve of
-# the legs over the frames before it is needed: a step does at most this much of that work
-# (seconds, the step's own included) unless a solve would otherwise be late
-STAGE_BUDGET = 0.5e-3
+# the legs over the steps before its frame (``StreamingController._solve_ahead``): each step
+# runs its even share of the stages left, more while the step stays within this (seconds,
+# the step's own work included), and what later steps could not do in STAGE_LATER each
+STAGE_BUDGET = 0.45e-3
+STAGE_LATER = 1e-3
+STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
+_IDENTITY = np.eye(4)
 
 
 @dataclass(frozen=True)
@@ -188,6 +194,7 @@ class CyclePlan:
     feet: dict  # side -> _FootSchedule
     ease_frames: int  # frames over which a new parameter set is reached
     feet_world: dict  # side -> (N, 4, 4) the foot's world matrices the plants carry (locked)
+    first_feet_inverse: dict  # side -> (4, 4) the inverse of its first frame's (a join's G^-1)
     timing: dict  # side -> the controller's ``legs.FootTiming``
     lean: float  # the lean into turns (``lean``), its balls of the feet and floor height
     balls: dict  # side -> (N, 3) the captured balls the plants carry (locked)
@@ -211,6 +218,12 @@ class CyclePlan:
         cyclic = c.analysis.cycle.kind == "CYCLE"
         hips = c.clip.skeleton.index(c.analysis.bone_map["hips"])
         slow = SLOW * c.analysis.size_factor / c.clip.fps
+        feet_world = {
+            ch.side: locked_feet(
+                c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
+            )
+            for ch in c.chains
+        }
         return cls(
             frame_count=n,
             world=c.world,
@@ -235,12 +248,8 @@ class CyclePlan:
             },
             ease_frames=round(settings.parameter_ease * c.clip.fps),
             timing=c.timing,
-            feet_world={
-                ch.side: locked_feet(
-                    c.world[:, ch.foot], c.locks[ch.side] if settings.lock_plants else None
-                )
-                for ch in c.chains
-            },
+            feet_world=feet_world,
+            first_feet_inverse={side: similarity_inverse(f[0]) for side, f in feet_world.items()},
             lean=check_lean(settings.lean),
             balls={ch.side: c.plant_balls(ch, settings.lock_plants) for ch in c.chains},
             floor=c.contacts.floor,
@@ -267,6 +276,13 @@ class CyclePlan:
         xy, turned, oriented = track
         s, phi, psi = params
         phi = phi + self.closure
+        if first == last:  # one frame, as streaming goes: scalars, the same sums
+            k = first - 1
+            angle = turned + phi * self.shares[k]
+            x, y = self.steps[k] + s * self.push[k]
+            c, sn = math.cos(angle), math.sin(angle)
+            moved = np.array([xy[0] + (c * x - sn * y), xy[1] + (sn * x + c * y)])
+            return moved, angle, oriented + psi / self.last
         shares = self.shares[first - 1 : last]
         done = np.cumsum(shares)
         angles = turned + phi * done
@@ -291,8 +307,12 @@ class CyclePlan:
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
-        xy, turned, oriented = track
-        local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
+        (x, y), turned, oriented = track
+        angle = self.theta[frame] + turned + oriented
+        c, s = math.cos(angle), math.sin(angle)  # ``ground_matrices`` of one frame
+        local = _IDENTITY.copy()
+        local[0, 0], local[0, 1], local[0, 3] = c, -s, x
+        local[1, 0], local[1, 1], local[1, 3] = s, c, y
         return start @ self.ground_inv[0] @ local
 
 
@@ -456,8 +476,8 @@ class StreamState:
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
     legs: tuple | None = None  # ((cycle, version), its ``LegSolve``): the legs solved ahead
-    carried_legs: tuple | None = None  # (cycle, [the legs' carried bones (N, k, 4, 4)], those
-    # side by side (2N, k, 4, 4) or None): what every solve of a cycle starts from
+    carried_legs: tuple | None = None  # (cycle, [each leg's ``CarriedLeg``], both side by
+    # side (2N frames) or None): what every solve of a cycle starts from (``_carried_legs``)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
     nudge: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) this cycle's
@@ -541,7 +561,7 @@ class StreamingController:
 
     With a `lookahead` of L frames, the streamer plans L frames ahead of the one it gives:
     each solve of the legs (whole-cycle, when the parameters are set and when a cycle starts)
-    begins when its frame is planned and runs a few stages a step (``STAGE_BUDGET``), so no
+    begins when its frame is planned and runs a few stages a step (``_solve_ahead``), so no
     step is slow; parameters set and controllers chosen act on the frames not yet planned (L
     frames later than without one), or after the frame given to ``set_parameters``. Frames
     with the same inputs at the same frames are the same, with or without a lookahead."""
@@ -560,8 +580,8 @@ class StreamingController:
         self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
-        self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its last time, s
-        self._stage_count = 16  # the stages of a solve, as the last one took
+        self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
+        self._stage_count: int | None = None  # the stages of a solve: the most one took
         self.reset()
 
     def reset(self, start_ground: np.ndarray | None = None, controller: int = 0) -> None:
@@ -582,6 +602,11 @@ class StreamingController:
         self._given = 0  # frames given so far
         self.waited = 0  # frames given whose legs were not solved yet: their step solved them
         self.shown: Moment | None = None  # the state as it was on the last frame given
+
+    @property
+    def stage_costs(self) -> list[float]:
+        """A solve's stages' CPU times (s), averaged over the solves spread so far."""
+        return [self._stage_costs[k] for k in sorted(self._stage_costs)]
 
     @property
     def planned(self) -> int:
@@ -757,9 +782,10 @@ class StreamingController:
         end = p.ground_at(st.start, st.track, p.last)
         for ch in p.chains:
             if st.plants[ch.side] is not None:  # F G^-1: the plant carries across the join
-                last, first = p.feet_world[ch.side][p.last], q.feet_world[ch.side][0]
-                st.plants[ch.side] = st.plants[ch.side] @ last @ similarity_inverse(first)
-        st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
+                last, first = p.feet_world[ch.side][p.last], q.first_feet_inverse[ch.side]
+                st.plants[ch.side] = st.plants[ch.side] @ last @ first
+        if q.lean:  # (what the lean's bank reads of the cycle before)
+            st.previous = (np.array(st.deltas) @ p.ground)[:, :2, 3]
         st.eased = self._joined(st.controller, st.next_controller)
         before = st.controller
         self.plan, st.controller = q, st.next_controller
@@ -855,26 +881,46 @@ class StreamingController:
         )
 
     def _solve_ahead(self, began: float) -> None:
-        """Stages of the solves the frames planned ahead need, the soonest needed first: as
-        many as keep every solve on time if each later step runs as many (at least one),
-        and more while the step stays within ``STAGE_BUDGET``."""
+        """Stages of the solves the frames planned ahead need, the soonest needed first, each
+        stage's cost its CPU time averaged over the solves before: at least this step's even
+        share of the time left up to each solve's frame (one stage past ``STAGE_BUDGET`` at
+        most), more while the step stays within the budget, and whatever the later steps
+        could not do in ``STAGE_LATER`` each (all of a solve whose frame is the next one
+        given). A step whose own work went past the budget (a cycle's start) runs only that
+        last part, its share going to the steps after it."""
         solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
-        due, need = 0, 1
-        for solve in solves:  # stages left up to each solve, over the steps left before it
-            due += max(1, self._stage_count - solve.done)
-            need = max(need, -(-due // max(1, solve.deadline - self._given)))
-        ran = 0
+        share = owed = left = 0.0
+        for solve in solves:  # the time left up to each solve, over the steps before its frame
+            left += sum(
+                self._stage_costs.get(k, STAGE_GUESS)
+                for k in range(solve.done, max(self._stage_count or 16, solve.done + 1))
+            )
+            steps = max(1, self._steps_before(solve))
+            share = max(share, left / steps)
+            owed = max(owed, left - (steps - 1) * STAGE_LATER)
+        spent = 0.0
         for solve in solves:
             while solve.value is None:
-                cost = self._stage_costs.get(solve.done, 0.0)
-                if ran >= need and perf_counter() - began + cost > STAGE_BUDGET:
+                cost = self._stage_costs.get(solve.done, STAGE_GUESS)
+                elapsed = perf_counter() - began
+                if not (
+                    spent < owed
+                    or self._steps_before(solve) <= 1
+                    or elapsed + cost <= STAGE_BUDGET
+                    or (elapsed <= STAGE_BUDGET and spent < share)
+                ):
                     return
-                ran += 1
-                stage, t = solve.done, perf_counter()
+                stage, t, cpu = solve.done, perf_counter(), thread_time()
                 solve.advance()
-                self._stage_costs[stage] = perf_counter() - t
-                if solve.value is not None:
-                    self._stage_count = solve.done + 1
+                spent += perf_counter() - t
+                took = thread_time() - cpu  # (a step descheduled mid-stage is not its cost)
+                self._stage_costs[stage] = 0.5 * (self._stage_costs.get(stage, took) + took)
+                if solve.value is not None:  # (the most a solve took: some skip a stage)
+                    self._stage_count = max(self._stage_count or 0, solve.done + 1)
+
+    def _steps_before(self, solve: LegSolve) -> int:
+        """The steps left to run a solve's stages in: this one and those before its frame's."""
+        return solve.deadline - self._given + 1
 
     def _cycle_deltas(self, st: StreamState | Moment | None = None) -> np.ndarray:
         """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
@@ -910,6 +956,8 @@ class StreamingController:
         deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
         n = p.frame_count
         aimed = {t for foot in p.feet.values() for t in foot.ahead}
+        if aimed:
+            yield
         predicted = {t: self.predicted_delta(t, at) for t in sorted(aimed)}
         yield
         feet = []  # (plants, balls, weight) per chain
@@ -924,10 +972,11 @@ class StreamingController:
             )
             # every frame aiming at the same contact of the next cycle shares its plant
             feet.append((bank[source], p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+        yield
         if p.lean:
-            yield
             after = self._next_cycle_xy(at)
-            carrier = self._banked(p, deltas, feet, previous, after)
+            yield
+            carrier = yield from self._banked(p, deltas, feet, previous, after)
         else:
             carrier = deltas
         to_body = similarity_inverse(carrier)
@@ -963,10 +1012,10 @@ class StreamingController:
         }
         return out, carrier
 
-    def _carried_legs(self) -> tuple[list, np.ndarray | None]:
+    def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
         """The legs' bones as this cycle carries them (its first frames eased from the last
-        cycle's end), and both side by side for one IK call: the same for every solve of the
-        cycle, so made once."""
+        cycle's end), each a ``CarriedLeg``, or both side by side for one IK call (the legs
+        then as bones): the same for every solve of the cycle, so made once."""
         p, st = self.plan, self.state
         if st.carried_legs is None or st.carried_legs[0] != st.cycle:
             bodies = p.world
@@ -974,21 +1023,28 @@ class StreamingController:
                 bodies = p.world.copy()
                 bodies[: len(st.eased)] = st.eased[: p.frame_count]
             legs = [bodies[:, list(chain.bones)] for chain in p.chains]
-            paired = np.concatenate(legs) if p.paired_timing is not None else None
+            paired = None
+            if p.paired_timing is not None:
+                paired = CarriedLeg.of(p.chains[0], np.concatenate(legs))
+            else:  # (solved one by one)
+                legs = [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)]
             st.carried_legs = (st.cycle, legs, paired)
         return st.carried_legs[1], st.carried_legs[2]
 
-    def _banked(self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after) -> np.ndarray:
+    def _banked(
+        self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after
+    ) -> Generator[None, None, np.ndarray]:
         """A cycle's deltas banked into the turn (``lean``), the cycle `before` as it was
         produced (None before the first: the same cycle for a gait cycle, rest for a step) and
-        the next one `after` predicted with the parameters scheduled."""
+        the next one `after` predicted with the parameters scheduled: stages
+        (``lean.banked_stages``)."""
         grounds = deltas @ p.ground
         here = grounds[:, :2, 3]
         if before is None:
             theta = np.arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
             before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
         span = p.last / p.fps
-        return banked_deltas(p.lean, deltas, here, before, after, span, p.floor, feet)
+        return (yield from banked_stages(p.lean, deltas, here, before, after, span, p.floor, feet))
 
     def _next_cycle_xy(self, st: StreamState | Moment | None = None) -> np.ndarray:
         """(N, 2) the next cycle's ground positions, predicted with the parameters scheduled;
