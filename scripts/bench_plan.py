@@ -100,6 +100,8 @@ def bench(sets, targets, case: str, accept=None) -> None:
     costs, expanded, missed, refused = [], [], 0.0, 0
     found = FOUND.setdefault(case, [])
     for target in targets:
+        if accept is not None:  # (Plan checks each plan anew: no chain of another target's)
+            accept.chained.clear()
         started = time.process_time()
         try:
             result = plan_to(target, sets, accept=accept)

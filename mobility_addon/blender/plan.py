@@ -5,21 +5,30 @@ any, else over the armature's own controller."""
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
-from ..core.joins import heel_refused
+from ..core.joins import last_heel_excess
 from ..core.planner import Plan, plan_to
+from ..core.quality import QualitySettings
 from ..core.stepsets import local_placement, step_set
-from ..core.stream import JOIN_RATE, SLOW, StreamingController, join_rates, travel_rates
+from ..core.stream import (
+    JOIN_RATE,
+    SLOW,
+    StreamingController,
+    chained_cycles,
+    join_rates,
+    travel_rates,
+)
 from ..core.words import bake_report_type, count, shortfall_summary
 from . import library
 from .analysis import build_controller
 from .deform import target_placement
-from .steps import chain, generate_steps, starts
+from .steps import generate_steps, starts
 
 log = logging.getLogger(__name__)
 
@@ -88,16 +97,26 @@ class JoinCheck:
     """The planner's ``accept`` check of a plan's joins: the plan chained as the bake chains it
     (its cycles' parameters from their first frames, on the armature's `controller` or the
     library's `followers`, `names` the step sets' names in their order), the first step whose
-    cycle lifts a planted heel beyond its capture's (``joins.heel_refused``) or None. The
-    chain of the plan it accepts is kept for the bake (``poses``): the check costs the bake
-    nothing."""
+    cycle lifts a planted heel beyond its capture's (``joins.last_heel_excess``, over the
+    quality model's ``heel_margin``) or None. The chain is judged cycle by cycle as it is made,
+    so a refused plan is chained only up to its first refused cycle; and a plan whose first
+    steps are a plan's checked before goes on from that one's chain where its own cycles begin
+    to differ (the plans the search finds after a refusal share most of their steps), which
+    gives the same frames as chaining it whole. The chain of the plan it accepts is kept for
+    the bake (``poses``): the check costs the bake nothing."""
 
-    def __init__(self, controller, followers, names):
+    KEPT = 256  # chains kept to go on from (a plan's first steps): a few plans' cycles
+
+    def __init__(self, controller, followers, names, settings: QualitySettings = QualitySettings()):
         self.controllers = (controller, *followers)
         self.names = list(names)
         self.streamer = StreamingController(controller, followers=followers)
         self.start = controller.first_ground
+        self.margin = settings.heel_margin
         self.accepted: tuple = ((), [])
+        # a plan's first steps (k + 1 of them) -> the streamer after its first k cycles, and
+        # their frames: where a plan with the same first steps goes on from
+        self.chained: OrderedDict[tuple, tuple] = OrderedDict()
 
     def sequence(self, steps) -> list[int]:
         """Per step, its controller among the streamer's (0: the armature's own)."""
@@ -107,12 +126,27 @@ class JoinCheck:
 
     def __call__(self, steps) -> int | None:
         sequence = self.sequence(steps)
-        poses = chain(self.streamer, [s.params for s in steps], True, sequence, self.start)
-        world = np.array([p.world for p in poses])
-        bad = heel_refused(world, [self.controllers[k] for k in sequence])
-        if bad is None:
-            self.accepted = (tuple(steps), poses)
-        return bad
+        cycles = [self.controllers[k] for k in sequence]
+        schedule = [s.params for s in steps]
+        keys = [tuple((s.controller, s.params) for s in steps[: k + 1]) for k in range(len(steps))]
+        first = next((k for k in range(len(steps) - 1, 0, -1) if keys[k] in self.chained), 0)
+        poses = []
+        if first:
+            snapshot, poses = self.chained[keys[first]]
+            self.chained.move_to_end(keys[first])
+            self.streamer.restore(snapshot)
+        made = chained_cycles(self.streamer, schedule, True, sequence, self.start, first)
+        for k, frames in enumerate(made, first):
+            poses = [*poses, *frames]
+            world = np.array([p.world for p in (frames[1:] if k == 0 else frames)])
+            if last_heel_excess(world, cycles[: k + 1]) > self.margin:
+                return k
+            if k + 1 < len(steps):
+                self.chained[keys[k + 1]] = (self.streamer.snapshot(), poses)
+                while len(self.chained) > self.KEPT:
+                    self.chained.popitem(last=False)
+        self.accepted = (tuple(steps), poses)
+        return None
 
     def poses(self, plan: Plan) -> list:
         """The chained frames of `plan`, the one it accepted."""

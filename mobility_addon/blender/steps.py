@@ -10,7 +10,12 @@ import numpy as np
 from ..core.deform import ParameterLimits
 from ..core.errors import MobilityError
 from ..core.quality import IK_TOLERANCE
-from ..core.stream import ChainSettings, StreamingController, sequence_contacts
+from ..core.stream import (
+    ChainSettings,
+    StreamingController,
+    chained_cycles,
+    sequence_contacts,
+)
 from ..core.words import bake_report_type, count, shortfall_summary
 from .analysis import build_controller
 from .keys import Motion, bake
@@ -62,18 +67,8 @@ def chain(
         if not at_once:
             return streamer.run(schedule, start)
         sequence = [0] * len(schedule)
-    streamer.reset(start, controller=sequence[0])
-    out = []
-    for k, (params, index) in enumerate(zip(schedule, sequence)):
-        streamer.choose(index)
-        streamer.set_parameters(*params, at_once=at_once or k == 0)
-        plan = streamer.plans[index]
-        count = plan.frame_count if k == 0 else plan.last
-        out.append(streamer.step())
-        if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
-            streamer.choose(sequence[k + 1], schedule[k + 1])
-        out.extend(streamer.step() for _ in range(count - 1))
-    return out
+    cycles = chained_cycles(streamer, schedule, at_once, sequence, start)
+    return [pose for frames in cycles for pose in frames]
 
 
 def _check_schedule(schedule, controllers, indices) -> None:

@@ -14,6 +14,7 @@ lifted above its capture's own highest on contact frames by more than the qualit
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import pairwise
 
 import numpy as np
 
@@ -58,20 +59,31 @@ def heel_excess(world: np.ndarray, cycles: Sequence) -> np.ndarray:
     above the cycle's capture's own highest on its contact frames (rad; -inf: no planted frame
     to judge). The chain's contact frames are the bake's; a join frame counts as the earlier
     cycle's, the chain's first frame as none's (the clip's own pose)."""
-    out = np.full(len(cycles), -np.inf)
-    for ch in cycles[0].chains if cycles else ():
-        if ch.toe < 0:
+    starts = np.cumsum([0] + [c.frame_count - 1 for c in cycles])
+    return np.array(
+        [last_heel_excess(world[a + 1 : b + 1], cycles[: k + 1])
+         for k, (a, b) in enumerate(pairwise(starts))]
+    )  # fmt: skip
+
+
+def last_heel_excess(world: np.ndarray, cycles: Sequence) -> float:
+    """``heel_excess`` of the last of chained `cycles` from its frames after the join it
+    shares with the one before (the first cycle's after its first frame), `world` (n - 1, B,
+    4, 4): what a cycle's planted heel is judged on does not depend on the cycles after it, so
+    a chain is judged cycle by cycle as it is made."""
+    out = -np.inf
+    c = cycles[-1]
+    start = sum(x.frame_count - 1 for x in cycles[:-1])
+    frames = np.arange(start + 1, start + c.frame_count)
+    for ch in cycles[0].chains:
+        highest = _highest_lift(c).get(ch.side, -np.inf)
+        if ch.toe < 0 or not np.isfinite(highest):  # (a capture never planting it: no bound)
             continue
-        lift = heel_lift(world, ch.foot, ch.toe)
-        planted = _planted([(c.contacts.intervals[ch.side], c.frame_count) for c in cycles])
-        start = 0
-        for k, c in enumerate(cycles):
-            frames = np.arange(start + 1, start + c.frame_count)
-            start += c.frame_count - 1
-            highest = _highest_lift(c).get(ch.side, -np.inf)
-            judged = frames[planted[frames]]
-            if np.isfinite(highest) and len(judged):  # (a capture never planting it: no bound)
-                out[k] = max(out[k], float(lift[judged].max()) - highest)
+        planted = _planted([(x.contacts.intervals[ch.side], x.frame_count) for x in cycles])
+        judged = planted[frames]
+        if judged.any():
+            lift = heel_lift(world[judged], ch.foot, ch.toe)
+            out = max(out, float(lift.max()) - highest)
     return out
 
 

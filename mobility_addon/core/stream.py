@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Generator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import pairwise
 from time import perf_counter
 
@@ -469,6 +469,20 @@ class StreamState:
     produced: int = 0  # frames produced (planned, with a lookahead) so far
 
 
+def _copied(st: StreamState) -> StreamState:
+    """A copy of a stream's state whose containers a stream changes in place are its own."""
+    return replace(
+        st,
+        plants=dict(st.plants),
+        deltas=list(st.deltas),
+        carried=dict(st.carried),
+        nudge=st.nudge.copy(),
+        joined=st.joined.copy(),
+        hips=list(st.hips),
+        windows=list(st.windows),
+    )
+
+
 @dataclass(frozen=True)
 class Moment:
     """What the stream's predictions read of its state (``StreamState``'s fields of the same
@@ -582,6 +596,20 @@ class StreamingController:
         self._given = 0  # frames given so far
         self.waited = 0  # frames given whose legs were not solved yet: their step solved them
         self.shown: Moment | None = None  # the state as it was on the last frame given
+
+    def snapshot(self) -> tuple:
+        """Where the stream is, between two frames with none planned ahead and no parameters
+        queued, for ``restore``: a chain whose first cycles are another's goes on from there."""
+        if self._ahead or self._queued:
+            raise ValueError("a snapshot is taken with no frame planned ahead")
+        return (_copied(self.state), self.plan, self._given, self.waited, self.shown)
+
+    def restore(self, snapshot: tuple) -> None:
+        """Back to where ``snapshot`` was taken (the snapshot stays as it is, to restore again)."""
+        state, self.plan, self._given, self.waited, self.shown = snapshot
+        self.state = _copied(state)
+        self._ahead.clear()
+        self._queued = []
 
     @property
     def planned(self) -> int:
@@ -1014,6 +1042,32 @@ class StreamingController:
         for k, params in enumerate(schedule):  # set for their frames, whatever the lookahead
             self.set_parameters(*params, at_once=k == 0, after=k * last if k else -1)
         return [self.step() for _ in range(len(schedule) * last + 1)]
+
+
+def chained_cycles(
+    streamer: StreamingController, schedule, at_once: bool, sequence, start, first: int = 0
+) -> Generator[list[FramePose], None, None]:
+    """Per cycle of a chain, its frames (the first cycle's all, each later one's after the join
+    it shares with the one before): one (stretch, turn, orientation) per cycle in `schedule`,
+    `sequence` per cycle which of the streamer's controllers it is, the chain's first frame at
+    the world ground frame `start`. `at_once` applies each cycle's parameters from its first
+    frame; otherwise they are eased in. From cycle `first` > 0 the streamer goes on from where
+    it is (``restore`` it to a ``snapshot`` taken after cycle first - 1 of a chain whose
+    cycles up to `first` were these: each cycle's frames depend on it, the cycles before it
+    and the next one's controller and parameters, chosen on its second frame)."""
+    if first == 0:
+        streamer.reset(start, controller=sequence[0])
+    for k in range(first, len(schedule)):
+        params, index = schedule[k], sequence[k]
+        streamer.choose(index)
+        streamer.set_parameters(*params, at_once=at_once or k == 0)
+        plan = streamer.plans[index]
+        count = plan.frame_count if k == 0 else plan.last
+        out = [streamer.step()]
+        if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
+            streamer.choose(sequence[k + 1], schedule[k + 1])
+        out.extend(streamer.step() for _ in range(count - 1))
+        yield out
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
