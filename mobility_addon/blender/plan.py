@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
-from ..core.joins import last_heel_excess
+from ..core.joins import cycle_heel_excess
 from ..core.planner import Plan, plan_to
 from ..core.quality import QualitySettings
 from ..core.stepsets import local_placement, step_set
@@ -97,7 +97,7 @@ class JoinCheck:
     """The planner's ``accept`` check of a plan's joins: the plan chained as the bake chains it
     (its cycles' parameters from their first frames, on the armature's `controller` or the
     library's `followers`, `names` the step sets' names in their order), the first step whose
-    cycle lifts a planted heel beyond its capture's (``joins.last_heel_excess``, over the
+    cycle lifts a planted heel beyond its capture's (``joins.cycle_heel_excess``, over the
     quality model's ``heel_margin``) or None. The chain is judged cycle by cycle as it is made,
     so a refused plan is chained only up to its first refused cycle; and a plan whose first
     steps are a plan's checked before goes on from that one's chain where its own cycles begin
@@ -139,7 +139,7 @@ class JoinCheck:
         for k, frames in enumerate(made, first):
             poses = [*poses, *frames]
             world = np.array([p.world for p in (frames[1:] if k == 0 else frames)])
-            if last_heel_excess(world, cycles[: k + 1]) > self.margin:
+            if cycle_heel_excess(world, cycles, k) > self.margin:
                 return k
             if k + 1 < len(steps):
                 self.chained[keys[k + 1]] = (self.streamer.snapshot(), poses)

@@ -61,19 +61,19 @@ def heel_excess(world: np.ndarray, cycles: Sequence) -> np.ndarray:
     cycle's, the chain's first frame as none's (the clip's own pose)."""
     starts = np.cumsum([0] + [c.frame_count - 1 for c in cycles])
     return np.array(
-        [last_heel_excess(world[a + 1 : b + 1], cycles[: k + 1])
+        [cycle_heel_excess(world[a + 1 : b + 1], cycles, k)
          for k, (a, b) in enumerate(pairwise(starts))]
     )  # fmt: skip
 
 
-def last_heel_excess(world: np.ndarray, cycles: Sequence) -> float:
-    """``heel_excess`` of the last of chained `cycles` from its frames after the join it
+def cycle_heel_excess(world: np.ndarray, cycles: Sequence, k: int) -> float:
+    """``heel_excess`` of cycle `k` of chained `cycles` from its frames after the join it
     shares with the one before (the first cycle's after its first frame), `world` (n - 1, B,
-    4, 4): what a cycle's planted heel is judged on does not depend on the cycles after it, so
-    a chain is judged cycle by cycle as it is made."""
+    4, 4). Of the cycles after it, only the next one's contacts on its first frame (the join,
+    which may touch down there) count: a chain is judged cycle by cycle as it is made."""
     out = -np.inf
-    c = cycles[-1]
-    start = sum(x.frame_count - 1 for x in cycles[:-1])
+    c = cycles[k]
+    start = sum(x.frame_count - 1 for x in cycles[:k])
     frames = np.arange(start + 1, start + c.frame_count)
     for ch in cycles[0].chains:
         highest = _highest_lift(c).get(ch.side, -np.inf)
