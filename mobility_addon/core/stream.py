@@ -816,6 +816,83 @@ class StreamingController:
             self._solve_ahead(began)
         return pose
 
+    def steps(self, count: int) -> list[FramePose]:
+        """The next `count` frames (``step``): the frames left in a cycle whose legs are solved
+        for them already made in one go (``_rest_of_cycle``) when nothing could change them on
+        the way (no lookahead, no parameters queued or easing in), the same frames."""
+        out: list[FramePose] = []
+        while len(out) < count:
+            p, st = self.plan, self.state
+            left = min(count - len(out), p.last - st.frame)
+            batch = (
+                left > 1
+                and not self.lookahead
+                and not self._queued
+                and st.ramp[2] <= 0
+                and st.frame >= 0
+                and st.legs is not None
+                and st.legs[0] == (st.cycle, st.version)
+            )
+            out.extend(self._rest_of_cycle(left) if batch else [self.step()])
+        return out
+
+    def _rest_of_cycle(self, count: int) -> list[FramePose]:
+        """`count` more frames of the current cycle, none its last frame's successor, its legs'
+        solve the one in force: ``_plan_frame`` and ``_pose`` over them at once, their sums
+        made in the same order, frame after frame (``np.add.accumulate``), so the frames are
+        the ones ``step`` gives."""
+        p, st = self.plan, self.state
+        frames = np.arange(st.frame + 1, st.frame + count + 1)
+        xy, turned, oriented = st.track
+        s, phi, psi = st.parameters
+        phi = phi + p.closure
+        angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[frames - 1]]))[1:]
+        v = _rotate(p.steps[frames - 1] + s * p.push[frames - 1], angles)
+        xys = np.add.accumulate(np.concatenate([np.asarray(xy)[None], v]), axis=0)[1:]
+        turns = np.add.accumulate(np.concatenate([[oriented], np.full(count, 1 * psi / p.last)]))
+        orients = turns[1:]
+        st.track = (xys[-1], angles[-1], orients[-1])
+        st.frame = int(frames[-1])
+        local = ground_matrices(xys, p.theta[frames] + angles + orients)
+        grounds = st.start @ p.ground_inv[0] @ local
+        deltas = grounds @ p.ground_inv[frames]
+        st.deltas.extend(deltas)
+        nudged = deltas.copy()
+        nudged[:, :2, 3] += st.nudge[frames]
+        for chain in p.chains:
+            contact = p.feet[chain.side].contact
+            for k, i in enumerate(frames.tolist()):
+                if contact[i] == i or (contact[i] >= 0 and st.plants[chain.side] is None):
+                    st.plants[chain.side] = nudged[k]  # touch-down: the plant is this frame's D
+        bodies = p.world[frames]
+        if st.cycle > 0 and frames[0] < len(st.eased):
+            eased = frames < len(st.eased)
+            bodies = bodies.copy()
+            bodies[eased] = st.eased[frames[eased]]
+        hips = (nudged @ bodies[:, p.hips])[:, :2, 3]
+        st.hips = [*st.hips, *hips][-2:]
+        st.produced += count
+        legs = st.legs[1]
+        self.waited += legs.value is None
+        solved, banked = legs.result()
+        carrier = banked[frames] if p.lean else nudged
+        world = np.where(p.moved[:, None, None], carrier[:, None] @ bodies, bodies)
+        objects = carrier @ p.object_matrix[frames] if p.carry_object else p.object_matrix[frames]
+        shortfall = np.zeros((count, 2))
+        for k, chain in enumerate(p.chains):
+            if chain.side in solved:
+                legs_world, short = solved[chain.side]
+                world[:, list(chain.bones)] = legs_world[frames]
+                shortfall[:, k] = short[frames]
+        if solved:
+            carry_riders(world, bodies, p.riders)
+        self._given += count
+        self.shown = Moment.of(st)
+        return [
+            FramePose(world[k], objects[k], shortfall[k], grounds[k], st.cycle, int(i))
+            for k, i in enumerate(frames)
+        ]
+
     def _plan_frame(self) -> _Planned:
         """Everything of the next frame but its legs, whose solve it starts when the cycle
         or its parameters are new."""
@@ -1066,7 +1143,7 @@ def chained_cycles(
         out = [streamer.step()]
         if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
             streamer.choose(sequence[k + 1], schedule[k + 1])
-        out.extend(streamer.step() for _ in range(count - 1))
+        out.extend(streamer.steps(count - 1))
         yield out
 
 
