@@ -102,18 +102,25 @@ def step_set(
         end = cycle.ground_at(cycle.ground[0], track, cycle.last)
         return placement(cycle.ground_inv[0] @ end)
 
+    def moves_of(p: np.ndarray) -> np.ndarray:
+        """(K, 3) ``move`` of parameters (K, 3), in one go: the same placements."""
+        track = cycle.advance_many((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, p)
+        rel = cycle.ground_inv[0] @ cycle.ground_at(cycle.ground[0], track, cycle.last)
+        return np.stack([rel[:, 0, 3], rel[:, 1, 3], np.arctan2(rel[:, 1, 0], rel[:, 0, 0])], -1)
+
+    scale = np.array([1e-4, 1e-5, 1e-5])
+    nudges = np.concatenate([np.zeros((1, 3)), np.eye(3) * scale[:, None]])
+
     def newton(p: np.ndarray, target: np.ndarray) -> np.ndarray | None:
-        """Newton steps on the streamer's move from `p`; None when they do not land."""
-        scale = np.array([1e-4, 1e-5, 1e-5])
+        """Newton steps on the streamer's move from `p`; None when they do not land. Each
+        step moves `p` and its three nudges (for the Jacobian) in one go."""
         for _ in range(NEWTON_STEPS):
-            here = move(p)
+            here, *nudged = moves_of(p + nudges)
             error = here - target
             error[2] = np.angle(np.exp(1j * error[2]))
             if np.abs(error).max() < 1e-9:
                 return p
-            jac = np.stack(
-                [(move(p + np.eye(3)[k] * scale[k]) - here) / scale[k] for k in range(3)], 1
-            )
+            jac = np.stack([(nudged[k] - here) / scale[k] for k in range(3)], 1)
             p = p - inverse3(jac) @ error
         return None
 

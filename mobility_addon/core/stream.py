@@ -273,6 +273,18 @@ class CyclePlan:
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
         return xy + v.sum(axis=0), angles[-1], oriented + (last - first + 1) * psi / self.last
 
+    def advance_many(self, track: Track, first: int, last: int, params) -> Track:
+        """``advance`` for many parameters (K, 3) at once: positions (K, 2), turns and
+        orientations (K,), each what ``advance`` gives for its parameters (the same sums)."""
+        xy, turned, oriented = track
+        params = np.asarray(params, dtype=float)
+        s, phi, psi = params[:, 0, None], params[:, 1, None] + self.closure, params[:, 2]
+        done = np.cumsum(self.shares[first - 1 : last])
+        angles = turned + phi * done
+        v = _rotate(self.steps[first - 1 : last] + s[..., None] * self.push[first - 1 : last],
+                    angles)  # fmt: skip
+        return xy + v.sum(axis=1), angles[:, -1], oriented + (last - first + 1) * psi / self.last
+
     def deltas_ahead(self, start: np.ndarray, track: Track, first: int, params) -> np.ndarray:
         """(T, 4, 4) the D of frames first .. first + T - 1 of a cycle starting at `start`, on
         `track` integrated to frame first - 1, frame by frame with `params` (T, 3): ``advance``
