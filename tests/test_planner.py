@@ -218,3 +218,23 @@ def test_the_heel_after_a_join_is_judged_against_its_cycles_capture():
         0, 3
     ]
     assert joins.heel_refused(world, [c, c]) is None
+
+
+def test_a_heel_on_a_join_frame_the_next_cycle_touches_down_on_is_judged():
+    """A foot the next cycle plants on its first frame (the join) is planted on the join frame,
+    which counts as the cycle before: ``joins.cycle_heel_excess`` judges a cycle as it is made,
+    with the next cycle's contacts (the cycle judged without them misses that heel)."""
+    joins = core("joins")
+    deg = np.pi / 180
+    n = 11
+    lift = np.full(n, 10 * deg)
+    contacts = {"l": [(0, 6)], "r": [(4, 8)]}
+    c = heel_controller(n, {"l": lift, "r": lift}, contacts)
+    world = np.concatenate([c.world, c.world[1:]])
+    world[n - 1, 1] = heel_controller(n, {"l": np.full(n, 40 * deg), "r": lift},
+                                      contacts).world[0, 1]  # fmt: skip
+    np.testing.assert_allclose(joins.heel_excess(world, [c, c]) / deg, [30, 0], atol=1e-6)
+    first = world[1:n]  # the first cycle's frames after the chain's first
+    assert joins.cycle_heel_excess(first, [c, c], 0) / deg == pytest.approx(30, abs=1e-6)
+    assert joins.cycle_heel_excess(first, [c], 0) == pytest.approx(0, abs=1e-9)
+    assert joins.heel_refused(world, [c, c]) == 0
