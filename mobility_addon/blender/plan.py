@@ -105,7 +105,7 @@ class JoinCheck:
     gives the same frames as chaining it whole. The chain of the plan it accepts is kept for
     the bake (``poses``): the check costs the bake nothing."""
 
-    KEPT = 256  # chains kept to go on from (a plan's first steps): a few plans' cycles
+    KEPT = 128  # chains kept to go on from (a plan's first steps): a dozen plans' cycles
 
     def __init__(self, controller, followers, names, settings: QualitySettings = QualitySettings()):
         self.controllers = (controller, *followers)
