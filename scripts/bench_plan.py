@@ -17,9 +17,10 @@ Then the same plans with their joins checked (``blender.plan.JoinCheck``, as Pla
 plan found chained as the bake chains it, a plan whose heel lifts beyond its capture's after a
 join refused and the search going on; the bake then takes the accepted chain, so the check
 costs the operator nothing over the bake; a plan found after a refused one goes on from its
-chain where they part, within one placement's search only, as Plan makes a check per plan). ``--save-plans F`` writes every plan and walk found
-(cycles, parameters, ends) to F; ``--same-as F`` says whether they are the same as F's (the
-same cycles, parameters within 1e-9, the same landing): a speed-up must not change them.
+chain where they part, within one placement's search only, as Plan makes a check per plan).
+``--save-plans F`` writes every plan and walk found (cycles, parameters, ends) to F;
+``--same-as F`` says whether they are the same as F's (the same cycles, parameters within
+1e-9, the same landing): a speed-up must not change them.
 """
 
 from __future__ import annotations
