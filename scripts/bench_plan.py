@@ -101,6 +101,7 @@ def bench(sets, targets, case: str, accept=None) -> None:
     seconds, cpu, counts, mixed, failed = [], [], [], 0, 0
     costs, expanded, missed, refused = [], [], 0.0, 0
     found = FOUND.setdefault(case, [])
+    made, held = 0 if accept is None else accept.made, 0
     for target in targets:
         if accept is not None:  # (Plan checks each plan anew: no chain of another target's)
             accept.chained.clear()
@@ -113,6 +114,7 @@ def bench(sets, targets, case: str, accept=None) -> None:
             continue
         found.append([[s.controller, *s.params, *s.placement] for s in result.steps])
         refused += result.refused
+        held += len(result.steps)
         cpu.append(time.process_time() - started)
         seconds.append(result.seconds)
         counts.append(len(result.steps))
@@ -144,7 +146,10 @@ def bench(sets, targets, case: str, accept=None) -> None:
     )
     print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
     if accept is not None:
-        print("  plans refused at a join (a heel lifted beyond its capture's): %d" % refused)
+        print(
+            "  plans refused at a join (a heel lifted beyond its capture's): %d; cycles chained "
+            "by the check: %d (the plans found hold %d)" % (refused, accept.made - made, held)
+        )
     print(
         "  the planner's cost (steps, what a person avoids, deformation) over the plans: %.4f; "
         "placements expanded: %d in all, median %d (work, as the machine's load does not "

@@ -117,6 +117,7 @@ class JoinCheck:
         # a plan's first steps (k + 1 of them) -> the streamer after its first k cycles, and
         # their frames: where a plan with the same first steps goes on from
         self.chained: OrderedDict[tuple, tuple] = OrderedDict()
+        self.made = 0  # cycles chained so far (work: what the machine's load does not change)
 
     def sequence(self, steps) -> list[int]:
         """Per step, its controller among the streamer's (0: the armature's own)."""
@@ -138,6 +139,7 @@ class JoinCheck:
         made = chained_cycles(self.streamer, schedule, True, sequence, self.start, first)
         for k, frames in enumerate(made, first):
             poses = [*poses, *frames]
+            self.made += 1
             world = np.array([p.world for p in (frames[1:] if k == 0 else frames)])
             if cycle_heel_excess(world, cycles, k) > self.margin:
                 return k
