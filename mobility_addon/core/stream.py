@@ -829,9 +829,9 @@ class StreamingController:
         return pose
 
     def steps(self, count: int) -> list[FramePose]:
-        """The next `count` frames (``step``): the frames left in a cycle whose legs are solved
-        for them already made in one go (``_rest_of_cycle``) when nothing could change them on
-        the way (no lookahead, no parameters queued or easing in), the same frames."""
+        """The next `count` frames, the ones ``step`` gives one at a time: where nothing can
+        change the rest of a cycle on the way (its legs solved for it, no lookahead, no
+        parameters queued or easing in), made in one go (``_rest_of_cycle``)."""
         out: list[FramePose] = []
         while len(out) < count:
             p, st = self.plan, self.state
@@ -849,10 +849,9 @@ class StreamingController:
         return out
 
     def _rest_of_cycle(self, count: int) -> list[FramePose]:
-        """`count` more frames of the current cycle, none its last frame's successor, its legs'
-        solve the one in force: ``_plan_frame`` and ``_pose`` over them at once, their sums
-        made in the same order, frame after frame (``np.add.accumulate``), so the frames are
-        the ones ``step`` gives."""
+        """`count` more frames of the current cycle (up to its last), on the legs' solve in
+        force: ``_plan_frame`` and ``_pose`` over them at once, the track's sums made in the
+        same order, frame after frame (``np.add.accumulate``), so they are ``step``'s frames."""
         p, st = self.plan, self.state
         frames = np.arange(st.frame + 1, st.frame + count + 1)
         xy, turned, oriented = st.track
