@@ -883,6 +883,7 @@ class StreamingController:
         hips = (nudged @ bodies[:, p.hips])[:, :2, 3]
         st.hips = [*st.hips, *hips][-2:]
         st.produced += count
+        assert st.legs is not None  # (``steps`` batches a cycle's frames once its legs' solve is)
         legs = st.legs[1]
         self.waited += legs.value is None
         solved, banked = legs.result()
