@@ -16,9 +16,11 @@ time (the search) and the check of the found walk.
 Then the same plans with their joins checked (``blender.plan.JoinCheck``, as Plan does: each
 plan found chained as the bake chains it, a plan whose heel lifts beyond its capture's after a
 join refused and the search going on; the bake then takes the accepted chain, so the check
-costs the operator nothing over the bake). ``--save-plans F`` writes every plan and walk found
-(cycles, parameters, ends) to F; ``--same-as F`` says whether they are the same as F's (the
-same cycles, parameters within 1e-9, the same landing): a speed-up must not change them.
+costs the operator nothing over the bake; a plan found after a refused one goes on from its
+chain where they part, within one placement's search only, as Plan makes a check per plan).
+``--save-plans F`` writes every plan and walk found (cycles, parameters, ends) to F;
+``--same-as F`` says whether they are the same as F's (the same cycles, parameters within
+1e-9, the same landing): a speed-up must not change them.
 """
 
 from __future__ import annotations
@@ -99,7 +101,10 @@ def bench(sets, targets, case: str, accept=None) -> None:
     seconds, cpu, counts, mixed, failed = [], [], [], 0, 0
     costs, expanded, missed, refused = [], [], 0.0, 0
     found = FOUND.setdefault(case, [])
+    made, held = 0 if accept is None else accept.made, 0
     for target in targets:
+        if accept is not None:  # (Plan checks each plan anew: no chain of another target's)
+            accept.chained.clear()
         started = time.process_time()
         try:
             result = plan_to(target, sets, accept=accept)
@@ -109,6 +114,7 @@ def bench(sets, targets, case: str, accept=None) -> None:
             continue
         found.append([[s.controller, *s.params, *s.placement] for s in result.steps])
         refused += result.refused
+        held += len(result.steps)
         cpu.append(time.process_time() - started)
         seconds.append(result.seconds)
         counts.append(len(result.steps))
@@ -140,7 +146,10 @@ def bench(sets, targets, case: str, accept=None) -> None:
     )
     print("  steps: %d to %d, median %d" % (min(counts), max(counts), np.median(counts)))
     if accept is not None:
-        print("  plans refused at a join (a heel lifted beyond its capture's): %d" % refused)
+        print(
+            "  plans refused at a join (a heel lifted beyond its capture's): %d; cycles chained "
+            "by the check: %d (the plans found hold %d)" % (refused, accept.made - made, held)
+        )
     print(
         "  the planner's cost (steps, what a person avoids, deformation) over the plans: %.4f; "
         "placements expanded: %d in all, median %d (work, as the machine's load does not "

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Generator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import pairwise
 from time import perf_counter, thread_time
 
@@ -289,6 +289,18 @@ class CyclePlan:
         v = _rotate(self.steps[first - 1 : last] + s * self.push[first - 1 : last], angles)
         return xy + v.sum(axis=0), angles[-1], oriented + (last - first + 1) * psi / self.last
 
+    def advance_many(self, track: Track, first: int, last: int, params) -> Track:
+        """``advance`` for many parameters (K, 3) at once: positions (K, 2), turns and
+        orientations (K,), each what ``advance`` gives for its parameters (the same sums)."""
+        xy, turned, oriented = track
+        params = np.asarray(params, dtype=float)
+        s, phi, psi = params[:, 0, None], params[:, 1, None] + self.closure, params[:, 2]
+        done = np.cumsum(self.shares[first - 1 : last])
+        angles = turned + phi * done
+        v = _rotate(self.steps[first - 1 : last] + s[..., None] * self.push[first - 1 : last],
+                    angles)  # fmt: skip
+        return xy + v.sum(axis=1), angles[:, -1], oriented + (last - first + 1) * psi / self.last
+
     def deltas_ahead(self, start: np.ndarray, track: Track, first: int, params) -> np.ndarray:
         """(T, 4, 4) the D of frames first .. first + T - 1 of a cycle starting at `start`, on
         `track` integrated to frame first - 1, frame by frame with `params` (T, 3): ``advance``
@@ -489,6 +501,20 @@ class StreamState:
     produced: int = 0  # frames produced (planned, with a lookahead) so far
 
 
+def _copied(st: StreamState) -> StreamState:
+    """A copy of a stream's state whose containers a stream changes in place are its own."""
+    return replace(
+        st,
+        plants=dict(st.plants),
+        deltas=list(st.deltas),
+        carried=dict(st.carried),
+        nudge=st.nudge.copy(),
+        joined=st.joined.copy(),
+        hips=list(st.hips),
+        windows=list(st.windows),
+    )
+
+
 @dataclass(frozen=True)
 class Moment:
     """What the stream's predictions read of its state (``StreamState``'s fields of the same
@@ -602,6 +628,20 @@ class StreamingController:
         self._given = 0  # frames given so far
         self.waited = 0  # frames given whose legs were not solved yet: their step solved them
         self.shown: Moment | None = None  # the state as it was on the last frame given
+
+    def snapshot(self) -> tuple:
+        """Where the stream is, between two frames with none planned ahead and no parameters
+        queued, for ``restore``: a chain whose first cycles are another's goes on from there."""
+        if self._ahead or self._queued:
+            raise ValueError("a snapshot is taken with no frame planned ahead")
+        return (_copied(self.state), self.plan, self._given, self.waited, self.shown)
+
+    def restore(self, snapshot: tuple) -> None:
+        """Back to where ``snapshot`` was taken (the snapshot stays as it is, to restore again)."""
+        state, self.plan, self._given, self.waited, self.shown = snapshot
+        self.state = _copied(state)
+        self._ahead.clear()
+        self._queued = []
 
     @property
     def stage_costs(self) -> list[float]:
@@ -813,6 +853,83 @@ class StreamingController:
         if self._ahead:
             self._solve_ahead(began)
         return pose
+
+    def steps(self, count: int) -> list[FramePose]:
+        """The next `count` frames, the ones ``step`` gives one at a time: where nothing can
+        change the rest of a cycle on the way (its legs solved for it, no lookahead, no
+        parameters queued or easing in), made in one go (``_rest_of_cycle``)."""
+        out: list[FramePose] = []
+        while len(out) < count:
+            p, st = self.plan, self.state
+            left = min(count - len(out), p.last - st.frame)
+            batch = (
+                left > 1
+                and not self.lookahead
+                and not self._queued
+                and st.ramp[2] <= 0
+                and st.frame >= 0
+                and st.legs is not None
+                and st.legs[0] == (st.cycle, st.version)
+            )
+            out.extend(self._rest_of_cycle(left) if batch else [self.step()])
+        return out
+
+    def _rest_of_cycle(self, count: int) -> list[FramePose]:
+        """`count` more frames of the current cycle (up to its last), on the legs' solve in
+        force: ``_plan_frame`` and ``_pose`` over them at once, the track's sums made in the
+        same order, frame after frame (``np.add.accumulate``), so they are ``step``'s frames."""
+        p, st = self.plan, self.state
+        frames = np.arange(st.frame + 1, st.frame + count + 1)
+        xy, turned, oriented = st.track
+        s, phi, psi = st.parameters
+        phi = phi + p.closure
+        angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[frames - 1]]))[1:]
+        v = _rotate(p.steps[frames - 1] + s * p.push[frames - 1], angles)
+        xys = np.add.accumulate(np.concatenate([np.asarray(xy)[None], v]), axis=0)[1:]
+        turns = np.add.accumulate(np.concatenate([[oriented], np.full(count, 1 * psi / p.last)]))
+        orients = turns[1:]
+        st.track = (xys[-1], angles[-1], orients[-1])
+        st.frame = int(frames[-1])
+        local = ground_matrices(xys, p.theta[frames] + angles + orients)
+        grounds = st.start @ p.ground_inv[0] @ local
+        deltas = grounds @ p.ground_inv[frames]
+        st.deltas.extend(deltas)
+        nudged = deltas.copy()
+        nudged[:, :2, 3] += st.nudge[frames]
+        for chain in p.chains:
+            contact = p.feet[chain.side].contact
+            for k, i in enumerate(frames.tolist()):
+                if contact[i] == i or (contact[i] >= 0 and st.plants[chain.side] is None):
+                    st.plants[chain.side] = nudged[k]  # touch-down: the plant is this frame's D
+        bodies = p.world[frames]
+        if st.cycle > 0 and frames[0] < len(st.eased):
+            eased = frames < len(st.eased)
+            bodies = bodies.copy()
+            bodies[eased] = st.eased[frames[eased]]
+        hips = (nudged @ bodies[:, p.hips])[:, :2, 3]
+        st.hips = [*st.hips, *hips][-2:]
+        st.produced += count
+        assert st.legs is not None  # (``steps`` batches a cycle's frames once its legs' solve is)
+        legs = st.legs[1]
+        self.waited += legs.value is None
+        solved, banked = legs.result()
+        carrier = banked[frames] if p.lean else nudged
+        world = np.where(p.moved[:, None, None], carrier[:, None] @ bodies, bodies)
+        objects = carrier @ p.object_matrix[frames] if p.carry_object else p.object_matrix[frames]
+        shortfall = np.zeros((count, 2))
+        for k, chain in enumerate(p.chains):
+            if chain.side in solved:
+                legs_world, short = solved[chain.side]
+                world[:, list(chain.bones)] = legs_world[frames]
+                shortfall[:, k] = short[frames]
+        if solved:
+            carry_riders(world, bodies, p.riders)
+        self._given += count
+        self.shown = Moment.of(st)
+        return [
+            FramePose(world[k], objects[k], shortfall[k], grounds[k], st.cycle, int(i))
+            for k, i in enumerate(frames)
+        ]
 
     def _plan_frame(self) -> _Planned:
         """Everything of the next frame but its legs, whose solve it starts when the cycle
@@ -1070,6 +1187,32 @@ class StreamingController:
         for k, params in enumerate(schedule):  # set for their frames, whatever the lookahead
             self.set_parameters(*params, at_once=k == 0, after=k * last if k else -1)
         return [self.step() for _ in range(len(schedule) * last + 1)]
+
+
+def chained_cycles(
+    streamer: StreamingController, schedule, at_once: bool, sequence, start, first: int = 0
+) -> Generator[list[FramePose], None, None]:
+    """Per cycle of a chain, its frames (the first cycle's all, each later one's after the join
+    it shares with the one before): one (stretch, turn, orientation) per cycle in `schedule`,
+    `sequence` per cycle which of the streamer's controllers it is, the chain's first frame at
+    the world ground frame `start`. `at_once` applies each cycle's parameters from its first
+    frame; otherwise they are eased in. From cycle `first` > 0 the streamer goes on from where
+    it is (``restore`` it to a ``snapshot`` taken after cycle first - 1 of a chain whose
+    cycles up to `first` were these: each cycle's frames depend on it, the cycles before it
+    and the next one's controller and parameters, chosen on its second frame)."""
+    if first == 0:
+        streamer.reset(start, controller=sequence[0])
+    for k in range(first, len(schedule)):
+        params, index = schedule[k], sequence[k]
+        streamer.choose(index)
+        streamer.set_parameters(*params, at_once=at_once or k == 0)
+        plan = streamer.plans[index]
+        count = plan.frame_count if k == 0 else plan.last
+        out = [streamer.step()]
+        if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
+            streamer.choose(sequence[k + 1], schedule[k + 1])
+        out.extend(streamer.steps(count - 1))
+        yield out
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
