@@ -105,7 +105,7 @@ def step_set(
     def moves_of(p: np.ndarray) -> np.ndarray:
         """(K, 3) ``move`` of parameters (K, 3), in one go: the same placements."""
         track = cycle.advance_many((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, p)
-        rel = cycle.ground_inv[0] @ cycle.ground_at(cycle.ground[0], track, cycle.last)
+        rel = cycle.ground_inv[0] @ cycle.grounds_at(cycle.ground[0], track, cycle.last)
         return np.stack([rel[:, 0, 3], rel[:, 1, 3], np.arctan2(rel[:, 1, 0], rel[:, 0, 0])], -1)
 
     scale = np.array([1e-4, 1e-5, 1e-5])

@@ -327,6 +327,12 @@ class CyclePlan:
         local[1, 0], local[1, 1], local[1, 3] = s, c, y
         return start @ self.ground_inv[0] @ local
 
+    def grounds_at(self, start: np.ndarray, tracks: Track, frame: int) -> np.ndarray:
+        """(K, 4, 4) ``ground_at`` on K tracks at once (``advance_many``'s)."""
+        xy, turned, oriented = tracks
+        local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
+        return start @ self.ground_inv[0] @ local
+
 
 def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     """(turn rad, speed change m/frame) the worst from one frame to the next of a path (T, 2)
