@@ -44,14 +44,19 @@ _HELPERS = (  # plain functions the kernels call
     "_envelope",
     "_align_from",
     "_align_at",
+    "_align_onto",
     "_rodrigues_at",
+    "_roll_axis",
     "_roll_angle_at",
     "_roll_apply_at",
+    "_roll_by",
     "_pivot_need_at",
     "_pivot_apply_at",
     "_matrix_at",
     "_partial_at",
     "_two_bone_at",
+    "_two_bone_parts",
+    "_with_cross",
     "_mm_at",
     "_mtm_at",
     "_mv_at",
@@ -219,7 +224,9 @@ def _compile(cache_dir: str | None) -> None:
         for name in _HELPERS:  # compiled first: the kernels call them through the globals
             globals()[name] = numba.njit(cache=bool(cache_dir), inline="always")(globals()[name])
         for name in _SAMPLE_HELPERS:  # a sample's whole pass each: called, not inlined
-            globals()[name] = numba.njit(cache=bool(cache_dir), nogil=True)(globals()[name])
+            globals()[name] = numba.njit(cache=bool(cache_dir), nogil=True, error_model="numpy")(
+                globals()[name]
+            )
         compiled = {
             name: numba.njit(
                 types.void(*sig), cache=bool(cache_dir), nogil=True, error_model="numpy"
@@ -381,9 +388,18 @@ def _align_from(f0, f1, f2, n0, n1, n2):
 def _align_at(before, t0, t1, t2, w0, w1, w2):
     """``ik.aligning_rotation_cf`` from the frame `before` (``_align_from``) onto the direction
     `t` and the unit normal `w`: the rotation row-major."""
-    x0, x1, x2, y0, y1, y2, z0, z1, z2 = before
     u0, u1, u2 = _unit3(t0, t1, t2)
-    v0, v1, v2 = w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0
+    v = (w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0)
+    return _align_onto(before, (u0, u1, u2), v, (w0, w1, w2))
+
+
+def _align_onto(before, u, v, w):
+    """The rotation (row-major) from the frame `before` (``_align_from``) onto the orthonormal
+    frame of columns `u`, `v` = `w` x `u`, `w`."""
+    x0, x1, x2, y0, y1, y2, z0, z1, z2 = before
+    u0, u1, u2 = u
+    v0, v1, v2 = v
+    w0, w1, w2 = w
     # rows of the after frame (x, y, z columns) against rows of the before frame
     return (
         u0 * x0 + v0 * y0 + w0 * z0,
@@ -458,17 +474,28 @@ def _wrap(a):
     return w % (2 * math.pi) - math.pi
 
 
-def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most):
+def _roll_axis(b0, b1, b2, scale):
+    """The heel roll's axis (horizontal, across the foot) of the ball `b` from the ankle, and
+    the ankle from the ball r = -b turned a quarter about it: (axis, quarter). `scale` the
+    axis's 1 / |b's horizontal part|; 0 for the one of its components."""
+    r0, r1, r2 = -b0, -b1, -b2
+    if scale == 0.0:
+        a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
+    else:  # r x Z scaled, the ball's horizontal length known
+        a0, a1, a2 = r1 * scale, -r0 * scale, 0.0
+    return (a0, a1, a2), (a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0)
+
+
+def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most, scale=0.0):
     """``legs._roll_over_ball_cf``'s turn before its rate limit: the planted ankle `x`, the
     ball `b` from it, the hip `h`, the hip's reach `limit` and the most (0 within reach: the
-    turn's transcendentals only where it is out)."""
+    turn's transcendentals only where it is out); `scale` as ``_roll_axis`` takes it."""
     limit2 = limit**2
     d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
     if not d0 * d0 + d1 * d1 + d2 * d2 > limit2:
         return 0.0
     r0, r1, r2 = -b0, -b1, -b2
-    a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
-    c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
+    _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     e0, e1, e2 = x0 + b0 - h0, x1 + b1 - h1, x2 + b2 - h2
     cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
     sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
@@ -485,18 +512,24 @@ def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle, upright=-1.0):
     """The roll (row-major) by `angle` within the heel straight over the ball (`upright`, the
     most it may turn; from the ball where negative), and the ankle it moves to: the rest of
     ``legs._roll_over_ball_cf``."""
+    (a0, a1, a2), _ = _roll_axis(b0, b1, b2, 0.0)
+    cc, ss, moved = _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, 0.0)
+    return _rodrigues_at(a0, a1, a2, cc, ss), moved
+
+
+def _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, scale):
+    """``_roll_apply_at``'s cosine and sine of the roll and the ankle it moves to (`scale` as
+    ``_roll_axis`` takes it)."""
     r0, r1, r2 = -b0, -b1, -b2
-    a0, a1, a2 = _unit3(r1 * 1.0 - r2 * 0.0, r2 * 0.0 - r0 * 1.0, r0 * 0.0 - r1 * 0.0)
-    c0, c1, c2 = a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0
     cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
     if angle != 0.0:
         if upright < 0.0:
             upright = max(math.pi / 2 - math.atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
         a = min(max(angle, -upright), upright)
         cc, ss = math.cos(a), math.sin(a)
-    turn = _rodrigues_at(a0, a1, a2, cc, ss)
+    _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
-    return turn, moved
+    return cc, ss, moved
 
 
 def _rodrigues_at(x, y, z, cc, ss):
@@ -772,6 +805,17 @@ def _partial_rotation(rot, weight, out):
 def _two_bone_at(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     """``ik.solve_two_bone_cf`` (with ``ik._soft_reach``) of the hip `h`, the lengths, the
     leg plane's normal `m` and the target `g`: (knee, ankle, shortfall, solved plane's normal)."""
+    knee, ankle, short, plane, _, _ = _two_bone_parts(
+        h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone
+    )
+    return knee, ankle, short, plane
+
+
+def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
+    """``_two_bone_at`` and the solved thigh's and shin's directions: (knee, ankle, shortfall,
+    plane's normal, (thigh, its normal's cross), (shin, its cross)), unit vectors made from the
+    solve's own orthonormal pair (the direction to the target and the bend's), not
+    normalised again; ``_unit3``'s where the pair is not one."""
     t0, t1, t2 = g0 - h0, g1 - h1, g2 - h2
     dist = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
     n = dist if dist > 1e-12 else 1.0
@@ -792,7 +836,24 @@ def _two_bone_at(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     )
     ankle = (h0 + reach * d0, h1 + reach * d1, h2 + reach * d2)
     plane = (d1 * p2 - d2 * p1, d2 * p0 - d0 * p2, d0 * p1 - d1 * p0)
-    return knee, ankle, abs(dist - reach), plane
+    short = abs(dist - reach)
+    if not (dist > 1e-12 and p0 * p0 + p1 * p1 + p2 * p2 > 0.5 and up > 1e-12 and lo > 1e-12):
+        thigh = _unit3(knee[0] - h0, knee[1] - h1, knee[2] - h2)
+        shin = _unit3(ankle[0] - knee[0], ankle[1] - knee[1], ankle[2] - knee[2])
+        return knee, ankle, short, plane, _with_cross(thigh, plane), _with_cross(shin, plane)
+    # |knee - hip| = up, |ankle - knee| = lo; plane x d = p, plane x p = -d
+    a, b = along / up, height / up
+    thigh = ((a * d0 + b * p0, a * d1 + b * p1, a * d2 + b * p2),
+             (a * p0 - b * d0, a * p1 - b * d1, a * p2 - b * d2))  # fmt: skip
+    a, b = (reach - along) / lo, height / lo
+    shin = ((a * d0 - b * p0, a * d1 - b * p1, a * d2 - b * p2),
+            (a * p0 + b * d0, a * p1 + b * d1, a * p2 + b * d2))  # fmt: skip
+    return knee, ankle, short, plane, thigh, shin
+
+
+def _with_cross(u, w):
+    """(u, w x u)."""
+    return u, (w[1] * u[2] - w[2] * u[1], w[2] * u[0] - w[0] * u[2], w[0] * u[1] - w[1] * u[0])
 
 
 def _two_bone(hip, upper, lower, straight, normal, target, zone, knee, ankle, short, plane):
@@ -833,6 +894,7 @@ SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_
 # heel roll's most (the heel straight over the ball): kept by the plants' turns about Z
 FORWARD_YAW, FORWARD_FLAT, UPRIGHT = 62, 63, 64
 ROWS = 65
+F_SCALE, F_ROWS = 18, 19  # rows of ``_leg_frames``' after the thigh's and shin's (9,) each
 
 
 def _mm_at(a, b):
@@ -890,9 +952,13 @@ def _column9(a, row, i):
 
 
 def _leg_frames(rows, frames):
-    """The carried thigh's and shin's frames the solve turns from (``_align_from``), (18, N)
-    into `frames`: constant over samples, made once a call."""
+    """The carried thigh's and shin's frames the solve turns from (``_align_from``) and the
+    heel roll's axis scale (``_roll_axis``), (``F_ROWS``, N) into `frames`: constant over
+    samples (the plants turn the ball about Z), made once a call."""
     for i in range(rows.shape[1]):
+        o0, o1 = rows[OFFSET, i], rows[OFFSET + 1, i]
+        flat = math.sqrt(o0 * o0 + o1 * o1)
+        frames[F_SCALE, i] = 1.0 / flat if flat > 1e-12 else 0.0
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
@@ -915,7 +981,7 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
     solved thigh, shin and foot rotations (the solve's turns applied to the carried bones),
     row-major (``_leg_sample``)."""
     n = yaw.shape[1]
-    frames = np.empty((18, n))
+    frames = np.empty((F_ROWS, n))
     _leg_frames(rows, frames)
     work = np.empty((W_ROWS, n))
     spin = np.empty(n, dtype=np.complex128)
@@ -928,9 +994,9 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
         )  # fmt: skip
 
 
-# rows of ``_leg_sample``'s scratch (W_ROWS, N)
-W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 15, 18
-W_BONES, W_JOINT, W_BLEND, W_ROWS = 21, 48, 54, 55
+# rows of ``_leg_sample``'s scratch (W_ROWS, N); W_TURN the plant's turn about Z (cos, sin)
+W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 11
+W_BONES, W_JOINT, W_BLEND, W_ROWS = 14, 41, 47, 48
 
 
 def _leg_sample(
@@ -951,10 +1017,7 @@ def _leg_sample(
     n = spin.shape[0]
     for i in range(n):
         z = spin[anchors[i]] * spin[i].conjugate()  # the plant's turn from the carried foot
-        c, sn = z.real, z.imag
-        m = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
-        for j in range(9):
-            work[W_TURN + j, i] = m[j]
+        work[W_TURN, i], work[W_TURN + 1, i] = z.real, z.imag
         work[W_NEED, i] = 0.0
         if pivot and pivot_held[i] and rows[FORWARD_FLAT, i]:  # ``_pivot_need_at``
             twist = yaw[anchors[i]] - yaw[i]  # turns the carried forward's heading as it is
@@ -976,13 +1039,18 @@ def _leg_sample(
         plant = spin[a] * ground[1, a]  # the deformed ground turn at the plant
         at = ground[0, i] + to_body * (plant * ground[2, i] + xy[a] - xy[i])
         x = (at.real, at.imag, rows[PLANT_Z, i])
-        m = _column9(work, W_TURN, i)
+        c, sn = work[W_TURN, i], work[W_TURN + 1, i]
         o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
-        if pivot:
-            x, m = _pivot_apply_at(x[0], x[1], x[2], m, o0, o1, o2, work[W_ANGLE, i])
-            for j in range(9):
-                work[W_TURN + j, i] = m[j]
-        b = _mv_at(m, o0, o1, o2)
+        b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
+        if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
+            angle = work[W_ANGLE, i]
+            cp, sp = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
+            e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
+            d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
+            x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
+            c, sn = cp * c - sp * sn, sp * c + cp * sn
+            work[W_TURN, i], work[W_TURN + 1, i] = c, sn
+            b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
         for j in range(3):
             work[W_POINT + j, i], work[W_BALL + j, i] = x[j], b[j]
         work[W_NEED, i] = _roll_angle_at(
@@ -997,6 +1065,7 @@ def _leg_sample(
             rows[HIP + 2, i],
             rows[LIMIT, i],
             rows[MOST, i],
+            frames[F_SCALE, i],
         )
     for i in range(n):  # the heel roll rate-limited, each sign apart
         need = work[W_NEED, i]
@@ -1004,24 +1073,37 @@ def _leg_sample(
     for k in range(2):
         _envelope(work[W_SIDE + k], rows[ROLL_UP], rows[ROLL_DOWN], work[W_LIMITED + k])
     for i in range(n):
-        roll, x = _roll_apply_at(
+        b0, b1, b2 = work[W_BALL, i], work[W_BALL + 1, i], work[W_BALL + 2, i]
+        scale = frames[F_SCALE, i]
+        cc, ss, x = _roll_by(
             work[W_POINT, i],
             work[W_POINT + 1, i],
             work[W_POINT + 2, i],
-            work[W_BALL, i],
-            work[W_BALL + 1, i],
-            work[W_BALL + 2, i],
+            b0,
+            b1,
+            b2,
             work[W_LIMITED, i] - work[W_LIMITED + 1, i],
             rows[UPRIGHT, i],
+            scale,
         )
         for j in range(3):
             out[6 + j, t, i] = x[j]
         if rows[SOLVED, i] == 0.0:  # nothing reads this frame's own solve
             out[9, t, i] = 0.0
             continue
-        foot = _mm_at(roll, _column9(work, W_TURN, i))
+        c, sn = work[W_TURN, i], work[W_TURN + 1, i]
+        if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
+            foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
+        else:  # the roll times the turn about Z
+            (a0, a1, a2), _ = _roll_axis(b0, b1, b2, scale)
+            m = _rodrigues_at(a0, a1, a2, cc, ss)
+            foot = (
+                m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
+                m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
+                m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
+            )  # fmt: skip
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-        knee, ankle, short, plane = _two_bone_at(
+        knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
             h0,
             h1,
             h2,
@@ -1036,25 +1118,8 @@ def _leg_sample(
             x[2],
             zone,
         )
-        p0, p1, p2 = plane
-        thigh = _align_at(
-            _column9(frames, 0, i),
-            knee[0] - h0,
-            knee[1] - h1,
-            knee[2] - h2,
-            p0,
-            p1,
-            p2,
-        )
-        shin = _align_at(
-            _column9(frames, 9, i),
-            ankle[0] - knee[0],
-            ankle[1] - knee[1],
-            ankle[2] - knee[2],
-            p0,
-            p1,
-            p2,
-        )
+        thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
+        shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
         for j in range(9):
             work[W_BONES + j, i] = thigh[j]
             work[W_BONES + 9 + j, i] = shin[j]
@@ -1550,7 +1615,7 @@ def _quality(
     each frame may be. With `classes_only`, a sample whose legs collide has its class from the
     collisions alone (they take precedence): its other results are left 0."""
     n = ground.shape[2]
-    frames18 = np.empty((2, 18, n))
+    frames18 = np.empty((2, F_ROWS, n))
     for k in range(2):
         _leg_frames(legs[k], frames18[k])
     work = np.empty((W_ROWS, n))
