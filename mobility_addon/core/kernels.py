@@ -54,6 +54,8 @@ _HELPERS = (  # plain functions the kernels call
     "_pivot_apply_at",
     "_matrix_at",
     "_partial_at",
+    "_axis_angle",
+    "_part_of",
     "_two_bone_at",
     "_two_bone_parts",
     "_with_cross",
@@ -783,14 +785,26 @@ def _pivot_apply(plant, turn, offset, angle, moved, turned):
 
 def _partial_at(m, weight):
     """``_cf.partial_rotation_cf`` of one rotation (row-major) taken `weight` of the way."""
+    return _part_of(_axis_angle(m), weight)
+
+
+def _axis_angle(m):
+    """The unit axis and angle (x, y, z, angle) of a rotation row-major, as
+    ``_cf.partial_rotation_cf`` takes them."""
     k0 = 0.5 * (m[7] - m[5])
     k1 = 0.5 * (m[2] - m[6])
     k2 = 0.5 * (m[3] - m[1])
     sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
     trace = m[0] + m[4] + m[8]
-    angle = math.atan2(sin, 0.5 * (trace - 1.0)) * weight
     n = max(sin, 1e-12)
-    return _rodrigues_at(k0 / n, k1 / n, k2 / n, math.cos(angle), math.sin(angle))
+    return k0 / n, k1 / n, k2 / n, math.atan2(sin, 0.5 * (trace - 1.0))
+
+
+def _part_of(axis_angle, weight):
+    """The rotation (row-major) `weight` of the way of ``_axis_angle``'s."""
+    x, y, z, angle = axis_angle
+    angle = angle * weight
+    return _rodrigues_at(x, y, z, math.cos(angle), math.sin(angle))
 
 
 def _partial_rotation(rot, weight, out):
@@ -1150,6 +1164,7 @@ def _leg_sample(
             span = min(max(1.5 * most, 1.0), rows[ROOM, i])
             u = min(max((i - r) / span, 0.0), 1.0)
             work[W_BLEND, i] = max(rows[WEIGHT, i], 1.0 - u * u * (3.0 - 2.0 * u))
+    axes_of, axes = -1, ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
     for i in range(n):
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
@@ -1167,10 +1182,12 @@ def _leg_sample(
                 turns[18 + j, t, i] = rows[FOOT + j, i]
             continue
         if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-            part = _partial_at(_mtm_at(thigh, shin), w)
-            thigh = _partial_at(thigh, w)
-            shin = _mm_at(thigh, part)
-            foot = _partial_at(foot, w)
+            if hold[i] != axes_of:  # the frames a swing holds turn their release's bones
+                axes_of = hold[i]
+                axes = (_axis_angle(_mtm_at(thigh, shin)), _axis_angle(thigh), _axis_angle(foot))
+            thigh = _part_of(axes[1], w)
+            shin = _mm_at(thigh, _part_of(axes[0], w))
+            foot = _part_of(axes[2], w)
             d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
             knee = (h0 + d[0], h1 + d[1], h2 + d[2])
             d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
