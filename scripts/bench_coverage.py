@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/bench_coverage.py [--blend sample_blends/accad_walk.blend]
         [--samples 64] [--cells 32] [--blender-samples 4] [--repeats 3] [--blender-repeats 3]
-        [--json OUT.json]
+        [--json OUT.json] [--per-sample-only]
 
 Measures, on the analysed cycle: a planar map of 64 x 64 (stretch, turn) samples; an orientation
 map of 32 x 32 cells x 151 orientations (-75..75 degrees); a volume of 9 planar layers (-60..60
@@ -12,6 +12,12 @@ root F-curves rewritten, IK constraints on the shins (chain of 2, influence keye
 weights) with target empties keyed to our plant targets, every cycle frame evaluated by the
 depsgraph (scene.frame_set), then the IK shortfalls and the same capsule tests on Blender's
 evaluated bone positions.
+
+Per sample on one thread: the CPU time of this thread (``time.thread_time``) of
+``QualityModel.measure`` (and ``measure_classes``, what orientation maps take) over the planar
+map's samples in the model's chunks, the least of ``--repeats`` (at least 5) runs, per route:
+no threads, no rasterising, no other process's time, so it moves least with the machine's
+load. ``--per-sample-only`` prints just that (no maps, no Blender route).
 
 Every time is the least over its repeats, in wall time and in the process's CPU time (all its
 threads: the maps' two and Blender's own), so the ratio to Blender's route (both measured in
@@ -64,6 +70,47 @@ def timed(fn, repeats: int):
         cpus.append(time.process_time() - c0)
         walls.append(time.perf_counter() - w0)
     return min(walls), min(cpus), out
+
+
+def one_thread(model, stretch, turn, repeats: int) -> dict:
+    """Least CPU time of this thread per sample (us) of ``model.measure`` and
+    ``model.measure_classes`` over the flat samples (stretch, turn), orientation 0, in the
+    model's chunks, over `repeats` runs."""
+    chunk = model.settings.chunk
+    flat = [np.ascontiguousarray(p, dtype=float).reshape(-1) for p in (stretch, turn)]
+    flat.append(np.zeros_like(flat[0]))
+    count = flat[0].size
+    out = {"samples": count, "runs": repeats}
+    for name, fn in (("measure_us", model.measure), ("classes_us", model.measure_classes)):
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.thread_time()
+            for a in range(0, count, chunk):
+                fn(*(p[a : a + chunk] for p in flat))
+            best = min(best, time.thread_time() - t0)
+        out[name] = 1e6 * best / count
+    return out
+
+
+def per_sample_routes(controller, settings, samples: tuple, repeats: int) -> dict:
+    """``one_thread`` of the planar map's samples on each route (the kernels where ready)."""
+    model = sampling.QualityModel(controller, settings)
+    stretch, turn = grid.parameter_grid(*_ranges(controller), samples)
+    routes = {}
+    for route in ROUTES if kernels.ready() else ROUTES[:1]:
+        kernels.enable(route == "kernels")
+        routes[route] = one_thread(model, stretch, turn, max(repeats, 5))
+    kernels.enable(True)
+    return routes
+
+
+def print_per_sample(routes: dict) -> None:
+    for route, x in routes.items():
+        print(
+            "%-8s one thread: %.1f us CPU a planar sample (measure), %.1f classes only (%d"
+            " samples, least of %d)"
+            % (route, x["measure_us"], x["classes_us"], x["samples"], x["runs"])
+        )
 
 
 def peak_mb(fn) -> float:
@@ -283,14 +330,20 @@ def pick_armature(name: str | None):
     return next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
 
 
-def run(args) -> dict:
+def open_clip(args):
+    """The armature of `args.blend`, analysed, and its controller."""
     bpy.ops.wm.open_mainfile(filepath=str(args.blend))
     obj = pick_armature(args.object)
     bpy.context.view_layer.objects.active = obj
     bpy.ops.mobility.analyze_clip()
-    controller = build_controller(obj).controller
+    return obj, build_controller(obj).controller
+
+
+def run(args) -> dict:
+    obj, controller = open_clip(args)
     settings = quality.QualitySettings()
     samples = (args.samples, args.samples)
+    one = per_sample_routes(controller, settings, samples, args.repeats)
 
     def planar():
         return maps.planar_map(controller, grid.MapRequest(samples=samples, settings=settings))
@@ -360,7 +413,8 @@ def run(args) -> dict:
     params = (stretch[pick], turn[pick], np.zeros(len(pick)))
     blender = blender_route(obj, controller, model, params, len(pick), args.blender_repeats)
 
-    for r in routes.values():
+    for route, r in routes.items():
+        r["one_thread"] = one[route]
         r["ratio"] = blender["per_sample_us"] / r["per_sample_us"]
         r["ratio_cpu"] = blender["per_sample_cpu_us"] / r["per_sample_cpu_us"]
     base = routes["numpy"]
@@ -525,6 +579,7 @@ def print_table(r: dict) -> None:
                 x["orientation"]["bin_counts"],
             )
         )
+    print_per_sample({route: x["one_thread"] for route, x in routes.items()})
     if r["same_classes"] is not None:
         print(
             "kernels vs numpy: %s"
@@ -553,6 +608,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--blender-repeats", type=int, default=3, help="rounds of Blender's route; the least kept"
     )
     p.add_argument("--json", type=Path, help="write the results as JSON here")
+    p.add_argument(
+        "--per-sample-only",
+        action="store_true",
+        help="only the CPU time a sample on one thread (no maps, no Blender route)",
+    )
     return p.parse_args(argv)
 
 
@@ -562,6 +622,13 @@ def main(argv: list[str]) -> int:
     kernels.start(str(ROOT / "build" / "numba_cache"), background=False)
     mobility_addon.register()
     try:  # Blender 4.5 as a module hangs at exit on classes left registered
+        if args.per_sample_only:
+            _, controller = open_clip(args)
+            samples = (args.samples, args.samples)
+            routes = per_sample_routes(controller, quality.QualitySettings(), samples, args.repeats)
+            print("load %s" % " ".join("%.1f" % v for v in os.getloadavg()))
+            print_per_sample(routes)
+            return 0
         results = run(args)
     finally:
         mobility_addon.unregister()
