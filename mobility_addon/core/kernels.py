@@ -45,6 +45,7 @@ _HELPERS = (  # plain functions the kernels call
     "_align_from",
     "_align_at",
     "_align_onto",
+    "_onto",
     "_rodrigues_at",
     "_roll_axis",
     "_roll_angle_at",
@@ -393,6 +394,22 @@ def _align_at(before, t0, t1, t2, w0, w1, w2):
     u0, u1, u2 = _unit3(t0, t1, t2)
     v = (w1 * u2 - w2 * u1, w2 * u0 - w0 * u2, w0 * u1 - w1 * u0)
     return _align_onto(before, (u0, u1, u2), v, (w0, w1, w2))
+
+
+def _onto(u, v, w, m):
+    """The frame of columns `u`, `v`, `w` times `m` (row-major): ``_align_onto`` times a
+    bone, with the bone already in the before frame (its transpose times the bone)."""
+    return (
+        u[0] * m[0] + v[0] * m[3] + w[0] * m[6],
+        u[0] * m[1] + v[0] * m[4] + w[0] * m[7],
+        u[0] * m[2] + v[0] * m[5] + w[0] * m[8],
+        u[1] * m[0] + v[1] * m[3] + w[1] * m[6],
+        u[1] * m[1] + v[1] * m[4] + w[1] * m[7],
+        u[1] * m[2] + v[1] * m[5] + w[1] * m[8],
+        u[2] * m[0] + v[2] * m[3] + w[2] * m[6],
+        u[2] * m[1] + v[2] * m[4] + w[2] * m[7],
+        u[2] * m[2] + v[2] * m[5] + w[2] * m[8],
+    )
 
 
 def _align_onto(before, u, v, w):
@@ -908,7 +925,9 @@ SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_
 # heel roll's most (the heel straight over the ball): kept by the plants' turns about Z
 FORWARD_YAW, FORWARD_FLAT, UPRIGHT = 62, 63, 64
 ROWS = 65
-F_SCALE, F_ROWS = 18, 19  # rows of ``_leg_frames``' after the thigh's and shin's (9,) each
+# rows of ``_leg_frames``' after the thigh's and shin's frames (9,) each: the heel roll's axis
+# scale, and the carried thigh and shin in their frames (row-major (9,) each)
+F_SCALE, F_THIGH, F_SHIN, F_ROWS = 18, 19, 28, 37
 
 
 def _mm_at(a, b):
@@ -981,6 +1000,14 @@ def _leg_frames(rows, frames):
         shin = _align_from(a0 - k0, a1 - k1, a2 - k2, m0, m1, m2)
         for j in range(9):
             frames[j, i], frames[9 + j, i] = thigh[j], shin[j]
+        for at, frame, bone in ((F_THIGH, thigh, THIGH), (F_SHIN, shin, SHIN)):
+            for a in range(3):  # the frame's columns against the carried bone's
+                for c in range(3):
+                    frames[at + 3 * a + c, i] = (
+                        frame[3 * a] * rows[bone + c, i]
+                        + frame[3 * a + 1] * rows[bone + 3 + c, i]
+                        + frame[3 * a + 2] * rows[bone + 6 + c, i]
+                    )
 
 
 def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path, yaw, out, turns):
@@ -1010,7 +1037,7 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
 
 # rows of ``_leg_sample``'s scratch (W_ROWS, N); W_TURN the plant's turn about Z (cos, sin)
 W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 11
-W_BONES, W_JOINT, W_BLEND, W_ROWS = 14, 41, 47, 48
+W_BONES, W_ROWS = 14, 41
 
 
 def _leg_sample(
@@ -1086,6 +1113,10 @@ def _leg_sample(
         work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
     for k in range(2):
         _envelope(work[W_SIDE + k], rows[ROLL_UP], rows[ROLL_DOWN], work[W_LIMITED + k])
+    # frame by frame: the roll, the solve, the blend; a release comes before the frames that
+    # hold it (``legs.release_holds``), so its bones are there when they are read
+    released, most = -1, 0.0
+    axes_of, axes = -1, ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
     for i in range(n):
         b0, b1, b2 = work[W_BALL, i], work[W_BALL + 1, i], work[W_BALL + 2, i]
         scale = frames[F_SCALE, i]
@@ -1102,59 +1133,65 @@ def _leg_sample(
         )
         for j in range(3):
             out[6 + j, t, i] = x[j]
-        if rows[SOLVED, i] == 0.0:  # nothing reads this frame's own solve
-            out[9, t, i] = 0.0
-            continue
-        c, sn = work[W_TURN, i], work[W_TURN + 1, i]
-        if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
-            foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
-        else:  # the roll times the turn about Z
-            (a0, a1, a2), _ = _roll_axis(b0, b1, b2, scale)
-            m = _rodrigues_at(a0, a1, a2, cc, ss)
-            foot = (
-                m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
-                m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
-                m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
-            )  # fmt: skip
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-        knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
-            h0,
-            h1,
-            h2,
-            rows[UPPER, i],
-            rows[LOWER, i],
-            rows[STRAIGHT, i],
-            rows[NORMAL, i],
-            rows[NORMAL + 1, i],
-            rows[NORMAL + 2, i],
-            x[0],
-            x[1],
-            x[2],
-            zone,
-        )
-        thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
-        shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-        for j in range(9):
-            work[W_BONES + j, i] = thigh[j]
-            work[W_BONES + 9 + j, i] = shin[j]
-            work[W_BONES + 18 + j, i] = foot[j]
-        for j in range(3):
-            work[W_JOINT + j, i], work[W_JOINT + 3 + j, i] = knee[j], ankle[j]
-        out[9, t, i] = short * rows[WEIGHT, i]
-    # the swing after a release takes the release's correction, eased out
-    for i in range(n):
-        work[W_BLEND, i] = rows[WEIGHT, i]
+        k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
+        a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
+        knee, ankle = (k0, k1, k2), (a0, a1, a2)
+        thigh = shin = foot = _IDENTITY
+        out[9, t, i] = 0.0
+        if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
+            c, sn = work[W_TURN, i], work[W_TURN + 1, i]
+            if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
+                foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
+            else:  # the roll times the turn about Z
+                (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
+                m = _rodrigues_at(u0, u1, u2, cc, ss)
+                foot = (
+                    m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
+                    m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
+                    m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
+                )  # fmt: skip
+            knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
+                h0,
+                h1,
+                h2,
+                rows[UPPER, i],
+                rows[LOWER, i],
+                rows[STRAIGHT, i],
+                rows[NORMAL, i],
+                rows[NORMAL + 1, i],
+                rows[NORMAL + 2, i],
+                x[0],
+                x[1],
+                x[2],
+                zone,
+            )
+            if rows[WEIGHT, i] >= 1.0 and hold[i] == i and not (i + 1 < n and hold[i + 1] == i):
+                # the solved leg as it is and no swing holds it: the carried bones turned
+                # straight onto the solved frames (their frames' own turns not made)
+                out[9, t, i] = short * rows[WEIGHT, i]
+                for j in range(3):
+                    out[j, t, i], out[3 + j, t, i] = knee[j], ankle[j]
+                thigh = _onto(along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i))
+                shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
+                foot = _mm_at(foot, _column9(rows, FOOT, i))
+                for j in range(9):
+                    turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
+                    turns[18 + j, t, i] = foot[j]
+                continue
+            thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
+            shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
+            for j in range(9):  # for the frames that hold this one
+                work[W_BONES + j, i] = thigh[j]
+                work[W_BONES + 9 + j, i] = shin[j]
+                work[W_BONES + 18 + j, i] = foot[j]
+            out[9, t, i] = short * rows[WEIGHT, i]
+        w = rows[WEIGHT, i]
         r = hold[i]
-        if r != i:
-            for j in range(27):
-                work[W_BONES + j, i] = work[W_BONES + j, r]
-    released, most = -1, 0.0
-    for i in range(n):
-        r = hold[i]
-        if r != i:
-            if r != released:  # the frames a swing holds share their release's
-                thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
-                foot = _column9(work, W_BONES + 18, r)
+        if r != i:  # the swing after a release takes the release's correction, eased out
+            thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
+            foot = _column9(work, W_BONES + 18, r)
+            if r != released:  # the frames a swing holds share their release's limits
                 most = max(
                     _angle_at(thigh) / rates[0],
                     _angle_at(_mtm_at(thigh, shin)) / rates[1],
@@ -1163,17 +1200,7 @@ def _leg_sample(
                 released = r
             span = min(max(1.5 * most, 1.0), rows[ROOM, i])
             u = min(max((i - r) / span, 0.0), 1.0)
-            work[W_BLEND, i] = max(rows[WEIGHT, i], 1.0 - u * u * (3.0 - 2.0 * u))
-    axes_of, axes = -1, ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
-    for i in range(n):
-        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-        k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
-        a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
-        w = work[W_BLEND, i]
-        thigh, shin = _column9(work, W_BONES, i), _column9(work, W_BONES + 9, i)
-        foot = _column9(work, W_BONES + 18, i)
-        knee = (work[W_JOINT, i], work[W_JOINT + 1, i], work[W_JOINT + 2, i])
-        ankle = (work[W_JOINT + 3, i], work[W_JOINT + 4, i], work[W_JOINT + 5, i])
+            w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
         if w <= 0:  # the carried leg, its bones as they are
             for j in range(3):
                 out[j, t, i], out[3 + j, t, i] = rows[KNEE + j, i], rows[ANKLE + j, i]
@@ -1182,8 +1209,8 @@ def _leg_sample(
                 turns[18 + j, t, i] = rows[FOOT + j, i]
             continue
         if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-            if hold[i] != axes_of:  # the frames a swing holds turn their release's bones
-                axes_of = hold[i]
+            if r != axes_of:  # the frames a swing holds turn their release's bones
+                axes_of = r
                 axes = (_axis_angle(_mtm_at(thigh, shin)), _axis_angle(thigh), _axis_angle(foot))
             thigh = _part_of(axes[1], w)
             shin = _mm_at(thigh, _part_of(axes[0], w))
@@ -1200,6 +1227,9 @@ def _leg_sample(
         for j in range(9):
             turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
             turns[18 + j, t, i] = foot[j]
+
+
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def _angle_at(m):
