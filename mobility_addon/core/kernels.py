@@ -66,6 +66,8 @@ _HELPERS = (  # plain functions the kernels call
     "_column9",
     "_angle_at",
     "_segment_at",
+    "_segments_at",
+    "_pair_at",
     "_pose_at",
     "_bone_at",
     "_beyond_at",
@@ -1356,7 +1358,7 @@ def _over2(limit):
     return 8.0 * half * half
 
 
-def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only):
+def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, nearest):
     """The capsules, left against right, of column t of ``_leg_sample``'s results (`solved`
     (2, 10, T, N), `turns` (2, 27, T, N)), per leg its `rows` (``M_ROWS``, N): the capsule
     `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
@@ -1364,60 +1366,82 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only):
 
     A pair whose segments' bounding boxes are further apart than what would matter (the
     clearance so far, the overlap allowed) is not measured: it can change neither (the
-    results are those of measuring every pair). With `classes_only` only the collisions
-    matter, up to the most a class counts (``COLLISION_CAP``): the clearance is not kept."""
+    results are those of measuring every pair). The (frame, pair) of the sample before's
+    clearance, `nearest` (2,) (-1 for none; updated), is measured first: neighbouring samples
+    have theirs there or near, which leaves the other pairs further out of reach. With
+    `classes_only` only the collisions matter, up to the most a class counts
+    (``COLLISION_CAP``): the clearance is not kept."""
     clearance = math.inf
     collided = 0
     seg = np.empty((2, 3, 13))  # per leg and segment: start, direction, |direction|^2, box
+    if not classes_only and 0 <= nearest[0] < bits.shape[0]:
+        i, p = nearest[0], nearest[1]
+        _segments_at(solved, turns, t, rows, i, seg)
+        clearance = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], math.inf)
+        if clearance < -limits[p, 1]:
+            bits[i] |= _COLLIDE
     for i in range(bits.shape[0]):
-        for k in range(2):
-            tip = _mv_at(
-                _bone_at(turns, k, 18, t, i),
-                rows[k, M_TIP, i],
-                rows[k, M_TIP + 1, i],
-                rows[k, M_TIP + 2, i],
-            )
-            for j in range(3):  # hip, knee, ankle, toe tip along the segments
-                hip, knee = rows[k, M_HIP + j, i], solved[k, j, t, i]
-                ankle = solved[k, 3 + j, t, i]
-                seg[k, 0, j], seg[k, 0, 3 + j] = hip, knee - hip
-                seg[k, 1, j], seg[k, 1, 3 + j] = knee, ankle - knee
-                seg[k, 2, j], seg[k, 2, 3 + j] = ankle, tip[j]
-            for g in range(3):
-                d0, d1, d2 = seg[k, g, 3], seg[k, g, 4], seg[k, g, 5]
-                seg[k, g, 6] = d0 * d0 + d1 * d1 + d2 * d2
-                for j in range(3):  # the box: lowest and highest of the ends per axis
-                    start, end = seg[k, g, j], seg[k, g, j] + seg[k, g, 3 + j]
-                    seg[k, g, 7 + j], seg[k, g, 10 + j] = min(start, end), max(start, end)
+        _segments_at(solved, turns, t, rows, i, seg)
         for p in range(pairs.shape[0]):
-            a, b = pairs[p, 0], pairs[p, 1]
-            x0, x1, x2 = seg[0, a, 3], seg[0, a, 4], seg[0, a, 5]
-            y0, y1, y2 = seg[1, b, 3], seg[1, b, 4], seg[1, b, 5]
-            r0, r1, r2 = (
-                seg[0, a, 0] - seg[1, b, 0],
-                seg[0, a, 1] - seg[1, b, 1],
-                seg[0, a, 2] - seg[1, b, 2],
-            )
-            # the boxes' distance bounds the segments' from below
             floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
-            reach = floor + limits[p, 0] + 1e-9
-            apart = 0.0
-            for j in range(3):
-                g = max(seg[1, b, 7 + j] - seg[0, a, 10 + j], seg[0, a, 7 + j] - seg[1, b, 10 + j])
-                if g > 0.0:
-                    apart += g * g
-            if reach <= 0.0 or apart >= reach * reach:
-                continue
-            gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
-            margin = gap - limits[p, 0]
+            margin = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], floor)
             if margin < -limits[p, 1]:
                 bits[i] |= _COLLIDE
-            clearance = min(clearance, margin)
+            if margin < clearance:
+                clearance = margin
+                nearest[0], nearest[1] = i, p
         if classes_only and bits[i] & _COLLIDE:
             collided += 1
             if collided >= COLLISION_CAP:  # the class is the last collision class
                 break
     return clearance
+
+
+def _segments_at(solved, turns, t, rows, i, seg):
+    """Frame i's segments (``_capsules_sample``) into `seg` (2, 3, 13): per leg and segment
+    (thigh, shin, foot) its start, direction, squared length and box (lowest, highest)."""
+    for k in range(2):
+        tip = _mv_at(
+            _bone_at(turns, k, 18, t, i),
+            rows[k, M_TIP, i],
+            rows[k, M_TIP + 1, i],
+            rows[k, M_TIP + 2, i],
+        )
+        for j in range(3):  # hip, knee, ankle, toe tip along the segments
+            hip, knee = rows[k, M_HIP + j, i], solved[k, j, t, i]
+            ankle = solved[k, 3 + j, t, i]
+            seg[k, 0, j], seg[k, 0, 3 + j] = hip, knee - hip
+            seg[k, 1, j], seg[k, 1, 3 + j] = knee, ankle - knee
+            seg[k, 2, j], seg[k, 2, 3 + j] = ankle, tip[j]
+        for g in range(3):
+            d0, d1, d2 = seg[k, g, 3], seg[k, g, 4], seg[k, g, 5]
+            seg[k, g, 6] = d0 * d0 + d1 * d1 + d2 * d2
+            for j in range(3):  # the box: lowest and highest of the ends per axis
+                start, end = seg[k, g, j], seg[k, g, j] + seg[k, g, 3 + j]
+                seg[k, g, 7 + j], seg[k, g, 10 + j] = min(start, end), max(start, end)
+
+
+def _pair_at(seg, a, b, radii, floor):
+    """The margin (distance less `radii`) of the left segment a and the right b of `seg`
+    (``_segments_at``), or inf where their boxes put it at `floor` or above (not measured)."""
+    # the boxes' distance bounds the segments' from below
+    reach = floor + radii + 1e-9
+    apart = 0.0
+    for j in range(3):
+        g = max(seg[1, b, 7 + j] - seg[0, a, 10 + j], seg[0, a, 7 + j] - seg[1, b, 10 + j])
+        if g > 0.0:
+            apart += g * g
+    if reach <= 0.0 or apart >= reach * reach:
+        return math.inf
+    x0, x1, x2 = seg[0, a, 3], seg[0, a, 4], seg[0, a, 5]
+    y0, y1, y2 = seg[1, b, 3], seg[1, b, 4], seg[1, b, 5]
+    r0, r1, r2 = (
+        seg[0, a, 0] - seg[1, b, 0],
+        seg[0, a, 1] - seg[1, b, 1],
+        seg[0, a, 2] - seg[1, b, 2],
+    )
+    gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
+    return gap - radii
 
 
 def _metrics_sample(solved, turns, t, rows, ints, params, common, spin, bits, heading, counts):
@@ -1679,6 +1703,7 @@ def _quality(
     corners = np.empty((2, 6))
     mark = np.empty(n, dtype=np.bool_)
     away = np.empty(n)
+    nearest = np.full(2, -1, dtype=np.int64)
     fps = common[2]
     for s in range(samples.shape[1]):
         moved = s == 0 or samples[0, s] != samples[0, s - 1] or samples[1, s] != samples[1, s - 1]
@@ -1693,7 +1718,9 @@ def _quality(
                 legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], zone, rates, ground[k],
                 xy, spin, yaw, frames18[k], work, solved[k], turns[k], 0,
             )  # fmt: skip
-        clearance = _capsules_sample(solved, turns, 0, m_rows, pairs, limits, bits, classes_only)
+        clearance = _capsules_sample(
+            solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest
+        )
         collided = 0.0
         if classes_only:
             for i in range(n):
