@@ -2,6 +2,7 @@
 by a formula against sampled openings, the opening the body needs against a sampled leaf, the
 hand's hold of the door, path curvature; the whole search on numpy boxes for walls and door."""
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -511,3 +512,58 @@ def test_paces_cover_the_way_slowed_then_ramped_then_free():
         (1, pytest.approx(1.18)),
         (1, pytest.approx(1.33)),
     ]
+
+
+HOLD_FAILURES = (door.OUT_OF_REACH, door.CLOSED, door.SWUNG_AWAY, door.OUTPACED, door.LOST)
+
+
+def test_a_try_both_hands_fail_is_turned_down_for_the_hand_that_got_further(accad):
+    """The arrival's screen turns a try down for the hand that got further: where either
+    hand's hold of the door (``hold_door`` on the straight walk on from the arrival) is found,
+    the reason is never one of a hold that is not (the other hand's 'reaching the closed
+    door ...'), but what cut that hold short."""
+    controller, _ = accad
+    boxes = BoxObstacles(controller.first_ground)
+    search = door.DoorSearch(controller, boxes.doorway(), np.array([0.3, AHEAD + 2.5]), boxes)
+    search.gathering, search.pushing = door.GATHERING, door.PUSHING
+    screened = []
+    screen = search._arrival
+
+    def recorded(candidate):
+        cause = screen(candidate)
+        screened.append((candidate, cause))
+        return cause
+
+    search._arrival = recorded
+    rng = np.random.default_rng(1)
+    for _ in range(120):
+        search.walk(rng)
+    bones, spheres = search.straight[0], search.straight[1:]
+    decided = 0
+    for candidate, cause in screened:
+        if not cause:
+            continue
+        seen = search.door.seen_from(candidate.placement(search.travel))
+        found = [not search._hold(seen, side, bones, *spheres).problem for side in search.arms]
+        if any(found):
+            decided += 1
+            reason = cause.removeprefix("on arrival, ")
+            assert reason not in HOLD_FAILURES, (reason, found)
+    assert decided >= 3, decided
+
+
+def test_a_refusal_names_the_commonest_reason_first(accad):
+    """No walk found: the message names the reason most tries were turned down for first,
+    with how many, then the others, all the tries counted."""
+    controller, chain = accad
+    boxes = BoxObstacles(controller.first_ground, gap=False)
+    search = door.DoorSearch(controller, boxes.doorway(), np.array([0.0, AHEAD + 2.5]), boxes)
+    with pytest.raises(core("errors").MobilityError) as refused:
+        door.search_door(search, chain, seed=1, tries=30)
+    message = str(refused.value)
+    commonest = re.search(r"in 30 tries, the commonest reason \((\d+) of them\): ", message)
+    assert commonest, message
+    others = re.search(r"\(then: (.*)\); nothing was baked", message)
+    counts = [int(n) for n in re.findall(r"(?:^|, )(\d+) ", others.group(1))] if others else []
+    assert all(int(commonest.group(1)) >= n for n in counts), message
+    assert int(commonest.group(1)) + sum(counts) == 30, message

@@ -51,7 +51,8 @@ class DoorResult:
         return [self.stride + float(cycle[0]) for cycle in self.plan.schedule]
 
     def describe(self) -> str:
-        rejected = ", ".join("%d %s" % (n, cause) for cause, n in sorted(self.rejections.items()))
+        commonest = sorted(self.rejections.items(), key=lambda item: -item[1])
+        rejected = ", ".join("%d %s" % (n, cause) for cause, n in commonest)
         grab, release = (self.first_frame + k for k in self.plan.hold.held)
         swing = np.abs(self.plan.hold.swing)
         k = self.plan.hold.held[1]

@@ -56,6 +56,16 @@ BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a sh
 PUSHED = 1.0 / 3.0  # of the margin: the least the leaf keeps from the body pushed and let go
 # (the full margin times the grab)
 OUT_OF_REACH = "the handle stays out of the hand's reach"
+CLOSED = "reaching the closed door before the hand reaches its handle"
+SWUNG_AWAY = "the handle leaves the hand's reach as soon as the door swings"
+OUTPACED = "the body comes faster than the hand can push the door open"
+LOST = "the hand loses the door before it is open enough for the body"
+BRIEF = "the hand on the door for less than %.2f s"
+ELBOW_FAST = "the elbow turning faster than in the capture"
+CUT_SHORT = "the push cut too short by the elbow turning faster than in the capture"
+HITTING = "hitting '%s'"
+# a hand's causes in the order its tests come: the later one got further (the decisive one)
+STAGES = (OUT_OF_REACH, CLOSED, SWUNG_AWAY, OUTPACED, LOST, BRIEF, ELBOW_FAST, CUT_SHORT, HITTING)
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
@@ -494,9 +504,7 @@ def hold_door(
     # before the hand can take it (below, grab > moves), found on those frames alone
     early = close & (tau < np.argmax(reachable))
     if early.any() and door.openings_needed(centres[early], radii, (margin,)).max() > 1e-9:
-        return _failed(
-            n, "reaching the closed door before the hand reaches its handle", however_pushed=True
-        )
+        return _failed(n, CLOSED, however_pushed=True)
     shove = SHOVE / fps
 
     # the most the body needs the door open by each frame, clear of it by the margin and by
@@ -532,7 +540,7 @@ def hold_door(
     else:
         grab = int(np.argmax(reachable))
     if grab > moves or not reachable[grab : moves + 1].all():
-        return _failed(n, "reaching the closed door before the hand reaches its handle")
+        return _failed(n, CLOSED)
     # pushed ahead: the handle as far from the shoulder as the arm stretches into the push, the
     # door as open as the body needs where that is more, then on at its speed
     keep = float(np.linalg.norm(door.handle - shoulder[grab]))
@@ -554,18 +562,13 @@ def hold_door(
     leave, lost, along, across = contact.along(opened, grab, fps)
     last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
     if last < grab + hold:
-        return _failed(
-            n,
-            "the handle leaves the hand's reach as soon as the door swings"
-            if lost - 1 < grab + hold
-            else "the body comes faster than the hand can push the door open",
-        )
+        return _failed(n, SWUNG_AWAY if lost - 1 < grab + hold else OUTPACED)
     # the hand pushes on until the door is open enough for the body, or its reach ends (then
     # the door's free swing must be open enough after; the leaf may fall behind by up to its
     # margin from the body, at its free edge)
     let_go = _release(opened, pushed, grab + hold, last, fps, PUSHED * margin / door.width, latest)
     if let_go is None:
-        return _failed(n, "the hand loses the door before it is open enough for the body")
+        return _failed(n, LOST)
     release, rate = let_go  # (a last shove where the free swing needs it)
     opened[release:] = free_swing(opened[release], rate, tau[release:] - release, fps)
     swing = door.sign * opened
@@ -694,6 +697,19 @@ class _Contact:
         ease = np.clip((np.arange(n) - leave + 1) / max(ONTO_FACE * fps, 1.0), 0.0, 1.0)
         across = self.handle[1] + (self.face - self.handle[1]) * smoothstep(ease)
         return leave, lost, along, across
+
+
+def decisive(failed: list) -> str:
+    """The cause that decided a try both hands failed, of their (cause, hold[, depth]): the
+    hand that got furthest, at the later of STAGES, then entering a mesh less deep, then
+    holding the door longer."""
+
+    def furthest(tried):
+        cause, hold, depth = (*tried, 0.0)[:3]
+        stage = next(k for k, s in enumerate(STAGES) if cause.startswith(s.split("%")[0]))
+        return stage, -depth, hold.held[1] - hold.held[0]
+
+    return max(failed, key=furthest)[0]
 
 
 def _failed(n: int, problem: str, however_pushed: bool = False) -> DoorHold:
@@ -1037,31 +1053,31 @@ class DoorSearch:
         for less than SCREENED of the time the tries want, the walk is turned down."""
         door = self.door.seen_from(candidate.placement(self.travel))
         bones, spheres = self.straight[0], self.straight[1:]
-        first, holds = "", {}
+        failed, holds = [], {}
         for side in self.arms:
             hold = holds[side] = self._hold(door, side, bones, *spheres)
             problem = hold.problem or self._brief(hold)
             if not problem:
                 self.side = side
                 break
-            first = first or problem
+            failed.append((problem, hold))
         else:
-            return "on arrival, " + first
+            return "on arrival, " + decisive(failed)
         if not self.pushing:  # (no push too brief to walk: the found hand's will do)
             return ""
-        causes = []
+        failed = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
             hold, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
             kept = hold.held[1] - hold.held[0]
             if pushed is not None or kept >= SCREENED * self.pushing * self.fps - 1e-9:
                 return ""
-            causes.append(cause)
-        return "on arrival, " + min(causes)
+            failed.append((cause, hold))
+        return "on arrival, " + decisive(failed)
 
     def _brief(self, hold: DoorHold) -> str:
         """Why the hand is on the door too briefly for the search's first tries ('' if not)."""
         if hold.held[1] - hold.held[0] < self.pushing * self.fps - 1e-9:
-            return "the hand on the door for less than %.2f s" % self.pushing
+            return BRIEF % self.pushing
         return ""
 
     def _hold(
@@ -1254,10 +1270,10 @@ class DoorSearch:
                 break
             hold = shorter
             if self._brief(hold):  # (once let go earlier, no later release follows: too brief)
-                break
+                return hold, None, CUT_SHORT
             pushed, fast = self._pushed(arm, world_s, hold, door.handle)
-        if pushed is None or self._brief(hold):
-            return hold, None, self._brief(hold) or "the elbow turning faster than in the capture"
+        if pushed is None:
+            return hold, None, ELBOW_FAST
         return hold, pushed, ""
 
     def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
@@ -1266,12 +1282,12 @@ class DoorSearch:
         clear of every mesh, else (None, cause) of the hand that came closest."""
         world_s = self.to_start @ world
         spheres = self.capsules.spheres(world_s)
-        causes = []
+        failed = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
             # (the hand the arrival's screen found first)
             hold, pushed, cause = self._pushing(self.door, side, world_s, spheres)
             if pushed is None:
-                causes.append((np.inf, cause))
+                failed.append((cause, hold))
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
@@ -1284,8 +1300,8 @@ class DoorSearch:
             if worst[k] <= PENETRATION * self.size:
                 world = self.start @ solved
                 return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
-            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
-        return None, min(causes)[1]
+            failed.append((HITTING % self.obstacles.names[k], hold, float(worst[k])))
+        return None, decisive(failed)
 
 
 @dataclass(frozen=True)
@@ -1350,9 +1366,11 @@ def search_door(
         return DoorFound(
             plan, poses, attempt, search.walked, rejections, searched, verify, processed
         )
-    summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
+    (commonest, most), *others = rejections.most_common()
+    summary = ", ".join("%d %s" % (n, c) for c, n in others)
     raise MobilityError(
-        "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
-        "doorway, move obstacles away or move the goal further beyond the door"
-        % (search.door_name, tries, summary)
+        "no feasible walk through '%s' in %d tries, the commonest reason (%d of them): %s%s; "
+        "nothing was baked. Widen the doorway, move obstacles away or move the goal further "
+        "beyond the door"
+        % (search.door_name, tries, most, commonest, " (then: %s)" % summary if others else "")
     )
