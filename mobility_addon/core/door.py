@@ -763,9 +763,10 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 SMOOTH_TRIES = 150
 PUSHING = 0.4  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
 PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
-SCREENED = 0.5  # of PUSHING: the least the arrival's screen with the arm solved must hold the
-# door (straight on, the push may end sooner than walking: on seeds 1-30 of both bench scenes the
-# walks that opened the door held it 7 frames of 12 or more there, 72 that did not 3 to 20)
+SCREENED = 1.0  # of PUSHING: the least the arrival's screen with the arm solved must hold the
+# door (straight on; walking, the elbow cuts most pushes held less short: on seeds 1-30 of both
+# bench scenes a quarter fewer walks than at 0.5, the same plans but for two found a few tries
+# later, as long a hold and the elbow within its limit)
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
