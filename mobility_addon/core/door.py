@@ -909,7 +909,12 @@ class DoorSearch:
         self.pushing = 0.0
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
         # checked (False: turned down, checked once it passes the test)
-        self.side = next(iter(self.arms))
+        # the hand on the handle's side of the doorway (as the walker passes it) tried first:
+        # the one that pushes the leaf's face across the body, the other most often short of it
+        rel = self.door.handle[:2] - self.door.centre
+        right = self.door.through[0] * rel[1] - self.door.through[1] * rel[0] < 0
+        self.hands = sorted(self.arms, key=lambda side: side != ("r" if right else "l"))
+        self.side = self.hands[0]
         # the bones, doorway and side `_hold` last leaned a shoulder of, and that shoulder
         self._shoulder_of: tuple = (None, None, "", None)
         # the last path `_trunk_depths` measured, and its depths
@@ -1055,7 +1060,7 @@ class DoorSearch:
         door = self.door.seen_from(candidate.placement(self.travel))
         bones, spheres = self.straight[0], self.straight[1:]
         failed, holds = [], {}
-        for side in self.arms:
+        for side in self.hands:
             hold = holds[side] = self._hold(door, side, bones, *spheres)
             problem = hold.problem or self._brief(hold)
             if not problem:
