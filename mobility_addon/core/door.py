@@ -70,6 +70,10 @@ HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
 DRAWS = 20  # path shapes drawn per try for one no sharper than the walk's dark-blue turns
+# m (for a 0.9 m leg) before the doorway's line the path passes on its way to the handle:
+# nearer, the arm has no room to push (on seeds 1-60 of both bench scenes, of the paths drawn
+# from 0.4 m 12% opened the door from nearer than 0.8 m, 42% from farther)
+APPROACH = (0.8, 1.5)
 CLEAR = 0.5  # m (for a 0.9 m leg) from the doorway: a mesh passed too near there is no detour's
 
 
@@ -378,7 +382,7 @@ def candidate_path(
     most (the last one is returned)."""
     goal = np.asarray(goal[:2], dtype=float)
     for _ in range(DRAWS):
-        before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
+        before = door.centre - door.through * rng.uniform(*APPROACH) * size
         before += door.along * rng.uniform(-0.1, 0.8) * door.width
         leave = _turned(door.through, rng.uniform(-0.35, 0.35))  # radians off square
         weights = rng.uniform(1.1, 1.6, 4)
