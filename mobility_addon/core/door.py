@@ -912,7 +912,7 @@ class DoorSearch:
         # first PUSHING_TRIES want a push that lasts), and the hand that was
         self.pushing = 0.0
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
-        # checked (False: turned down, checked once it passes the test)
+        # checked (False: turned down, checked before the test in `search_door`)
         # the hand on the handle's side of the doorway (as the walker passes it) tried first:
         # the one that pushes the leaf's face across the body, the other most often short of it
         rel = self.door.handle[:2] - self.door.centre
@@ -1004,7 +1004,7 @@ class DoorSearch:
                 walked = follow_path(points, self.steps, state, lookahead=stride, checked=checked)
                 cycles += walked.schedule
                 state = walked.placements[-1]
-            if not self.off_full_steps:  # checked once tested (most walks fail the test)
+            if not self.off_full_steps:  # (checked by `search_door` before the test)
                 break
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
@@ -1355,11 +1355,13 @@ def search_door(
         if schedule is None:
             rejections[cause] += 1
             continue
+        # walked unchecked: its full steps checked dark blue before the test (more walks leave
+        # them than fail the test, and the check costs less than the bodies and the test)
+        if not search.off_full_steps and not search.steps.valid_many(np.array(schedule)).all():
+            rejections["leaving the walk's full dark-blue steps"] += 1
+            continue
         world = search.carry @ cycle_bodies(search.controller, search.closure, schedule)
         candidate, cause = search.test(schedule, world)
-        unchecked = candidate is not None and not search.off_full_steps
-        if unchecked and not search.steps.valid_many(np.array(schedule)).all():
-            candidate, cause = None, "leaving the walk's full dark-blue steps"
         if candidate is None:
             rejections[cause] += 1
             continue
