@@ -708,8 +708,10 @@ def decisive(failed: list) -> str:
     hand that got furthest, at the later of STAGES, then entering a mesh less deep, then
     holding the door longer."""
 
-    def furthest(tried):
-        cause, hold, depth = (*tried, 0.0)[:3]
+    def furthest(tried: tuple) -> tuple:
+        cause: str = tried[0]
+        hold: DoorHold = tried[1]
+        depth = float(tried[2]) if len(tried) > 2 else 0.0
         stage = next(k for k, s in enumerate(STAGES) if cause.startswith(s.split("%")[0]))
         return stage, -depth, hold.held[1] - hold.held[0]
 
