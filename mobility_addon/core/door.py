@@ -56,10 +56,24 @@ BODY = 1.2  # m (for a 0.9 m leg): no body sphere is farther than this from a sh
 PUSHED = 1.0 / 3.0  # of the margin: the least the leaf keeps from the body pushed and let go
 # (the full margin times the grab)
 OUT_OF_REACH = "the handle stays out of the hand's reach"
+CLOSED = "reaching the closed door before the hand reaches its handle"
+SWUNG_AWAY = "the handle leaves the hand's reach as soon as the door swings"
+OUTPACED = "the body comes faster than the hand can push the door open"
+LOST = "the hand loses the door before it is open enough for the body"
+BRIEF = "the hand on the door for less than %.2f s"
+ELBOW_FAST = "the elbow turning faster than in the capture"
+CUT_SHORT = "the push cut too short by the elbow turning faster than in the capture"
+HITTING = "hitting '%s'"
+# a hand's causes in the order its tests come: the later one got further (the decisive one)
+STAGES = (OUT_OF_REACH, CLOSED, SWUNG_AWAY, OUTPACED, LOST, BRIEF, ELBOW_FAST, CUT_SHORT, HITTING)
 HOLD = 0.1  # s: the hand holds the handle at least this long
 EASE = 0.7  # s the arm eases in before the grab and out after the release
 SPACING = 0.05  # m between the points of a candidate path (for a 0.9 m leg)
 DRAWS = 20  # path shapes drawn per try for one no sharper than the walk's dark-blue turns
+# m (for a 0.9 m leg) before the doorway's line the path passes on its way to the handle:
+# nearer, the arm has no room to push (on seeds 1-60 of both bench scenes, of the paths drawn
+# from 0.4 m 12% opened the door from nearer than 0.8 m, 42% from farther)
+APPROACH = (0.8, 1.5)
 CLEAR = 0.5  # m (for a 0.9 m leg) from the doorway: a mesh passed too near there is no detour's
 
 
@@ -368,7 +382,7 @@ def candidate_path(
     most (the last one is returned)."""
     goal = np.asarray(goal[:2], dtype=float)
     for _ in range(DRAWS):
-        before = door.centre - door.through * rng.uniform(0.4, 1.5) * size
+        before = door.centre - door.through * rng.uniform(*APPROACH) * size
         before += door.along * rng.uniform(-0.1, 0.8) * door.width
         leave = _turned(door.through, rng.uniform(-0.35, 0.35))  # radians off square
         weights = rng.uniform(1.1, 1.6, 4)
@@ -494,9 +508,7 @@ def hold_door(
     # before the hand can take it (below, grab > moves), found on those frames alone
     early = close & (tau < np.argmax(reachable))
     if early.any() and door.openings_needed(centres[early], radii, (margin,)).max() > 1e-9:
-        return _failed(
-            n, "reaching the closed door before the hand reaches its handle", however_pushed=True
-        )
+        return _failed(n, CLOSED, however_pushed=True)
     shove = SHOVE / fps
 
     # the most the body needs the door open by each frame, clear of it by the margin and by
@@ -532,7 +544,7 @@ def hold_door(
     else:
         grab = int(np.argmax(reachable))
     if grab > moves or not reachable[grab : moves + 1].all():
-        return _failed(n, "reaching the closed door before the hand reaches its handle")
+        return _failed(n, CLOSED)
     # pushed ahead: the handle as far from the shoulder as the arm stretches into the push, the
     # door as open as the body needs where that is more, then on at its speed
     keep = float(np.linalg.norm(door.handle - shoulder[grab]))
@@ -554,18 +566,13 @@ def hold_door(
     leave, lost, along, across = contact.along(opened, grab, fps)
     last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
     if last < grab + hold:
-        return _failed(
-            n,
-            "the handle leaves the hand's reach as soon as the door swings"
-            if lost - 1 < grab + hold
-            else "the body comes faster than the hand can push the door open",
-        )
+        return _failed(n, SWUNG_AWAY if lost - 1 < grab + hold else OUTPACED)
     # the hand pushes on until the door is open enough for the body, or its reach ends (then
     # the door's free swing must be open enough after; the leaf may fall behind by up to its
     # margin from the body, at its free edge)
     let_go = _release(opened, pushed, grab + hold, last, fps, PUSHED * margin / door.width, latest)
     if let_go is None:
-        return _failed(n, "the hand loses the door before it is open enough for the body")
+        return _failed(n, LOST)
     release, rate = let_go  # (a last shove where the free swing needs it)
     opened[release:] = free_swing(opened[release], rate, tau[release:] - release, fps)
     swing = door.sign * opened
@@ -696,6 +703,21 @@ class _Contact:
         return leave, lost, along, across
 
 
+def decisive(failed: list) -> str:
+    """The cause that decided a try both hands failed, of their (cause, hold[, depth]): the
+    hand that got furthest, at the later of STAGES, then entering a mesh less deep, then
+    holding the door longer."""
+
+    def furthest(tried: tuple) -> tuple:
+        cause: str = tried[0]
+        hold: DoorHold = tried[1]
+        depth = float(tried[2]) if len(tried) > 2 else 0.0
+        stage = next(k for k, s in enumerate(STAGES) if cause.startswith(s.split("%")[0]))
+        return stage, -depth, hold.held[1] - hold.held[0]
+
+    return max(failed, key=furthest)[0]
+
+
 def _failed(n: int, problem: str, however_pushed: bool = False) -> DoorHold:
     return DoorHold(
         np.zeros(n), np.zeros(n), np.zeros((n, 3)), (0, -1), problem, -1, however_pushed
@@ -747,9 +769,10 @@ GATHERING = np.radians(1000.0)  # per second squared: on its first SMOOTH_TRIES 
 SMOOTH_TRIES = 150
 PUSHING = 0.4  # s: on its first PUSHING_TRIES tries the search wants the hand on the door this
 PUSHING_TRIES = 40  # long walking straight on from the arrival (a push, not a touch)
-SCREENED = 0.5  # of PUSHING: the least the arrival's screen with the arm solved must hold the
-# door (straight on, the push may end sooner than walking: on seeds 1-30 of both bench scenes the
-# walks that opened the door held it 7 frames of 12 or more there, 72 that did not 3 to 20)
+SCREENED = 1.0  # of PUSHING: the least the arrival's screen with the arm solved must hold the
+# door (straight on; walking, the elbow cuts most pushes held less short: on seeds 1-30 of both
+# bench scenes a quarter fewer walks than at 0.5, the same plans but for two found a few tries
+# later, as long a hold and the elbow within its limit)
 LEAN = np.radians(15.0)  # the trunk leans into the push (its shoulder toward the handle)
 PROTRACT = np.radians(20.0)  # and the pushing shoulder's clavicle turns forward as far
 ELBOW = 1.5  # the pushing arm's elbow turns at most this many times as fast as in the capture
@@ -891,8 +914,13 @@ class DoorSearch:
         # first PUSHING_TRIES want a push that lasts), and the hand that was
         self.pushing = 0.0
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
-        # checked (False: turned down, checked once it passes the test)
-        self.side = next(iter(self.arms))
+        # checked (False: turned down, checked before the test in `search_door`)
+        # the hand on the handle's side of the doorway (as the walker passes it) tried first:
+        # the one that pushes the leaf's face across the body, the other most often short of it
+        rel = self.door.handle[:2] - self.door.centre
+        right = self.door.through[0] * rel[1] - self.door.through[1] * rel[0] < 0
+        self.hands = sorted(self.arms, key=lambda side: side != ("r" if right else "l"))
+        self.side = self.hands[0]
         # the bones, doorway and side `_hold` last leaned a shoulder of, and that shoulder
         self._shoulder_of: tuple = (None, None, "", None)
         # the last path `_trunk_depths` measured, and its depths
@@ -978,7 +1006,7 @@ class DoorSearch:
                 walked = follow_path(points, self.steps, state, lookahead=stride, checked=checked)
                 cycles += walked.schedule
                 state = walked.placements[-1]
-            if not self.off_full_steps:  # checked once tested (most walks fail the test)
+            if not self.off_full_steps:  # (checked by `search_door` before the test)
                 break
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
@@ -1037,31 +1065,31 @@ class DoorSearch:
         for less than SCREENED of the time the tries want, the walk is turned down."""
         door = self.door.seen_from(candidate.placement(self.travel))
         bones, spheres = self.straight[0], self.straight[1:]
-        first, holds = "", {}
-        for side in self.arms:
+        failed, holds = [], {}
+        for side in self.hands:
             hold = holds[side] = self._hold(door, side, bones, *spheres)
             problem = hold.problem or self._brief(hold)
             if not problem:
                 self.side = side
                 break
-            first = first or problem
+            failed.append((problem, hold))
         else:
-            return "on arrival, " + first
+            return "on arrival, " + decisive(failed)
         if not self.pushing:  # (no push too brief to walk: the found hand's will do)
             return ""
-        causes = []
+        failed = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
             hold, pushed, cause = self._pushing(door, side, bones, spheres, holds.get(side))
             kept = hold.held[1] - hold.held[0]
             if pushed is not None or kept >= SCREENED * self.pushing * self.fps - 1e-9:
                 return ""
-            causes.append(cause)
-        return "on arrival, " + min(causes)
+            failed.append((cause, hold))
+        return "on arrival, " + decisive(failed)
 
     def _brief(self, hold: DoorHold) -> str:
         """Why the hand is on the door too briefly for the search's first tries ('' if not)."""
         if hold.held[1] - hold.held[0] < self.pushing * self.fps - 1e-9:
-            return "the hand on the door for less than %.2f s" % self.pushing
+            return BRIEF % self.pushing
         return ""
 
     def _hold(
@@ -1254,10 +1282,10 @@ class DoorSearch:
                 break
             hold = shorter
             if self._brief(hold):  # (once let go earlier, no later release follows: too brief)
-                break
+                return hold, None, CUT_SHORT
             pushed, fast = self._pushed(arm, world_s, hold, door.handle)
-        if pushed is None or self._brief(hold):
-            return hold, None, self._brief(hold) or "the elbow turning faster than in the capture"
+        if pushed is None:
+            return hold, None, ELBOW_FAST
         return hold, pushed, ""
 
     def test(self, schedule, world: np.ndarray) -> tuple[DoorPlan | None, str]:
@@ -1266,12 +1294,12 @@ class DoorSearch:
         clear of every mesh, else (None, cause) of the hand that came closest."""
         world_s = self.to_start @ world
         spheres = self.capsules.spheres(world_s)
-        causes = []
+        failed = []
         for side in sorted(self.arms, key=lambda side: side != self.side):
             # (the hand the arrival's screen found first)
             hold, pushed, cause = self._pushing(self.door, side, world_s, spheres)
             if pushed is None:
-                causes.append((np.inf, cause))
+                failed.append((cause, hold))
                 continue
             weight, solved, elbow = pushed
             hold = replace(hold, weight=weight)
@@ -1284,8 +1312,8 @@ class DoorSearch:
             if worst[k] <= PENETRATION * self.size:
                 world = self.start @ solved
                 return DoorPlan(tuple(schedule), world, hold, side, float(worst[k]), elbow), ""
-            causes.append((worst[k], "hitting '%s'" % self.obstacles.names[k]))
-        return None, min(causes)[1]
+            failed.append((HITTING % self.obstacles.names[k], hold, float(worst[k])))
+        return None, decisive(failed)
 
 
 @dataclass(frozen=True)
@@ -1329,11 +1357,13 @@ def search_door(
         if schedule is None:
             rejections[cause] += 1
             continue
+        # walked unchecked: its full steps checked dark blue before the test (more walks leave
+        # them than fail the test, and the check costs less than the bodies and the test)
+        if not search.off_full_steps and not search.steps.valid_many(np.array(schedule)).all():
+            rejections["leaving the walk's full dark-blue steps"] += 1
+            continue
         world = search.carry @ cycle_bodies(search.controller, search.closure, schedule)
         candidate, cause = search.test(schedule, world)
-        unchecked = candidate is not None and not search.off_full_steps
-        if unchecked and not search.steps.valid_many(np.array(schedule)).all():
-            candidate, cause = None, "leaving the walk's full dark-blue steps"
         if candidate is None:
             rejections[cause] += 1
             continue
@@ -1350,9 +1380,11 @@ def search_door(
         return DoorFound(
             plan, poses, attempt, search.walked, rejections, searched, verify, processed
         )
-    summary = ", ".join("%d %s" % (n, c) for c, n in sorted(rejections.items()))
+    (commonest, most), *others = rejections.most_common()
+    summary = ", ".join("%d %s" % (n, c) for c, n in others)
     raise MobilityError(
-        "no feasible walk through '%s' in %d tries (%s); nothing was baked. Widen the "
-        "doorway, move obstacles away or move the goal further beyond the door"
-        % (search.door_name, tries, summary)
+        "no feasible walk through '%s' in %d tries, the commonest reason (%d of them): %s%s; "
+        "nothing was baked. Widen the doorway, move obstacles away or move the goal further "
+        "beyond the door"
+        % (search.door_name, tries, most, commonest, " (then: %s)" % summary if others else "")
     )
