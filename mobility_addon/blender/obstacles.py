@@ -6,6 +6,7 @@ tree with the spheres turned back about its hinge."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from mathutils.bvhtree import BVHTree
@@ -15,6 +16,8 @@ from ..core.body import penetration
 # A mesh whose top stays this close above the floor (m for a 0.9 m leg) is ground, not an
 # obstacle: the feet stand on it.
 FLOOR_CLEARANCE = 0.02
+# Slack (m) when whole frames are found far from an obstacle by a cheaper sum than the box test
+CULL_SLACK = 1e-6
 
 
 @dataclass(frozen=True)
@@ -26,9 +29,8 @@ class Obstacle:
     hi: np.ndarray
 
 
-def _obstacle(name, objects, depsgraph, axes: np.ndarray) -> Obstacle:
-    """One obstacle of the evaluated meshes of `objects`, its box in the frame `axes` (4, 4)."""
-    tree, points = _world_tree(objects, depsgraph)
+def _obstacle(name, tree: BVHTree, points: np.ndarray, axes: np.ndarray) -> Obstacle:
+    """One obstacle of `tree` and its vertices `points`, its box in the frame `axes` (4, 4)."""
     rot = axes[:3, :3] / np.linalg.norm(axes[:3, :3], axis=0)
     to_local = np.eye(4)
     to_local[:3, :3] = rot.T
@@ -77,15 +79,19 @@ class SceneObstacles:
                 continue
             if any(m.type == "ARMATURE" and m.object == rig for m in obj.modifiers):
                 continue
-            obstacle = _obstacle(obj.name, [obj], depsgraph, np.array(obj.matrix_world))
+            tree, points = _world_tree([obj], depsgraph)
+            obstacle = _obstacle(obj.name, tree, points, np.array(obj.matrix_world))
             if obstacle.hi[2] + obstacle.to_local[2, 3] <= floor + FLOOR_CLEARANCE * size:
                 continue
             self.static.append(obstacle)
         self.door = None
         if door is not None and door.type == "MESH":
-            self.door = _obstacle(
-                door.name, _hierarchy(door), depsgraph, np.array(door.matrix_world)
-            )
+            tree, points = _world_tree(_hierarchy(door), depsgraph)
+            self.door = _obstacle(door.name, tree, points, np.array(door.matrix_world))
+            # the door at any swing stays within this distance of its hinge (seen from above)
+            hinge = np.array(door.matrix_world.translation)[:2]
+            self.door_reach = float(np.max(np.linalg.norm(points[:, :2] - hinge, axis=1)))
+            self.door_z = (float(points[:, 2].min()), float(points[:, 2].max()))
         self.hinge = np.array(door.matrix_world.translation)[:2] if door is not None else None
 
     @property
@@ -100,14 +106,25 @@ class SceneObstacles:
         out = np.zeros((len(self.names),) + centres.shape[:2])
         out[: len(self.static)] = self.static_depths(centres, radii)
         if self.door is not None:
-            turned = centres.copy()
-            if swing is not None:
-                a = -np.asarray(swing, dtype=float)[:, None]
-                c, s = np.cos(a), np.sin(a)
-                rel = centres[..., :2] - self.hinge
-                turned[..., 0] = self.hinge[0] + c * rel[..., 0] - s * rel[..., 1]
-                turned[..., 1] = self.hinge[1] + s * rel[..., 0] + c * rel[..., 1]
-            out[-1] = self._depths(self.door, turned, radii, skip)
+            # only frames with a sphere within the door's reach of its hinge can touch it
+            reach = float(radii.max()) + CULL_SLACK
+            rel = centres[..., :2] - self.hinge
+            close = np.sum(rel * rel, axis=-1) < (self.door_reach + reach) ** 2
+            close &= (centres[..., 2] > self.door_z[0] - reach) & (
+                centres[..., 2] < self.door_z[1] + reach
+            )
+            frames = np.flatnonzero(close.any(axis=1))
+            if len(frames):
+                turned = centres[frames]
+                if swing is not None:
+                    turned = turned.copy()
+                    a = -np.asarray(swing, dtype=float)[frames, None]
+                    c, s = np.cos(a), np.sin(a)
+                    rel = rel[frames]
+                    turned[..., 0] = self.hinge[0] + c * rel[..., 0] - s * rel[..., 1]
+                    turned[..., 1] = self.hinge[1] + s * rel[..., 0] + c * rel[..., 1]
+                held = None if skip is None else skip[frames]
+                out[-1][frames] = self._depths(self.door, turned, radii, held)
         return out
 
     def static_depths(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -120,6 +137,18 @@ class SceneObstacles:
     @staticmethod
     def _depths(obstacle: Obstacle, centres, radii, skip=None) -> np.ndarray:
         depth = np.zeros(centres.shape[:2])
+        # only frames reaching its box along its thinnest axis (a wall's across) can touch it
+        k = int(np.argmin(obstacle.hi - obstacle.lo))
+        across = centres @ obstacle.to_local[k, :3] + obstacle.to_local[k, 3]
+        reach = radii + CULL_SLACK
+        kept = np.flatnonzero(
+            np.any((across > obstacle.lo[k] - reach) & (across < obstacle.hi[k] + reach), axis=1)
+        )
+        if len(kept) < len(centres):
+            if len(kept):
+                held = None if skip is None else skip[kept]
+                depth[kept] = SceneObstacles._depths(obstacle, centres[kept], radii, held)
+            return depth
         # only spheres reaching into the bounding box (in the object's axes) can touch the mesh
         local = centres @ obstacle.to_local[:3, :3].T + obstacle.to_local[:3, 3]
         near = np.all(
@@ -139,9 +168,10 @@ class SceneObstacles:
         found = np.full(len(points), np.inf)
         inside = np.zeros(len(points), dtype=bool)
         if hit:
-            location = np.array([n[0] for n in hit])
-            normal = np.array([n[1] for n in hit])
-            distance = np.array([n[3] for n in hit])
+            # one flat array of (location, normal, distance) rows: far quicker than per Vector
+            rows = chain.from_iterable((*n[0], *n[1], n[3]) for n in hit)
+            flat = np.fromiter(rows, float, 7 * len(hit)).reshape(-1, 7)
+            location, normal, distance = flat[:, :3], flat[:, 3:6], flat[:, 6]
             offset = points[~missed] - location
             found[~missed] = distance
             # inside, the nearest surface point lies straight along a face's inward normal;
