@@ -436,3 +436,43 @@ def test_the_cli_plans_the_door_and_saves_both_actions(addon, bpy, tmp_path):
     )
     assert missing.returncode != 0
     assert missing.stderr.strip().splitlines() == ["mobility: error: no door object named 'Nope'"]
+
+
+def test_the_mesh_check_measures_every_sphere_as_the_tree_does(addon, sample, bpy):
+    """The add-on's mesh check (which leaves far frames and spheres clear of every face
+    unqueried) against a query of every sphere: spheres all over the turned doorway (in it,
+    through the wall and the door, deep inside them) and a hexagonal post, the door
+    closed and swung, at the same depths."""
+    from mathutils import Matrix
+
+    obj = open_door_scene(sample, bpy)
+    variant(addon, bpy, obj, "moved")
+    centre = doorway_centre(bpy)
+    # a hexagonal post: hexagons and slanted sides (obtuse edges: the tree's inside test holds)
+    ring = [(0.3 * np.cos(a), 0.3 * np.sin(a)) for a in np.arange(6) * np.pi / 3]
+    corners = [(x, y, z) for z in (0.0, 1.0) for x, y in ring]
+    sides = [(k, (k + 1) % 6, 6 + (k + 1) % 6, 6 + k) for k in range(6)]
+    post = bpy.data.meshes.new("Post")
+    post.from_pydata(corners, [], [tuple(range(5, -1, -1)), tuple(range(6, 12))] + sides)
+    post_obj = bpy.data.objects.new("Post", post)
+    bpy.context.scene.collection.objects.link(post_obj)
+    post_obj.matrix_world = Matrix.Translation((*(centre[:2] + [1.5, -1.0]), 0.0))
+    bpy.context.view_layer.update()
+    door = bpy.data.objects["Door"]
+    obstacles = submodule(addon, "blender.obstacles").SceneObstacles(bpy.context, obj, door)
+    assert obstacles.names == ["Wall", "Post", "Door"]
+    rng = np.random.default_rng(3)
+    centres = centre + rng.uniform([-2.0, -2.0, -0.2], [2.5, 2.0, 2.7], (6, 2000, 3))
+    radii = rng.uniform(0.02, 0.15, 2000)
+    swing = np.array([0.0, 0.0, 0.0, 50.0, 50.0, -30.0]) * DEG
+    got = obstacles.depths(centres, radii, swing)
+    closed = door.rotation_euler.z
+    for k, name in enumerate(obstacles.names):
+        for f, angle in enumerate(swing):
+            door.rotation_euler.z = closed + angle
+            bpy.context.view_layer.update()
+            want = depth(mesh_trees(bpy, [name])[name], centres[f], radii)
+            np.testing.assert_allclose(got[k, f], want, atol=1e-6, err_msg=name)
+    door.rotation_euler.z = closed
+    assert (got[:, :, :] > radii).sum() > 100  # centres inside the meshes, beyond a radius
+    assert all((got[k] > 0).sum() > 50 for k in range(3))

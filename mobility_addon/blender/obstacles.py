@@ -18,6 +18,12 @@ from ..core.body import penetration
 FLOOR_CLEARANCE = 0.02
 # Slack (m) when whole frames are found far from an obstacle by a cheaper sum than the box test
 CULL_SLACK = 1e-6
+# Slack (of the mesh's distance from the world origin, at least 1 m) for the tree's single
+# precision when a sphere is found clear of the faces unqueried
+CLEAR_SLACK = 1e-4
+# A face this far (the same unit) off its own plane is not flat: its mesh is queried sphere
+# by sphere
+FLAT = 1e-6
 
 
 @dataclass(frozen=True)
@@ -27,20 +33,109 @@ class Obstacle:
     to_local: np.ndarray  # (4, 4) world to the object's own axes (scale removed)
     lo: np.ndarray  # (3,) bounding box in those axes: a thin wall's is a thin slab
     hi: np.ndarray
+    faces: Faces | None  # its faces in those axes, None unless all are flat
 
 
-def _obstacle(name, tree: BVHTree, points: np.ndarray, axes: np.ndarray) -> Obstacle:
+@dataclass(frozen=True)
+class Faces:
+    """An obstacle's F flat faces in its own axes: their boxes, outward planes and corners."""
+
+    lo: np.ndarray  # (F, 3)
+    hi: np.ndarray  # (F, 3)
+    normal: np.ndarray  # (F, 3) unit, outward (the faces' winding)
+    offset: np.ndarray  # (F,) normal . a point of the face
+    boxed: np.ndarray  # (F,) bool: the face is its box (a rectangle along the axes)
+    corners: np.ndarray  # (C, 3) every face's corners, face after face
+    first: np.ndarray  # (F,) each face's first corner in `corners`
+    slack: float  # CLEAR_SLACK in scene units
+
+    def clear(self, points: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """(M,) True for the points (M, 3) whose spheres of `radii` (M,) `_depths`' query would
+        find at no depth: farther than their radius from every face, and not behind any face
+        that can be their nearest by half their distance (its inside test)."""
+        square = np.zeros((len(points), len(self.lo)))
+        for k in range(3):  # (axis by axis: quicker than one (M, F, 3) array)
+            x = points[:, k, None]
+            gap = np.maximum(np.maximum(self.lo[:, k] - x, x - self.hi[:, k]), 0.0)
+            square += gap * gap
+        apart = np.sqrt(square)  # (M, F) at most the distance to each face
+        beyond = apart.copy()  # (M, F) at least the distance: a boxed face's is its box's
+        if not self.boxed.all():
+            to_corner = np.linalg.norm(points[:, None] - self.corners, axis=-1)
+            unboxed = np.flatnonzero(~self.boxed)
+            beyond[:, unboxed] = np.minimum.reduceat(to_corner, self.first, axis=1)[:, unboxed]
+        nearest = beyond.min(axis=1) + self.slack  # the nearest face is no farther
+        behind = self.offset - points @ self.normal.T
+        can_be_nearest = apart <= nearest[:, None]
+        inside = can_be_nearest & (behind > 0.5 * apart - self.slack)
+        return (apart.min(axis=1) > radii + self.slack) & ~inside.any(axis=1)
+
+
+def _faces(local: np.ndarray, polys: list, unit: float) -> Faces | None:
+    """`Faces` of the polygons (vertex indices into `local` (V, 3)), None unless all are flat
+    (within FLAT `unit`s)."""
+    if not polys:
+        return None
+    flat_tolerance = FLAT * unit
+    lo, hi, normal, offset, boxed = [], [], [], [], []
+    for poly in polys:
+        co = local[poly]
+        # Newell's normal: the polygon's area vector, out on its winding's side
+        area = np.sum(np.cross(co, np.roll(co, -1, axis=0)), axis=0)
+        length = np.linalg.norm(area)
+        if length < 1e-12:
+            return None
+        n = area / length
+        plane = co @ n
+        if np.ptp(plane) > flat_tolerance:
+            return None
+        low, high = co.min(axis=0), co.max(axis=0)
+        # a rectangle along two axes (its corners its box's, its area the box's) is as far
+        # from any point as its box
+        extent = high - low
+        at_bound = (np.abs(co - low) <= flat_tolerance) | (np.abs(co - high) <= flat_tolerance)
+        box_area = np.prod(np.sort(extent)[1:])
+        boxed.append(
+            len(co) == 4
+            and int(np.sum(extent <= flat_tolerance)) == 1
+            and bool(at_bound.all())
+            and abs(length / 2 - box_area) <= flat_tolerance * np.max(extent)
+        )
+        lo.append(low)
+        hi.append(high)
+        normal.append(n)
+        offset.append(plane.mean())
+    first = np.cumsum([0] + [len(p) for p in polys[:-1]])
+    corners = local[np.concatenate([np.asarray(p) for p in polys])]
+    return Faces(
+        np.array(lo),
+        np.array(hi),
+        np.array(normal),
+        np.array(offset),
+        np.array(boxed),
+        corners,
+        first,
+        CLEAR_SLACK * unit,
+    )
+
+
+def _obstacle(name, tree: BVHTree, points: np.ndarray, polys: list, axes: np.ndarray) -> Obstacle:
     """One obstacle of `tree` and its vertices `points`, its box in the frame `axes` (4, 4)."""
     rot = axes[:3, :3] / np.linalg.norm(axes[:3, :3], axis=0)
     to_local = np.eye(4)
     to_local[:3, :3] = rot.T
     to_local[:3, 3] = -rot.T @ axes[:3, 3]
     local = points @ to_local[:3, :3].T + to_local[:3, 3]
-    return Obstacle(name, tree, to_local, local.min(axis=0), local.max(axis=0))
+    # the faces' boxes bound distances in axes that keep them (not a sheared object's; the
+    # matrices are single precision)
+    rigid = np.allclose(rot.T @ rot, np.eye(3), atol=1e-5)
+    unit = max(1.0, float(np.abs(points).max())) if len(points) else 1.0
+    faces = _faces(local, polys, unit) if rigid else None
+    return Obstacle(name, tree, to_local, local.min(axis=0), local.max(axis=0), faces)
 
 
-def _world_tree(objects, depsgraph) -> tuple[BVHTree, np.ndarray]:
-    """One tree of the evaluated meshes of `objects` in world space, and its vertices."""
+def _world_tree(objects, depsgraph) -> tuple[BVHTree, np.ndarray, list]:
+    """One tree of the evaluated meshes of `objects` in world space, its vertices and faces."""
     verts, polys = [], []
     for obj in objects:
         evaluated = obj.evaluated_get(depsgraph)
@@ -57,7 +152,7 @@ def _world_tree(objects, depsgraph) -> tuple[BVHTree, np.ndarray]:
             evaluated.to_mesh_clear()
     points = np.concatenate(verts) if verts else np.zeros((0, 3))
     tree = BVHTree.FromPolygons([tuple(p) for p in points], polys)
-    return tree, points
+    return tree, points, polys
 
 
 def _hierarchy(obj) -> list:
@@ -79,15 +174,15 @@ class SceneObstacles:
                 continue
             if any(m.type == "ARMATURE" and m.object == rig for m in obj.modifiers):
                 continue
-            tree, points = _world_tree([obj], depsgraph)
-            obstacle = _obstacle(obj.name, tree, points, np.array(obj.matrix_world))
+            tree, points, polys = _world_tree([obj], depsgraph)
+            obstacle = _obstacle(obj.name, tree, points, polys, np.array(obj.matrix_world))
             if obstacle.hi[2] + obstacle.to_local[2, 3] <= floor + FLOOR_CLEARANCE * size:
                 continue
             self.static.append(obstacle)
         self.door = None
         if door is not None and door.type == "MESH":
-            tree, points = _world_tree(_hierarchy(door), depsgraph)
-            self.door = _obstacle(door.name, tree, points, np.array(door.matrix_world))
+            tree, points, polys = _world_tree(_hierarchy(door), depsgraph)
+            self.door = _obstacle(door.name, tree, points, polys, np.array(door.matrix_world))
             # the door at any swing stays within this distance of its hinge (seen from above)
             hinge = np.array(door.matrix_world.translation)[:2]
             self.door_reach = float(np.max(np.linalg.norm(points[:, :2] - hinge, axis=1)))
@@ -158,6 +253,10 @@ class SceneObstacles:
         if skip is not None:
             near &= ~skip
         frames, spheres = np.nonzero(near)
+        if len(frames) and obstacle.faces is not None:
+            # most spheres in the box (through a doorway) are clear of its faces: not queried
+            unclear = ~obstacle.faces.clear(local[frames, spheres], radii[spheres])
+            frames, spheres = frames[unclear], spheres[unclear]
         if not len(frames):
             return depth
         points = centres[frames, spheres]
