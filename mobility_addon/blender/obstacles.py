@@ -73,50 +73,38 @@ class Faces:
 
 def _faces(local: np.ndarray, polys: list, unit: float) -> Faces | None:
     """`Faces` of the polygons (vertex indices into `local` (V, 3)), None unless all are flat
-    (within FLAT `unit`s)."""
+    (within FLAT `unit`s). All faces at once: each face's corners run on in one array."""
     if not polys:
         return None
-    flat_tolerance = FLAT * unit
-    lo, hi, normal, offset, boxed = [], [], [], [], []
-    for poly in polys:
-        co = local[poly]
-        # Newell's normal: the polygon's area vector, out on its winding's side
-        area = np.sum(np.cross(co, np.roll(co, -1, axis=0)), axis=0)
-        length = np.linalg.norm(area)
-        if length < 1e-12:
-            return None
-        n = area / length
-        plane = co @ n
-        if np.ptp(plane) > flat_tolerance:
-            return None
-        low, high = co.min(axis=0), co.max(axis=0)
-        # a rectangle along two axes (its corners its box's, its area the box's) is as far
-        # from any point as its box
-        extent = high - low
-        at_bound = (np.abs(co - low) <= flat_tolerance) | (np.abs(co - high) <= flat_tolerance)
-        box_area = np.prod(np.sort(extent)[1:])
-        boxed.append(
-            len(co) == 4
-            and int(np.sum(extent <= flat_tolerance)) == 1
-            and bool(at_bound.all())
-            and abs(length / 2 - box_area) <= flat_tolerance * np.max(extent)
-        )
-        lo.append(low)
-        hi.append(high)
-        normal.append(n)
-        offset.append(plane.mean())
-    first = np.cumsum([0] + [len(p) for p in polys[:-1]])
+    tolerance = FLAT * unit
+    counts = np.array([len(p) for p in polys])
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    face = np.repeat(np.arange(len(polys)), counts)  # the face of each corner
     corners = local[np.concatenate([np.asarray(p) for p in polys])]
-    return Faces(
-        np.array(lo),
-        np.array(hi),
-        np.array(normal),
-        np.array(offset),
-        np.array(boxed),
-        corners,
-        first,
-        CLEAR_SLACK * unit,
+    following = local[np.concatenate([np.roll(p, -1) for p in polys])]
+    # Newell's normal: the polygon's area vector (twice its area), out on its winding's side
+    area = np.add.reduceat(np.cross(corners, following), first)
+    length = np.linalg.norm(area, axis=1)
+    if np.any(length < 1e-12):
+        return None
+    normal = area / length[:, None]
+    plane = np.sum(corners * normal[face], axis=1)
+    if np.any(np.maximum.reduceat(plane, first) - np.minimum.reduceat(plane, first) > tolerance):
+        return None
+    lo, hi = np.minimum.reduceat(corners, first), np.maximum.reduceat(corners, first)
+    # a rectangle along two axes (its corners its box's, its area the box's) is as far from
+    # any point as its box
+    extent = hi - lo
+    at_bound = (np.abs(corners - lo[face]) <= tolerance) | (np.abs(corners - hi[face]) <= tolerance)
+    box_area = np.prod(np.sort(extent, axis=1)[:, 1:], axis=1)
+    boxed = (
+        (counts == 4)
+        & (np.sum(extent <= tolerance, axis=1) == 1)
+        & (np.minimum.reduceat(at_bound.all(axis=1).astype(int), first) == 1)
+        & (np.abs(length / 2 - box_area) <= tolerance * extent.max(axis=1))
     )
+    offset = np.add.reduceat(plane, first) / counts
+    return Faces(lo, hi, normal, offset, boxed, corners, first, CLEAR_SLACK * unit)
 
 
 def _obstacle(name, tree: BVHTree, points: np.ndarray, polys: list, axes: np.ndarray) -> Obstacle:
