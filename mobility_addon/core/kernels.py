@@ -168,10 +168,7 @@ def _compile(cache_dir: str | None) -> None:
             "matvec": (_matvec, (array(4), array(3), array(3, False))),
             "cross": (_cross, (array(3), array(3), array(3, False))),
             "rodrigues": (_rodrigues, (array(3), array(2), array(2), array(4, False))),
-            "rate_limited": (
-                _rate_limited,
-                (array(2), array(1), array(1), i8, array(2, False)),
-            ),
+            "rate_limited": (_rate_limited, (array(2), array(1), array(1), array(2, False))),
             "segment_distance": (
                 _segment_distance,
                 (array(3), array(3), array(3), array(2), array(2), array(2, False)),
@@ -318,11 +315,9 @@ def _envelope(angle, up, down, out):
             out[i] = best
 
 
-def _rate_limited(angle, up, down, reach, out):
+def _rate_limited(angle, up, down, out):
     """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0
-    (``_envelope``; the numpy route takes the max over every frame within `reach`: the same
-    envelope, as beyond `reach` nothing is left above 0; sums regrouped, so equal to
-    rounding)."""
+    (``_envelope``: the numpy route's two running maxima, in one loop each)."""
     for r in range(angle.shape[0]):
         _envelope(angle[r], up, down, out[r])
 
@@ -529,12 +524,11 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most, scale=0.0):
     return min(max(angle, -most), most)
 
 
-def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle, upright=-1.0):
-    """The roll (row-major) by `angle` within the heel straight over the ball (`upright`, the
-    most it may turn; from the ball where negative), and the ankle it moves to: the rest of
-    ``legs._roll_over_ball_cf``."""
+def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
+    """The roll (row-major) by `angle` within the heel straight over the ball, and the ankle it
+    moves to: the rest of ``legs._roll_over_ball_cf``."""
     (a0, a1, a2), _ = _roll_axis(b0, b1, b2, 0.0)
-    cc, ss, moved = _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, 0.0)
+    cc, ss, moved = _roll_by(x0, x1, x2, b0, b1, b2, angle, -1.0, 0.0)
     return _rodrigues_at(a0, a1, a2, cc, ss), moved
 
 
@@ -1049,8 +1043,7 @@ def _leg_sample(
     """One sample of ``_leg_solve`` into column t of `out` (10, T, N) and `turns`
     (27, T, N): `xy` (N,) complex its deformed ground point, `spin` (N,) its body frame's
     turn e^(i yaw) (the deformed ground turn over the captured) and `yaw` (N,) its angle,
-    `frames`
-    (``_leg_frames``), `work` (``W_ROWS``, N) scratch.
+    `frames` (``_leg_frames``), `work` (``W_ROWS``, N) scratch.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
     for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
@@ -1263,8 +1256,8 @@ METRICS = (
     "skate_fast",  # frame steps sliding too fast, both feet (over the steps held: the ratio)
 )
 # rows of a leg's per-frame constants (2, M_ROWS, N) and entries of its numbers (2, M_PARAMS)
-M_HIP, M_TIP, M_PARENT, M_THETA = 0, 3, 6, 15  # tip from the ankle, foot's frame
-M_COS_THETA, M_SIN_THETA, M_ROWS = 16, 17, 18  # the ground yaw's cosine and sine
+M_HIP, M_TIP, M_PARENT = 0, 3, 6  # tip from the ankle, foot's frame
+M_COS_THETA, M_SIN_THETA, M_ROWS = 15, 16, 17  # the ground yaw's cosine and sine
 M_CHANGE, M_SPEED, M_FASTEST = 0, 3, 6  # (3,) each: per joint (hip, knee, ankle)
 M_KNEE, M_YAW, M_HEADING = 9, 11, 13  # (centre, half width) of each allowed range
 M_HEEL, M_CROUCH, M_STRAIGHT, M_BALL = 15, 16, 17, 18
@@ -1686,9 +1679,9 @@ def _quality(
     each frame may be. With `classes_only`, a sample whose legs collide has its class from the
     collisions alone (they take precedence): its other results are left 0."""
     n = ground.shape[2]
-    frames18 = np.empty((2, F_ROWS, n))
+    leg_frames = np.empty((2, F_ROWS, n))
     for k in range(2):
-        _leg_frames(legs[k], frames18[k])
+        _leg_frames(legs[k], leg_frames[k])
     work = np.empty((W_ROWS, n))
     xy = np.empty(n, dtype=np.complex128)
     spin = np.empty(n, dtype=np.complex128)
@@ -1716,7 +1709,7 @@ def _quality(
         for k in range(2):
             _leg_sample(
                 legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], zone, rates, ground[k],
-                xy, spin, yaw, frames18[k], work, solved[k], turns[k], 0,
+                xy, spin, yaw, leg_frames[k], work, solved[k], turns[k], 0,
             )  # fmt: skip
         clearance = _capsules_sample(
             solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest
@@ -1798,11 +1791,11 @@ def rodrigues(kernel, axis, c, s) -> np.ndarray:
     return out
 
 
-def rate_limited(kernel, angle, up, down, reach: int) -> np.ndarray:
+def rate_limited(kernel, angle, up, down) -> np.ndarray:
     n = angle.shape[-1]
     rows = np.ascontiguousarray(angle, dtype=float).reshape(-1, n)
     out = np.empty_like(rows)
-    kernel(rows, up, down, int(reach), out)
+    kernel(rows, up, down, out)
     return out.reshape(angle.shape)
 
 

@@ -179,9 +179,9 @@ def _rate_limited(angle, rise, fall):
     at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
     frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
     n = angle.shape[-1]
-    _, up, down = _summed_rates(rise, fall, n)
+    up, down = _summed_rates(rise, fall, n)
     if (kernel := kernels.get("rate_limited")) is not None:
-        return kernels.rate_limited(kernel, angle, up, down, n - 1)
+        return kernels.rate_limited(kernel, angle, up, down)
     # max over j <= i of angle_j - (down_i - down_j), and over j >= i of angle_j - (up_j - up_i):
     # two running maxima along the frames (``kernels._envelope``'s passes), no loop
     angle = np.asarray(angle, dtype=float)
@@ -191,13 +191,13 @@ def _rate_limited(angle, rise, fall):
 
 
 def _summed_rates(rise, fall, n: int):
-    """(the steps (rise, fall) as (N - 1,) each, and each summed from frame 0 (N,))."""
+    """(rise, fall) per step from frame i to i + 1, each summed from frame 0 (N,)."""
     # an unlimited rate (inf) as one no angle can use up in a frame: the sums stay finite
     steps = [
         np.broadcast_to(np.minimum(np.asarray(r, dtype=float), 1e3), (n - 1,)) for r in (rise, fall)
     ]
     up, down = (np.concatenate([[0.0], np.cumsum(r)]) for r in steps)
-    return steps, up, down
+    return up, down
 
 
 def _capture_changes(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
@@ -663,11 +663,11 @@ def fused_rows(
         centre, low, high, ramp = _pivot_frames(timing)
         rows[kernels.FACING], rows[kernels.CENTRE] = timing.facing, centre
         rows[kernels.LOW], rows[kernels.HIGH], rows[kernels.RAMP] = low, high, ramp
-        rows[kernels.PIVOT_SUM] = _summed_rates(timing.pivot_rates, timing.pivot_rates, n)[1]
+        rows[kernels.PIVOT_SUM] = _summed_rates(timing.pivot_rates, timing.pivot_rates, n)[0]
         pivot_held = np.asarray(timing.held, dtype=bool)
     held = np.flatnonzero(timing.hold != np.arange(n))
     rows[kernels.ROOM, held] = _release_room(timing.hold, held)
-    _, rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = _summed_rates(
+    rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = _summed_rates(
         timing.roll_rises, timing.roll_falls, n
     )
     for row, m in zip((kernels.THIGH, kernels.SHIN, kernels.FOOT), carried):
@@ -675,11 +675,11 @@ def fused_rows(
     rows[kernels.PLANT_Z] = plant_z
     released = np.isin(np.arange(n), timing.hold[held])  # a release a swing holds
     rows[kernels.SOLVED] = (weight > 0) | released
-    forward = np.broadcast_to(forward, (3, 1, n))[:, 0]
+    forward = rows[kernels.FORWARD : kernels.FORWARD + 3]
     flat = np.hypot(forward[0], forward[1])
     rows[kernels.FORWARD_YAW] = np.arctan2(forward[1], forward[0])
     rows[kernels.FORWARD_FLAT] = np.abs(forward[2]) <= np.tan(STEEP) * flat
-    offset = np.broadcast_to(ball - ankle, (3, 1, n))[:, 0]  # the ball from the ankle
+    offset = rows[kernels.OFFSET : kernels.OFFSET + 3]  # the ball from the ankle
     rise = np.arctan2(-offset[2], np.hypot(offset[0], offset[1]))
     rows[kernels.UPRIGHT] = np.maximum(np.pi / 2 - rise, 0.0)
     hold = np.ascontiguousarray(timing.hold, dtype=np.int64)

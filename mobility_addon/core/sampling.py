@@ -698,7 +698,6 @@ class QualityModel:
             rows[k, kernels.M_HIP : kernels.M_HIP + 3] = leg.hip[:, 0]
             rows[k, kernels.M_TIP : kernels.M_TIP + 3] = np.broadcast_to(leg.tip, (3, 1, n))[:, 0]
             rows[k, kernels.M_PARENT : kernels.M_PARENT + 9] = leg.parent_t.reshape(9, n)
-            rows[k, kernels.M_THETA] = self.ground_theta
             rows[k, kernels.M_COS_THETA] = np.cos(self.ground_theta)
             rows[k, kernels.M_SIN_THETA] = np.sin(self.ground_theta)
             posed = leg.contact | np.isin(np.arange(n), leg.anchors[leg.held])
