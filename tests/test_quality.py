@@ -386,3 +386,20 @@ def test_body_velocity_is_the_world_velocity_seen_from_the_body():
     # world: 2 m/s along x plus the turn's 0.5 m/s backwards; seen from the turned body
     expected = np.exp(-1j * yaw) * (2.0 + 1j * 1.0 * np.exp(1j * yaw) * 0.5j)
     np.testing.assert_allclose(v, expected, atol=1e-3)  # one-sided differences at the ends
+
+
+def test_a_controller_let_go_goes_with_its_quality_models(addon, sample, bpy, monkeypatch):
+    import gc
+    import weakref
+    from collections import OrderedDict
+
+    analysis, sampling = submodule(addon, "blender.analysis"), submodule(addon, "core.sampling")
+    monkeypatch.setattr(analysis, "_BUILT", OrderedDict())  # the add-on's last controllers
+    controller = controller_of(addon, sample, bpy, "accad_walk.blend")
+    model = sampling.QualityModel.of(controller)
+    assert sampling.QualityModel.of(controller) is model  # built once per controller
+    held = weakref.ref(controller)
+    analysis._BUILT.clear()
+    del controller, model
+    gc.collect()
+    assert held() is None

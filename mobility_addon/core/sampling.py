@@ -18,7 +18,6 @@ original leg as constants (3, 1, N), the plants (3, S, N); each leg comes back a
 
 from __future__ import annotations
 
-import weakref
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
@@ -146,19 +145,16 @@ def _solved_leg(knee, ankle, target, shortfall, thigh, shin, foot) -> SolvedLeg:
     )
 
 
-# the models built, by controller and settings: a map, a Deform's counts or a planner's steps
-# on a controller already judged do not build one again (a model costs about a twelfth of a
-# 64 x 64 planar map); a controller no longer held drops its models
-_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
 class QualityModel:
     """Everything the metrics need of a controller, computed once."""
 
     @classmethod
     def of(cls, controller, settings: QualitySettings = QualitySettings()) -> QualityModel:
-        """The controller's model for `settings`, built the first time it is asked for."""
-        models = _MODELS.setdefault(controller, {})
+        """The controller's model for `settings`, built the first time it is asked for: a map,
+        a Deform's counts or a planner's steps on a controller already judged do not build one
+        again (a model costs about a twelfth of a 64 x 64 planar map). Kept on the controller,
+        so they go with it (a weak dictionary keyed by it would keep it: a model holds it)."""
+        models = vars(controller).setdefault("_quality_models", {})
         if settings not in models:
             models[settings] = cls(controller, settings)
         return models[settings]
