@@ -108,9 +108,9 @@ class JoinCheck:
     KEPT = 128  # chains kept to go on from (a plan's first steps): a dozen plans' cycles
 
     def __init__(self, controller, followers, names, settings: QualitySettings = QualitySettings()):
-        self.controllers = (controller, *followers)
-        self.names = list(names)
         self.streamer = StreamingController(controller, followers=followers)
+        self.controllers = self.streamer.controllers
+        self.names = list(names)
         self.start = controller.first_ground
         self.margin = settings.heel_margin
         self.accepted: tuple = ((), [])
@@ -215,9 +215,7 @@ def plan_to_placement(
          "orientation": s.params[2]}
         for s in plan.steps
     ]  # fmt: skip
-    cycles = [controller] * len(schedule)
-    if followers:
-        cycles = [followers[k - 1].controller for k in sequence]
+    cycles = [accept.controllers[k] for k in accept.sequence(plan.steps)]
     ends = np.cumsum([c.frame_count - 1 for c in cycles])
     fps = controller.clip.fps
     slow = SLOW * controller.analysis.size_factor / fps

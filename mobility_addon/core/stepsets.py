@@ -97,13 +97,8 @@ def step_set(
     else:
         params = np.asarray(dark_blue, dtype=float).reshape(-1, 3) - [0.0, cycle.closure, 0.0]
 
-    def move(p) -> np.ndarray:
-        track = cycle.advance((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, tuple(p))
-        end = cycle.ground_at(cycle.ground[0], track, cycle.last)
-        return placement(cycle.ground_inv[0] @ end)
-
     def moves_of(p: np.ndarray) -> np.ndarray:
-        """(K, 3) ``move`` of parameters (K, 3), in one go: the same placements."""
+        """(K, 3) the placements the streamer's cycle ends at with parameters (K, 3)."""
         track = cycle.advance_many((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, p)
         rel = cycle.ground_inv[0] @ cycle.grounds_at(cycle.ground[0], track, cycle.last)
         return np.stack([rel[:, 0, 3], rel[:, 1, 3], np.arctan2(rel[:, 1, 0], rel[:, 0, 0])], -1)
@@ -124,7 +119,7 @@ def step_set(
             p = p - inverse3(jac) @ error
         return None
 
-    moves = np.array([move(p) for p in params]).reshape(-1, 3)
+    moves = moves_of(params).reshape(-1, 3)
     lo_hi = (
         np.array([lo, -limits.turn, -limits.orientation]),
         np.array([hi, limits.turn, limits.orientation]),

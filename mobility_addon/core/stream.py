@@ -74,6 +74,7 @@ SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction wort
 STAGE_BUDGET = 0.45e-3
 STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
+STAGES_GUESS = 16  # a solve's stages before one has run to its end
 _IDENTITY = np.eye(4)
 
 
@@ -327,8 +328,8 @@ class CyclePlan:
         local[1, 0], local[1, 1], local[1, 3] = s, c, y
         return start @ self.ground_inv[0] @ local
 
-    def grounds_at(self, start: np.ndarray, tracks: Track, frame: int) -> np.ndarray:
-        """(K, 4, 4) ``ground_at`` on K tracks at once (``advance_many``'s)."""
+    def grounds_at(self, start: np.ndarray, tracks: Track, frame) -> np.ndarray:
+        """(K, 4, 4) ``ground_at`` on K tracks (``advance_many``'s) or K frames at once."""
         xy, turned, oriented = tracks
         local = ground_matrices(np.asarray(xy), np.asarray(self.theta[frame] + turned + oriented))
         return start @ self.ground_inv[0] @ local
@@ -640,12 +641,13 @@ class StreamingController:
         queued, for ``restore``: a chain whose first cycles are another's goes on from there."""
         if self._ahead or self._queued:
             raise ValueError("a snapshot is taken with no frame planned ahead")
-        return (_copied(self.state), self.plan, self._given, self.waited, self.shown)
+        return (_copied(self.state), self._given, self.waited, self.shown)
 
     def restore(self, snapshot: tuple) -> None:
         """Back to where ``snapshot`` was taken (the snapshot stays as it is, to restore again)."""
-        state, self.plan, self._given, self.waited, self.shown = snapshot
+        state, self._given, self.waited, self.shown = snapshot
         self.state = _copied(state)
+        self.plan = self.plans[state.controller]
         self._ahead.clear()
         self._queued = []
 
@@ -873,7 +875,6 @@ class StreamingController:
                 and not self.lookahead
                 and not self._queued
                 and st.ramp[2] <= 0
-                and st.frame >= 0
                 and st.legs is not None
                 and st.legs[0] == (st.cycle, st.version)
             )
@@ -892,28 +893,27 @@ class StreamingController:
         angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[frames - 1]]))[1:]
         v = _rotate(p.steps[frames - 1] + s * p.push[frames - 1], angles)
         xys = np.add.accumulate(np.concatenate([np.asarray(xy)[None], v]), axis=0)[1:]
-        turns = np.add.accumulate(np.concatenate([[oriented], np.full(count, 1 * psi / p.last)]))
-        orients = turns[1:]
+        orients = np.add.accumulate(np.concatenate([[oriented], np.full(count, psi / p.last)]))[1:]
         st.track = (xys[-1], angles[-1], orients[-1])
         st.frame = int(frames[-1])
-        local = ground_matrices(xys, p.theta[frames] + angles + orients)
-        grounds = st.start @ p.ground_inv[0] @ local
+        grounds = p.grounds_at(st.start, (xys, angles, orients), frames)
         deltas = grounds @ p.ground_inv[frames]
         st.deltas.extend(deltas)
         nudged = deltas.copy()
         nudged[:, :2, 3] += st.nudge[frames]
-        for chain in p.chains:
-            contact = p.feet[chain.side].contact
-            for k, i in enumerate(frames.tolist()):
-                if contact[i] == i or (contact[i] >= 0 and st.plants[chain.side] is None):
-                    st.plants[chain.side] = nudged[k]  # touch-down: the plant is this frame's D
+        for chain in p.chains:  # the last touch-down's D is the plant (or a contact's, with none)
+            contact = p.feet[chain.side].contact[frames]
+            down = np.flatnonzero(contact == frames)
+            if st.plants[chain.side] is None:
+                down = np.union1d(np.flatnonzero(contact >= 0)[:1], down)
+            if len(down):
+                st.plants[chain.side] = nudged[down[-1]]
         bodies = p.world[frames]
         if st.cycle > 0 and frames[0] < len(st.eased):
             eased = frames < len(st.eased)
             bodies = bodies.copy()
             bodies[eased] = st.eased[frames[eased]]
-        hips = (nudged @ bodies[:, p.hips])[:, :2, 3]
-        st.hips = [*st.hips, *hips][-2:]
+        st.hips = list((nudged[-2:] @ bodies[-2:, p.hips])[:, :2, 3])  # (count > 1: ``steps``)
         st.produced += count
         assert st.legs is not None  # (``steps`` batches a cycle's frames once its legs' solve is)
         legs = st.legs[1]
@@ -1016,7 +1016,7 @@ class StreamingController:
         for solve in solves:  # the time left up to each solve, over the steps before its frame
             left += sum(
                 self._stage_costs.get(k, STAGE_GUESS)
-                for k in range(solve.done, max(self._stage_count or 16, solve.done + 1))
+                for k in range(solve.done, max(self._stage_count or STAGES_GUESS, solve.done + 1))
             )
             steps = max(1, self._steps_before(solve))
             share = max(share, left / steps)
