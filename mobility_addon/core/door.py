@@ -914,7 +914,7 @@ class DoorSearch:
         # first PUSHING_TRIES want a push that lasts), and the hand that was
         self.pushing = 0.0
         self.off_full_steps = True  # a walk whose full steps are not all dark blue walked again
-        # checked (False: turned down, checked before the test in `search_door`)
+        # checked (False: turned down before its test, by `walk`)
         # the hand on the handle's side of the doorway (as the walker passes it) tried first:
         # the one that pushes the leaf's face across the body, the other most often short of it
         rel = self.door.handle[:2] - self.door.centre
@@ -1006,13 +1006,17 @@ class DoorSearch:
                 walked = follow_path(points, self.steps, state, lookahead=stride, checked=checked)
                 cycles += walked.schedule
                 state = walked.placements[-1]
-            if not self.off_full_steps:  # (checked by `search_door` before the test)
+            if not self.off_full_steps:  # (checked below, once)
                 break
             if checked or not cycles or self.steps.valid_many(np.array(cycles)).all():
                 break
         miss = np.hypot(*(state[:2] - self.goal))
         if not cycles or miss > GOAL_TOLERANCE * self.size:
             return None, "ending away from the goal"
+        # walked unchecked: its full steps checked dark blue before the test (more walks leave
+        # them than fail the test, and the check costs less than the bodies and the test)
+        if not self.off_full_steps and not self.steps.valid_many(np.array(cycles)).all():
+            return None, "leaving the walk's full dark-blue steps"
         return tuple(cycles), ""
 
     def _paced(self, candidate: Candidate):
@@ -1270,8 +1274,9 @@ class DoorSearch:
         retry = hold.problem and not hold.however_pushed and self.gathering is not None
         if retry:  # walked: a push at once will do
             hold, smooth = self._hold(door, side, world_s, *spheres, smooth=False), False
-        if hold.problem or self._brief(hold):
-            return hold, None, hold.problem or self._brief(hold)
+        cause = hold.problem or self._brief(hold)
+        if cause:
+            return hold, None, cause
         # a push followed through that turns the elbow too fast lets go before the frame it
         # does (the door's free swing permitting), as late as the elbow allows
         pushed, fast = self._pushed(arm, world_s, hold, door.handle)
@@ -1356,11 +1361,6 @@ def search_door(
         schedule, cause = search.walk(rng)
         if schedule is None:
             rejections[cause] += 1
-            continue
-        # walked unchecked: its full steps checked dark blue before the test (more walks leave
-        # them than fail the test, and the check costs less than the bodies and the test)
-        if not search.off_full_steps and not search.steps.valid_many(np.array(schedule)).all():
-            rejections["leaving the walk's full dark-blue steps"] += 1
             continue
         world = search.carry @ cycle_bodies(search.controller, search.closure, schedule)
         candidate, cause = search.test(schedule, world)
