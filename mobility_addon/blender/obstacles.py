@@ -168,14 +168,13 @@ class SceneObstacles:
                 continue
             self.static.append(obstacle)
         self.door = None
+        self.hinge = np.array(door.matrix_world.translation)[:2] if door is not None else None
         if door is not None and door.type == "MESH":
             tree, points, polys = _world_tree(_hierarchy(door), depsgraph)
             self.door = _obstacle(door.name, tree, points, polys, np.array(door.matrix_world))
             # the door at any swing stays within this distance of its hinge (seen from above)
-            hinge = np.array(door.matrix_world.translation)[:2]
-            self.door_reach = float(np.max(np.linalg.norm(points[:, :2] - hinge, axis=1)))
+            self.door_reach = float(np.max(np.linalg.norm(points[:, :2] - self.hinge, axis=1)))
             self.door_z = (float(points[:, 2].min()), float(points[:, 2].max()))
-        self.hinge = np.array(door.matrix_world.translation)[:2] if door is not None else None
 
     @property
     def names(self) -> list[str]:

@@ -351,7 +351,7 @@ class QualityModel:
         if any(leg.ball is None for leg in self.legs):
             fused = None
         packed = path = to_body = None
-        if fused is not None:  # both legs' results, as the compiled metrics read them
+        if fused is not None:  # the fused leg IK's output buffers (``kernels.leg_solve``)
             packed = (np.empty((2, 10) + yaw.shape), np.empty((2, 27) + yaw.shape))
             path = np.stack([xy, turn_d])
         solved = []
@@ -499,7 +499,7 @@ class QualityModel:
 
     def measure(self, stretch, turn, orientation) -> SampleQuality:
         """Quality of flat parameter arrays (S,) in one go (see ``evaluate`` for chunks)."""
-        if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
+        if (kernel := self._compiled()) is not None:
             return self._compiled_measure(kernel, stretch, turn, orientation, False)
         return self.measure_legs(self.solve(stretch, turn, orientation))
 
@@ -508,7 +508,7 @@ class QualityModel:
         (``Controller.pose`` with the feet fixed, this model's lean and pivot, no Lock Plants,
         no Keep Speed with a lean): the legs measured as the pose's IK solved them, not
         solved again; the compiled kernels solve them in their own pass anyway."""
-        if kernels.get("quality") is not None and self._quality_args() is not None:
+        if self._compiled() is not None:
             return self.measure(stretch, turn, orientation)
         return self.measure_legs(self.pose_legs(pose))
 
@@ -620,16 +620,23 @@ class QualityModel:
         """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, with the
         compiled kernels without measuring the errors of samples whose legs collide (their
         collisions decide the class)."""
-        if (kernel := kernels.get("quality")) is not None and self._quality_args() is not None:
+        if (kernel := self._compiled()) is not None:
             return self._compiled_measure(kernel, stretch, turn, orientation, True).classes
         return self.measure(stretch, turn, orientation).classes
+
+    def _compiled(self):
+        """``kernels.quality`` where its one compiled pass applies to this model, else None."""
+        kernel = kernels.get("quality")
+        return kernel if kernel is not None and self._quality_args() is not None else None
 
     def _compiled_measure(self, kernel, stretch, turn, orientation, classes_only) -> SampleQuality:
         """``measure`` by ``kernels.quality``: both legs solved, their balance and metrics,
         sample by sample (with `classes_only`, only the collisions of colliding samples)."""
         samples = np.stack(np.broadcast_arrays(stretch, turn, orientation)).astype(float)
         check_parameters(samples[0], samples[1], samples[2], self.shape.path_length)
-        path, legs, fixed, balance = self._quality_args() or ((), (), (), ())
+        args = self._quality_args()
+        assert args is not None  # (``_compiled`` chose this route)
+        path, legs, fixed, balance = args
         metric = self._metric_rows()
         got = kernels.quality(kernel, samples, path, legs, fixed, metric, balance, classes_only)
         return self._results(got)
