@@ -4,7 +4,7 @@ sidesteps, walk back, turns, start and stop steps); the dark-blue step sets are 
 timed apart.
 
     .venv/bin/python scripts/bench_plan.py [--targets 40] [--seed 1] [--save-plans F | --same-as F]
-    .venv/bin/python scripts/bench_plan.py --door [--seeds 5]
+    .venv/bin/python scripts/bench_plan.py --door [--seeds 5] [--save-plans F | --same-as F]
 
 Prints the time to find the step sets, then per case the planning time (median, 90th
 percentile, worst) and the step counts, then the time to plan the walk along a 10 m
@@ -18,7 +18,8 @@ plan found chained as the bake chains it, a plan whose heel lifts beyond its cap
 join refused and the search going on; the bake then takes the accepted chain, so the check
 costs the operator nothing over the bake; a plan found after a refused one goes on from its
 chain where they part, within one placement's search only, as Plan makes a check per plan).
-``--save-plans F`` writes every plan and walk found (cycles, parameters, ends) to F;
+``--save-plans F`` writes every plan and walk found (cycles, parameters, ends; with --door,
+each seed's cycles, hand, hold, the door's swing and the baked frames' bones) to F;
 ``--same-as F`` says whether they are the same as F's (the same cycles, parameters within
 1e-9, the same landing): a speed-up must not change them.
 """
@@ -180,10 +181,19 @@ def bench_door(seeds: int) -> None:
                     o.matrix_world = move @ o.matrix_world
                 bpy.context.view_layer.update()
             objects = [bpy.data.objects[n] for n in ("Door", "Handle", "Goal")]
+            found = FOUND.setdefault("door " + scene, [])
             try:
                 results.append(door.plan_door(obj, *objects, seed=seed))
             except MobilityError as exc:
                 print("  seed %d: %s" % (seed, exc))
+                found.append(None)
+                continue
+            plan = results[-1].plan
+            found.append(
+                [[float(x) for x in cycle] for cycle in plan.schedule]
+                + [[plan.side, *plan.hold.held, plan.hold.on_handle, plan.depth, plan.elbow]]
+                + [plan.hold.swing.tolist(), plan.world.reshape(-1).tolist()]
+            )  # the walk, its hold, the door's swing and the baked frames' bones
         if not results:
             print("door (%s): no seed found a walk" % scene)
             continue
@@ -230,6 +240,7 @@ def main(argv=None) -> int:
     if args.door:
         try:
             bench_door(args.seeds)
+            compare_plans(args)
         finally:
             mobility_addon.unregister()
         return 0
@@ -285,13 +296,18 @@ def main(argv=None) -> int:
         print("the sample library, its joins checked:")
         bench(found.sets, targets, "library, checked", check)
         bench_follow(own)
-        if args.save_plans:
-            Path(args.save_plans).write_text(json.dumps(FOUND))
-        if args.same_as:
-            print(same_as(json.loads(Path(args.same_as).read_text())))
+        compare_plans(args)
     finally:
         mobility_addon.unregister()
     return 0
+
+
+def compare_plans(args) -> None:
+    """``--save-plans`` and ``--same-as``: what was found written, or compared."""
+    if args.save_plans:
+        Path(args.save_plans).write_text(json.dumps(FOUND))
+    if args.same_as:
+        print(same_as(json.loads(Path(args.same_as).read_text())))
 
 
 def same_as(before: dict) -> str:

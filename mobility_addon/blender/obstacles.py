@@ -218,6 +218,8 @@ class SceneObstacles:
 
     @staticmethod
     def _depths(obstacle: Obstacle, centres, radii, skip=None) -> np.ndarray:
+        """(N, P) how deep each sphere (centres (N, P, 3), radii (P,)) enters `obstacle`, the
+        spheres `skip` (N, P) marks left out."""
         depth = np.zeros(centres.shape[:2])
         # only frames reaching its box along its thinnest axis (a wall's across) can touch it
         k = int(np.argmin(obstacle.hi - obstacle.lo))
@@ -226,11 +228,11 @@ class SceneObstacles:
         kept = np.flatnonzero(
             np.any((across > obstacle.lo[k] - reach) & (across < obstacle.hi[k] + reach), axis=1)
         )
-        if len(kept) < len(centres):
-            if len(kept):
-                held = None if skip is None else skip[kept]
-                depth[kept] = SceneObstacles._depths(obstacle, centres[kept], radii, held)
+        if not len(kept):
             return depth
+        if len(kept) < len(centres):  # the others at no depth: the kept frames measured alone
+            centres = centres[kept]
+            skip = None if skip is None else skip[kept]
         # only spheres reaching into the bounding box (in the object's axes) can touch the mesh
         local = centres @ obstacle.to_local[:3, :3].T + obstacle.to_local[:3, 3]
         near = np.all(
@@ -263,5 +265,5 @@ class SceneObstacles:
             # inside, the nearest surface point lies straight along a face's inward normal;
             # outside, beside an edge, the offset is square to the face (a dot product of 0)
             inside[~missed] = np.sum(offset * normal, axis=1) < -0.5 * distance
-        depth[frames, spheres] = penetration(found, inside, radii[spheres])
+        depth[kept[frames], spheres] = penetration(found, inside, radii[spheres])
         return depth
