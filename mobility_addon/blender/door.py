@@ -191,25 +191,6 @@ def plan_door(
     )
     frames = built.controller.first_frame + np.arange(len(poses), dtype=float)
     door_action = _key_door(door_obj, plan.hold.swing, frames)
-    baked.action["mobility_door"] = {
-        "door": door_obj.name,
-        "handle": handle_obj.name,
-        "goal": goal_obj.name,
-        "hand": plan.side,
-        "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
-        "reaching": [int(frames[k]) for k in np.flatnonzero(plan.hold.weight > 0)[[0, -1]]],
-        "on_handle": int(frames[plan.hold.on_handle]),
-        "elbow_deg_s": float(np.degrees(plan.elbow)),
-        "capture_elbow_deg_s": float(np.degrees(search.elbow)),
-        "grip_m": search.grip,
-        "strides_m": [search.stride + float(cycle[0]) for cycle in plan.schedule],
-        "tries": attempt,
-        "walked": search.walked,
-        "planning_ms": 1000 * searched,
-        "check_ms": 1000 * verify,
-        # [cause, count] commonest first, for the panel (JSON: causes outgrow IDProperty keys)
-        "rejections": json.dumps(rejections.most_common()),
-    }
     done = DoorResult(
         baked.action,
         door_action,
@@ -226,6 +207,25 @@ def plan_door(
         found.processor_seconds,
         search.stride,
     )
+    baked.action["mobility_door"] = {
+        "door": door_obj.name,
+        "handle": handle_obj.name,
+        "goal": goal_obj.name,
+        "hand": plan.side,
+        "held": [int(frames[plan.hold.held[0]]), int(frames[plan.hold.held[1]])],
+        "reaching": [int(frames[k]) for k in np.flatnonzero(plan.hold.weight > 0)[[0, -1]]],
+        "on_handle": int(frames[plan.hold.on_handle]),
+        "elbow_deg_s": float(np.degrees(plan.elbow)),
+        "capture_elbow_deg_s": float(np.degrees(search.elbow)),
+        "grip_m": search.grip,
+        "strides_m": done.strides(),
+        "tries": attempt,
+        "walked": search.walked,
+        "planning_ms": 1000 * searched,
+        "check_ms": 1000 * verify,
+        # [cause, count] commonest first, for the panel (JSON: causes outgrow IDProperty keys)
+        "rejections": json.dumps(rejections.most_common()),
+    }
     log.info("%s", done.describe())
     if report is not None:
         report({"INFO"}, done.describe())

@@ -921,8 +921,8 @@ class DoorSearch:
         right = self.door.through[0] * rel[1] - self.door.through[1] * rel[0] < 0
         self.hands = sorted(self.arms, key=lambda side: side != ("r" if right else "l"))
         self.side = self.hands[0]
-        # the bones, doorway and side `_hold` last leaned a shoulder of, and that shoulder
-        self._shoulder_of: tuple = (None, None, "", None)
+        # the bones and doorway `_hold` last leaned shoulders toward, and those shoulders by side
+        self._shoulders: tuple = (None, None, {})
         # the last path `_trunk_depths` measured, and its depths
         self._depths_of: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray] | None] = (
             None,
@@ -1115,15 +1115,9 @@ class DoorSearch:
         if self._beyond_reach(world_s, side, door.handle, REACH * arm):
             return _failed(len(world_s), OUT_OF_REACH, however_pushed=True)
         others = ~self.arm_capsules[side][owner]
-        seen = self._shoulder_of
-        if seen[0] is world_s and seen[1] is door and seen[2] == side:  # (tried again in `test`)
-            shoulder = seen[3]
-        else:
-            shoulder = self._reaching_shoulder(world_s, side, door.handle)
-            self._shoulder_of = (world_s, door, side, shoulder)
         return hold_door(
             door,
-            shoulder,
+            self._shoulder(world_s, door, side),
             arm,
             self.fps,
             body[:, others],
@@ -1133,6 +1127,19 @@ class DoorSearch:
             latest,
             self.gathering if smooth else None,
         )
+
+    def _shoulder(self, world_s: np.ndarray, door: Doorway, side: str) -> np.ndarray:
+        """``_reaching_shoulder`` toward `door`'s handle, worked out once per bones, doorway
+        and side: `_pushing` asks `_hold` again for every release it tries, and `_arrival` asks
+        for both sides, in any order. Held by identity (kept alive here, so never mistaken for
+        another): the doorway is frozen, and no one writes into bones once made."""
+        bones, seen, by_side = self._shoulders
+        if bones is not world_s or seen is not door:
+            by_side = {}
+            self._shoulders = (world_s, door, by_side)
+        if side not in by_side:
+            by_side[side] = self._reaching_shoulder(world_s, side, door.handle)
+        return by_side[side]
 
     def _trunk_depths(self, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(S, P) how deep the body on every other point (P, 2) of `path` enters each static
