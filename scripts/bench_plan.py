@@ -13,11 +13,12 @@ is under 0.1 s a plan. With --door: the Open Door planner on sample_blends/door.
 with its doorway moved 1 m and turned 30 deg, over several seeds: tries, walks, planning
 time (the search) and the check of the found walk.
 
-Then the same plans with their joins checked (``blender.plan.JoinCheck``, as Plan does: each
-plan found chained as the bake chains it, a plan whose heel lifts beyond its capture's after a
-join refused and the search going on; the bake then takes the accepted chain, so the check
-costs the operator nothing over the bake; a plan found after a refused one goes on from its
-chain where they part, within one placement's search only, as Plan makes a check per plan).
+Then the same plans with their joins checked (``blender.plan.JoinCheck``, its build timed: a
+``CyclePlan.of`` per controller; as Plan does: each plan found chained as the bake chains it, a
+plan whose heel lifts beyond its capture's after a join refused and the search going on; the
+bake then takes the accepted chain, so the check costs the operator nothing over the bake; a
+plan found after a refused one goes on from its chain where they part, within one placement's
+search only, as Plan makes a check per plan).
 ``--save-plans F`` writes every plan and walk found (cycles, parameters, ends; with --door,
 each seed's cycles, hand, hold, the door's swing and the baked frames' bones) to F;
 ``--same-as F`` says whether they are the same as F's (the same cycles, parameters within
@@ -264,8 +265,12 @@ def main(argv=None) -> int:
             % (len(own.params), time.perf_counter() - start)
         )
         bench([own], targets, "own")
+        start = time.perf_counter()
         walk_check = JoinCheck(own_built.controller, [], [own.name])
-        print("the walk's own controller, its joins checked:")
+        print(
+            "the walk's own controller, its joins checked (the check built in %.0f ms):"
+            % (1000 * (time.perf_counter() - start))
+        )
         bench([own], targets, "own, checked", walk_check)
 
         start = time.perf_counter()
@@ -291,9 +296,14 @@ def main(argv=None) -> int:
                 % (s.name, s.first, s.last, len(s.params), len(s.refused))
             )
         bench(found.sets, targets, "library")
+        start = time.perf_counter()
         check = JoinCheck(own_built.controller, [b.controller for b in found.built],
                           [s.name for s in found.sets])  # fmt: skip
-        print("the sample library, its joins checked:")
+        print(
+            "the sample library, its joins checked (the check built, CyclePlan.of for %d "
+            "controllers, in %.0f ms):"
+            % (len(check.controllers), 1000 * (time.perf_counter() - start))
+        )
         bench(found.sets, targets, "library, checked", check)
         bench_follow(own)
         compare_plans(args)
