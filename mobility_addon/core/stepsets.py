@@ -77,7 +77,7 @@ def step_set(
 
     def quality_class(p: np.ndarray) -> np.ndarray:
         # the single-cycle deformation a chained cycle makes: its turn carries the closure
-        return model.evaluate(p[..., 0], p[..., 1] + cycle.closure, p[..., 2]).classes
+        return model.classes(p[..., 0], p[..., 1] + cycle.closure, p[..., 2])
 
     if dark_blue is None:
         key = _made_from(controller, settings)
