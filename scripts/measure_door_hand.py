@@ -8,8 +8,10 @@ door's largest speed-up from one frame to the next (deg/s) and whether it starts
 the walk ends from the goal, and with `--depths` the deepest a body capsule enters the wall or
 the door (the holding arm's left out of the door while it reaches, as the test does).
 
-    .venv/bin/python scripts/measure_door_hand.py [--seeds 10] [--scene sample|moved|both]
-        [--frames SEED]  (and every held frame's gap of that seed) [--depths]
+    .venv/bin/python scripts/measure_door_hand.py [--seeds 10] [--first 1]
+        [--scene sample|moved|both] [--frames SEED] [--depths]
+
+(--frames SEED: every held frame's gap of that seed too)
 """
 
 from __future__ import annotations
@@ -130,14 +132,15 @@ def door_measures(obj, controller, depths: bool) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=10, help="seeds --first.. this many")
+    parser.add_argument("--first", type=int, default=1)
     parser.add_argument("--scene", choices=("sample", "moved", "both"), default="both")
     parser.add_argument("--frames", type=int, default=0, help="every held frame of this seed")
     parser.add_argument("--depths", action="store_true", help="the capsules' depth in meshes")
     args = parser.parse_args(argv)
     mobility_addon.register()
     scenes = ("sample", "moved") if args.scene == "both" else (args.scene,)
-    seeds = [args.frames] if args.frames else range(1, args.seeds + 1)
+    seeds = [args.frames] if args.frames else range(args.first, args.first + args.seeds)
     worst = 0.0
     for scene in scenes:
         for seed in seeds:

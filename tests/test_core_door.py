@@ -143,6 +143,44 @@ def test_the_hand_pushes_the_door_open_ahead_of_the_body_and_the_door_swings_on_
         assert opening[-1] > 60 * DEG
 
 
+def test_the_palm_pushes_the_leaf_s_own_face_with_the_hinge_on_its_back_face():
+    """A 4 cm leaf hinged on its back face (as the sample's: the line from the hinge to the
+    free edge's middle slants 1.3 degrees from the faces, `along` as the Blender side takes it):
+    once off the handle, the palm's target keeps PALM off the leaf's face toward the walker,
+    the leaf's box turned by the swing, on every frame it pushes the face."""
+    fps, width, thick = 30.0, 0.9, 0.04
+    for sign in (1.0, -1.0):
+        along = np.array([width, -thick / 2]) * [sign, 1.0]
+        along /= np.linalg.norm(along)
+        d = door.Doorway(
+            hinge=np.zeros(2),
+            handle=np.array([0.85 * sign, -thick - 0.05, 1.1]),
+            sign=sign,
+            centre=np.array([0.45 * sign, -thick / 2]),
+            through=np.array([-along[1], along[0]]) * sign,
+            along=along,
+            width=width,
+            thickness=thick,
+            bottom=0.0,
+            top=2.0,
+            face=np.array([[0.0, -thick], [width * sign, -thick]]),
+        )
+        shoulder, body, radii = walker(d)
+        hold = door.hold_door(d, shoulder, ARM, fps, body, radii, margin=0.02)
+        assert hold.problem == ""
+        first = hold.on_handle + 1 + round(door.ONTO_FACE * fps)
+        assert first < hold.held[1] - 5, "the palm never pushes the leaf's face"
+        face = slice(first, hold.held[1] + 1)
+        c, s = np.cos(hold.swing[face]), np.sin(hold.swing[face])
+        # the target in the leaf's own frame (its box: x 0..width along it, y -thick..0)
+        x, y = hold.target[face, 0], hold.target[face, 1]
+        local_x, local_y = c * x + s * y, -s * x + c * y
+        np.testing.assert_allclose(local_y, -thick - door.PALM, atol=1e-9)
+        assert np.all((sign * local_x > 0.0) & (sign * local_x < width))
+        gap = np.linalg.norm(hold.target[face] - shoulder[face], axis=-1)
+        assert np.all(gap <= door.REACH * ARM + 1e-9)
+
+
 @pytest.mark.parametrize(
     "arm, across, speed",
     [(ARM, 0.45, 1.1), (ARM, 0.45, 0.6), (0.55, 0.6, 0.8), (0.55, 0.45, 1.4)],

@@ -17,6 +17,7 @@ from helpers import (
 DEG = np.pi / 180
 TOLERANCE = 0.01  # m a capsule may enter a mesh (the issue's 1 cm)
 TURN = 30.0  # degrees the doorway is turned in the "moved" variant
+HAND_GAP = 0.006  # m: the palm off the handle, or off the leaf's face less its 1 cm, held
 
 
 def open_door_scene(sample, bpy):
@@ -113,11 +114,16 @@ def depth(tree, centres, radii):
     return np.maximum(worst, 0.0)
 
 
-def plan_and_measure(addon, bpy, obj, obstacles):
+def plan_and_measure(addon, bpy, obj, obstacles, seed=None):
+    """The operator's plan (the planner's, of `seed`, if given) measured on Blender's pose."""
     source = obj.animation_data.action
     before = source_snapshot(source)
-    result = bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
-    assert result == {"FINISHED"}
+    if seed is None:
+        result = bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal")
+        assert result == {"FINISHED"}
+    else:
+        objects = [bpy.data.objects[n] for n in ("Door", "Handle", "Goal")]
+        submodule(addon, "blender.door").plan_door(obj, *objects, seed=seed)
     action = obj.animation_data.action
     assert action.name == source.name + " [door]"
     door = bpy.data.objects["Door"]
@@ -198,6 +204,31 @@ def plan_and_measure(addon, bpy, obj, obstacles):
     return worst, hand_gap, np.hypot(*(hips - goal)), slide, swings
 
 
+@pytest.mark.parametrize("name", ["sample", "moved", "other_way"])
+def test_the_face_the_palm_pushes_is_the_leaf_s_own(addon, sample, bpy, name):
+    """The face the planner has the palm push (`Doorway.face`, from the start frame back in
+    the world) lies on the door mesh's face toward the walker, on Blender's mesh: the sample's
+    hinge sits on the leaf's back face, which slants the line from it to the free edge's middle
+    by 1.2 degrees from the faces (taken for the face, it put the palm 1.7 cm off the leaf)."""
+    from mathutils import Vector
+
+    obj = open_door_scene(sample, bpy)
+    variant(addon, bpy, obj, name)
+    start = submodule(addon, "blender.analysis").build_controller(obj).controller.first_ground
+    to_start = np.linalg.inv(start)
+    door, handle = bpy.data.objects["Door"], bpy.data.objects["Handle"]
+    goal = (to_start @ np.array([*bpy.data.objects["Goal"].matrix_world.translation, 1.0]))[:2]
+    d = submodule(addon, "blender.door")._door_in_start_frame(door, handle, goal, to_start)
+    tree = mesh_trees(bpy, ["Door"])["Door"]
+    walker = start[:3, :2] @ -d.through
+    for t in np.linspace(0.1, 0.9, 9):
+        on = d.face[0] + t * (d.face[1] - d.face[0])
+        point = start @ np.array([*on, d.handle[2], 1.0])
+        _, normal, _, off = tree.find_nearest(Vector(point[:3]))
+        assert off < 1e-5, "the face is %.1f mm off the leaf" % (1000 * off)
+        assert np.dot(normal, walker) > 0.999, "not the face toward the walker"
+
+
 def hips_speeds(bpy, addon, obj):
     """On Blender's pose: the hips' horizontal speed (m/s) averaged over each cycle of the
     door's walk, the cycle the hand takes the handle in, and the capture's own (the source
@@ -240,15 +271,20 @@ def test_the_walk_slows_for_the_door_and_resumes_beyond_it(addon, sample, bpy, n
     assert strides[-1] > strides[max(grab - 1, 0) : grab + 1].max() + 0.05
 
 
-@pytest.mark.parametrize("name", ["sample", "moved", "other_way", "obstacle"])
-def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name):
+@pytest.mark.parametrize(
+    "name, seed",
+    # (moved, seed 11: once the palm pushed the leaf 1.7 cm off its face, the face taken
+    # parallel to the line from the hinge on the leaf's back face to its free edge's middle)
+    [("sample", None), ("moved", None), ("moved", 11), ("other_way", None), ("obstacle", None)],
+)
+def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name, seed):
     obj = open_door_scene(sample, bpy)
     variant(addon, bpy, obj, name)
     obstacles = ["Wall"] + (["Box"] if name == "obstacle" else [])
-    worst, hand_gap, goal_miss, slide, swings = plan_and_measure(addon, bpy, obj, obstacles)
+    worst, hand_gap, goal_miss, slide, swings = plan_and_measure(addon, bpy, obj, obstacles, seed)
     for mesh, d in worst.items():
         assert d <= TOLERANCE + 1e-4, "a capsule enters '%s' by %.1f cm" % (mesh, 100 * d)
-    assert hand_gap < 0.02, "the hand is %.1f cm from the handle while holding it" % (
+    assert hand_gap < HAND_GAP, "the palm is %.1f cm off the door while holding it" % (
         100 * hand_gap
     )
     assert goal_miss < 0.05, "the walk ends %.1f cm from the goal" % (100 * goal_miss)
@@ -307,7 +343,7 @@ def test_other_characters_open_the_door_too(addon, sample, bpy, name):
     worst, hand_gap, goal_miss, slide, swings = plan_and_measure(addon, bpy, obj, ["Wall"])
     for mesh, d in worst.items():
         assert d <= TOLERANCE + 1e-4, "a capsule enters '%s' by %.1f cm" % (mesh, 100 * d)
-    assert hand_gap < 0.02 and goal_miss < 0.05 and slide < 0.01
+    assert hand_gap < HAND_GAP and goal_miss < 0.05 and slide < 0.01
     assert np.abs(swings - swings[0]).max() > 60 * DEG
 
 

@@ -122,6 +122,11 @@ def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) ->
     # the leaf's reach either side of the line from the hinge along it, and its heights
     leaf = np.array([local_to_start(c) for c in corners])
     side = (leaf[:, :2] - hinge) @ np.array([-along[1], along[0]])
+    # the face the palm pushes: the bounding box's side toward the walker (its local x axis
+    # the leaf's length; the hinge may sit on either face, not in the leaf's middle)
+    toward = local_to_start((0.0, 1.0, 0.0))[:2] - hinge
+    y = corners[:, 1].max() if toward @ through < 0 else corners[:, 1].min()
+    face = np.array([local_to_start((0.0, y, 0.0))[:2], local_to_start((edge, y, 0.0))[:2]])
     return Doorway(
         hinge,
         handle,
@@ -133,6 +138,7 @@ def _door_in_start_frame(door_obj, handle_obj, goal_xy, to_start: np.ndarray) ->
         thickness=float(np.abs(side).max()),
         bottom=float(leaf[:, 2].min()),
         top=float(leaf[:, 2].max()),
+        face=face,
     )
 
 

@@ -84,7 +84,11 @@ class Doorway:
     (2,), the direction through it toward the goal (2,), the one along the wall from the hinge
     to the free edge (2,), and the opening's width (m). Its leaf, for making way for the body:
     how far it reaches either side of the line from the hinge along it (`thickness`, m, its
-    half thickness and any offset), and the heights of its bottom and top (m)."""
+    half thickness and any offset), and the heights of its bottom and top (m). Its face on the
+    walker's side, which the palm pushes (`face`, (2, 2), closed: the face's points at the
+    hinge's end and at the free edge's; None: the line from the hinge along it, `thickness`
+    toward the walker): a hinge on one face of the leaf puts the line from it to the free
+    edge's middle at a slant to the faces."""
 
     hinge: np.ndarray
     handle: np.ndarray
@@ -96,6 +100,7 @@ class Doorway:
     thickness: float = 0.0
     bottom: float = -np.inf
     top: float = np.inf
+    face: np.ndarray | None = None
 
     def handle_at(self, swing) -> np.ndarray:
         """(..., 3) the handle with the door turned by `swing` (...) radians (signed)."""
@@ -124,6 +129,7 @@ class Doorway:
             centre=point(self.centre),
             through=back @ self.through,
             along=back @ self.along,
+            face=None if self.face is None else np.array([point(p) for p in self.face]),
         )
 
     def reachable_openings(self, shoulder: np.ndarray, reach: np.ndarray | float):
@@ -643,31 +649,44 @@ def _release(
 
 class _Contact:
     """Where the palm pushes a door: on its handle, then on the leaf's face on the walker's
-    side, at the handle's height, within the arm's reach of the shoulder (N, 3)."""
+    side (`Doorway.face`), at the handle's height, within the arm's reach of the shoulder (N,
+    3). Places on the door are (along, across) in the face's own frame: from its hinge end
+    along it, and off it toward the walker."""
 
     def __init__(self, door: Doorway, shoulder: np.ndarray, arm: float, size: float):
         self.door, self.shoulder = door, shoulder
         self.reach = REACH * arm
-        self.walker_side = -door.through  # the closed leaf's normal toward the walker
-        rel = door.handle[:2] - door.hinge
-        self.handle = (float(rel @ door.along), float(rel @ self.walker_side))
-        self.face = door.thickness + PALM * size
+        walker = -door.through  # (the closed leaf's side toward the walker)
+        if door.face is None:
+            start = door.hinge + door.thickness * walker
+            end = start + door.width * door.along
+        else:
+            start, end = (np.asarray(p, dtype=float) for p in door.face)
+        self.lies = _unit(end - start)  # along the face
+        normal = np.array([-self.lies[1], self.lies[0]])
+        self.normal = normal if normal @ walker > 0 else -normal
+        self.start = start - door.hinge  # the face's hinge end from the hinge
+        rel = door.handle[:2] - start
+        self.handle = (float(rel @ self.lies), float(rel @ self.normal))
+        self.face = PALM * size
         self.nearest = NEAREST * door.width
         self.size = size
 
     def _frame(self, swing):
-        """(N, 2) each, the leaf's direction and its normal toward the walker at `swing`."""
+        """(N, 2) each: the face's direction, its normal toward the walker and its hinge end
+        (from the hinge) with the door turned by `swing` (N,)."""
         c, s = np.cos(swing), np.sin(swing)
-        a, w = self.door.along, self.walker_side
-        along = np.stack([c * a[0] - s * a[1], s * a[0] + c * a[1]], axis=-1)
-        normal = np.stack([c * w[0] - s * w[1], s * w[0] + c * w[1]], axis=-1)
-        return along, normal
+
+        def turned(v):
+            return np.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]], axis=-1)
+
+        return turned(self.lies), turned(self.normal), turned(self.start)
 
     def points(self, swing, along, across, frame=None) -> np.ndarray:
-        """(N, 3) the palm's point `along` (N,) the leaf from the hinge, `across` (N,) off it
-        toward the walker, with the door turned by `swing` (N,) (its `_frame`, if found)."""
-        a, w = self._frame(swing) if frame is None else frame
-        xy = self.door.hinge + along[:, None] * a + across[:, None] * w
+        """(N, 3) the palm's point `along` (N,) the face from its hinge end, `across` (N,) off
+        it toward the walker, with the door turned by `swing` (N,) (its `_frame`, if found)."""
+        a, w, start = self._frame(swing) if frame is None else frame
+        xy = self.door.hinge + start + along[:, None] * a + across[:, None] * w
         return np.concatenate([xy, np.full((len(xy), 1), self.door.handle[2])], axis=1)
 
     def along(self, opened, grab: int, fps: float):
@@ -676,14 +695,14 @@ class _Contact:
         to the door no longer (n: it can to the end), and the palm's place on the leaf."""
         n = len(opened)
         swing = self.door.sign * opened
-        a, w = frame = self._frame(swing)
+        a, w, start = frame = self._frame(swing)
         handle = self.points(swing, np.full(n, self.handle[0]), np.full(n, self.handle[1]), frame)
         near = np.linalg.norm(handle - self.shoulder, axis=-1) <= self.reach + 1e-9
         after = np.arange(n) >= grab
         off = np.flatnonzero(after & ~near)
         leave = int(off[0]) if len(off) else n
-        # the farthest point of the face from the hinge within reach, on each frame
-        rel = self.shoulder[:, :2] - self.door.hinge - self.face * w
+        # the farthest point of the face from its hinge end within reach, on each frame
+        rel = self.shoulder[:, :2] - self.door.hinge - start - self.face * w
         rise = self.door.handle[2] - self.shoulder[:, 2]
         flat = self.reach**2 - rise**2  # horizontal reach squared
         off_line = np.sum(rel * w, axis=1)
