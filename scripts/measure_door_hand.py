@@ -3,10 +3,12 @@ with its doorway moved 1 m and turned 30 deg (as `bench_plan.py --door` builds i
 gap of the palm (the hand's head plus the grip along the hand's Y axis) from the handle while it
 holds the handle, and from the leaf's face (less the palm's 1 cm) while it pushes the leaf, with
 the frames they happen on (as `tests/test_door.py` measures them); then the plan's other door
-measures: the hold (s), the pushing elbow's fastest (deg/s, the plan's report), the released
-door's largest speed-up from one frame to the next (deg/s) and whether it starts again, how far
-the walk ends from the goal, and with `--depths` the deepest a body capsule enters the wall or
-the door (the holding arm's left out of the door while it reaches, as the test does).
+measures: the hold (s) and the door's swing under it, the pushing elbow's fastest (deg/s, the
+plan's report), the released door's largest speed-up from one frame to the next (deg/s) and
+whether it starts again, the hips' speed in the cycles before the door and in the last one (as
+the test's `hips_speeds`), how far the walk ends from the goal, and with `--depths` the deepest
+a body capsule enters the wall or the door (the holding arm's left out of the door while it
+reaches, as the test does).
 
     .venv/bin/python scripts/measure_door_hand.py [--seeds 10] [--first 1]
         [--scene sample|moved|both] [--frames SEED] [--depths]
@@ -118,13 +120,21 @@ def door_measures(obj, controller, depths: bool) -> str:
     speed = np.abs(np.diff(np.array(swing)[release - first :])) * fps
     rises = np.degrees(np.diff(speed).max(initial=0.0))
     restarts = int(np.sum((speed[:-1] < 1e-6) & (speed[1:] > 1e-6)))
-    hips = obj.pose.bones[controller.analysis.bone_map["hips"]]
-    bpy.context.scene.frame_set(last)
-    at = (np.array(obj.matrix_world) @ np.array(hips.matrix))[:2, 3]
+    hips_bone = names.index(controller.analysis.bone_map["hips"])
+    hips = np.array(worlds)[:, hips_bone, :2, 3]
     goal = np.array(bpy.data.objects["Goal"].matrix_world.translation)[:2]
-    out = "hold %.2f s, elbow %.0f deg/s, released door speeds up %.1f deg/s (restarts %d)" % (
-        (release - grab) / fps, info["elbow_deg_s"], max(rises, 0.0), restarts)  # fmt: skip
-    out += ", goal %.1f cm" % (100 * np.hypot(*(at - goal)))
+    # the hips' speed per cycle: the cycle the hand takes the handle in and the one before it
+    n = controller.frame_count - 1  # frames a cycle
+    speeds = np.hypot(*np.diff(hips, axis=0).T) * fps
+    cycles = np.array([speeds[k : k + n].mean() for k in range(0, len(speeds), n)])
+    taken = (grab - first) // n
+    pushed = np.degrees(abs(swing[release - first] - swing[grab - first]))
+    out = "hold %.2f s (the door swinging %.1f deg under it), elbow %.0f deg/s" % (
+        (release - grab) / fps, pushed, info["elbow_deg_s"])  # fmt: skip
+    out += ", released door speeds up %.1f deg/s (restarts %d)" % (max(rises, 0.0), restarts)
+    out += ", hips %.2f m/s before the door, %.2f in the last cycle" % (
+        cycles[max(taken - 1, 0) : taken + 1].max(), cycles[-1])  # fmt: skip
+    out += ", goal %.1f cm" % (100 * np.hypot(*(hips[-1] - goal)))
     if depths:
         out += ", deepest %.1f mm" % (1000 * max(deepest, 0.0))
     return out
