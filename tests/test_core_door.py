@@ -168,8 +168,14 @@ def test_the_palm_pushes_the_leaf_s_own_face_with_the_hinge_on_its_back_face():
         shoulder, body, radii = walker(d)
         hold = door.hold_door(d, shoulder, ARM, fps, body, radii, margin=0.02)
         assert hold.problem == ""
-        first = hold.on_handle + 1 + round(door.ONTO_FACE * fps)
+        first = hold.on_handle + int(np.ceil(door.ONTO_FACE * fps))  # on the face from here
         assert first < hold.held[1] - 5, "the palm never pushes the leaf's face"
+        # off the handle, the palm moves onto the face from where it left the handle: as far
+        # out along the leaf as its reach allows (once a jump to the face's farthest point
+        # in reach: 8 cm toward the hinge in a frame, the elbow snapping straight)
+        way = slice(hold.on_handle + 1, first)
+        gap = np.linalg.norm(hold.target[way] - shoulder[way], axis=-1)
+        assert abs(gap[0] - door.REACH * ARM) < 1e-9 and np.all(gap <= door.REACH * ARM + 1e-9)
         face = slice(first, hold.held[1] + 1)
         c, s = np.cos(hold.swing[face]), np.sin(hold.swing[face])
         # the target in the leaf's own frame (its box: x 0..width along it, y -thick..0)
@@ -213,6 +219,8 @@ def test_the_push_follows_through_until_the_door_is_open_enough_or_the_reach_end
                 100 * reach / (door.REACH * arm)
             )
         assert release >= early.held[1]
+        # let go on the handle or on the face, not on the palm's way from one to the other
+        assert not hold.on_handle < release < hold.on_handle + np.ceil(door.ONTO_FACE * fps)
         swung = opening[release] - opening[grab]
         assert swung > 30 * DEG, "the door swings %.0f deg under the hand" % (swung / DEG)
 

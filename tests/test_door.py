@@ -147,6 +147,8 @@ def plan_and_measure(addon, bpy, obj, obstacles, seed=None):
     hand = names.index(controller.analysis.bone_map["hand_" + side])
     worst = dict.fromkeys(obstacles + ["Door"], 0.0)
     hand_gap = 0.0
+    # let go on the handle or on the leaf's face, not on the palm's way from one to the other
+    assert not info["on_handle"] < info["held"][1] < info["on_handle"] + 5, "let go in the air"
     swings = []
     for k, f in enumerate(frames):
         bpy.context.scene.frame_set(int(f))

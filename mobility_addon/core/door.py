@@ -569,14 +569,18 @@ def hold_door(
     opened[: grab + 1] = 0.0  # closed until the hand has it
     behind = np.flatnonzero((tau > grab) & (opened < pushed - 1e-9))
     # the hand on the handle, then the face, until it can reach neither
-    leave, lost, along, across = contact.along(opened, grab, fps)
-    last = min(lost - 1, int(behind[0]) - 1 if len(behind) else n - 1)
+    leave, landed, lost, along, across = contact.along(opened, grab, fps)
+    reach_ends = leave if lost <= landed else lost  # (off the handle, it must reach the face)
+    last = min(reach_ends - 1, int(behind[0]) - 1 if len(behind) else n - 1)
     if last < grab + hold:
-        return _failed(n, SWUNG_AWAY if lost - 1 < grab + hold else OUTPACED)
+        return _failed(n, SWUNG_AWAY if reach_ends - 1 < grab + hold else OUTPACED)
     # the hand pushes on until the door is open enough for the body, or its reach ends (then
     # the door's free swing must be open enough after; the leaf may fall behind by up to its
-    # margin from the body, at its free edge)
-    let_go = _release(opened, pushed, grab + hold, last, fps, PUSHED * margin / door.width, latest)
+    # margin from the body, at its free edge); it lets go on the handle or on the face, not
+    # on its way from one to the other
+    on_door = (tau < leave) | (tau >= landed)
+    slack = PUSHED * margin / door.width
+    let_go = _release(opened, pushed, grab + hold, last, fps, slack, latest, on_door)
     if let_go is None:
         return _failed(n, LOST)
     release, rate = let_go  # (a last shove where the free swing needs it)
@@ -614,17 +618,26 @@ def _gathered(need: np.ndarray, rate: float, fastest: float) -> np.ndarray:
 
 
 def _release(
-    opened, need, first: int, last: int, fps: float, slack: float = 0.0, until: int | None = None
+    opened,
+    need,
+    first: int,
+    last: int,
+    fps: float,
+    slack: float = 0.0,
+    until: int | None = None,
+    usable: np.ndarray | None = None,
 ) -> tuple[int, float] | None:
     """(frame, speed rad/s): when the hand pushing the door from `first` to `last` lets go: the
     first frame at which the door is as open as `need` (N,) on every frame after (but for
     `slack`, rad), let go at its speed then; else the last frame at which its free swing
     (``free_swing``) at that speed, or at the least faster one the hand can shove it to (SHOVE
     at most), is as open as `need` after (the push follows through as long as the reach
-    allows, `until` at the latest; where no such frame is that early, the first). None when
-    there is no such frame."""
+    allows, `until` at the latest; where no such frame is that early, the first). Only frames
+    `usable` (N,) if given. None when there is no such frame."""
     n = len(opened)
     frames = np.arange(first, last + 1)
+    if usable is not None:
+        frames = frames[usable[frames]]
     if not len(frames):
         return None
     rates = (opened[frames] - opened[frames - 1]) * fps
@@ -690,9 +703,10 @@ class _Contact:
         return np.concatenate([xy, np.full((len(xy), 1), self.door.handle[2])], axis=1)
 
     def along(self, opened, grab: int, fps: float):
-        """(leave, lost, along (N,), across (N,)): the first frame the handle is out of reach
-        (the palm then slides onto the face), the first frame after the grab the palm can keep
-        to the door no longer (n: it can to the end), and the palm's place on the leaf."""
+        """(leave, landed, lost, along (N,), across (N,)): the first frame the handle is out of
+        reach (the palm then moves onto the face), the first frame it is on the face, the
+        first frame after the grab the palm can keep to the door no longer (n: it can to the
+        end), and the palm's place on the leaf."""
         n = len(opened)
         swing = self.door.sign * opened
         a, w, start = frame = self._frame(swing)
@@ -701,8 +715,13 @@ class _Contact:
         after = np.arange(n) >= grab
         off = np.flatnonzero(after & ~near)
         leave = int(off[0]) if len(off) else n
-        # the farthest point of the face from its hinge end within reach, on each frame
-        rel = self.shoulder[:, :2] - self.door.hinge - start - self.face * w
+        # moved from the handle onto the face (eased off the face to it), the palm as far from
+        # the face's hinge end as the reach allows on each frame: it slides on from where it
+        # left the handle, not in a jump to the face's farthest point within reach
+        onto = max(ONTO_FACE * fps, 1.0)  # frames
+        ease = np.clip((np.arange(n) - leave + 1) / onto, 0.0, 1.0)
+        across = self.handle[1] + (self.face - self.handle[1]) * smoothstep(ease)
+        rel = self.shoulder[:, :2] - self.door.hinge - start - across[:, None] * w
         rise = self.door.handle[2] - self.shoulder[:, 2]
         flat = self.reach**2 - rise**2  # horizontal reach squared
         off_line = np.sum(rel * w, axis=1)
@@ -714,12 +733,10 @@ class _Contact:
         slid = np.minimum.accumulate(np.minimum(farthest[leave:], self.handle[0]))
         along[leave:] = slid
         step = SLIDE * self.size / fps
-        drops = np.diff(slid, prepend=slid[:1]) < -step - 1e-12  # (onto the face: eased)
+        drops = np.diff(slid, prepend=self.handle[0]) < -step - 1e-12
         gone = np.flatnonzero(drops | (slid < self.nearest))
         lost = leave + int(gone[0]) if len(gone) else n
-        ease = np.clip((np.arange(n) - leave + 1) / max(ONTO_FACE * fps, 1.0), 0.0, 1.0)
-        across = self.handle[1] + (self.face - self.handle[1]) * smoothstep(ease)
-        return leave, lost, along, across
+        return leave, leave + int(np.ceil(onto)) - 1, lost, along, across
 
 
 def decisive(failed: list) -> str:
