@@ -275,9 +275,9 @@ def test_the_walk_slows_for_the_door_and_resumes_beyond_it(addon, sample, bpy, n
 
 @pytest.mark.parametrize(
     "name, seed",
-    # (moved, seed 11: once the palm pushed the leaf 1.7 cm off its face, the face taken
+    # (moved, seed 8: the palm pushes the leaf's face, once 1.7 cm off it, the face taken
     # parallel to the line from the hinge on the leaf's back face to its free edge's middle)
-    [("sample", None), ("moved", None), ("moved", 11), ("other_way", None), ("obstacle", None)],
+    [("sample", None), ("moved", None), ("moved", 8), ("other_way", None), ("obstacle", None)],
 )
 def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name, seed):
     obj = open_door_scene(sample, bpy)
@@ -293,8 +293,14 @@ def test_the_walker_opens_the_door_and_walks_through(addon, sample, bpy, name, s
     assert slide < 0.01, "a planted ball slides %.1f mm" % (1000 * slide)
     opened = np.abs(swings - swings[0]).max()
     assert opened > 60 * DEG, "the door opens only %.0f deg" % np.degrees(opened)
+    action = obj.animation_data.action
+    if seed is not None:  # (the palm measured above on the leaf's face too)
+        on_handle, release = (
+            action["mobility_door"]["on_handle"],
+            action["mobility_door"]["held"][1],
+        )
+        assert on_handle + 5 < release, "the palm never pushes the leaf"
     if name in ("sample", "moved"):  # the hand pushes the door (once a token touch: 0.1 s)
-        action = obj.animation_data.action
         grab, release = (f - round(action.frame_range[0]) for f in action["mobility_door"]["held"])
         fps = submodule(addon, "blender.analysis").build_controller(obj).controller.clip.fps
         held, pushed = (release - grab) / fps, abs(swings[release] - swings[grab])
