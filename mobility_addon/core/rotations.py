@@ -197,15 +197,31 @@ def decompose(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return m[..., :3, 3].copy(), rot, scale
 
 
-_NEXT, _LAST = [1, 2, 0], [2, 0, 1]  # the axis after and the one after that, for each axis
+def _adjugate_terms(size: int) -> np.ndarray:
+    """(4, 9) flat indices into a size x size matrix of the adjugate's products: element (k, r)
+    of the adjugate of its top-left 3 x 3 is ``a[i] a[j] - a[l] a[m]`` over the four rows
+    (row k is the cross product of columns k + 1 and k + 2)."""
+    after, last = [1, 2, 0], [2, 0, 1]  # the axis after each axis, and the one after that
+    terms = np.zeros((4, 9), dtype=np.intp)
+    for k in range(3):
+        for r in range(3):
+            n_r, l_r, n_k, l_k = after[r], last[r], after[k], last[k]
+            pairs = ((n_r, n_k), (l_r, l_k), (l_r, n_k), (n_r, l_k))
+            terms[:, 3 * k + r] = [row * size + col for row, col in pairs]
+    return terms
+
+
+_ADJUGATE_TERMS = {size: _adjugate_terms(size) for size in (3, 4)}
 
 
 def _adjugate(a: np.ndarray) -> np.ndarray:
-    """The adjugates of 3 x 3 matrices (..., 3, 3): row k is the cross product of columns k + 1
-    and k + 2, so ``_adjugate(a) @ a`` is ``det(a)`` times the identity."""
-    u, v = a[..., :, _NEXT], a[..., :, _LAST]  # columns k + 1 and k + 2, for every k
-    crosses = u[..., _NEXT, :] * v[..., _LAST, :] - u[..., _LAST, :] * v[..., _NEXT, :]
-    return np.swapaxes(crosses, -1, -2)
+    """The adjugates of the top-left 3 x 3 of matrices (..., 3, 3) or (..., 4, 4), so
+    ``_adjugate(a) @ a[..., :3, :3]`` is ``det`` times the identity: the 36 factors gathered in
+    one indexing (a few numpy calls however small the stack), (..., 3, 3)."""
+    size = a.shape[-1]
+    f = a.reshape(a.shape[:-2] + (size * size,))[..., _ADJUGATE_TERMS[size]]
+    adjugate = f[..., 0, :] * f[..., 1, :] - f[..., 2, :] * f[..., 3, :]
+    return adjugate.reshape(a.shape[:-2] + (3, 3))
 
 
 def determinant3(a: np.ndarray) -> np.ndarray:
@@ -219,8 +235,13 @@ def inverse3(a: np.ndarray) -> np.ndarray:
     small the matrix, wakes its threads, which then spin on the other cores for about a tenth
     of a second (a plan's processor time doubled; a tick's pose write took 0.31 ms instead of
     0.09 and Analyse 17.4 s instead of 4.5 on the Rigify walk, at load 8)."""
+    return _inverse_top_left(a)
+
+
+def _inverse_top_left(a: np.ndarray) -> np.ndarray:
+    """``inverse3`` of the top-left 3 x 3 of (..., 3, 3) or (..., 4, 4) matrices."""
     rows = _adjugate(a)
-    det = np.einsum("...i,...i->...", rows[..., 0, :], a[..., :, 0])
+    det = np.einsum("...i,...i->...", rows[..., 0, :], a[..., :3, 0])
     return rows / det[..., None, None]
 
 
@@ -228,7 +249,7 @@ def affine_inverse(m: np.ndarray) -> np.ndarray:
     """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear), without
     LAPACK (``inverse3``)."""
     out = np.zeros(m.shape)
-    out[..., :3, :3] = inverse3(m[..., :3, :3])
+    out[..., :3, :3] = _inverse_top_left(m)  # (read from the 4 x 4: no copy of its 3 x 3)
     out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out

@@ -137,12 +137,13 @@ class PoseBasis:
     pose write needs it (the rest offsets inverted once)."""
 
     def __init__(self, skeleton):
-        self.parents = skeleton.parents
-        self.has_parent = (skeleton.parents >= 0)[:, None, None]
+        parents = skeleton.parents
+        # each bone's parent's row among the world matrices and, last, the object matrix
+        self.parent_rows = np.where(parents >= 0, parents, len(parents))
         self.offsets_inv = affine_inverse(rest_offsets(skeleton))
 
     def __call__(self, world: np.ndarray, object_matrix: np.ndarray) -> np.ndarray:
-        parent = np.where(self.has_parent, world[np.maximum(self.parents, 0)], object_matrix)
+        parent = np.concatenate([world, object_matrix[None]])[self.parent_rows]
         return self.offsets_inv @ affine_inverse(parent) @ world
 
 
