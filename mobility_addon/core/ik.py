@@ -101,16 +101,24 @@ def solve_two_bone_cf(hip, upper, lower, straight, normal, target):
     return hip + along * d + height * pole, hip + reach * d, np.abs(dist - reach), cross(d, pole)
 
 
-def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal):
+def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal, before=None):
     """Rotation taking the frame (from_dir, from_normal) onto (to_dir, to_normal): frames of
     columns (x, z x x, z), x along the direction and z the normal made perpendicular to it.
     `to_normal` must already be a unit vector perpendicular to `to_dir`, as the solved leg
-    plane's normal is to both bones (``solve_two_bone_cf``)."""
+    plane's normal is to both bones (``solve_two_bone_cf``); `before`: the from-frames
+    (``aligning_frames``) when the caller has them."""
     if (kernel := kernels.get("aligning")) is not None:
         return kernels.aligning(kernel, from_dir, from_normal, to_dir, to_normal)
-    x = normalize(from_dir)
-    z = normalize(_perpendicular(from_normal, x))
-    before = np.stack([x, cross(z, x), z], axis=1)
+    if before is None:
+        before = aligning_frames(from_dir, from_normal)
     x = normalize(to_dir)
     after = np.stack([x, cross(to_normal, x), np.broadcast_to(to_normal, x.shape)], axis=1)
     return mm(after, np.swapaxes(before, 0, 1))
+
+
+def aligning_frames(direction, normal):
+    """The frames (3, 3, ...) ``aligning_rotation_cf`` turns from: columns (x, z x x, z), x
+    along `direction` and z `normal` made perpendicular to it."""
+    x = normalize(direction)
+    z = normalize(_perpendicular(normal, x))
+    return np.stack([x, cross(z, x), z], axis=1)

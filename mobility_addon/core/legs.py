@@ -14,7 +14,7 @@ gets a ``SolvedLeg``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from functools import partial
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -36,7 +36,13 @@ from ._cf import (
     soa,
     soa_matrix,
 )
-from .ik import SOFT_ZONE, aligning_rotation_cf, leg_plane_normal_cf, solve_two_bone_cf
+from .ik import (
+    SOFT_ZONE,
+    aligning_frames,
+    aligning_rotation_cf,
+    leg_plane_normal_cf,
+    solve_two_bone_cf,
+)
 from .phases import LANDING, SUPPORTING, smoothstep
 from .rotations import affine_inverse
 
@@ -133,12 +139,13 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     """The planted ankle (3, ...) turned about the ball of the foot (at ``ankle + ball``) around
     the horizontal axis across the foot, heel up, just enough that the ankle comes within
     `limit` of the hip (at most `most` radians). A stretched step thus lifts the heel earlier,
-    as people do, instead of tearing the ball off its plant. With `rate` (radians per frame,
-    frames along the last axis: rising, falling; ``_rate_limited``) the roll starts early and
-    unwinds late enough never to change faster than that. Returns (the turn (3, 3, ...), the new
-    ankle), component-first: a generator of two stages (``solve_joints_stages``)."""
+    as people do, instead of tearing the ball off its plant. With `rate` (the radians per frame
+    it may rise and fall, summed from frame 0 along the last axis: ``_summed_rates``) the roll
+    starts early and unwinds late enough never to change faster than that. Returns (the turn
+    (3, 3, ...), the new ankle), component-first: a generator of two stages
+    (``solve_joints_stages``)."""
     if (kernel := kernels.get("roll_angle")) is not None:
-        limit_of = None if rate is None else partial(_signed_rate_limited, rates=rate)
+        limit_of = None if rate is None else partial(_signed_envelope, sums=rate)
         apply = kernels.get("roll_apply")
         return kernels.roll(kernel, apply, ankle, ball, hip, limit, most, limit_of)
     r = -ball  # the ankle from the ball
@@ -158,7 +165,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
     yield
     if rate is not None:
-        angle = _signed_rate_limited(angle, rate)
+        angle = _signed_envelope(angle, rate)
     # never past the heel straight over the ball: the plant carries the capture's own toe-off
     upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
     angle = np.minimum(np.maximum(angle, -upright), upright)
@@ -166,20 +173,22 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
 
 
-def _signed_rate_limited(angle, rates):
-    """``_rate_limited`` of the positive and the negative part of `angle` apart, `rates` =
-    (rise, fall)."""
-    return _rate_limited(np.maximum(angle, 0.0), *rates) - _rate_limited(
-        np.maximum(-angle, 0.0), *rates
-    )
+def _signed_envelope(angle, sums):
+    """``_envelope`` of the positive and the negative part of `angle` apart, `sums` = (rise,
+    fall) summed (``_summed_rates``)."""
+    return _envelope(np.maximum(angle, 0.0), *sums) - _envelope(np.maximum(-angle, 0.0), *sums)
 
 
 def _rate_limited(angle, rise, fall):
     """The smallest envelope of `angle` (..., N) >= 0 that rises by at most `rise` and falls by
     at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
     frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
-    n = angle.shape[-1]
-    up, down = _summed_rates(rise, fall, n)
+    return _envelope(angle, *_summed_rates(rise, fall, angle.shape[-1]))
+
+
+def _envelope(angle, up, down):
+    """``_rate_limited`` with its rates summed from frame 0 (``_summed_rates``): a foot's are
+    the same in every solve (``FootTiming``)."""
     if (kernel := kernels.get("rate_limited")) is not None:
         return kernels.rate_limited(kernel, angle, up, down)
     # max over j <= i of angle_j - (down_i - down_j), and over j >= i of angle_j - (up_j - up_i):
@@ -305,18 +314,19 @@ def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return hold
 
 
-def _release_weights(thigh, shin, foot, weight, hold, held, rates):
+def _release_weights(thigh, shin, foot, weight, hold, held, room, rates):
     """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
     shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
     (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
     frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
-    IK eases in for the next contact; the phase's weight where that is higher."""
+    IK eases in for the next contact (`room`: ``_release_room``); the phase's weight where
+    that is higher."""
     out = np.array(np.broadcast_to(weight, thigh.shape[2:]))
     release = hold[held]
     joints = (thigh[..., release], mtm(thigh[..., release], shin[..., release]))
     joints += (mtm(shin[..., release], foot[..., release]),)
     need = np.max([_angle_cf(m) / r for m, r in zip(joints, rates)], axis=0)
-    span = np.minimum(np.maximum(1.5 * need, 1.0), _release_room(hold, held))  # slope 1.5
+    span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
     ease = 1.0 - smoothstep((held - release) / span)
     out[..., held] = np.maximum(weight[held], ease)
     return out
@@ -410,6 +420,28 @@ class FootTiming:
     def without_pivot(self) -> FootTiming:
         return replace(self, pivot=False)
 
+    # what every solve along these frames derives from the timing alone, derived once
+    @cached_property
+    def roll_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """The roll's rates summed from frame 0 (``_summed_rates``)."""
+        return _summed_rates(self.roll_rises, self.roll_falls, len(self.hold))
+
+    @cached_property
+    def pivot_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pivot's rates summed from frame 0, rising and falling alike."""
+        return _summed_rates(self.pivot_rates, self.pivot_rates, len(self.hold))
+
+    @cached_property
+    def pivot_frames(self) -> tuple[np.ndarray, ...]:
+        """``_pivot_frames``."""
+        return _pivot_frames(self)
+
+    @cached_property
+    def releases(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the frames that hold a release's correction, their ``_release_room``)."""
+        held = np.flatnonzero(self.hold != np.arange(len(self.hold)))
+        return held, _release_room(self.hold, held)
+
     @staticmethod
     def side_by_side(timings) -> FootTiming:
         """One timing for the feet's frames laid one after the other along the frame axis (a
@@ -469,7 +501,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     first plant, begun in the cycle before, goes on as it is). The ball stays
     where the plant has it: Lock Plants' pin holds. A generator of two stages
     (``solve_joints_stages``)."""
-    centre, low, high, ramp = _pivot_frames(timing)
+    centre, low, high, ramp = timing.pivot_frames
     if (kernel := kernels.get("pivot_need")) is not None:
         steep = np.tan(STEEP)
         need = kernels.pivot_need(
@@ -484,10 +516,10 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
         need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
     if not need.any():
         return plant, turn
-    rates = timing.pivot_rates
-    turned = [np.minimum(_rate_limited(np.maximum(need, 0.0), rates, rates), ramp)]
+    sums = timing.pivot_sums
+    turned = [np.minimum(_envelope(np.maximum(need, 0.0), *sums), ramp)]
     yield
-    turned.append(np.minimum(_rate_limited(np.maximum(-need, 0.0), rates, rates), ramp))
+    turned.append(np.minimum(_envelope(np.maximum(-need, 0.0), *sums), ramp))
     angle = np.where(timing.held, turned[0] - turned[1], 0.0)
     if (kernel := kernels.get("pivot_apply")) is not None:
         offset = ball - ankle if ball is not None else np.zeros((3,) + (1,) * (angle.ndim))
@@ -519,9 +551,13 @@ def _pivot_frames(timing: FootTiming):
 def _reach(hip, knee, ankle, weight):
     """(thigh, shin, hip-to-ankle lengths, the hip's reach the heel roll keeps the ankle
     within, the most it rolls) of the carried leg."""
+    return (*_lengths(hip, knee, ankle), MAX_ROLL * weight**2)
+
+
+def _lengths(hip, knee, ankle):
+    """``_reach`` but the roll's most: the carried leg's alone."""
     upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
-    limit = np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
-    return upper, lower, straight, limit, MAX_ROLL * weight**2
+    return upper, lower, straight, np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
 
 
 def run_stages(stages):
@@ -549,6 +585,7 @@ def solve_joints_stages(
     weight,
     timing: FootTiming | None = None,
     normal=None,
+    carried: CarriedLeg | None = None,
 ):
     """The leg IK, component-first (see ``_cf``), broadcasting over the trailing axes: the world
     turns (3, 3, ...) taking the carried thigh, shin and foot to their solved pose (applied on
@@ -563,7 +600,8 @@ def solve_joints_stages(
     release holds the release's correction (a departing foot leaves its release pose for the
     carried one instead of reaching back for the plant it left), eased out no faster than the
     joint rates allow (``_release_weights``); normal: the carried leg's plane normal
-    (``leg_plane_normal_cf``) when the caller has it already.
+    (``leg_plane_normal_cf``) when the caller has it already; carried: the ``CarriedLeg`` these
+    joints are, when they are one (what it derives of them is made once).
 
     A plant out of reach rolls heel-up over the ball (``_roll_over_ball_cf``), the two-bone IK
     reaches for it, and the thigh, the shin in the thigh and the foot turn `weight` of the way
@@ -579,13 +617,17 @@ def solve_joints_stages(
         raise ValueError("the leg IK takes one weight per element of the last axis")
     # the roll's reach eases in with the IK as the foot lands (`most`); after the release the
     # swing unwinds it (``_release_weights``)
-    upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
+    if carried is not None:
+        upper, lower, straight, limit = carried.lengths
+        most = MAX_ROLL * weight**2
+    else:
+        upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
     if timing is not None and timing.pivot:
         plant, turn = yield from _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
     yield
     foot = turn
     if ball is not None:
-        rate = (timing.roll_rises, timing.roll_falls) if timing is not None else None
+        rate = timing.roll_sums if timing is not None else None
         roll, plant = yield from _roll_over_ball_cf(
             plant, mv(turn, ball - ankle), hip, limit, most, rate
         )
@@ -598,23 +640,25 @@ def solve_joints_stages(
     )
     yield
     # thigh and shin in one go, stacked after the components: half the numpy calls
+    before = None if carried is None else carried.bone_frames
     bones = aligning_rotation_cf(
-        np.stack([knee - hip, ankle - knee], 1),
+        np.stack([knee - hip, ankle - knee], 1) if carried is None else carried.directions,
         normal[:, None],
         np.stack([new_knee - hip, new_ankle - new_knee], 1),
         new_normal[:, None],
+        before,
     )
     thigh, shin = bones[:, :, 0], bones[:, :, 1]
     yield
     if ball is None:  # the caller's turn, maybe broadcast: written below
         foot = np.array(np.broadcast_to(turn, thigh.shape))
     blend = weight
-    hold = timing.hold if timing is not None else np.arange(len(weight))
-    held = np.flatnonzero(hold != np.arange(len(hold)))
-    if held.size and timing is not None:  # the swing after a release takes its correction
+    if timing is not None and timing.releases[0].size:
+        # the swing after a release takes its correction
+        hold, (held, room) = timing.hold, timing.releases
         for m in (thigh, shin, foot):
             m[..., held] = m[..., hold[held]]
-        blend = _release_weights(thigh, shin, foot, weight, hold, held, timing.joint_rates)
+        blend = _release_weights(thigh, shin, foot, weight, hold, held, room, timing.joint_rates)
         yield
     frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
     zero = np.flatnonzero(np.all(blend <= 0, axis=frames))  # the carried leg
@@ -731,6 +775,22 @@ class CarriedLeg:
         normal = leg_plane_normal_cf(hip, knee, ankle, forward)
         return cls(bones, hip, knee, ankle, forward, toe, foot_inverse, normal)
 
+    # what every solve derives of the carried bones alone, derived in the first that needs it
+    @cached_property
+    def lengths(self) -> tuple[np.ndarray, ...]:
+        """Thigh, shin, hip-to-ankle and the heel roll's reach (``_reach`` but its most)."""
+        return _lengths(self.hip, self.knee, self.ankle)
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(3, 2, ...) the thigh's and the shin's directions, hip to knee and knee to ankle."""
+        return np.stack([self.knee - self.hip, self.ankle - self.knee], 1)
+
+    @cached_property
+    def bone_frames(self) -> np.ndarray:
+        """``aligning_frames`` of the thigh and the shin in the leg plane."""
+        return aligning_frames(self.directions, self.normal[:, None])
+
 
 def solve_leg_stages(
     chain: LegChain,
@@ -756,6 +816,7 @@ def solve_leg_stages(
         weight,
         timing,
         leg.normal,
+        leg,
     )
     yield
     turns = [thigh, shin, foot_turn]
