@@ -61,11 +61,15 @@ class PoseWriter:
     def __init__(self, obj, controller):
         sk = controller.clip.skeleton
         self.basis = PoseBasis(sk)
-        self.order = np.array([sk.index(pb.name) for pb in obj.pose.bones])
+        order = np.array([sk.index(pb.name) for pb in obj.pose.bones])
+        # the pose bones' order, when it is not the skeleton's
+        self.order = None if np.array_equal(order, np.arange(len(sk.names))) else order
         self.carry_object = controller.analysis.carrier == "OBJECT"
 
     def __call__(self, obj, pose) -> None:
-        basis = self.basis(pose.world, pose.object_matrix)[self.order]
+        basis = self.basis(pose.world, pose.object_matrix)
+        if self.order is not None:
+            basis = basis[self.order]
         flat = np.ascontiguousarray(np.swapaxes(basis, -1, -2), dtype=np.float32).ravel()
         obj.pose.bones.foreach_set("matrix_basis", flat)  # column-major, as Blender stores it
         if self.carry_object:

@@ -37,6 +37,7 @@ import math
 from collections import deque
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from itertools import pairwise
 from time import perf_counter, thread_time
 
@@ -75,7 +76,7 @@ STAGE_BUDGET = 0.45e-3
 STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
 STAGES_GUESS = 16  # a solve's stages before one has run to its end
-_IDENTITY = np.eye(4)
+_UPRIGHT_ROWS = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0])  # a ground frame's last two rows
 
 
 @dataclass(frozen=True)
@@ -270,20 +271,36 @@ class CyclePlan:
         """m = n - 1, the last frame of a cycle and the count of its displacements."""
         return self.frame_count - 1
 
+    @cached_property
+    def _frame_rows(self) -> list:
+        """Per displacement (share, step, push) as Python floats: ``advance`` of one frame."""
+        return list(zip(self.shares.tolist(), self.steps.tolist(), self.push.tolist()))
+
+    @cached_property
+    def moves_all(self) -> bool:
+        """Every bone is carried by the ground delta (a frame's body needs no selection)."""
+        return bool(np.all(self.moved))
+
+    @cached_property
+    def leg_bones(self) -> tuple[np.ndarray, ...]:
+        """Each chain's bones as an index array (a frame's legs written in one assignment)."""
+        return tuple(np.array(ch.bones) for ch in self.chains)
+
     def advance(self, track: Track, first: int, last: int, params) -> Track:
         """The track after integrating frames first..last (indices of displacements + 1)."""
         if last < first:
             return track
         xy, turned, oriented = track
-        s, phi, psi = params
-        phi = phi + self.closure
-        if first == last:  # one frame, as streaming goes: scalars, the same sums
-            k = first - 1
-            angle = turned + phi * self.shares[k]
-            x, y = self.steps[k] + s * self.push[k]
+        if first == last:  # one frame, as streaming goes: Python floats, the same sums
+            s, phi, psi = params.tolist()
+            share, (step_x, step_y), (push_x, push_y) = self._frame_rows[first - 1]
+            angle = turned + (phi + self.closure) * share
+            x, y = step_x + s * push_x, step_y + s * push_y
             c, sn = math.cos(angle), math.sin(angle)
             moved = np.array([xy[0] + (c * x - sn * y), xy[1] + (sn * x + c * y)])
             return moved, angle, oriented + psi / self.last
+        s, phi, psi = params
+        phi = phi + self.closure
         shares = self.shares[first - 1 : last]
         done = np.cumsum(shares)
         angles = turned + phi * done
@@ -323,9 +340,7 @@ class CyclePlan:
         (x, y), turned, oriented = track
         angle = self.theta[frame] + turned + oriented
         c, s = math.cos(angle), math.sin(angle)  # ``ground_matrices`` of one frame
-        local = _IDENTITY.copy()
-        local[0, 0], local[0, 1], local[0, 3] = c, -s, x
-        local[1, 0], local[1, 1], local[1, 3] = s, c, y
+        local = np.array([[c, -s, 0.0, x], [s, c, 0.0, y], *_UPRIGHT_ROWS])
         return start @ self.ground_inv[0] @ local
 
     def grounds_at(self, start: np.ndarray, tracks: Track, frame) -> np.ndarray:
@@ -984,13 +999,15 @@ class StreamingController:
         solved, banked = planned.legs.result()
         carrier = banked[i] if p.lean else planned.delta  # the body's: banked into the turn
         body = planned.body
-        world = np.where(p.moved[:, None, None], carrier @ body, body)
+        world = carrier @ body
+        if not p.moves_all:
+            world = np.where(p.moved[:, None, None], world, body)
         obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
-        for k, chain in enumerate(p.chains):
+        for k, (chain, bones) in enumerate(zip(p.chains, p.leg_bones)):
             if chain.side in solved:
                 legs_world, short = solved[chain.side]
-                world[list(chain.bones)] = legs_world[i]
+                world[bones] = legs_world[i]
                 shortfall[k] = short[i]
         if solved:
             carry_riders(world, body, p.riders)
@@ -1012,20 +1029,24 @@ class StreamingController:
         given). A step whose own work went past the budget (a cycle's start) runs only that
         last part, its share going to the steps after it."""
         solves = list({id(f.legs): f.legs for f in self._ahead if f.legs.value is None}.values())
+        if not solves:
+            return
+        costs = self._stage_costs
+        count = self._stage_count or STAGES_GUESS
         share = owed = left = 0.0
         for solve in solves:  # the time left up to each solve, over the steps before its frame
-            left += sum(
-                self._stage_costs.get(k, STAGE_GUESS)
-                for k in range(solve.done, max(self._stage_count or STAGES_GUESS, solve.done + 1))
-            )
+            stages = range(solve.done, max(count, solve.done + 1))
+            left += sum(costs.get(k, STAGE_GUESS) for k in stages)
             steps = max(1, self._steps_before(solve))
             share = max(share, left / steps)
             owed = max(owed, left - (steps - 1) * STAGE_LATER)
         spent = 0.0
+        cpu = thread_time()  # (a step descheduled mid-stage is not its cost)
         for solve in solves:
             while solve.value is None:
-                cost = self._stage_costs.get(solve.done, STAGE_GUESS)
-                elapsed = perf_counter() - began
+                cost = costs.get(solve.done, STAGE_GUESS)
+                t = perf_counter()
+                elapsed = t - began
                 if not (
                     spent < owed
                     or self._steps_before(solve) <= 1
@@ -1033,11 +1054,12 @@ class StreamingController:
                     or (elapsed <= STAGE_BUDGET and spent < share)
                 ):
                     return
-                stage, t, cpu = solve.done, perf_counter(), thread_time()
+                stage = solve.done
                 solve.advance()
                 spent += perf_counter() - t
-                took = thread_time() - cpu  # (a step descheduled mid-stage is not its cost)
-                self._stage_costs[stage] = 0.5 * (self._stage_costs.get(stage, took) + took)
+                now = thread_time()  # one clock read a stage: its end is the next one's start
+                took, cpu = now - cpu, now
+                costs[stage] = 0.5 * (costs.get(stage, took) + took)
                 if solve.value is not None:  # (the most a solve took: some skip a stage)
                     self._stage_count = max(self._stage_count or 0, solve.done + 1)
 
