@@ -669,10 +669,9 @@ def solve_joints_stages(
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
-        turned = partial_rotation_cf(
-            np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2),
-            blend[..., part],
-        )
+        joints = np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2)
+        yield
+        turned = partial_rotation_cf(joints, blend[..., part])
         yield
         thigh_p = turned[:, :, 0]
         shin_p = mm(thigh_p, turned[:, :, 1])
