@@ -195,7 +195,7 @@ def _envelope(angle, up, down):
     # two running maxima along the frames (``kernels._envelope``'s passes), no loop
     angle = np.asarray(angle, dtype=float)
     before = np.maximum.accumulate(angle + down, axis=-1) - down
-    after = np.flip(np.maximum.accumulate(np.flip(angle - up, axis=-1), axis=-1), axis=-1) + up
+    after = np.maximum.accumulate((angle - up)[..., ::-1], axis=-1)[..., ::-1] + up  # (views)
     return np.maximum(before, after)
 
 
@@ -343,7 +343,7 @@ def _release_room(hold, held) -> np.ndarray:
 def _angle_cf(rot):
     """Rotation angles (...) of rotations (3, 3, ...)."""
     cos = 0.5 * (np.einsum("ii...->...", rot) - 1.0)
-    return np.arccos(np.clip(cos, -1.0, 1.0))
+    return np.arccos(np.minimum(np.maximum(cos, -1.0), 1.0))  # (np.clip's wrappers cost more)
 
 
 def _empty() -> np.ndarray:
@@ -512,7 +512,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
         flat = np.hypot(fwd[0], fwd[1])
         heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
         off = _wrap(heading - centre)
-        need = np.clip(off, low, high) - off
+        need = np.minimum(np.maximum(off, low), high) - off
         need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
     if not need.any():
         return plant, turn
