@@ -292,7 +292,7 @@ class CyclePlan:
             return track
         xy, turned, oriented = track
         if first == last:  # one frame, as streaming goes: Python floats, the same sums
-            s, phi, psi = params.tolist()
+            s, phi, psi = np.asarray(params, dtype=float).tolist()
             share, (step_x, step_y), (push_x, push_y) = self._frame_rows[first - 1]
             angle = turned + (phi + self.closure) * share
             x, y = step_x + s * push_x, step_y + s * push_y
