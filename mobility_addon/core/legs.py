@@ -660,12 +660,17 @@ def solve_joints_stages(
             m[..., held] = m[..., hold[held]]
         blend = _release_weights(thigh, shin, foot, weight, hold, held, room, timing.joint_rates)
         yield
-    frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
-    zero = np.flatnonzero(np.all(blend <= 0, axis=frames))  # the carried leg
+    if blend.ndim == 1:  # frames alone (a stream's solve): no reductions over samples
+        carried, partly = blend <= 0, (blend < 1) & (blend > 0)
+    else:
+        frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
+        carried = np.all(blend <= 0, axis=frames)
+        partly = np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames)
+    zero = np.flatnonzero(carried)  # the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
-    part = np.flatnonzero(np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames))
+    part = np.flatnonzero(partly)
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
