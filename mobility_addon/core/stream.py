@@ -26,8 +26,9 @@ across it than inside either captured cycle (times ``JOIN_RATE``), their path is
 window around the join (``eased_track``: a cubic from the travel before to the travel after,
 the shortest window that keeps within those rates), a horizontal offset on the body that is
 zero outside the window, so every cycle still ends where its parameters put it. The window
-starts before the join when the next controller is chosen early enough (``chain`` chooses it on
-a cycle's second frame, with the next cycle's parameters); what follows the join is eased
+starts before the join when the next controller is chosen early enough (``chained_cycles``
+chooses it as a cycle's first frame is planned, with the next cycle's parameters, so the
+cycle's legs are solved once, knowing the join ahead); what follows the join is eased
 again from the frames produced once the next cycle's parameters are set.
 """
 
@@ -632,6 +633,7 @@ class StreamingController:
         )
         self._ahead: deque[_Planned] = deque()  # frames planned, not yet given
         self._queued: list = []  # (after, values, at_once) parameters set for later frames
+        self._chosen: tuple | None = None  # (controller, parameters) chosen on the next frame
         self._given = 0  # frames given so far
         self.waited = 0  # frames given whose legs were not solved yet: their step solved them
         self.shown: Moment | None = None  # the state as it was on the last frame given
@@ -639,7 +641,7 @@ class StreamingController:
     def snapshot(self) -> tuple:
         """Where the stream is, between two frames with none planned ahead and no parameters
         queued, for ``restore``: a chain whose first cycles are another's goes on from there."""
-        if self._ahead or self._queued:
+        if self._ahead or self._queued or self._chosen:
             raise ValueError("a snapshot is taken with no frame planned ahead")
         return (_copied(self.state), self._given, self.waited, self.shown)
 
@@ -650,6 +652,7 @@ class StreamingController:
         self.plan = self.plans[state.controller]
         self._ahead.clear()
         self._queued = []
+        self._chosen = None
 
     @property
     def stage_costs(self) -> list[float]:
@@ -662,14 +665,19 @@ class StreamingController:
         last given without a lookahead."""
         return self.state.produced - 1
 
-    def choose(self, controller: int, parameters=None) -> None:
+    def choose(self, controller: int, parameters=None, next_frame: bool = False) -> None:
         """The controller (an index into the streamer's) the next cycle is taken from, and its
         parameters (stretch, turn, orientation) when known. Chosen before the current cycle's
         last frames, a join whose travel turns or changes speed too fast eases from before the
         join (``eased_track``), the next cycle predicted with `parameters` (default: those in
-        effect)."""
+        effect). With `next_frame`, the choice is made once the next frame is planned, before
+        its legs are solved: a chain that knows its sequence chooses the cycle after the next
+        one so, and solves each cycle's legs once (``chained_cycles``)."""
         if not 0 <= controller < len(self.plans):
             raise ValueError("no controller %d among %d" % (controller, len(self.plans)))
+        if next_frame:
+            self._chosen = (controller, parameters)
+            return
         st = self.state
         if controller == st.next_controller and parameters is None:
             return
@@ -875,6 +883,7 @@ class StreamingController:
                 and not self.lookahead
                 and not self._queued
                 and st.ramp[2] <= 0
+                and self._chosen is None
                 and st.legs is not None
                 and st.legs[0] == (st.cycle, st.version)
             )
@@ -965,16 +974,19 @@ class StreamingController:
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
         moment = Moment.of(st)
-        key = (st.cycle, st.version)
-        if st.legs is None or st.legs[0] != key:
-            # solved over the whole cycle, it holds until the parameters are set again or
-            # the cycle ends
-            st.legs = (key, LegSolve(self._leg_stages(moment), st.produced))
         body = st.eased[i] if st.cycle > 0 and i < len(st.eased) else p.world[i]
         hips = delta @ body[p.hips] if i > 0 or st.cycle == 0 else None
         if hips is not None:  # (unbanked: the travel ``eased_track`` eases)
             st.hips = [*st.hips[-1:], hips[:2, 3].copy()]
         st.produced += 1
+        if self._chosen is not None:  # (``choose`` with `next_frame`: as if right after it)
+            chosen, self._chosen = self._chosen, None
+            self.choose(*chosen)
+        key = (st.cycle, st.version)
+        if st.legs is None or st.legs[0] != key:
+            # solved over the whole cycle, it holds until the parameters are set again or
+            # the cycle ends
+            st.legs = (key, LegSolve(self._leg_stages(moment), st.produced - 1))
         return _Planned(p, i, st.cycle, ground, delta, body, st.legs[1], moment)
 
     def _pose(self, planned: _Planned) -> FramePose:
@@ -1205,20 +1217,19 @@ def chained_cycles(
     frame; otherwise they are eased in. From cycle `first` > 0 the streamer goes on from where
     it is (``restore`` it to a ``snapshot`` taken after cycle first - 1 of a chain whose
     cycles up to `first` were these: each cycle's frames depend on it, the cycles before it
-    and the next one's controller and parameters, chosen on its second frame)."""
+    and the next one's controller and parameters). The next cycle is chosen as each cycle's
+    first frame is planned (``choose`` with `next_frame`), so its join eases its travel from
+    before it and the cycle's legs are solved once, knowing it."""
     if first == 0:
         streamer.reset(start, controller=sequence[0])
     for k in range(first, len(schedule)):
         params, index = schedule[k], sequence[k]
         streamer.choose(index)
         streamer.set_parameters(*params, at_once=at_once or k == 0)
+        if k + 1 < len(sequence):
+            streamer.choose(sequence[k + 1], schedule[k + 1], next_frame=True)
         plan = streamer.plans[index]
-        count = plan.frame_count if k == 0 else plan.last
-        out = [streamer.step()]
-        if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
-            streamer.choose(sequence[k + 1], schedule[k + 1])
-        out.extend(streamer.steps(count - 1))
-        yield out
+        yield streamer.steps(plan.frame_count if k == 0 else plan.last)
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
@@ -1254,10 +1265,8 @@ def join_slide(streamer: StreamingController, before: int, after: int) -> float:
     a, b = streamer.controllers[before], streamer.controllers[after]
     streamer.reset(controller=before)
     streamer.set_parameters(0.0, 0.0, 0.0, at_once=True)
-    poses = [streamer.step()]
-    streamer.choose(after)  # as a chain chooses: on the cycle's second frame
-    poses += [streamer.step() for _ in range(a.frame_count - 1)]
-    poses += [streamer.step() for _ in range(b.frame_count - 1)]
+    streamer.choose(after, next_frame=True)  # as a chain chooses (``chained_cycles``)
+    poses = streamer.steps(a.frame_count + b.frame_count - 1)
     world = np.array([p.world for p in poses])
     join = a.frame_count - 1
     worst = 0.0
