@@ -98,8 +98,8 @@ def test_a_join_between_two_controllers_is_a_join_between_two_cycles_of_one(addo
 def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
     """The legs are solved over the cycle only when the parameters are set (or a cycle starts),
     the frames ahead predicted along the parameter ramp, from the legs as the cycle carries them
-    (made once a cycle, across joins between controllers too): every frame equals a stream that
-    makes all of it afresh on every frame."""
+    (made once per controller and the one before it, kept on the streamer): every frame equals
+    a stream that makes all of it afresh on every frame."""
     stream = submodule(addon, "core.stream")
     cached, fresh = (
         stream.StreamingController(controller, stream.ChainSettings(), [controller])
@@ -116,7 +116,8 @@ def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
             cached.choose(1 - cached.state.controller)
             fresh.choose(1 - fresh.state.controller)
         before = cached.state.legs
-        fresh.state.legs = fresh.state.carried_legs = None
+        fresh.state.legs = None
+        fresh._carried.clear()
         a, b = cached.step(), fresh.step()
         solves += cached.state.legs is not before
         np.testing.assert_allclose(a.world, b.world, atol=1e-9)

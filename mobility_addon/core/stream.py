@@ -496,8 +496,6 @@ class StreamState:
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
     legs: tuple | None = None  # ((cycle, version), its ``LegSolve``): the legs solved ahead
-    carried_legs: tuple | None = None  # (cycle, [each leg's ``CarriedLeg``], both side by
-    # side (2N frames) or None): what every solve of a cycle starts from (``_carried_legs``)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
     nudge: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) this cycle's
@@ -614,6 +612,9 @@ class StreamingController:
         self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
+        # (controller, id of its eased first frames, None in a first cycle) -> the legs as
+        # its cycles carry them (``_carried_legs``)
+        self._carried: dict[tuple, tuple] = {}
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
         self.reset()
@@ -695,26 +696,28 @@ class StreamingController:
         a, b = self.plans[before].rates, self.plans[after].rates
         return JOIN_RATE * max(a[0], b[0]), JOIN_RATE * max(a[1], b[1])
 
-    def _hips_ahead(self) -> np.ndarray:
+    def _hips_ahead(self, deltas: np.ndarray | None = None) -> np.ndarray:
         """(N, 2) the hips' floor positions of this cycle's frames without offsets: the frames
-        produced as they were, the rest predicted with the parameters scheduled."""
+        produced as they were, the rest predicted with the parameters scheduled (their
+        ``_cycle_deltas``, when the caller has them)."""
         p, st = self.plan, self.state
         bodies = p.world[:, p.hips].copy()
         if st.cycle > 0:
             bodies[: len(st.eased)] = st.eased[: p.frame_count, p.hips]
-        return (self._cycle_deltas() @ bodies)[:, :2, 3]
+        return ((self._cycle_deltas() if deltas is None else deltas) @ bodies)[:, :2, 3]
 
     def _ease_before_join(self, parameters=None) -> None:
         """The offsets of this cycle's last frames easing the travel into the next cycle, that
         cycle predicted with `parameters` (default: those scheduled)."""
         p, st = self.plan, self.state
         q = self.plans[st.next_controller]
-        raw = self._hips_ahead()
+        deltas = self._cycle_deltas()
+        raw = self._hips_ahead(deltas)
         left = p.last - st.frame  # frames ahead in this cycle
-        ahead = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(left))
-        end = ahead[-1] @ p.ground[p.last]
-        schedule = self._schedule(left + q.last)[left:]
-        if parameters is not None:
+        end = deltas[-1] @ p.ground[p.last]
+        if parameters is None:
+            schedule = self._schedule(left + q.last)[left:]
+        else:
             schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
         after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
         body = q.world[1:, q.hips].copy()
@@ -1150,9 +1153,11 @@ class StreamingController:
     def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
         """The legs' bones as this cycle carries them (its first frames eased from the last
         cycle's end), each a ``CarriedLeg``, or both side by side for one IK call (the legs
-        then as bones): the same for every solve of the cycle, so made once."""
+        then as bones): the same for every solve of a cycle of one controller after one of
+        another (its eased first frames, ``_joined``, kept on the streamer), so made once."""
         p, st = self.plan, self.state
-        if st.carried_legs is None or st.carried_legs[0] != st.cycle:
+        key = (st.controller, id(st.eased) if st.cycle > 0 else None)
+        if key not in self._carried:
             bodies = p.world
             if st.cycle > 0:
                 bodies = p.world.copy()
@@ -1163,8 +1168,8 @@ class StreamingController:
                 paired = CarriedLeg.of(p.chains[0], np.concatenate(legs))
             else:  # (solved one by one)
                 legs = [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)]
-            st.carried_legs = (st.cycle, legs, paired)
-        return st.carried_legs[1], st.carried_legs[2]
+            self._carried[key] = (legs, paired)
+        return self._carried[key]
 
     def _banked(
         self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after
