@@ -95,6 +95,41 @@ def test_a_join_between_two_controllers_is_a_join_between_two_cycles_of_one(addo
         two.choose(2)
 
 
+def test_a_chain_chooses_each_next_cycle_before_its_first_frame(addon, controller):
+    """A chain knows its next cycle as a cycle's first frame is planned (``choose`` with
+    `next_frame`): its legs are solved once, knowing the join ahead, not once without it for
+    the first frame and again with it for the rest; the frames are those of the next cycle
+    chosen on the second frame instead (the join's easing, which starts after it, does not
+    reach back to the first frame's legs), within a nanometre."""
+    stream = submodule(addon, "core.stream")
+    # sharp turns: the joins' travel eased over windows before them
+    schedule = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
+    sequence = [0, 1, 0, 1]
+    start = controller.first_ground
+    chained, stepped = (
+        stream.StreamingController(controller, stream.ChainSettings(), [controller])
+        for _ in range(2)
+    )
+    made = [f for c in stream.chained_cycles(chained, schedule, True, sequence, start) for f in c]
+    stepped.reset(start)
+    frames = []
+    for k, params in enumerate(schedule):
+        stepped.set_parameters(*params, at_once=True)
+        frames.append(stepped.step())
+        if k + 1 < len(schedule):  # chosen on the cycle's second frame
+            stepped.choose(sequence[k + 1], schedule[k + 1])
+        frames.extend(stepped.steps(controller.frame_count - 1 - (k > 0)))
+    assert len(made) == len(frames) == 4 * (controller.frame_count - 1) + 1
+    assert any(before for _, before, _ in chained.state.windows)  # (joins eased before them)
+    np.testing.assert_allclose([f.world for f in made], [f.world for f in frames], atol=1e-9)
+    np.testing.assert_allclose(
+        [f.shortfall for f in made], [f.shortfall for f in frames], atol=1e-9
+    )
+    # each solve of the legs is waited for by the step of its first frame (no lookahead)
+    assert chained.waited == len(schedule)
+    assert stepped.waited == 2 * len(schedule) - 1
+
+
 def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
     """The legs are solved over the cycle only when the parameters are set (or a cycle starts),
     the frames ahead predicted along the parameter ramp, from the legs as the cycle carries them

@@ -371,10 +371,16 @@ def plan_to(
         """Steps still needed, for (K, 3) states whose last steps were of the sets `previous`
         (K,) (indices into `sets`, -1 at the start): 0 on the target."""
         s = states.astype(np.float32)
-        dx, dy = s[:, 0, None] - bx, s[:, 1, None] - by
-        yaw = (s[:, 2, None] - byaw) % full_turn
-        yaw = np.minimum(yaw, full_turn - yaw) * per_radian
-        gap = np.minimum.reduceat(np.maximum(dx * dx + dy * dy, yaw * yaw), offsets, axis=1)
+        dx, dy, yaw = s[:, 0, None] - bx, s[:, 1, None] - by, s[:, 2, None] - byaw
+        # in place (a library's states by points are large): max(dx^2 + dy^2, yaw gap^2)
+        dx *= dx
+        dy *= dy
+        dx += dy
+        yaw %= full_turn
+        np.minimum(yaw, full_turn - yaw, out=yaw)
+        yaw *= per_radian
+        yaw *= yaw
+        gap = np.minimum.reduceat(np.maximum(dx, yaw, out=dx), offsets, axis=1)
         finish = np.sqrt(gap) / stride32 + ending  # on each set, what it avoids too
         nearest = np.minimum.reduce(finish, axis=1)
         if not every_set_may_finish:
@@ -394,7 +400,7 @@ def plan_to(
         states by axis (3, K)."""
         keys = states / cell_by_axis
         keys[2] = _wrap(states[2]) / resolution[1]
-        k = np.round(keys).astype(np.int64)
+        k = np.rint(keys).astype(np.int64)  # (``np.round``'s, without its wrapper)
         k += _CELL_OFFSET
         return (_CELL_PACKING @ k).tolist()
 
@@ -482,7 +488,7 @@ def plan_to(
         if count + 1 >= max_steps or not len(options.moves):
             continue
         # the ends of its moves (``compose``, by axis)
-        c, s = np.cos(state[2]), np.sin(state[2])
+        c, s = math.cos(state[2]), math.sin(state[2])
         mx, my, myaw = options.columns
         ends = np.empty(options.columns.shape)
         ends[0] = state[0] + c * mx - s * my
