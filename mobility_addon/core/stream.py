@@ -26,8 +26,9 @@ across it than inside either captured cycle (times ``JOIN_RATE``), their path is
 window around the join (``eased_track``: a cubic from the travel before to the travel after,
 the shortest window that keeps within those rates), a horizontal offset on the body that is
 zero outside the window, so every cycle still ends where its parameters put it. The window
-starts before the join when the next controller is chosen early enough (``chain`` chooses it on
-a cycle's second frame, with the next cycle's parameters); what follows the join is eased
+starts before the join when the next controller is chosen early enough (``chained_cycles``
+chooses it as a cycle's first frame is planned, with the next cycle's parameters, so the
+cycle's legs are solved once, knowing the join ahead); what follows the join is eased
 again from the frames produced once the next cycle's parameters are set.
 """
 
@@ -510,8 +511,6 @@ class StreamState:
     deltas: list = field(default_factory=list)  # this cycle's D of the frames produced so far
     carried: dict = field(default_factory=dict)  # side -> the plant carried across the join
     legs: tuple | None = None  # ((cycle, version), its ``LegSolve``): the legs solved ahead
-    carried_legs: tuple | None = None  # (cycle, [each leg's ``CarriedLeg``], both side by
-    # side (2N frames) or None): what every solve of a cycle starts from (``_carried_legs``)
     version: int = 0  # parameters set so far: the legs solved ahead hold until the next set
     previous: np.ndarray | None = None  # (N, 2) the last cycle's ground positions (lean)
     nudge: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) this cycle's
@@ -628,6 +627,9 @@ class StreamingController:
         self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
+        # (controller, id of its eased first frames, None in a first cycle) -> the legs as
+        # its cycles carry them (``_carried_legs``)
+        self._carried: dict[tuple, tuple] = {}
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
         self.reset()
@@ -647,6 +649,7 @@ class StreamingController:
         )
         self._ahead: deque[_Planned] = deque()  # frames planned, not yet given
         self._queued: list = []  # (after, values, at_once) parameters set for later frames
+        self._chosen: tuple | None = None  # (controller, parameters) chosen on the next frame
         self._given = 0  # frames given so far
         self.waited = 0  # frames given whose legs were not solved yet: their step solved them
         self.shown: Moment | None = None  # the state as it was on the last frame given
@@ -654,7 +657,7 @@ class StreamingController:
     def snapshot(self) -> tuple:
         """Where the stream is, between two frames with none planned ahead and no parameters
         queued, for ``restore``: a chain whose first cycles are another's goes on from there."""
-        if self._ahead or self._queued:
+        if self._ahead or self._queued or self._chosen:
             raise ValueError("a snapshot is taken with no frame planned ahead")
         return (_copied(self.state), self._given, self.waited, self.shown)
 
@@ -665,6 +668,7 @@ class StreamingController:
         self.plan = self.plans[state.controller]
         self._ahead.clear()
         self._queued = []
+        self._chosen = None
 
     @property
     def stage_costs(self) -> list[float]:
@@ -677,14 +681,19 @@ class StreamingController:
         last given without a lookahead."""
         return self.state.produced - 1
 
-    def choose(self, controller: int, parameters=None) -> None:
+    def choose(self, controller: int, parameters=None, next_frame: bool = False) -> None:
         """The controller (an index into the streamer's) the next cycle is taken from, and its
         parameters (stretch, turn, orientation) when known. Chosen before the current cycle's
         last frames, a join whose travel turns or changes speed too fast eases from before the
         join (``eased_track``), the next cycle predicted with `parameters` (default: those in
-        effect)."""
+        effect). With `next_frame`, the choice is made once the next frame is planned, before
+        its legs are solved: a chain that knows its sequence chooses the cycle after the next
+        one so, and solves each cycle's legs once (``chained_cycles``)."""
         if not 0 <= controller < len(self.plans):
             raise ValueError("no controller %d among %d" % (controller, len(self.plans)))
+        if next_frame:
+            self._chosen = (controller, parameters)
+            return
         st = self.state
         if controller == st.next_controller and parameters is None:
             return
@@ -702,26 +711,28 @@ class StreamingController:
         a, b = self.plans[before].rates, self.plans[after].rates
         return JOIN_RATE * max(a[0], b[0]), JOIN_RATE * max(a[1], b[1])
 
-    def _hips_ahead(self) -> np.ndarray:
+    def _hips_ahead(self, deltas: np.ndarray | None = None) -> np.ndarray:
         """(N, 2) the hips' floor positions of this cycle's frames without offsets: the frames
-        produced as they were, the rest predicted with the parameters scheduled."""
+        produced as they were, the rest predicted with the parameters scheduled (their
+        ``_cycle_deltas``, when the caller has them)."""
         p, st = self.plan, self.state
         bodies = p.world[:, p.hips].copy()
         if st.cycle > 0:
             bodies[: len(st.eased)] = st.eased[: p.frame_count, p.hips]
-        return (self._cycle_deltas() @ bodies)[:, :2, 3]
+        return ((self._cycle_deltas() if deltas is None else deltas) @ bodies)[:, :2, 3]
 
     def _ease_before_join(self, parameters=None) -> None:
         """The offsets of this cycle's last frames easing the travel into the next cycle, that
         cycle predicted with `parameters` (default: those scheduled)."""
         p, st = self.plan, self.state
         q = self.plans[st.next_controller]
-        raw = self._hips_ahead()
+        deltas = self._cycle_deltas()
+        raw = self._hips_ahead(deltas)
         left = p.last - st.frame  # frames ahead in this cycle
-        ahead = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(left))
-        end = ahead[-1] @ p.ground[p.last]
-        schedule = self._schedule(left + q.last)[left:]
-        if parameters is not None:
+        end = deltas[-1] @ p.ground[p.last]
+        if parameters is None:
+            schedule = self._schedule(left + q.last)[left:]
+        else:
             schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
         after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
         body = q.world[1:, q.hips].copy()
@@ -890,6 +901,7 @@ class StreamingController:
                 and not self.lookahead
                 and not self._queued
                 and st.ramp[2] <= 0
+                and self._chosen is None
                 and st.legs is not None
                 and st.legs[0] == (st.cycle, st.version)
             )
@@ -980,16 +992,19 @@ class StreamingController:
             if foot.contact[i] == i or (foot.contact[i] >= 0 and st.plants[chain.side] is None):
                 st.plants[chain.side] = delta  # touch-down: the plant is this frame's D
         moment = Moment.of(st)
-        key = (st.cycle, st.version)
-        if st.legs is None or st.legs[0] != key:
-            # solved over the whole cycle, it holds until the parameters are set again or
-            # the cycle ends
-            st.legs = (key, LegSolve(self._leg_stages(moment), st.produced))
         body = st.eased[i] if st.cycle > 0 and i < len(st.eased) else p.world[i]
         hips = delta @ body[p.hips] if i > 0 or st.cycle == 0 else None
         if hips is not None:  # (unbanked: the travel ``eased_track`` eases)
             st.hips = [*st.hips[-1:], hips[:2, 3].copy()]
         st.produced += 1
+        if self._chosen is not None:  # (``choose`` with `next_frame`: as if right after it)
+            chosen, self._chosen = self._chosen, None
+            self.choose(*chosen)
+        key = (st.cycle, st.version)
+        if st.legs is None or st.legs[0] != key:
+            # solved over the whole cycle, it holds until the parameters are set again or
+            # the cycle ends
+            st.legs = (key, LegSolve(self._leg_stages(moment), st.produced - 1))
         return _Planned(p, i, st.cycle, ground, delta, body, st.legs[1], moment)
 
     def _pose(self, planned: _Planned) -> FramePose:
@@ -1160,9 +1175,11 @@ class StreamingController:
     def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
         """The legs' bones as this cycle carries them (its first frames eased from the last
         cycle's end), each a ``CarriedLeg``, or both side by side for one IK call (the legs
-        then as bones): the same for every solve of the cycle, so made once."""
+        then as bones): the same for every solve of a cycle of one controller after one of
+        another (its eased first frames, ``_joined``, kept on the streamer), so made once."""
         p, st = self.plan, self.state
-        if st.carried_legs is None or st.carried_legs[0] != st.cycle:
+        key = (st.controller, id(st.eased) if st.cycle > 0 else None)
+        if key not in self._carried:
             bodies = p.world
             if st.cycle > 0:
                 bodies = p.world.copy()
@@ -1173,8 +1190,8 @@ class StreamingController:
                 paired = CarriedLeg.of(p.chains[0], np.concatenate(legs))
             else:  # (solved one by one)
                 legs = [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)]
-            st.carried_legs = (st.cycle, legs, paired)
-        return st.carried_legs[1], st.carried_legs[2]
+            self._carried[key] = (legs, paired)
+        return self._carried[key]
 
     def _banked(
         self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after
@@ -1227,20 +1244,19 @@ def chained_cycles(
     frame; otherwise they are eased in. From cycle `first` > 0 the streamer goes on from where
     it is (``restore`` it to a ``snapshot`` taken after cycle first - 1 of a chain whose
     cycles up to `first` were these: each cycle's frames depend on it, the cycles before it
-    and the next one's controller and parameters, chosen on its second frame)."""
+    and the next one's controller and parameters). The next cycle is chosen as each cycle's
+    first frame is planned (``choose`` with `next_frame`), so its join eases its travel from
+    before it and the cycle's legs are solved once, knowing it."""
     if first == 0:
         streamer.reset(start, controller=sequence[0])
     for k in range(first, len(schedule)):
         params, index = schedule[k], sequence[k]
         streamer.choose(index)
         streamer.set_parameters(*params, at_once=at_once or k == 0)
+        if k + 1 < len(sequence):
+            streamer.choose(sequence[k + 1], schedule[k + 1], next_frame=True)
         plan = streamer.plans[index]
-        count = plan.frame_count if k == 0 else plan.last
-        out = [streamer.step()]
-        if k + 1 < len(sequence):  # chosen early, a join eases its travel from before it
-            streamer.choose(sequence[k + 1], schedule[k + 1])
-        out.extend(streamer.steps(count - 1))
-        yield out
+        yield streamer.steps(plan.frame_count if k == 0 else plan.last)
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
@@ -1276,10 +1292,8 @@ def join_slide(streamer: StreamingController, before: int, after: int) -> float:
     a, b = streamer.controllers[before], streamer.controllers[after]
     streamer.reset(controller=before)
     streamer.set_parameters(0.0, 0.0, 0.0, at_once=True)
-    poses = [streamer.step()]
-    streamer.choose(after)  # as a chain chooses: on the cycle's second frame
-    poses += [streamer.step() for _ in range(a.frame_count - 1)]
-    poses += [streamer.step() for _ in range(b.frame_count - 1)]
+    streamer.choose(after, next_frame=True)  # as a chain chooses (``chained_cycles``)
+    poses = streamer.steps(a.frame_count + b.frame_count - 1)
     world = np.array([p.world for p in poses])
     join = a.frame_count - 1
     worst = 0.0
