@@ -162,12 +162,15 @@ def end_placement(shape: TrajectoryShape, stretch, turn, orientation) -> np.ndar
     )
     # the summed displacement terms (``displacement_terms``) as complex numbers: one turn per
     # frame and sample for both sums, and a product for each instead of (..., M, 2) arrays
-    spin = np.exp(1j * (turn[..., None] * shape.fractions))
+    # per distinct turn (a map's grid has one per row of stretches), then spread over them
+    turns, which = np.unique(turn, return_inverse=True)
+    spin = np.exp(1j * (turns[:, None] * shape.fractions))
     moves = shape.displacements[:, 0] + 1j * shape.displacements[:, 1]
     pushes = shape.weights * (shape.units[:, 0] + 1j * shape.units[:, 1])
     # summed, not ``spin @ moves``: a product that large goes to BLAS, whose threads then spin
     # on the other core for a tenth of a second (as much CPU as a 64 x 64 map's own work)
-    end = (spin * moves).sum(axis=-1) + stretch * (spin * pushes).sum(axis=-1)
+    which = which.reshape(turn.shape)
+    end = (spin * moves).sum(axis=-1)[which] + stretch * (spin * pushes).sum(axis=-1)[which]
     end_xy = shape.start_xy + np.stack([end.real, end.imag], axis=-1)
     end_theta = shape.theta[-1] + turn + orientation
     return relative_placement(shape.start_xy, shape.theta[0], end_xy, end_theta)
