@@ -1375,6 +1375,23 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, 
             bits[i] |= _COLLIDE
     for i in range(bits.shape[0]):
         _segments_at(solved, turns, t, rows, i, seg)
+        # the legs' boxes (their segments' together) as far apart as no pair's reach: no pair
+        # of this frame is measured (``_pair_at`` would leave each out by its own boxes)
+        reach = -math.inf
+        for p in range(pairs.shape[0]):
+            floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
+            reach = max(reach, floor + limits[p, 0] + 1e-9)
+        apart = 0.0
+        for j in range(3):
+            low0 = min(seg[0, 0, 7 + j], seg[0, 1, 7 + j], seg[0, 2, 7 + j])
+            high0 = max(seg[0, 0, 10 + j], seg[0, 1, 10 + j], seg[0, 2, 10 + j])
+            low1 = min(seg[1, 0, 7 + j], seg[1, 1, 7 + j], seg[1, 2, 7 + j])
+            high1 = max(seg[1, 0, 10 + j], seg[1, 1, 10 + j], seg[1, 2, 10 + j])
+            g = max(low1 - high0, low0 - high1)
+            if g > 0.0:
+                apart += g * g
+        if reach <= 0.0 or apart >= reach * reach:
+            continue
         for p in range(pairs.shape[0]):
             floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
             margin = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], floor)
