@@ -661,12 +661,12 @@ def solve_joints_stages(
         blend = _release_weights(thigh, shin, foot, weight, hold, held, room, timing.joint_rates)
         yield
     if blend.ndim == 1:  # frames alone (a stream's solve): no reductions over samples
-        carried, partly = blend <= 0, (blend < 1) & (blend > 0)
+        unblended, partly = blend <= 0, (blend < 1) & (blend > 0)
     else:
         frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
-        carried = np.all(blend <= 0, axis=frames)
+        unblended = np.all(blend <= 0, axis=frames)
         partly = np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames)
-    zero = np.flatnonzero(carried)  # the carried leg
+    zero = np.flatnonzero(unblended)  # the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
