@@ -314,18 +314,20 @@ def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return hold
 
 
-def _release_weights(thigh, shin, foot, weight, hold, held, room, rates):
+def _release_weights(thigh, shin, foot, weight, release, held, room, rates):
     """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
     shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
     (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
     frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
     IK eases in for the next contact (`room`: ``_release_room``); the phase's weight where
-    that is higher."""
-    out = np.array(np.broadcast_to(weight, thigh.shape[2:]))
-    release = hold[held]
-    joints = (thigh[..., release], mtm(thigh[..., release], shin[..., release]))
-    joints += (mtm(shin[..., release], foot[..., release]),)
-    need = np.max([_angle_cf(m) / r for m, r in zip(joints, rates)], axis=0)
+    that is higher. `release`: each held frame's release frame."""
+    shape = thigh.shape[2:]
+    out = weight.copy() if weight.shape == shape else np.array(np.broadcast_to(weight, shape))
+    thighs, shins = thigh[..., release], shin[..., release]
+    need = np.maximum(  # (each joint's largest turn over its rate)
+        np.maximum(_angle_cf(thighs) / rates[0], _angle_cf(mtm(thighs, shins)) / rates[1]),
+        _angle_cf(mtm(shins, foot[..., release])) / rates[2],
+    )
     span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
     ease = 1.0 - smoothstep((held - release) / span)
     out[..., held] = np.maximum(weight[held], ease)
@@ -342,7 +344,7 @@ def _release_room(hold, held) -> np.ndarray:
 
 def _angle_cf(rot):
     """Rotation angles (...) of rotations (3, 3, ...)."""
-    cos = 0.5 * (np.einsum("ii...->...", rot) - 1.0)
+    cos = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)  # (the trace: fewer calls than einsum)
     return np.arccos(np.minimum(np.maximum(cos, -1.0), 1.0))  # (np.clip's wrappers cost more)
 
 
@@ -655,18 +657,19 @@ def solve_joints_stages(
     blend = weight
     if timing is not None and timing.releases[0].size:
         # the swing after a release takes its correction
-        hold, (held, room) = timing.hold, timing.releases
+        held, room = timing.releases
+        release = timing.hold[held]
         for m in (thigh, shin, foot):
-            m[..., held] = m[..., hold[held]]
-        blend = _release_weights(thigh, shin, foot, weight, hold, held, room, timing.joint_rates)
+            m[..., held] = m[..., release]
+        blend = _release_weights(thigh, shin, foot, weight, release, held, room, timing.joint_rates)
         yield
     if blend.ndim == 1:  # frames alone (a stream's solve): no reductions over samples
-        carried, partly = blend <= 0, (blend < 1) & (blend > 0)
+        rigid, partly = blend <= 0, (blend < 1) & (blend > 0)
     else:
         frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
-        carried = np.all(blend <= 0, axis=frames)
+        rigid = np.all(blend <= 0, axis=frames)
         partly = np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames)
-    zero = np.flatnonzero(carried)  # the carried leg
+    zero = np.flatnonzero(rigid)  # the carried leg
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]

@@ -118,7 +118,11 @@ def _partial_transform(m: np.ndarray, weight: float | np.ndarray) -> np.ndarray:
 
 def _rotate(v: np.ndarray, angle) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+    x, y = v[..., 0], v[..., 1]
+    out = np.empty(np.broadcast_shapes(v.shape, np.shape(c) + (2,)))  # (np.stack costs more)
+    np.subtract(c * x, s * y, out=out[..., 0])
+    np.add(s * x, c * y, out=out[..., 1])
+    return out
 
 
 class _FootSchedule:
@@ -326,15 +330,16 @@ class CyclePlan:
         and ``ground_at`` over many frames in one go."""
         xy, turned, oriented = track
         params = np.asarray(params, dtype=float)
-        frames = np.arange(first, first + len(params))
+        end = first + len(params)
+        steps = slice(first - 1, end - 1)  # (slices, not index arrays: the same values)
         s, phi, psi = params.T
-        angles = turned + np.cumsum((phi + self.closure) * self.shares[frames - 1])
-        v = _rotate(self.steps[frames - 1] + s[:, None] * self.push[frames - 1], angles)
+        angles = turned + np.cumsum((phi + self.closure) * self.shares[steps])
+        v = _rotate(self.steps[steps] + s[:, None] * self.push[steps], angles)
         local = ground_matrices(
             xy + np.cumsum(v, axis=0),
-            self.theta[frames] + angles + oriented + np.cumsum(psi) / self.last,
+            self.theta[first:end] + angles + oriented + np.cumsum(psi) / self.last,
         )
-        return start @ self.ground_inv[0] @ local @ self.ground_inv[frames]
+        return start @ self.ground_inv[0] @ local @ self.ground_inv[first:end]
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
