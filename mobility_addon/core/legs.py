@@ -142,7 +142,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     as people do, instead of tearing the ball off its plant. With `rate` (the radians per frame
     it may rise and fall, summed from frame 0 along the last axis: ``_summed_rates``) the roll
     starts early and unwinds late enough never to change faster than that. Returns (the turn
-    (3, 3, ...), the new ankle), component-first: a generator of two stages
+    (3, 3, ...), the new ankle), component-first: a generator of three stages
     (``solve_joints_stages``)."""
     if (kernel := kernels.get("roll_angle")) is not None:
         limit_of = None if rate is None else partial(_signed_envelope, sums=rate)
@@ -156,6 +156,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     cos_part, sin_part = 2 * dot(b, r), 2 * dot(b, across)
     amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
     phase = np.arctan2(sin_part, cos_part)
+    yield  # (a stage boundary: a stream's stages kept short)
     limit2 = limit**2
     wanted = (limit2 - dot(b, b) - dot(r, r)) / amplitude
     spread = np.arccos(np.minimum(np.maximum(wanted, -1.0), 1.0))
@@ -320,14 +321,15 @@ def _release_weights(thigh, shin, foot, weight, release, held, room, rates):
     (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
     frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
     IK eases in for the next contact (`room`: ``_release_room``); the phase's weight where
-    that is higher. `release`: each held frame's release frame."""
+    that is higher. `release`: each held frame's release frame. A generator of two stages
+    (``solve_joints_stages``)."""
     shape = thigh.shape[2:]
     out = weight.copy() if weight.shape == shape else np.array(np.broadcast_to(weight, shape))
     thighs, shins = thigh[..., release], shin[..., release]
-    need = np.maximum(  # (each joint's largest turn over its rate)
-        np.maximum(_angle_cf(thighs) / rates[0], _angle_cf(mtm(thighs, shins)) / rates[1]),
-        _angle_cf(mtm(shins, foot[..., release])) / rates[2],
-    )
+    # each joint's turn over its rate, the largest of the three
+    need = np.maximum(_angle_cf(thighs) / rates[0], _angle_cf(mtm(thighs, shins)) / rates[1])
+    yield
+    need = np.maximum(need, _angle_cf(mtm(shins, foot[..., release])) / rates[2])
     span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
     ease = 1.0 - smoothstep((held - release) / span)
     out[..., held] = np.maximum(weight[held], ease)
@@ -661,7 +663,8 @@ def solve_joints_stages(
         release = timing.hold[held]
         for m in (thigh, shin, foot):
             m[..., held] = m[..., release]
-        blend = _release_weights(thigh, shin, foot, weight, release, held, room, timing.joint_rates)
+        rates = timing.joint_rates
+        blend = yield from _release_weights(thigh, shin, foot, weight, release, held, room, rates)
         yield
     if blend.ndim == 1:  # frames alone (a stream's solve): no reductions over samples
         rigid, partly = blend <= 0, (blend < 1) & (blend > 0)

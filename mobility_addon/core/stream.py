@@ -76,7 +76,7 @@ SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction wort
 STAGE_BUDGET = 0.45e-3
 STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
-STAGES_GUESS = 16  # a solve's stages before one has run to its end
+STAGES_GUESS = 18  # a solve's stages before one has run to its end
 _UPRIGHT_ROWS = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0])  # a ground frame's last two rows
 
 
