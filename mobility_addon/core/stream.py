@@ -282,6 +282,11 @@ class CyclePlan:
         return list(zip(self.shares.tolist(), self.steps.tolist(), self.push.tolist()))
 
     @cached_property
+    def _theta_rows(self) -> list:
+        """The trajectory shape's yaw as Python floats: ``ground_at`` of one frame."""
+        return self.theta.tolist()
+
+    @cached_property
     def moves_all(self) -> bool:
         """Every bone is carried by the ground delta (a frame's body needs no selection)."""
         return bool(np.all(self.moved))
@@ -302,7 +307,8 @@ class CyclePlan:
             angle = turned + (phi + self.closure) * share
             x, y = step_x + s * push_x, step_y + s * push_y
             c, sn = math.cos(angle), math.sin(angle)
-            moved = np.array([xy[0] + (c * x - sn * y), xy[1] + (sn * x + c * y)])
+            x0, y0 = np.asarray(xy).tolist()
+            moved = np.array([x0 + (c * x - sn * y), y0 + (sn * x + c * y)])
             return moved, angle, oriented + psi / self.last
         s, phi, psi = params
         phi = phi + self.closure
@@ -343,8 +349,9 @@ class CyclePlan:
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
-        (x, y), turned, oriented = track
-        angle = self.theta[frame] + turned + oriented
+        xy, turned, oriented = track
+        x, y = np.asarray(xy).tolist()  # (Python floats: the same sums, fewer numpy calls)
+        angle = self._theta_rows[frame] + turned + oriented
         c, s = math.cos(angle), math.sin(angle)  # ``ground_matrices`` of one frame
         local = np.array([[c, -s, 0.0, x], [s, c, 0.0, y], *_UPRIGHT_ROWS])
         return start @ self.ground_inv[0] @ local
@@ -822,7 +829,11 @@ class StreamingController:
         start, goal, left = st.ramp
         if left > 0:
             total = max(1, self.plan.ease_frames)
-            st.parameters = goal + (start - goal) * (left - 1) / total
+            # (on Python floats: the same operations as on the arrays, a few numpy calls fewer)
+            eased = [
+                g + (a - g) * (left - 1) / total for a, g in zip(start.tolist(), goal.tolist())
+            ]
+            st.parameters = np.array(eased)
             st.ramp = (start, goal, left - 1)
 
     def _schedule(self, count: int, st: StreamState | Moment | None = None) -> np.ndarray:
