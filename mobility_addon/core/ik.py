@@ -112,8 +112,9 @@ def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal, before=None):
     if before is None:
         before = aligning_frames(from_dir, from_normal)
     x = normalize(to_dir)
-    after = np.stack([x, cross(to_normal, x), np.broadcast_to(to_normal, x.shape)], axis=1)
-    return mm(after, np.swapaxes(before, 0, 1))
+    after = np.empty((3, 3) + x.shape[1:])  # (np.stack's and broadcast_to's wrappers cost more)
+    after[:, 0], after[:, 1], after[:, 2] = x, cross(to_normal, x), to_normal
+    return mm(after, before.swapaxes(0, 1))
 
 
 def aligning_frames(direction, normal):

@@ -122,8 +122,8 @@ def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
 
 def _inverse_rotation(m: np.ndarray) -> np.ndarray:
     """Inverse of uniformly scaled rotations (..., 3, 3): the transpose over the scale squared."""
-    scale2 = np.sum(m[..., :, 0] ** 2, axis=-1)[..., None, None]
-    return np.swapaxes(m, -1, -2) / scale2
+    scale2 = (m[..., :, 0] ** 2).sum(axis=-1)[..., None, None]  # (the methods: no wrappers)
+    return m.swapaxes(-1, -2) / scale2
 
 
 def similarity_inverse(m: np.ndarray) -> np.ndarray:
@@ -348,6 +348,13 @@ def _angle_cf(rot):
     """Rotation angles (...) of rotations (3, 3, ...)."""
     cos = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)  # (the trace: fewer calls than einsum)
     return np.arccos(np.minimum(np.maximum(cos, -1.0), 1.0))  # (np.clip's wrappers cost more)
+
+
+def _pair(a, b) -> np.ndarray:
+    """``np.stack([a, b], 1)`` of two vectors (3, ...) of one shape, without its wrappers."""
+    out = np.empty((3, 2) + a.shape[1:])
+    out[:, 0], out[:, 1] = a, b
+    return out
 
 
 def _empty() -> np.ndarray:
@@ -648,7 +655,7 @@ def solve_joints_stages(
     bones = aligning_rotation_cf(
         np.stack([knee - hip, ankle - knee], 1) if carried is None else carried.directions,
         normal[:, None],
-        np.stack([new_knee - hip, new_ankle - new_knee], 1),
+        _pair(new_knee - hip, new_ankle - new_knee),
         new_normal[:, None],
         before,
     )
@@ -680,7 +687,9 @@ def solve_joints_stages(
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
-        joints = np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2)
+        joints = np.empty((3, 3, 3) + thigh_p.shape[2:])  # (np.stack's wrappers cost more)
+        joints[:, :, 0], joints[:, :, 2] = thigh_p, foot[..., part]
+        joints[:, :, 1] = mtm(thigh_p, shin[..., part])
         yield
         turned = partial_rotation_cf(joints, blend[..., part])
         yield
@@ -835,8 +844,12 @@ def solve_leg_stages(
         turns.append(foot_turn)
         points.append(new_ankle + mv(foot_turn, toe - ankle))
     out = leg.bones.copy()
-    out[..., :3, :3] = aos_matrix(np.stack(turns, -1)) @ rot  # (matmul: ten times einsum's)
-    out[..., :3, 3] = aos(np.stack(points, -1))
+    stacked = np.empty(thigh.shape + (len(turns),))  # (np.stack's wrappers cost more)
+    for k, m in enumerate(turns):
+        stacked[..., k] = m
+    out[..., :3, :3] = aos_matrix(stacked) @ rot  # (matmul: ten times einsum's)
+    for k, v in enumerate(points):
+        out[..., k, :3, 3] = aos(v)
     return SolvedLeg(  # views of the bone matrices, so holding the result costs nothing more
         knee=out[..., 1, :3, 3],
         ankle=out[..., 2, :3, 3],

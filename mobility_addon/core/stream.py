@@ -119,7 +119,7 @@ def _partial_transform(m: np.ndarray, weight: float | np.ndarray) -> np.ndarray:
 def _rotate(v: np.ndarray, angle) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     x, y = v[..., 0], v[..., 1]
-    out = np.empty(np.broadcast_shapes(v.shape, np.shape(c) + (2,)))  # (np.stack costs more)
+    out = np.empty(v.shape)  # (np.stack costs more; the angles are one per vector)
     np.subtract(c * x, s * y, out=out[..., 0])
     np.add(s * x, c * y, out=out[..., 1])
     return out
@@ -339,11 +339,12 @@ class CyclePlan:
         end = first + len(params)
         steps = slice(first - 1, end - 1)  # (slices, not index arrays: the same values)
         s, phi, psi = params.T
-        angles = turned + np.cumsum((phi + self.closure) * self.shares[steps])
+        cumsum = np.add.accumulate  # (np.cumsum's own: without its wrapper)
+        angles = turned + cumsum((phi + self.closure) * self.shares[steps])
         v = _rotate(self.steps[steps] + s[:, None] * self.push[steps], angles)
         local = ground_matrices(
-            xy + np.cumsum(v, axis=0),
-            self.theta[first:end] + angles + oriented + np.cumsum(psi) / self.last,
+            xy + cumsum(v, axis=0),
+            self.theta[first:end] + angles + oriented + cumsum(psi) / self.last,
         )
         return start @ self.ground_inv[0] @ local @ self.ground_inv[first:end]
 
@@ -842,7 +843,7 @@ class StreamingController:
         st = self.state if st is None else st
         start, goal, left = st.ramp
         if left <= 0:
-            return np.tile(st.parameters, (count, 1))
+            return np.full((count, 3), st.parameters)  # (np.tile's wrappers cost more)
         ahead = np.maximum(left - np.arange(1, count + 1), 0)[:, None]
         return goal + (start - goal) * ahead / max(1, self.plans[st.controller].ease_frames)
 
