@@ -70,7 +70,7 @@ class PoseWriter:
         basis = self.basis(pose.world, pose.object_matrix)
         if self.order is not None:
             basis = basis[self.order]
-        flat = np.ascontiguousarray(np.swapaxes(basis, -1, -2), dtype=np.float32).ravel()
+        flat = np.ascontiguousarray(basis.swapaxes(-1, -2), dtype=np.float32).ravel()
         obj.pose.bones.foreach_set("matrix_basis", flat)  # column-major, as Blender stores it
         if self.carry_object:
             obj.matrix_world = Matrix(pose.object_matrix.tolist())

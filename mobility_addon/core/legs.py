@@ -679,11 +679,11 @@ def solve_joints_stages(
         frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
         rigid = np.all(blend <= 0, axis=frames)
         partly = np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames)
-    zero = np.flatnonzero(rigid)  # the carried leg
+    zero = rigid.nonzero()[0]  # the carried leg (frames: one axis)
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
-    part = np.flatnonzero(partly)
+    part = partly.nonzero()[0]
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way

@@ -73,7 +73,7 @@ SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction wort
 # the legs over the steps before its frame (``StreamingController._solve_ahead``): each step
 # runs its even share of the stages left, more while the step stays within this (seconds,
 # the step's own work included), and what later steps could not do in STAGE_LATER each
-STAGE_BUDGET = 0.45e-3
+STAGE_BUDGET = 0.4e-3
 STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
 STAGES_GUESS = 18  # a solve's stages before one has run to its end
