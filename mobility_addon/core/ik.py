@@ -69,35 +69,47 @@ def leg_plane_normal_cf(hip, knee, ankle, forward):
     return cross(d, normalize(side))
 
 
-def _soft_reach(dist, original, full, zone=SOFT_ZONE):
+def _soft_reach(dist, start, soft):
     """How far the ankle goes toward a target `dist` from the hip: all the way up to the
-    original extension (or `zone` short of full), then easing exponentially toward full
-    extension. A hard clamp at full extension snaps the knee straight and back."""
-    start = np.minimum(np.maximum(original, full * (1.0 - zone)), full)
-    soft = np.maximum(full - start, 1e-9)
+    original extension (or the soft zone short of full: `start`), then easing exponentially
+    toward full extension, `soft` beyond it (``two_bone_terms``). A hard clamp at full
+    extension snaps the knee straight and back."""
     beyond = np.maximum(dist - start, 0.0)
     return np.where(dist <= start, dist, start + soft * (1.0 - np.exp(-beyond / soft)))
 
 
-def solve_two_bone_cf(hip, upper, lower, straight, normal, target):
+def two_bone_terms(upper, lower, straight, zone=SOFT_ZONE) -> tuple:
+    """What ``solve_two_bone_cf`` derives of the bones' lengths alone (the same for every
+    solve of a carried leg, so made once there): the soft zone's start and width
+    (``_soft_reach``), the least reach, upper^2 and upper^2 - lower^2."""
+    full = upper + lower
+    start = np.minimum(np.maximum(straight, full * (1.0 - zone)), full)
+    soft = np.maximum(full - start, 1e-9)
+    return start, soft, np.abs(upper - lower) + 1e-9, upper**2, upper**2 - lower**2
+
+
+def solve_two_bone_cf(hip, upper, lower, straight, normal, target, terms=None):
     """(knee, ankle, shortfall, normal) for an ankle target, in the plane of `normal` through
     the hip: the ankle ends at the target when reachable, misses it by the shortfall (metres)
     otherwise; the returned normal is the solved leg plane's (hip-to-target x knee side).
 
     upper, lower: the thigh's and the shin's lengths; straight: the original hip-ankle
     distance (reached exactly, the soft zone starts no earlier); normal: the original leg
-    plane's (``leg_plane_normal_cf``), which keeps the original knee's side.
+    plane's (``leg_plane_normal_cf``), which keeps the original knee's side; terms: their
+    ``two_bone_terms`` when the caller has them.
     """
     if (kernel := kernels.get("two_bone")) is not None:
         return kernels.two_bone(kernel, hip, upper, lower, straight, normal, target, SOFT_ZONE)
+    start, soft, least, upper2, difference = (
+        two_bone_terms(upper, lower, straight) if terms is None else terms
+    )
     to_target = target - hip
     dist = length(to_target)
     d = to_target / np.where(dist > 1e-12, dist, 1.0)
-    reach = _soft_reach(dist, straight, upper + lower)
-    reach = np.maximum(reach, np.abs(upper - lower) + 1e-9)
+    reach = np.maximum(_soft_reach(dist, start, soft), least)
     pole = normalize(cross(normal, d))
-    along = (upper**2 - lower**2 + reach**2) / (2 * reach)
-    height = np.sqrt(np.maximum(upper**2 - along**2, 0.0))
+    along = (difference + reach**2) / (2 * reach)
+    height = np.sqrt(np.maximum(upper2 - along**2, 0.0))
     return hip + along * d + height * pole, hip + reach * d, np.abs(dist - reach), cross(d, pole)
 
 

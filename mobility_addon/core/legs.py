@@ -42,6 +42,7 @@ from .ik import (
     aligning_rotation_cf,
     leg_plane_normal_cf,
     solve_two_bone_cf,
+    two_bone_terms,
 )
 from .phases import LANDING, SUPPORTING, smoothstep
 from .rotations import affine_inverse
@@ -647,7 +648,7 @@ def solve_joints_stages(
     if normal is None:
         normal = leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = solve_two_bone_cf(
-        hip, upper, lower, straight, normal, plant
+        hip, upper, lower, straight, normal, plant, None if carried is None else carried.terms
     )
     yield
     # thigh and shin in one go, stacked after the components: half the numpy calls
@@ -799,6 +800,12 @@ class CarriedLeg:
     def lengths(self) -> tuple[np.ndarray, ...]:
         """Thigh, shin, hip-to-ankle and the heel roll's reach (``_reach`` but its most)."""
         return _lengths(self.hip, self.knee, self.ankle)
+
+    @cached_property
+    def terms(self) -> tuple:
+        """``ik.two_bone_terms`` of the carried bones' lengths."""
+        upper, lower, straight, _ = self.lengths
+        return two_bone_terms(upper, lower, straight)
 
     @cached_property
     def directions(self) -> np.ndarray:
