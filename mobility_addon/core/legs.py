@@ -42,6 +42,7 @@ from .ik import (
     aligning_rotation_cf,
     leg_plane_normal_cf,
     solve_two_bone_cf,
+    two_bone_terms,
 )
 from .phases import LANDING, SUPPORTING, smoothstep
 from .rotations import affine_inverse
@@ -122,8 +123,8 @@ def plant_anchors(contacts: list[tuple[int, int]], n: int) -> np.ndarray:
 
 def _inverse_rotation(m: np.ndarray) -> np.ndarray:
     """Inverse of uniformly scaled rotations (..., 3, 3): the transpose over the scale squared."""
-    scale2 = np.sum(m[..., :, 0] ** 2, axis=-1)[..., None, None]
-    return np.swapaxes(m, -1, -2) / scale2
+    scale2 = (m[..., :, 0] ** 2).sum(axis=-1)[..., None, None]  # (the methods: no wrappers)
+    return m.swapaxes(-1, -2) / scale2
 
 
 def similarity_inverse(m: np.ndarray) -> np.ndarray:
@@ -142,7 +143,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     as people do, instead of tearing the ball off its plant. With `rate` (the radians per frame
     it may rise and fall, summed from frame 0 along the last axis: ``_summed_rates``) the roll
     starts early and unwinds late enough never to change faster than that. Returns (the turn
-    (3, 3, ...), the new ankle), component-first: a generator of two stages
+    (3, 3, ...), the new ankle), component-first: a generator of three stages
     (``solve_joints_stages``)."""
     if (kernel := kernels.get("roll_angle")) is not None:
         limit_of = None if rate is None else partial(_signed_envelope, sums=rate)
@@ -156,6 +157,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     cos_part, sin_part = 2 * dot(b, r), 2 * dot(b, across)
     amplitude = np.maximum(np.hypot(cos_part, sin_part), 1e-12)
     phase = np.arctan2(sin_part, cos_part)
+    yield  # (a stage boundary: a stream's stages kept short)
     limit2 = limit**2
     wanted = (limit2 - dot(b, b) - dot(r, r)) / amplitude
     spread = np.arccos(np.minimum(np.maximum(wanted, -1.0), 1.0))
@@ -314,18 +316,21 @@ def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return hold
 
 
-def _release_weights(thigh, shin, foot, weight, hold, held, room, rates):
+def _release_weights(thigh, shin, foot, weight, release, held, room, rates):
     """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
     shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
     (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
     frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
     IK eases in for the next contact (`room`: ``_release_room``); the phase's weight where
-    that is higher."""
-    out = np.array(np.broadcast_to(weight, thigh.shape[2:]))
-    release = hold[held]
-    joints = (thigh[..., release], mtm(thigh[..., release], shin[..., release]))
-    joints += (mtm(shin[..., release], foot[..., release]),)
-    need = np.max([_angle_cf(m) / r for m, r in zip(joints, rates)], axis=0)
+    that is higher. `release`: each held frame's release frame. A generator of two stages
+    (``solve_joints_stages``)."""
+    shape = thigh.shape[2:]
+    out = weight.copy() if weight.shape == shape else np.array(np.broadcast_to(weight, shape))
+    thighs, shins = thigh[..., release], shin[..., release]
+    # each joint's turn over its rate, the largest of the three
+    need = np.maximum(_angle_cf(thighs) / rates[0], _angle_cf(mtm(thighs, shins)) / rates[1])
+    yield
+    need = np.maximum(need, _angle_cf(mtm(shins, foot[..., release])) / rates[2])
     span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
     ease = 1.0 - smoothstep((held - release) / span)
     out[..., held] = np.maximum(weight[held], ease)
@@ -342,8 +347,15 @@ def _release_room(hold, held) -> np.ndarray:
 
 def _angle_cf(rot):
     """Rotation angles (...) of rotations (3, 3, ...)."""
-    cos = 0.5 * (np.einsum("ii...->...", rot) - 1.0)
+    cos = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)  # (the trace: fewer calls than einsum)
     return np.arccos(np.minimum(np.maximum(cos, -1.0), 1.0))  # (np.clip's wrappers cost more)
+
+
+def _pair(a, b) -> np.ndarray:
+    """``np.stack([a, b], 1)`` of two vectors (3, ...) of one shape, without its wrappers."""
+    out = np.empty((3, 2) + a.shape[1:])
+    out[:, 0], out[:, 1] = a, b
+    return out
 
 
 def _empty() -> np.ndarray:
@@ -636,7 +648,7 @@ def solve_joints_stages(
     if normal is None:
         normal = leg_plane_normal_cf(hip, knee, ankle, forward)
     new_knee, new_ankle, shortfall, new_normal = solve_two_bone_cf(
-        hip, upper, lower, straight, normal, plant
+        hip, upper, lower, straight, normal, plant, None if carried is None else carried.terms
     )
     yield
     # thigh and shin in one go, stacked after the components: half the numpy calls
@@ -644,7 +656,7 @@ def solve_joints_stages(
     bones = aligning_rotation_cf(
         np.stack([knee - hip, ankle - knee], 1) if carried is None else carried.directions,
         normal[:, None],
-        np.stack([new_knee - hip, new_ankle - new_knee], 1),
+        _pair(new_knee - hip, new_ankle - new_knee),
         new_normal[:, None],
         before,
     )
@@ -655,26 +667,30 @@ def solve_joints_stages(
     blend = weight
     if timing is not None and timing.releases[0].size:
         # the swing after a release takes its correction
-        hold, (held, room) = timing.hold, timing.releases
+        held, room = timing.releases
+        release = timing.hold[held]
         for m in (thigh, shin, foot):
-            m[..., held] = m[..., hold[held]]
-        blend = _release_weights(thigh, shin, foot, weight, hold, held, room, timing.joint_rates)
+            m[..., held] = m[..., release]
+        rates = timing.joint_rates
+        blend = yield from _release_weights(thigh, shin, foot, weight, release, held, room, rates)
         yield
     if blend.ndim == 1:  # frames alone (a stream's solve): no reductions over samples
-        unblended, partly = blend <= 0, (blend < 1) & (blend > 0)
+        rigid, partly = blend <= 0, (blend < 1) & (blend > 0)
     else:
         frames = tuple(range(blend.ndim - 1))  # the samples' axes: a frame decides for all
-        unblended = np.all(blend <= 0, axis=frames)
+        rigid = np.all(blend <= 0, axis=frames)
         partly = np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames)
-    zero = np.flatnonzero(unblended)  # the carried leg
+    zero = rigid.nonzero()[0]  # the carried leg (frames: one axis)
     if zero.size:
         thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
-    part = np.flatnonzero(partly)
+    part = partly.nonzero()[0]
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
-        joints = np.stack([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2)
+        joints = np.empty((3, 3, 3) + thigh_p.shape[2:])  # (np.stack's wrappers cost more)
+        joints[:, :, 0], joints[:, :, 2] = thigh_p, foot[..., part]
+        joints[:, :, 1] = mtm(thigh_p, shin[..., part])
         yield
         turned = partial_rotation_cf(joints, blend[..., part])
         yield
@@ -786,6 +802,12 @@ class CarriedLeg:
         return _lengths(self.hip, self.knee, self.ankle)
 
     @cached_property
+    def terms(self) -> tuple:
+        """``ik.two_bone_terms`` of the carried bones' lengths."""
+        upper, lower, straight, _ = self.lengths
+        return two_bone_terms(upper, lower, straight)
+
+    @cached_property
     def directions(self) -> np.ndarray:
         """(3, 2, ...) the thigh's and the shin's directions, hip to knee and knee to ankle."""
         return np.stack([self.knee - self.hip, self.ankle - self.knee], 1)
@@ -829,8 +851,12 @@ def solve_leg_stages(
         turns.append(foot_turn)
         points.append(new_ankle + mv(foot_turn, toe - ankle))
     out = leg.bones.copy()
-    out[..., :3, :3] = aos_matrix(np.stack(turns, -1)) @ rot  # (matmul: ten times einsum's)
-    out[..., :3, 3] = aos(np.stack(points, -1))
+    stacked = np.empty(thigh.shape + (len(turns),))  # (np.stack's wrappers cost more)
+    for k, m in enumerate(turns):
+        stacked[..., k] = m
+    out[..., :3, :3] = aos_matrix(stacked) @ rot  # (matmul: ten times einsum's)
+    for k, v in enumerate(points):
+        out[..., k, :3, 3] = aos(v)
     return SolvedLeg(  # views of the bone matrices, so holding the result costs nothing more
         knee=out[..., 1, :3, 3],
         ankle=out[..., 2, :3, 3],

@@ -73,10 +73,10 @@ SLOW = 0.3  # m/s for a 0.9 m leg: travel slower than this has no direction wort
 # the legs over the steps before its frame (``StreamingController._solve_ahead``): each step
 # runs its even share of the stages left, more while the step stays within this (seconds,
 # the step's own work included), and what later steps could not do in STAGE_LATER each
-STAGE_BUDGET = 0.45e-3
+STAGE_BUDGET = 0.4e-3
 STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
-STAGES_GUESS = 16  # a solve's stages before one has run to its end
+STAGES_GUESS = 18  # a solve's stages before one has run to its end
 _UPRIGHT_ROWS = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0])  # a ground frame's last two rows
 
 
@@ -118,7 +118,11 @@ def _partial_transform(m: np.ndarray, weight: float | np.ndarray) -> np.ndarray:
 
 def _rotate(v: np.ndarray, angle) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+    x, y = v[..., 0], v[..., 1]
+    out = np.empty(v.shape)  # (np.stack costs more; the angles are one per vector)
+    np.subtract(c * x, s * y, out=out[..., 0])
+    np.add(s * x, c * y, out=out[..., 1])
+    return out
 
 
 class _FootSchedule:
@@ -278,6 +282,11 @@ class CyclePlan:
         return list(zip(self.shares.tolist(), self.steps.tolist(), self.push.tolist()))
 
     @cached_property
+    def _theta_rows(self) -> list:
+        """The trajectory shape's yaw as Python floats: ``ground_at`` of one frame."""
+        return self.theta.tolist()
+
+    @cached_property
     def moves_all(self) -> bool:
         """Every bone is carried by the ground delta (a frame's body needs no selection)."""
         return bool(np.all(self.moved))
@@ -298,7 +307,8 @@ class CyclePlan:
             angle = turned + (phi + self.closure) * share
             x, y = step_x + s * push_x, step_y + s * push_y
             c, sn = math.cos(angle), math.sin(angle)
-            moved = np.array([xy[0] + (c * x - sn * y), xy[1] + (sn * x + c * y)])
+            x0, y0 = np.asarray(xy).tolist()
+            moved = np.array([x0 + (c * x - sn * y), y0 + (sn * x + c * y)])
             return moved, angle, oriented + psi / self.last
         s, phi, psi = params
         phi = phi + self.closure
@@ -326,20 +336,23 @@ class CyclePlan:
         and ``ground_at`` over many frames in one go."""
         xy, turned, oriented = track
         params = np.asarray(params, dtype=float)
-        frames = np.arange(first, first + len(params))
+        end = first + len(params)
+        steps = slice(first - 1, end - 1)  # (slices, not index arrays: the same values)
         s, phi, psi = params.T
-        angles = turned + np.cumsum((phi + self.closure) * self.shares[frames - 1])
-        v = _rotate(self.steps[frames - 1] + s[:, None] * self.push[frames - 1], angles)
+        cumsum = np.add.accumulate  # (np.cumsum's own: without its wrapper)
+        angles = turned + cumsum((phi + self.closure) * self.shares[steps])
+        v = _rotate(self.steps[steps] + s[:, None] * self.push[steps], angles)
         local = ground_matrices(
-            xy + np.cumsum(v, axis=0),
-            self.theta[frames] + angles + oriented + np.cumsum(psi) / self.last,
+            xy + cumsum(v, axis=0),
+            self.theta[first:end] + angles + oriented + cumsum(psi) / self.last,
         )
-        return start @ self.ground_inv[0] @ local @ self.ground_inv[frames]
+        return start @ self.ground_inv[0] @ local @ self.ground_inv[first:end]
 
     def ground_at(self, start: np.ndarray, track: Track, frame: int) -> np.ndarray:
         """The world ground frame at `frame` of a cycle starting at `start`, on `track`."""
-        (x, y), turned, oriented = track
-        angle = self.theta[frame] + turned + oriented
+        xy, turned, oriented = track
+        x, y = np.asarray(xy).tolist()  # (Python floats: the same sums, fewer numpy calls)
+        angle = self._theta_rows[frame] + turned + oriented
         c, s = math.cos(angle), math.sin(angle)  # ``ground_matrices`` of one frame
         local = np.array([[c, -s, 0.0, x], [s, c, 0.0, y], *_UPRIGHT_ROWS])
         return start @ self.ground_inv[0] @ local
@@ -817,7 +830,11 @@ class StreamingController:
         start, goal, left = st.ramp
         if left > 0:
             total = max(1, self.plan.ease_frames)
-            st.parameters = goal + (start - goal) * (left - 1) / total
+            # (on Python floats: the same operations as on the arrays, a few numpy calls fewer)
+            eased = [
+                g + (a - g) * (left - 1) / total for a, g in zip(start.tolist(), goal.tolist())
+            ]
+            st.parameters = np.array(eased)
             st.ramp = (start, goal, left - 1)
 
     def _schedule(self, count: int, st: StreamState | Moment | None = None) -> np.ndarray:
@@ -826,7 +843,7 @@ class StreamingController:
         st = self.state if st is None else st
         start, goal, left = st.ramp
         if left <= 0:
-            return np.tile(st.parameters, (count, 1))
+            return np.full((count, 3), st.parameters)  # (np.tile's wrappers cost more)
         ahead = np.maximum(left - np.arange(1, count + 1), 0)[:, None]
         return goal + (start - goal) * ahead / max(1, self.plans[st.controller].ease_frames)
 
