@@ -78,6 +78,33 @@ def test_the_budget_is_work_not_time_and_running_out_is_told_apart_from_no_plan(
     assert "at least 13 at the longest stride" in str(far.value)  # 20 m / 1.6 m, rounded up
 
 
+def test_the_floor_box_rules_out_only_placements_near_no_move():
+    """``_Options.near`` first tests a floor box (the moves' extent widened by their reach): on
+    placements around the moves and just beyond their reach, it finds the sets and samples the
+    per-move test alone finds, and it rules out some placements on its own."""
+    planner = core("planner")
+    walk, _ = walk_steps()
+    side = replace(walk, name="side", moves=walk.moves[:, [1, 0, 2]] * [1.0, 0.5, 1.0])
+    options = planner._Options.of([walk, side], 48)
+    unboxed = replace(options, box=(-np.inf, np.inf, -np.inf, np.inf))
+    # each move's reach just within and just beyond, along x and along y (the box's edges are
+    # the outermost moves' reach)
+    shifts = np.array([[a * u, (1 - a) * u, 0.0] for a in (0, 1) for u in (-1, 1)])
+    wanted = np.concatenate(
+        [options.every_move + f * s * options.reach for s in shifts for f in (0.9999, 1.0001)]
+    )
+    outside = near = 0
+    for w in wanted:
+        found, alone = options.near(w), unboxed.near(w)
+        assert [(s.name, c, p.tolist()) for s, c, p in found] == [
+            (s.name, c, p.tolist()) for s, c, p in alone
+        ]
+        x0, x1, y0, y1 = options.box
+        outside += not (x0 <= w[0] <= x1 and y0 <= w[1] <= y1)
+        near += bool(found)
+    assert outside >= 4 and near > 100  # (beyond each edge)
+
+
 def test_the_least_deformed_of_equal_plans_wins():
     """Straight ahead by exactly two undeformed strides: the plan is two undeformed steps."""
     steps, _ = walk_steps()

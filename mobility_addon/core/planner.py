@@ -184,6 +184,9 @@ class _Options:
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
     offsets: np.ndarray  # (len(sets),) where each set's rows begin
     farthest: float  # no placement farther than this (m) is near any of them
+    # nor one outside (x lowest, x highest, y lowest, y highest): their moves' box, widened by
+    # their reach (and a nanometre, so rounding never rules out a placement near one)
+    box: tuple[float, float, float, float] = (-np.inf, np.inf, -np.inf, np.inf)
 
     @classmethod
     def of(cls, sets, per_set: int) -> _Options:
@@ -210,6 +213,8 @@ class _Options:
                  for s, r in zip(sets, reach)),
                 default=0.0,
             ),
+            box=_box(np.concatenate([s.moves for s in sets] or [empty]),
+                     np.concatenate(reach or [empty])),
         )  # fmt: skip
 
     @classmethod
@@ -228,7 +233,10 @@ class _Options:
     def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
         """The sets with a move near `wanted`, each with the deformation and parameters of its
         nearest: a cheap test before the exact inverse (which costs milliseconds)."""
-        if not self.sets or math.hypot(wanted[0], wanted[1]) > self.farthest:
+        x, y = wanted[0], wanted[1]
+        if not self.sets or math.hypot(x, y) > self.farthest:
+            return []
+        if not (self.box[0] <= x <= self.box[1] and self.box[2] <= y <= self.box[3]):
             return []
         gap = np.abs(self.every_move - wanted)
         gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
@@ -240,6 +248,20 @@ class _Options:
             k = int(np.argmin(worst[first : first + len(step_set.moves)]))
             out.append((step_set, step_set.cost(step_set.params[k]), step_set.params[k]))
         return out
+
+
+def _box(moves: np.ndarray, reach: np.ndarray) -> tuple[float, float, float, float]:
+    """(x lowest, x highest, y lowest, y highest) of the placements within `reach` (M, 3) of
+    `moves` (M, 3) on the floor, a nanometre wider."""
+    if not len(moves):
+        return (np.inf, -np.inf, np.inf, -np.inf)
+    low, high = (moves[:, :2] - reach[:, :2]).min(axis=0), (moves[:, :2] + reach[:, :2]).max(axis=0)
+    return (
+        float(low[0]) - 1e-9,
+        float(high[0]) + 1e-9,
+        float(low[1]) - 1e-9,
+        float(high[1]) + 1e-9,
+    )
 
 
 def _links(path) -> list[tuple]:
