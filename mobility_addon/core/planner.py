@@ -178,7 +178,9 @@ class _Options:
     owner: np.ndarray  # (K,) which of `sets` each searched move is
     index: np.ndarray  # (K,) the move's index in its set
     moves: np.ndarray  # (K, 3)
-    columns: np.ndarray  # (3, K) the same, by axis (x, y, yaw rows: what a step composes)
+    # (2, 3, K) the same by axis, as a step composes them (``compose``): rows (x, x, yaw) and
+    # (y, y, 0), for (cos, sin, 1) and (-sin, cos, 0) of the step's start facing
+    columns: np.ndarray
     costs: np.ndarray  # (K,) each move's deformation
     every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
@@ -200,7 +202,7 @@ class _Options:
             owner=np.concatenate([np.full(len(k), n) for n, k in enumerate(picked)] or [[]]),
             index=np.concatenate(picked or [[]]).astype(int),
             moves=moves,
-            columns=np.ascontiguousarray(moves.T),
+            columns=np.stack([moves[:, [0, 0, 2]].T, moves[:, [1, 1, 2]].T * [[1], [1], [0]]]),
             costs=np.concatenate(
                 [np.abs(s.params[k] / s.scale).sum(axis=1) for s, k in zip(sets, picked)]
                 or [np.zeros(0)]
@@ -230,15 +232,16 @@ class _Options:
         _OPTIONS.move_to_end(key)
         return _OPTIONS[key][0]
 
-    def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
-        """The sets with a move near `wanted`, each with the deformation and parameters of its
-        nearest: a cheap test before the exact inverse (which costs milliseconds)."""
+    def near(self, wanted: Sequence[float]) -> list[tuple[StepSet, float, np.ndarray]]:
+        """The sets with a move near `wanted` (x, y, yaw), each with the deformation and
+        parameters of its nearest: a cheap test before the exact inverse (which costs
+        milliseconds)."""
         x, y = wanted[0], wanted[1]
         if not self.sets or math.hypot(x, y) > self.farthest:
             return []
         if not (self.box[0] <= x <= self.box[1] and self.box[2] <= y <= self.box[3]):
             return []
-        gap = np.abs(self.every_move - wanted)
+        gap = np.abs(self.every_move - np.asarray(wanted))
         gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
         worst = np.maximum.reduce(gap / self.reach, axis=1)
         out = []
@@ -385,48 +388,59 @@ def plan_to(
 
     # in float32, the yaw gap in metres of stride: the search spends most of its time here (on
     # a few states at a time, so in as few numpy calls as may be)
-    bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
+    points = np.ascontiguousarray(before.T, dtype=np.float32)[:, None]  # (3, 1, P) by axis
     full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
     stride32 = np.float32(stride)
+    tx, ty, tyaw = target.tolist()
+    # every set may finish after any, each ending alike: the count is the nearest point's
+    alike = every_set_may_finish and bool((ending == ending[0]).all())
 
-    def heuristic(states, previous):
-        """Steps still needed, for (K, 3) states whose last steps were of the sets `previous`
-        (K,) (indices into `sets`, -1 at the start): 0 on the target."""
-        s = states.astype(np.float32)
-        dx, dy, yaw = s[:, 0, None] - bx, s[:, 1, None] - by, s[:, 2, None] - byaw
-        # in place (a library's states by points are large): max(dx^2 + dy^2, yaw gap^2)
-        dx *= dx
-        dy *= dy
-        dx += dy
+    def heuristic(states, previous, rows) -> list[float]:
+        """Steps still needed, for states by axis (3, K) (`rows`: the same, (x, y, yaw) each)
+        whose last steps were of the sets `previous` (K,) (indices into `sets`, -1 at the
+        start; None when any set may finish after any): 0 on the target."""
+        gaps = np.subtract(states[:, :, None], points, dtype=np.float32)  # (3, K, P)
+        yaw = gaps[2]
         yaw %= full_turn
         np.minimum(yaw, full_turn - yaw, out=yaw)
         yaw *= per_radian
-        yaw *= yaw
-        gap = np.minimum.reduceat(np.maximum(dx, yaw, out=dx), offsets, axis=1)
+        gaps *= gaps  # in place (a library's states by points are large)
+        gap = gaps[0]
+        gap += gaps[1]  # max(dx^2 + dy^2, yaw gap^2)
+        np.maximum(gap, yaw, out=gap)
+        if alike:  # (the nearest point's finish: the least of all, as each step below keeps order)
+            nearest = np.sqrt(np.minimum.reduce(gap, axis=1)) / stride32 + ending[0]
+            return _steps(nearest, rows)
+        gap = np.minimum.reduceat(gap, offsets, axis=1)
         finish = np.sqrt(gap) / stride32 + ending  # on each set, what it avoids too
         nearest = np.minimum.reduce(finish, axis=1)
-        if not every_set_may_finish:
+        if previous is not None:
             direct = np.minimum.reduce(np.where(may_finish[previous], finish, np.inf), axis=1)
             nearest = np.minimum(direct, nearest + 1)
-        steps = 1.0 + nearest.astype(float)
-        if np.minimum.reduce(np.abs(states[:, 0] - target[0])) < 1e-9:  # (else none is on it)
-            at = np.hypot(states[:, 0] - target[0], states[:, 1] - target[1]) < 1e-9
-            return np.where(at, 0.0, steps)
+        return _steps(nearest, rows)
+
+    def _steps(nearest, rows) -> list[float]:
+        steps = [1.0 + n for n in nearest.tolist()]
+        for n, (x, y, _) in enumerate(rows):
+            if abs(x - tx) < 1e-9 and np.hypot(x - tx, y - ty) < 1e-9:  # (else it is not on it)
+                steps[n] = 0.0
         return steps
 
-    cell = np.array([resolution[0], resolution[0], resolution[1]])
-    cell_by_axis = cell[:, None]
+    cell_size, yaw_size = resolution[0], resolution[1]
 
     def cells(states) -> list[int]:
         """Each state's cell, its three indices packed in one integer (a cheap dict key), of
         states by axis (3, K)."""
-        keys = states / cell_by_axis
-        keys[2] = _wrap(states[2]) / resolution[1]
-        k = np.rint(keys).astype(np.int64)  # (``np.round``'s, without its wrapper)
-        k += _CELL_OFFSET
-        return (_CELL_PACKING @ k).tolist()
+        keys = states / cell_size
+        yaw = keys[2]  # (``_wrap``, in place)
+        np.add(states[2], np.pi, out=yaw)
+        yaw %= 2 * np.pi
+        yaw -= np.pi
+        yaw /= yaw_size
+        # (``np.round``'s, without its wrapper; below 2^20 cells apart, packed without offsets)
+        return (_CELL_PACKING @ np.rint(keys, out=keys).astype(np.int64)).tolist()
 
-    start = np.zeros(3)
+    start = [0.0, 0.0, 0.0]
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
 
     def following(previous: StepSet | None) -> _Options:
@@ -446,34 +460,67 @@ def plan_to(
         among another's can take no step the other cannot."""
         return sum(1 << index_of[id(s)] for s in options.sets)
 
-    children: dict[int, tuple] = {}  # id(options) -> per searched move: its set's index, mask
+    # per cell, the follower sets of the states reached there: a state is dropped when one
+    # reached before in its cell could take every step it could (the same steps or more)
+    seen: dict[int, list[int]] = {}
+    # per follower sets, the cells where a state with them is dropped (the same test, by sets)
+    covered: dict[int, set[int]] = {}
 
-    def children_of(options: _Options) -> tuple[np.ndarray, list[int]]:
-        """Per searched move of `options`: the index of its set in `sets`, and the bits of the
-        sets that may follow it (found once per options in a plan)."""
+    def cover(able: int) -> set[int]:
+        """The cells where a state whose followers are `able` is dropped, kept up to date."""
+        if able not in covered:
+            covered[able] = {
+                key for key, reached in seen.items() if any(able | o == o for o in reached)
+            }
+        return covered[able]
+
+    def reach(key: int, able: int) -> None:
+        """A state reached in cell `key` with the follower sets `able`."""
+        seen.setdefault(key, []).append(able)
+        for other, cells_covered in covered.items():
+            if other | able == able:
+                cells_covered.add(key)
+
+    children: dict[int, tuple] = {}  # id(options) -> per searched move: what its child takes
+
+    def children_of(options: _Options) -> tuple:
+        """Per searched move of `options` (found once per options in a plan): the index of its
+        set in `sets`, its set, the move's index in it and its deformation, the bits of the
+        sets that may follow it, and the cells a state reached makes it redundant in (and the
+        same cells for all, when all its moves' followers are the same sets, else None)."""
         if id(options) not in children:
             owners = np.array([index_of[id(x)] for x in options.sets], dtype=int)
             masks = [mask(following(x)) for x in options.sets]
-            owner = options.owner.astype(int)
-            children[id(options)] = (owners[owner], [masks[n] for n in owner.tolist()])
+            owner = options.owner.astype(int).tolist()
+            covers = [cover(masks[n]) for n in owner]
+            children[id(options)] = (
+                owners[owner],
+                [options.sets[n] for n in owner],
+                options.index.tolist(),
+                options.costs.tolist(),
+                [masks[n] for n in owner],
+                covers,
+                covers[0] if len(set(masks)) == 1 else None,
+            )
         return children[id(options)]
 
-    # (priority, tie, steps, deformation, state, path, previous, last, avoided): `path` is the
-    # steps so far, linked (the path before, its step set, the move's index); `previous` the
-    # step set of the last step (None at the start); `last` is a step set that may reach the
-    # target from `state` in one more step, tried (exactly) when it comes up, with the
-    # parameters of its sample nearest to it; `avoided` what a person avoids, in steps
-    first = float(heuristic(start[None], [-1])[0])
+    # (priority, tie, steps, deformation, state, path, previous, last, avoided): `state` the
+    # placement [x, y, yaw] reached; `path` is the steps so far, linked (the path before, its
+    # step set, the move's index); `previous` the step set of the last step (None at the
+    # start); `last` is a step set that may reach the target from `state` in one more step,
+    # tried (exactly) when it comes up, with the parameters of its sample nearest to it;
+    # `avoided` what a person avoids, in steps
+    first = heuristic(np.zeros((3, 1)), None if every_set_may_finish else [-1], [start])[0]
     frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
-    # per cell, the follower sets of the states reached there: a state is dropped when one
-    # reached before in its cell could take every step it could (the same steps or more)
-    seen = {key: [mask(following(None))] for key in cells(start[:, None])}
+    for key in cells(np.zeros((3, 1))):
+        reach(key, mask(following(None)))
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
     refused: dict[int, tuple] = {}  # the links `accept` refused, by id (kept, so ids stay theirs)
     refusals = 0
+    push, pop = heapq.heappush, heapq.heappop
     while frontier:
-        _, _, count, deformation, state, path, previous, last, avoided = heapq.heappop(frontier)
+        _, _, count, deformation, state, path, previous, last, avoided = pop(frontier)
         if refused and _through(path, refused):
             continue
         if last is not None:
@@ -498,55 +545,66 @@ def plan_to(
             ran_out = True
             break
         expanded += 1
-        wanted = relative(state, target)
+        # the target in the state's frame (``relative``, in floats)
+        x, y, yaw = state
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = tx - x, ty - y
+        wanted = (
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            (tyaw - yaw + math.pi) % (2 * math.pi) - math.pi,
+        )
         options = following(previous)
         for step_set, estimate, guess in options.near(wanted):
             # the exact inverse waits until this comes up
             ends = avoided + _avoided(previous, step_set)
             ends += MID_STRIDE if stops and step_set.last != REST else 0.0
             item = (count + 1 + ends + 1e-3 * (deformation + estimate), tie, count, deformation)
-            heapq.heappush(frontier, (*item, state, path, previous, (step_set, guess), ends))
+            push(frontier, (*item, state, path, previous, (step_set, guess), ends))
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
-        # the ends of its moves (``compose``, by axis)
-        c, s = math.cos(state[2]), math.sin(state[2])
-        mx, my, myaw = options.columns
-        ends = np.empty(options.columns.shape)
-        ends[0] = state[0] + c * mx - s * my
-        ends[1] = state[1] + s * mx + c * my
-        ends[2] = state[2] + myaw
-        owners, masks = children_of(options)
+        # the ends of its moves (``compose``, by axis: x + c mx - s my, y + s mx + c my,
+        # yaw + myaw, in that order)
+        turning = np.array([[c, -s, x], [s, c, y], [1.0, 0.0, yaw]]).T[:, :, None]
+        ends = turning[0] * options.columns[0]
+        ends += turning[2]
+        ends += turning[1] * options.columns[1]
+        owners, move_sets, index, move_costs, masks, covers, same = children_of(options)
         # drop the ends that a state reached before in their cell makes redundant (in order:
         # an end kept here may make a later one redundant), then weigh only those kept
+        keys = cells(ends)
         kept = []
-        for n, (key, able) in enumerate(zip(cells(ends), masks)):
-            reached = seen.get(key)
-            if reached is None:
-                seen[key] = [able]
-            elif able in reached or any(able | other == other for other in reached):
+        if same is not None:  # (its moves' followers alike: `same` is each one's cells)
+            if same.issuperset(keys):
                 continue
-            else:
-                reached.append(able)
-            kept.append(n)
+            able = masks[0]
+            for n, key in enumerate(keys):
+                if key not in same:  # (nor made redundant by an end kept before it)
+                    reach(key, able)
+                    kept.append(n)
+        else:
+            for n, (key, cells_covered) in enumerate(zip(keys, covers)):
+                if key not in cells_covered:  # (nor made redundant by an end kept before it)
+                    reach(key, masks[n])
+                    kept.append(n)
         if not kept:
             continue
-        kept = np.array(kept)
-        ends = ends.T[kept]
-        costs = deformation + options.costs[kept]
+        reached = ends[:, kept]
+        rows = reached.T.tolist()
         # fewest steps first, then the least deformation (always below one step)
-        priorities = count + 1 + avoided + GREED * heuristic(ends, owners[kept]) + 1e-3 * costs
-        for owner, k, end, priority, cost in zip(
-            options.owner[kept].tolist(),
-            options.index[kept].tolist(),
-            ends,
-            priorities.tolist(),
-            costs.tolist(),
-        ):
-            step_set = options.sets[owner]
+        needed = heuristic(reached, None if every_set_may_finish else owners[kept], rows)
+        base = count + 1 + avoided
+        for n, end, h in zip(kept, rows, needed):
+            step_set = move_sets[n]
+            cost = deformation + move_costs[n]
             more = _avoided(previous, step_set)
-            item = (priority + more, tie, count + 1, cost, end, (path, step_set, k), step_set)
-            heapq.heappush(frontier, (*item, None, avoided + more))
+            priority = base + GREED * h + 1e-3 * cost + more
+            link = (path, step_set, index[n])
+            push(
+                frontier,
+                (priority, tie, count + 1, cost, end, link, step_set, None, avoided + more),
+            )
             tie += 1
     if refusals >= MAX_REFUSED:
         raise MobilityError(
