@@ -148,6 +148,10 @@ MAX_REFUSED = 12
 # the options of the last few groups of sets that may follow a step (a library has a dozen)
 _OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
 OPTIONS_KEPT = 64
+# the most points one step before the target the heuristic measures in one array for all axes
+FEW_POINTS = 64
+# the placements first in the frontier whose moves' ends an expansion composes with its own
+COMPOSED_AHEAD = 7
 _CELL_OFFSET = 1 << 20  # a cell's indices made positive to be packed in 21 bits each
 _CELL_PACKING = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)  # (x, y, yaw) indices: one int
 
@@ -394,19 +398,27 @@ def plan_to(
     tx, ty, tyaw = target.tolist()
     # every set may finish after any, each ending alike: the count is the nearest point's
     alike = every_set_may_finish and bool((ending == ending[0]).all())
+    few = len(before) <= FEW_POINTS
 
     def heuristic(states, previous, rows) -> list[float]:
         """Steps still needed, for states by axis (3, K) (`rows`: the same, (x, y, yaw) each)
         whose last steps were of the sets `previous` (K,) (indices into `sets`, -1 at the
         start; None when any set may finish after any): 0 on the target."""
-        gaps = np.subtract(states[:, :, None], points, dtype=np.float32)  # (3, K, P)
-        yaw = gaps[2]
+        s = states.astype(np.float32)[:, :, None]
+        # max(dx^2 + dy^2, yaw gap^2), in place (a library's states by points are large): few
+        # points, the three axes in one array (fewer numpy calls); many, axis by axis (faster)
+        whole = s - points if few else None
+        gap, dy, yaw = (s[k] - points[k] for k in range(3)) if whole is None else whole
         yaw %= full_turn
         np.minimum(yaw, full_turn - yaw, out=yaw)
         yaw *= per_radian
-        gaps *= gaps  # in place (a library's states by points are large)
-        gap = gaps[0]
-        gap += gaps[1]  # max(dx^2 + dy^2, yaw gap^2)
+        if whole is None:
+            gap *= gap
+            dy *= dy
+            yaw *= yaw
+        else:
+            whole *= whole  # (all three axes)
+        gap += dy
         np.maximum(gap, yaw, out=gap)
         if alike:  # (the nearest point's finish: the least of all, as each step below keeps order)
             nearest = np.sqrt(np.minimum.reduce(gap, axis=1)) / stride32 + ending[0]
@@ -428,22 +440,64 @@ def plan_to(
 
     cell_size, yaw_size = resolution[0], resolution[1]
 
-    def cells(states) -> list[int]:
+    def cells(states) -> list:
         """Each state's cell, its three indices packed in one integer (a cheap dict key), of
-        states by axis (3, K)."""
+        states by axis (..., 3, K)."""
         keys = states / cell_size
-        yaw = keys[2]  # (``_wrap``, in place)
-        np.add(states[2], np.pi, out=yaw)
+        yaw = keys[..., 2, :]  # (``_wrap``, in place)
+        np.add(states[..., 2, :], np.pi, out=yaw)
         yaw %= 2 * np.pi
         yaw -= np.pi
         yaw /= yaw_size
         # (``np.round``'s, without its wrapper; below 2^20 cells apart, packed without offsets)
         return (_CELL_PACKING @ np.rint(keys, out=keys).astype(np.int64)).tolist()
 
+    # id(state) -> (the state, its moves' ends, their cells): composed with another's before it
+    # came up (the state kept with them, so its id stays its own)
+    ahead: dict[int, tuple] = {}
+
+    def composed(state, options: _Options) -> tuple[np.ndarray, list[int]]:
+        """The ends (3, K) of the moves of `options` from `state` (``compose``, by axis: x + c mx
+        - s my, y + s mx + c my, yaw + myaw, in that order) and their cells; composed with those
+        of the placements first in the frontier that take the same moves (in the same numpy
+        calls: most come up soon after), kept for when they do."""
+        got = ahead.pop(id(state), None)
+        if got is not None:
+            return got[1], got[2]
+        batch = [state]
+        for item in frontier[:COMPOSED_AHEAD]:
+            if (
+                item[7] is None
+                and item[2] + 1 < max_steps
+                and id(item[4]) not in ahead
+                and following(item[6]) is options
+            ):
+                batch.append(item[4])
+        turning = []
+        for x, y, yaw in batch:
+            c, s = math.cos(yaw), math.sin(yaw)
+            turning.append([[c, s, 1.0], [-s, c, 0.0], [x, y, yaw]])
+        by_axis = np.array(turning)[:, :, :, None]  # (B, 3, 3, 1)
+        ends = by_axis[:, 0] * options.columns[0]
+        ends += by_axis[:, 2]
+        ends += by_axis[:, 1] * options.columns[1]
+        keys = cells(ends)
+        for k in range(1, len(batch)):
+            ahead[id(batch[k])] = (batch[k], ends[k], keys[k])
+        return ends[0], keys[0]
+
     start = [0.0, 0.0, 0.0]
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
 
+    by_set: dict[int, _Options] = {}  # id(previous) -> following(previous)
+
     def following(previous: StepSet | None) -> _Options:
+        options = by_set.get(id(previous))
+        if options is None:
+            options = by_set[id(previous)] = followers(previous)
+        return options
+
+    def followers(previous: StepSet | None) -> _Options:
         key = _followers_key(previous)
         if key not in allowed:
             able = [
@@ -463,7 +517,8 @@ def plan_to(
     # per cell, the follower sets of the states reached there: a state is dropped when one
     # reached before in its cell could take every step it could (the same steps or more)
     seen: dict[int, list[int]] = {}
-    # per follower sets, the cells where a state with them is dropped (the same test, by sets)
+    # the same test by follower sets, for the options whose moves' followers are all alike: the
+    # cells where a state with those sets is dropped
     covered: dict[int, set[int]] = {}
 
     def cover(able: int) -> set[int]:
@@ -474,9 +529,8 @@ def plan_to(
             }
         return covered[able]
 
-    def reach(key: int, able: int) -> None:
-        """A state reached in cell `key` with the follower sets `able`."""
-        seen.setdefault(key, []).append(able)
+    def note(key: int, able: int) -> None:
+        """A state reached in cell `key` with the follower sets `able`, in `covered`."""
         for other, cells_covered in covered.items():
             if other | able == able:
                 cells_covered.add(key)
@@ -486,21 +540,19 @@ def plan_to(
     def children_of(options: _Options) -> tuple:
         """Per searched move of `options` (found once per options in a plan): the index of its
         set in `sets`, its set, the move's index in it and its deformation, the bits of the
-        sets that may follow it, and the cells a state reached makes it redundant in (and the
-        same cells for all, when all its moves' followers are the same sets, else None)."""
+        sets that may follow it, and the cells a state reached makes them all redundant in,
+        when all its moves' followers are the same sets (else None)."""
         if id(options) not in children:
             owners = np.array([index_of[id(x)] for x in options.sets], dtype=int)
             masks = [mask(following(x)) for x in options.sets]
             owner = options.owner.astype(int).tolist()
-            covers = [cover(masks[n]) for n in owner]
             children[id(options)] = (
                 owners[owner],
                 [options.sets[n] for n in owner],
                 options.index.tolist(),
                 options.costs.tolist(),
                 [masks[n] for n in owner],
-                covers,
-                covers[0] if len(set(masks)) == 1 else None,
+                cover(masks[0]) if len(set(masks)) == 1 else None,
             )
         return children[id(options)]
 
@@ -512,8 +564,8 @@ def plan_to(
     # `avoided` what a person avoids, in steps
     first = heuristic(np.zeros((3, 1)), None if every_set_may_finish else [-1], [start])[0]
     frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
-    for key in cells(np.zeros((3, 1))):
-        reach(key, mask(following(None)))
+    for key in cells(np.zeros((3, 1))):  # (the start's)
+        seen[key] = [mask(following(None))]
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
     refused: dict[int, tuple] = {}  # the links `accept` refused, by id (kept, so ids stay theirs)
@@ -564,16 +616,10 @@ def plan_to(
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
-        # the ends of its moves (``compose``, by axis: x + c mx - s my, y + s mx + c my,
-        # yaw + myaw, in that order)
-        turning = np.array([[c, -s, x], [s, c, y], [1.0, 0.0, yaw]]).T[:, :, None]
-        ends = turning[0] * options.columns[0]
-        ends += turning[2]
-        ends += turning[1] * options.columns[1]
-        owners, move_sets, index, move_costs, masks, covers, same = children_of(options)
+        ends, keys = composed(state, options)
+        owners, move_sets, index, move_costs, masks, same = children_of(options)
         # drop the ends that a state reached before in their cell makes redundant (in order:
         # an end kept here may make a later one redundant), then weigh only those kept
-        keys = cells(ends)
         kept = []
         if same is not None:  # (its moves' followers alike: `same` is each one's cells)
             if same.issuperset(keys):
@@ -581,13 +627,21 @@ def plan_to(
             able = masks[0]
             for n, key in enumerate(keys):
                 if key not in same:  # (nor made redundant by an end kept before it)
-                    reach(key, able)
+                    seen.setdefault(key, []).append(able)
+                    note(key, able)
                     kept.append(n)
         else:
-            for n, (key, cells_covered) in enumerate(zip(keys, covers)):
-                if key not in cells_covered:  # (nor made redundant by an end kept before it)
-                    reach(key, masks[n])
-                    kept.append(n)
+            for n, (key, able) in enumerate(zip(keys, masks)):
+                reached = seen.get(key)
+                if reached is None:
+                    seen[key] = [able]
+                elif able in reached or any(able | other == other for other in reached):
+                    continue
+                else:
+                    reached.append(able)
+                if covered:
+                    note(key, able)
+                kept.append(n)
         if not kept:
             continue
         reached = ends[:, kept]
