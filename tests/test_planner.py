@@ -105,6 +105,30 @@ def test_the_floor_box_rules_out_only_placements_near_no_move():
     assert outside >= 4 and near > 100  # (beyond each edge)
 
 
+@pytest.mark.parametrize("knob", ["COMPOSED_AHEAD", "FEW_POINTS"])
+def test_composing_ahead_and_the_heuristics_layout_change_no_plan(knob, monkeypatch):
+    """(issue 26) An expansion composes the moves of the placements first in the frontier with
+    its own, and the heuristic measures few points in one array, many axis by axis: without
+    either (or with every point in one array), the plans and their work are the same; on one
+    set, and on two whose moves differ in what may follow them."""
+    planner = core("planner")
+    walk, _ = walk_steps()
+    side = replace(walk, name="side", moves=walk.moves[:, [1, 0, 2]] * [1.0, 0.5, 1.0])
+    cases = [[walk], [walk, replace(side, first="r", last="l")]]
+    targets = [np.array(t) for t in ((2.0, 4.0, 1.0), (-3.0, 2.0, -2.5), (1.0, -2.0, np.pi))]
+
+    def plans():
+        return [
+            (p.steps, p.expanded) for p in (planner.plan_to(t, s) for s in cases for t in targets)
+        ]
+
+    found = plans()
+    assert any(expanded > 20 for _, expanded in found)
+    for value in (0, 10**6) if knob == "FEW_POINTS" else (0,):
+        monkeypatch.setattr(planner, knob, value)
+        assert plans() == found
+
+
 def test_the_least_deformed_of_equal_plans_wins():
     """Straight ahead by exactly two undeformed strides: the plan is two undeformed steps."""
     steps, _ = walk_steps()
