@@ -78,6 +78,57 @@ def test_the_budget_is_work_not_time_and_running_out_is_told_apart_from_no_plan(
     assert "at least 13 at the longest stride" in str(far.value)  # 20 m / 1.6 m, rounded up
 
 
+def test_the_floor_box_rules_out_only_placements_near_no_move():
+    """``_Options.near`` first tests a floor box (the moves' extent widened by their reach): on
+    placements around the moves and just beyond their reach, it finds the sets and samples the
+    per-move test alone finds, and it rules out some placements on its own."""
+    planner = core("planner")
+    walk, _ = walk_steps()
+    side = replace(walk, name="side", moves=walk.moves[:, [1, 0, 2]] * [1.0, 0.5, 1.0])
+    options = planner._Options.of([walk, side], 48)
+    unboxed = replace(options, box=(-np.inf, np.inf, -np.inf, np.inf))
+    # each move's reach just within and just beyond, along x and along y (the box's edges are
+    # the outermost moves' reach)
+    shifts = np.array([[a * u, (1 - a) * u, 0.0] for a in (0, 1) for u in (-1, 1)])
+    wanted = np.concatenate(
+        [options.every_move + f * s * options.reach for s in shifts for f in (0.9999, 1.0001)]
+    )
+    outside = near = 0
+    for w in wanted:
+        found, alone = options.near(w), unboxed.near(w)
+        assert [(s.name, c, p.tolist()) for s, c, p in found] == [
+            (s.name, c, p.tolist()) for s, c, p in alone
+        ]
+        x0, x1, y0, y1 = options.box
+        outside += not (x0 <= w[0] <= x1 and y0 <= w[1] <= y1)
+        near += bool(found)
+    assert outside >= 4 and near > 100  # (beyond each edge)
+
+
+@pytest.mark.parametrize("knob", ["COMPOSED_AHEAD", "FEW_POINTS"])
+def test_composing_ahead_and_the_heuristics_layout_change_no_plan(knob, monkeypatch):
+    """(issue 26) An expansion composes the moves of the placements first in the frontier with
+    its own, and the heuristic measures few points in one array, many axis by axis: without
+    either (or with every point in one array), the plans and their work are the same; on one
+    set, and on two whose moves differ in what may follow them."""
+    planner = core("planner")
+    walk, _ = walk_steps()
+    side = replace(walk, name="side", moves=walk.moves[:, [1, 0, 2]] * [1.0, 0.5, 1.0])
+    cases = [[walk], [walk, replace(side, first="r", last="l")]]
+    targets = [np.array(t) for t in ((2.0, 4.0, 1.0), (-3.0, 2.0, -2.5), (1.0, -2.0, np.pi))]
+
+    def plans():
+        return [
+            (p.steps, p.expanded) for p in (planner.plan_to(t, s) for s in cases for t in targets)
+        ]
+
+    found = plans()
+    assert any(expanded > 20 for _, expanded in found)
+    for value in (0, 10**6) if knob == "FEW_POINTS" else (0,):
+        monkeypatch.setattr(planner, knob, value)
+        assert plans() == found
+
+
 def test_the_least_deformed_of_equal_plans_wins():
     """Straight ahead by exactly two undeformed strides: the plan is two undeformed steps."""
     steps, _ = walk_steps()

@@ -148,6 +148,10 @@ MAX_REFUSED = 12
 # the options of the last few groups of sets that may follow a step (a library has a dozen)
 _OPTIONS: OrderedDict[tuple, tuple] = OrderedDict()
 OPTIONS_KEPT = 64
+# the most points one step before the target the heuristic measures in one array for all axes
+FEW_POINTS = 64
+# the placements first in the frontier whose moves' ends an expansion composes with its own
+COMPOSED_AHEAD = 7
 _CELL_OFFSET = 1 << 20  # a cell's indices made positive to be packed in 21 bits each
 _CELL_PACKING = np.array([1 << 42, 1 << 21, 1], dtype=np.int64)  # (x, y, yaw) indices: one int
 
@@ -178,12 +182,17 @@ class _Options:
     owner: np.ndarray  # (K,) which of `sets` each searched move is
     index: np.ndarray  # (K,) the move's index in its set
     moves: np.ndarray  # (K, 3)
-    columns: np.ndarray  # (3, K) the same, by axis (x, y, yaw rows: what a step composes)
+    # (2, 3, K) the same by axis, as a step composes them (``compose``): rows (x, x, yaw) and
+    # (y, y, 0), for (cos, sin, 1) and (-sin, cos, 0) of the step's start facing
+    columns: np.ndarray
     costs: np.ndarray  # (K,) each move's deformation
     every_move: np.ndarray  # (M, 3) all the sets' moves, set after set
     reach: np.ndarray  # (M, 3) how near a placement is to count as among them, per axis
     offsets: np.ndarray  # (len(sets),) where each set's rows begin
     farthest: float  # no placement farther than this (m) is near any of them
+    # nor one outside (x lowest, x highest, y lowest, y highest): their moves' box, widened by
+    # their reach (and a nanometre, so rounding never rules out a placement near one)
+    box: tuple[float, float, float, float] = (-np.inf, np.inf, -np.inf, np.inf)
 
     @classmethod
     def of(cls, sets, per_set: int) -> _Options:
@@ -197,7 +206,7 @@ class _Options:
             owner=np.concatenate([np.full(len(k), n) for n, k in enumerate(picked)] or [[]]),
             index=np.concatenate(picked or [[]]).astype(int),
             moves=moves,
-            columns=np.ascontiguousarray(moves.T),
+            columns=np.stack([moves[:, [0, 0, 2]].T, moves[:, [1, 1, 2]].T * [[1], [1], [0]]]),
             costs=np.concatenate(
                 [np.abs(s.params[k] / s.scale).sum(axis=1) for s, k in zip(sets, picked)]
                 or [np.zeros(0)]
@@ -210,6 +219,8 @@ class _Options:
                  for s, r in zip(sets, reach)),
                 default=0.0,
             ),
+            box=_box(np.concatenate([s.moves for s in sets] or [empty]),
+                     np.concatenate(reach or [empty])),
         )  # fmt: skip
 
     @classmethod
@@ -225,12 +236,16 @@ class _Options:
         _OPTIONS.move_to_end(key)
         return _OPTIONS[key][0]
 
-    def near(self, wanted: np.ndarray) -> list[tuple[StepSet, float, np.ndarray]]:
-        """The sets with a move near `wanted`, each with the deformation and parameters of its
-        nearest: a cheap test before the exact inverse (which costs milliseconds)."""
-        if not self.sets or math.hypot(wanted[0], wanted[1]) > self.farthest:
+    def near(self, wanted: Sequence[float]) -> list[tuple[StepSet, float, np.ndarray]]:
+        """The sets with a move near `wanted` (x, y, yaw), each with the deformation and
+        parameters of its nearest: a cheap test before the exact inverse (which costs
+        milliseconds)."""
+        x, y = wanted[0], wanted[1]
+        if not self.sets or math.hypot(x, y) > self.farthest:
             return []
-        gap = np.abs(self.every_move - wanted)
+        if not (self.box[0] <= x <= self.box[1] and self.box[2] <= y <= self.box[3]):
+            return []
+        gap = np.abs(self.every_move - np.asarray(wanted))
         gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
         worst = np.maximum.reduce(gap / self.reach, axis=1)
         out = []
@@ -240,6 +255,20 @@ class _Options:
             k = int(np.argmin(worst[first : first + len(step_set.moves)]))
             out.append((step_set, step_set.cost(step_set.params[k]), step_set.params[k]))
         return out
+
+
+def _box(moves: np.ndarray, reach: np.ndarray) -> tuple[float, float, float, float]:
+    """(x lowest, x highest, y lowest, y highest) of the placements within `reach` (M, 3) of
+    `moves` (M, 3) on the floor, a nanometre wider."""
+    if not len(moves):
+        return (np.inf, -np.inf, np.inf, -np.inf)
+    low, high = (moves[:, :2] - reach[:, :2]).min(axis=0), (moves[:, :2] + reach[:, :2]).max(axis=0)
+    return (
+        float(low[0]) - 1e-9,
+        float(high[0]) + 1e-9,
+        float(low[1]) - 1e-9,
+        float(high[1]) + 1e-9,
+    )
 
 
 def _links(path) -> list[tuple]:
@@ -363,51 +392,112 @@ def plan_to(
 
     # in float32, the yaw gap in metres of stride: the search spends most of its time here (on
     # a few states at a time, so in as few numpy calls as may be)
-    bx, by, byaw = (before[:, k].astype(np.float32) for k in range(3))
+    points = np.ascontiguousarray(before.T, dtype=np.float32)[:, None]  # (3, 1, P) by axis
     full_turn, per_radian = np.float32(2 * np.pi), np.float32(stride / turn)
     stride32 = np.float32(stride)
+    tx, ty, tyaw = target.tolist()
+    # every set may finish after any, each ending alike: the count is the nearest point's
+    alike = every_set_may_finish and bool((ending == ending[0]).all())
+    few = len(before) <= FEW_POINTS
 
-    def heuristic(states, previous):
-        """Steps still needed, for (K, 3) states whose last steps were of the sets `previous`
-        (K,) (indices into `sets`, -1 at the start): 0 on the target."""
-        s = states.astype(np.float32)
-        dx, dy, yaw = s[:, 0, None] - bx, s[:, 1, None] - by, s[:, 2, None] - byaw
-        # in place (a library's states by points are large): max(dx^2 + dy^2, yaw gap^2)
-        dx *= dx
-        dy *= dy
-        dx += dy
+    def heuristic(states, previous, rows) -> list[float]:
+        """Steps still needed, for states by axis (3, K) (`rows`: the same, (x, y, yaw) each)
+        whose last steps were of the sets `previous` (K,) (indices into `sets`, -1 at the
+        start; None when any set may finish after any): 0 on the target."""
+        s = states.astype(np.float32)[:, :, None]
+        # max(dx^2 + dy^2, yaw gap^2), in place (a library's states by points are large): few
+        # points, the three axes in one array (fewer numpy calls); many, axis by axis (faster)
+        whole = s - points if few else None
+        gap, dy, yaw = (s[k] - points[k] for k in range(3)) if whole is None else whole
         yaw %= full_turn
         np.minimum(yaw, full_turn - yaw, out=yaw)
         yaw *= per_radian
-        yaw *= yaw
-        gap = np.minimum.reduceat(np.maximum(dx, yaw, out=dx), offsets, axis=1)
+        if whole is None:
+            gap *= gap
+            dy *= dy
+            yaw *= yaw
+        else:
+            whole *= whole  # (all three axes)
+        gap += dy
+        np.maximum(gap, yaw, out=gap)
+        if alike:  # (the nearest point's finish: the least of all, as each step below keeps order)
+            nearest = np.sqrt(np.minimum.reduce(gap, axis=1)) / stride32 + ending[0]
+            return _steps(nearest, rows)
+        gap = np.minimum.reduceat(gap, offsets, axis=1)
         finish = np.sqrt(gap) / stride32 + ending  # on each set, what it avoids too
         nearest = np.minimum.reduce(finish, axis=1)
-        if not every_set_may_finish:
+        if previous is not None:
             direct = np.minimum.reduce(np.where(may_finish[previous], finish, np.inf), axis=1)
             nearest = np.minimum(direct, nearest + 1)
-        steps = 1.0 + nearest.astype(float)
-        if np.minimum.reduce(np.abs(states[:, 0] - target[0])) < 1e-9:  # (else none is on it)
-            at = np.hypot(states[:, 0] - target[0], states[:, 1] - target[1]) < 1e-9
-            return np.where(at, 0.0, steps)
+        return _steps(nearest, rows)
+
+    def _steps(nearest, rows) -> list[float]:
+        steps = [1.0 + n for n in nearest.tolist()]
+        for n, (x, y, _) in enumerate(rows):
+            if abs(x - tx) < 1e-9 and np.hypot(x - tx, y - ty) < 1e-9:  # (else it is not on it)
+                steps[n] = 0.0
         return steps
 
-    cell = np.array([resolution[0], resolution[0], resolution[1]])
-    cell_by_axis = cell[:, None]
+    cell_size, yaw_size = resolution[0], resolution[1]
 
-    def cells(states) -> list[int]:
+    def cells(states) -> list:
         """Each state's cell, its three indices packed in one integer (a cheap dict key), of
-        states by axis (3, K)."""
-        keys = states / cell_by_axis
-        keys[2] = _wrap(states[2]) / resolution[1]
-        k = np.rint(keys).astype(np.int64)  # (``np.round``'s, without its wrapper)
-        k += _CELL_OFFSET
-        return (_CELL_PACKING @ k).tolist()
+        states by axis (..., 3, K)."""
+        keys = states / cell_size
+        yaw = keys[..., 2, :]  # (``_wrap``, in place)
+        np.add(states[..., 2, :], np.pi, out=yaw)
+        yaw %= 2 * np.pi
+        yaw -= np.pi
+        yaw /= yaw_size
+        # (``np.round``'s, without its wrapper; below 2^20 cells apart, packed without offsets)
+        return (_CELL_PACKING @ np.rint(keys, out=keys).astype(np.int64)).tolist()
 
-    start = np.zeros(3)
+    # id(state) -> (the state, its moves' ends, their cells): composed with another's before it
+    # came up (the state kept with them, so its id stays its own)
+    ahead: dict[int, tuple] = {}
+
+    def composed(state, options: _Options) -> tuple[np.ndarray, list[int]]:
+        """The ends (3, K) of the moves of `options` from `state` (``compose``, by axis: x + c mx
+        - s my, y + s mx + c my, yaw + myaw, in that order) and their cells; composed with those
+        of the placements first in the frontier that take the same moves (in the same numpy
+        calls: most come up soon after), kept for when they do."""
+        got = ahead.pop(id(state), None)
+        if got is not None:
+            return got[1], got[2]
+        batch = [state]
+        for item in frontier[:COMPOSED_AHEAD]:
+            if (
+                item[7] is None
+                and item[2] + 1 < max_steps
+                and id(item[4]) not in ahead
+                and following(item[6]) is options
+            ):
+                batch.append(item[4])
+        turning = []
+        for x, y, yaw in batch:
+            c, s = math.cos(yaw), math.sin(yaw)
+            turning.append([[c, s, 1.0], [-s, c, 0.0], [x, y, yaw]])
+        by_axis = np.array(turning)[:, :, :, None]  # (B, 3, 3, 1)
+        ends = by_axis[:, 0] * options.columns[0]
+        ends += by_axis[:, 2]
+        ends += by_axis[:, 1] * options.columns[1]
+        keys = cells(ends)
+        for k in range(1, len(batch)):
+            ahead[id(batch[k])] = (batch[k], ends[k], keys[k])
+        return ends[0], keys[0]
+
+    start = [0.0, 0.0, 0.0]
     allowed: dict = {}  # _followers_key -> _Options: the moves of the sets that may follow
 
+    by_set: dict[int, _Options] = {}  # id(previous) -> following(previous)
+
     def following(previous: StepSet | None) -> _Options:
+        options = by_set.get(id(previous))
+        if options is None:
+            options = by_set[id(previous)] = followers(previous)
+        return options
+
+    def followers(previous: StepSet | None) -> _Options:
         key = _followers_key(previous)
         if key not in allowed:
             able = [
@@ -424,34 +514,65 @@ def plan_to(
         among another's can take no step the other cannot."""
         return sum(1 << index_of[id(s)] for s in options.sets)
 
-    children: dict[int, tuple] = {}  # id(options) -> per searched move: its set's index, mask
+    # per cell, the follower sets of the states reached there: a state is dropped when one
+    # reached before in its cell could take every step it could (the same steps or more)
+    seen: dict[int, list[int]] = {}
+    # the same test by follower sets, for the options whose moves' followers are all alike: the
+    # cells where a state with those sets is dropped
+    covered: dict[int, set[int]] = {}
 
-    def children_of(options: _Options) -> tuple[np.ndarray, list[int]]:
-        """Per searched move of `options`: the index of its set in `sets`, and the bits of the
-        sets that may follow it (found once per options in a plan)."""
+    def cover(able: int) -> set[int]:
+        """The cells where a state whose followers are `able` is dropped, kept up to date."""
+        if able not in covered:
+            covered[able] = {
+                key for key, reached in seen.items() if any(able | o == o for o in reached)
+            }
+        return covered[able]
+
+    def note(key: int, able: int) -> None:
+        """A state reached in cell `key` with the follower sets `able`, in `covered`."""
+        for other, cells_covered in covered.items():
+            if other | able == able:
+                cells_covered.add(key)
+
+    children: dict[int, tuple] = {}  # id(options) -> per searched move: what its child takes
+
+    def children_of(options: _Options) -> tuple:
+        """Per searched move of `options` (found once per options in a plan): the index of its
+        set in `sets`, its set, the move's index in it and its deformation, the bits of the
+        sets that may follow it, and the cells a state reached makes them all redundant in,
+        when all its moves' followers are the same sets (else None)."""
         if id(options) not in children:
             owners = np.array([index_of[id(x)] for x in options.sets], dtype=int)
             masks = [mask(following(x)) for x in options.sets]
-            owner = options.owner.astype(int)
-            children[id(options)] = (owners[owner], [masks[n] for n in owner.tolist()])
+            owner = options.owner.astype(int).tolist()
+            children[id(options)] = (
+                owners[owner],
+                [options.sets[n] for n in owner],
+                options.index.tolist(),
+                options.costs.tolist(),
+                [masks[n] for n in owner],
+                cover(masks[0]) if len(set(masks)) == 1 else None,
+            )
         return children[id(options)]
 
-    # (priority, tie, steps, deformation, state, path, previous, last, avoided): `path` is the
-    # steps so far, linked (the path before, its step set, the move's index); `previous` the
-    # step set of the last step (None at the start); `last` is a step set that may reach the
-    # target from `state` in one more step, tried (exactly) when it comes up, with the
-    # parameters of its sample nearest to it; `avoided` what a person avoids, in steps
-    first = float(heuristic(start[None], [-1])[0])
+    # (priority, tie, steps, deformation, state, path, previous, last, avoided): `state` the
+    # placement [x, y, yaw] reached; `path` is the steps so far, linked (the path before, its
+    # step set, the move's index); `previous` the step set of the last step (None at the
+    # start); `last` is a step set that may reach the target from `state` in one more step,
+    # tried (exactly) when it comes up, with the parameters of its sample nearest to it;
+    # `avoided` what a person avoids, in steps
+    first = heuristic(np.zeros((3, 1)), None if every_set_may_finish else [-1], [start])[0]
     frontier: list[tuple] = [(first, 0, 0, 0.0, start, None, None, None, 0.0)]
-    # per cell, the follower sets of the states reached there: a state is dropped when one
-    # reached before in its cell could take every step it could (the same steps or more)
-    seen = {key: [mask(following(None))] for key in cells(start[:, None])}
+    for key in cells(np.zeros((3, 1))):  # (the start's)
+        seen[key] = [mask(following(None))]
     tie, expanded = 1, 0
     ran_out = False  # the budget spent with placements left to expand
     refused: dict[int, tuple] = {}  # the links `accept` refused, by id (kept, so ids stay theirs)
     refusals = 0
+    push, pop = heapq.heappush, heapq.heappop
     while frontier:
-        _, _, count, deformation, state, path, previous, last, avoided = heapq.heappop(frontier)
+        _, _, count, deformation, state, path, previous, last, avoided = pop(frontier)
         if refused and _through(path, refused):
             continue
         if last is not None:
@@ -476,55 +597,68 @@ def plan_to(
             ran_out = True
             break
         expanded += 1
-        wanted = relative(state, target)
+        # the target in the state's frame (``relative``, in floats)
+        x, y, yaw = state
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = tx - x, ty - y
+        wanted = (
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            (tyaw - yaw + math.pi) % (2 * math.pi) - math.pi,
+        )
         options = following(previous)
         for step_set, estimate, guess in options.near(wanted):
             # the exact inverse waits until this comes up
             ends = avoided + _avoided(previous, step_set)
             ends += MID_STRIDE if stops and step_set.last != REST else 0.0
             item = (count + 1 + ends + 1e-3 * (deformation + estimate), tie, count, deformation)
-            heapq.heappush(frontier, (*item, state, path, previous, (step_set, guess), ends))
+            push(frontier, (*item, state, path, previous, (step_set, guess), ends))
             tie += 1
         if count + 1 >= max_steps or not len(options.moves):
             continue
-        # the ends of its moves (``compose``, by axis)
-        c, s = math.cos(state[2]), math.sin(state[2])
-        mx, my, myaw = options.columns
-        ends = np.empty(options.columns.shape)
-        ends[0] = state[0] + c * mx - s * my
-        ends[1] = state[1] + s * mx + c * my
-        ends[2] = state[2] + myaw
-        owners, masks = children_of(options)
+        ends, keys = composed(state, options)
+        owners, move_sets, index, move_costs, masks, same = children_of(options)
         # drop the ends that a state reached before in their cell makes redundant (in order:
         # an end kept here may make a later one redundant), then weigh only those kept
         kept = []
-        for n, (key, able) in enumerate(zip(cells(ends), masks)):
-            reached = seen.get(key)
-            if reached is None:
-                seen[key] = [able]
-            elif able in reached or any(able | other == other for other in reached):
+        if same is not None:  # (its moves' followers alike: `same` is each one's cells)
+            if same.issuperset(keys):
                 continue
-            else:
-                reached.append(able)
-            kept.append(n)
+            able = masks[0]
+            for n, key in enumerate(keys):
+                if key not in same:  # (nor made redundant by an end kept before it)
+                    seen.setdefault(key, []).append(able)
+                    note(key, able)
+                    kept.append(n)
+        else:
+            for n, (key, able) in enumerate(zip(keys, masks)):
+                reached = seen.get(key)
+                if reached is None:
+                    seen[key] = [able]
+                elif able in reached or any(able | other == other for other in reached):
+                    continue
+                else:
+                    reached.append(able)
+                if covered:
+                    note(key, able)
+                kept.append(n)
         if not kept:
             continue
-        kept = np.array(kept)
-        ends = ends.T[kept]
-        costs = deformation + options.costs[kept]
+        reached = ends[:, kept]
+        rows = reached.T.tolist()
         # fewest steps first, then the least deformation (always below one step)
-        priorities = count + 1 + avoided + GREED * heuristic(ends, owners[kept]) + 1e-3 * costs
-        for owner, k, end, priority, cost in zip(
-            options.owner[kept].tolist(),
-            options.index[kept].tolist(),
-            ends,
-            priorities.tolist(),
-            costs.tolist(),
-        ):
-            step_set = options.sets[owner]
+        needed = heuristic(reached, None if every_set_may_finish else owners[kept], rows)
+        base = count + 1 + avoided
+        for n, end, h in zip(kept, rows, needed):
+            step_set = move_sets[n]
+            cost = deformation + move_costs[n]
             more = _avoided(previous, step_set)
-            item = (priority + more, tie, count + 1, cost, end, (path, step_set, k), step_set)
-            heapq.heappush(frontier, (*item, None, avoided + more))
+            priority = base + GREED * h + 1e-3 * cost + more
+            link = (path, step_set, index[n])
+            push(
+                frontier,
+                (priority, tie, count + 1, cost, end, link, step_set, None, avoided + more),
+            )
             tie += 1
     if refusals >= MAX_REFUSED:
         raise MobilityError(
