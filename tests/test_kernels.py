@@ -153,6 +153,9 @@ def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy,
             np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
     np.testing.assert_array_equal(plain_c, plain_q.classes)
     np.testing.assert_array_equal(fused_c, plain_q.classes)
-    assert kernels.COLLISION_CAP == quality.COLLISION_CAP  # where classes alone stop counting
+    # where classes alone stop counting collisions, and stop measuring errors
+    assert (kernels.COLLISION_CAP, kernels.ERROR_CAP) == (quality.COLLISION_CAP, quality.ERROR_CAP)
+    early = (plain_q.error_frames >= quality.ERROR_CAP) & (plain_q.collision_frames == 0)
+    assert early.any()  # classes alone stopped early on some samples
     assert len(np.unique(plain_q.classes)) >= 3  # the samples say something
     assert (plain_q.collision_frames > 0).any()  # classes alone skipped some samples' errors

@@ -79,6 +79,8 @@ _HELPERS = (  # plain functions the kernels call
     "_change2",
     "_angle_of2",
     "_over2",
+    "_count_bits",
+    "_ik_bits",
 )
 _SAMPLE_HELPERS = (
     "_path_sample",
@@ -1283,6 +1285,7 @@ _SUM, _MAX, _EXCESS, _RATIO, _CLEARANCE, _WORST, _FAST = (
 )
 _COLLISIONS = METRICS.index("collision_frames")
 COLLISION_CAP = 4  # ``quality.COLLISION_CAP``: the most collision frames a class tells apart
+ERROR_CAP = 3  # ``quality.ERROR_CAP``: the most error frames a class tells apart
 _COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
     [
         (METRICS.index(name), bit)
@@ -1454,7 +1457,9 @@ def _pair_at(seg, a, b, radii, floor):
     return gap - radii
 
 
-def _metrics_sample(solved, turns, t, rows, ints, params, common, spin, bits, heading, counts):
+def _metrics_sample(
+    solved, turns, t, rows, ints, params, common, spin, bits, heading, classes_only, counts
+):  # fmt: skip
     """``sampling.QualityModel.measure`` but the capsules (``_capsules_sample``) of column t
     of ``_leg_sample``'s results into `counts` (``METRICS``): per leg its constants per frame
     `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and held frames and the frames
@@ -1465,12 +1470,21 @@ def _metrics_sample(solved, turns, t, rows, ints, params, common, spin, bits, he
     heading per frame).
 
     Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
-    so only its largest takes the arc sine."""
+    so only its largest takes the arc sine. With `classes_only`, once ``ERROR_CAP`` frames
+    have errors (bits are only added) the class is the last error class: the legs left are
+    not measured and the other results are partial."""
     n = bits.shape[0]
     tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
     slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
     error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for k in range(2):
+        if classes_only:
+            erred = 0
+            for i in range(n):
+                if bits[i] & (_IK | _CONTINUITY):
+                    erred += 1
+            if erred >= ERROR_CAP:
+                break
         par = params[k]
         ball = (par[M_BALL], par[M_BALL + 1], par[M_BALL + 2])
         straight = par[M_STRAIGHT]
@@ -1555,15 +1569,34 @@ def _metrics_sample(solved, turns, t, rows, ints, params, common, spin, bits, he
                 qy = heading[1, i] * heading[0, a] - heading[0, i] * heading[1, a]
                 if qx * par[M_YAW_U] + qy * par[M_YAW_U + 1] < par[M_YAW_U + 2]:
                     bits[i] |= _TWIST
+    _count_bits(bits, counts)
+    counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
+    counts[_RATIO] = ratio
+    counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
+
+
+def _count_bits(bits, counts):
+    """`counts` (``METRICS``) the frames counted per result row by their `bits` (N,), the rest
+    0."""
     counts[:] = 0.0
-    for i in range(n):  # frames counted per result row: (row, the bits that count)
+    for i in range(bits.shape[0]):  # (row, the bits that count)
         b = bits[i]
         for j in range(_COUNTED.shape[0]):
             if b & _COUNTED[j, 1]:
                 counts[_COUNTED[j, 0]] += 1.0
-    counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
-    counts[_RATIO] = ratio
-    counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
+
+
+def _ik_bits(solved, tol, bits):
+    """Marks in `bits` (N,) the frames where a leg of ``_leg_sample``'s `solved` (2, 10, 1, N)
+    falls short by more than `tol` (``_metrics_sample``'s IK errors); how many frames have
+    errors so far."""
+    erred = 0
+    for i in range(bits.shape[0]):
+        if solved[0, 9, 0, i] > tol or solved[1, 9, 0, i] > tol:
+            bits[i] |= _IK
+        if bits[i] & (_IK | _CONTINUITY):
+            erred += 1
+    return erred
 
 
 def _support_at(px, py, corners):
@@ -1739,6 +1772,8 @@ def _quality(
         if collided > 0.0:
             counts[:] = 0.0
             counts[_COLLISIONS] = collided
+        elif classes_only and _ik_bits(solved, common[0], bits) >= ERROR_CAP:
+            _count_bits(bits, counts)  # the IK's errors decide the class: no balance, no metrics
         else:
             _balance_sample(
                 solved, turns, 0, m_rows, params, upper, ground[0, 0], xy, spin, frames,
@@ -1748,8 +1783,9 @@ def _quality(
                 if away[i] > balance_limit[i]:
                     bits[i] |= _BALANCE
             _metrics_sample(
-                solved, turns, 0, m_rows, ints, params, common, spin, bits, heading, counts
-            )
+                solved, turns, 0, m_rows, ints, params, common, spin, bits, heading,
+                classes_only, counts,
+            )  # fmt: skip
         counts[_CLEARANCE] = clearance
         for j in range(M_COUNT):
             out[j, s] = counts[j]
