@@ -230,16 +230,12 @@ def determinant3(a: np.ndarray) -> np.ndarray:
 
 
 def inverse3(a: np.ndarray) -> np.ndarray:
-    """Inverses of 3 x 3 matrices (..., 3, 3) by their adjugate (inf or nan where singular). Not
-    ``np.linalg.inv`` or ``solve``: they call LAPACK per matrix, and OpenBLAS's LU, however
-    small the matrix, wakes its threads, which then spin on the other cores for about a tenth
-    of a second (a plan's processor time doubled; a tick's pose write took 0.31 ms instead of
-    0.09 and Analyse 17.4 s instead of 4.5 on the Rigify walk, at load 8)."""
-    return _inverse_top_left(a)
-
-
-def _inverse_top_left(a: np.ndarray) -> np.ndarray:
-    """``inverse3`` of the top-left 3 x 3 of (..., 3, 3) or (..., 4, 4) matrices."""
+    """Inverses of 3 x 3 matrices (..., 3, 3), or of the top-left 3 x 3 of (..., 4, 4) ones (read
+    in place, no copy), by their adjugate (inf or nan where singular). Not ``np.linalg.inv``
+    or ``solve``: they call LAPACK per matrix, and OpenBLAS's LU, however small the matrix,
+    wakes its threads, which then spin on the other cores for about a tenth of a second (a
+    plan's processor time doubled; a tick's pose write took 0.31 ms instead of 0.09 and
+    Analyse 17.4 s instead of 4.5 on the Rigify walk, at load 8)."""
     rows = _adjugate(a)
     det = np.einsum("...i,...i->...", rows[..., 0, :], a[..., :3, 0])
     return rows / det[..., None, None]
@@ -249,7 +245,7 @@ def affine_inverse(m: np.ndarray) -> np.ndarray:
     """Inverses of affine matrices (..., 4, 4) (last row 0 0 0 1, any scale or shear), without
     LAPACK (``inverse3``)."""
     out = np.zeros(m.shape)
-    out[..., :3, :3] = _inverse_top_left(m)  # (read from the 4 x 4: no copy of its 3 x 3)
+    out[..., :3, :3] = inverse3(m)  # (its top-left 3 x 3)
     out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out
