@@ -445,8 +445,15 @@ class FootTiming:
 
     @cached_property
     def pivot_frames(self) -> tuple[np.ndarray, ...]:
-        """``_pivot_frames``."""
-        return _pivot_frames(self)
+        """(N,) each: the centre of the capture's planted-foot heading range, the range about
+        it (low, high) and the ramp: the most the swivel may have reached since the contact's
+        first frame (a plant from the cycle before goes on)."""
+        centre = 0.5 * (self.heading_lo + self.heading_hi)
+        low, high = self.heading_lo - centre, self.heading_hi - centre
+        rates = self.pivot_rates
+        summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
+        ramp = summed - summed[self.plant_start]
+        return centre, low, high, np.where(self.continued, np.inf, ramp)
 
     @cached_property
     def releases(self) -> tuple[np.ndarray, np.ndarray]:
@@ -546,18 +553,6 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
 
 
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
-
-
-def _pivot_frames(timing: FootTiming):
-    """(N,) each: the centre of the capture's planted-foot heading range, the range about it
-    (low, high) and the ramp: the most the swivel may have reached since the contact's first
-    frame (a plant from the cycle before goes on)."""
-    centre = 0.5 * (timing.heading_lo + timing.heading_hi)
-    low, high = timing.heading_lo - centre, timing.heading_hi - centre
-    rates = timing.pivot_rates
-    summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
-    ramp = summed - summed[timing.plant_start]
-    return centre, low, high, np.where(timing.continued, np.inf, ramp)
 
 
 def _reach(hip, knee, ankle, weight):
@@ -724,16 +719,14 @@ def fused_rows(
     rows[kernels.LIMIT], rows[kernels.MOST], rows[kernels.WEIGHT] = reach[3][0], reach[4], weight
     pivot_held = np.zeros(n, dtype=bool)
     if timing.pivot:
-        centre, low, high, ramp = _pivot_frames(timing)
+        centre, low, high, ramp = timing.pivot_frames
         rows[kernels.FACING], rows[kernels.CENTRE] = timing.facing, centre
         rows[kernels.LOW], rows[kernels.HIGH], rows[kernels.RAMP] = low, high, ramp
-        rows[kernels.PIVOT_SUM] = _summed_rates(timing.pivot_rates, timing.pivot_rates, n)[0]
+        rows[kernels.PIVOT_SUM] = timing.pivot_sums[0]
         pivot_held = np.asarray(timing.held, dtype=bool)
-    held = np.flatnonzero(timing.hold != np.arange(n))
-    rows[kernels.ROOM, held] = _release_room(timing.hold, held)
-    rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = _summed_rates(
-        timing.roll_rises, timing.roll_falls, n
-    )
+    held, room = timing.releases
+    rows[kernels.ROOM, held] = room
+    rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = timing.roll_sums
     for row, m in zip((kernels.THIGH, kernels.SHIN, kernels.FOOT), carried):
         rows[row : row + 9] = np.asarray(m).reshape(9, n)
     rows[kernels.PLANT_Z] = plant_z
