@@ -55,7 +55,7 @@ def test_each_kernel_gives_its_numpy_function(tmp_path):
             cf.mv(a, u),
             cf.cross(u, v),
             cf.rodrigues(cf.normalize(u), c, s),
-            legs._rate_limited(angle, rise, fall),
+            legs._envelope(angle, *legs._summed_rates(rise, fall, angle.shape[-1])),
             quality.segment_distance(r, r + d1, np.zeros(3)[:, None, None], d2),
             ik.aligning_rotation_cf(u, v[:, None, None], d1, cf.normalize(cf.cross(d1, u))),
             np.stack(core("sampling").joint_changes(parent, a, b, a)),

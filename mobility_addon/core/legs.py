@@ -181,16 +181,11 @@ def _signed_envelope(angle, sums):
     return _envelope(np.maximum(angle, 0.0), *sums) - _envelope(np.maximum(-angle, 0.0), *sums)
 
 
-def _rate_limited(angle, rise, fall):
-    """The smallest envelope of `angle` (..., N) >= 0 that rises by at most `rise` and falls by
-    at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
-    frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
-    return _envelope(angle, *_summed_rates(rise, fall, angle.shape[-1]))
-
-
 def _envelope(angle, up, down):
-    """``_rate_limited`` with its rates summed from frame 0 (``_summed_rates``): a foot's are
-    the same in every solve (``FootTiming``)."""
+    """The smallest envelope of `angle` (..., N) >= 0 that rises and falls by at most the rates
+    of each step from frame i to i + 1 along the last axis, given summed from frame 0 (N,) each
+    (``_summed_rates``; a foot's are the same in every solve: ``FootTiming``): the max over
+    frames j of ``angle_j`` less the rates summed between."""
     if (kernel := kernels.get("rate_limited")) is not None:
         return kernels.rate_limited(kernel, angle, up, down)
     # max over j <= i of angle_j - (down_i - down_j), and over j >= i of angle_j - (up_j - up_i):
