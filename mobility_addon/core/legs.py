@@ -550,16 +550,16 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
 
 
-def _reach(hip, knee, ankle, weight):
-    """(thigh, shin, hip-to-ankle lengths, the hip's reach the heel roll keeps the ankle
-    within, the most it rolls) of the carried leg."""
-    return (*_lengths(hip, knee, ankle), MAX_ROLL * weight**2)
-
-
 def _lengths(hip, knee, ankle):
-    """``_reach`` but the roll's most: the carried leg's alone."""
+    """(thigh, shin, hip-to-ankle lengths, the hip's reach the heel roll keeps the ankle
+    within) of the carried leg."""
     upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
     return upper, lower, straight, np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
+
+
+def _most_roll(weight):
+    """The most the heel roll turns, per frame: it eases in with the IK as the foot lands."""
+    return MAX_ROLL * weight**2
 
 
 def run_stages(stages):
@@ -619,11 +619,9 @@ def solve_joints_stages(
         raise ValueError("the leg IK takes one weight per element of the last axis")
     # the roll's reach eases in with the IK as the foot lands (`most`); after the release the
     # swing unwinds it (``_release_weights``)
-    if carried is not None:
-        upper, lower, straight, limit = carried.lengths
-        most = MAX_ROLL * weight**2
-    else:
-        upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
+    lengths = _lengths(hip, knee, ankle) if carried is None else carried.lengths
+    upper, lower, straight, limit = lengths
+    most = _most_roll(weight)
     if timing is not None and timing.pivot:
         plant, turn = yield from _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
     yield
@@ -708,10 +706,11 @@ def fused_rows(
     points += [(kernels.NORMAL, leg_plane_normal_cf(hip, knee, ankle, forward))]
     for row, v in points:
         rows[row : row + 3] = np.broadcast_to(v, (3, 1, n))[:, 0]
-    reach = _reach(hip, knee, ankle, weight)
-    for row, v in zip((kernels.UPPER, kernels.LOWER, kernels.STRAIGHT), reach[:3]):
+    *lengths, limit = _lengths(hip, knee, ankle)
+    for row, v in zip((kernels.UPPER, kernels.LOWER, kernels.STRAIGHT), lengths):
         rows[row] = np.broadcast_to(v, (1, n))[0]
-    rows[kernels.LIMIT], rows[kernels.MOST], rows[kernels.WEIGHT] = reach[3][0], reach[4], weight
+    rows[kernels.LIMIT], rows[kernels.MOST] = limit[0], _most_roll(weight)
+    rows[kernels.WEIGHT] = weight
     pivot_held = np.zeros(n, dtype=bool)
     if timing.pivot:
         centre, low, high, ramp = timing.pivot_frames
@@ -786,7 +785,7 @@ class CarriedLeg:
     # what every solve derives of the carried bones alone, derived in the first that needs it
     @cached_property
     def lengths(self) -> tuple[np.ndarray, ...]:
-        """Thigh, shin, hip-to-ankle and the heel roll's reach (``_reach`` but its most)."""
+        """``_lengths`` of the carried joints."""
         return _lengths(self.hip, self.knee, self.ankle)
 
     @cached_property
