@@ -181,16 +181,11 @@ def _signed_envelope(angle, sums):
     return _envelope(np.maximum(angle, 0.0), *sums) - _envelope(np.maximum(-angle, 0.0), *sums)
 
 
-def _rate_limited(angle, rise, fall):
-    """The smallest envelope of `angle` (..., N) >= 0 that rises by at most `rise` and falls by
-    at most `fall` per frame along the last axis (each a number, or (N - 1,) one per step from
-    frame i to i + 1): the max over frames j of ``angle_j`` less the rates summed between."""
-    return _envelope(angle, *_summed_rates(rise, fall, angle.shape[-1]))
-
-
 def _envelope(angle, up, down):
-    """``_rate_limited`` with its rates summed from frame 0 (``_summed_rates``): a foot's are
-    the same in every solve (``FootTiming``)."""
+    """The smallest envelope of `angle` (..., N) >= 0 that rises and falls by at most the rates
+    of each step from frame i to i + 1 along the last axis, given summed from frame 0 (N,) each
+    (``_summed_rates``; a foot's are the same in every solve: ``FootTiming``): the max over
+    frames j of ``angle_j`` less the rates summed between."""
     if (kernel := kernels.get("rate_limited")) is not None:
         return kernels.rate_limited(kernel, angle, up, down)
     # max over j <= i of angle_j - (down_i - down_j), and over j >= i of angle_j - (up_j - up_i):
@@ -445,8 +440,15 @@ class FootTiming:
 
     @cached_property
     def pivot_frames(self) -> tuple[np.ndarray, ...]:
-        """``_pivot_frames``."""
-        return _pivot_frames(self)
+        """(N,) each: the centre of the capture's planted-foot heading range, the range about
+        it (low, high) and the ramp: the most the swivel may have reached since the contact's
+        first frame (a plant from the cycle before goes on)."""
+        centre = 0.5 * (self.heading_lo + self.heading_hi)
+        low, high = self.heading_lo - centre, self.heading_hi - centre
+        rates = self.pivot_rates
+        summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
+        ramp = summed - summed[self.plant_start]
+        return centre, low, high, np.where(self.continued, np.inf, ramp)
 
     @cached_property
     def releases(self) -> tuple[np.ndarray, np.ndarray]:
@@ -548,28 +550,16 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
 _APART = 1e9  # rad per step: a roll rate no envelope crosses
 
 
-def _pivot_frames(timing: FootTiming):
-    """(N,) each: the centre of the capture's planted-foot heading range, the range about it
-    (low, high) and the ramp: the most the swivel may have reached since the contact's first
-    frame (a plant from the cycle before goes on)."""
-    centre = 0.5 * (timing.heading_lo + timing.heading_hi)
-    low, high = timing.heading_lo - centre, timing.heading_hi - centre
-    rates = timing.pivot_rates
-    summed = np.concatenate([[0.0], np.cumsum(np.where(rates < _APART, rates, 0.0))])
-    ramp = summed - summed[timing.plant_start]
-    return centre, low, high, np.where(timing.continued, np.inf, ramp)
-
-
-def _reach(hip, knee, ankle, weight):
-    """(thigh, shin, hip-to-ankle lengths, the hip's reach the heel roll keeps the ankle
-    within, the most it rolls) of the carried leg."""
-    return (*_lengths(hip, knee, ankle), MAX_ROLL * weight**2)
-
-
 def _lengths(hip, knee, ankle):
-    """``_reach`` but the roll's most: the carried leg's alone."""
+    """(thigh, shin, hip-to-ankle lengths, the hip's reach the heel roll keeps the ankle
+    within) of the carried leg."""
     upper, lower, straight = length(knee - hip), length(ankle - knee), length(ankle - hip)
     return upper, lower, straight, np.maximum(straight, (1.0 - SOFT_ZONE) * (upper + lower))
+
+
+def _most_roll(weight):
+    """The most the heel roll turns, per frame: it eases in with the IK as the foot lands."""
+    return MAX_ROLL * weight**2
 
 
 def run_stages(stages):
@@ -629,11 +619,9 @@ def solve_joints_stages(
         raise ValueError("the leg IK takes one weight per element of the last axis")
     # the roll's reach eases in with the IK as the foot lands (`most`); after the release the
     # swing unwinds it (``_release_weights``)
-    if carried is not None:
-        upper, lower, straight, limit = carried.lengths
-        most = MAX_ROLL * weight**2
-    else:
-        upper, lower, straight, limit, most = _reach(hip, knee, ankle, weight)
+    lengths = _lengths(hip, knee, ankle) if carried is None else carried.lengths
+    upper, lower, straight, limit = lengths
+    most = _most_roll(weight)
     if timing is not None and timing.pivot:
         plant, turn = yield from _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing)
     yield
@@ -718,22 +706,21 @@ def fused_rows(
     points += [(kernels.NORMAL, leg_plane_normal_cf(hip, knee, ankle, forward))]
     for row, v in points:
         rows[row : row + 3] = np.broadcast_to(v, (3, 1, n))[:, 0]
-    reach = _reach(hip, knee, ankle, weight)
-    for row, v in zip((kernels.UPPER, kernels.LOWER, kernels.STRAIGHT), reach[:3]):
+    *lengths, limit = _lengths(hip, knee, ankle)
+    for row, v in zip((kernels.UPPER, kernels.LOWER, kernels.STRAIGHT), lengths):
         rows[row] = np.broadcast_to(v, (1, n))[0]
-    rows[kernels.LIMIT], rows[kernels.MOST], rows[kernels.WEIGHT] = reach[3][0], reach[4], weight
+    rows[kernels.LIMIT], rows[kernels.MOST] = limit[0], _most_roll(weight)
+    rows[kernels.WEIGHT] = weight
     pivot_held = np.zeros(n, dtype=bool)
     if timing.pivot:
-        centre, low, high, ramp = _pivot_frames(timing)
+        centre, low, high, ramp = timing.pivot_frames
         rows[kernels.FACING], rows[kernels.CENTRE] = timing.facing, centre
         rows[kernels.LOW], rows[kernels.HIGH], rows[kernels.RAMP] = low, high, ramp
-        rows[kernels.PIVOT_SUM] = _summed_rates(timing.pivot_rates, timing.pivot_rates, n)[0]
+        rows[kernels.PIVOT_SUM] = timing.pivot_sums[0]
         pivot_held = np.asarray(timing.held, dtype=bool)
-    held = np.flatnonzero(timing.hold != np.arange(n))
-    rows[kernels.ROOM, held] = _release_room(timing.hold, held)
-    rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = _summed_rates(
-        timing.roll_rises, timing.roll_falls, n
-    )
+    held, room = timing.releases
+    rows[kernels.ROOM, held] = room
+    rows[kernels.ROLL_UP], rows[kernels.ROLL_DOWN] = timing.roll_sums
     for row, m in zip((kernels.THIGH, kernels.SHIN, kernels.FOOT), carried):
         rows[row : row + 9] = np.asarray(m).reshape(9, n)
     rows[kernels.PLANT_Z] = plant_z
@@ -798,7 +785,7 @@ class CarriedLeg:
     # what every solve derives of the carried bones alone, derived in the first that needs it
     @cached_property
     def lengths(self) -> tuple[np.ndarray, ...]:
-        """Thigh, shin, hip-to-ankle and the heel roll's reach (``_reach`` but its most)."""
+        """``_lengths`` of the carried joints."""
         return _lengths(self.hip, self.knee, self.ankle)
 
     @cached_property
