@@ -318,8 +318,8 @@ def _envelope(angle, up, down, out):
 
 
 def _rate_limited(angle, up, down, out):
-    """``legs._rate_limited`` on rows (R, N), `up` and `down` the rates summed from frame 0
-    (``_envelope``: the numpy route's two running maxima, in one loop each)."""
+    """``legs._envelope`` on rows (R, N), `up` and `down` the rates summed from frame 0
+    (``legs._summed_rates``; the numpy route's two running maxima, in one loop each)."""
     for r in range(angle.shape[0]):
         _envelope(angle[r], up, down, out[r])
 

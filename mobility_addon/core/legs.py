@@ -425,6 +425,11 @@ class FootTiming:
         )
 
     def without_pivot(self) -> FootTiming:
+        """This timing with the pivot off, kept (so its own caches outlive a solve)."""
+        return self._unpivoted if self.pivot else self
+
+    @cached_property
+    def _unpivoted(self) -> FootTiming:
         return replace(self, pivot=False)
 
     # what every solve along these frames derives from the timing alone, derived once
