@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
-from ..core.joins import cycle_heel_excess
+from ..core.joins import cycle_heel_excess, planted_frames
 from ..core.planner import Plan, plan_to
 from ..core.quality import QualitySettings
 from ..core.stepsets import local_placement, step_set
@@ -132,6 +132,7 @@ class JoinCheck:
         keys = [tuple((s.controller, s.params) for s in steps[: k + 1]) for k in range(len(steps))]
         first = next((k for k in range(len(steps) - 1, 0, -1) if keys[k] in self.chained), 0)
         poses = []
+        planted = planted_frames(cycles)
         if first:
             snapshot, poses = self.chained[keys[first]]
             self.chained.move_to_end(keys[first])
@@ -141,7 +142,7 @@ class JoinCheck:
             poses = [*poses, *frames]
             self.made += 1
             world = np.array([p.world for p in (frames[1:] if k == 0 else frames)])
-            if cycle_heel_excess(world, cycles, k) > self.margin:
+            if cycle_heel_excess(world, cycles, k, planted) > self.margin:
                 return k
             if k + 1 < len(steps):
                 self.chained[keys[k + 1]] = (self.streamer.snapshot(), poses)

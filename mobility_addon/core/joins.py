@@ -23,10 +23,11 @@ from .quality import QualitySettings
 from .stream import sequence_contacts
 
 
-def heel_lift(world: np.ndarray, foot: int, toe: int) -> np.ndarray:
-    """(T,) how far the heel is lifted (rad) in world bones (T, B, 4, 4): the pitch of the
-    ankle-to-ball line (the foot's head to its toe's) below the floor."""
-    d = world[:, toe, :3, 3] - world[:, foot, :3, 3]
+def heel_lift(world: np.ndarray, foot: int, toe: int, frames=slice(None)) -> np.ndarray:
+    """(T,) how far the heel is lifted (rad) in world bones (T, B, 4, 4), on its `frames` (an
+    index, default all): the pitch of the ankle-to-ball line (the foot's head to its toe's)
+    below the floor."""
+    d = world[frames, toe, :3, 3] - world[frames, foot, :3, 3]
     return np.arctan2(-d[:, 2], np.hypot(d[:, 0], d[:, 1]))
 
 
@@ -54,6 +55,15 @@ def _planted(cycles) -> np.ndarray:
     return on
 
 
+def planted_frames(cycles: Sequence) -> dict[str, np.ndarray]:
+    """Per side of chained `cycles` (controllers), its contact frames over the chain (``_planted``):
+    what ``cycle_heel_excess`` reads of the cycles, made once for all of a chain's."""
+    return {
+        ch.side: _planted([(x.contacts.intervals[ch.side], x.frame_count) for x in cycles])
+        for ch in cycles[0].chains
+    }
+
+
 def heel_excess(world: np.ndarray, cycles: Sequence) -> np.ndarray:
     """(K,) per chained cycle (its controller, in `cycles`; the chain's frames `world` (T, B, 4,
     4), the cycles sharing their join frames), how far the heel of a planted foot is lifted
@@ -61,29 +71,32 @@ def heel_excess(world: np.ndarray, cycles: Sequence) -> np.ndarray:
     to judge). The chain's contact frames are the bake's; a join frame counts as the earlier
     cycle's, the chain's first frame as none's (the clip's own pose)."""
     starts = np.cumsum([0] + [c.frame_count - 1 for c in cycles])
+    planted = planted_frames(cycles)
     return np.array(
-        [cycle_heel_excess(world[a + 1 : b + 1], cycles, k)
+        [cycle_heel_excess(world[a + 1 : b + 1], cycles, k, planted)
          for k, (a, b) in enumerate(pairwise(starts))]
     )  # fmt: skip
 
 
-def cycle_heel_excess(world: np.ndarray, cycles: Sequence, k: int) -> float:
+def cycle_heel_excess(
+    world: np.ndarray, cycles: Sequence, k: int, planted: dict | None = None
+) -> float:
     """``heel_excess`` of cycle `k` of chained `cycles` from its frames after the join it
     shares with the one before (the first cycle's after its first frame), `world` (n - 1, B,
     4, 4). Of the cycles after it, only the next one's contacts on its first frame (the join,
-    which may touch down there) count: a chain is judged cycle by cycle as it is made."""
+    which may touch down there) count: a chain is judged cycle by cycle as it is made.
+    `planted`: the cycles' ``planted_frames``, when the caller has them."""
     out = -np.inf
     c = cycles[k]
     start = sum(x.frame_count - 1 for x in cycles[:k])
-    frames = np.arange(start + 1, start + c.frame_count)
+    planted = planted_frames(cycles) if planted is None else planted
     for ch in cycles[0].chains:
         highest = _highest_lift(c).get(ch.side, -np.inf)
         if ch.toe < 0 or not np.isfinite(highest):  # (a capture never planting it: no bound)
             continue
-        planted = _planted([(x.contacts.intervals[ch.side], x.frame_count) for x in cycles])
-        judged = planted[frames]
+        judged = planted[ch.side][start + 1 : start + c.frame_count]
         if judged.any():
-            lift = heel_lift(world[judged], ch.foot, ch.toe)
+            lift = heel_lift(world, ch.foot, ch.toe, judged)
             out = max(out, float(lift.max()) - highest)
     return out
 

@@ -35,10 +35,11 @@ again from the frames produced once the next cycle's parameters are set.
 from __future__ import annotations
 
 import math
+import operator as op
 from collections import deque
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 from itertools import pairwise
 from time import perf_counter, thread_time
 
@@ -461,6 +462,15 @@ def _end_pose(c: Controller, frame: int) -> tuple[np.ndarray, np.ndarray]:
     return rotation[0], c.ground_inverse[frame] @ c.world[frame, hips]
 
 
+@lru_cache(maxsize=256)
+def _join_windows(before: int, after: int) -> tuple:
+    """The windows (before, after) frame counts either side of a join ``eased_track`` tries,
+    shortest first, taking at most `before` and `after` frames: the same for every join with
+    as many frames left (kept)."""
+    windows = [(min(w // 2, before), w - min(w // 2, before)) for w in range(4, before + after)]
+    return tuple((a, b) for a, b in windows if b <= after)
+
+
 def _eased_bodies(
     c: Controller, ground: np.ndarray, frames: int, before: Controller | None = None
 ) -> np.ndarray:
@@ -645,6 +655,7 @@ class StreamingController:
         self._carried: dict[tuple, tuple] = {}
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
+        self._deltas_made: tuple | None = None  # the last ``_cycle_deltas``: what of, and they
         self.reset()
 
     def reset(self, start_ground: np.ndarray | None = None, controller: int = 0) -> None:
@@ -752,9 +763,7 @@ class StreamingController:
         eased = self._joined(st.controller, st.next_controller)[1:, q.hips]
         body[: len(eased)] = eased[: q.last]
         track = np.concatenate([raw + st.nudge, (after @ body)[:, :2, 3]])
-        most = (left - 1, q.last - 2)  # frames either side the window may take
-        windows = [(min(w // 2, most[0]), w - min(w // 2, most[0])) for w in range(4, sum(most))]
-        windows = [(a, b) for a, b in windows if b <= most[1]]
+        windows = _join_windows(left - 1, q.last - 2)
         limits = self._limits(st.controller, st.next_controller)
         path, (before, later) = eased_track(track, p.last, st.frame + 1, windows, limits, p.slow)
         if before:
@@ -964,7 +973,9 @@ class StreamingController:
         self.waited += legs.value is None
         solved, banked = legs.result()
         carrier = banked[frames] if p.lean else nudged
-        world = np.where(p.moved[:, None, None], carrier[:, None] @ bodies, bodies)
+        world = carrier[:, None] @ bodies
+        if not p.moves_all:
+            world = np.where(p.moved[:, None, None], world, bodies)
         objects = carrier @ p.object_matrix[frames] if p.carry_object else p.object_matrix[frames]
         shortfall = np.zeros((count, 2))
         for k, chain in enumerate(p.chains):
@@ -976,9 +987,10 @@ class StreamingController:
             carry_riders(world, bodies, p.riders)
         self._given += count
         self.shown = Moment.of(st)
+        cycle = st.cycle  # (the arrays' rows as they iterate: the views world[k] ... are)
         return [
-            FramePose(world[k], objects[k], shortfall[k], grounds[k], st.cycle, int(i))
-            for k, i in enumerate(frames)
+            FramePose(w, o, f, g, cycle, i)
+            for w, o, f, g, i in zip(world, objects, shortfall, grounds, frames.tolist())
         ]
 
     def _plan_frame(self) -> _Planned:
@@ -1103,12 +1115,21 @@ class StreamingController:
         """(N, 4, 4) this cycle's D: the frames produced so far as they were, the rest predicted
         with the parameters scheduled (``_schedule``); of the state now or a ``Moment``."""
         st = self.state if st is None else st
+        # what they are made of (a stream replaces these, never changes them in place): the
+        # same objects, the same D (a cycle's legs' solve reads those its join's ease made)
+        made_of = (st.controller, st.frame, st.start, st.track, st.ramp, st.parameters, *st.deltas)
+        of, last = self._deltas_made or ((), None)
+        if last is not None and len(of) == len(made_of) and all(map(op.is_, of, made_of)):
+            return last.copy()  # (a copy: the caller may change it)
         p = self.plans[st.controller]
         ahead = p.last - st.frame
         if ahead <= 0:
-            return np.array(st.deltas)
-        predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead, st))
-        return np.concatenate([np.array(st.deltas), predicted])
+            deltas = np.array(st.deltas)
+        else:
+            predicted = p.deltas_ahead(st.start, st.track, st.frame + 1, self._schedule(ahead, st))
+            deltas = np.concatenate([np.array(st.deltas), predicted])
+        self._deltas_made = (made_of, deltas.copy())
+        return deltas
 
     def _leg_stages(self, at: Moment) -> Generator[None, None, tuple]:
         """The solve of this cycle's legs as stages (``LegSolve``), returning side -> (world
