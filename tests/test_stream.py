@@ -199,3 +199,34 @@ def test_a_stream_planned_ahead_gives_the_same_frames_without_waiting(addon, sam
     np.testing.assert_array_equal(
         [f.world for f in ahead.run(schedule)], [f.world for f in plain.run(schedule)]
     )
+
+
+def test_a_cycles_deltas_kept_are_those_made_anew(addon, controller):
+    """A cycle's D made for its join's ease are kept for its legs' solve (``_cycle_deltas``,
+    while what they are made of is the same objects): a chain's frames are bit for bit those
+    made with none kept, and a caller changing the D it was given changes no later ones."""
+    stream = submodule(addon, "core.stream")
+    schedule = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
+    sequence = [0, 1, 0, 1]
+    start = controller.first_ground
+    kept, anew = (
+        stream.StreamingController(controller, stream.ChainSettings(), [controller])
+        for _ in range(2)
+    )
+    made = anew._cycle_deltas
+
+    def forgetting(st=None):
+        anew._deltas_made = None
+        return made(st)
+
+    anew._cycle_deltas = forgetting
+    frames = [
+        [f for c in stream.chained_cycles(s, schedule, True, sequence, start) for f in c]
+        for s in (kept, anew)
+    ]
+    for a, b in zip(*frames):
+        assert np.array_equal(a.world, b.world) and np.array_equal(a.shortfall, b.shortfall)
+    again = kept._cycle_deltas()
+    given = kept._cycle_deltas()  # (kept: the same objects as the call before)
+    given[:] = 0.0
+    assert np.array_equal(kept._cycle_deltas(), again)
