@@ -650,8 +650,8 @@ class StreamingController:
         self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
-        # (controller, id of its eased first frames, None in a first cycle) -> the legs as
-        # its cycles carry them (``_carried_legs``)
+        # (controller, id of its eased first frames, None's in a first cycle) -> those frames
+        # and the legs as its cycles carry them (``_carried_legs``)
         self._carried: dict[tuple, tuple] = {}
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
@@ -712,7 +712,8 @@ class StreamingController:
         join (``eased_track``), the next cycle predicted with `parameters` (default: those in
         effect). With `next_frame`, the choice is made once the next frame is planned, before
         its legs are solved: a chain that knows its sequence chooses the cycle after the next
-        one so, and solves each cycle's legs once (``chained_cycles``)."""
+        one so, and solves each cycle's legs once (``chained_cycles``, without a lookahead:
+        with one, the next frame planned is `lookahead` frames past the one given)."""
         if not 0 <= controller < len(self.plans):
             raise ValueError("no controller %d among %d" % (controller, len(self.plans)))
         if next_frame:
@@ -1216,8 +1217,10 @@ class StreamingController:
         then as bones): the same for every solve of a cycle of one controller after one of
         another (its eased first frames, ``_joined``, kept on the streamer), so made once."""
         p, st = self.plan, self.state
-        key = (st.controller, id(st.eased) if st.cycle > 0 else None)
-        if key not in self._carried:
+        eased = st.eased if st.cycle > 0 else None
+        key = (st.controller, id(eased))
+        kept = self._carried.get(key)
+        if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
             bodies = p.world
             if st.cycle > 0:
                 bodies = p.world.copy()
@@ -1228,8 +1231,8 @@ class StreamingController:
                 paired = CarriedLeg.of(p.chains[0], np.concatenate(legs))
             else:  # (solved one by one)
                 legs = [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)]
-            self._carried[key] = (legs, paired)
-        return self._carried[key]
+            kept = self._carried[key] = (eased, legs, paired)
+        return kept[1], kept[2]
 
     def _banked(
         self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after
