@@ -161,26 +161,14 @@ def bench(sets, targets, case: str, accept=None) -> None:
 
 
 def bench_door(seeds: int) -> None:
-    """Open Door planning time on the sample scene and on its doorway moved and turned."""
-    from mathutils import Matrix
+    """Open Door planning time on the sample scene and on its doorway moved and turned (as
+    ``measure_door_hand.open_scene`` moves it)."""
+    from measure_door_hand import open_scene  # (this script's folder is on sys.path)
 
     for scene in ("sample", "moved 1 m, turned 30 deg"):
         results = []
         for seed in range(1, seeds + 1):
-            bpy.ops.wm.open_mainfile(filepath=str(SAMPLES / "door.blend"))
-            obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-            if scene != "sample":
-                wall = bpy.data.objects["Wall"].matrix_world.copy()
-                centre = wall.translation
-                move = (
-                    Matrix.Translation(centre + wall.col[1].xyz)
-                    @ Matrix.Rotation(np.radians(30.0), 4, "Z")
-                    @ Matrix.Translation(-centre)
-                )
-                for name in ("Wall", "Door", "Goal"):
-                    o = bpy.data.objects[name]
-                    o.matrix_world = move @ o.matrix_world
-                bpy.context.view_layer.update()
+            obj = open_scene(moved=scene != "sample")
             objects = [bpy.data.objects[n] for n in ("Door", "Handle", "Goal")]
             found = FOUND.setdefault("door " + scene, [])
             try:
