@@ -398,17 +398,7 @@ def _align_at(before, t0, t1, t2, w0, w1, w2):
 def _onto(u, v, w, m):
     """The frame of columns `u`, `v`, `w` times `m` (row-major): ``_align_onto`` times a
     bone, with the bone already in the before frame (its transpose times the bone)."""
-    return (
-        u[0] * m[0] + v[0] * m[3] + w[0] * m[6],
-        u[0] * m[1] + v[0] * m[4] + w[0] * m[7],
-        u[0] * m[2] + v[0] * m[5] + w[0] * m[8],
-        u[1] * m[0] + v[1] * m[3] + w[1] * m[6],
-        u[1] * m[1] + v[1] * m[4] + w[1] * m[7],
-        u[1] * m[2] + v[1] * m[5] + w[1] * m[8],
-        u[2] * m[0] + v[2] * m[3] + w[2] * m[6],
-        u[2] * m[1] + v[2] * m[4] + w[2] * m[7],
-        u[2] * m[2] + v[2] * m[5] + w[2] * m[8],
-    )
+    return _mtm_at((u[0], u[1], u[2], v[0], v[1], v[2], w[0], w[1], w[2]), m)
 
 
 def _align_onto(before, u, v, w):
