@@ -30,7 +30,14 @@ from .cycles import CYCLE, START, STEP, STOP
 from .deform import check_parameters, deform_trajectory
 from .errors import MobilityError
 from .ik import SOFT_ZONE
-from .legs import STEEP, SolvedLeg, fused_rows, similarity_inverse, solve_joints_cf
+from .legs import (
+    STEEP,
+    CarriedLeg,
+    SolvedLeg,
+    fused_rows,
+    similarity_inverse,
+    solve_joints_cf,
+)
 from .phases import LANDING, SUPPORTING
 from .quality import (
     FIELDS,
@@ -105,6 +112,9 @@ class _Leg:
     thigh_length: float
     held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
     ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
+    # what the leg IK derives of the carried leg alone (its lengths, plane and bone frames, the
+    # same joints as above), the same for every solve, so made once
+    carried: CarriedLeg
     # the capture's own range over its cycle (``_pose_angles``), rad: (lowest, highest) of the
     # knee-from-foot angle, the pelvis turn over a plant since its contact and the pelvis
     # against the foot on contact frames; the largest heel lift and knee bend on them
@@ -269,6 +279,7 @@ class QualityModel:
                 [[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])]
             ),
             ball_local=soa(ball_local.mean(axis=0))[:, None, None],
+            carried=CarriedLeg.of(chain, w[None][:, :, list(chain.bones)]),  # (3, 1, N) joints
         )
         knee_a, lift, turn, bend, over = (
             p[0] for p in self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
@@ -383,6 +394,8 @@ class QualityModel:
                 spin,
                 leg.weight,
                 timing,
+                leg.carried.normal,
+                leg.carried,
             )
             body = (mm(thigh, leg.thigh), mm(shin, leg.shin), mm(foot, leg.foot))  # body frame
             solved.append(_solved_leg(knee, ankle, target, shortfall, *body))
