@@ -126,6 +126,29 @@ class _Leg:
 
 
 @dataclass(frozen=True)
+class _Errors:
+    """The error frames of samples' legs (``QualityModel._errors``), (S, N) bool each: the IK
+    misses (with their sum and largest (S,)), the continuity errors (every kind below
+    included; the joints' changes (S, N - 1) each and their largest excess (S,)), each kind of
+    them, and the frames with either (``error_frames``)."""
+
+    ik: np.ndarray
+    ik_sum: np.ndarray
+    ik_max: np.ndarray
+    changes: list
+    continuity: np.ndarray
+    excess: np.ndarray
+    speed: np.ndarray
+    knee: np.ndarray
+    heel: np.ndarray
+    yaw: np.ndarray
+    crouch: np.ndarray
+    heading: np.ndarray
+    balance: np.ndarray
+    frames: np.ndarray
+
+
+@dataclass(frozen=True)
 class LegSamples:
     legs: tuple[SolvedLeg, SolvedLeg]  # left, right, in the body frame (``D_i^-1`` world)
     yaw: np.ndarray  # (S, N) the delta's yaw alpha_i: body frame -> world
@@ -555,36 +578,76 @@ class QualityModel:
     def measure_legs(self, legs: LegSamples) -> SampleQuality:
         """``measure`` of legs already solved (``solve``, ``pose_legs``)."""
         st = self.settings
-        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
-        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
-        jump, excess = continuity_errors(changes, self.change_limit.ravel())
-        collide, clearance = collisions(
-            self.segments(legs, 0),
-            self.segments(legs, 1),
-            self.radii,
-            st.collision_pairs,
-            self.collision_allowance,
-        )
+        got = self._errors(legs)
+        collide, clearance = self._collisions(legs)
         slides = [
             foot_skate(
-                soa(got.ankle)[:2],
-                soa(got.target)[:2],
+                soa(solved.ankle)[:2],
+                soa(solved.target)[:2],
                 legs.yaw,
                 leg.contact,
                 leg.anchors,
                 self.fps,
                 st.skate_speed,
             )
-            for leg, got in zip(self.legs, legs.legs)
+            for leg, solved in zip(self.legs, legs.legs)
         ]
         pairs = sum(sl[2] for sl in slides)
         fast = sum(sl[1] for sl in slides)
         fastest = self.original_max_change.ravel()
-        speed, _ = continuity_errors(changes, st.speed_factor * fastest)
         ratio = np.max(
-            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(changes, fastest)],
+            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(got.changes, fastest)],
             axis=0,
         )
+        error_frames = got.frames.sum(axis=-1)
+        collision_frames = collide.sum(axis=-1)
+        return SampleQuality(
+            ik_frames=got.ik.sum(axis=-1),
+            ik_error_sum=got.ik_sum,
+            ik_error_max=got.ik_max,
+            continuity_frames=got.continuity.sum(axis=-1),
+            continuity_excess=got.excess,
+            speed_frames=got.speed.sum(axis=-1),
+            knee_frames=got.knee.sum(axis=-1),
+            heel_frames=got.heel.sum(axis=-1),
+            yaw_frames=got.yaw.sum(axis=-1),
+            crouch_frames=got.crouch.sum(axis=-1),
+            heading_frames=got.heading.sum(axis=-1),
+            balance_frames=got.balance.sum(axis=-1),
+            speed_ratio=ratio,
+            error_frames=error_frames,
+            collision_frames=collision_frames,
+            clearance=clearance,
+            skate_max=np.maximum(slides[0][0], slides[1][0]),
+            skate_ratio=np.asarray(fast / pairs) if pairs else np.zeros(len(error_frames)),
+            classes=classify(error_frames, collision_frames),
+        )
+
+    def classes_of_legs(self, legs: LegSamples) -> np.ndarray:
+        """``measure_legs(legs).classes`` measuring only what the classes read: the collisions,
+        then the error frames unless every sample collides (collisions decide the class)."""
+        collision_frames = self._collisions(legs)[0].sum(axis=-1)
+        if (collision_frames > 0).all():
+            return classify(np.zeros_like(collision_frames), collision_frames)
+        return classify(self._errors(legs).frames.sum(axis=-1), collision_frames)
+
+    def _collisions(self, legs: LegSamples) -> tuple[np.ndarray, np.ndarray]:
+        """``collisions`` of the legs' capsules: (collide (S, N), clearance (S,))."""
+        return collisions(
+            self.segments(legs, 0),
+            self.segments(legs, 1),
+            self.radii,
+            self.settings.collision_pairs,
+            self.collision_allowance,
+        )
+
+    def _errors(self, legs: LegSamples) -> _Errors:
+        """The frames of each IK and continuity error of the legs (``_Errors``)."""
+        st = self.settings
+        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
+        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
+        jump, excess = continuity_errors(changes, self.change_limit.ravel())
+        speed, _ = continuity_errors(changes, st.speed_factor * self.original_max_change.ravel())
         knee = np.zeros_like(jump)
         heel = np.zeros_like(jump)
         twist = np.zeros_like(jump)
@@ -605,37 +668,30 @@ class QualityModel:
             heading |= leg.contact & _beyond(over, leg.heading_range, st.heading_margin)
         balance = self.balance(legs) > self.balance_limit
         jump = jump | speed | knee | heel | twist | crouch | heading | balance
-        error_frames = (ik_bad | jump).sum(axis=-1)
-        collision_frames = collide.sum(axis=-1)
-        return SampleQuality(
-            ik_frames=ik_bad.sum(axis=-1),
-            ik_error_sum=error_sum,
-            ik_error_max=error_max,
-            continuity_frames=jump.sum(axis=-1),
-            continuity_excess=excess,
-            speed_frames=speed.sum(axis=-1),
-            knee_frames=knee.sum(axis=-1),
-            heel_frames=heel.sum(axis=-1),
-            yaw_frames=twist.sum(axis=-1),
-            crouch_frames=crouch.sum(axis=-1),
-            heading_frames=heading.sum(axis=-1),
-            balance_frames=balance.sum(axis=-1),
-            speed_ratio=ratio,
-            error_frames=error_frames,
-            collision_frames=collision_frames,
-            clearance=clearance,
-            skate_max=np.maximum(slides[0][0], slides[1][0]),
-            skate_ratio=np.asarray(fast / pairs) if pairs else np.zeros(len(error_frames)),
-            classes=classify(error_frames, collision_frames),
+        return _Errors(
+            ik_bad,
+            error_sum,
+            error_max,
+            changes,
+            jump,
+            excess,
+            speed,
+            knee,
+            heel,
+            twist,
+            crouch,
+            heading,
+            balance,
+            ik_bad | jump,
         )
 
     def measure_classes(self, stretch, turn, orientation) -> np.ndarray:
-        """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, with the
-        compiled kernels without measuring the errors of samples whose legs collide (their
-        collisions decide the class)."""
+        """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, without
+        measuring what the classes do not read (``classes_of_legs``; with the compiled kernels,
+        without the errors of samples whose legs collide)."""
         if (kernel := self._compiled()) is not None:
             return self._compiled_measure(kernel, stretch, turn, orientation, True).classes
-        return self.measure(stretch, turn, orientation).classes
+        return self.classes_of_legs(self.solve(stretch, turn, orientation))
 
     def _compiled(self):
         """``kernels.quality`` where its one compiled pass applies to this model, else None."""
