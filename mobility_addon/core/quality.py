@@ -369,7 +369,10 @@ def _pair_margins(left: dict, right: dict, radii, pairs):
     if len(pairs) > 1 and len(pairs) * int(np.prod(shape)) <= PAIRS_TOGETHER:
 
         def stacked(arrays, lead):  # the same numbers on a new axis of pairs
-            return np.stack([np.broadcast_to(v, lead + shape) for v in arrays], len(lead))
+            out = np.empty(lead + (len(arrays),) + shape)  # (np.stack's wrappers cost more)
+            for j, v in enumerate(arrays):
+                out[(slice(None),) * len(lead) + (j,)] = v
+            return out
 
         gaps = _segment_distance(
             stacked([spans[0][a][0] for a, _ in pairs], (3,)),

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -472,44 +473,57 @@ class QualityModel:
         body frame's yaw (S, N) and the deformed ground point (S, N) complex, world; measured
         on the judged frames only (and a gait's neighbours, for the extrapolated centre's
         velocity)."""
-        frames = np.flatnonzero(self.judged)
         count = np.broadcast_shapes(
             yaw.shape[:-1],
             *(s for k, a, f in joints for s in (k.shape[1:-1], a.shape[1:-1], f.shape[2:-1])),
         )
         away = np.full(count + (self.frame_count,), -np.inf)
-        if not frames.size:
+        if self._balance_span is None:
             return away
-        walking = not self.at_rest[frames].all()
-        n = self.frame_count
-        moving = frames[~self.at_rest[frames]]
-        span = np.union1d(frames, np.clip(np.concatenate([moving - 1, moving + 1]), 0, n - 1))
+        frames, rest, span, inner, centre, legs = self._balance_span
 
         def at(v):
             return v[..., span] if v.shape[-1] == self.frame_count else v
 
-        centre, corners = at(self.upper_body), []
-        for leg, (knee, ankle, foot) in zip(self.legs, joints):
+        corners = []
+        for leg, (hip, tip), (knee, ankle, foot) in zip(self.legs, legs, joints):
             knee, ankle, foot = at(knee), at(ankle), at(foot)
             ball = ankle + mv(foot, leg.ball_local)
-            centre = centre + leg_centre(at(leg.hip), knee, ankle, ball)
-            corners += [ankle, ball, ankle + mv(foot, at(leg.tip))]
+            centre = centre + leg_centre(hip, knee, ankle, ball)
+            corners += [ankle, ball, ankle + mv(foot, tip)]
         shape = count + (span.size,)
-        inner = np.searchsorted(span, frames)  # the judged frames within span
-        floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
+        floor = np.empty((2, len(corners)) + shape)  # (np.stack's wrappers cost more)
+        for j, c in enumerate(corners):
+            floor[:, j] = c[:2]
         centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
         point = centre[..., inner]
-        if walking:
+        if not rest.all():  # walking
             yaw, path = yaw[..., span], path[..., span]
             velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps, span, frames)
             # Hof's pendulum is the 0.9 m leg every threshold is given for: gravity scales with
             # the rig as lengths do (size.py), so a rig at any scale is judged the same
             gait = extrapolated_centre(point, velocity, REFERENCE_LEG)
-            point = np.where(self.at_rest[frames], point, gait)
+            point = np.where(rest, point, gait)
         away[..., frames] = support_distance(
             np.stack([np.real(point), np.imag(point)]), floor[..., inner]
         )
         return away
+
+    @cached_property
+    def _balance_span(self):
+        """What ``_balance`` takes of the model alone, made once (None without judged frames):
+        the judged frames, which of them are at rest, the frames measured (the judged and a
+        gait's neighbours), the judged among them, and over those the upper body and each
+        leg's (hip, toe tip in the foot's frame), (3, 1, F) each."""
+        frames = np.flatnonzero(self.judged)
+        if not frames.size:
+            return None
+        n = self.frame_count
+        moving = frames[~self.at_rest[frames]]
+        span = np.union1d(frames, np.clip(np.concatenate([moving - 1, moving + 1]), 0, n - 1))
+        inner = np.searchsorted(span, frames)  # the judged frames within span
+        legs = tuple((leg.hip[..., span], leg.tip[..., span]) for leg in self.legs)
+        return frames, self.at_rest[frames], span, inner, self.upper_body[..., span], legs
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
