@@ -110,12 +110,13 @@ def step_set(
         """Newton steps on the streamer's move from `p`; None when they do not land. Each
         step moves `p` and its three nudges (for the Jacobian) in one go."""
         for _ in range(NEWTON_STEPS):
-            here, *nudged = moves_of(p + nudges)
-            error = here - target
+            moved = moves_of(p + nudges)
+            error = moved[0] - target
             error[2] = np.angle(np.exp(1j * error[2]))
             if np.abs(error).max() < 1e-9:
                 return p
-            jac = np.stack([(nudged[k] - here) / scale[k] for k in range(3)], 1)
+            # column k: nudge k's change (C order: the inverse's sums depend on the layout)
+            jac = np.ascontiguousarray(((moved[1:] - moved[0]) / scale[:, None]).T)
             p = p - inverse3(jac) @ error
         return None
 
