@@ -281,6 +281,33 @@ def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
     assert crossed.collision_frames > 0 and crossed.clearance < 0
 
 
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_sidestep_right.blend"])
+def test_the_classes_alone_are_the_measured_classes(addon, sample, bpy, blend):
+    """``measure_classes`` (the numpy route measures only what the classes read, and no
+    errors when every sample collides) gives ``measure(...).classes`` exactly, on batches of
+    the sizes a curve's checks take and a map's, every class among them; and ``classes`` over
+    chunks the same."""
+    quality = submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, blend)
+    model = submodule(addon, "core.sampling").QualityModel(controller)
+    p = np.stack(params(controller, 600, seed=5), -1)
+    p[:8] = 0.0  # the undeformed cycle: dark blue
+    seen, start = [], 0
+    for size in (1, 2, 3, 5, 8, 12, 32, 137, 400):
+        batch = p[start : start + size].T
+        start += size
+        expected = model.measure(*batch).classes
+        np.testing.assert_array_equal(model.measure_classes(*batch), expected)
+        seen.append(expected)
+    # a batch where every sample collides: decided by the collisions alone
+    crossed = p[np.flatnonzero(np.concatenate(seen) >= quality.COLLISIONS_1)[:5]].T
+    np.testing.assert_array_equal(model.measure_classes(*crossed), model.measure(*crossed).classes)
+    found = set(np.concatenate(seen).tolist())  # dark blue, errors and collisions among them
+    assert quality.VALID in found and {quality.ERRORS_1, quality.ERRORS_2} & found
+    assert {quality.ERRORS_3, quality.COLLISIONS_1, quality.COLLISIONS_4} <= found
+    np.testing.assert_array_equal(model.classes(*p.T), np.concatenate(seen))
+
+
 def test_chunks_and_threads_do_not_change_the_results(addon, sample, bpy):
     quality = submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_sidestep_right.blend")
