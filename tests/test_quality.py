@@ -285,8 +285,8 @@ def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
 def test_the_classes_alone_are_the_measured_classes(addon, sample, bpy, blend):
     """``measure_classes`` (the numpy route measures only what the classes read, and no
     errors when every sample collides) gives ``measure(...).classes`` exactly, on batches of
-    the sizes a curve's checks take and a map's, every class among them; and ``classes`` over
-    chunks the same."""
+    the sizes a curve's checks take and a map's, dark blue, errors and collisions among them;
+    and ``classes`` over chunks the same."""
     quality = submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, blend)
     model = submodule(addon, "core.sampling").QualityModel(controller)
