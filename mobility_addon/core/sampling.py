@@ -683,7 +683,7 @@ class QualityModel:
         balance = self.balance(legs) > self.balance_limit
         jump = jump | speed | knee | heel | twist | crouch | heading | balance
         return _Errors(
-            ik_bad,
+            np.asarray(ik_bad),  # (S, N): an array, as the type checker cannot tell
             error_sum,
             error_max,
             changes,
