@@ -269,12 +269,16 @@ class QualityModel:
         plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
         par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
         foot_rot = _rotations(w[:, chain.foot])
-        thigh, shin = (soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin))
-        foot = soa_matrix(foot_rot)
-        parent_t = soa_matrix(np.swapaxes(par, -1, -2))
+        # the constants laid out component-first in memory, not as transposed views: einsum
+        # over samples runs several times faster on them (and on the products it makes of them)
+        thigh, shin, foot, parent_t = (
+            np.ascontiguousarray(soa_matrix(m))
+            for m in (_rotations(w[:, chain.thigh]), _rotations(w[:, chain.shin]), foot_rot,
+                      np.swapaxes(par, -1, -2))
+        )  # fmt: skip
 
         def points(v: np.ndarray) -> np.ndarray:
-            return soa(v)[:, None]
+            return np.ascontiguousarray(soa(v)[:, None])
 
         contact = (codes == SUPPORTING) | (codes == LANDING)
         tip_world = ball if ball is not None else tip
