@@ -278,7 +278,7 @@ class QualityModel:
         )  # fmt: skip
 
         def points(v: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(soa(v)[:, None])
+            return soa(v)[:, None]
 
         contact = (codes == SUPPORTING) | (codes == LANDING)
         tip_world = ball if ball is not None else tip
