@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -30,7 +31,14 @@ from .cycles import CYCLE, START, STEP, STOP
 from .deform import check_parameters, deform_trajectory
 from .errors import MobilityError
 from .ik import SOFT_ZONE
-from .legs import STEEP, SolvedLeg, fused_rows, similarity_inverse, solve_joints_cf
+from .legs import (
+    STEEP,
+    CarriedLeg,
+    SolvedLeg,
+    fused_rows,
+    similarity_inverse,
+    solve_joints_cf,
+)
 from .phases import LANDING, SUPPORTING
 from .quality import (
     FIELDS,
@@ -105,6 +113,9 @@ class _Leg:
     thigh_length: float
     held: np.ndarray  # (N,) bool: contact frames on the same plant as the frame before
     ball_local: np.ndarray  # (3, 1, 1) the ball of the foot minus the ankle, foot's frame
+    # what the leg IK derives of the carried leg alone (its lengths, plane and bone frames, the
+    # same joints as above), the same for every solve, so made once
+    carried: CarriedLeg
     # the capture's own range over its cycle (``_pose_angles``), rad: (lowest, highest) of the
     # knee-from-foot angle, the pelvis turn over a plant since its contact and the pelvis
     # against the foot on contact frames; the largest heel lift and knee bend on them
@@ -113,6 +124,29 @@ class _Leg:
     heading_range: tuple = (0.0, 0.0)
     heel_max: float = 0.0
     bend_max: float = 0.0
+
+
+@dataclass(frozen=True)
+class _Errors:
+    """The error frames of samples' legs (``QualityModel._errors``), (S, N) bool each: the IK
+    misses (with their sum and largest (S,)), the continuity errors (every kind below
+    included; the joints' changes (S, N - 1) each and their largest excess (S,)), each kind of
+    them, and the frames with either (``error_frames``)."""
+
+    ik: np.ndarray
+    ik_sum: np.ndarray
+    ik_max: np.ndarray
+    changes: list
+    continuity: np.ndarray
+    excess: np.ndarray
+    speed: np.ndarray
+    knee: np.ndarray
+    heel: np.ndarray
+    yaw: np.ndarray
+    crouch: np.ndarray
+    heading: np.ndarray
+    balance: np.ndarray
+    frames: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -235,9 +269,13 @@ class QualityModel:
         plant_u = np.conj(self.ground_turn[anchors]) * (foot_xy - self.ground_xy[anchors])
         par = _rotations(w[:, parent]) if parent >= 0 else _rotations(controller.clip.object_matrix)
         foot_rot = _rotations(w[:, chain.foot])
-        thigh, shin = (soa_matrix(_rotations(w[:, b])) for b in (chain.thigh, chain.shin))
-        foot = soa_matrix(foot_rot)
-        parent_t = soa_matrix(np.swapaxes(par, -1, -2))
+        # the constants laid out component-first in memory, not as transposed views: einsum
+        # over samples runs several times faster on them (and on the products it makes of them)
+        thigh, shin, foot, parent_t = (
+            np.ascontiguousarray(soa_matrix(m))
+            for m in (_rotations(w[:, chain.thigh]), _rotations(w[:, chain.shin]), foot_rot,
+                      np.swapaxes(par, -1, -2))
+        )  # fmt: skip
 
         def points(v: np.ndarray) -> np.ndarray:
             return soa(v)[:, None]
@@ -269,6 +307,7 @@ class QualityModel:
                 [[False], contact[1:] & contact[:-1] & (anchors[1:] == anchors[:-1])]
             ),
             ball_local=soa(ball_local.mean(axis=0))[:, None, None],
+            carried=CarriedLeg.of(chain, w[None][:, :, list(chain.bones)]),  # (3, 1, N) joints
         )
         knee_a, lift, turn, bend, over = (
             p[0] for p in self._pose_angles(leg, leg.hip, leg.knee, leg.ankle, leg.foot)
@@ -383,6 +422,8 @@ class QualityModel:
                 spin,
                 leg.weight,
                 timing,
+                leg.carried.normal,
+                leg.carried,
             )
             body = (mm(thigh, leg.thigh), mm(shin, leg.shin), mm(foot, leg.foot))  # body frame
             solved.append(_solved_leg(knee, ankle, target, shortfall, *body))
@@ -436,44 +477,57 @@ class QualityModel:
         body frame's yaw (S, N) and the deformed ground point (S, N) complex, world; measured
         on the judged frames only (and a gait's neighbours, for the extrapolated centre's
         velocity)."""
-        frames = np.flatnonzero(self.judged)
         count = np.broadcast_shapes(
             yaw.shape[:-1],
             *(s for k, a, f in joints for s in (k.shape[1:-1], a.shape[1:-1], f.shape[2:-1])),
         )
         away = np.full(count + (self.frame_count,), -np.inf)
-        if not frames.size:
+        if self._balance_span is None:
             return away
-        walking = not self.at_rest[frames].all()
-        n = self.frame_count
-        moving = frames[~self.at_rest[frames]]
-        span = np.union1d(frames, np.clip(np.concatenate([moving - 1, moving + 1]), 0, n - 1))
+        frames, rest, span, inner, centre, legs = self._balance_span
 
         def at(v):
             return v[..., span] if v.shape[-1] == self.frame_count else v
 
-        centre, corners = at(self.upper_body), []
-        for leg, (knee, ankle, foot) in zip(self.legs, joints):
+        corners = []
+        for leg, (hip, tip), (knee, ankle, foot) in zip(self.legs, legs, joints):
             knee, ankle, foot = at(knee), at(ankle), at(foot)
             ball = ankle + mv(foot, leg.ball_local)
-            centre = centre + leg_centre(at(leg.hip), knee, ankle, ball)
-            corners += [ankle, ball, ankle + mv(foot, at(leg.tip))]
+            centre = centre + leg_centre(hip, knee, ankle, ball)
+            corners += [ankle, ball, ankle + mv(foot, tip)]
         shape = count + (span.size,)
-        inner = np.searchsorted(span, frames)  # the judged frames within span
-        floor = np.stack([np.broadcast_to(c[:2], (2,) + shape) for c in corners], axis=1)
+        floor = np.empty((2, len(corners)) + shape)  # (np.stack's wrappers cost more)
+        for j, c in enumerate(corners):
+            floor[:, j] = c[:2]
         centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
         point = centre[..., inner]
-        if walking:
+        if not rest.all():  # walking
             yaw, path = yaw[..., span], path[..., span]
             velocity = body_velocity(centre, self.ground_xy, yaw, path, self.fps, span, frames)
             # Hof's pendulum is the 0.9 m leg every threshold is given for: gravity scales with
             # the rig as lengths do (size.py), so a rig at any scale is judged the same
             gait = extrapolated_centre(point, velocity, REFERENCE_LEG)
-            point = np.where(self.at_rest[frames], point, gait)
+            point = np.where(rest, point, gait)
         away[..., frames] = support_distance(
             np.stack([np.real(point), np.imag(point)]), floor[..., inner]
         )
         return away
+
+    @cached_property
+    def _balance_span(self):
+        """What ``_balance`` takes of the model alone, made once (None without judged frames):
+        the judged frames, which of them are at rest, the frames measured (the judged and a
+        gait's neighbours), the judged among them, and over those the upper body and each
+        leg's (hip, toe tip in the foot's frame), (3, 1, F) each."""
+        frames = np.flatnonzero(self.judged)
+        if not frames.size:
+            return None
+        n = self.frame_count
+        moving = frames[~self.at_rest[frames]]
+        span = np.union1d(frames, np.clip(np.concatenate([moving - 1, moving + 1]), 0, n - 1))
+        inner = np.searchsorted(span, frames)  # the judged frames within span
+        legs = tuple((leg.hip[..., span], leg.tip[..., span]) for leg in self.legs)
+        return frames, self.at_rest[frames], span, inner, self.upper_body[..., span], legs
 
     def segments(self, legs: LegSamples, k: int) -> dict:
         """Segment end points of leg k by segment name, component-first (3, S, N), as
@@ -542,36 +596,76 @@ class QualityModel:
     def measure_legs(self, legs: LegSamples) -> SampleQuality:
         """``measure`` of legs already solved (``solve``, ``pose_legs``)."""
         st = self.settings
-        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
-        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
-        jump, excess = continuity_errors(changes, self.change_limit.ravel())
-        collide, clearance = collisions(
-            self.segments(legs, 0),
-            self.segments(legs, 1),
-            self.radii,
-            st.collision_pairs,
-            self.collision_allowance,
-        )
+        got = self._errors(legs)
+        collide, clearance = self._collisions(legs)
         slides = [
             foot_skate(
-                soa(got.ankle)[:2],
-                soa(got.target)[:2],
+                soa(solved.ankle)[:2],
+                soa(solved.target)[:2],
                 legs.yaw,
                 leg.contact,
                 leg.anchors,
                 self.fps,
                 st.skate_speed,
             )
-            for leg, got in zip(self.legs, legs.legs)
+            for leg, solved in zip(self.legs, legs.legs)
         ]
         pairs = sum(sl[2] for sl in slides)
         fast = sum(sl[1] for sl in slides)
         fastest = self.original_max_change.ravel()
-        speed, _ = continuity_errors(changes, st.speed_factor * fastest)
         ratio = np.max(
-            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(changes, fastest)],
+            [np.max(c, axis=-1, initial=0.0) / max(f, 1e-9) for c, f in zip(got.changes, fastest)],
             axis=0,
         )
+        error_frames = got.frames.sum(axis=-1)
+        collision_frames = collide.sum(axis=-1)
+        return SampleQuality(
+            ik_frames=got.ik.sum(axis=-1),
+            ik_error_sum=got.ik_sum,
+            ik_error_max=got.ik_max,
+            continuity_frames=got.continuity.sum(axis=-1),
+            continuity_excess=got.excess,
+            speed_frames=got.speed.sum(axis=-1),
+            knee_frames=got.knee.sum(axis=-1),
+            heel_frames=got.heel.sum(axis=-1),
+            yaw_frames=got.yaw.sum(axis=-1),
+            crouch_frames=got.crouch.sum(axis=-1),
+            heading_frames=got.heading.sum(axis=-1),
+            balance_frames=got.balance.sum(axis=-1),
+            speed_ratio=ratio,
+            error_frames=error_frames,
+            collision_frames=collision_frames,
+            clearance=clearance,
+            skate_max=np.maximum(slides[0][0], slides[1][0]),
+            skate_ratio=np.asarray(fast / pairs) if pairs else np.zeros(len(error_frames)),
+            classes=classify(error_frames, collision_frames),
+        )
+
+    def classes_of_legs(self, legs: LegSamples) -> np.ndarray:
+        """``measure_legs(legs).classes`` measuring only what the classes read: the collisions,
+        then the error frames unless every sample collides (collisions decide the class)."""
+        collision_frames = self._collisions(legs)[0].sum(axis=-1)
+        if (collision_frames > 0).all():
+            return classify(np.zeros_like(collision_frames), collision_frames)
+        return classify(self._errors(legs).frames.sum(axis=-1), collision_frames)
+
+    def _collisions(self, legs: LegSamples) -> tuple[np.ndarray, np.ndarray]:
+        """``collisions`` of the legs' capsules: (collide (S, N), clearance (S,))."""
+        return collisions(
+            self.segments(legs, 0),
+            self.segments(legs, 1),
+            self.radii,
+            self.settings.collision_pairs,
+            self.collision_allowance,
+        )
+
+    def _errors(self, legs: LegSamples) -> _Errors:
+        """The frames of each IK and continuity error of the legs (``_Errors``)."""
+        st = self.settings
+        ik_bad, error_sum, error_max = ik_errors(legs.shortfall, st.ik_tolerance)
+        changes = [c for k in range(2) for c in self.joint_changes(legs, k)]
+        jump, excess = continuity_errors(changes, self.change_limit.ravel())
+        speed, _ = continuity_errors(changes, st.speed_factor * self.original_max_change.ravel())
         knee = np.zeros_like(jump)
         heel = np.zeros_like(jump)
         twist = np.zeros_like(jump)
@@ -592,37 +686,30 @@ class QualityModel:
             heading |= leg.contact & _beyond(over, leg.heading_range, st.heading_margin)
         balance = self.balance(legs) > self.balance_limit
         jump = jump | speed | knee | heel | twist | crouch | heading | balance
-        error_frames = (ik_bad | jump).sum(axis=-1)
-        collision_frames = collide.sum(axis=-1)
-        return SampleQuality(
-            ik_frames=ik_bad.sum(axis=-1),
-            ik_error_sum=error_sum,
-            ik_error_max=error_max,
-            continuity_frames=jump.sum(axis=-1),
-            continuity_excess=excess,
-            speed_frames=speed.sum(axis=-1),
-            knee_frames=knee.sum(axis=-1),
-            heel_frames=heel.sum(axis=-1),
-            yaw_frames=twist.sum(axis=-1),
-            crouch_frames=crouch.sum(axis=-1),
-            heading_frames=heading.sum(axis=-1),
-            balance_frames=balance.sum(axis=-1),
-            speed_ratio=ratio,
-            error_frames=error_frames,
-            collision_frames=collision_frames,
-            clearance=clearance,
-            skate_max=np.maximum(slides[0][0], slides[1][0]),
-            skate_ratio=np.asarray(fast / pairs) if pairs else np.zeros(len(error_frames)),
-            classes=classify(error_frames, collision_frames),
+        return _Errors(
+            np.asarray(ik_bad),  # (S, N): an array, as the type checker cannot tell
+            error_sum,
+            error_max,
+            changes,
+            jump,
+            excess,
+            speed,
+            knee,
+            heel,
+            twist,
+            crouch,
+            heading,
+            balance,
+            ik_bad | jump,
         )
 
     def measure_classes(self, stretch, turn, orientation) -> np.ndarray:
-        """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, with the
-        compiled kernels without measuring the errors of samples whose legs collide (their
-        collisions decide the class)."""
+        """The classes (int8) of flat parameter arrays (S,): ``measure(...).classes``, without
+        measuring what the classes do not read (``classes_of_legs``; with the compiled kernels,
+        without the errors of samples whose legs collide)."""
         if (kernel := self._compiled()) is not None:
             return self._compiled_measure(kernel, stretch, turn, orientation, True).classes
-        return self.measure(stretch, turn, orientation).classes
+        return self.classes_of_legs(self.solve(stretch, turn, orientation))
 
     def _compiled(self):
         """``kernels.quality`` where its one compiled pass applies to this model, else None."""
