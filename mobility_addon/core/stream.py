@@ -293,9 +293,15 @@ class CyclePlan:
         return bool(np.all(self.moved))
 
     @cached_property
-    def leg_bones(self) -> tuple[np.ndarray, ...]:
-        """Each chain's bones as an index array (a frame's legs written in one assignment)."""
-        return tuple(np.array(ch.bones) for ch in self.chains)
+    def leg_bones(self) -> tuple[slice | np.ndarray, ...]:
+        """Each chain's bones as an index (a frame's legs written in one assignment)."""
+        return tuple(_bone_index(ch.bones) for ch in self.chains)
+
+    @cached_property
+    def body_bones(self) -> slice | np.ndarray:
+        """The bones no leg's solve writes, as an index: a frame's body carries only these."""
+        legs = {b for ch in self.chains for b in ch.bones}
+        return _bone_index([b for b in range(self.world.shape[1]) if b not in legs])
 
     def advance(self, track: Track, first: int, last: int, params) -> Track:
         """The track after integrating frames first..last (indices of displacements + 1)."""
@@ -365,16 +371,31 @@ class CyclePlan:
         return start @ self.ground_inv[0] @ local
 
 
+def _bone_index(bones) -> slice | np.ndarray:
+    """Bone indices as a slice when they run in a row (indexing then takes a view), else as an
+    index array."""
+    bones = np.asarray(bones, dtype=int)
+    if len(bones) and np.array_equal(bones, np.arange(bones[0], bones[0] + len(bones))):
+        return slice(int(bones[0]), int(bones[0]) + len(bones))
+    return bones
+
+
 def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     """(turn rad, speed change m/frame) the worst from one frame to the next of a path (T, 2)
     of positions a frame apart: its direction of travel's turn where it moves faster than
     `slow` (m per frame) on both frames, its speed's change anywhere."""
-    v = np.diff(xy, axis=0)
+    # (np.diff's, np.angle's and max's own operations, without their wrappers: a join's ease
+    # measures a few frames at a time, several times a cycle)
+    v = xy[1:] - xy[:-1]
     speed = np.hypot(v[:, 0], v[:, 1])
     heading = np.arctan2(v[:, 1], v[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    turned = np.exp(1j * (heading[1:] - heading[:-1]))
+    turn = np.abs(np.arctan2(turned.imag, turned.real))
     moving = (speed[1:] > slow) & (speed[:-1] > slow)
-    return float(turn[moving].max(initial=0.0)), float(np.abs(np.diff(speed)).max(initial=0.0))
+    most = np.maximum.reduce
+    return float(most(turn[moving], initial=0.0)), float(
+        most(np.abs(speed[1:] - speed[:-1]), initial=0.0)
+    )
 
 
 def join_rates(xy: np.ndarray, ends, slow: float) -> np.ndarray:
@@ -415,10 +436,8 @@ def eased_track(
         if s < max(first, 1) or e + 1 >= len(track) or e - s < 2:
             continue
         span = e - s
-        t = (np.arange(span + 1) / span)[:, None]
         m0, m1 = (track[s] - track[s - 1]) * span, (track[e + 1] - track[e]) * span
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        h00, h10, h01, h11 = _hermite(span)
         path = track.copy()
         path[s : e + 1] = h00 * track[s] + h10 * m0 + h01 * track[e] + h11 * m1
         rates = travel_rates(path[s - 1 : e + 2], slow)
@@ -428,6 +447,18 @@ def eased_track(
         if excess < best[0]:
             best = (excess, path, (before, after))
     return best[1], best[2]
+
+
+@lru_cache(maxsize=256)
+def _hermite(span: int) -> tuple[np.ndarray, ...]:
+    """The cubic Hermite basis (h00, h10, h01, h11), each (span + 1, 1), over a window of
+    `span` frames (``eased_track``): the same for every window as long (kept, read-only)."""
+    t = (np.arange(span + 1) / span)[:, None]
+    t2, t3 = t**2, t**3
+    basis = (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2)
+    for h in basis:
+        h.setflags(write=False)
+    return basis
 
 
 def heading_closure(c: Controller, settings: ChainSettings = ChainSettings()) -> float:
@@ -962,7 +993,8 @@ class StreamingController:
                 down = np.union1d(np.flatnonzero(contact >= 0)[:1], down)
             if len(down):
                 st.plants[chain.side] = nudged[down[-1]]
-        bodies = p.world[frames]
+        rows = slice(int(frames[0]), int(frames[-1]) + 1)
+        bodies = p.world[rows]
         if st.cycle > 0 and frames[0] < len(st.eased):
             eased = frames < len(st.eased)
             bodies = bodies.copy()
@@ -974,18 +1006,19 @@ class StreamingController:
         self.waited += legs.value is None
         solved, banked = legs.result()
         carrier = banked[frames] if p.lean else nudged
-        world = carrier[:, None] @ bodies
+        # the body's bones carried, the legs' as solved (every chain's: ``_solve_stages``)
+        world = np.empty(bodies.shape)
+        body = p.body_bones
+        world[:, body] = carrier[:, None] @ bodies[:, body]
         if not p.moves_all:
-            world = np.where(p.moved[:, None, None], world, bodies)
+            world[:, body] = np.where(p.moved[body, None, None], world[:, body], bodies[:, body])
         objects = carrier @ p.object_matrix[frames] if p.carry_object else p.object_matrix[frames]
         shortfall = np.zeros((count, 2))
-        for k, chain in enumerate(p.chains):
-            if chain.side in solved:
-                legs_world, short = solved[chain.side]
-                world[:, list(chain.bones)] = legs_world[frames]
-                shortfall[:, k] = short[frames]
-        if solved:
-            carry_riders(world, bodies, p.riders)
+        for k, (chain, bones) in enumerate(zip(p.chains, p.leg_bones)):
+            legs_world, short = solved[chain.side]
+            world[:, bones] = legs_world[rows]
+            shortfall[:, k] = short[rows]
+        carry_riders(world, bodies, p.riders)
         self._given += count
         self.shown = Moment.of(st)
         cycle = st.cycle  # (the arrays' rows as they iterate: the views world[k] ... are)
@@ -1044,18 +1077,18 @@ class StreamingController:
         solved, banked = planned.legs.result()
         carrier = banked[i] if p.lean else planned.delta  # the body's: banked into the turn
         body = planned.body
-        world = carrier @ body
+        world = np.empty(body.shape)  # (as ``_rest_of_cycle``'s)
+        others = p.body_bones
+        world[others] = carrier @ body[others]
         if not p.moves_all:
-            world = np.where(p.moved[:, None, None], world, body)
+            world[others] = np.where(p.moved[others, None, None], world[others], body[others])
         obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
         for k, (chain, bones) in enumerate(zip(p.chains, p.leg_bones)):
-            if chain.side in solved:
-                legs_world, short = solved[chain.side]
-                world[bones] = legs_world[i]
-                shortfall[k] = short[i]
-        if solved:
-            carry_riders(world, body, p.riders)
+            legs_world, short = solved[chain.side]
+            world[bones] = legs_world[i]
+            shortfall[k] = short[i]
+        carry_riders(world, body, p.riders)
         return FramePose(
             world=world,
             object_matrix=obj,
