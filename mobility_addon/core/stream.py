@@ -79,6 +79,8 @@ STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
 STAGES_GUESS = 18  # a solve's stages before one has run to its end
 _UPRIGHT_ROWS = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0])  # a ground frame's last two rows
+_EYE4 = np.eye(4)[None]  # (1, 4, 4) a chain's plant before any is carried
+_EYE4.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -286,6 +288,42 @@ class CyclePlan:
     def _theta_rows(self) -> list:
         """The trajectory shape's yaw as Python floats: ``ground_at`` of one frame."""
         return self.theta.tolist()
+
+    @cached_property
+    def aimed(self) -> list[int]:
+        """The next cycle's contacts any foot in the air aims at (``_FootSchedule.ahead``)."""
+        return sorted({t for foot in self.feet.values() for t in foot.ahead})
+
+    @cached_property
+    def feet_worlds(self) -> np.ndarray:
+        """(C, N, 4, 4) the chains' ``feet_world`` stacked: both legs' plants made at once."""
+        return np.stack([self.feet_world[ch.side] for ch in self.chains])
+
+    @cached_property
+    def _plant_rows(self) -> dict:
+        return {}
+
+    def plant_rows(self, first_cycle: bool, carried: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """Where the chains' plants come from in a solve's bank of D (``_solve_stages``: the
+        cycle's frames, each chain's plant carried into it, the next cycle's ``aimed``
+        contacts), the chains' frames one after the other (C N,), and their IK weights (C, N),
+        0 before any plant (``_FootSchedule.sources``); `carried` per chain whether a plant is:
+        the same for every solve with as many plants carried, kept (read-only)."""
+        key = (first_cycle, carried)
+        kept = self._plant_rows.get(key)
+        if kept is None:
+            n, count = self.frame_count, len(self.chains)
+            rows, weights = [], []
+            for k, (chain, plant) in enumerate(zip(self.chains, carried)):
+                foot = self.feet[chain.side]
+                source, known = foot.sources(first_cycle, plant)
+                ahead = [n + count + self.aimed.index(t) for t in foot.ahead]
+                rows.append(np.array([*range(n), n + k, *ahead])[source])
+                weights.append(np.where(known, foot.weight, 0.0))
+            kept = self._plant_rows[key] = (np.concatenate(rows), np.array(weights))
+            for array in kept:
+                array.setflags(write=False)
+        return kept
 
     @cached_property
     def moves_all(self) -> bool:
@@ -1186,24 +1224,22 @@ class StreamingController:
         """``_leg_stages`` from what it took of the state."""
         deltas = self._cycle_deltas(at)
         deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
-        n = p.frame_count
-        aimed = {t for foot in p.feet.values() for t in foot.ahead}
-        if aimed:
+        n, count = p.frame_count, len(p.chains)
+        if p.aimed:
             yield
-        predicted = {t: self.predicted_delta(t, at) for t in sorted(aimed)}
+        predicted = [self.predicted_delta(t, at)[None] for t in p.aimed]
         yield
-        feet = []  # (plants, balls, weight) per chain
-        for chain in p.chains:
-            foot = p.feet[chain.side]
-            carried_plant = carried_plants.get(chain.side)
-            source, known = foot.sources(at.cycle == 0, carried_plant is not None)
-            bank = np.concatenate(
-                [deltas]
-                + [carried_plant[None] if carried_plant is not None else np.eye(4)[None]]
-                + [predicted[t][None] for t in foot.ahead]
-            )
-            # every frame aiming at the same contact of the next cycle shares its plant
-            feet.append((bank[source], p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+        # one bank of D for both chains: the cycle's, each chain's carried plant, those aimed at
+        plants = [carried_plants.get(chain.side) for chain in p.chains]
+        rows, weights = p.plant_rows(at.cycle == 0, tuple(q is not None for q in plants))
+        bank = np.concatenate(
+            [deltas] + [_EYE4 if q is None else q[None] for q in plants] + predicted
+        )
+        # every frame aiming at the same contact of the next cycle shares its plant
+        planted = bank[rows].reshape(count, n, 4, 4)
+        feet = [  # (plants, balls, weight) per chain
+            (planted[k], p.balls[chain.side], weights[k]) for k, chain in enumerate(p.chains)
+        ]
         yield
         if p.lean:
             after = self._next_cycle_xy(at)
@@ -1211,37 +1247,38 @@ class StreamingController:
             carrier = yield from self._banked(p, deltas, feet, previous, after)
         else:
             carrier = deltas
-        to_body = similarity_inverse(carrier)
-        legs = [  # (chain, carried bones, plant in each frame's body frame, weight)
-            (chain, bones, to_body @ plants @ p.feet_world[chain.side], weight)
-            for chain, bones, (plants, _, weight) in zip(p.chains, carried, feet)
-        ]
+        # each plant in its frame's body frame, both chains' at once
+        body_plants = similarity_inverse(carrier)[None] @ planted @ p.feet_worlds
         yield
         if paired is not None:
             # both legs in one call, their frames one after the other
             solved = yield from solve_leg_stages(
-                legs[0][0],
+                p.chains[0],
                 paired,
-                np.concatenate([plant for _, _, plant, _ in legs]),
-                np.concatenate([weight for *_, weight in legs]),
+                body_plants.reshape(count * n, 4, 4),
+                weights.reshape(-1),
                 p.paired_timing,
             )
             world = solved.world
             assert world is not None  # solved on the chain's bones, it has them
-            parts = [
-                (world[k * n : (k + 1) * n], solved.shortfall[k * n : (k + 1) * n])
-                for k in range(len(legs))
-            ]
+            parts = [(world.reshape(count, n, *world.shape[1:]), solved.shortfall.reshape(count, n))]
         else:
             parts = []
-            for chain, bones, plant, weight in legs:
-                one = yield from solve_leg_stages(chain, bones, plant, weight, p.timing[chain.side])
+            for k, (chain, bones) in enumerate(zip(p.chains, carried)):
+                one = yield from solve_leg_stages(
+                    chain, bones, body_plants[k], weights[k], p.timing[chain.side]
+                )
                 parts.append((one.world, one.shortfall))
         yield
-        out = {
-            chain.side: (carrier[:, None] @ world, shortfall)
-            for (chain, *_), (world, shortfall) in zip(legs, parts)
-        }
+        if paired is not None:  # (both chains' bones carried at once)
+            world, shortfall = parts[0]
+            world = carrier[:, None] @ world
+            out = {chain.side: (world[k], shortfall[k]) for k, chain in enumerate(p.chains)}
+        else:
+            out = {
+                chain.side: (carrier[:, None] @ world, shortfall)
+                for chain, (world, shortfall) in zip(p.chains, parts)
+            }
         return out, carrier
 
     def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
