@@ -722,6 +722,7 @@ class StreamingController:
         # (controller, id of its eased first frames, None's in a first cycle) -> those frames
         # and the legs as its cycles carry them (``_carried_legs``)
         self._carried: dict[tuple, tuple] = {}
+        self._hips: dict[tuple, tuple] = {}  # the same key -> those frames and the hips they carry
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
         self._deltas_made: tuple | None = None  # the last ``_cycle_deltas``: what of, and they
@@ -809,11 +810,24 @@ class StreamingController:
         """(N, 2) the hips' floor positions of this cycle's frames without offsets: the frames
         produced as they were, the rest predicted with the parameters scheduled (their
         ``_cycle_deltas``, when the caller has them)."""
-        p, st = self.plan, self.state
-        bodies = p.world[:, p.hips].copy()
-        if st.cycle > 0:
-            bodies[: len(st.eased)] = st.eased[: p.frame_count, p.hips]
+        st = self.state
+        bodies = self._hip_bodies(st.controller, st.eased if st.cycle > 0 else None)
         return ((self._cycle_deltas() if deltas is None else deltas) @ bodies)[:, :2, 3]
+
+    def _hip_bodies(self, controller: int, eased: np.ndarray | None) -> np.ndarray:
+        """(N, 4, 4) the hips a cycle of `controller` carries, its first frames `eased` from
+        the cycle before's end (None: the first cycle's, as captured): made once per
+        controller and eased frames (kept, read-only)."""
+        key = (controller, id(eased))
+        kept = self._hips.get(key)
+        if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
+            p = self.plans[controller]
+            bodies = p.world[:, p.hips].copy()
+            if eased is not None:
+                bodies[: len(eased)] = eased[: p.frame_count, p.hips]
+            bodies.setflags(write=False)
+            kept = self._hips[key] = (eased, bodies)
+        return kept[1]
 
     def _ease_before_join(self, parameters=None) -> None:
         """The offsets of this cycle's last frames easing the travel into the next cycle, that
@@ -829,10 +843,8 @@ class StreamingController:
         else:
             schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
         after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
-        body = q.world[1:, q.hips].copy()
-        eased = self._joined(st.controller, st.next_controller)[1:, q.hips]
-        body[: len(eased)] = eased[: q.last]
-        track = np.concatenate([raw + st.nudge, (after @ body)[:, :2, 3]])
+        body = self._hip_bodies(st.next_controller, self._joined(st.controller, st.next_controller))
+        track = np.concatenate([raw + st.nudge, (after @ body[1:])[:, :2, 3]])
         windows = _join_windows(left - 1, q.last - 2)
         limits = self._limits(st.controller, st.next_controller)
         path, (before, later) = eased_track(track, p.last, st.frame + 1, windows, limits, p.slow)
