@@ -722,7 +722,8 @@ class StreamingController:
         # (controller, id of its eased first frames, None's in a first cycle) -> those frames
         # and the legs as its cycles carry them (``_carried_legs``)
         self._carried: dict[tuple, tuple] = {}
-        self._hips: dict[tuple, tuple] = {}  # the same key -> those frames and the hips they carry
+        self._carried_bodies: dict[tuple, tuple] = {}  # the same key -> those frames and the
+        # bones a cycle carries (``_bodies``)
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
         self._deltas_made: tuple | None = None  # the last ``_cycle_deltas``: what of, and they
@@ -811,22 +812,23 @@ class StreamingController:
         produced as they were, the rest predicted with the parameters scheduled (their
         ``_cycle_deltas``, when the caller has them)."""
         st = self.state
-        bodies = self._hip_bodies(st.controller, st.eased if st.cycle > 0 else None)
-        return ((self._cycle_deltas() if deltas is None else deltas) @ bodies)[:, :2, 3]
+        hips = self._bodies(st.controller, st.eased if st.cycle > 0 else None)[:, self.plan.hips]
+        return ((self._cycle_deltas() if deltas is None else deltas) @ hips)[:, :2, 3]
 
-    def _hip_bodies(self, controller: int, eased: np.ndarray | None) -> np.ndarray:
-        """(N, 4, 4) the hips a cycle of `controller` carries, its first frames `eased` from
-        the cycle before's end (None: the first cycle's, as captured): made once per
+    def _bodies(self, controller: int, eased: np.ndarray | None) -> np.ndarray:
+        """(N, B, 4, 4) the bones a cycle of `controller` carries, its first frames `eased`
+        from the cycle before's end (None: the first cycle's, as captured): made once per
         controller and eased frames (kept, read-only)."""
         key = (controller, id(eased))
-        kept = self._hips.get(key)
+        kept = self._carried_bodies.get(key)
         if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
             p = self.plans[controller]
-            bodies = p.world[:, p.hips].copy()
+            bodies = p.world
             if eased is not None:
-                bodies[: len(eased)] = eased[: p.frame_count, p.hips]
-            bodies.setflags(write=False)
-            kept = self._hips[key] = (eased, bodies)
+                bodies = p.world.copy()
+                bodies[: len(eased)] = eased[: p.frame_count]
+                bodies.setflags(write=False)
+            kept = self._carried_bodies[key] = (eased, bodies)
         return kept[1]
 
     def _ease_before_join(self, parameters=None) -> None:
@@ -843,8 +845,8 @@ class StreamingController:
         else:
             schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
         after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
-        body = self._hip_bodies(st.next_controller, self._joined(st.controller, st.next_controller))
-        track = np.concatenate([raw + st.nudge, (after @ body[1:])[:, :2, 3]])
+        body = self._bodies(st.next_controller, self._joined(st.controller, st.next_controller))
+        track = np.concatenate([raw + st.nudge, (after @ body[1:, q.hips])[:, :2, 3]])
         windows = _join_windows(left - 1, q.last - 2)
         limits = self._limits(st.controller, st.next_controller)
         path, (before, later) = eased_track(track, p.last, st.frame + 1, windows, limits, p.slow)
@@ -1022,20 +1024,21 @@ class StreamingController:
         same order, frame after frame (``np.add.accumulate``), so they are ``step``'s frames."""
         p, st = self.plan, self.state
         frames = np.arange(st.frame + 1, st.frame + count + 1)
+        rows, steps = slice(st.frame + 1, st.frame + count + 1), slice(st.frame, st.frame + count)
         xy, turned, oriented = st.track
         s, phi, psi = st.parameters
         phi = phi + p.closure
-        angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[frames - 1]]))[1:]
-        v = _rotate(p.steps[frames - 1] + s * p.push[frames - 1], angles)
+        angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[steps]]))[1:]
+        v = _rotate(p.steps[steps] + s * p.push[steps], angles)
         xys = np.add.accumulate(np.concatenate([np.asarray(xy)[None], v]), axis=0)[1:]
         orients = np.add.accumulate(np.concatenate([[oriented], np.full(count, psi / p.last)]))[1:]
         st.track = (xys[-1], angles[-1], orients[-1])
         st.frame = int(frames[-1])
-        grounds = p.grounds_at(st.start, (xys, angles, orients), frames)
-        deltas = grounds @ p.ground_inv[frames]
+        grounds = p.grounds_at(st.start, (xys, angles, orients), rows)
+        deltas = grounds @ p.ground_inv[rows]
         st.deltas.extend(deltas)
         nudged = deltas.copy()
-        nudged[:, :2, 3] += st.nudge[frames]
+        nudged[:, :2, 3] += st.nudge[rows]
         for chain in p.chains:  # the last touch-down's D is the plant (or a contact's, with none)
             contact = p.feet[chain.side].contact[frames]
             down = np.flatnonzero(contact == frames)
@@ -1043,19 +1046,14 @@ class StreamingController:
                 down = np.union1d(np.flatnonzero(contact >= 0)[:1], down)
             if len(down):
                 st.plants[chain.side] = nudged[down[-1]]
-        rows = slice(int(frames[0]), int(frames[-1]) + 1)
-        bodies = p.world[rows]
-        if st.cycle > 0 and frames[0] < len(st.eased):
-            eased = frames < len(st.eased)
-            bodies = bodies.copy()
-            bodies[eased] = st.eased[frames[eased]]
+        bodies = self._bodies(st.controller, st.eased if st.cycle > 0 else None)[rows]
         st.hips = list((nudged[-2:] @ bodies[-2:, p.hips])[:, :2, 3])  # (count > 1: ``steps``)
         st.produced += count
         assert st.legs is not None  # (``steps`` batches a cycle's frames once its legs' solve is)
         legs = st.legs[1]
         self.waited += legs.value is None
         solved, banked = legs.result()
-        carrier = banked[frames] if p.lean else nudged
+        carrier = banked[rows] if p.lean else nudged
         # the body's bones carried, the legs' as solved (every chain's: ``_solve_stages``)
         world = np.empty(bodies.shape)
         body = p.body_bones
@@ -1303,10 +1301,7 @@ class StreamingController:
         key = (st.controller, id(eased))
         kept = self._carried.get(key)
         if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
-            bodies = p.world
-            if st.cycle > 0:
-                bodies = p.world.copy()
-                bodies[: len(st.eased)] = st.eased[: p.frame_count]
+            bodies = self._bodies(st.controller, eased)
             legs = [bodies[:, list(chain.bones)] for chain in p.chains]
             paired = None
             if p.paired_timing is not None:
