@@ -50,6 +50,7 @@ from .rotations import affine_inverse
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
 STEEP = np.radians(60.0)  # a foot's ankle-to-ball line steeper than this has no heading
+_STEEP_SLOPE = np.tan(STEEP)
 _UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -178,7 +179,18 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
 def _signed_envelope(angle, sums):
     """``_envelope`` of the positive and the negative part of `angle` apart, `sums` = (rise,
     fall) summed (``_summed_rates``)."""
-    return _envelope(np.maximum(angle, 0.0), *sums) - _envelope(np.maximum(-angle, 0.0), *sums)
+    rise, fall = _envelope(_signed_parts(angle), *sums)
+    return rise - fall
+
+
+def _signed_parts(angle) -> np.ndarray:
+    """(2, ...) the positive part of `angle` (...) and its negative part's size, side by side
+    (their envelopes made in one call: the same sums row by row)."""
+    angle = np.asarray(angle)
+    parts = np.empty((2,) + angle.shape)
+    np.maximum(angle, 0.0, out=parts[0])
+    np.maximum(-angle, 0.0, out=parts[1])
+    return parts
 
 
 def _envelope(angle, up, down):
@@ -311,14 +323,14 @@ def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return hold
 
 
-def _release_weights(thigh, shin, foot, weight, release, held, room, rates):
+def _release_weights(thigh, shin, foot, weight, release, held, room, rates, since=None):
     """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
     shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
     (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
     frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
     IK eases in for the next contact (`room`: ``_release_room``); the phase's weight where
-    that is higher. `release`: each held frame's release frame. A generator of two stages
-    (``solve_joints_stages``)."""
+    that is higher. `release`: each held frame's release frame (`since`: the frames from it,
+    when the caller has them). A generator of two stages (``solve_joints_stages``)."""
     shape = thigh.shape[2:]
     out = weight.copy() if weight.shape == shape else np.array(np.broadcast_to(weight, shape))
     thighs, shins = thigh[..., release], shin[..., release]
@@ -327,7 +339,9 @@ def _release_weights(thigh, shin, foot, weight, release, held, room, rates):
     yield
     need = np.maximum(need, _angle_cf(mtm(shins, foot[..., release])) / rates[2])
     span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
-    ease = 1.0 - smoothstep((held - release) / span)
+    ease = (held - release if since is None else since) / span
+    ease = np.minimum(np.maximum(ease, 0.0), 1.0)  # ``smoothstep`` (np.clip's wrappers cost more)
+    ease = 1.0 - ease * ease * (3.0 - 2.0 * ease)
     out[..., held] = np.maximum(weight[held], ease)
     return out
 
@@ -461,6 +475,14 @@ class FootTiming:
         held = np.flatnonzero(self.hold != np.arange(len(self.hold)))
         return held, _release_room(self.hold, held)
 
+    @cached_property
+    def released(self) -> tuple[np.ndarray, np.ndarray]:
+        """(each held frame's release frame, the frames since it): what every solve's ease of
+        the releases' corrections reads (``_release_weights``)."""
+        held = self.releases[0]
+        release = self.hold[held]
+        return release, held - release
+
     @staticmethod
     def side_by_side(timings) -> FootTiming:
         """One timing for the feet's frames laid one after the other along the frame axis (a
@@ -506,7 +528,7 @@ def foot_headings(world: np.ndarray, chain: LegChain, facing) -> np.ndarray:
     forward = world[:, chain.toe, :3, 3] - ankle if chain.toe >= 0 else world[:, chain.foot, :3, 1]
     flat = np.hypot(forward[:, 0], forward[:, 1])
     heading = _wrap(np.arctan2(forward[:, 1], forward[:, 0]) - facing)
-    return np.where(np.abs(forward[:, 2]) > np.tan(STEEP) * flat, np.nan, heading)
+    return np.where(np.abs(forward[:, 2]) > _STEEP_SLOPE * flat, np.nan, heading)
 
 
 def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
@@ -522,7 +544,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     (``solve_joints_stages``)."""
     centre, low, high, ramp = timing.pivot_frames
     if (kernel := kernels.get("pivot_need")) is not None:
-        steep = np.tan(STEEP)
+        steep = _STEEP_SLOPE
         need = kernels.pivot_need(
             kernel, turn, forward, timing.facing, centre, low, high, timing.held, steep
         )
@@ -532,14 +554,12 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
         heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
         off = _wrap(heading - centre)
         need = np.minimum(np.maximum(off, low), high) - off
-        need = np.where(timing.held & (np.abs(fwd[2]) <= np.tan(STEEP) * flat), need, 0.0)
+        need = np.where(timing.held & (np.abs(fwd[2]) <= _STEEP_SLOPE * flat), need, 0.0)
     if not need.any():
         return plant, turn
-    sums = timing.pivot_sums
-    turned = [np.minimum(_envelope(np.maximum(need, 0.0), *sums), ramp)]
+    left, right = np.minimum(_envelope(_signed_parts(need), *timing.pivot_sums), ramp)
     yield
-    turned.append(np.minimum(_envelope(np.maximum(-need, 0.0), *sums), ramp))
-    angle = np.where(timing.held, turned[0] - turned[1], 0.0)
+    angle = np.where(timing.held, left - right, 0.0)
     if (kernel := kernels.get("pivot_apply")) is not None:
         offset = ball - ankle if ball is not None else np.zeros((3,) + (1,) * (angle.ndim))
         return kernels.pivot_apply(kernel, plant, turn, offset, angle)
@@ -661,11 +681,13 @@ def solve_joints_stages(
     if timing is not None and timing.releases[0].size:
         # the swing after a release takes its correction
         held, room = timing.releases
-        release = timing.hold[held]
-        for m in (thigh, shin, foot):
-            m[..., held] = m[..., release]
+        release, since = timing.released
+        bones[..., held] = bones[..., release]  # (the thigh's and the shin's)
+        foot[..., held] = foot[..., release]
         rates = timing.joint_rates
-        blend = yield from _release_weights(thigh, shin, foot, weight, release, held, room, rates)
+        blend = yield from _release_weights(
+            thigh, shin, foot, weight, release, held, room, rates, since
+        )
         yield
     if blend.ndim == 1:  # frames alone (a stream's solve): no reductions over samples
         rigid, partly = blend <= 0, (blend < 1) & (blend > 0)
@@ -675,7 +697,8 @@ def solve_joints_stages(
         partly = np.any(blend < 1, axis=frames) & np.any(blend > 0, axis=frames)
     zero = rigid.nonzero()[0]  # the carried leg (frames: one axis)
     if zero.size:
-        thigh[..., zero] = shin[..., zero] = foot[..., zero] = identity(thigh.ndim)
+        bones[..., zero] = identity(bones.ndim)  # (the thigh's and the shin's)
+        foot[..., zero] = identity(foot.ndim)
         new_knee[..., zero], new_ankle[..., zero] = knee[..., zero], ankle[..., zero]
     part = partly.nonzero()[0]
     if part.size:
@@ -734,7 +757,7 @@ def fused_rows(
     forward = rows[kernels.FORWARD : kernels.FORWARD + 3]
     flat = np.hypot(forward[0], forward[1])
     rows[kernels.FORWARD_YAW] = np.arctan2(forward[1], forward[0])
-    rows[kernels.FORWARD_FLAT] = np.abs(forward[2]) <= np.tan(STEEP) * flat
+    rows[kernels.FORWARD_FLAT] = np.abs(forward[2]) <= _STEEP_SLOPE * flat
     offset = rows[kernels.OFFSET : kernels.OFFSET + 3]  # the ball from the ankle
     rise = np.arctan2(-offset[2], np.hypot(offset[0], offset[1]))
     rows[kernels.UPRIGHT] = np.maximum(np.pi / 2 - rise, 0.0)
