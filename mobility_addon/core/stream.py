@@ -843,7 +843,7 @@ class StreamingController:
         if parameters is None:
             schedule = self._schedule(left + q.last)[left:]
         else:
-            schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
+            schedule = np.full((q.last, 3), np.asarray(parameters, dtype=float))
         after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
         body = self._bodies(st.next_controller, self._joined(st.controller, st.next_controller))
         track = np.concatenate([raw + st.nudge, (after @ body[1:, q.hips])[:, :2, 3]])
