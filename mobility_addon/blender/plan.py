@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import MobilityError
-from ..core.joins import cycle_heel_excess, planted_frames
+from ..core.joins import planted_frames, solved_heel_excess
 from ..core.planner import Plan, plan_to
 from ..core.quality import QualitySettings
 from ..core.stepsets import local_placement, step_set
@@ -99,7 +99,8 @@ class JoinCheck:
     library's `followers`, `names` the step sets' names in their order), the first step whose
     cycle lifts a planted heel beyond its capture's (``joins.cycle_heel_excess``, over the
     quality model's ``heel_margin``) or None. The chain is judged cycle by cycle as it is made,
-    so a refused plan is chained only up to its first refused cycle; and a plan whose first
+    each cycle on its legs as soon as they are solved (``stream.chained_cycles``' `judge`), so
+    a refused plan is chained only up to its first refused cycle's legs; and a plan whose first
     steps are a plan's checked before goes on from that one's chain where its own cycles begin
     to differ (the plans the search finds after a refusal share most of their steps), which
     gives the same frames as chaining it whole. The chain of the plan it accepts is kept for
@@ -137,17 +138,23 @@ class JoinCheck:
             snapshot, poses = self.chained[keys[first]]
             self.chained.move_to_end(keys[first])
             self.streamer.restore(snapshot)
-        made = chained_cycles(self.streamer, schedule, True, sequence, self.start, first)
+        refused = []
+
+        def lifted(k: int, legs: dict) -> bool:
+            self.made += 1
+            if solved_heel_excess(legs, cycles, k, planted) > self.margin:
+                refused.append(k)
+            return bool(refused)
+
+        made = chained_cycles(self.streamer, schedule, True, sequence, self.start, first, lifted)
         for k, frames in enumerate(made, first):
             poses = [*poses, *frames]
-            self.made += 1
-            world = np.array([p.world for p in (frames[1:] if k == 0 else frames)])
-            if cycle_heel_excess(world, cycles, k, planted) > self.margin:
-                return k
             if k + 1 < len(steps):
                 self.chained[keys[k + 1]] = (self.streamer.snapshot(), poses)
                 while len(self.chained) > self.KEPT:
                     self.chained.popitem(last=False)
+        if refused:
+            return refused[0]
         self.accepted = (tuple(steps), poses)
         return None
 

@@ -86,6 +86,25 @@ def cycle_heel_excess(
     4, 4). Of the cycles after it, only the next one's contacts on its first frame (the join,
     which may touch down there) count: a chain is judged cycle by cycle as it is made.
     `planted`: the cycles' ``planted_frames``, when the caller has them."""
+    return _excess(cycles, k, planted, lambda ch, judged: heel_lift(world, ch.foot, ch.toe, judged))
+
+
+def solved_heel_excess(legs: dict, cycles: Sequence, k: int, planted: dict | None = None) -> float:
+    """``cycle_heel_excess`` of cycle `k` from its legs as solved (side -> (world (n, b, 4, 4)
+    of the chain's bones over the cycle's frames, ...): ``stream.chained_cycles``' `judge`),
+    which are its frames' legs: the same lifts, read before its other frames are made."""
+
+    def lift(ch, judged):
+        bones = next(x for x in cycles[k].chains if x.side == ch.side).bones
+        world = legs[ch.side][0][1:]  # (the frames after the join, as ``cycle_heel_excess``'s)
+        return heel_lift(world, bones.index(ch.foot), bones.index(ch.toe), judged)
+
+    return _excess(cycles, k, planted, lift)
+
+
+def _excess(cycles: Sequence, k: int, planted: dict | None, lift) -> float:
+    """``cycle_heel_excess`` with `lift(chain, judged)` the chain's heel lift on the cycle's
+    frames after the join that `judged` (a mask of them) picks."""
     out = -np.inf
     c = cycles[k]
     start = sum(x.frame_count - 1 for x in cycles[:k])
@@ -96,8 +115,7 @@ def cycle_heel_excess(
             continue
         judged = planted[ch.side][start + 1 : start + c.frame_count]
         if judged.any():
-            lift = heel_lift(world, ch.foot, ch.toe, judged)
-            out = max(out, float(lift.max()) - highest)
+            out = max(out, float(lift(ch, judged).max()) - highest)
     return out
 
 

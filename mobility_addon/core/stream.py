@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import operator as op
 from collections import deque
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 from itertools import pairwise
@@ -422,13 +422,12 @@ def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     """(turn rad, speed change m/frame) the worst from one frame to the next of a path (T, 2)
     of positions a frame apart: its direction of travel's turn where it moves faster than
     `slow` (m per frame) on both frames, its speed's change anywhere."""
-    # (np.diff's, np.angle's and max's own operations, without their wrappers: a join's ease
-    # measures a few frames at a time, several times a cycle)
+    # (np.diff's and max's own operations, without their wrappers: a join's ease measures a
+    # few frames at a time, several times a cycle)
     v = xy[1:] - xy[:-1]
     speed = np.hypot(v[:, 0], v[:, 1])
     heading = np.arctan2(v[:, 1], v[:, 0])
-    turned = np.exp(1j * (heading[1:] - heading[:-1]))
-    turn = np.abs(np.arctan2(turned.imag, turned.real))
+    turn = np.abs(np.angle(np.exp(1j * (heading[1:] - heading[:-1]))))
     moving = (speed[1:] > slow) & (speed[:-1] > slow)
     most = np.maximum.reduce
     return float(most(turn[moving], initial=0.0)), float(
@@ -1189,6 +1188,13 @@ class StreamingController:
                 if solve.value is not None:  # (the most a solve took: some skip a stage)
                     self._stage_count = max(self._stage_count or 0, solve.done + 1)
 
+    def cycle_legs(self) -> dict:
+        """The current cycle's legs as solved, side -> (world (N, k, 4, 4) of the chain's bones
+        over the cycle's frames, shortfall (N,)): what its frames' legs are (solved now, if
+        they are not yet)."""
+        assert self.state.legs is not None  # (a cycle's first frame planned starts its solve)
+        return self.state.legs[1].result()[0]
+
     def _steps_before(self, solve: LegSolve) -> int:
         """The steps left to run a solve's stages in: this one and those before its frame's."""
         return solve.deadline - self._given + 1
@@ -1271,24 +1277,22 @@ class StreamingController:
             )
             world = solved.world
             assert world is not None  # solved on the chain's bones, it has them
-            parts = [(world.reshape(count, n, *world.shape[1:]), solved.shortfall.reshape(count, n))]
+            solved_legs = [world.reshape(count, n, *world.shape[1:])]  # (chain, frame, bone)
+            shortfalls = solved.shortfall.reshape(count, n)
         else:
-            parts = []
+            solved_legs, shortfalls = [], []
             for k, (chain, bones) in enumerate(zip(p.chains, carried)):
                 one = yield from solve_leg_stages(
                     chain, bones, body_plants[k], weights[k], p.timing[chain.side]
                 )
-                parts.append((one.world, one.shortfall))
+                solved_legs.append(one.world)
+                shortfalls.append(one.shortfall)
         yield
-        if paired is not None:  # (both chains' bones carried at once)
-            world, shortfall = parts[0]
-            world = carrier[:, None] @ world
-            out = {chain.side: (world[k], shortfall[k]) for k, chain in enumerate(p.chains)}
-        else:
-            out = {
-                chain.side: (carrier[:, None] @ world, shortfall)
-                for chain, (world, shortfall) in zip(p.chains, parts)
-            }
+        # (both chains' bones carried in one product when they were solved in one call)
+        worlds = [carrier[:, None] @ world for world in solved_legs]
+        if paired is not None:
+            worlds = list(worlds[0])
+        out = {chain.side: (worlds[k], shortfalls[k]) for k, chain in enumerate(p.chains)}
         return out, carrier
 
     def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
@@ -1353,7 +1357,13 @@ class StreamingController:
 
 
 def chained_cycles(
-    streamer: StreamingController, schedule, at_once: bool, sequence, start, first: int = 0
+    streamer: StreamingController,
+    schedule,
+    at_once: bool,
+    sequence,
+    start,
+    first: int = 0,
+    judge: Callable[[int, dict], bool] | None = None,
 ) -> Generator[list[FramePose], None, None]:
     """Per cycle of a chain, its frames (the first cycle's all, each later one's after the join
     it shares with the one before): one (stretch, turn, orientation) per cycle in `schedule`,
@@ -1364,7 +1374,10 @@ def chained_cycles(
     cycles up to `first` were these: each cycle's frames depend on it, the cycles before it
     and the next one's controller and parameters). The next cycle is chosen as each cycle's
     first frame is planned (``choose`` with `next_frame`), so its join eases its travel from
-    before it and the cycle's legs are solved once, knowing it."""
+    before it and the cycle's legs are solved once, knowing it. With `judge`, each cycle's legs
+    as solved (``StreamingController.cycle_legs``), on its first frame after the join, are
+    given to ``judge(k, legs)`` before its other frames are made: a true answer ends the chain
+    there, that cycle's frames not made (the bake's frames of a leg are its solve's)."""
     if first == 0:
         streamer.reset(start, controller=sequence[0])
     for k in range(first, len(schedule)):
@@ -1373,8 +1386,14 @@ def chained_cycles(
         streamer.set_parameters(*params, at_once=at_once or k == 0)
         if k + 1 < len(sequence):
             streamer.choose(sequence[k + 1], schedule[k + 1], next_frame=True)
-        plan = streamer.plans[index]
-        yield streamer.steps(plan.frame_count if k == 0 else plan.last)
+        count = streamer.plans[index].frame_count - (k > 0)
+        if judge is None:
+            yield streamer.steps(count)
+            continue
+        head = streamer.steps(1)
+        if judge(k, streamer.cycle_legs()):
+            return
+        yield head + streamer.steps(count - 1)
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
