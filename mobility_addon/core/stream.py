@@ -1124,11 +1124,9 @@ class StreamingController:
         solved, banked = planned.legs.result()
         carrier = banked[i] if p.lean else planned.delta  # the body's: banked into the turn
         body = planned.body
-        world = np.empty(body.shape)  # (as ``_rest_of_cycle``'s)
-        others = p.body_bones
-        world[others] = carrier @ body[others]
+        world = carrier @ body  # (a frame's legs, too: fewer calls than the body's bones alone)
         if not p.moves_all:
-            world[others] = np.where(p.moved[others, None, None], world[others], body[others])
+            world = np.where(p.moved[:, None, None], world, body)
         obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
         for k, (chain, bones) in enumerate(zip(p.chains, p.leg_bones)):
