@@ -97,7 +97,7 @@ class JoinCheck:
     """The planner's ``accept`` check of a plan's joins: the plan chained as the bake chains it
     (its cycles' parameters from their first frames, on the armature's `controller` or the
     library's `followers`, `names` the step sets' names in their order), the first step whose
-    cycle lifts a planted heel beyond its capture's (``joins.cycle_heel_excess``, over the
+    cycle lifts a planted heel beyond its capture's (``joins.solved_heel_excess``, over the
     quality model's ``heel_margin``) or None. The chain is judged cycle by cycle as it is made,
     each cycle on its legs as soon as they are solved (``stream.chained_cycles``' `judge`), so
     a refused plan is chained only up to its first refused cycle's legs; and a plan whose first
@@ -118,7 +118,9 @@ class JoinCheck:
         # a plan's first steps (k + 1 of them) -> the streamer after its first k cycles, and
         # their frames: where a plan with the same first steps goes on from
         self.chained: OrderedDict[tuple, tuple] = OrderedDict()
-        self.made = 0  # cycles chained so far (work: what the machine's load does not change)
+        # cycles chained so far, a refused one up to its legs (work: what the machine's load
+        # does not change)
+        self.made = 0
 
     def sequence(self, steps) -> list[int]:
         """Per step, its controller among the streamer's (0: the armature's own)."""
