@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import operator as op
 from collections import deque
-from collections.abc import Generator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 from itertools import pairwise
@@ -79,6 +79,8 @@ STAGE_LATER = 1e-3
 STAGE_GUESS = 0.25e-3  # s, a stage not timed yet
 STAGES_GUESS = 18  # a solve's stages before one has run to its end
 _UPRIGHT_ROWS = ([0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0])  # a ground frame's last two rows
+_EYE4 = np.eye(4)[None]  # (1, 4, 4) a chain's plant before any is carried
+_EYE4.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -288,14 +290,56 @@ class CyclePlan:
         return self.theta.tolist()
 
     @cached_property
+    def aimed(self) -> list[int]:
+        """The next cycle's contacts any foot in the air aims at (``_FootSchedule.ahead``)."""
+        return sorted({t for foot in self.feet.values() for t in foot.ahead})
+
+    @cached_property
+    def feet_worlds(self) -> np.ndarray:
+        """(C, N, 4, 4) the chains' ``feet_world`` stacked: both legs' plants made at once."""
+        return np.stack([self.feet_world[ch.side] for ch in self.chains])
+
+    @cached_property
+    def _plant_rows(self) -> dict:
+        return {}
+
+    def plant_rows(self, first_cycle: bool, carried: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """Where the chains' plants come from in a solve's bank of D (``_solve_stages``: the
+        cycle's frames, each chain's plant carried into it, the next cycle's ``aimed``
+        contacts), the chains' frames one after the other (C N,), and their IK weights (C, N),
+        0 before any plant (``_FootSchedule.sources``); `carried` per chain whether a plant is:
+        the same for every solve with as many plants carried, kept (read-only)."""
+        key = (first_cycle, carried)
+        kept = self._plant_rows.get(key)
+        if kept is None:
+            n, count = self.frame_count, len(self.chains)
+            rows, weights = [], []
+            for k, (chain, plant) in enumerate(zip(self.chains, carried)):
+                foot = self.feet[chain.side]
+                source, known = foot.sources(first_cycle, plant)
+                ahead = [n + count + self.aimed.index(t) for t in foot.ahead]
+                rows.append(np.array([*range(n), n + k, *ahead])[source])
+                weights.append(np.where(known, foot.weight, 0.0))
+            kept = self._plant_rows[key] = (np.concatenate(rows), np.array(weights))
+            for array in kept:
+                array.setflags(write=False)
+        return kept
+
+    @cached_property
     def moves_all(self) -> bool:
         """Every bone is carried by the ground delta (a frame's body needs no selection)."""
         return bool(np.all(self.moved))
 
     @cached_property
-    def leg_bones(self) -> tuple[np.ndarray, ...]:
-        """Each chain's bones as an index array (a frame's legs written in one assignment)."""
-        return tuple(np.array(ch.bones) for ch in self.chains)
+    def leg_bones(self) -> tuple[slice | np.ndarray, ...]:
+        """Each chain's bones as an index (a frame's legs written in one assignment)."""
+        return tuple(_bone_index(ch.bones) for ch in self.chains)
+
+    @cached_property
+    def body_bones(self) -> slice | np.ndarray:
+        """The bones no leg's solve writes, as an index: a frame's body carries only these."""
+        legs = {b for ch in self.chains for b in ch.bones}
+        return _bone_index([b for b in range(self.world.shape[1]) if b not in legs])
 
     def advance(self, track: Track, first: int, last: int, params) -> Track:
         """The track after integrating frames first..last (indices of displacements + 1)."""
@@ -365,16 +409,30 @@ class CyclePlan:
         return start @ self.ground_inv[0] @ local
 
 
+def _bone_index(bones) -> slice | np.ndarray:
+    """Bone indices as a slice when they run in a row (indexing then takes a view), else as an
+    index array."""
+    bones = np.asarray(bones, dtype=int)
+    if len(bones) and np.array_equal(bones, np.arange(bones[0], bones[0] + len(bones))):
+        return slice(int(bones[0]), int(bones[0]) + len(bones))
+    return bones
+
+
 def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     """(turn rad, speed change m/frame) the worst from one frame to the next of a path (T, 2)
     of positions a frame apart: its direction of travel's turn where it moves faster than
     `slow` (m per frame) on both frames, its speed's change anywhere."""
-    v = np.diff(xy, axis=0)
+    # (np.diff's and max's own operations, without their wrappers: a join's ease measures a
+    # few frames at a time, several times a cycle)
+    v = xy[1:] - xy[:-1]
     speed = np.hypot(v[:, 0], v[:, 1])
     heading = np.arctan2(v[:, 1], v[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    turn = np.abs(np.angle(np.exp(1j * (heading[1:] - heading[:-1]))))
     moving = (speed[1:] > slow) & (speed[:-1] > slow)
-    return float(turn[moving].max(initial=0.0)), float(np.abs(np.diff(speed)).max(initial=0.0))
+    most = np.maximum.reduce
+    return float(most(turn[moving], initial=0.0)), float(
+        most(np.abs(speed[1:] - speed[:-1]), initial=0.0)
+    )
 
 
 def join_rates(xy: np.ndarray, ends, slow: float) -> np.ndarray:
@@ -415,10 +473,8 @@ def eased_track(
         if s < max(first, 1) or e + 1 >= len(track) or e - s < 2:
             continue
         span = e - s
-        t = (np.arange(span + 1) / span)[:, None]
         m0, m1 = (track[s] - track[s - 1]) * span, (track[e + 1] - track[e]) * span
-        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
-        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        h00, h10, h01, h11 = _hermite(span)
         path = track.copy()
         path[s : e + 1] = h00 * track[s] + h10 * m0 + h01 * track[e] + h11 * m1
         rates = travel_rates(path[s - 1 : e + 2], slow)
@@ -428,6 +484,18 @@ def eased_track(
         if excess < best[0]:
             best = (excess, path, (before, after))
     return best[1], best[2]
+
+
+@lru_cache(maxsize=256)
+def _hermite(span: int) -> tuple[np.ndarray, ...]:
+    """The cubic Hermite basis (h00, h10, h01, h11), each (span + 1, 1), over a window of
+    `span` frames (``eased_track``): the same for every window as long (kept, read-only)."""
+    t = (np.arange(span + 1) / span)[:, None]
+    t2, t3 = t**2, t**3
+    basis = (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2)
+    for h in basis:
+        h.setflags(write=False)
+    return basis
 
 
 def heading_closure(c: Controller, settings: ChainSettings = ChainSettings()) -> float:
@@ -653,6 +721,8 @@ class StreamingController:
         # (controller, id of its eased first frames, None's in a first cycle) -> those frames
         # and the legs as its cycles carry them (``_carried_legs``)
         self._carried: dict[tuple, tuple] = {}
+        self._carried_bodies: dict[tuple, tuple] = {}  # the same key -> those frames and the
+        # bones a cycle carries (``_bodies``)
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
         self._deltas_made: tuple | None = None  # the last ``_cycle_deltas``: what of, and they
@@ -740,11 +810,25 @@ class StreamingController:
         """(N, 2) the hips' floor positions of this cycle's frames without offsets: the frames
         produced as they were, the rest predicted with the parameters scheduled (their
         ``_cycle_deltas``, when the caller has them)."""
-        p, st = self.plan, self.state
-        bodies = p.world[:, p.hips].copy()
-        if st.cycle > 0:
-            bodies[: len(st.eased)] = st.eased[: p.frame_count, p.hips]
-        return ((self._cycle_deltas() if deltas is None else deltas) @ bodies)[:, :2, 3]
+        st = self.state
+        hips = self._bodies(st.controller, st.eased if st.cycle > 0 else None)[:, self.plan.hips]
+        return ((self._cycle_deltas() if deltas is None else deltas) @ hips)[:, :2, 3]
+
+    def _bodies(self, controller: int, eased: np.ndarray | None) -> np.ndarray:
+        """(N, B, 4, 4) the bones a cycle of `controller` carries, its first frames `eased`
+        from the cycle before's end (None: the first cycle's, as captured): made once per
+        controller and eased frames (kept, read-only)."""
+        key = (controller, id(eased))
+        kept = self._carried_bodies.get(key)
+        if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
+            p = self.plans[controller]
+            bodies = p.world
+            if eased is not None:
+                bodies = p.world.copy()
+                bodies[: len(eased)] = eased[: p.frame_count]
+                bodies.setflags(write=False)
+            kept = self._carried_bodies[key] = (eased, bodies)
+        return kept[1]
 
     def _ease_before_join(self, parameters=None) -> None:
         """The offsets of this cycle's last frames easing the travel into the next cycle, that
@@ -758,12 +842,10 @@ class StreamingController:
         if parameters is None:
             schedule = self._schedule(left + q.last)[left:]
         else:
-            schedule = np.tile(np.asarray(parameters, dtype=float), (q.last, 1))
+            schedule = np.full((q.last, 3), np.asarray(parameters, dtype=float))
         after = q.deltas_ahead(end, (q.start_xy, 0.0, 0.0), 1, schedule)
-        body = q.world[1:, q.hips].copy()
-        eased = self._joined(st.controller, st.next_controller)[1:, q.hips]
-        body[: len(eased)] = eased[: q.last]
-        track = np.concatenate([raw + st.nudge, (after @ body)[:, :2, 3]])
+        body = self._bodies(st.next_controller, self._joined(st.controller, st.next_controller))
+        track = np.concatenate([raw + st.nudge, (after @ body[1:, q.hips])[:, :2, 3]])
         windows = _join_windows(left - 1, q.last - 2)
         limits = self._limits(st.controller, st.next_controller)
         path, (before, later) = eased_track(track, p.last, st.frame + 1, windows, limits, p.slow)
@@ -941,20 +1023,21 @@ class StreamingController:
         same order, frame after frame (``np.add.accumulate``), so they are ``step``'s frames."""
         p, st = self.plan, self.state
         frames = np.arange(st.frame + 1, st.frame + count + 1)
+        rows, steps = slice(st.frame + 1, st.frame + count + 1), slice(st.frame, st.frame + count)
         xy, turned, oriented = st.track
         s, phi, psi = st.parameters
         phi = phi + p.closure
-        angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[frames - 1]]))[1:]
-        v = _rotate(p.steps[frames - 1] + s * p.push[frames - 1], angles)
+        angles = np.add.accumulate(np.concatenate([[turned], phi * p.shares[steps]]))[1:]
+        v = _rotate(p.steps[steps] + s * p.push[steps], angles)
         xys = np.add.accumulate(np.concatenate([np.asarray(xy)[None], v]), axis=0)[1:]
         orients = np.add.accumulate(np.concatenate([[oriented], np.full(count, psi / p.last)]))[1:]
         st.track = (xys[-1], angles[-1], orients[-1])
         st.frame = int(frames[-1])
-        grounds = p.grounds_at(st.start, (xys, angles, orients), frames)
-        deltas = grounds @ p.ground_inv[frames]
+        grounds = p.grounds_at(st.start, (xys, angles, orients), rows)
+        deltas = grounds @ p.ground_inv[rows]
         st.deltas.extend(deltas)
         nudged = deltas.copy()
-        nudged[:, :2, 3] += st.nudge[frames]
+        nudged[:, :2, 3] += st.nudge[rows]
         for chain in p.chains:  # the last touch-down's D is the plant (or a contact's, with none)
             contact = p.feet[chain.side].contact[frames]
             down = np.flatnonzero(contact == frames)
@@ -962,30 +1045,27 @@ class StreamingController:
                 down = np.union1d(np.flatnonzero(contact >= 0)[:1], down)
             if len(down):
                 st.plants[chain.side] = nudged[down[-1]]
-        bodies = p.world[frames]
-        if st.cycle > 0 and frames[0] < len(st.eased):
-            eased = frames < len(st.eased)
-            bodies = bodies.copy()
-            bodies[eased] = st.eased[frames[eased]]
+        bodies = self._bodies(st.controller, st.eased if st.cycle > 0 else None)[rows]
         st.hips = list((nudged[-2:] @ bodies[-2:, p.hips])[:, :2, 3])  # (count > 1: ``steps``)
         st.produced += count
         assert st.legs is not None  # (``steps`` batches a cycle's frames once its legs' solve is)
         legs = st.legs[1]
         self.waited += legs.value is None
         solved, banked = legs.result()
-        carrier = banked[frames] if p.lean else nudged
-        world = carrier[:, None] @ bodies
+        carrier = banked[rows] if p.lean else nudged
+        # the body's bones carried, the legs' as solved (every chain's: ``_solve_stages``)
+        world = np.empty(bodies.shape)
+        body = p.body_bones
+        world[:, body] = carrier[:, None] @ bodies[:, body]
         if not p.moves_all:
-            world = np.where(p.moved[:, None, None], world, bodies)
+            world[:, body] = np.where(p.moved[body, None, None], world[:, body], bodies[:, body])
         objects = carrier @ p.object_matrix[frames] if p.carry_object else p.object_matrix[frames]
         shortfall = np.zeros((count, 2))
-        for k, chain in enumerate(p.chains):
-            if chain.side in solved:
-                legs_world, short = solved[chain.side]
-                world[:, list(chain.bones)] = legs_world[frames]
-                shortfall[:, k] = short[frames]
-        if solved:
-            carry_riders(world, bodies, p.riders)
+        for k, (chain, bones) in enumerate(zip(p.chains, p.leg_bones)):
+            legs_world, short = solved[chain.side]
+            world[:, bones] = legs_world[rows]
+            shortfall[:, k] = short[rows]
+        carry_riders(world, bodies, p.riders)
         self._given += count
         self.shown = Moment.of(st)
         cycle = st.cycle  # (the arrays' rows as they iterate: the views world[k] ... are)
@@ -1044,18 +1124,16 @@ class StreamingController:
         solved, banked = planned.legs.result()
         carrier = banked[i] if p.lean else planned.delta  # the body's: banked into the turn
         body = planned.body
-        world = carrier @ body
+        world = carrier @ body  # (a frame's legs, too: fewer calls than the body's bones alone)
         if not p.moves_all:
             world = np.where(p.moved[:, None, None], world, body)
         obj = carrier @ p.object_matrix[i] if p.carry_object else p.object_matrix[i]
         shortfall = np.zeros(2)
         for k, (chain, bones) in enumerate(zip(p.chains, p.leg_bones)):
-            if chain.side in solved:
-                legs_world, short = solved[chain.side]
-                world[bones] = legs_world[i]
-                shortfall[k] = short[i]
-        if solved:
-            carry_riders(world, body, p.riders)
+            legs_world, short = solved[chain.side]
+            world[bones] = legs_world[i]
+            shortfall[k] = short[i]
+        carry_riders(world, body, p.riders)
         return FramePose(
             world=world,
             object_matrix=obj,
@@ -1108,6 +1186,13 @@ class StreamingController:
                 if solve.value is not None:  # (the most a solve took: some skip a stage)
                     self._stage_count = max(self._stage_count or 0, solve.done + 1)
 
+    def cycle_legs(self) -> dict:
+        """The current cycle's legs as solved, side -> (world (N, k, 4, 4) of the chain's bones
+        over the cycle's frames, shortfall (N,)): what its frames' legs are (solved now, if
+        they are not yet)."""
+        assert self.state.legs is not None  # (a cycle's first frame planned starts its solve)
+        return self.state.legs[1].result()[0]
+
     def _steps_before(self, solve: LegSolve) -> int:
         """The steps left to run a solve's stages in: this one and those before its frame's."""
         return solve.deadline - self._given + 1
@@ -1153,24 +1238,22 @@ class StreamingController:
         """``_leg_stages`` from what it took of the state."""
         deltas = self._cycle_deltas(at)
         deltas[:, :2, 3] += nudge  # a join's travel eased (``eased_track``)
-        n = p.frame_count
-        aimed = {t for foot in p.feet.values() for t in foot.ahead}
-        if aimed:
+        n, count = p.frame_count, len(p.chains)
+        if p.aimed:
             yield
-        predicted = {t: self.predicted_delta(t, at) for t in sorted(aimed)}
+        predicted = [self.predicted_delta(t, at)[None] for t in p.aimed]
         yield
-        feet = []  # (plants, balls, weight) per chain
-        for chain in p.chains:
-            foot = p.feet[chain.side]
-            carried_plant = carried_plants.get(chain.side)
-            source, known = foot.sources(at.cycle == 0, carried_plant is not None)
-            bank = np.concatenate(
-                [deltas]
-                + [carried_plant[None] if carried_plant is not None else np.eye(4)[None]]
-                + [predicted[t][None] for t in foot.ahead]
-            )
-            # every frame aiming at the same contact of the next cycle shares its plant
-            feet.append((bank[source], p.balls[chain.side], np.where(known, foot.weight, 0.0)))
+        # one bank of D for both chains: the cycle's, each chain's carried plant, those aimed at
+        plants = [carried_plants.get(chain.side) for chain in p.chains]
+        rows, weights = p.plant_rows(at.cycle == 0, tuple(q is not None for q in plants))
+        bank = np.concatenate(
+            [deltas] + [_EYE4 if q is None else q[None] for q in plants] + predicted
+        )
+        # every frame aiming at the same contact of the next cycle shares its plant
+        planted = bank[rows].reshape(count, n, 4, 4)
+        feet = [  # (plants, balls, weight) per chain
+            (planted[k], p.balls[chain.side], weights[k]) for k, chain in enumerate(p.chains)
+        ]
         yield
         if p.lean:
             after = self._next_cycle_xy(at)
@@ -1178,37 +1261,36 @@ class StreamingController:
             carrier = yield from self._banked(p, deltas, feet, previous, after)
         else:
             carrier = deltas
-        to_body = similarity_inverse(carrier)
-        legs = [  # (chain, carried bones, plant in each frame's body frame, weight)
-            (chain, bones, to_body @ plants @ p.feet_world[chain.side], weight)
-            for chain, bones, (plants, _, weight) in zip(p.chains, carried, feet)
-        ]
+        # each plant in its frame's body frame, both chains' at once
+        body_plants = similarity_inverse(carrier)[None] @ planted @ p.feet_worlds
         yield
         if paired is not None:
             # both legs in one call, their frames one after the other
             solved = yield from solve_leg_stages(
-                legs[0][0],
+                p.chains[0],
                 paired,
-                np.concatenate([plant for _, _, plant, _ in legs]),
-                np.concatenate([weight for *_, weight in legs]),
+                body_plants.reshape(count * n, 4, 4),
+                weights.reshape(-1),
                 p.paired_timing,
             )
             world = solved.world
             assert world is not None  # solved on the chain's bones, it has them
-            parts = [
-                (world[k * n : (k + 1) * n], solved.shortfall[k * n : (k + 1) * n])
-                for k in range(len(legs))
-            ]
+            solved_legs = [world.reshape(count, n, *world.shape[1:])]  # (chain, frame, bone)
+            shortfalls = solved.shortfall.reshape(count, n)
         else:
-            parts = []
-            for chain, bones, plant, weight in legs:
-                one = yield from solve_leg_stages(chain, bones, plant, weight, p.timing[chain.side])
-                parts.append((one.world, one.shortfall))
+            solved_legs, shortfalls = [], []
+            for k, (chain, bones) in enumerate(zip(p.chains, carried)):
+                one = yield from solve_leg_stages(
+                    chain, bones, body_plants[k], weights[k], p.timing[chain.side]
+                )
+                solved_legs.append(one.world)
+                shortfalls.append(one.shortfall)
         yield
-        out = {
-            chain.side: (carrier[:, None] @ world, shortfall)
-            for (chain, *_), (world, shortfall) in zip(legs, parts)
-        }
+        # (both chains' bones carried in one product when they were solved in one call)
+        worlds = [carrier[:, None] @ world for world in solved_legs]
+        if paired is not None:
+            worlds = list(worlds[0])
+        out = {chain.side: (worlds[k], shortfalls[k]) for k, chain in enumerate(p.chains)}
         return out, carrier
 
     def _carried_legs(self) -> tuple[list, CarriedLeg | None]:
@@ -1221,10 +1303,7 @@ class StreamingController:
         key = (st.controller, id(eased))
         kept = self._carried.get(key)
         if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
-            bodies = p.world
-            if st.cycle > 0:
-                bodies = p.world.copy()
-                bodies[: len(st.eased)] = st.eased[: p.frame_count]
+            bodies = self._bodies(st.controller, eased)
             legs = [bodies[:, list(chain.bones)] for chain in p.chains]
             paired = None
             if p.paired_timing is not None:
@@ -1276,7 +1355,13 @@ class StreamingController:
 
 
 def chained_cycles(
-    streamer: StreamingController, schedule, at_once: bool, sequence, start, first: int = 0
+    streamer: StreamingController,
+    schedule,
+    at_once: bool,
+    sequence,
+    start,
+    first: int = 0,
+    judge: Callable[[int, dict], bool] | None = None,
 ) -> Generator[list[FramePose], None, None]:
     """Per cycle of a chain, its frames (the first cycle's all, each later one's after the join
     it shares with the one before): one (stretch, turn, orientation) per cycle in `schedule`,
@@ -1287,7 +1372,10 @@ def chained_cycles(
     cycles up to `first` were these: each cycle's frames depend on it, the cycles before it
     and the next one's controller and parameters). The next cycle is chosen as each cycle's
     first frame is planned (``choose`` with `next_frame`), so its join eases its travel from
-    before it and the cycle's legs are solved once, knowing it."""
+    before it and the cycle's legs are solved once, knowing it. With `judge`, each cycle's legs
+    as solved (``StreamingController.cycle_legs``), on its first frame after the join, are
+    given to ``judge(k, legs)`` before its other frames are made: a true answer ends the chain
+    there, that cycle's frames not made (the bake's frames of a leg are its solve's)."""
     if first == 0:
         streamer.reset(start, controller=sequence[0])
     for k in range(first, len(schedule)):
@@ -1296,8 +1384,14 @@ def chained_cycles(
         streamer.set_parameters(*params, at_once=at_once or k == 0)
         if k + 1 < len(sequence):
             streamer.choose(sequence[k + 1], schedule[k + 1], next_frame=True)
-        plan = streamer.plans[index]
-        yield streamer.steps(plan.frame_count if k == 0 else plan.last)
+        count = streamer.plans[index].frame_count - (k > 0)
+        if judge is None:
+            yield streamer.steps(count)
+            continue
+        head = streamer.steps(1)
+        if judge(k, streamer.cycle_legs()):
+            return
+        yield head + streamer.steps(count - 1)
 
 
 def chain_contacts(intervals, n: int, cycles: int) -> list[tuple[int, int]]:
