@@ -301,27 +301,31 @@ def _rodrigues(axis, c, s, out):
             out[2, 1, p, q] = yz + sx
 
 
-def _envelope(angle, up, down, out):
-    """One row (N,) of ``_rate_limited``: the envelope falling from the frames before and
-    rising to the frames after, two passes."""
-    n = angle.shape[0]
-    best = angle[0]
-    out[0] = best
+def _envelope(angle, a, rates, up, down, out, o):
+    """Row `a` of `angle` (R, N) into row `o` of `out`, the rates summed from frame 0 rows `up`
+    and `down` of `rates`: the envelope falling from the frames before and rising to the frames
+    after, two passes. Rows by index, not views: a view made and dropped costs two atomic
+    reference counts, more than a short row's passes."""
+    n = angle.shape[1]
+    best = angle[a, 0]
+    out[o, 0] = best
     for i in range(1, n):
-        best = max(angle[i], best - (down[i] - down[i - 1]))
-        out[i] = best
-    best = angle[n - 1]
+        best = max(angle[a, i], best - (rates[down, i] - rates[down, i - 1]))
+        out[o, i] = best
+    best = angle[a, n - 1]
     for i in range(n - 2, -1, -1):
-        best = max(angle[i], best - (up[i + 1] - up[i]))
-        if best > out[i]:
-            out[i] = best
+        best = max(angle[a, i], best - (rates[up, i + 1] - rates[up, i]))
+        if best > out[o, i]:
+            out[o, i] = best
 
 
 def _rate_limited(angle, up, down, out):
     """``legs._envelope`` on rows (R, N), `up` and `down` the rates summed from frame 0
     (``legs._summed_rates``; the numpy route's two running maxima, in one loop each)."""
+    rates = np.empty((2, up.shape[0]))
+    rates[0], rates[1] = up, down
     for r in range(angle.shape[0]):
-        _envelope(angle[r], up, down, out[r])
+        _envelope(angle, r, rates, 0, 1, out, r)
 
 
 def _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, aa, ee):
@@ -1056,7 +1060,7 @@ def _leg_sample(
             need = work[W_NEED, i]
             work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
         for k in range(2):
-            _envelope(work[W_SIDE + k], rows[PIVOT_SUM], rows[PIVOT_SUM], work[W_LIMITED + k])
+            _envelope(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, work, W_LIMITED + k)
         for i in range(n):
             ramp = rows[RAMP, i]
             turned = min(work[W_LIMITED, i], ramp) - min(work[W_LIMITED + 1, i], ramp)
@@ -1099,7 +1103,7 @@ def _leg_sample(
         need = work[W_NEED, i]
         work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
     for k in range(2):
-        _envelope(work[W_SIDE + k], rows[ROLL_UP], rows[ROLL_DOWN], work[W_LIMITED + k])
+        _envelope(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k)
     # frame by frame: the roll, the solve, the blend; a release comes before the frames that
     # hold it (``legs.release_holds``), so its bones are there when they are read
     released, most = -1, 0.0
@@ -1738,6 +1742,12 @@ def _quality(
     away = np.empty(n)
     nearest = np.full(2, -1, dtype=np.int64)
     fps = common[2]
+    # the legs' views made once, not per sample: a view costs two atomic reference counts
+    rows0, rows1, holds0, holds1 = legs[0], legs[1], holds[0], holds[1]
+    anchors0, anchors1, held0, held1 = anchors[0], anchors[1], pivot_held[0], pivot_held[1]
+    ground0, ground1, frames0, frames1 = ground[0], ground[1], leg_frames[0], leg_frames[1]
+    solved0, solved1, turns0, turns1 = solved[0], solved[1], turns[0], turns[1]
+    captured = ground[0, 0]
     for s in range(samples.shape[1]):
         moved = s == 0 or samples[0, s] != samples[0, s - 1] or samples[1, s] != samples[1, s - 1]
         _path_sample(
@@ -1746,11 +1756,14 @@ def _quality(
         )  # fmt: skip
         for i in range(n):
             bits[i] = 0
-        for k in range(2):
-            _leg_sample(
-                legs[k], holds[k], anchors[k], pivot_held[k], pivots[k], zone, rates, ground[k],
-                xy, spin, yaw, leg_frames[k], work, solved[k], turns[k], 0,
-            )  # fmt: skip
+        _leg_sample(
+            rows0, holds0, anchors0, held0, pivots[0], zone, rates, ground0,
+            xy, spin, yaw, frames0, work, solved0, turns0, 0,
+        )  # fmt: skip
+        _leg_sample(
+            rows1, holds1, anchors1, held1, pivots[1], zone, rates, ground1,
+            xy, spin, yaw, frames1, work, solved1, turns1, 0,
+        )  # fmt: skip
         clearance = _capsules_sample(
             solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest
         )
@@ -1766,7 +1779,7 @@ def _quality(
             _count_bits(bits, counts)  # the IK's errors decide the class: no balance, no metrics
         else:
             _balance_sample(
-                solved, turns, 0, m_rows, params, upper, ground[0, 0], xy, spin, frames,
+                solved, turns, 0, m_rows, params, upper, captured, xy, spin, frames,
                 at_rest, walking, fps, leg, centre, world, corners, mark, away,
             )  # fmt: skip
             for i in range(n):
