@@ -629,12 +629,14 @@ def _pose_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, theta, straight, st
     return knee, lift, math.acos(min(max(cos, -1.0), 1.0)), _wrap(theta - foot_yaw)
 
 
-def _pose_checks_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, ct, st, straight, steep, par):
-    """``_pose_at``'s angles judged against a leg's `par` without them (``M_KNEE_U``,
-    ``M_LIFT_SIN``, ...): as dot products of unit directions against the cosines of the
-    allowed half widths. `ct`, `st` the ground yaw's cosine and sine. Returns (knee away from
-    its foot, heel lifted too high, knee bent too far, the pelvis heading against the foot as a
-    unit (x, y) and whether it has one (not a foot on its toes))."""
+def _pose_checks_at(
+    h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, ct, st, straight, steep, par, k
+):
+    """``_pose_at``'s angles judged against leg k's numbers of `par` (2, ``M_PARAMS``) without
+    them (``M_KNEE_U``, ``M_LIFT_SIN``, ...): as dot products of unit directions against the
+    cosines of the allowed half widths. `ct`, `st` the ground yaw's cosine and sine. Returns
+    (knee away from its foot, heel lifted too high, knee bent too far, the pelvis heading
+    against the foot as a unit (x, y) and whether it has one (not a foot on its toes))."""
     a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
     n = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
     a0, a1, a2 = a0 / n, a1 / n, a2 / n
@@ -648,15 +650,15 @@ def _pose_checks_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, ct, st, stra
     cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
         max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
     )
-    crouch = min(max(cos, -1.0), 1.0) < par[M_BEND_COS]
+    crouch = min(max(cos, -1.0), 1.0) < par[k, M_BEND_COS]
     size = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     if not size > 1e-15:  # no ball: the angles' own rules (atan2(0, 0) = 0)
         knee, lift, _, over = _pose_at(
             h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, math.atan2(st, ct), straight, steep
         )
-        knee_bad = _beyond_at(knee, par[M_KNEE], par[M_KNEE + 1])
-        return knee_bad, lift > par[M_HEEL], crouch, math.cos(over), math.sin(over), True
-    heel = -f2 > par[M_LIFT_SIN] * size
+        knee_bad = _beyond_at(knee, par[k, M_KNEE], par[k, M_KNEE + 1])
+        return knee_bad, lift > par[k, M_HEEL], crouch, math.cos(over), math.sin(over), True
+    heel = -f2 > par[k, M_LIFT_SIN] * size
     if abs(f2) > steep * size:  # on its toes: no heading, no knee direction
         return False, heel, crouch, 0.0, 0.0, False
     flat = math.sqrt(f0 * f0 + f1 * f1)
@@ -664,8 +666,8 @@ def _pose_checks_at(h0, h1, h2, k0, k1, k2, x0, x1, x2, foot, ball, ct, st, stra
     knee_bad = False
     if not b0 * b0 + b1 * b1 < straight * straight:  # the knee's direction against the foot's
         z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
-        along = z0 * par[M_KNEE_U] + z1 * par[M_KNEE_U + 1]
-        knee_bad = along < par[M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1)
+        along = z0 * par[k, M_KNEE_U] + z1 * par[k, M_KNEE_U + 1]
+        knee_bad = along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1)
     return knee_bad, heel, crouch, ct * u0 + st * u1, st * u0 - ct * u1, True
 
 
@@ -1348,7 +1350,7 @@ def _over2(limit):
     return 8.0 * half * half
 
 
-def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, nearest):
+def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, nearest, seg):
     """The capsules, left against right, of column t of ``_leg_sample``'s results (`solved`
     (2, 10, T, N), `turns` (2, 27, T, N)), per leg its `rows` (``M_ROWS``, N): the capsule
     `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
@@ -1360,10 +1362,10 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, 
     clearance, `nearest` (2,) (-1 for none; updated), is measured first: neighbouring samples
     have theirs there or near, which leaves the other pairs further out of reach. With
     `classes_only` only the collisions matter, up to the most a class counts
-    (``COLLISION_CAP``): the clearance is not kept."""
+    (``COLLISION_CAP``): the clearance is not kept. `seg` (2, 3, 13) scratch: per leg and
+    segment its start, direction, squared length and box (``_segments_at``)."""
     clearance = math.inf
     collided = 0
-    seg = np.empty((2, 3, 13))  # per leg and segment: start, direction, |direction|^2, box
     if not classes_only and 0 <= nearest[0] < bits.shape[0]:
         i, p = nearest[0], nearest[1]
         _segments_at(solved, turns, t, rows, i, seg)
@@ -1452,16 +1454,17 @@ def _pair_at(seg, a, b, radii, floor):
 
 
 def _metrics_sample(
-    solved, turns, t, rows, ints, params, common, spin, bits, heading, classes_only, counts
+    solved, turns, t, rows, ints, par, over, common, spin, bits, heading, classes_only, counts
 ):  # fmt: skip
     """``sampling.QualityModel.measure`` but the capsules (``_capsules_sample``) of column t
     of ``_leg_sample``'s results into `counts` (``METRICS``): per leg its constants per frame
     `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and held frames and the frames
-    whose pose angles are judged (contact frames, plants), `params` (2, ``M_PARAMS``) its
-    limits; `common` (the IK tolerance, the steep line's sine, the frame rate, the skate
-    speed); `spin` (N,) the body frame's turn e^(i yaw); `bits` (N,) the frames' errors so far
-    (balance, collisions), ORed with the rest; `heading` (3, N) scratch (``_pose_checks_at``'s
-    heading per frame).
+    whose pose angles are judged (contact frames, plants), `par` (2, ``M_PARAMS``) its
+    limits and `over` (2, 6) its joints' change and speed limits as ``_over2`` has them (made
+    once, not per sample); `common` (the IK tolerance, the steep line's sine, the frame rate,
+    the skate speed); `spin` (N,) the body frame's turn e^(i yaw); `bits` (N,) the frames'
+    errors so far (balance, collisions), ORed with the rest; `heading` (3, N) scratch
+    (``_pose_checks_at``'s heading per frame).
 
     Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
     so only its largest takes the arc sine. With `classes_only`, once ``ERROR_CAP`` frames
@@ -1479,19 +1482,10 @@ def _metrics_sample(
                     erred += 1
             if erred >= ERROR_CAP:
                 break
-        par = params[k]
-        ball = (par[M_BALL], par[M_BALL + 1], par[M_BALL + 2])
-        straight = par[M_STRAIGHT]
-        jump0, jump1, jump2 = (
-            _over2(par[M_CHANGE]),
-            _over2(par[M_CHANGE + 1]),
-            _over2(par[M_CHANGE + 2]),
-        )
-        fast0, fast1, fast2 = (
-            _over2(par[M_SPEED]),
-            _over2(par[M_SPEED + 1]),
-            _over2(par[M_SPEED + 2]),
-        )
+        ball = (par[k, M_BALL], par[k, M_BALL + 1], par[k, M_BALL + 2])
+        straight = par[k, M_STRAIGHT]
+        jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
+        fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
         most0, most1, most2 = 0.0, 0.0, 0.0
         hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         wx0, wy0 = 0.0, 0.0
@@ -1532,7 +1526,7 @@ def _metrics_sample(
                 continue
             knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
                 h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball,
-                rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i], straight, steep, par,
+                rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i], straight, steep, par, k,
             )  # fmt: skip
             heading[0, i], heading[1, i], heading[2, i] = hx, hy, hv
             if ints[k, 1, i]:  # contact
@@ -1542,7 +1536,11 @@ def _metrics_sample(
                     bits[i] |= _HEEL
                 if crouch_bad:
                     bits[i] |= _CROUCH
-                if hv and hx * par[M_HEADING_U] + hy * par[M_HEADING_U + 1] < par[M_HEADING_U + 2]:
+                if (
+                    hv
+                    and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                    < par[k, M_HEADING_U + 2]
+                ):
                     bits[i] |= _HEADING
                 dx, dy = x0 - solved[k, 6, t, i], x1 - solved[k, 7, t, i]
                 worst = max(worst, dx * dx + dy * dy)
@@ -1554,14 +1552,14 @@ def _metrics_sample(
                 wx0, wy0 = wx, wy
         angles = (_angle_of2(most0), _angle_of2(most1), _angle_of2(most2))
         for j in range(3):
-            excess = max(excess, angles[j] - par[M_CHANGE + j])
-            ratio = max(ratio, angles[j] / par[M_FASTEST + j])
+            excess = max(excess, angles[j] - par[k, M_CHANGE + j])
+            ratio = max(ratio, angles[j] / par[k, M_FASTEST + j])
         for i in range(n):  # the pelvis turned over a plant since its contact
             a = ints[k, 0, i]
             if ints[k, 2, i] and heading[2, i] and heading[2, a]:
                 qx = heading[0, i] * heading[0, a] + heading[1, i] * heading[1, a]
                 qy = heading[1, i] * heading[0, a] - heading[0, i] * heading[1, a]
-                if qx * par[M_YAW_U] + qy * par[M_YAW_U + 1] < par[M_YAW_U + 2]:
+                if qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]:
                     bits[i] |= _TWIST
     _count_bits(bits, counts)
     counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
@@ -1572,7 +1570,8 @@ def _metrics_sample(
 def _count_bits(bits, counts):
     """`counts` (``METRICS``) the frames counted per result row by their `bits` (N,), the rest
     0."""
-    counts[:] = 0.0
+    for j in range(M_COUNT):
+        counts[j] = 0.0
     for i in range(bits.shape[0]):  # (row, the bits that count)
         b = bits[i]
         for j in range(_COUNTED.shape[0]):
@@ -1741,6 +1740,12 @@ def _quality(
     mark = np.empty(n, dtype=np.bool_)
     away = np.empty(n)
     nearest = np.full(2, -1, dtype=np.int64)
+    seg = np.empty((2, 3, 13))
+    over = np.empty((2, 6))  # per leg ``_over2`` of its joints' change limits, then speeds'
+    for k in range(2):
+        for j in range(3):
+            over[k, j] = _over2(params[k, M_CHANGE + j])
+            over[k, 3 + j] = _over2(params[k, M_SPEED + j])
     fps = common[2]
     # the legs' views made once, not per sample: a view costs two atomic reference counts
     rows0, rows1, holds0, holds1 = legs[0], legs[1], holds[0], holds[1]
@@ -1765,7 +1770,7 @@ def _quality(
             xy, spin, yaw, frames1, work, solved1, turns1, 0,
         )  # fmt: skip
         clearance = _capsules_sample(
-            solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest
+            solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest, seg
         )
         collided = 0.0
         if classes_only:
@@ -1773,7 +1778,8 @@ def _quality(
                 if bits[i] & _COLLIDE:
                     collided += 1.0
         if collided > 0.0:
-            counts[:] = 0.0
+            for j in range(M_COUNT):
+                counts[j] = 0.0
             counts[_COLLISIONS] = collided
         elif classes_only and _ik_bits(solved, common[0], bits) >= ERROR_CAP:
             _count_bits(bits, counts)  # the IK's errors decide the class: no balance, no metrics
@@ -1786,7 +1792,7 @@ def _quality(
                 if away[i] > balance_limit[i]:
                     bits[i] |= _BALANCE
             _metrics_sample(
-                solved, turns, 0, m_rows, ints, params, common, spin, bits, heading,
+                solved, turns, 0, m_rows, ints, params, over, common, spin, bits, heading,
                 classes_only, counts,
             )  # fmt: skip
         counts[_CLEARANCE] = clearance
