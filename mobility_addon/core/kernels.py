@@ -1432,7 +1432,8 @@ def _segments_at(solved, turns, t, rows, i, seg):
 
 def _pair_at(seg, a, b, radii, floor):
     """The margin (distance less `radii`) of the left segment a and the right b of `seg`
-    (``_segments_at``), or inf where their boxes put it at `floor` or above (not measured)."""
+    (``_segments_at``), or inf where their boxes or their separation put it at `floor` or
+    above (not measured)."""
     # the boxes' distance bounds the segments' from below
     reach = floor + radii + 1e-9
     apart = 0.0
@@ -1449,6 +1450,13 @@ def _pair_at(seg, a, b, radii, floor):
         seg[0, a, 1] - seg[1, b, 1],
         seg[0, a, 2] - seg[1, b, 2],
     )
+    # and so does their separation along the line between their midpoints, w: the midpoints'
+    # distance less the segments' half extents along it (|w| times that, squared against reach)
+    w0, w1, w2 = 0.5 * (y0 - x0) - r0, 0.5 * (y1 - x1) - r1, 0.5 * (y2 - x2) - r2
+    ww = w0 * w0 + w1 * w1 + w2 * w2
+    along = ww - 0.5 * (abs(w0 * x0 + w1 * x1 + w2 * x2) + abs(w0 * y0 + w1 * y1 + w2 * y2))
+    if along > 0.0 and along * along >= reach * reach * ww:
+        return math.inf
     gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
     return gap - radii
 
