@@ -1174,10 +1174,11 @@ def _leg_sample(
                 continue
             thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
             shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-            for j in range(9):  # for the frames that hold this one
-                work[W_BONES + j, i] = thigh[j]
-                work[W_BONES + 9 + j, i] = shin[j]
-                work[W_BONES + 18 + j, i] = foot[j]
+            if i + 1 < n and hold[i + 1] == i:  # a release: for the frames that hold it
+                for j in range(9):
+                    work[W_BONES + j, i] = thigh[j]
+                    work[W_BONES + 9 + j, i] = shin[j]
+                    work[W_BONES + 18 + j, i] = foot[j]
             out[9, t, i] = short * rows[WEIGHT, i]
         w = rows[WEIGHT, i]
         r = hold[i]
