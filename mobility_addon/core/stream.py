@@ -1323,7 +1323,11 @@ class StreamingController:
         grounds = deltas @ p.ground
         here = grounds[:, :2, 3]
         if before is None:
-            theta = np.arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
+            # (on contiguous rows: numpy's arctan2 leaves its SIMD loop for a scalar one, 1 ulp
+            # apart, where its output may overlap a strided input's span, i.e. where the
+            # allocator happens to put the output: the frames would depend on the heap)
+            yaw = grounds[:, :2, 0].T.copy()
+            theta = np.arctan2(yaw[1], yaw[0])
             before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
         span = p.last / p.fps
         return (yield from banked_stages(p.lean, deltas, here, before, after, span, p.floor, feet))
