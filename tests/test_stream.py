@@ -201,6 +201,119 @@ def test_a_stream_planned_ahead_gives_the_same_frames_without_waiting(addon, sam
     )
 
 
+def _keyed_stream(stream, controller, lookahead: int) -> tuple[list, list]:
+    """300 frames of a leaning stream with a key every 10 frames, each set before its frame
+    is planned (as ``test_a_stream_planned_ahead_gives_the_same_frames_without_waiting``):
+    the frames, and per step whether every solve of the frames planned ahead was done."""
+    s = stream.StreamingController(controller, stream.ChainSettings(lean=0.5), lookahead=lookahead)
+    rng = np.random.default_rng(7)
+    keys = {f: rng.uniform([-0.2, -0.6, -0.3], [0.2, 0.6, 0.3]) for f in range(0, 300, 10)}
+    pending = sorted(keys)
+    frames, solved = [], []
+    for f in range(300):
+        while pending and pending[0] <= f - 1 + lookahead:
+            at = pending.pop(0)
+            s.set_parameters(*keys[at], after=at)
+        frames.append(s.step())
+        solved.append(all(planned.legs.value is not None for planned in s._ahead))
+    assert s.waited == (1 if lookahead else s.waited)  # (ahead: none but the first frame's)
+    return frames, solved
+
+
+def _clock(tick: float):
+    """A fake clock that moves on by `tick` s at each read (a power of two: exact sums)."""
+    now = [0.0]
+
+    def read() -> float:
+        now[0] += tick
+        return now[0]
+
+    return read
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "cmu_walk.blend"])
+def test_frames_planned_ahead_do_not_depend_on_how_the_solves_are_split(
+    addon, sample, bpy, blend, monkeypatch
+):
+    """How many stages of the legs' solves a step runs depends on the time it measures: with
+    clocks that stand still (every step runs all the stages pending) and clocks that make each
+    step run one (the rest on the step before the frame that needs them), the frames are those
+    without a lookahead, bit for bit."""
+    sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    glue = submodule(addon, "blender.analysis")
+    controller = glue.build_controller(bpy.context.active_object).controller
+    stream = submodule(addon, "core.stream")
+    plain, _ = _keyed_stream(stream, controller, 0)
+    runs = {}
+    for name, tick in (("all", 0.0), ("one", 2.0**-12)):  # (one: a read past half the budget)
+        monkeypatch.setattr(stream, "perf_counter", _clock(tick))
+        monkeypatch.setattr(stream, "thread_time", _clock(tick))
+        runs[name] = _keyed_stream(stream, controller, 12)
+    assert all(runs["all"][1]) and not all(runs["one"][1])  # (the splits differ)
+    for frames, _ in runs.values():
+        for a, b in zip(plain, frames):
+            assert np.array_equal(a.world, b.world) and np.array_equal(a.shortfall, b.shortfall)
+
+
+# numpy's float64 ufuncs whose SIMD loops (AVX-512) give way to scalar ones, an ulp apart,
+# where the output might overlap a strided input's span (``legs.steady_arctan2``)
+_HEAP_SENSITIVE = (
+    "tan",
+    "arcsin",
+    "arccos",
+    "arctan",
+    "arctan2",
+    "exp",
+    "log",
+    "expm1",
+    "log1p",
+    "cbrt",
+    "sinh",
+    "cosh",
+    "arcsinh",
+    "arctanh",
+    "exp2",
+    "log2",
+    "log10",
+    "power",
+)
+
+
+def test_a_stream_gives_numpy_no_strided_input_whose_result_depends_on_the_heap(
+    addon, controller, monkeypatch
+):
+    """Where a ufunc of ``_HEAP_SENSITIVE`` takes an input with gaps between its elements (a
+    column of matrices), its result depends on where the allocator puts the output: the lean's
+    yaw of the ground frames' column made a stream planned ahead differ from one without, by
+    an ulp, in a run in three. A leaning chain between two controllers, its joins eased (the
+    travel's rates) and its feet pivoting, gives them none."""
+    strided = []
+
+    def checked(name, ufunc):
+        def call(*args, **kwargs):
+            for a in args[:2]:
+                if isinstance(a, np.ndarray) and a.size > 1:
+                    span = sum((n - 1) * abs(st) for n, st in zip(a.shape, a.strides))
+                    if span + a.itemsize != a.nbytes:
+                        strided.append((name, a.shape, a.strides))
+            return ufunc(*args, **kwargs)
+
+        return call
+
+    for name in _HEAP_SENSITIVE:
+        monkeypatch.setattr(np, name, checked(name, getattr(np, name)))
+    stream = submodule(addon, "core.stream")
+    settings = stream.ChainSettings(lean=0.5)
+    s = stream.StreamingController(controller, settings, [controller])
+    schedule = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
+    chain = stream.chained_cycles(s, schedule, True, [0, 1, 0, 1], controller.first_ground)
+    assert sum(len(frames) for frames in chain) == 4 * (controller.frame_count - 1) + 1
+    assert any(before for _, before, _ in s.state.windows)  # (joins eased before them)
+    assert any(timing.pivot for timing in controller.timing.values())
+    assert not strided
+
+
 def test_a_cycles_deltas_kept_are_those_made_anew(addon, controller):
     """A cycle's D made for its join's ease are kept for its legs' solve (``_cycle_deltas``,
     while what they are made of is the same objects): a chain's frames are bit for bit those

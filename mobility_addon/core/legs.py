@@ -170,7 +170,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     if rate is not None:
         angle = _signed_envelope(angle, rate)
     # never past the heel straight over the ball: the plant carries the capture's own toe-off
-    upright = np.maximum(np.pi / 2 - np.arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
+    upright = np.maximum(np.pi / 2 - steady_arctan2(r[2], np.hypot(r[0], r[1])), 0.0)
     angle = np.minimum(np.maximum(angle, -upright), upright)
     c, s = np.cos(angle), np.sin(angle)
     return rodrigues(axis, c, s), ankle + ball + c * r + s * across
@@ -254,6 +254,14 @@ def roll_rises(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
 def _wrap(angle):
     """Angles into [-pi, pi)."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def steady_arctan2(y, x):
+    """``np.arctan2`` on contiguous copies of strided inputs: numpy's SIMD loop (AVX-512) gives
+    way to a scalar one, an ulp apart, where the output might overlap an input's span (its
+    first element to one stride past its last), i.e. where the allocator happens to put the
+    output; a result would then depend on the heap, not on the inputs alone."""
+    return np.arctan2(np.ascontiguousarray(y), np.ascontiguousarray(x))
 
 
 @dataclass(frozen=True)
@@ -527,7 +535,7 @@ def foot_headings(world: np.ndarray, chain: LegChain, facing) -> np.ndarray:
     ankle = world[:, chain.foot, :3, 3]
     forward = world[:, chain.toe, :3, 3] - ankle if chain.toe >= 0 else world[:, chain.foot, :3, 1]
     flat = np.hypot(forward[:, 0], forward[:, 1])
-    heading = _wrap(np.arctan2(forward[:, 1], forward[:, 0]) - facing)
+    heading = _wrap(steady_arctan2(forward[:, 1], forward[:, 0]) - facing)
     return np.where(np.abs(forward[:, 2]) > _STEEP_SLOPE * flat, np.nan, heading)
 
 
@@ -551,7 +559,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     else:
         fwd = mv(turn, forward)
         flat = np.hypot(fwd[0], fwd[1])
-        heading = np.arctan2(fwd[1], fwd[0]) - timing.facing
+        heading = steady_arctan2(fwd[1], fwd[0]) - timing.facing
         off = _wrap(heading - centre)
         need = np.minimum(np.maximum(off, low), high) - off
         need = np.where(timing.held & (np.abs(fwd[2]) <= _STEEP_SLOPE * flat), need, 0.0)

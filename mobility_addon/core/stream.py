@@ -56,6 +56,7 @@ from .legs import (
     locked_feet,
     similarity_inverse,
     solve_leg_stages,
+    steady_arctan2,
 )
 from .phases import smoothstep
 from .rotations import affine_inverse, decompose
@@ -426,8 +427,9 @@ def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     # few frames at a time, several times a cycle)
     v = xy[1:] - xy[:-1]
     speed = np.hypot(v[:, 0], v[:, 1])
-    heading = np.arctan2(v[:, 1], v[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * (heading[1:] - heading[:-1]))))
+    heading = steady_arctan2(v[:, 1], v[:, 0])
+    turned = np.exp(1j * (heading[1:] - heading[:-1]))
+    turn = np.abs(steady_arctan2(turned.imag, turned.real))  # (np.angle's, on its strided parts)
     moving = (speed[1:] > slow) & (speed[:-1] > slow)
     most = np.maximum.reduce
     return float(most(turn[moving], initial=0.0)), float(
@@ -1323,11 +1325,7 @@ class StreamingController:
         grounds = deltas @ p.ground
         here = grounds[:, :2, 3]
         if before is None:
-            # (on contiguous rows: numpy's arctan2 leaves its SIMD loop for a scalar one, 1 ulp
-            # apart, where its output may overlap a strided input's span, i.e. where the
-            # allocator happens to put the output: the frames would depend on the heap)
-            yaw = grounds[:, :2, 0].T.copy()
-            theta = np.arctan2(yaw[1], yaw[0])
+            theta = steady_arctan2(grounds[:, 1, 0], grounds[:, 0, 0])
             before = cycle_neighbours(here, np.unwrap(theta), p.continues)[0]
         span = p.last / p.fps
         return (yield from banked_stages(p.lean, deltas, here, before, after, span, p.floor, feet))
