@@ -429,7 +429,7 @@ def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     speed = np.hypot(v[:, 0], v[:, 1])
     heading = steady_arctan2(v[:, 1], v[:, 0])
     turned = np.exp(1j * (heading[1:] - heading[:-1]))
-    turn = np.abs(steady_arctan2(turned.imag, turned.real))  # (np.angle's, on its strided parts)
+    turn = np.abs(steady_arctan2(np.imag(turned), np.real(turned)))  # (np.angle's, contiguous)
     moving = (speed[1:] > slow) & (speed[:-1] > slow)
     most = np.maximum.reduce
     return float(most(turn[moving], initial=0.0)), float(
