@@ -257,7 +257,7 @@ def test_frames_planned_ahead_do_not_depend_on_how_the_solves_are_split(
 
 
 # numpy's float64 ufuncs whose SIMD loops (AVX-512) give way to scalar ones, an ulp apart,
-# where the output might overlap a strided input's span (``legs.steady_arctan2``)
+# where the output might overlap a strided input's span (``rotations.steady_arctan2``)
 _HEAP_SENSITIVE = (
     "tan",
     "arcsin",

@@ -45,7 +45,7 @@ from .ik import (
     two_bone_terms,
 )
 from .phases import LANDING, SUPPORTING, smoothstep
-from .rotations import affine_inverse
+from .rotations import affine_inverse, steady_arctan2
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -254,14 +254,6 @@ def roll_rises(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
 def _wrap(angle):
     """Angles into [-pi, pi)."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def steady_arctan2(y, x):
-    """``np.arctan2`` on contiguous copies of strided inputs: numpy's SIMD loop (AVX-512) gives
-    way to a scalar one, an ulp apart, where the output might overlap an input's span (its
-    first element to one stride past its last), i.e. where the allocator happens to put the
-    output; a result would then depend on the heap, not on the inputs alone."""
-    return np.arctan2(np.ascontiguousarray(y), np.ascontiguousarray(x))
 
 
 @dataclass(frozen=True)

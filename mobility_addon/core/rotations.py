@@ -128,7 +128,7 @@ def rotation_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle in radians of the rotation taking matrix a to matrix b (..., 3, 3)."""
     # atan2 on the quaternion stays precise for tiny angles, where arccos of the trace does not.
     q = matrix_to_quaternion(np.swapaxes(a, -1, -2) @ b)
-    return 2 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
+    return 2 * steady_arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
 
 
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
@@ -137,8 +137,8 @@ def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
     parity = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
     out = np.empty(m.shape[:-2] + (3,))
     out[..., j] = np.arcsin(np.clip(-parity * m[..., k, i], -1.0, 1.0))
-    out[..., i] = np.arctan2(parity * m[..., k, j], m[..., k, k])
-    out[..., k] = np.arctan2(parity * m[..., j, i], m[..., i, i])
+    out[..., i] = steady_arctan2(parity * m[..., k, j], m[..., k, k])
+    out[..., k] = steady_arctan2(parity * m[..., j, i], m[..., i, i])
     return out
 
 
@@ -180,7 +180,7 @@ def _axis_angle_to_quaternion(aa: np.ndarray) -> np.ndarray:
 def _quaternion_to_axis_angle(q: np.ndarray) -> np.ndarray:
     """Continuous (angle, x, y, z): the sign-continuous quaternion gives angles in (-2pi, 2pi)."""
     s = np.linalg.norm(q[..., 1:], axis=-1)
-    angle = 2 * np.arctan2(s, q[..., 0])
+    angle = 2 * steady_arctan2(s, q[..., 0])
     axis = np.where(
         s[..., None] > 1e-12, q[..., 1:] / np.where(s > 1e-12, s, 1.0)[..., None], [0.0, 1.0, 0.0]
     )
@@ -249,3 +249,11 @@ def affine_inverse(m: np.ndarray) -> np.ndarray:
     out[..., :3, 3] = -np.einsum("...ij,...j->...i", out[..., :3, :3], m[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out
+
+
+def steady_arctan2(y, x):
+    """``np.arctan2`` on contiguous copies of strided inputs: numpy's SIMD loop (AVX-512) gives
+    way to a scalar one, an ulp apart, where the output might overlap an input's span (its
+    first element to one stride past its last), i.e. where the allocator happens to put the
+    output; a result would then depend on the heap, not on the inputs alone."""
+    return np.arctan2(np.ascontiguousarray(y), np.ascontiguousarray(x))

@@ -52,7 +52,7 @@ from .quality import (
     ik_errors,
     pair_clearances,
 )
-from .rotations import inverse3
+from .rotations import inverse3, steady_arctan2
 from .size import REFERENCE_LEG, scaled
 
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
@@ -352,9 +352,9 @@ class QualityModel:
         bend = bend - dot(bend, axis) * axis
         ball = mv(foot, leg.ball_local)
         steep = np.abs(ball[2]) > np.sin(STEEP) * np.sqrt(dot(ball, ball))
-        foot_yaw = np.where(steep, np.nan, np.arctan2(ball[1], ball[0]))
+        foot_yaw = np.where(steep, np.nan, steady_arctan2(ball[1], ball[0]))
         straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
-        knee_angle = _wrap_angle(np.arctan2(bend[1], bend[0]) - foot_yaw)
+        knee_angle = _wrap_angle(steady_arctan2(bend[1], bend[0]) - foot_yaw)
         knee_angle = np.where(straight, np.nan, knee_angle)
         lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
         over = _wrap_angle(self.ground_theta - foot_yaw)

@@ -11,7 +11,7 @@ import numpy as np
 from .deform import ParameterLimits
 from .planner import SPREAD_ORDER, StepSet, spread
 from .quality import VALID
-from .rotations import affine_inverse, inverse3
+from .rotations import affine_inverse, inverse3, steady_arctan2
 from .sampling import QualityModel
 from .stream import ChainSettings, CyclePlan, heading_closure
 
@@ -101,7 +101,9 @@ def step_set(
         """(K, 3) the placements the streamer's cycle ends at with parameters (K, 3)."""
         track = cycle.advance_many((cycle.start_xy.copy(), 0.0, 0.0), 1, cycle.last, p)
         rel = cycle.ground_inv[0] @ cycle.grounds_at(cycle.ground[0], track, cycle.last)
-        return np.stack([rel[:, 0, 3], rel[:, 1, 3], np.arctan2(rel[:, 1, 0], rel[:, 0, 0])], -1)
+        return np.stack(
+            [rel[:, 0, 3], rel[:, 1, 3], steady_arctan2(rel[:, 1, 0], rel[:, 0, 0])], -1
+        )
 
     scale = np.array([1e-4, 1e-5, 1e-5])
     nudges = np.concatenate([np.zeros((1, 3)), np.eye(3) * scale[:, None]])

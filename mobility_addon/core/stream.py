@@ -56,10 +56,9 @@ from .legs import (
     locked_feet,
     similarity_inverse,
     solve_leg_stages,
-    steady_arctan2,
 )
 from .phases import smoothstep
-from .rotations import affine_inverse, decompose
+from .rotations import affine_inverse, decompose, steady_arctan2
 from .trajectory import ground_matrices
 
 # The most a captured cycle may turn on its own and still be a drift that chaining turns out:

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .rotations import steady_arctan2
+
 CARRIERS = ("HIPS", "ROOT_BONE", "OBJECT")
 
 
@@ -58,7 +60,7 @@ def facing_yaw(left_hip: np.ndarray, right_hip: np.ndarray) -> np.ndarray:
     """Unwrapped yaw (N,) of ``Z x (right - left)``; 0 faces +Y."""
     across = right_hip - left_hip
     forward = np.stack([-across[..., 1], across[..., 0]], axis=-1)  # Z x (ax, ay, az)
-    return np.unwrap(np.arctan2(-forward[..., 0], forward[..., 1]))
+    return np.unwrap(steady_arctan2(-forward[..., 0], forward[..., 1]))
 
 
 def extract_trajectory(
