@@ -7,9 +7,10 @@ reaches only by rolling the heel up over the ball (issue 26: a side step turned 
 stretched -0.85 m into the stop step lifted the heel 79 deg, where the stop step's capture
 lifts it 48 at most). ``heel_refused`` finds the first cycle of a chain whose planted heel is
 lifted above its capture's own highest on contact frames by more than the quality model's
-``heel_margin``: the same measure, on the chain. ``cycle_heel_excess`` judges each cycle as the
-chain is made (``blender.plan.JoinCheck``, the planner's ``accept`` check: ``planner.plan_to``
-searches on past a plan it refuses); ``heel_excess`` and ``heel_refused`` judge a whole chain.
+``heel_margin``: the same measure, on the chain. ``cycle_heel_excess`` judges one cycle of a
+chain from its frames, ``solved_heel_excess`` from its legs as soon as they are solved
+(``blender.plan.JoinCheck``, the planner's ``accept`` check: ``planner.plan_to`` searches on
+past a plan it refuses); ``heel_excess`` and ``heel_refused`` judge a whole chain.
 """
 
 from __future__ import annotations

@@ -323,14 +323,14 @@ def release_holds(codes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return hold
 
 
-def _release_weights(thigh, shin, foot, weight, release, held, room, rates, since=None):
+def _release_weights(thigh, shin, foot, weight, release, held, room, rates, since):
     """Per sample and frame (..., L) the weight of each held frame's release correction (thigh,
     shin and foot world turns (3, 3, ..., L), held frames already holding it): eased out
     (smoothstep) over the phase's ease-out or, for a correction too large for it, over the
     frames it needs to change no joint faster than `rates` (3,) per frame, at most until the
     IK eases in for the next contact (`room`: ``_release_room``); the phase's weight where
-    that is higher. `release`: each held frame's release frame (`since`: the frames from it,
-    when the caller has them). A generator of two stages (``solve_joints_stages``)."""
+    that is higher. `release`: each held frame's release frame, `since` the frames from it
+    (``FootTiming.released``). A generator of two stages (``solve_joints_stages``)."""
     shape = thigh.shape[2:]
     out = weight.copy() if weight.shape == shape else np.array(np.broadcast_to(weight, shape))
     thighs, shins = thigh[..., release], shin[..., release]
@@ -339,7 +339,7 @@ def _release_weights(thigh, shin, foot, weight, release, held, room, rates, sinc
     yield
     need = np.maximum(need, _angle_cf(mtm(shins, foot[..., release])) / rates[2])
     span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
-    ease = (held - release if since is None else since) / span
+    ease = since / span
     ease = np.minimum(np.maximum(ease, 0.0), 1.0)  # ``smoothstep`` (np.clip's wrappers cost more)
     ease = 1.0 - ease * ease * (3.0 - 2.0 * ease)
     out[..., held] = np.maximum(weight[held], ease)
@@ -544,9 +544,8 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
     (``solve_joints_stages``)."""
     centre, low, high, ramp = timing.pivot_frames
     if (kernel := kernels.get("pivot_need")) is not None:
-        steep = _STEEP_SLOPE
         need = kernels.pivot_need(
-            kernel, turn, forward, timing.facing, centre, low, high, timing.held, steep
+            kernel, turn, forward, timing.facing, centre, low, high, timing.held, _STEEP_SLOPE
         )
     else:
         fwd = mv(turn, forward)
