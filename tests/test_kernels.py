@@ -159,3 +159,37 @@ def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy,
     assert early.any()  # classes alone stopped early on some samples
     assert len(np.unique(plain_q.classes)) >= 3  # the samples say something
     assert (plain_q.collision_frames > 0).any()  # classes alone skipped some samples' errors
+
+
+def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
+    """``kernels._pair_at`` leaves a pair out (inf) by its boxes or by the segments' separation
+    along the line between their midpoints, lower bounds of their distance: on random segments
+    (crossing, parallel, points, at scales from centimetres to metres) with floors just below,
+    at and above their exact margin, a pair left out has its margin at the floor or above, and
+    one measured has the exact one (``quality.segment_distance``)."""
+    kernels, quality = core("kernels"), core("quality")
+    rng = np.random.default_rng(3)
+
+    def segment(p, d):  # ``kernels._segments_at``'s layout: start, direction, |d|^2, box
+        return np.concatenate([p, d, [d @ d], np.minimum(p, p + d), np.maximum(p, p + d)])
+
+    left_out = 0
+    for n in range(3000):
+        scale = 10.0 ** rng.uniform(-2, 1)
+        p1, d1 = rng.normal(size=3) * scale, rng.normal(size=3) * scale * rng.uniform()
+        d2 = [d1 * rng.uniform(-2, 2), np.zeros(3), rng.normal(size=3) * scale][n % 3]
+        p2 = p1 + (rng.normal(size=3) * scale * rng.uniform(0, 2) if n % 4 else 0.5 * (d1 - d2))
+        exact = float(
+            quality.segment_distance(*(v[:, None] for v in (p1, p1 + d1, p2, p2 + d2)))[0]
+        )
+        radii = rng.uniform(0, 0.3) * scale
+        seg = np.zeros((2, 3, 13))
+        seg[0, 0], seg[1, 2] = segment(p1, d1), segment(p2, d2)
+        for floor in (exact - radii - 1e-10 * scale, exact - radii, rng.uniform(-1, 1) * scale):
+            margin = kernels._pair_at(seg, 0, 2, radii, floor)
+            if np.isinf(margin):
+                left_out += 1
+                assert exact - radii >= floor
+            else:
+                assert margin == pytest.approx(exact - radii, abs=1e-12 * scale)
+    assert left_out > 1000  # (the bounds do leave pairs out)

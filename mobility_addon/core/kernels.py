@@ -11,11 +11,12 @@ second); until they are ready every call takes the numpy route, so a map never w
 compiler. The kernels compute what the numpy route does (no fast-math); where the one pass
 takes a shorter way to the same answer (a threshold compared on a squared distance or a unit
 vector's dot product instead of an angle, a turn composed as a unit complex number instead of
-an angle's cosine and sine, a capsule pair left out when its boxes are too far apart to
-matter) the results agree to rounding and the classes and counts are the same
-(tests/test_kernels.py compares them sample by sample and maps cell by cell). Kernels are
-serial (no ``parallel=True``: numba's threading layers can abort Blender's process on macOS)
-and release the GIL, so the quality model's threads over chunks run them side by side.
+an angle's cosine and sine, a capsule pair left out when its boxes or its segments'
+separation put it too far apart to matter) the results agree to rounding and the classes and
+counts are the same (tests/test_kernels.py compares them sample by sample and maps cell by
+cell). Kernels are serial (no ``parallel=True``: numba's threading layers can abort Blender's
+process on macOS) and release the GIL, so the quality model's threads over chunks run them side
+by side.
 
 A map started while the kernels compile may take them for its last chunks; the routes agree
 to rounding. The functions below are plain Python, written for numba's compiler; without numba
@@ -1357,9 +1358,10 @@ def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, 
     `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
     radii, the overlap allowed). Marks the colliding frames in `bits` (N,); the clearance.
 
-    A pair whose segments' bounding boxes are further apart than what would matter (the
-    clearance so far, the overlap allowed) is not measured: it can change neither (the
-    results are those of measuring every pair). The (frame, pair) of the sample before's
+    A pair whose segments' bounding boxes, or their separation along the line between their
+    midpoints (``_pair_at``), are further apart than what would matter (the clearance so far,
+    the overlap allowed) is not measured: it can change neither (the results are those of
+    measuring every pair). The (frame, pair) of the sample before's
     clearance, `nearest` (2,) (-1 for none; updated), is measured first: neighbouring samples
     have theirs there or near, which leaves the other pairs further out of reach. With
     `classes_only` only the collisions matter, up to the most a class counts
