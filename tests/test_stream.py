@@ -216,7 +216,10 @@ def _keyed_stream(stream, controller, lookahead: int) -> tuple[list, list]:
             s.set_parameters(*keys[at], after=at)
         frames.append(s.step())
         solved.append(all(planned.legs.value is not None for planned in s._ahead))
-    assert s.waited == (1 if lookahead else s.waited)  # (ahead: none but the first frame's)
+    if lookahead:
+        assert s.waited == 1  # none but the first frame's
+    else:
+        assert s.waited >= len(keys)  # a solve in the step after each key
     return frames, solved
 
 
