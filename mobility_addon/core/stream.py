@@ -1374,9 +1374,10 @@ def chained_cycles(
     and the next one's controller and parameters). The next cycle is chosen as each cycle's
     first frame is planned (``choose`` with `next_frame`), so its join eases its travel from
     before it and the cycle's legs are solved once, knowing it. With `judge`, each cycle's legs
-    as solved (``StreamingController.cycle_legs``), on its first frame (a join's, after
-    the first cycle), are given to ``judge(k, legs)`` before its other frames are made: a true answer ends the chain
-    there, that cycle's frames not made (the bake's frames of a leg are its solve's)."""
+    as solved (``StreamingController.cycle_legs``), on its first frame (a join's, after the
+    first cycle), are given to ``judge(k, legs)`` before its other frames are made: a true
+    answer ends the chain there, that cycle's frames not made (the bake's frames of a leg are
+    its solve's)."""
     if first == 0:
         streamer.reset(start, controller=sequence[0])
     for k in range(first, len(schedule)):
