@@ -723,3 +723,66 @@ def place_target(bpy, origin, placement, name="Goal"):
     target.rotation_euler = (0.0, 0.0, np.arctan2(origin[1, 0], origin[0, 0]) + facing)
     bpy.context.view_layer.update()
     return target
+
+
+# numpy's float64 ufuncs whose SIMD loops (AVX-512) give way to scalar ones, an ulp apart,
+# where the output might overlap a strided input's span (``core.rotations.steady``)
+HEAP_SENSITIVE = (
+    "tan",
+    "arcsin",
+    "arccos",
+    "arctan",
+    "arctan2",
+    "exp",
+    "log",
+    "expm1",
+    "log1p",
+    "cbrt",
+    "sinh",
+    "cosh",
+    "arcsinh",
+    "arctanh",
+    "exp2",
+    "log2",
+    "log10",
+    "power",
+)
+
+
+def watch_heap_sensitive(monkeypatch) -> list[tuple]:
+    """Wraps numpy's ``HEAP_SENSITIVE`` ufuncs (``np.<name>`` and numpy.lib's, for the test) with a
+    check that records each ndarray input with gaps between its elements (more than one
+    element): (name, shape, strides, the innermost caller in the add-on's core, file:line). Such
+    an input's result depends on where the allocator puts the output, not on the inputs."""
+    import traceback
+
+    found = []
+
+    def where() -> str:
+        for frame in reversed(traceback.extract_stack()[:-2]):
+            parts = Path(frame.filename).parts
+            if len(parts) > 1 and parts[-2] == "core":
+                return "%s:%d" % (parts[-1], frame.lineno)
+        return "?"
+
+    def checked(name, ufunc):
+        def call(*args, **kwargs):
+            for a in args[:2]:
+                if isinstance(a, np.ndarray) and a.size > 1:
+                    span = sum((n - 1) * abs(st) for n, st in zip(a.shape, a.strides))
+                    if span + a.itemsize != a.nbytes:
+                        found.append((name, a.shape, a.strides, where()))
+            return ufunc(*args, **kwargs)
+
+        return call
+
+    # numpy's own functions call them too (``np.angle``: arctan2 on a complex array's imag and
+    # real, strided views), by their modules' names
+    modules = [np] + [m for n, m in sorted(sys.modules.items()) if n.startswith("numpy.lib.")]
+    for name in HEAP_SENSITIVE:
+        ufunc = getattr(np, name)
+        wrapped = checked(name, ufunc)
+        for module in modules:
+            if getattr(module, name, None) is ufunc:
+                monkeypatch.setattr(module, name, wrapped)
+    return found

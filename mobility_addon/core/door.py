@@ -37,7 +37,7 @@ from .errors import MobilityError
 from .follow import Gait, follow_path, sharpest_radius
 from .phases import smoothstep
 from .planner import StepSet
-from .rotations import affine_inverse
+from .rotations import affine_inverse, steady_angle, steady_arctan2
 from .stepsets import step_set
 from .stream import heading_closure
 
@@ -142,8 +142,8 @@ class Doorway:
         d = np.hypot(to[:, 0], to[:, 1])
         cos = (radius**2 + d**2 - np.maximum(across, 0.0)) / np.maximum(2 * radius * d, 1e-12)
         half = np.where((across > 0) & (cos <= 1.0), np.arccos(np.clip(cos, -1.0, 1.0)), -1.0)
-        middle = np.arctan2(to[:, 1], to[:, 0]) - np.arctan2(rel[1], rel[0])
-        middle = np.angle(np.exp(1j * middle)) * self.sign
+        middle = steady_arctan2(to[:, 1], to[:, 0]) - np.arctan2(rel[1], rel[0])
+        middle = steady_angle(np.exp(1j * middle)) * self.sign
         return middle - half, middle + half
 
     def opening_needed(self, centres: np.ndarray, radii: np.ndarray, margin: float = 0.0):
@@ -236,8 +236,8 @@ def sharpest_turn(path: np.ndarray) -> float:
     steps over their mean length."""
     d = np.diff(path, axis=0)
     lengths = np.hypot(*d.T)
-    heading = np.arctan2(d[:, 1], d[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * np.diff(heading))))
+    heading = steady_arctan2(d[:, 1], d[:, 0])
+    turn = np.abs(steady_angle(np.exp(1j * np.diff(heading))))
     return float((turn / np.maximum(0.5 * (lengths[1:] + lengths[:-1]), 1e-9)).max())
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from .errors import MobilityError
 from .planner import StepSet, compose, relative
+from .rotations import steady_angle, steady_arctan2
 
 SEARCH_STEPS = 4  # halvings towards an out-of-bounds goal: within 1/16 of the way to it
 SEARCH_BATCH = 2  # halvings solved ahead (every way they may go) and checked at once
@@ -81,7 +82,7 @@ class Polyline:
         self.arc = np.concatenate([[0.0], np.cumsum(np.hypot(*step.T))])
         self.length = float(self.arc[-1])
         self._middle = (self.arc[:-1] + self.arc[1:]) / 2
-        self._yaw = np.unwrap(np.arctan2(-step[:, 0], step[:, 1]))
+        self._yaw = np.unwrap(steady_arctan2(-step[:, 0], step[:, 1]))
 
     def at(self, s) -> np.ndarray:
         """(..., 2) points at arc lengths `s` (clamped to the curve)."""
@@ -280,7 +281,7 @@ class _Closest:
         params = step_set.solve(arc, None)
         self.arc = None if params is None else _Toward(step_set, arc, params, wanted, False)
         moves = step_set.moves
-        heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+        heading = np.abs(steady_angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
         gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
         self.nearest = int(np.argmin(gap))
         self.sample = None
@@ -553,7 +554,7 @@ def unfollowed(result: FollowResult, points, step_set: StepSet) -> str | None:
     on = min(lost + gait.stride, curve.length)
     wanted = relative(state, np.array([*curve.at(on), curve.heading(on) - gait.travel]))
     moves = step_set.moves
-    heading = np.abs(np.angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    heading = np.abs(steady_angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
     gap = np.hypot(*(moves[:, :2] - wanted[:2]).T)
     k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_Closest`` weighs them
     turns = np.degrees(moves[:, 2])

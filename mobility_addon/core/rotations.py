@@ -257,3 +257,10 @@ def steady_arctan2(y, x):
     first element to one stride past its last), i.e. where the allocator happens to put the
     output; a result would then depend on the heap, not on the inputs alone."""
     return np.arctan2(np.ascontiguousarray(y), np.ascontiguousarray(x))
+
+
+def steady_angle(z):
+    """``np.angle`` of complex `z` (its arctan2 of the imaginary and real parts, strided views
+    of `z`) by ``steady_arctan2``: the same angles, none depending on the heap."""
+    z = np.asarray(z)
+    return steady_arctan2(z.imag, z.real)
