@@ -3,7 +3,7 @@ parameters that change at any frame take effect from the next one without a pop.
 
 import numpy as np
 import pytest
-from helpers import submodule
+from helpers import submodule, watch_heap_sensitive
 
 
 @pytest.fixture
@@ -259,53 +259,15 @@ def test_frames_planned_ahead_do_not_depend_on_how_the_solves_are_split(
             assert np.array_equal(a.world, b.world) and np.array_equal(a.shortfall, b.shortfall)
 
 
-# numpy's float64 ufuncs whose SIMD loops (AVX-512) give way to scalar ones, an ulp apart,
-# where the output might overlap a strided input's span (``rotations.steady_arctan2``)
-_HEAP_SENSITIVE = (
-    "tan",
-    "arcsin",
-    "arccos",
-    "arctan",
-    "arctan2",
-    "exp",
-    "log",
-    "expm1",
-    "log1p",
-    "cbrt",
-    "sinh",
-    "cosh",
-    "arcsinh",
-    "arctanh",
-    "exp2",
-    "log2",
-    "log10",
-    "power",
-)
-
-
 def test_a_stream_gives_numpy_no_strided_input_whose_result_depends_on_the_heap(
     addon, controller, monkeypatch
 ):
-    """Where a ufunc of ``_HEAP_SENSITIVE`` takes an input with gaps between its elements (a
-    column of matrices), its result depends on where the allocator puts the output: the lean's
+    """Where a ufunc of ``helpers.HEAP_SENSITIVE`` takes an input with gaps between its elements
+    (a column of matrices), its result depends on where the allocator puts the output: the lean's
     yaw of the ground frames' column made a stream planned ahead differ from one without, by
     an ulp, in a run in three. A leaning chain between two controllers, its joins eased (the
     travel's rates) and its feet pivoting, gives them none."""
-    strided = []
-
-    def checked(name, ufunc):
-        def call(*args, **kwargs):
-            for a in args[:2]:
-                if isinstance(a, np.ndarray) and a.size > 1:
-                    span = sum((n - 1) * abs(st) for n, st in zip(a.shape, a.strides))
-                    if span + a.itemsize != a.nbytes:
-                        strided.append((name, a.shape, a.strides))
-            return ufunc(*args, **kwargs)
-
-        return call
-
-    for name in _HEAP_SENSITIVE:
-        monkeypatch.setattr(np, name, checked(name, getattr(np, name)))
+    strided = watch_heap_sensitive(monkeypatch)
     stream = submodule(addon, "core.stream")
     settings = stream.ChainSettings(lean=0.5)
     s = stream.StreamingController(controller, settings, [controller])
