@@ -3,18 +3,20 @@ HEAP_SENSITIVE``): a result that depends on where the allocator puts the output,
 about a third of the elements, can flip a map's class or a plan at a threshold."""
 
 import numpy as np
-from helpers import submodule, watch_heap_sensitive
+from helpers import append_armature, submodule, watch_heap_sensitive
 
 DEG = np.pi / 180
+LIBRARY = ("accad_turn_left_90.blend", "accad_sidestep_right.blend", "accad_walk_to_stand.blend")
 
 
 def test_what_users_run_gives_numpy_no_strided_input_whose_result_depends_on_the_heap(
     addon, sample, bpy, monkeypatch
 ):
     """On the door scene (the walk before a door): the analysis and the controller's build,
-    the quality model's measures (leaning too), a planar and an orientation map, the step set,
-    a plan on it and on the library, a walk along a curve, the door's plan (its arm and lean),
-    a deformation and steps baked leaning (the feet pivoting), a step to a target."""
+    the quality model's measures (leaning too), a planar, an orientation and a leaning volume
+    map, the step set, a plan on it and on a library of four clips (added as users add them),
+    a walk along a curve, the door's plan (its arm and lean), a deformation and steps baked
+    leaning (the feet pivoting), a step to a target."""
     strided = watch_heap_sensitive(monkeypatch)
     obj = sample("door.blend")
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
@@ -34,13 +36,20 @@ def test_what_users_run_gives_numpy_no_strided_input_whose_result_depends_on_the
         model.measure_classes(*p)
     maps.planar_map(controller, grid.MapRequest(samples=(12, 12)))
     maps.orientation_map(controller, grid.MapRequest(cells=4, orientations=(-0.5, 0.0, 0.5)))
+    leaning = quality.QualitySettings(lean=1.0)
+    maps.volume_map(controller, grid.MapRequest(samples=(8, 8), settings=leaning))
     own = submodule(addon, "core.stepsets").step_set(controller)
     planner = submodule(addon, "core.planner")
     target = np.array([0.5, 3.5, -40 * DEG])
     planner.plan_to(target, [own])
-    library = submodule(addon, "blender.library")
-    library.add_entry(bpy.context.scene, obj)
-    planner.plan_to(target, library.library_steps(bpy.context.scene, obj).sets)
+    for added in [obj] + [append_armature(bpy, name) for name in LIBRARY]:  # as users add them
+        bpy.context.view_layer.objects.active = added
+        added.mobility.controller = "CYCLE"
+        assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
+        assert bpy.ops.mobility.library_add() == {"FINISHED"}
+    bpy.context.view_layer.objects.active = obj
+    found = submodule(addon, "blender.library").library_steps(bpy.context.scene, obj)
+    planner.plan_to(target, found.sets)
     arc = 3.0 * np.stack([1 - np.cos(np.linspace(0, 1.5, 60)), np.sin(np.linspace(0, 1.5, 60))])
     submodule(addon, "core.follow").follow_path(arc.T, own)
     assert bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal") == {"FINISHED"}

@@ -262,5 +262,4 @@ def steady_arctan2(y, x):
 def steady_angle(z):
     """``np.angle`` of complex `z` (its arctan2 of the imaginary and real parts, strided views
     of `z`) by ``steady_arctan2``: the same angles, none depending on the heap."""
-    z = np.asarray(z)
-    return steady_arctan2(z.imag, z.real)
+    return steady_arctan2(np.imag(z), np.real(z))
