@@ -15,8 +15,8 @@ def test_what_users_run_gives_numpy_no_strided_input_whose_result_depends_on_the
     """On the door scene (the walk before a door): the analysis and the controller's build,
     the quality model's measures (leaning too), a planar, an orientation and a leaning volume
     map, the step set, a plan on it and on a library of four clips (added as users add them),
-    a walk along a curve, the door's plan (its arm and lean), a deformation and steps baked
-    leaning (the feet pivoting), a step to a target."""
+    walks along a curve and a corner, the door's plan (its arm and lean), a deformation and
+    steps baked leaning (the feet pivoting), a step to a target."""
     strided = watch_heap_sensitive(monkeypatch)
     obj = sample("door.blend")
     assert bpy.ops.mobility.analyze_clip() == {"FINISHED"}
@@ -51,7 +51,9 @@ def test_what_users_run_gives_numpy_no_strided_input_whose_result_depends_on_the
     found = submodule(addon, "blender.library").library_steps(bpy.context.scene, obj)
     planner.plan_to(target, found.sets)
     arc = 3.0 * np.stack([1 - np.cos(np.linspace(0, 1.5, 60)), np.sin(np.linspace(0, 1.5, 60))])
-    submodule(addon, "core.follow").follow_path(arc.T, own)
+    corner = np.array([[0.0, 0.0], [0.0, 3.0], [-3.0, 3.0]])  # sharper than it turns: departs
+    for curve in (arc.T, corner):
+        submodule(addon, "core.follow").follow_path(curve, own)
     assert bpy.ops.mobility.plan_door(door="Door", handle="Handle", goal="Goal") == {"FINISHED"}
     bpy.context.view_layer.objects.active = obj
     ops = bpy.ops.mobility
