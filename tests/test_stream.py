@@ -5,6 +5,19 @@ import numpy as np
 import pytest
 from helpers import submodule, watch_heap_sensitive
 
+# a chain of sharp turns (the joins' travel eased over windows before them) alternating between
+# a controller and its copy, the streamer's second
+SHARP_TURNS = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
+TWO_CONTROLLERS = [0, 1, 0, 1]
+
+
+def _two_streamers(stream, controller):
+    """Two streamers alike over the controller and its copy (``TWO_CONTROLLERS``)."""
+    return (
+        stream.StreamingController(controller, stream.ChainSettings(), [controller])
+        for _ in range(2)
+    )
+
 
 @pytest.fixture
 def controller(addon, sample, bpy):
@@ -102,14 +115,8 @@ def test_a_chain_chooses_each_next_cycle_before_its_first_frame(addon, controlle
     chosen on the second frame instead (the join's easing, which starts after it, does not
     reach back to the first frame's legs), within a nanometre."""
     stream = submodule(addon, "core.stream")
-    # sharp turns: the joins' travel eased over windows before them
-    schedule = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
-    sequence = [0, 1, 0, 1]
-    start = controller.first_ground
-    chained, stepped = (
-        stream.StreamingController(controller, stream.ChainSettings(), [controller])
-        for _ in range(2)
-    )
+    schedule, sequence, start = SHARP_TURNS, TWO_CONTROLLERS, controller.first_ground
+    chained, stepped = _two_streamers(stream, controller)
     made = [f for c in stream.chained_cycles(chained, schedule, True, sequence, start) for f in c]
     stepped.reset(start)
     frames = []
@@ -136,10 +143,7 @@ def test_legs_solved_ahead_hold_through_a_ramp(addon, controller):
     (made once per controller and the one before it, kept on the streamer): every frame equals
     a stream that makes all of it afresh on every frame."""
     stream = submodule(addon, "core.stream")
-    cached, fresh = (
-        stream.StreamingController(controller, stream.ChainSettings(), [controller])
-        for _ in range(2)
-    )
+    cached, fresh = _two_streamers(stream, controller)
     rng = np.random.default_rng(5)
     solves = 0
     for k in range(90):
@@ -271,8 +275,7 @@ def test_a_stream_gives_numpy_no_strided_input_whose_result_depends_on_the_heap(
     stream = submodule(addon, "core.stream")
     settings = stream.ChainSettings(lean=0.5)
     s = stream.StreamingController(controller, settings, [controller])
-    schedule = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
-    chain = stream.chained_cycles(s, schedule, True, [0, 1, 0, 1], controller.first_ground)
+    chain = stream.chained_cycles(s, SHARP_TURNS, True, TWO_CONTROLLERS, controller.first_ground)
     assert sum(len(frames) for frames in chain) == 4 * (controller.frame_count - 1) + 1
     assert any(before for _, before, _ in s.state.windows)  # (joins eased before them)
     assert any(timing.pivot for timing in controller.timing.values())
@@ -284,13 +287,8 @@ def test_a_cycles_deltas_kept_are_those_made_anew(addon, controller):
     while what they are made of is the same objects): a chain's frames are bit for bit those
     made with none kept, and a caller changing the D it was given changes no later ones."""
     stream = submodule(addon, "core.stream")
-    schedule = [(0.1, 0.6, 0.0), (0.0, -0.7, 0.2), (-0.1, 0.7, -0.2), (0.1, 0.0, 0.0)]
-    sequence = [0, 1, 0, 1]
     start = controller.first_ground
-    kept, anew = (
-        stream.StreamingController(controller, stream.ChainSettings(), [controller])
-        for _ in range(2)
-    )
+    kept, anew = _two_streamers(stream, controller)
     made = anew._cycle_deltas
 
     def forgetting(st=None):
@@ -299,7 +297,7 @@ def test_a_cycles_deltas_kept_are_those_made_anew(addon, controller):
 
     anew._cycle_deltas = forgetting
     frames = [
-        [f for c in stream.chained_cycles(s, schedule, True, sequence, start) for f in c]
+        [f for c in stream.chained_cycles(s, SHARP_TURNS, True, TWO_CONTROLLERS, start) for f in c]
         for s in (kept, anew)
     ]
     for a, b in zip(*frames):
