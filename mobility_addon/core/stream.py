@@ -719,11 +719,10 @@ class StreamingController:
         self.lookahead = lookahead
         self.plans = [CyclePlan.of(c, settings) for c in self.controllers]
         self._joins: dict[tuple[int, int], np.ndarray] = {}  # (from, to) -> eased first frames
-        # (controller, id of its eased first frames, None's in a first cycle) -> those frames
-        # and the legs as its cycles carry them (``_carried_legs``)
+        # what a controller's cycles carry, per its eased first frames (``_per_eased``): the
+        # legs (``_carried_legs``) and the bones (``_bodies``)
         self._carried: dict[tuple, tuple] = {}
-        self._carried_bodies: dict[tuple, tuple] = {}  # the same key -> those frames and the
-        # bones a cycle carries (``_bodies``)
+        self._carried_bodies: dict[tuple, tuple] = {}
         self._stage_costs: dict[int, float] = {}  # a solve's stage k -> its CPU time, averaged
         self._stage_count: int | None = None  # the stages of a solve: the most one took
         self._deltas_made: tuple | None = None  # the last ``_cycle_deltas``: what of, and they
@@ -818,17 +817,28 @@ class StreamingController:
     def _bodies(self, controller: int, eased: np.ndarray | None) -> np.ndarray:
         """(N, B, 4, 4) the bones a cycle of `controller` carries, its first frames `eased`
         from the cycle before's end (None: the first cycle's, as captured): made once per
-        controller and eased frames (kept, read-only)."""
-        key = (controller, id(eased))
-        kept = self._carried_bodies.get(key)
-        if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
+        controller and eased frames (kept: never written)."""
+
+        def made() -> np.ndarray:
             p = self.plans[controller]
-            bodies = p.world
-            if eased is not None:
-                bodies = p.world.copy()
-                bodies[: len(eased)] = eased[: p.frame_count]
-                bodies.setflags(write=False)
-            kept = self._carried_bodies[key] = (eased, bodies)
+            if eased is None:
+                return p.world
+            bodies = p.world.copy()
+            bodies[: len(eased)] = eased[: p.frame_count]
+            bodies.setflags(write=False)
+            return bodies
+
+        return self._per_eased(self._carried_bodies, controller, eased, made)
+
+    @staticmethod
+    def _per_eased(cache: dict, controller: int, eased: np.ndarray | None, make):
+        """``make()`` kept in `cache` per controller and eased first frames (None, or arrays
+        ``_joined`` keeps), by the frames' identity: an id is unique only while its array lives,
+        so the frames are kept too and checked."""
+        key = (controller, id(eased))
+        kept = cache.get(key)
+        if kept is None or kept[0] is not eased:
+            kept = cache[key] = (eased, make())
         return kept[1]
 
     def _ease_before_join(self, parameters=None) -> None:
@@ -1301,18 +1311,15 @@ class StreamingController:
         another (its eased first frames, ``_joined``, kept on the streamer), so made once."""
         p, st = self.plan, self.state
         eased = st.eased if st.cycle > 0 else None
-        key = (st.controller, id(eased))
-        kept = self._carried.get(key)
-        if kept is None or kept[0] is not eased:  # (an id is only unique while its array lives)
+
+        def made() -> tuple[list, CarriedLeg | None]:
             bodies = self._bodies(st.controller, eased)
             legs = [bodies[:, list(chain.bones)] for chain in p.chains]
-            paired = None
             if p.paired_timing is not None:
-                paired = CarriedLeg.of(p.chains[0], np.concatenate(legs))
-            else:  # (solved one by one)
-                legs = [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)]
-            kept = self._carried[key] = (eased, legs, paired)
-        return kept[1], kept[2]
+                return legs, CarriedLeg.of(p.chains[0], np.concatenate(legs))
+            return [CarriedLeg.of(chain, bones) for chain, bones in zip(p.chains, legs)], None
+
+        return self._per_eased(self._carried, st.controller, eased, made)
 
     def _banked(
         self, p: CyclePlan, deltas: np.ndarray, feet: list, before, after
