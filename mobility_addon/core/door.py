@@ -35,7 +35,7 @@ from .body import body_capsules
 from .controller import Controller
 from .errors import MobilityError
 from .follow import Gait, follow_path, sharpest_radius
-from .phases import smoothstep
+from .phases import hermite_basis, smoothstep
 from .planner import StepSet
 from .rotations import affine_inverse, steady_angle, steady_arctan2
 from .stepsets import step_set
@@ -221,13 +221,7 @@ def _hermite_basis(steps: tuple[int, ...]) -> tuple[np.ndarray, ...]:
         if len(_BASES) > 4096:
             _BASES.clear()
         t = np.concatenate([np.arange(1, k + 1) / k for k in steps])[:, None]
-        _BASES[steps] = (
-            2 * t**3 - 3 * t**2 + 1,
-            t**3 - 2 * t**2 + t,
-            -2 * t**3 + 3 * t**2,
-            t**3 - t**2,
-            np.repeat(np.arange(len(steps)), steps),
-        )
+        _BASES[steps] = (*hermite_basis(t), np.repeat(np.arange(len(steps)), steps))
     return _BASES[steps]
 
 

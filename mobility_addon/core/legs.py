@@ -339,9 +339,7 @@ def _release_weights(thigh, shin, foot, weight, release, held, room, rates, sinc
     yield
     need = np.maximum(need, _angle_cf(mtm(shins, foot[..., release])) / rates[2])
     span = np.minimum(np.maximum(1.5 * need, 1.0), room)  # slope 1.5
-    ease = since / span
-    ease = np.minimum(np.maximum(ease, 0.0), 1.0)  # ``smoothstep`` (np.clip's wrappers cost more)
-    ease = 1.0 - ease * ease * (3.0 - 2.0 * ease)
+    ease = 1.0 - smoothstep(since / span)
     out[..., held] = np.maximum(weight[held], ease)
     return out
 

@@ -103,8 +103,15 @@ def phase_timing(contacts: FootContacts, settings: PhaseSettings = PhaseSettings
 
 
 def smoothstep(t: float | np.ndarray) -> np.ndarray:
-    t = np.clip(np.asarray(t, dtype=float), 0.0, 1.0)
+    t = np.minimum(np.maximum(t, 0.0), 1.0)  # (np.clip's values, without its wrappers' cost)
     return t * t * (3.0 - 2.0 * t)
+
+
+def hermite_basis(t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The cubic Hermite basis (h00, h10, h01, h11) at `t`: a curve from p0 to p1 with
+    tangents m0, m1 is h00 p0 + h10 m0 + h01 p1 + h11 m1."""
+    t2, t3 = t**2, t**3
+    return 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
 
 
 def _frames(seconds: float, fps: float) -> int:

@@ -57,7 +57,7 @@ from .legs import (
     similarity_inverse,
     solve_leg_stages,
 )
-from .phases import smoothstep
+from .phases import hermite_basis, smoothstep
 from .rotations import affine_inverse, decompose, steady_angle, steady_arctan2
 from .trajectory import ground_matrices
 
@@ -491,9 +491,7 @@ def eased_track(
 def _hermite(span: int) -> tuple[np.ndarray, ...]:
     """The cubic Hermite basis (h00, h10, h01, h11), each (span + 1, 1), over a window of
     `span` frames (``eased_track``): the same for every window as long (kept, read-only)."""
-    t = (np.arange(span + 1) / span)[:, None]
-    t2, t3 = t**2, t**3
-    basis = (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2)
+    basis = hermite_basis((np.arange(span + 1) / span)[:, None])
     for h in basis:
         h.setflags(write=False)
     return basis
