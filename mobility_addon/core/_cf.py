@@ -142,6 +142,18 @@ def rodrigues(axis, c, s):
     return out
 
 
+def stacked(arrays, axis: int, shape: tuple | None = None) -> np.ndarray:
+    """``np.stack(arrays, axis)`` written into one new array, each array broadcast to `shape`
+    (default: the first's): np.stack's wrappers cost more than a solve's small arrays do."""
+    shape = np.shape(arrays[0]) if shape is None else shape
+    axis %= len(shape) + 1
+    out = np.empty(shape[:axis] + (len(arrays),) + shape[axis:])
+    lead = (slice(None),) * axis
+    for k, a in enumerate(arrays):
+        out[lead + (k,)] = a
+    return out
+
+
 def identity(ndim: int) -> np.ndarray:
     """The identity (3, 3, 1, ...) broadcasting over ndim - 2 trailing axes."""
     return np.eye(3).reshape((3, 3) + (1,) * (ndim - 2))

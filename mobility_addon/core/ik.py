@@ -30,6 +30,7 @@ from ._cf import (
     partial_rotation_cf,
     soa,
     soa_matrix,
+    stacked,
 )
 
 SOFT_ZONE = 0.03  # of the leg length below full extension where the reach eases out
@@ -124,8 +125,7 @@ def aligning_rotation_cf(from_dir, from_normal, to_dir, to_normal, before=None):
     if before is None:
         before = aligning_frames(from_dir, from_normal)
     x = normalize(to_dir)
-    after = np.empty((3, 3) + x.shape[1:])  # (np.stack's and broadcast_to's wrappers cost more)
-    after[:, 0], after[:, 1], after[:, 2] = x, cross(to_normal, x), to_normal
+    after = stacked([x, cross(to_normal, x), to_normal], 1)  # (to_normal broadcast)
     return mm(after, before.swapaxes(0, 1))
 
 

@@ -35,6 +35,7 @@ from ._cf import (
     rodrigues,
     soa,
     soa_matrix,
+    stacked,
 )
 from .ik import (
     SOFT_ZONE,
@@ -358,13 +359,6 @@ def _angle_cf(rot):
     return np.arccos(np.minimum(np.maximum(cos, -1.0), 1.0))  # (np.clip's wrappers cost more)
 
 
-def _pair(a, b) -> np.ndarray:
-    """``np.stack([a, b], 1)`` of two vectors (3, ...) of one shape, without its wrappers."""
-    out = np.empty((3, 2) + a.shape[1:])
-    out[:, 0], out[:, 1] = a, b
-    return out
-
-
 def _empty() -> np.ndarray:
     return np.zeros(0)
 
@@ -666,7 +660,7 @@ def solve_joints_stages(
     bones = aligning_rotation_cf(
         np.stack([knee - hip, ankle - knee], 1) if carried is None else carried.directions,
         normal[:, None],
-        _pair(new_knee - hip, new_ankle - new_knee),
+        stacked([new_knee - hip, new_ankle - new_knee], 1),
         new_normal[:, None],
         before,
     )
@@ -701,9 +695,7 @@ def solve_joints_stages(
     if part.size:
         hip_p, knee_p, thigh_p = hip[..., part], knee[..., part], thigh[..., part]
         # the thigh, the shin in the thigh and the foot, part of the way
-        joints = np.empty((3, 3, 3) + thigh_p.shape[2:])  # (np.stack's wrappers cost more)
-        joints[:, :, 0], joints[:, :, 2] = thigh_p, foot[..., part]
-        joints[:, :, 1] = mtm(thigh_p, shin[..., part])
+        joints = stacked([thigh_p, mtm(thigh_p, shin[..., part]), foot[..., part]], 2)
         yield
         turned = partial_rotation_cf(joints, blend[..., part])
         yield
@@ -863,10 +855,7 @@ def solve_leg_stages(
         turns.append(foot_turn)
         points.append(new_ankle + mv(foot_turn, toe - ankle))
     out = leg.bones.copy()
-    stacked = np.empty(thigh.shape + (len(turns),))  # (np.stack's wrappers cost more)
-    for k, m in enumerate(turns):
-        stacked[..., k] = m
-    out[..., :3, :3] = aos_matrix(stacked) @ rot  # (matmul: ten times einsum's)
+    out[..., :3, :3] = aos_matrix(stacked(turns, -1)) @ rot  # (matmul: ten times einsum's)
     for k, v in enumerate(points):
         out[..., k, :3, 3] = aos(v)
     return SolvedLeg(  # views of the bone matrices, so holding the result costs nothing more

@@ -37,7 +37,7 @@ from typing import ClassVar
 import numpy as np
 
 from . import kernels
-from ._cf import dot
+from ._cf import dot, stacked
 from .errors import MobilityError
 from .lean import check_lean
 
@@ -367,19 +367,13 @@ def _pair_margins(left: dict, right: dict, radii, pairs):
     shape = np.broadcast_shapes(*(np.shape(p)[1:] for side in (left, right) for p in side["shin"]))
     radius = [radii[0, SEGMENTS.index(a)] + radii[1, SEGMENTS.index(b)] for a, b in pairs]
     if len(pairs) > 1 and len(pairs) * int(np.prod(shape)) <= PAIRS_TOGETHER:
-
-        def stacked(arrays, lead):  # the same numbers on a new axis of pairs
-            out = np.empty(lead + (len(arrays),) + shape)  # (np.stack's wrappers cost more)
-            for j, v in enumerate(arrays):
-                out[(slice(None),) * len(lead) + (j,)] = v
-            return out
-
+        vectors = (3,) + shape  # the same numbers on a new axis of pairs
         gaps = _segment_distance(
-            stacked([spans[0][a][0] for a, _ in pairs], (3,)),
-            stacked([spans[1][b][0] for _, b in pairs], (3,)),
-            stacked([left[a][0] - right[b][0] for a, b in pairs], (3,)),
-            stacked([spans[0][a][1] for a, _ in pairs], ()),
-            stacked([spans[1][b][1] for _, b in pairs], ()),
+            stacked([spans[0][a][0] for a, _ in pairs], 1, vectors),
+            stacked([spans[1][b][0] for _, b in pairs], 1, vectors),
+            stacked([left[a][0] - right[b][0] for a, b in pairs], 1, vectors),
+            stacked([spans[0][a][1] for a, _ in pairs], 0, shape),
+            stacked([spans[1][b][1] for _, b in pairs], 0, shape),
         )
         yield from (gap - r for gap, r in zip(gaps, radius))
         return

@@ -25,7 +25,7 @@ from functools import cached_property
 import numpy as np
 
 from . import kernels
-from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix
+from ._cf import aos, aos_matrix, dot, mm, mtm, mv, soa, soa_matrix, stacked
 from .balance import extrapolated_centre, leg_centre, support_distance, upper_body_centre
 from .cycles import CYCLE, START, STEP, STOP
 from .deform import check_parameters, deform_trajectory
@@ -496,9 +496,7 @@ class QualityModel:
             centre = centre + leg_centre(hip, knee, ankle, ball)
             corners += [ankle, ball, ankle + mv(foot, tip)]
         shape = count + (span.size,)
-        floor = np.empty((2, len(corners)) + shape)  # (np.stack's wrappers cost more)
-        for j, c in enumerate(corners):
-            floor[:, j] = c[:2]
+        floor = stacked([c[:2] for c in corners], 1, (2,) + shape)
         centre = np.broadcast_to(centre[0] + 1j * centre[1], shape)  # body frame, complex
         point = centre[..., inner]
         if not rest.all():  # walking
