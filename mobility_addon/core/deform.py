@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import MobilityError
-from .rotations import steady_angle
+from .rotations import turn_angle
 from .trajectory import GroundTrajectory, relative_placement
 
 STRETCH_WEIGHTINGS = ("DISPLACEMENT", "UNIFORM")
@@ -249,7 +249,7 @@ def solve_placement(
     turn = np.where(exact, phi, grid[nearest])
     stretch = np.where(exact, s_phi, s_grid[np.arange(len(flat)), nearest])
     base_yaw = shape.theta[-1] - shape.theta[0]
-    orientation_wanted = steady_angle(np.exp(1j * (target.reshape(-1, 3)[:, 2] - base_yaw - turn)))
+    orientation_wanted = turn_angle(target.reshape(-1, 3)[:, 2] - base_yaw - turn)
     orientation = np.clip(orientation_wanted, -limits.orientation, limits.orientation)
     reachable = exact & (orientation == orientation_wanted)
     shape_out = target.shape[:-1]

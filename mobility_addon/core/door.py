@@ -37,7 +37,7 @@ from .errors import MobilityError
 from .follow import Gait, follow_path, sharpest_radius
 from .phases import hermite_basis, smoothstep
 from .planner import StepSet
-from .rotations import affine_inverse, steady_angle, steady_arctan2
+from .rotations import affine_inverse, steady_arctan2, turn_angle, wrap_angle
 from .stepsets import step_set
 from .stream import heading_closure
 
@@ -143,7 +143,7 @@ class Doorway:
         cos = (radius**2 + d**2 - np.maximum(across, 0.0)) / np.maximum(2 * radius * d, 1e-12)
         half = np.where((across > 0) & (cos <= 1.0), np.arccos(np.clip(cos, -1.0, 1.0)), -1.0)
         middle = steady_arctan2(to[:, 1], to[:, 0]) - np.arctan2(rel[1], rel[0])
-        middle = steady_angle(np.exp(1j * middle)) * self.sign
+        middle = turn_angle(middle) * self.sign
         return middle - half, middle + half
 
     def opening_needed(self, centres: np.ndarray, radii: np.ndarray, margin: float = 0.0):
@@ -174,7 +174,7 @@ class Doorway:
         x, y = x[frames, spheres], y[frames, spheres]
         d = np.hypot(x, y)
         angle = np.arctan2(y, x) - np.arctan2(self.along[1], self.along[0])
-        angle = ((angle + np.pi) % (2 * np.pi) - np.pi) * self.sign  # from the closed leaf
+        angle = wrap_angle(angle) * self.sign  # from the closed leaf
         # every margin at once, (M, K): the angles either side of the sphere where the leaf
         # (0..width from the hinge) touches it: tangent to the leaf's side, or, past its free
         # edge, at that edge
@@ -231,7 +231,7 @@ def sharpest_turn(path: np.ndarray) -> float:
     d = np.diff(path, axis=0)
     lengths = np.hypot(*d.T)
     heading = steady_arctan2(d[:, 1], d[:, 0])
-    turn = np.abs(steady_angle(np.exp(1j * np.diff(heading))))
+    turn = np.abs(turn_angle(np.diff(heading)))
     return float((turn / np.maximum(0.5 * (lengths[1:] + lengths[:-1]), 1e-9)).max())
 
 

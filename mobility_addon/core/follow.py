@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import MobilityError
 from .planner import StepSet, compose, relative
-from .rotations import steady_angle, steady_arctan2
+from .rotations import steady_arctan2, turn_angle
 
 SEARCH_STEPS = 4  # halvings towards an out-of-bounds goal: within 1/16 of the way to it
 SEARCH_BATCH = 2  # halvings solved ahead (every way they may go) and checked at once
@@ -281,7 +281,7 @@ class _Closest:
         params = step_set.solve(arc, None)
         self.arc = None if params is None else _Toward(step_set, arc, params, wanted, False)
         moves = step_set.moves
-        heading = np.abs(steady_angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+        heading = np.abs(turn_angle(moves[:, 2] - wanted[2]))
         gap = np.hypot(*(moves[:, :2] - wanted[:2]).T) + gait.stride * heading / np.pi
         self.nearest = int(np.argmin(gap))
         self.sample = None
@@ -554,7 +554,7 @@ def unfollowed(result: FollowResult, points, step_set: StepSet) -> str | None:
     on = min(lost + gait.stride, curve.length)
     wanted = relative(state, np.array([*curve.at(on), curve.heading(on) - gait.travel]))
     moves = step_set.moves
-    heading = np.abs(steady_angle(np.exp(1j * (moves[:, 2] - wanted[2]))))
+    heading = np.abs(turn_angle(moves[:, 2] - wanted[2]))
     gap = np.hypot(*(moves[:, :2] - wanted[:2]).T)
     k = int(np.argmin(gap + gait.stride * heading / np.pi))  # as ``_Closest`` weighs them
     turns = np.degrees(moves[:, 2])

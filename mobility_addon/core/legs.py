@@ -46,7 +46,7 @@ from .ik import (
     two_bone_terms,
 )
 from .phases import LANDING, SUPPORTING, smoothstep
-from .rotations import affine_inverse, steady_arctan2
+from .rotations import affine_inverse, steady_arctan2, wrap_angle
 
 LEG_BONES = ("thigh", "shin", "foot", "toe")
 MAX_ROLL = np.radians(50)  # the most a planted foot turns heel up over its ball
@@ -163,7 +163,7 @@ def _roll_over_ball_cf(ankle, ball, hip, limit, most=MAX_ROLL, rate=None):
     limit2 = limit**2
     wanted = (limit2 - dot(b, b) - dot(r, r)) / amplitude
     spread = np.arccos(np.minimum(np.maximum(wanted, -1.0), 1.0))
-    first, second = _wrap(phase + spread), _wrap(phase - spread)
+    first, second = wrap_angle(phase + spread), wrap_angle(phase - spread)
     angle = np.where(np.abs(second) < np.abs(first), second, first)  # the smaller turn
     away = ankle - hip
     angle = np.where(dot(away, away) > limit2, np.minimum(np.maximum(angle, -most), most), 0.0)
@@ -250,11 +250,6 @@ def roll_rises(world: np.ndarray, chain: LegChain, parents) -> np.ndarray:
     ankle = _capture_changes(world, chain, parents)[:, 2]
     fastest = float(ankle.max(initial=0.0))
     return np.maximum(0.5 * (fastest - ankle), 0.1 * fastest)
-
-
-def _wrap(angle):
-    """Angles into [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -414,8 +409,8 @@ class FootTiming:
         lo = hi = 0.0
         if on.size:  # about the circular mean: a range across +-180 deg stays narrow
             centre = float(np.angle(np.exp(1j * on).mean()))
-            lo, hi = (centre + float(f(_wrap(on - centre))) for f in (np.min, np.max))
-        change = np.abs(_wrap(np.diff(heading)))[held[1:]]
+            lo, hi = (centre + float(f(wrap_angle(on - centre))) for f in (np.min, np.max))
+        change = np.abs(wrap_angle(np.diff(heading)))[held[1:]]
         rate = float(np.nan_to_num(change).max(initial=0.0))  # the capture's own, rad per frame
         n = len(codes)
         return replace(
@@ -519,7 +514,7 @@ def foot_headings(world: np.ndarray, chain: LegChain, facing) -> np.ndarray:
     ankle = world[:, chain.foot, :3, 3]
     forward = world[:, chain.toe, :3, 3] - ankle if chain.toe >= 0 else world[:, chain.foot, :3, 1]
     flat = np.hypot(forward[:, 0], forward[:, 1])
-    heading = _wrap(steady_arctan2(forward[:, 1], forward[:, 0]) - facing)
+    heading = wrap_angle(steady_arctan2(forward[:, 1], forward[:, 0]) - facing)
     return np.where(np.abs(forward[:, 2]) > _STEEP_SLOPE * flat, np.nan, heading)
 
 
@@ -543,7 +538,7 @@ def _pivot_on_ball_cf(plant, turn, ankle, ball, forward, timing: FootTiming):
         fwd = mv(turn, forward)
         flat = np.hypot(fwd[0], fwd[1])
         heading = steady_arctan2(fwd[1], fwd[0]) - timing.facing
-        off = _wrap(heading - centre)
+        off = wrap_angle(heading - centre)
         need = np.minimum(np.maximum(off, low), high) - off
         need = np.where(timing.held & (np.abs(fwd[2]) <= _STEEP_SLOPE * flat), need, 0.0)
     if not need.any():

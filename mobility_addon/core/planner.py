@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import MobilityError
 from .library import REST, follows
+from .rotations import wrap_angle
 
 # Weight of the heuristic: above 1 the search heads for the target first (a plan may then take
 # a step or two more than the fewest), which keeps planning within tens of milliseconds.
@@ -117,12 +118,7 @@ def relative(state: np.ndarray, target: np.ndarray) -> np.ndarray:
     to [-pi, pi)."""
     c, s = math.cos(state[2]), math.sin(state[2])
     dx, dy = target[0] - state[0], target[1] - state[1]
-    return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(target[2] - state[2])])
-
-
-def _wrap(angle):
-    """Angles wrapped to [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+    return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(target[2] - state[2])])
 
 
 def spread(step_set: StepSet, count: int) -> np.ndarray:
@@ -246,7 +242,7 @@ class _Options:
         if not (self.box[0] <= x <= self.box[1] and self.box[2] <= y <= self.box[3]):
             return []
         gap = np.abs(self.every_move - np.asarray(wanted))
-        gap[:, 2] = np.abs(_wrap(self.every_move[:, 2] - wanted[2]))
+        gap[:, 2] = np.abs(wrap_angle(self.every_move[:, 2] - wanted[2]))
         worst = np.maximum.reduce(gap / self.reach, axis=1)
         out = []
         for n in np.nonzero(np.minimum.reduceat(worst, self.offsets) <= 1.0)[0]:
@@ -361,7 +357,7 @@ def plan_to(
         target[1], target[0], np.degrees(target[2])
     )  # fmt: skip
     # no step goes further than the longest stride or turns more than the sharpest turn
-    fewest = max(np.hypot(*target[:2]) / stride, abs(_wrap(target[2])) / max(turn, 1e-9))
+    fewest = max(np.hypot(*target[:2]) / stride, abs(wrap_angle(target[2])) / max(turn, 1e-9))
     if fewest > max_steps + 1e-9:
         raise MobilityError(
             "no plan of at most %d dark-blue steps reaches %s: it takes at least %d at the "

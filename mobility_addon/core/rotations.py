@@ -259,7 +259,13 @@ def steady_arctan2(y, x):
     return np.arctan2(np.ascontiguousarray(y), np.ascontiguousarray(x))
 
 
-def steady_angle(z):
-    """``np.angle`` of complex `z` (its arctan2 of the imaginary and real parts, strided views
-    of `z`) by ``steady_arctan2``: the same angles, none depending on the heap."""
+def wrap_angle(angle):
+    """Angles wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def turn_angle(angle):
+    """The angles (-pi, pi] of turns by `angle`: ``np.angle`` of e^(i angle) by
+    ``steady_arctan2`` (np.angle's arctan2 reads the imaginary and real parts, strided views)."""
+    z = np.exp(1j * angle)
     return steady_arctan2(np.imag(z), np.real(z))

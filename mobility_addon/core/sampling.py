@@ -52,7 +52,7 @@ from .quality import (
     ik_errors,
     pair_clearances,
 )
-from .rotations import inverse3, steady_arctan2
+from .rotations import inverse3, steady_arctan2, wrap_angle
 from .size import REFERENCE_LEG, scaled
 
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
@@ -354,11 +354,11 @@ class QualityModel:
         steep = np.abs(ball[2]) > np.sin(STEEP) * np.sqrt(dot(ball, ball))
         foot_yaw = np.where(steep, np.nan, steady_arctan2(ball[1], ball[0]))
         straight = np.hypot(bend[0], bend[1]) < STRAIGHT * leg.thigh_length
-        knee_angle = _wrap_angle(steady_arctan2(bend[1], bend[0]) - foot_yaw)
+        knee_angle = wrap_angle(steady_arctan2(bend[1], bend[0]) - foot_yaw)
         knee_angle = np.where(straight, np.nan, knee_angle)
         lift = np.arctan2(-ball[2], np.hypot(ball[0], ball[1]))
-        over = _wrap_angle(self.ground_theta - foot_yaw)
-        turn = _wrap_angle(over - over[..., leg.anchors])
+        over = wrap_angle(self.ground_theta - foot_yaw)
+        turn = wrap_angle(over - over[..., leg.anchors])
         thigh, shin = knee - hip, ankle - knee
         cos = dot(thigh, shin) / np.sqrt(np.maximum(dot(thigh, thigh) * dot(shin, shin), 1e-18))
         bent = np.arccos(np.clip(cos, -1.0, 1.0))
@@ -956,7 +956,7 @@ def _angle_range(values) -> tuple[float, float]:
     if not values.size:
         return (0.0, 0.0)
     centre = float(np.angle(np.exp(1j * values).mean()))
-    off = _wrap_angle(values - centre)
+    off = wrap_angle(values - centre)
     return (centre + float(off.min()), centre + float(off.max()))
 
 
@@ -968,11 +968,7 @@ def _allowed(lo: float, hi: float, margin: float) -> tuple[float, float]:
 def _beyond(angles, captured: tuple[float, float], margin: float) -> np.ndarray:
     """Angles (rad, NaN never) outside the capture's range `captured` widened by `margin`."""
     centre, half = _allowed(*captured, margin)
-    return np.abs(_wrap_angle(np.nan_to_num(angles - centre))) > half
-
-
-def _wrap_angle(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
+    return np.abs(wrap_angle(np.nan_to_num(angles - centre))) > half
 
 
 def _length_or(length: float, fallback: float) -> float:

@@ -11,7 +11,7 @@ import numpy as np
 from .deform import ParameterLimits
 from .planner import SPREAD_ORDER, StepSet, spread
 from .quality import VALID
-from .rotations import affine_inverse, inverse3, steady_angle, steady_arctan2
+from .rotations import affine_inverse, inverse3, steady_arctan2, turn_angle
 from .sampling import QualityModel
 from .stream import ChainSettings, CyclePlan, heading_closure
 
@@ -134,7 +134,7 @@ def step_set(
     def nearest_sample(target: np.ndarray) -> np.ndarray:
         """The dark-blue parameters whose move lands nearest `target` (yaw weighed by the
         stride: a radian of facing counts as a path length)."""
-        yaw = steady_angle(np.exp(1j * (moves[:, 2] - target[2])))
+        yaw = turn_angle(moves[:, 2] - target[2])
         gap = np.hypot(*(moves[:, :2] - target[:2]).T) + controller.path_length * np.abs(yaw)
         return params[int(np.argmin(gap))]
 

@@ -58,7 +58,7 @@ from .legs import (
     solve_leg_stages,
 )
 from .phases import hermite_basis, smoothstep
-from .rotations import affine_inverse, decompose, steady_angle, steady_arctan2
+from .rotations import affine_inverse, decompose, steady_arctan2, turn_angle
 from .trajectory import ground_matrices
 
 # The most a captured cycle may turn on its own and still be a drift that chaining turns out:
@@ -427,8 +427,7 @@ def travel_rates(xy: np.ndarray, slow: float) -> tuple[float, float]:
     v = xy[1:] - xy[:-1]
     speed = np.hypot(v[:, 0], v[:, 1])
     heading = steady_arctan2(v[:, 1], v[:, 0])
-    turned = np.exp(1j * (heading[1:] - heading[:-1]))
-    turn = np.abs(steady_angle(turned))
+    turn = np.abs(turn_angle(heading[1:] - heading[:-1]))
     moving = (speed[1:] > slow) & (speed[:-1] > slow)
     most = np.maximum.reduce
     return float(most(turn[moving], initial=0.0)), float(
