@@ -726,7 +726,7 @@ def place_target(bpy, origin, placement, name="Goal"):
 
 
 # numpy's float64 ufuncs whose SIMD loops (AVX-512) give way to scalar ones, an ulp apart,
-# where the output might overlap a strided input's span (``core.rotations.steady``)
+# where the output might overlap a strided input's span (``core.rotations.steady_arctan2``)
 HEAP_SENSITIVE = (
     "tan",
     "arcsin",
