@@ -82,10 +82,17 @@ _HELPERS = (  # plain functions the kernels call
     "_over2",
     "_count_bits",
     "_ik_bits",
+    "_cos_sin",
+    "_atan2",
+    "_acos",
+    "_exp",
+    "_envelope_lanes",
+    "_lane9",
+    "_lane_axis",
 )
 _SAMPLE_HELPERS = (
     "_path_sample",
-    "_leg_sample",
+    "_leg_lanes",
     "_capsules_sample",
     "_metrics_sample",
     "_balance_sample",
@@ -513,9 +520,9 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most, scale=0.0):
     cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
     sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
     amplitude = max(math.sqrt(cos_part * cos_part + sin_part * sin_part), 1e-12)
-    phase = math.atan2(sin_part, cos_part)
+    phase = _atan2(sin_part, cos_part)
     wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
-    spread = math.acos(min(max(wanted, -1.0), 1.0))
+    spread = _acos(min(max(wanted, -1.0), 1.0))
     first, second = _wrap(phase + spread), _wrap(phase - spread)
     angle = second if abs(second) < abs(first) else first
     return min(max(angle, -most), most)
@@ -536,9 +543,9 @@ def _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, scale):
     cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
     if angle != 0.0:
         if upright < 0.0:
-            upright = max(math.pi / 2 - math.atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
+            upright = max(math.pi / 2 - _atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
         a = min(max(angle, -upright), upright)
-        cc, ss = math.cos(a), math.sin(a)
+        cc, ss = _cos_sin(a)
     _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
     return cc, ss, moved
@@ -809,14 +816,14 @@ def _axis_angle(m):
     sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
     trace = m[0] + m[4] + m[8]
     n = max(sin, 1e-12)
-    return k0 / n, k1 / n, k2 / n, math.atan2(sin, 0.5 * (trace - 1.0))
+    return k0 / n, k1 / n, k2 / n, _atan2(sin, 0.5 * (trace - 1.0))
 
 
 def _part_of(axis_angle, weight):
     """The rotation (row-major) `weight` of the way of ``_axis_angle``'s."""
     x, y, z, angle = axis_angle
-    angle = angle * weight
-    return _rodrigues_at(x, y, z, math.cos(angle), math.sin(angle))
+    c, s = _cos_sin(angle * weight)
+    return _rodrigues_at(x, y, z, c, s)
 
 
 def _partial_rotation(rot, weight, out):
@@ -850,7 +857,7 @@ def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     start = min(max(straight, full * (1.0 - zone)), full)
     soft = max(full - start, 1e-9)
     beyond = max(dist - start, 0.0)
-    reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
+    reach = dist if dist <= start else start + soft * (1.0 - _exp(-beyond / soft))
     reach = max(reach, abs(up - lo) + 1e-9)
     p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
     along = (up**2 - lo**2 + reach**2) / (2 * reach)
@@ -915,7 +922,7 @@ FACING, CENTRE, LOW, HIGH, RAMP, ROOM = 24, 25, 26, 27, 28, 29  # the pivot's; t
 ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
 THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
 PLANT_Z = 60  # the plant's height
-SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_leg_sample``)
+SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_leg_lanes``)
 # the carried foot's forward heading and whether it has one (not steeper than ``STEEP``), the
 # heel roll's most (the heel straight over the ball): kept by the plants' turns about Z
 FORWARD_YAW, FORWARD_FLAT, UPRIGHT = 62, 63, 64
@@ -1007,221 +1014,327 @@ def _leg_frames(rows, frames):
 
 def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path, yaw, out, turns):
     """``legs.solve_joints_cf`` of one leg in the quality model's body frame (the carried leg
-    the original, constants per frame in `rows` (``ROWS``, N)), sample by sample, with the
-    plants of ``sampling.QualityModel.solve``: of the captured ground point, ground turn and
-    the foot's floor position in its plant's ground frame, `ground` (3, N) complex, and the
-    deformed ground point and turn `path` (2, S, N) complex and the body frame's yaw (S, N);
-    `hold` (N,) the release holds, `anchors` (N,) the plants, `pivot_held` (N,) the pivot's
-    held frames (``FootTiming``), `rates` (3,) the joint rates. Writes `out` (10, S, N): the
-    knee, ankle, target and the shortfall counted with the weight; `turns` (27, S, N): the
-    solved thigh, shin and foot rotations (the solve's turns applied to the carried bones),
-    row-major (``_leg_sample``)."""
-    n = yaw.shape[1]
+    the original, constants per frame in `rows` (``ROWS``, N)), ``LANES`` samples at a time
+    (``_leg_lanes``), with the plants of ``sampling.QualityModel.solve``: of the captured
+    ground point, ground turn and the foot's floor position in its plant's ground frame,
+    `ground` (3, N) complex, and the deformed ground point and turn `path` (2, S, N) complex
+    and the body frame's yaw (S, N); `hold` (N,) the release holds, `anchors` (N,) the plants,
+    `pivot_held` (N,) the pivot's held frames (``FootTiming``), `rates` (3,) the joint rates.
+    Writes `out` (10, S, N): the knee, ankle, target and the shortfall counted with the
+    weight; `turns` (27, S, N): the solved thigh, shin and foot rotations (the solve's turns
+    applied to the carried bones), row-major."""
+    count, n = yaw.shape
     frames = np.empty((F_ROWS, n))
     _leg_frames(rows, frames)
-    work = np.empty((W_ROWS, n))
-    spin = np.empty(n, dtype=np.complex128)
-    for s in range(yaw.shape[0]):
-        for i in range(n):
-            spin[i] = path[1, s, i] * ground[1, i].conjugate()
-        _leg_sample(
-            rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path[0, s], spin,
-            yaw[s], frames, work, out, turns, s,
+    work = np.empty((W_ROWS, n, LANES))
+    keep = np.empty((K_ROWS, LANES))
+    lanes = np.empty((P_ROWS, n, LANES))
+    solved = np.empty((10, n, LANES))
+    bones = np.empty((27, n, LANES))
+    for first in range(0, count, LANES):
+        for v in range(LANES):  # the last group padded with its last sample
+            s = min(first + v, count - 1)
+            for i in range(n):
+                spin = path[1, s, i] * ground[1, i].conjugate()
+                lanes[P_X, i, v], lanes[P_Y, i, v] = path[0, s, i].real, path[0, s, i].imag
+                lanes[P_C, i, v], lanes[P_S, i, v] = spin.real, spin.imag
+                lanes[P_YAW, i, v] = yaw[s, i]
+        _leg_lanes(
+            rows, hold, anchors, pivot_held, pivot, zone, rates, ground, lanes, frames, work,
+            keep, solved, bones,
         )  # fmt: skip
+        for v in range(min(LANES, count - first)):
+            for j in range(10):
+                for i in range(n):
+                    out[j, first + v, i] = solved[j, i, v]
+            for j in range(27):
+                for i in range(n):
+                    turns[j, first + v, i] = bones[j, i, v]
 
 
-# rows of ``_leg_sample``'s scratch (W_ROWS, N); W_TURN the plant's turn about Z (cos, sin)
+# the samples ``_leg_lanes`` solves side by side, and the rows of its samples' paths
+# (P_ROWS, N, LANES): the deformed ground point, the body frame's turn e^(i yaw) and its yaw
+LANES = 16
+P_X, P_Y, P_C, P_S, P_YAW, P_ROWS = 0, 1, 2, 3, 4, 5
+# rows of ``_leg_lanes``' scratch (W_ROWS, N, LANES); W_TURN the plant's turn about Z (cos, sin)
 W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 11
 W_BONES, W_ROWS = 14, 41
+# and of its per-sample state (K_ROWS, LANES): an envelope's running best, a release's limit,
+# the release whose bones' axes (``_axis_angle`` of the shin in the thigh, thigh, foot) are kept
+K_BEST, K_MOST, K_AXES_OF, K_AXES, K_ROWS = 0, 1, 2, 3, 15
 
 
-def _leg_sample(
-    rows, hold, anchors, pivot_held, pivot, zone, rates, ground, xy, spin, yaw, frames, work,
-    out, turns, t,
+def _cos_sin(a):
+    """(cos a, sin a): every sine and cosine of the legs' lanes, one place to swap."""
+    return math.cos(a), math.sin(a)
+
+
+def _atan2(y, x):
+    return math.atan2(y, x)
+
+
+def _acos(x):
+    return math.acos(x)
+
+
+def _exp(x):
+    return math.exp(x)
+
+
+def _envelope_lanes(angle, a, rates, up, down, out, o, keep):
+    """``_envelope`` of row `a` of `angle` (R, N, LANES) into row `o` of `out`, lane by lane
+    (the rates (R, N) the frames'); `keep` (``K_ROWS``, LANES) scratch."""
+    n = angle.shape[1]
+    for v in range(LANES):
+        out[o, 0, v] = angle[a, 0, v]
+    for i in range(1, n):
+        step = rates[down, i] - rates[down, i - 1]
+        for v in range(LANES):
+            out[o, i, v] = max(angle[a, i, v], out[o, i - 1, v] - step)
+    for v in range(LANES):
+        keep[K_BEST, v] = angle[a, n - 1, v]
+    for i in range(n - 2, -1, -1):
+        step = rates[up, i + 1] - rates[up, i]
+        for v in range(LANES):
+            best = max(angle[a, i, v], keep[K_BEST, v] - step)
+            keep[K_BEST, v] = best
+            if best > out[o, i, v]:
+                out[o, i, v] = best
+
+
+def _lane9(a, row, i, v):
+    """Nine rows from `row` of (R, N, LANES) at frame i, lane v: a rotation row-major."""
+    return (
+        a[row, i, v],
+        a[row + 1, i, v],
+        a[row + 2, i, v],
+        a[row + 3, i, v],
+        a[row + 4, i, v],
+        a[row + 5, i, v],
+        a[row + 6, i, v],
+        a[row + 7, i, v],
+        a[row + 8, i, v],
+    )
+
+
+def _leg_lanes(
+    rows, hold, anchors, pivot_held, pivot, zone, rates, ground, lanes, frames, work, keep,
+    out, turns,
 ):  # fmt: skip
-    """One sample of ``_leg_solve`` into column t of `out` (10, T, N) and `turns`
-    (27, T, N): `xy` (N,) complex its deformed ground point, `spin` (N,) its body frame's
-    turn e^(i yaw) (the deformed ground turn over the captured) and `yaw` (N,) its angle,
-    `frames` (``_leg_frames``), `work` (``W_ROWS``, N) scratch.
+    """``LANES`` samples of ``_leg_solve`` side by side into `out` (10, N, LANES) and `turns`
+    (27, N, LANES): `lanes` (``P_ROWS``, N, LANES) their paths, `frames` (``_leg_frames``),
+    `work` (``W_ROWS``, N, LANES) and `keep` (``K_ROWS``, LANES) scratch. What a frame decides
+    for all samples (solved or not, held, its weight, a release's bookkeeping) is decided
+    outside the loops over the lanes; what a sample's values decide, inside, each lane as it
+    would alone.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
     for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
     differs by rounding only). The plant's turn from the carried foot is the spins' quotient
     (no angle and back); a frame whose own solve nothing reads (the carried leg at weight 0,
     or a release hold's, which takes its release's) skips the two-bone solve."""
-    n = spin.shape[0]
-    for i in range(n):
-        z = spin[anchors[i]] * spin[i].conjugate()  # the plant's turn from the carried foot
-        work[W_TURN, i], work[W_TURN + 1, i] = z.real, z.imag
-        work[W_NEED, i] = 0.0
-        if pivot and pivot_held[i] and rows[FORWARD_FLAT, i]:  # ``_pivot_need_at``
-            twist = yaw[anchors[i]] - yaw[i]  # turns the carried forward's heading as it is
-            off = _wrap(rows[FORWARD_YAW, i] + twist - rows[FACING, i] - rows[CENTRE, i])
-            work[W_NEED, i] = min(max(off, rows[LOW, i]), rows[HIGH, i]) - off
-    if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
-        for i in range(n):
-            need = work[W_NEED, i]
-            work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
-        for k in range(2):
-            _envelope(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, work, W_LIMITED + k)
-        for i in range(n):
-            ramp = rows[RAMP, i]
-            turned = min(work[W_LIMITED, i], ramp) - min(work[W_LIMITED + 1, i], ramp)
-            work[W_ANGLE, i] = turned if pivot_held[i] else 0.0
+    n = rows.shape[1]
     for i in range(n):
         a = anchors[i]
-        to_body = spin[i].conjugate()
-        plant = spin[a] * ground[1, a]  # the deformed ground turn at the plant
-        at = ground[0, i] + to_body * (plant * ground[2, i] + xy[a] - xy[i])
-        x = (at.real, at.imag, rows[PLANT_Z, i])
-        c, sn = work[W_TURN, i], work[W_TURN + 1, i]
+        flat = pivot and pivot_held[i] and rows[FORWARD_FLAT, i] != 0.0
+        for v in range(LANES):  # the plant's turn from the carried foot, spin[a] conj(spin[i])
+            c, sn = lanes[P_C, i, v], -lanes[P_S, i, v]
+            pc, ps = lanes[P_C, a, v], lanes[P_S, a, v]
+            work[W_TURN, i, v], work[W_TURN + 1, i, v] = pc * c - ps * sn, pc * sn + ps * c
+            need = 0.0
+            if flat:  # ``_pivot_need_at``
+                twist = lanes[P_YAW, a, v] - lanes[P_YAW, i, v]  # turns the carried forward
+                off = _wrap(rows[FORWARD_YAW, i] + twist - rows[FACING, i] - rows[CENTRE, i])
+                need = min(max(off, rows[LOW, i]), rows[HIGH, i]) - off
+            work[W_NEED, i, v] = need
+    if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
+        for i in range(n):
+            for v in range(LANES):
+                need = work[W_NEED, i, v]
+                work[W_SIDE, i, v], work[W_SIDE + 1, i, v] = max(need, 0.0), max(-need, 0.0)
+        for k in range(2):
+            _envelope_lanes(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, work, W_LIMITED + k, keep)
+        for i in range(n):
+            ramp, held = rows[RAMP, i], pivot_held[i]
+            for v in range(LANES):
+                turned = min(work[W_LIMITED, i, v], ramp) - min(work[W_LIMITED + 1, i, v], ramp)
+                work[W_ANGLE, i, v] = turned if held else 0.0
+    for i in range(n):
+        a = anchors[i]
+        g0, g1, g2 = ground[0, i], ground[1, a], ground[2, i]
+        z = rows[PLANT_Z, i]
         o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
-        b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
-        if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
-            angle = work[W_ANGLE, i]
-            cp, sp = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
-            e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
-            d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
-            x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
-            c, sn = cp * c - sp * sn, sp * c + cp * sn
-            work[W_TURN, i], work[W_TURN + 1, i] = c, sn
-            b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
-        for j in range(3):
-            work[W_POINT + j, i], work[W_BALL + j, i] = x[j], b[j]
-        work[W_NEED, i] = _roll_angle_at(
-            x[0],
-            x[1],
-            x[2],
-            b[0],
-            b[1],
-            b[2],
-            rows[HIP, i],
-            rows[HIP + 1, i],
-            rows[HIP + 2, i],
-            rows[LIMIT, i],
-            rows[MOST, i],
-            frames[F_SCALE, i],
-        )
+        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+        limit, most, scale = rows[LIMIT, i], rows[MOST, i], frames[F_SCALE, i]
+        for v in range(LANES):
+            # the plant in the body frame: ground[0, i] + conj(spin[i]) (spin[a] ground[1, a]
+            # ground[2, i] + xy[a] - xy[i]), complex products written out as numba's
+            tc, ts = lanes[P_C, i, v], -lanes[P_S, i, v]
+            pc, ps = lanes[P_C, a, v], lanes[P_S, a, v]
+            qc, qs = pc * g1.real - ps * g1.imag, pc * g1.imag + ps * g1.real
+            mc = (qc * g2.real - qs * g2.imag + lanes[P_X, a, v]) - lanes[P_X, i, v]
+            ms = (qc * g2.imag + qs * g2.real + lanes[P_Y, a, v]) - lanes[P_Y, i, v]
+            x = (g0.real + (tc * mc - ts * ms), g0.imag + (tc * ms + ts * mc), z)
+            c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
+            b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
+            if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
+                angle = work[W_ANGLE, i, v]
+                cp, sp = 1.0, 0.0
+                if angle != 0.0:
+                    cp, sp = _cos_sin(angle)
+                e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
+                d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
+                x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
+                c, sn = cp * c - sp * sn, sp * c + cp * sn
+                work[W_TURN, i, v], work[W_TURN + 1, i, v] = c, sn
+                b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
+            for j in range(3):
+                work[W_POINT + j, i, v], work[W_BALL + j, i, v] = x[j], b[j]
+            work[W_NEED, i, v] = _roll_angle_at(
+                x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, most, scale
+            )
     for i in range(n):  # the heel roll rate-limited, each sign apart
-        need = work[W_NEED, i]
-        work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
+        for v in range(LANES):
+            need = work[W_NEED, i, v]
+            work[W_SIDE, i, v], work[W_SIDE + 1, i, v] = max(need, 0.0), max(-need, 0.0)
     for k in range(2):
-        _envelope(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k)
+        _envelope_lanes(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k, keep)
     # frame by frame: the roll, the solve, the blend; a release comes before the frames that
     # hold it (``legs.release_holds``), so its bones are there when they are read
-    released, most = -1, 0.0
-    axes_of, axes = -1, ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    for v in range(LANES):
+        keep[K_AXES_OF, v] = -1.0
+    released = -1
     for i in range(n):
-        b0, b1, b2 = work[W_BALL, i], work[W_BALL + 1, i], work[W_BALL + 2, i]
-        scale = frames[F_SCALE, i]
-        cc, ss, x = _roll_by(
-            work[W_POINT, i],
-            work[W_POINT + 1, i],
-            work[W_POINT + 2, i],
-            b0,
-            b1,
-            b2,
-            work[W_LIMITED, i] - work[W_LIMITED + 1, i],
-            rows[UPRIGHT, i],
-            scale,
-        )
-        for j in range(3):
-            out[6 + j, t, i] = x[j]
+        scale, upright = frames[F_SCALE, i], rows[UPRIGHT, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
-        knee, ankle = (k0, k1, k2), (a0, a1, a2)
-        thigh = shin = foot = _IDENTITY
-        out[9, t, i] = 0.0
-        if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
-            c, sn = work[W_TURN, i], work[W_TURN + 1, i]
-            if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
-                foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
-            else:  # the roll times the turn about Z
-                (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
-                m = _rodrigues_at(u0, u1, u2, cc, ss)
-                foot = (
-                    m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
-                    m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
-                    m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
-                )  # fmt: skip
-            knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
-                h0,
-                h1,
-                h2,
-                rows[UPPER, i],
-                rows[LOWER, i],
-                rows[STRAIGHT, i],
-                rows[NORMAL, i],
-                rows[NORMAL + 1, i],
-                rows[NORMAL + 2, i],
-                x[0],
-                x[1],
-                x[2],
-                zone,
+        weight, r = rows[WEIGHT, i], hold[i]
+        solved = rows[SOLVED, i] != 0.0  # this frame's own solve is read
+        release = i + 1 < n and hold[i + 1] == i  # for the frames that hold it
+        # the solved leg as it is and no swing holds it: the carried bones turned straight
+        # onto the solved frames (their frames' own turns not made)
+        direct = solved and weight >= 1.0 and r == i and not release
+        limits = r != i and r != released  # the frames a swing holds share their release's
+        if r != i:
+            released = r
+        for v in range(LANES):
+            b0, b1, b2 = work[W_BALL, i, v], work[W_BALL + 1, i, v], work[W_BALL + 2, i, v]
+            cc, ss, x = _roll_by(
+                work[W_POINT, i, v],
+                work[W_POINT + 1, i, v],
+                work[W_POINT + 2, i, v],
+                b0,
+                b1,
+                b2,
+                work[W_LIMITED, i, v] - work[W_LIMITED + 1, i, v],
+                upright,
+                scale,
             )
-            if rows[WEIGHT, i] >= 1.0 and hold[i] == i and not (i + 1 < n and hold[i + 1] == i):
-                # the solved leg as it is and no swing holds it: the carried bones turned
-                # straight onto the solved frames (their frames' own turns not made)
-                out[9, t, i] = short * rows[WEIGHT, i]
-                for j in range(3):
-                    out[j, t, i], out[3 + j, t, i] = knee[j], ankle[j]
-                thigh = _onto(along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i))
-                shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
-                foot = _mm_at(foot, _column9(rows, FOOT, i))
-                for j in range(9):
-                    turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
-                    turns[18 + j, t, i] = foot[j]
-                continue
-            thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
-            shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-            if i + 1 < n and hold[i + 1] == i:  # a release: for the frames that hold it
-                for j in range(9):
-                    work[W_BONES + j, i] = thigh[j]
-                    work[W_BONES + 9 + j, i] = shin[j]
-                    work[W_BONES + 18 + j, i] = foot[j]
-            out[9, t, i] = short * rows[WEIGHT, i]
-        w = rows[WEIGHT, i]
-        r = hold[i]
-        if r != i:  # the swing after a release takes the release's correction, eased out
-            thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
-            foot = _column9(work, W_BONES + 18, r)
-            if r != released:  # the frames a swing holds share their release's limits
-                most = max(
-                    _angle_at(thigh) / rates[0],
-                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
-                    _angle_at(_mtm_at(shin, foot)) / rates[2],
-                )
-                released = r
-            span = min(max(1.5 * most, 1.0), rows[ROOM, i])
-            u = min(max((i - r) / span, 0.0), 1.0)
-            w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
-        if w <= 0:  # the carried leg, its bones as they are
             for j in range(3):
-                out[j, t, i], out[3 + j, t, i] = rows[KNEE + j, i], rows[ANKLE + j, i]
+                out[6 + j, i, v] = x[j]
+            knee, ankle = (k0, k1, k2), (a0, a1, a2)
+            thigh = shin = foot = _IDENTITY
+            out[9, i, v] = 0.0
+            if solved:
+                c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
+                if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
+                    foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
+                else:  # the roll times the turn about Z
+                    (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
+                    m = _rodrigues_at(u0, u1, u2, cc, ss)
+                    foot = (
+                        m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
+                        m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
+                        m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
+                    )  # fmt: skip
+                knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
+                    h0,
+                    h1,
+                    h2,
+                    rows[UPPER, i],
+                    rows[LOWER, i],
+                    rows[STRAIGHT, i],
+                    rows[NORMAL, i],
+                    rows[NORMAL + 1, i],
+                    rows[NORMAL + 2, i],
+                    x[0],
+                    x[1],
+                    x[2],
+                    zone,
+                )
+                out[9, i, v] = short * weight
+                if direct:
+                    for j in range(3):
+                        out[j, i, v], out[3 + j, i, v] = knee[j], ankle[j]
+                    thigh = _onto(
+                        along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i)
+                    )
+                    shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
+                    foot = _mm_at(foot, _column9(rows, FOOT, i))
+                    for j in range(9):
+                        turns[j, i, v], turns[9 + j, i, v] = thigh[j], shin[j]
+                        turns[18 + j, i, v] = foot[j]
+                    continue
+                thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
+                shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
+                if release:
+                    for j in range(9):
+                        work[W_BONES + j, i, v] = thigh[j]
+                        work[W_BONES + 9 + j, i, v] = shin[j]
+                        work[W_BONES + 18 + j, i, v] = foot[j]
+            w = weight
+            if r != i:  # the swing after a release takes the release's correction, eased out
+                thigh, shin = _lane9(work, W_BONES, r, v), _lane9(work, W_BONES + 9, r, v)
+                foot = _lane9(work, W_BONES + 18, r, v)
+                if limits:
+                    keep[K_MOST, v] = max(
+                        _angle_at(thigh) / rates[0],
+                        _angle_at(_mtm_at(thigh, shin)) / rates[1],
+                        _angle_at(_mtm_at(shin, foot)) / rates[2],
+                    )
+                span = min(max(1.5 * keep[K_MOST, v], 1.0), rows[ROOM, i])
+                u = min(max((i - r) / span, 0.0), 1.0)
+                w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
+            if w <= 0:  # the carried leg, its bones as they are
+                for j in range(3):
+                    out[j, i, v], out[3 + j, i, v] = rows[KNEE + j, i], rows[ANKLE + j, i]
+                for j in range(9):
+                    turns[j, i, v], turns[9 + j, i, v] = rows[THIGH + j, i], rows[SHIN + j, i]
+                    turns[18 + j, i, v] = rows[FOOT + j, i]
+                continue
+            if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
+                if keep[K_AXES_OF, v] != r:  # the frames a swing holds turn its release's bones
+                    keep[K_AXES_OF, v] = r
+                    axes = (
+                        _axis_angle(_mtm_at(thigh, shin)),
+                        _axis_angle(thigh),
+                        _axis_angle(foot),
+                    )
+                    for g in range(3):
+                        for j in range(4):
+                            keep[K_AXES + 4 * g + j, v] = axes[g][j]
+                thigh = _part_of(_lane_axis(keep, 1, v), w)
+                shin = _mm_at(thigh, _part_of(_lane_axis(keep, 0, v), w))
+                foot = _part_of(_lane_axis(keep, 2, v), w)
+                d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
+                knee = (h0 + d[0], h1 + d[1], h2 + d[2])
+                d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
+                ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
+            for j in range(3):
+                out[j, i, v], out[3 + j, i, v] = knee[j], ankle[j]
+            thigh = _mm_at(thigh, _column9(rows, THIGH, i))
+            shin = _mm_at(shin, _column9(rows, SHIN, i))
+            foot = _mm_at(foot, _column9(rows, FOOT, i))
             for j in range(9):
-                turns[j, t, i], turns[9 + j, t, i] = rows[THIGH + j, i], rows[SHIN + j, i]
-                turns[18 + j, t, i] = rows[FOOT + j, i]
-            continue
-        if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-            if r != axes_of:  # the frames a swing holds turn their release's bones
-                axes_of = r
-                axes = (_axis_angle(_mtm_at(thigh, shin)), _axis_angle(thigh), _axis_angle(foot))
-            thigh = _part_of(axes[1], w)
-            shin = _mm_at(thigh, _part_of(axes[0], w))
-            foot = _part_of(axes[2], w)
-            d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
-            knee = (h0 + d[0], h1 + d[1], h2 + d[2])
-            d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
-            ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
-        for j in range(3):
-            out[j, t, i], out[3 + j, t, i] = knee[j], ankle[j]
-        thigh = _mm_at(thigh, _column9(rows, THIGH, i))
-        shin = _mm_at(shin, _column9(rows, SHIN, i))
-        foot = _mm_at(foot, _column9(rows, FOOT, i))
-        for j in range(9):
-            turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
-            turns[18 + j, t, i] = foot[j]
+                turns[j, i, v], turns[9 + j, i, v] = thigh[j], shin[j]
+                turns[18 + j, i, v] = foot[j]
+
+
+def _lane_axis(keep, g, v):
+    """The kept axis and angle g (``K_AXES``) of lane v."""
+    at = K_AXES + 4 * g
+    return keep[at, v], keep[at + 1, v], keep[at + 2, v], keep[at + 3, v]
 
 
 _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -1229,7 +1342,7 @@ _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 def _angle_at(m):
     """``legs._angle_cf`` of one rotation row-major."""
-    return math.acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
+    return _acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
 
 
 # --- the metrics fused: both legs of one sample at a time, only the per-sample results out
@@ -1306,17 +1419,18 @@ _COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
 
 
 def _bone_at(t, k, row, s, i):
-    """Nine rows from `row` of leg k's (2, R, S, N) at (s, i), a rotation row-major."""
+    """Nine rows from `row` of leg k's (2, R, N, LANES) at frame i, lane s: a rotation
+    row-major."""
     return (
-        t[k, row, s, i],
-        t[k, row + 1, s, i],
-        t[k, row + 2, s, i],
-        t[k, row + 3, s, i],
-        t[k, row + 4, s, i],
-        t[k, row + 5, s, i],
-        t[k, row + 6, s, i],
-        t[k, row + 7, s, i],
-        t[k, row + 8, s, i],
+        t[k, row, i, s],
+        t[k, row + 1, i, s],
+        t[k, row + 2, i, s],
+        t[k, row + 3, i, s],
+        t[k, row + 4, i, s],
+        t[k, row + 5, i, s],
+        t[k, row + 6, i, s],
+        t[k, row + 7, i, s],
+        t[k, row + 8, i, s],
     )
 
 
@@ -1353,8 +1467,8 @@ def _over2(limit):
 
 
 def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, nearest, seg):
-    """The capsules, left against right, of column t of ``_leg_sample``'s results (`solved`
-    (2, 10, T, N), `turns` (2, 27, T, N)), per leg its `rows` (``M_ROWS``, N): the capsule
+    """The capsules, left against right, of lane t of ``_leg_lanes``' results (`solved`
+    (2, 10, N, LANES), `turns` (2, 27, N, LANES)), per leg its `rows` (``M_ROWS``, N): the capsule
     `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
     radii, the overlap allowed). Marks the colliding frames in `bits` (N,); the clearance.
 
@@ -1420,8 +1534,8 @@ def _segments_at(solved, turns, t, rows, i, seg):
             rows[k, M_TIP + 2, i],
         )
         for j in range(3):  # hip, knee, ankle, toe tip along the segments
-            hip, knee = rows[k, M_HIP + j, i], solved[k, j, t, i]
-            ankle = solved[k, 3 + j, t, i]
+            hip, knee = rows[k, M_HIP + j, i], solved[k, j, i, t]
+            ankle = solved[k, 3 + j, i, t]
             seg[k, 0, j], seg[k, 0, 3 + j] = hip, knee - hip
             seg[k, 1, j], seg[k, 1, 3 + j] = knee, ankle - knee
             seg[k, 2, j], seg[k, 2, 3 + j] = ankle, tip[j]
@@ -1468,7 +1582,7 @@ def _metrics_sample(
     solved, turns, t, rows, ints, par, over, common, spin, bits, heading, classes_only, counts
 ):  # fmt: skip
     """``sampling.QualityModel.measure`` but the capsules (``_capsules_sample``) of column t
-    of ``_leg_sample``'s results into `counts` (``METRICS``): per leg its constants per frame
+    of ``_leg_lanes``' results into `counts` (``METRICS``): per leg its constants per frame
     `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and held frames and the frames
     whose pose angles are judged (contact frames, plants), `par` (2, ``M_PARAMS``) its
     limits and `over` (2, 6) its joints' change and speed limits as ``_over2`` has them (made
@@ -1502,8 +1616,8 @@ def _metrics_sample(
         wx0, wy0 = 0.0, 0.0
         for i in range(n):
             h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
-            k0, k1, k2 = solved[k, 0, t, i], solved[k, 1, t, i], solved[k, 2, t, i]
-            x0, x1, x2 = solved[k, 3, t, i], solved[k, 4, t, i], solved[k, 5, t, i]
+            k0, k1, k2 = solved[k, 0, i, t], solved[k, 1, i, t], solved[k, 2, i, t]
+            x0, x1, x2 = solved[k, 3, i, t], solved[k, 4, i, t], solved[k, 5, i, t]
             th, sh = _bone_at(turns, k, 0, t, i), _bone_at(turns, k, 9, t, i)
             ft = _bone_at(turns, k, 18, t, i)
             parent = (
@@ -1528,7 +1642,7 @@ def _metrics_sample(
                     bits[i] |= _SPEED
                 most0, most1, most2 = max(most0, c0), max(most1, c1), max(most2, c2)
             hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
-            short = solved[k, 9, t, i]
+            short = solved[k, 9, i, t]
             if short > tol:
                 bits[i] |= _IK
             error_sum += short
@@ -1553,7 +1667,7 @@ def _metrics_sample(
                     < par[k, M_HEADING_U + 2]
                 ):
                     bits[i] |= _HEADING
-                dx, dy = x0 - solved[k, 6, t, i], x1 - solved[k, 7, t, i]
+                dx, dy = x0 - solved[k, 6, i, t], x1 - solved[k, 7, i, t]
                 worst = max(worst, dx * dx + dy * dy)
                 c, sn = spin[i].real, spin[i].imag
                 wx, wy = c * dx - sn * dy, sn * dx + c * dy
@@ -1590,13 +1704,13 @@ def _count_bits(bits, counts):
                 counts[_COUNTED[j, 0]] += 1.0
 
 
-def _ik_bits(solved, tol, bits):
-    """Marks in `bits` (N,) the frames where a leg of ``_leg_sample``'s `solved` (2, 10, 1, N)
-    falls short by more than `tol` (``_metrics_sample``'s IK errors); how many frames have
-    errors so far."""
+def _ik_bits(solved, t, tol, bits):
+    """Marks in `bits` (N,) the frames where a leg of lane t of ``_leg_lanes``' `solved`
+    (2, 10, N, LANES) falls short by more than `tol` (``_metrics_sample``'s IK errors); how
+    many frames have errors so far."""
     erred = 0
     for i in range(bits.shape[0]):
-        if solved[0, 9, 0, i] > tol or solved[1, 9, 0, i] > tol:
+        if solved[0, 9, i, t] > tol or solved[1, 9, i, t] > tol:
             bits[i] |= _IK
         if bits[i] & (_IK | _CONTINUITY):
             erred += 1
@@ -1638,13 +1752,13 @@ def _balance_sample(
     solved, turns, t, rows, params, upper, ground, path, spin, frames, at_rest, walking, fps,
     leg, centre, world, corners, mark, out,
 ):  # fmt: skip
-    """``sampling.QualityModel._balance`` of column t of ``_leg_sample``'s results (`solved`
-    (2, 10, T, N), `turns` (2, 27, T, N), with ``_metrics_sample``' `rows` and `params`) into `out`
-    (N,): `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground
-    point and `path` (N,) the deformed one, `spin` (N,) the body frame's turn e^(i yaw),
-    `frames` the judged frames, `at_rest` (N,) those judged statically; `walking` whether any
-    is not, which needs the centre's velocity; Hof's pendulum of `leg` m; `centre`,
-    `world` (N,) complex, `corners` (2, 6) and `mark` (N,) bool scratch."""
+    """``sampling.QualityModel._balance`` of lane t of ``_leg_lanes``' results (`solved`
+    (2, 10, N, LANES), `turns` (2, 27, N, LANES), with ``_metrics_sample``' `rows` and
+    `params`) into `out` (N,): `upper` (3, N) the upper body's weighted sum, `ground` (N,)
+    the captured ground point and `path` (N,) the deformed one, `spin` (N,) the body frame's
+    turn e^(i yaw), `frames` the judged frames, `at_rest` (N,) those judged statically;
+    `walking` whether any is not, which needs the centre's velocity; Hof's pendulum of `leg`
+    m; `centre`, `world` (N,) complex, `corners` (2, 6) and `mark` (N,) bool scratch."""
     n = spin.shape[0]
     for i in range(n):
         out[i] = -math.inf
@@ -1660,10 +1774,10 @@ def _balance_sample(
         c0, c1 = upper[0, i], upper[1, i]
         for k in range(2):
             foot = _bone_at(turns, k, 18, t, i)
-            x0, x1 = solved[k, 3, t, i], solved[k, 4, t, i]
+            x0, x1 = solved[k, 3, i, t], solved[k, 4, i, t]
             b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-            c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, t, i], x0, x0 + b[0])
-            c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, t, i], x1, x1 + b[1])
+            c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, i, t], x0, x0 + b[0])
+            c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, i, t], x1, x1 + b[1])
         centre[i] = complex(c0, c1)
         if walking:
             world[i] = spin[i] * (centre[i] - ground[i]) + path[i]
@@ -1680,7 +1794,7 @@ def _balance_sample(
             point = extrapolated_centre(point, spin[i].conjugate() * grad * fps, leg)
         for k in range(2):
             foot = _bone_at(turns, k, 18, t, i)
-            x0, x1 = solved[k, 3, t, i], solved[k, 4, t, i]
+            x0, x1 = solved[k, 3, i, t], solved[k, 4, i, t]
             b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
             u = _mv_at(foot, rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i])
             corners[0, 3 * k], corners[1, 3 * k] = x0, x1
@@ -1724,24 +1838,29 @@ def _quality(
     zone, rates, ground, m_rows, ints, params, common, pairs, limits, upper, frames,
     at_rest, walking, leg, balance_limit, classes_only, out,
 ):  # fmt: skip
-    """``sampling.QualityModel.measure`` in one pass, sample by sample: the deformed path
-    (``_path_sample``) of `samples` (3, S) (stretch, turn, orientation) and the trajectory's
-    `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved (``_leg_sample``, the
-    legs' arguments of ``_leg_solve`` stacked (2, ...)), their capsules, balance and metrics
-    (``_capsules_sample``, ``_balance_sample``, ``_metrics_sample``) of the solved sample while
-    it is in cache, into `out` (``METRICS``, S); `balance_limit` (N,) how far out of balance
-    each frame may be. With `classes_only`, a sample whose legs collide has its class from the
-    collisions alone (they take precedence): its other results are left 0."""
+    """``sampling.QualityModel.measure`` in one pass, ``LANES`` samples at a time: the
+    deformed paths (``_path_sample``) of `samples` (3, S) (stretch, turn, orientation) and the
+    trajectory's `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved side by
+    side (``_leg_lanes``, the legs' arguments of ``_leg_solve`` stacked (2, ...)), then sample
+    by sample their capsules, balance and metrics (``_capsules_sample``, ``_balance_sample``,
+    ``_metrics_sample``) while the group is in cache, into `out` (``METRICS``, S);
+    `balance_limit` (N,) how far out of balance each frame may be. With `classes_only`, a
+    sample whose legs collide has its class from the collisions alone (they take
+    precedence): its other results are left 0."""
     n = ground.shape[2]
     leg_frames = np.empty((2, F_ROWS, n))
     for k in range(2):
         _leg_frames(legs[k], leg_frames[k])
-    work = np.empty((W_ROWS, n))
-    xy = np.empty(n, dtype=np.complex128)
+    work = np.empty((W_ROWS, n, LANES))
+    keep = np.empty((K_ROWS, LANES))
+    lanes = np.empty((P_ROWS, n, LANES))
+    xy = np.empty(n, dtype=np.complex128)  # ``_path_sample``'s, kept from sample to sample
     spin = np.empty(n, dtype=np.complex128)
     yaw = np.empty(n)
-    solved = np.empty((2, 10, 1, n))
-    turns = np.empty((2, 27, 1, n))
+    path = np.empty(n, dtype=np.complex128)  # a lane's xy and spin for the stages after
+    turn = np.empty(n, dtype=np.complex128)
+    solved = np.empty((2, 10, n, LANES))
+    turns = np.empty((2, 27, n, LANES))
     bits = np.empty(n, dtype=np.int64)
     heading = np.empty((3, n))
     counts = np.empty(M_COUNT)
@@ -1764,51 +1883,66 @@ def _quality(
     ground0, ground1, frames0, frames1 = ground[0], ground[1], leg_frames[0], leg_frames[1]
     solved0, solved1, turns0, turns1 = solved[0], solved[1], turns[0], turns[1]
     captured = ground[0, 0]
-    for s in range(samples.shape[1]):
-        moved = s == 0 or samples[0, s] != samples[0, s - 1] or samples[1, s] != samples[1, s - 1]
-        _path_sample(
-            samples[0, s], samples[1, s], samples[2, s], start, moves, pushes, fractions, even,
-            moved, xy, spin, yaw,
-        )  # fmt: skip
-        for i in range(n):
-            bits[i] = 0
-        _leg_sample(
-            rows0, holds0, anchors0, held0, pivots[0], zone, rates, ground0,
-            xy, spin, yaw, frames0, work, solved0, turns0, 0,
-        )  # fmt: skip
-        _leg_sample(
-            rows1, holds1, anchors1, held1, pivots[1], zone, rates, ground1,
-            xy, spin, yaw, frames1, work, solved1, turns1, 0,
-        )  # fmt: skip
-        clearance = _capsules_sample(
-            solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest, seg
-        )
-        collided = 0.0
-        if classes_only:
+    count = samples.shape[1]
+    for first in range(0, count, LANES):
+        size = min(LANES, count - first)  # the last group padded with its last sample
+        for t in range(LANES):
+            s = first + t
+            if t < size:
+                moved = s == 0 or samples[0, s] != samples[0, s - 1]
+                moved = moved or samples[1, s] != samples[1, s - 1]
+                _path_sample(
+                    samples[0, s], samples[1, s], samples[2, s], start, moves, pushes,
+                    fractions, even, moved, xy, spin, yaw,
+                )  # fmt: skip
             for i in range(n):
-                if bits[i] & _COLLIDE:
-                    collided += 1.0
-        if collided > 0.0:
+                lanes[P_X, i, t], lanes[P_Y, i, t] = xy[i].real, xy[i].imag
+                lanes[P_C, i, t], lanes[P_S, i, t] = spin[i].real, spin[i].imag
+                lanes[P_YAW, i, t] = yaw[i]
+        _leg_lanes(
+            rows0, holds0, anchors0, held0, pivots[0], zone, rates, ground0, lanes, frames0,
+            work, keep, solved0, turns0,
+        )  # fmt: skip
+        _leg_lanes(
+            rows1, holds1, anchors1, held1, pivots[1], zone, rates, ground1, lanes, frames1,
+            work, keep, solved1, turns1,
+        )  # fmt: skip
+        for t in range(size):
+            for i in range(n):
+                bits[i] = 0
+                path[i] = complex(lanes[P_X, i, t], lanes[P_Y, i, t])
+                turn[i] = complex(lanes[P_C, i, t], lanes[P_S, i, t])
+            clearance = _capsules_sample(
+                solved, turns, t, m_rows, pairs, limits, bits, classes_only, nearest, seg
+            )
+            collided = 0.0
+            if classes_only:
+                for i in range(n):
+                    if bits[i] & _COLLIDE:
+                        collided += 1.0
+            if collided > 0.0:
+                for j in range(M_COUNT):
+                    counts[j] = 0.0
+                counts[_COLLISIONS] = collided
+            elif classes_only and _ik_bits(solved, t, common[0], bits) >= ERROR_CAP:
+                _count_bits(
+                    bits, counts
+                )  # the IK's errors decide the class: no balance, no metrics
+            else:
+                _balance_sample(
+                    solved, turns, t, m_rows, params, upper, captured, path, turn, frames,
+                    at_rest, walking, fps, leg, centre, world, corners, mark, away,
+                )  # fmt: skip
+                for i in range(n):
+                    if away[i] > balance_limit[i]:
+                        bits[i] |= _BALANCE
+                _metrics_sample(
+                    solved, turns, t, m_rows, ints, params, over, common, turn, bits, heading,
+                    classes_only, counts,
+                )  # fmt: skip
+            counts[_CLEARANCE] = clearance
             for j in range(M_COUNT):
-                counts[j] = 0.0
-            counts[_COLLISIONS] = collided
-        elif classes_only and _ik_bits(solved, common[0], bits) >= ERROR_CAP:
-            _count_bits(bits, counts)  # the IK's errors decide the class: no balance, no metrics
-        else:
-            _balance_sample(
-                solved, turns, 0, m_rows, params, upper, captured, xy, spin, frames,
-                at_rest, walking, fps, leg, centre, world, corners, mark, away,
-            )  # fmt: skip
-            for i in range(n):
-                if away[i] > balance_limit[i]:
-                    bits[i] |= _BALANCE
-            _metrics_sample(
-                solved, turns, 0, m_rows, ints, params, over, common, spin, bits, heading,
-                classes_only, counts,
-            )  # fmt: skip
-        counts[_CLEARANCE] = clearance
-        for j in range(M_COUNT):
-            out[j, s] = counts[j]
+                out[j, first + t] = counts[j]
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
