@@ -11,10 +11,16 @@ nothing either. Each function is within 1 ulp of the correctly rounded result (g
 agree with ours on all but a few percent of inputs, by 1 ulp; tests/test_vecmath.py).
 
 The algorithms are fdlibm's (Sun Microsystems, via FreeBSD msun: ``e_rem_pio2``,
-``k_sin``/``k_cos``), written again without its branches.
+``k_sin``/``k_cos``, ``s_atan``, ``e_asin``, ``e_acos``, ``e_exp``), written again without their
+branches; ``atan2`` adds the rounding error of its quotient (Dekker's exact product), which
+fdlibm leaves out.
 """
 
 from __future__ import annotations
+
+import math
+
+import numpy as np
 
 _ROUND = 6755399441055744.0  # 1.5 * 2**52: (v + _ROUND) - _ROUND is v rounded to an integer
 
@@ -85,3 +91,174 @@ def sin_cos(x: float) -> tuple[float, float]:
     sin_x = -sin_x if (k < 0.0 or k == 2.0) else sin_x
     cos_x = -cos_x if (k > 0.0 or k == -2.0) else cos_x
     return cos_x, sin_x
+
+
+_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
+_PIO2_HI = 1.57079632679489655800e00  # math.pi / 2
+_PIO2_LO = 6.12323399573676603587e-17  # pi/2 - _PIO2_HI
+_PI_HI = 3.14159265358979311600e00  # math.pi
+_PI_LO = 1.22464679914735317720e-16
+_PIO4_HI = 7.85398163397448278999e-01
+
+# atan(t) ~ t - t^3 (A0 + A1 t^2 + ... + A10 t^20) for |t| <= 7/16 (fdlibm's aT)
+_A0 = 3.33333333333329318027e-01
+_A1 = -1.99999999998764832476e-01
+_A2 = 1.42857142725034663711e-01
+_A3 = -1.11111104054623557880e-01
+_A4 = 9.09088713343650656196e-02
+_A5 = -7.69187620504482999495e-02
+_A6 = 6.66107313738753120669e-02
+_A7 = -5.83357013379057348645e-02
+_A8 = 4.97687799461593236017e-02
+_A9 = -3.65315727442169155270e-02
+_A10 = 1.62858201153657823623e-02
+_ATAN_HALF_HI = 4.63647609000806093515e-01  # atan(1/2)
+_ATAN_HALF_LO = 2.26987774529616870924e-17
+_ATAN_ONE_LO = 3.06161699786838301793e-17  # atan(1) - _PIO4_HI
+
+
+def atan2(y: float, x: float) -> float:
+    """The angle of (x, y) in [-pi, pi], C's atan2 at zeros (by their signs) and infinities.
+
+    t = min(|x|, |y|) / max(|x|, |y|) in [0, 1], its arc tangent as fdlibm's (atan(c) plus the
+    series of atan((t - c) / (1 + c t)) for c = 0, 1/2 or 1), the quotient's rounding error
+    added back, then placed in its octant with pi/2 and pi in two parts.
+    """
+    ax = abs(x)
+    ay = abs(y)
+    swap = ay > ax
+    num = ax if swap else ay
+    den = ay if swap else ax
+    den = den if den > 0.0 else 1.0  # both zero: t = 0
+    t = num / den
+    t = t if t == t else 1.0  # both infinite: the diagonal
+    # the quotient's error, (num - t den) / den, over 1 + t^2 (atan's slope): the product
+    # t den exact as two parts (Dekker), both scaled near 1 so the split neither overflows nor
+    # loses its low part below the normal range
+    f = 2.0**-600 if den > 2.0**600 else (2.0**600 if den < 2.0**-400 else 1.0)
+    ns = num * f
+    ds = den * f
+    p = t * ds
+    h = _SPLIT * t
+    th = h - (h - t)
+    tl = t - th
+    h = _SPLIT * ds
+    dh = h - (h - ds)
+    dl = ds - dh
+    pe = ((th * dh - p) + th * dl + tl * dh) + tl * dl
+    corr = ((ns - p) - pe) / (ds * (1.0 + t * t))
+    corr = corr if abs(corr) <= t * 2.0**-52 else 0.0  # NaN from inf, noise from underflow
+    c = 0.0 if t < 0.4375 else (0.5 if t < 0.6875 else 1.0)
+    hi = 0.0 if t < 0.4375 else (_ATAN_HALF_HI if t < 0.6875 else _PIO4_HI)
+    lo = 0.0 if t < 0.4375 else (_ATAN_HALF_LO if t < 0.6875 else _ATAN_ONE_LO)
+    u = (t - c) / (1.0 + c * t)  # t - c exact (Sterbenz)
+    z = u * u
+    w = z * z
+    s1 = z * (_A0 + w * (_A2 + w * (_A4 + w * (_A6 + w * (_A8 + w * _A10)))))
+    s2 = w * (_A1 + w * (_A3 + w * (_A5 + w * (_A7 + w * _A9))))
+    tail = u - ((u * (s1 + s2) - lo) - corr)  # atan(t) = hi + tail
+    # the octant: a, pi/2 - a, pi - a or pi/2 + a, the constant's parts added exactly first
+    negative_x = math.copysign(1.0, x) < 0.0
+    big = _PIO2_HI if swap else (_PI_HI if negative_x else 0.0)
+    small = _PIO2_LO if swap else (_PI_LO if negative_x else 0.0)
+    sign = -1.0 if swap != negative_x else 1.0
+    sh = big + sign * hi
+    b = sh - big
+    e = (big - (sh - b)) + (sign * hi - b)
+    angle = sh + (e + (small + sign * tail))
+    angle = math.copysign(angle, y)
+    return angle if (x == x) & (y == y) else x + y
+
+
+# asin(v) ~ v + v^3 R(v^2), R = P / Q rational, for |v| <= 1/2 (fdlibm's pS and qS)
+_P0 = 1.66666666666666657415e-01
+_P1 = -3.25565818622400915405e-01
+_P2 = 2.01212532134862925881e-01
+_P3 = -4.00555345006794114027e-02
+_P4 = 7.91534994289814532176e-04
+_P5 = 3.47933107596021167570e-05
+_Q1 = -2.40339491173441421878e00
+_Q2 = 2.02094576023350569471e00
+_Q3 = -6.88283971605453293030e-01
+_Q4 = 7.70381505559019352791e-02
+
+
+def asin(x: float) -> float:
+    """Arc sine in [-pi/2, pi/2]; NaN outside [-1, 1].
+
+    |x| < 1/2: the series; beyond, pi/2 - 2 asin(sqrt((1 - |x|) / 2)), with sqrt's high part
+    split off (Veltkamp) below |x| = 0.975 where pi/2 and 2 sqrt are close.
+    """
+    ax = abs(x)
+    t = x * x if ax < 0.5 else (1.0 - ax) * 0.5
+    t = t if t > 0.0 else 0.0  # |x| > 1 (NaN below): no sqrt of a negative
+    p = t * (_P0 + t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5)))))
+    q = 1.0 + t * (_Q1 + t * (_Q2 + t * (_Q3 + t * _Q4)))
+    r = p / q
+    s = math.sqrt(t)
+    near_one = _PIO2_HI - (2.0 * (s + s * r) - _PIO2_LO)
+    h = _SPLIT * s
+    f = h - (h - s)  # 26 bits: f f exact, t - f f exact
+    c = (t - f * f) / (s + f if s > 0.0 else 1.0)  # sqrt(t) = f + c
+    middle = _PIO4_HI - ((2.0 * s * r - (_PIO2_LO - 2.0 * c)) - (_PIO4_HI - 2.0 * f))
+    outer = math.copysign(near_one if ax > 0.975 else middle, x)
+    angle = x + x * r if ax < 0.5 else outer
+    return angle if ax <= 1.0 else math.nan
+
+
+def acos(x: float) -> float:
+    """Arc cosine in [0, pi]; acos(1) = 0, acos(-1) = math.pi, NaN outside [-1, 1].
+
+    |x| < 1/2: pi/2 - asin(x) by the series; beyond, 2 asin(sqrt((1 - |x|) / 2)) from 0 or pi,
+    sqrt's high part split off (Veltkamp) for x > 0.
+    """
+    ax = abs(x)
+    t = x * x if ax < 0.5 else (1.0 - ax) * 0.5
+    t = t if t > 0.0 else 0.0
+    p = t * (_P0 + t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5)))))
+    q = 1.0 + t * (_Q1 + t * (_Q2 + t * (_Q3 + t * _Q4)))
+    r = p / q
+    s = math.sqrt(t)
+    below = _PI_HI - 2.0 * (s + (r * s - _PIO2_LO))
+    h = _SPLIT * s
+    f = h - (h - s)
+    c = (t - f * f) / (s + f if s > 0.0 else 1.0)
+    above = 2.0 * (f + (r * s + c))
+    middle = _PIO2_HI - (x - (_PIO2_LO - x * r))
+    angle = middle if ax < 0.5 else (below if x < 0.0 else above)
+    return angle if ax <= 1.0 else math.nan
+
+
+# exp(r) ~ 1 + 2 r / (2 - R(r)), R(r) = r - P1 r^2 - ... - P5 r^10 on [-ln2/2, ln2/2]
+# (fdlibm's e_exp); ln 2 in two parts, k ln2_hi exact for |k| < 2**11
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e00
+_E1 = 1.66666666666666019037e-01
+_E2 = -2.77777777770155933842e-03
+_E3 = 6.61375632143793436117e-05
+_E4 = -1.65339022054652515390e-06
+_E5 = 4.13813679705723846039e-08
+
+
+def exp(x: float) -> float:
+    """e**x: 0 below about -745.13, inf above about 709.78, exp(0) = 1, NaN for NaN.
+
+    x = k ln2 + r, |r| <= ln2/2; e**r from fdlibm's rational form, times 2**k built in two
+    halves (so 2**1024 and the subnormal range need no special case).
+    """
+    v = x if x == x else 0.0
+    v = -800.0 if v < -800.0 else (800.0 if v > 800.0 else v)  # beyond: 0 or inf anyway
+    k = (v * _INV_LN2 + _ROUND) - _ROUND
+    hi = v - k * _LN2_HI
+    lo = k * _LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_E1 + t * (_E2 + t * (_E3 + t * (_E4 + t * _E5))))
+    y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+    k1 = (k * 0.5 + _ROUND) - _ROUND
+    k2 = k - k1
+    s1 = np.int64(np.int64(k1 + 1023.0) << 52).view(np.float64)  # 2**k1, |k1| <= 577
+    s2 = np.int64(np.int64(k2 + 1023.0) << 52).view(np.float64)
+    e = y * s1 * s2
+    return e if x == x else x
