@@ -256,9 +256,8 @@ def exp(x: float) -> float:
     t = r * r
     c = r - t * (_E1 + t * (_E2 + t * (_E3 + t * (_E4 + t * _E5))))
     y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
-    k1 = (k * 0.5 + _ROUND) - _ROUND
-    k2 = k - k1
-    s1 = np.int64(np.int64(k1 + 1023.0) << 52).view(np.float64)  # 2**k1, |k1| <= 577
-    s2 = np.int64(np.int64(k2 + 1023.0) << 52).view(np.float64)
-    e = y * s1 * s2
+    half = (k * 0.5 + _ROUND) - _ROUND  # 2**k = 2**half 2**(k - half), |half| <= 577
+    scale = float(np.int64(int(half + 1023.0) << 52).view(np.float64))
+    odd = k - 2.0 * half  # -1, 0 or 1
+    e = y * scale * (scale * (2.0 if odd > 0.0 else (0.5 if odd < 0.0 else 1.0)))
     return e if x == x else x

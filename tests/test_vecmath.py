@@ -1,0 +1,213 @@
+"""core.vecmath against glibc's math.*: within 1 ulp everywhere sampled, few results differing
+at all, no bias, the special values exact, and the compiled lane loops bit for bit the
+functions run as Python.
+
+With numba importable the samples run through compiled lane loops (the way the kernels use
+them), without it as Python; either way every function sees at least 10**6 inputs.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mobility_addon.core import vecmath
+
+try:
+    import numba
+except ImportError:  # the functions run as Python
+    numba = None
+
+N = 1_000_000  # each function's main range
+M = 200_000  # its other ranges
+# share of results that may differ from glibc's by 1 ulp (measured 0.03, 0.03, 0.045, 0.06,
+# 0.076 and 0.095 on the main ranges)
+SHARE = {"cos": 0.05, "sin": 0.05, "atan2": 0.07, "asin": 0.09, "acos": 0.10, "exp": 0.12}
+
+
+def signs(rng, n):
+    return rng.choice([-1.0, 1.0], n)
+
+
+def near_quadrants(rng):
+    """Doubles nearest k pi/2 and their neighbours up to 4 ulps, k < 2**20: the reduction's
+    cancellations."""
+    k = rng.integers(1, 2**20, M // 9).astype(float)
+    steps = np.arange(-4, 5, dtype=float)
+    x = (k * (np.pi / 2))[:, None] + steps * np.spacing(k * (np.pi / 2))[:, None]
+    return (x.ravel(),)
+
+
+CASES = {  # name: (function, inputs from a seeded generator)
+    "sin_cos uniform": ("sin_cos", lambda r: (r.uniform(-20.0, 20.0, N),)),
+    "sin_cos log-uniform": (
+        "sin_cos",
+        lambda r: (signs(r, M) * np.exp2(r.uniform(-30.0, 20.0, M)),),
+    ),
+    "sin_cos near k pi/2": ("sin_cos", near_quadrants),
+    "atan2 wide": (  # magnitudes 2**-60..2**60 each: ratios down to 2**-120 and up to 2**120
+        "atan2",
+        lambda r: tuple(signs(r, N) * np.exp2(r.uniform(-60.0, 60.0, N)) for _ in range(2)),
+    ),
+    "atan2 unit square": ("atan2", lambda r: (r.uniform(-1.0, 1.0, M), r.uniform(-1.0, 1.0, M))),
+    "atan2 subnormal": (
+        "atan2",
+        lambda r: tuple(signs(r, M) * np.exp2(r.uniform(-1074.0, -1000.0, M)) for _ in range(2)),
+    ),
+    "atan2 huge": (
+        "atan2",
+        lambda r: tuple(signs(r, M) * np.exp2(r.uniform(900.0, 1023.9, M)) for _ in range(2)),
+    ),
+    "asin uniform": ("asin", lambda r: (r.uniform(-1.0, 1.0, N),)),
+    "asin near +-1": ("asin", lambda r: (signs(r, M) * (1.0 - np.exp2(r.uniform(-53, -1, M))),)),
+    "asin near 0": ("asin", lambda r: (signs(r, M) * np.exp2(r.uniform(-60.0, -1.0, M)),)),
+    "acos uniform": ("acos", lambda r: (r.uniform(-1.0, 1.0, N),)),
+    "acos near +-1": ("acos", lambda r: (signs(r, M) * (1.0 - np.exp2(r.uniform(-53, -1, M))),)),
+    "acos near 0": ("acos", lambda r: (signs(r, M) * np.exp2(r.uniform(-60.0, -1.0, M)),)),
+    "exp wide": ("exp", lambda r: (r.uniform(-745.0, 709.0, N),)),
+    "exp [-1, 1]": ("exp", lambda r: (r.uniform(-1.0, 1.0, M),)),
+    "exp subnormal results": ("exp", lambda r: (r.uniform(-745.1, -708.4, M),)),
+}
+
+
+def inputs(name):
+    return CASES[name][1](np.random.default_rng(sum(map(ord, name))))
+
+
+def glibc(function, args):
+    """math.*'s results (sin_cos: both)."""
+    if function == "sin_cos":
+        (x,) = args
+        return np.array([math.cos(v) for v in x]), np.array([math.sin(v) for v in x])
+    reference = getattr(math, function)
+    return (np.array([reference(*v) for v in zip(*args)]),)
+
+
+def in_python(function, args):
+    """vecmath's results, run as Python (sin_cos: cos, sin)."""
+    f = getattr(vecmath, function)
+    values = [f(*v) for v in zip(*(a.tolist() for a in args))]
+    return (
+        tuple(np.array(v, dtype=float) for v in zip(*values))
+        if function == "sin_cos"
+        else (np.array(values, dtype=float),)
+    )
+
+
+_loops = {}
+
+
+def compiled(function, args):
+    """vecmath's results from a compiled lane loop (sin_cos: cos, sin), as the kernels take
+    them: inlined, numpy's error model."""
+    if function not in _loops:
+        f = numba.njit(inline="always")(getattr(vecmath, function))
+        jit = numba.njit(error_model="numpy")
+        if function == "sin_cos":
+
+            def loop(x, c, s):
+                for lane in range(x.shape[0]):
+                    c[lane], s[lane] = f(x[lane])
+
+        elif function == "atan2":
+
+            def loop(y, x, out):
+                for lane in range(x.shape[0]):
+                    out[lane] = f(y[lane], x[lane])
+
+        else:
+
+            def loop(x, out):
+                for lane in range(x.shape[0]):
+                    out[lane] = f(x[lane])
+
+        _loops[function] = jit(loop)
+    outs = tuple(np.empty_like(args[0]) for _ in range(2 if function == "sin_cos" else 1))
+    _loops[function](*args, *outs)
+    return outs
+
+
+def ours(function, args):
+    return compiled(function, args) if numba is not None else in_python(function, args)
+
+
+def ulps(a, b):
+    """Distance in ulps, counting the doubles between a and b (across zero too)."""
+    ia, ib = a.view(np.int64), b.view(np.int64)
+    ia = np.where(ia < 0, np.int64(-(2**63)) - ia, ia)
+    ib = np.where(ib < 0, np.int64(-(2**63)) - ib, ib)
+    return np.abs(ia - ib)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_within_one_ulp_of_glibc(name):
+    function = CASES[name][0]
+    args = inputs(name)
+    names = ("cos", "sin") if function == "sin_cos" else (function,)
+    for label, got, want in zip(names, ours(function, args), glibc(function, args)):
+        d = ulps(got, want)
+        assert d.max() <= 1, "%s: %d ulps at %r" % (label, d.max(), [a[d.argmax()] for a in args])
+        share = (d > 0).mean()
+        assert share <= SHARE[label], "%s: %.3f differ" % (label, share)
+        up, down = int((got > want).sum()), int((got < want).sum())
+        assert abs(up - down) <= 4.0 * math.sqrt(up + down) + 0.01 * (up + down), (up, down)
+
+
+@pytest.mark.skipif(numba is None, reason="numba not importable")
+@pytest.mark.parametrize("name", list(CASES))
+def test_compiled_equals_python(name):
+    function = CASES[name][0]
+    args = tuple(a[:20_000] for a in inputs(name))
+    for got, want in zip(compiled(function, args), in_python(function, args)):
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+def same(a, b):
+    """Equal as doubles, zeros by sign, NaN to NaN."""
+    return (math.isnan(a) and math.isnan(b)) or (
+        a == b and math.copysign(1, a) == math.copysign(1, b)
+    )
+
+
+VARIANTS = {"python": vecmath}
+if numba is not None:
+
+    class Compiled:  # each compiled alone, called from Python
+        sin_cos = numba.njit(vecmath.sin_cos)
+        atan2 = numba.njit(vecmath.atan2)
+        asin = numba.njit(vecmath.asin)
+        acos = numba.njit(vecmath.acos)
+        exp = numba.njit(vecmath.exp)
+
+    VARIANTS["compiled"] = Compiled
+SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 1.0, -1.0, 1.7e308, -1.7e308, math.inf, -math.inf, math.nan]
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_special_values(variant):
+    vm = VARIANTS[variant]
+    inf, nan, pi = math.inf, math.nan, math.pi
+    for x in (0.0, -0.0, 5e-324, -5e-324, 1e-300, pi / 2, pi, -pi, 1e6):
+        c, s = vm.sin_cos(x)
+        assert same(c, math.cos(x)) and same(s, math.sin(x)), x
+    for x in (inf, -inf, nan):
+        assert all(math.isnan(v) for v in vm.sin_cos(x))
+    assert all(abs(v) <= 1.0 for v in vm.sin_cos(1e300))  # far beyond the range: finite
+    # atan2 as C's on every pair of zeros, subnormals, ones, huge, infinities and NaN
+    for y in SPECIAL:
+        for x in SPECIAL:
+            assert same(vm.atan2(y, x), math.atan2(y, x)), (y, x)
+    assert same(vm.atan2(0.0, -1.0), pi) and same(vm.atan2(-0.0, -1.0), -pi)
+    assert same(vm.atan2(0.0, 1.0), 0.0) and same(vm.atan2(-0.0, 1.0), -0.0)
+    assert same(vm.atan2(0.0, 0.0), 0.0)
+    assert same(vm.acos(1.0), 0.0) and vm.acos(-1.0) == pi and vm.acos(0.0) == pi / 2
+    assert vm.asin(1.0) == pi / 2 and vm.asin(-1.0) == -pi / 2
+    assert same(vm.asin(0.0), 0.0) and same(vm.asin(-0.0), -0.0)
+    for x in (1.0 + 2.0**-52, -1.0 - 2.0**-52, 2.0, inf, -inf, nan):
+        assert math.isnan(vm.acos(x)) and math.isnan(vm.asin(x)), x
+    assert vm.exp(0.0) == 1.0 and vm.exp(-0.0) == 1.0
+    assert vm.exp(inf) == inf and same(vm.exp(-inf), 0.0) and math.isnan(vm.exp(nan))
+    assert vm.exp(709.79) == inf and vm.exp(1000.0) == inf and vm.exp(1e300) == inf
+    assert same(vm.exp(-745.2), 0.0) and same(vm.exp(-1e300), 0.0)
+    for x in (-745.13, -745.1, -744.4, -708.4, -708.39, -1e-300, 5e-324, 1.0, 709.78):
+        assert abs(vm.exp(x) - math.exp(x)) <= np.spacing(math.exp(x)), x
