@@ -1,0 +1,263 @@
+"""Double-precision sine and cosine, arc tangent, arc sine and cosine and the exponential that
+a compiled loop over lanes can vectorise: libm's are scalar calls, which stop LLVM's vectoriser
+(numba here has no SVML, and SVML cannot ship in a GPL add-on).
+
+Plain Python written for numba's compiler (the kernels compile these with ``inline="always"``);
+without numba they run as Python, bit for bit the same (no fast-math, so no contraction to FMA).
+Branch-free: every path is computed and the answer chosen with conditional expressions on
+values, which LLVM turns into blends; the only calls are ``abs``, ``math.sqrt`` and
+``math.copysign``, intrinsics that vectorise. No division has a zero divisor, so Python raises
+nothing either. Each function is within 1 ulp of the correctly rounded result (glibc's ``math.*``
+agree with ours on all but a few percent of inputs, by 1 ulp; tests/test_vecmath.py).
+
+The algorithms are fdlibm's (Sun Microsystems, via FreeBSD msun: ``e_rem_pio2``,
+``k_sin``/``k_cos``, ``s_atan``, ``e_asin``, ``e_acos``, ``e_exp``), written again without their
+branches; ``atan2`` adds the rounding error of its quotient (Dekker's exact product), which
+fdlibm leaves out.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_ROUND = 6755399441055744.0  # 1.5 * 2**52: (v + _ROUND) - _ROUND is v rounded to an integer
+
+# pi/2 in 33-bit parts (fdlibm's pio2_1, pio2_2, pio2_3 and pio2_3t): q times a part is exact
+# for |q| < 2**20, so x - q pi/2 comes out to about 150 bits before the final rounding.
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624871116645580e-21
+_PIO2_3T = 8.47842766036889956997e-32
+
+# sin(r) ~ r + S1 r^3 + ... + S6 r^13 and cos(r) ~ 1 - r^2/2 + C1 r^4 + ... + C6 r^14 on
+# [-pi/4, pi/4] (fdlibm's __kernel_sin and __kernel_cos, errors below 2**-58)
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+
+
+def sin_cos(x: float) -> tuple[float, float]:
+    """(cos x, sin x), one range reduction for both.
+
+    Within 1 ulp for |x| < 2**20 pi/2. Beyond, q pi/2's first part is no longer exact and the
+    reduced angle is off by up to about |x| 2**-53 (half an ulp of x, the uncertainty x itself
+    carries); for |x| > 2**50 each is one of +-1 and +-0 (finite, meaningless), for inf or NaN NaN.
+    """
+    q = (x * _TWO_OVER_PI + _ROUND) - _ROUND  # the nearest quadrant, an integer
+    # y = x - q pi/2 as y0 + y1: the first subtraction is exact (Sterbenz), the next two are
+    # two-sums (their rounding errors kept in the tail)
+    r1 = x - q * _PIO2_1
+    a = q * _PIO2_2
+    r2 = r1 - a
+    b2 = r2 - r1
+    e2 = (r1 - (r2 - b2)) + (-a - b2)
+    a = q * _PIO2_3
+    r3 = r2 - a
+    b3 = r3 - r2
+    e3 = (r2 - (r3 - b3)) + (-a - b3)
+    tail = (e2 + e3) - q * _PIO2_3T
+    y0 = r3 + tail
+    y1 = (r3 - y0) + tail
+    tame = abs(x) <= 1125899906842624.0  # 2**50
+    y0 = y0 if tame else x - x
+    y1 = y1 if tame else 0.0
+    z = y0 * y0
+    w = z * z
+    v = z * y0
+    r = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
+    s = y0 - ((z * (0.5 * y1 - v * r) - y1) - v * _S1)
+    s = x if abs(x) < 7.450580596923828e-09 else s  # |x| < 2**-27: sin x rounds to x (and -0)
+    r = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    c = w + (((1.0 - w) - hz) + (z * r - y0 * y1))
+    # the quadrant q mod 4 as k in -2..2 (+-2 the same): sin and cos swap in odd ones
+    k = q - 4.0 * ((q * 0.25 + _ROUND) - _ROUND)
+    odd = abs(k) == 1.0
+    sin_x = c if odd else s
+    cos_x = s if odd else c
+    sin_x = -sin_x if (k < 0.0 or k == 2.0) else sin_x
+    cos_x = -cos_x if (k > 0.0 or k == -2.0) else cos_x
+    return cos_x, sin_x
+
+
+_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
+_PIO2_HI = 1.57079632679489655800e00  # math.pi / 2
+_PIO2_LO = 6.12323399573676603587e-17  # pi/2 - _PIO2_HI
+_PI_HI = 3.14159265358979311600e00  # math.pi
+_PI_LO = 1.22464679914735317720e-16
+_PIO4_HI = 7.85398163397448278999e-01
+
+# atan(t) ~ t - t^3 (A0 + A1 t^2 + ... + A10 t^20) for |t| <= 7/16 (fdlibm's aT)
+_A0 = 3.33333333333329318027e-01
+_A1 = -1.99999999998764832476e-01
+_A2 = 1.42857142725034663711e-01
+_A3 = -1.11111104054623557880e-01
+_A4 = 9.09088713343650656196e-02
+_A5 = -7.69187620504482999495e-02
+_A6 = 6.66107313738753120669e-02
+_A7 = -5.83357013379057348645e-02
+_A8 = 4.97687799461593236017e-02
+_A9 = -3.65315727442169155270e-02
+_A10 = 1.62858201153657823623e-02
+_ATAN_HALF_HI = 4.63647609000806093515e-01  # atan(1/2)
+_ATAN_HALF_LO = 2.26987774529616870924e-17
+_ATAN_ONE_LO = 3.06161699786838301793e-17  # atan(1) - _PIO4_HI
+
+
+def atan2(y: float, x: float) -> float:
+    """The angle of (x, y) in [-pi, pi], C's atan2 at zeros (by their signs) and infinities.
+
+    t = min(|x|, |y|) / max(|x|, |y|) in [0, 1], its arc tangent as fdlibm's (atan(c) plus the
+    series of atan((t - c) / (1 + c t)) for c = 0, 1/2 or 1), the quotient's rounding error
+    added back, then placed in its octant with pi/2 and pi in two parts.
+    """
+    ax = abs(x)
+    ay = abs(y)
+    swap = ay > ax
+    num = ax if swap else ay
+    den = ay if swap else ax
+    den = den if den > 0.0 else 1.0  # both zero: t = 0
+    t = num / den
+    t = t if t == t else 1.0  # both infinite: the diagonal
+    # the quotient's error, (num - t den) / den, over 1 + t^2 (atan's slope): the product
+    # t den exact as two parts (Dekker), both scaled near 1 so the split neither overflows nor
+    # loses its low part below the normal range
+    f = 2.0**-600 if den > 2.0**600 else (2.0**600 if den < 2.0**-400 else 1.0)
+    ns = num * f
+    ds = den * f
+    p = t * ds
+    h = _SPLIT * t
+    th = h - (h - t)
+    tl = t - th
+    h = _SPLIT * ds
+    dh = h - (h - ds)
+    dl = ds - dh
+    pe = ((th * dh - p) + th * dl + tl * dh) + tl * dl
+    corr = ((ns - p) - pe) / (ds * (1.0 + t * t))
+    corr = corr if abs(corr) <= t * 2.0**-52 else 0.0  # NaN from inf, noise from underflow
+    c = 0.0 if t < 0.4375 else (0.5 if t < 0.6875 else 1.0)
+    hi = 0.0 if t < 0.4375 else (_ATAN_HALF_HI if t < 0.6875 else _PIO4_HI)
+    lo = 0.0 if t < 0.4375 else (_ATAN_HALF_LO if t < 0.6875 else _ATAN_ONE_LO)
+    u = (t - c) / (1.0 + c * t)  # t - c exact (Sterbenz)
+    z = u * u
+    w = z * z
+    s1 = z * (_A0 + w * (_A2 + w * (_A4 + w * (_A6 + w * (_A8 + w * _A10)))))
+    s2 = w * (_A1 + w * (_A3 + w * (_A5 + w * (_A7 + w * _A9))))
+    tail = u - ((u * (s1 + s2) - lo) - corr)  # atan(t) = hi + tail
+    # the octant: a, pi/2 - a, pi - a or pi/2 + a, the constant's parts added exactly first
+    negative_x = math.copysign(1.0, x) < 0.0
+    big = _PIO2_HI if swap else (_PI_HI if negative_x else 0.0)
+    small = _PIO2_LO if swap else (_PI_LO if negative_x else 0.0)
+    sign = -1.0 if swap != negative_x else 1.0
+    sh = big + sign * hi
+    b = sh - big
+    e = (big - (sh - b)) + (sign * hi - b)
+    angle = sh + (e + (small + sign * tail))
+    angle = math.copysign(angle, y)
+    return angle if (x == x) & (y == y) else x + y
+
+
+# asin(v) ~ v + v^3 R(v^2), R = P / Q rational, for |v| <= 1/2 (fdlibm's pS and qS)
+_P0 = 1.66666666666666657415e-01
+_P1 = -3.25565818622400915405e-01
+_P2 = 2.01212532134862925881e-01
+_P3 = -4.00555345006794114027e-02
+_P4 = 7.91534994289814532176e-04
+_P5 = 3.47933107596021167570e-05
+_Q1 = -2.40339491173441421878e00
+_Q2 = 2.02094576023350569471e00
+_Q3 = -6.88283971605453293030e-01
+_Q4 = 7.70381505559019352791e-02
+
+
+def asin(x: float) -> float:
+    """Arc sine in [-pi/2, pi/2]; NaN outside [-1, 1].
+
+    |x| < 1/2: the series; beyond, pi/2 - 2 asin(sqrt((1 - |x|) / 2)), with sqrt's high part
+    split off (Veltkamp) below |x| = 0.975 where pi/2 and 2 sqrt are close.
+    """
+    ax = abs(x)
+    t = x * x if ax < 0.5 else (1.0 - ax) * 0.5
+    t = t if t > 0.0 else 0.0  # |x| > 1 (NaN below): no sqrt of a negative
+    p = t * (_P0 + t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5)))))
+    q = 1.0 + t * (_Q1 + t * (_Q2 + t * (_Q3 + t * _Q4)))
+    r = p / q
+    s = math.sqrt(t)
+    near_one = _PIO2_HI - (2.0 * (s + s * r) - _PIO2_LO)
+    h = _SPLIT * s
+    f = h - (h - s)  # 26 bits: f f exact, t - f f exact
+    c = (t - f * f) / (s + f if s > 0.0 else 1.0)  # sqrt(t) = f + c
+    middle = _PIO4_HI - ((2.0 * s * r - (_PIO2_LO - 2.0 * c)) - (_PIO4_HI - 2.0 * f))
+    outer = math.copysign(near_one if ax > 0.975 else middle, x)
+    angle = x + x * r if ax < 0.5 else outer
+    return angle if ax <= 1.0 else math.nan
+
+
+def acos(x: float) -> float:
+    """Arc cosine in [0, pi]; acos(1) = 0, acos(-1) = math.pi, NaN outside [-1, 1].
+
+    |x| < 1/2: pi/2 - asin(x) by the series; beyond, 2 asin(sqrt((1 - |x|) / 2)) from 0 or pi,
+    sqrt's high part split off (Veltkamp) for x > 0.
+    """
+    ax = abs(x)
+    t = x * x if ax < 0.5 else (1.0 - ax) * 0.5
+    t = t if t > 0.0 else 0.0
+    p = t * (_P0 + t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5)))))
+    q = 1.0 + t * (_Q1 + t * (_Q2 + t * (_Q3 + t * _Q4)))
+    r = p / q
+    s = math.sqrt(t)
+    below = _PI_HI - 2.0 * (s + (r * s - _PIO2_LO))
+    h = _SPLIT * s
+    f = h - (h - s)
+    c = (t - f * f) / (s + f if s > 0.0 else 1.0)
+    above = 2.0 * (f + (r * s + c))
+    middle = _PIO2_HI - (x - (_PIO2_LO - x * r))
+    angle = middle if ax < 0.5 else (below if x < 0.0 else above)
+    return angle if ax <= 1.0 else math.nan
+
+
+# exp(r) ~ 1 + 2 r / (2 - R(r)), R(r) = r - P1 r^2 - ... - P5 r^10 on [-ln2/2, ln2/2]
+# (fdlibm's e_exp); ln 2 in two parts, k ln2_hi exact for |k| < 2**11
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e00
+_E1 = 1.66666666666666019037e-01
+_E2 = -2.77777777770155933842e-03
+_E3 = 6.61375632143793436117e-05
+_E4 = -1.65339022054652515390e-06
+_E5 = 4.13813679705723846039e-08
+
+
+def exp(x: float) -> float:
+    """e**x: 0 below about -745.13, inf above about 709.78, exp(0) = 1, NaN for NaN.
+
+    x = k ln2 + r, |r| <= ln2/2; e**r from fdlibm's rational form, times 2**k built in two
+    halves (so 2**1024 and the subnormal range need no special case).
+    """
+    v = x if x == x else 0.0
+    v = -800.0 if v < -800.0 else (800.0 if v > 800.0 else v)  # beyond: 0 or inf anyway
+    k = (v * _INV_LN2 + _ROUND) - _ROUND
+    hi = v - k * _LN2_HI
+    lo = k * _LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_E1 + t * (_E2 + t * (_E3 + t * (_E4 + t * _E5))))
+    y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+    half = (k * 0.5 + _ROUND) - _ROUND  # 2**k = 2**half 2**(k - half), |half| <= 577
+    scale = float(np.int64(int(half + 1023.0) << 52).view(np.float64))
+    odd = k - 2.0 * half  # -1, 0 or 1
+    e = y * scale * (scale * (2.0 if odd > 0.0 else (0.5 if odd < 0.0 else 1.0)))
+    return e if x == x else x
