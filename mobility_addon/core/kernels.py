@@ -50,6 +50,9 @@ _HELPERS = (  # plain functions the kernels call
     "_rodrigues_at",
     "_roll_axis",
     "_roll_angle_at",
+    "_roll_reach",
+    "_roll_turn",
+    "_wrap_near",
     "_roll_apply_at",
     "_roll_by",
     "_pivot_need_at",
@@ -510,22 +513,43 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most, scale=0.0):
     """``legs._roll_over_ball_cf``'s turn before its rate limit: the planted ankle `x`, the
     ball `b` from it, the hip `h`, the hip's reach `limit` and the most (0 within reach: the
     turn's transcendentals only where it is out); `scale` as ``_roll_axis`` takes it."""
+    beyond, sin_part, cos_part, wanted = _roll_reach(
+        x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, scale
+    )
+    if not beyond:
+        return 0.0
+    return _roll_turn(_atan2(sin_part, cos_part), _acos(wanted), most)
+
+
+def _roll_reach(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, scale):
+    """``_roll_angle_at`` up to its transcendentals: (whether the hip is out of reach, the
+    arc tangent's sine and cosine parts, the arc cosine's argument)."""
     limit2 = limit**2
     d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
-    if not d0 * d0 + d1 * d1 + d2 * d2 > limit2:
-        return 0.0
     r0, r1, r2 = -b0, -b1, -b2
     _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     e0, e1, e2 = x0 + b0 - h0, x1 + b1 - h1, x2 + b2 - h2
     cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
     sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
     amplitude = max(math.sqrt(cos_part * cos_part + sin_part * sin_part), 1e-12)
-    phase = _atan2(sin_part, cos_part)
     wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
-    spread = _acos(min(max(wanted, -1.0), 1.0))
-    first, second = _wrap(phase + spread), _wrap(phase - spread)
+    beyond = d0 * d0 + d1 * d1 + d2 * d2 > limit2
+    return beyond, sin_part, cos_part, min(max(wanted, -1.0), 1.0)
+
+
+def _roll_turn(phase, spread, most):
+    """The rest of ``_roll_angle_at``: of the arc tangent `phase` and arc cosine `spread`."""
+    first, second = _wrap_near(phase + spread), _wrap_near(phase - spread)
     angle = second if abs(second) < abs(first) else first
     return min(max(angle, -most), most)
+
+
+def _wrap_near(a):
+    """``_wrap`` of an angle in [-2 pi, 2 pi], the same numbers without numpy's remainder (a
+    call, which a loop over lanes would not vectorise past): a turn added or taken away."""
+    w = a + math.pi
+    w = w + 2 * math.pi if w < 0.0 else (w - 2 * math.pi if w >= 2 * math.pi else w)
+    return w - math.pi
 
 
 def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
@@ -1061,7 +1085,8 @@ W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 
 W_BONES, W_ROWS = 14, 41
 # and of its per-sample state (K_ROWS, LANES): an envelope's running best, a release's limit,
 # the release whose bones' axes (``_axis_angle`` of the shin in the thigh, thigh, foot) are kept
-K_BEST, K_MOST, K_AXES_OF, K_AXES, K_ROWS = 0, 1, 2, 3, 15
+K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W = 0, 1, 2, 14, 15, 16
+K_BEYOND, K_SIN, K_COS, K_WANTED, K_ROWS = 17, 18, 19, 20, 21
 
 
 def _cos_sin(a):
@@ -1166,6 +1191,7 @@ def _leg_lanes(
         o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         limit, most, scale = rows[LIMIT, i], rows[MOST, i], frames[F_SCALE, i]
+        out_of_reach = False
         for v in range(LANES):
             # the plant in the body frame: ground[0, i] + conj(spin[i]) (spin[a] ground[1, a]
             # ground[2, i] + xy[a] - xy[i]), complex products written out as numba's
@@ -1190,9 +1216,19 @@ def _leg_lanes(
                 b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
             for j in range(3):
                 work[W_POINT + j, i, v], work[W_BALL + j, i, v] = x[j], b[j]
-            work[W_NEED, i, v] = _roll_angle_at(
-                x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, most, scale
+            beyond, sin_part, cos_part, wanted = _roll_reach(
+                x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, scale
             )
+            keep[K_BEYOND, v] = 1.0 if beyond else 0.0
+            keep[K_SIN, v], keep[K_COS, v], keep[K_WANTED, v] = sin_part, cos_part, wanted
+            out_of_reach = out_of_reach or beyond
+        for v in range(LANES):  # ``_roll_angle_at``'s turn, its transcendentals where needed
+            need = 0.0
+            if out_of_reach and keep[K_BEYOND, v] != 0.0:
+                need = _roll_turn(
+                    _atan2(keep[K_SIN, v], keep[K_COS, v]), _acos(keep[K_WANTED, v]), most
+                )
+            work[W_NEED, i, v] = need
     for i in range(n):  # the heel roll rate-limited, each sign apart
         for v in range(LANES):
             need = work[W_NEED, i, v]
@@ -1201,53 +1237,45 @@ def _leg_lanes(
         _envelope_lanes(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k, keep)
     # frame by frame: the roll, the solve, the blend; a release comes before the frames that
     # hold it (``legs.release_holds``), so its bones are there when they are read
-    for v in range(LANES):
-        keep[K_AXES_OF, v] = -1.0
-    released = -1
+    released = axes_of = -1
     for i in range(n):
         scale, upright = frames[F_SCALE, i], rows[UPRIGHT, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
         weight, r = rows[WEIGHT, i], hold[i]
-        solved = rows[SOLVED, i] != 0.0  # this frame's own solve is read
-        release = i + 1 < n and hold[i + 1] == i  # for the frames that hold it
-        # the solved leg as it is and no swing holds it: the carried bones turned straight
-        # onto the solved frames (their frames' own turns not made)
-        direct = solved and weight >= 1.0 and r == i and not release
-        limits = r != i and r != released  # the frames a swing holds share their release's
-        if r != i:
-            released = r
-        for v in range(LANES):
-            b0, b1, b2 = work[W_BALL, i, v], work[W_BALL + 1, i, v], work[W_BALL + 2, i, v]
+        for v in range(LANES):  # the heel roll
             cc, ss, x = _roll_by(
                 work[W_POINT, i, v],
                 work[W_POINT + 1, i, v],
                 work[W_POINT + 2, i, v],
-                b0,
-                b1,
-                b2,
+                work[W_BALL, i, v],
+                work[W_BALL + 1, i, v],
+                work[W_BALL + 2, i, v],
                 work[W_LIMITED, i, v] - work[W_LIMITED + 1, i, v],
                 upright,
                 scale,
             )
+            keep[K_CC, v], keep[K_SS, v] = cc, ss
             for j in range(3):
                 out[6 + j, i, v] = x[j]
-            knee, ankle = (k0, k1, k2), (a0, a1, a2)
-            thigh = shin = foot = _IDENTITY
-            out[9, i, v] = 0.0
-            if solved:
+        if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
+            # the solved leg as it is and no swing holds it: the carried bones turned straight
+            # onto the solved frames (their frames' own turns not made)
+            direct = weight >= 1.0 and r == i and not (i + 1 < n and hold[i + 1] == i)
+            for v in range(LANES):
+                b0, b1, b2 = work[W_BALL, i, v], work[W_BALL + 1, i, v], work[W_BALL + 2, i, v]
+                cc, ss = keep[K_CC, v], keep[K_SS, v]
                 c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
-                if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
-                    foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
-                else:  # the roll times the turn about Z
-                    (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
-                    m = _rodrigues_at(u0, u1, u2, cc, ss)
-                    foot = (
-                        m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
-                        m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
-                        m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
-                    )  # fmt: skip
+                (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
+                m = _rodrigues_at(u0, u1, u2, cc, ss)
+                foot = (  # the roll times the turn about Z, or without a roll the turn
+                    m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
+                    m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
+                    m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
+                ) if not (ss == 0.0 and cc == 1.0) else (
+                    c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0
+                )  # fmt: skip
                 knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
                     h0,
                     h1,
@@ -1258,15 +1286,15 @@ def _leg_lanes(
                     rows[NORMAL, i],
                     rows[NORMAL + 1, i],
                     rows[NORMAL + 2, i],
-                    x[0],
-                    x[1],
-                    x[2],
+                    out[6, i, v],
+                    out[7, i, v],
+                    out[8, i, v],
                     zone,
                 )
                 out[9, i, v] = short * weight
+                for j in range(3):
+                    out[j, i, v], out[3 + j, i, v] = knee[j], ankle[j]
                 if direct:
-                    for j in range(3):
-                        out[j, i, v], out[3 + j, i, v] = knee[j], ankle[j]
                     thigh = _onto(
                         along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i)
                     )
@@ -1275,45 +1303,61 @@ def _leg_lanes(
                     for j in range(9):
                         turns[j, i, v], turns[9 + j, i, v] = thigh[j], shin[j]
                         turns[18 + j, i, v] = foot[j]
-                    continue
-                thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
-                shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-                if release:
+                else:  # kept for the blend, and for the frames that hold a release
+                    thigh = _align_onto(
+                        _column9(frames, 0, i), along_thigh[0], along_thigh[1], plane
+                    )
+                    shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
                     for j in range(9):
                         work[W_BONES + j, i, v] = thigh[j]
                         work[W_BONES + 9 + j, i, v] = shin[j]
                         work[W_BONES + 18 + j, i, v] = foot[j]
-            w = weight
-            if r != i:  # the swing after a release takes the release's correction, eased out
+            if direct:
+                continue
+        else:
+            for v in range(LANES):
+                out[9, i, v] = 0.0
+                for j in range(3):
+                    out[j, i, v], out[3 + j, i, v] = rows[KNEE + j, i], rows[ANKLE + j, i]
+                for j in range(27):
+                    work[W_BONES + j, i, v] = _IDENTITY[j % 9]
+        # the swing after a release takes the release's correction, eased out
+        bones = r if r != i else i
+        if r != i and r != released:  # the frames a swing holds share their release's limits
+            released = r
+            for v in range(LANES):
                 thigh, shin = _lane9(work, W_BONES, r, v), _lane9(work, W_BONES + 9, r, v)
                 foot = _lane9(work, W_BONES + 18, r, v)
-                if limits:
-                    keep[K_MOST, v] = max(
-                        _angle_at(thigh) / rates[0],
-                        _angle_at(_mtm_at(thigh, shin)) / rates[1],
-                        _angle_at(_mtm_at(shin, foot)) / rates[2],
-                    )
+                keep[K_MOST, v] = max(
+                    _angle_at(thigh) / rates[0],
+                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
+                    _angle_at(_mtm_at(shin, foot)) / rates[2],
+                )
+        part = False  # some lane part of the way
+        for v in range(LANES):
+            w = weight
+            if r != i:
                 span = min(max(1.5 * keep[K_MOST, v], 1.0), rows[ROOM, i])
                 u = min(max((i - r) / span, 0.0), 1.0)
                 w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
-            if w <= 0:  # the carried leg, its bones as they are
-                for j in range(3):
-                    out[j, i, v], out[3 + j, i, v] = rows[KNEE + j, i], rows[ANKLE + j, i]
-                for j in range(9):
-                    turns[j, i, v], turns[9 + j, i, v] = rows[THIGH + j, i], rows[SHIN + j, i]
-                    turns[18 + j, i, v] = rows[FOOT + j, i]
-                continue
-            if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-                if keep[K_AXES_OF, v] != r:  # the frames a swing holds turn its release's bones
-                    keep[K_AXES_OF, v] = r
-                    axes = (
-                        _axis_angle(_mtm_at(thigh, shin)),
-                        _axis_angle(thigh),
-                        _axis_angle(foot),
-                    )
-                    for g in range(3):
-                        for j in range(4):
-                            keep[K_AXES + 4 * g + j, v] = axes[g][j]
+            keep[K_W, v] = w
+            part = part or (0 < w < 1)
+        if part and bones != axes_of:  # the frames a swing holds turn their release's bones
+            axes_of = bones
+            for v in range(LANES):
+                thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
+                foot = _lane9(work, W_BONES + 18, bones, v)
+                axes = (_axis_angle(_mtm_at(thigh, shin)), _axis_angle(thigh), _axis_angle(foot))
+                for g in range(3):
+                    for j in range(4):
+                        keep[K_AXES + 4 * g + j, v] = axes[g][j]
+        for v in range(LANES):
+            w = keep[K_W, v]
+            thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
+            foot = _lane9(work, W_BONES + 18, bones, v)
+            knee = (out[0, i, v], out[1, i, v], out[2, i, v])
+            ankle = (out[3, i, v], out[4, i, v], out[5, i, v])
+            if 0 < w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
                 thigh = _part_of(_lane_axis(keep, 1, v), w)
                 shin = _mm_at(thigh, _part_of(_lane_axis(keep, 0, v), w))
                 foot = _part_of(_lane_axis(keep, 2, v), w)
@@ -1321,14 +1365,17 @@ def _leg_lanes(
                 knee = (h0 + d[0], h1 + d[1], h2 + d[2])
                 d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
                 ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
+            carried = w <= 0  # the carried leg, its bones as they are
             for j in range(3):
-                out[j, i, v], out[3 + j, i, v] = knee[j], ankle[j]
+                out[j, i, v] = rows[KNEE + j, i] if carried else knee[j]
+                out[3 + j, i, v] = rows[ANKLE + j, i] if carried else ankle[j]
             thigh = _mm_at(thigh, _column9(rows, THIGH, i))
             shin = _mm_at(shin, _column9(rows, SHIN, i))
             foot = _mm_at(foot, _column9(rows, FOOT, i))
             for j in range(9):
-                turns[j, i, v], turns[9 + j, i, v] = thigh[j], shin[j]
-                turns[18 + j, i, v] = foot[j]
+                turns[j, i, v] = rows[THIGH + j, i] if carried else thigh[j]
+                turns[9 + j, i, v] = rows[SHIN + j, i] if carried else shin[j]
+                turns[18 + j, i, v] = rows[FOOT + j, i] if carried else foot[j]
 
 
 def _lane_axis(keep, g, v):
