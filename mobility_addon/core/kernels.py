@@ -92,6 +92,9 @@ _HELPERS = (  # plain functions the kernels call
     "_envelope_lanes",
     "_lane9",
     "_lane_axis",
+    "_put3",
+    "_put4",
+    "_put9",
 )
 _SAMPLE_HELPERS = (
     "_path_sample",
@@ -1123,8 +1126,7 @@ def _envelope_lanes(angle, a, rates, up, down, out, o, keep):
         for v in range(LANES):
             best = max(angle[a, i, v], keep[K_BEST, v] - step)
             keep[K_BEST, v] = best
-            if best > out[o, i, v]:
-                out[o, i, v] = best
+            out[o, i, v] = best if best > out[o, i, v] else out[o, i, v]
 
 
 def _lane9(a, row, i, v):
@@ -1214,21 +1216,26 @@ def _leg_lanes(
                 c, sn = cp * c - sp * sn, sp * c + cp * sn
                 work[W_TURN, i, v], work[W_TURN + 1, i, v] = c, sn
                 b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
-            for j in range(3):
-                work[W_POINT + j, i, v], work[W_BALL + j, i, v] = x[j], b[j]
+            _put3(work, W_POINT, i, v, x)
+            _put3(work, W_BALL, i, v, b)
             beyond, sin_part, cos_part, wanted = _roll_reach(
                 x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, scale
             )
             keep[K_BEYOND, v] = 1.0 if beyond else 0.0
             keep[K_SIN, v], keep[K_COS, v], keep[K_WANTED, v] = sin_part, cos_part, wanted
-            out_of_reach = out_of_reach or beyond
-        for v in range(LANES):  # ``_roll_angle_at``'s turn, its transcendentals where needed
-            need = 0.0
-            if out_of_reach and keep[K_BEYOND, v] != 0.0:
-                need = _roll_turn(
-                    _atan2(keep[K_SIN, v], keep[K_COS, v]), _acos(keep[K_WANTED, v]), most
-                )
-            work[W_NEED, i, v] = need
+        for v in range(LANES):  # (no reduction in the loop above: it would not vectorise)
+            out_of_reach = out_of_reach or keep[K_BEYOND, v] != 0.0
+        if out_of_reach:  # ``_roll_angle_at``'s turn, its transcendentals where needed
+            for v in range(LANES):
+                need = 0.0
+                if keep[K_BEYOND, v] != 0.0:
+                    need = _roll_turn(
+                        _atan2(keep[K_SIN, v], keep[K_COS, v]), _acos(keep[K_WANTED, v]), most
+                    )
+                work[W_NEED, i, v] = need
+        else:
+            for v in range(LANES):
+                work[W_NEED, i, v] = 0.0
     for i in range(n):  # the heel roll rate-limited, each sign apart
         for v in range(LANES):
             need = work[W_NEED, i, v]
@@ -1257,8 +1264,7 @@ def _leg_lanes(
                 scale,
             )
             keep[K_CC, v], keep[K_SS, v] = cc, ss
-            for j in range(3):
-                out[6 + j, i, v] = x[j]
+            _put3(out, 6, i, v, x)
         if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
             # the solved leg as it is and no swing holds it: the carried bones turned straight
             # onto the solved frames (their frames' own turns not made)
@@ -1292,35 +1298,33 @@ def _leg_lanes(
                     zone,
                 )
                 out[9, i, v] = short * weight
-                for j in range(3):
-                    out[j, i, v], out[3 + j, i, v] = knee[j], ankle[j]
+                _put3(out, 0, i, v, knee)
+                _put3(out, 3, i, v, ankle)
                 if direct:
                     thigh = _onto(
                         along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i)
                     )
                     shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
-                    foot = _mm_at(foot, _column9(rows, FOOT, i))
-                    for j in range(9):
-                        turns[j, i, v], turns[9 + j, i, v] = thigh[j], shin[j]
-                        turns[18 + j, i, v] = foot[j]
+                    _put9(turns, 0, i, v, thigh)
+                    _put9(turns, 9, i, v, shin)
+                    _put9(turns, 18, i, v, _mm_at(foot, _column9(rows, FOOT, i)))
                 else:  # kept for the blend, and for the frames that hold a release
                     thigh = _align_onto(
                         _column9(frames, 0, i), along_thigh[0], along_thigh[1], plane
                     )
                     shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-                    for j in range(9):
-                        work[W_BONES + j, i, v] = thigh[j]
-                        work[W_BONES + 9 + j, i, v] = shin[j]
-                        work[W_BONES + 18 + j, i, v] = foot[j]
+                    _put9(work, W_BONES, i, v, thigh)
+                    _put9(work, W_BONES + 9, i, v, shin)
+                    _put9(work, W_BONES + 18, i, v, foot)
             if direct:
                 continue
         else:
             for v in range(LANES):
                 out[9, i, v] = 0.0
-                for j in range(3):
-                    out[j, i, v], out[3 + j, i, v] = rows[KNEE + j, i], rows[ANKLE + j, i]
-                for j in range(27):
-                    work[W_BONES + j, i, v] = _IDENTITY[j % 9]
+                _put3(out, 0, i, v, (k0, k1, k2))
+                _put3(out, 3, i, v, (a0, a1, a2))
+                for g in range(3):
+                    _put9(work, W_BONES + 9 * g, i, v, _IDENTITY)
         # the swing after a release takes the release's correction, eased out
         bones = r if r != i else i
         if r != i and r != released:  # the frames a swing holds share their release's limits
@@ -1341,16 +1345,16 @@ def _leg_lanes(
                 u = min(max((i - r) / span, 0.0), 1.0)
                 w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
             keep[K_W, v] = w
-            part = part or (0 < w < 1)
+        for v in range(LANES):
+            part = part or 0 < keep[K_W, v] < 1
         if part and bones != axes_of:  # the frames a swing holds turn their release's bones
             axes_of = bones
             for v in range(LANES):
                 thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
                 foot = _lane9(work, W_BONES + 18, bones, v)
-                axes = (_axis_angle(_mtm_at(thigh, shin)), _axis_angle(thigh), _axis_angle(foot))
-                for g in range(3):
-                    for j in range(4):
-                        keep[K_AXES + 4 * g + j, v] = axes[g][j]
+                _put4(keep, K_AXES, v, _axis_angle(_mtm_at(thigh, shin)))
+                _put4(keep, K_AXES + 4, v, _axis_angle(thigh))
+                _put4(keep, K_AXES + 8, v, _axis_angle(foot))
         for v in range(LANES):
             w = keep[K_W, v]
             thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
@@ -1366,16 +1370,32 @@ def _leg_lanes(
                 d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
                 ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
             carried = w <= 0  # the carried leg, its bones as they are
-            for j in range(3):
-                out[j, i, v] = rows[KNEE + j, i] if carried else knee[j]
-                out[3 + j, i, v] = rows[ANKLE + j, i] if carried else ankle[j]
-            thigh = _mm_at(thigh, _column9(rows, THIGH, i))
-            shin = _mm_at(shin, _column9(rows, SHIN, i))
-            foot = _mm_at(foot, _column9(rows, FOOT, i))
-            for j in range(9):
-                turns[j, i, v] = rows[THIGH + j, i] if carried else thigh[j]
-                turns[9 + j, i, v] = rows[SHIN + j, i] if carried else shin[j]
-                turns[18 + j, i, v] = rows[FOOT + j, i] if carried else foot[j]
+            _put3(out, 0, i, v, (k0, k1, k2) if carried else knee)
+            _put3(out, 3, i, v, (a0, a1, a2) if carried else ankle)
+            at = _column9(rows, THIGH, i)
+            _put9(turns, 0, i, v, at if carried else _mm_at(thigh, at))
+            at = _column9(rows, SHIN, i)
+            _put9(turns, 9, i, v, at if carried else _mm_at(shin, at))
+            at = _column9(rows, FOOT, i)
+            _put9(turns, 18, i, v, at if carried else _mm_at(foot, at))
+
+
+def _put3(a, row, i, v, x):
+    """`x` (3,) into rows from `row` of (R, N, LANES) at frame i, lane v (stores one by one:
+    a loop over a tuple would keep the lanes' loop from vectorising)."""
+    a[row, i, v], a[row + 1, i, v], a[row + 2, i, v] = x[0], x[1], x[2]
+
+
+def _put4(a, row, v, x):
+    """`x` (4,) into rows from `row` of (R, LANES) at lane v."""
+    a[row, v], a[row + 1, v], a[row + 2, v], a[row + 3, v] = x[0], x[1], x[2], x[3]
+
+
+def _put9(a, row, i, v, m):
+    """A rotation row-major into rows from `row` of (R, N, LANES) at frame i, lane v."""
+    _put3(a, row, i, v, (m[0], m[1], m[2]))
+    _put3(a, row + 3, i, v, (m[3], m[4], m[5]))
+    _put3(a, row + 6, i, v, (m[6], m[7], m[8]))
 
 
 def _lane_axis(keep, g, v):
