@@ -1477,7 +1477,7 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
     (2, 27, N, L) (leg, row, frame, lane), `bits` (N, L), the clearance of each lane into
     `out` (L,). Each lane gets ``_capsules_sample``'s results: a clearance is the least
     margin measured and a collision a margin below the overlap allowed, whatever the order
-    the pairs are measured in, and a lane leaves a pair out only where its own floor allows.
+    the pairs are measured in, and a lane veaves a pair out only where its own floor allows.
     A pair is measured in every lane once any lane needs it (a vector's work), else in none.
     `hint` (2,) a (frame, pair) measured first (not with `classes_only`), updated to the
     last lane's nearest. Scratch: `seg` (``C_SEG`` L,) the lanes' segments
@@ -1489,74 +1489,74 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
     legs, flags, feet = solved.reshape(-1), bits.reshape(-1), turns.reshape(-1)
     near, pair_near, hits = lane[C_NEAR], lane[C_NEAR + 1], lane[C_HITS]
     reach_of, frame_on = lane[C_REACH], lane[C_FRAME]
-    for l in range(lanes):
-        out[l], near[l], pair_near[l], hits[l] = math.inf, -1.0, -1.0, 0.0
+    for v in range(lanes):
+        out[v], near[v], pair_near[v], hits[v] = math.inf, -1.0, -1.0, 0.0
     if not classes_only and 0 <= hint[0] < n:
         i, p = hint[0], hint[1]
         _segments_lanes(legs, feet, rows, i, n, lanes, seg)
         a, b, radii, room = pairs[p, 0], pairs[p, 1], limits[p, 0], limits[p, 1]
         at = np.uint64(i) * lanes
-        for l in range(lanes):
-            margin = _pair_gap(seg, a, b, lanes, l) - radii
-            margin = margin if _pair_near(seg, a, b, radii, math.inf, lanes, l) else math.inf
-            out[l], near[l], pair_near[l] = margin, float(i), float(p)
-            flags[at + l] |= _COLLIDE if margin < -room else 0
+        for v in range(lanes):
+            margin = _pair_gap(seg, a, b, lanes, v) - radii
+            margin = margin if _pair_near(seg, a, b, radii, math.inf, lanes, v) else math.inf
+            out[v], near[v], pair_near[v] = margin, float(i), float(p)
+            flags[at + v] |= _COLLIDE if margin < -room else 0
     for i in range(n):
         _segments_lanes(legs, feet, rows, i, n, lanes, seg)
         at = np.uint64(i) * lanes
-        for l in range(lanes):
-            reach_of[l] = -math.inf
+        for v in range(lanes):
+            reach_of[v] = -math.inf
         for p in range(pairs.shape[0]):  # the farthest any pair of the frame matters
             radii, room = limits[p, 0], limits[p, 1]
-            for l in range(lanes):
-                floor = -room if classes_only else max(out[l], -room)
-                reach_of[l] = max(reach_of[l], floor + radii + 1e-9)
+            for v in range(lanes):
+                floor = -room if classes_only else max(out[v], -room)
+                reach_of[v] = max(reach_of[v], floor + radii + 1e-9)
         live = 0
-        for l in range(lanes):  # the legs' boxes as far apart as no pair's reach
+        for v in range(lanes):  # the legs' boxes as far apart as no pair's reach
             apart = 0.0
             for j in range(3):
-                low0 = min(_at(seg, 7 + j, lanes, l), _at(seg, C_GAP + 7 + j, lanes, l))
-                low0 = min(low0, _at(seg, 2 * C_GAP + 7 + j, lanes, l))
-                high0 = max(_at(seg, 10 + j, lanes, l), _at(seg, C_GAP + 10 + j, lanes, l))
-                high0 = max(high0, _at(seg, 2 * C_GAP + 10 + j, lanes, l))
+                low0 = min(_at(seg, 7 + j, lanes, v), _at(seg, C_GAP + 7 + j, lanes, v))
+                low0 = min(low0, _at(seg, 2 * C_GAP + 7 + j, lanes, v))
+                high0 = max(_at(seg, 10 + j, lanes, v), _at(seg, C_GAP + 10 + j, lanes, v))
+                high0 = max(high0, _at(seg, 2 * C_GAP + 10 + j, lanes, v))
                 low1 = min(
-                    _at(seg, 3 * C_GAP + 7 + j, lanes, l), _at(seg, 4 * C_GAP + 7 + j, lanes, l)
+                    _at(seg, 3 * C_GAP + 7 + j, lanes, v), _at(seg, 4 * C_GAP + 7 + j, lanes, v)
                 )
-                low1 = min(low1, _at(seg, 5 * C_GAP + 7 + j, lanes, l))
+                low1 = min(low1, _at(seg, 5 * C_GAP + 7 + j, lanes, v))
                 high1 = max(
-                    _at(seg, 3 * C_GAP + 10 + j, lanes, l), _at(seg, 4 * C_GAP + 10 + j, lanes, l)
+                    _at(seg, 3 * C_GAP + 10 + j, lanes, v), _at(seg, 4 * C_GAP + 10 + j, lanes, v)
                 )
-                high1 = max(high1, _at(seg, 5 * C_GAP + 10 + j, lanes, l))
+                high1 = max(high1, _at(seg, 5 * C_GAP + 10 + j, lanes, v))
                 g = max(low1 - high0, low0 - high1)
                 apart += g * g if g > 0.0 else 0.0
-            reach = reach_of[l]
-            off = (reach <= 0.0) | (apart >= reach * reach) | (hits[l] >= COLLISION_CAP)
-            frame_on[l] = 0.0 if off else 1.0
+            reach = reach_of[v]
+            off = (reach <= 0.0) | (apart >= reach * reach) | (hits[v] >= COLLISION_CAP)
+            frame_on[v] = 0.0 if off else 1.0
             live += 0 if off else 1
         if live == 0:
             continue
         for p in range(pairs.shape[0]):
             a, b, radii, room = pairs[p, 0], pairs[p, 1], limits[p, 0], limits[p, 1]
             measured = 0
-            for l in range(lanes):
-                floor = -room if classes_only else max(out[l], -room)
-                on = (frame_on[l] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, l)
+            for v in range(lanes):
+                floor = -room if classes_only else max(out[v], -room)
+                on = (frame_on[v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
                 measured += 1 if on else 0
             if measured == 0:
                 continue
-            for l in range(lanes):
-                floor = -room if classes_only else max(out[l], -room)
-                on = (frame_on[l] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, l)
-                margin = _pair_gap(seg, a, b, lanes, l) - radii if on else math.inf
-                flags[at + l] |= _COLLIDE if margin < -room else 0
-                nearer = margin < out[l]
-                out[l] = margin if nearer else out[l]
-                near[l] = float(i) if nearer else near[l]
-                pair_near[l] = float(p) if nearer else pair_near[l]
+            for v in range(lanes):
+                floor = -room if classes_only else max(out[v], -room)
+                on = (frame_on[v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
+                margin = _pair_gap(seg, a, b, lanes, v) - radii if on else math.inf
+                flags[at + v] |= _COLLIDE if margin < -room else 0
+                nearer = margin < out[v]
+                out[v] = margin if nearer else out[v]
+                near[v] = float(i) if nearer else near[v]
+                pair_near[v] = float(p) if nearer else pair_near[v]
         if classes_only:  # up to the most collisions a class counts, then the lane stops
-            for l in range(lanes):
-                hit = (frame_on[l] != 0.0) & (flags[at + l] & _COLLIDE != 0)
-                hits[l] += 1.0 if hit else 0.0
+            for v in range(lanes):
+                hit = (frame_on[v] != 0.0) & (flags[at + v] & _COLLIDE != 0)
+                hits[v] += 1.0 if hit else 0.0
     if near[size - 1] >= 0.0:
         hint[0], hint[1] = int(near[size - 1]), int(pair_near[size - 1])
 
@@ -1573,13 +1573,13 @@ C_NEAR, C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 2, 3, 4, 5
 
 def _row(row, lanes):
     """The flat index of lane 0 of `row` of a (rows, L) array, unsigned (no wraparound: LLVM
-    then sees the lane loops' addresses and vectorises them)."""
+    then sees the lane voops' addresses and vectorises them)."""
     return np.uint64(row) * lanes
 
 
-def _at(a, row, lanes, l):
-    """Lane l of `row` of a flat (rows, L) array."""
-    return a[np.uint64(row) * lanes + l]
+def _at(a, row, lanes, v):
+    """Lane v of `row` of a flat (rows, L) array."""
+    return a[np.uint64(row) * lanes + v]
 
 
 def _on(at, rows, step):
@@ -1594,35 +1594,35 @@ def _segments_lanes(legs, feet, rows, i, n, lanes, seg):
     `turns` flat, `n` frames, `lanes` L."""
     for k in range(2):
         h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
-        v0, v1, v2 = rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i]
+        u0, u1, u2 = rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i]
         o = np.uint64(3 * k * C_GAP)
         leg = np.uint64(k * 10 * n + i) * lanes  # row j of frame i at leg + j n L
         foot = np.uint64((k * 27 + 18) * n + i) * lanes
         step = np.uint64(n) * lanes
-        for l in range(lanes):
-            g, f = leg + l, foot + l
+        for v in range(lanes):
+            g, f = leg + v, foot + v
             k0, k1, k2 = legs[g], legs[_on(g, 1, step)], legs[_on(g, 2, step)]
             a0, a1, a2 = legs[_on(g, 3, step)], legs[_on(g, 4, step)], legs[_on(g, 5, step)]
-            t0 = feet[f] * v0 + feet[_on(f, 1, step)] * v1 + (feet[_on(f, 2, step)] * v2)
+            t0 = feet[f] * u0 + feet[_on(f, 1, step)] * u1 + (feet[_on(f, 2, step)] * u2)
             t1 = (
-                feet[_on(f, 3, step)] * v0
-                + feet[_on(f, 4, step)] * v1
-                + (feet[_on(f, 5, step)] * v2)
+                feet[_on(f, 3, step)] * u0
+                + feet[_on(f, 4, step)] * u1
+                + (feet[_on(f, 5, step)] * u2)
             )
             t2 = (
-                feet[_on(f, 6, step)] * v0
-                + feet[_on(f, 7, step)] * v1
-                + (feet[_on(f, 8, step)] * v2)
+                feet[_on(f, 6, step)] * u0
+                + feet[_on(f, 7, step)] * u1
+                + (feet[_on(f, 8, step)] * u2)
             )
-            _put_segment(seg, o, lanes, l, h0, h1, h2, k0 - h0, k1 - h1, k2 - h2)
-            _put_segment(seg, o + np.uint64(C_GAP), lanes, l, k0, k1, k2, a0 - k0, a1 - k1, a2 - k2)
-            _put_segment(seg, o + np.uint64(2 * C_GAP), lanes, l, a0, a1, a2, t0, t1, t2)
+            _put_segment(seg, o, lanes, v, h0, h1, h2, k0 - h0, k1 - h1, k2 - h2)
+            _put_segment(seg, o + np.uint64(C_GAP), lanes, v, k0, k1, k2, a0 - k0, a1 - k1, a2 - k2)
+            _put_segment(seg, o + np.uint64(2 * C_GAP), lanes, v, a0, a1, a2, t0, t1, t2)
 
 
-def _put_segment(seg, row, lanes, l, s0, s1, s2, d0, d1, d2):
-    """Lane l of a segment from (s0, s1, s2) along (d0, d1, d2) at `row` of `seg` flat: its
+def _put_segment(seg, row, lanes, v, s0, s1, s2, d0, d1, d2):
+    """Lane v of a segment from (s0, s1, s2) along (d0, d1, d2) at `row` of `seg` flat: its
     start, direction, squared length, box (lowest, highest)."""
-    at = row * lanes + l
+    at = row * lanes + v
     seg[at], seg[_on(at, 1, lanes)], seg[_on(at, 2, lanes)] = s0, s1, s2
     seg[_on(at, 3, lanes)], seg[_on(at, 4, lanes)], seg[_on(at, 5, lanes)] = d0, d1, d2
     seg[_on(at, 6, lanes)] = d0 * d0 + d1 * d1 + d2 * d2
@@ -1632,12 +1632,12 @@ def _put_segment(seg, row, lanes, l, s0, s1, s2, d0, d1, d2):
     seg[_on(at, 9, lanes)], seg[_on(at, 12, lanes)] = min(s2, e2), max(s2, e2)
 
 
-def _pair_near(seg, a, b, radii, floor, lanes, l):
-    """Whether ``_pair_at`` measures the left segment a and the right b of lane l of `seg`
+def _pair_near(seg, a, b, radii, floor, lanes, v):
+    """Whether ``_pair_at`` measures the left segment a and the right b of lane v of `seg`
     (``_segments_lanes``): neither their boxes nor their separation put them at `floor` or
     above."""
     reach = floor + radii + 1e-9
-    x, y = np.uint64(a * C_GAP) * lanes + l, np.uint64((3 + b) * C_GAP) * lanes + l
+    x, y = np.uint64(a * C_GAP) * lanes + v, np.uint64((3 + b) * C_GAP) * lanes + v
     apart = 0.0
     for j in range(3):
         lo_x, hi_x = seg[_on(x, 7 + j, lanes)], seg[_on(x, 10 + j, lanes)]
@@ -1656,10 +1656,10 @@ def _pair_near(seg, a, b, radii, floor, lanes, l):
     return not ((reach <= 0.0) | (apart >= reach * reach) | far)
 
 
-def _pair_gap(seg, a, b, lanes, l):
-    """The distance of the left segment a and the right b of lane l of `seg`
+def _pair_gap(seg, a, b, lanes, v):
+    """The distance of the left segment a and the right b of lane v of `seg`
     (``_segment_at``)."""
-    x, y = np.uint64(a * C_GAP) * lanes + l, np.uint64((3 + b) * C_GAP) * lanes + l
+    x, y = np.uint64(a * C_GAP) * lanes + v, np.uint64((3 + b) * C_GAP) * lanes + v
     return _segment_at(
         seg[_on(x, 3, lanes)], seg[_on(x, 4, lanes)], seg[_on(x, 5, lanes)],
         seg[_on(y, 3, lanes)], seg[_on(y, 4, lanes)], seg[_on(y, 5, lanes)],
