@@ -1481,16 +1481,18 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
     A pair is measured in every lane once any lane needs it (a vector's work), else in none.
     `hint` (2,) a (frame, pair) measured first (not with `classes_only`), updated to the
     last lane's nearest. Scratch: `seg` (``C_SEG`` L,) the lanes' segments
-    (``_segments_lanes``), `lane` (``C_ROWS``, L) per lane its nearest frame and pair, its
-    collisions so far, the reach of the frame's pairs, whether the frame is measured. The lane
-    loops are innermost and branch-free, on flat arrays with unsigned indices and each row
-    written its own array, so LLVM runs them as vectors."""
-    n, lanes, size = bits.shape[0], np.uint64(LANES), LANES
+    (``_segments_lanes``), `lane` (``C_ROWS``, L) per lane its collisions so far, the reach of
+    the frame's pairs, whether the frame is measured. The lane loops are innermost and
+    branch-free (every lane's distance made, then chosen), on flat arrays with unsigned
+    indices and ``LANES`` a constant, so LLVM runs them as vectors."""
+    n, lanes = bits.shape[0], np.uint64(LANES)
     legs, flags, feet = solved.reshape(-1), bits.reshape(-1), turns.reshape(-1)
-    near, pair_near, hits = lane[C_NEAR], lane[C_NEAR + 1], lane[C_HITS]
-    reach_of, frame_on = lane[C_REACH], lane[C_FRAME]
+    state = lane.reshape(-1)  # its rows at constant distances: LLVM sees they do not overlap
+    hits, last = _row(C_HITS, lanes), lanes - np.uint64(1)
+    reach_of, frame_on = _row(C_REACH, lanes), _row(C_FRAME, lanes)
     for v in range(lanes):
-        out[v], near[v], pair_near[v], hits[v] = math.inf, -1.0, -1.0, 0.0
+        out[v], state[hits + v] = math.inf, 0.0
+    nearest = hint[0], hint[1]  # the last lane's
     if not classes_only and 0 <= hint[0] < n:
         i, p = hint[0], hint[1]
         _segments_lanes(legs, feet, rows, i, n, lanes, seg)
@@ -1499,18 +1501,18 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
         for v in range(lanes):
             margin = _pair_gap(seg, a, b, lanes, v) - radii
             margin = margin if _pair_near(seg, a, b, radii, math.inf, lanes, v) else math.inf
-            out[v], near[v], pair_near[v] = margin, float(i), float(p)
+            out[v] = margin
             flags[at + v] |= _COLLIDE if margin < -room else 0
     for i in range(n):
         _segments_lanes(legs, feet, rows, i, n, lanes, seg)
         at = np.uint64(i) * lanes
         for v in range(lanes):
-            reach_of[v] = -math.inf
+            state[reach_of + v] = -math.inf
         for p in range(pairs.shape[0]):  # the farthest any pair of the frame matters
             radii, room = limits[p, 0], limits[p, 1]
             for v in range(lanes):
                 floor = -room if classes_only else max(out[v], -room)
-                reach_of[v] = max(reach_of[v], floor + radii + 1e-9)
+                state[reach_of + v] = max(state[reach_of + v], floor + radii + 1e-9)
         live = 0
         for v in range(lanes):  # the legs' boxes as far apart as no pair's reach
             apart = 0.0
@@ -1529,9 +1531,9 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
                 high1 = max(high1, _at(seg, 5 * C_GAP + 10 + j, lanes, v))
                 g = max(low1 - high0, low0 - high1)
                 apart += g * g if g > 0.0 else 0.0
-            reach = reach_of[v]
-            off = (reach <= 0.0) | (apart >= reach * reach) | (hits[v] >= COLLISION_CAP)
-            frame_on[v] = 0.0 if off else 1.0
+            reach = state[reach_of + v]
+            off = (reach <= 0.0) | (apart >= reach * reach) | (state[hits + v] >= COLLISION_CAP)
+            state[frame_on + v] = 0.0 if off else 1.0
             live += 0 if off else 1
         if live == 0:
             continue
@@ -1540,35 +1542,36 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
             measured = 0
             for v in range(lanes):
                 floor = -room if classes_only else max(out[v], -room)
-                on = (frame_on[v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
+                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
                 measured += 1 if on else 0
             if measured == 0:
                 continue
+            before = out[last]
             for v in range(lanes):
                 floor = -room if classes_only else max(out[v], -room)
-                on = (frame_on[v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
-                margin = _pair_gap(seg, a, b, lanes, v) - radii if on else math.inf
+                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
+                gap = _pair_gap(seg, a, b, lanes, v)  # every lane's: a vector's work
+                margin = gap - radii if on else math.inf
                 flags[at + v] |= _COLLIDE if margin < -room else 0
-                nearer = margin < out[v]
-                out[v] = margin if nearer else out[v]
-                near[v] = float(i) if nearer else near[v]
-                pair_near[v] = float(p) if nearer else pair_near[v]
+                out[v] = min(margin, out[v])
+            if out[last] < before:
+                nearest = i, p
         if classes_only:  # up to the most collisions a class counts, then the lane stops
             for v in range(lanes):
-                hit = (frame_on[v] != 0.0) & (flags[at + v] & _COLLIDE != 0)
-                hits[v] += 1.0 if hit else 0.0
-    if near[size - 1] >= 0.0:
-        hint[0], hint[1] = int(near[size - 1]), int(pair_near[size - 1])
+                hit = (state[frame_on + v] != 0.0) & (flags[at + v] & _COLLIDE != 0)
+                state[hits + v] += 1.0 if hit else 0.0
+    if math.isfinite(out[last]):
+        hint[0], hint[1] = nearest
 
 
 LANES = 16  # samples in lockstep: a constant, so LLVM knows the lane rows do not overlap
 
 # rows of ``_capsules_lanes``' scratch: `seg` per leg and segment (thigh, shin, foot) C_GAP
-# rows as ``_segments_at`` has them; `lane` the nearest (frame, pair), the collisions so far,
-# the frame's reach, whether the frame and the pair are measured
+# rows as ``_segments_at`` has them; `lane` the collisions so far, the frame's reach, whether
+# the frame is measured
 C_GAP = 13
 C_SEG = 6 * C_GAP
-C_NEAR, C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 2, 3, 4, 5
+C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 1, 2, 3
 
 
 def _row(row, lanes):
