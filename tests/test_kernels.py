@@ -193,3 +193,119 @@ def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
             else:
                 assert margin == pytest.approx(exact - radii, abs=1e-12 * scale)
     assert left_out > 1000  # (the bounds do leave pairs out)
+
+
+def _per_sample(kernels, model, samples):
+    """``kernels._quality``'s first steps of `samples` (3, S), sample by sample: the path, both
+    legs, their capsules and balance. Returns (solved (2, 10, S, N), turns (2, 27, S, N), spin
+    (S, N), xy (S, N), bits (S, N) of the collisions and balance) and the arguments taken."""
+    path, legs, (zone, rates, ground), (upper, frames, at_rest, walking, leg, limit) = (
+        model._quality_args()
+    )
+    m_rows, ints, params, common, pairs, limits = model._metric_rows()
+    count, n = samples.shape[1], ground.shape[2]
+    solved, turns = np.empty((2, 10, count, n)), np.empty((2, 27, count, n))
+    spin, xy = np.empty((count, n), dtype=complex), np.empty((count, n), dtype=complex)
+    yaw, bits = np.empty(n), np.zeros((count, n), dtype=np.int64)
+    frames_of = np.empty((2, kernels.F_ROWS, n))
+    for k in range(2):
+        kernels._leg_frames(legs[0][k], frames_of[k])
+    work, away = np.empty((kernels.W_ROWS, n)), np.empty(n)
+    nearest, seg = np.full(2, -1, dtype=np.int64), np.empty((2, 3, 13))
+    scratch = (np.empty(n, dtype=complex), np.empty(n, dtype=complex), np.empty((2, 6)))
+    for s in range(count):
+        kernels._path_sample(*samples[:, s], *path, True, xy[s], spin[s], yaw)
+        for k in range(2):
+            fixed = (legs[0][k], legs[1][k], legs[2][k], legs[3][k], legs[4][k], zone, rates)
+            kernels._leg_sample(
+                *fixed, ground[k], xy[s], spin[s], yaw, frames_of[k], work, solved[k], turns[k], s
+            )
+        kernels._capsules_sample(
+            solved, turns, s, m_rows, pairs, limits, bits[s], False, nearest, seg
+        )
+        kernels._balance_sample(
+            solved, turns, s, m_rows, params, upper, ground[0, 0], xy[s], spin[s], frames,
+            at_rest, walking, common[2], leg, *scratch, np.empty(n, dtype=bool), away,
+        )  # fmt: skip
+        bits[s] |= np.where(away > limit, kernels._BALANCE, 0)
+    return (solved, turns, spin, xy, bits), (m_rows, ints, params, common)
+
+
+def _in_lanes(x, lanes):
+    """Per-sample (..., S, N) as groups of `lanes` samples, (groups, ..., N, lanes) C order."""
+    *lead, count, n = x.shape
+    x = x.reshape(*lead, count // lanes, lanes, n)
+    return np.ascontiguousarray(np.moveaxis(x, (-3, -2), (0, -1)))
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
+def test_metrics_in_lanes_are_the_samples_bit_for_bit(addon, sample, bpy, blend):
+    """``kernels._metrics_lanes`` of L samples at once (L = 8, 16) against
+    ``_metrics_sample`` of each (planar and oriented deformations across the whole range, the
+    legs' IK, collisions and balance of each sample as ``_quality`` has them): every count,
+    sum and largest value and every frame's bits the same bit for bit; with a leg's foot
+    without a ball too (``_pose_checks_at``'s angles). With classes alone, the same classes."""
+    kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
+    quality = submodule(addon, "core.quality")
+    kernels.start(background=False)
+    assert kernels.wait(300), kernels.status()
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    ranges = submodule(addon, "core.grid").MapRequest().ranges(controller.path_length)
+    rng = np.random.default_rng(29)
+    count = 64
+    samples = np.array([rng.uniform(*r, count) for r in ranges] + [np.zeros(count)])
+    samples[2, 1::2] = rng.uniform(-75, 75, count // 2) * DEG  # every other one oriented
+    model = sampling.QualityModel(controller)
+    (solved, turns, spin, _, bits), (m_rows, ints, params, common) = _per_sample(
+        kernels, model, samples
+    )
+    over = np.array(  # ``_quality``'s
+        [[kernels._over2(p[at + j]) for at in (kernels.M_CHANGE, kernels.M_SPEED) for j in range(3)]
+         for p in params]
+    )  # fmt: skip
+    narrow, no_ball = params.copy(), params.copy()
+    for at in (kernels.M_KNEE_U, kernels.M_YAW_U):  # knees and twists judged within 10 degrees
+        narrow[:, at + 2] = np.cos(10 * DEG)
+    no_ball[1, kernels.M_BALL : kernels.M_BALL + 3] = 0.0
+    n, full = bits.shape[1], []
+    for par in (params, narrow, no_ball):
+        for classes_only in (False, True):
+            want_bits, want = bits.copy(), np.empty((count, kernels.M_COUNT))
+            heading = np.empty((3, n))
+            for s in range(count):
+                kernels._metrics_sample(
+                    solved, turns, s, m_rows, ints, par, over, common, spin[s], want_bits[s],
+                    heading, classes_only, want[s],
+                )  # fmt: skip
+            if not classes_only:
+                full.append(want)
+            for lanes in (8, 16):
+                got_bits = _in_lanes(bits, lanes)
+                got = np.empty((count // lanes, kernels.M_COUNT, lanes))
+                heading = np.empty((3, n, lanes))
+                lane = np.empty((kernels.ML_ROWS, lanes))
+                grouped = (_in_lanes(x, lanes) for x in (solved, turns, spin.real, spin.imag))
+                for g, (sv, tv, re, im) in enumerate(zip(*grouped)):
+                    kernels._metrics_lanes(
+                        sv, tv, m_rows, ints, par, over, common, re, im, got_bits[g], heading,
+                        lane, classes_only, got[g],
+                    )  # fmt: skip
+                got = np.moveaxis(got, 1, -1).reshape(count, kernels.M_COUNT)
+                got_bits = np.moveaxis(got_bits, -1, 1).reshape(count, n)
+                if classes_only:  # the lanes measure on where some lane has not yet erred
+                    at = [kernels.METRICS.index(f) for f in ("error_frames", "collision_frames")]
+                    np.testing.assert_array_equal(
+                        quality.classify(*got[:, at].T), quality.classify(*want[:, at].T)
+                    )
+                    continue
+                assert got.tobytes() == want.tobytes(), (lanes, np.abs(got - want).max())
+                np.testing.assert_array_equal(got_bits, want_bits)
+    # the samples say something: frames of every kind counted (by some of the limits), errors
+    # of some, feet without a ball judged by their angles
+    for name in ("ik", "continuity", "knee", "heel", "yaw", "crouch", "heading", "speed"):
+        assert any(w[:, kernels.METRICS.index(name + "_frames")].any() for w in full), name
+    assert full[2][:, kernels.METRICS.index("knee_frames")].any()
+    assert len(np.unique(full[0][:, kernels.METRICS.index("error_frames")])) > 3
+    assert full[0][:, kernels.METRICS.index("skate_fast")].any()

@@ -78,9 +78,11 @@ _HELPERS = (  # plain functions the kernels call
     "_support_at",
     "_leg_frames",
     "_change2",
+    "_asin",
     "_angle_of2",
     "_over2",
     "_count_bits",
+    "_count_bits_lanes",
     "_ik_bits",
 )
 _SAMPLE_HELPERS = (
@@ -89,6 +91,7 @@ _SAMPLE_HELPERS = (
     "_capsules_sample",
     "_metrics_sample",
     "_balance_sample",
+    "_metrics_lanes",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -1338,9 +1341,14 @@ def _change2(m, prev):
     return total
 
 
+def _asin(x):
+    """math.asin, named apart so a vectorisable one can take its place in the lanes."""
+    return math.asin(x)
+
+
 def _angle_of2(total):
     """``_change`` of a squared distance ``_change2``."""
-    return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
+    return 2.0 * _asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
 
 
 def _over2(limit):
@@ -1578,6 +1586,192 @@ def _metrics_sample(
     counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
 
 
+# rows of ``_metrics_lanes``' scratch (ML_ROWS, L), per lane: the joints' rotations of the frame
+# before (hip, knee, ankle, (9,) each), their largest squared changes (3,), the slide's world
+# step of the frame before (2,), the sums and largest values ``_metrics_sample`` keeps, and
+# whether the frame's pose checks take ``_pose_checks_at``'s rule of a foot without a ball
+ML_LAST, ML_MOST, ML_SLIDE = 0, 27, 30
+ML_SUM, ML_MAX, ML_EXCESS, ML_RATIO, ML_WORST, ML_FAST, ML_BALL_LESS, ML_ROWS = range(32, 40)
+
+
+def _metrics_lanes(
+    solved, turns, rows, ints, par, over, common, spin_re, spin_im, bits, heading, lane,
+    classes_only, counts,
+):  # fmt: skip
+    """``_metrics_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane:
+    `solved` (2, 10, N, L), `turns` (2, 27, N, L), `spin_re` and `spin_im` (N, L) the body
+    frame's turn, `bits` (N, L), `counts` (``METRICS``, L); `heading` (3, N, L) and `lane`
+    (``ML_ROWS``, L) scratch; `rows`, `ints`, `par`, `over` and `common` as
+    ``_metrics_sample`` takes them, shared by the lanes.
+
+    Frame by frame, each step a loop over the lanes where what differs by lane is a select,
+    not a branch (LLVM vectorises them); each lane's operations are ``_metrics_sample``'s in
+    its order: the same results bit for bit. A foot without a ball (``_pose_checks_at``'s
+    angles) takes a lane loop of its own, where it is. With `classes_only` the second leg is
+    left out only once every lane has ``ERROR_CAP`` error frames (a lane measured on has more
+    of them, and the same class)."""
+    n, m = bits.shape[0], bits.shape[1]
+    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
+    slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
+    for j in range(ML_SUM, ML_FAST + 1):
+        for q in range(m):
+            lane[j, q] = 0.0
+    for k in range(2):
+        if classes_only:
+            least = ERROR_CAP
+            for q in range(m):
+                erred = 0
+                for i in range(n):
+                    if bits[i, q] & (_IK | _CONTINUITY):
+                        erred += 1
+                least = min(least, erred)
+            if least >= ERROR_CAP:
+                break
+        ball = (par[k, M_BALL], par[k, M_BALL + 1], par[k, M_BALL + 2])
+        straight, lift, bend = par[k, M_STRAIGHT], par[k, M_LIFT_SIN], par[k, M_BEND_COS]
+        jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
+        fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
+        for j in range(ML_SLIDE + 2):  # the frame before's rotations, most changes, slide: 0
+            for q in range(m):
+                lane[j, q] = 0.0
+        for i in range(n):
+            h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
+            parent = (
+                rows[k, M_PARENT, i],
+                rows[k, M_PARENT + 1, i],
+                rows[k, M_PARENT + 2, i],
+                rows[k, M_PARENT + 3, i],
+                rows[k, M_PARENT + 4, i],
+                rows[k, M_PARENT + 5, i],
+                rows[k, M_PARENT + 6, i],
+                rows[k, M_PARENT + 7, i],
+                rows[k, M_PARENT + 8, i],
+            )
+            later = i > 0
+            for q in range(m):  # continuity and speed, and the IK's shortfall
+                th, sh = _bone_at(turns, k, 0, i, q), _bone_at(turns, k, 9, i, q)
+                ft = _bone_at(turns, k, 18, i, q)
+                hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
+                c0 = _change2(hip_n, _column9(lane, ML_LAST, q))
+                c1 = _change2(knee_n, _column9(lane, ML_LAST + 9, q))
+                c2 = _change2(ankle_n, _column9(lane, ML_LAST + 18, q))
+                jumped = later & ((c0 > jump0) | (c1 > jump1) | (c2 > jump2))
+                sped = later & ((c0 > fast0) | (c1 > fast1) | (c2 > fast2))
+                m0, m1, m2 = lane[ML_MOST, q], lane[ML_MOST + 1, q], lane[ML_MOST + 2, q]
+                lane[ML_MOST, q] = max(m0, c0) if later else m0
+                lane[ML_MOST + 1, q] = max(m1, c1) if later else m1
+                lane[ML_MOST + 2, q] = max(m2, c2) if later else m2
+                for j in range(9):
+                    lane[ML_LAST + j, q] = hip_n[j]
+                    lane[ML_LAST + 9 + j, q] = knee_n[j]
+                    lane[ML_LAST + 18 + j, q] = ankle_n[j]
+                short = solved[k, 9, i, q]
+                bits[i, q] |= (
+                    (_JUMP if jumped else 0) | (_SPEED if sped else 0) | (_IK if short > tol else 0)
+                )
+                lane[ML_SUM, q] += short
+                lane[ML_MAX, q] = max(lane[ML_MAX, q], short)
+            if not ints[k, 3, i]:  # no pose angle of this frame is judged
+                continue
+            ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
+            contact = ints[k, 1, i] != 0
+            ball_less = 0
+            for q in range(m):  # ``_pose_checks_at`` of a foot with a ball, selects
+                k0, k1, k2 = solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q]
+                x0, x1, x2 = solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q]
+                foot = _bone_at(turns, k, 18, i, q)
+                a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
+                r = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+                a0, a1, a2 = a0 / r, a1 / r, a2 / r
+                t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+                d = t0 * a0 + t1 * a1 + t2 * a2
+                b0, b1 = t0 - d * a0, t1 - d * a1
+                f0 = foot[0] * ball[0] + foot[1] * ball[1] + foot[2] * ball[2]
+                f1 = foot[3] * ball[0] + foot[4] * ball[1] + foot[5] * ball[2]
+                f2 = foot[6] * ball[0] + foot[7] * ball[1] + foot[8] * ball[2]
+                s0, s1, s2 = x0 - k0, x1 - k1, x2 - k2
+                cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+                    max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+                )
+                crouch = min(max(cos, -1.0), 1.0) < bend
+                size = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+                none = not size > 1e-15
+                heel = -f2 > lift * size
+                flat = not abs(f2) > steep * size  # else on its toes: no heading, no knee
+                u = math.sqrt(f0 * f0 + f1 * f1)
+                u0, u1 = f0 / u, f1 / u
+                z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
+                along = z0 * par[k, M_KNEE_U] + z1 * par[k, M_KNEE_U + 1]
+                knee = flat & (not b0 * b0 + b1 * b1 < straight * straight)
+                knee = knee & (along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1))
+                hx = ct * u0 + st * u1 if flat else 0.0
+                hy = st * u0 - ct * u1 if flat else 0.0
+                heading[0, i, q], heading[1, i, q] = hx, hy
+                heading[2, i, q] = 1.0 if flat else 0.0
+                lane[ML_BALL_LESS, q] = 1.0 if none else 0.0
+                ball_less += 1 if none else 0
+                turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                away = flat & (turned < par[k, M_HEADING_U + 2])
+                bad = (_KNEE if knee else 0) | (_HEEL if heel else 0)
+                bad |= (_CROUCH if crouch else 0) | (_HEADING if away else 0)
+                bits[i, q] |= bad if contact & (not none) else 0
+            if ball_less:  # the angles' own rules, as ``_metrics_sample`` takes them
+                for q in range(m):
+                    if lane[ML_BALL_LESS, q] == 0.0:
+                        continue
+                    knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
+                        h0, h1, h2, solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q],
+                        solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q],
+                        _bone_at(turns, k, 18, i, q), ball, ct, st, straight, steep, par, k,
+                    )  # fmt: skip
+                    heading[0, i, q], heading[1, i, q], heading[2, i, q] = hx, hy, hv
+                    if contact:
+                        if knee_bad:
+                            bits[i, q] |= _KNEE
+                        if heel_bad:
+                            bits[i, q] |= _HEEL
+                        if crouch_bad:
+                            bits[i, q] |= _CROUCH
+                        if (
+                            hv
+                            and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                            < par[k, M_HEADING_U + 2]
+                        ):
+                            bits[i, q] |= _HEADING
+            if not contact:
+                continue
+            counted = ints[k, 2, i] != 0 and later
+            for q in range(m):  # the planted foot's slide
+                dx = solved[k, 3, i, q] - solved[k, 6, i, q]
+                dy = solved[k, 4, i, q] - solved[k, 7, i, q]
+                lane[ML_WORST, q] = max(lane[ML_WORST, q], dx * dx + dy * dy)
+                c, sn = spin_re[i, q], spin_im[i, q]
+                wx, wy = c * dx - sn * dy, sn * dx + c * dy
+                ex, ey = wx - lane[ML_SLIDE, q], wy - lane[ML_SLIDE + 1, q]
+                lane[ML_FAST, q] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
+                lane[ML_SLIDE, q], lane[ML_SLIDE + 1, q] = wx, wy
+        for q in range(m):
+            for j in range(3):
+                angle = _angle_of2(lane[ML_MOST + j, q])
+                lane[ML_EXCESS, q] = max(lane[ML_EXCESS, q], angle - par[k, M_CHANGE + j])
+                lane[ML_RATIO, q] = max(lane[ML_RATIO, q], angle / par[k, M_FASTEST + j])
+        for i in range(n):  # the pelvis turned over a plant since its contact
+            if not ints[k, 2, i]:
+                continue
+            a = ints[k, 0, i]
+            for q in range(m):
+                qx = heading[0, i, q] * heading[0, a, q] + heading[1, i, q] * heading[1, a, q]
+                qy = heading[1, i, q] * heading[0, a, q] - heading[0, i, q] * heading[1, a, q]
+                held = (heading[2, i, q] != 0.0) & (heading[2, a, q] != 0.0)
+                twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
+                bits[i, q] |= _TWIST if held & twist else 0
+    _count_bits_lanes(bits, counts)
+    for q in range(m):
+        counts[_SUM, q], counts[_MAX, q] = lane[ML_SUM, q], lane[ML_MAX, q]
+        counts[_EXCESS, q], counts[_RATIO, q] = lane[ML_EXCESS, q], lane[ML_RATIO, q]
+        counts[_WORST, q], counts[_FAST, q] = math.sqrt(lane[ML_WORST, q]), lane[ML_FAST, q]
+
+
 def _count_bits(bits, counts):
     """`counts` (``METRICS``) the frames counted per result row by their `bits` (N,), the rest
     0."""
@@ -1588,6 +1782,18 @@ def _count_bits(bits, counts):
         for j in range(_COUNTED.shape[0]):
             if b & _COUNTED[j, 1]:
                 counts[_COUNTED[j, 0]] += 1.0
+
+
+def _count_bits_lanes(bits, counts):
+    """``_count_bits`` of L samples' `bits` (N, L) into `counts` (``METRICS``, L)."""
+    for j in range(M_COUNT):
+        for q in range(bits.shape[1]):
+            counts[j, q] = 0.0
+    for i in range(bits.shape[0]):
+        for j in range(_COUNTED.shape[0]):
+            row, bit = _COUNTED[j, 0], _COUNTED[j, 1]
+            for q in range(bits.shape[1]):
+                counts[row, q] += 1.0 if bits[i, q] & bit else 0.0
 
 
 def _ik_bits(solved, tol, bits):
