@@ -50,7 +50,7 @@ def drivers(numba):
     @numba.njit(nogil=True, error_model="numpy")
     def in_lanes(solved, turns, rows, ints, par, over, common, re, im, start, bits, counts, reps):
         n, m = bits.shape[1], bits.shape[2]
-        heading, lane = np.empty((3, n, m)), np.empty((kernels.ML_ROWS, m))
+        heading, lane = np.empty((3, n, m)), np.empty(kernels.ML_ROWS * kernels.LANES)
         for _ in range(reps):
             for g in range(bits.shape[0]):
                 for i in range(n):

@@ -285,7 +285,7 @@ def test_metrics_in_lanes_are_the_samples_bit_for_bit(addon, sample, bpy, blend)
                 got_bits = _in_lanes(bits, lanes)
                 got = np.empty((count // lanes, kernels.M_COUNT, lanes))
                 heading = np.empty((3, n, lanes))
-                lane = np.empty((kernels.ML_ROWS, lanes))
+                lane = np.empty(kernels.ML_ROWS * kernels.LANES)
                 grouped = (_in_lanes(x, lanes) for x in (solved, turns, spin.real, spin.imag))
                 for g, (sv, tv, re, im) in enumerate(zip(*grouped)):
                     kernels._metrics_lanes(

@@ -83,6 +83,8 @@ _HELPERS = (  # plain functions the kernels call
     "_over2",
     "_count_bits",
     "_count_bits_lanes",
+    "_lane_at",
+    "_lane9",
     "_ik_bits",
 )
 _SAMPLE_HELPERS = (
@@ -1592,6 +1594,30 @@ def _metrics_sample(
 # whether the frame's pose checks take ``_pose_checks_at``'s rule of a foot without a ball
 ML_LAST, ML_MOST, ML_SLIDE = 0, 27, 30
 ML_SUM, ML_MAX, ML_EXCESS, ML_RATIO, ML_WORST, ML_FAST, ML_BALL_LESS, ML_ROWS = range(32, 40)
+# the most lanes a group has: the length of a row of the lanes' own scratch, flat, a constant
+# (and the index unsigned) so that LLVM sees its rows apart and vectorises a loop reading
+# some and writing others
+LANES = 16
+
+
+def _lane_at(row, q):
+    """Lane q of `row` in a lanes' flat scratch (rows of ``LANES``)."""
+    return np.uint64(row * LANES) + np.uint64(q)
+
+
+def _lane9(a, row, q):
+    """Nine rows from `row` of a lanes' flat scratch at lane q, a rotation row-major."""
+    return (
+        a[_lane_at(row, q)],
+        a[_lane_at(row + 1, q)],
+        a[_lane_at(row + 2, q)],
+        a[_lane_at(row + 3, q)],
+        a[_lane_at(row + 4, q)],
+        a[_lane_at(row + 5, q)],
+        a[_lane_at(row + 6, q)],
+        a[_lane_at(row + 7, q)],
+        a[_lane_at(row + 8, q)],
+    )
 
 
 def _metrics_lanes(
@@ -1600,9 +1626,9 @@ def _metrics_lanes(
 ):  # fmt: skip
     """``_metrics_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane:
     `solved` (2, 10, N, L), `turns` (2, 27, N, L), `spin_re` and `spin_im` (N, L) the body
-    frame's turn, `bits` (N, L), `counts` (``METRICS``, L); `heading` (3, N, L) and `lane`
-    (``ML_ROWS``, L) scratch; `rows`, `ints`, `par`, `over` and `common` as
-    ``_metrics_sample`` takes them, shared by the lanes.
+    frame's turn, `bits` (N, L), `counts` (``METRICS``, L), L at most ``LANES``; `heading`
+    (3, N, L) and `lane` (``ML_ROWS`` * ``LANES``,) scratch; `rows`, `ints`, `par`, `over`
+    and `common` as ``_metrics_sample`` takes them, shared by the lanes.
 
     Frame by frame, each step a loop over the lanes where what differs by lane is a select,
     not a branch (LLVM vectorises them); each lane's operations are ``_metrics_sample``'s in
@@ -1615,7 +1641,7 @@ def _metrics_lanes(
     slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
     for j in range(ML_SUM, ML_FAST + 1):
         for q in range(m):
-            lane[j, q] = 0.0
+            lane[_lane_at(j, q)] = 0.0
     for k in range(2):
         if classes_only:
             least = ERROR_CAP
@@ -1633,7 +1659,7 @@ def _metrics_lanes(
         fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
         for j in range(ML_SLIDE + 2):  # the frame before's rotations, most changes, slide: 0
             for q in range(m):
-                lane[j, q] = 0.0
+                lane[_lane_at(j, q)] = 0.0
         for i in range(n):
             h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
             parent = (
@@ -1652,25 +1678,29 @@ def _metrics_lanes(
                 th, sh = _bone_at(turns, k, 0, i, q), _bone_at(turns, k, 9, i, q)
                 ft = _bone_at(turns, k, 18, i, q)
                 hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
-                c0 = _change2(hip_n, _column9(lane, ML_LAST, q))
-                c1 = _change2(knee_n, _column9(lane, ML_LAST + 9, q))
-                c2 = _change2(ankle_n, _column9(lane, ML_LAST + 18, q))
+                c0 = _change2(hip_n, _lane9(lane, ML_LAST, q))
+                c1 = _change2(knee_n, _lane9(lane, ML_LAST + 9, q))
+                c2 = _change2(ankle_n, _lane9(lane, ML_LAST + 18, q))
                 jumped = later & ((c0 > jump0) | (c1 > jump1) | (c2 > jump2))
                 sped = later & ((c0 > fast0) | (c1 > fast1) | (c2 > fast2))
-                m0, m1, m2 = lane[ML_MOST, q], lane[ML_MOST + 1, q], lane[ML_MOST + 2, q]
-                lane[ML_MOST, q] = max(m0, c0) if later else m0
-                lane[ML_MOST + 1, q] = max(m1, c1) if later else m1
-                lane[ML_MOST + 2, q] = max(m2, c2) if later else m2
+                m0, m1, m2 = (
+                    lane[_lane_at(ML_MOST, q)],
+                    lane[_lane_at(ML_MOST + 1, q)],
+                    lane[_lane_at(ML_MOST + 2, q)],
+                )
+                lane[_lane_at(ML_MOST, q)] = max(m0, c0) if later else m0
+                lane[_lane_at(ML_MOST + 1, q)] = max(m1, c1) if later else m1
+                lane[_lane_at(ML_MOST + 2, q)] = max(m2, c2) if later else m2
                 for j in range(9):
-                    lane[ML_LAST + j, q] = hip_n[j]
-                    lane[ML_LAST + 9 + j, q] = knee_n[j]
-                    lane[ML_LAST + 18 + j, q] = ankle_n[j]
+                    lane[_lane_at(ML_LAST + j, q)] = hip_n[j]
+                    lane[_lane_at(ML_LAST + 9 + j, q)] = knee_n[j]
+                    lane[_lane_at(ML_LAST + 18 + j, q)] = ankle_n[j]
                 short = solved[k, 9, i, q]
                 bits[i, q] |= (
                     (_JUMP if jumped else 0) | (_SPEED if sped else 0) | (_IK if short > tol else 0)
                 )
-                lane[ML_SUM, q] += short
-                lane[ML_MAX, q] = max(lane[ML_MAX, q], short)
+                lane[_lane_at(ML_SUM, q)] += short
+                lane[_lane_at(ML_MAX, q)] = max(lane[_lane_at(ML_MAX, q)], short)
             if not ints[k, 3, i]:  # no pose angle of this frame is judged
                 continue
             ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
@@ -1708,7 +1738,7 @@ def _metrics_lanes(
                 hy = st * u0 - ct * u1 if flat else 0.0
                 heading[0, i, q], heading[1, i, q] = hx, hy
                 heading[2, i, q] = 1.0 if flat else 0.0
-                lane[ML_BALL_LESS, q] = 1.0 if none else 0.0
+                lane[_lane_at(ML_BALL_LESS, q)] = 1.0 if none else 0.0
                 ball_less += 1 if none else 0
                 turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
                 away = flat & (turned < par[k, M_HEADING_U + 2])
@@ -1717,7 +1747,7 @@ def _metrics_lanes(
                 bits[i, q] |= bad if contact & (not none) else 0
             if ball_less:  # the angles' own rules, as ``_metrics_sample`` takes them
                 for q in range(m):
-                    if lane[ML_BALL_LESS, q] == 0.0:
+                    if lane[_lane_at(ML_BALL_LESS, q)] == 0.0:
                         continue
                     knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
                         h0, h1, h2, solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q],
@@ -1744,17 +1774,21 @@ def _metrics_lanes(
             for q in range(m):  # the planted foot's slide
                 dx = solved[k, 3, i, q] - solved[k, 6, i, q]
                 dy = solved[k, 4, i, q] - solved[k, 7, i, q]
-                lane[ML_WORST, q] = max(lane[ML_WORST, q], dx * dx + dy * dy)
+                lane[_lane_at(ML_WORST, q)] = max(lane[_lane_at(ML_WORST, q)], dx * dx + dy * dy)
                 c, sn = spin_re[i, q], spin_im[i, q]
                 wx, wy = c * dx - sn * dy, sn * dx + c * dy
-                ex, ey = wx - lane[ML_SLIDE, q], wy - lane[ML_SLIDE + 1, q]
-                lane[ML_FAST, q] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
-                lane[ML_SLIDE, q], lane[ML_SLIDE + 1, q] = wx, wy
+                ex, ey = wx - lane[_lane_at(ML_SLIDE, q)], wy - lane[_lane_at(ML_SLIDE + 1, q)]
+                lane[_lane_at(ML_FAST, q)] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
+                lane[_lane_at(ML_SLIDE, q)], lane[_lane_at(ML_SLIDE + 1, q)] = wx, wy
         for q in range(m):
             for j in range(3):
-                angle = _angle_of2(lane[ML_MOST + j, q])
-                lane[ML_EXCESS, q] = max(lane[ML_EXCESS, q], angle - par[k, M_CHANGE + j])
-                lane[ML_RATIO, q] = max(lane[ML_RATIO, q], angle / par[k, M_FASTEST + j])
+                angle = _angle_of2(lane[_lane_at(ML_MOST + j, q)])
+                lane[_lane_at(ML_EXCESS, q)] = max(
+                    lane[_lane_at(ML_EXCESS, q)], angle - par[k, M_CHANGE + j]
+                )
+                lane[_lane_at(ML_RATIO, q)] = max(
+                    lane[_lane_at(ML_RATIO, q)], angle / par[k, M_FASTEST + j]
+                )
         for i in range(n):  # the pelvis turned over a plant since its contact
             if not ints[k, 2, i]:
                 continue
@@ -1765,11 +1799,17 @@ def _metrics_lanes(
                 held = (heading[2, i, q] != 0.0) & (heading[2, a, q] != 0.0)
                 twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
                 bits[i, q] |= _TWIST if held & twist else 0
-    _count_bits_lanes(bits, counts)
+    _count_bits_lanes(bits, lane, counts)  # the rows of the frame before's rotations
     for q in range(m):
-        counts[_SUM, q], counts[_MAX, q] = lane[ML_SUM, q], lane[ML_MAX, q]
-        counts[_EXCESS, q], counts[_RATIO, q] = lane[ML_EXCESS, q], lane[ML_RATIO, q]
-        counts[_WORST, q], counts[_FAST, q] = math.sqrt(lane[ML_WORST, q]), lane[ML_FAST, q]
+        counts[_SUM, q], counts[_MAX, q] = lane[_lane_at(ML_SUM, q)], lane[_lane_at(ML_MAX, q)]
+        counts[_EXCESS, q], counts[_RATIO, q] = (
+            lane[_lane_at(ML_EXCESS, q)],
+            lane[_lane_at(ML_RATIO, q)],
+        )
+        counts[_WORST, q], counts[_FAST, q] = (
+            math.sqrt(lane[_lane_at(ML_WORST, q)]),
+            lane[_lane_at(ML_FAST, q)],
+        )
 
 
 def _count_bits(bits, counts):
@@ -1784,16 +1824,25 @@ def _count_bits(bits, counts):
                 counts[_COUNTED[j, 0]] += 1.0
 
 
-def _count_bits_lanes(bits, counts):
-    """``_count_bits`` of L samples' `bits` (N, L) into `counts` (``METRICS``, L)."""
-    for j in range(M_COUNT):
-        for q in range(bits.shape[1]):
-            counts[j, q] = 0.0
+def _count_bits_lanes(bits, tally, counts):
+    """``_count_bits`` of L samples' `bits` (N, L) into `counts` (``METRICS``, L), counted in
+    `tally`, a lanes' flat scratch of len(``_COUNTED``) rows (``_lane_at``): a frame's bits
+    read once, its counts one vector loop."""
+    m = bits.shape[1]
+    for j in range(_COUNTED.shape[0]):
+        for q in range(m):
+            tally[_lane_at(j, q)] = 0.0
     for i in range(bits.shape[0]):
-        for j in range(_COUNTED.shape[0]):
-            row, bit = _COUNTED[j, 0], _COUNTED[j, 1]
-            for q in range(bits.shape[1]):
-                counts[row, q] += 1.0 if bits[i, q] & bit else 0.0
+        for q in range(m):
+            b = bits[i, q]
+            for j in range(_COUNTED.shape[0]):
+                tally[_lane_at(j, q)] += 1.0 if b & _COUNTED[j, 1] else 0.0
+    for j in range(M_COUNT):
+        for q in range(m):
+            counts[j, q] = 0.0
+    for j in range(_COUNTED.shape[0]):
+        for q in range(m):
+            counts[_COUNTED[j, 0], q] = tally[_lane_at(j, q)]
 
 
 def _ik_bits(solved, tol, bits):
