@@ -1705,7 +1705,6 @@ def _metrics_lanes(
                 continue
             ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
             contact = ints[k, 1, i] != 0
-            ball_less = 0
             for q in range(m):  # ``_pose_checks_at`` of a foot with a ball, selects
                 k0, k1, k2 = solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q]
                 x0, x1, x2 = solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q]
@@ -1739,12 +1738,14 @@ def _metrics_lanes(
                 heading[0, i, q], heading[1, i, q] = hx, hy
                 heading[2, i, q] = 1.0 if flat else 0.0
                 lane[_lane_at(ML_BALL_LESS, q)] = 1.0 if none else 0.0
-                ball_less += 1 if none else 0
                 turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
                 away = flat & (turned < par[k, M_HEADING_U + 2])
                 bad = (_KNEE if knee else 0) | (_HEEL if heel else 0)
                 bad |= (_CROUCH if crouch else 0) | (_HEADING if away else 0)
                 bits[i, q] |= bad if contact & (not none) else 0
+            ball_less = 0.0  # (a loop of its own: a sum in the one above slows it)
+            for q in range(m):
+                ball_less = max(ball_less, lane[_lane_at(ML_BALL_LESS, q)])
             if ball_less:  # the angles' own rules, as ``_metrics_sample`` takes them
                 for q in range(m):
                     if lane[_lane_at(ML_BALL_LESS, q)] == 0.0:
