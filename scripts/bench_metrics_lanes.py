@@ -92,7 +92,8 @@ def bench(controller, args) -> None:
     samples = np.array([rng.uniform(*r, count) for r in ranges] + [np.zeros(count)])
     samples[2, 1::2] = rng.uniform(-1.3, 1.3, count // 2)  # every other one oriented
     model = sampling.QualityModel(controller)
-    (solved, turns, spin, _, bits), (rows, ints, par, common) = _per_sample(kernels, model, samples)
+    per, (rows, ints, par, common), _ = _per_sample(kernels, model, samples)
+    solved, turns, spin, _, bits, _ = per
     over = np.array(
         [[kernels._over2(v[at + j]) for at in (kernels.M_CHANGE, kernels.M_SPEED) for j in range(3)]
          for v in par]

@@ -198,7 +198,9 @@ def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
 def _per_sample(kernels, model, samples):
     """``kernels._quality``'s first steps of `samples` (3, S), sample by sample: the path, both
     legs, their capsules and balance. Returns (solved (2, 10, S, N), turns (2, 27, S, N), spin
-    (S, N), xy (S, N), bits (S, N) of the collisions and balance) and the arguments taken."""
+    (S, N), xy (S, N), bits (S, N) of the collisions and balance, the balance (S, N)), the
+    metrics' arguments taken and the balance's (upper, captured ground, judged frames, at
+    rest, walking, frame rate, leg)."""
     path, legs, (zone, rates, ground), (upper, frames, at_rest, walking, leg, limit) = (
         model._quality_args()
     )
@@ -206,11 +208,11 @@ def _per_sample(kernels, model, samples):
     count, n = samples.shape[1], ground.shape[2]
     solved, turns = np.empty((2, 10, count, n)), np.empty((2, 27, count, n))
     spin, xy = np.empty((count, n), dtype=complex), np.empty((count, n), dtype=complex)
-    yaw, bits = np.empty(n), np.zeros((count, n), dtype=np.int64)
+    yaw, bits, away = np.empty(n), np.zeros((count, n), dtype=np.int64), np.empty((count, n))
     frames_of = np.empty((2, kernels.F_ROWS, n))
     for k in range(2):
         kernels._leg_frames(legs[0][k], frames_of[k])
-    work, away = np.empty((kernels.W_ROWS, n)), np.empty(n)
+    work = np.empty((kernels.W_ROWS, n))
     nearest, seg = np.full(2, -1, dtype=np.int64), np.empty((2, 3, 13))
     scratch = (np.empty(n, dtype=complex), np.empty(n, dtype=complex), np.empty((2, 6)))
     for s in range(count):
@@ -225,10 +227,11 @@ def _per_sample(kernels, model, samples):
         )
         kernels._balance_sample(
             solved, turns, s, m_rows, params, upper, ground[0, 0], xy[s], spin[s], frames,
-            at_rest, walking, common[2], leg, *scratch, np.empty(n, dtype=bool), away,
+            at_rest, walking, common[2], leg, *scratch, np.empty(n, dtype=bool), away[s],
         )  # fmt: skip
-        bits[s] |= np.where(away > limit, kernels._BALANCE, 0)
-    return (solved, turns, spin, xy, bits), (m_rows, ints, params, common)
+        bits[s] |= np.where(away[s] > limit, kernels._BALANCE, 0)
+    balance = (upper, ground[0, 0], frames, at_rest, walking, common[2], leg)
+    return (solved, turns, spin, xy, bits, away), (m_rows, ints, params, common), balance
 
 
 def _in_lanes(x, lanes):
@@ -258,7 +261,7 @@ def test_metrics_in_lanes_are_the_samples_bit_for_bit(addon, sample, bpy, blend)
     samples = np.array([rng.uniform(*r, count) for r in ranges] + [np.zeros(count)])
     samples[2, 1::2] = rng.uniform(-75, 75, count // 2) * DEG  # every other one oriented
     model = sampling.QualityModel(controller)
-    (solved, turns, spin, _, bits), (m_rows, ints, params, common) = _per_sample(
+    (solved, turns, spin, _, bits, _), (m_rows, ints, params, common), _ = _per_sample(
         kernels, model, samples
     )
     over = np.array(  # ``_quality``'s
@@ -309,3 +312,57 @@ def test_metrics_in_lanes_are_the_samples_bit_for_bit(addon, sample, bpy, blend)
     assert full[2][:, kernels.METRICS.index("knee_frames")].any()
     assert len(np.unique(full[0][:, kernels.METRICS.index("error_frames")])) > 3
     assert full[0][:, kernels.METRICS.index("skate_fast")].any()
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
+def test_balance_in_lanes_is_the_samples_bit_for_bit(addon, sample, bpy, blend):
+    """``kernels._balance_lanes`` of L samples at once (L = 8, 16) against
+    ``_balance_sample`` of each (planar and oriented deformations across the whole range, the
+    legs' IK of each as ``_quality`` has it): every frame's distance the same bit for bit,
+    with the centres extrapolated on every judged frame (the clips' cycles), on every other
+    one, on none (judged statically)."""
+    kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
+    kernels.start(background=False)
+    assert kernels.wait(300), kernels.status()
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    ranges = submodule(addon, "core.grid").MapRequest().ranges(controller.path_length)
+    rng = np.random.default_rng(31)
+    count = 64
+    samples = np.array([rng.uniform(*r, count) for r in ranges] + [np.zeros(count)])
+    samples[2, 1::2] = rng.uniform(-75, 75, count // 2) * DEG  # every other one oriented
+    model = sampling.QualityModel(controller)
+    (solved, turns, spin, xy, _, _), (m_rows, _, params, _), balance = _per_sample(
+        kernels, model, samples
+    )
+    upper, ground, frames, at_rest, walking, fps, leg = balance
+    assert walking and not at_rest[frames].any()
+    n = at_rest.shape[0]
+    some = at_rest.copy()
+    some[frames[::2]] = True
+    for rest, moving in ((at_rest, True), (some, True), (np.ones(n, dtype=bool), False)):
+        want = np.empty((count, n))
+        scratch = (np.empty(n, dtype=complex), np.empty(n, dtype=complex), np.empty((2, 6)))
+        for s in range(count):
+            kernels._balance_sample(
+                solved, turns, s, m_rows, params, upper, ground, xy[s], spin[s], frames, rest,
+                moving, fps, leg, *scratch, np.empty(n, dtype=bool), want[s],
+            )  # fmt: skip
+        for lanes in (8, 16):
+            got = np.empty((count // lanes, n, lanes))
+            centre, mark = np.empty((4, n, lanes)), np.empty(n, dtype=bool)
+            lane = np.empty(kernels.BL_ROWS * kernels.LANES)
+            grouped = (
+                _in_lanes(x, lanes) for x in (solved, turns, xy.real, xy.imag, spin.real, spin.imag)
+            )
+            for g, (sv, tv, x_re, x_im, s_re, s_im) in enumerate(zip(*grouped)):
+                kernels._balance_lanes(
+                    sv, tv, m_rows, params, upper, ground, x_re, x_im, s_re, s_im, frames,
+                    rest, moving, fps, leg, centre, mark, lane, got[g],
+                )  # fmt: skip
+            got = np.moveaxis(got, -1, 1).reshape(count, n)
+            assert got.tobytes() == want.tobytes(), (lanes, np.nanmax(np.abs(got - want)))
+        judged = np.isfinite(want)
+        assert (judged == np.isin(np.arange(n), frames)).all()
+        assert (want[judged] > 0).any() and (want[judged] < 0).any()

@@ -76,6 +76,7 @@ _HELPERS = (  # plain functions the kernels call
     "leg_centre",
     "extrapolated_centre",
     "_support_at",
+    "_support_lanes",
     "_leg_frames",
     "_change2",
     "_asin",
@@ -94,6 +95,7 @@ _SAMPLE_HELPERS = (
     "_metrics_sample",
     "_balance_sample",
     "_metrics_lanes",
+    "_balance_lanes",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -1943,6 +1945,127 @@ def _balance_sample(
             corners[0, 3 * k + 1], corners[1, 3 * k + 1] = x0 + b[0], x1 + b[1]
             corners[0, 3 * k + 2], corners[1, 3 * k + 2] = x0 + u[0], x1 + u[1]
         out[i] = _support_at(point.real, point.imag, corners)
+
+
+# rows of ``_balance_lanes``' flat scratch (``_lane_at``): the support's corners (x (6,), y
+# (6,)), the point judged, the nearest edge's squared distance, the deepest inside, whether
+# the hull is flat
+BL_CX, BL_CY, BL_PX, BL_PY, BL_NEAR, BL_DEEP, BL_FLAT, BL_ROWS = 0, 6, 12, 13, 14, 15, 16, 17
+
+
+def _support_lanes(lane, m):
+    """``_support_at`` of L points and their corners in `lane` (``BL_PX``, ``BL_CX``, ...),
+    each lane's operations in its order, what differs by lane a select; the distances into
+    row ``BL_NEAR``."""
+    for q in range(m):
+        lane[_lane_at(BL_NEAR, q)], lane[_lane_at(BL_DEEP, q)] = math.inf, -math.inf
+        lane[_lane_at(BL_FLAT, q)] = 0.0
+    for a in range(6):
+        for b in range(a + 1, 6):
+            for q in range(m):
+                px, py = lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)]
+                ax, ay = lane[_lane_at(BL_CX + a, q)], lane[_lane_at(BL_CY + a, q)]
+                e0, e1 = lane[_lane_at(BL_CX + b, q)] - ax, lane[_lane_at(BL_CY + b, q)] - ay
+                length2 = e0**2 + e1**2
+                size = math.sqrt(max(length2, 1e-18))
+                nx, ny = e1 / size, -e0 / size
+                right, left = True, True
+                for j in range(6):
+                    cx, cy = lane[_lane_at(BL_CX + j, q)], lane[_lane_at(BL_CY + j, q)]
+                    side = nx * (cx - ax) + ny * (cy - ay)
+                    right = right & (side <= 1e-9)
+                    left = left & (side >= -1e-9)
+                qx, qy = px - ax, py - ay
+                t = nx * qx + ny * qy
+                t = t if right else -t  # along the outward normal
+                deepest = lane[_lane_at(BL_DEEP, q)]
+                lane[_lane_at(BL_DEEP, q)] = max(deepest, t) if right | left else deepest
+                flat = right & left & (length2 > 1e-18)
+                lane[_lane_at(BL_FLAT, q)] = 1.0 if flat else lane[_lane_at(BL_FLAT, q)]
+                u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
+                g0, g1 = qx - u * e0, qy - u * e1
+                lane[_lane_at(BL_NEAR, q)] = min(lane[_lane_at(BL_NEAR, q)], g0 * g0 + g1 * g1)
+    for q in range(m):
+        deepest = lane[_lane_at(BL_DEEP, q)]
+        inside = math.isfinite(deepest) & (deepest <= 0) & (lane[_lane_at(BL_FLAT, q)] == 0.0)
+        lane[_lane_at(BL_NEAR, q)] = deepest if inside else math.sqrt(lane[_lane_at(BL_NEAR, q)])
+
+
+def _balance_lanes(
+    solved, turns, rows, params, upper, ground, xy_re, xy_im, spin_re, spin_im, frames, at_rest,
+    walking, fps, leg, centre, mark, lane, out,
+):  # fmt: skip
+    """``_balance_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane
+    (`solved` (2, 10, N, L), `turns` (2, 27, N, L)) into `out` (N, L): `xy_re`, `xy_im` (N,
+    L) the deformed ground points, `spin_re`, `spin_im` (N, L) the body frame's turns; `rows`,
+    `params`, `upper`, `ground`, `frames`, `at_rest`, `walking`, `fps` and `leg` as
+    ``_balance_sample`` takes them, shared by the lanes; `centre` (4, N, L) (the centre's x, y,
+    its world x, y), `mark` (N,) and `lane` (``BL_ROWS`` * ``LANES``,) scratch (``_metrics_lanes``'
+    will do). Frame by frame a loop over the lanes, each lane's operations in
+    ``_balance_sample``'s order: the same results bit for bit."""
+    n, m = out.shape[0], out.shape[1]
+    for i in range(n):
+        mark[i] = False
+        for q in range(m):
+            out[i, q] = -math.inf
+    for f in range(frames.shape[0]):  # the judged frames, and their neighbours for a velocity
+        i = frames[f]
+        mark[i] = True
+        if walking and not at_rest[i]:
+            mark[max(i - 1, 0)], mark[min(i + 1, n - 1)] = True, True
+    ball = ((params[0, M_BALL], params[0, M_BALL + 1], params[0, M_BALL + 2]),
+            (params[1, M_BALL], params[1, M_BALL + 1], params[1, M_BALL + 2]))  # fmt: skip
+    for i in range(n):
+        if not mark[i]:
+            continue
+        hip0, hip1 = (
+            (rows[0, M_HIP, i], rows[1, M_HIP, i]),
+            (rows[0, M_HIP + 1, i], rows[1, M_HIP + 1, i]),
+        )
+        g = ground[i]
+        for q in range(m):
+            c0, c1 = upper[0, i], upper[1, i]
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, i, q)
+                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
+                c0 += leg_centre(hip0[k], solved[k, 0, i, q], x0, x0 + b[0])
+                c1 += leg_centre(hip1[k], solved[k, 1, i, q], x1, x1 + b[1])
+            centre[0, i, q], centre[1, i, q] = c0, c1
+            w = complex(spin_re[i, q], spin_im[i, q]) * (complex(c0, c1) - g)
+            w += complex(xy_re[i, q], xy_im[i, q])
+            centre[2, i, q], centre[3, i, q] = w.real, w.imag
+    for f in range(frames.shape[0]):
+        i = frames[f]
+        moving = walking and not at_rest[i]
+        before, after = max(i - 1, 0), min(i + 1, n - 1)  # np.gradient's rule
+        tip = (rows[0, M_TIP, i], rows[0, M_TIP + 1, i], rows[0, M_TIP + 2, i]), (
+            rows[1, M_TIP, i], rows[1, M_TIP + 1, i], rows[1, M_TIP + 2, i],
+        )  # fmt: skip
+        for q in range(m):
+            point = complex(centre[0, i, q], centre[1, i, q])
+            if moving:  # the extrapolated centre
+                grad = complex(centre[2, after, q], centre[3, after, q]) - complex(
+                    centre[2, before, q], centre[3, before, q]
+                )
+                if 0 < i < n - 1:
+                    grad = grad / 2.0
+                turn = complex(spin_re[i, q], spin_im[i, q]).conjugate()
+                point = extrapolated_centre(point, turn * grad * fps, leg)
+            lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)] = point.real, point.imag
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, i, q)
+                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
+                u = _mv_at(foot, tip[k][0], tip[k][1], tip[k][2])
+                lane[_lane_at(BL_CX + 3 * k, q)], lane[_lane_at(BL_CY + 3 * k, q)] = x0, x1
+                lane[_lane_at(BL_CX + 3 * k + 1, q)] = x0 + b[0]
+                lane[_lane_at(BL_CY + 3 * k + 1, q)] = x1 + b[1]
+                lane[_lane_at(BL_CX + 3 * k + 2, q)] = x0 + u[0]
+                lane[_lane_at(BL_CY + 3 * k + 2, q)] = x1 + u[1]
+        _support_lanes(lane, m)
+        for q in range(m):
+            out[i, q] = lane[_lane_at(BL_NEAR, q)]
 
 
 def _path_sample(
