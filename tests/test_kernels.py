@@ -353,13 +353,14 @@ def test_balance_in_lanes_is_the_samples_bit_for_bit(addon, sample, bpy, blend):
             got = np.empty((count // lanes, n, lanes))
             centre, mark = np.empty((4, n, lanes)), np.empty(n, dtype=bool)
             lane = np.empty(kernels.BL_ROWS * kernels.LANES)
+            corners = np.empty(kernels.BL_CORNERS * kernels.LANES)
             grouped = (
                 _in_lanes(x, lanes) for x in (solved, turns, xy.real, xy.imag, spin.real, spin.imag)
             )
             for g, (sv, tv, x_re, x_im, s_re, s_im) in enumerate(zip(*grouped)):
                 kernels._balance_lanes(
                     sv, tv, m_rows, params, upper, ground, x_re, x_im, s_re, s_im, frames,
-                    rest, moving, fps, leg, centre, mark, lane, got[g],
+                    rest, moving, fps, leg, centre, mark, corners, lane, got[g],
                 )  # fmt: skip
             got = np.moveaxis(got, -1, 1).reshape(count, n)
             assert got.tobytes() == want.tobytes(), (lanes, np.nanmax(np.abs(got - want)))

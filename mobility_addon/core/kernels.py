@@ -1947,16 +1947,17 @@ def _balance_sample(
         out[i] = _support_at(point.real, point.imag, corners)
 
 
-# rows of ``_balance_lanes``' flat scratch (``_lane_at``): the support's corners (x (6,), y
-# (6,)), the point judged, the nearest edge's squared distance, the deepest inside, whether
-# the hull is flat
-BL_CX, BL_CY, BL_PX, BL_PY, BL_NEAR, BL_DEEP, BL_FLAT, BL_ROWS = 0, 6, 12, 13, 14, 15, 16, 17
+# rows of ``_balance_lanes``' flat scratch (``_lane_at``): the point judged, the nearest edge's
+# squared distance, the deepest inside, whether the hull is flat; and of its corners' (apart:
+# the rows read there are the pair's, which LLVM does not see apart from the rows written)
+BL_PX, BL_PY, BL_NEAR, BL_DEEP, BL_FLAT, BL_ROWS = 0, 1, 2, 3, 4, 5
+BL_CX, BL_CY, BL_CORNERS = 0, 6, 12  # x (6,), y (6,)
 
 
-def _support_lanes(lane, m):
-    """``_support_at`` of L points and their corners in `lane` (``BL_PX``, ``BL_CX``, ...),
-    each lane's operations in its order, what differs by lane a select; the distances into
-    row ``BL_NEAR``."""
+def _support_lanes(corners, lane, m):
+    """``_support_at`` of L points in `lane` (``BL_PX``, ``BL_PY``) and their `corners`
+    (``BL_CX``, ``BL_CY``), each lane's operations in its order, what differs by lane a
+    select; the distances into row ``BL_NEAR``."""
     for q in range(m):
         lane[_lane_at(BL_NEAR, q)], lane[_lane_at(BL_DEEP, q)] = math.inf, -math.inf
         lane[_lane_at(BL_FLAT, q)] = 0.0
@@ -1964,14 +1965,15 @@ def _support_lanes(lane, m):
         for b in range(a + 1, 6):
             for q in range(m):
                 px, py = lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)]
-                ax, ay = lane[_lane_at(BL_CX + a, q)], lane[_lane_at(BL_CY + a, q)]
-                e0, e1 = lane[_lane_at(BL_CX + b, q)] - ax, lane[_lane_at(BL_CY + b, q)] - ay
+                ax, ay = corners[_lane_at(BL_CX + a, q)], corners[_lane_at(BL_CY + a, q)]
+                e0 = corners[_lane_at(BL_CX + b, q)] - ax
+                e1 = corners[_lane_at(BL_CY + b, q)] - ay
                 length2 = e0**2 + e1**2
                 size = math.sqrt(max(length2, 1e-18))
                 nx, ny = e1 / size, -e0 / size
                 right, left = True, True
                 for j in range(6):
-                    cx, cy = lane[_lane_at(BL_CX + j, q)], lane[_lane_at(BL_CY + j, q)]
+                    cx, cy = corners[_lane_at(BL_CX + j, q)], corners[_lane_at(BL_CY + j, q)]
                     side = nx * (cx - ax) + ny * (cy - ay)
                     right = right & (side <= 1e-9)
                     left = left & (side >= -1e-9)
@@ -1980,8 +1982,8 @@ def _support_lanes(lane, m):
                 t = t if right else -t  # along the outward normal
                 deepest = lane[_lane_at(BL_DEEP, q)]
                 lane[_lane_at(BL_DEEP, q)] = max(deepest, t) if right | left else deepest
-                flat = right & left & (length2 > 1e-18)
-                lane[_lane_at(BL_FLAT, q)] = 1.0 if flat else lane[_lane_at(BL_FLAT, q)]
+                was = lane[_lane_at(BL_FLAT, q)]  # (loaded either way: LLVM vectorises it)
+                lane[_lane_at(BL_FLAT, q)] = 1.0 if right & left & (length2 > 1e-18) else was
                 u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
                 g0, g1 = qx - u * e0, qy - u * e1
                 lane[_lane_at(BL_NEAR, q)] = min(lane[_lane_at(BL_NEAR, q)], g0 * g0 + g1 * g1)
@@ -1993,16 +1995,17 @@ def _support_lanes(lane, m):
 
 def _balance_lanes(
     solved, turns, rows, params, upper, ground, xy_re, xy_im, spin_re, spin_im, frames, at_rest,
-    walking, fps, leg, centre, mark, lane, out,
+    walking, fps, leg, centre, mark, corners, lane, out,
 ):  # fmt: skip
     """``_balance_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane
     (`solved` (2, 10, N, L), `turns` (2, 27, N, L)) into `out` (N, L): `xy_re`, `xy_im` (N,
     L) the deformed ground points, `spin_re`, `spin_im` (N, L) the body frame's turns; `rows`,
     `params`, `upper`, `ground`, `frames`, `at_rest`, `walking`, `fps` and `leg` as
     ``_balance_sample`` takes them, shared by the lanes; `centre` (4, N, L) (the centre's x, y,
-    its world x, y), `mark` (N,) and `lane` (``BL_ROWS`` * ``LANES``,) scratch (``_metrics_lanes``'
-    will do). Frame by frame a loop over the lanes, each lane's operations in
-    ``_balance_sample``'s order: the same results bit for bit."""
+    its world x, y), `mark` (N,), `corners` (``BL_CORNERS`` * ``LANES``,) and `lane`
+    (``BL_ROWS`` * ``LANES``,) scratch (``_metrics_lanes``' will do). Frame by frame a loop
+    over the lanes, each lane's operations in ``_balance_sample``'s order: the same results
+    bit for bit."""
     n, m = out.shape[0], out.shape[1]
     for i in range(n):
         mark[i] = False
@@ -2058,12 +2061,12 @@ def _balance_lanes(
                 x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
                 b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
                 u = _mv_at(foot, tip[k][0], tip[k][1], tip[k][2])
-                lane[_lane_at(BL_CX + 3 * k, q)], lane[_lane_at(BL_CY + 3 * k, q)] = x0, x1
-                lane[_lane_at(BL_CX + 3 * k + 1, q)] = x0 + b[0]
-                lane[_lane_at(BL_CY + 3 * k + 1, q)] = x1 + b[1]
-                lane[_lane_at(BL_CX + 3 * k + 2, q)] = x0 + u[0]
-                lane[_lane_at(BL_CY + 3 * k + 2, q)] = x1 + u[1]
-        _support_lanes(lane, m)
+                corners[_lane_at(BL_CX + 3 * k, q)], corners[_lane_at(BL_CY + 3 * k, q)] = x0, x1
+                corners[_lane_at(BL_CX + 3 * k + 1, q)] = x0 + b[0]
+                corners[_lane_at(BL_CY + 3 * k + 1, q)] = x1 + b[1]
+                corners[_lane_at(BL_CX + 3 * k + 2, q)] = x0 + u[0]
+                corners[_lane_at(BL_CY + 3 * k + 2, q)] = x1 + u[1]
+        _support_lanes(corners, lane, m)
         for q in range(m):
             out[i, q] = lane[_lane_at(BL_NEAR, q)]
 
