@@ -20,9 +20,9 @@ except ImportError:  # the functions run as Python
 
 N = 1_000_000  # each function's main range
 M = 200_000  # its other ranges
-# share of results that may differ from glibc's by 1 ulp (measured 0.03, 0.03, 0.045, 0.06,
-# 0.076 and 0.095 on the main ranges)
-SHARE = {"cos": 0.05, "sin": 0.05, "atan2": 0.07, "asin": 0.09, "acos": 0.10, "exp": 0.12}
+# share of results that may differ from glibc's by 1 ulp (measured on the main ranges: cos and
+# sin 0.031, atan2 0.0045, asin 0.017, acos 0.0075, exp 0.012)
+SHARE = {"cos": 0.04, "sin": 0.04, "atan2": 0.008, "asin": 0.025, "acos": 0.012, "exp": 0.02}
 
 
 def signs(rng, n):
@@ -131,12 +131,16 @@ def ours(function, args):
     return compiled(function, args) if numba is not None else in_python(function, args)
 
 
-def ulps(a, b):
-    """Distance in ulps, counting the doubles between a and b (across zero too)."""
+def signed_ulps(a, b):
+    """a - b in ulps, counting the doubles between them (across zero too)."""
     ia, ib = a.view(np.int64), b.view(np.int64)
     ia = np.where(ia < 0, np.int64(-(2**63)) - ia, ia)
     ib = np.where(ib < 0, np.int64(-(2**63)) - ib, ib)
-    return np.abs(ia - ib)
+    return ia - ib
+
+
+def ulps(a, b):
+    return np.abs(signed_ulps(a, b))
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -149,8 +153,12 @@ def test_within_one_ulp_of_glibc(name):
         assert d.max() <= 1, "%s: %d ulps at %r" % (label, d.max(), [a[d.argmax()] for a in args])
         share = (d > 0).mean()
         assert share <= SHARE[label], "%s: %.3f differ" % (label, share)
-        up, down = int((got > want).sum()), int((got < want).sum())
-        assert abs(up - down) <= 4.0 * math.sqrt(up + down) + 0.01 * (up + down), (up, down)
+        shift = signed_ulps(got, want).mean()
+        print(
+            "%s %s: max %d, %.4f differ, mean shift %+.5f ulp"
+            % (name, label, d.max(), share, shift)
+        )
+        assert abs(shift) <= 0.002, "%s: biased by %+.5f ulp" % (label, shift)
 
 
 @pytest.mark.skipif(numba is None, reason="numba not importable")

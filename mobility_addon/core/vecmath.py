@@ -6,14 +6,17 @@ Plain Python written for numba's compiler (the kernels compile these with ``inli
 without numba they run as Python, bit for bit the same (no fast-math, so no contraction to FMA).
 Branch-free: every path is computed and the answer chosen with conditional expressions on
 values, which LLVM turns into blends; the only calls are ``abs``, ``math.sqrt`` and
-``math.copysign``, intrinsics that vectorise. No division has a zero divisor, so Python raises
-nothing either. Each function is within 1 ulp of the correctly rounded result (glibc's ``math.*``
-agree with ours on all but a few percent of inputs, by 1 ulp; tests/test_vecmath.py).
+``math.copysign``, intrinsics that vectorise, and ``exp`` makes 2**k from its bit pattern (an
+integer shift and a view, which vectorise too). No division has a zero divisor, so Python raises
+nothing either. Each function is within 1 ulp of the correctly rounded result (at most about
+0.6 to 0.75 ulp off it); glibc's ``math.*`` agree with ours on all but 0.5 to 3 % of inputs,
+by 1 ulp, with no bias either way (tests/test_vecmath.py).
 
 The algorithms are fdlibm's (Sun Microsystems, via FreeBSD msun: ``e_rem_pio2``,
-``k_sin``/``k_cos``, ``s_atan``, ``e_asin``, ``e_acos``, ``e_exp``), written again without their
-branches; ``atan2`` adds the rounding error of its quotient (Dekker's exact product), which
-fdlibm leaves out.
+``k_sin``/``k_cos``, ``s_atan``, ``e_asin``, ``e_acos``, ``e_exp``'s reduction), written again
+without their branches, with the large parts of each sum added exactly (two-sums) where fdlibm
+rounds them; ``atan2`` also adds back its quotient's rounding error (Dekker's exact product),
+``exp`` takes the Taylor series in place of fdlibm's rational form.
 """
 
 from __future__ import annotations
@@ -98,7 +101,7 @@ _PIO2_HI = 1.57079632679489655800e00  # math.pi / 2
 _PIO2_LO = 6.12323399573676603587e-17  # pi/2 - _PIO2_HI
 _PI_HI = 3.14159265358979311600e00  # math.pi
 _PI_LO = 1.22464679914735317720e-16
-_PIO4_HI = 7.85398163397448278999e-01
+_PIO4_HI = 7.85398163397448278999e-01  # atan(1)
 
 # atan(t) ~ t - t^3 (A0 + A1 t^2 + ... + A10 t^20) for |t| <= 7/16 (fdlibm's aT)
 _A0 = 3.33333333333329318027e-01
@@ -120,52 +123,56 @@ _ATAN_ONE_LO = 3.06161699786838301793e-17  # atan(1) - _PIO4_HI
 def atan2(y: float, x: float) -> float:
     """The angle of (x, y) in [-pi, pi], C's atan2 at zeros (by their signs) and infinities.
 
-    t = min(|x|, |y|) / max(|x|, |y|) in [0, 1], its arc tangent as fdlibm's (atan(c) plus the
-    series of atan((t - c) / (1 + c t)) for c = 0, 1/2 or 1), the quotient's rounding error
-    added back, then placed in its octant with pi/2 and pi in two parts.
+    With num = min(|x|, |y|), den = max(|x|, |y|): atan(num / den) as fdlibm's atan, atan(c)
+    plus the series of u = (num - c den) / (den + c num) for c = 0, 1/2 or 1, the quotient's
+    rounding error added back (Dekker's exact product), then placed in its octant with pi/2 and
+    pi in two parts; the large parts summed exactly (two-sums), so only the last addition
+    rounds much.
     """
     ax = abs(x)
     ay = abs(y)
     swap = ay > ax
     num = ax if swap else ay
     den = ay if swap else ax
-    den = den if den > 0.0 else 1.0  # both zero: t = 0
-    t = num / den
-    t = t if t == t else 1.0  # both infinite: the diagonal
-    # the quotient's error, (num - t den) / den, over 1 + t^2 (atan's slope): the product
-    # t den exact as two parts (Dekker), both scaled near 1 so the split neither overflows nor
+    den = den if den > 0.0 else 1.0  # both zero: u = 0
+    # both scaled near 1 (exactly, by a power of two) so Dekker's split neither overflows nor
     # loses its low part below the normal range
     f = 2.0**-600 if den > 2.0**600 else (2.0**600 if den < 2.0**-400 else 1.0)
-    ns = num * f
-    ds = den * f
-    p = t * ds
-    h = _SPLIT * t
-    th = h - (h - t)
-    tl = t - th
-    h = _SPLIT * ds
-    dh = h - (h - ds)
-    dl = ds - dh
-    pe = ((th * dh - p) + th * dl + tl * dh) + tl * dl
-    corr = ((ns - p) - pe) / (ds * (1.0 + t * t))
-    corr = corr if abs(corr) <= t * 2.0**-52 else 0.0  # NaN from inf, noise from underflow
-    c = 0.0 if t < 0.4375 else (0.5 if t < 0.6875 else 1.0)
-    hi = 0.0 if t < 0.4375 else (_ATAN_HALF_HI if t < 0.6875 else _PIO4_HI)
-    lo = 0.0 if t < 0.4375 else (_ATAN_HALF_LO if t < 0.6875 else _ATAN_ONE_LO)
-    u = (t - c) / (1.0 + c * t)  # t - c exact (Sterbenz)
+    num = num * f
+    den = den * f
+    low = num < 0.4375 * den
+    c = 0.0 if low else (0.5 if num < 0.6875 * den else 1.0)
+    hi = 0.0 if low else (_ATAN_HALF_HI if c == 0.5 else _PIO4_HI)
+    lo = 0.0 if low else (_ATAN_HALF_LO if c == 0.5 else _ATAN_ONE_LO)
+    n = num - c * den  # exact (Sterbenz)
+    d = den + c * num
+    d_error = (den - d) + c * num  # den + c num = d + d_error exactly
+    u = n / d
+    u = u if u == u else 0.0  # both infinite: the diagonal
+    # u's error, (n - u (d + d_error)) / d, over 1 + u^2 (atan's slope); u d exact in two parts
+    p = u * d
+    h = _SPLIT * u
+    uh = h - (h - u)
+    ul = u - uh
+    h = _SPLIT * d
+    dh = h - (h - d)
+    dl = d - dh
+    pe = ((uh * dh - p) + uh * dl + ul * dh) + ul * dl
+    du = (((n - p) - pe) - u * d_error) / (d * (1.0 + u * u))
+    du = du if abs(du) <= abs(u) * 2.0**-51 else 0.0  # NaN from inf, noise from underflow
     z = u * u
     w = z * z
     s1 = z * (_A0 + w * (_A2 + w * (_A4 + w * (_A6 + w * (_A8 + w * _A10)))))
     s2 = w * (_A1 + w * (_A3 + w * (_A5 + w * (_A7 + w * _A9))))
-    tail = u - ((u * (s1 + s2) - lo) - corr)  # atan(t) = hi + tail
-    # the octant: a, pi/2 - a, pi - a or pi/2 + a, the constant's parts added exactly first
+    # the octant: a, pi/2 - a, pi - a or pi/2 + a for a = hi + u + (lo + du - u (s1 + s2))
     negative_x = math.copysign(1.0, x) < 0.0
     big = _PIO2_HI if swap else (_PI_HI if negative_x else 0.0)
     small = _PIO2_LO if swap else (_PI_LO if negative_x else 0.0)
     sign = -1.0 if swap != negative_x else 1.0
-    sh = big + sign * hi
-    b = sh - big
-    e = (big - (sh - b)) + (sign * hi - b)
-    angle = sh + (e + (small + sign * tail))
+    h1 = big + sign * hi  # |big| >= |hi| and |h1| >= |u| (or hi = big = 0): fast two-sums
+    h2 = h1 + sign * u
+    errors = ((big - h1) + sign * hi) + ((h1 - h2) + sign * u)
+    angle = h2 + (errors + (small + sign * ((lo + du) - u * (s1 + s2))))
     angle = math.copysign(angle, y)
     return angle if (x == x) & (y == y) else x + y
 
@@ -186,31 +193,30 @@ _Q4 = 7.70381505559019352791e-02
 def asin(x: float) -> float:
     """Arc sine in [-pi/2, pi/2]; NaN outside [-1, 1].
 
-    |x| < 1/2: the series; beyond, pi/2 - 2 asin(sqrt((1 - |x|) / 2)), with sqrt's high part
-    split off (Veltkamp) below |x| = 0.975 where pi/2 and 2 sqrt are close.
+    |x| < 1/2: the series; beyond, pi/2 - 2 asin(s), s = sqrt((1 - |x|) / 2) = f + c with f
+    its high half (Veltkamp) and c the rest, pi/2 - 2 f summed exactly (two-sum).
     """
     ax = abs(x)
-    t = x * x if ax < 0.5 else (1.0 - ax) * 0.5
+    t = x * x if ax < 0.5 else (1.0 - ax) * 0.5  # 1 - |x| exact (Sterbenz)
     t = t if t > 0.0 else 0.0  # |x| > 1 (NaN below): no sqrt of a negative
     p = t * (_P0 + t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5)))))
     q = 1.0 + t * (_Q1 + t * (_Q2 + t * (_Q3 + t * _Q4)))
     r = p / q
     s = math.sqrt(t)
-    near_one = _PIO2_HI - (2.0 * (s + s * r) - _PIO2_LO)
     h = _SPLIT * s
     f = h - (h - s)  # 26 bits: f f exact, t - f f exact
     c = (t - f * f) / (s + f if s > 0.0 else 1.0)  # sqrt(t) = f + c
-    middle = _PIO4_HI - ((2.0 * s * r - (_PIO2_LO - 2.0 * c)) - (_PIO4_HI - 2.0 * f))
-    outer = math.copysign(near_one if ax > 0.975 else middle, x)
-    angle = x + x * r if ax < 0.5 else outer
+    h = _PIO2_HI - 2.0 * f
+    outer = h + (((_PIO2_HI - h) - 2.0 * f) + (_PIO2_LO - 2.0 * (c + s * r)))
+    angle = x + x * r if ax < 0.5 else math.copysign(outer, x)
     return angle if ax <= 1.0 else math.nan
 
 
 def acos(x: float) -> float:
     """Arc cosine in [0, pi]; acos(1) = 0, acos(-1) = math.pi, NaN outside [-1, 1].
 
-    |x| < 1/2: pi/2 - asin(x) by the series; beyond, 2 asin(sqrt((1 - |x|) / 2)) from 0 or pi,
-    sqrt's high part split off (Veltkamp) for x > 0.
+    |x| < 1/2: pi/2 - asin(x) by the series; beyond, 2 asin(s) from 0 or pi, s = sqrt((1 -
+    |x|) / 2) = f + c as in ``asin``; pi/2 - x and pi - 2 f summed exactly (two-sums).
     """
     ax = abs(x)
     t = x * x if ax < 0.5 else (1.0 - ax) * 0.5
@@ -219,33 +225,45 @@ def acos(x: float) -> float:
     q = 1.0 + t * (_Q1 + t * (_Q2 + t * (_Q3 + t * _Q4)))
     r = p / q
     s = math.sqrt(t)
-    below = _PI_HI - 2.0 * (s + (r * s - _PIO2_LO))
     h = _SPLIT * s
     f = h - (h - s)
     c = (t - f * f) / (s + f if s > 0.0 else 1.0)
-    above = 2.0 * (f + (r * s + c))
-    middle = _PIO2_HI - (x - (_PIO2_LO - x * r))
+    above = 2.0 * (f + (c + s * r))
+    h = _PI_HI - 2.0 * f
+    below = h + (((_PI_HI - h) - 2.0 * f) + (_PI_LO - 2.0 * (c + s * r)))
+    h = _PIO2_HI - x
+    middle = h + (((_PIO2_HI - h) - x) + (_PIO2_LO - x * r))
     angle = middle if ax < 0.5 else (below if x < 0.0 else above)
     return angle if ax <= 1.0 else math.nan
 
 
-# exp(r) ~ 1 + 2 r / (2 - R(r)), R(r) = r - P1 r^2 - ... - P5 r^10 on [-ln2/2, ln2/2]
-# (fdlibm's e_exp); ln 2 in two parts, k ln2_hi exact for |k| < 2**11
+# ln 2 in two parts (fdlibm's e_exp), k ln2_hi exact for |k| < 2**11; e**r - 1 - r by its
+# Taylor series to r^14 (the next term below 2**-62 for |r| <= ln2/2; stopping at r^13 would
+# leave out r^14/14! > 0, about 0.02 ulp, and round down more often than up)
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e00
-_E1 = 1.66666666666666019037e-01
-_E2 = -2.77777777770155933842e-03
-_E3 = 6.61375632143793436117e-05
-_E4 = -1.65339022054652515390e-06
-_E5 = 4.13813679705723846039e-08
+_X2 = 0.5  # 1/2!
+_X3 = 0.16666666666666666  # 1/3!
+_X4 = 0.041666666666666664  # 1/4!
+_X5 = 0.008333333333333333  # 1/5!
+_X6 = 0.001388888888888889  # 1/6!
+_X7 = 0.0001984126984126984  # 1/7!
+_X8 = 2.48015873015873e-05  # 1/8!
+_X9 = 2.7557319223985893e-06  # 1/9!
+_X10 = 2.755731922398589e-07  # 1/10!
+_X11 = 2.505210838544172e-08  # 1/11!
+_X12 = 2.08767569878681e-09  # 1/12!
+_X13 = 1.6059043836821613e-10  # 1/13!
+_X14 = 1.1470745597729725e-11  # 1/14!
 
 
 def exp(x: float) -> float:
     """e**x: 0 below about -745.13, inf above about 709.78, exp(0) = 1, NaN for NaN.
 
-    x = k ln2 + r, |r| <= ln2/2; e**r from fdlibm's rational form, times 2**k built in two
-    halves (so 2**1024 and the subnormal range need no special case).
+    x = k ln2 + hi - lo (fdlibm's reduction, |hi - lo| <= ln2/2); e**(hi - lo) = (1 + hi) +
+    (-lo + the series' rest), 1 + hi summed exactly (two-sum) so only the last addition rounds
+    much; times 2**k built in two halves (2**1024 and the subnormal range need no special case).
     """
     v = x if x == x else 0.0
     v = -800.0 if v < -800.0 else (800.0 if v > 800.0 else v)  # beyond: 0 or inf anyway
@@ -253,9 +271,13 @@ def exp(x: float) -> float:
     hi = v - k * _LN2_HI
     lo = k * _LN2_LO
     r = hi - lo
-    t = r * r
-    c = r - t * (_E1 + t * (_E2 + t * (_E3 + t * (_E4 + t * _E5))))
-    y = 1.0 - ((lo - (r * c) / (2.0 - c)) - hi)
+    p = r * (_X8 + r * (_X9 + r * (_X10 + r * (_X11 + r * (_X12 + r * (_X13 + r * _X14))))))
+    p = r * r * (_X2 + r * (_X3 + r * (_X4 + r * (_X5 + r * (_X6 + r * (_X7 + p))))))
+    # (1 - s) + hi: the rounding error of 1 + hi; r ((hi - r) - lo): the series' slope times
+    # r's rounding error (hi - lo rounds off lo's bits the same way for every hi of a binade,
+    # so leaving it out biases the result)
+    s = 1.0 + hi
+    y = s + (((1.0 - s) + hi) + ((p - lo) + (r + 0.5 * r * r) * ((hi - r) - lo)))
     half = (k * 0.5 + _ROUND) - _ROUND  # 2**k = 2**half 2**(k - half), |half| <= 577
     scale = float(np.int64(int(half + 1023.0) << 52).view(np.float64))
     odd = k - 2.0 * half  # -1, 0 or 1
