@@ -21,8 +21,8 @@ except ImportError:  # the functions run as Python
 N = 1_000_000  # each function's main range
 M = 200_000  # its other ranges
 # share of results that may differ from glibc's by 1 ulp (measured on the main ranges: cos and
-# sin 0.031, atan2 0.0045, asin 0.017, acos 0.0075, exp 0.012)
-SHARE = {"cos": 0.04, "sin": 0.04, "atan2": 0.008, "asin": 0.025, "acos": 0.012, "exp": 0.02}
+# sin 0.016, atan2 0.0045, asin 0.017, acos 0.0075, exp 0.012)
+SHARE = {"cos": 0.025, "sin": 0.025, "atan2": 0.008, "asin": 0.025, "acos": 0.012, "exp": 0.02}
 
 
 def signs(rng, n):

@@ -9,7 +9,7 @@ values, which LLVM turns into blends; the only calls are ``abs``, ``math.sqrt`` 
 ``math.copysign``, intrinsics that vectorise, and ``exp`` makes 2**k from its bit pattern (an
 integer shift and a view, which vectorise too). No division has a zero divisor, so Python raises
 nothing either. Each function is within 1 ulp of the correctly rounded result (at most about
-0.6 to 0.75 ulp off it); glibc's ``math.*`` agree with ours on all but 0.5 to 3 % of inputs,
+0.55 to 0.65 ulp off it); glibc's ``math.*`` agree with ours on all but 0.5 to 2 % of inputs,
 by 1 ulp, with no bias either way (tests/test_vecmath.py).
 
 The algorithms are fdlibm's (Sun Microsystems, via FreeBSD msun: ``e_rem_pio2``,
@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 _ROUND = 6755399441055744.0  # 1.5 * 2**52: (v + _ROUND) - _ROUND is v rounded to an integer
+_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
 
 # pi/2 in 33-bit parts (fdlibm's pio2_1, pio2_2, pio2_3 and pio2_3t): q times a part is exact
 # for |q| < 2**20, so x - q pi/2 comes out to about 150 bits before the final rounding.
@@ -77,15 +78,20 @@ def sin_cos(x: float) -> tuple[float, float]:
     y0 = y0 if tame else x - x
     y1 = y1 if tame else 0.0
     z = y0 * y0
+    h = _SPLIT * y0
+    yh = h - (h - y0)
+    yl = y0 - yh
+    zl = ((yh * yh - z) + 2.0 * yh * yl) + yl * yl  # y0^2 = z + zl exactly (Dekker): z's
+    # rounding, 1/4 ulp of cos in 1 - z/2, would double the results differing from glibc
     w = z * z
     v = z * y0
     r = _S2 + z * (_S3 + z * _S4) + z * w * (_S5 + z * _S6)
-    s = y0 - ((z * (0.5 * y1 - v * r) - y1) - v * _S1)
+    s = y0 - ((z * (0.5 * y1 - v * r) - y1) - (v * _S1 + (y0 * zl) * _S1))
     s = x if abs(x) < 7.450580596923828e-09 else s  # |x| < 2**-27: sin x rounds to x (and -0)
     r = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
     hz = 0.5 * z
     w = 1.0 - hz
-    c = w + (((1.0 - w) - hz) + (z * r - y0 * y1))
+    c = w + (((1.0 - w) - hz) + (z * r - (y0 * y1 + 0.5 * zl)))
     # the quadrant q mod 4 as k in -2..2 (+-2 the same): sin and cos swap in odd ones
     k = q - 4.0 * ((q * 0.25 + _ROUND) - _ROUND)
     odd = abs(k) == 1.0
@@ -96,7 +102,6 @@ def sin_cos(x: float) -> tuple[float, float]:
     return cos_x, sin_x
 
 
-_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
 _PIO2_HI = 1.57079632679489655800e00  # math.pi / 2
 _PIO2_LO = 6.12323399573676603587e-17  # pi/2 - _PIO2_HI
 _PI_HI = 3.14159265358979311600e00  # math.pi
