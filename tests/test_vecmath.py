@@ -1,12 +1,14 @@
 """core.vecmath against glibc's math.*: within 1 ulp everywhere sampled, few results differing
 at all, no bias, the special values exact, and the compiled lane loops bit for bit the
-functions run as Python.
+functions run as Python; on a smaller sample, against the exact values (decimal, 60 digits):
+under 1 ulp off, by how much.
 
 With numba importable the samples run through compiled lane loops (the way the kernels use
 them), without it as Python; either way every function sees at least 10**6 inputs.
 """
 
 import math
+from decimal import Decimal, localcontext
 
 import numpy as np
 import pytest
@@ -219,3 +221,132 @@ def test_special_values(variant):
     assert same(vm.exp(-745.2), 0.0) and same(vm.exp(-1e300), 0.0)
     for x in (-745.13, -745.1, -744.4, -708.4, -708.39, -1e-300, 5e-324, 1.0, 709.78):
         assert abs(vm.exp(x) - math.exp(x)) <= np.spacing(math.exp(x)), x
+
+
+# --- the exact values, in decimal to 60 digits (for a few thousand inputs: pure Python) -------
+
+
+def _pi():
+    def atan_inverse(n):  # atan(1/n) by its series
+        x = Decimal(1) / n
+        term = total = x
+        k = 1
+        while abs(term) > Decimal(10) ** -70:
+            term *= -x * x
+            k += 2
+            total += term / k
+        return total
+
+    with localcontext() as ctx:
+        ctx.prec = 70
+        return 4 * (4 * atan_inverse(5) - atan_inverse(239))  # Machin
+
+
+PI = _pi()
+
+
+def exact_sin_cos(x):
+    q = (Decimal(x) / (PI / 2)).to_integral_value()
+    r = Decimal(x) - q * PI / 2
+    s = term = r
+    k = 1
+    while abs(term) > Decimal(10) ** -70:
+        term = -term * r * r / ((k + 1) * (k + 2))
+        k += 2
+        s += term
+    c = term = Decimal(1)
+    k = 0
+    while abs(term) > Decimal(10) ** -70:
+        term = -term * r * r / ((k + 1) * (k + 2))
+        k += 2
+        c += term
+    return [(c, s), (-s, c), (-c, -s), (s, -c)][int(q) % 4]
+
+
+def exact_atan(t):
+    t = Decimal(t)
+    sign, t = (-1 if t < 0 else 1), abs(t)
+    inverse = t > 1
+    t = 1 / t if inverse else t
+    halvings = 0
+    while t > Decimal("0.1"):  # atan t = 2 atan(t / (1 + sqrt(1 + t^2)))
+        t /= 1 + (1 + t * t).sqrt()
+        halvings += 1
+    total = term = t
+    k = 1
+    while abs(term) > Decimal(10) ** -70:
+        term *= -t * t
+        k += 2
+        total += term / k
+    total *= 2**halvings
+    return sign * (PI / 2 - total if inverse else total)
+
+
+def exact_atan2(y, x):
+    if x == 0:
+        return PI / 2 if y > 0 else -PI / 2
+    a = exact_atan(Decimal(y) / Decimal(x))
+    return a if x > 0 else (a + PI if y >= 0 else a - PI)
+
+
+def exact_asin(x):
+    x = Decimal(x)
+    return PI / 2 * x if abs(x) == 1 else exact_atan(x / (1 - x * x).sqrt())
+
+
+EXACT = {
+    "cos": lambda x: exact_sin_cos(x)[0],
+    "sin": lambda x: exact_sin_cos(x)[1],
+    "atan2": exact_atan2,
+    "asin": exact_asin,
+    "acos": lambda x: PI / 2 - exact_asin(x),
+    "exp": lambda x: Decimal(x).exp(),
+}
+
+
+OURS = {
+    "cos": lambda x: vecmath.sin_cos(x)[0],
+    "sin": lambda x: vecmath.sin_cos(x)[1],
+    "atan2": vecmath.atan2,
+    "asin": vecmath.asin,
+    "acos": vecmath.acos,
+    "exp": vecmath.exp,
+}
+
+
+def ulps_off(value, exact):
+    """(value - exact) in ulps of the exact value's binade."""
+    m, e = math.frexp(float(exact))
+    if abs(m) == 0.5 and abs(Decimal(float(exact))) > abs(exact):  # just below a power of 2
+        e -= 1
+    return float((Decimal(value) - exact) / Decimal(2.0 ** max(e - 53, -1074)))
+
+
+def hard_inputs(rng, n):
+    """name: inputs, each function's main range and its hardest part."""
+    unit = rng.uniform(-1.0, 1.0, (3, n))
+    return {
+        "cos": (np.concatenate([rng.uniform(-20, 20, n), near_quadrants(rng)[0][:n]]),),
+        "sin": (np.concatenate([rng.uniform(-20, 20, n), near_quadrants(rng)[0][:n]]),),
+        "atan2": (unit[0], unit[1]),
+        "asin": (np.concatenate([unit[2], 1.0 - np.exp2(rng.uniform(-53, -1, n))]),),
+        "acos": (np.concatenate([unit[2], -1.0 + np.exp2(rng.uniform(-53, -1, n))]),),
+        "exp": (np.concatenate([rng.uniform(-745.0, 709.0, n), rng.uniform(-1.0, 1.0, n)]),),
+    }
+
+
+def test_under_one_ulp_of_the_exact():
+    """Ours at most 0.75 ulp off (measured up to 0.64: within 1 ulp of the correctly rounded),
+    glibc's at most 0.55 (the reference checked by glibc's nearly correct rounding)."""
+    with localcontext() as ctx:
+        ctx.prec = 60
+        for label, args in hard_inputs(np.random.default_rng(8), 1000).items():
+            exact, ours_f, glibc_f = EXACT[label], OURS[label], getattr(math, label)
+            worst_ours = worst_glibc = 0.0
+            for v in zip(*(a.tolist() for a in args)):
+                e = exact(*v)
+                worst_ours = max(worst_ours, abs(ulps_off(ours_f(*v), e)))
+                worst_glibc = max(worst_glibc, abs(ulps_off(glibc_f(*v), e)))
+            print("%s: ours %.3f, glibc %.3f ulp off at most" % (label, worst_ours, worst_glibc))
+            assert worst_glibc <= 0.55, (label, worst_glibc)
+            assert worst_ours <= 0.75, (label, worst_ours)
