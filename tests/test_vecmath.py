@@ -8,6 +8,8 @@ them), without it as Python; either way every function sees at least 10**6 input
 """
 
 import math
+import platform
+import re
 from decimal import Decimal, localcontext
 
 import numpy as np
@@ -172,6 +174,21 @@ def test_compiled_equals_python(name):
         assert np.array_equal(got.view(np.int64), want.view(np.int64))
 
 
+@pytest.mark.skipif(
+    numba is None or platform.machine() not in ("x86_64", "AMD64"), reason="numba on x86-64"
+)
+@pytest.mark.parametrize("function", ["sin_cos", "atan2", "asin", "acos", "exp"])
+def test_lane_loops_vectorise(function):
+    """The loop's own function (the assembly's first) calls nothing and multiplies packed
+    doubles (SSE2's mulpd at least; AVX-512's on zmm where the processor has it)."""
+    name = next(n for n, case in CASES.items() if case[0] == function)
+    compiled(function, tuple(a[:64] for a in inputs(name)))
+    loop = _loops[function]
+    own = loop.inspect_asm(loop.signatures[0]).split("@function")[1]
+    assert not re.search(r"^\s*call", own, re.M)
+    assert re.search(r"\bv?mulpd\b", own)
+
+
 def same(a, b):
     """Equal as doubles, zeros by sign, NaN to NaN."""
     return (math.isnan(a) and math.isnan(b)) or (
@@ -221,6 +238,19 @@ def test_special_values(variant):
     assert same(vm.exp(-745.2), 0.0) and same(vm.exp(-1e300), 0.0)
     for x in (-745.13, -745.1, -744.4, -708.4, -708.39, -1e-300, 5e-324, 1.0, 709.78):
         assert abs(vm.exp(x) - math.exp(x)) <= np.spacing(math.exp(x)), x
+
+
+def test_sin_cos_beyond_its_range():
+    """2**20 pi/2 < |x| <= 2**50: off by at most |x| 2**-53 (the uncertainty x carries itself);
+    beyond, finite and within [-1, 1]."""
+    rng = np.random.default_rng(9)
+    x = signs(rng, 5000) * np.exp2(rng.uniform(20.7, 50.0, 5000))
+    cos, sin = ours("sin_cos", (x,))
+    want_cos, want_sin = glibc("sin_cos", (x,))
+    bound = np.abs(x) * 2.0**-53
+    assert (np.abs(cos - want_cos) <= bound).all() and (np.abs(sin - want_sin) <= bound).all()
+    far = signs(rng, 1000) * np.exp2(rng.uniform(50.0, 1023.9, 1000))
+    assert all((np.abs(v) <= 1.0).all() for v in ours("sin_cos", (far,)))
 
 
 # --- the exact values, in decimal to 60 digits (for a few thousand inputs: pure Python) -------
