@@ -4,13 +4,17 @@ a compiled loop over lanes can vectorise: libm's are scalar calls, which stop LL
 
 Plain Python written for numba's compiler (the kernels compile these with ``inline="always"``);
 without numba they run as Python, bit for bit the same (no fast-math, so no contraction to FMA).
-Branch-free: every path is computed and the answer chosen with conditional expressions on
-values, which LLVM turns into blends; the only calls are ``abs``, ``math.sqrt`` and
-``math.copysign``, intrinsics that vectorise, and ``exp`` makes 2**k from its bit pattern (an
-integer shift and a view, which vectorise too). No division has a zero divisor, so Python raises
-nothing either. Each function is within 1 ulp of the correctly rounded result (at most about
-0.55 to 0.65 ulp off it); glibc's ``math.*`` agree with ours on all but 0.5 to 2 % of inputs,
-by 1 ulp, with no bias either way (tests/test_vecmath.py).
+Each is self-contained (none calls another). Branch-free: every path is computed and the answer
+chosen with conditional expressions on values, which LLVM turns into blends; the only calls are
+``abs``, ``math.sqrt`` and ``math.copysign``, intrinsics that vectorise, and ``exp`` makes 2**k
+from its bit pattern (an integer shift and a view, which vectorise too). No division has a zero
+divisor, so Python raises nothing; numba's default error model still checks each division for
+one, a branch LLVM does not vectorise, so a loop calling ``atan2``, ``asin`` or ``acos`` must be
+compiled with ``error_model="numpy"`` (as the kernels are).
+
+Each function is within 1 ulp of the correctly rounded result (at most about 0.55 to 0.65 ulp
+off it); glibc's ``math.*`` agree with ours on all but 0.5 to 2 % of inputs, by 1 ulp, with no
+bias either way (tests/test_vecmath.py).
 
 The algorithms are fdlibm's (Sun Microsystems, via FreeBSD msun: ``e_rem_pio2``,
 ``k_sin``/``k_cos``, ``s_atan``, ``e_asin``, ``e_acos``, ``e_exp``'s reduction), written again
