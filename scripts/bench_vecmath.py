@@ -34,6 +34,7 @@ atan2 = numba.njit(inline="always")(vecmath.atan2)
 asin = numba.njit(inline="always")(vecmath.asin)
 acos = numba.njit(inline="always")(vecmath.acos)
 exp = numba.njit(inline="always")(vecmath.exp)
+hypot = numba.njit(inline="always")(vecmath.hypot)
 
 
 @jit
@@ -97,6 +98,18 @@ def libm_exp(x, out):
         out[lane] = math.exp(x[lane])
 
 
+@jit
+def ours_hypot(y, x, out):
+    for lane in range(x.shape[0]):
+        out[lane] = hypot(y[lane], x[lane])
+
+
+@jit
+def libm_hypot(y, x, out):
+    for lane in range(x.shape[0]):
+        out[lane] = math.hypot(y[lane], x[lane])
+
+
 def cases():
     """name: (ours, libm, inputs and outputs)."""
     rng = np.random.default_rng(0)
@@ -108,6 +121,7 @@ def cases():
         "asin": (ours_asin, libm_asin, (unit, out[0])),
         "acos": (ours_acos, libm_acos, (unit, out[0])),
         "exp": (ours_exp, libm_exp, (rng.uniform(-10.0, 10.0, L), out[0])),
+        "hypot": (ours_hypot, libm_hypot, (rng.uniform(-1.0, 1.0, L), unit, out[0])),
     }
 
 

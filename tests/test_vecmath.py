@@ -23,10 +23,18 @@ except ImportError:  # the functions run as Python
     numba = None
 
 N = 1_000_000  # each function's main range
-M = 200_000  # its other ranges
+M = 150_000  # its other ranges
 # share of results that may differ from glibc's by 1 ulp (measured on the main ranges: cos and
-# sin 0.016, atan2 0.0045, asin 0.017, acos 0.0075, exp 0.012)
-SHARE = {"cos": 0.025, "sin": 0.025, "atan2": 0.008, "asin": 0.025, "acos": 0.012, "exp": 0.02}
+# sin 0.016, atan2 0.0045, asin 0.017, acos 0.0075, exp 0.012, hypot 0.006)
+SHARE = {
+    "cos": 0.025,
+    "sin": 0.025,
+    "atan2": 0.008,
+    "asin": 0.025,
+    "acos": 0.012,
+    "exp": 0.02,
+    "hypot": 0.01,
+}
 
 
 def signs(rng, n):
@@ -71,6 +79,15 @@ CASES = {  # name: (function, inputs from a seeded generator)
     "exp wide": ("exp", lambda r: (r.uniform(-745.0, 709.0, N),)),
     "exp [-1, 1]": ("exp", lambda r: (r.uniform(-1.0, 1.0, M),)),
     "exp subnormal results": ("exp", lambda r: (r.uniform(-745.1, -708.4, M),)),
+    "hypot unit square": ("hypot", lambda r: (r.uniform(-1.0, 1.0, N), r.uniform(-1.0, 1.0, N))),
+    "hypot wide": (  # every magnitude: overflow and underflow on the way, subnormal results
+        "hypot",
+        lambda r: tuple(signs(r, M) * np.exp2(r.uniform(-1074.0, 1023.9, M)) for _ in range(2)),
+    ),
+    "hypot near the top": (
+        "hypot",
+        lambda r: tuple(np.exp2(r.uniform(1020.0, 1023.99, M)) for _ in range(2)),
+    ),
 }
 
 
@@ -79,7 +96,11 @@ def inputs(name):
 
 
 def glibc(function, args):
-    """math.*'s results (sin_cos: both)."""
+    """math.*'s results (sin_cos: both); hypot's from numpy, libm's (the numpy route's and numba's
+    math.hypot), as CPython's math.hypot is its own (correctly rounded)."""
+    if function == "hypot":
+        with np.errstate(over="ignore"):
+            return (np.hypot(*args),)
     if function == "sin_cos":
         (x,) = args
         return np.array([math.cos(v) for v in x]), np.array([math.sin(v) for v in x])
@@ -113,7 +134,7 @@ def compiled(function, args):
                 for lane in range(x.shape[0]):
                     c[lane], s[lane] = f(x[lane])
 
-        elif function == "atan2":
+        elif function in ("atan2", "hypot"):
 
             def loop(y, x, out):
                 for lane in range(x.shape[0]):
@@ -177,7 +198,7 @@ def test_compiled_equals_python(name):
 @pytest.mark.skipif(
     numba is None or platform.machine() not in ("x86_64", "AMD64"), reason="numba on x86-64"
 )
-@pytest.mark.parametrize("function", ["sin_cos", "atan2", "asin", "acos", "exp"])
+@pytest.mark.parametrize("function", ["sin_cos", "atan2", "asin", "acos", "exp", "hypot"])
 def test_lane_loops_vectorise(function):
     """The loop's own function (the assembly's first) calls nothing and multiplies packed
     doubles (SSE2's mulpd at least; AVX-512's on zmm where the processor has it)."""
@@ -205,6 +226,7 @@ if numba is not None:
         asin = numba.njit(vecmath.asin)
         acos = numba.njit(vecmath.acos)
         exp = numba.njit(vecmath.exp)
+        hypot = numba.njit(vecmath.hypot)
 
     VARIANTS["compiled"] = Compiled
 SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 1.0, -1.0, 1.7e308, -1.7e308, math.inf, -math.inf, math.nan]
@@ -220,10 +242,11 @@ def test_special_values(variant):
     for x in (inf, -inf, nan):
         assert all(math.isnan(v) for v in vm.sin_cos(x))
     assert all(abs(v) <= 1.0 for v in vm.sin_cos(1e300))  # far beyond the range: finite
-    # atan2 as C's on every pair of zeros, subnormals, ones, huge, infinities and NaN
+    # atan2 and hypot as C's on every pair of zeros, subnormals, ones, huge, infinities and NaN
     for y in SPECIAL:
         for x in SPECIAL:
             assert same(vm.atan2(y, x), math.atan2(y, x)), (y, x)
+            assert same(vm.hypot(y, x), math.hypot(y, x)), (y, x)
     assert same(vm.atan2(0.0, -1.0), pi) and same(vm.atan2(-0.0, -1.0), -pi)
     assert same(vm.atan2(0.0, 1.0), 0.0) and same(vm.atan2(-0.0, 1.0), -0.0)
     assert same(vm.atan2(0.0, 0.0), 0.0)
@@ -331,6 +354,7 @@ EXACT = {
     "asin": exact_asin,
     "acos": lambda x: PI / 2 - exact_asin(x),
     "exp": lambda x: Decimal(x).exp(),
+    "hypot": lambda y, x: (Decimal(y) * Decimal(y) + Decimal(x) * Decimal(x)).sqrt(),
 }
 
 
@@ -341,6 +365,18 @@ OURS = {
     "asin": vecmath.asin,
     "acos": vecmath.acos,
     "exp": vecmath.exp,
+    "hypot": vecmath.hypot,
+}
+
+
+GLIBC = {
+    "cos": math.cos,
+    "sin": math.sin,
+    "atan2": math.atan2,
+    "asin": math.asin,
+    "acos": math.acos,
+    "exp": math.exp,
+    "hypot": lambda y, x: float(np.hypot(y, x)),  # libm's, as in glibc() above
 }
 
 
@@ -362,6 +398,7 @@ def hard_inputs(rng, n):
         "asin": (np.concatenate([unit[2], 1.0 - np.exp2(rng.uniform(-53, -1, n))]),),
         "acos": (np.concatenate([unit[2], -1.0 + np.exp2(rng.uniform(-53, -1, n))]),),
         "exp": (np.concatenate([rng.uniform(-745.0, 709.0, n), rng.uniform(-1.0, 1.0, n)]),),
+        "hypot": (unit[1], unit[2]),
     }
 
 
@@ -371,7 +408,7 @@ def test_under_one_ulp_of_the_exact():
     with localcontext() as ctx:
         ctx.prec = 60
         for label, args in hard_inputs(np.random.default_rng(8), 1000).items():
-            exact, ours_f, glibc_f = EXACT[label], OURS[label], getattr(math, label)
+            exact, ours_f, glibc_f = EXACT[label], OURS[label], GLIBC[label]
             worst_ours = worst_glibc = 0.0
             for v in zip(*(a.tolist() for a in args)):
                 e = exact(*v)

@@ -1,6 +1,6 @@
-"""Double-precision sine and cosine, arc tangent, arc sine and cosine and the exponential that
-a compiled loop over lanes can vectorise: libm's are scalar calls, which stop LLVM's vectoriser
-(numba here has no SVML, and SVML cannot ship in a GPL add-on).
+"""Double-precision sine and cosine, arc tangent, arc sine and cosine, the exponential and hypot
+that a compiled loop over lanes can vectorise: libm's are scalar calls, which stop LLVM's
+vectoriser (numba here has no SVML, and SVML cannot ship in a GPL add-on).
 
 Plain Python written for numba's compiler (the kernels compile these with ``inline="always"``);
 without numba they run as Python, bit for bit the same (no fast-math, so no contraction to FMA).
@@ -9,10 +9,10 @@ chosen with conditional expressions on values, which LLVM turns into blends; the
 ``abs``, ``math.sqrt`` and ``math.copysign``, intrinsics that vectorise, and ``exp`` makes 2**k
 from its bit pattern (an integer shift and a view, which vectorise too). No division has a zero
 divisor, so Python raises nothing; numba's default error model still checks each division for
-one, a branch LLVM does not vectorise, so a loop calling ``atan2``, ``asin`` or ``acos`` must be
-compiled with ``error_model="numpy"`` (as the kernels are).
+one, a branch LLVM does not vectorise, so a loop calling ``atan2``, ``asin``, ``acos`` or
+``hypot`` must be compiled with ``error_model="numpy"`` (as the kernels are).
 
-Each function is within 1 ulp of the correctly rounded result (at most about 0.55 to 0.65 ulp
+Each function is within 1 ulp of the correctly rounded result (at most about 0.5 to 0.65 ulp
 off it); glibc's ``math.*`` agree with ours on all but 0.5 to 2 % of inputs, by 1 ulp, with no
 bias either way (tests/test_vecmath.py).
 
@@ -20,7 +20,7 @@ The algorithms are fdlibm's (Sun Microsystems, via FreeBSD msun: ``e_rem_pio2``,
 ``k_sin``/``k_cos``, ``s_atan``, ``e_asin``, ``e_acos``, ``e_exp``'s reduction), written again
 without their branches, with the large parts of each sum added exactly (two-sums) where fdlibm
 rounds them; ``atan2`` also adds back its quotient's rounding error (Dekker's exact product),
-``exp`` takes the Taylor series in place of fdlibm's rational form.
+``exp`` takes the Taylor series in place of fdlibm's rational form. ``hypot`` is ours.
 """
 
 from __future__ import annotations
@@ -292,3 +292,41 @@ def exp(x: float) -> float:
     odd = k - 2.0 * half  # -1, 0 or 1
     e = y * scale * (scale * (2.0 if odd > 0.0 else (0.5 if odd < 0.0 else 1.0)))
     return e if x == x else x
+
+
+def hypot(x: float, y: float) -> float:
+    """sqrt(x^2 + y^2) without overflow or underflow on the way; C's hypot at infinities (inf,
+    even with a NaN) and NaN.
+
+    Both scaled near 1 by a power of two, their squares and sum exact in two parts (Dekker,
+    two-sum), the square root corrected by the rest: (sum - r^2) / 2r.
+    """
+    ax = abs(x)
+    ay = abs(y)
+    big = ax if ax > ay else ay
+    small = ay if ax > ay else ax
+    huge = big > 2.0**500
+    f = 2.0**-600 if huge else (2.0**600 if big < 2.0**-500 else 1.0)
+    big = big * f
+    small = small * f  # may underflow: then below big's last bit anyway
+    h = _SPLIT * big
+    bh = h - (h - big)
+    bl = big - bh
+    b2 = big * big
+    b2_error = ((bh * bh - b2) + 2.0 * bh * bl) + bl * bl
+    h = _SPLIT * small
+    sh = h - (h - small)
+    sl = small - sh
+    s2 = small * small
+    s2_error = ((sh * sh - s2) + 2.0 * sh * sl) + sl * sl
+    total = b2 + s2  # b2 >= s2: a fast two-sum
+    rest = ((b2 - total) + s2) + (b2_error + s2_error)
+    r = math.sqrt(total)
+    h = _SPLIT * r
+    rh = h - (h - r)
+    rl = r - rh
+    r2 = r * r
+    r2_error = ((rh * rh - r2) + 2.0 * rh * rl) + rl * rl
+    r = r + (((total - r2) - r2_error) + rest) / (r + r if r > 0.0 else 1.0)
+    r = r * (2.0**600 if huge else (2.0**-600 if f > 1.0 else 1.0))
+    return math.inf if (ax == math.inf) | (ay == math.inf) else r
