@@ -86,18 +86,23 @@ _HELPERS = (  # plain functions the kernels call
     "leg_centre",
     "extrapolated_centre",
     "_support_at",
+    "_support_lanes",
     "_leg_frames",
     "_change2",
+    "_asin",
     "_angle_of2",
     "_over2",
     "_count_bits",
+    "_count_bits_lanes",
+    "_lane_at",
+    "_lane9",
+    "_flat9",
     "_ik_bits",
     "_cos_sin",
     "_atan2",
     "_acos",
     "_exp",
     "_envelope_lanes",
-    "_lane9",
     "_lane_axis",
     "_put3",
     "_put4",
@@ -110,6 +115,8 @@ _SAMPLE_HELPERS = (
     "_capsules_lanes",
     "_metrics_sample",
     "_balance_sample",
+    "_metrics_lanes",
+    "_balance_lanes",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -1527,9 +1534,14 @@ def _change2(m, prev):
     return total
 
 
+def _asin(x):
+    """math.asin, named apart so a vectorisable one can take its place in the lanes."""
+    return math.asin(x)
+
+
 def _angle_of2(total):
     """``_change`` of a squared distance ``_change2``."""
-    return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
+    return 2.0 * _asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
 
 
 def _over2(limit):
@@ -1658,7 +1670,7 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
     (2, 27, N, L) (leg, row, frame, lane), `bits` (N, L), the clearance of each lane into
     `out` (L,). Each lane gets ``_capsules_sample``'s results: a clearance is the least
     margin measured and a collision a margin below the overlap allowed, whatever the order
-    the pairs are measured in, and a lane veaves a pair out only where its own floor allows.
+    the pairs are measured in, and a lane leaves a pair out only where its own floor allows.
     A pair is measured in every lane once any lane needs it (a vector's work), else in none.
     `hint` (2,) a (frame, pair) measured first (not with `classes_only`), updated to the
     last lane's nearest. Scratch: `seg` (``C_SEG`` L,) the lanes' segments
@@ -1757,7 +1769,7 @@ C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 1, 2, 3
 
 def _row(row, lanes):
     """The flat index of lane 0 of `row` of a (rows, L) array, unsigned (no wraparound: LLVM
-    then sees the lane voops' addresses and vectorises them)."""
+    then sees the lane loops' addresses and vectorises them)."""
     return np.uint64(row) * lanes
 
 
@@ -1968,6 +1980,231 @@ def _metrics_sample(
     counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
 
 
+# rows of ``_metrics_lanes``' scratch (ML_ROWS, L), per lane: the joints' rotations of the frame
+# before (hip, knee, ankle, (9,) each), their largest squared changes (3,), the slide's world
+# step of the frame before (2,), the sums and largest values ``_metrics_sample`` keeps, and
+# whether the frame's pose checks take ``_pose_checks_at``'s rule of a foot without a ball
+ML_LAST, ML_MOST, ML_SLIDE = 0, 27, 30
+ML_SUM, ML_MAX, ML_EXCESS, ML_RATIO, ML_WORST, ML_FAST, ML_BALL_LESS, ML_ROWS = range(32, 40)
+# the most lanes a group has: the length of a row of the lanes' own scratch, flat, a constant
+# (and the index unsigned) so that LLVM sees its rows apart and vectorises a loop reading
+# some and writing others
+LANES = 16
+
+
+def _lane_at(row, q):
+    """Lane q of `row` in a lanes' flat scratch (rows of ``LANES``)."""
+    return np.uint64(row * LANES) + np.uint64(q)
+
+
+def _flat9(a, row, q):
+    """Nine rows from `row` of a lanes' flat scratch at lane q, a rotation row-major."""
+    return (
+        a[_lane_at(row, q)],
+        a[_lane_at(row + 1, q)],
+        a[_lane_at(row + 2, q)],
+        a[_lane_at(row + 3, q)],
+        a[_lane_at(row + 4, q)],
+        a[_lane_at(row + 5, q)],
+        a[_lane_at(row + 6, q)],
+        a[_lane_at(row + 7, q)],
+        a[_lane_at(row + 8, q)],
+    )
+
+
+def _metrics_lanes(
+    solved, turns, rows, ints, par, over, common, spin_re, spin_im, bits, heading, lane,
+    classes_only, counts,
+):  # fmt: skip
+    """``_metrics_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane:
+    `solved` (2, 10, N, L), `turns` (2, 27, N, L), `spin_re` and `spin_im` (N, L) the body
+    frame's turn, `bits` (N, L), `counts` (``METRICS``, L), L at most ``LANES``; `heading`
+    (3, N, L) and `lane` (``ML_ROWS`` * ``LANES``,) scratch; `rows`, `ints`, `par`, `over`
+    and `common` as ``_metrics_sample`` takes them, shared by the lanes.
+
+    Frame by frame, each step a loop over the lanes where what differs by lane is a select,
+    not a branch (LLVM vectorises them); each lane's operations are ``_metrics_sample``'s in
+    its order: the same results bit for bit. A foot without a ball (``_pose_checks_at``'s
+    angles) takes a lane loop of its own, where it is. With `classes_only` the second leg is
+    left out only once every lane has ``ERROR_CAP`` error frames (a lane measured on has more
+    of them, and the same class)."""
+    n, m = bits.shape[0], bits.shape[1]
+    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
+    slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
+    for j in range(ML_SUM, ML_FAST + 1):
+        for q in range(m):
+            lane[_lane_at(j, q)] = 0.0
+    for k in range(2):
+        if classes_only:
+            least = ERROR_CAP
+            for q in range(m):
+                erred = 0
+                for i in range(n):
+                    if bits[i, q] & (_IK | _CONTINUITY):
+                        erred += 1
+                least = min(least, erred)
+            if least >= ERROR_CAP:
+                break
+        ball = (par[k, M_BALL], par[k, M_BALL + 1], par[k, M_BALL + 2])
+        straight, lift, bend = par[k, M_STRAIGHT], par[k, M_LIFT_SIN], par[k, M_BEND_COS]
+        jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
+        fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
+        for j in range(ML_SLIDE + 2):  # the frame before's rotations, most changes, slide: 0
+            for q in range(m):
+                lane[_lane_at(j, q)] = 0.0
+        for i in range(n):
+            h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
+            parent = (
+                rows[k, M_PARENT, i],
+                rows[k, M_PARENT + 1, i],
+                rows[k, M_PARENT + 2, i],
+                rows[k, M_PARENT + 3, i],
+                rows[k, M_PARENT + 4, i],
+                rows[k, M_PARENT + 5, i],
+                rows[k, M_PARENT + 6, i],
+                rows[k, M_PARENT + 7, i],
+                rows[k, M_PARENT + 8, i],
+            )
+            later = i > 0
+            for q in range(m):  # continuity and speed, and the IK's shortfall
+                th, sh = _bone_at(turns, k, 0, q, i), _bone_at(turns, k, 9, q, i)
+                ft = _bone_at(turns, k, 18, q, i)
+                hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
+                c0 = _change2(hip_n, _flat9(lane, ML_LAST, q))
+                c1 = _change2(knee_n, _flat9(lane, ML_LAST + 9, q))
+                c2 = _change2(ankle_n, _flat9(lane, ML_LAST + 18, q))
+                jumped = later & ((c0 > jump0) | (c1 > jump1) | (c2 > jump2))
+                sped = later & ((c0 > fast0) | (c1 > fast1) | (c2 > fast2))
+                m0, m1, m2 = (
+                    lane[_lane_at(ML_MOST, q)],
+                    lane[_lane_at(ML_MOST + 1, q)],
+                    lane[_lane_at(ML_MOST + 2, q)],
+                )
+                lane[_lane_at(ML_MOST, q)] = max(m0, c0) if later else m0
+                lane[_lane_at(ML_MOST + 1, q)] = max(m1, c1) if later else m1
+                lane[_lane_at(ML_MOST + 2, q)] = max(m2, c2) if later else m2
+                for j in range(9):
+                    lane[_lane_at(ML_LAST + j, q)] = hip_n[j]
+                    lane[_lane_at(ML_LAST + 9 + j, q)] = knee_n[j]
+                    lane[_lane_at(ML_LAST + 18 + j, q)] = ankle_n[j]
+                short = solved[k, 9, i, q]
+                bits[i, q] |= (
+                    (_JUMP if jumped else 0) | (_SPEED if sped else 0) | (_IK if short > tol else 0)
+                )
+                lane[_lane_at(ML_SUM, q)] += short
+                lane[_lane_at(ML_MAX, q)] = max(lane[_lane_at(ML_MAX, q)], short)
+            if not ints[k, 3, i]:  # no pose angle of this frame is judged
+                continue
+            ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
+            contact = ints[k, 1, i] != 0
+            for q in range(m):  # ``_pose_checks_at`` of a foot with a ball, selects
+                k0, k1, k2 = solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q]
+                x0, x1, x2 = solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q]
+                foot = _bone_at(turns, k, 18, q, i)
+                a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
+                r = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+                a0, a1, a2 = a0 / r, a1 / r, a2 / r
+                t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+                d = t0 * a0 + t1 * a1 + t2 * a2
+                b0, b1 = t0 - d * a0, t1 - d * a1
+                f0 = foot[0] * ball[0] + foot[1] * ball[1] + foot[2] * ball[2]
+                f1 = foot[3] * ball[0] + foot[4] * ball[1] + foot[5] * ball[2]
+                f2 = foot[6] * ball[0] + foot[7] * ball[1] + foot[8] * ball[2]
+                s0, s1, s2 = x0 - k0, x1 - k1, x2 - k2
+                cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+                    max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+                )
+                crouch = min(max(cos, -1.0), 1.0) < bend
+                size = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+                none = not size > 1e-15
+                heel = -f2 > lift * size
+                flat = not abs(f2) > steep * size  # else on its toes: no heading, no knee
+                u = math.sqrt(f0 * f0 + f1 * f1)
+                u0, u1 = f0 / u, f1 / u
+                z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
+                along = z0 * par[k, M_KNEE_U] + z1 * par[k, M_KNEE_U + 1]
+                knee = flat & (not b0 * b0 + b1 * b1 < straight * straight)
+                knee = knee & (along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1))
+                hx = ct * u0 + st * u1 if flat else 0.0
+                hy = st * u0 - ct * u1 if flat else 0.0
+                heading[0, i, q], heading[1, i, q] = hx, hy
+                heading[2, i, q] = 1.0 if flat else 0.0
+                lane[_lane_at(ML_BALL_LESS, q)] = 1.0 if none else 0.0
+                turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                away = flat & (turned < par[k, M_HEADING_U + 2])
+                bad = (_KNEE if knee else 0) | (_HEEL if heel else 0)
+                bad |= (_CROUCH if crouch else 0) | (_HEADING if away else 0)
+                bits[i, q] |= bad if contact & (not none) else 0
+            ball_less = 0.0  # (a loop of its own: a sum in the one above slows it)
+            for q in range(m):
+                ball_less = max(ball_less, lane[_lane_at(ML_BALL_LESS, q)])
+            if ball_less:  # the angles' own rules, as ``_metrics_sample`` takes them
+                for q in range(m):
+                    if lane[_lane_at(ML_BALL_LESS, q)] == 0.0:
+                        continue
+                    knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
+                        h0, h1, h2, solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q],
+                        solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q],
+                        _bone_at(turns, k, 18, q, i), ball, ct, st, straight, steep, par, k,
+                    )  # fmt: skip
+                    heading[0, i, q], heading[1, i, q], heading[2, i, q] = hx, hy, hv
+                    if contact:
+                        if knee_bad:
+                            bits[i, q] |= _KNEE
+                        if heel_bad:
+                            bits[i, q] |= _HEEL
+                        if crouch_bad:
+                            bits[i, q] |= _CROUCH
+                        if (
+                            hv
+                            and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                            < par[k, M_HEADING_U + 2]
+                        ):
+                            bits[i, q] |= _HEADING
+            if not contact:
+                continue
+            counted = ints[k, 2, i] != 0 and later
+            for q in range(m):  # the planted foot's slide
+                dx = solved[k, 3, i, q] - solved[k, 6, i, q]
+                dy = solved[k, 4, i, q] - solved[k, 7, i, q]
+                lane[_lane_at(ML_WORST, q)] = max(lane[_lane_at(ML_WORST, q)], dx * dx + dy * dy)
+                c, sn = spin_re[i, q], spin_im[i, q]
+                wx, wy = c * dx - sn * dy, sn * dx + c * dy
+                ex, ey = wx - lane[_lane_at(ML_SLIDE, q)], wy - lane[_lane_at(ML_SLIDE + 1, q)]
+                lane[_lane_at(ML_FAST, q)] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
+                lane[_lane_at(ML_SLIDE, q)], lane[_lane_at(ML_SLIDE + 1, q)] = wx, wy
+        for q in range(m):
+            for j in range(3):
+                angle = _angle_of2(lane[_lane_at(ML_MOST + j, q)])
+                lane[_lane_at(ML_EXCESS, q)] = max(
+                    lane[_lane_at(ML_EXCESS, q)], angle - par[k, M_CHANGE + j]
+                )
+                lane[_lane_at(ML_RATIO, q)] = max(
+                    lane[_lane_at(ML_RATIO, q)], angle / par[k, M_FASTEST + j]
+                )
+        for i in range(n):  # the pelvis turned over a plant since its contact
+            if not ints[k, 2, i]:
+                continue
+            a = ints[k, 0, i]
+            for q in range(m):
+                qx = heading[0, i, q] * heading[0, a, q] + heading[1, i, q] * heading[1, a, q]
+                qy = heading[1, i, q] * heading[0, a, q] - heading[0, i, q] * heading[1, a, q]
+                held = (heading[2, i, q] != 0.0) & (heading[2, a, q] != 0.0)
+                twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
+                bits[i, q] |= _TWIST if held & twist else 0
+    _count_bits_lanes(bits, lane, counts)  # the rows of the frame before's rotations
+    for q in range(m):
+        counts[_SUM, q], counts[_MAX, q] = lane[_lane_at(ML_SUM, q)], lane[_lane_at(ML_MAX, q)]
+        counts[_EXCESS, q], counts[_RATIO, q] = (
+            lane[_lane_at(ML_EXCESS, q)],
+            lane[_lane_at(ML_RATIO, q)],
+        )
+        counts[_WORST, q], counts[_FAST, q] = (
+            math.sqrt(lane[_lane_at(ML_WORST, q)]),
+            lane[_lane_at(ML_FAST, q)],
+        )
+
+
 def _count_bits(bits, counts):
     """`counts` (``METRICS``) the frames counted per result row by their `bits` (N,), the rest
     0."""
@@ -1978,6 +2215,27 @@ def _count_bits(bits, counts):
         for j in range(_COUNTED.shape[0]):
             if b & _COUNTED[j, 1]:
                 counts[_COUNTED[j, 0]] += 1.0
+
+
+def _count_bits_lanes(bits, tally, counts):
+    """``_count_bits`` of L samples' `bits` (N, L) into `counts` (``METRICS``, L), counted in
+    `tally`, a lanes' flat scratch of len(``_COUNTED``) rows (``_lane_at``): a frame's bits
+    read once, its counts one vector loop."""
+    m = bits.shape[1]
+    for j in range(_COUNTED.shape[0]):
+        for q in range(m):
+            tally[_lane_at(j, q)] = 0.0
+    for i in range(bits.shape[0]):
+        for q in range(m):
+            b = bits[i, q]
+            for j in range(_COUNTED.shape[0]):
+                tally[_lane_at(j, q)] += 1.0 if b & _COUNTED[j, 1] else 0.0
+    for j in range(M_COUNT):
+        for q in range(m):
+            counts[j, q] = 0.0
+    for j in range(_COUNTED.shape[0]):
+        for q in range(m):
+            counts[_COUNTED[j, 0], q] = tally[_lane_at(j, q)]
 
 
 def _ik_bits(solved, t, tol, bits):
@@ -2079,6 +2337,130 @@ def _balance_sample(
         out[i] = _support_at(point.real, point.imag, corners)
 
 
+# rows of ``_balance_lanes``' flat scratch (``_lane_at``): the point judged, the nearest edge's
+# squared distance, the deepest inside, whether the hull is flat; and of its corners' (apart:
+# the rows read there are the pair's, which LLVM does not see apart from the rows written)
+BL_PX, BL_PY, BL_NEAR, BL_DEEP, BL_FLAT, BL_ROWS = 0, 1, 2, 3, 4, 5
+BL_CX, BL_CY, BL_CORNERS = 0, 6, 12  # x (6,), y (6,)
+
+
+def _support_lanes(corners, lane, m):
+    """``_support_at`` of L points in `lane` (``BL_PX``, ``BL_PY``) and their `corners`
+    (``BL_CX``, ``BL_CY``), each lane's operations in its order, what differs by lane a
+    select; the distances into row ``BL_NEAR``."""
+    for q in range(m):
+        lane[_lane_at(BL_NEAR, q)], lane[_lane_at(BL_DEEP, q)] = math.inf, -math.inf
+        lane[_lane_at(BL_FLAT, q)] = 0.0
+    for a in range(6):
+        for b in range(a + 1, 6):
+            for q in range(m):
+                px, py = lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)]
+                ax, ay = corners[_lane_at(BL_CX + a, q)], corners[_lane_at(BL_CY + a, q)]
+                e0 = corners[_lane_at(BL_CX + b, q)] - ax
+                e1 = corners[_lane_at(BL_CY + b, q)] - ay
+                length2 = e0**2 + e1**2
+                size = math.sqrt(max(length2, 1e-18))
+                nx, ny = e1 / size, -e0 / size
+                right, left = True, True
+                for j in range(6):
+                    cx, cy = corners[_lane_at(BL_CX + j, q)], corners[_lane_at(BL_CY + j, q)]
+                    side = nx * (cx - ax) + ny * (cy - ay)
+                    right = right & (side <= 1e-9)
+                    left = left & (side >= -1e-9)
+                qx, qy = px - ax, py - ay
+                t = nx * qx + ny * qy
+                t = t if right else -t  # along the outward normal
+                deepest = lane[_lane_at(BL_DEEP, q)]
+                lane[_lane_at(BL_DEEP, q)] = max(deepest, t) if right | left else deepest
+                was = lane[_lane_at(BL_FLAT, q)]  # (loaded either way: LLVM vectorises it)
+                lane[_lane_at(BL_FLAT, q)] = 1.0 if right & left & (length2 > 1e-18) else was
+                u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
+                g0, g1 = qx - u * e0, qy - u * e1
+                lane[_lane_at(BL_NEAR, q)] = min(lane[_lane_at(BL_NEAR, q)], g0 * g0 + g1 * g1)
+    for q in range(m):
+        deepest = lane[_lane_at(BL_DEEP, q)]
+        inside = math.isfinite(deepest) & (deepest <= 0) & (lane[_lane_at(BL_FLAT, q)] == 0.0)
+        lane[_lane_at(BL_NEAR, q)] = deepest if inside else math.sqrt(lane[_lane_at(BL_NEAR, q)])
+
+
+def _balance_lanes(
+    solved, turns, rows, params, upper, ground, xy_re, xy_im, spin_re, spin_im, frames, at_rest,
+    walking, fps, leg, centre, mark, corners, lane, out,
+):  # fmt: skip
+    """``_balance_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane
+    (`solved` (2, 10, N, L), `turns` (2, 27, N, L)) into `out` (N, L): `xy_re`, `xy_im` (N,
+    L) the deformed ground points, `spin_re`, `spin_im` (N, L) the body frame's turns; `rows`,
+    `params`, `upper`, `ground`, `frames`, `at_rest`, `walking`, `fps` and `leg` as
+    ``_balance_sample`` takes them, shared by the lanes; `centre` (4, N, L) (the centre's x, y,
+    its world x, y), `mark` (N,), `corners` (``BL_CORNERS`` * ``LANES``,) and `lane`
+    (``BL_ROWS`` * ``LANES``,) scratch (``_metrics_lanes``' will do). Frame by frame a loop
+    over the lanes, each lane's operations in ``_balance_sample``'s order: the same results
+    bit for bit."""
+    n, m = out.shape[0], out.shape[1]
+    for i in range(n):
+        mark[i] = False
+        for q in range(m):
+            out[i, q] = -math.inf
+    for f in range(frames.shape[0]):  # the judged frames, and their neighbours for a velocity
+        i = frames[f]
+        mark[i] = True
+        if walking and not at_rest[i]:
+            mark[max(i - 1, 0)], mark[min(i + 1, n - 1)] = True, True
+    ball = ((params[0, M_BALL], params[0, M_BALL + 1], params[0, M_BALL + 2]),
+            (params[1, M_BALL], params[1, M_BALL + 1], params[1, M_BALL + 2]))  # fmt: skip
+    for i in range(n):
+        if not mark[i]:
+            continue
+        hip0, hip1 = (
+            (rows[0, M_HIP, i], rows[1, M_HIP, i]),
+            (rows[0, M_HIP + 1, i], rows[1, M_HIP + 1, i]),
+        )
+        g = ground[i]
+        for q in range(m):
+            c0, c1 = upper[0, i], upper[1, i]
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, q, i)
+                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
+                c0 += leg_centre(hip0[k], solved[k, 0, i, q], x0, x0 + b[0])
+                c1 += leg_centre(hip1[k], solved[k, 1, i, q], x1, x1 + b[1])
+            centre[0, i, q], centre[1, i, q] = c0, c1
+            w = complex(spin_re[i, q], spin_im[i, q]) * (complex(c0, c1) - g)
+            w += complex(xy_re[i, q], xy_im[i, q])
+            centre[2, i, q], centre[3, i, q] = w.real, w.imag
+    for f in range(frames.shape[0]):
+        i = frames[f]
+        moving = walking and not at_rest[i]
+        before, after = max(i - 1, 0), min(i + 1, n - 1)  # np.gradient's rule
+        tip = (rows[0, M_TIP, i], rows[0, M_TIP + 1, i], rows[0, M_TIP + 2, i]), (
+            rows[1, M_TIP, i], rows[1, M_TIP + 1, i], rows[1, M_TIP + 2, i],
+        )  # fmt: skip
+        for q in range(m):
+            point = complex(centre[0, i, q], centre[1, i, q])
+            if moving:  # the extrapolated centre
+                grad = complex(centre[2, after, q], centre[3, after, q]) - complex(
+                    centre[2, before, q], centre[3, before, q]
+                )
+                if 0 < i < n - 1:
+                    grad = grad / 2.0
+                turn = complex(spin_re[i, q], spin_im[i, q]).conjugate()
+                point = extrapolated_centre(point, turn * grad * fps, leg)
+            lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)] = point.real, point.imag
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, q, i)
+                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
+                u = _mv_at(foot, tip[k][0], tip[k][1], tip[k][2])
+                corners[_lane_at(BL_CX + 3 * k, q)], corners[_lane_at(BL_CY + 3 * k, q)] = x0, x1
+                corners[_lane_at(BL_CX + 3 * k + 1, q)] = x0 + b[0]
+                corners[_lane_at(BL_CY + 3 * k + 1, q)] = x1 + b[1]
+                corners[_lane_at(BL_CX + 3 * k + 2, q)] = x0 + u[0]
+                corners[_lane_at(BL_CY + 3 * k + 2, q)] = x1 + u[1]
+        _support_lanes(corners, lane, m)
+        for q in range(m):
+            out[i, q] = lane[_lane_at(BL_NEAR, q)]
+
+
 def _path_sample(
     stretch, turn, orientation, start, moves, pushes, fractions, even, moved, xy, spin, yaw
 ):  # fmt: skip
@@ -2133,20 +2515,24 @@ def _quality(
     xy = np.empty(n, dtype=np.complex128)  # ``_path_sample``'s, kept from sample to sample
     spin = np.empty(n, dtype=np.complex128)
     yaw = np.empty(n)
-    path = np.empty(n, dtype=np.complex128)  # a lane's xy and spin for the stages after
-    turn = np.empty(n, dtype=np.complex128)
     solved = np.empty((2, 10, n, LANES))
     turns = np.empty((2, 27, n, LANES))
-    bits = np.empty(n, dtype=np.int64)
-    heading = np.empty((3, n))
-    counts = np.empty(M_COUNT)
-    centre = np.empty(n, dtype=np.complex128)
-    world = np.empty(n, dtype=np.complex128)
-    corners = np.empty((2, 6))
-    mark = np.empty(n, dtype=np.bool_)
-    away = np.empty(n)
+    # the stages after the legs, the group's lanes side by side
+    group_bits = np.empty((n, LANES), dtype=np.int64)
+    bits = np.empty(n, dtype=np.int64)  # a lane's, where the IK's errors settle its class
     nearest = np.full(2, -1, dtype=np.int64)
-    seg = np.empty((2, 3, 13))
+    cseg = np.empty(C_SEG * LANES)
+    cstate = np.empty((C_ROWS, LANES))
+    clearance = np.empty(LANES)
+    settled = np.empty((2, LANES))  # per lane its collisions and IK error frames (classes only)
+    heading = np.empty((3, n, LANES))
+    mstate = np.empty(max(ML_ROWS, BL_ROWS, len(_COUNTED)) * LANES)
+    centre = np.empty((4, n, LANES))
+    corners = np.empty(BL_CORNERS * LANES)
+    mark = np.empty(n, dtype=np.bool_)
+    away = np.empty((n, LANES))
+    counts = np.empty((M_COUNT, LANES))
+    one = np.empty(M_COUNT)
     over = np.empty((2, 6))  # per leg ``_over2`` of its joints' change limits, then speeds'
     for k in range(2):
         for j in range(3):
@@ -2183,42 +2569,55 @@ def _quality(
             rows1, holds1, anchors1, held1, pivots[1], zone, rates, ground1, lanes, frames1,
             work, keep, solved1, turns1,
         )  # fmt: skip
-        for t in range(size):
+        for i in range(n):
+            for v in range(LANES):
+                group_bits[i, v] = 0
+        _capsules_lanes(
+            solved, turns, m_rows, pairs, limits, group_bits, classes_only, nearest, cseg,
+            cstate, clearance,
+        )  # fmt: skip
+        decided = 0  # lanes whose class the collisions or the IK's errors settle alone
+        for v in range(LANES):
+            hits, erred = 0, 0
             for i in range(n):
-                bits[i] = 0
-                path[i] = complex(lanes[P_X, i, t], lanes[P_Y, i, t])
-                turn[i] = complex(lanes[P_C, i, t], lanes[P_S, i, t])
-            clearance = _capsules_sample(
-                solved, turns, t, m_rows, pairs, limits, bits, classes_only, nearest, seg
-            )
-            collided = 0.0
-            if classes_only:
-                for i in range(n):
-                    if bits[i] & _COLLIDE:
-                        collided += 1.0
-            if collided > 0.0:
+                if classes_only and group_bits[i, v] & _COLLIDE:
+                    hits += 1
+                if classes_only and (
+                    solved[0, 9, i, v] > common[0] or solved[1, 9, i, v] > common[0]
+                ):
+                    erred += 1
+            settled[0, v], settled[1, v] = hits, erred
+            decided += 1 if hits > 0 or erred >= ERROR_CAP else 0
+        if decided < LANES:
+            _balance_lanes(
+                solved, turns, m_rows, params, upper, captured, lanes[P_X], lanes[P_Y],
+                lanes[P_C], lanes[P_S], frames, at_rest, walking, fps, leg, centre, mark,
+                corners, mstate, away,
+            )  # fmt: skip
+            for i in range(n):
+                for v in range(LANES):
+                    group_bits[i, v] |= _BALANCE if away[i, v] > balance_limit[i] else 0
+            _metrics_lanes(
+                solved, turns, m_rows, ints, params, over, common, lanes[P_C], lanes[P_S],
+                group_bits, heading, mstate, classes_only, counts,
+            )  # fmt: skip
+        for t in range(size):
+            if settled[0, t] > 0:  # collided (classes only): the collisions decide
                 for j in range(M_COUNT):
-                    counts[j] = 0.0
-                counts[_COLLISIONS] = collided
-            elif classes_only and _ik_bits(solved, t, common[0], bits) >= ERROR_CAP:
-                _count_bits(
-                    bits, counts
-                )  # the IK's errors decide the class: no balance, no metrics
-            else:
-                _balance_sample(
-                    solved, turns, t, m_rows, params, upper, captured, path, turn, frames,
-                    at_rest, walking, fps, leg, centre, world, corners, mark, away,
-                )  # fmt: skip
+                    out[j, first + t] = 0.0
+                out[_COLLISIONS, first + t] = settled[0, t]
+            elif classes_only and settled[1, t] >= ERROR_CAP:
                 for i in range(n):
-                    if away[i] > balance_limit[i]:
-                        bits[i] |= _BALANCE
-                _metrics_sample(
-                    solved, turns, t, m_rows, ints, params, over, common, turn, bits, heading,
-                    classes_only, counts,
-                )  # fmt: skip
-            counts[_CLEARANCE] = clearance
-            for j in range(M_COUNT):
-                out[j, first + t] = counts[j]
+                    bits[i] = group_bits[i, t]
+                    if solved[0, 9, i, t] > common[0] or solved[1, 9, i, t] > common[0]:
+                        bits[i] |= _IK
+                _count_bits(bits, one)
+                for j in range(M_COUNT):
+                    out[j, first + t] = one[j]
+            else:
+                for j in range(M_COUNT):
+                    out[j, first + t] = counts[j, t]
+            out[_CLEARANCE, first + t] = clearance[t]
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
