@@ -110,6 +110,7 @@ _HELPERS = (  # plain functions the kernels call
 )
 _SAMPLE_HELPERS = (
     "_path_sample",
+    "_path_lanes",
     "_leg_lanes",
     "_capsules_sample",
     "_capsules_lanes",
@@ -2461,6 +2462,35 @@ def _balance_lanes(
             out[i, q] = lane[_lane_at(BL_NEAR, q)]
 
 
+def _path_lanes(samples, first, start, moves, pushes, fractions, even, state, lanes):
+    """``_path_sample`` of the ``LANES`` samples of `samples` (3, S) from `first` (the last
+    one again past the end) side by side into `lanes` (``P_ROWS``, N, LANES): each lane's
+    operations ``_path_sample``'s (a lane's ground points made whether or not it moved),
+    frame by frame a loop over the lanes; `state` (5, LANES) scratch (the lanes' stretch,
+    turn, orientation and sums)."""
+    last = samples.shape[1] - 1
+    x0, x1 = start[0], start[1]
+    for v in range(LANES):
+        s = min(first + v, last)
+        state[0, v], state[1, v], state[2, v] = samples[0, s], samples[1, s], samples[2, s]
+        state[3, v], state[4, v] = 0.0, 0.0
+        lanes[P_X, 0, v], lanes[P_Y, 0, v] = x0, x1
+        lanes[P_C, 0, v], lanes[P_S, 0, v], lanes[P_YAW, 0, v] = 1.0, 0.0, 0.0
+    for j in range(fractions.shape[0]):
+        d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
+        share, even_share = fractions[j], even[j]
+        for v in range(LANES):
+            stretch, angle = state[0, v], state[1, v] * share
+            extra = angle + state[2, v] * even_share  # the angle itself where level
+            c, sn = _cos_sin(angle)
+            sum0 = state[3, v] + ((c * d0 - sn * d1) + stretch * (c * u0 - sn * u1))
+            sum1 = state[4, v] + ((sn * d0 + c * d1) + stretch * (sn * u0 + c * u1))
+            state[3, v], state[4, v] = sum0, sum1
+            lanes[P_X, j + 1, v], lanes[P_Y, j + 1, v] = x0 + sum0, x1 + sum1
+            ce, se = _cos_sin(extra)
+            lanes[P_C, j + 1, v], lanes[P_S, j + 1, v], lanes[P_YAW, j + 1, v] = ce, se, extra
+
+
 def _path_sample(
     stretch, turn, orientation, start, moves, pushes, fractions, even, moved, xy, spin, yaw
 ):  # fmt: skip
@@ -2512,9 +2542,7 @@ def _quality(
     work = np.empty((W_ROWS, n, LANES))
     keep = np.empty((K_ROWS, LANES))
     lanes = np.empty((P_ROWS, n, LANES))
-    xy = np.empty(n, dtype=np.complex128)  # ``_path_sample``'s, kept from sample to sample
-    spin = np.empty(n, dtype=np.complex128)
-    yaw = np.empty(n)
+    paths = np.empty((5, LANES))
     solved = np.empty((2, 10, n, LANES))
     turns = np.empty((2, 27, n, LANES))
     # the stages after the legs, the group's lanes side by side
@@ -2548,19 +2576,7 @@ def _quality(
     count = samples.shape[1]
     for first in range(0, count, LANES):
         size = min(LANES, count - first)  # the last group padded with its last sample
-        for t in range(LANES):
-            s = first + t
-            if t < size:
-                moved = s == 0 or samples[0, s] != samples[0, s - 1]
-                moved = moved or samples[1, s] != samples[1, s - 1]
-                _path_sample(
-                    samples[0, s], samples[1, s], samples[2, s], start, moves, pushes,
-                    fractions, even, moved, xy, spin, yaw,
-                )  # fmt: skip
-            for i in range(n):
-                lanes[P_X, i, t], lanes[P_Y, i, t] = xy[i].real, xy[i].imag
-                lanes[P_C, i, t], lanes[P_S, i, t] = spin[i].real, spin[i].imag
-                lanes[P_YAW, i, t] = yaw[i]
+        _path_lanes(samples, first, start, moves, pushes, fractions, even, paths, lanes)
         _leg_lanes(
             rows0, holds0, anchors0, held0, pivots[0], zone, rates, ground0, lanes, frames0,
             work, keep, solved0, turns0,
