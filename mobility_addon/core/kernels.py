@@ -73,8 +73,6 @@ _HELPERS = (  # plain functions the kernels call
     "_segments_lanes",
     "_pair_near",
     "_pair_gap",
-    "_row",
-    "_at",
     "_on",
     "_put_segment",
     "_segments_at",
@@ -1095,9 +1093,12 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
                     turns[j, first + v, i] = bones[j, i, v]
 
 
-# the samples ``_leg_lanes`` solves side by side, and the rows of its samples' paths
-# (P_ROWS, N, LANES): the deformed ground point, the body frame's turn e^(i yaw) and its yaw
+# the samples ``_quality`` measures side by side (a constant: LLVM then sees a lanes' flat
+# scratch's rows apart, ``_lane_at``), and the rows of their paths (P_ROWS, N, LANES): the
+# deformed ground point, the body frame's turn e^(i yaw) and its yaw
 LANES = 16
+_LANES = np.uint64(LANES)  # a lane loop's count and a row's length, unsigned: indices then
+# never wrap around (a signed term would, a select LLVM cannot vectorise through)
 P_X, P_Y, P_C, P_S, P_YAW, P_ROWS = 0, 1, 2, 3, 4, 5
 # rows of ``_leg_lanes``' scratch (W_ROWS, N, LANES); W_TURN the plant's turn about Z (cos, sin)
 W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 11
@@ -1679,50 +1680,48 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
     the frame's pairs, whether the frame is measured. The lane loops are innermost and
     branch-free (every lane's distance made, then chosen), on flat arrays with unsigned
     indices and ``LANES`` a constant, so LLVM runs them as vectors."""
-    n, lanes = bits.shape[0], np.uint64(LANES)
+    n = bits.shape[0]
     legs, flags, feet = solved.reshape(-1), bits.reshape(-1), turns.reshape(-1)
     state = lane.reshape(-1)  # its rows at constant distances: LLVM sees they do not overlap
-    hits, last = _row(C_HITS, lanes), lanes - np.uint64(1)
-    reach_of, frame_on = _row(C_REACH, lanes), _row(C_FRAME, lanes)
-    for v in range(lanes):
+    hits, last = _lane_at(C_HITS, 0), _lane_at(0, LANES - 1)
+    reach_of, frame_on = _lane_at(C_REACH, 0), _lane_at(C_FRAME, 0)
+    for v in range(_LANES):
         out[v], state[hits + v] = math.inf, 0.0
     nearest = hint[0], hint[1]  # the last lane's
     if not classes_only and 0 <= hint[0] < n:
         i, p = hint[0], hint[1]
-        _segments_lanes(legs, feet, rows, i, n, lanes, seg)
+        _segments_lanes(legs, feet, rows, i, n, seg)
         a, b, radii, room = pairs[p, 0], pairs[p, 1], limits[p, 0], limits[p, 1]
-        at = np.uint64(i) * lanes
-        for v in range(lanes):
-            margin = _pair_gap(seg, a, b, lanes, v) - radii
-            margin = margin if _pair_near(seg, a, b, radii, math.inf, lanes, v) else math.inf
+        at = _lane_at(i, 0)
+        for v in range(_LANES):
+            margin = _pair_gap(seg, a, b, v) - radii
+            margin = margin if _pair_near(seg, a, b, radii, math.inf, v) else math.inf
             out[v] = margin
             flags[at + v] |= _COLLIDE if margin < -room else 0
     for i in range(n):
-        _segments_lanes(legs, feet, rows, i, n, lanes, seg)
-        at = np.uint64(i) * lanes
-        for v in range(lanes):
+        _segments_lanes(legs, feet, rows, i, n, seg)
+        at = _lane_at(i, 0)
+        for v in range(_LANES):
             state[reach_of + v] = -math.inf
         for p in range(pairs.shape[0]):  # the farthest any pair of the frame matters
             radii, room = limits[p, 0], limits[p, 1]
-            for v in range(lanes):
+            for v in range(_LANES):
                 floor = -room if classes_only else max(out[v], -room)
                 state[reach_of + v] = max(state[reach_of + v], floor + radii + 1e-9)
         live = 0
-        for v in range(lanes):  # the legs' boxes as far apart as no pair's reach
+        for v in range(_LANES):  # the legs' boxes as far apart as no pair's reach
             apart = 0.0
             for j in range(3):
-                low0 = min(_at(seg, 7 + j, lanes, v), _at(seg, C_GAP + 7 + j, lanes, v))
-                low0 = min(low0, _at(seg, 2 * C_GAP + 7 + j, lanes, v))
-                high0 = max(_at(seg, 10 + j, lanes, v), _at(seg, C_GAP + 10 + j, lanes, v))
-                high0 = max(high0, _at(seg, 2 * C_GAP + 10 + j, lanes, v))
-                low1 = min(
-                    _at(seg, 3 * C_GAP + 7 + j, lanes, v), _at(seg, 4 * C_GAP + 7 + j, lanes, v)
-                )
-                low1 = min(low1, _at(seg, 5 * C_GAP + 7 + j, lanes, v))
+                low0 = min(seg[_lane_at(7 + j, v)], seg[_lane_at(C_GAP + 7 + j, v)])
+                low0 = min(low0, seg[_lane_at(2 * C_GAP + 7 + j, v)])
+                high0 = max(seg[_lane_at(10 + j, v)], seg[_lane_at(C_GAP + 10 + j, v)])
+                high0 = max(high0, seg[_lane_at(2 * C_GAP + 10 + j, v)])
+                low1 = min(seg[_lane_at(3 * C_GAP + 7 + j, v)], seg[_lane_at(4 * C_GAP + 7 + j, v)])
+                low1 = min(low1, seg[_lane_at(5 * C_GAP + 7 + j, v)])
                 high1 = max(
-                    _at(seg, 3 * C_GAP + 10 + j, lanes, v), _at(seg, 4 * C_GAP + 10 + j, lanes, v)
+                    seg[_lane_at(3 * C_GAP + 10 + j, v)], seg[_lane_at(4 * C_GAP + 10 + j, v)]
                 )
-                high1 = max(high1, _at(seg, 5 * C_GAP + 10 + j, lanes, v))
+                high1 = max(high1, seg[_lane_at(5 * C_GAP + 10 + j, v)])
                 g = max(low1 - high0, low0 - high1)
                 apart += g * g if g > 0.0 else 0.0
             reach = state[reach_of + v]
@@ -1734,31 +1733,29 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
         for p in range(pairs.shape[0]):
             a, b, radii, room = pairs[p, 0], pairs[p, 1], limits[p, 0], limits[p, 1]
             measured = 0
-            for v in range(lanes):
+            for v in range(_LANES):
                 floor = -room if classes_only else max(out[v], -room)
-                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
+                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, v)
                 measured += 1 if on else 0
             if measured == 0:
                 continue
             before = out[last]
-            for v in range(lanes):
+            for v in range(_LANES):
                 floor = -room if classes_only else max(out[v], -room)
-                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, lanes, v)
-                gap = _pair_gap(seg, a, b, lanes, v)  # every lane's: a vector's work
+                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, v)
+                gap = _pair_gap(seg, a, b, v)  # every lane's: a vector's work
                 margin = gap - radii if on else math.inf
                 flags[at + v] |= _COLLIDE if margin < -room else 0
                 out[v] = min(margin, out[v])
             if out[last] < before:
                 nearest = i, p
         if classes_only:  # up to the most collisions a class counts, then the lane stops
-            for v in range(lanes):
+            for v in range(_LANES):
                 hit = (state[frame_on + v] != 0.0) & (flags[at + v] & _COLLIDE != 0)
                 state[hits + v] += 1.0 if hit else 0.0
     if math.isfinite(out[last]):
         hint[0], hint[1] = nearest
 
-
-LANES = 16  # samples in lockstep: a constant, so LLVM knows the lane rows do not overlap
 
 # rows of ``_capsules_lanes``' scratch: `seg` per leg and segment (thigh, shin, foot) C_GAP
 # rows as ``_segments_at`` has them; `lane` the collisions so far, the frame's reach, whether
@@ -1768,35 +1765,24 @@ C_SEG = 6 * C_GAP
 C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 1, 2, 3
 
 
-def _row(row, lanes):
-    """The flat index of lane 0 of `row` of a (rows, L) array, unsigned (no wraparound: LLVM
-    then sees the lane loops' addresses and vectorises them)."""
-    return np.uint64(row) * lanes
-
-
-def _at(a, row, lanes, v):
-    """Lane v of `row` of a flat (rows, L) array."""
-    return a[np.uint64(row) * lanes + v]
-
-
 def _on(at, rows, step):
     """The flat index `rows` rows of `step` after `at`, unsigned throughout: a signed term
     would make numba wrap the index around (a select LLVM cannot see through)."""
     return at + np.uint64(rows) * step
 
 
-def _segments_lanes(legs, feet, rows, i, n, lanes, seg):
+def _segments_lanes(legs, feet, rows, i, n, seg):
     """``_segments_at`` of frame i in every lane into `seg` (``C_SEG`` L,) flat: leg k's
     segment g at rows ``(3 k + g) C_GAP``; `legs` and `feet` ``_capsules_lanes``' `solved` and
-    `turns` flat, `n` frames, `lanes` L."""
+    `turns` flat, `n` frames."""
     for k in range(2):
         h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
         u0, u1, u2 = rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i]
         o = np.uint64(3 * k * C_GAP)
-        leg = np.uint64(k * 10 * n + i) * lanes  # row j of frame i at leg + j n L
-        foot = np.uint64((k * 27 + 18) * n + i) * lanes
-        step = np.uint64(n) * lanes
-        for v in range(lanes):
+        leg = _lane_at(k * 10 * n + i, 0)  # row j of frame i at leg + j n L
+        foot = _lane_at((k * 27 + 18) * n + i, 0)
+        step = _lane_at(n, 0)
+        for v in range(_LANES):
             g, f = leg + v, foot + v
             k0, k1, k2 = legs[g], legs[_on(g, 1, step)], legs[_on(g, 2, step)]
             a0, a1, a2 = legs[_on(g, 3, step)], legs[_on(g, 4, step)], legs[_on(g, 5, step)]
@@ -1811,41 +1797,41 @@ def _segments_lanes(legs, feet, rows, i, n, lanes, seg):
                 + feet[_on(f, 7, step)] * u1
                 + (feet[_on(f, 8, step)] * u2)
             )
-            _put_segment(seg, o, lanes, v, h0, h1, h2, k0 - h0, k1 - h1, k2 - h2)
-            _put_segment(seg, o + np.uint64(C_GAP), lanes, v, k0, k1, k2, a0 - k0, a1 - k1, a2 - k2)
-            _put_segment(seg, o + np.uint64(2 * C_GAP), lanes, v, a0, a1, a2, t0, t1, t2)
+            _put_segment(seg, o, v, h0, h1, h2, k0 - h0, k1 - h1, k2 - h2)
+            _put_segment(seg, o + np.uint64(C_GAP), v, k0, k1, k2, a0 - k0, a1 - k1, a2 - k2)
+            _put_segment(seg, o + np.uint64(2 * C_GAP), v, a0, a1, a2, t0, t1, t2)
 
 
-def _put_segment(seg, row, lanes, v, s0, s1, s2, d0, d1, d2):
+def _put_segment(seg, row, v, s0, s1, s2, d0, d1, d2):
     """Lane v of a segment from (s0, s1, s2) along (d0, d1, d2) at `row` of `seg` flat: its
     start, direction, squared length, box (lowest, highest)."""
-    at = row * lanes + v
-    seg[at], seg[_on(at, 1, lanes)], seg[_on(at, 2, lanes)] = s0, s1, s2
-    seg[_on(at, 3, lanes)], seg[_on(at, 4, lanes)], seg[_on(at, 5, lanes)] = d0, d1, d2
-    seg[_on(at, 6, lanes)] = d0 * d0 + d1 * d1 + d2 * d2
+    at = _lane_at(row, v)
+    seg[at], seg[_on(at, 1, _LANES)], seg[_on(at, 2, _LANES)] = s0, s1, s2
+    seg[_on(at, 3, _LANES)], seg[_on(at, 4, _LANES)], seg[_on(at, 5, _LANES)] = d0, d1, d2
+    seg[_on(at, 6, _LANES)] = d0 * d0 + d1 * d1 + d2 * d2
     e0, e1, e2 = s0 + d0, s1 + d1, s2 + d2
-    seg[_on(at, 7, lanes)], seg[_on(at, 10, lanes)] = min(s0, e0), max(s0, e0)
-    seg[_on(at, 8, lanes)], seg[_on(at, 11, lanes)] = min(s1, e1), max(s1, e1)
-    seg[_on(at, 9, lanes)], seg[_on(at, 12, lanes)] = min(s2, e2), max(s2, e2)
+    seg[_on(at, 7, _LANES)], seg[_on(at, 10, _LANES)] = min(s0, e0), max(s0, e0)
+    seg[_on(at, 8, _LANES)], seg[_on(at, 11, _LANES)] = min(s1, e1), max(s1, e1)
+    seg[_on(at, 9, _LANES)], seg[_on(at, 12, _LANES)] = min(s2, e2), max(s2, e2)
 
 
-def _pair_near(seg, a, b, radii, floor, lanes, v):
+def _pair_near(seg, a, b, radii, floor, v):
     """Whether ``_pair_at`` measures the left segment a and the right b of lane v of `seg`
     (``_segments_lanes``): neither their boxes nor their separation put them at `floor` or
     above."""
     reach = floor + radii + 1e-9
-    x, y = np.uint64(a * C_GAP) * lanes + v, np.uint64((3 + b) * C_GAP) * lanes + v
+    x, y = _lane_at(a * C_GAP, v), _lane_at((3 + b) * C_GAP, v)
     apart = 0.0
     for j in range(3):
-        lo_x, hi_x = seg[_on(x, 7 + j, lanes)], seg[_on(x, 10 + j, lanes)]
-        lo_y, hi_y = seg[_on(y, 7 + j, lanes)], seg[_on(y, 10 + j, lanes)]
+        lo_x, hi_x = seg[_on(x, 7 + j, _LANES)], seg[_on(x, 10 + j, _LANES)]
+        lo_y, hi_y = seg[_on(y, 7 + j, _LANES)], seg[_on(y, 10 + j, _LANES)]
         g = max(lo_y - hi_x, lo_x - hi_y)
         apart += g * g if g > 0.0 else 0.0
-    x0, x1, x2 = seg[_on(x, 3, lanes)], seg[_on(x, 4, lanes)], seg[_on(x, 5, lanes)]
-    y0, y1, y2 = seg[_on(y, 3, lanes)], seg[_on(y, 4, lanes)], seg[_on(y, 5, lanes)]
+    x0, x1, x2 = seg[_on(x, 3, _LANES)], seg[_on(x, 4, _LANES)], seg[_on(x, 5, _LANES)]
+    y0, y1, y2 = seg[_on(y, 3, _LANES)], seg[_on(y, 4, _LANES)], seg[_on(y, 5, _LANES)]
     r0 = seg[x] - seg[y]
-    r1 = seg[_on(x, 1, lanes)] - seg[_on(y, 1, lanes)]
-    r2 = seg[_on(x, 2, lanes)] - seg[_on(y, 2, lanes)]
+    r1 = seg[_on(x, 1, _LANES)] - seg[_on(y, 1, _LANES)]
+    r2 = seg[_on(x, 2, _LANES)] - seg[_on(y, 2, _LANES)]
     w0, w1, w2 = 0.5 * (y0 - x0) - r0, 0.5 * (y1 - x1) - r1, 0.5 * (y2 - x2) - r2
     ww = w0 * w0 + w1 * w1 + w2 * w2
     along = ww - 0.5 * (abs(w0 * x0 + w1 * x1 + w2 * x2) + abs(w0 * y0 + w1 * y1 + w2 * y2))
@@ -1853,17 +1839,17 @@ def _pair_near(seg, a, b, radii, floor, lanes, v):
     return not ((reach <= 0.0) | (apart >= reach * reach) | far)
 
 
-def _pair_gap(seg, a, b, lanes, v):
+def _pair_gap(seg, a, b, v):
     """The distance of the left segment a and the right b of lane v of `seg`
     (``_segment_at``)."""
-    x, y = np.uint64(a * C_GAP) * lanes + v, np.uint64((3 + b) * C_GAP) * lanes + v
+    x, y = _lane_at(a * C_GAP, v), _lane_at((3 + b) * C_GAP, v)
     return _segment_at(
-        seg[_on(x, 3, lanes)], seg[_on(x, 4, lanes)], seg[_on(x, 5, lanes)],
-        seg[_on(y, 3, lanes)], seg[_on(y, 4, lanes)], seg[_on(y, 5, lanes)],
+        seg[_on(x, 3, _LANES)], seg[_on(x, 4, _LANES)], seg[_on(x, 5, _LANES)],
+        seg[_on(y, 3, _LANES)], seg[_on(y, 4, _LANES)], seg[_on(y, 5, _LANES)],
         seg[x] - seg[y],
-        seg[_on(x, 1, lanes)] - seg[_on(y, 1, lanes)],
-        seg[_on(x, 2, lanes)] - seg[_on(y, 2, lanes)],
-        seg[_on(x, 6, lanes)], seg[_on(y, 6, lanes)],
+        seg[_on(x, 1, _LANES)] - seg[_on(y, 1, _LANES)],
+        seg[_on(x, 2, _LANES)] - seg[_on(y, 2, _LANES)],
+        seg[_on(x, 6, _LANES)], seg[_on(y, 6, _LANES)],
     )  # fmt: skip
 
 
@@ -1988,9 +1974,6 @@ def _metrics_sample(
 ML_LAST, ML_MOST, ML_SLIDE = 0, 27, 30
 ML_SUM, ML_MAX, ML_EXCESS, ML_RATIO, ML_WORST, ML_FAST, ML_BALL_LESS, ML_ROWS = range(32, 40)
 # the most lanes a group has: the length of a row of the lanes' own scratch, flat, a constant
-# (and the index unsigned) so that LLVM sees its rows apart and vectorises a loop reading
-# some and writing others
-LANES = 16
 
 
 def _lane_at(row, q):
