@@ -75,15 +75,12 @@ _HELPERS = (  # plain functions the kernels call
     "_pair_gap",
     "_on",
     "_put_segment",
-    "_segments_at",
-    "_pair_at",
     "_pose_at",
     "_bone_at",
     "_beyond_at",
     "_pose_checks_at",
     "leg_centre",
     "extrapolated_centre",
-    "_support_at",
     "_support_lanes",
     "_leg_frames",
     "_change2",
@@ -95,7 +92,6 @@ _HELPERS = (  # plain functions the kernels call
     "_lane_at",
     "_lane9",
     "_flat9",
-    "_ik_bits",
     "_cos_sin",
     "_atan2",
     "_acos",
@@ -107,13 +103,9 @@ _HELPERS = (  # plain functions the kernels call
     "_put9",
 )
 _SAMPLE_HELPERS = (
-    "_path_sample",
     "_path_lanes",
     "_leg_lanes",
-    "_capsules_sample",
     "_capsules_lanes",
-    "_metrics_sample",
-    "_balance_sample",
     "_metrics_lanes",
     "_balance_lanes",
 )
@@ -1555,131 +1547,29 @@ def _over2(limit):
     return 8.0 * half * half
 
 
-def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, nearest, seg):
-    """The capsules, left against right, of lane t of ``_leg_lanes``' results (`solved`
-    (2, 10, N, LANES), `turns` (2, 27, N, LANES)), per leg its `rows` (``M_ROWS``, N): the capsule
-    `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
-    radii, the overlap allowed). Marks the colliding frames in `bits` (N,); the clearance.
+def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint, seg, lane, out):
+    """The capsules, left against right, of ``LANES`` samples side by side (``_leg_lanes``'
+    `solved` (2, 10, N, L) and `turns` (2, 27, N, L): leg, row, frame, lane), per leg its
+    `rows` (``M_ROWS``, N): the capsule `pairs` (P, 2) by segment (thigh, shin, foot) with
+    `limits` (P, 2) (the sum of their radii, the overlap allowed). Marks the colliding frames
+    in `bits` (N, L); each lane's clearance into `out` (L,).
 
     A pair whose segments' bounding boxes, or their separation along the line between their
-    midpoints (``_pair_at``), are further apart than what would matter (the clearance so far,
-    the overlap allowed) is not measured: it can change neither (the results are those of
-    measuring every pair). The (frame, pair) of the sample before's
-    clearance, `nearest` (2,) (-1 for none; updated), is measured first: neighbouring samples
-    have theirs there or near, which leaves the other pairs further out of reach. With
-    `classes_only` only the collisions matter, up to the most a class counts
-    (``COLLISION_CAP``): the clearance is not kept. `seg` (2, 3, 13) scratch: per leg and
-    segment its start, direction, squared length and box (``_segments_at``)."""
-    clearance = math.inf
-    collided = 0
-    if not classes_only and 0 <= nearest[0] < bits.shape[0]:
-        i, p = nearest[0], nearest[1]
-        _segments_at(solved, turns, t, rows, i, seg)
-        clearance = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], math.inf)
-        if clearance < -limits[p, 1]:
-            bits[i] |= _COLLIDE
-    for i in range(bits.shape[0]):
-        _segments_at(solved, turns, t, rows, i, seg)
-        # the legs' boxes (their segments' together) as far apart as no pair's reach: no pair
-        # of this frame is measured (``_pair_at`` would leave each out by its own boxes)
-        reach = -math.inf
-        for p in range(pairs.shape[0]):
-            floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
-            reach = max(reach, floor + limits[p, 0] + 1e-9)
-        apart = 0.0
-        for j in range(3):
-            low0 = min(seg[0, 0, 7 + j], seg[0, 1, 7 + j], seg[0, 2, 7 + j])
-            high0 = max(seg[0, 0, 10 + j], seg[0, 1, 10 + j], seg[0, 2, 10 + j])
-            low1 = min(seg[1, 0, 7 + j], seg[1, 1, 7 + j], seg[1, 2, 7 + j])
-            high1 = max(seg[1, 0, 10 + j], seg[1, 1, 10 + j], seg[1, 2, 10 + j])
-            g = max(low1 - high0, low0 - high1)
-            if g > 0.0:
-                apart += g * g
-        if reach <= 0.0 or apart >= reach * reach:
-            continue
-        for p in range(pairs.shape[0]):
-            floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
-            margin = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], floor)
-            if margin < -limits[p, 1]:
-                bits[i] |= _COLLIDE
-            if margin < clearance:
-                clearance = margin
-                nearest[0], nearest[1] = i, p
-        if classes_only and bits[i] & _COLLIDE:
-            collided += 1
-            if collided >= COLLISION_CAP:  # the class is the last collision class
-                break
-    return clearance
+    midpoints (``_pair_near``), are further apart than what would matter (the lane's
+    clearance so far, the overlap allowed) can change neither, so a lane leaves it out; so
+    does a frame whose legs' boxes are further apart than any pair's reach. A pair is
+    measured in every lane once any lane needs it (a vector's work), else in none: a
+    clearance is the least margin measured and a collision a margin below the overlap
+    allowed, whatever the order. `hint` (2,) the (frame, pair) measured first (not with
+    `classes_only`: neighbouring samples have their clearance there or near, which leaves
+    more pairs out of reach), updated to the last lane's nearest. With `classes_only` only
+    the collisions matter, up to the most a class counts (``COLLISION_CAP``).
 
-
-def _segments_at(solved, turns, t, rows, i, seg):
-    """Frame i's segments (``_capsules_sample``) into `seg` (2, 3, 13): per leg and segment
-    (thigh, shin, foot) its start, direction, squared length and box (lowest, highest)."""
-    for k in range(2):
-        tip = _mv_at(
-            _bone_at(turns, k, 18, t, i),
-            rows[k, M_TIP, i],
-            rows[k, M_TIP + 1, i],
-            rows[k, M_TIP + 2, i],
-        )
-        for j in range(3):  # hip, knee, ankle, toe tip along the segments
-            hip, knee = rows[k, M_HIP + j, i], solved[k, j, i, t]
-            ankle = solved[k, 3 + j, i, t]
-            seg[k, 0, j], seg[k, 0, 3 + j] = hip, knee - hip
-            seg[k, 1, j], seg[k, 1, 3 + j] = knee, ankle - knee
-            seg[k, 2, j], seg[k, 2, 3 + j] = ankle, tip[j]
-        for g in range(3):
-            d0, d1, d2 = seg[k, g, 3], seg[k, g, 4], seg[k, g, 5]
-            seg[k, g, 6] = d0 * d0 + d1 * d1 + d2 * d2
-            for j in range(3):  # the box: lowest and highest of the ends per axis
-                start, end = seg[k, g, j], seg[k, g, j] + seg[k, g, 3 + j]
-                seg[k, g, 7 + j], seg[k, g, 10 + j] = min(start, end), max(start, end)
-
-
-def _pair_at(seg, a, b, radii, floor):
-    """The margin (distance less `radii`) of the left segment a and the right b of `seg`
-    (``_segments_at``), or inf where their boxes or their separation put it at `floor` or
-    above (not measured)."""
-    # the boxes' distance bounds the segments' from below
-    reach = floor + radii + 1e-9
-    apart = 0.0
-    for j in range(3):
-        g = max(seg[1, b, 7 + j] - seg[0, a, 10 + j], seg[0, a, 7 + j] - seg[1, b, 10 + j])
-        if g > 0.0:
-            apart += g * g
-    if reach <= 0.0 or apart >= reach * reach:
-        return math.inf
-    x0, x1, x2 = seg[0, a, 3], seg[0, a, 4], seg[0, a, 5]
-    y0, y1, y2 = seg[1, b, 3], seg[1, b, 4], seg[1, b, 5]
-    r0, r1, r2 = (
-        seg[0, a, 0] - seg[1, b, 0],
-        seg[0, a, 1] - seg[1, b, 1],
-        seg[0, a, 2] - seg[1, b, 2],
-    )
-    # and so does their separation along the line between their midpoints, w: the midpoints'
-    # distance less the segments' half extents along it (|w| times that, squared against reach)
-    w0, w1, w2 = 0.5 * (y0 - x0) - r0, 0.5 * (y1 - x1) - r1, 0.5 * (y2 - x2) - r2
-    ww = w0 * w0 + w1 * w1 + w2 * w2
-    along = ww - 0.5 * (abs(w0 * x0 + w1 * x1 + w2 * x2) + abs(w0 * y0 + w1 * y1 + w2 * y2))
-    if along > 0.0 and along * along >= reach * reach * ww:
-        return math.inf
-    gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
-    return gap - radii
-
-
-def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint, seg, lane, out):
-    """``_capsules_sample`` of L samples in lockstep: `solved` (2, 10, N, L) and `turns`
-    (2, 27, N, L) (leg, row, frame, lane), `bits` (N, L), the clearance of each lane into
-    `out` (L,). Each lane gets ``_capsules_sample``'s results: a clearance is the least
-    margin measured and a collision a margin below the overlap allowed, whatever the order
-    the pairs are measured in, and a lane leaves a pair out only where its own floor allows.
-    A pair is measured in every lane once any lane needs it (a vector's work), else in none.
-    `hint` (2,) a (frame, pair) measured first (not with `classes_only`), updated to the
-    last lane's nearest. Scratch: `seg` (``C_SEG`` L,) the lanes' segments
-    (``_segments_lanes``), `lane` (``C_ROWS``, L) per lane its collisions so far, the reach of
-    the frame's pairs, whether the frame is measured. The lane loops are innermost and
-    branch-free (every lane's distance made, then chosen), on flat arrays with unsigned
-    indices and ``LANES`` a constant, so LLVM runs them as vectors."""
+    Scratch: `seg` (``C_SEG`` L,) the lanes' segments (``_segments_lanes``), `lane`
+    (``C_ROWS``, L) per lane its collisions so far, the reach of the frame's pairs, whether
+    the frame is measured. The lane loops are innermost and branch-free (every lane's
+    distance made, then chosen), on flat arrays with unsigned indices and ``LANES`` a
+    constant, so LLVM runs them as vectors."""
     n = bits.shape[0]
     legs, flags, feet = solved.reshape(-1), bits.reshape(-1), turns.reshape(-1)
     state = lane.reshape(-1)  # its rows at constant distances: LLVM sees they do not overlap
@@ -1758,8 +1648,8 @@ def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint
 
 
 # rows of ``_capsules_lanes``' scratch: `seg` per leg and segment (thigh, shin, foot) C_GAP
-# rows as ``_segments_at`` has them; `lane` the collisions so far, the frame's reach, whether
-# the frame is measured
+# rows (its start (3,), direction (3,), squared length, box: lowest (3,), highest (3,));
+# `lane` the collisions so far, the frame's reach, whether the frame is measured
 C_GAP = 13
 C_SEG = 6 * C_GAP
 C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 1, 2, 3
@@ -1772,8 +1662,9 @@ def _on(at, rows, step):
 
 
 def _segments_lanes(legs, feet, rows, i, n, seg):
-    """``_segments_at`` of frame i in every lane into `seg` (``C_SEG`` L,) flat: leg k's
-    segment g at rows ``(3 k + g) C_GAP``; `legs` and `feet` ``_capsules_lanes``' `solved` and
+    """Frame i's segments in every lane into `seg` (``C_SEG`` L,) flat: leg k's segment g
+    (thigh, shin, foot: hip to knee, knee to ankle, ankle to toe tip) at rows
+    ``(3 k + g) C_GAP`` (``_put_segment``); `legs` and `feet` ``_capsules_lanes``' `solved` and
     `turns` flat, `n` frames."""
     for k in range(2):
         h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
@@ -1816,8 +1707,10 @@ def _put_segment(seg, row, v, s0, s1, s2, d0, d1, d2):
 
 
 def _pair_near(seg, a, b, radii, floor, v):
-    """Whether ``_pair_at`` measures the left segment a and the right b of lane v of `seg`
-    (``_segments_lanes``): neither their boxes nor their separation put them at `floor` or
+    """Whether the left segment a and the right b of lane v of `seg` (``_segments_lanes``)
+    may have a margin (distance less `radii`) below `floor`: neither their boxes' distance
+    nor their separation along the line between their midpoints (the midpoints' distance
+    less the segments' half extents along it), lower bounds of theirs, put it at `floor` or
     above."""
     reach = floor + radii + 1e-9
     x, y = _lane_at(a * C_GAP, v), _lane_at((3 + b) * C_GAP, v)
@@ -1853,123 +1746,9 @@ def _pair_gap(seg, a, b, v):
     )  # fmt: skip
 
 
-def _metrics_sample(
-    solved, turns, t, rows, ints, par, over, common, spin, bits, heading, classes_only, counts
-):  # fmt: skip
-    """``sampling.QualityModel.measure`` but the capsules (``_capsules_sample``) of column t
-    of ``_leg_lanes``' results into `counts` (``METRICS``): per leg its constants per frame
-    `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and held frames and the frames
-    whose pose angles are judged (contact frames, plants), `par` (2, ``M_PARAMS``) its
-    limits and `over` (2, 6) its joints' change and speed limits as ``_over2`` has them (made
-    once, not per sample); `common` (the IK tolerance, the steep line's sine, the frame rate,
-    the skate speed); `spin` (N,) the body frame's turn e^(i yaw); `bits` (N,) the frames'
-    errors so far (balance, collisions), ORed with the rest; `heading` (3, N) scratch
-    (``_pose_checks_at``'s heading per frame).
-
-    Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
-    so only its largest takes the arc sine. With `classes_only`, once ``ERROR_CAP`` frames
-    have errors (bits are only added) the class is the last error class: the legs left are
-    not measured and the other results are partial."""
-    n = bits.shape[0]
-    tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
-    slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
-    error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    for k in range(2):
-        if classes_only:
-            erred = 0
-            for i in range(n):
-                if bits[i] & (_IK | _CONTINUITY):
-                    erred += 1
-            if erred >= ERROR_CAP:
-                break
-        ball = (par[k, M_BALL], par[k, M_BALL + 1], par[k, M_BALL + 2])
-        straight = par[k, M_STRAIGHT]
-        jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
-        fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
-        most0, most1, most2 = 0.0, 0.0, 0.0
-        hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        wx0, wy0 = 0.0, 0.0
-        for i in range(n):
-            h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
-            k0, k1, k2 = solved[k, 0, i, t], solved[k, 1, i, t], solved[k, 2, i, t]
-            x0, x1, x2 = solved[k, 3, i, t], solved[k, 4, i, t], solved[k, 5, i, t]
-            th, sh = _bone_at(turns, k, 0, t, i), _bone_at(turns, k, 9, t, i)
-            ft = _bone_at(turns, k, 18, t, i)
-            parent = (
-                rows[k, M_PARENT, i],
-                rows[k, M_PARENT + 1, i],
-                rows[k, M_PARENT + 2, i],
-                rows[k, M_PARENT + 3, i],
-                rows[k, M_PARENT + 4, i],
-                rows[k, M_PARENT + 5, i],
-                rows[k, M_PARENT + 6, i],
-                rows[k, M_PARENT + 7, i],
-                rows[k, M_PARENT + 8, i],
-            )
-            hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
-            if i > 0:  # continuity and speed: each joint's turn since the frame before
-                c0 = _change2(hip_n, hip_l)
-                c1 = _change2(knee_n, knee_l)
-                c2 = _change2(ankle_n, ankle_l)
-                if c0 > jump0 or c1 > jump1 or c2 > jump2:
-                    bits[i] |= _JUMP
-                if c0 > fast0 or c1 > fast1 or c2 > fast2:
-                    bits[i] |= _SPEED
-                most0, most1, most2 = max(most0, c0), max(most1, c1), max(most2, c2)
-            hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
-            short = solved[k, 9, i, t]
-            if short > tol:
-                bits[i] |= _IK
-            error_sum += short
-            error_max = max(error_max, short)
-            if not ints[k, 3, i]:  # no pose angle of this frame is judged
-                continue
-            knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
-                h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball,
-                rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i], straight, steep, par, k,
-            )  # fmt: skip
-            heading[0, i], heading[1, i], heading[2, i] = hx, hy, hv
-            if ints[k, 1, i]:  # contact
-                if knee_bad:
-                    bits[i] |= _KNEE
-                if heel_bad:
-                    bits[i] |= _HEEL
-                if crouch_bad:
-                    bits[i] |= _CROUCH
-                if (
-                    hv
-                    and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
-                    < par[k, M_HEADING_U + 2]
-                ):
-                    bits[i] |= _HEADING
-                dx, dy = x0 - solved[k, 6, i, t], x1 - solved[k, 7, i, t]
-                worst = max(worst, dx * dx + dy * dy)
-                c, sn = spin[i].real, spin[i].imag
-                wx, wy = c * dx - sn * dy, sn * dx + c * dy
-                ex, ey = wx - wx0, wy - wy0
-                if ints[k, 2, i] and i > 0 and ex * ex + ey * ey > slide2:
-                    fast += 1.0
-                wx0, wy0 = wx, wy
-        angles = (_angle_of2(most0), _angle_of2(most1), _angle_of2(most2))
-        for j in range(3):
-            excess = max(excess, angles[j] - par[k, M_CHANGE + j])
-            ratio = max(ratio, angles[j] / par[k, M_FASTEST + j])
-        for i in range(n):  # the pelvis turned over a plant since its contact
-            a = ints[k, 0, i]
-            if ints[k, 2, i] and heading[2, i] and heading[2, a]:
-                qx = heading[0, i] * heading[0, a] + heading[1, i] * heading[1, a]
-                qy = heading[1, i] * heading[0, a] - heading[0, i] * heading[1, a]
-                if qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]:
-                    bits[i] |= _TWIST
-    _count_bits(bits, counts)
-    counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
-    counts[_RATIO] = ratio
-    counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
-
-
 # rows of ``_metrics_lanes``' scratch (ML_ROWS, L), per lane: the joints' rotations of the frame
 # before (hip, knee, ankle, (9,) each), their largest squared changes (3,), the slide's world
-# step of the frame before (2,), the sums and largest values ``_metrics_sample`` keeps, and
+# step of the frame before (2,), the sums and largest values ``_metrics_lanes`` keeps, and
 # whether the frame's pose checks take ``_pose_checks_at``'s rule of a foot without a ball
 ML_LAST, ML_MOST, ML_SLIDE = 0, 27, 30
 ML_SUM, ML_MAX, ML_EXCESS, ML_RATIO, ML_WORST, ML_FAST, ML_BALL_LESS, ML_ROWS = range(32, 40)
@@ -2000,15 +1779,21 @@ def _metrics_lanes(
     solved, turns, rows, ints, par, over, common, spin_re, spin_im, bits, heading, lane,
     classes_only, counts,
 ):  # fmt: skip
-    """``_metrics_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane:
-    `solved` (2, 10, N, L), `turns` (2, 27, N, L), `spin_re` and `spin_im` (N, L) the body
-    frame's turn, `bits` (N, L), `counts` (``METRICS``, L), L at most ``LANES``; `heading`
-    (3, N, L) and `lane` (``ML_ROWS`` * ``LANES``,) scratch; `rows`, `ints`, `par`, `over`
-    and `common` as ``_metrics_sample`` takes them, shared by the lanes.
+    """``sampling.QualityModel.measure`` but the capsules (``_capsules_lanes``) and balance
+    (``_balance_lanes``) of L samples at once, each one's ``_leg_lanes`` results in its lane
+    (`solved` (2, 10, N, L), `turns` (2, 27, N, L)), into `counts` (``METRICS``, L), L at
+    most ``LANES``: per leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N) the
+    plants, contact and held frames and the frames whose pose angles are judged (contact
+    frames, plants), `par` (2, ``M_PARAMS``) its limits and `over` (2, 6) its joints' change
+    and speed limits as ``_over2`` has them; `common` (the IK tolerance, the steep line's
+    sine, the frame rate, the skate speed); `spin_re` and `spin_im` (N, L) the body frame's
+    turn e^(i yaw); `bits` (N, L) the frames' errors so far (collisions, balance), ORed with
+    the rest; `heading` (3, N, L) and `lane` (``ML_ROWS`` * ``LANES``,) scratch.
 
-    Frame by frame, each step a loop over the lanes where what differs by lane is a select,
-    not a branch (LLVM vectorises them); each lane's operations are ``_metrics_sample``'s in
-    its order: the same results bit for bit. A foot without a ball (``_pose_checks_at``'s
+    Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
+    so only its largest takes the arc sine. Frame by frame, each step a loop over the lanes
+    where what differs by lane is a select, not a branch (LLVM vectorises them). A foot
+    without a ball (``_pose_checks_at``'s
     angles) takes a lane loop of its own, where it is. With `classes_only` the second leg is
     left out only once every lane has ``ERROR_CAP`` error frames (a lane measured on has more
     of them, and the same class)."""
@@ -2122,7 +1907,7 @@ def _metrics_lanes(
             ball_less = 0.0  # (a loop of its own: a sum in the one above slows it)
             for q in range(m):
                 ball_less = max(ball_less, lane[_lane_at(ML_BALL_LESS, q)])
-            if ball_less:  # the angles' own rules, as ``_metrics_sample`` takes them
+            if ball_less:  # the angles' own rules (``_pose_checks_at``)
                 for q in range(m):
                     if lane[_lane_at(ML_BALL_LESS, q)] == 0.0:
                         continue
@@ -2222,105 +2007,6 @@ def _count_bits_lanes(bits, tally, counts):
             counts[_COUNTED[j, 0], q] = tally[_lane_at(j, q)]
 
 
-def _ik_bits(solved, t, tol, bits):
-    """Marks in `bits` (N,) the frames where a leg of lane t of ``_leg_lanes``' `solved`
-    (2, 10, N, LANES) falls short by more than `tol` (``_metrics_sample``'s IK errors); how
-    many frames have errors so far."""
-    erred = 0
-    for i in range(bits.shape[0]):
-        if solved[0, 9, i, t] > tol or solved[1, 9, i, t] > tol:
-            bits[i] |= _IK
-        if bits[i] & (_IK | _CONTINUITY):
-            erred += 1
-    return erred
-
-
-def _support_at(px, py, corners):
-    """``balance.support_distance`` of one floor point from the hull of `corners` (2, K)."""
-    k = corners.shape[1]
-    nearest, deepest, flat = math.inf, -math.inf, False
-    for a in range(k):
-        for b in range(a + 1, k):
-            ax, ay = corners[0, a], corners[1, a]
-            e0, e1 = corners[0, b] - ax, corners[1, b] - ay
-            length2 = e0**2 + e1**2
-            size = math.sqrt(max(length2, 1e-18))
-            nx, ny = e1 / size, -e0 / size
-            right, left = True, True
-            for j in range(k):
-                side = nx * (corners[0, j] - ax) + ny * (corners[1, j] - ay)
-                right = right and side <= 1e-9
-                left = left and side >= -1e-9
-            qx, qy = px - ax, py - ay
-            t = nx * qx + ny * qy
-            if not right:
-                t = -t  # along the outward normal
-            if right or left:
-                deepest = max(deepest, t)
-            flat = flat or (right and left and length2 > 1e-18)
-            u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
-            g0, g1 = qx - u * e0, qy - u * e1
-            nearest = min(nearest, g0 * g0 + g1 * g1)
-    if math.isfinite(deepest) and deepest <= 0 and not flat:
-        return deepest
-    return math.sqrt(nearest)  # the nearest edge's squared distance
-
-
-def _balance_sample(
-    solved, turns, t, rows, params, upper, ground, path, spin, frames, at_rest, walking, fps,
-    leg, centre, world, corners, mark, out,
-):  # fmt: skip
-    """``sampling.QualityModel._balance`` of lane t of ``_leg_lanes``' results (`solved`
-    (2, 10, N, LANES), `turns` (2, 27, N, LANES), with ``_metrics_sample``' `rows` and
-    `params`) into `out` (N,): `upper` (3, N) the upper body's weighted sum, `ground` (N,)
-    the captured ground point and `path` (N,) the deformed one, `spin` (N,) the body frame's
-    turn e^(i yaw), `frames` the judged frames, `at_rest` (N,) those judged statically;
-    `walking` whether any is not, which needs the centre's velocity; Hof's pendulum of `leg`
-    m; `centre`, `world` (N,) complex, `corners` (2, 6) and `mark` (N,) bool scratch."""
-    n = spin.shape[0]
-    for i in range(n):
-        out[i] = -math.inf
-        mark[i] = False
-    for f in range(frames.shape[0]):  # the judged frames, and their neighbours for a velocity
-        i = frames[f]
-        mark[i] = True
-        if walking and not at_rest[i]:
-            mark[max(i - 1, 0)], mark[min(i + 1, n - 1)] = True, True
-    for i in range(n):
-        if not mark[i]:
-            continue
-        c0, c1 = upper[0, i], upper[1, i]
-        for k in range(2):
-            foot = _bone_at(turns, k, 18, t, i)
-            x0, x1 = solved[k, 3, i, t], solved[k, 4, i, t]
-            b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-            c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, i, t], x0, x0 + b[0])
-            c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, i, t], x1, x1 + b[1])
-        centre[i] = complex(c0, c1)
-        if walking:
-            world[i] = spin[i] * (centre[i] - ground[i]) + path[i]
-    for f in range(frames.shape[0]):
-        i = frames[f]
-        point = centre[i]
-        if walking and not at_rest[i]:  # the extrapolated centre, by np.gradient's rule
-            if i == 0:
-                grad = world[1] - world[0]
-            elif i == n - 1:
-                grad = world[n - 1] - world[n - 2]
-            else:
-                grad = (world[i + 1] - world[i - 1]) / 2.0
-            point = extrapolated_centre(point, spin[i].conjugate() * grad * fps, leg)
-        for k in range(2):
-            foot = _bone_at(turns, k, 18, t, i)
-            x0, x1 = solved[k, 3, i, t], solved[k, 4, i, t]
-            b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-            u = _mv_at(foot, rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i])
-            corners[0, 3 * k], corners[1, 3 * k] = x0, x1
-            corners[0, 3 * k + 1], corners[1, 3 * k + 1] = x0 + b[0], x1 + b[1]
-            corners[0, 3 * k + 2], corners[1, 3 * k + 2] = x0 + u[0], x1 + u[1]
-        out[i] = _support_at(point.real, point.imag, corners)
-
-
 # rows of ``_balance_lanes``' flat scratch (``_lane_at``): the point judged, the nearest edge's
 # squared distance, the deepest inside, whether the hull is flat; and of its corners' (apart:
 # the rows read there are the pair's, which LLVM does not see apart from the rows written)
@@ -2329,9 +2015,9 @@ BL_CX, BL_CY, BL_CORNERS = 0, 6, 12  # x (6,), y (6,)
 
 
 def _support_lanes(corners, lane, m):
-    """``_support_at`` of L points in `lane` (``BL_PX``, ``BL_PY``) and their `corners`
-    (``BL_CX``, ``BL_CY``), each lane's operations in its order, what differs by lane a
-    select; the distances into row ``BL_NEAR``."""
+    """``balance.support_distance`` of L floor points in `lane` (``BL_PX``, ``BL_PY``) from
+    the hulls of their `corners` (``BL_CX``, ``BL_CY``), what differs by lane a select; the
+    distances into row ``BL_NEAR``."""
     for q in range(m):
         lane[_lane_at(BL_NEAR, q)], lane[_lane_at(BL_DEEP, q)] = math.inf, -math.inf
         lane[_lane_at(BL_FLAT, q)] = 0.0
@@ -2371,15 +2057,16 @@ def _balance_lanes(
     solved, turns, rows, params, upper, ground, xy_re, xy_im, spin_re, spin_im, frames, at_rest,
     walking, fps, leg, centre, mark, corners, lane, out,
 ):  # fmt: skip
-    """``_balance_sample`` of L samples at once, each one's ``_leg_sample`` results in its lane
-    (`solved` (2, 10, N, L), `turns` (2, 27, N, L)) into `out` (N, L): `xy_re`, `xy_im` (N,
-    L) the deformed ground points, `spin_re`, `spin_im` (N, L) the body frame's turns; `rows`,
-    `params`, `upper`, `ground`, `frames`, `at_rest`, `walking`, `fps` and `leg` as
-    ``_balance_sample`` takes them, shared by the lanes; `centre` (4, N, L) (the centre's x, y,
-    its world x, y), `mark` (N,), `corners` (``BL_CORNERS`` * ``LANES``,) and `lane`
-    (``BL_ROWS`` * ``LANES``,) scratch (``_metrics_lanes``' will do). Frame by frame a loop
-    over the lanes, each lane's operations in ``_balance_sample``'s order: the same results
-    bit for bit."""
+    """``sampling.QualityModel._balance`` of L samples at once, each one's ``_leg_lanes``
+    results in its lane (`solved` (2, 10, N, L), `turns` (2, 27, N, L)), into `out` (N, L)
+    (-inf on the frames not judged): `rows` and `params` as ``_metrics_lanes`` takes them,
+    `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground point,
+    `xy_re`, `xy_im` (N, L) the deformed ones, `spin_re`, `spin_im` (N, L) the body frame's
+    turns, `frames` the judged frames, `at_rest` (N,) those judged statically; `walking`
+    whether any is not, which needs the centre's velocity (by np.gradient's rule, ``fps``);
+    Hof's pendulum of `leg` m. Scratch: `centre` (4, N, L) (the centre's x, y, its world x,
+    y), `mark` (N,), `corners` (``BL_CORNERS`` * ``LANES``,) and `lane` (``BL_ROWS`` *
+    ``LANES``,) (``_metrics_lanes``' will do). Frame by frame a loop over the lanes."""
     n, m = out.shape[0], out.shape[1]
     for i in range(n):
         mark[i] = False
@@ -2446,11 +2133,14 @@ def _balance_lanes(
 
 
 def _path_lanes(samples, first, start, moves, pushes, fractions, even, state, lanes):
-    """``_path_sample`` of the ``LANES`` samples of `samples` (3, S) from `first` (the last
-    one again past the end) side by side into `lanes` (``P_ROWS``, N, LANES): each lane's
-    operations ``_path_sample``'s (a lane's ground points made whether or not it moved),
-    frame by frame a loop over the lanes; `state` (5, LANES) scratch (the lanes' stretch,
-    turn, orientation and sums)."""
+    """``deform.deform_trajectory`` of the ``LANES`` samples of `samples` (3, S) (stretch,
+    turn, orientation) from `first` (the last one again past the end) side by side into
+    `lanes` (``P_ROWS``, N, LANES): the deformed ground point, the body frame's turn
+    e^(i yaw) (the deformed ground turn over the captured) and its yaw. `start` (2,) the
+    first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2) their stretch
+    weights times their unit directions, `fractions` and `even` (M,) the shares of the turn
+    and the orientation done by each frame. Frame by frame a loop over the lanes; `state`
+    (5, LANES) scratch (the lanes' stretch, turn, orientation and sums)."""
     last = samples.shape[1] - 1
     x0, x1 = start[0], start[1]
     for v in range(LANES):
@@ -2474,50 +2164,21 @@ def _path_lanes(samples, first, start, moves, pushes, fractions, even, state, la
             lanes[P_C, j + 1, v], lanes[P_S, j + 1, v], lanes[P_YAW, j + 1, v] = ce, se, extra
 
 
-def _path_sample(
-    stretch, turn, orientation, start, moves, pushes, fractions, even, moved, xy, spin, yaw
-):  # fmt: skip
-    """``deform.deform_trajectory`` of one sample into `xy` (N,) complex, the deformed ground
-    point, `yaw` (N,) the deformed ground turn over the captured and `spin` (N,) e^(i yaw):
-    `start` (2,) the first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2)
-    their stretch weights times their unit directions, `fractions` and `even` (M,) the shares
-    of the turn and the orientation done by each frame. The ground points only where `moved`
-    (the sample before had another stretch or turn: an orientation map sweeps the orientation
-    of one (stretch, turn))."""
-    x0, x1 = start[0], start[1]
-    sum0, sum1 = 0.0, 0.0
-    xy[0] = complex(x0, x1)
-    spin[0], yaw[0] = 1.0, 0.0
-    level = orientation == 0.0  # the turn alone: its cosine and sine are the spin's
-    for j in range(fractions.shape[0]):
-        angle = turn * fractions[j]
-        extra = angle + orientation * even[j]
-        c, s = 1.0, 0.0
-        if moved or level:
-            c, s = math.cos(angle), math.sin(angle)
-        if moved:
-            d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
-            sum0 += (c * d0 - s * d1) + stretch * (c * u0 - s * u1)
-            sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
-            xy[j + 1] = complex(x0 + sum0, x1 + sum1)
-        yaw[j + 1] = extra
-        spin[j + 1] = complex(c, s) if level else complex(math.cos(extra), math.sin(extra))
-
-
 def _quality(
     samples, start, moves, pushes, fractions, even, legs, holds, anchors, pivot_held, pivots,
     zone, rates, ground, m_rows, ints, params, common, pairs, limits, upper, frames,
     at_rest, walking, leg, balance_limit, classes_only, out,
 ):  # fmt: skip
-    """``sampling.QualityModel.measure`` in one pass, ``LANES`` samples at a time: the
-    deformed paths (``_path_sample``) of `samples` (3, S) (stretch, turn, orientation) and the
-    trajectory's `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved side by
-    side (``_leg_lanes``, the legs' arguments of ``_leg_solve`` stacked (2, ...)), then sample
-    by sample their capsules, balance and metrics (``_capsules_sample``, ``_balance_sample``,
-    ``_metrics_sample``) while the group is in cache, into `out` (``METRICS``, S);
-    `balance_limit` (N,) how far out of balance each frame may be. With `classes_only`, a
-    sample whose legs collide has its class from the collisions alone (they take
-    precedence): its other results are left 0."""
+    """``sampling.QualityModel.measure`` in one pass, ``LANES`` samples side by side: the
+    deformed paths (``_path_lanes``) of `samples` (3, S) (stretch, turn, orientation) and the
+    trajectory's `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved
+    (``_leg_lanes``, the legs' arguments of ``_leg_solve`` stacked (2, ...)), their capsules,
+    balance and metrics (``_capsules_lanes``, ``_balance_lanes``, ``_metrics_lanes``) while
+    the group is in cache, into `out` (``METRICS``, S); `balance_limit` (N,) how far out of
+    balance each frame may be. With `classes_only`, a sample whose legs collide has its
+    class from the collisions alone (they take precedence): its other results are left 0;
+    one with ``ERROR_CAP`` frames of IK errors has them counted alone; the balance and
+    metrics are measured only where some lane of the group needs them."""
     n = ground.shape[2]
     leg_frames = np.empty((2, F_ROWS, n))
     for k in range(2):
@@ -2842,7 +2503,7 @@ def quality(
     """``_quality``: the per-sample results by name (``METRICS``), (S,) each, of `samples`
     (3, S) (stretch, turn, orientation). `path` the trajectory's (start, moves, pushes,
     fractions, even); `legs` both legs' (rows, holds, anchors, pivot's held frames, pivots)
-    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics_sample``' rows,
+    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics_lanes``' rows,
     ints, params, common, pairs, limits), `balance` (upper (3, N), judged frames, at rest,
     walking, Hof's leg, the limit (N,))."""
     out = np.empty((M_COUNT, samples.shape[1]))

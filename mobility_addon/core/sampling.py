@@ -157,7 +157,7 @@ class LegSamples:
     orientation: np.ndarray | None = None
     path: np.ndarray | None = None  # (S, N) complex: the deformed ground point p'_i, world
     # the fused leg IK's own arrays (``kernels.leg_solve``), (2, 10, S, N) and (2, 27, S, N),
-    # which ``kernels._leg_sample`` writes; None from the numpy route
+    # which ``kernels._leg_lanes`` writes; None from the numpy route
     packed: tuple | None = None
 
     @property
