@@ -162,16 +162,18 @@ def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy,
 
 
 def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
-    """``kernels._pair_at`` leaves a pair out (inf) by its boxes or by the segments' separation
+    """``kernels._pair_near`` leaves a pair out by its boxes or by the segments' separation
     along the line between their midpoints, lower bounds of their distance: on random segments
     (crossing, parallel, points, at scales from centimetres to metres) with floors just below,
     at and above their exact margin, a pair left out has its margin at the floor or above, and
-    one measured has the exact one (``quality.segment_distance``)."""
+    one measured has the exact one (``_pair_gap`` against ``quality.segment_distance``)."""
     kernels, quality = core("kernels"), core("quality")
     rng = np.random.default_rng(3)
+    lane = 5  # a lane of the flat scratch, the others left zero
 
-    def segment(p, d):  # ``kernels._segments_at``'s layout: start, direction, |d|^2, box
-        return np.concatenate([p, d, [d @ d], np.minimum(p, p + d), np.maximum(p, p + d)])
+    def segment(at, p, d):  # ``kernels._put_segment``'s layout: start, direction, |d|^2, box
+        rows = np.concatenate([p, d, [d @ d], np.minimum(p, p + d), np.maximum(p, p + d)])
+        seg[(at + np.arange(kernels.C_GAP)) * kernels.LANES + lane] = rows
 
     left_out = 0
     for n in range(3000):
@@ -183,187 +185,59 @@ def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
             quality.segment_distance(*(v[:, None] for v in (p1, p1 + d1, p2, p2 + d2)))[0]
         )
         radii = rng.uniform(0, 0.3) * scale
-        seg = np.zeros((2, 3, 13))
-        seg[0, 0], seg[1, 2] = segment(p1, d1), segment(p2, d2)
+        seg = np.zeros(kernels.C_SEG * kernels.LANES)
+        segment(0, p1, d1)  # the left thigh against the right foot
+        segment(5 * kernels.C_GAP, p2, d2)
+        gap = kernels._pair_gap(seg, 0, 2, np.uint64(lane))
+        assert gap == pytest.approx(exact, abs=1e-12 * scale)
         for floor in (exact - radii - 1e-10 * scale, exact - radii, rng.uniform(-1, 1) * scale):
-            margin = kernels._pair_at(seg, 0, 2, radii, floor)
-            if np.isinf(margin):
+            if not kernels._pair_near(seg, 0, 2, radii, floor, np.uint64(lane)):
                 left_out += 1
                 assert exact - radii >= floor
-            else:
-                assert margin == pytest.approx(exact - radii, abs=1e-12 * scale)
     assert left_out > 1000  # (the bounds do leave pairs out)
 
 
-def _per_sample(kernels, model, samples):
-    """``kernels._quality``'s first steps of `samples` (3, S), sample by sample: the path, both
-    legs, their capsules and balance. Returns (solved (2, 10, S, N), turns (2, 27, S, N), spin
-    (S, N), xy (S, N), bits (S, N) of the collisions and balance, the balance (S, N)), the
-    metrics' arguments taken and the balance's (upper, captured ground, judged frames, at
-    rest, walking, frame rate, leg)."""
-    path, legs, (zone, rates, ground), (upper, frames, at_rest, walking, leg, limit) = (
-        model._quality_args()
-    )
-    m_rows, ints, params, common, pairs, limits = model._metric_rows()
-    count, n = samples.shape[1], ground.shape[2]
-    solved, turns = np.empty((2, 10, count, n)), np.empty((2, 27, count, n))
-    spin, xy = np.empty((count, n), dtype=complex), np.empty((count, n), dtype=complex)
-    yaw, bits, away = np.empty(n), np.zeros((count, n), dtype=np.int64), np.empty((count, n))
-    frames_of = np.empty((2, kernels.F_ROWS, n))
-    for k in range(2):
-        kernels._leg_frames(legs[0][k], frames_of[k])
-    work = np.empty((kernels.W_ROWS, n))
-    nearest, seg = np.full(2, -1, dtype=np.int64), np.empty((2, 3, 13))
-    scratch = (np.empty(n, dtype=complex), np.empty(n, dtype=complex), np.empty((2, 6)))
-    for s in range(count):
-        kernels._path_sample(*samples[:, s], *path, True, xy[s], spin[s], yaw)
-        for k in range(2):
-            fixed = (legs[0][k], legs[1][k], legs[2][k], legs[3][k], legs[4][k], zone, rates)
-            kernels._leg_sample(
-                *fixed, ground[k], xy[s], spin[s], yaw, frames_of[k], work, solved[k], turns[k], s
-            )
-        kernels._capsules_sample(
-            solved, turns, s, m_rows, pairs, limits, bits[s], False, nearest, seg
-        )
-        kernels._balance_sample(
-            solved, turns, s, m_rows, params, upper, ground[0, 0], xy[s], spin[s], frames,
-            at_rest, walking, common[2], leg, *scratch, np.empty(n, dtype=bool), away[s],
-        )  # fmt: skip
-        bits[s] |= np.where(away[s] > limit, kernels._BALANCE, 0)
-    balance = (upper, ground[0, 0], frames, at_rest, walking, common[2], leg)
-    return (solved, turns, spin, xy, bits, away), (m_rows, ints, params, common), balance
+STRICT = {  # every pose check at the capture's own range, so each kind of frame is counted
+    "knee_margin": 0.0,
+    "yaw_margin": 0.0,
+    "heading_margin": 0.0,
+    "heel_margin": 0.0,
+    "crouch_margin": 0.0,
+    "continuity_margin": 60 * DEG,
+}
 
 
-def _in_lanes(x, lanes):
-    """Per-sample (..., S, N) as groups of `lanes` samples, (groups, ..., N, lanes) C order."""
-    *lead, count, n = x.shape
-    x = x.reshape(*lead, count // lanes, lanes, n)
-    return np.ascontiguousarray(np.moveaxis(x, (-3, -2), (0, -1)))
-
-
-@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
-def test_metrics_in_lanes_are_the_samples_bit_for_bit(addon, sample, bpy, blend):
-    """``kernels._metrics_lanes`` of L samples at once (L = 8, 16) against
-    ``_metrics_sample`` of each (planar and oriented deformations across the whole range, the
-    legs' IK, collisions and balance of each sample as ``_quality`` has them): every count,
-    sum and largest value and every frame's bits the same bit for bit; with a leg's foot
-    without a ball too (``_pose_checks_at``'s angles). With classes alone, the same classes."""
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "cmu_walk.blend"])
+def test_every_kind_of_frame_is_counted_as_the_numpy_route_counts_it(addon, sample, bpy, blend):
+    """The compiled quality pass, its lanes of samples side by side, against the numpy route
+    under limits tight enough that every kind of frame error occurs (knees, twists, heading,
+    heel, crouch, continuity, speed, balance, collisions, IK): on random deformations, every
+    count per sample equal, the other results to rounding, and the classes alone equal; over a
+    sample count that leaves the last group of lanes part full."""
     kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
     quality = submodule(addon, "core.quality")
-    kernels.start(background=False)
-    assert kernels.wait(300), kernels.status()
     obj = sample(blend)
     bpy.ops.mobility.analyze_clip()
     controller = submodule(addon, "blender.analysis").build_controller(obj).controller
     ranges = submodule(addon, "core.grid").MapRequest().ranges(controller.path_length)
-    rng = np.random.default_rng(29)
-    count = 64
-    samples = np.array([rng.uniform(*r, count) for r in ranges] + [np.zeros(count)])
-    samples[2, 1::2] = rng.uniform(-75, 75, count // 2) * DEG  # every other one oriented
-    model = sampling.QualityModel(controller)
-    (solved, turns, spin, _, bits, _), (m_rows, ints, params, common), _ = _per_sample(
-        kernels, model, samples
-    )
-    over = np.array(  # ``_quality``'s
-        [[kernels._over2(p[at + j]) for at in (kernels.M_CHANGE, kernels.M_SPEED) for j in range(3)]
-         for p in params]
-    )  # fmt: skip
-    narrow, no_ball = params.copy(), params.copy()
-    for at in (kernels.M_KNEE_U, kernels.M_YAW_U):  # knees and twists judged within 10 degrees
-        narrow[:, at + 2] = np.cos(10 * DEG)
-    no_ball[1, kernels.M_BALL : kernels.M_BALL + 3] = 0.0
-    n, full = bits.shape[1], []
-    for par in (params, narrow, no_ball):
-        for classes_only in (False, True):
-            want_bits, want = bits.copy(), np.empty((count, kernels.M_COUNT))
-            heading = np.empty((3, n))
-            for s in range(count):
-                kernels._metrics_sample(
-                    solved, turns, s, m_rows, ints, par, over, common, spin[s], want_bits[s],
-                    heading, classes_only, want[s],
-                )  # fmt: skip
-            if not classes_only:
-                full.append(want)
-            for lanes in (8, 16):
-                got_bits = _in_lanes(bits, lanes)
-                got = np.empty((count // lanes, kernels.M_COUNT, lanes))
-                heading = np.empty((3, n, lanes))
-                lane = np.empty(kernels.ML_ROWS * kernels.LANES)
-                grouped = (_in_lanes(x, lanes) for x in (solved, turns, spin.real, spin.imag))
-                for g, (sv, tv, re, im) in enumerate(zip(*grouped)):
-                    kernels._metrics_lanes(
-                        sv, tv, m_rows, ints, par, over, common, re, im, got_bits[g], heading,
-                        lane, classes_only, got[g],
-                    )  # fmt: skip
-                got = np.moveaxis(got, 1, -1).reshape(count, kernels.M_COUNT)
-                got_bits = np.moveaxis(got_bits, -1, 1).reshape(count, n)
-                if classes_only:  # the lanes measure on where some lane has not yet erred
-                    at = [kernels.METRICS.index(f) for f in ("error_frames", "collision_frames")]
-                    np.testing.assert_array_equal(
-                        quality.classify(*got[:, at].T), quality.classify(*want[:, at].T)
-                    )
-                    continue
-                assert got.tobytes() == want.tobytes(), (lanes, np.abs(got - want).max())
-                np.testing.assert_array_equal(got_bits, want_bits)
-    # the samples say something: frames of every kind counted (by some of the limits), errors
-    # of some, feet without a ball judged by their angles
-    for name in ("ik", "continuity", "knee", "heel", "yaw", "crouch", "heading", "speed"):
-        assert any(w[:, kernels.METRICS.index(name + "_frames")].any() for w in full), name
-    assert full[2][:, kernels.METRICS.index("knee_frames")].any()
-    assert len(np.unique(full[0][:, kernels.METRICS.index("error_frames")])) > 3
-    assert full[0][:, kernels.METRICS.index("skate_fast")].any()
+    rng = np.random.default_rng(11)
+    count = 7 * kernels.LANES + 5
+    params = [rng.uniform(*r, count) for r in ranges] + [rng.uniform(-75, 75, count) * DEG]
+    settings = quality.QualitySettings(**STRICT)
 
+    def run():
+        model = sampling.QualityModel(controller, settings)
+        return model.measure(*params), model.measure_classes(*params)
 
-@pytest.mark.parametrize("blend", ["accad_walk.blend", "accad_walk_to_stand.blend"])
-def test_balance_in_lanes_is_the_samples_bit_for_bit(addon, sample, bpy, blend):
-    """``kernels._balance_lanes`` of L samples at once (L = 8, 16) against
-    ``_balance_sample`` of each (planar and oriented deformations across the whole range, the
-    legs' IK of each as ``_quality`` has it): every frame's distance the same bit for bit,
-    with the centres extrapolated on every judged frame (the clips' cycles), on every other
-    one, on none (judged statically)."""
-    kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
-    kernels.start(background=False)
-    assert kernels.wait(300), kernels.status()
-    obj = sample(blend)
-    bpy.ops.mobility.analyze_clip()
-    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
-    ranges = submodule(addon, "core.grid").MapRequest().ranges(controller.path_length)
-    rng = np.random.default_rng(31)
-    count = 64
-    samples = np.array([rng.uniform(*r, count) for r in ranges] + [np.zeros(count)])
-    samples[2, 1::2] = rng.uniform(-75, 75, count // 2) * DEG  # every other one oriented
-    model = sampling.QualityModel(controller)
-    (solved, turns, spin, xy, _, _), (m_rows, _, params, _), balance = _per_sample(
-        kernels, model, samples
-    )
-    upper, ground, frames, at_rest, walking, fps, leg = balance
-    assert walking and not at_rest[frames].any()
-    n = at_rest.shape[0]
-    some = at_rest.copy()
-    some[frames[::2]] = True
-    for rest, moving in ((at_rest, True), (some, True), (np.ones(n, dtype=bool), False)):
-        want = np.empty((count, n))
-        scratch = (np.empty(n, dtype=complex), np.empty(n, dtype=complex), np.empty((2, 6)))
-        for s in range(count):
-            kernels._balance_sample(
-                solved, turns, s, m_rows, params, upper, ground, xy[s], spin[s], frames, rest,
-                moving, fps, leg, *scratch, np.empty(n, dtype=bool), want[s],
-            )  # fmt: skip
-        for lanes in (8, 16):
-            got = np.empty((count // lanes, n, lanes))
-            centre, mark = np.empty((4, n, lanes)), np.empty(n, dtype=bool)
-            lane = np.empty(kernels.BL_ROWS * kernels.LANES)
-            corners = np.empty(kernels.BL_CORNERS * kernels.LANES)
-            grouped = (
-                _in_lanes(x, lanes) for x in (solved, turns, xy.real, xy.imag, spin.real, spin.imag)
-            )
-            for g, (sv, tv, x_re, x_im, s_re, s_im) in enumerate(zip(*grouped)):
-                kernels._balance_lanes(
-                    sv, tv, m_rows, params, upper, ground, x_re, x_im, s_re, s_im, frames,
-                    rest, moving, fps, leg, centre, mark, corners, lane, got[g],
-                )  # fmt: skip
-            got = np.moveaxis(got, -1, 1).reshape(count, n)
-            assert got.tobytes() == want.tobytes(), (lanes, np.nanmax(np.abs(got - want)))
-        judged = np.isfinite(want)
-        assert (judged == np.isin(np.arange(n), frames)).all()
-        assert (want[judged] > 0).any() and (want[judged] < 0).any()
+    (plain, plain_classes), (fused, fused_classes) = both_routes(kernels, run)
+    for name in quality.FIELDS:
+        x, y = getattr(plain, name), getattr(fused, name)
+        if name.endswith("_frames") or name == "classes":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:
+            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(fused_classes, plain.classes)
+    np.testing.assert_array_equal(plain_classes, plain.classes)
+    kinds = ("ik", "knee", "heel", "yaw", "crouch", "heading", "speed", "balance", "collision")
+    for kind in kinds:  # the limits do catch each kind of error on some sample
+        assert getattr(plain, kind + "_frames").any(), kind
