@@ -1,6 +1,7 @@
 """Optional compiled kernels: the quality model's whole measure of a sample in one pass
 (``quality``: the deformed path, both legs' IK, their capsules, balance and metrics, nothing
-(samples, frames) between the steps), the leg IK alone (``leg_solve``), and the hot inner loops
+(samples, frames) between the steps: the legs of ``LANES`` samples solved side by side, their
+other stages sample by sample), the leg IK alone (``leg_solve``), and the hot inner loops
 the numpy route calls (``_cf``'s rotation products, rotations applied to vectors, cross
 products and Rodrigues' rotations, the legs' rate limits, the capsules' segment distances),
 compiled by numba when it is importable.
