@@ -159,6 +159,29 @@ def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy,
     assert early.any()  # classes alone stopped early on some samples
     assert len(np.unique(plain_q.classes)) >= 3  # the samples say something
     assert (plain_q.collision_frames > 0).any()  # classes alone skipped some samples' errors
+    # the legs are solved ``LANES`` samples side by side, the last group padded: a sample's
+    # results are the same bit for bit in any group, alone, first or last
+    for part in (slice(0, 1), slice(5, 12), slice(290, 300)):
+        alone = model.measure(*(p[part] for p in params))
+        for name in quality.FIELDS:
+            np.testing.assert_array_equal(
+                getattr(alone, name), getattr(fused_q, name)[part], err_msg=name
+            )
+
+
+def test_the_lanes_wrap_is_the_wrap():
+    """``kernels._wrap_near`` (no remainder, for the lanes' loops) gives ``_wrap``'s numbers
+    bit for bit on [-2 pi, 2 pi], the ends and the wrap's own edges among them."""
+    kernels = core("kernels")
+    rng = np.random.default_rng(3)
+    edges = np.array([-2, -1.5, -1, -0.5, 0, 0.5, 1, 1.5, 2]) * np.pi
+    angles = np.concatenate(
+        [rng.uniform(-2 * np.pi, 2 * np.pi, 20000), edges, np.nextafter(edges, 0), [-0.0]]
+    )
+    angles = angles[np.abs(angles) <= 2 * np.pi]
+    near = np.array([kernels._wrap_near(float(a)) for a in angles])
+    wrap = np.array([kernels._wrap(float(a)) for a in angles])
+    np.testing.assert_array_equal(near.view(np.int64), wrap.view(np.int64))
 
 
 def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
