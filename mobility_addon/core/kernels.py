@@ -27,6 +27,7 @@ the cache directory in.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import logging
 import math
@@ -35,6 +36,7 @@ import threading
 
 import numpy as np
 
+from . import vecmath
 from .balance import extrapolated_centre, leg_centre
 
 log = logging.getLogger(__name__)
@@ -167,12 +169,27 @@ def wait(timeout: float | None = None) -> bool:
     return bool(_ready)
 
 
+def _sources_digest() -> str:
+    """A digest of the sources the kernels are compiled from (this module and the modules
+    whose functions they inline), naming the cache's directory: numba checks a cached
+    kernel against its own file only, so an inlined helper changed elsewhere (vecmath) would
+    otherwise load stale."""
+    digest = hashlib.sha1()
+    for module in (__name__, vecmath.__name__, extrapolated_centre.__module__):
+        spec = importlib.util.find_spec(module)
+        if spec is not None and spec.origin:
+            with open(spec.origin, "rb") as source:
+                digest.update(source.read())
+    return digest.hexdigest()[:16]
+
+
 def _compile(cache_dir: str | None) -> None:
     try:
         import numba  # pyright: ignore[reportMissingImports]
         from numba import types  # pyright: ignore[reportMissingImports]
 
         if cache_dir:
+            cache_dir = os.path.join(cache_dir, _sources_digest())
             os.makedirs(cache_dir, exist_ok=True)
             numba.config.CACHE_DIR = str(cache_dir)  # read when a cached kernel is made
         f8 = types.float64
