@@ -88,7 +88,8 @@ def main(argv: list[str]) -> int:
     if code != 0:
         return code
     print("dev: the compiled kernels (numba) against the numpy route", flush=True)
-    return run(kernels, "-m", "pytest", *parallel, "tests/test_kernels.py", *extra)
+    compiled = ("tests/test_kernels.py", "tests/test_vecmath.py")  # vecmath compiled too
+    return run(kernels, "-m", "pytest", *parallel, *compiled, *extra)
 
 
 if __name__ == "__main__":
