@@ -250,6 +250,21 @@ def test_the_undeformed_clip_is_fully_valid_with_the_defaults(addon, sample, bpy
     assert np.all(model.change_limit > model.original_max_change)
 
 
+@pytest.mark.parametrize("blend", SAMPLE_BLENDS)
+def test_the_undeformed_clip_is_within_its_own_pose_ranges(addon, sample, bpy, blend):
+    """Without margins, the capture's own poses are within its own ranges ("beyond the
+    capture's own range by more than the margin"): its extremes, which are the limits, are
+    not beyond them by rounding."""
+    quality = submodule(addon, "core.quality")
+    controller = controller_of(addon, sample, bpy, blend)
+    settings = quality.QualitySettings(
+        heel_margin=0.0, yaw_margin=0.0, crouch_margin=0.0, heading_margin=0.0
+    )
+    model = submodule(addon, "core.sampling").QualityModel(controller, settings)
+    q = model.evaluate(0.0, 0.0, 0.0)
+    assert (q.heel_frames, q.yaw_frames, q.crouch_frames, q.heading_frames) == (0, 0, 0, 0)
+
+
 def test_metrics_on_deformations_of_the_walk(addon, sample, bpy):
     quality = submodule(addon, "core.quality")
     controller = controller_of(addon, sample, bpy, "accad_walk.blend")

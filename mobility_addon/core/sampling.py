@@ -56,6 +56,10 @@ from .rotations import inverse3, steady_arctan2, wrap_angle
 from .size import REFERENCE_LEG, scaled
 
 STRAIGHT = 0.05  # of the thigh: a knee closer to the hip-ankle line on the floor has no direction
+# rad a pose angle passes its limit by rounding alone, never an error: a deformation leaves
+# frames as captured and the pivot brings planted feet back to the capture's heading range, so
+# with a margin of 0 they sit on their limit, up to 4e-12 either side (ACCAD and CMU walks)
+ROUNDING = 1e-9
 
 
 # Points are component-first (3, ...) and rotations (3, 3, ...), as in ``_cf``.
@@ -678,9 +682,9 @@ class QualityModel:
                 soa_matrix(got.foot),
             )
             knee |= leg.contact & _beyond(knee_a, leg.knee_range, st.knee_margin)
-            heel |= leg.contact & (lift > leg.heel_max + st.heel_margin)
+            heel |= leg.contact & (lift > _ceiling(leg.heel_max, st.heel_margin))
             twist |= leg.held & _beyond(turned, leg.yaw_range, st.yaw_margin)
-            crouch |= leg.contact & (bend > leg.bend_max + st.crouch_margin)
+            crouch |= leg.contact & (bend > _ceiling(leg.bend_max, st.crouch_margin))
             heading |= leg.contact & _beyond(over, leg.heading_range, st.heading_margin)
         balance = self.balance(legs) > self.balance_limit
         jump = jump | speed | knee | heel | twist | crouch | heading | balance
@@ -807,8 +811,8 @@ class QualityModel:
             ):  # |wrap(a - centre)| > half as cos(a - centre) < cos(half), half in [0, pi]
                 centre, half = par[at], min(par[at + 1], np.pi)
                 par[unit : unit + 3] = np.cos(centre), np.sin(centre), np.cos(half)
-            par[kernels.M_HEEL] = leg.heel_max + st.heel_margin
-            par[kernels.M_CROUCH] = leg.bend_max + st.crouch_margin
+            par[kernels.M_HEEL] = _ceiling(leg.heel_max, st.heel_margin)
+            par[kernels.M_CROUCH] = _ceiling(leg.bend_max, st.crouch_margin)
             # a lift (in [-pi/2, pi/2]) above the heel's limit has a larger sine; a bend (in
             # [0, pi]) beyond the crouch's limit a smaller cosine
             heel = par[kernels.M_HEEL]
@@ -961,8 +965,15 @@ def _angle_range(values) -> tuple[float, float]:
 
 
 def _allowed(lo: float, hi: float, margin: float) -> tuple[float, float]:
-    """(centre, half width) of the capture's range (lo, hi) widened by `margin`."""
-    return 0.5 * (lo + hi), 0.5 * (hi - lo) + margin
+    """(centre, half width) of the capture's range (lo, hi) widened by `margin` (and
+    ``ROUNDING``)."""
+    return 0.5 * (lo + hi), 0.5 * (hi - lo) + margin + ROUNDING
+
+
+def _ceiling(highest: float, margin: float) -> float:
+    """The limit of an angle the capture reaches up to `highest`: `margin` (and ``ROUNDING``)
+    above it."""
+    return highest + margin + ROUNDING
 
 
 def _beyond(angles, captured: tuple[float, float], margin: float) -> np.ndarray:
