@@ -159,19 +159,44 @@ def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy,
     assert early.any()  # classes alone stopped early on some samples
     assert len(np.unique(plain_q.classes)) >= 3  # the samples say something
     assert (plain_q.collision_frames > 0).any()  # classes alone skipped some samples' errors
+    # the legs are solved ``LANES`` samples side by side, the last group padded: a sample's
+    # results are the same bit for bit in any group, alone, first or last
+    for part in (slice(0, 1), slice(5, 12), slice(290, 300)):
+        alone = model.measure(*(p[part] for p in params))
+        for name in quality.FIELDS:
+            np.testing.assert_array_equal(
+                getattr(alone, name), getattr(fused_q, name)[part], err_msg=name
+            )
+
+
+def test_the_lanes_wrap_is_the_wrap():
+    """``kernels._wrap_near`` (no remainder, for the lanes' loops) gives ``_wrap``'s numbers
+    bit for bit on [-2 pi, 2 pi], the ends and the wrap's own edges among them."""
+    kernels = core("kernels")
+    rng = np.random.default_rng(3)
+    edges = np.array([-2, -1.5, -1, -0.5, 0, 0.5, 1, 1.5, 2]) * np.pi
+    angles = np.concatenate(
+        [rng.uniform(-2 * np.pi, 2 * np.pi, 20000), edges, np.nextafter(edges, 0), [-0.0]]
+    )
+    angles = angles[np.abs(angles) <= 2 * np.pi]
+    near = np.array([kernels._wrap_near(float(a)) for a in angles])
+    wrap = np.array([kernels._wrap(float(a)) for a in angles])
+    np.testing.assert_array_equal(near.view(np.int64), wrap.view(np.int64))
 
 
 def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
-    """``kernels._pair_at`` leaves a pair out (inf) by its boxes or by the segments' separation
+    """``kernels._pair_near`` leaves a pair out by its boxes or by the segments' separation
     along the line between their midpoints, lower bounds of their distance: on random segments
     (crossing, parallel, points, at scales from centimetres to metres) with floors just below,
     at and above their exact margin, a pair left out has its margin at the floor or above, and
-    one measured has the exact one (``quality.segment_distance``)."""
+    one measured has the exact one (``_pair_gap`` against ``quality.segment_distance``)."""
     kernels, quality = core("kernels"), core("quality")
     rng = np.random.default_rng(3)
+    lane = 5  # a lane of the flat scratch, the others left zero
 
-    def segment(p, d):  # ``kernels._segments_at``'s layout: start, direction, |d|^2, box
-        return np.concatenate([p, d, [d @ d], np.minimum(p, p + d), np.maximum(p, p + d)])
+    def segment(at, p, d):  # ``kernels._put_segment``'s layout: start, direction, |d|^2, box
+        rows = np.concatenate([p, d, [d @ d], np.minimum(p, p + d), np.maximum(p, p + d)])
+        seg[(at + np.arange(kernels.C_GAP)) * kernels.LANES + lane] = rows
 
     left_out = 0
     for n in range(3000):
@@ -183,13 +208,59 @@ def test_a_capsule_pair_is_left_out_only_where_it_cannot_matter():
             quality.segment_distance(*(v[:, None] for v in (p1, p1 + d1, p2, p2 + d2)))[0]
         )
         radii = rng.uniform(0, 0.3) * scale
-        seg = np.zeros((2, 3, 13))
-        seg[0, 0], seg[1, 2] = segment(p1, d1), segment(p2, d2)
+        seg = np.zeros(kernels.C_SEG * kernels.LANES)
+        segment(0, p1, d1)  # the left thigh against the right foot
+        segment(5 * kernels.C_GAP, p2, d2)
+        gap = kernels._pair_gap(seg, 0, 2, np.uint64(lane))
+        assert gap == pytest.approx(exact, abs=1e-12 * scale)
         for floor in (exact - radii - 1e-10 * scale, exact - radii, rng.uniform(-1, 1) * scale):
-            margin = kernels._pair_at(seg, 0, 2, radii, floor)
-            if np.isinf(margin):
+            if not kernels._pair_near(seg, 0, 2, radii, floor, np.uint64(lane)):
                 left_out += 1
                 assert exact - radii >= floor
-            else:
-                assert margin == pytest.approx(exact - radii, abs=1e-12 * scale)
     assert left_out > 1000  # (the bounds do leave pairs out)
+
+
+STRICT = {  # every pose check at the capture's own range, so each kind of frame is counted
+    "knee_margin": 0.0,
+    "yaw_margin": 0.0,
+    "heading_margin": 0.0,
+    "heel_margin": 0.0,
+    "crouch_margin": 0.0,
+    "continuity_margin": 60 * DEG,
+}
+
+
+@pytest.mark.parametrize("blend", ["accad_walk.blend", "cmu_walk.blend"])
+def test_every_kind_of_frame_is_counted_as_the_numpy_route_counts_it(addon, sample, bpy, blend):
+    """The compiled quality pass, its lanes of samples side by side, against the numpy route
+    under limits tight enough that every kind of frame error occurs (knees, twists, heading,
+    heel, crouch, continuity, speed, balance, collisions, IK): on random deformations, every
+    count per sample equal, the other results to rounding, and the classes alone equal; over a
+    sample count that leaves the last group of lanes part full."""
+    kernels, sampling = submodule(addon, "core.kernels"), submodule(addon, "core.sampling")
+    quality = submodule(addon, "core.quality")
+    obj = sample(blend)
+    bpy.ops.mobility.analyze_clip()
+    controller = submodule(addon, "blender.analysis").build_controller(obj).controller
+    ranges = submodule(addon, "core.grid").MapRequest().ranges(controller.path_length)
+    rng = np.random.default_rng(11)
+    count = 7 * kernels.LANES + 5
+    params = [rng.uniform(*r, count) for r in ranges] + [rng.uniform(-75, 75, count) * DEG]
+    settings = quality.QualitySettings(**STRICT)
+
+    def run():
+        model = sampling.QualityModel(controller, settings)
+        return model.measure(*params), model.measure_classes(*params)
+
+    (plain, plain_classes), (fused, fused_classes) = both_routes(kernels, run)
+    for name in quality.FIELDS:
+        x, y = getattr(plain, name), getattr(fused, name)
+        if name.endswith("_frames") or name == "classes":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:
+            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(fused_classes, plain.classes)
+    np.testing.assert_array_equal(plain_classes, plain.classes)
+    kinds = ("ik", "knee", "heel", "yaw", "crouch", "heading", "speed", "balance", "collision")
+    for kind in kinds:  # the limits do catch each kind of error on some sample
+        assert getattr(plain, kind + "_frames").any(), kind

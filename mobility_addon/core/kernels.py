@@ -1,6 +1,7 @@
 """Optional compiled kernels: the quality model's whole measure of a sample in one pass
 (``quality``: the deformed path, both legs' IK, their capsules, balance and metrics, nothing
-(samples, frames) between the steps), the leg IK alone (``leg_solve``), and the hot inner loops
+(samples, frames) between the steps: the legs of ``LANES`` samples solved side by side, their
+other stages sample by sample), the leg IK alone (``leg_solve``), and the hot inner loops
 the numpy route calls (``_cf``'s rotation products, rotations applied to vectors, cross
 products and Rodrigues' rotations, the legs' rate limits, the capsules' segment distances),
 compiled by numba when it is importable.
@@ -26,6 +27,7 @@ the cache directory in.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import logging
 import math
@@ -34,6 +36,7 @@ import threading
 
 import numpy as np
 
+from . import vecmath
 from .balance import extrapolated_centre, leg_centre
 
 log = logging.getLogger(__name__)
@@ -50,6 +53,9 @@ _HELPERS = (  # plain functions the kernels call
     "_rodrigues_at",
     "_roll_axis",
     "_roll_angle_at",
+    "_roll_reach",
+    "_roll_turn",
+    "_wrap_near",
     "_roll_apply_at",
     "_roll_by",
     "_pivot_need_at",
@@ -67,28 +73,44 @@ _HELPERS = (  # plain functions the kernels call
     "_column9",
     "_angle_at",
     "_segment_at",
-    "_segments_at",
-    "_pair_at",
+    "_segments_lanes",
+    "_pair_near",
+    "_pair_gap",
+    "_on",
+    "_put_segment",
     "_pose_at",
     "_bone_at",
     "_beyond_at",
     "_pose_checks_at",
     "leg_centre",
     "extrapolated_centre",
-    "_support_at",
+    "_support_lanes",
     "_leg_frames",
     "_change2",
+    "_asin",
     "_angle_of2",
     "_over2",
     "_count_bits",
-    "_ik_bits",
+    "_count_bits_lanes",
+    "_lane_at",
+    "_lane9",
+    "_flat9",
+    "_cos_sin",
+    "_atan2",
+    "_acos",
+    "_exp",
+    "_envelope_lanes",
+    "_lane_axis",
+    "_put3",
+    "_put4",
+    "_put9",
 )
 _SAMPLE_HELPERS = (
-    "_path_sample",
-    "_leg_sample",
-    "_capsules_sample",
-    "_metrics_sample",
-    "_balance_sample",
+    "_path_lanes",
+    "_leg_lanes",
+    "_capsules_lanes",
+    "_metrics_lanes",
+    "_balance_lanes",
 )
 _ready: dict = {}  # kernel name -> compiled function, once all are compiled
 _state = {"enabled": True, "thread": None, "error": None}
@@ -147,12 +169,27 @@ def wait(timeout: float | None = None) -> bool:
     return bool(_ready)
 
 
+def _sources_digest() -> str:
+    """A digest of the sources the kernels are compiled from (this module and the modules
+    whose functions they inline), naming the cache's directory: numba checks a cached
+    kernel against its own file only, so an inlined helper changed elsewhere (vecmath) would
+    otherwise load stale."""
+    digest = hashlib.sha1()
+    for module in (__name__, vecmath.__name__, extrapolated_centre.__module__):
+        spec = importlib.util.find_spec(module)
+        if spec is not None and spec.origin:
+            with open(spec.origin, "rb") as source:
+                digest.update(source.read())
+    return digest.hexdigest()[:16]
+
+
 def _compile(cache_dir: str | None) -> None:
     try:
         import numba  # pyright: ignore[reportMissingImports]
         from numba import types  # pyright: ignore[reportMissingImports]
 
         if cache_dir:
+            cache_dir = os.path.join(cache_dir, _sources_digest())
             os.makedirs(cache_dir, exist_ok=True)
             numba.config.CACHE_DIR = str(cache_dir)  # read when a cached kernel is made
         f8 = types.float64
@@ -503,22 +540,43 @@ def _roll_angle_at(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, most, scale=0.0):
     """``legs._roll_over_ball_cf``'s turn before its rate limit: the planted ankle `x`, the
     ball `b` from it, the hip `h`, the hip's reach `limit` and the most (0 within reach: the
     turn's transcendentals only where it is out); `scale` as ``_roll_axis`` takes it."""
+    beyond, sin_part, cos_part, wanted = _roll_reach(
+        x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, scale
+    )
+    if not beyond:
+        return 0.0
+    return _roll_turn(_atan2(sin_part, cos_part), _acos(wanted), most)
+
+
+def _roll_reach(x0, x1, x2, b0, b1, b2, h0, h1, h2, limit, scale):
+    """``_roll_angle_at`` up to its transcendentals: (whether the hip is out of reach, the
+    arc tangent's sine and cosine parts, the arc cosine's argument)."""
     limit2 = limit**2
     d0, d1, d2 = x0 - h0, x1 - h1, x2 - h2
-    if not d0 * d0 + d1 * d1 + d2 * d2 > limit2:
-        return 0.0
     r0, r1, r2 = -b0, -b1, -b2
     _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     e0, e1, e2 = x0 + b0 - h0, x1 + b1 - h1, x2 + b2 - h2
     cos_part = 2 * (e0 * r0 + e1 * r1 + e2 * r2)
     sin_part = 2 * (e0 * c0 + e1 * c1 + e2 * c2)
     amplitude = max(math.sqrt(cos_part * cos_part + sin_part * sin_part), 1e-12)
-    phase = math.atan2(sin_part, cos_part)
     wanted = (limit2 - (e0 * e0 + e1 * e1 + e2 * e2) - (r0 * r0 + r1 * r1 + r2 * r2)) / amplitude
-    spread = math.acos(min(max(wanted, -1.0), 1.0))
-    first, second = _wrap(phase + spread), _wrap(phase - spread)
+    beyond = d0 * d0 + d1 * d1 + d2 * d2 > limit2
+    return beyond, sin_part, cos_part, min(max(wanted, -1.0), 1.0)
+
+
+def _roll_turn(phase, spread, most):
+    """The rest of ``_roll_angle_at``: of the arc tangent `phase` and arc cosine `spread`."""
+    first, second = _wrap_near(phase + spread), _wrap_near(phase - spread)
     angle = second if abs(second) < abs(first) else first
     return min(max(angle, -most), most)
+
+
+def _wrap_near(a):
+    """``_wrap`` of an angle in [-2 pi, 2 pi], the same numbers without numpy's remainder (a
+    call, which a loop over lanes would not vectorise past): a turn added or taken away."""
+    w = a + math.pi
+    w = w + 2 * math.pi if w < 0.0 else (w - 2 * math.pi if w >= 2 * math.pi else w)
+    return w - math.pi
 
 
 def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
@@ -536,9 +594,9 @@ def _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, scale):
     cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
     if angle != 0.0:
         if upright < 0.0:
-            upright = max(math.pi / 2 - math.atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
+            upright = max(math.pi / 2 - _atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
         a = min(max(angle, -upright), upright)
-        cc, ss = math.cos(a), math.sin(a)
+        cc, ss = _cos_sin(a)
     _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
     return cc, ss, moved
@@ -809,14 +867,14 @@ def _axis_angle(m):
     sin = math.sqrt(k0 * k0 + k1 * k1 + k2 * k2)
     trace = m[0] + m[4] + m[8]
     n = max(sin, 1e-12)
-    return k0 / n, k1 / n, k2 / n, math.atan2(sin, 0.5 * (trace - 1.0))
+    return k0 / n, k1 / n, k2 / n, _atan2(sin, 0.5 * (trace - 1.0))
 
 
 def _part_of(axis_angle, weight):
     """The rotation (row-major) `weight` of the way of ``_axis_angle``'s."""
     x, y, z, angle = axis_angle
-    angle = angle * weight
-    return _rodrigues_at(x, y, z, math.cos(angle), math.sin(angle))
+    c, s = _cos_sin(angle * weight)
+    return _rodrigues_at(x, y, z, c, s)
 
 
 def _partial_rotation(rot, weight, out):
@@ -850,7 +908,7 @@ def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     start = min(max(straight, full * (1.0 - zone)), full)
     soft = max(full - start, 1e-9)
     beyond = max(dist - start, 0.0)
-    reach = dist if dist <= start else start + soft * (1.0 - math.exp(-beyond / soft))
+    reach = dist if dist <= start else start + soft * (1.0 - _exp(-beyond / soft))
     reach = max(reach, abs(up - lo) + 1e-9)
     p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
     along = (up**2 - lo**2 + reach**2) / (2 * reach)
@@ -915,7 +973,7 @@ FACING, CENTRE, LOW, HIGH, RAMP, ROOM = 24, 25, 26, 27, 28, 29  # the pivot's; t
 ROLL_UP, ROLL_DOWN, PIVOT_SUM = 30, 31, 32  # rates summed from frame 0
 THIGH, SHIN, FOOT = 33, 42, 51  # the carried bones' rotations, row-major (9,) each
 PLANT_Z = 60  # the plant's height
-SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_leg_sample``)
+SOLVED = 61  # 1 where the frame's own solve is read, 0 where it is skipped (``_leg_lanes``)
 # the carried foot's forward heading and whether it has one (not steeper than ``STEEP``), the
 # heel roll's most (the heel straight over the ball): kept by the plants' turns about Z
 FORWARD_YAW, FORWARD_FLAT, UPRIGHT = 62, 63, 64
@@ -1007,221 +1065,370 @@ def _leg_frames(rows, frames):
 
 def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path, yaw, out, turns):
     """``legs.solve_joints_cf`` of one leg in the quality model's body frame (the carried leg
-    the original, constants per frame in `rows` (``ROWS``, N)), sample by sample, with the
-    plants of ``sampling.QualityModel.solve``: of the captured ground point, ground turn and
-    the foot's floor position in its plant's ground frame, `ground` (3, N) complex, and the
-    deformed ground point and turn `path` (2, S, N) complex and the body frame's yaw (S, N);
-    `hold` (N,) the release holds, `anchors` (N,) the plants, `pivot_held` (N,) the pivot's
-    held frames (``FootTiming``), `rates` (3,) the joint rates. Writes `out` (10, S, N): the
-    knee, ankle, target and the shortfall counted with the weight; `turns` (27, S, N): the
-    solved thigh, shin and foot rotations (the solve's turns applied to the carried bones),
-    row-major (``_leg_sample``)."""
-    n = yaw.shape[1]
+    the original, constants per frame in `rows` (``ROWS``, N)), ``LANES`` samples at a time
+    (``_leg_lanes``), with the plants of ``sampling.QualityModel.solve``: of the captured
+    ground point, ground turn and the foot's floor position in its plant's ground frame,
+    `ground` (3, N) complex, and the deformed ground point and turn `path` (2, S, N) complex
+    and the body frame's yaw (S, N); `hold` (N,) the release holds, `anchors` (N,) the plants,
+    `pivot_held` (N,) the pivot's held frames (``FootTiming``), `rates` (3,) the joint rates.
+    Writes `out` (10, S, N): the knee, ankle, target and the shortfall counted with the
+    weight; `turns` (27, S, N): the solved thigh, shin and foot rotations (the solve's turns
+    applied to the carried bones), row-major."""
+    count, n = yaw.shape
     frames = np.empty((F_ROWS, n))
     _leg_frames(rows, frames)
-    work = np.empty((W_ROWS, n))
-    spin = np.empty(n, dtype=np.complex128)
-    for s in range(yaw.shape[0]):
-        for i in range(n):
-            spin[i] = path[1, s, i] * ground[1, i].conjugate()
-        _leg_sample(
-            rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path[0, s], spin,
-            yaw[s], frames, work, out, turns, s,
+    work = np.empty((W_ROWS, n, LANES))
+    keep = np.empty((K_ROWS, LANES))
+    lanes = np.empty((P_ROWS, n, LANES))
+    solved = np.empty((10, n, LANES))
+    bones = np.empty((27, n, LANES))
+    for first in range(0, count, LANES):
+        for v in range(LANES):  # the last group padded with its last sample
+            s = min(first + v, count - 1)
+            for i in range(n):
+                spin = path[1, s, i] * ground[1, i].conjugate()
+                lanes[P_X, i, v], lanes[P_Y, i, v] = path[0, s, i].real, path[0, s, i].imag
+                lanes[P_C, i, v], lanes[P_S, i, v] = spin.real, spin.imag
+                lanes[P_YAW, i, v] = yaw[s, i]
+        _leg_lanes(
+            rows, hold, anchors, pivot_held, pivot, zone, rates, ground, lanes, frames, work,
+            keep, solved, bones,
         )  # fmt: skip
+        for v in range(min(LANES, count - first)):
+            for j in range(10):
+                for i in range(n):
+                    out[j, first + v, i] = solved[j, i, v]
+            for j in range(27):
+                for i in range(n):
+                    turns[j, first + v, i] = bones[j, i, v]
 
 
-# rows of ``_leg_sample``'s scratch (W_ROWS, N); W_TURN the plant's turn about Z (cos, sin)
+# the samples ``_quality`` measures side by side (a constant: LLVM then sees a lanes' flat
+# scratch's rows apart, ``_lane_at``), and the rows of their paths (P_ROWS, N, LANES): the
+# deformed ground point, the body frame's turn e^(i yaw) and its yaw
+LANES = 16
+_LANES = np.uint64(LANES)  # a lane loop's count and a row's length, unsigned: indices then
+# never wrap around (a signed term would, a select LLVM cannot vectorise through)
+P_X, P_Y, P_C, P_S, P_YAW, P_ROWS = 0, 1, 2, 3, 4, 5
+# rows of ``_leg_lanes``' scratch (W_ROWS, N, LANES); W_TURN the plant's turn about Z (cos, sin)
 W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 11
 W_BONES, W_ROWS = 14, 41
+# and of its per-sample state (K_ROWS, LANES): an envelope's running best, a release's limit,
+# the release whose bones' axes (``_axis_angle`` of the shin in the thigh, thigh, foot) are kept
+K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W = 0, 1, 2, 14, 15, 16
+K_BEYOND, K_SIN, K_COS, K_WANTED, K_ROWS = 17, 18, 19, 20, 21
 
 
-def _leg_sample(
-    rows, hold, anchors, pivot_held, pivot, zone, rates, ground, xy, spin, yaw, frames, work,
-    out, turns, t,
+def _cos_sin(a):
+    """(cos a, sin a): every sine and cosine of the legs' lanes, one place to swap."""
+    return math.cos(a), math.sin(a)
+
+
+def _atan2(y, x):
+    return math.atan2(y, x)
+
+
+def _acos(x):
+    return math.acos(x)
+
+
+def _exp(x):
+    return math.exp(x)
+
+
+def _envelope_lanes(angle, a, rates, up, down, out, o, keep):
+    """``_envelope`` of row `a` of `angle` (R, N, LANES) into row `o` of `out`, lane by lane
+    (the rates (R, N) the frames'); `keep` (``K_ROWS``, LANES) scratch."""
+    n = angle.shape[1]
+    for v in range(LANES):
+        out[o, 0, v] = angle[a, 0, v]
+    for i in range(1, n):
+        step = rates[down, i] - rates[down, i - 1]
+        for v in range(LANES):
+            out[o, i, v] = max(angle[a, i, v], out[o, i - 1, v] - step)
+    for v in range(LANES):
+        keep[K_BEST, v] = angle[a, n - 1, v]
+    for i in range(n - 2, -1, -1):
+        step = rates[up, i + 1] - rates[up, i]
+        for v in range(LANES):
+            best = max(angle[a, i, v], keep[K_BEST, v] - step)
+            keep[K_BEST, v] = best
+            out[o, i, v] = best if best > out[o, i, v] else out[o, i, v]
+
+
+def _lane9(a, row, i, v):
+    """Nine rows from `row` of (R, N, LANES) at frame i, lane v: a rotation row-major."""
+    return (
+        a[row, i, v],
+        a[row + 1, i, v],
+        a[row + 2, i, v],
+        a[row + 3, i, v],
+        a[row + 4, i, v],
+        a[row + 5, i, v],
+        a[row + 6, i, v],
+        a[row + 7, i, v],
+        a[row + 8, i, v],
+    )
+
+
+def _leg_lanes(
+    rows, hold, anchors, pivot_held, pivot, zone, rates, ground, lanes, frames, work, keep,
+    out, turns,
 ):  # fmt: skip
-    """One sample of ``_leg_solve`` into column t of `out` (10, T, N) and `turns`
-    (27, T, N): `xy` (N,) complex its deformed ground point, `spin` (N,) its body frame's
-    turn e^(i yaw) (the deformed ground turn over the captured) and `yaw` (N,) its angle,
-    `frames` (``_leg_frames``), `work` (``W_ROWS``, N) scratch.
+    """``LANES`` samples of ``_leg_solve`` side by side into `out` (10, N, LANES) and `turns`
+    (27, N, LANES): `lanes` (``P_ROWS``, N, LANES) their paths, `frames` (``_leg_frames``),
+    `work` (``W_ROWS``, N, LANES) and `keep` (``K_ROWS``, LANES) scratch. What a frame decides
+    for all samples (solved or not, held, its weight, a release's bookkeeping) is decided
+    outside the loops over the lanes; what a sample's values decide, inside, each lane as it
+    would alone.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
     for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
     differs by rounding only). The plant's turn from the carried foot is the spins' quotient
     (no angle and back); a frame whose own solve nothing reads (the carried leg at weight 0,
     or a release hold's, which takes its release's) skips the two-bone solve."""
-    n = spin.shape[0]
-    for i in range(n):
-        z = spin[anchors[i]] * spin[i].conjugate()  # the plant's turn from the carried foot
-        work[W_TURN, i], work[W_TURN + 1, i] = z.real, z.imag
-        work[W_NEED, i] = 0.0
-        if pivot and pivot_held[i] and rows[FORWARD_FLAT, i]:  # ``_pivot_need_at``
-            twist = yaw[anchors[i]] - yaw[i]  # turns the carried forward's heading as it is
-            off = _wrap(rows[FORWARD_YAW, i] + twist - rows[FACING, i] - rows[CENTRE, i])
-            work[W_NEED, i] = min(max(off, rows[LOW, i]), rows[HIGH, i]) - off
-    if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
-        for i in range(n):
-            need = work[W_NEED, i]
-            work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
-        for k in range(2):
-            _envelope(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, work, W_LIMITED + k)
-        for i in range(n):
-            ramp = rows[RAMP, i]
-            turned = min(work[W_LIMITED, i], ramp) - min(work[W_LIMITED + 1, i], ramp)
-            work[W_ANGLE, i] = turned if pivot_held[i] else 0.0
+    n = rows.shape[1]
     for i in range(n):
         a = anchors[i]
-        to_body = spin[i].conjugate()
-        plant = spin[a] * ground[1, a]  # the deformed ground turn at the plant
-        at = ground[0, i] + to_body * (plant * ground[2, i] + xy[a] - xy[i])
-        x = (at.real, at.imag, rows[PLANT_Z, i])
-        c, sn = work[W_TURN, i], work[W_TURN + 1, i]
+        flat = pivot and pivot_held[i] and rows[FORWARD_FLAT, i] != 0.0
+        for v in range(LANES):  # the plant's turn from the carried foot, spin[a] conj(spin[i])
+            c, sn = lanes[P_C, i, v], -lanes[P_S, i, v]
+            pc, ps = lanes[P_C, a, v], lanes[P_S, a, v]
+            work[W_TURN, i, v], work[W_TURN + 1, i, v] = pc * c - ps * sn, pc * sn + ps * c
+            need = 0.0
+            if flat:  # ``_pivot_need_at``
+                twist = lanes[P_YAW, a, v] - lanes[P_YAW, i, v]  # turns the carried forward
+                off = _wrap(rows[FORWARD_YAW, i] + twist - rows[FACING, i] - rows[CENTRE, i])
+                need = min(max(off, rows[LOW, i]), rows[HIGH, i]) - off
+            work[W_NEED, i, v] = need
+    if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
+        for i in range(n):
+            for v in range(LANES):
+                need = work[W_NEED, i, v]
+                work[W_SIDE, i, v], work[W_SIDE + 1, i, v] = max(need, 0.0), max(-need, 0.0)
+        for k in range(2):
+            _envelope_lanes(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, work, W_LIMITED + k, keep)
+        for i in range(n):
+            ramp, held = rows[RAMP, i], pivot_held[i]
+            for v in range(LANES):
+                turned = min(work[W_LIMITED, i, v], ramp) - min(work[W_LIMITED + 1, i, v], ramp)
+                work[W_ANGLE, i, v] = turned if held else 0.0
+    for i in range(n):
+        a = anchors[i]
+        g0, g1, g2 = ground[0, i], ground[1, a], ground[2, i]
+        z = rows[PLANT_Z, i]
         o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
-        b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
-        if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
-            angle = work[W_ANGLE, i]
-            cp, sp = (math.cos(angle), math.sin(angle)) if angle != 0.0 else (1.0, 0.0)
-            e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
-            d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
-            x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
-            c, sn = cp * c - sp * sn, sp * c + cp * sn
-            work[W_TURN, i], work[W_TURN + 1, i] = c, sn
-            b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
-        for j in range(3):
-            work[W_POINT + j, i], work[W_BALL + j, i] = x[j], b[j]
-        work[W_NEED, i] = _roll_angle_at(
-            x[0],
-            x[1],
-            x[2],
-            b[0],
-            b[1],
-            b[2],
-            rows[HIP, i],
-            rows[HIP + 1, i],
-            rows[HIP + 2, i],
-            rows[LIMIT, i],
-            rows[MOST, i],
-            frames[F_SCALE, i],
-        )
+        h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
+        limit, most, scale = rows[LIMIT, i], rows[MOST, i], frames[F_SCALE, i]
+        out_of_reach = False
+        for v in range(LANES):
+            # the plant in the body frame: ground[0, i] + conj(spin[i]) (spin[a] ground[1, a]
+            # ground[2, i] + xy[a] - xy[i]), complex products written out as numba's
+            tc, ts = lanes[P_C, i, v], -lanes[P_S, i, v]
+            pc, ps = lanes[P_C, a, v], lanes[P_S, a, v]
+            qc, qs = pc * g1.real - ps * g1.imag, pc * g1.imag + ps * g1.real
+            mc = (qc * g2.real - qs * g2.imag + lanes[P_X, a, v]) - lanes[P_X, i, v]
+            ms = (qc * g2.imag + qs * g2.real + lanes[P_Y, a, v]) - lanes[P_Y, i, v]
+            x = (g0.real + (tc * mc - ts * ms), g0.imag + (tc * ms + ts * mc), z)
+            c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
+            b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
+            if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
+                angle = work[W_ANGLE, i, v]
+                cp, sp = 1.0, 0.0
+                if angle != 0.0:
+                    cp, sp = _cos_sin(angle)
+                e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
+                d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
+                x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
+                c, sn = cp * c - sp * sn, sp * c + cp * sn
+                work[W_TURN, i, v], work[W_TURN + 1, i, v] = c, sn
+                b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
+            _put3(work, W_POINT, i, v, x)
+            _put3(work, W_BALL, i, v, b)
+            beyond, sin_part, cos_part, wanted = _roll_reach(
+                x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, scale
+            )
+            keep[K_BEYOND, v] = 1.0 if beyond else 0.0
+            keep[K_SIN, v], keep[K_COS, v], keep[K_WANTED, v] = sin_part, cos_part, wanted
+        for v in range(LANES):  # (no reduction in the loop above: it would not vectorise)
+            out_of_reach = out_of_reach or keep[K_BEYOND, v] != 0.0
+        if out_of_reach:  # ``_roll_angle_at``'s turn, its transcendentals where needed
+            for v in range(LANES):
+                need = 0.0
+                if keep[K_BEYOND, v] != 0.0:
+                    need = _roll_turn(
+                        _atan2(keep[K_SIN, v], keep[K_COS, v]), _acos(keep[K_WANTED, v]), most
+                    )
+                work[W_NEED, i, v] = need
+        else:
+            for v in range(LANES):
+                work[W_NEED, i, v] = 0.0
     for i in range(n):  # the heel roll rate-limited, each sign apart
-        need = work[W_NEED, i]
-        work[W_SIDE, i], work[W_SIDE + 1, i] = max(need, 0.0), max(-need, 0.0)
+        for v in range(LANES):
+            need = work[W_NEED, i, v]
+            work[W_SIDE, i, v], work[W_SIDE + 1, i, v] = max(need, 0.0), max(-need, 0.0)
     for k in range(2):
-        _envelope(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k)
+        _envelope_lanes(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k, keep)
     # frame by frame: the roll, the solve, the blend; a release comes before the frames that
     # hold it (``legs.release_holds``), so its bones are there when they are read
-    released, most = -1, 0.0
-    axes_of, axes = -1, ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    released = axes_of = -1
     for i in range(n):
-        b0, b1, b2 = work[W_BALL, i], work[W_BALL + 1, i], work[W_BALL + 2, i]
-        scale = frames[F_SCALE, i]
-        cc, ss, x = _roll_by(
-            work[W_POINT, i],
-            work[W_POINT + 1, i],
-            work[W_POINT + 2, i],
-            b0,
-            b1,
-            b2,
-            work[W_LIMITED, i] - work[W_LIMITED + 1, i],
-            rows[UPRIGHT, i],
-            scale,
-        )
-        for j in range(3):
-            out[6 + j, t, i] = x[j]
+        scale, upright = frames[F_SCALE, i], rows[UPRIGHT, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
-        knee, ankle = (k0, k1, k2), (a0, a1, a2)
-        thigh = shin = foot = _IDENTITY
-        out[9, t, i] = 0.0
+        weight, r = rows[WEIGHT, i], hold[i]
+        for v in range(LANES):  # the heel roll
+            cc, ss, x = _roll_by(
+                work[W_POINT, i, v],
+                work[W_POINT + 1, i, v],
+                work[W_POINT + 2, i, v],
+                work[W_BALL, i, v],
+                work[W_BALL + 1, i, v],
+                work[W_BALL + 2, i, v],
+                work[W_LIMITED, i, v] - work[W_LIMITED + 1, i, v],
+                upright,
+                scale,
+            )
+            keep[K_CC, v], keep[K_SS, v] = cc, ss
+            _put3(out, 6, i, v, x)
         if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
-            c, sn = work[W_TURN, i], work[W_TURN + 1, i]
-            if ss == 0.0 and cc == 1.0:  # no roll: the plant's turn about Z
-                foot = (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0)
-            else:  # the roll times the turn about Z
+            # the solved leg as it is and no swing holds it: the carried bones turned straight
+            # onto the solved frames (their frames' own turns not made)
+            direct = weight >= 1.0 and r == i and not (i + 1 < n and hold[i + 1] == i)
+            for v in range(LANES):
+                b0, b1, b2 = work[W_BALL, i, v], work[W_BALL + 1, i, v], work[W_BALL + 2, i, v]
+                cc, ss = keep[K_CC, v], keep[K_SS, v]
+                c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
                 (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
                 m = _rodrigues_at(u0, u1, u2, cc, ss)
-                foot = (
+                foot = (  # the roll times the turn about Z, or without a roll the turn
                     m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
                     m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
                     m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
+                ) if not (ss == 0.0 and cc == 1.0) else (
+                    c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0
                 )  # fmt: skip
-            knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
-                h0,
-                h1,
-                h2,
-                rows[UPPER, i],
-                rows[LOWER, i],
-                rows[STRAIGHT, i],
-                rows[NORMAL, i],
-                rows[NORMAL + 1, i],
-                rows[NORMAL + 2, i],
-                x[0],
-                x[1],
-                x[2],
-                zone,
-            )
-            if rows[WEIGHT, i] >= 1.0 and hold[i] == i and not (i + 1 < n and hold[i + 1] == i):
-                # the solved leg as it is and no swing holds it: the carried bones turned
-                # straight onto the solved frames (their frames' own turns not made)
-                out[9, t, i] = short * rows[WEIGHT, i]
-                for j in range(3):
-                    out[j, t, i], out[3 + j, t, i] = knee[j], ankle[j]
-                thigh = _onto(along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i))
-                shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
-                foot = _mm_at(foot, _column9(rows, FOOT, i))
-                for j in range(9):
-                    turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
-                    turns[18 + j, t, i] = foot[j]
+                knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
+                    h0,
+                    h1,
+                    h2,
+                    rows[UPPER, i],
+                    rows[LOWER, i],
+                    rows[STRAIGHT, i],
+                    rows[NORMAL, i],
+                    rows[NORMAL + 1, i],
+                    rows[NORMAL + 2, i],
+                    out[6, i, v],
+                    out[7, i, v],
+                    out[8, i, v],
+                    zone,
+                )
+                out[9, i, v] = short * weight
+                _put3(out, 0, i, v, knee)
+                _put3(out, 3, i, v, ankle)
+                if direct:
+                    thigh = _onto(
+                        along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i)
+                    )
+                    shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
+                    _put9(turns, 0, i, v, thigh)
+                    _put9(turns, 9, i, v, shin)
+                    _put9(turns, 18, i, v, _mm_at(foot, _column9(rows, FOOT, i)))
+                else:  # kept for the blend, and for the frames that hold a release
+                    thigh = _align_onto(
+                        _column9(frames, 0, i), along_thigh[0], along_thigh[1], plane
+                    )
+                    shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
+                    _put9(work, W_BONES, i, v, thigh)
+                    _put9(work, W_BONES + 9, i, v, shin)
+                    _put9(work, W_BONES + 18, i, v, foot)
+            if direct:
                 continue
-            thigh = _align_onto(_column9(frames, 0, i), along_thigh[0], along_thigh[1], plane)
-            shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-            if i + 1 < n and hold[i + 1] == i:  # a release: for the frames that hold it
-                for j in range(9):
-                    work[W_BONES + j, i] = thigh[j]
-                    work[W_BONES + 9 + j, i] = shin[j]
-                    work[W_BONES + 18 + j, i] = foot[j]
-            out[9, t, i] = short * rows[WEIGHT, i]
-        w = rows[WEIGHT, i]
-        r = hold[i]
-        if r != i:  # the swing after a release takes the release's correction, eased out
-            thigh, shin = _column9(work, W_BONES, r), _column9(work, W_BONES + 9, r)
-            foot = _column9(work, W_BONES + 18, r)
-            if r != released:  # the frames a swing holds share their release's limits
-                most = max(
+        else:
+            for v in range(LANES):
+                out[9, i, v] = 0.0
+                _put3(out, 0, i, v, (k0, k1, k2))
+                _put3(out, 3, i, v, (a0, a1, a2))
+                for g in range(3):
+                    _put9(work, W_BONES + 9 * g, i, v, _IDENTITY)
+        # the swing after a release takes the release's correction, eased out
+        bones = r if r != i else i
+        if r != i and r != released:  # the frames a swing holds share their release's limits
+            released = r
+            for v in range(LANES):
+                thigh, shin = _lane9(work, W_BONES, r, v), _lane9(work, W_BONES + 9, r, v)
+                foot = _lane9(work, W_BONES + 18, r, v)
+                keep[K_MOST, v] = max(
                     _angle_at(thigh) / rates[0],
                     _angle_at(_mtm_at(thigh, shin)) / rates[1],
                     _angle_at(_mtm_at(shin, foot)) / rates[2],
                 )
-                released = r
-            span = min(max(1.5 * most, 1.0), rows[ROOM, i])
-            u = min(max((i - r) / span, 0.0), 1.0)
-            w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
-        if w <= 0:  # the carried leg, its bones as they are
-            for j in range(3):
-                out[j, t, i], out[3 + j, t, i] = rows[KNEE + j, i], rows[ANKLE + j, i]
-            for j in range(9):
-                turns[j, t, i], turns[9 + j, t, i] = rows[THIGH + j, i], rows[SHIN + j, i]
-                turns[18 + j, t, i] = rows[FOOT + j, i]
-            continue
-        if w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-            if r != axes_of:  # the frames a swing holds turn their release's bones
-                axes_of = r
-                axes = (_axis_angle(_mtm_at(thigh, shin)), _axis_angle(thigh), _axis_angle(foot))
-            thigh = _part_of(axes[1], w)
-            shin = _mm_at(thigh, _part_of(axes[0], w))
-            foot = _part_of(axes[2], w)
-            d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
-            knee = (h0 + d[0], h1 + d[1], h2 + d[2])
-            d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
-            ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
-        for j in range(3):
-            out[j, t, i], out[3 + j, t, i] = knee[j], ankle[j]
-        thigh = _mm_at(thigh, _column9(rows, THIGH, i))
-        shin = _mm_at(shin, _column9(rows, SHIN, i))
-        foot = _mm_at(foot, _column9(rows, FOOT, i))
-        for j in range(9):
-            turns[j, t, i], turns[9 + j, t, i] = thigh[j], shin[j]
-            turns[18 + j, t, i] = foot[j]
+        part = False  # some lane part of the way
+        for v in range(LANES):
+            w = weight
+            if r != i:
+                span = min(max(1.5 * keep[K_MOST, v], 1.0), rows[ROOM, i])
+                u = min(max((i - r) / span, 0.0), 1.0)
+                w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
+            keep[K_W, v] = w
+        for v in range(LANES):
+            part = part or 0 < keep[K_W, v] < 1
+        if part and bones != axes_of:  # the frames a swing holds turn their release's bones
+            axes_of = bones
+            for v in range(LANES):
+                thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
+                foot = _lane9(work, W_BONES + 18, bones, v)
+                _put4(keep, K_AXES, v, _axis_angle(_mtm_at(thigh, shin)))
+                _put4(keep, K_AXES + 4, v, _axis_angle(thigh))
+                _put4(keep, K_AXES + 8, v, _axis_angle(foot))
+        for v in range(LANES):
+            w = keep[K_W, v]
+            thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
+            foot = _lane9(work, W_BONES + 18, bones, v)
+            knee = (out[0, i, v], out[1, i, v], out[2, i, v])
+            ankle = (out[3, i, v], out[4, i, v], out[5, i, v])
+            if 0 < w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
+                thigh = _part_of(_lane_axis(keep, 1, v), w)
+                shin = _mm_at(thigh, _part_of(_lane_axis(keep, 0, v), w))
+                foot = _part_of(_lane_axis(keep, 2, v), w)
+                d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
+                knee = (h0 + d[0], h1 + d[1], h2 + d[2])
+                d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
+                ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
+            carried = w <= 0  # the carried leg, its bones as they are
+            _put3(out, 0, i, v, (k0, k1, k2) if carried else knee)
+            _put3(out, 3, i, v, (a0, a1, a2) if carried else ankle)
+            at = _column9(rows, THIGH, i)
+            _put9(turns, 0, i, v, at if carried else _mm_at(thigh, at))
+            at = _column9(rows, SHIN, i)
+            _put9(turns, 9, i, v, at if carried else _mm_at(shin, at))
+            at = _column9(rows, FOOT, i)
+            _put9(turns, 18, i, v, at if carried else _mm_at(foot, at))
+
+
+def _put3(a, row, i, v, x):
+    """`x` (3,) into rows from `row` of (R, N, LANES) at frame i, lane v (stores one by one:
+    a loop over a tuple would keep the lanes' loop from vectorising)."""
+    a[row, i, v], a[row + 1, i, v], a[row + 2, i, v] = x[0], x[1], x[2]
+
+
+def _put4(a, row, v, x):
+    """`x` (4,) into rows from `row` of (R, LANES) at lane v."""
+    a[row, v], a[row + 1, v], a[row + 2, v], a[row + 3, v] = x[0], x[1], x[2], x[3]
+
+
+def _put9(a, row, i, v, m):
+    """A rotation row-major into rows from `row` of (R, N, LANES) at frame i, lane v."""
+    _put3(a, row, i, v, (m[0], m[1], m[2]))
+    _put3(a, row + 3, i, v, (m[3], m[4], m[5]))
+    _put3(a, row + 6, i, v, (m[6], m[7], m[8]))
+
+
+def _lane_axis(keep, g, v):
+    """The kept axis and angle g (``K_AXES``) of lane v."""
+    at = K_AXES + 4 * g
+    return keep[at, v], keep[at + 1, v], keep[at + 2, v], keep[at + 3, v]
 
 
 _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -1229,7 +1436,7 @@ _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 def _angle_at(m):
     """``legs._angle_cf`` of one rotation row-major."""
-    return math.acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
+    return _acos(min(max(0.5 * (m[0] + m[4] + m[8] - 1.0), -1.0), 1.0))
 
 
 # --- the metrics fused: both legs of one sample at a time, only the per-sample results out
@@ -1306,17 +1513,18 @@ _COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
 
 
 def _bone_at(t, k, row, s, i):
-    """Nine rows from `row` of leg k's (2, R, S, N) at (s, i), a rotation row-major."""
+    """Nine rows from `row` of leg k's (2, R, N, LANES) at frame i, lane s: a rotation
+    row-major."""
     return (
-        t[k, row, s, i],
-        t[k, row + 1, s, i],
-        t[k, row + 2, s, i],
-        t[k, row + 3, s, i],
-        t[k, row + 4, s, i],
-        t[k, row + 5, s, i],
-        t[k, row + 6, s, i],
-        t[k, row + 7, s, i],
-        t[k, row + 8, s, i],
+        t[k, row, i, s],
+        t[k, row + 1, i, s],
+        t[k, row + 2, i, s],
+        t[k, row + 3, i, s],
+        t[k, row + 4, i, s],
+        t[k, row + 5, i, s],
+        t[k, row + 6, i, s],
+        t[k, row + 7, i, s],
+        t[k, row + 8, i, s],
     )
 
 
@@ -1338,9 +1546,14 @@ def _change2(m, prev):
     return total
 
 
+def _asin(x):
+    """math.asin, named apart so a vectorisable one can take its place in the lanes."""
+    return math.asin(x)
+
+
 def _angle_of2(total):
     """``_change`` of a squared distance ``_change2``."""
-    return 2.0 * math.asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
+    return 2.0 * _asin(min(math.sqrt(total) / (2.0 * math.sqrt(2.0)), 1.0))
 
 
 def _over2(limit):
@@ -1352,160 +1565,282 @@ def _over2(limit):
     return 8.0 * half * half
 
 
-def _capsules_sample(solved, turns, t, rows, pairs, limits, bits, classes_only, nearest, seg):
-    """The capsules, left against right, of column t of ``_leg_sample``'s results (`solved`
-    (2, 10, T, N), `turns` (2, 27, T, N)), per leg its `rows` (``M_ROWS``, N): the capsule
-    `pairs` (P, 2) by segment (thigh, shin, foot) with `limits` (P, 2) (the sum of their
-    radii, the overlap allowed). Marks the colliding frames in `bits` (N,); the clearance.
+def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint, seg, lane, out):
+    """The capsules, left against right, of ``LANES`` samples side by side (``_leg_lanes``'
+    `solved` (2, 10, N, L) and `turns` (2, 27, N, L): leg, row, frame, lane), per leg its
+    `rows` (``M_ROWS``, N): the capsule `pairs` (P, 2) by segment (thigh, shin, foot) with
+    `limits` (P, 2) (the sum of their radii, the overlap allowed). Marks the colliding frames
+    in `bits` (N, L); each lane's clearance into `out` (L,).
 
     A pair whose segments' bounding boxes, or their separation along the line between their
-    midpoints (``_pair_at``), are further apart than what would matter (the clearance so far,
-    the overlap allowed) is not measured: it can change neither (the results are those of
-    measuring every pair). The (frame, pair) of the sample before's
-    clearance, `nearest` (2,) (-1 for none; updated), is measured first: neighbouring samples
-    have theirs there or near, which leaves the other pairs further out of reach. With
-    `classes_only` only the collisions matter, up to the most a class counts
-    (``COLLISION_CAP``): the clearance is not kept. `seg` (2, 3, 13) scratch: per leg and
-    segment its start, direction, squared length and box (``_segments_at``)."""
-    clearance = math.inf
-    collided = 0
-    if not classes_only and 0 <= nearest[0] < bits.shape[0]:
-        i, p = nearest[0], nearest[1]
-        _segments_at(solved, turns, t, rows, i, seg)
-        clearance = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], math.inf)
-        if clearance < -limits[p, 1]:
-            bits[i] |= _COLLIDE
-    for i in range(bits.shape[0]):
-        _segments_at(solved, turns, t, rows, i, seg)
-        # the legs' boxes (their segments' together) as far apart as no pair's reach: no pair
-        # of this frame is measured (``_pair_at`` would leave each out by its own boxes)
-        reach = -math.inf
-        for p in range(pairs.shape[0]):
-            floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
-            reach = max(reach, floor + limits[p, 0] + 1e-9)
-        apart = 0.0
-        for j in range(3):
-            low0 = min(seg[0, 0, 7 + j], seg[0, 1, 7 + j], seg[0, 2, 7 + j])
-            high0 = max(seg[0, 0, 10 + j], seg[0, 1, 10 + j], seg[0, 2, 10 + j])
-            low1 = min(seg[1, 0, 7 + j], seg[1, 1, 7 + j], seg[1, 2, 7 + j])
-            high1 = max(seg[1, 0, 10 + j], seg[1, 1, 10 + j], seg[1, 2, 10 + j])
-            g = max(low1 - high0, low0 - high1)
-            if g > 0.0:
-                apart += g * g
-        if reach <= 0.0 or apart >= reach * reach:
+    midpoints (``_pair_near``), are further apart than what would matter (the lane's
+    clearance so far, the overlap allowed) can change neither, so a lane leaves it out; so
+    does a frame whose legs' boxes are further apart than any pair's reach. A pair is
+    measured in every lane once any lane needs it (a vector's work), else in none: a
+    clearance is the least margin measured and a collision a margin below the overlap
+    allowed, whatever the order. `hint` (2,) the (frame, pair) measured first (not with
+    `classes_only`: neighbouring samples have their clearance there or near, which leaves
+    more pairs out of reach), updated to the last lane's nearest. With `classes_only` only
+    the collisions matter, up to the most a class counts (``COLLISION_CAP``).
+
+    Scratch: `seg` (``C_SEG`` L,) the lanes' segments (``_segments_lanes``), `lane`
+    (``C_ROWS``, L) per lane its collisions so far, the reach of the frame's pairs, whether
+    the frame is measured. The lane loops are innermost and branch-free (every lane's
+    distance made, then chosen), on flat arrays with unsigned indices and ``LANES`` a
+    constant, so LLVM runs them as vectors."""
+    n = bits.shape[0]
+    legs, flags, feet = solved.reshape(-1), bits.reshape(-1), turns.reshape(-1)
+    state = lane.reshape(-1)  # its rows at constant distances: LLVM sees they do not overlap
+    hits, last = _lane_at(C_HITS, 0), _lane_at(0, LANES - 1)
+    reach_of, frame_on = _lane_at(C_REACH, 0), _lane_at(C_FRAME, 0)
+    for v in range(_LANES):
+        out[v], state[hits + v] = math.inf, 0.0
+    nearest = hint[0], hint[1]  # the last lane's
+    if not classes_only and 0 <= hint[0] < n:
+        i, p = hint[0], hint[1]
+        _segments_lanes(legs, feet, rows, i, n, seg)
+        a, b, radii, room = pairs[p, 0], pairs[p, 1], limits[p, 0], limits[p, 1]
+        at = _lane_at(i, 0)
+        for v in range(_LANES):
+            margin = _pair_gap(seg, a, b, v) - radii
+            margin = margin if _pair_near(seg, a, b, radii, math.inf, v) else math.inf
+            out[v] = margin
+            flags[at + v] |= _COLLIDE if margin < -room else 0
+    for i in range(n):
+        _segments_lanes(legs, feet, rows, i, n, seg)
+        at = _lane_at(i, 0)
+        for v in range(_LANES):
+            state[reach_of + v] = -math.inf
+        for p in range(pairs.shape[0]):  # the farthest any pair of the frame matters
+            radii, room = limits[p, 0], limits[p, 1]
+            for v in range(_LANES):
+                floor = -room if classes_only else max(out[v], -room)
+                state[reach_of + v] = max(state[reach_of + v], floor + radii + 1e-9)
+        live = 0
+        for v in range(_LANES):  # the legs' boxes as far apart as no pair's reach
+            apart = 0.0
+            for j in range(3):
+                low0 = min(seg[_lane_at(7 + j, v)], seg[_lane_at(C_GAP + 7 + j, v)])
+                low0 = min(low0, seg[_lane_at(2 * C_GAP + 7 + j, v)])
+                high0 = max(seg[_lane_at(10 + j, v)], seg[_lane_at(C_GAP + 10 + j, v)])
+                high0 = max(high0, seg[_lane_at(2 * C_GAP + 10 + j, v)])
+                low1 = min(seg[_lane_at(3 * C_GAP + 7 + j, v)], seg[_lane_at(4 * C_GAP + 7 + j, v)])
+                low1 = min(low1, seg[_lane_at(5 * C_GAP + 7 + j, v)])
+                high1 = max(
+                    seg[_lane_at(3 * C_GAP + 10 + j, v)], seg[_lane_at(4 * C_GAP + 10 + j, v)]
+                )
+                high1 = max(high1, seg[_lane_at(5 * C_GAP + 10 + j, v)])
+                g = max(low1 - high0, low0 - high1)
+                apart += g * g if g > 0.0 else 0.0
+            reach = state[reach_of + v]
+            off = (reach <= 0.0) | (apart >= reach * reach) | (state[hits + v] >= COLLISION_CAP)
+            state[frame_on + v] = 0.0 if off else 1.0
+            live += 0 if off else 1
+        if live == 0:
             continue
         for p in range(pairs.shape[0]):
-            floor = -limits[p, 1] if classes_only else max(clearance, -limits[p, 1])
-            margin = _pair_at(seg, pairs[p, 0], pairs[p, 1], limits[p, 0], floor)
-            if margin < -limits[p, 1]:
-                bits[i] |= _COLLIDE
-            if margin < clearance:
-                clearance = margin
-                nearest[0], nearest[1] = i, p
-        if classes_only and bits[i] & _COLLIDE:
-            collided += 1
-            if collided >= COLLISION_CAP:  # the class is the last collision class
-                break
-    return clearance
+            a, b, radii, room = pairs[p, 0], pairs[p, 1], limits[p, 0], limits[p, 1]
+            measured = 0
+            for v in range(_LANES):
+                floor = -room if classes_only else max(out[v], -room)
+                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, v)
+                measured += 1 if on else 0
+            if measured == 0:
+                continue
+            before = out[last]
+            for v in range(_LANES):
+                floor = -room if classes_only else max(out[v], -room)
+                on = (state[frame_on + v] != 0.0) & _pair_near(seg, a, b, radii, floor, v)
+                gap = _pair_gap(seg, a, b, v)  # every lane's: a vector's work
+                margin = gap - radii if on else math.inf
+                flags[at + v] |= _COLLIDE if margin < -room else 0
+                out[v] = min(margin, out[v])
+            if out[last] < before:
+                nearest = i, p
+        if classes_only:  # up to the most collisions a class counts, then the lane stops
+            for v in range(_LANES):
+                hit = (state[frame_on + v] != 0.0) & (flags[at + v] & _COLLIDE != 0)
+                state[hits + v] += 1.0 if hit else 0.0
+    if math.isfinite(out[last]):
+        hint[0], hint[1] = nearest
 
 
-def _segments_at(solved, turns, t, rows, i, seg):
-    """Frame i's segments (``_capsules_sample``) into `seg` (2, 3, 13): per leg and segment
-    (thigh, shin, foot) its start, direction, squared length and box (lowest, highest)."""
+# rows of ``_capsules_lanes``' scratch: `seg` per leg and segment (thigh, shin, foot) C_GAP
+# rows (its start (3,), direction (3,), squared length, box: lowest (3,), highest (3,));
+# `lane` the collisions so far, the frame's reach, whether the frame is measured
+C_GAP = 13
+C_SEG = 6 * C_GAP
+C_HITS, C_REACH, C_FRAME, C_ROWS = 0, 1, 2, 3
+
+
+def _on(at, rows, step):
+    """The flat index `rows` rows of `step` after `at`, unsigned throughout: a signed term
+    would make numba wrap the index around (a select LLVM cannot see through)."""
+    return at + np.uint64(rows) * step
+
+
+def _segments_lanes(legs, feet, rows, i, n, seg):
+    """Frame i's segments in every lane into `seg` (``C_SEG`` L,) flat: leg k's segment g
+    (thigh, shin, foot: hip to knee, knee to ankle, ankle to toe tip) at rows
+    ``(3 k + g) C_GAP`` (``_put_segment``); `legs` and `feet` ``_capsules_lanes``' `solved` and
+    `turns` flat, `n` frames."""
     for k in range(2):
-        tip = _mv_at(
-            _bone_at(turns, k, 18, t, i),
-            rows[k, M_TIP, i],
-            rows[k, M_TIP + 1, i],
-            rows[k, M_TIP + 2, i],
-        )
-        for j in range(3):  # hip, knee, ankle, toe tip along the segments
-            hip, knee = rows[k, M_HIP + j, i], solved[k, j, t, i]
-            ankle = solved[k, 3 + j, t, i]
-            seg[k, 0, j], seg[k, 0, 3 + j] = hip, knee - hip
-            seg[k, 1, j], seg[k, 1, 3 + j] = knee, ankle - knee
-            seg[k, 2, j], seg[k, 2, 3 + j] = ankle, tip[j]
-        for g in range(3):
-            d0, d1, d2 = seg[k, g, 3], seg[k, g, 4], seg[k, g, 5]
-            seg[k, g, 6] = d0 * d0 + d1 * d1 + d2 * d2
-            for j in range(3):  # the box: lowest and highest of the ends per axis
-                start, end = seg[k, g, j], seg[k, g, j] + seg[k, g, 3 + j]
-                seg[k, g, 7 + j], seg[k, g, 10 + j] = min(start, end), max(start, end)
+        h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
+        u0, u1, u2 = rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i]
+        o = np.uint64(3 * k * C_GAP)
+        leg = _lane_at(k * 10 * n + i, 0)  # row j of frame i at leg + j n L
+        foot = _lane_at((k * 27 + 18) * n + i, 0)
+        step = _lane_at(n, 0)
+        for v in range(_LANES):
+            g, f = leg + v, foot + v
+            k0, k1, k2 = legs[g], legs[_on(g, 1, step)], legs[_on(g, 2, step)]
+            a0, a1, a2 = legs[_on(g, 3, step)], legs[_on(g, 4, step)], legs[_on(g, 5, step)]
+            t0 = feet[f] * u0 + feet[_on(f, 1, step)] * u1 + (feet[_on(f, 2, step)] * u2)
+            t1 = (
+                feet[_on(f, 3, step)] * u0
+                + feet[_on(f, 4, step)] * u1
+                + (feet[_on(f, 5, step)] * u2)
+            )
+            t2 = (
+                feet[_on(f, 6, step)] * u0
+                + feet[_on(f, 7, step)] * u1
+                + (feet[_on(f, 8, step)] * u2)
+            )
+            _put_segment(seg, o, v, h0, h1, h2, k0 - h0, k1 - h1, k2 - h2)
+            _put_segment(seg, o + np.uint64(C_GAP), v, k0, k1, k2, a0 - k0, a1 - k1, a2 - k2)
+            _put_segment(seg, o + np.uint64(2 * C_GAP), v, a0, a1, a2, t0, t1, t2)
 
 
-def _pair_at(seg, a, b, radii, floor):
-    """The margin (distance less `radii`) of the left segment a and the right b of `seg`
-    (``_segments_at``), or inf where their boxes or their separation put it at `floor` or
-    above (not measured)."""
-    # the boxes' distance bounds the segments' from below
+def _put_segment(seg, row, v, s0, s1, s2, d0, d1, d2):
+    """Lane v of a segment from (s0, s1, s2) along (d0, d1, d2) at `row` of `seg` flat: its
+    start, direction, squared length, box (lowest, highest)."""
+    at = _lane_at(row, v)
+    seg[at], seg[_on(at, 1, _LANES)], seg[_on(at, 2, _LANES)] = s0, s1, s2
+    seg[_on(at, 3, _LANES)], seg[_on(at, 4, _LANES)], seg[_on(at, 5, _LANES)] = d0, d1, d2
+    seg[_on(at, 6, _LANES)] = d0 * d0 + d1 * d1 + d2 * d2
+    e0, e1, e2 = s0 + d0, s1 + d1, s2 + d2
+    seg[_on(at, 7, _LANES)], seg[_on(at, 10, _LANES)] = min(s0, e0), max(s0, e0)
+    seg[_on(at, 8, _LANES)], seg[_on(at, 11, _LANES)] = min(s1, e1), max(s1, e1)
+    seg[_on(at, 9, _LANES)], seg[_on(at, 12, _LANES)] = min(s2, e2), max(s2, e2)
+
+
+def _pair_near(seg, a, b, radii, floor, v):
+    """Whether the left segment a and the right b of lane v of `seg` (``_segments_lanes``)
+    may have a margin (distance less `radii`) below `floor`: neither their boxes' distance
+    nor their separation along the line between their midpoints (the midpoints' distance
+    less the segments' half extents along it), lower bounds of theirs, put it at `floor` or
+    above."""
     reach = floor + radii + 1e-9
+    x, y = _lane_at(a * C_GAP, v), _lane_at((3 + b) * C_GAP, v)
     apart = 0.0
     for j in range(3):
-        g = max(seg[1, b, 7 + j] - seg[0, a, 10 + j], seg[0, a, 7 + j] - seg[1, b, 10 + j])
-        if g > 0.0:
-            apart += g * g
-    if reach <= 0.0 or apart >= reach * reach:
-        return math.inf
-    x0, x1, x2 = seg[0, a, 3], seg[0, a, 4], seg[0, a, 5]
-    y0, y1, y2 = seg[1, b, 3], seg[1, b, 4], seg[1, b, 5]
-    r0, r1, r2 = (
-        seg[0, a, 0] - seg[1, b, 0],
-        seg[0, a, 1] - seg[1, b, 1],
-        seg[0, a, 2] - seg[1, b, 2],
-    )
-    # and so does their separation along the line between their midpoints, w: the midpoints'
-    # distance less the segments' half extents along it (|w| times that, squared against reach)
+        lo_x, hi_x = seg[_on(x, 7 + j, _LANES)], seg[_on(x, 10 + j, _LANES)]
+        lo_y, hi_y = seg[_on(y, 7 + j, _LANES)], seg[_on(y, 10 + j, _LANES)]
+        g = max(lo_y - hi_x, lo_x - hi_y)
+        apart += g * g if g > 0.0 else 0.0
+    x0, x1, x2 = seg[_on(x, 3, _LANES)], seg[_on(x, 4, _LANES)], seg[_on(x, 5, _LANES)]
+    y0, y1, y2 = seg[_on(y, 3, _LANES)], seg[_on(y, 4, _LANES)], seg[_on(y, 5, _LANES)]
+    r0 = seg[x] - seg[y]
+    r1 = seg[_on(x, 1, _LANES)] - seg[_on(y, 1, _LANES)]
+    r2 = seg[_on(x, 2, _LANES)] - seg[_on(y, 2, _LANES)]
     w0, w1, w2 = 0.5 * (y0 - x0) - r0, 0.5 * (y1 - x1) - r1, 0.5 * (y2 - x2) - r2
     ww = w0 * w0 + w1 * w1 + w2 * w2
     along = ww - 0.5 * (abs(w0 * x0 + w1 * x1 + w2 * x2) + abs(w0 * y0 + w1 * y1 + w2 * y2))
-    if along > 0.0 and along * along >= reach * reach * ww:
-        return math.inf
-    gap = _segment_at(x0, x1, x2, y0, y1, y2, r0, r1, r2, seg[0, a, 6], seg[1, b, 6])
-    return gap - radii
+    far = (along > 0.0) & (along * along >= reach * reach * ww)
+    return not ((reach <= 0.0) | (apart >= reach * reach) | far)
 
 
-def _metrics_sample(
-    solved, turns, t, rows, ints, par, over, common, spin, bits, heading, classes_only, counts
+def _pair_gap(seg, a, b, v):
+    """The distance of the left segment a and the right b of lane v of `seg`
+    (``_segment_at``)."""
+    x, y = _lane_at(a * C_GAP, v), _lane_at((3 + b) * C_GAP, v)
+    return _segment_at(
+        seg[_on(x, 3, _LANES)], seg[_on(x, 4, _LANES)], seg[_on(x, 5, _LANES)],
+        seg[_on(y, 3, _LANES)], seg[_on(y, 4, _LANES)], seg[_on(y, 5, _LANES)],
+        seg[x] - seg[y],
+        seg[_on(x, 1, _LANES)] - seg[_on(y, 1, _LANES)],
+        seg[_on(x, 2, _LANES)] - seg[_on(y, 2, _LANES)],
+        seg[_on(x, 6, _LANES)], seg[_on(y, 6, _LANES)],
+    )  # fmt: skip
+
+
+# rows of ``_metrics_lanes``' scratch (ML_ROWS, L), per lane: the joints' rotations of the frame
+# before (hip, knee, ankle, (9,) each), their largest squared changes (3,), the slide's world
+# step of the frame before (2,), the sums and largest values ``_metrics_lanes`` keeps, and
+# whether the frame's pose checks take ``_pose_checks_at``'s rule of a foot without a ball
+ML_LAST, ML_MOST, ML_SLIDE = 0, 27, 30
+ML_SUM, ML_MAX, ML_EXCESS, ML_RATIO, ML_WORST, ML_FAST, ML_BALL_LESS, ML_ROWS = range(32, 40)
+# the most lanes a group has: the length of a row of the lanes' own scratch, flat, a constant
+
+
+def _lane_at(row, q):
+    """Lane q of `row` in a lanes' flat scratch (rows of ``LANES``)."""
+    return np.uint64(row * LANES) + np.uint64(q)
+
+
+def _flat9(a, row, q):
+    """Nine rows from `row` of a lanes' flat scratch at lane q, a rotation row-major."""
+    return (
+        a[_lane_at(row, q)],
+        a[_lane_at(row + 1, q)],
+        a[_lane_at(row + 2, q)],
+        a[_lane_at(row + 3, q)],
+        a[_lane_at(row + 4, q)],
+        a[_lane_at(row + 5, q)],
+        a[_lane_at(row + 6, q)],
+        a[_lane_at(row + 7, q)],
+        a[_lane_at(row + 8, q)],
+    )
+
+
+def _metrics_lanes(
+    solved, turns, rows, ints, par, over, common, spin_re, spin_im, bits, heading, lane,
+    classes_only, counts,
 ):  # fmt: skip
-    """``sampling.QualityModel.measure`` but the capsules (``_capsules_sample``) of column t
-    of ``_leg_sample``'s results into `counts` (``METRICS``): per leg its constants per frame
-    `rows` (``M_ROWS``), `ints` (2, 4, N) the plants, contact and held frames and the frames
-    whose pose angles are judged (contact frames, plants), `par` (2, ``M_PARAMS``) its
-    limits and `over` (2, 6) its joints' change and speed limits as ``_over2`` has them (made
-    once, not per sample); `common` (the IK tolerance, the steep line's sine, the frame rate,
-    the skate speed); `spin` (N,) the body frame's turn e^(i yaw); `bits` (N,) the frames'
-    errors so far (balance, collisions), ORed with the rest; `heading` (3, N) scratch
-    (``_pose_checks_at``'s heading per frame).
+    """``sampling.QualityModel.measure`` but the capsules (``_capsules_lanes``) and balance
+    (``_balance_lanes``) of L samples at once, each one's ``_leg_lanes`` results in its lane
+    (`solved` (2, 10, N, L), `turns` (2, 27, N, L)), into `counts` (``METRICS``, L), L at
+    most ``LANES``: per leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N) the
+    plants, contact and held frames and the frames whose pose angles are judged (contact
+    frames, plants), `par` (2, ``M_PARAMS``) its limits and `over` (2, 6) its joints' change
+    and speed limits as ``_over2`` has them; `common` (the IK tolerance, the steep line's
+    sine, the frame rate, the skate speed); `spin_re` and `spin_im` (N, L) the body frame's
+    turn e^(i yaw); `bits` (N, L) the frames' errors so far (collisions, balance), ORed with
+    the rest; `heading` (3, N, L) and `lane` (``ML_ROWS`` * ``LANES``,) scratch.
 
     Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
-    so only its largest takes the arc sine. With `classes_only`, once ``ERROR_CAP`` frames
-    have errors (bits are only added) the class is the last error class: the legs left are
-    not measured and the other results are partial."""
-    n = bits.shape[0]
+    so only its largest takes the arc sine. Frame by frame, each step a loop over the lanes
+    where what differs by lane is a select, not a branch (LLVM vectorises them). A foot
+    without a ball (``_pose_checks_at``'s
+    angles) takes a lane loop of its own, where it is. With `classes_only` the second leg is
+    left out only once every lane has ``ERROR_CAP`` error frames (a lane measured on has more
+    of them, and the same class)."""
+    n, m = bits.shape[0], bits.shape[1]
     tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
     slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
-    error_sum, error_max, excess, ratio, worst, fast = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for j in range(ML_SUM, ML_FAST + 1):
+        for q in range(m):
+            lane[_lane_at(j, q)] = 0.0
     for k in range(2):
         if classes_only:
-            erred = 0
-            for i in range(n):
-                if bits[i] & (_IK | _CONTINUITY):
-                    erred += 1
-            if erred >= ERROR_CAP:
+            least = ERROR_CAP
+            for q in range(m):
+                erred = 0
+                for i in range(n):
+                    if bits[i, q] & (_IK | _CONTINUITY):
+                        erred += 1
+                least = min(least, erred)
+            if least >= ERROR_CAP:
                 break
         ball = (par[k, M_BALL], par[k, M_BALL + 1], par[k, M_BALL + 2])
-        straight = par[k, M_STRAIGHT]
+        straight, lift, bend = par[k, M_STRAIGHT], par[k, M_LIFT_SIN], par[k, M_BEND_COS]
         jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
         fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
-        most0, most1, most2 = 0.0, 0.0, 0.0
-        hip_l = knee_l = ankle_l = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        wx0, wy0 = 0.0, 0.0
+        for j in range(ML_SLIDE + 2):  # the frame before's rotations, most changes, slide: 0
+            for q in range(m):
+                lane[_lane_at(j, q)] = 0.0
         for i in range(n):
             h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
-            k0, k1, k2 = solved[k, 0, t, i], solved[k, 1, t, i], solved[k, 2, t, i]
-            x0, x1, x2 = solved[k, 3, t, i], solved[k, 4, t, i], solved[k, 5, t, i]
-            th, sh = _bone_at(turns, k, 0, t, i), _bone_at(turns, k, 9, t, i)
-            ft = _bone_at(turns, k, 18, t, i)
             parent = (
                 rows[k, M_PARENT, i],
                 rows[k, M_PARENT + 1, i],
@@ -1517,65 +1852,144 @@ def _metrics_sample(
                 rows[k, M_PARENT + 7, i],
                 rows[k, M_PARENT + 8, i],
             )
-            hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
-            if i > 0:  # continuity and speed: each joint's turn since the frame before
-                c0 = _change2(hip_n, hip_l)
-                c1 = _change2(knee_n, knee_l)
-                c2 = _change2(ankle_n, ankle_l)
-                if c0 > jump0 or c1 > jump1 or c2 > jump2:
-                    bits[i] |= _JUMP
-                if c0 > fast0 or c1 > fast1 or c2 > fast2:
-                    bits[i] |= _SPEED
-                most0, most1, most2 = max(most0, c0), max(most1, c1), max(most2, c2)
-            hip_l, knee_l, ankle_l = hip_n, knee_n, ankle_n
-            short = solved[k, 9, t, i]
-            if short > tol:
-                bits[i] |= _IK
-            error_sum += short
-            error_max = max(error_max, short)
+            later = i > 0
+            for q in range(m):  # continuity and speed, and the IK's shortfall
+                th, sh = _bone_at(turns, k, 0, q, i), _bone_at(turns, k, 9, q, i)
+                ft = _bone_at(turns, k, 18, q, i)
+                hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
+                c0 = _change2(hip_n, _flat9(lane, ML_LAST, q))
+                c1 = _change2(knee_n, _flat9(lane, ML_LAST + 9, q))
+                c2 = _change2(ankle_n, _flat9(lane, ML_LAST + 18, q))
+                jumped = later & ((c0 > jump0) | (c1 > jump1) | (c2 > jump2))
+                sped = later & ((c0 > fast0) | (c1 > fast1) | (c2 > fast2))
+                m0, m1, m2 = (
+                    lane[_lane_at(ML_MOST, q)],
+                    lane[_lane_at(ML_MOST + 1, q)],
+                    lane[_lane_at(ML_MOST + 2, q)],
+                )
+                lane[_lane_at(ML_MOST, q)] = max(m0, c0) if later else m0
+                lane[_lane_at(ML_MOST + 1, q)] = max(m1, c1) if later else m1
+                lane[_lane_at(ML_MOST + 2, q)] = max(m2, c2) if later else m2
+                for j in range(9):
+                    lane[_lane_at(ML_LAST + j, q)] = hip_n[j]
+                    lane[_lane_at(ML_LAST + 9 + j, q)] = knee_n[j]
+                    lane[_lane_at(ML_LAST + 18 + j, q)] = ankle_n[j]
+                short = solved[k, 9, i, q]
+                bits[i, q] |= (
+                    (_JUMP if jumped else 0) | (_SPEED if sped else 0) | (_IK if short > tol else 0)
+                )
+                lane[_lane_at(ML_SUM, q)] += short
+                lane[_lane_at(ML_MAX, q)] = max(lane[_lane_at(ML_MAX, q)], short)
             if not ints[k, 3, i]:  # no pose angle of this frame is judged
                 continue
-            knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
-                h0, h1, h2, k0, k1, k2, x0, x1, x2, ft, ball,
-                rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i], straight, steep, par, k,
-            )  # fmt: skip
-            heading[0, i], heading[1, i], heading[2, i] = hx, hy, hv
-            if ints[k, 1, i]:  # contact
-                if knee_bad:
-                    bits[i] |= _KNEE
-                if heel_bad:
-                    bits[i] |= _HEEL
-                if crouch_bad:
-                    bits[i] |= _CROUCH
-                if (
-                    hv
-                    and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
-                    < par[k, M_HEADING_U + 2]
-                ):
-                    bits[i] |= _HEADING
-                dx, dy = x0 - solved[k, 6, t, i], x1 - solved[k, 7, t, i]
-                worst = max(worst, dx * dx + dy * dy)
-                c, sn = spin[i].real, spin[i].imag
+            ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
+            contact = ints[k, 1, i] != 0
+            for q in range(m):  # ``_pose_checks_at`` of a foot with a ball, selects
+                k0, k1, k2 = solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q]
+                x0, x1, x2 = solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q]
+                foot = _bone_at(turns, k, 18, q, i)
+                a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
+                r = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
+                a0, a1, a2 = a0 / r, a1 / r, a2 / r
+                t0, t1, t2 = k0 - h0, k1 - h1, k2 - h2
+                d = t0 * a0 + t1 * a1 + t2 * a2
+                b0, b1 = t0 - d * a0, t1 - d * a1
+                f0 = foot[0] * ball[0] + foot[1] * ball[1] + foot[2] * ball[2]
+                f1 = foot[3] * ball[0] + foot[4] * ball[1] + foot[5] * ball[2]
+                f2 = foot[6] * ball[0] + foot[7] * ball[1] + foot[8] * ball[2]
+                s0, s1, s2 = x0 - k0, x1 - k1, x2 - k2
+                cos = (t0 * s0 + t1 * s1 + t2 * s2) / math.sqrt(
+                    max((t0 * t0 + t1 * t1 + t2 * t2) * (s0 * s0 + s1 * s1 + s2 * s2), 1e-18)
+                )
+                crouch = min(max(cos, -1.0), 1.0) < bend
+                size = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+                none = not size > 1e-15
+                heel = -f2 > lift * size
+                flat = not abs(f2) > steep * size  # else on its toes: no heading, no knee
+                u = math.sqrt(f0 * f0 + f1 * f1)
+                u0, u1 = f0 / u, f1 / u
+                z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
+                along = z0 * par[k, M_KNEE_U] + z1 * par[k, M_KNEE_U + 1]
+                knee = flat & (not b0 * b0 + b1 * b1 < straight * straight)
+                knee = knee & (along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1))
+                hx = ct * u0 + st * u1 if flat else 0.0
+                hy = st * u0 - ct * u1 if flat else 0.0
+                heading[0, i, q], heading[1, i, q] = hx, hy
+                heading[2, i, q] = 1.0 if flat else 0.0
+                lane[_lane_at(ML_BALL_LESS, q)] = 1.0 if none else 0.0
+                turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                away = flat & (turned < par[k, M_HEADING_U + 2])
+                bad = (_KNEE if knee else 0) | (_HEEL if heel else 0)
+                bad |= (_CROUCH if crouch else 0) | (_HEADING if away else 0)
+                bits[i, q] |= bad if contact & (not none) else 0
+            ball_less = 0.0  # (a loop of its own: a sum in the one above slows it)
+            for q in range(m):
+                ball_less = max(ball_less, lane[_lane_at(ML_BALL_LESS, q)])
+            if ball_less:  # the angles' own rules (``_pose_checks_at``)
+                for q in range(m):
+                    if lane[_lane_at(ML_BALL_LESS, q)] == 0.0:
+                        continue
+                    knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
+                        h0, h1, h2, solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q],
+                        solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q],
+                        _bone_at(turns, k, 18, q, i), ball, ct, st, straight, steep, par, k,
+                    )  # fmt: skip
+                    heading[0, i, q], heading[1, i, q], heading[2, i, q] = hx, hy, hv
+                    if contact:
+                        if knee_bad:
+                            bits[i, q] |= _KNEE
+                        if heel_bad:
+                            bits[i, q] |= _HEEL
+                        if crouch_bad:
+                            bits[i, q] |= _CROUCH
+                        if (
+                            hv
+                            and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
+                            < par[k, M_HEADING_U + 2]
+                        ):
+                            bits[i, q] |= _HEADING
+            if not contact:
+                continue
+            counted = ints[k, 2, i] != 0 and later
+            for q in range(m):  # the planted foot's slide
+                dx = solved[k, 3, i, q] - solved[k, 6, i, q]
+                dy = solved[k, 4, i, q] - solved[k, 7, i, q]
+                lane[_lane_at(ML_WORST, q)] = max(lane[_lane_at(ML_WORST, q)], dx * dx + dy * dy)
+                c, sn = spin_re[i, q], spin_im[i, q]
                 wx, wy = c * dx - sn * dy, sn * dx + c * dy
-                ex, ey = wx - wx0, wy - wy0
-                if ints[k, 2, i] and i > 0 and ex * ex + ey * ey > slide2:
-                    fast += 1.0
-                wx0, wy0 = wx, wy
-        angles = (_angle_of2(most0), _angle_of2(most1), _angle_of2(most2))
-        for j in range(3):
-            excess = max(excess, angles[j] - par[k, M_CHANGE + j])
-            ratio = max(ratio, angles[j] / par[k, M_FASTEST + j])
+                ex, ey = wx - lane[_lane_at(ML_SLIDE, q)], wy - lane[_lane_at(ML_SLIDE + 1, q)]
+                lane[_lane_at(ML_FAST, q)] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
+                lane[_lane_at(ML_SLIDE, q)], lane[_lane_at(ML_SLIDE + 1, q)] = wx, wy
+        for q in range(m):
+            for j in range(3):
+                angle = _angle_of2(lane[_lane_at(ML_MOST + j, q)])
+                lane[_lane_at(ML_EXCESS, q)] = max(
+                    lane[_lane_at(ML_EXCESS, q)], angle - par[k, M_CHANGE + j]
+                )
+                lane[_lane_at(ML_RATIO, q)] = max(
+                    lane[_lane_at(ML_RATIO, q)], angle / par[k, M_FASTEST + j]
+                )
         for i in range(n):  # the pelvis turned over a plant since its contact
+            if not ints[k, 2, i]:
+                continue
             a = ints[k, 0, i]
-            if ints[k, 2, i] and heading[2, i] and heading[2, a]:
-                qx = heading[0, i] * heading[0, a] + heading[1, i] * heading[1, a]
-                qy = heading[1, i] * heading[0, a] - heading[0, i] * heading[1, a]
-                if qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]:
-                    bits[i] |= _TWIST
-    _count_bits(bits, counts)
-    counts[_SUM], counts[_MAX], counts[_EXCESS] = error_sum, error_max, excess
-    counts[_RATIO] = ratio
-    counts[_WORST], counts[_FAST] = math.sqrt(worst), fast
+            for q in range(m):
+                qx = heading[0, i, q] * heading[0, a, q] + heading[1, i, q] * heading[1, a, q]
+                qy = heading[1, i, q] * heading[0, a, q] - heading[0, i, q] * heading[1, a, q]
+                held = (heading[2, i, q] != 0.0) & (heading[2, a, q] != 0.0)
+                twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
+                bits[i, q] |= _TWIST if held & twist else 0
+    _count_bits_lanes(bits, lane, counts)  # the rows of the frame before's rotations
+    for q in range(m):
+        counts[_SUM, q], counts[_MAX, q] = lane[_lane_at(ML_SUM, q)], lane[_lane_at(ML_MAX, q)]
+        counts[_EXCESS, q], counts[_RATIO, q] = (
+            lane[_lane_at(ML_EXCESS, q)],
+            lane[_lane_at(ML_RATIO, q)],
+        )
+        counts[_WORST, q], counts[_FAST, q] = (
+            math.sqrt(lane[_lane_at(ML_WORST, q)]),
+            lane[_lane_at(ML_FAST, q)],
+        )
 
 
 def _count_bits(bits, counts):
@@ -1590,133 +2004,182 @@ def _count_bits(bits, counts):
                 counts[_COUNTED[j, 0]] += 1.0
 
 
-def _ik_bits(solved, tol, bits):
-    """Marks in `bits` (N,) the frames where a leg of ``_leg_sample``'s `solved` (2, 10, 1, N)
-    falls short by more than `tol` (``_metrics_sample``'s IK errors); how many frames have
-    errors so far."""
-    erred = 0
+def _count_bits_lanes(bits, tally, counts):
+    """``_count_bits`` of L samples' `bits` (N, L) into `counts` (``METRICS``, L), counted in
+    `tally`, a lanes' flat scratch of len(``_COUNTED``) rows (``_lane_at``): a frame's bits
+    read once, its counts one vector loop."""
+    m = bits.shape[1]
+    for j in range(_COUNTED.shape[0]):
+        for q in range(m):
+            tally[_lane_at(j, q)] = 0.0
     for i in range(bits.shape[0]):
-        if solved[0, 9, 0, i] > tol or solved[1, 9, 0, i] > tol:
-            bits[i] |= _IK
-        if bits[i] & (_IK | _CONTINUITY):
-            erred += 1
-    return erred
+        for q in range(m):
+            b = bits[i, q]
+            for j in range(_COUNTED.shape[0]):
+                tally[_lane_at(j, q)] += 1.0 if b & _COUNTED[j, 1] else 0.0
+    for j in range(M_COUNT):
+        for q in range(m):
+            counts[j, q] = 0.0
+    for j in range(_COUNTED.shape[0]):
+        for q in range(m):
+            counts[_COUNTED[j, 0], q] = tally[_lane_at(j, q)]
 
 
-def _support_at(px, py, corners):
-    """``balance.support_distance`` of one floor point from the hull of `corners` (2, K)."""
-    k = corners.shape[1]
-    nearest, deepest, flat = math.inf, -math.inf, False
-    for a in range(k):
-        for b in range(a + 1, k):
-            ax, ay = corners[0, a], corners[1, a]
-            e0, e1 = corners[0, b] - ax, corners[1, b] - ay
-            length2 = e0**2 + e1**2
-            size = math.sqrt(max(length2, 1e-18))
-            nx, ny = e1 / size, -e0 / size
-            right, left = True, True
-            for j in range(k):
-                side = nx * (corners[0, j] - ax) + ny * (corners[1, j] - ay)
-                right = right and side <= 1e-9
-                left = left and side >= -1e-9
-            qx, qy = px - ax, py - ay
-            t = nx * qx + ny * qy
-            if not right:
-                t = -t  # along the outward normal
-            if right or left:
-                deepest = max(deepest, t)
-            flat = flat or (right and left and length2 > 1e-18)
-            u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
-            g0, g1 = qx - u * e0, qy - u * e1
-            nearest = min(nearest, g0 * g0 + g1 * g1)
-    if math.isfinite(deepest) and deepest <= 0 and not flat:
-        return deepest
-    return math.sqrt(nearest)  # the nearest edge's squared distance
+# rows of ``_balance_lanes``' flat scratch (``_lane_at``): the point judged, the nearest edge's
+# squared distance, the deepest inside, whether the hull is flat; and of its corners' (apart:
+# the rows read there are the pair's, which LLVM does not see apart from the rows written)
+BL_PX, BL_PY, BL_NEAR, BL_DEEP, BL_FLAT, BL_ROWS = 0, 1, 2, 3, 4, 5
+BL_CX, BL_CY, BL_CORNERS = 0, 6, 12  # x (6,), y (6,)
 
 
-def _balance_sample(
-    solved, turns, t, rows, params, upper, ground, path, spin, frames, at_rest, walking, fps,
-    leg, centre, world, corners, mark, out,
+def _support_lanes(corners, lane, m):
+    """``balance.support_distance`` of L floor points in `lane` (``BL_PX``, ``BL_PY``) from
+    the hulls of their `corners` (``BL_CX``, ``BL_CY``), what differs by lane a select; the
+    distances into row ``BL_NEAR``."""
+    for q in range(m):
+        lane[_lane_at(BL_NEAR, q)], lane[_lane_at(BL_DEEP, q)] = math.inf, -math.inf
+        lane[_lane_at(BL_FLAT, q)] = 0.0
+    for a in range(6):
+        for b in range(a + 1, 6):
+            for q in range(m):
+                px, py = lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)]
+                ax, ay = corners[_lane_at(BL_CX + a, q)], corners[_lane_at(BL_CY + a, q)]
+                e0 = corners[_lane_at(BL_CX + b, q)] - ax
+                e1 = corners[_lane_at(BL_CY + b, q)] - ay
+                length2 = e0**2 + e1**2
+                size = math.sqrt(max(length2, 1e-18))
+                nx, ny = e1 / size, -e0 / size
+                right, left = True, True
+                for j in range(6):
+                    cx, cy = corners[_lane_at(BL_CX + j, q)], corners[_lane_at(BL_CY + j, q)]
+                    side = nx * (cx - ax) + ny * (cy - ay)
+                    right = right & (side <= 1e-9)
+                    left = left & (side >= -1e-9)
+                qx, qy = px - ax, py - ay
+                t = nx * qx + ny * qy
+                t = t if right else -t  # along the outward normal
+                deepest = lane[_lane_at(BL_DEEP, q)]
+                lane[_lane_at(BL_DEEP, q)] = max(deepest, t) if right | left else deepest
+                was = lane[_lane_at(BL_FLAT, q)]  # (loaded either way: LLVM vectorises it)
+                lane[_lane_at(BL_FLAT, q)] = 1.0 if right & left & (length2 > 1e-18) else was
+                u = min(max((qx * e0 + qy * e1) / max(length2, 1e-18), 0.0), 1.0)
+                g0, g1 = qx - u * e0, qy - u * e1
+                lane[_lane_at(BL_NEAR, q)] = min(lane[_lane_at(BL_NEAR, q)], g0 * g0 + g1 * g1)
+    for q in range(m):
+        deepest = lane[_lane_at(BL_DEEP, q)]
+        inside = math.isfinite(deepest) & (deepest <= 0) & (lane[_lane_at(BL_FLAT, q)] == 0.0)
+        lane[_lane_at(BL_NEAR, q)] = deepest if inside else math.sqrt(lane[_lane_at(BL_NEAR, q)])
+
+
+def _balance_lanes(
+    solved, turns, rows, params, upper, ground, xy_re, xy_im, spin_re, spin_im, frames, at_rest,
+    walking, fps, leg, centre, mark, corners, lane, out,
 ):  # fmt: skip
-    """``sampling.QualityModel._balance`` of column t of ``_leg_sample``'s results (`solved`
-    (2, 10, T, N), `turns` (2, 27, T, N), with ``_metrics_sample``' `rows` and `params`) into `out`
-    (N,): `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground
-    point and `path` (N,) the deformed one, `spin` (N,) the body frame's turn e^(i yaw),
-    `frames` the judged frames, `at_rest` (N,) those judged statically; `walking` whether any
-    is not, which needs the centre's velocity; Hof's pendulum of `leg` m; `centre`,
-    `world` (N,) complex, `corners` (2, 6) and `mark` (N,) bool scratch."""
-    n = spin.shape[0]
+    """``sampling.QualityModel._balance`` of L samples at once, each one's ``_leg_lanes``
+    results in its lane (`solved` (2, 10, N, L), `turns` (2, 27, N, L)), into `out` (N, L)
+    (-inf on the frames not judged): `rows` and `params` as ``_metrics_lanes`` takes them,
+    `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground point,
+    `xy_re`, `xy_im` (N, L) the deformed ones, `spin_re`, `spin_im` (N, L) the body frame's
+    turns, `frames` the judged frames, `at_rest` (N,) those judged statically; `walking`
+    whether any is not, which needs the centre's velocity (by np.gradient's rule, ``fps``);
+    Hof's pendulum of `leg` m. Scratch: `centre` (4, N, L) (the centre's x, y, its world x,
+    y), `mark` (N,), `corners` (``BL_CORNERS`` * ``LANES``,) and `lane` (``BL_ROWS`` *
+    ``LANES``,) (``_metrics_lanes``' will do). Frame by frame a loop over the lanes."""
+    n, m = out.shape[0], out.shape[1]
     for i in range(n):
-        out[i] = -math.inf
         mark[i] = False
+        for q in range(m):
+            out[i, q] = -math.inf
     for f in range(frames.shape[0]):  # the judged frames, and their neighbours for a velocity
         i = frames[f]
         mark[i] = True
         if walking and not at_rest[i]:
             mark[max(i - 1, 0)], mark[min(i + 1, n - 1)] = True, True
+    ball = ((params[0, M_BALL], params[0, M_BALL + 1], params[0, M_BALL + 2]),
+            (params[1, M_BALL], params[1, M_BALL + 1], params[1, M_BALL + 2]))  # fmt: skip
     for i in range(n):
         if not mark[i]:
             continue
-        c0, c1 = upper[0, i], upper[1, i]
-        for k in range(2):
-            foot = _bone_at(turns, k, 18, t, i)
-            x0, x1 = solved[k, 3, t, i], solved[k, 4, t, i]
-            b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-            c0 += leg_centre(rows[k, M_HIP, i], solved[k, 0, t, i], x0, x0 + b[0])
-            c1 += leg_centre(rows[k, M_HIP + 1, i], solved[k, 1, t, i], x1, x1 + b[1])
-        centre[i] = complex(c0, c1)
-        if walking:
-            world[i] = spin[i] * (centre[i] - ground[i]) + path[i]
+        hip0, hip1 = (
+            (rows[0, M_HIP, i], rows[1, M_HIP, i]),
+            (rows[0, M_HIP + 1, i], rows[1, M_HIP + 1, i]),
+        )
+        g = ground[i]
+        for q in range(m):
+            c0, c1 = upper[0, i], upper[1, i]
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, q, i)
+                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
+                c0 += leg_centre(hip0[k], solved[k, 0, i, q], x0, x0 + b[0])
+                c1 += leg_centre(hip1[k], solved[k, 1, i, q], x1, x1 + b[1])
+            centre[0, i, q], centre[1, i, q] = c0, c1
+            w = complex(spin_re[i, q], spin_im[i, q]) * (complex(c0, c1) - g)
+            w += complex(xy_re[i, q], xy_im[i, q])
+            centre[2, i, q], centre[3, i, q] = w.real, w.imag
     for f in range(frames.shape[0]):
         i = frames[f]
-        point = centre[i]
-        if walking and not at_rest[i]:  # the extrapolated centre, by np.gradient's rule
-            if i == 0:
-                grad = world[1] - world[0]
-            elif i == n - 1:
-                grad = world[n - 1] - world[n - 2]
-            else:
-                grad = (world[i + 1] - world[i - 1]) / 2.0
-            point = extrapolated_centre(point, spin[i].conjugate() * grad * fps, leg)
-        for k in range(2):
-            foot = _bone_at(turns, k, 18, t, i)
-            x0, x1 = solved[k, 3, t, i], solved[k, 4, t, i]
-            b = _mv_at(foot, params[k, M_BALL], params[k, M_BALL + 1], params[k, M_BALL + 2])
-            u = _mv_at(foot, rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i])
-            corners[0, 3 * k], corners[1, 3 * k] = x0, x1
-            corners[0, 3 * k + 1], corners[1, 3 * k + 1] = x0 + b[0], x1 + b[1]
-            corners[0, 3 * k + 2], corners[1, 3 * k + 2] = x0 + u[0], x1 + u[1]
-        out[i] = _support_at(point.real, point.imag, corners)
+        moving = walking and not at_rest[i]
+        before, after = max(i - 1, 0), min(i + 1, n - 1)  # np.gradient's rule
+        tip = (rows[0, M_TIP, i], rows[0, M_TIP + 1, i], rows[0, M_TIP + 2, i]), (
+            rows[1, M_TIP, i], rows[1, M_TIP + 1, i], rows[1, M_TIP + 2, i],
+        )  # fmt: skip
+        for q in range(m):
+            point = complex(centre[0, i, q], centre[1, i, q])
+            if moving:  # the extrapolated centre
+                grad = complex(centre[2, after, q], centre[3, after, q]) - complex(
+                    centre[2, before, q], centre[3, before, q]
+                )
+                if 0 < i < n - 1:
+                    grad = grad / 2.0
+                turn = complex(spin_re[i, q], spin_im[i, q]).conjugate()
+                point = extrapolated_centre(point, turn * grad * fps, leg)
+            lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)] = point.real, point.imag
+            for k in range(2):
+                foot = _bone_at(turns, k, 18, q, i)
+                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
+                u = _mv_at(foot, tip[k][0], tip[k][1], tip[k][2])
+                corners[_lane_at(BL_CX + 3 * k, q)], corners[_lane_at(BL_CY + 3 * k, q)] = x0, x1
+                corners[_lane_at(BL_CX + 3 * k + 1, q)] = x0 + b[0]
+                corners[_lane_at(BL_CY + 3 * k + 1, q)] = x1 + b[1]
+                corners[_lane_at(BL_CX + 3 * k + 2, q)] = x0 + u[0]
+                corners[_lane_at(BL_CY + 3 * k + 2, q)] = x1 + u[1]
+        _support_lanes(corners, lane, m)
+        for q in range(m):
+            out[i, q] = lane[_lane_at(BL_NEAR, q)]
 
 
-def _path_sample(
-    stretch, turn, orientation, start, moves, pushes, fractions, even, moved, xy, spin, yaw
-):  # fmt: skip
-    """``deform.deform_trajectory`` of one sample into `xy` (N,) complex, the deformed ground
-    point, `yaw` (N,) the deformed ground turn over the captured and `spin` (N,) e^(i yaw):
-    `start` (2,) the first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2)
-    their stretch weights times their unit directions, `fractions` and `even` (M,) the shares
-    of the turn and the orientation done by each frame. The ground points only where `moved`
-    (the sample before had another stretch or turn: an orientation map sweeps the orientation
-    of one (stretch, turn))."""
+def _path_lanes(samples, first, start, moves, pushes, fractions, even, state, lanes):
+    """``deform.deform_trajectory`` of the ``LANES`` samples of `samples` (3, S) (stretch,
+    turn, orientation) from `first` (the last one again past the end) side by side into
+    `lanes` (``P_ROWS``, N, LANES): the deformed ground point, the body frame's turn
+    e^(i yaw) (the deformed ground turn over the captured) and its yaw. `start` (2,) the
+    first ground point, `moves` (M, 2) the displacements, `pushes` (M, 2) their stretch
+    weights times their unit directions, `fractions` and `even` (M,) the shares of the turn
+    and the orientation done by each frame. Frame by frame a loop over the lanes; `state`
+    (5, LANES) scratch (the lanes' stretch, turn, orientation and sums)."""
+    last = samples.shape[1] - 1
     x0, x1 = start[0], start[1]
-    sum0, sum1 = 0.0, 0.0
-    xy[0] = complex(x0, x1)
-    spin[0], yaw[0] = 1.0, 0.0
-    level = orientation == 0.0  # the turn alone: its cosine and sine are the spin's
+    for v in range(LANES):
+        s = min(first + v, last)
+        state[0, v], state[1, v], state[2, v] = samples[0, s], samples[1, s], samples[2, s]
+        state[3, v], state[4, v] = 0.0, 0.0
+        lanes[P_X, 0, v], lanes[P_Y, 0, v] = x0, x1
+        lanes[P_C, 0, v], lanes[P_S, 0, v], lanes[P_YAW, 0, v] = 1.0, 0.0, 0.0
     for j in range(fractions.shape[0]):
-        angle = turn * fractions[j]
-        extra = angle + orientation * even[j]
-        c, s = 1.0, 0.0
-        if moved or level:
-            c, s = math.cos(angle), math.sin(angle)
-        if moved:
-            d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
-            sum0 += (c * d0 - s * d1) + stretch * (c * u0 - s * u1)
-            sum1 += (s * d0 + c * d1) + stretch * (s * u0 + c * u1)
-            xy[j + 1] = complex(x0 + sum0, x1 + sum1)
-        yaw[j + 1] = extra
-        spin[j + 1] = complex(c, s) if level else complex(math.cos(extra), math.sin(extra))
+        d0, d1, u0, u1 = moves[j, 0], moves[j, 1], pushes[j, 0], pushes[j, 1]
+        share, even_share = fractions[j], even[j]
+        for v in range(LANES):
+            stretch, angle = state[0, v], state[1, v] * share
+            extra = angle + state[2, v] * even_share  # the angle itself where level
+            c, sn = _cos_sin(angle)
+            sum0 = state[3, v] + ((c * d0 - sn * d1) + stretch * (c * u0 - sn * u1))
+            sum1 = state[4, v] + ((sn * d0 + c * d1) + stretch * (sn * u0 + c * u1))
+            state[3, v], state[4, v] = sum0, sum1
+            lanes[P_X, j + 1, v], lanes[P_Y, j + 1, v] = x0 + sum0, x1 + sum1
+            ce, se = _cos_sin(extra)
+            lanes[P_C, j + 1, v], lanes[P_S, j + 1, v], lanes[P_YAW, j + 1, v] = ce, se, extra
 
 
 def _quality(
@@ -1724,34 +2187,42 @@ def _quality(
     zone, rates, ground, m_rows, ints, params, common, pairs, limits, upper, frames,
     at_rest, walking, leg, balance_limit, classes_only, out,
 ):  # fmt: skip
-    """``sampling.QualityModel.measure`` in one pass, sample by sample: the deformed path
-    (``_path_sample``) of `samples` (3, S) (stretch, turn, orientation) and the trajectory's
-    `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved (``_leg_sample``, the
-    legs' arguments of ``_leg_solve`` stacked (2, ...)), their capsules, balance and metrics
-    (``_capsules_sample``, ``_balance_sample``, ``_metrics_sample``) of the solved sample while
-    it is in cache, into `out` (``METRICS``, S); `balance_limit` (N,) how far out of balance
-    each frame may be. With `classes_only`, a sample whose legs collide has its class from the
-    collisions alone (they take precedence): its other results are left 0."""
+    """``sampling.QualityModel.measure`` in one pass, ``LANES`` samples side by side: the
+    deformed paths (``_path_lanes``) of `samples` (3, S) (stretch, turn, orientation) and the
+    trajectory's `start`, `moves`, `pushes`, `fractions`, `even`; both legs solved
+    (``_leg_lanes``, the legs' arguments of ``_leg_solve`` stacked (2, ...)), their capsules,
+    balance and metrics (``_capsules_lanes``, ``_balance_lanes``, ``_metrics_lanes``) while
+    the group is in cache, into `out` (``METRICS``, S); `balance_limit` (N,) how far out of
+    balance each frame may be. With `classes_only`, a sample whose legs collide has its
+    class from the collisions alone (they take precedence): its other results are left 0;
+    one with ``ERROR_CAP`` frames of IK errors has them counted alone; the balance and
+    metrics are measured only where some lane of the group needs them."""
     n = ground.shape[2]
     leg_frames = np.empty((2, F_ROWS, n))
     for k in range(2):
         _leg_frames(legs[k], leg_frames[k])
-    work = np.empty((W_ROWS, n))
-    xy = np.empty(n, dtype=np.complex128)
-    spin = np.empty(n, dtype=np.complex128)
-    yaw = np.empty(n)
-    solved = np.empty((2, 10, 1, n))
-    turns = np.empty((2, 27, 1, n))
-    bits = np.empty(n, dtype=np.int64)
-    heading = np.empty((3, n))
-    counts = np.empty(M_COUNT)
-    centre = np.empty(n, dtype=np.complex128)
-    world = np.empty(n, dtype=np.complex128)
-    corners = np.empty((2, 6))
-    mark = np.empty(n, dtype=np.bool_)
-    away = np.empty(n)
+    work = np.empty((W_ROWS, n, LANES))
+    keep = np.empty((K_ROWS, LANES))
+    lanes = np.empty((P_ROWS, n, LANES))
+    paths = np.empty((5, LANES))
+    solved = np.empty((2, 10, n, LANES))
+    turns = np.empty((2, 27, n, LANES))
+    # the stages after the legs, the group's lanes side by side
+    group_bits = np.empty((n, LANES), dtype=np.int64)
+    bits = np.empty(n, dtype=np.int64)  # a lane's, where the IK's errors settle its class
     nearest = np.full(2, -1, dtype=np.int64)
-    seg = np.empty((2, 3, 13))
+    cseg = np.empty(C_SEG * LANES)
+    cstate = np.empty((C_ROWS, LANES))
+    clearance = np.empty(LANES)
+    settled = np.empty((2, LANES))  # per lane its collisions and IK error frames (classes only)
+    heading = np.empty((3, n, LANES))
+    mstate = np.empty(max(ML_ROWS, BL_ROWS, len(_COUNTED)) * LANES)
+    centre = np.empty((4, n, LANES))
+    corners = np.empty(BL_CORNERS * LANES)
+    mark = np.empty(n, dtype=np.bool_)
+    away = np.empty((n, LANES))
+    counts = np.empty((M_COUNT, LANES))
+    one = np.empty(M_COUNT)
     over = np.empty((2, 6))  # per leg ``_over2`` of its joints' change limits, then speeds'
     for k in range(2):
         for j in range(3):
@@ -1764,51 +2235,67 @@ def _quality(
     ground0, ground1, frames0, frames1 = ground[0], ground[1], leg_frames[0], leg_frames[1]
     solved0, solved1, turns0, turns1 = solved[0], solved[1], turns[0], turns[1]
     captured = ground[0, 0]
-    for s in range(samples.shape[1]):
-        moved = s == 0 or samples[0, s] != samples[0, s - 1] or samples[1, s] != samples[1, s - 1]
-        _path_sample(
-            samples[0, s], samples[1, s], samples[2, s], start, moves, pushes, fractions, even,
-            moved, xy, spin, yaw,
+    count = samples.shape[1]
+    for first in range(0, count, LANES):
+        size = min(LANES, count - first)  # the last group padded with its last sample
+        _path_lanes(samples, first, start, moves, pushes, fractions, even, paths, lanes)
+        _leg_lanes(
+            rows0, holds0, anchors0, held0, pivots[0], zone, rates, ground0, lanes, frames0,
+            work, keep, solved0, turns0,
+        )  # fmt: skip
+        _leg_lanes(
+            rows1, holds1, anchors1, held1, pivots[1], zone, rates, ground1, lanes, frames1,
+            work, keep, solved1, turns1,
         )  # fmt: skip
         for i in range(n):
-            bits[i] = 0
-        _leg_sample(
-            rows0, holds0, anchors0, held0, pivots[0], zone, rates, ground0,
-            xy, spin, yaw, frames0, work, solved0, turns0, 0,
+            for v in range(LANES):
+                group_bits[i, v] = 0
+        _capsules_lanes(
+            solved, turns, m_rows, pairs, limits, group_bits, classes_only, nearest, cseg,
+            cstate, clearance,
         )  # fmt: skip
-        _leg_sample(
-            rows1, holds1, anchors1, held1, pivots[1], zone, rates, ground1,
-            xy, spin, yaw, frames1, work, solved1, turns1, 0,
-        )  # fmt: skip
-        clearance = _capsules_sample(
-            solved, turns, 0, m_rows, pairs, limits, bits, classes_only, nearest, seg
-        )
-        collided = 0.0
-        if classes_only:
+        decided = 0  # lanes whose class the collisions or the IK's errors settle alone
+        for v in range(LANES):
+            hits, erred = 0, 0
             for i in range(n):
-                if bits[i] & _COLLIDE:
-                    collided += 1.0
-        if collided > 0.0:
-            for j in range(M_COUNT):
-                counts[j] = 0.0
-            counts[_COLLISIONS] = collided
-        elif classes_only and _ik_bits(solved, common[0], bits) >= ERROR_CAP:
-            _count_bits(bits, counts)  # the IK's errors decide the class: no balance, no metrics
-        else:
-            _balance_sample(
-                solved, turns, 0, m_rows, params, upper, captured, xy, spin, frames,
-                at_rest, walking, fps, leg, centre, world, corners, mark, away,
+                if classes_only and group_bits[i, v] & _COLLIDE:
+                    hits += 1
+                if classes_only and (
+                    solved[0, 9, i, v] > common[0] or solved[1, 9, i, v] > common[0]
+                ):
+                    erred += 1
+            settled[0, v], settled[1, v] = hits, erred
+            decided += 1 if hits > 0 or erred >= ERROR_CAP else 0
+        if decided < LANES:
+            _balance_lanes(
+                solved, turns, m_rows, params, upper, captured, lanes[P_X], lanes[P_Y],
+                lanes[P_C], lanes[P_S], frames, at_rest, walking, fps, leg, centre, mark,
+                corners, mstate, away,
             )  # fmt: skip
             for i in range(n):
-                if away[i] > balance_limit[i]:
-                    bits[i] |= _BALANCE
-            _metrics_sample(
-                solved, turns, 0, m_rows, ints, params, over, common, spin, bits, heading,
-                classes_only, counts,
+                for v in range(LANES):
+                    group_bits[i, v] |= _BALANCE if away[i, v] > balance_limit[i] else 0
+            _metrics_lanes(
+                solved, turns, m_rows, ints, params, over, common, lanes[P_C], lanes[P_S],
+                group_bits, heading, mstate, classes_only, counts,
             )  # fmt: skip
-        counts[_CLEARANCE] = clearance
-        for j in range(M_COUNT):
-            out[j, s] = counts[j]
+        for t in range(size):
+            if settled[0, t] > 0:  # collided (classes only): the collisions decide
+                for j in range(M_COUNT):
+                    out[j, first + t] = 0.0
+                out[_COLLISIONS, first + t] = settled[0, t]
+            elif classes_only and settled[1, t] >= ERROR_CAP:
+                for i in range(n):
+                    bits[i] = group_bits[i, t]
+                    if solved[0, 9, i, t] > common[0] or solved[1, 9, i, t] > common[0]:
+                        bits[i] |= _IK
+                _count_bits(bits, one)
+                for j in range(M_COUNT):
+                    out[j, first + t] = one[j]
+            else:
+                for j in range(M_COUNT):
+                    out[j, first + t] = counts[j, t]
+            out[_CLEARANCE, first + t] = clearance[t]
 
 
 # --- calling them on component-first arrays of any broadcasting shape ------------------------
@@ -2034,7 +2521,7 @@ def quality(
     """``_quality``: the per-sample results by name (``METRICS``), (S,) each, of `samples`
     (3, S) (stretch, turn, orientation). `path` the trajectory's (start, moves, pushes,
     fractions, even); `legs` both legs' (rows, holds, anchors, pivot's held frames, pivots)
-    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics_sample``' rows,
+    stacked, `fixed` (zone, rates, ground (2, 3, N)), `metric` (``_metrics_lanes``' rows,
     ints, params, common, pairs, limits), `balance` (upper (3, N), judged frames, at rest,
     walking, Hof's leg, the limit (N,))."""
     out = np.empty((M_COUNT, samples.shape[1]))
