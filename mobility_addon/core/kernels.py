@@ -65,6 +65,7 @@ _HELPERS = (  # plain functions the kernels call
     "_two_bone_at",
     "_two_bone_parts",
     "_with_cross",
+    "_pick3",
     "_mm_at",
     "_mtm_at",
     "_mv_at",
@@ -91,17 +92,24 @@ _HELPERS = (  # plain functions the kernels call
     "_count_bits",
     "_count_bits_lanes",
     "_lane_at",
-    "_lane9",
     "_flat9",
     "_cos_sin",
     "_atan2",
     "_acos",
     "_exp",
     "_envelope_lanes",
-    "_lane_axis",
     "_put3",
     "_put4",
     "_put9",
+    "_get3",
+    "_get4",
+    "_get9",
+    "_pick9",
+    "_foot_at",
+    "_blend_at",
+    "_plant_at",
+    "_solve_at",
+    "_leg_results",
 )
 _SAMPLE_HELPERS = (
     "_path_lanes",
@@ -566,20 +574,18 @@ def _roll_apply_at(x0, x1, x2, b0, b1, b2, angle):
     """The roll (row-major) by `angle` within the heel straight over the ball, and the ankle it
     moves to: the rest of ``legs._roll_over_ball_cf``."""
     (a0, a1, a2), _ = _roll_axis(b0, b1, b2, 0.0)
-    cc, ss, moved = _roll_by(x0, x1, x2, b0, b1, b2, angle, -1.0, 0.0)
+    upright = max(math.pi / 2 - _atan2(-b2, math.sqrt(b0 * b0 + b1 * b1)), 0.0)
+    cc, ss, moved = _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, 0.0)
     return _rodrigues_at(a0, a1, a2, cc, ss), moved
 
 
 def _roll_by(x0, x1, x2, b0, b1, b2, angle, upright, scale):
-    """``_roll_apply_at``'s cosine and sine of the roll and the ankle it moves to (`scale` as
-    ``_roll_axis`` takes it)."""
+    """``_roll_apply_at``'s cosine and sine of the roll within `upright` (the heel straight
+    over the ball) and the ankle it moves to (`scale` as ``_roll_axis`` takes it). Branch
+    free: the cosine and sine made, then (1, 0) chosen where there is no roll."""
     r0, r1, r2 = -b0, -b1, -b2
-    cc, ss = 1.0, 0.0  # cos(0), sin(0): no roll
-    if angle != 0.0:
-        if upright < 0.0:
-            upright = max(math.pi / 2 - _atan2(r2, math.sqrt(r0 * r0 + r1 * r1)), 0.0)
-        a = min(max(angle, -upright), upright)
-        cc, ss = _cos_sin(a)
+    cc, ss = _cos_sin(min(max(angle, -upright), upright))
+    cc, ss = (cc, ss) if angle != 0.0 else (1.0, 0.0)
     _, (c0, c1, c2) = _roll_axis(b0, b1, b2, scale)
     moved = (x0 + b0 + cc * r0 + ss * c0, x1 + b1 + cc * r1 + ss * c1, x2 + b2 + cc * r2 + ss * c2)
     return cc, ss, moved
@@ -891,7 +897,8 @@ def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     start = min(max(straight, full * (1.0 - zone)), full)
     soft = max(full - start, 1e-9)
     beyond = max(dist - start, 0.0)
-    reach = dist if dist <= start else start + soft * (1.0 - _exp(-beyond / soft))
+    grown = start + soft * (1.0 - _exp(-beyond / soft))  # made in every lane, then chosen
+    reach = dist if dist <= start else grown
     reach = max(reach, abs(up - lo) + 1e-9)
     p0, p1, p2 = _unit3(m1 * d2 - m2 * d1, m2 * d0 - m0 * d2, m0 * d1 - m1 * d0)
     along = (up**2 - lo**2 + reach**2) / (2 * reach)
@@ -904,18 +911,26 @@ def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     ankle = (h0 + reach * d0, h1 + reach * d1, h2 + reach * d2)
     plane = (d1 * p2 - d2 * p1, d2 * p0 - d0 * p2, d0 * p1 - d1 * p0)
     short = abs(dist - reach)
-    if not (dist > 1e-12 and p0 * p0 + p1 * p1 + p2 * p2 > 0.5 and up > 1e-12 and lo > 1e-12):
-        thigh = _unit3(knee[0] - h0, knee[1] - h1, knee[2] - h2)
-        shin = _unit3(ankle[0] - knee[0], ankle[1] - knee[1], ankle[2] - knee[2])
-        return knee, ankle, short, plane, _with_cross(thigh, plane), _with_cross(shin, plane)
+    # both ways made, then one chosen (no branch: a loop over lanes vectorises through it)
+    pair = dist > 1e-12 and p0 * p0 + p1 * p1 + p2 * p2 > 0.5 and up > 1e-12 and lo > 1e-12
+    thigh_u, thigh_w = _with_cross(_unit3(knee[0] - h0, knee[1] - h1, knee[2] - h2), plane)
+    shin_u, shin_w = _with_cross(
+        _unit3(ankle[0] - knee[0], ankle[1] - knee[1], ankle[2] - knee[2]), plane
+    )
     # |knee - hip| = up, |ankle - knee| = lo; plane x d = p, plane x p = -d
     a, b = along / up, height / up
-    thigh = ((a * d0 + b * p0, a * d1 + b * p1, a * d2 + b * p2),
-             (a * p0 - b * d0, a * p1 - b * d1, a * p2 - b * d2))  # fmt: skip
+    thigh_u = _pick3(pair, (a * d0 + b * p0, a * d1 + b * p1, a * d2 + b * p2), thigh_u)
+    thigh_w = _pick3(pair, (a * p0 - b * d0, a * p1 - b * d1, a * p2 - b * d2), thigh_w)
     a, b = (reach - along) / lo, height / lo
-    shin = ((a * d0 - b * p0, a * d1 - b * p1, a * d2 - b * p2),
-            (a * p0 + b * d0, a * p1 + b * d1, a * p2 + b * d2))  # fmt: skip
+    shin_u = _pick3(pair, (a * d0 - b * p0, a * d1 - b * p1, a * d2 - b * p2), shin_u)
+    shin_w = _pick3(pair, (a * p0 + b * d0, a * p1 + b * d1, a * p2 + b * d2), shin_w)
+    thigh, shin = (thigh_u, thigh_w), (shin_u, shin_w)
     return knee, ankle, short, plane, thigh, shin
+
+
+def _pick3(c, x, y):
+    """`x` (3,) where `c`, else `y`: chosen component by component (selects, not a branch)."""
+    return (x[0] if c else y[0], x[1] if c else y[1], x[2] if c else y[2])
 
 
 def _with_cross(u, w):
@@ -1060,8 +1075,8 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
     count, n = yaw.shape
     frames = np.empty((F_ROWS, n))
     _leg_frames(rows, frames)
-    work = np.empty((W_ROWS, n, LANES))
-    keep = np.empty((K_ROWS, LANES))
+    work = np.empty(W_ROWS * n * LANES)
+    keep = np.empty(K_ROWS * LANES)
     lanes = np.empty((P_ROWS, n, LANES))
     solved = np.empty((10, n, LANES))
     bones = np.empty((27, n, LANES))
@@ -1093,13 +1108,18 @@ LANES = 16
 _LANES = np.uint64(LANES)  # a lane loop's count and a row's length, unsigned: indices then
 # never wrap around (a signed term would, a select LLVM cannot vectorise through)
 P_X, P_Y, P_C, P_S, P_YAW, P_ROWS = 0, 1, 2, 3, 4, 5
-# rows of ``_leg_lanes``' scratch (W_ROWS, N, LANES); W_TURN the plant's turn about Z (cos, sin)
+# rows of ``_leg_lanes``' scratch, flat and frame-major: frame i's row r at
+# ``_lane_at(i W_ROWS + r, v)``, so a frame's rows are constants apart (LLVM then sees that a
+# lane loop's loads and stores do not overlap). W_TURN the plant's turn about Z (cos, sin),
+# W_PATH the frame's P_ROWS of the paths, W_PLANT its plant's (copied: the loops that read
+# them then read one frame's rows), W_REACH the roll's reach (``_roll_reach``'s four)
 W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 11
-W_BONES, W_ROWS = 14, 41
-# and of its per-sample state (K_ROWS, LANES): an envelope's running best, a release's limit,
-# the release whose bones' axes (``_axis_angle`` of the shin in the thigh, thigh, foot) are kept
-K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W = 0, 1, 2, 14, 15, 16
-K_BEYOND, K_SIN, K_COS, K_WANTED, K_ROWS = 17, 18, 19, 20, 21
+W_BONES, W_PATH, W_PLANT, W_REACH, W_ROWS = 14, 41, 46, 51, 55
+# and of its per-sample state (K_ROWS LANES,) flat: an envelope's running best, a release's
+# limit, the release whose bones' axes (``_axis_angle`` of the shin in the thigh, thigh, foot)
+# are kept, the roll's cosine and sine, the blend's weight, and the frame's results (``out``'s
+# 10 rows, ``turns``' 27) before they are copied out
+K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W, K_OUT, K_TURNS, K_ROWS = 0, 1, 2, 14, 15, 16, 17, 27, 54
 
 
 def _cos_sin(a):
@@ -1119,39 +1139,87 @@ def _exp(x):
     return math.exp(x)
 
 
-def _envelope_lanes(angle, a, rates, up, down, out, o, keep):
-    """``_envelope`` of row `a` of `angle` (R, N, LANES) into row `o` of `out`, lane by lane
-    (the rates (R, N) the frames'); `keep` (``K_ROWS``, LANES) scratch."""
-    n = angle.shape[1]
-    for v in range(LANES):
-        out[o, 0, v] = angle[a, 0, v]
+def _envelope_lanes(work, a, rates, up, down, o, keep):
+    """``_envelope`` of row `a` of ``_leg_lanes``' `work` into its row `o`, lane by lane (the
+    rates (R, N) the frames'); `keep` its per-sample state."""
+    n = rates.shape[1]
+    best = _lane_at(K_BEST, 0)
+    for v in range(_LANES):
+        work[_lane_at(o, v)] = work[_lane_at(a, v)]
     for i in range(1, n):
         step = rates[down, i] - rates[down, i - 1]
-        for v in range(LANES):
-            out[o, i, v] = max(angle[a, i, v], out[o, i - 1, v] - step)
-    for v in range(LANES):
-        keep[K_BEST, v] = angle[a, n - 1, v]
+        at, prev = _lane_at(i * W_ROWS, 0), _lane_at((i - 1) * W_ROWS, 0)
+        for v in range(_LANES):
+            work[at + _lane_at(o, v)] = max(
+                work[at + _lane_at(a, v)], work[prev + _lane_at(o, v)] - step
+            )
+    last = _lane_at((n - 1) * W_ROWS, 0)
+    for v in range(_LANES):
+        keep[best + v] = work[last + _lane_at(a, v)]
     for i in range(n - 2, -1, -1):
         step = rates[up, i + 1] - rates[up, i]
-        for v in range(LANES):
-            best = max(angle[a, i, v], keep[K_BEST, v] - step)
-            keep[K_BEST, v] = best
-            out[o, i, v] = best if best > out[o, i, v] else out[o, i, v]
+        at = _lane_at(i * W_ROWS, 0)
+        for v in range(_LANES):
+            best_v = max(work[at + _lane_at(a, v)], keep[best + v] - step)
+            keep[best + v] = best_v
+            was = work[at + _lane_at(o, v)]
+            work[at + _lane_at(o, v)] = best_v if best_v > was else was
 
 
-def _lane9(a, row, i, v):
-    """Nine rows from `row` of (R, N, LANES) at frame i, lane v: a rotation row-major."""
+def _get3(a, at, step):
+    """Three rows of flat `a` from index `at`, `step` apart."""
+    return a[at], a[_on(at, 1, step)], a[_on(at, 2, step)]
+
+
+def _put3(a, at, step, x):
+    """`x` (3,) into rows of flat `a` from index `at`, `step` apart (stores one by one: a loop
+    over a tuple would keep the lanes' loop from vectorising)."""
+    a[at], a[_on(at, 1, step)], a[_on(at, 2, step)] = x[0], x[1], x[2]
+
+
+def _get4(a, at, step):
+    """Four rows of flat `a` from index `at`, `step` apart."""
+    return a[at], a[_on(at, 1, step)], a[_on(at, 2, step)], a[_on(at, 3, step)]
+
+
+def _put4(a, at, step, x):
+    """`x` (4,) into rows of flat `a` from index `at`, `step` apart."""
+    a[at], a[_on(at, 1, step)], a[_on(at, 2, step)], a[_on(at, 3, step)] = x[0], x[1], x[2], x[3]
+
+
+def _get9(a, at, step):
+    """Nine rows of flat `a` from index `at`, `step` apart: a rotation row-major."""
+    x, y, z = _get3(a, at, step), _get3(a, _on(at, 3, step), step), _get3(a, _on(at, 6, step), step)
+    return x[0], x[1], x[2], y[0], y[1], y[2], z[0], z[1], z[2]
+
+
+def _put9(a, at, step, m):
+    """A rotation row-major into rows of flat `a` from index `at`, `step` apart."""
+    _put3(a, at, step, (m[0], m[1], m[2]))
+    _put3(a, _on(at, 3, step), step, (m[3], m[4], m[5]))
+    _put3(a, _on(at, 6, step), step, (m[6], m[7], m[8]))
+
+
+def _pick9(c, x, y):
+    """The rotation `x` where `c`, else `y`, entry by entry (selects, not a branch)."""
     return (
-        a[row, i, v],
-        a[row + 1, i, v],
-        a[row + 2, i, v],
-        a[row + 3, i, v],
-        a[row + 4, i, v],
-        a[row + 5, i, v],
-        a[row + 6, i, v],
-        a[row + 7, i, v],
-        a[row + 8, i, v],
-    )
+        x[0] if c else y[0], x[1] if c else y[1], x[2] if c else y[2],
+        x[3] if c else y[3], x[4] if c else y[4], x[5] if c else y[5],
+        x[6] if c else y[6], x[7] if c else y[7], x[8] if c else y[8],
+    )  # fmt: skip
+
+
+def _foot_at(b0, b1, b2, cc, ss, c, sn, scale):
+    """The foot's turn: the heel roll (cosine `cc`, sine `ss` about ``_roll_axis`` of the ball
+    `b`) times the plant's turn about Z (`c`, `sn`), or without a roll the turn alone."""
+    (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
+    m = _rodrigues_at(u0, u1, u2, cc, ss)
+    rolled = (
+        m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
+        m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
+        m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
+    )  # fmt: skip
+    return _pick9(not (ss == 0.0 and cc == 1.0), rolled, (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0))
 
 
 def _leg_lanes(
@@ -1160,258 +1228,307 @@ def _leg_lanes(
 ):  # fmt: skip
     """``LANES`` samples of ``_leg_solve`` side by side into `out` (10, N, LANES) and `turns`
     (27, N, LANES): `lanes` (``P_ROWS``, N, LANES) their paths, `frames` (``_leg_frames``),
-    `work` (``W_ROWS``, N, LANES) and `keep` (``K_ROWS``, LANES) scratch. What a frame decides
-    for all samples (solved or not, held, its weight, a release's bookkeeping) is decided
-    outside the loops over the lanes; what a sample's values decide, inside, each lane as it
-    would alone.
+    `work` (``W_ROWS`` N LANES,) and `keep` (``K_ROWS`` LANES,) flat scratch. What a frame
+    decides for all samples (solved or not, held, its weight, a release's bookkeeping) is
+    decided outside the loops over the lanes; what a sample's values decide, inside, each lane
+    as it would alone, by selects: every lane's values are made, then chosen.
 
     Each frame decides for itself which way its joints blend (the numpy route decides a frame
     for all samples of a chunk at once: a weight of 0 or 1 taken as a partial turn there
     differs by rounding only). The plant's turn from the carried foot is the spins' quotient
     (no angle and back); a frame whose own solve nothing reads (the carried leg at weight 0,
-    or a release hold's, which takes its release's) skips the two-bone solve."""
+    or a release hold's, which takes its release's) skips the two-bone solve.
+
+    The lane loops are innermost, read the frame's constants from locals, and load and store
+    only the scratch at constant distances from a frame's (or the state's) start, with
+    unsigned indices, so LLVM runs them as vectors; the inputs' and outputs' rows (N LANES
+    apart, known only at run time) are copied in and out in loops of their own."""
     n = rows.shape[1]
+    path, legs, bones = lanes.reshape(-1), out.reshape(-1), turns.reshape(-1)
+    step = _lane_at(n, 0)  # a row of `lanes`, `out` and `turns`: N frames of LANES
+    for i in range(n):  # the paths into the frame-major scratch
+        w, at = _lane_at(i * W_ROWS, 0), _lane_at(i, 0)
+        for j in range(P_ROWS):
+            row = _lane_at(W_PATH + j, 0)
+            for v in range(_LANES):
+                work[w + row + v] = path[_on(at + v, j, step)]
     for i in range(n):
         a = anchors[i]
-        flat = pivot and pivot_held[i] and rows[FORWARD_FLAT, i] != 0.0
-        for v in range(LANES):  # the plant's turn from the carried foot, spin[a] conj(spin[i])
-            c, sn = lanes[P_C, i, v], -lanes[P_S, i, v]
-            pc, ps = lanes[P_C, a, v], lanes[P_S, a, v]
-            work[W_TURN, i, v], work[W_TURN + 1, i, v] = pc * c - ps * sn, pc * sn + ps * c
-            need = 0.0
-            if flat:  # ``_pivot_need_at``
-                twist = lanes[P_YAW, a, v] - lanes[P_YAW, i, v]  # turns the carried forward
-                off = _wrap(rows[FORWARD_YAW, i] + twist - rows[FACING, i] - rows[CENTRE, i])
-                need = min(max(off, rows[LOW, i]), rows[HIGH, i]) - off
-            work[W_NEED, i, v] = need
+        w, wa = _lane_at(i * W_ROWS, 0), _lane_at(a * W_ROWS, 0)
+        for j in range(P_ROWS):  # the plant's paths beside the frame's own
+            to, src = _lane_at(W_PLANT + j, 0), _lane_at(W_PATH + j, 0)
+            for v in range(_LANES):
+                work[w + to + v] = work[wa + src + v]
+        for v in range(_LANES):  # the plant's turn from the carried foot, spin[a] conj(spin[i])
+            c, sn = work[w + _lane_at(W_PATH + P_C, v)], -work[w + _lane_at(W_PATH + P_S, v)]
+            pc, ps = work[w + _lane_at(W_PLANT + P_C, v)], work[w + _lane_at(W_PLANT + P_S, v)]
+            work[w + _lane_at(W_TURN, v)] = pc * c - ps * sn
+            work[w + _lane_at(W_TURN + 1, v)] = pc * sn + ps * c
+            work[w + _lane_at(W_NEED, v)] = 0.0
+        if pivot and pivot_held[i] and rows[FORWARD_FLAT, i] != 0.0:  # ``_pivot_need_at``
+            forward, facing, centre = rows[FORWARD_YAW, i], rows[FACING, i], rows[CENTRE, i]
+            low, high = rows[LOW, i], rows[HIGH, i]
+            for v in range(_LANES):  # (its own loop: the wrap's remainder is a call)
+                yaw_a = work[w + _lane_at(W_PLANT + P_YAW, v)]
+                twist = yaw_a - work[w + _lane_at(W_PATH + P_YAW, v)]  # turns the carried forward
+                off = _wrap(forward + twist - facing - centre)
+                work[w + _lane_at(W_NEED, v)] = min(max(off, low), high) - off
     if pivot:  # the swivel rate-limited on each side, within the ramp since the contact
         for i in range(n):
-            for v in range(LANES):
-                need = work[W_NEED, i, v]
-                work[W_SIDE, i, v], work[W_SIDE + 1, i, v] = max(need, 0.0), max(-need, 0.0)
+            w = _lane_at(i * W_ROWS, 0)
+            for v in range(_LANES):
+                need = work[w + _lane_at(W_NEED, v)]
+                work[w + _lane_at(W_SIDE, v)] = max(need, 0.0)
+                work[w + _lane_at(W_SIDE + 1, v)] = max(-need, 0.0)
         for k in range(2):
-            _envelope_lanes(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, work, W_LIMITED + k, keep)
+            _envelope_lanes(work, W_SIDE + k, rows, PIVOT_SUM, PIVOT_SUM, W_LIMITED + k, keep)
         for i in range(n):
-            ramp, held = rows[RAMP, i], pivot_held[i]
-            for v in range(LANES):
-                turned = min(work[W_LIMITED, i, v], ramp) - min(work[W_LIMITED + 1, i, v], ramp)
-                work[W_ANGLE, i, v] = turned if held else 0.0
+            w, ramp, held = _lane_at(i * W_ROWS, 0), rows[RAMP, i], pivot_held[i]
+            for v in range(_LANES):
+                turned = min(work[w + _lane_at(W_LIMITED, v)], ramp) - min(
+                    work[w + _lane_at(W_LIMITED + 1, v)], ramp
+                )
+                work[w + _lane_at(W_ANGLE, v)] = turned if held else 0.0
     for i in range(n):
         a = anchors[i]
+        w = _lane_at(i * W_ROWS, 0)
         g0, g1, g2 = ground[0, i], ground[1, a], ground[2, i]
         z = rows[PLANT_Z, i]
         o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
-        limit, most, scale = rows[LIMIT, i], rows[MOST, i], frames[F_SCALE, i]
-        out_of_reach = False
-        for v in range(LANES):
-            # the plant in the body frame: ground[0, i] + conj(spin[i]) (spin[a] ground[1, a]
-            # ground[2, i] + xy[a] - xy[i]), complex products written out as numba's
-            tc, ts = lanes[P_C, i, v], -lanes[P_S, i, v]
-            pc, ps = lanes[P_C, a, v], lanes[P_S, a, v]
-            qc, qs = pc * g1.real - ps * g1.imag, pc * g1.imag + ps * g1.real
-            mc = (qc * g2.real - qs * g2.imag + lanes[P_X, a, v]) - lanes[P_X, i, v]
-            ms = (qc * g2.imag + qs * g2.real + lanes[P_Y, a, v]) - lanes[P_Y, i, v]
-            x = (g0.real + (tc * mc - ts * ms), g0.imag + (tc * ms + ts * mc), z)
-            c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
-            b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
-            if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
-                angle = work[W_ANGLE, i, v]
-                cp, sp = 1.0, 0.0
-                if angle != 0.0:
-                    cp, sp = _cos_sin(angle)
-                e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
-                d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
-                x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
-                c, sn = cp * c - sp * sn, sp * c + cp * sn
-                work[W_TURN, i, v], work[W_TURN + 1, i, v] = c, sn
-                b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
-            _put3(work, W_POINT, i, v, x)
-            _put3(work, W_BALL, i, v, b)
-            beyond, sin_part, cos_part, wanted = _roll_reach(
-                x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, scale
-            )
-            keep[K_BEYOND, v] = 1.0 if beyond else 0.0
-            keep[K_SIN, v], keep[K_COS, v], keep[K_WANTED, v] = sin_part, cos_part, wanted
-        for v in range(LANES):  # (no reduction in the loop above: it would not vectorise)
-            out_of_reach = out_of_reach or keep[K_BEYOND, v] != 0.0
-        if out_of_reach:  # ``_roll_angle_at``'s turn, its transcendentals where needed
-            for v in range(LANES):
-                need = 0.0
-                if keep[K_BEYOND, v] != 0.0:
-                    need = _roll_turn(
-                        _atan2(keep[K_SIN, v], keep[K_COS, v]), _acos(keep[K_WANTED, v]), most
-                    )
-                work[W_NEED, i, v] = need
+        limit, scale = rows[LIMIT, i], frames[F_SCALE, i]
+        if pivot:  # (one loop each way: a branch in the lanes' loop would keep it scalar)
+            for v in range(_LANES):
+                _plant_at(work, w, v, True, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
         else:
-            for v in range(LANES):
-                work[W_NEED, i, v] = 0.0
+            for v in range(_LANES):
+                _plant_at(work, w, v, False, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
+    for i in range(n):  # ``_roll_angle_at``'s turn, its transcendentals where some lane needs them
+        w, most = _lane_at(i * W_ROWS, 0), rows[MOST, i]
+        out_of_reach = False
+        for v in range(_LANES):  # (a loop of its own: a reduction keeps a loop from vectorising)
+            out_of_reach = out_of_reach or work[w + _lane_at(W_REACH, v)] != 0.0
+        if out_of_reach:  # made in every lane, chosen where it is out
+            for v in range(_LANES):
+                beyond, sin_part, cos_part, wanted = _get4(work, w + _lane_at(W_REACH, v), _LANES)
+                need = _roll_turn(_atan2(sin_part, cos_part), _acos(wanted), most)
+                work[w + _lane_at(W_NEED, v)] = need if beyond != 0.0 else 0.0
+        else:
+            for v in range(_LANES):
+                work[w + _lane_at(W_NEED, v)] = 0.0
     for i in range(n):  # the heel roll rate-limited, each sign apart
-        for v in range(LANES):
-            need = work[W_NEED, i, v]
-            work[W_SIDE, i, v], work[W_SIDE + 1, i, v] = max(need, 0.0), max(-need, 0.0)
+        w = _lane_at(i * W_ROWS, 0)
+        for v in range(_LANES):
+            need = work[w + _lane_at(W_NEED, v)]
+            work[w + _lane_at(W_SIDE, v)] = max(need, 0.0)
+            work[w + _lane_at(W_SIDE + 1, v)] = max(-need, 0.0)
     for k in range(2):
-        _envelope_lanes(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, work, W_LIMITED + k, keep)
+        _envelope_lanes(work, W_SIDE + k, rows, ROLL_UP, ROLL_DOWN, W_LIMITED + k, keep)
     # frame by frame: the roll, the solve, the blend; a release comes before the frames that
-    # hold it (``legs.release_holds``), so its bones are there when they are read
+    # hold it (``legs.release_holds``), so its bones are there when they are read. A frame's
+    # results go into `keep`, then out in a loop of their own
     released = axes_of = -1
     for i in range(n):
+        w, at = _lane_at(i * W_ROWS, 0), _lane_at(i, 0)
         scale, upright = frames[F_SCALE, i], rows[UPRIGHT, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
         weight, r = rows[WEIGHT, i], hold[i]
-        for v in range(LANES):  # the heel roll
-            cc, ss, x = _roll_by(
-                work[W_POINT, i, v],
-                work[W_POINT + 1, i, v],
-                work[W_POINT + 2, i, v],
-                work[W_BALL, i, v],
-                work[W_BALL + 1, i, v],
-                work[W_BALL + 2, i, v],
-                work[W_LIMITED, i, v] - work[W_LIMITED + 1, i, v],
-                upright,
-                scale,
-            )
-            keep[K_CC, v], keep[K_SS, v] = cc, ss
-            _put3(out, 6, i, v, x)
+        for v in range(_LANES):  # the heel roll
+            p0, p1, p2 = _get3(work, w + _lane_at(W_POINT, v), _LANES)
+            b0, b1, b2 = _get3(work, w + _lane_at(W_BALL, v), _LANES)
+            angle = work[w + _lane_at(W_LIMITED, v)] - work[w + _lane_at(W_LIMITED + 1, v)]
+            cc, ss, x = _roll_by(p0, p1, p2, b0, b1, b2, angle, upright, scale)
+            keep[_lane_at(K_CC, v)], keep[_lane_at(K_SS, v)] = cc, ss
+            _put3(keep, _lane_at(K_OUT + 6, v), _LANES, x)
         if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
             # the solved leg as it is and no swing holds it: the carried bones turned straight
             # onto the solved frames (their frames' own turns not made)
             direct = weight >= 1.0 and r == i and not (i + 1 < n and hold[i + 1] == i)
-            for v in range(LANES):
-                b0, b1, b2 = work[W_BALL, i, v], work[W_BALL + 1, i, v], work[W_BALL + 2, i, v]
-                cc, ss = keep[K_CC, v], keep[K_SS, v]
-                c, sn = work[W_TURN, i, v], work[W_TURN + 1, i, v]
-                (u0, u1, u2), _ = _roll_axis(b0, b1, b2, scale)
-                m = _rodrigues_at(u0, u1, u2, cc, ss)
-                foot = (  # the roll times the turn about Z, or without a roll the turn
-                    m[0] * c + m[1] * sn, m[1] * c - m[0] * sn, m[2],
-                    m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
-                    m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
-                ) if not (ss == 0.0 and cc == 1.0) else (
-                    c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0
-                )  # fmt: skip
-                knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
-                    h0,
-                    h1,
-                    h2,
-                    rows[UPPER, i],
-                    rows[LOWER, i],
-                    rows[STRAIGHT, i],
-                    rows[NORMAL, i],
-                    rows[NORMAL + 1, i],
-                    rows[NORMAL + 2, i],
-                    out[6, i, v],
-                    out[7, i, v],
-                    out[8, i, v],
-                    zone,
-                )
-                out[9, i, v] = short * weight
-                _put3(out, 0, i, v, knee)
-                _put3(out, 3, i, v, ankle)
-                if direct:
-                    thigh = _onto(
-                        along_thigh[0], along_thigh[1], plane, _column9(frames, F_THIGH, i)
-                    )
-                    shin = _onto(along_shin[0], along_shin[1], plane, _column9(frames, F_SHIN, i))
-                    _put9(turns, 0, i, v, thigh)
-                    _put9(turns, 9, i, v, shin)
-                    _put9(turns, 18, i, v, _mm_at(foot, _column9(rows, FOOT, i)))
-                else:  # kept for the blend, and for the frames that hold a release
-                    thigh = _align_onto(
-                        _column9(frames, 0, i), along_thigh[0], along_thigh[1], plane
-                    )
-                    shin = _align_onto(_column9(frames, 9, i), along_shin[0], along_shin[1], plane)
-                    _put9(work, W_BONES, i, v, thigh)
-                    _put9(work, W_BONES + 9, i, v, shin)
-                    _put9(work, W_BONES + 18, i, v, foot)
+            up, lo, straight = rows[UPPER, i], rows[LOWER, i], rows[STRAIGHT, i]
+            m0, m1, m2 = rows[NORMAL, i], rows[NORMAL + 1, i], rows[NORMAL + 2, i]
+            thigh_at, shin_at = _column9(frames, F_THIGH, i), _column9(frames, F_SHIN, i)
+            thigh_from, shin_from = _column9(frames, 0, i), _column9(frames, 9, i)
+            foot_at = _column9(rows, FOOT, i)
+            if direct:  # (one loop each way, as the plants')
+                for v in range(_LANES):
+                    _solve_at(keep, work, w, v, True, h0, h1, h2, up, lo, straight, m0, m1, m2,
+                              zone, weight, scale, thigh_at, shin_at, foot_at, thigh_from,
+                              shin_from)  # fmt: skip
+            else:
+                for v in range(_LANES):
+                    _solve_at(keep, work, w, v, False, h0, h1, h2, up, lo, straight, m0, m1, m2,
+                              zone, weight, scale, thigh_at, shin_at, foot_at, thigh_from,
+                              shin_from)  # fmt: skip
             if direct:
+                _leg_results(keep, legs, bones, at, step)
                 continue
         else:
-            for v in range(LANES):
-                out[9, i, v] = 0.0
-                _put3(out, 0, i, v, (k0, k1, k2))
-                _put3(out, 3, i, v, (a0, a1, a2))
+            for v in range(_LANES):
+                keep[_lane_at(K_OUT + 9, v)] = 0.0
+                _put3(keep, _lane_at(K_OUT, v), _LANES, (k0, k1, k2))
+                _put3(keep, _lane_at(K_OUT + 3, v), _LANES, (a0, a1, a2))
                 for g in range(3):
-                    _put9(work, W_BONES + 9 * g, i, v, _IDENTITY)
+                    _put9(work, w + _lane_at(W_BONES + 9 * g, v), _LANES, _IDENTITY)
         # the swing after a release takes the release's correction, eased out
-        bones = r if r != i else i
+        wr = _lane_at(r * W_ROWS, 0)  # the bones' frame: the release's, or this frame's own
         if r != i and r != released:  # the frames a swing holds share their release's limits
             released = r
-            for v in range(LANES):
-                thigh, shin = _lane9(work, W_BONES, r, v), _lane9(work, W_BONES + 9, r, v)
-                foot = _lane9(work, W_BONES + 18, r, v)
-                keep[K_MOST, v] = max(
+            for v in range(_LANES):
+                thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
+                shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
+                foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
+                keep[_lane_at(K_MOST, v)] = max(
                     _angle_at(thigh) / rates[0],
                     _angle_at(_mtm_at(thigh, shin)) / rates[1],
                     _angle_at(_mtm_at(shin, foot)) / rates[2],
                 )
+        room = rows[ROOM, i]
+        for v in range(_LANES):
+            span = min(max(1.5 * keep[_lane_at(K_MOST, v)], 1.0), room)
+            u = min(max((i - r) / span, 0.0), 1.0)
+            eased = max(weight, 1.0 - u * u * (3.0 - 2.0 * u))
+            keep[_lane_at(K_W, v)] = eased if r != i else weight
         part = False  # some lane part of the way
-        for v in range(LANES):
-            w = weight
-            if r != i:
-                span = min(max(1.5 * keep[K_MOST, v], 1.0), rows[ROOM, i])
-                u = min(max((i - r) / span, 0.0), 1.0)
-                w = max(w, 1.0 - u * u * (3.0 - 2.0 * u))
-            keep[K_W, v] = w
-        for v in range(LANES):
-            part = part or 0 < keep[K_W, v] < 1
-        if part and bones != axes_of:  # the frames a swing holds turn their release's bones
-            axes_of = bones
-            for v in range(LANES):
-                thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
-                foot = _lane9(work, W_BONES + 18, bones, v)
-                _put4(keep, K_AXES, v, _axis_angle(_mtm_at(thigh, shin)))
-                _put4(keep, K_AXES + 4, v, _axis_angle(thigh))
-                _put4(keep, K_AXES + 8, v, _axis_angle(foot))
-        for v in range(LANES):
-            w = keep[K_W, v]
-            thigh, shin = _lane9(work, W_BONES, bones, v), _lane9(work, W_BONES + 9, bones, v)
-            foot = _lane9(work, W_BONES + 18, bones, v)
-            knee = (out[0, i, v], out[1, i, v], out[2, i, v])
-            ankle = (out[3, i, v], out[4, i, v], out[5, i, v])
-            if 0 < w < 1:  # the thigh, the shin in the thigh and the foot, part of the way
-                thigh = _part_of(_lane_axis(keep, 1, v), w)
-                shin = _mm_at(thigh, _part_of(_lane_axis(keep, 0, v), w))
-                foot = _part_of(_lane_axis(keep, 2, v), w)
-                d = _mv_at(thigh, k0 - h0, k1 - h1, k2 - h2)
-                knee = (h0 + d[0], h1 + d[1], h2 + d[2])
-                d = _mv_at(shin, a0 - k0, a1 - k1, a2 - k2)
-                ankle = (knee[0] + d[0], knee[1] + d[1], knee[2] + d[2])
-            carried = w <= 0  # the carried leg, its bones as they are
-            _put3(out, 0, i, v, (k0, k1, k2) if carried else knee)
-            _put3(out, 3, i, v, (a0, a1, a2) if carried else ankle)
-            at = _column9(rows, THIGH, i)
-            _put9(turns, 0, i, v, at if carried else _mm_at(thigh, at))
-            at = _column9(rows, SHIN, i)
-            _put9(turns, 9, i, v, at if carried else _mm_at(shin, at))
-            at = _column9(rows, FOOT, i)
-            _put9(turns, 18, i, v, at if carried else _mm_at(foot, at))
+        for v in range(_LANES):
+            part = part or 0 < keep[_lane_at(K_W, v)] < 1
+        if part and r != axes_of:  # the frames a swing holds turn their release's bones
+            axes_of = r
+            for v in range(_LANES):
+                thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
+                shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
+                foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
+                _put4(keep, _lane_at(K_AXES, v), _LANES, _axis_angle(_mtm_at(thigh, shin)))
+                _put4(keep, _lane_at(K_AXES + 4, v), _LANES, _axis_angle(thigh))
+                _put4(keep, _lane_at(K_AXES + 8, v), _LANES, _axis_angle(foot))
+        thigh_at, shin_at, foot_at = (
+            _column9(rows, THIGH, i), _column9(rows, SHIN, i), _column9(rows, FOOT, i)
+        )  # fmt: skip
+        if part:
+            for v in range(_LANES):
+                _blend_at(keep, work, wr, v, True, h0, h1, h2, k0, k1, k2, a0, a1, a2,
+                          thigh_at, shin_at, foot_at)  # fmt: skip
+        else:
+            for v in range(_LANES):
+                _blend_at(keep, work, wr, v, False, h0, h1, h2, k0, k1, k2, a0, a1, a2,
+                          thigh_at, shin_at, foot_at)  # fmt: skip
+        _leg_results(keep, legs, bones, at, step)
 
 
-def _put3(a, row, i, v, x):
-    """`x` (3,) into rows from `row` of (R, N, LANES) at frame i, lane v (stores one by one:
-    a loop over a tuple would keep the lanes' loop from vectorising)."""
-    a[row, i, v], a[row + 1, i, v], a[row + 2, i, v] = x[0], x[1], x[2]
+def _plant_at(work, w, v, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale):
+    """Lane v of a frame's plant into ``_leg_lanes``' `work` (the frame's rows from `w`): the
+    planted ankle, the ball from it, the turn about Z (swivelled with `pivot`, a constant where
+    it is called: each loop has one way through) and the roll's reach (``_roll_reach``)."""
+    # the plant in the body frame: ground[0, i] + conj(spin[i]) (spin[a] ground[1, a]
+    # ground[2, i] + xy[a] - xy[i]), complex products written out as numba's
+    tc, ts = work[w + _lane_at(W_PATH + P_C, v)], -work[w + _lane_at(W_PATH + P_S, v)]
+    pc, ps = work[w + _lane_at(W_PLANT + P_C, v)], work[w + _lane_at(W_PLANT + P_S, v)]
+    qc, qs = pc * g1.real - ps * g1.imag, pc * g1.imag + ps * g1.real
+    x0, x1 = work[w + _lane_at(W_PATH + P_X, v)], work[w + _lane_at(W_PATH + P_Y, v)]
+    xa0, xa1 = work[w + _lane_at(W_PLANT + P_X, v)], work[w + _lane_at(W_PLANT + P_Y, v)]
+    mc = (qc * g2.real - qs * g2.imag + xa0) - x0
+    ms = (qc * g2.imag + qs * g2.real + xa1) - x1
+    x = (g0.real + (tc * mc - ts * ms), g0.imag + (tc * ms + ts * mc), z)
+    c, sn = work[w + _lane_at(W_TURN, v)], work[w + _lane_at(W_TURN + 1, v)]
+    b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)  # the ball from the ankle
+    angle = work[w + _lane_at(W_ANGLE, v)]  # (not made without a pivot: then unread)
+    if pivot:  # ``_pivot_apply_at`` of a turn about Z: a turn about Z
+        cp, sp = _cos_sin(angle)
+        cp, sp = (cp, sp) if angle != 0.0 else (1.0, 0.0)
+        e0, e1, e2 = x[0] + b[0], x[1] + b[1], x[2] + b[2]
+        d0, d1, d2 = x[0] - e0, x[1] - e1, x[2] - e2
+        x = (e0 + (cp * d0 - sp * d1), e1 + (sp * d0 + cp * d1), e2 + d2)
+        c, sn = cp * c - sp * sn, sp * c + cp * sn
+        work[w + _lane_at(W_TURN, v)], work[w + _lane_at(W_TURN + 1, v)] = c, sn
+        b = (c * o0 - sn * o1, sn * o0 + c * o1, o2)
+    _put3(work, w + _lane_at(W_POINT, v), _LANES, x)
+    _put3(work, w + _lane_at(W_BALL, v), _LANES, b)
+    beyond, sin_part, cos_part, wanted = _roll_reach(
+        x[0], x[1], x[2], b[0], b[1], b[2], h0, h1, h2, limit, scale
+    )
+    reach = (1.0 if beyond else 0.0, sin_part, cos_part, wanted)
+    _put4(work, w + _lane_at(W_REACH, v), _LANES, reach)
 
 
-def _put4(a, row, v, x):
-    """`x` (4,) into rows from `row` of (R, LANES) at lane v."""
-    a[row, v], a[row + 1, v], a[row + 2, v], a[row + 3, v] = x[0], x[1], x[2], x[3]
+def _solve_at(keep, work, w, v, direct, h0, h1, h2, up, lo, straight, m0, m1, m2, zone,
+              weight, scale, thigh_at, shin_at, foot_at, thigh_from, shin_from):  # fmt: skip
+    """Lane v of a frame's two-bone solve: its joints and shortfall into the frame's results in
+    `keep`, its bones turned straight onto the carried ones there too with `direct` (a constant
+    where it is called), else into ``_leg_lanes``' `work` from `w` for the blend."""
+    b0, b1, b2 = _get3(work, w + _lane_at(W_BALL, v), _LANES)
+    foot = _foot_at(
+        b0, b1, b2, keep[_lane_at(K_CC, v)], keep[_lane_at(K_SS, v)],
+        work[w + _lane_at(W_TURN, v)], work[w + _lane_at(W_TURN + 1, v)], scale,
+    )  # fmt: skip
+    g0, g1, g2 = _get3(keep, _lane_at(K_OUT + 6, v), _LANES)
+    knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
+        h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone
+    )
+    keep[_lane_at(K_OUT + 9, v)] = short * weight
+    _put3(keep, _lane_at(K_OUT, v), _LANES, knee)
+    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, ankle)
+    if direct:
+        thigh = _onto(along_thigh[0], along_thigh[1], plane, thigh_at)
+        shin = _onto(along_shin[0], along_shin[1], plane, shin_at)
+        _put9(keep, _lane_at(K_TURNS, v), _LANES, thigh)
+        _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, shin)
+        _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _mm_at(foot, foot_at))
+    else:  # kept for the blend, and for the frames that hold a release
+        thigh = _align_onto(thigh_from, along_thigh[0], along_thigh[1], plane)
+        shin = _align_onto(shin_from, along_shin[0], along_shin[1], plane)
+        _put9(work, w + _lane_at(W_BONES, v), _LANES, thigh)
+        _put9(work, w + _lane_at(W_BONES + 9, v), _LANES, shin)
+        _put9(work, w + _lane_at(W_BONES + 18, v), _LANES, foot)
 
 
-def _put9(a, row, i, v, m):
-    """A rotation row-major into rows from `row` of (R, N, LANES) at frame i, lane v."""
-    _put3(a, row, i, v, (m[0], m[1], m[2]))
-    _put3(a, row + 3, i, v, (m[3], m[4], m[5]))
-    _put3(a, row + 6, i, v, (m[6], m[7], m[8]))
+def _blend_at(
+    keep, work, wr, v, part, h0, h1, h2, k0, k1, k2, a0, a1, a2, thigh_at, shin_at, foot_at
+):
+    """Lane v of a frame's blend into its results in `keep`: the bones of the frame at `wr` of
+    `work` (the release's, or its own) taken ``K_W`` of the way where that is part of it (only
+    looked at with `part`: some lane's is), none of it (the carried bones `*_at` and joints
+    `k`, `a` as they are) at 0, all of it at 1 (the solve's joints)."""
+    w = keep[_lane_at(K_W, v)]
+    thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
+    shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
+    foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
+    knee = _get3(keep, _lane_at(K_OUT, v), _LANES)
+    ankle = _get3(keep, _lane_at(K_OUT + 3, v), _LANES)
+    if part:  # the thigh, the shin in the thigh and the foot, part of the way: made, chosen
+        some = 0 < w < 1
+        thigh_w = _part_of(_get4(keep, _lane_at(K_AXES + 4, v), _LANES), w)
+        shin_w = _mm_at(thigh_w, _part_of(_get4(keep, _lane_at(K_AXES, v), _LANES), w))
+        foot_w = _part_of(_get4(keep, _lane_at(K_AXES + 8, v), _LANES), w)
+        d = _mv_at(thigh_w, k0 - h0, k1 - h1, k2 - h2)
+        knee_w = (h0 + d[0], h1 + d[1], h2 + d[2])
+        d = _mv_at(shin_w, a0 - k0, a1 - k1, a2 - k2)
+        ankle_w = (knee_w[0] + d[0], knee_w[1] + d[1], knee_w[2] + d[2])
+        thigh, shin, foot = (
+            _pick9(some, thigh_w, thigh),
+            _pick9(some, shin_w, shin),
+            _pick9(some, foot_w, foot),
+        )
+        knee, ankle = _pick3(some, knee_w, knee), _pick3(some, ankle_w, ankle)
+    carried = w <= 0  # the carried leg, its bones as they are
+    _put3(keep, _lane_at(K_OUT, v), _LANES, _pick3(carried, (k0, k1, k2), knee))
+    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, _pick3(carried, (a0, a1, a2), ankle))
+    _put9(keep, _lane_at(K_TURNS, v), _LANES, _pick9(carried, thigh_at, _mm_at(thigh, thigh_at)))
+    _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _pick9(carried, shin_at, _mm_at(shin, shin_at)))
+    _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _pick9(carried, foot_at, _mm_at(foot, foot_at)))
 
 
-def _lane_axis(keep, g, v):
-    """The kept axis and angle g (``K_AXES``) of lane v."""
-    at = K_AXES + 4 * g
-    return keep[at, v], keep[at + 1, v], keep[at + 2, v], keep[at + 3, v]
+def _leg_results(keep, legs, bones, at, step):
+    """A frame's results in `keep` out to ``_leg_lanes``' `out` and `turns` flat (`legs`,
+    `bones`), the frame's lane 0 at `at` of their rows `step` apart."""
+    for j in range(10):
+        row, to = _lane_at(K_OUT + j, 0), _on(at, j, step)
+        for v in range(_LANES):
+            legs[to + v] = keep[row + v]
+    for j in range(27):
+        row, to = _lane_at(K_TURNS + j, 0), _on(at, j, step)
+        for v in range(_LANES):
+            bones[to + v] = keep[row + v]
 
 
 _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -2184,8 +2301,8 @@ def _quality(
     leg_frames = np.empty((2, F_ROWS, n))
     for k in range(2):
         _leg_frames(legs[k], leg_frames[k])
-    work = np.empty((W_ROWS, n, LANES))
-    keep = np.empty((K_ROWS, LANES))
+    work = np.empty(W_ROWS * n * LANES)
+    keep = np.empty(K_ROWS * LANES)
     lanes = np.empty((P_ROWS, n, LANES))
     paths = np.empty((5, LANES))
     solved = np.empty((2, 10, n, LANES))
