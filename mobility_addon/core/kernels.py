@@ -36,6 +36,10 @@ import threading
 import numpy as np
 
 from .balance import extrapolated_centre, leg_centre
+from .vecmath import acos as _v_acos
+from .vecmath import atan2 as _v_atan2
+from .vecmath import exp as _v_exp
+from .vecmath import sin_cos as _v_sin_cos
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +97,10 @@ _HELPERS = (  # plain functions the kernels call
     "_count_bits_lanes",
     "_lane_at",
     "_flat9",
+    "_v_sin_cos",
+    "_v_atan2",
+    "_v_acos",
+    "_v_exp",
     "_cos_sin",
     "_atan2",
     "_acos",
@@ -1123,20 +1131,22 @@ K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W, K_OUT, K_TURNS, K_ROWS = 0, 1, 2, 14, 1
 
 
 def _cos_sin(a):
-    """(cos a, sin a): every sine and cosine of the legs' lanes, one place to swap."""
-    return math.cos(a), math.sin(a)
+    """(cos a, sin a): every sine and cosine of the lanes, one place to swap; vecmath's (and
+    its arc tangent, arc cosine and exponential below): within 1 ulp of libm's, and unlike a
+    libm call they vectorise in a loop over lanes."""
+    return _v_sin_cos(a)
 
 
 def _atan2(y, x):
-    return math.atan2(y, x)
+    return _v_atan2(y, x)
 
 
 def _acos(x):
-    return math.acos(x)
+    return _v_acos(x)
 
 
 def _exp(x):
-    return math.exp(x)
+    return _v_exp(x)
 
 
 def _envelope_lanes(work, a, rates, up, down, o, keep):
