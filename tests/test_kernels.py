@@ -24,7 +24,7 @@ CLIPS = [
 
 def both_routes(kernels, fn):
     """(numpy route's result, compiled kernels' result) of fn()."""
-    assert kernels.wait(300), kernels.status()  # compiling takes minutes on a busy machine
+    assert kernels.wait(1500), kernels.status()  # compiling takes 5 minutes of a core here
     kernels.enable(False)
     try:
         plain = fn()
