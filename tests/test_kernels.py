@@ -34,6 +34,16 @@ def both_routes(kernels, fn):
     return plain, fn()
 
 
+def assert_same_quality(quality, plain, fused):
+    """Every count and class of two SampleQuality equal, the other results to rounding."""
+    for name in quality.FIELDS:
+        x, y = getattr(plain, name), getattr(fused, name)
+        if name.endswith("_frames") or name == "classes":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:
+            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+
+
 def test_each_kernel_gives_its_numpy_function(tmp_path):
     kernels, cf = core("kernels"), core("_cf")
     legs, quality, ik = core("legs"), core("quality"), core("ik")
@@ -145,12 +155,7 @@ def test_compiled_leg_solve_and_quality_give_the_numpy_route(addon, sample, bpy,
     np.testing.assert_array_equal(np.isfinite(fused_b), judged)
     np.testing.assert_allclose(fused_b[judged], plain_b[judged], rtol=0, atol=1e-12)
     assert judged.any() and (plain_b[judged] > 0).any() and (plain_b[judged] < 0).any()
-    for name in quality.FIELDS:
-        x, y = getattr(plain_q, name), getattr(fused_q, name)
-        if name.endswith("_frames") or name == "classes":
-            np.testing.assert_array_equal(y, x, err_msg=name)
-        else:
-            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+    assert_same_quality(quality, plain_q, fused_q)
     np.testing.assert_array_equal(plain_c, plain_q.classes)
     np.testing.assert_array_equal(fused_c, plain_q.classes)
     # where classes alone stop counting collisions, and stop measuring errors
@@ -253,12 +258,7 @@ def test_every_kind_of_frame_is_counted_as_the_numpy_route_counts_it(addon, samp
         return model.measure(*params), model.measure_classes(*params)
 
     (plain, plain_classes), (fused, fused_classes) = both_routes(kernels, run)
-    for name in quality.FIELDS:
-        x, y = getattr(plain, name), getattr(fused, name)
-        if name.endswith("_frames") or name == "classes":
-            np.testing.assert_array_equal(y, x, err_msg=name)
-        else:
-            np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=name)
+    assert_same_quality(quality, plain, fused)
     np.testing.assert_array_equal(fused_classes, plain.classes)
     np.testing.assert_array_equal(plain_classes, plain.classes)
     kinds = ("ik", "knee", "heel", "yaw", "crouch", "heading", "speed", "balance", "collision")
