@@ -536,16 +536,12 @@ def start_kernels() -> None:
     numpy route and, from a source tree, compile again in every worker.)"""
     import bpy
 
-    from mobility_addon.core import balance, kernels
+    from mobility_addon.core import kernels
 
     if not kernels.available():
         return
-    # numba checks only the kernels' own file: a cache per version of both files they are
-    # compiled from, so an edited balance.py is never served stale kernels
-    sources = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (kernels, balance)))
-    path = "%s/%s" % (KERNEL_CACHE, sources.hexdigest()[:16])
-    try:
-        cache = Path(bpy.utils.user_resource("DATAFILES", path=path, create=True))
+    try:  # (kernels.start keeps a folder in it per version of the kernels' sources)
+        cache = Path(bpy.utils.user_resource("DATAFILES", path=KERNEL_CACHE, create=True))
         with held(cache / ".compile.lock"):
             kernels.start(str(cache), background=False)
     except OSError as exc:  # a home folder it cannot write to: every worker compiles its own

@@ -11,7 +11,8 @@ solves spread over the ticks before their frames), one after the other. Blender'
 depsgraph evaluation of the written pose (done when the viewport redraws) is timed apart. The
 goals: a median tick under 2 ms (60 fps with room to spare) and a p90 under 1 ms (no slow
 ticks); the CPU p90 (this thread's) says what a busy machine's waits leave out. With numba the
-compiled kernels are waited for (their first compile takes about 30 s) and used.
+compiled kernels are used, from the cache bench_coverage uses (``build/numba_cache``: the first
+run compiles them, about 5 minutes of a core, before any tick is timed).
 """
 
 from __future__ import annotations
@@ -89,9 +90,10 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
 
+    # before register(), which would start them without a cache, in the background
+    kernels.start(str(ROOT / "build" / "numba_cache"), background=False)
     mobility_addon.register()
     try:
-        kernels.wait()  # a background compile would take a core from the ticks timed
         results = [bench(blend, args.frames, k) for blend in args.blend for k in args.lookahead]
     finally:
         mobility_addon.unregister()

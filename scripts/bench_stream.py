@@ -12,7 +12,8 @@ many frames ahead and spreads each solve over the steps before it is needed. Bot
 after the other; the mean is what a second of streaming costs; with --lean the lean into
 turns too. The CPU p90 (this thread's) says what a busy machine's waits leave out, and each
 stage of a spread solve is listed with its CPU time. With numba the compiled kernels are
-waited for (their first compile takes about 30 s) and used.
+used, from the cache bench_coverage uses (``build/numba_cache``: the first run compiles them,
+about 5 minutes of a core, before any step is timed).
 """
 
 from __future__ import annotations
@@ -88,9 +89,10 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
 
+    # before register(), which would start them without a cache, in the background
+    kernels.start(str(ROOT / "build" / "numba_cache"), background=False)
     mobility_addon.register()
     try:
-        kernels.wait()  # a background compile would take a core from the steps timed
         bpy.ops.wm.open_mainfile(filepath=str(args.blend))
         obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
         bpy.context.view_layer.objects.active = obj
