@@ -116,14 +116,21 @@ _HELPERS = (  # plain functions the kernels call
     "_get9",
     "_pick9",
     "_foot_at",
-    "_blend_at",
+    "_solved_at",
+    "_carried_at",
     "_plant_at",
-    "_solve_at",
     "_leg_results",
 )
 _SAMPLE_HELPERS = (
     "_path_lanes",
     "_leg_lanes",
+    "_plant_lanes",
+    "_roll_need_lanes",
+    "_roll_lanes",
+    "_solve_lanes",
+    "_most_lanes",
+    "_axes_lanes",
+    "_blend_lanes",
     "_capsules_lanes",
     "_metrics_lanes",
     "_balance_lanes",
@@ -281,7 +288,9 @@ def _compile(cache_dir: str | None) -> None:
         }
         for name in _HELPERS:  # compiled first: the kernels call them through the globals
             globals()[name] = numba.njit(cache=bool(cache_dir), inline="always")(globals()[name])
-        for name in _SAMPLE_HELPERS:  # a sample's whole pass each: called, not inlined
+        # called, not inlined: a sample's whole pass, or one frame's loop over the lanes
+        # (inlined into ``_leg_lanes``, its loops took five minutes of a core to compile)
+        for name in _SAMPLE_HELPERS:
             globals()[name] = numba.njit(cache=bool(cache_dir), nogil=True, error_model="numpy")(
                 globals()[name]
             )
@@ -954,8 +963,9 @@ def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
 
 
 def _pick3(c, x, y):
-    """`x` (3,) where `c`, else `y`: chosen component by component (selects, not a branch)."""
-    return (x[0] if c else y[0], x[1] if c else y[1], x[2] if c else y[2])
+    """`x` (3,) where `c`, else `y`: one choice of the tuple (LLVM makes it selects, not a
+    branch; numba inlines one choice, not one per component, whose blocks it copies)."""
+    return x if c else y
 
 
 def _with_cross(u, w):
@@ -1142,9 +1152,11 @@ W_NEED, W_SIDE, W_LIMITED, W_ANGLE, W_TURN, W_POINT, W_BALL = 0, 1, 3, 5, 6, 8, 
 W_BONES, W_PATH, W_PLANT, W_REACH, W_ROWS = 14, 41, 46, 51, 55
 # and of its per-sample state (K_ROWS LANES,) flat: an envelope's running best, a release's
 # limit, the release whose bones' axes (``_axis_angle`` of the shin in the thigh, thigh, foot)
-# are kept, the roll's cosine and sine, the blend's weight, and the frame's results (``out``'s
-# 10 rows, ``turns``' 27) before they are copied out
-K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W, K_OUT, K_TURNS, K_ROWS = 0, 1, 2, 14, 15, 16, 17, 27, 54
+# are kept, the roll's cosine and sine, the blend's weight, the frame's results (``out``'s 10
+# rows, ``turns``' 27) before they are copied out, and a solve's parts (``_two_bone_parts``'
+# plane's normal, the thigh's and shin's directions with their crosses, and the foot's turn)
+K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W, K_OUT, K_TURNS = 0, 1, 2, 14, 15, 16, 17, 27
+K_PLANE, K_ALONG, K_FOOT, K_ROWS = 54, 57, 69, 78
 
 
 def _cos_sin(a):
@@ -1228,12 +1240,8 @@ def _put9(a, at, step, m):
 
 
 def _pick9(c, x, y):
-    """The rotation `x` where `c`, else `y`, entry by entry (selects, not a branch)."""
-    return (
-        x[0] if c else y[0], x[1] if c else y[1], x[2] if c else y[2],
-        x[3] if c else y[3], x[4] if c else y[4], x[5] if c else y[5],
-        x[6] if c else y[6], x[7] if c else y[7], x[8] if c else y[8],
-    )  # fmt: skip
+    """The rotation `x` where `c`, else `y` (as ``_pick3``)."""
+    return x if c else y
 
 
 def _foot_at(b0, b1, b2, cc, ss, c, sn, scale):
@@ -1324,25 +1332,9 @@ def _leg_lanes(
         o0, o1, o2 = rows[OFFSET, i], rows[OFFSET + 1, i], rows[OFFSET + 2, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         limit, scale = rows[LIMIT, i], frames[F_SCALE, i]
-        if pivot:  # (one loop each way: a branch in the lanes' loop would keep it scalar)
-            for v in range(_LANES):
-                _plant_at(work, w, v, True, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
-        else:
-            for v in range(_LANES):
-                _plant_at(work, w, v, False, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
-    for i in range(n):  # ``_roll_angle_at``'s turn, its transcendentals where some lane needs them
-        w, most = _lane_at(i * W_ROWS, 0), rows[MOST, i]
-        out_of_reach = False
-        for v in range(_LANES):  # (a loop of its own: a reduction keeps a loop from vectorising)
-            out_of_reach = out_of_reach or work[w + _lane_at(W_REACH, v)] != 0.0
-        if out_of_reach:  # made in every lane, chosen where it is out
-            for v in range(_LANES):
-                beyond, sin_part, cos_part, wanted = _get4(work, w + _lane_at(W_REACH, v), _LANES)
-                need = _roll_turn(_atan2(sin_part, cos_part), _acos(wanted), most)
-                work[w + _lane_at(W_NEED, v)] = need if beyond != 0.0 else 0.0
-        else:
-            for v in range(_LANES):
-                work[w + _lane_at(W_NEED, v)] = 0.0
+        _plant_lanes(work, w, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
+    for i in range(n):
+        _roll_need_lanes(work, _lane_at(i * W_ROWS, 0), rows[MOST, i])
     for i in range(n):  # the heel roll rate-limited, each sign apart
         w = _lane_at(i * W_ROWS, 0)
         for v in range(_LANES):
@@ -1362,13 +1354,7 @@ def _leg_lanes(
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
         a0, a1, a2 = rows[ANKLE, i], rows[ANKLE + 1, i], rows[ANKLE + 2, i]
         weight, r = rows[WEIGHT, i], hold[i]
-        for v in range(_LANES):  # the heel roll
-            p0, p1, p2 = _get3(work, w + _lane_at(W_POINT, v), _LANES)
-            b0, b1, b2 = _get3(work, w + _lane_at(W_BALL, v), _LANES)
-            angle = work[w + _lane_at(W_LIMITED, v)] - work[w + _lane_at(W_LIMITED + 1, v)]
-            cc, ss, x = _roll_by(p0, p1, p2, b0, b1, b2, angle, upright, scale)
-            keep[_lane_at(K_CC, v)], keep[_lane_at(K_SS, v)] = cc, ss
-            _put3(keep, _lane_at(K_OUT + 6, v), _LANES, x)
+        _roll_lanes(work, keep, w, upright, scale)
         if rows[SOLVED, i] != 0.0:  # this frame's own solve is read
             # the solved leg as it is and no swing holds it: the carried bones turned straight
             # onto the solved frames (their frames' own turns not made)
@@ -1378,16 +1364,9 @@ def _leg_lanes(
             thigh_at, shin_at = _column9(frames, F_THIGH, i), _column9(frames, F_SHIN, i)
             thigh_from, shin_from = _column9(frames, 0, i), _column9(frames, 9, i)
             foot_at = _column9(rows, FOOT, i)
-            if direct:  # (one loop each way, as the plants')
-                for v in range(_LANES):
-                    _solve_at(keep, work, w, v, True, h0, h1, h2, up, lo, straight, m0, m1, m2,
-                              zone, weight, scale, thigh_at, shin_at, foot_at, thigh_from,
-                              shin_from)  # fmt: skip
-            else:
-                for v in range(_LANES):
-                    _solve_at(keep, work, w, v, False, h0, h1, h2, up, lo, straight, m0, m1, m2,
-                              zone, weight, scale, thigh_at, shin_at, foot_at, thigh_from,
-                              shin_from)  # fmt: skip
+            _solve_lanes(keep, work, w, direct, h0, h1, h2, up, lo, straight, m0, m1, m2, zone,
+                         weight, scale, thigh_at, shin_at, foot_at, thigh_from,
+                         shin_from)  # fmt: skip
             if direct:
                 _leg_results(keep, legs, bones, at, step)
                 continue
@@ -1402,15 +1381,7 @@ def _leg_lanes(
         wr = _lane_at(r * W_ROWS, 0)  # the bones' frame: the release's, or this frame's own
         if r != i and r != released:  # the frames a swing holds share their release's limits
             released = r
-            for v in range(_LANES):
-                thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
-                shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
-                foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
-                keep[_lane_at(K_MOST, v)] = max(
-                    _angle_at(thigh) / rates[0],
-                    _angle_at(_mtm_at(thigh, shin)) / rates[1],
-                    _angle_at(_mtm_at(shin, foot)) / rates[2],
-                )
+            _most_lanes(work, keep, wr, rates)
         room = rows[ROOM, i]
         for v in range(_LANES):
             span = min(max(1.5 * keep[_lane_at(K_MOST, v)], 1.0), room)
@@ -1422,25 +1393,198 @@ def _leg_lanes(
             part = part or 0 < keep[_lane_at(K_W, v)] < 1
         if part and r != axes_of:  # the frames a swing holds turn their release's bones
             axes_of = r
-            for v in range(_LANES):
-                thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
-                shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
-                foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
-                _put4(keep, _lane_at(K_AXES, v), _LANES, _axis_angle(_mtm_at(thigh, shin)))
-                _put4(keep, _lane_at(K_AXES + 4, v), _LANES, _axis_angle(thigh))
-                _put4(keep, _lane_at(K_AXES + 8, v), _LANES, _axis_angle(foot))
+            _axes_lanes(work, keep, wr)
         thigh_at, shin_at, foot_at = (
             _column9(rows, THIGH, i), _column9(rows, SHIN, i), _column9(rows, FOOT, i)
         )  # fmt: skip
-        if part:
-            for v in range(_LANES):
-                _blend_at(keep, work, wr, v, True, h0, h1, h2, k0, k1, k2, a0, a1, a2,
-                          thigh_at, shin_at, foot_at)  # fmt: skip
-        else:
-            for v in range(_LANES):
-                _blend_at(keep, work, wr, v, False, h0, h1, h2, k0, k1, k2, a0, a1, a2,
-                          thigh_at, shin_at, foot_at)  # fmt: skip
+        _blend_lanes(keep, work, wr, part, h0, h1, h2, k0, k1, k2, a0, a1, a2, thigh_at,
+                     shin_at, foot_at)  # fmt: skip
         _leg_results(keep, legs, bones, at, step)
+
+
+# a frame's loops over the lanes, each called by ``_leg_lanes`` (a constant that picks a way
+# through a lane is tested outside its loop: a branch inside would keep the loop scalar). Their
+# bodies call small helpers only: numba inlines a helper by copying its IR with its own
+# helpers inlined, at a cost that grows with the square of that size (a lane's whole solve or
+# blend as one helper took minutes to compile)
+
+
+def _plant_lanes(work, w, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale):
+    """``_plant_at`` of every lane."""
+    if pivot:
+        for v in range(_LANES):
+            _plant_at(work, w, v, True, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
+    else:
+        for v in range(_LANES):
+            _plant_at(work, w, v, False, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale)
+
+
+def _roll_need_lanes(work, w, most):
+    """``_roll_angle_at``'s turn of every lane, its transcendentals where some lane needs them."""
+    out_of_reach = False
+    for v in range(_LANES):  # (a loop of its own: a reduction keeps a loop from vectorising)
+        out_of_reach = out_of_reach or work[w + _lane_at(W_REACH, v)] != 0.0
+    if out_of_reach:  # made in every lane, chosen where it is out
+        for v in range(_LANES):
+            beyond, sin_part, cos_part, wanted = _get4(work, w + _lane_at(W_REACH, v), _LANES)
+            need = _roll_turn(_atan2(sin_part, cos_part), _acos(wanted), most)
+            work[w + _lane_at(W_NEED, v)] = need if beyond != 0.0 else 0.0
+    else:
+        for v in range(_LANES):
+            work[w + _lane_at(W_NEED, v)] = 0.0
+
+
+def _roll_lanes(work, keep, w, upright, scale):
+    """The heel roll of every lane (its rate-limited angle) into the frame's results."""
+    for v in range(_LANES):
+        p0, p1, p2 = _get3(work, w + _lane_at(W_POINT, v), _LANES)
+        b0, b1, b2 = _get3(work, w + _lane_at(W_BALL, v), _LANES)
+        angle = work[w + _lane_at(W_LIMITED, v)] - work[w + _lane_at(W_LIMITED + 1, v)]
+        cc, ss, x = _roll_by(p0, p1, p2, b0, b1, b2, angle, upright, scale)
+        keep[_lane_at(K_CC, v)], keep[_lane_at(K_SS, v)] = cc, ss
+        _put3(keep, _lane_at(K_OUT + 6, v), _LANES, x)
+
+
+def _solve_lanes(keep, work, w, direct, h0, h1, h2, up, lo, straight, m0, m1, m2, zone,
+                 weight, scale, thigh_at, shin_at, foot_at, thigh_from, shin_from):  # fmt: skip
+    """Every lane's two-bone solve: its joints and shortfall into the frame's results in `keep`,
+    its bones turned straight onto the carried ones there too with `direct`, else into
+    ``_leg_lanes``' `work` from `w` for the blend."""
+    for v in range(_LANES):  # the solve and the foot's turn, both ways
+        b0, b1, b2 = _get3(work, w + _lane_at(W_BALL, v), _LANES)
+        foot = _foot_at(
+            b0, b1, b2, keep[_lane_at(K_CC, v)], keep[_lane_at(K_SS, v)],
+            work[w + _lane_at(W_TURN, v)], work[w + _lane_at(W_TURN + 1, v)], scale,
+        )  # fmt: skip
+        g0, g1, g2 = _get3(keep, _lane_at(K_OUT + 6, v), _LANES)
+        knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
+            h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone
+        )
+        keep[_lane_at(K_OUT + 9, v)] = short * weight
+        _put3(keep, _lane_at(K_OUT, v), _LANES, knee)
+        _put3(keep, _lane_at(K_OUT + 3, v), _LANES, ankle)
+        _put3(keep, _lane_at(K_PLANE, v), _LANES, plane)
+        _put3(keep, _lane_at(K_ALONG, v), _LANES, along_thigh[0])
+        _put3(keep, _lane_at(K_ALONG + 3, v), _LANES, along_thigh[1])
+        _put3(keep, _lane_at(K_ALONG + 6, v), _LANES, along_shin[0])
+        _put3(keep, _lane_at(K_ALONG + 9, v), _LANES, along_shin[1])
+        _put9(keep, _lane_at(K_FOOT, v), _LANES, foot)
+    if direct:
+        for v in range(_LANES):
+            plane = _get3(keep, _lane_at(K_PLANE, v), _LANES)
+            u, x = (
+                _get3(keep, _lane_at(K_ALONG, v), _LANES),
+                _get3(keep, _lane_at(K_ALONG + 3, v), _LANES),
+            )
+            _put9(keep, _lane_at(K_TURNS, v), _LANES, _onto(u, x, plane, thigh_at))
+            u, x = (
+                _get3(keep, _lane_at(K_ALONG + 6, v), _LANES),
+                _get3(keep, _lane_at(K_ALONG + 9, v), _LANES),
+            )
+            _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _onto(u, x, plane, shin_at))
+            foot = _get9(keep, _lane_at(K_FOOT, v), _LANES)
+            _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _mm_at(foot, foot_at))
+    else:  # kept for the blend, and for the frames that hold a release
+        for v in range(_LANES):
+            plane = _get3(keep, _lane_at(K_PLANE, v), _LANES)
+            u, x = (
+                _get3(keep, _lane_at(K_ALONG, v), _LANES),
+                _get3(keep, _lane_at(K_ALONG + 3, v), _LANES),
+            )
+            _put9(work, w + _lane_at(W_BONES, v), _LANES, _align_onto(thigh_from, u, x, plane))
+            u, x = (
+                _get3(keep, _lane_at(K_ALONG + 6, v), _LANES),
+                _get3(keep, _lane_at(K_ALONG + 9, v), _LANES),
+            )
+            _put9(work, w + _lane_at(W_BONES + 9, v), _LANES, _align_onto(shin_from, u, x, plane))
+            _put9(
+                work,
+                w + _lane_at(W_BONES + 18, v),
+                _LANES,
+                _get9(keep, _lane_at(K_FOOT, v), _LANES),
+            )
+
+
+def _most_lanes(work, keep, wr, rates):
+    """A release's limit of every lane: the most any of its bones (at `wr`) turned, in its
+    rate's frames."""
+    for v in range(_LANES):
+        thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
+        shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
+        foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
+        keep[_lane_at(K_MOST, v)] = max(
+            _angle_at(thigh) / rates[0],
+            _angle_at(_mtm_at(thigh, shin)) / rates[1],
+            _angle_at(_mtm_at(shin, foot)) / rates[2],
+        )
+
+
+def _axes_lanes(work, keep, wr):
+    """The axes and angles of every lane's bones at `wr` (the shin in the thigh, the thigh, the
+    foot), for the blends part of the way."""
+    for v in range(_LANES):
+        thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
+        shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
+        foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
+        _put4(keep, _lane_at(K_AXES, v), _LANES, _axis_angle(_mtm_at(thigh, shin)))
+        _put4(keep, _lane_at(K_AXES + 4, v), _LANES, _axis_angle(thigh))
+        _put4(keep, _lane_at(K_AXES + 8, v), _LANES, _axis_angle(foot))
+
+
+def _blend_lanes(
+    keep, work, wr, part, h0, h1, h2, k0, k1, k2, a0, a1, a2, thigh_at, shin_at, foot_at
+):
+    """Every lane's blend into its results in `keep`: the bones of the frame at `wr` of `work`
+    (the release's, or its own) taken ``K_W`` of the way where that is part of it (only looked
+    at with `part`: some lane's is), none of it (the carried bones `*_at` and joints `k`, `a` as
+    they are) at 0, all of it at 1 (the solve's joints)."""
+    if part:
+        for v in range(_LANES):  # the thigh, the shin in the thigh and the foot part of the way
+            w = keep[_lane_at(K_W, v)]
+            thigh, shin, foot, knee, ankle = _solved_at(keep, work, wr, v)
+            some = 0 < w < 1
+            thigh_w = _part_of(_get4(keep, _lane_at(K_AXES + 4, v), _LANES), w)
+            shin_w = _mm_at(thigh_w, _part_of(_get4(keep, _lane_at(K_AXES, v), _LANES), w))
+            foot_w = _part_of(_get4(keep, _lane_at(K_AXES + 8, v), _LANES), w)
+            d = _mv_at(thigh_w, k0 - h0, k1 - h1, k2 - h2)
+            knee_w = (h0 + d[0], h1 + d[1], h2 + d[2])
+            d = _mv_at(shin_w, a0 - k0, a1 - k1, a2 - k2)
+            ankle_w = (knee_w[0] + d[0], knee_w[1] + d[1], knee_w[2] + d[2])
+            _carried_at(
+                keep, v, w <= 0, (k0, k1, k2), (a0, a1, a2), thigh_at, shin_at, foot_at,
+                _pick3(some, knee_w, knee), _pick3(some, ankle_w, ankle),
+                _pick9(some, thigh_w, thigh), _pick9(some, shin_w, shin),
+                _pick9(some, foot_w, foot),
+            )  # fmt: skip
+    else:
+        for v in range(_LANES):
+            thigh, shin, foot, knee, ankle = _solved_at(keep, work, wr, v)
+            _carried_at(
+                keep, v, keep[_lane_at(K_W, v)] <= 0, (k0, k1, k2), (a0, a1, a2), thigh_at,
+                shin_at, foot_at, knee, ankle, thigh, shin, foot,
+            )  # fmt: skip
+
+
+def _solved_at(keep, work, wr, v):
+    """Lane v's solved bones (thigh, shin, foot) of the frame at `wr` of ``_leg_lanes``' `work`
+    and its frame's joints (knee, ankle) in `keep`."""
+    thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
+    shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
+    foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
+    knee = _get3(keep, _lane_at(K_OUT, v), _LANES)
+    ankle = _get3(keep, _lane_at(K_OUT + 3, v), _LANES)
+    return thigh, shin, foot, knee, ankle
+
+
+def _carried_at(keep, v, carried, knee_at, ankle_at, thigh_at, shin_at, foot_at, knee, ankle,
+                thigh, shin, foot):  # fmt: skip
+    """Lane v's results into `keep`: where `carried` the carried leg's joints and bones as they
+    are, else the joints given and the bones turned by those given."""
+    _put3(keep, _lane_at(K_OUT, v), _LANES, _pick3(carried, knee_at, knee))
+    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, _pick3(carried, ankle_at, ankle))
+    _put9(keep, _lane_at(K_TURNS, v), _LANES, _pick9(carried, thigh_at, _mm_at(thigh, thigh_at)))
+    _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _pick9(carried, shin_at, _mm_at(shin, shin_at)))
+    _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _pick9(carried, foot_at, _mm_at(foot, foot_at)))
 
 
 def _plant_at(work, w, v, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale):
@@ -1476,73 +1620,6 @@ def _plant_at(work, w, v, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, s
     )
     reach = (1.0 if beyond else 0.0, sin_part, cos_part, wanted)
     _put4(work, w + _lane_at(W_REACH, v), _LANES, reach)
-
-
-def _solve_at(keep, work, w, v, direct, h0, h1, h2, up, lo, straight, m0, m1, m2, zone,
-              weight, scale, thigh_at, shin_at, foot_at, thigh_from, shin_from):  # fmt: skip
-    """Lane v of a frame's two-bone solve: its joints and shortfall into the frame's results in
-    `keep`, its bones turned straight onto the carried ones there too with `direct` (a constant
-    where it is called), else into ``_leg_lanes``' `work` from `w` for the blend."""
-    b0, b1, b2 = _get3(work, w + _lane_at(W_BALL, v), _LANES)
-    foot = _foot_at(
-        b0, b1, b2, keep[_lane_at(K_CC, v)], keep[_lane_at(K_SS, v)],
-        work[w + _lane_at(W_TURN, v)], work[w + _lane_at(W_TURN + 1, v)], scale,
-    )  # fmt: skip
-    g0, g1, g2 = _get3(keep, _lane_at(K_OUT + 6, v), _LANES)
-    knee, ankle, short, plane, along_thigh, along_shin = _two_bone_parts(
-        h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone
-    )
-    keep[_lane_at(K_OUT + 9, v)] = short * weight
-    _put3(keep, _lane_at(K_OUT, v), _LANES, knee)
-    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, ankle)
-    if direct:
-        thigh = _onto(along_thigh[0], along_thigh[1], plane, thigh_at)
-        shin = _onto(along_shin[0], along_shin[1], plane, shin_at)
-        _put9(keep, _lane_at(K_TURNS, v), _LANES, thigh)
-        _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, shin)
-        _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _mm_at(foot, foot_at))
-    else:  # kept for the blend, and for the frames that hold a release
-        thigh = _align_onto(thigh_from, along_thigh[0], along_thigh[1], plane)
-        shin = _align_onto(shin_from, along_shin[0], along_shin[1], plane)
-        _put9(work, w + _lane_at(W_BONES, v), _LANES, thigh)
-        _put9(work, w + _lane_at(W_BONES + 9, v), _LANES, shin)
-        _put9(work, w + _lane_at(W_BONES + 18, v), _LANES, foot)
-
-
-def _blend_at(
-    keep, work, wr, v, part, h0, h1, h2, k0, k1, k2, a0, a1, a2, thigh_at, shin_at, foot_at
-):
-    """Lane v of a frame's blend into its results in `keep`: the bones of the frame at `wr` of
-    `work` (the release's, or its own) taken ``K_W`` of the way where that is part of it (only
-    looked at with `part`: some lane's is), none of it (the carried bones `*_at` and joints
-    `k`, `a` as they are) at 0, all of it at 1 (the solve's joints)."""
-    w = keep[_lane_at(K_W, v)]
-    thigh = _get9(work, wr + _lane_at(W_BONES, v), _LANES)
-    shin = _get9(work, wr + _lane_at(W_BONES + 9, v), _LANES)
-    foot = _get9(work, wr + _lane_at(W_BONES + 18, v), _LANES)
-    knee = _get3(keep, _lane_at(K_OUT, v), _LANES)
-    ankle = _get3(keep, _lane_at(K_OUT + 3, v), _LANES)
-    if part:  # the thigh, the shin in the thigh and the foot, part of the way: made, chosen
-        some = 0 < w < 1
-        thigh_w = _part_of(_get4(keep, _lane_at(K_AXES + 4, v), _LANES), w)
-        shin_w = _mm_at(thigh_w, _part_of(_get4(keep, _lane_at(K_AXES, v), _LANES), w))
-        foot_w = _part_of(_get4(keep, _lane_at(K_AXES + 8, v), _LANES), w)
-        d = _mv_at(thigh_w, k0 - h0, k1 - h1, k2 - h2)
-        knee_w = (h0 + d[0], h1 + d[1], h2 + d[2])
-        d = _mv_at(shin_w, a0 - k0, a1 - k1, a2 - k2)
-        ankle_w = (knee_w[0] + d[0], knee_w[1] + d[1], knee_w[2] + d[2])
-        thigh, shin, foot = (
-            _pick9(some, thigh_w, thigh),
-            _pick9(some, shin_w, shin),
-            _pick9(some, foot_w, foot),
-        )
-        knee, ankle = _pick3(some, knee_w, knee), _pick3(some, ankle_w, ankle)
-    carried = w <= 0  # the carried leg, its bones as they are
-    _put3(keep, _lane_at(K_OUT, v), _LANES, _pick3(carried, (k0, k1, k2), knee))
-    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, _pick3(carried, (a0, a1, a2), ankle))
-    _put9(keep, _lane_at(K_TURNS, v), _LANES, _pick9(carried, thigh_at, _mm_at(thigh, thigh_at)))
-    _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _pick9(carried, shin_at, _mm_at(shin, shin_at)))
-    _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _pick9(carried, foot_at, _mm_at(foot, foot_at)))
 
 
 def _leg_results(keep, legs, bones, at, step):
