@@ -108,6 +108,8 @@ _HELPERS = (  # plain functions the kernels call
     "_acos",
     "_exp",
     "_envelope_lanes",
+    "_roll_need_lanes",
+    "_roll_lanes",
     "_put3",
     "_put4",
     "_put9",
@@ -125,8 +127,6 @@ _SAMPLE_HELPERS = (
     "_path_lanes",
     "_leg_lanes",
     "_plant_lanes",
-    "_roll_need_lanes",
-    "_roll_lanes",
     "_solve_lanes",
     "_most_lanes",
     "_axes_lanes",
@@ -266,11 +266,9 @@ def _compile(cache_dir: str | None) -> None:
                 + (array(3, False), array(3, False), array(2, False), array(3, False)),
             ),
             "aligning": (_aligning, (array(3), array(3), array(3), array(3), array(4, False))),
-            "leg_solve": (
+            "leg_solve": (  # ``_leg_lanes``' inputs as ``quality`` passes them: compiled once
                 _leg_solve,
-                (array(2), types.Array(i8, 1, "A", readonly=True))
-                + (types.Array(i8, 1, "A", readonly=True), types.Array(b1, 1, "A", readonly=True))
-                + (b1, f8, array(1), types.Array(c16, 2, "A", readonly=True))
+                (c(f8, 2), c(i8, 1), c(i8, 1), c(b1, 1), b1, f8, c(f8, 1), c(c16, 2))
                 + (types.Array(c16, 3, "A", readonly=True), array(2))
                 + (array(3, False), array(3, False)),
             ),
@@ -1388,8 +1386,10 @@ def _leg_lanes(
             u = min(max((i - r) / span, 0.0), 1.0)
             eased = max(weight, 1.0 - u * u * (3.0 - 2.0 * u))
             keep[_lane_at(K_W, v)] = eased if r != i else weight
-        part = False  # some lane part of the way
-        for v in range(_LANES):
+        # some lane part of the way (begun at lane 0, not at False: a constant would type
+        # `part` as one at first, and ``_blend_lanes`` be compiled for that too)
+        part = 0 < keep[_lane_at(K_W, 0)] < 1
+        for v in range(1, _LANES):
             part = part or 0 < keep[_lane_at(K_W, v)] < 1
         if part and r != axes_of:  # the frames a swing holds turn their release's bones
             axes_of = r
@@ -2699,10 +2699,13 @@ def leg_solve(kernel, fixed: tuple, rates, ground, path, yaw, out, turns):
     `fixed` into `out` (10, S, N) and `turns` (27, S, N): (knee, ankle, target (3, S, N),
     shortfall (S, N), thigh, shin, foot rotations (3, 3, S, N)), views of them."""
     count, n = yaw.shape
+    rows, hold, anchors, pivot_held, pivot, zone = fixed
     kernel(
-        *fixed,
-        np.asarray(rates, dtype=float),
-        ground,
+        *(np.ascontiguousarray(a) for a in (rows, hold, anchors, pivot_held)),
+        pivot,
+        zone,
+        np.ascontiguousarray(rates, dtype=float),
+        np.ascontiguousarray(ground),
         path,
         np.ascontiguousarray(yaw, dtype=float),
         out,
