@@ -530,7 +530,7 @@ def one_line(exc: Exception) -> str:
 def start_kernels() -> None:
     """The compiled kernels (``core.kernels``) when numba is importable, ready before the first
     map: compiled once per machine (and version of their sources) into a per-user cache (about
-    25 CPU-s), which later workers load in a fraction of a second; the first worker compiles,
+    80 CPU-s), which later workers load in a fraction of a second; the first worker compiles,
     the others wait for its lock.
     (The add-on's own background compile would run every worker's first maps on the slower
     numpy route and, from a source tree, compile again in every worker.)"""

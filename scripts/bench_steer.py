@@ -12,7 +12,7 @@ depsgraph evaluation of the written pose (done when the viewport redraws) is tim
 goals: a median tick under 2 ms (60 fps with room to spare) and a p90 under 1 ms (no slow
 ticks); the CPU p90 (this thread's) says what a busy machine's waits leave out. With numba the
 compiled kernels are used, from the cache bench_coverage uses (``build/numba_cache``: the first
-run compiles them, about 5 minutes of a core, before any tick is timed).
+run compiles them, about 80 s of a core, before any tick is timed).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ after the other; the mean is what a second of streaming costs; with --lean the l
 turns too. The CPU p90 (this thread's) says what a busy machine's waits leave out, and each
 stage of a spread solve is listed with its CPU time. With numba the compiled kernels are
 used, from the cache bench_coverage uses (``build/numba_cache``: the first run compiles them,
-about 5 minutes of a core, before any step is timed).
+about 80 s of a core, before any step is timed).
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ CLIPS = [
 
 def both_routes(kernels, fn):
     """(numpy route's result, compiled kernels' result) of fn()."""
-    assert kernels.wait(1500), kernels.status()  # compiling takes 5 minutes of a core here
+    assert kernels.wait(900), kernels.status()  # compiling takes 80 s of a core here
     kernels.enable(False)
     try:
         plain = fn()
