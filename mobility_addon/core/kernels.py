@@ -1402,11 +1402,12 @@ def _leg_lanes(
         _leg_results(keep, legs, bones, at, step)
 
 
-# a frame's loops over the lanes, each called by ``_leg_lanes`` (a constant that picks a way
-# through a lane is tested outside its loop: a branch inside would keep the loop scalar). Their
-# bodies call small helpers only: numba inlines a helper by copying its IR with its own
-# helpers inlined, at a cost that grows with the square of that size (a lane's whole solve or
-# blend as one helper took minutes to compile)
+# a frame's loops over the lanes: the plants', the solve's, the blend's and a release's called
+# by ``_leg_lanes``, the rolls' small ones inlined into it. A constant that picks a way through
+# a lane is tested outside its loop (a branch inside would keep the loop scalar), and the
+# bodies call small helpers only: numba inlines a helper by copying its IR, its own helpers
+# inlined, block by block with all its variables (a lane's whole solve or blend as one helper
+# took minutes to compile)
 
 
 def _plant_lanes(work, w, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale):
