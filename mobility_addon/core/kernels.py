@@ -1,7 +1,7 @@
 """Optional compiled kernels: the quality model's whole measure of a sample in one pass
 (``quality``: the deformed path, both legs' IK, their capsules, balance and metrics, nothing
-(samples, frames) between the steps: the legs of ``LANES`` samples solved side by side, their
-other stages sample by sample), the leg IK alone (``leg_solve``), and the hot inner loops
+(samples, frames) between the steps, ``LANES`` samples side by side through every stage), the
+leg IK alone (``leg_solve``), and the hot inner loops
 the numpy route calls (``_cf``'s rotation products, rotations applied to vectors, cross
 products and Rodrigues' rotations, the legs' rate limits, the capsules' segment distances),
 compiled by numba when it is importable.
@@ -38,10 +38,13 @@ import numpy as np
 
 from . import vecmath
 from .balance import extrapolated_centre, leg_centre
-from .vecmath import acos as _v_acos
-from .vecmath import atan2 as _v_atan2
-from .vecmath import exp as _v_exp
-from .vecmath import sin_cos as _v_sin_cos
+
+# the lanes' transcendentals (sin_cos gives (cos, sin)): within 1 ulp of libm's, and unlike a
+# libm call they vectorise in a loop over lanes
+from .vecmath import acos as _acos
+from .vecmath import atan2 as _atan2
+from .vecmath import exp as _exp
+from .vecmath import sin_cos as _cos_sin
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +74,7 @@ _HELPERS = (  # plain functions the kernels call
     "_two_bone_at",
     "_two_bone_parts",
     "_with_cross",
-    "_pick3",
+    "_pick",
     "_mm_at",
     "_mtm_at",
     "_mv_at",
@@ -99,10 +102,6 @@ _HELPERS = (  # plain functions the kernels call
     "_count_bits_lanes",
     "_lane_at",
     "_flat9",
-    "_v_sin_cos",
-    "_v_atan2",
-    "_v_acos",
-    "_v_exp",
     "_cos_sin",
     "_atan2",
     "_acos",
@@ -116,8 +115,8 @@ _HELPERS = (  # plain functions the kernels call
     "_get3",
     "_get4",
     "_get9",
-    "_pick9",
     "_foot_at",
+    "_parts_at",
     "_solved_at",
     "_carried_at",
     "_plant_at",
@@ -951,18 +950,18 @@ def _two_bone_parts(h0, h1, h2, up, lo, straight, m0, m1, m2, g0, g1, g2, zone):
     )
     # |knee - hip| = up, |ankle - knee| = lo; plane x d = p, plane x p = -d
     a, b = along / up, height / up
-    thigh_u = _pick3(pair, (a * d0 + b * p0, a * d1 + b * p1, a * d2 + b * p2), thigh_u)
-    thigh_w = _pick3(pair, (a * p0 - b * d0, a * p1 - b * d1, a * p2 - b * d2), thigh_w)
+    thigh_u = _pick(pair, (a * d0 + b * p0, a * d1 + b * p1, a * d2 + b * p2), thigh_u)
+    thigh_w = _pick(pair, (a * p0 - b * d0, a * p1 - b * d1, a * p2 - b * d2), thigh_w)
     a, b = (reach - along) / lo, height / lo
-    shin_u = _pick3(pair, (a * d0 - b * p0, a * d1 - b * p1, a * d2 - b * p2), shin_u)
-    shin_w = _pick3(pair, (a * p0 + b * d0, a * p1 + b * d1, a * p2 + b * d2), shin_w)
+    shin_u = _pick(pair, (a * d0 - b * p0, a * d1 - b * p1, a * d2 - b * p2), shin_u)
+    shin_w = _pick(pair, (a * p0 + b * d0, a * p1 + b * d1, a * p2 + b * d2), shin_w)
     thigh, shin = (thigh_u, thigh_w), (shin_u, shin_w)
     return knee, ankle, short, plane, thigh, shin
 
 
-def _pick3(c, x, y):
-    """`x` (3,) where `c`, else `y`: one choice of the tuple (LLVM makes it selects, not a
-    branch; numba inlines one choice, not one per component, whose blocks it copies)."""
+def _pick(c, x, y):
+    """The tuple `x` where `c`, else `y`: one choice of the whole tuple (LLVM makes it selects,
+    not a branch; numba inlines one choice, not one per component, whose blocks it copies)."""
     return x if c else y
 
 
@@ -1157,25 +1156,6 @@ K_BEST, K_MOST, K_AXES, K_CC, K_SS, K_W, K_OUT, K_TURNS = 0, 1, 2, 14, 15, 16, 1
 K_PLANE, K_ALONG, K_FOOT, K_ROWS = 54, 57, 69, 78
 
 
-def _cos_sin(a):
-    """(cos a, sin a): every sine and cosine of the lanes, one place to swap; vecmath's (and
-    its arc tangent, arc cosine and exponential below): within 1 ulp of libm's, and unlike a
-    libm call they vectorise in a loop over lanes."""
-    return _v_sin_cos(a)
-
-
-def _atan2(y, x):
-    return _v_atan2(y, x)
-
-
-def _acos(x):
-    return _v_acos(x)
-
-
-def _exp(x):
-    return _v_exp(x)
-
-
 def _envelope_lanes(work, a, rates, up, down, o, keep):
     """``_envelope`` of row `a` of ``_leg_lanes``' `work` into its row `o`, lane by lane (the
     rates (R, N) the frames'); `keep` its per-sample state."""
@@ -1237,11 +1217,6 @@ def _put9(a, at, step, m):
     _put3(a, _on(at, 6, step), step, (m[6], m[7], m[8]))
 
 
-def _pick9(c, x, y):
-    """The rotation `x` where `c`, else `y` (as ``_pick3``)."""
-    return x if c else y
-
-
 def _foot_at(b0, b1, b2, cc, ss, c, sn, scale):
     """The foot's turn: the heel roll (cosine `cc`, sine `ss` about ``_roll_axis`` of the ball
     `b`) times the plant's turn about Z (`c`, `sn`), or without a roll the turn alone."""
@@ -1252,7 +1227,7 @@ def _foot_at(b0, b1, b2, cc, ss, c, sn, scale):
         m[3] * c + m[4] * sn, m[4] * c - m[3] * sn, m[5],
         m[6] * c + m[7] * sn, m[7] * c - m[6] * sn, m[8],
     )  # fmt: skip
-    return _pick9(not (ss == 0.0 and cc == 1.0), rolled, (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0))
+    return _pick(not (ss == 0.0 and cc == 1.0), rolled, (c, -sn, 0.0, sn, c, 0.0, 0.0, 0.0, 1.0))
 
 
 def _leg_lanes(
@@ -1472,38 +1447,42 @@ def _solve_lanes(keep, work, w, direct, h0, h1, h2, up, lo, straight, m0, m1, m2
         _put9(keep, _lane_at(K_FOOT, v), _LANES, foot)
     if direct:
         for v in range(_LANES):
-            plane = _get3(keep, _lane_at(K_PLANE, v), _LANES)
-            u, x = (
-                _get3(keep, _lane_at(K_ALONG, v), _LANES),
-                _get3(keep, _lane_at(K_ALONG + 3, v), _LANES),
-            )
-            _put9(keep, _lane_at(K_TURNS, v), _LANES, _onto(u, x, plane, thigh_at))
-            u, x = (
-                _get3(keep, _lane_at(K_ALONG + 6, v), _LANES),
-                _get3(keep, _lane_at(K_ALONG + 9, v), _LANES),
-            )
-            _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _onto(u, x, plane, shin_at))
-            foot = _get9(keep, _lane_at(K_FOOT, v), _LANES)
+            plane, thigh, shin, foot = _parts_at(keep, v)
+            _put9(keep, _lane_at(K_TURNS, v), _LANES, _onto(thigh[0], thigh[1], plane, thigh_at))
+            _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _onto(shin[0], shin[1], plane, shin_at))
             _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _mm_at(foot, foot_at))
     else:  # kept for the blend, and for the frames that hold a release
         for v in range(_LANES):
-            plane = _get3(keep, _lane_at(K_PLANE, v), _LANES)
-            u, x = (
-                _get3(keep, _lane_at(K_ALONG, v), _LANES),
-                _get3(keep, _lane_at(K_ALONG + 3, v), _LANES),
-            )
-            _put9(work, w + _lane_at(W_BONES, v), _LANES, _align_onto(thigh_from, u, x, plane))
-            u, x = (
-                _get3(keep, _lane_at(K_ALONG + 6, v), _LANES),
-                _get3(keep, _lane_at(K_ALONG + 9, v), _LANES),
-            )
-            _put9(work, w + _lane_at(W_BONES + 9, v), _LANES, _align_onto(shin_from, u, x, plane))
+            plane, thigh, shin, foot = _parts_at(keep, v)
             _put9(
                 work,
-                w + _lane_at(W_BONES + 18, v),
+                w + _lane_at(W_BONES, v),
                 _LANES,
-                _get9(keep, _lane_at(K_FOOT, v), _LANES),
+                _align_onto(thigh_from, thigh[0], thigh[1], plane),
             )
+            _put9(
+                work,
+                w + _lane_at(W_BONES + 9, v),
+                _LANES,
+                _align_onto(shin_from, shin[0], shin[1], plane),
+            )
+            _put9(work, w + _lane_at(W_BONES + 18, v), _LANES, foot)
+
+
+def _parts_at(keep, v):
+    """Lane v's solve parts in `keep` (``_solve_lanes``' first loop): the plane's normal, the
+    thigh's and the shin's (direction, its cross) and the foot's turn."""
+    thigh = _get3(keep, _lane_at(K_ALONG, v), _LANES), _get3(keep, _lane_at(K_ALONG + 3, v), _LANES)
+    shin = (
+        _get3(keep, _lane_at(K_ALONG + 6, v), _LANES),
+        _get3(keep, _lane_at(K_ALONG + 9, v), _LANES),
+    )
+    return (
+        _get3(keep, _lane_at(K_PLANE, v), _LANES),
+        thigh,
+        shin,
+        _get9(keep, _lane_at(K_FOOT, v), _LANES),
+    )
 
 
 def _most_lanes(work, keep, wr, rates):
@@ -1553,9 +1532,9 @@ def _blend_lanes(
             ankle_w = (knee_w[0] + d[0], knee_w[1] + d[1], knee_w[2] + d[2])
             _carried_at(
                 keep, v, w <= 0, (k0, k1, k2), (a0, a1, a2), thigh_at, shin_at, foot_at,
-                _pick3(some, knee_w, knee), _pick3(some, ankle_w, ankle),
-                _pick9(some, thigh_w, thigh), _pick9(some, shin_w, shin),
-                _pick9(some, foot_w, foot),
+                _pick(some, knee_w, knee), _pick(some, ankle_w, ankle),
+                _pick(some, thigh_w, thigh), _pick(some, shin_w, shin),
+                _pick(some, foot_w, foot),
             )  # fmt: skip
     else:
         for v in range(_LANES):
@@ -1581,11 +1560,11 @@ def _carried_at(keep, v, carried, knee_at, ankle_at, thigh_at, shin_at, foot_at,
                 thigh, shin, foot):  # fmt: skip
     """Lane v's results into `keep`: where `carried` the carried leg's joints and bones as they
     are, else the joints given and the bones turned by those given."""
-    _put3(keep, _lane_at(K_OUT, v), _LANES, _pick3(carried, knee_at, knee))
-    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, _pick3(carried, ankle_at, ankle))
-    _put9(keep, _lane_at(K_TURNS, v), _LANES, _pick9(carried, thigh_at, _mm_at(thigh, thigh_at)))
-    _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _pick9(carried, shin_at, _mm_at(shin, shin_at)))
-    _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _pick9(carried, foot_at, _mm_at(foot, foot_at)))
+    _put3(keep, _lane_at(K_OUT, v), _LANES, _pick(carried, knee_at, knee))
+    _put3(keep, _lane_at(K_OUT + 3, v), _LANES, _pick(carried, ankle_at, ankle))
+    _put9(keep, _lane_at(K_TURNS, v), _LANES, _pick(carried, thigh_at, _mm_at(thigh, thigh_at)))
+    _put9(keep, _lane_at(K_TURNS + 9, v), _LANES, _pick(carried, shin_at, _mm_at(shin, shin_at)))
+    _put9(keep, _lane_at(K_TURNS + 18, v), _LANES, _pick(carried, foot_at, _mm_at(foot, foot_at)))
 
 
 def _plant_at(work, w, v, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, scale):
