@@ -1982,33 +1982,37 @@ def _metrics_lanes(
     classes_only, counts,
 ):  # fmt: skip
     """``sampling.QualityModel.measure`` but the capsules (``_capsules_lanes``) and balance
-    (``_balance_lanes``) of L samples at once, each one's ``_leg_lanes`` results in its lane
-    (`solved` (2, 10, N, L), `turns` (2, 27, N, L)), into `counts` (``METRICS``, L), L at
-    most ``LANES``: per leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N) the
-    plants, contact and held frames and the frames whose pose angles are judged (contact
+    (``_balance_lanes``) of ``LANES`` samples at once, each one's ``_leg_lanes`` results in
+    its lane (`solved` (2, 10, N, LANES), `turns` (2, 27, N, LANES)), into `counts`
+    (``METRICS``, LANES): per leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N)
+    the plants, contact and held frames and the frames whose pose angles are judged (contact
     frames, plants), `par` (2, ``M_PARAMS``) its limits and `over` (2, 6) its joints' change
     and speed limits as ``_over2`` has them; `common` (the IK tolerance, the steep line's
-    sine, the frame rate, the skate speed); `spin_re` and `spin_im` (N, L) the body frame's
-    turn e^(i yaw); `bits` (N, L) the frames' errors so far (collisions, balance), ORed with
-    the rest; `heading` (3, N, L) and `lane` (``ML_ROWS`` * ``LANES``,) scratch.
+    sine, the frame rate, the skate speed); `spin_re` and `spin_im` (N, LANES) the body
+    frame's turn e^(i yaw); `bits` (N, LANES) the frames' errors so far (collisions,
+    balance), ORed with the rest; `heading` (3, N, LANES) and `lane` (``ML_ROWS`` *
+    ``LANES``,) scratch.
 
     Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
     so only its largest takes the arc sine. Frame by frame, each step a loop over the lanes
-    where what differs by lane is a select, not a branch (LLVM vectorises them). A foot
-    without a ball (``_pose_checks_at``'s
-    angles) takes a lane loop of its own, where it is. With `classes_only` the second leg is
-    left out only once every lane has ``ERROR_CAP`` error frames (a lane measured on has more
-    of them, and the same class)."""
-    n, m = bits.shape[0], bits.shape[1]
+    where what differs by lane is a select, not a branch (LLVM vectorises them), reading the
+    arrays flat at unsigned indices as ``_leg_lanes`` does. A foot without a ball
+    (``_pose_checks_at``'s angles) takes a lane loop of its own, where it is. With
+    `classes_only` the second leg is left out only once every lane has ``ERROR_CAP`` error
+    frames (a lane measured on has more of them, and the same class)."""
+    n = bits.shape[0]
     tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
     slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
+    step = _lane_at(n, 0)  # a row of `solved`, `turns` and `heading`: N frames of LANES
+    legs, bones, flags = solved.reshape(-1), turns.reshape(-1), bits.reshape(-1)
+    heads, spins_c, spins_s = heading.reshape(-1), spin_re.reshape(-1), spin_im.reshape(-1)
     for j in range(ML_SUM, ML_FAST + 1):
-        for q in range(m):
-            lane[_lane_at(j, q)] = 0.0
+        for v in range(_LANES):
+            lane[_lane_at(j, v)] = 0.0
     for k in range(2):
         if classes_only:
             least = ERROR_CAP
-            for q in range(m):
+            for q in range(LANES):
                 erred = 0
                 for i in range(n):
                     if bits[i, q] & (_IK | _CONTINUITY):
@@ -2021,57 +2025,45 @@ def _metrics_lanes(
         jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
         fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
         for j in range(ML_SLIDE + 2):  # the frame before's rotations, most changes, slide: 0
-            for q in range(m):
-                lane[_lane_at(j, q)] = 0.0
+            for v in range(_LANES):
+                lane[_lane_at(j, v)] = 0.0
+        leg_rows = rows[k]
         for i in range(n):
-            h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
-            parent = (
-                rows[k, M_PARENT, i],
-                rows[k, M_PARENT + 1, i],
-                rows[k, M_PARENT + 2, i],
-                rows[k, M_PARENT + 3, i],
-                rows[k, M_PARENT + 4, i],
-                rows[k, M_PARENT + 5, i],
-                rows[k, M_PARENT + 6, i],
-                rows[k, M_PARENT + 7, i],
-                rows[k, M_PARENT + 8, i],
-            )
+            h0, h1, h2 = leg_rows[M_HIP, i], leg_rows[M_HIP + 1, i], leg_rows[M_HIP + 2, i]
+            parent = _column9(leg_rows, M_PARENT, i)
             later = i > 0
-            for q in range(m):  # continuity and speed, and the IK's shortfall
-                th, sh = _bone_at(turns, k, 0, q, i), _bone_at(turns, k, 9, q, i)
-                ft = _bone_at(turns, k, 18, q, i)
+            # frame i's lane 0 in leg k's rows of `solved` and `turns`, and in `bits`
+            g, b, f = _lane_at(10 * k * n + i, 0), _lane_at(27 * k * n + i, 0), _lane_at(i, 0)
+            for v in range(_LANES):  # continuity and speed, and the IK's shortfall
+                th, sh = _get9(bones, b + v, step), _get9(bones, _on(b + v, 9, step), step)
+                ft = _get9(bones, _on(b + v, 18, step), step)
                 hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
-                c0 = _change2(hip_n, _flat9(lane, ML_LAST, q))
-                c1 = _change2(knee_n, _flat9(lane, ML_LAST + 9, q))
-                c2 = _change2(ankle_n, _flat9(lane, ML_LAST + 18, q))
+                c0 = _change2(hip_n, _flat9(lane, ML_LAST, v))
+                c1 = _change2(knee_n, _flat9(lane, ML_LAST + 9, v))
+                c2 = _change2(ankle_n, _flat9(lane, ML_LAST + 18, v))
                 jumped = later & ((c0 > jump0) | (c1 > jump1) | (c2 > jump2))
                 sped = later & ((c0 > fast0) | (c1 > fast1) | (c2 > fast2))
-                m0, m1, m2 = (
-                    lane[_lane_at(ML_MOST, q)],
-                    lane[_lane_at(ML_MOST + 1, q)],
-                    lane[_lane_at(ML_MOST + 2, q)],
-                )
-                lane[_lane_at(ML_MOST, q)] = max(m0, c0) if later else m0
-                lane[_lane_at(ML_MOST + 1, q)] = max(m1, c1) if later else m1
-                lane[_lane_at(ML_MOST + 2, q)] = max(m2, c2) if later else m2
-                for j in range(9):
-                    lane[_lane_at(ML_LAST + j, q)] = hip_n[j]
-                    lane[_lane_at(ML_LAST + 9 + j, q)] = knee_n[j]
-                    lane[_lane_at(ML_LAST + 18 + j, q)] = ankle_n[j]
-                short = solved[k, 9, i, q]
-                bits[i, q] |= (
+                m0, m1, m2 = _get3(lane, _lane_at(ML_MOST, v), _LANES)
+                lane[_lane_at(ML_MOST, v)] = max(m0, c0) if later else m0
+                lane[_lane_at(ML_MOST + 1, v)] = max(m1, c1) if later else m1
+                lane[_lane_at(ML_MOST + 2, v)] = max(m2, c2) if later else m2
+                _put9(lane, _lane_at(ML_LAST, v), _LANES, hip_n)
+                _put9(lane, _lane_at(ML_LAST + 9, v), _LANES, knee_n)
+                _put9(lane, _lane_at(ML_LAST + 18, v), _LANES, ankle_n)
+                short = legs[_on(g + v, 9, step)]
+                flags[f + v] |= (
                     (_JUMP if jumped else 0) | (_SPEED if sped else 0) | (_IK if short > tol else 0)
                 )
-                lane[_lane_at(ML_SUM, q)] += short
-                lane[_lane_at(ML_MAX, q)] = max(lane[_lane_at(ML_MAX, q)], short)
+                lane[_lane_at(ML_SUM, v)] += short
+                lane[_lane_at(ML_MAX, v)] = max(lane[_lane_at(ML_MAX, v)], short)
             if not ints[k, 3, i]:  # no pose angle of this frame is judged
                 continue
             ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
             contact = ints[k, 1, i] != 0
-            for q in range(m):  # ``_pose_checks_at`` of a foot with a ball, selects
-                k0, k1, k2 = solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q]
-                x0, x1, x2 = solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q]
-                foot = _bone_at(turns, k, 18, q, i)
+            for v in range(_LANES):  # ``_pose_checks_at`` of a foot with a ball, selects
+                k0, k1, k2 = _get3(legs, g + v, step)
+                x0, x1, x2 = _get3(legs, _on(g + v, 3, step), step)
+                foot = _get9(bones, _on(b + v, 18, step), step)
                 a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
                 r = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
                 a0, a1, a2 = a0 / r, a1 / r, a2 / r
@@ -2098,81 +2090,83 @@ def _metrics_lanes(
                 knee = knee & (along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1))
                 hx = ct * u0 + st * u1 if flat else 0.0
                 hy = st * u0 - ct * u1 if flat else 0.0
-                heading[0, i, q], heading[1, i, q] = hx, hy
-                heading[2, i, q] = 1.0 if flat else 0.0
-                lane[_lane_at(ML_BALL_LESS, q)] = 1.0 if none else 0.0
+                _put3(heads, f + v, step, (hx, hy, 1.0 if flat else 0.0))
+                lane[_lane_at(ML_BALL_LESS, v)] = 1.0 if none else 0.0
                 turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
                 away = flat & (turned < par[k, M_HEADING_U + 2])
                 bad = (_KNEE if knee else 0) | (_HEEL if heel else 0)
                 bad |= (_CROUCH if crouch else 0) | (_HEADING if away else 0)
-                bits[i, q] |= bad if contact & (not none) else 0
+                flags[f + v] |= bad if contact & (not none) else 0
             ball_less = 0.0  # (a loop of its own: a sum in the one above slows it)
-            for q in range(m):
-                ball_less = max(ball_less, lane[_lane_at(ML_BALL_LESS, q)])
+            for v in range(_LANES):
+                ball_less = max(ball_less, lane[_lane_at(ML_BALL_LESS, v)])
             if ball_less:  # the angles' own rules (``_pose_checks_at``)
-                for q in range(m):
-                    if lane[_lane_at(ML_BALL_LESS, q)] == 0.0:
+                for v in range(_LANES):
+                    if lane[_lane_at(ML_BALL_LESS, v)] == 0.0:
                         continue
+                    k0, k1, k2 = _get3(legs, g + v, step)
+                    x0, x1, x2 = _get3(legs, _on(g + v, 3, step), step)
                     knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
-                        h0, h1, h2, solved[k, 0, i, q], solved[k, 1, i, q], solved[k, 2, i, q],
-                        solved[k, 3, i, q], solved[k, 4, i, q], solved[k, 5, i, q],
-                        _bone_at(turns, k, 18, q, i), ball, ct, st, straight, steep, par, k,
+                        h0, h1, h2, k0, k1, k2, x0, x1, x2,
+                        _get9(bones, _on(b + v, 18, step), step), ball, ct, st, straight, steep,
+                        par, k,
                     )  # fmt: skip
-                    heading[0, i, q], heading[1, i, q], heading[2, i, q] = hx, hy, hv
+                    _put3(heads, f + v, step, (hx, hy, 1.0 if hv else 0.0))
                     if contact:
                         if knee_bad:
-                            bits[i, q] |= _KNEE
+                            flags[f + v] |= _KNEE
                         if heel_bad:
-                            bits[i, q] |= _HEEL
+                            flags[f + v] |= _HEEL
                         if crouch_bad:
-                            bits[i, q] |= _CROUCH
+                            flags[f + v] |= _CROUCH
                         if (
                             hv
                             and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
                             < par[k, M_HEADING_U + 2]
                         ):
-                            bits[i, q] |= _HEADING
+                            flags[f + v] |= _HEADING
             if not contact:
                 continue
             counted = ints[k, 2, i] != 0 and later
-            for q in range(m):  # the planted foot's slide
-                dx = solved[k, 3, i, q] - solved[k, 6, i, q]
-                dy = solved[k, 4, i, q] - solved[k, 7, i, q]
-                lane[_lane_at(ML_WORST, q)] = max(lane[_lane_at(ML_WORST, q)], dx * dx + dy * dy)
-                c, sn = spin_re[i, q], spin_im[i, q]
+            for v in range(_LANES):  # the planted foot's slide
+                x0, x1 = legs[_on(g + v, 3, step)], legs[_on(g + v, 4, step)]
+                dx, dy = x0 - legs[_on(g + v, 6, step)], x1 - legs[_on(g + v, 7, step)]
+                lane[_lane_at(ML_WORST, v)] = max(lane[_lane_at(ML_WORST, v)], dx * dx + dy * dy)
+                c, sn = spins_c[f + v], spins_s[f + v]
                 wx, wy = c * dx - sn * dy, sn * dx + c * dy
-                ex, ey = wx - lane[_lane_at(ML_SLIDE, q)], wy - lane[_lane_at(ML_SLIDE + 1, q)]
-                lane[_lane_at(ML_FAST, q)] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
-                lane[_lane_at(ML_SLIDE, q)], lane[_lane_at(ML_SLIDE + 1, q)] = wx, wy
-        for q in range(m):
+                ex, ey = wx - lane[_lane_at(ML_SLIDE, v)], wy - lane[_lane_at(ML_SLIDE + 1, v)]
+                lane[_lane_at(ML_FAST, v)] += 1.0 if counted & (ex * ex + ey * ey > slide2) else 0.0
+                lane[_lane_at(ML_SLIDE, v)], lane[_lane_at(ML_SLIDE + 1, v)] = wx, wy
+        for v in range(_LANES):
             for j in range(3):
-                angle = _angle_of2(lane[_lane_at(ML_MOST + j, q)])
-                lane[_lane_at(ML_EXCESS, q)] = max(
-                    lane[_lane_at(ML_EXCESS, q)], angle - par[k, M_CHANGE + j]
+                angle = _angle_of2(lane[_lane_at(ML_MOST + j, v)])
+                lane[_lane_at(ML_EXCESS, v)] = max(
+                    lane[_lane_at(ML_EXCESS, v)], angle - par[k, M_CHANGE + j]
                 )
-                lane[_lane_at(ML_RATIO, q)] = max(
-                    lane[_lane_at(ML_RATIO, q)], angle / par[k, M_FASTEST + j]
+                lane[_lane_at(ML_RATIO, v)] = max(
+                    lane[_lane_at(ML_RATIO, v)], angle / par[k, M_FASTEST + j]
                 )
         for i in range(n):  # the pelvis turned over a plant since its contact
             if not ints[k, 2, i]:
                 continue
-            a = ints[k, 0, i]
-            for q in range(m):
-                qx = heading[0, i, q] * heading[0, a, q] + heading[1, i, q] * heading[1, a, q]
-                qy = heading[1, i, q] * heading[0, a, q] - heading[0, i, q] * heading[1, a, q]
-                held = (heading[2, i, q] != 0.0) & (heading[2, a, q] != 0.0)
+            f, fa = _lane_at(i, 0), _lane_at(ints[k, 0, i], 0)
+            for v in range(_LANES):
+                hx, hy, hv = _get3(heads, f + v, step)
+                ax, ay, av = _get3(heads, fa + v, step)
+                qx, qy = hx * ax + hy * ay, hy * ax - hx * ay
+                held = (hv != 0.0) & (av != 0.0)
                 twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
-                bits[i, q] |= _TWIST if held & twist else 0
-    _count_bits_lanes(bits, lane, counts)  # the rows of the frame before's rotations
-    for q in range(m):
-        counts[_SUM, q], counts[_MAX, q] = lane[_lane_at(ML_SUM, q)], lane[_lane_at(ML_MAX, q)]
-        counts[_EXCESS, q], counts[_RATIO, q] = (
-            lane[_lane_at(ML_EXCESS, q)],
-            lane[_lane_at(ML_RATIO, q)],
+                flags[f + v] |= _TWIST if held & twist else 0
+    _count_bits_lanes(flags, lane, counts)  # the rows of the frame before's rotations
+    for v in range(_LANES):
+        counts[_SUM, v], counts[_MAX, v] = lane[_lane_at(ML_SUM, v)], lane[_lane_at(ML_MAX, v)]
+        counts[_EXCESS, v], counts[_RATIO, v] = (
+            lane[_lane_at(ML_EXCESS, v)],
+            lane[_lane_at(ML_RATIO, v)],
         )
-        counts[_WORST, q], counts[_FAST, q] = (
-            math.sqrt(lane[_lane_at(ML_WORST, q)]),
-            lane[_lane_at(ML_FAST, q)],
+        counts[_WORST, v], counts[_FAST, v] = (
+            math.sqrt(lane[_lane_at(ML_WORST, v)]),
+            lane[_lane_at(ML_FAST, v)],
         )
 
 
@@ -2188,25 +2182,25 @@ def _count_bits(bits, counts):
                 counts[_COUNTED[j, 0]] += 1.0
 
 
-def _count_bits_lanes(bits, tally, counts):
-    """``_count_bits`` of L samples' `bits` (N, L) into `counts` (``METRICS``, L), counted in
-    `tally`, a lanes' flat scratch of len(``_COUNTED``) rows (``_lane_at``): a frame's bits
-    read once, its counts one vector loop."""
-    m = bits.shape[1]
+def _count_bits_lanes(flags, tally, counts):
+    """``_count_bits`` of ``LANES`` samples' bits (N, LANES) flat (`flags`) into `counts`
+    (``METRICS``, LANES), counted in `tally`, a lanes' flat scratch of len(``_COUNTED``) rows
+    (``_lane_at``): per frame and row one vector loop."""
     for j in range(_COUNTED.shape[0]):
-        for q in range(m):
-            tally[_lane_at(j, q)] = 0.0
-    for i in range(bits.shape[0]):
-        for q in range(m):
-            b = bits[i, q]
-            for j in range(_COUNTED.shape[0]):
-                tally[_lane_at(j, q)] += 1.0 if b & _COUNTED[j, 1] else 0.0
+        for v in range(_LANES):
+            tally[_lane_at(j, v)] = 0.0
+    for i in range(flags.shape[0] // LANES):
+        f = _lane_at(i, 0)
+        for j in range(_COUNTED.shape[0]):
+            row, mask = _lane_at(j, 0), _COUNTED[j, 1]
+            for v in range(_LANES):
+                tally[row + v] += 1.0 if flags[f + v] & mask else 0.0
     for j in range(M_COUNT):
-        for q in range(m):
-            counts[j, q] = 0.0
+        for v in range(_LANES):
+            counts[j, v] = 0.0
     for j in range(_COUNTED.shape[0]):
-        for q in range(m):
-            counts[_COUNTED[j, 0], q] = tally[_lane_at(j, q)]
+        for v in range(_LANES):
+            counts[_COUNTED[j, 0], v] = tally[_lane_at(j, v)]
 
 
 # rows of ``_balance_lanes``' flat scratch (``_lane_at``): the point judged, the nearest edge's
