@@ -1990,8 +1990,8 @@ def _metrics_lanes(
     and speed limits as ``_over2`` has them; `common` (the IK tolerance, the steep line's
     sine, the frame rate, the skate speed); `spin_re` and `spin_im` (N, LANES) the body
     frame's turn e^(i yaw); `bits` (N, LANES) the frames' errors so far (collisions,
-    balance), ORed with the rest; `heading` (3, N, LANES) and `lane` (``ML_ROWS`` *
-    ``LANES``,) scratch.
+    balance), ORed with the rest; `heading` (3 N LANES,) (frame i's x, y and whether it has
+    one at rows 3 i to 3 i + 2, ``_lane_at``) and `lane` (``ML_ROWS`` LANES,) scratch.
 
     Each joint's turn from frame to frame is compared as its squared distance (``_change2``),
     so only its largest takes the arc sine. Frame by frame, each step a loop over the lanes
@@ -2003,9 +2003,9 @@ def _metrics_lanes(
     n = bits.shape[0]
     tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
     slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
-    step = _lane_at(n, 0)  # a row of `solved`, `turns` and `heading`: N frames of LANES
+    step = _lane_at(n, 0)  # a row of `solved` and `turns`: N frames of LANES
     legs, bones, flags = solved.reshape(-1), turns.reshape(-1), bits.reshape(-1)
-    heads, spins_c, spins_s = heading.reshape(-1), spin_re.reshape(-1), spin_im.reshape(-1)
+    spins_c, spins_s = spin_re.reshape(-1), spin_im.reshape(-1)
     for j in range(ML_SUM, ML_FAST + 1):
         for v in range(_LANES):
             lane[_lane_at(j, v)] = 0.0
@@ -2034,6 +2034,8 @@ def _metrics_lanes(
             later = i > 0
             # frame i's lane 0 in leg k's rows of `solved` and `turns`, and in `bits`
             g, b, f = _lane_at(10 * k * n + i, 0), _lane_at(27 * k * n + i, 0), _lane_at(i, 0)
+            h = _lane_at(3 * i, 0)  # its heading's (its rows a constant apart, so the pose
+            # checks' stores vectorise: LLVM cannot order stores a run-time distance apart)
             for v in range(_LANES):  # continuity and speed, and the IK's shortfall
                 th, sh = _get9(bones, b + v, step), _get9(bones, _on(b + v, 9, step), step)
                 ft = _get9(bones, _on(b + v, 18, step), step)
@@ -2090,7 +2092,7 @@ def _metrics_lanes(
                 knee = knee & (along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1))
                 hx = ct * u0 + st * u1 if flat else 0.0
                 hy = st * u0 - ct * u1 if flat else 0.0
-                _put3(heads, f + v, step, (hx, hy, 1.0 if flat else 0.0))
+                _put3(heading, h + v, _LANES, (hx, hy, 1.0 if flat else 0.0))
                 lane[_lane_at(ML_BALL_LESS, v)] = 1.0 if none else 0.0
                 turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
                 away = flat & (turned < par[k, M_HEADING_U + 2])
@@ -2111,7 +2113,7 @@ def _metrics_lanes(
                         _get9(bones, _on(b + v, 18, step), step), ball, ct, st, straight, steep,
                         par, k,
                     )  # fmt: skip
-                    _put3(heads, f + v, step, (hx, hy, 1.0 if hv else 0.0))
+                    _put3(heading, h + v, _LANES, (hx, hy, 1.0 if hv else 0.0))
                     if contact:
                         if knee_bad:
                             flags[f + v] |= _KNEE
@@ -2149,10 +2151,10 @@ def _metrics_lanes(
         for i in range(n):  # the pelvis turned over a plant since its contact
             if not ints[k, 2, i]:
                 continue
-            f, fa = _lane_at(i, 0), _lane_at(ints[k, 0, i], 0)
+            f, h, ha = _lane_at(i, 0), _lane_at(3 * i, 0), _lane_at(3 * ints[k, 0, i], 0)
             for v in range(_LANES):
-                hx, hy, hv = _get3(heads, f + v, step)
-                ax, ay, av = _get3(heads, fa + v, step)
+                hx, hy, hv = _get3(heading, h + v, _LANES)
+                ax, ay, av = _get3(heading, ha + v, _LANES)
                 qx, qy = hx * ax + hy * ay, hy * ax - hx * ay
                 held = (hv != 0.0) & (av != 0.0)
                 twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
@@ -2393,7 +2395,7 @@ def _quality(
     cstate = np.empty((C_ROWS, LANES))
     clearance = np.empty(LANES)
     settled = np.empty((2, LANES))  # per lane its collisions and IK error frames (classes only)
-    heading = np.empty((3, n, LANES))
+    heading = np.empty(3 * n * LANES)
     mstate = np.empty(max(ML_ROWS, BL_ROWS, len(_COUNTED)) * LANES)
     centre = np.empty((4, n, LANES))
     corners = np.empty(BL_CORNERS * LANES)
