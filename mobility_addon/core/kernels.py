@@ -2022,6 +2022,11 @@ def _metrics_lanes(
                 break
         ball = (par[k, M_BALL], par[k, M_BALL + 1], par[k, M_BALL + 2])
         straight, lift, bend = par[k, M_STRAIGHT], par[k, M_LIFT_SIN], par[k, M_BEND_COS]
+        # the allowed ranges' unit directions and cosines, read outside the lane loops (read
+        # there, LLVM would version the loops on the array's width being 1: never true)
+        knee_u = (par[k, M_KNEE_U], par[k, M_KNEE_U + 1], par[k, M_KNEE_U + 2])
+        heading_u = (par[k, M_HEADING_U], par[k, M_HEADING_U + 1], par[k, M_HEADING_U + 2])
+        yaw_u = (par[k, M_YAW_U], par[k, M_YAW_U + 1], par[k, M_YAW_U + 2])
         jump0, jump1, jump2 = over[k, 0], over[k, 1], over[k, 2]
         fast0, fast1, fast2 = over[k, 3], over[k, 4], over[k, 5]
         for j in range(ML_SLIDE + 2):  # the frame before's rotations, most changes, slide: 0
@@ -2087,15 +2092,15 @@ def _metrics_lanes(
                 u = math.sqrt(f0 * f0 + f1 * f1)
                 u0, u1 = f0 / u, f1 / u
                 z0, z1 = b0 * u0 + b1 * u1, b1 * u0 - b0 * u1
-                along = z0 * par[k, M_KNEE_U] + z1 * par[k, M_KNEE_U + 1]
+                along = z0 * knee_u[0] + z1 * knee_u[1]
                 knee = flat & (not b0 * b0 + b1 * b1 < straight * straight)
-                knee = knee & (along < par[k, M_KNEE_U + 2] * math.sqrt(z0 * z0 + z1 * z1))
+                knee = knee & (along < knee_u[2] * math.sqrt(z0 * z0 + z1 * z1))
                 hx = ct * u0 + st * u1 if flat else 0.0
                 hy = st * u0 - ct * u1 if flat else 0.0
                 _put3(heading, h + v, _LANES, (hx, hy, 1.0 if flat else 0.0))
                 lane[_lane_at(ML_BALL_LESS, v)] = 1.0 if none else 0.0
-                turned = hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
-                away = flat & (turned < par[k, M_HEADING_U + 2])
+                turned = hx * heading_u[0] + hy * heading_u[1]
+                away = flat & (turned < heading_u[2])
                 bad = (_KNEE if knee else 0) | (_HEEL if heel else 0)
                 bad |= (_CROUCH if crouch else 0) | (_HEADING if away else 0)
                 flags[f + v] |= bad if contact & (not none) else 0
@@ -2121,11 +2126,7 @@ def _metrics_lanes(
                             flags[f + v] |= _HEEL
                         if crouch_bad:
                             flags[f + v] |= _CROUCH
-                        if (
-                            hv
-                            and hx * par[k, M_HEADING_U] + hy * par[k, M_HEADING_U + 1]
-                            < par[k, M_HEADING_U + 2]
-                        ):
+                        if hv and hx * heading_u[0] + hy * heading_u[1] < heading_u[2]:
                             flags[f + v] |= _HEADING
             if not contact:
                 continue
@@ -2157,7 +2158,7 @@ def _metrics_lanes(
                 ax, ay, av = _get3(heading, ha + v, _LANES)
                 qx, qy = hx * ax + hy * ay, hy * ax - hx * ay
                 held = (hv != 0.0) & (av != 0.0)
-                twist = qx * par[k, M_YAW_U] + qy * par[k, M_YAW_U + 1] < par[k, M_YAW_U + 2]
+                twist = qx * yaw_u[0] + qy * yaw_u[1] < yaw_u[2]
                 flags[f + v] |= _TWIST if held & twist else 0
     _count_bits_lanes(flags, lane, counts)  # the rows of the frame before's rotations
     for v in range(_LANES):
