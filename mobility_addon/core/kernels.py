@@ -121,6 +121,7 @@ _HELPERS = (  # plain functions the kernels call
     "_carried_at",
     "_plant_at",
     "_leg_results",
+    "_copy_lanes",
 )
 _SAMPLE_HELPERS = (
     "_path_lanes",
@@ -1139,6 +1140,8 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
 LANES = 16
 _LANES = np.uint64(LANES)  # a lane loop's count and a row's length, unsigned: indices then
 # never wrap around (a signed term would, a select LLVM cannot vectorise through)
+_ONE, _EIGHT = np.uint64(1), np.uint64(8)  # (``_copy_lanes`` copies eight lanes at a time)
+assert LANES % 8 == 0
 P_X, P_Y, P_C, P_S, P_YAW, P_ROWS = 0, 1, 2, 3, 4, 5
 # rows of ``_leg_lanes``' scratch, flat and frame-major: frame i's row r at
 # ``_lane_at(i W_ROWS + r, v)``, so a frame's rows are constants apart (LLVM then sees that a
@@ -1258,15 +1261,13 @@ def _leg_lanes(
         w, at = _lane_at(i * W_ROWS, 0), _lane_at(i, 0)
         for j in range(P_ROWS):
             row = _lane_at(W_PATH + j, 0)
-            for v in range(_LANES):
-                work[w + row + v] = path[_on(at + v, j, step)]
+            _copy_lanes(work, w + row, path, _on(at, j, step))
     for i in range(n):
         a = anchors[i]
         w, wa = _lane_at(i * W_ROWS, 0), _lane_at(a * W_ROWS, 0)
         for j in range(P_ROWS):  # the plant's paths beside the frame's own
             to, src = _lane_at(W_PLANT + j, 0), _lane_at(W_PATH + j, 0)
-            for v in range(_LANES):
-                work[w + to + v] = work[wa + src + v]
+            _copy_lanes(work, w + to, work, wa + src)
         for v in range(_LANES):  # the plant's turn from the carried foot, spin[a] conj(spin[i])
             c, sn = work[w + _lane_at(W_PATH + P_C, v)], -work[w + _lane_at(W_PATH + P_S, v)]
             pc, ps = work[w + _lane_at(W_PLANT + P_C, v)], work[w + _lane_at(W_PLANT + P_S, v)]
@@ -1606,13 +1607,20 @@ def _leg_results(keep, legs, bones, at, step):
     """A frame's results in `keep` out to ``_leg_lanes``' `out` and `turns` flat (`legs`,
     `bones`), the frame's lane 0 at `at` of their rows `step` apart."""
     for j in range(10):
-        row, to = _lane_at(K_OUT + j, 0), _on(at, j, step)
-        for v in range(_LANES):
-            legs[to + v] = keep[row + v]
+        _copy_lanes(legs, _on(at, j, step), keep, _lane_at(K_OUT + j, 0))
     for j in range(27):
-        row, to = _lane_at(K_TURNS + j, 0), _on(at, j, step)
-        for v in range(_LANES):
-            bones[to + v] = keep[row + v]
+        _copy_lanes(bones, _on(at, j, step), keep, _lane_at(K_TURNS + j, 0))
+
+
+def _copy_lanes(dst, to, src, at):
+    """The ``LANES`` values of flat `src` from `at` into flat `dst` from `to`, each eight read
+    before any is written: LLVM then copies them as vectors (in a loop of loads and stores it
+    copies one at a time, as it cannot tell the arrays apart)."""
+    for g in range(_LANES // _EIGHT):
+        a, b = _on(at, g, _EIGHT), _on(to, g, _EIGHT)
+        x, y = _get4(src, a, _ONE), _get4(src, _on(a, 4, _ONE), _ONE)
+        _put4(dst, b, _ONE, x)
+        _put4(dst, _on(b, 4, _ONE), _ONE, y)
 
 
 _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
