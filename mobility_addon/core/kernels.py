@@ -122,6 +122,7 @@ _HELPERS = (  # plain functions the kernels call
     "_plant_at",
     "_leg_results",
     "_copy_lanes",
+    "_copy_rows",
 )
 _SAMPLE_HELPERS = (
     "_path_lanes",
@@ -1111,8 +1112,8 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
     work = np.empty(W_ROWS * n * LANES)
     keep = np.empty(K_ROWS * LANES)
     lanes = np.empty((P_ROWS, n, LANES))
-    solved = np.empty((10, n, LANES))
-    bones = np.empty((27, n, LANES))
+    solved = np.empty((n, 10, LANES))
+    bones = np.empty((n, 27, LANES))
     for first in range(0, count, LANES):
         for v in range(LANES):  # the last group padded with its last sample
             s = min(first + v, count - 1)
@@ -1128,10 +1129,10 @@ def _leg_solve(rows, hold, anchors, pivot_held, pivot, zone, rates, ground, path
         for v in range(min(LANES, count - first)):
             for j in range(10):
                 for i in range(n):
-                    out[j, first + v, i] = solved[j, i, v]
+                    out[j, first + v, i] = solved[i, j, v]
             for j in range(27):
                 for i in range(n):
-                    turns[j, first + v, i] = bones[j, i, v]
+                    turns[j, first + v, i] = bones[i, j, v]
 
 
 # the samples ``_quality`` measures side by side (a constant: LLVM then sees a lanes' flat
@@ -1237,8 +1238,8 @@ def _leg_lanes(
     rows, hold, anchors, pivot_held, pivot, zone, rates, ground, lanes, frames, work, keep,
     out, turns,
 ):  # fmt: skip
-    """``LANES`` samples of ``_leg_solve`` side by side into `out` (10, N, LANES) and `turns`
-    (27, N, LANES): `lanes` (``P_ROWS``, N, LANES) their paths, `frames` (``_leg_frames``),
+    """``LANES`` samples of ``_leg_solve`` side by side into `out` (N, 10, LANES) and `turns`
+    (N, 27, LANES): `lanes` (``P_ROWS``, N, LANES) their paths, `frames` (``_leg_frames``),
     `work` (``W_ROWS`` N LANES,) and `keep` (``K_ROWS`` LANES,) flat scratch. What a frame
     decides for all samples (solved or not, held, its weight, a release's bookkeeping) is
     decided outside the loops over the lanes; what a sample's values decide, inside, each lane
@@ -1252,11 +1253,11 @@ def _leg_lanes(
 
     The lane loops are innermost, read the frame's constants from locals, and load and store
     only the scratch at constant distances from a frame's (or the state's) start, with
-    unsigned indices, so LLVM runs them as vectors; the inputs' and outputs' rows (N LANES
-    apart, known only at run time) are copied in and out in loops of their own."""
+    unsigned indices, so LLVM runs them as vectors; the paths' rows (N LANES apart, known only
+    at run time) are copied in, and a frame's results out, in loops of their own."""
     n = rows.shape[1]
     path, legs, bones = lanes.reshape(-1), out.reshape(-1), turns.reshape(-1)
-    step = _lane_at(n, 0)  # a row of `lanes`, `out` and `turns`: N frames of LANES
+    step = _lane_at(n, 0)  # a row of `lanes`: N frames of LANES
     for i in range(n):  # the paths into the frame-major scratch
         w, at = _lane_at(i * W_ROWS, 0), _lane_at(i, 0)
         for j in range(P_ROWS):
@@ -1322,7 +1323,7 @@ def _leg_lanes(
     # results go into `keep`, then out in a loop of their own
     released = axes_of = -1
     for i in range(n):
-        w, at = _lane_at(i * W_ROWS, 0), _lane_at(i, 0)
+        w = _lane_at(i * W_ROWS, 0)
         scale, upright = frames[F_SCALE, i], rows[UPRIGHT, i]
         h0, h1, h2 = rows[HIP, i], rows[HIP + 1, i], rows[HIP + 2, i]
         k0, k1, k2 = rows[KNEE, i], rows[KNEE + 1, i], rows[KNEE + 2, i]
@@ -1342,7 +1343,7 @@ def _leg_lanes(
                          weight, scale, thigh_at, shin_at, foot_at, thigh_from,
                          shin_from)  # fmt: skip
             if direct:
-                _leg_results(keep, legs, bones, at, step)
+                _leg_results(keep, legs, bones, i)
                 continue
         else:
             for v in range(_LANES):
@@ -1375,7 +1376,7 @@ def _leg_lanes(
         )  # fmt: skip
         _blend_lanes(keep, work, wr, part, h0, h1, h2, k0, k1, k2, a0, a1, a2, thigh_at,
                      shin_at, foot_at)  # fmt: skip
-        _leg_results(keep, legs, bones, at, step)
+        _leg_results(keep, legs, bones, i)
 
 
 # a frame's loops over the lanes: the plants', the solve's, the blend's and a release's called
@@ -1603,13 +1604,18 @@ def _plant_at(work, w, v, pivot, g0, g1, g2, z, o0, o1, o2, h0, h1, h2, limit, s
     _put4(work, w + _lane_at(W_REACH, v), _LANES, reach)
 
 
-def _leg_results(keep, legs, bones, at, step):
-    """A frame's results in `keep` out to ``_leg_lanes``' `out` and `turns` flat (`legs`,
-    `bones`), the frame's lane 0 at `at` of their rows `step` apart."""
-    for j in range(10):
-        _copy_lanes(legs, _on(at, j, step), keep, _lane_at(K_OUT + j, 0))
-    for j in range(27):
-        _copy_lanes(bones, _on(at, j, step), keep, _lane_at(K_TURNS + j, 0))
+def _leg_results(keep, legs, bones, i):
+    """Frame i's results in `keep` out to ``_leg_lanes``' `out` and `turns` flat (`legs`,
+    `bones`)."""
+    _copy_rows(legs, _lane_at(10 * i, 0), keep, _lane_at(K_OUT, 0), 10)
+    _copy_rows(bones, _lane_at(27 * i, 0), keep, _lane_at(K_TURNS, 0), 27)
+
+
+def _copy_rows(dst, to, src, at, rows):
+    """`rows` whole rows of ``LANES`` of flat `src` from `at` into flat `dst` from `to`, as one
+    run (a loop over rows of lanes, LLVM would run across the rows, gathering)."""
+    for x in range(np.uint64(rows) * _LANES):
+        dst[to + x] = src[at + x]
 
 
 def _copy_lanes(dst, to, src, at):
@@ -1705,18 +1711,18 @@ _COUNTED = np.array(  # (row of METRICS, the frame's bits that count it)
 
 
 def _bone_at(t, k, row, s, i):
-    """Nine rows from `row` of leg k's (2, R, N, LANES) at frame i, lane s: a rotation
+    """Nine rows from `row` of leg k's (2, N, R, LANES) at frame i, lane s: a rotation
     row-major."""
     return (
-        t[k, row, i, s],
-        t[k, row + 1, i, s],
-        t[k, row + 2, i, s],
-        t[k, row + 3, i, s],
-        t[k, row + 4, i, s],
-        t[k, row + 5, i, s],
-        t[k, row + 6, i, s],
-        t[k, row + 7, i, s],
-        t[k, row + 8, i, s],
+        t[k, i, row, s],
+        t[k, i, row + 1, s],
+        t[k, i, row + 2, s],
+        t[k, i, row + 3, s],
+        t[k, i, row + 4, s],
+        t[k, i, row + 5, s],
+        t[k, i, row + 6, s],
+        t[k, i, row + 7, s],
+        t[k, i, row + 8, s],
     )
 
 
@@ -1759,7 +1765,7 @@ def _over2(limit):
 
 def _capsules_lanes(solved, turns, rows, pairs, limits, bits, classes_only, hint, seg, lane, out):
     """The capsules, left against right, of ``LANES`` samples side by side (``_leg_lanes``'
-    `solved` (2, 10, N, L) and `turns` (2, 27, N, L): leg, row, frame, lane), per leg its
+    `solved` (2, N, 10, L) and `turns` (2, N, 27, L): leg, frame, row, lane), per leg its
     `rows` (``M_ROWS``, N): the capsule `pairs` (P, 2) by segment (thigh, shin, foot) with
     `limits` (P, 2) (the sum of their radii, the overlap allowed). Marks the colliding frames
     in `bits` (N, L); each lane's clearance into `out` (L,).
@@ -1880,9 +1886,9 @@ def _segments_lanes(legs, feet, rows, i, n, seg):
         h0, h1, h2 = rows[k, M_HIP, i], rows[k, M_HIP + 1, i], rows[k, M_HIP + 2, i]
         u0, u1, u2 = rows[k, M_TIP, i], rows[k, M_TIP + 1, i], rows[k, M_TIP + 2, i]
         o = np.uint64(3 * k * C_GAP)
-        leg = _lane_at(k * 10 * n + i, 0)  # row j of frame i at leg + j n L
-        foot = _lane_at((k * 27 + 18) * n + i, 0)
-        step = _lane_at(n, 0)
+        leg = _lane_at((k * n + i) * 10, 0)  # row j of frame i at leg + j L
+        foot = _lane_at((k * n + i) * 27 + 18, 0)
+        step = _LANES
         for v in range(_LANES):
             g, f = leg + v, foot + v
             k0, k1, k2 = legs[g], legs[_on(g, 1, step)], legs[_on(g, 2, step)]
@@ -1991,7 +1997,7 @@ def _metrics_lanes(
 ):  # fmt: skip
     """``sampling.QualityModel.measure`` but the capsules (``_capsules_lanes``) and balance
     (``_balance_lanes``) of ``LANES`` samples at once, each one's ``_leg_lanes`` results in
-    its lane (`solved` (2, 10, N, LANES), `turns` (2, 27, N, LANES)), into `counts`
+    its lane (`solved` (2, N, 10, LANES), `turns` (2, N, 27, LANES)), into `counts`
     (``METRICS``, LANES): per leg its constants per frame `rows` (``M_ROWS``), `ints` (2, 4, N)
     the plants, contact and held frames and the frames whose pose angles are judged (contact
     frames, plants), `par` (2, ``M_PARAMS``) its limits and `over` (2, 6) its joints' change
@@ -2011,7 +2017,6 @@ def _metrics_lanes(
     n = bits.shape[0]
     tol, steep, fps, skate_speed = common[0], common[1], common[2], common[3]
     slide2 = (skate_speed / fps) ** 2  # the squared slide per frame step too fast
-    step = _lane_at(n, 0)  # a row of `solved` and `turns`: N frames of LANES
     legs, bones, flags = solved.reshape(-1), turns.reshape(-1), bits.reshape(-1)
     spins_c, spins_s = spin_re.reshape(-1), spin_im.reshape(-1)
     for j in range(ML_SUM, ML_FAST + 1):
@@ -2045,13 +2050,15 @@ def _metrics_lanes(
             h0, h1, h2 = leg_rows[M_HIP, i], leg_rows[M_HIP + 1, i], leg_rows[M_HIP + 2, i]
             parent = _column9(leg_rows, M_PARENT, i)
             later = i > 0
-            # frame i's lane 0 in leg k's rows of `solved` and `turns`, and in `bits`
-            g, b, f = _lane_at(10 * k * n + i, 0), _lane_at(27 * k * n + i, 0), _lane_at(i, 0)
+            # frame i's lane 0 in leg k's rows of `solved` and `turns` (all a constant apart,
+            # so LLVM checks a lane loop's arrays' overlap once, not row by row), in `bits`
+            g, b = _lane_at((k * n + i) * 10, 0), _lane_at((k * n + i) * 27, 0)
+            f = _lane_at(i, 0)
             h = _lane_at(3 * i, 0)  # its heading's (its rows a constant apart, so the pose
             # checks' stores vectorise: LLVM cannot order stores a run-time distance apart)
             for v in range(_LANES):  # continuity and speed, and the IK's shortfall
-                th, sh = _get9(bones, b + v, step), _get9(bones, _on(b + v, 9, step), step)
-                ft = _get9(bones, _on(b + v, 18, step), step)
+                th, sh = _get9(bones, b + v, _LANES), _get9(bones, _on(b + v, 9, _LANES), _LANES)
+                ft = _get9(bones, _on(b + v, 18, _LANES), _LANES)
                 hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
                 c0 = _change2(hip_n, _flat9(lane, ML_LAST, v))
                 c1 = _change2(knee_n, _flat9(lane, ML_LAST + 9, v))
@@ -2065,7 +2072,7 @@ def _metrics_lanes(
                 _put9(lane, _lane_at(ML_LAST, v), _LANES, hip_n)
                 _put9(lane, _lane_at(ML_LAST + 9, v), _LANES, knee_n)
                 _put9(lane, _lane_at(ML_LAST + 18, v), _LANES, ankle_n)
-                short = legs[_on(g + v, 9, step)]
+                short = legs[_on(g + v, 9, _LANES)]
                 flags[f + v] |= (
                     (_JUMP if jumped else 0) | (_SPEED if sped else 0) | (_IK if short > tol else 0)
                 )
@@ -2076,9 +2083,9 @@ def _metrics_lanes(
             ct, st = rows[k, M_COS_THETA, i], rows[k, M_SIN_THETA, i]
             contact = ints[k, 1, i] != 0
             for v in range(_LANES):  # ``_pose_checks_at`` of a foot with a ball, selects
-                k0, k1, k2 = _get3(legs, g + v, step)
-                x0, x1, x2 = _get3(legs, _on(g + v, 3, step), step)
-                foot = _get9(bones, _on(b + v, 18, step), step)
+                k0, k1, k2 = _get3(legs, g + v, _LANES)
+                x0, x1, x2 = _get3(legs, _on(g + v, 3, _LANES), _LANES)
+                foot = _get9(bones, _on(b + v, 18, _LANES), _LANES)
                 a0, a1, a2 = x0 - h0, x1 - h1, x2 - h2
                 r = math.sqrt(max(a0 * a0 + a1 * a1 + a2 * a2, 1e-18))
                 a0, a1, a2 = a0 / r, a1 / r, a2 / r
@@ -2119,11 +2126,11 @@ def _metrics_lanes(
                 for v in range(_LANES):
                     if lane[_lane_at(ML_BALL_LESS, v)] == 0.0:
                         continue
-                    k0, k1, k2 = _get3(legs, g + v, step)
-                    x0, x1, x2 = _get3(legs, _on(g + v, 3, step), step)
+                    k0, k1, k2 = _get3(legs, g + v, _LANES)
+                    x0, x1, x2 = _get3(legs, _on(g + v, 3, _LANES), _LANES)
                     knee_bad, heel_bad, crouch_bad, hx, hy, hv = _pose_checks_at(
                         h0, h1, h2, k0, k1, k2, x0, x1, x2,
-                        _get9(bones, _on(b + v, 18, step), step), ball, ct, st, straight, steep,
+                        _get9(bones, _on(b + v, 18, _LANES), _LANES), ball, ct, st, straight, steep,
                         par, k,
                     )  # fmt: skip
                     _put3(heading, h + v, _LANES, (hx, hy, 1.0 if hv else 0.0))
@@ -2140,8 +2147,8 @@ def _metrics_lanes(
                 continue
             counted = ints[k, 2, i] != 0 and later
             for v in range(_LANES):  # the planted foot's slide
-                x0, x1 = legs[_on(g + v, 3, step)], legs[_on(g + v, 4, step)]
-                dx, dy = x0 - legs[_on(g + v, 6, step)], x1 - legs[_on(g + v, 7, step)]
+                x0, x1 = legs[_on(g + v, 3, _LANES)], legs[_on(g + v, 4, _LANES)]
+                dx, dy = x0 - legs[_on(g + v, 6, _LANES)], x1 - legs[_on(g + v, 7, _LANES)]
                 lane[_lane_at(ML_WORST, v)] = max(lane[_lane_at(ML_WORST, v)], dx * dx + dy * dy)
                 c, sn = spins_c[f + v], spins_s[f + v]
                 wx, wy = c * dx - sn * dy, sn * dx + c * dy
@@ -2265,7 +2272,7 @@ def _balance_lanes(
     walking, fps, leg, centre, mark, corners, lane, out,
 ):  # fmt: skip
     """``sampling.QualityModel._balance`` of L samples at once, each one's ``_leg_lanes``
-    results in its lane (`solved` (2, 10, N, L), `turns` (2, 27, N, L)), into `out` (N, L)
+    results in its lane (`solved` (2, N, 10, L), `turns` (2, N, 27, L)), into `out` (N, L)
     (-inf on the frames not judged): `rows` and `params` as ``_metrics_lanes`` takes them,
     `upper` (3, N) the upper body's weighted sum, `ground` (N,) the captured ground point,
     `xy_re`, `xy_im` (N, L) the deformed ones, `spin_re`, `spin_im` (N, L) the body frame's
@@ -2298,10 +2305,10 @@ def _balance_lanes(
             c0, c1 = upper[0, i], upper[1, i]
             for k in range(2):
                 foot = _bone_at(turns, k, 18, q, i)
-                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                x0, x1 = solved[k, i, 3, q], solved[k, i, 4, q]
                 b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
-                c0 += leg_centre(hip0[k], solved[k, 0, i, q], x0, x0 + b[0])
-                c1 += leg_centre(hip1[k], solved[k, 1, i, q], x1, x1 + b[1])
+                c0 += leg_centre(hip0[k], solved[k, i, 0, q], x0, x0 + b[0])
+                c1 += leg_centre(hip1[k], solved[k, i, 1, q], x1, x1 + b[1])
             centre[0, i, q], centre[1, i, q] = c0, c1
             w = complex(spin_re[i, q], spin_im[i, q]) * (complex(c0, c1) - g)
             w += complex(xy_re[i, q], xy_im[i, q])
@@ -2326,7 +2333,7 @@ def _balance_lanes(
             lane[_lane_at(BL_PX, q)], lane[_lane_at(BL_PY, q)] = point.real, point.imag
             for k in range(2):
                 foot = _bone_at(turns, k, 18, q, i)
-                x0, x1 = solved[k, 3, i, q], solved[k, 4, i, q]
+                x0, x1 = solved[k, i, 3, q], solved[k, i, 4, q]
                 b = _mv_at(foot, ball[k][0], ball[k][1], ball[k][2])
                 u = _mv_at(foot, tip[k][0], tip[k][1], tip[k][2])
                 corners[_lane_at(BL_CX + 3 * k, q)], corners[_lane_at(BL_CY + 3 * k, q)] = x0, x1
@@ -2394,8 +2401,8 @@ def _quality(
     keep = np.empty(K_ROWS * LANES)
     lanes = np.empty((P_ROWS, n, LANES))
     paths = np.empty((5, LANES))
-    solved = np.empty((2, 10, n, LANES))
-    turns = np.empty((2, 27, n, LANES))
+    solved = np.empty((2, n, 10, LANES))  # leg, frame, row, lane: a frame's rows a constant
+    turns = np.empty((2, n, 27, LANES))  # apart for the stages after the legs
     # the stages after the legs, the group's lanes side by side
     group_bits = np.empty((n, LANES), dtype=np.int64)
     bits = np.empty(n, dtype=np.int64)  # a lane's, where the IK's errors settle its class
@@ -2450,7 +2457,7 @@ def _quality(
                 if classes_only and group_bits[i, v] & _COLLIDE:
                     hits += 1
                 if classes_only and (
-                    solved[0, 9, i, v] > common[0] or solved[1, 9, i, v] > common[0]
+                    solved[0, i, 9, v] > common[0] or solved[1, i, 9, v] > common[0]
                 ):
                     erred += 1
             settled[0, v], settled[1, v] = hits, erred
@@ -2476,7 +2483,7 @@ def _quality(
             elif classes_only and settled[1, t] >= ERROR_CAP:
                 for i in range(n):
                     bits[i] = group_bits[i, t]
-                    if solved[0, 9, i, t] > common[0] or solved[1, 9, i, t] > common[0]:
+                    if solved[0, i, 9, t] > common[0] or solved[1, i, 9, t] > common[0]:
                         bits[i] |= _IK
                 _count_bits(bits, one)
                 for j in range(M_COUNT):
