@@ -101,7 +101,6 @@ _HELPERS = (  # plain functions the kernels call
     "_count_bits",
     "_count_bits_lanes",
     "_lane_at",
-    "_flat9",
     "_cos_sin",
     "_atan2",
     "_acos",
@@ -1976,21 +1975,6 @@ def _lane_at(row, q):
     return np.uint64(row * LANES) + np.uint64(q)
 
 
-def _flat9(a, row, q):
-    """Nine rows from `row` of a lanes' flat scratch at lane q, a rotation row-major."""
-    return (
-        a[_lane_at(row, q)],
-        a[_lane_at(row + 1, q)],
-        a[_lane_at(row + 2, q)],
-        a[_lane_at(row + 3, q)],
-        a[_lane_at(row + 4, q)],
-        a[_lane_at(row + 5, q)],
-        a[_lane_at(row + 6, q)],
-        a[_lane_at(row + 7, q)],
-        a[_lane_at(row + 8, q)],
-    )
-
-
 def _metrics_lanes(
     solved, turns, rows, ints, par, over, common, spin_re, spin_im, bits, heading, lane,
     classes_only, counts,
@@ -2060,9 +2044,9 @@ def _metrics_lanes(
                 th, sh = _get9(bones, b + v, _LANES), _get9(bones, _on(b + v, 9, _LANES), _LANES)
                 ft = _get9(bones, _on(b + v, 18, _LANES), _LANES)
                 hip_n, knee_n, ankle_n = _mm_at(parent, th), _mtm_at(th, sh), _mtm_at(sh, ft)
-                c0 = _change2(hip_n, _flat9(lane, ML_LAST, v))
-                c1 = _change2(knee_n, _flat9(lane, ML_LAST + 9, v))
-                c2 = _change2(ankle_n, _flat9(lane, ML_LAST + 18, v))
+                c0 = _change2(hip_n, _get9(lane, _lane_at(ML_LAST, v), _LANES))
+                c1 = _change2(knee_n, _get9(lane, _lane_at(ML_LAST + 9, v), _LANES))
+                c2 = _change2(ankle_n, _get9(lane, _lane_at(ML_LAST + 18, v), _LANES))
                 jumped = later & ((c0 > jump0) | (c1 > jump1) | (c2 > jump2))
                 sped = later & ((c0 > fast0) | (c1 > fast1) | (c2 > fast2))
                 m0, m1, m2 = _get3(lane, _lane_at(ML_MOST, v), _LANES)
