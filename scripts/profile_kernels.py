@@ -2,7 +2,7 @@
 and by kind of instruction (packed vector, scalar floating point, integer and control).
 
     .venv-numba/bin/python scripts/profile_kernels.py [--blend sample_blends/accad_walk.blend]
-        [--seconds 8] [--classes-only] [--hot FUNCTION] [--out build/profile]
+        [--object NAME] [--seconds 8] [--classes-only] [--hot FUNCTION] [--out build/profile]
 
 Runs itself under ``perf record -e cpu-clock`` (no hardware counters needed), measuring the
 planar map's 64 x 64 samples in a loop; the child writes the entry address of every function
@@ -35,12 +35,10 @@ INSTRUCTION = re.compile(r"\s+([0-9a-f]+):\s+(?:[0-9a-f]{2} )+\s*([a-z0-9]+)")
 
 def child(args) -> None:
     """Measure in a loop; write the functions' entries and code into `args.out`."""
-    import bpy
     import numpy as np
+    from bench_coverage import _ranges, open_clip  # (this folder's: a clip opened, analysed)
 
-    sys.path.insert(0, str(ROOT))
     import mobility_addon
-    from mobility_addon.blender.analysis import build_controller
     from mobility_addon.core import grid, kernels, quality, sampling
 
     kernels.start(str(ROOT / "build" / "numba_cache"), background=False)
@@ -49,13 +47,9 @@ def child(args) -> None:
             "profile_kernels: the compiled kernels are unavailable: %s" % kernels.status()
         )
     mobility_addon.register()
-    bpy.ops.wm.open_mainfile(filepath=str(args.blend))
-    obj = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
-    bpy.context.view_layer.objects.active = obj
-    bpy.ops.mobility.analyze_clip()
-    controller = build_controller(obj).controller
+    _, controller = open_clip(args)
     model = sampling.QualityModel(controller, quality.QualitySettings())
-    stretch, turn = grid.parameter_grid(*grid.MapRequest().ranges(controller.path_length), (64, 64))
+    stretch, turn = grid.parameter_grid(*_ranges(controller), (64, 64))
     kernel = kernels.get("quality")
     assert kernel is not None  # (ready above)
     entries = {}
@@ -143,6 +137,7 @@ def hot(name: str, h: collections.Counter, code) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     parser.add_argument("--blend", type=Path, default=ROOT / "sample_blends" / "accad_walk.blend")
+    parser.add_argument("--object", help="armature object (default: the active or first armature)")
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--classes-only", action="store_true")
     parser.add_argument("--hot", default=None, help="a function to show the hottest code of")
@@ -156,6 +151,7 @@ def main() -> None:
             raise SystemExit("profile_kernels: needs %s (Linux perf and binutils)" % tool)
     args.out.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, __file__, "--child", "--blend", str(args.blend)]
+    command += ["--object", args.object] if args.object else []
     command += ["--seconds", str(args.seconds), "--out", str(args.out)]
     command += ["--classes-only"] * args.classes_only
     record = ["perf", "record", "-q", "-e", "cpu-clock", "-F", "2000"]
