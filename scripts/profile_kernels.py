@@ -107,6 +107,8 @@ def report(args) -> None:
             before = mnemonic
         shares = "  ".join("%s %.0f%%" % (k, 100 * v / count) for k, v in kinds.most_common())
         print("%-18s %5.1f%%   %s" % (name, 100 * count / max(total, 1), shares))
+    if args.hot and args.hot not in hits:
+        raise SystemExit("profile_kernels: no function %r; one of %s" % (args.hot, sorted(hits)))
     if args.hot:
         hot(args.hot, hits[args.hot], disassemble(args.out / (args.hot + ".bin")))
 
